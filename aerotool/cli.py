@@ -1,0 +1,66 @@
+"""The `aerotool` command. Each subcommand lives in its own module, imported only when used."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from mission.model import MissionError
+
+# subcommand -> (module, one-line help). Each module has `add_arguments(parser)` and `run(args)`.
+SUBCOMMANDS = {
+    "fly": ("aerotool.fly", "fly a mission: SITL plant + offboard controller, one MCAP log"),
+    "plant": ("sitl_plant.main", "run the SITL plant alone (for MAVSDK, QGroundControl, ...)"),
+    "offboard": ("offboard.main", "run the offboard controller alone against a PX4-like autopilot"),
+    "review": ("aerotool.review", "summarise a run's MCAP log and plot it"),
+    "analyze": ("aerotool.analyze", "internal dynamics of a tool offset: equilibria, Theorem 1"),
+    "bench": ("aerotool.bench", "measure real-time factors and per-part costs"),
+    "check": ("aerotool.check", "validate a mission file and print its resolved values"),
+}
+
+
+class UsageError(Exception):
+    """A user mistake on the command line or in an input file: one line, exit 2."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="aerotool", description=__doc__)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (modname, helptext) in SUBCOMMANDS.items():
+        sp = sub.add_parser(name, help=helptext, description=helptext)
+        sp.set_defaults(_module=modname)
+        # Arguments are declared by the module; import lazily only the one being parsed would
+        # need two passes, so modules keep their imports light at top level.
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as e:
+            if e.name and modname.startswith(e.name):
+                sp.set_defaults(_missing=True)
+                continue
+            raise
+        mod.add_arguments(sp)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    if getattr(args, "_missing", False):
+        print(f"aerotool {args.command}: not built yet", file=sys.stderr)
+        return 2
+    mod = importlib.import_module(args._module)
+    try:
+        return int(mod.run(args) or 0)
+    except (MissionError, UsageError) as e:
+        print(f"aerotool {args.command}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

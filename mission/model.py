@@ -1,0 +1,481 @@
+"""The mission model: a mission TOML file loaded into typed, immutable objects.
+
+Every field has a unit (in its name or its doc string) and a default; a mission file only needs
+the keys it changes. Loading is strict: an unknown section or key, a wrong type, a wrong vector
+length, an out-of-range value or an unknown choice raises `MissionError` with one line that names
+the file, the key and what was expected. The command line turns that into exit code 2.
+
+Frames: world NED (e3 = down), body FRD. See ../shared/design/ARCHITECTURE.md.
+This module is pure (no I/O) except `load_mission`, which reads one file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "MissionError",
+    "Mission",
+    "Meta",
+    "Vehicle",
+    "Tool",
+    "Surface",
+    "Ground",
+    "Sensors",
+    "Plant",
+    "Controller",
+    "Task",
+    "Link",
+    "Run",
+    "load_mission",
+    "parse_mission",
+    "default_mission_path",
+    "mission_fields",
+]
+
+G_M_S2 = 9.81
+"""Gravitational acceleration used everywhere in aerotool, m/s^2."""
+
+
+class MissionError(ValueError):
+    """A mission file is wrong. `str(err)` is the one-line message for the user."""
+
+
+def F(default: Any, doc: str, *, lo: float | None = None, hi: float | None = None,
+      lo_open: bool = False, hi_open: bool = False, choices: tuple[str, ...] | None = None,
+      length: int | None = None) -> Any:
+    """A mission field: default, doc (with unit) and validation bounds."""
+    meta = {"doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open,
+            "choices": choices, "length": length}
+    if isinstance(default, (list, tuple)):
+        return field(default=tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Meta:
+    """[mission]: what this mission is."""
+    name: str = F("wall", "short name, used in log file names")
+    description: str = F("", "free text")
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """[vehicle]: the quadrotor rigid body and its actuators."""
+    mass_kg: float = F(1.5, "total mass m, kg", lo=0.0, lo_open=True)
+    inertia_kg_m2: tuple[float, ...] = F((0.03, 0.03, 0.05),
+                                         "diagonal of J in body FRD, kg m^2", lo=0.0, lo_open=True,
+                                         length=3)
+    arm_radius_m: float = F(0.2, "radius of the body sphere used for collisions, m",
+                            lo=0.0, lo_open=True)
+    landing_gear_height_m: float = F(0.1, "height of the landing-gear feet below the centre of "
+                                          "mass (body +z), m", lo=0.0, lo_open=True)
+    max_thrust_n: float = F(30.0, "maximum collective thrust lambda_max, N; normalised thrust on "
+                                  "the wire is lambda / lambda_max", lo=0.0, lo_open=True)
+    max_torque_nm: tuple[float, ...] = F((2.0, 2.0, 1.0), "torque limits |tau_i| in body FRD, N m",
+                                         lo=0.0, lo_open=True, length=3)
+    motor_time_constant_s: float = F(0.0, "first-order lag of thrust and torque, s (0 = ideal)",
+                                     lo=0.0)
+
+
+@dataclass(frozen=True)
+class Tool:
+    """[tool]: the rigid, light tool."""
+    tip_offset_frd_m: tuple[float, ...] = F((0.35, 0.0, -0.3),
+                                            "tool-tip offset d from the centre of mass in body FRD, "
+                                            "m (d3 < 0: tip above the centre of mass)", length=3)
+
+
+@dataclass(frozen=True)
+class Surface:
+    """[surface]: the work surface h(y) = 0 as a signed distance (THEORY.md 2.4), h > 0 free side."""
+    kind: str = F("plane", "plane | sphere | cylinder (vertical axis)",
+                  choices=("plane", "sphere", "cylinder"))
+    point_ned_m: tuple[float, ...] = F((1.0, 0.0, 0.0), "plane: a point on the plane, NED m",
+                                       length=3)
+    normal_ned: tuple[float, ...] = F((-1.0, 0.0, 0.0),
+                                      "plane: normal toward the free side, NED (normalised on load)",
+                                      length=3)
+    center_ned_m: tuple[float, ...] = F((2.0, 0.0, -1.0),
+                                        "sphere: centre; cylinder: a point on the axis, NED m",
+                                        length=3)
+    radius_m: float = F(0.5, "sphere / cylinder radius, m", lo=0.0, lo_open=True)
+    stiffness_n_m: float = F(3000.0, "contact stiffness K_e, N/m", lo=0.0, lo_open=True)
+    damping_n_s_m: float = F(20.0, "contact damping, N s/m (the normal force never pulls)", lo=0.0)
+    friction_coefficient: float = F(0.2, "Coulomb friction coefficient mu (0 = frictionless, "
+                                         "the paper's case)", lo=0.0, hi=2.0)
+    stick_velocity_m_s: float = F(0.01, "regularised stick zone of Coulomb friction: below this "
+                                        "slip speed friction grows linearly, m/s",
+                                  lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Ground:
+    """[ground]: the ground plane D = 0 and the landing gear's contact with it."""
+    stiffness_n_m: float = F(3000.0, "stiffness per landing-gear foot, N/m", lo=0.0, lo_open=True)
+    damping_n_s_m: float = F(60.0, "damping per foot, N s/m", lo=0.0)
+    friction_coefficient: float = F(0.8, "Coulomb friction of the feet", lo=0.0, hi=2.0)
+    hard_landing_speed_m_s: float = F(2.0, "touch-down speed above which a landing is a "
+                                           "collision event, m/s", lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """[sensors]: seeded sensor models. Noise values are standard deviations per sample."""
+    seed: int = F(1, "seed of every random stream in the plant (overridden by --seed)", lo=0)
+    gyro_noise_rad_s: float = F(0.002, "IMU gyro noise, rad/s", lo=0.0)
+    accel_noise_m_s2: float = F(0.02, "IMU accelerometer (specific force) noise, m/s^2", lo=0.0)
+    position_noise_m: float = F(0.0, "state estimate position noise, m", lo=0.0)
+    velocity_noise_m_s: float = F(0.0, "state estimate velocity noise, m/s", lo=0.0)
+    attitude_noise_rad: float = F(0.0, "state estimate attitude noise (small rotation), rad",
+                                  lo=0.0)
+    rate_noise_rad_s: float = F(0.0, "state estimate body-rate noise, rad/s", lo=0.0)
+    force_noise_n: float = F(0.05, "tool force/torque sensor force noise, N", lo=0.0)
+    torque_noise_nm: float = F(0.005, "tool sensor torque noise, N m", lo=0.0)
+    force_bias_n: tuple[float, ...] = F((0.0, 0.0, 0.0), "constant force bias in the sensor frame "
+                                                         "(body FRD), N", length=3)
+    force_delay_s: float = F(0.0, "delay of the force/torque sensor, s", lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """[plant]: the simulated flight controller and integrator."""
+    physics_rate_hz: int = F(1000, "fixed integration step rate (RK4), Hz", lo=100, hi=20000)
+    control_rate_hz: int = F(250, "setpoint / telemetry rate, Hz; divides physics_rate_hz",
+                             lo=10, hi=2000)
+    start: str = F("ground", "ground: landed and disarmed; hover: airborne at start_position",
+                   choices=("ground", "hover"))
+    start_position_ned_m: tuple[float, ...] = F((0.0, 0.0, 0.0), "start position of the centre of "
+                                                "mass, NED m (z is ignored for start = ground)",
+                                                length=3)
+    start_yaw_rad: float = F(0.0, "start heading, rad", lo=-math.pi, hi=math.pi)
+    failsafe_action: str = F("hold", "what offboard loss does: hold | land",
+                             choices=("hold", "land"))
+    offboard_loss_timeout_s: float = F(1.0, "COM_OF_LOSS_T: no setpoint this long in OFFBOARD "
+                                            "(simulated time) triggers the failsafe, s",
+                                       lo=0.0, lo_open=True)
+    rate_controller: str = F("paper", "paper: THEORY 9 (corrected eq. 18); pid: PX4-style rate PID",
+                             choices=("paper", "pid"))
+    rate_beta_1_s: float = F(40.0, "beta of the corrected (18), 1/s", lo=0.0, lo_open=True)
+    rate_pid_p: tuple[float, ...] = F((0.15, 0.15, 0.2), "rate PID proportional gain, "
+                                      "N m / (rad/s)", lo=0.0, length=3)
+    rate_pid_i: tuple[float, ...] = F((0.2, 0.2, 0.1), "rate PID integral gain, N m / rad",
+                                      lo=0.0, length=3)
+    rate_pid_d: tuple[float, ...] = F((0.003, 0.003, 0.0), "rate PID derivative gain, "
+                                      "N m / (rad/s^2)", lo=0.0, length=3)
+    hold_kp_1_s2: float = F(4.0, "Hold/Land position gain, 1/s^2", lo=0.0, lo_open=True)
+    hold_kd_1_s: float = F(3.0, "Hold/Land velocity gain, 1/s", lo=0.0, lo_open=True)
+    attitude_gain_1_s: float = F(6.0, "Hold/Land attitude gain (attitude error -> rate), 1/s",
+                                 lo=0.0, lo_open=True)
+    land_speed_m_s: float = F(0.7, "descent speed in Land, m/s", lo=0.0, lo_open=True)
+    lockstep_timeout_s: float = F(1.0, "lockstep: wall-clock wait for a setpoint before falling "
+                                       "back to real time, s", lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Controller:
+    """[controller]: the offboard hybrid force/motion controller (THEORY.md 3-8)."""
+    tangential_k: float = F(4.0, "k of (13), N per unit of q", lo=0.0, lo_open=True)
+    tangential_b: float = F(4.0, "b of (13), N s per unit of q", lo=0.0, lo_open=True)
+    approach_kp: float = F(6.0, "k_p of (14), N/m", lo=0.0, lo_open=True)
+    approach_kv: float = F(5.0, "k_v of (14), N s/m", lo=0.0, lo_open=True)
+    approach_h_star_m: float = F(-0.01, "h* of (14): target slightly inside the surface, m",
+                                 hi=0.0)
+    force_ki_1_s: float = F(1.5, "k_i of (15), 1/s (needs force_b > mass * k_i)",
+                            lo=0.0, lo_open=True)
+    force_b_n_s_m: float = F(8.0, "b of (15), N s/m", lo=0.0, lo_open=True)
+    force_integral_limit_n: float = F(10.0, "anti-windup: |k_i I_f| is held below this, N",
+                                      lo=0.0, lo_open=True)
+    force_desired_n: float = F(6.0, "f_d: push into the surface, N (> 0, THEORY 3.4)",
+                               lo=0.0, lo_open=True)
+    force_ramp_time_s: float = F(1.0, "f_d rises from 0 to force_desired_n over this time after "
+                                      "the switch to (15), s (0 = step)", lo=0.0)
+    contact_on_n: float = F(0.5, "switch (14) -> (15) when f_h exceeds this ...", lo=0.0,
+                            lo_open=True)
+    contact_debounce_s: float = F(0.02, "... for this long, s", lo=0.0)
+    contact_off_n: float = F(0.2, "switch back to (14) when f_h falls below this ...", lo=0.0)
+    contact_off_debounce_s: float = F(0.05, "... for this long, s", lo=0.0)
+    force_stale_s: float = F(0.1, "a force sample older than this is no contact information, s",
+                             lo=0.0, lo_open=True)
+    nu3_mode: str = F("yaw", "free direction nu3: zero (nu3 -> 0) | yaw (hold heading) | "
+                             "stabilize (the nu3-action (26))",
+                      choices=("zero", "yaw", "stabilize"))
+    nu3_eps: float = F(2.0, "epsilon of (26); <= 1 fails (THEORY 8)", lo=0.0, lo_open=True)
+    nu3_kappa_1_s: float = F(10.0, "gain driving nu3 to its reference, 1/s", lo=0.0, lo_open=True)
+    yaw_kp_1_s: float = F(2.0, "heading gain for nu3_mode = yaw, 1/s", lo=0.0, lo_open=True)
+    position_kp_1_s2: float = F(3.0, "free-flight (take-off, go-to, retreat, land) position gain, "
+                                     "1/s^2", lo=0.0, lo_open=True)
+    position_kd_1_s: float = F(3.0, "free-flight velocity gain, 1/s", lo=0.0, lo_open=True)
+    attitude_gain_1_s: float = F(8.0, "free-flight attitude gain, 1/s", lo=0.0, lo_open=True)
+    max_rate_rad_s: float = F(15.0, "monitor: abort when |omega| exceeds this, rad/s",
+                              lo=0.0, lo_open=True)
+    max_tilt_deg: float = F(70.0, "monitor: abort when the tilt exceeds this, deg",
+                            lo=0.0, lo_open=True, hi=180.0)
+    max_nu_rad_s: float = F(15.0, "monitor: abort when |(nu1, nu2)| exceeds this, rad/s",
+                            lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Task:
+    """[task]: the phases the offboard flies and their targets."""
+    phases: tuple[str, ...] = F(("takeoff", "goto", "approach", "force", "retreat", "land"),
+                                "the phases in order (a sub-sequence of the default list)")
+    takeoff_altitude_m: float = F(1.0, "take-off height of the centre of mass above ground, m",
+                                  lo=0.0, lo_open=True)
+    start_tip_ned_m: tuple[float, ...] = F((0.7, 0.0, -1.3), "where the tool tip waits before the "
+                                           "approach, NED m (on the free side)", length=3)
+    goto_duration_s: float = F(4.0, "time to fly to the start pose and settle, s",
+                               lo=0.0, lo_open=True)
+    approach_timeout_s: float = F(8.0, "the approach must reach contact within this, s",
+                                  lo=0.0, lo_open=True)
+    force_duration_s: float = F(12.0, "time in the force phase (push and track), s",
+                                lo=0.0, lo_open=True)
+    trajectory: str = F("sine", "q_d(t) on the surface: hold | line | sine | circle | waypoints",
+                        choices=("hold", "line", "sine", "circle", "waypoints"))
+    trajectory_amplitude_q: tuple[float, ...] = F((0.3, 0.0), "line: total offset; sine: amplitude "
+                                                  "per axis; circle: radius in [0]; in surface "
+                                                  "coordinates (plane m, m; sphere rad, rad; "
+                                                  "cylinder rad, m)", length=2)
+    trajectory_period_s: float = F(15.7, "sine / circle period; line duration, s",
+                                   lo=0.0, lo_open=True)
+    trajectory_waypoints_q: tuple[tuple[float, ...], ...] = F((), "waypoints: offsets [q1, q2] "
+                                                              "from the contact point, reached at "
+                                                              "equal intervals over the phase")
+    retreat_distance_m: float = F(0.3, "retreat along the surface normal, m", lo=0.0, lo_open=True)
+    retreat_duration_s: float = F(3.0, "time for the retreat, s", lo=0.0, lo_open=True)
+    land_timeout_s: float = F(15.0, "landing must finish within this, s", lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Link:
+    """[link]: seeded faults injected on the plant <-> offboard link (both directions)."""
+    loss_fraction: float = F(0.0, "probability a datagram is dropped", lo=0.0, hi=1.0)
+    latency_s: float = F(0.0, "added one-way latency, s", lo=0.0, hi=1.0)
+    jitter_s: float = F(0.0, "uniform extra latency in [0, jitter], s", lo=0.0, hi=1.0)
+    duplicate_fraction: float = F(0.0, "probability a datagram is sent twice", lo=0.0, hi=1.0)
+    reorder_fraction: float = F(0.0, "probability a datagram swaps with the next", lo=0.0, hi=1.0)
+    seed: int = F(7, "seed of the fault stream", lo=0)
+    signing_key_file: str = F("", "path of a 32-byte MAVLink 2 signing key shared by plant and "
+                                  "offboard (empty = no signing); relative to the mission file")
+
+
+@dataclass(frozen=True)
+class Run:
+    """[run]: limits of one run."""
+    max_duration_s: float = F(90.0, "simulated time after which the run is ended, s",
+                              lo=0.0, lo_open=True)
+
+
+_SECTIONS: dict[str, type] = {
+    "mission": Meta, "vehicle": Vehicle, "tool": Tool, "surface": Surface, "ground": Ground,
+    "sensors": Sensors, "plant": Plant, "controller": Controller, "task": Task, "link": Link,
+    "run": Run,
+}
+_ATTR = {"mission": "meta"}
+TASK_PHASES = ("takeoff", "goto", "approach", "force", "retreat", "land")
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission. `text` is the exact TOML flown; `path` where it came from (may be '')."""
+    meta: Meta = field(default_factory=Meta)
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    tool: Tool = field(default_factory=Tool)
+    surface: Surface = field(default_factory=Surface)
+    ground: Ground = field(default_factory=Ground)
+    sensors: Sensors = field(default_factory=Sensors)
+    plant: Plant = field(default_factory=Plant)
+    controller: Controller = field(default_factory=Controller)
+    task: Task = field(default_factory=Task)
+    link: Link = field(default_factory=Link)
+    run: Run = field(default_factory=Run)
+    text: str = ""
+    path: str = ""
+
+    def replace(self, section: str, **changes: Any) -> "Mission":
+        """A copy with some fields of one section changed (validated like a file)."""
+        attr = _ATTR.get(section, section)
+        sec = dataclasses.replace(getattr(self, attr), **changes)
+        m = dataclasses.replace(self, **{attr: sec})
+        _check_cross(m, self.path or "<mission>")
+        return m
+
+
+def mission_fields() -> dict[str, list[tuple[str, Any, str]]]:
+    """section -> [(key, default, doc)], for documentation and generated tests."""
+    out = {}
+    for name, cls in _SECTIONS.items():
+        out[name] = [(f.name, f.default, f.metadata["doc"]) for f in dataclasses.fields(cls)]
+    return out
+
+
+def _fmt(v: Any) -> str:
+    s = repr(v)
+    return s if len(s) <= 40 else s[:37] + "..."
+
+
+def _number(where: str, v: Any, *, integer: bool) -> float | int:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise MissionError(f"{where}: expected {kind}, got {_fmt(v)}")
+    if integer and not isinstance(v, int):
+        raise MissionError(f"{where}: expected an integer, got {_fmt(v)}")
+    if not math.isfinite(v):
+        raise MissionError(f"{where}: expected a finite number, got {_fmt(v)}")
+    return v if integer else float(v)
+
+
+def _check_range(where: str, v: float, meta: dict) -> None:
+    lo, hi = meta["lo"], meta["hi"]
+    bad = ((lo is not None and (v < lo or (meta["lo_open"] and v == lo)))
+           or (hi is not None and (v > hi or (meta["hi_open"] and v == hi))))
+    if bad:
+        parts = []
+        if lo is not None:
+            parts.append(("> " if meta["lo_open"] else ">= ") + f"{lo:g}")
+        if hi is not None:
+            parts.append(("< " if meta["hi_open"] else "<= ") + f"{hi:g}")
+        raise MissionError(f"{where}: expected a value {' and '.join(parts)}, got {_fmt(v)}")
+
+
+def _convert(where: str, f: dataclasses.Field, v: Any) -> Any:
+    meta = f.metadata
+    default = f.default
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            raise MissionError(f"{where}: expected true or false, got {_fmt(v)}")
+        return v
+    if isinstance(default, int):
+        n = _number(where, v, integer=True)
+        _check_range(where, n, meta)
+        return n
+    if isinstance(default, float):
+        x = _number(where, v, integer=False)
+        _check_range(where, x, meta)
+        return x
+    if isinstance(default, str):
+        if not isinstance(v, str):
+            raise MissionError(f"{where}: expected a string, got {_fmt(v)}")
+        if meta["choices"] and v not in meta["choices"]:
+            raise MissionError(f"{where}: expected one of {', '.join(meta['choices'])}, "
+                               f"got {v!r}")
+        return v
+    if isinstance(default, tuple):
+        if not isinstance(v, list):
+            raise MissionError(f"{where}: expected a list, got {_fmt(v)}")
+        if f.name == "phases":
+            for p in v:
+                if p not in TASK_PHASES:
+                    raise MissionError(f"{where}: expected phases from {', '.join(TASK_PHASES)}, "
+                                       f"got {p!r}")
+            order = [TASK_PHASES.index(p) for p in v]
+            if order != sorted(set(order)):
+                raise MissionError(f"{where}: expected phases in the order "
+                                   f"{', '.join(TASK_PHASES)} without repeats, got {v}")
+            return tuple(v)
+        if f.name == "trajectory_waypoints_q":
+            pts = []
+            for p in v:
+                if not isinstance(p, list) or len(p) != 2:
+                    raise MissionError(f"{where}: expected a list of [q1, q2] pairs, got {_fmt(p)}")
+                pts.append(tuple(_number(where, c, integer=False) for c in p))
+            return tuple(pts)
+        n = meta["length"]
+        if n is not None and len(v) != n:
+            raise MissionError(f"{where}: expected a list of {n} numbers, got {len(v)} items")
+        out = []
+        for c in v:
+            x = _number(where, c, integer=False)
+            _check_range(where, x, meta)
+            out.append(x)
+        return tuple(out)
+    raise AssertionError(f"unhandled field type for {where}")  # a bug, not a user error
+
+
+def _check_cross(m: Mission, src: str) -> None:
+    """Rules that involve several fields."""
+    p, c, s, t = m.plant, m.controller, m.surface, m.tool
+    if p.physics_rate_hz % p.control_rate_hz:
+        raise MissionError(f"{src}: [plant] control_rate_hz: expected a divisor of "
+                           f"physics_rate_hz = {p.physics_rate_hz}, got {p.control_rate_hz}")
+    if c.force_b_n_s_m <= m.vehicle.mass_kg * c.force_ki_1_s:
+        raise MissionError(f"{src}: [controller] force_b_n_s_m: expected > mass_kg * force_ki_1_s "
+                           f"= {m.vehicle.mass_kg * c.force_ki_1_s:g} (otherwise (15) is unstable, "
+                           f"THEORY 3.4), got {c.force_b_n_s_m:g}")
+    if c.contact_off_n >= c.contact_on_n:
+        raise MissionError(f"{src}: [controller] contact_off_n: expected < contact_on_n = "
+                           f"{c.contact_on_n:g} (hysteresis), got {c.contact_off_n:g}")
+    if abs(t.tip_offset_frd_m[2]) < 1e-6:
+        raise MissionError(f"{src}: [tool] tip_offset_frd_m: expected d3 != 0 (decoding (17) needs "
+                           f"it), got {list(t.tip_offset_frd_m)}")
+    if s.kind == "plane" and math.hypot(*s.normal_ned) < 1e-9:
+        raise MissionError(f"{src}: [surface] normal_ned: expected a non-zero vector, got "
+                           f"{list(s.normal_ned)}")
+    if m.task.trajectory == "waypoints" and not m.task.trajectory_waypoints_q:
+        raise MissionError(f"{src}: [task] trajectory_waypoints_q: expected at least one [q1, q2] "
+                           f"waypoint for trajectory = \"waypoints\", got none")
+    if p.start == "hover" and p.start_position_ned_m[2] >= -m.vehicle.landing_gear_height_m:
+        raise MissionError(f"{src}: [plant] start_position_ned_m: expected z < "
+                           f"-{m.vehicle.landing_gear_height_m:g} (above ground, NED) for start = "
+                           f"\"hover\", got {p.start_position_ned_m[2]:g}")
+
+
+def parse_mission(text: str, source: str = "<mission>") -> Mission:
+    """Parse and validate mission TOML text. `source` names the file in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise MissionError(f"{source}: not valid TOML: {e}") from None
+    sections = {}
+    for name, value in data.items():
+        if name not in _SECTIONS:
+            raise MissionError(f"{source}: unknown section [{name}]: expected one of "
+                               f"{', '.join('[' + s + ']' for s in _SECTIONS)}")
+        if not isinstance(value, dict):
+            raise MissionError(f"{source}: {name}: expected a [{name}] table, got {_fmt(value)}")
+        cls = _SECTIONS[name]
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        kwargs = {}
+        for key, v in value.items():
+            where = f"{source}: [{name}] {key}"
+            if key not in fields:
+                close = [k for k in fields if k.split("_")[0] == key.split("_")[0]]
+                hint = f" (did you mean {close[0]}?)" if close else ""
+                raise MissionError(f"{where}: unknown key{hint}; expected one of "
+                                   f"{', '.join(fields)}")
+            kwargs[key] = _convert(where, fields[key], v)
+        if name == "surface" and "normal_ned" in kwargs:
+            nv = kwargs["normal_ned"]
+            norm = math.sqrt(sum(c * c for c in nv))
+            if norm < 1e-9:
+                raise MissionError(f"{source}: [surface] normal_ned: expected a non-zero vector, "
+                                   f"got {list(nv)}")
+            kwargs["normal_ned"] = tuple(c / norm for c in nv)
+        sections[_ATTR.get(name, name)] = cls(**kwargs)
+    m = Mission(**sections, text=text, path=source)
+    _check_cross(m, source)
+    return m
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file; every problem is a one-line `MissionError`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MissionError(f"{p}: mission file not found") from None
+    except IsADirectoryError:
+        raise MissionError(f"{p}: expected a mission file, got a directory") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise MissionError(f"{p}: cannot read the mission file: {e}") from None
+    return parse_mission(text, str(path))
+
+
+def default_mission_path() -> Path:
+    """The default mission, mission/wall.toml."""
+    return Path(__file__).resolve().parent / "wall.toml"

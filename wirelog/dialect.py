@@ -1,0 +1,85 @@
+"""aerotool's MAVLink 2 dialect: common.xml + TOOL_WRENCH (id 60150), generated once into a cache.
+
+The XML lives in this package (`dialect/aerotool.xml`). At first use it is generated with
+pymavlink's mavgen into `$AEROTOOL_CACHE` or `$XDG_CACHE_HOME/aerotool` (default
+`~/.cache/aerotool`), in a folder keyed by the hash of the XML and the pymavlink version, and
+imported from there; site-packages is never written. Generation is atomic (temporary folder, then
+rename), so two processes starting at once are safe.
+
+Use: `mav = dialect.module()` then `mav.MAVLink(...)`, `mav.MAVLINK_MSG_ID_TOOL_WRENCH`, ...
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import importlib.util
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+__all__ = ["module", "XML_PATH", "TOOL_WRENCH_ID"]
+
+XML_PATH = Path(__file__).resolve().parent / "dialect" / "aerotool.xml"
+TOOL_WRENCH_ID = 60150
+_MODULE_NAME = "aerotool_mavlink"
+_cached = None
+
+
+def _cache_root() -> Path:
+    if os.environ.get("AEROTOOL_CACHE"):
+        return Path(os.environ["AEROTOOL_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "aerotool"
+
+
+def _generate(target: Path) -> None:
+    import pymavlink
+    from pymavlink.generator import mavgen
+
+    v20 = Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".gen-", dir=target.parent))
+    try:
+        for inc in ("common.xml", "standard.xml", "minimal.xml"):
+            shutil.copy(v20 / inc, tmp / inc)
+        shutil.copy(XML_PATH, tmp / "aerotool.xml")
+        opts = mavgen.Opts(output=str(tmp / f"{_MODULE_NAME}.py"), wire_protocol="2.0",
+                           language="Python3", validate=False)
+        chatter = io.StringIO()  # mavgen narrates every step on stdout
+        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            ok = mavgen.mavgen(opts, [str(tmp / "aerotool.xml")])
+        if ok is False or not (tmp / f"{_MODULE_NAME}.py").exists():
+            raise RuntimeError("mavgen failed to generate the aerotool dialect")
+        try:
+            os.rename(tmp, target)
+        except OSError:
+            if not target.exists():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def module():
+    """The generated dialect module (cached per process)."""
+    global _cached
+    if _cached is not None:
+        return _cached
+    import pymavlink
+
+    version = getattr(pymavlink, "__version__", "unknown").encode()
+    key = hashlib.sha256(XML_PATH.read_bytes() + version)
+    folder = _cache_root() / f"dialect-{key.hexdigest()[:16]}"
+    path = folder / f"{_MODULE_NAME}.py"
+    if not path.exists():
+        _generate(folder)
+    spec = importlib.util.spec_from_file_location(_MODULE_NAME, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[_MODULE_NAME] = mod
+    spec.loader.exec_module(mod)
+    _cached = mod
+    return mod
