@@ -1,0 +1,62 @@
+"""PX4's wire conventions that both sides share (WIRE.md): identities, custom modes, ports.
+
+custom_mode = main << 16 | sub << 24 (px4_custom_mode.h). DO_SET_MODE carries the main and sub
+mode as small integers in param2 / param3, never the packed word.
+"""
+
+from __future__ import annotations
+
+# identities
+PLANT_SYSID, PLANT_COMPID = 1, 1            # AUTOPILOT1
+OFFBOARD_SYSID, OFFBOARD_COMPID = 1, 191    # ONBOARD_COMPUTER
+
+# ports of PX4 SITL instance 0; instance N adds N to each
+PLANT_API_PORT = 14580        # plant binds
+CLIENT_API_PORT = 14540       # plant sends to, offboard / MAVSDK listen
+PLANT_GCS_PORT = 18570        # plant binds
+GCS_PORT = 14550              # plant sends to, QGroundControl listens
+
+# (main, sub) per mode name
+MODES = {
+    "POSCTL": (3, 0),
+    "TAKEOFF": (4, 2),
+    "HOLD": (4, 3),
+    "LAND": (4, 6),
+    "OFFBOARD": (6, 0),
+}
+
+BASE_MODE_CUSTOM_MODE_ENABLED = 1
+BASE_MODE_SAFETY_ARMED = 128
+# MAV_MODE_FLAG bits PX4 sets besides custom/armed (stabilize | guided | auto)
+BASE_MODE_STABILIZE_ENABLED = 16
+BASE_MODE_GUIDED_ENABLED = 8
+BASE_MODE_AUTO_ENABLED = 4
+
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+
+
+def custom_mode(name: str) -> int:
+    """The packed 32-bit custom_mode of a mode name."""
+    main, sub = MODES[name]
+    return (main << 16) | (sub << 24)
+
+
+def mode_name(custom: int) -> str | None:
+    """The mode name of a packed custom_mode, or None when unknown."""
+    main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+    for name, (m, s) in MODES.items():
+        if m == main and (s == sub or (m != 4 and sub == 0)):
+            return name
+    return None
+
+
+def mode_of_set_mode(param2: float, param3: float) -> str | None:
+    """The mode requested by DO_SET_MODE's param2 (main) / param3 (sub), or None."""
+    try:
+        main, sub = int(param2), int(param3)
+    except (ValueError, OverflowError):
+        return None
+    for name, (m, s) in MODES.items():
+        if m == main and (s == sub or m != 4):
+            return name
+    return None
