@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 
+from aerotool.errors import UsageError
 from mission.model import MissionError
 
 # subcommand -> (module, one-line help). Each module has `add_arguments(parser)` and `run(args)`.
@@ -18,10 +19,6 @@ SUBCOMMANDS = {
     "bench": ("aerotool.bench", "measure real-time factors and per-part costs"),
     "check": ("aerotool.check", "validate a mission file and print its resolved values"),
 }
-
-
-class UsageError(Exception):
-    """A user mistake on the command line or in an input file: one line, exit 2."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,4 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m aerotool.cli`: dispatch through the imported module so that its exception classes
+    # are the ones the subcommands raise.
+    from aerotool.cli import main as _main
+    sys.exit(_main())
