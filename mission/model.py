@@ -120,6 +120,9 @@ class Ground:
     stiffness_n_m: float = F(3000.0, "stiffness per landing-gear foot, N/m", lo=0.0, lo_open=True)
     damping_n_s_m: float = F(60.0, "damping per foot, N s/m", lo=0.0)
     friction_coefficient: float = F(0.8, "Coulomb friction of the feet", lo=0.0, hi=2.0)
+    stick_velocity_m_s: float = F(0.01, "regularised stick zone of the feet's Coulomb friction: "
+                                        "below this slip speed friction grows linearly, m/s",
+                                  lo=0.0, lo_open=True)
     hard_landing_speed_m_s: float = F(2.0, "touch-down speed above which a landing is a "
                                            "collision event, m/s", lo=0.0, lo_open=True)
 
@@ -208,6 +211,10 @@ class Controller:
     nu3_eps: float = F(2.0, "epsilon of (26); <= 1 fails (THEORY 8)", lo=0.0, lo_open=True)
     nu3_kappa_1_s: float = F(10.0, "gain driving nu3 to its reference, 1/s", lo=0.0, lo_open=True)
     yaw_kp_1_s: float = F(2.0, "heading gain for nu3_mode = yaw, 1/s", lo=0.0, lo_open=True)
+    internal_damping_1_s: float = F(0.0, "damping injected into the internal dynamics (nu1, nu2) "
+                                         "through u_d in the hybrid phases, 1/s (0 = the paper's "
+                                         "laws; an addition, offboard.control.internal_damping)",
+                                    lo=0.0)
     position_kp_1_s2: float = F(3.0, "free-flight (take-off, go-to, retreat, land) position gain, "
                                      "1/s^2", lo=0.0, lo_open=True)
     position_kd_1_s: float = F(3.0, "free-flight velocity gain, 1/s", lo=0.0, lo_open=True)
