@@ -234,7 +234,7 @@ class OffboardClient:
             self.last_hb_sent_t_us = s.t_us
             self._queue(self.mav_mod.MAVLink_heartbeat_message(
                 self.mav_mod.MAV_TYPE_ONBOARD_CONTROLLER, self.mav_mod.MAV_AUTOPILOT_INVALID,
-                0, 0, self.mav_mod.MAV_STATE_ACTIVE))
+                0, 0, self.mav_mod.MAV_STATE_ACTIVE, 3))
         if not self.stop_requested:
             for req in out.requests:
                 self._request(req)

@@ -1,0 +1,316 @@
+"""The plant core: physics + sensors + autopilot on simulated time. Pure: no sockets, clocks, files.
+
+`PlantCore(mission, seed=None)` owns a `Physics`, a `Sensors` and an `Autopilot` and the simulated
+time `t_us` (int microseconds since boot). Per `[plant] start`: "ground" boots landed and
+disarmed in POSCTL at start_position with the centre of mass on the landing gear
+(z = -landing_gear_height_m); "hover" boots armed in HOLD at start_position (a test start).
+
+One control period (`step()`): the autopilot's `update` (mode logic, failsafes, position control
+or the offboard setpoint) at t_k, then physics_rate/control_rate physics steps, each with the rate
+loop on the latest gyro and tool-sensor sample, the IMU and the force/torque sensor sampled after
+every physics step; the state estimate is taken at t_{k+1}. Setpoints and commands arrive between
+steps (`setpoint`, `command`) and take effect from the next step.
+
+Outputs: `telemetry()` (what the MAVLink endpoint publishes for t_us), `truth()` (the /truth
+record of LOG.md), `drain_events()` (Event(t_us, severity, text, name): STATUSTEXT material),
+`counters`. Frames: world NED, body FRD, quaternions wxyz body -> world.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from wirelog import px4
+
+from .autopilot import (
+    FORCE_ARM_MAGIC, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_INFO, SEV_WARNING,
+    Autopilot,
+)
+
+__all__ = ["PlantCore", "Telemetry", "Event", "MAX_SETPOINT_RATE_RAD_S"]
+
+MAX_SETPOINT_RATE_RAD_S = 100.0
+"""A SET_ATTITUDE_TARGET body rate above this is absurd and the setpoint is rejected."""
+
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+
+_PHYSICS_EVENT_SEVERITY = {"collision": SEV_CRITICAL, "hard_landing": SEV_CRITICAL,
+                           "contact": SEV_INFO, "contact_lost": SEV_INFO}
+
+
+class Event(NamedTuple):
+    """Something to tell the user: STATUSTEXT on the wire, /events in the log."""
+    t_us: int          # simulated time, us since boot
+    severity: int      # MAV_SEVERITY (0 emergency .. 7 debug)
+    text: str
+    name: str          # kind: mode, arming, failsafe, collision, hard_landing, contact, ...
+
+
+class Telemetry(NamedTuple):
+    """The plant's published state at t_us (plain floats and tuples)."""
+    t_us: int
+    position_ned_m: tuple          # state estimate
+    velocity_ned_m_s: tuple
+    quaternion_wxyz: tuple
+    body_rates_frd_rad_s: tuple
+    gyro_frd_rad_s: tuple          # latest IMU sample
+    accel_frd_m_s2: tuple          # specific force
+    wrench_time_us: int            # latest tool force/torque sample (its own time stamp)
+    force_frd_n: tuple
+    torque_frd_nm: tuple
+    mode: str
+    custom_mode: int
+    base_mode: int
+    armed: bool
+    system_status: int
+    failsafe: bool
+    landed: bool
+    landed_state: int              # MAV_LANDED_STATE
+    estimate_valid: bool
+    rates_sp_frd_rad_s: tuple      # w_d at the end of the period
+    thrust_sp_norm: float          # lambda / max_thrust_n in force
+    attitude_sp_wxyz: tuple        # desired attitude (the estimate's in OFFBOARD rate control)
+    home_ned_m: tuple
+    state_seq: int                 # changes with every mode / arming / failsafe change
+
+
+def _finite(x) -> bool:
+    try:
+        return math.isfinite(x)
+    except TypeError:
+        return False
+
+
+class PlantCore:
+    """Physics + sensors + autopilot; see the module docstring.
+
+    `physics` / `sensors` may be given (tests); otherwise `sitl_plant.physics.Physics(mission)` and
+    `sitl_plant.sensors.Sensors(mission, seed)` are built. `seed` None = `[sensors] seed`.
+    """
+
+    def __init__(self, mission, seed: int | None = None, *, physics=None, sensors=None):
+        self.mission = mission
+        p = mission.plant
+        self.seed = mission.sensors.seed if seed is None else int(seed)
+        if physics is None:
+            from .physics import Physics
+            physics = Physics(mission)
+        if sensors is None:
+            from .sensors import Sensors
+            sensors = Sensors(mission, seed=self.seed)
+        self.physics = physics
+        self.sensors = sensors
+        self.autopilot = Autopilot(mission)
+        self.control_rate_hz = p.control_rate_hz
+        self.physics_rate_hz = p.physics_rate_hz
+        self.n_sub = p.physics_rate_hz // p.control_rate_hz
+        self.dt_s = 1.0 / p.physics_rate_hz
+        self.control_period_us = 1_000_000 // p.control_rate_hz
+        self.k = 0                  # control periods done
+        self.t_us = 0
+        self._j = 0                 # physics steps done
+        self.events: list[Event] = []
+        self.counters = {"steps": 0, "setpoints_accepted": 0, "setpoints_rejected": 0,
+                         "commands": 0}
+        self.last_setpoint_time_boot_ms: int | None = None
+
+        yaw = p.start_yaw_rad
+        quat = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+        sx, sy, sz = p.start_position_ned_m
+        if p.start == "ground":
+            # resting on the gear (the physics knows the spring compression; else feet at z = 0)
+            sz = getattr(physics, "ground_rest_z_m", -mission.vehicle.landing_gear_height_m)
+        self.home_ned_m = (float(sx), float(sy), float(sz))
+        physics.reset(self.home_ned_m, quat)
+        self._drain_physics()
+        ap = self.autopilot
+        self._observe()
+        if p.start == "hover":
+            ap.armed = True
+            ap.mode = "HOLD"
+            ap.taken_off = True
+            ap.landed_since_us = None
+        self._sample_sensors()
+        self.estimate = tuple(tuple(v) for v in sensors.estimate(physics))
+        self._pull_autopilot_events()
+
+    def reset_state(self, pos, quat, vel=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)) -> None:
+        """Put the vehicle in a given state now (tests, sweeps): NED m, wxyz, NED m/s, FRD rad/s.
+
+        The sensors are sampled and the estimate taken again; the autopilot keeps its mode and
+        re-initialises the mode's targets at the next step."""
+        self.physics.reset(pos, quat, vel, omega)
+        self._drain_physics()
+        self._observe()
+        self._sample_sensors()
+        self.estimate = tuple(tuple(v) for v in self.sensors.estimate(self.physics))
+        self.autopilot._entry_pending = True
+
+    # ------------------------------------------------------------------ helpers
+    def _observe(self) -> None:
+        ph, ap = self.physics, self.autopilot
+        ap.landed = bool(ph.landed)
+        ap.h_m = ph.h_m
+        ap.normal_ned = ph.normal_ned
+
+    def _sample_sensors(self) -> None:
+        gyro, accel = self.sensors.imu(self.physics)
+        self.gyro = tuple(gyro)
+        self.accel = tuple(accel)
+        ts, f, tq = self.sensors.wrench(self.physics, self.t_us_at(self._j))
+        self.wrench_time_us = int(ts)
+        self.force = tuple(f)
+        self.torque = tuple(tq)
+
+    def t_us_at(self, j: int) -> int:
+        """Simulated time after j physics steps, us."""
+        return (j * 1_000_000) // self.physics_rate_hz
+
+    def _drain_physics(self) -> None:
+        ev = self.physics.events
+        if ev:
+            t = self.t_us_at(self._j)
+            for kind, text in ev:
+                self.events.append(Event(t, _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
+                                         str(text), str(kind)))
+            ev.clear()
+
+    def _pull_autopilot_events(self) -> None:
+        ev = self.autopilot.events
+        if ev:
+            t = self.t_us
+            for sev, name, text in ev:
+                self.events.append(Event(t, sev, text, name))
+            ev.clear()
+
+    # ------------------------------------------------------------------ the step
+    def step(self) -> None:
+        """Advance one control period: t_us -> t_us + control period."""
+        ap, ph, se = self.autopilot, self.physics, self.sensors
+        ap.update(self.t_us, self.estimate)
+        if ap.events:
+            self._pull_autopilot_events()
+        thrust = ap.thrust_n
+        dt = self.dt_s
+        rate_torque, phys_step, imu, wrench = ap.rate_torque, ph.step, se.imu, se.wrench
+        rate = self.physics_rate_hz
+        gyro, accel, force, torque = self.gyro, self.accel, self.force, self.torque
+        ts = self.wrench_time_us
+        j = self._j
+        for i in range(self.n_sub):
+            phys_step(thrust, rate_torque(i, gyro, force, torque), dt)
+            j += 1
+            gyro, accel = imu(ph)
+            ts, force, torque = wrench(ph, (j * 1_000_000) // rate)
+            if ph.events:
+                self._j = j
+                self._drain_physics()
+        self._j = j
+        self.gyro, self.accel, self.force, self.torque = gyro, accel, force, torque
+        self.wrench_time_us = ts
+        self.k += 1
+        self.t_us = (self.k * 1_000_000) // self.control_rate_hz
+        self.counters["steps"] += 1
+        self.estimate = se.estimate(ph)
+        ap.landed = ph.landed
+        ap.h_m = ph.h_m
+        ap.normal_ned = ph.normal_ned
+
+    # ------------------------------------------------------------------ inputs
+    def setpoint(self, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_norm: float,
+                 time_boot_ms: int | None = None) -> bool:
+        """A SET_ATTITUDE_TARGET body-rate setpoint (FRD rad/s, thrust lambda/max in [0, 1]).
+
+        Invalid ones (non-finite, thrust outside [0, 1], |rate| > 100 rad/s) are rejected and
+        counted, never acted on. Returns whether it was accepted (it then proves life; it is
+        honoured only in OFFBOARD, from the next step)."""
+        vals = (roll_rate, pitch_rate, yaw_rate, thrust_norm)
+        if (not all(_finite(v) for v in vals) or not 0.0 <= thrust_norm <= 1.0
+                or max(abs(roll_rate), abs(pitch_rate), abs(yaw_rate)) > MAX_SETPOINT_RATE_RAD_S):
+            self.counters["setpoints_rejected"] += 1
+            return False
+        self.counters["setpoints_accepted"] += 1
+        self.last_setpoint_time_boot_ms = time_boot_ms
+        self.autopilot.on_setpoint(self.t_us, float(roll_rate), float(pitch_rate),
+                                   float(yaw_rate), float(thrust_norm))
+        return True
+
+    def command(self, command_id: int, params) -> tuple[int, str | None]:
+        """A COMMAND_LONG / COMMAND_INT the autopilot itself answers -> (MAV_RESULT, text or None).
+
+        400 COMPONENT_ARM_DISARM (p1 1/0, p2 21196 forces), 176 DO_SET_MODE (p1 base mode with the
+        custom bit, p2 main, p3 sub), 21 NAV_LAND, 22 NAV_TAKEOFF. Anything else: UNSUPPORTED (the
+        endpoint answers the link-level commands 511/512/520 itself). A rejection's text is also
+        in the events (sent once as STATUSTEXT)."""
+        ap = self.autopilot
+        p = list(params) + [0.0] * (7 - len(params))
+        self.counters["commands"] += 1
+        try:
+            if command_id == MAV_CMD_COMPONENT_ARM_DISARM:
+                force = _finite(p[1]) and int(round(p[1])) == FORCE_ARM_MAGIC
+                if not _finite(p[0]):
+                    return MAV_RESULT_DENIED, None
+                if p[0] >= 0.5:
+                    return ap.arm(self.t_us, force)
+                return ap.disarm(self.t_us, force)
+            if command_id == MAV_CMD_DO_SET_MODE:
+                if not _finite(p[0]) or not (int(p[0]) & px4.BASE_MODE_CUSTOM_MODE_ENABLED):
+                    return MAV_RESULT_UNSUPPORTED, None
+                if not (_finite(p[1]) and _finite(p[2])):
+                    return MAV_RESULT_DENIED, None
+                return ap.set_mode(self.t_us, px4.mode_of_set_mode(p[1], p[2]))
+            if command_id == MAV_CMD_NAV_LAND:
+                return ap.set_mode(self.t_us, "LAND")
+            if command_id == MAV_CMD_NAV_TAKEOFF:
+                return ap.set_mode(self.t_us, "TAKEOFF")
+            return MAV_RESULT_UNSUPPORTED, None
+        finally:
+            self._pull_autopilot_events()
+
+    # ------------------------------------------------------------------ outputs
+    def drain_events(self) -> list[Event]:
+        """The events since the last call (oldest first)."""
+        ev = self.events
+        self.events = []
+        return ev
+
+    def telemetry(self) -> Telemetry:
+        """The published state at t_us (estimate, latest IMU and wrench samples, status)."""
+        ap = self.autopilot
+        pos, vel, q, rates = self.estimate
+        if ap.mode == "OFFBOARD" or not ap.armed:
+            att_sp = tuple(q)
+        else:
+            att_sp = ap.q_des
+        return Telemetry(
+            self.t_us, tuple(pos), tuple(vel), tuple(q), tuple(rates), tuple(self.gyro),
+            tuple(self.accel), int(self.wrench_time_us), tuple(self.force), tuple(self.torque),
+            ap.mode, ap.custom_mode, ap.base_mode, ap.armed, ap.system_status, ap.failsafe,
+            ap.landed, ap.landed_state, ap.estimate_valid(self.t_us), ap.wd_end,
+            ap.setpoint_norm if ap.armed else 0.0, att_sp, self.home_ned_m, ap.state_seq)
+
+    @property
+    def state_seq(self) -> int:
+        return self.autopilot.state_seq
+
+    def truth(self) -> dict:
+        """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
+        ph = self.physics
+        return {
+            "t_s": self.t_us * 1e-6,
+            "position_ned_m": [float(v) for v in ph.pos],
+            "velocity_ned_m_s": [float(v) for v in ph.vel],
+            "quaternion_wxyz": [float(v) for v in ph.quat],
+            "body_rates_frd_rad_s": [float(v) for v in ph.omega],
+            "tool_tip_ned_m": [float(v) for v in ph.tip_ned_m],
+            "tool_tip_velocity_ned_m_s": [float(v) for v in ph.tip_vel_ned_m_s],
+            "contact_force_ned_n": [float(v) for v in ph.contact_force_ned_n],
+            "h_m": float(ph.h_m),
+            "surface_normal_ned": [float(v) for v in ph.normal_ned],
+            "in_contact": bool(ph.in_contact),
+            "collision": bool(ph.collision),
+        }

@@ -1,0 +1,661 @@
+"""The plant's MAVLink endpoint (the shell around `PlantCore`): UDP sockets, PX4's wire contract,
+lockstep or real time. WIRE.md is the contract; PERFORMANCE.md rules 2-3 shape the I/O.
+
+Links (PX4 SITL ports, instance N adds N): the API link binds 127.0.0.1:14580+N and sends to
+127.0.0.1:14540+N from boot; the GCS link binds 18570+N and sends to 14550+N. Once a peer has sent
+to a bound port, replies on that link go to the peer's address. sysid 1, compid 1. Each link has
+its own sequence numbers, parser and message rates (SET_MESSAGE_INTERVAL is per link, like PX4).
+
+Parsing: own non-blocking sockets + the dialect's `parse_buffer` with robust parsing; every
+datagram is parsed on its own (a truncated packet never swallows the next datagram). Bad CRC,
+random bytes, truncated packets, unknown message ids and (with a signing key) unsigned packets are
+counted and ignored.
+
+Sending: all packets of one control step go out in ONE datagram per link (the bundle: HEARTBEAT,
+STATUSTEXT, COMMAND_ACK and other replies, then the due telemetry, ODOMETRY last).
+Telemetry on the API link at WIRE.md's rates: HEARTBEAT 1 Hz (and at once on a mode / arming
+change), ODOMETRY and TOOL_WRENCH at the control rate, HIGHRES_IMU 250 Hz, ATTITUDE_QUATERNION and
+LOCAL_POSITION_NED 50 Hz, SYS_STATUS and EXTENDED_SYS_STATE 5 Hz, DEBUG_VECT "TOOL_F" and the
+ATTITUDE_TARGET echo 10 Hz; the GCS link streams a lighter set (see GCS_INTERVALS_US). All stamped
+in simulated time. ODOMETRY: frame_id MAV_FRAME_LOCAL_NED, child_frame_id MAV_FRAME_BODY_FRD,
+position and velocity NED (WIRE.md), q body FRD -> NED, body rates FRD, time_usec = t_us.
+
+Lockstep: the plant publishes the bundle for t_k, waits for the SET_ATTITUDE_TARGET with
+time_boot_ms == t_k // 1000, applies it and integrates to t_{k+1}. At boot it waits for the first
+setpoint, resending the t_0 bundle every 0.5 s (wall). After that, no matching setpoint within
+lockstep_timeout_s (wall) -> STATUSTEXT + event, real time; a setpoint answering the latest bundle
+brings lockstep back. Real time: one step per control period of wall time / speed; setpoints are
+applied as they arrive (from the next step).
+
+Logging hook: `recorder.record(topic, t_ns, message_dict)` for /truth every control period and
+/mavlink/{out,in}/<NAME> for every message; `recorder.event(t_ns, level, name, text)` for every
+event (the same events go out as STATUSTEXT). t_ns = simulated time in ns.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import struct
+import time
+
+from wirelog import px4
+
+from .autopilot import (
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_INFO, SEV_WARNING,
+)
+from .core import Event, PlantCore
+
+__all__ = ["PlantServer", "BindError", "API_INTERVALS_US", "GCS_INTERVALS_US", "severity_level"]
+
+# message ids (common.xml + TOOL_WRENCH)
+HEARTBEAT, SYS_STATUS, PARAM_REQUEST_READ, PARAM_REQUEST_LIST, PARAM_SET = 0, 1, 20, 21, 23
+ATTITUDE_QUATERNION, LOCAL_POSITION_NED, MISSION_REQUEST_LIST = 31, 32, 43
+SET_ATTITUDE_TARGET, ATTITUDE_TARGET, HIGHRES_IMU, TIMESYNC = 82, 83, 105, 111
+COMMAND_INT, COMMAND_LONG, AUTOPILOT_VERSION, HOME_POSITION = 75, 76, 148, 242
+EXTENDED_SYS_STATE, DEBUG_VECT, STATUSTEXT, ODOMETRY, TOOL_WRENCH = 245, 250, 253, 331, 60150
+MESSAGE_INTERVAL, PING = 244, 4
+
+MAV_CMD_GET_MESSAGE_INTERVAL = 510
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+# the order of the streamed messages inside a bundle (ODOMETRY last: the sample is complete when
+# the client sees it)
+STREAM_ORDER = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, TOOL_WRENCH, HIGHRES_IMU,
+                ATTITUDE_QUATERNION, LOCAL_POSITION_NED, DEBUG_VECT, ATTITUDE_TARGET, ODOMETRY)
+
+API_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
+                    TOOL_WRENCH: -1, HIGHRES_IMU: 4_000, ATTITUDE_QUATERNION: 20_000,
+                    LOCAL_POSITION_NED: 20_000, DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000,
+                    ODOMETRY: -1}
+"""Default stream intervals of the API link, simulated us (-1 = the control period)."""
+GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
+                    TOOL_WRENCH: 0, HIGHRES_IMU: 0, ATTITUDE_QUATERNION: 50_000,
+                    LOCAL_POSITION_NED: 50_000, DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000,
+                    ODOMETRY: 0}
+"""Default stream intervals of the GCS link (0 = off until SET_MESSAGE_INTERVAL asks)."""
+
+BOOT_RESEND_S = 0.5          # lockstep boot: resend the t_0 bundle this often (wall)
+WALL_HEARTBEAT_S = 1.0       # while no step happens, a HEARTBEAT at least this often (wall)
+SELECT_MAX_S = 0.1           # the loop notices stop() within this (wall)
+REALTIME_MAX_LAG_S = 0.25    # real time: further behind than this, re-anchor instead of bursting
+REPLY_HOLD_MAX_S = 0.02      # real time: replies wait for the next bundle only this long (wall)
+
+SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM = 473977420, 85455940, 488000
+FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255   # "v1.14.0 official", PX4-style
+
+
+def severity_level(severity: int) -> str:
+    """MAV_SEVERITY -> foxglove.Log level name."""
+    if severity <= 1:
+        return "fatal"
+    if severity <= 3:
+        return "error"
+    if severity == 4:
+        return "warning"
+    if severity <= 6:
+        return "info"
+    return "debug"
+
+
+class BindError(OSError):
+    """A port could not be bound (one line for the user)."""
+
+
+def _plain(d: dict) -> dict:
+    """msg.to_dict() minus mavpackettype, bytes as lists of ints (JSON-ready)."""
+    d.pop("mavpackettype", None)
+    for k, v in d.items():
+        if isinstance(v, (bytes, bytearray, tuple)):
+            d[k] = list(v)
+    return d
+
+
+def _params_table(mission):
+    """A few read-only PX4 parameters so that clients asking for parameters do not stall."""
+    p = mission.plant
+    return [("COM_OF_LOSS_T", float(p.offboard_loss_timeout_s), 9),
+            ("COM_OBL_RC_ACT", 0 if p.failsafe_action == "hold" else 2, 6),
+            ("COM_DISARM_LAND", 2.0, 9),
+            ("MPC_LAND_SPEED", float(p.land_speed_m_s), 9),
+            ("MIS_TAKEOFF_ALT", float(mission.task.takeoff_altitude_m), 9),
+            ("SYS_HITL", 0, 6),
+            ("MAV_SYS_ID", 1, 6)]
+
+
+class _Link:
+    """One MAVLink UDP link: socket, peer address, encoder/parser, stream rates, outbox."""
+
+    def __init__(self, name, mod, host, bind_port, remote, intervals, period_us, signing_key,
+                 link_id):
+        self.name = name
+        self.mav = mod.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            s = self.mav.signing
+            s.secret_key = signing_key
+            s.sign_outgoing = True
+            s.link_id = link_id
+            s.timestamp = 1
+            s.allow_unsigned_callback = lambda _mav, msg_id: msg_id == HEARTBEAT
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, bind_port))
+        except OSError as e:
+            self.sock.close()
+            raise BindError(f"cannot bind UDP {host}:{bind_port} ({name} link): {e.strerror}; "
+                            f"is another plant running? try --instance") from None
+        self.sock.setblocking(False)
+        self.default_remote = remote
+        self.remote = remote
+        self.period_us = period_us
+        self.defaults = {mid: (period_us if iv < 0 else iv) for mid, iv in intervals.items()}
+        self.intervals = dict(self.defaults)
+        self.next_due: dict[int, int] = {}
+        self.outbox: list[bytes] = []
+        self.last_hb_wall = -math.inf
+        self.hb_state = None
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else us (>= the control period)."""
+        if msg_id not in self.defaults or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            if msg_id == HEARTBEAT:      # the heartbeat never stops
+                return False
+            self.intervals[msg_id] = 0
+        elif interval_us == 0:
+            self.intervals[msg_id] = self.defaults[msg_id]
+        else:
+            self.intervals[msg_id] = max(int(interval_us), self.period_us)
+        self.next_due.pop(msg_id, None)
+        return True
+
+
+class PlantServer:
+    """The plant process's main object: `PlantServer(mission, ...).run()` until `stop()`.
+
+    Args: instance (port offset), lockstep (else real time), speed (real-time factor), seed
+    (sensor noise, default [sensors] seed), recorder (see module docstring; None = no logging),
+    host (bind address; loopback by default), signing_key (32 bytes: MAVLink 2 signing),
+    core (a ready PlantCore, tests). `counters` (dict) counts traffic, garbage and rejections.
+    """
+
+    def __init__(self, mission, *, instance: int = 0, lockstep: bool = False, speed: float = 1.0,
+                 seed: int | None = None, recorder=None, host: str = "127.0.0.1",
+                 signing_key: bytes | None = None, core: PlantCore | None = None):
+        from wirelog import dialect
+
+        self.mission = mission
+        self.mod = dialect.module()
+        self.core = core if core is not None else PlantCore(mission, seed=seed)
+        self.recorder = recorder
+        self.lockstep = bool(lockstep)
+        self.speed = float(speed)
+        self.period_us = self.core.control_period_us
+        self.lockstep_timeout_s = mission.plant.lockstep_timeout_s
+        self.params = _params_table(mission)
+        self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
+                         "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
+                         "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
+                         "setpoints_stale": 0, "commands_in": 0, "lockstep_fallbacks": 0,
+                         "realtime_overruns": 0}
+        self.links: list[_Link] = []
+        try:
+            self.api = _Link("api", self.mod, host, px4.PLANT_API_PORT + instance,
+                             ("127.0.0.1", px4.CLIENT_API_PORT + instance), API_INTERVALS_US,
+                             self.period_us, signing_key, 0)
+            self.links.append(self.api)
+            self.gcs = _Link("gcs", self.mod, host, px4.PLANT_GCS_PORT + instance,
+                             ("127.0.0.1", px4.GCS_PORT + instance), GCS_INTERVALS_US,
+                             self.period_us, signing_key, 1)
+            self.links.append(self.gcs)
+        except BindError:
+            self.close()
+            raise
+        self._by_sock = {lk.sock: lk for lk in self.links}
+        self._stop = False
+        self._stepped = False            # lockstep: the first setpoint has arrived
+        self._go = False                 # lockstep: the matching setpoint has been applied
+        self._fallback = False           # lockstep fell back to real time
+        self._statustext_id = 0
+        self._build = {
+            HEARTBEAT: self._heartbeat, SYS_STATUS: self._sys_status,
+            EXTENDED_SYS_STATE: self._extended_sys_state, TOOL_WRENCH: self._tool_wrench,
+            HIGHRES_IMU: self._highres_imu, ATTITUDE_QUATERNION: self._attitude_quaternion,
+            LOCAL_POSITION_NED: self._local_position_ned, DEBUG_VECT: self._debug_vect,
+            ATTITUDE_TARGET: self._attitude_target, ODOMETRY: self._odometry,
+            HOME_POSITION: self._home_position, AUTOPILOT_VERSION: self._autopilot_version,
+        }
+        self._nan_cov = [math.nan] + [0.0] * 20
+        self._tel = self.core.telemetry()
+
+    # ------------------------------------------------------------------ public
+    def stop(self) -> None:
+        """Ask `run()` to return (safe from a signal handler or another thread)."""
+        self._stop = True
+
+    def close(self) -> None:
+        for lk in self.links:
+            try:
+                lk.sock.close()
+            except OSError:
+                pass
+
+    @property
+    def all_counters(self) -> dict:
+        """Endpoint counters + the core's (steps, setpoints accepted / rejected, commands)."""
+        c = dict(self.counters)
+        for k, v in self.core.counters.items():
+            c[k] = c.get(k, 0) + v
+        c["setpoints_rejected"] += self.counters["setpoints_bad_type_mask"]
+        return c
+
+    @property
+    def in_lockstep(self) -> bool:
+        return self.lockstep and not self._fallback
+
+    def run(self, max_steps: int | None = None) -> None:
+        """Serve until `stop()` (or `max_steps` control periods, for tests and benchmarks)."""
+        core = self.core
+        steps0 = core.counters["steps"]
+        self._publish(force_all=True)
+        last_resend = time.monotonic()
+        wait_start = last_resend
+        rt_anchor_wall = last_resend
+        rt_anchor_k = core.k
+        socks = [lk.sock for lk in self.links]
+        period_s = self.period_us * 1e-6
+        while not self._stop:
+            if max_steps is not None and core.counters["steps"] - steps0 >= max_steps:
+                break
+            now = time.monotonic()
+            if self.in_lockstep:
+                if not self._stepped:
+                    timeout = last_resend + BOOT_RESEND_S - now
+                else:
+                    timeout = wait_start + self.lockstep_timeout_s - now
+            else:
+                next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
+                timeout = next_wall - now
+            timeout = min(max(timeout, 0.0), SELECT_MAX_S)
+            try:
+                ready, _, _ = select.select(socks, [], [], timeout)
+            except InterruptedError:
+                ready = []
+            for sk in ready:
+                self._receive(self._by_sock[sk])
+            now = time.monotonic()
+            if self.in_lockstep:
+                if self._go:
+                    self._go = False
+                    self._stepped = True
+                    self._step()
+                    wait_start = time.monotonic()
+                    continue
+                if not self._stepped:
+                    if now - last_resend >= BOOT_RESEND_S:
+                        last_resend = now
+                        self._publish(force_all=True)
+                elif now - wait_start >= self.lockstep_timeout_s:
+                    self._fallback = True
+                    self.counters["lockstep_fallbacks"] += 1
+                    self._emit(Event(core.t_us, SEV_WARNING,
+                                     f"lockstep: no setpoint for {self.lockstep_timeout_s:g} s, "
+                                     f"falling back to real time", "lockstep"))
+                    rt_anchor_wall, rt_anchor_k = now, core.k
+                self._serve_idle(now)
+                continue
+            # real time (also after a lockstep fallback)
+            next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
+            if now - next_wall > REALTIME_MAX_LAG_S:
+                self.counters["realtime_overruns"] += 1
+                rt_anchor_wall, rt_anchor_k = now, core.k
+                next_wall = now
+            if now >= next_wall:
+                self._step()
+                continue
+            if next_wall - now > REPLY_HOLD_MAX_S:
+                self._serve_idle(now)
+
+    # ------------------------------------------------------------------ stepping
+    def _step(self) -> None:
+        core = self.core
+        core.step()
+        for ev in core.drain_events():
+            self._emit(ev)
+        rec = self.recorder
+        if rec is not None:
+            rec.record("/truth", core.t_us * 1000, core.truth())
+        self._publish()
+
+    def _emit(self, ev: Event) -> None:
+        """An event: STATUSTEXT on every link, and the recorder's /events."""
+        if self.recorder is not None:
+            self.recorder.event(ev.t_us * 1000, severity_level(ev.severity), ev.name, ev.text)
+        for lk in self.links:
+            for msg in self._statustext(ev.severity, ev.text):
+                self._queue(lk, msg)
+
+    def _statustext(self, severity: int, text: str):
+        raw = text.encode("utf-8", errors="replace")
+        if len(raw) <= 50:
+            return [self.mod.MAVLink_statustext_message(severity, raw, 0, 0)]
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        return [self.mod.MAVLink_statustext_message(severity, c, self._statustext_id, i)
+                for i, c in enumerate(chunks)]
+
+    def _publish(self, force_all: bool = False) -> None:
+        """Queue the due telemetry of t_us on every link and send one datagram per link."""
+        tel = self.core.telemetry()
+        self._tel = tel
+        t = tel.t_us
+        build = self._build
+        for lk in self.links:
+            iv = lk.intervals
+            nd = lk.next_due
+            hb_state = (tel.state_seq, tel.system_status)
+            hb_now = hb_state != lk.hb_state
+            for mid in STREAM_ORDER:
+                interval = iv[mid]
+                if mid == HEARTBEAT and (hb_now or force_all):
+                    self._queue(lk, build[mid](tel))
+                    nd[mid] = t + (interval if interval > 0 else 1_000_000)
+                    continue
+                if interval <= 0:
+                    continue
+                due = nd.get(mid, t)
+                if force_all:                       # boot bundle (again): everything, now
+                    self._queue(lk, build[mid](tel))
+                    nd[mid] = t + interval
+                elif t >= due:
+                    self._queue(lk, build[mid](tel))
+                    nxt = due + interval
+                    nd[mid] = nxt if nxt > t else t + interval
+            self._flush(lk)
+
+    def _queue(self, lk: _Link, msg) -> None:
+        mav = lk.mav
+        lk.outbox.append(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+        self.counters["packets_out"] += 1
+        if msg.id == HEARTBEAT:
+            lk.last_hb_wall = time.monotonic()
+            tel = self._tel
+            lk.hb_state = (tel.state_seq, tel.system_status)
+        if self.recorder is not None:
+            self.recorder.record(f"/mavlink/out/{msg.msgname}", self.core.t_us * 1000,
+                                 _plain(msg.to_dict()))
+
+    def _flush(self, lk: _Link) -> None:
+        if not lk.outbox:
+            return
+        data = b"".join(lk.outbox)
+        lk.outbox.clear()
+        try:
+            lk.sock.sendto(data, lk.remote)
+            self.counters["datagrams_out"] += 1
+        except OSError:
+            pass  # nobody listening / peer gone: PX4 keeps streaming too
+
+    def _serve_idle(self, now: float) -> None:
+        """No step now: send pending replies, and keep the HEARTBEAT alive on the wall clock."""
+        tel = self.core.telemetry()
+        self._tel = tel
+        for lk in self.links:
+            if now - lk.last_hb_wall >= WALL_HEARTBEAT_S or (tel.state_seq, tel.system_status) \
+                    != lk.hb_state:
+                self._queue(lk, self._heartbeat(tel))
+            self._flush(lk)
+
+    # ------------------------------------------------------------------ receiving
+    def _receive(self, lk: _Link) -> None:
+        mav = lk.mav
+        while True:
+            try:
+                data, addr = lk.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            self.counters["datagrams_in"] += 1
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - malformed input never stops the plant
+                msgs = []
+                self.counters["garbage"] += 1
+            if mav.buf_len() > 0:   # a truncated packet at the end of this datagram
+                self.counters["truncated"] += 1
+                self.counters["garbage"] += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = 8
+            if any(m.get_msgId() >= 0 for m in msgs):
+                lk.remote = addr        # a MAVLink peer: this link now replies to it
+            for msg in msgs:
+                self._handle(lk, msg)
+
+    def _handle(self, lk: _Link, msg) -> None:
+        mid = msg.get_msgId()
+        if mid < 0:
+            if msg.get_type() == "BAD_DATA":
+                reason = str(getattr(msg, "reason", ""))
+                if "signature" in reason.lower():
+                    self.counters["unsigned_dropped"] += 1
+                else:
+                    self.counters["garbage"] += 1
+            else:
+                self.counters["unknown_messages"] += 1
+            return
+        if msg.get_type().startswith("UNKNOWN"):
+            self.counters["unknown_messages"] += 1
+            return
+        self.counters["packets_in"] += 1
+        if self.recorder is not None:
+            self.recorder.record(f"/mavlink/in/{msg.get_type()}", self.core.t_us * 1000,
+                                 _plain(msg.to_dict()))
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, px4.PLANT_SYSID):
+            return
+        if mid == SET_ATTITUDE_TARGET:
+            self._on_setpoint(msg)
+        elif mid in (COMMAND_LONG, COMMAND_INT):
+            if msg.target_component not in (0, px4.PLANT_COMPID):
+                return
+            self._on_command(lk, msg)
+        elif mid == PING:
+            if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
+                self._queue(lk, self.mod.MAVLink_ping_message(
+                    msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif mid == TIMESYNC:
+            if msg.tc1 == 0:
+                self._queue(lk, self.mod.MAVLink_timesync_message(self.core.t_us * 1000,
+                                                                  msg.ts1))
+        elif mid == PARAM_REQUEST_LIST:
+            for i in range(len(self.params)):
+                self._queue(lk, self._param_value(i))
+        elif mid == PARAM_REQUEST_READ:
+            self._on_param_read(lk, msg)
+        elif mid == PARAM_SET:
+            self._on_param_read(lk, msg, by_name=True)   # read-only: echo the current value
+        elif mid == MISSION_REQUEST_LIST:
+            self._queue(lk, self.mod.MAVLink_mission_count_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                getattr(msg, "mission_type", 0)))
+
+    def _on_setpoint(self, msg) -> None:
+        mask = msg.type_mask
+        # body rates and thrust must be used (bits 0-2, 6 clear); the attitude must be ignored
+        if (mask & 0x47) or not (mask & 0x80):
+            self.counters["setpoints_bad_type_mask"] += 1
+            return
+        core = self.core
+        if self.lockstep:
+            expected = core.t_us // 1000
+            if self.in_lockstep:
+                if self._go or (self._stepped and msg.time_boot_ms != expected):
+                    self.counters["setpoints_stale"] += 1
+                    return
+                if core.setpoint(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate,
+                                 msg.thrust, msg.time_boot_ms):
+                    self._go = True
+                return
+            if msg.time_boot_ms == expected and self._stepped:   # the offboard is back
+                if core.setpoint(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate,
+                                 msg.thrust, msg.time_boot_ms):
+                    self._fallback = False
+                    self._go = True
+                    self._emit(Event(core.t_us, SEV_INFO, "lockstep: setpoints are back, "
+                                     "lockstep resumed", "lockstep"))
+                return
+        core.setpoint(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust,
+                      msg.time_boot_ms)
+
+    def _on_command(self, lk: _Link, msg) -> None:
+        self.counters["commands_in"] += 1
+        cmd = msg.command
+        if msg.get_msgId() == COMMAND_INT:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                      msg.z)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                      msg.param7)
+        follow = []
+        if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = _finite_int(params[0]) and lk.set_interval(int(params[0]), params[1])
+            result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
+            if _finite_int(params[0]) and int(params[0]) in lk.intervals:
+                mid = int(params[0])
+                iv = lk.intervals[mid]
+                follow.append(self.mod.MAVLink_message_interval_message(mid, iv if iv > 0 else -1))
+                result = MAV_RESULT_ACCEPTED
+            else:
+                result = MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+            mid = int(params[0]) if _finite_int(params[0]) else -1
+            builder = self._build.get(mid)
+            if builder is None:
+                result = MAV_RESULT_DENIED
+            else:
+                follow.append(builder(self.core.telemetry()))
+                result = MAV_RESULT_ACCEPTED
+        elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            follow.append(self._autopilot_version(None))
+            result = MAV_RESULT_ACCEPTED
+        else:
+            seq = self.core.state_seq
+            result, _text = self.core.command(cmd, params)
+            for ev in self.core.drain_events():
+                self._emit(ev)
+            if self.core.state_seq != seq:   # the very next HEARTBEAT shows the change
+                tel = self.core.telemetry()
+                self._tel = tel
+                for other in self.links:
+                    self._queue(other, self._heartbeat(tel))
+        self._queue(lk, self.mod.MAVLink_command_ack_message(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        for m in follow:
+            self._queue(lk, m)
+
+    def _param_value(self, i: int):
+        name, value, ptype = self.params[i]
+        if ptype == 6:   # INT32, byte-wise in the float field (PARAM_ENCODE_BYTEWISE)
+            fval = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        else:
+            fval = float(value)
+        return self.mod.MAVLink_param_value_message(name.encode(), fval, ptype, len(self.params), i)
+
+    def _on_param_read(self, lk: _Link, msg, by_name: bool = False) -> None:
+        pid = msg.param_id
+        if isinstance(pid, (bytes, bytearray)):
+            pid = pid.decode("ascii", errors="replace")
+        pid = pid.rstrip("\x00")
+        idx = -1 if by_name else getattr(msg, "param_index", -1)
+        for i, (name, _v, _t) in enumerate(self.params):
+            if (idx >= 0 and i == idx) or (idx < 0 and name == pid):
+                self._queue(lk, self._param_value(i))
+                return
+
+    # ------------------------------------------------------------------ message builders
+    def _heartbeat(self, tel):
+        return self.mod.MAVLink_heartbeat_message(2, 12, tel.base_mode, tel.custom_mode,
+                                                  tel.system_status, 3)
+
+    def _sys_status(self, tel):
+        bits = (1 | 2 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152)
+        health = bits if tel.estimate_valid else (1 | 2 | 1024 | 2048 | 32768)
+        if tel.estimate_valid:
+            health |= 268435456   # pre-arm checks pass
+        present = bits | 268435456
+        c = self.counters
+        return self.mod.MAVLink_sys_status_message(
+            present, present, health, 0, 16200, -1, 100, 0,
+            min(c["garbage"] + c["truncated"], 65535), 0, 0, 0, 0)
+
+    def _extended_sys_state(self, tel):
+        return self.mod.MAVLink_extended_sys_state_message(0, tel.landed_state)
+
+    def _tool_wrench(self, tel):
+        return self.mod.MAVLink_tool_wrench_message(tel.wrench_time_us, tel.force_frd_n,
+                                                    tel.torque_frd_nm)
+
+    def _highres_imu(self, tel):
+        a, g = tel.accel_frd_m_s2, tel.gyro_frd_rad_s
+        alt = -tel.position_ned_m[2]
+        return self.mod.MAVLink_highres_imu_message(
+            tel.t_us, a[0], a[1], a[2], g[0], g[1], g[2], 0.0, 0.0, 0.0,
+            1013.25 * math.exp(-alt / 8434.0), 0.0, alt, 20.0, 0x3F, 0)
+
+    def _attitude_quaternion(self, tel):
+        q, w = tel.quaternion_wxyz, tel.body_rates_frd_rad_s
+        return self.mod.MAVLink_attitude_quaternion_message(
+            tel.t_us // 1000, q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0))
+
+    def _local_position_ned(self, tel):
+        p, v = tel.position_ned_m, tel.velocity_ned_m_s
+        return self.mod.MAVLink_local_position_ned_message(tel.t_us // 1000, p[0], p[1], p[2],
+                                                           v[0], v[1], v[2])
+
+    def _debug_vect(self, tel):
+        f = tel.force_frd_n
+        return self.mod.MAVLink_debug_vect_message(b"TOOL_F", tel.wrench_time_us, f[0], f[1], f[2])
+
+    def _attitude_target(self, tel):
+        w = tel.rates_sp_frd_rad_s
+        mask = 128 if tel.mode == "OFFBOARD" else 0
+        return self.mod.MAVLink_attitude_target_message(
+            tel.t_us // 1000, mask, tel.attitude_sp_wxyz, w[0], w[1], w[2], tel.thrust_sp_norm)
+
+    def _odometry(self, tel):
+        p, v, q, w = (tel.position_ned_m, tel.velocity_ned_m_s, tel.quaternion_wxyz,
+                      tel.body_rates_frd_rad_s)
+        return self.mod.MAVLink_odometry_message(
+            tel.t_us, 1, 12, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
+            self._nan_cov, self._nan_cov, 0, 8, 100 if tel.estimate_valid else 0)
+
+    def _home_position(self, tel):
+        h = tel.home_ned_m
+        return self.mod.MAVLink_home_position_message(
+            SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM, h[0], h[1], h[2],
+            (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, tel.t_us)
+
+    def _autopilot_version(self, _tel):
+        caps = (1 | 2 | 4 | 8 | 16 | 64 | 8192)  # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT,
+        # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2
+        return self.mod.MAVLink_autopilot_version_message(
+            caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x4145524F,
+            [0] * 18)
+
+
+def _finite_int(x) -> bool:
+    try:
+        return math.isfinite(x) and abs(x) < 2 ** 31
+    except TypeError:
+        return False

@@ -1,0 +1,113 @@
+"""`aerotool plant [MISSION]`: the SITL plant alone, looking like PX4 SITL on the wire.
+
+Real time by default (MAVSDK and QGroundControl know nothing of lockstep); `--lockstep` waits for
+each setpoint. Ports of PX4 SITL instance N (`--instance N`): API link 14580+N -> 14540+N, GCS
+link 18570+N -> 14550+N. Runs until Ctrl-C or SIGTERM, then exits 0.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_arguments(p) -> None:
+    p.add_argument("mission", nargs="?", help="mission TOML file (default: mission/wall.toml)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--lockstep", action="store_true",
+                   help="lockstep: step once per matching setpoint (the default of aerotool fly)")
+    g.add_argument("--realtime", action="store_true",
+                   help="real time on the wall clock (the default here)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="real-time factor: simulated seconds per wall second (default 1)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="PX4 SITL instance N: every port + N (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the sensor noise (default: the mission's [sensors] seed)")
+    p.add_argument("--bind", default="127.0.0.1", metavar="HOST",
+                   help="address to bind the plant's ports on (default loopback)")
+    p.add_argument("--log", default=None, metavar="MCAP",
+                   help="write this process's MCAP log part here (/truth, MAVLink both ways, "
+                        "/events)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="32-byte MAVLink 2 signing key (default: the mission's [link] key)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no start/stop lines (they are shown only on a terminal anyway)")
+
+
+def run(args) -> int:
+    import math
+    import signal
+
+    from aerotool.errors import UsageError
+    from mission.model import default_mission_path, load_mission
+    from wirelog import px4
+    from wirelog.signing import load_key
+
+    if not (math.isfinite(args.speed) and args.speed > 0.0):
+        raise UsageError(f"--speed: expected a number > 0, got {args.speed:g}")
+    top = max(px4.PLANT_API_PORT, px4.PLANT_GCS_PORT, px4.CLIENT_API_PORT, px4.GCS_PORT)
+    if not 0 <= args.instance <= 65535 - top:
+        raise UsageError(f"--instance: expected 0..{65535 - top}, got {args.instance}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
+    mission = load_mission(args.mission or default_mission_path())
+    key = load_key(args.signing_key, mission)
+
+    from .endpoint import BindError, PlantServer
+
+    recorder = None
+    if args.log:
+        from pathlib import Path
+
+        from wirelog.log import LogWriter, git_commit, run_metadata
+
+        seed = mission.sensors.seed if args.seed is None else args.seed
+        try:
+            recorder = LogWriter(
+                args.log, source="plant",
+                metadata=run_metadata(mission.meta.name, seed,
+                                      "lockstep" if args.lockstep else "realtime",
+                                      commit=git_commit(Path(__file__).resolve().parents[1])),
+                attachments={"mission.toml": mission.text})
+        except OSError as e:
+            raise UsageError(f"--log {args.log}: cannot write it: {e.strerror or e}") from None
+    try:
+        server = PlantServer(mission, instance=args.instance, lockstep=args.lockstep,
+                             speed=args.speed, seed=args.seed, host=args.bind, signing_key=key,
+                             recorder=recorder)
+    except BindError as e:
+        if recorder is not None:
+            recorder.close()
+        raise UsageError(str(e)) from None
+    except OSError as e:  # e.g. an address that cannot be bound
+        if recorder is not None:
+            recorder.close()
+        raise UsageError(f"--bind {args.bind}: {e.strerror or e}") from None
+
+    def on_signal(signum, frame):
+        server.stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    n = args.instance
+    chatty = not args.quiet and sys.stderr.isatty()
+    if chatty:
+        mode = "lockstep" if args.lockstep else f"real time x{args.speed:g}"
+        print(f"aerotool plant: {mission.meta.name} ({mission.path}), {mode}; "
+              f"API {args.bind}:{px4.PLANT_API_PORT + n} -> 127.0.0.1:{px4.CLIENT_API_PORT + n}, "
+              f"GCS {args.bind}:{px4.PLANT_GCS_PORT + n} -> 127.0.0.1:{px4.GCS_PORT + n}; "
+              f"Ctrl-C to stop", file=sys.stderr, flush=True)
+    try:
+        server.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+        if recorder is not None:
+            recorder.close()
+    if chatty:
+        c = server.all_counters
+        print(f"aerotool plant: stopped at t = {server.core.t_us / 1e6:.3f} s; "
+              f"{c['steps']} steps, packets in {c['packets_in']} / out {c['packets_out']}, "
+              f"garbage {c['garbage']}, setpoints rejected {c['setpoints_rejected']}",
+              file=sys.stderr, flush=True)
+    return 0

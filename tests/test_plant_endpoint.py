@@ -1,0 +1,587 @@
+"""The plant's MAVLink endpoint over real UDP, with pymavlink (the aerotool dialect) as the client:
+identity and HEARTBEAT, COMMAND_ACKs, mode changes in the next HEARTBEAT, garbage, lockstep,
+message intervals, the GCS link, the recorder hook, and `aerotool plant` as a process."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from mission.model import G_M_S2, default_mission_path, load_mission
+from sitl_plant.endpoint import PlantServer
+from wirelog import dialect, px4
+
+mav_mod = dialect.module()
+BASE = load_mission(default_mission_path())
+HOVER_NORM = BASE.vehicle.mass_kg * G_M_S2 / BASE.vehicle.max_thrust_n
+PERIOD_US = 1_000_000 // BASE.plant.control_rate_hz
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _ports_free(n: int) -> bool:
+    socks = []
+    try:
+        for port in (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT, px4.GCS_PORT):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", port + n))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_instance(start: int) -> int:
+    for n in range(start, start + 400, 7):
+        if _ports_free(n):
+            return n
+    raise RuntimeError("no free PX4 SITL instance ports")
+
+
+class Client:
+    """A minimal MAVLink client: own UDP socket + parse_buffer (no mavutil)."""
+
+    def __init__(self, port: int, plant_port: int, sysid=255, compid=190, signing_key=None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.plant = ("127.0.0.1", plant_port)
+        self.mav = mav_mod.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.pending = []
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 3
+            self.mav.signing.timestamp = 1
+
+    def close(self):
+        self.sock.close()
+
+    def pack(self, msg) -> bytes:
+        b = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return b
+
+    def send(self, *msgs):
+        self.sock.sendto(b"".join(self.pack(m) for m in msgs), self.plant)
+
+    def send_raw(self, data: bytes):
+        self.sock.sendto(data, self.plant)
+
+    def datagram(self, timeout=1.0):
+        """The messages of the next datagram (None on timeout), or what `until` left over."""
+        if self.pending:
+            out, self.pending = self.pending, []
+            return out
+        self.sock.settimeout(timeout)
+        try:
+            data, _ = self.sock.recvfrom(65535)
+        except socket.timeout:
+            return None
+        return self.mav.parse_buffer(data) or []
+
+    def until(self, pred, timeout=2.0):
+        """Messages until one satisfies pred: (that message or None, all seen). The rest of the
+        datagram that held it is kept for the next call."""
+        seen = []
+        end = time.monotonic() + timeout
+        while True:
+            while self.pending:
+                m = self.pending.pop(0)
+                seen.append(m)
+                if pred(m):
+                    return m, seen
+            if time.monotonic() >= end:
+                return None, seen
+            self.pending = self.datagram(max(0.01, end - time.monotonic())) or []
+
+    def drain(self, seconds):
+        """Read (and keep up with) the stream for `seconds` of wall time."""
+        self.until(lambda m: False, seconds)
+
+    def command(self, cmd, *params, target=(1, 1), timeout=1.0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(mav_mod.MAVLink_command_long_message(target[0], target[1], cmd, 0, *p))
+        ack, seen = self.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
+                               timeout)
+        return ack, seen
+
+    def setpoint(self, time_boot_ms, rates=(0.0, 0.0, 0.0), thrust=HOVER_NORM, mask=128):
+        return mav_mod.MAVLink_set_attitude_target_message(
+            time_boot_ms, 1, 1, mask, [1.0, 0.0, 0.0, 0.0], rates[0], rates[1], rates[2], thrust)
+
+
+@contextlib.contextmanager
+def serve(mission=BASE, lockstep=False, start=50, signing_key=None, recorder=None, **kw):
+    n = free_instance(start)
+    srv = PlantServer(mission, instance=n, lockstep=lockstep, signing_key=signing_key,
+                      recorder=recorder, **kw)
+    client = Client(px4.CLIENT_API_PORT + n, px4.PLANT_API_PORT + n, signing_key=signing_key)
+    th = threading.Thread(target=srv.run, daemon=True)
+    th.start()
+    try:
+        yield srv, client, n
+    finally:
+        srv.stop()
+        th.join(5.0)
+        srv.close()
+        client.close()
+        assert not th.is_alive()
+
+
+def types(msgs):
+    return [m.get_type() for m in msgs]
+
+
+def text_of(m) -> str:
+    t = m.text
+    return t.decode() if isinstance(t, (bytes, bytearray)) else t
+
+
+def statustexts(msgs) -> list[str]:
+    """STATUSTEXT texts, chunks (same id, chunk_seq 0, 1, ...) joined."""
+    out, parts = [], {}
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            out.append(text_of(m))
+            continue
+        parts.setdefault(m.id, []).append(text_of(m))
+        if len(text_of(m)) < 50:
+            out.append("".join(parts.pop(m.id)))
+    return out
+
+
+# ---------------------------------------------------------------------------------- identity
+def test_heartbeat_looks_like_px4_sitl():
+    with serve() as (srv, cl, n):
+        hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        assert hb is not None
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+        assert hb.type == mav_mod.MAV_TYPE_QUADROTOR
+        assert hb.autopilot == mav_mod.MAV_AUTOPILOT_PX4
+        assert hb.base_mode & px4.BASE_MODE_CUSTOM_MODE_ENABLED
+        assert not hb.base_mode & px4.BASE_MODE_SAFETY_ARMED
+        assert hb.custom_mode == px4.custom_mode("POSCTL") == 0x00030000
+        assert hb.system_status == px4.MAV_STATE_STANDBY
+        assert hb._header.incompat_flags == 0 and hb._msgbuf[0] == 0xFD   # MAVLink 2
+        # about 1 Hz of simulated time: the next one 1 s of ODOMETRY later
+        nxt, seen = cl.until(lambda m: m.get_type() == "HEARTBEAT", timeout=2.5)
+        odo = [m.time_usec for m in seen if m.get_type() == "ODOMETRY"]
+        assert nxt is not None and len(odo) > 100
+        assert odo[-1] - odo[0] == pytest.approx(1_000_000, abs=2 * PERIOD_US)
+
+
+def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
+    with serve() as (srv, cl, n):
+        seen = []
+        end = time.monotonic() + 1.2
+        while time.monotonic() < end:
+            seen += cl.datagram(0.5) or []
+        odo = [m for m in seen if m.get_type() == "ODOMETRY"]
+        stamps = [m.time_usec for m in odo]
+        assert all(b - a == PERIOD_US for a, b in zip(stamps, stamps[1:]))
+        span_s = (stamps[-1] - stamps[0]) * 1e-6
+        for name, hz in (("TOOL_WRENCH", 250), ("HIGHRES_IMU", 250), ("ATTITUDE_QUATERNION", 50),
+                         ("LOCAL_POSITION_NED", 50), ("SYS_STATUS", 5), ("EXTENDED_SYS_STATE", 5),
+                         ("DEBUG_VECT", 10), ("ATTITUDE_TARGET", 10)):
+            count = sum(1 for m in seen if m.get_type() == name)
+            assert count == pytest.approx(hz * span_s, abs=2), name
+        o = odo[-1]
+        assert (o.frame_id, o.child_frame_id) == (mav_mod.MAV_FRAME_LOCAL_NED,
+                                                  mav_mod.MAV_FRAME_BODY_FRD)
+        assert o.z == pytest.approx(srv.core.home_ned_m[2], abs=1e-3)
+        assert list(o.q) == pytest.approx([1.0, 0.0, 0.0, 0.0], abs=1e-3)
+        w = [m for m in seen if m.get_type() == "TOOL_WRENCH"][-1]
+        assert w.time_usec % 1000 == 0 and len(w.force) == 3
+        dv = [m for m in seen if m.get_type() == "DEBUG_VECT"][-1]
+        assert dv.name == "TOOL_F"
+        es = [m for m in seen if m.get_type() == "EXTENDED_SYS_STATE"][-1]
+        assert es.landed_state == mav_mod.MAV_LANDED_STATE_ON_GROUND
+
+
+# ---------------------------------------------------------------------------------- commands
+def test_commands_are_acknowledged():
+    with serve() as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        # arming before the estimate is valid (1 s after boot): rejected, with the reason
+        t0 = time.monotonic()
+        ack, seen = cl.command(400, 1.0)
+        assert time.monotonic() - t0 < 0.5
+        assert ack.result == mav_mod.MAV_RESULT_TEMPORARILY_REJECTED
+        assert (ack.target_system, ack.target_component) == (255, 190)
+        assert any(m.get_type() == "STATUSTEXT" and "estimate" in text_of(m) for m in seen)
+        cl.drain(1.0)
+        ack, _ = cl.command(400, 1.0)
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+        ack, _ = cl.command(176, 1.0, 4.0, 3.0)                       # Hold
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+        ack, _ = cl.command(511, float(mav_mod.MAVLINK_MSG_ID_ODOMETRY), 20000.0)
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+        for cmd, params in ((512, (148.0,)), (520, (1.0,))):
+            ack, seen = cl.command(cmd, *params)
+            assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+            av, _ = cl.until(lambda m: m.get_type() == "AUTOPILOT_VERSION", 1.0)
+            assert av is not None
+            caps = av.capabilities
+            for flag in ("MAVLINK2", "SET_ATTITUDE_TARGET", "COMMAND_INT"):
+                assert caps & getattr(mav_mod, f"MAV_PROTOCOL_CAPABILITY_{flag}"), flag
+        ack, seen = cl.command(512, 242.0)
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+        home, _ = cl.until(lambda m: m.get_type() == "HOME_POSITION", 1.0)
+        assert home is not None and home.z == pytest.approx(srv.core.home_ned_m[2], abs=1e-6)
+        ack, _ = cl.command(31000, 1.0)
+        assert ack.result == mav_mod.MAV_RESULT_UNSUPPORTED
+        # COMMAND_INT works too
+        cl.send(mav_mod.MAVLink_command_int_message(1, 1, 0, 176, 0, 0, 1.0, 4.0, 6.0, 0.0,
+                                                    0, 0, 0.0))
+        ack, _ = cl.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176)
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED and srv.core.autopilot.mode == "LAND"
+        # a command for another system is not ours
+        ack, _ = cl.command(400, 0.0, target=(7, 1), timeout=0.3)
+        assert ack is None
+
+
+def test_each_mode_shows_in_the_next_heartbeat():
+    with serve() as (srv, cl, n):
+        cl.drain(1.1)
+        ack, _ = cl.command(400, 1.0)
+        assert ack.result == 0
+        for name in ("TAKEOFF", "HOLD", "LAND", "POSCTL", "HOLD"):
+            main, sub = px4.MODES[name]
+            cl.send(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, main, sub, 0, 0, 0,
+                                                         0))
+            hb, seen = cl.until(lambda m: m.get_type() == "HEARTBEAT", 0.5)
+            assert hb is not None, name
+            assert hb.custom_mode == px4.custom_mode(name), name
+            assert px4.mode_name(hb.custom_mode) == name
+        # OFFBOARD after a 1 s stream of setpoints
+        for i in range(30):
+            cl.send(cl.setpoint(0))
+            cl.drain(0.05)
+        cl.send(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0))
+        hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT", 0.5)
+        assert hb.custom_mode == px4.custom_mode("OFFBOARD")
+        assert hb.base_mode & px4.BASE_MODE_SAFETY_ARMED and hb.system_status == 4
+
+
+def test_garbage_is_counted_and_ignored_and_the_heartbeat_goes_on():
+    rng = random.Random(5)
+    with serve() as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        good = cl.pack(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
+        bad_crc = bytearray(good)
+        bad_crc[-1] ^= 0x5A
+        unknown = bytearray(cl.pack(mav_mod.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
+        unknown[7:10] = (59999).to_bytes(3, "little")          # msgid nobody knows
+        for _ in range(20):
+            cl.send_raw(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
+        cl.send_raw(good[: len(good) // 2])                     # truncated
+        cl.send_raw(bytes(bad_crc))
+        cl.send_raw(bytes(unknown))
+        cl.send_raw(b"\xfd" + bytes(rng.randrange(256) for _ in range(40)))
+        ack, _ = cl.command(512, 148.0)         # in order after the garbage: all of it is counted
+        assert ack is not None
+        c = srv.all_counters
+        assert c["garbage"] >= 20 and c["truncated"] >= 1 and c["unknown_messages"] >= 1
+        assert srv.core.autopilot.mode == "POSCTL"              # none of it acted
+        # the plant is alive: heartbeats continue and the next good command works
+        hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT", 1.5)
+        assert hb is not None
+        cl.send_raw(good[: len(good) - 3])                      # truncated, then a good datagram
+        cl.send_raw(good)
+        ack, _ = cl.until(lambda m: m.get_type() == "COMMAND_ACK", 1.0)
+        assert ack is not None and ack.result == 0 and srv.core.autopilot.mode == "HOLD"
+
+
+def test_invalid_setpoints_on_the_wire_are_rejected_and_counted():
+    with serve() as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        cl.send(cl.setpoint(0, thrust=math.nan), cl.setpoint(0, thrust=2.0),
+                cl.setpoint(0, rates=(500.0, 0.0, 0.0)), cl.setpoint(0, mask=0))  # attitude mode
+        assert cl.command(512, 148.0)[0] is not None                      # processed after them
+        c = srv.all_counters
+        assert c["setpoints_rejected"] == 4 and c["setpoints_accepted"] == 0
+
+
+def test_set_message_interval_changes_a_rate_per_link():
+    with serve() as (srv, cl, n):
+        def odometry_stamps(seconds):
+            out, end = [], time.monotonic() + seconds
+            while time.monotonic() < end:
+                out += [m.time_usec for m in cl.datagram(0.2) or [] if m.get_type() == "ODOMETRY"]
+            return out
+
+        ack, _ = cl.command(511, float(mav_mod.MAVLINK_MSG_ID_ODOMETRY), 100_000.0)
+        assert ack.result == 0
+        cl.datagram(0.1)
+        s = odometry_stamps(0.8)
+        assert len(s) >= 5 and all(b - a == 100_000 for a, b in zip(s, s[1:]))
+        assert cl.command(511, float(mav_mod.MAVLINK_MSG_ID_ODOMETRY), -1.0)[0].result == 0
+        cl.datagram(0.1)
+        assert odometry_stamps(0.4) == []
+        assert cl.command(511, float(mav_mod.MAVLINK_MSG_ID_ODOMETRY), 0.0)[0].result == 0
+        s = odometry_stamps(0.4)
+        assert len(s) > 20 and all(b - a == PERIOD_US for a, b in zip(s, s[1:]))
+        # the GCS link's rates are its own
+        assert srv.gcs.intervals[mav_mod.MAVLINK_MSG_ID_ODOMETRY] == 0
+        # 510 reports the interval
+        ack, _ = cl.command(510, float(mav_mod.MAVLINK_MSG_ID_HIGHRES_IMU))
+        mi, _ = cl.until(lambda m: m.get_type() == "MESSAGE_INTERVAL")
+        assert ack.result == 0 and mi.interval_us == 4000
+
+
+def test_gcs_link_streams_to_14550_and_replies_to_the_peer():
+    with serve() as (srv, cl, n):
+        gcs = Client(px4.GCS_PORT + n, px4.PLANT_GCS_PORT + n, sysid=255, compid=190)
+        try:
+            hb, _ = gcs.until(lambda m: m.get_type() == "HEARTBEAT", 2.0)
+            assert hb is not None and hb.autopilot == mav_mod.MAV_AUTOPILOT_PX4
+        finally:
+            gcs.close()
+        # a GCS on another port: once it has sent, the replies come to it
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        other.bind(("127.0.0.1", 0))
+        peer = Client.__new__(Client)
+        peer.sock, peer.plant = other, ("127.0.0.1", px4.PLANT_GCS_PORT + n)
+        peer.mav = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
+        peer.mav.robust_parsing = True
+        peer.pending = []
+        try:
+            peer.send(mav_mod.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            ack, _ = peer.command(512, 148.0)
+            assert ack is not None and ack.result == 0
+            hb, _ = peer.until(lambda m: m.get_type() == "HEARTBEAT", 2.0)
+            assert hb is not None
+        finally:
+            other.close()
+
+
+def test_timesync_ping_params_and_mission_requests_are_answered():
+    with serve() as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        cl.send(mav_mod.MAVLink_timesync_message(0, 123456789))
+        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC")
+        assert ts.ts1 == 123456789
+        assert abs(ts.tc1 - srv.core.t_us * 1000) < 0.2e9            # plant time in ns
+        cl.send(mav_mod.MAVLink_mission_request_list_message(1, 1, 0))
+        mc, _ = cl.until(lambda m: m.get_type() == "MISSION_COUNT")
+        assert mc.count == 0 and (mc.target_system, mc.target_component) == (255, 190)
+        cl.send(mav_mod.MAVLink_param_request_list_message(1, 1))
+        pv, seen = cl.until(lambda m: m.get_type() == "PARAM_VALUE"
+                            and m.param_index == m.param_count - 1)
+        values = {m.param_id: m for m in seen if m.get_type() == "PARAM_VALUE"}
+        assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"COM_OF_LOSS_T", -1))
+        pv, _ = cl.until(lambda m: m.get_type() == "PARAM_VALUE")
+        assert pv.param_id == "COM_OF_LOSS_T"
+        cl.send(mav_mod.MAVLink_ping_message(42, 7, 0, 0))
+        ping, _ = cl.until(lambda m: m.get_type() == "PING")
+        assert (ping.time_usec, ping.seq, ping.target_system) == (42, 7, 255)
+
+
+# ---------------------------------------------------------------------------------- lockstep
+def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
+    with serve(lockstep=True) as (srv, cl, n):
+        boot, _ = cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        assert boot.time_usec == 0
+        # at boot it waits: the t_0 bundle again after ~0.5 s, heartbeat included, time 0
+        again = cl.datagram(1.0)
+        assert "HEARTBEAT" in types(again)
+        assert [m.time_usec for m in again if m.get_type() == "ODOMETRY"] == [0]
+        t = 0
+        for k in range(50):
+            cl.send(cl.setpoint(t // 1000))
+            msgs = cl.datagram(1.0)
+            odo = [m for m in msgs if m.get_type() == "ODOMETRY"]
+            assert len(odo) == 1                    # one datagram per step, one sample in it
+            assert odo[0].time_usec == t + PERIOD_US
+            t = odo[0].time_usec
+        assert srv.core.t_us == t == 50 * PERIOD_US
+        # a stale or future stamp does not step
+        cl.send(cl.setpoint(t // 1000 - 4), cl.setpoint(t // 1000 + 4))
+        ack, _ = cl.command(512, 148.0)          # commands are served while it waits
+        assert ack is not None and ack.result == 0
+        assert cl.until(lambda m: m.get_type() == "AUTOPILOT_VERSION")[0] is not None
+        assert srv.core.t_us == t and srv.all_counters["setpoints_stale"] == 2
+        # a command sent with the setpoint is answered in the same datagram as the next sample
+        cl.send(cl.setpoint(t // 1000),
+                mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
+        msgs = cl.datagram(1.0)
+        assert "COMMAND_ACK" in types(msgs) and "ODOMETRY" in types(msgs)
+        assert srv.core.t_us == t + PERIOD_US
+
+
+def test_lockstep_falls_back_to_real_time_and_comes_back():
+    m = BASE.replace("plant", lockstep_timeout_s=0.3)
+    with serve(m, lockstep=True) as (srv, cl, n):
+        cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
+        for k in range(10):
+            cl.send(cl.setpoint(srv.core.t_us // 1000))
+            cl.datagram(1.0)
+        t_stop = srv.core.t_us
+        assert t_stop == 10 * PERIOD_US
+        texts = []
+
+        def fell_back(x):
+            texts.append(x)
+            return any(t.startswith("lockstep: no setpoint") and t.endswith("falling back to "
+                                                                              "real time")
+                       for t in statustexts(texts))
+
+        msg, seen = cl.until(fell_back, 2.0)
+        assert msg is not None and msg.get_type() == "STATUSTEXT"
+        assert srv.all_counters["lockstep_fallbacks"] == 1
+        cl.drain(0.4)
+        assert srv.core.t_us > t_stop + 50 * PERIOD_US          # time runs on without setpoints
+        # answering the latest sample brings lockstep back
+        for _ in range(20):
+            odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)
+            cl.send(cl.setpoint(odo.time_usec // 1000))
+            if srv.in_lockstep:
+                break
+        assert srv.in_lockstep
+        t_back = srv.core.t_us
+        cl.drain(0.15)                                           # < the 0.3 s timeout
+        assert srv.core.t_us == t_back
+
+
+def test_offboard_loss_is_met_even_when_the_lockstep_offboard_dies():
+    m = BASE.replace("plant", lockstep_timeout_s=0.2, start="hover",
+                     start_position_ned_m=(0.0, 0.0, -1.5))
+    with serve(m, lockstep=True) as (srv, cl, n):
+        odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
+        t = odo.time_usec
+        for k in range(int(1.2 * 250)):
+            extra = []
+            if k == 260:
+                extra = [mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0)]
+            cl.send(cl.setpoint(t // 1000), *extra)
+            odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)
+            t = odo.time_usec
+        assert srv.core.autopilot.mode == "OFFBOARD"
+        hb, seen = cl.until(lambda x: x.get_type() == "HEARTBEAT"
+                            and x.custom_mode == px4.custom_mode("HOLD"), 4.0)
+        assert hb is not None and hb.system_status == px4.MAV_STATE_CRITICAL
+        texts = [text_of(x) for x in seen if x.get_type() == "STATUSTEXT"]
+        assert any("lockstep" in x for x in texts) and any("Failsafe" in x for x in texts)
+
+
+# ---------------------------------------------------------------------------------- recorder
+class Recorder:
+    def __init__(self):
+        self.records, self.events = [], []
+
+    def record(self, topic, t_ns, message):
+        self.records.append((topic, t_ns, message))
+
+    def event(self, t_ns, level, name, text):
+        self.events.append((t_ns, level, name, text))
+
+
+def test_recorder_gets_truth_mavlink_both_ways_and_events():
+    jsonschema = pytest.importorskip("jsonschema")
+    from wirelog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
+
+    rec = Recorder()
+    with serve(lockstep=True, recorder=rec) as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        for k in range(300):                                    # 1.2 s
+            cl.send(cl.setpoint(srv.core.t_us // 1000))
+            cl.datagram(1.0)
+        cl.send(cl.setpoint(srv.core.t_us // 1000),
+                mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
+        cl.datagram(1.0)
+    truth = [r for r in rec.records if r[0] == "/truth"]
+    assert len(truth) == 301
+    assert [r[1] for r in truth] == [(k + 1) * PERIOD_US * 1000 for k in range(301)]
+    jsonschema.validate(truth[-1][2], TRUTH)
+    odo = [r for r in rec.records if r[0] == "/mavlink/out/ODOMETRY"]
+    assert len(odo) >= 302 and "mavpackettype" not in odo[-1][2]
+    jsonschema.validate(odo[-1][2], mavlink_schema("ODOMETRY"))
+    sp = [r for r in rec.records if r[0] == "/mavlink/in/SET_ATTITUDE_TARGET"]
+    assert len(sp) == 301
+    av = [r for r in rec.records if r[0] == "/mavlink/out/STATUSTEXT"]
+    assert av and isinstance(av[0][2]["text"], str)
+    assert any(e[2] == "arming" and "Armed" in e[3] for e in rec.events)
+    assert all(e[1] in LOG_LEVELS for e in rec.events)
+
+
+def test_no_recorder_no_logging_and_counters_add_up():
+    with serve(lockstep=True) as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        for k in range(20):
+            cl.send(cl.setpoint(srv.core.t_us // 1000))
+            cl.datagram(1.0)
+        c = srv.all_counters
+        assert c["steps"] == 20 and c["setpoints_accepted"] == 20
+        assert c["packets_in"] == 20 and c["datagrams_in"] == 20
+        assert c["packets_out"] > 60
+        assert 21 <= c["datagrams_out"] <= 2 * 21           # API: one per step (+ boot); GCS: when due
+
+
+def test_signing_drops_unsigned_packets_except_heartbeat():
+    key = bytes(range(32))
+    with serve(signing_key=key) as (srv, cl, n):
+        hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        assert hb._header.incompat_flags & 1                      # the plant signs
+        cl.drain(1.0)
+        ack, seen = cl.command(400, 1.0)                              # signed: accepted
+        assert ack is not None and ack.result == 0
+        plain = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
+        data = mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 0.0, 0, 0, 0, 0, 0, 0).pack(plain)
+        cl.send_raw(data)
+        ack, _ = cl.command(512, 148.0)                            # signed, after the unsigned
+        assert ack is not None
+        assert srv.core.autopilot.armed and srv.all_counters["unsigned_dropped"] == 1
+
+
+# ---------------------------------------------------------------------------------- the process
+def _plant_cmd(*args):
+    return [sys.executable, "-m", "aerotool.cli", "plant", *args]
+
+
+def test_aerotool_plant_bad_mission_or_flag_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicle]\nmass_kgg = 1\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    for args, needle in (((str(bad),), "mass_kgg"), (("--speed", "0"), "--speed"),
+                         ((str(tmp_path / "missing.toml"),), "not found")):
+        r = subprocess.run(_plant_cmd(*args), capture_output=True, text=True, timeout=30,
+                           cwd=REPO, env=env)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
+
+
+def test_aerotool_plant_runs_until_sigterm_and_exits_0():
+    n = free_instance(90)
+    cl = Client(px4.CLIENT_API_PORT + n, px4.PLANT_API_PORT + n)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    p = subprocess.Popen(_plant_cmd("--instance", str(n), "--speed", "2"), cwd=REPO, env=env,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        hb, seen = cl.until(lambda m: m.get_type() == "HEARTBEAT", 15.0)
+        assert hb is not None and hb.autopilot == mav_mod.MAV_AUTOPILOT_PX4
+        odo, _ = cl.until(lambda m: m.get_type() == "ODOMETRY" and m.time_usec > 400_000, 5.0)
+        assert odo is not None
+    finally:
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=10)
+        cl.close()
+    assert p.returncode == 0, err
+    assert "Traceback" not in err
