@@ -5,15 +5,56 @@ h > 0 in free space, h < 0 is penetration. Points y are world NED, metres.
 
 `h_n(y0, y1, y2) -> (h_m, n0, n1, n2)` takes and returns plain floats: it sits in the plant's
 per-step hot path (PERFORMANCE.md rule 1: no small-array numpy there).
+
+Passive decomposition (THEORY 2.1-2.4, 3.1), also plain floats (the controller's per-step path):
+`decompose(y, ydot, mass_kg) -> Decomposition` gives, at the tool tip y with velocity ydot (NED):
+h, n, Delta_T = [t1 t2] (orthonormal tangent columns), v_l = Delta_T^T ydot, v_h = n^T ydot = hdot,
+the local coordinates q_l(y) (constant along the normals), B = ((dq_l/dy) Delta_T)^-1 so that
+v_l = B qdot_l, Bdot, and the coupling matrices Q_l = m Delta_T^T Deltadot_T (2x2, skew),
+Q_lh = m Delta_T^T ndot (2x1) and Q_hl = -Q_lh^T (1x2); Q_h = 0 since |grad h| = 1.
+Matrices are tuples of rows: B = ((B11, B12), (B21, B22)); Q_lh and Q_hl are 2-tuples.
+
+Local coordinates q_l (THEORY 2.4):
+  plane     q_l = Delta_T^T (y - p)                 (m, m): t1 = (n x a)/|n x a|, t2 = n x t1
+  sphere    q_l = (polar angle from +e3 (down), azimuth atan2(p2, p1))   (rad, rad), p = y - c;
+            singular at the poles (sin = 0): keep the work area away from the vertical axis
+  cylinder  q_l = (azimuth atan2(p2, p1), y3)       (rad, m), vertical axis through the centre
+
+Planning inverse: `point(q, h_m=0.0)` is the position with local coordinates q at height h_m along
+the normal (h_m = 0: on the surface), `frame(q) -> (n, t1, t2)` the normal and tangents there, and
+`q_l(y)` the local coordinates of any point.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from .model import Surface
 
-__all__ = ["Plane", "Sphere", "Cylinder", "make_surface"]
+__all__ = ["Plane", "Sphere", "Cylinder", "Decomposition", "make_surface"]
+
+
+class Decomposition(NamedTuple):
+    """The passive decomposition at one tool-tip state (THEORY 2.2-2.4, 3.1); plain floats."""
+    h_m: float              # signed distance, m (> 0 free side)
+    n: tuple                # [3] unit normal grad h toward the free side, NED (= Delta_perp)
+    t1: tuple               # [3] first tangent column of Delta_T, NED
+    t2: tuple               # [3] second tangent column of Delta_T, NED
+    v_l: tuple              # [2] Delta_T^T ydot, m/s
+    v_h: float              # n^T ydot = hdot, m/s
+    q_l: tuple              # [2] local surface coordinates (units per surface kind)
+    B: tuple                # 2x2 rows: v_l = B qdot_l
+    Bdot: tuple             # 2x2 rows: dB/dt
+    Q_l: tuple              # 2x2 rows: m Delta_T^T Deltadot_T (skew), kg/s
+    Q_lh: tuple             # [2] m Delta_T^T ndot, kg/s
+    Q_hl: tuple             # [2] (row) m n^T Deltadot_T = -Q_lh^T, kg/s
+
+
+_I2 = ((1.0, 0.0), (0.0, 1.0))
+_Z2 = ((0.0, 0.0), (0.0, 0.0))
+_Z = (0.0, 0.0)
+_TINY = 1e-12
 
 
 class Plane:
@@ -27,10 +68,47 @@ class Plane:
         self.n = (nx / s, ny / s, nz / s)
         self.p = tuple(float(c) for c in point_ned_m)
         self.c = self.n[0] * self.p[0] + self.n[1] * self.p[1] + self.n[2] * self.p[2]
+        # tangent basis (THEORY 2.4): t1 = (n x a)/|n x a|, a = e3 (or e1 when n is near vertical)
+        n0, n1, n2 = self.n
+        a = (1.0, 0.0, 0.0) if abs(n2) > 0.9 else (0.0, 0.0, 1.0)
+        c0, c1, c2 = n1 * a[2] - n2 * a[1], n2 * a[0] - n0 * a[2], n0 * a[1] - n1 * a[0]
+        s = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        self.t1 = (c0 / s, c1 / s, c2 / s)
+        t0, t1_, t2_ = self.t1
+        self.t2 = (n1 * t2_ - n2 * t1_, n2 * t0 - n0 * t2_, n0 * t1_ - n1 * t0)
 
     def h_n(self, y0: float, y1: float, y2: float):
         n0, n1, n2 = self.n
         return n0 * y0 + n1 * y1 + n2 * y2 - self.c, n0, n1, n2
+
+    def q_l(self, y):
+        """Local coordinates Delta_T^T (y - p), m."""
+        p0, p1, p2 = y[0] - self.p[0], y[1] - self.p[1], y[2] - self.p[2]
+        a, b = self.t1, self.t2
+        return (a[0] * p0 + a[1] * p1 + a[2] * p2, b[0] * p0 + b[1] * p1 + b[2] * p2)
+
+    def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
+        """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
+        n, a, b = self.n, self.t1, self.t2
+        y0, y1, y2 = y
+        u0, u1, u2 = ydot
+        p0, p1, p2 = y0 - self.p[0], y1 - self.p[1], y2 - self.p[2]
+        return Decomposition(
+            n[0] * p0 + n[1] * p1 + n[2] * p2, n, a, b,
+            (a[0] * u0 + a[1] * u1 + a[2] * u2, b[0] * u0 + b[1] * u1 + b[2] * u2),
+            n[0] * u0 + n[1] * u1 + n[2] * u2,
+            (a[0] * p0 + a[1] * p1 + a[2] * p2, b[0] * p0 + b[1] * p1 + b[2] * p2),
+            _I2, _Z2, _Z2, _Z, _Z)
+
+    def frame(self, q):
+        """(n, t1, t2) at local coordinates q (constant for a plane)."""
+        return self.n, self.t1, self.t2
+
+    def point(self, q, h_m: float = 0.0):
+        """p + t1 q1 + t2 q2 + n h_m: the point of local coordinates q at height h_m, NED m."""
+        a, b, n, p = self.t1, self.t2, self.n, self.p
+        q0, q1 = q
+        return tuple(p[i] + a[i] * q0 + b[i] * q1 + n[i] * h_m for i in range(3))
 
 
 class Sphere:
@@ -50,6 +128,59 @@ class Sphere:
             return -self.r, 0.0, 0.0, -1.0
         return rho - self.r, p0 / rho, p1 / rho, p2 / rho
 
+    def q_l(self, y):
+        """(polar angle from +e3, azimuth), rad."""
+        c0, c1, c2 = self.center
+        p0, p1, p2 = y[0] - c0, y[1] - c1, y[2] - c2
+        return (math.atan2(math.sqrt(p0 * p0 + p1 * p1), p2), math.atan2(p1, p0))
+
+    def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
+        """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
+        c0, c1, c2 = self.center
+        p0, p1, p2 = y[0] - c0, y[1] - c1, y[2] - c2
+        rxy = math.sqrt(p0 * p0 + p1 * p1)
+        rho = math.sqrt(rxy * rxy + p2 * p2)
+        if rho < _TINY:
+            rho = _TINY
+        vt = math.atan2(rxy, p2)
+        vp = math.atan2(p1, p0)
+        st, ct = rxy / rho, p2 / rho            # sin vt >= 0, cos vt
+        if rxy > _TINY:
+            sp, cp = p1 / rxy, p0 / rxy
+        else:                                   # on the polar axis: vp = atan2(0, +-0)
+            sp, cp = math.sin(vp), math.cos(vp)
+        n = (st * cp, st * sp, ct)
+        e_t = (ct * cp, ct * sp, -st)
+        e_p = (-sp, cp, 0.0)
+        u0, u1, u2 = ydot
+        vl1 = e_t[0] * u0 + e_t[1] * u1 + e_t[2] * u2
+        vl2 = e_p[0] * u0 + e_p[1] * u1
+        vh = n[0] * u0 + n[1] * u1 + n[2] * u2
+        sts = st if st > 1e-9 else 1e-9         # pole guard (B is singular there)
+        vt_dot = vl1 / rho
+        vp_dot = vl2 / (rho * sts)
+        m = mass_kg
+        ql = m * ct * vp_dot
+        return Decomposition(
+            rho - self.r, n, e_t, e_p, (vl1, vl2), vh, (vt, vp),
+            ((rho, 0.0), (0.0, rho * st)),
+            ((vh, 0.0), (0.0, vh * st + rho * ct * vt_dot)),
+            ((0.0, -ql), (ql, 0.0)),
+            (m * vt_dot, m * st * vp_dot),
+            (-m * vt_dot, -m * st * vp_dot))
+
+    def frame(self, q):
+        """(n, e_vt, e_vp) at local coordinates q = (polar angle, azimuth)."""
+        st, ct, sp, cp = math.sin(q[0]), math.cos(q[0]), math.sin(q[1]), math.cos(q[1])
+        return (st * cp, st * sp, ct), (ct * cp, ct * sp, -st), (-sp, cp, 0.0)
+
+    def point(self, q, h_m: float = 0.0):
+        """c + (r + h_m) n(q): the point of local coordinates q at height h_m, NED m."""
+        n, _, _ = self.frame(q)
+        s = self.r + h_m
+        c = self.center
+        return (c[0] + s * n[0], c[1] + s * n[1], c[2] + s * n[2])
+
 
 class Cylinder:
     """Vertical cylinder (axis along e3 through (c1, c2)): h = |(y1-c1, y2-c2)| - r."""
@@ -66,6 +197,40 @@ class Cylinder:
         if rho < 1e-12:
             return -self.r, 1.0, 0.0, 0.0
         return rho - self.r, p0 / rho, p1 / rho, 0.0
+
+    def q_l(self, y):
+        """(azimuth atan2(p2, p1) rad, y3 m)."""
+        return (math.atan2(y[1] - self.center[1], y[0] - self.center[0]), float(y[2]))
+
+    def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
+        """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
+        p0, p1 = y[0] - self.center[0], y[1] - self.center[1]
+        rho = math.sqrt(p0 * p0 + p1 * p1)
+        if rho < _TINY:
+            c, s, rho = 1.0, 0.0, _TINY
+        else:
+            c, s = p0 / rho, p1 / rho
+        u0, u1, u2 = ydot
+        vl1 = -s * u0 + c * u1
+        vh = c * u0 + s * u1
+        vp_dot = vl1 / rho
+        m = mass_kg
+        return Decomposition(
+            rho - self.r, (c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0), (vl1, u2), vh,
+            (math.atan2(p1, p0), y[2]),
+            ((rho, 0.0), (0.0, 1.0)), ((vh, 0.0), (0.0, 0.0)), _Z2,
+            (m * vp_dot, 0.0), (-m * vp_dot, 0.0))
+
+    def frame(self, q):
+        """(n, e_vp, e3) at local coordinates q = (azimuth, y3)."""
+        c, s = math.cos(q[0]), math.sin(q[0])
+        return (c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0)
+
+    def point(self, q, h_m: float = 0.0):
+        """The point of local coordinates q = (azimuth, y3) at height h_m, NED m."""
+        c, s = math.cos(q[0]), math.sin(q[0])
+        k = self.r + h_m
+        return (self.center[0] + k * c, self.center[1] + k * s, float(q[1]))
 
 
 def make_surface(cfg: Surface):

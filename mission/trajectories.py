@@ -1,0 +1,150 @@
+"""Desired tool-tip trajectories q_d(t) on the surface, in local surface coordinates (THEORY 3.2).
+
+`make_trajectory(task, q0, duration_s=None, blend_s=DEFAULT_BLEND_S)` builds the `[task]
+trajectory` as offsets from the start point q0 (the contact point), over the force phase:
+
+  hold       q_d = q0
+  line       q0 + A s(t / L): minimum-jerk to the total offset A over L = min(period, duration)
+  sine       q0 + A sin(2 pi tau / T) per axis
+  circle     q0 + r (cos(2 pi tau / T) - 1, sin(2 pi tau / T)), r = A[0]: starts at q0, centre
+             at q0 - (r, 0)
+  waypoints  minimum-jerk segments through the offsets W_1 .. W_N, W_i reached at t = i D / N
+             (stop at each waypoint)
+
+Smooth everywhere (no velocity or acceleration jumps): `line` and `waypoints` are minimum-jerk
+(zero velocity and acceleration at both ends of every segment); `sine` and `circle` run on a warped
+time tau(t) whose rate tau' rises smoothly from 0 to 1 over blend_s at the start and falls back to
+0 over blend_s before the end of the phase, so they start and end at rest. Before t = 0 the
+trajectory is q0 at rest; after the end it rests at its final point.
+
+`Trajectory.at(t_s) -> (q, qdot, qddot)`, each a 2-tuple of plain floats (controller hot path).
+Units: those of the surface coordinates (plane m; sphere rad; cylinder rad, m), per s, per s^2.
+Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["Trajectory", "make_trajectory", "DEFAULT_BLEND_S", "KINDS"]
+
+DEFAULT_BLEND_S = 1.0
+"""Start/stop blend time of sine and circle (time-warp ramp), s (capped at half the duration)."""
+
+KINDS = ("hold", "line", "sine", "circle", "waypoints")
+
+
+def _mj(x: float):
+    """Minimum-jerk s(x) = 10x^3 - 15x^4 + 6x^5 on [0, 1] with ds/dx, d2s/dx2 (clamped outside)."""
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0
+    x2 = x * x
+    return (x2 * x * (10.0 + x * (-15.0 + 6.0 * x)),
+            30.0 * x2 * (1.0 - x) * (1.0 - x),
+            60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)))
+
+
+def _mj_int(x: float) -> float:
+    """Integral of s from 0 to x, x in [0, 1]: 2.5x^4 - 3x^5 + x^6."""
+    x4 = x * x * x * x
+    return x4 * (2.5 + x * (-3.0 + x))
+
+
+class Trajectory:
+    """q_d(t) = q0 + offset(t), t = 0 at the start of the force phase (s)."""
+
+    def __init__(self, kind: str, q0, amplitude_q=(0.0, 0.0), period_s: float = 1.0,
+                 waypoints_q=(), duration_s: float = 1.0, blend_s: float = DEFAULT_BLEND_S):
+        if kind not in KINDS:
+            raise ValueError(f"unknown trajectory kind {kind!r}")
+        if duration_s <= 0.0 or period_s <= 0.0:
+            raise ValueError("trajectory duration and period must be > 0")
+        if kind == "waypoints" and not waypoints_q:
+            raise ValueError("waypoints trajectory needs at least one waypoint")
+        self.kind = kind
+        self.q0 = (float(q0[0]), float(q0[1]))
+        self.amplitude = (float(amplitude_q[0]), float(amplitude_q[1]))
+        self.period_s = float(period_s)
+        self.duration_s = float(duration_s)
+        self.waypoints = tuple((float(w[0]), float(w[1])) for w in waypoints_q)
+        self.blend_s = max(0.0, min(float(blend_s), 0.5 * self.duration_s))
+        self.line_s = min(self.period_s, self.duration_s)
+        self.omega = 2.0 * math.pi / self.period_s
+        tb = self.blend_s
+        self.tau_end = self.duration_s - tb        # total warped time (each blend loses tb / 2)
+
+    # --------------------------------------------------------------- time warp (sine, circle)
+    def _warp(self, t: float):
+        """(tau, tau', tau'') of the warped time."""
+        D, tb = self.duration_s, self.blend_s
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0
+        if t >= D:
+            return self.tau_end, 0.0, 0.0
+        if tb <= 0.0:
+            return t, 1.0, 0.0
+        if t < tb:
+            x = t / tb
+            s, ds, _ = _mj(x)
+            return tb * _mj_int(x), s, ds / tb
+        if t > D - tb:
+            x = (D - t) / tb
+            s, ds, _ = _mj(x)
+            return self.tau_end - tb * _mj_int(x), s, -ds / tb
+        return t - 0.5 * tb, 1.0, 0.0
+
+    def at(self, t_s: float):
+        """(q_d, qdot_d, qddot_d) at time t_s since the start of the phase, each a 2-tuple."""
+        q0a, q0b = self.q0
+        kind = self.kind
+        if kind == "hold":
+            return (q0a, q0b), (0.0, 0.0), (0.0, 0.0)
+        if kind == "line":
+            s, ds, dds = _mj(t_s / self.line_s)
+            L = self.line_s
+            A0, A1 = self.amplitude
+            return ((q0a + A0 * s, q0b + A1 * s), (A0 * ds / L, A1 * ds / L),
+                    (A0 * dds / (L * L), A1 * dds / (L * L)))
+        if kind == "waypoints":
+            N = len(self.waypoints)
+            seg = self.duration_s / N
+            if t_s <= 0.0:
+                return (q0a, q0b), (0.0, 0.0), (0.0, 0.0)
+            i = min(int(t_s / seg), N - 1)
+            a = self.waypoints[i - 1] if i > 0 else (0.0, 0.0)
+            b = self.waypoints[i]
+            s, ds, dds = _mj((t_s - i * seg) / seg)
+            d0, d1 = b[0] - a[0], b[1] - a[1]
+            return ((q0a + a[0] + d0 * s, q0b + a[1] + d1 * s),
+                    (d0 * ds / seg, d1 * ds / seg),
+                    (d0 * dds / (seg * seg), d1 * dds / (seg * seg)))
+        # sine, circle: f(tau) with tau warped; q' = f'(tau) tau', q'' = f''(tau) tau'^2 + f' tau''
+        tau, w1, w2 = self._warp(t_s)
+        om = self.omega
+        sn, cs = math.sin(om * tau), math.cos(om * tau)
+        if kind == "sine":
+            A0, A1 = self.amplitude
+            f0, f1 = A0 * sn, A1 * sn
+            g0, g1 = A0 * om * cs, A1 * om * cs                     # df/dtau
+            h0, h1 = -A0 * om * om * sn, -A1 * om * om * sn         # d2f/dtau2
+        else:  # circle
+            r = self.amplitude[0]
+            f0, f1 = r * (cs - 1.0), r * sn
+            g0, g1 = -r * om * sn, r * om * cs
+            h0, h1 = -r * om * om * cs, -r * om * om * sn
+        return ((q0a + f0, q0b + f1), (g0 * w1, g1 * w1),
+                (h0 * w1 * w1 + g0 * w2, h1 * w1 * w1 + g1 * w2))
+
+    def final(self):
+        """The point where the trajectory comes to rest (t >= duration)."""
+        return self.at(self.duration_s + 1.0)[0]
+
+
+def make_trajectory(task, q0, duration_s: float | None = None,
+                    blend_s: float = DEFAULT_BLEND_S) -> Trajectory:
+    """The `[task]` trajectory from q0 over the force phase (default duration: force_duration_s)."""
+    return Trajectory(task.trajectory, q0, task.trajectory_amplitude_q, task.trajectory_period_s,
+                      task.trajectory_waypoints_q,
+                      task.force_duration_s if duration_s is None else duration_s, blend_s)

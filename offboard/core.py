@@ -1,0 +1,817 @@
+"""The offboard controller's pure core: `OffboardCore(mission).step(Sample) -> Output`.
+
+No sockets, files or clock: every timer, ramp and integrator runs on the sample time stamps
+(`Sample.t_us`, the plant's simulated time), so a lockstep run is reproducible. The MAVLink shell
+(`offboard.client`) builds a `Sample` from ODOMETRY + TOOL_WRENCH + HEARTBEAT/EXTENDED_SYS_STATE,
+sends `Output.rates_sp_frd_rad_s` / `thrust_norm` as SET_ATTITUDE_TARGET, turns `requests` into
+COMMAND_LONGs and logs `events` and `status` (LOG.md /offboard/status).
+
+Phases (status "phase"): preflight -> [takeoff] -> [goto] -> [approach] -> [force] -> [retreat]
+-> hold -> [land] -> done; a failure anywhere -> abort. The [..] ones are those of `[task] phases`;
+"hold" (HOLD_AFTER_HYBRID_S of free flight, to damp the internal dynamics) follows the last hybrid
+phase.
+
+- preflight: zero-thrust setpoints (free-flight position hold instead if the vehicle is already
+  airborne); after 1 s of stream, request "offboard" and "arm" (re-sent every REQUEST_RETRY_S
+  until reflected). The mission starts once armed and in OFFBOARD (give up after
+  PREFLIGHT_TIMEOUT_S).
+- takeoff / goto / hold: free-flight control of the centre of mass (`control.free_flight`):
+  minimum-jerk position reference, level attitude at the start heading (the yaw when the mission
+  started). goto puts the tool tip at start_tip_ned_m and settles for goto_duration_s.
+- approach / force / retreat: the hybrid controller, THEORY 10: decomposition at the tip,
+  tangential (13), normal (14) or (15), u_d (16) (+ the optional damping injection
+  `[controller] internal_damping_1_s`, `control.internal_damping`; 0 = the paper's laws),
+  decoding (17) in closed form, nu3 per nu3_mode (yaw: with the feed-forward of nu3_ref),
+  omegadot_d = Sigma nudot, integrated to omega_d (initialised to the measured omega when the
+  hybrid law starts). Rate contract with the plant (which ramps from the previous setpoint to the
+  new one over one period T): send sp_k = omega_d(t_k) + omegadot_d,k T.
+  * approach: (13) holds q0 = q_l(start tip), (14) drives h toward h* (approach_h_star_m) along
+    a shaped reference (`approach_reference`): minimum-jerk from the current h to h*, then a slow
+    creep into the surface until the switch, so the switch does not depend on an impact
+    (k_p |h*| alone is below contact_on_n with the default gains). Abort without contact within
+    approach_timeout_s.
+  * the contact switch uses the FORCE SENSOR only: f_h = n . (R f_frd) (THEORY 3.4).
+    (14) -> (15) when f_h > contact_on_n for contact_debounce_s; (15) -> (14) when
+    f_h < contact_off_n for contact_off_debounce_s (the first sample at or past the debounce time
+    switches). At each switch into (15): I_f = 0 and f_d ramps to force_desired_n over
+    force_ramp_time_s along a minimum-jerk S-curve, starting from the f_h measured at the switch
+    (clamped to [0, force_desired_n]) so that u_h is continuous across the switch; the ramp
+    restarts at every re-contact, not only after the first (a step would excite the internal
+    dynamics, THEORY item 9); |k_i I_f| <= force_integral_limit_n.
+    A stale force stream (none yet, or the newest sample older than force_stale_s) is "no contact
+    information": no switch into (15), friction compensation off, one warning per stale episode,
+    and if it happens during (15) the law falls back to (14) at once (safest: (15) without force
+    feedback would push blindly with the feed-forward -f_d, and its integral would wind up); the
+    last (15) output is blended out over force_ramp_time_s on top of (14) (S-curve), because the
+    surface is probably still pushing back and a step in u_h would kick the internal dynamics. A
+    real contact loss (f_h < contact_off_n) switches without the blend: the surface force has
+    already gone.
+  * force: (13) with friction compensation from the measured f_l tracks
+    q_d(t) = q_contact + trajectory offset (mission.trajectories), t from the first switch into
+    (15), for force_duration_s.
+  * retreat: if still pushing ((15)), first unload: f_d ramps down to 0 over force_ramp_time_s
+    (the same S-curve);
+    then (14) with a minimum-jerk reference from the current h to +retreat_distance_m over
+    retreat_duration_s, holding the final q_d.
+- land: request "land" (AUTO.LAND lands and disarms); "completed" once landed and disarmed;
+  land_timeout_s -> aborted. Without a land phase the mission ends with a "hold" request.
+- monitor (takeoff .. hold): |omega| > max_rate_rad_s, tilt > max_tilt_deg or
+  |(nu1, nu2)| > max_nu_rad_s -> request "hold", abort with the reason.
+- the autopilot leaving OFFBOARD (or disarming) on its own during the mission -> abort.
+
+Status (LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
+hybrid phases and None in free flight; force_normal_n is NaN (logged as null) when there is no
+fresh force sample or outside the hybrid phases; q_d_m is NaN outside the hybrid phases;
+force_desired_n is 0 unless (15) is in force; thrust_n is the lambda sent (clamped to
+[0, max_thrust_n]).
+
+After `done`, `step` keeps returning free-flight hold setpoints (honoured only in OFFBOARD).
+A sample whose t_us is not newer than the last one gets the previous setpoint again, with no
+requests or events, and changes no state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from mission.model import G_M_S2, MissionError
+from mission.surfaces import make_surface
+from mission.trajectories import make_trajectory
+
+from . import control as C
+
+__all__ = ["Sample", "Output", "OffboardCore", "HOLD_AFTER_HYBRID_S", "REQUEST_RETRY_S",
+           "PREFLIGHT_TIMEOUT_S", "STATUS_FIELDS"]
+
+HOLD_AFTER_HYBRID_S = 2.0
+"""Free-flight hold after the hybrid phases, before landing, s."""
+REQUEST_RETRY_S = 1.0
+"""A request not yet reflected in the samples is sent again after this much sample time, s."""
+PREFLIGHT_TIMEOUT_S = 20.0
+"""Give up when not armed and in OFFBOARD this long after the stream started, s."""
+STREAM_BEFORE_REQUEST_S = 1.0
+"""Setpoint stream length before requesting OFFBOARD / arming (PX4 needs >= 1 s), s."""
+TAKEOFF_SETTLE_TIMEOUT_S = 5.0
+"""Take-off proceeds after the reference ends + this even if not settled (with a warning), s."""
+FREE_MAX_SPEED_M_S = 0.75
+"""Peak speed of the free-flight minimum-jerk references (take-off, go-to), m/s."""
+FREE_MAX_TILT_RAD = math.radians(30.0)
+"""Tilt limit of the free-flight controller, rad."""
+NU3_LIMIT_RAD_S = 3.0
+"""Clamp of the nu3 reference in nu3_mode = yaw, rad/s."""
+SMOOTH_RAMP = True
+"""f_d follows a minimum-jerk S-curve over force_ramp_time_s (zero rate at both ends) instead of a
+straight line: a ramp whose rate jumps still kicks the undamped internal dynamics."""
+DISARM_AFTER_LANDED_S = 3.0
+"""In land: still armed this long after touching down -> request "disarm", s."""
+
+STATUS_FIELDS = ("t_s", "phase", "law", "force_desired_n", "force_normal_n", "q_l_m", "q_d_m",
+                 "nu", "thrust_n", "rates_sp_frd_rad_s")
+
+_NAN = float("nan")
+_HYBRID = ("approach", "force", "retreat")
+
+
+@dataclass
+class Sample:
+    """What the controller knows at one telemetry time."""
+    t_us: int                       # ODOMETRY time stamp (plant simulated time), us
+    position_ned_m: tuple           # [3] centre of mass
+    velocity_ned_m_s: tuple         # [3]
+    quaternion_wxyz: tuple          # [4] body FRD -> NED
+    body_rates_frd_rad_s: tuple     # [3]
+    wrench_time_us: int | None      # TOOL_WRENCH time_usec of the newest force sample (None: none)
+    force_frd_n: tuple              # [3] force of the environment on the tool, body FRD, N
+    torque_frd_nm: tuple            # [3] N m
+    armed: bool
+    mode: str | None                # "POSCTL" | "TAKEOFF" | "HOLD" | "LAND" | "OFFBOARD" | None
+    landed: bool                    # EXTENDED_SYS_STATE landed_state == ON_GROUND
+
+
+@dataclass
+class Output:
+    """What the controller answers to one sample."""
+    rates_sp_frd_rad_s: tuple       # [3] body-rate setpoint, rad/s
+    thrust_norm: float              # lambda / lambda_max clamped to [0, 1]
+    requests: list = field(default_factory=list)   # "offboard" | "arm" | "hold" | "land" | "disarm"
+    events: list = field(default_factory=list)     # (level, name, text)
+    status: dict = field(default_factory=dict)     # the LOG.md /offboard/status fields
+    done: bool = False
+    outcome: str | None = None      # "completed" | "aborted: <reason>"
+
+
+class _MinJerk3:
+    """Minimum-jerk straight line p0 -> p1 starting at t0_us over dur_s (rest at both ends)."""
+
+    def __init__(self, p0, p1, t0_us: int, dur_s: float):
+        self.p0 = tuple(p0)
+        self.d = tuple(b - a for a, b in zip(p0, p1))
+        self.t0_us = t0_us
+        self.dur_s = dur_s
+
+    def at(self, t_us: int):
+        x = (t_us - self.t0_us) * 1e-6 / self.dur_s
+        if x <= 0.0:
+            s = ds = dds = 0.0
+        elif x >= 1.0:
+            s, ds, dds = 1.0, 0.0, 0.0
+        else:
+            s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+            ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / self.dur_s
+            dds = 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (self.dur_s * self.dur_s)
+        p0, d = self.p0, self.d
+        return ((p0[0] + d[0] * s, p0[1] + d[1] * s, p0[2] + d[2] * s),
+                (d[0] * ds, d[1] * ds, d[2] * ds), (d[0] * dds, d[1] * dds, d[2] * dds))
+
+
+def _move_duration(p0, p1) -> float:
+    """Duration of a minimum-jerk move with peak speed FREE_MAX_SPEED_M_S (>= 2 s)."""
+    dist = math.sqrt(sum((b - a) ** 2 for a, b in zip(p0, p1)))
+    return max(2.0, 1.875 * dist / FREE_MAX_SPEED_M_S)
+
+
+APPROACH_SPEED_M_S = 0.15
+"""Peak normal speed of the minimum-jerk approach reference, m/s."""
+CREEP_SPEED_M_S = 0.05
+"""After the approach reference has reached h*, it creeps on into the surface at this speed until
+the contact switch, m/s (quasi-static contact: the force builds at about k_p times this)."""
+APPROACH_TIME_FRACTION = 0.6
+"""The minimum-jerk part of the approach lasts at most this fraction of approach_timeout_s (the
+speed rises for far start points), leaving the rest for the creep."""
+CREEP_FORCE_FACTOR = 4.0
+"""The creep stops at h* - CREEP_FORCE_FACTOR * contact_on_n / k_p (about that many times the
+switch threshold of contact force); the approach timeout then aborts."""
+
+
+def approach_reference(h0_m: float, h_star_m: float, t_s: float, kp: float, contact_on_n: float,
+                       max_duration_s: float = math.inf):
+    """The normal reference of (14) in the approach: (h_ref, hdot_ref, hddot_ref), m, m/s, m/s^2.
+
+    A minimum-jerk move from h0 (the tip height when the approach started) to h* with peak speed
+    APPROACH_SPEED_M_S (so the tip touches the surface slowly; but lasting at most max_duration_s,
+    the core passes APPROACH_TIME_FRACTION of approach_timeout_s), then a creep into the surface at
+    CREEP_SPEED_M_S, down to h* - CREEP_FORCE_FACTOR * contact_on_n / k_p. With a stiff surface the
+    creep builds the contact force quasi-statically (about k_p CREEP_SPEED per second), so the
+    contact switch does not depend on an impact transient: the paper's constant h* alone gives
+    only k_p |h*| of force (THEORY 3.3), which the default gains put below contact_on_n.
+    """
+    dist = h0_m - h_star_m
+    if dist <= 0.0:                              # already at/below h*: creep from where we are
+        t_a, dist = 0.0, 0.0
+        h_star_m = h0_m
+    else:
+        t_a = max(1.0, min(1.875 * dist / APPROACH_SPEED_M_S, max_duration_s))
+    if t_s < t_a:
+        x = t_s / t_a
+        s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / t_a
+        dds = 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (t_a * t_a)
+        return h0_m - dist * s, -dist * ds, -dist * dds
+    h_floor = h_star_m - CREEP_FORCE_FACTOR * contact_on_n / kp
+    h = h_star_m - CREEP_SPEED_M_S * (t_s - t_a)
+    if h <= h_floor:
+        return h_floor, 0.0, 0.0
+    return h, -CREEP_SPEED_M_S, 0.0
+
+
+class OffboardCore:
+    """The hybrid force/motion controller and its task phases. Pure; see the module doc."""
+
+    def __init__(self, mission):
+        self.mission = mission
+        v, c, t = mission.vehicle, mission.controller, mission.task
+        d = tuple(float(x) for x in mission.tool.tip_offset_frd_m)
+        if abs(d[1]) > 1e-9:
+            raise MissionError(f"{mission.path or '<mission>'}: [tool] tip_offset_frd_m: expected "
+                               f"d2 = 0 (the tool tip in the body x-z plane; decoding (17) and "
+                               f"Sigma (19) assume it), got {list(d)}")
+        self.d = d
+        self.d1, self.d3, self.alpha = C.sigma_consts(d)
+        self.m = float(v.mass_kg)
+        self.g = G_M_S2
+        self.lam_max = float(v.max_thrust_n)
+        self.T = 1.0 / mission.plant.control_rate_hz
+        self.T_us = int(round(1e6 * self.T))
+        self.c = c
+        self.task = t
+        self.surface = make_surface(mission.surface)
+        kind = self.surface.kind
+        self.periodic = {"plane": (False, False), "sphere": (False, True),
+                         "cylinder": (True, False)}[kind]
+        self.stale_us = int(round(c.force_stale_s * 1e6))
+        self.on_us = int(round(c.contact_debounce_s * 1e6))
+        self.off_us = int(round(c.contact_off_debounce_s * 1e6))
+        self.if_limit = c.force_integral_limit_n / c.force_ki_1_s
+        self.max_tilt = math.radians(c.max_tilt_deg)
+        self.q0 = self.surface.q_l(t.start_tip_ned_m)
+        # the plan after pre-flight
+        plan = [p for p in ("takeoff", "goto", "approach", "force", "retreat") if p in t.phases]
+        if any(p in plan for p in _HYBRID):
+            plan.append("hold")
+        if "land" in t.phases:
+            plan.append("land")
+        self.plan = plan
+        self.plan_i = -1
+        # state
+        self.phase = "preflight"
+        self.t_us = None                 # last sample time
+        self.t_stream0_us = None
+        self.t_phase_us = 0
+        self.requested = {}              # request name -> last t_us sent
+        self.done = False
+        self.outcome = None
+        self.last_out = None
+        self.yaw0 = 0.0
+        self.hold_p = None               # free-flight hold target (CoM), NED m
+        self.ref = None                  # _MinJerk3 of the free-flight phases
+        self.settle_until_us = 0
+        self.landed_since_us = None
+        self.end_kind = None             # what the final wait is for: "hold" | "disarm"
+        self.sat_warned = False
+        self._reset_hybrid()
+
+    # ---------------------------------------------------------------- hybrid state
+    def _reset_hybrid(self):
+        self.law = None                  # "approach" (14) | "force" (15) | None (free flight)
+        self.omega_d = None
+        self.wdot_prev = (0.0, 0.0, 0.0)
+        self.I_f = 0.0
+        self.on_since = None
+        self.off_since = None
+        self.ramp_t0_us = 0
+        self.stale_warned = False
+        self.contacted = False           # first switch into (15) happened
+        self.traj = None
+        self.traj_t0_us = 0
+        self.q_hold = self.q0
+        self.h_ref = None                # retreat: _MinJerk of h
+        self.unload_from = 0.0
+        self.unload_t0_us = None
+        self.h0 = _NAN                   # approach reference start height (NaN: restart)
+        self.h_t0_us = 0
+        self.f_d = 0.0
+        self.f_d0 = 0.0                  # f_d at the start of the ramp
+        self.u_h_last = 0.0              # the last u_h sent, N
+        self.carry_from = None           # u_h of (15) when a stale stream forced (14), N
+        self.carry_u = 0.0               # its remaining blend amplitude, N
+        self.carry_t0_us = 0
+
+    # ---------------------------------------------------------------- helpers
+    def _request(self, out, name, t_us):
+        last = self.requested.get(name)
+        if last is None or t_us - last >= int(REQUEST_RETRY_S * 1e6):
+            self.requested[name] = t_us
+            out.requests.append(name)
+
+    def _event(self, out, level, name, text):
+        out.events.append((level, name, text))
+
+    def _enter(self, out, phase, s, why=""):
+        self.phase = phase
+        self.t_phase_us = s.t_us
+        self._event(out, "info", "phase",
+                    f"{phase} at t = {s.t_us * 1e-6:.3f} s" + (f" ({why})" if why else ""))
+
+    def _abort(self, out, s, reason):
+        self.done = True
+        self.outcome = f"aborted: {reason}"
+        self.phase = "abort"
+        self.law = None
+        self.hold_p = tuple(s.position_ned_m)
+        self.requested.pop("hold", None)
+        self._request(out, "hold", s.t_us)
+        self._event(out, "error", "abort", f"t = {s.t_us * 1e-6:.3f} s: {reason}")
+
+    def _finish(self, out, s):
+        self.done = True
+        self.outcome = "completed"
+        self.phase = "done"
+        self.law = None
+        self._event(out, "info", "phase", f"done at t = {s.t_us * 1e-6:.3f} s: completed")
+
+    # ---------------------------------------------------------------- the step
+    def step(self, s: Sample) -> Output:
+        """One control step for one telemetry sample."""
+        if self.t_us is not None and s.t_us <= self.t_us:
+            lo = self.last_out
+            return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),
+                          lo.done, lo.outcome)
+        dt_us = 0 if self.t_us is None else s.t_us - self.t_us
+        self.t_us = s.t_us
+        out = Output((0.0, 0.0, 0.0), 0.0)
+        if self.t_stream0_us is None:
+            self.t_stream0_us = s.t_us
+            c = self.c
+            if c.nu3_mode == "stabilize" and c.nu3_eps <= 1.0:
+                self._event(out, "warning", "nu3_eps",
+                            f"nu3_eps = {c.nu3_eps:g} <= 1: the nu3-action (26) cannot rotate "
+                            f"(nu1, nu2) into the safe half-plane (THEORY 8)")
+        R = C.quat_to_rot(s.quaternion_wxyz)
+        w = s.body_rates_frd_rad_s
+        nu = C.omega_to_nu(self.d1, self.d3, self.alpha, w)
+        self._nu = nu
+        self._st = (None, 0.0, _NAN, None, None)   # law, f_d, f_h, q_l, q_d (hybrid sets it)
+
+        if not self.done:
+            self._supervise(out, s, R, w, nu)
+        elif self.phase == "abort" and s.mode == "OFFBOARD" and s.armed:
+            self._request(out, "hold", s.t_us)   # the abort's "hold" not reflected yet: re-send
+        if self.done:
+            rates, lam = self._free_hold(s, R)
+        elif self.phase == "preflight":
+            rates, lam = self._preflight(out, s, R)
+        elif self.phase in _HYBRID:
+            rates, lam = self._hybrid(out, s, R, w, nu, dt_us)
+        else:
+            rates, lam = self._free(out, s, R)
+            if self.done:                 # finished inside (end of plan)
+                rates, lam = self._free_hold(s, R)
+        if self.law is None:
+            self.omega_d = None
+
+        if lam > self.lam_max:
+            if not self.sat_warned and self.phase != "preflight":
+                self.sat_warned = True
+                self._event(out, "warning", "thrust_saturated",
+                            f"t = {s.t_us * 1e-6:.3f} s: lambda = {lam:.2f} N > max_thrust_n = "
+                            f"{self.lam_max:g} N (clamped)")
+            lam = self.lam_max
+        elif lam < 0.0:
+            lam = 0.0
+        out.rates_sp_frd_rad_s = rates
+        out.thrust_norm = lam / self.lam_max
+        out.done = self.done
+        out.outcome = self.outcome
+        law, f_d, f_h, q_l, q_d = self._st
+        if q_l is None:
+            y, _ = C.tip_state(s.position_ned_m, s.velocity_ned_m_s, R, w, self.d)
+            q_l = self.surface.q_l(y)
+        out.status = {
+            "t_s": s.t_us * 1e-6,
+            "phase": self.phase,
+            "law": law,
+            "force_desired_n": f_d if law == "force" else 0.0,
+            "force_normal_n": f_h,
+            "q_l_m": [q_l[0], q_l[1]],
+            "q_d_m": [q_d[0], q_d[1]] if q_d is not None else [_NAN, _NAN],
+            "nu": [nu[0], nu[1], nu[2]],
+            "thrust_n": lam,
+            "rates_sp_frd_rad_s": [rates[0], rates[1], rates[2]],
+        }
+        self.last_out = out
+        return out
+
+    # ---------------------------------------------------------------- supervision
+    def _supervise(self, out, s, R, w, nu):
+        """Mode loss and the internal-dynamics monitor (before the phase logic)."""
+        ph = self.phase
+        if ph in ("preflight", "land") or self.end_kind is not None:
+            return
+        if s.mode != "OFFBOARD":
+            self._abort(out, s, f"mode lost: the autopilot left OFFBOARD for {s.mode or 'unknown'}")
+            return
+        if not s.armed:
+            self._abort(out, s, "disarmed during the mission")
+            return
+        c = self.c
+        wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        if wn > c.max_rate_rad_s:
+            self._abort(out, s, f"internal dynamics: |omega| = {wn:.2f} rad/s > max_rate_rad_s "
+                                f"= {c.max_rate_rad_s:g} in {ph}")
+            return
+        tilt = C.tilt_rad(R)
+        if tilt > self.max_tilt:
+            self._abort(out, s, f"internal dynamics: tilt = {math.degrees(tilt):.1f} deg > "
+                                f"max_tilt_deg = {c.max_tilt_deg:g} in {ph}")
+            return
+        n12 = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1])
+        if n12 > c.max_nu_rad_s:
+            self._abort(out, s, f"internal dynamics: |(nu1, nu2)| = {n12:.2f} rad/s > "
+                                f"max_nu_rad_s = {c.max_nu_rad_s:g} in {ph}")
+
+    # ---------------------------------------------------------------- pre-flight
+    def _preflight(self, out, s, R):
+        t = s.t_us
+        if s.armed and s.mode == "OFFBOARD":
+            self.yaw0 = C.euler_zyx(R)[0]
+            self.hold_p = tuple(s.position_ned_m)
+            self._event(out, "info", "start", f"mission started at t = {t * 1e-6:.3f} s "
+                                              f"(armed, OFFBOARD)")
+            self._next_phase(out, s, R)
+            if self.done:
+                return self._free_hold(s, R)
+            if self.phase in _HYBRID:
+                return self._hybrid(out, s, R, s.body_rates_frd_rad_s, self._nu, 0)
+            return self._free(out, s, R)
+        elapsed = t - self.t_stream0_us
+        if elapsed >= int(STREAM_BEFORE_REQUEST_S * 1e6):
+            if s.mode != "OFFBOARD":
+                self._request(out, "offboard", t)
+            if not s.armed:
+                self._request(out, "arm", t)
+        if elapsed > int(PREFLIGHT_TIMEOUT_S * 1e6):
+            self._abort(out, s, f"not armed and in OFFBOARD within {PREFLIGHT_TIMEOUT_S:g} s "
+                                f"(armed = {s.armed}, mode = {s.mode})")
+            return self._free_hold(s, R)
+        if s.landed:
+            self.hold_p = None
+            return (0.0, 0.0, 0.0), 0.0
+        if self.hold_p is None:                  # airborne (start = hover): hold where we are
+            self.hold_p = tuple(s.position_ned_m)
+            self.yaw0 = C.euler_zyx(R)[0]
+        return self._free_hold(s, R)
+
+    # ---------------------------------------------------------------- phase sequencing
+    def _next_phase(self, out, s, R, why=""):
+        self.plan_i += 1
+        if self.plan_i >= len(self.plan):
+            self._end_plan(out, s)
+            return
+        ph = self.plan[self.plan_i]
+        self._enter(out, ph, s, why)
+        p = tuple(s.position_ned_m)
+        if ph == "takeoff":
+            p1 = (p[0], p[1], -self.task.takeoff_altitude_m)
+            self.ref = _MinJerk3(p, p1, s.t_us, _move_duration(p, p1))
+        elif ph == "goto":
+            dw = C.mat_vec(C.rz(self.yaw0), self.d)
+            tip = self.task.start_tip_ned_m
+            p1 = (tip[0] - dw[0], tip[1] - dw[1], tip[2] - dw[2])
+            dur = _move_duration(p, p1)
+            self.ref = _MinJerk3(p, p1, s.t_us, dur)
+            self.settle_until_us = s.t_us + int((dur + self.task.goto_duration_s) * 1e6)
+        elif ph == "hold":
+            y, _ = C.tip_state(p, s.velocity_ned_m_s, R, s.body_rates_frd_rad_s, self.d)
+            dw = C.mat_vec(C.rz(self.yaw0), self.d)
+            p1 = (y[0] - dw[0], y[1] - dw[1], y[2] - dw[2])   # keep the tip where it is
+            self.ref = _MinJerk3(p1, p1, s.t_us, 1.0)
+            self.hold_p = p1
+            self._reset_hybrid()
+        elif ph == "land":
+            self.hold_p = p if self.hold_p is None else self.hold_p
+            self.requested.pop("land", None)
+            self._request(out, "land", s.t_us)
+        elif ph == "approach":
+            self._start_hybrid(s)
+        elif ph == "force":
+            if self.law is None:
+                self._start_hybrid(s)
+        elif ph == "retreat":
+            if self.law is None:
+                self._start_hybrid(s)
+            self.q_hold = self.traj.final() if self.traj is not None else self.q_hold
+            self.traj = None
+            self.unload_t0_us = s.t_us if self.law == "force" else None
+            self.unload_from = self.f_d
+            self.h_ref = None
+
+    def _end_plan(self, out, s):
+        """No phases left without a land phase: hand over to HOLD (or disarm on the ground)."""
+        self.phase = "hold"
+        self.hold_p = tuple(s.position_ned_m) if self.hold_p is None else self.hold_p
+        self.end_kind = "disarm" if s.landed else "hold"
+        self.t_phase_us = s.t_us
+        self._request(out, self.end_kind, s.t_us)
+
+    def _start_hybrid(self, s):
+        self._reset_hybrid()
+        self.law = "approach"
+        self.h0 = _NAN
+
+    # ---------------------------------------------------------------- free-flight phases
+    def _free_hold(self, s, R):
+        p = self.hold_p if self.hold_p is not None else tuple(s.position_ned_m)
+        c = self.c
+        return C.free_flight(s.position_ned_m, s.velocity_ned_m_s, R, p, (0.0, 0.0, 0.0),
+                             (0.0, 0.0, 0.0), self.yaw0, self.m, self.g, c.position_kp_1_s2,
+                             c.position_kd_1_s, c.attitude_gain_1_s, FREE_MAX_TILT_RAD)
+
+    def _free(self, out, s, R):
+        t = s.t_us
+        ph = self.phase
+        if self.end_kind is not None:                # waiting for HOLD / disarm after the plan
+            ok = (s.mode == "HOLD") if self.end_kind == "hold" else (not s.armed)
+            if ok:
+                self._finish(out, s)
+            else:
+                self._request(out, self.end_kind, t)
+                if t - self.t_phase_us > int(10e6):
+                    self._abort(out, s, f"{self.end_kind} not confirmed within 10 s")
+            return self._free_hold(s, R)
+        if ph == "land":
+            if s.landed and not s.armed:
+                self._finish(out, s)
+                return self._free_hold(s, R)
+            if s.mode != "LAND" and not s.landed:
+                self._request(out, "land", t)
+            if s.landed and s.armed:
+                if self.landed_since_us is None:
+                    self.landed_since_us = t
+                elif t - self.landed_since_us >= int(DISARM_AFTER_LANDED_S * 1e6):
+                    self._request(out, "disarm", t)
+            else:
+                self.landed_since_us = None
+            if t - self.t_phase_us > int(self.task.land_timeout_s * 1e6):
+                self._abort(out, s, f"landing did not finish within land_timeout_s = "
+                                    f"{self.task.land_timeout_s:g} s")
+            return self._free_hold(s, R)
+        p_sp, v_sp, a_ff = self.ref.at(t)
+        c = self.c
+        rates, lam = C.free_flight(s.position_ned_m, s.velocity_ned_m_s, R, p_sp, v_sp, a_ff,
+                                   self.yaw0, self.m, self.g, c.position_kp_1_s2,
+                                   c.position_kd_1_s, c.attitude_gain_1_s, FREE_MAX_TILT_RAD)
+        self.hold_p = p_sp
+        ref_end = self.ref.t0_us + int(self.ref.dur_s * 1e6)
+        if ph == "takeoff" and t >= ref_end:
+            p, v = s.position_ned_m, s.velocity_ned_m_s
+            err = math.sqrt(sum((a - b) ** 2 for a, b in zip(p, p_sp)))
+            spd = math.sqrt(sum(a * a for a in v))
+            if err < 0.15 and spd < 0.3:
+                self._next_phase(out, s, R, "take-off altitude reached")
+            elif t - ref_end > int(TAKEOFF_SETTLE_TIMEOUT_S * 1e6):
+                self._event(out, "warning", "takeoff",
+                            f"take-off not settled after {TAKEOFF_SETTLE_TIMEOUT_S:g} s "
+                            f"(position error {err:.2f} m, speed {spd:.2f} m/s): going on")
+                self._next_phase(out, s, R, "take-off timeout")
+        elif ph == "goto" and t >= self.settle_until_us:
+            self._next_phase(out, s, R, "start pose reached")
+        elif ph == "hold" and t - self.t_phase_us >= int(HOLD_AFTER_HYBRID_S * 1e6):
+            self._next_phase(out, s, R)
+        if self.phase in _HYBRID and not self.done:  # entered the hybrid law in this step
+            return self._hybrid(out, s, R, s.body_rates_frd_rad_s, self._nu, 0)
+        return rates, lam
+
+    # ---------------------------------------------------------------- hybrid phases
+    def _hybrid(self, out, s, R, w, nu, dt_us):
+        t = s.t_us
+        c = self.c
+        m = self.m
+        ph = self.phase
+        y, yd = C.tip_state(s.position_ned_m, s.velocity_ned_m_s, R, w, self.d)
+        dec = self.surface.decompose(y, yd, m)
+
+        # ---- force sensor: f_e = R f_frd (force on the tool), f_h = n . f_e, f_l = Delta_T^T f_e
+        wt = s.wrench_time_us
+        fresh = wt is not None and t - wt <= self.stale_us
+        if fresh:
+            fe = C.mat_vec(R, s.force_frd_n)
+            n, a, b = dec.n, dec.t1, dec.t2
+            f_h = n[0] * fe[0] + n[1] * fe[1] + n[2] * fe[2]
+            f_l = (a[0] * fe[0] + a[1] * fe[1] + a[2] * fe[2],
+                   b[0] * fe[0] + b[1] * fe[1] + b[2] * fe[2])
+        else:
+            f_h = _NAN
+            f_l = (0.0, 0.0)
+
+        # ---- the contact switch (force sensor only)
+        if not fresh:
+            self.on_since = self.off_since = None
+            if not self.stale_warned:
+                self.stale_warned = True
+                age = "no force sample yet" if wt is None else \
+                    f"newest force sample {(t - wt) * 1e-6:.3f} s old"
+                self._event(out, "warning", "force_stale",
+                            f"t = {t * 1e-6:.3f} s: no contact information ({age} > "
+                            f"force_stale_s = {c.force_stale_s:g} s)"
+                            + (": back to (14)" if self.law == "force" else ""))
+            if self.law == "force":
+                self._switch_to_approach(out, s, f_h, "force stream stale")
+        else:
+            self.stale_warned = False
+            if self.law == "approach" and ph in ("approach", "force"):
+                if f_h > c.contact_on_n:
+                    if self.on_since is None:
+                        self.on_since = t
+                    if t - self.on_since >= self.on_us:
+                        self._switch_to_force(out, s, R, f_h, dec)
+                else:
+                    self.on_since = None
+            elif self.law == "force":
+                if f_h < c.contact_off_n:
+                    if self.off_since is None:
+                        self.off_since = t
+                    if t - self.off_since >= self.off_us:
+                        self._switch_to_approach(out, s, f_h, "contact lost")
+                else:
+                    self.off_since = None
+        ph = self.phase                          # a switch may have changed the phase
+        if self.done or ph not in _HYBRID:
+            return self._free(out, s, R) if not self.done else self._free_hold(s, R)
+
+        # ---- phase timing
+        if ph == "approach" and not self.contacted and \
+                t - self.t_phase_us > int(self.task.approach_timeout_s * 1e6):
+            self._abort(out, s, f"no contact within approach_timeout_s = "
+                                f"{self.task.approach_timeout_s:g} s (h = {dec.h_m:.3f} m)")
+            return self._free_hold(s, R)
+        if ph == "force":
+            if not self.contacted and t - self.t_phase_us > int(self.task.approach_timeout_s * 1e6):
+                self._abort(out, s, f"no contact within approach_timeout_s = "
+                                    f"{self.task.approach_timeout_s:g} s (h = {dec.h_m:.3f} m)")
+                return self._free_hold(s, R)
+            if self.contacted and t - self.traj_t0_us >= int(self.task.force_duration_s * 1e6):
+                self._next_phase(out, s, R, "force phase complete")
+                ph = self.phase
+                if ph not in _HYBRID:
+                    return self._free(out, s, R)
+
+        # ---- references
+        if self.traj is not None:
+            q_d, qd_d, qdd_d = self.traj.at((t - self.traj_t0_us) * 1e-6)
+        else:
+            q_d, qd_d, qdd_d = self.q_hold, (0.0, 0.0), (0.0, 0.0)
+
+        # ---- laws (13) and (14) / (15)
+        u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, c.tangential_k, c.tangential_b,
+                               self.periodic)
+        if ph == "retreat":
+            u_h = self._retreat_u_h(out, s, R, dec, f_h, dt_us)
+            if self.phase not in _HYBRID:        # retreat finished in this step
+                return self._free(out, s, R)
+        elif self.law == "force":
+            u_h = self._force_u_h(s, dec, f_h, dt_us)
+        else:
+            if self.h0 != self.h0:               # (re)start of the approach reference
+                self.h0 = dec.h_m
+                self.h_t0_us = t
+            h_r, hd_r, hdd_r = approach_reference(self.h0, c.approach_h_star_m,
+                                                  (t - self.h_t0_us) * 1e-6, c.approach_kp,
+                                                  c.contact_on_n, APPROACH_TIME_FRACTION *
+                                                  self.task.approach_timeout_s)
+            u_h = C.approach_u_h(dec, h_r, c.approach_kp, c.approach_kv, hd_r, hdd_r, m)
+            u_h += self._carry(t, u_h)
+        self.u_h_last = u_h
+        u_d = C.compose_u(dec, u_l, u_h)
+        cdamp = c.internal_damping_1_s
+        if cdamp > 0.0:
+            du = C.internal_damping(R, nu, self.d3, self.alpha, cdamp, m)
+            u_d = (u_d[0] + du[0], u_d[1] + du[1], u_d[2] + du[2])
+
+        # ---- decoding (17), nu3, Sigma
+        d1, d3, al = self.d1, self.d3, self.alpha
+        n1d, n2d, lam = C.decode(R, w, u_d, d1, d3, al, m, self.g)
+        mode = c.nu3_mode
+        if mode == "zero":
+            n3d = C.nu3dot_zero(nu[2], c.nu3_kappa_1_s)
+        elif mode == "yaw":
+            n3d = C.nu3dot_yaw(R, w, nu, n1d, n2d, self.yaw0, d1, d3, al, c.nu3_kappa_1_s,
+                               c.yaw_kp_1_s, NU3_LIMIT_RAD_S)
+        else:
+            n3d = C.nu3dot_stabilize(nu, n1d, n2d, d1, d3, c.nu3_eps, c.nu3_kappa_1_s)
+        wdot = C.nu_to_omega(d1, d3, al, (n1d, n2d, n3d))
+
+        # ---- omega_d integration (THEORY 9) and the rate contract
+        od = self.omega_d
+        if od is None:
+            od = (w[0], w[1], w[2])
+        else:
+            h = dt_us * 1e-6
+            if h > self.T:
+                h = self.T
+            p = self.wdot_prev
+            od = (od[0] + p[0] * h, od[1] + p[1] * h, od[2] + p[2] * h)
+        self.omega_d = od
+        self.wdot_prev = wdot
+        T = self.T
+        rates = (od[0] + wdot[0] * T, od[1] + wdot[1] * T, od[2] + wdot[2] * T)
+        self._st = (self.law, self.f_d, f_h, dec.q_l, q_d)
+        return rates, lam
+
+    def _switch_to_force(self, out, s, R, f_h, dec):
+        self.law = "force"
+        self.I_f = 0.0
+        self.on_since = self.off_since = None
+        self.ramp_t0_us = s.t_us
+        F = self.c.force_desired_n
+        self.f_d0 = f_h if 0.0 < f_h < F else (F if f_h >= F else 0.0)
+        self.f_d = self.f_d0
+        first = not self.contacted
+        self._event(out, "info", "contact",
+                    f"(14) -> (15) at t = {s.t_us * 1e-6:.3f} s, f_h = {f_h:.3f} N"
+                    + (" (first contact)" if first else ""))
+        if first:
+            self.contacted = True
+            if self.phase == "approach":
+                if "force" in self.plan:
+                    self._next_phase(out, s, R, "contact")
+                else:
+                    self._next_phase(out, s, R, "contact (no force phase)")
+            if self.phase == "force":
+                self.traj = make_trajectory(self.task, dec.q_l)
+                self.traj_t0_us = s.t_us
+
+    def _carry(self, t, u_h14):
+        """After a stale-stream fallback: the last (15) output blended out over force_ramp_time_s
+        (S-curve) on top of (14), so u_h is continuous while the surface still pushes back."""
+        if self.carry_from is not None:          # first (14) step after the fallback
+            self.carry_u = self.carry_from - u_h14
+            self.carry_t0_us = t
+            self.carry_from = None
+        if self.carry_u == 0.0:
+            return 0.0
+        tr = self.c.force_ramp_time_s
+        x = 1.0 if tr <= 0.0 else (t - self.carry_t0_us) * 1e-6 / tr
+        if x >= 1.0:
+            self.carry_u = 0.0
+            return 0.0
+        return self.carry_u * (1.0 - x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
+
+    def _switch_to_approach(self, out, s, f_h, why):
+        self.law = "approach"
+        self.on_since = self.off_since = None
+        self.h0 = _NAN
+        # a stale stream says nothing about the contact: blend the push out instead of dropping it
+        self.carry_from = self.u_h_last if why == "force stream stale" else None
+        self.carry_u = 0.0
+        fh = "n/a" if f_h != f_h else f"{f_h:.3f} N"
+        level = "info" if (self.phase == "retreat" and why == "contact lost") else "warning"
+        self._event(out, level, "contact_lost",
+                    f"(15) -> (14) at t = {s.t_us * 1e-6:.3f} s, f_h = {fh} ({why})")
+
+    def _force_u_h(self, s, dec, f_h, dt_us):
+        c = self.c
+        tr = c.force_ramp_time_s
+        x = 1.0 if tr <= 0.0 else min(1.0, (s.t_us - self.ramp_t0_us) * 1e-6 / tr)
+        if SMOOTH_RAMP:
+            x = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        self.f_d = self.f_d0 + (c.force_desired_n - self.f_d0) * x
+        return self._integrate_and_u15(dec, f_h, dt_us)
+
+    def _integrate_and_u15(self, dec, f_h, dt_us):
+        c = self.c
+        if dt_us > 0 and f_h == f_h:
+            self.I_f += (f_h - self.f_d) * dt_us * 1e-6
+            lim = self.if_limit
+            if self.I_f > lim:
+                self.I_f = lim
+            elif self.I_f < -lim:
+                self.I_f = -lim
+        return C.force_u_h(dec, self.f_d, c.force_ki_1_s * self.I_f, c.force_b_n_s_m)
+
+    def _retreat_u_h(self, out, s, R, dec, f_h, dt_us):
+        """Unload (15) with f_d -> 0, then (14) on a minimum-jerk h_ref to +retreat_distance_m."""
+        c = self.c
+        t = s.t_us
+        if self.law == "force":
+            tr = c.force_ramp_time_s
+            x = 1.0 if (tr <= 0.0 or self.unload_from <= 0.0) else \
+                (t - self.unload_t0_us) * 1e-6 / tr
+            if x < 1.0:
+                if SMOOTH_RAMP:
+                    x = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+                self.f_d = self.unload_from * (1.0 - x)
+                return self._integrate_and_u15(dec, f_h, dt_us)
+            self.law = "approach"
+            self.f_d = 0.0
+            self._event(out, "info", "unloaded",
+                        f"(15) -> (14) at t = {t * 1e-6:.3f} s: f_d ramped down to 0, retreating")
+        if self.h_ref is None:
+            self.h_ref = _MinJerk3((dec.h_m, 0.0, 0.0), (self.task.retreat_distance_m, 0.0, 0.0),
+                                   t, self.task.retreat_duration_s)
+        if t - self.h_ref.t0_us >= int(self.task.retreat_duration_s * 1e6):
+            self._next_phase(out, s, R, "retreat complete")
+            return 0.0
+        (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = self.h_ref.at(t)
+        u_h = C.approach_u_h(dec, h_r, c.approach_kp, c.approach_kv, hd_r, hdd_r, self.m)
+        return u_h + self._carry(t, u_h)

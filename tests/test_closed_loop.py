@@ -1,0 +1,69 @@
+"""Closed loop in one process (plant core + offboard core wired directly, no sockets).
+
+The offboard issue's cases: the default wall mission reaches contact, regulates f_d and tracks
+q_d; a tool below the quadrotor (d3 > 0) escapes and is aborted by the monitor; the paper's tool
+d = [0.35, 0, -0.3] with a step in f_d escapes while the ramped f_d does not (THEORY item 9).
+"""
+
+import math
+
+import pytest
+
+from aerotool.inprocess import fly_in_process
+from mission.model import default_mission_path, load_mission
+
+
+@pytest.fixture(scope="module")
+def wall():
+    return load_mission(default_mission_path())
+
+
+def _force_metrics(m, res):
+    fd = m.controller.force_desired_n
+    ferr, qerr, contact = [], [], []
+    for s, t in zip(res.status, res.truth):
+        if s["phase"] != "force":
+            continue
+        contact.append(t["in_contact"])
+        if s["force_desired_n"] >= fd - 1e-9:
+            ferr.append(s["force_normal_n"] - fd)
+            qerr.append(math.hypot(s["q_l_m"][0] - s["q_d_m"][0], s["q_l_m"][1] - s["q_d_m"][1]))
+    rms = lambda v: math.sqrt(sum(x * x for x in v) / len(v))
+    losses = sum(1 for a, b in zip(contact, contact[1:]) if a and not b)
+    return rms(ferr), rms(qerr), losses, len(ferr)
+
+
+def test_default_wall_mission_regulates_force_and_tracks(wall):
+    res = fly_in_process(wall)
+    assert res.outcome == "completed"
+    f_rms, q_rms, losses, n = _force_metrics(wall, res)
+    assert n > 2000                                       # > 8 s of steady force regulation
+    assert f_rms <= 0.02 * wall.controller.force_desired_n
+    assert q_rms <= 0.005
+    assert losses == 0
+    # the tangential task really moved: the sine's full amplitude was followed
+    q1 = [s["q_l_m"][0] for s in res.status if s["phase"] == "force"]
+    assert max(q1) - min(q1) > 0.5
+
+
+def test_tool_below_the_quadrotor_escapes_and_is_aborted(wall):
+    m = wall.replace("tool", tip_offset_frd_m=(0.2, 0.0, 0.35))
+    res = fly_in_process(m, keep=False)
+    assert res.outcome.startswith("aborted: internal dynamics")
+    assert not any(e[3] == "contact" and e[1] == "offboard" for e in res.events)  # before contact
+
+
+def test_step_in_force_escapes_but_the_ramp_does_not(wall):
+    step = fly_in_process(wall.replace("controller", force_ramp_time_s=0.0), keep=False)
+    assert step.outcome.startswith("aborted: internal dynamics")
+    t_switch = next(e[0] for e in step.events if e[1] == "offboard" and e[3] == "contact")
+    assert step.t_end_s - t_switch < 2.0          # escapes within ~0.5 s of the push, as item 9
+    ramp = fly_in_process(wall, keep=False)       # force_ramp_time_s = 1 s in wall.toml
+    assert ramp.outcome == "completed"
+
+
+def test_in_process_runs_are_deterministic(wall):
+    m = wall.replace("task", force_duration_s=2.0)
+    a = fly_in_process(m)
+    b = fly_in_process(m)
+    assert a.truth == b.truth and a.status == b.status
