@@ -20,7 +20,9 @@ from pathlib import Path
 from wirelog import px4
 
 PORT_BASES = (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT, px4.GCS_PORT)
-MAX_INSTANCE = 200
+MAX_INSTANCE = 10
+"""Instances 1..9: instance N's API port 14540+N must never be another instance's GCS port 14550+M,
+or one run's offboard would hear another run's telemetry."""
 
 
 def add_arguments(p) -> None:
@@ -48,9 +50,15 @@ def _ports_free(instance: int) -> bool:
     return True
 
 
-def pick_instance(start: int = 1) -> int:
-    """The first instance offset whose four UDP ports are free (instance 0 is left to PX4/MAVSDK)."""
-    for n in range(start, MAX_INSTANCE):
+def pick_instance(start: int | None = None) -> int:
+    """A free instance offset for the four UDP ports (instance 0 is left to PX4/MAVSDK).
+
+    The search starts at a place given by our process id, so that runs started at the same moment
+    (a sweep, parallel tests) do not race for the same ports between this check and the bind."""
+    if start is None:
+        start = 1 + os.getpid() % (MAX_INSTANCE - 1)
+    for k in range(MAX_INSTANCE - 1):
+        n = 1 + (start - 1 + k) % (MAX_INSTANCE - 1)
         if _ports_free(n):
             return n
     raise RuntimeError("no free instance offset for the UDP ports")

@@ -1,0 +1,56 @@
+"""`aerotool fly` under interruption, and lockstep determinism through real processes."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+from wirelog.log import read_log
+
+CLI = [sys.executable, "-m", "aerotool.cli"]
+
+
+def _wait_for(pred, timeout_s: float, what: str):
+    """Poll an observable condition (not a blind sleep) until it holds or the timeout passes."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_ctrl_c_stops_both_processes_and_leaves_a_readable_log(tmp_path):
+    log = tmp_path / "cut.mcap"
+    proc = subprocess.Popen(CLI + ["fly", "--log", str(log), "--quiet"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = tmp_path / ".cut.parts" / "plant.mcap"
+    # interrupt once the plant's log part holds a few seconds of flight (flushed every 1 s)
+    _wait_for(lambda: part.exists() and part.stat().st_size > 300_000, 120, "the run to progress")
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert log.exists() and not (tmp_path / ".cut.parts").exists()
+    r = read_log(log)
+    topics = {m.topic for m in r}
+    assert {"/truth", "/offboard/status", "/events"} <= topics
+    s = json.loads(subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True,
+                                  text=True, timeout=120).stdout)
+    assert s["duration_s"] > 2.0 and not s["completed"]
+
+
+def test_two_lockstep_runs_with_the_same_seed_give_identical_truth(tmp_path):
+    mission = tmp_path / "short.toml"
+    mission.write_text('[mission]\nname = "short"\n[task]\nforce_duration_s = 2.0\n'
+                       'phases = ["takeoff", "goto", "approach", "force", "retreat"]\n')
+    truths = []
+    for k in range(2):
+        log = tmp_path / f"run{k}.mcap"
+        r = subprocess.run(CLI + ["fly", str(mission), "--log", str(log), "--quiet", "--seed", "5"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        truths.append([(m.t_ns, m.message) for m in read_log(log, topics=["/truth"])])
+    assert len(truths[0]) > 2000
+    assert truths[0] == truths[1]
