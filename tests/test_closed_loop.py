@@ -33,10 +33,13 @@ def _force_metrics(m, res):
     return rms(ferr), rms(qerr), losses, len(ferr)
 
 
-def test_default_wall_mission_regulates_force_and_tracks(wall):
-    res = fly_in_process(wall)
+@pytest.mark.parametrize("damping", [None, 0.0])
+def test_default_wall_mission_regulates_force_and_tracks(wall, damping):
+    """As shipped (internal damping 0.5), and with the paper's laws alone."""
+    m = wall if damping is None else wall.replace("controller", internal_damping_1_s=damping)
+    res = fly_in_process(m)
     assert res.outcome == "completed"
-    f_rms, q_rms, losses, n = _force_metrics(wall, res)
+    f_rms, q_rms, losses, n = _force_metrics(m, res)
     assert n > 2000                                       # > 8 s of steady force regulation
     assert f_rms <= 0.02 * wall.controller.force_desired_n
     assert q_rms <= 0.005
@@ -46,19 +49,23 @@ def test_default_wall_mission_regulates_force_and_tracks(wall):
     assert max(q1) - min(q1) > 0.5
 
 
-def test_tool_below_the_quadrotor_escapes_and_is_aborted(wall):
-    m = wall.replace("tool", tip_offset_frd_m=(0.2, 0.0, 0.35))
+@pytest.mark.parametrize("damping", [0.0, 0.5])
+def test_tool_below_the_quadrotor_escapes_and_is_aborted(wall, damping):
+    m = wall.replace("tool", tip_offset_frd_m=(0.2, 0.0, 0.35)).replace(
+        "controller", internal_damping_1_s=damping)
     res = fly_in_process(m, keep=False)
     assert res.outcome.startswith("aborted: internal dynamics")
     assert not any(e[3] == "contact" and e[1] == "offboard" for e in res.events)  # before contact
 
 
 def test_step_in_force_escapes_but_the_ramp_does_not(wall):
-    step = fly_in_process(wall.replace("controller", force_ramp_time_s=0.0), keep=False)
+    """With the paper's laws alone (no internal damping), as THEORY item 9 cases B and D."""
+    paper = wall.replace("controller", internal_damping_1_s=0.0)
+    step = fly_in_process(paper.replace("controller", force_ramp_time_s=0.0), keep=False)
     assert step.outcome.startswith("aborted: internal dynamics")
     t_switch = next(e[0] for e in step.events if e[1] == "offboard" and e[3] == "contact")
     assert step.t_end_s - t_switch < 2.0          # escapes within ~0.5 s of the push, as item 9
-    ramp = fly_in_process(wall, keep=False)       # force_ramp_time_s = 1 s in wall.toml
+    ramp = fly_in_process(paper, keep=False)      # force_ramp_time_s = 1 s in wall.toml
     assert ramp.outcome == "completed"
 
 
