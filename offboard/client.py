@@ -32,6 +32,28 @@ MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "U
 LANDED_STATE_ON_GROUND = 1
 
 
+MAX_TIME_US = (2**32 - 1) * 1000
+"""Telemetry stamped later than this cannot be answered (SET_ATTITUDE_TARGET time_boot_ms is
+uint32 ms): such a sample is invalid."""
+
+
+def _odometry_ok(msg) -> bool:
+    """A usable ODOMETRY: finite state, a unit quaternion (within 10 %), a representable time."""
+    vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed,
+            msg.yawspeed, *msg.q)
+    if not all(map(math.isfinite, vals)) or not 0 <= msg.time_usec < MAX_TIME_US:
+        return False
+    if max(abs(v) for v in vals) > 1e6:
+        return False
+    qn = math.sqrt(sum(v * v for v in msg.q))
+    return 0.9 < qn < 1.1
+
+
+def _unit(q) -> tuple:
+    n = math.sqrt(sum(v * v for v in q))
+    return tuple(float(v) / n for v in q)
+
+
 class LinkError(Exception):
     """The link failed in a way the user must hear about (one line)."""
 
@@ -110,7 +132,8 @@ class OffboardClient:
         self.last_hb_sent_t_us = -10**12
         self.rates_requested = False
         self.pending_cmd: dict[int, str] = {}
-        self.counters = {"packets_in": 0, "bad_packets": 0, "setpoints_out": 0, "commands_out": 0}
+        self.counters = {"packets_in": 0, "bad_packets": 0, "bad_telemetry": 0, "setpoints_out": 0,
+                         "commands_out": 0}
 
     # ---------------------------------------------------------------- sending
     def _queue(self, msg) -> None:
@@ -167,11 +190,19 @@ class OffboardClient:
             return
         lk = self.link
         if t == "ODOMETRY":
-            lk.odometry = msg
+            if _odometry_ok(msg):
+                lk.odometry = msg
+            else:
+                self.counters["bad_telemetry"] += 1
         elif t == "TOOL_WRENCH":
-            lk.wrench_time_us = int(msg.time_usec)
-            lk.force_frd_n = tuple(float(v) for v in msg.force)
-            lk.torque_frd_nm = tuple(float(v) for v in msg.torque)
+            f, tq = tuple(msg.force), tuple(msg.torque)
+            if (0 <= msg.time_usec < MAX_TIME_US and all(map(math.isfinite, f))
+                    and all(map(math.isfinite, tq))):
+                lk.wrench_time_us = int(msg.time_usec)
+                lk.force_frd_n = f
+                lk.torque_frd_nm = tq
+            else:
+                self.counters["bad_telemetry"] += 1
         elif t == "HEARTBEAT":
             if msg.get_srcComponent() != px4.PLANT_COMPID:
                 return
@@ -208,7 +239,7 @@ class OffboardClient:
             t_us=int(o.time_usec),
             position_ned_m=(float(o.x), float(o.y), float(o.z)),
             velocity_ned_m_s=(float(o.vx), float(o.vy), float(o.vz)),
-            quaternion_wxyz=tuple(float(v) for v in o.q),
+            quaternion_wxyz=_unit(o.q),
             body_rates_frd_rad_s=(float(o.rollspeed), float(o.pitchspeed), float(o.yawspeed)),
             wrench_time_us=self.link.wrench_time_us,
             force_frd_n=self.link.force_frd_n,
@@ -351,4 +382,7 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1
     finally:
+        if recorder is not None:
+            recorder.record("/offboard/counters", max(client.link.last_step_t_us, 0) * 1000,
+                            dict(client.counters))
         client.close()

@@ -103,6 +103,8 @@ def run(args) -> int:
             signal.signal(s, h)
         server.close()
         if recorder is not None:
+            # what was received, dropped and rejected over the whole run (LOG.md "counters")
+            recorder.record("/plant/counters", server.core.t_us * 1000, dict(server.all_counters))
             recorder.close()
     if chatty:
         c = server.all_counters
