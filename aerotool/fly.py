@@ -109,7 +109,7 @@ def run(args) -> int:
     py = [sys.executable, "-m", "aerotool.cli"]
     mode = ["--realtime", "--speed", repr(args.speed)] if args.realtime else ["--lockstep"]
     plant_cmd = py + ["plant", str(mission_path), *mode, "--instance", str(instance),
-                      "--seed", str(seed), "--log", str(plant_part)]
+                      "--seed", str(seed), "--log", str(plant_part), "--quiet"]
     offboard_cmd = py + ["offboard", str(mission_path), "--instance", str(instance),
                          "--log", str(offboard_part)] + ([] if interactive else ["--quiet"])
     if interactive:

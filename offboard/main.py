@@ -22,13 +22,15 @@ def progress_printer(stream=sys.stderr):
     last = [-1.0]
 
     def show(status: dict) -> None:
-        t = status.get("t_s", 0.0)
+        t = status.get("t_s") or 0.0
         if t - last[0] < 0.25:
             return
         last[0] = t
-        stream.write(f"\r  t = {t:6.2f} s  phase {status.get('phase', '?'):<9} "
-                     f"law {status.get('law', '?'):<8} f_h = {status.get('force_normal_n', 0.0):6.2f} N"
-                     f" (f_d {status.get('force_desired_n', 0.0):5.2f})   ")
+        f_h, f_d = status.get("force_normal_n"), status.get("force_desired_n")
+        f_h = f"{f_h:6.2f} N" if isinstance(f_h, float) and f_h == f_h else "     - "
+        f_d = f"{f_d:5.2f}" if isinstance(f_d, float) and f_d == f_d else "  -  "
+        stream.write(f"\r  t = {t:6.2f} s  phase {status.get('phase') or '?':<9} "
+                     f"law {status.get('law') or 'free':<8} f_h = {f_h} (f_d {f_d})   ")
         stream.flush()
     return show
 

@@ -38,3 +38,20 @@ def test_signing_key_wrong_size_is_one_line(tmp_path):
 
 def test_no_key_by_default():
     assert load_key(None, parse_mission("")) is None
+
+
+def test_progress_line_survives_free_flight_and_nan_fields():
+    """Found flying on a terminal: in free flight law is None and f_h NaN."""
+    import io
+
+    from offboard.main import progress_printer
+
+    out = io.StringIO()
+    show = progress_printer(out)
+    show({"t_s": 0.0, "phase": "preflight", "law": None, "force_normal_n": float("nan"),
+          "force_desired_n": None})
+    show({"t_s": 1.0, "phase": "force", "law": "force", "force_normal_n": 6.04,
+          "force_desired_n": 6.0})
+    lines = out.getvalue().split("\r")
+    assert "law free" in lines[1] and "f_h =      -" in lines[1]
+    assert "f_h =   6.04 N (f_d  6.00)" in lines[2]
