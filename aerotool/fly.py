@@ -74,14 +74,17 @@ def default_log_path(mission_name: str, logs_dir: Path = Path("logs")) -> Path:
     return path
 
 
-def _pin_to_one_cpu(pids: list[int]) -> None:
-    """PERFORMANCE.md rule 4: lockstep has no parallelism; a cross-CPU wake-up costs ~80 us."""
-    try:
-        cpu = min(os.sched_getaffinity(0))
-        for pid in pids:
-            os.sched_setaffinity(pid, {cpu})
-    except (AttributeError, OSError):
-        pass
+def _child_env(lockstep: bool) -> dict:
+    """The children's environment. In lockstep both pin themselves to one CPU (PERFORMANCE.md
+    rule 4: lockstep has no parallelism; a cross-CPU wake-up costs ~80 us) once their start-up
+    is done (wirelog.perf.pin_from_env), so that the two start-ups still use every CPU."""
+    env = dict(os.environ)
+    if lockstep:
+        try:
+            env["AEROTOOL_PIN_CPU"] = str(min(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):
+            pass
+    return env
 
 
 def run(args) -> int:
@@ -118,10 +121,14 @@ def run(args) -> int:
               f"seed {seed}, instance {instance}", file=sys.stderr)
 
     # Own sessions: the terminal's Ctrl-C reaches only us, and we stop the children in order.
-    plant = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL)
-    offboard = subprocess.Popen(offboard_cmd, start_new_session=True, stdout=subprocess.DEVNULL)
-    if not args.realtime:
-        _pin_to_one_cpu([plant.pid, offboard.pid])
+    from wirelog.perf import Stats
+    stats = Stats("fly")
+    env = _child_env(not args.realtime)
+    stats.mark("launch")
+    plant = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                             env=env)
+    offboard = subprocess.Popen(offboard_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                                env=env)
     interrupted = False
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -147,7 +154,9 @@ def run(args) -> int:
                 code = _wait(offboard, 5.0)
     finally:
         signal.signal(signal.SIGINT, previous)
+        stats.mark("offboard_done")
         _stop(plant)
+        stats.mark("plant_done")
     plant_code = plant.returncode
 
     from wirelog.log import merge
@@ -156,6 +165,7 @@ def run(args) -> int:
         print("aerotool fly: no log was written (both processes failed to start)", file=sys.stderr)
         return 1
     merge(parts, out)
+    stats.mark("merged")
     for p in parts:
         p.unlink()
     try:
@@ -165,6 +175,8 @@ def run(args) -> int:
 
     from aerotool.review import load_summary, format_summary
     summary = load_summary(out)
+    stats.mark("reviewed")
+    stats.write(log=str(out), log_bytes=out.stat().st_size)
     if interactive or not args.quiet:
         print(format_summary(summary))
     print(f"log: {out}")

@@ -1,41 +1,59 @@
 """One process, no sockets: the plant core and the offboard core wired directly (ARCHITECTURE.md).
 
-What a test or a parameter sweep uses. The sequence is the lockstep one: at each t_k the plant's
-telemetry becomes the controller's `Sample` (rounded to float32 like the MAVLink fields, unless
-`wire_rounding=False`), the controller's setpoint is applied, then its commands, then the plant
-integrates to t_{k+1}.
+`fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
+parameter sweep uses). It reproduces the two-process lockstep run of `aerotool fly` step for
+step, so that its /truth is the same (tests/test_inprocess_equivalence.py holds them equal):
+
+- at each t_k the plant's telemetry becomes the controller's `Sample` as the offboard client
+  builds it from the MAVLink fields (`_Wire`): float32 position, velocity, quaternion (then made
+  unit again, as the client does), body rates, force and torque; the force sample's own time
+  stamp; mode and arming as the HEARTBEAT shows them (sent at once on every change, so
+  current); the landed state as EXTENDED_SYS_STATE shows it, at its 5 Hz schedule (sent at
+  boot and, once the client's SET_MESSAGE_INTERVAL answering the first bundle has reset it,
+  every 200 ms from the next bundle on); a sample the client would drop is not answered;
+- the controller's setpoint goes back as float32 fields (non-finite values as zeros, as the
+  client sends them), stamped with the sample's time; then its requests (arm, modes) as
+  commands, in the client's order; then the plant integrates to t_{k+1};
+- the run ends, as the client's, at the controller's outcome or when the sample time passes
+  the time limit (then with a "hold" request).
+`wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
+moment).
+
+Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
+code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
+others here with the reference code; both give the same numbers. `keep=False` skips the
+per-step records (the fastest sweep), `on_step` (a per-step Python hook) disables the fused loop.
 
 This module sits in the top layer: it is the one place that imports both sides.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 
 from wirelog import px4
 
-_F3 = struct.Struct("<3f")
-_F4 = struct.Struct("<4f")
-
-
-def _r3(v):
-    return _F3.unpack(_F3.pack(*v))
-
-
-def _r4(v):
-    return _F4.unpack(_F4.pack(*v))
-
-
-def _id(v):
-    return tuple(v)
-
+_F1 = struct.Struct("<f")
 
 LANDED_STATE_ON_GROUND = 1
+EXT_SYS_STATE_INTERVAL_US = 200_000        # what the client asks for (offboard.client)
+MAX_TIME_US = (2**32 - 1) * 1000           # offboard.client.MAX_TIME_US
 _COMMANDS = {
     "arm": (400, (1.0,)),
     "disarm": (400, (0.0,)),
 }
+
+
+def _f32(x: float) -> float:
+    return _F1.unpack(_F1.pack(x))[0]
+
+
+def _unit(q) -> tuple:
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
 
 
 @dataclass
@@ -46,60 +64,162 @@ class InProcessResult:
     truth: list = field(default_factory=list)
     status: list = field(default_factory=list)
     events: list = field(default_factory=list)     # (t_s, source, level/severity, name, text)
+    stats: dict = field(default_factory=dict)      # steps, fused-loop steps and segments
+
+
+class _Wire:
+    """What the offboard client knows of the plant (see the module doc), and what the plant
+    receives of the controller."""
+
+    def __init__(self, plant, rounding: bool):
+        self.rounding = rounding
+        self.ext_interval_us = max(EXT_SYS_STATE_INTERVAL_US, plant.control_period_us)
+        tel = plant.telemetry()
+        self.ext_landed = tel.landed_state == LANDED_STATE_ON_GROUND     # the boot bundle
+        self.ext_next_us = tel.t_us + self.ext_interval_us
+        self.rates_requested = False
+        self.wrench = None            # the last usable TOOL_WRENCH (time, force, torque)
+
+    def publish(self, tel) -> None:
+        """The plant's bundle at tel.t_us: EXTENDED_SYS_STATE when due."""
+        if not self.rounding:
+            self.ext_landed = tel.landed_state == LANDED_STATE_ON_GROUND
+            return
+        t = tel.t_us
+        due = t if self.ext_next_us is None else self.ext_next_us
+        if t >= due:
+            self.ext_landed = tel.landed_state == LANDED_STATE_ON_GROUND
+            nxt = due + self.ext_interval_us
+            self.ext_next_us = nxt if nxt > t else t + self.ext_interval_us
+
+    def request_rates(self) -> None:
+        """The client's SET_MESSAGE_INTERVAL (with its first setpoint): the plant restarts the
+        EXTENDED_SYS_STATE schedule at its next bundle."""
+        self.rates_requested = True
+        if self.rounding:
+            self.ext_next_us = None
+
+    def sample(self, tel, Sample):
+        """The Sample the client builds, or None when it would drop the ODOMETRY."""
+        if not self.rounding:
+            return Sample(tel.t_us, tel.position_ned_m, tel.velocity_ned_m_s,
+                          tel.quaternion_wxyz, tel.body_rates_frd_rad_s, tel.wrench_time_us,
+                          tel.force_frd_n, tel.torque_frd_nm, tel.armed, tel.mode,
+                          self.ext_landed)
+        f = _f32
+        p = tuple(f(v) for v in tel.position_ned_m)
+        v = tuple(f(c) for c in tel.velocity_ned_m_s)
+        q = tuple(f(c) for c in tel.quaternion_wxyz)
+        w = tuple(f(c) for c in tel.body_rates_frd_rad_s)
+        vals = (*p, *v, *w, *q)
+        if not (0 <= tel.t_us < MAX_TIME_US and all(-1e6 <= c <= 1e6 for c in vals)
+                and 0.9 < math.sqrt(sum(c * c for c in q)) < 1.1):
+            return None
+        ft, tq = tuple(f(c) for c in tel.force_frd_n), tuple(f(c) for c in tel.torque_frd_nm)
+        if (0 <= tel.wrench_time_us < MAX_TIME_US and all(map(math.isfinite, ft))
+                and all(map(math.isfinite, tq))):
+            self.wrench = (int(tel.wrench_time_us), ft, tq)
+        wt, ft, tq = self.wrench if self.wrench is not None else (None, (0.0, 0.0, 0.0),
+                                                                  (0.0, 0.0, 0.0))
+        return Sample(tel.t_us, p, v, _unit(q), w, wt, ft, tq, tel.armed, tel.mode,
+                      self.ext_landed)
+
+    def setpoint(self, out):
+        """(roll, pitch, yaw rates, thrust) as the plant receives them."""
+        r = out.rates_sp_frd_rad_s
+        thrust = out.thrust_norm
+        if not all(math.isfinite(c) for c in (*r, thrust)):
+            r, thrust = (0.0, 0.0, 0.0), 0.0
+        if not self.rounding:
+            return r[0], r[1], r[2], thrust
+        f = _f32
+        return f(r[0]), f(r[1]), f(r[2]), f(thrust)
 
 
 def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_rounding: bool = True,
                    keep: bool = True, max_duration_s: float | None = None,
-                   on_step=None) -> InProcessResult:
+                   on_step=None, accel: bool | None = None) -> InProcessResult:
     """Fly `mission` with both cores in this process until the controller is done.
 
     recorder: optional LogWriter-like object (record/event) receiving /truth, /offboard/status and
     /events as the two-process run would. keep: collect truth/status in the result.
-    on_step(plant, sample, output): optional hook, e.g. for a sweep's own metrics.
+    on_step(plant, sample, output): optional hook, e.g. for a sweep's own metrics (every step
+    then runs in Python). accel: the compiled kernels (None: unless AEROTOOL_NUMBA=0).
     """
     from offboard.core import OffboardCore, Sample
-    from sitl_plant.core import PlantCore
+    from sitl_plant.core import PlantCore, accel_default
 
-    plant = PlantCore(mission, seed=seed)
-    ctrl = OffboardCore(mission)
-    r3, r4 = (_r3, _r4) if wire_rounding else (_id, _id)
-    limit_us = int((max_duration_s or mission.run.max_duration_s) * 1e6)
+    if accel is None:
+        accel = accel_default()
+    plant = PlantCore(mission, seed=seed, accel=accel)
+    ctrl = OffboardCore(mission, accel=accel)
+    wire = _Wire(plant, wire_rounding)
+    fast = None
+    if accel and plant.accelerated and ctrl.accelerated and on_step is None and wire_rounding:
+        from aerotool.fastloop import FastLoop
+        fast = FastLoop(plant, ctrl)
+    limit_s = max_duration_s or mission.run.max_duration_s
+    limit_us = int(limit_s * 1e6)
     res = InProcessResult(outcome=None, t_end_s=0.0)
     sev_level = {0: "fatal", 1: "fatal", 2: "error", 3: "error", 4: "warning", 5: "info",
                  6: "info", 7: "debug"}
+    record = keep or recorder is not None
+    steps = fused = 0
+    after_events = False
     while True:
+        out = None
+        if fast is not None and not after_events and fast.ready():
+            n, out, rows, evs = fast.run(wire, limit_us, record, 1 << 30)
+            steps += n
+            fused += n
+            if rows is not None:
+                times, truth, status = fast.records(rows, ctrl.phase)
+                if keep:
+                    res.truth.extend(truth)
+                    res.status.extend(status)
+                if recorder is not None:
+                    for t_rec, tr, st in zip(times, truth, status):
+                        recorder.record("/truth", t_rec * 1000, tr)
+                        recorder.record("/offboard/status", t_rec * 1000, st)
+            if evs:
+                for j, kind, text in evs:
+                    plant.events.append(_physics_event(plant, j, kind, text))
+                after_events = True     # Python drains them in the next iteration, as it would
+        else:
+            after_events = False
         tel = plant.telemetry()
         t_us = tel.t_us
-        s = Sample(
-            t_us=t_us,
-            position_ned_m=r3(tel.position_ned_m),
-            velocity_ned_m_s=r3(tel.velocity_ned_m_s),
-            quaternion_wxyz=r4(tel.quaternion_wxyz),
-            body_rates_frd_rad_s=r3(tel.body_rates_frd_rad_s),
-            wrench_time_us=tel.wrench_time_us,
-            force_frd_n=r3(tel.force_frd_n),
-            torque_frd_nm=r3(tel.torque_frd_nm),
-            armed=tel.armed,
-            mode=tel.mode,
-            landed=tel.landed_state == LANDED_STATE_ON_GROUND,
-        )
-        out = ctrl.step(s)
+        s = None
+        if out is None:
+            s = wire.sample(tel, Sample)
+            if s is not None:
+                out = ctrl.step(s)
+        steps += 1
         truth = plant.truth()
-        if keep:
-            res.truth.append(truth)
-            res.status.append(out.status)
-        if recorder is not None:
-            recorder.record("/truth", t_us * 1000, truth)
-            recorder.record("/offboard/status", t_us * 1000, out.status)
-        for level, name, text in out.events:
-            res.events.append((t_us * 1e-6, "offboard", level, name, text))
+        if out is not None:
+            if keep:
+                res.truth.append(truth)
+                res.status.append(out.status)
             if recorder is not None:
-                recorder.event(t_us * 1000, level, name, text)
-        if on_step is not None:
-            on_step(plant, s, out)
-        r = out.rates_sp_frd_rad_s
-        plant.setpoint(r[0], r[1], r[2], out.thrust_norm, t_us // 1000)
-        for req in out.requests:
+                recorder.record("/truth", t_us * 1000, truth)
+                recorder.record("/offboard/status", t_us * 1000, out.status)
+            for level, name, text in out.events:
+                res.events.append((t_us * 1e-6, "offboard", level, name, text))
+                if recorder is not None:
+                    recorder.event(t_us * 1000, level, name, text)
+            if on_step is not None:
+                on_step(plant, s, out)
+        requests = list(out.requests) if out is not None else []
+        if out is not None and out.done and res.outcome is None:
+            res.outcome = out.outcome or "completed"
+        elif t_us > limit_us and res.outcome is None:
+            res.outcome = f"aborted: time limit of {limit_s:g} s reached"
+            requests.append("hold")
+        if out is not None:
+            plant.setpoint(*wire.setpoint(out), t_us // 1000)
+            if not wire.rates_requested:
+                wire.request_rates()
+        for req in requests:
             if req in _COMMANDS:
                 cmd, params = _COMMANDS[req]
             else:
@@ -112,15 +232,21 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             if recorder is not None:
                 recorder.event(ev.t_us * 1000, sev_level.get(ev.severity, "info"), ev.name,
                                ev.text)
-        if out.done:
-            res.outcome = out.outcome
+        if res.outcome is not None:
             if recorder is not None:
-                recorder.event(t_us * 1000, "info" if out.outcome == "completed" else "error",
-                               "outcome", out.outcome or "")
-            break
-        if t_us >= limit_us:
-            res.outcome = f"aborted: time limit of {limit_us / 1e6:g} s reached"
+                recorder.event(t_us * 1000, "info" if res.outcome == "completed" else "error",
+                               "outcome", res.outcome)
             break
         plant.step()
+        wire.publish(plant.telemetry())
     res.t_end_s = plant.t_us * 1e-6
+    res.stats = {"steps": steps, "fused_steps": fused,
+                 "segments": fast.stats["segments"] if fast is not None else 0}
     return res
+
+
+def _physics_event(plant, j: int, kind: str, text: str):
+    from sitl_plant.core import _PHYSICS_EVENT_SEVERITY, Event
+    from sitl_plant.autopilot import SEV_WARNING
+
+    return Event(plant.t_us_at(j), _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING), text, kind)

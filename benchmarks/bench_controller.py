@@ -3,7 +3,8 @@
 Flies the default mission (or the one given) once on the tests' ideal plant to record the samples,
 then replays them through a fresh core several times and prints microseconds per step by phase
 (median / mean / p99 of the best round), plus the per-call cost of the pure parts of a hybrid
-step. Target: <= ~20 us per step (PERFORMANCE.md: controller step plain Python ~10 us).
+step; first the same with the compiled steady steps (OffboardCore(accel=True)). Target: <= ~20 us
+per step (PERFORMANCE.md: controller step plain Python ~10 us, numba ~2 us).
 
     python benchmarks/bench_controller.py [MISSION] [--rounds 5]
 """
@@ -35,8 +36,8 @@ def record(mission):
     return samples
 
 
-def replay(mission, samples):
-    core = OffboardCore(mission)
+def replay(mission, samples, accel=False):
+    core = OffboardCore(mission, accel=accel)
     per = {}
     pc = time.perf_counter_ns
     t_all = pc()
@@ -92,10 +93,17 @@ def main(argv=None) -> int:
     samples = record(m)
     print(f"mission {m.meta.name}: {len(samples)} samples "
           f"({len(samples) / m.plant.control_rate_hz:.1f} s simulated)")
+    replay(m, samples[:400], accel=True)            # compile / load the kernel
+    fast = [replay(m, samples, accel=True) for _ in range(a.rounds)]
+    best = min(fast, key=lambda r: r[1])
+    print(f"OffboardCore(accel=True).step (compiled steady steps, offboard.kernels), best of "
+          f"{a.rounds}: mean {best[1]:.1f} us over all steps; by phase (median us): "
+          + ", ".join(f"{ph} {statistics.median(v) / 1000.0:.1f}" for ph, v in best[0].items()))
     rounds = [replay(m, samples) for _ in range(a.rounds)]
     best_i = min(range(len(rounds)), key=lambda i: rounds[i][1])
     per, mean_all = rounds[best_i]
-    print(f"OffboardCore.step, best of {a.rounds} rounds: mean {mean_all:.1f} us over all steps")
+    print(f"OffboardCore.step (plain-Python reference), best of {a.rounds} rounds: mean "
+          f"{mean_all:.1f} us over all steps")
     print(f"{'phase':<10} {'steps':>6} {'median us':>10} {'mean us':>8} {'p99 us':>8}")
     for ph, v in per.items():
         v = sorted(x / 1000.0 for x in v)

@@ -8,21 +8,35 @@ COMMAND_LONG; rejections are reported with the autopilot's STATUSTEXT reason and
 
 Control runs on telemetry time only. The wall clock is used for link supervision alone: no
 HEARTBEAT from the autopilot for `PLANT_LOSS_S` means the plant is lost (one line, exit 1).
+
+Speed (issue 6): the streams the controller never reads are turned off on its link
+(UNREAD_STREAMS; the GCS link still has them); the socket blocks in one receive with a kernel
+timeout (RECV_TIMEOUT_S) instead of select + non-blocking drains; on an unsigned link ODOMETRY and
+TOOL_WRENCH are CRC-checked and decoded with `wirelog.fastlink`, unread messages only counted after
+their CRC check, the rest through pymavlink; SET_ATTITUDE_TARGET is framed with pymavlink's bytes;
+the core runs its compiled steady steps (OffboardCore(accel=True), AEROTOOL_NUMBA=0 for the
+reference). Every packet gets its own MAVLink sequence number. At start the client sends one
+HEARTBEAT to where a PX4 SITL autopilot listens (our port + 40), so a lockstep plant that booted
+first answers with its boot bundle at once.
 """
 
 from __future__ import annotations
 
 import math
-import select
+import struct
 import signal
 import socket
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from wirelog import px4
+from wirelog.fastlink import Codec, split
+from wirelog.perf import Stats
 
 PLANT_LOSS_S = 3.0           # wall-clock seconds without an autopilot HEARTBEAT
+RECV_TIMEOUT_S = 0.2         # the loop's checks (plant loss, stop) run at least this often
 STOP_TIMEOUT_S = 20.0        # wall-clock bound on a clean stop (land, disarm) after Ctrl-C/SIGTERM
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
@@ -30,6 +44,10 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 LANDED_STATE_ON_GROUND = 1
+UNREAD_STREAMS = (31, 32, 1, 250, 83)
+"""Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
+offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS, DEBUG_VECT,
+ATTITUDE_TARGET. The plant's GCS link still streams them (and they are in the log from there)."""
 
 
 MAX_TIME_US = (2**32 - 1) * 1000
@@ -39,19 +57,56 @@ uint32 ms): such a sample is invalid."""
 
 def _odometry_ok(msg) -> bool:
     """A usable ODOMETRY: finite state, a unit quaternion (within 10 %), a representable time."""
-    vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed,
-            msg.yawspeed, *msg.q)
-    if not all(map(math.isfinite, vals)) or not 0 <= msg.time_usec < MAX_TIME_US:
+    if not 0 <= msg.time_usec < MAX_TIME_US:
         return False
-    if max(abs(v) for v in vals) > 1e6:
-        return False
-    qn = math.sqrt(sum(v * v for v in msg.q))
+    q = msg.q
+    for v in (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed,
+              msg.yawspeed, *q):
+        if not -1e6 <= v <= 1e6:          # False for NaN and infinities too
+            return False
+    qn = math.sqrt(sum(v * v for v in q))
     return 0.9 < qn < 1.1
 
 
 def _unit(q) -> tuple:
+    """q / |q| (the float32 quaternion of ODOMETRY made unit again), as floats."""
+    if len(q) == 4:
+        w, x, y, z = q
+        n = math.sqrt(w * w + x * x + y * y + z * z)     # the same sum, in the same order
+        return (float(w) / n, float(x) / n, float(y) / n, float(z) / n)
     n = math.sqrt(sum(v * v for v in q))
     return tuple(float(v) / n for v in q)
+
+
+class _Odometry(NamedTuple):
+    """The ODOMETRY fields the controller reads (what `_handle` keeps of a pymavlink message)."""
+    time_usec: int
+    x: float
+    y: float
+    z: float
+    q: tuple
+    vx: float
+    vy: float
+    vz: float
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+
+
+_ODO_FIELDS = ["time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "pitchspeed",
+               "yawspeed"]
+_ODO_HEAD = struct.Struct("<Q13f")
+_WRENCH = struct.Struct("<Q3f3f")
+# the messages `_handle` uses; everything else is counted (after its CRC check) and dropped
+_READ_IDS = {0, 245, 77, 253, 331, 60150}     # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK, STATUSTEXT,
+                                              # ODOMETRY, TOOL_WRENCH
+
+
+def accel_default() -> bool:
+    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0."""
+    import os
+    return os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no",
+                                                                          "off")
 
 
 class LinkError(Exception):
@@ -103,7 +158,7 @@ class OffboardClient:
         from wirelog import dialect
 
         self.mission = mission
-        self.core = OffboardCore(mission)
+        self.core = OffboardCore(mission, accel=accel_default())
         self.recorder = recorder
         self.progress = progress
         self.mav_mod = dialect.module()
@@ -116,12 +171,20 @@ class OffboardClient:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.timestamp = 1
         host, port = parse_connect(connect)
+        self._listen = (host, port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
         except OSError as e:
             raise LinkError(f"cannot listen on {host}:{port}: {e.strerror}") from None
-        self.sock.setblocking(False)
+        # a blocking receive with a kernel timeout: one system call per datagram (no select,
+        # no EAGAIN at the end of a drain); run() wakes at least every RECV_TIMEOUT_S
+        try:
+            self.sock.setblocking(True)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                 struct.pack("ll", 0, int(RECV_TIMEOUT_S * 1e6)))
+        except (OSError, AttributeError, struct.error):
+            self.sock.settimeout(RECV_TIMEOUT_S)
         self.peer = None
         self.link = _Link()
         self.outbox: list[bytes] = []
@@ -133,19 +196,42 @@ class OffboardClient:
         self.rates_requested = False
         self.pending_cmd: dict[int, str] = {}
         self.counters = {"packets_in": 0, "bad_packets": 0, "bad_telemetry": 0, "setpoints_out": 0,
-                         "commands_out": 0}
+                         "commands_out": 0, "datagrams_pymavlink": 0}
+        # the hot path (unsigned links): wirelog.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
+        # SET_ATTITUDE_TARGET with pymavlink's exact bytes; anything else goes through pymavlink
+        m = self.mav_mod
+        self.codec = Codec(m)
+        self.fast = signing_key is None
+        odo = m.MAVLink_odometry_message
+        if (list(odo.ordered_fieldnames[:11]) != _ODO_FIELDS
+                or not odo.unpacker.format.startswith(("<Q13f", "<Qfff4fffffff"))
+                or m.MAVLink_tool_wrench_message.unpacker.format != "<Q3f3f"):
+            self.fast = False      # a dialect we do not know: pymavlink for everything
+        self._sp_spec = self.codec.spec(m.MAVLink_set_attitude_target_message)
+        self._odo_extra = bytes([odo.crc_extra])
+        self._wrench_extra = bytes([m.MAVLink_tool_wrench_message.crc_extra])
+        self.stats = Stats("offboard")
+        self._prof = self.stats.profile
+        from offboard.core import Sample
+        self._Sample = Sample
 
     # ---------------------------------------------------------------- sending
     def _queue(self, msg) -> None:
         self.outbox.append(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256      # MAVLink: one sequence number per packet
 
     def _flush(self) -> None:
         if self.outbox and self.peer is not None:
             data = b"".join(self.outbox)
+            prof = self._prof
+            if prof:
+                self.stats.lap("encode")
             try:
                 self.sock.sendto(data, self.peer)
             except OSError:
                 pass  # the plant is gone; plant-loss supervision reports it
+            if prof:
+                self.stats.lap("socket")
         self.outbox.clear()
 
     def _command(self, command: int, params: tuple, label: str) -> None:
@@ -175,7 +261,8 @@ class OffboardClient:
         interval_us = float(self.control_period_us)
         for msg_id, interval in ((m.MAVLINK_MSG_ID_ODOMETRY, interval_us),
                                  (m.MAVLINK_MSG_ID_TOOL_WRENCH, interval_us),
-                                 (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000.0)):
+                                 (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000.0),
+                                 *((mid, -1.0) for mid in UNREAD_STREAMS)):
             self._command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval), "rates")
         self.rates_requested = True
 
@@ -195,14 +282,7 @@ class OffboardClient:
             else:
                 self.counters["bad_telemetry"] += 1
         elif t == "TOOL_WRENCH":
-            f, tq = tuple(msg.force), tuple(msg.torque)
-            if (0 <= msg.time_usec < MAX_TIME_US and all(map(math.isfinite, f))
-                    and all(map(math.isfinite, tq))):
-                lk.wrench_time_us = int(msg.time_usec)
-                lk.force_frd_n = f
-                lk.torque_frd_nm = tq
-            else:
-                self.counters["bad_telemetry"] += 1
+            self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
         elif t == "HEARTBEAT":
             if msg.get_srcComponent() != px4.PLANT_COMPID:
                 return
@@ -225,6 +305,79 @@ class OffboardClient:
             lk.statustexts.append(text.rstrip("\x00"))
             del lk.statustexts[:-8]
 
+    def _receive(self, data: bytes) -> None:
+        """Handle one datagram: fast path for clean unsigned MAVLink 2 (see __init__), else
+        pymavlink's parse of the whole datagram as before."""
+        packets = split(data) if self.fast else None
+        if packets is None:
+            self.counters["datagrams_pymavlink"] += 1
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:  # malformed input never stops the client
+                self.counters["bad_packets"] += 1
+                msgs = []
+            for msg in msgs:
+                self._handle(msg)
+            return
+        codec = self.codec
+        for mid, sysid, _comp, payload, raw in packets:
+            if mid == 331:
+                if codec.check(raw, self._odo_extra):
+                    self._fast_odometry(sysid, payload)
+                    continue
+            elif mid == 60150:
+                if codec.check(raw, self._wrench_extra):
+                    self._fast_wrench(sysid, payload)
+                    continue
+            elif mid not in _READ_IDS:
+                sp = codec.spec_by_id(mid)
+                if sp is not None and codec.check(raw, sp.extra):
+                    self.counters["packets_in"] += 1      # what _handle does with it
+                    continue
+            try:
+                msgs = self.mav.parse_buffer(raw) or []
+            except Exception:  # noqa: BLE001
+                self.counters["bad_packets"] += 1
+                msgs = []
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = 8
+            for msg in msgs:
+                self._handle(msg)
+
+    def _fast_odometry(self, sysid: int, payload: bytes) -> None:
+        self.counters["packets_in"] += 1
+        if sysid != px4.PLANT_SYSID:
+            return
+        if len(payload) < 60:
+            payload = payload + bytes(60 - len(payload))
+        t = _ODO_HEAD.unpack_from(payload)
+        msg = _Odometry(t[0], t[1], t[2], t[3], (t[4], t[5], t[6], t[7]), t[8], t[9], t[10],
+                        t[11], t[12], t[13])
+        if _odometry_ok(msg):
+            self.link.odometry = msg
+        else:
+            self.counters["bad_telemetry"] += 1
+
+    def _fast_wrench(self, sysid: int, payload: bytes) -> None:
+        self.counters["packets_in"] += 1
+        if sysid != px4.PLANT_SYSID:
+            return
+        if len(payload) < 32:
+            payload = payload + bytes(32 - len(payload))
+        ts, f0, f1, f2, t0, t1, t2 = _WRENCH.unpack(payload)
+        self._wrench_sample(ts, (f0, f1, f2), (t0, t1, t2))
+
+    def _wrench_sample(self, time_usec, f, tq) -> None:
+        lk = self.link
+        if 0 <= time_usec < MAX_TIME_US and all(map(math.isfinite, f)) \
+                and all(map(math.isfinite, tq)):
+            lk.wrench_time_us = int(time_usec)
+            lk.force_frd_n = f
+            lk.torque_frd_nm = tq
+        else:
+            self.counters["bad_telemetry"] += 1
+
     def _event(self, level: str, name: str, text: str) -> None:
         t_ns = max(self.link.last_step_t_us, 0) * 1000
         if self.recorder is not None:
@@ -232,8 +385,7 @@ class OffboardClient:
 
     # ---------------------------------------------------------------- control
     def _sample(self):
-        from offboard.core import Sample
-
+        Sample = self._Sample
         o = self.link.odometry
         return Sample(
             t_us=int(o.time_usec),
@@ -250,17 +402,35 @@ class OffboardClient:
         )
 
     def _control_step(self) -> None:
+        prof = self._prof
+        stats = self.stats
+        if prof:
+            stats.lap("decode")
         s = self._sample()
         self.link.last_step_t_us = s.t_us
         out = self.core.step(s)
+        if prof:
+            stats.lap("core")
         r = out.rates_sp_frd_rad_s
         thrust = out.thrust_norm
         if not all(math.isfinite(v) for v in (*r, thrust)):
             r, thrust = (0.0, 0.0, 0.0), 0.0   # never send garbage; the core's monitor aborts
-        self._queue(self.mav_mod.MAVLink_set_attitude_target_message(
-            s.t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, 128, [1.0, 0.0, 0.0, 0.0],
-            r[0], r[1], r[2], thrust))
+        args = (s.t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, 128, [1.0, 0.0, 0.0, 0.0],
+                r[0], r[1], r[2], thrust)
+        if self.fast:
+            sp = self._sp_spec
+            mav = self.mav
+            self.outbox.append(self.codec.frame(sp.payload(args), sp.msg_id, sp.extra, mav.seq,
+                                                mav.srcSystem, mav.srcComponent))
+            mav.seq = (mav.seq + 1) % 256
+        else:
+            self._queue(self.mav_mod.MAVLink_set_attitude_target_message(*args))
         self.counters["setpoints_out"] += 1
+        if stats.enabled:
+            stats.mark("first_setpoint", s.t_us)
+            stats.mark("last_step", s.t_us, again=True)
+        if prof:
+            stats.lap("encode")
         if s.t_us - self.last_hb_sent_t_us >= 1_000_000:
             self.last_hb_sent_t_us = s.t_us
             self._queue(self.mav_mod.MAVLink_heartbeat_message(
@@ -273,6 +443,8 @@ class OffboardClient:
             self._event(level, name, text)
         if self.recorder is not None:
             self.recorder.record("/offboard/status", s.t_us * 1000, out.status)
+            if prof:
+                stats.lap("log")
         if self.progress is not None:
             self.progress(out.status)
         if out.done and self.outcome is None:
@@ -290,6 +462,11 @@ class OffboardClient:
         start = time.monotonic()
         stop_started = None
         buf_size = 65535
+        stats = self.stats
+        prof = self._prof
+        stats.mark("ready")
+        stats.restart()
+        self._announce()
         while True:
             now = time.monotonic()
             lk = self.link
@@ -312,37 +489,43 @@ class OffboardClient:
                     return 130 if self.outcome is None else self._exit_code()
             if self.outcome is not None and not self.stop_requested:
                 return self._exit_code()
+            if prof:
+                stats.lap("other")
             try:
-                ready, _, _ = select.select([self.sock], [], [], 0.2)
-            except InterruptedError:
+                data, addr = self.sock.recvfrom(buf_size)
+            except (BlockingIOError, InterruptedError, socket.timeout):
+                self._flush()                   # nothing for RECV_TIMEOUT_S
                 continue
-            if not ready:
-                continue
-            stepped = False
-            while True:
-                try:
-                    data, addr = self.sock.recvfrom(buf_size)
-                except BlockingIOError:
-                    break
-                except OSError:
-                    break
-                self.peer = addr
-                try:
-                    msgs = self.mav.parse_buffer(data) or []
-                except Exception:  # malformed input never stops the client
-                    self.counters["bad_packets"] += 1
-                    msgs = []
-                for msg in msgs:
-                    self._handle(msg)
-                o = self.link.odometry
-                if o is not None and int(o.time_usec) != self.link.last_step_t_us:
-                    if not self.rates_requested and self.link.seen_autopilot:
-                        self._request_rates()
-                    self._control_step()
-                    stepped = True
-                    self._flush()
-            if not stepped:
+            except OSError:
                 self._flush()
+                continue
+            if prof:
+                stats.lap("socket")
+            self.peer = addr
+            self._receive(data)
+            o = self.link.odometry
+            if o is not None and int(o.time_usec) != self.link.last_step_t_us:
+                if not self.rates_requested and self.link.seen_autopilot:
+                    self._request_rates()
+                self._control_step()
+            self._flush()
+
+    def _announce(self) -> None:
+        """One HEARTBEAT to where a PX4 SITL autopilot listens for us (our port + 40, on
+        loopback: 14580+N for 14540+N), before anything is heard from it: a lockstep plant that
+        started first sends its boot bundle at once instead of on its 0.5 s resend. Harmless
+        when nobody is there (PX4 and our plant answer only their own streams)."""
+        host, port = self._listen
+        if not 14540 <= port < 14580 or host not in ("0.0.0.0", "127.0.0.1", "localhost"):
+            return
+        m = self.mav_mod
+        try:
+            self.sock.sendto(self.mav_mod.MAVLink_heartbeat_message(
+                m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0,
+                m.MAV_STATE_ACTIVE, 3).pack(self.mav), ("127.0.0.1", port + 40))
+            self.mav.seq = (self.mav.seq + 1) % 256
+        except OSError:
+            pass
 
     def _exit_code(self) -> int:
         return 0 if self.outcome == "completed" else 1
@@ -370,6 +553,9 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1
     install_stop_handlers(client)
+    from wirelog.perf import pin_from_env
+
+    pin_from_env()
     try:
         code = client.run()
         if client.outcome and client.outcome != "completed":
@@ -386,3 +572,5 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
             recorder.record("/offboard/counters", max(client.link.last_step_t_us, 0) * 1000,
                             dict(client.counters))
         client.close()
+        client.stats.mark("stopped")
+        client.stats.write(counters=dict(client.counters))

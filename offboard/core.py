@@ -216,9 +216,15 @@ def approach_reference(h0_m: float, h_star_m: float, t_s: float, kp: float, cont
 
 
 class OffboardCore:
-    """The hybrid force/motion controller and its task phases. Pure; see the module doc."""
+    """The hybrid force/motion controller and its task phases. Pure; see the module doc.
 
-    def __init__(self, mission):
+    `accel` True: the steady steps (between the discrete events of a phase) run in the compiled
+    kernel `offboard.kernels` (numba), the others in this reference code; the outputs are the
+    same numbers (the tests compare the two). While the kernel runs, the attributes the steady
+    step changes (t_us, omega_d, I_f, f_d, ...) are held in its arrays: call `sync()` before
+    reading or changing them from outside. Default False (the reference alone)."""
+
+    def __init__(self, mission, accel: bool = False):
         self.mission = mission
         v, c, t = mission.vehicle, mission.controller, mission.task
         d = tuple(float(x) for x in mission.tool.tip_offset_frd_m)
@@ -270,6 +276,20 @@ class OffboardCore:
         self.end_kind = None             # what the final wait is for: "hold" | "disarm"
         self.sat_warned = False
         self._reset_hybrid()
+        self._accel = None
+        if accel:
+            from .kernels import CtrlAccel, supported
+            if supported(self):
+                self._accel = CtrlAccel(self)
+
+    @property
+    def accelerated(self) -> bool:
+        return self._accel is not None
+
+    def sync(self) -> None:
+        """Bring the attributes up to date after compiled steps (see the class doc)."""
+        if self._accel is not None:
+            self._accel.sync(self)
 
     # ---------------------------------------------------------------- hybrid state
     def _reset_hybrid(self):
@@ -333,6 +353,11 @@ class OffboardCore:
     # ---------------------------------------------------------------- the step
     def step(self, s: Sample) -> Output:
         """One control step for one telemetry sample."""
+        acc = self._accel
+        if acc is not None:
+            out = acc.step(self, s)
+            if out is not None:
+                return out              # a steady step, compiled; else the reference below
         if self.t_us is not None and s.t_us <= self.t_us:
             lo = self.last_out
             return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),

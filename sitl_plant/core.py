@@ -78,6 +78,13 @@ class Telemetry(NamedTuple):
     state_seq: int                 # changes with every mode / arming / failsafe change
 
 
+def accel_default() -> bool:
+    """The compiled kernels are used unless AEROTOOL_NUMBA=0 (the plain-Python reference)."""
+    import os
+    return os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no",
+                                                                          "off")
+
+
 def _finite(x) -> bool:
     try:
         return math.isfinite(x)
@@ -90,9 +97,19 @@ class PlantCore:
 
     `physics` / `sensors` may be given (tests); otherwise `sitl_plant.physics.Physics(mission)` and
     `sitl_plant.sensors.Sensors(mission, seed)` are built. `seed` None = `[sensors] seed`.
+
+    `accel`: run each period's physics steps, sensors and rate loop in the compiled kernel
+    (`sitl_plant.kernels`, numba) instead of the plain-Python reference objects; the results are
+    the same numbers (the tests compare the two). None (default) = on unless the environment
+    variable AEROTOOL_NUMBA is "0"; the reference is used anyway when physics / sensors are not
+    the stock classes (`accelerated` says which). With the kernel, `physics`' public attributes
+    are written back every period, but its private step state, the random streams and the force
+    sensor's buffer live in the kernel's arrays: call `sync_sensors()` before stepping the
+    physics or sampling the sensors from Python (`reset_state` does).
     """
 
-    def __init__(self, mission, seed: int | None = None, *, physics=None, sensors=None):
+    def __init__(self, mission, seed: int | None = None, *, physics=None, sensors=None,
+                 accel: bool | None = None):
         self.mission = mission
         p = mission.plant
         self.seed = mission.sensors.seed if seed is None else int(seed)
@@ -137,18 +154,40 @@ class PlantCore:
         self._sample_sensors()
         self.estimate = tuple(tuple(v) for v in sensors.estimate(physics))
         self._pull_autopilot_events()
+        self._accel = None
+        if accel is None:
+            accel = accel_default()
+        if accel:
+            from .kernels import PlantAccel, supported
+            if supported(physics, sensors, self.autopilot):
+                self._accel = PlantAccel(self)   # else the reference (see `accelerated`)
+
+    @property
+    def accelerated(self) -> bool:
+        """Whether the periods run in the compiled kernel."""
+        return self._accel is not None
+
+    def sync_sensors(self) -> None:
+        """Give the kernel's state the per-period write-back leaves out (the physics' private
+        step state, the random streams, the force-sensor buffer) back to `self.physics` and
+        `self.sensors` (before stepping or sampling them from Python)."""
+        if self._accel is not None:
+            self._accel.store()
 
     def reset_state(self, pos, quat, vel=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)) -> None:
         """Put the vehicle in a given state now (tests, sweeps): NED m, wxyz, NED m/s, FRD rad/s.
 
         The sensors are sampled and the estimate taken again; the autopilot keeps its mode and
         re-initialises the mode's targets at the next step."""
+        self.sync_sensors()
         self.physics.reset(pos, quat, vel, omega)
         self._drain_physics()
         self._observe()
         self._sample_sensors()
         self.estimate = tuple(tuple(v) for v in self.sensors.estimate(self.physics))
         self.autopilot._entry_pending = True
+        if self._accel is not None:
+            self._accel.load(self)
 
     # ------------------------------------------------------------------ helpers
     def _observe(self) -> None:
@@ -194,6 +233,22 @@ class PlantCore:
         ap.update(self.t_us, self.estimate)
         if ap.events:
             self._pull_autopilot_events()
+        acc = self._accel
+        if acc is not None:
+            evs = acc.run(self)
+            self._j += self.n_sub
+            if evs:
+                for j, kind, text in evs:
+                    self.events.append(Event(self.t_us_at(j),
+                                             _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
+                                             text, kind))
+            self.k += 1
+            self.t_us = (self.k * 1_000_000) // self.control_rate_hz
+            self.counters["steps"] += 1
+            ap.landed = ph.landed
+            ap.h_m = ph.h_m
+            ap.normal_ned = ph.normal_ned
+            return
         thrust = ap.thrust_n
         dt = self.dt_s
         rate_torque, phys_step, imu, wrench = ap.rate_torque, ph.step, se.imu, se.wrench

@@ -9,7 +9,11 @@ its own sequence numbers, parser and message rates (SET_MESSAGE_INTERVAL is per 
 Parsing: own non-blocking sockets + the dialect's `parse_buffer` with robust parsing; every
 datagram is parsed on its own (a truncated packet never swallows the next datagram). Bad CRC,
 random bytes, truncated packets, unknown message ids and (with a signing key) unsigned packets are
-counted and ignored.
+counted and ignored. On an unsigned link a datagram of complete MAVLink 2 packets takes the hot
+path (`wirelog.fastlink`): SET_ATTITUDE_TARGET is CRC-checked and decoded there (the values and
+the log record pymavlink gives), every other packet goes through pymavlink on its own; anything
+else (garbage, truncation, signing, MAVLink 1) is parsed by pymavlink as a whole, as before. In
+lockstep the receive stops at the awaited setpoint and steps at once.
 
 Sending: all packets of one control step go out in ONE datagram per link (the bundle: HEARTBEAT,
 STATUSTEXT, COMMAND_ACK and other replies, then the due telemetry, ODOMETRY last).
@@ -17,19 +21,29 @@ Telemetry on the API link at WIRE.md's rates: HEARTBEAT 1 Hz (and at once on a m
 change), ODOMETRY and TOOL_WRENCH at the control rate, HIGHRES_IMU 250 Hz, ATTITUDE_QUATERNION and
 LOCAL_POSITION_NED 50 Hz, SYS_STATUS and EXTENDED_SYS_STATE 5 Hz, DEBUG_VECT "TOOL_F" and the
 ATTITUDE_TARGET echo 10 Hz; the GCS link streams a lighter set (see GCS_INTERVALS_US). All stamped
-in simulated time. ODOMETRY: frame_id MAV_FRAME_LOCAL_NED, child_frame_id MAV_FRAME_BODY_FRD,
+in simulated time. Each message is built once per bundle for both links and framed with
+`wirelog.fastlink` (pymavlink's bytes; a signed link packs with pymavlink); its log record is
+encoded once (`recorder.record_json` when the recorder has it). A link with nothing due in a
+bundle is skipped (its earliest due time is kept). ODOMETRY: frame_id MAV_FRAME_LOCAL_NED, child_frame_id MAV_FRAME_BODY_FRD,
 position and velocity NED (WIRE.md), q body FRD -> NED, body rates FRD, time_usec = t_us.
 
 Lockstep: the plant publishes the bundle for t_k, waits for the SET_ATTITUDE_TARGET with
 time_boot_ms == t_k // 1000, applies it and integrates to t_{k+1}. At boot it waits for the first
-setpoint, resending the t_0 bundle every 0.5 s (wall). After that, no matching setpoint within
+setpoint, resending the t_0 bundle every 0.5 s (wall), and at once when a client's HEARTBEAT
+arrives on the API link (a client that started after the plant's first bundle then need not wait
+for the resend). After that, no matching setpoint within
 lockstep_timeout_s (wall) -> STATUSTEXT + event, real time; a setpoint answering the latest bundle
 brings lockstep back. Real time: one step per control period of wall time / speed; setpoints are
 applied as they arrive (from the next step).
 
 Logging hook: `recorder.record(topic, t_ns, message_dict)` for /truth every control period and
 /mavlink/{out,in}/<NAME> for every message; `recorder.event(t_ns, level, name, text)` for every
-event (the same events go out as STATUSTEXT). t_ns = simulated time in ns.
+event (the same events go out as STATUSTEXT); `recorder.record_json(topic, t_ns, json_bytes)`, if
+the recorder has it, for messages already encoded. t_ns = simulated time in ns.
+
+Statistics for `aerotool bench` (wirelog.perf, off unless AEROTOOL_STATS is set): wall-clock
+marks (ready, first setpoint, last step) and, with AEROTOOL_PROFILE=1, CPU time per part of the
+loop (core, encode, decode, socket, log, other). Never in the log.
 """
 
 from __future__ import annotations
@@ -41,6 +55,8 @@ import struct
 import time
 
 from wirelog import px4
+from wirelog.fastlink import Codec, split
+from wirelog.perf import Stats
 
 from .autopilot import (
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_INFO, SEV_WARNING,
@@ -114,6 +130,22 @@ def _plain(d: dict) -> dict:
     return d
 
 
+def _parse_one(mav, data) -> tuple:
+    """pymavlink's parse of one datagram (or packet) on its own, the parser reset after it:
+    (messages, whether it raised, whether a truncated packet was left)."""
+    try:
+        msgs = mav.parse_buffer(data) or []
+        bad = False
+    except Exception:  # noqa: BLE001 - malformed input never stops the plant
+        msgs = []
+        bad = True
+    truncated = mav.buf_len() > 0
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = 8
+    return msgs, bad, truncated
+
+
 def _params_table(mission):
     """A few read-only PX4 parameters so that clients asking for parameters do not stall."""
     p = mission.plant
@@ -134,6 +166,7 @@ class _Link:
         self.name = name
         self.mav = mod.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
         self.mav.robust_parsing = True
+        self.fast = signing_key is None     # unsigned: wirelog.fastlink (same bytes); else pymavlink
         if signing_key is not None:
             s = self.mav.signing
             s.secret_key = signing_key
@@ -155,6 +188,7 @@ class _Link:
         self.defaults = {mid: (period_us if iv < 0 else iv) for mid, iv in intervals.items()}
         self.intervals = dict(self.defaults)
         self.next_due: dict[int, int] = {}
+        self.next_any = -1            # earliest next_due of the link's streams (-1: unknown)
         self.outbox: list[bytes] = []
         self.last_hb_wall = -math.inf
         self.hb_state = None
@@ -172,6 +206,7 @@ class _Link:
         else:
             self.intervals[msg_id] = max(int(interval_us), self.period_us)
         self.next_due.pop(msg_id, None)
+        self.next_any = -1
         return True
 
 
@@ -219,19 +254,41 @@ class PlantServer:
         self._by_sock = {lk.sock: lk for lk in self.links}
         self._stop = False
         self._stepped = False            # lockstep: the first setpoint has arrived
+        self._hello = False              # lockstep boot: a client's HEARTBEAT came in
         self._go = False                 # lockstep: the matching setpoint has been applied
         self._fallback = False           # lockstep fell back to real time
         self._statustext_id = 0
+        m = self.mod
+        # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
         self._build = {
-            HEARTBEAT: self._heartbeat, SYS_STATUS: self._sys_status,
-            EXTENDED_SYS_STATE: self._extended_sys_state, TOOL_WRENCH: self._tool_wrench,
-            HIGHRES_IMU: self._highres_imu, ATTITUDE_QUATERNION: self._attitude_quaternion,
-            LOCAL_POSITION_NED: self._local_position_ned, DEBUG_VECT: self._debug_vect,
-            ATTITUDE_TARGET: self._attitude_target, ODOMETRY: self._odometry,
-            HOME_POSITION: self._home_position, AUTOPILOT_VERSION: self._autopilot_version,
+            HEARTBEAT: (m.MAVLink_heartbeat_message, self._heartbeat),
+            SYS_STATUS: (m.MAVLink_sys_status_message, self._sys_status),
+            EXTENDED_SYS_STATE: (m.MAVLink_extended_sys_state_message, self._extended_sys_state),
+            TOOL_WRENCH: (m.MAVLink_tool_wrench_message, self._tool_wrench),
+            HIGHRES_IMU: (m.MAVLink_highres_imu_message, self._highres_imu),
+            ATTITUDE_QUATERNION: (m.MAVLink_attitude_quaternion_message,
+                                  self._attitude_quaternion),
+            LOCAL_POSITION_NED: (m.MAVLink_local_position_ned_message, self._local_position_ned),
+            DEBUG_VECT: (m.MAVLink_debug_vect_message, self._debug_vect),
+            ATTITUDE_TARGET: (m.MAVLink_attitude_target_message, self._attitude_target),
+            ODOMETRY: (m.MAVLink_odometry_message, self._odometry),
+            HOME_POSITION: (m.MAVLink_home_position_message, self._home_position),
+            AUTOPILOT_VERSION: (m.MAVLink_autopilot_version_message, self._autopilot_version),
         }
+        self.codec = Codec(m)
+        self._specs = {mid: self.codec.spec(cls) for mid, (cls, _b) in self._build.items()}
+        self._out_topic = {mid: f"/mavlink/out/{sp.name}" for mid, sp in self._specs.items()}
+        self._frame = self.codec.frame
+        self._sp_spec = self.codec.spec(m.MAVLink_set_attitude_target_message)
         self._nan_cov = [math.nan] + [0.0] * 20
         self._tel = self.core.telemetry()
+        self.stats = Stats("plant")
+        self._prof = self.stats.profile
+        self._encode = None
+        self._record_json = getattr(recorder, "record_json", None)
+        if self._record_json is not None:
+            from wirelog.log import encode
+            self._encode = encode
 
     # ------------------------------------------------------------------ public
     def stop(self) -> None:
@@ -269,6 +326,10 @@ class PlantServer:
         rt_anchor_k = core.k
         socks = [lk.sock for lk in self.links]
         period_s = self.period_us * 1e-6
+        stats = self.stats
+        prof = self._prof
+        stats.mark("ready", core.t_us)
+        stats.restart()
         while not self._stop:
             if max_steps is not None and core.counters["steps"] - steps0 >= max_steps:
                 break
@@ -282,22 +343,29 @@ class PlantServer:
                 next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
                 timeout = next_wall - now
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
+            if prof:
+                stats.lap("other")
             try:
                 ready, _, _ = select.select(socks, [], [], timeout)
             except InterruptedError:
                 ready = []
+            if prof:
+                stats.lap("socket")
             for sk in ready:
                 self._receive(self._by_sock[sk])
             now = time.monotonic()
             if self.in_lockstep:
                 if self._go:
                     self._go = False
-                    self._stepped = True
+                    if not self._stepped:
+                        self._stepped = True
+                        stats.mark("first_setpoint", core.t_us)
                     self._step()
                     wait_start = time.monotonic()
                     continue
                 if not self._stepped:
-                    if now - last_resend >= BOOT_RESEND_S:
+                    if now - last_resend >= BOOT_RESEND_S or self._hello:
+                        self._hello = False
                         last_resend = now
                         self._publish(force_all=True)
                 elif now - wait_start >= self.lockstep_timeout_s:
@@ -324,13 +392,23 @@ class PlantServer:
     # ------------------------------------------------------------------ stepping
     def _step(self) -> None:
         core = self.core
+        prof = self._prof
+        if prof:
+            self.stats.lap("other")
         core.step()
-        for ev in core.drain_events():
-            self._emit(ev)
+        if prof:
+            self.stats.lap("core")
+        if core.events:
+            for ev in core.drain_events():
+                self._emit(ev)
         rec = self.recorder
         if rec is not None:
             rec.record("/truth", core.t_us * 1000, core.truth())
+            if prof:
+                self.stats.lap("log")
         self._publish()
+        if self.stats.enabled:
+            self.stats.mark("last_step", core.t_us, again=True)
 
     def _emit(self, ev: Event) -> None:
         """An event: STATUSTEXT on every link, and the recorder's /events."""
@@ -353,32 +431,86 @@ class PlantServer:
 
     def _publish(self, force_all: bool = False) -> None:
         """Queue the due telemetry of t_us on every link and send one datagram per link."""
+        prof = self._prof
+        stats = self.stats
         tel = self.core.telemetry()
         self._tel = tel
+        if prof:
+            stats.lap("core")
         t = tel.t_us
-        build = self._build
+        built: dict = {}           # message id -> (args, json): built once for all links
+        hb_state = (tel.state_seq, tel.system_status)
         for lk in self.links:
+            hb_now = hb_state != lk.hb_state
+            if not (force_all or hb_now) and 0 <= t < lk.next_any:
+                if lk.outbox:                       # nothing due: only the pending replies
+                    self._flush(lk)
+                continue
             iv = lk.intervals
             nd = lk.next_due
-            hb_state = (tel.state_seq, tel.system_status)
-            hb_now = hb_state != lk.hb_state
+            soonest = None
             for mid in STREAM_ORDER:
                 interval = iv[mid]
                 if mid == HEARTBEAT and (hb_now or force_all):
-                    self._queue(lk, build[mid](tel))
+                    self._queue_built(lk, mid, tel, built)
                     nd[mid] = t + (interval if interval > 0 else 1_000_000)
-                    continue
-                if interval <= 0:
-                    continue
-                due = nd.get(mid, t)
-                if force_all:                       # boot bundle (again): everything, now
-                    self._queue(lk, build[mid](tel))
-                    nd[mid] = t + interval
-                elif t >= due:
-                    self._queue(lk, build[mid](tel))
-                    nxt = due + interval
-                    nd[mid] = nxt if nxt > t else t + interval
+                elif interval <= 0:
+                    if mid != HEARTBEAT:
+                        continue
+                else:
+                    due = nd.get(mid, t)
+                    if force_all:                       # boot bundle (again): everything, now
+                        self._queue_built(lk, mid, tel, built)
+                        nd[mid] = t + interval
+                    elif t >= due:
+                        self._queue_built(lk, mid, tel, built)
+                        nxt = due + interval
+                        nd[mid] = nxt if nxt > t else t + interval
+                nxt = nd.get(mid, -1)
+                if soonest is None or nxt < soonest:
+                    soonest = nxt
+            lk.next_any = -1 if soonest is None else soonest
             self._flush(lk)
+
+    def _queue_built(self, lk: _Link, mid: int, tel, built: dict) -> None:
+        """Queue message `mid` built from `tel` (once per publish, shared by the links)."""
+        b = built.get(mid)
+        if b is None:
+            b = built[mid] = [self._build[mid][1](tel), None]
+        self._queue_args(lk, mid, b)
+
+    def _queue_args(self, lk: _Link, mid: int, b: list) -> None:
+        """Queue one message given as [constructor args, log JSON or None] (the JSON is filled in
+        by the first link that logs it). Unsigned links frame it with wirelog.fastlink (the same
+        bytes as pymavlink's pack), signed ones through pymavlink."""
+        mav = lk.mav
+        args = b[0]
+        sp = self._specs[mid]
+        if lk.fast:
+            raw = self._frame(sp.payload(args), mid, sp.extra, mav.seq, mav.srcSystem,
+                              mav.srcComponent)
+        else:
+            raw = sp.cls(*args).pack(mav)
+        lk.outbox.append(raw)
+        mav.seq = (mav.seq + 1) % 256
+        self.counters["packets_out"] += 1
+        if mid == HEARTBEAT:
+            lk.last_hb_wall = time.monotonic()
+            tel = self._tel
+            lk.hb_state = (tel.state_seq, tel.system_status)
+        prof = self._prof
+        if prof:
+            self.stats.lap("encode")
+        rj = self._record_json
+        if rj is not None:                     # wirelog.log.LogWriter: encoded once
+            data = b[1]
+            if data is None:
+                data = b[1] = self._encode(sp.record(args))
+            rj(self._out_topic[mid], self.core.t_us * 1000, data)
+            if prof:
+                self.stats.lap("log")
+        elif self.recorder is not None:        # a plain record/event recorder
+            self.recorder.record(self._out_topic[mid], self.core.t_us * 1000, sp.record(args))
 
     def _queue(self, lk: _Link, msg) -> None:
         mav = lk.mav
@@ -398,11 +530,16 @@ class PlantServer:
             return
         data = b"".join(lk.outbox)
         lk.outbox.clear()
+        prof = self._prof
+        if prof:
+            self.stats.lap("encode")
         try:
             lk.sock.sendto(data, lk.remote)
             self.counters["datagrams_out"] += 1
         except OSError:
             pass  # nobody listening / peer gone: PX4 keeps streaming too
+        if prof:
+            self.stats.lap("socket")
 
     def _serve_idle(self, now: float) -> None:
         """No step now: send pending replies, and keep the HEARTBEAT alive on the wall clock."""
@@ -411,12 +548,15 @@ class PlantServer:
         for lk in self.links:
             if now - lk.last_hb_wall >= WALL_HEARTBEAT_S or (tel.state_seq, tel.system_status) \
                     != lk.hb_state:
-                self._queue(lk, self._heartbeat(tel))
+                self._queue_args(lk, HEARTBEAT, [self._heartbeat(tel), None])
             self._flush(lk)
 
     # ------------------------------------------------------------------ receiving
     def _receive(self, lk: _Link) -> None:
         mav = lk.mav
+        prof = self._prof
+        stats = self.stats
+        counters = self.counters
         while True:
             try:
                 data, addr = lk.sock.recvfrom(65535)
@@ -424,22 +564,68 @@ class PlantServer:
                 return
             except OSError:
                 return
-            self.counters["datagrams_in"] += 1
-            try:
-                msgs = mav.parse_buffer(data) or []
-            except Exception:  # noqa: BLE001 - malformed input never stops the plant
-                msgs = []
-                self.counters["garbage"] += 1
-            if mav.buf_len() > 0:   # a truncated packet at the end of this datagram
-                self.counters["truncated"] += 1
-                self.counters["garbage"] += 1
-            mav.buf = bytearray()
-            mav.buf_index = 0
-            mav.expected_length = 8
-            if any(m.get_msgId() >= 0 for m in msgs):
-                lk.remote = addr        # a MAVLink peer: this link now replies to it
-            for msg in msgs:
-                self._handle(lk, msg)
+            if prof:
+                stats.lap("socket")
+            counters["datagrams_in"] += 1
+            packets = split(data) if lk.fast else None
+            if packets is None:
+                # anything but clean unsigned MAVLink 2 packets: pymavlink, as before
+                msgs, bad, truncated = _parse_one(mav, data)
+                if bad:
+                    counters["garbage"] += 1
+                if truncated:   # a truncated packet at the end of this datagram
+                    counters["truncated"] += 1
+                    counters["garbage"] += 1
+                if any(m.get_msgId() >= 0 for m in msgs):
+                    lk.remote = addr        # a MAVLink peer: this link now replies to it
+                if prof:
+                    stats.lap("decode")
+                for msg in msgs:
+                    self._handle(lk, msg)
+                if self._go:
+                    return
+                continue
+            # the lockstep hot path: SET_ATTITUDE_TARGET decoded here, the rest by pymavlink
+            items = []
+            peer = False
+            sp = self._sp_spec
+            for mid, _sys, _comp, payload, raw in packets:
+                if mid == SET_ATTITUDE_TARGET and self.codec.check(raw, sp.extra):
+                    items.append(sp.decode(payload))
+                    peer = True
+                else:
+                    msgs, bad, _t = _parse_one(mav, raw)
+                    if bad:
+                        counters["garbage"] += 1
+                    items.extend(msgs)
+                    if not peer and any(m.get_msgId() >= 0 for m in msgs):
+                        peer = True
+            if peer:
+                lk.remote = addr
+            if prof:
+                stats.lap("decode")
+            for it in items:
+                if type(it) is dict:
+                    self._handle_setpoint(it)
+                else:
+                    self._handle(lk, it)
+            if self._go:
+                return      # lockstep: the awaited setpoint is in; step now (no EAGAIN drain)
+
+    def _handle_setpoint(self, d: dict) -> None:
+        """`_handle` of a SET_ATTITUDE_TARGET decoded by wirelog.fastlink (a dict: the same
+        values and log record as pymavlink's message)."""
+        self.counters["packets_in"] += 1
+        if self.recorder is not None:
+            self.recorder.record("/mavlink/in/SET_ATTITUDE_TARGET", self.core.t_us * 1000, d)
+            if self._prof:
+                self.stats.lap("log")
+        if d["target_system"] not in (0, px4.PLANT_SYSID):
+            return
+        self._on_setpoint_values(d["type_mask"], d["time_boot_ms"], d["body_roll_rate"],
+                                 d["body_pitch_rate"], d["body_yaw_rate"], d["thrust"])
+        if self._prof:
+            self.stats.lap("core")
 
     def _handle(self, lk: _Link, msg) -> None:
         mid = msg.get_msgId()
@@ -464,11 +650,15 @@ class PlantServer:
         if target not in (0, px4.PLANT_SYSID):
             return
         if mid == SET_ATTITUDE_TARGET:
-            self._on_setpoint(msg)
+            self._on_setpoint_values(msg.type_mask, msg.time_boot_ms, msg.body_roll_rate,
+                                     msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
         elif mid in (COMMAND_LONG, COMMAND_INT):
             if msg.target_component not in (0, px4.PLANT_COMPID):
                 return
             self._on_command(lk, msg)
+        elif mid == HEARTBEAT:
+            if lk is self.api and self.lockstep and not self._stepped:
+                self._hello = True      # a client announced itself: the boot bundle at once
         elif mid == PING:
             if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
                 self._queue(lk, self.mod.MAVLink_ping_message(
@@ -489,8 +679,8 @@ class PlantServer:
                 msg.get_srcSystem(), msg.get_srcComponent(), 0,
                 getattr(msg, "mission_type", 0)))
 
-    def _on_setpoint(self, msg) -> None:
-        mask = msg.type_mask
+    def _on_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
+                            yaw: float, thrust: float) -> None:
         # body rates and thrust must be used (bits 0-2, 6 clear); the attitude must be ignored
         if (mask & 0x47) or not (mask & 0x80):
             self.counters["setpoints_bad_type_mask"] += 1
@@ -499,23 +689,20 @@ class PlantServer:
         if self.lockstep:
             expected = core.t_us // 1000
             if self.in_lockstep:
-                if self._go or (self._stepped and msg.time_boot_ms != expected):
+                if self._go or (self._stepped and time_boot_ms != expected):
                     self.counters["setpoints_stale"] += 1
                     return
-                if core.setpoint(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate,
-                                 msg.thrust, msg.time_boot_ms):
+                if core.setpoint(roll, pitch, yaw, thrust, time_boot_ms):
                     self._go = True
                 return
-            if msg.time_boot_ms == expected and self._stepped:   # the offboard is back
-                if core.setpoint(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate,
-                                 msg.thrust, msg.time_boot_ms):
+            if time_boot_ms == expected and self._stepped:   # the offboard is back
+                if core.setpoint(roll, pitch, yaw, thrust, time_boot_ms):
                     self._fallback = False
                     self._go = True
                     self._emit(Event(core.t_us, SEV_INFO, "lockstep: setpoints are back, "
                                      "lockstep resumed", "lockstep"))
                 return
-        core.setpoint(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust,
-                      msg.time_boot_ms)
+        core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
 
     def _on_command(self, lk: _Link, msg) -> None:
         self.counters["commands_in"] += 1
@@ -540,14 +727,13 @@ class PlantServer:
                 result = MAV_RESULT_DENIED
         elif cmd == MAV_CMD_REQUEST_MESSAGE:
             mid = int(params[0]) if _finite_int(params[0]) else -1
-            builder = self._build.get(mid)
-            if builder is None:
+            if mid not in self._build:
                 result = MAV_RESULT_DENIED
             else:
-                follow.append(builder(self.core.telemetry()))
+                follow.append(self._message(mid, self.core.telemetry()))
                 result = MAV_RESULT_ACCEPTED
         elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            follow.append(self._autopilot_version(None))
+            follow.append(self._message(AUTOPILOT_VERSION, None))
             result = MAV_RESULT_ACCEPTED
         else:
             seq = self.core.state_seq
@@ -558,7 +744,7 @@ class PlantServer:
                 tel = self.core.telemetry()
                 self._tel = tel
                 for other in self.links:
-                    self._queue(other, self._heartbeat(tel))
+                    self._queue_args(other, HEARTBEAT, [self._heartbeat(tel), None])
         self._queue(lk, self.mod.MAVLink_command_ack_message(
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         for m in follow:
@@ -584,9 +770,14 @@ class PlantServer:
                 return
 
     # ------------------------------------------------------------------ message builders
+    # Each returns the constructor arguments of its pymavlink class (self._build); the stream
+    # frames them with wirelog.fastlink, `_message` makes the pymavlink object.
+    def _message(self, mid: int, tel):
+        cls, builder = self._build[mid]
+        return cls(*builder(tel))
+
     def _heartbeat(self, tel):
-        return self.mod.MAVLink_heartbeat_message(2, 12, tel.base_mode, tel.custom_mode,
-                                                  tel.system_status, 3)
+        return (2, 12, tel.base_mode, tel.custom_mode, tel.system_status, 3)
 
     def _sys_status(self, tel):
         bits = (1 | 2 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152)
@@ -595,63 +786,55 @@ class PlantServer:
             health |= 268435456   # pre-arm checks pass
         present = bits | 268435456
         c = self.counters
-        return self.mod.MAVLink_sys_status_message(
-            present, present, health, 0, 16200, -1, 100, 0,
-            min(c["garbage"] + c["truncated"], 65535), 0, 0, 0, 0)
+        return (present, present, health, 0, 16200, -1, 100, 0,
+                min(c["garbage"] + c["truncated"], 65535), 0, 0, 0, 0)
 
     def _extended_sys_state(self, tel):
-        return self.mod.MAVLink_extended_sys_state_message(0, tel.landed_state)
+        return (0, tel.landed_state)
 
     def _tool_wrench(self, tel):
-        return self.mod.MAVLink_tool_wrench_message(tel.wrench_time_us, tel.force_frd_n,
-                                                    tel.torque_frd_nm)
+        return (tel.wrench_time_us, tel.force_frd_n, tel.torque_frd_nm)
 
     def _highres_imu(self, tel):
         a, g = tel.accel_frd_m_s2, tel.gyro_frd_rad_s
         alt = -tel.position_ned_m[2]
-        return self.mod.MAVLink_highres_imu_message(
-            tel.t_us, a[0], a[1], a[2], g[0], g[1], g[2], 0.0, 0.0, 0.0,
-            1013.25 * math.exp(-alt / 8434.0), 0.0, alt, 20.0, 0x3F, 0)
+        return (tel.t_us, a[0], a[1], a[2], g[0], g[1], g[2], 0.0, 0.0, 0.0,
+                1013.25 * math.exp(-alt / 8434.0), 0.0, alt, 20.0, 0x3F, 0)
 
     def _attitude_quaternion(self, tel):
         q, w = tel.quaternion_wxyz, tel.body_rates_frd_rad_s
-        return self.mod.MAVLink_attitude_quaternion_message(
-            tel.t_us // 1000, q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0))
+        return (tel.t_us // 1000, q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0))
 
     def _local_position_ned(self, tel):
         p, v = tel.position_ned_m, tel.velocity_ned_m_s
-        return self.mod.MAVLink_local_position_ned_message(tel.t_us // 1000, p[0], p[1], p[2],
-                                                           v[0], v[1], v[2])
+        return (tel.t_us // 1000, p[0], p[1], p[2], v[0], v[1], v[2])
 
     def _debug_vect(self, tel):
         f = tel.force_frd_n
-        return self.mod.MAVLink_debug_vect_message(b"TOOL_F", tel.wrench_time_us, f[0], f[1], f[2])
+        return (b"TOOL_F", tel.wrench_time_us, f[0], f[1], f[2])
 
     def _attitude_target(self, tel):
         w = tel.rates_sp_frd_rad_s
         mask = 128 if tel.mode == "OFFBOARD" else 0
-        return self.mod.MAVLink_attitude_target_message(
-            tel.t_us // 1000, mask, tel.attitude_sp_wxyz, w[0], w[1], w[2], tel.thrust_sp_norm)
+        return (tel.t_us // 1000, mask, tel.attitude_sp_wxyz, w[0], w[1], w[2],
+                tel.thrust_sp_norm)
 
     def _odometry(self, tel):
         p, v, q, w = (tel.position_ned_m, tel.velocity_ned_m_s, tel.quaternion_wxyz,
                       tel.body_rates_frd_rad_s)
-        return self.mod.MAVLink_odometry_message(
-            tel.t_us, 1, 12, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
-            self._nan_cov, self._nan_cov, 0, 8, 100 if tel.estimate_valid else 0)
+        return (tel.t_us, 1, 12, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
+                self._nan_cov, self._nan_cov, 0, 8, 100 if tel.estimate_valid else 0)
 
     def _home_position(self, tel):
         h = tel.home_ned_m
-        return self.mod.MAVLink_home_position_message(
-            SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM, h[0], h[1], h[2],
-            (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, tel.t_us)
+        return (SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM, h[0], h[1], h[2],
+                (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, tel.t_us)
 
     def _autopilot_version(self, _tel):
         caps = (1 | 2 | 4 | 8 | 16 | 64 | 8192)  # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT,
         # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2
-        return self.mod.MAVLink_autopilot_version_message(
-            caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x4145524F,
-            [0] * 18)
+        return (caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x4145524F,
+                [0] * 18)
 
 
 def _finite_int(x) -> bool:

@@ -59,7 +59,7 @@ def run(args) -> int:
     if args.log:
         from pathlib import Path
 
-        from wirelog.log import LogWriter, git_commit, run_metadata
+        from wirelog.log import LogError, LogWriter, git_commit, run_metadata
 
         seed = mission.sensors.seed if args.seed is None else args.seed
         try:
@@ -69,6 +69,8 @@ def run(args) -> int:
                                       "lockstep" if args.lockstep else "realtime",
                                       commit=git_commit(Path(__file__).resolve().parents[1])),
                 attachments={"mission.toml": mission.text})
+        except LogError as e:
+            raise UsageError(f"--log {e}") from None
         except OSError as e:
             raise UsageError(f"--log {args.log}: cannot write it: {e.strerror or e}") from None
     try:
@@ -96,16 +98,22 @@ def run(args) -> int:
               f"API {args.bind}:{px4.PLANT_API_PORT + n} -> 127.0.0.1:{px4.CLIENT_API_PORT + n}, "
               f"GCS {args.bind}:{px4.PLANT_GCS_PORT + n} -> 127.0.0.1:{px4.GCS_PORT + n}; "
               f"Ctrl-C to stop", file=sys.stderr, flush=True)
+    from wirelog.perf import pin_from_env
+
+    pin_from_env()
     try:
         server.run()
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         server.close()
+        server.stats.mark("stopped")
         if recorder is not None:
             # what was received, dropped and rejected over the whole run (LOG.md "counters")
             recorder.record("/plant/counters", server.core.t_us * 1000, dict(server.all_counters))
             recorder.close()
+        server.stats.mark("closed")
+        server.stats.write(counters=server.all_counters, accelerated=server.core.accelerated)
     if chatty:
         c = server.all_counters
         print(f"aerotool plant: stopped at t = {server.core.t_us / 1e6:.3f} s; "

@@ -368,9 +368,11 @@ def test_stale_force_during_contact_falls_back_and_recovers():
     (dict(kind="cylinder", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5), (0.4, 0.05)),
 ], ids=["sphere", "cylinder"])
 def test_curved_surfaces_complete(surface, amp):
+    # the paper's laws (no internal damping): this holds (13) on curved surfaces to < 10 mrad
     outs, rec, plant, core = _fly_default(surface=surface,
                                           task=dict(trajectory_amplitude_q=amp,
-                                                    force_duration_s=6.0))
+                                                    force_duration_s=6.0),
+                                          controller=dict(internal_damping_1_s=0.0))
     assert outs[-1].outcome == "completed"
     force = [r for r in rec if r[1] == "force"]
     late = [r for r in force if r[0] > force[0][0] + 2.0]

@@ -64,6 +64,21 @@ def _generate(target: Path) -> None:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _ensure_bytecode(path: Path) -> None:
+    """Write the generated module's bytecode next to it (in the cache folder) once, even under
+    PYTHONDONTWRITEBYTECODE: compiling the 1.8 MB module costs every process ~0.3 s and ~60 MB of
+    peak memory, loading its bytecode ~30 ms and ~12 MB (issue 6: start-up, RSS). py_compile
+    writes atomically, so processes starting together are safe; a failure only costs speed."""
+    import py_compile
+
+    pyc = importlib.util.cache_from_source(str(path))
+    if not os.path.exists(pyc):
+        try:
+            py_compile.compile(str(path), cfile=pyc, doraise=True)
+        except (OSError, py_compile.PyCompileError):
+            pass
+
+
 def module():
     """The generated dialect module (cached per process)."""
     global _cached
@@ -77,6 +92,7 @@ def module():
     path = folder / f"{_MODULE_NAME}.py"
     if not path.exists():
         _generate(folder)
+    _ensure_bytecode(path)
     spec = importlib.util.spec_from_file_location(_MODULE_NAME, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[_MODULE_NAME] = mod

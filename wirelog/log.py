@@ -6,7 +6,12 @@ Writing (both processes): `LogWriter(path, metadata=..., attachments=...)`, then
   (wirelog.schemas: /truth, /offboard/status, /events, /tf, /scene, /mavlink/{in,out}/<NAME>).
   A channel is created on the first use of its topic.
 - Messages are encoded once with orjson (non-finite floats -> null, as LOG.md requires; bytes ->
-  list of ints; tuples -> arrays) and handed to the official `mcap` writer.
+  list of ints; tuples -> arrays) and handed to the official `mcap` writer; `record_json` takes
+  bytes already encoded with `encode` (a message logged by two links is encoded once). The
+  per-message path appends the message record to the official writer's own chunk builder and
+  statistics (`_fast_adder`, about 4x cheaper than `Writer.add_message`; the same bytes, held by
+  tests/test_log_fast.py; `fast=False` uses add_message), and chunks are compressed with zstd
+  level 1 (`_zstd_level_1`: ~30 % less CPU than level 3 here, files no bigger).
 - log_time = publish_time = t_ns (simulated ns since plant boot). Nothing in the file depends on
   the wall clock (attachments/metadata carry create/log time 0), so the same records give the
   same bytes.
@@ -57,7 +62,7 @@ from .schemas import LOG_LEVELS, schema_for_topic
 
 __all__ = [
     "LogWriter", "LogReader", "LogMessage", "LogError", "read_log", "merge", "repair",
-    "run_metadata", "git_commit", "aerotool_version", "encode",
+    "run_metadata", "git_commit", "aerotool_version", "encode", "open_log_file", "event_message",
 ]
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -155,11 +160,11 @@ class _RawWriter:
     """The official mcap Writer plus schema/channel de-duplication and log-time flushing."""
 
     def __init__(self, path: str | os.PathLike, *, flush_interval_ns: int, profile: str = "",
-                 library: str | None = None):
-        try:
-            self.file = open(path, "wb")  # noqa: SIM115 - closed in finish()
-        except OSError as e:
-            raise LogError(f"{path}: cannot write the log: {e.strerror or e}") from None
+                 library: str | None = None, file=None):
+        if file is not None:
+            self.file = file
+        else:
+            self.file = open_log_file(path)
         self.w = Writer(self.file, chunk_size=_CHUNK_SIZE, compression=CompressionType.ZSTD)
         self.w.start(profile=profile, library=library or _library())
         self.schemas: dict[tuple[str, str, bytes], int] = {}
@@ -212,8 +217,137 @@ class _RawWriter:
             self.file.close()
 
 
+def open_log_file(path: str | os.PathLike):
+    """Open a log file for writing (binary); LogError (one line) when it cannot be."""
+    try:
+        return open(path, "wb")  # noqa: SIM115 - closed by the writer
+    except OSError as e:
+        raise LogError(f"{path}: cannot write the log: {e.strerror or e}") from None
+
+
+def event_message(t_ns: int, level: str | int, name: str, text: str, source: str = "") -> dict:
+    """The foxglove.Log dict of /events (LogWriter.event); ValueError for an unknown level."""
+    if isinstance(level, str):
+        try:
+            lv = LOG_LEVELS[level.lower()]
+        except KeyError:
+            raise ValueError(f"unknown log level {level!r}; expected one of "
+                             f"{', '.join(LOG_LEVELS)}") from None
+    else:
+        lv = int(level)
+        if not 0 <= lv <= 5:
+            raise ValueError(f"log level {level} out of 0..5")
+    t_ns = int(t_ns)
+    return {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+            "level": lv, "message": str(text), "name": str(name), "file": source, "line": 0}
+
+
 def _closed(*_a, **_k):
     raise RuntimeError("the log writer is closed")
+
+
+def _zstd_level_1() -> None:
+    """mcap's Writer compresses every chunk with `zstandard.compress` (level 3); level 1 costs
+    about 30 % less CPU on our JSON chunks (1.6 vs 2.3 ms per second of flight) and gives even
+    smaller files. mcap.writer looks the module up at each chunk, so it gets a stand-in whose
+    `compress` is a level-1 compressor (process-wide; wirelog.log is aerotool's only MCAP writer).
+    Any zstd reader decompresses the result."""
+    try:
+        import mcap.writer as mw
+        import zstandard
+    except ImportError:  # pragma: no cover
+        return
+    if getattr(mw, "zstandard", None) is not zstandard:
+        return
+
+    class _Zstd:
+        compress = staticmethod(zstandard.ZstdCompressor(level=1).compress)
+
+    mw.zstandard = _Zstd
+
+
+_zstd_level_1()
+
+_MSG_REC = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log, publish
+_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, records length
+_FAST_INDEX = None
+
+
+def _fast_index_class():
+    """mcap's MessageIndex whose `write` packs all entries at once (the official one makes two
+    struct calls and stream writes per message; same bytes)."""
+    global _FAST_INDEX
+    if _FAST_INDEX is None:
+        from mcap.records import MessageIndex
+
+        class _MessageIndex(MessageIndex):
+            def write(self, stream) -> None:
+                recs = self.records
+                n = len(recs)
+                flat = [v for pair in recs for v in pair]
+                stream.write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * n, self.channel_id,
+                                              16 * n))
+                stream.write(struct.pack(f"<{2 * n}Q", *flat))
+
+        _FAST_INDEX = _MessageIndex
+    return _FAST_INDEX
+
+
+def _fast_adder(w: Writer):
+    """`add(channel_id, t_ns, data)`: the same bytes and summary as
+    `w.add_message(channel_id, t_ns, data, t_ns, 0)` of the official mcap Writer (chunked), in
+    about a quarter of its time (its per-message record objects and stream writes are the
+    logging hot path, PERFORMANCE.md rule 5). It works on the Writer's own chunk builder and
+    statistics, so chunking, indexes and the summary stay the library's; None when those
+    internals are not the expected ones (another mcap version): the caller then uses add_message.
+    tests/test_log.py holds the two byte for byte."""
+    try:
+        stats = w._Writer__statistics
+        cb = w._Writer__chunk_builder
+        rb = cb.record_writer
+        maybe_finalize = w._Writer__maybe_finalize_chunk
+        chunk_size = w._Writer__chunk_size
+        counts = stats.channel_message_counts
+        indices = cb.message_indices
+        for obj, names in ((stats, ("message_count", "message_start_time", "message_end_time")),
+                           (cb, ("num_messages", "message_start_time", "message_end_time"))):
+            for n in names:
+                if not isinstance(getattr(obj, n), int):
+                    return None
+        rb._buffer.tell()
+        MessageIndex = _fast_index_class()
+    except (AttributeError, TypeError, ImportError):
+        return None
+    pack = _MSG_REC.pack
+
+    def add(cid: int, t: int, data: bytes) -> None:
+        if stats.message_count == 0:
+            stats.message_start_time = t
+        elif t < stats.message_start_time:
+            stats.message_start_time = t
+        if t > stats.message_end_time:
+            stats.message_end_time = t
+        counts[cid] += 1
+        stats.message_count += 1
+        if cb.num_messages == 0:
+            cb.message_start_time = t
+        elif t < cb.message_start_time:
+            cb.message_start_time = t
+        if t > cb.message_end_time:
+            cb.message_end_time = t
+        buf = rb._buffer
+        off = buf.tell()
+        mi = indices.get(cid)
+        if mi is None:
+            mi = indices[cid] = MessageIndex(channel_id=cid, records=[])
+        mi.records.append((t, off))
+        cb.num_messages += 1
+        buf.write(pack(5, 22 + len(data), cid, 0, t, t))
+        buf.write(data)
+        if buf.tell() > chunk_size:
+            maybe_finalize()
+
+    return add
 
 
 class LogWriter:
@@ -221,11 +355,14 @@ class LogWriter:
 
     def __init__(self, path: str | os.PathLike, *, metadata: dict | None = None,
                  attachments: dict[str, bytes | str] | None = None,
-                 flush_interval_ns: int = 1_000_000_000, source: str = ""):
-        """`source` names the process (e.g. "plant"); it goes in the `file` field of /events."""
+                 flush_interval_ns: int = 1_000_000_000, source: str = "", fast: bool = True,
+                 file=None):
+        """`source` names the process (e.g. "plant"); it goes in the `file` field of /events.
+        `fast` False: every message through the official `Writer.add_message` (same bytes).
+        `file`: an open binary file to write instead of opening `path`."""
         self.path = str(path)
         self.source = source
-        self._raw = _RawWriter(path, flush_interval_ns=flush_interval_ns)
+        self._raw = _RawWriter(path, flush_interval_ns=flush_interval_ns, file=file)
         for name, data in (attachments or {}).items():
             self._raw.attachment(name, data.encode() if isinstance(data, str) else data)
         for name, rec in _metadata_records(metadata):
@@ -233,7 +370,14 @@ class LogWriter:
         self._raw.w.flush()  # header, attachments and metadata reach the OS at once
         self._chan: dict[str, int] = {}
         self._custom: dict[str, tuple[str, dict]] = {}
-        self._add = self._raw.w.add_message
+        w = self._raw.w
+        add = _fast_adder(w) if fast else None
+        if add is None:
+            official = w.add_message
+
+            def add(cid: int, t: int, data: bytes) -> None:
+                official(cid, t, data, t)
+        self._add = add
         self.messages = 0
 
     # -- channels
@@ -260,7 +404,20 @@ class LogWriter:
         if cid is None:
             cid = self._new_channel(topic)
         t_ns = int(t_ns)
-        self._add(cid, t_ns, orjson.dumps(message, default=_default, option=_OPTS), t_ns)
+        self._add(cid, t_ns, orjson.dumps(message, default=_default, option=_OPTS))
+        self.messages += 1
+        raw = self._raw
+        if t_ns >= raw.next_flush:
+            raw.flush(t_ns)
+
+    def record_json(self, topic: str, t_ns: int, data: bytes) -> None:
+        """`record` of a message already encoded with `encode` (JSON bytes): a message logged
+        on several topics or by several links is encoded once (PERFORMANCE.md rule 5)."""
+        cid = self._chan.get(topic)
+        if cid is None:
+            cid = self._new_channel(topic)
+        t_ns = int(t_ns)
+        self._add(cid, t_ns, data)
         self.messages += 1
         raw = self._raw
         if t_ns >= raw.next_flush:
@@ -269,21 +426,7 @@ class LogWriter:
     def event(self, t_ns: int, level: str | int, name: str, text: str) -> None:
         """A foxglove.Log on /events. level: debug | info | warning | error | fatal (or 0-5);
         name: the event kind (mode, arming, contact, failsafe, outcome, ...); text: what."""
-        if isinstance(level, str):
-            try:
-                lv = LOG_LEVELS[level.lower()]
-            except KeyError:
-                raise ValueError(f"unknown log level {level!r}; expected one of "
-                                 f"{', '.join(LOG_LEVELS)}") from None
-        else:
-            lv = int(level)
-            if not 0 <= lv <= 5:
-                raise ValueError(f"log level {level} out of 0..5")
-        t_ns = int(t_ns)
-        self.record("/events", t_ns, {
-            "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
-            "level": lv, "message": str(text), "name": str(name), "file": self.source,
-            "line": 0})
+        self.record("/events", int(t_ns), event_message(t_ns, level, name, text, self.source))
 
     def flush(self) -> None:
         """Write the chunk in progress now (the writer also does this by log time)."""

@@ -1,0 +1,576 @@
+"""The in-process fast loop: plant core and offboard core steady steps fused in one compiled loop.
+
+`aerotool.inprocess.fly_in_process` runs the lockstep sequence of the two-process run in one
+process: at each t_k the plant's telemetry becomes the controller's sample (as the offboard
+client builds it from the MAVLink fields), the controller's setpoint goes back (as the plant
+receives it), then the plant integrates to t_{k+1}. Per step in Python that costs tens of us;
+PERFORMANCE.md's floor for one process with numba is ~980x real time. `FastLoop.run` does the
+same sequence for as many steps as it can inside one numba function (`ff_run`): the sample
+(float32 fields, unit quaternion, the 5 Hz landed state), the controller's steady step
+(`offboard.kernels.ctrl_step`), the setpoint (float32), the autopilot's OFFBOARD bookkeeping
+(`Autopilot.on_setpoint`, `update`, `_offboard`: rate ramp, landed / airborne timers), the
+period (`sitl_plant.kernels.period`), and the per-step records. It stops, with everything
+written back to the Python objects, before anything the compiled code does not do: a discrete
+event of the controller (it then reports whether the controller step of that iteration is
+already done, `partial`), an autopilot mode / arming / failsafe change, an invalid sample or
+setpoint, physics events (contact, collision: emitted by Python), the time limit. The Python
+loop then does that step with the reference code, and tries again.
+
+Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
+loop on disk keyed on this file only, so the cache stamp also covers the two kernel modules
+(`_stamp_dependencies`): editing either recompiles the loop.
+
+Frames: world NED, body FRD, quaternion wxyz body -> world. Times: integer microseconds held
+exactly in float64.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from offboard import kernels as OK
+from sitl_plant import autopilot as AP
+from sitl_plant import kernels as PK
+
+__all__ = ["FastLoop", "ff_run"]
+
+MAX_TIME_US = float((2**32 - 1) * 1000)
+
+# ---- A: the autopilot's OFFBOARD bookkeeping
+(A_T, A_LANDED, A_LS_OK, A_LS, A_AB_OK, A_AB, A_TAKEN, A_TD_OK, A_SPF_OK, A_SPF, A_SPL_OK,
+ A_SPL, A_PEND_OK) = range(13)
+A_PEND = 13                    # [4]
+A_LATEST_OK = 17
+A_LATEST = 18                  # [4]
+A_FRESH, A_NORM, A_THR = 22, 23, 24
+A_WD0, A_DWD, A_WDEND, A_WFF = 25, 28, 31, 34
+A_LOSS_US, A_TMAX, A_TPER, A_NSUB, A_ARMED, A_HM = 37, 38, 39, 40, 41, 42
+A_NRM = 43                     # [3]
+A_MODE = 46                    # 1 OFFBOARD, 3 LAND (offboard.kernels.MODES codes)
+A_TGT = 47                     # [3] target_pos (LAND)
+A_TYAW, A_TD = 50, 51          # target_yaw, touchdown_us (A_TD_OK)
+A_QDES = 52                    # [4] q_des
+A_KP, A_KD, A_KATT, A_LSPD, A_MASS, A_G = 56, 57, 58, 59, 60, 61
+A_TILT, A_ACCH, A_ACCD, A_SPOOL = 62, 63, 64, 65
+A_RLIM = 66                    # [3]
+A_PID = 69                     # 1: the PID rate loop (its integrator is reset by _idle)
+A_SIZE = 70
+
+# ---- L: loop scalars
+(L_T, L_K, L_J, L_CRATE, L_PRATE, L_NSUB, L_EXT_LANDED, L_EXT_ND_OK, L_EXT_ND, L_EXT_IV,
+ L_LIMIT, L_ACC, L_REJ, L_TBMS, L_WT_OK, L_WT) = range(16)
+L_WF = 16                      # [3] the last usable TOOL_WRENCH force (float32 values)
+L_WQ = 19                      # [3] ... torque
+L_SIZE = 22
+
+# ---- a record row (keep): t, truth (28), the controller kernel's OUT (its status)
+W_T = 0
+W_TRUTH = 1                    # pos 3, vel 3, quat 4, omega 3, tip 3, tipv 3, fe 3, h, nrm 3, inc, coll
+W_ST = 30                      # OUT (offboard.kernels O_* layout)
+ROW = W_ST + OK.OUT_SIZE
+
+# stop reasons
+R_N, R_LIMIT, R_BAD_ODO, R_BAD_WRENCH, R_EVENTS, R_PLANT, R_REJECT = 0, 1, 2, 3, 4, 5, 6
+R_CTRL = 100                   # + the controller kernel's reason code
+
+
+@njit(cache=True)
+def _f32(x):
+    return np.float64(np.float32(x))
+
+
+@njit(cache=True)
+def _clamp(x, lo, hi):
+    return lo if x < lo else (hi if x > hi else x)
+
+
+@njit(cache=True)
+def _quat_from_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    """autopilot._quat_from_matrix."""
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        return (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    if r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
+        return ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    if r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
+        return ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
+    return ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+
+
+@njit(cache=True)
+def _hold_rates(A, wx, wy, wz):
+    A[A_WD0], A[A_WD0 + 1], A[A_WD0 + 2] = wx, wy, wz
+    A[A_WDEND], A[A_WDEND + 1], A[A_WDEND + 2] = wx, wy, wz
+    for i in range(3):
+        A[A_DWD + i] = 0.0
+        A[A_WFF + i] = 0.0
+
+
+@njit(cache=True)
+def _land_position_control(A, S):
+    """Autopilot._position_control(est, target_pos, (0, 0, land_speed), True) on the plant's
+    estimate in S (the descent of Land: z on velocity only, no feed-forward)."""
+    kp, kd = A[A_KP], A[A_KD]
+    px, py = S[PK.EPOS], S[PK.EPOS + 1]
+    vx, vy, vz = S[PK.EVEL], S[PK.EVEL + 1], S[PK.EVEL + 2]
+    ax = kp * (A[A_TGT] - px) + kd * (0.0 - vx) + 0.0
+    ay = kp * (A[A_TGT + 1] - py) + kd * (0.0 - vy) + 0.0
+    az = kd * (A[A_LSPD] - vz) + 0.0
+    ah = math.hypot(ax, ay)
+    if ah > A[A_ACCH]:
+        s = A[A_ACCH] / ah
+        ax, ay = ax * s, ay * s
+    m, g = A[A_MASS], A[A_G]
+    a_up_max = 0.9 * A[A_TMAX] / m - g
+    az = _clamp(az, -a_up_max, A[A_ACCD])
+    tx, ty, tz = -m * ax, -m * ay, m * (g - az)
+    th = math.hypot(tx, ty)
+    lim = tz * math.tan(A[A_TILT])
+    if th > lim:
+        s = lim / th
+        tx, ty = tx * s, ty * s
+    tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+    b3x, b3y, b3z = tx / tn, ty / tn, tz / tn
+    w, x, y, z = S[PK.EQ], S[PK.EQ + 1], S[PK.EQ + 2], S[PK.EQ + 3]
+    r02 = 2.0 * (x * z + w * y)
+    r12 = 2.0 * (y * z - w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    lam = tx * r02 + ty * r12 + tz * r22
+    A[A_THR] = _clamp(lam, 0.0, A[A_TMAX])
+    A[A_NORM] = A[A_THR] / A[A_TMAX]
+    cy, sy = math.cos(A[A_TYAW]), math.sin(A[A_TYAW])
+    b2x, b2y, b2z = b3y * 0.0 - b3z * sy, b3z * cy - b3x * 0.0, b3x * sy - b3y * cy
+    n2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+    b2x, b2y, b2z = b2x / n2, b2y / n2, b2z / n2
+    b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
+    dw, dx, dy, dz = _quat_from_matrix(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)
+    A[A_QDES], A[A_QDES + 1], A[A_QDES + 2], A[A_QDES + 3] = dw, dx, dy, dz
+    ew = w * dw + x * dx + y * dy + z * dz
+    ex = w * dx - x * dw - y * dz + z * dy
+    ey = w * dy + x * dz - y * dw - z * dx
+    ez = w * dz - x * dy + y * dx - z * dw
+    k = 2.0 * A[A_KATT] * (1.0 if ew >= 0.0 else -1.0)
+    lx, ly, lz = A[A_RLIM], A[A_RLIM + 1], A[A_RLIM + 2]
+    _hold_rates(A, _clamp(k * ex, -lx, lx), _clamp(k * ey, -ly, ly), _clamp(k * ez, -lz, lz))
+
+
+@njit(cache=True)
+def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
+    """Up to n_max lockstep iterations (module doc). Returns (iterations done, reason, partial,
+    number of physics events in EV of the last iteration)."""
+    n_sub = int(L[L_NSUB])
+    prate = np.int64(L[L_PRATE])
+    crate = np.int64(L[L_CRATE])
+    for it in range(n_max):
+        t = L[L_T]
+        if t > L[L_LIMIT]:
+            return it, R_LIMIT, 0, 0
+        # ---- the sample, as the offboard client builds it from ODOMETRY / TOOL_WRENCH
+        px, py, pz = _f32(S[PK.EPOS]), _f32(S[PK.EPOS + 1]), _f32(S[PK.EPOS + 2])
+        vx, vy, vz = _f32(S[PK.EVEL]), _f32(S[PK.EVEL + 1]), _f32(S[PK.EVEL + 2])
+        qw, qx, qy, qz = (_f32(S[PK.EQ]), _f32(S[PK.EQ + 1]), _f32(S[PK.EQ + 2]),
+                          _f32(S[PK.EQ + 3]))
+        wx, wy, wz = _f32(S[PK.ERATE]), _f32(S[PK.ERATE + 1]), _f32(S[PK.ERATE + 2])
+        if not (0.0 <= t < MAX_TIME_US):
+            return it, R_BAD_ODO, 0, 0
+        for v in (px, py, pz, vx, vy, vz, wx, wy, wz, qw, qx, qy, qz):
+            if not -1e6 <= v <= 1e6:
+                return it, R_BAD_ODO, 0, 0
+        qn = math.sqrt(0 + qw * qw + qx * qx + qy * qy + qz * qz)
+        if not 0.9 < qn < 1.1:
+            return it, R_BAD_ODO, 0, 0
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        wt = S[PK.WTS]
+        f0, f1, f2 = _f32(S[PK.FORCE]), _f32(S[PK.FORCE + 1]), _f32(S[PK.FORCE + 2])
+        g0, g1, g2 = _f32(S[PK.TORQ]), _f32(S[PK.TORQ + 1]), _f32(S[PK.TORQ + 2])
+        if not (0.0 <= wt < MAX_TIME_US):
+            return it, R_BAD_WRENCH, 0, 0
+        for v in (f0, f1, f2, g0, g1, g2):
+            if not math.isfinite(v):
+                return it, R_BAD_WRENCH, 0, 0
+        L[L_WT_OK] = 1.0
+        L[L_WT] = wt
+        L[L_WF], L[L_WF + 1], L[L_WF + 2] = f0, f1, f2
+        L[L_WQ], L[L_WQ + 1], L[L_WQ + 2] = g0, g1, g2
+        mode = A[A_MODE]
+        smp = (t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, 1.0, wt, f0, f1, f2, g0,
+               g1, g2, 1.0, mode, L[L_EXT_LANDED])
+        # ---- the controller's steady step (commits its state, or nothing)
+        code = OK.ctrl_step(CS, CP, WP, smp, OUT)
+        if code:
+            return it, R_CTRL + code, 0, 0
+        # ---- from here on this iteration's controller step is done: any stop is "partial"
+        r0, r1, r2, tn = OUT[OK.O_R0], OUT[OK.O_R1], OUT[OK.O_R2], OUT[OK.O_TN]
+        if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(r2)
+                and math.isfinite(tn)):
+            r0 = r1 = r2 = tn = 0.0                 # the client never sends garbage
+        r0, r1, r2, tn = _f32(r0), _f32(r1), _f32(r2), _f32(tn)   # the wire
+        if not (0.0 <= tn <= 1.0) or max(abs(r0), abs(r1), abs(r2)) > 100.0:
+            return it, R_REJECT, 1, 0               # PlantCore.setpoint rejects it: Python
+        # ---- the autopilot's update at t (before the setpoint changes sp_last): the checks
+        landed = A[A_LANDED] != 0.0
+        ls_ok, ls = A[A_LS_OK], A[A_LS]
+        ab_ok, ab = A[A_AB_OK], A[A_AB]
+        taken = A[A_TAKEN]
+        td_ok = A[A_TD_OK]
+        if landed:
+            if ls_ok == 0.0:
+                ls_ok, ls = 1.0, t
+            ab_ok = 0.0
+        else:
+            ls_ok = 0.0
+            td_ok = 0.0
+            if ab_ok == 0.0:
+                ab_ok, ab = 1.0, t
+            elif t - ab >= 1_000_000.0:
+                taken = 1.0
+        if ls_ok != 0.0 and t - ls >= 2_000_000.0 and (taken != 0.0 or mode == 3.0):
+            return it, R_PLANT, 1, 0                # auto-disarm: Python
+        # ---- record the step (truth at t, before the plant moves; the controller's status)
+        if keep:
+            W = ROWS[it]
+            W[W_T] = t
+            for i in range(13):
+                W[W_TRUTH + i] = S[i]
+            for i in range(3):
+                W[W_TRUTH + 13 + i] = S[PK.TIP + i]
+                W[W_TRUTH + 16 + i] = S[PK.TIPV + i]
+                W[W_TRUTH + 19 + i] = S[PK.FE + i]
+                W[W_TRUTH + 23 + i] = S[PK.NRM + i]
+            W[W_TRUTH + 22] = S[PK.H]
+            W[W_TRUTH + 26] = S[PK.INC]
+            W[W_TRUTH + 27] = S[PK.COLL]
+            for i in range(OK.OUT_SIZE):
+                W[W_ST + i] = OUT[i]
+        # ---- PlantCore.setpoint -> Autopilot.on_setpoint (accepted)
+        L[L_ACC] += 1.0
+        L[L_TBMS] = float(np.int64(t) // 1000)
+        if A[A_SPL_OK] == 0.0 or t - A[A_SPL] > 500_000.0:
+            A[A_SPF_OK] = 1.0
+            A[A_SPF] = t
+        A[A_SPL_OK] = 1.0
+        A[A_SPL] = t
+        A[A_PEND_OK] = 1.0
+        A[A_LATEST_OK] = 1.0
+        A[A_PEND], A[A_PEND + 1], A[A_PEND + 2], A[A_PEND + 3] = r0, r1, r2, tn
+        A[A_LATEST], A[A_LATEST + 1], A[A_LATEST + 2], A[A_LATEST + 3] = r0, r1, r2, tn
+        # ---- Autopilot.update at t: the bookkeeping above, then _offboard
+        A[A_T] = t
+        A[A_LS_OK], A[A_LS], A[A_AB_OK], A[A_AB] = ls_ok, ls, ab_ok, ab
+        A[A_TAKEN], A[A_TD_OK] = taken, td_ok
+        A[A_PEND_OK] = 0.0
+        if mode == 3.0:
+            # Land: setpoints only prove life; _fly_land on the plant's own controller
+            if landed:
+                if A[A_TD_OK] == 0.0:
+                    A[A_TD_OK] = 1.0
+                    A[A_TD] = t
+                frac = 1.0 - (t - A[A_TD]) * 1e-6 / A[A_SPOOL]
+                if frac <= 0.0:
+                    A[A_THR] = 0.0                  # _idle
+                    A[A_NORM] = 0.0
+                    _hold_rates(A, 0.0, 0.0, 0.0)
+                    if A[A_PID] != 0.0:
+                        for i in range(3):
+                            S[PK.PIDI + i] = 0.0
+                else:
+                    _land_position_control(A, S)
+                    A[A_THR] *= frac
+            else:
+                _land_position_control(A, S)
+        elif A[A_FRESH] != 0.0:
+            A[A_NORM] = tn
+            A[A_THR] = tn * A[A_TMAX]
+            A[A_FRESH] = 0.0
+            for i in range(3):
+                A[A_WD0 + i] = A[A_PEND + i]
+                A[A_WDEND + i] = A[A_PEND + i]
+                A[A_DWD + i] = 0.0
+                A[A_WFF + i] = 0.0
+        else:
+            A[A_NORM] = tn
+            A[A_THR] = tn * A[A_TMAX]
+            inv_t = 1.0 / A[A_TPER]
+            inv_n = 1.0 / A[A_NSUB]
+            for i in range(3):
+                sx = A[A_WDEND + i]
+                e = A[A_PEND + i] - sx
+                A[A_WD0 + i] = sx
+                A[A_DWD + i] = e * inv_n
+                A[A_WFF + i] = e * inv_t
+                A[A_WDEND + i] = A[A_PEND + i]
+        # ---- the period
+        S[PK.ARMED] = 1.0
+        S[PK.THRCMD] = A[A_THR]
+        S[PK.APLANDED] = A[A_LANDED]
+        for i in range(3):
+            S[PK.WD0 + i] = A[A_WD0 + i]
+            S[PK.DWD + i] = A[A_DWD + i]
+            S[PK.WFF + i] = A[A_WFF + i]
+        nev = PK.period(S, P, RNG, BUF, BI, EV, np.int64(L[L_J]), n_sub)
+        L[L_J] += n_sub
+        k = np.int64(L[L_K]) + 1
+        L[L_K] = k
+        t = float((k * 1_000_000) // crate)
+        L[L_T] = t
+        A[A_LANDED] = S[PK.LANDED]
+        A[A_HM] = S[PK.H]
+        for i in range(3):
+            A[A_NRM + i] = S[PK.NRM + i]
+        # ---- the plant's publish at the new t: EXTENDED_SYS_STATE at its 5 Hz schedule
+        due = L[L_EXT_ND] if L[L_EXT_ND_OK] != 0.0 else t
+        if t >= due:
+            L[L_EXT_LANDED] = A[A_LANDED]           # OFFBOARD, armed: ON_GROUND iff landed
+            nxt = due + L[L_EXT_IV]
+            L[L_EXT_ND] = nxt if nxt > t else t + L[L_EXT_IV]
+            L[L_EXT_ND_OK] = 1.0
+        if nev:
+            return it + 1, R_EVENTS, 0, nev
+    return n_max, R_N, 0, 0
+
+
+def _stamp_dependencies(dispatcher, modules) -> None:
+    """Make the on-disk cache of `dispatcher` depend on the source of `modules` too (numba checks
+    only the function's own file; the loop inlines the kernels of both sides). Without numba's
+    internals as expected, the loop is not cached (compiled once per process instead)."""
+    try:
+        cf = dispatcher._cache._cache_file
+        h = hashlib.sha256(repr(cf._source_stamp).encode())
+        for mod in modules:
+            h.update(Path(mod.__file__).read_bytes())
+        cf._source_stamp = h.hexdigest()
+    except (AttributeError, OSError):
+        from numba.core.caching import NullCache
+
+        dispatcher._cache = NullCache()
+
+
+_stamp_dependencies(ff_run, (OK, PK))
+
+
+# ---------------------------------------------------------------------------------------------
+# the Python side
+
+class FastLoop:
+    """The fused loop for one (PlantCore, OffboardCore) pair, both accelerated (module doc)."""
+
+    def __init__(self, plant, ctrl, block: int = 4096):
+        self.plant, self.ctrl = plant, ctrl
+        self.pa = plant._accel
+        self.ca = ctrl._accel
+        self.A = np.zeros(A_SIZE)
+        self.L = np.zeros(L_SIZE)
+        self.OUT = np.zeros(OK.OUT_SIZE)
+        self.block = block
+        self.rows = np.zeros((block, ROW))
+        self.stats = {"segments": 0, "steps": 0, "reasons": {}}
+
+    def ready(self) -> bool:
+        """Whether the plant is in a state the loop handles (armed, OFFBOARD, no failsafe, no mode
+        entry pending) and the controller in a phase it may step."""
+        ap = self.plant.autopilot
+        return (ap.armed and ap.mode in ("OFFBOARD", "LAND") and not ap.failsafe
+                and not ap._entry_pending and ap.retreat is None and ap.takeoff is None
+                and self.ctrl.phase in OK.PHASES and not self.ctrl.done)
+
+    def _pack(self, wire) -> None:
+        plant, ap = self.plant, self.plant.autopilot
+        A, L = self.A, self.L
+        A[:] = 0.0
+        A[A_T] = ap.t_us
+        A[A_LANDED] = 1.0 if ap.landed else 0.0
+        if ap.landed_since_us is not None:
+            A[A_LS_OK], A[A_LS] = 1.0, ap.landed_since_us
+        if ap.airborne_since_us is not None:
+            A[A_AB_OK], A[A_AB] = 1.0, ap.airborne_since_us
+        A[A_TAKEN] = 1.0 if ap.taken_off else 0.0
+        A[A_TD_OK] = 0.0 if ap.touchdown_us is None else 1.0
+        if ap.sp_first_us is not None:
+            A[A_SPF_OK], A[A_SPF] = 1.0, ap.sp_first_us
+        if ap.sp_last_us is not None:
+            A[A_SPL_OK], A[A_SPL] = 1.0, ap.sp_last_us
+        if ap.sp_pending is not None:
+            A[A_PEND_OK] = 1.0
+            A[A_PEND:A_PEND + 4] = ap.sp_pending
+        if ap.sp_latest is not None:
+            A[A_LATEST_OK] = 1.0
+            A[A_LATEST:A_LATEST + 4] = ap.sp_latest
+        A[A_FRESH] = 1.0 if ap.offboard_fresh else 0.0
+        A[A_NORM], A[A_THR] = ap.setpoint_norm, ap.thrust_n
+        A[A_WD0:A_WD0 + 3] = ap.wd0
+        A[A_DWD:A_DWD + 3] = ap.dwd
+        A[A_WDEND:A_WDEND + 3] = ap.wd_end
+        A[A_WFF:A_WFF + 3] = ap.wdot_ff
+        A[A_LOSS_US], A[A_TMAX] = ap.loss_timeout_us, ap.max_thrust_n
+        A[A_TPER], A[A_NSUB] = ap.control_period_s, ap.n_sub
+        A[A_ARMED] = 1.0
+        A[A_HM] = ap.h_m
+        A[A_NRM:A_NRM + 3] = ap.normal_ned
+        A[A_MODE] = OK.MODES[ap.mode]
+        A[A_TGT:A_TGT + 3] = ap.target_pos
+        A[A_TYAW] = ap.target_yaw
+        A[A_TD] = -1.0 if ap.touchdown_us is None else ap.touchdown_us
+        A[A_QDES:A_QDES + 4] = ap.q_des
+        A[A_KP], A[A_KD], A[A_KATT], A[A_LSPD] = ap.kp, ap.kd, ap.k_att, ap.land_speed
+        A[A_MASS], A[A_G] = ap.mass_kg, AP.G_M_S2
+        A[A_TILT], A[A_ACCH], A[A_ACCD] = AP.MAX_TILT_RAD, AP.MAX_ACC_HOR_M_S2, \
+            AP.MAX_ACC_DOWN_M_S2
+        A[A_SPOOL] = AP.LAND_SPOOLDOWN_S
+        A[A_RLIM:A_RLIM + 3] = AP.RATE_LIMITS_RAD_S
+        A[A_PID] = 0.0 if ap.controller == "paper" else 1.0
+        L[L_T], L[L_K], L[L_J] = plant.t_us, plant.k, plant._j
+        L[L_CRATE], L[L_PRATE], L[L_NSUB] = (plant.control_rate_hz, plant.physics_rate_hz,
+                                             plant.n_sub)
+        L[L_EXT_LANDED] = 1.0 if wire.ext_landed else 0.0
+        L[L_EXT_ND_OK] = 0.0 if wire.ext_next_us is None else 1.0
+        L[L_EXT_ND] = -1.0 if wire.ext_next_us is None else wire.ext_next_us
+        L[L_EXT_IV] = wire.ext_interval_us
+        L[L_ACC] = 0.0
+        L[L_TBMS] = -1.0
+        L[L_WT_OK] = 0.0
+        self.pa.load_rate_loop(plant)
+        self.pa.S[PK.ARMED] = 1.0
+
+    def _unpack(self, wire, n: int) -> None:
+        plant, ap = self.plant, self.plant.autopilot
+        a = self.A.tolist()
+        lv = self.L.tolist()
+        if n:
+            ap.t_us = int(a[A_T])
+            ap.landed_since_us = int(a[A_LS]) if a[A_LS_OK] else None
+            ap.airborne_since_us = int(a[A_AB]) if a[A_AB_OK] else None
+            ap.taken_off = bool(a[A_TAKEN])
+            ap.touchdown_us = int(a[A_TD]) if a[A_TD_OK] else None
+            if a[A_MODE] == 3.0:
+                ap.q_des = tuple(a[A_QDES:A_QDES + 4])
+            ap.sp_first_us = int(a[A_SPF]) if a[A_SPF_OK] else None
+            ap.sp_last_us = int(a[A_SPL]) if a[A_SPL_OK] else None
+            ap.sp_pending = tuple(a[A_PEND:A_PEND + 4]) if a[A_PEND_OK] else None
+            ap.sp_latest = tuple(a[A_LATEST:A_LATEST + 4]) if a[A_LATEST_OK] else None
+            ap.offboard_fresh = bool(a[A_FRESH])
+            ap.setpoint_norm = a[A_NORM]
+            ap.thrust_n = a[A_THR]
+            ap.wd0 = tuple(a[A_WD0:A_WD0 + 3])
+            ap.dwd = tuple(a[A_DWD:A_DWD + 3])
+            ap.wd_end = tuple(a[A_WDEND:A_WDEND + 3])
+            ap.wdot_ff = tuple(a[A_WFF:A_WFF + 3])
+            plant.k = int(lv[L_K])
+            plant.t_us = int(lv[L_T])
+            plant._j = int(lv[L_J])
+            plant.counters["steps"] += n
+            acc = int(lv[L_ACC])
+            plant.counters["setpoints_accepted"] += acc
+            if lv[L_TBMS] >= 0:
+                plant.last_setpoint_time_boot_ms = int(lv[L_TBMS])
+            self.pa.write_back(plant)
+            ph = plant.physics
+            ap.landed = ph.landed
+            ap.h_m = ph.h_m
+            ap.normal_ned = ph.normal_ned
+            wire.ext_landed = bool(lv[L_EXT_LANDED])
+            wire.ext_next_us = int(lv[L_EXT_ND]) if lv[L_EXT_ND_OK] else None
+            self.ca.dirty = True
+        if lv[L_WT_OK]:
+            wire.wrench = (int(lv[L_WT]), tuple(lv[L_WF:L_WF + 3]), tuple(lv[L_WQ:L_WQ + 3]))
+
+    def run(self, wire, limit_us: int, keep: bool, max_steps: int):
+        """Run a segment; returns (steps completed, partial Output or None, rows or None,
+        events of the last step). The Python objects are up to date afterwards."""
+        self._pack(wire)
+        self.L[L_LIMIT] = limit_us
+        ca = self.ca
+        if not ca.owned:
+            ca.pack(self.ctrl)
+        n_max = min(self.block, max_steps)
+        pa = self.pa
+        n, reason, partial, nev = ff_run(pa.S, pa.P, pa.RNG, pa.BUF, pa.BI, pa.EV, self.A,
+                                         ca.S, ca.P, ca.WP, self.L, self.rows, keep, n_max,
+                                         self.OUT)
+        st = self.stats
+        st["segments"] += 1
+        st["steps"] += n
+        st["reasons"][reason] = st["reasons"].get(reason, 0) + 1
+        self._unpack(wire, n)
+        out = None
+        if partial:
+            ca.dirty = True
+            ca.OUT[:] = self.OUT
+            out = ca.output(self.ctrl, self.plant.t_us)
+        elif reason >= R_CTRL:
+            ca.bails[reason - R_CTRL] = ca.bails.get(reason - R_CTRL, 0) + 1
+            if n:
+                ca.dirty = True
+            ca.sync(self.ctrl)                       # the reference does the next step
+        elif n:
+            ca.dirty = True
+        if n and not partial:
+            # the last completed step's Output (the core's duplicate-sample answer); the
+            # kernel's OUT still holds it
+            k = self.plant.k - 1
+            ca.OUT[:] = self.OUT
+            ca.output(self.ctrl, (k * 1_000_000) // self.plant.control_rate_hz)
+        events = pa._events(nev) if nev else ()
+        return n, out, (self.rows[:n] if keep and n else None), events
+
+    def records(self, rows, phase: str):
+        """(times us, truth dicts, status dicts) of the rows of a segment (PlantCore.truth() and
+        the controller's status: the same values). The cyclic garbage collector is paused while
+        they are built: thousands of small dicts and lists (no cycles) would otherwise trigger
+        it every few rows (measured: 18 us a row with it, 5 us without)."""
+        import gc
+
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._records(rows, phase)
+        finally:
+            if enabled:
+                gc.enable()
+
+    def _records(self, rows, phase: str):
+        from offboard.core import _NAN as nan    # the reference's NaN object (see output())
+
+        times, truth, status = [], [], []
+        lname = OK.LAW_NAMES
+        for r in rows.tolist():
+            t = int(r[W_T])
+            times.append(t)
+            truth.append({
+                "t_s": t * 1e-6,
+                "position_ned_m": r[1:4],
+                "velocity_ned_m_s": r[4:7],
+                "quaternion_wxyz": r[7:11],
+                "body_rates_frd_rad_s": r[11:14],
+                "tool_tip_ned_m": r[14:17],
+                "tool_tip_velocity_ned_m_s": r[17:20],
+                "contact_force_ned_n": r[20:23],
+                "h_m": r[23],
+                "surface_normal_ned": r[24:27],
+                "in_contact": r[27] != 0.0,
+                "collision": r[28] != 0.0,
+            })
+            o = r[W_ST:]
+            f_h, qd0, qd1 = o[OK.O_FH], o[OK.O_QD], o[OK.O_QD + 1]
+            status.append({
+                "t_s": t * 1e-6,
+                "phase": phase,
+                "law": lname[int(o[OK.O_LAW])],
+                "force_desired_n": o[OK.O_FD],
+                "force_normal_n": f_h if f_h == f_h else nan,
+                "q_l_m": o[OK.O_QL:OK.O_QL + 2],
+                "q_d_m": [qd0 if qd0 == qd0 else nan, qd1 if qd1 == qd1 else nan],
+                "nu": o[OK.O_NU:OK.O_NU + 3],
+                "thrust_n": o[OK.O_LAM],
+                "rates_sp_frd_rad_s": o[OK.O_R0:OK.O_R2 + 1],
+            })
+        return times, truth, status
