@@ -45,8 +45,12 @@ def run(args) -> int:
     key = load_key(args.signing_key, mission)
     recorder = None
     if args.log:
-        from wirelog.log import LogWriter
-        recorder = LogWriter(args.log, metadata=None, attachments=None)
+        from aerotool.errors import UsageError
+        from wirelog.log import LogError, LogWriter
+        try:
+            recorder = LogWriter(args.log, metadata=None, attachments=None, source="offboard")
+        except (OSError, LogError) as e:
+            raise UsageError(f"--log: {e}") from None
     progress = None
     if not args.quiet and sys.stderr.isatty():
         progress = progress_printer()

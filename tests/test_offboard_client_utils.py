@@ -55,3 +55,15 @@ def test_progress_line_survives_free_flight_and_nan_fields():
     lines = out.getvalue().split("\r")
     assert "law free" in lines[1] and "f_h =      -" in lines[1]
     assert "f_h =   6.04 N (f_d  6.00)" in lines[2]
+
+
+def test_offboard_unwritable_log_is_one_line_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "aerotool.cli", "offboard", "--log",
+                        str(tmp_path / "no" / "such" / "dir" / "x.mcap"), "--quiet"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "--log" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
