@@ -215,6 +215,13 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
 
 
 # ---------------------------------------------------------------------------------- commands
+def _past_estimate_valid(cl):
+    """Wait for > 1 s of SIMULATED time (arming needs it): a loaded machine may run the plant
+    behind the wall clock, so waiting a wall-clock second is not enough."""
+    odo, _ = cl.until(lambda m: m.get_type() == "ODOMETRY" and m.time_usec > 1_050_000, 20.0)
+    assert odo is not None
+
+
 def test_commands_are_acknowledged():
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
@@ -225,7 +232,7 @@ def test_commands_are_acknowledged():
         assert ack.result == mav_mod.MAV_RESULT_TEMPORARILY_REJECTED
         assert (ack.target_system, ack.target_component) == (255, 190)
         assert any(m.get_type() == "STATUSTEXT" and "estimate" in text_of(m) for m in seen)
-        cl.drain(1.0)
+        _past_estimate_valid(cl)
         ack, _ = cl.command(400, 1.0)
         assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
         ack, _ = cl.command(176, 1.0, 4.0, 3.0)                       # Hold
@@ -258,7 +265,7 @@ def test_commands_are_acknowledged():
 
 def test_each_mode_shows_in_the_next_heartbeat():
     with serve() as (srv, cl, n):
-        cl.drain(1.1)
+        _past_estimate_valid(cl)
         ack, _ = cl.command(400, 1.0)
         assert ack.result == 0
         for name in ("TAKEOFF", "HOLD", "LAND", "POSCTL", "HOLD"):
@@ -539,7 +546,7 @@ def test_signing_drops_unsigned_packets_except_heartbeat():
     with serve(signing_key=key) as (srv, cl, n):
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT")
         assert hb._header.incompat_flags & 1                      # the plant signs
-        cl.drain(1.0)
+        _past_estimate_valid(cl)
         ack, seen = cl.command(400, 1.0)                              # signed: accepted
         assert ack is not None and ack.result == 0
         plain = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
