@@ -51,7 +51,7 @@ def test_fly_and_fly_in_process_give_the_same_truth_and_status(wall, two_process
     assert all(orjson.loads(orjson.dumps(status1[t])) == status2[t] for t in status1)
     # the same controller events at the same times
     ev2 = [(m.t_ns // 1000, m.message["name"], m.message["message"])
-           for m in read_log(two_process, topics=["/events"]) if m.message["file"] == ""]
+           for m in read_log(two_process, topics=["/events"]) if m.message["file"] == "offboard"]
     ev1 = [(round(t * 1e6), name, text) for t, src, _l, name, text in res.events
            if src == "offboard"]
     assert ev1 == [e for e in ev2 if e[1] != "outcome"]
