@@ -89,21 +89,8 @@ def _clamp(x, lo, hi):
     return lo if x < lo else (hi if x > hi else x)
 
 
-@njit(cache=True)
-def _quat_from_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22):
-    """autopilot._quat_from_matrix."""
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        return (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    if r00 > r11 and r00 > r22:
-        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
-        return ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    if r11 > r22:
-        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
-        return ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
-    return ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+# the autopilot's own function, compiled: one definition for the reference and the fused loop
+_quat_from_matrix = njit(cache=True)(AP._quat_from_matrix)
 
 
 @njit(cache=True)
@@ -355,7 +342,7 @@ def _stamp_dependencies(dispatcher, modules) -> None:
         dispatcher._cache = NullCache()
 
 
-_stamp_dependencies(ff_run, (OK, PK))
+_stamp_dependencies(ff_run, (OK, PK, AP))   # AP: its constants and functions are compiled in
 
 
 # ---------------------------------------------------------------------------------------------
