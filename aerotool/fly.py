@@ -19,7 +19,6 @@ from pathlib import Path
 
 from wirelog import px4
 
-PORT_BASES = (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT, px4.GCS_PORT)
 MAX_INSTANCE = 10
 """Instances 1..9: instance N's API port 14540+N must never be another instance's GCS port 14550+M,
 or one run's offboard would hear another run's telemetry."""
@@ -38,18 +37,6 @@ def add_arguments(p) -> None:
                    help="PX4 SITL instance offset for the ports (default: the first free one)")
 
 
-def _ports_free(instance: int) -> bool:
-    for base in PORT_BASES:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", base + instance))
-        except OSError:
-            return False
-        finally:
-            s.close()
-    return True
-
-
 def pick_instance(start: int | None = None) -> int:
     """A free instance offset for the four UDP ports (instance 0 is left to PX4/MAVSDK).
 
@@ -59,7 +46,7 @@ def pick_instance(start: int | None = None) -> int:
         start = 1 + os.getpid() % (MAX_INSTANCE - 1)
     for k in range(MAX_INSTANCE - 1):
         n = 1 + (start - 1 + k) % (MAX_INSTANCE - 1)
-        if _ports_free(n):
+        if px4.ports_free(n):
             return n
     raise RuntimeError("no free instance offset for the UDP ports")
 

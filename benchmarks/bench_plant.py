@@ -171,29 +171,14 @@ def _bench_core(periods: int, rounds: int, accel: bool) -> None:
         print(f"    {k:<26} {v:8.1f}")
 
 
-def _free_instance() -> int:
-    for n in range(150, 400, 13):
-        socks = []
-        try:
-            for port in (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT,
-                         px4.GCS_PORT):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port + n))
-            return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ports")
+
 
 
 def bench_lockstep(sim_s: float, pin: bool) -> dict:
     from wirelog import dialect
 
     mod = dialect.module()
-    n = _free_instance()
+    n = px4.free_instance(150, 400, 13)
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
         f.write(HOVER_MISSION)
         mission_path = f.name

@@ -108,30 +108,13 @@ FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
                 suppress_health_check=list(HealthCheck))
 
 
-def _free_instance(start):
-    for n in range(start, start + 300, 7):
-        socks = []
-        try:
-            for base in (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT, px4.GCS_PORT):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + n))
-            return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free instance")
-
-
 @pytest.fixture(scope="module")
 def plant():
     """A plant server in OFFBOARD, driven synchronously: we send, it receives, it steps."""
     from sitl_plant.endpoint import PlantServer
 
     m = BASE.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -1.0))
-    n = _free_instance(61)
+    n = px4.free_instance(61, 361, 7)
     srv = PlantServer(m, instance=n, lockstep=False)
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.bind(("127.0.0.1", px4.CLIENT_API_PORT + n))
@@ -198,7 +181,7 @@ def test_plant_fuzz_totals(plant):
 def offboard():
     from offboard.client import OffboardClient
 
-    n = _free_instance(83)
+    n = px4.free_instance(83, 383, 7)
     client = OffboardClient(BASE, connect=f"udpin:127.0.0.1:{px4.CLIENT_API_PORT + n}")
     client.peer = ("127.0.0.1", px4.PLANT_API_PORT + n)   # where its setpoints go (nobody there)
     state = {"client": client, "sent": 0, "steps": 0}

@@ -32,22 +32,7 @@ HOVER_NORM = MISSION.vehicle.mass_kg * G_M_S2 / MISSION.vehicle.max_thrust_n
 CLIMB_NORM = HOVER_NORM + 0.12          # thrust above hover: about 2.4 m/s^2 up
 
 
-def _free_instance(start: int) -> int:
-    for n in range(start, start + 400, 11):
-        socks = []
-        try:
-            for port in (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT,
-                         px4.GCS_PORT):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0" if port == px4.CLIENT_API_PORT else "127.0.0.1", port + n))
-            return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free PX4 SITL instance ports")
+
 
 
 def _wait(pred, timeout_s: float, poll_s: float = 0.02):
@@ -61,7 +46,7 @@ def _wait(pred, timeout_s: float, poll_s: float = 0.02):
 
 
 def test_mavsdk_arms_flies_offboard_and_sees_the_failsafe():
-    n = _free_instance(120)
+    n = px4.free_instance(120, 520, 11)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     plant = subprocess.Popen([sys.executable, "-m", "aerotool.cli", "plant", "--instance", str(n)],
                              cwd=REPO, env=env, stdout=subprocess.DEVNULL,

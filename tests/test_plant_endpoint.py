@@ -29,28 +29,6 @@ PERIOD_US = 1_000_000 // BASE.plant.control_rate_hz
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _ports_free(n: int) -> bool:
-    socks = []
-    try:
-        for port in (px4.PLANT_API_PORT, px4.CLIENT_API_PORT, px4.PLANT_GCS_PORT, px4.GCS_PORT):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind(("127.0.0.1", port + n))
-        return True
-    except OSError:
-        return False
-    finally:
-        for s in socks:
-            s.close()
-
-
-def free_instance(start: int) -> int:
-    for n in range(start, start + 400, 7):
-        if _ports_free(n):
-            return n
-    raise RuntimeError("no free PX4 SITL instance ports")
-
-
 class Client:
     """A minimal MAVLink client: own UDP socket + parse_buffer (no mavutil)."""
 
@@ -126,7 +104,7 @@ class Client:
 
 @contextlib.contextmanager
 def serve(mission=BASE, lockstep=False, start=50, signing_key=None, recorder=None, **kw):
-    n = free_instance(start)
+    n = px4.free_instance(start, start + 400, 7)
     srv = PlantServer(mission, instance=n, lockstep=lockstep, signing_key=signing_key,
                       recorder=recorder, **kw)
     client = Client(px4.CLIENT_API_PORT + n, px4.PLANT_API_PORT + n, signing_key=signing_key)
@@ -576,7 +554,7 @@ def test_aerotool_plant_bad_mission_or_flag_is_one_line_exit_2(tmp_path):
 
 
 def test_aerotool_plant_runs_until_sigterm_and_exits_0():
-    n = free_instance(90)
+    n = px4.free_instance(90, 490, 7)
     cl = Client(px4.CLIENT_API_PORT + n, px4.PLANT_API_PORT + n)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     p = subprocess.Popen(_plant_cmd("--instance", str(n), "--speed", "2"), cwd=REPO, env=env,

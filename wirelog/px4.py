@@ -60,3 +60,33 @@ def mode_of_set_mode(param2: float, param3: float) -> str | None:
         if m == main and (s == sub or m != 4):
             return name
     return None
+
+
+PORT_BASES = (PLANT_API_PORT, CLIENT_API_PORT, PLANT_GCS_PORT, GCS_PORT)
+
+
+def ports_free(instance: int) -> bool:
+    """Whether the four UDP ports of a SITL instance can be bound now (the client API port on
+    0.0.0.0, as the offboard and MAVSDK bind it; the others on loopback)."""
+    import socket
+
+    socks = []
+    try:
+        for base in PORT_BASES:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("0.0.0.0" if base == CLIENT_API_PORT else "127.0.0.1", base + instance))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_instance(start: int, stop: int, step: int = 1) -> int:
+    """The first instance in range(start, stop, step) whose ports are free (tests, benchmarks)."""
+    for n in range(start, stop, step):
+        if ports_free(n):
+            return n
+    raise RuntimeError(f"no free SITL instance ports in {start}..{stop}")
