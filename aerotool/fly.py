@@ -174,7 +174,9 @@ def run(args) -> int:
     reason = summary.get("outcome") or f"offboard exited with code {code}"
     if plant_code not in (0, None, -signal.SIGTERM):
         reason += f" (plant exited with code {plant_code})"
-    print(f"aerotool fly: mission aborted: {reason}", file=sys.stderr)
+    if not reason.startswith("aborted"):
+        reason = f"aborted: {reason}"
+    print(f"aerotool fly: mission {reason}", file=sys.stderr)
     return 1
 
 
