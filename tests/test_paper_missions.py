@@ -318,7 +318,7 @@ def test_a_paper_mission_flies_with_aerotool_fly(tmp_path):
                        timeout=120)
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr
-    assert "mission aborted: aborted: internal dynamics" in r.stderr
+    assert "mission aborted: internal dynamics" in r.stderr
     rv = subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True, text=True,
                         timeout=60)
     assert rv.returncode == 0, rv.stderr
