@@ -17,7 +17,8 @@ step, so that its /truth is the same (tests/test_inprocess_equivalence.py holds 
 - the run ends, as the client's, at the controller's outcome or when the sample time passes
   the time limit (then with a "hold" request).
 `wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
-moment).
+moment). The link is perfect here: a mission with `[link]` faults is refused (ValueError), since
+the faults, the TIMESYNC latency measurement and its compensation live in the two processes.
 
 Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
 code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
@@ -148,7 +149,11 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default
+    from wirelog.faults import LinkFaults
 
+    if LinkFaults(mission.link).active:
+        raise ValueError("the mission's [link] faults live on the wire: fly it with `aerotool fly`"
+                         " (the in-process run couples the cores over a perfect link)")
     if accel is None:
         accel = accel_default()
     plant = PlantCore(mission, seed=seed, accel=accel)

@@ -46,6 +46,8 @@ JSON keys (times in s of simulated time; null when not available)
   outcome (str, e.g. "completed" or "aborted: <reason>"), completed (bool),
   outcome_source ("event" | "last_phase"),
   verdict ("PASS" | "FAIL"), reasons [str], thresholds {force_rms_pct, tangential_rms_m},
+  link (null on a perfect link) {up, down: {sent, lost, lost_pct, duplicated, reordered,
+  delivered}, compensated_ms: the latency the offboard predicted over},
   plots [paths] (only with --plots).
 """
 
@@ -63,7 +65,7 @@ OUTCOME_NAMES = ("outcome", "mission_end")
 COMPLETED_WORDS = ("completed", "complete", "success", "succeeded", "done", "ok", "pass",
                    "passed")
 LEVEL_NAMES = ("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL")
-TOPICS = ("/truth", "/offboard/status", "/events")
+TOPICS = ("/truth", "/offboard/status", "/events", "/plant/counters", "/offboard/counters")
 
 
 def add_arguments(p) -> None:
@@ -130,6 +132,8 @@ class RunData:
         self.truth: dict = {}
         self.status: dict = {}
         self.events: list[dict] = []
+        self.counters: dict[str, dict] = {}      # /plant/counters, /offboard/counters (last)
+        self.status_lead_us: list[int] = []      # controller time - sample time (prediction)
         self.first_ns = None
         self.last_ns = None
 
@@ -177,9 +181,13 @@ def load_run(path) -> RunData:
             tr["n"].append(_vec(m.get("surface_normal_ned"), 3))
             tr["contact"].append(bool(m.get("in_contact")))
             tr["collision"].append(bool(m.get("collision")))
+        elif topic in ("/plant/counters", "/offboard/counters"):
+            d.counters[topic] = m
         elif topic == "/offboard/status":
             t = m.get("t_s")
             st["t"].append(t_ns * 1e-9 if t is None else float(t))
+            if isinstance(t, (int, float)) and math.isfinite(t):
+                d.status_lead_us.append(int(round(t * 1e6 - t_ns / 1e3)))
             st["phase"].append(str(m.get("phase") or ""))
             st["law"].append(str(m.get("law") or ""))
             st["f_d"].append(_num(m.get("force_desired_n")))
@@ -438,6 +446,8 @@ def summarize(d: RunData) -> dict:
     s["thrust"] = ({"min_n": _fin(np.min(thr)), "max_n": _fin(np.max(thr)),
                     "mean_n": _fin(np.mean(thr))} if len(thr) else None)
 
+    s["link"] = _link_summary(d)
+
     # events, outcome, verdict
     s["events"] = _event_list(d.events)
     s["failsafes"] = [e for e in s["events"] if _is_failsafe(e["name"])]
@@ -491,6 +501,24 @@ def summarize(d: RunData) -> dict:
 
 def _fmt(x, spec: str, unit: str = "") -> str:
     return "n/a" if x is None else f"{x:{spec}}{unit}"
+
+
+def _link_summary(d) -> dict | None:
+    """What the plant's [link] faults did (None when the link was perfect): per direction
+    (up = offboard -> plant) datagrams sent, lost (and %), duplicated, reordered; the latency
+    the offboard compensated (median lead of its controller time over the sample time), ms."""
+    c = d.counters.get("/plant/counters") or {}
+    if "link_up_sent" not in c:
+        return None
+    out = {}
+    for direction in ("up", "down"):
+        g = {k: int(c.get(f"link_{direction}_{k}", 0) or 0)
+             for k in ("sent", "lost", "duplicated", "reordered", "delivered")}
+        g["lost_pct"] = 100.0 * g["lost"] / g["sent"] if g["sent"] else 0.0
+        out[direction] = g
+    leads = sorted(d.status_lead_us)
+    out["compensated_ms"] = leads[len(leads) // 2] / 1e3 if leads else 0.0
+    return out
 
 
 def format_summary(s: dict, max_events: int = 40) -> str:
@@ -555,6 +583,16 @@ def format_summary(s: dict, max_events: int = 40) -> str:
     L.append("  thrust      " + ("n/a" if th is None else
                                  f"{th['min_n']:.2f} .. {th['max_n']:.2f} N (mean "
                                  f"{th['mean_n']:.2f} N)"))
+    lk = s.get("link")
+    if lk is not None:
+        parts = []
+        for d in ("up", "down"):
+            x = lk[d]
+            parts.append(f"{d} {x['lost_pct']:.1f} % of {x['sent']} lost"
+                         + (f", {x['duplicated']} duplicated" if x["duplicated"] else "")
+                         + (f", {x['reordered']} reordered" if x["reordered"] else ""))
+        L.append("  link        faults: " + "; ".join(parts)
+                 + f"; latency compensated {lk['compensated_ms']:g} ms")
     ev = s["events"]
     nwarn = sum(1 for e in ev if e["level"] == "WARNING")
     nerr = sum(1 for e in ev if e["level"] in ("ERROR", "FATAL"))

@@ -215,6 +215,9 @@ class Controller:
                                          "through u_d in the hybrid phases, 1/s (0 = the paper's "
                                          "laws; an addition, offboard.control.internal_damping)",
                                     lo=0.0)
+    latency_compensation: bool = F(True, "predict each telemetry sample forward over the "
+                                         "setpoint latency measured with TIMESYNC (0 on a perfect "
+                                         "lockstep link: nothing then changes; offboard.predictor)")
     position_kp_1_s2: float = F(3.0, "free-flight (take-off, go-to, retreat, land) position gain, "
                                      "1/s^2", lo=0.0, lo_open=True)
     position_kd_1_s: float = F(3.0, "free-flight velocity gain, 1/s", lo=0.0, lo_open=True)

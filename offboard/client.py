@@ -6,8 +6,13 @@ answers every ODOMETRY sample with one SET_ATTITUDE_TARGET stamped with that sam
 (`time_boot_ms`), so lockstep is exact. Commands the core asks for (arm, modes) go out as
 COMMAND_LONG; rejections are reported with the autopilot's STATUSTEXT reason and retried by the core.
 
-Control runs on telemetry time only. The wall clock is used for link supervision alone: no
-HEARTBEAT from the autopilot for `PLANT_LOSS_S` means the plant is lost (one line, exit 1).
+Control runs on telemetry time only. The wall clock is used for link supervision alone: neither a
+HEARTBEAT nor a valid ODOMETRY from the autopilot for `PLANT_LOSS_S` means the plant is lost (one
+line, exit 1); ODOMETRY counts so that a lossy link does not fake a loss of the 1 Hz HEARTBEAT.
+
+Samples are answered once each, in time order: an ODOMETRY not newer than the last one answered
+(a duplicate or a reordered datagram) and a TOOL_WRENCH older than the one held are dropped and
+counted (`stale_telemetry`). The plant's lockstep under link faults relies on this rule.
 
 Speed (issue 6): the streams the controller never reads are turned off on its link
 (UNREAD_STREAMS; the GCS link still has them); the socket blocks in one receive with a kernel
@@ -37,6 +42,10 @@ from wirelog.perf import Stats
 
 PLANT_LOSS_S = 3.0           # wall-clock seconds without an autopilot HEARTBEAT
 RECV_TIMEOUT_S = 0.2         # the loop's checks (plant loss, stop) run at least this often
+ABORT_TAIL_S = 2.0           # after an abort: keep answering samples this long (telemetry time)
+#                              once the autopilot shows it left OFFBOARD, so the log shows the
+#                              failsafe mode flying the vehicle
+ABORT_CONFIRM_S = 5.0        # ... and stop waiting for that after this (telemetry time)
 STOP_TIMEOUT_S = 20.0        # wall-clock bound on a clean stop (land, disarm) after Ctrl-C/SIGTERM
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
@@ -98,8 +107,13 @@ _ODO_FIELDS = ["time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "
 _ODO_HEAD = struct.Struct("<Q13f")
 _WRENCH = struct.Struct("<Q3f3f")
 # the messages `_handle` uses; everything else is counted (after its CRC check) and dropped
-_READ_IDS = {0, 245, 77, 253, 331, 60150}     # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK, STATUSTEXT,
-                                              # ODOMETRY, TOOL_WRENCH
+_READ_IDS = {0, 245, 77, 253, 331, 60150, 111}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
+                                              # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC
+TIMESYNC_EVERY = 25
+"""A TIMESYNC request with every this many samples (10 Hz at 250 Hz): ts1 = the sample's stamp,
+so the autopilot's answer gives the setpoint latency directly (offboard.predictor)."""
+MAX_PREDICT_S = 0.25
+"""A measured latency above this is not compensated (the prediction would be guesswork)."""
 
 
 def accel_default() -> bool:
@@ -139,7 +153,7 @@ class _Link:
     mode: str | None = None
     landed: bool = True
     system_status: int = 0
-    last_heartbeat_wall: float = 0.0
+    last_heard_wall: float = 0.0
     seen_autopilot: bool = False
     wrench_time_us: int | None = None
     force_frd_n: tuple = (0.0, 0.0, 0.0)
@@ -190,12 +204,16 @@ class OffboardClient:
         self.outbox: list[bytes] = []
         self.stop_requested = False
         self.outcome: str | None = None
+        self.outcome_t_us: int | None = None     # sample time of the outcome
+        self.left_offboard_t_us: int | None = None   # after an abort: the failsafe mode seen
+        self.last_hold_req_us = -10**12
         self.control_period_us = 1_000_000 // mission.plant.control_rate_hz
         self.max_t_us = int(mission.run.max_duration_s * 1e6)
         self.last_hb_sent_t_us = -10**12
         self.rates_requested = False
         self.pending_cmd: dict[int, str] = {}
-        self.counters = {"packets_in": 0, "bad_packets": 0, "bad_telemetry": 0, "setpoints_out": 0,
+        self.counters = {"packets_in": 0, "bad_packets": 0, "bad_telemetry": 0,
+                         "stale_telemetry": 0, "timesync_answers": 0, "setpoints_out": 0,
                          "commands_out": 0, "datagrams_pymavlink": 0}
         # the hot path (unsigned links): wirelog.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
         # SET_ATTITUDE_TARGET with pymavlink's exact bytes; anything else goes through pymavlink
@@ -210,6 +228,13 @@ class OffboardClient:
         self._sp_spec = self.codec.spec(m.MAVLink_set_attitude_target_message)
         self._odo_extra = bytes([odo.crc_extra])
         self._wrench_extra = bytes([m.MAVLink_tool_wrench_message.crc_extra])
+        from offboard.predictor import LatencyEstimate, Predictor
+        from mission.model import G_M_S2
+        self.latency = LatencyEstimate(self.control_period_us)
+        self.predictor = (Predictor(mission.vehicle.mass_kg, G_M_S2, mission.vehicle.max_thrust_n,
+                                    self.control_period_us)
+                          if mission.controller.latency_compensation else None)
+        self.samples_answered = 0
         self.stats = Stats("offboard")
         self._prof = self.stats.profile
         from offboard.core import Sample
@@ -277,16 +302,13 @@ class OffboardClient:
             return
         lk = self.link
         if t == "ODOMETRY":
-            if _odometry_ok(msg):
-                lk.odometry = msg
-            else:
-                self.counters["bad_telemetry"] += 1
+            self._odometry(msg)
         elif t == "TOOL_WRENCH":
             self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
         elif t == "HEARTBEAT":
             if msg.get_srcComponent() != px4.PLANT_COMPID:
                 return
-            lk.last_heartbeat_wall = time.monotonic()
+            lk.last_heard_wall = time.monotonic()
             lk.seen_autopilot = msg.autopilot == self.mav_mod.MAV_AUTOPILOT_PX4
             lk.armed = bool(msg.base_mode & px4.BASE_MODE_SAFETY_ARMED)
             lk.mode = px4.mode_name(msg.custom_mode)
@@ -300,6 +322,12 @@ class OffboardClient:
                 self._event("warning", "command_rejected",
                             f"{label}: {MAV_RESULT_NAMES.get(msg.result, msg.result)}"
                             + (f" ({reason})" if reason else ""))
+        elif t == "TIMESYNC":
+            if msg.tc1 != 0 and msg.get_srcComponent() == px4.PLANT_COMPID:   # an answer
+                if self.latency.add(msg.tc1, msg.ts1):
+                    self.counters["timesync_answers"] += 1
+                else:
+                    self.counters["bad_telemetry"] += 1
         elif t == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
             lk.statustexts.append(text.rstrip("\x00"))
@@ -354,10 +382,19 @@ class OffboardClient:
         t = _ODO_HEAD.unpack_from(payload)
         msg = _Odometry(t[0], t[1], t[2], t[3], (t[4], t[5], t[6], t[7]), t[8], t[9], t[10],
                         t[11], t[12], t[13])
-        if _odometry_ok(msg):
-            self.link.odometry = msg
-        else:
+        self._odometry(msg)
+
+    def _odometry(self, msg) -> None:
+        """A decoded ODOMETRY: kept when valid and newer than the last sample answered (a
+        duplicated or reordered older one is dropped and counted: control never goes back in
+        time, and each sample is answered once)."""
+        if not _odometry_ok(msg):
             self.counters["bad_telemetry"] += 1
+        elif msg.time_usec <= self.link.last_step_t_us:
+            self.counters["stale_telemetry"] += 1
+        else:
+            self.link.odometry = msg
+            self.link.last_heard_wall = time.monotonic()     # the autopilot is alive
 
     def _fast_wrench(self, sysid: int, payload: bytes) -> None:
         self.counters["packets_in"] += 1
@@ -372,6 +409,9 @@ class OffboardClient:
         lk = self.link
         if 0 <= time_usec < MAX_TIME_US and all(map(math.isfinite, f)) \
                 and all(map(math.isfinite, tq)):
+            if lk.wrench_time_us is not None and time_usec < lk.wrench_time_us:
+                self.counters["stale_telemetry"] += 1      # reordered: the newer one stays
+                return
             lk.wrench_time_us = int(time_usec)
             lk.force_frd_n = f
             lk.torque_frd_nm = tq
@@ -408,7 +448,15 @@ class OffboardClient:
             stats.lap("decode")
         s = self._sample()
         self.link.last_step_t_us = s.t_us
-        out = self.core.step(s)
+        pred = self.predictor
+        if pred is not None:
+            steps = self.latency.steps
+            if 0 < steps * self.control_period_us <= MAX_PREDICT_S * 1e6:
+                out = self.core.step(pred.predict(s, steps))
+            else:
+                out = self.core.step(s)
+        else:
+            out = self.core.step(s)
         if prof:
             stats.lap("core")
         r = out.rates_sp_frd_rad_s
@@ -426,6 +474,11 @@ class OffboardClient:
         else:
             self._queue(self.mav_mod.MAVLink_set_attitude_target_message(*args))
         self.counters["setpoints_out"] += 1
+        if pred is not None:
+            pred.record(s.t_us, r, thrust)
+        self.samples_answered += 1
+        if self.samples_answered % TIMESYNC_EVERY == 1:
+            self._queue(self.mav_mod.MAVLink_timesync_message(0, s.t_us * 1000))
         if stats.enabled:
             stats.mark("first_setpoint", s.t_us)
             stats.mark("last_step", s.t_us, again=True)
@@ -449,12 +502,38 @@ class OffboardClient:
             self.progress(out.status)
         if out.done and self.outcome is None:
             self.outcome = out.outcome or "completed"
+            self.outcome_t_us = s.t_us
             self._event("info" if self.outcome == "completed" else "error", "outcome",
                         self.outcome)
         elif s.t_us > self.max_t_us and self.outcome is None:
             self.outcome = f"aborted: time limit of {self.mission.run.max_duration_s:g} s reached"
+            self.outcome_t_us = s.t_us
             self._request("hold")
+            self.last_hold_req_us = s.t_us
             self._event("error", "outcome", self.outcome)
+        elif self.outcome is not None and self.outcome != "completed":
+            self._abort_tail(s, out)
+
+    def _abort_tail(self, s, out) -> None:
+        """After an abort: the "hold" request must get through (a lossy link may eat it or its
+        answer), and then the client stays ABORT_TAIL_S so the log shows the failsafe mode."""
+        lk = self.link
+        if lk.mode != "OFFBOARD" or not lk.armed:
+            if self.left_offboard_t_us is None:
+                self.left_offboard_t_us = s.t_us
+        elif "hold" not in out.requests and s.t_us - self.last_hold_req_us >= 500_000 \
+                and not self.stop_requested:
+            self._request("hold")              # re-sent until the HEARTBEAT shows the change
+            self.last_hold_req_us = s.t_us
+
+    def _finished(self) -> bool:
+        """The run is over: completed, or aborted and the tail after it is flown."""
+        if self.outcome == "completed":
+            return True
+        t = self.link.last_step_t_us
+        if self.left_offboard_t_us is not None:
+            return t - self.left_offboard_t_us >= int(ABORT_TAIL_S * 1e6)
+        return t - self.outcome_t_us >= int(ABORT_CONFIRM_S * 1e6)
 
     # ---------------------------------------------------------------- loop
     def run(self) -> int:
@@ -470,9 +549,9 @@ class OffboardClient:
         while True:
             now = time.monotonic()
             lk = self.link
-            if lk.last_heartbeat_wall:
-                if now - lk.last_heartbeat_wall > PLANT_LOSS_S:
-                    raise LinkError(f"plant lost: no HEARTBEAT for {PLANT_LOSS_S:g} s "
+            if lk.last_heard_wall:
+                if now - lk.last_heard_wall > PLANT_LOSS_S:
+                    raise LinkError(f"plant lost: no HEARTBEAT or ODOMETRY for {PLANT_LOSS_S:g} s "
                                     f"(last sample t = {lk.last_step_t_us / 1e6:.3f} s)")
             elif now - start > 30.0:
                 raise LinkError("no autopilot HEARTBEAT within 30 s: is the plant running?")
@@ -487,7 +566,7 @@ class OffboardClient:
             if stop_started is not None:
                 if not lk.armed or now - stop_started > STOP_TIMEOUT_S:
                     return 130 if self.outcome is None else self._exit_code()
-            if self.outcome is not None and not self.stop_requested:
+            if self.outcome is not None and not self.stop_requested and self._finished():
                 return self._exit_code()
             if prof:
                 stats.lap("other")
@@ -504,7 +583,7 @@ class OffboardClient:
             self.peer = addr
             self._receive(data)
             o = self.link.odometry
-            if o is not None and int(o.time_usec) != self.link.last_step_t_us:
+            if o is not None and int(o.time_usec) > self.link.last_step_t_us:
                 if not self.rates_requested and self.link.seen_autopilot:
                     self._request_rates()
                 self._control_step()

@@ -44,6 +44,11 @@ the recorder has it, for messages already encoded. t_ns = simulated time in ns.
 Statistics for `aerotool bench` (wirelog.perf, off unless AEROTOOL_STATS is set): wall-clock
 marks (ready, first setpoint, last step) and, with AEROTOOL_PROFILE=1, CPU time per part of the
 loop (core, encode, decode, socket, log, other). Never in the log.
+
+Timing hook for benchmarks/soak.py (`timing=True`, `aerotool plant --timing PATH`; off by default,
+and then nothing is stamped): `Timing` keeps time.monotonic_ns() of every step's deadline, start
+and end (and its CPU), every accepted setpoint and every API-link datagram sent, and the
+real-time re-anchors. Never in the log either.
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ import time
 
 from wirelog import px4
 from wirelog.fastlink import Codec, split
+from wirelog.faults import LinkFaults
 from wirelog.perf import Stats
 
 from .autopilot import (
@@ -63,7 +69,8 @@ from .autopilot import (
 )
 from .core import Event, PlantCore
 
-__all__ = ["PlantServer", "BindError", "API_INTERVALS_US", "GCS_INTERVALS_US", "severity_level"]
+__all__ = ["PlantServer", "Timing", "BindError", "API_INTERVALS_US", "GCS_INTERVALS_US",
+           "severity_level"]
 
 # message ids (common.xml + TOOL_WRENCH)
 HEARTBEAT, SYS_STATUS, PARAM_REQUEST_READ, PARAM_REQUEST_LIST, PARAM_SET = 0, 1, 20, 21, 23
@@ -192,6 +199,9 @@ class _Link:
         self.outbox: list[bytes] = []
         self.last_hb_wall = -math.inf
         self.hb_state = None
+        self.faults_up: LinkFaults | None = None     # [link] faults (the API link only)
+        self.faults_down: LinkFaults | None = None
+        self.bundle_odometry_us: int | None = None   # ODOMETRY time_usec in the outbox, if any
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else us (>= the control period)."""
@@ -210,18 +220,79 @@ class _Link:
         return True
 
 
+class Timing:
+    """Wall-clock stamps of the real-time loop for benchmarks/soak.py (`aerotool plant --timing`).
+
+    All times are time.monotonic_ns() (the clock of time.monotonic(), system-wide). Per control
+    step: its deadline (the loop's `next_wall`, the one before a re-anchor; -1 in lockstep), when
+    `_step` began and when it returned, the CPU time it took (time.thread_time_ns: a long step
+    with little CPU was preempted) and the loop's CPU time since the previous step ended
+    (select, receive, replies). Per accepted SET_ATTITUDE_TARGET: when the plant handled
+    it, its time_boot_ms. Per API-link datagram sent: when, the simulated t_us, the ODOMETRY
+    time_usec it carries (-1: none). Per real-time re-anchor (counters["realtime_overruns"]):
+    when, the step index k, how late the loop was (ns). Appending ints to array.array keeps the
+    hot path cheap; `write` saves everything as one .npz at exit.
+    """
+
+    ARRAYS = ("step_deadline_ns", "step_start_ns", "step_end_ns", "step_cpu_ns",
+              "between_cpu_ns", "setpoint_arrival_ns", "setpoint_time_boot_ms",
+              "bundle_wall_ns", "bundle_t_us", "bundle_odometry_us", "reanchor_wall_ns",
+              "reanchor_k", "reanchor_lag_ns")
+
+    def __init__(self):
+        from array import array
+
+        for name in self.ARRAYS:
+            setattr(self, name, array("q"))
+        self.loop_start_ns = -1
+        self.cpu_mark_ns = time.thread_time_ns()     # thread CPU at the last step's end
+        self._ru0 = None
+
+    def begin(self, loop_start_ns: int) -> None:
+        """The loop starts (its CPU, page faults and context switches count from here)."""
+        import resource
+
+        self.loop_start_ns = loop_start_ns
+        self._ru0 = resource.getrusage(resource.RUSAGE_SELF)
+        self.cpu_mark_ns = time.thread_time_ns()
+
+    def write(self, path: str, **meta) -> None:
+        """Save the stamps and `meta` (numbers) as a numpy .npz at `path` (the name as given):
+        the arrays, and the loop's process CPU s, page faults and voluntary / involuntary
+        context switches (getrusage; `cpu_*_s` are the whole process's)."""
+        import resource
+
+        import numpy as np
+
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        ru0 = self._ru0 or ru
+        arrays = {name: np.array(getattr(self, name), dtype=np.int64) for name in self.ARRAYS}
+        scalars = {"loop_start_ns": self.loop_start_ns, "end_ns": time.monotonic_ns(),
+                   "loop_cpu_s": ru.ru_utime + ru.ru_stime - ru0.ru_utime - ru0.ru_stime,
+                   "loop_system_cpu_s": ru.ru_stime - ru0.ru_stime,
+                   "loop_minor_faults": ru.ru_minflt - ru0.ru_minflt,
+                   "loop_major_faults": ru.ru_majflt - ru0.ru_majflt,
+                   "loop_voluntary_switches": ru.ru_nvcsw - ru0.ru_nvcsw,
+                   "loop_involuntary_switches": ru.ru_nivcsw - ru0.ru_nivcsw,
+                   "cpu_user_s": ru.ru_utime, "cpu_system_s": ru.ru_stime, **meta}
+        with open(path, "wb") as f:
+            np.savez(f, **arrays, **{k: np.asarray(v) for k, v in scalars.items()})
+
+
 class PlantServer:
     """The plant process's main object: `PlantServer(mission, ...).run()` until `stop()`.
 
     Args: instance (port offset), lockstep (else real time), speed (real-time factor), seed
     (sensor noise, default [sensors] seed), recorder (see module docstring; None = no logging),
     host (bind address; loopback by default), signing_key (32 bytes: MAVLink 2 signing),
-    core (a ready PlantCore, tests). `counters` (dict) counts traffic, garbage and rejections.
+    core (a ready PlantCore, tests), timing (record wall-clock stamps in `self.timing`, a
+    `Timing`; None when off). `counters` (dict) counts traffic, garbage and rejections.
     """
 
     def __init__(self, mission, *, instance: int = 0, lockstep: bool = False, speed: float = 1.0,
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1",
-                 signing_key: bytes | None = None, core: PlantCore | None = None):
+                 signing_key: bytes | None = None, core: PlantCore | None = None,
+                 timing: bool = False):
         from wirelog import dialect
 
         self.mission = mission
@@ -252,6 +323,16 @@ class PlantServer:
             self.close()
             raise
         self._by_sock = {lk.sock: lk for lk in self.links}
+        # [link] faults on the plant <-> offboard (API) link, both directions, simulated time
+        up, down = LinkFaults(mission.link, "up"), LinkFaults(mission.link, "down")
+        self.faulty = up.active
+        if self.faulty:
+            self.api.faults_up, self.api.faults_down = up, down
+        self._faults_on = False          # lockstep: from the first step (the boot handshake is
+        #                                  perfect); real time: from the start
+        self._awaiting: set[int] = set()  # lockstep + faults: stamps (ms) of delivered ODOMETRY
+        #                                   whose answers the plant waits for
+        self._max_delivered_us = -1      # newest ODOMETRY time_usec delivered to the offboard
         self._stop = False
         self._stepped = False            # lockstep: the first setpoint has arrived
         self._hello = False              # lockstep boot: a client's HEARTBEAT came in
@@ -289,6 +370,9 @@ class PlantServer:
         if self._record_json is not None:
             from wirelog.log import encode
             self._encode = encode
+        self.timing = Timing() if timing else None
+        if timing:     # stamp accepted setpoints; the plain method when off (no cost)
+            self._on_setpoint_values = self._timed_setpoint_values
 
     # ------------------------------------------------------------------ public
     def stop(self) -> None:
@@ -309,7 +393,18 @@ class PlantServer:
         for k, v in self.core.counters.items():
             c[k] = c.get(k, 0) + v
         c["setpoints_rejected"] += self.counters["setpoints_bad_type_mask"]
+        if self.faulty:
+            for direction, lf in (("up", self.api.faults_up), ("down", self.api.faults_down)):
+                for k, v in lf.stats.items():
+                    c[f"link_{direction}_{k}"] = v
         return c
+
+    def _faults_text(self) -> str:
+        lk = self.mission.link
+        return (f"link faults on the offboard link (both ways): loss {lk.loss_fraction:.0%}, "
+                f"latency {lk.latency_s * 1e3:g} ms + jitter {lk.jitter_s * 1e3:g} ms, "
+                f"duplicates {lk.duplicate_fraction:.0%}, reordering {lk.reorder_fraction:.0%}, "
+                f"seed {lk.seed}")
 
     @property
     def in_lockstep(self) -> bool:
@@ -330,12 +425,20 @@ class PlantServer:
         prof = self._prof
         stats.mark("ready", core.t_us)
         stats.restart()
+        tm = self.timing
+        if tm is not None:
+            tm.begin(int(rt_anchor_wall * 1e9))
+        if self.faulty:
+            self._emit(Event(core.t_us, SEV_INFO, self._faults_text(), "link_faults"))
+            self._faults_on = not self.lockstep
         while not self._stop:
             if max_steps is not None and core.counters["steps"] - steps0 >= max_steps:
                 break
             now = time.monotonic()
             if self.in_lockstep:
-                if not self._stepped:
+                if self._go:
+                    timeout = 0.0        # nothing to wait for (faults: no answer is due)
+                elif not self._stepped:
                     timeout = last_resend + BOOT_RESEND_S - now
                 else:
                     timeout = wait_start + self.lockstep_timeout_s - now
@@ -359,8 +462,12 @@ class PlantServer:
                     self._go = False
                     if not self._stepped:
                         self._stepped = True
+                        self._faults_on = self.faulty
                         stats.mark("first_setpoint", core.t_us)
-                    self._step()
+                    if tm is not None:
+                        self._timed_step(-1)
+                    else:
+                        self._step()
                     wait_start = time.monotonic()
                     continue
                 if not self._stepped:
@@ -375,26 +482,50 @@ class PlantServer:
                                      f"lockstep: no setpoint for {self.lockstep_timeout_s:g} s, "
                                      f"falling back to real time", "lockstep"))
                     rt_anchor_wall, rt_anchor_k = now, core.k
+                    self._awaiting.clear()
                 self._serve_idle(now)
                 continue
             # real time (also after a lockstep fallback)
             next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
+            deadline = next_wall     # (timing) the step's deadline, the one before a re-anchor
             if now - next_wall > REALTIME_MAX_LAG_S:
                 self.counters["realtime_overruns"] += 1
+                if tm is not None:
+                    tm.reanchor_wall_ns.append(int(now * 1e9))
+                    tm.reanchor_k.append(core.k)
+                    tm.reanchor_lag_ns.append(int((now - next_wall) * 1e9))
                 rt_anchor_wall, rt_anchor_k = now, core.k
                 next_wall = now
             if now >= next_wall:
-                self._step()
+                if tm is not None:
+                    self._timed_step(int(deadline * 1e9))
+                else:
+                    self._step()
                 continue
             if next_wall - now > REPLY_HOLD_MAX_S:
                 self._serve_idle(now)
 
     # ------------------------------------------------------------------ stepping
+    def _timed_step(self, deadline_ns: int) -> None:
+        """`_step` with --timing: its deadline, wall start and end, and this thread's CPU in it
+        and in the loop since the previous step."""
+        tm = self.timing
+        cpu0 = time.thread_time_ns()
+        tm.step_deadline_ns.append(deadline_ns)
+        tm.step_start_ns.append(time.monotonic_ns())
+        tm.between_cpu_ns.append(cpu0 - tm.cpu_mark_ns)
+        self._step()
+        tm.cpu_mark_ns = time.thread_time_ns()
+        tm.step_cpu_ns.append(tm.cpu_mark_ns - cpu0)
+        tm.step_end_ns.append(time.monotonic_ns())
+
     def _step(self) -> None:
         core = self.core
         prof = self._prof
         if prof:
             self.stats.lap("other")
+        if self._faults_on:
+            self._deliver_up(self.api)
         core.step()
         if prof:
             self.stats.lap("core")
@@ -407,6 +538,10 @@ class PlantServer:
             if prof:
                 self.stats.lap("log")
         self._publish()
+        if self._faults_on:
+            self._flush_faulty(self.api)     # what is due now, even when nothing new was queued
+            if self.in_lockstep and not self._awaiting:
+                self._go = True              # no sample delivered now: no answer to wait for
         if self.stats.enabled:
             self.stats.mark("last_step", core.t_us, again=True)
 
@@ -494,7 +629,9 @@ class PlantServer:
         lk.outbox.append(raw)
         mav.seq = (mav.seq + 1) % 256
         self.counters["packets_out"] += 1
-        if mid == HEARTBEAT:
+        if mid == ODOMETRY:
+            lk.bundle_odometry_us = self._tel.t_us
+        elif mid == HEARTBEAT:
             lk.last_hb_wall = time.monotonic()
             tel = self._tel
             lk.hb_state = (tel.state_seq, tel.system_status)
@@ -517,7 +654,9 @@ class PlantServer:
         lk.outbox.append(msg.pack(mav))
         mav.seq = (mav.seq + 1) % 256
         self.counters["packets_out"] += 1
-        if msg.id == HEARTBEAT:
+        if msg.id == ODOMETRY:
+            lk.bundle_odometry_us = msg.time_usec
+        elif msg.id == HEARTBEAT:
             lk.last_hb_wall = time.monotonic()
             tel = self._tel
             lk.hb_state = (tel.state_seq, tel.system_status)
@@ -526,10 +665,19 @@ class PlantServer:
                                  _plain(msg.to_dict()))
 
     def _flush(self, lk: _Link) -> None:
+        if lk.faults_down is not None and self._faults_on:
+            self._flush_faulty(lk)
+            return
         if not lk.outbox:
             return
         data = b"".join(lk.outbox)
         lk.outbox.clear()
+        tm = self.timing
+        if tm is not None and lk is self.api:
+            odo = lk.bundle_odometry_us
+            tm.bundle_odometry_us.append(-1 if odo is None else odo)
+            tm.bundle_t_us.append(self.core.t_us)
+        lk.bundle_odometry_us = None
         prof = self._prof
         if prof:
             self.stats.lap("encode")
@@ -538,8 +686,82 @@ class PlantServer:
             self.counters["datagrams_out"] += 1
         except OSError:
             pass  # nobody listening / peer gone: PX4 keeps streaming too
+        if tm is not None and lk is self.api:
+            tm.bundle_wall_ns.append(time.monotonic_ns())
         if prof:
             self.stats.lap("socket")
+
+    # ------------------------------------------------------------------ link faults
+    # With [link] faults the API link's datagrams pass through two wirelog.faults.LinkFaults on
+    # simulated time, resolved to the control period: what the plant sends at t is handed to the
+    # socket when its delivery time has come (at a later publish), what it receives at t is
+    # acted on from the first step at or after its delivery time. Lockstep then waits only for
+    # the answers to the ODOMETRY samples it actually delivered in this step (one per sample
+    # newer than every sample delivered before: the client answers those and drops older and
+    # duplicated ones); when none was delivered it steps at once, and the vehicle flies the
+    # previous setpoint, as PX4 does.
+    def _flush_faulty(self, lk: _Link) -> None:
+        t = self.core.t_us
+        if lk.outbox:
+            lk.faults_down.send(t, (b"".join(lk.outbox), lk.bundle_odometry_us))
+            lk.outbox.clear()
+            lk.bundle_odometry_us = None
+        due = lk.faults_down.due(t)
+        if not due:
+            return
+        prof = self._prof
+        if prof:
+            self.stats.lap("encode")
+        tm = self.timing
+        for data, odo_us in due:
+            try:
+                lk.sock.sendto(data, lk.remote)
+                self.counters["datagrams_out"] += 1
+            except OSError:
+                pass
+            if tm is not None:
+                tm.bundle_wall_ns.append(time.monotonic_ns())
+                tm.bundle_t_us.append(t)
+                tm.bundle_odometry_us.append(-1 if odo_us is None else odo_us)
+            if odo_us is not None and odo_us > self._max_delivered_us:
+                self._max_delivered_us = odo_us
+                if self.in_lockstep:
+                    self._awaiting.add(odo_us // 1000)
+        if prof:
+            self.stats.lap("socket")
+
+    def _file_up(self, lk: _Link, addr, items: list) -> None:
+        """A datagram received on a faulty link, parsed: filed for delivery. In lockstep its
+        setpoints answering awaited samples count as answered now (they were sent now)."""
+        aw = self._awaiting
+        for it in items:
+            if type(it) is dict:
+                ms = it["time_boot_ms"]
+            elif it.get_msgId() == SET_ATTITUDE_TARGET:
+                ms = it.time_boot_ms
+            else:
+                continue
+            if ms in aw:
+                aw.discard(ms)
+                if not aw:
+                    if self.lockstep and self._fallback:
+                        self._fallback = False
+                        self._emit(Event(self.core.t_us, SEV_INFO, "lockstep: setpoints are "
+                                         "back, lockstep resumed", "lockstep"))
+                    if self.in_lockstep:
+                        self._go = True
+        lk.faults_up.send(self.core.t_us, (addr, items))
+
+    def _deliver_up(self, lk: _Link) -> None:
+        """Act on what the faulty link delivers by now (before the step integrates)."""
+        for addr, items in lk.faults_up.due(self.core.t_us):
+            if any(type(it) is dict or it.get_msgId() >= 0 for it in items):
+                lk.remote = addr
+            for it in items:
+                if type(it) is dict:
+                    self._handle_setpoint(it)
+                else:
+                    self._handle(lk, it)
 
     def _serve_idle(self, now: float) -> None:
         """No step now: send pending replies, and keep the HEARTBEAT alive on the wall clock."""
@@ -576,6 +798,11 @@ class PlantServer:
                 if truncated:   # a truncated packet at the end of this datagram
                     counters["truncated"] += 1
                     counters["garbage"] += 1
+                if lk.faults_up is not None and self._faults_on:
+                    self._file_up(lk, addr, msgs)
+                    if self._go:
+                        return
+                    continue
                 if any(m.get_msgId() >= 0 for m in msgs):
                     lk.remote = addr        # a MAVLink peer: this link now replies to it
                 if prof:
@@ -600,6 +827,11 @@ class PlantServer:
                     items.extend(msgs)
                     if not peer and any(m.get_msgId() >= 0 for m in msgs):
                         peer = True
+            if lk.faults_up is not None and self._faults_on:
+                self._file_up(lk, addr, items)
+                if self._go:
+                    return
+                continue
             if peer:
                 lk.remote = addr
             if prof:
@@ -686,6 +918,9 @@ class PlantServer:
             self.counters["setpoints_bad_type_mask"] += 1
             return
         core = self.core
+        if self._faults_on:          # delivered by the faulty link: applied, as PX4 does
+            core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+            return
         if self.lockstep:
             expected = core.t_us // 1000
             if self.in_lockstep:
@@ -703,6 +938,17 @@ class PlantServer:
                                      "lockstep resumed", "lockstep"))
                 return
         core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+
+    def _timed_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
+                               yaw: float, thrust: float) -> None:
+        """`_on_setpoint_values` with --timing: stamps (wall, time_boot_ms) of accepted ones."""
+        t_ns = time.monotonic_ns()
+        counters = self.core.counters
+        n = counters["setpoints_accepted"]
+        PlantServer._on_setpoint_values(self, mask, time_boot_ms, roll, pitch, yaw, thrust)
+        if counters["setpoints_accepted"] != n:
+            self.timing.setpoint_arrival_ns.append(t_ns)
+            self.timing.setpoint_time_boot_ms.append(int(time_boot_ms))
 
     def _on_command(self, lk: _Link, msg) -> None:
         self.counters["commands_in"] += 1

@@ -2,7 +2,8 @@
 
 Real time by default (MAVSDK and QGroundControl know nothing of lockstep); `--lockstep` waits for
 each setpoint. Ports of PX4 SITL instance N (`--instance N`): API link 14580+N -> 14540+N, GCS
-link 18570+N -> 14550+N. Runs until Ctrl-C or SIGTERM, then exits 0.
+link 18570+N -> 14550+N. Runs until Ctrl-C or SIGTERM, then exits 0. `--timing PATH` writes
+wall-clock stamps of the loop (steps, setpoints, bundles) at exit, for benchmarks/soak.py.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ def add_arguments(p) -> None:
                    help="32-byte MAVLink 2 signing key (default: the mission's [link] key)")
     p.add_argument("--quiet", action="store_true",
                    help="no start/stop lines (they are shown only on a terminal anyway)")
+    p.add_argument("--timing", default=None, metavar="PATH",
+                   help="record wall-clock stamps of every step, setpoint and bundle and write "
+                        "them as a numpy .npz here at exit (benchmarks/soak.py; off by default)")
 
 
 def run(args) -> int:
@@ -50,6 +54,13 @@ def run(args) -> int:
         raise UsageError(f"--instance: expected 0..{65535 - top}, got {args.instance}")
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if args.timing is not None:
+        import os
+
+        folder = os.path.dirname(os.path.abspath(args.timing))
+        if os.path.isdir(args.timing) or not os.path.isdir(folder) \
+                or not os.access(folder, os.W_OK):
+            raise UsageError(f"--timing {args.timing}: cannot write a file there")
     mission = load_mission(args.mission or default_mission_path())
     key = load_key(args.signing_key, mission)
 
@@ -76,7 +87,7 @@ def run(args) -> int:
     try:
         server = PlantServer(mission, instance=args.instance, lockstep=args.lockstep,
                              speed=args.speed, seed=args.seed, host=args.bind, signing_key=key,
-                             recorder=recorder)
+                             recorder=recorder, timing=args.timing is not None)
     except BindError as e:
         if recorder is not None:
             recorder.close()
@@ -114,6 +125,16 @@ def run(args) -> int:
             recorder.close()
         server.stats.mark("closed")
         server.stats.write(counters=server.all_counters, accelerated=server.core.accelerated)
+        if server.timing is not None:
+            c = server.all_counters
+            try:
+                server.timing.write(args.timing, period_us=server.period_us, speed=server.speed,
+                                    lockstep=server.lockstep, steps=c["steps"],
+                                    realtime_overruns=c["realtime_overruns"],
+                                    setpoints_accepted=c["setpoints_accepted"])
+            except OSError as e:
+                raise UsageError(f"--timing {args.timing}: cannot write it: "
+                                 f"{e.strerror or e}") from None
     if chatty:
         c = server.all_counters
         print(f"aerotool plant: stopped at t = {server.core.t_us / 1e6:.3f} s; "

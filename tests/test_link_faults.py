@@ -1,10 +1,16 @@
-"""The seeded link-fault model (wirelog.faults), on simulated time."""
+"""Link faults: the seeded model (wirelog.faults) on simulated time, and the plant endpoint that
+puts it on the plant <-> offboard link, flown through the real processes (`aerotool fly`)."""
 
+import json
+import subprocess
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
 from wirelog.faults import LinkFaults
+from wirelog.log import read_log
 
 
 @dataclass
@@ -70,3 +76,110 @@ def test_directions_have_independent_streams():
     _, up = run(Cfg(loss_fraction=0.3), stream="up")
     _, down = run(Cfg(loss_fraction=0.3), stream="down")
     assert up != down
+
+
+# ---------------------------------------------------------------- through the real processes
+
+CLI = [sys.executable, "-m", "aerotool.cli"]
+WALL = Path(__file__).resolve().parents[1] / "mission" / "wall.toml"
+CRASH_EVENTS = ("collision", "hard_landing")
+
+
+def _mission(tmp_path, name, link: str, edit=lambda text: text) -> Path:
+    """The default mission (wall.toml has no [link] section) with a [link] section added."""
+    text = edit(WALL.read_text()).replace('name = "wall"', f'name = "{name}"')
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text + "\n[link]\n" + link + "\n")
+    return p
+
+
+def _fly(tmp_path, mission, log_name):
+    log = tmp_path / log_name
+    r = subprocess.run(CLI + ["fly", str(mission), "--log", str(log), "--quiet"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode in (0, 1), r.stderr
+    assert "Traceback" not in r.stderr
+    return r, log
+
+
+def _events(log):
+    return [(m.t_ns, m.message["name"], m.message["message"])
+            for m in read_log(log, topics=["/events"])]
+
+
+def _counters(log, topic):
+    return [m.message for m in read_log(log, topics=[topic])][-1]
+
+
+@pytest.fixture(scope="module")
+def lossy(tmp_path_factory):
+    """The default mission with 20 % loss and 20 ms latency each way, flown twice (same seed)."""
+    tmp = tmp_path_factory.mktemp("lossy")
+    m = _mission(tmp, "lossy", "loss_fraction = 0.2\nlatency_s = 0.02")
+    return [_fly(tmp, m, f"lossy{k}.mcap") for k in range(2)]
+
+
+def test_default_mission_with_20_percent_loss_and_20_ms_latency_completes_or_holds_safely(lossy):
+    r, log = lossy[0]
+    ev = _events(log)
+    names = [n for _, n, _ in ev]
+    assert "link_faults" in names                    # the log says the link was faulty, how
+    text = next(t for _, n, t in ev if n == "link_faults")
+    assert "loss 20%" in text and "latency 20 ms" in text
+    outcome = [t for _, n, t in ev if n == "outcome"]
+    assert len(outcome) == 1                         # ... and which way the run ended, and why
+    assert not any(n in CRASH_EVENTS for n in names), ev
+    if outcome[0] == "completed":
+        assert r.returncode == 0
+    else:
+        assert r.returncode == 1 and outcome[0].startswith("aborted: ")
+        t_abort = next(t for t, n, _ in ev if n == "outcome")
+        assert any(n == "mode" and "Hold" in x and t >= t_abort for t, n, x in ev)
+    # both directions really were faulty, at the asked rate
+    c = _counters(log, "/plant/counters")
+    for d in ("up", "down"):
+        assert c[f"link_{d}_sent"] > 5000
+        assert 0.17 < c[f"link_{d}_lost"] / c[f"link_{d}_sent"] < 0.23
+    oc = _counters(log, "/offboard/counters")
+    assert oc["timesync_answers"] > 100              # the latency was measured ...
+    rv = subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True, text=True,
+                        timeout=120)
+    lk = json.loads(rv.stdout)["link"]
+    assert 17 < lk["up"]["lost_pct"] < 23 and 17 < lk["down"]["lost_pct"] < 23
+    assert lk["compensated_ms"] == 40.0
+
+
+def test_latency_compensation_sees_the_round_trip(lossy):
+    """... as 40 ms (both ways): the controller's own times run 40 ms ahead of the samples."""
+    _, log = lossy[0]
+    st = [(m.t_ns, m.message["t_s"]) for m in read_log(log, topics=["/offboard/status"])]
+    leads = sorted(round(t_s * 1e6 - t_ns / 1e3) for t_ns, t_s in st[len(st) // 2:])
+    assert leads[len(leads) // 2] == 40_000
+
+
+def test_lockstep_with_link_faults_is_deterministic(lossy):
+    truths = [[(m.t_ns, m.message) for m in read_log(log, topics=["/truth"])] for _, log in lossy]
+    assert len(truths[0]) > 5000
+    assert truths[0] == truths[1]
+
+
+def test_an_abort_over_a_lossy_link_reaches_hold_and_the_log_says_why(tmp_path):
+    """An approach that cannot make it in time (0.3 m in 0.5 s) aborts in free flight; the
+    abort's Hold request must cross a link losing 30 % each way; the vehicle then holds."""
+    m = _mission(tmp_path, "nowall", "loss_fraction = 0.3\nlatency_s = 0.02",
+                 lambda t: t.replace("[task]\n", "[task]\napproach_timeout_s = 0.5\n"))
+    r, log = _fly(tmp_path, m, "nowall.mcap")
+    assert r.returncode == 1
+    ev = _events(log)
+    outcome = [t for _, n, t in ev if n == "outcome"]
+    assert len(outcome) == 1 and "no contact within approach_timeout_s" in outcome[0]
+    assert "no contact within approach_timeout_s" in r.stderr
+    t_abort = next(t for t, n, _ in ev if n == "outcome")
+    holds = [t for t, n, x in ev if n == "mode" and "Hold" in x and t >= t_abort]
+    assert holds, ev
+    assert not any(n in CRASH_EVENTS for _, n, _ in ev)
+    truth = [m.message for m in read_log(log, topics=["/truth"])]
+    t_end = truth[-1]["t_s"]
+    assert t_end * 1e9 - holds[0] >= 1.5e9                # the log goes on in Hold ...
+    v = truth[-1]["velocity_ned_m_s"]
+    assert sum(x * x for x in v) ** 0.5 < 0.5             # ... and the vehicle is holding

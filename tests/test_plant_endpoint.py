@@ -440,7 +440,10 @@ def test_lockstep_falls_back_to_real_time_and_comes_back():
             if srv.in_lockstep:
                 break
         assert srv.in_lockstep
-        t_back = srv.core.t_us
+        # the answered sample is stepped once; its successor's bundle then waits for an answer
+        nxt, _ = cl.until(lambda x: x.get_type() == "ODOMETRY"
+                          and x.time_usec > odo.time_usec, 1.0)
+        t_back = nxt.time_usec
         cl.drain(0.15)                                           # < the 0.3 s timeout
         assert srv.core.t_us == t_back
 

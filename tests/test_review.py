@@ -23,7 +23,7 @@ from wirelog.log import merge, read_log  # noqa: E402
 JSON_KEYS = {"log", "log_complete", "cut_short", "run", "mission_parsed", "surface_kind",
              "duration_s", "start_s", "end_s", "samples", "phases", "contact", "force",
              "tangential", "attitude", "thrust", "events", "failsafes", "outcome", "completed",
-             "outcome_source", "verdict", "reasons", "thresholds"}
+             "outcome_source", "verdict", "reasons", "thresholds", "link"}
 
 
 def _review_json(capsys, path, *extra) -> dict:
@@ -94,6 +94,7 @@ def test_text_summary(good, capsys):
 def test_json_keys(good, capsys):
     s = _review_json(capsys, good[0])
     assert set(s) == JSON_KEYS
+    assert s["link"] is None                 # a perfect link: nothing to say
     assert set(s["force"]) == {"desired_n", "steady_start_s", "steady_end_s", "samples",
                                "mean_n", "rms_error_n", "rms_error_pct", "max_abs_error_n",
                                "truth_rms_error_n"}

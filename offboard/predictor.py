@@ -1,0 +1,154 @@
+"""Latency compensation: the telemetry sample predicted forward to when its answer takes effect.
+
+Pure math, no I/O. A setpoint answering the sample stamped t reaches the autopilot at t + tau,
+where tau is the age of the sample when the answer arrives (the down-link latency, the
+controller's own time, the up-link latency). The client measures tau with MAVLink TIMESYNC:
+it sends a request with ts1 = the sample's stamp (ns, the autopilot's clock) and the autopilot
+answers with tc1 = its clock when the request arrived, so tau = tc1 - ts1 with no clock offset to
+estimate (`LatencyEstimate`). On a perfect lockstep link tau = 0 and nothing is predicted.
+
+`Predictor.predict(sample, steps)` integrates the vehicle over `steps` control periods from the
+sample's state, flying the setpoints the client already sent that the autopilot applies in that
+interval (the one answering the sample stamped t_k - (steps - i) T during period i; a missing one
+means the autopilot still holds the previous, as PX4 does). Model, per period T: the body rates
+go linearly from the previous setpoint to the current one (the corrected rate loop (18) with its
+feed-forward tracks that ramp, THEORY 9), the attitude integrates them, the centre of mass is
+driven by thrust along -z body, gravity and the measured environment force on the tool (body
+FRD, held constant over the prediction). The predicted sample carries t + steps T, so the
+controller's laws, references and integrators run on the time its answer acts at.
+Not predicted: anything while landed (the ground holds the vehicle), the force itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+__all__ = ["Predictor", "LatencyEstimate"]
+
+
+def _quat_mul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _quat_exp_body(q, w, dt):
+    """q (body FRD -> NED) after rotating with body rates w (rad/s) for dt (s)."""
+    wx, wy, wz = w
+    n = math.sqrt(wx * wx + wy * wy + wz * wz)
+    a = 0.5 * n * dt
+    if n < 1e-12:
+        dq = (1.0, 0.5 * wx * dt, 0.5 * wy * dt, 0.5 * wz * dt)
+    else:
+        s = math.sin(a) / n
+        dq = (math.cos(a), wx * s, wy * s, wz * s)
+    r = _quat_mul(q, dq)
+    k = 1.0 / math.sqrt(sum(v * v for v in r))
+    return (r[0] * k, r[1] * k, r[2] * k, r[3] * k)
+
+
+def _body_to_world(q, v):
+    w, x, y, z = q
+    vx, vy, vz = v
+    # R(q) v, R row-major as offboard.control.quat_to_rot
+    return ((1 - 2 * (y * y + z * z)) * vx + 2 * (x * y - w * z) * vy + 2 * (x * z + w * y) * vz,
+            2 * (x * y + w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z - w * x) * vz,
+            2 * (x * z - w * y) * vx + 2 * (y * z + w * x) * vy + (1 - 2 * (x * x + y * y)) * vz)
+
+
+class LatencyEstimate:
+    """tau from TIMESYNC answers: the median of the last `window` (us), and the whole number of
+    control periods it spans (the autopilot acts on setpoints at its control steps)."""
+
+    def __init__(self, period_us: int, window: int = 9):
+        self.period_us = int(period_us)
+        self.samples: deque[int] = deque(maxlen=window)
+
+    def add(self, tc1_ns: int, ts1_ns: int) -> bool:
+        """One TIMESYNC answer; False (ignored) when it makes no sense (negative or > 1 s)."""
+        tau_us = (int(tc1_ns) - int(ts1_ns)) // 1000
+        if not 0 <= tau_us <= 1_000_000:
+            return False
+        self.samples.append(tau_us)
+        return True
+
+    @property
+    def tau_us(self) -> int:
+        if not self.samples:
+            return 0
+        s = sorted(self.samples)
+        return s[len(s) // 2]
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.tau_us / self.period_us))
+
+
+class Predictor:
+    """The setpoints sent (by the stamp of the sample they answer) and the forward model."""
+
+    def __init__(self, mass_kg: float, g_m_s2: float, max_thrust_n: float, period_us: int,
+                 history: int = 128):
+        self.m = float(mass_kg)
+        self.g = float(g_m_s2)
+        self.lam_max = float(max_thrust_n)
+        self.period_us = int(period_us)
+        self.sent: deque = deque(maxlen=history)    # (stamp_us, rates_frd_rad_s, thrust_norm)
+
+    def record(self, stamp_us: int, rates_frd_rad_s, thrust_norm: float) -> None:
+        """The setpoint just sent in answer to the sample stamped stamp_us."""
+        self.sent.append((int(stamp_us), tuple(rates_frd_rad_s), float(thrust_norm)))
+
+    def _applied(self, stamp_us: int):
+        """The newest setpoint answering a sample stamped <= stamp_us (what the autopilot holds
+        at that point), or None."""
+        for st, rates, thrust in reversed(self.sent):
+            if st <= stamp_us:
+                return rates, thrust
+        return None
+
+    def predict(self, s, steps: int):
+        """`s` (an offboard.core.Sample) predicted `steps` control periods ahead; `s` itself when
+        there is nothing to predict (steps <= 0, landed, disarmed, no setpoint sent yet)."""
+        if steps <= 0 or s.landed or not s.armed or not self.sent:
+            return s
+        T_us = self.period_us
+        T = T_us * 1e-6
+        p = list(s.position_ned_m)
+        v = list(s.velocity_ned_m_s)
+        q = tuple(s.quaternion_wxyz)
+        w = tuple(s.body_rates_frd_rad_s)
+        f_body = s.force_frd_n if s.wrench_time_us is not None else (0.0, 0.0, 0.0)
+        m, g, lam_max = self.m, self.g, self.lam_max
+        t0 = s.t_us
+        for i in range(steps):
+            sp = self._applied(t0 - (steps - i) * T_us)
+            if sp is None:
+                return s                        # nothing known about this stretch
+            w_sp, thrust = sp
+            w_avg = ((w[0] + w_sp[0]) * 0.5, (w[1] + w_sp[1]) * 0.5, (w[2] + w_sp[2]) * 0.5)
+            lam = thrust * lam_max
+            a0 = self._accel(q, lam, f_body, m, g)
+            q1 = _quat_exp_body(q, w_avg, T)
+            a1 = self._accel(q1, lam, f_body, m, g)
+            for j in range(3):
+                a = 0.5 * (a0[j] + a1[j])
+                p[j] += v[j] * T + 0.5 * a * T * T
+                v[j] += a * T
+            q, w = q1, w_sp
+        return type(s)(
+            t_us=t0 + steps * T_us, position_ned_m=tuple(p), velocity_ned_m_s=tuple(v),
+            quaternion_wxyz=q, body_rates_frd_rad_s=tuple(w), wrench_time_us=s.wrench_time_us,
+            force_frd_n=s.force_frd_n, torque_frd_nm=s.torque_frd_nm, armed=s.armed,
+            mode=s.mode, landed=s.landed)
+
+    @staticmethod
+    def _accel(q, lam, f_body, m, g):
+        """Centre-of-mass acceleration, NED m/s^2: gravity, thrust lam (N) along -z body, the
+        environment force on the tool f_body (body FRD, N)."""
+        fx, fy, fz = _body_to_world(q, (f_body[0], f_body[1], f_body[2] - lam))
+        return (fx / m, fy / m, g + fz / m)
