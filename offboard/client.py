@@ -632,19 +632,25 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1
     install_stop_handlers(client)
-    from wirelog.perf import pin_from_env
+    from wirelog.perf import pin_from_env, settle_heap
 
     pin_from_env()
+    settle_heap()
+    import os
+
+    # under `aerotool fly` the outcome is in the log and fly says it, in one line for the run
+    say = recorder is None or os.environ.get("AEROTOOL_OUTCOME_REPORTER") != "fly"
     try:
         code = client.run()
-        if client.outcome and client.outcome != "completed":
+        if client.outcome and client.outcome != "completed" and say:
             print(f"aerotool offboard: {client.outcome}", file=sys.stderr)
         return code
     except LinkError as e:
         if recorder is not None:
             recorder.event(max(client.link.last_step_t_us, 0) * 1000, "error", "outcome",
                            f"aborted: {e}")
-        print(f"aerotool offboard: {e}", file=sys.stderr)
+        if say:
+            print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1
     finally:
         if recorder is not None:

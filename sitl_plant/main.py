@@ -109,9 +109,10 @@ def run(args) -> int:
               f"API {args.bind}:{px4.PLANT_API_PORT + n} -> 127.0.0.1:{px4.CLIENT_API_PORT + n}, "
               f"GCS {args.bind}:{px4.PLANT_GCS_PORT + n} -> 127.0.0.1:{px4.GCS_PORT + n}; "
               f"Ctrl-C to stop", file=sys.stderr, flush=True)
-    from wirelog.perf import pin_from_env
+    from wirelog.perf import pin_from_env, settle_heap
 
     pin_from_env()
+    settle_heap()
     try:
         server.run()
     finally:

@@ -99,6 +99,22 @@ class Stats:
             return None
 
 
+def settle_heap() -> None:
+    """Collect once, then freeze everything alive (gc.freeze) before a real-time loop starts.
+
+    Measured (2-core VM): a full collection of the ~116 000 objects a process holds after start-up
+    (numba, LLVM, pymavlink, the dialect) takes 17-23 ms, four to six control periods, whenever
+    the collector decides to run one; after the freeze it takes < 0.1 ms. (The 10-min soaks
+    before and after: 101 and 83 missed deadlines, most of them in host bursts 120 s apart, so
+    the soak alone does not show the difference.) Frozen objects are never traversed again;
+    start-up objects that die later are still freed by reference counting, only their cycles
+    would stay."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def pin_from_env() -> int | None:
     """Pin this process to the CPU named by AEROTOOL_PIN_CPU (set by `aerotool fly` for a
     lockstep pair, PERFORMANCE.md rule 4). Called by each process once its start-up is done, so
