@@ -103,6 +103,12 @@ NU3_LIMIT_RAD_S = 3.0
 SMOOTH_RAMP = True
 """f_d follows a minimum-jerk S-curve over force_ramp_time_s (zero rate at both ends) instead of a
 straight line: a ramp whose rate jumps still kicks the undamped internal dynamics."""
+OMEGA_D_MAX_GAP_S = 0.05
+"""omega_d integrates the commanded angular acceleration over the real time between samples (THEORY
+9), also across lost samples: a setpoint the autopilot missed is caught up by the next one. With
+h capped at one period instead, each lost sample dropped u T from omega_d for good (open-loop
+integrator), and 20 % sample loss raised the tangential RMS error from 2.7 to 8.6 mm in-process
+(tests/test_offboard_core.py). A gap longer than this restarts omega_d from the measured rate, s."""
 DISARM_AFTER_LANDED_S = 3.0
 """In land: still armed this long after touching down -> request "disarm", s."""
 
@@ -728,12 +734,10 @@ class OffboardCore:
 
         # ---- omega_d integration (THEORY 9) and the rate contract
         od = self.omega_d
-        if od is None:
+        if od is None or dt_us > int(OMEGA_D_MAX_GAP_S * 1e6):
             od = (w[0], w[1], w[2])
         else:
             h = dt_us * 1e-6
-            if h > self.T:
-                h = self.T
             p = self.wdot_prev
             od = (od[0] + p[0] * h, od[1] + p[1] * h, od[2] + p[2] * h)
         self.omega_d = od

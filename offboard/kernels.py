@@ -74,8 +74,8 @@ P_PER0, P_PER1 = 23, 24
  P_ONUS, P_OFFUS, P_STALEUS, P_NU3, P_EPS, P_KAPPA, P_YAWKP, P_CDAMP, P_PKP, P_PKD, P_ATT,
  P_MAXRATE, P_MAXTILT, P_MAXNU, P_APPTO_US, P_APPTO_S, P_FDUR_US, P_RDUR_US, P_LANDTO_US,
  P_HOLD_US, P_RETRY_US, P_SETTLETO_US, P_FREETILT, P_NU3LIM, P_SMOOTH, P_DISARM_US,
- P_APPSPD, P_CREEP, P_APPFRAC, P_CREEPF) = range(25, 67)
-CP_SIZE = 67
+ P_APPSPD, P_CREEP, P_APPFRAC, P_CREEPF, P_ODGAP_US) = range(25, 68)
+CP_SIZE = 68
 
 # ---- OUT
 O_R0, O_R1, O_R2, O_LAM, O_TN, O_LAW, O_FD, O_FH, O_QL, O_QD, O_NU = \
@@ -657,12 +657,10 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         else:
             n3d = nu3dot_stabilize(nu0, nu1, nu2, n1d, n2d, d1, d3, CP[P_EPS], CP[P_KAPPA])
         wd0, wd1, wd2 = nu_to_omega(d1, d3, al, n1d, n2d, n3d)
-        if X[C_OD_OK] == 0.0:
+        if X[C_OD_OK] == 0.0 or dt_us > CP[P_ODGAP_US]:
             od0, od1, od2 = w0, w1, w2
         else:
             hh = dt_us * 1e-6
-            if hh > CP[P_T]:
-                hh = CP[P_T]
             od0 = X[C_OD] + X[C_WDP] * hh
             od1 = X[C_OD + 1] + X[C_WDP + 1] * hh
             od2 = X[C_OD + 2] + X[C_WDP + 2] * hh
@@ -836,6 +834,7 @@ class CtrlAccel:
         P[P_DISARM_US] = int(K.DISARM_AFTER_LANDED_S * 1e6)
         P[P_APPSPD], P[P_CREEP] = K.APPROACH_SPEED_M_S, K.CREEP_SPEED_M_S
         P[P_APPFRAC], P[P_CREEPF] = K.APPROACH_TIME_FRACTION, K.CREEP_FORCE_FACTOR
+        P[P_ODGAP_US] = int(K.OMEGA_D_MAX_GAP_S * 1e6)
         self.P = P
         self.S = np.zeros(CS_SIZE)
         self.WP = np.zeros((MAX_WAYPOINTS, 2))

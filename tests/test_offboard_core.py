@@ -404,3 +404,52 @@ def test_heading_hold_through_nu3_converges_without_exciting_roll():
     late = [r for r in rec if r[0] > t0 + 4.0]
     assert max(abs(r[1][0] - 0.3) for r in late) < 0.01
     assert max(abs(r[1][2]) for r in rec) < 0.15                  # roll stays small (bounded)
+
+
+@pytest.mark.parametrize("accel", [False, True])
+def test_lost_samples_do_not_drift_the_rate_integrator(accel):
+    """omega_d integrates over the real time between samples: the autopilot catches up a missed
+    setpoint with the next one. 20 % of the force-phase samples never reach the controller (a
+    lossy down-link; the plant holds its setpoint): the tangential error stays near the lossless
+    one (capping the step at one period, as before, gave 8.6 mm against 2.7 mm)."""
+    import random
+
+    from aerotool.inprocess import _COMMANDS, _Wire
+    from mission.model import default_mission_path, load_mission
+    from offboard.core import OffboardCore, Sample
+    from sitl_plant.core import PlantCore
+    from wirelog import px4
+
+    m = load_mission(default_mission_path()).replace("task", force_duration_s=6.0)
+
+    def fly(p_loss):
+        plant, ctrl = PlantCore(m, seed=1, accel=accel), OffboardCore(m, accel=accel)
+        wire, rng, errs = _Wire(plant, True), random.Random(3), []
+        while True:
+            tel = plant.telemetry()
+            s = wire.sample(tel, Sample)
+            if s is not None and not (ctrl.phase == "force" and rng.random() < p_loss):
+                out = ctrl.step(s)
+                st = out.status
+                if st["phase"] == "force":
+                    errs.append(math.dist(st["q_l_m"], st["q_d_m"]))
+                if out.done:
+                    assert out.outcome == "completed"
+                    return math.sqrt(sum(e * e for e in errs) / len(errs))
+                plant.setpoint(*wire.setpoint(out), tel.t_us // 1000)
+                if not wire.rates_requested:
+                    wire.request_rates()
+                for req in out.requests:
+                    if req in _COMMANDS:
+                        cmd, params = _COMMANDS[req]
+                    else:
+                        main, sub = px4.MODES[req.upper()]
+                        cmd, params = 176, (float(px4.BASE_MODE_CUSTOM_MODE_ENABLED),
+                                            float(main), float(sub))
+                    plant.command(cmd, params)
+            plant.drain_events()
+            plant.step()
+            wire.publish(plant.telemetry())
+
+    clean, lossy = fly(0.0), fly(0.2)
+    assert lossy < 1.25 * clean + 0.5e-3, (clean, lossy)
