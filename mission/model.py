@@ -224,7 +224,9 @@ class Controller:
     attitude_gain_1_s: float = F(8.0, "free-flight attitude gain, 1/s", lo=0.0, lo_open=True)
     max_rate_rad_s: float = F(15.0, "monitor: abort when |omega| exceeds this, rad/s",
                               lo=0.0, lo_open=True)
-    max_tilt_deg: float = F(70.0, "monitor: abort when the tilt exceeds this, deg",
+    max_tilt_deg: float = F(45.0, "monitor: abort when the tilt exceeds this, deg (45 = PX4's "
+                                  "MPC_TILTMAX_AIR; the Hold after an escape recovers from 45 deg, "
+                                  "not from 70: mission/paper/ keeps 70, docs/paper.md)",
                             lo=0.0, lo_open=True, hi=180.0)
     max_nu_rad_s: float = F(15.0, "monitor: abort when |(nu1, nu2)| exceeds this, rad/s",
                             lo=0.0, lo_open=True)

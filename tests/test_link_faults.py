@@ -119,22 +119,43 @@ def lossy(tmp_path_factory):
     return [_fly(tmp, m, f"lossy{k}.mcap") for k in range(2)]
 
 
-def test_default_mission_with_20_percent_loss_and_20_ms_latency_completes_or_holds_safely(lossy):
-    r, log = lossy[0]
+def _completes_or_holds_safely(r, log):
+    """The issue's bar: the run completes, or it aborts into Hold without a crash; either way
+    the log says which (the outcome event) and why (its text)."""
     ev = _events(log)
-    names = [n for _, n, _ in ev]
-    assert "link_faults" in names                    # the log says the link was faulty, how
-    text = next(t for _, n, t in ev if n == "link_faults")
-    assert "loss 20%" in text and "latency 20 ms" in text
     outcome = [t for _, n, t in ev if n == "outcome"]
-    assert len(outcome) == 1                         # ... and which way the run ended, and why
-    assert not any(n in CRASH_EVENTS for n in names), ev
+    assert len(outcome) == 1
+    assert not any(n in CRASH_EVENTS for _, n, _ in ev), ev
     if outcome[0] == "completed":
         assert r.returncode == 0
     else:
         assert r.returncode == 1 and outcome[0].startswith("aborted: ")
         t_abort = next(t for t, n, _ in ev if n == "outcome")
         assert any(n == "mode" and "Hold" in x and t >= t_abort for t, n, x in ev)
+    return outcome[0]
+
+
+def test_without_latency_compensation_the_same_link_ends_in_a_safe_hold(tmp_path):
+    """The paper's laws fed 40 ms old samples: the internal dynamics grow in contact, the
+    monitor aborts at 45 deg and the Hold recovers (at the old 70 deg it hard-landed)."""
+    m = _mission(tmp_path, "lossy_raw", "loss_fraction = 0.2\nlatency_s = 0.02",
+                 lambda t: t.replace("[controller]\n",
+                                     "[controller]\nlatency_compensation = false\n"))
+    r, log = _fly(tmp_path, m, "raw.mcap")
+    outcome = _completes_or_holds_safely(r, log)
+    assert outcome.startswith("aborted: internal dynamics")
+    truth = [m.message for m in read_log(log, topics=["/truth"])]
+    assert sum(x * x for x in truth[-1]["velocity_ned_m_s"]) ** 0.5 < 1.0
+
+
+def test_default_mission_with_20_percent_loss_and_20_ms_latency_completes_or_holds_safely(lossy):
+    r, log = lossy[0]
+    assert _completes_or_holds_safely(r, log) == "completed"     # with the compensation
+    ev = _events(log)
+    names = [n for _, n, _ in ev]
+    assert "link_faults" in names                    # the log says the link was faulty, how
+    text = next(t for _, n, t in ev if n == "link_faults")
+    assert "loss 20%" in text and "latency 20 ms" in text
     # both directions really were faulty, at the asked rate
     c = _counters(log, "/plant/counters")
     for d in ("up", "down"):

@@ -194,8 +194,8 @@ def test_approach_times_out_without_contact():
 # ------------------------------------------------------------------ monitor and mode loss
 @pytest.mark.parametrize("kw, ctl, reason", [
     (dict(w=(0.0, 0.0, 15.5)), {}, "|omega| = 15.50 rad/s > max_rate_rad_s = 15"),
-    (dict(q=(math.cos(math.radians(36)), 0.0, math.sin(math.radians(36)), 0.0)), {},
-     "tilt = 72.0 deg > max_tilt_deg = 70"),
+    (dict(q=(math.cos(math.radians(23.5)), 0.0, math.sin(math.radians(23.5)), 0.0)), {},
+     "tilt = 47.0 deg > max_tilt_deg = 45"),
     (dict(w=(0.0, 6.0, 0.0)), dict(max_nu_rad_s=5.0), "|(nu1, nu2)| = 6.00 rad/s > max_nu_rad_s"),
     (dict(mode="HOLD"), {}, "mode lost: the autopilot left OFFBOARD for HOLD"),
     (dict(armed=False), {}, "disarmed during the mission"),
@@ -219,7 +219,7 @@ def test_monitor_quiet_just_below_the_limits():
     core = _hybrid_core()
     _run(core, 0, 5)
     o = core.step(S(5 * DT, w=(0.0, 0.0, 14.9),
-                    q=(math.cos(math.radians(34.5)), 0.0, math.sin(math.radians(34.5)), 0.0)))
+                    q=(math.cos(math.radians(22.0)), 0.0, math.sin(math.radians(22.0)), 0.0)))
     assert not o.done
 
 

@@ -28,7 +28,7 @@ NO_NOISE = dict(force_noise_n=0.0, gyro_noise_rad_s=0.0, accel_noise_m_s2=0.0, t
 # What each paper mission changes with respect to wall.toml flown with the paper's laws
 # (internal_damping_1_s = 0): the case, and nothing else (docs/paper.md, "The missions"). A change
 # of wall.toml fails this on purpose: carry it into mission/paper/ (or not) deliberately.
-EXPECTED_DIFF = {
+EXPECTED_DIFF = {       # besides max_tilt_deg = 70, the escape detector every paper mission pins
     "fig2_nu3_action": {"controller.nu3_mode"},
     "fig2_nu3_action_frictionless": {"controller.nu3_mode", "surface.friction_coefficient"},
     "fig3_tool_above": {"tool.tip_offset_frd_m", "controller.force_desired_n",
@@ -37,8 +37,7 @@ EXPECTED_DIFF = {
     "stable_force_ramp": set(),
     "tool_below": {"tool.tip_offset_frd_m"},
     "tool_below_nu3_action": {"tool.tip_offset_frd_m", "controller.nu3_mode",
-                              "controller.max_rate_rad_s", "controller.max_nu_rad_s",
-                              "controller.max_tilt_deg"},
+                              "controller.max_rate_rad_s", "controller.max_nu_rad_s"},
 }
 
 
@@ -121,7 +120,7 @@ def test_every_paper_mission_loads_and_changes_only_its_case():
                     diff.add(f"{sec}.{f.name}")
         if m.controller.nu3_mode == "stabilize":
             diff.discard("controller.nu3_eps")                   # 2.0 = the default, restated
-        assert diff == EXPECTED_DIFF[name], name
+        assert diff == EXPECTED_DIFF[name] | {"controller.max_tilt_deg"}, name
 
 
 # ------------------------------------------------------------------- Fig. 2 / Fig. 4: (26)
