@@ -213,7 +213,8 @@ class OffboardClient:
         self.rates_requested = False
         self.pending_cmd: dict[int, str] = {}
         self.counters = {"packets_in": 0, "bad_packets": 0, "bad_telemetry": 0,
-                         "stale_telemetry": 0, "timesync_answers": 0, "setpoints_out": 0,
+                         "stale_telemetry": 0, "timesync_answers": 0,
+                         "foreign_datagrams": 0, "setpoints_out": 0,
                          "commands_out": 0, "datagrams_pymavlink": 0}
         # the hot path (unsigned links): wirelog.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
         # SET_ATTITUDE_TARGET with pymavlink's exact bytes; anything else goes through pymavlink
@@ -580,14 +581,30 @@ class OffboardClient:
                 continue
             if prof:
                 stats.lap("socket")
+            self._datagram(data, addr)
+
+    def _datagram(self, data: bytes, addr) -> None:
+        """One received datagram: parsed, and the sample it completes answered. The client locks
+        onto the address of the first datagram that carries the autopilot's HEARTBEAT or ODOMETRY
+        (as MAVSDK does); later datagrams from any other address are dropped unparsed and
+        counted (`foreign_datagrams`): a stray or hostile sender on our port can neither feed
+        the controller nor redirect its setpoints."""
+        if self.peer is not None and addr != self.peer:
+            self.counters["foreign_datagrams"] += 1
+            return
+        lk = self.link
+        heard = lk.last_heard_wall
+        self._receive(data)
+        if self.peer is None:
+            if lk.last_heard_wall == heard:
+                return                     # nothing from an autopilot yet: nobody to answer
             self.peer = addr
-            self._receive(data)
-            o = self.link.odometry
-            if o is not None and int(o.time_usec) > self.link.last_step_t_us:
-                if not self.rates_requested and self.link.seen_autopilot:
-                    self._request_rates()
-                self._control_step()
-            self._flush()
+        o = lk.odometry
+        if o is not None and int(o.time_usec) > lk.last_step_t_us:
+            if not self.rates_requested and lk.seen_autopilot:
+                self._request_rates()
+            self._control_step()
+        self._flush()
 
     def _announce(self) -> None:
         """One HEARTBEAT to where a PX4 SITL autopilot listens for us (our port + 40, on

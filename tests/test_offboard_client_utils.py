@@ -1,4 +1,5 @@
-"""Small pieces of the offboard shell: connection URLs and signing keys."""
+"""Small pieces of the offboard shell: connection URLs, signing keys, the peer lock and the
+sample order."""
 
 import pytest
 
@@ -67,3 +68,57 @@ def test_offboard_unwritable_log_is_one_line_exit_2(tmp_path):
     assert r.returncode == 2
     assert "--log" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def _client_and_packer():
+    from mission.model import default_mission_path, load_mission
+    from offboard.client import OffboardClient
+    from wirelog import dialect, px4
+
+    n = px4.free_instance(60, 300, 3)
+    c = OffboardClient(load_mission(default_mission_path()),
+                       connect=f"udpin:127.0.0.1:{px4.CLIENT_API_PORT + n}")
+    m = dialect.module()
+    plant = m.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
+    return c, m, plant
+
+
+def _bundle(m, mav, t_us, z=-1.0):
+    hb = m.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+    odo = m.MAVLink_odometry_message(t_us, 1, 12, 0.0, 0.0, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0,
+                                     0.0, 0.0, 0.0, 0.0, [float("nan")] * 21,
+                                     [float("nan")] * 21, 0, 8, 100)
+    return hb.pack(mav) + odo.pack(mav)
+
+
+def test_the_client_locks_onto_the_autopilot_and_ignores_other_senders():
+    c, m, plant = _client_and_packer()
+    try:
+        nobody = m.MAVLink(None, srcSystem=42, srcComponent=1)
+        c._datagram(m.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(nobody), ("127.0.0.1", 1))
+        assert c.peer is None                          # not an autopilot: nothing to lock onto
+        home = ("127.0.0.1", 9)     # the discard port: the setpoints go nowhere
+        c._datagram(_bundle(m, plant, 4000), home)
+        assert c.peer == home and c.counters["setpoints_out"] == 1
+        c.outbox.clear()
+        # a spoofed autopilot from elsewhere: dropped unparsed, the controller never sees it
+        c._datagram(_bundle(m, plant, 8000, z=-50.0), ("127.0.0.1", 9999))
+        assert c.counters["foreign_datagrams"] == 1
+        assert c.link.odometry.time_usec == 4000 and c.counters["setpoints_out"] == 1
+        assert c.peer == home
+        c._datagram(_bundle(m, plant, 8000), home)
+        assert c.counters["setpoints_out"] == 2
+    finally:
+        c.close()
+
+
+def test_duplicated_and_reordered_samples_are_answered_once_in_time_order():
+    c, m, plant = _client_and_packer()
+    try:
+        home = ("127.0.0.1", 9)     # the discard port: the setpoints go nowhere
+        for t_us in (4000, 8000, 8000, 4000, 12000):   # a duplicate, then a late old one
+            c._datagram(_bundle(m, plant, t_us), home)
+        assert c.counters["setpoints_out"] == 3 and c.link.last_step_t_us == 12000
+        assert c.counters["stale_telemetry"] == 2
+    finally:
+        c.close()
