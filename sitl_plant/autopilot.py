@@ -17,6 +17,8 @@ What it does (WIRE.md, the PX4 contract):
   CRITICAL. With the tool tip in or near contact (h < 0.05 m) the failsafe first retreats 0.3 m
   along the surface normal (a 1 s minimum-jerk move of the centre of mass), then holds (or lands).
   TAKEOFF climbs to [task] takeoff_altitude_m (minimum jerk, ~1 m/s) and switches to Hold.
+- Hold holds where a braking vehicle stops (PX4 Loiter's calculate_breaking_stop: the horizontal
+  velocity at entry braked at HOLD_BRAKE_ACC_M_S2, at the entry altitude), not the entry point.
 - Hold / Land / POSCTL / TAKEOFF fly the plant's cascaded controller: position/velocity PD ->
   desired thrust vector -> quaternion attitude error -> body-rate setpoint (gains in [plant]),
   run once per control period. While landed, Hold / POSCTL idle (motors at zero thrust) like
@@ -85,6 +87,7 @@ TAKEOFF_DONE_M = 0.1                     # take-off complete within this of the 
 LAND_SPOOLDOWN_S = 0.5                   # thrust ramps to zero this fast after touch-down, s
 MAX_TILT_RAD = math.radians(35.0)        # tilt limit of the position controller
 MAX_ACC_HOR_M_S2 = 5.0                   # horizontal acceleration limit, m/s^2
+HOLD_BRAKE_ACC_M_S2 = 3.0                # Hold's braking-distance deceleration (PX4 MPC_ACC_HOR)
 MAX_ACC_DOWN_M_S2 = 0.7 * G_M_S2         # downward acceleration limit (thrust stays > 0.3 mg)
 RATE_LIMITS_RAD_S = (3.5, 3.5, 2.0)      # attitude controller output limits (roll, pitch, yaw)
 PID_I_LIMIT_FRACTION = 0.3               # rate PID integrator limit, fraction of max torque
@@ -404,8 +407,17 @@ class Autopilot:
 
     def _init_mode(self, t_us: int, est) -> None:
         self._entry_pending = False
-        pos, _, q, _ = est
+        pos, vel, q, _ = est
         self.target_pos = (float(pos[0]), float(pos[1]), float(pos[2]))
+        if self.mode == "HOLD":
+            # PX4 Loiter (multirotor): hold where a braking vehicle stops, at this altitude
+            # (Navigator::calculate_breaking_stop), not where it was: no overshoot and return
+            vx, vy = float(vel[0]), float(vel[1])
+            v = math.hypot(vx, vy)
+            if v > 0.0:
+                d = v * v / (2.0 * HOLD_BRAKE_ACC_M_S2) / v
+                self.target_pos = (self.target_pos[0] + vx * d, self.target_pos[1] + vy * d,
+                                   self.target_pos[2])
         self.target_yaw = yaw_of(q)
         self.touchdown_us = None
         if self.mode == "TAKEOFF":

@@ -9,8 +9,8 @@ import pytest
 
 from mission.model import G_M_S2, default_mission_path, load_mission
 from sitl_plant.autopilot import (
-    LANDED_STATE_ON_GROUND, MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED,
-    MAV_RESULT_UNSUPPORTED, Autopilot,
+    HOLD_BRAKE_ACC_M_S2, LANDED_STATE_ON_GROUND, MAV_RESULT_ACCEPTED,
+    MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED, Autopilot,
 )
 from sitl_plant.core import PlantCore
 from wirelog import px4
@@ -172,8 +172,11 @@ def test_offboard_loss_failsafe_about_one_second_after_the_stream_stops(action, 
 # ---------------------------------------------------------------------------------- Hold / Land
 def test_hold_holds_position_after_a_push():
     core = hover_core(z=-1.5)
-    target = (0.0, 0.0, -1.5)
-    core.reset_state(target, (1.0, 0.0, 0.0, 0.0), vel=(0.8, -0.5, 0.4), omega=(0.3, -0.2, 0.1))
+    start = (0.0, 0.0, -1.5)
+    core.reset_state(start, (1.0, 0.0, 0.0, 0.0), vel=(0.8, -0.5, 0.4), omega=(0.3, -0.2, 0.1))
+    # the state reset re-enters Hold moving: it holds where braking from 0.94 m/s stops
+    k = math.hypot(0.8, 0.5) / (2 * HOLD_BRAKE_ACC_M_S2)
+    target = (0.8 * k, -0.5 * k, -1.5)
     worst = 0.0
     for _ in range(int(8.0 * RATE)):
         core.step()
@@ -267,7 +270,8 @@ def test_pid_rate_controller_holds_too():
     core = hover_core(z=-1.5, rate_controller="pid")
     core.reset_state((0.0, 0.0, -1.5), (1.0, 0.0, 0.0, 0.0), vel=(0.3, 0.0, 0.0))
     steps(core, 8.0)
-    assert math.dist(core.physics.pos, (0.0, 0.0, -1.5)) < 0.05
+    stop = 0.3 ** 2 / (2 * HOLD_BRAKE_ACC_M_S2)          # Hold's braking stop (see above)
+    assert math.dist(core.physics.pos, (stop, 0.0, -1.5)) < 0.05
 
 
 # ---------------------------------------------------------------------------------- rate loop
@@ -412,3 +416,36 @@ def test_truth_has_exactly_the_log_fields():
            for i in range(3)]
     assert rec["tool_tip_ned_m"] == pytest.approx(tip, abs=5e-3)   # level: y = x + d
     assert rec["h_m"] == pytest.approx(1.0 - rec["tool_tip_ned_m"][0], abs=1e-9)
+
+
+def test_hold_brakes_to_a_stop_instead_of_flying_back():
+    """PX4 Loiter places the hold point where a braking multirotor stops (horizontal, at the
+    current altitude). Hold entered at 3 m/s: the vehicle settles ahead of the entry point and
+    does not fly back to it (holding the entry point overshot it by 1.9 m and returned)."""
+    m = load_mission(default_mission_path()).replace(
+        "plant", start="hover", start_position_ned_m=(-10.0, 0.0, -3.0))   # far from the wall
+    core = PlantCore(m, seed=1)
+    hover = 1.5 * G_M_S2 / 30.0
+    for _ in range(500):
+        core.setpoint(0.0, 0.0, 0.0, hover, core.t_us // 1000)
+        core.step()
+    assert core.command(176, (1.0, 6.0, 0.0))[0] == 0                       # OFFBOARD
+    while core.telemetry().velocity_ned_m_s[0] < 3.0:                       # pitch 20 deg down
+        tel = core.telemetry()
+        w, x, y, z = tel.quaternion_wxyz
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        core.setpoint(0.0, 4.0 * (-math.radians(20) - pitch), 0.0, hover / math.cos(pitch),
+                      tel.t_us // 1000)
+        core.step()
+    tel = core.telemetry()
+    p0, v0 = tel.position_ned_m, tel.velocity_ned_m_s[0]
+    assert core.command(176, (1.0, 4.0, 3.0))[0] == 0                       # AUTO.LOITER
+    stop = p0[0] + v0 * v0 / (2 * HOLD_BRAKE_ACC_M_S2)
+    north = []
+    for _ in range(2500):
+        core.step()
+        north.append(core.telemetry().position_ned_m[0])
+    assert core.telemetry().mode == "HOLD"
+    assert abs(north[-1] - stop) < 0.05                   # it holds at the braking stop ...
+    assert max(north) - north[-1] < 0.5                   # ... without a long way back
+    assert abs(core.telemetry().position_ned_m[2] - p0[2]) < 0.1      # at the same altitude
