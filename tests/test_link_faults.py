@@ -206,3 +206,21 @@ def test_an_abort_over_a_lossy_link_reaches_hold_and_the_log_says_why(tmp_path):
     assert t_end * 1e9 - holds[0] >= 1.5e9                # the log goes on in Hold ...
     v = truth[-1]["velocity_ned_m_s"]
     assert sum(x * x for x in v) ** 0.5 < 0.5             # ... and the vehicle is holding
+
+
+def test_real_time_with_link_faults(tmp_path):
+    """The same faults on the wall clock (`aerotool fly --realtime`): delivery on the plant's
+    simulated time still, the latency measured and compensated, the run safe."""
+    m = _mission(tmp_path, "lossy_rt", "loss_fraction = 0.2\nlatency_s = 0.02",
+                 lambda t: t.replace("force_duration_s = 12.0", "force_duration_s = 2.0"))
+    log = tmp_path / "rt.mcap"
+    r = subprocess.run(CLI + ["fly", str(m), "--log", str(log), "--quiet", "--realtime",
+                              "--speed", "4"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=300)
+    assert "Traceback" not in r.stderr
+    _completes_or_holds_safely(r, log)
+    c = _counters(log, "/plant/counters")
+    assert 0.15 < c["link_down_lost"] / c["link_down_sent"] < 0.25
+    rv = json.loads(subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True,
+                                   text=True, timeout=120).stdout)
+    assert rv["link"]["compensated_ms"] in (40.0, 44.0)
