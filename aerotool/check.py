@@ -19,9 +19,18 @@ def run(args) -> int:
         section = getattr(m, f.name)
         print(f"[{'mission' if f.name == 'meta' else f.name}]")
         for sf in dataclasses.fields(section):
-            v = getattr(section, sf.name)
-            print(f"{sf.name} = {list(v) if isinstance(v, tuple) else v!r}"
-                  f"   # {sf.metadata['doc']}")
+            print(f"{sf.name} = {_toml(getattr(section, sf.name))}   # {sf.metadata['doc']}")
         print()
     print(f"{m.path}: ok")
     return 0
+
+
+def _toml(v) -> str:
+    """A value as TOML writes it (the printed lines can be pasted into a mission file)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)

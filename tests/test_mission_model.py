@@ -75,3 +75,19 @@ def test_cli_missing_mission_file(tmp_path):
     r = subprocess.run([sys.executable, "-m", "aerotool.cli", "check", str(tmp_path / "no.toml")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "not found" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_check_prints_a_mission_file_that_loads_back_the_same(tmp_path):
+    """`aerotool check` lists every resolved value as TOML: pasted into a file it loads back
+    to the same mission (bools as true/false, strings quoted, arrays)."""
+    import dataclasses
+
+    r = subprocess.run([sys.executable, "-m", "aerotool.cli", "check"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0
+    text = r.stdout.rsplit("\n", 2)[0]              # without the final "<path>: ok"
+    again = parse_mission(text, str(tmp_path / "resolved.toml"))
+    m = load_mission(default_mission_path())
+    for f in dataclasses.fields(m):
+        if f.name not in ("text", "path"):
+            assert getattr(again, f.name) == getattr(m, f.name), f.name
