@@ -113,10 +113,10 @@ def _counters(log, topic):
 
 @pytest.fixture(scope="module")
 def lossy(tmp_path_factory):
-    """The default mission with 20 % loss and 20 ms latency each way, flown twice (same seed)."""
+    """The default mission with 20 % loss and 20 ms latency each way."""
     tmp = tmp_path_factory.mktemp("lossy")
     m = _mission(tmp, "lossy", "loss_fraction = 0.2\nlatency_s = 0.02")
-    return [_fly(tmp, m, f"lossy{k}.mcap") for k in range(2)]
+    return [_fly(tmp, m, "lossy.mcap")]
 
 
 def _completes_or_holds_safely(r, log):
@@ -178,10 +178,22 @@ def test_latency_compensation_sees_the_round_trip(lossy):
     assert leads[len(leads) // 2] == 40_000
 
 
-def test_lockstep_with_link_faults_is_deterministic(lossy):
-    truths = [[(m.t_ns, m.message) for m in read_log(log, topics=["/truth"])] for _, log in lossy]
+def test_lockstep_with_every_link_fault_is_deterministic(tmp_path):
+    """Loss, latency, jitter (reordering by itself: up to 2.5 periods), duplicates and swaps:
+    flown twice, the same /truth; the run completes without a lockstep fallback."""
+    m = _mission(tmp_path, "allfaults", "loss_fraction = 0.1\nlatency_s = 0.01\n"
+                 "jitter_s = 0.01\nduplicate_fraction = 0.05\nreorder_fraction = 0.05",
+                 lambda t: t.replace("force_duration_s = 12.0", "force_duration_s = 4.0"))
+    runs = [_fly(tmp_path, m, f"all{k}.mcap") for k in range(2)]
+    for r, log in runs:
+        assert _completes_or_holds_safely(r, log) == "completed"
+    truths = [[(x.t_ns, x.message) for x in read_log(log, topics=["/truth"])] for _, log in runs]
     assert len(truths[0]) > 5000
     assert truths[0] == truths[1]
+    c = _counters(runs[0][1], "/plant/counters")
+    assert c["lockstep_fallbacks"] == 0
+    assert c["link_up_duplicated"] > 50 and c["link_down_reordered"] > 50
+    assert _counters(runs[0][1], "/offboard/counters")["stale_telemetry"] > 100
 
 
 def test_an_abort_over_a_lossy_link_reaches_hold_and_the_log_says_why(tmp_path):
