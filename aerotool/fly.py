@@ -20,6 +20,9 @@ from pathlib import Path
 from wirelog import px4
 
 MAX_INSTANCE = 10
+FAILSAFE_TAIL_S = 5.0
+"""When the offboard dies without an outcome, the plant flies on alone for its lockstep timeout +
+COM_OF_LOSS_T + this (wall s; real time by then): the failsafe (retreat, Hold) is in the log."""
 """Instances 1..9: instance N's API port 14540+N must never be another instance's GCS port 14550+M,
 or one run's offboard would hear another run's telemetry."""
 
@@ -141,6 +144,17 @@ def run(args) -> int:
             except KeyboardInterrupt:
                 offboard.terminate()
                 code = _wait(offboard, 5.0)
+        if not interrupted and code not in (0, 1) and plant.poll() is None:
+            # the offboard died without an outcome (killed, crashed): the plant goes on alone,
+            # as a real vehicle would, and its offboard-loss failsafe flies into the log
+            p = mission.plant
+            grace_s = p.lockstep_timeout_s + p.offboard_loss_timeout_s + FAILSAFE_TAIL_S
+            try:
+                plant.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                pass
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         signal.signal(signal.SIGINT, previous)
         stats.mark("offboard_done")
@@ -173,13 +187,28 @@ def run(args) -> int:
         return 130
     if code == 0:
         return 0
-    reason = summary.get("outcome") or f"offboard exited with code {code}"
+    if summary.get("outcome_source") == "event":
+        reason = summary["outcome"]
+    else:                      # no outcome in the log: the offboard died; say how, and what then
+        reason = f"the offboard {_how_it_ended(code)}"
+        fs = [e for e in summary.get("failsafes", []) if e["source"] == "plant"]
+        if fs:
+            reason += f"; the plant's failsafe at t = {fs[0]['t_s']:.3f} s: {fs[0]['text']}"
     if plant_code not in (0, None, -signal.SIGTERM):
         reason += f" (plant exited with code {plant_code})"
     if not reason.startswith("aborted"):
         reason = f"aborted: {reason}"
     print(f"aerotool fly: mission {reason}", file=sys.stderr)
     return 1
+
+
+def _how_it_ended(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with code {code} without an outcome"
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float) -> int:

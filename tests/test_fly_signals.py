@@ -1,10 +1,12 @@
 """`aerotool fly` under interruption, and lockstep determinism through real processes."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from wirelog.log import read_log
 
@@ -54,3 +56,32 @@ def test_two_lockstep_runs_with_the_same_seed_give_identical_truth(tmp_path):
         truths.append([(m.t_ns, m.message) for m in read_log(log, topics=["/truth"])])
     assert len(truths[0]) > 2000
     assert truths[0] == truths[1]
+
+
+def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_path):
+    """SIGKILL to the offboard in the force phase: `aerotool fly` lets the plant fly its
+    offboard-loss failsafe (retreat, Hold) into the log, then says in one line what happened."""
+    log = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(CLI + ["fly", "--log", str(log), "--quiet"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = tmp_path / ".killed.parts" / "plant.mcap"
+    # the plant's part grows ~125 kB per simulated second: 2 MB is inside the force phase
+    _wait_for(lambda: part.exists() and part.stat().st_size > 2_000_000, 120, "the force phase")
+    children = (Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split())
+    offboard = [int(c) for c in children        # argv: python -m aerotool.cli offboard ...
+                if Path(f"/proc/{c}/cmdline").read_bytes().split(b"\0")[3:4] == [b"offboard"]]
+    assert len(offboard) == 1
+    os.kill(offboard[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "the offboard was killed by SIGKILL" in lines[0]
+    assert "failsafe" in lines[0] and "offboard lost" in lines[0]
+    ev = [(m.t_ns, m.message["name"], m.message["message"])
+          for m in read_log(log, topics=["/events"])]
+    t_fs = next(t for t, n, x in ev if n == "failsafe" and "offboard lost" in x)
+    assert any(n == "failsafe" and "retreating" in x for _, n, x in ev)   # it was in contact
+    t_end = max(m.t_ns for m in read_log(log, topics=["/truth"]))
+    assert t_end - t_fs > 3e9                         # the log goes on after the failsafe
+    assert not any(n in ("collision", "hard_landing") for _, n, _ in ev)
