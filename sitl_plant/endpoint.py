@@ -36,6 +36,10 @@ lockstep_timeout_s (wall) -> STATUSTEXT + event, real time; a setpoint answering
 brings lockstep back. Real time: one step per control period of wall time / speed; setpoints are
 applied as they arrive (from the next step).
 
+Link faults (mission `[link]`, wirelog.faults): both directions of the API link pass through a
+seeded fault model on simulated time (see "link faults" below, `_flush_faulty`): lockstep then
+waits only for the answers to the ODOMETRY samples actually delivered in the step.
+
 Logging hook: `recorder.record(topic, t_ns, message_dict)` for /truth every control period and
 /mavlink/{out,in}/<NAME> for every message; `recorder.event(t_ns, level, name, text)` for every
 event (the same events go out as STATUSTEXT); `recorder.record_json(topic, t_ns, json_bytes)`, if
