@@ -450,12 +450,9 @@ class OffboardClient:
         s = self._sample()
         self.link.last_step_t_us = s.t_us
         pred = self.predictor
-        if pred is not None:
-            steps = self.latency.steps
-            if 0 < steps * self.control_period_us <= MAX_PREDICT_S * 1e6:
-                out = self.core.step(pred.predict(s, steps))
-            else:
-                out = self.core.step(s)
+        steps = self.latency.steps if pred is not None else 0
+        if 0 < steps * self.control_period_us <= MAX_PREDICT_S * 1e6:
+            out = self.core.step(pred.predict(s, steps))     # the sample where its answer acts
         else:
             out = self.core.step(s)
         if prof:
