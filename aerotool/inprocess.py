@@ -47,6 +47,15 @@ _COMMANDS = {
 }
 
 
+def request_command(req: str) -> tuple[int, tuple]:
+    """A controller request ("arm", "disarm", "offboard", "hold", "land") as the MAVLink command
+    the client sends for it: (command id, params)."""
+    if req in _COMMANDS:
+        return _COMMANDS[req]
+    main, sub = px4.MODES[req.upper()]
+    return 176, (float(px4.BASE_MODE_CUSTOM_MODE_ENABLED), float(main), float(sub))
+
+
 def _f32(x: float) -> float:
     return _F1.unpack(_F1.pack(x))[0]
 
@@ -225,13 +234,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             if not wire.rates_requested:
                 wire.request_rates()
         for req in requests:
-            if req in _COMMANDS:
-                cmd, params = _COMMANDS[req]
-            else:
-                main, sub = px4.MODES[req.upper()]
-                cmd, params = 176, (float(px4.BASE_MODE_CUSTOM_MODE_ENABLED), float(main),
-                                    float(sub))
-            plant.command(cmd, params)
+            plant.command(*request_command(req))
         for ev in plant.drain_events():
             res.events.append((ev.t_us * 1e-6, "plant", ev.severity, ev.name, ev.text))
             if recorder is not None:

@@ -5,22 +5,14 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+from polling import wait_for
 from wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 
 
-def _wait_for(pred, timeout_s: float, what: str):
-    """Poll an observable condition (not a blind sleep) until it holds or the timeout passes."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_ctrl_c_stops_both_processes_and_leaves_a_readable_log(tmp_path):
@@ -29,7 +21,7 @@ def test_ctrl_c_stops_both_processes_and_leaves_a_readable_log(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     part = tmp_path / ".cut.parts" / "plant.mcap"
     # interrupt once the plant's log part holds a few seconds of flight (flushed every 1 s)
-    _wait_for(lambda: part.exists() and part.stat().st_size > 300_000, 120, "the run to progress")
+    wait_for(lambda: part.exists() and part.stat().st_size > 300_000, 120, "the run to progress")
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -66,7 +58,7 @@ def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_p
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     part = tmp_path / ".killed.parts" / "plant.mcap"
     # the plant's part grows ~125 kB per simulated second: 2 MB is inside the force phase
-    _wait_for(lambda: part.exists() and part.stat().st_size > 2_000_000, 120, "the force phase")
+    wait_for(lambda: part.exists() and part.stat().st_size > 2_000_000, 120, "the force phase")
     children = (Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split())
     offboard = [int(c) for c in children        # argv: python -m aerotool.cli offboard ...
                 if Path(f"/proc/{c}/cmdline").read_bytes().split(b"\0")[3:4] == [b"offboard"]]

@@ -414,11 +414,10 @@ def test_lost_samples_do_not_drift_the_rate_integrator(accel):
     one (capping the step at one period, as before, gave 8.6 mm against 2.7 mm)."""
     import random
 
-    from aerotool.inprocess import _COMMANDS, _Wire
+    from aerotool.inprocess import _Wire, request_command
     from mission.model import default_mission_path, load_mission
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore
-    from wirelog import px4
 
     m = load_mission(default_mission_path()).replace("task", force_duration_s=6.0)
 
@@ -440,13 +439,7 @@ def test_lost_samples_do_not_drift_the_rate_integrator(accel):
                 if not wire.rates_requested:
                     wire.request_rates()
                 for req in out.requests:
-                    if req in _COMMANDS:
-                        cmd, params = _COMMANDS[req]
-                    else:
-                        main, sub = px4.MODES[req.upper()]
-                        cmd, params = 176, (float(px4.BASE_MODE_CUSTOM_MODE_ENABLED),
-                                            float(main), float(sub))
-                    plant.command(cmd, params)
+                    plant.command(*request_command(req))
             plant.drain_events()
             plant.step()
             wire.publish(plant.telemetry())

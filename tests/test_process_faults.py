@@ -12,19 +12,12 @@ import subprocess
 import sys
 import time
 
+from polling import wait_for
 from wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 
 
-def _wait_for(pred, timeout_s: float, what: str):
-    """Poll an observable condition (not a blind sleep) until it holds or the timeout passes."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _phase_reached(part, phase: str, extra_s: float):
@@ -55,7 +48,7 @@ def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
     off = subprocess.Popen(CLI + ["offboard", "--instance", inst, "--log", str(off_log),
                                   "--quiet"], stderr=subprocess.PIPE, text=True)
     try:
-        _wait_for(_phase_reached(off_log, "force", 2.5), 120, "the force phase")
+        wait_for(_phase_reached(off_log, "force", 2.5), 120, "the force phase")
         off.send_signal(signal.SIGKILL)
         off.wait(timeout=10)
         # the plant: lockstep fallback (1 s wall), then the offboard-loss failsafe (1 s simulated),
@@ -71,7 +64,7 @@ def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
             for m in read_log(plant_log, topics=["/truth"]):
                 last = m.message["t_s"]
             return last > t_f[0] + 8.0
-        _wait_for(failsafe_and_after, 120, "the failsafe and 8 s after it")
+        wait_for(failsafe_and_after, 120, "the failsafe and 8 s after it")
     finally:
         plant.send_signal(signal.SIGTERM)
         plant.wait(timeout=20)
@@ -120,7 +113,7 @@ def test_plant_killed_offboard_reports_within_3_s(tmp_path):
     off = subprocess.Popen(CLI + ["offboard", "--instance", inst, "--log", str(off_log), "--quiet"],
                            stderr=subprocess.PIPE, text=True)
     try:
-        _wait_for(_phase_reached(off_log, "takeoff", 1.0), 120, "the take-off")
+        wait_for(_phase_reached(off_log, "takeoff", 1.0), 120, "the take-off")
         plant.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
         _, err = off.communicate(timeout=30)
