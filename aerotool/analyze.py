@@ -26,13 +26,12 @@ class _Usage(Exception):
 def add_arguments(p) -> None:
     p.add_argument("--tool", metavar="D1,D2,D3",
                    help="tool-tip offset d in body FRD, m, e.g. 0.35,0,-0.3 (d2 must be 0, "
-                        "d3 != 0; write --tool=-0.2,0,-0.3 when d1 < 0)")
+                        "d3 != 0; negative values as they are: --tool -0.2,0,-0.3)")
     p.add_argument("--mass", metavar="M", default=None,
                    help=f"vehicle mass, kg, for the thrust (default {_DEFAULT_MASS_KG:g})")
     p.add_argument("--simulate", metavar="THETA,PSI,NU1,NU2", default=None,
                    help="integrate the 4-D internal dynamics (z-form, uhat_d = 0) from this state "
-                        "(rad, rad, rad/s, rad/s; write --simulate=-0.1,... when it starts "
-                        "with a minus)")
+                        "(rad, rad, rad/s, rad/s; e.g. --simulate -0.1,0,0,0)")
     p.add_argument("--nu3", metavar="none|stabilize", default="none",
                    help="nu3 = 0 (none, default) or the nu3-action (26) nu3 = k nu1 (1 + nu2^2), "
                         "k = eps * gamma (stabilize)")

@@ -4,10 +4,36 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from aerotool.errors import UsageError
 from mission.model import MissionError
+from offboard.errors import UsageError as OffboardUsageError
+from sitl_plant.errors import UsageError as PlantUsageError
+
+USAGE_ERRORS = (MissionError, UsageError, PlantUsageError, OffboardUsageError)
+"""One line on stderr and exit 2: each layer has its own usage-error type (the two sides never
+import the top), this is where they meet."""
+
+NEGATIVE_NUMBERS = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?"
+                              r"(,\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*,?$")
+"""A negative number or a comma-separated list of numbers starting with one (`-0.2,0,-0.3`,
+`-1e-3`): a value, never an option, wherever it appears on the command line (no aerotool option
+looks like a number)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with negative numbers and number lists taken as values: `--tool -0.2,0,-0.3`.
+
+    argparse decides "value or option?" with its `_negative_number_matcher` (a plain number only,
+    e.g. -0.2, not -0.2,0,-0.3); ours also matches lists and exponents. Subparsers are built
+    with the parser's own class, so every subcommand has it."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBERS
+
 
 # subcommand -> (module, one-line help). Each module has `add_arguments(parser)` and `run(args)`.
 SUBCOMMANDS = {
@@ -22,7 +48,7 @@ SUBCOMMANDS = {
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="aerotool", description=__doc__)
+    p = _Parser(prog="aerotool", description=__doc__)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, (modname, helptext) in SUBCOMMANDS.items():
         sp = sub.add_parser(name, help=helptext, description=helptext)
@@ -52,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     mod = importlib.import_module(args._module)
     try:
         return int(mod.run(args) or 0)
-    except (MissionError, UsageError) as e:
+    except USAGE_ERRORS as e:
         print(f"aerotool {args.command}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

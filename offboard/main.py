@@ -45,7 +45,7 @@ def run(args) -> int:
     key = load_key(args.signing_key, mission)
     recorder = None
     if args.log:
-        from aerotool.errors import UsageError
+        from offboard.errors import UsageError
         from wirelog.log import LogError, LogWriter
         try:
             recorder = LogWriter(args.log, metadata=None, attachments=None, source="offboard")
