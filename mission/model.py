@@ -5,6 +5,11 @@ the keys it changes. Loading is strict: an unknown section or key, a wrong type,
 length, an out-of-range value or an unknown choice raises `MissionError` with one line that names
 the file, the key and what was expected. The command line turns that into exit code 2.
 
+Sane sizes everywhere: every number finite with |x| <= MAX_ABS_NUMBER, every integer within
+MAX_INTEGER, strings at most MAX_STRING_CHARS, lists at most MAX_LIST_ITEMS, the file at most
+MAX_MISSION_FILE_BYTES; `[mission] name` names the log file and so is one plain file-name part
+(MAX_NAME_CHARS, no path separator, no leading dot).
+
 Frames: world NED (e3 = down), body FRD. See ../shared/design/ARCHITECTURE.md.
 This module is pure (no I/O) except `load_mission`, which reads one file.
 """
@@ -41,6 +46,23 @@ __all__ = [
 G_M_S2 = 9.81
 """Gravitational acceleration used everywhere in aerotool, m/s^2."""
 
+MAX_ABS_NUMBER = 1e6
+"""Every number in a mission file (floats, list items, waypoints) is finite and |x| <= this: far
+beyond any sane value in SI units, and far below where the float arithmetic of the cores
+overflows (a point at 1e308 would)."""
+MAX_INTEGER = 2**31 - 1
+"""Every integer in a mission file is in [-MAX_INTEGER, MAX_INTEGER]."""
+MAX_STRING_CHARS = 4096
+"""The longest string a mission field may hold (a description is notes, not a payload)."""
+MAX_NAME_CHARS = 64
+"""[mission] name: at most this many characters; it names the log file (logs/<name>-<time>.mcap),
+so it is one plain file-name part: no path separator, no control character, not starting with a
+dot (no "..", no hidden file)."""
+MAX_LIST_ITEMS = 1000
+"""The most items a list field may hold (waypoints)."""
+MAX_MISSION_FILE_BYTES = 1_000_000
+"""A mission file larger than this is refused before it is parsed."""
+
 
 class MissionError(ValueError):
     """A mission file is wrong. `str(err)` is the one-line message for the user."""
@@ -60,8 +82,9 @@ def F(default: Any, doc: str, *, lo: float | None = None, hi: float | None = Non
 @dataclass(frozen=True)
 class Meta:
     """[mission]: what this mission is."""
-    name: str = F("wall", "short name, used in log file names")
-    description: str = F("", "free text")
+    name: str = F("wall", f"short name, used in log file names: 1..{MAX_NAME_CHARS} characters, "
+                          "no path separator or control character, no leading dot")
+    description: str = F("", f"free text (at most {MAX_STRING_CHARS} characters)")
 
 
 @dataclass(frozen=True)
@@ -337,9 +360,34 @@ def _number(where: str, v: Any, *, integer: bool) -> float | int:
         raise MissionError(f"{where}: expected {kind}, got {_fmt(v)}")
     if integer and not isinstance(v, int):
         raise MissionError(f"{where}: expected an integer, got {_fmt(v)}")
+    if integer:
+        if not -MAX_INTEGER <= v <= MAX_INTEGER:
+            raise MissionError(f"{where}: expected an integer with |n| <= {MAX_INTEGER}, "
+                               f"got {_fmt(v)}")
+        return v
     if not math.isfinite(v):
         raise MissionError(f"{where}: expected a finite number, got {_fmt(v)}")
-    return v if integer else float(v)
+    if not -MAX_ABS_NUMBER <= v <= MAX_ABS_NUMBER:
+        raise MissionError(f"{where}: expected a number with |x| <= {MAX_ABS_NUMBER:g}, "
+                           f"got {_fmt(v)}")
+    return float(v)
+
+
+def _check_name(where: str, v: str) -> None:
+    """[mission] name names the log file: one plain file-name part (MAX_NAME_CHARS)."""
+    if not v:
+        raise MissionError(f"{where}: expected a non-empty name, got ''")
+    if len(v) > MAX_NAME_CHARS:
+        raise MissionError(f"{where}: expected at most {MAX_NAME_CHARS} characters (it names "
+                           f"the log file), got {len(v)}")
+    if "/" in v or "\\" in v:
+        raise MissionError(f"{where}: expected a name without path separators (it names the "
+                           f"log file inside logs/), got {_fmt(v)}")
+    if v.startswith("."):
+        raise MissionError(f"{where}: expected a name not starting with '.' (it names the log "
+                           f"file inside logs/; no '..'), got {_fmt(v)}")
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in v):
+        raise MissionError(f"{where}: expected a name without control characters, got {_fmt(v)}")
 
 
 def _check_range(where: str, v: float, meta: dict) -> None:
@@ -373,6 +421,11 @@ def _convert(where: str, f: dataclasses.Field, v: Any) -> Any:
     if isinstance(default, str):
         if not isinstance(v, str):
             raise MissionError(f"{where}: expected a string, got {_fmt(v)}")
+        if len(v) > MAX_STRING_CHARS:
+            raise MissionError(f"{where}: expected at most {MAX_STRING_CHARS} characters, got "
+                               f"{len(v)}")
+        if f.name == "name":
+            _check_name(where, v)
         if meta["choices"] and v not in meta["choices"]:
             raise MissionError(f"{where}: expected one of {', '.join(meta['choices'])}, "
                                f"got {v!r}")
@@ -380,6 +433,8 @@ def _convert(where: str, f: dataclasses.Field, v: Any) -> Any:
     if isinstance(default, tuple):
         if not isinstance(v, list):
             raise MissionError(f"{where}: expected a list, got {_fmt(v)}")
+        if len(v) > MAX_LIST_ITEMS:
+            raise MissionError(f"{where}: expected at most {MAX_LIST_ITEMS} items, got {len(v)}")
         if f.name == "phases":
             for p in v:
                 if p not in TASK_PHASES:
@@ -478,6 +533,10 @@ def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file; every problem is a one-line `MissionError`."""
     p = Path(path)
     try:
+        size = p.stat().st_size if p.is_file() else 0
+        if size > MAX_MISSION_FILE_BYTES:
+            raise MissionError(f"{p}: expected a mission file of at most "
+                               f"{MAX_MISSION_FILE_BYTES} bytes, got {size}")
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise MissionError(f"{p}: mission file not found") from None

@@ -79,6 +79,8 @@ def valid_value(f: dataclasses.Field):
             return st.sampled_from(meta["choices"])
         if f.name == "signing_key_file":
             return st.just("")
+        if f.name == "name":          # names the log file: a plain file-name part
+            return st.from_regex(r"[A-Za-z0-9_][A-Za-z0-9 ._-]{0,30}", fullmatch=True)
         return st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126,
                                               exclude_characters='"\\'), max_size=20)
     if isinstance(d, tuple) and meta["length"]:
@@ -120,16 +122,21 @@ def invalid_value(f: dataclasses.Field):
         if meta["hi"] is not None:
             bad.append(st.just(meta["hi"] + 1.0 if isinstance(d, float) else int(meta["hi"]) + 1))
         if isinstance(d, float):
-            bad.append(st.sampled_from([math.nan, math.inf]))
+            bad.append(st.sampled_from([math.nan, math.inf, 1e308, -1e7]))
         if isinstance(d, int):
             bad.append(st.just(2.5))
     if isinstance(d, str):
         bad.append(st.just(12))
+        bad.append(st.just("x" * (model.MAX_STRING_CHARS + 1)))
+        if f.name == "name":
+            bad.append(st.sampled_from(["../escaped", "a/b", "..", ".hidden", "", "a\\b",
+                                        "tab\there", "n" * (model.MAX_NAME_CHARS + 1)]))
         if meta["choices"]:
             bad.append(st.just("definitely-not-a-choice"))
     if isinstance(d, tuple) and meta["length"]:
         bad.append(st.just([0.0] * (meta["length"] + 1)))
         bad.append(st.just(["x"] * meta["length"]))
+        bad.append(st.just([1e308] * meta["length"]))
     return st.one_of(bad)
 
 
