@@ -1,9 +1,14 @@
 """`aerotool fly [MISSION]`: the SITL plant and the offboard controller as two OS processes on
 loopback, lockstep by default, one MCAP per run, then the review summary.
 
-Exit codes: 0 the mission completed; 1 it aborted (escape, collision, failsafe, lost link), with
-the reason on one line; 2 bad usage or a bad mission file; 130 interrupted (Ctrl-C), the log is
+Exit codes: 0 the mission completed; 1 it aborted (escape, collision, failsafe, lost link, the
+plant's watchdog, fly's own wall-clock watchdog), with the reason on one line; 2 bad usage or a
+bad mission file (a `--log` that cannot be written is found before anything flies); 130 / 143 /
+129 interrupted by SIGINT (Ctrl-C) / SIGTERM / SIGHUP: both processes are stopped and the log is
 still written.
+
+The children never outlive fly: each gets PR_SET_PDEATHSIG (SIGHUP) and watches its parent
+(wirelog.lifeline), so even a SIGKILL of fly ends them (the plant still closes its log part).
 """
 
 from __future__ import annotations
@@ -20,6 +25,11 @@ from pathlib import Path
 from wirelog import px4
 
 MAX_INSTANCE = 10
+WATCHDOG_STARTUP_S = 60.0
+"""fly's wall-clock watchdog (`watchdog_s`): the children's start-up (a fresh checkout compiles
+the numba kernels, 10-30 s on a loaded machine), s."""
+WATCHDOG_SLACK_S = 15.0
+"""... and the stop at the end (landing after Ctrl-C, the abort tail, closing the logs), s."""
 FAILSAFE_TAIL_S = 5.0
 """When the offboard dies without an outcome, the plant flies on alone for its lockstep timeout +
 COM_OF_LOSS_T + this (wall s; real time by then): the failsafe (retreat, Hold) is in the log."""
@@ -38,6 +48,10 @@ def add_arguments(p) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--instance", type=int, default=None,
                    help="PX4 SITL instance offset for the ports (default: the first free one)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="wall-clock limit of the whole run, s: then both processes are stopped, "
+                        "one line, exit 1 (default: from the mission's run limit, "
+                        "aerotool.fly.watchdog_s)")
 
 
 def pick_instance(start: int | None = None) -> int:
@@ -79,27 +93,119 @@ def _child_env(lockstep: bool) -> dict:
     return env
 
 
+def watchdog_s(mission, speed: float = 1.0) -> float:
+    """fly's wall-clock limit for a run of `mission`, s (`--timeout` overrides it).
+
+    The slowest a healthy run can go is the plant on its own clock: real time x `speed` (lockstep
+    falls back to real time after lockstep_timeout_s without a setpoint), up to its own simulated
+    run limit (sitl_plant.watchdog: [run] max_duration_s + its tail). Add the children's start-up
+    (WATCHDOG_STARTUP_S), that timeout, the offboard-loss failsafe tail, and WATCHDOG_SLACK_S."""
+    from sitl_plant.watchdog import run_limit_us
+
+    p = mission.plant
+    return (WATCHDOG_STARTUP_S + run_limit_us(mission) * 1e-6 / speed + p.lockstep_timeout_s
+            + p.offboard_loss_timeout_s + FAILSAFE_TAIL_S + WATCHDOG_SLACK_S)
+
+
+def log_target(log_arg: str | None, mission_name: str) -> tuple[Path, Path]:
+    """(the MCAP to write, the folder of its parts), checked before anything flies: `--log` onto
+    a directory, into a missing or non-folder parent, or where nothing can be written is a
+    UsageError (one line, exit 2). Without `--log`: logs/<mission>-<UTC time>.mcap, logs/ made."""
+    from aerotool.errors import UsageError
+
+    if log_arg is None:
+        out = default_log_path(mission_name)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise UsageError(f"cannot create the log folder {out.parent}: "
+                             f"{e.strerror or e}") from None
+    else:
+        out = Path(log_arg)
+        if out.is_dir():
+            raise UsageError(f"--log {log_arg}: is a directory; expected the MCAP file to write "
+                             f"(e.g. {out / 'run.mcap'})")
+        if not out.parent.exists():
+            raise UsageError(f"--log {log_arg}: its folder {out.parent} does not exist")
+        if not out.parent.is_dir():
+            raise UsageError(f"--log {log_arg}: {out.parent} is not a folder")
+        if out.exists() and not os.access(out, os.W_OK):
+            raise UsageError(f"--log {log_arg}: the file exists and cannot be written")
+    parts_dir = out.parent / f".{out.stem}.parts"
+    made = not parts_dir.exists()
+    try:                      # can we write there at all? (a read-only place, no permission)
+        parts_dir.mkdir(exist_ok=True)
+        probe = parts_dir / ".probe"
+        probe.touch()
+        probe.unlink()
+    except OSError as e:
+        if made:
+            try:
+                parts_dir.rmdir()
+            except OSError:
+                pass
+        what = "--log " + log_arg if log_arg is not None else f"log {out}"
+        raise UsageError(f"{what}: cannot write in {out.parent}: {e.strerror or e}") from None
+    return out, parts_dir
+
+
+class _Signals:
+    """SIGINT, SIGTERM and SIGHUP while fly runs: the first raises KeyboardInterrupt in the main
+    loop (stop the children in order, write the log), `signum` remembers which (exit 128 +
+    signum). `hold()`: from then on they are only noted, so the log is merged whatever comes."""
+
+    NAMES = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._raise = True
+        self._old = {s: signal.signal(s, self._on) for s in self.NAMES}
+
+    def _on(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if self._raise:
+            raise KeyboardInterrupt
+
+    def hold(self) -> None:
+        self._raise = False
+
+    def restore(self) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _say(text: str) -> None:
+    """A line on stderr; a terminal that hung up (SIGHUP) must not stop the log being written."""
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except OSError:
+        pass
+
+
 def run(args) -> int:
     from aerotool.errors import UsageError
     from mission.model import default_mission_path, load_mission
+    from wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
 
     mission_path = Path(args.mission) if args.mission else default_mission_path()
     mission = load_mission(mission_path)           # a bad file: one line, exit 2 (cli.py)
-    if args.speed <= 0:
+    if not (args.speed > 0 and args.speed < float("inf")):
         raise UsageError(f"--speed: expected a factor > 0, got {args.speed:g}")
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if args.timeout is not None and not (args.timeout > 0 and args.timeout < float("inf")):
+        raise UsageError(f"--timeout: expected seconds > 0, got {args.timeout:g}")
     seed = mission.sensors.seed if args.seed is None else args.seed
-    out = Path(args.log) if args.log else default_log_path(mission.meta.name)
+    out, parts_dir = log_target(args.log, mission.meta.name)     # before anything flies
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--log {out}: cannot create its folder: {e.strerror}") from None
-    instance = args.instance if args.instance is not None else pick_instance()
-    parts_dir = out.parent / f".{out.stem}.parts"
-    parts_dir.mkdir(parents=True, exist_ok=True)
+        instance = args.instance if args.instance is not None else pick_instance()
+    except RuntimeError as e:
+        raise UsageError(str(e)) from None
     plant_part, offboard_part = parts_dir / "plant.mcap", parts_dir / "offboard.mcap"
     interactive = sys.stderr.isatty() and not args.quiet
+    limit_s = (args.timeout if args.timeout is not None
+               else watchdog_s(mission, args.speed if args.realtime else 1.0))
 
     py = [sys.executable, "-m", "aerotool.cli"]
     mode = ["--realtime", "--speed", repr(args.speed)] if args.realtime else ["--lockstep"]
@@ -113,17 +219,23 @@ def run(args) -> int:
               f"seed {seed}, instance {instance}", file=sys.stderr)
 
     # Own sessions: the terminal's Ctrl-C reaches only us, and we stop the children in order.
+    # And they die with us, even on SIGKILL (wirelog.lifeline: PR_SET_PDEATHSIG + a getppid watch).
     from wirelog.perf import Stats
     stats = Stats("fly")
     env = _child_env(not args.realtime)
-    stats.mark("launch")
-    plant = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                             env=env)
-    offboard = subprocess.Popen(offboard_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                                env=env)
-    interrupted = False
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    env[PARENT_ENV] = str(os.getpid())
+    preexec = preexec_die_with_parent(os.getpid())
+    signals = _Signals()
+    plant = offboard = None
+    interrupted = timed_out = False
+    code = None
     try:
+        stats.mark("launch")
+        deadline = time.monotonic() + limit_s
+        plant = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                                 env=env, preexec_fn=preexec)
+        offboard = subprocess.Popen(offboard_cmd, start_new_session=True,
+                                    stdout=subprocess.DEVNULL, env=env, preexec_fn=preexec)
         try:
             while True:
                 code = offboard.poll()
@@ -133,73 +245,117 @@ def run(args) -> int:
                     # the plant died first: the offboard reports it within 3 s (plant loss)
                     code = _wait(offboard, 10.0)
                     break
+                if time.monotonic() > deadline:
+                    timed_out = True
+                    break
                 time.sleep(0.05)
         except KeyboardInterrupt:
             interrupted = True
-            print("\naerotool fly: interrupted: stopping the offboard (land), then the plant",
-                  file=sys.stderr)
+            _say(f"\naerotool fly: interrupted ({signal.Signals(signals.signum).name}): "
+                 f"stopping the offboard (land), then the plant")
             offboard.send_signal(signal.SIGINT)
             try:
                 code = _wait(offboard, 15.0)
             except KeyboardInterrupt:
                 offboard.terminate()
                 code = _wait(offboard, 5.0)
-        if not interrupted and code not in (0, 1) and plant.poll() is None:
+        if not (interrupted or timed_out) and code not in (0, 1) and plant.poll() is None:
             # the offboard died without an outcome (killed, crashed): the plant goes on alone,
             # as a real vehicle would, and its offboard-loss failsafe flies into the log
             p = mission.plant
             grace_s = p.lockstep_timeout_s + p.offboard_loss_timeout_s + FAILSAFE_TAIL_S
             try:
-                plant.wait(timeout=grace_s)
+                plant.wait(timeout=max(0.0, min(grace_s, deadline - time.monotonic())))
             except subprocess.TimeoutExpired:
                 pass
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signals.hold()                  # from here on: stop the children, write the log
         stats.mark("offboard_done")
-        _stop(plant)
+        if offboard is not None and offboard.poll() is None:
+            offboard.send_signal(signal.SIGHUP)      # the watchdog, or a signal in between:
+            _wait(offboard, 5.0)                     # stop at once
+        if plant is not None:
+            _stop(plant)
         stats.mark("plant_done")
-    plant_code = plant.returncode
+    if signals.signum is not None:
+        interrupted = True
+    plant_code = plant.returncode if plant is not None else None
+    try:
+        return _finish(args, mission, out, parts_dir, (plant_part, offboard_part), stats,
+                       interactive, code, plant_code, interrupted, signals.signum, timed_out,
+                       limit_s)
+    finally:
+        signals.restore()
 
-    from wirelog.log import merge
-    parts = [p for p in (plant_part, offboard_part) if p.exists()]
+
+def _finish(args, mission, out, parts_dir, parts, stats, interactive, code, plant_code,
+            interrupted, signum, timed_out, limit_s) -> int:
+    """Merge the parts into `out`, print the review and the one line; the exit code."""
+    from wirelog.log import LogError, merge
+
+    if timed_out:
+        why = "--timeout" if args.timeout is not None else "the mission's run limit + start-up"
+        _say(f"aerotool fly: stopped by the watchdog: the run did not end within {limit_s:g} s "
+             f"of wall clock ({why}); both processes stopped")
+    parts = [p for p in parts if p.exists()]
     if not parts:
-        print("aerotool fly: no log was written (both processes failed to start)", file=sys.stderr)
-        return 1
-    merge(parts, out)
+        if not timed_out:
+            _say("aerotool fly: no log was written (both processes failed to start)")
+        _rmdir(parts_dir)
+        return 128 + signum if interrupted and signum else 1
+    try:
+        merge(parts, out)
+    except (LogError, OSError) as e:
+        if not timed_out:
+            _say(f"aerotool fly: the log parts in {parts_dir} could not be merged: {e}")
+        return 128 + signum if interrupted and signum else 1
     stats.mark("merged")
     for p in parts:
         p.unlink()
-    try:
-        parts_dir.rmdir()
-    except OSError:
-        pass
+    _rmdir(parts_dir)
 
     from aerotool.review import load_summary, format_summary
     summary = load_summary(out)
     stats.mark("reviewed")
     stats.write(log=str(out), log_bytes=out.stat().st_size)
-    if interactive or not args.quiet:
-        print(format_summary(summary))
-    print(f"log: {out}")
+    try:
+        if interactive or not args.quiet:
+            print(format_summary(summary))
+        print(f"log: {out}", flush=True)
+    except OSError:
+        pass
     if interrupted:
-        return 130
+        return 128 + (signum or signal.SIGINT)
+    if timed_out:
+        return 1
     if code == 0:
         return 0
-    if summary.get("outcome_source") == "event":
+    watchdog = [e for e in summary.get("events", [])
+                if e.get("name") == "watchdog" and e.get("source") == "plant"]
+    if watchdog:               # the plant's own watchdog ended the run (sitl_plant.watchdog)
+        reason = f"the plant's watchdog stopped the run: {watchdog[0]['text']}"
+    elif summary.get("outcome_source") == "event":
         reason = summary["outcome"]
     else:                      # no outcome in the log: the offboard died; say how, and what then
         reason = f"the offboard {_how_it_ended(code)}"
         fs = [e for e in summary.get("failsafes", []) if e["source"] == "plant"]
         if fs:
             reason += f"; the plant's failsafe at t = {fs[0]['t_s']:.3f} s: {fs[0]['text']}"
-    if plant_code not in (0, None, -signal.SIGTERM):
+    if plant_code not in (0, None, -signal.SIGTERM) and not watchdog:
         reason += f" (plant exited with code {plant_code})"
     if not reason.startswith("aborted"):
         reason = f"aborted: {reason}"
-    print(f"aerotool fly: mission {reason}", file=sys.stderr)
+    _say(f"aerotool fly: mission {reason}")
     return 1
+
+
+def _rmdir(path: Path) -> None:
+    try:
+        path.rmdir()
+    except OSError:
+        pass
 
 
 def _how_it_ended(code: int | None) -> str:

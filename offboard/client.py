@@ -9,6 +9,10 @@ COMMAND_LONG; rejections are reported with the autopilot's STATUSTEXT reason and
 Control runs on telemetry time only. The wall clock is used for link supervision alone: neither a
 HEARTBEAT nor a valid ODOMETRY from the autopilot for `PLANT_LOSS_S` means the plant is lost (one
 line, exit 1); ODOMETRY counts so that a lossy link does not fake a loss of the 1 Hz HEARTBEAT.
+ODOMETRY that keeps arriving but is rejected by every check (`_odometry_ok`) for
+`TELEMETRY_INVALID_S` is an abort too (one line, exit 1): the HEARTBEAT alone would keep the link
+"alive" while the controller answers nothing. SIGHUP (a closed terminal, or `aerotool fly` gone,
+wirelog.lifeline) stops at once (exit 129): there is nobody left to land for.
 
 Samples are answered once each, in time order: an ODOMETRY not newer than the last one answered
 (a duplicate or a reordered datagram) and a TOOL_WRENCH older than the one held are dropped and
@@ -47,6 +51,8 @@ ABORT_TAIL_S = 2.0           # after an abort: keep answering samples this long 
 #                              failsafe mode flying the vehicle
 ABORT_CONFIRM_S = 5.0        # ... and stop waiting for that after this (telemetry time)
 STOP_TIMEOUT_S = 20.0        # wall-clock bound on a clean stop (land, disarm) after Ctrl-C/SIGTERM
+TELEMETRY_INVALID_S = 1.0    # ODOMETRY arriving but every sample rejected (non-finite, absurd)
+#                              for this long (wall): abort with one line instead of going silent
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -159,6 +165,8 @@ class _Link:
     force_frd_n: tuple = (0.0, 0.0, 0.0)
     torque_frd_nm: tuple = (0.0, 0.0, 0.0)
     odometry: object = None
+    bad_since_wall: float | None = None   # first rejected ODOMETRY since the last valid one
+    bad_odometry_run: int = 0             # rejected ODOMETRY samples since the last valid one
     last_step_t_us: int = -1
     statustexts: list = field(default_factory=list)
 
@@ -203,6 +211,7 @@ class OffboardClient:
         self.link = _Link()
         self.outbox: list[bytes] = []
         self.stop_requested = False
+        self.hangup = False                      # SIGHUP / parent gone: stop at once
         self.outcome: str | None = None
         self.outcome_t_us: int | None = None     # sample time of the outcome
         self.left_offboard_t_us: int | None = None   # after an abort: the failsafe mode seen
@@ -389,9 +398,15 @@ class OffboardClient:
         """A decoded ODOMETRY: kept when valid and newer than the last sample answered (a
         duplicated or reordered older one is dropped and counted: control never goes back in
         time, and each sample is answered once)."""
+        lk = self.link
         if not _odometry_ok(msg):
             self.counters["bad_telemetry"] += 1
-        elif msg.time_usec <= self.link.last_step_t_us:
+            if lk.bad_since_wall is None:
+                lk.bad_since_wall = time.monotonic()
+            lk.bad_odometry_run += 1
+            return
+        lk.bad_since_wall, lk.bad_odometry_run = None, 0
+        if msg.time_usec <= self.link.last_step_t_us:
             self.counters["stale_telemetry"] += 1
         else:
             self.link.odometry = msg
@@ -553,6 +568,13 @@ class OffboardClient:
                                     f"(last sample t = {lk.last_step_t_us / 1e6:.3f} s)")
             elif now - start > 30.0:
                 raise LinkError("no autopilot HEARTBEAT within 30 s: is the plant running?")
+            if lk.bad_since_wall is not None and now - lk.bad_since_wall > TELEMETRY_INVALID_S:
+                raise LinkError(f"telemetry invalid: no valid ODOMETRY for "
+                                f"{TELEMETRY_INVALID_S:g} s, {lk.bad_odometry_run} rejected "
+                                f"(non-finite or out of range) since the last valid sample "
+                                f"(t = {max(lk.last_step_t_us, 0) / 1e6:.3f} s)")
+            if self.hangup:
+                return 129
             if self.stop_requested and stop_started is None:
                 stop_started = now
                 self._event("warning", "stop", "stop requested: landing, then disarm")
@@ -633,8 +655,14 @@ def install_stop_handlers(client: OffboardClient) -> None:
         if client.stop_requested:
             raise KeyboardInterrupt
         client.stop_requested = True
+    def hangup(signum, frame):
+        client.hangup = True
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGHUP, hangup)
+    from wirelog.lifeline import watch_parent
+
+    watch_parent(lambda: setattr(client, "hangup", True))
 
 
 def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None) -> int:

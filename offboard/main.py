@@ -37,15 +37,20 @@ def progress_printer(stream=sys.stderr):
 
 def run(args) -> int:
     from mission.model import default_mission_path, load_mission
-    from offboard.client import main_loop
+    from offboard.client import main_loop, parse_connect
+    from offboard.errors import UsageError
     from wirelog.signing import load_key
 
     mission = load_mission(args.mission or default_mission_path())
     connect = args.connect or f"udpin:0.0.0.0:{14540 + args.instance}"
+    try:
+        parse_connect(connect)           # a bad URL or port: one line, exit 2, before anything
+    except ValueError as e:
+        msg = str(e) if args.connect else f"--instance {args.instance}: {e}"
+        raise UsageError(msg) from None
     key = load_key(args.signing_key, mission)
     recorder = None
     if args.log:
-        from offboard.errors import UsageError
         from wirelog.log import LogError, LogWriter
         try:
             recorder = LogWriter(args.log, metadata=None, attachments=None, source="offboard")

@@ -69,9 +69,11 @@ from wirelog.faults import LinkFaults
 from wirelog.perf import Stats
 
 from .autopilot import (
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_INFO, SEV_WARNING,
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_INFO,
+    SEV_WARNING,
 )
 from .core import Event, PlantCore
+from .watchdog import check as watchdog_check, run_limit_us
 
 __all__ = ["PlantServer", "Timing", "BindError", "API_INTERVALS_US", "GCS_INTERVALS_US",
            "severity_level"]
@@ -338,6 +340,8 @@ class PlantServer:
         #                                   whose answers the plant waits for
         self._max_delivered_us = -1      # newest ODOMETRY time_usec delivered to the offboard
         self._stop = False
+        self.watchdog = None             # the watchdog's one line when it stopped the run
+        self._run_limit_us = run_limit_us(mission)
         self._stepped = False            # lockstep: the first setpoint has arrived
         self._hello = False              # lockstep boot: a client's HEARTBEAT came in
         self._go = False                 # lockstep: the matching setpoint has been applied
@@ -541,6 +545,11 @@ class PlantServer:
             rec.record("/truth", core.t_us * 1000, core.truth())
             if prof:
                 self.stats.lap("log")
+        ph = core.physics
+        why = watchdog_check(core.t_us, ph.pos, ph.vel, ph.omega, self._run_limit_us)
+        if why is not None:              # diverged or past the run limit: say so, stop
+            self._emit(Event(core.t_us, SEV_CRITICAL, why[1], why[0]))
+            self.watchdog, self._stop = why[1], True
         self._publish()
         if self._faults_on:
             self._flush_faulty(self.api)     # what is due now, even when nothing new was queued

@@ -2,7 +2,9 @@
 
 Real time by default (MAVSDK and QGroundControl know nothing of lockstep); `--lockstep` waits for
 each setpoint. Ports of PX4 SITL instance N (`--instance N`): API link 14580+N -> 14540+N, GCS
-link 18570+N -> 14550+N. Runs until Ctrl-C or SIGTERM, then exits 0. `--timing PATH` writes
+link 18570+N -> 14550+N. Runs until Ctrl-C, SIGTERM or SIGHUP, then exits 0; or until its
+watchdog (sitl_plant.watchdog: the mission's run limit + 10 s of simulated time, or a diverged
+physics) stops it: one line, exit 1. `--timing PATH` writes
 wall-clock stamps of the loop (steps, setpoints, bundles) at exit, for benchmarks/soak.py.
 """
 
@@ -42,7 +44,7 @@ def run(args) -> int:
     import math
     import signal
 
-    from aerotool.errors import UsageError
+    from sitl_plant.errors import UsageError
     from mission.model import default_mission_path, load_mission
     from wirelog import px4
     from wirelog.signing import load_key
@@ -100,7 +102,11 @@ def run(args) -> int:
     def on_signal(signum, frame):
         server.stop()
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # SIGHUP too (a closed terminal, or `aerotool fly` gone: wirelog.lifeline): stop, close the log
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    from wirelog.lifeline import watch_parent
+
+    watch_parent(server.stop)
     n = args.instance
     chatty = not args.quiet and sys.stderr.isatty()
     if chatty:
@@ -142,4 +148,12 @@ def run(args) -> int:
               f"{c['steps']} steps, packets in {c['packets_in']} / out {c['packets_out']}, "
               f"garbage {c['garbage']}, setpoints rejected {c['setpoints_rejected']}",
               file=sys.stderr, flush=True)
+    if server.watchdog is not None:
+        # the watchdog stopped the run (sitl_plant.watchdog): one line, exit 1 (under
+        # `aerotool fly` fly says it, from the log's watchdog event)
+        import os
+
+        if os.environ.get("AEROTOOL_OUTCOME_REPORTER") != "fly":
+            print(f"aerotool plant: {server.watchdog}", file=sys.stderr, flush=True)
+        return 1
     return 0
