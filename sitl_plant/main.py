@@ -154,6 +154,7 @@ def run(args) -> int:
         import os
 
         if os.environ.get("AEROTOOL_OUTCOME_REPORTER") != "fly":
-            print(f"aerotool plant: {server.watchdog}", file=sys.stderr, flush=True)
+            print(f"aerotool plant: stopped by its watchdog: {server.watchdog}", file=sys.stderr,
+                  flush=True)
         return 1
     return 0

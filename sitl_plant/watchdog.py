@@ -7,7 +7,7 @@ offboard.client.ABORT_CONFIRM_S); the plant's limit lies beyond that, so in a he
 fires, and a plant left alone (no offboard, or one that went silent) still ends.
 
 `check(t_us, pos, vel, omega, limit_us)`: None while the state is sane, else `(name, text)` of the
-event to emit before the plant stops: name "watchdog", text one line (what, the value, the limit,
+event to emit, after which the plant stops: name "watchdog", text one line (what, the value, the limit,
 the time). Divergence: any non-finite or absurd component of the state (frames: position and
 velocity world NED, body rates body FRD):
 
@@ -59,7 +59,7 @@ def check(t_us: int, pos, vel, omega, limit_us: int) -> tuple[str, str] | None:
             return None
         return EVENT_NAME, (f"run limit: simulated time {t_us * 1e-6:.3f} s passed the plant's "
                             f"limit of {limit_us * 1e-6:g} s ([run] max_duration_s + "
-                            f"{RUN_LIMIT_TAIL_S:g} s): stopping")
+                            f"{RUN_LIMIT_TAIL_S:g} s)")
     t_s = t_us * 1e-6
     for label, sq, limit, unit in (("|vel|", v2, MAX_SPEED_M_S, "m/s"),
                                    ("|omega|", w2, MAX_RATE_RAD_S, "rad/s"),
@@ -68,5 +68,5 @@ def check(t_us: int, pos, vel, omega, limit_us: int) -> tuple[str, str] | None:
             value = math.sqrt(sq) if sq == sq else math.nan
             return EVENT_NAME, (f"diverged: {label} = {value:.3g} {unit} > {limit:g} {unit} at "
                                 f"t = {t_s:.3f} s (physics left reality: check the mission's "
-                                f"vehicle and contact values): stopping")
+                                f"vehicle and contact values)")
     raise AssertionError("unreachable")  # pragma: no cover
