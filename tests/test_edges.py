@@ -189,15 +189,17 @@ def test_the_offboard_aborts_when_telemetry_stays_invalid():
     from offboard.client import TELEMETRY_INVALID_S
     from wirelog import dialect, px4
 
-    n = px4.free_instance(403, 900, 7)
+    n = px4.free_instance(21, 40)     # < 40: the offboard announces itself on port + 40
     off = subprocess.Popen(CLI + ["offboard", "--instance", str(n), "--quiet"],
                            stderr=subprocess.PIPE, text=True)
     m = dialect.module()
     mav = m.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", px4.PLANT_API_PORT + n))
+    sock.settimeout(60)
     t_us, first_sent = 0, None
     try:
+        sock.recvfrom(65535)      # the offboard's start-up HEARTBEAT: it is listening now
         deadline = time.monotonic() + 60
         while off.poll() is None and time.monotonic() < deadline:
             t_us += 4000
@@ -216,7 +218,7 @@ def test_the_offboard_aborts_when_telemetry_stays_invalid():
             off.kill()
     assert off.returncode == 1
     assert "telemetry invalid" in _one_line(err)
-    assert waited < TELEMETRY_INVALID_S + 10
+    assert TELEMETRY_INVALID_S <= waited < TELEMETRY_INVALID_S + 3
 
 
 def test_fly_has_a_wall_clock_watchdog_and_leaves_no_process(tmp_path):
