@@ -30,17 +30,11 @@ This module sits in the top layer: it is the one place that imports both sides.
 
 from __future__ import annotations
 
-import math
-import struct
 from dataclasses import dataclass, field
 
-from wirelog import px4
+from wirelog import px4, wire
 
-_F1 = struct.Struct("<f")
-
-LANDED_STATE_ON_GROUND = 1
-EXT_SYS_STATE_INTERVAL_US = 200_000        # what the client asks for (offboard.client)
-MAX_TIME_US = (2**32 - 1) * 1000           # offboard.client.MAX_TIME_US
+EXT_SYS_STATE_INTERVAL_US = wire.EXT_SYS_STATE_INTERVAL_US     # what the client asks for
 _COMMANDS = {
     "arm": (400, (1.0,)),
     "disarm": (400, (0.0,)),
@@ -56,16 +50,6 @@ def request_command(req: str) -> tuple[int, tuple]:
     return 176, (float(px4.BASE_MODE_CUSTOM_MODE_ENABLED), float(main), float(sub))
 
 
-def _f32(x: float) -> float:
-    return _F1.unpack(_F1.pack(x))[0]
-
-
-def _unit(q) -> tuple:
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
-
-
 @dataclass
 class InProcessResult:
     """The outcome of one in-process run, and what it recorded (lists of dicts, per step)."""
@@ -79,13 +63,14 @@ class InProcessResult:
 
 class _Wire:
     """What the offboard client knows of the plant (see the module doc), and what the plant
-    receives of the controller."""
+    receives of the controller: the plant's message fields and the client's reading of them,
+    both by wirelog.wire's rules."""
 
     def __init__(self, plant, rounding: bool):
         self.rounding = rounding
         self.ext_interval_us = max(EXT_SYS_STATE_INTERVAL_US, plant.control_period_us)
         tel = plant.telemetry()
-        self.ext_landed = tel.landed_state == LANDED_STATE_ON_GROUND     # the boot bundle
+        self.ext_landed = self._landed(tel)     # the boot bundle
         self.ext_next_us = tel.t_us + self.ext_interval_us
         self.rates_requested = False
         self.wrench = None            # the last usable TOOL_WRENCH (time, force, torque)
@@ -93,14 +78,19 @@ class _Wire:
     def publish(self, tel) -> None:
         """The plant's bundle at tel.t_us: EXTENDED_SYS_STATE when due."""
         if not self.rounding:
-            self.ext_landed = tel.landed_state == LANDED_STATE_ON_GROUND
+            self.ext_landed = self._landed(tel)
             return
         t = tel.t_us
         due = t if self.ext_next_us is None else self.ext_next_us
         if t >= due:
-            self.ext_landed = tel.landed_state == LANDED_STATE_ON_GROUND
+            self.ext_landed = self._landed(tel)
             nxt = due + self.ext_interval_us
             self.ext_next_us = nxt if nxt > t else t + self.ext_interval_us
+
+    @staticmethod
+    def _landed(tel) -> bool:
+        """The landed state as EXTENDED_SYS_STATE carries it and the client reads it."""
+        return wire.is_landed(wire.extended_sys_state(tel)[1])
 
     def request_rates(self) -> None:
         """The client's SET_MESSAGE_INTERVAL (with its first setpoint): the plant restarts the
@@ -116,34 +106,25 @@ class _Wire:
                           tel.quaternion_wxyz, tel.body_rates_frd_rad_s, tel.wrench_time_us,
                           tel.force_frd_n, tel.torque_frd_nm, tel.armed, tel.mode,
                           self.ext_landed)
-        f = _f32
-        p = tuple(f(v) for v in tel.position_ned_m)
-        v = tuple(f(c) for c in tel.velocity_ned_m_s)
-        q = tuple(f(c) for c in tel.quaternion_wxyz)
-        w = tuple(f(c) for c in tel.body_rates_frd_rad_s)
-        vals = (*p, *v, *w, *q)
-        if not (0 <= tel.t_us < MAX_TIME_US and all(-1e6 <= c <= 1e6 for c in vals)
-                and 0.9 < math.sqrt(sum(c * c for c in q)) < 1.1):
+        t, p, v, q, w = wire.received_odometry(wire.odometry(tel))
+        if not wire.odometry_ok(t, (*p, *v, *w), q):
             return None
-        ft, tq = tuple(f(c) for c in tel.force_frd_n), tuple(f(c) for c in tel.torque_frd_nm)
-        if (0 <= tel.wrench_time_us < MAX_TIME_US and all(map(math.isfinite, ft))
-                and all(map(math.isfinite, tq))):
-            self.wrench = (int(tel.wrench_time_us), ft, tq)
+        wt, ft, tq = wire.received_wrench(wire.tool_wrench(tel))
+        if wire.wrench_ok(wt, ft, tq):
+            self.wrench = (int(wt), ft, tq)
         wt, ft, tq = self.wrench if self.wrench is not None else (None, (0.0, 0.0, 0.0),
                                                                   (0.0, 0.0, 0.0))
-        return Sample(tel.t_us, p, v, _unit(q), w, wt, ft, tq, tel.armed, tel.mode,
-                      self.ext_landed)
+        hb = wire.heartbeat(tel)      # mode and arming as the HEARTBEAT shows them
+        return Sample(t, p, v, wire.unit(q), w, wt, ft, tq, wire.armed(hb[2]),
+                      px4.mode_name(hb[3]), self.ext_landed)
 
-    def setpoint(self, out):
-        """(roll, pitch, yaw rates, thrust) as the plant receives them."""
-        r = out.rates_sp_frd_rad_s
-        thrust = out.thrust_norm
-        if not all(math.isfinite(c) for c in (*r, thrust)):
-            r, thrust = (0.0, 0.0, 0.0), 0.0
+    def setpoint(self, out, t_us: int = 0):
+        """(roll, pitch, yaw rates, thrust) as the plant receives them (the client's
+        SET_ATTITUDE_TARGET fields for `out` answering the sample stamped t_us)."""
+        fields = wire.setpoint_fields(t_us, out.rates_sp_frd_rad_s, out.thrust_norm)
         if not self.rounding:
-            return r[0], r[1], r[2], thrust
-        f = _f32
-        return f(r[0]), f(r[1]), f(r[2]), f(thrust)
+            return fields[5], fields[6], fields[7], fields[8]
+        return wire.received_setpoint(fields)
 
 
 def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_rounding: bool = True,
@@ -230,7 +211,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             res.outcome = f"aborted: time limit of {limit_s:g} s reached"
             requests.append("hold")
         if out is not None:
-            plant.setpoint(*wire.setpoint(out), t_us // 1000)
+            plant.setpoint(*wire.setpoint(out, t_us), t_us // 1000)
             if not wire.rates_requested:
                 wire.request_rates()
         for req in requests:

@@ -27,7 +27,6 @@ first answers with its boot bundle at once.
 
 from __future__ import annotations
 
-import math
 import struct
 import signal
 import socket
@@ -36,7 +35,7 @@ import time
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from wirelog import px4
+from wirelog import px4, wire
 from wirelog.fastlink import Codec, split
 from wirelog.perf import Stats
 
@@ -52,39 +51,19 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
-LANDED_STATE_ON_GROUND = 1
 UNREAD_STREAMS = (31, 32, 1, 250, 83)
 """Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
 offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS, DEBUG_VECT,
 ATTITUDE_TARGET. The plant's GCS link still streams them (and they are in the log from there)."""
 
 
-MAX_TIME_US = (2**32 - 1) * 1000
-"""Telemetry stamped later than this cannot be answered (SET_ATTITUDE_TARGET time_boot_ms is
-uint32 ms): such a sample is invalid."""
+MAX_TIME_US = wire.MAX_TIME_US     # the wire rules (validity, quaternion repair): wirelog.wire
 
 
 def _odometry_ok(msg) -> bool:
-    """A usable ODOMETRY: finite state, a unit quaternion (within 10 %), a representable time."""
-    if not 0 <= msg.time_usec < MAX_TIME_US:
-        return False
-    q = msg.q
-    for v in (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed,
-              msg.yawspeed, *q):
-        if not -1e6 <= v <= 1e6:          # False for NaN and infinities too
-            return False
-    qn = math.sqrt(sum(v * v for v in q))
-    return 0.9 < qn < 1.1
-
-
-def _unit(q) -> tuple:
-    """q / |q| (the float32 quaternion of ODOMETRY made unit again), as floats."""
-    if len(q) == 4:
-        w, x, y, z = q
-        n = math.sqrt(w * w + x * x + y * y + z * z)     # the same sum, in the same order
-        return (float(w) / n, float(x) / n, float(y) / n, float(z) / n)
-    n = math.sqrt(sum(v * v for v in q))
-    return tuple(float(v) / n for v in q)
+    """A usable ODOMETRY (wirelog.wire.odometry_ok of its fields)."""
+    return wire.odometry_ok(msg.time_usec, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz,
+                                            msg.rollspeed, msg.pitchspeed, msg.yawspeed), msg.q)
 
 
 class _Odometry(NamedTuple):
@@ -287,7 +266,7 @@ class OffboardClient:
         interval_us = float(self.control_period_us)
         for msg_id, interval in ((m.MAVLINK_MSG_ID_ODOMETRY, interval_us),
                                  (m.MAVLINK_MSG_ID_TOOL_WRENCH, interval_us),
-                                 (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000.0),
+                                 (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, float(wire.EXT_SYS_STATE_INTERVAL_US)),
                                  *((mid, -1.0) for mid in UNREAD_STREAMS)):
             self._command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval), "rates")
         self.rates_requested = True
@@ -311,11 +290,11 @@ class OffboardClient:
                 return
             lk.last_heard_wall = time.monotonic()
             lk.seen_autopilot = msg.autopilot == self.mav_mod.MAV_AUTOPILOT_PX4
-            lk.armed = bool(msg.base_mode & px4.BASE_MODE_SAFETY_ARMED)
+            lk.armed = wire.armed(msg.base_mode)
             lk.mode = px4.mode_name(msg.custom_mode)
             lk.system_status = msg.system_status
         elif t == "EXTENDED_SYS_STATE":
-            lk.landed = msg.landed_state == LANDED_STATE_ON_GROUND
+            lk.landed = wire.is_landed(msg.landed_state)
         elif t == "COMMAND_ACK":
             label = self.pending_cmd.pop(msg.command, None)
             if label and msg.result != 0 and label != "rates":
@@ -408,8 +387,7 @@ class OffboardClient:
 
     def _wrench_sample(self, time_usec, f, tq) -> None:
         lk = self.link
-        if 0 <= time_usec < MAX_TIME_US and all(map(math.isfinite, f)) \
-                and all(map(math.isfinite, tq)):
+        if wire.wrench_ok(time_usec, f, tq):
             if lk.wrench_time_us is not None and time_usec < lk.wrench_time_us:
                 self.counters["stale_telemetry"] += 1      # reordered: the newer one stays
                 return
@@ -432,7 +410,7 @@ class OffboardClient:
             t_us=int(o.time_usec),
             position_ned_m=(float(o.x), float(o.y), float(o.z)),
             velocity_ned_m_s=(float(o.vx), float(o.vy), float(o.vz)),
-            quaternion_wxyz=_unit(o.q),
+            quaternion_wxyz=wire.unit(o.q),
             body_rates_frd_rad_s=(float(o.rollspeed), float(o.pitchspeed), float(o.yawspeed)),
             wrench_time_us=self.link.wrench_time_us,
             force_frd_n=self.link.force_frd_n,
@@ -457,12 +435,7 @@ class OffboardClient:
             out = self.core.step(s)
         if prof:
             stats.lap("core")
-        r = out.rates_sp_frd_rad_s
-        thrust = out.thrust_norm
-        if not all(math.isfinite(v) for v in (*r, thrust)):
-            r, thrust = (0.0, 0.0, 0.0), 0.0   # never send garbage; the core's monitor aborts
-        args = (s.t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, 128, [1.0, 0.0, 0.0, 0.0],
-                r[0], r[1], r[2], thrust)
+        args = wire.setpoint_fields(s.t_us, out.rates_sp_frd_rad_s, out.thrust_norm)
         if self.fast:
             sp = self._sp_spec
             mav = self.mav
@@ -473,7 +446,7 @@ class OffboardClient:
             self._queue(self.mav_mod.MAVLink_set_attitude_target_message(*args))
         self.counters["setpoints_out"] += 1
         if pred is not None:
-            pred.record(s.t_us, r, thrust)
+            pred.record(s.t_us, args[5:8], args[8])
         self.samples_answered += 1
         if self.samples_answered % TIMESYNC_EVERY == 1:
             self._queue(self.mav_mod.MAVLink_timesync_message(0, s.t_us * 1000))

@@ -1,0 +1,124 @@
+"""wirelog.wire: the wire rules held against pymavlink's own packing and decoding, and the
+receiver's validity rules."""
+
+import math
+import subprocess
+import sys
+
+import pytest
+
+from wirelog import dialect, px4, wire
+
+
+@pytest.fixture(scope="module")
+def mod():
+    return dialect.module()
+
+
+def _telemetry():
+    from mission.model import default_mission_path, load_mission
+    from sitl_plant.core import PlantCore
+
+    core = PlantCore(load_mission(default_mission_path()), seed=3, accel=False)
+    for _ in range(30):
+        core.step()
+    return core.telemetry()
+
+
+def _roundtrip(mod, cls, args):
+    """Pack `args` with pymavlink, decode the bytes again: the receiver's message."""
+    src = mod.MAVLink(None, srcSystem=1, srcComponent=1)
+    dst = mod.MAVLink(None)
+    msgs = dst.parse_buffer(cls(*args).pack(src))
+    assert len(msgs) == 1
+    return msgs[0]
+
+
+def test_received_odometry_and_wrench_are_what_pymavlink_decodes(mod):
+    tel = _telemetry()
+    fields = wire.odometry(tel)
+    msg = _roundtrip(mod, mod.MAVLink_odometry_message, fields)
+    t, p, v, q, w = wire.received_odometry(fields)
+    assert t == msg.time_usec == tel.t_us
+    assert p == (msg.x, msg.y, msg.z) and v == (msg.vx, msg.vy, msg.vz)
+    assert q == tuple(msg.q) and w == (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+    assert msg.frame_id == 1 and msg.child_frame_id == 12         # LOCAL_NED, BODY_FRD
+    assert p != tuple(tel.position_ned_m)                        # the float32 rounding is real
+    assert wire.odometry_ok(t, (*p, *v, *w), q)
+    fields = wire.tool_wrench(tel)
+    msg = _roundtrip(mod, mod.MAVLink_tool_wrench_message, fields)
+    assert wire.received_wrench(fields) == (msg.time_usec, tuple(msg.force), tuple(msg.torque))
+
+
+def test_received_setpoint_is_what_pymavlink_decodes(mod):
+    fields = wire.setpoint_fields(12_345_678, (0.1, -0.2, 1 / 3), 0.55)
+    msg = _roundtrip(mod, mod.MAVLink_set_attitude_target_message, fields)
+    assert msg.time_boot_ms == 12_345 and msg.type_mask == wire.SETPOINT_TYPE_MASK
+    assert (msg.target_system, msg.target_component) == (px4.PLANT_SYSID, px4.PLANT_COMPID)
+    assert wire.received_setpoint(fields) == (msg.body_roll_rate, msg.body_pitch_rate,
+                                              msg.body_yaw_rate, msg.thrust)
+    assert wire.received_setpoint(fields)[2] != 1 / 3
+    assert wire.setpoint_usable(msg.type_mask)
+
+
+def test_non_finite_setpoints_go_out_as_zeros():
+    f = wire.setpoint_fields(4000, (math.nan, 0.1, 0.2), 0.5)
+    assert f[5:] == (0.0, 0.0, 0.0, 0.0)
+    f = wire.setpoint_fields(4000, (0.0, 0.1, 0.2), math.inf)
+    assert f[5:] == (0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("mask,ok", [(128, True), (128 | 8 | 16 | 32, True), (0, False),
+                                     (128 | 1, False), (128 | 4, False), (128 | 64, False)])
+def test_setpoint_type_mask(mask, ok):
+    assert wire.setpoint_usable(mask) is ok
+
+
+def test_odometry_validity():
+    ok = (0.0,) * 9
+    q = (1.0, 0.0, 0.0, 0.0)
+    assert wire.odometry_ok(0, ok, q)
+    assert not wire.odometry_ok(-1, ok, q)
+    assert not wire.odometry_ok(wire.MAX_TIME_US, ok, q)
+    assert not wire.odometry_ok(0, (math.nan,) + ok[1:], q)
+    assert not wire.odometry_ok(0, ok[:-1] + (2e6,), q)
+    assert not wire.odometry_ok(0, ok, (1.2, 0.0, 0.0, 0.0))        # not unit within 10 %
+    assert not wire.odometry_ok(0, ok, (math.inf, 0.0, 0.0, 0.0))
+    assert wire.odometry_ok(0, ok, (1.05, 0.0, 0.0, 0.0))
+
+
+def test_unit_quaternion_repair():
+    q = wire.unit((wire.f32(0.9), wire.f32(0.1), wire.f32(-0.3), wire.f32(0.3)))
+    assert abs(math.fsum(c * c for c in q) - 1.0) < 1e-15
+    assert wire.unit((2.0, 0.0, 0.0, 0.0)) == (1.0, 0.0, 0.0, 0.0)
+
+
+def test_wrench_validity_landed_and_armed():
+    assert wire.wrench_ok(10, (0.0, 1.0, 2.0), (0.0, 0.0, 0.0))
+    assert not wire.wrench_ok(10, (0.0, math.nan, 2.0), (0.0, 0.0, 0.0))
+    assert not wire.wrench_ok(-1, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert wire.is_landed(1) and not wire.is_landed(2) and not wire.is_landed(0)
+    assert wire.armed(px4.BASE_MODE_SAFETY_ARMED | 1) and not wire.armed(1)
+
+
+def test_every_builder_makes_a_message_pymavlink_packs(mod):
+    tel = _telemetry()
+    for name, builder in (("heartbeat", wire.heartbeat), ("extended_sys_state",
+                          wire.extended_sys_state), ("highres_imu", wire.highres_imu),
+                          ("attitude_quaternion", wire.attitude_quaternion),
+                          ("local_position_ned", wire.local_position_ned),
+                          ("debug_vect", wire.debug_vect), ("attitude_target", wire.attitude_target),
+                          ("home_position", wire.home_position),
+                          ("autopilot_version", wire.autopilot_version)):
+        cls = getattr(mod, f"MAVLink_{name}_message")
+        assert _roundtrip(mod, cls, builder(tel)).get_type() == name.upper()
+    msg = _roundtrip(mod, mod.MAVLink_sys_status_message, wire.sys_status(tel, 70_000))
+    assert msg.errors_comm == 65535
+
+
+def test_wire_imports_neither_side():
+    code = ("import sys, wirelog.wire; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('offboard', 'sitl_plant', 'aerotool')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr

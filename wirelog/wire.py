@@ -1,0 +1,209 @@
+"""The wire contract's field rules, once (../shared/design/WIRE.md): pure functions, no I/O.
+
+- plant side, "telemetry -> message fields": `odometry(tel)`, `tool_wrench(tel)`, ... return the
+  constructor arguments of the dialect's message classes (fieldnames order); `tel` is any object
+  with the attributes of `sitl_plant.core.Telemetry` (duck-typed: this module imports neither
+  side).
+- receiver side, "message fields -> sample values": `f32` (what a float field carries),
+  `odometry_ok`, `unit` (the float32 quaternion made unit again), `wrench_ok`, `is_landed`,
+  `armed`, and `received_odometry` / `received_wrench` (the fields as a receiver decodes them).
+- the setpoint: `setpoint_fields` (what the client sends for a controller output),
+  `setpoint_usable` (the type mask the plant accepts), `received_setpoint`.
+
+Users: the plant endpoint (sitl_plant.endpoint), the offboard client (offboard.client) and the
+in-process runner (aerotool.inprocess._Wire). aerotool.fastloop has a compiled copy of the
+receiver rules (kept equal by tests/test_inprocess_equivalence.py).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from wirelog import px4
+
+__all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US", "SETPOINT_TYPE_MASK", "f32", "unit",
+           "odometry_ok", "wrench_ok", "is_landed", "armed", "setpoint_fields",
+           "setpoint_usable", "received_setpoint", "received_odometry", "received_wrench",
+           "heartbeat", "sys_status", "extended_sys_state", "tool_wrench", "highres_imu",
+           "attitude_quaternion", "local_position_ned", "debug_vect", "attitude_target",
+           "odometry", "home_position", "autopilot_version"]
+
+MAX_TIME_US = (2**32 - 1) * 1000
+"""Telemetry stamped later than this cannot be answered (SET_ATTITUDE_TARGET time_boot_ms is
+uint32 ms): such a sample is invalid."""
+LANDED_STATE_ON_GROUND = 1            # MAV_LANDED_STATE_ON_GROUND
+EXT_SYS_STATE_INTERVAL_US = 200_000   # the EXTENDED_SYS_STATE interval the offboard client asks
+SETPOINT_TYPE_MASK = 128              # ATTITUDE_IGNORE: body rates and thrust are used
+ODOMETRY_LIMIT = 1e6                  # |field| above this (or NaN): the sample is unusable
+
+SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM = 473977420, 85455940, 488000
+FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255   # "v1.14.0 official", PX4-style
+NAN_COVARIANCE = [math.nan] + [0.0] * 20   # ODOMETRY covariances: unknown (MAVLink: NaN first)
+
+_F1 = struct.Struct("<f")
+
+
+# ---------------------------------------------------------------- receiver rules
+def f32(x: float) -> float:
+    """The value a MAVLink float field carries (IEEE float32, round to nearest)."""
+    return _F1.unpack(_F1.pack(x))[0]
+
+
+def unit(q) -> tuple:
+    """q / |q| (the float32 quaternion of ODOMETRY made unit again), as floats."""
+    if len(q) == 4:
+        w, x, y, z = q
+        n = math.sqrt(w * w + x * x + y * y + z * z)     # the same sum, in the same order
+        return (float(w) / n, float(x) / n, float(y) / n, float(z) / n)
+    n = math.sqrt(sum(v * v for v in q))
+    return tuple(float(v) / n for v in q)
+
+
+def odometry_ok(time_usec, values, q) -> bool:
+    """A usable ODOMETRY: a representable time, finite position, velocity, body rates
+    (`values`) and quaternion within ODOMETRY_LIMIT, a unit quaternion (within 10 %)."""
+    if not 0 <= time_usec < MAX_TIME_US:
+        return False
+    for v in values:
+        if not -ODOMETRY_LIMIT <= v <= ODOMETRY_LIMIT:     # False for NaN and infinities too
+            return False
+    for v in q:
+        if not -ODOMETRY_LIMIT <= v <= ODOMETRY_LIMIT:
+            return False
+    qn = math.sqrt(sum(v * v for v in q))
+    return 0.9 < qn < 1.1
+
+
+def wrench_ok(time_usec, force, torque) -> bool:
+    """A usable TOOL_WRENCH: a representable time, finite force and torque."""
+    return (0 <= time_usec < MAX_TIME_US and all(map(math.isfinite, force))
+            and all(map(math.isfinite, torque)))
+
+
+def is_landed(landed_state: int) -> bool:
+    """EXTENDED_SYS_STATE.landed_state -> the controller's `landed`."""
+    return landed_state == LANDED_STATE_ON_GROUND
+
+
+def armed(base_mode: int) -> bool:
+    """HEARTBEAT.base_mode -> armed."""
+    return bool(base_mode & px4.BASE_MODE_SAFETY_ARMED)
+
+
+def received_odometry(fields) -> tuple:
+    """`odometry(tel)`'s fields as a receiver decodes them: (time_usec, position NED m,
+    velocity NED m/s, q wxyz body FRD -> NED, body rates FRD rad/s), float32 values."""
+    f = f32
+    return (fields[0], (f(fields[3]), f(fields[4]), f(fields[5])),
+            (f(fields[7]), f(fields[8]), f(fields[9])), tuple(f(c) for c in fields[6]),
+            (f(fields[10]), f(fields[11]), f(fields[12])))
+
+
+def received_wrench(fields) -> tuple:
+    """`tool_wrench(tel)`'s fields as a receiver decodes them: (time_usec, force FRD N,
+    torque FRD N m), float32 values."""
+    f = f32
+    return fields[0], tuple(f(c) for c in fields[1]), tuple(f(c) for c in fields[2])
+
+
+# ---------------------------------------------------------------- the setpoint
+def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float) -> tuple:
+    """SET_ATTITUDE_TARGET constructor arguments for a controller output answering the sample
+    stamped t_us: body rates FRD rad/s and thrust lambda / lambda_max; non-finite values go out
+    as zeros (never garbage on the wire; the controller's monitor aborts)."""
+    r = rates_frd_rad_s
+    if not all(math.isfinite(v) for v in (*r, thrust_norm)):
+        r, thrust_norm = (0.0, 0.0, 0.0), 0.0
+    return (t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, SETPOINT_TYPE_MASK,
+            [1.0, 0.0, 0.0, 0.0], r[0], r[1], r[2], thrust_norm)
+
+
+def setpoint_usable(type_mask: int) -> bool:
+    """The plant takes a SET_ATTITUDE_TARGET whose body rates and thrust are used (bits 0-2, 6
+    clear) and whose attitude is ignored (bit 7 set)."""
+    return not (type_mask & 0x47) and bool(type_mask & 0x80)
+
+
+def received_setpoint(fields) -> tuple:
+    """`setpoint_fields`' values as the plant decodes them: (roll, pitch, yaw rate FRD rad/s,
+    thrust), float32 values."""
+    f = f32
+    return f(fields[5]), f(fields[6]), f(fields[7]), f(fields[8])
+
+
+# ---------------------------------------------------------------- telemetry -> message fields
+def heartbeat(tel) -> tuple:
+    """HEARTBEAT: quadrotor, PX4, base / custom mode, system status, MAVLink 2 (version 3)."""
+    return (2, 12, tel.base_mode, tel.custom_mode, tel.system_status, 3)
+
+
+def sys_status(tel, comm_errors: int) -> tuple:
+    """SYS_STATUS: sensors present / enabled / healthy (pre-arm checks pass with a valid
+    estimate), 16.2 V, 100 % battery, `comm_errors` (bad datagrams, capped at 65535)."""
+    bits = (1 | 2 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152)
+    health = bits if tel.estimate_valid else (1 | 2 | 1024 | 2048 | 32768)
+    if tel.estimate_valid:
+        health |= 268435456   # pre-arm checks pass
+    present = bits | 268435456
+    return (present, present, health, 0, 16200, -1, 100, 0, min(comm_errors, 65535), 0, 0, 0, 0)
+
+
+def extended_sys_state(tel) -> tuple:
+    return (0, tel.landed_state)
+
+
+def tool_wrench(tel) -> tuple:
+    """TOOL_WRENCH: the F/T sample's own time stamp, force FRD N, torque FRD N m."""
+    return (tel.wrench_time_us, tel.force_frd_n, tel.torque_frd_nm)
+
+
+def highres_imu(tel) -> tuple:
+    a, g = tel.accel_frd_m_s2, tel.gyro_frd_rad_s
+    alt = -tel.position_ned_m[2]
+    return (tel.t_us, a[0], a[1], a[2], g[0], g[1], g[2], 0.0, 0.0, 0.0,
+            1013.25 * math.exp(-alt / 8434.0), 0.0, alt, 20.0, 0x3F, 0)
+
+
+def attitude_quaternion(tel) -> tuple:
+    q, w = tel.quaternion_wxyz, tel.body_rates_frd_rad_s
+    return (tel.t_us // 1000, q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0))
+
+
+def local_position_ned(tel) -> tuple:
+    p, v = tel.position_ned_m, tel.velocity_ned_m_s
+    return (tel.t_us // 1000, p[0], p[1], p[2], v[0], v[1], v[2])
+
+
+def debug_vect(tel) -> tuple:
+    f = tel.force_frd_n
+    return (b"TOOL_F", tel.wrench_time_us, f[0], f[1], f[2])
+
+
+def attitude_target(tel) -> tuple:
+    w = tel.rates_sp_frd_rad_s
+    mask = 128 if tel.mode == "OFFBOARD" else 0
+    return (tel.t_us // 1000, mask, tel.attitude_sp_wxyz, w[0], w[1], w[2], tel.thrust_sp_norm)
+
+
+def odometry(tel) -> tuple:
+    """ODOMETRY: frame MAV_FRAME_LOCAL_NED, child MAV_FRAME_BODY_FRD, position / velocity NED,
+    q body FRD -> NED, body rates FRD, covariances unknown, estimator EKF (quality 100 when the
+    estimate is valid), time_usec = t_us."""
+    p, v, q, w = (tel.position_ned_m, tel.velocity_ned_m_s, tel.quaternion_wxyz,
+                  tel.body_rates_frd_rad_s)
+    return (tel.t_us, 1, 12, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
+            NAN_COVARIANCE, NAN_COVARIANCE, 0, 8, 100 if tel.estimate_valid else 0)
+
+
+def home_position(tel) -> tuple:
+    h = tel.home_ned_m
+    return (SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM, h[0], h[1], h[2],
+            (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, tel.t_us)
+
+
+def autopilot_version(_tel=None) -> tuple:
+    caps = (1 | 2 | 4 | 8 | 16 | 64 | 8192)  # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT,
+    # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2
+    return (caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x4145524F,
+            [0] * 18)
