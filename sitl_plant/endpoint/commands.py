@@ -1,0 +1,75 @@
+"""The plant's command handling: COMMAND_LONG / COMMAND_INT in, COMMAND_ACK (same `command`)
+out. The link-level commands (SET / GET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+REQUEST_AUTOPILOT_CAPABILITIES) are answered here; the rest (arming, modes, ...) go to the
+PlantCore, and a mode or arming change shows in the very next HEARTBEAT on every link.
+Contract: ../shared/design/WIRE.md ("Commands").
+"""
+
+from __future__ import annotations
+
+import math
+
+from wirelog import wire
+
+from ..autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED
+from .ids import (
+    AUTOPILOT_VERSION, COMMAND_INT, HEARTBEAT, MAV_CMD_GET_MESSAGE_INTERVAL,
+    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL,
+)
+
+
+class Commands:
+    """PlantServer's command handler (a mixin)."""
+
+    def _on_command(self, lk, msg) -> None:
+        self.counters["commands_in"] += 1
+        cmd = msg.command
+        if msg.get_msgId() == COMMAND_INT:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                      msg.z)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                      msg.param7)
+        follow = []
+        if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = _finite_int(params[0]) and lk.set_interval(int(params[0]), params[1])
+            result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
+            if _finite_int(params[0]) and int(params[0]) in lk.intervals:
+                mid = int(params[0])
+                iv = lk.intervals[mid]
+                follow.append(self.mod.MAVLink_message_interval_message(mid, iv if iv > 0 else -1))
+                result = MAV_RESULT_ACCEPTED
+            else:
+                result = MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+            mid = int(params[0]) if _finite_int(params[0]) else -1
+            if mid not in self._build:
+                result = MAV_RESULT_DENIED
+            else:
+                follow.append(self._message(mid, self.core.telemetry()))
+                result = MAV_RESULT_ACCEPTED
+        elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            follow.append(self._message(AUTOPILOT_VERSION, None))
+            result = MAV_RESULT_ACCEPTED
+        else:
+            seq = self.core.state_seq
+            result, _text = self.core.command(cmd, params)
+            for ev in self.core.drain_events():
+                self._emit(ev)
+            if self.core.state_seq != seq:   # the very next HEARTBEAT shows the change
+                tel = self.core.telemetry()
+                self._tel = tel
+                for other in self.links:
+                    self._queue_args(other, HEARTBEAT, [wire.heartbeat(tel), None])
+        self._queue(lk, self.mod.MAVLink_command_ack_message(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        for m in follow:
+            self._queue(lk, m)
+
+
+def _finite_int(x) -> bool:
+    try:
+        return math.isfinite(x) and abs(x) < 2 ** 31
+    except TypeError:
+        return False

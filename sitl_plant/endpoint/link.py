@@ -1,0 +1,162 @@
+"""The plant's UDP links and the link-fault shell: one `_Link` per MAVLink link (socket, peer
+address, encoder / parser with its sequence numbers and signing, stream schedule, outbox), sending
+a bundle as one datagram (`Link._flush`), and the [link] fault model of the API link on simulated
+time (wirelog.faults; see the comment above `_flush_faulty`). Contract:
+../shared/design/WIRE.md; rules for the I/O: PERFORMANCE.md 2-3.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+from wirelog import px4
+from wirelog.faults import LinkFaults
+
+from ..autopilot import SEV_INFO
+from ..core import Event
+from .ids import HEARTBEAT, SET_ATTITUDE_TARGET
+from .streams import StreamIntervals
+
+
+class BindError(OSError):
+    """A port could not be bound (one line for the user)."""
+
+
+class _Link(StreamIntervals):
+    """One MAVLink UDP link: socket, peer address, encoder/parser, stream rates, outbox."""
+
+    def __init__(self, name, mod, host, bind_port, remote, intervals, period_us, signing_key,
+                 link_id):
+        self.name = name
+        self.mav = mod.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
+        self.mav.robust_parsing = True
+        self.fast = signing_key is None     # unsigned: wirelog.fastlink (same bytes); else pymavlink
+        if signing_key is not None:
+            s = self.mav.signing
+            s.secret_key = signing_key
+            s.sign_outgoing = True
+            s.link_id = link_id
+            s.timestamp = 1
+            s.allow_unsigned_callback = lambda _mav, msg_id: msg_id == HEARTBEAT
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, bind_port))
+        except OSError as e:
+            self.sock.close()
+            raise BindError(f"cannot bind UDP {host}:{bind_port} ({name} link): {e.strerror}; "
+                            f"is another plant running? try --instance") from None
+        self.sock.setblocking(False)
+        self.default_remote = remote
+        self.remote = remote
+        self._init_streams(intervals, period_us)
+        self.outbox: list[bytes] = []
+        self.last_hb_wall = -math.inf
+        self.hb_state = None
+        self.faults_up: LinkFaults | None = None     # [link] faults (the API link only)
+        self.faults_down: LinkFaults | None = None
+        self.bundle_odometry_us: int | None = None   # ODOMETRY time_usec in the outbox, if any
+
+
+class Link:
+    """PlantServer's datagram output and the link-fault shell (a mixin)."""
+
+    def _flush(self, lk) -> None:
+        if lk.faults_down is not None and self._faults_on:
+            self._flush_faulty(lk)
+            return
+        if not lk.outbox:
+            return
+        data = b"".join(lk.outbox)
+        lk.outbox.clear()
+        tm = self.timing
+        if tm is not None and lk is self.api:
+            odo = lk.bundle_odometry_us
+            tm.bundle_odometry_us.append(-1 if odo is None else odo)
+            tm.bundle_t_us.append(self.core.t_us)
+        lk.bundle_odometry_us = None
+        prof = self._prof
+        if prof:
+            self.stats.lap("encode")
+        try:
+            lk.sock.sendto(data, lk.remote)
+            self.counters["datagrams_out"] += 1
+        except OSError:
+            pass  # nobody listening / peer gone: PX4 keeps streaming too
+        if tm is not None and lk is self.api:
+            tm.bundle_wall_ns.append(time.monotonic_ns())
+        if prof:
+            self.stats.lap("socket")
+
+    # ------------------------------------------------------------------ link faults
+    # With [link] faults the API link's datagrams pass through two wirelog.faults.LinkFaults on
+    # simulated time, resolved to the control period: what the plant sends at t is handed to the
+    # socket when its delivery time has come (at a later publish), what it receives at t is
+    # acted on from the first step at or after its delivery time. Lockstep then waits only for
+    # the answers to the ODOMETRY samples it actually delivered in this step (one per sample
+    # newer than every sample delivered before: the client answers those and drops older and
+    # duplicated ones); when none was delivered it steps at once, and the vehicle flies the
+    # previous setpoint, as PX4 does.
+    def _flush_faulty(self, lk) -> None:
+        t = self.core.t_us
+        if lk.outbox:
+            lk.faults_down.send(t, (b"".join(lk.outbox), lk.bundle_odometry_us))
+            lk.outbox.clear()
+            lk.bundle_odometry_us = None
+        due = lk.faults_down.due(t)
+        if not due:
+            return
+        prof = self._prof
+        if prof:
+            self.stats.lap("encode")
+        tm = self.timing
+        for data, odo_us in due:
+            try:
+                lk.sock.sendto(data, lk.remote)
+                self.counters["datagrams_out"] += 1
+            except OSError:
+                pass
+            if tm is not None:
+                tm.bundle_wall_ns.append(time.monotonic_ns())
+                tm.bundle_t_us.append(t)
+                tm.bundle_odometry_us.append(-1 if odo_us is None else odo_us)
+            if odo_us is not None and odo_us > self._max_delivered_us:
+                self._max_delivered_us = odo_us
+                if self.in_lockstep:
+                    self._awaiting.add(odo_us // 1000)
+        if prof:
+            self.stats.lap("socket")
+
+    def _file_up(self, lk, addr, items: list) -> None:
+        """A datagram received on a faulty link, parsed: filed for delivery. In lockstep its
+        setpoints answering awaited samples count as answered now (they were sent now)."""
+        aw = self._awaiting
+        for it in items:
+            if type(it) is dict:
+                ms = it["time_boot_ms"]
+            elif it.get_msgId() == SET_ATTITUDE_TARGET:
+                ms = it.time_boot_ms
+            else:
+                continue
+            if ms in aw:
+                aw.discard(ms)
+                if not aw:
+                    if self.lockstep and self._fallback:
+                        self._fallback = False
+                        self._emit(Event(self.core.t_us, SEV_INFO, "lockstep: setpoints are "
+                                         "back, lockstep resumed", "lockstep"))
+                    if self.in_lockstep:
+                        self._go = True
+        lk.faults_up.send(self.core.t_us, (addr, items))
+
+    def _deliver_up(self, lk) -> None:
+        """Act on what the faulty link delivers by now (before the step integrates)."""
+        for addr, items in lk.faults_up.due(self.core.t_us):
+            if any(type(it) is dict or it.get_msgId() >= 0 for it in items):
+                lk.remote = addr
+            for it in items:
+                if type(it) is dict:
+                    self._handle_setpoint(it)
+                else:
+                    self._handle(lk, it)

@@ -1,0 +1,216 @@
+"""The plant's receiving side (PX4's mavlink_receiver): each datagram parsed on its own, the
+lockstep hot path (SET_ATTITUDE_TARGET decoded by wirelog.fastlink), the rest and every odd case
+(garbage, truncation, signing, MAVLink 1) by pymavlink; per-message handlers (setpoints, commands,
+parameters, PING, TIMESYNC, mission count); the setpoint's lockstep rules. The type-mask rule is
+wirelog.wire's. Contract: ../shared/design/WIRE.md.
+"""
+
+from __future__ import annotations
+
+import time
+
+from wirelog import px4, wire
+from wirelog.fastlink import plain_dict, split
+
+from ..autopilot import SEV_INFO
+from ..core import Event
+from .ids import (
+    COMMAND_INT, COMMAND_LONG, HEARTBEAT, MISSION_REQUEST_LIST, PARAM_REQUEST_LIST,
+    PARAM_REQUEST_READ, PARAM_SET, PING, SET_ATTITUDE_TARGET, TIMESYNC,
+)
+
+
+def _parse_one(mav, data) -> tuple:
+    """pymavlink's parse of one datagram (or packet) on its own, the parser reset after it:
+    (messages, whether it raised, whether a truncated packet was left)."""
+    try:
+        msgs = mav.parse_buffer(data) or []
+        bad = False
+    except Exception:  # noqa: BLE001 - malformed input never stops the plant
+        msgs = []
+        bad = True
+    truncated = mav.buf_len() > 0
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = 8
+    return msgs, bad, truncated
+
+
+class Receiver:
+    """PlantServer's receiving side (a mixin)."""
+
+    # ------------------------------------------------------------------ receiving
+    def _receive(self, lk) -> None:
+        mav = lk.mav
+        prof = self._prof
+        stats = self.stats
+        counters = self.counters
+        while True:
+            try:
+                data, addr = lk.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if prof:
+                stats.lap("socket")
+            counters["datagrams_in"] += 1
+            packets = split(data) if lk.fast else None
+            if packets is None:
+                # anything but clean unsigned MAVLink 2 packets: pymavlink, as before
+                msgs, bad, truncated = _parse_one(mav, data)
+                if bad:
+                    counters["garbage"] += 1
+                if truncated:   # a truncated packet at the end of this datagram
+                    counters["truncated"] += 1
+                    counters["garbage"] += 1
+                if lk.faults_up is not None and self._faults_on:
+                    self._file_up(lk, addr, msgs)
+                    if self._go:
+                        return
+                    continue
+                if any(m.get_msgId() >= 0 for m in msgs):
+                    lk.remote = addr        # a MAVLink peer: this link now replies to it
+                if prof:
+                    stats.lap("decode")
+                for msg in msgs:
+                    self._handle(lk, msg)
+                if self._go:
+                    return
+                continue
+            # the lockstep hot path: SET_ATTITUDE_TARGET decoded here, the rest by pymavlink
+            items = []
+            peer = False
+            sp = self._sp_spec
+            for mid, _sys, _comp, payload, raw in packets:
+                if mid == SET_ATTITUDE_TARGET and self.codec.check(raw, sp.extra):
+                    items.append(sp.decode(payload))
+                    peer = True
+                else:
+                    msgs, bad, _t = _parse_one(mav, raw)
+                    if bad:
+                        counters["garbage"] += 1
+                    items.extend(msgs)
+                    if not peer and any(m.get_msgId() >= 0 for m in msgs):
+                        peer = True
+            if lk.faults_up is not None and self._faults_on:
+                self._file_up(lk, addr, items)
+                if self._go:
+                    return
+                continue
+            if peer:
+                lk.remote = addr
+            if prof:
+                stats.lap("decode")
+            for it in items:
+                if type(it) is dict:
+                    self._handle_setpoint(it)
+                else:
+                    self._handle(lk, it)
+            if self._go:
+                return      # lockstep: the awaited setpoint is in; step now (no EAGAIN drain)
+
+    def _handle_setpoint(self, d: dict) -> None:
+        """`_handle` of a SET_ATTITUDE_TARGET decoded by wirelog.fastlink (a dict: the same
+        values and log record as pymavlink's message)."""
+        self.counters["packets_in"] += 1
+        if self.recorder is not None:
+            self.recorder.record("/mavlink/in/SET_ATTITUDE_TARGET", self.core.t_us * 1000, d)
+            if self._prof:
+                self.stats.lap("log")
+        if d["target_system"] not in (0, px4.PLANT_SYSID):
+            return
+        self._on_setpoint_values(d["type_mask"], d["time_boot_ms"], d["body_roll_rate"],
+                                 d["body_pitch_rate"], d["body_yaw_rate"], d["thrust"])
+        if self._prof:
+            self.stats.lap("core")
+
+    def _handle(self, lk, msg) -> None:
+        mid = msg.get_msgId()
+        if mid < 0:
+            if msg.get_type() == "BAD_DATA":
+                reason = str(getattr(msg, "reason", ""))
+                if "signature" in reason.lower():
+                    self.counters["unsigned_dropped"] += 1
+                else:
+                    self.counters["garbage"] += 1
+            else:
+                self.counters["unknown_messages"] += 1
+            return
+        if msg.get_type().startswith("UNKNOWN"):
+            self.counters["unknown_messages"] += 1
+            return
+        self.counters["packets_in"] += 1
+        if self.recorder is not None:
+            self.recorder.record(f"/mavlink/in/{msg.get_type()}", self.core.t_us * 1000,
+                                 plain_dict(msg))
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, px4.PLANT_SYSID):
+            return
+        if mid == SET_ATTITUDE_TARGET:
+            self._on_setpoint_values(msg.type_mask, msg.time_boot_ms, msg.body_roll_rate,
+                                     msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
+        elif mid in (COMMAND_LONG, COMMAND_INT):
+            if msg.target_component not in (0, px4.PLANT_COMPID):
+                return
+            self._on_command(lk, msg)
+        elif mid == HEARTBEAT:
+            if lk is self.api and self.lockstep and not self._stepped:
+                self._hello = True      # a client announced itself: the boot bundle at once
+        elif mid == PING:
+            if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
+                self._queue(lk, self.mod.MAVLink_ping_message(
+                    msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif mid == TIMESYNC:
+            if msg.tc1 == 0:
+                self._queue(lk, self.mod.MAVLink_timesync_message(self.core.t_us * 1000,
+                                                                  msg.ts1))
+        elif mid == PARAM_REQUEST_LIST:
+            self._on_param_list(lk)
+        elif mid == PARAM_REQUEST_READ:
+            self._on_param_read(lk, msg)
+        elif mid == PARAM_SET:
+            self._on_param_read(lk, msg, by_name=True)   # read-only: echo the current value
+        elif mid == MISSION_REQUEST_LIST:
+            self._queue(lk, self.mod.MAVLink_mission_count_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                getattr(msg, "mission_type", 0)))
+
+    def _on_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
+                            yaw: float, thrust: float) -> None:
+        # body rates and thrust must be used (bits 0-2, 6 clear); the attitude must be ignored
+        if not wire.setpoint_usable(mask):
+            self.counters["setpoints_bad_type_mask"] += 1
+            return
+        core = self.core
+        if self._faults_on:          # delivered by the faulty link: applied, as PX4 does
+            core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+            return
+        if self.lockstep:
+            expected = core.t_us // 1000
+            if self.in_lockstep:
+                if self._go or (self._stepped and time_boot_ms != expected):
+                    self.counters["setpoints_stale"] += 1
+                    return
+                if core.setpoint(roll, pitch, yaw, thrust, time_boot_ms):
+                    self._go = True
+                return
+            if time_boot_ms == expected and self._stepped:   # the offboard is back
+                if core.setpoint(roll, pitch, yaw, thrust, time_boot_ms):
+                    self._fallback = False
+                    self._go = True
+                    self._emit(Event(core.t_us, SEV_INFO, "lockstep: setpoints are back, "
+                                     "lockstep resumed", "lockstep"))
+                return
+        core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+
+    def _timed_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
+                               yaw: float, thrust: float) -> None:
+        """`_on_setpoint_values` with --timing: stamps (wall, time_boot_ms) of accepted ones."""
+        t_ns = time.monotonic_ns()
+        counters = self.core.counters
+        n = counters["setpoints_accepted"]
+        Receiver._on_setpoint_values(self, mask, time_boot_ms, roll, pitch, yaw, thrust)
+        if counters["setpoints_accepted"] != n:
+            self.timing.setpoint_arrival_ns.append(t_ns)
+            self.timing.setpoint_time_boot_ms.append(int(time_boot_ms))

@@ -1,0 +1,295 @@
+"""The plant's MAVLink endpoint instance and its run loop (PX4's mavlink_main): `PlantServer`
+owns the two links and the PlantCore, runs lockstep or real time, steps the core, and serves
+replies and the wall-clock HEARTBEAT while no step is due. Its rooms are mixins from the sibling
+modules (receiver, commands, parameters, streams, link); the package docstring has the contract
+as built, ../shared/design/WIRE.md the wire contract.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+
+from wirelog import px4, wire
+from wirelog.fastlink import Codec
+from wirelog.faults import LinkFaults
+from wirelog.perf import Stats
+
+from ..autopilot import SEV_INFO, SEV_WARNING
+from ..core import Event, PlantCore
+from .commands import Commands
+from .ids import HEARTBEAT
+from .link import BindError, Link, _Link
+from .parameters import Parameters, params_table
+from .receiver import Receiver
+from .streams import (
+    API_INTERVALS_US, GCS_INTERVALS_US, Streams, message_builders,
+)
+from .timing import Timing
+
+BOOT_RESEND_S = 0.5          # lockstep boot: resend the t_0 bundle this often (wall)
+WALL_HEARTBEAT_S = 1.0       # while no step happens, a HEARTBEAT at least this often (wall)
+SELECT_MAX_S = 0.1           # the loop notices stop() within this (wall)
+REALTIME_MAX_LAG_S = 0.25    # real time: further behind than this, re-anchor instead of bursting
+REPLY_HOLD_MAX_S = 0.02      # real time: replies wait for the next bundle only this long (wall)
+
+
+class PlantServer(Receiver, Commands, Parameters, Streams, Link):
+    """The plant process's main object: `PlantServer(mission, ...).run()` until `stop()`.
+
+    Args: instance (port offset), lockstep (else real time), speed (real-time factor), seed
+    (sensor noise, default [sensors] seed), recorder (see the package docstring; None = no logging),
+    host (bind address; loopback by default), signing_key (32 bytes: MAVLink 2 signing),
+    core (a ready PlantCore, tests), timing (record wall-clock stamps in `self.timing`, a
+    `Timing`; None when off). `counters` (dict) counts traffic, garbage and rejections.
+    """
+
+    def __init__(self, mission, *, instance: int = 0, lockstep: bool = False, speed: float = 1.0,
+                 seed: int | None = None, recorder=None, host: str = "127.0.0.1",
+                 signing_key: bytes | None = None, core: PlantCore | None = None,
+                 timing: bool = False):
+        from wirelog import dialect
+
+        self.mission = mission
+        self.mod = dialect.module()
+        self.core = core if core is not None else PlantCore(mission, seed=seed)
+        self.recorder = recorder
+        self.lockstep = bool(lockstep)
+        self.speed = float(speed)
+        self.period_us = self.core.control_period_us
+        self.lockstep_timeout_s = mission.plant.lockstep_timeout_s
+        self.params = params_table(mission)
+        self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
+                         "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
+                         "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
+                         "setpoints_stale": 0, "commands_in": 0, "lockstep_fallbacks": 0,
+                         "realtime_overruns": 0}
+        self.links: list[_Link] = []
+        try:
+            self.api = _Link("api", self.mod, host, px4.PLANT_API_PORT + instance,
+                             ("127.0.0.1", px4.CLIENT_API_PORT + instance), API_INTERVALS_US,
+                             self.period_us, signing_key, 0)
+            self.links.append(self.api)
+            self.gcs = _Link("gcs", self.mod, host, px4.PLANT_GCS_PORT + instance,
+                             ("127.0.0.1", px4.GCS_PORT + instance), GCS_INTERVALS_US,
+                             self.period_us, signing_key, 1)
+            self.links.append(self.gcs)
+        except BindError:
+            self.close()
+            raise
+        self._by_sock = {lk.sock: lk for lk in self.links}
+        # [link] faults on the plant <-> offboard (API) link, both directions, simulated time
+        up, down = LinkFaults(mission.link, "up"), LinkFaults(mission.link, "down")
+        self.faulty = up.active
+        if self.faulty:
+            self.api.faults_up, self.api.faults_down = up, down
+        self._faults_on = False          # lockstep: from the first step (the boot handshake is
+        #                                  perfect); real time: from the start
+        self._awaiting: set[int] = set()  # lockstep + faults: stamps (ms) of delivered ODOMETRY
+        #                                   whose answers the plant waits for
+        self._max_delivered_us = -1      # newest ODOMETRY time_usec delivered to the offboard
+        self._stop = False
+        self._stepped = False            # lockstep: the first setpoint has arrived
+        self._hello = False              # lockstep boot: a client's HEARTBEAT came in
+        self._go = False                 # lockstep: the matching setpoint has been applied
+        self._fallback = False           # lockstep fell back to real time
+        self._statustext_id = 0
+        m = self.mod
+        # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
+        self._build = message_builders(m, self.counters)
+        self.codec = Codec(m)
+        self._specs = {mid: self.codec.spec(cls) for mid, (cls, _b) in self._build.items()}
+        self._out_topic = {mid: f"/mavlink/out/{sp.name}" for mid, sp in self._specs.items()}
+        self._frame = self.codec.frame
+        self._sp_spec = self.codec.spec(m.MAVLink_set_attitude_target_message)
+        self._tel = self.core.telemetry()
+        self.stats = Stats("plant")
+        self._prof = self.stats.profile
+        self._encode = None
+        self._record_json = getattr(recorder, "record_json", None)
+        if self._record_json is not None:
+            from wirelog.log import encode
+            self._encode = encode
+        self.timing = Timing() if timing else None
+        if timing:     # stamp accepted setpoints; the plain method when off (no cost)
+            self._on_setpoint_values = self._timed_setpoint_values
+
+    # ------------------------------------------------------------------ public
+    def stop(self) -> None:
+        """Ask `run()` to return (safe from a signal handler or another thread)."""
+        self._stop = True
+
+    def close(self) -> None:
+        for lk in self.links:
+            try:
+                lk.sock.close()
+            except OSError:
+                pass
+
+    @property
+    def all_counters(self) -> dict:
+        """Endpoint counters + the core's (steps, setpoints accepted / rejected, commands)."""
+        c = dict(self.counters)
+        for k, v in self.core.counters.items():
+            c[k] = c.get(k, 0) + v
+        c["setpoints_rejected"] += self.counters["setpoints_bad_type_mask"]
+        if self.faulty:
+            for direction, lf in (("up", self.api.faults_up), ("down", self.api.faults_down)):
+                for k, v in lf.stats.items():
+                    c[f"link_{direction}_{k}"] = v
+        return c
+
+    def _faults_text(self) -> str:
+        lk = self.mission.link
+        return (f"link faults on the offboard link (both ways): loss {lk.loss_fraction:.0%}, "
+                f"latency {lk.latency_s * 1e3:g} ms + jitter {lk.jitter_s * 1e3:g} ms, "
+                f"duplicates {lk.duplicate_fraction:.0%}, reordering {lk.reorder_fraction:.0%}, "
+                f"seed {lk.seed}")
+
+    @property
+    def in_lockstep(self) -> bool:
+        return self.lockstep and not self._fallback
+
+    def run(self, max_steps: int | None = None) -> None:
+        """Serve until `stop()` (or `max_steps` control periods, for tests and benchmarks)."""
+        core = self.core
+        steps0 = core.counters["steps"]
+        self._publish(force_all=True)
+        last_resend = time.monotonic()
+        wait_start = last_resend
+        rt_anchor_wall = last_resend
+        rt_anchor_k = core.k
+        socks = [lk.sock for lk in self.links]
+        period_s = self.period_us * 1e-6
+        stats = self.stats
+        prof = self._prof
+        stats.mark("ready", core.t_us)
+        stats.restart()
+        tm = self.timing
+        if tm is not None:
+            tm.begin(int(rt_anchor_wall * 1e9))
+        if self.faulty:
+            self._emit(Event(core.t_us, SEV_INFO, self._faults_text(), "link_faults"))
+            self._faults_on = not self.lockstep
+        while not self._stop:
+            if max_steps is not None and core.counters["steps"] - steps0 >= max_steps:
+                break
+            now = time.monotonic()
+            if self.in_lockstep:
+                if self._go:
+                    timeout = 0.0        # nothing to wait for (faults: no answer is due)
+                elif not self._stepped:
+                    timeout = last_resend + BOOT_RESEND_S - now
+                else:
+                    timeout = wait_start + self.lockstep_timeout_s - now
+            else:
+                next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
+                timeout = next_wall - now
+            timeout = min(max(timeout, 0.0), SELECT_MAX_S)
+            if prof:
+                stats.lap("other")
+            try:
+                ready, _, _ = select.select(socks, [], [], timeout)
+            except InterruptedError:
+                ready = []
+            if prof:
+                stats.lap("socket")
+            for sk in ready:
+                self._receive(self._by_sock[sk])
+            now = time.monotonic()
+            if self.in_lockstep:
+                if self._go:
+                    self._go = False
+                    if not self._stepped:
+                        self._stepped = True
+                        self._faults_on = self.faulty
+                        stats.mark("first_setpoint", core.t_us)
+                    if tm is not None:
+                        self._timed_step(-1)
+                    else:
+                        self._step()
+                    wait_start = time.monotonic()
+                    continue
+                if not self._stepped:
+                    if now - last_resend >= BOOT_RESEND_S or self._hello:
+                        self._hello = False
+                        last_resend = now
+                        self._publish(force_all=True)
+                elif now - wait_start >= self.lockstep_timeout_s:
+                    self._fallback = True
+                    self.counters["lockstep_fallbacks"] += 1
+                    self._emit(Event(core.t_us, SEV_WARNING,
+                                     f"lockstep: no setpoint for {self.lockstep_timeout_s:g} s, "
+                                     f"falling back to real time", "lockstep"))
+                    rt_anchor_wall, rt_anchor_k = now, core.k
+                    self._awaiting.clear()
+                self._serve_idle(now)
+                continue
+            # real time (also after a lockstep fallback)
+            next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
+            deadline = next_wall     # (timing) the step's deadline, the one before a re-anchor
+            if now - next_wall > REALTIME_MAX_LAG_S:
+                self.counters["realtime_overruns"] += 1
+                if tm is not None:
+                    tm.reanchor_wall_ns.append(int(now * 1e9))
+                    tm.reanchor_k.append(core.k)
+                    tm.reanchor_lag_ns.append(int((now - next_wall) * 1e9))
+                rt_anchor_wall, rt_anchor_k = now, core.k
+                next_wall = now
+            if now >= next_wall:
+                if tm is not None:
+                    self._timed_step(int(deadline * 1e9))
+                else:
+                    self._step()
+                continue
+            if next_wall - now > REPLY_HOLD_MAX_S:
+                self._serve_idle(now)
+
+    # ------------------------------------------------------------------ stepping
+    def _timed_step(self, deadline_ns: int) -> None:
+        """`_step` with --timing: its deadline, wall start and end, and this thread's CPU in it
+        and in the loop since the previous step."""
+        tm = self.timing
+        cpu0 = time.thread_time_ns()
+        tm.step_deadline_ns.append(deadline_ns)
+        tm.step_start_ns.append(time.monotonic_ns())
+        tm.between_cpu_ns.append(cpu0 - tm.cpu_mark_ns)
+        self._step()
+        tm.cpu_mark_ns = time.thread_time_ns()
+        tm.step_cpu_ns.append(tm.cpu_mark_ns - cpu0)
+        tm.step_end_ns.append(time.monotonic_ns())
+
+    def _step(self) -> None:
+        core = self.core
+        prof = self._prof
+        if prof:
+            self.stats.lap("other")
+        if self._faults_on:
+            self._deliver_up(self.api)
+        core.step()
+        if prof:
+            self.stats.lap("core")
+        if core.events:
+            for ev in core.drain_events():
+                self._emit(ev)
+        rec = self.recorder
+        if rec is not None:
+            rec.record("/truth", core.t_us * 1000, core.truth())
+            if prof:
+                self.stats.lap("log")
+        self._publish()
+        if self._faults_on:
+            self._flush_faulty(self.api)     # what is due now, even when nothing new was queued
+            if self.in_lockstep and not self._awaiting:
+                self._go = True              # no sample delivered now: no answer to wait for
+        if self.stats.enabled:
+            self.stats.mark("last_step", core.t_us, again=True)
+    def _serve_idle(self, now: float) -> None:
+        """No step now: send pending replies, and keep the HEARTBEAT alive on the wall clock."""
+        tel = self.core.telemetry()
+        self._tel = tel
+        for lk in self.links:
+            if now - lk.last_hb_wall >= WALL_HEARTBEAT_S or (tel.state_seq, tel.system_status) \
+                    != lk.hb_state:
+                self._queue_args(lk, HEARTBEAT, [wire.heartbeat(tel), None])
+            self._flush(lk)

@@ -1,0 +1,232 @@
+"""The plant's telemetry streams (PX4's mavlink streams): the message set and its order in a
+bundle, per-link intervals and SET_MESSAGE_INTERVAL (`StreamIntervals`), the per-step publish of
+what is due on each link, and queueing / framing with wirelog.fastlink (pymavlink's bytes; a
+signed link packs with pymavlink). The fields of each message come from wirelog.wire (one rule
+for the plant, the client and the in-process runner). Contract: ../shared/design/WIRE.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from wirelog import wire
+from wirelog.fastlink import plain_dict
+
+from ..core import Event
+from .ids import (
+    ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION, DEBUG_VECT, EXTENDED_SYS_STATE,
+    HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED, ODOMETRY, SYS_STATUS, TOOL_WRENCH,
+)
+
+# the order of the streamed messages inside a bundle (ODOMETRY last: the sample is complete when
+# the client sees it)
+STREAM_ORDER = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, TOOL_WRENCH, HIGHRES_IMU,
+                ATTITUDE_QUATERNION, LOCAL_POSITION_NED, DEBUG_VECT, ATTITUDE_TARGET, ODOMETRY)
+
+API_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
+                    TOOL_WRENCH: -1, HIGHRES_IMU: 4_000, ATTITUDE_QUATERNION: 20_000,
+                    LOCAL_POSITION_NED: 20_000, DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000,
+                    ODOMETRY: -1}
+"""Default stream intervals of the API link, simulated us (-1 = the control period)."""
+GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
+                    TOOL_WRENCH: 0, HIGHRES_IMU: 0, ATTITUDE_QUATERNION: 50_000,
+                    LOCAL_POSITION_NED: 50_000, DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000,
+                    ODOMETRY: 0}
+"""Default stream intervals of the GCS link (0 = off until SET_MESSAGE_INTERVAL asks)."""
+
+
+
+
+def severity_level(severity: int) -> str:
+    """MAV_SEVERITY -> foxglove.Log level name."""
+    if severity <= 1:
+        return "fatal"
+    if severity <= 3:
+        return "error"
+    if severity == 4:
+        return "warning"
+    if severity <= 6:
+        return "info"
+    return "debug"
+
+
+class StreamIntervals:
+    """One link's stream schedule: default and current interval per message (simulated us, 0 =
+    off), the next due time of each, the earliest of them (`next_any`, -1 = unknown)."""
+
+    def _init_streams(self, intervals: dict, period_us: int) -> None:
+        self.period_us = period_us
+        self.defaults = {mid: (period_us if iv < 0 else iv) for mid, iv in intervals.items()}
+        self.intervals = dict(self.defaults)
+        self.next_due: dict[int, int] = {}
+        self.next_any = -1            # earliest next_due of the link's streams (-1: unknown)
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else us (>= the control period)."""
+        if msg_id not in self.defaults or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            if msg_id == HEARTBEAT:      # the heartbeat never stops
+                return False
+            self.intervals[msg_id] = 0
+        elif interval_us == 0:
+            self.intervals[msg_id] = self.defaults[msg_id]
+        else:
+            self.intervals[msg_id] = max(int(interval_us), self.period_us)
+        self.next_due.pop(msg_id, None)
+        self.next_any = -1
+        return True
+
+
+def message_builders(mod, counters: dict) -> dict:
+    """message id -> (pymavlink class, builder: telemetry -> constructor arguments), the fields
+    by wirelog.wire. SYS_STATUS counts the bad datagrams of `counters` as communication errors."""
+    m = mod
+
+    def sys_status(tel):
+        return wire.sys_status(tel, counters["garbage"] + counters["truncated"])
+
+    return {
+        HEARTBEAT: (m.MAVLink_heartbeat_message, wire.heartbeat),
+        SYS_STATUS: (m.MAVLink_sys_status_message, sys_status),
+        EXTENDED_SYS_STATE: (m.MAVLink_extended_sys_state_message, wire.extended_sys_state),
+        TOOL_WRENCH: (m.MAVLink_tool_wrench_message, wire.tool_wrench),
+        HIGHRES_IMU: (m.MAVLink_highres_imu_message, wire.highres_imu),
+        ATTITUDE_QUATERNION: (m.MAVLink_attitude_quaternion_message, wire.attitude_quaternion),
+        LOCAL_POSITION_NED: (m.MAVLink_local_position_ned_message, wire.local_position_ned),
+        DEBUG_VECT: (m.MAVLink_debug_vect_message, wire.debug_vect),
+        ATTITUDE_TARGET: (m.MAVLink_attitude_target_message, wire.attitude_target),
+        ODOMETRY: (m.MAVLink_odometry_message, wire.odometry),
+        HOME_POSITION: (m.MAVLink_home_position_message, wire.home_position),
+        AUTOPILOT_VERSION: (m.MAVLink_autopilot_version_message, wire.autopilot_version),
+    }
+
+
+class Streams:
+    """PlantServer's sending side (a mixin): events as STATUSTEXT, the per-step publish of the
+    due telemetry, queueing into each link's outbox (the bundle; `Link.flush` sends it)."""
+
+    def _message(self, mid: int, tel):
+        """Message `mid` built from `tel`, as a pymavlink object (replies, REQUEST_MESSAGE)."""
+        cls, builder = self._build[mid]
+        return cls(*builder(tel))
+
+    def _emit(self, ev: Event) -> None:
+        """An event: STATUSTEXT on every link, and the recorder's /events."""
+        if self.recorder is not None:
+            self.recorder.event(ev.t_us * 1000, severity_level(ev.severity), ev.name, ev.text)
+        for lk in self.links:
+            for msg in self._statustext(ev.severity, ev.text):
+                self._queue(lk, msg)
+
+    def _statustext(self, severity: int, text: str):
+        raw = text.encode("utf-8", errors="replace")
+        if len(raw) <= 50:
+            return [self.mod.MAVLink_statustext_message(severity, raw, 0, 0)]
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        return [self.mod.MAVLink_statustext_message(severity, c, self._statustext_id, i)
+                for i, c in enumerate(chunks)]
+
+    def _publish(self, force_all: bool = False) -> None:
+        """Queue the due telemetry of t_us on every link and send one datagram per link."""
+        prof = self._prof
+        stats = self.stats
+        tel = self.core.telemetry()
+        self._tel = tel
+        if prof:
+            stats.lap("core")
+        t = tel.t_us
+        built: dict = {}           # message id -> (args, json): built once for all links
+        hb_state = (tel.state_seq, tel.system_status)
+        for lk in self.links:
+            hb_now = hb_state != lk.hb_state
+            if not (force_all or hb_now) and 0 <= t < lk.next_any:
+                if lk.outbox:                       # nothing due: only the pending replies
+                    self._flush(lk)
+                continue
+            iv = lk.intervals
+            nd = lk.next_due
+            soonest = None
+            for mid in STREAM_ORDER:
+                interval = iv[mid]
+                if mid == HEARTBEAT and (hb_now or force_all):
+                    self._queue_built(lk, mid, tel, built)
+                    nd[mid] = t + (interval if interval > 0 else 1_000_000)
+                elif interval <= 0:
+                    if mid != HEARTBEAT:
+                        continue
+                else:
+                    due = nd.get(mid, t)
+                    if force_all:                       # boot bundle (again): everything, now
+                        self._queue_built(lk, mid, tel, built)
+                        nd[mid] = t + interval
+                    elif t >= due:
+                        self._queue_built(lk, mid, tel, built)
+                        nxt = due + interval
+                        nd[mid] = nxt if nxt > t else t + interval
+                nxt = nd.get(mid, -1)
+                if soonest is None or nxt < soonest:
+                    soonest = nxt
+            lk.next_any = -1 if soonest is None else soonest
+            self._flush(lk)
+
+    def _queue_built(self, lk, mid: int, tel, built: dict) -> None:
+        """Queue message `mid` built from `tel` (once per publish, shared by the links)."""
+        b = built.get(mid)
+        if b is None:
+            b = built[mid] = [self._build[mid][1](tel), None]
+        self._queue_args(lk, mid, b)
+
+    def _queue_args(self, lk, mid: int, b: list) -> None:
+        """Queue one message given as [constructor args, log JSON or None] (the JSON is filled in
+        by the first link that logs it). Unsigned links frame it with wirelog.fastlink (the same
+        bytes as pymavlink's pack), signed ones through pymavlink."""
+        mav = lk.mav
+        args = b[0]
+        sp = self._specs[mid]
+        if lk.fast:
+            raw = self._frame(sp.payload(args), mid, sp.extra, mav.seq, mav.srcSystem,
+                              mav.srcComponent)
+        else:
+            raw = sp.cls(*args).pack(mav)
+        lk.outbox.append(raw)
+        mav.seq = (mav.seq + 1) % 256
+        self.counters["packets_out"] += 1
+        if mid == ODOMETRY:
+            lk.bundle_odometry_us = self._tel.t_us
+        elif mid == HEARTBEAT:
+            lk.last_hb_wall = time.monotonic()
+            tel = self._tel
+            lk.hb_state = (tel.state_seq, tel.system_status)
+        prof = self._prof
+        if prof:
+            self.stats.lap("encode")
+        rj = self._record_json
+        if rj is not None:                     # wirelog.log.LogWriter: encoded once
+            data = b[1]
+            if data is None:
+                data = b[1] = self._encode(sp.record(args))
+            rj(self._out_topic[mid], self.core.t_us * 1000, data)
+            if prof:
+                self.stats.lap("log")
+        elif self.recorder is not None:        # a plain record/event recorder
+            self.recorder.record(self._out_topic[mid], self.core.t_us * 1000, sp.record(args))
+
+    def _queue(self, lk, msg) -> None:
+        mav = lk.mav
+        lk.outbox.append(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+        self.counters["packets_out"] += 1
+        if msg.id == ODOMETRY:
+            lk.bundle_odometry_us = msg.time_usec
+        elif msg.id == HEARTBEAT:
+            lk.last_hb_wall = time.monotonic()
+            tel = self._tel
+            lk.hb_state = (tel.state_seq, tel.system_status)
+        if self.recorder is not None:
+            self.recorder.record(f"/mavlink/out/{msg.msgname}", self.core.t_us * 1000,
+                                 plain_dict(msg))
