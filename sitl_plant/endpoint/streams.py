@@ -37,7 +37,6 @@ GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STAT
 
 
 
-
 def severity_level(severity: int) -> str:
     """MAV_SEVERITY -> foxglove.Log level name."""
     if severity <= 1:
