@@ -65,13 +65,19 @@ def odometry_ok(time_usec, values, q) -> bool:
     (`values`) and quaternion within ODOMETRY_LIMIT, a unit quaternion (within 10 %)."""
     if not 0 <= time_usec < MAX_TIME_US:
         return False
+    hi = ODOMETRY_LIMIT
+    lo = -hi
     for v in values:
-        if not -ODOMETRY_LIMIT <= v <= ODOMETRY_LIMIT:     # False for NaN and infinities too
+        if not lo <= v <= hi:          # False for NaN and infinities too
             return False
     for v in q:
-        if not -ODOMETRY_LIMIT <= v <= ODOMETRY_LIMIT:
+        if not lo <= v <= hi:
             return False
-    qn = math.sqrt(sum(v * v for v in q))
+    if len(q) == 4:
+        w, x, y, z = q
+        qn = math.sqrt(w * w + x * x + y * y + z * z)
+    else:
+        qn = math.sqrt(sum(v * v for v in q))
     return 0.9 < qn < 1.1
 
 
