@@ -31,69 +31,73 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numba import njit
-
 from offboard import kernels as OK
 from sitl_plant import autopilot as AP
+from sitl_plant import core as PC
+from sitl_plant import jit
 from sitl_plant import kernels as PK
+from sitl_plant.jit import layout, njit
 
 __all__ = ["FastLoop", "ff_run"]
 
-MAX_TIME_US = float((2**32 - 1) * 1000)
+MAX_TIME_US = float((2**32 - 1) * 1000)     # offboard.client's time-stamp bound (us)
+ODOMETRY_BOUND = 1e6                        # offboard.client's |field| bound of an ODOMETRY
 
-# ---- A: the autopilot's OFFBOARD bookkeeping
-(A_T, A_LANDED, A_LS_OK, A_LS, A_AB_OK, A_AB, A_TAKEN, A_TD_OK, A_SPF_OK, A_SPF, A_SPL_OK,
- A_SPL, A_PEND_OK) = range(13)
-A_PEND = 13                    # [4]
-A_LATEST_OK = 17
-A_LATEST = 18                  # [4]
-A_FRESH, A_NORM, A_THR = 22, 23, 24
-A_WD0, A_DWD, A_WDEND, A_WFF = 25, 28, 31, 34
-A_LOSS_US, A_TMAX, A_TPER, A_NSUB, A_ARMED, A_HM = 37, 38, 39, 40, 41, 42
-A_NRM = 43                     # [3]
-A_MODE = 46                    # 1 OFFBOARD, 3 LAND (offboard.kernels.MODES codes)
-A_TGT = 47                     # [3] target_pos (LAND)
-A_TYAW, A_TD = 50, 51          # target_yaw, touchdown_us (A_TD_OK)
-A_QDES = 52                    # [4] q_des
-A_KP, A_KD, A_KATT, A_LSPD, A_MASS, A_G = 56, 57, 58, 59, 60, 61
-A_TILT, A_ACCH, A_ACCD, A_SPOOL = 62, 63, 64, 65
-A_RLIM = 66                    # [3]
-A_PID = 69                     # 1: the PID rate loop (its integrator is reset by _idle)
-A_SIZE = 70
+# ---- A: the autopilot's OFFBOARD bookkeeping (*_OK: the Optional beside it is not None)
+A_SIZE = layout(globals(), "A_", [
+    ("T", 1), ("LANDED", 1), ("LS_OK", 1), ("LS", 1), ("AB_OK", 1), ("AB", 1), ("TAKEN", 1),
+    ("TD_OK", 1), ("SPF_OK", 1), ("SPF", 1), ("SPL_OK", 1), ("SPL", 1),
+    ("PEND_OK", 1), ("PEND", 4), ("LATEST_OK", 1), ("LATEST", 4),
+    ("FRESH", 1), ("NORM", 1), ("THR", 1),
+    ("WD0", 3), ("DWD", 3), ("WDEND", 3), ("WFF", 3),
+    ("LOSS_US", 1), ("TMAX", 1), ("TPER", 1), ("NSUB", 1), ("ARMED", 1), ("HM", 1),
+    ("NRM", 3),
+    ("MODE", 1),               # 1 OFFBOARD, 3 LAND (offboard.kernels.MODES codes)
+    ("TGT", 3),                # target_pos (LAND)
+    ("TYAW", 1), ("TD", 1),    # target_yaw, touchdown_us (A_TD_OK)
+    ("QDES", 4),               # q_des
+    ("KP", 1), ("KD", 1), ("KATT", 1), ("LSPD", 1), ("MASS", 1), ("G", 1),
+    ("TILT", 1), ("ACCH", 1), ("ACCD", 1), ("SPOOL", 1),
+    ("RLIM", 3),
+    ("PID", 1),                # 1: the PID rate loop (its integrator is reset by _idle)
+])
 
 # ---- L: loop scalars
-(L_T, L_K, L_J, L_CRATE, L_PRATE, L_NSUB, L_EXT_LANDED, L_EXT_ND_OK, L_EXT_ND, L_EXT_IV,
- L_LIMIT, L_ACC, L_REJ, L_TBMS, L_WT_OK, L_WT) = range(16)
-L_WF = 16                      # [3] the last usable TOOL_WRENCH force (float32 values)
-L_WQ = 19                      # [3] ... torque
-L_SIZE = 22
+L_SIZE = layout(globals(), "L_", [
+    ("T", 1), ("K", 1), ("J", 1), ("CRATE", 1), ("PRATE", 1), ("NSUB", 1),
+    ("EXT_LANDED", 1), ("EXT_ND_OK", 1), ("EXT_ND", 1), ("EXT_IV", 1),
+    ("LIMIT", 1), ("ACC", 1), ("REJ", 1), ("TBMS", 1), ("WT_OK", 1), ("WT", 1),
+    ("WF", 3),                 # the last usable TOOL_WRENCH force (float32 values)
+    ("WQ", 3),                 # ... torque
+])
 
-# ---- a record row (keep): t, truth (28), the controller kernel's OUT (its status)
-W_T = 0
-W_TRUTH = 1                    # pos 3, vel 3, quat 4, omega 3, tip 3, tipv 3, fe 3, h, nrm 3, inc, coll
-W_ST = 30                      # OUT (offboard.kernels O_* layout)
-ROW = W_ST + OK.OUT_SIZE
+# ---- a record row (keep): t, truth, the controller kernel's OUT (its status)
+TRUTH_SIZE = layout(globals(), "TR_", [
+    ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3), ("TIP", 3), ("TIP_VEL", 3),
+    ("F_NED", 3), ("H", 1), ("NORMAL", 3), ("IN_CONTACT", 1), ("COLLISION", 1),
+])
+ROW = layout(globals(), "W_", [("T", 1), ("TRUTH", TRUTH_SIZE), ("ST", OK.OUT_SIZE)])
 
 # stop reasons
 R_N, R_LIMIT, R_BAD_ODO, R_BAD_WRENCH, R_EVENTS, R_PLANT, R_REJECT = 0, 1, 2, 3, 4, 5, 6
 R_CTRL = 100                   # + the controller kernel's reason code
 
 
-@njit(cache=True)
+@njit
 def _f32(x):
     return np.float64(np.float32(x))
 
 
-@njit(cache=True)
+@njit
 def _clamp(x, lo, hi):
     return lo if x < lo else (hi if x > hi else x)
 
 
 # the autopilot's own function, compiled: one definition for the reference and the fused loop
-_quat_from_matrix = njit(cache=True)(AP._quat_from_matrix)
+_quat_from_matrix = njit(AP._quat_from_matrix)
 
 
-@njit(cache=True)
+@njit
 def _hold_rates(A, wx, wy, wz):
     A[A_WD0], A[A_WD0 + 1], A[A_WD0 + 2] = wx, wy, wz
     A[A_WDEND], A[A_WDEND + 1], A[A_WDEND + 2] = wx, wy, wz
@@ -102,13 +106,13 @@ def _hold_rates(A, wx, wy, wz):
         A[A_WFF + i] = 0.0
 
 
-@njit(cache=True)
-def _land_position_control(A, S):
+@njit
+def _land_position_control(A, SN):
     """Autopilot._position_control(est, target_pos, (0, 0, land_speed), True) on the plant's
-    estimate in S (the descent of Land: z on velocity only, no feed-forward)."""
+    estimate in SN (the descent of Land: z on velocity only, no feed-forward)."""
     kp, kd = A[A_KP], A[A_KD]
-    px, py = S[PK.EPOS], S[PK.EPOS + 1]
-    vx, vy, vz = S[PK.EVEL], S[PK.EVEL + 1], S[PK.EVEL + 2]
+    px, py = SN[PK.SN_EPOS], SN[PK.SN_EPOS + 1]
+    vx, vy, vz = SN[PK.SN_EVEL], SN[PK.SN_EVEL + 1], SN[PK.SN_EVEL + 2]
     ax = kp * (A[A_TGT] - px) + kd * (0.0 - vx) + 0.0
     ay = kp * (A[A_TGT + 1] - py) + kd * (0.0 - vy) + 0.0
     az = kd * (A[A_LSPD] - vz) + 0.0
@@ -127,7 +131,7 @@ def _land_position_control(A, S):
         tx, ty = tx * s, ty * s
     tn = math.sqrt(tx * tx + ty * ty + tz * tz)
     b3x, b3y, b3z = tx / tn, ty / tn, tz / tn
-    w, x, y, z = S[PK.EQ], S[PK.EQ + 1], S[PK.EQ + 2], S[PK.EQ + 3]
+    w, x, y, z = SN[PK.SN_EQUAT], SN[PK.SN_EQUAT + 1], SN[PK.SN_EQUAT + 2], SN[PK.SN_EQUAT + 3]
     r02 = 2.0 * (x * z + w * y)
     r12 = 2.0 * (y * z - w * x)
     r22 = 1.0 - 2.0 * (x * x + y * y)
@@ -150,8 +154,9 @@ def _land_position_control(A, S):
     _hold_rates(A, _clamp(k * ex, -lx, lx), _clamp(k * ey, -ly, ly), _clamp(k * ez, -lz, lz))
 
 
-@njit(cache=True)
-def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
+@njit
+def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, n_max,
+           OUT):
     """Up to n_max lockstep iterations (module doc). Returns (iterations done, reason, partial,
     number of physics events in EV of the last iteration)."""
     n_sub = int(L[L_NSUB])
@@ -162,24 +167,24 @@ def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
         if t > L[L_LIMIT]:
             return it, R_LIMIT, 0, 0
         # ---- the sample, as the offboard client builds it from ODOMETRY / TOOL_WRENCH
-        px, py, pz = _f32(S[PK.EPOS]), _f32(S[PK.EPOS + 1]), _f32(S[PK.EPOS + 2])
-        vx, vy, vz = _f32(S[PK.EVEL]), _f32(S[PK.EVEL + 1]), _f32(S[PK.EVEL + 2])
-        qw, qx, qy, qz = (_f32(S[PK.EQ]), _f32(S[PK.EQ + 1]), _f32(S[PK.EQ + 2]),
-                          _f32(S[PK.EQ + 3]))
-        wx, wy, wz = _f32(S[PK.ERATE]), _f32(S[PK.ERATE + 1]), _f32(S[PK.ERATE + 2])
+        px, py, pz = _f32(SN[PK.SN_EPOS]), _f32(SN[PK.SN_EPOS + 1]), _f32(SN[PK.SN_EPOS + 2])
+        vx, vy, vz = _f32(SN[PK.SN_EVEL]), _f32(SN[PK.SN_EVEL + 1]), _f32(SN[PK.SN_EVEL + 2])
+        qw, qx, qy, qz = (_f32(SN[PK.SN_EQUAT]), _f32(SN[PK.SN_EQUAT + 1]), _f32(SN[PK.SN_EQUAT + 2]),
+                          _f32(SN[PK.SN_EQUAT + 3]))
+        wx, wy, wz = _f32(SN[PK.SN_ERATE]), _f32(SN[PK.SN_ERATE + 1]), _f32(SN[PK.SN_ERATE + 2])
         if not (0.0 <= t < MAX_TIME_US):
             return it, R_BAD_ODO, 0, 0
         for v in (px, py, pz, vx, vy, vz, wx, wy, wz, qw, qx, qy, qz):
-            if not -1e6 <= v <= 1e6:
+            if not -ODOMETRY_BOUND <= v <= ODOMETRY_BOUND:
                 return it, R_BAD_ODO, 0, 0
         qn = math.sqrt(0 + qw * qw + qx * qx + qy * qy + qz * qz)
         if not 0.9 < qn < 1.1:
             return it, R_BAD_ODO, 0, 0
         n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
-        wt = S[PK.WTS]
-        f0, f1, f2 = _f32(S[PK.FORCE]), _f32(S[PK.FORCE + 1]), _f32(S[PK.FORCE + 2])
-        g0, g1, g2 = _f32(S[PK.TORQ]), _f32(S[PK.TORQ + 1]), _f32(S[PK.TORQ + 2])
+        wt = SN[PK.SN_WRENCH_T]
+        f0, f1, f2 = _f32(SN[PK.SN_FORCE]), _f32(SN[PK.SN_FORCE + 1]), _f32(SN[PK.SN_FORCE + 2])
+        g0, g1, g2 = _f32(SN[PK.SN_TORQUE]), _f32(SN[PK.SN_TORQUE + 1]), _f32(SN[PK.SN_TORQUE + 2])
         if not (0.0 <= wt < MAX_TIME_US):
             return it, R_BAD_WRENCH, 0, 0
         for v in (f0, f1, f2, g0, g1, g2):
@@ -202,7 +207,7 @@ def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
                 and math.isfinite(tn)):
             r0 = r1 = r2 = tn = 0.0                 # the client never sends garbage
         r0, r1, r2, tn = _f32(r0), _f32(r1), _f32(r2), _f32(tn)   # the wire
-        if not (0.0 <= tn <= 1.0) or max(abs(r0), abs(r1), abs(r2)) > 100.0:
+        if not (0.0 <= tn <= 1.0) or max(abs(r0), abs(r1), abs(r2)) > PC.MAX_SETPOINT_RATE_RAD_S:
             return it, R_REJECT, 1, 0               # PlantCore.setpoint rejects it: Python
         # ---- the autopilot's update at t (before the setpoint changes sp_last): the checks
         landed = A[A_LANDED] != 0.0
@@ -219,30 +224,30 @@ def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
             td_ok = 0.0
             if ab_ok == 0.0:
                 ab_ok, ab = 1.0, t
-            elif t - ab >= 1_000_000.0:
+            elif t - ab >= AP.TAKEN_OFF_AFTER_US:
                 taken = 1.0
-        if ls_ok != 0.0 and t - ls >= 2_000_000.0 and (taken != 0.0 or mode == 3.0):
+        if ls_ok != 0.0 and t - ls >= AP.COM_DISARM_LAND_US and (taken != 0.0 or mode == 3.0):
             return it, R_PLANT, 1, 0                # auto-disarm: Python
         # ---- record the step (truth at t, before the plant moves; the controller's status)
         if keep:
             W = ROWS[it]
             W[W_T] = t
             for i in range(13):
-                W[W_TRUTH + i] = S[i]
+                W[W_TRUTH + TR_POS + i] = S[PK.S_POS + i]      # pos, vel, quat, omega
             for i in range(3):
-                W[W_TRUTH + 13 + i] = S[PK.TIP + i]
-                W[W_TRUTH + 16 + i] = S[PK.TIPV + i]
-                W[W_TRUTH + 19 + i] = S[PK.FE + i]
-                W[W_TRUTH + 23 + i] = S[PK.NRM + i]
-            W[W_TRUTH + 22] = S[PK.H]
-            W[W_TRUTH + 26] = S[PK.INC]
-            W[W_TRUTH + 27] = S[PK.COLL]
+                W[W_TRUTH + TR_TIP + i] = S[PK.S_TIP + i]
+                W[W_TRUTH + TR_TIP_VEL + i] = S[PK.S_TIP_VEL + i]
+                W[W_TRUTH + TR_F_NED + i] = S[PK.S_F_NED + i]
+                W[W_TRUTH + TR_NORMAL + i] = S[PK.S_NORMAL + i]
+            W[W_TRUTH + TR_H] = S[PK.S_H]
+            W[W_TRUTH + TR_IN_CONTACT] = S[PK.S_IN_CONTACT]
+            W[W_TRUTH + TR_COLLISION] = S[PK.S_COLLISION]
             for i in range(OK.OUT_SIZE):
                 W[W_ST + i] = OUT[i]
         # ---- PlantCore.setpoint -> Autopilot.on_setpoint (accepted)
         L[L_ACC] += 1.0
         L[L_TBMS] = float(np.int64(t) // 1000)
-        if A[A_SPL_OK] == 0.0 or t - A[A_SPL] > 500_000.0:
+        if A[A_SPL_OK] == 0.0 or t - A[A_SPL] > AP.OFFBOARD_STREAM_MAX_GAP_US:
             A[A_SPF_OK] = 1.0
             A[A_SPF] = t
         A[A_SPL_OK] = 1.0
@@ -269,12 +274,12 @@ def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
                     _hold_rates(A, 0.0, 0.0, 0.0)
                     if A[A_PID] != 0.0:
                         for i in range(3):
-                            S[PK.PIDI + i] = 0.0
+                            R[PK.R_PID_INT + i] = 0.0
                 else:
-                    _land_position_control(A, S)
+                    _land_position_control(A, SN)
                     A[A_THR] *= frac
             else:
-                _land_position_control(A, S)
+                _land_position_control(A, SN)
         elif A[A_FRESH] != 0.0:
             A[A_NORM] = tn
             A[A_THR] = tn * A[A_TMAX]
@@ -297,23 +302,23 @@ def ff_run(S, P, RNG, BUF, BI, EV, A, CS, CP, WP, L, ROWS, keep, n_max, OUT):
                 A[A_WFF + i] = e * inv_t
                 A[A_WDEND + i] = A[A_PEND + i]
         # ---- the period
-        S[PK.ARMED] = 1.0
-        S[PK.THRCMD] = A[A_THR]
-        S[PK.APLANDED] = A[A_LANDED]
+        R[PK.R_ARMED] = 1.0
+        R[PK.R_THRUST_CMD] = A[A_THR]
+        R[PK.R_LANDED] = A[A_LANDED]
         for i in range(3):
-            S[PK.WD0 + i] = A[A_WD0 + i]
-            S[PK.DWD + i] = A[A_DWD + i]
-            S[PK.WFF + i] = A[A_WFF + i]
-        nev = PK.period(S, P, RNG, BUF, BI, EV, np.int64(L[L_J]), n_sub)
+            R[PK.R_WD0 + i] = A[A_WD0 + i]
+            R[PK.R_DWD + i] = A[A_DWD + i]
+            R[PK.R_WFF + i] = A[A_WFF + i]
+        nev = PK.period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, np.int64(L[L_J]), n_sub, prate)
         L[L_J] += n_sub
         k = np.int64(L[L_K]) + 1
         L[L_K] = k
         t = float((k * 1_000_000) // crate)
         L[L_T] = t
-        A[A_LANDED] = S[PK.LANDED]
-        A[A_HM] = S[PK.H]
+        A[A_LANDED] = S[PK.S_LANDED]
+        A[A_HM] = S[PK.S_H]
         for i in range(3):
-            A[A_NRM + i] = S[PK.NRM + i]
+            A[A_NRM + i] = S[PK.S_NORMAL + i]
         # ---- the plant's publish at the new t: EXTENDED_SYS_STATE at its 5 Hz schedule
         due = L[L_EXT_ND] if L[L_EXT_ND_OK] != 0.0 else t
         if t >= due:
@@ -342,7 +347,8 @@ def _stamp_dependencies(dispatcher, modules) -> None:
         dispatcher._cache = NullCache()
 
 
-_stamp_dependencies(ff_run, (OK, PK, AP))   # AP: its constants and functions are compiled in
+if jit.ENABLED:   # AP, PC: their constants and functions are compiled in
+    _stamp_dependencies(ff_run, (OK, PK, AP, PC))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -353,7 +359,6 @@ class FastLoop:
 
     def __init__(self, plant, ctrl, block: int = 4096):
         self.plant, self.ctrl = plant, ctrl
-        self.pa = plant._accel
         self.ca = ctrl._accel
         self.A = np.zeros(A_SIZE)
         self.L = np.zeros(L_SIZE)
@@ -425,8 +430,7 @@ class FastLoop:
         L[L_ACC] = 0.0
         L[L_TBMS] = -1.0
         L[L_WT_OK] = 0.0
-        self.pa.load_rate_loop(plant)
-        self.pa.S[PK.ARMED] = 1.0
+        ap.R[PK.R_ARMED] = 1.0     # ready() holds; the rest of the rate loop's R is live
 
     def _unpack(self, wire, n: int) -> None:
         plant, ap = self.plant, self.plant.autopilot
@@ -459,7 +463,6 @@ class FastLoop:
             plant.counters["setpoints_accepted"] += acc
             if lv[L_TBMS] >= 0:
                 plant.last_setpoint_time_boot_ms = int(lv[L_TBMS])
-            self.pa.write_back(plant)
             ph = plant.physics
             ap.landed = ph.landed
             ap.h_m = ph.h_m
@@ -479,10 +482,10 @@ class FastLoop:
         if not ca.owned:
             ca.pack(self.ctrl)
         n_max = min(self.block, max_steps)
-        pa = self.pa
-        n, reason, partial, nev = ff_run(pa.S, pa.P, pa.RNG, pa.BUF, pa.BI, pa.EV, self.A,
-                                         ca.S, ca.P, ca.WP, self.L, self.rows, keep, n_max,
-                                         self.OUT)
+        ph, se, ap = self.plant.physics, self.plant.sensors, self.plant.autopilot
+        n, reason, partial, nev = ff_run(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R,
+                                         ap.RP, ph.EV, self.A, ca.S, ca.P, ca.WP, self.L,
+                                         self.rows, keep, n_max, self.OUT)
         st = self.stats
         st["segments"] += 1
         st["steps"] += n
@@ -506,7 +509,7 @@ class FastLoop:
             k = self.plant.k - 1
             ca.OUT[:] = self.OUT
             ca.output(self.ctrl, (k * 1_000_000) // self.plant.control_rate_hz)
-        events = pa._events(nev) if nev else ()
+        events = ph.decode_events(nev) if nev else ()
         return n, out, (self.rows[:n] if keep and n else None), events
 
     def records(self, rows, phase: str):

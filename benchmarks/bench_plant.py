@@ -4,10 +4,10 @@
 
 1. Plant core (pure, no I/O): us per 4 ms control period (4 x 1 kHz RK4 physics steps, sensors,
    autopilot, rate loop) in Hold, in Offboard with setpoints, and with the tool pushing on the
-   wall, with the compiled kernel (sitl_plant.kernels, the default) and with the plain-Python
-   reference; and the reference's parts on their own (physics step, sensors, autopilot update,
-   rate loop), and the bare compiled period. Target: <= 60 us per period (PERFORMANCE.md:
-   plain-Python plant step 51 us, numba 1.9 us).
+   wall, with the kernels (sitl_plant.kernels) compiled (the default) or interpreted
+   (AEROTOOL_NUMBA=0 for this run); the parts called one by one from Python (physics step,
+   sensors, autopilot update, rate loop), and the bare period. Target: <= 60 us per period
+   (PERFORMANCE.md: plain-Python plant step 51 us, numba 1.9 us).
 2. Lockstep RTF: `aerotool plant --lockstep` as its own process against a trivial client in this
    process (own UDP socket + the dialect's parse_buffer, no mavutil) that answers every bundle
    with a hover setpoint stamped with the bundle's time. Both processes pinned to one CPU
@@ -60,23 +60,22 @@ def _median_us(fn, n: int, rounds: int) -> float:
 
 
 def bench_core(periods: int, rounds: int) -> None:
-    for accel in (True, False):
-        _bench_core(periods, rounds, accel)
-
-
-def _bench_core(periods: int, rounds: int, accel: bool) -> None:
+    from sitl_plant import jit
+    from sitl_plant import kernels as K
     from sitl_plant.core import PlantCore
 
     m = _hover_mission()
     hover_norm = m.vehicle.mass_kg * G_M_S2 / m.vehicle.max_thrust_n
+    if not jit.ENABLED:
+        periods = max(periods // 20, 50)
 
     def hold(n):
-        c = PlantCore(m, accel=accel)
+        c = PlantCore(m)
         for _ in range(n):
             c.step()
 
     def offboard(n):
-        c = PlantCore(m, accel=accel)
+        c = PlantCore(m)
         for _ in range(300):
             c.setpoint(0.0, 0.0, 0.0, hover_norm)
             c.step()
@@ -89,7 +88,7 @@ def _bench_core(periods: int, rounds: int, accel: bool) -> None:
     contact_mission = _hover_mission(x=0.64)
 
     def contact(n):
-        c = PlantCore(contact_mission, accel=accel)
+        c = PlantCore(contact_mission)
         for _ in range(300):
             c.setpoint(0.0, 0.0, 0.0, hover_norm)
             c.step()
@@ -106,31 +105,19 @@ def _bench_core(periods: int, rounds: int, accel: bool) -> None:
     results = {}
     for name, fn in (("hold", hold), ("offboard", offboard), ("contact", contact)):
         results[name] = _median_us(fn, periods, rounds)
-    label = "compiled kernel (sitl_plant.kernels)" if accel else "plain-Python reference"
-    if accel:
-        from sitl_plant import kernels as K
+    label = "compiled kernels" if jit.ENABLED else "interpreted kernels (AEROTOOL_NUMBA=0)"
 
-        c = PlantCore(m, accel=True)
-        a = c._accel
-
-        def bare(n):
-            for _ in range(n):
-                K.period(a.S, a.P, a.RNG, a.BUF, a.BI, a.EV, 0, c.n_sub)
-
-        print(f"plant core, {label}, us per 4 ms control period (median of {rounds} rounds, "
-              f"{periods} periods):")
-        for k, v in results.items():
-            print(f"  {k:<28} {v:8.1f}   (target <= 60)")
-        print(f"  {'bare kernel period':<28} {_median_us(bare, periods, rounds):8.1f}   "
-              f"(PERFORMANCE.md numba plant step: 1.9)")
-        return
-
-    # the parts on their own (free flight)
-    c = PlantCore(m, accel=False)
+    c = PlantCore(m)
     for _ in range(50):
         c.step()
     ph, se, ap = c.physics, c.sensors, c.autopilot
     n_sub = c.n_sub
+
+    def bare(n):
+        for _ in range(n):
+            K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R, ap.RP, ph.EV, 0,
+                     n_sub, c.physics_rate_hz)
+
     pos, quat = list(ph.pos), list(ph.quat)
 
     def physics_only(n):
@@ -166,12 +153,11 @@ def _bench_core(periods: int, rounds: int, accel: bool) -> None:
           f"{periods} periods):")
     for k, v in results.items():
         print(f"  {k:<28} {v:8.1f}   (target <= 60)")
-    print("  parts, per period:")
+    print(f"  {'bare kernel period':<28} {_median_us(bare, periods, rounds):8.1f}   "
+          f"(PERFORMANCE.md numba plant step: 1.9)")
+    print("  parts called from Python, per period:")
     for k, v in parts.items():
         print(f"    {k:<26} {v:8.1f}")
-
-
-
 
 
 def bench_lockstep(sim_s: float, pin: bool) -> dict:

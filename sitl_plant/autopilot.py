@@ -23,7 +23,9 @@ What it does (WIRE.md, the PX4 contract):
   desired thrust vector -> quaternion attitude error -> body-rate setpoint (gains in [plant]),
   run once per control period. While landed, Hold / POSCTL idle (motors at zero thrust) like
   PX4's land detector keeps a landed vehicle on the ground until a take-off.
-- The rate loop (`rate_torque`), every physics step:
+- The rate loop (`rate_torque`, written once in `sitl_plant.kernels.rate_torque`; its state and
+  gains are the arrays `R` and `RP`, which `armed`, `landed`, `thrust_n`, `wd0`, `dwd`,
+  `wdot_ff`, `pid_int`, `prev_gyro` are named views of), every physics step:
   paper (THEORY 9, corrected (18)): tau = w x J w + J (wdot_ff - beta (w - w_d)) - tau_c with w
   the gyro and tau_c = d x f + tau_tip from the plant's own tool force/torque sensor (body FRD).
   Offboard rate setpoints are the rate to be reached at the END of the control period: w_d ramps
@@ -37,8 +39,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from mission.model import G_M_S2
 from wirelog import px4
+
+from . import kernels as K
+from .kernels import PID_I_LIMIT_FRACTION
 
 __all__ = [
     "Autopilot", "MODE_LABELS", "FORCE_ARM_MAGIC",
@@ -47,7 +54,7 @@ __all__ = [
     "LANDED_STATE_UNDEFINED", "LANDED_STATE_ON_GROUND", "LANDED_STATE_IN_AIR",
     "LANDED_STATE_TAKEOFF", "LANDED_STATE_LANDING",
     "SEV_EMERGENCY", "SEV_ALERT", "SEV_CRITICAL", "SEV_ERROR", "SEV_WARNING", "SEV_NOTICE",
-    "SEV_INFO", "SEV_DEBUG",
+    "SEV_INFO", "SEV_DEBUG", "PID_I_LIMIT_FRACTION",
 ]
 
 # MAV_RESULT
@@ -90,7 +97,6 @@ MAX_ACC_HOR_M_S2 = 5.0                   # horizontal acceleration limit, m/s^2
 HOLD_BRAKE_ACC_M_S2 = 3.0                # Hold's braking-distance deceleration (PX4 MPC_ACC_HOR)
 MAX_ACC_DOWN_M_S2 = 0.7 * G_M_S2         # downward acceleration limit (thrust stays > 0.3 mg)
 RATE_LIMITS_RAD_S = (3.5, 3.5, 2.0)      # attitude controller output limits (roll, pitch, yaw)
-PID_I_LIMIT_FRACTION = 0.3               # rate PID integrator limit, fraction of max torque
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -146,6 +152,8 @@ class Autopilot:
 
     def __init__(self, mission):
         v, p = mission.vehicle, mission.plant
+        self.R = np.zeros(K.R_SIZE)
+        self.RP = RP = np.zeros(K.RP_SIZE)
         self.mass_kg = v.mass_kg
         self.jx, self.jy, self.jz = v.inertia_kg_m2
         self.max_thrust_n = v.max_thrust_n
@@ -165,6 +173,15 @@ class Autopilot:
         self.land_speed = p.land_speed_m_s
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
         self.failsafe_mode = "LAND" if p.failsafe_action == "land" else "HOLD"
+        RP[K.RP_PAPER] = 1.0 if self.controller == "paper" else 0.0
+        RP[K.RP_BETA] = self.beta
+        RP[K.RP_J:K.RP_J + 3] = (self.jx, self.jy, self.jz)
+        RP[K.RP_TIP_OFFSET:K.RP_TIP_OFFSET + 3] = (self.d1, self.d2, self.d3)
+        RP[K.RP_PID_P:K.RP_PID_P + 3] = self.pid_p
+        RP[K.RP_PID_I:K.RP_PID_I + 3] = self.pid_i
+        RP[K.RP_PID_D:K.RP_PID_D + 3] = self.pid_d
+        RP[K.RP_TORQUE_MAX:K.RP_TORQUE_MAX + 3] = self.max_torque_nm
+        RP[K.RP_DT] = self.dt_s
         self.loss_timeout_us = int(round(p.offboard_loss_timeout_s * 1e6))
 
         # vehicle state as seen by the commander
@@ -586,55 +603,77 @@ class Autopilot:
 
     # ------------------------------------------------------------------ rate loop
     def rate_torque(self, i: int, gyro, force, torque):
-        """Body torque command (FRD, N m) for physics substep i of this period.
+        """Body torque command (FRD, N m) for physics substep i of this period
+        (`sitl_plant.kernels.rate_torque` on this autopilot's R, RP).
 
         gyro: measured body rates (FRD rad/s); force / torque: the tool sensor's latest sample
         (environment on the tool, body FRD, N and N m at the tip)."""
-        if not self.armed:
-            return (0.0, 0.0, 0.0)
-        gx, gy, gz = gyro
-        w0, d = self.wd0, self.dwd
-        wdx = w0[0] + i * d[0]
-        wdy = w0[1] + i * d[1]
-        wdz = w0[2] + i * d[2]
-        jx, jy, jz = self.jx, self.jy, self.jz
-        # w x J w (diagonal J)
-        cx = (jz - jy) * gy * gz
-        cy = (jx - jz) * gz * gx
-        cz = (jy - jx) * gx * gy
-        if self.controller == "paper":
-            fx, fy, fz = force
-            d1, d2, d3 = self.d1, self.d2, self.d3
-            # tau_c = d x f + tau_tip (torque of the contact about the centre of mass)
-            tcx = d2 * fz - d3 * fy + torque[0]
-            tcy = d3 * fx - d1 * fz + torque[1]
-            tcz = d1 * fy - d2 * fx + torque[2]
-            b = self.beta
-            ff = self.wdot_ff
-            return (cx + jx * (ff[0] - b * (gx - wdx)) - tcx,
-                    cy + jy * (ff[1] - b * (gy - wdy)) - tcy,
-                    cz + jz * (ff[2] - b * (gz - wdz)) - tcz)
-        # PX4-style PID: P + I on e = w_d - w, D on the measured rate, plus w x J w
-        dt = self.dt_s
-        ex, ey, ez = wdx - gx, wdy - gy, wdz - gz
-        p, ki, kd = self.pid_p, self.pid_i, self.pid_d
-        integ = self.pid_int
-        if not self.landed:
-            mt = self.max_torque_nm
-            for k, e in ((0, ex), (1, ey), (2, ez)):
-                lim = PID_I_LIMIT_FRACTION * mt[k]
-                integ[k] = _clamp(integ[k] + ki[k] * e * dt, -lim, lim)
-        prev = self.prev_gyro
-        self.prev_gyro = gyro
-        if prev is None:
-            ddx = ddy = ddz = 0.0
-        else:
-            inv = 1.0 / dt
-            ddx, ddy, ddz = (gx - prev[0]) * inv, (gy - prev[1]) * inv, (gz - prev[2]) * inv
-        return (cx + p[0] * ex + integ[0] - kd[0] * ddx,
-                cy + p[1] * ey + integ[1] - kd[1] * ddy,
-                cz + p[2] * ez + integ[2] - kd[2] * ddz)
+        g0, g1, g2 = gyro
+        f0, f1, f2 = force
+        q0, q1, q2 = torque
+        return K.rate_torque(self.R, self.RP, i, float(g0), float(g1), float(g2), float(f0),
+                             float(f1), float(f2), float(q0), float(q1), float(q2))
 
     def rates_setpoint_end(self):
         """w_d at the end of the current period (what ATTITUDE_TARGET echoes), FRD rad/s."""
         return self.wd_end
+
+
+def _r_vector(offset: int, doc: str):
+    def get(self):
+        return tuple(self.R[offset:offset + 3].tolist())
+
+    def set(self, value):
+        self.R[offset:offset + 3] = [float(c) for c in value]
+    return property(get, set, doc=doc)
+
+
+def _r_flag(offset: int, doc: str):
+    def get(self):
+        return self.R[offset] != 0.0
+
+    def set(self, value):
+        self.R[offset] = 1.0 if value else 0.0
+    return property(get, set, doc=doc)
+
+
+def _thrust_get(self) -> float:
+    return float(self.R[K.R_THRUST_CMD])
+
+
+def _thrust_set(self, value) -> None:
+    self.R[K.R_THRUST_CMD] = float(value)
+
+
+def _pid_int_get(self) -> list:
+    return self.R[K.R_PID_INT:K.R_PID_INT + 3].tolist()
+
+
+def _pid_int_set(self, value) -> None:
+    self.R[K.R_PID_INT:K.R_PID_INT + 3] = [float(c) for c in value]
+
+
+def _prev_gyro_get(self):
+    if self.R[K.R_HAS_PREV] == 0.0:
+        return None
+    return tuple(self.R[K.R_PREV_GYRO:K.R_PREV_GYRO + 3].tolist())
+
+
+def _prev_gyro_set(self, value) -> None:
+    if value is None:
+        self.R[K.R_HAS_PREV] = 0.0
+    else:
+        self.R[K.R_PREV_GYRO:K.R_PREV_GYRO + 3] = [float(c) for c in value]
+        self.R[K.R_HAS_PREV] = 1.0
+
+
+# the rate loop's state: named views of the kernel array R
+Autopilot.armed = _r_flag(K.R_ARMED, "armed (motors run)")
+Autopilot.landed = _r_flag(K.R_LANDED, "land detector (the physics' `landed`), kept by the owner")
+Autopilot.thrust_n = property(_thrust_get, _thrust_set, doc="collective thrust command, N")
+Autopilot.wd0 = _r_vector(K.R_WD0, "w_d at substep 0 of the period, FRD rad/s")
+Autopilot.dwd = _r_vector(K.R_DWD, "w_d increment per substep, FRD rad/s")
+Autopilot.wdot_ff = _r_vector(K.R_WFF, "rate feed-forward, FRD rad/s^2")
+Autopilot.pid_int = property(_pid_int_get, _pid_int_set, doc="PID integrator, FRD N m")
+Autopilot.prev_gyro = property(_prev_gyro_get, _prev_gyro_set,
+                               doc="the PID's previous gyro sample (None: none yet)")

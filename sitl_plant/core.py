@@ -23,6 +23,8 @@ from typing import NamedTuple
 
 from wirelog import px4
 
+from . import jit
+from . import kernels as K
 from .autopilot import (
     FORCE_ARM_MAGIC, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_INFO, SEV_WARNING,
     Autopilot,
@@ -79,10 +81,8 @@ class Telemetry(NamedTuple):
 
 
 def accel_default() -> bool:
-    """The compiled kernels are used unless AEROTOOL_NUMBA=0 (the plain-Python reference)."""
-    import os
-    return os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no",
-                                                                          "off")
+    """The kernels are compiled unless AEROTOOL_NUMBA=0 (read once, at import: `jit.ENABLED`)."""
+    return jit.ENABLED
 
 
 def _finite(x) -> bool:
@@ -98,14 +98,11 @@ class PlantCore:
     `physics` / `sensors` may be given (tests); otherwise `sitl_plant.physics.Physics(mission)` and
     `sitl_plant.sensors.Sensors(mission, seed)` are built. `seed` None = `[sensors] seed`.
 
-    `accel`: run each period's physics steps, sensors and rate loop in the compiled kernel
-    (`sitl_plant.kernels`, numba) instead of the plain-Python reference objects; the results are
-    the same numbers (the tests compare the two). None (default) = on unless the environment
-    variable AEROTOOL_NUMBA is "0"; the reference is used anyway when physics / sensors are not
-    the stock classes (`accelerated` says which). With the kernel, `physics`' public attributes
-    are written back every period, but its private step state, the random streams and the force
-    sensor's buffer live in the kernel's arrays: call `sync_sensors()` before stepping the
-    physics or sampling the sensors from Python (`reset_state` does).
+    Every period runs `sitl_plant.kernels.period` on the arrays of `physics`, `sensors` and
+    the autopilot's rate loop (compiled, or interpreted when AEROTOOL_NUMBA=0); those objects
+    are the named views of that state, so there is nothing to copy or sync. `accel`: whether
+    callers may fuse this core into a compiled loop of their own (`aerotool.fastloop`); None =
+    when the kernels are compiled. `accelerated` says whether they are and it may.
     """
 
     def __init__(self, mission, seed: int | None = None, *, physics=None, sensors=None,
@@ -152,42 +149,52 @@ class PlantCore:
             ap.taken_off = True
             ap.landed_since_us = None
         self._sample_sensors()
-        self.estimate = tuple(tuple(v) for v in sensors.estimate(physics))
+        sensors.estimate(physics)
         self._pull_autopilot_events()
-        self._accel = None
-        if accel is None:
-            accel = accel_default()
-        if accel:
-            from .kernels import PlantAccel, supported
-            if supported(physics, sensors, self.autopilot):
-                self._accel = PlantAccel(self)   # else the reference (see `accelerated`)
+        self._accelerated = jit.ENABLED and (accel is None or bool(accel))
 
     @property
     def accelerated(self) -> bool:
-        """Whether the periods run in the compiled kernel."""
-        return self._accel is not None
+        """Whether the kernels are compiled (and the core may be fused, see the class doc)."""
+        return self._accelerated
 
-    def sync_sensors(self) -> None:
-        """Give the kernel's state the per-period write-back leaves out (the physics' private
-        step state, the random streams, the force-sensor buffer) back to `self.physics` and
-        `self.sensors` (before stepping or sampling them from Python)."""
-        if self._accel is not None:
-            self._accel.store()
+    # the latest sensor samples and estimate: views of the sensors' array
+    @property
+    def gyro(self) -> tuple:
+        return tuple(self.sensors.SN[K.SN_GYRO:K.SN_GYRO + 3].tolist())
+
+    @property
+    def accel(self) -> tuple:
+        return tuple(self.sensors.SN[K.SN_ACCEL:K.SN_ACCEL + 3].tolist())
+
+    @property
+    def force(self) -> tuple:
+        return tuple(self.sensors.SN[K.SN_FORCE:K.SN_FORCE + 3].tolist())
+
+    @property
+    def torque(self) -> tuple:
+        return tuple(self.sensors.SN[K.SN_TORQUE:K.SN_TORQUE + 3].tolist())
+
+    @property
+    def wrench_time_us(self) -> int:
+        return int(self.sensors.SN[K.SN_WRENCH_T])
+
+    @property
+    def estimate(self) -> tuple:
+        """(pos NED m, vel NED m/s, quat wxyz, rates FRD rad/s) of the last estimate."""
+        return self.sensors.latest_estimate()
 
     def reset_state(self, pos, quat, vel=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)) -> None:
         """Put the vehicle in a given state now (tests, sweeps): NED m, wxyz, NED m/s, FRD rad/s.
 
         The sensors are sampled and the estimate taken again; the autopilot keeps its mode and
         re-initialises the mode's targets at the next step."""
-        self.sync_sensors()
         self.physics.reset(pos, quat, vel, omega)
         self._drain_physics()
         self._observe()
         self._sample_sensors()
-        self.estimate = tuple(tuple(v) for v in self.sensors.estimate(self.physics))
+        self.sensors.estimate(self.physics)
         self.autopilot._entry_pending = True
-        if self._accel is not None:
-            self._accel.load(self)
 
     # ------------------------------------------------------------------ helpers
     def _observe(self) -> None:
@@ -197,13 +204,8 @@ class PlantCore:
         ap.normal_ned = ph.normal_ned
 
     def _sample_sensors(self) -> None:
-        gyro, accel = self.sensors.imu(self.physics)
-        self.gyro = tuple(gyro)
-        self.accel = tuple(accel)
-        ts, f, tq = self.sensors.wrench(self.physics, self.t_us_at(self._j))
-        self.wrench_time_us = int(ts)
-        self.force = tuple(f)
-        self.torque = tuple(tq)
+        self.sensors.imu(self.physics)
+        self.sensors.wrench(self.physics, self.t_us_at(self._j))
 
     def t_us_at(self, j: int) -> int:
         """Simulated time after j physics steps, us."""
@@ -233,44 +235,17 @@ class PlantCore:
         ap.update(self.t_us, self.estimate)
         if ap.events:
             self._pull_autopilot_events()
-        acc = self._accel
-        if acc is not None:
-            evs = acc.run(self)
-            self._j += self.n_sub
-            if evs:
-                for j, kind, text in evs:
-                    self.events.append(Event(self.t_us_at(j),
-                                             _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
-                                             text, kind))
-            self.k += 1
-            self.t_us = (self.k * 1_000_000) // self.control_rate_hz
-            self.counters["steps"] += 1
-            ap.landed = ph.landed
-            ap.h_m = ph.h_m
-            ap.normal_ned = ph.normal_ned
-            return
-        thrust = ap.thrust_n
-        dt = self.dt_s
-        rate_torque, phys_step, imu, wrench = ap.rate_torque, ph.step, se.imu, se.wrench
-        rate = self.physics_rate_hz
-        gyro, accel, force, torque = self.gyro, self.accel, self.force, self.torque
-        ts = self.wrench_time_us
-        j = self._j
-        for i in range(self.n_sub):
-            phys_step(thrust, rate_torque(i, gyro, force, torque), dt)
-            j += 1
-            gyro, accel = imu(ph)
-            ts, force, torque = wrench(ph, (j * 1_000_000) // rate)
-            if ph.events:
-                self._j = j
-                self._drain_physics()
-        self._j = j
-        self.gyro, self.accel, self.force, self.torque = gyro, accel, force, torque
-        self.wrench_time_us = ts
+        nev = K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R, ap.RP, ph.EV,
+                       self._j, self.n_sub, self.physics_rate_hz)
+        if nev:
+            for j, kind, text in ph.decode_events(nev):
+                self.events.append(Event(self.t_us_at(j),
+                                         _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
+                                         text, kind))
+        self._j += self.n_sub
         self.k += 1
         self.t_us = (self.k * 1_000_000) // self.control_rate_hz
         self.counters["steps"] += 1
-        self.estimate = se.estimate(ph)
         ap.landed = ph.landed
         ap.h_m = ph.h_m
         ap.normal_ned = ph.normal_ned
@@ -336,14 +311,17 @@ class PlantCore:
     def telemetry(self) -> Telemetry:
         """The published state at t_us (estimate, latest IMU and wrench samples, status)."""
         ap = self.autopilot
-        pos, vel, q, rates = self.estimate
+        v = self.sensors.SN.tolist()
+        q = tuple(v[K.SN_EQUAT:K.SN_EQUAT + 4])
         if ap.mode == "OFFBOARD" or not ap.armed:
-            att_sp = tuple(q)
+            att_sp = q
         else:
             att_sp = ap.q_des
         return Telemetry(
-            self.t_us, tuple(pos), tuple(vel), tuple(q), tuple(rates), tuple(self.gyro),
-            tuple(self.accel), int(self.wrench_time_us), tuple(self.force), tuple(self.torque),
+            self.t_us, tuple(v[K.SN_EPOS:K.SN_EPOS + 3]), tuple(v[K.SN_EVEL:K.SN_EVEL + 3]), q,
+            tuple(v[K.SN_ERATE:K.SN_ERATE + 3]), tuple(v[K.SN_GYRO:K.SN_GYRO + 3]),
+            tuple(v[K.SN_ACCEL:K.SN_ACCEL + 3]), int(v[K.SN_WRENCH_T]),
+            tuple(v[K.SN_FORCE:K.SN_FORCE + 3]), tuple(v[K.SN_TORQUE:K.SN_TORQUE + 3]),
             ap.mode, ap.custom_mode, ap.base_mode, ap.armed, ap.system_status, ap.failsafe,
             ap.landed, ap.landed_state, ap.estimate_valid(self.t_us), ap.wd_end,
             ap.setpoint_norm if ap.armed else 0.0, att_sp, self.home_ned_m, ap.state_seq)

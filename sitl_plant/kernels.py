@@ -1,31 +1,33 @@
-"""Compiled (numba) kernels of the plant's control period: physics, sensors, rate loop.
+"""The plant's per-step arithmetic, written once: physics, sensors, rate loop, control period.
 
-The plain-Python modules stay the readable reference (`physics.Physics`, `sensors.Sensors`,
-`autopilot.Autopilot.rate_torque`); this module is the same arithmetic, written operation for
-operation in the same order, compiled with `numba.njit(cache=True)` (no fastmath: IEEE results
-identical to CPython's, the tests compare the two paths). PERFORMANCE.md rule 1: the plant step in
-plain Python floats costs ~60-140 us per 4 ms period, the kernel a few us.
+Every function here is numba-compilable (`sitl_plant.jit.njit`: compiled with cache=True, or run
+interpreted when AEROTOOL_NUMBA=0; IEEE arithmetic in the same order either way, no fastmath, so
+the two are bit for bit the same). There is no second, plain-Python copy: `physics.Physics`,
+`sensors.Sensors` and the rate-loop part of `autopilot.Autopilot` are named views over the arrays
+these functions work on, and `core.PlantCore` runs `period` on them.
 
-`period(S, P, RNG, BUF, BI, EV, t_j0, n_sub)` runs one control period: for each of the n_sub
-physics steps the rate loop (on the latest gyro and tool-sensor sample), the actuator clamp and
-lag, RK4 with automatic substeps, the derived quantities and events, the IMU and the force/torque
-sensor (with its delay buffer); then the state estimate. Everything lives in flat arrays whose
-layouts are the module constants below:
-  S   float64 state (physics state + derived + sensor outputs + estimate + rate-loop state),
-  P   float64 constants (mission values, precomputed bounds),
-  RNG uint32 (8, 625): the Mersenne Twister state (624 words + index) of each sensor channel,
-      exactly Python's `random.Random` (getstate/setstate round-trip), so the noise is the
-      reference's number for number,
-  BUF float64 (cap, 7), BI int64 [2]: the force sensor's delay ring (t_us, f[3], tau[3]),
-  EV  float64 (16, 5): events of the period (step index j, kind code, three values for the text).
-Returns the number of events. `PlantAccel` (below) packs the Python objects into these arrays and
-writes the results back after every period (the physics' public attributes, the sensor samples,
-the estimate, the PID state), so `Physics`, `Sensors` and `Autopilot` stay the objects everyone
-reads; the physics' private step state, the random streams and the force sensor's buffer go back
-only on `store()` (PlantCore.sync_sensors). The arrays also serve `aerotool.fastloop`, which runs
-many periods (and the autopilot's OFFBOARD bookkeeping) in one compiled loop.
+Arrays (layouts generated from the field lists below by `jit.layout`; offsets are module ints):
+  Physics   S  float64 [S_SIZE]  state (pos, vel, quat, omega), actuators, step bookkeeping,
+                                 derived quantities, external force
+            P  float64 [P_SIZE]  mission constants and init-time bounds
+            EV float64 (EV_MAX, EV_SIZE) events of one step / period (step j, code, 3 values)
+  Sensors   SN float64 [SN_SIZE] latest IMU and tool force/torque sample, latest estimate
+            SP float64 [SP_SIZE] noise, bias, delay
+            RNG uint32 (8, 625)  Mersenne Twister state (624 words + index) per channel
+                                 (CHANNELS order), exactly Python's random.Random
+            BUF float64 (cap, 7), BI int64 [2]: the force sensor's delay ring (t_us, f[3], tau[3])
+  Rate loop R  float64 [R_SIZE]  armed, landed, thrust command, w_d ramp, feed-forward, PID state
+            RP float64 [RP_SIZE] controller choice and gains
 
-Frames: world NED, body FRD, quaternion wxyz body -> NED. Units SI.
+`period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub)` runs one control period: for each of
+the n_sub physics steps the rate loop (`rate_torque`, on the latest gyro and tool-sensor
+sample), the actuator clamp and lag, RK4 with automatic substeps, the derived quantities and
+events, the IMU and the force/torque sensor (with its delay ring); then the state estimate. A
+further rate controller (e.g. PX4's rate PID + allocation + thrust curve at its own rate) is one
+more function of (R, RP, SN, ...) called from that substep loop in place of `rate_torque`, its
+state added as named fields to the R layout and its gains to RP.
+
+Frames: world NED, body FRD, quaternion wxyz body -> NED. Units SI (times in us where named).
 """
 
 from __future__ import annotations
@@ -33,125 +35,105 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from mission.model import G_M_S2
 
-__all__ = ["PlantAccel", "period", "mt_random", "warm_up"]
+from .jit import layout, njit
+
+__all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate",
+           "rate_torque", "mt_random", "normal3", "CHANNELS"]
 
 # ---------------------------------------------------------------------------------------------
-# layouts (module constants: numba freezes them into the compiled code; they live in this file so
-# that any change invalidates the cache)
+# named constants (the physics', the rate loop's; physics.py and autopilot.py re-export them)
 
-# S: state
-PX, PY, PZ, VX, VY, VZ, QW, QX, QY, QZ, WX, WY, WZ = range(13)
-THR = 13                       # actual thrust after clamp and lag, N
-TQ = 14                        # [3] actual torque, FRD N m
-WN = 17                        # [6] contact wrench at the state (F world, T body)
-NEAR = 23
-GAM = 24
-OM2 = 25
-HOR = 26
-COLL_PREV = 27
-GND_PREV = 28
-INC_PREV = 29
-LAG_DT = 30
-LAG_A = 31
-NSUB = 32
-TIP = 33                       # [3]
-TIPV = 36                      # [3]
-H = 39
-NRM = 40                       # [3]
-FE = 43                        # [3] contact force NED
-FB = 46                        # [3] contact force FRD
-TC = 49                        # [3] contact torque FRD
-GF = 52                        # [3] ground force NED
-INC = 55
-ONG = 56
-FEET = 57
-LANDED = 58
-COLL = 59
-SF = 60                        # [3] specific force FRD
-EXT = 63                       # [3] external force NED
-GYRO = 66
-ACC = 69
-FORCE = 72
-TORQ = 75
-WTS = 78                       # wrench sample time, us
-EPOS = 79
-EVEL = 82
-EQ = 85                        # [4]
-ERATE = 89
-WD0 = 92
-DWD = 95
-WFF = 98
-PIDI = 101
-PREVG = 104
-HASPREV = 107
-ARMED = 108
-APLANDED = 109
-THRCMD = 110
-S_SIZE = 111
+LANDED_SPEED_M_S = 0.1
+"""`landed` needs |xdot| below this, m/s."""
+LANDED_RATE_RAD_S = 0.3
+"""`landed` needs |omega| below this, rad/s."""
+PID_I_LIMIT_FRACTION = 0.3
+"""Rate PID integrator limit, fraction of max torque."""
+_GAMMA_H_MAX = 2.5       # h * (damping-rate bound) per substep
+_OMEGA_H_MAX = 0.5       # h * (stiffness bound)^(1/2) per substep
+_MAX_SUBSTEPS = 256
+_NEAR_MARGIN_M = 2e-3    # contact is evaluated in the stages when closer than travel + this
+_TWO_PI = 2.0 * math.pi
 
-# P: constants
-P_MASS, P_INVM, P_G, P_JX, P_JY, P_JZ, P_IJX, P_IJY, P_IJZ, P_CX, P_CY, P_CZ = range(12)
-P_D0, P_D1, P_D2 = 12, 13, 14
-P_SKIND = 15                   # 0 plane, 1 sphere, 2 cylinder
-P_S0, P_S1, P_S2, P_S3 = 16, 17, 18, 19   # plane n, c | centre, r
-P_K, P_C, P_MU, P_VST = 20, 21, 22, 23
-P_KG, P_CG, P_MUG, P_VSTG = 24, 25, 26, 27
-P_PTS = 28                     # [8 x 3] feet 0-3, arm ends 4-7, body FRD m
-P_SXY = 52
-P_LG = 53
-P_REACH = 54                   # wrench's reach (feet and arm ends)
-P_MOBT = 55
-P_LEVF = 56
-P_LEVA = 57
-P_TIPR = 58
-P_ARMR = 59
-P_HARD = 60
-P_GREACH = 61
-P_SXY2 = 62                    # physics._sxy
-P_LGH = 63                     # landing_gear_height_m
-P_TMAX = 64
-P_TQMAX = 65                   # [3]
-P_TAU = 68                     # motor time constant
-P_DT = 69
-P_PAPER = 70                   # 1 paper rate loop, 0 PID
-P_BETA = 71
-P_AJ = 72                      # [3] autopilot's J
-P_AD = 75                      # [3] autopilot's tool offset
-P_PIDP = 78
-P_PIDI = 81
-P_PIDD = 84
-P_APMT = 87                    # [3] autopilot's torque limits
-P_APDT = 90
-P_SIG = 91                     # [8] noise std per channel (CHANNELS order)
-P_BIAS = 99                    # [3]
-P_DELAY = 102                  # force delay, us
-P_RATE = 103                   # physics rate, Hz
-P_SIZE = 104
+CHANNELS = ("gyro", "accel", "position", "velocity", "attitude", "rate", "force", "torque")
+"""Names of the independent random streams (rows of RNG, in this order)."""
+CH_GYRO, CH_ACCEL, CH_POS, CH_VEL, CH_ATT, CH_RATE, CH_FORCE, CH_TORQUE = range(len(CHANNELS))
 
-# RNG channel rows (sensors.CHANNELS order)
-CH_GYRO, CH_ACCEL, CH_POS, CH_VEL, CH_ATT, CH_RATE, CH_FORCE, CH_TORQUE = range(8)
-
-# event codes
+# event codes (physics.EVENT_KINDS names them)
 EV_COLL_BODY, EV_COLL_GROUND, EV_HARD, EV_CONTACT, EV_LOST = 1, 2, 3, 4, 5
 EV_MAX = 16
 
-_GAMMA_H_MAX = 2.5
-_OMEGA_H_MAX = 0.5
-_MAX_SUBSTEPS = 256
-_NEAR_MARGIN_M = 2e-3
-LANDED_SPEED_M_S = 0.1
-LANDED_RATE_RAD_S = 0.3
-_TWO_PI = 2.0 * math.pi
+# ---------------------------------------------------------------------------------------------
+# layouts
+
+S_SIZE = layout(globals(), "S_", [
+    ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3),   # contiguous: the RK4 state, 13
+    ("THRUST", 1),             # actual thrust after clamp and lag, N
+    ("TORQUE", 3),             # actual torque, FRD N m
+    ("WRENCH", 6),             # contact wrench at the state (F world N, T body N m)
+    ("NEAR", 1), ("GAMMA_BOUND", 1), ("OMEGA2_BOUND", 1), ("HORIZON", 1),   # substep rule
+    ("COLLISION_PREV", 1), ("ON_GROUND_PREV", 1), ("IN_CONTACT_PREV", 1),   # event edges
+    ("LAG_DT", 1), ("LAG_A", 1),                         # motor lag factor for dt
+    ("SUBSTEPS", 1),
+    ("TIP", 3), ("TIP_VEL", 3), ("H", 1), ("NORMAL", 3),
+    ("F_NED", 3),              # contact force on the tool, NED N
+    ("F_FRD", 3),              # ... in body FRD
+    ("TAU_C", 3),              # its torque about the CoM, FRD N m
+    ("F_GROUND", 3),           # ground force, NED N
+    ("IN_CONTACT", 1), ("ON_GROUND", 1), ("FEET", 1), ("LANDED", 1), ("COLLISION", 1),
+    ("SPECIFIC_FORCE", 3),     # FRD m/s^2
+    ("F_EXT", 3),              # external force, NED N (an input)
+])
+P_SIZE = layout(globals(), "P_", [
+    ("MASS", 1), ("INV_MASS", 1), ("G", 1), ("J", 3), ("INV_J", 3),
+    ("GYRO_C", 3),             # (Jz - Jy, Jx - Jz, Jy - Jx)
+    ("TIP_OFFSET", 3),         # d, FRD m
+    ("SURF_KIND", 1),          # 0 plane, 1 sphere, 2 cylinder
+    ("SURF", 4),               # plane n[3], c | centre[3], r
+    ("TOOL", 4),               # K, c, mu, v_stick of the work surface
+    ("GROUND", 4),             # ... of each ground point
+    ("PTS", 24),               # [8 x 3] feet 0-3, arm ends 4-7, body FRD m
+    ("SXY", 1),                # |x| = |y| of the feet and arm ends, m
+    ("LG", 1),                 # landing gear height, m
+    ("GROUND_REACH", 1),       # |foot| from the CoM, m
+    ("MOB_TOOL", 1), ("LEVER_FEET", 1), ("LEVER_ALL", 1),   # contact mobility bounds
+    ("TIP_REACH", 1), ("ARM_RADIUS", 1), ("HARD_LANDING", 1),
+    ("THRUST_MAX", 1), ("TORQUE_MAX", 3), ("MOTOR_TAU", 1),
+])
+EV_SIZE = layout(globals(), "EV_", [("J", 1), ("CODE", 1), ("VALUES", 3)])
+SN_SIZE = layout(globals(), "SN_", [
+    ("GYRO", 3), ("ACCEL", 3),                           # latest IMU sample
+    ("WRENCH_T", 1), ("FORCE", 3), ("TORQUE", 3),        # latest tool sensor sample (us, N, N m)
+    ("EPOS", 3), ("EVEL", 3), ("EQUAT", 4), ("ERATE", 3),   # latest estimate
+])
+SP_SIZE = layout(globals(), "SP_", [
+    ("SIGMA", len(CHANNELS)),  # noise std per channel (CHANNELS order)
+    ("BIAS", 3),               # force bias, N
+    ("DELAY", 1),              # force delay, us
+])
+BUF_SIZE = layout(globals(), "BUF_", [("T", 1), ("FORCE", 3), ("TORQUE", 3)])
+R_SIZE = layout(globals(), "R_", [
+    ("ARMED", 1), ("LANDED", 1),
+    ("THRUST_CMD", 1),         # collective thrust command, N
+    ("WD0", 3), ("DWD", 3),    # w_d(i) = wd0 + i dwd over the substeps, FRD rad/s
+    ("WFF", 3),                # wdot feed-forward, rad/s^2
+    ("PID_INT", 3), ("PREV_GYRO", 3), ("HAS_PREV", 1),   # PID state
+])
+RP_SIZE = layout(globals(), "RP_", [
+    ("PAPER", 1),              # 1 the paper's law, 0 PID
+    ("BETA", 1), ("J", 3), ("TIP_OFFSET", 3),
+    ("PID_P", 3), ("PID_I", 3), ("PID_D", 3), ("TORQUE_MAX", 3),
+    ("DT", 1),                 # physics step, s
+])
 
 
 # ---------------------------------------------------------------------------------------------
 # Python's random.Random (MT19937, genrand_res53), number for number
 
-@njit(cache=True)
+@njit
 def _mt_twist(st):
     U = np.uint32(0x80000000)
     L = np.uint32(0x7fffffff)
@@ -167,7 +149,7 @@ def _mt_twist(st):
     st[623] = st[396] ^ (y >> one) ^ (A * (y & one))
 
 
-@njit(cache=True)
+@njit
 def _mt_u32(st):
     idx = np.int64(st[624])
     if idx >= 624:
@@ -182,7 +164,7 @@ def _mt_u32(st):
     return y
 
 
-@njit(cache=True)
+@njit
 def mt_random(st):
     """random.Random.random() on the state st (uint32[625]: 624 words + index)."""
     a = _mt_u32(st) >> np.uint32(5)
@@ -190,9 +172,9 @@ def mt_random(st):
     return (float(a) * 67108864.0 + float(b)) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True)
-def _normal3(st):
-    """sensors._normal3: three N(0, 1) from four uniforms (Box-Muller, the fourth cosine)."""
+@njit
+def normal3(st):
+    """Three N(0, 1) from four uniforms (Box-Muller, the fourth cosine)."""
     a = math.sqrt(-2.0 * math.log(1.0 - mt_random(st)))
     t = _TWO_PI * mt_random(st)
     b = math.sqrt(-2.0 * math.log(1.0 - mt_random(st)))
@@ -200,35 +182,37 @@ def _normal3(st):
 
 
 # ---------------------------------------------------------------------------------------------
-# physics (physics._make_kernels, Physics.step, Physics._derive)
+# physics (the model: physics.py's module docstring)
 
-@njit(cache=True)
+@njit
 def _h_n(P, y0, y1, y2):
-    kind = P[P_SKIND]
+    kind = P[P_SURF_KIND]
     if kind == 0.0:
-        n0 = P[P_S0]
-        n1 = P[P_S1]
-        n2 = P[P_S2]
-        return n0 * y0 + n1 * y1 + n2 * y2 - P[P_S3], n0, n1, n2
+        n0 = P[P_SURF]
+        n1 = P[P_SURF + 1]
+        n2 = P[P_SURF + 2]
+        return n0 * y0 + n1 * y1 + n2 * y2 - P[P_SURF + 3], n0, n1, n2
     if kind == 1.0:
-        p0 = y0 - P[P_S0]
-        p1 = y1 - P[P_S1]
-        p2 = y2 - P[P_S2]
+        p0 = y0 - P[P_SURF]
+        p1 = y1 - P[P_SURF + 1]
+        p2 = y2 - P[P_SURF + 2]
         rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         if rho < 1e-12:
-            return -P[P_S3], 0.0, 0.0, -1.0
-        return rho - P[P_S3], p0 / rho, p1 / rho, p2 / rho
-    p0 = y0 - P[P_S0]
-    p1 = y1 - P[P_S1]
+            return -P[P_SURF + 3], 0.0, 0.0, -1.0
+        return rho - P[P_SURF + 3], p0 / rho, p1 / rho, p2 / rho
+    p0 = y0 - P[P_SURF]
+    p1 = y1 - P[P_SURF + 1]
     rho = math.sqrt(p0 * p0 + p1 * p1)
     if rho < 1e-12:
-        return -P[P_S3], 1.0, 0.0, 0.0
-    return rho - P[P_S3], p0 / rho, p1 / rho, 0.0
+        return -P[P_SURF + 3], 1.0, 0.0, 0.0
+    return rho - P[P_SURF + 3], p0 / rho, p1 / rho, 0.0
 
 
-@njit(cache=True)
+@njit
 def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
-    """physics wrench(); with info True it also stores the tool quantities (tip, h, n, forces)
+    """The contact wrench on the body at a state: tool tip against the surface (spring-damper,
+    regularised Coulomb friction) + the ground points: (Fx, Fy, Fz) world NED N, (Tx, Ty, Tz)
+    about the CoM, body FRD N m. With info True it also stores the tool quantities (tip, h, n, forces)
     in S and returns, besides the wrench, the rotation and the ground-point maxima:
     (Fx, Fy, Fz, Tx, Ty, Tz, r20, r21, r22, r00, r01, r02, r10, r11, r12, n_max, slip_min)."""
     x2 = qx + qx
@@ -252,9 +236,9 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
     r20 = xz - wyq
     r21 = yz + wxq
     r22 = 1.0 - (xx + yy)
-    d0 = P[P_D0]
-    d1 = P[P_D1]
-    d2 = P[P_D2]
+    d0 = P[P_TIP_OFFSET]
+    d1 = P[P_TIP_OFFSET + 1]
+    d2 = P[P_TIP_OFFSET + 2]
     Fx = Fy = Fz = Tx = Ty = Tz = 0.0
     tipx = px + r00 * d0 + r01 * d1 + r02 * d2
     tipy = py + r10 * d0 + r11 * d1 + r12 * d2
@@ -270,18 +254,18 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
         N = fx = fy = fz = bx = by = bz = slip = 0.0
         if hh < 0.0:
             vn = n0 * ydx + n1 * ydy + n2 * ydz
-            N = -P[P_K] * hh - P[P_C] * vn
+            N = -P[P_TOOL] * hh - P[P_TOOL + 1] * vn
             if N > 0.0:
                 fx = N * n0
                 fy = N * n1
                 fz = N * n2
-                MU = P[P_MU]
+                MU = P[P_TOOL + 2]
                 if MU > 0.0:
                     sx = ydx - vn * n0
                     sy = ydy - vn * n1
                     sz = ydz - vn * n2
                     slip = math.sqrt(sx * sx + sy * sy + sz * sz)
-                    VST = P[P_VST]
+                    VST = P[P_TOOL + 3]
                     kf = MU * N / (slip if slip > VST else VST)
                     fx -= kf * sx
                     fy -= kf * sy
@@ -298,31 +282,31 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
             else:
                 N = 0.0
         if info:
-            S[TIP] = tipx
-            S[TIP + 1] = tipy
-            S[TIP + 2] = tipz
-            S[TIPV] = ydx
-            S[TIPV + 1] = ydy
-            S[TIPV + 2] = ydz
-            S[H] = hh
-            S[NRM] = n0
-            S[NRM + 1] = n1
-            S[NRM + 2] = n2
-            S[FE] = fx
-            S[FE + 1] = fy
-            S[FE + 2] = fz
-            S[FB] = bx
-            S[FB + 1] = by
-            S[FB + 2] = bz
-            S[TC] = Tx
-            S[TC + 1] = Ty
-            S[TC + 2] = Tz
-            S[GF] = N        # scratch: tool N and slip (read by _derive)
-            S[GF + 1] = slip
+            S[S_TIP] = tipx
+            S[S_TIP + 1] = tipy
+            S[S_TIP + 2] = tipz
+            S[S_TIP_VEL] = ydx
+            S[S_TIP_VEL + 1] = ydy
+            S[S_TIP_VEL + 2] = ydz
+            S[S_H] = hh
+            S[S_NORMAL] = n0
+            S[S_NORMAL + 1] = n1
+            S[S_NORMAL + 2] = n2
+            S[S_F_NED] = fx
+            S[S_F_NED + 1] = fy
+            S[S_F_NED + 2] = fz
+            S[S_F_FRD] = bx
+            S[S_F_FRD + 1] = by
+            S[S_F_FRD + 2] = bz
+            S[S_TAU_C] = Tx
+            S[S_TAU_C + 1] = Ty
+            S[S_TAU_C + 2] = Tz
+            S[S_F_GROUND] = N        # scratch: tool N and slip (read by _derive)
+            S[S_F_GROUND + 1] = slip
     n_max = 0.0
     slip_min = math.sqrt(vx * vx + vy * vy) if info else 0.0
     SXY = P[P_SXY]
-    if pz > -P[P_REACH]:
+    if pz > -P[P_GROUND_REACH]:
         e = SXY * ((r20 if r20 > 0.0 else -r20) + (r21 if r21 > 0.0 else -r21))
         arm_low = pz + e > 0.0
         if arm_low or pz + P[P_LG] * r22 + e > 0.0:
@@ -330,10 +314,10 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
             owy = r10 * wx + r11 * wy + r12 * wz
             owz = r20 * wx + r21 * wy + r22 * wz
             TWx = TWy = TWz = 0.0
-            KG = P[P_KG]
-            CG = P[P_CG]
-            MUG = P[P_MUG]
-            VSTG = P[P_VSTG]
+            KG = P[P_GROUND]
+            CG = P[P_GROUND + 1]
+            MUG = P[P_GROUND + 2]
+            VSTG = P[P_GROUND + 3]
             npts = 8 if arm_low else 4
             for i in range(npts):
                 bx = P[P_PTS + 3 * i]
@@ -373,23 +357,23 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
             slip_min)
 
 
-@njit(cache=True)
+@njit
 def _wrench6(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S):
     r = _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, False)
     return r[0], r[1], r[2], r[3], r[4], r[5]
 
 
-@njit(cache=True)
+@njit
 def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
-    inv_m = P[P_INVM]
+    inv_m = P[P_INV_MASS]
     g = P[P_G]
-    cx_ = P[P_CX]
-    cy_ = P[P_CY]
-    cz_ = P[P_CZ]
-    ijx = P[P_IJX]
-    ijy = P[P_IJY]
-    ijz = P[P_IJZ]
+    cx_ = P[P_GYRO_C]
+    cy_ = P[P_GYRO_C + 1]
+    cz_ = P[P_GYRO_C + 2]
+    ijx = P[P_INV_J]
+    ijy = P[P_INV_J + 1]
+    ijz = P[P_INV_J + 2]
     lm = lam * inv_m
     c = lm + lm
     hh = 0.5 * h
@@ -489,46 +473,46 @@ def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
             wz + h6 * (b1z + 2.0 * (b2z + b3z) + (tz + Tz - cz_ * Wx * Wy) * ijz))
 
 
-@njit(cache=True)
+@njit
 def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
-    """Physics._derive: contact forces, flags, events (appended to EV at step j), specific force
+    """Derived quantities at the state in S: contact forces, flags, events (appended to EV at step j), specific force
     and the substep bounds at the state in S. Returns the new event count."""
-    px = S[PX]
-    py = S[PY]
-    pz = S[PZ]
-    vx = S[VX]
-    vy = S[VY]
-    vz = S[VZ]
-    wx = S[WX]
-    wy = S[WY]
-    wz = S[WZ]
-    r = _wrench(P, px, py, pz, vx, vy, vz, S[QW], S[QX], S[QY], S[QZ], wx, wy, wz, S, True)
+    px = S[S_POS]
+    py = S[S_POS + 1]
+    pz = S[S_POS + 2]
+    vx = S[S_VEL]
+    vy = S[S_VEL + 1]
+    vz = S[S_VEL + 2]
+    wx = S[S_OMEGA]
+    wy = S[S_OMEGA + 1]
+    wz = S[S_OMEGA + 2]
+    r = _wrench(P, px, py, pz, vx, vy, vz, S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2], S[S_QUAT + 3], wx, wy, wz, S, True)
     Fx, Fy, Fz, Tx, Ty, Tz = r[0], r[1], r[2], r[3], r[4], r[5]
     r20, r21, r22, r00, r01, r02, r10, r11, r12 = r[6], r[7], r[8], r[9], r[10], r[11], \
         r[12], r[13], r[14]
     n_max_g = r[15]
     slip_min_g = r[16]
-    S[WN] = Fx
-    S[WN + 1] = Fy
-    S[WN + 2] = Fz
-    S[WN + 3] = Tx
-    S[WN + 4] = Ty
-    S[WN + 5] = Tz
-    N = S[GF]
-    slip = S[GF + 1]
-    fx = S[FE]
-    fy = S[FE + 1]
-    fz = S[FE + 2]
-    S[GF] = Fx - fx
-    S[GF + 1] = Fy - fy
-    S[GF + 2] = Fz - fz
-    h = S[H]
-    n0 = S[NRM]
-    n1 = S[NRM + 1]
-    n2 = S[NRM + 2]
-    ydx = S[TIPV]
-    ydy = S[TIPV + 1]
-    ydz = S[TIPV + 2]
+    S[S_WRENCH] = Fx
+    S[S_WRENCH + 1] = Fy
+    S[S_WRENCH + 2] = Fz
+    S[S_WRENCH + 3] = Tx
+    S[S_WRENCH + 4] = Ty
+    S[S_WRENCH + 5] = Tz
+    N = S[S_F_GROUND]
+    slip = S[S_F_GROUND + 1]
+    fx = S[S_F_NED]
+    fy = S[S_F_NED + 1]
+    fz = S[S_F_NED + 2]
+    S[S_F_GROUND] = Fx - fx
+    S[S_F_GROUND + 1] = Fy - fy
+    S[S_F_GROUND + 2] = Fz - fz
+    h = S[S_H]
+    n0 = S[S_NORMAL]
+    n1 = S[S_NORMAL + 1]
+    n2 = S[S_NORMAL + 2]
+    ydx = S[S_TIP_VEL]
+    ydy = S[S_TIP_VEL + 1]
+    ydz = S[S_TIP_VEL + 2]
     in_contact = h < 0.0
 
     gam = om2 = 0.0
@@ -536,16 +520,16 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     tip_speed = math.sqrt(ydx * ydx + ydy * ydy + ydz * ydz)
     if h < 2.0 * tip_speed * horizon_s + _NEAR_MARGIN_M:
         near = True
-        kt = P[P_K]
-        ct = P[P_C]
-        mut = P[P_MU]
-        vst = P[P_VST]
+        kt = P[P_TOOL]
+        ct = P[P_TOOL + 1]
+        mut = P[P_TOOL + 2]
+        vst = P[P_TOOL + 3]
         vn = n0 * ydx + n1 * ydy + n2 * ydz
         app = -vn if vn < 0.0 else 0.0
         n_est = kt * ((-h if h < 0.0 else 0.0) + app * horizon_s) + ct * app
         if N > n_est:
             n_est = N
-        mob = P[P_MOBT]
+        mob = P[P_MOB_TOOL]
         vs = slip - mut * n_est * horizon_s * mob
         cf = mut * n_est / (vs if vs > vst else vst)
         gam = ((cf if cf > ct else ct) + mut * ct) * mob
@@ -554,17 +538,17 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     arm_or_body_on_ground = pz > 0.0
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
     rate = math.sqrt(wx * wx + wy * wy + wz * wz)
-    reach = P[P_GREACH]
+    reach = P[P_GROUND_REACH]
     if pz > -(reach + 2.0 * (speed + rate * reach) * horizon_s + _NEAR_MARGIN_M):
         near = True
-        kg = P[P_KG]
-        cg = P[P_CG]
-        mug = P[P_MUG]
-        vstg = P[P_VSTG]
-        sxy = P[P_SXY2]
+        kg = P[P_GROUND]
+        cg = P[P_GROUND + 1]
+        mug = P[P_GROUND + 2]
+        vstg = P[P_GROUND + 3]
+        sxy = P[P_SXY]
         B = sxy * r20
         C = sxy * r21
-        A = pz + P[P_LGH] * r22
+        A = pz + P[P_LG] * r22
         e = abs(B) + abs(C)
         down = (vz if vz > 0.0 else 0.0) + rate * reach
         travel = down * horizon_s
@@ -597,112 +581,114 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
             n_est = kg * ((zmax if zmax > 0.0 else 0.0) + travel) + cg * down
             if n_max > n_est:
                 n_est = n_max
-            mob = count / P[P_MASS] + (P[P_LEVA] if arms else P[P_LEVF])
+            mob = count / P[P_MASS] + (P[P_LEVER_ALL] if arms else P[P_LEVER_FEET])
             vs = slip_min - mug * n_est * horizon_s * mob
             cf = mug * n_est / (vs if vs > vstg else vstg)
             gam += ((cf if cf > cg else cg) + mug * cg) * mob
             om2 += kg * mob
-    S[NEAR] = 1.0 if near else 0.0
-    S[GAM] = gam
-    S[OM2] = om2
-    S[HOR] = horizon_s
+    S[S_NEAR] = 1.0 if near else 0.0
+    S[S_GAMMA_BOUND] = gam
+    S[S_OMEGA2_BOUND] = om2
+    S[S_HORIZON] = horizon_s
 
     on_ground = feet > 0
-    S[FEET] = feet
-    S[ONG] = 1.0 if on_ground else 0.0
-    S[INC] = 1.0 if in_contact else 0.0
-    S[LANDED] = 1.0 if (feet >= 3 and speed < LANDED_SPEED_M_S and rate < LANDED_RATE_RAD_S) \
+    S[S_FEET] = feet
+    S[S_ON_GROUND] = 1.0 if on_ground else 0.0
+    S[S_IN_CONTACT] = 1.0 if in_contact else 0.0
+    S[S_LANDED] = 1.0 if (feet >= 3 and speed < LANDED_SPEED_M_S and rate < LANDED_RATE_RAD_S) \
         else 0.0
-    hc = h - P[P_TIPR]
-    if hc < P[P_ARMR]:
+    hc = h - P[P_TIP_REACH]
+    if hc < P[P_ARM_RADIUS]:
         hc = _h_n(P, px, py, pz)[0]
-    body_hits_surface = hc < P[P_ARMR]
+    body_hits_surface = hc < P[P_ARM_RADIUS]
     collision = body_hits_surface or arm_or_body_on_ground
-    S[COLL] = 1.0 if collision else 0.0
+    S[S_COLLISION] = 1.0 if collision else 0.0
 
-    ex = S[EXT]
-    ey = S[EXT + 1]
-    ez = S[EXT + 2]
+    ex = S[S_F_EXT]
+    ey = S[S_F_EXT + 1]
+    ez = S[S_F_EXT + 2]
     Fx += ex
     Fy += ey
     Fz += ez
     im = 1.0 / P[P_MASS]
-    S[SF] = (r00 * Fx + r10 * Fy + r20 * Fz) * im
-    S[SF + 1] = (r01 * Fx + r11 * Fy + r21 * Fz) * im
-    S[SF + 2] = (r02 * Fx + r12 * Fy + r22 * Fz - S[THR]) * im
+    S[S_SPECIFIC_FORCE] = (r00 * Fx + r10 * Fy + r20 * Fz) * im
+    S[S_SPECIFIC_FORCE + 1] = (r01 * Fx + r11 * Fy + r21 * Fz) * im
+    S[S_SPECIFIC_FORCE + 2] = (r02 * Fx + r12 * Fy + r22 * Fz - S[S_THRUST]) * im
 
     if events:
-        if collision and S[COLL_PREV] == 0.0:
+        if collision and S[S_COLLISION_PREV] == 0.0:
             if body_hits_surface:
                 nev = _event(EV, nev, j, EV_COLL_BODY, hc, 0.0, 0.0)
             else:
                 nev = _event(EV, nev, j, EV_COLL_GROUND, 0.0, 0.0, 0.0)
-        if on_ground and S[GND_PREV] == 0.0:
+        if on_ground and S[S_ON_GROUND_PREV] == 0.0:
             vtd = vz_before if vz_before > vz else vz
-            if vtd > P[P_HARD]:
+            if vtd > P[P_HARD_LANDING]:
                 nev = _event(EV, nev, j, EV_HARD, vtd, 0.0, 0.0)
-        if in_contact and S[INC_PREV] == 0.0:
-            nev = _event(EV, nev, j, EV_CONTACT, S[TIP], S[TIP + 1], S[TIP + 2])
-        elif S[INC_PREV] != 0.0 and not in_contact:
+        if in_contact and S[S_IN_CONTACT_PREV] == 0.0:
+            nev = _event(EV, nev, j, EV_CONTACT, S[S_TIP], S[S_TIP + 1], S[S_TIP + 2])
+        elif S[S_IN_CONTACT_PREV] != 0.0 and not in_contact:
             nev = _event(EV, nev, j, EV_LOST, 0.0, 0.0, 0.0)
-    S[COLL_PREV] = 1.0 if collision else 0.0
-    S[GND_PREV] = 1.0 if on_ground else 0.0
-    S[INC_PREV] = 1.0 if in_contact else 0.0
+    S[S_COLLISION_PREV] = 1.0 if collision else 0.0
+    S[S_ON_GROUND_PREV] = 1.0 if on_ground else 0.0
+    S[S_IN_CONTACT_PREV] = 1.0 if in_contact else 0.0
     return nev
 
 
-@njit(cache=True)
+@njit
 def _event(EV, nev, j, code, a, b, c):
     if nev < EV.shape[0]:
-        EV[nev, 0] = j
-        EV[nev, 1] = code
-        EV[nev, 2] = a
-        EV[nev, 3] = b
-        EV[nev, 4] = c
+        EV[nev, EV_J] = j
+        EV[nev, EV_CODE] = code
+        EV[nev, EV_VALUES] = a
+        EV[nev, EV_VALUES + 1] = b
+        EV[nev, EV_VALUES + 2] = c
     return nev + 1
 
 
-@njit(cache=True)
+@njit
 def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
-    """Physics.step with the derived quantities and events (at step index j)."""
+    """One physics step of dt_s: clamp the commands (thrust N, torque FRD N m), the exact
+    first-order motor lag, RK4 with automatic substeps, then `derive` (events at step index j).
+    Returns the new event count."""
     lam = thrust_cmd
-    lmax = P[P_TMAX]
+    lmax = P[P_THRUST_MAX]
     lam = 0.0 if lam < 0.0 else (lmax if lam > lmax else lam)
-    m0 = P[P_TQMAX]
-    m1 = P[P_TQMAX + 1]
-    m2 = P[P_TQMAX + 2]
+    m0 = P[P_TORQUE_MAX]
+    m1 = P[P_TORQUE_MAX + 1]
+    m2 = P[P_TORQUE_MAX + 2]
     t0 = -m0 if t0 < -m0 else (m0 if t0 > m0 else t0)
     t1 = -m1 if t1 < -m1 else (m1 if t1 > m1 else t1)
     t2 = -m2 if t2 < -m2 else (m2 if t2 > m2 else t2)
-    tc = P[P_TAU]
+    tc = P[P_MOTOR_TAU]
     if tc > 0.0:
-        if dt_s != S[LAG_DT]:
-            S[LAG_DT] = dt_s
-            S[LAG_A] = math.exp(-dt_s / tc)
-        a = S[LAG_A]
-        lam += (S[THR] - lam) * a
-        t0 += (S[TQ] - t0) * a
-        t1 += (S[TQ + 1] - t1) * a
-        t2 += (S[TQ + 2] - t2) * a
-    S[THR] = lam
-    S[TQ] = t0
-    S[TQ + 1] = t1
-    S[TQ + 2] = t2
-    ex = S[EXT]
-    ey = S[EXT + 1]
-    ez = S[EXT + 2]
-    s = (S[PX], S[PY], S[PZ], S[VX], S[VY], S[VZ], S[QW], S[QX], S[QY], S[QZ], S[WX], S[WY],
-         S[WZ])
+        if dt_s != S[S_LAG_DT]:
+            S[S_LAG_DT] = dt_s
+            S[S_LAG_A] = math.exp(-dt_s / tc)
+        a = S[S_LAG_A]
+        lam += (S[S_THRUST] - lam) * a
+        t0 += (S[S_TORQUE] - t0) * a
+        t1 += (S[S_TORQUE + 1] - t1) * a
+        t2 += (S[S_TORQUE + 2] - t2) * a
+    S[S_THRUST] = lam
+    S[S_TORQUE] = t0
+    S[S_TORQUE + 1] = t1
+    S[S_TORQUE + 2] = t2
+    ex = S[S_F_EXT]
+    ey = S[S_F_EXT + 1]
+    ez = S[S_F_EXT + 2]
+    s = (S[S_POS], S[S_POS + 1], S[S_POS + 2], S[S_VEL], S[S_VEL + 1], S[S_VEL + 2], S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2], S[S_QUAT + 3], S[S_OMEGA], S[S_OMEGA + 1],
+         S[S_OMEGA + 2])
     n = 1
-    near = S[NEAR] != 0.0 or dt_s > S[HOR] * 1.000001
+    near = S[S_NEAR] != 0.0 or dt_s > S[S_HORIZON] * 1.000001
     if near:
-        need = dt_s * S[GAM] / _GAMMA_H_MAX
-        need2 = dt_s * math.sqrt(S[OM2]) / _OMEGA_H_MAX
+        need = dt_s * S[S_GAMMA_BOUND] / _GAMMA_H_MAX
+        need2 = dt_s * math.sqrt(S[S_OMEGA2_BOUND]) / _OMEGA_H_MAX
         if need2 > need:
             need = need2
         if need > 1.0:
             n = _MAX_SUBSTEPS if need >= _MAX_SUBSTEPS else int(math.ceil(need))
-    F0 = (S[WN], S[WN + 1], S[WN + 2], S[WN + 3], S[WN + 4], S[WN + 5])
+    F0 = (S[S_WRENCH], S[S_WRENCH + 1], S[S_WRENCH + 2], S[S_WRENCH + 3], S[S_WRENCH + 4], S[S_WRENCH + 5])
     if n == 1:
         s = _rk4(P, S, s, dt_s, lam, t0, t1, t2, ex, ey, ez, F0, near)
     else:
@@ -712,127 +698,132 @@ def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
                 F0 = _wrench6(P, s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9],
                               s[10], s[11], s[12], S)
             s = _rk4(P, S, s, h, lam, t0, t1, t2, ex, ey, ez, F0, near)
-    S[NSUB] = n
-    vz_before = S[VZ]
+    S[S_SUBSTEPS] = n
+    vz_before = S[S_VEL + 2]
     for i in range(13):
-        S[i] = s[i]
+        S[S_POS + i] = s[i]
     return derive(S, P, dt_s, True, vz_before, EV, nev, j)
 
 
+
 # ---------------------------------------------------------------------------------------------
-# sensors and the rate loop
+# sensors (the truth is passed in as numbers, so the sensors sample any physics-like state)
 
-@njit(cache=True)
-def _imu(S, P, RNG):
-    sg = P[P_SIG + CH_GYRO]
+@njit
+def imu(SN, SP, RNG, w0, w1, w2, a0, a1, a2):
+    """Gyro = omega + noise, accel = specific force + noise (FRD) into SN."""
+    sg = SP[SP_SIGMA + CH_GYRO]
     if sg > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_GYRO])
-        S[GYRO] = S[WX] + sg * n0
-        S[GYRO + 1] = S[WY] + sg * n1
-        S[GYRO + 2] = S[WZ] + sg * n2
+        n0, n1, n2 = normal3(RNG[CH_GYRO])
+        SN[SN_GYRO] = w0 + sg * n0
+        SN[SN_GYRO + 1] = w1 + sg * n1
+        SN[SN_GYRO + 2] = w2 + sg * n2
     else:
-        S[GYRO] = S[WX]
-        S[GYRO + 1] = S[WY]
-        S[GYRO + 2] = S[WZ]
-    sa = P[P_SIG + CH_ACCEL]
+        SN[SN_GYRO] = w0
+        SN[SN_GYRO + 1] = w1
+        SN[SN_GYRO + 2] = w2
+    sa = SP[SP_SIGMA + CH_ACCEL]
     if sa > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_ACCEL])
-        S[ACC] = S[SF] + sa * n0
-        S[ACC + 1] = S[SF + 1] + sa * n1
-        S[ACC + 2] = S[SF + 2] + sa * n2
+        n0, n1, n2 = normal3(RNG[CH_ACCEL])
+        SN[SN_ACCEL] = a0 + sa * n0
+        SN[SN_ACCEL + 1] = a1 + sa * n1
+        SN[SN_ACCEL + 2] = a2 + sa * n2
     else:
-        S[ACC] = S[SF]
-        S[ACC + 1] = S[SF + 1]
-        S[ACC + 2] = S[SF + 2]
+        SN[SN_ACCEL] = a0
+        SN[SN_ACCEL + 1] = a1
+        SN[SN_ACCEL + 2] = a2
 
 
-@njit(cache=True)
-def _wrench_sensor(S, P, RNG, BUF, BI, t_us):
-    f0 = S[FB] + P[P_BIAS]
-    f1 = S[FB + 1] + P[P_BIAS + 1]
-    f2 = S[FB + 2] + P[P_BIAS + 2]
-    s = P[P_SIG + CH_FORCE]
+@njit
+def wrench_sensor(SN, SP, RNG, BUF, BI, f0, f1, f2, t_us):
+    """One tool force/torque sample (R^T f_e = (f0, f1, f2) FRD N + bias + noise; torque noise)
+    stamped t_us into the delay ring; SN gets the newest sample at least SP_DELAY old (the oldest
+    held until one is), with its own time stamp. The ring drops its oldest sample when full."""
+    f0 = f0 + SP[SP_BIAS]
+    f1 = f1 + SP[SP_BIAS + 1]
+    f2 = f2 + SP[SP_BIAS + 2]
+    s = SP[SP_SIGMA + CH_FORCE]
     if s > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_FORCE])
+        n0, n1, n2 = normal3(RNG[CH_FORCE])
         f0 = f0 + s * n0
         f1 = f1 + s * n1
         f2 = f2 + s * n2
-    s = P[P_SIG + CH_TORQUE]
+    s = SP[SP_SIGMA + CH_TORQUE]
     if s > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_TORQUE])
+        n0, n1, n2 = normal3(RNG[CH_TORQUE])
         g0 = s * n0
         g1 = s * n1
         g2 = s * n2
     else:
         g0 = g1 = g2 = 0.0
-    delay = P[P_DELAY]
+    delay = SP[SP_DELAY]
     if delay <= 0.0:
-        S[WTS] = t_us
-        S[FORCE] = f0
-        S[FORCE + 1] = f1
-        S[FORCE + 2] = f2
-        S[TORQ] = g0
-        S[TORQ + 1] = g1
-        S[TORQ + 2] = g2
+        SN[SN_WRENCH_T] = t_us
+        SN[SN_FORCE] = f0
+        SN[SN_FORCE + 1] = f1
+        SN[SN_FORCE + 2] = f2
+        SN[SN_TORQUE] = g0
+        SN[SN_TORQUE + 1] = g1
+        SN[SN_TORQUE + 2] = g2
         return
     cap = BUF.shape[0]
     head = BI[0]
     cnt = BI[1]
+    if cnt == cap:
+        head = (head + 1) % cap
+        cnt -= 1
     k = (head + cnt) % cap
-    BUF[k, 0] = t_us
-    BUF[k, 1] = f0
-    BUF[k, 2] = f1
-    BUF[k, 3] = f2
-    BUF[k, 4] = g0
-    BUF[k, 5] = g1
-    BUF[k, 6] = g2
+    BUF[k, BUF_T] = t_us
+    BUF[k, BUF_FORCE] = f0
+    BUF[k, BUF_FORCE + 1] = f1
+    BUF[k, BUF_FORCE + 2] = f2
+    BUF[k, BUF_TORQUE] = g0
+    BUF[k, BUF_TORQUE + 1] = g1
+    BUF[k, BUF_TORQUE + 2] = g2
     cnt += 1
     cutoff = t_us - delay
-    while cnt > 1 and BUF[(head + 1) % cap, 0] <= cutoff:
+    while cnt > 1 and BUF[(head + 1) % cap, BUF_T] <= cutoff:
         head = (head + 1) % cap
         cnt -= 1
     BI[0] = head
     BI[1] = cnt
-    S[WTS] = BUF[head, 0]
+    SN[SN_WRENCH_T] = BUF[head, BUF_T]
     for i in range(3):
-        S[FORCE + i] = BUF[head, 1 + i]
-        S[TORQ + i] = BUF[head, 4 + i]
+        SN[SN_FORCE + i] = BUF[head, BUF_FORCE + i]
+        SN[SN_TORQUE + i] = BUF[head, BUF_TORQUE + i]
 
 
-@njit(cache=True)
-def estimate(S, P, RNG):
-    """Sensors.estimate into S[EPOS..ERATE]."""
-    s = P[P_SIG + CH_POS]
+@njit
+def estimate(SN, SP, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
+    """The state estimate into SN: truth + noise; the attitude noise a small body rotation
+    (rotation vector with i.i.d. N(0, sigma) components), q (x) dq renormalised."""
+    s = SP[SP_SIGMA + CH_POS]
     if s > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_POS])
-        S[EPOS] = S[PX] + s * n0
-        S[EPOS + 1] = S[PY] + s * n1
-        S[EPOS + 2] = S[PZ] + s * n2
+        n0, n1, n2 = normal3(RNG[CH_POS])
+        SN[SN_EPOS] = p0 + s * n0
+        SN[SN_EPOS + 1] = p1 + s * n1
+        SN[SN_EPOS + 2] = p2 + s * n2
     else:
-        S[EPOS] = S[PX]
-        S[EPOS + 1] = S[PY]
-        S[EPOS + 2] = S[PZ]
-    s = P[P_SIG + CH_VEL]
+        SN[SN_EPOS] = p0
+        SN[SN_EPOS + 1] = p1
+        SN[SN_EPOS + 2] = p2
+    s = SP[SP_SIGMA + CH_VEL]
     if s > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_VEL])
-        S[EVEL] = S[VX] + s * n0
-        S[EVEL + 1] = S[VY] + s * n1
-        S[EVEL + 2] = S[VZ] + s * n2
+        n0, n1, n2 = normal3(RNG[CH_VEL])
+        SN[SN_EVEL] = v0 + s * n0
+        SN[SN_EVEL + 1] = v1 + s * n1
+        SN[SN_EVEL + 2] = v2 + s * n2
     else:
-        S[EVEL] = S[VX]
-        S[EVEL + 1] = S[VY]
-        S[EVEL + 2] = S[VZ]
-    qw = S[QW]
-    qx = S[QX]
-    qy = S[QY]
-    qz = S[QZ]
-    S[EQ] = qw
-    S[EQ + 1] = qx
-    S[EQ + 2] = qy
-    S[EQ + 3] = qz
-    s = P[P_SIG + CH_ATT]
+        SN[SN_EVEL] = v0
+        SN[SN_EVEL + 1] = v1
+        SN[SN_EVEL + 2] = v2
+    SN[SN_EQUAT] = qw
+    SN[SN_EQUAT + 1] = qx
+    SN[SN_EQUAT + 2] = qy
+    SN[SN_EQUAT + 3] = qz
+    s = SP[SP_SIGMA + CH_ATT]
     if s > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_ATT])
+        n0, n1, n2 = normal3(RNG[CH_ATT])
         e0 = s * n0
         e1 = s * n1
         e2 = s * n2
@@ -848,411 +839,112 @@ def estimate(S, P, RNG):
             ry = qw * dy - qx * dz + qy * dw + qz * dx
             rz = qw * dz + qx * dy - qy * dx + qz * dw
             inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-            S[EQ] = rw * inv
-            S[EQ + 1] = rx * inv
-            S[EQ + 2] = ry * inv
-            S[EQ + 3] = rz * inv
-    s = P[P_SIG + CH_RATE]
+            SN[SN_EQUAT] = rw * inv
+            SN[SN_EQUAT + 1] = rx * inv
+            SN[SN_EQUAT + 2] = ry * inv
+            SN[SN_EQUAT + 3] = rz * inv
+    s = SP[SP_SIGMA + CH_RATE]
     if s > 0.0:
-        n0, n1, n2 = _normal3(RNG[CH_RATE])
-        S[ERATE] = S[WX] + s * n0
-        S[ERATE + 1] = S[WY] + s * n1
-        S[ERATE + 2] = S[WZ] + s * n2
+        n0, n1, n2 = normal3(RNG[CH_RATE])
+        SN[SN_ERATE] = w0 + s * n0
+        SN[SN_ERATE + 1] = w1 + s * n1
+        SN[SN_ERATE + 2] = w2 + s * n2
     else:
-        S[ERATE] = S[WX]
-        S[ERATE + 1] = S[WY]
-        S[ERATE + 2] = S[WZ]
+        SN[SN_ERATE] = w0
+        SN[SN_ERATE + 1] = w1
+        SN[SN_ERATE + 2] = w2
 
 
-@njit(cache=True)
+# ---------------------------------------------------------------------------------------------
+# the rate loop
+
+@njit
 def _clamp(x, lo, hi):
     return lo if x < lo else (hi if x > hi else x)
 
 
-@njit(cache=True)
-def rate_torque(S, P, i):
-    """Autopilot.rate_torque for physics substep i (gyro, force and torque: the latest samples
-    in S)."""
-    if S[ARMED] == 0.0:
+@njit
+def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, qx, qy, qz):
+    """Body torque command (FRD N m) for physics substep i of the period.
+
+    (gx, gy, gz): measured body rates (FRD rad/s); (fx, fy, fz), (qx, qy, qz): the tool sensor's
+    latest sample (environment on the tool, body FRD, N and N m at the tip).
+    paper (THEORY 9, corrected (18)): tau = w x J w + J (wdot_ff - beta (w - w_d)) - tau_c with
+    tau_c = d x f + tau_tip; pid: PX4-style rate PID (P, I with anti-windup at
+    PID_I_LIMIT_FRACTION of the max torque, frozen while landed, D on the measured rate) + w x J w.
+    Disarmed: zero."""
+    if R[R_ARMED] == 0.0:
         return 0.0, 0.0, 0.0
-    gx = S[GYRO]
-    gy = S[GYRO + 1]
-    gz = S[GYRO + 2]
-    wdx = S[WD0] + i * S[DWD]
-    wdy = S[WD0 + 1] + i * S[DWD + 1]
-    wdz = S[WD0 + 2] + i * S[DWD + 2]
-    jx = P[P_AJ]
-    jy = P[P_AJ + 1]
-    jz = P[P_AJ + 2]
+    wdx = R[R_WD0] + i * R[R_DWD]
+    wdy = R[R_WD0 + 1] + i * R[R_DWD + 1]
+    wdz = R[R_WD0 + 2] + i * R[R_DWD + 2]
+    jx = RP[RP_J]
+    jy = RP[RP_J + 1]
+    jz = RP[RP_J + 2]
+    # w x J w (diagonal J)
     cx = (jz - jy) * gy * gz
     cy = (jx - jz) * gz * gx
     cz = (jy - jx) * gx * gy
-    if P[P_PAPER] != 0.0:
-        fx = S[FORCE]
-        fy = S[FORCE + 1]
-        fz = S[FORCE + 2]
-        d1 = P[P_AD]
-        d2 = P[P_AD + 1]
-        d3 = P[P_AD + 2]
-        tcx = d2 * fz - d3 * fy + S[TORQ]
-        tcy = d3 * fx - d1 * fz + S[TORQ + 1]
-        tcz = d1 * fy - d2 * fx + S[TORQ + 2]
-        b = P[P_BETA]
-        return (cx + jx * (S[WFF] - b * (gx - wdx)) - tcx,
-                cy + jy * (S[WFF + 1] - b * (gy - wdy)) - tcy,
-                cz + jz * (S[WFF + 2] - b * (gz - wdz)) - tcz)
-    dt = P[P_APDT]
+    if RP[RP_PAPER] != 0.0:
+        d1 = RP[RP_TIP_OFFSET]
+        d2 = RP[RP_TIP_OFFSET + 1]
+        d3 = RP[RP_TIP_OFFSET + 2]
+        # tau_c = d x f + tau_tip (torque of the contact about the centre of mass)
+        tcx = d2 * fz - d3 * fy + qx
+        tcy = d3 * fx - d1 * fz + qy
+        tcz = d1 * fy - d2 * fx + qz
+        b = RP[RP_BETA]
+        return (cx + jx * (R[R_WFF] - b * (gx - wdx)) - tcx,
+                cy + jy * (R[R_WFF + 1] - b * (gy - wdy)) - tcy,
+                cz + jz * (R[R_WFF + 2] - b * (gz - wdz)) - tcz)
+    dt = RP[RP_DT]
     ex = wdx - gx
     ey = wdy - gy
     ez = wdz - gz
-    if S[APLANDED] == 0.0:
+    if R[R_LANDED] == 0.0:
         for k in range(3):
             e = ex if k == 0 else (ey if k == 1 else ez)
-            lim = 0.3 * P[P_APMT + k]
-            S[PIDI + k] = _clamp(S[PIDI + k] + P[P_PIDI + k] * e * dt, -lim, lim)
-    if S[HASPREV] == 0.0:
+            lim = PID_I_LIMIT_FRACTION * RP[RP_TORQUE_MAX + k]
+            R[R_PID_INT + k] = _clamp(R[R_PID_INT + k] + RP[RP_PID_I + k] * e * dt, -lim, lim)
+    if R[R_HAS_PREV] == 0.0:
         ddx = ddy = ddz = 0.0
     else:
         inv = 1.0 / dt
-        ddx = (gx - S[PREVG]) * inv
-        ddy = (gy - S[PREVG + 1]) * inv
-        ddz = (gz - S[PREVG + 2]) * inv
-    S[PREVG] = gx
-    S[PREVG + 1] = gy
-    S[PREVG + 2] = gz
-    S[HASPREV] = 1.0
-    return (cx + P[P_PIDP] * ex + S[PIDI] - P[P_PIDD] * ddx,
-            cy + P[P_PIDP + 1] * ey + S[PIDI + 1] - P[P_PIDD + 1] * ddy,
-            cz + P[P_PIDP + 2] * ez + S[PIDI + 2] - P[P_PIDD + 2] * ddz)
-
-
-@njit(cache=True)
-def period(S, P, RNG, BUF, BI, EV, j0, n_sub):
-    """One control period of n_sub physics steps from physics step count j0 (see module doc).
-    Returns the number of events written to EV (each with its step index j)."""
-    nev = 0
-    dt = P[P_DT]
-    rate = np.int64(P[P_RATE])
-    thrust = S[THRCMD]
-    j = j0
-    for i in range(n_sub):
-        t0, t1, t2 = rate_torque(S, P, i)
-        j += 1
-        nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
-        _imu(S, P, RNG)
-        _wrench_sensor(S, P, RNG, BUF, BI, float((j * 1_000_000) // rate))
-    estimate(S, P, RNG)
-    return nev
-
-
-@njit(cache=True)
-def period_io(S, P, RNG, BUF, BI, EV, j0, n_sub, ctl):
-    """`period` with the autopilot's inputs of the period as one tuple (cheaper to pass than
-    array writes from Python): ctl = (armed, thrust_n, wd0[3], dwd[3], wdot_ff[3], ext[3])."""
-    S[ARMED] = ctl[0]
-    S[THRCMD] = ctl[1]
-    for k in range(3):
-        S[WD0 + k] = ctl[2 + k]
-        S[DWD + k] = ctl[5 + k]
-        S[WFF + k] = ctl[8 + k]
-        S[EXT + k] = ctl[11 + k]
-    return period(S, P, RNG, BUF, BI, EV, j0, n_sub)
+        ddx = (gx - R[R_PREV_GYRO]) * inv
+        ddy = (gy - R[R_PREV_GYRO + 1]) * inv
+        ddz = (gz - R[R_PREV_GYRO + 2]) * inv
+    R[R_PREV_GYRO] = gx
+    R[R_PREV_GYRO + 1] = gy
+    R[R_PREV_GYRO + 2] = gz
+    R[R_HAS_PREV] = 1.0
+    return (cx + RP[RP_PID_P] * ex + R[R_PID_INT] - RP[RP_PID_D] * ddx,
+            cy + RP[RP_PID_P + 1] * ey + R[R_PID_INT + 1] - RP[RP_PID_D + 1] * ddy,
+            cz + RP[RP_PID_P + 2] * ez + R[R_PID_INT + 2] - RP[RP_PID_D + 2] * ddz)
 
 
 # ---------------------------------------------------------------------------------------------
-# the Python side: pack the reference objects into arrays, run, write back
+# one control period
 
-_CHANNELS = ("gyro", "accel", "position", "velocity", "attitude", "rate", "force", "torque")
-_EVENT_KIND = {EV_COLL_BODY: "collision", EV_COLL_GROUND: "collision", EV_HARD: "hard_landing",
-               EV_CONTACT: "contact", EV_LOST: "contact_lost"}
-
-
-def _params(ph, se, ap, rate_hz: int) -> np.ndarray:
-    P = np.zeros(P_SIZE)
-    m = ph.mass_kg
-    jx, jy, jz = ph.inertia_kg_m2
-    P[P_MASS] = m
-    P[P_INVM] = 1.0 / float(m)
-    P[P_G] = G_M_S2
-    P[P_JX:P_JX + 3] = (jx, jy, jz)
-    P[P_IJX:P_IJX + 3] = (1.0 / jx, 1.0 / jy, 1.0 / jz)
-    P[P_CX:P_CX + 3] = (jz - jy, jx - jz, jy - jx)
-    P[P_D0:P_D0 + 3] = ph.tip_offset_frd_m
-    surf = ph.surface
-    if surf.kind == "plane":
-        P[P_SKIND] = 0.0
-        P[P_S0:P_S0 + 3] = surf.n
-        P[P_S3] = surf.c
-    else:
-        P[P_SKIND] = 1.0 if surf.kind == "sphere" else 2.0
-        P[P_S0:P_S0 + 3] = surf.center
-        P[P_S3] = surf.r
-    P[P_K:P_K + 4] = ph._tool
-    P[P_KG:P_KG + 4] = ph._ground
-    pts = tuple(ph.feet_frd_m) + tuple(ph.arm_ends_frd_m)
-    for i, b in enumerate(pts):
-        P[P_PTS + 3 * i:P_PTS + 3 * i + 3] = b
-    feet = ph.feet_frd_m
-    sxy = max(abs(float(b[0])) for b in feet)
-    lg = max(float(b[2]) for b in feet)
-    P[P_SXY] = sxy
-    P[P_LG] = lg
-    P[P_REACH] = math.sqrt(2.0 * sxy * sxy + lg * lg)
-    P[P_MOBT] = ph._mob_tool
-    P[P_LEVF] = ph._lever_feet
-    P[P_LEVA] = ph._lever_all
-    P[P_TIPR] = ph._tip_reach
-    P[P_ARMR] = ph.arm_radius_m
-    P[P_HARD] = ph.hard_landing_speed_m_s
-    P[P_GREACH] = ph._ground_reach
-    P[P_SXY2] = ph._sxy
-    P[P_LGH] = ph.landing_gear_height_m
-    P[P_TMAX] = ph.max_thrust_n
-    P[P_TQMAX:P_TQMAX + 3] = ph.max_torque_nm
-    P[P_TAU] = ph.motor_time_constant_s
-    P[P_DT] = ap.dt_s
-    P[P_PAPER] = 1.0 if ap.controller == "paper" else 0.0
-    P[P_BETA] = ap.beta
-    P[P_AJ:P_AJ + 3] = (ap.jx, ap.jy, ap.jz)
-    P[P_AD:P_AD + 3] = (ap.d1, ap.d2, ap.d3)
-    P[P_PIDP:P_PIDP + 3] = ap.pid_p
-    P[P_PIDI:P_PIDI + 3] = ap.pid_i
-    P[P_PIDD:P_PIDD + 3] = ap.pid_d
-    P[P_APMT:P_APMT + 3] = ap.max_torque_nm
-    P[P_APDT] = ap.dt_s
-    P[P_SIG:P_SIG + 8] = (se.gyro_noise_rad_s, se.accel_noise_m_s2, se.position_noise_m,
-                          se.velocity_noise_m_s, se.attitude_noise_rad, se.rate_noise_rad_s,
-                          se.force_noise_n, se.torque_noise_nm)
-    P[P_BIAS:P_BIAS + 3] = se.force_bias_n
-    P[P_DELAY] = se.force_delay_us
-    P[P_RATE] = rate_hz
-    return P
-
-
-def supported(ph, se, ap) -> bool:
-    """Whether the kernel reproduces these objects (the stock classes, nothing patched)."""
-    from .autopilot import Autopilot
-    from .physics import Physics
-    from .sensors import Sensors
-
-    return (type(ph) is Physics and type(se) is Sensors and type(ap) is Autopilot
-            and getattr(ph.surface, "kind", None) in ("plane", "sphere", "cylinder")
-            and ap.controller in ("paper", "pid"))
-
-
-class PlantAccel:
-    """The compiled control period for one PlantCore (its Physics, Sensors, Autopilot).
-
-    `load()` copies the Python objects' state into the arrays (after anything changed them in
-    Python), `run(core)` runs one period and writes everything back (physics attributes, sensor
-    samples, estimate, rate-loop state) and returns the events as (j, kind, text) tuples,
-    `store()` gives the random streams and the delay buffer back to the `Sensors` object (before
-    Python code samples the sensors again)."""
-
-    def __init__(self, core):
-        ph, se, ap = core.physics, core.sensors, core.autopilot
-        self.ph, self.se, self.ap = ph, se, ap
-        self.P = _params(ph, se, ap, core.physics_rate_hz)
-        self.S = np.zeros(S_SIZE)
-        self.RNG = np.zeros((8, 625), dtype=np.uint32)
-        cap = int(se.force_delay_us * core.physics_rate_hz // 1_000_000) + 4
-        self.BUF = np.zeros((cap, 7))
-        self.BI = np.zeros(2, dtype=np.int64)
-        self.EV = np.zeros((EV_MAX, 5))
-        self.n_sub = core.n_sub
-        self.pid = ap.controller != "paper"
-        self.load(core)
-        # compile (first use in this process; cached on disk) before anything waits on a step
-        period_io(self.S.copy(), self.P, self.RNG.copy(), self.BUF.copy(), self.BI.copy(),
-                  np.zeros((EV_MAX, 5)), 0, self.n_sub, (0.0,) * 14)
-
-    # ---------------------------------------------------------------- state transfer
-    def load(self, core) -> None:
-        """Python objects -> arrays (the whole state)."""
-        ph, se = self.ph, self.se
-        S = self.S
-        S[0:13] = (*ph.pos, *ph.vel, *ph.quat, *ph.omega)
-        S[THR] = ph.thrust_n
-        S[TQ:TQ + 3] = ph.torque_frd_nm
-        S[WN:WN + 6] = ph._wrench_now
-        S[NEAR] = 1.0 if ph._near else 0.0
-        S[GAM] = ph._gamma_bound
-        S[OM2] = ph._omega2_bound
-        S[HOR] = ph._horizon_s
-        S[COLL_PREV] = 1.0 if ph._collision else 0.0
-        S[GND_PREV] = 1.0 if ph._on_ground else 0.0
-        S[INC_PREV] = 1.0 if ph._in_contact else 0.0
-        S[LAG_DT] = ph._lag_dt
-        S[LAG_A] = ph._lag_a
-        S[NSUB] = ph.substeps
-        S[TIP:TIP + 3] = ph.tip_ned_m
-        S[TIPV:TIPV + 3] = ph.tip_vel_ned_m_s
-        S[H] = ph.h_m
-        S[NRM:NRM + 3] = ph.normal_ned
-        S[FE:FE + 3] = ph.contact_force_ned_n
-        S[FB:FB + 3] = ph.contact_force_frd_n
-        S[TC:TC + 3] = ph.contact_torque_frd_nm
-        S[GF:GF + 3] = ph.ground_force_ned_n
-        S[INC] = ph.in_contact
-        S[ONG] = ph.on_ground
-        S[FEET] = ph.feet_in_contact
-        S[LANDED] = ph.landed
-        S[COLL] = ph.collision
-        S[SF:SF + 3] = ph.specific_force_frd_m_s2
-        S[GYRO:GYRO + 3] = core.gyro
-        S[ACC:ACC + 3] = core.accel
-        S[FORCE:FORCE + 3] = core.force
-        S[TORQ:TORQ + 3] = core.torque
-        S[WTS] = core.wrench_time_us
-        for k, name in enumerate(_CHANNELS):
-            st = se._rng[name].getstate()[1]
-            self.RNG[k, :] = st
-        buf = list(se._buf)
-        cap = self.BUF.shape[0]
-        if len(buf) > cap:
-            raise RuntimeError("force sensor buffer larger than the kernel's ring")
-        self.BI[0] = 0
-        self.BI[1] = len(buf)
-        for i, (t, f, tq) in enumerate(buf):
-            self.BUF[i, 0] = t
-            self.BUF[i, 1:4] = f
-            self.BUF[i, 4:7] = tq
-
-    def store(self) -> None:
-        """Everything the per-period write-back leaves out, back into the Python objects: the
-        physics' private step state (contact wrench, substep bounds, event flags, lag), the
-        random streams and the force sensor's delay buffer (call before Python code steps the
-        physics or samples the sensors again)."""
-        ph = self.ph
-        v = self.S.tolist()
-        ph._wrench_now = tuple(v[WN:WN + 6])
-        ph._near = v[NEAR] != 0.0
-        ph._gamma_bound = v[GAM]
-        ph._omega2_bound = v[OM2]
-        ph._horizon_s = v[HOR]
-        ph._collision = v[COLL_PREV] != 0.0
-        ph._on_ground = v[GND_PREV] != 0.0
-        ph._in_contact = v[INC_PREV] != 0.0
-        ph._lag_dt = v[LAG_DT]
-        ph._lag_a = v[LAG_A]
-        se = self.se
-        for k, name in enumerate(_CHANNELS):
-            se._rng[name].setstate((3, tuple(int(x) for x in self.RNG[k]), None))
-        se._buf.clear()
-        cap = self.BUF.shape[0]
-        head, cnt = int(self.BI[0]), int(self.BI[1])
-        for i in range(cnt):
-            row = self.BUF[(head + i) % cap].tolist()
-            se._buf.append((int(row[0]), (row[1], row[2], row[3]), (row[4], row[5], row[6])))
-
-    # ---------------------------------------------------------------- one period
-    def run(self, core) -> list:
-        ap, ph = self.ap, self.ph
-        S = self.S
-        w0, dw, ff = ap.wd0, ap.dwd, ap.wdot_ff
-        ex, ey, ez = ph.external_force_ned_n
-        ctl = (1.0 if ap.armed else 0.0, float(ap.thrust_n), float(w0[0]), float(w0[1]),
-               float(w0[2]), float(dw[0]), float(dw[1]), float(dw[2]), float(ff[0]),
-               float(ff[1]), float(ff[2]), float(ex), float(ey), float(ez))
-        pid = self.pid
-        if pid:
-            S[APLANDED] = 1.0 if ap.landed else 0.0
-            S[PIDI:PIDI + 3] = ap.pid_int
-            pg = ap.prev_gyro
-            if pg is None:
-                S[HASPREV] = 0.0
-            else:
-                S[HASPREV] = 1.0
-                S[PREVG:PREVG + 3] = pg
-        nev = period_io(S, self.P, self.RNG, self.BUF, self.BI, self.EV, core._j, self.n_sub,
-                        ctl)
-        self.write_back(core)
-        if not nev:
-            return ()
-        return self._events(nev)
-
-    def load_rate_loop(self, core) -> None:
-        """The autopilot's PID state into S (the fast loop runs the rate loop itself)."""
-        ap = self.ap
-        S = self.S
-        if self.pid:
-            S[APLANDED] = 1.0 if ap.landed else 0.0
-            S[PIDI:PIDI + 3] = ap.pid_int
-            pg = ap.prev_gyro
-            if pg is None:
-                S[HASPREV] = 0.0
-            else:
-                S[HASPREV] = 1.0
-                S[PREVG:PREVG + 3] = pg
-        S[EXT:EXT + 3] = [float(c) for c in self.ph.external_force_ned_n]
-
-    def write_back(self, core) -> None:
-        """S -> the Physics attributes, the core's sensor samples and estimate, the PID state."""
-        ap, ph = self.ap, self.ph
-        pid = self.pid
-        v = self.S.tolist()
-        ph.pos = v[0:3]
-        ph.vel = v[3:6]
-        ph.quat = v[6:10]
-        ph.omega = v[10:13]
-        ph.thrust_n = v[THR]
-        ph.torque_frd_nm = v[TQ:TQ + 3]
-        ph.substeps = int(v[NSUB])
-        ph.tip_ned_m = v[TIP:TIP + 3]
-        ph.tip_vel_ned_m_s = v[TIPV:TIPV + 3]
-        ph.h_m = v[H]
-        ph.normal_ned = v[NRM:NRM + 3]
-        ph.contact_force_ned_n = v[FE:FE + 3]
-        ph.contact_force_frd_n = v[FB:FB + 3]
-        ph.contact_torque_frd_nm = v[TC:TC + 3]
-        ph.ground_force_ned_n = v[GF:GF + 3]
-        ph.in_contact = v[INC] != 0.0
-        ph.on_ground = v[ONG] != 0.0
-        ph.feet_in_contact = int(v[FEET])
-        ph.landed = v[LANDED] != 0.0
-        ph.collision = v[COLL] != 0.0
-        ph.specific_force_frd_m_s2 = v[SF:SF + 3]
-        core.gyro = (v[GYRO], v[GYRO + 1], v[GYRO + 2])
-        core.accel = (v[ACC], v[ACC + 1], v[ACC + 2])
-        core.force = (v[FORCE], v[FORCE + 1], v[FORCE + 2])
-        core.torque = (v[TORQ], v[TORQ + 1], v[TORQ + 2])
-        core.wrench_time_us = int(v[WTS])
-        core.estimate = ((v[EPOS], v[EPOS + 1], v[EPOS + 2]), (v[EVEL], v[EVEL + 1], v[EVEL + 2]),
-                         (v[EQ], v[EQ + 1], v[EQ + 2], v[EQ + 3]),
-                         (v[ERATE], v[ERATE + 1], v[ERATE + 2]))
-        if pid:
-            ap.pid_int = v[PIDI:PIDI + 3]
-            if v[HASPREV] != 0.0:
-                ap.prev_gyro = (v[PREVG], v[PREVG + 1], v[PREVG + 2])
-
-    def _events(self, nev: int) -> list:
-        """(j, kind, text) of the period's events, texts as Physics._derive writes them."""
-        ph = self.ph
-        out = []
-        if nev > EV_MAX:
-            raise RuntimeError("more physics events in one period than the kernel holds")
-        for j, code, a, b, c in self.EV[:nev].tolist():
-            code = int(code)
-            if code == EV_COLL_BODY:
-                text = (f"body sphere touches the surface: h at the centre of mass {a:.3f} m < "
-                        f"arm radius {ph.arm_radius_m:g} m")
-            elif code == EV_COLL_GROUND:
-                text = "arm or body touches the ground"
-            elif code == EV_HARD:
-                text = f"touch-down at {a:.2f} m/s > {ph.hard_landing_speed_m_s:g} m/s"
-            elif code == EV_CONTACT:
-                text = f"tool tip touches the surface at ({a:.3f}, {b:.3f}, {c:.3f}) m NED"
-            else:
-                text = "tool tip left the surface"
-            out.append((int(j), _EVENT_KIND[code], text))
-        return out
-
-
-def warm_up() -> None:
-    """Compile (or load from the cache) the period kernel now, on a throw-away state."""
-    from mission.model import Mission
-
-    from .core import PlantCore
-
-    core = PlantCore(Mission(), accel=True)
-    core.step()
+@njit
+def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
+    """One control period of n_sub physics steps from physics step count j0 at rate_hz (see the
+    module doc). Returns the number of events written to EV (each with its step index j)."""
+    nev = 0
+    dt = RP[RP_DT]
+    rate = np.int64(rate_hz)
+    thrust = R[R_THRUST_CMD]
+    j = j0
+    for i in range(n_sub):
+        t0, t1, t2 = rate_torque(R, RP, i, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2],
+                                 SN[SN_FORCE], SN[SN_FORCE + 1], SN[SN_FORCE + 2],
+                                 SN[SN_TORQUE], SN[SN_TORQUE + 1], SN[SN_TORQUE + 2])
+        j += 1
+        nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
+        imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
+            S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
+        wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
+                      float((j * 1_000_000) // rate))
+    estimate(SN, SP, RNG, S[S_POS], S[S_POS + 1], S[S_POS + 2], S[S_VEL], S[S_VEL + 1],
+             S[S_VEL + 2], S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2], S[S_QUAT + 3], S[S_OMEGA],
+             S[S_OMEGA + 1], S[S_OMEGA + 2])
+    return nev

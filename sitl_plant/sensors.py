@@ -1,50 +1,34 @@
 """Seeded sensor models of the plant: IMU, state estimate, tool force/torque sensor.
 
-Pure core: reads a `physics.Physics` state, returns plain tuples. Deterministic: every sensor
+Pure core: reads a `physics.Physics` state (or anything with its attributes), returns plain
+tuples. The arithmetic lives once in `sitl_plant.kernels` (`imu`, `wrench_sensor`, `estimate`);
+`Sensors` holds their arrays (`SN` latest samples, `SP` constants, `RNG` the streams, `BUF`/`BI`
+the force sensor's delay ring) and is their named view. Deterministic: every sensor
 channel has its own `random.Random` stream, seeded from (seed, channel name) through Python's
 SHA-512 string seeding (independent of PYTHONHASHSEED and of the other channels), so changing one
 sensor's noise, or how often it is sampled, never changes another sensor's numbers. A channel with
 zero noise draws nothing and returns the truth exactly. Noise values are per-sample standard
 deviations from the mission's [sensors] section; Gaussian draws are an inline Box-Muller on the
-channel's `random()` (three normals from four uniforms per 3-vector: about half the cost of
-three `Random.gauss` calls, which matters at 1 kHz).
+channel's `random()` (three normals from four uniforms per 3-vector); the kernels run the
+Mersenne Twister themselves on the state `random.Random` seeds, number for number.
 
 Frames: world NED, body FRD, quaternion (w, x, y, z) body -> NED.
 """
 
 from __future__ import annotations
 
-import math
 import random
-from collections import deque
+
+import numpy as np
+
+from . import kernels as K
+from .kernels import CHANNELS
 
 __all__ = ["Sensors", "CHANNELS"]
-
-CHANNELS = ("gyro", "accel", "position", "velocity", "attitude", "rate", "force", "torque")
-"""Names of the independent random streams."""
 
 
 def _stream(seed: int, name: str) -> random.Random:
     return random.Random(f"aerotool-sensors:{seed}:{name}")
-
-
-def _normal3(rng: random.Random):
-    """A function returning three independent N(0, 1) draws from `rng` (Box-Muller on two pairs,
-    the fourth value discarded: four uniforms per call, no state besides the stream)."""
-    rnd = rng.random
-    log = math.log
-    sqrt = math.sqrt
-    cos = math.cos
-    sin = math.sin
-    two_pi = 2.0 * math.pi
-
-    def normal3():
-        a = sqrt(-2.0 * log(1.0 - rnd()))
-        t = two_pi * rnd()
-        b = sqrt(-2.0 * log(1.0 - rnd()))
-        return a * cos(t), a * sin(t), b * cos(two_pi * rnd())
-
-    return normal3
 
 
 class Sensors:
@@ -80,33 +64,41 @@ class Sensors:
         self.torque_noise_nm = float(s.torque_noise_nm)
         self.force_bias_n = tuple(float(c) for c in s.force_bias_n)
         self.force_delay_us = int(round(float(s.force_delay_s) * 1e6))
-        self._rng = {name: _stream(self.seed, name) for name in CHANNELS}
-        self._n3 = {name: _normal3(r) for name, r in self._rng.items()}
-        for name in CHANNELS:
-            setattr(self, "_n3_" + name, self._n3[name])
-        self._buf = deque()
+        self.SP = SP = np.zeros(K.SP_SIZE)
+        SP[K.SP_SIGMA:K.SP_SIGMA + len(CHANNELS)] = (
+            self.gyro_noise_rad_s, self.accel_noise_m_s2, self.position_noise_m,
+            self.velocity_noise_m_s, self.attitude_noise_rad, self.rate_noise_rad_s,
+            self.force_noise_n, self.torque_noise_nm)
+        SP[K.SP_BIAS:K.SP_BIAS + 3] = self.force_bias_n
+        SP[K.SP_DELAY] = self.force_delay_us
+        self.SN = np.zeros(K.SN_SIZE)
+        self.SN[K.SN_EQUAT] = 1.0
+        self.RNG = np.zeros((len(CHANNELS), 625), dtype=np.uint32)
+        for k, name in enumerate(CHANNELS):
+            self.RNG[k, :] = _stream(self.seed, name).getstate()[1]
+        # the delay ring: the samples of one delay at the physics rate, with room to spare
+        held = self.force_delay_us * mission.plant.physics_rate_hz // 1_000_000
+        self.BUF = np.zeros((2 * held + 8, K.BUF_SIZE))
+        self.BI = np.zeros(2, dtype=np.int64)
 
     def reset(self) -> None:
         """Forget the force sensor's buffered samples (the random streams continue)."""
-        self._buf.clear()
+        self.BI[:] = 0
+
+    def stream(self, name: str) -> random.Random:
+        """A random.Random in the state the channel `name` has now (a copy, for tests)."""
+        r = random.Random()
+        r.setstate((3, tuple(int(x) for x in self.RNG[CHANNELS.index(name)]), None))
+        return r
 
     # ------------------------------------------------------------------ IMU
     def imu(self, phys):
         w0, w1, w2 = phys.omega
         a0, a1, a2 = phys.specific_force_frd_m_s2
-        sg = self.gyro_noise_rad_s
-        if sg > 0.0:
-            n0, n1, n2 = self._n3_gyro()
-            gyro = (w0 + sg * n0, w1 + sg * n1, w2 + sg * n2)
-        else:
-            gyro = (w0, w1, w2)
-        sa = self.accel_noise_m_s2
-        if sa > 0.0:
-            n0, n1, n2 = self._n3_accel()
-            accel = (a0 + sa * n0, a1 + sa * n1, a2 + sa * n2)
-        else:
-            accel = (a0, a1, a2)
-        return gyro, accel
+        K.imu(self.SN, self.SP, self.RNG, float(w0), float(w1), float(w2), float(a0), float(a1),
+              float(a2))
+        v = self.SN.tolist()
+        return (tuple(v[K.SN_GYRO:K.SN_GYRO + 3]), tuple(v[K.SN_ACCEL:K.SN_ACCEL + 3]))
 
     # ------------------------------------------------------------------ state estimate
     def estimate(self, phys):
@@ -114,71 +106,26 @@ class Sensors:
         v0, v1, v2 = phys.vel
         qw, qx, qy, qz = phys.quat
         w0, w1, w2 = phys.omega
-        s = self.position_noise_m
-        if s > 0.0:
-            n0, n1, n2 = self._n3_position()
-            pos = (p0 + s * n0, p1 + s * n1, p2 + s * n2)
-        else:
-            pos = (p0, p1, p2)
-        s = self.velocity_noise_m_s
-        if s > 0.0:
-            n0, n1, n2 = self._n3_velocity()
-            vel = (v0 + s * n0, v1 + s * n1, v2 + s * n2)
-        else:
-            vel = (v0, v1, v2)
-        s = self.attitude_noise_rad
-        if s > 0.0:
-            n0, n1, n2 = self._n3_attitude()
-            e0, e1, e2 = s * n0, s * n1, s * n2
-            ang = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            if ang > 0.0:
-                k = math.sin(0.5 * ang) / ang
-                dw, dx, dy, dz = math.cos(0.5 * ang), e0 * k, e1 * k, e2 * k
-                # q (x) dq: a rotation about the body axes
-                rw = qw * dw - qx * dx - qy * dy - qz * dz
-                rx = qw * dx + qx * dw + qy * dz - qz * dy
-                ry = qw * dy - qx * dz + qy * dw + qz * dx
-                rz = qw * dz + qx * dy - qy * dx + qz * dw
-                inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-                quat = (rw * inv, rx * inv, ry * inv, rz * inv)
-            else:
-                quat = (qw, qx, qy, qz)
-        else:
-            quat = (qw, qx, qy, qz)
-        s = self.rate_noise_rad_s
-        if s > 0.0:
-            n0, n1, n2 = self._n3_rate()
-            rates = (w0 + s * n0, w1 + s * n1, w2 + s * n2)
-        else:
-            rates = (w0, w1, w2)
-        return pos, vel, quat, rates
+        K.estimate(self.SN, self.SP, self.RNG, float(p0), float(p1), float(p2), float(v0),
+                   float(v1), float(v2), float(qw), float(qx), float(qy), float(qz), float(w0),
+                   float(w1), float(w2))
+        return self.latest_estimate()
+
+    def latest_estimate(self):
+        """The last `estimate` (pos, vel, quat, rates) without drawing again."""
+        v = self.SN.tolist()
+        return (tuple(v[K.SN_EPOS:K.SN_EPOS + 3]), tuple(v[K.SN_EVEL:K.SN_EVEL + 3]),
+                tuple(v[K.SN_EQUAT:K.SN_EQUAT + 4]), tuple(v[K.SN_ERATE:K.SN_ERATE + 3]))
 
     # ------------------------------------------------------------------ force/torque sensor
     def wrench(self, phys, t_us: int):
         f0, f1, f2 = phys.contact_force_frd_n        # R^T f_e (sensor frame = body FRD)
-        b0, b1, b2 = self.force_bias_n
-        f0 += b0
-        f1 += b1
-        f2 += b2
-        s = self.force_noise_n
-        if s > 0.0:
-            n0, n1, n2 = self._n3_force()
-            force = (f0 + s * n0, f1 + s * n1, f2 + s * n2)
-        else:
-            force = (f0, f1, f2)
-        s = self.torque_noise_nm
-        if s > 0.0:
-            n0, n1, n2 = self._n3_torque()
-            torque = (s * n0, s * n1, s * n2)
-        else:
-            torque = (0.0, 0.0, 0.0)
-        sample = (int(t_us), force, torque)
-        delay = self.force_delay_us
-        if delay <= 0:
-            return sample
-        buf = self._buf
-        buf.append(sample)
-        cutoff = sample[0] - delay
-        while len(buf) > 1 and buf[1][0] <= cutoff:
-            buf.popleft()
-        return buf[0]
+        K.wrench_sensor(self.SN, self.SP, self.RNG, self.BUF, self.BI, float(f0), float(f1),
+                        float(f2), float(int(t_us)))
+        return self.latest_wrench()
+
+    def latest_wrench(self):
+        """The last `wrench` sample (sample_time_us, force_frd_n, torque_frd_nm)."""
+        v = self.SN.tolist()
+        return (int(v[K.SN_WRENCH_T]), tuple(v[K.SN_FORCE:K.SN_FORCE + 3]),
+                tuple(v[K.SN_TORQUE:K.SN_TORQUE + 3]))

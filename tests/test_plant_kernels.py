@@ -1,23 +1,30 @@
-"""sitl_plant.kernels (numba) against the plain-Python reference: the same numbers, step for step.
+"""sitl_plant.kernels compiled (numba) against the same functions interpreted (AEROTOOL_NUMBA=0):
+the same numbers, step for step.
 
-PlantCore(accel=True) runs each control period in the compiled kernel, PlantCore(accel=False) in
-physics.Physics / sensors.Sensors / Autopilot.rate_torque. Both are driven through the same
-scripted inputs and every /truth record, telemetry snapshot and event must be identical (IEEE
-arithmetic in the same order, no fastmath: bit for bit, not just within 1e-12).
+The plant's arithmetic exists once (sitl_plant.kernels); `sitl_plant.jit.njit` compiles it or,
+with AEROTOOL_NUMBA=0 at import, leaves it plain Python. A subprocess with the switch off drives
+the same scripted scenarios as this process (compiled), and every /truth record, telemetry
+snapshot and event must be identical (IEEE arithmetic in the same order, no fastmath: bit for
+bit, not just within 1e-12).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import pickle
 import random
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from mission.model import G_M_S2, default_mission_path, load_mission
+from sitl_plant import jit
 from sitl_plant import kernels as K
 from sitl_plant.core import PlantCore
-from sitl_plant.sensors import _normal3, _stream
+from sitl_plant.sensors import _stream
 
 BASE = load_mission(default_mission_path())
 HOVER_NORM = BASE.vehicle.mass_kg * G_M_S2 / BASE.vehicle.max_thrust_n
@@ -35,7 +42,8 @@ def _drive(core, n, script):
     for k in range(n):
         script(core, k)
         core.step()
-        rec.append((core.truth(), core.telemetry(), [tuple(e) for e in core.drain_events()],
+        rec.append((core.truth(), tuple(core.telemetry()),
+                    [tuple(e) for e in core.drain_events()],
                     core.physics.substeps, core.physics.feet_in_contact,
                     tuple(core.physics.specific_force_frd_m_s2),
                     tuple(core.physics.ground_force_ned_n)))
@@ -52,7 +60,7 @@ def _offboard_push(push_n=3.0, start=300, stop=700):
         if k == start:
             core.physics.external_force_ned_n[:] = [push_n, 0.0, 0.0]
         if k == stop:
-            core.physics.external_force_ned_n[:] = [0.0, 0.0, 0.0]
+            core.physics.external_force_ned_n = [0.0, 0.0, 0.0]
     return script
 
 
@@ -66,6 +74,12 @@ def _drop(core, k):
         core.command(400, (0.0, 21196.0))
         half = math.radians(30.0)
         core.reset_state((0.0, 0.0, -2.0), (math.cos(half), math.sin(half), 0.0, 0.0))
+
+
+def _reset_midway(core, k):
+    core.setpoint(0.0, 0.0, 0.0, HOVER_NORM, core.t_us // 1000)
+    if k == 150:
+        core.reset_state((0.5, 0.1, -1.2), (0.99, 0.05, 0.0, 0.1), vel=(0.1, 0.0, 0.0))
 
 
 SCENARIOS = {
@@ -83,6 +97,7 @@ SCENARIOS = {
     "on the ground, idle": (BASE, 600, _idle),
     "hold in the air": (_hover(z=-0.5), 600, _idle),
     "dropped: hard landing and collision": (_hover(z=-2.0), 700, _drop),
+    "reset_state midway": (_hover(x=0.3), 300, _reset_midway),
     "sphere": (BASE.replace("surface", kind="sphere", center_ned_m=(1.2, 0.0, -1.5),
                             radius_m=0.5).replace("plant", start="hover",
                                                   start_position_ned_m=(0.45, 0.0, -1.5)),
@@ -94,24 +109,51 @@ SCENARIOS = {
 }
 
 
+def run_all() -> dict:
+    """Every scenario's records, the streams' next numbers, and which mode this process is in."""
+    out = {"compiled": jit.ENABLED, "accelerated": PlantCore(BASE).accelerated,
+           "period_is_plain_python": not hasattr(K.period, "py_func")}
+    for name, (mission, n, script) in SCENARIOS.items():
+        core = PlantCore(mission)
+        rec = _drive(core, n, script)
+        out[name] = (rec, core.sensors.stream("torque").random(), core.sensors.imu(core.physics))
+    return out
+
+
+@pytest.fixture(scope="module")
+def interpreted(tmp_path_factory):
+    path = tmp_path_factory.mktemp("interp") / "records.pkl"
+    env = dict(os.environ, AEROTOOL_NUMBA="0")
+    subprocess.run([sys.executable, __file__, str(path)], env=env, check=True, timeout=1800)
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    return run_all()
+
+
+def test_the_switch_compiles_or_leaves_plain_python(interpreted, compiled):
+    assert jit.ENABLED and compiled["compiled"] and compiled["accelerated"]
+    assert not compiled["period_is_plain_python"]
+    assert not interpreted["compiled"] and not interpreted["accelerated"]
+    assert interpreted["period_is_plain_python"]
+
+
 @pytest.mark.parametrize("name", list(SCENARIOS))
-def test_kernel_periods_equal_the_reference(name):
-    mission, n, script = SCENARIOS[name]
-    ref = PlantCore(mission, accel=False)
-    fast = PlantCore(mission, accel=True)
-    assert fast.accelerated and not ref.accelerated
-    a = _drive(ref, n, script)
-    b = _drive(fast, n, script)
-    for k, (x, y) in enumerate(zip(a, b)):
+def test_compiled_periods_equal_the_interpreted_ones(name, interpreted, compiled):
+    a, b = interpreted[name], compiled[name]
+    for k, (x, y) in enumerate(zip(a[0], b[0])):
         assert x == y, f"{name}: step {k} differs"
-    events = [e for r in a for e in r[2]]
-    kinds = {e[3] for e in events}
+    assert len(a[0]) == len(b[0]) and a[1:] == b[1:]
+    kinds = {e[3] for r in b[0] for e in r[2]}
     if "wall" in name or name in ("sphere", "cylinder", "PID rate loop", "motor lag"):
         assert "contact" in kinds                # the scenario reaches the contact code
     if "dropped" in name:
         assert {"hard_landing", "collision"} <= kinds
     if "stiff" in name:
-        assert max(r[3] for r in a) > 1          # substeps were needed
+        assert max(r[3] for r in b[0]) > 1       # substeps were needed
 
 
 def test_mt_random_is_pythons_random_number_for_number():
@@ -123,44 +165,39 @@ def test_mt_random_is_pythons_random_number_for_number():
     assert tuple(int(x) for x in st) == rng.getstate()[1]
 
 
-def test_normal3_draws_the_sensor_streams_numbers():
+def test_normal3_is_box_muller_on_the_sensor_stream():
     rng = _stream(3, "force")
     st = np.array(rng.getstate()[1], dtype=np.uint32)
-    ref = _normal3(_stream(3, "force"))
     for _ in range(500):
-        assert K._normal3(st) == ref()
-
-
-def test_reset_state_and_sync_keep_the_two_paths_together():
-    m = _hover(x=0.3)
-    cores = [PlantCore(m, accel=False), PlantCore(m, accel=True)]
-    out = []
-    for core in cores:
-        for k in range(150):
-            core.setpoint(0.0, 0.0, 0.0, HOVER_NORM, core.t_us // 1000)
-            core.step()
-        core.reset_state((0.5, 0.1, -1.2), (0.99, 0.05, 0.0, 0.1), vel=(0.1, 0.0, 0.0))
-        for k in range(150):
-            core.setpoint(0.0, 0.0, 0.0, HOVER_NORM, core.t_us // 1000)
-            core.step()
-        core.sync_sensors()           # the streams back in the Sensors object
-        out.append((core.truth(), core.telemetry(), core.sensors.imu(core.physics),
-                    core.sensors._rng["torque"].random()))
-    assert out[0] == out[1]
+        u = [rng.random() for _ in range(4)]
+        a = math.sqrt(-2.0 * math.log(1.0 - u[0]))
+        b = math.sqrt(-2.0 * math.log(1.0 - u[2]))
+        t = 2.0 * math.pi * u[1]
+        assert K.normal3(st) == (a * math.cos(t), a * math.sin(t),
+                                 b * math.cos(2.0 * math.pi * u[3]))
 
 
 def test_external_force_is_read_every_period():
-    m = _hover()
-    a, b = PlantCore(m, accel=False), PlantCore(m, accel=True)
-    for core in (a, b):
-        core.physics.external_force_ned_n = [0.0, 1.0, 0.0]     # a new list, not a mutation
-        for _ in range(50):
-            core.step()
-    assert a.truth() == b.truth() and a.physics.vel[1] > 0.0
+    core = PlantCore(_hover())
+    core.physics.external_force_ned_n = [0.0, 1.0, 0.0]     # a new list, not a mutation
+    for _ in range(50):
+        core.step()
+    assert core.physics.vel[1] > 0.0
+    assert list(core.physics.external_force_ned_n) == [0.0, 1.0, 0.0]
 
 
-def test_accel_follows_the_environment_switch(monkeypatch):
-    monkeypatch.setenv("AEROTOOL_NUMBA", "0")
-    assert not PlantCore(BASE).accelerated
-    monkeypatch.setenv("AEROTOOL_NUMBA", "1")
-    assert PlantCore(BASE).accelerated
+def test_layouts_are_generated_without_overlap():
+    for prefix, size in (("S_", K.S_SIZE), ("P_", K.P_SIZE), ("SN_", K.SN_SIZE),
+                         ("R_", K.R_SIZE), ("RP_", K.RP_SIZE)):
+        table = getattr(K, prefix + "FIELDS")
+        slots = sorted((off, n) for off, n in table.values())
+        assert slots[0][0] == 0 and sum(n for _, n in slots) == size
+        assert all(a + n == b for (a, n), (b, _) in zip(slots, slots[1:]))
+    assert K.S_POS == 0 and (K.S_VEL, K.S_QUAT, K.S_OMEGA) == (3, 6, 10)   # the RK4 state
+    with pytest.raises(ValueError):
+        jit.layout({}, "X_", [("A", 1), ("A", 2)])
+
+
+if __name__ == "__main__":
+    with open(sys.argv[1], "wb") as f:
+        pickle.dump(run_all(), f)
