@@ -448,10 +448,15 @@ class Autopilot:
         self.offboard_fresh = True
 
     def _hold_rates(self, wx: float, wy: float, wz: float) -> None:
-        self.wd0 = (wx, wy, wz)
-        self.wd_end = self.wd0
-        self.dwd = (0.0, 0.0, 0.0)
-        self.wdot_ff = (0.0, 0.0, 0.0)
+        """w_d = (wx, wy, wz) over the whole period, no feed-forward (R written directly)."""
+        R = self.R
+        R[K.R_WD0] = wx
+        R[K.R_WD0 + 1] = wy
+        R[K.R_WD0 + 2] = wz
+        for i in range(3):
+            R[K.R_DWD + i] = 0.0
+            R[K.R_WFF + i] = 0.0
+        self.wd_end = (float(wx), float(wy), float(wz))
 
     def _offboard(self, t_us: int) -> None:
         sp = self.sp_pending
@@ -580,8 +585,9 @@ class Autopilot:
         r12 = 2.0 * (y * z - w * x)
         r22 = 1.0 - 2.0 * (x * x + y * y)
         lam = tx * r02 + ty * r12 + tz * r22
-        self.thrust_n = _clamp(lam, 0.0, self.max_thrust_n)
-        self.setpoint_norm = self.thrust_n / self.max_thrust_n
+        thrust = _clamp(lam, 0.0, self.max_thrust_n)
+        self.thrust_n = thrust
+        self.setpoint_norm = thrust / self.max_thrust_n
         # desired attitude: body z along b3, heading target_yaw
         cy, sy = math.cos(self.target_yaw), math.sin(self.target_yaw)
         b2x, b2y, b2z = b3y * 0.0 - b3z * sy, b3z * cy - b3x * 0.0, b3x * sy - b3y * cy
@@ -624,7 +630,11 @@ def _r_vector(offset: int, doc: str):
         return tuple(self.R[offset:offset + 3].tolist())
 
     def set(self, value):
-        self.R[offset:offset + 3] = [float(c) for c in value]
+        R = self.R
+        x, y, z = value
+        R[offset] = x
+        R[offset + 1] = y
+        R[offset + 2] = z
     return property(get, set, doc=doc)
 
 
@@ -650,7 +660,11 @@ def _pid_int_get(self) -> list:
 
 
 def _pid_int_set(self, value) -> None:
-    self.R[K.R_PID_INT:K.R_PID_INT + 3] = [float(c) for c in value]
+    R = self.R
+    x, y, z = value
+    R[K.R_PID_INT] = x
+    R[K.R_PID_INT + 1] = y
+    R[K.R_PID_INT + 2] = z
 
 
 def _prev_gyro_get(self):

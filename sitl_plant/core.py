@@ -246,9 +246,10 @@ class PlantCore:
         self.k += 1
         self.t_us = (self.k * 1_000_000) // self.control_rate_hz
         self.counters["steps"] += 1
-        ap.landed = ph.landed
-        ap.h_m = ph.h_m
-        ap.normal_ned = ph.normal_ned
+        S = ph.S
+        ap.R[K.R_LANDED] = S[K.S_LANDED]                   # ap.landed = ph.landed
+        ap.h_m = float(S[K.S_H])
+        ap.normal_ned = S[K.S_NORMAL:K.S_NORMAL + 3].tolist()
 
     # ------------------------------------------------------------------ inputs
     def setpoint(self, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_norm: float,
@@ -332,18 +333,18 @@ class PlantCore:
 
     def truth(self) -> dict:
         """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
-        ph = self.physics
+        v = self.physics.S.tolist()
         return {
             "t_s": self.t_us * 1e-6,
-            "position_ned_m": [float(v) for v in ph.pos],
-            "velocity_ned_m_s": [float(v) for v in ph.vel],
-            "quaternion_wxyz": [float(v) for v in ph.quat],
-            "body_rates_frd_rad_s": [float(v) for v in ph.omega],
-            "tool_tip_ned_m": [float(v) for v in ph.tip_ned_m],
-            "tool_tip_velocity_ned_m_s": [float(v) for v in ph.tip_vel_ned_m_s],
-            "contact_force_ned_n": [float(v) for v in ph.contact_force_ned_n],
-            "h_m": float(ph.h_m),
-            "surface_normal_ned": [float(v) for v in ph.normal_ned],
-            "in_contact": bool(ph.in_contact),
-            "collision": bool(ph.collision),
+            "position_ned_m": v[K.S_POS:K.S_POS + 3],
+            "velocity_ned_m_s": v[K.S_VEL:K.S_VEL + 3],
+            "quaternion_wxyz": v[K.S_QUAT:K.S_QUAT + 4],
+            "body_rates_frd_rad_s": v[K.S_OMEGA:K.S_OMEGA + 3],
+            "tool_tip_ned_m": v[K.S_TIP:K.S_TIP + 3],
+            "tool_tip_velocity_ned_m_s": v[K.S_TIP_VEL:K.S_TIP_VEL + 3],
+            "contact_force_ned_n": v[K.S_F_NED:K.S_F_NED + 3],
+            "h_m": v[K.S_H],
+            "surface_normal_ned": v[K.S_NORMAL:K.S_NORMAL + 3],
+            "in_contact": v[K.S_IN_CONTACT] != 0.0,
+            "collision": v[K.S_COLLISION] != 0.0,
         }
