@@ -14,7 +14,7 @@ written back to the Python objects, before anything the compiled code does not d
 event of the controller (it then reports whether the controller step of that iteration is
 already done, `partial`), an autopilot mode / arming / failsafe change, an invalid sample or
 setpoint, physics events (contact, collision: emitted by Python), the time limit. The Python
-loop then does that step with the reference code, and tries again.
+loop then does that step with the per-step code (PlantCore, OffboardCore), and tries again.
 
 Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
 loop on disk keyed on this file only, so the cache stamp also covers the two kernel modules
