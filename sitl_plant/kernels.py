@@ -36,8 +36,6 @@ import math
 
 import numpy as np
 
-from mission.model import G_M_S2
-
 from .jit import layout, njit
 
 __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate",
@@ -864,10 +862,10 @@ def _clamp(x, lo, hi):
 
 
 @njit
-def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, qx, qy, qz):
+def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
     """Body torque command (FRD N m) for physics substep i of the period.
 
-    (gx, gy, gz): measured body rates (FRD rad/s); (fx, fy, fz), (qx, qy, qz): the tool sensor's
+    (gx, gy, gz): measured body rates (FRD rad/s); (fx, fy, fz), (mx, my, mz): the tool sensor's
     latest sample (environment on the tool, body FRD, N and N m at the tip).
     paper (THEORY 9, corrected (18)): tau = w x J w + J (wdot_ff - beta (w - w_d)) - tau_c with
     tau_c = d x f + tau_tip; pid: PX4-style rate PID (P, I with anti-windup at
@@ -890,9 +888,9 @@ def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, qx, qy, qz):
         d2 = RP[RP_TIP_OFFSET + 1]
         d3 = RP[RP_TIP_OFFSET + 2]
         # tau_c = d x f + tau_tip (torque of the contact about the centre of mass)
-        tcx = d2 * fz - d3 * fy + qx
-        tcy = d3 * fx - d1 * fz + qy
-        tcz = d1 * fy - d2 * fx + qz
+        tcx = d2 * fz - d3 * fy + mx
+        tcy = d3 * fx - d1 * fz + my
+        tcz = d1 * fy - d2 * fx + mz
         b = RP[RP_BETA]
         return (cx + jx * (R[R_WFF] - b * (gx - wdx)) - tcx,
                 cy + jy * (R[R_WFF + 1] - b * (gy - wdy)) - tcy,
