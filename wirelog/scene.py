@@ -15,17 +15,20 @@ Frames (Foxglove is frame-agnostic; these are the names the log uses):
   (the default root) for an upright view, `world` to see raw NED.
 
 All inputs are plain floats/tuples or the mission's config objects (duck-typed: `vehicle`,
-`tool`, `surface` sections of mission.model). No I/O.
+`tool`, `surface` sections of mission.model). No I/O. `SceneDeriver` turns /truth samples into
+the /tf and /scene messages merge adds to a run's log.
 """
 
 from __future__ import annotations
 
 import math
 
+import orjson
+
 __all__ = [
     "stamp", "frame_transform", "view_frame_transform", "surface_entity", "ground_entity",
     "vehicle_entity", "force_arrow_entity", "scene_update", "plane_basis", "WORLD", "BASE_LINK",
-    "MAP",
+    "MAP", "SceneDeriver",
 ]
 
 WORLD, BASE_LINK, MAP = "world", "base_link", "map"
@@ -231,3 +234,45 @@ def scene_update(mission, t_ns: int = 0) -> dict:
             "entities": [surface_entity(mission.surface, t_ns, center_hint_ned_m=hint),
                          ground_entity(t_ns),
                          vehicle_entity(mission.vehicle, mission.tool, t_ns)]}
+
+
+class SceneDeriver:
+    """Foxglove 3D topics derived from /truth at merge time (wirelog.reader.merge; off the
+    simulation's hot path): /tf world -> base_link every `tf_period_ns`, /scene (surface, ground, vehicle + tool) and the
+    fixed /tf map -> world every `scene_period_ns`, and a contact-force arrow on /scene every
+    `arrow_period_ns` while in contact (it expires after 1.5 periods)."""
+
+    def __init__(self, mission, tf_period_ns: int = 20_000_000,
+                 scene_period_ns: int = 1_000_000_000, arrow_period_ns: int = 100_000_000):
+        self.mission = mission
+        self.periods = (tf_period_ns, scene_period_ns, arrow_period_ns)
+        self.next = [0, 0, 0]
+
+    def after_truth(self, t_ns: int, data: bytes) -> list[tuple[str, dict]]:
+        """The (topic, message) pairs due at the /truth sample (JSON bytes) of log time t_ns."""
+        tf_p, sc_p, ar_p = self.periods
+        out: list[tuple[str, dict]] = []
+        due = [t_ns >= n for n in self.next]
+        if not any(due):
+            return out
+        try:
+            m = orjson.loads(data)
+            pos, quat = m["position_ned_m"], m["quaternion_wxyz"]
+            if None in pos or None in quat:
+                return out
+        except (orjson.JSONDecodeError, KeyError, TypeError):
+            return out
+        if due[1]:
+            out.append(("/tf", view_frame_transform(t_ns)))
+            out.append(("/scene", scene_update(self.mission, t_ns)))
+            self.next[1] = t_ns + sc_p
+        if due[0]:
+            out.append(("/tf", frame_transform(t_ns, pos, quat)))
+            self.next[0] = t_ns + tf_p
+        if due[2]:
+            tip, fe = m.get("tool_tip_ned_m"), m.get("contact_force_ned_n")
+            if m.get("in_contact") and tip and fe and None not in tip and None not in fe:
+                out.append(("/scene", {"deletions": [], "entities": [force_arrow_entity(
+                    t_ns, tip, fe, lifetime_ns=ar_p * 3 // 2)]}))
+            self.next[2] = t_ns + ar_p
+        return out
