@@ -1,5 +1,6 @@
-"""wirelog.log's fast paths: the message adder and the index writer give the official mcap
-Writer's bytes, record_json is record, and the level-1 zstd chunks read back everywhere."""
+"""wirelog.log's message paths: record, record_json (pre-encoded) and the old `fast` flag (now
+ignored: every message goes through mcap's public Writer.add_message since issue 13) give the
+same bytes, and the zstd chunks read back with the official reader and ours."""
 
 from __future__ import annotations
 

@@ -1,0 +1,234 @@
+"""The module graph (issue 13): who may import whom, read from the source (AST), lazy imports
+inside functions included, so a dependency is caught whether or not a test path runs it.
+
+- `sitl_plant` never reaches `offboard` and `offboard` never reaches `sitl_plant`, directly or
+  through any module they import (README: they meet only on the wire and in the mission file).
+- `mission` and `wirelog` (the shared leaves) reach none of `sitl_plant`, `offboard`, `aerotool`.
+- No import cycle between the modules of one package.
+- aerotool.review: `metrics` and `text` import no matplotlib, `metrics` prints nothing, and no
+  module of the review reaches `aerotool.cli`.
+"""
+
+from __future__ import annotations
+
+import ast
+from functools import lru_cache
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("mission", "wirelog", "sitl_plant", "offboard", "aerotool")
+
+# Cycles that live in files other helpers own (issue 13): listed here so the check stays on for
+# everything else; remove an entry once its cycle is gone (the test says so).
+KNOWN_CYCLES: set[frozenset[str]] = {
+    # issue 13: core imports kernels (PlantAccel) and kernels.warm_up imports core.PlantCore,
+    # both inside functions; sitl_plant/ belongs to another helper in this session.
+    frozenset({"sitl_plant.core", "sitl_plant.kernels"}),
+    # issue 13: core imports kernels (CtrlAccel) and kernels imports core (supported(),
+    # CtrlAccel.__init__), inside functions; offboard/ belongs to another helper.
+    frozenset({"offboard.core", "offboard.kernels"}),
+}
+
+
+def _module_files() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join(parts)] = path
+    return out
+
+
+MODULES = _module_files()
+
+
+def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    base = module.split(".") if is_package else module.split(".")[:-1]
+    if node.level > 1:
+        base = base[:len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+@lru_cache(maxsize=None)
+def _parsed(module: str) -> ast.Module:
+    return ast.parse(MODULES[module].read_text(encoding="utf-8"), str(MODULES[module]))
+
+
+@lru_cache(maxsize=None)
+def imports_of(module: str) -> frozenset[str]:
+    """The project modules `module` imports anywhere in its source (top level or in a function).
+    `from P import N` counts as P.N when that is a module, else as P."""
+    is_package = MODULES[module].name == "__init__.py"
+    out = set()
+    for node in ast.walk(_parsed(module)):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            src = _resolve(module, is_package, node)
+            targets = [f"{src}.{a.name}" if f"{src}.{a.name}" in MODULES else src
+                       for a in node.names]
+        else:
+            continue
+        for t in targets:
+            # the module itself or, for `import a.b.c` of a non-module name, its nearest module
+            while t and t not in MODULES:
+                t = t.rpartition(".")[0]
+            if t and t != module:
+                out.add(t)
+    return frozenset(out)
+
+
+def reach(module: str) -> dict[str, list[str]]:
+    """Every project module `module` reaches, with one import chain to it."""
+    chains = {module: [module]}
+    todo = [module]
+    while todo:
+        m = todo.pop()
+        for n in sorted(imports_of(m)):
+            if n not in chains:
+                chains[n] = chains[m] + [n]
+                todo.append(n)
+    return chains
+
+
+def _top(module: str) -> str:
+    return module.partition(".")[0]
+
+
+def _forbidden(pkg: str, banned: tuple[str, ...]) -> list[str]:
+    bad = []
+    for mod in MODULES:
+        if _top(mod) != pkg:
+            continue
+        for target, chain in reach(mod).items():
+            if _top(target) in banned:
+                bad.append(" -> ".join(chain))
+                break
+    return bad
+
+
+def test_the_graph_is_read():
+    """The reader of the graph sees what it must (else the rules below would pass vacuously)."""
+    assert "sitl_plant.core" in MODULES and "wirelog.reader" in MODULES
+    assert "wirelog.px4" in imports_of("sitl_plant.core")
+    assert "wirelog.writer" in imports_of("wirelog.reader")         # relative import
+    assert "mission.model" in reach("aerotool.cli")
+    assert "aerotool.review.metrics" in imports_of("aerotool.review")   # from .metrics import
+
+
+@pytest.mark.parametrize("pkg, banned", [
+    ("sitl_plant", ("offboard",)),
+    ("offboard", ("sitl_plant",)),
+    ("mission", ("sitl_plant", "offboard", "aerotool")),
+    ("wirelog", ("sitl_plant", "offboard", "aerotool")),
+])
+def test_no_forbidden_imports(pkg, banned):
+    bad = _forbidden(pkg, banned)
+    assert not bad, f"{pkg} reaches {'/'.join(banned)}:\n  " + "\n  ".join(bad)
+
+
+def _cycles(pkg: str) -> list[frozenset[str]]:
+    """The import cycles inside one package."""
+    nodes = [m for m in MODULES if _top(m) == pkg]
+    return _sccs({m: sorted(n for n in imports_of(m) if _top(n) == pkg) for m in nodes})
+
+
+def _sccs(edges: dict[str, list[str]]) -> list[frozenset[str]]:
+    """Strongly connected components with more than one node (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[frozenset[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:           # recursive: the graphs are a few dozen nodes deep at most
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in edges[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(frozenset(comp))
+
+    for v in edges:
+        if v not in index:
+            visit(v)
+    return out
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_no_import_cycle_inside_a_package(pkg):
+    found = _cycles(pkg)
+    new = [sorted(c) for c in found if c not in KNOWN_CYCLES]
+    assert not new, f"import cycles in {pkg}: {new}"
+    gone = [sorted(c) for c in KNOWN_CYCLES if _top(next(iter(c))) == pkg and c not in found]
+    assert not gone, f"cycles fixed, remove them from KNOWN_CYCLES: {gone}"
+
+
+def test_the_cycle_check_finds_cycles():
+    """The check is not blind: made-up cycles are found, a chain is not one."""
+    assert _sccs({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"], "e": []}) == [
+        frozenset("abc")]
+    assert _sccs({"a": ["b"], "b": ["c"], "c": []}) == []
+
+
+def _calls(module: str, name: str) -> list[int]:
+    return [n.lineno for n in ast.walk(_parsed(module))
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == name]
+
+
+def _imports_top(module: str, top: str) -> bool:
+    for n in ast.walk(_parsed(module)):
+        if isinstance(n, ast.Import) and any(a.name.partition(".")[0] == top for a in n.names):
+            return True
+        if isinstance(n, ast.ImportFrom) and n.level == 0 and (n.module or "").partition(".")[0] \
+                == top:
+            return True
+    return False
+
+
+def test_review_rooms():
+    assert not _imports_top("aerotool.review.metrics", "matplotlib")
+    assert not _imports_top("aerotool.review.text", "matplotlib")
+    assert _imports_top("aerotool.review.plots", "matplotlib")
+    assert not _calls("aerotool.review.metrics", "print")
+    assert [m for m in MODULES if _top(m) == "aerotool" and _imports_top(m, "matplotlib")] == [
+        "aerotool.review.plots"]
+    for mod in (m for m in MODULES if m.startswith("aerotool.review")):
+        assert "aerotool.cli" not in reach(mod), " -> ".join(reach(mod)["aerotool.cli"])
+
+
+def test_wirelog_writes_no_private_mcap_state():
+    """wirelog uses the mcap library's public API: no name-mangled Writer attributes, no
+    assignment into an mcap module (the process-wide patch issue 13 removed)."""
+    for mod in (m for m in MODULES if _top(m) == "wirelog"):
+        tree = _parsed(mod)
+        text = MODULES[mod].read_text(encoding="utf-8")
+        assert "_Writer__" not in text, mod
+        for n in ast.walk(tree):
+            if isinstance(n, (ast.Assign, ast.AugAssign)):
+                targets = n.targets if isinstance(n, ast.Assign) else [n.target]
+                for t in targets:
+                    if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name):
+                        assert t.value.id not in ("mw", "mcap", "writer"), (mod, n.lineno)
