@@ -3,15 +3,20 @@
     python benchmarks/log_bench.py [--seconds 20]
 
 Prints medians of three rounds. Compare with PERFORMANCE.md: "MCAP write of one small JSON
-message (json.dumps dominates) 12-15 us".
+message (json.dumps dominates) 12-15 us". The last block is what writing through mcap's public
+API only costs (issue 13): `Writer.add_message` beside the bare record bytes a writer of its own
+would append, and the chunk compression at zstd level 3 (mcap's Writer has no level option)
+beside level 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import statistics
+import struct
 import sys
 import tempfile
 import time
@@ -59,6 +64,49 @@ def _json_us(msg: dict, n: int) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
+def _add_message_us(data: bytes, n: int) -> tuple[float, float]:
+    """us per message: mcap's Writer.add_message (chunked, nothing compressed in the loop), and
+    the bare message record + index entry a writer outside the library's API would append."""
+    from mcap.writer import CompressionType, Writer
+
+    w = Writer(io.BytesIO(), compression=CompressionType.NONE, chunk_size=1 << 40)
+    w.start()
+    cid = w.register_channel("/x", "json", w.register_schema("x", "jsonschema", b"{}"))
+    add = w.add_message
+    t0 = time.perf_counter()
+    for k in range(n):
+        add(cid, k, data, k)
+    official = (time.perf_counter() - t0) / n * 1e6
+    buf, index, pack = io.BytesIO(), [], struct.Struct("<BQHIQQ").pack
+    t0 = time.perf_counter()
+    for k in range(n):
+        index.append((k, buf.tell()))
+        buf.write(pack(5, 22 + len(data), cid, 0, k, k))
+        buf.write(data)
+    bare = (time.perf_counter() - t0) / n * 1e6
+    return official, bare
+
+
+def _chunk_payloads(path: str) -> list[bytes]:
+    """The uncompressed chunk contents of an MCAP file (what the writer compressed)."""
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        return [zstandard.decompress(r.data, r.uncompressed_size)
+                for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+
+
+def _compress_ms(chunks: list[bytes], level: int) -> tuple[float, int]:
+    import zstandard
+
+    fn = zstandard.compress if level == 3 else zstandard.ZstdCompressor(level=level).compress
+    t0 = time.perf_counter()
+    size = sum(len(fn(c)) for c in chunks)
+    return (time.perf_counter() - t0) * 1e3, size
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--messages", type=int, default=20000)
@@ -97,6 +145,25 @@ def main() -> int:
         print(f"  read all          {t_read:6.2f} s  ({t_read / msgs * 1e6:.1f} us/message)")
         print(f"  merge two parts   {t_merge:6.2f} s  ({t_merge / res['messages'] * 1e6:.1f} "
               f"us/message)")
+        # what the public API costs (issue 13)
+        per_step = msgs / dur / 250.0
+        truth = json.dumps(TRUTH, separators=(",", ":")).encode()
+        rounds = [_add_message_us(truth, n) for _ in range(3)]
+        off = statistics.median(r[0] for r in rounds)
+        bare = statistics.median(r[1] for r in rounds)
+        chunks = _chunk_payloads(os.path.join(d, "run.mcap"))
+        raw = sum(len(c) for c in chunks)
+        c3 = [_compress_ms(chunks, 3) for _ in range(3)]
+        c1 = [_compress_ms(chunks, 1) for _ in range(3)]
+        ms3, sz3 = statistics.median(c[0] for c in c3), c3[0][1]
+        ms1, sz1 = statistics.median(c[0] for c in c1), c1[0][1]
+        print(f"\nmcap public API only (issue 13), {per_step:.1f} messages per 4 ms step here:")
+        print(f"  Writer.add_message      {off:6.2f} us/message   bare record + index "
+              f"{bare:.2f} us: +{off - bare:.2f} us/message, +{(off - bare) * per_step:.1f} "
+              f"us/step")
+        print(f"  zstd level 3 (Writer)   {ms3 / dur:6.3f} ms per simulated s, {sz3 / dur / 1e3:.1f}"
+              f" kB/s   level 1: {ms1 / dur:.3f} ms/s, {sz1 / dur / 1e3:.1f} kB/s "
+              f"(+{(ms3 - ms1) / dur / 250 * 1e3:.1f} us/step; {raw / dur / 1e3:.0f} kB/s raw)")
     print("\nPERFORMANCE.md reference: MCAP write of one small JSON message 12-15 us")
     return 0
 
