@@ -38,7 +38,6 @@ class LogMessage(NamedTuple):
     schema: str     # schema name, e.g. aerotool.Truth
 
 
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, crc
 _REC_HEAD = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<HIQQ")    # channel, sequence, log_time, publish_time
 
