@@ -1,5 +1,6 @@
 """Review's text: the summary dict of aerotool.review.metrics as the human-readable lines
-(`format_summary`) or one JSON object (`to_json`). Formatting only: no numbers computed here.
+(`format_summary`) or one JSON object (`to_json`). Formatting only: every number shown comes
+from the summary (the line `events` counts the warnings and errors it lists).
 """
 
 from __future__ import annotations
