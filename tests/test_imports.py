@@ -23,9 +23,6 @@ PACKAGES = ("mission", "wirelog", "sitl_plant", "offboard", "aerotool")
 # Cycles that live in files other helpers own (issue 13): listed here so the check stays on for
 # everything else; remove an entry once its cycle is gone (the test says so).
 KNOWN_CYCLES: set[frozenset[str]] = {
-    # issue 13: core imports kernels (PlantAccel) and kernels.warm_up imports core.PlantCore,
-    # both inside functions; sitl_plant/ belongs to another helper in this session.
-    frozenset({"sitl_plant.core", "sitl_plant.kernels"}),
     # issue 13: core imports kernels (CtrlAccel) and kernels imports core (supported(),
     # CtrlAccel.__init__), inside functions; offboard/ belongs to another helper.
     frozenset({"offboard.core", "offboard.kernels"}),
