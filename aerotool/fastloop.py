@@ -342,7 +342,7 @@ def _stamp_dependencies(dispatcher, modules) -> None:
         dispatcher._cache = NullCache()
 
 
-_stamp_dependencies(ff_run, (OK, PK, AP))   # AP: its constants and functions are compiled in
+_stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, AP))   # AP: its constants, functions compiled in
 
 
 # ---------------------------------------------------------------------------------------------

@@ -32,7 +32,8 @@ from typing import NamedTuple
 
 from .model import Surface
 
-__all__ = ["Plane", "Sphere", "Cylinder", "Decomposition", "make_surface"]
+__all__ = ["Plane", "Sphere", "Cylinder", "Decomposition", "make_surface", "decompose_at", "q_l_at",
+           "KIND_CODES"]
 
 
 class Decomposition(NamedTuple):
@@ -55,12 +56,112 @@ _I2 = ((1.0, 0.0), (0.0, 1.0))
 _Z2 = ((0.0, 0.0), (0.0, 0.0))
 _Z = (0.0, 0.0)
 _TINY = 1e-12
+_PAD8 = (0.0,) * 8
+
+
+# ------------------------------------------------------------------ the decomposition, once
+# Plain floats and tuples: these functions are also what offboard.kernels compiles (numba).
+# g is the surface's `geometry()` (12 floats): plane (n, t1, t2, p), sphere / cylinder (centre,
+# radius, zeros).
+
+def plane_decompose(g, y, ydot, mass_kg: float) -> Decomposition:
+    """Plane: h = n^T (y - p), q_l = Delta_T^T (y - p); constant frame (B = I, Q = 0)."""
+    n, a, b = (g[0], g[1], g[2]), (g[3], g[4], g[5]), (g[6], g[7], g[8])
+    y0, y1, y2 = y
+    u0, u1, u2 = ydot
+    p0, p1, p2 = y0 - g[9], y1 - g[10], y2 - g[11]
+    return Decomposition(
+        n[0] * p0 + n[1] * p1 + n[2] * p2, n, a, b,
+        (a[0] * u0 + a[1] * u1 + a[2] * u2, b[0] * u0 + b[1] * u1 + b[2] * u2),
+        n[0] * u0 + n[1] * u1 + n[2] * u2,
+        (a[0] * p0 + a[1] * p1 + a[2] * p2, b[0] * p0 + b[1] * p1 + b[2] * p2),
+        _I2, _Z2, _Z2, _Z, _Z)
+
+
+def sphere_decompose(g, y, ydot, mass_kg: float) -> Decomposition:
+    """Sphere: h = |y - c| - r, q_l = (polar angle from +e3, azimuth)."""
+    p0, p1, p2 = y[0] - g[0], y[1] - g[1], y[2] - g[2]
+    rxy = math.sqrt(p0 * p0 + p1 * p1)
+    rho = math.sqrt(rxy * rxy + p2 * p2)
+    if rho < _TINY:
+        rho = _TINY
+    vt = math.atan2(rxy, p2)
+    vp = math.atan2(p1, p0)
+    st, ct = rxy / rho, p2 / rho            # sin vt >= 0, cos vt
+    if rxy > _TINY:
+        sp, cp = p1 / rxy, p0 / rxy
+    else:                                   # on the polar axis: vp = atan2(0, +-0)
+        sp, cp = math.sin(vp), math.cos(vp)
+    n = (st * cp, st * sp, ct)
+    e_t = (ct * cp, ct * sp, -st)
+    e_p = (-sp, cp, 0.0)
+    u0, u1, u2 = ydot
+    vl1 = e_t[0] * u0 + e_t[1] * u1 + e_t[2] * u2
+    vl2 = e_p[0] * u0 + e_p[1] * u1
+    vh = n[0] * u0 + n[1] * u1 + n[2] * u2
+    sts = st if st > 1e-9 else 1e-9         # pole guard (B is singular there)
+    vt_dot = vl1 / rho
+    vp_dot = vl2 / (rho * sts)
+    m = mass_kg
+    ql = m * ct * vp_dot
+    return Decomposition(
+        rho - g[3], n, e_t, e_p, (vl1, vl2), vh, (vt, vp),
+        ((rho, 0.0), (0.0, rho * st)),
+        ((vh, 0.0), (0.0, vh * st + rho * ct * vt_dot)),
+        ((0.0, -ql), (ql, 0.0)),
+        (m * vt_dot, m * st * vp_dot),
+        (-m * vt_dot, -m * st * vp_dot))
+
+
+def cylinder_decompose(g, y, ydot, mass_kg: float) -> Decomposition:
+    """Vertical cylinder: h = |(y1-c1, y2-c2)| - r, q_l = (azimuth, y3)."""
+    p0, p1 = y[0] - g[0], y[1] - g[1]
+    rho = math.sqrt(p0 * p0 + p1 * p1)
+    if rho < _TINY:
+        c, s, rho = 1.0, 0.0, _TINY
+    else:
+        c, s = p0 / rho, p1 / rho
+    u0, u1, u2 = ydot
+    vl1 = -s * u0 + c * u1
+    vh = c * u0 + s * u1
+    vp_dot = vl1 / rho
+    m = mass_kg
+    return Decomposition(
+        rho - g[3], (c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0), (vl1, u2), vh,
+        (math.atan2(p1, p0), y[2]),
+        ((rho, 0.0), (0.0, 1.0)), ((vh, 0.0), (0.0, 0.0)), _Z2,
+        (m * vp_dot, 0.0), (-m * vp_dot, 0.0))
+
+
+KIND_CODES = {"plane": 0, "sphere": 1, "cylinder": 2}
+"""Surface kind -> the integer `decompose_at` / `q_l_at` dispatch on."""
+
+
+def decompose_at(kind: int, g, y, ydot, mass_kg: float) -> Decomposition:
+    """The decomposition of surface kind (KIND_CODES) with geometry g at tip y, ydot."""
+    if kind == 0:
+        return plane_decompose(g, y, ydot, mass_kg)
+    if kind == 1:
+        return sphere_decompose(g, y, ydot, mass_kg)
+    return cylinder_decompose(g, y, ydot, mass_kg)
+
+
+def q_l_at(kind: int, g, y):
+    """The local coordinates q_l(y) of surface kind (KIND_CODES) with geometry g."""
+    if kind == 0:
+        p0, p1, p2 = y[0] - g[9], y[1] - g[10], y[2] - g[11]
+        return (g[3] * p0 + g[4] * p1 + g[5] * p2, g[6] * p0 + g[7] * p1 + g[8] * p2)
+    if kind == 1:
+        p0, p1, p2 = y[0] - g[0], y[1] - g[1], y[2] - g[2]
+        return (math.atan2(math.sqrt(p0 * p0 + p1 * p1), p2), math.atan2(p1, p0))
+    return (math.atan2(y[1] - g[1], y[0] - g[0]), float(y[2]))
 
 
 class Plane:
     """h = n^T (y - p), n unit normal toward the free side."""
 
     kind = "plane"
+    code = 0                # KIND_CODES
 
     def __init__(self, point_ned_m, normal_ned):
         nx, ny, nz = (float(c) for c in normal_ned)
@@ -83,22 +184,15 @@ class Plane:
 
     def q_l(self, y):
         """Local coordinates Delta_T^T (y - p), m."""
-        p0, p1, p2 = y[0] - self.p[0], y[1] - self.p[1], y[2] - self.p[2]
-        a, b = self.t1, self.t2
-        return (a[0] * p0 + a[1] * p1 + a[2] * p2, b[0] * p0 + b[1] * p1 + b[2] * p2)
+        return q_l_at(0, self.geometry(), y)
+
+    def geometry(self):
+        """The numbers of `decompose_at` / `q_l_at` (n, t1, t2, p: 12 floats)."""
+        return (*self.n, *self.t1, *self.t2, *self.p)
 
     def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
         """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
-        n, a, b = self.n, self.t1, self.t2
-        y0, y1, y2 = y
-        u0, u1, u2 = ydot
-        p0, p1, p2 = y0 - self.p[0], y1 - self.p[1], y2 - self.p[2]
-        return Decomposition(
-            n[0] * p0 + n[1] * p1 + n[2] * p2, n, a, b,
-            (a[0] * u0 + a[1] * u1 + a[2] * u2, b[0] * u0 + b[1] * u1 + b[2] * u2),
-            n[0] * u0 + n[1] * u1 + n[2] * u2,
-            (a[0] * p0 + a[1] * p1 + a[2] * p2, b[0] * p0 + b[1] * p1 + b[2] * p2),
-            _I2, _Z2, _Z2, _Z, _Z)
+        return plane_decompose(self.geometry(), y, ydot, mass_kg)
 
     def frame(self, q):
         """(n, t1, t2) at local coordinates q (constant for a plane)."""
@@ -115,6 +209,7 @@ class Sphere:
     """h = |y - c| - r (outward normal)."""
 
     kind = "sphere"
+    code = 1
 
     def __init__(self, center_ned_m, radius_m):
         self.center = tuple(float(c) for c in center_ned_m)
@@ -130,44 +225,15 @@ class Sphere:
 
     def q_l(self, y):
         """(polar angle from +e3, azimuth), rad."""
-        c0, c1, c2 = self.center
-        p0, p1, p2 = y[0] - c0, y[1] - c1, y[2] - c2
-        return (math.atan2(math.sqrt(p0 * p0 + p1 * p1), p2), math.atan2(p1, p0))
+        return q_l_at(1, self.geometry(), y)
+
+    def geometry(self):
+        """The numbers of `decompose_at` / `q_l_at`: centre, radius (12 floats, zero-padded)."""
+        return (*self.center, self.r) + _PAD8
 
     def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
         """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
-        c0, c1, c2 = self.center
-        p0, p1, p2 = y[0] - c0, y[1] - c1, y[2] - c2
-        rxy = math.sqrt(p0 * p0 + p1 * p1)
-        rho = math.sqrt(rxy * rxy + p2 * p2)
-        if rho < _TINY:
-            rho = _TINY
-        vt = math.atan2(rxy, p2)
-        vp = math.atan2(p1, p0)
-        st, ct = rxy / rho, p2 / rho            # sin vt >= 0, cos vt
-        if rxy > _TINY:
-            sp, cp = p1 / rxy, p0 / rxy
-        else:                                   # on the polar axis: vp = atan2(0, +-0)
-            sp, cp = math.sin(vp), math.cos(vp)
-        n = (st * cp, st * sp, ct)
-        e_t = (ct * cp, ct * sp, -st)
-        e_p = (-sp, cp, 0.0)
-        u0, u1, u2 = ydot
-        vl1 = e_t[0] * u0 + e_t[1] * u1 + e_t[2] * u2
-        vl2 = e_p[0] * u0 + e_p[1] * u1
-        vh = n[0] * u0 + n[1] * u1 + n[2] * u2
-        sts = st if st > 1e-9 else 1e-9         # pole guard (B is singular there)
-        vt_dot = vl1 / rho
-        vp_dot = vl2 / (rho * sts)
-        m = mass_kg
-        ql = m * ct * vp_dot
-        return Decomposition(
-            rho - self.r, n, e_t, e_p, (vl1, vl2), vh, (vt, vp),
-            ((rho, 0.0), (0.0, rho * st)),
-            ((vh, 0.0), (0.0, vh * st + rho * ct * vt_dot)),
-            ((0.0, -ql), (ql, 0.0)),
-            (m * vt_dot, m * st * vp_dot),
-            (-m * vt_dot, -m * st * vp_dot))
+        return sphere_decompose(self.geometry(), y, ydot, mass_kg)
 
     def frame(self, q):
         """(n, e_vt, e_vp) at local coordinates q = (polar angle, azimuth)."""
@@ -186,6 +252,7 @@ class Cylinder:
     """Vertical cylinder (axis along e3 through (c1, c2)): h = |(y1-c1, y2-c2)| - r."""
 
     kind = "cylinder"
+    code = 2
 
     def __init__(self, center_ned_m, radius_m):
         self.center = tuple(float(c) for c in center_ned_m)
@@ -200,26 +267,15 @@ class Cylinder:
 
     def q_l(self, y):
         """(azimuth atan2(p2, p1) rad, y3 m)."""
-        return (math.atan2(y[1] - self.center[1], y[0] - self.center[0]), float(y[2]))
+        return q_l_at(2, self.geometry(), y)
+
+    def geometry(self):
+        """The numbers of `decompose_at` / `q_l_at`: centre, radius (12 floats, zero-padded)."""
+        return (*self.center, self.r) + _PAD8
 
     def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
         """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
-        p0, p1 = y[0] - self.center[0], y[1] - self.center[1]
-        rho = math.sqrt(p0 * p0 + p1 * p1)
-        if rho < _TINY:
-            c, s, rho = 1.0, 0.0, _TINY
-        else:
-            c, s = p0 / rho, p1 / rho
-        u0, u1, u2 = ydot
-        vl1 = -s * u0 + c * u1
-        vh = c * u0 + s * u1
-        vp_dot = vl1 / rho
-        m = mass_kg
-        return Decomposition(
-            rho - self.r, (c, s, 0.0), (-s, c, 0.0), (0.0, 0.0, 1.0), (vl1, u2), vh,
-            (math.atan2(p1, p0), y[2]),
-            ((rho, 0.0), (0.0, 1.0)), ((vh, 0.0), (0.0, 0.0)), _Z2,
-            (m * vp_dot, 0.0), (-m * vp_dot, 0.0))
+        return cylinder_decompose(self.geometry(), y, ydot, mass_kg)
 
     def frame(self, q):
         """(n, e_vp, e3) at local coordinates q = (azimuth, y3)."""

@@ -25,8 +25,9 @@ Pure: no I/O, no clock.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
-__all__ = ["Trajectory", "make_trajectory", "DEFAULT_BLEND_S", "KINDS"]
+__all__ = ["Trajectory", "Shape", "shape_at", "make_trajectory", "DEFAULT_BLEND_S", "KINDS"]
 
 DEFAULT_BLEND_S = 1.0
 """Start/stop blend time of sine and circle (time-warp ramp), s (capped at half the duration)."""
@@ -52,6 +53,86 @@ def _mj_int(x: float) -> float:
     return x4 * (2.5 + x * (-3.0 + x))
 
 
+class Shape(NamedTuple):
+    """The numbers of one trajectory (a record numba compiles; `Trajectory.shape`)."""
+    kind: int               # index into KINDS
+    q0: tuple               # [2] start point, surface coordinates
+    amplitude: tuple        # [2]
+    duration_s: float
+    blend_s: float          # time-warp ramp of sine / circle, s
+    line_s: float           # line: min(period, duration), s
+    omega: float            # 2 pi / period, rad/s
+    tau_end: float          # total warped time, s
+
+
+def _warp(duration_s: float, blend_s: float, tau_end: float, t: float):
+    """(tau, tau', tau'') of the warped time (sine, circle)."""
+    D, tb = duration_s, blend_s
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= D:
+        return tau_end, 0.0, 0.0
+    if tb <= 0.0:
+        return t, 1.0, 0.0
+    if t < tb:
+        x = t / tb
+        s, ds, _ = _mj(x)
+        return tb * _mj_int(x), s, ds / tb
+    if t > D - tb:
+        x = (D - t) / tb
+        s, ds, _ = _mj(x)
+        return tau_end - tb * _mj_int(x), s, -ds / tb
+    return t - 0.5 * tb, 1.0, 0.0
+
+
+def shape_at(sh: Shape, waypoints, n_waypoints: int, t_s: float):
+    """(q_d, qdot_d, qddot_d) of the trajectory `sh` at t_s since the start of the phase, each a
+    2-tuple. waypoints: rows (offset0, offset1), the first n_waypoints used (tuples or an array).
+    Compiled by offboard.kernels: plain floats and tuples only."""
+    q0a, q0b = sh.q0
+    kind = sh.kind
+    if kind == 0:                                   # hold
+        return (q0a, q0b), (0.0, 0.0), (0.0, 0.0)
+    if kind == 1:                                   # line
+        s, ds, dds = _mj(t_s / sh.line_s)
+        L = sh.line_s
+        A0, A1 = sh.amplitude
+        return ((q0a + A0 * s, q0b + A1 * s), (A0 * ds / L, A1 * ds / L),
+                (A0 * dds / (L * L), A1 * dds / (L * L)))
+    if kind == 4:                                   # waypoints
+        N = n_waypoints
+        seg = sh.duration_s / N
+        if t_s <= 0.0:
+            return (q0a, q0b), (0.0, 0.0), (0.0, 0.0)
+        i = min(int(t_s / seg), N - 1)
+        if i > 0:
+            a0, a1 = waypoints[i - 1][0], waypoints[i - 1][1]
+        else:
+            a0, a1 = 0.0, 0.0
+        b0, b1 = waypoints[i][0], waypoints[i][1]
+        s, ds, dds = _mj((t_s - i * seg) / seg)
+        d0, d1 = b0 - a0, b1 - a1
+        return ((q0a + a0 + d0 * s, q0b + a1 + d1 * s),
+                (d0 * ds / seg, d1 * ds / seg),
+                (d0 * dds / (seg * seg), d1 * dds / (seg * seg)))
+    # sine, circle: f(tau) with tau warped; q' = f'(tau) tau', q'' = f''(tau) tau'^2 + f' tau''
+    tau, w1, w2 = _warp(sh.duration_s, sh.blend_s, sh.tau_end, t_s)
+    om = sh.omega
+    sn, cs = math.sin(om * tau), math.cos(om * tau)
+    if kind == 2:                                   # sine
+        A0, A1 = sh.amplitude
+        f0, f1 = A0 * sn, A1 * sn
+        g0, g1 = A0 * om * cs, A1 * om * cs                     # df/dtau
+        h0, h1 = -A0 * om * om * sn, -A1 * om * om * sn         # d2f/dtau2
+    else:                                           # circle
+        r = sh.amplitude[0]
+        f0, f1 = r * (cs - 1.0), r * sn
+        g0, g1 = -r * om * sn, r * om * cs
+        h0, h1 = -r * om * om * cs, -r * om * om * sn
+    return ((q0a + f0, q0b + f1), (g0 * w1, g1 * w1),
+            (h0 * w1 * w1 + g0 * w2, h1 * w1 * w1 + g1 * w2))
+
+
 class Trajectory:
     """q_d(t) = q0 + offset(t), t = 0 at the start of the force phase (s)."""
 
@@ -74,68 +155,16 @@ class Trajectory:
         self.omega = 2.0 * math.pi / self.period_s
         tb = self.blend_s
         self.tau_end = self.duration_s - tb        # total warped time (each blend loses tb / 2)
+        self.shape = Shape(KINDS.index(kind), self.q0, self.amplitude, self.duration_s,
+                           self.blend_s, self.line_s, self.omega, self.tau_end)
 
-    # --------------------------------------------------------------- time warp (sine, circle)
     def _warp(self, t: float):
         """(tau, tau', tau'') of the warped time."""
-        D, tb = self.duration_s, self.blend_s
-        if t <= 0.0:
-            return 0.0, 0.0, 0.0
-        if t >= D:
-            return self.tau_end, 0.0, 0.0
-        if tb <= 0.0:
-            return t, 1.0, 0.0
-        if t < tb:
-            x = t / tb
-            s, ds, _ = _mj(x)
-            return tb * _mj_int(x), s, ds / tb
-        if t > D - tb:
-            x = (D - t) / tb
-            s, ds, _ = _mj(x)
-            return self.tau_end - tb * _mj_int(x), s, -ds / tb
-        return t - 0.5 * tb, 1.0, 0.0
+        return _warp(self.duration_s, self.blend_s, self.tau_end, t)
 
     def at(self, t_s: float):
         """(q_d, qdot_d, qddot_d) at time t_s since the start of the phase, each a 2-tuple."""
-        q0a, q0b = self.q0
-        kind = self.kind
-        if kind == "hold":
-            return (q0a, q0b), (0.0, 0.0), (0.0, 0.0)
-        if kind == "line":
-            s, ds, dds = _mj(t_s / self.line_s)
-            L = self.line_s
-            A0, A1 = self.amplitude
-            return ((q0a + A0 * s, q0b + A1 * s), (A0 * ds / L, A1 * ds / L),
-                    (A0 * dds / (L * L), A1 * dds / (L * L)))
-        if kind == "waypoints":
-            N = len(self.waypoints)
-            seg = self.duration_s / N
-            if t_s <= 0.0:
-                return (q0a, q0b), (0.0, 0.0), (0.0, 0.0)
-            i = min(int(t_s / seg), N - 1)
-            a = self.waypoints[i - 1] if i > 0 else (0.0, 0.0)
-            b = self.waypoints[i]
-            s, ds, dds = _mj((t_s - i * seg) / seg)
-            d0, d1 = b[0] - a[0], b[1] - a[1]
-            return ((q0a + a[0] + d0 * s, q0b + a[1] + d1 * s),
-                    (d0 * ds / seg, d1 * ds / seg),
-                    (d0 * dds / (seg * seg), d1 * dds / (seg * seg)))
-        # sine, circle: f(tau) with tau warped; q' = f'(tau) tau', q'' = f''(tau) tau'^2 + f' tau''
-        tau, w1, w2 = self._warp(t_s)
-        om = self.omega
-        sn, cs = math.sin(om * tau), math.cos(om * tau)
-        if kind == "sine":
-            A0, A1 = self.amplitude
-            f0, f1 = A0 * sn, A1 * sn
-            g0, g1 = A0 * om * cs, A1 * om * cs                     # df/dtau
-            h0, h1 = -A0 * om * om * sn, -A1 * om * om * sn         # d2f/dtau2
-        else:  # circle
-            r = self.amplitude[0]
-            f0, f1 = r * (cs - 1.0), r * sn
-            g0, g1 = -r * om * sn, r * om * cs
-            h0, h1 = -r * om * om * cs, -r * om * om * sn
-        return ((q0a + f0, q0b + f1), (g0 * w1, g1 * w1),
-                (h0 * w1 * w1 + g0 * w2, h1 * w1 * w1 + g1 * w2))
+        return shape_at(self.shape, self.waypoints, len(self.waypoints), t_s)
 
     def final(self):
         """The point where the trajectory comes to rest (t >= duration)."""

@@ -28,7 +28,8 @@ __all__ = [
     "quat_to_rot", "rot_to_quat", "euler_zyx", "tilt_rad", "rz", "tip_state", "mat_vec",
     "mat_t_vec", "tangential_u_l", "approach_u_h", "force_u_h", "compose_u", "decode",
     "sigma_consts", "omega_to_nu", "nu_to_omega", "nu3dot_zero", "nu3dot_yaw",
-    "nu3dot_stabilize", "internal_damping", "net_force", "free_flight", "wrap_pi",
+    "nu3dot_stabilize", "internal_damping", "net_force", "free_flight", "wrap_pi", "NU3_MODES",
+    "force_components", "body_command", "omega_d_next", "rate_setpoint",
 ]
 
 
@@ -353,3 +354,54 @@ def free_flight(pos, vel, R, p_sp, v_sp, a_ff, yaw_sp_rad: float, mass_kg: float
     e1 = 0.5 * (m13 - m31)
     e2 = 0.5 * (m21 - m12)
     return (-k_att * e0, -k_att * e1, -k_att * e2), lam
+
+
+# ------------------------------------------------------------------ the hybrid step's output
+NU3_MODES = ("zero", "yaw", "stabilize")
+"""`[controller] nu3_mode` names; `body_command` takes the index."""
+
+
+def force_components(R, f_frd, n, t1, t2):
+    """The measured contact force at the tip: f_e = R f_frd (environment ON the tool, NED),
+    f_h = n^T f_e (N, >= 0 in contact), f_l = Delta_T^T f_e (2-tuple, N) (THEORY 3.4)."""
+    fe = mat_vec(R, f_frd)
+    f_h = n[0] * fe[0] + n[1] * fe[1] + n[2] * fe[2]
+    f_l = (t1[0] * fe[0] + t1[1] * fe[1] + t1[2] * fe[2],
+           t2[0] * fe[0] + t2[1] * fe[1] + t2[2] * fe[2])
+    return f_h, f_l
+
+
+def body_command(R, omega, nu, u_d, nu3_mode: int, yaw_sp_rad: float, d1: float, d3: float,
+                 alpha: float, mass_kg: float, g: float, damping_1_s: float, kappa: float,
+                 yaw_kp: float, eps: float, nu3_limit: float):
+    """u_d (16) (+ `internal_damping` when damping_1_s > 0) -> decoding (17) -> nu3dot per
+    nu3_mode (index into NU3_MODES) -> omegadot_d = Sigma nudot. Returns (omegadot_d [3] FRD
+    rad/s^2, lam N)."""
+    if damping_1_s > 0.0:
+        du = internal_damping(R, nu, d3, alpha, damping_1_s, mass_kg)
+        u_d = (u_d[0] + du[0], u_d[1] + du[1], u_d[2] + du[2])
+    n1d, n2d, lam = decode(R, omega, u_d, d1, d3, alpha, mass_kg, g)
+    if nu3_mode == 0:
+        n3d = nu3dot_zero(nu[2], kappa)
+    elif nu3_mode == 1:
+        n3d = nu3dot_yaw(R, omega, nu, n1d, n2d, yaw_sp_rad, d1, d3, alpha, kappa, yaw_kp,
+                         nu3_limit)
+    else:
+        n3d = nu3dot_stabilize(nu, n1d, n2d, d1, d3, eps, kappa)
+    return nu_to_omega(d1, d3, alpha, (n1d, n2d, n3d)), lam
+
+
+def omega_d_next(have_omega_d: bool, omega_d, wdot_prev, omega, dt_us: float, max_gap_us: float):
+    """omega_d integrated over the time since the last sample (THEORY 9): omega_d + wdot_prev h,
+    restarted from the measured omega when there is none yet or the gap exceeds max_gap_us."""
+    if not have_omega_d or dt_us > max_gap_us:
+        return (omega[0], omega[1], omega[2])
+    h = dt_us * 1e-6
+    p = wdot_prev
+    return (omega_d[0] + p[0] * h, omega_d[1] + p[1] * h, omega_d[2] + p[2] * h)
+
+
+def rate_setpoint(omega_d, wdot, period_s: float):
+    """The rate contract: the body rate to reach at the end of the period, omega_d + wdot T."""
+    return (omega_d[0] + wdot[0] * period_s, omega_d[1] + wdot[1] * period_s,
+            omega_d[2] + wdot[2] * period_s)

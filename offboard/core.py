@@ -147,6 +147,69 @@ class Output:
     outcome: str | None = None      # "completed" | "aborted: <reason>"
 
 
+def s_curve(x: float) -> float:
+    """The minimum-jerk S-curve 10x^3 - 15x^4 + 6x^5 (x in [0, 1])."""
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+
+
+def minjerk_progress(t_us: float, t0_us: float, dur_s: float):
+    """(s, ds/dt 1/s, d2s/dt2 1/s^2) of a minimum-jerk move starting at t0_us over dur_s (rest
+    outside [0, 1])."""
+    x = (t_us - t0_us) * 1e-6 / dur_s
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0
+    return (x * x * x * (10.0 + x * (-15.0 + 6.0 * x)),
+            30.0 * x * x * (1.0 - x) * (1.0 - x) / dur_s,
+            60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (dur_s * dur_s))
+
+
+def force_ramp(t_us: float, t0_us: float, ramp_s: float, f_from_n: float, f_to_n: float):
+    """f_d on the ramp from f_from_n (at t0_us) to f_to_n over ramp_s (S-curve if SMOOTH_RAMP), N."""
+    x = 1.0 if ramp_s <= 0.0 else min(1.0, (t_us - t0_us) * 1e-6 / ramp_s)
+    if SMOOTH_RAMP:
+        x = s_curve(x)
+    return f_from_n + (f_to_n - f_from_n) * x
+
+
+def unload_progress(t_us: float, t0_us: float, ramp_s: float, unload_from_n: float) -> float:
+    """The retreat's unloading: time fraction x of the ramp down from unload_from_n (>= 1: done)."""
+    if ramp_s <= 0.0 or unload_from_n <= 0.0:
+        return 1.0
+    return (t_us - t0_us) * 1e-6 / ramp_s
+
+
+def unload_f_d(x: float, unload_from_n: float) -> float:
+    """f_d at fraction x < 1 of the unloading ramp, N."""
+    if SMOOTH_RAMP:
+        x = s_curve(x)
+    return unload_from_n * (1.0 - x)
+
+
+def force_integral(I_f: float, f_h: float, f_d: float, dt_us: float, limit: float) -> float:
+    """I_f + (f_h - f_d) dt with anti-windup |I_f| <= limit (no update without a force: f_h NaN),
+    N s."""
+    if dt_us > 0 and f_h == f_h:
+        I_f += (f_h - f_d) * dt_us * 1e-6
+        if I_f > limit:
+            I_f = limit
+        elif I_f < -limit:
+            I_f = -limit
+    return I_f
+
+
+def carry_blend(carry_u: float, t_us: float, t0_us: float, ramp_s: float):
+    """After a stale-stream fallback: (the blended-out part of the last (15) output now N, the
+    carry amplitude left: 0 once the blend is over)."""
+    if carry_u == 0.0:
+        return 0.0, carry_u
+    x = 1.0 if ramp_s <= 0.0 else (t_us - t0_us) * 1e-6 / ramp_s
+    if x >= 1.0:
+        return 0.0, 0.0
+    return carry_u * (1.0 - s_curve(x)), carry_u
+
+
 class _MinJerk3:
     """Minimum-jerk straight line p0 -> p1 starting at t0_us over dur_s (rest at both ends)."""
 
@@ -157,15 +220,7 @@ class _MinJerk3:
         self.dur_s = dur_s
 
     def at(self, t_us: int):
-        x = (t_us - self.t0_us) * 1e-6 / self.dur_s
-        if x <= 0.0:
-            s = ds = dds = 0.0
-        elif x >= 1.0:
-            s, ds, dds = 1.0, 0.0, 0.0
-        else:
-            s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-            ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / self.dur_s
-            dds = 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (self.dur_s * self.dur_s)
+        s, ds, dds = minjerk_progress(t_us, self.t0_us, self.dur_s)
         p0, d = self.p0, self.d
         return ((p0[0] + d[0] * s, p0[1] + d[1] * s, p0[2] + d[2] * s),
                 (d[0] * ds, d[1] * ds, d[2] * ds), (d[0] * dds, d[1] * dds, d[2] * dds))
@@ -626,11 +681,7 @@ class OffboardCore:
         wt = s.wrench_time_us
         fresh = wt is not None and t - wt <= self.stale_us
         if fresh:
-            fe = C.mat_vec(R, s.force_frd_n)
-            n, a, b = dec.n, dec.t1, dec.t2
-            f_h = n[0] * fe[0] + n[1] * fe[1] + n[2] * fe[2]
-            f_l = (a[0] * fe[0] + a[1] * fe[1] + a[2] * fe[2],
-                   b[0] * fe[0] + b[1] * fe[1] + b[2] * fe[2])
+            f_h, f_l = C.force_components(R, s.force_frd_n, dec.n, dec.t1, dec.t2)
         else:
             f_h = _NAN
             f_l = (0.0, 0.0)
@@ -714,36 +765,20 @@ class OffboardCore:
             u_h += self._carry(t, u_h)
         self.u_h_last = u_h
         u_d = C.compose_u(dec, u_l, u_h)
-        cdamp = c.internal_damping_1_s
-        if cdamp > 0.0:
-            du = C.internal_damping(R, nu, self.d3, self.alpha, cdamp, m)
-            u_d = (u_d[0] + du[0], u_d[1] + du[1], u_d[2] + du[2])
 
-        # ---- decoding (17), nu3, Sigma
-        d1, d3, al = self.d1, self.d3, self.alpha
-        n1d, n2d, lam = C.decode(R, w, u_d, d1, d3, al, m, self.g)
-        mode = c.nu3_mode
-        if mode == "zero":
-            n3d = C.nu3dot_zero(nu[2], c.nu3_kappa_1_s)
-        elif mode == "yaw":
-            n3d = C.nu3dot_yaw(R, w, nu, n1d, n2d, self.yaw0, d1, d3, al, c.nu3_kappa_1_s,
-                               c.yaw_kp_1_s, NU3_LIMIT_RAD_S)
-        else:
-            n3d = C.nu3dot_stabilize(nu, n1d, n2d, d1, d3, c.nu3_eps, c.nu3_kappa_1_s)
-        wdot = C.nu_to_omega(d1, d3, al, (n1d, n2d, n3d))
+        # ---- (+ damping), decoding (17), nu3, Sigma
+        wdot, lam = C.body_command(R, w, nu, u_d, C.NU3_MODES.index(c.nu3_mode), self.yaw0,
+                                   self.d1, self.d3, self.alpha, m, self.g,
+                                   c.internal_damping_1_s, c.nu3_kappa_1_s, c.yaw_kp_1_s,
+                                   c.nu3_eps, NU3_LIMIT_RAD_S)
 
         # ---- omega_d integration (THEORY 9) and the rate contract
         od = self.omega_d
-        if od is None or dt_us > int(OMEGA_D_MAX_GAP_S * 1e6):
-            od = (w[0], w[1], w[2])
-        else:
-            h = dt_us * 1e-6
-            p = self.wdot_prev
-            od = (od[0] + p[0] * h, od[1] + p[1] * h, od[2] + p[2] * h)
+        od = C.omega_d_next(od is not None, od, self.wdot_prev, w, dt_us,
+                            int(OMEGA_D_MAX_GAP_S * 1e6))
         self.omega_d = od
         self.wdot_prev = wdot
-        T = self.T
-        rates = (od[0] + wdot[0] * T, od[1] + wdot[1] * T, od[2] + wdot[2] * T)
+        rates = C.rate_setpoint(od, wdot, self.T)
         self._st = (self.law, self.f_d, f_h, dec.q_l, q_d)
         return rates, lam
 
@@ -777,14 +812,9 @@ class OffboardCore:
             self.carry_u = self.carry_from - u_h14
             self.carry_t0_us = t
             self.carry_from = None
-        if self.carry_u == 0.0:
-            return 0.0
-        tr = self.c.force_ramp_time_s
-        x = 1.0 if tr <= 0.0 else (t - self.carry_t0_us) * 1e-6 / tr
-        if x >= 1.0:
-            self.carry_u = 0.0
-            return 0.0
-        return self.carry_u * (1.0 - x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
+        du, self.carry_u = carry_blend(self.carry_u, t, self.carry_t0_us,
+                                       self.c.force_ramp_time_s)
+        return du
 
     def _switch_to_approach(self, out, s, f_h, why):
         self.law = "approach"
@@ -800,22 +830,13 @@ class OffboardCore:
 
     def _force_u_h(self, s, dec, f_h, dt_us):
         c = self.c
-        tr = c.force_ramp_time_s
-        x = 1.0 if tr <= 0.0 else min(1.0, (s.t_us - self.ramp_t0_us) * 1e-6 / tr)
-        if SMOOTH_RAMP:
-            x = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-        self.f_d = self.f_d0 + (c.force_desired_n - self.f_d0) * x
+        self.f_d = force_ramp(s.t_us, self.ramp_t0_us, c.force_ramp_time_s, self.f_d0,
+                              c.force_desired_n)
         return self._integrate_and_u15(dec, f_h, dt_us)
 
     def _integrate_and_u15(self, dec, f_h, dt_us):
         c = self.c
-        if dt_us > 0 and f_h == f_h:
-            self.I_f += (f_h - self.f_d) * dt_us * 1e-6
-            lim = self.if_limit
-            if self.I_f > lim:
-                self.I_f = lim
-            elif self.I_f < -lim:
-                self.I_f = -lim
+        self.I_f = force_integral(self.I_f, f_h, self.f_d, dt_us, self.if_limit)
         return C.force_u_h(dec, self.f_d, c.force_ki_1_s * self.I_f, c.force_b_n_s_m)
 
     def _retreat_u_h(self, out, s, R, dec, f_h, dt_us):
@@ -823,13 +844,10 @@ class OffboardCore:
         c = self.c
         t = s.t_us
         if self.law == "force":
-            tr = c.force_ramp_time_s
-            x = 1.0 if (tr <= 0.0 or self.unload_from <= 0.0) else \
-                (t - self.unload_t0_us) * 1e-6 / tr
+            x = unload_progress(t, self.unload_t0_us if self.unload_t0_us is not None else 0,
+                                c.force_ramp_time_s, self.unload_from)
             if x < 1.0:
-                if SMOOTH_RAMP:
-                    x = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-                self.f_d = self.unload_from * (1.0 - x)
+                self.f_d = unload_f_d(x, self.unload_from)
                 return self._integrate_and_u15(dec, f_h, dt_us)
             self.law = "approach"
             self.f_d = 0.0

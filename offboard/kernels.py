@@ -1,471 +1,130 @@
-"""Compiled (numba) steady-state step of the offboard controller (`OffboardCore.step`).
+"""The offboard controller's steady step, compiled: `ctrl_step(CS, CP, WP, smp, OUT)`.
 
-The plain-Python modules stay the reference (`offboard.control`, `offboard.core`,
-`mission.surfaces`, `mission.trajectories`); this module is the same arithmetic, operation for
-operation, compiled with `numba.njit(cache=True)` (no fastmath), and the tests compare the two.
+There is one implementation of the controller's arithmetic: the plain-Python functions of
+`offboard.control` (laws (13)-(16), decoding (17), nu3 actions incl. (26), internal damping,
+free flight, the step's output `body_command`, omega_d, the rate contract), `offboard.core`
+(minimum-jerk progress, the approach reference, the force ramp / integral / anti-windup, the
+unloading, the carry-over blend), `mission.surfaces` (the decomposition and q_l on plane, sphere,
+cylinder) and `mission.trajectories` (q_d(t)). This module registers those functions with numba
+(`offboard.jit.jitable`) and compiles the step built from them (`offboard.jit.njit`: cache=True,
+no fastmath); with AEROTOOL_NUMBA=0 the same step runs interpreted. The tests compare compiled
+and interpreted runs number for number (tests/test_offboard_kernels.py).
 
-What is compiled is a *steady* step: the continuous part of a phase between its discrete events
-(free flight on the minimum-jerk reference in takeoff / goto / hold, the hybrid laws (13)-(17)
-in approach / force / retreat, the land phase's hold). `ctrl_step(CS, CP, WP, smp, OUT)` works
-on a copy of the state and either commits the step (returns 0, outputs in OUT) or changes
-nothing and returns a reason code > 0 when the step would do anything discrete (a phase or law
-switch, a request, an event, an abort, a first-time warning, ...): the Python reference then
-does that step. So the compiled path and the reference give the same outputs step for step.
+What the step does is a *steady* step: the continuous part of a phase between its discrete
+events (free flight on the minimum-jerk reference in takeoff / goto / hold, the hybrid laws in
+approach / force / retreat, the land phase's hold). It works on a copy of the state and either
+commits the step (returns 0, outputs in OUT) or changes nothing and returns a reason code > 0
+when the step would do anything discrete (a phase or law switch, a request, an event, an abort,
+a first-time warning, ...): the supervisor (`OffboardCore`, plain Python: phases, events,
+strings) then does that step, with the same functions.
 
 `CtrlAccel(core)` is the Python side: it packs the core's attributes into CS (when the kernel
-takes over after a Python step), runs the kernel, builds the `Output`, and unpacks CS into the
-attributes before the reference runs again (`sync()`), so between steps the core's attributes
-are those of the reference only after `sync()`; see OffboardCore(accel=...).
+takes over after a Python step), runs the step, builds the `Output`, and unpacks CS into the
+attributes before the supervisor runs again (`sync()`); see OffboardCore(accel=...).
 
-Layouts: CS / CP / OUT slots are the module constants below (in this file, so a change
-recompiles). Times are integer microseconds held exactly in float64. Frames: world NED, body FRD,
+Layouts: CS (state), CP (mission parameters), OUT (the step's outputs, read by
+aerotool/fastloop.py) and the sample tuple are generated from the named field lists below
+(`C_*`, `P_*`, `O_*`, `S_*` indices). The step's period is CP[P_T] and dt comes from the sample
+stamps. Times are integer microseconds held exactly in float64. Frames: world NED, body FRD,
 quaternion wxyz body -> world.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
-from numba import njit
 
-__all__ = ["CtrlAccel", "ctrl_step", "PHASES", "MODES"]
+from mission import surfaces as SF
+from mission import trajectories as TJ
+
+from . import control as C
+from . import core as K
+from .jit import jitable, njit, stamp_dependencies
+
+__all__ = ["CtrlAccel", "ctrl_step", "PHASES", "MODES", "LAW_NAMES", "OUT_SIZE", "SOURCES"]
 
 _NAN = float("nan")
-_PI = math.pi
 
 PHASES = {"takeoff": 1, "goto": 2, "approach": 3, "force": 4, "retreat": 5, "hold": 6,
           "land": 7}
 LAWS = {None: 0, "approach": 1, "force": 2}
 LAW_NAMES = {0: None, 1: "approach", 2: "force"}
 MODES = {"OFFBOARD": 1, "HOLD": 2, "LAND": 3, "POSCTL": 4, "TAKEOFF": 5}
-TRAJ = {"hold": 0, "line": 1, "sine": 2, "circle": 3, "waypoints": 4}
 MAX_WAYPOINTS = 64
 
-# ---- CS: controller state
-C_PHASE, C_LAW, C_T, C_TPH, C_YAW0 = 0, 1, 2, 3, 4
-C_HOLDP, C_HOLDP_OK = 5, 8                     # [3], flag
-C_REF_OK, C_REF_P0, C_REF_D, C_REF_T0, C_REF_DUR = 9, 10, 13, 16, 17
-C_SETTLE = 18
-C_LS_OK, C_LS = 19, 20                         # landed_since_us
-C_REQ_LAND, C_REQ_DISARM = 21, 22              # last request time, NaN = never
-C_SATW = 23
-C_OD_OK, C_OD, C_WDP = 24, 25, 28              # omega_d [3], wdot_prev [3]
-C_IF = 31
-C_ON_OK, C_ON, C_OFF_OK, C_OFF = 32, 33, 34, 35
-C_RAMPT0, C_STALEW, C_CONTACTED = 36, 37, 38
-C_TRAJ_OK, C_TRAJ_T0, C_TRAJ_KIND = 39, 40, 41
-C_TQ0, C_TA, C_TPER, C_TDUR, C_TBLEND, C_TLINE, C_TOM, C_TTAUEND, C_TNWP = \
-    42, 44, 46, 47, 48, 49, 50, 51, 52
-C_QHOLD = 53                                   # [2]
-C_HREF_OK, C_HREF_P0, C_HREF_D, C_HREF_T0, C_HREF_DUR = 55, 56, 57, 58, 59
-C_UNLOAD_FROM, C_UNLOAD_T0 = 60, 61
-C_H0, C_HT0 = 62, 63
-C_FD, C_FD0, C_UHL = 64, 65, 66
-C_CARRY_FROM_OK, C_CARRY_U, C_CARRY_T0 = 67, 68, 69
-C_DONE, C_ENDKIND, C_T_OK = 70, 71, 72
-CS_SIZE = 73
+# ---- the supervisor's constants, from their named source (offboard.core), in microseconds
+HOLD_US = float(int(K.HOLD_AFTER_HYBRID_S * 1e6))
+RETRY_US = float(int(K.REQUEST_RETRY_S * 1e6))
+SETTLE_TIMEOUT_US = float(int(K.TAKEOFF_SETTLE_TIMEOUT_S * 1e6))
+DISARM_US = float(int(K.DISARM_AFTER_LANDED_S * 1e6))
+OMEGA_D_GAP_US = float(int(K.OMEGA_D_MAX_GAP_S * 1e6))
+FREE_MAX_TILT_RAD = K.FREE_MAX_TILT_RAD
+NU3_LIMIT_RAD_S = K.NU3_LIMIT_RAD_S
+APPROACH_TIME_FRACTION = K.APPROACH_TIME_FRACTION
 
-# ---- CP: constants
-(P_M, P_G, P_LMAX, P_T, P_D0, P_D1, P_D2, P_SD1, P_SD3, P_AL, P_SKIND) = range(11)
-P_SURF = 11                                    # [12]: plane n, t1, t2, p | centre [3], r
-P_PER0, P_PER1 = 23, 24
-(P_TK, P_TB, P_AKP, P_AKV, P_HSTAR, P_KI, P_FB, P_IFLIM, P_F, P_TRAMP, P_CON, P_COFF,
- P_ONUS, P_OFFUS, P_STALEUS, P_NU3, P_EPS, P_KAPPA, P_YAWKP, P_CDAMP, P_PKP, P_PKD, P_ATT,
- P_MAXRATE, P_MAXTILT, P_MAXNU, P_APPTO_US, P_APPTO_S, P_FDUR_US, P_RDUR_US, P_LANDTO_US,
- P_HOLD_US, P_RETRY_US, P_SETTLETO_US, P_FREETILT, P_NU3LIM, P_SMOOTH, P_DISARM_US,
- P_APPSPD, P_CREEP, P_APPFRAC, P_CREEPF, P_ODGAP_US) = range(25, 68)
-CP_SIZE = 68
-
-# ---- OUT
-O_R0, O_R1, O_R2, O_LAM, O_TN, O_LAW, O_FD, O_FH, O_QL, O_QD, O_NU = \
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12
-OUT_SIZE = 15
-
-# ---- sample tuple (all float64)
-S_T = 0
-S_POS, S_VEL, S_Q, S_W = 1, 4, 7, 11
-S_WT_OK, S_WT, S_F, S_TQ = 14, 15, 16, 19
-S_ARMED, S_MODE, S_LANDED = 22, 23, 24
-SAMPLE_SIZE = 25
+# the functions the step is made of (one implementation each), callable from compiled code
+SOURCES = (C, K, SF, TJ)
+"""The modules whose functions are compiled into `ctrl_step` (its cache depends on them)."""
+jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
+        C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
+        C.nu_to_omega, C.nu3dot_zero, C.nu3dot_yaw, C.nu3dot_stabilize, C.internal_damping,
+        C.free_flight, C.force_components, C.body_command, C.omega_d_next, C.rate_setpoint,
+        K.s_curve, K.minjerk_progress, K.approach_reference, K.force_ramp, K.unload_progress,
+        K.unload_f_d, K.force_integral, K.carry_blend,
+        SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
+        SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at)
 
 
-# ---------------------------------------------------------------------------------------------
-# offboard.control, number for number
-
-@njit(cache=True)
-def quat_to_rot(w, x, y, z):
-    s = w * w + x * x + y * y + z * z
-    if abs(s - 1.0) > 1e-12:
-        s = 1.0 / math.sqrt(s)
-        w, x, y, z = w * s, x * s, y * s, z * s
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    return (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
-            2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
-            2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))
+def _layout(prefix: str, fields) -> int:
+    """Module constants prefix + NAME = index for the fields ("NAME" or ("NAME", length)) laid
+    end to end; returns the total size."""
+    i = 0
+    mod = sys.modules[__name__]
+    for f in fields:
+        name, n = (f, 1) if isinstance(f, str) else f
+        setattr(mod, prefix + name, i)
+        i += n
+    return i
 
 
-@njit(cache=True)
-def euler_zyx(R):
-    s = -R[6]
-    s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-    return math.atan2(R[3], R[0]), math.asin(s), math.atan2(R[7], R[8])
+# ---- CS: controller state (times us; *_OK flags 1.0 = the Python attribute is not None)
+CS_SIZE = _layout("C_", (
+    "PHASE", "LAW", "T", "TPH", "YAW0", ("HOLDP", 3), "HOLDP_OK",
+    "REF_OK", ("REF_P0", 3), ("REF_D", 3), "REF_T0", "REF_DUR",      # free-flight _MinJerk3
+    "SETTLE", "LS_OK", "LS",                                         # landed_since_us
+    "REQ_LAND", "REQ_DISARM",                                        # last request, NaN never
+    "SATW", "OD_OK", ("OD", 3), ("WDP", 3),                          # omega_d, wdot_prev
+    "IF", "ON_OK", "ON", "OFF_OK", "OFF", "RAMPT0", "STALEW", "CONTACTED",
+    "TRAJ_OK", "TRAJ_T0", "TRAJ_KIND", ("TQ0", 2), ("TA", 2), "TDUR", "TBLEND", "TLINE",
+    "TOM", "TTAUEND", "TNWP",                                        # trajectories.Shape
+    ("QHOLD", 2),
+    "HREF_OK", "HREF_P0", "HREF_D", "HREF_T0", "HREF_DUR",           # retreat h reference
+    "UNLOAD_FROM", "UNLOAD_T0", "H0", "HT0", "FD", "FD0", "UHL",
+    "CARRY_FROM_OK", "CARRY_U", "CARRY_T0", "DONE", "ENDKIND", "T_OK"))
 
+# ---- CP: the mission's parameters
+CP_SIZE = _layout("P_", (
+    "M", "G", "LMAX", "T", ("D", 3), "SD1", "SD3", "AL", "SKIND", ("SURF", 12),
+    "PER0", "PER1", "TK", "TB", "AKP", "AKV", "HSTAR", "KI", "FB", "IFLIM", "F", "TRAMP",
+    "CON", "COFF", "ONUS", "OFFUS", "STALEUS", "NU3", "EPS", "KAPPA", "YAWKP", "CDAMP",
+    "PKP", "PKD", "ATT", "MAXRATE", "MAXTILT", "MAXNU", "APPTO_US", "APPTO_S", "FDUR_US",
+    "RDUR_US", "LANDTO_US"))
 
-@njit(cache=True)
-def tilt_rad(R):
-    c = R[8]
-    return math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
+# ---- OUT: the step's outputs (the /offboard/status numbers)
+OUT_SIZE = _layout("O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
+                          ("QD", 2), ("NU", 3)))
 
-
-@njit(cache=True)
-def wrap_pi(a):
-    return (a + _PI) % (2.0 * _PI) - _PI
-
-
-@njit(cache=True)
-def mat_vec(R, a, b, c):
-    return (R[0] * a + R[1] * b + R[2] * c, R[3] * a + R[4] * b + R[5] * c,
-            R[6] * a + R[7] * b + R[8] * c)
-
-
-@njit(cache=True)
-def tip_state(px, py, pz, vx, vy, vz, R, w0, w1, w2, d0, d1, d2):
-    c0, c1, c2 = w1 * d2 - w2 * d1, w2 * d0 - w0 * d2, w0 * d1 - w1 * d0
-    return ((px + R[0] * d0 + R[1] * d1 + R[2] * d2,
-             py + R[3] * d0 + R[4] * d1 + R[5] * d2,
-             pz + R[6] * d0 + R[7] * d1 + R[8] * d2),
-            (vx + R[0] * c0 + R[1] * c1 + R[2] * c2,
-             vy + R[3] * c0 + R[4] * c1 + R[5] * c2,
-             vz + R[6] * c0 + R[7] * c1 + R[8] * c2))
-
-
-@njit(cache=True)
-def omega_to_nu(d1, d3, alpha, w1, w2, w3):
-    return ((-d3 * w1 + d1 * w3) / alpha, w2, (d1 * w1 + d3 * w3) / alpha)
-
-
-@njit(cache=True)
-def nu_to_omega(d1, d3, alpha, n1, n2, n3):
-    return ((-d3 * n1 + d1 * n3) / alpha, n2, (d1 * n1 + d3 * n3) / alpha)
-
-
-@njit(cache=True)
-def decode(R, w1, w2, w3, ux, uy, uz, d1, d3, alpha, m, g):
-    b1 = g * R[6] - (R[0] * ux + R[3] * uy + R[6] * uz) / m
-    b2 = g * R[7] - (R[1] * ux + R[4] * uy + R[7] * uz) / m
-    b3 = g * R[8] - (R[2] * ux + R[5] * uy + R[8] * uz) / m
-    c1 = d1 * (w2 * w2 + w3 * w3) - d3 * w1 * w3
-    c2 = -w2 * (d1 * w1 + d3 * w3)
-    c3 = d3 * (w1 * w1 + w2 * w2) - d1 * w1 * w3
-    wd2 = (c1 - b1) / d3
-    return (c2 - b2) / alpha, wd2, m * (b3 - c3 - d1 * wd2)
-
-
-@njit(cache=True)
-def nu3dot_yaw(R, w1, w2, w3, n1, n2, n3, nu1dot, nu2dot, yaw_sp, d1, d3, alpha, kappa,
-               yaw_kp, nu3_limit):
-    yaw, pitch, roll = euler_zyx(R)
-    ct, st, sr, cr = math.cos(pitch), math.sin(pitch), math.sin(roll), math.cos(roll)
-    if abs(d3 * cr) < 1e-3 * alpha or abs(ct) < 1e-3:
-        return -kappa * n3
-    phid = (sr * w2 + cr * w3) / ct
-    thd = cr * w2 - sr * w3
-    psd = w1 + (sr * w2 + cr * w3) * st / ct
-    pd_des = -yaw_kp * wrap_pi(yaw - yaw_sp)
-    pd_des_dot = -yaw_kp * phid
-    num = ct * pd_des - sr * n2
-    w3_des = num / cr
-    ref = (alpha * w3_des - d1 * n1) / d3
-    if ref > nu3_limit:
-        return -kappa * (n3 - nu3_limit)
-    if ref < -nu3_limit:
-        return -kappa * (n3 + nu3_limit)
-    num_dot = -st * thd * pd_des + ct * pd_des_dot - cr * psd * n2 - sr * nu2dot
-    w3_des_dot = num_dot / cr + num * sr * psd / (cr * cr)
-    ref_dot = (alpha * w3_des_dot - d1 * nu1dot) / d3
-    return ref_dot - kappa * (n3 - ref)
-
-
-@njit(cache=True)
-def nu3dot_stabilize(n1, n2, n3, nu1dot, nu2dot, d1, d3, eps, kappa):
-    k = -eps * d1 / d3
-    q = 1.0 + n2 * n2
-    return k * (nu1dot * q + 2.0 * n1 * n2 * nu2dot) - kappa * (n3 - k * n1 * q)
-
-
-@njit(cache=True)
-def free_flight(px, py, pz, vx, vy, vz, R, sx, sy, sz, svx, svy, svz, ax_ff, ay_ff, az_ff,
-                yaw_sp, mass, g, kp, kd, k_att, max_tilt, max_up, max_down):
-    ax = ax_ff + kp * (sx - px) + kd * (svx - vx)
-    ay = ay_ff + kp * (sy - py) + kd * (svy - vy)
-    az = az_ff + kp * (sz - pz) + kd * (svz - vz)
-    if az < -max_up:
-        az = -max_up
-    elif az > max_down:
-        az = max_down
-    fz = g - az
-    ah = math.sqrt(ax * ax + ay * ay)
-    ah_max = fz * math.tan(max_tilt)
-    if ah > ah_max:
-        s = ah_max / ah
-        ax, ay = ax * s, ay * s
-    fx, fy = -ax, -ay
-    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-    z0, z1, z2 = fx / fn, fy / fn, fz / fn
-    lam = mass * (fx * R[2] + fy * R[5] + fz * R[8])
-    if lam < 0.0:
-        lam = 0.0
-    xc0, xc1 = math.cos(yaw_sp), math.sin(yaw_sp)
-    y0, y1, y2 = -z2 * xc1, z2 * xc0, z0 * xc1 - z1 * xc0
-    yn = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
-    y0, y1, y2 = y0 / yn, y1 / yn, y2 / yn
-    x0, x1, x2 = y1 * z2 - y2 * z1, y2 * z0 - y0 * z2, y0 * z1 - y1 * z0
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = R
-    m12 = x0 * r12 + x1 * r22 + x2 * r32
-    m21 = y0 * r11 + y1 * r21 + y2 * r31
-    m13 = x0 * r13 + x1 * r23 + x2 * r33
-    m31 = z0 * r11 + z1 * r21 + z2 * r31
-    m23 = y0 * r13 + y1 * r23 + y2 * r33
-    m32 = z0 * r12 + z1 * r22 + z2 * r32
-    e0 = 0.5 * (m32 - m23)
-    e1 = 0.5 * (m13 - m31)
-    e2 = 0.5 * (m21 - m12)
-    return -k_att * e0, -k_att * e1, -k_att * e2, lam
-
-
-@njit(cache=True)
-def _mj(x):
-    """mission.trajectories._mj."""
-    if x <= 0.0:
-        return 0.0, 0.0, 0.0
-    if x >= 1.0:
-        return 1.0, 0.0, 0.0
-    x2 = x * x
-    return (x2 * x * (10.0 + x * (-15.0 + 6.0 * x)),
-            30.0 * x2 * (1.0 - x) * (1.0 - x),
-            60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)))
-
-
-@njit(cache=True)
-def _mj_int(x):
-    x4 = x * x * x * x
-    return x4 * (2.5 + x * (-3.0 + x))
-
-
-@njit(cache=True)
-def minjerk_at(t_us, t0_us, dur_s):
-    """core._MinJerk3.at's progress (s, s', s'')."""
-    x = (t_us - t0_us) * 1e-6 / dur_s
-    if x <= 0.0:
-        return 0.0, 0.0, 0.0
-    if x >= 1.0:
-        return 1.0, 0.0, 0.0
-    s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-    ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / dur_s
-    dds = 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (dur_s * dur_s)
-    return s, ds, dds
-
-
-@njit(cache=True)
-def approach_reference(h0_m, h_star_m, t_s, kp, contact_on_n, max_duration_s, spd, creep,
-                       creep_factor):
-    """core.approach_reference (its module constants passed in)."""
-    dist = h0_m - h_star_m
-    if dist <= 0.0:
-        t_a = 0.0
-        dist = 0.0
-        h_star_m = h0_m
-    else:
-        t_a = max(1.0, min(1.875 * dist / spd, max_duration_s))
-    if t_s < t_a:
-        x = t_s / t_a
-        s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-        ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / t_a
-        dds = 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (t_a * t_a)
-        return h0_m - dist * s, -dist * ds, -dist * dds
-    h_floor = h_star_m - creep_factor * contact_on_n / kp
-    h = h_star_m - creep * (t_s - t_a)
-    if h <= h_floor:
-        return h_floor, 0.0, 0.0
-    return h, -creep, 0.0
-
-
-# ---------------------------------------------------------------------------------------------
-# mission.surfaces: decomposition (flat tuple) and q_l
-
-@njit(cache=True)
-def decompose(CP, y0, y1, y2, u0, u1, u2, m):
-    """Surface.decompose as a flat tuple: (h, n[3], t1[3], t2[3], v_l[2], v_h, q_l[2],
-    B[4], Bdot[4], Q_l[4], Q_lh[2], Q_hl[2]) (matrices row by row)."""
-    kind = CP[P_SKIND]
-    S = P_SURF
-    if kind == 0.0:
-        n0, n1, n2 = CP[S], CP[S + 1], CP[S + 2]
-        a0, a1, a2 = CP[S + 3], CP[S + 4], CP[S + 5]
-        b0, b1, b2 = CP[S + 6], CP[S + 7], CP[S + 8]
-        p0, p1, p2 = y0 - CP[S + 9], y1 - CP[S + 10], y2 - CP[S + 11]
-        return (n0 * p0 + n1 * p1 + n2 * p2, n0, n1, n2, a0, a1, a2, b0, b1, b2,
-                a0 * u0 + a1 * u1 + a2 * u2, b0 * u0 + b1 * u1 + b2 * u2,
-                n0 * u0 + n1 * u1 + n2 * u2,
-                a0 * p0 + a1 * p1 + a2 * p2, b0 * p0 + b1 * p1 + b2 * p2,
-                1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    if kind == 1.0:
-        p0, p1, p2 = y0 - CP[S], y1 - CP[S + 1], y2 - CP[S + 2]
-        rxy = math.sqrt(p0 * p0 + p1 * p1)
-        rho = math.sqrt(rxy * rxy + p2 * p2)
-        if rho < 1e-12:
-            rho = 1e-12
-        vt = math.atan2(rxy, p2)
-        vp = math.atan2(p1, p0)
-        st, ct = rxy / rho, p2 / rho
-        if rxy > 1e-12:
-            sp, cp = p1 / rxy, p0 / rxy
-        else:
-            sp, cp = math.sin(vp), math.cos(vp)
-        n0, n1, n2 = st * cp, st * sp, ct
-        e0, e1, e2 = ct * cp, ct * sp, -st
-        f0, f1, f2 = -sp, cp, 0.0
-        vl1 = e0 * u0 + e1 * u1 + e2 * u2
-        vl2 = f0 * u0 + f1 * u1
-        vh = n0 * u0 + n1 * u1 + n2 * u2
-        sts = st if st > 1e-9 else 1e-9
-        vt_dot = vl1 / rho
-        vp_dot = vl2 / (rho * sts)
-        ql = m * ct * vp_dot
-        return (rho - CP[S + 3], n0, n1, n2, e0, e1, e2, f0, f1, f2, vl1, vl2, vh, vt, vp,
-                rho, 0.0, 0.0, rho * st,
-                vh, 0.0, 0.0, vh * st + rho * ct * vt_dot,
-                0.0, -ql, ql, 0.0,
-                m * vt_dot, m * st * vp_dot,
-                -m * vt_dot, -m * st * vp_dot)
-    p0, p1 = y0 - CP[S], y1 - CP[S + 1]
-    rho = math.sqrt(p0 * p0 + p1 * p1)
-    if rho < 1e-12:
-        c, s, rho = 1.0, 0.0, 1e-12
-    else:
-        c, s = p0 / rho, p1 / rho
-    vl1 = -s * u0 + c * u1
-    vh = c * u0 + s * u1
-    vp_dot = vl1 / rho
-    return (rho - CP[S + 3], c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0, vl1, u2, vh,
-            math.atan2(p1, p0), y2,
-            rho, 0.0, 0.0, 1.0, vh, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-            m * vp_dot, 0.0, -m * vp_dot, 0.0)
-
-
-@njit(cache=True)
-def q_l(CP, y0, y1, y2):
-    """Surface.q_l."""
-    kind = CP[P_SKIND]
-    S = P_SURF
-    if kind == 0.0:
-        p0, p1, p2 = y0 - CP[S + 9], y1 - CP[S + 10], y2 - CP[S + 11]
-        return (CP[S + 3] * p0 + CP[S + 4] * p1 + CP[S + 5] * p2,
-                CP[S + 6] * p0 + CP[S + 7] * p1 + CP[S + 8] * p2)
-    if kind == 1.0:
-        p0, p1, p2 = y0 - CP[S], y1 - CP[S + 1], y2 - CP[S + 2]
-        return (math.atan2(math.sqrt(p0 * p0 + p1 * p1), p2), math.atan2(p1, p0))
-    return (math.atan2(y1 - CP[S + 1], y0 - CP[S]), y2)
-
-
-# ---------------------------------------------------------------------------------------------
-# mission.trajectories.Trajectory.at
-
-@njit(cache=True)
-def _warp(CS, t):
-    D, tb = CS[C_TDUR], CS[C_TBLEND]
-    if t <= 0.0:
-        return 0.0, 0.0, 0.0
-    if t >= D:
-        return CS[C_TTAUEND], 0.0, 0.0
-    if tb <= 0.0:
-        return t, 1.0, 0.0
-    if t < tb:
-        x = t / tb
-        s, ds, _ = _mj(x)
-        return tb * _mj_int(x), s, ds / tb
-    if t > D - tb:
-        x = (D - t) / tb
-        s, ds, _ = _mj(x)
-        return CS[C_TTAUEND] - tb * _mj_int(x), s, -ds / tb
-    return t - 0.5 * tb, 1.0, 0.0
-
-
-@njit(cache=True)
-def traj_at(CS, WP, t_s):
-    q0a, q0b = CS[C_TQ0], CS[C_TQ0 + 1]
-    kind = CS[C_TRAJ_KIND]
-    if kind == 0.0:
-        return q0a, q0b, 0.0, 0.0, 0.0, 0.0
-    if kind == 1.0:
-        L = CS[C_TLINE]
-        s, ds, dds = _mj(t_s / L)
-        A0, A1 = CS[C_TA], CS[C_TA + 1]
-        return (q0a + A0 * s, q0b + A1 * s, A0 * ds / L, A1 * ds / L,
-                A0 * dds / (L * L), A1 * dds / (L * L))
-    if kind == 4.0:
-        N = int(CS[C_TNWP])
-        seg = CS[C_TDUR] / N
-        if t_s <= 0.0:
-            return q0a, q0b, 0.0, 0.0, 0.0, 0.0
-        i = min(int(t_s / seg), N - 1)
-        if i > 0:
-            a0, a1 = WP[i - 1, 0], WP[i - 1, 1]
-        else:
-            a0, a1 = 0.0, 0.0
-        b0, b1 = WP[i, 0], WP[i, 1]
-        s, ds, dds = _mj((t_s - i * seg) / seg)
-        d0, d1 = b0 - a0, b1 - a1
-        return (q0a + a0 + d0 * s, q0b + a1 + d1 * s, d0 * ds / seg, d1 * ds / seg,
-                d0 * dds / (seg * seg), d1 * dds / (seg * seg))
-    tau, w1, w2 = _warp(CS, t_s)
-    om = CS[C_TOM]
-    sn, cs = math.sin(om * tau), math.cos(om * tau)
-    if kind == 2.0:
-        A0, A1 = CS[C_TA], CS[C_TA + 1]
-        f0, f1 = A0 * sn, A1 * sn
-        g0, g1 = A0 * om * cs, A1 * om * cs
-        h0, h1 = -A0 * om * om * sn, -A1 * om * om * sn
-    else:
-        r = CS[C_TA]
-        f0, f1 = r * (cs - 1.0), r * sn
-        g0, g1 = -r * om * sn, r * om * cs
-        h0, h1 = -r * om * om * cs, -r * om * om * sn
-    return (q0a + f0, q0b + f1, g0 * w1, g1 * w1, h0 * w1 * w1 + g0 * w2, h1 * w1 * w1 + g1 * w2)
+# ---- the sample tuple (all float64)
+SAMPLE_SIZE = _layout("S_", ("T", ("POS", 3), ("VEL", 3), ("Q", 4), ("W", 3), "WT_OK", "WT",
+                             ("F", 3), ("TQ", 3), "ARMED", "MODE", "LANDED"))
 
 
 # ---------------------------------------------------------------------------------------------
 # the steady step
 
-@njit(cache=True)
-def _carry(X, CP, t, u_h14):
-    """core._carry with carry_from None (the first step after a fallback is Python's)."""
-    if X[C_CARRY_U] == 0.0:
-        return 0.0
-    tr = CP[P_TRAMP]
-    x = 1.0 if tr <= 0.0 else (t - X[C_CARRY_T0]) * 1e-6 / tr
-    if x >= 1.0:
-        X[C_CARRY_U] = 0.0
-        return 0.0
-    return X[C_CARRY_U] * (1.0 - x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
-
-
-@njit(cache=True)
-def _u15(X, CP, dvl1, dvl2, dvh, qhl1, qhl2, f_h, dt_us):
-    """core._integrate_and_u15 + control.force_u_h."""
-    if dt_us > 0 and f_h == f_h:
-        X[C_IF] += (f_h - X[C_FD]) * dt_us * 1e-6
-        lim = CP[P_IFLIM]
-        if X[C_IF] > lim:
-            X[C_IF] = lim
-        elif X[C_IF] < -lim:
-            X[C_IF] = -lim
-    return qhl1 * dvl1 + qhl2 * dvl2 - X[C_FD] + CP[P_KI] * X[C_IF] - CP[P_FB] * dvh
-
-
-@njit(cache=True)
+@njit
 def ctrl_step(CS, CP, WP, smp, OUT):
     """One steady controller step for the sample `smp` (module doc): 0 = done (CS updated, OUT
     filled), else a reason code and CS untouched."""
@@ -480,51 +139,47 @@ def ctrl_step(CS, CP, WP, smp, OUT):
     X = CS.copy()
     dt_us = t - X[C_T]
     X[C_T] = t
-    px, py, pz = smp[S_POS], smp[S_POS + 1], smp[S_POS + 2]
-    vx, vy, vz = smp[S_VEL], smp[S_VEL + 1], smp[S_VEL + 2]
-    R = quat_to_rot(smp[S_Q], smp[S_Q + 1], smp[S_Q + 2], smp[S_Q + 3])
-    w0, w1, w2 = smp[S_W], smp[S_W + 1], smp[S_W + 2]
+    pos = (smp[S_POS], smp[S_POS + 1], smp[S_POS + 2])
+    vel = (smp[S_VEL], smp[S_VEL + 1], smp[S_VEL + 2])
+    R = C.quat_to_rot((smp[S_Q], smp[S_Q + 1], smp[S_Q + 2], smp[S_Q + 3]))
+    w = (smp[S_W], smp[S_W + 1], smp[S_W + 2])
+    d = (CP[P_D], CP[P_D + 1], CP[P_D + 2])
     d1, d3, al = CP[P_SD1], CP[P_SD3], CP[P_AL]
-    nu0, nu1, nu2 = omega_to_nu(d1, d3, al, w0, w1, w2)
+    nu = C.omega_to_nu(d1, d3, al, w)
     m = CP[P_M]
     g = CP[P_G]
     mode = smp[S_MODE]
     armed = smp[S_ARMED] != 0.0
     landed = smp[S_LANDED] != 0.0
-    # ---- supervision (not in land)
+    kind = int(CP[P_SKIND])
+    geom = CP[P_SURF:P_SURF + 12]
+    # ---- supervision (not in land): core._supervise's checks
     if ph != 7.0:
         if mode != 1.0 or not armed:
             return 10
-        wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        if wn > CP[P_MAXRATE]:
+        if math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) > CP[P_MAXRATE]:
             return 11
-        if tilt_rad(R) > CP[P_MAXTILT]:
+        if C.tilt_rad(R) > CP[P_MAXTILT]:
             return 12
-        if math.sqrt(nu0 * nu0 + nu1 * nu1) > CP[P_MAXNU]:
+        if math.sqrt(nu[0] * nu[0] + nu[1] * nu[1]) > CP[P_MAXNU]:
             return 13
     law = X[C_LAW]
     st_fd = 0.0
     f_h = _NAN
     have_q = False
-    ql0 = ql1 = qd0 = qd1 = _NAN
+    q_l = (_NAN, _NAN)
+    q_d = (_NAN, _NAN)
     if ph == 3.0 or ph == 4.0 or ph == 5.0:
-        # ---------------------------------------------------------------- hybrid
-        (y0, y1, y2), (yd0, yd1, yd2) = tip_state(px, py, pz, vx, vy, vz, R, w0, w1, w2,
-                                                  CP[P_D0], CP[P_D1], CP[P_D2])
-        dec = decompose(CP, y0, y1, y2, yd0, yd1, yd2, m)
-        h = dec[0]
-        n0, n1, n2 = dec[1], dec[2], dec[3]
-        a0, a1, a2 = dec[4], dec[5], dec[6]
-        b0, b1, b2 = dec[7], dec[8], dec[9]
-        vl1, vl2, vh = dec[10], dec[11], dec[12]
+        # ---------------------------------------------------------------- hybrid (core._hybrid)
+        y, yd = C.tip_state(pos, vel, R, w, d)
+        dec = SF.decompose_at(kind, geom, y, yd, m)
         fresh = smp[S_WT_OK] != 0.0 and t - smp[S_WT] <= CP[P_STALEUS]
         if fresh:
-            fe0, fe1, fe2 = mat_vec(R, smp[S_F], smp[S_F + 1], smp[S_F + 2])
-            f_h = n0 * fe0 + n1 * fe1 + n2 * fe2
-            fl0 = a0 * fe0 + a1 * fe1 + a2 * fe2
-            fl1 = b0 * fe0 + b1 * fe1 + b2 * fe2
+            f_h, f_l = C.force_components(R, (smp[S_F], smp[S_F + 1], smp[S_F + 2]), dec.n,
+                                          dec.t1, dec.t2)
         else:
-            fl0 = fl1 = 0.0
+            f_l = (0.0, 0.0)
+        # the contact switch (force sensor only)
         if not fresh:
             X[C_ON_OK] = 0.0
             X[C_OFF_OK] = 0.0
@@ -552,6 +207,7 @@ def ctrl_step(CS, CP, WP, smp, OUT):
                         return 23
                 else:
                     X[C_OFF_OK] = 0.0
+        # phase timing
         contacted = X[C_CONTACTED] != 0.0
         if ph == 3.0 and not contacted and t - X[C_TPH] > CP[P_APPTO_US]:
             return 24
@@ -560,180 +216,128 @@ def ctrl_step(CS, CP, WP, smp, OUT):
                 return 25
             if contacted and t - X[C_TRAJ_T0] >= CP[P_FDUR_US]:
                 return 26
+        # references
         if X[C_TRAJ_OK] != 0.0:
-            qd0, qd1, qdd0, qdd1, qddd0, qddd1 = traj_at(CS, WP, (t - X[C_TRAJ_T0]) * 1e-6)
+            shape = TJ.Shape(int(X[C_TRAJ_KIND]), (X[C_TQ0], X[C_TQ0 + 1]),
+                             (X[C_TA], X[C_TA + 1]), X[C_TDUR], X[C_TBLEND], X[C_TLINE],
+                             X[C_TOM], X[C_TTAUEND])
+            q_d, qd_d, qdd_d = TJ.shape_at(shape, WP, int(X[C_TNWP]),
+                                           (t - X[C_TRAJ_T0]) * 1e-6)
         else:
-            qd0, qd1 = X[C_QHOLD], X[C_QHOLD + 1]
-            qdd0 = qdd1 = qddd0 = qddd1 = 0.0
-        # (13) tangential_u_l
-        bb11, bb12, bb21, bb22 = dec[15], dec[16], dec[17], dec[18]
-        det = bb11 * bb22 - bb12 * bb21
-        qv1 = (bb22 * vl1 - bb12 * vl2) / det
-        qv2 = (-bb21 * vl1 + bb11 * vl2) / det
-        ql0, ql1 = dec[13], dec[14]
-        e1 = ql0 - qd0
-        e2 = ql1 - qd1
-        if CP[P_PER0] != 0.0:
-            e1 = wrap_pi(e1)
-        if CP[P_PER1] != 0.0:
-            e2 = wrap_pi(e2)
-        k = CP[P_TK]
-        bt = CP[P_TB]
-        aa1 = m * qddd0 - bt * (qv1 - qdd0) - k * e1
-        aa2 = m * qddd1 - bt * (qv2 - qdd1) - k * e2
-        c11, c12, c21, c22 = dec[19], dec[20], dec[21], dec[22]
-        l11, l12, l21, l22 = dec[23], dec[24], dec[25], dec[26]
-        CC11 = m * c11 + l11 * bb11 + l12 * bb21
-        CC12 = m * c12 + l11 * bb12 + l12 * bb22
-        CC21 = m * c21 + l21 * bb11 + l22 * bb21
-        CC22 = m * c22 + l21 * bb12 + l22 * bb22
-        qlh1, qlh2 = dec[27], dec[28]
-        qhl1, qhl2 = dec[29], dec[30]
-        ul0 = qlh1 * vh + CC11 * qv1 + CC12 * qv2 + bb11 * aa1 + bb12 * aa2 - fl0
-        ul1 = qlh2 * vh + CC21 * qv1 + CC22 * qv2 + bb21 * aa1 + bb22 * aa2 - fl1
+            q_d, qd_d, qdd_d = (X[C_QHOLD], X[C_QHOLD + 1]), (0.0, 0.0), (0.0, 0.0)
+        # (13)
+        u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, CP[P_TK], CP[P_TB],
+                               (CP[P_PER0] != 0.0, CP[P_PER1] != 0.0))
+        # (14) / (15)
         if ph == 5.0:
             # core._retreat_u_h
             if law == 2.0:
-                tr = CP[P_TRAMP]
-                if tr <= 0.0 or X[C_UNLOAD_FROM] <= 0.0:
-                    x = 1.0
-                else:
-                    x = (t - X[C_UNLOAD_T0]) * 1e-6 / tr
+                x = K.unload_progress(t, X[C_UNLOAD_T0], CP[P_TRAMP], X[C_UNLOAD_FROM])
                 if not x < 1.0:
                     return 30                      # unloaded: law switch + event
-                if CP[P_SMOOTH] != 0.0:
-                    x = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-                X[C_FD] = X[C_UNLOAD_FROM] * (1.0 - x)
-                u_h = _u15(X, CP, vl1, vl2, vh, qhl1, qhl2, f_h, dt_us)
+                X[C_FD] = K.unload_f_d(x, X[C_UNLOAD_FROM])
+                X[C_IF] = K.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
+                u_h = C.force_u_h(dec, X[C_FD], CP[P_KI] * X[C_IF], CP[P_FB])
             else:
                 if X[C_HREF_OK] == 0.0:
                     return 31
                 if t - X[C_HREF_T0] >= CP[P_RDUR_US]:
                     return 32
-                s, ds, dds = minjerk_at(t, X[C_HREF_T0], X[C_HREF_DUR])
-                d_ = X[C_HREF_D]
-                h_r, hd_r, hdd_r = X[C_HREF_P0] + d_ * s, d_ * ds, d_ * dds
-                u_h = (qhl1 * vl1 + qhl2 * vl2 - CP[P_AKV] * (vh - hd_r)
-                       - CP[P_AKP] * (h - h_r) + m * hdd_r)
+                s, ds, dds = K.minjerk_progress(t, X[C_HREF_T0], X[C_HREF_DUR])
+                dh = X[C_HREF_D]
+                u_h = C.approach_u_h(dec, X[C_HREF_P0] + dh * s, CP[P_AKP], CP[P_AKV], dh * ds,
+                                     dh * dds, m)
                 if X[C_CARRY_FROM_OK] != 0.0:
                     return 33
-                u_h = u_h + _carry(X, CP, t, u_h)
+                du, X[C_CARRY_U] = K.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
+                u_h = u_h + du
         elif law == 2.0:
-            tr = CP[P_TRAMP]
-            x = 1.0 if tr <= 0.0 else min(1.0, (t - X[C_RAMPT0]) * 1e-6 / tr)
-            if CP[P_SMOOTH] != 0.0:
-                x = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-            X[C_FD] = X[C_FD0] + (CP[P_F] - X[C_FD0]) * x
-            u_h = _u15(X, CP, vl1, vl2, vh, qhl1, qhl2, f_h, dt_us)
+            X[C_FD] = K.force_ramp(t, X[C_RAMPT0], CP[P_TRAMP], X[C_FD0], CP[P_F])
+            X[C_IF] = K.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
+            u_h = C.force_u_h(dec, X[C_FD], CP[P_KI] * X[C_IF], CP[P_FB])
         else:
             if X[C_H0] != X[C_H0]:
-                X[C_H0] = h
+                X[C_H0] = dec.h_m
                 X[C_HT0] = t
-            h_r, hd_r, hdd_r = approach_reference(
+            h_r, hd_r, hdd_r = K.approach_reference(
                 X[C_H0], CP[P_HSTAR], (t - X[C_HT0]) * 1e-6, CP[P_AKP], CP[P_CON],
-                CP[P_APPFRAC] * CP[P_APPTO_S], CP[P_APPSPD], CP[P_CREEP], CP[P_CREEPF])
-            u_h = (qhl1 * vl1 + qhl2 * vl2 - CP[P_AKV] * (vh - hd_r) - CP[P_AKP] * (h - h_r)
-                   + m * hdd_r)
+                APPROACH_TIME_FRACTION * CP[P_APPTO_S])
+            u_h = C.approach_u_h(dec, h_r, CP[P_AKP], CP[P_AKV], hd_r, hdd_r, m)
             if X[C_CARRY_FROM_OK] != 0.0:
                 return 34
-            u_h += _carry(X, CP, t, u_h)
+            du, X[C_CARRY_U] = K.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
+            u_h += du
         X[C_UHL] = u_h
-        # (16)
-        ux = a0 * ul0 + b0 * ul1 + n0 * u_h
-        uy = a1 * ul0 + b1 * ul1 + n1 * u_h
-        uz = a2 * ul0 + b2 * ul1 + n2 * u_h
-        cd = CP[P_CDAMP]
-        if cd > 0.0:
-            kk = m * cd
-            du0, du1, du2 = mat_vec(R, -kk * d3 * nu1, -kk * al * nu0, 0.0)
-            ux, uy, uz = ux + du0, uy + du1, uz + du2
-        n1d, n2d, lam = decode(R, w0, w1, w2, ux, uy, uz, d1, d3, al, m, g)
-        nm = CP[P_NU3]
-        if nm == 0.0:
-            n3d = -CP[P_KAPPA] * nu2
-        elif nm == 1.0:
-            n3d = nu3dot_yaw(R, w0, w1, w2, nu0, nu1, nu2, n1d, n2d, X[C_YAW0], d1, d3, al,
-                             CP[P_KAPPA], CP[P_YAWKP], CP[P_NU3LIM])
-        else:
-            n3d = nu3dot_stabilize(nu0, nu1, nu2, n1d, n2d, d1, d3, CP[P_EPS], CP[P_KAPPA])
-        wd0, wd1, wd2 = nu_to_omega(d1, d3, al, n1d, n2d, n3d)
-        if X[C_OD_OK] == 0.0 or dt_us > CP[P_ODGAP_US]:
-            od0, od1, od2 = w0, w1, w2
-        else:
-            hh = dt_us * 1e-6
-            od0 = X[C_OD] + X[C_WDP] * hh
-            od1 = X[C_OD + 1] + X[C_WDP + 1] * hh
-            od2 = X[C_OD + 2] + X[C_WDP + 2] * hh
+        # (16), damping, (17), nu3, Sigma; omega_d and the rate contract
+        u_d = C.compose_u(dec, u_l, u_h)
+        wdot, lam = C.body_command(R, w, nu, u_d, int(CP[P_NU3]), X[C_YAW0], d1, d3, al, m, g,
+                                   CP[P_CDAMP], CP[P_KAPPA], CP[P_YAWKP], CP[P_EPS],
+                                   NU3_LIMIT_RAD_S)
+        od = C.omega_d_next(X[C_OD_OK] != 0.0, (X[C_OD], X[C_OD + 1], X[C_OD + 2]),
+                            (X[C_WDP], X[C_WDP + 1], X[C_WDP + 2]), w, dt_us, OMEGA_D_GAP_US)
         X[C_OD_OK] = 1.0
-        X[C_OD] = od0
-        X[C_OD + 1] = od1
-        X[C_OD + 2] = od2
-        X[C_WDP] = wd0
-        X[C_WDP + 1] = wd1
-        X[C_WDP + 2] = wd2
-        T = CP[P_T]
-        r0, r1, r2 = od0 + wd0 * T, od1 + wd1 * T, od2 + wd2 * T
+        X[C_OD], X[C_OD + 1], X[C_OD + 2] = od
+        X[C_WDP], X[C_WDP + 1], X[C_WDP + 2] = wdot
+        rates = C.rate_setpoint(od, wdot, CP[P_T])
         st_fd = X[C_FD]
+        q_l = dec.q_l
         have_q = True
     else:
-        # ---------------------------------------------------------------- free flight
+        # ---------------------------------------------------------------- free flight (core._free)
         if ph == 7.0:
-            # core._free, the land phase
+            # the land phase
             if landed and not armed:
                 return 40                          # finished
             if mode != 3.0 and not landed:
                 last = X[C_REQ_LAND]
-                if last != last or t - last >= CP[P_RETRY_US]:
+                if last != last or t - last >= RETRY_US:
                     return 41                      # a "land" request
             if landed and armed:
                 if X[C_LS_OK] == 0.0:
                     X[C_LS_OK] = 1.0
                     X[C_LS] = t
-                elif t - X[C_LS] >= CP[P_DISARM_US]:
+                elif t - X[C_LS] >= DISARM_US:
                     last = X[C_REQ_DISARM]
-                    if last != last or t - last >= CP[P_RETRY_US]:
+                    if last != last or t - last >= RETRY_US:
                         return 42
             else:
                 X[C_LS_OK] = 0.0
             if t - X[C_TPH] > CP[P_LANDTO_US]:
                 return 43
             if X[C_HOLDP_OK] != 0.0:
-                sx, sy, sz = X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2]
+                p_sp = (X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2])
             else:
-                sx, sy, sz = px, py, pz
-            r0, r1, r2, lam = free_flight(px, py, pz, vx, vy, vz, R, sx, sy, sz, 0.0, 0.0, 0.0,
-                                          0.0, 0.0, 0.0, X[C_YAW0], m, g, CP[P_PKP], CP[P_PKD],
-                                          CP[P_ATT], CP[P_FREETILT], 5.0, 5.0)
+                p_sp = pos
+            rates, lam = C.free_flight(pos, vel, R, p_sp, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                       X[C_YAW0], m, g, CP[P_PKP], CP[P_PKD], CP[P_ATT],
+                                       FREE_MAX_TILT_RAD)
         else:
             if X[C_REF_OK] == 0.0:
                 return 44
-            s, ds, dds = minjerk_at(t, X[C_REF_T0], X[C_REF_DUR])
-            sx = X[C_REF_P0] + X[C_REF_D] * s
-            sy = X[C_REF_P0 + 1] + X[C_REF_D + 1] * s
-            sz = X[C_REF_P0 + 2] + X[C_REF_D + 2] * s
-            r0, r1, r2, lam = free_flight(
-                px, py, pz, vx, vy, vz, R, sx, sy, sz, X[C_REF_D] * ds, X[C_REF_D + 1] * ds,
-                X[C_REF_D + 2] * ds, X[C_REF_D] * dds, X[C_REF_D + 1] * dds,
-                X[C_REF_D + 2] * dds, X[C_YAW0], m, g, CP[P_PKP], CP[P_PKD], CP[P_ATT],
-                CP[P_FREETILT], 5.0, 5.0)
+            s, ds, dds = K.minjerk_progress(t, X[C_REF_T0], X[C_REF_DUR])
+            dx = (X[C_REF_D], X[C_REF_D + 1], X[C_REF_D + 2])
+            p_sp = (X[C_REF_P0] + dx[0] * s, X[C_REF_P0 + 1] + dx[1] * s,
+                    X[C_REF_P0 + 2] + dx[2] * s)
+            rates, lam = C.free_flight(pos, vel, R, p_sp, (dx[0] * ds, dx[1] * ds, dx[2] * ds),
+                                       (dx[0] * dds, dx[1] * dds, dx[2] * dds), X[C_YAW0], m, g,
+                                       CP[P_PKP], CP[P_PKD], CP[P_ATT], FREE_MAX_TILT_RAD)
             X[C_HOLDP_OK] = 1.0
-            X[C_HOLDP] = sx
-            X[C_HOLDP + 1] = sy
-            X[C_HOLDP + 2] = sz
+            X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2] = p_sp
             ref_end = X[C_REF_T0] + float(int(X[C_REF_DUR] * 1e6))
             if ph == 1.0 and t >= ref_end:
-                ex, ey, ez = px - sx, py - sy, pz - sz
+                # core._free's take-off test sums (a - b) ** 2 in Python: math.pow here is that
+                ex, ey, ez = pos[0] - p_sp[0], pos[1] - p_sp[1], pos[2] - p_sp[2]
                 err = math.sqrt(0 + math.pow(ex, 2.0) + math.pow(ey, 2.0) + math.pow(ez, 2.0))
-                spd = math.sqrt(0 + vx * vx + vy * vy + vz * vz)
+                spd = math.sqrt(0 + vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2])
                 if abs(err - 0.15) < 1e-12:
                     return 49                      # (x ** 2 vs x * x: let Python decide)
                 if err < 0.15 and spd < 0.3:
                     return 45
-                if t - ref_end > CP[P_SETTLETO_US]:
+                if t - ref_end > SETTLE_TIMEOUT_US:
                     return 46
             elif ph == 2.0 and t >= X[C_SETTLE]:
                 return 47
-            elif ph == 6.0 and t - X[C_TPH] >= CP[P_HOLD_US]:
+            elif ph == 6.0 and t - X[C_TPH] >= HOLD_US:
                 return 48
         X[C_LAW] = 0.0
         X[C_OD_OK] = 0.0                           # law None: omega_d = None
@@ -747,26 +351,22 @@ def ctrl_step(CS, CP, WP, smp, OUT):
     elif lam < 0.0:
         lam = 0.0
     if not have_q:
-        (y0, y1, y2), _v = tip_state(px, py, pz, vx, vy, vz, R, w0, w1, w2, CP[P_D0], CP[P_D1],
-                                     CP[P_D2])
-        ql0, ql1 = q_l(CP, y0, y1, y2)
-    OUT[O_R0] = r0
-    OUT[O_R1] = r1
-    OUT[O_R2] = r2
+        y, _yd = C.tip_state(pos, vel, R, w, d)
+        q_l = SF.q_l_at(kind, geom, y)
+    OUT[O_R0], OUT[O_R1], OUT[O_R2] = rates
     OUT[O_LAM] = lam
     OUT[O_TN] = lam / lmax
     OUT[O_LAW] = law
     OUT[O_FD] = st_fd if law == 2.0 else 0.0
     OUT[O_FH] = f_h
-    OUT[O_QL] = ql0
-    OUT[O_QL + 1] = ql1
-    OUT[O_QD] = qd0
-    OUT[O_QD + 1] = qd1
-    OUT[O_NU] = nu0
-    OUT[O_NU + 1] = nu1
-    OUT[O_NU + 2] = nu2
+    OUT[O_QL], OUT[O_QL + 1] = q_l
+    OUT[O_QD], OUT[O_QD + 1] = q_d
+    OUT[O_NU], OUT[O_NU + 1], OUT[O_NU + 2] = nu
     CS[:] = X
     return 0
+
+
+stamp_dependencies(ctrl_step, SOURCES)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -778,14 +378,9 @@ def _f(x) -> float:
 
 def supported(core) -> bool:
     """Whether the kernel can take this core's steady steps (the stock classes)."""
-    from mission.surfaces import Cylinder, Plane, Sphere
-    from mission.trajectories import Trajectory
-
-    from .core import OffboardCore, _MinJerk3
-
-    return (isinstance(core, OffboardCore) and type(core.surface) in (Plane, Sphere, Cylinder)
-            and _MinJerk3 is not None and Trajectory is not None
-            and core.c.nu3_mode in ("zero", "yaw", "stabilize")
+    return (isinstance(core, K.OffboardCore)
+            and type(core.surface) in (SF.Plane, SF.Sphere, SF.Cylinder)
+            and core.c.nu3_mode in C.NU3_MODES
             and len(core.task.trajectory_waypoints_q) <= MAX_WAYPOINTS)
 
 
@@ -793,21 +388,14 @@ class CtrlAccel:
     """The compiled steady step for one OffboardCore (see the module doc)."""
 
     def __init__(self, core):
-        from . import core as K
-
         self.K = K
         c, t = core.c, core.task
         P = np.zeros(CP_SIZE)
         P[P_M], P[P_G], P[P_LMAX], P[P_T] = core.m, core.g, core.lam_max, core.T
-        P[P_D0], P[P_D1], P[P_D2] = core.d
+        P[P_D:P_D + 3] = core.d
         P[P_SD1], P[P_SD3], P[P_AL] = core.d1, core.d3, core.alpha
-        s = core.surface
-        if s.kind == "plane":
-            P[P_SKIND] = 0.0
-            P[P_SURF:P_SURF + 12] = (*s.n, *s.t1, *s.t2, *s.p)
-        else:
-            P[P_SKIND] = 1.0 if s.kind == "sphere" else 2.0
-            P[P_SURF:P_SURF + 4] = (*s.center, s.r)
+        P[P_SKIND] = core.surface.code
+        P[P_SURF:P_SURF + 12] = core.surface.geometry()
         P[P_PER0], P[P_PER1] = (1.0 if v else 0.0 for v in core.periodic)
         P[P_TK], P[P_TB] = c.tangential_k, c.tangential_b
         P[P_AKP], P[P_AKV], P[P_HSTAR] = c.approach_kp, c.approach_kv, c.approach_h_star_m
@@ -815,7 +403,7 @@ class CtrlAccel:
         P[P_F], P[P_TRAMP] = c.force_desired_n, c.force_ramp_time_s
         P[P_CON], P[P_COFF] = c.contact_on_n, c.contact_off_n
         P[P_ONUS], P[P_OFFUS], P[P_STALEUS] = core.on_us, core.off_us, core.stale_us
-        P[P_NU3] = {"zero": 0.0, "yaw": 1.0, "stabilize": 2.0}[c.nu3_mode]
+        P[P_NU3] = C.NU3_MODES.index(c.nu3_mode)
         P[P_EPS], P[P_KAPPA], P[P_YAWKP] = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
         P[P_CDAMP] = c.internal_damping_1_s
         P[P_PKP], P[P_PKD], P[P_ATT] = c.position_kp_1_s2, c.position_kd_1_s, c.attitude_gain_1_s
@@ -825,16 +413,6 @@ class CtrlAccel:
         P[P_FDUR_US] = int(t.force_duration_s * 1e6)
         P[P_RDUR_US] = int(t.retreat_duration_s * 1e6)
         P[P_LANDTO_US] = int(t.land_timeout_s * 1e6)
-        P[P_HOLD_US] = int(K.HOLD_AFTER_HYBRID_S * 1e6)
-        P[P_RETRY_US] = int(K.REQUEST_RETRY_S * 1e6)
-        P[P_SETTLETO_US] = int(K.TAKEOFF_SETTLE_TIMEOUT_S * 1e6)
-        P[P_FREETILT] = K.FREE_MAX_TILT_RAD
-        P[P_NU3LIM] = K.NU3_LIMIT_RAD_S
-        P[P_SMOOTH] = 1.0 if K.SMOOTH_RAMP else 0.0
-        P[P_DISARM_US] = int(K.DISARM_AFTER_LANDED_S * 1e6)
-        P[P_APPSPD], P[P_CREEP] = K.APPROACH_SPEED_M_S, K.CREEP_SPEED_M_S
-        P[P_APPFRAC], P[P_CREEPF] = K.APPROACH_TIME_FRACTION, K.CREEP_FORCE_FACTOR
-        P[P_ODGAP_US] = int(K.OMEGA_D_MAX_GAP_S * 1e6)
         self.P = P
         self.S = np.zeros(CS_SIZE)
         self.WP = np.zeros((MAX_WAYPOINTS, 2))
@@ -891,10 +469,10 @@ class CtrlAccel:
         if tr is not None:
             S[C_TRAJ_OK] = 1.0
             S[C_TRAJ_T0] = core.traj_t0_us
-            S[C_TRAJ_KIND] = TRAJ[tr.kind]
+            S[C_TRAJ_KIND] = tr.shape.kind
             S[C_TQ0:C_TQ0 + 2] = tr.q0
             S[C_TA:C_TA + 2] = tr.amplitude
-            S[C_TPER], S[C_TDUR], S[C_TBLEND] = tr.period_s, tr.duration_s, tr.blend_s
+            S[C_TDUR], S[C_TBLEND] = tr.duration_s, tr.blend_s
             S[C_TLINE], S[C_TOM], S[C_TTAUEND] = tr.line_s, tr.omega, tr.tau_end
             S[C_TNWP] = len(tr.waypoints)
             self.WP[:] = 0.0

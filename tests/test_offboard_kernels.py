@@ -1,5 +1,7 @@
-"""offboard.kernels (numba) against the plain-Python reference (offboard.control, offboard.core,
-mission.surfaces, mission.trajectories): the same numbers, function by function and step by step.
+"""The controller's one implementation, compiled (numba) against interpreted: the same numbers,
+function by function (offboard.control, offboard.core, mission.surfaces, mission.trajectories)
+and step by step (offboard.kernels.ctrl_step under OffboardCore(accel=True) against the
+supervisor's own steps, and ctrl_step compiled against ctrl_step interpreted).
 """
 
 from __future__ import annotations
@@ -7,11 +9,14 @@ from __future__ import annotations
 import math
 import random
 
+import numba
 import numpy as np
 import pytest
 
 from mission.model import default_mission_path, load_mission
 from mission.surfaces import make_surface
+from mission import surfaces as SF
+from mission import trajectories as TJ
 from mission.trajectories import make_trajectory
 from offboard import control as C
 from offboard import core as OC
@@ -41,61 +46,87 @@ def _mission(**changes):
     return m
 
 
-# ------------------------------------------------------------------ the pure functions
+# ------------------------------------------------------------------ the one implementation, compiled
 
-def test_rotation_helpers_are_the_references():
-    for _ in range(2000):
+def _compiled(fn):
+    """fn compiled as offboard.kernels compiles it (its callees registered there)."""
+    return numba.njit(fn)
+
+
+def _same(a, b):
+    """Equal numbers (NaN equal to NaN), nested tuples / named tuples."""
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b or (a != a and b != b)
+
+
+def _check(fn, cases):
+    jf = _compiled(fn)
+    for args in cases:
+        want, got = fn(*args), jf(*args)
+        assert _same(got, want), (fn.__name__, args, got, want)
+
+
+def _vec(n=3, a=-2.0, b=2.0):
+    return tuple(_rand(a, b) for _ in range(n))
+
+
+def test_control_laws_compile_to_the_same_numbers():
+    d1, d3, al = C.sigma_consts((0.35, 0.0, -0.3))
+    surf = make_surface(BASE.surface)
+    cases = {k: [] for k in ("rot", "decode", "nu", "yaw", "stab", "ff", "tip", "body", "laws",
+                            "fc", "od")}
+    for k in range(300):
         q = _quat()
-        if RNG.random() < 0.3:
+        if k % 3 == 0:
             q = tuple(c * 1.01 for c in q)          # not unit: the renormalising branch
         R = C.quat_to_rot(q)
-        assert K.quat_to_rot(*q) == R
-        assert K.euler_zyx(R) == C.euler_zyx(R)
-        assert K.tilt_rad(R) == C.tilt_rad(R)
-        a = _rand(-20.0, 20.0)
-        assert K.wrap_pi(a) == C.wrap_pi(a)
-        v = (_rand(), _rand(), _rand())
-        assert K.mat_vec(R, *v) == C.mat_vec(R, v)
+        w, u, nu = _vec(), _vec(a=-20.0, b=20.0), _vec()
+        n1d, n2d, yaw = _rand(), _rand(), _rand(-3.0, 3.0)
+        cases["rot"].append((q,))
+        cases["decode"].append((R, w, u, d1, d3, al, 1.5, 9.81))
+        cases["nu"].append((d1, d3, al, w))
+        cases["yaw"].append((R, w, nu, n1d, n2d, yaw, d1, d3, al, 10.0, 2.0, 3.0))
+        cases["stab"].append((nu, n1d, n2d, d1, d3, 2.0, 10.0))
+        cases["ff"].append((_vec(), _vec(), R, _vec(), _vec(), _vec(), yaw, 1.5, 9.81, 3.0, 3.0,
+                            8.0, OC.FREE_MAX_TILT_RAD, 5.0, 5.0))
+        cases["tip"].append((_vec(), _vec(), R, w, (0.35, 0.0, -0.3)))
+        cases["body"].append((R, w, nu, u, k % 3, yaw, d1, d3, al, 1.5, 9.81, 0.5 * (k % 2),
+                              10.0, 2.0, 2.0, 3.0))
+        dec = surf.decompose(_vec(), _vec(), 1.5)
+        cases["laws"].append((dec, _vec(2), _vec(2), _vec(2), _vec(2), 1.5, 4.0, 4.0,
+                              (k % 2 == 0, k % 3 == 0)))
+        cases["fc"].append((R, _vec(), dec.n, dec.t1, dec.t2))
+        cases["od"].append((k % 4 != 0, _vec(), _vec(), w, float(RNG.choice((4000, 60000))),
+                            50000.0))
+    _check(C.quat_to_rot, cases["rot"])
+    _check(C.euler_zyx, [(C.quat_to_rot(a[0]),) for a in cases["rot"]])
+    _check(C.tilt_rad, [(C.quat_to_rot(a[0]),) for a in cases["rot"]])
+    _check(C.wrap_pi, [(_rand(-20.0, 20.0),) for _ in range(300)])
+    _check(C.decode, cases["decode"])
+    _check(C.omega_to_nu, cases["nu"])
+    _check(C.nu_to_omega, cases["nu"])
+    _check(C.nu3dot_yaw, cases["yaw"])
+    _check(C.nu3dot_stabilize, cases["stab"])
+    _check(C.free_flight, cases["ff"])
+    _check(C.tip_state, cases["tip"])
+    _check(C.body_command, cases["body"])
+    _check(C.tangential_u_l, cases["laws"])
+    _check(C.force_components, cases["fc"])
+    _check(C.omega_d_next, cases["od"])
 
 
-def test_laws_and_decoding_are_the_references():
-    d1, d3, al = C.sigma_consts((0.35, 0.0, -0.3))
-    for _ in range(2000):
-        R = C.quat_to_rot(_quat())
-        w = (_rand(), _rand(), _rand())
-        u = (_rand(-20, 20), _rand(-20, 20), _rand(-20, 20))
-        assert K.decode(R, *w, *u, d1, d3, al, 1.5, 9.81) == C.decode(R, w, u, d1, d3, al, 1.5,
-                                                                       9.81)
-        nu = C.omega_to_nu(d1, d3, al, w)
-        assert K.omega_to_nu(d1, d3, al, *w) == nu
-        assert K.nu_to_omega(d1, d3, al, *nu) == C.nu_to_omega(d1, d3, al, nu)
-        n1d, n2d = _rand(), _rand()
-        yaw = _rand(-3, 3)
-        assert (K.nu3dot_yaw(R, *w, *nu, n1d, n2d, yaw, d1, d3, al, 10.0, 2.0, 3.0)
-                == C.nu3dot_yaw(R, w, nu, n1d, n2d, yaw, d1, d3, al, 10.0, 2.0, 3.0))
-        assert (K.nu3dot_stabilize(*nu, n1d, n2d, d1, d3, 2.0, 10.0)
-                == C.nu3dot_stabilize(nu, n1d, n2d, d1, d3, 2.0, 10.0))
-        p, v = (_rand(), _rand(), _rand()), (_rand(), _rand(), _rand())
-        sp, sv, sa = (_rand(), _rand(), _rand()), (_rand(), _rand(), _rand()), \
-            (_rand(), _rand(), _rand())
-        ref_r, ref_l = C.free_flight(p, v, R, sp, sv, sa, yaw, 1.5, 9.81, 3.0, 3.0, 8.0,
-                                     OC.FREE_MAX_TILT_RAD)
-        assert K.free_flight(*p, *v, R, *sp, *sv, *sa, yaw, 1.5, 9.81, 3.0, 3.0, 8.0,
-                             OC.FREE_MAX_TILT_RAD, 5.0, 5.0) == (*ref_r, ref_l)
-        assert K.tip_state(*p, *v, R, *w, 0.35, 0.0, -0.3) == C.tip_state(p, v, R, w,
-                                                                          (0.35, 0.0, -0.3))
-
-
-def test_approach_reference_is_the_reference():
-    for _ in range(2000):
-        h0, hs, t = _rand(-0.1, 1.0), _rand(-0.05, 0.05), _rand(0.0, 20.0)
-        assert (K.approach_reference(h0, hs, t, 6.0, 0.5, 4.8, OC.APPROACH_SPEED_M_S,
-                                     OC.CREEP_SPEED_M_S, OC.CREEP_FORCE_FACTOR)
-                == OC.approach_reference(h0, hs, t, 6.0, 0.5, 4.8))
-
-
-def _kernel_params(mission):
-    return K.CtrlAccel(OffboardCore(mission, accel=False)).P
+def test_core_rules_compile_to_the_same_numbers():
+    _check(OC.approach_reference, [(_rand(-0.1, 1.0), _rand(-0.05, 0.05), _rand(0.0, 20.0), 6.0,
+                                    0.5, 4.8) for _ in range(500)])
+    _check(OC.minjerk_progress, [(float(RNG.randrange(0, 5_000_000)), 1e6, 2.5)
+                                 for _ in range(500)])
+    _check(OC.force_ramp, [(float(RNG.randrange(0, 3_000_000)), 5e5, RNG.choice((0.0, 1.0)),
+                            _rand(0.0, 6.0), 6.0) for _ in range(500)])
+    _check(OC.force_integral, [(_rand(-1, 1), RNG.choice((_rand(0, 9), math.nan)), 6.0,
+                                RNG.choice((0.0, 4000.0)), 0.5) for _ in range(500)])
+    _check(OC.carry_blend, [(RNG.choice((0.0, _rand())), float(RNG.randrange(0, 2_000_000)), 0.0,
+                             RNG.choice((0.0, 1.0))) for _ in range(500)])
 
 
 @pytest.mark.parametrize("surface", [
@@ -103,37 +134,34 @@ def _kernel_params(mission):
     dict(kind="sphere", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5),
     dict(kind="cylinder", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5),
 ], ids=["plane", "sphere", "cylinder"])
-def test_decomposition_is_the_surface_models(surface):
-    m = _mission(surface=surface)
-    P = _kernel_params(m)
-    surf = make_surface(m.surface)
+def test_decomposition_compiles_to_the_same_numbers(surface):
+    surf = make_surface(_mission(surface=surface).surface)
     c = surface.get("center_ned_m", (0.0, 0.0, 0.0))
-    for k in range(2000):
+    ys = []
+    for k in range(1000):
         y = (c[0] + _rand(), c[1] + _rand(), c[2] + _rand())
         if k % 50 == 0:
             y = (c[0], c[1], y[2])                  # on the axis: the guarded branches
-        yd = (_rand(), _rand(), _rand())
-        d = surf.decompose(y, yd, 1.5)
-        flat = (d.h_m, *d.n, *d.t1, *d.t2, *d.v_l, d.v_h, *d.q_l, *d.B[0], *d.B[1],
-                *d.Bdot[0], *d.Bdot[1], *d.Q_l[0], *d.Q_l[1], *d.Q_lh, *d.Q_hl)
-        assert K.decompose(P, *y, *yd, 1.5) == flat
-        assert K.q_l(P, *y) == tuple(surf.q_l(y))
+        ys.append(y)
+    g = surf.geometry()
+    _check(SF.decompose_at, [(surf.code, g, y, _vec(), 1.5) for y in ys])
+    _check(SF.q_l_at, [(surf.code, g, y) for y in ys])
+    assert all(SF.q_l_at(surf.code, g, y) == surf.q_l(y) for y in ys)
 
 
 @pytest.mark.parametrize("kind, extra", [
     ("hold", {}), ("line", {}), ("sine", {}), ("circle", {}),
     ("waypoints", {"trajectory_waypoints_q": ((0.1, 0.0), (0.1, 0.1), (0.0, 0.05))}),
 ])
-def test_trajectories_are_the_references(kind, extra):
+def test_trajectories_compile_to_the_same_numbers(kind, extra):
     task = BASE.task.__class__(**{**BASE.task.__dict__, "trajectory": kind, **extra})
     tr = make_trajectory(task, (0.1, -0.2))
-    core = OffboardCore(BASE, accel=False)
-    core.traj, core.traj_t0_us = tr, 0
-    acc = K.CtrlAccel(core)
-    acc.pack(core)
-    for t in np.linspace(-1.0, task.force_duration_s + 2.0, 3001):
-        (q0, q1), (d0, d1), (a0, a1) = tr.at(float(t))
-        assert K.traj_at(acc.S, acc.WP, float(t)) == (q0, q1, d0, d1, a0, a1)
+    wp = np.zeros((K.MAX_WAYPOINTS, 2))             # the kernel's waypoint array
+    for i, w in enumerate(tr.waypoints):
+        wp[i] = w
+    ts = [float(t) for t in np.linspace(-1.0, task.force_duration_s + 2.0, 1001)]
+    _check(TJ.shape_at, [(tr.shape, wp, len(tr.waypoints), t) for t in ts])
+    assert all(TJ.shape_at(tr.shape, wp, len(tr.waypoints), t) == tr.at(t) for t in ts)
 
 
 # ------------------------------------------------------------------ whole runs
@@ -213,3 +241,16 @@ def test_sync_gives_the_attributes_back():
                  "off_since", "stale_warned", "h0", "f_d", "u_h_last", "carry_u", "hold_p"):
         a, b = getattr(c0, name), getattr(c1, name)
         assert a == b or (a != a and b != b), name
+
+
+def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
+    """The one step, run by numba and by Python (what AEROTOOL_NUMBA=0 runs): the same outputs."""
+    m = _mission(task=dict(force_duration_s=4.0))
+    runs = []
+    for step in (K.ctrl_step, K.ctrl_step.py_func):
+        monkeypatch.setattr(K, "ctrl_step", step)
+        core = OffboardCore(m, accel=True)
+        runs.append(fly(core, IdealPlant(m, force_noise_n=0.05, seed=4), 60.0))
+        assert sum(core._accel.bails.values()) < 0.1 * len(runs[-1])
+    _same_outputs(*runs)
+    assert runs[0][-1].done
