@@ -117,10 +117,9 @@ MAX_PREDICT_S = 0.25
 
 
 def accel_default() -> bool:
-    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0."""
-    import os
-    return os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no",
-                                                                          "off")
+    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0 (offboard.jit)."""
+    from .jit import ENABLED
+    return ENABLED
 
 
 class LinkError(Exception):

@@ -165,6 +165,25 @@ def minjerk_progress(t_us: float, t0_us: float, dur_s: float):
             60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (dur_s * dur_s))
 
 
+def minjerk_at(p0, d, t0_us: float, dur_s: float, t_us: float):
+    """(p, v, a) at t_us of the minimum-jerk straight line p0 -> p0 + d starting at t0_us over
+    dur_s (3-tuples: m, m/s, m/s^2)."""
+    s, ds, dds = minjerk_progress(t_us, t0_us, dur_s)
+    return ((p0[0] + d[0] * s, p0[1] + d[1] * s, p0[2] + d[2] * s),
+            (d[0] * ds, d[1] * ds, d[2] * ds), (d[0] * dds, d[1] * dds, d[2] * dds))
+
+
+def debounce(active: bool, since_us: float, condition: bool, t_us: float, hold_us: float):
+    """The contact switch's debounce: (active, since_us, fire). The condition holding since
+    since_us (started now if not active) fires at the first sample at or past hold_us; a sample
+    without it resets (active False)."""
+    if not condition:
+        return False, since_us, False
+    if not active:
+        since_us = t_us
+    return True, since_us, t_us - since_us >= hold_us
+
+
 def force_ramp(t_us: float, t0_us: float, ramp_s: float, f_from_n: float, f_to_n: float):
     """f_d on the ramp from f_from_n (at t0_us) to f_to_n over ramp_s (S-curve if SMOOTH_RAMP), N."""
     x = 1.0 if ramp_s <= 0.0 else min(1.0, (t_us - t0_us) * 1e-6 / ramp_s)
@@ -220,10 +239,7 @@ class _MinJerk3:
         self.dur_s = dur_s
 
     def at(self, t_us: int):
-        s, ds, dds = minjerk_progress(t_us, self.t0_us, self.dur_s)
-        p0, d = self.p0, self.d
-        return ((p0[0] + d[0] * s, p0[1] + d[1] * s, p0[2] + d[2] * s),
-                (d[0] * ds, d[1] * ds, d[2] * ds), (d[0] * dds, d[1] * dds, d[2] * dds))
+        return minjerk_at(self.p0, self.d, self.t0_us, self.dur_s, t_us)
 
 
 def _move_duration(p0, p1) -> float:
@@ -280,8 +296,10 @@ class OffboardCore:
     """The hybrid force/motion controller and its task phases. Pure; see the module doc.
 
     `accel` True: the steady steps (between the discrete events of a phase) run in the compiled
-    kernel `offboard.kernels` (numba), the others in this reference code; the outputs are the
-    same numbers (the tests compare the two). While the kernel runs, the attributes the steady
+    step `offboard.kernels.ctrl_step` (numba), the others here; both are made of the same
+    functions (offboard.control, the pure functions of this module, mission.surfaces,
+    mission.trajectories), compiled there and interpreted here, so the outputs are the same
+    numbers (tests/test_offboard_kernels.py). While the kernel runs, the attributes the steady
     step changes (t_us, omega_d, I_f, f_d, ...) are held in its arrays: call `sync()` before
     reading or changing them from outside. Default False (the reference alone)."""
 
@@ -702,21 +720,17 @@ class OffboardCore:
         else:
             self.stale_warned = False
             if self.law == "approach" and ph in ("approach", "force"):
-                if f_h > c.contact_on_n:
-                    if self.on_since is None:
-                        self.on_since = t
-                    if t - self.on_since >= self.on_us:
-                        self._switch_to_force(out, s, R, f_h, dec)
-                else:
-                    self.on_since = None
+                ok, since, fire = debounce(self.on_since is not None, self.on_since or 0,
+                                           f_h > c.contact_on_n, t, self.on_us)
+                self.on_since = since if ok else None
+                if fire:
+                    self._switch_to_force(out, s, R, f_h, dec)
             elif self.law == "force":
-                if f_h < c.contact_off_n:
-                    if self.off_since is None:
-                        self.off_since = t
-                    if t - self.off_since >= self.off_us:
-                        self._switch_to_approach(out, s, f_h, "contact lost")
-                else:
-                    self.off_since = None
+                ok, since, fire = debounce(self.off_since is not None, self.off_since or 0,
+                                           f_h < c.contact_off_n, t, self.off_us)
+                self.off_since = since if ok else None
+                if fire:
+                    self._switch_to_approach(out, s, f_h, "contact lost")
         ph = self.phase                          # a switch may have changed the phase
         if self.done or ph not in _HYBRID:
             return self._free(out, s, R) if not self.done else self._free_hold(s, R)

@@ -71,8 +71,8 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
         C.nu_to_omega, C.nu3dot_zero, C.nu3dot_yaw, C.nu3dot_stabilize, C.internal_damping,
         C.free_flight, C.force_components, C.body_command, C.omega_d_next, C.rate_setpoint,
-        K.s_curve, K.minjerk_progress, K.approach_reference, K.force_ramp, K.unload_progress,
-        K.unload_f_d, K.force_integral, K.carry_blend,
+        K.s_curve, K.minjerk_progress, K.minjerk_at, K.debounce, K.approach_reference,
+        K.force_ramp, K.unload_progress, K.unload_f_d, K.force_integral, K.carry_blend,
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at)
 
@@ -190,23 +190,17 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         else:
             X[C_STALEW] = 0.0
             if law == 1.0 and (ph == 3.0 or ph == 4.0):
-                if f_h > CP[P_CON]:
-                    if X[C_ON_OK] == 0.0:
-                        X[C_ON_OK] = 1.0
-                        X[C_ON] = t
-                    if t - X[C_ON] >= CP[P_ONUS]:
-                        return 22
-                else:
-                    X[C_ON_OK] = 0.0
+                ok, X[C_ON], fire = K.debounce(X[C_ON_OK] != 0.0, X[C_ON], f_h > CP[P_CON], t,
+                                               CP[P_ONUS])
+                X[C_ON_OK] = 1.0 if ok else 0.0
+                if fire:
+                    return 22                      # (14) -> (15)
             elif law == 2.0:
-                if f_h < CP[P_COFF]:
-                    if X[C_OFF_OK] == 0.0:
-                        X[C_OFF_OK] = 1.0
-                        X[C_OFF] = t
-                    if t - X[C_OFF] >= CP[P_OFFUS]:
-                        return 23
-                else:
-                    X[C_OFF_OK] = 0.0
+                ok, X[C_OFF], fire = K.debounce(X[C_OFF_OK] != 0.0, X[C_OFF], f_h < CP[P_COFF],
+                                                t, CP[P_OFFUS])
+                X[C_OFF_OK] = 1.0 if ok else 0.0
+                if fire:
+                    return 23                      # (15) -> (14): contact lost
         # phase timing
         contacted = X[C_CONTACTED] != 0.0
         if ph == 3.0 and not contacted and t - X[C_TPH] > CP[P_APPTO_US]:
@@ -243,10 +237,10 @@ def ctrl_step(CS, CP, WP, smp, OUT):
                     return 31
                 if t - X[C_HREF_T0] >= CP[P_RDUR_US]:
                     return 32
-                s, ds, dds = K.minjerk_progress(t, X[C_HREF_T0], X[C_HREF_DUR])
-                dh = X[C_HREF_D]
-                u_h = C.approach_u_h(dec, X[C_HREF_P0] + dh * s, CP[P_AKP], CP[P_AKV], dh * ds,
-                                     dh * dds, m)
+                (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = K.minjerk_at(
+                    (X[C_HREF_P0], 0.0, 0.0), (X[C_HREF_D], 0.0, 0.0), X[C_HREF_T0],
+                    X[C_HREF_DUR], t)
+                u_h = C.approach_u_h(dec, h_r, CP[P_AKP], CP[P_AKV], hd_r, hdd_r, m)
                 if X[C_CARRY_FROM_OK] != 0.0:
                     return 33
                 du, X[C_CARRY_U] = K.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
@@ -314,12 +308,10 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         else:
             if X[C_REF_OK] == 0.0:
                 return 44
-            s, ds, dds = K.minjerk_progress(t, X[C_REF_T0], X[C_REF_DUR])
-            dx = (X[C_REF_D], X[C_REF_D + 1], X[C_REF_D + 2])
-            p_sp = (X[C_REF_P0] + dx[0] * s, X[C_REF_P0 + 1] + dx[1] * s,
-                    X[C_REF_P0 + 2] + dx[2] * s)
-            rates, lam = C.free_flight(pos, vel, R, p_sp, (dx[0] * ds, dx[1] * ds, dx[2] * ds),
-                                       (dx[0] * dds, dx[1] * dds, dx[2] * dds), X[C_YAW0], m, g,
+            p_sp, v_sp, a_ff = K.minjerk_at((X[C_REF_P0], X[C_REF_P0 + 1], X[C_REF_P0 + 2]),
+                                            (X[C_REF_D], X[C_REF_D + 1], X[C_REF_D + 2]),
+                                            X[C_REF_T0], X[C_REF_DUR], t)
+            rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X[C_YAW0], m, g,
                                        CP[P_PKP], CP[P_PKD], CP[P_ATT], FREE_MAX_TILT_RAD)
             X[C_HOLDP_OK] = 1.0
             X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2] = p_sp

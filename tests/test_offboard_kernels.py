@@ -244,7 +244,7 @@ def test_sync_gives_the_attributes_back():
 
 
 def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
-    """The one step, run by numba and by Python (what AEROTOOL_NUMBA=0 runs): the same outputs."""
+    """The one step, run by numba and interpreted (its py_func): the same outputs."""
     m = _mission(task=dict(force_duration_s=4.0))
     runs = []
     for step in (K.ctrl_step, K.ctrl_step.py_func):
@@ -254,3 +254,11 @@ def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
         assert sum(core._accel.bails.values()) < 0.1 * len(runs[-1])
     _same_outputs(*runs)
     assert runs[0][-1].done
+
+
+def test_free_flight_reference_and_debounce_compile_to_the_same_numbers():
+    _check(OC.minjerk_at, [(_vec(), _vec(), 1e6, 2.5, float(RNG.randrange(0, 5_000_000)))
+                           for _ in range(500)])
+    _check(OC.debounce, [(RNG.random() < 0.5, float(RNG.randrange(0, 100_000)),
+                          RNG.random() < 0.7, float(RNG.randrange(100_000, 200_000)), 40_000.0)
+                         for _ in range(500)])
