@@ -177,6 +177,7 @@ class Plane:
         self.t1 = (c0 / s, c1 / s, c2 / s)
         t0, t1_, t2_ = self.t1
         self.t2 = (n1 * t2_ - n2 * t1_, n2 * t0 - n0 * t2_, n0 * t1_ - n1 * t0)
+        self._g = (*self.n, *self.t1, *self.t2, *self.p)
 
     def h_n(self, y0: float, y1: float, y2: float):
         n0, n1, n2 = self.n
@@ -184,15 +185,15 @@ class Plane:
 
     def q_l(self, y):
         """Local coordinates Delta_T^T (y - p), m."""
-        return q_l_at(0, self.geometry(), y)
+        return q_l_at(0, self._g, y)
 
     def geometry(self):
         """The numbers of `decompose_at` / `q_l_at` (n, t1, t2, p: 12 floats)."""
-        return (*self.n, *self.t1, *self.t2, *self.p)
+        return self._g
 
     def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
         """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
-        return plane_decompose(self.geometry(), y, ydot, mass_kg)
+        return plane_decompose(self._g, y, ydot, mass_kg)
 
     def frame(self, q):
         """(n, t1, t2) at local coordinates q (constant for a plane)."""
@@ -214,6 +215,7 @@ class Sphere:
     def __init__(self, center_ned_m, radius_m):
         self.center = tuple(float(c) for c in center_ned_m)
         self.r = float(radius_m)
+        self._g = (*self.center, self.r) + _PAD8
 
     def h_n(self, y0: float, y1: float, y2: float):
         c0, c1, c2 = self.center
@@ -225,15 +227,15 @@ class Sphere:
 
     def q_l(self, y):
         """(polar angle from +e3, azimuth), rad."""
-        return q_l_at(1, self.geometry(), y)
+        return q_l_at(1, self._g, y)
 
     def geometry(self):
         """The numbers of `decompose_at` / `q_l_at`: centre, radius (12 floats, zero-padded)."""
-        return (*self.center, self.r) + _PAD8
+        return self._g
 
     def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
         """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
-        return sphere_decompose(self.geometry(), y, ydot, mass_kg)
+        return sphere_decompose(self._g, y, ydot, mass_kg)
 
     def frame(self, q):
         """(n, e_vt, e_vp) at local coordinates q = (polar angle, azimuth)."""
@@ -257,6 +259,7 @@ class Cylinder:
     def __init__(self, center_ned_m, radius_m):
         self.center = tuple(float(c) for c in center_ned_m)
         self.r = float(radius_m)
+        self._g = (*self.center, self.r) + _PAD8
 
     def h_n(self, y0: float, y1: float, y2: float):
         p0, p1 = y0 - self.center[0], y1 - self.center[1]
@@ -267,15 +270,15 @@ class Cylinder:
 
     def q_l(self, y):
         """(azimuth atan2(p2, p1) rad, y3 m)."""
-        return q_l_at(2, self.geometry(), y)
+        return q_l_at(2, self._g, y)
 
     def geometry(self):
         """The numbers of `decompose_at` / `q_l_at`: centre, radius (12 floats, zero-padded)."""
-        return (*self.center, self.r) + _PAD8
+        return self._g
 
     def decompose(self, y, ydot, mass_kg: float) -> Decomposition:
         """The decomposition at tip position y, velocity ydot (NED); mass_kg is m."""
-        return cylinder_decompose(self.geometry(), y, ydot, mass_kg)
+        return cylinder_decompose(self._g, y, ydot, mass_kg)
 
     def frame(self, q):
         """(n, e_vp, e3) at local coordinates q = (azimuth, y3)."""
