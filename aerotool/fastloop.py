@@ -348,7 +348,7 @@ def _stamp_dependencies(dispatcher, modules) -> None:
 
 
 if jit.ENABLED:   # AP, PC: their constants and functions are compiled in
-    _stamp_dependencies(ff_run, (OK, PK, AP, PC))
+    _stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, AP, PC))
 
 
 # ---------------------------------------------------------------------------------------------
