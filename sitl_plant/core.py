@@ -152,6 +152,17 @@ class PlantCore:
         sensors.estimate(physics)
         self._pull_autopilot_events()
         self._accelerated = jit.ENABLED and (accel is None or bool(accel))
+        if jit.ENABLED:
+            self._compile()
+
+    def _compile(self) -> None:
+        """Compile (or load from numba's cache) the period kernel now, on copies of the arrays:
+        a fresh checkout compiles it for 10-60 s, which must happen before the first lockstep
+        step, not inside it (the offboard would declare the plant lost after 3 s)."""
+        ph, se, ap = self.physics, self.sensors, self.autopilot
+        K.period(ph.S.copy(), ph.P.copy(), se.SN.copy(), se.SP.copy(), se.RNG.copy(),
+                 se.BUF.copy(), se.BI.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
+                 self.physics_rate_hz)
 
     @property
     def accelerated(self) -> bool:
