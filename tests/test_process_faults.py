@@ -23,7 +23,7 @@ CLI = [sys.executable, "-m", "aerotool.cli"]
 def _phase_reached(part, phase: str, extra_s: float):
     """True once the offboard's (growing) log part shows `phase` for at least extra_s."""
     def check():
-        if not part.exists():
+        if not part.exists() or part.stat().st_size == 0:   # created, header not written yet
             return False
         t0 = None
         for m in read_log(part, topics=["/offboard/status"]):
@@ -54,7 +54,7 @@ def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
         # the plant: lockstep fallback (1 s wall), then the offboard-loss failsafe (1 s simulated),
         # then a 1 s retreat; wait until its log shows the failsafe and 3 s of flight after it
         def failsafe_and_after():
-            if not plant_log.exists():
+            if not plant_log.exists() or plant_log.stat().st_size == 0:
                 return False
             ev = _events(plant_log)
             t_f = [t for t, name, _ in ev if name == "failsafe"]
