@@ -104,6 +104,13 @@ class Vehicle:
                                          lo=0.0, lo_open=True, length=3)
     motor_time_constant_s: float = F(0.0, "first-order lag of thrust and torque, s (0 = ideal)",
                                      lo=0.0)
+    rotor_km_m: float = F(0.05, "quad X rotors (at the arm ends, arm_radius_m from the centre): "
+                                "yaw moment per newton of rotor thrust, m (PX4 CA_ROTORi_KM)",
+                          lo=0.0, lo_open=True, hi=1.0)
+    motor_thrust_curve: float = F(0.3, "the motors' true thrust curve: a rotor gives "
+                                       "max_thrust_n / 4 * (a x^2 + (1 - a) x) at command x in "
+                                       "[0, 1] (PX4's THR_MDL_FAC compensates it when equal)",
+                                  lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)
@@ -185,8 +192,10 @@ class Plant:
     offboard_loss_timeout_s: float = F(1.0, "COM_OF_LOSS_T: no setpoint this long in OFFBOARD "
                                             "(simulated time) triggers the failsafe, s",
                                        lo=0.0, lo_open=True)
-    rate_controller: str = F("paper", "paper: THEORY 9 (corrected eq. 18); pid: PX4-style rate PID",
-                             choices=("paper", "pid"))
+    rate_controller: str = F("paper", "px4: stock PX4's rate loop, allocation and motor output "
+                                      "([px4]); paper: THEORY 9 (corrected eq. 18), a custom "
+                                      "module no stock PX4 has; pid: a plain rate PID in N m",
+                             choices=("px4", "paper", "pid"))
     rate_beta_1_s: float = F(40.0, "beta of the corrected (18), 1/s", lo=0.0, lo_open=True)
     rate_pid_p: tuple[float, ...] = F((0.15, 0.15, 0.2), "rate PID proportional gain, "
                                       "N m / (rad/s)", lo=0.0, length=3)
@@ -241,6 +250,11 @@ class Controller:
     latency_compensation: bool = F(True, "predict each telemetry sample forward over the "
                                          "setpoint latency measured with TIMESYNC (0 on a perfect "
                                          "lockstep link: nothing then changes; offboard.predictor)")
+    rate_beta_1_s: float = F(25.0, "through a PX4 rate loop ([plant] rate_controller = px4): "
+                                    "the rate-tracking gain beta of THEORY 9, applied by the "
+                                    "offboard (docs/px4_control.md), 1/s", lo=0.0, lo_open=True)
+    rate_integral_1_s2: float = F(0.0, "through a PX4 rate loop: integral gain on the rate error "
+                                       "(docs/px4_control.md), 1/s^2", lo=0.0)
     position_kp_1_s2: float = F(3.0, "free-flight (take-off, go-to, retreat, land) position gain, "
                                      "1/s^2", lo=0.0, lo_open=True)
     position_kd_1_s: float = F(3.0, "free-flight velocity gain, 1/s", lo=0.0, lo_open=True)
@@ -300,6 +314,48 @@ class Link:
 
 
 @dataclass(frozen=True)
+class Px4:
+    """[px4]: stock PX4 parameters of the plant's autopilot (rate_controller = "px4"), by PX4's
+    names and in PX4's units; the defaults are PX4's own except where the doc says this airframe
+    was tuned (docs/px4.md: the PX4 tuning guide applied to [vehicle]). The offboard reads the
+    same values over PARAM_REQUEST_READ."""
+    MC_ROLLRATE_P: float = F(0.9, "roll rate P, normalised torque per rad/s (tuned; PX4 0.15)", lo=0.0)
+    MC_ROLLRATE_I: float = F(0.6, "roll rate I, normalised torque per rad (tuned; PX4 0.2)", lo=0.0)
+    MC_ROLLRATE_D: float = F(0.004, "roll rate D, normalised torque per rad/s^2 (tuned; PX4 0.003)", lo=0.0)
+    MC_ROLLRATE_FF: float = F(0.0, "roll rate feed-forward, normalised torque per rad/s", lo=0.0)
+    MC_ROLLRATE_K: float = F(1.0, "roll rate controller gain K (P, I, D are multiplied by it)",
+                             lo=0.0, lo_open=True)
+    MC_PITCHRATE_P: float = F(0.9, "pitch rate P, normalised torque per rad/s (tuned; PX4 0.15)", lo=0.0)
+    MC_PITCHRATE_I: float = F(0.6, "pitch rate I, normalised torque per rad (tuned; PX4 0.2)", lo=0.0)
+    MC_PITCHRATE_D: float = F(0.004, "pitch rate D, normalised torque per rad/s^2 (tuned; PX4 0.003)", lo=0.0)
+    MC_PITCHRATE_FF: float = F(0.0, "pitch rate feed-forward, normalised torque per rad/s",
+                               lo=0.0)
+    MC_PITCHRATE_K: float = F(1.0, "pitch rate controller gain K", lo=0.0, lo_open=True)
+    MC_YAWRATE_P: float = F(0.8, "yaw rate P, normalised torque per rad/s (tuned; PX4 0.2)", lo=0.0)
+    MC_YAWRATE_I: float = F(0.3, "yaw rate I, normalised torque per rad (tuned; PX4 0.1)", lo=0.0)
+    MC_YAWRATE_D: float = F(0.0, "yaw rate D, normalised torque per rad/s^2", lo=0.0)
+    MC_YAWRATE_FF: float = F(0.0, "yaw rate feed-forward, normalised torque per rad/s", lo=0.0)
+    MC_YAWRATE_K: float = F(1.0, "yaw rate controller gain K", lo=0.0, lo_open=True)
+    MC_RR_INT_LIM: float = F(0.3, "roll rate integrator limit, normalised torque", lo=0.0)
+    MC_PR_INT_LIM: float = F(0.3, "pitch rate integrator limit, normalised torque", lo=0.0)
+    MC_YR_INT_LIM: float = F(0.3, "yaw rate integrator limit, normalised torque", lo=0.0)
+    MC_YAW_TQ_CUTOFF: float = F(0.0, "low-pass cutoff of the yaw torque setpoint, Hz (0 = off; PX4 2, which makes this airframe's yaw overshoot 24 %)",
+                                lo=0.0)
+    MC_AIRMODE: int = F(0, "0 disabled, 1 roll/pitch, 2 roll/pitch/yaw", lo=0, hi=2)
+    IMU_GYRO_CUTOFF: float = F(40.0, "gyro low-pass (2nd-order Butterworth) cutoff, Hz "
+                                     "(0 = off)", lo=0.0)
+    IMU_DGYRO_CUTOFF: float = F(20.0, "angular-acceleration (D term) low-pass cutoff, Hz "
+                                      "(0 = off)", lo=0.0)
+    IMU_GYRO_RATEMAX: int = F(500, "rate-loop rate, Hz; must divide [plant] physics_rate_hz "
+                                   "(PX4's default 400 does not divide 1 kHz)", lo=50, hi=2000)
+    THR_MDL_FAC: float = F(0.3, "thrust model factor: PX4 commands x with THR_MDL_FAC x^2 + "
+                                "(1 - THR_MDL_FAC) x = the allocated thrust (PX4 default 0)",
+                           lo=0.0, hi=1.0)
+    MPC_THR_HOVER: float = F(0.49, "normalised hover thrust (this airframe: m g / max_thrust_n "
+                                   "through the thrust curves)", lo=0.05, hi=0.95)
+
+
+@dataclass(frozen=True)
 class Run:
     """[run]: limits of one run."""
     max_duration_s: float = F(90.0, "simulated time after which the run is ended, s",
@@ -309,7 +365,7 @@ class Run:
 _SECTIONS: dict[str, type] = {
     "mission": Meta, "vehicle": Vehicle, "tool": Tool, "surface": Surface, "ground": Ground,
     "sensors": Sensors, "plant": Plant, "controller": Controller, "task": Task, "link": Link,
-    "run": Run,
+    "px4": Px4, "run": Run,
 }
 _ATTR = {"mission": "meta"}
 TASK_PHASES = ("takeoff", "goto", "approach", "force", "retreat", "land")
@@ -328,6 +384,7 @@ class Mission:
     controller: Controller = field(default_factory=Controller)
     task: Task = field(default_factory=Task)
     link: Link = field(default_factory=Link)
+    px4: Px4 = field(default_factory=Px4)
     run: Run = field(default_factory=Run)
     text: str = ""
     path: str = ""

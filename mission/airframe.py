@@ -1,0 +1,90 @@
+"""The airframe model both sides share: PX4's quad-X control allocation and its thrust curves.
+
+The plant's PX4 autopilot (sitl_plant/px4.py) allocates and drives its motors with these; the
+offboard (offboard/px4_model.py) uses the same numbers to turn a wanted body torque and thrust
+into PX4's normalised setpoints. Read from PX4's source: ActuatorEffectivenessRotors (the
+effectiveness of rotors pointing up), ControlAllocationPseudoInverse (its normalised
+pseudo-inverse), FunctionMotors (the THR_MDL_FAC inverse thrust curve). docs/px4.md has the
+details. Frames: body FRD, rotor thrust along -z. Plain Python (numpy at set-up only); the scalar
+functions are written so that numba compiles them unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ROLL", "PITCH", "YAW", "THRUST", "quad_x_rotors", "allocation_matrices",
+           "torque_per_unit_nm", "thrust_curve", "thrust_curve_inverse"]
+
+ROLL, PITCH, YAW, THRUST = 0, 1, 2, 3
+"""Axes of the allocation: normalised roll, pitch, yaw torque and thrust (up, = -thrust_body z)."""
+
+FLT_EPSILON = 1.1920929e-07
+
+
+def quad_x_rotors(arm_m: float, km_m: float):
+    """PX4's quad X (e.g. the x500) with the rotors at the arm ends, arm_m from the centre:
+    rotor 0 front right CCW, 1 rear left CCW, 2 front left CW, 3 rear right CW, as
+    ((px, py, km), ...) body FRD m and PX4's signed CA_ROTORi_KM (+ counter-clockwise)."""
+    a = arm_m / math.sqrt(2.0)
+    return ((a, a, km_m), (-a, -a, km_m), (a, -a, -km_m), (-a, a, -km_m))
+
+
+def allocation_matrices(rotors, ct_n: float, normalize: bool = True):
+    """(mix, eff_n, eff) of rotors pointing up, ct_n the thrust of one rotor at full command, N.
+    normalize: PX4's normalisation of the mix for multirotors (False: the plain pseudo-inverse,
+    as PX4's own allocator tests set it up).
+
+    mix[motor, axis]: PX4's normalised mix (u = mix @ c); eff_n[axis, motor]: the normalised
+    control that motor thrust fractions u achieve (eff_n @ u); eff[axis, motor]: physical torque
+    N m and thrust N per unit u (rotor thrust ct_n u)."""
+    n = len(rotors)
+    eff = np.zeros((4, n))
+    for i, (px, py, km) in enumerate(rotors):
+        # moment = ct p x axis - ct km axis, axis = (0, 0, -1); thrust ct along -z
+        eff[:, i] = (-ct_n * py, ct_n * px, ct_n * km, ct_n)
+    mix = np.linalg.pinv(eff)
+    if not normalize:
+        return mix, eff.copy(), eff
+    nz_r = int(np.sum(np.abs(eff[ROLL]) > 1e-6))
+    nz_p = int(np.sum(np.abs(eff[PITCH]) > 1e-6))
+    roll_scale = math.sqrt(float(mix[:, ROLL] @ mix[:, ROLL]) / (nz_r / 2.0))
+    pitch_scale = math.sqrt(float(mix[:, PITCH] @ mix[:, PITCH]) / (nz_p / 2.0))
+    scale = np.empty(4)
+    scale[ROLL] = scale[PITCH] = max(roll_scale, pitch_scale)
+    scale[YAW] = float(np.max(mix[:, YAW]))
+    col = np.abs(mix[:, THRUST])
+    scale[THRUST] = float(np.mean(col[col > 1e-6]))
+    mix_n = mix / scale
+    mix_n[np.abs(mix_n) < 1e-3] = 0.0
+    return mix_n, eff * scale[:, None], eff
+
+
+def torque_per_unit_nm(vehicle):
+    """Physical body torque (FRD N m) of one unit of PX4's normalised roll, pitch, yaw torque for
+    the mission's [vehicle] (no saturation), and the thrust (N) of one unit of normalised thrust."""
+    mix, _, eff = allocation_matrices(quad_x_rotors(vehicle.arm_radius_m, vehicle.rotor_km_m),
+                                      vehicle.max_thrust_n / 4.0)
+    phys = eff @ mix
+    return (float(phys[ROLL, ROLL]), float(phys[PITCH, PITCH]), float(phys[YAW, YAW]),
+            float(phys[THRUST, THRUST]))
+
+
+def thrust_curve(x, a):
+    """Relative thrust of a motor at command x in [0, 1]: a x^2 + (1 - a) x (PX4's model)."""
+    return a * x * x + (1.0 - a) * x
+
+
+def thrust_curve_inverse(control, fac):
+    """FunctionMotors::updateValues: the command x with fac x^2 + (1 - fac) x = control."""
+    if FLT_EPSILON < fac <= 1.0:
+        b = 1.0 - fac
+        tmp1 = b / (2.0 * fac)
+        tmp2 = b * b / (4.0 * fac * fac)
+        if control > FLT_EPSILON:
+            return -tmp1 + math.sqrt(tmp2 + control / fac)
+        if control < -FLT_EPSILON:
+            return tmp1 - math.sqrt(tmp2 - control / fac)
+    return control

@@ -1,0 +1,163 @@
+"""PX4's gyro filter and rate controller as the plant runs them (sitl_plant/px4.py), and the
+offboard's inversion of it (offboard/px4_model.py), on a rigid body with no tool."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mission import airframe as AF
+from mission.model import parse_mission
+from offboard import px4_model as PM
+from sitl_plant import px4 as X4
+
+PHYS_HZ = 1000
+
+
+def _setup(**px4):
+    m = parse_mission("", "<t>")
+    if px4:
+        m = m.replace("px4", **px4)
+    return m, X4.setup(m, PHYS_HZ), np.zeros(X4.X_SIZE)
+
+
+def test_gyro_lowpass_passes_dc_and_halves_power_at_cutoff():
+    m, Q, X = _setup()
+    X4.gyro_sample(X, Q, 0.7, -0.2, 0.1)
+    assert X[X4.X_RATE_F:X4.X_RATE_F + 3] == pytest.approx([0.7, -0.2, 0.1])   # reset to sample
+    fc = m.px4.IMU_GYRO_CUTOFF
+    _, Q, X = _setup()
+    peak = 0.0
+    for j in range(4000):
+        s = math.sin(2 * math.pi * fc * j / PHYS_HZ)
+        X4.gyro_sample(X, Q, s, 0.0, 0.0)
+        if j > 2000:
+            peak = max(peak, abs(X[X4.X_RATE_F]))
+    assert peak == pytest.approx(math.sqrt(0.5), abs=0.01)      # Butterworth: -3 dB at cutoff
+
+
+def test_angular_acceleration_is_the_filtered_derivative():
+    _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
+    for j in range(10):
+        X4.gyro_sample(X, Q, 0.5 * j / PHYS_HZ, 0.0, 0.0)      # a ramp of 0.5 rad/s^2
+    assert X[X4.X_ACCEL_F] == pytest.approx(0.5, rel=1e-9)
+
+
+def test_pid_output_and_integrator_follow_px4():
+    m, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
+    p = m.px4
+    X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
+    e = 0.05
+    X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = (e, 0.0, 0.0)
+    X[X4.X_THRUST_SP] = 0.5
+    X4.rate_step(X, Q, 0.0, 1.0)
+    assert X[X4.X_TORQUE_N] == pytest.approx(p.MC_ROLLRATE_K * p.MC_ROLLRATE_P * e)
+    f = 1.0 - (e / math.radians(400.0)) ** 2                     # PX4's i_factor
+    dt = 1.0 / p.IMU_GYRO_RATEMAX
+    assert X[X4.X_INTEG] == pytest.approx(f * p.MC_ROLLRATE_I * e * dt)
+    X4.rate_step(X, Q, 0.0, 1.0)                                 # the integral enters next tick
+    assert X[X4.X_TORQUE_N] == pytest.approx(p.MC_ROLLRATE_P * e + f * p.MC_ROLLRATE_I * e * dt)
+    for _ in range(12000):
+        X4.rate_step(X, Q, 0.0, 1.0)
+    assert X[X4.X_INTEG] == pytest.approx(p.MC_RR_INT_LIM)      # clamped at MC_RR_INT_LIM
+    held = X[X4.X_INTEG]
+    X[X4.X_RATE_SP] = -e
+    X4.rate_step(X, Q, 1.0, 1.0)                                 # landed: frozen, not reset
+    assert X[X4.X_INTEG] == held
+    X4.rate_step(X, Q, 0.0, 0.0)                                 # disarmed: reset, motors off
+    assert X[X4.X_INTEG] == 0.0 and np.all(X[X4.X_X:X4.X_X + 4] == 0.0)
+
+
+def test_saturated_motors_stop_the_integrator():
+    """The allocator's unallocated torque clips the rate error the integrator sees (PX4's
+    saturation feedback): pushing roll into saturated motors does not wind up."""
+    _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
+    X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
+    X[X4.X_RATE_SP] = 2.0                  # K P e = 1.8: beyond the motors at thrust 0.5
+    X[X4.X_THRUST_SP] = 0.5
+    for _ in range(100):
+        X4.rate_step(X, Q, 0.0, 1.0)
+    assert X[X4.X_SAT_POS] == 1.0 and X[X4.X_UNALLOC] > 0.0
+    assert X[X4.X_INTEG] < 0.01            # one tick's worth, then clipped
+
+
+def _step_response(step=0.2, T=0.3, **px4):
+    m, Q, X = _setup(**px4)
+    J = m.vehicle.inertia_kg_m2
+    w = [0.0, 0.0, 0.0]
+    X[X4.X_THRUST_SP] = 0.49
+    X[X4.X_RATE_SP] = step
+    n_rate = PHYS_HZ // m.px4.IMU_GYRO_RATEMAX
+    ys = []
+    for j in range(int(T * PHYS_HZ)):
+        X4.gyro_sample(X, Q, *w)
+        if j % n_rate == 0:
+            X4.rate_step(X, Q, 0.0, 1.0)
+        _, tx, ty, tz = X4.motor_wrench(X, Q)
+        for k, t in enumerate((tx, ty, tz)):
+            w[k] += t / J[k] / PHYS_HZ
+        ys.append(w[0])
+    ys = np.array(ys)
+    rise_ms = float(np.argmax(ys >= 0.9 * step))
+    return rise_ms, float(ys.max() / step - 1.0), float(ys[-1] / step)
+
+
+def test_tuned_airframe_responds_fast_and_flat():
+    rise_ms, overshoot, final = _step_response()
+    assert rise_ms <= 20.0 and overshoot < 0.05 and final == pytest.approx(1.0, abs=0.03)
+
+
+def test_stock_gains_are_slow_on_this_airframe():
+    rise_ms, _, _ = _step_response(MC_ROLLRATE_P=0.15, MC_ROLLRATE_I=0.2, MC_ROLLRATE_D=0.003)
+    assert rise_ms > 100.0
+
+
+def test_thrust_mapping_through_the_hover_point():
+    assert PM.thrust_mapping_factor(0.49, 0.49) == 0.0
+    for hover, frac in ((0.6, 0.49), (0.4, 0.49)):
+        a = PM.thrust_mapping_factor(hover, frac)
+        assert AF.thrust_curve(hover, a) == pytest.approx(frac)
+        for lam in (3.0, 14.7, 25.0):
+            u = PM.thrust_norm(lam, 30.0, a)
+            assert 30.0 * AF.thrust_curve(u, a) == pytest.approx(lam, rel=1e-9)
+
+
+def _track(compensate: bool, tau_c=(0.0, 1.2, -0.1), T=2.0, rate_hz=100, **px4):
+    """Rigid body + PX4 rate loop driven by the offboard's inversion at rate_hz: the offboard
+    wants omega_d(t) = 0.5 sin(2 t) on pitch while a constant contact torque acts."""
+    m, Q, X = _setup(**px4)
+    p = m.px4
+    J = m.vehicle.inertia_kg_m2
+    inv = PM.RateInversion.from_mission(m, 1.0 / rate_hz)
+    w = [0.0, 0.0, 0.0]
+    X[X4.X_THRUST_SP] = 0.55
+    n_rate = PHYS_HZ // p.IMU_GYRO_RATEMAX
+    n_ctl = PHYS_HZ // rate_hz
+    err = []
+    for j in range(int(T * PHYS_HZ)):
+        t = j / PHYS_HZ
+        if j % n_ctl == 0:
+            wd = (0.0, 0.5 * math.sin(2 * t), 0.0)
+            wdot = (0.0, 1.0 * math.cos(2 * t), 0.0)
+            sp = inv.step(wdot, wd, tuple(w), tau_c if compensate else (0.0, 0.0, 0.0), 1.0 / rate_hz)
+            X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = sp
+            if t > 0.5:
+                err.append(abs(w[1] - wd[1]))
+        X4.gyro_sample(X, Q, *w)
+        if j % n_rate == 0:
+            X4.rate_step(X, Q, 0.0, 1.0)
+        _, tx, ty, tz = X4.motor_wrench(X, Q)
+        for k, tq in enumerate((tx, ty, tz)):
+            w[k] += (tq + tau_c[k]) / J[k] / PHYS_HZ
+    return max(err)
+
+
+def test_inversion_tracks_the_wanted_rate_through_px4_with_a_contact_torque():
+    assert _track(True) < 0.02
+    assert _track(False) > 0.2            # PX4's integrator (limit 0.3 = 0.9 N m) cannot hold it
+
+
+def test_inversion_works_with_stock_gains_too():
+    stock = dict(MC_ROLLRATE_P=0.15, MC_ROLLRATE_I=0.2, MC_ROLLRATE_D=0.003,
+                 MC_PITCHRATE_P=0.15, MC_PITCHRATE_I=0.2, MC_PITCHRATE_D=0.003)
+    assert _track(True, **stock) < 0.03
