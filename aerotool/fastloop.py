@@ -280,7 +280,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
                     A[A_THR] *= frac
             else:
                 _land_position_control(A, SN)
-        elif A[A_FRESH] != 0.0:
+        elif A[A_FRESH] != 0.0 or RP[PK.RP_MODE] == PK.RATE_PX4:   # PX4 holds, no ramp
             A[A_NORM] = tn
             A[A_THR] = tn * A[A_TMAX]
             A[A_FRESH] = 0.0

@@ -98,8 +98,10 @@ class Vehicle:
                             lo=0.0, lo_open=True)
     landing_gear_height_m: float = F(0.1, "height of the landing-gear feet below the centre of "
                                           "mass (body +z), m", lo=0.0, lo_open=True)
-    max_thrust_n: float = F(30.0, "maximum collective thrust lambda_max, N; normalised thrust on "
-                                  "the wire is lambda / lambda_max", lo=0.0, lo_open=True)
+    max_thrust_n: float = F(36.0, "maximum collective thrust lambda_max, N (T/W 2.4: at 30 N "
+                                  "pushing 6 N with the default tool needs a motor above 100 % "
+                                  "through PX4's mixer, docs/px4_control.md)",
+                            lo=0.0, lo_open=True)
     max_torque_nm: tuple[float, ...] = F((2.0, 2.0, 1.0), "torque limits |tau_i| in body FRD, N m",
                                          lo=0.0, lo_open=True, length=3)
     motor_time_constant_s: float = F(0.0, "first-order lag of thrust and torque, s (0 = ideal)",
@@ -179,7 +181,8 @@ class Sensors:
 class Plant:
     """[plant]: the simulated flight controller and integrator."""
     physics_rate_hz: int = F(1000, "fixed integration step rate (RK4), Hz", lo=100, hi=20000)
-    control_rate_hz: int = F(250, "setpoint / telemetry rate, Hz; divides physics_rate_hz",
+    control_rate_hz: int = F(100, "setpoint / telemetry rate (ODOMETRY), Hz; divides "
+                                  "physics_rate_hz (PX4's EKF publishes at 100 Hz)",
                              lo=10, hi=2000)
     start: str = F("ground", "ground: landed and disarmed; hover: airborne at start_position",
                    choices=("ground", "hover"))
@@ -192,7 +195,7 @@ class Plant:
     offboard_loss_timeout_s: float = F(1.0, "COM_OF_LOSS_T: no setpoint this long in OFFBOARD "
                                             "(simulated time) triggers the failsafe, s",
                                        lo=0.0, lo_open=True)
-    rate_controller: str = F("paper", "px4: stock PX4's rate loop, allocation and motor output "
+    rate_controller: str = F("px4", "px4: stock PX4's rate loop, allocation and motor output "
                                       "([px4]); paper: THEORY 9 (corrected eq. 18), a custom "
                                       "module no stock PX4 has; pid: a plain rate PID in N m",
                              choices=("px4", "paper", "pid"))
@@ -351,8 +354,9 @@ class Px4:
     THR_MDL_FAC: float = F(0.3, "thrust model factor: PX4 commands x with THR_MDL_FAC x^2 + "
                                 "(1 - THR_MDL_FAC) x = the allocated thrust (PX4 default 0)",
                            lo=0.0, hi=1.0)
-    MPC_THR_HOVER: float = F(0.49, "normalised hover thrust (this airframe: m g / max_thrust_n "
-                                   "through the thrust curves)", lo=0.05, hi=0.95)
+    MPC_THR_HOVER: float = F(0.409, "normalised hover thrust (this airframe: m g / max_thrust_n "
+                                    "through the thrust curves; the offboard maps lambda through "
+                                    "it)", lo=0.05, hi=0.95)
 
 
 @dataclass(frozen=True)

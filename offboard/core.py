@@ -80,6 +80,7 @@ from mission.surfaces import make_surface
 from mission.trajectories import make_trajectory
 
 from . import control as C
+from . import px4_model as PM
 
 __all__ = ["Sample", "Output", "OffboardCore", "HOLD_AFTER_HYBRID_S", "REQUEST_RETRY_S",
            "PREFLIGHT_TIMEOUT_S", "STATUS_FIELDS"]
@@ -317,6 +318,13 @@ class OffboardCore:
         self.g = G_M_S2
         self.lam_max = float(v.max_thrust_n)
         self.T = 1.0 / mission.plant.control_rate_hz
+        # the autopilot's rate loop: stock PX4 (rate-loop inversion, thrust curve:
+        # docs/px4_control.md) or the paper's (18) (the rate contract, lambda / lambda_max)
+        self.px4_loop = mission.plant.rate_controller == "px4"
+        self.rinv_k = PM.inversion_constants(mission)
+        self.rinv_state = (0.0,) * 6   # the replica of PX4's rate integrator, int (w_d - w)
+        self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
+                                                 self.m * self.g / self.lam_max)
         self.T_us = int(round(1e6 * self.T))
         self.c = c
         self.task = t
@@ -484,7 +492,8 @@ class OffboardCore:
         elif lam < 0.0:
             lam = 0.0
         out.rates_sp_frd_rad_s = rates
-        out.thrust_norm = lam / self.lam_max
+        out.thrust_norm = PM.thrust_norm(lam, self.lam_max, self.thrust_a) if self.px4_loop \
+            else lam / self.lam_max
         out.done = self.done
         out.outcome = self.outcome
         law, f_d, f_h, q_l, q_d = self._st
@@ -788,11 +797,22 @@ class OffboardCore:
 
         # ---- omega_d integration (THEORY 9) and the rate contract
         od = self.omega_d
+        restart = od is None or dt_us > int(OMEGA_D_MAX_GAP_S * 1e6)
         od = C.omega_d_next(od is not None, od, self.wdot_prev, w, dt_us,
                             int(OMEGA_D_MAX_GAP_S * 1e6))
         self.omega_d = od
         self.wdot_prev = wdot
-        rates = C.rate_setpoint(od, wdot, self.T)
+        if self.px4_loop:                # (A1)-(A4): the setpoint PX4's PID turns into tau
+            if restart:
+                self.rinv_state = (0.0,) * 6
+            tc = PM.contact_torque(*self.d, *s.force_frd_n, *s.torque_frd_nm) if fresh else \
+                (0.0, 0.0, 0.0)
+            r = PM.rate_inversion(self.rinv_k, *od, *wdot, *w, *tc, *self.rinv_state, self.T,
+                                  dt_us * 1e-6)
+            rates = (r[0], r[1], r[2])
+            self.rinv_state = r[3:]
+        else:
+            rates = C.rate_setpoint(od, wdot, self.T)
         self._st = (self.law, self.f_d, f_h, dec.q_l, q_d)
         return rates, lam
 

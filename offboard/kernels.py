@@ -41,6 +41,7 @@ from mission import trajectories as TJ
 
 from . import control as C
 from . import core as K
+from . import px4_model as PM
 from .jit import jitable, njit, stamp_dependencies
 
 __all__ = ["CtrlAccel", "ctrl_step", "PHASES", "MODES", "LAW_NAMES", "OUT_SIZE", "SOURCES"]
@@ -65,7 +66,7 @@ NU3_LIMIT_RAD_S = K.NU3_LIMIT_RAD_S
 APPROACH_TIME_FRACTION = K.APPROACH_TIME_FRACTION
 
 # the functions the step is made of (one implementation each), callable from compiled code
-SOURCES = (C, K, SF, TJ)
+SOURCES = (C, K, SF, TJ, PM)
 """The modules whose functions are compiled into `ctrl_step` (its cache depends on them)."""
 jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
@@ -74,7 +75,8 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         K.s_curve, K.minjerk_progress, K.minjerk_at, K.debounce, K.approach_reference,
         K.force_ramp, K.unload_progress, K.unload_f_d, K.force_integral, K.carry_blend,
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
-        SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at)
+        SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
+        PM.rate_inversion, PM._axis, PM.thrust_norm)
 
 
 def _layout(prefix: str, fields) -> int:
@@ -102,7 +104,8 @@ CS_SIZE = _layout("C_", (
     ("QHOLD", 2),
     "HREF_OK", "HREF_P0", "HREF_D", "HREF_T0", "HREF_DUR",           # retreat h reference
     "UNLOAD_FROM", "UNLOAD_T0", "H0", "HT0", "FD", "FD0", "UHL",
-    "CARRY_FROM_OK", "CARRY_U", "CARRY_T0", "DONE", "ENDKIND", "T_OK"))
+    "CARRY_FROM_OK", "CARRY_U", "CARRY_T0", "DONE", "ENDKIND", "T_OK",
+    ("RINV", 6)))                                                    # core.rinv_state
 
 # ---- CP: the mission's parameters
 CP_SIZE = _layout("P_", (
@@ -110,7 +113,8 @@ CP_SIZE = _layout("P_", (
     "PER0", "PER1", "TK", "TB", "AKP", "AKV", "HSTAR", "KI", "FB", "IFLIM", "F", "TRAMP",
     "CON", "COFF", "ONUS", "OFFUS", "STALEUS", "NU3", "EPS", "KAPPA", "YAWKP", "CDAMP",
     "PKP", "PKD", "ATT", "MAXRATE", "MAXTILT", "MAXNU", "APPTO_US", "APPTO_S", "FDUR_US",
-    "RDUR_US", "LANDTO_US"))
+    "RDUR_US", "LANDTO_US",
+    "PX4LOOP", ("RINV", 23), "THRA"))        # core.px4_loop, rinv_k (px4_model.N_CONSTANTS), thrust_a
 
 # ---- OUT: the step's outputs (the /offboard/status numbers)
 OUT_SIZE = _layout("O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
@@ -267,12 +271,31 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         wdot, lam = C.body_command(R, w, nu, u_d, int(CP[P_NU3]), X[C_YAW0], d1, d3, al, m, g,
                                    CP[P_CDAMP], CP[P_KAPPA], CP[P_YAWKP], CP[P_EPS],
                                    NU3_LIMIT_RAD_S)
+        restart = X[C_OD_OK] == 0.0 or dt_us > OMEGA_D_GAP_US
         od = C.omega_d_next(X[C_OD_OK] != 0.0, (X[C_OD], X[C_OD + 1], X[C_OD + 2]),
                             (X[C_WDP], X[C_WDP + 1], X[C_WDP + 2]), w, dt_us, OMEGA_D_GAP_US)
         X[C_OD_OK] = 1.0
         X[C_OD], X[C_OD + 1], X[C_OD + 2] = od
         X[C_WDP], X[C_WDP + 1], X[C_WDP + 2] = wdot
-        rates = C.rate_setpoint(od, wdot, CP[P_T])
+        if CP[P_PX4LOOP] != 0.0:             # core._hybrid: (A1)-(A4), offboard.px4_model
+            if restart:
+                for k in range(6):
+                    X[C_RINV + k] = 0.0
+            if fresh:
+                tc = PM.contact_torque(d[0], d[1], d[2], smp[S_F], smp[S_F + 1], smp[S_F + 2],
+                                       smp[S_TQ], smp[S_TQ + 1], smp[S_TQ + 2])
+            else:
+                tc = (0.0, 0.0, 0.0)
+            ri = X[C_RINV:C_RINV + 6]
+            r = PM.rate_inversion(CP[P_RINV:P_RINV + PM.N_CONSTANTS], od[0], od[1], od[2],
+                                  wdot[0], wdot[1], wdot[2], w[0], w[1], w[2], tc[0], tc[1],
+                                  tc[2], ri[0], ri[1], ri[2], ri[3], ri[4], ri[5], CP[P_T],
+                                  dt_us * 1e-6)
+            rates = (r[0], r[1], r[2])
+            for k in range(6):
+                X[C_RINV + k] = r[3 + k]
+        else:
+            rates = C.rate_setpoint(od, wdot, CP[P_T])
         st_fd = X[C_FD]
         q_l = dec.q_l
         have_q = True
@@ -347,7 +370,7 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         q_l = SF.q_l_at(kind, geom, y)
     OUT[O_R0], OUT[O_R1], OUT[O_R2] = rates
     OUT[O_LAM] = lam
-    OUT[O_TN] = lam / lmax
+    OUT[O_TN] = PM.thrust_norm(lam, lmax, CP[P_THRA]) if CP[P_PX4LOOP] != 0.0 else lam / lmax
     OUT[O_LAW] = law
     OUT[O_FD] = st_fd if law == 2.0 else 0.0
     OUT[O_FH] = f_h
@@ -405,6 +428,9 @@ class CtrlAccel:
         P[P_FDUR_US] = int(t.force_duration_s * 1e6)
         P[P_RDUR_US] = int(t.retreat_duration_s * 1e6)
         P[P_LANDTO_US] = int(t.land_timeout_s * 1e6)
+        P[P_PX4LOOP] = 1.0 if core.px4_loop else 0.0
+        P[P_RINV:P_RINV + PM.N_CONSTANTS] = core.rinv_k
+        P[P_THRA] = core.thrust_a
         self.P = P
         self.S = np.zeros(CS_SIZE)
         self.WP = np.zeros((MAX_WAYPOINTS, 2))
@@ -448,6 +474,7 @@ class CtrlAccel:
             S[C_OD:C_OD + 3] = core.omega_d
         S[C_WDP:C_WDP + 3] = core.wdot_prev
         S[C_IF] = core.I_f
+        S[C_RINV:C_RINV + 6] = core.rinv_state
         if core.on_since is not None:
             S[C_ON_OK] = 1.0
             S[C_ON] = core.on_since
@@ -508,6 +535,7 @@ class CtrlAccel:
         core.omega_d = (v[C_OD], v[C_OD + 1], v[C_OD + 2]) if v[C_OD_OK] else None
         core.wdot_prev = (v[C_WDP], v[C_WDP + 1], v[C_WDP + 2])
         core.I_f = v[C_IF]
+        core.rinv_state = tuple(float(x) for x in v[C_RINV:C_RINV + 6])
         core.on_since = int(v[C_ON]) if v[C_ON_OK] else None
         core.off_since = int(v[C_OFF]) if v[C_OFF_OK] else None
         core.stale_warned = bool(v[C_STALEW])

@@ -6,24 +6,92 @@ The paper's laws produce a wanted angular acceleration omegadot_d and a collecti
 knows nothing of the tool. docs/px4_control.md derives what this module does about it:
 
 - the rate loop of THEORY 9 moves into the offboard: wanted omegadot
-  a = omegadot_d + beta (omega_d - omega) + beta_i int(omega_d - omega);
-- the torque that gives it, tau = J a + omega x J omega - tau_c, with the contact torque
-  tau_c = d x f + tau_tip measured by the tool's force/torque sensor (body FRD);
-- the rate setpoint that makes PX4's PID output that torque over the coming period, inverting
-  K P (omega_sp - omega_mid) + I - K D a + FF omega_sp = tau / tau_unit, with PX4's integrator I
-  replicated here (the same update, the same limit) and omega_mid the rate half a period ahead;
-- the normalised thrust for lambda through the thrust curve that makes MPC_THR_HOVER hover.
+  a = omegadot_d + beta (omega_d - omega) + beta_i int(omega_d - omega)          (A1)
+- the rotor torque that gives it, tau = J a + omega x J omega - tau_c, with the contact torque
+  tau_c = d x f + tau_tip of the tool's force/torque sensor (body FRD)            (A2)
+- the held rate setpoint that makes PX4's PID output that torque over the coming period T:
+  K P (w_sp - w_mid) + I - K D a + FF w_sp = tau / tau_unit, w_mid = w + a T / 2  (A3)
+  with PX4's integrator I replicated here (the same update, the same limit)     (A4)
+- the normalised thrust for lambda through the thrust curve through MPC_THR_HOVER.
 
-Pure: no I/O. Frames body FRD; units SI; normalised torque and thrust as PX4's.
+Pure functions in the style numba compiles unchanged (offboard.kernels compiles them into the
+steady step; OffboardCore calls them plain). Frames body FRD; units SI; torque and thrust
+normalised as PX4's.
 """
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["RateInversion", "thrust_mapping_factor", "thrust_norm"]
+__all__ = ["inversion_constants", "rate_inversion", "contact_torque", "thrust_mapping_factor",
+           "thrust_norm", "N_CONSTANTS"]
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)   # PX4 RateControl::updateIntegral
+N_CONSTANTS = 23
+"""inversion_constants: K P, K I, K D, FF, integrator limit, torque per unit (3 each, FRD),
+J diagonal (3), beta, beta_i."""
+
+
+def inversion_constants(mission) -> tuple:
+    """The constants of (A1)-(A4) from the mission: [px4] (what the autopilot runs; PX4 reports
+    the same over PARAM_REQUEST_READ), [vehicle] (J, the rotors) and [controller] (beta)."""
+    from mission import airframe
+
+    p, c = mission.px4, mission.controller
+    axes = (("ROLLRATE", "RR"), ("PITCHRATE", "PR"), ("YAWRATE", "YR"))
+    kp = tuple(getattr(p, f"MC_{a}_K") * getattr(p, f"MC_{a}_P") for a, _ in axes)
+    ki = tuple(getattr(p, f"MC_{a}_K") * getattr(p, f"MC_{a}_I") for a, _ in axes)
+    kd = tuple(getattr(p, f"MC_{a}_K") * getattr(p, f"MC_{a}_D") for a, _ in axes)
+    kff = tuple(getattr(p, f"MC_{a}_FF") for a, _ in axes)
+    lim = tuple(getattr(p, f"MC_{b}_INT_LIM") for _, b in axes)
+    tau_unit = airframe.torque_per_unit_nm(mission.vehicle)[:3]
+    out = (*kp, *ki, *kd, *kff, *lim, *tau_unit, *mission.vehicle.inertia_kg_m2,
+           c.rate_beta_1_s, c.rate_integral_1_s2)
+    return tuple(float(v) for v in out)
+
+
+def contact_torque(d0, d1, d2, f0, f1, f2, t0, t1, t2):
+    """tau_c = d x f + tau_tip: the tool's wrench (the sensor, body FRD, force ON the tool) about
+    the centre of mass, N m."""
+    return (d1 * f2 - d2 * f1 + t0, d2 * f0 - d0 * f2 + t1, d0 * f1 - d1 * f0 + t2)
+
+
+def rate_inversion(k, od0, od1, od2, wd0, wd1, wd2, w0, w1, w2, tc0, tc1, tc2,
+                   i0, i1, i2, e0, e1, e2, period_s, dt_s):
+    """(A1)-(A4) for one period: the rate setpoint (FRD rad/s) and the new state.
+
+    k: inversion_constants; od: omega_d, wd: omegadot_d, w: the measured rate, tc: tau_c N m;
+    i: the replica of PX4's integrator, e: int (omega_d - omega) dt; period_s: how long the
+    setpoint is held, dt_s: the time since the last sample. Returns (sp0, sp1, sp2, i0, i1, i2,
+    e0, e1, e2)."""
+    J0, J1, J2 = k[18], k[19], k[20]
+    beta, beta_i = k[21], k[22]
+    # w x J w
+    g0 = w1 * J2 * w2 - w2 * J1 * w1
+    g1 = w2 * J0 * w0 - w0 * J2 * w2
+    g2 = w0 * J1 * w1 - w1 * J0 * w0
+    e0 += (od0 - w0) * dt_s
+    e1 += (od1 - w1) * dt_s
+    e2 += (od2 - w2) * dt_s
+    a0 = wd0 + beta * (od0 - w0) + beta_i * e0
+    a1 = wd1 + beta * (od1 - w1) + beta_i * e1
+    a2 = wd2 + beta * (od2 - w2) + beta_i * e2
+    s0, i0 = _axis(k, 0, J0 * a0 + g0 - tc0, a0, w0, i0, period_s)
+    s1, i1 = _axis(k, 1, J1 * a1 + g1 - tc1, a1, w1, i1, period_s)
+    s2, i2 = _axis(k, 2, J2 * a2 + g2 - tc2, a2, w2, i2, period_s)
+    return s0, s1, s2, i0, i1, i2, e0, e1, e2
+
+
+def _axis(k, ax, tau_nm, a, w, integ, period_s):
+    """One axis of (A3)-(A4): (the setpoint, PX4's integrator after this period)."""
+    kp, ki, kd, kff, lim, unit = k[ax], k[3 + ax], k[6 + ax], k[9 + ax], k[12 + ax], k[15 + ax]
+    w_mid = w + 0.5 * a * period_s
+    sp = (tau_nm / unit - integ + kd * a + kp * w_mid) / (kp + kff)
+    e = sp - w_mid
+    f = e / I_FACTOR_RATE_RAD_S
+    f = max(0.0, 1.0 - f * f)
+    integ = min(max(integ + f * ki * e * period_s, -lim), lim)
+    return sp, integ
 
 
 def thrust_mapping_factor(hover_thrust_norm: float, hover_fraction: float) -> float:
@@ -36,8 +104,8 @@ def thrust_mapping_factor(hover_thrust_norm: float, hover_fraction: float) -> fl
     return max(-1.0, min(1.0, a))
 
 
-def thrust_norm(lam_n: float, lam_max_n: float, a: float) -> float:
-    """Normalised thrust u in [0, 1] with lambda_max (a u^2 + (1 - a) u) = lambda."""
+def thrust_norm(lam_n, lam_max_n, a):
+    """The normalised thrust u in [0, 1] with lambda_max (a u^2 + (1 - a) u) = lambda."""
     c = max(0.0, min(1.0, lam_n / lam_max_n))
     if abs(a) < 1e-9:
         return c
@@ -45,67 +113,3 @@ def thrust_norm(lam_n: float, lam_max_n: float, a: float) -> float:
     disc = b * b + 4.0 * a * c
     u = (-b + math.sqrt(max(disc, 0.0))) / (2.0 * a)
     return max(0.0, min(1.0, u))
-
-
-class RateInversion:
-    """The rate setpoint for a wanted angular acceleration through PX4's rate PID (per axis).
-
-    gains: per axis (K P, K I, K D, FF, integrator limit) as PX4 builds them; tau_unit_nm: body
-    torque of one unit of normalised torque; inertia: J diagonal kg m^2; period_s: the time the
-    setpoint is held (the telemetry period)."""
-
-    def __init__(self, kp, ki, kd, kff, int_lim, tau_unit_nm, inertia, beta_1_s, beta_i_1_s2,
-                 period_s):
-        self.kp, self.ki, self.kd, self.kff, self.lim = kp, ki, kd, kff, int_lim
-        self.tau_unit = tau_unit_nm
-        self.J = inertia
-        self.beta, self.beta_i = beta_1_s, beta_i_1_s2
-        self.T = period_s
-        self.reset()
-
-    @classmethod
-    def from_mission(cls, mission, period_s: float):
-        """From the mission's [px4] (what the autopilot runs), [vehicle] and [controller]."""
-        from mission import airframe
-        p, c = mission.px4, mission.controller
-        axes = (("ROLLRATE", "RR"), ("PITCHRATE", "PR"), ("YAWRATE", "YR"))
-        g = lambda name: getattr(p, name)
-        kp = tuple(g(f"MC_{a}_K") * g(f"MC_{a}_P") for a, _ in axes)
-        ki = tuple(g(f"MC_{a}_K") * g(f"MC_{a}_I") for a, _ in axes)
-        kd = tuple(g(f"MC_{a}_K") * g(f"MC_{a}_D") for a, _ in axes)
-        kff = tuple(g(f"MC_{a}_FF") for a, _ in axes)
-        lim = tuple(g(f"MC_{b}_INT_LIM") for _, b in axes)
-        tau_unit = airframe.torque_per_unit_nm(mission.vehicle)[:3]
-        return cls(kp, ki, kd, kff, lim, tau_unit, mission.vehicle.inertia_kg_m2,
-                   c.rate_beta_1_s, c.rate_integral_1_s2, period_s)
-
-    def reset(self):
-        self.integ = [0.0, 0.0, 0.0]       # the replica of PX4's rate integrator
-        self.e_int = [0.0, 0.0, 0.0]       # int (omega_d - omega) dt
-
-    def step(self, wdot_d, omega_d, omega, tau_c, dt_s):
-        """Rate setpoint (FRD rad/s) for this period; wdot_d, omega_d, omega, tau_c (N m) FRD."""
-        J = self.J
-        jw = (J[0] * omega[0], J[1] * omega[1], J[2] * omega[2])
-        gyro = (omega[1] * jw[2] - omega[2] * jw[1], omega[2] * jw[0] - omega[0] * jw[2],
-                omega[0] * jw[1] - omega[1] * jw[0])
-        sp = [0.0, 0.0, 0.0]
-        acc = [0.0, 0.0, 0.0]
-        tau = [0.0, 0.0, 0.0]
-        for k in range(3):
-            e = omega_d[k] - omega[k]
-            self.e_int[k] += e * dt_s
-            acc[k] = a = wdot_d[k] + self.beta * e + self.beta_i * self.e_int[k]
-            tau[k] = (J[k] * a + gyro[k] - tau_c[k]) / self.tau_unit[k]
-        for k in range(3):
-            a, tau_n = acc[k], tau[k]
-            w_mid = omega[k] + 0.5 * a * self.T
-            s = (tau_n - self.integ[k] + self.kd[k] * a + self.kp[k] * w_mid) / \
-                (self.kp[k] + self.kff[k])
-            sp[k] = s
-            ep = s - w_mid
-            f = ep / I_FACTOR_RATE_RAD_S
-            f = max(0.0, 1.0 - f * f)
-            self.integ[k] = max(-self.lim[k], min(self.lim[k],
-                                                   self.integ[k] + f * self.ki[k] * ep * self.T))
-        return sp[0], sp[1], sp[2]

@@ -45,6 +45,7 @@ from mission.model import G_M_S2
 from wirelog import px4
 
 from . import kernels as K
+from . import px4 as X4
 from .kernels import PID_I_LIMIT_FRACTION
 
 __all__ = [
@@ -173,7 +174,11 @@ class Autopilot:
         self.land_speed = p.land_speed_m_s
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
         self.failsafe_mode = "LAND" if p.failsafe_action == "land" else "HOLD"
-        RP[K.RP_PAPER] = 1.0 if self.controller == "paper" else 0.0
+        RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
+                         "px4": K.RATE_PX4}[self.controller]
+        if self.controller == "px4":
+            RP[K.RP_PX4:K.RP_PX4 + X4.Q_SIZE] = X4.setup(mission, p.physics_rate_hz)
+            RP[K.RP_PX4_DIV] = p.physics_rate_hz // mission.px4.IMU_GYRO_RATEMAX
         RP[K.RP_BETA] = self.beta
         RP[K.RP_J:K.RP_J + 3] = (self.jx, self.jy, self.jz)
         RP[K.RP_TIP_OFFSET:K.RP_TIP_OFFSET + 3] = (self.d1, self.d2, self.d3)
@@ -469,7 +474,7 @@ class Autopilot:
         wx, wy, wz, tn = sp
         self.setpoint_norm = tn
         self.thrust_n = tn * self.max_thrust_n
-        if self.offboard_fresh:
+        if self.offboard_fresh or self.controller == "px4":   # PX4 holds each setpoint, no ramp
             self.offboard_fresh = False
             self._hold_rates(wx, wy, wz)
             return

@@ -36,6 +36,7 @@ import math
 
 import numpy as np
 
+from . import px4 as X4
 from .jit import layout, njit
 
 __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate",
@@ -119,13 +120,18 @@ R_SIZE = layout(globals(), "R_", [
     ("WD0", 3), ("DWD", 3),    # w_d(i) = wd0 + i dwd over the substeps, FRD rad/s
     ("WFF", 3),                # wdot feed-forward, rad/s^2
     ("PID_INT", 3), ("PREV_GYRO", 3), ("HAS_PREV", 1),   # PID state
+    ("PX4", X4.X_SIZE),        # PX4's rate loop (sitl_plant.px4 X layout)
 ])
 RP_SIZE = layout(globals(), "RP_", [
-    ("PAPER", 1),              # 1 the paper's law, 0 PID
+    ("MODE", 1),               # RATE_PID, RATE_PAPER or RATE_PX4
     ("BETA", 1), ("J", 3), ("TIP_OFFSET", 3),
     ("PID_P", 3), ("PID_I", 3), ("PID_D", 3), ("TORQUE_MAX", 3),
     ("DT", 1),                 # physics step, s
+    ("PX4", X4.Q_SIZE),        # PX4's rate-loop constants (sitl_plant.px4 Q layout)
+    ("PX4_DIV", 1),            # physics steps per PX4 rate-loop tick
 ])
+RATE_PID, RATE_PAPER, RATE_PX4 = 0.0, 1.0, 2.0
+"""RP_MODE: [plant] rate_controller pid | paper | px4."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -883,7 +889,7 @@ def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
     cx = (jz - jy) * gy * gz
     cy = (jx - jz) * gz * gx
     cz = (jy - jx) * gx * gy
-    if RP[RP_PAPER] != 0.0:
+    if RP[RP_MODE] == RATE_PAPER:
         d1 = RP[RP_TIP_OFFSET]
         d2 = RP[RP_TIP_OFFSET + 1]
         d3 = RP[RP_TIP_OFFSET + 2]
@@ -932,6 +938,8 @@ def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
     rate = np.int64(rate_hz)
     thrust = R[R_THRUST_CMD]
     j = j0
+    if RP[RP_MODE] == RATE_PX4:
+        return _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate)
     for i in range(n_sub):
         t0, t1, t2 = rate_torque(R, RP, i, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2],
                                  SN[SN_FORCE], SN[SN_FORCE + 1], SN[SN_FORCE + 2],
@@ -942,7 +950,44 @@ def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
             S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
         wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
                       float((j * 1_000_000) // rate))
+    _estimate(S, SN, SP, RNG)
+    return nev
+
+
+@njit
+def _estimate(S, SN, SP, RNG):
     estimate(SN, SP, RNG, S[S_POS], S[S_POS + 1], S[S_POS + 2], S[S_VEL], S[S_VEL + 1],
              S[S_VEL + 2], S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2], S[S_QUAT + 3], S[S_OMEGA],
              S[S_OMEGA + 1], S[S_OMEGA + 2])
+
+
+@njit
+def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
+    """`period` with PX4's rate loop (sitl_plant.px4): every physics step the raw gyro sample
+    into its filters and the rotors' wrench into the physics; every PX4_DIV steps the rate
+    controller and allocation, on the setpoint the autopilot holds (R_WD0, no ramp) and its
+    normalised thrust (R_THRUST_CMD / max thrust)."""
+    nev = 0
+    dt = RP[RP_DT]
+    X = R[R_PX4:R_PX4 + X4.X_SIZE]
+    Q = RP[RP_PX4:RP_PX4 + X4.Q_SIZE]
+    div = np.int64(RP[RP_PX4_DIV])
+    for k in range(3):
+        X[X4.X_RATE_SP + k] = R[R_WD0 + k]
+    X[X4.X_THRUST_SP] = R[R_THRUST_CMD] / P[P_THRUST_MAX]
+    armed = R[R_ARMED]
+    landed = R[R_LANDED]
+    j = j0
+    for i in range(n_sub):
+        X4.gyro_sample(X, Q, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2])
+        if j % div == 0:
+            X4.rate_step(X, Q, landed, armed)
+        thrust, t0, t1, t2 = X4.motor_wrench(X, Q)
+        j += 1
+        nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
+        imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
+            S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
+        wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
+                      float((j * 1_000_000) // rate))
+    _estimate(S, SN, SP, RNG)
     return nev

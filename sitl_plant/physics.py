@@ -59,6 +59,7 @@ from mission.model import G_M_S2
 from mission.surfaces import make_surface
 
 from . import kernels as K
+from .px4 import rotor_torque_bound_nm
 from .kernels import LANDED_RATE_RAD_S, LANDED_SPEED_M_S
 
 __all__ = ["Physics", "LANDED_SPEED_M_S", "LANDED_RATE_RAD_S", "EVENT_KINDS"]
@@ -213,6 +214,8 @@ class Physics:
         P[K.P_ARM_RADIUS] = self.arm_radius_m
         P[K.P_HARD_LANDING] = self.hard_landing_speed_m_s
         P[K.P_THRUST_MAX] = self.max_thrust_n
+        if mission.plant.rate_controller == "px4":   # the rotors bound the torque, not a clamp
+            self.max_torque_nm = tuple(b * (1.0 + 1e-9) for b in rotor_torque_bound_nm(mission))
         P[K.P_TORQUE_MAX:K.P_TORQUE_MAX + 3] = self.max_torque_nm
         P[K.P_MOTOR_TAU] = self.motor_time_constant_s
         self.ground_rest_z_m = -lg + m * G_M_S2 / (4.0 * self._ground[0])

@@ -14,65 +14,42 @@ motor_thrust_curve): PX4's THR_MDL_FAC linearises it only when it equals a.
 
 Frames: body FRD; rotor thrust along -z (up). Units: torque and thrust setpoints are PX4's
 normalised values (dimensionless), physical outputs N and N m. Pure: no I/O. Written in the
-numba-compilable style of the plant's kernels (scalars and flat float64 arrays with the named
-layouts below); `setup` (plain Python, numpy allowed) computes the constants once.
+numba-compilable style of the plant's kernels (sitl_plant.jit: compiled, or interpreted with
+AEROTOOL_NUMBA=0), on two flat float64 arrays with the named layouts below, X (state) and Q
+(constants); `setup` (plain Python, numpy allowed) computes Q once. kernels.period calls
+`gyro_sample` every physics step, `rate_step` every IMU_GYRO_RATEMAX tick and `motor_wrench`.
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
 from mission import airframe as AF
 
+from .jit import layout, njit as _jit
+
 __all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_step", "motor_wrench",
-           "lpf2p_coefficients"]
+           "lpf2p_coefficients", "rotor_torque_bound_nm"]
 
-if os.environ.get("AEROTOOL_NUMBA", "1") == "0":
-    def _jit(f):
-        return f
-else:
-    from numba import njit as _njit
-
-    def _jit(f):
-        return _njit(cache=True)(f)
-
-
-def _layout(*fields):
-    """Named slots of a flat float64 vector: ((name, size), ...) -> ({name: offset}, size)."""
-    off, at = {}, 0
-    for name, size in fields:
-        off[name] = at
-        at += size
-    return off, at
-
-
-# X: the rate loop's state (per instance)
-_X, X_SIZE = _layout(("lpf_d1", 3), ("lpf_d2", 3), ("rate_f", 3), ("rate_prev", 3),
-                     ("has_prev", 1), ("accel_f", 3), ("integ", 3), ("sat_pos", 3),
-                     ("sat_neg", 3), ("rate_sp", 3), ("thrust_sp", 1), ("torque_n", 3),
-                     ("yaw_tq_f", 1), ("u", 4), ("x", 4), ("unalloc", 3))
-X_LPF_D1, X_LPF_D2, X_RATE_F, X_RATE_PREV = _X["lpf_d1"], _X["lpf_d2"], _X["rate_f"], \
-    _X["rate_prev"]
-X_HAS_PREV, X_ACCEL_F, X_INTEG = _X["has_prev"], _X["accel_f"], _X["integ"]
-X_SAT_POS, X_SAT_NEG, X_RATE_SP, X_THRUST_SP = _X["sat_pos"], _X["sat_neg"], _X["rate_sp"], \
-    _X["thrust_sp"]
-X_TORQUE_N, X_YAW_TQ_F, X_U, X_X, X_UNALLOC = _X["torque_n"], _X["yaw_tq_f"], _X["u"], _X["x"], \
-    _X["unalloc"]
-
-# Q: constants (from the mission's [px4] and [vehicle] sections)
-_Q, Q_SIZE = _layout(("kp", 3), ("ki", 3), ("kd", 3), ("kff", 3), ("int_lim", 3),
-                     ("lpf", 5), ("dgyro_alpha", 1), ("yaw_tq_alpha", 1), ("rate_dt", 1),
-                     ("raw_dt", 1), ("airmode", 1), ("thr_mdl_fac", 1), ("motor_curve", 1),
-                     ("ct", 1), ("mix", 16), ("eff_n", 16), ("eff", 16))
-Q_KP, Q_KI, Q_KD, Q_KFF, Q_INT_LIM = _Q["kp"], _Q["ki"], _Q["kd"], _Q["kff"], _Q["int_lim"]
-Q_LPF, Q_DGYRO_ALPHA, Q_YAW_TQ_ALPHA = _Q["lpf"], _Q["dgyro_alpha"], _Q["yaw_tq_alpha"]
-Q_RATE_DT, Q_RAW_DT, Q_AIRMODE, Q_THR_MDL_FAC = _Q["rate_dt"], _Q["raw_dt"], _Q["airmode"], \
-    _Q["thr_mdl_fac"]
-Q_MOTOR_CURVE, Q_CT, Q_MIX, Q_EFF_N, Q_EFF = _Q["motor_curve"], _Q["ct"], _Q["mix"], \
-    _Q["eff_n"], _Q["eff"]
+# X: the rate loop's state (per vehicle); Q: its constants (from [px4] and [vehicle])
+X_SIZE = layout(globals(), "X_", [
+    ("LPF_D1", 3), ("LPF_D2", 3),          # the gyro low-pass's delay elements
+    ("RATE_F", 3), ("RATE_PREV", 3), ("HAS_PREV", 1),   # filtered rate, FRD rad/s
+    ("ACCEL_F", 3),                        # filtered angular acceleration, rad/s^2
+    ("INTEG", 3), ("SAT_POS", 3), ("SAT_NEG", 3),        # integrator, saturation flags
+    ("RATE_SP", 3), ("THRUST_SP", 1),      # the held setpoint (rad/s, normalised thrust)
+    ("TORQUE_N", 3), ("YAW_TQ_F", 1),      # normalised torque setpoint, filtered yaw torque
+    ("U", 4), ("X", 4), ("UNALLOC", 3),    # motor thrust fractions, commands, unallocated torque
+])
+Q_SIZE = layout(globals(), "Q_", [
+    ("KP", 3), ("KI", 3), ("KD", 3), ("KFF", 3), ("INT_LIM", 3),   # K P, K I, K D, FF, limits
+    ("LPF", 5),                            # b0, b1, b2, a1, a2 of the gyro low-pass
+    ("DGYRO_ALPHA", 1), ("YAW_TQ_ALPHA", 1), ("RATE_DT", 1), ("RAW_DT", 1),
+    ("AIRMODE", 1), ("THR_MDL_FAC", 1), ("MOTOR_CURVE", 1), ("CT", 1),
+    ("MIX", 16), ("EFF_N", 16), ("EFF", 16),  # mission.airframe.allocation_matrices, row-major
+])
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)
 """RateControl::updateIntegral: i_factor = max(0, 1 - (e / radians(400))^2)."""
@@ -82,9 +59,9 @@ WEAK_EFFECTIVENESS = 0.2
 """computeDesaturationGain skips actuators whose desaturation-vector entry is below this."""
 SATURATION_EPS = 1.1920929e-07
 """FLT_EPSILON: mc_rate_control's threshold on the unallocated torque for the saturation flags."""
+TORQUE_ACHIEVED_SQ = 1e-6
+"""ControlAllocator: torque_setpoint_achieved = |unallocated torque|^2 < 1e-6."""
 
-# mix[4 motors x (roll, pitch, yaw, thrust)], eff_n / eff[(roll, pitch, yaw, thrust) x 4 motors]
-# (mission.airframe.allocation_matrices), flattened row by row.
 ROLL, PITCH, YAW, THRUST = AF.ROLL, AF.PITCH, AF.YAW, AF.THRUST
 
 
@@ -105,6 +82,14 @@ def _alpha(dt_s: float, cutoff_hz: float) -> float:
     if cutoff_hz <= 0.0:
         return 1.0
     return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz))
+
+
+def rotor_torque_bound_nm(mission):
+    """The largest body torque (FRD N m) the four rotors can give on each axis (u in [0, 1])."""
+    v = mission.vehicle
+    _, _, eff = AF.allocation_matrices(AF.quad_x_rotors(v.arm_radius_m, v.rotor_km_m),
+                                       v.max_thrust_n / 4.0)
+    return tuple(float(np.sum(np.maximum(eff[a], 0.0))) for a in (ROLL, PITCH, YAW))
 
 
 def setup(mission, physics_rate_hz: int) -> np.ndarray:
@@ -296,10 +281,14 @@ def rate_step(X, Q, gyro_landed, armed):
     ty = X[X_TORQUE_N + 2]
     X[X_YAW_TQ_F] += Q[Q_YAW_TQ_ALPHA] * (ty - X[X_YAW_TQ_F])
     allocate(X, Q, X[X_TORQUE_N], X[X_TORQUE_N + 1], X[X_YAW_TQ_F], X[X_THRUST_SP])
+    un2 = 0.0
+    for k in range(3):
+        un2 += X[X_UNALLOC + k] * X[X_UNALLOC + k]
+    achieved = un2 < TORQUE_ACHIEVED_SQ
     for k in range(3):
         un = X[X_UNALLOC + k]
-        X[X_SAT_POS + k] = 1.0 if un > SATURATION_EPS else 0.0
-        X[X_SAT_NEG + k] = 1.0 if un < -SATURATION_EPS else 0.0
+        X[X_SAT_POS + k] = 1.0 if (not achieved and un > SATURATION_EPS) else 0.0
+        X[X_SAT_NEG + k] = 1.0 if (not achieved and un < -SATURATION_EPS) else 0.0
     fac = Q[Q_THR_MDL_FAC]
     for i in range(4):
         X[X_X + i] = thrust_curve_inverse(X[X_U + i], fac)

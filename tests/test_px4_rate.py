@@ -128,7 +128,8 @@ def _track(compensate: bool, tau_c=(0.0, 1.2, -0.1), T=2.0, rate_hz=100, **px4):
     m, Q, X = _setup(**px4)
     p = m.px4
     J = m.vehicle.inertia_kg_m2
-    inv = PM.RateInversion.from_mission(m, 1.0 / rate_hz)
+    kc = PM.inversion_constants(m)
+    state = (0.0,) * 6
     w = [0.0, 0.0, 0.0]
     X[X4.X_THRUST_SP] = 0.55
     n_rate = PHYS_HZ // p.IMU_GYRO_RATEMAX
@@ -139,8 +140,10 @@ def _track(compensate: bool, tau_c=(0.0, 1.2, -0.1), T=2.0, rate_hz=100, **px4):
         if j % n_ctl == 0:
             wd = (0.0, 0.5 * math.sin(2 * t), 0.0)
             wdot = (0.0, 1.0 * math.cos(2 * t), 0.0)
-            sp = inv.step(wdot, wd, tuple(w), tau_c if compensate else (0.0, 0.0, 0.0), 1.0 / rate_hz)
-            X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = sp
+            tc = tau_c if compensate else (0.0, 0.0, 0.0)
+            out = PM.rate_inversion(kc, *wd, *wdot, *w, *tc, *state, 1.0 / rate_hz, 1.0 / rate_hz)
+            X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = out[:3]
+            state = out[3:]
             if t > 0.5:
                 err.append(abs(w[1] - wd[1]))
         X4.gyro_sample(X, Q, *w)
