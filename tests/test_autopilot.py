@@ -14,8 +14,9 @@ from sitl_plant.autopilot import (
 )
 from sitl_plant.core import PlantCore
 from wirelog import px4
+from paper_loop import paper_loop
 
-BASE = load_mission(default_mission_path())
+BASE = paper_loop(load_mission(default_mission_path()))
 RATE = BASE.plant.control_rate_hz
 T_S = 1.0 / RATE
 HOVER_NORM = BASE.vehicle.mass_kg * G_M_S2 / BASE.vehicle.max_thrust_n
@@ -422,7 +423,7 @@ def test_hold_brakes_to_a_stop_instead_of_flying_back():
     """PX4 Loiter places the hold point where a braking multirotor stops (horizontal, at the
     current altitude). Hold entered at 3 m/s: the vehicle settles ahead of the entry point and
     does not fly back to it (holding the entry point overshot it by 1.9 m and returned)."""
-    m = load_mission(default_mission_path()).replace(
+    m = paper_loop(load_mission(default_mission_path())).replace(
         "plant", start="hover", start_position_ned_m=(-10.0, 0.0, -3.0))   # far from the wall
     core = PlantCore(m, seed=1)
     hover = 1.5 * G_M_S2 / 30.0

@@ -11,11 +11,12 @@ import pytest
 
 from aerotool.inprocess import fly_in_process
 from mission.model import default_mission_path, load_mission
+from paper_loop import paper_loop
 
 
 @pytest.fixture(scope="module")
 def wall():
-    return load_mission(default_mission_path())
+    return paper_loop(load_mission(default_mission_path()))
 
 
 def _force_metrics(m, res):

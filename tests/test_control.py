@@ -17,6 +17,7 @@ from mission.trajectories import Trajectory
 from offboard import control as C
 
 from ideal_plant import IdealPlant
+from paper_loop import paper_loop
 
 G = G_M_S2
 
@@ -202,7 +203,7 @@ class _Out:
 def _closed_loop(surface_cfg, q_amp, t_end, *, tool=(0.15, 0.0, -0.4), friction=0.0):
     """Laws (13)/(14)/(15) + (16) + (17) + omega_d integration, on the ideal plant (perfect rate
     tracking, compliant surface K = 3000 N/m). Returns per-step records."""
-    base = load_mission(default_mission_path())
+    base = paper_loop(load_mission(default_mission_path()))
     ms = base.replace("tool", tip_offset_frd_m=tool).replace("surface", **surface_cfg)
     m, d = ms.vehicle.mass_kg, ms.tool.tip_offset_frd_m
     d1, d3, al = C.sigma_consts(d)

@@ -167,6 +167,7 @@ def test_a_diverging_mission_stops_within_seconds_with_one_line(tmp_path):
 
 def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
     """No offboard at all: the plant's simulated-time limit ([run] + tail) ends it (exit 1)."""
+    from mission.model import parse_mission
     from sitl_plant.watchdog import RUN_LIMIT_TAIL_S
     from wirelog import px4
 
@@ -180,7 +181,8 @@ def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
     assert r.returncode == 1
     assert "run limit" in _one_line(r.stderr)
     t_end = max(m.t_ns for m in read_log(tmp_path / "p.mcap", topics=["/truth"])) * 1e-9
-    assert 0.5 + RUN_LIMIT_TAIL_S < t_end < 0.5 + RUN_LIMIT_TAIL_S + 0.01
+    period = 1.0 / parse_mission("").plant.control_rate_hz    # it stops after the step past it
+    assert 0.5 + RUN_LIMIT_TAIL_S < t_end <= 0.5 + RUN_LIMIT_TAIL_S + period + 1e-9
 
 
 def test_the_offboard_aborts_when_telemetry_stays_invalid():

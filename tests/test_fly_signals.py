@@ -56,9 +56,15 @@ def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_p
     log = tmp_path / "killed.mcap"
     proc = subprocess.Popen(CLI + ["fly", "--log", str(log), "--quiet"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    part = tmp_path / ".killed.parts" / "plant.mcap"
-    # the plant's part grows ~125 kB per simulated second: 2 MB is inside the force phase
-    wait_for(lambda: part.exists() and part.stat().st_size > 2_000_000, 120, "the force phase")
+    part = tmp_path / ".killed.parts" / "offboard.mcap"
+
+    def in_force_phase():          # the offboard's growing part shows 2 s of the force phase
+        if not part.exists() or part.stat().st_size == 0:
+            return False
+        ts = [m.t_ns for m in read_log(part, topics=["/offboard/status"])
+              if m.message["phase"] == "force"]
+        return bool(ts) and ts[-1] - ts[0] > 2e9
+    wait_for(in_force_phase, 120, "the force phase")
     children = (Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split())
     offboard = [int(c) for c in children        # argv: python -m aerotool.cli offboard ...
                 if Path(f"/proc/{c}/cmdline").read_bytes().split(b"\0")[3:4] == [b"offboard"]]

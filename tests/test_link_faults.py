@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from paper_loop import paper_loop_text
 from wirelog.faults import LinkFaults
 from wirelog.log import read_log
 
@@ -87,7 +88,8 @@ CRASH_EVENTS = ("collision", "hard_landing")
 
 def _mission(tmp_path, name, link: str, edit=lambda text: text) -> Path:
     """The default mission (wall.toml has no [link] section) with a [link] section added."""
-    text = edit(WALL.read_text()).replace('name = "wall"', f'name = "{name}"')
+    # the latency predictor models the paper's rate loop (offboard/predictor.py): these tests fly it
+    text = paper_loop_text(edit(WALL.read_text())).replace('name = "wall"', f'name = "{name}"')
     p = tmp_path / f"{name}.toml"
     p.write_text(text + "\n[link]\n" + link + "\n")
     return p

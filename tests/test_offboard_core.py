@@ -14,6 +14,7 @@ from offboard import control as C
 from offboard.core import STATUS_FIELDS, OffboardCore, Output, Sample
 
 from ideal_plant import IdealPlant, fly
+from paper_loop import paper_loop
 
 TIP = (0.7, 0.0, -1.3)
 D = (0.35, 0.0, -0.3)
@@ -22,7 +23,7 @@ DT = 4000                                             # us, 250 Hz
 
 
 def _mission(**changes):
-    m = load_mission(default_mission_path())
+    m = paper_loop(load_mission(default_mission_path()))
     for section, kw in changes.items():
         m = m.replace(section, **kw)
     return m
@@ -419,7 +420,7 @@ def test_lost_samples_do_not_drift_the_rate_integrator(accel):
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore
 
-    m = load_mission(default_mission_path()).replace("task", force_duration_s=6.0)
+    m = paper_loop(load_mission(default_mission_path())).replace("task", force_duration_s=6.0)
 
     def fly(p_loss):
         plant, ctrl = PlantCore(m, seed=1, accel=accel), OffboardCore(m, accel=accel)

@@ -24,8 +24,9 @@ from offboard import kernels as K
 from offboard.core import OffboardCore
 
 from ideal_plant import IdealPlant, fly
+from paper_loop import paper_loop
 
-BASE = load_mission(default_mission_path())
+BASE = paper_loop(load_mission(default_mission_path()))
 RNG = random.Random(11)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from aerotool.inprocess import fly_in_process
+from paper_loop import paper_loop
 from mission.model import default_mission_path, load_mission
 from offboard import internal_dynamics as idyn
 
@@ -104,7 +105,9 @@ def nu12_end_of_force(res, window_s: float = 2.0) -> float:
 # ------------------------------------------------------------------------------------ the files
 
 def test_every_paper_mission_loads_and_changes_only_its_case():
-    wall = load_mission(default_mission_path()).replace("controller", internal_damping_1_s=0.0)
+    # the paper's cases fly the paper's rate loop on the 30 N vehicle (tests/paper_loop.py)
+    wall = paper_loop(load_mission(default_mission_path())).replace("controller",
+                                                                   internal_damping_1_s=0.0)
     names = sorted(p.stem for p in PAPER.glob("*.toml"))
     assert names == sorted(EXPECTED_DIFF)
     for name in names:
@@ -113,7 +116,7 @@ def test_every_paper_mission_loads_and_changes_only_its_case():
         assert m.meta.name.startswith("paper-"), name
         diff = set()
         for sec in ("vehicle", "tool", "surface", "ground", "sensors", "plant", "controller",
-                    "task", "link", "run"):
+                    "task", "link", "run"):       # not [px4]: the paper loop ignores it
             a, b = getattr(m, sec), getattr(wall, sec)
             for f in dataclasses.fields(a):
                 if getattr(a, f.name) != getattr(b, f.name):

@@ -8,6 +8,7 @@ import pytest
 
 from mission.model import G_M_S2, Mission
 from sitl_plant.physics import Physics
+from paper_loop import paper_loop
 
 DT = 1e-3
 LEVEL = (1.0, 0.0, 0.0, 0.0)
@@ -16,7 +17,7 @@ YAW_180 = (0.0, 0.0, 0.0, 1.0)
 
 
 def mission(**sections):
-    m = Mission()
+    m = paper_loop(Mission())
     for name, changes in sections.items():
         m = m.replace(name, **changes)
     return m
@@ -152,7 +153,7 @@ def test_derived_tip_kinematics_and_specific_force():
 # ------------------------------------------------------------------ actuators
 
 def test_thrust_and_torque_are_clamped():
-    m = Mission()
+    m = paper_loop(Mission())
     phys = Physics(m)
     phys.reset((0.0, 0.0, -5.0), LEVEL)
     phys.step(100.0, (5.0, -5.0, 5.0), DT)
@@ -506,3 +507,20 @@ def test_tilted_plane_contact_matches_the_surface_model():
         elif not phys.in_contact:
             assert f == [0.0, 0.0, 0.0]
     assert touched > 5
+
+
+def test_with_px4_the_rotors_bound_the_torque_not_max_torque_nm():
+    """rate_controller = px4: the motors in [0, 1] bound the torque (sitl_plant.px4), so the
+    physics' clamp is the rotors' reach, above [vehicle] max_torque_nm."""
+    from sitl_plant.px4 import rotor_torque_bound_nm
+    m = Mission()
+    assert m.plant.rate_controller == "px4"
+    bound = rotor_torque_bound_nm(m)
+    # quad X at the arm ends: two rotors at full thrust on one side, ct (l / sqrt 2) each
+    ct, a = m.vehicle.max_thrust_n / 4, m.vehicle.arm_radius_m / math.sqrt(2)
+    assert bound[0] == pytest.approx(2 * ct * a) and bound[1] == pytest.approx(2 * ct * a)
+    assert bound[2] == pytest.approx(2 * ct * m.vehicle.rotor_km_m)
+    phys = Physics(m)
+    phys.reset((0.0, 0.0, -5.0), LEVEL)
+    phys.step(10.0, (5.0, -5.0, 5.0), DT)
+    assert phys.torque_frd_nm == pytest.approx([bound[0], -bound[1], bound[2]], rel=1e-6)

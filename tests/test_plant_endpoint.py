@@ -21,9 +21,10 @@ import pytest
 from mission.model import G_M_S2, default_mission_path, load_mission
 from sitl_plant.endpoint import PlantServer
 from wirelog import dialect, px4
+from paper_loop import paper_loop
 
 mav_mod = dialect.module()
-BASE = load_mission(default_mission_path())
+BASE = paper_loop(load_mission(default_mission_path()))
 HOVER_NORM = BASE.vehicle.mass_kg * G_M_S2 / BASE.vehicle.max_thrust_n
 PERIOD_US = 1_000_000 // BASE.plant.control_rate_hz
 REPO = Path(__file__).resolve().parents[1]

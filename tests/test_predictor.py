@@ -9,6 +9,7 @@ from mission.model import G_M_S2, load_mission, default_mission_path
 from offboard.core import Sample
 from offboard.predictor import LatencyEstimate, Predictor
 from sitl_plant.core import PlantCore
+from paper_loop import paper_loop
 
 PERIOD_US = 4000
 
@@ -71,7 +72,7 @@ def test_the_setpoint_the_autopilot_holds_is_used_when_one_is_missing():
 
 def test_prediction_matches_the_plant_over_40_ms_of_aggressive_setpoints():
     """The model against sitl_plant: rate loop (18), RK4 physics, thrust along -z body."""
-    mission = load_mission(default_mission_path())
+    mission = paper_loop(load_mission(default_mission_path()))
     mission = mission.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -2.0))
     mission = mission.replace("sensors", gyro_noise_rad_s=0.0, accel_noise_m_s2=0.0)
     core = PlantCore(mission, seed=1)

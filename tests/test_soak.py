@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from paper_loop import paper_loop, paper_loop_text
 from mission.model import default_mission_path, parse_mission
 from wirelog import px4
 
@@ -134,7 +135,7 @@ def test_reanchors_count_overruns_and_skipped_periods():
 
 
 def test_soak_mission_stretches_the_force_phase_or_ends_on_the_time_limit():
-    base = default_mission_path().read_text()
+    base = paper_loop_text(default_mission_path().read_text())
     text, expect = soak.soak_mission_text(base, 600.0)
     m = parse_mission(text)
     assert expect == "completed"
@@ -162,7 +163,7 @@ def test_plant_timing_hook_records_steps_and_bundles(tmp_path):
     from mission.model import load_mission
     from sitl_plant.endpoint import PlantServer
 
-    srv = PlantServer(load_mission(default_mission_path()),
+    srv = PlantServer(paper_loop(load_mission(default_mission_path())),
                       instance=px4.free_instance(140, 540, 13), speed=20.0, timing=True)
     try:
         srv.run(max_steps=40)
@@ -189,7 +190,7 @@ def test_plant_timing_off_records_nothing():
     from mission.model import load_mission
     from sitl_plant.endpoint import PlantServer
 
-    srv = PlantServer(load_mission(default_mission_path()),
+    srv = PlantServer(paper_loop(load_mission(default_mission_path())),
                       instance=px4.free_instance(140, 540, 13), speed=20.0)
     try:
         srv.run(max_steps=5)
@@ -219,7 +220,8 @@ def test_soak_smoke_6_s_real_time(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "missed deadlines" in p.stdout and "round trip" in p.stdout
     r = json.loads(out.read_text())
-    assert 1200 <= r["steps"] <= 1800                 # 6 s at 250 Hz, +- 20 %
+    rate = load_mission(default_mission_path()).plant.control_rate_hz
+    assert 0.8 * 6 * rate <= r["steps"] <= 1.2 * 6 * rate    # 6 s at the mission's rate, +- 20 %
     assert 4.8 <= r["wall_duration_s"] <= 7.2
     assert r["realtime_factor"] == pytest.approx(1.0, abs=0.05)
     assert r["expected_outcome"] == "time limit" and r["outcome"]
