@@ -322,20 +322,20 @@ class Px4:
     names and in PX4's units; the defaults are PX4's own except where the doc says this airframe
     was tuned (docs/px4.md: the PX4 tuning guide applied to [vehicle]). The offboard reads the
     same values over PARAM_REQUEST_READ."""
-    MC_ROLLRATE_P: float = F(0.9, "roll rate P, normalised torque per rad/s (tuned; PX4 0.15)", lo=0.0)
-    MC_ROLLRATE_I: float = F(0.6, "roll rate I, normalised torque per rad (tuned; PX4 0.2)", lo=0.0)
-    MC_ROLLRATE_D: float = F(0.004, "roll rate D, normalised torque per rad/s^2 (tuned; PX4 0.003)", lo=0.0)
+    MC_ROLLRATE_P: float = F(0.75, "roll rate P, normalised torque per rad/s (tuned; PX4 0.15)", lo=0.0)
+    MC_ROLLRATE_I: float = F(0.5, "roll rate I, normalised torque per rad (tuned; PX4 0.2)", lo=0.0)
+    MC_ROLLRATE_D: float = F(0.0033, "roll rate D, normalised torque per rad/s^2 (tuned; PX4 0.003)", lo=0.0)
     MC_ROLLRATE_FF: float = F(0.0, "roll rate feed-forward, normalised torque per rad/s", lo=0.0)
     MC_ROLLRATE_K: float = F(1.0, "roll rate controller gain K (P, I, D are multiplied by it)",
                              lo=0.0, lo_open=True)
-    MC_PITCHRATE_P: float = F(0.9, "pitch rate P, normalised torque per rad/s (tuned; PX4 0.15)", lo=0.0)
-    MC_PITCHRATE_I: float = F(0.6, "pitch rate I, normalised torque per rad (tuned; PX4 0.2)", lo=0.0)
-    MC_PITCHRATE_D: float = F(0.004, "pitch rate D, normalised torque per rad/s^2 (tuned; PX4 0.003)", lo=0.0)
+    MC_PITCHRATE_P: float = F(0.75, "pitch rate P, normalised torque per rad/s (tuned; PX4 0.15)", lo=0.0)
+    MC_PITCHRATE_I: float = F(0.5, "pitch rate I, normalised torque per rad (tuned; PX4 0.2)", lo=0.0)
+    MC_PITCHRATE_D: float = F(0.0033, "pitch rate D, normalised torque per rad/s^2 (tuned; PX4 0.003)", lo=0.0)
     MC_PITCHRATE_FF: float = F(0.0, "pitch rate feed-forward, normalised torque per rad/s",
                                lo=0.0)
     MC_PITCHRATE_K: float = F(1.0, "pitch rate controller gain K", lo=0.0, lo_open=True)
-    MC_YAWRATE_P: float = F(0.8, "yaw rate P, normalised torque per rad/s (tuned; PX4 0.2)", lo=0.0)
-    MC_YAWRATE_I: float = F(0.3, "yaw rate I, normalised torque per rad (tuned; PX4 0.1)", lo=0.0)
+    MC_YAWRATE_P: float = F(0.67, "yaw rate P, normalised torque per rad/s (tuned; PX4 0.2)", lo=0.0)
+    MC_YAWRATE_I: float = F(0.25, "yaw rate I, normalised torque per rad (tuned; PX4 0.1)", lo=0.0)
     MC_YAWRATE_D: float = F(0.0, "yaw rate D, normalised torque per rad/s^2", lo=0.0)
     MC_YAWRATE_FF: float = F(0.0, "yaw rate feed-forward, normalised torque per rad/s", lo=0.0)
     MC_YAWRATE_K: float = F(1.0, "yaw rate controller gain K", lo=0.0, lo_open=True)

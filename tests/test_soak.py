@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from paper_loop import paper_loop, paper_loop_text
-from mission.model import default_mission_path, parse_mission
+from mission.model import default_mission_path, load_mission, parse_mission
 from wirelog import px4
 
 REPO = Path(__file__).resolve().parents[1]
