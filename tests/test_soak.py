@@ -230,7 +230,8 @@ def test_soak_smoke_6_s_real_time(tmp_path):
     assert r["setpoints"] >= 0.7 * r["steps"]         # the offboard answered nearly every bundle
     assert r["answered_bundles"] >= 0.7 * r["steps"]
     assert r["unanswered_bundles"] <= 0.01 * r["bundles_in_window"]
-    assert r["setpoint_interval_ms"]["p50"] == pytest.approx(4.0, abs=0.5)
-    assert 0.0 <= r["step_lateness_ms"]["p50"] < 4.0
+    period_ms = 1e3 / rate
+    assert r["setpoint_interval_ms"]["p50"] == pytest.approx(period_ms, abs=0.5)
+    assert 0.0 <= r["step_lateness_ms"]["p50"] < period_ms
     assert 0.0 < r["round_trip_ms"]["p50"] < 4.0
     assert r["plant_cpu_s"] > 0 and r["offboard_cpu_s"] > 0
