@@ -1,0 +1,65 @@
+"""Issue 11's reach in CI: the default mission flown through stock PX4 behaviour (the plant's PX4
+rate loop, allocation and motors; the offboard's rate-loop inversion), in process (the same
+/truth as over the wire: tests/test_inprocess_equivalence.py). benchmarks/px4_reach.py flies the
+two-process and real-time versions and prints the numbers."""
+
+import math
+
+import pytest
+
+from aerotool.inprocess import fly_in_process
+from mission.model import default_mission_path, load_mission
+
+
+def _rms(v):
+    return math.sqrt(sum(x * x for x in v) / len(v))
+
+
+def _fly(mission):
+    res = fly_in_process(mission)
+    force = [s for s in res.status if s["phase"] == "force" and s["law"] == "force"]
+    t0, t1 = force[0]["t_s"] + 1.5, force[-1]["t_s"]          # after the 1 s ramp
+    f_d = mission.controller.force_desired_n
+    true = [sum(n * f for n, f in zip(tr["surface_normal_ned"], tr["contact_force_ned_n"])) - f_d
+            for tr in res.truth if t0 <= tr["t_s"] <= t1]
+    tan = [math.hypot(s["q_l_m"][0] - s["q_d_m"][0], s["q_l_m"][1] - s["q_d_m"][1])
+           for s in force if s["t_s"] >= t0]
+    return res.outcome, 100 * _rms(true) / f_d, 1e3 * _rms(tan)
+
+
+def test_default_mission_flies_stock_px4_within_the_bars():
+    m = load_mission(default_mission_path())
+    assert m.plant.rate_controller == "px4" and m.plant.control_rate_hz == 100
+    assert m.px4.THR_MDL_FAC == 0.3
+    outcome, force_pct, tan_mm = _fly(m)
+    assert outcome == "completed"
+    assert force_pct <= 2.0 and tan_mm <= 5.0
+
+
+def test_at_50_hz_it_still_completes():
+    m = load_mission(default_mission_path()).replace("plant", control_rate_hz=50)
+    outcome, force_pct, tan_mm = _fly(m)
+    assert outcome == "completed"
+    assert force_pct <= 2.0 and tan_mm <= 8.0
+
+
+def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
+    """PX4's default THR_MDL_FAC = 0 on motors whose true curve is 0.3: the thrust is no longer
+    linear in the setpoint. With MPC_THR_HOVER measured for it the offboard maps lambda right and
+    completes; with the linear airframe's value it aborts. (What is left: the convex motors give
+    about 1 N more collective thrust under the differential the contact moment needs, which the
+    tangential law (k = 4 N/m) turns into a 0.13 m offset: docs/px4_control.md.)"""
+    from mission import airframe as AF
+    from offboard.px4_model import thrust_mapping_factor
+    base = load_mission(default_mission_path())
+    v = base.vehicle
+    frac = v.mass_kg * 9.81 / v.max_thrust_n
+    # the command that hovers: PX4 passes u through (fac 0), the motors give c(u) = frac
+    hover = AF.thrust_curve_inverse(frac, v.motor_thrust_curve)
+    assert thrust_mapping_factor(hover, frac) == pytest.approx(v.motor_thrust_curve, abs=1e-6)
+    m = base.replace("px4", THR_MDL_FAC=0.0, MPC_THR_HOVER=round(hover, 4))
+    outcome, force_pct, _ = _fly(m)
+    assert outcome == "completed" and force_pct <= 2.0
+    wrong = base.replace("px4", THR_MDL_FAC=0.0)            # MPC_THR_HOVER of the linear airframe
+    outcome, _, _ = _fly(wrong)
+    assert outcome.startswith("aborted")
