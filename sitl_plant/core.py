@@ -41,7 +41,8 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 _PHYSICS_EVENT_SEVERITY = {"collision": SEV_CRITICAL, "hard_landing": SEV_CRITICAL,
-                           "contact": SEV_INFO, "contact_lost": SEV_INFO}
+                           "contact": SEV_INFO, "contact_lost": SEV_INFO,
+                           "saturation": SEV_WARNING}
 
 
 class Event(NamedTuple):

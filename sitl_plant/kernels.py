@@ -62,7 +62,9 @@ CHANNELS = ("gyro", "accel", "position", "velocity", "attitude", "rate", "force"
 CH_GYRO, CH_ACCEL, CH_POS, CH_VEL, CH_ATT, CH_RATE, CH_FORCE, CH_TORQUE = range(len(CHANNELS))
 
 # event codes (physics.EVENT_KINDS names them)
-EV_COLL_BODY, EV_COLL_GROUND, EV_HARD, EV_CONTACT, EV_LOST = 1, 2, 3, 4, 5
+EV_COLL_BODY, EV_COLL_GROUND, EV_HARD, EV_CONTACT, EV_LOST, EV_SATURATED = 1, 2, 3, 4, 5, 6
+SAT_AXES = ("roll", "pitch", "yaw", "thrust")
+"""S_SAT_STEPS / EV_SATURATED axis order: roll, pitch, yaw torque, collective thrust."""
 EV_MAX = 16
 
 # ---------------------------------------------------------------------------------------------
@@ -85,6 +87,7 @@ S_SIZE = layout(globals(), "S_", [
     ("IN_CONTACT", 1), ("ON_GROUND", 1), ("FEET", 1), ("LANDED", 1), ("COLLISION", 1),
     ("SPECIFIC_FORCE", 3),     # FRD m/s^2
     ("F_EXT", 3),              # external force, NED N (an input)
+    ("SAT_STEPS", 4),          # physics steps with roll, pitch, yaw torque / thrust at a limit
 ])
 P_SIZE = layout(globals(), "P_", [
     ("MASS", 1), ("INV_MASS", 1), ("G", 1), ("J", 3), ("INV_J", 3),
@@ -651,6 +654,16 @@ def _event(EV, nev, j, code, a, b, c):
 
 
 @njit
+def _saturated(S, EV, nev, j, axis, wanted, limit):
+    """Count one physics step of `axis` (SAT_AXES) at its limit; the first one is an event
+    (wanted, limit: the command and the bound, N m or N; PX4: normalised unallocated, 0)."""
+    if S[S_SAT_STEPS + axis] == 0.0:
+        nev = _event(EV, nev, j, EV_SATURATED, float(axis), wanted, limit)
+    S[S_SAT_STEPS + axis] += 1.0
+    return nev
+
+
+@njit
 def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
     """One physics step of dt_s: clamp the commands (thrust N, torque FRD N m), the exact
     first-order motor lag, RK4 with automatic substeps, then `derive` (events at step index j).
@@ -661,6 +674,14 @@ def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
     m0 = P[P_TORQUE_MAX]
     m1 = P[P_TORQUE_MAX + 1]
     m2 = P[P_TORQUE_MAX + 2]
+    if thrust_cmd > lmax:
+        nev = _saturated(S, EV, nev, j, 3, thrust_cmd, lmax)
+    if t0 < -m0 or t0 > m0:
+        nev = _saturated(S, EV, nev, j, 0, t0, m0)
+    if t1 < -m1 or t1 > m1:
+        nev = _saturated(S, EV, nev, j, 1, t1, m1)
+    if t2 < -m2 or t2 > m2:
+        nev = _saturated(S, EV, nev, j, 2, t2, m2)
     t0 = -m0 if t0 < -m0 else (m0 if t0 > m0 else t0)
     t1 = -m1 if t1 < -m1 else (m1 if t1 > m1 else t1)
     t2 = -m2 if t2 < -m2 else (m2 if t2 > m2 else t2)
@@ -984,6 +1005,14 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
             X4.rate_step(X, Q, landed, armed)
         thrust, t0, t1, t2 = X4.motor_wrench(X, Q)
         j += 1
+        if armed != 0.0 and landed == 0.0:   # the allocator's report in flight: torque not
+            #                                    achieved, thrust cut (idle on the ground is not)
+            for k in range(3):
+                if X[X4.X_SAT_POS + k] != 0.0 or X[X4.X_SAT_NEG + k] != 0.0:
+                    nev = _saturated(S, EV, nev, j, k, X[X4.X_UNALLOC + k], 0.0)
+            got = X4.allocated_thrust(X, Q)
+            if got < X[X4.X_THRUST_SP] - X4.THRUST_CUT_EPS:
+                nev = _saturated(S, EV, nev, j, 3, X[X4.X_THRUST_SP], got)
         nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
         imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
             S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])

@@ -65,7 +65,8 @@ from .kernels import LANDED_RATE_RAD_S, LANDED_SPEED_M_S
 __all__ = ["Physics", "LANDED_SPEED_M_S", "LANDED_RATE_RAD_S", "EVENT_KINDS"]
 
 EVENT_KINDS = {K.EV_COLL_BODY: "collision", K.EV_COLL_GROUND: "collision",
-               K.EV_HARD: "hard_landing", K.EV_CONTACT: "contact", K.EV_LOST: "contact_lost"}
+               K.EV_HARD: "hard_landing", K.EV_CONTACT: "contact", K.EV_LOST: "contact_lost",
+               K.EV_SATURATED: "saturation"}
 """Physics event kind per kernel event code."""
 
 _SURFACE_KINDS = {"plane": 0.0, "sphere": 1.0, "cylinder": 2.0}
@@ -214,6 +215,7 @@ class Physics:
         P[K.P_ARM_RADIUS] = self.arm_radius_m
         P[K.P_HARD_LANDING] = self.hard_landing_speed_m_s
         P[K.P_THRUST_MAX] = self.max_thrust_n
+        self.rate_controller = mission.plant.rate_controller
         if mission.plant.rate_controller == "px4":   # the rotors bound the torque, not a clamp
             self.max_torque_nm = tuple(b * (1.0 + 1e-9) for b in rotor_torque_bound_nm(mission))
         P[K.P_TORQUE_MAX:K.P_TORQUE_MAX + 3] = self.max_torque_nm
@@ -301,6 +303,12 @@ class Physics:
         if nev:
             self.events.extend((kind, text) for _, kind, text in self.decode_events(nev))
 
+    @property
+    def saturation_steps(self) -> dict:
+        """Physics steps with each axis (roll, pitch, yaw torque, thrust) at its limit so far."""
+        return {f"saturated_steps_{a}": int(self.S[K.S_SAT_STEPS + i])
+                for i, a in enumerate(K.SAT_AXES)}
+
     def decode_events(self, nev: int) -> list:
         """(j, kind, text) of the first nev rows of EV, as the kernels wrote them."""
         if nev > K.EV_MAX:
@@ -318,6 +326,15 @@ class Physics:
                 text = f"touch-down at {a:.2f} m/s > {self.hard_landing_speed_m_s:g} m/s"
             elif code == K.EV_CONTACT:
                 text = f"tool tip touches the surface at ({a:.3f}, {b:.3f}, {c:.3f}) m NED"
+            elif code == K.EV_SATURATED:
+                axis = K.SAT_AXES[int(a)]
+                if self.rate_controller == "px4":
+                    text = (f"{axis} saturated: PX4's allocator could not give the "
+                            + ("thrust (cut to make room for torque)" if axis == "thrust" else
+                               "torque (unallocated, the rate integrator is clipped)"))
+                else:
+                    unit = "N" if axis == "thrust" else "N m"
+                    text = f"{axis} saturated: {b:.3f} {unit} commanded, limit {c:.3f} {unit}"
             else:
                 text = "tool tip left the surface"
             out.append((j, EVENT_KINDS[code], text))

@@ -59,6 +59,8 @@ WEAK_EFFECTIVENESS = 0.2
 """computeDesaturationGain skips actuators whose desaturation-vector entry is below this."""
 SATURATION_EPS = 1.1920929e-07
 """FLT_EPSILON: mc_rate_control's threshold on the unallocated torque for the saturation flags."""
+THRUST_CUT_EPS = 1e-6
+"""A thrust setpoint the allocator lowered by more than this (normalised) counts as saturated."""
 TORQUE_ACHIEVED_SQ = 1e-6
 """ControlAllocator: torque_setpoint_achieved = |unallocated torque|^2 < 1e-6."""
 
@@ -292,6 +294,16 @@ def rate_step(X, Q, gyro_landed, armed):
     fac = Q[Q_THR_MDL_FAC]
     for i in range(4):
         X[X_X + i] = thrust_curve_inverse(X[X_U + i], fac)
+
+
+@_jit
+def allocated_thrust(X, Q):
+    """The normalised collective thrust the motors' thrust fractions u give (the allocator's
+    model): lower than the setpoint when desaturation cut it."""
+    t = 0.0
+    for i in range(4):
+        t += Q[Q_EFF_N + 4 * THRUST + i] * X[X_U + i]
+    return t
 
 
 @_jit

@@ -213,7 +213,8 @@ def test_static_push_settles_at_the_expected_force_and_penetration(push_n):
     assert phys.contact_torque_frd_nm == pytest.approx(tau_c, abs=1e-12)
     assert phys.contact_torque_frd_nm == pytest.approx([0.0, 0.3 * push_n, 0.0], abs=1e-4)
     assert norm(phys.vel) < 1e-5
-    assert [k for k, _ in phys.events] == ["contact"]
+    # (the levelling torque of the test's own controller may touch the clamp: "saturation")
+    assert [k for k, _ in phys.events if k != "saturation"] == ["contact"]
     assert not phys.collision
 
 
@@ -524,3 +525,16 @@ def test_with_px4_the_rotors_bound_the_torque_not_max_torque_nm():
     phys.reset((0.0, 0.0, -5.0), LEVEL)
     phys.step(10.0, (5.0, -5.0, 5.0), DT)
     assert phys.torque_frd_nm == pytest.approx([bound[0], -bound[1], bound[2]], rel=1e-6)
+
+
+def test_a_clamped_command_is_counted_and_reported_once_per_axis():
+    m = mission()
+    phys = Physics(m)
+    phys.reset((0.0, 0.0, -5.0), LEVEL)
+    for _ in range(3):
+        phys.step(100.0, (0.0, 5.0, 0.0), DT)
+    sat = phys.saturation_steps
+    assert sat["saturated_steps_thrust"] == 3 and sat["saturated_steps_pitch"] == 3
+    assert sat["saturated_steps_roll"] == 0 and sat["saturated_steps_yaw"] == 0
+    texts = [t for k, t in phys.events if k == "saturation"]
+    assert len(texts) == 2 and any("pitch saturated: 5.000 N m commanded" in t for t in texts)

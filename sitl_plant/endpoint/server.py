@@ -133,6 +133,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
     def all_counters(self) -> dict:
         """Endpoint counters + the core's (steps, setpoints accepted / rejected, commands)."""
         c = dict(self.counters)
+        c.update(self.core.physics.saturation_steps)
         for k, v in self.core.counters.items():
             c[k] = c.get(k, 0) + v
         c["setpoints_rejected"] += self.counters["setpoints_bad_type_mask"]
