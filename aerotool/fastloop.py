@@ -18,7 +18,7 @@ loop then does that step with the per-step code (PlantCore, OffboardCore), and t
 
 Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
 loop on disk keyed on this file only, so the cache stamp also covers the two kernel modules
-(`_stamp_dependencies`): editing either recompiles the loop.
+(`mission.jitcache.stamp_dependencies`): editing either recompiles the loop.
 
 Frames: world NED, body FRD, quaternion wxyz body -> world. Times: integer microseconds held
 exactly in float64.
@@ -26,7 +26,6 @@ exactly in float64.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from pathlib import Path
 
@@ -37,6 +36,8 @@ from sitl_plant import core as PC
 from sitl_plant import jit
 from sitl_plant import kernels as PK
 from sitl_plant.jit import layout, njit
+
+from mission.jitcache import stamp_dependencies
 
 __all__ = ["FastLoop", "ff_run"]
 
@@ -331,24 +332,8 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
     return n_max, R_N, 0, 0
 
 
-def _stamp_dependencies(dispatcher, modules) -> None:
-    """Make the on-disk cache of `dispatcher` depend on the source of `modules` too (numba checks
-    only the function's own file; the loop inlines the kernels of both sides). Without numba's
-    internals as expected, the loop is not cached (compiled once per process instead)."""
-    try:
-        cf = dispatcher._cache._cache_file
-        h = hashlib.sha256(repr(cf._source_stamp).encode())
-        for mod in modules:
-            h.update(Path(mod.__file__).read_bytes())
-        cf._source_stamp = h.hexdigest()
-    except (AttributeError, OSError):
-        from numba.core.caching import NullCache
-
-        dispatcher._cache = NullCache()
-
-
 if jit.ENABLED:   # AP, PC: their constants and functions are compiled in
-    _stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, AP, PC))
+    stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, AP, PC))
 
 
 # ---------------------------------------------------------------------------------------------

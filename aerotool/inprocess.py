@@ -231,6 +231,9 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     res.t_end_s = plant.t_us * 1e-6
     res.stats = {"steps": steps, "fused_steps": fused,
                  "segments": fast.stats["segments"] if fast is not None else 0}
+    # by time, as the two-process log orders them (the fused loop hands over the plant's
+    # events of a block when it stops, after the controller's of the same block)
+    res.events.sort(key=lambda e: e[0])
     return res
 
 

@@ -38,22 +38,10 @@ def jitable(*fns) -> None:
 
 
 def stamp_dependencies(dispatcher, modules) -> None:
-    """Make the on-disk cache of a compiled function depend on the source of `modules` too: numba
-    checks only the function's own file, and the functions it calls from other modules are
-    compiled into it. Without numba's internals as expected, the function is not cached
-    (compiled once per process instead). No-op when AEROTOOL_NUMBA=0."""
+    """mission.jitcache.stamp_dependencies (the cache depends on `modules` too); no-op when
+    AEROTOOL_NUMBA=0."""
     if not ENABLED:
         return
-    import hashlib
-    from pathlib import Path
+    from mission.jitcache import stamp_dependencies as stamp
 
-    try:
-        cf = dispatcher._cache._cache_file
-        h = hashlib.sha256(repr(cf._source_stamp).encode())
-        for mod in modules:
-            h.update(Path(mod.__file__).read_bytes())
-        cf._source_stamp = h.hexdigest()
-    except (AttributeError, OSError):
-        from numba.core.caching import NullCache
-
-        dispatcher._cache = NullCache()
+    stamp(dispatcher, modules)

@@ -36,8 +36,10 @@ import math
 
 import numpy as np
 
+from mission import airframe as AF
+
 from . import px4 as X4
-from .jit import layout, njit
+from .jit import ENABLED as jit_enabled_flag, layout, njit
 
 __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate",
            "rate_torque", "mt_random", "normal3", "CHANNELS"]
@@ -1020,3 +1022,13 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
                       float((j * 1_000_000) // rate))
     _estimate(S, SN, SP, RNG)
     return nev
+
+
+SOURCES = (X4, AF)
+"""Other modules compiled into these kernels (sitl_plant.px4 and what it compiles in): the
+kernels' on-disk caches depend on their source too (mission.jitcache)."""
+if jit_enabled_flag:
+    from mission.jitcache import stamp_dependencies
+
+    for _fn in (period, physics_step, rate_torque):
+        stamp_dependencies(_fn, SOURCES)
