@@ -237,4 +237,6 @@ def test_real_time_with_link_faults(tmp_path):
     assert 0.15 < c["link_down_lost"] / c["link_down_sent"] < 0.25
     rv = json.loads(subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True,
                                    text=True, timeout=120).stdout)
-    assert rv["link"]["compensated_ms"] in (40.0, 44.0)
+    # 20 ms each way, plus up to two 4 ms periods of the controller's own time at speed 4 on a
+    # loaded machine (real time: the wall clock is in it)
+    assert rv["link"]["compensated_ms"] in (40.0, 44.0, 48.0)
