@@ -84,7 +84,17 @@ def _add_message_us(data: bytes, n: int) -> tuple[float, float]:
         buf.write(pack(5, 22 + len(data), cid, 0, k, k))
         buf.write(data)
     bare = (time.perf_counter() - t0) / n * 1e6
-    return official, bare
+    from wirelog.writer import ChunkWriter
+
+    cw = ChunkWriter(io.BytesIO(), chunk_size=1 << 40)
+    cw.start()
+    cid = cw.register_channel("/x", "json", cw.register_schema("x", "jsonschema", b"{}"))
+    add = cw.add_message
+    t0 = time.perf_counter()
+    for k in range(n):
+        add(cid, k, data, k)
+    ours = (time.perf_counter() - t0) / n * 1e6
+    return official, bare, ours
 
 
 def _chunk_payloads(path: str) -> list[bytes]:
@@ -101,7 +111,7 @@ def _chunk_payloads(path: str) -> list[bytes]:
 def _compress_ms(chunks: list[bytes], level: int) -> tuple[float, int]:
     import zstandard
 
-    fn = zstandard.compress if level == 3 else zstandard.ZstdCompressor(level=level).compress
+    fn = zstandard.ZstdCompressor(level=level).compress
     t0 = time.perf_counter()
     size = sum(len(fn(c)) for c in chunks)
     return (time.perf_counter() - t0) * 1e3, size
@@ -157,6 +167,9 @@ def main() -> int:
         c1 = [_compress_ms(chunks, 1) for _ in range(3)]
         ms3, sz3 = statistics.median(c[0] for c in c3), c3[0][1]
         ms1, sz1 = statistics.median(c[0] for c in c1), c1[0][1]
+        ours = statistics.median(r[2] for r in rounds)
+        levels = {lv: min((_compress_ms(chunks, lv) for _ in range(3)), key=lambda c: c[0])
+                  for lv in (-5, -1, 1, 2, 3, 6)}
         print(f"\nmcap public API only (issue 13), {per_step:.1f} messages per 4 ms step here:")
         print(f"  Writer.add_message      {off:6.2f} us/message   bare record + index "
               f"{bare:.2f} us: +{off - bare:.2f} us/message, +{(off - bare) * per_step:.1f} "
@@ -164,6 +177,13 @@ def main() -> int:
         print(f"  zstd level 3 (Writer)   {ms3 / dur:6.3f} ms per simulated s, {sz3 / dur / 1e3:.1f}"
               f" kB/s   level 1: {ms1 / dur:.3f} ms/s, {sz1 / dur / 1e3:.1f} kB/s "
               f"(+{(ms3 - ms1) / dur / 250 * 1e3:.1f} us/step; {raw / dur / 1e3:.0f} kB/s raw)")
+        print(f"\nwirelog.writer.ChunkWriter (ours, on mcap.records; the default since issue 13):")
+        print(f"  ChunkWriter.add_message {ours:6.2f} us/message   (official {off:.2f}: "
+              f"{(off - ours) * per_step:.1f} us/step less)")
+        print("  zstd level   ms per simulated s   kB per simulated s   us per 4 ms step")
+        for lv, (ms, sz) in levels.items():
+            print(f"  {lv:10d}   {ms / dur:18.3f}   {sz / dur / 1e3:18.1f}   "
+                  f"{ms / dur / 250 * 1e3:16.2f}")
     print("\nPERFORMANCE.md reference: MCAP write of one small JSON message 12-15 us")
     return 0
 

@@ -1,8 +1,10 @@
 """Writing the run log (LOG.md): `LogWriter`, one process's MCAP file, and the helpers around it.
 
-Every record goes through the official `mcap.writer.Writer`'s public API (register_schema /
-register_channel / add_message / add_attachment / add_metadata / flush / finish); nothing in the
-library is patched or reached into. Messages are JSON encoded once with orjson (`encode`); the
+Records are written by `ChunkWriter`, our own MCAP writer built on mcap's public record classes
+(`mcap.records`, `mcap.opcode`, `mcap.data_stream.RecordBuilder`) with the official
+`mcap.writer.Writer`'s methods; the official Writer stays as the reference (`fast=False`, and
+the byte-for-byte test in tests/test_log_fast.py). Nothing in the library is patched or reached
+into. Messages are JSON encoded once with orjson (`encode`); the
 chunk in progress is flushed at least every `flush_interval_ns` of log time. Not thread-safe.
 """
 
@@ -13,20 +15,31 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+import struct
+import zlib
+
 import mcap
 import orjson
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
+                          Footer, Header, Metadata, MetadataIndex, Schema, Statistics,
+                          SummaryOffset)
 from mcap.writer import CompressionType, Writer
 
 from .schemas import LOG_LEVELS, schema_for_topic
 
 __all__ = [
-    "LogWriter", "LogError", "run_metadata", "git_commit", "aerotool_version", "encode",
+    "LogWriter", "ChunkWriter", "RawWriter", "ZSTD_LEVEL", "LogError", "run_metadata", "git_commit", "aerotool_version", "encode",
     "open_log_file", "event_message",
 ]
 
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
 CHUNK_SIZE = 1 << 20
+MCAP0_MAGIC = b"\x89MCAP0\r\n"
+ZSTD_LEVEL = 1       # ChunkWriter's default chunk compression (measured: benchmarks/log_bench.py)
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
 
 
@@ -135,14 +148,219 @@ def event_message(t_ns: int, level: str | int, name: str, text: str, source: str
             "level": lv, "message": str(text), "name": str(name), "file": source, "line": 0}
 
 
+# -- our chunk writer on mcap's public record classes (issue 13)
+
+_MSG_HEAD = struct.Struct("<BQHIQQ").pack     # opcode, record length, channel, seq, log, publish
+_MSG_FIXED = 2 + 4 + 8 + 8                    # the Message record's fields before its data
+_REC_HEAD = 9                                 # opcode + record length
+
+
+def _record_bytes(record) -> bytes:
+    """The bytes of one mcap record (a `mcap.records` object) as the official writer lays it."""
+    b = RecordBuilder()
+    record.write(b)
+    return b.end()
+
+
+def _message_index_bytes(cid: int, ix: list) -> bytes:
+    """One MessageIndex record (`mcap.records.MessageIndex`'s layout) from a flat
+    [log_time, offset, log_time, offset, ...] list: one struct call."""
+    n = len(ix)
+    return struct.pack(f"<BQHI{n}Q", Opcode.MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n, *ix)
+
+
+class ChunkWriter:
+    """An MCAP writer of our own with the official `mcap.writer.Writer`'s methods and output.
+
+    Records are `mcap.records` objects written with their own `write` except the per-message
+    ones: a Message record is one struct.pack of its fixed fields plus the data bytes, appended
+    to the chunk's part list (one bytes join per chunk); each channel's MessageIndex is a flat
+    list packed in one struct call when the chunk closes; the Statistics are counted per chunk.
+    The file is the official Writer's byte for byte (same record order, chunk boundaries, CRCs,
+    indexes and summary) when `zstd_level` is 3, the level `zstandard.compress` uses
+    (tests/test_log_fast.py holds it to that); other levels change only the compressed bytes.
+    Chunked, zstd, every index, statistics, summary offsets, CRCs as the official defaults."""
+
+    def __init__(self, stream, chunk_size: int = CHUNK_SIZE, zstd_level: int = 3):
+        self._stream = stream
+        self._chunk_size = int(chunk_size)
+        self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+        self._schemas: list = []
+        self._channels: list = []
+        self._attachment_indexes: list = []
+        self._metadata_indexes: list = []
+        self._chunk_indexes: list = []
+        self._counts: dict[int, int] = {}       # channel -> messages (first-message order)
+        self._n_messages = 0
+        self._t_start = 0
+        self._t_end = 0
+        self._n_chunks = 0
+        self._reset_chunk()
+
+    def _reset_chunk(self) -> None:
+        self._parts: list = []
+        self._ix: dict[int, list] = {}
+        self._off = 0                           # bytes in the chunk so far
+        self._chunk_msgs = 0
+
+    # -- the official Writer's public methods
+
+    def start(self, profile: str = "", library: str = "") -> None:
+        self._stream.write(MCAP0_MAGIC + _record_bytes(Header(profile, library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self._schemas) + 1
+        s = Schema(id=sid, data=data, encoding=encoding, name=name)
+        self._schemas.append(s)
+        self._in_chunk(_record_bytes(s))
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        cid = len(self._channels) + 1
+        c = Channel(id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                    metadata=dict(metadata or {}))
+        self._channels.append(c)
+        self._in_chunk(_record_bytes(c))
+        return cid
+
+    def _in_chunk(self, rec: bytes) -> None:
+        self._parts.append(rec)
+        self._off += len(rec)
+        if self._off > self._chunk_size:
+            self._finish_chunk()
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        """Hot path: one struct.pack, two list appends, the index entry."""
+        n = len(data)
+        parts = self._parts
+        parts.append(_MSG_HEAD(5, _MSG_FIXED + n, channel_id, sequence, log_time, publish_time))
+        parts.append(data)
+        ix = self._ix.get(channel_id)
+        if ix is None:
+            ix = self._ix[channel_id] = []
+        off = self._off
+        ix.append(log_time)
+        ix.append(off)
+        self._off = off = off + _REC_HEAD + _MSG_FIXED + n
+        self._chunk_msgs += 1
+        if off > self._chunk_size:
+            self._finish_chunk()
+
+    def add_attachment(self, create_time: int, log_time: int, name: str, media_type: str,
+                       data: bytes) -> None:
+        offset = self._stream.tell()
+        rec = _record_bytes(Attachment(create_time=create_time, log_time=log_time, name=name,
+                                       media_type=media_type, data=data))
+        self._stream.write(rec)
+        self._attachment_indexes.append(AttachmentIndex(
+            offset=offset, length=len(rec), create_time=create_time, log_time=log_time,
+            data_size=len(data), name=name, media_type=media_type))
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        offset = self._stream.tell()
+        rec = _record_bytes(Metadata(name=name, metadata=data))
+        self._stream.write(rec)
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(rec), name=name))
+
+    def flush(self) -> None:
+        """Close the chunk in progress (none when it has no message) and flush the stream."""
+        self._finish_chunk()
+        self._stream.flush()
+
+    def _finish_chunk(self) -> None:
+        if not self._chunk_msgs:
+            return
+        data = b"".join(self._parts)
+        ixs = self._ix
+        t0 = min(min(ix[0::2]) for ix in ixs.values())
+        t1 = max(max(ix[0::2]) for ix in ixs.values())
+        if self._n_messages == 0:
+            self._t_start, self._t_end = t0, t1
+        else:
+            self._t_start = min(self._t_start, t0)
+            self._t_end = max(self._t_end, t1)
+        counts = self._counts
+        for cid, ix in ixs.items():
+            counts[cid] = counts.get(cid, 0) + len(ix) // 2
+        self._n_messages += self._chunk_msgs
+        self._n_chunks += 1
+        packed = self._zstd.compress(data)
+        chunk = _record_bytes(Chunk(compression="zstd", data=packed, message_start_time=t0,
+                                    message_end_time=t1, uncompressed_crc=zlib.crc32(data),
+                                    uncompressed_size=len(data)))
+        stream = self._stream
+        start = stream.tell()
+        stream.write(chunk)
+        index_start = start + len(chunk)
+        offsets, pos, recs = {}, index_start, []
+        for cid, ix in ixs.items():
+            rec = _message_index_bytes(cid, ix)
+            offsets[cid] = pos
+            pos += len(rec)
+            recs.append(rec)
+        stream.write(b"".join(recs))
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=t0, message_end_time=t1, chunk_start_offset=start,
+            chunk_length=len(chunk), message_index_offsets=offsets,
+            message_index_length=pos - index_start, compression="zstd",
+            compressed_size=len(packed), uncompressed_size=len(data)))
+        self._reset_chunk()
+
+    def finish(self) -> None:
+        """The data end, the summary (schemas, channels, statistics, chunk / attachment /
+        metadata indexes, summary offsets) and the footer. Does not close the stream."""
+        self._finish_chunk()
+        stream = self._stream
+        stream.write(_record_bytes(DataEnd(0)))
+        summary_start = stream.tell()
+        groups = [
+            (Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
+            (Opcode.STATISTICS, [Statistics(
+                attachment_count=len(self._attachment_indexes),
+                channel_count=len(self._channels), channel_message_counts=self._counts,
+                chunk_count=self._n_chunks, message_count=self._n_messages,
+                metadata_count=len(self._metadata_indexes), message_start_time=self._t_start,
+                message_end_time=self._t_end, schema_count=len(self._schemas))]),
+            (Opcode.CHUNK_INDEX, self._chunk_indexes),
+            (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
+            (Opcode.METADATA_INDEX, self._metadata_indexes),
+        ]
+        out, pos = [], summary_start
+        offsets = []
+        for opcode, recs in groups:
+            blob = b"".join(_record_bytes(r) for r in recs)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=pos,
+                                         group_length=len(blob)))
+            out.append(blob)
+            pos += len(blob)
+        offset_start = pos
+        out.extend(_record_bytes(o) for o in offsets)
+        summary = b"".join(out)
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4,
+                                     summary_start if summary else 0, offset_start), crc)
+        footer = Footer(summary_start=summary_start if summary else 0,
+                        summary_offset_start=offset_start, summary_crc=crc)
+        stream.write(summary + _record_bytes(footer) + MCAP0_MAGIC)
+
+
 class RawWriter:
     """The official mcap Writer (chunked, zstd) plus schema/channel de-duplication and log-time
     flushing: the layer LogWriter and merge/repair (wirelog.reader) share."""
 
     def __init__(self, path: str | os.PathLike, *, flush_interval_ns: int, profile: str = "",
-                 library: str | None = None, file=None):
+                 library: str | None = None, file=None, official: bool = False,
+                 zstd_level: int | None = None):
+        """`official`: write through mcap's own `Writer` (the reference; zstd level 3) instead
+        of `ChunkWriter`; `zstd_level`: ChunkWriter's level (default ZSTD_LEVEL)."""
         self.file = file if file is not None else open_log_file(path)
-        self.w = Writer(self.file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        if official:
+            self.w = Writer(self.file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        else:
+            self.w = ChunkWriter(self.file, CHUNK_SIZE,
+                                 ZSTD_LEVEL if zstd_level is None else zstd_level)
         self.w.start(profile=profile, library=library or _library())
         self.schemas: dict[tuple[str, str, bytes], int] = {}
         self.channels: dict[tuple, int] = {}
@@ -216,14 +434,16 @@ class LogWriter:
     def __init__(self, path: str | os.PathLike, *, metadata: dict | None = None,
                  attachments: dict[str, bytes | str] | None = None,
                  flush_interval_ns: int = 1_000_000_000, source: str = "", fast: bool = True,
-                 file=None):
+                 file=None, zstd_level: int | None = None):
         """`source` names the process (e.g. "plant"); it goes in the `file` field of /events.
-        `fast`: ignored (there is one path, the official Writer.add_message; kept so that
-        callers need not change). `file`: an open binary file to write instead of `path`."""
-        del fast
+        `fast`: True (default) writes with `ChunkWriter`, False with mcap's official `Writer`
+        (the reference: same records, zstd level 3). `zstd_level`: ChunkWriter's chunk
+        compression level (default ZSTD_LEVEL; 3 gives the official Writer's bytes).
+        `file`: an open binary file to write instead of `path`."""
         self.path = str(path)
         self.source = source
-        self._raw = RawWriter(path, flush_interval_ns=flush_interval_ns, file=file)
+        self._raw = RawWriter(path, flush_interval_ns=flush_interval_ns, file=file,
+                              official=not fast, zstd_level=zstd_level)
         for name, data in (attachments or {}).items():
             self._raw.attachment(name, data.encode() if isinstance(data, str) else data)
         for name, rec in _metadata_records(metadata):
