@@ -12,7 +12,12 @@ In one run it prints (issue 6):
    CPU is not charged; the probes themselves cost about 0.6 us each and are included).
 3. The in-process core (`aerotool.inprocess.fly_in_process`: plant core + offboard core wired
    directly, no sockets, no log): RTF without and with the per-step records kept.
-4. Start-up with a cold numba cache (a fresh NUMBA_CACHE_DIR: what the first run on a fresh clone
+4. The floor of issue 13, interleaved with the runs of 1 (after each fly run, on the same box
+   load): a bare two-process pymavlink pair over UDP (`aerotool.benchpair`: the compiled plant
+   period from sitl_plant.kernels, ODOMETRY out, a trivial compiled controller, one
+   SET_ATTITUDE_TARGET back, lockstep, both on one CPU, no log), its RTF and per-part us, and
+   the ratio fly RTF / pair RTF (median of the per-round ratios; target >= 2; `--no-pair`).
+5. Start-up with a cold numba cache (a fresh NUMBA_CACHE_DIR: what the first run on a fresh clone
    pays once) beside the warm one (`--no-cold` skips it).
 
 The processes report through `wirelog.perf` (environment variable AEROTOOL_STATS): wall-clock
@@ -41,7 +46,8 @@ PARTS_REF_US = {
     "log": "12-15 per message (json.dumps)",
     "core": "plant 1.9 (numba) / 51 (Python); controller 2 / 10",
 }
-TARGETS = {"fly_rtf": 25.0, "startup_s": 1.5, "inprocess_rtf": 300.0, "rss_mb": 200.0}
+TARGETS = {"fly_rtf": 25.0, "startup_s": 1.5, "inprocess_rtf": 300.0, "rss_mb": 200.0,
+           "ratio": 2.0}
 
 
 def add_arguments(p) -> None:
@@ -52,6 +58,8 @@ def add_arguments(p) -> None:
     p.add_argument("--no-cold", action="store_true",
                    help="skip the cold-cache start-up run (it compiles the kernels once)")
     p.add_argument("--no-inprocess", action="store_true", help="skip the in-process runs")
+    p.add_argument("--no-pair", action="store_true",
+                   help="skip the bare pymavlink pair (the floor fly is compared with)")
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
 
@@ -76,6 +84,13 @@ def _fly(mission_path, folder, env_extra: dict, tag: str) -> dict:
     recs["returncode"] = r.returncode
     recs["stderr"] = r.stderr.strip().splitlines()[-3:]
     return recs
+
+
+def _pair(mission_path, steps: int) -> dict:
+    """One run of the bare pymavlink pair (aerotool.benchpair) for `steps` control periods."""
+    from aerotool.benchpair import pair
+
+    return pair(mission_path, steps)
 
 
 def _summarise(recs: dict) -> dict:
@@ -157,10 +172,25 @@ def run(args) -> int:
     res: dict = {"mission": str(mission_path), "targets": TARGETS}
     say = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
     with tempfile.TemporaryDirectory(prefix="aerotool-bench-") as folder:
-        say(f"aerotool bench: {mission.meta.name}, {args.rounds} lockstep runs ...")
-        runs = [_summarise(_fly(mission_path.resolve(), folder, {}, f"run{k}"))
-                for k in range(args.rounds)]
+        say(f"aerotool bench: {mission.meta.name}, {args.rounds} lockstep runs, each followed by"
+            f" the bare pymavlink pair ...")
+        runs, pairs = [], []
+        for k in range(args.rounds):         # interleaved: the same box load for both
+            runs.append(_summarise(_fly(mission_path.resolve(), folder, {}, f"run{k}")))
+            if not args.no_pair:
+                pairs.append(_pair(mission_path.resolve(), runs[-1]["steps"]))
         res["fly_runs"] = runs
+        if pairs:
+            res["pair_runs"] = pairs
+            res["pair"] = {"rtf": _median([r["rtf"] for r in pairs]),
+                           "us_per_step": _median([r["us_per_step"] for r in pairs]),
+                           "steps": pairs[0]["steps"],
+                           "parts_us": {role: {n: _median([r["parts_us"][role][n] for r in pairs])
+                                               for n in pairs[0]["parts_us"][role]}
+                                        for role in ("plant", "offboard")}}
+            ratios = [f["rtf"] / p["rtf"] for f, p in zip(runs, pairs)]
+            res["ratio"] = {"median_of_rounds": _median(ratios), "rounds": ratios,
+                            "target": TARGETS["ratio"]}
         res["fly"] = {k: _median([r[k] for r in runs]) for k in
                       ("rtf", "us_per_step", "startup_s", "plant_ready_s", "offboard_ready_s",
                        "stop_s", "merge_s", "review_s", "total_s", "log_mb")}
@@ -206,6 +236,14 @@ def format_report(res: dict) -> str:
     lines.append(f"  start-up to 1st setpoint {f['startup_s']:5.2f} s  target <= "
                  f"{t['startup_s']:g} s  {ok(f['startup_s'] <= t['startup_s'])}   (plant ready "
                  f"{f['plant_ready_s']:.2f} s, offboard ready {f['offboard_ready_s']:.2f} s)")
+    if "pair" in res:
+        pa, ra = res["pair"], res["ratio"]
+        lines.append(f"  bare pymavlink pair   {pa['rtf']:7.1f}x   (the floor, interleaved with the "
+                     f"fly runs: {pa['us_per_step']:.0f} us wall per step; runs: "
+                     f"{', '.join(format(r['rtf'], '.1f') for r in res['pair_runs'])})")
+        lines.append(f"  fly / pair            {ra['median_of_rounds']:7.2f}x   target >= "
+                     f"{ra['target']:g}  {ok(ra['median_of_rounds'] >= ra['target'])}   (median "
+                     f"of the rounds: {', '.join(format(r, '.2f') for r in ra['rounds'])})")
     cpu = f.get("cpu_us_per_step", {})
     if cpu:
         lines.append(f"  CPU per step          plant {cpu.get('plant', 0):.0f} us + offboard "
@@ -235,6 +273,14 @@ def format_report(res: dict) -> str:
                          + f"{sum(parts.values()):9.1f}")
         lines.append("  (plant core = PlantCore.step + setpoint + telemetry; controller core = "
                      "Sample + OffboardCore.step)")
+        if "pair" in res:
+            for role, parts in res["pair"]["parts_us"].items():
+                lines.append("  " + f"{'pair ' + role:10}" + "".join(
+                    f"{parts.get(n, 0.0):9.1f}" if n in parts else f"{'-':>9}" for n in names)
+                    + f"{sum(parts.values()):9.1f}")
+            lines.append("  (the pair: core = the period kernel / a trivial compiled controller; "
+                         "pymavlink encode and parse_buffer; no log; median of its runs, no "
+                         "probes but its own laps)")
         lines.append("  PERFORMANCE.md: " + "; ".join(f"{k} {v}" for k, v in
                                                       PARTS_REF_US.items()))
     if "inprocess" in res:

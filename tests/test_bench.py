@@ -28,6 +28,16 @@ def test_bench_reports_every_figure(tmp_path):
     for role in ("plant", "offboard"):
         assert {"core", "encode", "decode", "socket", "log"} <= set(parts[role])
         assert all(v >= 0.0 for v in parts[role].values()) and parts[role]["core"] > 0.0
+    pa = res["pair"]                        # the floor of issue 13, interleaved
+    assert len(res["pair_runs"]) == 1 and pa["steps"] == res["fly_runs"][0]["steps"]
+    assert pa["rtf"] > 1.0 and pa["us_per_step"] > 0.0
+    assert abs(res["pair_runs"][0]["final_z_ned_m"] + 1.0) < 0.2    # its controller hovers
+    for role in ("plant", "offboard"):
+        assert set(pa["parts_us"][role]) == {"core", "encode", "decode", "socket"}
+        assert all(v > 0.0 for v in pa["parts_us"][role].values())
+    ratio = res["ratio"]
+    assert ratio["target"] == 2.0
+    assert abs(ratio["median_of_rounds"] - f["rtf"] / pa["rtf"]) < 1e-9 * f["rtf"]
     ip = res["inprocess"]
     assert ip["no_keep"]["rtf"] > 10.0 and ip["keep"]["rtf"] > 1.0
     assert ip["no_keep"]["outcome"] == "completed"
@@ -35,7 +45,8 @@ def test_bench_reports_every_figure(tmp_path):
 
     text = format_report(res)           # what the command prints without --json
     for words in ("real-time factor", "start-up to 1st setpoint", "peak RSS", "CPU per control",
-                  "in-process core", "PERFORMANCE.md reference figures", "RotorPy"):
+                  "in-process core", "PERFORMANCE.md reference figures", "RotorPy",
+                  "bare pymavlink pair", "fly / pair", "pair plant"):
         assert words in text
 
 
