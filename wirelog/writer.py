@@ -153,6 +153,7 @@ def event_message(t_ns: int, level: str | int, name: str, text: str, source: str
 _MSG_HEAD = struct.Struct("<BQHIQQ").pack     # opcode, record length, channel, seq, log, publish
 _MSG_FIXED = 2 + 4 + 8 + 8                    # the Message record's fields before its data
 _REC_HEAD = 9                                 # opcode + record length
+MESSAGE_OVERHEAD = _REC_HEAD + _MSG_FIXED     # a Message record's bytes besides its data
 
 
 def _record_bytes(record) -> bytes:
@@ -173,9 +174,11 @@ class ChunkWriter:
     """An MCAP writer of our own with the official `mcap.writer.Writer`'s methods and output.
 
     Records are `mcap.records` objects written with their own `write` except the per-message
-    ones: a Message record is one struct.pack of its fixed fields plus the data bytes, appended
-    to the chunk's part list (one bytes join per chunk); each channel's MessageIndex is a flat
-    list packed in one struct call when the chunk closes; the Statistics are counted per chunk.
+    ones: `add_message` appends one tuple to the chunk in progress (`pending`) and adds its
+    record size to `size` (the chunk closes past `chunk_size`, as the official one does); when
+    the chunk closes, one loop builds each Message record (one struct.pack of its fixed fields +
+    the data) and each channel's MessageIndex entries (a flat list, one struct call per
+    channel), one bytes join, one compression; the Statistics are counted per chunk.
     The file is the official Writer's byte for byte (same record order, chunk boundaries, CRCs,
     indexes and summary) when `zstd_level` is 3, the level `zstandard.compress` uses
     (tests/test_log_fast.py holds it to that); other levels change only the compressed bytes.
@@ -183,7 +186,7 @@ class ChunkWriter:
 
     def __init__(self, stream, chunk_size: int = CHUNK_SIZE, zstd_level: int = 3):
         self._stream = stream
-        self._chunk_size = int(chunk_size)
+        self.chunk_size = int(chunk_size)
         self._zstd = zstandard.ZstdCompressor(level=zstd_level)
         self._schemas: list = []
         self._channels: list = []
@@ -198,10 +201,8 @@ class ChunkWriter:
         self._reset_chunk()
 
     def _reset_chunk(self) -> None:
-        self._parts: list = []
-        self._ix: dict[int, list] = {}
-        self._off = 0                           # bytes in the chunk so far
-        self._chunk_msgs = 0
+        self.pending: list = []   # the chunk in progress: (cid, seq, log, publish, data) / (rec,)
+        self.size = 0             # its uncompressed bytes so far
 
     # -- the official Writer's public methods
 
@@ -225,27 +226,23 @@ class ChunkWriter:
         return cid
 
     def _in_chunk(self, rec: bytes) -> None:
-        self._parts.append(rec)
-        self._off += len(rec)
-        if self._off > self._chunk_size:
+        self.pending.append((rec,))
+        self.size += len(rec)
+        if self.size > self.chunk_size:
             self._finish_chunk()
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:
-        """Hot path: one struct.pack, two list appends, the index entry."""
-        n = len(data)
-        parts = self._parts
-        parts.append(_MSG_HEAD(5, _MSG_FIXED + n, channel_id, sequence, log_time, publish_time))
-        parts.append(data)
-        ix = self._ix.get(channel_id)
-        if ix is None:
-            ix = self._ix[channel_id] = []
-        off = self._off
-        ix.append(log_time)
-        ix.append(off)
-        self._off = off = off + _REC_HEAD + _MSG_FIXED + n
-        self._chunk_msgs += 1
-        if off > self._chunk_size:
+        """Hot path: one tuple appended; the record bytes and the index are built when the
+        chunk closes (`LogWriter` inlines these lines; keep them the same)."""
+        self.pending.append((channel_id, sequence, log_time, publish_time, data))
+        self.size += MESSAGE_OVERHEAD + len(data)
+        if self.size > self.chunk_size:
+            self._finish_chunk()
+
+    def check_size(self) -> None:
+        """Close the chunk when it is over the chunk size (after an inlined add_message)."""
+        if self.size > self.chunk_size:
             self._finish_chunk()
 
     def add_attachment(self, create_time: int, log_time: int, name: str, media_type: str,
@@ -270,10 +267,31 @@ class ChunkWriter:
         self._stream.flush()
 
     def _finish_chunk(self) -> None:
-        if not self._chunk_msgs:
-            return
-        data = b"".join(self._parts)
-        ixs = self._ix
+        pending = self.pending
+        if not any(len(it) != 1 for it in pending):
+            return                          # no message: the records wait for the next chunk
+        parts: list = []
+        ixs: dict[int, list] = {}
+        off = 0
+        n_msgs = 0
+        for it in pending:
+            if len(it) == 1:
+                rec = it[0]
+                parts.append(rec)
+                off += len(rec)
+                continue
+            cid, seq, lt, pt, body = it
+            n = len(body)
+            parts.append(_MSG_HEAD(5, _MSG_FIXED + n, cid, seq, lt, pt))
+            parts.append(body)
+            ix = ixs.get(cid)
+            if ix is None:
+                ix = ixs[cid] = []
+            ix.append(lt)
+            ix.append(off)
+            off += MESSAGE_OVERHEAD + n
+            n_msgs += 1
+        data = b"".join(parts)
         t0 = min(min(ix[0::2]) for ix in ixs.values())
         t1 = max(max(ix[0::2]) for ix in ixs.values())
         if self._n_messages == 0:
@@ -284,7 +302,7 @@ class ChunkWriter:
         counts = self._counts
         for cid, ix in ixs.items():
             counts[cid] = counts.get(cid, 0) + len(ix) // 2
-        self._n_messages += self._chunk_msgs
+        self._n_messages += n_msgs
         self._n_chunks += 1
         packed = self._zstd.compress(data)
         chunk = _record_bytes(Chunk(compression="zstd", data=packed, message_start_time=t0,
@@ -452,6 +470,7 @@ class LogWriter:
         self._chan: dict[str, int] = {}
         self._custom: dict[str, tuple[str, dict]] = {}
         self._add = self._raw.w.add_message
+        self._cw = self._raw.w if fast else None    # ChunkWriter: add_message inlined below
         self.messages = 0
 
     # -- channels
@@ -474,24 +493,25 @@ class LogWriter:
 
     def record(self, topic: str, t_ns: int, message: dict) -> None:
         """Log one message on `topic` at log time = publish time = t_ns (int ns)."""
-        cid = self._chan.get(topic)
-        if cid is None:
-            cid = self._new_channel(topic)
-        t_ns = int(t_ns)
-        self._add(cid, t_ns, orjson.dumps(message, default=_default, option=_OPTS), t_ns)
-        self.messages += 1
-        raw = self._raw
-        if t_ns >= raw.next_flush:
-            raw.flush(t_ns)
+        self.record_json(topic, t_ns, orjson.dumps(message, default=_default, option=_OPTS))
 
     def record_json(self, topic: str, t_ns: int, data: bytes) -> None:
         """`record` of a message already encoded with `encode` (JSON bytes): a message logged
-        on several topics or by several links is encoded once (PERFORMANCE.md rule 5)."""
+        on several topics or by several links is encoded once (PERFORMANCE.md rule 5).
+        With ChunkWriter its add_message is inlined (one tuple appended: one Python frame per
+        message in the per-step path)."""
         cid = self._chan.get(topic)
         if cid is None:
             cid = self._new_channel(topic)
         t_ns = int(t_ns)
-        self._add(cid, t_ns, data, t_ns)
+        cw = self._cw
+        if cw is not None:
+            cw.pending.append((cid, 0, t_ns, t_ns, data))
+            cw.size += MESSAGE_OVERHEAD + len(data)
+            if cw.size > cw.chunk_size:
+                cw.check_size()
+        else:
+            self._add(cid, t_ns, data, t_ns)
         self.messages += 1
         raw = self._raw
         if t_ns >= raw.next_flush:
@@ -512,6 +532,7 @@ class LogWriter:
         if self._raw.closed:
             return
         self._add = _closed
+        self._cw = None
         self._raw.finish()
 
     def __enter__(self) -> "LogWriter":
