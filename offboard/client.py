@@ -57,10 +57,12 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
-UNREAD_STREAMS = (31, 32, 1, 250, 83)
+UNREAD_STREAMS = (31, 32, 1, 250, 83, 105)
 """Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
 offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS, DEBUG_VECT,
-ATTITUDE_TARGET. The plant's GCS link still streams them (and they are in the log from there)."""
+ATTITUDE_TARGET, HIGHRES_IMU. The plant's GCS link still streams them (and they are in the log
+from there) except HIGHRES_IMU, off there by default (a GCS asks for it). HIGHRES_IMU at 250 Hz
+was a third of the plant's per-step encode and log cost, unread (issue 13)."""
 
 
 MAX_TIME_US = wire.MAX_TIME_US     # the wire rules (validity, quaternion repair): wirelog.wire
