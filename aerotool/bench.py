@@ -244,6 +244,10 @@ def format_report(res: dict) -> str:
         lines.append(f"  fly / pair            {ra['median_of_rounds']:7.2f}x   target >= "
                      f"{ra['target']:g}  {ok(ra['median_of_rounds'] >= ra['target'])}   (median "
                      f"of the rounds: {', '.join(format(r, '.2f') for r in ra['rounds'])})")
+        if "profile" not in res:                 # else in the per-part table below
+            for role, parts in pa["parts_us"].items():
+                lines.append(f"  pair {role:9} CPU us " + ", ".join(
+                    f"{n} {v:.1f}" for n, v in parts.items()))
     cpu = f.get("cpu_us_per_step", {})
     if cpu:
         lines.append(f"  CPU per step          plant {cpu.get('plant', 0):.0f} us + offboard "
@@ -267,15 +271,15 @@ def format_report(res: dict) -> str:
         lines.append(f"CPU per control period, us (profile run: RTF {pr['rtf']:.1f} with the "
                      f"probes):")
         names = ("core", "encode", "decode", "socket", "log", "other")
-        lines.append("  " + f"{'':10}" + "".join(f"{n:>9}" for n in names) + f"{'total':>9}")
+        lines.append("  " + f"{'':14}" + "".join(f"{n:>9}" for n in names) + f"{'total':>9}")
         for role, parts in pr["parts_us"].items():
-            lines.append("  " + f"{role:10}" + "".join(f"{parts.get(n, 0.0):9.1f}" for n in names)
+            lines.append("  " + f"{role:14}" + "".join(f"{parts.get(n, 0.0):9.1f}" for n in names)
                          + f"{sum(parts.values()):9.1f}")
         lines.append("  (plant core = PlantCore.step + setpoint + telemetry; controller core = "
                      "Sample + OffboardCore.step)")
         if "pair" in res:
             for role, parts in res["pair"]["parts_us"].items():
-                lines.append("  " + f"{'pair ' + role:10}" + "".join(
+                lines.append("  " + f"{'pair ' + role:14}" + "".join(
                     f"{parts.get(n, 0.0):9.1f}" if n in parts else f"{'-':>9}" for n in names)
                     + f"{sum(parts.values()):9.1f}")
             lines.append("  (the pair: core = the period kernel / a trivial compiled controller; "
