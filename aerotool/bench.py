@@ -16,7 +16,9 @@ In one run it prints (issue 6):
    load): a bare two-process pymavlink pair over UDP (`aerotool.benchpair`: the compiled plant
    period from sitl_plant.kernels, ODOMETRY out, a trivial compiled controller, one
    SET_ATTITUDE_TARGET back, lockstep, both on one CPU, no log), its RTF and per-part us, and
-   the ratio fly RTF / pair RTF (median of the per-round ratios; target >= 2; `--no-pair`).
+   the ratio fly RTF / pair RTF (fly, pair, fly, pair, ...: a round's ratio is its fly RTF over
+   the geometric mean of the pair runs just before and just after it (round 0: the one after),
+   the median of the rounds; target >= 2; `--no-pair`).
 5. Start-up with a cold numba cache (a fresh NUMBA_CACHE_DIR: what the first run on a fresh clone
    pays once) beside the warm one (`--no-cold` skips it).
 
@@ -159,6 +161,7 @@ def _inprocess(mission) -> dict:
 
 def run(args) -> int:
     import json
+    import math
     import tempfile
     from pathlib import Path
 
@@ -174,11 +177,13 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="aerotool-bench-") as folder:
         say(f"aerotool bench: {mission.meta.name}, {args.rounds} lockstep runs, each followed by"
             f" the bare pymavlink pair ...")
-        runs, pairs = [], []
-        for k in range(args.rounds):         # interleaved: the same box load for both
+        runs, pairs, ratios = [], [], []
+        for k in range(args.rounds):         # fly, pair, fly, pair ...: the same box load
             runs.append(_summarise(_fly(mission_path.resolve(), folder, {}, f"run{k}")))
             if not args.no_pair:
-                pairs.append(_pair(mission_path.resolve(), runs[-1]["steps"]))
+                pairs.append(_pair(mission_path.resolve(), runs[0]["steps"]))
+                before = pairs[-2]["rtf"] if k else pairs[-1]["rtf"]
+                ratios.append(runs[-1]["rtf"] / math.sqrt(before * pairs[-1]["rtf"]))
         res["fly_runs"] = runs
         if pairs:
             res["pair_runs"] = pairs
@@ -188,7 +193,6 @@ def run(args) -> int:
                            "parts_us": {role: {n: _median([r["parts_us"][role][n] for r in pairs])
                                                for n in pairs[0]["parts_us"][role]}
                                         for role in ("plant", "offboard")}}
-            ratios = [f["rtf"] / p["rtf"] for f, p in zip(runs, pairs)]
             res["ratio"] = {"median_of_rounds": _median(ratios), "rounds": ratios,
                             "target": TARGETS["ratio"]}
         res["fly"] = {k: _median([r[k] for r in runs]) for k in
@@ -238,12 +242,13 @@ def format_report(res: dict) -> str:
                  f"{f['plant_ready_s']:.2f} s, offboard ready {f['offboard_ready_s']:.2f} s)")
     if "pair" in res:
         pa, ra = res["pair"], res["ratio"]
-        lines.append(f"  bare pymavlink pair   {pa['rtf']:7.1f}x   (the floor, interleaved with the "
-                     f"fly runs: {pa['us_per_step']:.0f} us wall per step; runs: "
+        lines.append(f"  bare pymavlink pair   {pa['rtf']:7.1f}x   (the floor, one run after each fly "
+                     f"run: {pa['us_per_step']:.0f} us wall per step; runs: "
                      f"{', '.join(format(r['rtf'], '.1f') for r in res['pair_runs'])})")
         lines.append(f"  fly / pair            {ra['median_of_rounds']:7.2f}x   target >= "
                      f"{ra['target']:g}  {ok(ra['median_of_rounds'] >= ra['target'])}   (median "
-                     f"of the rounds: {', '.join(format(r, '.2f') for r in ra['rounds'])})")
+                     f"of the rounds, each over the pair runs either side: "
+                     f"{', '.join(format(r, '.2f') for r in ra['rounds'])})")
         if "profile" not in res:                 # else in the per-part table below
             for role, parts in pa["parts_us"].items():
                 lines.append(f"  pair {role:9} CPU us " + ", ".join(

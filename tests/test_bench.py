@@ -31,13 +31,13 @@ def test_bench_reports_every_figure(tmp_path):
     pa = res["pair"]                        # the floor of issue 13, interleaved
     assert len(res["pair_runs"]) == 1 and pa["steps"] == res["fly_runs"][0]["steps"]
     assert pa["rtf"] > 1.0 and pa["us_per_step"] > 0.0
-    assert abs(res["pair_runs"][0]["final_z_ned_m"] + 1.0) < 0.2    # its controller hovers
+    assert all(abs(r["final_z_ned_m"] + 1.0) < 0.2 for r in res["pair_runs"])   # it hovers
     for role in ("plant", "offboard"):
         assert set(pa["parts_us"][role]) == {"core", "encode", "decode", "socket"}
         assert all(v > 0.0 for v in pa["parts_us"][role].values())
     ratio = res["ratio"]
     assert ratio["target"] == 2.0
-    assert abs(ratio["median_of_rounds"] - f["rtf"] / pa["rtf"]) < 1e-9 * f["rtf"]
+    assert abs(ratio["median_of_rounds"] - f["rtf"] / pa["rtf"]) < 1e-9 * f["rtf"]  # one round
     ip = res["inprocess"]
     assert ip["no_keep"]["rtf"] > 10.0 and ip["keep"]["rtf"] > 1.0
     assert ip["no_keep"]["outcome"] == "completed"
