@@ -90,9 +90,8 @@ def run_plant(mission_path: str, steps: int) -> dict:
     t_wall0 = time.perf_counter()
     last = clock()
     for k in range(steps):
-        nev = period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j, n_sub, rate)
+        period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j, n_sub, rate)   # events not read
         j += n_sub
-        del nev
         e = SN[e0:e0 + 13].tolist()
         now = clock()
         parts["core"] += now - last

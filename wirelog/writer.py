@@ -4,19 +4,18 @@ Records are written by `ChunkWriter`, our own MCAP writer built on mcap's public
 (`mcap.records`, `mcap.opcode`, `mcap.data_stream.RecordBuilder`) with the official
 `mcap.writer.Writer`'s methods; the official Writer stays as the reference (`fast=False`, and
 the byte-for-byte test in tests/test_log_fast.py). Nothing in the library is patched or reached
-into. Messages are JSON encoded once with orjson (`encode`); the
-chunk in progress is flushed at least every `flush_interval_ns` of log time. Not thread-safe.
+into. Messages are JSON encoded once with orjson (`encode`); the chunk in progress is flushed
+at least every `flush_interval_ns` of log time. Not thread-safe.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 import subprocess
+import zlib
 from pathlib import Path
 from typing import Any
-
-import struct
-import zlib
 
 import mcap
 import orjson
@@ -31,8 +30,8 @@ from mcap.writer import CompressionType, Writer
 from .schemas import LOG_LEVELS, schema_for_topic
 
 __all__ = [
-    "LogWriter", "ChunkWriter", "RawWriter", "ZSTD_LEVEL", "LogError", "run_metadata", "git_commit", "aerotool_version", "encode",
-    "open_log_file", "event_message",
+    "LogWriter", "ChunkWriter", "RawWriter", "ZSTD_LEVEL", "LogError", "run_metadata",
+    "git_commit", "aerotool_version", "encode", "open_log_file", "event_message",
 ]
 
 SCHEMA_ENCODING = "jsonschema"
