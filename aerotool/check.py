@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 from mission.model import default_mission_path, load_mission
 
@@ -13,6 +14,8 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     m = load_mission(args.mission or default_mission_path())
+    from mission.feasibility import require_feasible, warning_lines
+    warnings = warning_lines(require_feasible(m), m.path)    # impossible: one line, exit 2
     for f in dataclasses.fields(m):
         if f.name in ("text", "path"):
             continue
@@ -21,7 +24,10 @@ def run(args) -> int:
         for sf in dataclasses.fields(section):
             print(f"{sf.name} = {_toml(getattr(section, sf.name))}   # {sf.metadata['doc']}")
         print()
-    print(f"{m.path}: ok")
+    for line in warnings:
+        print(f"aerotool check: {line}", file=sys.stderr)
+    print(f"{m.path}: ok" + (f" ({len(warnings)} warning{'s' if len(warnings) > 1 else ''})"
+                             if warnings else ""))
     return 0
 
 

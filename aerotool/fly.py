@@ -190,6 +190,9 @@ def run(args) -> int:
 
     mission_path = Path(args.mission) if args.mission else default_mission_path()
     mission = load_mission(mission_path)           # a bad file: one line, exit 2 (cli.py)
+    from mission.feasibility import require_feasible, warning_lines
+    for line in warning_lines(require_feasible(mission), str(mission_path)):   # impossible: exit 2
+        _say(f"aerotool fly: {line}")
     if not (args.speed > 0 and args.speed < float("inf")):
         raise UsageError(f"--speed: expected a factor > 0, got {args.speed:g}")
     if args.seed is not None and args.seed < 0:

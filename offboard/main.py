@@ -42,6 +42,7 @@ def run(args) -> int:
     from wirelog.signing import load_key
 
     mission = load_mission(args.mission or default_mission_path())
+    _feasible(mission)                      # impossible: one line, exit 2, nothing flown
     connect = args.connect or f"udpin:0.0.0.0:{14540 + args.instance}"
     try:
         parse_connect(connect)           # a bad URL or port: one line, exit 2, before anything
@@ -67,3 +68,17 @@ def run(args) -> int:
             sys.stderr.write("\n")
         if recorder is not None:
             recorder.close()
+
+
+def _feasible(mission) -> None:
+    """mission.feasibility: an impossible mission raises MissionError (exit 2); the risky
+    findings are one warning line each on stderr (not under `aerotool fly`, which says them)."""
+    import os
+
+    from mission.feasibility import require_feasible, warning_lines
+    from wirelog.lifeline import PARENT_ENV
+
+    found = require_feasible(mission)
+    if not os.environ.get(PARENT_ENV):
+        for line in warning_lines(found, mission.path or "<mission>"):
+            print(f"aerotool offboard: {line}", file=sys.stderr)

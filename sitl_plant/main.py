@@ -64,6 +64,7 @@ def run(args) -> int:
                 or not os.access(folder, os.W_OK):
             raise UsageError(f"--timing {args.timing}: cannot write a file there")
     mission = load_mission(args.mission or default_mission_path())
+    _feasible(mission, "plant")             # impossible: one line, exit 2, nothing flown
     key = load_key(args.signing_key, mission)
 
     from .endpoint import BindError, PlantServer
@@ -158,3 +159,18 @@ def run(args) -> int:
                   flush=True)
         return 1
     return 0
+
+
+def _feasible(mission, who: str) -> None:
+    """mission.feasibility: an impossible mission raises MissionError (exit 2); the risky
+    findings are one warning line each on stderr (not under `aerotool fly`, which says them)."""
+    import os
+    import sys
+
+    from mission.feasibility import require_feasible, warning_lines
+    from wirelog.lifeline import PARENT_ENV
+
+    found = require_feasible(mission)
+    if not os.environ.get(PARENT_ENV):
+        for line in warning_lines(found, mission.path or "<mission>"):
+            print(f"aerotool {who}: {line}", file=sys.stderr)

@@ -1,0 +1,166 @@
+"""The feasibility pass (mission.feasibility): impossible missions refused with one line (exit 2,
+nothing flown), risky ones warned, every shipped mission accepted (issue 14)."""
+
+import glob
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mission import feasibility as F
+from mission.model import MissionError, load_mission, parse_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "aerotool.cli"]
+SHIPPED = [ROOT / "mission" / "wall.toml"] + sorted(Path(p) for p in
+                                                    glob.glob(str(ROOT / "mission/paper/*.toml")))
+
+# Each impossible case of issue 14: (mission TOML, the key the line must name, a number it quotes)
+IMPOSSIBLE = {
+    "thrust_below_weight": ("[vehicle]\nmax_thrust_n = 12.0\n", "[vehicle] max_thrust_n",
+                            "14.71"),
+    "f_d_needs_more_thrust": ("[vehicle]\nmax_thrust_n = 16.0\n[controller]\n"
+                              "force_desired_n = 8.0\nforce_integral_limit_n = 12.0\n",
+                              "[controller] force_desired_n, [vehicle] max_thrust_n", "16.75"),
+    "start_tip_inside_the_wall": ("[task]\nstart_tip_ned_m = [1.05, 0.0, -1.3]\n",
+                                  "[task] start_tip_ned_m", "-0.0500"),
+    "starts_inside_a_sphere": ('[surface]\nkind = "sphere"\ncenter_ned_m = [0.3, 0.0, -0.3]\n'
+                               "radius_m = 0.5\n", "[plant] start_position_ned_m", "arm_radius_m"),
+    "surface_29_m_away": ("[surface]\npoint_ned_m = [30.0, 0.0, 0.0]\n",
+                          "[task] start_tip_ned_m, approach_timeout_s", "29.300"),
+    "plan_longer_than_the_run_limit": ("[run]\nmax_duration_s = 25.0\n", "[run] max_duration_s",
+                                       "25 s"),
+    "tilt_beyond_the_limit": ("[controller]\nmax_tilt_deg = 20.0\n",
+                              "[controller] force_desired_n, max_tilt_deg", "22.2 deg"),
+    "contact_moment_beyond_the_torque": ("[vehicle]\nmax_torque_nm = [2.0, 0.5, 1.0]\n",
+                                         "[tool] tip_offset_frd_m", "0.874 N m"),
+}
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_every_shipped_mission_is_feasible(path):
+    m = load_mission(path)
+    found = F.require_feasible(m)
+    assert all(f.level == F.RISKY for f in found)
+
+
+def test_the_default_mission_has_no_warning():
+    assert F.assess(load_mission(ROOT / "mission" / "wall.toml")) == []
+
+
+def test_the_warnings_of_the_paper_missions_are_the_justified_ones():
+    """fig3: its short tool (d1 = 0.15 m) near the rotors and a large pitch moment, by design;
+    tool_below*: Theorem 1 (d3 > 0, the escape these missions show) and the tip under the ground
+    at rest (the plant's ground does not touch the tip, docs/DEVNOTES.md)."""
+    keys = {p.stem: {f.keys + " " + f.text.split(":")[0] for f in F.assess(load_mission(p))}
+            for p in SHIPPED}
+    for name in ("wall", "escape_force_step", "fig2_nu3_action", "fig2_nu3_action_frictionless",
+                 "stable_force_ramp"):
+        assert keys[name] == set(), name
+    fig3 = [f.text for f in F.assess(load_mission(ROOT / "mission/paper/fig3_tool_above.toml"))]
+    assert len(fig3) == 2
+    assert "contact moment about body y" in fig3[0] and "body sphere is only" in fig3[1]
+    for name in ("tool_below", "tool_below_nu3_action"):
+        texts = [f.text for f in F.assess(load_mission(ROOT / f"mission/paper/{name}.toml"))]
+        assert any("Theorem 1" in t for t in texts)
+        assert any("below the ground" in t for t in texts)
+
+
+@pytest.mark.parametrize("case", sorted(IMPOSSIBLE))
+def test_each_impossible_case_is_one_line_naming_the_key_and_its_numbers(case):
+    text, key, number = IMPOSSIBLE[case]
+    m = parse_mission(text, f"{case}.toml")
+    with pytest.raises(MissionError) as e:
+        F.require_feasible(m)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{case}.toml: {key}"), msg
+    assert number in msg, msg
+
+
+def test_risky_is_a_warning_not_a_refusal():
+    m = parse_mission("[vehicle]\nmax_thrust_n = 18.0\n", "low.toml")   # 1.22 x the weight
+    found = F.require_feasible(m)
+    assert [f.keys for f in found] == ["[vehicle] max_thrust_n"]
+    assert F.warning_lines(found, "low.toml")[0].startswith("low.toml: warning: [vehicle]")
+
+
+def test_the_push_statics():
+    """Wall (n = -e1), f_d = 6 N, m g = 14.715 N: lambda = hypot, tilt = atan(f_d / m g), and the
+    contact moment is the pitch torque d3 f1 - d1 f3 at that attitude."""
+    m = load_mission(ROOT / "mission" / "wall.toml")
+    n, lam, tilt, R, tau = F.push_pose(m)
+    assert lam == pytest.approx(math.hypot(6.0, 1.5 * 9.81))
+    assert tilt == pytest.approx(math.atan2(6.0, 1.5 * 9.81))
+    c, s = math.cos(tilt), math.sin(tilt)
+    f_body = (-6.0 * c, 0.0, 6.0 * s)       # R^T (-6, 0, 0) with the nose pitched down by tilt
+    assert tau[1] == pytest.approx(-0.3 * f_body[0] - 0.35 * f_body[2])
+    assert tau[0] == pytest.approx(0.0, abs=1e-12) and tau[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
+    """tests/test_paper_missions.py flies it: the pitch torque saturates and it aborts. Statically
+    the moment is 1.88 N m of 2 N m (94 %): a warning before flying; with 1.5 N m, a refusal."""
+    m = load_mission(ROOT / "mission/paper/fig3_tool_above.toml").replace("controller",
+                                                                           force_desired_n=6.0)
+    texts = [f.text for f in F.require_feasible(m)]
+    assert any("contact moment about body y is 1.883 N m, 94 %" in t for t in texts), texts
+    with pytest.raises(MissionError, match="about body y is 1.883 N m at the push attitude > the "
+                                           "1.500 N m available"):
+        F.require_feasible(m.replace("vehicle", max_torque_nm=(2.0, 1.5, 1.0)))
+
+
+def test_the_restated_phase_timing_is_offboard_cores():
+    from offboard import core
+    for name in ("STREAM_BEFORE_REQUEST_S", "FREE_MAX_SPEED_M_S", "APPROACH_SPEED_M_S",
+                 "APPROACH_TIME_FRACTION", "CREEP_SPEED_M_S", "HOLD_AFTER_HYBRID_S",
+                 "TAKEOFF_SETTLE_TIMEOUT_S", "DISARM_AFTER_LANDED_S"):
+        assert getattr(F, name) == getattr(core, name), name
+
+
+def test_the_nominal_plan_matches_the_flown_default_mission():
+    """README: the default mission's phases end at 34.05 s; the nominal estimate is close."""
+    nominal, worst, parts = F.plan_duration_s(load_mission(ROOT / "mission" / "wall.toml"))
+    assert 30.0 < nominal < 38.0
+    assert worst > nominal
+    assert [p for p, _ in parts] == ["preflight", "takeoff", "goto", "approach", "force",
+                                     "retreat", "hold", "land"]
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def test_check_refuses_an_impossible_mission_with_one_line_and_exit_2(tmp_path):
+    p = _write(tmp_path, "heavy", IMPOSSIBLE["thrust_below_weight"][0])
+    r = subprocess.run(CLI + ["check", str(p)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "max_thrust_n" in lines[0] and "cannot leave the ground" in lines[0]
+
+
+def test_check_warns_on_a_risky_mission_and_accepts_it(tmp_path):
+    p = _write(tmp_path, "low", "[vehicle]\nmax_thrust_n = 18.0\n")
+    r = subprocess.run(CLI + ["check", str(p)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0
+    assert "warning: [vehicle] max_thrust_n" in r.stderr
+    assert r.stdout.strip().endswith("ok (1 warning)")
+
+
+@pytest.mark.parametrize("command", ["fly", "plant", "offboard"])
+def test_fly_plant_and_offboard_refuse_it_before_anything_starts(tmp_path, command):
+    p = _write(tmp_path, "far", IMPOSSIBLE["surface_29_m_away"][0])
+    log = tmp_path / "run.mcap"
+    r = subprocess.run(CLI + [command, str(p), "--log", str(log), "--quiet"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "29.300 m from the start tip" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not log.exists()
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
