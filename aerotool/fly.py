@@ -333,7 +333,7 @@ def _finish(args, mission, out, parts_dir, parts, stats, interactive, code, plan
         return 128 + (signum or signal.SIGINT)
     if timed_out:
         return 1
-    if code == 0:
+    if code == 0 and summary.get("completed"):
         return 0
     watchdog = [e for e in summary.get("events", [])
                 if e.get("name") == "watchdog" and e.get("source") == "plant"]

@@ -304,6 +304,10 @@ class Run:
     """[run]: limits of one run."""
     max_duration_s: float = F(90.0, "simulated time after which the run is ended, s",
                               lo=0.0, lo_open=True)
+    collision_aborts: bool = F(True, "a collision the plant reports (body sphere or arm end on "
+                                     "the surface or the ground, a hard landing) aborts the "
+                                     "mission into the failsafe (exit 1); false: it is only "
+                                     "logged and the mission goes on")
 
 
 _SECTIONS: dict[str, type] = {

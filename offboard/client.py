@@ -320,6 +320,25 @@ class OffboardClient:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
             lk.statustexts.append(text.rstrip("\x00"))
             del lk.statustexts[:-8]
+            self._statustext_whole(msg, lk.statustexts[-1])
+
+    def _statustext_whole(self, msg, text: str) -> None:
+        """Reassemble chunked STATUSTEXT (id != 0: 50-byte chunks, the last one shorter); a whole
+        text reporting a collision goes to the core (wirelog.wire.collision_reason)."""
+        sid = getattr(msg, "id", 0) or 0
+        if sid:
+            buf = getattr(self, "_statustext_buf", None)
+            if buf is None or buf[0] != sid or getattr(msg, "chunk_seq", 0) == 0:
+                buf = (sid, "")
+            buf = (sid, buf[1] + text)
+            if len(text.encode()) >= 50:
+                self._statustext_buf = buf
+                return
+            self._statustext_buf = None
+            text = buf[1]
+        reason = wire.collision_reason(text)
+        if reason is not None:
+            self.core.note_collision(reason)
 
     def _receive(self, data: bytes) -> None:
         """Handle one datagram: fast path for clean unsigned MAVLink 2 (see __init__), else

@@ -111,6 +111,9 @@ integrator), and 20 % sample loss raised the tangential RMS error from 2.7 to 8.
 (tests/test_offboard_core.py). A gap longer than this restarts omega_d from the measured rate, s."""
 DISARM_AFTER_LANDED_S = 3.0
 """In land: still armed this long after touching down -> request "disarm", s."""
+POSE_TOLERANCE_M = 0.05
+"""A phase that ends on its timer (goto's settle time, the retreat's duration) says it reached its
+target only within this; otherwise "timed out <x> m short", with a warning event, m."""
 
 STATUS_FIELDS = ("t_s", "phase", "law", "force_desired_n", "force_normal_n", "q_l_m", "q_d_m",
                  "nu", "thrust_n", "rates_sp_frd_rad_s")
@@ -354,6 +357,7 @@ class OffboardCore:
         self.landed_since_us = None
         self.end_kind = None             # what the final wait is for: "hold" | "disarm"
         self.sat_warned = False
+        self.collision = None            # the first collision the plant reported (note_collision)
         self._reset_hybrid()
         self._accel = None
         if accel:
@@ -429,14 +433,24 @@ class OffboardCore:
         self.law = None
         self._event(out, "info", "phase", f"done at t = {s.t_us * 1e-6:.3f} s: completed")
 
+    def note_collision(self, reason: str) -> None:
+        """The plant reported a collision ("collision: ..."; the client reads it from STATUSTEXT):
+        the next sample aborts into the failsafe unless [run] collision_aborts = false."""
+        if self.collision is None and not self.done and \
+                getattr(self.mission.run, "collision_aborts", True):
+            self.collision = reason
+
     # ---------------------------------------------------------------- the step
     def step(self, s: Sample) -> Output:
         """One control step for one telemetry sample."""
         acc = self._accel
         if acc is not None:
-            out = acc.step(self, s)
-            if out is not None:
-                return out              # a steady step, compiled; else the reference below
+            if self.collision is None or self.done:
+                out = acc.step(self, s)
+                if out is not None:
+                    return out          # a steady step, compiled; else the reference below
+            else:
+                self.sync()             # the abort below runs in the reference
         if self.t_us is not None and s.t_us <= self.t_us:
             lo = self.last_out
             return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),
@@ -457,6 +471,8 @@ class OffboardCore:
         self._nu = nu
         self._st = (None, 0.0, _NAN, None, None)   # law, f_d, f_h, q_l, q_d (hybrid sets it)
 
+        if not self.done and self.collision is not None:
+            self._abort(out, s, self.collision)
         if not self.done:
             self._supervise(out, s, R, w, nu)
         elif self.phase == "abort" and s.mode == "OFFBOARD" and s.armed:
@@ -570,7 +586,7 @@ class OffboardCore:
     def _next_phase(self, out, s, R, why=""):
         self.plan_i += 1
         if self.plan_i >= len(self.plan):
-            self._end_plan(out, s)
+            self._end_plan(out, s, why)
             return
         ph = self.plan[self.plan_i]
         self._enter(out, ph, s, why)
@@ -610,8 +626,10 @@ class OffboardCore:
             self.unload_from = self.f_d
             self.h_ref = None
 
-    def _end_plan(self, out, s):
+    def _end_plan(self, out, s, why=""):
         """No phases left without a land phase: hand over to HOLD (or disarm on the ground)."""
+        if why:                          # how the last phase ended (a timer says so)
+            self._event(out, "info", "phase", f"hold at t = {s.t_us * 1e-6:.3f} s ({why})")
         self.phase = "hold"
         self.hold_p = tuple(s.position_ned_m) if self.hold_p is None else self.hold_p
         self.end_kind = "disarm" if s.landed else "hold"
@@ -657,8 +675,11 @@ class OffboardCore:
             else:
                 self.landed_since_us = None
             if t - self.t_phase_us > int(self.task.land_timeout_s * 1e6):
+                up = -s.position_ned_m[2] - self.mission.vehicle.landing_gear_height_m
                 self._abort(out, s, f"landing did not finish within land_timeout_s = "
-                                    f"{self.task.land_timeout_s:g} s")
+                                    f"{self.task.land_timeout_s:g} s (gear {up:.3f} m above the "
+                                    f"ground, {'landed' if s.landed else 'not landed'}, "
+                                    f"{'armed' if s.armed else 'disarmed'})")
             return self._free_hold(s, R)
         p_sp, v_sp, a_ff = self.ref.at(t)
         c = self.c
@@ -677,9 +698,19 @@ class OffboardCore:
                 self._event(out, "warning", "takeoff",
                             f"take-off not settled after {TAKEOFF_SETTLE_TIMEOUT_S:g} s "
                             f"(position error {err:.2f} m, speed {spd:.2f} m/s): going on")
-                self._next_phase(out, s, R, "take-off timeout")
+                self._next_phase(out, s, R, f"take-off timed out {err:.3f} m short")
         elif ph == "goto" and t >= self.settle_until_us:
-            self._next_phase(out, s, R, "start pose reached")
+            y, _ = C.tip_state(s.position_ned_m, s.velocity_ned_m_s, R, s.body_rates_frd_rad_s,
+                               self.d)
+            goal = self.task.start_tip_ned_m
+            err = math.sqrt(sum((a - b) ** 2 for a, b in zip(y, goal)))
+            if err <= POSE_TOLERANCE_M:
+                self._next_phase(out, s, R, f"start pose reached, tip {err:.3f} m off")
+            else:
+                self._event(out, "warning", "goto",
+                            f"t = {t * 1e-6:.3f} s: the tool tip is {err:.3f} m from "
+                            f"start_tip_ned_m after goto_duration_s: going on")
+                self._next_phase(out, s, R, f"goto timed out {err:.3f} m short")
         elif ph == "hold" and t - self.t_phase_us >= int(HOLD_AFTER_HYBRID_S * 1e6):
             self._next_phase(out, s, R)
         if self.phase in _HYBRID and not self.done:  # entered the hybrid law in this step
@@ -871,7 +902,14 @@ class OffboardCore:
             self.h_ref = _MinJerk3((dec.h_m, 0.0, 0.0), (self.task.retreat_distance_m, 0.0, 0.0),
                                    t, self.task.retreat_duration_s)
         if t - self.h_ref.t0_us >= int(self.task.retreat_duration_s * 1e6):
-            self._next_phase(out, s, R, "retreat complete")
+            short = self.task.retreat_distance_m - dec.h_m
+            if abs(short) <= POSE_TOLERANCE_M:
+                self._next_phase(out, s, R, f"retreat complete, h = {dec.h_m:.3f} m")
+            else:
+                self._event(out, "warning", "retreat",
+                            f"t = {t * 1e-6:.3f} s: h = {dec.h_m:.3f} m after retreat_duration_s "
+                            f"(retreat_distance_m = {self.task.retreat_distance_m:g} m)")
+                self._next_phase(out, s, R, f"retreat timed out {short:.3f} m short")
             return 0.0
         (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = self.h_ref.at(t)
         u_h = C.approach_u_h(dec, h_r, c.approach_kp, c.approach_kv, hd_r, hdd_r, self.m)

@@ -307,12 +307,16 @@ class Physics:
             j, code = int(row[K.EV_J]), int(row[K.EV_CODE])
             a, b, c = row[K.EV_VALUES:K.EV_VALUES + 3]
             if code == K.EV_COLL_BODY:
-                text = (f"body sphere touches the surface: h at the centre of mass {a:.3f} m < "
-                        f"arm radius {self.arm_radius_m:g} m")
+                # "collision: " / "hard landing: " start the STATUSTEXT the offboard aborts on
+                # (wirelog.wire.collision_reason); enough digits that the numbers disagree
+                text = (f"collision: body sphere touches the surface: h at the centre of mass "
+                        f"{a:.6f} m < arm radius {self.arm_radius_m:g} m "
+                        f"({(self.arm_radius_m - a) * 1e3:.3g} mm deep)")
             elif code == K.EV_COLL_GROUND:
-                text = "arm or body touches the ground"
+                text = "collision: arm or body touches the ground"
             elif code == K.EV_HARD:
-                text = f"touch-down at {a:.2f} m/s > {self.hard_landing_speed_m_s:g} m/s"
+                text = (f"hard landing: touch-down at {a:.2f} m/s > "
+                        f"{self.hard_landing_speed_m_s:g} m/s")
             elif code == K.EV_CONTACT:
                 text = f"tool tip touches the surface at ({a:.3f}, {b:.3f}, {c:.3f}) m NED"
             else:

@@ -213,3 +213,20 @@ def autopilot_version(_tel=None) -> tuple:
     # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2
     return (caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x4145524F,
             [0] * 18)
+
+
+# ---------------------------------------------------------------- collision reports
+COLLISION_TEXT_PREFIXES = ("collision: ", "hard landing: ")
+"""How the plant's collision events start their text (sitl_plant.physics: the body sphere or an
+arm end on the surface or the ground, a hard landing); STATUSTEXT carries the text, not the
+event's name."""
+
+
+def collision_reason(text: str):
+    """The abort reason ("collision: ...") of a whole STATUSTEXT text that reports a collision,
+    else None."""
+    if text.startswith(COLLISION_TEXT_PREFIXES[0]):
+        return text
+    if text.startswith(COLLISION_TEXT_PREFIXES[1]):
+        return "collision: " + text
+    return None
