@@ -23,7 +23,7 @@ from wirelog.log import merge, read_log  # noqa: E402
 JSON_KEYS = {"log", "log_complete", "cut_short", "run", "mission_parsed", "surface_kind",
              "duration_s", "start_s", "end_s", "samples", "phases", "contact", "force",
              "tangential", "attitude", "thrust", "events", "failsafes", "outcome", "completed",
-             "outcome_source", "verdict", "reasons", "thresholds", "link"}
+             "outcome_source", "verdict", "reasons", "thresholds", "link", "saturation"}
 
 
 def _review_json(capsys, path, *extra) -> dict:
@@ -97,7 +97,8 @@ def test_json_keys(good, capsys):
     assert s["link"] is None                 # a perfect link: nothing to say
     assert set(s["force"]) == {"desired_n", "steady_start_s", "steady_end_s", "samples",
                                "mean_n", "rms_error_n", "rms_error_pct", "max_abs_error_n",
-                               "truth_rms_error_n"}
+                               "truth_rms_error_n", "truth_rms_error_pct", "sensor_noise_n",
+                               "judged"}
     assert set(s["contact"]) == {"first_touch_s", "time_in_contact_s", "contact_losses",
                                  "switches_to_force", "switches_to_approach"}
     assert set(s["attitude"]) == {"max_tilt_deg", "max_tilt_t_s", "max_rate_rad_s",
@@ -121,7 +122,7 @@ def test_plots_written(good, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("kw, reason", [
-    ({"force_offset_n": 0.15}, "force RMS error 2.50 % of f_d > 2 %"),
+    ({"truth_offset_n": 0.15}, "true force RMS error 2.50 % of f_d > 2 %"),
     ({"tangential_offset_m": 0.006}, "tangential RMS error 6.00 mm > 5 mm"),
     ({"outcome": "aborted: tilt 71 deg"}, "not completed: aborted: tilt 71 deg"),
     ({"failsafe": True}, "1 failsafe event(s): failsafe"),
@@ -133,6 +134,48 @@ def test_verdict_fails_with_the_reason(tmp_path, capsys, kw, reason):
     assert s["verdict"] == "FAIL"
     assert reason in s["reasons"]
     assert len(s["reasons"]) == 1
+
+
+def test_the_force_bar_judges_the_true_force_not_the_sensor(tmp_path, capsys):
+    """issue 14: at f_d = 2 N, 0.05 N of sensor noise alone is 2.5 % of f_d. A sensor RMS of
+    2.5 % with the true force 0.33 % off passes; the sensor's numbers and noise are shown."""
+    path = tmp_path / "r.mcap"
+    synthlog.write_run(path, extras=False, force_offset_n=0.15, truth_offset_n=0.02)
+    s = _review_json(capsys, path)
+    f = s["force"]
+    assert f["rms_error_pct"] == pytest.approx(2.5, rel=1e-9)
+    assert f["truth_rms_error_pct"] == pytest.approx(100 * 0.02 / f["desired_n"], rel=1e-9)
+    assert f["judged"] == "truth" and f["sensor_noise_n"] == pytest.approx(0.05)
+    assert s["verdict"] == "PASS", s["reasons"]
+    assert main(["review", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "true force RMS error 0.0200 N (0.33 % of f_d) <- the verdict's bar" in out
+    assert "sensor noise [sensors] force_noise_n = 0.05 N (0.83 % of f_d)" in out
+    assert "verdict     PASS (true force RMS 0.33 % <= 2 %" in out
+
+
+def test_saturation_is_shown_only_when_the_log_has_it(good, capsys):
+    """The plant's saturation counters / events (issue 14): nothing said when absent."""
+    from types import SimpleNamespace
+
+    from aerotool.review.metrics import _saturation_summary
+    from aerotool.review.text import format_summary
+
+    s = _review_json(capsys, good[0])
+    assert s["saturation"] is None
+    assert main(["review", str(good[0])]) == 0
+    assert "saturation" not in capsys.readouterr().out
+    d = SimpleNamespace(counters={"/plant/counters": {"torque_saturated_y": 412,
+                                                      "torque_saturated_x": 0, "steps": 9}},
+                        events=[{"name": "torque_saturated", "t_s": 12.5},
+                                {"name": "torque_saturated", "t_s": 13.0},
+                                {"name": "contact", "t_s": 1.0}])
+    sat = _saturation_summary(d)
+    assert sat == {"counters": {"torque_saturated_y": 412}, "events": {"torque_saturated": 2},
+                   "first_event_s": 12.5}
+    s["saturation"] = sat
+    assert ("  saturation  torque_saturated_y 412, torque_saturated x2 (first event at 12.500 s)"
+            in format_summary(s).splitlines())
 
 
 def test_no_outcome_event_falls_back_to_the_last_phase(tmp_path, capsys):

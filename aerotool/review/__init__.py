@@ -16,8 +16,11 @@ Definitions
   phase starts. f_d's final value is its maximum over the force phase; the *steady window* is the
   force-phase samples where f_d has reached it (f_d >= final * (1 - 1e-6)).
 - Force error: f_h - f_d with f_h = `force_normal_n` (the sensor, as the controller saw it) over
-  the steady window; `truth_rms_error_n` is the same with the true normal force
-  n . f_e (/truth) over the steady window's time span.
+  the steady window; `truth_rms_error_n` (and `truth_rms_error_pct`, of f_d) is the same with the
+  true normal force n . f_e (/truth) over the steady window's time span (after the ramp). The
+  verdict's force bar judges the controller: the true force (`judged` = "truth"), or the sensor
+  when /truth has none (`judged` = "sensor"). The sensor's own noise ([sensors] force_noise_n,
+  `sensor_noise_n`) is shown beside it: at f_d = 2 N, 0.05 N of noise alone is 2.5 % of f_d.
 - Tangential error |q_l - q_d| over the force phase, in metres: plane (m, m) as is; sphere
   (polar, azimuth rad) -> (r dvt, r sin vt dvp); cylinder (azimuth rad, m) -> (r dvp, dz).
 - Time in contact: sum of the /truth sample intervals that start in contact. Contact losses:
@@ -30,8 +33,8 @@ Definitions
   done / ok / pass, e.g. "completed" vs "aborted: <reason>"); without one, from the last phase
   (completed only if it is "done" or the mission's final phase, the log is complete and no
   failsafe fired).
-- Verdict PASS when completed, no failsafe, and force RMS error <= 2 % of f_d and tangential
-  RMS <= 5 mm; otherwise FAIL with the reasons.
+- Verdict PASS when completed, no failsafe, and the (true) force RMS error <= 2 % of f_d and
+  tangential RMS <= 5 mm; otherwise FAIL with the reasons.
 
 JSON keys (times in s of simulated time; null when not available)
   log, log_complete (bool), cut_short (why the data ends early, or null),
@@ -41,7 +44,8 @@ JSON keys (times in s of simulated time; null when not available)
   contact {first_touch_s, time_in_contact_s, contact_losses, switches_to_force,
            switches_to_approach},
   force {desired_n, steady_start_s, steady_end_s, samples, mean_n, rms_error_n, rms_error_pct,
-         max_abs_error_n, truth_rms_error_n} | null,
+         max_abs_error_n, truth_rms_error_n, truth_rms_error_pct, sensor_noise_n,
+         judged ("truth" | "sensor" | null)} | null,
   tangential {rms_error_m, max_error_m, samples} | null,
   attitude {max_tilt_deg, max_tilt_t_s, max_rate_rad_s, max_rate_t_s},
   thrust {min_n, max_n, mean_n} | null,
@@ -51,6 +55,9 @@ JSON keys (times in s of simulated time; null when not available)
   verdict ("PASS" | "FAIL"), reasons [str], thresholds {force_rms_pct, tangential_rms_m},
   link (null on a perfect link) {up, down: {sent, lost, lost_pct, duplicated, reordered,
   delivered}, compensated_ms: the latency the offboard predicted over},
+  saturation (null when the log says nothing about it) {counters: the plant's non-zero counters
+  whose name contains "saturat", events: {torque_saturated | thrust_saturated: count},
+  first_event_s},
   plots [paths] (only with --plots).
 """
 

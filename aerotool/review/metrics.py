@@ -299,7 +299,10 @@ def summarize(d: RunData) -> dict:
         steady = np.isfinite(fd) & (fd >= fd_final * (1 - 1e-6)) & np.isfinite(fh)
         f = {"desired_n": _fin(fd_final), "steady_start_s": None, "steady_end_s": None,
              "samples": int(steady.sum()), "mean_n": None, "rms_error_n": None,
-             "rms_error_pct": None, "max_abs_error_n": None, "truth_rms_error_n": None}
+             "rms_error_pct": None, "max_abs_error_n": None, "truth_rms_error_n": None,
+             "truth_rms_error_pct": None,
+             "sensor_noise_n": float(m.sensors.force_noise_n) if m is not None else None,
+             "judged": None}
         if steady.any():
             err = fh[steady] - fd[steady]
             rms = float(np.sqrt(np.mean(err * err)))
@@ -313,6 +316,12 @@ def summarize(d: RunData) -> dict:
                 if fh_true is not None and np.isfinite(fh_true).any():
                     e2 = fh_true[np.isfinite(fh_true)] - fd_final
                     f["truth_rms_error_n"] = _fin(np.sqrt(np.mean(e2 * e2)))
+                    if fd_final:
+                        f["truth_rms_error_pct"] = _fin(100.0 * f["truth_rms_error_n"]
+                                                        / abs(fd_final))
+            # the bar judges the controller (the true force) when /truth has it, else the sensor
+            f["judged"] = "truth" if f["truth_rms_error_pct"] is not None else (
+                "sensor" if f["rms_error_pct"] is not None else None)
         s["force"] = f
 
     # tangential
@@ -343,6 +352,7 @@ def summarize(d: RunData) -> dict:
                     "mean_n": _fin(np.mean(thr))} if len(thr) else None)
 
     s["link"] = _link_summary(d)
+    s["saturation"] = _saturation_summary(d)
 
     # events, outcome, verdict
     s["events"] = _event_list(d.events)
@@ -373,11 +383,14 @@ def summarize(d: RunData) -> dict:
     f = s["force"]
     if f is None:
         reasons.append("no force phase in /offboard/status")
-    elif f["rms_error_pct"] is None:
+    elif f["judged"] is None:
         reasons.append("f_d never reached its final value with a valid f_h")
-    elif f["rms_error_pct"] > FORCE_RMS_PCT_MAX:
-        reasons.append(f"force RMS error {f['rms_error_pct']:.2f} % of f_d > "
+    elif f["judged"] == "truth" and f["truth_rms_error_pct"] > FORCE_RMS_PCT_MAX:
+        reasons.append(f"true force RMS error {f['truth_rms_error_pct']:.2f} % of f_d > "
                        f"{FORCE_RMS_PCT_MAX:g} %")
+    elif f["judged"] == "sensor" and f["rms_error_pct"] > FORCE_RMS_PCT_MAX:
+        reasons.append(f"force RMS error {f['rms_error_pct']:.2f} % of f_d > "
+                       f"{FORCE_RMS_PCT_MAX:g} % (sensor; no true force in /truth)")
     tg = s["tangential"]
     if f is not None and tg is None:
         reasons.append("no valid q_l / q_d in the force phase")
@@ -410,3 +423,23 @@ def _link_summary(d) -> dict | None:
     return out
 
 
+SATURATION_EVENTS = ("torque_saturated", "thrust_saturated")
+"""Events that say an actuator limit clipped a command (the plant's kernel, the offboard)."""
+
+
+def _saturation_summary(d) -> dict | None:
+    """Actuator saturation, when the log says anything about it (None otherwise): the plant's
+    counters whose name contains "saturat" (non-zero ones) and the events SATURATION_EVENTS
+    (count per name, the first time)."""
+    c = d.counters.get("/plant/counters") or {}
+    counters = {k: v for k, v in sorted(c.items())
+                if "saturat" in k and isinstance(v, (int, float)) and not isinstance(v, bool)
+                and v}
+    ev = [e for e in d.events if e["name"] in SATURATION_EVENTS]
+    if not counters and not ev:
+        return None
+    names: dict[str, int] = {}
+    for e in ev:
+        names[e["name"]] = names.get(e["name"], 0) + 1
+    return {"counters": counters, "events": names,
+            "first_event_s": ev[0]["t_s"] if ev else None}

@@ -77,10 +77,17 @@ def format_summary(s: dict, max_events: int = 40) -> str:
         L.append(f"  force       f_d {_fmt(f['desired_n'], '.3f', ' N')}; steady "
                  f"{_fmt(f['steady_start_s'], '.3f')} .. {_fmt(f['steady_end_s'], '.3f')} s "
                  f"({f['samples']} samples)")
-        L.append(f"              mean f_h {_fmt(f['mean_n'], '.3f', ' N')}, RMS error "
+        L.append(f"              true force RMS error {_fmt(f['truth_rms_error_n'], '.4f', ' N')} "
+                 f"({_fmt(f.get('truth_rms_error_pct'), '.2f', ' %')} of f_d)"
+                 + (" <- the verdict's bar" if f.get("judged") == "truth" else ""))
+        noise = f.get("sensor_noise_n")
+        fd = f["desired_n"]
+        noise_txt = ("" if noise is None else
+                     f"; sensor noise [sensors] force_noise_n = {noise:g} N"
+                     + (f" ({100.0 * noise / fd:.2f} % of f_d)" if fd else ""))
+        L.append(f"              sensor: mean f_h {_fmt(f['mean_n'], '.3f', ' N')}, RMS error "
                  f"{_fmt(f['rms_error_n'], '.4f', ' N')} ({_fmt(f['rms_error_pct'], '.2f', ' %')}"
-                 f" of f_d), max |error| {_fmt(f['max_abs_error_n'], '.4f', ' N')}; true force "
-                 f"RMS error {_fmt(f['truth_rms_error_n'], '.4f', ' N')}")
+                 f" of f_d), max |error| {_fmt(f['max_abs_error_n'], '.4f', ' N')}{noise_txt}")
     tg = s["tangential"]
     L.append("  tangential  " + ("n/a" if tg is None else
                                  f"RMS |q_l - q_d| {tg['rms_error_m'] * 1e3:.2f} mm, max "
@@ -105,6 +112,13 @@ def format_summary(s: dict, max_events: int = 40) -> str:
                          + (f", {x['reordered']} reordered" if x["reordered"] else ""))
         L.append("  link        faults: " + "; ".join(parts)
                  + f"; latency compensated {lk['compensated_ms']:g} ms")
+    sat = s.get("saturation")
+    if sat is not None:
+        bits = [f"{k} {v:g}" for k, v in sat["counters"].items()]
+        bits += [f"{k} x{n}" for k, n in sat["events"].items()]
+        first = sat.get("first_event_s")
+        L.append("  saturation  " + ", ".join(bits)
+                 + (f" (first event at {first:.3f} s)" if first is not None else ""))
     ev = s["events"]
     nwarn = sum(1 for e in ev if e["level"] == "WARNING")
     nerr = sum(1 for e in ev if e["level"] in ("ERROR", "FATAL"))
@@ -120,7 +134,9 @@ def format_summary(s: dict, max_events: int = 40) -> str:
                                            for e in fs)))
     L.append(f"  outcome     {s['outcome']}")
     if s["verdict"] == "PASS":
-        L.append(f"  verdict     PASS (force RMS {f['rms_error_pct']:.2f} % <= "
+        truth = f.get("judged") == "truth"
+        pct = f["truth_rms_error_pct"] if truth else f["rms_error_pct"]
+        L.append(f"  verdict     PASS ({'true ' if truth else ''}force RMS {pct:.2f} % <= "
                  f"{FORCE_RMS_PCT_MAX:g} %, tangential RMS {tg['rms_error_m'] * 1e3:.2f} mm <= "
                  f"{TANGENTIAL_RMS_M_MAX * 1e3:g} mm)")
     else:
