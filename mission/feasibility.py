@@ -247,15 +247,19 @@ def plan_duration_s(m):
 
 
 # ------------------------------------------------------------------ the pass
-def assess(m) -> list[Finding]:
-    """Every finding of the pass, impossible ones first (see the module doc)."""
+def assess(m, scope: str = "mission") -> list[Finding]:
+    """Every finding of the pass, impossible ones first (see the module doc).
+
+    scope "mission": everything (check, fly, offboard); "plant": what the plant alone needs
+    (`aerotool plant` flown by MAVSDK or QGroundControl follows no phase plan): magnitudes and
+    the start state."""
     out: list[Finding] = []
     bad = lambda keys, text: out.append(Finding(IMPOSSIBLE, keys, text))   # noqa: E731
     risky = lambda keys, text: out.append(Finding(RISKY, keys, text))      # noqa: E731
     v, c, t, p = m.vehicle, m.controller, m.task, m.plant
     d = tuple(m.tool.tip_offset_frd_m)
     w = v.mass_kg * G_M_S2
-    phases = t.phases
+    phases = t.phases if scope == "mission" else ()
     flies = bool(phases)
     pushes = "force" in phases
     touches = pushes or "approach" in phases
@@ -279,7 +283,7 @@ def assess(m) -> list[Finding]:
             f"switch itself off at its own target")
 
     # ---- hover
-    if flies or p.start == "hover":
+    if flies or (p.start == "hover" and scope == "mission"):
         ratio = v.max_thrust_n / w
         if v.max_thrust_n <= w:
             bad("[vehicle] max_thrust_n",
@@ -460,11 +464,11 @@ def assess(m) -> list[Finding]:
     return out
 
 
-def require_feasible(m, source: str | None = None) -> list[Finding]:
+def require_feasible(m, source: str | None = None, scope: str = "mission") -> list[Finding]:
     """Raise MissionError (one line: source, key(s), numbers) on the first impossible finding;
-    return the risky ones."""
+    return the risky ones. scope: see `assess`."""
     src = source or m.path or "<mission>"
-    found = assess(m)
+    found = assess(m, scope)
     for f in found:
         if f.level == IMPOSSIBLE:
             raise MissionError(f.line(src))

@@ -170,7 +170,7 @@ def _feasible(mission, who: str) -> None:
     from mission.feasibility import require_feasible, warning_lines
     from wirelog.lifeline import PARENT_ENV
 
-    found = require_feasible(mission)
+    found = require_feasible(mission, scope="plant")
     if not os.environ.get(PARENT_ENV):
         for line in warning_lines(found, mission.path or "<mission>"):
             print(f"aerotool {who}: {line}", file=sys.stderr)

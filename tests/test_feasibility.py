@@ -80,6 +80,17 @@ def test_each_impossible_case_is_one_line_naming_the_key_and_its_numbers(case):
     assert number in msg, msg
 
 
+def test_the_plant_alone_checks_only_what_it_flies():
+    """`aerotool plant` (MAVSDK, QGroundControl) follows no phase plan: the task's checks are
+    not its business, the start state is."""
+    short = parse_mission("[run]\nmax_duration_s = 0.5\n[surface]\npoint_ned_m = [30.0, 0, 0]\n")
+    assert F.require_feasible(short, scope="plant") == []
+    with pytest.raises(MissionError):
+        F.require_feasible(short)
+    with pytest.raises(MissionError, match="starts inside or touching"):
+        F.require_feasible(parse_mission(IMPOSSIBLE["starts_inside_a_sphere"][0]), scope="plant")
+
+
 def test_risky_is_a_warning_not_a_refusal():
     m = parse_mission("[vehicle]\nmax_thrust_n = 18.0\n", "low.toml")   # 1.22 x the weight
     found = F.require_feasible(m)
@@ -152,15 +163,19 @@ def test_check_warns_on_a_risky_mission_and_accepts_it(tmp_path):
     assert r.stdout.strip().endswith("ok (1 warning)")
 
 
-@pytest.mark.parametrize("command", ["fly", "plant", "offboard"])
-def test_fly_plant_and_offboard_refuse_it_before_anything_starts(tmp_path, command):
-    p = _write(tmp_path, "far", IMPOSSIBLE["surface_29_m_away"][0])
+@pytest.mark.parametrize("command, case, quote", [
+    ("fly", "surface_29_m_away", "29.300 m from the start tip"),
+    ("offboard", "surface_29_m_away", "29.300 m from the start tip"),
+    ("plant", "starts_inside_a_sphere", "the vehicle starts inside or touching the surface"),
+])
+def test_fly_plant_and_offboard_refuse_it_before_anything_starts(tmp_path, command, case, quote):
+    p = _write(tmp_path, case, IMPOSSIBLE[case][0])
     log = tmp_path / "run.mcap"
     r = subprocess.run(CLI + [command, str(p), "--log", str(log), "--quiet"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
-    assert "29.300 m from the start tip" in r.stderr
+    assert quote in r.stderr
     assert "Traceback" not in r.stderr
     assert not log.exists()
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
