@@ -120,6 +120,8 @@ def soak_mission_text(base_text: str, duration_s: float) -> tuple[str, str]:
         limit_s, expect = duration_s + RUN_GUARD_S, "completed"
     else:
         limit_s, expect = max(duration_s - ABORT_TAIL_S, 1.0), "time limit"
+        # the plan is longer than the limit on purpose (mission.feasibility refuses it otherwise)
+        text = _set_key(text, "run", "time_limit_ends_run", "true")
     text = _set_key(text, "run", "max_duration_s", repr(round(limit_s, 3)))
     try:
         m = parse_mission(text, "<soak mission>")

@@ -451,7 +451,11 @@ def assess(m, scope: str = "mission") -> list[Finding]:
         nominal, worst, parts = plan_duration_s(m)
         limit = m.run.max_duration_s
         detail = ", ".join(f"{ph} {s:.1f}" for ph, s in parts)
-        if nominal > limit:
+        if nominal > limit and m.run.time_limit_ends_run:
+            risky("[run] max_duration_s, time_limit_ends_run",
+                  f"{limit:g} s < the phase plan's nominal {nominal:.1f} s: the run limit ends "
+                  f"it, as asked")
+        elif nominal > limit:
             bad("[run] max_duration_s",
                 f"{limit:g} s < the phase plan's nominal {nominal:.1f} s ({detail} s): the run "
                 f"would be cut off")

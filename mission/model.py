@@ -304,6 +304,9 @@ class Run:
     """[run]: limits of one run."""
     max_duration_s: float = F(90.0, "simulated time after which the run is ended, s",
                               lo=0.0, lo_open=True)
+    time_limit_ends_run: bool = F(False, "the run is meant to end on max_duration_s (a soak or "
+                                         "timing run, benchmarks/soak.py): a phase plan longer "
+                                         "than it is then a warning, not a refusal")
     collision_aborts: bool = F(True, "a collision the plant reports (body sphere or arm end on "
                                      "the surface or the ground, a hard landing) aborts the "
                                      "mission into the failsafe (exit 1); false: it is only "

@@ -91,6 +91,13 @@ def test_the_plant_alone_checks_only_what_it_flies():
         F.require_feasible(parse_mission(IMPOSSIBLE["starts_inside_a_sphere"][0]), scope="plant")
 
 
+def test_a_run_meant_to_end_on_its_time_limit_is_warned_not_refused():
+    """benchmarks/soak.py's short smoke run ends on the limit on purpose."""
+    text = IMPOSSIBLE["plan_longer_than_the_run_limit"][0] + "time_limit_ends_run = true\n"
+    found = F.require_feasible(parse_mission(text))
+    assert [f.keys for f in found] == ["[run] max_duration_s, time_limit_ends_run"]
+
+
 def test_risky_is_a_warning_not_a_refusal():
     m = parse_mission("[vehicle]\nmax_thrust_n = 18.0\n", "low.toml")   # 1.22 x the weight
     found = F.require_feasible(m)
