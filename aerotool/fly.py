@@ -190,6 +190,9 @@ def run(args) -> int:
 
     mission_path = Path(args.mission) if args.mission else default_mission_path()
     mission = load_mission(mission_path)           # a bad file: one line, exit 2 (cli.py)
+    from mission.feasibility import require_feasible, warning_lines
+    for line in warning_lines(require_feasible(mission), str(mission_path)):   # impossible: exit 2
+        _say(f"aerotool fly: {line}")
     if not (args.speed > 0 and args.speed < float("inf")):
         raise UsageError(f"--speed: expected a factor > 0, got {args.speed:g}")
     if args.seed is not None and args.seed < 0:
@@ -330,7 +333,7 @@ def _finish(args, mission, out, parts_dir, parts, stats, interactive, code, plan
         return 128 + (signum or signal.SIGINT)
     if timed_out:
         return 1
-    if code == 0:
+    if code == 0 and summary.get("completed"):
         return 0
     watchdog = [e for e in summary.get("events", [])
                 if e.get("name") == "watchdog" and e.get("source") == "plant"]
