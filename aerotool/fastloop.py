@@ -161,7 +161,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
     number of physics events in EV of the last iteration)."""
     n_sub = int(L[L_NSUB])
     prate = np.int64(L[L_PRATE])
-    crate = np.int64(L[L_CRATE])
+    per = float((np.int64(n_sub) * 1_000_000) // prate)   # the control period, us
     for it in range(n_max):
         t = L[L_T]
         if t > L[L_LIMIT]:
@@ -311,9 +311,8 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
             R[PK.R_WFF + i] = A[A_WFF + i]
         nev = PK.period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, np.int64(L[L_J]), n_sub, prate)
         L[L_J] += n_sub
-        k = np.int64(L[L_K]) + 1
-        L[L_K] = k
-        t = float((k * 1_000_000) // crate)
+        L[L_K] = np.int64(L[L_K]) + 1
+        t = float((np.int64(L[L_J]) * 1_000_000) // prate)      # PlantCore.t_us_at(j)
         L[L_T] = t
         A[A_LANDED] = S[PK.S_LANDED]
         A[A_HM] = S[PK.S_H]
@@ -321,7 +320,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
             A[A_NRM + i] = S[PK.S_NORMAL + i]
         # ---- the plant's publish at the new t: EXTENDED_SYS_STATE at its 5 Hz schedule
         due = L[L_EXT_ND] if L[L_EXT_ND_OK] != 0.0 else t
-        if t >= due:
+        if t + per > due:                           # due before the next bundle: in this one
             L[L_EXT_LANDED] = A[A_LANDED]           # OFFBOARD, armed: ON_GROUND iff landed
             nxt = due + L[L_EXT_IV]
             L[L_EXT_ND] = nxt if nxt > t else t + L[L_EXT_IV]
@@ -506,9 +505,8 @@ class FastLoop:
         if n and not partial:
             # the last completed step's Output (the core's duplicate-sample answer); the
             # kernel's OUT still holds it
-            k = self.plant.k - 1
             ca.OUT[:] = self.OUT
-            ca.output(self.ctrl, (k * 1_000_000) // self.plant.control_rate_hz)
+            ca.output(self.ctrl, self.plant.t_us_at(self.plant._j - self.plant.n_sub))
         events = ph.decode_events(nev) if nev else ()
         return n, out, (self.rows[:n] if keep and n else None), events
 

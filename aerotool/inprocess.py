@@ -69,6 +69,7 @@ class _Wire:
     def __init__(self, plant, rounding: bool):
         self.rounding = rounding
         self.ext_interval_us = max(EXT_SYS_STATE_INTERVAL_US, plant.control_period_us)
+        self.period_us = plant.control_period_us
         tel = plant.telemetry()
         self.ext_landed = self._landed(tel)     # the boot bundle
         self.ext_next_us = tel.t_us + self.ext_interval_us
@@ -82,7 +83,7 @@ class _Wire:
             return
         t = tel.t_us
         due = t if self.ext_next_us is None else self.ext_next_us
-        if t >= due:
+        if t + self.period_us > due:          # due before the next bundle: in this one
             self.ext_landed = self._landed(tel)
             nxt = due + self.ext_interval_us
             self.ext_next_us = nxt if nxt > t else t + self.ext_interval_us
@@ -141,13 +142,32 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     from sitl_plant.core import PlantCore, accel_default
     from wirelog.faults import LinkFaults
 
+    from offboard.period import PeriodMeter
+    from sitl_plant.endpoint.streams import odometry_steps
+
     if LinkFaults(mission.link).active:
         raise ValueError("the mission's [link] faults live on the wire: fly it with `aerotool fly`"
                          " (the in-process run couples the cores over a perfect link)")
+    if not mission.sensors.force_sensor:
+        raise ValueError("[sensors] force_sensor = false: the offboard refuses to fly without "
+                         "its F/T sensor; `aerotool fly` shows that (the in-process run has none "
+                         "to miss)")
     if accel is None:
         accel = accel_default()
     plant = PlantCore(mission, seed=seed, accel=accel)
+    # the rate the offboard asks for, as the plant's API link grants it (capped at the EKF's),
+    # from the start: the two-process plant switches to it before its first step
+    c, p = mission.controller, mission.plant
+    plant.set_period_steps(odometry_steps(1e6 / c.telemetry_rate_hz, p.physics_rate_hz,
+                                          p.ekf_rate_hz))
+    hz = mission.sensors.force_sensor_rate_hz
+    if hz > 0 and int(round(1e6 / hz)) != plant.control_period_us:
+        raise ValueError("[sensors] force_sensor_rate_hz other than the control rate: the "
+                         "in-process run samples the F/T sensor once per period; fly it with "
+                         "`aerotool fly`")
     ctrl = OffboardCore(mission, accel=accel)
+    meter = PeriodMeter(c.telemetry_rate_hz)     # the client's measured control period
+    ctrl.set_period(meter.period_s)
     wire = _Wire(plant, wire_rounding)
     fast = None
     if accel and plant.accelerated and ctrl.accelerated and on_step is None and wire_rounding:
@@ -176,6 +196,10 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
                     for t_rec, tr, st in zip(times, truth, status):
                         recorder.record("/truth", t_rec * 1000, tr)
                         recorder.record("/offboard/status", t_rec * 1000, st)
+            if out is not None:          # the loop answered the current sample (partly)
+                meter.note_last(plant.t_us)
+            elif n:                      # ... or the one before it
+                meter.note_last(plant.t_us_at(plant._j - plant.n_sub))
             if evs:
                 for j, kind, text in evs:
                     plant.events.append(_physics_event(plant, j, kind, text))
@@ -188,6 +212,14 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
         if out is None:
             s = wire.sample(tel, Sample)
             if s is not None:
+                T = meter.add(s.t_us)
+                if T is not None:
+                    ctrl.set_period(T)
+                why = meter.warning()
+                if why is not None:
+                    res.events.append((t_us * 1e-6, "offboard", "warning", "telemetry_rate", why))
+                    if recorder is not None:
+                        recorder.event(t_us * 1000, "warning", "telemetry_rate", why)
                 out = ctrl.step(s)
         steps += 1
         truth = plant.truth()

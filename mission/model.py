@@ -166,14 +166,25 @@ class Sensors:
     force_bias_n: tuple[float, ...] = F((0.0, 0.0, 0.0), "constant force bias in the sensor frame "
                                                          "(body FRD), N", length=3)
     force_delay_s: float = F(0.0, "delay of the force/torque sensor, s", lo=0.0, hi=1.0)
+    force_sensor: bool = F(True, "the plant runs the F/T sensor as its own MAVLink device (own "
+                                 "UDP port, compid 158, TOOL_WRENCH); false: no sensor on the "
+                                 "wire (the offboard then refuses to fly, exit 1)")
+    force_sensor_rate_hz: float = F(0.0, "TOOL_WRENCH rate of the F/T sensor device, Hz (0 = one "
+                                         "sample per control period, i.e. the ODOMETRY rate the "
+                                         "offboard gets)", lo=0.0, hi=10000.0)
 
 
 @dataclass(frozen=True)
 class Plant:
     """[plant]: the simulated flight controller and integrator."""
     physics_rate_hz: int = F(1000, "fixed integration step rate (RK4), Hz", lo=100, hi=20000)
-    control_rate_hz: int = F(250, "setpoint / telemetry rate, Hz; divides physics_rate_hz",
-                             lo=10, hi=2000)
+    control_rate_hz: int = F(250, "control period of a PlantCore built on its own (tests), Hz; "
+                                  "divides physics_rate_hz. The MAVLink plant's period follows "
+                                  "the ODOMETRY interval its API link streams (PX4 ONBOARD "
+                                  "default 30 Hz, else what the offboard asks for: "
+                                  "[controller] telemetry_rate_hz)", lo=10, hi=2000)
+    ekf_rate_hz: float = F(100.0, "estimator output rate (1 / EKF2_PREDICT_US): ODOMETRY is "
+                                  "never streamed faster, Hz", lo=1.0, hi=20000.0)
     start: str = F("ground", "ground: landed and disarmed; hover: airborne at start_position",
                    choices=("ground", "hover"))
     start_position_ned_m: tuple[float, ...] = F((0.0, 0.0, 0.0), "start position of the centre of "
@@ -238,6 +249,9 @@ class Controller:
                                          "through u_d in the hybrid phases, 1/s (0 = the paper's "
                                          "laws; an addition, offboard.control.internal_damping)",
                                     lo=0.0)
+    telemetry_rate_hz: float = F(100.0, "ODOMETRY rate the offboard asks for "
+                                        "(SET_MESSAGE_INTERVAL); its control period is the "
+                                        "measured ODOMETRY interval, Hz", lo=1.0, hi=10000.0)
     latency_compensation: bool = F(True, "predict each telemetry sample forward over the "
                                          "setpoint latency measured with TIMESYNC (0 on a perfect "
                                          "lockstep link: nothing then changes; offboard.predictor)")

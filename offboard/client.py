@@ -57,10 +57,14 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
-UNREAD_STREAMS = (31, 32, 1, 250, 83)
+UNREAD_STREAMS = (31, 32, 1, 83, 105, 242)
 """Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
-offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS, DEBUG_VECT,
-ATTITUDE_TARGET. The plant's GCS link still streams them (and they are in the log from there)."""
+offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS,
+ATTITUDE_TARGET, HIGHRES_IMU, HOME_POSITION (PX4's ONBOARD set). The plant's GCS link still
+streams most of them (and they are in the log from there)."""
+SENSOR_WAIT_S = 3.0          # wall: the F/T sensor's HEARTBEAT or TOOL_WRENCH must come by then
+HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awaited this long
+SENSOR_PORT_OFFSET = px4.FT_CLIENT_PORT - px4.CLIENT_API_PORT   # the sensor's port: ours + 1000
 
 
 MAX_TIME_US = wire.MAX_TIME_US     # the wire rules (validity, quaternion repair): wirelog.wire
@@ -146,6 +150,7 @@ class _Link:
     bad_since_wall: float | None = None   # first rejected ODOMETRY since the last valid one
     bad_odometry_run: int = 0             # rejected ODOMETRY samples since the last valid one
     last_step_t_us: int = -1
+    sensor_heard_wall: float = 0.0        # the F/T sensor's last HEARTBEAT / TOOL_WRENCH (wall)
     statustexts: list = field(default_factory=list)
 
 
@@ -153,7 +158,8 @@ class OffboardClient:
     """One offboard session over UDP. `run()` returns the process exit code."""
 
     def __init__(self, mission, *, connect: str = "udpin:0.0.0.0:14540", recorder=None,
-                 progress=None, signing_key: bytes | None = None):
+                 progress=None, signing_key: bytes | None = None,
+                 sensor_connect: str | None = None):
         from offboard.core import OffboardCore
         from wirelog import dialect
 
@@ -185,6 +191,30 @@ class OffboardClient:
                                  struct.pack("ll", 0, int(RECV_TIMEOUT_S * 1e6)))
         except (OSError, AttributeError, struct.error):
             self.sock.settimeout(RECV_TIMEOUT_S)
+        # the F/T sensor: its own device, its own socket (read without blocking before each
+        # control step: on loopback its datagram for t_k is in before the autopilot's t_k bundle)
+        if sensor_connect is None:
+            shost, sport = host, port + SENSOR_PORT_OFFSET
+        else:
+            shost, sport = parse_connect(sensor_connect)
+        self._sensor_listen = (shost, sport)
+        self.sensor_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sensor_sock.bind((shost, sport))
+        except OSError as e:
+            self.sock.close()
+            self.sensor_sock.close()
+            raise LinkError(f"cannot listen for the force sensor on {shost}:{sport}: "
+                            f"{e.strerror}") from None
+        self.sensor_sock.setblocking(False)
+        self.sensor_mav = self.mav_mod.MAVLink(None, srcSystem=px4.OFFBOARD_SYSID,
+                                               srcComponent=px4.OFFBOARD_COMPID)
+        self.sensor_mav.robust_parsing = True
+        self.sensor_peer = None                  # the sensor device's address, once heard
+        from offboard.period import PeriodMeter
+        self.meter = PeriodMeter(mission.controller.telemetry_rate_hz)
+        self.core.set_period(self.meter.period_s)
+        self.interval_requests: list[int] = []   # message ids of the SET_MESSAGE_INTERVALs sent
         self.peer = None
         self.link = _Link()
         self.outbox: list[bytes] = []
@@ -194,7 +224,7 @@ class OffboardClient:
         self.outcome_t_us: int | None = None     # sample time of the outcome
         self.left_offboard_t_us: int | None = None   # after an abort: the failsafe mode seen
         self.last_hold_req_us = -10**12
-        self.control_period_us = 1_000_000 // mission.plant.control_rate_hz
+        self.control_period_us = int(round(1e6 / mission.controller.telemetry_rate_hz))
         self.max_t_us = int(mission.run.max_duration_s * 1e6)
         self.last_hb_sent_t_us = -10**12
         self.rates_requested = False
@@ -202,7 +232,8 @@ class OffboardClient:
         self.counters = {"packets_in": 0, "bad_packets": 0, "bad_telemetry": 0,
                          "stale_telemetry": 0, "timesync_answers": 0,
                          "foreign_datagrams": 0, "setpoints_out": 0,
-                         "commands_out": 0, "datagrams_pymavlink": 0}
+                         "commands_out": 0, "datagrams_pymavlink": 0,
+                         "sensor_datagrams": 0, "sensor_foreign_datagrams": 0}
         # the hot path (unsigned links): wirelog.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
         # SET_ATTITUDE_TARGET with pymavlink's exact bytes; anything else goes through pymavlink
         m = self.mav_mod
@@ -271,12 +302,12 @@ class OffboardClient:
     def _request_rates(self) -> None:
         """Ask for what the controller needs at the control rate (PX4 honours these per link)."""
         m = self.mav_mod
-        interval_us = float(self.control_period_us)
+        interval_us = 1e6 / self.mission.controller.telemetry_rate_hz
         for msg_id, interval in ((m.MAVLINK_MSG_ID_ODOMETRY, interval_us),
-                                 (m.MAVLINK_MSG_ID_TOOL_WRENCH, interval_us),
                                  (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, float(wire.EXT_SYS_STATE_INTERVAL_US)),
                                  *((mid, -1.0) for mid in UNREAD_STREAMS)):
             self._command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval), "rates")
+            self.interval_requests.append(msg_id)
         self.rates_requested = True
 
     # ---------------------------------------------------------------- receiving
@@ -291,8 +322,6 @@ class OffboardClient:
         lk = self.link
         if t == "ODOMETRY":
             self._odometry(msg)
-        elif t == "TOOL_WRENCH":
-            self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
         elif t == "HEARTBEAT":
             if msg.get_srcComponent() != px4.PLANT_COMPID:
                 return
@@ -304,6 +333,10 @@ class OffboardClient:
         elif t == "EXTENDED_SYS_STATE":
             lk.landed = wire.is_landed(msg.landed_state)
         elif t == "COMMAND_ACK":
+            if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and self.interval_requests:
+                mid = self.interval_requests.pop(0)     # answered in order (PX4: synchronously)
+                if mid == self.mav_mod.MAVLINK_MSG_ID_ODOMETRY and msg.result != 0:
+                    self.meter.refused = True            # said once the rate is measured
             label = self.pending_cmd.pop(msg.command, None)
             if label and msg.result != 0 and label != "rates":
                 reason = lk.statustexts[-1] if lk.statustexts else ""
@@ -341,10 +374,9 @@ class OffboardClient:
                 if codec.check(raw, self._odo_extra):
                     self._fast_odometry(sysid, payload)
                     continue
-            elif mid == 60150:
-                if codec.check(raw, self._wrench_extra):
-                    self._fast_wrench(sysid, payload)
-                    continue
+            elif mid == 60150:             # the autopilot never carries the F/T sensor
+                self.counters["packets_in"] += 1
+                continue
             elif mid not in _READ_IDS:
                 sp = codec.spec_by_id(mid)
                 if sp is not None and codec.check(raw, sp.extra):
@@ -399,6 +431,82 @@ class OffboardClient:
         ts, f0, f1, f2, t0, t1, t2 = _WRENCH.unpack(payload)
         self._wrench_sample(ts, (f0, f1, f2), (t0, t1, t2))
 
+    # ---------------------------------------------------------------- the F/T sensor
+    def _drain_sensor(self) -> None:
+        """Every datagram waiting on the sensor socket (non-blocking)."""
+        sk = self.sensor_sock
+        while True:
+            try:
+                data, addr = sk.recvfrom(65535)
+            except (BlockingIOError, InterruptedError, socket.timeout):
+                return
+            except OSError:
+                return
+            self._sensor_datagram(data, addr)
+
+    def _sensor_datagram(self, data: bytes, addr) -> None:
+        """One datagram from the sensor socket. The client locks onto the address of the first
+        one carrying the sensor's HEARTBEAT (sysid 1, compid 158) or a TOOL_WRENCH from sysid 1
+        (as it locks onto the autopilot); others are dropped unparsed (sensor_foreign_datagrams)."""
+        if self.sensor_peer is not None and addr != self.sensor_peer:
+            self.counters["sensor_foreign_datagrams"] += 1
+            return
+        self.counters["sensor_datagrams"] += 1
+        heard = False
+        packets = split(data)
+        if packets is not None:
+            for mid, sysid, comp, payload, raw in packets:
+                if mid == 60150 and self.codec.check(raw, self._wrench_extra):
+                    if sysid == px4.FT_SENSOR_SYSID:
+                        self._fast_wrench(sysid, payload)
+                        heard = True
+                elif mid == 0 and sysid == px4.FT_SENSOR_SYSID and comp == px4.FT_SENSOR_COMPID:
+                    sp = self.codec.spec_by_id(0)
+                    if sp is not None and self.codec.check(raw, sp.extra):
+                        heard = True
+        else:
+            mav = self.sensor_mav
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - malformed input never stops the client
+                self.counters["bad_packets"] += 1
+                msgs = []
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = 8
+            for msg in msgs:
+                t = msg.get_type()
+                if msg.get_srcSystem() != px4.FT_SENSOR_SYSID:
+                    continue
+                if t == "TOOL_WRENCH":
+                    self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
+                    heard = True
+                elif t == "HEARTBEAT" and msg.get_srcComponent() == px4.FT_SENSOR_COMPID:
+                    heard = True
+        if heard:
+            self.link.sensor_heard_wall = time.monotonic()
+            if self.sensor_peer is None:
+                self.sensor_peer = addr
+
+    def _no_sensor(self) -> None:
+        """No F/T sensor: no approach. The vehicle is put in (or left in) Hold, then one line."""
+        port = self._sensor_listen[1]
+        if self.peer is not None:
+            self._request("hold")
+            self._flush()
+            t0 = time.monotonic()
+            while self.link.mode != "HOLD" and time.monotonic() - t0 < HOLD_CONFIRM_S:
+                try:
+                    data, addr = self.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError, socket.timeout, OSError):
+                    continue
+                if addr == self.peer:
+                    self._receive(data)
+        raise LinkError(f"no force sensor: no HEARTBEAT or TOOL_WRENCH from the F/T sensor "
+                        f"(sysid {px4.FT_SENSOR_SYSID}, compid {px4.FT_SENSOR_COMPID}) on UDP "
+                        f"{port} within {SENSOR_WAIT_S:g} s; no approach, the vehicle is left in "
+                        f"{self.link.mode or 'its mode'}")
+
     def _wrench_sample(self, time_usec, f, tq) -> None:
         lk = self.link
         if wire.wrench_ok(time_usec, f, tq):
@@ -441,6 +549,13 @@ class OffboardClient:
             stats.lap("decode")
         s = self._sample()
         self.link.last_step_t_us = s.t_us
+        T = self.meter.add(s.t_us)
+        if T is not None:                          # the control period is what ODOMETRY gets
+            self._set_period(T)
+        why = self.meter.warning()
+        if why is not None:
+            self._event("warning", "telemetry_rate", why)
+            print(f"aerotool offboard: {why}", file=sys.stderr)
         pred = self.predictor
         steps = self.latency.steps if pred is not None else 0
         if 0 < steps * self.control_period_us <= MAX_PREDICT_S * 1e6:
@@ -499,6 +614,13 @@ class OffboardClient:
         elif self.outcome is not None and self.outcome != "completed":
             self._abort_tail(s, out)
 
+    def _set_period(self, T_s: float) -> None:
+        self.core.set_period(T_s)
+        self.control_period_us = per = int(round(T_s * 1e6))
+        self.latency.period_us = per
+        if self.predictor is not None:
+            self.predictor.period_us = per
+
     def _abort_tail(self, s, out) -> None:
         """After an abort: the "hold" request must get through (a lossy link may eat it or its
         answer), and then the client stays ABORT_TAIL_S so the log shows the failsafe mode."""
@@ -540,6 +662,11 @@ class OffboardClient:
                                     f"(last sample t = {lk.last_step_t_us / 1e6:.3f} s)")
             elif now - start > 30.0:
                 raise LinkError("no autopilot HEARTBEAT within 30 s: is the plant running?")
+            if not lk.sensor_heard_wall:
+                self._drain_sensor()
+                if not lk.sensor_heard_wall and lk.last_heard_wall \
+                        and now - start > SENSOR_WAIT_S:
+                    self._no_sensor()
             if lk.bad_since_wall is not None and now - lk.bad_since_wall > TELEMETRY_INVALID_S:
                 raise LinkError(f"telemetry invalid: no valid ODOMETRY for "
                                 f"{TELEMETRY_INVALID_S:g} s, {lk.bad_odometry_run} rejected "
@@ -592,6 +719,10 @@ class OffboardClient:
             self.peer = addr
         o = lk.odometry
         if o is not None and int(o.time_usec) > lk.last_step_t_us:
+            self._drain_sensor()      # the F/T sample of this period came first (own socket)
+            if not lk.sensor_heard_wall:
+                self._flush()
+                return                # no sensor (yet): nothing is flown without it
             if not self.rates_requested and lk.seen_autopilot:
                 self._request_rates()
             self._control_step()
@@ -619,6 +750,7 @@ class OffboardClient:
 
     def close(self) -> None:
         self.sock.close()
+        self.sensor_sock.close()
 
 
 def install_stop_handlers(client: OffboardClient) -> None:
@@ -637,11 +769,12 @@ def install_stop_handlers(client: OffboardClient) -> None:
     watch_parent(lambda: setattr(client, "hangup", True))
 
 
-def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None) -> int:
+def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None,
+              sensor_connect: str | None = None) -> int:
     """Run one offboard session; user-facing failures become one line on stderr and exit 1."""
     try:
         client = OffboardClient(mission, connect=connect, recorder=recorder, progress=progress,
-                                signing_key=signing_key)
+                                signing_key=signing_key, sensor_connect=sensor_connect)
     except LinkError as e:
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1

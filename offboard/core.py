@@ -365,6 +365,15 @@ class OffboardCore:
     def accelerated(self) -> bool:
         return self._accel is not None
 
+    def set_period(self, T_s: float) -> None:
+        """The control period T, s (the rate contract's T): the offboard sets the measured
+        ODOMETRY interval here (offboard.period); default 1 / [plant] control_rate_hz."""
+        self.T = float(T_s)
+        self.T_us = int(round(1e6 * self.T))
+        if self._accel is not None:          # the compiled step's copy (CtrlAccel's CP)
+            from .kernels import P_T
+            self._accel.P[P_T] = self.T
+
     def sync(self) -> None:
         """Bring the attributes up to date after compiled steps (see the class doc)."""
         if self._accel is not None:

@@ -10,6 +10,9 @@ def add_arguments(p) -> None:
     p.add_argument("--connect", default=None,
                    help="where to listen for the autopilot (default udpin:0.0.0.0:14540, "
                         "+N with --instance N)")
+    p.add_argument("--sensor", default=None,
+                   help="where to listen for the F/T sensor device (default: the --connect port "
+                        "+ 1000, udpin:0.0.0.0:15540 for instance 0)")
     p.add_argument("--instance", type=int, default=0, help="PX4 SITL instance offset for ports")
     p.add_argument("--log", default=None, help="write this process's MCAP log part here")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -48,6 +51,15 @@ def run(args) -> int:
     except ValueError as e:
         msg = str(e) if args.connect else f"--instance {args.instance}: {e}"
         raise UsageError(msg) from None
+    sensor = getattr(args, "sensor", None)
+    if sensor is not None:
+        try:
+            parse_connect(sensor)
+        except ValueError as e:
+            raise UsageError(str(e).replace("--connect", "--sensor")) from None
+    elif parse_connect(connect)[1] + 1000 > 65535:
+        raise UsageError(f"--connect {connect}: the sensor port (+1000) is past 65535; "
+                         f"give --sensor")
     key = load_key(args.signing_key, mission)
     recorder = None
     if args.log:
@@ -61,7 +73,7 @@ def run(args) -> int:
         progress = progress_printer()
     try:
         return main_loop(mission, connect=connect, recorder=recorder, progress=progress,
-                         signing_key=key)
+                         signing_key=key, sensor_connect=sensor)
     finally:
         if progress is not None:
             sys.stderr.write("\n")

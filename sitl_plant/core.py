@@ -5,7 +5,8 @@ time `t_us` (int microseconds since boot). Per `[plant] start`: "ground" boots l
 disarmed in POSCTL at start_position with the centre of mass on the landing gear
 (z = -landing_gear_height_m); "hover" boots armed in HOLD at start_position (a test start).
 
-One control period (`step()`): the autopilot's `update` (mode logic, failsafes, position control
+One control period (`step()`, n_sub physics steps; `set_period_steps` changes n_sub between
+steps, t_us is always the time of the physics steps done): the autopilot's `update` (mode logic, failsafes, position control
 or the offboard setpoint) at t_k, then physics_rate/control_rate physics steps, each with the rate
 loop on the latest gyro and tool-sensor sample, the IMU and the force/torque sensor sampled after
 every physics step; the state estimate is taken at t_{k+1}. Setpoints and commands arrive between
@@ -164,6 +165,21 @@ class PlantCore:
                  se.BUF.copy(), se.BI.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
                  self.physics_rate_hz)
 
+    def set_period_steps(self, n_sub: int) -> None:
+        """Make the control period n_sub physics steps from the next `step()` on (the MAVLink
+        plant follows the ODOMETRY interval of its API link: sitl_plant.endpoint.streams). The
+        autopilot's per-period logic (the w_d ramp, omegadot_ff = delta / T) takes the new T."""
+        n_sub = max(1, int(n_sub))
+        if n_sub == self.n_sub:
+            return
+        pr = self.physics_rate_hz
+        self.n_sub = n_sub
+        self.control_rate_hz = pr // n_sub if pr % n_sub == 0 else pr / n_sub
+        self.control_period_us = (n_sub * 1_000_000) // pr
+        ap = self.autopilot
+        ap.n_sub = n_sub
+        ap.control_period_s = n_sub / pr
+
     @property
     def accelerated(self) -> bool:
         """Whether the kernels are compiled (and the core may be fused, see the class doc)."""
@@ -255,7 +271,7 @@ class PlantCore:
                                          text, kind))
         self._j += self.n_sub
         self.k += 1
-        self.t_us = (self.k * 1_000_000) // self.control_rate_hz
+        self.t_us = self.t_us_at(self._j)
         self.counters["steps"] += 1
         S = ph.S
         ap.R[K.R_LANDED] = S[K.S_LANDED]                   # ap.landed = ph.landed

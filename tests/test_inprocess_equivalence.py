@@ -44,7 +44,7 @@ def test_fly_and_fly_in_process_give_the_same_truth_and_status(wall, two_process
     # the plant logs /truth after each step (t_1 .. t_end + T), the in-process run before each
     # (t_0 .. t_end): they share every step but the first and the last
     common = sorted(set(truth1) & set(truth2))
-    assert len(common) == len(truth1) - 1 == len(truth2) - 1 > 8000
+    assert len(common) == len(truth1) - 1 == len(truth2) - 1 > 3000     # 34 s at 100 Hz
     assert [truth1[t] for t in common] == [truth2[t] for t in common]
     # the controller answered the same samples with the same numbers (JSON: NaN as null)
     assert set(status1) == set(status2)

@@ -80,6 +80,11 @@ def _client_and_packer():
                        connect=f"udpin:127.0.0.1:{px4.CLIENT_API_PORT + n}")
     m = dialect.module()
     plant = m.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
+    # the F/T sensor device is there (the client answers nothing without it)
+    sensor = m.MAVLink(None, srcSystem=px4.FT_SENSOR_SYSID, srcComponent=px4.FT_SENSOR_COMPID)
+    c._sensor_datagram(m.MAVLink_heartbeat_message(0, 8, 0, 0, 4, 3).pack(sensor),
+                       ("127.0.0.1", 11))
+    assert c.link.sensor_heard_wall > 0 and c.sensor_peer == ("127.0.0.1", 11)
     return c, m, plant
 
 

@@ -25,7 +25,9 @@ from wirelog import dialect, px4
 mav_mod = dialect.module()
 BASE = load_mission(default_mission_path())
 HOVER_NORM = BASE.vehicle.mass_kg * G_M_S2 / BASE.vehicle.max_thrust_n
-PERIOD_US = 1_000_000 // BASE.plant.control_rate_hz
+# the plant's period: its API link's ODOMETRY interval, PX4's ONBOARD default 30 Hz rounded to
+# whole physics steps (33 ms) until a client asks for another (tests/test_telemetry.py)
+PERIOD_US = 33_000
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -160,7 +162,7 @@ def test_heartbeat_looks_like_px4_sitl():
         # about 1 Hz of simulated time: the next one 1 s of ODOMETRY later
         nxt, seen = cl.until(lambda m: m.get_type() == "HEARTBEAT", timeout=2.5)
         odo = [m.time_usec for m in seen if m.get_type() == "ODOMETRY"]
-        assert nxt is not None and len(odo) > 100
+        assert nxt is not None and len(odo) > 25
         assert odo[-1] - odo[0] == pytest.approx(1_000_000, abs=2 * PERIOD_US)
 
 
@@ -174,9 +176,11 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
         stamps = [m.time_usec for m in odo]
         assert all(b - a == PERIOD_US for a, b in zip(stamps, stamps[1:]))
         span_s = (stamps[-1] - stamps[0]) * 1e-6
-        for name, hz in (("TOOL_WRENCH", 250), ("HIGHRES_IMU", 250), ("ATTITUDE_QUATERNION", 50),
-                         ("LOCAL_POSITION_NED", 50), ("SYS_STATUS", 5), ("EXTENDED_SYS_STATE", 5),
-                         ("DEBUG_VECT", 10), ("ATTITUDE_TARGET", 10)):
+        per_hz = 1e6 / PERIOD_US           # at most one of each per period's bundle
+        for name, hz in (("HIGHRES_IMU", per_hz), ("ATTITUDE_QUATERNION", per_hz),
+                         ("LOCAL_POSITION_NED", per_hz), ("SYS_STATUS", 5),
+                         ("EXTENDED_SYS_STATE", 5), ("ATTITUDE_TARGET", 10),
+                         ("TOOL_WRENCH", 0), ("DEBUG_VECT", 0)):     # PX4's ONBOARD set
             count = sum(1 for m in seen if m.get_type() == name)
             assert count == pytest.approx(hz * span_s, abs=2), name
         o = odo[-1]
@@ -184,10 +188,6 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
                                                   mav_mod.MAV_FRAME_BODY_FRD)
         assert o.z == pytest.approx(srv.core.home_ned_m[2], abs=1e-3)
         assert list(o.q) == pytest.approx([1.0, 0.0, 0.0, 0.0], abs=1e-3)
-        w = [m for m in seen if m.get_type() == "TOOL_WRENCH"][-1]
-        assert w.time_usec % 1000 == 0 and len(w.force) == 3
-        dv = [m for m in seen if m.get_type() == "DEBUG_VECT"][-1]
-        assert dv.name == "TOOL_F"
         es = [m for m in seen if m.get_type() == "EXTENDED_SYS_STATE"][-1]
         assert es.landed_state == mav_mod.MAV_LANDED_STATE_ON_GROUND
 
@@ -320,14 +320,14 @@ def test_set_message_interval_changes_a_rate_per_link():
         cl.datagram(0.1)
         assert odometry_stamps(0.4) == []
         assert cl.command(511, float(mav_mod.MAVLINK_MSG_ID_ODOMETRY), 0.0)[0].result == 0
-        s = odometry_stamps(0.4)
+        s = odometry_stamps(1.0)
         assert len(s) > 20 and all(b - a == PERIOD_US for a, b in zip(s, s[1:]))
         # the GCS link's rates are its own
         assert srv.gcs.intervals[mav_mod.MAVLINK_MSG_ID_ODOMETRY] == 0
         # 510 reports the interval
         ack, _ = cl.command(510, float(mav_mod.MAVLINK_MSG_ID_HIGHRES_IMU))
         mi, _ = cl.until(lambda m: m.get_type() == "MESSAGE_INTERVAL")
-        assert ack.result == 0 and mi.interval_us == 4000
+        assert ack.result == 0 and mi.interval_us == 20_000           # ONBOARD: 50 Hz
 
 
 def test_gcs_link_streams_to_14550_and_replies_to_the_peer():
@@ -432,7 +432,7 @@ def test_lockstep_falls_back_to_real_time_and_comes_back():
         assert msg is not None and msg.get_type() == "STATUSTEXT"
         assert srv.all_counters["lockstep_fallbacks"] == 1
         cl.drain(0.4)
-        assert srv.core.t_us > t_stop + 50 * PERIOD_US          # time runs on without setpoints
+        assert srv.core.t_us > t_stop + 5 * PERIOD_US           # time runs on without setpoints
         # answering the latest sample brings lockstep back
         for _ in range(20):
             odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)
@@ -454,9 +454,9 @@ def test_offboard_loss_is_met_even_when_the_lockstep_offboard_dies():
     with serve(m, lockstep=True) as (srv, cl, n):
         odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
         t = odo.time_usec
-        for k in range(int(1.2 * 250)):
+        for k in range(int(1.2e6 / PERIOD_US)):
             extra = []
-            if k == 260:
+            if k == int(1.04e6 / PERIOD_US):
                 extra = [mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0)]
             cl.send(cl.setpoint(t // 1000), *extra)
             odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)
@@ -519,7 +519,8 @@ def test_no_recorder_no_logging_and_counters_add_up():
         assert c["steps"] == 20 and c["setpoints_accepted"] == 20
         assert c["packets_in"] == 20 and c["datagrams_in"] == 20
         assert c["packets_out"] > 60
-        assert 21 <= c["datagrams_out"] <= 2 * 21           # API: one per step (+ boot); GCS: when due
+        # API and the F/T sensor: one per step (+ boot); GCS: when due
+        assert 2 * 21 <= c["datagrams_out"] <= 3 * 21
 
 
 def test_signing_drops_unsigned_packets_except_heartbeat():

@@ -9,12 +9,20 @@ from __future__ import annotations
 # identities
 PLANT_SYSID, PLANT_COMPID = 1, 1            # AUTOPILOT1
 OFFBOARD_SYSID, OFFBOARD_COMPID = 1, 191    # ONBOARD_COMPUTER
+FT_SENSOR_SYSID, FT_SENSOR_COMPID = 1, 158  # the F/T sensor driver on the companion computer:
+#                                             MAV_COMP_ID_PERIPHERAL (generic peripheral)
+FT_SENSOR_MAV_TYPE = 0                      # MAV_TYPE_GENERIC (MAVLink has no force-sensor type)
 
 # ports of PX4 SITL instance 0; instance N adds N to each
 PLANT_API_PORT = 14580        # plant binds
 CLIENT_API_PORT = 14540       # plant sends to, offboard / MAVSDK listen
 PLANT_GCS_PORT = 18570        # plant binds
 GCS_PORT = 14550              # plant sends to, QGroundControl listens
+# The F/T sensor device (ours, not PX4's: on a real vehicle the sensor is wired to the companion
+# computer): the API link's pair + 1000, beside PX4 SITL's 14580/14540, 18570/14550,
+# 14280/14030 (camera) and 13030/13280 (gimbal); instance N adds N like the others.
+FT_SENSOR_PORT = 15580        # the sensor device binds (it receives nothing it needs)
+FT_CLIENT_PORT = 15540        # the sensor device sends to, the offboard listens
 
 # (main, sub) per mode name
 MODES = {
@@ -62,12 +70,13 @@ def mode_of_set_mode(param2: float, param3: float) -> str | None:
     return None
 
 
-PORT_BASES = (PLANT_API_PORT, CLIENT_API_PORT, PLANT_GCS_PORT, GCS_PORT)
+PORT_BASES = (PLANT_API_PORT, CLIENT_API_PORT, PLANT_GCS_PORT, GCS_PORT, FT_SENSOR_PORT,
+              FT_CLIENT_PORT)
 
 
 def ports_free(instance: int) -> bool:
-    """Whether the four UDP ports of a SITL instance can be bound now (the client API port on
-    0.0.0.0, as the offboard and MAVSDK bind it; the others on loopback)."""
+    """Whether the six UDP ports of a SITL instance can be bound now (the client API port on
+    0.0.0.0, and the F/T client port on 0.0.0.0, as the offboard and MAVSDK bind them; the others on loopback)."""
     import socket
 
     socks = []
@@ -75,7 +84,8 @@ def ports_free(instance: int) -> bool:
         for base in PORT_BASES:
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             socks.append(s)
-            s.bind(("0.0.0.0" if base == CLIENT_API_PORT else "127.0.0.1", base + instance))
+            s.bind(("0.0.0.0" if base in (CLIENT_API_PORT, FT_CLIENT_PORT) else "127.0.0.1",
+                    base + instance))
         return True
     except OSError:
         return False

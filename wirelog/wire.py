@@ -25,7 +25,8 @@ from wirelog import px4
 __all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US", "SETPOINT_TYPE_MASK", "f32", "unit",
            "odometry_ok", "wrench_ok", "is_landed", "armed", "setpoint_fields",
            "setpoint_usable", "received_setpoint", "received_odometry", "received_wrench",
-           "heartbeat", "sys_status", "extended_sys_state", "tool_wrench", "highres_imu",
+           "heartbeat", "sensor_heartbeat", "sys_status", "extended_sys_state", "tool_wrench",
+           "highres_imu",
            "attitude_quaternion", "local_position_ned", "debug_vect", "attitude_target",
            "odometry", "home_position", "autopilot_version"]
 
@@ -142,6 +143,12 @@ def received_setpoint(fields) -> tuple:
 def heartbeat(tel) -> tuple:
     """HEARTBEAT: quadrotor, PX4, base / custom mode, system status, MAVLink 2 (version 3)."""
     return (2, 12, tel.base_mode, tel.custom_mode, tel.system_status, 3)
+
+
+def sensor_heartbeat() -> tuple:
+    """HEARTBEAT of the F/T sensor device (sysid 1, compid 158 MAV_COMP_ID_PERIPHERAL):
+    MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID (8), no modes, ACTIVE, MAVLink 2 (version 3)."""
+    return (0, 8, 0, 0, 4, 3)
 
 
 def sys_status(tel, comm_errors: int) -> tuple:

@@ -13,7 +13,7 @@ from wirelog import wire
 
 from ..autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED
 from .ids import (
-    AUTOPILOT_VERSION, COMMAND_INT, HEARTBEAT, MAV_CMD_GET_MESSAGE_INTERVAL,
+    ODOMETRY, AUTOPILOT_VERSION, COMMAND_INT, HEARTBEAT, MAV_CMD_GET_MESSAGE_INTERVAL,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 
@@ -32,8 +32,14 @@ class Commands:
                       msg.param7)
         follow = []
         if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = _finite_int(params[0]) and lk.set_interval(int(params[0]), params[1])
-            result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
+            # PX4 (mavlink_receiver.cpp): FAILED for HEARTBEAT and ids without a stream on this
+            # link, ACCEPTED otherwise (also when the rate obtained is capped); param3 (a link
+            # data rate) has no meaning here: the plant's links have no data-rate limit
+            mid = int(params[0]) if _finite_int(params[0]) else -1
+            ok = mid >= 0 and _finite(params[1]) and lk.set_interval(mid, params[1])
+            result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_FAILED
+            if ok and mid == ODOMETRY and lk is self.api:
+                self._follow_odometry()
         elif cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
             if _finite_int(params[0]) and int(params[0]) in lk.intervals:
                 mid = int(params[0])
@@ -66,6 +72,16 @@ class Commands:
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         for m in follow:
             self._queue(lk, m)
+
+
+MAV_RESULT_FAILED = 4
+
+
+def _finite(x) -> bool:
+    try:
+        return math.isfinite(x)
+    except TypeError:
+        return False
 
 
 def _finite_int(x) -> bool:

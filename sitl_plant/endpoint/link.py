@@ -28,9 +28,9 @@ class _Link(StreamIntervals):
     """One MAVLink UDP link: socket, peer address, encoder/parser, stream rates, outbox."""
 
     def __init__(self, name, mod, host, bind_port, remote, intervals, period_us, signing_key,
-                 link_id):
+                 link_id, *, compid: int = px4.PLANT_COMPID, min_us: dict | None = None):
         self.name = name
-        self.mav = mod.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
+        self.mav = mod.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=compid)
         self.mav.robust_parsing = True
         self.fast = signing_key is None     # unsigned: wirelog.fastlink (same bytes); else pymavlink
         if signing_key is not None:
@@ -50,7 +50,7 @@ class _Link(StreamIntervals):
         self.sock.setblocking(False)
         self.default_remote = remote
         self.remote = remote
-        self._init_streams(intervals, period_us)
+        self._init_streams(intervals, period_us, min_us)
         self.outbox: list[bytes] = []
         self.last_hb_wall = -math.inf
         self.hb_state = None

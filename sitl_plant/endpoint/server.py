@@ -19,12 +19,12 @@ from ..autopilot import SEV_CRITICAL, SEV_INFO, SEV_WARNING
 from ..core import Event, PlantCore
 from ..watchdog import check as watchdog_check, run_limit_us
 from .commands import Commands
-from .ids import HEARTBEAT
+from .ids import HEARTBEAT, ODOMETRY, TOOL_WRENCH
 from .link import BindError, Link, _Link
 from .parameters import Parameters, params_table
 from .receiver import Receiver
 from .streams import (
-    API_INTERVALS_US, GCS_INTERVALS_US, Streams, message_builders,
+    API_INTERVALS_US, EKF_CAPPED, GCS_INTERVALS_US, Streams, message_builders, odometry_steps,
 )
 from .timing import Timing
 
@@ -57,27 +57,48 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         self.recorder = recorder
         self.lockstep = bool(lockstep)
         self.speed = float(speed)
+        p = mission.plant
+        self.physics_rate_hz = p.physics_rate_hz
+        self.ekf_rate_hz = p.ekf_rate_hz
+        # the period follows the API link's ODOMETRY interval (PX4 ONBOARD default 30 Hz until
+        # the offboard asks): one lockstep period = one ODOMETRY sample = one setpoint
+        self.core.set_period_steps(odometry_steps(API_INTERVALS_US[ODOMETRY], p.physics_rate_hz,
+                                                  p.ekf_rate_hz))
         self.period_us = self.core.control_period_us
+        step_us = max(1, 1_000_000 // p.physics_rate_hz)
+        ekf_us = int(round(1e6 / p.ekf_rate_hz))
+        min_us = {mid: step_us for mid in API_INTERVALS_US}
+        min_us.update({mid: max(step_us, ekf_us) for mid in EKF_CAPPED})
         self.lockstep_timeout_s = mission.plant.lockstep_timeout_s
         self.params = params_table(mission)
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
                          "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
                          "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
                          "setpoints_stale": 0, "commands_in": 0, "lockstep_fallbacks": 0,
-                         "realtime_overruns": 0}
-        self.links: list[_Link] = []
+                         "realtime_overruns": 0, "sensor_datagrams_in": 0}
+        self.links: list[_Link] = []      # the autopilot's links (API, GCS)
+        self.sensor: _Link | None = None   # the F/T sensor device
         try:
             self.api = _Link("api", self.mod, host, px4.PLANT_API_PORT + instance,
                              ("127.0.0.1", px4.CLIENT_API_PORT + instance), API_INTERVALS_US,
-                             self.period_us, signing_key, 0)
+                             self.period_us, signing_key, 0, min_us=min_us)
             self.links.append(self.api)
             self.gcs = _Link("gcs", self.mod, host, px4.PLANT_GCS_PORT + instance,
                              ("127.0.0.1", px4.GCS_PORT + instance), GCS_INTERVALS_US,
-                             self.period_us, signing_key, 1)
+                             self.period_us, signing_key, 1, min_us=min_us)
             self.links.append(self.gcs)
+            # the F/T sensor: its own device (socket, compid, HEARTBEAT), not an autopilot link;
+            # local to the companion computer, so [link] faults and signing do not apply to it
+            self.sensor_rate_hz = mission.sensors.force_sensor_rate_hz
+            if mission.sensors.force_sensor:
+                self.sensor = _Link("sensor", self.mod, host, px4.FT_SENSOR_PORT + instance,
+                                    ("127.0.0.1", px4.FT_CLIENT_PORT + instance),
+                                    {HEARTBEAT: 1_000_000, TOOL_WRENCH: self._wrench_interval()},
+                                    self.period_us, None, 2, compid=px4.FT_SENSOR_COMPID)
         except BindError:
             self.close()
             raise
+        self._follow_odometry()          # ODOMETRY every period (its interval is the period)
         self._by_sock = {lk.sock: lk for lk in self.links}
         # [link] faults on the plant <-> offboard (API) link, both directions, simulated time
         up, down = LinkFaults(mission.link, "up"), LinkFaults(mission.link, "down")
@@ -106,6 +127,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         self._frame = self.codec.frame
         self._sp_spec = self.codec.spec(m.MAVLink_set_attitude_target_message)
         self._tel = self.core.telemetry()
+        self._sensor_hb = m.MAVLink_heartbeat_message(*wire.sensor_heartbeat())
         self.stats = Stats("plant")
         self._prof = self.stats.profile
         self._encode = None
@@ -122,7 +144,35 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         """Ask `run()` to return (safe from a signal handler or another thread)."""
         self._stop = True
 
+    def _wrench_interval(self) -> int:
+        """TOOL_WRENCH interval of the sensor device, us: its rate, or the control period."""
+        hz = self.sensor_rate_hz
+        return self.period_us if hz <= 0 else max(1, int(round(1e6 / hz)))
+
+    def _follow_odometry(self) -> None:
+        """The API link's ODOMETRY interval changed: the control period follows it from the next
+        step (rounded to physics steps, at least the EKF's interval); ODOMETRY is then sent every
+        period (the API link's ODOMETRY interval is the period). Off (-1) keeps the period."""
+        api = self.api
+        iv = api.intervals[ODOMETRY]
+        if iv <= 0:
+            return
+        self.core.set_period_steps(odometry_steps(iv, self.physics_rate_hz, self.ekf_rate_hz))
+        self.period_us = per = self.core.control_period_us
+        api.intervals[ODOMETRY] = per
+        for lk in self.links:
+            lk.period_us = per
+        if self.sensor is not None:
+            self.sensor.period_us = per
+            self.sensor.intervals[TOOL_WRENCH] = self._wrench_interval()
+            self.sensor.next_due.pop(TOOL_WRENCH, None)      # from the next bundle on
+
     def close(self) -> None:
+        if self.sensor is not None:
+            try:
+                self.sensor.sock.close()
+            except OSError:
+                pass
         for lk in self.links:
             try:
                 lk.sock.close()
@@ -163,7 +213,11 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         rt_anchor_wall = last_resend
         rt_anchor_k = core.k
         socks = [lk.sock for lk in self.links]
-        period_s = self.period_us * 1e-6
+        sensor_sock = self.sensor.sock if self.sensor is not None else None
+        if sensor_sock is not None:
+            socks.append(sensor_sock)
+        period_us = self.period_us
+        period_s = period_us * 1e-6
         stats = self.stats
         prof = self._prof
         stats.mark("ready", core.t_us)
@@ -177,6 +231,11 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         while not self._stop:
             if max_steps is not None and core.counters["steps"] - steps0 >= max_steps:
                 break
+            if self.period_us != period_us:      # SET_MESSAGE_INTERVAL moved the period
+                rt_anchor_wall += (core.k - rt_anchor_k) * period_s / self.speed
+                rt_anchor_k = core.k
+                period_us = self.period_us
+                period_s = period_us * 1e-6
             now = time.monotonic()
             if self.in_lockstep:
                 if self._go:
@@ -198,7 +257,10 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
             if prof:
                 stats.lap("socket")
             for sk in ready:
-                self._receive(self._by_sock[sk])
+                if sk is sensor_sock:
+                    self._drain_sensor()
+                else:
+                    self._receive(self._by_sock[sk])
             now = time.monotonic()
             if self.in_lockstep:
                 if self._go:
@@ -292,10 +354,30 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
                 self._go = True              # no sample delivered now: no answer to wait for
         if self.stats.enabled:
             self.stats.mark("last_step", core.t_us, again=True)
+    def _drain_sensor(self) -> None:
+        """The sensor device needs nothing it could receive: datagrams are read and counted; a
+        MAVLink peer's address becomes where it sends (as the autopilot's links do)."""
+        sl = self.sensor
+        while True:
+            try:
+                data, addr = sl.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError, OSError):
+                return
+            self.counters["sensor_datagrams_in"] += 1
+            if data[:1] in (b"\xfd", b"\xfe"):
+                sl.remote = addr
+
     def _serve_idle(self, now: float) -> None:
-        """No step now: send pending replies, and keep the HEARTBEAT alive on the wall clock."""
+        """No step now: send pending replies, and keep the HEARTBEAT alive on the wall clock
+        (the sensor device's too)."""
         tel = self.core.telemetry()
         self._tel = tel
+        sl = self.sensor
+        if sl is not None and now - sl.last_hb_wall >= WALL_HEARTBEAT_S:
+            sl.outbox.append(self._sensor_hb.pack(sl.mav))
+            sl.mav.seq = (sl.mav.seq + 1) % 256
+            sl.last_hb_wall = now
+            self._flush(sl)
         for lk in self.links:
             if now - lk.last_hb_wall >= WALL_HEARTBEAT_S or (tel.state_seq, tel.system_status) \
                     != lk.hb_state:

@@ -19,22 +19,49 @@ from .ids import (
     HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED, ODOMETRY, SYS_STATUS, TOOL_WRENCH,
 )
 
-# the order of the streamed messages inside a bundle (ODOMETRY last: the sample is complete when
-# the client sees it)
-STREAM_ORDER = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, TOOL_WRENCH, HIGHRES_IMU,
-                ATTITUDE_QUATERNION, LOCAL_POSITION_NED, DEBUG_VECT, ATTITUDE_TARGET, ODOMETRY)
+# the order of the streamed messages inside an autopilot link's bundle (ODOMETRY last: the sample
+# is complete when the client sees it). TOOL_WRENCH is not here: the autopilot never carries the
+# force sensor (a real F/T sensor is wired to the companion computer); the plant's F/T sensor
+# device sends it on its own socket (SENSOR_ORDER), before the API link's bundle.
+STREAM_ORDER = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, HIGHRES_IMU, ATTITUDE_QUATERNION,
+                LOCAL_POSITION_NED, DEBUG_VECT, ATTITUDE_TARGET, HOME_POSITION, ODOMETRY)
+SENSOR_ORDER = (HEARTBEAT, TOOL_WRENCH)
 
-API_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
-                    TOOL_WRENCH: -1, HIGHRES_IMU: 4_000, ATTITUDE_QUATERNION: 20_000,
-                    LOCAL_POSITION_NED: 20_000, DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000,
-                    ODOMETRY: -1}
-"""Default stream intervals of the API link, simulated us (-1 = the control period)."""
+# PX4's default stream sets (src/modules/mavlink/mavlink_main.cpp, Mavlink::configure_streams_to_
+# default: HEARTBEAT 1 Hz in every mode, then the mode's table; px4_spec.md 4.2), for the messages
+# the plant has. The API link is PX4 SITL's offboard link, started in mode ONBOARD
+# (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink: `mavlink start -u 14580 -m onboard`);
+# TIMESYNC is answered (receiver), not streamed. Simulated us.
+ONBOARD_RATES_HZ = {HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, HIGHRES_IMU: 50.0,
+                    ATTITUDE_QUATERNION: 50.0, LOCAL_POSITION_NED: 30.0, ATTITUDE_TARGET: 10.0,
+                    HOME_POSITION: 0.5, ODOMETRY: 30.0}
+API_INTERVALS_US = {mid: int(1e6 / hz) for mid, hz in ONBOARD_RATES_HZ.items()}
+"""Default stream intervals of the API link (PX4 mode ONBOARD), simulated us."""
+# The GCS link (PX4 mode NORMAL) keeps the plant's set: HIGHRES_IMU and ODOMETRY exist (PX4 has
+# the streams, so SET_MESSAGE_INTERVAL is ACCEPTED) but are off until asked for (0); DEBUG_VECT
+# "TOOL_F" mirrors the tool force for GCS tools that cannot decode TOOL_WRENCH.
 GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
-                    TOOL_WRENCH: 0, HIGHRES_IMU: 0, ATTITUDE_QUATERNION: 50_000,
-                    LOCAL_POSITION_NED: 50_000, DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000,
+                    HIGHRES_IMU: 0, ATTITUDE_QUATERNION: 50_000, LOCAL_POSITION_NED: 50_000,
+                    DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000, HOME_POSITION: 2_000_000,
                     ODOMETRY: 0}
 """Default stream intervals of the GCS link (0 = off until SET_MESSAGE_INTERVAL asks)."""
 
+# The caps. PX4's set_message_interval has no explicit cap (mavlink_receiver.cpp); a stream sends
+# only when its topic has a new sample (mavlink_stream.cpp: send() false without one), so the rate
+# obtained is min(requested, topic rate). ODOMETRY's topic vehicle_odometry is published once per
+# EKF prediction (src/modules/ekf2/EKF2.cpp, EKF2_PREDICT_US default 10000 us: 100 Hz; here
+# `[plant] ekf_rate_hz`); every other message is at most one per physics step (the plant's IMU and
+# state are new each step). And the plant sends one bundle per control period, whose length is
+# the ODOMETRY interval of the API link (lockstep: one sample, one answer, one period).
+EKF_CAPPED = (ODOMETRY,)
+
+
+def odometry_steps(interval_us: float, physics_rate_hz: int, ekf_rate_hz: float) -> int:
+    """Physics steps per control period for an ODOMETRY interval (us): the interval rounded to
+    whole physics steps, never shorter than the EKF's output interval nor one step."""
+    n = int(round(interval_us * physics_rate_hz / 1e6))
+    n_ekf = int(math.ceil(physics_rate_hz / ekf_rate_hz - 1e-9))
+    return max(n, n_ekf, 1)
 
 
 def severity_level(severity: int) -> str:
@@ -52,27 +79,31 @@ def severity_level(severity: int) -> str:
 
 class StreamIntervals:
     """One link's stream schedule: default and current interval per message (simulated us, 0 =
-    off), the next due time of each, the earliest of them (`next_any`, -1 = unknown)."""
+    off), the next due time of each, the earliest of them (`next_any`, -1 = unknown), the
+    control period (`period_us`: what is due before t + period_us goes out in the bundle of t)
+    and the shortest interval per message (`min_us`: the caps above)."""
 
-    def _init_streams(self, intervals: dict, period_us: int) -> None:
+    def _init_streams(self, intervals: dict, period_us: int, min_us: dict | None = None) -> None:
         self.period_us = period_us
         self.defaults = {mid: (period_us if iv < 0 else iv) for mid, iv in intervals.items()}
         self.intervals = dict(self.defaults)
+        self.min_us = dict(min_us or {})
         self.next_due: dict[int, int] = {}
         self.next_any = -1            # earliest next_due of the link's streams (-1: unknown)
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
-        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else us (>= the control period)."""
-        if msg_id not in self.defaults or not math.isfinite(interval_us):
+        """PX4's MavlinkReceiver::set_message_interval (mavlink_receiver.cpp): HEARTBEAT and ids
+        this link has no stream for -> False (MAV_RESULT_FAILED); interval < 0 removes the stream,
+        0 restores the mode's default, > 0 sets it (us, at least `min_us` of the message) ->
+        True (ACCEPTED, also when capped: PX4 does not say)."""
+        if msg_id == HEARTBEAT or msg_id not in self.defaults or not math.isfinite(interval_us):
             return False
-        if interval_us < 0:
-            if msg_id == HEARTBEAT:      # the heartbeat never stops
-                return False
+        if interval_us < -0.00001:
             self.intervals[msg_id] = 0
-        elif interval_us == 0:
-            self.intervals[msg_id] = self.defaults[msg_id]
+        elif interval_us > 0.00001:
+            self.intervals[msg_id] = max(int(interval_us), self.min_us.get(msg_id, 1))
         else:
-            self.intervals[msg_id] = max(int(interval_us), self.period_us)
+            self.intervals[msg_id] = self.defaults[msg_id]
         self.next_due.pop(msg_id, None)
         self.next_any = -1
         return True
@@ -141,9 +172,12 @@ class Streams:
         t = tel.t_us
         built: dict = {}           # message id -> (args, json): built once for all links
         hb_state = (tel.state_seq, tel.system_status)
+        if self.sensor is not None:          # the F/T sample first: complete when ODOMETRY comes
+            self._publish_sensor(tel, force_all)
         for lk in self.links:
             hb_now = hb_state != lk.hb_state
-            if not (force_all or hb_now) and 0 <= t < lk.next_any:
+            horizon = t + lk.period_us           # what is due before the next bundle goes now
+            if not (force_all or hb_now) and 0 <= horizon <= lk.next_any:
                 if lk.outbox:                       # nothing due: only the pending replies
                     self._flush(lk)
                 continue
@@ -151,7 +185,7 @@ class Streams:
             nd = lk.next_due
             soonest = None
             for mid in STREAM_ORDER:
-                interval = iv[mid]
+                interval = iv.get(mid, 0)
                 if mid == HEARTBEAT and (hb_now or force_all):
                     self._queue_built(lk, mid, tel, built)
                     nd[mid] = t + (interval if interval > 0 else 1_000_000)
@@ -163,7 +197,7 @@ class Streams:
                     if force_all:                       # boot bundle (again): everything, now
                         self._queue_built(lk, mid, tel, built)
                         nd[mid] = t + interval
-                    elif t >= due:
+                    elif horizon > due:
                         self._queue_built(lk, mid, tel, built)
                         nxt = due + interval
                         nd[mid] = nxt if nxt > t else t + interval
@@ -172,6 +206,29 @@ class Streams:
                     soonest = nxt
             lk.next_any = -1 if soonest is None else soonest
             self._flush(lk)
+
+    def _publish_sensor(self, tel, force_all: bool) -> None:
+        """The F/T sensor device's datagram for t: its HEARTBEAT (1 Hz) and TOOL_WRENCH (the
+        latest sample, `[sensors] force_sensor_rate_hz` or once per control period) when due."""
+        sl = self.sensor
+        t = tel.t_us
+        horizon = t + sl.period_us
+        nd = sl.next_due
+        for mid in SENSOR_ORDER:
+            interval = sl.intervals[mid]
+            due = nd.get(mid, t)
+            if interval > 0 and (force_all or horizon > due):
+                if mid == HEARTBEAT:
+                    mav = sl.mav
+                    sl.outbox.append(self._sensor_hb.pack(mav))
+                    mav.seq = (mav.seq + 1) % 256
+                    sl.last_hb_wall = time.monotonic()
+                    self.counters["packets_out"] += 1
+                else:
+                    self._queue_args(sl, mid, [wire.tool_wrench(tel), None])
+                nxt = due + interval
+                nd[mid] = nxt if nxt > t and not force_all else t + interval
+        self._flush(sl)
 
     def _queue_built(self, lk, mid: int, tel, built: dict) -> None:
         """Queue message `mid` built from `tel` (once per publish, shared by the links)."""

@@ -1,0 +1,66 @@
+"""The control period the offboard actually gets: measured from the ODOMETRY stamps (pure).
+
+A PX4 autopilot streams ODOMETRY at the rate asked for only up to what its estimator publishes
+(EKF2_PREDICT_US: ~100 Hz), and answers SET_MESSAGE_INTERVAL with ACCEPTED also when it caps the
+rate; it may refuse (FAILED) and stream its default (30 Hz on the ONBOARD link). So the offboard's
+control period T is the measured ODOMETRY interval, not a mission constant: the smallest of the
+last WINDOW positive stamp differences (a lost sample lengthens one difference, never shortens
+one; duplicated and reordered samples are dropped before they get here). Until two samples have
+been seen T is the requested period. Used by offboard.client and aerotool.inprocess alike, so
+both take the same T at the same sample.
+"""
+
+from __future__ import annotations
+
+WINDOW = 8                 # stamp differences the period is the minimum of
+CAPPED_TOLERANCE = 1.05    # obtained period above requested x this: "capped" (one warning)
+
+
+class PeriodMeter:
+    """`add(t_us)` per answered sample -> the new period in s when it changed, else None;
+    `warning()` -> one line, once, when the rate obtained is not the one asked for."""
+
+    def __init__(self, requested_hz: float, message: str = "ODOMETRY"):
+        self.requested_hz = float(requested_hz)
+        self.message = message
+        self.period_s = 1.0 / self.requested_hz
+        self.period_us: int | None = None      # measured, us (None until two samples)
+        self.last_t_us: int | None = None
+        self.diffs: list[int] = []
+        self.refused = False                   # the SET_MESSAGE_INTERVAL was answered FAILED
+        self.warned = False
+
+    def add(self, t_us: int) -> float | None:
+        last = self.last_t_us
+        self.last_t_us = t_us
+        if last is None or t_us <= last:
+            return None
+        d = self.diffs
+        d.append(t_us - last)
+        if len(d) > WINDOW:
+            del d[0]
+        p = min(d)
+        if p == self.period_us:
+            return None
+        self.period_us = p
+        self.period_s = p / 1e6
+        return self.period_s
+
+    def note_last(self, t_us: int) -> None:
+        """The last sample answered elsewhere (a fused loop): the next difference starts there."""
+        self.last_t_us = t_us
+
+    def warning(self) -> str | None:
+        """After WINDOW differences: the one line when the request was refused or capped."""
+        if self.warned or len(self.diffs) < WINDOW or self.period_us is None:
+            return None
+        got = 1e6 / self.period_us
+        if self.refused:
+            self.warned = True
+            return (f"{self.message}: SET_MESSAGE_INTERVAL {self.requested_hz:g} Hz refused "
+                    f"(FAILED); flying at the {got:.4g} Hz it streams")
+        if self.period_us > CAPPED_TOLERANCE * 1e6 / self.requested_hz:
+            self.warned = True
+            return (f"{self.message}: asked for {self.requested_hz:g} Hz, the autopilot streams "
+                    f"{got:.4g} Hz (capped); flying at {got:.4g} Hz")
+        return None
