@@ -1,11 +1,12 @@
-"""Soak benchmark: fly the default mission in REAL TIME for minutes at the control rate (250 Hz)
-with the plant and the offboard as two OS processes, and report how well the wall clock was kept.
+"""Soak benchmark: fly the default mission in REAL TIME for minutes at the control rate (the
+ODOMETRY rate the offboard asks for: 100 Hz by default; the plant starts at PX4's 30 Hz until it
+asks) with the plant and the offboard as two OS processes, and report how well the wall clock was kept.
 
     python benchmarks/soak.py [--minutes 10] [--json OUT] [--instance N] [--keep]
 
 Why: lockstep runs (the default of `aerotool fly`, every CI test) cannot miss a deadline; a real
 PX4 and MAVSDK / QGroundControl run on the wall clock. This measures, over a long flight, whether
-the plant's real-time loop keeps its 4 ms period and how regularly the offboard's setpoints come
+the plant's real-time loop keeps its period (10 ms) and how regularly the offboard's setpoints come
 back. It is a script for a quiet machine, not a CI-timed test (tests/test_soak.py runs 6 s of it).
 
 What it does: writes a soak mission into a temporary folder (mission/wall.toml with the force
@@ -450,7 +451,7 @@ def main(argv=None) -> int:
                 raise SoakError(f"--json {args.json}: cannot write a file there")
         work = Path(tempfile.mkdtemp(prefix="aerotool-soak-"))
         try:
-            print(f"soak: {args.minutes:g} min real time at 250 Hz, plant + offboard processes "
+            print(f"soak: {args.minutes:g} min real time at the mission's telemetry rate, plant + offboard processes "
                   f"({work})", file=sys.stderr, flush=True)
             r = run_soak(args.minutes, work, args.instance)
         finally:

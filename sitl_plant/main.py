@@ -2,7 +2,7 @@
 
 Real time by default (MAVSDK and QGroundControl know nothing of lockstep); `--lockstep` waits for
 each setpoint. Ports of PX4 SITL instance N (`--instance N`): API link 14580+N -> 14540+N, GCS
-link 18570+N -> 14550+N. Runs until Ctrl-C, SIGTERM or SIGHUP, then exits 0; or until its
+link 18570+N -> 14550+N, the F/T sensor device 15580+N -> 15540+N (docs/px4.md). Runs until Ctrl-C, SIGTERM or SIGHUP, then exits 0; or until its
 watchdog (sitl_plant.watchdog: the mission's run limit + 10 s of simulated time, or a diverged
 physics) stops it: one line, exit 1. `--timing PATH` writes
 wall-clock stamps of the loop (steps, setpoints, bundles) at exit, for benchmarks/soak.py.
@@ -113,7 +113,9 @@ def run(args) -> int:
         mode = "lockstep" if args.lockstep else f"real time x{args.speed:g}"
         print(f"aerotool plant: {mission.meta.name} ({mission.path}), {mode}; "
               f"API {args.bind}:{px4.PLANT_API_PORT + n} -> 127.0.0.1:{px4.CLIENT_API_PORT + n}, "
-              f"GCS {args.bind}:{px4.PLANT_GCS_PORT + n} -> 127.0.0.1:{px4.GCS_PORT + n}; "
+              f"GCS {args.bind}:{px4.PLANT_GCS_PORT + n} -> 127.0.0.1:{px4.GCS_PORT + n}, "
+              f"F/T sensor {args.bind}:{px4.FT_SENSOR_PORT + n} -> "
+              f"127.0.0.1:{px4.FT_CLIENT_PORT + n}; "
               f"Ctrl-C to stop", file=sys.stderr, flush=True)
     from wirelog.perf import pin_from_env, settle_heap
 

@@ -18,6 +18,12 @@ def wall():
     return load_mission(default_mission_path())
 
 
+def _at_250_hz(m):
+    """Today's-behaviour rate (the paper's laws alone were tuned at 250 Hz: at 100 Hz the
+    undamped wall mission tilts to 45.2 deg in the force phase and the monitor aborts it)."""
+    return m.replace("plant", ekf_rate_hz=250.0).replace("controller", telemetry_rate_hz=250.0)
+
+
 def _force_metrics(m, res):
     fd = m.controller.force_desired_n
     ferr, qerr, contact = [], [], []
@@ -36,11 +42,12 @@ def _force_metrics(m, res):
 @pytest.mark.parametrize("damping", [None, 0.0])
 def test_default_wall_mission_regulates_force_and_tracks(wall, damping):
     """As shipped (internal damping 0.5), and with the paper's laws alone."""
-    m = wall if damping is None else wall.replace("controller", internal_damping_1_s=damping)
+    m = wall if damping is None else _at_250_hz(wall.replace("controller",
+                                                             internal_damping_1_s=damping))
     res = fly_in_process(m)
     assert res.outcome == "completed"
     f_rms, q_rms, losses, n = _force_metrics(m, res)
-    assert n > 2000                                       # > 8 s of steady force regulation
+    assert n > 800                                        # > 8 s of steady force regulation (100 Hz)
     assert f_rms <= 0.02 * wall.controller.force_desired_n
     assert q_rms <= 0.005
     assert losses == 0
@@ -60,7 +67,7 @@ def test_tool_below_the_quadrotor_escapes_and_is_aborted(wall, damping):
 
 def test_step_in_force_escapes_but_the_ramp_does_not(wall):
     """With the paper's laws alone (no internal damping), as THEORY item 9 cases B and D."""
-    paper = wall.replace("controller", internal_damping_1_s=0.0)
+    paper = _at_250_hz(wall.replace("controller", internal_damping_1_s=0.0))
     step = fly_in_process(paper.replace("controller", force_ramp_time_s=0.0), keep=False)
     assert step.outcome.startswith("aborted: internal dynamics")
     t_switch = next(e[0] for e in step.events if e[1] == "offboard" and e[3] == "contact")

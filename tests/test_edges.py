@@ -180,7 +180,8 @@ def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
     assert r.returncode == 1
     assert "run limit" in _one_line(r.stderr)
     t_end = max(m.t_ns for m in read_log(tmp_path / "p.mcap", topics=["/truth"])) * 1e-9
-    assert 0.5 + RUN_LIMIT_TAIL_S < t_end < 0.5 + RUN_LIMIT_TAIL_S + 0.01
+    # within one control period (alone, the plant streams PX4's ONBOARD ODOMETRY: 33 ms)
+    assert 0.5 + RUN_LIMIT_TAIL_S < t_end < 0.5 + RUN_LIMIT_TAIL_S + 0.034
 
 
 def test_the_offboard_aborts_when_telemetry_stays_invalid():

@@ -57,8 +57,9 @@ def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_p
     proc = subprocess.Popen(CLI + ["fly", "--log", str(log), "--quiet"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     part = tmp_path / ".killed.parts" / "plant.mcap"
-    # the plant's part grows ~125 kB per simulated second: 2 MB is inside the force phase
-    wait_for(lambda: part.exists() and part.stat().st_size > 2_000_000, 120, "the force phase")
+    # the plant's part grows ~50 kB per simulated second at 100 Hz: 0.9 MB is inside the
+    # force phase (12.5 .. 24.5 s)
+    wait_for(lambda: part.exists() and part.stat().st_size > 900_000, 120, "the force phase")
     children = (Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split())
     offboard = [int(c) for c in children        # argv: python -m aerotool.cli offboard ...
                 if Path(f"/proc/{c}/cmdline").read_bytes().split(b"\0")[3:4] == [b"offboard"]]

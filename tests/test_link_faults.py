@@ -162,7 +162,7 @@ def test_default_mission_with_20_percent_loss_and_20_ms_latency_completes_or_hol
         assert c[f"link_{d}_sent"] > 2000      # 100 Hz for > 25 s
         assert 0.17 < c[f"link_{d}_lost"] / c[f"link_{d}_sent"] < 0.23
     oc = _counters(log, "/offboard/counters")
-    assert oc["timesync_answers"] > 100              # the latency was measured ...
+    assert oc["timesync_answers"] > 50               # the latency was measured (4 Hz) ...
     rv = subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True, text=True,
                         timeout=120)
     lk = json.loads(rv.stdout)["link"]

@@ -120,7 +120,9 @@ def test_every_paper_mission_loads_and_changes_only_its_case():
                     diff.add(f"{sec}.{f.name}")
         if m.controller.nu3_mode == "stabilize":
             diff.discard("controller.nu3_eps")                   # 2.0 = the default, restated
-        assert diff == EXPECTED_DIFF[name] | {"controller.max_tilt_deg"}, name
+        # every paper mission flies at 250 Hz, the rate docs/paper.md was measured at
+        assert diff == EXPECTED_DIFF[name] | {"controller.max_tilt_deg", "plant.ekf_rate_hz",
+                                              "controller.telemetry_rate_hz"}, name
 
 
 # ------------------------------------------------------------------- Fig. 2 / Fig. 4: (26)

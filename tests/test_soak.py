@@ -177,12 +177,14 @@ def test_plant_timing_hook_records_steps_and_bundles(tmp_path):
     assert t["step_end_ns"].size == t["step_cpu_ns"].size == t["between_cpu_ns"].size == 40
     assert np.all(t["step_cpu_ns"] > 0) and np.all(t["between_cpu_ns"] >= 0)
     assert np.all(t["step_start_ns"] >= t["step_deadline_ns"])
-    assert np.all(np.diff(t["step_deadline_ns"]) == pytest.approx(200_000, abs=2))  # 4 ms / 20
+    per = srv.period_us                  # PX4's ONBOARD ODOMETRY 30 Hz: 33 ms
+    assert per == 33_000
+    assert np.all(np.diff(t["step_deadline_ns"]) == pytest.approx(per * 1000 / 20, abs=2))
     odo = t["bundle_odometry_us"][t["bundle_odometry_us"] >= 0]
-    assert list(odo[:41]) == [4000 * k for k in range(41)]     # the boot bundle, then each step
+    assert list(odo[:41]) == [per * k for k in range(41)]      # the boot bundle, then each step
     assert t["setpoint_arrival_ns"].size == 0
     r = soak.analyze(t)
-    assert r["steps"] == 40 and r["period_ms"] == pytest.approx(0.2)
+    assert r["steps"] == 40 and r["period_ms"] == pytest.approx(33 / 20)
 
 
 def test_plant_timing_off_records_nothing():
@@ -219,7 +221,7 @@ def test_soak_smoke_6_s_real_time(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "missed deadlines" in p.stdout and "round trip" in p.stdout
     r = json.loads(out.read_text())
-    assert 1200 <= r["steps"] <= 1800                 # 6 s at 250 Hz, +- 20 %
+    assert 480 <= r["steps"] <= 720                   # 6 s at 100 Hz, +- 20 %
     assert 4.8 <= r["wall_duration_s"] <= 7.2
     assert r["realtime_factor"] == pytest.approx(1.0, abs=0.05)
     assert r["expected_outcome"] == "time limit" and r["outcome"]
@@ -228,7 +230,7 @@ def test_soak_smoke_6_s_real_time(tmp_path):
     assert r["setpoints"] >= 0.7 * r["steps"]         # the offboard answered nearly every bundle
     assert r["answered_bundles"] >= 0.7 * r["steps"]
     assert r["unanswered_bundles"] <= 0.01 * r["bundles_in_window"]
-    assert r["setpoint_interval_ms"]["p50"] == pytest.approx(4.0, abs=0.5)
-    assert 0.0 <= r["step_lateness_ms"]["p50"] < 4.0
-    assert 0.0 < r["round_trip_ms"]["p50"] < 4.0
+    assert r["setpoint_interval_ms"]["p50"] == pytest.approx(10.0, abs=0.5)    # 100 Hz
+    assert 0.0 <= r["step_lateness_ms"]["p50"] < 10.0
+    assert 0.0 < r["round_trip_ms"]["p50"] < 10.0
     assert r["plant_cpu_s"] > 0 and r["offboard_cpu_s"] > 0

@@ -178,26 +178,32 @@ def test_lockstep_at_the_requested_odometry_rate_wrench_first(interval_us):
         try:
             boot, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
             assert boot.time_usec == 0
-            # the offboard's request travels with its first setpoint: the first step is 1 interval
-            cl.send(mav_mod.MAVLink_command_long_message(1, 1, 511, 0, float(ODOMETRY),
-                                                         float(interval_us), 0, 0, 0, 0, 0),
-                    cl.setpoint(0))
             ss.settimeout(0.0)
             try:                                       # the boot bundles' sensor datagrams
                 while True:
                     ss.recvfrom(65535)
             except (BlockingIOError, socket.timeout):
                 pass
+            ss.settimeout(1.0)
+            cl.pending = []
+            # the offboard's request travels with its first setpoint: the first step is 1 interval
+            cl.send(mav_mod.MAVLink_command_long_message(1, 1, 511, 0, float(ODOMETRY),
+                                                         float(interval_us), 0, 0, 0, 0, 0),
+                    cl.setpoint(0))
             t = 0
             for k in range(30):
-                msgs = cl.datagram(1.0)
-                odo = [x for x in msgs if x.get_type() == "ODOMETRY"]
+                msgs, odo = [], []
+                while not odo:                 # (a boot resend may still be on its way)
+                    msgs = cl.datagram(1.0)
+                    odo = [x for x in msgs if x.get_type() == "ODOMETRY" and x.time_usec > 0]
                 assert len(odo) == 1 and odo[0].time_usec == t + interval_us
                 t = odo[0].time_usec
                 # this period's F/T sample is already in: sent before the autopilot's bundle
-                data, _ = ss.recvfrom(65535)
-                w = [x for x in mav_mod.MAVLink(None).parse_buffer(data) or []
-                     if x.get_type() == "TOOL_WRENCH"]
+                w = []
+                while not w:                   # (skipping a late boot resend's, t = 0)
+                    data, _ = ss.recvfrom(65535)
+                    w = [x for x in mav_mod.MAVLink(None).parse_buffer(data) or []
+                         if x.get_type() == "TOOL_WRENCH" and x.time_usec > 0]
                 assert [x.time_usec for x in w] == [t]
                 cl.send(cl.setpoint(t // 1000))
             assert srv.core.n_sub == interval_us // 1000
