@@ -13,6 +13,7 @@ import sys
 import time
 
 from polling import wait_for
+from wirelog import px4
 from wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
@@ -41,7 +42,7 @@ def _events(path):
 
 
 def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
-    inst = "7"
+    inst = str(px4.free_instance(7, 400, 11))   # free ports: other runs may share the machine
     plant_log, off_log = tmp_path / "plant.mcap", tmp_path / "offboard.mcap"
     plant = subprocess.Popen(CLI + ["plant", "--lockstep", "--instance", inst, "--log",
                                     str(plant_log), "--quiet"], stderr=subprocess.PIPE, text=True)
@@ -106,7 +107,7 @@ def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
 
 
 def test_plant_killed_offboard_reports_within_3_s(tmp_path):
-    inst = "8"
+    inst = str(px4.free_instance(8, 400, 11))
     off_log = tmp_path / "offboard.mcap"
     plant = subprocess.Popen(CLI + ["plant", "--lockstep", "--instance", inst, "--quiet"],
                              stderr=subprocess.DEVNULL)
