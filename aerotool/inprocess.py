@@ -167,6 +167,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
                          "`aerotool fly`")
     ctrl = OffboardCore(mission, accel=accel)
     meter = PeriodMeter(c.telemetry_rate_hz)     # the client's measured control period
+    meter.request()                              # the client asks before its first answer
     ctrl.set_period(meter.period_s)
     wire = _Wire(plant, wire_rounding)
     fast = None

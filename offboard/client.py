@@ -1,10 +1,17 @@
 """The offboard MAVLink client: the shell around `offboard.core.OffboardCore` (WIRE.md).
 
-It owns one UDP socket (`udpin:0.0.0.0:14540` by default), parses with the dialect's
+It owns a UDP socket for the autopilot (`udpin:0.0.0.0:14540` by default), parses with the dialect's
 `parse_buffer`, waits for the autopilot's HEARTBEAT, asks for the telemetry rates it needs, and then
 answers every ODOMETRY sample with one SET_ATTITUDE_TARGET stamped with that sample's time
 (`time_boot_ms`), so lockstep is exact. Commands the core asks for (arm, modes) go out as
 COMMAND_LONG; rejections are reported with the autopilot's STATUSTEXT reason and retried by the core.
+
+The F/T sensor is its own MAVLink device (sysid 1, compid 158) on a second socket (the API port
++ 1000 by default, `sensor_connect`), read without blocking before each control step; the client
+locks onto its address like onto the autopilot's and builds the Sample's wrench from its
+TOOL_WRENCH only. Nothing is flown before the sensor is heard; not within SENSOR_WAIT_S: "hold",
+one line, exit 1. The ODOMETRY rate is asked for at `[controller] telemetry_rate_hz`; the control
+period is the measured ODOMETRY interval (offboard.period), a refused or capped rate one warning.
 
 Control runs on telemetry time only. The wall clock is used for link supervision alone: neither a
 HEARTBEAT nor a valid ODOMETRY from the autopilot for `PLANT_LOSS_S` means the plant is lost (one
@@ -309,6 +316,7 @@ class OffboardClient:
             self._command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval), "rates")
             self.interval_requests.append(msg_id)
         self.rates_requested = True
+        self.meter.request()
 
     # ---------------------------------------------------------------- receiving
     def _handle(self, msg) -> None:

@@ -29,6 +29,14 @@ class PeriodMeter:
         self.diffs: list[int] = []
         self.refused = False                   # the SET_MESSAGE_INTERVAL was answered FAILED
         self.warned = False
+        self.asked = False                     # the request has been sent ...
+        self.since_asked = 0                   # ... and this many differences came after it
+
+    def request(self) -> None:
+        """The SET_MESSAGE_INTERVAL goes out now: only what comes after it can be "capped"
+        (before it the autopilot streams its default, e.g. PX4 ONBOARD's 30 Hz)."""
+        self.asked = True
+        self.since_asked = 0
 
     def add(self, t_us: int) -> float | None:
         last = self.last_t_us
@@ -37,6 +45,8 @@ class PeriodMeter:
             return None
         d = self.diffs
         d.append(t_us - last)
+        if self.asked:
+            self.since_asked += 1
         if len(d) > WINDOW:
             del d[0]
         p = min(d)
@@ -51,8 +61,8 @@ class PeriodMeter:
         self.last_t_us = t_us
 
     def warning(self) -> str | None:
-        """After WINDOW differences: the one line when the request was refused or capped."""
-        if self.warned or len(self.diffs) < WINDOW or self.period_us is None:
+        """WINDOW differences after the request: the one line when it was refused or capped."""
+        if self.warned or not self.asked or self.since_asked < WINDOW or self.period_us is None:
             return None
         got = 1e6 / self.period_us
         if self.refused:

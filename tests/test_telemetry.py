@@ -213,8 +213,11 @@ def test_lockstep_at_the_requested_odometry_rate_wrench_first(interval_us):
 
 def test_the_period_meter_measures_and_warns_once():
     m = PeriodMeter(250.0)
-    assert m.period_s == 1 / 250
-    assert m.add(0) is None and m.add(10_000) == 0.01      # capped at 100 Hz: T follows
+    m.add(-33_000)                                         # the default rate before asking:
+    assert m.add(0) is not None and m.warning() is None    # never "capped"
+    m.request()
+    assert m.period_s == 33_000 / 1e6
+    assert m.add(10_000) == 0.01                           # capped at 100 Hz: T follows
     for k in range(2, WINDOW + 1):
         m.add(k * 10_000)
         if k < WINDOW:
@@ -227,10 +230,12 @@ def test_the_period_meter_measures_and_warns_once():
         lossy.add(t)
     assert lossy.period_s == 0.01
     ok = PeriodMeter(100.0)
+    ok.request()
     for k in range(WINDOW + 2):
         ok.add(k * 10_000)
     assert ok.warning() is None
     refused = PeriodMeter(100.0)
+    refused.request()
     refused.refused = True
     for k in range(WINDOW + 2):
         refused.add(k * 33_000)
