@@ -130,9 +130,11 @@ def main(argv=None) -> int:
         d = Path(d)
         variants = [
             ("px4-100Hz", {}, ()),
-            ("px4-50Hz", {"plant": {"control_rate_hz": 50}}, ()),
+            ("px4-50Hz", {"controller": {"telemetry_rate_hz": 50.0}}, ()),
             ("px4-100Hz-stock-gains", {"px4": STOCK_GAINS}, ()),
-            ("paper-loop-250Hz", {"plant": {"rate_controller": "paper", "control_rate_hz": 250}},
+            ("paper-loop-250Hz", {"plant": {"rate_controller": "paper", "ekf_rate_hz": 250.0},
+                                  "controller": {"telemetry_rate_hz": 250.0},
+                                  "vehicle": {"max_thrust_n": 30.0}, "px4": {"MPC_THR_HOVER": 0.49}},
              ()),
         ]
         if not a.quick:
@@ -147,7 +149,8 @@ def main(argv=None) -> int:
                 for loop in ("paper", "px4"):
                     sec = {"plant": {"rate_controller": loop}}
                     if loop == "px4":
-                        sec["plant"]["control_rate_hz"] = 100
+                        sec["plant"]["ekf_rate_hz"] = 100.0
+                        sec["controller"] = {"telemetry_rate_hz": 100.0}
                         sec["vehicle"] = {"max_thrust_n": 36.0}
                         sec["px4"] = {"MPC_THR_HOVER": 0.409}
                     rows.append(fly(mission_text(f, sec), d, f"{f.stem}-{loop}"))

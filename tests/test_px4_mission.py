@@ -29,7 +29,7 @@ def _fly(mission):
 
 def test_default_mission_flies_stock_px4_within_the_bars():
     m = load_mission(default_mission_path())
-    assert m.plant.rate_controller == "px4" and m.plant.control_rate_hz == 100
+    assert m.plant.rate_controller == "px4" and m.controller.telemetry_rate_hz == 100
     assert m.px4.THR_MDL_FAC == 0.3
     outcome, force_pct, tan_mm = _fly(m)
     assert outcome == "completed"
@@ -37,7 +37,7 @@ def test_default_mission_flies_stock_px4_within_the_bars():
 
 
 def test_at_50_hz_it_still_completes():
-    m = load_mission(default_mission_path()).replace("plant", control_rate_hz=50)
+    m = load_mission(default_mission_path()).replace("controller", telemetry_rate_hz=50.0)
     outcome, force_pct, tan_mm = _fly(m)
     assert outcome == "completed"
     assert force_pct <= 2.0 and tan_mm <= 8.0
