@@ -34,7 +34,9 @@ IMPOSSIBLE = {
                                        "25 s"),
     "tilt_beyond_the_limit": ("[controller]\nmax_tilt_deg = 20.0\n",
                               "[controller] force_desired_n, max_tilt_deg", "22.2 deg"),
-    "contact_moment_beyond_the_torque": ("[vehicle]\nmax_torque_nm = [2.0, 0.5, 1.0]\n",
+    # the paper's loop clamps each axis at [vehicle] max_torque_nm (PX4's rotors reach further)
+    "contact_moment_beyond_the_torque": ("[vehicle]\nmax_torque_nm = [2.0, 0.5, 1.0]\n"
+                                         "[plant]\nrate_controller = \"paper\"\n",
                                          "[tool] tip_offset_frd_m", "0.874 N m"),
 }
 
