@@ -46,7 +46,7 @@ def test_odometry_steps_round_to_physics_steps_and_cap_at_the_ekf():
 
 
 def test_set_message_interval_is_answered_as_px4_answers_it():
-    with serve(speed=2.0) as (srv, cl, n):
+    with serve(BASE, speed=2.0) as (srv, cl, n):
         def ack(mid, interval):
             a, _ = cl.command(511, float(mid), float(interval))
             assert a is not None
@@ -173,7 +173,7 @@ def test_the_force_sensor_is_its_own_device():
 
 @pytest.mark.parametrize("interval_us", [10_000, 20_000], ids=["100Hz", "50Hz"])
 def test_lockstep_at_the_requested_odometry_rate_wrench_first(interval_us):
-    with serve(lockstep=True) as (srv, cl, n):
+    with serve(BASE, lockstep=True) as (srv, cl, n):
         ss = _sensor_socket(n)
         try:
             boot, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
