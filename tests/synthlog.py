@@ -225,7 +225,7 @@ def write_run(path, *, parts: bool = False, force_offset_n: float = 0.05,
             if k % 5 == 0:
                 rec("/tf", t_ns, frame_transform(t_ns, pos, quat))
                 rec("/mavlink/out/ODOMETRY", t_ns, {
-                    "time_usec": t_ns // 1000, "frame_id": 1, "child_frame_id": 12,
+                    "time_usec": t_ns // 1000, "frame_id": 1, "child_frame_id": 1,
                     "x": pos[0], "y": pos[1], "z": pos[2], "q": list(quat), "vx": 0.0,
                     "vy": 0.0, "vz": 0.0, "rollspeed": p_r, "pitchspeed": q_r, "yawspeed": r_r,
                     "pose_covariance": [float("nan")] * 21,

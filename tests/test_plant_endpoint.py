@@ -186,7 +186,7 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
             assert count == pytest.approx(hz * span_s, abs=2), name
         o = odo[-1]
         assert (o.frame_id, o.child_frame_id) == (mav_mod.MAV_FRAME_LOCAL_NED,
-                                                  mav_mod.MAV_FRAME_BODY_FRD)
+                                                  mav_mod.MAV_FRAME_LOCAL_NED)   # PX4 >= 1.14
         assert o.z == pytest.approx(srv.core.home_ned_m[2], abs=1e-3)
         assert list(o.q) == pytest.approx([1.0, 0.0, 0.0, 0.0], abs=1e-3)
         es = [m for m in seen if m.get_type() == "EXTENDED_SYS_STATE"][-1]

@@ -42,7 +42,7 @@ def test_received_odometry_and_wrench_are_what_pymavlink_decodes(mod):
     assert t == msg.time_usec == tel.t_us
     assert p == (msg.x, msg.y, msg.z) and v == (msg.vx, msg.vy, msg.vz)
     assert q == tuple(msg.q) and w == (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-    assert msg.frame_id == 1 and msg.child_frame_id == 12         # LOCAL_NED, BODY_FRD
+    assert msg.frame_id == 1 and msg.child_frame_id == 1          # LOCAL_NED, velocity NED (PX4)
     assert p != tuple(tel.position_ned_m)                        # the float32 rounding is real
     assert wire.odometry_ok(t, (*p, *v, *w), q)
     fields = wire.tool_wrench(tel)

@@ -200,12 +200,13 @@ def attitude_target(tel) -> tuple:
 
 
 def odometry(tel) -> tuple:
-    """ODOMETRY: frame MAV_FRAME_LOCAL_NED, child MAV_FRAME_BODY_FRD, position / velocity NED,
+    """ODOMETRY as PX4 >= 1.14 sends it (streams/ODOMETRY.hpp, EKF2's velocity frame NED): frame
+    and child frame MAV_FRAME_LOCAL_NED (1: the velocity is NED, not body), position / velocity NED,
     q body FRD -> NED, body rates FRD, covariances unknown, estimator EKF (quality 100 when the
     estimate is valid), time_usec = t_us."""
     p, v, q, w = (tel.position_ned_m, tel.velocity_ned_m_s, tel.quaternion_wxyz,
                   tel.body_rates_frd_rad_s)
-    return (tel.t_us, 1, 12, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
+    return (tel.t_us, 1, 1, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
             NAN_COVARIANCE, NAN_COVARIANCE, 0, 8, 100 if tel.estimate_valid else 0)
 
 
