@@ -16,6 +16,8 @@ import threading
 import time
 from pathlib import Path
 
+from polling import wait_for
+
 import pytest
 
 from mission.model import G_M_S2, default_mission_path, load_mission
@@ -494,7 +496,11 @@ def test_recorder_gets_truth_mavlink_both_ways_and_events():
             cl.datagram(1.0)
         cl.send(cl.setpoint(srv.core.t_us // 1000),
                 mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
-        cl.datagram(1.0)
+
+        def stepped():          # the ACK may come in its own datagram before the step's bundle
+            cl.datagram(0.1)
+            return sum(1 for r in rec.records if r[0] == "/truth") >= 301
+        wait_for(stepped, 5.0, "the last step")
     truth = [r for r in rec.records if r[0] == "/truth"]
     assert len(truth) == 301
     assert [r[1] for r in truth] == [(k + 1) * PERIOD_US * 1000 for k in range(301)]
