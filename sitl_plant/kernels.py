@@ -969,12 +969,18 @@ def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
                                  SN[SN_TORQUE], SN[SN_TORQUE + 1], SN[SN_TORQUE + 2])
         j += 1
         nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
-        imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
-            S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
-        wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
-                      float((j * 1_000_000) // rate))
+        _sense(S, SN, SP, RNG, BUF, BI, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
+
+
+@njit
+def _sense(S, SN, SP, RNG, BUF, BI, j, rate):
+    """The IMU and the force/torque sensor after physics step j (of `rate` per second)."""
+    imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
+        S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
+    wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
+                  float((j * 1_000_000) // rate))
 
 
 @njit
@@ -1016,10 +1022,7 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
             if got < X[X4.X_THRUST_SP] - X4.THRUST_CUT_EPS:
                 nev = _saturated(S, EV, nev, j, 3, X[X4.X_THRUST_SP], got)
         nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
-        imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
-            S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
-        wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
-                      float((j * 1_000_000) // rate))
+        _sense(S, SN, SP, RNG, BUF, BI, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
 
