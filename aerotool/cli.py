@@ -44,6 +44,8 @@ SUBCOMMANDS = {
     "analyze": ("aerotool.analyze", "internal dynamics of a tool offset: equilibria, Theorem 1"),
     "bench": ("aerotool.bench", "measure real-time factors and per-part costs"),
     "check": ("aerotool.check", "validate a mission file and print its resolved values"),
+    "sweep": ("aerotool.sweep", "fly many missions (grid / Latin hypercube x seeds) on every "
+                                "core or a Dask cluster into one table; `sweep review DIR`"),
 }
 
 

@@ -23,7 +23,9 @@ the faults, the TIMESYNC latency measurement and its compensation live in the tw
 Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
 code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
 others here with the reference code; both give the same numbers. `keep=False` skips the
-per-step records (the fastest sweep), `on_step` (a per-step Python hook) disables the fused loop.
+per-step records (the fastest sweep), `on_step` (a per-step Python hook) disables the fused loop;
+`metrics` (an accumulator such as aerotool.sweep.metrics.RunMetrics) sees every step while the run
+flies, the fused loop's as raw rows, without building the records (what `aerotool sweep` uses).
 
 This module sits in the top layer: it is the one place that imports both sides.
 """
@@ -130,13 +132,17 @@ class _Wire:
 
 def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_rounding: bool = True,
                    keep: bool = True, max_duration_s: float | None = None,
-                   on_step=None, accel: bool | None = None) -> InProcessResult:
+                   on_step=None, accel: bool | None = None, metrics=None) -> InProcessResult:
     """Fly `mission` with both cores in this process until the controller is done.
 
     recorder: optional LogWriter-like object (record/event) receiving /truth, /offboard/status and
     /events as the two-process run would. keep: collect truth/status in the result.
     on_step(plant, sample, output): optional hook, e.g. for a sweep's own metrics (every step
     then runs in Python). accel: the compiled kernels (None: unless AEROTOOL_NUMBA=0).
+    metrics: optional accumulator fed while the run flies: `metrics.rows(rows, phase)` with each
+    fused segment's rows (numpy (n, aerotool.fastloop.ROW), valid only during the call) and
+    `metrics.step(truth, status)` with each step the Python loop answers; no records are built
+    for it. res.stats then also holds the physics steps and each axis's saturated steps.
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default
@@ -179,7 +185,8 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     res = InProcessResult(outcome=None, t_end_s=0.0)
     sev_level = {0: "fatal", 1: "fatal", 2: "error", 3: "error", 4: "warning", 5: "info",
                  6: "info", 7: "debug"}
-    record = keep or recorder is not None
+    record = keep or recorder is not None or metrics is not None
+    build = keep or recorder is not None          # the records as dicts (metrics needs none)
     steps = fused = 0
     after_events = False
     while True:
@@ -188,7 +195,9 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             n, out, rows, evs = fast.run(wire, limit_us, record, 1 << 30)
             steps += n
             fused += n
-            if rows is not None:
+            if rows is not None and metrics is not None:
+                metrics.rows(rows, ctrl.phase)
+            if rows is not None and build:
                 times, truth, status = fast.records(rows, ctrl.phase)
                 if keep:
                     res.truth.extend(truth)
@@ -237,6 +246,8 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
                     recorder.event(t_us * 1000, level, name, text)
             if on_step is not None:
                 on_step(plant, s, out)
+            if metrics is not None:
+                metrics.step(truth, out.status)
         requests = list(out.requests) if out is not None else []
         if out is not None and out.done and res.outcome is None:
             res.outcome = out.outcome or "completed"
@@ -264,6 +275,9 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     res.t_end_s = plant.t_us * 1e-6
     res.stats = {"steps": steps, "fused_steps": fused,
                  "segments": fast.stats["segments"] if fast is not None else 0}
+    if metrics is not None:
+        res.stats["physics_steps"] = plant._j
+        res.stats.update(plant.physics.saturation_steps)
     # by time, as the two-process log orders them (the fused loop hands over the plant's
     # events of a block when it stops, after the controller's of the same block)
     res.events.sort(key=lambda e: e[0])
