@@ -1,6 +1,6 @@
 """Where the runs go: local worker processes (`LocalPool`, the default) or a Dask cluster
 (`DaskPool`, `--scheduler tcp://HOST:PORT`). Both take the same task dicts and hand back rows
-(aerotool.sweep.run.run_task) through `run(tasks, on_row)`, in the calling thread, one call per row.
+(aerotool.sweep.runner.run_task) through `run(tasks, on_row)`, in the calling thread, one call per row.
 
 LocalPool: N processes started with "spawn" (safe with threads and numba; nothing inherited
 but the arguments), each alive for the whole sweep so that numba's compiled kernels stay loaded
@@ -23,10 +23,10 @@ import os
 import signal
 import time
 
-RUN_TASK = "aerotool.sweep.run:run_task"
+RUN_TASK = "aerotool.sweep.runner:run_task"
 KILL_GRACE_S = 10.0
 """A local worker still busy this long after its task's time limit is killed (the limit itself is
-enforced inside the run: aerotool.sweep.run)."""
+enforced inside the run: aerotool.sweep.runner)."""
 MAX_START_FAILURES = 3
 
 
@@ -37,7 +37,7 @@ def resolve(ref: str):
 
 def _warm_up() -> None:
     """One short run of the packaged default mission: numba's kernels loaded (or compiled)."""
-    from aerotool.sweep.run import run_task
+    from aerotool.sweep.runner import run_task
     from mission.model import default_mission_path, load_mission
 
     m = load_mission(default_mission_path())
@@ -112,7 +112,7 @@ class LocalPool:
         import multiprocessing as mp
         from multiprocessing.connection import wait
 
-        from aerotool.sweep.run import error_row
+        from aerotool.sweep.runner import error_row
 
         if not tasks:
             return
@@ -207,7 +207,7 @@ class DaskPool:
 
     def run(self, tasks: list[dict], on_row) -> None:
         from aerotool.errors import UsageError
-        from aerotool.sweep.run import error_row
+        from aerotool.sweep.runner import error_row
 
         try:
             from distributed import Client, as_completed
@@ -229,7 +229,7 @@ class DaskPool:
                 by_key[f.key] = t
                 futures.append(f)
             try:
-                for f in as_completed(futures):
+                for f in as_completed(futures, loop=client.loop):
                     t = by_key[f.key]
                     try:
                         row = f.result()

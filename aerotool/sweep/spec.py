@@ -153,7 +153,7 @@ class Sweep:
             source = f"{self.path} ({where})"
             data = json.loads(json.dumps(base_data))          # a deep copy of plain values
             for k, v in {**self.fixed, **point}.items():
-                _assign(data, base, _split(k, self.path), v)
+                _assign(data, base, _split(k, self.path), v, f"{self.path}: {k!r}")
             text = dumps_toml(data)
             try:
                 m = parse_mission(text, source)
@@ -211,7 +211,7 @@ def _split(key: str, path: str) -> tuple[str, str, int | None]:
     return section, name, index
 
 
-def _assign(data: dict, base, where: tuple, value) -> None:
+def _assign(data: dict, base, where: tuple, value, what: str) -> None:
     section, name, index = where
     sec = data.setdefault(section, {})
     if index is None:
@@ -223,8 +223,8 @@ def _assign(data: dict, base, where: tuple, value) -> None:
         cur = getattr(getattr(base, attr), name)
     cur = list(cur)
     if index >= len(cur):
-        raise SweepError(f"{base.path}: {section}.{name}.{index}: [{section}] {name} has "
-                         f"{len(cur)} components (0..{len(cur) - 1})")
+        raise SweepError(f"{what}: [{section}] {name} has {len(cur)} components "
+                         f"(0..{len(cur) - 1})")
     cur[index] = value
     sec[name] = cur
 
