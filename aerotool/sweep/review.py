@@ -252,8 +252,10 @@ def _analytic(ax, kx, ky, xs, ys, base_tool) -> None:
 
     if ky == D3 and min(ys) <= 0 <= max(ys):
         ax.axhline(0.0, color="k", lw=1.6)
-        ax.annotate("Theorem 1: d3 = 0 (d3 < 0 necessary)", (min(xs), 0.0),
-                    xytext=(3, 3), textcoords="offset points", fontsize=7)
+        if max(ys) > 0:
+            ax.text(0.02, 0.97, "d3 > 0: Theorem 1's necessary condition (d3 < 0) fails",
+                    transform=ax.transAxes, fontsize=7, va="top",
+                    bbox={"facecolor": "white", "alpha": 0.7, "lw": 0})
     if kx == D3 and min(xs) <= 0 <= max(xs):
         ax.axvline(0.0, color="k", lw=1.6)
     if {kx, ky} != {D1, D3} or base_tool is None or abs(base_tool[1]) > 1e-9:
@@ -273,4 +275,7 @@ def _analytic(ax, kx, ky, xs, ys, base_tool) -> None:
     if np.isfinite(V).any():
         cs = ax.contour(gx, gy, V, levels=list(V_CRIT_LEVELS), colors="white",
                         linewidths=0.9, linestyles="--")
-        ax.clabel(cs, fmt=lambda v: f"v_crit {v:g} rad/s", fontsize=6)
+        ax.clabel(cs, fmt=lambda v: f"{v:g}", fontsize=7)
+        ax.text(0.98, 0.03, "dashed: planar escape threshold v_crit, rad/s",
+                transform=ax.transAxes, fontsize=7, ha="right",
+                bbox={"facecolor": "white", "alpha": 0.7, "lw": 0})

@@ -27,6 +27,7 @@ before anything flies. Pure apart from reading the two files.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -176,12 +177,21 @@ def _show(v) -> str:
 
 def _resolved(m) -> str:
     """Every resolved value of a mission, canonical (its text and path left out)."""
-    d = dataclasses.asdict(m)
-    d.pop("text", None)
-    d.pop("path", None)
+    d = {}
+    for sec, names in _field_names(type(m)):
+        obj = getattr(m, sec)
+        d[sec] = {n: getattr(obj, n) for n in names}
     return json.dumps(d, sort_keys=True, default=list)
 
 
+@functools.lru_cache(maxsize=None)
+def _field_names(cls) -> tuple:
+    return tuple((f.name, tuple(g.name for g in dataclasses.fields(f.type if isinstance(f.type, type)
+                                                                    else type(f.default_factory())))
+                  ) for f in dataclasses.fields(cls) if f.name not in ("text", "path"))
+
+
+@functools.lru_cache(maxsize=4096)
 def _split(key: str, path: str) -> tuple[str, str, int | None]:
     """("section", "field", index or None) of a dotted key; SweepError if no such key."""
     from mission.model import mission_fields
