@@ -13,6 +13,7 @@ not grow with the run, and `result(stats)` gives the numbers with review's defin
 - tangential_rms_mm: RMS of |q_l - q_d| (per surface kind) over the force phase, mm;
 - max_tilt_deg, max_rate_rad_s: the largest tilt (body z from world down) and |omega| of /truth;
 - max_nu_rad_s: the largest |nu| (nu1, nu2, nu3) of the controller's status;
+- t_end_s: the time of the last sample, s (review's end of the run);
 - sat_*_share: the share of physics steps with each axis (roll, pitch, yaw torque, thrust) at its
   limit, from the plant's counters (fly_in_process's stats with metrics).
 
@@ -29,7 +30,7 @@ import numpy as np
 
 METRIC_NAMES = ("force_rms_pct", "true_force_rms_pct", "tangential_rms_mm", "max_tilt_deg",
                 "max_nu_rad_s", "max_rate_rad_s", "sat_roll_share", "sat_pitch_share",
-                "sat_yaw_share", "sat_thrust_share")
+                "sat_yaw_share", "sat_thrust_share", "t_end_s")
 SAT_AXES = ("roll", "pitch", "yaw", "thrust")      # sitl_plant.kernels.SAT_AXES
 STEADY_TOLERANCE = 1e-6                            # review: f_d >= f_d_final * (1 - 1e-6)
 
@@ -55,6 +56,7 @@ class RunMetrics:
         self.max_tilt = self.max_nu = self.max_rate = -math.inf
         self.tang_n, self.tang_sse = 0, 0.0
         self.fd_max = -math.inf
+        self.t_last = None                 # the last sample's time, s
         self._reset_force()
         self._pending: list = []
         from aerotool import fastloop as FL          # the row layout (imports the kernels)
@@ -103,6 +105,7 @@ class RunMetrics:
     def _feed(self, t, quat, omega, fe, nrm, fd, fh, ql, qd, nu, force) -> None:
         if not len(t):
             return
+        self.t_last = float(t[-1])
         # attitude and nu: every sample
         w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
         r33 = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
@@ -169,6 +172,7 @@ class RunMetrics:
         out["max_tilt_deg"] = _fin(self.max_tilt)
         out["max_rate_rad_s"] = _fin(self.max_rate)
         out["max_nu_rad_s"] = _fin(self.max_nu)
+        out["t_end_s"] = self.t_last
         if self.tang_n:
             out["tangential_rms_mm"] = 1e3 * math.sqrt(self.tang_sse / self.tang_n)
         f = self.fd_max

@@ -11,7 +11,8 @@ replaced; its task is a row with outcome "error" and the reason. Workers ignore 
 reaches the parent only, which stops them.
 
 DaskPool: the tasks as Dask futures (one per run, `pure=False`, keyed by run id) on the cluster
-at the address; a worker that dies takes its tasks to another (the scheduler's own rescheduling;
+at the address, after a warm-up run on every worker (numba's kernels loaded, as locally); a
+worker that dies takes its tasks to another (the scheduler's own rescheduling;
 after `distributed.scheduler.allowed-failures` deaths on one task, it is an error row). The
 workers need aerotool installed (the same environment as here).
 """
@@ -221,6 +222,8 @@ class DaskPool:
         except (OSError, TimeoutError) as e:
             raise UsageError(f"--scheduler {self.address}: cannot connect: {e}") from None
         try:
+            if self.func == RUN_TASK:
+                client.run(_warm_up)             # every worker loads numba's kernels first
             func = resolve(self.func)
             by_key = {}
             futures = []

@@ -111,8 +111,8 @@ def _sort_key(v):
 def review(dir_: str, plots: str | None = None, metric: str | None = None) -> int:
     path, rows, definition, version = _load(dir_)
     metric = metric or "max_nu_rad_s"
-    if metric not in METRIC_NAMES and metric not in ("t_end_s", "wall_s"):
-        raise UsageError(f"--metric: expected one of {', '.join(METRIC_NAMES)}, t_end_s, "
+    if metric not in METRIC_NAMES and metric != "wall_s":
+        raise UsageError(f"--metric: expected one of {', '.join(METRIC_NAMES)}, "
                          f"wall_s; got {metric!r}")
     for line in summary_lines(rows, definition, version):
         print(line)

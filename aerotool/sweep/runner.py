@@ -21,7 +21,7 @@ import time
 
 from aerotool.sweep.metrics import METRIC_NAMES, RunMetrics
 
-ROW_RESULT_KEYS = ("outcome", "reason", *METRIC_NAMES, "t_end_s", "wall_s")
+ROW_RESULT_KEYS = ("outcome", "reason", *METRIC_NAMES, "wall_s")
 
 
 class RunTimeLimit(Exception):
@@ -103,8 +103,7 @@ def _run_inprocess(task: dict, deadline: float) -> dict:
     else:
         res = fly_in_process(m, seed=task["seed"], keep=False, metrics=acc)
     outcome, reason = _outcome(res.outcome)
-    return {"outcome": outcome, "reason": reason, **acc.result(res.stats),
-            "t_end_s": res.t_end_s}
+    return {"outcome": outcome, "reason": reason, **acc.result(res.stats)}
 
 
 def _run_wire(task: dict, limit_s: float) -> dict:
