@@ -211,7 +211,7 @@ def test_review_rooms():
     assert _imports_top("aerotool.review.plots", "matplotlib")
     assert not _calls("aerotool.review.metrics", "print")
     assert [m for m in MODULES if _top(m) == "aerotool" and _imports_top(m, "matplotlib")] == [
-        "aerotool.review.plots"]
+        "aerotool.review.plots", "aerotool.sweep.plots"]
     for mod in (m for m in MODULES if m.startswith("aerotool.review")):
         assert "aerotool.cli" not in reach(mod), " -> ".join(reach(mod)["aerotool.cli"])
 
