@@ -158,9 +158,19 @@ def _analytic(ax, kx, ky, xs, ys, base_tool) -> None:
             v = planar_escape_pitch_rate((d1, 0.0, d3))
             V[i, j] = np.nan if v is None else v
     if np.isfinite(V).any():
-        cs = ax.contour(gx, gy, V, levels=list(V_CRIT_LEVELS), colors="white",
-                        linewidths=0.9, linestyles="--")
-        ax.clabel(cs, fmt=lambda v: f"{v:g}", fontsize=7)
+        cs = ax.contour(gx, gy, V, levels=list(V_CRIT_LEVELS), colors="white", linewidths=0.9,
+                        linestyles="--")
+        # label each line where the lines are apart (they crowd toward d3 = 0, where v_crit -> 0)
+        low = gy < gy[0] + 0.7 * (min(0.0, gy[-1]) - gy[0])
+        spots = []
+        for lv in V_CRIT_LEVELS:
+            err = np.abs(np.where(low[:, None], V, np.nan) - lv)
+            if np.isfinite(err).any():
+                i, j = np.unravel_index(np.nanargmin(err), err.shape)
+                if err[i, j] < 0.05 * lv:
+                    spots.append((gx[j], gy[i]))
+        if spots:
+            ax.clabel(cs, fmt=lambda v: f"{v:g}", fontsize=7, manual=spots)
         ax.text(0.98, 0.03, "dashed: planar escape threshold v_crit, rad/s",
                 transform=ax.transAxes, fontsize=7, ha="right",
                 bbox={"facecolor": "white", "alpha": 0.7, "lw": 0})
