@@ -61,18 +61,21 @@ class _Progress:
     def __init__(self, total: int, enabled: bool):
         self.total, self.enabled = total, enabled
         self.done = self.errors = 0
-        self.t0 = time.monotonic()
+        self.t_first = time.monotonic()
         self.last = 0.0
 
     def update(self, row: dict) -> None:
         self.done += 1
         self.errors += row.get("outcome") == "error"
         now = time.monotonic()
+        if self.done == 1:
+            self.t_first = now                    # the rate from here: workers up and warm
         if self.enabled and (now - self.last > 0.2 or self.done == self.total):
             self.last = now
-            el = now - self.t0
-            rate = self.done / el * 60 if el > 0 else 0.0
-            eta = (self.total - self.done) / (self.done / el) if self.done and el > 0 else 0
+            el = now - self.t_first
+            per_s = (self.done - 1) / el if el > 0 else 0.0
+            rate = per_s * 60
+            eta = (self.total - self.done) / per_s if per_s > 0 else 0.0
             w = 30
             fill = int(w * self.done / self.total) if self.total else w
             sys.stderr.write(f"\r[{'#' * fill}{'.' * (w - fill)}] {self.done}/{self.total} "
