@@ -8,13 +8,18 @@ Each configuration flies N runs (seeds 1..N) through the same pool code as `aero
 (aerotool.sweep.pool) and reports the steady rate (rows after the first, over the time from the
 first row to the last: workers up and warm) and the rate over the whole call (with the start of
 the workers: spawn, imports, numba's cache, the warm-up run; for Dask, not the cluster's start).
-Issue 15's target: >= 1,000 runs/min on the 2-core machine. Nothing is asserted; for reading.
+Each row's CPU time (cpu_s) gives the rate the cores would give if nothing else ran on them
+(cores x 60 s / the median CPU time a run): the wall-clock rates depend on what else the machine
+is doing, and the load average is printed before and after. Issue 15's target: >= 1,000 runs/min
+on the 2-core machine. Nothing is asserted; for reading.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -41,11 +46,13 @@ def tasks(n: int) -> list[dict]:
 
 
 def measure(pool, todo) -> dict:
-    times, outcomes = [], {}
+    times, outcomes, cpu = [], {}, []
     t0 = time.monotonic()
 
     def got(row):
         times.append(time.monotonic())
+        if row.get("cpu_s") is not None:
+            cpu.append(row["cpu_s"])
         outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
 
     pool.run(todo, got)
@@ -54,7 +61,8 @@ def measure(pool, todo) -> dict:
               if len(times) > 1 and times[-1] > times[0] else None)
     return {"runs": len(times), "outcomes": outcomes, "total_s": total,
             "runs_per_min_total": len(times) / total * 60, "runs_per_min_steady": steady,
-            "first_row_s": times[0] - t0 if times else None}
+            "first_row_s": times[0] - t0 if times else None,
+            "cpu_s_median": statistics.median(cpu) if cpu else None}
 
 
 def main() -> int:
@@ -76,12 +84,19 @@ def main() -> int:
     results = {"single_run_s_in_this_process": single}
     print(f"one run (default mission, metrics) in process: {single * 1e3:.0f} ms "
           f"({60 / single:.0f} runs/min on one core)")
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for name, pool in (("local, 1 worker", LocalPool(1)), ("local, 2 workers", LocalPool(2))):
         r = measure(pool, todo)
         results[name] = r
         print(f"{name:<22} {r['runs_per_min_steady']:7.0f} runs/min steady, "
               f"{r['runs_per_min_total']:7.0f} with the start ({r['total_s']:.1f} s, first row "
-              f"after {r['first_row_s']:.1f} s) {r['outcomes']}")
+              f"after {r['first_row_s']:.1f} s) {r['outcomes']}; median CPU "
+              f"{r['cpu_s_median'] * 1e3:.0f} ms a run")
+    n = os.cpu_count() or 1
+    cpu1 = results["local, 1 worker"]["cpu_s_median"]
+    results["cpu_bound_runs_per_min"] = n * 60 / cpu1
+    print(f"CPU-bound capacity on {n} free cores: {n * 60 / cpu1:.0f} runs/min "
+          f"({n} x 60 s / the 1-worker median CPU time a run)")
     if not a.no_dask:
         from distributed import LocalCluster
 
@@ -93,7 +108,8 @@ def main() -> int:
             results["dask, 2 workers"] = r
             print(f"{'dask, 2 workers':<22} {r['runs_per_min_steady']:7.0f} runs/min steady, "
                   f"{r['runs_per_min_total']:7.0f} over the call ({r['total_s']:.1f} s) "
-                  f"{r['outcomes']}")
+                  f"{r['outcomes']}; median CPU {r['cpu_s_median'] * 1e3:.0f} ms a run")
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=1))
     return 0

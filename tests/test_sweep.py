@@ -252,7 +252,7 @@ def test_the_table_has_its_columns_the_definition_and_the_version(local):
     path, out, rows, definition, version, cols = local
     assert cols[:4] == ["run_id", "point", "controller.force_desired_n",
                         "tool.tip_offset_frd_m.0"]
-    for c in ("seed", *RESULT_COLS, "wall_s", "feasibility"):
+    for c in ("seed", *RESULT_COLS, "wall_s", "cpu_s", "feasibility"):
         assert c in cols
     assert len(rows) == 8 and all(r["outcome"] == "completed" for r in rows)
     assert definition["text"] == path.read_text() and definition["seeds"] == [1, 2]

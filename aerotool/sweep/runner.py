@@ -21,7 +21,7 @@ import time
 
 from aerotool.sweep.metrics import METRIC_NAMES, RunMetrics
 
-ROW_RESULT_KEYS = ("outcome", "reason", *METRIC_NAMES, "wall_s")
+ROW_RESULT_KEYS = ("outcome", "reason", *METRIC_NAMES, "wall_s", "cpu_s")
 
 
 class RunTimeLimit(Exception):
@@ -64,9 +64,19 @@ def _outcome(text: str | None) -> tuple[str, str]:
     return ("aborted" if text.startswith("aborted") else "error"), text
 
 
+def _cpu_s() -> float:
+    """CPU time of this process and its waited-for children (the wire's two processes), s."""
+    import resource
+
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + c.ru_utime + c.ru_stime
+
+
 def run_task(task: dict) -> dict:
-    """Fly one task; the row (run_id, outcome, reason, the metrics, t_end_s, wall_s)."""
+    """Fly one task; the row (run_id, outcome, reason, the metrics, t_end_s, wall_s, cpu_s:
+    the CPU time the run took, which a loaded machine does not inflate as it does wall_s)."""
     t0 = time.monotonic()
+    c0 = _cpu_s()
     limit = float(task.get("time_limit_s") or math.inf)
     try:
         if task.get("mode") == "wire":
@@ -80,6 +90,7 @@ def run_task(task: dict) -> dict:
         return error_row(task, f"{type(e).__name__}: {e}", time.monotonic() - t0)
     row["run_id"] = task["run_id"]
     row["wall_s"] = time.monotonic() - t0
+    row["cpu_s"] = _cpu_s() - c0
     return row
 
 

@@ -4,7 +4,7 @@ over the old one), so that the file on disk is always a valid table, whatever st
 Columns: run_id (the hash of the resolved mission, seed and mode: aerotool.sweep.spec), point
 (the point's index in the sweep), a column per swept key (its dotted name), seed, outcome
 ("completed" | "aborted" | "error"), reason, the metrics (aerotool.sweep.metrics.METRIC_NAMES,
-t_end_s among them: simulated), wall_s, feasibility ("ok" or mission.feasibility's first impossible
+t_end_s among them: simulated), wall_s, cpu_s (the run's CPU time), feasibility ("ok" or mission.feasibility's first impossible
 finding: the run flies all the same, the closed loop says what happens). The file's metadata:
 "aerotool.sweep" (the sweep's definition, JSON: aerotool.sweep.spec.Sweep.definition) and
 "aerotool.version".
@@ -20,7 +20,7 @@ from aerotool.sweep.metrics import METRIC_NAMES
 
 RESULTS = "results.parquet"
 FIXED_HEAD = ("run_id", "point")
-FIXED_TAIL = ("seed", "outcome", "reason", *METRIC_NAMES, "wall_s", "feasibility")
+FIXED_TAIL = ("seed", "outcome", "reason", *METRIC_NAMES, "wall_s", "cpu_s", "feasibility")
 META_SWEEP = b"aerotool.sweep"
 META_VERSION = b"aerotool.version"
 
@@ -54,7 +54,8 @@ def schema(keys, axis_values: dict, definition: dict, version: str):
     fields += [pa.field("seed", pa.int64()), pa.field("outcome", pa.string()),
                pa.field("reason", pa.string())]
     fields += [pa.field(m, pa.float64()) for m in METRIC_NAMES]
-    fields += [pa.field("wall_s", pa.float64()), pa.field("feasibility", pa.string())]
+    fields += [pa.field("wall_s", pa.float64()), pa.field("cpu_s", pa.float64()),
+               pa.field("feasibility", pa.string())]
     meta = {META_SWEEP: json.dumps(definition).encode(), META_VERSION: version.encode()}
     return pa.schema(fields, metadata=meta)
 
