@@ -42,7 +42,9 @@ def add_arguments(p) -> None:
     p.add_argument("--wire", action="store_true",
                    help="fly each run as `aerotool fly` (two processes over MAVLink) instead of "
                         "in process")
-    p.add_argument("--keep-logs", action="store_true", help="write each run's MCAP to DIR/logs/")
+    p.add_argument("--keep-logs", action="store_true",
+                   help="write each run's MCAP to DIR/logs/<run id>.mcap (with --scheduler: "
+                        "the workers write that path, so it must be one they share)")
     p.add_argument("--retry-errors", action="store_true",
                    help="fly again the runs whose row is an error (default: keep them)")
     p.add_argument("--time-limit", type=float, default=None, metavar="S",
@@ -115,6 +117,14 @@ def run(args) -> int:
             raise UsageError("review: expected the sweep's output directory: "
                              "aerotool sweep review DIR")
         return review(args.dir, plots=args.plots, metric=args.metric)
+    from aerotool.errors import UsageError
+
+    if args.dir is not None:
+        raise UsageError(f"unexpected argument {args.dir!r} after the sweep file (the output "
+                         f"directory is --out DIR)")
+    for flag, value in (("--plots", args.plots), ("--metric", args.metric)):
+        if value is not None:
+            raise UsageError(f"{flag} is for `aerotool sweep review DIR`")
     return sweep(args)
 
 
