@@ -36,6 +36,7 @@ __all__ = [
     "Controller",
     "Task",
     "Link",
+    "Origin",
     "Run",
     "load_mission",
     "parse_mission",
@@ -330,6 +331,19 @@ class Link:
 
 
 @dataclass(frozen=True)
+class Origin:
+    """[origin]: the geodetic position of the local NED origin (the plant's GPS, global position
+    and home; mission.geo maps NED <-> latitude / longitude as PX4 does). Default: PX4 SITL's
+    default home (PX4_HOME_LAT / _LON / _ALT)."""
+    lat_deg: float = F(47.397742, "latitude of NED (0, 0, 0), degrees (WGS-84)", lo=-90.0,
+                       hi=90.0)
+    lon_deg: float = F(8.545594, "longitude of NED (0, 0, 0), degrees (WGS-84)", lo=-180.0,
+                       hi=180.0)
+    alt_amsl_m: float = F(488.0, "altitude of NED (0, 0, 0) above mean sea level, m",
+                          lo=-1000.0, hi=10000.0)
+
+
+@dataclass(frozen=True)
 class Px4:
     """[px4]: stock PX4 parameters of the plant's autopilot (rate_controller = "px4"), by PX4's
     names and in PX4's units; the defaults are PX4's own except where the doc says this airframe
@@ -389,7 +403,7 @@ class Run:
 _SECTIONS: dict[str, type] = {
     "mission": Meta, "vehicle": Vehicle, "tool": Tool, "surface": Surface, "ground": Ground,
     "sensors": Sensors, "plant": Plant, "controller": Controller, "task": Task, "link": Link,
-    "px4": Px4, "run": Run,
+    "origin": Origin, "px4": Px4, "run": Run,
 }
 _ATTR = {"mission": "meta"}
 TASK_PHASES = ("takeoff", "goto", "approach", "force", "retreat", "land")
@@ -408,6 +422,7 @@ class Mission:
     controller: Controller = field(default_factory=Controller)
     task: Task = field(default_factory=Task)
     link: Link = field(default_factory=Link)
+    origin: Origin = field(default_factory=Origin)
     px4: Px4 = field(default_factory=Px4)
     run: Run = field(default_factory=Run)
     text: str = ""
