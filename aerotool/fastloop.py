@@ -73,11 +73,7 @@ L_SIZE = layout(globals(), "L_", [
 ])
 
 # ---- a record row (keep): t, truth, the controller kernel's OUT (its status)
-TRUTH_SIZE = layout(globals(), "TR_", [
-    ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3), ("TIP", 3), ("TIP_VEL", 3),
-    ("F_NED", 3), ("H", 1), ("NORMAL", 3), ("IN_CONTACT", 1), ("COLLISION", 1),
-])
-ROW = layout(globals(), "W_", [("T", 1), ("TRUTH", TRUTH_SIZE), ("ST", OK.OUT_SIZE)])
+ROW = layout(globals(), "W_", [("T", 1), ("TRUTH", PK.TRUTH_SIZE), ("ST", OK.OUT_SIZE)])
 
 # stop reasons
 R_N, R_LIMIT, R_BAD_ODO, R_BAD_WRENCH, R_EVENTS, R_PLANT, R_REJECT = 0, 1, 2, 3, 4, 5, 6
@@ -233,16 +229,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
         if keep:
             W = ROWS[it]
             W[W_T] = t
-            for i in range(13):
-                W[W_TRUTH + TR_POS + i] = S[PK.S_POS + i]      # pos, vel, quat, omega
-            for i in range(3):
-                W[W_TRUTH + TR_TIP + i] = S[PK.S_TIP + i]
-                W[W_TRUTH + TR_TIP_VEL + i] = S[PK.S_TIP_VEL + i]
-                W[W_TRUTH + TR_F_NED + i] = S[PK.S_F_NED + i]
-                W[W_TRUTH + TR_NORMAL + i] = S[PK.S_NORMAL + i]
-            W[W_TRUTH + TR_H] = S[PK.S_H]
-            W[W_TRUTH + TR_IN_CONTACT] = S[PK.S_IN_CONTACT]
-            W[W_TRUTH + TR_COLLISION] = S[PK.S_COLLISION]
+            PK.pack_truth(S, W, W_TRUTH)
             for i in range(OK.OUT_SIZE):
                 W[W_ST + i] = OUT[i]
         # ---- PlantCore.setpoint -> Autopilot.on_setpoint (accepted)
@@ -518,20 +505,7 @@ class FastLoop:
         for r in rows.tolist():
             t = int(r[W_T])
             times.append(t)
-            truth.append({
-                "t_s": t * 1e-6,
-                "position_ned_m": r[1:4],
-                "velocity_ned_m_s": r[4:7],
-                "quaternion_wxyz": r[7:11],
-                "body_rates_frd_rad_s": r[11:14],
-                "tool_tip_ned_m": r[14:17],
-                "tool_tip_velocity_ned_m_s": r[17:20],
-                "contact_force_ned_n": r[20:23],
-                "h_m": r[23],
-                "surface_normal_ned": r[24:27],
-                "in_contact": r[27] != 0.0,
-                "collision": r[28] != 0.0,
-            })
+            truth.append(PK.truth_record(t, r[W_TRUTH:W_TRUTH + PK.TRUTH_SIZE]))
             o = r[W_ST:]
             f_h, qd0, qd1 = o[OK.O_FH], o[OK.O_QD], o[OK.O_QD + 1]
             status.append({

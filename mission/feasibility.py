@@ -354,10 +354,11 @@ def assess(m, scope: str = "mission") -> list[Finding]:
             f"the tool tip starts inside the surface (h = {h_at(tip0):.4f} m at "
             f"{_fmt(tip0)} m NED)")
     if p.start == "ground" and tip0[2] > 0.0:
-        risky("[tool] tip_offset_frd_m, [vehicle] landing_gear_height_m",
-              f"standing on its gear the tool tip is {tip0[2]:.3f} m below the ground "
-              f"(d3 = {d[2]:g} m > landing_gear_height_m = {v.landing_gear_height_m:g} m); the "
-              f"plant's ground does not touch the tip (docs/DEVNOTES.md)")
+        bad("[tool] tip_offset_frd_m, [vehicle] landing_gear_height_m",
+            f"standing on its gear the tool tip would be {tip0[2]:.3f} m below the ground "
+            f"(d3 = {d[2]:g} m > landing_gear_height_m = {v.landing_gear_height_m:g} m): the "
+            f"vehicle would stand on its tool; give it landing gear longer than d3 or start = "
+            f"\"hover\"")
 
     # ---- take-off column, go-to line, start pose
     def path(keys, a, b, what):

@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from wirelog import px4
 
 from . import jit
@@ -361,18 +363,6 @@ class PlantCore:
 
     def truth(self) -> dict:
         """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
-        v = self.physics.S.tolist()
-        return {
-            "t_s": self.t_us * 1e-6,
-            "position_ned_m": v[K.S_POS:K.S_POS + 3],
-            "velocity_ned_m_s": v[K.S_VEL:K.S_VEL + 3],
-            "quaternion_wxyz": v[K.S_QUAT:K.S_QUAT + 4],
-            "body_rates_frd_rad_s": v[K.S_OMEGA:K.S_OMEGA + 3],
-            "tool_tip_ned_m": v[K.S_TIP:K.S_TIP + 3],
-            "tool_tip_velocity_ned_m_s": v[K.S_TIP_VEL:K.S_TIP_VEL + 3],
-            "contact_force_ned_n": v[K.S_F_NED:K.S_F_NED + 3],
-            "h_m": v[K.S_H],
-            "surface_normal_ned": v[K.S_NORMAL:K.S_NORMAL + 3],
-            "in_contact": v[K.S_IN_CONTACT] != 0.0,
-            "collision": v[K.S_COLLISION] != 0.0,
-        }
+        row = np.empty(K.TRUTH_SIZE)
+        K.pack_truth(self.physics.S, row, 0)
+        return K.truth_record(self.t_us, row.tolist())

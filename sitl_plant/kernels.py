@@ -85,7 +85,9 @@ S_SIZE = layout(globals(), "S_", [
     ("F_NED", 3),              # contact force on the tool, NED N
     ("F_FRD", 3),              # ... in body FRD
     ("TAU_C", 3),              # its torque about the CoM, FRD N m
-    ("F_GROUND", 3),           # ground force, NED N
+    ("F_GROUND", 3),           # ground force on the feet and arm ends, NED N
+    ("F_BODY", 3),             # work-surface force on the body's contact points, NED N
+    ("BODY_N", 1), ("BODY_SLIP", 1),   # their largest normal force, N, and least slip, m/s
     ("IN_CONTACT", 1), ("ON_GROUND", 1), ("FEET", 1), ("LANDED", 1), ("COLLISION", 1),
     ("SPECIFIC_FORCE", 3),     # FRD m/s^2
     ("F_EXT", 3),              # external force, NED N (an input)
@@ -135,6 +137,12 @@ RP_SIZE = layout(globals(), "RP_", [
     ("PX4", X4.Q_SIZE),        # PX4's rate-loop constants (sitl_plant.px4 Q layout)
     ("PX4_DIV", 1),            # physics steps per PX4 rate-loop tick
 ])
+TRUTH_SIZE = layout(globals(), "TR_", [
+    ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3), ("TIP", 3), ("TIP_VEL", 3),
+    ("F_NED", 3), ("H", 1), ("NORMAL", 3), ("IN_CONTACT", 1), ("COLLISION", 1),
+    ("F_BODY", 3), ("F_GROUND", 3),
+])
+"""A /truth record packed as numbers (`pack_truth`; `truth_record` names them as LOG.md does)."""
 RATE_PID, RATE_PAPER, RATE_PX4 = 0.0, 1.0, 2.0
 """RP_MODE: [plant] rate_controller pid | paper | px4."""
 
@@ -312,6 +320,117 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
             S[S_TAU_C + 2] = Tz
             S[S_F_GROUND] = N        # scratch: tool N and slip (read by _derive)
             S[S_F_GROUND + 1] = slip
+    if tipz > 0.0:
+        # the tool tip against the ground (z = 0): a ground point like the feet; its force is
+        # part of the tool's contact force (the F/T sensor feels it)
+        ox = wy * d2 - wz * d1
+        oy = wz * d0 - wx * d2
+        oz = wx * d1 - wy * d0
+        ydx = vx + r00 * ox + r01 * oy + r02 * oz
+        ydy = vy + r10 * ox + r11 * oy + r12 * oz
+        ydz = vz + r20 * ox + r21 * oy + r22 * oz
+        N = P[P_GROUND] * tipz + P[P_GROUND + 1] * ydz
+        if N > 0.0:
+            gx = gy = 0.0
+            MUG = P[P_GROUND + 2]
+            if MUG > 0.0:
+                slip = math.sqrt(ydx * ydx + ydy * ydy)
+                VSTG = P[P_GROUND + 3]
+                kf = MUG * N / (slip if slip > VSTG else VSTG)
+                gx = -kf * ydx
+                gy = -kf * ydy
+            gz = -N
+            bx = r00 * gx + r10 * gy + r20 * gz
+            by = r01 * gx + r11 * gy + r21 * gz
+            bz = r02 * gx + r12 * gy + r22 * gz
+            Fx += gx
+            Fy += gy
+            Fz += gz
+            Tx += d1 * bz - d2 * by
+            Ty += d2 * bx - d0 * bz
+            Tz += d0 * by - d1 * bx
+            if info:
+                S[S_F_NED] += gx
+                S[S_F_NED + 1] += gy
+                S[S_F_NED + 2] += gz
+                S[S_F_FRD] += bx
+                S[S_F_FRD + 1] += by
+                S[S_F_FRD + 2] += bz
+                S[S_TAU_C] = Tx
+                S[S_TAU_C + 1] = Ty
+                S[S_TAU_C + 2] = Tz
+    if info:
+        S[S_F_BODY] = S[S_F_BODY + 1] = S[S_F_BODY + 2] = 0.0
+        S[S_BODY_N] = 0.0
+        S[S_BODY_SLIP] = math.inf
+    ARM = P[P_ARM_RADIUS]
+    if hh < P[P_TIP_REACH] + ARM and _h_n(P, px, py, pz)[0] < ARM:
+        # the body against the work surface: the four arm ends and the centre of mass, each a
+        # point contact with the surface's constants (every body point lies within arm_radius of
+        # the centre of mass, and h is 1-Lipschitz, so nothing can touch when h there >= ARM)
+        owx = r00 * wx + r01 * wy + r02 * wz
+        owy = r10 * wx + r11 * wy + r12 * wz
+        owz = r20 * wx + r21 * wy + r22 * wz
+        KS = P[P_TOOL]
+        CS = P[P_TOOL + 1]
+        MUS = P[P_TOOL + 2]
+        VSTS = P[P_TOOL + 3]
+        FBx = FBy = FBz = TWx = TWy = TWz = 0.0
+        nb_max = 0.0
+        slip_b = math.inf
+        for i in range(5):
+            if i < 4:
+                bx = P[P_PTS + 12 + 3 * i]
+                by = P[P_PTS + 13 + 3 * i]
+                bz = P[P_PTS + 14 + 3 * i]
+            else:
+                bx = by = bz = 0.0
+            ax = r00 * bx + r01 * by + r02 * bz
+            ay = r10 * bx + r11 * by + r12 * bz
+            az = r20 * bx + r21 * by + r22 * bz
+            hp, m0, m1, m2 = _h_n(P, px + ax, py + ay, pz + az)
+            if hp < 0.0:
+                pvx = vx + owy * az - owz * ay
+                pvy = vy + owz * ax - owx * az
+                pvz = vz + owx * ay - owy * ax
+                vn = m0 * pvx + m1 * pvy + m2 * pvz
+                N = -KS * hp - CS * vn
+                if N > 0.0:
+                    gx = N * m0
+                    gy = N * m1
+                    gz = N * m2
+                    slip = 0.0
+                    if MUS > 0.0:
+                        sx = pvx - vn * m0
+                        sy = pvy - vn * m1
+                        sz = pvz - vn * m2
+                        slip = math.sqrt(sx * sx + sy * sy + sz * sz)
+                        kf = MUS * N / (slip if slip > VSTS else VSTS)
+                        gx -= kf * sx
+                        gy -= kf * sy
+                        gz -= kf * sz
+                    FBx += gx
+                    FBy += gy
+                    FBz += gz
+                    TWx += ay * gz - az * gy
+                    TWy += az * gx - ax * gz
+                    TWz += ax * gy - ay * gx
+                    if N > nb_max:
+                        nb_max = N
+                    if slip < slip_b:
+                        slip_b = slip
+        Fx += FBx
+        Fy += FBy
+        Fz += FBz
+        Tx += r00 * TWx + r10 * TWy + r20 * TWz
+        Ty += r01 * TWx + r11 * TWy + r21 * TWz
+        Tz += r02 * TWx + r12 * TWy + r22 * TWz
+        if info:
+            S[S_F_BODY] = FBx
+            S[S_F_BODY + 1] = FBy
+            S[S_F_BODY + 2] = FBz
+            S[S_BODY_N] = nb_max
+            S[S_BODY_SLIP] = slip_b
     n_max = 0.0
     slip_min = math.sqrt(vx * vx + vy * vy) if info else 0.0
     SXY = P[P_SXY]
@@ -512,9 +631,9 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     fx = S[S_F_NED]
     fy = S[S_F_NED + 1]
     fz = S[S_F_NED + 2]
-    S[S_F_GROUND] = Fx - fx
-    S[S_F_GROUND + 1] = Fy - fy
-    S[S_F_GROUND + 2] = Fz - fz
+    S[S_F_GROUND] = Fx - fx - S[S_F_BODY]
+    S[S_F_GROUND + 1] = Fy - fy - S[S_F_BODY + 1]
+    S[S_F_GROUND + 2] = Fz - fz - S[S_F_BODY + 2]
     h = S[S_H]
     n0 = S[S_NORMAL]
     n1 = S[S_NORMAL + 1]
@@ -547,6 +666,44 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     arm_or_body_on_ground = pz > 0.0
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
     rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+    tipz = S[S_TIP + 2]
+    if tipz > -(2.0 * tip_speed * horizon_s + _NEAR_MARGIN_M):
+        # the tool tip near the ground (a ground point with the tool's mobility)
+        near = True
+        kg = P[P_GROUND]
+        cg = P[P_GROUND + 1]
+        mug = P[P_GROUND + 2]
+        vstg = P[P_GROUND + 3]
+        down = ydz if ydz > 0.0 else 0.0
+        n_est = kg * ((tipz if tipz > 0.0 else 0.0) + down * horizon_s) + cg * down
+        mob = P[P_MOB_TOOL]
+        vs = math.sqrt(ydx * ydx + ydy * ydy) - mug * n_est * horizon_s * mob
+        cf = mug * n_est / (vs if vs > vstg else vstg)
+        gam += ((cf if cf > cg else cg) + mug * cg) * mob
+        om2 += kg * mob
+    arm = P[P_ARM_RADIUS]
+    body_margin = 2.0 * (speed + rate * arm) * horizon_s + _NEAR_MARGIN_M
+    hc = h - P[P_TIP_REACH]          # a lower bound of h at the centre of mass
+    if hc < arm + body_margin:
+        hc, b0, b1, b2 = _h_n(P, px, py, pz)
+        if hc < arm + body_margin:
+            # the body's contact points (arm ends, centre of mass) near the work surface
+            near = True
+            kt = P[P_TOOL]
+            ct = P[P_TOOL + 1]
+            mut = P[P_TOOL + 2]
+            vst = P[P_TOOL + 3]
+            vnb = b0 * vx + b1 * vy + b2 * vz
+            app = (-vnb if vnb < 0.0 else 0.0) + rate * arm
+            n_est = kt * ((arm - hc if hc < arm else 0.0) + app * horizon_s) + ct * app
+            if S[S_BODY_N] > n_est:
+                n_est = S[S_BODY_N]
+            mob = 5.0 / P[P_MASS] + P[P_LEVER_ALL]
+            slip_b = S[S_BODY_SLIP]
+            vs = (slip_b if slip_b < speed else speed) - mut * n_est * horizon_s * mob
+            cf = mut * n_est / (vs if vs > vst else vst)
+            gam += ((cf if cf > ct else ct) + mut * ct) * mob
+            om2 += kt * mob
     reach = P[P_GROUND_REACH]
     if pz > -(reach + 2.0 * (speed + rate * reach) * horizon_s + _NEAR_MARGIN_M):
         near = True
@@ -606,10 +763,7 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     S[S_IN_CONTACT] = 1.0 if in_contact else 0.0
     S[S_LANDED] = 1.0 if (feet >= 3 and speed < LANDED_SPEED_M_S and rate < LANDED_RATE_RAD_S) \
         else 0.0
-    hc = h - P[P_TIP_REACH]
-    if hc < P[P_ARM_RADIUS]:
-        hc = _h_n(P, px, py, pz)[0]
-    body_hits_surface = hc < P[P_ARM_RADIUS]
+    body_hits_surface = hc < arm
     collision = body_hits_surface or arm_or_body_on_ground
     S[S_COLLISION] = 1.0 if collision else 0.0
 
@@ -1035,3 +1189,49 @@ if jit_enabled_flag:
 
     for _fn in (period, physics_step, rate_torque):
         stamp_dependencies(_fn, SOURCES)
+
+
+# ---------------------------------------------------------------------------------------------
+# the /truth record (LOG.md), packed once for the plant core and the fused in-process loop
+
+_TRUTH_FROM_S = ((TR_POS, S_POS, 13), (TR_TIP, S_TIP, 3), (TR_TIP_VEL, S_TIP_VEL, 3),
+                 (TR_F_NED, S_F_NED, 3), (TR_H, S_H, 1), (TR_NORMAL, S_NORMAL, 3),
+                 (TR_IN_CONTACT, S_IN_CONTACT, 1), (TR_COLLISION, S_COLLISION, 1),
+                 (TR_F_BODY, S_F_BODY, 3), (TR_F_GROUND, S_F_GROUND, 3))
+
+
+@njit
+def pack_truth(S, W, o):
+    """Write the /truth quantities of the state S into W[o:o + TRUTH_SIZE] (TR_ layout)."""
+    for i in range(13):                       # position, velocity, quaternion, body rates
+        W[o + TR_POS + i] = S[S_POS + i]
+    for i in range(3):
+        W[o + TR_TIP + i] = S[S_TIP + i]
+        W[o + TR_TIP_VEL + i] = S[S_TIP_VEL + i]
+        W[o + TR_F_NED + i] = S[S_F_NED + i]
+        W[o + TR_NORMAL + i] = S[S_NORMAL + i]
+        W[o + TR_F_BODY + i] = S[S_F_BODY + i]
+        W[o + TR_F_GROUND + i] = S[S_F_GROUND + i]
+    W[o + TR_H] = S[S_H]
+    W[o + TR_IN_CONTACT] = S[S_IN_CONTACT]
+    W[o + TR_COLLISION] = S[S_COLLISION]
+
+
+def truth_record(t_us: int, v) -> dict:
+    """The /truth record of LOG.md at t_us from a packed row v (a list, TR_ layout)."""
+    return {
+        "t_s": t_us * 1e-6,
+        "position_ned_m": v[TR_POS:TR_POS + 3],
+        "velocity_ned_m_s": v[TR_VEL:TR_VEL + 3],
+        "quaternion_wxyz": v[TR_QUAT:TR_QUAT + 4],
+        "body_rates_frd_rad_s": v[TR_OMEGA:TR_OMEGA + 3],
+        "tool_tip_ned_m": v[TR_TIP:TR_TIP + 3],
+        "tool_tip_velocity_ned_m_s": v[TR_TIP_VEL:TR_TIP_VEL + 3],
+        "contact_force_ned_n": v[TR_F_NED:TR_F_NED + 3],
+        "h_m": v[TR_H],
+        "surface_normal_ned": v[TR_NORMAL:TR_NORMAL + 3],
+        "in_contact": v[TR_IN_CONTACT] != 0.0,
+        "collision": v[TR_COLLISION] != 0.0,
+        "body_contact_force_ned_n": v[TR_F_BODY:TR_F_BODY + 3],
+        "ground_force_ned_n": v[TR_F_GROUND:TR_F_GROUND + 3],
+    }

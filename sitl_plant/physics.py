@@ -27,7 +27,13 @@ Ground plane D = 0 (NED z = 0, free side z < 0): eight contact points, the four 
 at body (+-a/sqrt2, +-a/sqrt2, +landing_gear_height_m) and the four arm ends at body
 (+-a/sqrt2, +-a/sqrt2, 0) (a = arm_radius_m; the arm ends only touch when the vehicle is tipped or
 upside down, which is a collision). Each point is a spring-damper along -e3 with regularised
-Coulomb friction ([ground] section), like the tool contact.
+Coulomb friction ([ground] section), like the tool contact. The tool tip is a ninth ground point
+(its force is part of the tool's contact force, which the F/T sensor feels).
+
+The body against the work surface: the four arm ends and the centre of mass are point contacts
+with the surface's own constants ([surface] stiffness, damping, friction), like the tool tip; their
+force is `body_contact_force_ned_n`. (The body sphere of radius arm_radius_m is the collision
+check; these points are what the surface pushes on.)
 
 Actuators: the commanded thrust is clamped to [0, max_thrust_n] and each torque component to
 +-max_torque_nm; a first-order lag (motor_time_constant_s, 0 = ideal) is applied exactly per step
@@ -148,7 +154,10 @@ class Physics:
       landed: >= 3 feet touch and |xdot| < LANDED_SPEED_M_S and |omega| < LANDED_RATE_RAD_S;
       collision: the body sphere (radius arm_radius_m about the CoM) touches the work surface
         (h at the CoM < arm_radius_m), or an arm end or the CoM touches the ground;
-      ground_force_ned_n [3]: total force of the ground on the vehicle, world NED N;
+      ground_force_ned_n [3]: force of the ground on the feet and arm ends, world NED N (on the
+        tool tip it is part of contact_force_ned_n);
+      body_contact_force_ned_n [3]: force of the work surface on the body's contact points (the
+        four arm ends and the centre of mass), world NED N;
       specific_force_frd_m_s2 [3]: R^T (xddot - g e3), what an accelerometer measures (at rest
         on the ground (0, 0, -g));
       substeps: how many RK4 substeps the last step used.
@@ -246,7 +255,8 @@ class Physics:
     contact_force_ned_n = _vector(K.S_F_NED, 3, "f_e on the tool tip, NED N")
     contact_force_frd_n = _vector(K.S_F_FRD, 3, "R^T f_e, FRD N")
     contact_torque_frd_nm = _vector(K.S_TAU_C, 3, "d x R^T f_e, FRD N m")
-    ground_force_ned_n = _vector(K.S_F_GROUND, 3, "force of the ground, NED N")
+    ground_force_ned_n = _vector(K.S_F_GROUND, 3, "force of the ground on feet and arm ends, NED N")
+    body_contact_force_ned_n = _vector(K.S_F_BODY, 3, "force of the surface on the body, NED N")
     specific_force_frd_m_s2 = _vector(K.S_SPECIFIC_FORCE, 3, "R^T (xddot - g e3), FRD m/s^2")
     in_contact = _scalar(K.S_IN_CONTACT, bool, "h_m < 0")
     on_ground = _scalar(K.S_ON_GROUND, bool, "a foot touches the ground")
@@ -361,6 +371,15 @@ class Physics:
             z = pz + r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2]
             if z > 0.0:
                 e += 0.5 * self._ground[0] * z * z
+        tip_z = self.tip_ned_m[2]
+        if tip_z > 0.0:                                  # the tool tip in the ground
+            e += 0.5 * self._ground[0] * tip_z * tip_z
+        for b in self.arm_ends_frd_m + ((0.0, 0.0, 0.0),):   # the body in the surface
+            y = tuple(self.pos[i] + r[i][0] * b[0] + r[i][1] * b[1] + r[i][2] * b[2]
+                      for i in range(3))
+            h = self.surface.h_n(*y)[0]
+            if h < 0.0:
+                e += 0.5 * self._tool[0] * h * h
         return e
 
     def rotation(self):

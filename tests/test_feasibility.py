@@ -54,8 +54,8 @@ def test_the_default_mission_has_no_warning():
 
 def test_the_warnings_of_the_paper_missions_are_the_justified_ones():
     """fig3: its short tool (d1 = 0.15 m) near the rotors and a large pitch moment, by design;
-    tool_below*: Theorem 1 (d3 > 0, the escape these missions show) and the tip under the ground
-    at rest (the plant's ground does not touch the tip, docs/DEVNOTES.md)."""
+    tool_below*: Theorem 1 (d3 > 0, the escape these missions show); their landing gear reaches
+    below the tip (the plant's ground touches the tip: a tip under the feet is impossible)."""
     keys = {p.stem: {f.keys + " " + f.text.split(":")[0] for f in F.assess(load_mission(p))}
             for p in SHIPPED}
     for name in ("wall", "escape_force_step", "fig2_nu3_action", "fig2_nu3_action_frictionless",
@@ -67,7 +67,7 @@ def test_the_warnings_of_the_paper_missions_are_the_justified_ones():
     for name in ("tool_below", "tool_below_nu3_action"):
         texts = [f.text for f in F.assess(load_mission(ROOT / f"mission/paper/{name}.toml"))]
         assert any("Theorem 1" in t for t in texts)
-        assert any("below the ground" in t for t in texts)
+        assert not any("below the ground" in t for t in texts)   # their gear is long enough
 
 
 @pytest.mark.parametrize("case", sorted(IMPOSSIBLE))

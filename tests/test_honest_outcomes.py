@@ -157,3 +157,34 @@ def test_with_collision_aborts_false_the_exit_code_agrees_with_the_outcome(tmp_p
     r, s = _fly_and_review(tmp_path, _collide(tmp_path, "\n[run]\ncollision_aborts = false\n"))
     assert s["completed"] is True and r.returncode == 0, r.stderr
     assert s["verdict"] == "FAIL" and any(e["name"] == "collision" for e in s["failsafes"])
+
+
+def test_the_body_never_sits_inside_the_wall(tmp_path):
+    """issue 14: with tip_offset_frd_m = [0.1, 0, -0.5] the body sat inside the wall for 4.7 s:
+    the surface stopped only the tool tip. Now the arm ends and the centre of mass are contact
+    points: flown on past the collision, no body point is ever more than a spring's give inside
+    the wall, and the wall's push on the body is in /truth."""
+    from aerotool.inprocess import fly_in_process
+    from mission.surfaces import make_surface
+
+    m = _mission(tool={"tip_offset_frd_m": (0.1, 0.0, -0.5)}, run={"collision_aborts": False})
+    res = fly_in_process(m)
+    surf = make_surface(m.surface)
+    a = m.vehicle.arm_radius_m / 2 ** 0.5
+    points = [(a, a, 0.0), (a, -a, 0.0), (-a, -a, 0.0), (-a, a, 0.0), (0.0, 0.0, 0.0)]
+
+    def deepest(t):
+        w, x, y, z = t["quaternion_wxyz"]
+        r = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        p = t["position_ned_m"]
+        return min(surf.h_n(*(p[i] + sum(r[i][k] * b[k] for k in range(3)) for i in range(3)))[0]
+                   for b in points)
+
+    touching = [t for t in res.truth if deepest(t) < 0.0]
+    assert any(t["collision"] for t in res.truth)
+    assert touching, "the body never reached the wall: the case does not test anything"
+    assert min(deepest(t) for t in res.truth) > -0.02          # K = 3000 N/m: a few N, a few mm
+    pushes = [t["body_contact_force_ned_n"] for t in touching]
+    assert max(abs(f[0]) for f in pushes) > 0.5                # the wall pushes the body back

@@ -36,9 +36,11 @@ EXPECTED_DIFF = {       # besides max_tilt_deg = 70, the escape detector every p
                         "vehicle.arm_radius_m"},
     "escape_force_step": {"controller.force_ramp_time_s"},
     "stable_force_ramp": set(),
-    "tool_below": {"tool.tip_offset_frd_m"},
-    "tool_below_nu3_action": {"tool.tip_offset_frd_m", "controller.nu3_mode",
-                              "controller.max_rate_rad_s", "controller.max_nu_rad_s"},
+    # the tool below: landing gear longer than d3 (the plant's ground touches the tip too)
+    "tool_below": {"tool.tip_offset_frd_m", "vehicle.landing_gear_height_m"},
+    "tool_below_nu3_action": {"tool.tip_offset_frd_m", "vehicle.landing_gear_height_m",
+                              "controller.nu3_mode", "controller.max_rate_rad_s",
+                              "controller.max_nu_rad_s"},
 }
 
 

@@ -445,8 +445,12 @@ def test_upside_down_on_the_ground_is_one_collision():
     assert [k for k, _ in phys.events] == ["collision"]
     assert "ground" in phys.events[0][1]
     assert flags[-1] and not phys.on_ground
-    # resting on the arm ends: CoM at the arm-end compression below z = 0
-    assert phys.pos[2] == pytest.approx(1.5 * G_M_S2 / (4 * 3000.0), abs=1e-5)
+    # at rest on the arm ends and the tool tip (the tool points down now): the ground carries
+    # the weight through both, and the tip is at the ground, not through it
+    w = 1.5 * G_M_S2
+    assert phys.ground_force_ned_n[2] + phys.contact_force_ned_n[2] == pytest.approx(-w, rel=1e-4)
+    assert phys.contact_force_ned_n[2] < -0.1 * w
+    assert 0.0 < phys.tip_ned_m[2] < 0.01
 
 
 @pytest.mark.parametrize("com_x, hits", [(0.85, True), (0.75, False)])
@@ -463,6 +467,65 @@ def test_body_sphere_near_the_wall_is_a_collision(com_x, hits):
         assert phys.events and phys.events[0][0] == "collision" and "surface" in phys.events[0][1]
     else:
         assert phys.events == []
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.5])
+def test_the_body_is_stopped_by_the_wall_not_passed_through(mu):
+    """Issue 14: the surface pushes on the body's contact points (arm ends, centre of mass), not
+    only on the tool tip. Drifting into the wall tool-first-away, the vehicle bounces off it."""
+    m = mission(surface={"friction_coefficient": mu})
+    phys = Physics(m)
+    wall_x = 1.0
+    phys.reset((0.7, 0.0, -2.0), YAW_180, vel=(1.0, 0.2, 0.0))
+    deepest, pushed = [-1.0], [0.0]
+
+    def each(p):
+        r = p.rotation()
+        for b in p.arm_ends_frd_m + ((0.0, 0.0, 0.0),):
+            deepest[0] = max(deepest[0], p.pos[0] + sum(r[0][k] * b[k] for k in range(3)) - wall_x)
+        pushed[0] = min(pushed[0], p.body_contact_force_ned_n[0])
+
+    energies = [phys.mechanical_energy_j()]
+    run(phys, 0.6, 0.0, each=lambda p: (each(p), energies.append(p.mechanical_energy_j())))
+    rises = max(energies[i + 1] - energies[i] for i in range(len(energies) - 1))
+    assert rises < 1e-9 * energies[0]                         # passive
+    assert pushed[0] < -5.0                                   # the wall pushed the body back (-x)
+    assert 0.0 < deepest[0] < 0.03                            # the springs gave a little
+    assert phys.vel[0] < 0.0                                  # bounced
+    assert phys.pos[0] < wall_x - m.vehicle.arm_radius_m + 0.03
+    assert [k for k, _ in phys.events][:1] == ["collision"]
+    assert not any(k == "contact" for k, _ in phys.events)    # the tip never touched
+
+
+def test_the_tool_tip_is_stopped_by_the_ground_and_the_sensor_feels_it():
+    """Issue 14: the tip does not pass through the ground. A tool below the feet lands first."""
+    m = mission(tool={"tip_offset_frd_m": (0.0, 0.0, 0.35)})
+    phys = Physics(m)
+    phys.reset((0.0, 0.0, -0.6), LEVEL)
+    tip_z, sensed = [], []
+    energies = [phys.mechanical_energy_j()]
+
+    def each(p):
+        tip_z.append(p.tip_ned_m[2])
+        sensed.append(p.contact_force_frd_n[2])
+        energies.append(p.mechanical_energy_j())
+
+    run(phys, 0.5, 0.0, each=each)
+    assert max(energies[i + 1] - energies[i] for i in range(len(energies) - 1)) \
+        < 1e-9 * energies[0]
+    assert 0.0 < max(tip_z) < 0.05                            # touched, did not sink through
+    assert min(sensed) < -5.0                                 # the F/T sensor felt the ground push
+    assert phys.pos[2] < -0.3                                 # the CoM stayed above the tip
+    assert not any(k == "contact" for k, _ in phys.events)    # the ground is not the work surface
+
+
+def test_resting_on_the_feet_the_ground_carries_the_weight_and_the_surface_nothing():
+    phys = Physics(Mission())
+    run(phys, 1.0, 0.0)
+    w = Mission().vehicle.mass_kg * G_M_S2
+    assert phys.ground_force_ned_n == pytest.approx((0.0, 0.0, -w), abs=1e-6)
+    assert list(phys.body_contact_force_ned_n) == [0.0, 0.0, 0.0]
+    assert list(phys.contact_force_ned_n) == [0.0, 0.0, 0.0]
 
 
 def test_initial_state_follows_the_mission_start():

@@ -58,13 +58,18 @@ TRUTH = _strict("aerotool.Truth", "Plant ground truth, every control period (NED
     "body_rates_frd_rad_s": _vec(3, "omega, body FRD rad/s"),
     "tool_tip_ned_m": _vec(3, "y = x + R d, NED m"),
     "tool_tip_velocity_ned_m_s": _vec(3, "ydot, NED m/s"),
-    "contact_force_ned_n": _vec(3, "f_e: force of the environment on the tool tip, NED N"),
+    "contact_force_ned_n": _vec(3, "f_e: force of the environment (surface and ground) on the "
+                                   "tool tip, NED N"),
     "h_m": _num("signed distance of the tool tip to the surface, m (> 0 free side, < 0 "
                 "penetration)"),
     "surface_normal_ned": _vec(3, "unit normal grad h at the tool tip, toward the free side"),
     "in_contact": {"type": "boolean", "description": "tool tip touching the surface"},
     "collision": {"type": "boolean", "description": "any part other than the tool tip touching "
                                                     "the surface or the ground"},
+    "body_contact_force_ned_n": _vec(3, "force of the work surface on the body's contact points "
+                                        "(arm ends, centre of mass), NED N"),
+    "ground_force_ned_n": _vec(3, "force of the ground on the feet and arm ends, NED N (on the "
+                                  "tool tip it is part of contact_force_ned_n)"),
 })
 
 OFFBOARD_STATUS = _strict("aerotool.OffboardStatus", "The controller, every control step", {
