@@ -140,6 +140,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default
+    from wirelog.wire import collision_reason
     from wirelog.faults import LinkFaults
 
     from offboard.period import PeriodMeter
@@ -184,7 +185,8 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     after_events = False
     while True:
         out = None
-        if fast is not None and not after_events and fast.ready():
+        if fast is not None and not after_events and ctrl.collision is None and fast.ready():
+            # (a collision the plant reported is answered by the reference step: the abort)
             n, out, rows, evs = fast.run(wire, limit_us, record, 1 << 30)
             steps += n
             fused += n
@@ -251,6 +253,9 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             plant.command(*request_command(req))
         for ev in plant.drain_events():
             res.events.append((ev.t_us * 1e-6, "plant", ev.severity, ev.name, ev.text))
+            reason = collision_reason(ev.text)    # what the client reads from STATUSTEXT
+            if reason is not None:
+                ctrl.note_collision(reason)
             if recorder is not None:
                 recorder.event(ev.t_us * 1000, sev_level.get(ev.severity, "info"), ev.name,
                                ev.text)
@@ -260,6 +265,8 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
                                "outcome", res.outcome)
             break
         plant.step()
+        if plant.events:                 # Python drains this step's events before the next
+            after_events = True          # sample is answered, as the client would read them
         wire.publish(plant.telemetry())
     res.t_end_s = plant.t_us * 1e-6
     res.stats = {"steps": steps, "fused_steps": fused,

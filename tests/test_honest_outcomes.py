@@ -188,3 +188,19 @@ def test_the_body_never_sits_inside_the_wall(tmp_path):
     assert min(deepest(t) for t in res.truth) > -0.02          # K = 3000 N/m: a few N, a few mm
     pushes = [t["body_contact_force_ned_n"] for t in touching]
     assert max(abs(f[0]) for f in pushes) > 0.5                # the wall pushes the body back
+
+
+def test_in_process_a_collision_aborts_as_over_the_wire(tmp_path):
+    """The in-process runner hands the plant's collision events to its offboard core, as the
+    client hands it the STATUSTEXT: the same abort, at the same sample, as `aerotool fly`."""
+    from aerotool.inprocess import fly_in_process
+
+    m = load_mission(_collide(tmp_path))
+    res = fly_in_process(m)
+    assert res.outcome.startswith("aborted: collision: body sphere touches the surface"), \
+        res.outcome
+    hit = next(e[0] for e in res.events if e[1] == "plant" and e[3] == "collision")
+    abort = next(e[0] for e in res.events if e[1] == "offboard" and e[3] == "abort")
+    assert 0.0 < abort - hit <= 2.0 / m.controller.telemetry_rate_hz + 1e-9
+    off = load_mission(_collide(tmp_path, "\n[run]\ncollision_aborts = false\n"))
+    assert fly_in_process(off).outcome == "completed"
