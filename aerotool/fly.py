@@ -5,7 +5,9 @@ Exit codes: 0 the mission completed; 1 it aborted (escape, collision, failsafe, 
 plant's watchdog, fly's own wall-clock watchdog), with the reason on one line; 2 bad usage or a
 bad mission file (a `--log` that cannot be written is found before anything flies); 130 / 143 /
 129 interrupted by SIGINT (Ctrl-C) / SIGTERM / SIGHUP: both processes are stopped and the log is
-still written.
+still written. A child that finds its UDP ports taken exits 75 (wirelog.px4.EXIT_PORTS_BUSY: a
+parallel run picked the same free instance between the check and the bind); fly then starts both
+again on the next free instance (up to MAX_RELAUNCHES times; not with an explicit --instance).
 
 The children never outlive fly: each gets PR_SET_PDEATHSIG (SIGHUP) and watches its parent
 (wirelog.lifeline), so even a SIGKILL of fly ends them (the plant still closes its log part).
@@ -52,6 +54,10 @@ def add_arguments(p) -> None:
                    help="wall-clock limit of the whole run, s: then both processes are stopped, "
                         "one line, exit 1 (default: from the mission's run limit, "
                         "aerotool.fly.watchdog_s)")
+
+
+MAX_RELAUNCHES = 5
+"""Relaunches on another instance when a child finds its ports taken (EXIT_PORTS_BUSY)."""
 
 
 def pick_instance(start: int | None = None) -> int:
@@ -212,10 +218,12 @@ def run(args) -> int:
 
     py = [sys.executable, "-m", "aerotool.cli"]
     mode = ["--realtime", "--speed", repr(args.speed)] if args.realtime else ["--lockstep"]
-    plant_cmd = py + ["plant", str(mission_path), *mode, "--instance", str(instance),
-                      "--seed", str(seed), "--log", str(plant_part), "--quiet"]
-    offboard_cmd = py + ["offboard", str(mission_path), "--instance", str(instance),
-                         "--log", str(offboard_part)] + ([] if interactive else ["--quiet"])
+
+    def commands(n: int):
+        return (py + ["plant", str(mission_path), *mode, "--instance", str(n), "--seed",
+                      str(seed), "--log", str(plant_part), "--quiet"],
+                py + ["offboard", str(mission_path), "--instance", str(n), "--log",
+                      str(offboard_part)] + ([] if interactive else ["--quiet"]))
     if interactive:
         print(f"aerotool fly: {mission.meta.name} ({mission_path}), "
               f"{'real time x' + format(args.speed, 'g') if args.realtime else 'lockstep'}, "
@@ -235,13 +243,36 @@ def run(args) -> int:
     try:
         stats.mark("launch")
         deadline = time.monotonic() + limit_s
-        plant = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                                 env=env, preexec_fn=preexec)
-        offboard = subprocess.Popen(offboard_cmd, start_new_session=True,
-                                    stdout=subprocess.DEVNULL, env=env, preexec_fn=preexec)
+        def launch(n: int):
+            plant_cmd, offboard_cmd = commands(n)
+            pl = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                                  env=env, preexec_fn=preexec)
+            ob = subprocess.Popen(offboard_cmd, start_new_session=True,
+                                  stdout=subprocess.DEVNULL, env=env, preexec_fn=preexec)
+            return pl, ob
+
+        plant, offboard = launch(instance)
+        relaunches = 0
         try:
             while True:
                 code = offboard.poll()
+                if px4.EXIT_PORTS_BUSY in (code, plant.poll()) and args.instance is None \
+                        and relaunches < MAX_RELAUNCHES:
+                    # another run took this instance's ports between our check and the bind
+                    # (parallel runs): stop both, start over on the next free instance
+                    for child in (offboard, plant):
+                        if child.poll() is None:
+                            child.kill()
+                        child.wait()
+                    for part in (plant_part, offboard_part):
+                        part.unlink(missing_ok=True)
+                    relaunches += 1
+                    try:
+                        instance = pick_instance(instance + 1)
+                    except RuntimeError as e:
+                        raise UsageError(str(e)) from None
+                    plant, offboard = launch(instance)
+                    continue
                 if code is not None:
                     break
                 if plant.poll() is not None:

@@ -118,6 +118,10 @@ def accel_default() -> bool:
     return ENABLED
 
 
+class PortsBusy(Exception):
+    """A port the offboard listens on is taken (exit code wirelog.px4.EXIT_PORTS_BUSY)."""
+
+
 class LinkError(Exception):
     """The link failed in a way the user must hear about (one line)."""
 
@@ -189,7 +193,7 @@ class OffboardClient:
         try:
             self.sock.bind((host, port))
         except OSError as e:
-            raise LinkError(f"cannot listen on {host}:{port}: {e.strerror}") from None
+            raise PortsBusy(f"cannot listen on {host}:{port}: {e.strerror}") from None
         # a blocking receive with a kernel timeout: one system call per datagram (no select,
         # no EAGAIN at the end of a drain); run() wakes at least every RECV_TIMEOUT_S
         try:
@@ -211,7 +215,7 @@ class OffboardClient:
         except OSError as e:
             self.sock.close()
             self.sensor_sock.close()
-            raise LinkError(f"cannot listen for the force sensor on {shost}:{sport}: "
+            raise PortsBusy(f"cannot listen for the force sensor on {shost}:{sport}: "
                             f"{e.strerror}") from None
         self.sensor_sock.setblocking(False)
         self.sensor_mav = self.mav_mod.MAVLink(None, srcSystem=px4.OFFBOARD_SYSID,
@@ -805,6 +809,9 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
     except LinkError as e:
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1
+    except PortsBusy as e:
+        print(f"aerotool offboard: {e}", file=sys.stderr)
+        return px4.EXIT_PORTS_BUSY
     install_stop_handlers(client)
     from wirelog.perf import pin_from_env, settle_heap
 

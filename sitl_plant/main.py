@@ -91,10 +91,11 @@ def run(args) -> int:
         server = PlantServer(mission, instance=args.instance, lockstep=args.lockstep,
                              speed=args.speed, seed=args.seed, host=args.bind, signing_key=key,
                              recorder=recorder, timing=args.timing is not None)
-    except BindError as e:
+    except BindError as e:            # the mission is fine; another instance holds the ports
         if recorder is not None:
             recorder.close()
-        raise UsageError(str(e)) from None
+        print(f"aerotool plant: {e}", file=sys.stderr)
+        return px4.EXIT_PORTS_BUSY
     except OSError as e:  # e.g. an address that cannot be bound
         if recorder is not None:
             recorder.close()

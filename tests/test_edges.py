@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from polling import wait_for
+from wirelog import px4
 from wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
@@ -372,3 +373,60 @@ def test_each_side_has_its_own_usage_error_mapped_to_exit_2(tmp_path):
     assert code == 2 and "--log" in _one_line(err)
     code, out, err = _cli(["offboard", "--connect", "nonsense", "--quiet"])
     assert code == 2 and "--connect" in _one_line(err)
+
+
+# ------------------------------------------------------------------ parallel runs, taken ports
+def _hold_ports(n: int):
+    """Bind instance n's plant API port as another plant would (the socket is the holder)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", px4.PLANT_API_PORT + n))
+    return s
+
+
+def test_a_plant_on_taken_ports_says_so_and_exits_ports_busy(tmp_path):
+    n = px4.free_instance(140, 540, 17)
+    holder = _hold_ports(n)
+    try:
+        r = subprocess.run(CLI + ["plant", "--instance", str(n), "--quiet"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=120)
+    finally:
+        holder.close()
+    assert r.returncode == px4.EXIT_PORTS_BUSY, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot bind UDP" in lines[0] and "Traceback" not in r.stderr
+
+
+def test_fly_relaunches_on_another_instance_when_its_ports_are_taken(tmp_path, monkeypatch,
+                                                                      capsys):
+    """Parallel runs (a sweep, parallel tests) can pick the same free instance between the check
+    and the bind: the run must not fail for it. fly sees the child's EXIT_PORTS_BUSY and starts
+    both again on the next free instance."""
+    from aerotool import fly
+    from aerotool.cli import main
+
+    taken = next(k for k in range(1, fly.MAX_INSTANCE) if px4.ports_free(k))
+    holder = _hold_ports(taken)
+    real = fly.pick_instance
+    picks = []
+
+    def racy_pick(start=None):        # the first pick lands on the taken instance, as in a race
+        n = taken if not picks else real(start)
+        picks.append(n)
+        return n
+
+    monkeypatch.setattr(fly, "pick_instance", racy_pick)
+    text = (ROOT / "mission" / "wall.toml").read_text().replace(
+        'phases = ["takeoff", "goto", "approach", "force", "retreat", "land"]',
+        'phases = ["takeoff", "land"]')
+    mission = tmp_path / "short.toml"
+    mission.write_text(text)
+    log = tmp_path / "run.mcap"
+    try:
+        code = main(["fly", str(mission), "--log", str(log), "--quiet"])
+    finally:
+        holder.close()
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert len(picks) == 2 and picks[0] == taken and picks[1] != taken
+    r = read_log(log)
+    assert not r.truncated and "/truth" in {m.topic for m in r}

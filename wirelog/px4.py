@@ -94,6 +94,11 @@ def ports_free(instance: int) -> bool:
             s.close()
 
 
+EXIT_PORTS_BUSY = 75
+"""Exit code of `aerotool plant` / `offboard` when their UDP ports are taken (EX_TEMPFAIL): the
+mission is fine, another instance is not; `aerotool fly` then relaunches on another instance."""
+
+
 def free_instance(start: int, stop: int, step: int = 1) -> int:
     """The first instance in range(start, stop, step) whose ports are free (tests, benchmarks)."""
     for n in range(start, stop, step):
