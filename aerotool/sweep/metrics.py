@@ -61,7 +61,8 @@ class RunMetrics:
         self._pending: list = []
         from aerotool import fastloop as FL          # the row layout (imports the kernels)
         from offboard import kernels as OK
-        self._FL, self._OK = FL, OK
+        from sitl_plant import kernels as PK         # the /truth part of a row
+        self._FL, self._OK, self._PK = FL, OK, PK
 
     def _reset_force(self) -> None:
         self.n, self.sse = 0, 0.0          # steady samples, sum of (f_h - f_d)^2
@@ -74,13 +75,13 @@ class RunMetrics:
     def rows(self, rows, phase: str) -> None:
         """A fused segment: rows in aerotool.fastloop's ROW layout, all in `phase`."""
         self._flush()
-        FL, OK = self._FL, self._OK
+        FL, OK, PK = self._FL, self._OK, self._PK
         tr, st = FL.W_TRUTH, FL.W_ST
         self._feed(rows[:, FL.W_T] * 1e-6,
-                   rows[:, tr + FL.TR_QUAT:tr + FL.TR_QUAT + 4],
-                   rows[:, tr + FL.TR_OMEGA:tr + FL.TR_OMEGA + 3],
-                   rows[:, tr + FL.TR_F_NED:tr + FL.TR_F_NED + 3],
-                   rows[:, tr + FL.TR_NORMAL:tr + FL.TR_NORMAL + 3],
+                   rows[:, tr + PK.TR_QUAT:tr + PK.TR_QUAT + 4],
+                   rows[:, tr + PK.TR_OMEGA:tr + PK.TR_OMEGA + 3],
+                   rows[:, tr + PK.TR_F_NED:tr + PK.TR_F_NED + 3],
+                   rows[:, tr + PK.TR_NORMAL:tr + PK.TR_NORMAL + 3],
                    rows[:, st + OK.O_FD], rows[:, st + OK.O_FH],
                    rows[:, st + OK.O_QL:st + OK.O_QL + 2], rows[:, st + OK.O_QD:st + OK.O_QD + 2],
                    rows[:, st + OK.O_NU:st + OK.O_NU + 3],
