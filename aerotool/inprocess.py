@@ -140,7 +140,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default
-    from wirelog.wire import collision_reason
+    from wirelog.wire import collision_reason, is_saturation_text
     from wirelog.faults import LinkFaults
 
     from offboard.period import PeriodMeter
@@ -256,6 +256,8 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             reason = collision_reason(ev.text)    # what the client reads from STATUSTEXT
             if reason is not None:
                 ctrl.note_collision(reason)
+            elif is_saturation_text(ev.text):
+                ctrl.note_saturation(ev.text, ev.t_us)
             if recorder is not None:
                 recorder.event(ev.t_us * 1000, sev_level.get(ev.severity, "info"), ev.name,
                                ev.text)

@@ -35,7 +35,7 @@ TRUTH = {"t_s": 1.234, "position_ned_m": [0.123456789, -0.2345678, -1.0012345],
          "tool_tip_velocity_ned_m_s": [0.0, 0.1, 0.0], "contact_force_ned_n": [-6.01, 0.2, 0.01],
          "h_m": -0.002, "surface_normal_ned": [-1.0, 0.0, 0.0], "in_contact": True,
          "collision": False, "body_contact_force_ned_n": [0.0, 0.0, 0.0],
-         "ground_force_ned_n": [0.0, 0.0, 0.0]}
+         "ground_force_ned_n": [0.0, 0.0, 0.0], "saturated_steps": [0, 0, 0, 0]}
 STATUS = {"t_s": 1.234, "phase": "force", "law": "force", "force_desired_n": 6.0,
           "force_normal_n": 6.013, "q_l_m": [0.1234, -0.0012], "q_d_m": [0.1240, 0.0],
           "nu": [0.01, -0.02, 0.0], "thrust_n": 15.2, "rates_sp_frd_rad_s": [0.01, -0.02, 0.0]}

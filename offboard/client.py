@@ -384,6 +384,8 @@ class OffboardClient:
         reason = wire.collision_reason(text)
         if reason is not None:
             self.core.note_collision(reason)
+        elif wire.is_saturation_text(text):     # stamped with the last sample the client had
+            self.core.note_saturation(text, max(self.link.last_step_t_us, 0))
 
     def _receive(self, data: bytes) -> None:
         """Handle one datagram: fast path for clean unsigned MAVLink 2 (see __init__), else

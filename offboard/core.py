@@ -366,6 +366,7 @@ class OffboardCore:
         self.end_kind = None             # what the final wait is for: "hold" | "disarm"
         self.sat_warned = False
         self.collision = None            # the first collision the plant reported (note_collision)
+        self.saturations: list[tuple[int, str]] = []   # (t_us, text) the plant reported
         self._reset_hybrid()
         self._accel = None
         if accel:
@@ -449,6 +450,20 @@ class OffboardCore:
         self.phase = "done"
         self.law = None
         self._event(out, "info", "phase", f"done at t = {s.t_us * 1e-6:.3f} s: completed")
+
+    def note_saturation(self, text: str, t_us: int) -> None:
+        """The plant reported an actuator at its limit (STATUSTEXT "<axis> saturated: ..."; the
+        plant reports each axis's first step at the limit): an internal-dynamics abort later in
+        the same phase names it, since it came first."""
+        self.saturations.append((int(t_us), text))
+
+    def _saturation_cause(self, t_us: int) -> str:
+        """" (after <text>)" for the earliest saturation reported since the current phase began,
+        else "" (the event log has its time)."""
+        for t, text in self.saturations:
+            if self.t_phase_us <= t <= t_us:
+                return f" (after {text})"
+        return ""
 
     def note_collision(self, reason: str) -> None:
         """The plant reported a collision ("collision: ..."; the client reads it from STATUSTEXT):
@@ -556,17 +571,20 @@ class OffboardCore:
         wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
         if wn > c.max_rate_rad_s:
             self._abort(out, s, f"internal dynamics: |omega| = {wn:.2f} rad/s > max_rate_rad_s "
-                                f"= {c.max_rate_rad_s:g} in {ph}")
+                                f"= {c.max_rate_rad_s:g} in {ph}"
+                                + self._saturation_cause(s.t_us))
             return
         tilt = C.tilt_rad(R)
         if tilt > self.max_tilt:
             self._abort(out, s, f"internal dynamics: tilt = {math.degrees(tilt):.1f} deg > "
-                                f"max_tilt_deg = {c.max_tilt_deg:g} in {ph}")
+                                f"max_tilt_deg = {c.max_tilt_deg:g} in {ph}"
+                                + self._saturation_cause(s.t_us))
             return
         n12 = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1])
         if n12 > c.max_nu_rad_s:
             self._abort(out, s, f"internal dynamics: |(nu1, nu2)| = {n12:.2f} rad/s > "
-                                f"max_nu_rad_s = {c.max_nu_rad_s:g} in {ph}")
+                                f"max_nu_rad_s = {c.max_nu_rad_s:g} in {ph}"
+                                + self._saturation_cause(s.t_us))
 
     # ---------------------------------------------------------------- pre-flight
     def _preflight(self, out, s, R):

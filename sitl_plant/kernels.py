@@ -141,6 +141,7 @@ TRUTH_SIZE = layout(globals(), "TR_", [
     ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3), ("TIP", 3), ("TIP_VEL", 3),
     ("F_NED", 3), ("H", 1), ("NORMAL", 3), ("IN_CONTACT", 1), ("COLLISION", 1),
     ("F_BODY", 3), ("F_GROUND", 3),
+    ("SAT", 4),                # S_SAT_STEPS: physics steps so far at each actuator limit
 ])
 """A /truth record packed as numbers (`pack_truth`; `truth_record` names them as LOG.md does)."""
 RATE_PID, RATE_PAPER, RATE_PX4 = 0.0, 1.0, 2.0
@@ -1194,12 +1195,6 @@ if jit_enabled_flag:
 # ---------------------------------------------------------------------------------------------
 # the /truth record (LOG.md), packed once for the plant core and the fused in-process loop
 
-_TRUTH_FROM_S = ((TR_POS, S_POS, 13), (TR_TIP, S_TIP, 3), (TR_TIP_VEL, S_TIP_VEL, 3),
-                 (TR_F_NED, S_F_NED, 3), (TR_H, S_H, 1), (TR_NORMAL, S_NORMAL, 3),
-                 (TR_IN_CONTACT, S_IN_CONTACT, 1), (TR_COLLISION, S_COLLISION, 1),
-                 (TR_F_BODY, S_F_BODY, 3), (TR_F_GROUND, S_F_GROUND, 3))
-
-
 @njit
 def pack_truth(S, W, o):
     """Write the /truth quantities of the state S into W[o:o + TRUTH_SIZE] (TR_ layout)."""
@@ -1212,6 +1207,8 @@ def pack_truth(S, W, o):
         W[o + TR_NORMAL + i] = S[S_NORMAL + i]
         W[o + TR_F_BODY + i] = S[S_F_BODY + i]
         W[o + TR_F_GROUND + i] = S[S_F_GROUND + i]
+    for i in range(4):
+        W[o + TR_SAT + i] = S[S_SAT_STEPS + i]
     W[o + TR_H] = S[S_H]
     W[o + TR_IN_CONTACT] = S[S_IN_CONTACT]
     W[o + TR_COLLISION] = S[S_COLLISION]
@@ -1234,4 +1231,5 @@ def truth_record(t_us: int, v) -> dict:
         "collision": v[TR_COLLISION] != 0.0,
         "body_contact_force_ned_n": v[TR_F_BODY:TR_F_BODY + 3],
         "ground_force_ned_n": v[TR_F_GROUND:TR_F_GROUND + 3],
+        "saturated_steps": [int(x) for x in v[TR_SAT:TR_SAT + 4]],
     }

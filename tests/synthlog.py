@@ -204,7 +204,7 @@ def write_run(path, *, parts: bool = False, force_offset_n: float = 0.05,
             "contact_force_ned_n": [-f_true, 0.2 * f_true * 0.1, 0.0], "h_m": h,
             "surface_normal_ned": [-1.0, 0.0, 0.0], "in_contact": contact, "collision": False,
             "body_contact_force_ned_n": [0.0, 0.0, 0.0],
-            "ground_force_ned_n": [0.0, 0.0, 0.0]})
+            "ground_force_ned_n": [0.0, 0.0, 0.0], "saturated_steps": [0, 0, 0, 0]})
         rec("/offboard/status", t_ns, {
             "t_s": t, "phase": ph, "law": law[k], "force_desired_n": f_d,
             "force_normal_n": f_sensor, "q_l_m": list(ql), "q_d_m": list(qd), "nu": list(nu),

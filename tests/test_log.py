@@ -28,7 +28,7 @@ LOG_MD_TRUTH = ("t_s", "position_ned_m", "velocity_ned_m_s", "quaternion_wxyz",
                 "body_rates_frd_rad_s", "tool_tip_ned_m", "tool_tip_velocity_ned_m_s",
                 "contact_force_ned_n", "h_m", "surface_normal_ned", "in_contact", "collision",
                 # issue 14's extension of LOG.md (docs/DEVNOTES.md): the body's and the ground's
-                "body_contact_force_ned_n", "ground_force_ned_n")
+                "body_contact_force_ned_n", "ground_force_ned_n", "saturated_steps")
 LOG_MD_STATUS = ("t_s", "phase", "law", "force_desired_n", "force_normal_n", "q_l_m", "q_d_m",
                  "nu", "thrust_n", "rates_sp_frd_rad_s")
 

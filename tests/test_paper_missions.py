@@ -40,7 +40,7 @@ EXPECTED_DIFF = {       # besides max_tilt_deg = 70, the escape detector every p
     "tool_below": {"tool.tip_offset_frd_m", "vehicle.landing_gear_height_m"},
     "tool_below_nu3_action": {"tool.tip_offset_frd_m", "vehicle.landing_gear_height_m",
                               "controller.nu3_mode", "controller.max_rate_rad_s",
-                              "controller.max_nu_rad_s"},
+                              "controller.max_nu_rad_s", "run.collision_aborts"},
 }
 
 
@@ -217,8 +217,13 @@ def test_fig3_tool_above_is_stable_without_the_nu3_action():
     assert not any(e[3] == "collision" for e in res.events)   # the tool reaches past the rotors
     _, sat = _pitch_saturation(m)
     assert sat == 0.0
-    # even a step in f_d (THEORY item 9 case A) is stable with this tool ...
+    # even a step in f_d (THEORY item 9 case A) is stable with this tool (the step's kick makes
+    # the body graze the collision sphere, 0.3 mm: in process too that aborts now, as over the
+    # wire, so the stability claim is flown with collision_aborts off) ...
     _, step = fly("fig3_tool_above", controller={"force_ramp_time_s": 0.0})
+    assert step.outcome.startswith("aborted: collision: body sphere touches the surface")
+    _, step = fly("fig3_tool_above", controller={"force_ramp_time_s": 0.0},
+                  run={"collision_aborts": False})
     assert step.outcome == "completed"
     # ... while the Fig. 2 tool (|d1/d3| 1.17 instead of 0.375) escapes under the same 4 N step
     _, fig2 = fly("escape_force_step", controller={"force_desired_n": 4.0})
@@ -228,11 +233,16 @@ def test_fig3_tool_above_is_stable_without_the_nu3_action():
 def test_fig3_tool_at_6_n_saturates_the_pitch_torque_and_is_aborted():
     """Why fig3_tool_above.toml pushes 4 N: the contact moment d x R^T f_e (lever |d3| = 0.4 m)."""
     m = mission("fig3_tool_above", controller={"force_desired_n": 6.0})
+    res, _ = _pitch_saturation(m)     # the swing grazes the body sphere first (0.1 mm): honest
+    assert res.outcome.startswith("aborted: collision: body sphere touches the surface")
+    m = mission("fig3_tool_above", controller={"force_desired_n": 6.0},
+                run={"collision_aborts": False})
     res, sat = _pitch_saturation(m)
     assert res.outcome.startswith("aborted: internal dynamics")
+    assert "(after pitch saturated: " in res.outcome      # the reason names what came first
     assert sat > 0.3
     roomy = mission("fig3_tool_above", controller={"force_desired_n": 6.0},
-                    vehicle={"max_torque_nm": (3.0, 3.0, 1.0)})
+                    vehicle={"max_torque_nm": (3.0, 3.0, 1.0)}, run={"collision_aborts": False})
     assert fly_in_process(roomy, keep=False).outcome == "completed"
 
 
@@ -330,6 +340,9 @@ def test_a_paper_mission_flies_with_aerotool_fly(tmp_path):
     s = json.loads(rv.stdout)
     _, res = fly("escape_force_step")
     assert s["outcome"] == res.outcome                  # lockstep: the same run
+    # issue 14: the abort names the saturation that came first; the review gives its share
+    assert "(after pitch saturated: " in s["outcome"]
+    assert s["saturation"]["force_phase_pct"]["pitch"] > 10.0
     assert s["run"]["mission"] == "paper-escape-force-step"
     assert s["contact"]["first_touch_s"] is not None
     assert s["attitude"]["max_tilt_deg"] > 70.0

@@ -165,17 +165,33 @@ def test_saturation_is_shown_only_when_the_log_has_it(good, capsys):
     assert s["saturation"] is None
     assert main(["review", str(good[0])]) == 0
     assert "saturation" not in capsys.readouterr().out
+    import numpy as np
+
+    # /truth every 10 ms, 1 kHz physics; the force phase 10 -> 12 s (2000 steps), with the pitch
+    # torque at its limit for 500 of them (and 100 before the phase, which do not count)
+    t = np.arange(0.0, 14.0, 0.01)
+    sat = np.zeros((len(t), 4))
+    sat[:, 1] = np.clip((t - 9.9) * 1000.0, 0.0, 100.0) + np.clip((t - 11.0) * 1000.0, 0.0, 500.0)
     d = SimpleNamespace(counters={"/plant/counters": {"torque_saturated_y": 412,
                                                       "torque_saturated_x": 0, "steps": 9}},
-                        events=[{"name": "torque_saturated", "t_s": 12.5},
-                                {"name": "torque_saturated", "t_s": 13.0},
-                                {"name": "contact", "t_s": 1.0}])
-    sat = _saturation_summary(d)
-    assert sat == {"counters": {"torque_saturated_y": 412}, "events": {"torque_saturated": 2},
-                   "first_event_s": 12.5}
-    s["saturation"] = sat
-    assert ("  saturation  torque_saturated_y 412, torque_saturated x2 (first event at 12.500 s)"
-            in format_summary(s).splitlines())
+                        events=[{"name": "saturation", "t_s": 12.5,
+                                 "text": "pitch saturated: 2.1 N m commanded, limit 2.0 N m"},
+                                {"name": "torque_saturated", "t_s": 13.0, "text": "x"},
+                                {"name": "contact", "t_s": 1.0, "text": "y"}],
+                        truth={"t": t, "sat": sat}, mission=None)
+    phases = [{"phase": "approach", "start_s": 8.0, "end_s": 10.0},
+              {"phase": "force", "start_s": 10.0, "end_s": 12.0}]
+    got = _saturation_summary(d, phases)
+    assert got == {"counters": {"torque_saturated_y": 412},
+                   "events": {"saturation": 1, "torque_saturated": 1}, "first_event_s": 12.5,
+                   "first_text": "pitch saturated: 2.1 N m commanded, limit 2.0 N m",
+                   "force_phase_pct": {"roll": 0.0, "pitch": 25.0, "yaw": 0.0, "thrust": 0.0}}
+    s["saturation"] = got
+    lines = format_summary(s).splitlines()
+    assert ("  saturation  torque_saturated_y 412, saturation x1, torque_saturated x1 (first "
+            "event at 12.500 s)") in lines
+    assert ("              force phase at the limit: roll 0.0 %, pitch 25.0 %, yaw 0.0 %, "
+            "thrust 0.0 %") in lines
 
 
 def test_no_outcome_event_falls_back_to_the_last_phase(tmp_path, capsys):

@@ -70,6 +70,8 @@ TRUTH = _strict("aerotool.Truth", "Plant ground truth, every control period (NED
                                         "(arm ends, centre of mass), NED N"),
     "ground_force_ned_n": _vec(3, "force of the ground on the feet and arm ends, NED N (on the "
                                   "tool tip it is part of contact_force_ned_n)"),
+    "saturated_steps": _vec(4, "physics steps since boot with the roll, pitch, yaw torque and "
+                               "the collective thrust at their limit (cumulative counts)"),
 })
 
 OFFBOARD_STATUS = _strict("aerotool.OffboardStatus", "The controller, every control step", {

@@ -230,6 +230,17 @@ arm end on the surface or the ground, a hard landing); STATUSTEXT carries the te
 event's name."""
 
 
+SATURATION_TEXT_PREFIXES = ("roll saturated: ", "pitch saturated: ", "yaw saturated: ",
+                            "thrust saturated: ")
+"""How the plant's saturation events start their text (the first physics step of each axis at
+its limit, sitl_plant.physics); the offboard names them in an abort they came before."""
+
+
+def is_saturation_text(text: str) -> bool:
+    """Whether a whole STATUSTEXT text is the plant's report of an actuator at its limit."""
+    return text.startswith(SATURATION_TEXT_PREFIXES)
+
+
 def collision_reason(text: str):
     """The abort reason ("collision: ...") of a whole STATUSTEXT text that reports a collision,
     else None."""

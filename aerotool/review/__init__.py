@@ -56,8 +56,9 @@ JSON keys (times in s of simulated time; null when not available)
   link (null on a perfect link) {up, down: {sent, lost, lost_pct, duplicated, reordered,
   delivered}, compensated_ms: the latency the offboard predicted over},
   saturation (null when the log says nothing about it) {counters: the plant's non-zero counters
-  whose name contains "saturat", events: {torque_saturated | thrust_saturated: count},
-  first_event_s},
+  whose name contains "saturat", events: {saturation | torque_saturated | thrust_saturated:
+  count}, first_event_s, first_text, force_phase_pct: {roll, pitch, yaw, thrust: % of the force
+  phase's physics steps at the limit, from /truth saturated_steps} | null},
   plots [paths] (only with --plots).
 """
 

@@ -64,7 +64,7 @@ def load_run(path) -> RunData:
     d = RunData()
     d.path = str(path)
     tr = {k: [] for k in ("t", "pos", "vel", "quat", "omega", "tip", "tipvel", "fe", "h", "n",
-                          "contact", "collision")}
+                          "contact", "collision", "sat")}
     st = {k: [] for k in ("t", "phase", "law", "f_d", "f_h", "q_l", "q_d", "nu", "thrust",
                           "rates_sp")}
     first = last = None
@@ -87,6 +87,9 @@ def load_run(path) -> RunData:
             tr["n"].append(_vec(m.get("surface_normal_ned"), 3))
             tr["contact"].append(bool(m.get("in_contact")))
             tr["collision"].append(bool(m.get("collision")))
+            sat = m.get("saturated_steps")
+            tr["sat"].append([float(x) for x in sat] if isinstance(sat, list) and len(sat) == 4
+                             else [math.nan] * 4)
         elif topic in ("/plant/counters", "/offboard/counters"):
             d.counters[topic] = m
         elif topic == "/offboard/status":
@@ -139,7 +142,7 @@ def load_run(path) -> RunData:
                "quat": arr(tr["quat"], 4), "omega": arr(tr["omega"], 3), "tip": arr(tr["tip"], 3),
                "tipvel": arr(tr["tipvel"], 3), "fe": arr(tr["fe"], 3), "h": arr(tr["h"]),
                "n": arr(tr["n"], 3), "contact": np.asarray(tr["contact"], dtype=bool),
-               "collision": np.asarray(tr["collision"], dtype=bool)}
+               "collision": np.asarray(tr["collision"], dtype=bool), "sat": arr(tr["sat"], 4)}
     d.status = {"t": arr(st["t"]), "phase": st["phase"], "law": st["law"], "f_d": arr(st["f_d"]),
                 "f_h": arr(st["f_h"]), "q_l": arr(st["q_l"], 2), "q_d": arr(st["q_d"], 2),
                 "nu": arr(st["nu"], 3), "thrust": arr(st["thrust"]),
@@ -352,7 +355,7 @@ def summarize(d: RunData) -> dict:
                     "mean_n": _fin(np.mean(thr))} if len(thr) else None)
 
     s["link"] = _link_summary(d)
-    s["saturation"] = _saturation_summary(d)
+    s["saturation"] = _saturation_summary(d, phases)
 
     # events, outcome, verdict
     s["events"] = _event_list(d.events)
@@ -423,23 +426,55 @@ def _link_summary(d) -> dict | None:
     return out
 
 
-SATURATION_EVENTS = ("torque_saturated", "thrust_saturated")
-"""Events that say an actuator limit clipped a command (the plant's kernel, the offboard)."""
+SATURATION_EVENTS = ("saturation", "torque_saturated", "thrust_saturated")
+"""Events that say an actuator limit clipped a command (the plant's kernel: "saturation", the
+first step of each axis; the offboard's decoding)."""
+SATURATION_AXES = ("roll", "pitch", "yaw", "thrust")
+"""/truth saturated_steps order."""
 
 
-def _saturation_summary(d) -> dict | None:
+def _saturation_summary(d, phases=()) -> dict | None:
     """Actuator saturation, when the log says anything about it (None otherwise): the plant's
-    counters whose name contains "saturat" (non-zero ones) and the events SATURATION_EVENTS
-    (count per name, the first time)."""
+    counters whose name contains "saturat" (non-zero ones), the events SATURATION_EVENTS (count
+    per name, the first time), and from /truth's cumulative saturated_steps the share of the
+    force phase's physics steps each axis spent at its limit (force_phase_pct)."""
     c = d.counters.get("/plant/counters") or {}
     counters = {k: v for k, v in sorted(c.items())
                 if "saturat" in k and isinstance(v, (int, float)) and not isinstance(v, bool)
                 and v}
     ev = [e for e in d.events if e["name"] in SATURATION_EVENTS]
-    if not counters and not ev:
+    share = _force_phase_saturation(d, phases)
+    if not counters and not ev and not (share and any(share.values())):
         return None
     names: dict[str, int] = {}
     for e in ev:
         names[e["name"]] = names.get(e["name"], 0) + 1
     return {"counters": counters, "events": names,
-            "first_event_s": ev[0]["t_s"] if ev else None}
+            "first_event_s": ev[0]["t_s"] if ev else None,
+            "first_text": ev[0]["text"] if ev else None, "force_phase_pct": share}
+
+
+def _force_phase_saturation(d, phases) -> dict | None:
+    """{axis: % of the force phases' physics steps at the limit} from /truth, or None."""
+    import numpy as np
+
+    tr = d.truth
+    t, sat = tr.get("t"), tr.get("sat")
+    if t is None or sat is None or not len(t) or not np.isfinite(sat).all():
+        return None
+    m = d.mission
+    rate = float(m.plant.physics_rate_hz) if m is not None else 1000.0
+    steps = np.zeros(4)
+    total = 0.0
+    for p in phases:
+        if p["phase"] != "force":
+            continue
+        i0 = int(np.searchsorted(t, p["start_s"], side="left"))
+        i1 = int(np.searchsorted(t, p["end_s"], side="right")) - 1
+        if i1 <= i0:
+            continue
+        steps += sat[i1] - sat[i0]
+        total += (t[i1] - t[i0]) * rate
+    if total <= 0.0:
+        return None
+    return {a: round(float(100.0 * steps[k] / total), 2) for k, a in enumerate(SATURATION_AXES)}

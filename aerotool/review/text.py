@@ -119,6 +119,10 @@ def format_summary(s: dict, max_events: int = 40) -> str:
         first = sat.get("first_event_s")
         L.append("  saturation  " + ", ".join(bits)
                  + (f" (first event at {first:.3f} s)" if first is not None else ""))
+        share = sat.get("force_phase_pct")
+        if share:
+            L.append("              force phase at the limit: "
+                     + ", ".join(f"{a} {v:.1f} %" for a, v in share.items()))
     ev = s["events"]
     nwarn = sum(1 for e in ev if e["level"] == "WARNING")
     nerr = sum(1 for e in ev if e["level"] in ("ERROR", "FATAL"))
