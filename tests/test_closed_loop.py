@@ -60,7 +60,8 @@ def test_default_wall_mission_regulates_force_and_tracks(wall, damping):
 @pytest.mark.parametrize("damping", [0.0, 0.5])
 def test_tool_below_the_quadrotor_escapes_and_is_aborted(wall, damping):
     m = wall.replace("tool", tip_offset_frd_m=(0.2, 0.0, 0.35)).replace(
-        "controller", internal_damping_1_s=damping)
+        "controller", internal_damping_1_s=damping).replace(
+        "vehicle", landing_gear_height_m=0.4)     # it stands over its tool (the ground stops the tip)
     res = fly_in_process(m, keep=False)
     assert res.outcome.startswith("aborted: internal dynamics")
     assert not any(e[3] == "contact" and e[1] == "offboard" for e in res.events)  # before contact
