@@ -181,11 +181,18 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
         span_s = (stamps[-1] - stamps[0]) * 1e-6
         per_hz = 1e6 / PERIOD_US           # at most one of each per period's bundle
         for name, hz in (("HIGHRES_IMU", per_hz), ("ATTITUDE_QUATERNION", per_hz),
-                         ("LOCAL_POSITION_NED", per_hz), ("SYS_STATUS", 5),
+                         ("SYS_STATUS", 5),
                          ("EXTENDED_SYS_STATE", 5), ("ATTITUDE_TARGET", 10),
                          ("TOOL_WRENCH", 0), ("DEBUG_VECT", 0)):     # PX4's ONBOARD set
             count = sum(1 for m in seen if m.get_type() == name)
             assert count == pytest.approx(hz * span_s, abs=2), name
+        # LOCAL_POSITION_NED (and GLOBAL_POSITION_INT, capped by the period) only once the
+        # estimate is valid (PX4: xy_valid and v_xy_valid)
+        from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
+        valid_s = max(0.0, (stamps[-1] - max(stamps[0], ESTIMATE_VALID_AFTER_US)) * 1e-6)
+        for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+            count = sum(1 for m in seen if m.get_type() == name)
+            assert count == pytest.approx(per_hz * valid_s, abs=2), name
         o = odo[-1]
         assert (o.frame_id, o.child_frame_id) == (mav_mod.MAV_FRAME_LOCAL_NED,
                                                   mav_mod.MAV_FRAME_LOCAL_NED)   # PX4 >= 1.14

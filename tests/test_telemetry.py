@@ -111,13 +111,20 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
     per_hz = 1e6 / 33_000                         # one bundle per 33 ms period
     names = {"HEARTBEAT": 0, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 245, "HIGHRES_IMU": 105,
              "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32, "ATTITUDE_TARGET": 83,
-             "HOME_POSITION": 242, "ODOMETRY": 331}
+             "HOME_POSITION": 242, "ODOMETRY": 331, "GLOBAL_POSITION_INT": 33,
+             "GPS_RAW_INT": 24}
+    # the local / global position and home exist once the estimate is valid (PX4 sends none
+    # before): their span starts there
+    from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
+    valid_s = (odo[-1] - max(odo[0], ESTIMATE_VALID_AFTER_US)) * 1e-6
+    gated = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION")
     for name, mid in names.items():
         # ODOMETRY's interval is the period (30 Hz -> 33 physics steps); the rest at most one
         # per bundle
         hz = per_hz if name == "ODOMETRY" else min(ONBOARD_RATES_HZ[mid], per_hz)
         count = sum(1 for m in seen if m.get_type() == name)
-        assert count == pytest.approx(hz * span_s + 1, abs=2), name
+        span = valid_s if name in gated else span_s
+        assert count == pytest.approx(hz * span + 1, abs=2), name
     kinds = {m.get_type() for m in seen}
     assert not kinds & {"DEBUG_VECT", "UNKNOWN_60150", "BAD_DATA"}       # no force sensor here
 

@@ -102,7 +102,7 @@ def test_wrench_validity_landed_and_armed():
 
 
 def test_every_builder_makes_a_message_pymavlink_packs(mod):
-    tel = _telemetry()
+    tel = _telemetry()._replace(estimate_valid=True)   # LOCAL_POSITION_NED: only when valid
     for name, builder in (("heartbeat", wire.heartbeat), ("extended_sys_state",
                           wire.extended_sys_state), ("highres_imu", wire.highres_imu),
                           ("attitude_quaternion", wire.attitude_quaternion),
@@ -114,6 +114,13 @@ def test_every_builder_makes_a_message_pymavlink_packs(mod):
         assert _roundtrip(mod, cls, builder(tel)).get_type() == name.upper()
     msg = _roundtrip(mod, mod.MAVLink_sys_status_message, wire.sys_status(tel, 70_000))
     assert msg.errors_comm == 65535
+    from mission import geo
+    proj = geo.sitl_home()
+    msg = _roundtrip(mod, mod.MAVLink_gps_raw_int_message, wire.gps_raw_int(tel, proj))
+    assert msg.get_type() == "GPS_RAW_INT" and msg.fix_type == 3
+    msg = _roundtrip(mod, mod.MAVLink_global_position_int_message,
+                     wire.global_position_int(tel, proj, None))
+    assert msg.get_type() == "GLOBAL_POSITION_INT"
 
 
 def test_wire_imports_neither_side():

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import struct
 
+from mission import geo
 from wirelog import px4
 
 __all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US", "SETPOINT_TYPE_MASK", "f32", "unit",
@@ -28,7 +29,7 @@ __all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US",
            "heartbeat", "sensor_heartbeat", "sys_status", "extended_sys_state", "tool_wrench",
            "highres_imu",
            "attitude_quaternion", "local_position_ned", "debug_vect", "attitude_target",
-           "odometry", "home_position", "autopilot_version"]
+           "odometry", "home_position", "autopilot_version", "global_position_int", "gps_raw_int"]
 
 MAX_TIME_US = (2**32 - 1) * 1000
 """Telemetry stamped later than this cannot be answered (SET_ATTITUDE_TARGET time_boot_ms is
@@ -40,7 +41,7 @@ ODOMETRY_LIMIT = 1e6                  # |field| above this (or NaN): the sample 
 
 SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM = 473977420, 85455940, 488000
 FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255   # "v1.14.0 official", PX4-style
-NAN_COVARIANCE = [math.nan] + [0.0] * 20   # ODOMETRY covariances: unknown (MAVLink: NaN first)
+NAN_COVARIANCE = [math.nan] * 21   # ODOMETRY covariances: unknown (PX4: NaN off the diagonal)
 
 _F1 = struct.Struct("<f")
 
@@ -151,15 +152,41 @@ def sensor_heartbeat() -> tuple:
     return (0, 8, 0, 0, 4, 3)
 
 
+# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR) as PX4 fills them from its health report
+# (src/modules/mavlink/streams/SYS_STATUS.hpp fillOutComponent): a component's bit is "present"
+# when the health report has it, "healthy" unless it has an arming-check or health error or
+# warning (also when not present), "enabled" when present or unhealthy; PREARM_CHECK healthy
+# when the current mode can arm. PX4 SITL's components: gyro, accel, mag, baro, GPS, the
+# attitude estimate (ATTITUDE_STABILIZATION and AHRS), the local position estimate
+# (XY_POSITION_CONTROL), logging, battery; no RC, no ESC telemetry, no airspeed, no parachute.
+SYS_GYRO, SYS_ACCEL, SYS_MAG, SYS_BARO, SYS_DIFF_PRESSURE, SYS_GPS = 1, 2, 4, 8, 16, 32
+SYS_ATTITUDE, SYS_XY_POSITION, SYS_MOTORS, SYS_RC = 2048, 16384, 32768, 65536
+SYS_AHRS, SYS_LOGGING, SYS_BATTERY, SYS_PREARM_CHECK = 2097152, 16777216, 33554432, 268435456
+SYS_REPORTED = (SYS_GYRO | SYS_ACCEL | SYS_MAG | SYS_BARO | SYS_DIFF_PRESSURE | SYS_GPS
+                | SYS_ATTITUDE | SYS_XY_POSITION | SYS_MOTORS | SYS_RC | SYS_AHRS | SYS_LOGGING
+                | SYS_BATTERY)
+"""Every MAV_SYS_STATUS_SENSOR bit PX4's SYS_STATUS stream reports on."""
+SYS_PRESENT = (SYS_GYRO | SYS_ACCEL | SYS_MAG | SYS_BARO | SYS_GPS | SYS_ATTITUDE
+               | SYS_XY_POSITION | SYS_AHRS | SYS_LOGGING | SYS_BATTERY)
+"""The components PX4 SITL's health report has."""
+SYS_NEED_ESTIMATE = SYS_GPS | SYS_ATTITUDE | SYS_XY_POSITION | SYS_AHRS
+"""Unhealthy until the estimator has a valid (GPS-fused) estimate."""
+SYS_RECOVERY_EXTENDED = 1     # MAV_SYS_STATUS_RECOVERY_SYSTEM (the _extended fields)
+
+
 def sys_status(tel, comm_errors: int) -> tuple:
-    """SYS_STATUS: sensors present / enabled / healthy (pre-arm checks pass with a valid
-    estimate), 16.2 V, 100 % battery, `comm_errors` (bad datagrams, capped at 65535)."""
-    bits = (1 | 2 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152)
-    health = bits if tel.estimate_valid else (1 | 2 | 1024 | 2048 | 32768)
-    if tel.estimate_valid:
-        health |= 268435456   # pre-arm checks pass
-    present = bits | 268435456
-    return (present, present, health, 0, 16200, -1, 100, 0, min(comm_errors, 65535), 0, 0, 0, 0)
+    """SYS_STATUS as PX4 SITL sends it (bits above): all reported components healthy and
+    pre-arm checks passing once the estimate is valid (then MAVSDK's is_global_position_ok,
+    is_local_position_ok and is_armable); 16.2 V, 100 % battery; `comm_errors` (bad
+    datagrams, capped at 65535); no recovery system (healthy, not present)."""
+    health = SYS_REPORTED
+    if not tel.estimate_valid:
+        health &= ~SYS_NEED_ESTIMATE
+    else:
+        health |= SYS_PREARM_CHECK
+    enabled = SYS_PRESENT | (SYS_REPORTED & ~health)
+    return (SYS_PRESENT, enabled, health, 0, 16200, -1, 100, 0, min(comm_errors, 65535), 0, 0,
+            0, 0, 0, 0, SYS_RECOVERY_EXTENDED)
 
 
 def extended_sys_state(tel) -> tuple:
@@ -179,13 +206,75 @@ def highres_imu(tel) -> tuple:
 
 
 def attitude_quaternion(tel) -> tuple:
+    """ATTITUDE_QUATERNION as PX4 sends it (streams/ATTITUDE_QUATERNION.hpp): q body FRD -> NED
+    (w, x, y, z), body rates FRD rad/s, repr_offset_q all zero (PX4's "no rotation", sent as
+    zeros to save bandwidth: not a tailsitter)."""
     q, w = tel.quaternion_wxyz, tel.body_rates_frd_rad_s
     return (tel.t_us // 1000, q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0))
 
 
-def local_position_ned(tel) -> tuple:
+def local_position_ned(tel):
+    """LOCAL_POSITION_NED as PX4 sends it (streams/LOCAL_POSITION_NED.hpp): position and
+    velocity NED about the EKF origin, sent only while xy and v_xy are valid (None = not
+    sent)."""
+    if not tel.estimate_valid:
+        return None
     p, v = tel.position_ned_m, tel.velocity_ned_m_s
     return (tel.t_us // 1000, p[0], p[1], p[2], v[0], v[1], v[2])
+
+
+def _wrap_2pi(a: float) -> float:
+    a = math.fmod(a, 2.0 * math.pi)
+    return a + 2.0 * math.pi if a < 0.0 else a
+
+
+def _yaw(q) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _int16(x: float) -> int:
+    return max(-32768, min(32767, int(x)))
+
+
+def _uint16(x: float) -> int:
+    return max(0, min(65535, int(x)))
+
+
+def global_position_int(tel, proj, home):
+    """GLOBAL_POSITION_INT as PX4 sends it (streams/GLOBAL_POSITION_INT.hpp): the estimate
+    projected about `proj` (mission.geo.MapProjection of the mission's [origin]), lat / lon
+    degE7 and alt mm AMSL as C casts (truncated), relative_alt above home (above 0 without a
+    valid home), velocity NED cm/s, heading cdeg in [0, 36000). None (not sent) while the
+    global position is invalid. `home`: sitl_plant.endpoint.home.HomePosition."""
+    if not tel.estimate_valid:
+        return None
+    p, v = tel.position_ned_m, tel.velocity_ned_m_s
+    lat, lon, alt = proj.to_global(p)
+    rel = alt - home.alt_amsl_m if home is not None and home.valid else alt
+    hdg = _uint16(math.degrees(_wrap_2pi(_yaw(tel.quaternion_wxyz))) * 100.0)
+    return (tel.t_us // 1000, geo.e7(lat), geo.e7(lon), int(alt * 1000.0), int(rel * 1000.0),
+            _int16(v[0] * 100.0), _int16(v[1] * 100.0), _int16(v[2] * 100.0), hdg)
+
+
+GPS_FIX_TYPE_3D = 3
+GPS_SATELLITES = 10        # the SITL GPS (Gazebo classic's gps plugin through simulator_mavlink)
+GPS_EPH_M = GPS_EPV_M = 1.0  # its position standard deviations (HIL_GPS eph / epv 100 cm)
+
+
+def gps_raw_int(tel, proj):
+    """GPS_RAW_INT as PX4 SITL sends it (streams/GPS_RAW_INT.hpp, sensor_gps of the SITL GPS):
+    3D fix, 10 satellites, eph / epv = HDOP / VDOP * 100 = 100, h_acc / v_acc 1000 mm, lat / lon
+    degE7 and alt mm rounded, ground speed cm/s, course over ground cdeg, alt_ellipsoid = alt
+    (no geoid model), no heading (yaw 0: the receiver never gives one)."""
+    p, v = tel.position_ned_m, tel.velocity_ned_m_s
+    lat, lon, alt = proj.to_global(p)
+    alt_mm = geo.e7_round(alt * 1e-4)          # round(alt_m * 1e3), half away from zero
+    speed = math.hypot(v[0], v[1])
+    cog = _uint16(math.degrees(_wrap_2pi(math.atan2(v[1], v[0]))) * 100.0)
+    return (tel.t_us, GPS_FIX_TYPE_3D, geo.e7_round(lat), geo.e7_round(lon), alt_mm,
+            int(GPS_EPH_M * 100), int(GPS_EPV_M * 100), _uint16(speed * 100.0), cog,
+            GPS_SATELLITES, alt_mm, int(GPS_EPH_M * 1e3), int(GPS_EPV_M * 1e3), 0, 0, 0)
 
 
 def debug_vect(tel) -> tuple:
@@ -200,20 +289,33 @@ def attitude_target(tel) -> tuple:
 
 
 def odometry(tel) -> tuple:
-    """ODOMETRY as PX4 >= 1.14 sends it (streams/ODOMETRY.hpp, EKF2's velocity frame NED): frame
-    and child frame MAV_FRAME_LOCAL_NED (1: the velocity is NED, not body), position / velocity NED,
-    q body FRD -> NED, body rates FRD, covariances unknown, estimator EKF (quality 100 when the
-    estimate is valid), time_usec = t_us."""
+    """ODOMETRY as PX4 >= 1.14 sends it (streams/ODOMETRY.hpp on EKF2's vehicle_odometry:
+    pose_frame NED, velocity_frame NED): frame_id and child_frame_id MAV_FRAME_LOCAL_NED (1: the
+    velocity is NED, not body), position / velocity NED, q body FRD -> NED, body rates FRD,
+    covariances NaN (PX4 fills the diagonals with EKF2's variances, the rest NaN; the plant's
+    estimate has none), reset_counter 0 (the plant's estimate never resets), estimator_type
+    MAV_ESTIMATOR_TYPE_AUTOPILOT (8), quality 100 when the estimate is valid,
+    time_usec = t_us."""
     p, v, q, w = (tel.position_ned_m, tel.velocity_ned_m_s, tel.quaternion_wxyz,
                   tel.body_rates_frd_rad_s)
     return (tel.t_us, 1, 1, p[0], p[1], p[2], q, v[0], v[1], v[2], w[0], w[1], w[2],
             NAN_COVARIANCE, NAN_COVARIANCE, 0, 8, 100 if tel.estimate_valid else 0)
 
 
-def home_position(tel) -> tuple:
-    h = tel.home_ned_m
-    return (SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM, h[0], h[1], h[2],
-            (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, tel.t_us)
+def home_position(tel, home=None):
+    """HOME_POSITION as PX4 sends it (streams/HOME_POSITION.hpp): only with a valid home (None
+    = not sent), lat / lon degE7 and alt mm as C casts, local x, y, z, q the attitude at home,
+    approach 0, time_usec = when home was set. `home`: sitl_plant.endpoint.home.HomePosition;
+    None: PX4 SITL's default home at tel.home_ned_m (tests)."""
+    if home is None:
+        h = tel.home_ned_m
+        return (SITL_HOME_LAT_E7, SITL_HOME_LON_E7, SITL_HOME_ALT_MM, h[0], h[1], h[2],
+                (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, tel.t_us)
+    if not home.valid:
+        return None
+    h = home.ned_m
+    return (geo.e7(home.lat_deg), geo.e7(home.lon_deg), int(home.alt_amsl_m * 1e3), h[0], h[1],
+            h[2], home.q_wxyz, 0.0, 0.0, 0.0, home.t_us)
 
 
 def autopilot_version(_tel=None) -> tuple:

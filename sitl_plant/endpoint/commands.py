@@ -1,6 +1,9 @@
 """The plant's command handling: COMMAND_LONG / COMMAND_INT in, COMMAND_ACK (same `command`)
-out. The link-level commands (SET / GET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
-REQUEST_AUTOPILOT_CAPABILITIES) are answered here; the rest (arming, modes, ...) go to the
+out. The link-level commands (SET / GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, GET_HOME_POSITION,
+REQUEST_AUTOPILOT_CAPABILITIES) are answered here, as mavlink_receiver.cpp does
+(handle_request_message_command: the message is sent once on the asking link if its stream has
+something to send -> ACCEPTED, else DENIED: HOME_POSITION before home is set, the global position
+before the estimate is valid; GET_HOME_POSITION is REQUEST_MESSAGE(HOME_POSITION)); the rest (arming, modes, ...) go to the
 PlantCore, and a mode or arming change shows in the very next HEARTBEAT on every link.
 Contract: ../shared/design/WIRE.md ("Commands").
 """
@@ -13,7 +16,8 @@ from wirelog import wire
 
 from ..autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED
 from .ids import (
-    ODOMETRY, AUTOPILOT_VERSION, COMMAND_INT, HEARTBEAT, MAV_CMD_GET_MESSAGE_INTERVAL,
+    ODOMETRY, AUTOPILOT_VERSION, COMMAND_INT, HEARTBEAT, HOME_POSITION, MAV_CMD_GET_HOME_POSITION,
+    MAV_CMD_GET_MESSAGE_INTERVAL,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 
@@ -48,12 +52,16 @@ class Commands:
                 result = MAV_RESULT_ACCEPTED
             else:
                 result = MAV_RESULT_DENIED
-        elif cmd == MAV_CMD_REQUEST_MESSAGE:
-            mid = int(params[0]) if _finite_int(params[0]) else -1
-            if mid not in self._build:
+        elif cmd in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_GET_HOME_POSITION):
+            if cmd == MAV_CMD_GET_HOME_POSITION:
+                mid = HOME_POSITION
+            else:
+                mid = int(round(params[0])) if _finite_int(params[0]) else -1
+            msg_out = self._message(mid, self.core.telemetry()) if mid in self._build else None
+            if msg_out is None:
                 result = MAV_RESULT_DENIED
             else:
-                follow.append(self._message(mid, self.core.telemetry()))
+                follow.append(msg_out)
                 result = MAV_RESULT_ACCEPTED
         elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             follow.append(self._message(AUTOPILOT_VERSION, None))

@@ -1,48 +1,324 @@
-"""The plant's parameters (PX4's mavlink_parameters): a small read-only table of PX4 parameters
-so that clients asking for parameters do not stall; PARAM_REQUEST_LIST / _READ answered with
-PARAM_VALUE, PARAM_SET echoes the current value (nothing is writable yet). INT32 values go
-byte-wise in the float field (PARAM_ENCODE_BYTEWISE, as PX4 does).
+"""The plant's parameters: PX4's parameter protocol (src/modules/mavlink/mavlink_parameters.cpp,
+MavlinkParametersManager) over one table of the PX4 parameters the plant models.
+
+The table (`TABLE`, built by `table()`): PX4 name -> `Param(name, type, mission field, effect)`,
+one line per parameter. Its value lives in the mission field (`"section.key"`, e.g.
+"plant.offboard_loss_timeout_s"), so the default, the range and the validation are the mission's
+(mission.model F(... lo, hi)); `codec` maps a mission value that is not a number (a choice) to
+PX4's enum; `effect(core, mission)` puts the new value into the running plant core (None: the
+value is stored and answered, the plant does not model it). Every `[px4]` key of the mission
+is a parameter of its own name whose effect rebuilds PX4's rate loop constants in place
+(`sitl_plant.px4.setup` into the autopilot's RP array: MC_ROLLRATE_P acts from the next rate-loop
+tick). Adding a parameter is one line in `_ENTRIES` (or one `[px4]` mission key).
+
+The protocol, as mavlink_parameters.cpp answers it (target system 1, component 1 or 0):
+- PARAM_REQUEST_LIST: PARAM_VALUE "_HASH_CHECK" (index -1, UINT32: a CRC32 of names and values)
+  the first time, then every parameter by index (count = the table's size).
+- PARAM_REQUEST_READ: by index (>= 0) or by name (index -1); "_HASH_CHECK" answers the hash.
+  Unknown name or index: PARAM_ERROR MAV_PARAM_ERROR_DOES_NOT_EXIST (PX4 main; v1.14 sent
+  nothing: MAVSDK and MAVProxy time out on either).
+- PARAM_SET: unknown name -> PARAM_ERROR DOES_NOT_EXIST; a param_type other than the declared
+  one (INT32 for integers, REAL32 for floats, as PX4 declares them) -> nothing (PX4: "param types
+  mismatch", no reply); otherwise the value is set and PARAM_VALUE echoes it. A value the
+  mission would refuse (out of its range, or a cross-field rule): the plant keeps the old value
+  and answers PARAM_ERROR VALUE_OUT_OF_RANGE and the PARAM_VALUE of the value it kept (PX4
+  itself stores any value; the plant keeps its model valid). INT32 values travel byte-wise in
+  the float field (PARAM_ENCODE_BYTEWISE), as PX4 sends them.
+- Each change is an /events record ("param", the old and the new value).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import struct
+import zlib
+from typing import Any, Callable, NamedTuple
+
+from mission import model as M
+
+__all__ = ["Param", "ParamTable", "table", "INT32", "REAL32", "UINT32"]
+
+UINT32, INT32, REAL32 = 5, 6, 9          # MAV_PARAM_TYPE
+MAV_PARAM_ERROR_DOES_NOT_EXIST = 1
+MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE = 2
+HASH_PARAM = "_HASH_CHECK"
 
 
-def params_table(mission):
-    """A few read-only PX4 parameters so that clients asking for parameters do not stall."""
-    p = mission.plant
-    return [("COM_OF_LOSS_T", float(p.offboard_loss_timeout_s), 9),
-            ("COM_OBL_RC_ACT", 0 if p.failsafe_action == "hold" else 2, 6),
-            ("COM_DISARM_LAND", 2.0, 9),
-            ("MPC_LAND_SPEED", float(p.land_speed_m_s), 9),
-            ("MIS_TAKEOFF_ALT", float(mission.task.takeoff_altitude_m), 9),
-            ("SYS_HITL", 0, 6),
-            ("MAV_SYS_ID", 1, 6)]
+class Param(NamedTuple):
+    """One PX4 parameter: name, MAV_PARAM_TYPE (INT32 / REAL32), the mission field holding its
+    value ("section.key", or "" for a constant `default`), its effect on the running core
+    (`effect(core, mission)`; None = stored only), a codec (mission value <-> PX4 number) for
+    choices, and the default of a constant."""
+    name: str
+    type: int
+    field: str = ""
+    effect: Callable | None = None
+    codec: dict | None = None          # mission value -> PX4 value (choices)
+    default: float = 0.0
+
+
+# ---------------------------------------------------------------- effects on the running core
+def _rate_loop(core, mission) -> None:
+    """[px4] changed: PX4's rate-loop constants rebuilt in place (sitl_plant.px4.setup into the
+    autopilot's RP array, which the period kernel reads every tick)."""
+    from .. import kernels as K
+    from .. import px4 as X4
+    ap = core.autopilot
+    if getattr(ap, "controller", "px4") != "px4":
+        return
+    rate_hz = mission.plant.physics_rate_hz
+    ap.RP[K.RP_PX4:K.RP_PX4 + X4.Q_SIZE] = X4.setup(mission, rate_hz)
+    ap.RP[K.RP_PX4_DIV] = rate_hz // mission.px4.IMU_GYRO_RATEMAX
+
+
+def _loss_timeout(core, mission) -> None:
+    core.autopilot.loss_timeout_us = int(round(mission.plant.offboard_loss_timeout_s * 1e6))
+
+
+def _failsafe_action(core, mission) -> None:
+    core.autopilot.failsafe_mode = "LAND" if mission.plant.failsafe_action == "land" else "HOLD"
+
+
+def _takeoff_alt(core, mission) -> None:
+    core.autopilot.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
+
+
+def _land_speed(core, mission) -> None:
+    core.autopilot.land_speed = mission.plant.land_speed_m_s
+
+
+# COM_OBL_RC_ACT (commander/commander_params.c): 0 Position, 1 Altitude, 2 Manual, 3 Return,
+# 4 Land, 5 Hold, 6 Terminate, 7 Disarm; the plant flies Hold and Land.
+_OBL_RC_ACT = {"hold": 5, "land": 4}
+
+# The table: one line per parameter (PX4 name, type, mission field, effect[, codec]).
+_ENTRIES: tuple[Param, ...] = (
+    Param("COM_OF_LOSS_T", REAL32, "plant.offboard_loss_timeout_s", _loss_timeout),
+    Param("COM_OBL_RC_ACT", INT32, "plant.failsafe_action", _failsafe_action, _OBL_RC_ACT),
+    Param("MIS_TAKEOFF_ALT", REAL32, "task.takeoff_altitude_m", _takeoff_alt),
+    Param("MPC_LAND_SPEED", REAL32, "plant.land_speed_m_s", _land_speed),
+    Param("COM_DISARM_LAND", REAL32, default=2.0),   # sitl_plant.autopilot COM_DISARM_LAND_US
+    Param("NAV_RCL_ACT", INT32, default=2),          # RC loss: Return (PX4 default; no RC here)
+    Param("NAV_DLL_ACT", INT32, default=0),          # data link loss: disabled (PX4 default)
+    Param("SYS_HITL", INT32, default=0),
+    Param("MAV_SYS_ID", INT32, default=1),
+    Param("MAV_COMP_ID", INT32, default=1),
+)
+
+
+def _px4_entries() -> tuple[Param, ...]:
+    """Every [px4] mission key as the PX4 parameter of the same name (the rate loop's effect;
+    MPC_THR_HOVER is read by the offboard's model, the plant's rate loop ignores it)."""
+    out = []
+    for f in dataclasses.fields(M.Px4):
+        kind = INT32 if isinstance(f.default, int) and not isinstance(f.default, bool) else REAL32
+        out.append(Param(f.name, kind, f"px4.{f.name}", _rate_loop))
+    return tuple(out)
+
+
+def table() -> tuple[Param, ...]:
+    """The whole table: the entries above, then the [px4] keys (no name twice)."""
+    seen: set[str] = set()
+    out = []
+    for p in _ENTRIES + _px4_entries():
+        if p.name in seen or len(p.name) > 16:
+            raise AssertionError(f"parameter table: {p.name!r} twice or longer than 16")
+        seen.add(p.name)
+        out.append(p)
+    return tuple(out)
+
+
+TABLE = table()
+
+
+class ParamTable:
+    """The parameters of one running plant: values read from (and written into) its mission.
+
+    `get(name)` / `index(name)` / `value(i)` read; `set(name, value)` validates the value the
+    way the mission file would be, returns (ok, error text or None), and on success keeps the
+    new mission and calls the entry's effect on `core`."""
+
+    def __init__(self, mission, core=None, entries: tuple[Param, ...] = TABLE):
+        self.mission = mission
+        self.core = core
+        self.entries = entries
+        self.by_name = {p.name: i for i, p in enumerate(entries)}
+        self._store: dict[str, float] = {p.name: p.default for p in entries if not p.field}
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def value(self, i: int):
+        """The PX4 value of entry i (int for INT32, float for REAL32)."""
+        p = self.entries[i]
+        if not p.field:
+            v = self._store[p.name]
+        else:
+            sec, key = p.field.split(".")
+            v = getattr(getattr(self.mission, M._ATTR.get(sec, sec)), key)
+            if p.codec is not None:
+                v = p.codec[v]
+        return int(v) if p.type == INT32 else float(v)
+
+    def get(self, name: str):
+        return self.value(self.by_name[name])
+
+    def set(self, name: str, value: float) -> tuple[bool, str | None]:
+        """Set `name` to the PX4 value `value` (validated like the mission file)."""
+        i = self.by_name[name]
+        p = self.entries[i]
+        if p.type == INT32:
+            if not (isinstance(value, int) or (math.isfinite(value) and value == int(value))):
+                return False, f"{name}: expected an integer, got {value!r}"
+            value = int(value)
+        elif not math.isfinite(value):
+            return False, f"{name}: expected a finite number, got {value!r}"
+        if not p.field:
+            self._store[name] = value
+            return True, None
+        sec, key = p.field.split(".")
+        attr = M._ATTR.get(sec, sec)
+        v: Any = value
+        if p.codec is not None:
+            back = {code: mv for mv, code in p.codec.items()}
+            if value not in back:
+                return False, (f"{name}: expected one of "
+                               f"{', '.join(f'{c} ({m})' for m, c in p.codec.items())}, got {value}")
+            v = back[value]
+        f = {fl.name: fl for fl in dataclasses.fields(type(getattr(self.mission, attr)))}[key]
+        if isinstance(f.default, float):
+            v = float(v)
+        try:
+            v = M._convert(f"{name} ([{sec}] {key})", f, v)
+            new = self.mission.replace(sec, **{key: v})
+            _check_runtime(new, name)
+        except M.MissionError as e:
+            return False, str(e)
+        self.mission = new
+        if p.effect is not None and self.core is not None:
+            p.effect(self.core, new)
+        return True, None
+
+    def hash(self) -> int:
+        """The value of "_HASH_CHECK": CRC32 over every name and value (PX4's param_hash_check
+        hashes names and values of the used parameters the same way, with its own CRC)."""
+        crc = 0
+        for i, p in enumerate(self.entries):
+            crc = zlib.crc32(p.name.encode(), crc)
+            crc = zlib.crc32(_value_bytes(p.type, self.value(i)), crc)
+        return crc
+
+
+def _check_runtime(mission, name: str) -> None:
+    """Rules the running plant needs beyond the mission file's."""
+    if name == "IMU_GYRO_RATEMAX" and mission.plant.physics_rate_hz % mission.px4.IMU_GYRO_RATEMAX:
+        raise M.MissionError(f"IMU_GYRO_RATEMAX: expected a divisor of [plant] physics_rate_hz = "
+                             f"{mission.plant.physics_rate_hz}, got {mission.px4.IMU_GYRO_RATEMAX}")
+
+
+def _value_bytes(ptype: int, value) -> bytes:
+    if ptype == REAL32:
+        return struct.pack("<f", value)
+    return struct.pack("<I" if ptype == UINT32 else "<i", int(value))
+
+
+def float_field(ptype: int, value) -> float:
+    """What PARAM_VALUE.param_value carries: the float, or an integer's bytes as a float
+    (PARAM_ENCODE_BYTEWISE, as PX4 sends INT32 and UINT32)."""
+    if ptype == REAL32:
+        return float(value)
+    return struct.unpack("<f", _value_bytes(ptype, value))[0]
+
+
+def from_float_field(ptype: int, fval: float):
+    """PARAM_SET.param_value -> the value (the inverse of `float_field`)."""
+    if ptype == REAL32:
+        return fval
+    raw = struct.pack("<f", fval)
+    return struct.unpack("<I" if ptype == UINT32 else "<i", raw)[0]
+
+
+def _name_of(pid) -> str:
+    if isinstance(pid, (bytes, bytearray)):
+        pid = pid.decode("ascii", errors="replace")
+    return pid.split("\x00")[0][:16]
 
 
 class Parameters:
-    """PlantServer's parameter protocol (a mixin; the table is `self.params`)."""
+    """PlantServer's parameter protocol (a mixin; the table is `self.params`, a ParamTable)."""
 
-    def _on_param_list(self, lk) -> None:
+    def _to_us(self, msg) -> bool:
+        return (getattr(msg, "target_system", 1) in (0, 1)
+                and getattr(msg, "target_component", 1) in (0, 1))
+
+    def _param_value(self, i: int):
+        p = self.params.entries[i]
+        return self.mod.MAVLink_param_value_message(
+            p.name.encode(), float_field(p.type, self.params.value(i)), p.type,
+            len(self.params), i)
+
+    def _hash_value(self):
+        return self.mod.MAVLink_param_value_message(
+            HASH_PARAM.encode(), float_field(UINT32, self.params.hash()), UINT32,
+            len(self.params), 65535)
+
+    def _param_error(self, lk, msg, name: str, index: int, error: int) -> None:
+        self._queue(lk, self.mod.MAVLink_param_error_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), name.encode(), index, error))
+
+    def _on_param_list(self, lk, msg=None) -> None:
+        if msg is not None and not self._to_us(msg):
+            return
+        if not getattr(lk, "hash_sent", False):      # PX4: the hash first, on the first list
+            self._queue(lk, self._hash_value())
+            lk.hash_sent = True
         for i in range(len(self.params)):
             self._queue(lk, self._param_value(i))
 
-    def _param_value(self, i: int):
-        name, value, ptype = self.params[i]
-        if ptype == 6:   # INT32, byte-wise in the float field (PARAM_ENCODE_BYTEWISE)
-            fval = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    def _on_param_read(self, lk, msg) -> None:
+        if not self._to_us(msg):
+            return
+        idx = msg.param_index
+        if idx < 0:
+            name = _name_of(msg.param_id)
+            if name == HASH_PARAM:
+                self._queue(lk, self._hash_value())
+            elif name in self.params.by_name:
+                self._queue(lk, self._param_value(self.params.by_name[name]))
+            else:
+                self._param_error(lk, msg, name, -1, MAV_PARAM_ERROR_DOES_NOT_EXIST)
+        elif idx < len(self.params):
+            self._queue(lk, self._param_value(idx))
         else:
-            fval = float(value)
-        return self.mod.MAVLink_param_value_message(name.encode(), fval, ptype, len(self.params), i)
+            self._param_error(lk, msg, "", idx, MAV_PARAM_ERROR_DOES_NOT_EXIST)
 
-    def _on_param_read(self, lk, msg, by_name: bool = False) -> None:
-        pid = msg.param_id
-        if isinstance(pid, (bytes, bytearray)):
-            pid = pid.decode("ascii", errors="replace")
-        pid = pid.rstrip("\x00")
-        idx = -1 if by_name else getattr(msg, "param_index", -1)
-        for i, (name, _v, _t) in enumerate(self.params):
-            if (idx >= 0 and i == idx) or (idx < 0 and name == pid):
-                self._queue(lk, self._param_value(i))
-                return
+    def _on_param_set(self, lk, msg) -> None:
+        if not self._to_us(msg):
+            return
+        name = _name_of(msg.param_id)
+        if name == HASH_PARAM:          # the GCS has the parameters cached: stop sending
+            return
+        i = self.params.by_name.get(name)
+        if i is None:
+            self._param_error(lk, msg, name, -1, MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            return
+        p = self.params.entries[i]
+        if msg.param_type != p.type:      # PX4: "param types mismatch", no answer
+            return
+        old = self.params.value(i)
+        new = from_float_field(p.type, msg.param_value)
+        ok, text = self.params.set(name, new)
+        t_ns = self.core.t_us * 1000
+        if not ok:
+            self._param_error(lk, msg, name, i, MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
+            if self.recorder is not None:
+                self.recorder.event(t_ns, "warning", "param", f"param {name} refused: {text}")
+        else:
+            now = self.params.value(i)
+            self.mission = self.params.mission
+            if self.recorder is not None and now != old:
+                self.recorder.event(t_ns, "info", "param", f"param {name}: {old:g} -> {now:g}")
+        for other in self.links:           # PX4 answers on the link that asked; every GCS
+            if other is lk or ok:          # sees a change (QGC / MAVProxy follow it)
+                self._queue(other, self._param_value(i))

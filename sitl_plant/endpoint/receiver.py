@@ -166,11 +166,11 @@ class Receiver:
                 self._queue(lk, self.mod.MAVLink_timesync_message(self.core.t_us * 1000,
                                                                   msg.ts1))
         elif mid == PARAM_REQUEST_LIST:
-            self._on_param_list(lk)
+            self._on_param_list(lk, msg)
         elif mid == PARAM_REQUEST_READ:
             self._on_param_read(lk, msg)
         elif mid == PARAM_SET:
-            self._on_param_read(lk, msg, by_name=True)   # read-only: echo the current value
+            self._on_param_set(lk, msg)
         elif mid == MISSION_REQUEST_LIST:
             self._queue(lk, self.mod.MAVLink_mission_count_message(
                 msg.get_srcSystem(), msg.get_srcComponent(), 0,

@@ -21,10 +21,12 @@ from ..watchdog import check as watchdog_check, run_limit_us
 from .commands import Commands
 from .ids import HEARTBEAT, ODOMETRY, TOOL_WRENCH
 from .link import BindError, Link, _Link
-from .parameters import Parameters, params_table
+from .parameters import Parameters, ParamTable
 from .receiver import Receiver
+from .home import HomePosition
 from .streams import (
-    API_INTERVALS_US, EKF_CAPPED, GCS_INTERVALS_US, Streams, message_builders, odometry_steps,
+    API_INTERVALS_US, EKF_CAPPED, GCS_INTERVALS_US, GPS_CAPPED, GPS_RATE_HZ, Streams,
+    message_builders, odometry_steps,
 )
 from .timing import Timing
 
@@ -69,8 +71,9 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         ekf_us = int(round(1e6 / p.ekf_rate_hz))
         min_us = {mid: step_us for mid in API_INTERVALS_US}
         min_us.update({mid: max(step_us, ekf_us) for mid in EKF_CAPPED})
+        min_us.update({mid: max(step_us, int(round(1e6 / GPS_RATE_HZ))) for mid in GPS_CAPPED})
         self.lockstep_timeout_s = mission.plant.lockstep_timeout_s
-        self.params = params_table(mission)
+        self.params = ParamTable(mission, self.core)   # PX4's parameters (parameters.py)
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
                          "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
                          "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
@@ -120,7 +123,9 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         self._statustext_id = 0
         m = self.mod
         # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
-        self._build = message_builders(m, self.counters)
+        from mission import geo
+        self.home = HomePosition(geo.of_origin(mission.origin))     # home and [origin]
+        self._build = message_builders(m, self.counters, self.home)
         self.codec = Codec(m)
         self._specs = {mid: self.codec.spec(cls) for mid, (cls, _b) in self._build.items()}
         self._out_topic = {mid: f"/mavlink/out/{sp.name}" for mid, sp in self._specs.items()}

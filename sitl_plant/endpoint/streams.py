@@ -16,7 +16,8 @@ from wirelog.fastlink import plain_dict
 from ..core import Event
 from .ids import (
     ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION, DEBUG_VECT, EXTENDED_SYS_STATE,
-    HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED, ODOMETRY, SYS_STATUS, TOOL_WRENCH,
+    GLOBAL_POSITION_INT, GPS_RAW_INT, HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED,
+    ODOMETRY, SYS_STATUS, TOOL_WRENCH,
 )
 
 # the order of the streamed messages inside an autopilot link's bundle (ODOMETRY last: the sample
@@ -24,7 +25,8 @@ from .ids import (
 # force sensor (a real F/T sensor is wired to the companion computer); the plant's F/T sensor
 # device sends it on its own socket (SENSOR_ORDER), before the API link's bundle.
 STREAM_ORDER = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, HIGHRES_IMU, ATTITUDE_QUATERNION,
-                LOCAL_POSITION_NED, DEBUG_VECT, ATTITUDE_TARGET, HOME_POSITION, ODOMETRY)
+                LOCAL_POSITION_NED, GLOBAL_POSITION_INT, GPS_RAW_INT, DEBUG_VECT, ATTITUDE_TARGET,
+                HOME_POSITION, ODOMETRY)
 SENSOR_ORDER = (HEARTBEAT, TOOL_WRENCH)
 
 # PX4's default stream sets (src/modules/mavlink/mavlink_main.cpp, Mavlink::configure_streams_to_
@@ -32,16 +34,23 @@ SENSOR_ORDER = (HEARTBEAT, TOOL_WRENCH)
 # the plant has. The API link is PX4 SITL's offboard link, started in mode ONBOARD
 # (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink: `mavlink start -u 14580 -m onboard`);
 # TIMESYNC is answered (receiver), not streamed. Simulated us.
+# GPS_RAW_INT is "unlimited" there (every sensor_gps sample): the SITL GPS's rate, GPS_RATE_HZ.
+GPS_RATE_HZ = 5.0
+"""The SITL GPS's sample rate (Gazebo classic's gps plugin, kDefaultUpdateRate 5 Hz): GPS_RAW_INT
+is sent at most this often (a new sensor_gps sample each time)."""
 ONBOARD_RATES_HZ = {HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, HIGHRES_IMU: 50.0,
                     ATTITUDE_QUATERNION: 50.0, LOCAL_POSITION_NED: 30.0, ATTITUDE_TARGET: 10.0,
-                    HOME_POSITION: 0.5, ODOMETRY: 30.0}
+                    GLOBAL_POSITION_INT: 50.0, GPS_RAW_INT: GPS_RATE_HZ, HOME_POSITION: 0.5,
+                    ODOMETRY: 30.0}
 API_INTERVALS_US = {mid: int(1e6 / hz) for mid, hz in ONBOARD_RATES_HZ.items()}
 """Default stream intervals of the API link (PX4 mode ONBOARD), simulated us."""
 # The GCS link (PX4 mode NORMAL) keeps the plant's set: HIGHRES_IMU and ODOMETRY exist (PX4 has
 # the streams, so SET_MESSAGE_INTERVAL is ACCEPTED) but are off until asked for (0); DEBUG_VECT
-# "TOOL_F" mirrors the tool force for GCS tools that cannot decode TOOL_WRENCH.
+# "TOOL_F" mirrors the tool force for GCS tools that cannot decode TOOL_WRENCH. The global
+# position messages at NORMAL's rates: GLOBAL_POSITION_INT 5 Hz, GPS_RAW_INT 1 Hz, HOME 0.5 Hz.
 GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
                     HIGHRES_IMU: 0, ATTITUDE_QUATERNION: 50_000, LOCAL_POSITION_NED: 50_000,
+                    GLOBAL_POSITION_INT: 200_000, GPS_RAW_INT: 1_000_000,
                     DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000, HOME_POSITION: 2_000_000,
                     ODOMETRY: 0}
 """Default stream intervals of the GCS link (0 = off until SET_MESSAGE_INTERVAL asks)."""
@@ -54,6 +63,7 @@ GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STAT
 # state are new each step). And the plant sends one bundle per control period, whose length is
 # the ODOMETRY interval of the API link (lockstep: one sample, one answer, one period).
 EKF_CAPPED = (ODOMETRY,)
+GPS_CAPPED = (GPS_RAW_INT,)          # at most one per SITL GPS sample (GPS_RATE_HZ)
 
 
 def odometry_steps(interval_us: float, physics_rate_hz: int, ekf_rate_hz: float) -> int:
@@ -109,13 +119,25 @@ class StreamIntervals:
         return True
 
 
-def message_builders(mod, counters: dict) -> dict:
-    """message id -> (pymavlink class, builder: telemetry -> constructor arguments), the fields
-    by wirelog.wire. SYS_STATUS counts the bad datagrams of `counters` as communication errors."""
+def message_builders(mod, counters: dict, home) -> dict:
+    """message id -> (pymavlink class, builder: telemetry -> constructor arguments, or None
+    when PX4 would not send the message now), the fields by wirelog.wire. SYS_STATUS counts the
+    bad datagrams of `counters` as communication errors; the global position and home messages
+    use `home` (sitl_plant.endpoint.home.HomePosition: the home and its projection)."""
     m = mod
+    proj = home.proj
 
     def sys_status(tel):
         return wire.sys_status(tel, counters["garbage"] + counters["truncated"])
+
+    def global_position_int(tel):
+        return wire.global_position_int(tel, proj, home)
+
+    def gps_raw_int(tel):
+        return wire.gps_raw_int(tel, proj)
+
+    def home_position(tel):
+        return wire.home_position(tel, home)
 
     return {
         HEARTBEAT: (m.MAVLink_heartbeat_message, wire.heartbeat),
@@ -128,7 +150,9 @@ def message_builders(mod, counters: dict) -> dict:
         DEBUG_VECT: (m.MAVLink_debug_vect_message, wire.debug_vect),
         ATTITUDE_TARGET: (m.MAVLink_attitude_target_message, wire.attitude_target),
         ODOMETRY: (m.MAVLink_odometry_message, wire.odometry),
-        HOME_POSITION: (m.MAVLink_home_position_message, wire.home_position),
+        GLOBAL_POSITION_INT: (m.MAVLink_global_position_int_message, global_position_int),
+        GPS_RAW_INT: (m.MAVLink_gps_raw_int_message, gps_raw_int),
+        HOME_POSITION: (m.MAVLink_home_position_message, home_position),
         AUTOPILOT_VERSION: (m.MAVLink_autopilot_version_message, wire.autopilot_version),
     }
 
@@ -138,9 +162,11 @@ class Streams:
     due telemetry, queueing into each link's outbox (the bundle; `Link.flush` sends it)."""
 
     def _message(self, mid: int, tel):
-        """Message `mid` built from `tel`, as a pymavlink object (replies, REQUEST_MESSAGE)."""
+        """Message `mid` built from `tel`, as a pymavlink object (replies, REQUEST_MESSAGE), or
+        None when PX4 has nothing to send (no valid home, no global position yet)."""
         cls, builder = self._build[mid]
-        return cls(*builder(tel))
+        args = builder(tel)
+        return None if args is None else cls(*args)
 
     def _emit(self, ev: Event) -> None:
         """An event: STATUSTEXT on every link, and the recorder's /events."""
@@ -167,6 +193,7 @@ class Streams:
         stats = self.stats
         tel = self.core.telemetry()
         self._tel = tel
+        self.home.update(tel)             # commander's home position (home.py)
         if prof:
             stats.lap("core")
         t = tel.t_us
@@ -235,7 +262,8 @@ class Streams:
         b = built.get(mid)
         if b is None:
             b = built[mid] = [self._build[mid][1](tel), None]
-        self._queue_args(lk, mid, b)
+        if b[0] is not None:              # None: PX4 would not send it now (not valid)
+            self._queue_args(lk, mid, b)
 
     def _queue_args(self, lk, mid: int, b: list) -> None:
         """Queue one message given as [constructor args, log JSON or None] (the JSON is filled in

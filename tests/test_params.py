@@ -1,0 +1,189 @@
+"""The plant's PX4 parameters: the table (sitl_plant.endpoint.parameters) read from and written into
+the mission with the mission's validation and an effect on the running core, and the protocol of
+PX4's mavlink_parameters.cpp over real UDP (list with the hash first, read by name and index,
+set with the echo, PARAM_ERROR for unknown names, no answer to a type mismatch)."""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+
+import pytest
+
+from mission import model as M
+from mission.model import default_mission_path, load_mission
+from sitl_plant import kernels as K
+from sitl_plant import px4 as X4
+from sitl_plant.core import PlantCore
+from sitl_plant.endpoint.parameters import (INT32, REAL32, TABLE, ParamTable, float_field,
+                                            from_float_field)
+from test_plant_endpoint import mav_mod, serve
+
+MISSION = load_mission(default_mission_path())
+
+
+@pytest.fixture()
+def core():
+    return PlantCore(MISSION, seed=1, accel=False)
+
+
+def test_every_px4_key_and_the_modelled_parameters_are_in_the_table():
+    names = {p.name for p in TABLE}
+    px4_keys = {f.name for f in dataclasses.fields(M.Px4)}
+    assert px4_keys <= names
+    assert {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MIS_TAKEOFF_ALT", "MPC_LAND_SPEED",
+            "COM_DISARM_LAND", "NAV_RCL_ACT", "MC_ROLLRATE_P", "THR_MDL_FAC"} <= names
+    assert len(names) == len(TABLE)                      # no name twice
+    assert all(len(p.name) <= 16 and p.type in (INT32, REAL32) for p in TABLE)
+    types = {p.name: p.type for p in TABLE}
+    assert types["MC_AIRMODE"] == INT32 and types["IMU_GYRO_RATEMAX"] == INT32   # ints: INT32
+    assert types["MC_ROLLRATE_P"] == REAL32 and types["COM_OF_LOSS_T"] == REAL32
+
+
+def test_values_are_the_missions(core):
+    t = ParamTable(MISSION, core)
+    assert t.get("MC_ROLLRATE_P") == MISSION.px4.MC_ROLLRATE_P
+    assert t.get("COM_OF_LOSS_T") == MISSION.plant.offboard_loss_timeout_s
+    assert t.get("MIS_TAKEOFF_ALT") == MISSION.task.takeoff_altitude_m
+    assert t.get("COM_OBL_RC_ACT") == {"hold": 5, "land": 4}[MISSION.plant.failsafe_action]
+    assert isinstance(t.get("IMU_GYRO_RATEMAX"), int)
+
+
+def test_setting_a_rate_gain_changes_the_running_rate_loop(core):
+    t = ParamTable(MISSION, core)
+    rp = core.autopilot.RP
+    kp = K.RP_PX4 + X4.Q_KP
+    assert rp[kp] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * MISSION.px4.MC_ROLLRATE_P)
+    ok, err = t.set("MC_ROLLRATE_P", 0.42)
+    assert ok and err is None
+    assert rp[kp] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * 0.42)   # in place: the kernel's
+    assert t.get("MC_ROLLRATE_P") == pytest.approx(0.42)
+    assert t.mission.px4.MC_ROLLRATE_P == pytest.approx(0.42)
+    ok, _ = t.set("MC_ROLLRATE_K", 2.0)
+    assert ok and rp[kp] == pytest.approx(2.0 * 0.42)
+    core.step()                                               # the kernel runs on it
+
+
+def test_other_effects_reach_the_autopilot(core):
+    t = ParamTable(MISSION, core)
+    ap = core.autopilot
+    assert t.set("COM_OF_LOSS_T", 0.5)[0] and ap.loss_timeout_us == 500_000
+    assert t.set("MIS_TAKEOFF_ALT", 2.5)[0] and ap.takeoff_z_ned_m == -2.5
+    assert t.set("MPC_LAND_SPEED", 0.4)[0] and ap.land_speed == 0.4
+    assert t.set("COM_OBL_RC_ACT", 4)[0] and ap.failsafe_mode == "LAND"
+    assert t.set("COM_OBL_RC_ACT", 5)[0] and ap.failsafe_mode == "HOLD"
+    assert t.set("NAV_RCL_ACT", 3)[0] and t.get("NAV_RCL_ACT") == 3     # stored only
+
+
+@pytest.mark.parametrize("name, value, needle", [
+    ("MC_ROLLRATE_P", -1.0, ">= 0"),
+    ("MC_AIRMODE", 3, "<= 2"),
+    ("MC_AIRMODE", 1.5, "integer"),
+    ("COM_OBL_RC_ACT", 2, "expected one of"),          # Manual: the plant has no RC
+    ("IMU_GYRO_RATEMAX", 400, "divisor"),              # 400 does not divide 1 kHz
+    ("MIS_TAKEOFF_ALT", float("nan"), "finite"),
+])
+def test_values_the_mission_refuses_are_refused_and_nothing_changes(core, name, value, needle):
+    t = ParamTable(MISSION, core)
+    before = t.get(name)
+    rp = core.autopilot.RP.copy()
+    ok, err = t.set(name, value)
+    assert not ok and needle in err and name in err
+    assert t.get(name) == before and (core.autopilot.RP == rp).all()
+
+
+def test_int32_travels_bytewise_in_the_float_field():
+    f = float_field(INT32, 500)
+    assert struct.pack("<f", f) == struct.pack("<i", 500)
+    assert from_float_field(INT32, f) == 500 and from_float_field(REAL32, 0.25) == 0.25
+
+
+# ---------------------------------------------------------------------------------- protocol
+def _pv(cl, name, timeout=2.0):
+    return cl.until(lambda m: m.get_type() in ("PARAM_VALUE", "PARAM_ERROR")
+                    and m.param_id == name, timeout)
+
+
+def test_list_read_set_over_the_wire():
+    with serve(MISSION) as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        cl.send(mav_mod.MAVLink_param_request_list_message(1, 1))
+        last, seen = cl.until(lambda m: m.get_type() == "PARAM_VALUE"
+                              and m.param_index == m.param_count - 1)
+        assert last is not None
+        pvs = [m for m in seen if m.get_type() == "PARAM_VALUE"]
+        assert pvs[0].param_id == "_HASH_CHECK" and pvs[0].param_index == 65535   # PX4: first
+        by_index = {m.param_index: m for m in pvs[1:]}
+        assert sorted(by_index) == list(range(len(TABLE))) and last.param_count == len(TABLE)
+        rate = next(m for m in pvs if m.param_id == "IMU_GYRO_RATEMAX")
+        assert rate.param_type == INT32 and from_float_field(INT32, rate.param_value) == 500
+        # read by index and by name
+        i = next(m.param_index for m in pvs if m.param_id == "MC_ROLLRATE_P")
+        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"", i))
+        pv, _ = _pv(cl, "MC_ROLLRATE_P")
+        assert pv.param_value == pytest.approx(MISSION.px4.MC_ROLLRATE_P)
+        # set: the echo, the effect, the event
+        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.5, REAL32))
+        pv, _ = _pv(cl, "MC_ROLLRATE_P")
+        assert pv.get_type() == "PARAM_VALUE" and pv.param_value == pytest.approx(0.5)
+        assert srv.core.autopilot.RP[K.RP_PX4 + X4.Q_KP] == pytest.approx(
+            MISSION.px4.MC_ROLLRATE_K * 0.5)
+        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"MC_ROLLRATE_P", -1))
+        pv, _ = _pv(cl, "MC_ROLLRATE_P")
+        assert pv.param_value == pytest.approx(0.5)
+        # an INT32 set byte-wise
+        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_AIRMODE", float_field(INT32, 1),
+                                                  INT32))
+        pv, _ = _pv(cl, "MC_AIRMODE")
+        assert from_float_field(INT32, pv.param_value) == 1 and srv.params.get("MC_AIRMODE") == 1
+
+
+def test_unknown_mismatched_and_refused_as_px4_answers():
+    with serve(MISSION) as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1))
+        err, _ = _pv(cl, "NO_SUCH_PARAM")
+        assert err.get_type() == "PARAM_ERROR"
+        assert err.error == mav_mod.MAV_PARAM_ERROR_DOES_NOT_EXIST
+        assert (err.target_system, err.target_component) == (255, 190)
+        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, REAL32))
+        err, _ = _pv(cl, "NO_SUCH_PARAM")
+        assert err.get_type() == "PARAM_ERROR"
+        # the wrong type: PX4 logs "param types mismatch" and answers nothing
+        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_AIRMODE", 2.0, REAL32))
+        nothing, _ = _pv(cl, "MC_AIRMODE", timeout=0.5)
+        assert nothing is None and srv.params.get("MC_AIRMODE") == 0
+        # out of range: PARAM_ERROR and the value kept
+        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", -3.0, REAL32))
+        err, seen = _pv(cl, "MC_ROLLRATE_P")
+        assert err.get_type() == "PARAM_ERROR"
+        assert err.error == mav_mod.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
+        pv, _ = _pv(cl, "MC_ROLLRATE_P")
+        assert pv.get_type() == "PARAM_VALUE"
+        assert pv.param_value == pytest.approx(MISSION.px4.MC_ROLLRATE_P)
+        # another vehicle's parameters are not ours
+        cl.send(mav_mod.MAVLink_param_request_read_message(2, 1, b"MC_ROLLRATE_P", -1))
+        nothing, _ = _pv(cl, "MC_ROLLRATE_P", timeout=0.5)
+        assert nothing is None
+
+
+def test_each_change_is_an_event():
+    class Rec:
+        def __init__(self):
+            self.events = []
+
+        def record(self, *a):
+            pass
+
+        def event(self, t_ns, level, name, text):
+            self.events.append((level, name, text))
+
+    rec = Rec()
+    with serve(MISSION, recorder=rec) as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 2.0, REAL32))
+        pv, _ = _pv(cl, "MIS_TAKEOFF_ALT")
+        assert pv.param_value == 2.0
+    params = [e for e in rec.events if e[1] == "param"]
+    assert params and params[0][0] == "info" and "MIS_TAKEOFF_ALT" in params[0][2]
+    assert "-> 2" in params[0][2]
