@@ -98,3 +98,97 @@ def test_origin_section_parses_and_validates():
     assert (m.origin.lat_deg, m.origin.lon_deg, m.origin.alt_amsl_m) == (-33.9, 151.2, 5.0)
     with pytest.raises(MissionError, match=r"\[origin\] lat_deg"):
         parse_mission("[origin]\nlat_deg = 95\n", "x.toml")
+
+
+# ---------------------------------------------------------------------------------- home
+from types import SimpleNamespace as _NS  # noqa: E402
+
+from sitl_plant.endpoint.home import HomePosition  # noqa: E402
+
+
+def _tel(t_us, pos, armed=False, landed=True, valid=True, q=(1.0, 0.0, 0.0, 0.0)):
+    return _NS(t_us=t_us, position_ned_m=pos, quaternion_wxyz=q, armed=armed, landed=landed,
+               estimate_valid=valid)
+
+
+def test_home_is_set_as_commander_sets_it():
+    h = HomePosition(geo.sitl_home())
+    assert not h.update(_tel(0, (0.0, 0.0, -0.1), valid=False)) and not h.valid
+    assert h.update(_tel(1000, (0.0, 0.0, -0.1)))                 # the first valid position
+    assert h.valid and h.ned_m == (0.0, 0.0, -0.1) and h.t_us == 1000
+    assert (h.lat_deg, h.lon_deg) == (LAT0, LON0) and h.alt_amsl_m == pytest.approx(488.1)
+    assert not h.update(_tel(2000, (0.9, 0.0, -0.1)))             # within 1 m: kept
+    assert h.update(_tel(3000, (1.2, 0.0, -0.1)))                 # moved while landed
+    assert not h.update(_tel(4000, (1.2, 0.0, -1.5)))             # 1.4 m up: within 1.5 m
+    assert h.update(_tel(5000, (1.3, 0.2, -0.1), armed=True))     # arming sets it
+    assert h.ned_m == (1.3, 0.2, -0.1)
+    lat, lon, _ = geo.sitl_home().to_global((1.3, 0.2, -0.1))
+    assert (h.lat_deg, h.lon_deg) == (lat, lon)
+    assert not h.update(_tel(6000, (9.0, 9.0, -5.0), armed=True, landed=False))   # flying: kept
+    assert h.update(_tel(7000, (9.0, 9.0, -0.1), armed=False, landed=True))   # landed away
+
+
+def test_home_in_the_air_without_one_is_where_the_vehicle_is():
+    h = HomePosition(geo.sitl_home())
+    assert h.update(_tel(0, (2.0, 3.0, -4.0), armed=True, landed=False))
+    assert h.ned_m == (2.0, 3.0, -4.0)
+
+
+# ---------------------------------------------------------------------------------- streams
+from test_plant_endpoint import BASE, mav_mod, serve  # noqa: E402
+from wirelog import wire  # noqa: E402
+
+
+def test_global_position_gps_home_and_sys_status_on_the_wire():
+    m = BASE.replace("origin", lat_deg=-33.9, lon_deg=151.2, alt_amsl_m=5.0)
+    proj = geo.of_origin(m.origin)
+    with serve(m) as (srv, cl, n):
+        # before the estimate is valid: no global position, no home; GPS has its fix
+        ack, seen = cl.command(mav_mod.MAV_CMD_GET_HOME_POSITION)
+        assert ack.result == mav_mod.MAV_RESULT_DENIED
+        sys0, seen = cl.until(lambda m: m.get_type() == "SYS_STATUS")
+        assert not sys0.onboard_control_sensors_health & wire.SYS_GPS
+        assert sys0.onboard_control_sensors_enabled & wire.SYS_GPS           # unhealthy: enabled
+        assert not sys0.onboard_control_sensors_health & wire.SYS_PREARM_CHECK
+        gps, _ = cl.until(lambda m: m.get_type() == "GPS_RAW_INT")
+        assert (gps.fix_type, gps.satellites_visible, gps.eph, gps.epv) == (3, 10, 100, 100)
+        assert gps.lat == geo.e7_round(-33.9) and gps.lon == geo.e7_round(151.2)
+        # once valid: GLOBAL_POSITION_INT is the LOCAL_POSITION_NED through the projection
+        gp, seen = cl.until(lambda m: m.get_type() == "GLOBAL_POSITION_INT", 5.0)
+        assert gp is not None
+        lp = [x for x in seen if x.get_type() == "LOCAL_POSITION_NED"][-1]
+        lat, lon, alt = proj.to_global((lp.x, lp.y, lp.z))
+        assert gp.lat == pytest.approx(geo.e7(lat), abs=1) and gp.lon == pytest.approx(
+            geo.e7(lon), abs=1)
+        assert gp.alt == pytest.approx(alt * 1000, abs=2) and abs(gp.relative_alt) <= 2
+        assert gp.time_boot_ms == lp.time_boot_ms
+        sys1, _ = cl.until(lambda m: m.get_type() == "SYS_STATUS")
+        h = sys1.onboard_control_sensors_health
+        assert h & wire.SYS_GPS and h & wire.SYS_PREARM_CHECK and h & wire.SYS_XY_POSITION
+        assert sys1.onboard_control_sensors_present & wire.SYS_GPS
+        assert not sys1.onboard_control_sensors_present & wire.SYS_RC       # no RC in SITL
+        # home: answered to GET_HOME_POSITION and REQUEST_MESSAGE, and streamed
+        ack, seen = cl.command(mav_mod.MAV_CMD_GET_HOME_POSITION)
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+        home, _ = cl.until(lambda m: m.get_type() == "HOME_POSITION")
+        assert home.latitude == geo.e7(-33.9) and home.longitude == geo.e7(151.2)
+        assert home.z == pytest.approx(srv.core.home_ned_m[2], abs=1e-3)
+        assert abs(home.altitude - (5.0 - home.z) * 1000) <= 1        # mm AMSL
+        ack, _ = cl.command(mav_mod.MAV_CMD_REQUEST_MESSAGE, 242.0)
+        assert ack.result == mav_mod.MAV_RESULT_ACCEPTED
+        ack, _ = cl.command(mav_mod.MAV_CMD_REQUEST_MESSAGE, 12345.0)        # no such stream
+        assert ack.result == mav_mod.MAV_RESULT_DENIED
+
+
+def test_frames_as_px4_sends_them():
+    with serve() as (srv, cl, n):
+        odo, seen = cl.until(lambda m: m.get_type() == "ODOMETRY"
+                             and m.time_usec > 1_100_000, 10.0)
+        assert (odo.frame_id, odo.child_frame_id) == (mav_mod.MAV_FRAME_LOCAL_NED,
+                                                     mav_mod.MAV_FRAME_LOCAL_NED)
+        assert odo.estimator_type == mav_mod.MAV_ESTIMATOR_TYPE_AUTOPILOT
+        assert odo.reset_counter == 0 and odo.quality == 100
+        assert all(math.isnan(c) for c in odo.pose_covariance)
+        aq = [m for m in seen if m.get_type() == "ATTITUDE_QUATERNION"][-1]
+        assert list(aq.repr_offset_q) == [0.0, 0.0, 0.0, 0.0]
+        assert [aq.q1, aq.q2, aq.q3, aq.q4] == pytest.approx(list(odo.q), abs=1e-3)
