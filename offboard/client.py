@@ -64,10 +64,11 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
-UNREAD_STREAMS = (31, 32, 1, 83, 105, 242)
+UNREAD_STREAMS = (31, 32, 1, 83, 105, 242, 33, 24)
 """Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
 offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS,
-ATTITUDE_TARGET, HIGHRES_IMU, HOME_POSITION (PX4's ONBOARD set). The plant's GCS link still
+ATTITUDE_TARGET, HIGHRES_IMU, HOME_POSITION, GLOBAL_POSITION_INT, GPS_RAW_INT (PX4's ONBOARD
+set). The plant's GCS link still
 streams most of them (and they are in the log from there)."""
 SENSOR_WAIT_S = 3.0          # wall: the F/T sensor's HEARTBEAT or TOOL_WRENCH must come by then
 HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awaited this long
@@ -103,8 +104,8 @@ _ODO_FIELDS = ["time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "
 _ODO_HEAD = struct.Struct("<Q13f")
 _WRENCH = struct.Struct("<Q3f3f")
 # the messages `_handle` uses; everything else is counted (after its CRC check) and dropped
-_READ_IDS = {0, 245, 77, 253, 331, 60150, 111}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
-                                              # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC
+_READ_IDS = {0, 245, 77, 253, 331, 60150, 111, 22}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
+                                            # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC, PARAM_VALUE
 TIMESYNC_EVERY = 25
 """A TIMESYNC request with every this many samples (10 Hz at 250 Hz): ts1 = the sample's stamp,
 so the autopilot's answer gives the setpoint latency directly (offboard.predictor)."""
@@ -222,6 +223,7 @@ class OffboardClient:
         self.meter = PeriodMeter(mission.controller.telemetry_rate_hz)
         self.core.set_period(self.meter.period_s)
         self.interval_requests: list[int] = []   # message ids of the SET_MESSAGE_INTERVALs sent
+        self.px4_values: dict[str, float] = {}   # PX4 parameters read from the autopilot
         self.peer = None
         self.link = _Link()
         self.outbox: list[bytes] = []
@@ -318,6 +320,41 @@ class OffboardClient:
         self.rates_requested = True
         self.meter.request()
 
+    def _request_px4_parameters(self) -> None:
+        """Ask the autopilot for the PX4 parameters the offboard's model of its rate loop uses
+        (offboard.px4_model.PARAM_NAMES, PARAM_REQUEST_READ by name): the offboard then uses what
+        the autopilot runs, not what the mission file says (`_px4_parameter`)."""
+        from . import px4_model as PM
+        if not self.core.px4_loop:
+            return
+        for name in PM.PARAM_NAMES:
+            self._queue(self.mav_mod.MAVLink_param_request_read_message(
+                px4.PLANT_SYSID, px4.PLANT_COMPID, name.encode(), -1))
+
+    def _px4_parameter(self, msg) -> None:
+        """A PARAM_VALUE: once every parameter asked for is in, the autopilot's values replace
+        the mission's in the core where they differ (one warning event naming them)."""
+        import dataclasses
+        from . import px4_model as PM
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(
+            "ascii", errors="replace")
+        name = name.rstrip("\x00")
+        if (name not in PM.PARAM_NAMES or name in self.px4_values
+                or msg.param_type != self.mav_mod.MAV_PARAM_TYPE_REAL32):
+            return
+        self.px4_values[name] = float(msg.param_value)
+        if len(self.px4_values) != len(PM.PARAM_NAMES):
+            return
+        mine = self.mission.px4
+        diff = {n: v for n, v in self.px4_values.items() if wire.f32(getattr(mine, n)) != v}
+        if not diff:
+            return
+        self.core.set_px4_parameters(
+            dataclasses.replace(self.mission, px4=dataclasses.replace(mine, **diff)))
+        self._event("warning", "px4_parameters", "the autopilot runs " + ", ".join(
+            f"{n} {v:g} (mission {getattr(mine, n):g})" for n, v in sorted(diff.items()))
+            + ": the offboard's model of PX4's rate loop uses the autopilot's values")
+
     # ---------------------------------------------------------------- receiving
     def _handle(self, msg) -> None:
         t = msg.get_type()
@@ -340,6 +377,9 @@ class OffboardClient:
             lk.system_status = msg.system_status
         elif t == "EXTENDED_SYS_STATE":
             lk.landed = wire.is_landed(msg.landed_state)
+        elif t == "PARAM_VALUE":
+            if msg.get_srcComponent() == px4.PLANT_COMPID:
+                self._px4_parameter(msg)
         elif t == "COMMAND_ACK":
             if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and self.interval_requests:
                 mid = self.interval_requests.pop(0)     # answered in order (PX4: synchronously)
@@ -752,6 +792,7 @@ class OffboardClient:
                 return                # no sensor (yet): nothing is flown without it
             if not self.rates_requested and lk.seen_autopilot:
                 self._request_rates()
+                self._request_px4_parameters()
             self._control_step()
         self._flush()
 

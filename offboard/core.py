@@ -386,6 +386,18 @@ class OffboardCore:
             from .kernels import P_T
             self._accel.P[P_T] = self.T
 
+    def set_px4_parameters(self, mission) -> None:
+        """The autopilot's PX4 rate-loop parameters (`mission` with the [px4] values read from
+        it, offboard.client): the rate-loop inversion's constants and the thrust mapping from
+        them, from the next step (the compiled step's copy too)."""
+        self.rinv_k = PM.inversion_constants(mission)
+        self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
+                                                 self.m * self.g / self.lam_max)
+        if self._accel is not None:
+            from .kernels import P_RINV, P_THRA
+            self._accel.P[P_RINV:P_RINV + PM.N_CONSTANTS] = self.rinv_k
+            self._accel.P[P_THRA] = self.thrust_a
+
     def sync(self) -> None:
         """Bring the attributes up to date after compiled steps (see the class doc)."""
         if self._accel is not None:

@@ -23,13 +23,20 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["inversion_constants", "rate_inversion", "contact_torque", "thrust_mapping_factor",
+__all__ = ["PARAM_NAMES", "inversion_constants", "rate_inversion", "contact_torque", "thrust_mapping_factor",
            "thrust_norm", "N_CONSTANTS"]
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)   # PX4 RateControl::updateIntegral
 N_CONSTANTS = 23
 """inversion_constants: K P, K I, K D, FF, integrator limit, torque per unit (3 each, FRD),
 J diagonal (3), beta, beta_i."""
+
+
+PARAM_NAMES = tuple(f"MC_{a}_{g}" for a in ("ROLLRATE", "PITCHRATE", "YAWRATE")
+                    for g in ("K", "P", "I", "D", "FF")) + (
+    "MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM", "MPC_THR_HOVER")
+"""The PX4 parameters this model uses ([px4] keys, all REAL32): the offboard reads them from the
+autopilot over PARAM_REQUEST_READ (offboard.client) and uses the autopilot's values."""
 
 
 def inversion_constants(mission) -> tuple:

@@ -187,3 +187,50 @@ def test_each_change_is_an_event():
     params = [e for e in rec.events if e[1] == "param"]
     assert params and params[0][0] == "info" and "MIS_TAKEOFF_ALT" in params[0][2]
     assert "-> 2" in params[0][2]
+
+
+# ---------------------------------------------------------------------------------- offboard
+def _offboard_fed(values: dict):
+    """An OffboardClient that asked for the PX4 parameters and got `values` (name -> float)."""
+    from test_offboard_client_utils import _client_and_packer
+    from offboard import px4_model as PM
+    from wirelog import wire
+
+    c, m, plant = _client_and_packer()
+    c._request_px4_parameters()
+    asked = [msg for raw in c.outbox for msg in (m.MAVLink(None).parse_buffer(raw) or [])]
+    assert sorted(msg.param_id for msg in asked) == sorted(PM.PARAM_NAMES)
+    assert all(msg.param_index == -1 and msg.target_system == 1 for msg in asked)
+    c.outbox.clear()
+    events = []
+    c.recorder = type("R", (), {"event": lambda self, t, lv, name, text: events.append(
+        (lv, name, text)), "record": lambda self, *a: None})()
+    for i, name in enumerate(PM.PARAM_NAMES):
+        v = values.get(name, wire.f32(getattr(MISSION.px4, name)))
+        raw = m.MAVLink_param_value_message(name.encode(), v, REAL32, 40, i).pack(plant)
+        c._handle(m.MAVLink(None).parse_buffer(raw)[0])
+    return c, events
+
+
+def test_the_offboard_uses_the_autopilots_rate_gains_when_they_differ():
+    c, events = _offboard_fed({"MC_ROLLRATE_P": 0.9, "MPC_THR_HOVER": 0.45})
+    try:
+        from offboard import px4_model as PM
+        want = PM.inversion_constants(MISSION.replace("px4", MC_ROLLRATE_P=0.9))
+        assert c.core.rinv_k[0] == pytest.approx(want[0])
+        assert c.core.rinv_k[0] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * 0.9)
+        assert c.core.rinv_k[1:] == pytest.approx(want[1:])
+        assert [e[1] for e in events] == ["px4_parameters"] and events[0][0] == "warning"
+        assert "MC_ROLLRATE_P 0.9 (mission 0.75)" in events[0][2]
+        assert "MPC_THR_HOVER" in events[0][2]
+    finally:
+        c.close()
+
+
+def test_the_offboard_keeps_the_missions_gains_when_the_autopilot_agrees():
+    c, events = _offboard_fed({})
+    try:
+        from offboard import px4_model as PM
+        assert c.core.rinv_k == PM.inversion_constants(MISSION) and events == []
+    finally:
+        c.close()
