@@ -13,7 +13,8 @@ tick). Adding a parameter is one line in `_ENTRIES` (or one `[px4]` mission key)
 
 The protocol, as mavlink_parameters.cpp answers it (target system 1, component 1 or 0):
 - PARAM_REQUEST_LIST: PARAM_VALUE "_HASH_CHECK" (index -1, UINT32: a CRC32 of names and values)
-  the first time, then every parameter by index (count = the table's size).
+  first (PX4 does when no list is under way; here the whole list goes out at once), then every
+  parameter by index (count = the table's size).
 - PARAM_REQUEST_READ: by index (>= 0) or by name (index -1); "_HASH_CHECK" answers the hash.
   Unknown name or index: PARAM_ERROR MAV_PARAM_ERROR_DOES_NOT_EXIST (PX4 main; v1.14 sent
   nothing: MAVSDK and MAVProxy time out on either).
@@ -270,9 +271,7 @@ class Parameters:
     def _on_param_list(self, lk, msg=None) -> None:
         if msg is not None and not self._to_us(msg):
             return
-        if not getattr(lk, "hash_sent", False):      # PX4: the hash first, on the first list
-            self._queue(lk, self._hash_value())
-            lk.hash_sent = True
+        self._queue(lk, self._hash_value())   # PX4: the hash first when no list is under way
         for i in range(len(self.params)):
             self._queue(lk, self._param_value(i))
 
