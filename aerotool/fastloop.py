@@ -35,6 +35,7 @@ from sitl_plant import autopilot as AP
 from sitl_plant import core as PC
 from sitl_plant import jit
 from sitl_plant import kernels as PK
+from sitl_plant import px4_mc as MC
 from sitl_plant.jit import layout, njit
 
 from mission.jitcache import stamp_dependencies
@@ -57,9 +58,7 @@ A_SIZE = layout(globals(), "A_", [
     ("TGT", 3),                # target_pos (LAND)
     ("TYAW", 1), ("TD", 1),    # target_yaw, touchdown_us (A_TD_OK)
     ("QDES", 4),               # q_des
-    ("KP", 1), ("KD", 1), ("KATT", 1), ("LSPD", 1), ("MASS", 1), ("G", 1),
-    ("TILT", 1), ("ACCH", 1), ("ACCD", 1), ("SPOOL", 1),
-    ("RLIM", 3),
+    ("LSPD", 1), ("SPOOL", 1),
     ("PID", 1),                # 1: the PID rate loop (its integrator is reset by _idle)
 ])
 
@@ -94,10 +93,6 @@ def _clamp(x, lo, hi):
     return lo if x < lo else (hi if x > hi else x)
 
 
-# the autopilot's own function, compiled: one definition for the reference and the fused loop
-_quat_from_matrix = njit(AP._quat_from_matrix)
-
-
 @njit
 def _hold_rates(A, wx, wy, wz):
     A[A_WD0], A[A_WD0 + 1], A[A_WD0 + 2] = wx, wy, wz
@@ -108,56 +103,34 @@ def _hold_rates(A, wx, wy, wz):
 
 
 @njit
-def _land_position_control(A, SN):
-    """Autopilot._position_control(est, target_pos, (0, 0, land_speed), True) on the plant's
-    estimate in SN (the descent of Land: z on velocity only, no feed-forward)."""
-    kp, kd = A[A_KP], A[A_KD]
-    px, py = SN[PK.SN_EPOS], SN[PK.SN_EPOS + 1]
-    vx, vy, vz = SN[PK.SN_EVEL], SN[PK.SN_EVEL + 1], SN[PK.SN_EVEL + 2]
-    ax = kp * (A[A_TGT] - px) + kd * (0.0 - vx) + 0.0
-    ay = kp * (A[A_TGT + 1] - py) + kd * (0.0 - vy) + 0.0
-    az = kd * (A[A_LSPD] - vz) + 0.0
-    ah = math.hypot(ax, ay)
-    if ah > A[A_ACCH]:
-        s = A[A_ACCH] / ah
-        ax, ay = ax * s, ay * s
-    m, g = A[A_MASS], A[A_G]
-    a_up_max = 0.9 * A[A_TMAX] / m - g
-    az = _clamp(az, -a_up_max, A[A_ACCD])
-    tx, ty, tz = -m * ax, -m * ay, m * (g - az)
-    th = math.hypot(tx, ty)
-    lim = tz * math.tan(A[A_TILT])
-    if th > lim:
-        s = lim / th
-        tx, ty = tx * s, ty * s
-    tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-    b3x, b3y, b3z = tx / tn, ty / tn, tz / tn
-    w, x, y, z = SN[PK.SN_EQUAT], SN[PK.SN_EQUAT + 1], SN[PK.SN_EQUAT + 2], SN[PK.SN_EQUAT + 3]
-    r02 = 2.0 * (x * z + w * y)
-    r12 = 2.0 * (y * z - w * x)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
-    lam = tx * r02 + ty * r12 + tz * r22
-    A[A_THR] = _clamp(lam, 0.0, A[A_TMAX])
-    A[A_NORM] = A[A_THR] / A[A_TMAX]
-    cy, sy = math.cos(A[A_TYAW]), math.sin(A[A_TYAW])
-    b2x, b2y, b2z = b3y * 0.0 - b3z * sy, b3z * cy - b3x * 0.0, b3x * sy - b3y * cy
-    n2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
-    b2x, b2y, b2z = b2x / n2, b2y / n2, b2z / n2
-    b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
-    dw, dx, dy, dz = _quat_from_matrix(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)
-    A[A_QDES], A[A_QDES + 1], A[A_QDES + 2], A[A_QDES + 3] = dw, dx, dy, dz
-    ew = w * dw + x * dx + y * dy + z * dz
-    ex = w * dx - x * dw - y * dz + z * dy
-    ey = w * dy + x * dz - y * dw - z * dx
-    ez = w * dz - x * dy + y * dx - z * dw
-    k = 2.0 * A[A_KATT] * (1.0 if ew >= 0.0 else -1.0)
-    lx, ly, lz = A[A_RLIM], A[A_RLIM + 1], A[A_RLIM + 2]
-    _hold_rates(A, _clamp(k * ex, -lx, lx), _clamp(k * ey, -ly, ly), _clamp(k * ez, -lz, lz))
+def _land_position_control(A, SN, MS, MP, SPT):
+    """Autopilot._fly_trajectory(t, est, Autopilot._land_setpoint()) on the plant's estimate in
+    SN (the descent of Land: x, y held, z on velocity only, heading held): `px4_mc.fly`, the one
+    definition, then Autopilot._apply_attitude_output."""
+    for i in range(MC.SP_SIZE):
+        SPT[i] = math.nan
+    SPT[MC.SP_POS] = A[A_TGT]
+    SPT[MC.SP_POS + 1] = A[A_TGT + 1]
+    SPT[MC.SP_VEL] = 0.0
+    SPT[MC.SP_VEL + 1] = 0.0
+    SPT[MC.SP_VEL + 2] = A[A_LSPD]
+    SPT[MC.SP_YAW] = A[A_TYAW]
+    tn = MC.fly(MS, MP, SPT, A[A_TPER], A[A_T] * 1e-6,
+                SN[PK.SN_EPOS], SN[PK.SN_EPOS + 1], SN[PK.SN_EPOS + 2],
+                SN[PK.SN_EVEL], SN[PK.SN_EVEL + 1], SN[PK.SN_EVEL + 2],
+                SN[PK.SN_EQUAT], SN[PK.SN_EQUAT + 1], SN[PK.SN_EQUAT + 2], SN[PK.SN_EQUAT + 3],
+                True, A[A_LANDED] != 0.0, False, True)
+    tn = min(max(tn, 0.0), 1.0)
+    A[A_THR] = tn * A[A_TMAX]
+    A[A_NORM] = tn
+    for i in range(4):
+        A[A_QDES + i] = MS[MC.MS_Q_SP + i]
+    _hold_rates(A, MS[MC.MS_RATE_SP], MS[MC.MS_RATE_SP + 1], MS[MC.MS_RATE_SP + 2])
 
 
 @njit
 def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, n_max,
-           OUT):
+           OUT, MS, MP, SPT):
     """Up to n_max lockstep iterations (module doc). Returns (iterations done, reason, partial,
     number of physics events in EV of the last iteration)."""
     n_sub = int(L[L_NSUB])
@@ -277,10 +250,10 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
                         for i in range(3):
                             R[PK.R_PID_INT + i] = 0.0
                 else:
-                    _land_position_control(A, SN)
+                    _land_position_control(A, SN, MS, MP, SPT)
                     A[A_THR] *= frac
             else:
-                _land_position_control(A, SN)
+                _land_position_control(A, SN, MS, MP, SPT)
         elif A[A_FRESH] != 0.0 or RP[PK.RP_MODE] == PK.RATE_PX4:   # PX4 holds, no ramp
             A[A_NORM] = tn
             A[A_THR] = tn * A[A_TMAX]
@@ -332,7 +305,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
 
 
 if jit.ENABLED:   # AP, PC: their constants and functions are compiled in
-    stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, AP, PC))
+    stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, MC, AP, PC))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -356,6 +329,7 @@ class FastLoop:
         entry pending) and the controller in a phase it may step."""
         ap = self.plant.autopilot
         return (ap.armed and ap.mode in ("OFFBOARD", "LAND") and not ap.failsafe
+                and (ap.mode == "LAND" or ap.sp_kind == "rates")
                 and not ap._entry_pending and ap.retreat is None and ap.takeoff is None
                 and self.ctrl.phase in OK.PHASES and not self.ctrl.done)
 
@@ -397,12 +371,8 @@ class FastLoop:
         A[A_TYAW] = ap.target_yaw
         A[A_TD] = -1.0 if ap.touchdown_us is None else ap.touchdown_us
         A[A_QDES:A_QDES + 4] = ap.q_des
-        A[A_KP], A[A_KD], A[A_KATT], A[A_LSPD] = ap.kp, ap.kd, ap.k_att, ap.land_speed
-        A[A_MASS], A[A_G] = ap.mass_kg, AP.G_M_S2
-        A[A_TILT], A[A_ACCH], A[A_ACCD] = AP.MAX_TILT_RAD, AP.MAX_ACC_HOR_M_S2, \
-            AP.MAX_ACC_DOWN_M_S2
+        A[A_LSPD] = ap.land_speed
         A[A_SPOOL] = AP.LAND_SPOOLDOWN_S
-        A[A_RLIM:A_RLIM + 3] = AP.RATE_LIMITS_RAD_S
         A[A_PID] = 0.0 if ap.controller == "paper" else 1.0
         L[L_T], L[L_K], L[L_J] = plant.t_us, plant.k, plant._j
         L[L_CRATE], L[L_PRATE], L[L_NSUB] = (plant.control_rate_hz, plant.physics_rate_hz,
@@ -469,7 +439,8 @@ class FastLoop:
         ph, se, ap = self.plant.physics, self.plant.sensors, self.plant.autopilot
         n, reason, partial, nev = ff_run(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R,
                                          ap.RP, ph.EV, self.A, ca.S, ca.P, ca.WP, self.L,
-                                         self.rows, keep, n_max, self.OUT)
+                                         self.rows, keep, n_max, self.OUT, ap.MS, ap.MP,
+                                         ap.SP)
         st = self.stats
         st["segments"] += 1
         st["steps"] += n

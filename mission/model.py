@@ -216,10 +216,6 @@ class Plant:
                                       lo=0.0, length=3)
     rate_pid_d: tuple[float, ...] = F((0.003, 0.003, 0.0), "rate PID derivative gain, "
                                       "N m / (rad/s^2)", lo=0.0, length=3)
-    hold_kp_1_s2: float = F(4.0, "Hold/Land position gain, 1/s^2", lo=0.0, lo_open=True)
-    hold_kd_1_s: float = F(3.0, "Hold/Land velocity gain, 1/s", lo=0.0, lo_open=True)
-    attitude_gain_1_s: float = F(6.0, "Hold/Land attitude gain (attitude error -> rate), 1/s",
-                                 lo=0.0, lo_open=True)
     land_speed_m_s: float = F(0.7, "descent speed in Land, m/s", lo=0.0, lo_open=True)
     lockstep_timeout_s: float = F(1.0, "lockstep: wall-clock wait for a setpoint before falling "
                                        "back to real time, s", lo=0.0, lo_open=True)
@@ -370,6 +366,46 @@ class Px4:
     MPC_THR_HOVER: float = F(0.409, "normalised hover thrust (this airframe: m g / max_thrust_n "
                                     "through the thrust curves; the offboard maps lambda through "
                                     "it)", lo=0.05, hi=0.95)
+    # PX4's multicopter position controller (mc_pos_control, sitl_plant.px4_mc): PX4's defaults
+    MPC_XY_P: float = F(0.95, "horizontal position gain, (m/s) per m", lo=0.0, hi=2.0)
+    MPC_Z_P: float = F(1.0, "vertical position gain, (m/s) per m", lo=0.1, hi=1.5)
+    MPC_XY_VEL_P_ACC: float = F(1.8, "horizontal velocity P, (m/s^2) per (m/s)", lo=1.2, hi=5.0)
+    MPC_XY_VEL_I_ACC: float = F(0.4, "horizontal velocity I, (m/s^2) per m", lo=0.0, hi=60.0)
+    MPC_XY_VEL_D_ACC: float = F(0.2, "horizontal velocity D, (m/s^2) per (m/s^2)", lo=0.0,
+                                hi=2.0)
+    MPC_Z_VEL_P_ACC: float = F(4.0, "vertical velocity P, (m/s^2) per (m/s)", lo=2.0, hi=15.0)
+    MPC_Z_VEL_I_ACC: float = F(2.0, "vertical velocity I, (m/s^2) per m", lo=0.2, hi=3.0)
+    MPC_Z_VEL_D_ACC: float = F(0.0, "vertical velocity D, (m/s^2) per (m/s^2)", lo=0.0, hi=2.0)
+    MPC_XY_VEL_MAX: float = F(12.0, "horizontal velocity limit of every velocity-controlled "
+                                    "mode, m/s", lo=0.0, hi=20.0)
+    MPC_Z_VEL_MAX_UP: float = F(3.0, "ascent velocity limit, m/s", lo=0.5, hi=8.0)
+    MPC_Z_VEL_MAX_DN: float = F(1.5, "descent velocity limit, m/s", lo=0.5, hi=4.0)
+    MPC_TILTMAX_AIR: float = F(45.0, "tilt limit in the air, deg", lo=20.0, hi=89.0)
+    MPC_TILTMAX_LND: float = F(12.0, "tilt limit during the take-off ramp, deg", lo=5.0, hi=89.0)
+    MPC_THR_MIN: float = F(0.12, "minimum collective thrust in the air, normalised", lo=0.05,
+                           hi=0.5)
+    MPC_THR_MAX: float = F(1.0, "maximum collective thrust, normalised", lo=0.0, hi=1.0)
+    MPC_THR_XY_MARG: float = F(0.3, "horizontal thrust kept when the vertical saturates, "
+                                    "normalised", lo=0.0, hi=0.5)
+    MPC_ACC_DECOUPLE: int = F(1, "1: the tilt ignores the vertical acceleration setpoint", lo=0,
+                              hi=1)
+    MPC_VELD_LP: float = F(5.0, "low-pass cutoff of the velocity derivative (D term), Hz",
+                           lo=0.0, hi=10.0)
+    MPC_TKO_RAMP_T: float = F(3.0, "take-off ramp: the climb-rate limit rises over this, s",
+                              lo=0.0, hi=5.0)
+    COM_SPOOLUP_TIME: float = F(1.0, "after arming, no take-off before this, s", lo=0.0, hi=5.0)
+    # PX4's multicopter attitude controller (mc_att_control)
+    MC_ROLL_P: float = F(6.5, "roll attitude gain, (rad/s) per rad", lo=0.0, hi=12.0)
+    MC_PITCH_P: float = F(6.5, "pitch attitude gain, (rad/s) per rad", lo=0.0, hi=12.0)
+    MC_YAW_P: float = F(2.8, "yaw attitude gain, (rad/s) per rad", lo=0.0, hi=5.0)
+    MC_YAW_WEIGHT: float = F(0.4, "weight of yaw against roll/pitch in the attitude error",
+                             lo=0.0, hi=1.0)
+    MC_ROLLRATE_MAX: float = F(220.0, "roll rate limit of the attitude controller, deg/s",
+                               lo=0.0, hi=1800.0)
+    MC_PITCHRATE_MAX: float = F(220.0, "pitch rate limit of the attitude controller, deg/s",
+                                lo=0.0, hi=1800.0)
+    MC_YAWRATE_MAX: float = F(200.0, "yaw rate limit of the attitude controller, deg/s", lo=0.0,
+                              hi=1800.0)
 
 
 @dataclass(frozen=True)

@@ -11,17 +11,22 @@ What it does (WIRE.md, the PX4 contract):
   convergence), the vehicle must be landed; param2 = 21196 forces. Disarm in the air only when
   forced. Auto-disarm 2 s after landing (COM_DISARM_LAND) in Land, and in any mode once the vehicle
   has flown since arming.
-- Offboard entry: a setpoint stream with no gap > 0.5 s (>= 2 Hz) running for >= 1.0 s
-  (simulated). Setpoints are honoured only in OFFBOARD. Offboard loss: no setpoint for
-  `offboard_loss_timeout_s` in OFFBOARD -> `failsafe_action` (Hold or Land), system_status
+- Offboard entry (PX4's OffboardChecks): a setpoint received within COM_OF_LOSS_T
+  (`offboard_loss_timeout_s`, simulated). Setpoints are honoured only in OFFBOARD: body rates +
+  thrust (`on_setpoint`), attitude + thrust (`on_attitude_setpoint`, through PX4's attitude
+  controller) or a trajectory_setpoint (`on_trajectory_setpoint`: position / velocity /
+  acceleration, through PX4's position controller with its take-off logic). Offboard loss: no
+  setpoint for `offboard_loss_timeout_s` in OFFBOARD -> `failsafe_action` (Hold or Land; PX4's
+  COM_OBL_RC_ACT default 0 "position" falls back to Hold without RC), system_status
   CRITICAL. With the tool tip in or near contact (h < 0.05 m) the failsafe first retreats 0.3 m
   along the surface normal (a 1 s minimum-jerk move of the centre of mass), then holds (or lands).
   TAKEOFF climbs to [task] takeoff_altitude_m (minimum jerk, ~1 m/s) and switches to Hold.
 - Hold holds where a braking vehicle stops (PX4 Loiter's calculate_breaking_stop: the horizontal
   velocity at entry braked at HOLD_BRAKE_ACC_M_S2, at the entry altitude), not the entry point.
-- Hold / Land / POSCTL / TAKEOFF fly the plant's cascaded controller: position/velocity PD ->
-  desired thrust vector -> quaternion attitude error -> body-rate setpoint (gains in [plant]),
-  run once per control period. While landed, Hold / POSCTL idle (motors at zero thrust) like
+- Hold / Land / POSCTL / TAKEOFF (and offboard trajectory setpoints) fly PX4's multicopter
+  position and attitude controllers (`sitl_plant.px4_mc`, the MPC_* and MC_* parameters of
+  [px4]) on a TrajectorySetpoint through `_fly_trajectory`, once per control period: body-rate
+  setpoint and normalised thrust into the rate loop. While landed, Hold / POSCTL idle (motors at zero thrust) like
   PX4's land detector keeps a landed vehicle on the ground until a take-off.
 - The rate loop (`rate_torque`, written once in `sitl_plant.kernels.rate_torque`; its state and
   gains are the arrays `R` and `RP`, which `armed`, `landed`, `thrust_n`, `wd0`, `dwd`,
@@ -46,6 +51,8 @@ from wirelog import px4
 
 from . import kernels as K
 from . import px4 as X4
+from . import px4_mc as MC
+from .setpoint import NAN, TrajectorySetpoint
 from .kernels import PID_I_LIMIT_FRACTION
 
 __all__ = [
@@ -85,19 +92,15 @@ MODE_LABELS = {"POSCTL": "Position", "TAKEOFF": "Takeoff", "HOLD": "Hold", "LAND
 ESTIMATE_VALID_AFTER_US = 1_000_000      # EKF convergence after boot
 COM_DISARM_LAND_US = 2_000_000           # auto-disarm this long after landing
 TAKEN_OFF_AFTER_US = 1_000_000           # airborne this long since arming = "has flown"
-OFFBOARD_STREAM_MIN_US = 1_000_000       # the stream must have run this long ...
-OFFBOARD_STREAM_MAX_GAP_US = 500_000     # ... with no gap longer than this (>= 2 Hz)
+OFFBOARD_STREAM_MAX_GAP_US = 500_000     # a gap longer than this starts a new stream (bookkeeping)
 NEAR_CONTACT_M = 0.05                    # failsafe retreat when the tool tip is this close
 RETREAT_DISTANCE_M = 0.3                 # retreat along the surface normal, m
 RETREAT_SPEED_M_S = 0.3                  # mean retreat speed (minimum-jerk profile), m/s
 TAKEOFF_SPEED_M_S = 1.0                  # AUTO.TAKEOFF mean climb rate (minimum-jerk profile), m/s
 TAKEOFF_DONE_M = 0.1                     # take-off complete within this of the goal, m
 LAND_SPOOLDOWN_S = 0.5                   # thrust ramps to zero this fast after touch-down, s
-MAX_TILT_RAD = math.radians(35.0)        # tilt limit of the position controller
-MAX_ACC_HOR_M_S2 = 5.0                   # horizontal acceleration limit, m/s^2
 HOLD_BRAKE_ACC_M_S2 = 3.0                # Hold's braking-distance deceleration (PX4 MPC_ACC_HOR)
-MAX_ACC_DOWN_M_S2 = 0.7 * G_M_S2         # downward acceleration limit (thrust stays > 0.3 mg)
-RATE_LIMITS_RAD_S = (3.5, 3.5, 2.0)      # attitude controller output limits (roll, pitch, yaw)
+WANT_TAKEOFF_AGE_US = 1_000_000          # offboard want_takeoff: a setpoint younger than this
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -121,22 +124,6 @@ def yaw_of(q) -> float:
     """Heading (ZYX yaw) of a wxyz quaternion, rad."""
     w, x, y, z = q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _quat_from_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22):
-    """wxyz quaternion of a rotation matrix (Shepperd's method)."""
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        return (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    if r00 > r11 and r00 > r22:
-        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
-        return ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    if r11 > r22:
-        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
-        return ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
-    return ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
 
 
 class Autopilot:
@@ -168,10 +155,17 @@ class Autopilot:
         self.pid_p = p.rate_pid_p
         self.pid_i = p.rate_pid_i
         self.pid_d = p.rate_pid_d
-        self.kp = p.hold_kp_1_s2
-        self.kd = p.hold_kd_1_s
-        self.k_att = p.attitude_gain_1_s
         self.land_speed = p.land_speed_m_s
+        # PX4's position / attitude controllers (px4_mc): PX4's rate loop flies MPC_THR_HOVER;
+        # the paper / pid loops' thrust is linear, their hover thrust m g / max thrust (what
+        # PX4's hover-thrust estimator converges to)
+        hover = None if self.controller == "px4" else self.mass_kg * G_M_S2 / self.max_thrust_n
+        self.MP = MC.setup(mission.px4, hover)
+        self.MS = np.zeros(MC.MS_SIZE)
+        MC.reset(self.MS, self.MP)
+        self.SP = np.full(MC.SP_SIZE, math.nan)
+        self._pc_active = False         # the position controller ran in the last period
+        self._pc_was_active = False
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
         self.failsafe_mode = "LAND" if p.failsafe_action == "land" else "HOLD"
         RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
@@ -208,6 +202,9 @@ class Autopilot:
         self.sp_last_us: int | None = None
         self.sp_pending = None          # (wx, wy, wz, thrust_norm) not yet applied
         self.sp_latest = None
+        self.sp_kind = "rates"          # the kind of the latest setpoint: rates|attitude|trajectory
+        self.att_sp = None              # (qw, qx, qy, qz, thrust_norm, yaw_rate or NaN)
+        self.traj_sp: TrajectorySetpoint | None = None
         self.offboard_fresh = True
         self.setpoint_norm = 0.0        # normalised thrust of the setpoint in force
 
@@ -217,6 +214,7 @@ class Autopilot:
         self.target_yaw = 0.0
         self.q_des = (1.0, 0.0, 0.0, 0.0)
         self.retreat = None             # (t0_us, p0, n) while a failsafe retreat runs
+        self.brake = None               # (t0_us, (x0, y0), (vx0, vy0)) while Hold brakes
         self.takeoff = None             # (t0_us, z0, z_goal)
         self.touchdown_us: int | None = None
 
@@ -270,10 +268,11 @@ class Autopilot:
         return t_us >= ESTIMATE_VALID_AFTER_US
 
     def stream_ok(self, t_us: int) -> bool:
-        """A setpoint stream of >= 2 Hz has run for >= 1 s up to t_us (offboard entry rule)."""
-        return (self.sp_last_us is not None
-                and t_us - self.sp_last_us <= OFFBOARD_STREAM_MAX_GAP_US
-                and t_us - self.sp_first_us >= OFFBOARD_STREAM_MIN_US)
+        """PX4's offboard entry rule (commander OffboardChecks): a setpoint arrived within
+        COM_OF_LOSS_T before t_us (a position / velocity one also needs a valid estimate)."""
+        if self.sp_last_us is None or t_us - self.sp_last_us > self.loss_timeout_us:
+            return False
+        return self.sp_kind != "trajectory" or self.estimate_valid(t_us)
 
     def _event(self, severity: int, name: str, text: str) -> None:
         self.events.append((severity, name, text))
@@ -299,6 +298,9 @@ class Autopilot:
         self.landed_since_us = t_us if self.landed else None
         self.touchdown_us = None
         self._reset_rate_loop()
+        MC.reset(self.MS, self.MP)
+        self.MS[MC.MS_TKO_STATE] = MC.TKO_SPOOLUP      # Takeoff: spool-up counted from arming
+        self.MS[MC.MS_ARMED_SINCE] = t_us * 1e-6
         self._entry_pending = True
         self.state_seq += 1
         self._event(SEV_INFO, "arming", "Armed by external command" + (" (forced)" if force else ""))
@@ -331,7 +333,7 @@ class Autopilot:
             self._event(SEV_WARNING, "mode", text)
             return MAV_RESULT_UNSUPPORTED, text
         if name == "OFFBOARD" and self.mode != "OFFBOARD" and not self.stream_ok(t_us):
-            text = "Offboard denied: no setpoint stream (2 Hz, 1 s)"
+            text = "Offboard denied: no recent setpoint (COM_OF_LOSS_T)"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text
         if name == self.mode and not self.failsafe:
@@ -352,16 +354,42 @@ class Autopilot:
         self.state_seq += 1
         self._event(severity, kind, text)
 
+    def _proof_of_life(self, t_us: int) -> None:
+        if self.sp_last_us is None or t_us - self.sp_last_us > OFFBOARD_STREAM_MAX_GAP_US:
+            self.sp_first_us = t_us
+        self.sp_last_us = t_us
+
     def on_setpoint(self, t_us: int, wx: float, wy: float, wz: float, thrust_norm: float) -> None:
         """A valid SET_ATTITUDE_TARGET (rates rad/s FRD, thrust in [0, 1]) received at t_us.
 
         Always proof of life; acted on only in OFFBOARD, from the next `update`."""
-        if self.sp_last_us is None or t_us - self.sp_last_us > OFFBOARD_STREAM_MAX_GAP_US:
-            self.sp_first_us = t_us
-        self.sp_last_us = t_us
+        self._proof_of_life(t_us)
+        if self.sp_kind != "rates":
+            self.sp_kind = "rates"
+            self.offboard_fresh = True
         sp = (wx, wy, wz, thrust_norm)
         self.sp_pending = sp
         self.sp_latest = sp
+
+    def on_attitude_setpoint(self, t_us: int, q, thrust_norm: float,
+                             yaw_rate_rad_s: float = NAN) -> None:
+        """A SET_ATTITUDE_TARGET with an attitude (wxyz, body -> NED) and thrust in [0, 1]
+        (yaw rate: PX4's yaw_sp_move_rate feed-forward, NaN = none), received at t_us: PX4's
+        attitude controller flies it in OFFBOARD, held until the next one."""
+        self._proof_of_life(t_us)
+        self.sp_kind = "attitude"
+        self.sp_pending = None
+        w, x, y, z = (float(c) for c in q)
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        self.att_sp = (w / n, x / n, y / n, z / n, float(thrust_norm), float(yaw_rate_rad_s))
+
+    def on_trajectory_setpoint(self, t_us: int, sp: TrajectorySetpoint) -> None:
+        """A trajectory_setpoint (SET_POSITION_TARGET_*) received at t_us: PX4's position
+        controller flies it in OFFBOARD, held until the next one."""
+        self._proof_of_life(t_us)
+        self.sp_kind = "trajectory"
+        self.sp_pending = None
+        self.traj_sp = sp
 
     # ------------------------------------------------------------------ control period
     def update(self, t_us: int, est) -> None:
@@ -370,6 +398,7 @@ class Autopilot:
         Runs the land detector bookkeeping, offboard-loss failsafe, auto-disarm, the mode's
         controller; leaves `thrust_n` and the w_d ramp for `rate_torque`."""
         self.t_us = t_us
+        self._pc_was_active, self._pc_active = self._pc_active, False
         if self.landed:
             if self.landed_since_us is None:
                 self.landed_since_us = t_us
@@ -405,7 +434,12 @@ class Autopilot:
             return
 
         if self.mode == "OFFBOARD":
-            self._offboard(t_us)
+            if self.sp_kind == "trajectory":
+                self._fly_trajectory(t_us, est, self.traj_sp, offboard=True)
+            elif self.sp_kind == "attitude":
+                self._fly_attitude(est)
+            else:
+                self._offboard(t_us)
             return
         # setpoints outside OFFBOARD only prove life
         self.sp_pending = None
@@ -431,6 +465,7 @@ class Autopilot:
         self._entry_pending = False
         pos, vel, q, _ = est
         self.target_pos = (float(pos[0]), float(pos[1]), float(pos[2]))
+        self.brake = None
         if self.mode == "HOLD":
             # PX4 Loiter (multirotor): hold where a braking vehicle stops, at this altitude
             # (Navigator::calculate_breaking_stop), not where it was: no overshoot and return
@@ -438,6 +473,7 @@ class Autopilot:
             v = math.hypot(vx, vy)
             if v > 0.0:
                 d = v * v / (2.0 * HOLD_BRAKE_ACC_M_S2) / v
+                self.brake = (t_us, self.target_pos[:2], (vx, vy))
                 self.target_pos = (self.target_pos[0] + vx * d, self.target_pos[1] + vy * d,
                                    self.target_pos[2])
         self.target_yaw = yaw_of(q)
@@ -492,6 +528,7 @@ class Autopilot:
         self.setpoint_norm = 0.0
         self._hold_rates(0.0, 0.0, 0.0)
         self.pid_int = [0.0, 0.0, 0.0]
+        self.MS[MC.MS_VEL_INT:MC.MS_VEL_INT + 3] = 0.0
 
     def _retreat_target(self, t_us: int):
         """(pos, vel, acc) of the failsafe retreat (minimum jerk along n), and whether it is done."""
@@ -511,12 +548,28 @@ class Autopilot:
             if done:
                 self.target_pos = pos
                 self.retreat = None
-            self._position_control(est, pos, vel, False, acc)
+            self._fly_trajectory(t_us, est, TrajectorySetpoint(pos, vel, acc, self.target_yaw))
             return
         if self.landed:
             self._idle()
             return
-        self._position_control(est, self.target_pos, (0.0, 0.0, 0.0), False)
+        if self.brake is not None:
+            # the braking trajectory to the stop point (PX4 Loiter's setpoint decelerates at
+            # MPC_ACC_HOR from the entry velocity; a step to the stop point overshoots it)
+            t0, (x0, y0), (vx, vy) = self.brake
+            v = math.hypot(vx, vy)
+            t = (t_us - t0) * 1e-6
+            if t < v / HOLD_BRAKE_ACC_M_S2:
+                a = HOLD_BRAKE_ACC_M_S2
+                ux, uy = vx / v, vy / v
+                s = v * t - 0.5 * a * t * t
+                sp = TrajectorySetpoint((x0 + ux * s, y0 + uy * s, self.target_pos[2]),
+                                        (ux * (v - a * t), uy * (v - a * t), 0.0),
+                                        (-ux * a, -uy * a, 0.0), self.target_yaw)
+                self._fly_trajectory(t_us, est, sp)
+                return
+            self.brake = None
+        self._fly_trajectory(t_us, est, TrajectorySetpoint.hold(self.target_pos, self.target_yaw))
 
     def _fly_takeoff(self, t_us: int, est) -> None:
         if self.takeoff is None:
@@ -533,8 +586,9 @@ class Autopilot:
             self._fly_hold(t_us, est)
             return
         tp = self.target_pos
-        self._position_control(est, (tp[0], tp[1], z0 + dz * s), (0.0, 0.0, dz * sd), False,
-                               (0.0, 0.0, dz * sdd))
+        self._fly_trajectory(t_us, est, TrajectorySetpoint(
+            (tp[0], tp[1], z0 + dz * s), (0.0, 0.0, dz * sd), (0.0, 0.0, dz * sdd),
+            self.target_yaw))
 
     def _fly_land(self, t_us: int, est) -> None:
         if self.retreat is not None:
@@ -542,7 +596,7 @@ class Autopilot:
             if done:
                 self.target_pos = pos
                 self.retreat = None
-            self._position_control(est, pos, vel, False, acc)
+            self._fly_trajectory(t_us, est, TrajectorySetpoint(pos, vel, acc, self.target_yaw))
             return
         if self.landed:
             if self.touchdown_us is None:
@@ -551,66 +605,64 @@ class Autopilot:
             if frac <= 0.0:
                 self._idle()
                 return
-            self._position_control(est, self.target_pos, (0.0, 0.0, self.land_speed), True)
+            self._fly_trajectory(t_us, est, self._land_setpoint())
             self.thrust_n *= frac
             return
-        self._position_control(est, self.target_pos, (0.0, 0.0, self.land_speed), True)
+        self._fly_trajectory(t_us, est, self._land_setpoint())
+
+    def _land_setpoint(self) -> TrajectorySetpoint:
+        """Land's descent: hold x, y; z on velocity only (the land speed), heading held."""
+        tp = self.target_pos
+        return TrajectorySetpoint((tp[0], tp[1], NAN), (0.0, 0.0, self.land_speed),
+                                  yaw_rad=self.target_yaw)
 
     # ------------------------------------------------------------------ position controller
-    def _position_control(self, est, p_t, v_t, z_velocity_only: bool,
-                          a_ff=(0.0, 0.0, 0.0)) -> None:
-        """PD on position/velocity (+ acceleration feed-forward, NED) -> thrust vector ->
-        attitude -> rate setpoint and thrust."""
+    def _fly_trajectory(self, t_us: int, est, sp: TrajectorySetpoint,
+                        offboard: bool = False) -> None:
+        """Fly a TrajectorySetpoint for this control period: PX4's position controller, thrust to
+        attitude and attitude controller (`px4_mc.fly`) -> body-rate setpoint and thrust for the
+        rate loop. The plant's own modes skip PX4's take-off state machine (their take-off and
+        landing are their own); OFFBOARD runs it (spool-up, want_takeoff, ramp)."""
+        SP = self.SP
+        MC.set_setpoint(SP, sp)
         pos, vel, q, _ = est
-        kp, kd = self.kp, self.kd
-        ax = kp * (p_t[0] - pos[0]) + kd * (v_t[0] - vel[0]) + a_ff[0]
-        ay = kp * (p_t[1] - pos[1]) + kd * (v_t[1] - vel[1]) + a_ff[1]
-        if z_velocity_only:
-            az = kd * (v_t[2] - vel[2]) + a_ff[2]
-        else:
-            az = kp * (p_t[2] - pos[2]) + kd * (v_t[2] - vel[2]) + a_ff[2]
-        ah = math.hypot(ax, ay)
-        if ah > MAX_ACC_HOR_M_S2:
-            s = MAX_ACC_HOR_M_S2 / ah
-            ax, ay = ax * s, ay * s
-        m, g = self.mass_kg, G_M_S2
-        a_up_max = 0.9 * self.max_thrust_n / m - g
-        az = _clamp(az, -a_up_max, MAX_ACC_DOWN_M_S2)
-        # desired lambda * (body z in NED): -lambda R e3 = m (a - g e3)
-        tx, ty, tz = -m * ax, -m * ay, m * (g - az)
-        th = math.hypot(tx, ty)
-        lim = tz * math.tan(MAX_TILT_RAD)
-        if th > lim:
-            s = lim / th
-            tx, ty = tx * s, ty * s
-        tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-        b3x, b3y, b3z = tx / tn, ty / tn, tz / tn
-        w, x, y, z = q
-        r02 = 2.0 * (x * z + w * y)
-        r12 = 2.0 * (y * z - w * x)
-        r22 = 1.0 - 2.0 * (x * x + y * y)
-        lam = tx * r02 + ty * r12 + tz * r22
-        thrust = _clamp(lam, 0.0, self.max_thrust_n)
-        self.thrust_n = thrust
-        self.setpoint_norm = thrust / self.max_thrust_n
-        # desired attitude: body z along b3, heading target_yaw
-        cy, sy = math.cos(self.target_yaw), math.sin(self.target_yaw)
-        b2x, b2y, b2z = b3y * 0.0 - b3z * sy, b3z * cy - b3x * 0.0, b3x * sy - b3y * cy
-        n2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
-        b2x, b2y, b2z = b2x / n2, b2y / n2, b2z / n2
-        b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
-        qd = _quat_from_matrix(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)
-        self.q_des = qd
-        # error quaternion q_e = conj(q) * q_d (body frame)
-        dw, dx, dy, dz = qd
-        ew = w * dw + x * dx + y * dy + z * dz
-        ex = w * dx - x * dw - y * dz + z * dy
-        ey = w * dy + x * dz - y * dw - z * dx
-        ez = w * dz - x * dy + y * dx - z * dw
-        k = 2.0 * self.k_att * (1.0 if ew >= 0.0 else -1.0)
-        lx, ly, lz = RATE_LIMITS_RAD_S
-        self._hold_rates(_clamp(k * ex, -lx, lx), _clamp(k * ey, -ly, ly),
-                         _clamp(k * ez, -lz, lz))
+        if offboard and not self._pc_was_active:
+            # while position control was off PX4 kept the take-off state "skipped" (flight when
+            # armed: MulticopterPositionControl::Run's else branch); landed, fly() makes it ready
+            MC.takeoff_update(self.MS, self.MP, self.armed, self.landed, False, t_us * 1e-6,
+                              True)
+        self._pc_active = True
+        recent = offboard and (self.sp_last_us is not None
+                               and t_us - self.sp_last_us < WANT_TAKEOFF_AGE_US)
+        tn = MC.fly(self.MS, self.MP, SP, self.control_period_s, t_us * 1e-6,
+                    float(pos[0]), float(pos[1]), float(pos[2]),
+                    float(vel[0]), float(vel[1]), float(vel[2]),
+                    float(q[0]), float(q[1]), float(q[2]), float(q[3]),
+                    self.armed, self.landed, recent, not offboard)
+        self._apply_attitude_output(tn)
+
+    def _fly_attitude(self, est) -> None:
+        """OFFBOARD attitude + thrust: PX4's attitude controller on the held setpoint."""
+        MS = self.MS
+        MS[MC.MS_VEL_INT:MC.MS_VEL_INT + 3] = 0.0      # position control not running
+        if self.att_sp is None:
+            self._idle()
+            return
+        qw, qx, qy, qz, tn, yr = self.att_sp
+        q = est[2]
+        MS[MC.MS_Q_SP:MC.MS_Q_SP + 4] = (qw, qx, qy, qz)
+        MC.attitude_control(MS, self.MP, float(q[0]), float(q[1]), float(q[2]), float(q[3]),
+                            qw, qx, qy, qz, yr)
+        self._apply_attitude_output(tn)
+
+    def _apply_attitude_output(self, thrust_norm: float) -> None:
+        MS = self.MS
+        tn = min(max(float(thrust_norm), 0.0), 1.0)
+        self.thrust_n = tn * self.max_thrust_n
+        self.setpoint_norm = tn
+        self.q_des = tuple(MS[MC.MS_Q_SP:MC.MS_Q_SP + 4].tolist())
+        self._hold_rates(float(MS[MC.MS_RATE_SP]), float(MS[MC.MS_RATE_SP + 1]),
+                         float(MS[MC.MS_RATE_SP + 2]))
 
     # ------------------------------------------------------------------ rate loop
     def rate_torque(self, i: int, gyro, force, torque):

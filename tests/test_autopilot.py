@@ -98,28 +98,26 @@ def test_disarmed_means_motors_off():
 
 
 # ---------------------------------------------------------------------------------- offboard
-def test_offboard_rejected_without_a_stream_and_accepted_after_one_second_at_2_hz():
+def test_offboard_rejected_without_a_setpoint_and_accepted_after_one():
+    """PX4's OffboardChecks: a setpoint within COM_OF_LOSS_T is enough (MAVSDK starts offboard
+    about 10 ms after its first setpoint)."""
     core = hover_core()
     result, text = mode_cmd(core, "OFFBOARD")
-    assert result == MAV_RESULT_TEMPORARILY_REJECTED and "stream" in text
-    # 0.8 s of a 250 Hz stream: too short
-    steps(core, 0.8, sp=(0.0, 0.0, 0.0, HOVER_NORM))
-    assert mode_cmd(core, "OFFBOARD")[0] == MAV_RESULT_TEMPORARILY_REJECTED
-    assert core.autopilot.mode == "HOLD"
-    # ... 0.2 s more: 1.0 s at 250 Hz
-    steps(core, 0.2, sp=(0.0, 0.0, 0.0, HOVER_NORM))
+    assert result == MAV_RESULT_TEMPORARILY_REJECTED and "COM_OF_LOSS_T" in text
+    core.setpoint(0.0, 0.0, 0.0, HOVER_NORM)
+    steps(core, 0.01)
     assert mode_cmd(core, "OFFBOARD") == (MAV_RESULT_ACCEPTED, None)
     assert core.telemetry().custom_mode == px4.custom_mode("OFFBOARD")
 
 
-def test_offboard_entry_needs_2_hz():
-    slow, fast = hover_core(), hover_core()
-    for core, period_s in ((slow, 0.6), (fast, 0.4)):          # 1.67 Hz and 2.5 Hz
-        for _ in range(4):
-            core.setpoint(0.0, 0.0, 0.0, HOVER_NORM)
-            steps(core, period_s)
-    assert mode_cmd(slow, "OFFBOARD")[0] == MAV_RESULT_TEMPORARILY_REJECTED
-    assert mode_cmd(fast, "OFFBOARD")[0] == MAV_RESULT_ACCEPTED
+def test_offboard_entry_needs_a_setpoint_within_com_of_loss_t():
+    loss_s = BASE.plant.offboard_loss_timeout_s
+    recent, stale = hover_core(), hover_core()
+    for core, age_s in ((recent, loss_s - 0.1), (stale, loss_s + 0.1)):
+        core.setpoint(0.0, 0.0, 0.0, HOVER_NORM)
+        steps(core, age_s)
+    assert mode_cmd(stale, "OFFBOARD")[0] == MAV_RESULT_TEMPORARILY_REJECTED
+    assert mode_cmd(recent, "OFFBOARD")[0] == MAV_RESULT_ACCEPTED
 
 
 def test_setpoints_are_honoured_only_in_offboard():
@@ -198,6 +196,8 @@ def test_land_descends_lands_and_disarms_two_seconds_later():
         ph = core.physics
         if -1.2 < ph.pos[2] < -0.5:
             vz.append(ph.vel[2])
+        if not ph.landed and disarm_us is None:
+            touchdown_us = None          # (a gear rebound of a few ms restarts the land timer)
         if touchdown_us is None and ph.landed:
             touchdown_us = core.t_us
         if disarm_us is None and not core.autopilot.armed:
