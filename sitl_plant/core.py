@@ -298,6 +298,33 @@ class PlantCore:
                                    float(yaw_rate), float(thrust_norm))
         return True
 
+    def attitude_setpoint(self, q_wxyz, thrust_norm: float, yaw_rate_rad_s: float = math.nan,
+                          ) -> bool:
+        """A SET_ATTITUDE_TARGET attitude setpoint (wxyz body -> NED, normalised thrust; PX4's
+        attitude controller flies it in OFFBOARD). Non-finite or a zero quaternion: rejected and
+        counted. Thrust is held to [0, 1]. Returns whether it was accepted."""
+        vals = (*q_wxyz, thrust_norm)
+        if not all(_finite(v) for v in vals) or sum(c * c for c in q_wxyz) < 0.25:
+            self.counters["setpoints_rejected"] += 1
+            return False
+        self.counters["setpoints_accepted"] += 1
+        self.autopilot.on_attitude_setpoint(self.t_us, tuple(float(c) for c in q_wxyz),
+                                            min(max(float(thrust_norm), 0.0), 1.0),
+                                            float(yaw_rate_rad_s))
+        return True
+
+    def trajectory_setpoint(self, sp) -> bool:
+        """A trajectory_setpoint (sitl_plant.setpoint.TrajectorySetpoint, NaN = unset; PX4's
+        position controller flies it in OFFBOARD). An infinite component: rejected and counted."""
+        vals = (*sp.position_ned_m, *sp.velocity_ned_m_s, *sp.acceleration_ned_m_s2, sp.yaw_rad,
+                sp.yawspeed_rad_s)
+        if any(math.isinf(v) for v in vals):
+            self.counters["setpoints_rejected"] += 1
+            return False
+        self.counters["setpoints_accepted"] += 1
+        self.autopilot.on_trajectory_setpoint(self.t_us, sp)
+        return True
+
     def command(self, command_id: int, params) -> tuple[int, str | None]:
         """A COMMAND_LONG / COMMAND_INT the autopilot itself answers -> (MAV_RESULT, text or None).
 

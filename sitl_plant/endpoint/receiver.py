@@ -12,12 +12,17 @@ import time
 from wirelog import px4, wire
 from wirelog.fastlink import plain_dict, split
 
-from ..autopilot import SEV_INFO
+from mission import geo
+
+from .. import offboard_setpoints as OS
+from ..autopilot import SEV_CRITICAL, SEV_INFO, yaw_of
 from ..core import Event
 from .ids import (
     COMMAND_INT, COMMAND_LONG, HEARTBEAT, MISSION_REQUEST_LIST, PARAM_REQUEST_LIST,
     PARAM_REQUEST_READ, PARAM_SET, PING, SET_ATTITUDE_TARGET, TIMESYNC,
 )
+
+SET_POSITION_TARGET_LOCAL_NED, SET_POSITION_TARGET_GLOBAL_INT = 84, 86
 
 
 def _parse_one(mav, data) -> tuple:
@@ -120,6 +125,9 @@ class Receiver:
                 self.stats.lap("log")
         if d["target_system"] not in (0, px4.PLANT_SYSID):
             return
+        if OS.attitude_target_kind(d["type_mask"]) == "attitude":
+            self._on_attitude_target(d["type_mask"], d["q"], d["thrust"], d.get("thrust_body"))
+            return
         self._on_setpoint_values(d["type_mask"], d["time_boot_ms"], d["body_roll_rate"],
                                  d["body_pitch_rate"], d["body_yaw_rate"], d["thrust"])
         if self._prof:
@@ -148,8 +156,16 @@ class Receiver:
         if target not in (0, px4.PLANT_SYSID):
             return
         if mid == SET_ATTITUDE_TARGET:
+            if OS.attitude_target_kind(msg.type_mask) == "attitude":
+                self._on_attitude_target(msg.type_mask, msg.q, msg.thrust,
+                                         getattr(msg, "thrust_body", None))
+                return
             self._on_setpoint_values(msg.type_mask, msg.time_boot_ms, msg.body_roll_rate,
                                      msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
+        elif mid == SET_POSITION_TARGET_LOCAL_NED:
+            self._on_position_target_local(msg)
+        elif mid == SET_POSITION_TARGET_GLOBAL_INT:
+            self._on_position_target_global(msg)
         elif mid in (COMMAND_LONG, COMMAND_INT):
             if msg.target_component not in (0, px4.PLANT_COMPID):
                 return
@@ -203,6 +219,47 @@ class Receiver:
                                      "lockstep resumed", "lockstep"))
                 return
         core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+
+    # ------------------------------------------------------------------ PX4's other setpoints
+    def _setpoint_dropped(self, name: str, why: str) -> None:
+        """PX4's mavlink_log_critical for a dropped setpoint (once per reason: not 20 Hz)."""
+        self.counters["setpoints_dropped"] = self.counters.get("setpoints_dropped", 0) + 1
+        seen = self.__dict__.setdefault("_drop_reasons", set())
+        if (name, why) not in seen:
+            seen.add((name, why))
+            self._emit(Event(self.core.t_us, SEV_CRITICAL, f"{name} {why}", "offboard"))
+
+    def _on_attitude_target(self, mask: int, q, thrust: float, thrust_body) -> None:
+        """SET_ATTITUDE_TARGET with an attitude: PX4's attitude controller (no lockstep role)."""
+        self.core.attitude_setpoint(tuple(q), OS.attitude_thrust(mask, thrust, thrust_body))
+
+    def _on_position_target_local(self, msg) -> None:
+        heading = yaw_of(self.core.estimate[2])
+        sp, why = OS.local_ned_setpoint(
+            msg.type_mask, msg.coordinate_frame, (msg.x, msg.y, msg.z),
+            (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate,
+            heading)
+        if sp is None:
+            if why.startswith("no "):
+                return                  # nothing PX4 would take: not even proof of life
+            self._setpoint_dropped("SET_POSITION_TARGET_LOCAL_NED", why)
+            return
+        self.core.trajectory_setpoint(sp)
+
+    def _on_position_target_global(self, msg) -> None:
+        core = self.core
+        proj = geo.of_origin(self.mission.origin)
+        home_alt = proj.alt0_amsl_m - core.home_ned_m[2]
+        sp, why = OS.global_int_setpoint(
+            msg.type_mask, msg.coordinate_frame, msg.lat_int, msg.lon_int, msg.alt,
+            (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate,
+            proj.to_ned, home_alt)
+        if sp is None:
+            if why.startswith("no "):
+                return
+            self._setpoint_dropped("SET_POSITION_TARGET_GLOBAL_INT", why)
+            return
+        core.trajectory_setpoint(sp)
 
     def _timed_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
                                yaw: float, thrust: float) -> None:
