@@ -300,7 +300,9 @@ def test_invalid_setpoints_on_the_wire_are_rejected_and_counted():
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
         cl.send(cl.setpoint(0, thrust=math.nan), cl.setpoint(0, thrust=2.0),
-                cl.setpoint(0, rates=(500.0, 0.0, 0.0)), cl.setpoint(0, mask=0))  # attitude mode
+                cl.setpoint(0, rates=(500.0, 0.0, 0.0)),
+                cl.setpoint(0, mask=0x83))   # neither attitude nor roll/pitch rates: PX4 ignores it
+        # (mask 0, an attitude with thrust, is PX4's attitude setpoint: tests/test_px4_mc.py)
         assert cl.command(512, 148.0)[0] is not None                      # processed after them
         c = srv.all_counters
         assert c["setpoints_rejected"] == 4 and c["setpoints_accepted"] == 0
