@@ -240,3 +240,19 @@ def test_offboard_attitude_setpoint_is_flown():
     w, x, y, z = core.truth()["quaternion_wxyz"]
     assert math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))) \
         == pytest.approx(20.0, abs=1.0)
+
+
+def test_global_int_setpoint_through_the_mission_origin():
+    from mission import geo
+    proj = geo.of_origin(Mission().origin)
+    lat, lon, alt = proj.to_global((10.0, -4.0, -3.0))
+    mask = 0b100111111000                                     # position + yaw
+    sp, why = OS.global_int_setpoint(mask, OS.MAV_FRAME_GLOBAL_INT, geo.e7(lat), geo.e7(lon), alt,
+                                     (0,) * 3, (0,) * 3, 0.0, 0.0, proj.to_ned, proj.alt0_amsl_m)
+    assert why is None and sp.position_ned_m == pytest.approx((10.0, -4.0, -3.0), abs=0.02)
+    sp, _ = OS.global_int_setpoint(mask, OS.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, geo.e7(lat),
+                                   geo.e7(lon), 3.0, (0,) * 3, (0,) * 3, 0.0, 0.0, proj.to_ned,
+                                   proj.alt0_amsl_m)
+    assert sp.position_ned_m[2] == pytest.approx(-3.0)      # 3 m above home (home at z = 0)
+    assert OS.global_int_setpoint(mask, 11, 0, 0, 0.0, (0,) * 3, (0,) * 3, 0.0, 0.0, proj.to_ned,
+                                  0.0)[1] == "coordinate frame 11 unsupported"
