@@ -369,7 +369,7 @@ class PlantCore:
         ap = self.autopilot
         v = self.sensors.SN.tolist()
         q = tuple(v[K.SN_EQUAT:K.SN_EQUAT + 4])
-        if ap.mode == "OFFBOARD" or not ap.armed:
+        if (ap.mode == "OFFBOARD" and ap.sp_kind == "rates") or not ap.armed:
             att_sp = q
         else:
             att_sp = ap.q_des

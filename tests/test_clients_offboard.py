@@ -106,8 +106,8 @@ def test_offboard_position_ned(tmp_path):
     body = MARK + """
     await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0))
     await drone.offboard.start()
-    for name, sp, wait in (("up", (0.0, 0.0, -3.0, 0.0), 10), ("north", (3.0, 0.0, -3.0, 90.0), 8),
-                           ("west", (3.0, -4.0, -3.0, 90.0), 8)):
+    for name, sp, wait in (("up", (0.0, 0.0, -3.0, 0.0), 8), ("north", (3.0, 0.0, -3.0, 90.0), 6),
+                           ("west", (3.0, -4.0, -3.0, 90.0), 6)):
         await drone.offboard.set_position_ned(PositionNedYaw(*sp))
         await asyncio.sleep(wait)
         await mark(name)
