@@ -64,6 +64,22 @@ def test_setting_a_rate_gain_changes_the_running_rate_loop(core):
     core.step()                                               # the kernel runs on it
 
 
+def test_setting_a_position_gain_changes_the_running_position_controller(core):
+    """MPC_* / MC_* (sitl_plant.px4_mc): rebuilt in place in the autopilot's MP array, which the
+    fused in-process loop reads by reference."""
+    from sitl_plant import px4_mc as MC
+
+    t = ParamTable(MISSION, core)
+    mp = core.autopilot.MP
+    assert mp[MC.MP_POS_P] == pytest.approx(MISSION.px4.MPC_XY_P)
+    ok, err = t.set("MPC_XY_P", 0.5)
+    assert ok and err is None
+    assert core.autopilot.MP is mp and mp[MC.MP_POS_P] == pytest.approx(0.5)
+    assert mp[MC.MP_POS_P + 2] == pytest.approx(MISSION.px4.MPC_Z_P)   # the others unchanged
+    ok, _ = t.set("MPC_XY_VEL_MAX", 3.0)
+    assert ok and mp[MC.MP_XY_VEL_MAX] == pytest.approx(3.0)
+
+
 def test_other_effects_reach_the_autopilot(core):
     t = ParamTable(MISSION, core)
     ap = core.autopilot

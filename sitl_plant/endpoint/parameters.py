@@ -61,12 +61,19 @@ class Param(NamedTuple):
 
 # ---------------------------------------------------------------- effects on the running core
 def _rate_loop(core, mission) -> None:
-    """[px4] changed: PX4's rate-loop constants rebuilt in place (sitl_plant.px4.setup into the
-    autopilot's RP array, which the period kernel reads every tick)."""
+    """[px4] changed: PX4's position / attitude constants (sitl_plant.px4_mc.setup into the
+    autopilot's MP array, which the fused loop reads by reference) and, under the PX4 rate loop,
+    its constants (sitl_plant.px4.setup into RP, which the period kernel reads every tick),
+    rebuilt in place."""
     from .. import kernels as K
     from .. import px4 as X4
+    from .. import px4_mc as MC
+    from mission.model import G_M_S2
     ap = core.autopilot
-    if getattr(ap, "controller", "px4") != "px4":
+    px4_loop = getattr(ap, "controller", "px4") == "px4"
+    hover = None if px4_loop else ap.mass_kg * G_M_S2 / ap.max_thrust_n
+    ap.MP[:] = MC.setup(mission.px4, hover)
+    if not px4_loop:
         return
     rate_hz = mission.plant.physics_rate_hz
     ap.RP[K.RP_PX4:K.RP_PX4 + X4.Q_SIZE] = X4.setup(mission, rate_hz)
