@@ -11,7 +11,7 @@ script runs as its own Python process with only that directory added to its path
         out = run_mavsdk3(SCRIPT, plant)         # the script's stdout; AssertionError otherwise
     truth = plant.truth()                        # the plant's /truth records (dicts)
 
-Scripts connect to `{system_address}` (replaced by udpin://0.0.0.0:<14540+N>; other `{key}`s by
+`System()` in a script gets a free gRPC port of its own. Scripts connect to `{system_address}` (replaced by udpin://0.0.0.0:<14540+N>; other `{key}`s by
 `run_mavsdk3(..., key=value)`). Bounded in time.
 """
 
@@ -52,7 +52,9 @@ class Plant:
     def __init__(self, mission: str | None = None, tmp_path: Path | None = None,
                  extra: tuple[str, ...] = ()):
         import tempfile
-        self.n = px4.free_instance(130, 530, 13)
+        # a start that differs between processes: parallel test runs on one machine do not all
+        # probe (and race for) the same first instance
+        self.n = px4.free_instance(130 + 13 * (os.getpid() % 30), 530, 13)
         self.dir = Path(tmp_path or tempfile.mkdtemp(prefix="aerotool-client-"))
         self.log = self.dir / f"plant-{self.n}.mcap"
         args = [sys.executable, "-m", "aerotool.cli", "plant", "--instance", str(self.n),
@@ -108,6 +110,9 @@ def run_mavsdk3(script: str, plant: Plant, timeout_s: float = 90.0, **fmt) -> st
     target = client_env()
     path = plant.dir / f"client-{abs(hash(script)) % 10**8}.py"
     text = textwrap.dedent(script).replace("{system_address}", plant.system_address)
+    # each script its own mavsdk_server gRPC port: System()'s default 50051 is one per machine,
+    # and a second client (or an orphaned server) there makes the next script hang
+    text = text.replace("System()", f"System(port={_free_tcp_port()})")
     for key, value in fmt.items():
         text = text.replace("{" + key + "}", str(value))
     path.write_text(text)
@@ -120,3 +125,10 @@ def run_mavsdk3(script: str, plant: Plant, timeout_s: float = 90.0, **fmt) -> st
     assert r.returncode == 0, f"client script exited {r.returncode}:\n{r.stdout}\n{r.stderr}"
     return r.stdout
 
+
+
+def _free_tcp_port() -> int:
+    import socket
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
