@@ -123,6 +123,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="lockstep variants only")
     ap.add_argument("--paper", action="store_true", help="also the missions of mission/paper/")
     ap.add_argument("--json", help="write the rows here")
+    ap.add_argument("--only", nargs="+", metavar="NAME",
+                    help="fly only these variants (by name; see the rows of a full run)")
     a = ap.parse_args(argv)
     wall = ROOT / "mission" / "wall.toml"
     rows = []
@@ -138,9 +140,19 @@ def main(argv=None) -> int:
              ()),
         ]
         if not a.quick:
-            variants.append(("px4-100Hz-realtime-2+-1ms",
-                             {"link": {"latency_s": 0.001, "jitter_s": 0.002, "seed": 7}},
-                             ("--realtime", "--speed", "1")))
+            rt = ("--realtime", "--speed", "1")
+            variants += [
+                ("px4-100Hz-realtime-0ms", {}, rt),
+                # latency L + U(0, J) each way: 2 +- 1 ms is L 1 ms, J 2 ms; 5 +- 1 ms is 4 + 2
+                ("px4-100Hz-realtime-2+-1ms",
+                 {"link": {"latency_s": 0.001, "jitter_s": 0.002, "seed": 7}}, rt),
+                ("px4-100Hz-realtime-5+-1ms",
+                 {"link": {"latency_s": 0.004, "jitter_s": 0.002, "seed": 7}}, rt),
+                ("px4-100Hz-lockstep-2+-1ms",
+                 {"link": {"latency_s": 0.001, "jitter_s": 0.002, "seed": 7}}, ()),
+            ]
+        if a.only:
+            variants = [v for v in variants if v[0] in a.only]
         for name, sections, extra in variants:
             rows.append(fly(mission_text(wall, sections), d, name, extra))
             print(json.dumps(rows[-1]), flush=True)

@@ -208,6 +208,7 @@ class Autopilot:
         self.sp_last_us: int | None = None
         self.sp_pending = None          # (wx, wy, wz, thrust_norm) not yet applied
         self.sp_latest = None
+        self.sp_sub = 0                 # the physics substep sp_pending takes effect at (PX4 loop)
         self.offboard_fresh = True
         self.setpoint_norm = 0.0        # normalised thrust of the setpoint in force
 
@@ -352,14 +353,18 @@ class Autopilot:
         self.state_seq += 1
         self._event(severity, kind, text)
 
-    def on_setpoint(self, t_us: int, wx: float, wy: float, wz: float, thrust_norm: float) -> None:
+    def on_setpoint(self, t_us: int, wx: float, wy: float, wz: float, thrust_norm: float,
+                    sub: int = 0) -> None:
         """A valid SET_ATTITUDE_TARGET (rates rad/s FRD, thrust in [0, 1]) received at t_us.
 
-        Always proof of life; acted on only in OFFBOARD, from the next `update`."""
+        Always proof of life; acted on only in OFFBOARD, from the next `update`; with PX4's
+        rate loop from physics substep `sub` of that period (it arrives inside the period: the
+        previous setpoint is held until then)."""
         if self.sp_last_us is None or t_us - self.sp_last_us > OFFBOARD_STREAM_MAX_GAP_US:
             self.sp_first_us = t_us
         self.sp_last_us = t_us
         sp = (wx, wy, wz, thrust_norm)
+        self.sp_sub = int(sub)
         self.sp_pending = sp
         self.sp_latest = sp
 
@@ -461,6 +466,7 @@ class Autopilot:
         for i in range(3):
             R[K.R_DWD + i] = 0.0
             R[K.R_WFF + i] = 0.0
+        R[K.R_SW_SUB] = 0.0
         self.wd_end = (float(wx), float(wy), float(wz))
 
     def _offboard(self, t_us: int) -> None:
@@ -472,7 +478,20 @@ class Autopilot:
             self.wdot_ff = (0.0, 0.0, 0.0)
             return
         wx, wy, wz, tn = sp
+        sub = self.sp_sub
+        self.sp_sub = 0
         self.setpoint_norm = tn
+        if self.controller == "px4" and not self.offboard_fresh and 0 < sub < self.n_sub:
+            # it arrived inside this period: the held one until substep `sub`, then this one
+            # (sitl_plant.kernels.switch_setpoint)
+            R = self.R
+            R[K.R_SW_SUB] = float(sub)
+            R[K.R_SW_WD] = wx
+            R[K.R_SW_WD + 1] = wy
+            R[K.R_SW_WD + 2] = wz
+            R[K.R_SW_THRUST] = tn * self.max_thrust_n
+            self.wd_end = (float(wx), float(wy), float(wz))
+            return
         self.thrust_n = tn * self.max_thrust_n
         if self.offboard_fresh or self.controller == "px4":   # PX4 holds each setpoint, no ramp
             self.offboard_fresh = False

@@ -46,6 +46,16 @@ _PHYSICS_EVENT_SEVERITY = {"collision": SEV_CRITICAL, "hard_landing": SEV_CRITIC
                            "saturation": SEV_WARNING}
 
 
+def arrival_substep(dt_us: int, physics_rate_hz: int, n_sub: int) -> int:
+    """The physics substep of the coming period (n_sub substeps) that a setpoint arriving dt_us
+    after its start acts from: the first one starting at or after it, within [0, n_sub - 1]
+    (late ones act in the last substep, early ones from the start)."""
+    if dt_us <= 0:
+        return 0
+    sub = -((-int(dt_us) * int(physics_rate_hz)) // 1_000_000)      # ceil
+    return min(sub, n_sub - 1)
+
+
 class Event(NamedTuple):
     """Something to tell the user: STATUSTEXT on the wire, /events in the log."""
     t_us: int          # simulated time, us since boot
@@ -281,12 +291,14 @@ class PlantCore:
 
     # ------------------------------------------------------------------ inputs
     def setpoint(self, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_norm: float,
-                 time_boot_ms: int | None = None) -> bool:
+                 time_boot_ms: int | None = None, at_us: int | None = None) -> bool:
         """A SET_ATTITUDE_TARGET body-rate setpoint (FRD rad/s, thrust lambda/max in [0, 1]).
 
         Invalid ones (non-finite, thrust outside [0, 1], |rate| > 100 rad/s) are rejected and
         counted, never acted on. Returns whether it was accepted (it then proves life; it is
-        honoured only in OFFBOARD, from the next step)."""
+        honoured only in OFFBOARD, from the next step). `at_us`: when it arrived (simulated
+        time, inside the coming period): PX4's rate loop takes it from the first physics step
+        starting at or after then (`arrival_substep`); None = at the period's start."""
         vals = (roll_rate, pitch_rate, yaw_rate, thrust_norm)
         if (not all(_finite(v) for v in vals) or not 0.0 <= thrust_norm <= 1.0
                 or max(abs(roll_rate), abs(pitch_rate), abs(yaw_rate)) > MAX_SETPOINT_RATE_RAD_S):
@@ -294,8 +306,10 @@ class PlantCore:
             return False
         self.counters["setpoints_accepted"] += 1
         self.last_setpoint_time_boot_ms = time_boot_ms
+        sub = 0 if at_us is None else arrival_substep(at_us - self.t_us, self.physics_rate_hz,
+                                                       self.n_sub)
         self.autopilot.on_setpoint(self.t_us, float(roll_rate), float(pitch_rate),
-                                   float(yaw_rate), float(thrust_norm))
+                                   float(yaw_rate), float(thrust_norm), sub)
         return True
 
     def command(self, command_id: int, params) -> tuple[int, str | None]:

@@ -126,6 +126,9 @@ R_SIZE = layout(globals(), "R_", [
     ("WFF", 3),                # wdot feed-forward, rad/s^2
     ("PID_INT", 3), ("PREV_GYRO", 3), ("HAS_PREV", 1),   # PID state
     ("PX4", X4.X_SIZE),        # PX4's rate loop (sitl_plant.px4 X layout)
+    # a setpoint arriving inside the period (PX4 loop): WD0 and THRUST_CMD are held for the
+    # substeps before SW_SUB, then SW_WD / SW_THRUST (N) from substep SW_SUB on; SW_SUB 0: none
+    ("SW_SUB", 1), ("SW_WD", 3), ("SW_THRUST", 1),
 ])
 RP_SIZE = layout(globals(), "RP_", [
     ("MODE", 1),               # RATE_PID, RATE_PAPER or RATE_PX4
@@ -995,7 +998,9 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
     """`period` with PX4's rate loop (sitl_plant.px4): every physics step the raw gyro sample
     into its filters and the rotors' wrench into the physics; every PX4_DIV steps the rate
     controller and allocation, on the setpoint the autopilot holds (R_WD0, no ramp) and its
-    normalised thrust (R_THRUST_CMD / max thrust)."""
+    normalised thrust (R_THRUST_CMD / max thrust). A setpoint that arrives inside the period
+    (R_SW_SUB > 0) replaces them from that substep on, as PX4's rate controller takes the newest
+    vehicle_rates_setpoint at its next run (`switch_setpoint`)."""
     nev = 0
     dt = RP[RP_DT]
     X = R[R_PX4:R_PX4 + X4.X_SIZE]
@@ -1007,7 +1012,10 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
     armed = R[R_ARMED]
     landed = R[R_LANDED]
     j = j0
+    sw = np.int64(R[R_SW_SUB])
     for i in range(n_sub):
+        if i == sw and sw > 0:
+            switch_setpoint(R, X, P)
         X4.gyro_sample(X, Q, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2])
         if j % div == 0:
             X4.rate_step(X, Q, landed, armed)
@@ -1025,6 +1033,18 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
         _sense(S, SN, SP, RNG, BUF, BI, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
+
+
+@njit
+def switch_setpoint(R, X, P):
+    """The setpoint that arrived in this period takes over (R_SW_*): it becomes the held one
+    (R_WD0, R_THRUST_CMD) and PX4's rate-loop input; the switch is consumed (R_SW_SUB = 0)."""
+    for k in range(3):
+        R[R_WD0 + k] = R[R_SW_WD + k]
+        X[X4.X_RATE_SP + k] = R[R_SW_WD + k]
+    R[R_THRUST_CMD] = R[R_SW_THRUST]
+    X[X4.X_THRUST_SP] = R[R_SW_THRUST] / P[P_THRUST_MAX]
+    R[R_SW_SUB] = 0.0
 
 
 SOURCES = (X4, AF)

@@ -11,7 +11,8 @@ Semantics, per datagram (each direction has its own LinkFaults and its own rando
 - with probability duplicate_fraction a second copy follows with its own jitter;
 - with probability reorder_fraction it is held back and delivered after the next datagram sent
   on this link (a swap), if that one is not lost.
-`stats` counts sent, lost, duplicated, reordered and delivered datagrams.
+`stats` counts sent, lost, duplicated, reordered and delivered datagrams. `due_timed` also gives
+each datagram's delivery time (a receiver acting at the step it falls in, sitl_plant.endpoint.link).
 """
 
 from __future__ import annotations
@@ -90,6 +91,22 @@ class LinkFaults:
             out.append(heapq.heappop(q)[2])
         self.stats["delivered"] += len(out)
         return out
+
+    def due_timed(self, t_us: int) -> list[tuple[int, bytes]]:
+        """`due`, each datagram with its delivery time: [(t_deliver_us, datagram)]."""
+        out = []
+        q = self.queue
+        while q and q[0][0] <= t_us:
+            t, _seq, data = heapq.heappop(q)
+            out.append((t, data))
+        self.stats["delivered"] += len(out)
+        return out
+
+    def defer(self, t_us: int, data) -> None:
+        """Put a delivered datagram (or what is left of it) back, to be delivered again at
+        t_us (a receiver that acts on part of it now and on the rest later)."""
+        self.stats["delivered"] -= 1
+        self._file(t_us, data)
 
     def next_due_us(self) -> int | None:
         """When the next datagram is delivered (None: nothing in flight)."""

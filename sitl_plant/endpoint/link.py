@@ -16,7 +16,7 @@ from wirelog.faults import LinkFaults
 
 from ..autopilot import SEV_INFO
 from ..core import Event
-from .ids import HEARTBEAT, SET_ATTITUDE_TARGET
+from .ids import HEARTBEAT, SET_ATTITUDE_TARGET, TIMESYNC
 from .streams import StreamIntervals
 
 
@@ -91,27 +91,47 @@ class Link:
 
     # ------------------------------------------------------------------ link faults
     # With [link] faults the API link's datagrams pass through two wirelog.faults.LinkFaults on
-    # simulated time, resolved to the control period: what the plant sends at t is handed to the
-    # socket when its delivery time has come (at a later publish), what it receives at t is
-    # acted on from the first step at or after its delivery time. Lockstep then waits only for
-    # the answers to the ODOMETRY samples it actually delivered in this step (one per sample
+    # simulated time. What the plant sends at t is handed to the socket when its delivery time
+    # t + d has come: in real time at that wall time (the run loop wakes for it, `_link_now_us`),
+    # in lockstep before the plant simulates the period it falls in (the offboard answers in no
+    # simulated time, so its answer leaves at t + d: `_file_up` files it then). What the plant
+    # receives is delivered at its own time: a setpoint delivered inside the coming period acts
+    # from that physics step on with PX4's rate loop (`_deliver_up`, PlantCore.setpoint's
+    # at_us: the kernel holds the previous setpoint until then), as PX4's rate controller takes
+    # the newest setpoint at its next run; the rest of such a datagram (commands, parameters)
+    # waits for the next period's start. With the paper's rate loop, which acts at its control
+    # steps, everything is delivered at the first step at or after its time. Lockstep waits only
+    # for the answers to the ODOMETRY samples it delivered for the coming period (one per sample
     # newer than every sample delivered before: the client answers those and drops older and
     # duplicated ones); when none was delivered it steps at once, and the vehicle flies the
     # previous setpoint, as PX4 does.
-    def _flush_faulty(self, lk) -> None:
+    def _link_now_us(self) -> int:
+        """Simulated time now on the link: in real time the period's start plus the wall time
+        since it (scaled by the speed); in lockstep the core's time."""
         t = self.core.t_us
+        if self.in_lockstep:
+            return t
+        return t + max(0, int((time.monotonic() - self._t_wall) * self.speed * 1e6))
+
+    def _flush_faulty(self, lk) -> None:
+        if self.in_lockstep:
+            t = self.core.t_us
+            until = t + self.period_us - 1       # what arrives before the coming period's end
+        else:
+            t = until = self._link_now_us()
         if lk.outbox:
             lk.faults_down.send(t, (b"".join(lk.outbox), lk.bundle_odometry_us))
             lk.outbox.clear()
             lk.bundle_odometry_us = None
-        due = lk.faults_down.due(t)
+        due = lk.faults_down.due_timed(until)
         if not due:
             return
         prof = self._prof
         if prof:
             self.stats.lap("encode")
         tm = self.timing
-        for data, odo_us in due:
+        at = self._delivered_at
+        for t_del, (data, odo_us) in due:
             try:
                 lk.sock.sendto(data, lk.remote)
                 self.counters["datagrams_out"] += 1
@@ -119,19 +139,27 @@ class Link:
                 pass
             if tm is not None:
                 tm.bundle_wall_ns.append(time.monotonic_ns())
-                tm.bundle_t_us.append(t)
+                tm.bundle_t_us.append(t_del)
                 tm.bundle_odometry_us.append(-1 if odo_us is None else odo_us)
-            if odo_us is not None and odo_us > self._max_delivered_us:
-                self._max_delivered_us = odo_us
-                if self.in_lockstep:
-                    self._awaiting.add(odo_us // 1000)
+            if odo_us is not None:
+                at[odo_us // 1000] = t_del
+                if odo_us > self._max_delivered_us:
+                    self._max_delivered_us = odo_us
+                    if self.in_lockstep:
+                        self._awaiting.add(odo_us // 1000)
+        if len(at) > 512:                        # answers that never came (dropped samples)
+            for ms in sorted(at)[:256]:
+                del at[ms]
         if prof:
             self.stats.lap("socket")
 
     def _file_up(self, lk, addr, items: list) -> None:
-        """A datagram received on a faulty link, parsed: filed for delivery. In lockstep its
-        setpoints answering awaited samples count as answered now (they were sent now)."""
+        """A datagram received on a faulty link, parsed: filed for delivery, sent at the link's
+        time now (lockstep: when the sample its setpoint answers was delivered). In lockstep
+        its setpoints answering awaited samples count as answered now (they were sent now)."""
         aw = self._awaiting
+        lock = self.in_lockstep
+        t_sent = self.core.t_us if lock else self._link_now_us()
         for it in items:
             if type(it) is dict:
                 ms = it["time_boot_ms"]
@@ -139,6 +167,10 @@ class Link:
                 ms = it.time_boot_ms
             else:
                 continue
+            if lock:
+                t_del = self._delivered_at.pop(ms, None)
+                if t_del is not None and t_del > t_sent:
+                    t_sent = t_del
             if ms in aw:
                 aw.discard(ms)
                 if not aw:
@@ -148,15 +180,26 @@ class Link:
                                          "back, lockstep resumed", "lockstep"))
                     if self.in_lockstep:
                         self._go = True
-        lk.faults_up.send(self.core.t_us, (addr, items))
+        lk.faults_up.send(t_sent, (addr, items))
 
     def _deliver_up(self, lk) -> None:
-        """Act on what the faulty link delivers by now (before the step integrates)."""
-        for addr, items in lk.faults_up.due(self.core.t_us):
+        """Act on what the faulty link delivers by now, and (PX4's rate loop) on the setpoints
+        and TIMESYNC requests it delivers inside the coming period, at their time (before the
+        step integrates); `_rx_t_us` is the delivery time while they are handled."""
+        t0 = self.core.t_us
+        until = t0 + self.period_us - 1 if self._intra_period else t0
+        for t_del, (addr, items) in lk.faults_up.due_timed(until):
             if any(type(it) is dict or it.get_msgId() >= 0 for it in items):
                 lk.remote = addr
+            later = []
+            self._rx_t_us = t_del
             for it in items:
                 if type(it) is dict:
                     self._handle_setpoint(it)
-                else:
+                elif t_del <= t0 or it.get_msgId() in (SET_ATTITUDE_TARGET, TIMESYNC):
                     self._handle(lk, it)
+                else:
+                    later.append(it)
+            self._rx_t_us = None
+            if later:
+                lk.faults_up.defer(t0 + self.period_us, (addr, later))

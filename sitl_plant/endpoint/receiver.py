@@ -162,9 +162,9 @@ class Receiver:
                 self._queue(lk, self.mod.MAVLink_ping_message(
                     msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
         elif mid == TIMESYNC:
-            if msg.tc1 == 0:
-                self._queue(lk, self.mod.MAVLink_timesync_message(self.core.t_us * 1000,
-                                                                  msg.ts1))
+            if msg.tc1 == 0:             # tc1: when it arrived (the link's delivery time)
+                t = self._rx_t_us if self._rx_t_us is not None else self._link_now_us()
+                self._queue(lk, self.mod.MAVLink_timesync_message(t * 1000, msg.ts1))
         elif mid == PARAM_REQUEST_LIST:
             self._on_param_list(lk)
         elif mid == PARAM_REQUEST_READ:
@@ -183,8 +183,9 @@ class Receiver:
             self.counters["setpoints_bad_type_mask"] += 1
             return
         core = self.core
-        if self._faults_on:          # delivered by the faulty link: applied, as PX4 does
-            core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+        if self._faults_on:          # delivered by the faulty link: applied, as PX4 does, from
+            #                          its delivery time on (Link._deliver_up)
+            core.setpoint(roll, pitch, yaw, thrust, time_boot_ms, self._rx_t_us)
             return
         if self.lockstep:
             expected = core.t_us // 1000
@@ -202,7 +203,9 @@ class Receiver:
                     self._emit(Event(core.t_us, SEV_INFO, "lockstep: setpoints are back, "
                                      "lockstep resumed", "lockstep"))
                 return
-        core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+        # real time: it acts from when it arrived, inside the period the plant simulates next
+        core.setpoint(roll, pitch, yaw, thrust, time_boot_ms,
+                      self._link_now_us() if self._intra_period else None)
 
     def _timed_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
                                yaw: float, thrust: float) -> None:

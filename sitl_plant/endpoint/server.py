@@ -110,6 +110,12 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         self._awaiting: set[int] = set()  # lockstep + faults: stamps (ms) of delivered ODOMETRY
         #                                   whose answers the plant waits for
         self._max_delivered_us = -1      # newest ODOMETRY time_usec delivered to the offboard
+        self._delivered_at: dict[int, int] = {}   # faults: ODOMETRY stamp (ms) -> delivery (us)
+        self._rx_t_us: int | None = None  # faults: delivery time of what is being handled
+        self._t_wall = time.monotonic()  # real time: the wall time of core.t_us
+        # PX4's rate loop takes a setpoint at the physics step it arrives (inside the period);
+        # the paper's acts at its control steps
+        self._intra_period = p.rate_controller == "px4"
         self._stop = False
         self.watchdog = None             # the watchdog's one line when it stopped the run
         self._run_limit_us = run_limit_us(mission)
@@ -226,6 +232,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         tm = self.timing
         if tm is not None:
             tm.begin(int(rt_anchor_wall * 1e9))
+        self._t_wall = rt_anchor_wall
         if self.faulty:
             self._emit(Event(core.t_us, SEV_INFO, self._faults_text(), "link_faults"))
             self._faults_on = not self.lockstep
@@ -248,6 +255,11 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
             else:
                 next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
                 timeout = next_wall - now
+                if self._faults_on:          # wake for the next datagram the link delivers
+                    nd = self.api.faults_down.next_due_us()
+                    if nd is not None:
+                        timeout = min(timeout, self._t_wall + (nd - core.t_us) * 1e-6 /
+                                      self.speed - now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             if prof:
                 stats.lap("other")
@@ -288,6 +300,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
                                      f"lockstep: no setpoint for {self.lockstep_timeout_s:g} s, "
                                      f"falling back to real time", "lockstep"))
                     rt_anchor_wall, rt_anchor_k = now, core.k
+                    self._t_wall = now
                     self._awaiting.clear()
                 self._serve_idle(now)
                 continue
@@ -303,11 +316,16 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
                 rt_anchor_wall, rt_anchor_k = now, core.k
                 next_wall = now
             if now >= next_wall:
+                self._t_wall = next_wall     # core.t_us after the step is this wall time
                 if tm is not None:
                     self._timed_step(int(deadline * 1e9))
                 else:
                     self._step()
                 continue
+            if self._faults_on:
+                nd = self.api.faults_down.next_due_us()
+                if nd is not None and nd <= self._link_now_us():
+                    self._flush_faulty(self.api)     # delivered now, between the steps
             if next_wall - now > REPLY_HOLD_MAX_S:
                 self._serve_idle(now)
 
