@@ -584,9 +584,14 @@ class OffboardClient:
             self._event("warning", "telemetry_rate", why)
             print(f"aerotool offboard: {why}", file=sys.stderr)
         pred = self.predictor
-        steps = self.latency.steps if pred is not None else 0
-        if 0 < steps * self.control_period_us <= MAX_PREDICT_S * 1e6:
-            out = self.core.step(pred.predict(s, steps))     # the sample where its answer acts
+        if pred is None:
+            tau_us = 0
+        elif self.core.px4_loop:     # PX4's rate loop takes the setpoint when it arrives
+            tau_us = self.latency.tau_us
+        else:                        # the paper's acts at its control steps
+            tau_us = self.latency.steps * self.control_period_us
+        if 0 < tau_us <= MAX_PREDICT_S * 1e6:
+            out = self.core.step(pred.predict_us(s, tau_us))  # the sample where its answer acts
         else:
             out = self.core.step(s)
         if prof:
@@ -602,7 +607,7 @@ class OffboardClient:
             self._queue(self.mav_mod.MAVLink_set_attitude_target_message(*args))
         self.counters["setpoints_out"] += 1
         if pred is not None:
-            pred.record(s.t_us, args[5:8], args[8])
+            pred.record(s.t_us, args[5:8], args[8], out.rates_intended_frd_rad_s)
         self.samples_answered += 1
         if self.samples_answered % TIMESYNC_EVERY == 1:
             self._queue(self.mav_mod.MAVLink_timesync_message(0, s.t_us * 1000))

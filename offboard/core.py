@@ -149,6 +149,9 @@ class Output:
     status: dict = field(default_factory=dict)     # the LOG.md /offboard/status fields
     done: bool = False
     outcome: str | None = None      # "completed" | "aborted: <reason>"
+    rates_intended_frd_rad_s: tuple | None = None   # [3] the rate the setpoint aims at by the end
+    #                                 of its hold (PX4's loop: the inversion's w + a T; else the
+    #                                 setpoint); None = the setpoint (offboard.predictor)
 
 
 def s_curve(x: float) -> float:
@@ -471,7 +474,7 @@ class OffboardCore:
         if self.t_us is not None and s.t_us <= self.t_us:
             lo = self.last_out
             return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),
-                          lo.done, lo.outcome)
+                          lo.done, lo.outcome, lo.rates_intended_frd_rad_s)
         dt_us = 0 if self.t_us is None else s.t_us - self.t_us
         self.t_us = s.t_us
         out = Output((0.0, 0.0, 0.0), 0.0)
@@ -487,6 +490,7 @@ class OffboardCore:
         nu = C.omega_to_nu(self.d1, self.d3, self.alpha, w)
         self._nu = nu
         self._st = (None, 0.0, _NAN, None, None)   # law, f_d, f_h, q_l, q_d (hybrid sets it)
+        self._intended = None                      # the inversion's aim (hybrid, PX4's loop)
 
         if not self.done and self.collision is not None:
             self._abort(out, s, self.collision)
@@ -517,6 +521,7 @@ class OffboardCore:
         elif lam < 0.0:
             lam = 0.0
         out.rates_sp_frd_rad_s = rates
+        out.rates_intended_frd_rad_s = rates if self._intended is None else self._intended
         out.thrust_norm = PM.thrust_norm(lam, self.lam_max, self.thrust_a) if self.px4_loop \
             else lam / self.lam_max
         out.done = self.done
@@ -851,6 +856,7 @@ class OffboardCore:
                                   dt_us * 1e-6)
             rates = (r[0], r[1], r[2])
             self.rinv_state = r[3:]
+            self._intended = PM.intended_rate(self.rinv_k, *od, *wdot, *w, *r[6:9], self.T)
         else:
             rates = C.rate_setpoint(od, wdot, self.T)
         self._st = (self.law, self.f_d, f_h, dec.q_l, q_d)

@@ -76,7 +76,7 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         K.force_ramp, K.unload_progress, K.unload_f_d, K.force_integral, K.carry_blend,
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
-        PM.rate_inversion, PM._axis, PM.thrust_norm)
+        PM.rate_inversion, PM._axis, PM.intended_rate, PM.thrust_norm)
 
 
 def _layout(prefix: str, fields) -> int:
@@ -118,7 +118,7 @@ CP_SIZE = _layout("P_", (
 
 # ---- OUT: the step's outputs (the /offboard/status numbers)
 OUT_SIZE = _layout("O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
-                          ("QD", 2), ("NU", 3)))
+                          ("QD", 2), ("NU", 3), ("RI", 3)))   # RI: Output.rates_intended
 
 # ---- the sample tuple (all float64)
 SAMPLE_SIZE = _layout("S_", ("T", ("POS", 3), ("VEL", 3), ("Q", 4), ("W", 3), "WT_OK", "WT",
@@ -135,6 +135,8 @@ def ctrl_step(CS, CP, WP, smp, OUT):
     t = smp[S_T]
     if CS[C_T_OK] == 0.0 or CS[C_DONE] != 0.0 or CS[C_ENDKIND] != 0.0:
         return 1
+    intended = (0.0, 0.0, 0.0)                     # the inversion's aim (PX4's loop)
+    has_intended = False
     if not t > CS[C_T]:
         return 2                                   # duplicate sample: Python's
     ph = CS[C_PHASE]
@@ -294,6 +296,10 @@ def ctrl_step(CS, CP, WP, smp, OUT):
             rates = (r[0], r[1], r[2])
             for k in range(6):
                 X[C_RINV + k] = r[3 + k]
+            intended = PM.intended_rate(CP[P_RINV:P_RINV + PM.N_CONSTANTS], od[0], od[1], od[2],
+                                        wdot[0], wdot[1], wdot[2], w[0], w[1], w[2], r[6], r[7],
+                                        r[8], CP[P_T])
+            has_intended = True
         else:
             rates = C.rate_setpoint(od, wdot, CP[P_T])
         st_fd = X[C_FD]
@@ -369,6 +375,9 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         y, _yd = C.tip_state(pos, vel, R, w, d)
         q_l = SF.q_l_at(kind, geom, y)
     OUT[O_R0], OUT[O_R1], OUT[O_R2] = rates
+    if not has_intended:
+        intended = rates
+    OUT[O_RI], OUT[O_RI + 1], OUT[O_RI + 2] = intended
     OUT[O_LAM] = lam
     OUT[O_TN] = PM.thrust_norm(lam, lmax, CP[P_THRA]) if CP[P_PX4LOOP] != 0.0 else lam / lmax
     OUT[O_LAW] = law
@@ -576,6 +585,7 @@ class CtrlAccel:
         rates = (o[O_R0], o[O_R1], o[O_R2])
         law = LAW_NAMES[int(o[O_LAW])]
         out = self.K.Output(rates, o[O_TN])
+        out.rates_intended_frd_rad_s = (o[O_RI], o[O_RI + 1], o[O_RI + 2])
         nan = self.K._NAN       # the reference's NaN object (dict == compares it by identity)
         f_h, qd0, qd1 = o[O_FH], o[O_QD], o[O_QD + 1]
         out.status = {

@@ -7,14 +7,19 @@ it sends a request with ts1 = the sample's stamp (ns, the autopilot's clock) and
 answers with tc1 = its clock when the request arrived, so tau = tc1 - ts1 with no clock offset to
 estimate (`LatencyEstimate`). On a perfect lockstep link tau = 0 and nothing is predicted.
 
-`Predictor.predict(sample, steps)` integrates the vehicle over `steps` control periods from the
-sample's state, flying the setpoints the client already sent that the autopilot applies in that
-interval (the one answering the sample stamped t_k - (steps - i) T during period i; a missing one
-means the autopilot still holds the previous, as PX4 does). Model, per period T: the body rates
-go linearly from the previous setpoint to the current one (the corrected rate loop (18) with its
-feed-forward tracks that ramp, THEORY 9), the attitude integrates them, the centre of mass is
-driven by thrust along -z body, gravity and the measured environment force on the tool (body
-FRD, held constant over the prediction). The predicted sample carries t + steps T, so the
+`Predictor.predict_us(sample, tau_us)` integrates the vehicle over tau from the sample's state,
+flying the setpoints the client already sent that the autopilot applies in that interval (the
+answer to the sample stamped t_j acts from t_j + tau until the next one's turn; a missing one
+means the autopilot still holds the previous, as PX4 does). Model: while a setpoint acts, the
+body rates go linearly from where they are to the rate it aims at, reached one period T after it
+took over; the paper's loop (the corrected rate loop (18) with its feed-forward) ramps to its
+setpoint; under stock PX4 the setpoint is held (no ramp) and the rate follows the rate-loop
+inversion's intended w + a T (offboard.px4_model.intended_rate), recorded beside the sent
+setpoint, since the sent setpoint is a PID input, not a rate the vehicle reaches. The attitude
+integrates the rates, the centre of mass is driven by thrust along -z body, gravity and the
+measured environment force on the tool (body FRD, held constant over the prediction). The paper's
+loop acts at its control steps (tau in whole periods, `predict`); PX4's rate loop takes a setpoint
+at its next run after it arrives (tau as measured). The predicted sample carries t + tau, so the
 controller's laws, references and integrators run on the time its answer acts at.
 Not predicted: anything while landed (the ground holds the vehicle), the force itself.
 """
@@ -89,7 +94,8 @@ class LatencyEstimate:
 
 
 class Predictor:
-    """The setpoints sent (by the stamp of the sample they answer) and the forward model."""
+    """The setpoints sent (by the stamp of the sample they answer, with the rate each aims at)
+    and the forward model."""
 
     def __init__(self, mass_kg: float, g_m_s2: float, max_thrust_n: float, period_us: int,
                  history: int = 128):
@@ -97,27 +103,47 @@ class Predictor:
         self.g = float(g_m_s2)
         self.lam_max = float(max_thrust_n)
         self.period_us = int(period_us)
-        self.sent: deque = deque(maxlen=history)    # (stamp_us, rates_frd_rad_s, thrust_norm)
+        # (stamp_us, rates_frd_rad_s, thrust_norm, intended_rates_frd_rad_s)
+        self.sent: deque = deque(maxlen=history)
 
-    def record(self, stamp_us: int, rates_frd_rad_s, thrust_norm: float) -> None:
-        """The setpoint just sent in answer to the sample stamped stamp_us."""
-        self.sent.append((int(stamp_us), tuple(rates_frd_rad_s), float(thrust_norm)))
+    def record(self, stamp_us: int, rates_frd_rad_s, thrust_norm: float,
+               intended_frd_rad_s=None) -> None:
+        """The setpoint just sent in answer to the sample stamped stamp_us, with the rate it
+        aims at by the end of its hold (None: the setpoint itself, the paper's rate contract;
+        under PX4's rate loop the inversion's w + a T, offboard.px4_model.intended_rate)."""
+        rates = tuple(rates_frd_rad_s)
+        self.sent.append((int(stamp_us), rates, float(thrust_norm),
+                          rates if intended_frd_rad_s is None else tuple(intended_frd_rad_s)))
 
     def _applied(self, stamp_us: int):
         """The newest setpoint answering a sample stamped <= stamp_us (what the autopilot holds
-        at that point), or None."""
-        for st, rates, thrust in reversed(self.sent):
-            if st <= stamp_us:
-                return rates, thrust
+        at that point) and the stamp of the one after it (None: none sent yet), or None."""
+        nxt = None
+        for rec in reversed(self.sent):
+            if rec[0] <= stamp_us:
+                return rec, nxt
+            nxt = rec[0]
         return None
 
     def predict(self, s, steps: int):
-        """`s` (an offboard.core.Sample) predicted `steps` control periods ahead; `s` itself when
-        there is nothing to predict (steps <= 0, landed, disarmed, no setpoint sent yet)."""
-        if steps <= 0 or s.landed or not s.armed or not self.sent:
+        """`s` predicted `steps` whole control periods ahead (`predict_us`)."""
+        return self.predict_us(s, steps * self.period_us)
+
+    def predict_us(self, s, tau_us: int):
+        """`s` (an offboard.core.Sample) predicted tau_us ahead, to when its answer acts; `s`
+        itself when there is nothing to predict (tau_us <= 0, landed, disarmed, no setpoint
+        sent yet, or none known for part of the interval).
+
+        The autopilot applies the answer to the sample stamped t_j from t_j + tau_us on (and
+        holds it until the next one's turn), so time c in [t, t + tau_us] flies the newest one
+        with t_j <= c - tau_us. While it acts, the body rate goes linearly from the rate at
+        its start to the rate it aims at, reached at t_j + tau_us + T (the paper's rate ramp
+        to its setpoint; through PX4's held setpoint, the inversion's intended rate), the
+        attitude integrates the mean rate, the centre of mass the thrust along -z body,
+        gravity and the measured environment force (body FRD, held constant)."""
+        if tau_us <= 0 or s.landed or not s.armed or not self.sent:
             return s
         T_us = self.period_us
-        T = T_us * 1e-6
         p = list(s.position_ned_m)
         v = list(s.velocity_ned_m_s)
         q = tuple(s.quaternion_wxyz)
@@ -125,23 +151,37 @@ class Predictor:
         f_body = s.force_frd_n if s.wrench_time_us is not None else (0.0, 0.0, 0.0)
         m, g, lam_max = self.m, self.g, self.lam_max
         t0 = s.t_us
-        for i in range(steps):
-            sp = self._applied(t0 - (steps - i) * T_us)
-            if sp is None:
+        c = t0
+        end = t0 + tau_us
+        while c < end:
+            got = self._applied(c - tau_us)
+            if got is None:
                 return s                        # nothing known about this stretch
-            w_sp, thrust = sp
-            w_avg = ((w[0] + w_sp[0]) * 0.5, (w[1] + w_sp[1]) * 0.5, (w[2] + w_sp[2]) * 0.5)
+            (st, _sp, thrust, aim), nxt = got
+            seg_end = end if nxt is None else min(end, nxt + tau_us)
+            if seg_end <= c:                    # (two answers to one stamp) the next one
+                seg_end = min(end, c + T_us)
+            reach_us = st + tau_us + T_us - c   # until the aimed rate is reached
+            if 0 < reach_us < seg_end - c:
+                seg_end = c + reach_us          # then held there
+            h_us = seg_end - c
+            h = h_us * 1e-6
+            x = 1.0 if reach_us <= h_us else h_us / reach_us
+            w1 = (w[0] + (aim[0] - w[0]) * x, w[1] + (aim[1] - w[1]) * x,
+                  w[2] + (aim[2] - w[2]) * x)
+            w_avg = ((w[0] + w1[0]) * 0.5, (w[1] + w1[1]) * 0.5, (w[2] + w1[2]) * 0.5)
             lam = thrust * lam_max
             a0 = self._accel(q, lam, f_body, m, g)
-            q1 = _quat_exp_body(q, w_avg, T)
+            q1 = _quat_exp_body(q, w_avg, h)
             a1 = self._accel(q1, lam, f_body, m, g)
             for j in range(3):
                 a = 0.5 * (a0[j] + a1[j])
-                p[j] += v[j] * T + 0.5 * a * T * T
-                v[j] += a * T
-            q, w = q1, w_sp
+                p[j] += v[j] * h + 0.5 * a * h * h
+                v[j] += a * h
+            q, w = q1, w1
+            c = seg_end
         return type(s)(
-            t_us=t0 + steps * T_us, position_ned_m=tuple(p), velocity_ned_m_s=tuple(v),
+            t_us=end, position_ned_m=tuple(p), velocity_ned_m_s=tuple(v),
             quaternion_wxyz=q, body_rates_frd_rad_s=tuple(w), wrench_time_us=s.wrench_time_us,
             force_frd_n=s.force_frd_n, torque_frd_nm=s.torque_frd_nm, armed=s.armed,
             mode=s.mode, landed=s.landed)

@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["inversion_constants", "rate_inversion", "contact_torque", "thrust_mapping_factor",
-           "thrust_norm", "N_CONSTANTS"]
+__all__ = ["inversion_constants", "rate_inversion", "intended_rate", "contact_torque",
+           "thrust_mapping_factor", "thrust_norm", "N_CONSTANTS"]
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)   # PX4 RateControl::updateIntegral
 N_CONSTANTS = 23
@@ -80,6 +80,17 @@ def rate_inversion(k, od0, od1, od2, wd0, wd1, wd2, w0, w1, w2, tc0, tc1, tc2,
     s1, i1 = _axis(k, 1, J1 * a1 + g1 - tc1, a1, w1, i1, period_s)
     s2, i2 = _axis(k, 2, J2 * a2 + g2 - tc2, a2, w2, i2, period_s)
     return s0, s1, s2, i0, i1, i2, e0, e1, e2
+
+
+def intended_rate(k, od0, od1, od2, wd0, wd1, wd2, w0, w1, w2, e0, e1, e2, period_s):
+    """The body rate (FRD rad/s) the setpoint of `rate_inversion` aims at by the end of its hold:
+    w + a T with a of (A1) (e: int (omega_d - omega) dt after that call). This, not the sent
+    setpoint (a PID input that carries the contact torque and PX4's integrator), is what the
+    vehicle's rate does while PX4 holds it: offboard.predictor replays it."""
+    beta, beta_i = k[21], k[22]
+    return (w0 + (wd0 + beta * (od0 - w0) + beta_i * e0) * period_s,
+            w1 + (wd1 + beta * (od1 - w1) + beta_i * e1) * period_s,
+            w2 + (wd2 + beta * (od2 - w2) + beta_i * e2) * period_s)
 
 
 def _axis(k, ax, tau_nm, a, w, integ, period_s):
