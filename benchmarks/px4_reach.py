@@ -134,6 +134,9 @@ def main(argv=None) -> int:
             ("px4-100Hz", {}, ()),
             ("px4-50Hz", {"controller": {"telemetry_rate_hz": 50.0}}, ()),
             ("px4-100Hz-stock-gains", {"px4": STOCK_GAINS}, ()),
+            # PX4's default THR_MDL_FAC = 0 on motors of curve 0.3, MPC_THR_HOVER measured for it
+            ("px4-100Hz-THR_MDL_FAC-0", {"px4": {"THR_MDL_FAC": 0.0, "MPC_THR_HOVER": 0.4837}},
+             ()),
             ("paper-loop-250Hz", {"plant": {"rate_controller": "paper", "ekf_rate_hz": 250.0},
                                   "controller": {"telemetry_rate_hz": 250.0},
                                   "vehicle": {"max_thrust_n": 30.0}, "px4": {"MPC_THR_HOVER": 0.49}},

@@ -331,6 +331,7 @@ class OffboardCore:
         self.rinv_state = (0.0,) * 6   # the replica of PX4's rate integrator, int (w_d - w)
         self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
                                                  self.m * self.g / self.lam_max)
+        self.spread_g = PM.spread_constants(mission)   # the torque's spread over the motors
         self.T_us = int(round(1e6 * self.T))
         self.c = c
         self.task = t
@@ -491,6 +492,7 @@ class OffboardCore:
         self._nu = nu
         self._st = (None, 0.0, _NAN, None, None)   # law, f_d, f_h, q_l, q_d (hybrid sets it)
         self._intended = None                      # the inversion's aim (hybrid, PX4's loop)
+        self._torque_n = (0.0, 0.0, 0.0)           # ... and the normalised torque it asks for
 
         if not self.done and self.collision is not None:
             self._abort(out, s, self.collision)
@@ -522,7 +524,8 @@ class OffboardCore:
             lam = 0.0
         out.rates_sp_frd_rad_s = rates
         out.rates_intended_frd_rad_s = rates if self._intended is None else self._intended
-        out.thrust_norm = PM.thrust_norm(lam, self.lam_max, self.thrust_a) if self.px4_loop \
+        out.thrust_norm = PM.thrust_norm_spread(lam, self.lam_max, self.thrust_a, self.spread_g,
+                                                *self._torque_n) if self.px4_loop \
             else lam / self.lam_max
         out.done = self.done
         out.outcome = self.outcome
@@ -857,6 +860,7 @@ class OffboardCore:
             rates = (r[0], r[1], r[2])
             self.rinv_state = r[3:]
             self._intended = PM.intended_rate(self.rinv_k, *od, *wdot, *w, *r[6:9], self.T)
+            self._torque_n = PM.wanted_torque_n(self.rinv_k, *od, *wdot, *w, *tc, *r[6:9])
         else:
             rates = C.rate_setpoint(od, wdot, self.T)
         self._st = (self.law, self.f_d, f_h, dec.q_l, q_d)

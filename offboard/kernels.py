@@ -76,7 +76,8 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         K.force_ramp, K.unload_progress, K.unload_f_d, K.force_integral, K.carry_blend,
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
-        PM.rate_inversion, PM._axis, PM.intended_rate, PM.thrust_norm)
+        PM.rate_inversion, PM._axis, PM.intended_rate, PM.wanted_torque_n, PM.thrust_norm,
+        PM.thrust_norm_spread)
 
 
 def _layout(prefix: str, fields) -> int:
@@ -114,7 +115,7 @@ CP_SIZE = _layout("P_", (
     "CON", "COFF", "ONUS", "OFFUS", "STALEUS", "NU3", "EPS", "KAPPA", "YAWKP", "CDAMP",
     "PKP", "PKD", "ATT", "MAXRATE", "MAXTILT", "MAXNU", "APPTO_US", "APPTO_S", "FDUR_US",
     "RDUR_US", "LANDTO_US",
-    "PX4LOOP", ("RINV", 23), "THRA"))        # core.px4_loop, rinv_k (px4_model.N_CONSTANTS), thrust_a
+    "PX4LOOP", ("RINV", 23), "THRA", ("SPREAD", 6)))        # core.px4_loop, rinv_k (px4_model.N_CONSTANTS), thrust_a, spread_g
 
 # ---- OUT: the step's outputs (the /offboard/status numbers)
 OUT_SIZE = _layout("O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
@@ -137,6 +138,7 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         return 1
     intended = (0.0, 0.0, 0.0)                     # the inversion's aim (PX4's loop)
     has_intended = False
+    torque_n = (0.0, 0.0, 0.0)                     # ... and the normalised torque it asks for
     if not t > CS[C_T]:
         return 2                                   # duplicate sample: Python's
     ph = CS[C_PHASE]
@@ -300,6 +302,9 @@ def ctrl_step(CS, CP, WP, smp, OUT):
                                         wdot[0], wdot[1], wdot[2], w[0], w[1], w[2], r[6], r[7],
                                         r[8], CP[P_T])
             has_intended = True
+            torque_n = PM.wanted_torque_n(CP[P_RINV:P_RINV + PM.N_CONSTANTS], od[0], od[1],
+                                          od[2], wdot[0], wdot[1], wdot[2], w[0], w[1], w[2],
+                                          tc[0], tc[1], tc[2], r[6], r[7], r[8])
         else:
             rates = C.rate_setpoint(od, wdot, CP[P_T])
         st_fd = X[C_FD]
@@ -379,7 +384,11 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         intended = rates
     OUT[O_RI], OUT[O_RI + 1], OUT[O_RI + 2] = intended
     OUT[O_LAM] = lam
-    OUT[O_TN] = PM.thrust_norm(lam, lmax, CP[P_THRA]) if CP[P_PX4LOOP] != 0.0 else lam / lmax
+    if CP[P_PX4LOOP] != 0.0:
+        OUT[O_TN] = PM.thrust_norm_spread(lam, lmax, CP[P_THRA], CP[P_SPREAD:P_SPREAD + 6],
+                                          torque_n[0], torque_n[1], torque_n[2])
+    else:
+        OUT[O_TN] = lam / lmax
     OUT[O_LAW] = law
     OUT[O_FD] = st_fd if law == 2.0 else 0.0
     OUT[O_FH] = f_h
@@ -440,6 +449,7 @@ class CtrlAccel:
         P[P_PX4LOOP] = 1.0 if core.px4_loop else 0.0
         P[P_RINV:P_RINV + PM.N_CONSTANTS] = core.rinv_k
         P[P_THRA] = core.thrust_a
+        P[P_SPREAD:P_SPREAD + 6] = core.spread_g
         self.P = P
         self.S = np.zeros(CS_SIZE)
         self.WP = np.zeros((MAX_WAYPOINTS, 2))

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["inversion_constants", "rate_inversion", "intended_rate", "contact_torque",
-           "thrust_mapping_factor", "thrust_norm", "N_CONSTANTS"]
+__all__ = ["inversion_constants", "rate_inversion", "intended_rate", "wanted_torque_n",
+           "contact_torque", "thrust_mapping_factor", "thrust_norm", "spread_constants",
+           "thrust_norm_spread", "N_CONSTANTS"]
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)   # PX4 RateControl::updateIntegral
 N_CONSTANTS = 23
@@ -93,6 +94,20 @@ def intended_rate(k, od0, od1, od2, wd0, wd1, wd2, w0, w1, w2, e0, e1, e2, perio
             w2 + (wd2 + beta * (od2 - w2) + beta_i * e2) * period_s)
 
 
+def wanted_torque_n(k, od0, od1, od2, wd0, wd1, wd2, w0, w1, w2, tc0, tc1, tc2, e0, e1, e2):
+    """The normalised torque (A2) / tau_unit that the setpoint of `rate_inversion` asks PX4's PID
+    for (e: int (omega_d - omega) dt after that call): what the allocator will spread over the
+    motors (`thrust_norm_spread`)."""
+    J0, J1, J2 = k[18], k[19], k[20]
+    beta, beta_i = k[21], k[22]
+    a0 = wd0 + beta * (od0 - w0) + beta_i * e0
+    a1 = wd1 + beta * (od1 - w1) + beta_i * e1
+    a2 = wd2 + beta * (od2 - w2) + beta_i * e2
+    return ((J0 * a0 + w1 * J2 * w2 - w2 * J1 * w1 - tc0) / k[15],
+            (J1 * a1 + w2 * J0 * w0 - w0 * J2 * w2 - tc1) / k[16],
+            (J2 * a2 + w0 * J1 * w1 - w1 * J0 * w0 - tc2) / k[17])
+
+
 def _axis(k, ax, tau_nm, a, w, integ, period_s):
     """One axis of (A3)-(A4): (the setpoint, PX4's integrator after this period)."""
     kp, ki, kd, kff, lim, unit = k[ax], k[3 + ax], k[6 + ax], k[9 + ax], k[12 + ax], k[15 + ax]
@@ -124,3 +139,32 @@ def thrust_norm(lam_n, lam_max_n, a):
     disc = b * b + 4.0 * a * c
     u = (-b + math.sqrt(max(disc, 0.0))) / (2.0 * a)
     return max(0.0, min(1.0, u))
+
+
+N_SPREAD = 6
+"""spread_constants: G00, G11, G22, G01, G02, G12."""
+
+
+def spread_constants(mission) -> tuple:
+    """G = mean over the motors of m m^T, m a motor's row of PX4's normalised mix restricted to
+    roll, pitch, yaw (mission.airframe, the allocator's ActuatorEffectivenessRotors): a normalised
+    torque n moves the motors' thrust fractions by delta with mean(delta^2) = n^T G n."""
+    from mission import airframe
+
+    v = mission.vehicle
+    mix, _eff_n, _eff = airframe.allocation_matrices(
+        airframe.quad_x_rotors(v.arm_radius_m, v.rotor_km_m), v.max_thrust_n / 4.0)
+    m = mix[:, :3]
+    g = (m.T @ m) / m.shape[0]
+    return tuple(float(x) for x in (g[0, 0], g[1, 1], g[2, 2], g[0, 1], g[0, 2], g[1, 2]))
+
+
+def thrust_norm_spread(lam_n, lam_max_n, a, G, n0, n1, n2):
+    """`thrust_norm` when the allocator spreads the normalised torque n over the motors: with the
+    net curve c(u) = a u^2 + (1 - a) u per motor (u = U + delta), the collective is
+    lambda_max (a U^2 + (1 - a) U + a mean(delta^2)): a convex curve (a > 0, THR_MDL_FAC below
+    the motors' true curve) gives a mean(delta^2) more thrust under a torque, which is taken
+    off here (G: spread_constants; nothing changes when a = 0, a linearised curve)."""
+    msq = (G[0] * n0 * n0 + G[1] * n1 * n1 + G[2] * n2 * n2
+           + 2.0 * (G[3] * n0 * n1 + G[4] * n0 * n2 + G[5] * n1 * n2))
+    return thrust_norm(lam_n - a * msq * lam_max_n, lam_max_n, a)

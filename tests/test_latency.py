@@ -164,3 +164,26 @@ def test_under_px4_the_intended_rate_is_replayed_not_the_sent_setpoint():
     # the pitch the attitude picked up: the mean rate over 5 ms
     pitch = 2.0 * math.asin(p.quaternion_wxyz[2])
     assert pitch == pytest.approx(0.55 * 0.005, rel=1e-6)
+
+
+def test_the_thrust_mapping_takes_the_torque_spread_off_a_convex_curve():
+    """PX4's default THR_MDL_FAC = 0 on motors of curve 0.3 (issue 11's 0.13 m offset): the
+    thrust the mapping asks for, spread over the motors by PX4's mix with the torque, is the
+    lambda wanted."""
+    import numpy as np
+
+    from mission import airframe as AF
+    from offboard import px4_model as PM
+
+    v = BASE.vehicle
+    mix, _en, _e = AF.allocation_matrices(AF.quad_x_rotors(v.arm_radius_m, v.rotor_km_m),
+                                          v.max_thrust_n / 4.0)
+    G = PM.spread_constants(BASE)
+    a, lam_max, lam = 0.3, v.max_thrust_n, 16.0
+    n = (0.1, 0.5, -0.05)                        # normalised roll, pitch, yaw torque
+    U = PM.thrust_norm_spread(lam, lam_max, a, G, *n)
+    u = mix[:, :3] @ np.array(n) + U * mix[:, 3]
+    got = lam_max * float(np.mean(a * u * u + (1 - a) * u))
+    assert got == pytest.approx(lam, rel=1e-9)
+    assert PM.thrust_norm(lam, lam_max, a) > U            # the plain curve would give more
+    assert PM.thrust_norm_spread(lam, lam_max, 0.0, G, *n) == PM.thrust_norm(lam, lam_max, 0.0)

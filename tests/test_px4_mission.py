@@ -46,9 +46,10 @@ def test_at_50_hz_it_still_completes():
 def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     """PX4's default THR_MDL_FAC = 0 on motors whose true curve is 0.3: the thrust is no longer
     linear in the setpoint. With MPC_THR_HOVER measured for it the offboard maps lambda right and
-    completes; with the linear airframe's value it aborts. (What is left: the convex motors give
-    about 1 N more collective thrust under the differential the contact moment needs, which the
-    tangential law (k = 4 N/m) turns into a 0.13 m offset: docs/px4_control.md.)"""
+    completes; with the linear airframe's value it aborts. The convex motors give about 1 N more
+    collective thrust under the differential the contact moment needs (a 0.15 m offset up the
+    wall when ignored); the offboard takes the torque's spread over the motors off the thrust
+    (offboard.px4_model.thrust_norm_spread): docs/px4_control.md."""
     from mission import airframe as AF
     from offboard.px4_model import thrust_mapping_factor
     base = load_mission(default_mission_path())
@@ -58,8 +59,8 @@ def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     hover = AF.thrust_curve_inverse(frac, v.motor_thrust_curve)
     assert thrust_mapping_factor(hover, frac) == pytest.approx(v.motor_thrust_curve, abs=1e-6)
     m = base.replace("px4", THR_MDL_FAC=0.0, MPC_THR_HOVER=round(hover, 4))
-    outcome, force_pct, _ = _fly(m)
-    assert outcome == "completed" and force_pct <= 2.0
+    outcome, force_pct, tan_mm = _fly(m)
+    assert outcome == "completed" and force_pct <= 2.0 and tan_mm <= 10.0
     wrong = base.replace("px4", THR_MDL_FAC=0.0)            # MPC_THR_HOVER of the linear airframe
     outcome, _, _ = _fly(wrong)
     assert outcome.startswith("aborted")
