@@ -187,3 +187,33 @@ def test_the_thrust_mapping_takes_the_torque_spread_off_a_convex_curve():
     assert got == pytest.approx(lam, rel=1e-9)
     assert PM.thrust_norm(lam, lam_max, a) > U            # the plain curve would give more
     assert PM.thrust_norm_spread(lam, lam_max, 0.0, G, *n) == PM.thrust_norm(lam, lam_max, 0.0)
+
+
+def test_lockstep_with_2_ms_each_way_delivers_inside_the_period_and_completes(tmp_path):
+    """The default mission (PX4's rate loop, 100 Hz) over a link of 2 +- 1 ms each way, lockstep,
+    a shorter force phase: the setpoint latency the offboard measures (TIMESYNC, the arrival
+    time) is the link's round trip, inside the 10 ms period, not whole periods, and it
+    completes."""
+    import subprocess
+    import sys
+
+    from wirelog.log import read_log
+
+    text = default_mission_path().read_text().replace("force_duration_s = 12.0",
+                                                      "force_duration_s = 4.0")
+    assert "force_duration_s = 4.0" in text
+    m = tmp_path / "wall_2ms.toml"
+    m.write_text(text + "\n[link]\nlatency_s = 0.001\njitter_s = 0.002\nseed = 7\n")
+    log = tmp_path / "wall_2ms.mcap"
+    r = subprocess.run([sys.executable, "-m", "aerotool.cli", "fly", str(m), "--log", str(log),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    taus = [(x.message["tc1"] - x.message["ts1"]) // 1000
+            for x in read_log(log, topics=["/mavlink/out/TIMESYNC"])]
+    assert len(taus) > 20
+    assert taus[0] == 0                # the boot handshake is perfect (faults from the first step)
+    taus = taus[1:]
+    assert all(2000 <= t <= 6000 for t in taus), taus
+    assert len(set(taus)) > 5                          # jittered, not resolved to a grid
+    events = [x.message for x in read_log(log, topics=["/events"])]
+    assert any(e["name"] == "outcome" and e["message"] == "completed" for e in events)
