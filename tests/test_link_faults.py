@@ -88,7 +88,8 @@ CRASH_EVENTS = ("collision", "hard_landing")
 
 def _mission(tmp_path, name, link: str, edit=lambda text: text) -> Path:
     """The default mission (wall.toml has no [link] section) with a [link] section added."""
-    # the latency predictor models the paper's rate loop (offboard/predictor.py): these tests fly it
+    # these tests fly the paper's rate loop (delivery resolved to its control steps); PX4's loop
+    # with latency inside the period: tests/test_latency.py, docs/px4_control.md section 4
     text = paper_loop_text(edit(WALL.read_text())).replace('name = "wall"', f'name = "{name}"')
     p = tmp_path / f"{name}.toml"
     p.write_text(text + "\n[link]\n" + link + "\n")

@@ -104,7 +104,8 @@ class Link:
     # for the answers to the ODOMETRY samples it delivered for the coming period (one per sample
     # newer than every sample delivered before: the client answers those and drops older and
     # duplicated ones); when none was delivered it steps at once, and the vehicle flies the
-    # previous setpoint, as PX4 does.
+    # previous setpoint, as PX4 does. With the paper's loop (it acts at its control steps) all of
+    # it is resolved to the control period: sent, filed and delivered at the steps.
     def _link_now_us(self) -> int:
         """Simulated time now on the link: in real time the period's start plus the wall time
         since it (scaled by the speed); in lockstep the core's time."""
@@ -114,7 +115,9 @@ class Link:
         return t + max(0, int((time.monotonic() - self._t_wall) * self.speed * 1e6))
 
     def _flush_faulty(self, lk) -> None:
-        if self.in_lockstep:
+        if not self._intra_period:               # the paper's loop: at the control steps
+            t = until = self.core.t_us
+        elif self.in_lockstep:
             t = self.core.t_us
             until = t + self.period_us - 1       # what arrives before the coming period's end
         else:
@@ -139,7 +142,7 @@ class Link:
                 pass
             if tm is not None:
                 tm.bundle_wall_ns.append(time.monotonic_ns())
-                tm.bundle_t_us.append(t_del)
+                tm.bundle_t_us.append(t_del if self._intra_period else t)
                 tm.bundle_odometry_us.append(-1 if odo_us is None else odo_us)
             if odo_us is not None:
                 at[odo_us // 1000] = t_del
@@ -158,8 +161,8 @@ class Link:
         time now (lockstep: when the sample its setpoint answers was delivered). In lockstep
         its setpoints answering awaited samples count as answered now (they were sent now)."""
         aw = self._awaiting
-        lock = self.in_lockstep
-        t_sent = self.core.t_us if lock else self._link_now_us()
+        lock = self.in_lockstep and self._intra_period
+        t_sent = self.core.t_us if lock or not self._intra_period else self._link_now_us()
         for it in items:
             if type(it) is dict:
                 ms = it["time_boot_ms"]

@@ -162,8 +162,15 @@ class Receiver:
                 self._queue(lk, self.mod.MAVLink_ping_message(
                     msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
         elif mid == TIMESYNC:
-            if msg.tc1 == 0:             # tc1: when it arrived (the link's delivery time)
-                t = self._rx_t_us if self._rx_t_us is not None else self._link_now_us()
+            if msg.tc1 == 0:
+                # tc1: when a setpoint sent with it acts: PX4's loop, when it arrived (the link's
+                # delivery time); the paper's, at the control step it is handled in
+                if not self._intra_period:
+                    t = self.core.t_us
+                elif self._rx_t_us is not None:
+                    t = self._rx_t_us
+                else:
+                    t = self._link_now_us()
                 self._queue(lk, self.mod.MAVLink_timesync_message(t * 1000, msg.ts1))
         elif mid == PARAM_REQUEST_LIST:
             self._on_param_list(lk)

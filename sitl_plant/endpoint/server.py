@@ -255,7 +255,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
             else:
                 next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
                 timeout = next_wall - now
-                if self._faults_on:          # wake for the next datagram the link delivers
+                if self._faults_on and self._intra_period:   # wake for the next datagram
                     nd = self.api.faults_down.next_due_us()
                     if nd is not None:
                         timeout = min(timeout, self._t_wall + (nd - core.t_us) * 1e-6 /
@@ -322,7 +322,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
                 else:
                     self._step()
                 continue
-            if self._faults_on:
+            if self._faults_on and self._intra_period:
                 nd = self.api.faults_down.next_due_us()
                 if nd is not None and nd <= self._link_now_us():
                     self._flush_faulty(self.api)     # delivered now, between the steps
