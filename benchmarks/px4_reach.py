@@ -3,12 +3,13 @@
 Flies `aerotool fly` (two processes, MAVLink over UDP) on variants of mission/wall.toml and reads
 each log: outcome, true-force RMS (the contact force along the surface normal from /truth, against
 f_d, after the ramp) and the sensor's, tangential RMS |q_l - q_d| (force phase, after the ramp),
-max tilt. Variants: PX4 rate loop at 100 Hz and 50 Hz ODOMETRY in lockstep; in real time (speed
-1) with 2 ms +- 1 ms latency each way; PX4's stock rate gains; the paper's rate loop for
-comparison; and, with --paper, every mission of mission/paper/ with its rate loop switched to
-PX4's (docs/paper.md's PX4 column).
+max tilt. Variants: PX4 rate loop at 100 Hz and 50 Hz ODOMETRY in lockstep; PX4's stock rate
+gains; THR_MDL_FAC 0 on motors of curve 0.3; the paper's rate loop for comparison; in real time
+(speed 1) with no added latency, 2 ms +- 1 ms and 5 ms +- 1 ms each way, and lockstep with
+2 +- 1 ms (docs/px4_control.md 3-4); with --paper, every mission of mission/paper/ with its rate
+loop switched to PX4's (docs/paper.md's PX4 column). Real-time rows depend on the machine's load.
 
-    python benchmarks/px4_reach.py [--quick] [--paper] [--json FILE]
+    python benchmarks/px4_reach.py [--quick] [--paper] [--only NAME ...] [--json FILE]
 
 Numbers, not a test: tests/test_px4_mission.py flies the short versions in CI.
 """
