@@ -3,12 +3,13 @@
 Flies `aerotool fly` (two processes, MAVLink over UDP) on variants of mission/wall.toml and reads
 each log: outcome, true-force RMS (the contact force along the surface normal from /truth, against
 f_d, after the ramp) and the sensor's, tangential RMS |q_l - q_d| (force phase, after the ramp),
-max tilt. Variants: PX4 rate loop at 100 Hz and 50 Hz ODOMETRY in lockstep; in real time (speed
-1) with 2 ms +- 1 ms latency each way; PX4's stock rate gains; the paper's rate loop for
-comparison; and, with --paper, every mission of mission/paper/ with its rate loop switched to
-PX4's (docs/paper.md's PX4 column).
+max tilt. Variants: PX4 rate loop at 100 Hz and 50 Hz ODOMETRY in lockstep; PX4's stock rate
+gains; THR_MDL_FAC 0 on motors of curve 0.3; the paper's rate loop for comparison; in real time
+(speed 1) with no added latency, 2 ms +- 1 ms and 5 ms +- 1 ms each way, and lockstep with
+2 +- 1 ms (docs/px4_control.md 3-4); with --paper, every mission of mission/paper/ with its rate
+loop switched to PX4's (docs/paper.md's PX4 column). Real-time rows depend on the machine's load.
 
-    python benchmarks/px4_reach.py [--quick] [--paper] [--json FILE]
+    python benchmarks/px4_reach.py [--quick] [--paper] [--only NAME ...] [--json FILE]
 
 Numbers, not a test: tests/test_px4_mission.py flies the short versions in CI.
 """
@@ -123,6 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="lockstep variants only")
     ap.add_argument("--paper", action="store_true", help="also the missions of mission/paper/")
     ap.add_argument("--json", help="write the rows here")
+    ap.add_argument("--only", nargs="+", metavar="NAME",
+                    help="fly only these variants (by name; see the rows of a full run)")
     a = ap.parse_args(argv)
     wall = ROOT / "mission" / "wall.toml"
     rows = []
@@ -132,15 +135,28 @@ def main(argv=None) -> int:
             ("px4-100Hz", {}, ()),
             ("px4-50Hz", {"controller": {"telemetry_rate_hz": 50.0}}, ()),
             ("px4-100Hz-stock-gains", {"px4": STOCK_GAINS}, ()),
+            # PX4's default THR_MDL_FAC = 0 on motors of curve 0.3, MPC_THR_HOVER measured for it
+            ("px4-100Hz-THR_MDL_FAC-0", {"px4": {"THR_MDL_FAC": 0.0, "MPC_THR_HOVER": 0.4837}},
+             ()),
             ("paper-loop-250Hz", {"plant": {"rate_controller": "paper", "ekf_rate_hz": 250.0},
                                   "controller": {"telemetry_rate_hz": 250.0},
                                   "vehicle": {"max_thrust_n": 30.0}, "px4": {"MPC_THR_HOVER": 0.49}},
              ()),
         ]
         if not a.quick:
-            variants.append(("px4-100Hz-realtime-2+-1ms",
-                             {"link": {"latency_s": 0.001, "jitter_s": 0.002, "seed": 7}},
-                             ("--realtime", "--speed", "1")))
+            rt = ("--realtime", "--speed", "1")
+            variants += [
+                ("px4-100Hz-realtime-0ms", {}, rt),
+                # latency L + U(0, J) each way: 2 +- 1 ms is L 1 ms, J 2 ms; 5 +- 1 ms is 4 + 2
+                ("px4-100Hz-realtime-2+-1ms",
+                 {"link": {"latency_s": 0.001, "jitter_s": 0.002, "seed": 7}}, rt),
+                ("px4-100Hz-realtime-5+-1ms",
+                 {"link": {"latency_s": 0.004, "jitter_s": 0.002, "seed": 7}}, rt),
+                ("px4-100Hz-lockstep-2+-1ms",
+                 {"link": {"latency_s": 0.001, "jitter_s": 0.002, "seed": 7}}, ()),
+            ]
+        if a.only:
+            variants = [v for v in variants if v[0] in a.only]
         for name, sections, extra in variants:
             rows.append(fly(mission_text(wall, sections), d, name, extra))
             print(json.dumps(rows[-1]), flush=True)

@@ -179,8 +179,15 @@ class Receiver:
                     msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
         elif mid == TIMESYNC:
             if msg.tc1 == 0:
-                self._queue(lk, self.mod.MAVLink_timesync_message(self.core.t_us * 1000,
-                                                                  msg.ts1))
+                # tc1: when a setpoint sent with it acts: PX4's loop, when it arrived (the link's
+                # delivery time); the paper's, at the control step it is handled in
+                if not self._intra_period:
+                    t = self.core.t_us
+                elif self._rx_t_us is not None:
+                    t = self._rx_t_us
+                else:
+                    t = self._link_now_us()
+                self._queue(lk, self.mod.MAVLink_timesync_message(t * 1000, msg.ts1))
         elif mid == PARAM_REQUEST_LIST:
             self._on_param_list(lk, msg)
         elif mid == PARAM_REQUEST_READ:
@@ -199,8 +206,9 @@ class Receiver:
             self.counters["setpoints_bad_type_mask"] += 1
             return
         core = self.core
-        if self._faults_on:          # delivered by the faulty link: applied, as PX4 does
-            core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+        if self._faults_on:          # delivered by the faulty link: applied, as PX4 does, from
+            #                          its delivery time on (Link._deliver_up)
+            core.setpoint(roll, pitch, yaw, thrust, time_boot_ms, self._rx_t_us)
             return
         if self.lockstep:
             expected = core.t_us // 1000
@@ -218,7 +226,9 @@ class Receiver:
                     self._emit(Event(core.t_us, SEV_INFO, "lockstep: setpoints are back, "
                                      "lockstep resumed", "lockstep"))
                 return
-        core.setpoint(roll, pitch, yaw, thrust, time_boot_ms)
+        # real time: it acts from when it arrived, inside the period the plant simulates next
+        core.setpoint(roll, pitch, yaw, thrust, time_boot_ms,
+                      self._link_now_us() if self._intra_period else None)
 
     # ------------------------------------------------------------------ PX4's other setpoints
     def _setpoint_dropped(self, name: str, why: str) -> None:
