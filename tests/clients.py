@@ -117,13 +117,24 @@ def run_mavsdk3(script: str, plant: Plant, timeout_s: float = 90.0, **fmt) -> st
         text = text.replace("{" + key + "}", str(value))
     path.write_text(text)
     env = dict(os.environ, PYTHONPATH=str(target), PYTHONUNBUFFERED="1")
+    # its own session: on a timeout the whole group goes, the script's mavsdk_server with it (a
+    # leftover server keeps its UDP port and the next client's "Address in use")
+    proc = subprocess.Popen([sys.executable, str(path)], cwd=plant.dir, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     try:
-        r = subprocess.run([sys.executable, str(path)], cwd=plant.dir, env=env,
-                           capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired as e:
-        raise AssertionError(f"client script overran {timeout_s:g} s:\n{e.stdout}\n{e.stderr}")
-    assert r.returncode == 0, f"client script exited {r.returncode}:\n{r.stdout}\n{r.stderr}"
-    return r.stdout
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        raise AssertionError(f"client script overran {timeout_s:g} s:\n{out}\n{err}")
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)     # a server the script left behind
+        except ProcessLookupError:
+            pass
+    assert proc.returncode == 0, f"client script exited {proc.returncode}:\n{out}\n{err}"
+    return out
 
 
 
