@@ -80,7 +80,8 @@ FORCE_ARM_MAGIC = 21196
 """param2 of COMPONENT_ARM_DISARM that forces arming/disarming (skips the checks)."""
 
 MODE_LABELS = {"POSCTL": "Position", "TAKEOFF": "Takeoff", "HOLD": "Hold", "LAND": "Land",
-               "OFFBOARD": "Offboard"}
+               "MISSION": "Mission", "RTL": "Return", "OFFBOARD": "Offboard"}
+NAV_MODES = ("MISSION", "RTL")          # flown by the navigator (sitl_plant.navigator)
 
 ESTIMATE_VALID_AFTER_US = 1_000_000      # EKF convergence after boot
 COM_DISARM_LAND_US = 2_000_000           # auto-disarm this long after landing
@@ -174,6 +175,8 @@ class Autopilot:
         self.land_speed = p.land_speed_m_s
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
         self.failsafe_mode = "LAND" if p.failsafe_action == "land" else "HOLD"
+        self.nav = None                 # the navigator (AUTO.MISSION / RTL / goto), set by the owner
+        self.takeoff_goal_z_ned_m = None  # NAV_TAKEOFF's altitude (None: takeoff_altitude_m)
         RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
                          "px4": K.RATE_PX4}[self.controller]
         if self.controller == "px4":
@@ -262,6 +265,8 @@ class Autopilot:
             return LANDED_STATE_ON_GROUND
         if self.mode == "LAND" and self.armed:
             return LANDED_STATE_LANDING
+        if self.mode in NAV_MODES and self.armed and self.nav is not None and self.nav.landing:
+            return LANDED_STATE_LANDING
         if self.mode == "TAKEOFF" and self.armed:
             return LANDED_STATE_TAKEOFF
         return LANDED_STATE_IN_AIR
@@ -334,6 +339,10 @@ class Autopilot:
             text = "Offboard denied: no setpoint stream (2 Hz, 1 s)"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text
+        if name == "MISSION" and name != self.mode and (self.nav is None or not self.nav.valid):
+            text = "Mode change denied: no valid mission"
+            self._event(SEV_CRITICAL, "mode", text)
+            return MAV_RESULT_TEMPORARILY_REJECTED, text
         if name == self.mode and not self.failsafe:
             return MAV_RESULT_ACCEPTED, None
         self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO)
@@ -345,6 +354,8 @@ class Autopilot:
         self.retreat = None
         self.takeoff = None
         self._entry_pending = True
+        if self.nav is not None:
+            self.nav.deactivate()
         if name == "OFFBOARD":
             self.offboard_fresh = True
             if self.sp_pending is None and self.sp_latest is not None:
@@ -411,6 +422,9 @@ class Autopilot:
         self.sp_pending = None
         if self.mode == "TAKEOFF":
             self._fly_takeoff(t_us, est)
+        elif self.nav is not None and (self.mode in NAV_MODES or (
+                self.mode == "HOLD" and self.nav.mode == "LOITER" and self.retreat is None)):
+            self._fly_nav(t_us, est)
         elif self.mode == "LAND":
             self._fly_land(t_us, est)
         else:  # HOLD, POSCTL (no RC: holds like Hold)
@@ -444,8 +458,12 @@ class Autopilot:
         self.touchdown_us = None
         if self.mode == "TAKEOFF":
             z0 = float(pos[2])
-            goal = min(self.takeoff_z_ned_m, z0)
+            goal_z = self.takeoff_z_ned_m if self.takeoff_goal_z_ned_m is None \
+                else self.takeoff_goal_z_ned_m
+            goal = min(goal_z, z0)
             self.takeoff = (t_us, z0, goal)
+        if self.mode in NAV_MODES and self.nav is not None:
+            self.nav.activate(self.mode, t_us, est, self.landed)
 
     def _reset_rate_loop(self) -> None:
         self.pid_int = [0.0, 0.0, 0.0]
@@ -555,6 +573,56 @@ class Autopilot:
             self.thrust_n *= frac
             return
         self._position_control(est, self.target_pos, (0.0, 0.0, self.land_speed), True)
+
+    def _fly_nav(self, t_us: int, est) -> None:
+        """AUTO.MISSION / AUTO.RTL / a repositioned Hold: the navigator's setpoint."""
+        nav = self.nav
+        sp = nav.update(t_us, est, self.landed)
+        for sev, text in nav.events:
+            self._event(sev, "navigator", text)
+        nav.events.clear()
+        if nav.request_mode is not None and nav.request_mode != self.mode:
+            mode = nav.request_mode
+            nav.request_mode = None
+            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
+            self._init_mode(t_us, est)
+            sp = nav.update(t_us, est, self.landed)
+        if self.landed and not nav.landing and not self._climbing(sp, est):
+            self._idle()
+            return
+        self._fly_setpoint(t_us, est, sp)
+
+    @staticmethod
+    def _climbing(sp, est) -> bool:
+        """Whether a setpoint asks a landed vehicle to go up (a take-off)."""
+        pz, vz = sp.position_ned_m[2], sp.velocity_ned_m_s[2]
+        return (math.isfinite(pz) and pz < est[0][2] - 0.05) or (math.isfinite(vz) and vz < 0.0)
+
+    def _fly_setpoint(self, t_us: int, est, sp) -> None:
+        """The adapter from PX4's trajectory_setpoint (sitl_plant.setpoint, NaN = unset) to the
+        plant's position controller: unset position components hold the estimate (no position
+        error), unset velocities / accelerations are 0, z position unset = z velocity control;
+        a landed vehicle descending spools down like Land. PX4's PositionControl replaces the
+        controller behind this one call."""
+        pos = est[0]
+        p, v, a = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
+        if math.isfinite(sp.yaw_rad):
+            self.target_yaw = sp.yaw_rad
+        z_vel_only = not math.isfinite(p[2])
+        p_t = tuple(float(p[i]) if math.isfinite(p[i]) else float(pos[i]) for i in range(3))
+        v_t = tuple(float(c) if math.isfinite(c) else 0.0 for c in v)
+        a_ff = tuple(float(c) if math.isfinite(c) else 0.0 for c in a)
+        if z_vel_only and v_t[2] > 0.0 and self.landed:
+            if self.touchdown_us is None:
+                self.touchdown_us = t_us
+            frac = 1.0 - (t_us - self.touchdown_us) * 1e-6 / LAND_SPOOLDOWN_S
+            if frac <= 0.0:
+                self._idle()
+                return
+            self._position_control(est, p_t, v_t, True, a_ff)
+            self.thrust_n *= frac
+            return
+        self._position_control(est, p_t, v_t, z_vel_only, a_ff)
 
     # ------------------------------------------------------------------ position controller
     def _position_control(self, est, p_t, v_t, z_velocity_only: bool,

@@ -27,19 +27,26 @@ from wirelog import px4
 from . import jit
 from . import kernels as K
 from .autopilot import (
-    FORCE_ARM_MAGIC, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_INFO, SEV_WARNING,
-    Autopilot,
+    FORCE_ARM_MAGIC, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL,
+    SEV_INFO, SEV_WARNING, Autopilot,
 )
+from .navigator import NavParams, Navigator, default_projection
 
 __all__ = ["PlantCore", "Telemetry", "Event", "MAX_SETPOINT_RATE_RAD_S"]
 
 MAX_SETPOINT_RATE_RAD_S = 100.0
 """A SET_ATTITUDE_TARGET body rate above this is absurd and the setpoint is rejected."""
 
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_REPOSITION = 192
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
+_RELATIVE_ALT_FRAMES = (3, 6)           # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
 
 _PHYSICS_EVENT_SEVERITY = {"collision": SEV_CRITICAL, "hard_landing": SEV_CRITICAL,
                            "contact": SEV_INFO, "contact_lost": SEV_INFO,
@@ -144,6 +151,9 @@ class PlantCore:
         physics.reset(self.home_ned_m, quat)
         self._drain_physics()
         ap = self.autopilot
+        self.navigator = Navigator(NavParams.of_mission(mission), default_projection(mission),
+                                   self.home_ned_m)
+        ap.nav = self.navigator
         self._observe()
         if p.start == "hover":
             ap.armed = True
@@ -298,13 +308,16 @@ class PlantCore:
                                    float(yaw_rate), float(thrust_norm))
         return True
 
-    def command(self, command_id: int, params) -> tuple[int, str | None]:
+    def command(self, command_id: int, params, frame: int | None = None) -> tuple[int, str | None]:
         """A COMMAND_LONG / COMMAND_INT the autopilot itself answers -> (MAV_RESULT, text or None).
 
         400 COMPONENT_ARM_DISARM (p1 1/0, p2 21196 forces), 176 DO_SET_MODE (p1 base mode with the
-        custom bit, p2 main, p3 sub), 21 NAV_LAND, 22 NAV_TAKEOFF. Anything else: UNSUPPORTED (the
-        endpoint answers the link-level commands 511/512/520 itself). A rejection's text is also
-        in the events (sent once as STATUSTEXT)."""
+        custom bit, p2 main, p3 sub), 21 NAV_LAND, 22 NAV_TAKEOFF (p7 altitude AMSL, NaN:
+        MIS_TAKEOFF_ALT), 20 NAV_RETURN_TO_LAUNCH, 300 MISSION_START (p1 first item; arms),
+        192 DO_REPOSITION (p2 bit 0 change mode, p4 yaw rad, p5/p6 lat/lon deg, p7 altitude AMSL,
+        or above home with a relative-altitude COMMAND_INT `frame`), 224 DO_SET_MISSION_CURRENT.
+        Anything else: UNSUPPORTED (the endpoint answers the link-level commands 511/512/520
+        itself). A rejection's text is also in the events (sent once as STATUSTEXT)."""
         ap = self.autopilot
         p = list(params) + [0.0] * (7 - len(params))
         self.counters["commands"] += 1
@@ -325,10 +338,82 @@ class PlantCore:
             if command_id == MAV_CMD_NAV_LAND:
                 return ap.set_mode(self.t_us, "LAND")
             if command_id == MAV_CMD_NAV_TAKEOFF:
-                return ap.set_mode(self.t_us, "TAKEOFF")
+                return self._takeoff(p[6])
+            if command_id == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                return ap.set_mode(self.t_us, "RTL")
+            if command_id == MAV_CMD_MISSION_START:
+                return self._mission_start(p[0])
+            if command_id == MAV_CMD_DO_REPOSITION:
+                return self._reposition(p, frame)
+            if command_id == MAV_CMD_DO_SET_MISSION_CURRENT:
+                ok = _finite(p[0]) and self.navigator.set_current(int(p[0]))
+                return (MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED), None
             return MAV_RESULT_UNSUPPORTED, None
         finally:
             self._pull_autopilot_events()
+
+    def _takeoff(self, alt_amsl_m: float):
+        """NAV_TAKEOFF (commander -> AUTO.TAKEOFF; navigator Takeoff::set_takeoff_position): a
+        finite param7 is the altitude AMSL, raised to MIS_TAKEOFF_ALT above the ground if lower;
+        NaN takes MIS_TAKEOFF_ALT."""
+        ap, nav = self.autopilot, self.navigator
+        ap.takeoff_goal_z_ned_m = None
+        if _finite(alt_amsl_m):
+            z = nav.projection.to_ned(0.0, 0.0, alt_amsl_m)[2]     # z = origin alt - alt
+            z_min = ap.takeoff_z_ned_m
+            if z > z_min:
+                if z > z_min + 0.1:
+                    ap._event(SEV_CRITICAL, "mode", f"Using minimum takeoff altitude: "
+                                                    f"{nav.params.MIS_TAKEOFF_ALT:.2f} m")
+                z = z_min
+            ap.takeoff_goal_z_ned_m = z
+        return ap.set_mode(self.t_us, "TAKEOFF")
+
+    def _mission_start(self, first: float):
+        """MISSION_START (commander): DENIED without a valid mission or with a first item out of
+        range; else AUTO.MISSION and arm."""
+        ap, nav = self.autopilot, self.navigator
+        if not nav.valid:
+            text = "Mission start denied! No valid mission"
+            ap._event(SEV_CRITICAL, "mode", text)
+            return MAV_RESULT_DENIED, text
+        if not (_finite(first) and -1 <= first < len(nav.items)):
+            return MAV_RESULT_DENIED, None
+        if first >= 0:
+            nav.set_current(int(first))
+        result, text = ap.set_mode(self.t_us, "MISSION")
+        if result != MAV_RESULT_ACCEPTED:
+            return result, text
+        if not ap.armed:
+            result, text = ap.arm(self.t_us)
+            if result != MAV_RESULT_ACCEPTED:
+                ap._event(SEV_CRITICAL, "mode", "Mission start denied")
+                return MAV_RESULT_DENIED, text
+        return MAV_RESULT_ACCEPTED, None
+
+    def _reposition(self, p, frame):
+        """DO_REPOSITION (commander: AUTO.LOITER when p2 has the change-mode bit and no other,
+        else UNSUPPORTED; navigator: the new target, unset components from the vehicle's)."""
+        ap, nav = self.autopilot, self.navigator
+        flags = int(p[1]) if _finite(p[1]) else 0
+        if not flags & MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or flags & ~1:
+            return MAV_RESULT_UNSUPPORTED, None
+        result, text = ap.set_mode(self.t_us, "HOLD")
+        if result != MAV_RESULT_ACCEPTED or not ap.armed:
+            return result, text
+        pos = self.estimate[0]
+        n, e, z = float(pos[0]), float(pos[1]), float(pos[2])
+        if _finite(p[4]) and _finite(p[5]):
+            n, e, _ = nav.projection.to_ned(p[4], p[5], 0.0)
+        if _finite(p[6]):
+            if frame in _RELATIVE_ALT_FRAMES:
+                z = self.home_ned_m[2] - p[6]
+            else:
+                z = nav.projection.to_ned(0.0, 0.0, p[6])[2]
+        yaw = float(p[3]) if _finite(p[3]) else math.nan
+        nav.activate("LOITER", self.t_us, self.estimate, ap.landed, target=(n, e, z),
+                     yaw_rad=yaw)
+        return MAV_RESULT_ACCEPTED, None
 
     # ------------------------------------------------------------------ outputs
     def drain_events(self) -> list[Event]:

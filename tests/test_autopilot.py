@@ -388,7 +388,8 @@ def test_core_tracks_ramped_rates_with_the_real_physics():
 def test_unknown_command_and_mode_are_unsupported():
     core = hover_core()
     assert core.command(31000, (0.0,)) == (MAV_RESULT_UNSUPPORTED, None)
-    assert core.command(SET_MODE, (1.0, 4.0, 4.0))[0] == MAV_RESULT_UNSUPPORTED   # AUTO.MISSION
+    assert core.command(SET_MODE, (1.0, 4.0, 8.0))[0] == MAV_RESULT_UNSUPPORTED   # AUTO.FOLLOW
+    assert core.command(SET_MODE, (1.0, 5.0, 0.0))[0] == MAV_RESULT_UNSUPPORTED   # ACRO
     assert core.command(SET_MODE, (0.0, 4.0, 3.0))[0] == MAV_RESULT_UNSUPPORTED   # no custom bit
 
 

@@ -30,6 +30,8 @@ MODES = {
     "TAKEOFF": (4, 2),
     "HOLD": (4, 3),
     "LAND": (4, 6),
+    "MISSION": (4, 4),
+    "RTL": (4, 5),
     "OFFBOARD": (6, 0),
 }
 

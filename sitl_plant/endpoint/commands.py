@@ -24,9 +24,14 @@ class Commands:
     def _on_command(self, lk, msg) -> None:
         self.counters["commands_in"] += 1
         cmd = msg.command
+        frame = None
         if msg.get_msgId() == COMMAND_INT:
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
-                      msg.z)
+            frame = msg.frame
+            x, y = float(msg.x), float(msg.y)
+            if frame in _GLOBAL_FRAMES:    # lat / lon in degE7 (INT32_MAX: unset, as PX4 reads it)
+                x = math.nan if msg.x == _INT32_MAX else msg.x * 1e-7
+                y = math.nan if msg.y == _INT32_MAX else msg.y * 1e-7
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z)
         else:
             params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                       msg.param7)
@@ -60,7 +65,7 @@ class Commands:
             result = MAV_RESULT_ACCEPTED
         else:
             seq = self.core.state_seq
-            result, _text = self.core.command(cmd, params)
+            result, _text = self.core.command(cmd, params, frame)
             for ev in self.core.drain_events():
                 self._emit(ev)
             if self.core.state_seq != seq:   # the very next HEARTBEAT shows the change
@@ -75,6 +80,8 @@ class Commands:
 
 
 MAV_RESULT_FAILED = 4
+_GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)   # MAV_FRAME_GLOBAL(_INT), _RELATIVE_ALT(_INT), _TERRAIN_ALT(_INT)
+_INT32_MAX = 2 ** 31 - 1
 
 
 def _finite(x) -> bool:

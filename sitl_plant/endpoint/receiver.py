@@ -1,7 +1,7 @@
 """The plant's receiving side (PX4's mavlink_receiver): each datagram parsed on its own, the
 lockstep hot path (SET_ATTITUDE_TARGET decoded by wirelog.fastlink), the rest and every odd case
 (garbage, truncation, signing, MAVLink 1) by pymavlink; per-message handlers (setpoints, commands,
-parameters, PING, TIMESYNC, mission count); the setpoint's lockstep rules. The type-mask rule is
+parameters, PING, TIMESYNC; the mission protocol in missions.py); the setpoint's lockstep rules. The type-mask rule is
 wirelog.wire's. Contract: ../shared/design/WIRE.md.
 """
 
@@ -15,9 +15,10 @@ from wirelog.fastlink import plain_dict, split
 from ..autopilot import SEV_INFO
 from ..core import Event
 from .ids import (
-    COMMAND_INT, COMMAND_LONG, HEARTBEAT, MISSION_REQUEST_LIST, PARAM_REQUEST_LIST,
-    PARAM_REQUEST_READ, PARAM_SET, PING, SET_ATTITUDE_TARGET, TIMESYNC,
+    COMMAND_INT, COMMAND_LONG, HEARTBEAT, PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET,
+    PING, SET_ATTITUDE_TARGET, TIMESYNC,
 )
+from .missions import MISSION_MESSAGES
 
 
 def _parse_one(mav, data) -> tuple:
@@ -171,10 +172,8 @@ class Receiver:
             self._on_param_read(lk, msg)
         elif mid == PARAM_SET:
             self._on_param_read(lk, msg, by_name=True)   # read-only: echo the current value
-        elif mid == MISSION_REQUEST_LIST:
-            self._queue(lk, self.mod.MAVLink_mission_count_message(
-                msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                getattr(msg, "mission_type", 0)))
+        elif mid in MISSION_MESSAGES:
+            self._on_mission(lk, msg)                   # missions.py
 
     def _on_setpoint_values(self, mask: int, time_boot_ms: int, roll: float, pitch: float,
                             yaw: float, thrust: float) -> None:

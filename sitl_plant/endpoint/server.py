@@ -21,6 +21,7 @@ from ..watchdog import check as watchdog_check, run_limit_us
 from .commands import Commands
 from .ids import HEARTBEAT, ODOMETRY, TOOL_WRENCH
 from .link import BindError, Link, _Link
+from .missions import Missions
 from .parameters import Parameters, params_table
 from .receiver import Receiver
 from .streams import (
@@ -35,7 +36,7 @@ REALTIME_MAX_LAG_S = 0.25    # real time: further behind than this, re-anchor in
 REPLY_HOLD_MAX_S = 0.02      # real time: replies wait for the next bundle only this long (wall)
 
 
-class PlantServer(Receiver, Commands, Parameters, Streams, Link):
+class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
     """The plant process's main object: `PlantServer(mission, ...).run()` until `stop()`.
 
     Args: instance (port offset), lockstep (else real time), speed (real-time factor), seed
@@ -348,6 +349,7 @@ class PlantServer(Receiver, Commands, Parameters, Streams, Link):
         if why is not None:              # diverged or past the run limit: say so, stop
             self._emit(Event(core.t_us, SEV_CRITICAL, why[1], why[0]))
             self.watchdog, self._stop = why[1], True
+        self._mission_tick()                 # MISSION_CURRENT / _ITEM_REACHED, transfer timeouts
         self._publish()
         if self._faults_on:
             self._flush_faulty(self.api)     # what is due now, even when nothing new was queued
