@@ -41,8 +41,8 @@ What PX4 does, and what this module does in our own Python:
 The output is a `sitl_plant.setpoint.TrajectorySetpoint` (PX4 trajectory_setpoint, NaN = unset);
 landing descends with z position unset and a z velocity (MPC_LAND_SPEED).
 
-Geodesy goes through a projection object with `to_ned(lat_deg, lon_deg, alt_amsl_m)` and
-`to_global(ned_m)` (mission.geo.MapProjection); `default_projection(mission)` picks it.
+Geodesy: mission.geo's MapProjection about the mission's [origin] (`default_projection`), any
+object with `to_ned(lat_deg, lon_deg, alt_amsl_m)` and `to_global(ned_m)` will do.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ from .setpoint import NAN, TrajectorySetpoint
 
 __all__ = [
     "Navigator", "NavParams", "MissionItem", "PositionSmoothing", "check_item", "mission_crc32",
-    "max_speed_from_distance", "max_speed_in_waypoint", "default_projection",
+    "max_speed_from_distance", "max_speed_in_waypoint", "default_projection", "rtl_altitudes",
     "MAV_MISSION_ACCEPTED", "MAV_MISSION_ERROR", "MAV_MISSION_UNSUPPORTED_FRAME",
     "MAV_MISSION_UNSUPPORTED", "MAV_MISSION_NO_SPACE", "MAV_MISSION_INVALID",
     "MAV_MISSION_INVALID_PARAM1", "MAV_MISSION_OPERATION_CANCELLED",
@@ -344,47 +344,29 @@ class _Leg(NamedTuple):
     stop: bool = True            # stop at the target (else fly through toward the next)
 
 
-class _SitlHomeProjection:
-    """Stand-in for mission.geo.MapProjection about PX4 SITL's default home (the same azimuthal
-    equidistant projection, R = 6371 km), used only when mission.geo is not there."""
-    R = 6371000.0
-
-    def __init__(self, lat0=47.397742, lon0=8.545594, alt0=488.0):
-        self.lat0, self.lon0, self.alt0 = lat0, lon0, alt0
-        self._la0, self._lo0 = math.radians(lat0), math.radians(lon0)
-
-    def to_ned(self, lat_deg, lon_deg, alt_amsl_m):
-        la, lo = math.radians(lat_deg), math.radians(lon_deg)
-        s0, c0 = math.sin(self._la0), math.cos(self._la0)
-        sl, cl, cd = math.sin(la), math.cos(la), math.cos(lo - self._lo0)
-        c = math.acos(min(1.0, max(-1.0, s0 * sl + c0 * cl * cd)))
-        k = c / math.sin(c) if c > 0.0 else 1.0
-        return (k * (c0 * sl - s0 * cl * cd) * self.R, k * cl * math.sin(lo - self._lo0) * self.R,
-                self.alt0 - alt_amsl_m)
-
-    def to_global(self, ned_m):
-        x, y = ned_m[0] / self.R, ned_m[1] / self.R
-        c = math.hypot(x, y)
-        if c == 0.0:
-            return self.lat0, self.lon0, self.alt0 - ned_m[2]
-        s0, c0 = math.sin(self._la0), math.cos(self._la0)
-        sc, cc = math.sin(c), math.cos(c)
-        lat = math.asin(min(1.0, max(-1.0, cc * s0 + x * sc * c0 / c)))
-        lon = self._lo0 + math.atan2(y * sc, c * c0 * cc - x * s0 * sc)
-        return math.degrees(lat), math.degrees(lon), self.alt0 - ned_m[2]
-
-
 def default_projection(mission):
-    """mission.geo's projection about the mission's origin when that module is there, else the
-    stand-in about PX4 SITL's default home."""
-    try:
-        from mission import geo  # noqa: PLC0415 - optional until helper G's part is merged
-    except ImportError:
-        return _SitlHomeProjection()
-    origin = getattr(mission, "origin", None)
-    if origin is not None and hasattr(geo, "of_origin"):
-        return geo.of_origin(origin)
-    return geo.sitl_home()
+    """PX4's MapProjection about the mission's [origin] (mission.geo)."""
+    from mission import geo  # noqa: PLC0415
+    return geo.of_origin(mission.origin)
+
+
+def rtl_altitudes(home_ned_m, pos_ned_m, pr: NavParams) -> tuple[float, float]:
+    """RTL::calculate_return_alt_from_cone_half_angle and RtlDirect's loiter altitude, as NED z:
+    (return z, descend-to z). AMSL up = -z."""
+    h = home_ned_m
+    dist = math.hypot(pos_ned_m[0] - h[0], pos_ned_m[1] - h[1])
+    home_up, cur_up = -h[2], -float(pos_ned_m[2])
+    ret = home_up + pr.RTL_RETURN_ALT
+    if dist <= pr.NAV_ACC_RAD:
+        ret = home_up + 2.0 * dist
+    else:
+        if dist <= pr.RTL_MIN_DIST:
+            cone = math.radians(min(max(pr.RTL_CONE_ANG, 1.0), 89.0))
+            ret = min(dist / math.tan(cone) + home_up, ret)
+        ret = max(ret, home_up + 2.0 * pr.NAV_ACC_RAD)
+    ret = max(ret, cur_up)
+    loiter_up = min(home_up + pr.RTL_DESCEND_ALT, ret)
+    return -ret, -loiter_up
 
 
 def _wrap_pi(a: float) -> float:
@@ -510,23 +492,11 @@ class Navigator:
         self.events.append((severity, text))
 
     def _rtl_legs(self, pos) -> None:
-        """RTL::calculate_return_alt_from_cone_half_angle, then RtlDirect's climb, return,
-        descend, land (AMSL up = -z)."""
+        """RtlDirect: climb, return, descend, land (see rtl_altitudes)."""
         pr = self.params
         h = self.home_ned_m
-        dist = math.hypot(pos[0] - h[0], pos[1] - h[1])
-        home_up, cur_up = -h[2], -float(pos[2])
-        ret = home_up + pr.RTL_RETURN_ALT
-        if dist <= pr.NAV_ACC_RAD:
-            ret = home_up + 2.0 * dist
-        else:
-            if dist <= pr.RTL_MIN_DIST:
-                cone = math.radians(min(max(pr.RTL_CONE_ANG, 1.0), 89.0))
-                ret = min(dist / math.tan(cone) + home_up, ret)
-            ret = max(ret, home_up + 2.0 * pr.NAV_ACC_RAD)
-        ret = max(ret, cur_up)
-        loiter_up = min(home_up + pr.RTL_DESCEND_ALT, ret)
-        z_ret, z_loiter = -ret, -loiter_up
+        z_ret, z_loiter = rtl_altitudes(h, pos, pr)
+        ret, home_up = -z_ret, -h[2]
         self._event(6, f"RTL: climb to {ret - home_up:.0f} m above home")
         legs = [_Leg("pos", (float(pos[0]), float(pos[1]), z_ret), pr.NAV_ACC_RAD, 0.0,
                      NAN, -1),
