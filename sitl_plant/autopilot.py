@@ -8,7 +8,8 @@ What it does (WIRE.md, the PX4 contract):
   OFFBOARD with PX4's custom_mode (`wirelog.px4`). Mode and arming changes bump `state_seq` so the
   endpoint can send a HEARTBEAT at once.
 - Arming checks (`arm`): the estimate is not valid in the first 1.0 s after boot (EKF
-  convergence), the vehicle must be landed; param2 = 21196 forces. Disarm in the air only when
+  convergence), the vehicle must be landed; param2 = 21196 forces past the landed check only
+  (PX4 runs its preflight checks on a MAVLink arm command even when forced). Disarm in the air only when
   forced. Auto-disarm 2 s after landing (COM_DISARM_LAND) in Land, and in any mode once the vehicle
   has flown since arming.
 - Offboard entry: a setpoint stream with no gap > 0.5 s (>= 2 Hz) running for >= 1.0 s
@@ -77,7 +78,8 @@ SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR = 0, 1, 2, 3
 SEV_WARNING, SEV_NOTICE, SEV_INFO, SEV_DEBUG = 4, 5, 6, 7
 
 FORCE_ARM_MAGIC = 21196
-"""param2 of COMPONENT_ARM_DISARM that forces arming/disarming (skips the checks)."""
+"""param2 of COMPONENT_ARM_DISARM that forces: disarm in the air, arm past the landed check (the
+preflight checks still run, as PX4 runs them on a MAVLink command)."""
 
 MODE_LABELS = {"POSCTL": "Position", "TAKEOFF": "Takeoff", "HOLD": "Hold", "LAND": "Land",
                "MISSION": "Mission", "RTL": "Return", "OFFBOARD": "Offboard"}
@@ -288,15 +290,17 @@ class Autopilot:
         """COMPONENT_ARM_DISARM p1 = 1 -> (MAV_RESULT, reason text or None)."""
         if self.armed:
             return MAV_RESULT_ACCEPTED, None
-        if not force:
-            reason = None
-            if not self.estimate_valid(t_us):
-                reason = "Arming denied: estimate not valid yet"
-            elif not self.landed:
-                reason = "Arming denied: not landed"
-            if reason:
-                self._event(SEV_CRITICAL, "arming", reason)
-                return MAV_RESULT_TEMPORARILY_REJECTED, reason
+        # PX4 (Commander::handle_command: arm(reason, cmd.from_external || !forced)): a MAVLink
+        # command runs the preflight health checks even when forced (the estimate here); force
+        # skips only the plant's own "not landed" check
+        reason = None
+        if not self.estimate_valid(t_us):
+            reason = "Arming denied: estimate not valid yet"
+        elif not self.landed and not force:
+            reason = "Arming denied: not landed"
+        if reason:
+            self._event(SEV_CRITICAL, "arming", reason)
+            return MAV_RESULT_TEMPORARILY_REJECTED, reason
         self.armed = True
         self.failsafe = False
         self.taken_off = False

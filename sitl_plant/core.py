@@ -314,7 +314,7 @@ class PlantCore:
         400 COMPONENT_ARM_DISARM (p1 1/0, p2 21196 forces), 176 DO_SET_MODE (p1 base mode with the
         custom bit, p2 main, p3 sub), 21 NAV_LAND, 22 NAV_TAKEOFF (p7 altitude AMSL, NaN:
         MIS_TAKEOFF_ALT), 20 NAV_RETURN_TO_LAUNCH, 300 MISSION_START (p1 first item; arms),
-        192 DO_REPOSITION (p2 bit 0 change mode, p4 yaw rad, p5/p6 lat/lon deg, p7 altitude AMSL,
+        192 DO_REPOSITION (p1 ground speed, p2 bit 0 change mode, p4 yaw rad, p5/p6 lat/lon deg, p7 altitude AMSL,
         or above home with a relative-altitude COMMAND_INT `frame`), 224 DO_SET_MISSION_CURRENT.
         Anything else: UNSUPPORTED (the endpoint answers the link-level commands 511/512/520
         itself). A rejection's text is also in the events (sent once as STATUSTEXT)."""
@@ -412,7 +412,7 @@ class PlantCore:
                 z = nav.projection.to_ned(0.0, 0.0, p[6])[2]
         yaw = float(p[3]) if _finite(p[3]) else math.nan
         nav.activate("LOITER", self.t_us, self.estimate, ap.landed, target=(n, e, z),
-                     yaw_rad=yaw)
+                     yaw_rad=yaw, speed_m_s=float(p[0]) if _finite(p[0]) else math.nan)
         return MAV_RESULT_ACCEPTED, None
 
     # ------------------------------------------------------------------ outputs

@@ -455,8 +455,9 @@ class Navigator:
 
     # ------------------------------------------------------------------ activation
     def activate(self, mode: str, t_us: int, est, landed: bool, target=None,
-                 yaw_rad: float = NAN) -> None:
-        """Start MISSION, RTL, or LOITER toward `target` (NED) from the vehicle's state."""
+                 yaw_rad: float = NAN, speed_m_s: float = NAN) -> None:
+        """Start MISSION, RTL, or LOITER toward `target` (NED, at speed_m_s if > 0: DO_REPOSITION's
+        ground speed) from the vehicle's state."""
         pos, vel, q, _ = est
         self.mode = mode
         self.traj.reset(pos, vel if not landed else (0.0, 0.0, 0.0))
@@ -473,6 +474,8 @@ class Navigator:
         self.landed_done = False
         self.last_target = (float(pos[0]), float(pos[1]), float(pos[2]))
         if mode == "LOITER":
+            if math.isfinite(speed_m_s) and speed_m_s > 0.0:
+                self.traj.cruise_m_s = min(speed_m_s, self.params.MPC_XY_VEL_MAX)
             self.legs = [_Leg("loiter", tuple(target), self.params.NAV_ACC_RAD, math.inf,
                               yaw_rad, -1)]
         elif mode == "RTL":

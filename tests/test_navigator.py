@@ -421,3 +421,13 @@ def test_rtl_command_returns_home_and_lands_and_disarms():
     p = core.physics.pos
     assert not core.autopilot.armed and core.physics.landed
     assert math.hypot(p[0], p[1]) < 0.2
+
+
+def test_force_arm_still_runs_the_preflight_checks():
+    # PX4 Commander: arm(reason, cmd.from_external || !forced): a MAVLink force-arm is checked
+    core = PlantCore(MISSION)
+    steps(core, 0.5)                                            # estimate not converged yet
+    r, text = core.command(400, (1.0, 21196.0))
+    assert r == 1 and "estimate" in text and not core.autopilot.armed
+    steps(core, 0.7)
+    assert core.command(400, (1.0, 21196.0))[0] == 0 and core.autopilot.armed
