@@ -581,6 +581,8 @@ class Autopilot:
     def _fly_nav(self, t_us: int, est) -> None:
         """AUTO.MISSION / AUTO.RTL / a repositioned Hold: the navigator's setpoint."""
         nav = self.nav
+        nav.params.MPC_LAND_SPEED = self.land_speed          # the parameters the plant keeps
+        nav.params.MIS_TAKEOFF_ALT = -self.takeoff_z_ned_m   # here (PARAM_SET's effect)
         sp = nav.update(t_us, est, self.landed)
         for sev, text in nav.events:
             self._event(sev, "navigator", text)

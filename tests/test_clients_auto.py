@@ -231,3 +231,90 @@ def test_mission_upload_fly_rtl_and_land_visits_every_waypoint():
     speeds = [math.hypot(*r["velocity_ned_m_s"][:2]) for r in truth]
     assert max(speeds) < 2.0 + 0.3                     # DO_CHANGE_SPEED 2 m/s
     assert not any(r["collision"] for r in truth)
+
+
+# ------------------------------------------------------------------------ MAVProxy
+MAVPROXY = "MAVProxy==1.8.75"
+
+
+class MavProxy:
+    """MAVProxy (its own pinned directory, like MAVSDK 3.x: tests/clients.py client_env) on the
+    plant's GCS link, driven through its console on stdin; `lines` is its console output."""
+
+    def __init__(self, plant):
+        import os
+        import subprocess
+        import sys
+        import threading
+
+        from clients import client_env
+        target = client_env("mavproxy", MAVPROXY)
+        env = dict(os.environ, PYTHONPATH=str(target))
+        self.proc = subprocess.Popen(
+            [sys.executable, str(target / "bin" / "mavproxy.py"),
+             f"--master=udpin:127.0.0.1:{plant.gcs_port}", "--source-system=255", "--nodtr",
+             "--state-basedir", str(plant.dir), "--default-modules=wp,mode,param,cmdlong"],
+            cwd=plant.dir, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self.lines: list[str] = []
+        threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True).start()
+
+    def seen(self, text: str) -> bool:
+        return any(text in ln for ln in list(self.lines))
+
+    def cmd(self, text: str) -> None:
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+
+    def close(self) -> None:
+        import subprocess
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _wpl_rows(path):
+    rows = []
+    for ln in path.read_text().splitlines()[1:]:
+        f = ln.split("\t")
+        rows.append((int(f[0]), int(f[2]), int(f[3]), float(f[8]), float(f[9]), float(f[10])))
+    return rows
+
+
+def test_mavproxy_wp_load_uploads_a_qgc_wpl_file_and_wp_save_reads_it_back():
+    from polling import wait_for
+    points = [(0, 16, 0.0, 0.0, 488.0), (3, 22, None, None, 2.0), (3, 16, -2.0, 0.0, 2.0),
+              (3, 16, -2.0, -2.0, 2.5), (3, 21, None, None, 0.0)]
+    with Plant() as plant:
+        src = plant.dir / "mission.waypoints"
+        lines = ["QGC WPL 110"]
+        for i, (frame, cmd, n, e, alt) in enumerate(points):
+            lat, lon = (0.0, 0.0) if n is None else PROJ.to_global((n, e, 0.0))[:2]
+            lines.append("\t".join(str(v) for v in (
+                i, 1 if i == 0 else 0, frame, cmd, 0, 0, 0, 0, f"{lat:.7f}", f"{lon:.7f}", alt,
+                1)))
+        src.write_text("\n".join(lines) + "\n")
+        mp = MavProxy(plant)
+        try:
+            wait_for(lambda: mp.seen("Detected vehicle"), 60.0, "MAVProxy seeing the plant")
+            mp.cmd(f"wp load {src}")
+            wait_for(lambda: mp.seen("Got MISSION_ACK: TYPE_MISSION: ACCEPTED"), 20.0,
+                     "the upload's MISSION_ACK")
+            back = plant.dir / "back.waypoints"
+            mp.cmd(f"wp save {back}")
+            wait_for(lambda: back.exists() and mp.seen("Saved 5 waypoints to"), 20.0,
+                     "the download saved")
+        finally:
+            mp.close()
+    assert mp.seen("Sent all 5 waypoints")
+    up, down = _wpl_rows(src), _wpl_rows(back)
+    assert len(down) == 5
+    for a, b in zip(up, down):
+        # PX4 sends global items back in the _INT frames (GLOBAL 0 -> 5, RELATIVE_ALT 3 -> 6)
+        assert b[1] == {0: 5, 3: 6}[a[1]] and b[2] == a[2]
+        # (MAVProxy's wp save writes 6 decimals: 0.5e-6 deg)
+        assert b[3] == pytest.approx(a[3], abs=6e-7) and b[4] == pytest.approx(a[4], abs=6e-7)
+        assert b[5] == pytest.approx(a[5], abs=1e-4)
