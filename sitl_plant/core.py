@@ -334,6 +334,7 @@ class PlantCore:
                     return MAV_RESULT_UNSUPPORTED, None
                 if not (_finite(p[1]) and _finite(p[2])):
                     return MAV_RESULT_DENIED, None
+                ap.takeoff_goal_z_ned_m = None          # AUTO.TAKEOFF by mode: MIS_TAKEOFF_ALT
                 return ap.set_mode(self.t_us, px4.mode_of_set_mode(p[1], p[2]))
             if command_id == MAV_CMD_NAV_LAND:
                 return ap.set_mode(self.t_us, "LAND")

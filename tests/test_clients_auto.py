@@ -234,12 +234,34 @@ def test_mission_upload_fly_rtl_and_land_visits_every_waypoint():
 
 
 # ------------------------------------------------------------------------ MAVProxy
-MAVPROXY = "MAVProxy==1.8.75"
+MAVPROXY = ("MAVProxy==1.8.75", "pyserial==3.5")
+
+
+def mavproxy_env():
+    """MAVProxy in its own pinned directory (as tests/clients.py installs MAVSDK 3.x), without
+    its dependencies: the console needs only pymavlink and numpy, which this environment has
+    (its full set, OpenCV and matplotlib for the map and graph modules, is 1.3 GB)."""
+    import subprocess
+    import sys
+
+    from clients import CLIENTS_DIR
+    target = CLIENTS_DIR / "mavproxy-console"
+    stamp = target / ".installed"
+    want = " ".join(MAVPROXY)
+    if stamp.exists() and stamp.read_text() == want:
+        return target
+    target.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--upgrade", "--no-deps",
+                        "--target", str(target), *MAVPROXY], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"installing {want} into {target} failed:\n{r.stderr[-2000:]}")
+    stamp.write_text(want)
+    return target
 
 
 class MavProxy:
-    """MAVProxy (its own pinned directory, like MAVSDK 3.x: tests/clients.py client_env) on the
-    plant's GCS link, driven through its console on stdin; `lines` is its console output."""
+    """MAVProxy (mavproxy_env) on the plant's GCS link, driven through its console on stdin;
+    `lines` is its console output."""
 
     def __init__(self, plant):
         import os
@@ -247,8 +269,7 @@ class MavProxy:
         import sys
         import threading
 
-        from clients import client_env
-        target = client_env("mavproxy", MAVPROXY)
+        target = mavproxy_env()
         env = dict(os.environ, PYTHONPATH=str(target))
         self.proc = subprocess.Popen(
             [sys.executable, str(target / "bin" / "mavproxy.py"),
