@@ -38,7 +38,7 @@ from mavsdk.telemetry import FlightMode
 
 
 async def connect():
-    drone = System()
+    drone = System(port={grpc_port})     # its own mavsdk_server port (default 50051 is shared)
     await drone.connect(system_address="{system_address}")
     async for state in drone.core.connection_state():
         if state.is_connected:
@@ -85,9 +85,20 @@ async def wait_near(drone, n, e, tol_m, timeout_s):
 """
 
 
+def _free_tcp_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _script(body: str) -> str:
+    """The prelude + body; each script gets its own gRPC port for its mavsdk_server: every
+    MAVSDK 3 System() starts one on 50051 by default, and a second client (another test, an
+    orphaned server of a killed one) on that port would talk to the wrong vehicle, or none."""
     health = WAIT_HEALTH.strip().replace("\n", "\n    ") if HEALTH_READY else "pass"
-    return PRELUDE.replace("{health}", health) + body
+    return (PRELUDE.replace("{health}", health).replace("{grpc_port}", str(_free_tcp_port()))
+            + body)
 
 
 def _ground_z(truth) -> float:
