@@ -5,7 +5,9 @@ Frames: world NED (e3 down), body FRD, quaternions (w, x, y, z) rotate body -> w
 
 What it does (WIRE.md, the PX4 contract):
 - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
-  OFFBOARD with PX4's custom_mode (`wirelog.px4`). Mode and arming changes bump `state_seq` so the
+  MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
+  DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
+  the owner): its TrajectorySetpoint goes through `_fly_setpoint` to the position controller. Mode and arming changes bump `state_seq` so the
   endpoint can send a HEARTBEAT at once.
 - Arming checks (`arm`): the estimate is not valid in the first 1.0 s after boot (EKF
   convergence), the vehicle must be landed; param2 = 21196 forces past the landed check only
