@@ -146,6 +146,13 @@ def check_item(item: MissionItem) -> int:
     return MAV_MISSION_ACCEPTED
 
 
+def int32_of(x: float) -> int:
+    """A float as an int32 word (NaN -> 0, clamped): what a MISSION_ITEM_INT field can carry."""
+    if not math.isfinite(x):
+        return 0
+    return int(max(-2 ** 31, min(2 ** 31 - 1, round(x))))
+
+
 def _crc32_part(data: bytes, crc: int) -> int:
     """PX4's crc32part (lib/crc: the reflected 0xEDB88320 table, no pre/post inversion)."""
     return (~zlib.crc32(data, (~crc) & 0xFFFFFFFF)) & 0xFFFFFFFF
@@ -158,9 +165,9 @@ def mission_crc32(items, int_mode: bool = True) -> int:
     crc = 0
     for it in items:
         if int_mode and it.frame in GLOBAL_FRAMES:
-            xy = struct.pack("<ii", int(round(it.x * 1e7)), int(round(it.y * 1e7)))
+            xy = struct.pack("<ii", int32_of(it.x * 1e7), int32_of(it.y * 1e7))
         elif int_mode:
-            xy = struct.pack("<ii", int(round(it.x)), int(round(it.y)))
+            xy = struct.pack("<ii", int32_of(it.x), int32_of(it.y))
         else:
             xy = struct.pack("<ff", it.x, it.y)
         raw = (struct.pack("<BHB", it.frame & 0xFF, it.command & 0xFFFF, it.autocontinue & 0xFF)

@@ -32,7 +32,8 @@ from ..navigator import (
     GLOBAL_FRAMES, MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR, MAV_MISSION_INVALID,
     MAV_MISSION_NO_SPACE, MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_TYPE_ALL,
     MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY,
-    MAV_MISSION_UNSUPPORTED, MAX_COUNT, RELATIVE_FRAMES, MissionItem, check_item, mission_crc32,
+    MAV_MISSION_UNSUPPORTED, MAX_COUNT, RELATIVE_FRAMES, MissionItem, check_item, int32_of,
+    mission_crc32,
 )
 
 __all__ = ["MissionManager", "Missions", "MISSION_MESSAGES", "RETRY_TIMEOUT_US",
@@ -275,11 +276,11 @@ class MissionManager:
             rel = frame in RELATIVE_FRAMES
             if self.int_mode:
                 frame = FRAME_GLOBAL_RELATIVE_ALT_INT if rel else FRAME_GLOBAL_INT
-                x, y = int(round(x * 1e7)), int(round(y * 1e7))
+                x, y = int32_of(x * 1e7), int32_of(y * 1e7)
             else:
                 frame = FRAME_GLOBAL_RELATIVE_ALT if rel else FRAME_GLOBAL
         elif self.int_mode:
-            x, y = int(round(x)), int(round(y))
+            x, y = int32_of(x), int32_of(y)
         current = 1 if (it.mission_type == MAV_MISSION_TYPE_MISSION
                         and it.seq == self.nav.seq_current) else 0
         name = "mission_item_int" if self.int_mode else "mission_item"
