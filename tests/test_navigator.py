@@ -431,3 +431,29 @@ def test_force_arm_still_runs_the_preflight_checks():
     assert r == 1 and "estimate" in text and not core.autopilot.armed
     steps(core, 0.7)
     assert core.command(400, (1.0, 21196.0))[0] == 0 and core.autopilot.armed
+
+
+def test_the_protocol_survives_any_field_values():
+    import random
+    rng = random.Random(7)
+    nav = nav_of()
+    mm = MM.MissionManager(nav)
+    names = ["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_INT",
+             "MISSION_REQUEST", "MISSION_REQUEST_LIST", "MISSION_ACK", "MISSION_CLEAR_ALL",
+             "MISSION_SET_CURRENT"]
+    odd = [0, 1, 2, 3, 5, 6, 255, 65535, -1, 2 ** 31 - 1, -2 ** 31, NAN, math.inf, 1e30, 0.5]
+    t = 0
+    for _ in range(3000):
+        f = {k: rng.choice(odd) for k in ("seq", "frame", "command", "current", "autocontinue",
+                                         "param1", "param2", "param3", "param4", "x", "y", "z",
+                                         "count", "type")}
+        f.update(target_system=1, target_component=rng.choice([0, 1, 190]),
+                 mission_type=rng.choice([0, 1, 2, 255, 7]))
+        for k in ("seq", "frame", "command", "current", "autocontinue", "count", "type"):
+            v = f[k]
+            f[k] = int(v) if isinstance(v, int) or (math.isfinite(v) and abs(v) < 2 ** 31) else 0
+        t += rng.choice([1000, 100_000, 2_000_000])
+        out = mm.handle(t, rng.choice(names), f, rng.choice([GCS, OTHER]))
+        for where, name, fields in out + mm.tick(t, "MISSION"):
+            getattr(dialect.module(), f"MAVLink_{name}_message")(**fields).pack(
+                dialect.module().MAVLink(None, 1, 1))

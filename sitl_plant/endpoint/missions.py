@@ -262,7 +262,7 @@ class MissionManager:
             self._text("WPM: REJ. CMD: Req. WP was unexpected")
             return [self._ack(src[0], src[1], MAV_MISSION_ERROR)]
         items = self._items(mtype)
-        if seq >= len(items):
+        if not 0 <= seq < len(items):
             self.state = STATE_IDLE
             self._text("WPM: REJ. CMD: Req. WP was unexpected")
             return [self._ack(src[0], src[1], MAV_MISSION_ERROR)]
