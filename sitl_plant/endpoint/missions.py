@@ -19,7 +19,8 @@ completed upload replaces the mission only when its CRC differs. Time is the pla
 time. The dialect's MISSION_ACK / MISSION_COUNT / MISSION_CURRENT have no opaque_id / mission_id
 fields, so the CRC is not sent.
 
-`Missions` is PlantServer's mixin around it.
+`Missions` is PlantServer's mixin around it; it also gives the navigator the commander's home
+(`self.home`, endpoint/home.py, once valid) for RTL and relative altitudes.
 """
 
 from __future__ import annotations
@@ -434,6 +435,9 @@ class Missions:
 
     def _mission_tick(self) -> None:
         mm = self._mission_manager()
+        home = getattr(self, "home", None)      # commander's home (endpoint/home.py), when there
+        if home is not None and home.valid:
+            mm.nav.home_ned_m = tuple(float(c) for c in home.ned_m)
         self._mission_send(mm.tick(self.core.t_us, self.core.autopilot.mode), None)
 
     def _mission_send(self, out: list, lk) -> None:
