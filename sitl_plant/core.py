@@ -55,6 +55,16 @@ _PHYSICS_EVENT_SEVERITY = {"collision": SEV_CRITICAL, "hard_landing": SEV_CRITIC
                            "saturation": SEV_WARNING}
 
 
+def arrival_substep(dt_us: int, physics_rate_hz: int, n_sub: int) -> int:
+    """The physics substep of the coming period (n_sub substeps) that a setpoint arriving dt_us
+    after its start acts from: the first one starting at or after it, within [0, n_sub - 1]
+    (late ones act in the last substep, early ones from the start)."""
+    if dt_us <= 0:
+        return 0
+    sub = -((-int(dt_us) * int(physics_rate_hz)) // 1_000_000)      # ceil
+    return min(sub, n_sub - 1)
+
+
 class Event(NamedTuple):
     """Something to tell the user: STATUSTEXT on the wire, /events in the log."""
     t_us: int          # simulated time, us since boot
@@ -293,12 +303,14 @@ class PlantCore:
 
     # ------------------------------------------------------------------ inputs
     def setpoint(self, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_norm: float,
-                 time_boot_ms: int | None = None) -> bool:
+                 time_boot_ms: int | None = None, at_us: int | None = None) -> bool:
         """A SET_ATTITUDE_TARGET body-rate setpoint (FRD rad/s, thrust lambda/max in [0, 1]).
 
         Invalid ones (non-finite, thrust outside [0, 1], |rate| > 100 rad/s) are rejected and
         counted, never acted on. Returns whether it was accepted (it then proves life; it is
-        honoured only in OFFBOARD, from the next step)."""
+        honoured only in OFFBOARD, from the next step). `at_us`: when it arrived (simulated
+        time, inside the coming period): PX4's rate loop takes it from the first physics step
+        starting at or after then (`arrival_substep`); None = at the period's start."""
         vals = (roll_rate, pitch_rate, yaw_rate, thrust_norm)
         if (not all(_finite(v) for v in vals) or not 0.0 <= thrust_norm <= 1.0
                 or max(abs(roll_rate), abs(pitch_rate), abs(yaw_rate)) > MAX_SETPOINT_RATE_RAD_S):
@@ -306,8 +318,37 @@ class PlantCore:
             return False
         self.counters["setpoints_accepted"] += 1
         self.last_setpoint_time_boot_ms = time_boot_ms
+        sub = 0 if at_us is None else arrival_substep(at_us - self.t_us, self.physics_rate_hz,
+                                                       self.n_sub)
         self.autopilot.on_setpoint(self.t_us, float(roll_rate), float(pitch_rate),
-                                   float(yaw_rate), float(thrust_norm))
+                                   float(yaw_rate), float(thrust_norm), sub)
+        return True
+
+    def attitude_setpoint(self, q_wxyz, thrust_norm: float, yaw_rate_rad_s: float = math.nan,
+                          ) -> bool:
+        """A SET_ATTITUDE_TARGET attitude setpoint (wxyz body -> NED, normalised thrust; PX4's
+        attitude controller flies it in OFFBOARD). Non-finite or a zero quaternion: rejected and
+        counted. Thrust is held to [0, 1]. Returns whether it was accepted."""
+        vals = (*q_wxyz, thrust_norm)
+        if not all(_finite(v) for v in vals) or sum(c * c for c in q_wxyz) < 0.25:
+            self.counters["setpoints_rejected"] += 1
+            return False
+        self.counters["setpoints_accepted"] += 1
+        self.autopilot.on_attitude_setpoint(self.t_us, tuple(float(c) for c in q_wxyz),
+                                            min(max(float(thrust_norm), 0.0), 1.0),
+                                            float(yaw_rate_rad_s))
+        return True
+
+    def trajectory_setpoint(self, sp) -> bool:
+        """A trajectory_setpoint (sitl_plant.setpoint.TrajectorySetpoint, NaN = unset; PX4's
+        position controller flies it in OFFBOARD). An infinite component: rejected and counted."""
+        vals = (*sp.position_ned_m, *sp.velocity_ned_m_s, *sp.acceleration_ned_m_s2, sp.yaw_rad,
+                sp.yawspeed_rad_s)
+        if any(math.isinf(v) for v in vals):
+            self.counters["setpoints_rejected"] += 1
+            return False
+        self.counters["setpoints_accepted"] += 1
+        self.autopilot.on_trajectory_setpoint(self.t_us, sp)
         return True
 
     def command(self, command_id: int, params, frame: int | None = None) -> tuple[int, str | None]:
@@ -430,7 +471,7 @@ class PlantCore:
         ap = self.autopilot
         v = self.sensors.SN.tolist()
         q = tuple(v[K.SN_EQUAT:K.SN_EQUAT + 4])
-        if ap.mode == "OFFBOARD" or not ap.armed:
+        if (ap.mode == "OFFBOARD" and ap.sp_kind == "rates") or not ap.armed:
             att_sp = q
         else:
             att_sp = ap.q_des

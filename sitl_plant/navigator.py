@@ -205,9 +205,14 @@ class NavParams:
     @classmethod
     def of_mission(cls, mission) -> "NavParams":
         """PX4's defaults, with the take-off height and landing speed the plant models
-        ([task] takeoff_altitude_m, [plant] land_speed_m_s: the parameter table's values)."""
-        return cls(MIS_TAKEOFF_ALT=float(mission.task.takeoff_altitude_m),
-                   MPC_LAND_SPEED=float(mission.plant.land_speed_m_s))
+        ([task] takeoff_altitude_m, [plant] land_speed_m_s: the parameter table's values) and
+        any of these parameters the mission's [px4] section has (MPC_XY_VEL_MAX, ...)."""
+        from dataclasses import fields
+        px4 = getattr(mission, "px4", None)
+        given = {f.name: float(getattr(px4, f.name)) for f in fields(cls)
+                 if px4 is not None and hasattr(px4, f.name)}
+        return cls(**dict(given, MIS_TAKEOFF_ALT=float(mission.task.takeoff_altitude_m),
+                          MPC_LAND_SPEED=float(mission.plant.land_speed_m_s)))
 
 
 def max_speed_from_distance(jerk: float, accel: float, distance: float,

@@ -28,7 +28,7 @@ WAIT_HEALTH = """
         if health.is_global_position_ok and health.is_home_position_ok:
             break
 """
-HEALTH_READY = False      # True once GLOBAL_POSITION_INT & co. are on main (helper G)
+HEALTH_READY = True       # GLOBAL_POSITION_INT & co. are on main (helper G)
 
 PRELUDE = """
 import asyncio, math, sys

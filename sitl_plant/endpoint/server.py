@@ -22,10 +22,12 @@ from .commands import Commands
 from .ids import HEARTBEAT, ODOMETRY, TOOL_WRENCH
 from .link import BindError, Link, _Link
 from .missions import Missions
-from .parameters import Parameters, params_table
+from .parameters import Parameters, ParamTable
 from .receiver import Receiver
+from .home import HomePosition
 from .streams import (
-    API_INTERVALS_US, EKF_CAPPED, GCS_INTERVALS_US, Streams, message_builders, odometry_steps,
+    API_INTERVALS_US, EKF_CAPPED, GCS_INTERVALS_US, GPS_CAPPED, GPS_RATE_HZ, Streams,
+    message_builders, odometry_steps,
 )
 from .timing import Timing
 
@@ -70,8 +72,9 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         ekf_us = int(round(1e6 / p.ekf_rate_hz))
         min_us = {mid: step_us for mid in API_INTERVALS_US}
         min_us.update({mid: max(step_us, ekf_us) for mid in EKF_CAPPED})
+        min_us.update({mid: max(step_us, int(round(1e6 / GPS_RATE_HZ))) for mid in GPS_CAPPED})
         self.lockstep_timeout_s = mission.plant.lockstep_timeout_s
-        self.params = params_table(mission)
+        self.params = ParamTable(mission, self.core)   # PX4's parameters (parameters.py)
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
                          "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
                          "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
@@ -111,6 +114,12 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._awaiting: set[int] = set()  # lockstep + faults: stamps (ms) of delivered ODOMETRY
         #                                   whose answers the plant waits for
         self._max_delivered_us = -1      # newest ODOMETRY time_usec delivered to the offboard
+        self._delivered_at: dict[int, int] = {}   # faults: ODOMETRY stamp (ms) -> delivery (us)
+        self._rx_t_us: int | None = None  # faults: delivery time of what is being handled
+        self._t_wall = time.monotonic()  # real time: the wall time of core.t_us
+        # PX4's rate loop takes a setpoint at the physics step it arrives (inside the period);
+        # the paper's acts at its control steps
+        self._intra_period = p.rate_controller == "px4"
         self._stop = False
         self.watchdog = None             # the watchdog's one line when it stopped the run
         self._run_limit_us = run_limit_us(mission)
@@ -121,7 +130,9 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._statustext_id = 0
         m = self.mod
         # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
-        self._build = message_builders(m, self.counters)
+        from mission import geo
+        self.home = HomePosition(geo.of_origin(mission.origin))     # home and [origin]
+        self._build = message_builders(m, self.counters, self.home)
         self.codec = Codec(m)
         self._specs = {mid: self.codec.spec(cls) for mid, (cls, _b) in self._build.items()}
         self._out_topic = {mid: f"/mavlink/out/{sp.name}" for mid, sp in self._specs.items()}
@@ -227,6 +238,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         tm = self.timing
         if tm is not None:
             tm.begin(int(rt_anchor_wall * 1e9))
+        self._t_wall = rt_anchor_wall
         if self.faulty:
             self._emit(Event(core.t_us, SEV_INFO, self._faults_text(), "link_faults"))
             self._faults_on = not self.lockstep
@@ -249,6 +261,11 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
             else:
                 next_wall = rt_anchor_wall + (core.k + 1 - rt_anchor_k) * period_s / self.speed
                 timeout = next_wall - now
+                if self._faults_on and self._intra_period:   # wake for the next datagram
+                    nd = self.api.faults_down.next_due_us()
+                    if nd is not None:
+                        timeout = min(timeout, self._t_wall + (nd - core.t_us) * 1e-6 /
+                                      self.speed - now)
             timeout = min(max(timeout, 0.0), SELECT_MAX_S)
             if prof:
                 stats.lap("other")
@@ -289,6 +306,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
                                      f"lockstep: no setpoint for {self.lockstep_timeout_s:g} s, "
                                      f"falling back to real time", "lockstep"))
                     rt_anchor_wall, rt_anchor_k = now, core.k
+                    self._t_wall = now
                     self._awaiting.clear()
                 self._serve_idle(now)
                 continue
@@ -304,11 +322,16 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
                 rt_anchor_wall, rt_anchor_k = now, core.k
                 next_wall = now
             if now >= next_wall:
+                self._t_wall = next_wall     # core.t_us after the step is this wall time
                 if tm is not None:
                     self._timed_step(int(deadline * 1e9))
                 else:
                     self._step()
                 continue
+            if self._faults_on and self._intra_period:
+                nd = self.api.faults_down.next_due_us()
+                if nd is not None and nd <= self._link_now_us():
+                    self._flush_faulty(self.api)     # delivered now, between the steps
             if next_wall - now > REPLY_HOLD_MAX_S:
                 self._serve_idle(now)
 
