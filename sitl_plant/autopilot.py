@@ -5,10 +5,13 @@ Frames: world NED (e3 down), body FRD, quaternions (w, x, y, z) rotate body -> w
 
 What it does (WIRE.md, the PX4 contract):
 - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
-  OFFBOARD with PX4's custom_mode (`wirelog.px4`). Mode and arming changes bump `state_seq` so the
+  MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
+  DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
+  the owner): its TrajectorySetpoint goes through `_fly_setpoint` to `_fly_trajectory`. Mode and arming changes bump `state_seq` so the
   endpoint can send a HEARTBEAT at once.
 - Arming checks (`arm`): the estimate is not valid in the first 1.0 s after boot (EKF
-  convergence), the vehicle must be landed; param2 = 21196 forces. Disarm in the air only when
+  convergence), the vehicle must be landed; param2 = 21196 forces past the landed check only
+  (PX4 runs its preflight checks on a MAVLink arm command even when forced). Disarm in the air only when
   forced. Auto-disarm 2 s after landing (COM_DISARM_LAND) in Land, and in any mode once the vehicle
   has flown since arming.
 - Offboard entry (PX4's OffboardChecks): a setpoint received within COM_OF_LOSS_T
@@ -84,10 +87,12 @@ SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR = 0, 1, 2, 3
 SEV_WARNING, SEV_NOTICE, SEV_INFO, SEV_DEBUG = 4, 5, 6, 7
 
 FORCE_ARM_MAGIC = 21196
-"""param2 of COMPONENT_ARM_DISARM that forces arming/disarming (skips the checks)."""
+"""param2 of COMPONENT_ARM_DISARM that forces: disarm in the air, arm past the landed check (the
+preflight checks still run, as PX4 runs them on a MAVLink command)."""
 
 MODE_LABELS = {"POSCTL": "Position", "TAKEOFF": "Takeoff", "HOLD": "Hold", "LAND": "Land",
-               "OFFBOARD": "Offboard"}
+               "MISSION": "Mission", "RTL": "Return", "OFFBOARD": "Offboard"}
+NAV_MODES = ("MISSION", "RTL")          # flown by the navigator (sitl_plant.navigator)
 
 ESTIMATE_VALID_AFTER_US = 1_000_000      # EKF convergence after boot
 COM_DISARM_LAND_US = 2_000_000           # auto-disarm this long after landing
@@ -168,6 +173,8 @@ class Autopilot:
         self._pc_was_active = False
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
         self.failsafe_mode = "LAND" if p.failsafe_action == "land" else "HOLD"
+        self.nav = None                 # the navigator (AUTO.MISSION / RTL / goto), set by the owner
+        self.takeoff_goal_z_ned_m = None  # NAV_TAKEOFF's altitude (None: takeoff_altitude_m)
         RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
                          "px4": K.RATE_PX4}[self.controller]
         if self.controller == "px4":
@@ -261,6 +268,8 @@ class Autopilot:
             return LANDED_STATE_ON_GROUND
         if self.mode == "LAND" and self.armed:
             return LANDED_STATE_LANDING
+        if self.mode in NAV_MODES and self.armed and self.nav is not None and self.nav.landing:
+            return LANDED_STATE_LANDING
         if self.mode == "TAKEOFF" and self.armed:
             return LANDED_STATE_TAKEOFF
         return LANDED_STATE_IN_AIR
@@ -283,15 +292,17 @@ class Autopilot:
         """COMPONENT_ARM_DISARM p1 = 1 -> (MAV_RESULT, reason text or None)."""
         if self.armed:
             return MAV_RESULT_ACCEPTED, None
-        if not force:
-            reason = None
-            if not self.estimate_valid(t_us):
-                reason = "Arming denied: estimate not valid yet"
-            elif not self.landed:
-                reason = "Arming denied: not landed"
-            if reason:
-                self._event(SEV_CRITICAL, "arming", reason)
-                return MAV_RESULT_TEMPORARILY_REJECTED, reason
+        # PX4 (Commander::handle_command: arm(reason, cmd.from_external || !forced)): a MAVLink
+        # command runs the preflight health checks even when forced (the estimate here); force
+        # skips only the plant's own "not landed" check
+        reason = None
+        if not self.estimate_valid(t_us):
+            reason = "Arming denied: estimate not valid yet"
+        elif not self.landed and not force:
+            reason = "Arming denied: not landed"
+        if reason:
+            self._event(SEV_CRITICAL, "arming", reason)
+            return MAV_RESULT_TEMPORARILY_REJECTED, reason
         self.armed = True
         self.failsafe = False
         self.taken_off = False
@@ -337,6 +348,10 @@ class Autopilot:
             text = "Offboard denied: no recent setpoint (COM_OF_LOSS_T)"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text
+        if name == "MISSION" and name != self.mode and (self.nav is None or not self.nav.valid):
+            text = "Mode change denied: no valid mission"
+            self._event(SEV_CRITICAL, "mode", text)
+            return MAV_RESULT_TEMPORARILY_REJECTED, text
         if name == self.mode and not self.failsafe:
             return MAV_RESULT_ACCEPTED, None
         self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO)
@@ -348,6 +363,8 @@ class Autopilot:
         self.retreat = None
         self.takeoff = None
         self._entry_pending = True
+        if self.nav is not None:
+            self.nav.deactivate()
         if name == "OFFBOARD":
             self.offboard_fresh = True
             if self.sp_pending is None and self.sp_latest is not None:
@@ -450,6 +467,9 @@ class Autopilot:
         self.sp_pending = None
         if self.mode == "TAKEOFF":
             self._fly_takeoff(t_us, est)
+        elif self.nav is not None and (self.mode in NAV_MODES or (
+                self.mode == "HOLD" and self.nav.mode == "LOITER" and self.retreat is None)):
+            self._fly_nav(t_us, est)
         elif self.mode == "LAND":
             self._fly_land(t_us, est)
         else:  # HOLD, POSCTL (no RC: holds like Hold)
@@ -485,8 +505,12 @@ class Autopilot:
         self.touchdown_us = None
         if self.mode == "TAKEOFF":
             z0 = float(pos[2])
-            goal = min(self.takeoff_z_ned_m, z0)
+            goal_z = self.takeoff_z_ned_m if self.takeoff_goal_z_ned_m is None \
+                else self.takeoff_goal_z_ned_m
+            goal = min(goal_z, z0)
             self.takeoff = (t_us, z0, goal)
+        if self.mode in NAV_MODES and self.nav is not None:
+            self.nav.activate(self.mode, t_us, est, self.landed)
 
     def _reset_rate_loop(self) -> None:
         self.pid_int = [0.0, 0.0, 0.0]
@@ -635,7 +659,51 @@ class Autopilot:
         return TrajectorySetpoint((tp[0], tp[1], NAN), (0.0, 0.0, self.land_speed),
                                   yaw_rad=self.target_yaw)
 
-    # ------------------------------------------------------------------ position controller
+    def _fly_nav(self, t_us: int, est) -> None:
+        """AUTO.MISSION / AUTO.RTL / a repositioned Hold: the navigator's setpoint."""
+        nav = self.nav
+        nav.params.MPC_LAND_SPEED = self.land_speed          # the parameters the plant keeps
+        nav.params.MIS_TAKEOFF_ALT = -self.takeoff_z_ned_m   # here (PARAM_SET's effect)
+        sp = nav.update(t_us, est, self.landed)
+        for sev, text in nav.events:
+            self._event(sev, "navigator", text)
+        nav.events.clear()
+        if nav.request_mode is not None and nav.request_mode != self.mode:
+            mode = nav.request_mode
+            nav.request_mode = None
+            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
+            self._init_mode(t_us, est)
+            sp = nav.update(t_us, est, self.landed)
+        if self.landed and not nav.landing and not self._climbing(sp, est):
+            self._idle()
+            return
+        self._fly_setpoint(t_us, est, sp)
+
+    @staticmethod
+    def _climbing(sp, est) -> bool:
+        """Whether a setpoint asks a landed vehicle to go up (a take-off)."""
+        pz, vz = sp.position_ned_m[2], sp.velocity_ned_m_s[2]
+        return (math.isfinite(pz) and pz < est[0][2] - 0.05) or (math.isfinite(vz) and vz < 0.0)
+
+    def _fly_setpoint(self, t_us: int, est, sp) -> None:
+        """The navigator's TrajectorySetpoint (NaN = unset) to PX4's position controller
+        (`_fly_trajectory`); a landed vehicle descending spools down like Land."""
+        if math.isfinite(sp.yaw_rad):
+            self.target_yaw = sp.yaw_rad
+        vz = sp.velocity_ned_m_s[2]
+        if not math.isfinite(sp.position_ned_m[2]) and math.isfinite(vz) and vz > 0.0 \
+                and self.landed:
+            if self.touchdown_us is None:
+                self.touchdown_us = t_us
+            frac = 1.0 - (t_us - self.touchdown_us) * 1e-6 / LAND_SPOOLDOWN_S
+            if frac <= 0.0:
+                self._idle()
+                return
+            self._fly_trajectory(t_us, est, sp)
+            self.thrust_n *= frac
+            return
+        self._fly_trajectory(t_us, est, sp)
+
     def _fly_trajectory(self, t_us: int, est, sp: TrajectorySetpoint,
                         offboard: bool = False) -> None:
         """Fly a TrajectorySetpoint for this control period: PX4's position controller, thrust to
