@@ -496,7 +496,9 @@ class Autopilot:
             # (Navigator::calculate_breaking_stop), not where it was: no overshoot and return
             vx, vy = float(vel[0]), float(vel[1])
             v = math.hypot(vx, vy)
-            if v > 0.0:
+            # a braking trajectory shorter than one control period would be a full-deceleration
+            # kick for a whole period (a 17 deg pitch spike after a take-off at 1 mm/s): hold
+            if v > HOLD_BRAKE_ACC_M_S2 * self.control_period_s:
                 d = v * v / (2.0 * HOLD_BRAKE_ACC_M_S2) / v
                 self.brake = (t_us, self.target_pos[:2], (vx, vy))
                 self.target_pos = (self.target_pos[0] + vx * d, self.target_pos[1] + vy * d,

@@ -7,7 +7,7 @@ directory, as it would in a user's own environment: `client_env()` installs the 
 `mavsdk==3.17.4` wheel there once (`pip install --target`, about 10 s, from PyPI) and every client
 script runs as its own Python process with only that directory added to its path.
 
-    with Plant() as plant:                       # aerotool plant --instance N --log ...
+    with Plant() as plant:        # aerotool plant mission/field.toml --instance N --log ...
         out = run_mavsdk3(SCRIPT, plant)         # the script's stdout; AssertionError otherwise
     truth = plant.truth()                        # the plant's /truth records (dicts)
 
@@ -51,6 +51,8 @@ class Plant:
 
     def __init__(self, mission: str | None = None, tmp_path: Path | None = None,
                  extra: tuple[str, ...] = ()):
+        # the README's world for other people's clients (the default mission's wall is 1 m north)
+        mission = mission or str(REPO / "mission" / "field.toml")
         import tempfile
         # a start that differs between processes: parallel test runs on one machine do not all
         # probe (and race for) the same first instance

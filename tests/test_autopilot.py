@@ -453,3 +453,33 @@ def test_hold_brakes_to_a_stop_instead_of_flying_back():
     # setpoint: the flip from 20 deg nose-down costs ~0.6 m past the stop, PX4's velocity P 1.8)
     assert max(north) - north[-1] < 0.8
     assert abs(core.telemetry().position_ned_m[2] - p0[2]) < 0.1      # at the same altitude
+
+
+def test_a_take_off_completes_into_hold_without_a_kick():
+    """Found flying MAVSDK's takeoff_and_land.py: at "Takeoff complete, holding" Hold's braking
+    trajectory for the ~1 mm/s left of the climb was shorter than one control period, so its
+    full deceleration acted for a whole period: a 17 deg pitch setpoint, every torque axis
+    saturated. Below one period's worth of braking, Hold holds where it is."""
+    import math as _m
+    from mission.model import load_mission
+    from sitl_plant.core import PlantCore
+
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    c = PlantCore(load_mission(root / "mission" / "field.toml"), seed=1, accel=False)
+    while c.t_us < 1_100_000:
+        c.step()
+    assert c.command(400, (1, 0, 0, 0, 0, 0, 0))[0] == 0                        # arm
+    nan = float("nan")
+    assert c.command(22, (0, 0, 0, 0, nan, nan, nan))[0] == 0                  # take off
+    events, tilt = [], []
+    while c.t_us < 7_000_000:
+        c.step()
+        events += c.drain_events()
+        w, x, y, z = c.physics.quat
+        tilt.append(_m.degrees(_m.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))))
+    names = [e.name for e in events]
+    assert any("Takeoff complete" in e.text for e in events)
+    assert "saturation" not in names, [e.text for e in events]
+    assert max(tilt) < 2.0
+    assert c.autopilot.mode == "HOLD" and abs(c.physics.pos[2] + 2.5) < 0.1

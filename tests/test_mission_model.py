@@ -91,3 +91,24 @@ def test_check_prints_a_mission_file_that_loads_back_the_same(tmp_path):
     for f in dataclasses.fields(m):
         if f.name not in ("text", "path"):
             assert getattr(again, f.name) == getattr(m, f.name), f.name
+
+
+def test_the_field_is_the_default_mission_in_an_open_world():
+    """mission/field.toml (`aerotool plant mission/field.toml`, README: other people's clients):
+    the default vehicle, airframe, sensors and controller; only the wall far away, PX4's
+    take-off altitude, a take-off-and-land plan and an hour's run limit."""
+    import dataclasses
+    from pathlib import Path
+
+    field = load_mission(Path(__file__).resolve().parents[1] / "mission" / "field.toml")
+    wall = load_mission(default_mission_path())
+    diff = set()
+    for sec in ("vehicle", "tool", "surface", "ground", "sensors", "plant", "controller", "task",
+                "link", "run", "px4", "origin"):
+        a, b = getattr(field, sec), getattr(wall, sec)
+        for f in dataclasses.fields(a):
+            if getattr(a, f.name) != getattr(b, f.name):
+                diff.add(f"{sec}.{f.name}")
+    assert diff == {"surface.point_ned_m", "task.phases", "task.takeoff_altitude_m",
+                    "run.max_duration_s"}
+    assert field.surface.point_ned_m[0] >= 1000.0 and field.task.takeoff_altitude_m == 2.5
