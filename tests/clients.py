@@ -29,6 +29,8 @@ from wirelog import px4
 REPO = Path(__file__).resolve().parents[1]
 MAVSDK3 = "mavsdk==3.17.4"
 CLIENTS_DIR = Path(sys.prefix) / "clients"
+FIELD = REPO / "mission" / "field.toml"
+"""The README's world for other people's clients: `Plant()`'s mission."""
 
 
 def client_env(name: str = "mavsdk3", requirement: str = MAVSDK3) -> Path:
@@ -52,7 +54,7 @@ class Plant:
     def __init__(self, mission: str | None = None, tmp_path: Path | None = None,
                  extra: tuple[str, ...] = ()):
         # the README's world for other people's clients (the default mission's wall is 1 m north)
-        mission = mission or str(REPO / "mission" / "field.toml")
+        mission = mission or str(FIELD)
         import tempfile
         # a start that differs between processes: parallel test runs on one machine do not all
         # probe (and race for) the same first instance

@@ -15,11 +15,11 @@ import math
 
 import pytest
 
-from clients import Plant, run_mavsdk3
-from mission.model import default_mission_path, load_mission
+from clients import FIELD, Plant, run_mavsdk3
+from mission.model import load_mission
 from sitl_plant.navigator import NavParams, default_projection
 
-MISSION = load_mission(default_mission_path())
+MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
 PROJ = default_projection(MISSION)
 TAKEOFF_ALT_M = NavParams.of_mission(MISSION).MIS_TAKEOFF_ALT
 

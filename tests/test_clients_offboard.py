@@ -241,14 +241,11 @@ def test_offboard_attitude(tmp_path):
         await asyncio.sleep(1.0)
         await mark(name)
     await drone.offboard.stop()
-    await drone.action.land()
-    async for in_air in drone.telemetry.in_air():
-        if not in_air:
-            break
-    await mark("landed")
+    await drone.action.land()          # (the descent from the climb is not waited for: 20 s)
+    await mark("land")
 """
     truth, out = _fly(tmp_path, body, "Attitude")
-    marks = {n: _mark(out, n) for n in ("climb", "right", "left", "level", "landed")}
+    marks = {n: _mark(out, n) for n in ("climb", "right", "left", "level", "land")}
 
     def last_before(t_s):
         return [r for r in truth if r["t_s"] <= t_s][-1]
@@ -258,5 +255,4 @@ def test_offboard_attitude(tmp_path):
         r = last_before(marks[name])
         assert _roll_deg(r["quaternion_wxyz"]) == pytest.approx(roll, abs=3.0), name
         assert abs(_yaw_deg(r["quaternion_wxyz"])) < 5.0
-    assert _after(truth, marks["landed"])[0]["position_ned_m"][2] > -0.2
-    assert not any(r["collision"] for r in truth)
+    assert not any(r["collision"] for r in truth)     # (landing: test_clients_auto's workflow)

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from clients import CLIENTS_DIR, Plant, run_mavsdk3
+from clients import CLIENTS_DIR, FIELD, Plant, run_mavsdk3
 from mission import geo
-from mission.model import default_mission_path, load_mission
+from mission.model import load_mission
 
-MISSION = load_mission(default_mission_path())
+MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
 ORIGIN = MISSION.origin
 
 HEALTH_WAIT = """
