@@ -265,13 +265,15 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
     tipy = py + r10 * d0 + r11 * d1 + r12 * d2
     tipz = pz + r20 * d0 + r21 * d1 + r22 * d2
     hh, n0, n1, n2 = _h_n(P, tipx, tipy, tipz)
-    if hh < 0.0 or info:
+    ydx = ydy = ydz = 0.0
+    if hh < 0.0 or info or tipz > 0.0:       # the tip's velocity ydot = xdot + R (omega x d)
         ox = wy * d2 - wz * d1
         oy = wz * d0 - wx * d2
         oz = wx * d1 - wy * d0
         ydx = vx + r00 * ox + r01 * oy + r02 * oz
         ydy = vy + r10 * ox + r11 * oy + r12 * oz
         ydz = vz + r20 * ox + r21 * oy + r22 * oz
+    if hh < 0.0 or info:
         N = fx = fy = fz = bx = by = bz = slip = 0.0
         if hh < 0.0:
             vn = n0 * ydx + n1 * ydy + n2 * ydz
@@ -327,12 +329,6 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
     if tipz > 0.0:
         # the tool tip against the ground (z = 0): a ground point like the feet; its force is
         # part of the tool's contact force (the F/T sensor feels it)
-        ox = wy * d2 - wz * d1
-        oy = wz * d0 - wx * d2
-        oz = wx * d1 - wy * d0
-        ydx = vx + r00 * ox + r01 * oy + r02 * oz
-        ydy = vy + r10 * ox + r11 * oy + r12 * oz
-        ydz = vz + r20 * ox + r21 * oy + r22 * oz
         N = P[P_GROUND] * tipz + P[P_GROUND + 1] * ydz
         if N > 0.0:
             gx = gy = 0.0
