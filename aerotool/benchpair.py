@@ -8,7 +8,9 @@ vCPU, one datagram per direction").
 `pair(mission_path, steps)` runs both and returns the plant's result (what `aerotool bench`
 calls, interleaved with its fly runs).
 
-Plant: `sitl_plant.core.PlantCore(mission)` builds and compiles the arrays; every step is one
+Plant: `sitl_plant.core.PlantCore(mission)` builds and compiles the arrays; its period is fly's
+(the ODOMETRY interval `[controller] telemetry_rate_hz` asks for: 10 physics steps at 100 Hz by
+default, as `sitl_plant.endpoint` sets it), and every step is one
 `sitl_plant.kernels.period` (the compiled control period: rate loop, 1 kHz RK4 physics,
 sensors, estimate) on them, then one ODOMETRY (pymavlink's `odometry_encode(...).pack`) from the
 estimate, sent as one datagram, and a blocking wait for the answer. Offboard: receive, parse with
@@ -66,8 +68,13 @@ def run_plant(mission_path: str, steps: int) -> dict:
     from wirelog import dialect
 
     D = dialect.module()
+    from sitl_plant.endpoint.streams import odometry_steps
+
     mission = load_mission(mission_path)
     core = PlantCore(mission)
+    pl = mission.plant      # fly's period: the ODOMETRY interval the offboard asks for
+    core.set_period_steps(odometry_steps(1e6 / mission.controller.telemetry_rate_hz,
+                                         pl.physics_rate_hz, pl.ekf_rate_hz))
     ph, se, ap = core.physics, core.sensors, core.autopilot
     S, P, SN, SP, RNG, BUF, BI, R, RP, EV = (ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI,
                                              ap.R, ap.RP, ph.EV)
