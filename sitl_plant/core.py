@@ -471,18 +471,17 @@ class PlantCore:
         ap = self.autopilot
         v = self.sensors.SN.tolist()
         q = tuple(v[K.SN_EQUAT:K.SN_EQUAT + 4])
-        if (ap.mode == "OFFBOARD" and ap.sp_kind == "rates") or not ap.armed:
-            att_sp = q
-        else:
-            att_sp = ap.q_des
+        armed = ap.armed                   # each status property read once (per-step path)
+        mode = ap.mode
+        att_sp = q if (mode == "OFFBOARD" and ap.sp_kind == "rates") or not armed else ap.q_des
         return Telemetry(
             self.t_us, tuple(v[K.SN_EPOS:K.SN_EPOS + 3]), tuple(v[K.SN_EVEL:K.SN_EVEL + 3]), q,
             tuple(v[K.SN_ERATE:K.SN_ERATE + 3]), tuple(v[K.SN_GYRO:K.SN_GYRO + 3]),
             tuple(v[K.SN_ACCEL:K.SN_ACCEL + 3]), int(v[K.SN_WRENCH_T]),
             tuple(v[K.SN_FORCE:K.SN_FORCE + 3]), tuple(v[K.SN_TORQUE:K.SN_TORQUE + 3]),
-            ap.mode, ap.custom_mode, ap.base_mode, ap.armed, ap.system_status, ap.failsafe,
+            mode, ap.custom_mode, ap.base_mode, armed, ap.system_status, ap.failsafe,
             ap.landed, ap.landed_state, ap.estimate_valid(self.t_us), ap.wd_end,
-            ap.setpoint_norm if ap.armed else 0.0, att_sp, self.home_ned_m, ap.state_seq)
+            ap.setpoint_norm if armed else 0.0, att_sp, self.home_ned_m, ap.state_seq)
 
     @property
     def state_seq(self) -> int:

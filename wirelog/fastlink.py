@@ -36,6 +36,7 @@ except ImportError:  # pragma: no cover - the pure-Python CRC of the dialect
     _mcrf4xx = None
 
 _HDR = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H").pack
 MAGIC_V2 = 253
 
 
@@ -84,8 +85,8 @@ class _Spec:
                 pack_args.append(f"a[{i}]")
                 where[fname] = (pos, 0)
                 pos += 1
-            else:
-                pack_args.extend(f"a[{i}][{j}]" for j in range(n))
+            else:          # an array: its n items unpacked into the pack's arguments
+                pack_args.append(f"*a[{i}]")
                 where[fname] = (pos, n)
                 pos += n
         rec_items, dec_items, decodable = [], [], True
@@ -163,7 +164,7 @@ class Codec:
         p = payload.rstrip(b"\x00") or payload[:1]
         body = _HDR.pack(MAGIC_V2, len(p), 0, 0, seq, sysid, compid, msg_id & 0xFFFF,
                          msg_id >> 16) + p
-        return body + struct.pack("<H", self.crc(body[1:] + extra, 0xFFFF))
+        return body + _CRC(self.crc(body[1:] + extra, 0xFFFF))
 
     def check(self, raw: bytes, extra: bytes) -> bool:
         """Whether a complete unsigned MAVLink 2 packet's CRC is right."""

@@ -121,7 +121,8 @@ def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float) -> tuple:
     stamped t_us: body rates FRD rad/s and thrust lambda / lambda_max; non-finite values go out
     as zeros (never garbage on the wire; the controller's monitor aborts)."""
     r = rates_frd_rad_s
-    if not all(math.isfinite(v) for v in (*r, thrust_norm)):
+    fin = math.isfinite
+    if not (fin(r[0]) and fin(r[1]) and fin(r[2]) and fin(thrust_norm)):
         r, thrust_norm = (0.0, 0.0, 0.0), 0.0
     return (t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, SETPOINT_TYPE_MASK,
             [1.0, 0.0, 0.0, 0.0], r[0], r[1], r[2], thrust_norm)

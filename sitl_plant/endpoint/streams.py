@@ -100,6 +100,15 @@ class StreamIntervals:
         self.min_us = dict(min_us or {})
         self.next_due: dict[int, int] = {}
         self.next_any = -1            # earliest next_due of the link's streams (-1: unknown)
+        self._streamed()
+
+    def _streamed(self) -> None:
+        """`streamed`: the ids of STREAM_ORDER the per-step publish looks at (HEARTBEAT and the
+        streams that are on), in that order; kept by `set_interval` (every interval change but
+        the ODOMETRY period's, which stays on)."""
+        iv = self.intervals
+        self.streamed = tuple(mid for mid in STREAM_ORDER
+                              if mid == HEARTBEAT or iv.get(mid, 0) > 0)
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """PX4's MavlinkReceiver::set_message_interval (mavlink_receiver.cpp): HEARTBEAT and ids
@@ -116,6 +125,7 @@ class StreamIntervals:
             self.intervals[msg_id] = self.defaults[msg_id]
         self.next_due.pop(msg_id, None)
         self.next_any = -1
+        self._streamed()
         return True
 
 
@@ -211,7 +221,7 @@ class Streams:
             iv = lk.intervals
             nd = lk.next_due
             soonest = None
-            for mid in STREAM_ORDER:
+            for mid in lk.streamed:           # STREAM_ORDER's ids that are on, and HEARTBEAT
                 interval = iv.get(mid, 0)
                 if mid == HEARTBEAT and (hb_now or force_all):
                     self._queue_built(lk, mid, tel, built)
