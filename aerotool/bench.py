@@ -18,7 +18,10 @@ In one run it prints (issue 6):
    SET_ATTITUDE_TARGET back, lockstep, both on one CPU, no log), its RTF and per-part us, and
    the ratio fly RTF / pair RTF (fly, pair, fly, pair, ...: a round's ratio is its fly RTF over
    the geometric mean of the pair runs just before and just after it (round 0: the one after),
-   the median of the rounds; target >= 2; `--no-pair`).
+   the median of the rounds; target >= 2; `--no-pair`). The pair flies fly's control period
+   (the ODOMETRY interval the offboard asks for). Steadier on a shared box: the CPU per step of
+   both processes, the pair's (its thread CPU laps) over fly's (process CPU over the loop),
+   per round and its median (`ratio.cpu_median_of_rounds`).
 5. Start-up with a cold numba cache (a fresh NUMBA_CACHE_DIR: what the first run on a fresh clone
    pays once) beside the warm one (`--no-cold` skips it).
 
@@ -195,6 +198,13 @@ def run(args) -> int:
                                         for role in ("plant", "offboard")}}
             res["ratio"] = {"median_of_rounds": _median(ratios), "rounds": ratios,
                             "target": TARGETS["ratio"]}
+            # the steadier form: CPU per step of both processes, the pair's over fly's, per round
+            cpu = [sum(sum(p["parts_us"][role].values()) for role in ("plant", "offboard"))
+                   / sum(r["cpu_us_per_step"].values())
+                   for p, r in zip(pairs, runs) if r["cpu_us_per_step"]]
+            if cpu:
+                res["ratio"]["cpu_median_of_rounds"] = _median(cpu)
+                res["ratio"]["cpu_rounds"] = cpu
         res["fly"] = {k: _median([r[k] for r in runs]) for k in
                       ("rtf", "us_per_step", "startup_s", "plant_ready_s", "offboard_ready_s",
                        "stop_s", "merge_s", "review_s", "total_s", "log_mb")}
@@ -249,6 +259,11 @@ def format_report(res: dict) -> str:
                      f"{ra['target']:g}  {ok(ra['median_of_rounds'] >= ra['target'])}   (median "
                      f"of the rounds, each over the pair runs either side: "
                      f"{', '.join(format(r, '.2f') for r in ra['rounds'])})")
+        if "cpu_median_of_rounds" in ra:
+            pcpu = sum(sum(v.values()) for v in pa["parts_us"].values())
+            lines.append(f"  CPU pair / fly        {ra['cpu_median_of_rounds']:7.2f}x   (the steadier "
+                         f"form: CPU us per step of both processes, pair {pcpu:.0f} over fly's, "
+                         f"per round: {', '.join(format(r, '.2f') for r in ra['cpu_rounds'])})")
         if "profile" not in res:                 # else in the per-part table below
             for role, parts in pa["parts_us"].items():
                 lines.append(f"  pair {role:9} CPU us " + ", ".join(

@@ -113,6 +113,15 @@ def _finite(x) -> bool:
         return False
 
 
+def _all_finite4(a, b, c, d) -> bool:
+    """`_finite` of four values (the setpoint's; no generator in the per-step path)."""
+    fin = math.isfinite
+    try:
+        return fin(a) and fin(b) and fin(c) and fin(d)
+    except TypeError:
+        return False
+
+
 class PlantCore:
     """Physics + sensors + autopilot; see the module docstring.
 
@@ -152,6 +161,7 @@ class PlantCore:
         self.counters = {"steps": 0, "setpoints_accepted": 0, "setpoints_rejected": 0,
                          "commands": 0}
         self.last_setpoint_time_boot_ms: int | None = None
+        self._truth_row = np.empty(K.TRUTH_SIZE)       # truth()'s packing buffer
 
         yaw = p.start_yaw_rad
         quat = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
@@ -311,8 +321,8 @@ class PlantCore:
         honoured only in OFFBOARD, from the next step). `at_us`: when it arrived (simulated
         time, inside the coming period): PX4's rate loop takes it from the first physics step
         starting at or after then (`arrival_substep`); None = at the period's start."""
-        vals = (roll_rate, pitch_rate, yaw_rate, thrust_norm)
-        if (not all(_finite(v) for v in vals) or not 0.0 <= thrust_norm <= 1.0
+        if (not _all_finite4(roll_rate, pitch_rate, yaw_rate, thrust_norm)
+                or not 0.0 <= thrust_norm <= 1.0
                 or max(abs(roll_rate), abs(pitch_rate), abs(yaw_rate)) > MAX_SETPOINT_RATE_RAD_S):
             self.counters["setpoints_rejected"] += 1
             return False
@@ -489,6 +499,6 @@ class PlantCore:
 
     def truth(self) -> dict:
         """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
-        row = np.empty(K.TRUTH_SIZE)
+        row = self._truth_row
         K.pack_truth(self.physics.S, row, 0)
         return K.truth_record(self.t_us, row.tolist())

@@ -38,6 +38,9 @@ def test_bench_reports_every_figure(tmp_path):
     ratio = res["ratio"]
     assert ratio["target"] == 2.0
     assert abs(ratio["median_of_rounds"] - f["rtf"] / pa["rtf"]) < 1e-9 * f["rtf"]  # one round
+    pair_cpu = sum(sum(v.values()) for v in pa["parts_us"].values())
+    assert abs(ratio["cpu_median_of_rounds"] * sum(f["cpu_us_per_step"].values()) - pair_cpu) \
+        < 1e-6 * pair_cpu
     ip = res["inprocess"]
     assert ip["no_keep"]["rtf"] > 10.0 and ip["keep"]["rtf"] > 1.0
     assert ip["no_keep"]["outcome"] == "completed"
@@ -46,7 +49,7 @@ def test_bench_reports_every_figure(tmp_path):
     text = format_report(res)           # what the command prints without --json
     for words in ("real-time factor", "start-up to 1st setpoint", "peak RSS", "CPU per control",
                   "in-process core", "PERFORMANCE.md reference figures", "RotorPy",
-                  "bare pymavlink pair", "fly / pair", "pair plant"):
+                  "bare pymavlink pair", "fly / pair", "CPU pair / fly", "pair plant"):
         assert words in text
 
 

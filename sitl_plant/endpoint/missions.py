@@ -437,7 +437,7 @@ class Missions:
         mm = self._mission_manager()
         home = getattr(self, "home", None)      # commander's home (endpoint/home.py), when there
         if home is not None and home.valid:
-            mm.nav.home_ned_m = tuple(float(c) for c in home.ned_m)
+            mm.nav.home_ned_m = tuple(map(float, home.ned_m))
         self._mission_send(mm.tick(self.core.t_us, self.core.autopilot.mode), None)
 
     def _mission_send(self, out: list, lk) -> None:
