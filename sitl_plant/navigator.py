@@ -659,12 +659,16 @@ class Navigator:
         if leg.kind == "takeoff":
             self.traj.max_z_up_m_s = self.params.MPC_Z_V_AUTO_UP
         if self.mode == "MISSION" and leg.seq >= 0 and not self.legs:
-            self._reached(leg.seq)
-            if self.seq_current + 1 >= len(self.items):
-                self._finish()
-            else:
-                self.seq_current += 1
-                self.result_seq += 1
+            self._item_done(leg.seq)
+
+    def _item_done(self, seq: int) -> None:
+        """Mission item seq reached: report it, then go on to the next item or finish."""
+        self._reached(seq)
+        if self.seq_current + 1 >= len(self.items):
+            self._finish()
+        else:
+            self.seq_current += 1
+            self.result_seq += 1
 
     def _track(self, dt, pos, target, nxt, yaw_rad, accept_m) -> TrajectorySetpoint:
         v_sp = self.traj.velocity_setpoint(target, nxt, accept_m)
@@ -694,12 +698,7 @@ class Navigator:
             self.landed_done = True
             if self.mode == "MISSION" and leg.seq >= 0:
                 self.legs = []
-                self._reached(leg.seq)
-                if self.seq_current + 1 >= len(self.items):
-                    self._finish()
-                else:
-                    self.seq_current += 1
-                    self.result_seq += 1
+                self._item_done(leg.seq)
         self.traj.reset((x, y, float(pos[2])))
         self.last_target = (x, y, float(pos[2]))
         return TrajectorySetpoint((x, y, NAN), (0.0, 0.0, self.params.MPC_LAND_SPEED),
