@@ -15,7 +15,7 @@ import math
 
 import pytest
 
-from clients import FIELD, Plant, run_mavsdk3
+from clients import FIELD, MavProxy, Plant, flight_of, flown, run_mavsdk3
 from mission.model import load_mission
 from sitl_plant.navigator import NavParams, default_projection
 
@@ -121,13 +121,18 @@ asyncio.run(main())
 """
 
 
-def test_takeoff_and_land_reaches_mis_takeoff_alt_lands_and_disarms():
+@flight_of("test_takeoff_and_land_reaches_mis_takeoff_alt_lands_and_disarms")
+def _takeoff_and_land():
     with Plant() as plant:
         out = run_mavsdk3(_script(TAKEOFF_AND_LAND), plant)
+    return out, plant.truth()
+
+
+def test_takeoff_and_land_reaches_mis_takeoff_alt_lands_and_disarms():
+    out, truth = flown(_takeoff_and_land)
     assert "done" in out
     alt = float(out.split("takeoff_alt", 1)[1].split()[0])
     assert alt == pytest.approx(TAKEOFF_ALT_M)
-    truth = plant.truth()
     zs = [r["position_ned_m"][2] for r in truth]
     assert -min(zs) == pytest.approx(alt, abs=0.1)      # the plant's takeoff: CoM height
     end = truth[-1]["position_ned_m"]
@@ -156,16 +161,26 @@ asyncio.run(main())
 """
 
 
-def test_goto_location_flies_to_the_point_and_holds_there():
-    n, e, up = -3.0, -2.0, 2.0
+GOTO_NEU = (-3.0, -2.0, 2.0)     # north, east (m), up from home (m)
+
+
+@flight_of("test_goto_location_flies_to_the_point_and_holds_there")
+def _goto():
+    n, e, up = GOTO_NEU
     lat, lon, _ = PROJ.to_global((n, e, 0.0))
     with Plant() as plant:
         out = run_mavsdk3(_script(GOTO), plant, lat=repr(lat), lon=repr(lon), up=up, yaw=0,
                           n=n, e=e)
+    return out, plant.truth()
+
+
+def test_goto_location_flies_to_the_point_and_holds_there():
+    n, e, up = GOTO_NEU
+    lat, lon, _ = PROJ.to_global((n, e, 0.0))
+    out, truth = flown(_goto)
     assert "done" in out
     home_alt = float(out.split("home_alt", 1)[1].split()[0])
     z_target = PROJ.to_ned(lat, lon, home_alt + up)[2]       # the altitude asked for, as NED z
-    truth = plant.truth()
     # it got there (the script waited for 0.2 m: PX4's smoothing creeps in the last decimetres,
     # TrajMath's braking speed is proportional to the distance there), at the altitude asked for
     near = [r for r in truth if math.hypot(r["position_ned_m"][0] - n,
@@ -217,19 +232,27 @@ asyncio.run(main())
 """
 
 
-def test_mission_upload_fly_rtl_and_land_visits_every_waypoint():
-    wps_ned = [(-2.0, 0.0, 2.0, True), (-2.0, -2.5, 2.5, False), (0.0, -2.5, 2.0, True)]
+WAYPOINTS_NED = [(-2.0, 0.0, 2.0, True), (-2.0, -2.5, 2.5, False), (0.0, -2.5, 2.0, True)]
+"""north, east (m), up from home (m), fly through"""
+
+
+@flight_of("test_mission_upload_fly_rtl_and_land_visits_every_waypoint")
+def _mission_flight():
     wps = []
-    for n, e, up, through in wps_ned:
+    for n, e, up, through in WAYPOINTS_NED:
         lat, lon, _ = PROJ.to_global((n, e, 0.0))
         wps.append((lat, lon, up, through))
     with Plant() as plant:
         out = run_mavsdk3(_script(MISSION_FLIGHT), plant, timeout_s=150.0,
                           waypoints=repr(wps))
+    return out, plant.truth()
+
+
+def test_mission_upload_fly_rtl_and_land_visits_every_waypoint():
+    out, truth = flown(_mission_flight)
     assert "downloaded 3" in out and "finished" in out and "rtl" in out and "done" in out, out
-    truth = plant.truth()
     home_z = _ground_z(truth)
-    for n, e, up, _ in wps_ned:           # each waypoint within its acceptance radius (0.5 m)
+    for n, e, up, _ in WAYPOINTS_NED:           # each waypoint within its acceptance radius (0.5 m)
         target = (n, e, home_z - up)
         best = min(math.hypot(r["position_ned_m"][0] - n, r["position_ned_m"][1] - e)
                    + 0.0 * abs(r["position_ned_m"][2] - target[2]) for r in truth)
@@ -245,69 +268,6 @@ def test_mission_upload_fly_rtl_and_land_visits_every_waypoint():
 
 
 # ------------------------------------------------------------------------ MAVProxy
-MAVPROXY = ("MAVProxy==1.8.75", "pyserial==3.5")
-
-
-def mavproxy_env():
-    """MAVProxy in its own pinned directory (as tests/clients.py installs MAVSDK 3.x), without
-    its dependencies: the console needs only pymavlink and numpy, which this environment has
-    (its full set, OpenCV and matplotlib for the map and graph modules, is 1.3 GB)."""
-    import subprocess
-    import sys
-
-    from clients import CLIENTS_DIR
-    target = CLIENTS_DIR / "mavproxy-console"
-    stamp = target / ".installed"
-    want = " ".join(MAVPROXY)
-    if stamp.exists() and stamp.read_text() == want:
-        return target
-    target.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--upgrade", "--no-deps",
-                        "--target", str(target), *MAVPROXY], capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"installing {want} into {target} failed:\n{r.stderr[-2000:]}")
-    stamp.write_text(want)
-    return target
-
-
-class MavProxy:
-    """MAVProxy (mavproxy_env) on the plant's GCS link, driven through its console on stdin;
-    `lines` is its console output."""
-
-    def __init__(self, plant):
-        import os
-        import subprocess
-        import sys
-        import threading
-
-        target = mavproxy_env()
-        env = dict(os.environ, PYTHONPATH=str(target))
-        self.proc = subprocess.Popen(
-            [sys.executable, str(target / "bin" / "mavproxy.py"),
-             f"--master=udpin:127.0.0.1:{plant.gcs_port}", "--source-system=255", "--nodtr",
-             "--state-basedir", str(plant.dir), "--default-modules=wp,mode,param,cmdlong"],
-            cwd=plant.dir, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, bufsize=1)
-        self.lines: list[str] = []
-        threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True).start()
-
-    def seen(self, text: str) -> bool:
-        return any(text in ln for ln in list(self.lines))
-
-    def cmd(self, text: str) -> None:
-        self.proc.stdin.write(text + "\n")
-        self.proc.stdin.flush()
-
-    def close(self) -> None:
-        import subprocess
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-
-
 def _wpl_rows(path):
     rows = []
     for ln in path.read_text().splitlines()[1:]:
@@ -316,7 +276,10 @@ def _wpl_rows(path):
     return rows
 
 
-def test_mavproxy_wp_load_uploads_a_qgc_wpl_file_and_wp_save_reads_it_back():
+@flight_of("test_mavproxy_wp_load_uploads_a_qgc_wpl_file_and_wp_save_reads_it_back")
+def _mavproxy_wp():
+    """MAVProxy's `wp load` of a QGC WPL file, then `wp save`: (sent, loaded rows, saved
+    rows)."""
     from polling import wait_for
     points = [(0, 16, 0.0, 0.0, 488.0), (3, 22, None, None, 2.0), (3, 16, -2.0, 0.0, 2.0),
               (3, 16, -2.0, -2.0, 2.5), (3, 21, None, None, 0.0)]
@@ -332,17 +295,21 @@ def test_mavproxy_wp_load_uploads_a_qgc_wpl_file_and_wp_save_reads_it_back():
         mp = MavProxy(plant)
         try:
             wait_for(lambda: mp.seen("Detected vehicle"), 60.0, "MAVProxy seeing the plant")
-            mp.cmd(f"wp load {src}")
+            mp.send(f"wp load {src}")
             wait_for(lambda: mp.seen("Got MISSION_ACK: TYPE_MISSION: ACCEPTED"), 20.0,
                      "the upload's MISSION_ACK")
             back = plant.dir / "back.waypoints"
-            mp.cmd(f"wp save {back}")
+            mp.send(f"wp save {back}")
             wait_for(lambda: back.exists() and mp.seen("Saved 5 waypoints to"), 20.0,
                      "the download saved")
         finally:
             mp.close()
-    assert mp.seen("Sent all 5 waypoints")
-    up, down = _wpl_rows(src), _wpl_rows(back)
+    return mp.seen("Sent all 5 waypoints"), _wpl_rows(src), _wpl_rows(back)
+
+
+def test_mavproxy_wp_load_uploads_a_qgc_wpl_file_and_wp_save_reads_it_back():
+    sent, up, down = flown(_mavproxy_wp)
+    assert sent
     assert len(down) == 5
     for a, b in zip(up, down):
         # PX4 sends global items back in the _INT frames (GLOBAL 0 -> 5, RELATIVE_ALT 3 -> 6)

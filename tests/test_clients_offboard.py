@@ -16,7 +16,7 @@ import math
 
 import pytest
 
-from tests.clients import Plant, run_mavsdk3
+from clients import Plant, flight_of, flown, run_mavsdk3
 
 
 MISSION_TEXT = """
@@ -57,15 +57,14 @@ asyncio.run(asyncio.wait_for(run(), 80))
 """
 
 
-def _mission(tmp_path):
-    path = tmp_path / "far_wall.toml"
-    path.write_text(MISSION_TEXT)
-    return str(path)
-
-
-def _fly(tmp_path, body: str, imports: str) -> tuple[list[dict], str]:
-    script = PROLOGUE.replace("{imports}", imports) + body + EPILOGUE
-    with Plant(_mission(tmp_path), tmp_path) as plant:
+def _fly(body: str, imports: str) -> tuple[list[dict], str]:
+    import tempfile
+    from pathlib import Path
+    tmp = Path(tempfile.mkdtemp(prefix="aerotool-offboard-"))
+    mission = tmp / "far_wall.toml"
+    mission.write_text(MISSION_TEXT)
+    script = PROLOGUE.replace("{imports}", imports) + MARK + body + EPILOGUE
+    with Plant(str(mission), tmp) as plant:
         out = run_mavsdk3(script, plant, timeout_s=100.0)
     return plant.truth(), out
 
@@ -100,10 +99,7 @@ MARK = """
 """
 
 
-def test_offboard_position_ned(tmp_path):
-    """offboard_position_ned.py: climb to 5 m... here 3 m, then 3 m north, then 4 m west (the
-    example's 5 m north, 10 m east in a shorter test), each reached on /truth."""
-    body = MARK + """
+POSITION_NED = """
     await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0))
     await drone.offboard.start()
     for name, sp, wait in (("up", (0.0, 0.0, -3.0, 0.0), 8), ("north", (3.0, 0.0, -3.0, 90.0), 6),
@@ -118,7 +114,17 @@ def test_offboard_position_ned(tmp_path):
             break
     await mark("landed")
 """
-    truth, out = _fly(tmp_path, body, "PositionNedYaw")
+
+
+@flight_of("test_offboard_position_ned")
+def _position_ned():
+    return _fly(POSITION_NED, "PositionNedYaw")
+
+
+def test_offboard_position_ned():
+    """offboard_position_ned.py: climb to 5 m... here 3 m, then 3 m north, then 4 m west (the
+    example's 5 m north, 10 m east in a shorter test), each reached on /truth."""
+    truth, out = flown(_position_ned)
     at = {r["t_s"]: r for r in truth}
     times = sorted(at)
 
@@ -137,10 +143,7 @@ def test_offboard_position_ned(tmp_path):
     assert not any(r["collision"] for r in truth)
 
 
-def test_offboard_velocity_ned(tmp_path):
-    """offboard_velocity_ned.py: up at 2 m/s, north at 2 m/s facing east, then down at 1 m/s
-    (shortened) until landed; the commanded velocities are flown on /truth."""
-    body = MARK + """
+VELOCITY_NED = """
     await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     await drone.offboard.start()
     await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -2.0, 0.0))
@@ -159,7 +162,17 @@ def test_offboard_velocity_ned(tmp_path):
     await mark("down")
     await drone.offboard.stop()
 """
-    truth, out = _fly(tmp_path, body, "VelocityNedYaw")
+
+
+@flight_of("test_offboard_velocity_ned")
+def _velocity_ned():
+    return _fly(VELOCITY_NED, "VelocityNedYaw")
+
+
+def test_offboard_velocity_ned():
+    """offboard_velocity_ned.py: up at 2 m/s, north at 2 m/s facing east, then down at 1 m/s
+    (shortened) until landed; the commanded velocities are flown on /truth."""
+    truth, out = flown(_velocity_ned)
     t_up, t_north, t_stop, t_down = (_mark(out, n) for n in ("up", "north", "stop", "down"))
 
     def window(t0, t1):
@@ -179,10 +192,7 @@ def test_offboard_velocity_ned(tmp_path):
     assert _after(truth, t_down)[0]["position_ned_m"][2] > -0.2
 
 
-def test_offboard_velocity_body(tmp_path):
-    """offboard_velocity_body.py: climb while turning at 60 deg/s, then forward at 2 m/s in the
-    body frame while turning at 30 deg/s (a circle), then stop; checked on /truth."""
-    body = MARK + """
+VELOCITY_BODY = """
     await drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
     await drone.offboard.start()
     await drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -1.0, 60.0))
@@ -204,7 +214,17 @@ def test_offboard_velocity_body(tmp_path):
         if not in_air:
             break
 """
-    truth, out = _fly(tmp_path, body, "VelocityBodyYawspeed")
+
+
+@flight_of("test_offboard_velocity_body")
+def _velocity_body():
+    return _fly(VELOCITY_BODY, "VelocityBodyYawspeed")
+
+
+def test_offboard_velocity_body():
+    """offboard_velocity_body.py: climb while turning at 60 deg/s, then forward at 2 m/s in the
+    body frame while turning at 30 deg/s (a circle), then stop; checked on /truth."""
+    truth, out = flown(_velocity_body)
     t_climb, t_c0, t_c1, t_stop = (_mark(out, n) for n in ("climb", "circle0", "circle1",
                                                            "stop"))
 
@@ -229,10 +249,7 @@ def test_offboard_velocity_body(tmp_path):
     assert math.hypot(*window(t_stop - 0.5, t_stop)[-1]["velocity_ned_m_s"]) < 0.3
 
 
-def test_offboard_attitude(tmp_path):
-    """offboard_attitude.py: thrust 0.7 level (climbs), roll 30 deg right, roll 30 deg left,
-    level (each held 1 s here, 2 s in the example), then land; the attitudes on /truth."""
-    body = MARK + """
+ATTITUDE = """
     await drone.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
     await drone.offboard.start()
     for name, att in (("climb", (0.0, 0.0, 0.0, 0.6)), ("right", (30.0, 0.0, 0.0, 0.5)),
@@ -244,7 +261,17 @@ def test_offboard_attitude(tmp_path):
     await drone.action.land()          # (the descent from the climb is not waited for: 20 s)
     await mark("land")
 """
-    truth, out = _fly(tmp_path, body, "Attitude")
+
+
+@flight_of("test_offboard_attitude")
+def _attitude():
+    return _fly(ATTITUDE, "Attitude")
+
+
+def test_offboard_attitude():
+    """offboard_attitude.py: thrust 0.7 level (climbs), roll 30 deg right, roll 30 deg left,
+    level (each held 1 s here, 2 s in the example), then land; the attitudes on /truth."""
+    truth, out = flown(_attitude)
     marks = {n: _mark(out, n) for n in ("climb", "right", "left", "level", "land")}
 
     def last_before(t_s):

@@ -7,18 +7,11 @@ session (mode change, arm, parameter set), each checked on what the plant report
 from __future__ import annotations
 
 import math
-import os
-import queue
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import pytest
 
-from clients import CLIENTS_DIR, FIELD, Plant, run_mavsdk3
-from mission import geo
+from clients import FIELD, MavProxy, Plant, flight_of, flown, run_mavsdk3
 from mission.model import load_mission
 
 MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
@@ -76,12 +69,17 @@ def _lines(out: str, key: str) -> list[str]:
     return found[0]
 
 
-def test_mavsdk_health_home_position_and_gps_like_px4_sitl(tmp_path):
-    with Plant(tmp_path=tmp_path) as plant:
+@flight_of("test_mavsdk_health_home_position_and_gps_like_px4_sitl")
+def _telemetry():
+    with Plant() as plant:
         out = run_mavsdk3(TELEMETRY_SCRIPT, plant)
+    return out, plant.truth()
+
+
+def test_mavsdk_health_home_position_and_gps_like_px4_sitl():
+    out, truth = flown(_telemetry)
     assert _lines(out, "health") == ["True", "True", "True", "True"]
     lat, lon, alt, rel = map(float, _lines(out, "home"))
-    truth = plant.truth()
     # home is where the vehicle rests (the centre of mass on its gear) on [origin]
     z0 = truth[0]["position_ned_m"][2]
     assert lat == pytest.approx(ORIGIN.lat_deg, abs=2e-7)
@@ -140,11 +138,20 @@ asyncio.run(run())
 """
 
 
-def test_mavsdk_params_get_set_and_takeoff_altitude_takes_effect(tmp_path):
+PARAM_TAKEOFF_M = 2.0
+
+
+@flight_of("test_mavsdk_params_get_set_and_takeoff_altitude_takes_effect")
+def _params():
+    with Plant() as plant:
+        out = run_mavsdk3(PARAM_SCRIPT, plant, timeout_s=150, takeoff_m=PARAM_TAKEOFF_M)
+    return out, plant.truth()
+
+
+def test_mavsdk_params_get_set_and_takeoff_altitude_takes_effect():
     from sitl_plant.endpoint.parameters import INT32, TABLE
-    takeoff_m = 2.0
-    with Plant(tmp_path=tmp_path) as plant:
-        out = run_mavsdk3(PARAM_SCRIPT, plant, timeout_s=150, takeoff_m=takeoff_m)
+    takeoff_m = PARAM_TAKEOFF_M
+    out, truth = flown(_params)
     n_int = sum(1 for p in TABLE if p.type == INT32)
     assert f"ints {n_int} floats {len(TABLE) - n_int}" in out
     rates = [float(ln.split()[1]) for ln in out.splitlines() if ln.startswith("MC_ROLLRATE_P")]
@@ -155,88 +162,11 @@ def test_mavsdk_params_get_set_and_takeoff_altitude_takes_effect(tmp_path):
     assert "landed and disarmed" in out
     # the effect on what really happened: the climb stopped at MIS_TAKEOFF_ALT, not at the
     # mission's 1 m
-    truth = plant.truth()
     z_ground = truth[0]["position_ned_m"][2]
     top = -min(r["position_ned_m"][2] for r in truth)
     assert top == pytest.approx(takeoff_m, abs=0.25)
     assert truth[-1]["position_ned_m"][2] == pytest.approx(z_ground, abs=0.05)
     assert not any(r["collision"] for r in truth)
-
-
-# ---------------------------------------------------------------------------------- MAVProxy
-MAVPROXY = "MAVProxy==1.8.75"
-
-
-def mavproxy_env() -> Path:
-    """MAVProxy in its own directory for client processes, installed once: the package itself
-    with the two libraries its console session imports (pyserial, defusedxml) besides
-    pymavlink (the test environment's). Its other requirements (opencv-python, vtk, matplotlib,
-    pynmeagps, quantized-mesh-tile: 1.3 GB) serve the map, the graphs and the GUI modules a
-    console session does not load, so `--no-deps`."""
-    target = CLIENTS_DIR / "mavproxy"
-    stamp = target / ".installed"
-    if stamp.exists() and stamp.read_text() == MAVPROXY:
-        return target
-    target.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--upgrade", "--no-deps",
-                        "--target", str(target), MAVPROXY, "pyserial>=3.5", "defusedxml>=0.7"],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"installing {MAVPROXY} into {target} failed:\n{r.stderr[-2000:]}")
-    stamp.write_text(MAVPROXY)
-    return target
-
-
-class MavProxy:
-    """`mavproxy.py --master=udpin:...` on the plant's GCS link (as with QGroundControl's
-    14550), driven through its console (stdin) and read on stdout line by line."""
-
-    def __init__(self, plant: Plant):
-        target = mavproxy_env()
-        self.dir = plant.dir
-        env = dict(os.environ, PYTHONPATH=str(target), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, str(target / "bin" / "mavproxy.py"),
-             f"--master=udpin:127.0.0.1:{plant.gcs_port}", "--nowait",
-             "--state-basedir", str(plant.dir)],
-            cwd=plant.dir, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, bufsize=1)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.out: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-
-    def send(self, command: str) -> None:
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, pred, timeout_s: float = 30.0) -> str:
-        """The first new output line with pred(line) true (AssertionError after timeout_s)."""
-        end = time.monotonic() + timeout_s
-        while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                raise AssertionError("MAVProxy: no expected line; output:\n"
-                                     + "\n".join(self.out[-60:]))
-            try:
-                line = self.lines.get(timeout=min(left, 0.5))
-            except queue.Empty:
-                continue
-            self.out.append(line)
-            if pred(line):
-                return line
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.send("exit")
-                self.proc.wait(timeout=10)
-            except (OSError, subprocess.TimeoutExpired):
-                self.proc.kill()
-                self.proc.wait()
 
 
 # Each step: (console command, a predicate on one output line[, repeat]): the command is sent,
@@ -291,8 +221,9 @@ def _all(*preds):
     return pred
 
 
-def test_mavproxy_session_mode_arm_param_set(tmp_path):
-    with Plant(tmp_path=tmp_path) as plant:
+@flight_of("test_mavproxy_session_mode_arm_param_set")
+def _mavproxy_session():
+    with Plant() as plant:
         mp = MavProxy(plant)
         try:
             mp.expect(lambda ln: "Detected vehicle 1:1" in ln)
@@ -321,7 +252,11 @@ def test_mavproxy_session_mode_arm_param_set(tmp_path):
                      poll_s=0.5)
         finally:
             mp.close()
-    truth = plant.truth()
+    return plant.truth()
+
+
+def test_mavproxy_session_mode_arm_param_set():
+    truth = flown(_mavproxy_session)
     assert -min(r["position_ned_m"][2] for r in truth) == pytest.approx(1.6, abs=0.25)
     assert not any(r["collision"] for r in truth)
 
