@@ -39,13 +39,17 @@ def test_two_lockstep_runs_with_the_same_seed_give_identical_truth(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text('[mission]\nname = "short"\n[task]\nforce_duration_s = 2.0\n'
                        'phases = ["takeoff", "goto", "approach", "force", "retreat"]\n')
-    truths = []
-    for k in range(2):
+
+    def fly(k):
         log = tmp_path / f"run{k}.mcap"
         r = subprocess.run(CLI + ["fly", str(mission), "--log", str(log), "--quiet", "--seed", "5"],
                            cwd=tmp_path, capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
-        truths.append([(m.t_ns, m.message) for m in read_log(log, topics=["/truth"])])
+        return [(m.t_ns, m.message) for m in read_log(log, topics=["/truth"])]
+    # the two runs side by side (lockstep: the same /truth whatever the load; half the time)
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(2) as pool:
+        truths = list(pool.map(fly, range(2)))
     assert len(truths[0]) > 2000
     assert truths[0] == truths[1]
 

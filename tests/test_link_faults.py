@@ -187,7 +187,10 @@ def test_lockstep_with_every_link_fault_is_deterministic(tmp_path):
     m = _mission(tmp_path, "allfaults", "loss_fraction = 0.1\nlatency_s = 0.01\n"
                  "jitter_s = 0.01\nduplicate_fraction = 0.05\nreorder_fraction = 0.05",
                  lambda t: t.replace("force_duration_s = 12.0", "force_duration_s = 4.0"))
-    runs = [_fly(tmp_path, m, f"all{k}.mcap") for k in range(2)]
+    # the two runs side by side (lockstep: the same /truth whatever the load; half the time)
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(lambda k: _fly(tmp_path, m, f"all{k}.mcap"), range(2)))
     for r, log in runs:
         assert _completes_or_holds_safely(r, log) == "completed"
     truths = [[(x.t_ns, x.message) for x in read_log(log, topics=["/truth"])] for _, log in runs]
