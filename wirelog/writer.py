@@ -491,25 +491,8 @@ class LogWriter:
     # -- messages (hot path: keep it short)
 
     def record(self, topic: str, t_ns: int, message: dict) -> None:
-        """Log one message on `topic` at log time = publish time = t_ns (int ns). The same
-        lines as `record_json` (not a call to it: one Python frame per message)."""
-        cid = self._chan.get(topic)
-        if cid is None:
-            cid = self._new_channel(topic)
-        t_ns = int(t_ns)
-        data = orjson.dumps(message, default=_default, option=_OPTS)
-        cw = self._cw
-        if cw is not None:
-            cw.pending.append((cid, 0, t_ns, t_ns, data))
-            cw.size += MESSAGE_OVERHEAD + len(data)
-            if cw.size > cw.chunk_size:
-                cw.check_size()
-        else:
-            self._add(cid, t_ns, data, t_ns)
-        self.messages += 1
-        raw = self._raw
-        if t_ns >= raw.next_flush:
-            raw.flush(t_ns)
+        """Log one message on `topic` at log time = publish time = t_ns (int ns)."""
+        self.record_json(topic, t_ns, orjson.dumps(message, default=_default, option=_OPTS))
 
     def record_json(self, topic: str, t_ns: int, data: bytes) -> None:
         """`record` of a message already encoded with `encode` (JSON bytes): a message logged

@@ -133,8 +133,12 @@ class MissionManager:
         src = (sysid, compid) -> messages to send."""
         if not self._for_us(f):
             return []
-        h = {"MISSION_COUNT": self._on_count, "MISSION_ITEM_INT": self._on_item_int,
-             "MISSION_ITEM": self._on_item, "MISSION_REQUEST_INT": self._on_request_int,
+        if msg_type in ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_INT",
+                        "MISSION_REQUEST"):
+            # the _INT or the float variant: the transfer answers in the kind it was asked in
+            self.int_mode = msg_type.endswith("_INT")
+        h = {"MISSION_COUNT": self._on_count, "MISSION_ITEM_INT": self._on_item,
+             "MISSION_ITEM": self._on_item, "MISSION_REQUEST_INT": self._on_request,
              "MISSION_REQUEST": self._on_request, "MISSION_REQUEST_LIST": self._on_request_list,
              "MISSION_ACK": self._on_ack, "MISSION_CLEAR_ALL": self._on_clear_all,
              "MISSION_SET_CURRENT": self._on_set_current}.get(msg_type)
@@ -177,15 +181,7 @@ class MissionManager:
             return [self._ack(src[0], src[1], MAV_MISSION_ERROR)]
         return [self._request(t_us)]
 
-    def _on_item_int(self, t_us, f, src) -> list:
-        self.int_mode = True
-        return self._on_item_both(t_us, f, src)
-
     def _on_item(self, t_us, f, src) -> list:
-        self.int_mode = False
-        return self._on_item_both(t_us, f, src)
-
-    def _on_item_both(self, t_us, f, src) -> list:
         if src != self.partner:
             self._text("REJ. MIS ITEM: partner id mismatch")
             return []
@@ -235,15 +231,7 @@ class MissionManager:
             return [self._ack(src[0], src[1], MAV_MISSION_ACCEPTED)]
         return [self._request(t_us)]
 
-    def _on_request_int(self, t_us, f, src) -> list:
-        self.int_mode = True
-        return self._on_request_both(t_us, f, src)
-
     def _on_request(self, t_us, f, src) -> list:
-        self.int_mode = False
-        return self._on_request_both(t_us, f, src)
-
-    def _on_request_both(self, t_us, f, src) -> list:
         if src != self.partner:
             self._text("WPM: REJ. CMD: partner id mismatch")
             return []
