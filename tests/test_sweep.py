@@ -213,6 +213,43 @@ def test_a_run_gives_the_same_row_for_the_same_seed_and_review_s_numbers(tmp_pat
     assert close(a["max_nu_rad_s"], float(np.nanmax(np.linalg.norm(d.status["nu"], axis=1))))
 
 
+WIRE_PAIR = """
+base = "wall.toml"
+seeds = [1]
+[axes]
+"controller.force_desired_n" = [4.0, 6.0]
+[set]
+"task.force_duration_s" = 2.0
+"""
+
+
+def test_a_wire_sweep_gives_the_in_process_rows(tmp_path):
+    """`--wire` (each run `aerotool fly`, two processes over MAVLink, its metrics from the log)
+    and the in-process sweep of the same file: the same rows (the in-process runner reproduces
+    the two-process run bit for bit, and the log's metrics are review's)."""
+    path = _write(tmp_path, WIRE_PAIR)
+    assert run_sweep(_args(path, tmp_path / "wire", wire=True)) == 0
+    wire, *_ = table.read(tmp_path / "wire" / table.RESULTS)
+    inproc = []
+    for t in load_sweep(path).tasks():
+        inproc.append(dict(run_task(t.as_dict()), point=t.index, seed=t.seed))
+    assert len(wire) == 2 and all(r["outcome"] == "completed" for r in wire)
+    # the same flights: every metric equal but for the order of the sums (review sums the
+    # log's arrays, the in-process metrics accumulate while flying: the last digit may differ);
+    # the end one control period later over the wire: the plant logs /truth after each step
+    # (t_1 .. t_end + T), the in-process run before it (t_0 .. t_end), as
+    # tests/test_inprocess_equivalence.py says
+    from mission.model import load_mission
+    period_s = 1.0 / load_mission(ROOT / "mission" / "wall.toml").controller.telemetry_rate_hz
+    w, p = (sorted(rows, key=lambda r: str(r["point"])) for rows in (wire, inproc))
+    for a, b in zip(w, p):
+        assert (a["point"], a["seed"], a["outcome"], a["reason"]) == \
+            (b["point"], b["seed"], b["outcome"], b["reason"])
+        for k in RESULT_COLS[2:]:
+            want = b[k] + period_s if k == "t_end_s" else b[k]
+            assert a[k] == pytest.approx(want, rel=1e-12, abs=1e-12), k
+
+
 def test_a_run_that_raises_or_passes_its_time_limit_is_an_error_row(tmp_path):
     t = _task(tmp_path, SMALL + '"sensors.force_sensor" = false\n')
     row = run_task(t)
