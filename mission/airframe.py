@@ -1,12 +1,8 @@
 """The airframe model both sides share: PX4's quad-X control allocation and its thrust curves.
 
-The plant's PX4 autopilot (sitl_plant/px4.py) allocates and drives its motors with these; the
-offboard (offboard/px4_model.py) uses the same numbers to turn a wanted body torque and thrust
-into PX4's normalised setpoints. Read from PX4's source: ActuatorEffectivenessRotors (the
-effectiveness of rotors pointing up), ControlAllocationPseudoInverse (its normalised
-pseudo-inverse), FunctionMotors (the THR_MDL_FAC inverse thrust curve). docs/px4.md has the
-details. Frames: body FRD, rotor thrust along -z. Plain Python (numpy at set-up only); the scalar
-functions are written so that numba compiles them unchanged.
+Used by the plant's PX4 autopilot (sitl_plant/px4.py) and the offboard (offboard/px4_model.py);
+PX4 source: docs/px4.md and docs/DEVNOTES.md "Stock PX4 below the offboard". Body FRD, thrust
+along -z. Plain Python (numpy at set-up only); scalar functions compile unchanged with numba.
 """
 
 from __future__ import annotations

@@ -1,31 +1,9 @@
-"""The feasibility pass: can this mission fly at all, and where is it close to the edge?
+"""The feasibility pass: can this mission fly at all, and where is it close to the edge? (issue 14)
 
-`mission.model` checks each key on its own (types, ranges, a few cross rules). This pass checks
-what the keys mean together, in statics and geometry, before anything flies (issue 14):
-
-- hover: [vehicle] max_thrust_n against the weight m g;
-- the push: the thrust lambda = |m g e3 + f_d n| and the tilt it needs (static balance of
-  gravity, thrust and the contact force f_d n, n the surface normal at the contact point) against
-  [controller] max_tilt_deg and max_thrust_n;
-- the contact moment d x (R^T f_d n) at that attitude (body FRD) against the torque available:
-  [vehicle] max_torque_nm, or one unit of PX4's normalised torque for [plant] rate_controller =
-  "px4" (mission.airframe.torque_per_unit_nm);
-- geometry: the start (ground or hover), the take-off column, the go-to line and the start pose
-  clear of the surface (tool tip h > 0, body sphere h >= arm_radius_m) and of the ground; the body
-  sphere clear of the surface when the tip touches it (level, and at the push attitude);
-- reach: the approach from [task] start_tip_ned_m to the surface within approach_timeout_s at a
-  sane speed;
-- time: the phase plan's nominal duration within [run] max_duration_s;
-- magnitudes: positions far inside the plant's divergence bound, f_d above the contact-off
-  threshold.
-
-`assess(m) -> [Finding]` lists everything found ("impossible" or "risky"); `require_feasible(m)`
-raises `MissionError` (one line naming the key(s) and the numbers: exit 2, nothing flown) on the
-first impossible finding and returns the risky ones (one warning line each, the mission still
-flies). Pure: no I/O. Frames: world NED, body FRD; SI units.
-
-The phase timings restate constants of `offboard.core` (mission/ imports neither side);
-tests/test_feasibility.py holds them equal.
+What the keys mean together, in statics and geometry, before anything flies: `assess(m) ->
+[Finding]` ("impossible" / "risky"), `require_feasible(m)` (MissionError on the first impossible
+one, returns the risky ones). The checks: docs/DEVNOTES.md "mission/" and "Honest outcomes".
+Pure; NED / FRD, SI. Phase timings restate offboard.core's (tests/test_feasibility.py).
 """
 
 from __future__ import annotations

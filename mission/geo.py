@@ -1,17 +1,8 @@
 """Local NED <-> geodetic (WGS-84 latitude / longitude, altitude AMSL), the way PX4 does it.
 
-PX4 maps between its local frame and latitude / longitude with an azimuthal equidistant projection
-about a reference point on a sphere of radius 6371 km (src/lib/geo/geo.cpp, class MapProjection:
-initReference, project, reproject; CONSTANTS_RADIUS_OF_EARTH in geo.h), and between local z and
-altitude AMSL with alt = ref_alt - z (the EKF's local origin: vehicle_local_position.ref_alt).
-This module is that projection in our own Python, in double precision throughout (PX4 rounds the
-projected x, y to float32; at mission scales that is < 1 mm).
-
-The plant's origin (`[origin]` in the mission, default PX4 SITL's default home:
-47.397742 N, 8.545594 E, 488.0 m AMSL, PX4_HOME_LAT / _LON / _ALT of PX4's SITL startup) is the
-local NED origin: NED (0, 0, 0) is that latitude, longitude and altitude.
-
-Pure: no I/O. Angles in degrees where the name says `_deg`, radians otherwise; metres.
+PX4's MapProjection (azimuthal equidistant on a 6371 km sphere) about the mission's `[origin]`
+(NED (0, 0, 0)), in double precision; PX4 source and defaults: docs/DEVNOTES.md "The plant as
+PX4 SITL". Pure. Degrees where the name says `_deg`, radians otherwise; metres.
 """
 
 from __future__ import annotations

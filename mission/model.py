@@ -1,17 +1,8 @@
 """The mission model: a mission TOML file loaded into typed, immutable objects.
 
-Every field has a unit (in its name or its doc string) and a default; a mission file only needs
-the keys it changes. Loading is strict: an unknown section or key, a wrong type, a wrong vector
-length, an out-of-range value or an unknown choice raises `MissionError` with one line that names
-the file, the key and what was expected. The command line turns that into exit code 2.
-
-Sane sizes everywhere: every number finite with |x| <= MAX_ABS_NUMBER, every integer within
-MAX_INTEGER, strings at most MAX_STRING_CHARS, lists at most MAX_LIST_ITEMS, the file at most
-MAX_MISSION_FILE_BYTES; `[mission] name` names the log file and so is one plain file-name part
-(MAX_NAME_CHARS, no path separator, no leading dot).
-
-Frames: world NED (e3 = down), body FRD. See ../shared/design/ARCHITECTURE.md.
-This module is pure (no I/O) except `load_mission`, which reads one file.
+Every field has a unit (in its name or doc) and a default; loading is strict (one-line
+`MissionError`, exit 2). Rules and bounds: docs/DEVNOTES.md "mission/" and "Hard edges";
+frames and conventions: ../shared/design/ARCHITECTURE.md. Pure except `load_mission` (one read).
 """
 
 from __future__ import annotations

@@ -1,28 +1,8 @@
-"""Work surfaces h(y) = 0 as signed distance functions (THEORY.md 2.4), shared by plant and offboard.
+"""Work surfaces h(y) = 0 as signed distance functions, shared by plant and offboard.
 
-Convention (THEORY 2.1): h is a signed distance, |grad h| = 1, grad h = n points to the FREE side,
-h > 0 in free space, h < 0 is penetration. Points y are world NED, metres.
-
-`h_n(y0, y1, y2) -> (h_m, n0, n1, n2)` takes and returns plain floats: it sits in the plant's
-per-step hot path (PERFORMANCE.md rule 1: no small-array numpy there).
-
-Passive decomposition (THEORY 2.1-2.4, 3.1), also plain floats (the controller's per-step path):
-`decompose(y, ydot, mass_kg) -> Decomposition` gives, at the tool tip y with velocity ydot (NED):
-h, n, Delta_T = [t1 t2] (orthonormal tangent columns), v_l = Delta_T^T ydot, v_h = n^T ydot = hdot,
-the local coordinates q_l(y) (constant along the normals), B = ((dq_l/dy) Delta_T)^-1 so that
-v_l = B qdot_l, Bdot, and the coupling matrices Q_l = m Delta_T^T Deltadot_T (2x2, skew),
-Q_lh = m Delta_T^T ndot (2x1) and Q_hl = -Q_lh^T (1x2); Q_h = 0 since |grad h| = 1.
-Matrices are tuples of rows: B = ((B11, B12), (B21, B22)); Q_lh and Q_hl are 2-tuples.
-
-Local coordinates q_l (THEORY 2.4):
-  plane     q_l = Delta_T^T (y - p)                 (m, m): t1 = (n x a)/|n x a|, t2 = n x t1
-  sphere    q_l = (polar angle from +e3 (down), azimuth atan2(p2, p1))   (rad, rad), p = y - c;
-            singular at the poles (sin = 0): keep the work area away from the vertical axis
-  cylinder  q_l = (azimuth atan2(p2, p1), y3)       (rad, m), vertical axis through the centre
-
-Planning inverse: `point(q, h_m=0.0)` is the position with local coordinates q at height h_m along
-the normal (h_m = 0: on the surface), `frame(q) -> (n, t1, t2)` the normal and tangents there, and
-`q_l(y)` the local coordinates of any point.
+Signed distance h (n = grad h toward the free side, y world NED m), the passive decomposition and
+the local coordinates q_l: ../shared/design/THEORY.md 2.1-2.4 and 3.1. Plain floats (per-step
+path, PERFORMANCE.md rule 1); the API and tuple layouts: docs/DEVNOTES.md "mission/".
 """
 
 from __future__ import annotations

@@ -1,25 +1,8 @@
 """Desired tool-tip trajectories q_d(t) on the surface, in local surface coordinates (THEORY 3.2).
 
-`make_trajectory(task, q0, duration_s=None, blend_s=DEFAULT_BLEND_S)` builds the `[task]
-trajectory` as offsets from the start point q0 (the contact point), over the force phase:
-
-  hold       q_d = q0
-  line       q0 + A s(t / L): minimum-jerk to the total offset A over L = min(period, duration)
-  sine       q0 + A sin(2 pi tau / T) per axis
-  circle     q0 + r (cos(2 pi tau / T) - 1, sin(2 pi tau / T)), r = A[0]: starts at q0, centre
-             at q0 - (r, 0)
-  waypoints  minimum-jerk segments through the offsets W_1 .. W_N, W_i reached at t = i D / N
-             (stop at each waypoint)
-
-Smooth everywhere (no velocity or acceleration jumps): `line` and `waypoints` are minimum-jerk
-(zero velocity and acceleration at both ends of every segment); `sine` and `circle` run on a warped
-time tau(t) whose rate tau' rises smoothly from 0 to 1 over blend_s at the start and falls back to
-0 over blend_s before the end of the phase, so they start and end at rest. Before t = 0 the
-trajectory is q0 at rest; after the end it rests at its final point.
-
-`Trajectory.at(t_s) -> (q, qdot, qddot)`, each a 2-tuple of plain floats (controller hot path).
-Units: those of the surface coordinates (plane m; sphere rad; cylinder rad, m), per s, per s^2.
-Pure: no I/O, no clock.
+`make_trajectory` builds `[task] trajectory` (hold, line, sine, circle, waypoints) as smooth
+offsets from the contact point; `Trajectory.at(t_s) -> (q, qdot, qddot)` in plain floats.
+The shapes, their blending and units: docs/DEVNOTES.md "mission/". Pure: no I/O, no clock.
 """
 
 from __future__ import annotations
