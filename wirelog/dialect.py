@@ -1,12 +1,7 @@
 """aerotool's MAVLink 2 dialect: common.xml + TOOL_WRENCH (id 60150), generated once into a cache.
 
-The XML lives in this package (`dialect/aerotool.xml`). At first use it is generated with
-pymavlink's mavgen into `$AEROTOOL_CACHE` or `$XDG_CACHE_HOME/aerotool` (default
-`~/.cache/aerotool`), in a folder keyed by the hash of the XML and the pymavlink version, and
-imported from there; site-packages is never written. Generation is atomic (temporary folder, then
-rename), so two processes starting at once are safe.
-
-Use: `mav = dialect.module()` then `mav.MAVLink(...)`, `mav.MAVLINK_MSG_ID_TOOL_WRENCH`, ...
+`mav = dialect.module()`, then `mav.MAVLink(...)`, `mav.MAVLINK_MSG_ID_TOOL_WRENCH`, ...
+Where and how it is generated: docs/DEVNOTES.md "wirelog/"; the contract: WIRE.md.
 """
 
 from __future__ import annotations

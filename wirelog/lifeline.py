@@ -1,20 +1,7 @@
 """A child process never outlives the `aerotool fly` that started it (issue 14).
 
-Two mechanisms, both needed:
-
-- `preexec_die_with_parent(parent_pid)` is the `preexec_fn` fly gives `subprocess.Popen`: in the
-  child, between fork and exec, it asks Linux to send PARENT_DEATH_SIGNAL when the parent dies
-  (prctl(PR_SET_PDEATHSIG), which survives exec), and exits at once if the parent is already
-  gone (the race between fork and prctl). Elsewhere (no prctl) it does nothing.
-- `watch_parent(on_gone)` runs in the child (aerotool plant / offboard): when the environment
-  variable PARENT_ENV names the pid that started it, a daemon thread checks os.getppid() every
-  POLL_S and calls `on_gone()` once the parent is gone (the child was re-parented). This covers
-  systems without prctl and a PDEATHSIG that was lost.
-
-PARENT_DEATH_SIGNAL is SIGHUP: the children treat it as "the session is gone": the plant stops and
-closes its log part (nothing already written is lost), the offboard stops at once (the plant it
-flies is going too) instead of trying to land.
-
+`preexec_die_with_parent` (prctl PR_SET_PDEATHSIG = SIGHUP, set between fork and exec) and
+`watch_parent` (a thread polling getppid), both needed: docs/DEVNOTES.md "Hard edges".
 Shell helper (like wirelog.perf): no import of sitl_plant/, offboard/ or aerotool/.
 """
 

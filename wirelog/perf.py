@@ -1,22 +1,7 @@
 """Opt-in run statistics of the processes for `aerotool bench` (wall clock; never in the log).
 
-Off unless the environment variable AEROTOOL_STATS names a folder. Then each process (plant,
-offboard, fly) writes `<folder>/<role>-<pid>.json` when it stops:
-  marks      time.monotonic() (system-wide, comparable between processes) of named moments:
-             "start" (this module imported), "ready" (the loop begins), "first_setpoint",
-             "last_step", ... (the first occurrence of each name counts);
-  sim        simulated times (us) at some marks (first_setpoint, last_step);
-  cpu_at     process CPU time (s) at "ready", "first_setpoint" and "stopped" (the loop's CPU);
-  counts     steps, packets, ...;
-  parts_ns   with AEROTOOL_PROFILE=1 as well: CPU time of this thread (time.thread_time_ns, so
-             time the other lockstep process runs on the same CPU is not charged) per part of
-             the loop: "core", "encode", "decode", "socket", "log", "other" ...;
-  rss_peak_kb, cpu_s (user + system) of the process.
-Parts are measured with laps: `lap(name)` charges the CPU time since the previous lap to `name`.
-Costs nothing when off (`PROFILE` False: the shells test the flag once per section).
-
-Pure helper for the shells (sitl_plant.endpoint, offboard.client, aerotool.fly): no import of
-either side.
+Off unless AEROTOOL_STATS names a folder; AEROTOOL_PROFILE=1 adds per-part CPU laps. The
+file's keys: docs/DEVNOTES.md "wirelog/". Shell helper; imports neither side.
 """
 
 from __future__ import annotations

@@ -1,22 +1,8 @@
 """Foxglove 3D helpers: pure functions returning the JSON dicts of /tf and /scene (LOG.md).
 
-Frames (Foxglove is frame-agnostic; these are the names the log uses):
-- `world`: the simulation's world frame, **NED** (x north, y east, z down), metres. The surface,
-  the ground and the force arrow are drawn in it.
-- `base_link`: the vehicle body, **FRD** (x forward, y right, z down), origin at the centre of
-  mass. `frame_transform(...)` is the FrameTransform world -> base_link: translation = the centre
-  of mass position NED, rotation = the body FRD -> NED quaternion (Foxglove's x, y, z, w order).
-  The vehicle (body, four arms, rotors) and the tool (a line from the CoM to the tip d) are drawn
-  in base_link with `frame_locked`, so they move with /tf.
-- `map`: a z-up viewing frame (ENU: x east, y north, z up), the root of the tree. It exists only so
-  that Foxglove's 3D panel, whose camera assumes z up, shows the scene upright:
-  `view_frame_transform(t)` is the fixed FrameTransform map -> world, a 180 deg rotation about
-  (1, 1, 0)/sqrt 2, quaternion (x, y, z, w) = (sqrt 1/2, sqrt 1/2, 0, 0). Pick display frame `map`
-  (the default root) for an upright view, `world` to see raw NED.
-
-All inputs are plain floats/tuples or the mission's config objects (duck-typed: `vehicle`,
-`tool`, `surface` sections of mission.model). No I/O. `SceneDeriver` turns /truth samples into
-the /tf and /scene messages merge adds to a run's log.
+Frames `world` (NED), `base_link` (body FRD) and the z-up viewing root `map`: docs/DEVNOTES.md
+"wirelog/". Inputs are plain floats / tuples or mission sections (duck-typed); no I/O.
+`SceneDeriver` turns /truth samples into the /tf and /scene messages merge adds to a log.
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
-"""JSON schemas of the run log (LOG.md): aerotool topics, Foxglove's well-known messages, MAVLink.
+"""JSON schemas of the run log (../shared/design/LOG.md): aerotool topics, Foxglove, MAVLink.
 
-Every channel of a run log has `message_encoding` "json" and a `jsonschema` schema whose `title` is
-the schema name (`aerotool.Truth`, `foxglove.SceneUpdate`, `mavlink.ODOMETRY`, ...).
-
-- `aerotool.Truth` (/truth) and `aerotool.OffboardStatus` (/offboard/status): exactly the LOG.md
-  fields, all required, nothing else (`additionalProperties: false`). Numbers may be `null`: the
-  writer turns non-finite values into null (viewers reject NaN).
-- `foxglove.Log` (/events), `foxglove.FrameTransform` (/tf), `foxglove.SceneUpdate` (/scene): the
-  shapes of Foxglove's published JSON schemas (github.com/foxglove/schemas, jsonschema/), written
-  out from the same building blocks.
-- `mavlink.<NAME>` (/mavlink/in/<NAME>, /mavlink/out/<NAME>): an object with the message's field
-  names and JSON types, generated from the aerotool dialect (common.xml + TOOL_WRENCH); extra keys
-  (pymavlink's `mavpackettype`) are allowed.
-
-`schema_for_topic(topic) -> (name, schema dict)` picks the schema of a topic. Pure except that a
-MAVLink schema imports the generated dialect on first use (wirelog.dialect caches it).
+`schema_for_topic(topic) -> (name, schema dict)`; which schema says what: docs/DEVNOTES.md
+"wirelog/". Pure except that a MAVLink schema imports the generated dialect on first use.
 """
 
 from __future__ import annotations
