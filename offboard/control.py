@@ -1,23 +1,8 @@
 """The paper's control laws and decoding as pure functions of plain floats (THEORY.md 3-9).
 
-Frames and conventions (THEORY 0): world NED (e3 down, gravity +m g e3), body FRD, quaternion wxyz
-body -> world, R row-major as a 9-tuple (R11, R12, R13, R21, ..., R33). Thrust force on the body
-is -lam R e3 (lam > 0 pushes up). Tool tip y = x + R d, d = (d1, 0, d3) in body FRD, m.
-f_e is the force of the environment ON the tool (world); f_h = n^T f_e >= 0 in contact (n toward
-the free side) and f_d > 0 is the push into the surface (THEORY 3.4).
-
-Laws (u = total net force on the tip dynamics m yddot = u + f_e; u already contains gravity):
-  (13) tangential   `tangential_u_l`
-  (14) approach     `approach_u_h`   (Q_hl v_l, the CORRECTED coupling term; optional moving
-                                      reference h_ref(t) with feed-forward, h_ref = h*: the paper)
-  (15) force        `force_u_h`      (Q_hl v_l; needs b > m k_i)
-  (16) map back     `compose_u`      u_d = Delta_T u_l + n u_h
-  (17) decoding     `decode`         closed form of THEORY 4 -> (nu1dot, nu2dot, lam)
-  (19) nu coords    `omega_to_nu`, `nu_to_omega`   (Sigma, its own inverse)
-  nu3 free direction: `nu3dot_zero`, `nu3dot_yaw` (THEORY 6: phidot depends on nu3),
-                      `nu3dot_stabilize` ((26) with eps and kappa, THEORY 8)
-Plus a conventional free-flight controller of the centre of mass (`free_flight`) for take-off,
-go-to and hold. Everything here is per-step hot path: no numpy, no I/O, no clock.
+Conventions THEORY 0 (NED / FRD, wxyz, R a row-major 9-tuple, f_e on the tool, f_d > 0 pushes);
+which function is which equation: docs/DEVNOTES.md "offboard/". Per-step hot path, written so
+that numba compiles it unchanged: no numpy, no I/O, no clock.
 """
 
 from __future__ import annotations

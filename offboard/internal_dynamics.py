@@ -1,24 +1,8 @@
 """The 4-D internal dynamics (22) of a quadrotor carrying a tool: equilibria, Theorem 1, escape.
 
-Spec: ../shared/design/THEORY.md sections 5-8 (it wins over the paper). Pure math, no I/O.
-
-Conventions (the paper's, THEORY 0): world NED (e3 down, gravity +g e3), body FRD,
-R = Rz(phi) Ry(theta) Rx(psi) body -> world with phi = yaw, theta = pitch, psi = roll (rad).
-Tool-tip offset d = (d1, 0, d3) in body FRD, m (d3 < 0: tip above the centre of mass).
-nu = Sigma omega (THEORY 5), rad/s: nu3 = d.omega/alpha is the rate about the tool axis, and
-|omega| = |nu|. uhat_d = R^T u_d / m, m/s^2 in body FRD (the input of (17)).
-
-States
-* Euler form (22): ``(theta, psi, nu1, nu2)`` (rad, rad, rad/s, rad/s), valid for |theta| < pi/2.
-* z-form (THEORY 6, singularity-free): ``(z1, z2, z3, nu1, nu2)`` with z = R^T e3 (the world
-  "down" seen in body FRD; |z| = 1) and the same nu.
-
-nu3 is an algebraic input (a component of omega, not a state). The ``*_field`` functions take it
-explicitly; the ``k``-versions close the loop with the nu3-action (26) nu3 = k nu1 (1 + nu2^2),
-k = eps * gamma, gamma = -d1/d3 (k = 0 means nu3 = 0).
-
-The per-point functions use plain Python floats (cheap enough for a monitor); numpy/scipy are used
-only by the analysis functions (Jacobian eigenvalues, ``simulate``), imported inside them.
+Spec and conventions: ../shared/design/THEORY.md 0 and 5-8 (it wins over the paper); the states,
+nu3 as an input and the `k`-versions: docs/DEVNOTES.md "offboard/". Pure math, no I/O; numpy /
+scipy only inside the analysis functions.
 """
 
 from __future__ import annotations

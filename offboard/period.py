@@ -1,13 +1,8 @@
 """The control period the offboard actually gets: measured from the ODOMETRY stamps (pure).
 
-A PX4 autopilot streams ODOMETRY at the rate asked for only up to what its estimator publishes
-(EKF2_PREDICT_US: ~100 Hz), and answers SET_MESSAGE_INTERVAL with ACCEPTED also when it caps the
-rate; it may refuse (FAILED) and stream its default (30 Hz on the ONBOARD link). So the offboard's
-control period T is the measured ODOMETRY interval, not a mission constant: the smallest of the
-last WINDOW positive stamp differences (a lost sample lengthens one difference, never shortens
-one; duplicated and reordered samples are dropped before they get here). Until two samples have
-been seen T is the requested period. Used by offboard.client and aerotool.inprocess alike, so
-both take the same T at the same sample.
+PX4 may cap or refuse the requested ODOMETRY rate, so T is the measured interval (the smallest of
+the last WINDOW positive stamp differences), shared by offboard.client and aerotool.inprocess:
+docs/DEVNOTES.md "Telemetry as PX4's onboard link" and "Where PX4's code corrects WIRE.md".
 """
 
 from __future__ import annotations

@@ -1,27 +1,8 @@
 """Latency compensation: the telemetry sample predicted forward to when its answer takes effect.
 
-Pure math, no I/O. A setpoint answering the sample stamped t reaches the autopilot at t + tau,
-where tau is the age of the sample when the answer arrives (the down-link latency, the
-controller's own time, the up-link latency). The client measures tau with MAVLink TIMESYNC:
-it sends a request with ts1 = the sample's stamp (ns, the autopilot's clock) and the autopilot
-answers with tc1 = its clock when the request arrived, so tau = tc1 - ts1 with no clock offset to
-estimate (`LatencyEstimate`). On a perfect lockstep link tau = 0 and nothing is predicted.
-
-`Predictor.predict_us(sample, tau_us)` integrates the vehicle over tau from the sample's state,
-flying the setpoints the client already sent that the autopilot applies in that interval (the
-answer to the sample stamped t_j acts from t_j + tau until the next one's turn; a missing one
-means the autopilot still holds the previous, as PX4 does). Model: while a setpoint acts, the
-body rates go linearly from where they are to the rate it aims at, reached one period T after it
-took over; the paper's loop (the corrected rate loop (18) with its feed-forward) ramps to its
-setpoint; under stock PX4 the setpoint is held (no ramp) and the rate follows the rate-loop
-inversion's intended w + a T (offboard.px4_model.intended_rate), recorded beside the sent
-setpoint, since the sent setpoint is a PID input, not a rate the vehicle reaches. The attitude
-integrates the rates, the centre of mass is driven by thrust along -z body, gravity and the
-measured environment force on the tool (body FRD, held constant over the prediction). The paper's
-loop acts at its control steps (tau in whole periods, `predict`); PX4's rate loop takes a setpoint
-at its next run after it arrives (tau as measured). The predicted sample carries t + tau, so the
-controller's laws, references and integrators run on the time its answer acts at.
-Not predicted: anything while landed (the ground holds the vehicle), the force itself.
+`LatencyEstimate` (tau from TIMESYNC, no clock offset: docs/DEVNOTES.md "Link faults and
+latency") and `Predictor` (the model and what it leaves out: DEVNOTES "offboard/",
+docs/px4_control.md 4). Pure math, no I/O; tau = 0 on a perfect lockstep link.
 """
 
 from __future__ import annotations

@@ -1,22 +1,8 @@
 """The offboard's model of a stock PX4 below it: rate-loop inversion and thrust mapping.
 
-The paper's laws produce a wanted angular acceleration omegadot_d and a collective thrust lambda
-(THEORY 4, 9). Stock PX4 takes a body-rate setpoint, held until the next one, into its rate PID
-(normalised torque K P e + I - K D omegadot_f + FF omega_sp), control allocation and motors, and
-knows nothing of the tool. docs/px4_control.md derives what this module does about it:
-
-- the rate loop of THEORY 9 moves into the offboard: wanted omegadot
-  a = omegadot_d + beta (omega_d - omega) + beta_i int(omega_d - omega)          (A1)
-- the rotor torque that gives it, tau = J a + omega x J omega - tau_c, with the contact torque
-  tau_c = d x f + tau_tip of the tool's force/torque sensor (body FRD)            (A2)
-- the held rate setpoint that makes PX4's PID output that torque over the coming period T:
-  K P (w_sp - w_mid) + I - K D a + FF w_sp = tau / tau_unit, w_mid = w + a T / 2  (A3)
-  with PX4's integrator I replicated here (the same update, the same limit)     (A4)
-- the normalised thrust for lambda through the thrust curve through MPC_THR_HOVER.
-
-Pure functions in the style numba compiles unchanged (offboard.kernels compiles them into the
-steady step; OffboardCore calls them plain). Frames body FRD; units SI; torque and thrust
-normalised as PX4's.
+The rate loop of THEORY 9 moved into the offboard, (A1)-(A4), and the thrust through the curve
+through MPC_THR_HOVER: docs/px4_control.md 1-2. Pure functions numba compiles unchanged
+(offboard.kernels; OffboardCore calls them plain). Body FRD, SI, PX4's normalised torque/thrust.
 """
 
 from __future__ import annotations
