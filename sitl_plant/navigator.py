@@ -1,48 +1,8 @@
 """The plant's navigator: mission storage and the AUTO modes' setpoints (PX4's navigator and
-FlightTaskAuto), pure: state in, TrajectorySetpoint out; simulated time in integer us; no I/O.
+FlightTaskAuto), pure: state in, `setpoint.TrajectorySetpoint` out; simulated time in integer us.
 
-What PX4 does, and what this module does in our own Python:
-- Mission storage (src/modules/mavlink/mavlink_mission.cpp parse_mavlink_mission_item): items as
-  MISSION_ITEM(_INT) carries them, validated the way PX4 validates them (`check_item`: the frames
-  and commands PX4 accepts, its MAV_MISSION_RESULT codes). `Navigator.set_mission` replaces the
-  mission (a completed upload), `set_current` is MISSION_SET_CURRENT / MISSION_START's param1.
-- AUTO.MISSION (src/modules/navigator/mission.cpp, mission_base.cpp, mission_block.cpp): the
-  current item becomes a target; NAV_WAYPOINT (param1 hold s, param2 acceptance radius m, param4
-  yaw deg), NAV_TAKEOFF, NAV_LOITER_UNLIM / _TIME, NAV_LAND (fly to it at the current altitude,
-  then descend until landed), NAV_RETURN_TO_LAUNCH (asks for AUTO.RTL, as PX4's mission does),
-  DO_CHANGE_SPEED (param2 the cruise speed); other DO_ items pass at once. A position item while
-  landed is preceded by a vertical take-off to its altitude (MissionBase's do_need_vertical_takeoff,
-  at least MIS_TAKEOFF_ALT above the ground). An item is reached (MissionBlock::
-  is_mission_item_reached_or_completed, multicopter) when the vehicle is within the horizontal
-  acceptance radius (item param2, else NAV_ACC_RAD) and NAV_MC_ALT_RAD vertically, and then stayed
-  its hold time; `seq_reached` / `seq_current` / `finished` are PX4's mission_result, which the
-  endpoint turns into MISSION_ITEM_REACHED and MISSION_CURRENT. After the last item it holds there.
-- AUTO.RTL (rtl.cpp calculate_return_alt_from_cone_half_angle, rtl_direct.cpp): return altitude
-  home + RTL_RETURN_ALT, or within RTL_MIN_DIST of home the cone altitude (RTL_CONE_ANG), at
-  least home + 2 NAV_ACC_RAD outside the acceptance radius, 2x the distance inside it, never below
-  the current altitude; climb there, fly home at that altitude, descend to
-  min(home + RTL_DESCEND_ALT, that altitude), wait RTL_LAND_DELAY, land.
-- AUTO.LOITER with a DO_REPOSITION target (navigator_main.cpp): fly to the new point (goto).
-- Setpoint generation (src/lib/motion_planning/PositionSmoothing.cpp, used by FlightTaskAuto):
-  a velocity target toward the target point, its horizontal speed limited by MPC_XY_CRUISE and by
-  what a jerk- and acceleration-limited stop allows over the remaining distance
-  (TrajMath computeMaxSpeedFromDistance; the speed allowed through a corner to the next waypoint,
-  computeMaxSpeedInWaypoint), its vertical speed by MPC_Z_V_AUTO_UP / _DN; one 3-D direction
-  scaled to fit both; then a jerk-limited trajectory (MPC_JERK_AUTO, MPC_ACC_HOR,
-  MPC_ACC_UP_MAX / _DOWN_MAX) integrated to position, velocity and acceleration, the horizontal
-  time stretched by 1 - e/MPC_XY_ERR_MAX while the vehicle lags the trajectory by e. Yaw turns
-  toward the target at MPC_YAWRAUTO_MAX (MPC_YAW_MODE 0) unless the item gives one.
-  Simplification: PX4's VelocitySmoothing plans each axis's three jerk phases and
-  time-synchronises the axes; here the horizontal and vertical acceleration vectors follow the
-  same jerk and acceleration limits with a per-period rule (aim at the acceleration that a
-  jerk-limited ramp-down lands on the target velocity with), which keeps the path straight.
-  No L1 cross-track guidance in turns.
-
-The output is a `sitl_plant.setpoint.TrajectorySetpoint` (PX4 trajectory_setpoint, NaN = unset);
-landing descends with z position unset and a z velocity (MPC_LAND_SPEED).
-
-Geodesy: mission.geo's MapProjection about the mission's [origin] (`default_projection`), any
-object with `to_ned(lat_deg, lon_deg, alt_amsl_m)` and `to_global(ned_m)` will do.
+AUTO.MISSION, AUTO.RTL and AUTO.LOITER (goto), PositionSmoothing-like trajectories; PX4 source,
+rules and simplifications: docs/DEVNOTES.md "PX4 in the plant" and "Where PX4's code corrects".
 """
 
 from __future__ import annotations

@@ -1,22 +1,8 @@
-"""PX4's reading of the offboard setpoint messages (src/modules/mavlink/mavlink_receiver.cpp,
-v1.14): what each SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT and SET_ATTITUDE_TARGET becomes.
-Pure: message fields (and the vehicle's estimate where a frame needs it) in, a setpoint or the
-reason PX4 drops the message out.
+"""PX4's reading of the offboard setpoint messages (mavlink_receiver.cpp, v1.14), pure.
 
-- SET_POSITION_TARGET_LOCAL_NED (`handle_message_set_position_target_local_ned`): every
-  component whose POSITION_TARGET_TYPEMASK ignore bit is clear is taken, the others are NaN (each
-  axis on its own). MAV_FRAME_LOCAL_NED: as sent. MAV_FRAME_BODY_NED: velocity and acceleration
-  rotated by the current heading (forward/right/down -> NED), position not used. Other frames:
-  dropped ("coordinate frame unsupported"). Acceleration with FORCE_SET: dropped ("force not
-  supported"). No position, velocity or acceleration component at all: nothing (no
-  offboard_control_mode, so no proof of life). yaw / yaw_rate NaN when their bit is set.
-- SET_POSITION_TARGET_GLOBAL_INT (`handle_message_set_position_target_global_int`): lat/lon
-  (degE7) and the altitude projected to local NED through the estimator's origin
-  (MAV_FRAME_GLOBAL_INT: altitude AMSL; _RELATIVE_ALT_INT: above home); velocity and acceleration
-  as in LOCAL_NED.
-- SET_ATTITUDE_TARGET (`handle_message_set_attitude_target`): attitude used (bit 7 clear) ->
-  attitude setpoint q (body -> NED) with normalised thrust (THRUST_BODY_SET, bit 5: -thrust_body
-  z instead of `thrust`); else body rates (roll and pitch used) -> rate setpoint; else nothing.
+SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT and SET_ATTITUDE_TARGET fields in, a setpoint or the
+reason PX4 drops the message out: docs/DEVNOTES.md "Where PX4's code corrects WIRE.md"
+("Offboard setpoints") and "PX4 in the plant".
 """
 
 from __future__ import annotations

@@ -1,58 +1,9 @@
 """The plant's physics: quadrotor rigid body + rigid tool + surface contact + ground + actuators.
 
-Pure core (no I/O, no clock, no randomness): state in, state out. The arithmetic is written once,
-in `sitl_plant.kernels` (compiled by numba, or interpreted with AEROTOOL_NUMBA=0); `Physics` is the
-named view over its arrays (`S` state, `P` constants, `EV` events): every public attribute below is
-a property over `S`, and `step` / `reset` call the kernels on them.
-
-Conventions (THEORY.md 0): world NED (e3 = down, gravity +m g e3), body FRD, quaternion
-q = (w, x, y, z) rotating body -> world (R = R(q)), thrust force -lambda R e3 (lambda >= 0 pushes
-up when level), Rdot = R S(omega), omega the body rates (FRD, rad/s).
-
-Equations of motion (THEORY.md eqs (1)-(2)):
-
-    m xddot = -lambda R e3 + m g e3 + f_e + f_ground + f_ext          (world NED, N)
-    J omegadot + omega x J omega = tau + tau_c + tau_ground            (body FRD, N m), J = diag
-    qdot = 1/2 q (x) (0, omega)
-
-Tool tip y = x + R d (d = tool.tip_offset_frd_m), ydot = xdot + R (omega x d).
-
-Contact of the tool tip with the work surface (signed distance h, unit normal n = grad h toward the
-free side, from `mission.surfaces`): penetration delta = -h when h < 0; normal force
-N = max(0, K delta - c (n . ydot)) (it never pulls); regularised Coulomb friction with slip
-v_t = ydot - (n . ydot) n, f_t = -mu N v_t / max(|v_t|, v_stick) (so |f_t| <= mu N always);
-f_e = N n + f_t acts on the rigid body at the tip: tau_c = d x R^T f_e (point contact, tau_e = 0).
-
-Ground plane D = 0 (NED z = 0, free side z < 0): eight contact points, the four landing-gear feet
-at body (+-a/sqrt2, +-a/sqrt2, +landing_gear_height_m) and the four arm ends at body
-(+-a/sqrt2, +-a/sqrt2, 0) (a = arm_radius_m; the arm ends only touch when the vehicle is tipped or
-upside down, which is a collision). Each point is a spring-damper along -e3 with regularised
-Coulomb friction ([ground] section), like the tool contact. The tool tip is a ninth ground point
-(its force is part of the tool's contact force, which the F/T sensor feels).
-
-The body against the work surface: the four arm ends and the centre of mass are point contacts
-with the surface's own constants ([surface] stiffness, damping, friction), like the tool tip; their
-force is `body_contact_force_ned_n`. (The body sphere of radius arm_radius_m is the collision
-check; these points are what the surface pushes on.)
-
-Actuators: the commanded thrust is clamped to [0, max_thrust_n] and each torque component to
-+-max_torque_nm; a first-order lag (motor_time_constant_s, 0 = ideal) is applied exactly per step
-(x <- c + (x - c) exp(-dt/tau)) and the lagged value is held over the step.
-
-Integration: classical RK4 on (x, xdot, q, omega), the quaternion renormalised after each substep.
-Substepping (automatic, for stiff contact): each step is split into n equal substeps, n chosen
-from the contacts present or imminent (reachable within the step) at its start, so that every
-substep h has h * gamma <= 2.5 and h * omega_n <= 0.5. gamma bounds the contact damping rates,
-c_i * mobility, with c_i = max(c, mu N / max(v_slip, v_stick)) + mu c bounding the slope of the
-contact force in the point's velocity (N includes the force predicted for an impact within the
-step) and the mobility the largest eigenvalue of the point's inverse mass, bounded by
-count / m + lambda_max(J^-1/2 sum_i (|r_i|^2 I - r_i r_i^T) J^-1/2) for points r_i in the body;
-omega_n^2 = K * mobility. RK4 is stable to 2.78 on the negative real axis, so every contact mode
-stays stable and non-oscillating. Defaults (wall 3000 N/m, 20 N s/m, mu 0.2; ground 4 x 3000 N/m,
-60 N s/m, mu 0.8): one substep per 1 ms step while pushing the wall with up to about 15 N and while
-sitting on the ground; an impact or touch-down takes more for the few milliseconds its predicted
-force is large (capped at 256). Far from any contact the stages skip the contact model entirely
-(the free-flight fast path); `substeps` reports what the last step used.
+Pure core: `Physics` is the named view over the kernels' arrays (`S` state, `P` constants, `EV`
+events; sitl_plant.kernels holds the only arithmetic). Conventions ../shared/design/THEORY.md 0;
+the model (equations, contact, ground, actuators, RK4 and the substep rule): docs/DEVNOTES.md
+"The physics model" and "Body and tool contact points".
 """
 
 from __future__ import annotations

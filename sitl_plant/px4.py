@@ -1,23 +1,8 @@
 """PX4's multicopter rate loop, control allocation and motor output, as stock PX4 runs them.
 
-The plant's default autopilot (`[plant] rate_controller = "px4"`, issue 11). Read from PX4's source
-(docs/px4.md lists the files): the gyro pipeline of `VehicleAngularVelocity` (2nd-order Butterworth
-at IMU_GYRO_CUTOFF on every raw sample, the backward difference of the filtered rate through a
-1st-order filter at IMU_DGYRO_CUTOFF), `RateControl::update` (normalised torque
-K P e + I - K D omegadot_f + FF omega_sp, the integrator after the output, its i_factor, its limit,
-frozen while landed, clipped by the allocator's saturation feedback), the optional yaw-torque
-low-pass of newest PX4 (MC_YAW_TQ_CUTOFF), `ControlAllocationPseudoInverse` (normalised
-pseudo-inverse of the rotors' effectiveness) with `ControlAllocationSequentialDesaturation`
-(MC_AIRMODE 0/1/2), and `FunctionMotors` (the THR_MDL_FAC inverse thrust curve). The motors then
-produce rotor thrust CT * c(x), c the motors' TRUE curve a x^2 + (1 - a) x ([vehicle]
-motor_thrust_curve): PX4's THR_MDL_FAC linearises it only when it equals a.
-
-Frames: body FRD; rotor thrust along -z (up). Units: torque and thrust setpoints are PX4's
-normalised values (dimensionless), physical outputs N and N m. Pure: no I/O. Written in the
-numba-compilable style of the plant's kernels (sitl_plant.jit: compiled, or interpreted with
-AEROTOOL_NUMBA=0), on two flat float64 arrays with the named layouts below, X (state) and Q
-(constants); `setup` (plain Python, numpy allowed) computes Q once. kernels.period calls
-`gyro_sample` every physics step, `rate_step` every IMU_GYRO_RATEMAX tick and `motor_wrench`.
+The plant's default autopilot (`[plant] rate_controller = "px4"`, issue 11), from PX4's source:
+docs/DEVNOTES.md "Stock PX4 below the offboard" and "PX4 in the plant", docs/px4.md. Pure, in
+the kernels' numba style on arrays X (state) and Q (constants, `setup`). Body FRD.
 """
 
 from __future__ import annotations

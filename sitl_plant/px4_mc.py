@@ -1,41 +1,8 @@
 """PX4's multicopter position and attitude controllers, as stock PX4 (v1.14) runs them.
 
-Read from PX4's source (our own Python, not a copy):
-- `PositionControl::update` (src/modules/mc_pos_control/PositionControl/PositionControl.cpp):
-  `_positionControl` (P on position, added to the velocity feed-forward where both are set,
-  `ControlMath::constrainXY` keeping the position part first, the vertical limits),
-  `_velocityControl` (PID on velocity in acceleration units, D on the filtered velocity derivative,
-  `_accelerationControl`, vertical anti-windup, vertical priority with MPC_THR_XY_MARG kept
-  for the horizontal, tracking anti-windup 2 / P_xy horizontally, |vertical integral| <= g) and
-  `_accelerationControl` (body z from (-a_x, -a_y, g) (MPC_ACC_DECOUPLE = 1; 0 adds -a_z),
-  `ControlMath::limitTilt`, collective thrust a_z MPC_THR_HOVER / g - MPC_THR_HOVER projected on
-  the tilted body z, at least MPC_THR_MIN);
-- `ControlMath::thrustToAttitude` / `bodyzToAttitude` (the attitude setpoint of a thrust vector
-  and a yaw) and `limitTilt` (ControlMath.cpp);
-- `MulticopterPositionControl::Run` (MulticopterPositionControl.cpp): dt clamped to
-  [2, 40] ms, the velocity derivative through an AlphaFilter at MPC_VELD_LP, offboard's
-  want_takeoff rule (a setpoint younger than 1 s asking for a higher position, an upward velocity
-  or an upward acceleration), "not taken off: no thrust, no integral" (acceleration (0, 0, 100)),
-  MPC_TILTMAX_LND until flying (the tilt limit slewed at 0.2 rad/s), MPC_THR_MIN only when
-  flying, the takeoff ramp as the upward velocity limit, the horizontal integrator reset when xy
-  is not controlled, the failsafe setpoint (stop: velocity 0) when the setpoint is unusable;
-- `Takeoff::updateTakeoffState` / `updateRamp` (Takeoff/Takeoff.cpp): disarmed -> spoolup
-  (COM_SPOOLUP_TIME after arming) -> ready_for_takeoff -> rampup (the upward velocity limit from
-  -g / MPC_Z_VEL_P_ACC to MPC_Z_VEL_MAX_UP over MPC_TKO_RAMP_T) -> flight (back to ready when
-  landed);
-- `AttitudeControl::update` (src/modules/mc_att_control/AttitudeControl/AttitudeControl.cpp):
-  the reduced (tilt-only) attitude mixed with the full one by MC_YAW_WEIGHT, the quaternion error
-  2 imag(q^-1 q_d) times MC_ROLL_P / MC_PITCH_P / MC_YAW_P (yaw gain divided by the weight), the
-  yaw-rate feed-forward about the world z axis, the MC_*RATE_MAX limits.
-
-Not modelled: the hover-thrust estimator (the plant's own "px4" rate loop uses MPC_THR_HOVER; the
-paper/pid rate loops get m g / max thrust, what the estimator converges to on their linear
-thrust), the velocity low-pass/notch (MPC_VEL_LP, off in v1.14), EKF reset handling.
-
-Frames: world NED, body FRD, quaternions (w, x, y, z) body -> world. Thrust is PX4's normalised
-thrust (1 = all motors full), the thrust vector in NED (up is -z). Written in the plant kernels'
-numba style (sitl_plant.jit): flat float64 arrays with named layouts, MS (state and outputs), MP
-(parameters, `setup` fills it from the mission), SP (a trajectory_setpoint, NaN = unset).
+PositionControl, ControlMath, MulticopterPositionControl, Takeoff and AttitudeControl in our own
+Python; what was read where, and what is not modelled: docs/DEVNOTES.md "PX4 in the plant".
+Kernels' numba style on arrays MS (state, outputs), MP (parameters, `setup`), SP (NaN = unset).
 """
 
 from __future__ import annotations

@@ -1,18 +1,8 @@
 """Seeded sensor models of the plant: IMU, state estimate, tool force/torque sensor.
 
 Pure core: reads a `physics.Physics` state (or anything with its attributes), returns plain
-tuples. The arithmetic lives once in `sitl_plant.kernels` (`imu`, `wrench_sensor`, `estimate`);
-`Sensors` holds their arrays (`SN` latest samples, `SP` constants, `RNG` the streams, `BUF`/`BI`
-the force sensor's delay ring) and is their named view. Deterministic: every sensor
-channel has its own `random.Random` stream, seeded from (seed, channel name) through Python's
-SHA-512 string seeding (independent of PYTHONHASHSEED and of the other channels), so changing one
-sensor's noise, or how often it is sampled, never changes another sensor's numbers. A channel with
-zero noise draws nothing and returns the truth exactly. Noise values are per-sample standard
-deviations from the mission's [sensors] section; Gaussian draws are an inline Box-Muller on the
-channel's `random()` (three normals from four uniforms per 3-vector); the kernels run the
-Mersenne Twister themselves on the state `random.Random` seeds, number for number.
-
-Frames: world NED, body FRD, quaternion (w, x, y, z) body -> NED.
+tuples; `Sensors` is the named view over the kernels' arrays (`imu`, `wrench_sensor`,
+`estimate`). Per-channel seeding and the noise draws: docs/DEVNOTES.md "Sensors". NED / FRD.
 """
 
 from __future__ import annotations

@@ -1,24 +1,7 @@
-"""The plant's own watchdog (pure: no I/O, no clock): a run limit on simulated time and a
-divergence check on the true state, so a plant never runs on forever (issue 14).
+"""The plant's own watchdog (pure: no I/O, no clock), so a plant never runs on forever (issue 14).
 
-`run_limit_us(mission)`: the mission's `[run] max_duration_s` plus RUN_LIMIT_TAIL_S, simulated us.
-The offboard ends the run at max_duration_s and then flies its abort tail (at most 5 s,
-offboard.client.ABORT_CONFIRM_S); the plant's limit lies beyond that, so in a healthy run it never
-fires, and a plant left alone (no offboard, or one that went silent) still ends.
-
-`check(t_us, pos, vel, omega, limit_us)`: None while the state is sane, else `(name, text)` of the
-event to emit, after which the plant stops: name "watchdog", text one line (what, the value, the limit,
-the time). Divergence: any non-finite or absurd component of the state (frames: position and
-velocity world NED, body rates body FRD):
-
-- |pos| > MAX_POSITION_M (from the NED origin),
-- |vel| > MAX_SPEED_M_S,
-- |omega| > MAX_RATE_RAD_S.
-
-The limits sit far beyond anything a quadrotor flies (PX4's own limits are tens of m/s and a few
-rad/s), so they only catch a physics that has left reality (a 1e-9 kg vehicle, a stiff contact
-with a tiny mass, ...), long before the float state overflows or the offboard's own checks
-(1e6 in every ODOMETRY field) reject the samples.
+`run_limit_us(mission)` (max_duration_s + RUN_LIMIT_TAIL_S) and `check(...)`, a divergence check
+on the true state (NED / FRD); the limits and why: docs/DEVNOTES.md "Hard edges".
 """
 
 from __future__ import annotations

@@ -1,16 +1,8 @@
-"""The plant's home position and geodetic frame: commander's HomePosition as the plant needs it
-(src/modules/commander/HomePosition.cpp), on the mission's `[origin]` (mission.geo).
+"""The plant's home position: commander's HomePosition (HomePosition.cpp) as the plant needs it,
+on the mission's `[origin]` (mission.geo).
 
-PX4 sets home (`setHomePosition`) when a valid position first exists, again while disarmed and
-landed whenever the vehicle has moved more than max(2 eph, 1 m) horizontally or max(2 epv,
-1.5 m) vertically from it (`update(..., check_if_changed = !armed && landed)`,
-hasMovedFromCurrentHomeLocation, kMinHomePositionChangeEPH / _EPV), and at arming (Commander
-arms -> setHomePosition); in the air without a home it sets it where the vehicle is
-(setInAirHomePosition). The attitude is captured only on the ground. The plant's estimate has
-no eph / epv of its own: the 1 m / 1.5 m floors apply. Home is valid (HOME_POSITION is sent)
-once set; MAVSDK's `is_home_position_ok` follows the first HOME_POSITION.
-
-Pure (no I/O): `update(tel)` once per published bundle.
+When PX4 sets home: docs/DEVNOTES.md "Parameters, missions and home". Pure: `update(tel)`
+once per published bundle.
 """
 
 from __future__ import annotations

@@ -1,26 +1,8 @@
-"""The plant's mission protocol (PX4's MavlinkMissionManager, src/modules/mavlink/
-mavlink_mission.cpp): upload (MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT
--> MISSION_ACK), download (MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT ->
-MISSION_ITEM_INT -> the client's MISSION_ACK), MISSION_CLEAR_ALL, MISSION_SET_CURRENT, for
-mission_type mission, fence and rally (the plant flies only the mission); MISSION_CURRENT streamed
-at 1 Hz and at once on a change, MISSION_ITEM_REACHED on each reached item and repeated 10 times at
-1 Hz (MavlinkMissionManager::send).
+"""The plant's mission protocol (PX4's MavlinkMissionManager, mavlink_mission.cpp).
 
-`MissionManager` is the protocol state machine, pure: `handle(t_us, msg_type, fields, src)` and
-`tick(t_us, mode)` return the messages to send as (where, name, fields): where "reply" (the link the
-request came on), "partner" (the link of the transfer in progress) or "all"; name the pymavlink
-message name in lower case (`MAVLink_<name>_message`). `texts` collects (severity, text) for
-STATUSTEXT. Rules as PX4's: one transfer at a time (another MISSION_COUNT -> ERROR ACK), items
-must come in sequence (an unexpected one is ignored, a lost request is re-sent after 0.5 s of
-silence: MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT), a transfer with no message for 5 s is abandoned
-("Operation timeout": MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT), the ACK codes of
-parse_mavlink_mission_item (sitl_plant.navigator.check_item), NO_SPACE above MAX_COUNT, a
-completed upload replaces the mission only when its CRC differs. Time is the plant's simulated
-time. The dialect's MISSION_ACK / MISSION_COUNT / MISSION_CURRENT have no opaque_id / mission_id
-fields, so the CRC is not sent.
-
-`Missions` is PlantServer's mixin around it; it also gives the navigator the commander's home
-(`self.home`, endpoint/home.py, once valid) for RTL and relative altitudes.
+`MissionManager`: the protocol state machine, pure (`handle`, `tick` return the messages to
+send); `Missions`: PlantServer's mixin around it. Messages, rules, timeouts: docs/DEVNOTES.md
+"Parameters, missions and home" and "Where PX4's code corrects WIRE.md".
 """
 
 from __future__ import annotations

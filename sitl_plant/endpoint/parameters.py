@@ -1,31 +1,8 @@
-"""The plant's parameters: PX4's parameter protocol (src/modules/mavlink/mavlink_parameters.cpp,
-MavlinkParametersManager) over one table of the PX4 parameters the plant models.
+"""The plant's parameters: PX4's parameter protocol (mavlink_parameters.cpp) over one table.
 
-The table (`TABLE`, built by `table()`): PX4 name -> `Param(name, type, mission field, effect)`,
-one line per parameter. Its value lives in the mission field (`"section.key"`, e.g.
-"plant.offboard_loss_timeout_s"), so the default, the range and the validation are the mission's
-(mission.model F(... lo, hi)); `codec` maps a mission value that is not a number (a choice) to
-PX4's enum; `effect(core, mission)` puts the new value into the running plant core (None: the
-value is stored and answered, the plant does not model it). Every `[px4]` key of the mission
-is a parameter of its own name whose effect rebuilds PX4's rate loop constants in place
-(`sitl_plant.px4.setup` into the autopilot's RP array: MC_ROLLRATE_P acts from the next rate-loop
-tick). Adding a parameter is one line in `_ENTRIES` (or one `[px4]` mission key).
-
-The protocol, as mavlink_parameters.cpp answers it (target system 1, component 1 or 0):
-- PARAM_REQUEST_LIST: PARAM_VALUE "_HASH_CHECK" (index -1, UINT32: a CRC32 of names and values)
-  first (PX4 does when no list is under way; here the whole list goes out at once), then every
-  parameter by index (count = the table's size).
-- PARAM_REQUEST_READ: by index (>= 0) or by name (index -1); "_HASH_CHECK" answers the hash.
-  Unknown name or index: PARAM_ERROR MAV_PARAM_ERROR_DOES_NOT_EXIST (PX4 main; v1.14 sent
-  nothing: MAVSDK and MAVProxy time out on either).
-- PARAM_SET: unknown name -> PARAM_ERROR DOES_NOT_EXIST; a param_type other than the declared
-  one (INT32 for integers, REAL32 for floats, as PX4 declares them) -> nothing (PX4: "param types
-  mismatch", no reply); otherwise the value is set and PARAM_VALUE echoes it. A value the
-  mission would refuse (out of its range, or a cross-field rule): the plant keeps the old value
-  and answers PARAM_ERROR VALUE_OUT_OF_RANGE and the PARAM_VALUE of the value it kept (PX4
-  itself stores any value; the plant keeps its model valid). INT32 values travel byte-wise in
-  the float field (PARAM_ENCODE_BYTEWISE), as PX4 sends them.
-- Each change is an /events record ("param", the old and the new value).
+`TABLE`: PX4 name -> `Param(name, type, mission field, effect)`, one line in `_ENTRIES` a
+parameter (every [px4] mission key is one too). The protocol as PX4 answers it: docs/DEVNOTES.md
+"Parameters, missions and home", "The plant as PX4 SITL" and "Where PX4's code corrects".
 """
 
 from __future__ import annotations
