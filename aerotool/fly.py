@@ -1,16 +1,9 @@
 """`aerotool fly [MISSION]`: the SITL plant and the offboard controller as two OS processes on
 loopback, lockstep by default, one MCAP per run, then the review summary.
 
-Exit codes: 0 the mission completed; 1 it aborted (escape, collision, failsafe, lost link, the
-plant's watchdog, fly's own wall-clock watchdog), with the reason on one line; 2 bad usage or a
-bad mission file (a `--log` that cannot be written is found before anything flies); 130 / 143 /
-129 interrupted by SIGINT (Ctrl-C) / SIGTERM / SIGHUP: both processes are stopped and the log is
-still written. A child that finds its UDP ports taken exits 75 (wirelog.px4.EXIT_PORTS_BUSY: a
-parallel run picked the same free instance between the check and the bind); fly then starts both
-again on the next free instance (up to MAX_RELAUNCHES times; not with an explicit --instance).
-
-The children never outlive fly: each gets PR_SET_PDEATHSIG (SIGHUP) and watches its parent
-(wirelog.lifeline), so even a SIGKILL of fly ends them (the plant still closes its log part).
+Exit codes (0 / 1 / 2 / 130 / 143 / 129; a child's 75 relaunches on the next instance): README;
+the watchdog, signals and orphans (wirelog.lifeline): docs/DEVNOTES.md "Hard edges" and
+"Parallel runs and taken ports".
 """
 
 from __future__ import annotations

@@ -26,6 +26,14 @@ JSON_KEYS = {"log", "log_complete", "cut_short", "run", "mission_parsed", "surfa
              "outcome_source", "verdict", "reasons", "thresholds", "link", "saturation"}
 
 
+def _review_keys_doc() -> str:
+    """The DEVNOTES section that defines review's numbers and JSON keys."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "DEVNOTES.md").read_text()
+    start = text.index("### What review's numbers mean")
+    end = text.index("\n#", start + 1)
+    return text[start:end]
+
+
 def _review_json(capsys, path, *extra) -> dict:
     assert main(["review", str(path), "--json", *extra]) == 0
     out = capsys.readouterr().out
@@ -105,8 +113,8 @@ def test_json_keys(good, capsys):
                                   "max_rate_t_s"}
     assert set(s["events"][0]) == {"t_s", "level", "name", "text", "source"}
     assert s["thresholds"] == {"force_rms_pct": 2.0, "tangential_rms_m": 0.005}
-    for k in JSON_KEYS | {"plots"}:       # every key is documented in the module doc
-        assert k in review.__doc__
+    for k in JSON_KEYS | {"plots"}:       # every key is documented in docs/DEVNOTES.md
+        assert k in _review_keys_doc()
 
 
 def test_plots_written(good, tmp_path, capsys):

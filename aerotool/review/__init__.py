@@ -1,65 +1,10 @@
 """`aerotool review LOG [--plots DIR] [--json] [--repair OUT]`: a run's MCAP log summarised.
 
-Like PX4 Flight Review: reads /truth, /offboard/status and /events (LOG.md) and the run's
-attachment `mission.toml`; prints a summary (with --json the same as one JSON object); with
---plots writes PNGs (tip.png, force.png, nu_phase.png, attitude.png, thrust.png); with --repair
-first writes a clean copy of a log that was cut short and reviews that. Exit 0 whatever the
-verdict; a missing or unreadable log is one line and exit 2. A log cut short (killed writer,
-truncated bytes, a merged part cut short, a repaired copy) is reviewed up to where it ends and
-the summary says so. `load_summary(path)` / `format_summary(summary)` serve `aerotool fly`.
-
-Modules: `metrics` (the log read into arrays and reduced to the summary dict: numbers only),
-`text` (the summary as lines or JSON), `plots` (matplotlib, only there); this one is the command.
-
-Definitions
-- Force phase: the /offboard/status samples whose `phase` is "force"; it ends where the next
-  phase starts. f_d's final value is its maximum over the force phase; the *steady window* is the
-  force-phase samples where f_d has reached it (f_d >= final * (1 - 1e-6)).
-- Force error: f_h - f_d with f_h = `force_normal_n` (the sensor, as the controller saw it) over
-  the steady window; `truth_rms_error_n` (and `truth_rms_error_pct`, of f_d) is the same with the
-  true normal force n . f_e (/truth) over the steady window's time span (after the ramp). The
-  verdict's force bar judges the controller: the true force (`judged` = "truth"), or the sensor
-  when /truth has none (`judged` = "sensor"). The sensor's own noise ([sensors] force_noise_n,
-  `sensor_noise_n`) is shown beside it: at f_d = 2 N, 0.05 N of noise alone is 2.5 % of f_d.
-- Tangential error |q_l - q_d| over the force phase, in metres: plane (m, m) as is; sphere
-  (polar, azimuth rad) -> (r dvt, r sin vt dvp); cylinder (azimuth rad, m) -> (r dvp, dz).
-- Time in contact: sum of the /truth sample intervals that start in contact. Contact losses:
-  in_contact falling edges after the first touch and before the force phase ends (the retreat's
-  deliberate lift-off is not a loss).
-- Tilt: angle between body z and world down, from the quaternion; |omega| from /truth.
-- Failsafes: events whose name starts with "failsafe" or is offboard_loss, abort, escape,
-  collision or hard_landing. Outcome: the text of the last event named "outcome" or
-  "mission_end" (completed when it starts with completed / complete / success / succeeded /
-  done / ok / pass, e.g. "completed" vs "aborted: <reason>"); without one, from the last phase
-  (completed only if it is "done" or the mission's final phase, the log is complete and no
-  failsafe fired).
-- Verdict PASS when completed, no failsafe, and the (true) force RMS error <= 2 % of f_d and
-  tangential RMS <= 5 mm; otherwise FAIL with the reasons.
-
-JSON keys (times in s of simulated time; null when not available)
-  log, log_complete (bool), cut_short (why the data ends early, or null),
-  run {mission, seed, mode, aerotool_version, git_commit}, mission_parsed (bool), surface_kind,
-  duration_s, start_s, end_s, samples {truth, status, events},
-  phases [{phase, start_s, end_s, duration_s}],
-  contact {first_touch_s, time_in_contact_s, contact_losses, switches_to_force,
-           switches_to_approach},
-  force {desired_n, steady_start_s, steady_end_s, samples, mean_n, rms_error_n, rms_error_pct,
-         max_abs_error_n, truth_rms_error_n, truth_rms_error_pct, sensor_noise_n,
-         judged ("truth" | "sensor" | null)} | null,
-  tangential {rms_error_m, max_error_m, samples} | null,
-  attitude {max_tilt_deg, max_tilt_t_s, max_rate_rad_s, max_rate_t_s},
-  thrust {min_n, max_n, mean_n} | null,
-  events [{t_s, level, name, text, source}], failsafes [same],
-  outcome (str, e.g. "completed" or "aborted: <reason>"), completed (bool),
-  outcome_source ("event" | "last_phase"),
-  verdict ("PASS" | "FAIL"), reasons [str], thresholds {force_rms_pct, tangential_rms_m},
-  link (null on a perfect link) {up, down: {sent, lost, lost_pct, duplicated, reordered,
-  delivered}, compensated_ms: the latency the offboard predicted over},
-  saturation (null when the log says nothing about it) {counters: the plant's non-zero counters
-  whose name contains "saturat", events: {saturation | torque_saturated | thrust_saturated:
-  count}, first_event_s, first_text, force_phase_pct: {roll, pitch, yaw, thrust: % of the force
-  phase's physics steps at the limit, from /truth saturated_steps} | null},
-  plots [paths] (only with --plots).
+Like PX4 Flight Review: /truth, /offboard/status, /events (LOG.md) and `mission.toml` in; a
+summary (--json: one object), PNGs with --plots, a repaired copy first with --repair; exit 0
+whatever the verdict, 2 for a missing or unreadable log; a log cut short is reviewed up to its end.
+This module is the command (`load_summary`, `format_summary` serve `aerotool fly`); `metrics`,
+`text`, `plots` do the work. Every number and JSON key: docs/DEVNOTES.md "What review's numbers mean".
 """
 
 from __future__ import annotations

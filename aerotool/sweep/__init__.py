@@ -5,17 +5,8 @@
                               [--keep-logs] [--retry-errors] [--time-limit S]
     aerotool sweep review DIR [--plots PLOTDIR] [--metric NAME]
 
-The sweep file (aerotool.sweep.spec) names a base mission, the axes (any mission key, ".N" for
-a vector component), a grid or a Latin hypercube, and the seeds. Every generated mission is
-validated before anything flies: a bad key or value is one line naming the file and the key,
-exit 2. The runs fly in process (fly_in_process, metrics while they fly: aerotool.sweep.metrics)
-or, with --wire, as `aerotool fly` pairs over MAVLink; on local worker processes (all cores by
-default) or on a Dask cluster (--scheduler; `pip install 'aerotool[cluster]'`):
-aerotool.sweep.pool. The rows go to DIR/results.parquet (aerotool.sweep.table), rewritten
-atomically every few seconds and at the end, so Ctrl-C (or a kill) leaves a valid partial table,
-and the same command again flies only the runs it lacks (by run id: the hash of the resolved
-mission, the seed and the mode). Exit 0 when every run has its row and none is an error, 1 when
-some are errors, 2 for a bad sweep file or option, 130 on Ctrl-C.
+The file, the table, resuming: README "Sweeps"; the rooms (spec, metrics, runner, pool, table,
+review) and the exit codes: docs/DEVNOTES.md "Sweeps".
 """
 
 from __future__ import annotations

@@ -1,25 +1,8 @@
 """A run's sweep metrics, computed while it flies (no records kept).
 
-`RunMetrics` is the accumulator `aerotool.inprocess.fly_in_process(..., metrics=...)` feeds: the
-fused loop's segments as raw rows (`rows`), the Python loop's steps as the /truth and status
-dicts (`step`, buffered and fed in time order). It keeps a few sums and maxima, so its memory does
-not grow with the run, and `result(stats)` gives the numbers with review's definitions
-(aerotool.review.metrics.summarize, its doc in aerotool.review):
-
-- force_rms_pct: RMS of f_h - f_d over the steady force window (the force phase's samples whose
-  f_d has reached its final value, the largest f_d of the phase, with a finite f_h), % of f_d;
-- true_force_rms_pct: the same with the true normal force n . F_contact from /truth, over every
-  /truth sample from the window's first steady sample to its last, against the final f_d;
-- tangential_rms_mm: RMS of |q_l - q_d| (per surface kind) over the force phase, mm;
-- max_tilt_deg, max_rate_rad_s: the largest tilt (body z from world down) and |omega| of /truth;
-- max_nu_rad_s: the largest |nu| (nu1, nu2, nu3) of the controller's status;
-- t_end_s: the time of the last sample, s (review's end of the run);
-- sat_*_share: the share of physics steps with each axis (roll, pitch, yaw torque, thrust) at its
-  limit, from the plant's counters (fly_in_process's stats with metrics).
-
-A value that is undefined (no force phase, f_d never reached) is None. The running maximum of f_d
-replaces review's maximum over the whole phase: when it grows by more than review's 1e-6
-tolerance, the window starts again, which gives review's set of steady samples. Pure numpy.
+`RunMetrics` is the accumulator `fly_in_process(..., metrics=...)` feeds; `result(stats)` gives
+review's definitions (docs/DEVNOTES.md "What review's numbers mean") in constant memory. Each
+metric and how the steady window is rebuilt: docs/DEVNOTES.md "Sweeps". Pure numpy.
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
 """Where the runs go: local worker processes (`LocalPool`, the default) or a Dask cluster
-(`DaskPool`, `--scheduler tcp://HOST:PORT`). Both take the same task dicts and hand back rows
-(aerotool.sweep.runner.run_task) through `run(tasks, on_row)`, in the calling thread, one call per row.
+(`DaskPool`, `--scheduler tcp://HOST:PORT`); both `run(tasks, on_row)`, one call per row.
 
-LocalPool: N processes started with "spawn" (safe with threads and numba; nothing inherited
-but the arguments), each alive for the whole sweep so that numba's compiled kernels stay loaded
-(the first thing a worker does is fly a warm-up run: loading the on-disk cache, or compiling, is
-not charged to a task's time limit). One task at a time per worker, over a pipe. A worker that
-dies (killed, crashed) or holds a task longer than its time limit plus KILL_GRACE_S is killed and
-replaced; its task is a row with outcome "error" and the reason. Workers ignore SIGINT: Ctrl-C
-reaches the parent only, which stops them.
-
-DaskPool: the tasks as Dask futures (one per run, `pure=False`, keyed by run id) on the cluster
-at the address, after a warm-up run on every worker (numba's kernels loaded, as locally); a
-worker that dies takes its tasks to another (the scheduler's own rescheduling;
-after `distributed.scheduler.allowed-failures` deaths on one task, it is an error row). The
-workers need aerotool installed (the same environment as here).
+Warm-up runs, time limits, dead workers, Ctrl-C: docs/DEVNOTES.md "Sweeps".
 """
 
 from __future__ import annotations

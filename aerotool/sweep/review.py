@@ -1,17 +1,7 @@
 """`aerotool sweep review DIR [--plots PLOTDIR] [--metric NAME]`: what a sweep's table says.
 
-Text: the sweep (file, base, version), the outcomes, the most common abort and error reasons
-(numbers replaced by #), each metric's median / 90th percentile / max over the runs that
-completed, and for each axis with few values the share of completed runs at each value.
-
-Plots (--plots): for the two axes with the most values, a map of the share of runs completed in
-each cell (over seeds and any other axis not split out) and a map of the chosen metric (its median
-over the runs that have it, default max_nu_rad_s); the other axes, if any, split the maps into
-panels (up to MAX_PANELS combinations; beyond that they are pooled). On tool-offset axes
-(tool.tip_offset_frd_m.0 = d1, .2 = d3) the analytic results of `aerotool analyze` are drawn on
-the same axes: Theorem 1's boundary d3 = 0 (d3 < 0 necessary) and contours of the planar escape
-threshold v_crit(d1, d3) of (27) (offboard.internal_dynamics.planar_escape_pitch_rate): the pitch
-rate from level above which the planar internal dynamics escape in finite time.
+Text (outcomes, reasons, each metric's median / p90 / max, shares per axis value) and maps (with
+Theorem 1 and the escape threshold of (27) on tool-offset axes): docs/DEVNOTES.md "Sweeps".
 """
 
 from __future__ import annotations

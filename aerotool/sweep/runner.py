@@ -1,17 +1,8 @@
 """One sweep run, in whatever process runs it (a local worker or a Dask worker): `run_task`.
 
-`run_task(task) -> row` never raises for the run's own sake: a mission that raises, a run past
-its wall-clock limit, anything else, is a row with outcome "error" and the reason in one line.
-In process (the default) the run flies with `fly_in_process(..., keep=False, metrics=...)`: the
-metrics accumulate while it flies (aerotool.sweep.metrics) and nothing is recorded unless the log
-is kept. The wall-clock limit is cooperative there: the accumulator checks it each time the run
-hands it steps (at least every fused block of ~4096 steps), so it works in any thread; a local
-worker that does not come back in time is also killed by its pool (aerotool.sweep.pool). With
-`wire`, the run is `aerotool fly` (two processes over MAVLink, lockstep) and its metrics are
-read back from its log by review's code (the log is what that run produces).
-
-task: Task.as_dict() (aerotool.sweep.spec) plus "time_limit_s", "log_path" (None: keep no log)
-and for wire "instance" (None: the first free one).
+`run_task(task) -> row` never raises for the run's own sake (an error row with a one-line
+reason); in process with metrics while it flies, or `aerotool fly` with `wire`. The task's keys
+and the cooperative time limit: docs/DEVNOTES.md "Sweeps".
 """
 
 from __future__ import annotations

@@ -1,27 +1,8 @@
 """The sweep file: parsing, the points it generates (grid or Latin hypercube) and the missions.
 
-A sweep file (TOML) says which mission to start from, which keys to vary and how:
-
-    base = "wall.toml"            # a mission file, relative to this file (or a packaged mission)
-    runs = "grid"                 # or "random": `samples = N` points, Latin hypercube, `seed = S`
-    seeds = [1, 2, 3]             # each point flown with each seed (or N: seeds 1..N)
-    time_limit_s = 120            # wall-clock limit of one run (optional)
-    [axes]                        # any mission key; ".N" picks a vector component
-    "controller.force_desired_n" = [2.0, 4.0, 6.0]
-    "tool.tip_offset_frd_m.0" = { from = 0.1, to = 0.4, steps = 7 }
-    [set]                         # fixed changes to the base, same key syntax (optional)
-    "run.max_duration_s" = 60
-
-A list is a set of values (any TOML values the key takes: numbers, strings, booleans); a table
-{from, to, steps} is `steps` evenly spaced numbers from `from` to `to` inclusive (a grid) or the
-range [from, to] that "random" samples uniformly (steps then unused). Integers stay integers when
-from and to are.
-
-`load_sweep(path)` reads and checks the file; `Sweep.tasks(mode)` resolves every (point, seed) into
-a `Task`: the mission as TOML text, validated by mission.model exactly like a mission file, and its
-`run_id`, a hash of the resolved mission (every value, defaults included), the seed and the mode.
-Every problem is a `UsageError` of one line naming the sweep file and the key (exit 2), raised
-before anything flies. Pure apart from reading the two files.
+`load_sweep(path)` -> `Sweep`; `Sweep.tasks(mode)` -> a validated `Task` (mission TOML and
+`run_id`) per (point, seed). The format: README "Sweeps" and docs/DEVNOTES.md "Sweeps"; every
+problem is a one-line `UsageError` before anything flies. Pure apart from reading the two files.
 """
 
 from __future__ import annotations

@@ -1,13 +1,7 @@
 """DIR/results.parquet: one row per run, written whole and atomically (a temporary file renamed
 over the old one), so that the file on disk is always a valid table, whatever stops the sweep.
 
-Columns: run_id (the hash of the resolved mission, seed and mode: aerotool.sweep.spec), point
-(the point's index in the sweep), a column per swept key (its dotted name), seed, outcome
-("completed" | "aborted" | "error"), reason, the metrics (aerotool.sweep.metrics.METRIC_NAMES,
-t_end_s among them: simulated), wall_s, cpu_s (the run's CPU time), feasibility ("ok" or mission.feasibility's first impossible
-finding: the run flies all the same, the closed loop says what happens). The file's metadata:
-"aerotool.sweep" (the sweep's definition, JSON: aerotool.sweep.spec.Sweep.definition) and
-"aerotool.version".
+Columns and metadata: README "Sweeps" and docs/DEVNOTES.md "Sweeps".
 """
 
 from __future__ import annotations
