@@ -191,9 +191,9 @@ def quat_from_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22):
 def bodyz_to_attitude(zx, zy, zz, yaw):
     """ControlMath::bodyzToAttitude: the attitude whose body z (FRD, down) is along z, heading yaw."""
     n2 = zx * zx + zy * zy + zz * zz
-    if n2 < FLT_EPSILON:
-        zx, zy, zz = 0.0, 0.0, 1.0
-        n2 = 1.0
+    if n2 < FLT_EPSILON:               # no direction: PX4 sets z to 1 and keeps x, y
+        zz = 1.0
+        n2 = zx * zx + zy * zy + 1.0
     n = math.sqrt(n2)
     zx, zy, zz = zx / n, zy / n, zz / n
     # y_C: the desired yaw direction in the xy plane rotated by pi/2; body x = y_C x body z
@@ -266,11 +266,15 @@ def position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, lim_up, lim_do
     txy_max = math.sqrt(txy_max2) if txy_max2 > 0.0 else 0.0
     if txy > txy_max:
         tx, ty = tx / txy * txy_max, ty / txy * txy_max
-    # tracking anti-windup horizontally
+    # tracking anti-windup horizontally, only while the produced acceleration falls short of the
+    # setpoint (PositionControl::_velocityControl: "The ARW loop needs to run if the signal is
+    # saturated only")
     scale = ONE_G / hover
-    arw = 2.0 / MP[MP_VEL_P]
-    err[0] = err[0] - arw * (acc[0] - tx * scale)
-    err[1] = err[1] - arw * (acc[1] - ty * scale)
+    ax_p, ay_p = tx * scale, ty * scale
+    if acc[0] * acc[0] + acc[1] * acc[1] > ax_p * ax_p + ay_p * ay_p:
+        arw = 2.0 / MP[MP_VEL_P]
+        err[0] = err[0] - arw * (acc[0] - ax_p)
+        err[1] = err[1] - arw * (acc[1] - ay_p)
     for i in range(3):
         e = err[i] if _fin(err[i]) else 0.0
         MS[MS_VEL_INT + i] += e * MP[MP_VEL_I + i] * dt
