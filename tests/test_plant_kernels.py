@@ -109,29 +109,58 @@ SCENARIOS = {
 }
 
 
-def run_all() -> dict:
-    """Every scenario's records, the streams' next numbers, and which mode this process is in."""
+def run_all(names=None) -> dict:
+    """The scenarios' records (`names`, default all), the streams' next numbers, and which mode
+    this process is in."""
     out = {"compiled": jit.ENABLED, "accelerated": PlantCore(BASE).accelerated,
            "period_is_plain_python": not hasattr(K.period, "py_func")}
     for name, (mission, n, script) in SCENARIOS.items():
+        if names is not None and name not in names:
+            continue
         core = PlantCore(mission)
         rec = _drive(core, n, script)
         out[name] = (rec, core.sensors.stream("torque").random(), core.sensors.imu(core.physics))
     return out
 
 
+INTERPRETERS = 2
+"""Subprocesses running the scenarios interpreted, side by side (each takes every
+INTERPRETERS-th scenario by length), while this process runs them compiled."""
+
+
 @pytest.fixture(scope="module")
-def interpreted(tmp_path_factory):
-    path = tmp_path_factory.mktemp("interp") / "records.pkl"
+def both(tmp_path_factory):
+    """(interpreted, compiled): every scenario's records both ways."""
+    d = tmp_path_factory.mktemp("interp")
     env = dict(os.environ, AEROTOOL_NUMBA="0")
-    subprocess.run([sys.executable, __file__, str(path)], env=env, check=True, timeout=1800)
-    with open(path, "rb") as f:
-        return pickle.load(f)
+    by_length = sorted(SCENARIOS, key=lambda name: -SCENARIOS[name][1])
+    shards = [by_length[i::INTERPRETERS] for i in range(INTERPRETERS)]
+    procs = [subprocess.Popen([sys.executable, __file__, str(d / f"records{i}.pkl"), *names],
+                              env=env) for i, names in enumerate(shards)]
+    try:
+        compiled = run_all()
+        for p in procs:
+            assert p.wait(timeout=1800) == 0, "an interpreted run failed (its output is above)"
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    interpreted = {}
+    for i in range(INTERPRETERS):
+        with open(d / f"records{i}.pkl", "rb") as f:
+            interpreted.update(pickle.load(f))
+    return interpreted, compiled
 
 
 @pytest.fixture(scope="module")
-def compiled():
-    return run_all()
+def interpreted(both):
+    return both[0]
+
+
+@pytest.fixture(scope="module")
+def compiled(both):
+    return both[1]
 
 
 def test_the_switch_compiles_or_leaves_plain_python(interpreted, compiled):
@@ -199,5 +228,7 @@ def test_layouts_are_generated_without_overlap():
 
 
 if __name__ == "__main__":
+    # python test_plant_kernels.py OUT.pkl [scenario names...]: their records, pickled
+    records = run_all(sys.argv[2:] or None)
     with open(sys.argv[1], "wb") as f:
-        pickle.dump(run_all(), f)
+        pickle.dump(records, f)
