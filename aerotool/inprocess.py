@@ -17,8 +17,13 @@ step, so that its /truth is the same (tests/test_inprocess_equivalence.py holds 
 - the run ends, as the client's, at the controller's outcome or when the sample time passes
   the time limit (then with a "hold" request).
 `wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
-moment). The link is perfect here: a mission with `[link]` faults is refused (ValueError), since
-the faults, the TIMESYNC latency measurement and its compensation live in the two processes.
+moment). A mission with `[link]` faults flies over the same fault model as the wire's
+(wirelog.faults.LinkShell, its seeds and delivery times): `aerotool.linkloop` runs the plant
+endpoint's and the client's parts of that contract (one datagram each way per bundle and answer,
+HEARTBEAT / EXTENDED_SYS_STATE / STATUSTEXT / TIMESYNC / COMMAND_ACK carried, lost, delayed,
+duplicated and reordered with it, TIMESYNC latency and its compensation) and gives the wire's
+/truth; it runs the unfused Python loop (the fused compiled loop takes perfect links only), and
+needs `wire_rounding`.
 
 Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
 code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
@@ -80,15 +85,17 @@ class _Wire:
 
     def publish(self, tel) -> None:
         """The plant's bundle at tel.t_us: EXTENDED_SYS_STATE when due."""
-        if not self.rounding:
+        if not self.rounding or self.ext_due(tel.t_us):
             self.ext_landed = self._landed(tel)
-            return
-        t = tel.t_us
+
+    def ext_due(self, t: int) -> bool:
+        """Whether the bundle of t carries EXTENDED_SYS_STATE (its schedule moves on)."""
         due = t if self.ext_next_us is None else self.ext_next_us
         if t + self.period_us > due:          # due before the next bundle: in this one
-            self.ext_landed = self._landed(tel)
             nxt = due + self.ext_interval_us
             self.ext_next_us = nxt if nxt > t else t + self.ext_interval_us
+            return True
+        return False
 
     @staticmethod
     def _landed(tel) -> bool:
@@ -109,17 +116,32 @@ class _Wire:
                           tel.quaternion_wxyz, tel.body_rates_frd_rad_s, tel.wrench_time_us,
                           tel.force_frd_n, tel.torque_frd_nm, tel.armed, tel.mode,
                           self.ext_landed)
-        t, p, v, q, w = wire.received_odometry(wire.odometry(tel))
-        if not wire.odometry_ok(t, (*p, *v, *w), q):
+        odo = wire.received_odometry(wire.odometry(tel))
+        if not self.odometry_ok(odo):
             return None
+        self.sensor(tel)
+        hb = wire.heartbeat(tel)      # mode and arming as the HEARTBEAT shows them
+        return self.received(odo, Sample, wire.armed(hb[2]), px4.mode_name(hb[3]),
+                             self.ext_landed)
+
+    @staticmethod
+    def odometry_ok(odo) -> bool:
+        """The client's check of a received ODOMETRY (t, p, v, q, w)."""
+        t, p, v, q, w = odo
+        return wire.odometry_ok(t, (*p, *v, *w), q)
+
+    def sensor(self, tel) -> None:
+        """The F/T sensor device's TOOL_WRENCH of tel, as the client holds it (the last usable)."""
         wt, ft, tq = wire.received_wrench(wire.tool_wrench(tel))
         if wire.wrench_ok(wt, ft, tq):
             self.wrench = (int(wt), ft, tq)
+
+    def received(self, odo, Sample, armed: bool, mode, landed: bool):
+        """The client's Sample of a received ODOMETRY, the wrench held and the link's state."""
+        t, p, v, q, w = odo
         wt, ft, tq = self.wrench if self.wrench is not None else (None, (0.0, 0.0, 0.0),
                                                                   (0.0, 0.0, 0.0))
-        hb = wire.heartbeat(tel)      # mode and arming as the HEARTBEAT shows them
-        return Sample(t, p, v, wire.unit(q), w, wt, ft, tq, wire.armed(hb[2]),
-                      px4.mode_name(hb[3]), self.ext_landed)
+        return Sample(t, p, v, wire.unit(q), w, wt, ft, tq, armed, mode, landed)
 
     def setpoint(self, out, t_us: int = 0):
         """(roll, pitch, yaw rates, thrust) as the plant receives them (the client's
@@ -146,15 +168,14 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default
-    from wirelog.wire import collision_reason, is_saturation_text
     from wirelog.faults import LinkFaults
 
     from offboard.period import PeriodMeter
     from sitl_plant.endpoint.streams import odometry_steps
 
-    if LinkFaults(mission.link).active:
-        raise ValueError("the mission's [link] faults live on the wire: fly it with `aerotool fly`"
-                         " (the in-process run couples the cores over a perfect link)")
+    faulty = LinkFaults(mission.link).active
+    if faulty and not wire_rounding:
+        raise ValueError("[link] faults need wire_rounding (the link carries the wire's fields)")
     if not mission.sensors.force_sensor:
         raise ValueError("[sensors] force_sensor = false: the offboard refuses to fly without "
                          "its F/T sensor; `aerotool fly` shows that (the in-process run has none "
@@ -177,15 +198,17 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     meter.request()                              # the client asks before its first answer
     ctrl.set_period(meter.period_s)
     wire = _Wire(plant, wire_rounding)
+    limit_s = max_duration_s or mission.run.max_duration_s
+    log = _Record(recorder, keep, metrics, on_step)
+    if faulty:
+        from aerotool.linkloop import fly_linked
+        return fly_linked(mission, plant, ctrl, meter, wire, log, limit_s)
     fast = None
     if accel and plant.accelerated and ctrl.accelerated and on_step is None and wire_rounding:
         from aerotool.fastloop import FastLoop
         fast = FastLoop(plant, ctrl)
-    limit_s = max_duration_s or mission.run.max_duration_s
     limit_us = int(limit_s * 1e6)
-    res = InProcessResult(outcome=None, t_end_s=0.0)
-    sev_level = {0: "fatal", 1: "fatal", 2: "error", 3: "error", 4: "warning", 5: "info",
-                 6: "info", 7: "debug"}
+    res = log.res
     record = keep or recorder is not None or metrics is not None
     build = keep or recorder is not None          # the records as dicts (metrics needs none)
     steps = fused = 0
@@ -227,35 +250,12 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
                 T = meter.add(s.t_us)
                 if T is not None:
                     ctrl.set_period(T)
-                why = meter.warning()
-                if why is not None:
-                    res.events.append((t_us * 1e-6, "offboard", "warning", "telemetry_rate", why))
-                    if recorder is not None:
-                        recorder.event(t_us * 1000, "warning", "telemetry_rate", why)
+                log.meter_warning(meter, t_us)
                 out = ctrl.step(s)
         steps += 1
-        truth = plant.truth()
         if out is not None:
-            if keep:
-                res.truth.append(truth)
-                res.status.append(out.status)
-            if recorder is not None:
-                recorder.record("/truth", t_us * 1000, truth)
-                recorder.record("/offboard/status", t_us * 1000, out.status)
-            for level, name, text in out.events:
-                res.events.append((t_us * 1e-6, "offboard", level, name, text))
-                if recorder is not None:
-                    recorder.event(t_us * 1000, level, name, text)
-            if on_step is not None:
-                on_step(plant, s, out)
-            if metrics is not None:
-                metrics.step(truth, out.status)
-        requests = list(out.requests) if out is not None else []
-        if out is not None and out.done and res.outcome is None:
-            res.outcome = out.outcome or "completed"
-        elif t_us > limit_us and res.outcome is None:
-            res.outcome = f"aborted: time limit of {limit_s:g} s reached"
-            requests.append("hold")
+            log.answered(plant, s, out, t_us, plant.truth())
+        requests = log.outcome(out, t_us, limit_us, limit_s)
         if out is not None:
             plant.setpoint(*wire.setpoint(out, t_us), t_us // 1000)
             if not wire.rates_requested:
@@ -263,34 +263,111 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
         for req in requests:
             plant.command(*request_command(req))
         for ev in plant.drain_events():
-            res.events.append((ev.t_us * 1e-6, "plant", ev.severity, ev.name, ev.text))
-            reason = collision_reason(ev.text)    # what the client reads from STATUSTEXT
-            if reason is not None:
-                ctrl.note_collision(reason)
-            elif is_saturation_text(ev.text):
-                ctrl.note_saturation(ev.text, ev.t_us)
-            if recorder is not None:
-                recorder.event(ev.t_us * 1000, sev_level.get(ev.severity, "info"), ev.name,
-                               ev.text)
+            log.plant_event(ev)
+            note_text(ctrl, ev.text, ev.t_us)     # what the client reads from STATUSTEXT
         if res.outcome is not None:
-            if recorder is not None:
-                recorder.event(t_us * 1000, "info" if res.outcome == "completed" else "error",
-                               "outcome", res.outcome)
+            log.outcome_event(t_us)
             break
         plant.step()
         if plant.events:                 # Python drains this step's events before the next
             after_events = True          # sample is answered, as the client would read them
         wire.publish(plant.telemetry())
-    res.t_end_s = plant.t_us * 1e-6
-    res.stats = {"steps": steps, "fused_steps": fused,
-                 "segments": fast.stats["segments"] if fast is not None else 0}
-    if metrics is not None:
-        res.stats["physics_steps"] = plant._j
-        res.stats.update(plant.physics.saturation_steps)
-    # by time, as the two-process log orders them (the fused loop hands over the plant's
-    # events of a block when it stops, after the controller's of the same block)
-    res.events.sort(key=lambda e: e[0])
-    return res
+    return log.finish(plant, steps, fused, fast.stats["segments"] if fast is not None else 0)
+
+
+SEV_LEVEL = {0: "fatal", 1: "fatal", 2: "error", 3: "error", 4: "warning", 5: "info", 6: "info",
+             7: "debug"}
+"""MAV_SEVERITY -> the log's level (sitl_plant.endpoint.streams.severity_level)."""
+
+
+def note_text(ctrl, text: str, t_us: int) -> None:
+    """A whole STATUSTEXT as the client reads it: a collision or a saturation for the core."""
+    reason = wire.collision_reason(text)
+    if reason is not None:
+        ctrl.note_collision(reason)
+    elif wire.is_saturation_text(text):
+        ctrl.note_saturation(text, t_us)
+
+
+class _Record:
+    """What a run records (the result's lists, the recorder, the sweep's metrics, the hook)."""
+
+    note_text = staticmethod(note_text)              # the client's rules, for aerotool.linkloop
+    request_command = staticmethod(request_command)
+
+    def __init__(self, recorder, keep: bool, metrics, on_step):
+        self.res = InProcessResult(outcome=None, t_end_s=0.0)
+        self.recorder, self.keep, self.metrics, self.on_step = recorder, keep, metrics, on_step
+
+    def offboard_event(self, t_us: int, level: str, name: str, text: str) -> None:
+        self.res.events.append((t_us * 1e-6, "offboard", level, name, text))
+        if self.recorder is not None:
+            self.recorder.event(t_us * 1000, level, name, text)
+
+    def plant_event(self, ev) -> None:
+        self.res.events.append((ev.t_us * 1e-6, "plant", ev.severity, ev.name, ev.text))
+        if self.recorder is not None:
+            self.recorder.event(ev.t_us * 1000, SEV_LEVEL.get(ev.severity, "info"), ev.name,
+                                ev.text)
+
+    def meter_warning(self, meter, t_us: int) -> None:
+        why = meter.warning()
+        if why is not None:
+            self.offboard_event(t_us, "warning", "telemetry_rate", why)
+
+    def truth(self, t_us: int, truth: dict) -> None:
+        if self.keep:
+            self.res.truth.append(truth)
+        if self.recorder is not None:
+            self.recorder.record("/truth", t_us * 1000, truth)
+
+    def status(self, plant, s, out, t_us: int, truth: dict) -> None:
+        """The controller's answer to the sample s stamped t_us (`truth`: the plant's then)."""
+        if self.keep:
+            self.res.status.append(out.status)
+        if self.recorder is not None:
+            self.recorder.record("/offboard/status", t_us * 1000, out.status)
+        for level, name, text in out.events:
+            self.offboard_event(t_us, level, name, text)
+        if self.on_step is not None:
+            self.on_step(plant, s, out)
+        if self.metrics is not None:
+            self.metrics.step(truth, out.status)
+
+    def answered(self, plant, s, out, t_us: int, truth: dict) -> None:
+        """A perfect link's step: the plant's truth before it and the answer, both at t_us."""
+        self.truth(t_us, truth)
+        self.status(plant, s, out, t_us, truth)
+
+    def outcome(self, out, t_us: int, limit_us: int, limit_s: float) -> list:
+        """The client's rule after an answer (None: no answer): the controller's outcome, or
+        the time limit passed by the sample time (then "hold"). The requests to send."""
+        res = self.res
+        requests = list(out.requests) if out is not None else []
+        if out is not None and out.done and res.outcome is None:
+            res.outcome = out.outcome or "completed"
+        elif t_us > limit_us and res.outcome is None:
+            res.outcome = f"aborted: time limit of {limit_s:g} s reached"
+            requests.append("hold")
+        return requests
+
+    def outcome_event(self, t_us: int) -> None:
+        res = self.res
+        if self.recorder is not None:
+            self.recorder.event(t_us * 1000, "info" if res.outcome == "completed" else "error",
+                                "outcome", res.outcome)
+
+    def finish(self, plant, steps: int, fused: int, segments: int) -> InProcessResult:
+        res = self.res
+        res.t_end_s = plant.t_us * 1e-6
+        res.stats = {"steps": steps, "fused_steps": fused, "segments": segments}
+        if self.metrics is not None:
+            res.stats["physics_steps"] = plant._j
+            res.stats.update(plant.physics.saturation_steps)
+        # by time, as the two-process log orders them (the fused loop hands over the plant's
+        # events of a block when it stops, after the controller's of the same block)
+        res.events.sort(key=lambda e: e[0])
+        return res
 
 
 def _physics_event(plant, j: int, kind: str, text: str):

@@ -50,6 +50,8 @@ from wirelog import px4, wire
 from wirelog.fastlink import Codec, split
 from wirelog.perf import Stats
 
+from .predictor import MAX_PREDICT_S, flown_sample  # noqa: F401 (MAX_PREDICT_S: its home)
+
 PLANT_LOSS_S = 3.0           # wall-clock seconds without an autopilot HEARTBEAT
 RECV_TIMEOUT_S = 0.2         # the loop's checks (plant loss, stop) run at least this often
 ABORT_TAIL_S = 2.0           # after an abort: keep answering samples this long (telemetry time)
@@ -109,8 +111,6 @@ _READ_IDS = {0, 245, 77, 253, 331, 60150, 111, 22}   # HEARTBEAT, EXT_SYS_STATE,
 TIMESYNC_EVERY = 25
 """A TIMESYNC request with every this many samples (10 Hz at 250 Hz): ts1 = the sample's stamp,
 so the autopilot's answer gives the setpoint latency directly (offboard.predictor)."""
-MAX_PREDICT_S = 0.25
-"""A measured latency above this is not compensated (the prediction would be guesswork)."""
 
 
 def accel_default() -> bool:
@@ -629,17 +629,9 @@ class OffboardClient:
         if why is not None:
             self._event("warning", "telemetry_rate", why)
             print(f"aerotool offboard: {why}", file=sys.stderr)
-        pred = self.predictor
-        if pred is None:
-            tau_us = 0
-        elif self.core.px4_loop:     # PX4's rate loop takes the setpoint when it arrives
-            tau_us = self.latency.tau_us
-        else:                        # the paper's acts at its control steps
-            tau_us = self.latency.steps * self.control_period_us
-        if 0 < tau_us <= MAX_PREDICT_S * 1e6:
-            out = self.core.step(pred.predict_us(s, tau_us))  # the sample where its answer acts
-        else:
-            out = self.core.step(s)
+        pred = self.predictor          # the sample where its answer acts
+        out = self.core.step(flown_sample(s, pred, self.latency, self.core.px4_loop,
+                                          self.control_period_us))
         if prof:
             stats.lap("core")
         args = wire.setpoint_fields(s.t_us, out.rates_sp_frd_rad_s, out.thrust_norm)

@@ -29,7 +29,23 @@ from __future__ import annotations
 import math
 from collections import deque
 
-__all__ = ["Predictor", "LatencyEstimate"]
+__all__ = ["Predictor", "LatencyEstimate", "flown_sample", "MAX_PREDICT_S"]
+
+MAX_PREDICT_S = 0.25
+"""A measured latency above this is not compensated (the prediction would be guesswork)."""
+
+
+def flown_sample(s, predictor, latency, px4_loop: bool, period_us: int):
+    """The sample the controller steps on (offboard.client; aerotool.linkloop the same): `s`
+    predicted to when its answer acts, PX4's rate loop taking a setpoint when it arrives (tau
+    as measured) and the paper's at its control steps (tau in whole periods); `s` itself
+    without compensation (`predictor` None), with no latency, or above MAX_PREDICT_S."""
+    if predictor is None:
+        return s
+    tau_us = latency.tau_us if px4_loop else latency.steps * period_us
+    if 0 < tau_us <= MAX_PREDICT_S * 1e6:
+        return predictor.predict_us(s, tau_us)
+    return s
 
 
 def _quat_mul(a, b):

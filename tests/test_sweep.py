@@ -131,7 +131,6 @@ seed = 5
     ('"tool.tip_offset_frd_m.2" = { from = -0.3, to = 0.3, steps = 3 }', ["tip_offset_frd_m",
                                                                           "d3"]),
     ('"controller.force_desired_n" = { from = 1.0, to = 2.0 }', ["force_desired_n", "steps"]),
-    ('"link.loss_fraction" = [0.1]', ["[link]", "--wire"]),
 ])
 def test_a_bad_axis_is_one_line_naming_the_file_and_key_exit_2(tmp_path, capsys, body, words):
     p = _write(tmp_path, f'base = "wall.toml"\n[axes]\n{body}\n')
@@ -211,6 +210,21 @@ def test_a_run_gives_the_same_row_for_the_same_seed_and_review_s_numbers(tmp_pat
     assert close(a["max_tilt_deg"], s["attitude"]["max_tilt_deg"])
     assert close(a["max_rate_rad_s"], s["attitude"]["max_rate_rad_s"])
     assert close(a["max_nu_rad_s"], float(np.nanmax(np.linalg.norm(d.status["nu"], axis=1))))
+
+
+def test_a_link_fault_axis_sweeps_in_process(tmp_path):
+    """[link] faults fly in process too (aerotool.linkloop): seeded, so the same row twice; a
+    lossier link is another run."""
+    text = SMALL.replace('"controller.force_desired_n" = [4.0, 6.0]',
+                         '"link.loss_fraction" = [0.1, 0.3]') + '"link.latency_s" = 0.01\n'
+    tasks = [t.as_dict() for t in load_sweep(_write(tmp_path, text)).tasks("inprocess")]
+    first = tasks[0]
+    lossier = next(t for t in tasks if t["seed"] == first["seed"]
+                   and t["point"] == dict(first["point"], **{"link.loss_fraction": 0.3}))
+    a, b = run_task(first), run_task(first)
+    assert a["outcome"] == "completed", a["reason"]
+    assert {k: a[k] for k in RESULT_COLS} == {k: b[k] for k in RESULT_COLS}
+    assert run_task(lossier)["tangential_rms_mm"] != a["tangential_rms_mm"]
 
 
 def test_a_run_that_raises_or_passes_its_time_limit_is_an_error_row(tmp_path):

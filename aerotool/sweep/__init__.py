@@ -98,11 +98,7 @@ def _dur(s: float) -> str:
 def _inprocess_check(m, source: str) -> None:
     """What fly_in_process refuses, refused up front (a usage error, nothing flown)."""
     from aerotool.sweep.spec import SweepError
-    from wirelog.faults import LinkFaults
 
-    if LinkFaults(m.link).active:
-        raise SweepError(f"{source}: [link]: faults live on the wire; the in-process runs have a "
-                         f"perfect link: sweep with --wire")
     if not m.sensors.force_sensor:
         raise SweepError(f"{source}: [sensors] force_sensor = false: the offboard refuses to fly "
                          f"without it; sweep with --wire to see that")

@@ -1,7 +1,8 @@
 """The plant's UDP links and the link-fault shell: one `_Link` per MAVLink link (socket, peer
 address, encoder / parser with its sequence numbers and signing, stream schedule, outbox), sending
 a bundle as one datagram (`Link._flush`), and the [link] fault model of the API link on simulated
-time (wirelog.faults; see the comment above `_flush_faulty`). Contract:
+time (wirelog.faults.LinkShell, shared with the in-process runner; see the comment above
+`_flush_faulty`). Contract:
 ../shared/design/WIRE.md; rules for the I/O: PERFORMANCE.md 2-3.
 """
 
@@ -12,7 +13,7 @@ import socket
 import time
 
 from wirelog import px4
-from wirelog.faults import LinkFaults
+from wirelog.faults import LinkShell
 
 from ..autopilot import SEV_INFO
 from ..core import Event
@@ -54,8 +55,8 @@ class _Link(StreamIntervals):
         self.outbox: list[bytes] = []
         self.last_hb_wall = -math.inf
         self.hb_state = None
-        self.faults_up: LinkFaults | None = None     # [link] faults (the API link only)
-        self.faults_down: LinkFaults | None = None
+        self.shell: LinkShell | None = None          # [link] faults (the API link only)
+        self.faults_up = self.faults_down = None     # its two LinkFaults
         self.bundle_odometry_us: int | None = None   # ODOMETRY time_usec in the outbox, if any
 
 
@@ -115,25 +116,20 @@ class Link:
         return t + max(0, int((time.monotonic() - self._t_wall) * self.speed * 1e6))
 
     def _flush_faulty(self, lk) -> None:
-        if not self._intra_period:               # the paper's loop: at the control steps
-            t = until = self.core.t_us
-        elif self.in_lockstep:
-            t = self.core.t_us
-            until = t + self.period_us - 1       # what arrives before the coming period's end
-        else:
-            t = until = self._link_now_us()
+        sh = lk.shell
+        t, until = sh.window(self.core.t_us, self.period_us, self.in_lockstep,
+                             self._link_now_us())
         if lk.outbox:
-            lk.faults_down.send(t, (b"".join(lk.outbox), lk.bundle_odometry_us))
+            sh.send_down(t, b"".join(lk.outbox), lk.bundle_odometry_us)
             lk.outbox.clear()
             lk.bundle_odometry_us = None
-        due = lk.faults_down.due_timed(until)
+        due = sh.deliver_down(until, self.in_lockstep)
         if not due:
             return
         prof = self._prof
         if prof:
             self.stats.lap("encode")
         tm = self.timing
-        at = self._delivered_at
         for t_del, (data, odo_us) in due:
             try:
                 lk.sock.sendto(data, lk.remote)
@@ -144,15 +140,6 @@ class Link:
                 tm.bundle_wall_ns.append(time.monotonic_ns())
                 tm.bundle_t_us.append(t_del if self._intra_period else t)
                 tm.bundle_odometry_us.append(-1 if odo_us is None else odo_us)
-            if odo_us is not None:
-                at[odo_us // 1000] = t_del
-                if odo_us > self._max_delivered_us:
-                    self._max_delivered_us = odo_us
-                    if self.in_lockstep:
-                        self._awaiting.add(odo_us // 1000)
-        if len(at) > 512:                        # answers that never came (dropped samples)
-            for ms in sorted(at)[:256]:
-                del at[ms]
         if prof:
             self.stats.lap("socket")
 
@@ -160,49 +147,35 @@ class Link:
         """A datagram received on a faulty link, parsed: filed for delivery, sent at the link's
         time now (lockstep: when the sample its setpoint answers was delivered). In lockstep
         its setpoints answering awaited samples count as answered now (they were sent now)."""
-        aw = self._awaiting
         lock = self.in_lockstep and self._intra_period
         t_sent = self.core.t_us if lock or not self._intra_period else self._link_now_us()
-        for it in items:
-            if type(it) is dict:
-                ms = it["time_boot_ms"]
-            elif it.get_msgId() == SET_ATTITUDE_TARGET:
-                ms = it.time_boot_ms
-            else:
-                continue
-            if lock:
-                t_del = self._delivered_at.pop(ms, None)
-                if t_del is not None and t_del > t_sent:
-                    t_sent = t_del
-            if ms in aw:
-                aw.discard(ms)
-                if not aw:
-                    if self.lockstep and self._fallback:
-                        self._fallback = False
-                        self._emit(Event(self.core.t_us, SEV_INFO, "lockstep: setpoints are "
-                                         "back, lockstep resumed", "lockstep"))
-                    if self.in_lockstep:
-                        self._go = True
-        lk.faults_up.send(t_sent, (addr, items))
+        stamps = [it["time_boot_ms"] if type(it) is dict else it.time_boot_ms for it in items
+                  if type(it) is dict or it.get_msgId() == SET_ATTITUDE_TARGET]
+        if lk.shell.file_up(t_sent, (addr, items), stamps, lock):
+            if self.lockstep and self._fallback:
+                self._fallback = False
+                self._emit(Event(self.core.t_us, SEV_INFO, "lockstep: setpoints are "
+                                 "back, lockstep resumed", "lockstep"))
+            if self.in_lockstep:
+                self._go = True
 
     def _deliver_up(self, lk) -> None:
         """Act on what the faulty link delivers by now, and (PX4's rate loop) on the setpoints
         and TIMESYNC requests it delivers inside the coming period, at their time (before the
         step integrates); `_rx_t_us` is the delivery time while they are handled."""
-        t0 = self.core.t_us
-        until = t0 + self.period_us - 1 if self._intra_period else t0
-        for t_del, (addr, items) in lk.faults_up.due_timed(until):
+        for t_del, addr, items, now in lk.shell.deliver_up(self.core.t_us, self.period_us,
+                                                           _immediate):
             if any(type(it) is dict or it.get_msgId() >= 0 for it in items):
                 lk.remote = addr
-            later = []
             self._rx_t_us = t_del
-            for it in items:
+            for it in now:
                 if type(it) is dict:
                     self._handle_setpoint(it)
-                elif t_del <= t0 or it.get_msgId() in (SET_ATTITUDE_TARGET, TIMESYNC):
-                    self._handle(lk, it)
                 else:
-                    later.append(it)
+                    self._handle(lk, it)
             self._rx_t_us = None
-            if later:
-                lk.faults_up.defer(t0 + self.period_us, (addr, later))
+
+
+def _immediate(it) -> bool:
+    """Acted on at its delivery time inside the period (PX4's rate loop): setpoints, TIMESYNC."""
+    return type(it) is dict or it.get_msgId() in (SET_ATTITUDE_TARGET, TIMESYNC)

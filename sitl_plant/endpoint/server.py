@@ -12,7 +12,7 @@ import time
 
 from wirelog import px4, wire
 from wirelog.fastlink import Codec
-from wirelog.faults import LinkFaults
+from wirelog.faults import LinkShell, describe
 from wirelog.perf import Stats
 
 from ..autopilot import SEV_CRITICAL, SEV_INFO, SEV_WARNING
@@ -105,21 +105,21 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._follow_odometry()          # ODOMETRY every period (its interval is the period)
         self._by_sock = {lk.sock: lk for lk in self.links}
         # [link] faults on the plant <-> offboard (API) link, both directions, simulated time
-        up, down = LinkFaults(mission.link, "up"), LinkFaults(mission.link, "down")
-        self.faulty = up.active
+        # (wirelog.faults.LinkShell: its rules and lockstep bookkeeping, shared with the
+        # in-process runner); PX4's rate loop takes a setpoint at the physics step it arrives
+        # (inside the period), the paper's acts at its control steps
+        self._intra_period = p.rate_controller == "px4"
+        shell = LinkShell(mission.link, self._intra_period)
+        self.faulty = shell.active
         if self.faulty:
-            self.api.faults_up, self.api.faults_down = up, down
+            self.api.shell = shell
+            self.api.faults_up, self.api.faults_down = shell.up, shell.down
         self._faults_on = False          # lockstep: from the first step (the boot handshake is
         #                                  perfect); real time: from the start
-        self._awaiting: set[int] = set()  # lockstep + faults: stamps (ms) of delivered ODOMETRY
-        #                                   whose answers the plant waits for
-        self._max_delivered_us = -1      # newest ODOMETRY time_usec delivered to the offboard
-        self._delivered_at: dict[int, int] = {}   # faults: ODOMETRY stamp (ms) -> delivery (us)
+        self._awaiting = shell.awaiting  # lockstep + faults: stamps (ms) of delivered ODOMETRY
+        #                                  whose answers the plant waits for
         self._rx_t_us: int | None = None  # faults: delivery time of what is being handled
         self._t_wall = time.monotonic()  # real time: the wall time of core.t_us
-        # PX4's rate loop takes a setpoint at the physics step it arrives (inside the period);
-        # the paper's acts at its control steps
-        self._intra_period = p.rate_controller == "px4"
         self._stop = False
         self.watchdog = None             # the watchdog's one line when it stopped the run
         self._run_limit_us = run_limit_us(mission)
@@ -206,11 +206,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         return c
 
     def _faults_text(self) -> str:
-        lk = self.mission.link
-        return (f"link faults on the offboard link (both ways): loss {lk.loss_fraction:.0%}, "
-                f"latency {lk.latency_s * 1e3:g} ms + jitter {lk.jitter_s * 1e3:g} ms, "
-                f"duplicates {lk.duplicate_fraction:.0%}, reordering {lk.reorder_fraction:.0%}, "
-                f"seed {lk.seed}")
+        return describe(self.mission.link)
 
     @property
     def in_lockstep(self) -> bool:
