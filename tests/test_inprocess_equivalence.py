@@ -1,6 +1,7 @@
 """The in-process path against the two-process run (ARCHITECTURE.md "The pure cores can also be
 wired directly"): `aerotool fly` (two OS processes, MAVLink over UDP, lockstep) and
-`fly_in_process` give the same /truth, bit for bit, and the same controller status; and the fused
+`fly_in_process` give the same /truth, bit for bit, and the same controller status, over a perfect
+link and over a faulty one ([link]: loss, latency, jitter, duplicates, reordering); and the fused
 compiled loop gives the plain-Python reference's numbers."""
 
 from __future__ import annotations
@@ -55,6 +56,48 @@ def test_fly_and_fly_in_process_give_the_same_truth_and_status(wall, two_process
     ev1 = [(round(t * 1e6), name, text) for t, src, _l, name, text in res.events
            if src == "offboard"]
     assert ev1 == [e for e in ev2 if e[1] != "outcome"]
+
+
+ALL_FAULTS = ("\n[link]\nloss_fraction = 0.1\nlatency_s = 0.01\njitter_s = 0.01\n"
+              "duplicate_fraction = 0.05\nreorder_fraction = 0.05\nseed = 11\n")
+
+
+def test_a_faulty_link_gives_the_same_truth_status_and_events_in_process(tmp_path):
+    """Every fault kind on the default mission (PX4's rate loop: setpoints act inside the
+    period, TIMESYNC measures the latency, the predictor compensates it): the in-process run
+    (aerotool.linkloop over wirelog.faults.LinkShell) is the wire run, bit for bit."""
+    text = default_mission_path().read_text().replace("force_duration_s = 12.0",
+                                                      "force_duration_s = 3.0")
+    path = tmp_path / "faulty.toml"
+    path.write_text(text + ALL_FAULTS)
+    log = tmp_path / "faulty.mcap"
+    r = subprocess.run(CLI + ["fly", str(path), "--log", str(log), "--quiet"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    truth2 = {m.t_ns // 1000: m.message for m in read_log(log, topics=["/truth"])}
+    status2 = [(m.t_ns // 1000, m.message) for m in read_log(log, topics=["/offboard/status"])]
+    c = [m.message for m in read_log(log, topics=["/plant/counters"])][-1]
+    for kind in ("lost", "duplicated", "reordered"):            # every fault really acted
+        assert c[f"link_up_{kind}"] > 10 and c[f"link_down_{kind}"] > 10, c
+    res = fly_in_process(load_mission(path))
+    assert res.outcome == "completed" and res.stats["fused_steps"] == 0
+    truth1 = {round(t["t_s"] * 1e6): t for t in res.truth}
+    common = sorted(set(truth1) & set(truth2))
+    # every step but t_0 (the wire's plant logs after each step, and flies on while the
+    # offboard stops at its outcome)
+    assert len(common) == len(truth1) - 1 > 2000 and len(truth2) >= len(common)
+    assert [truth1[t] for t in common] == [truth2[t] for t in common]
+    # the samples answered (fewer than the steps: lost and late ones), with the same numbers;
+    # the controller ran ahead of them (the latency it measured, compensated)
+    assert 0.7 * len(common) < len(res.status) == len(status2) < 0.95 * len(common)
+    assert [orjson.loads(orjson.dumps(s)) for s in res.status] == [s for _t, s in status2]
+    assert sorted(round(s["t_s"] * 1e6) - t for t, s in status2)[len(status2) // 2] > 10_000
+    ev2 = [(m.t_ns // 1000, m.message["file"], m.message["name"], m.message["message"])
+           for m in read_log(log, topics=["/events"]) if m.message["name"] != "outcome"]
+    ev1 = [(round(t * 1e6), "offboard" if src == "offboard" else "plant", name, text)
+           for t, src, _l, name, text in res.events]
+    t_end = round(res.t_end_s * 1e6)     # (the wire's plant flies on after the offboard ends)
+    assert ev1 == [e for e in ev2 if e[1] == "offboard" or e[0] <= t_end]
 
 
 @pytest.mark.parametrize("changes", [
