@@ -28,6 +28,8 @@ from wirelog import px4, wire
 from wirelog.faults import LinkShell, describe
 
 HEARTBEAT_INTERVAL_US = 1_000_000      # the API link's (sitl_plant.endpoint.streams, ONBOARD)
+NO_SAMPLE_AFTER_LIMIT_US = 1_000_000   # a link that delivers nothing: the run ends this long
+#                                        after its time limit (the client's plant-loss check)
 
 
 def _immediate(item) -> bool:
@@ -204,8 +206,8 @@ class _Client:
 
 def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
     """Fly `mission` (its [link] faults active) in lockstep over the fault model; the result
-    as fly_in_process's. The run ends at the controller's outcome (as the perfect run), or when
-    no sample has been answered for a second past the time limit (then "aborted: ...")."""
+    as fly_in_process's. The run ends at the controller's outcome (as the perfect run), or a
+    second past the time limit when no sample came to pass it (then "aborted: ...")."""
     from sitl_plant.autopilot import SEV_INFO
     from sitl_plant.core import Event
 
@@ -229,7 +231,7 @@ def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
     if got is not None:
         for it in got[1]:
             side.handle(it, None, t0)
-    no_answer_us = client.limit_us + 1_000_000
+    give_up_us = client.limit_us + NO_SAMPLE_AFTER_LIMIT_US
     while res.outcome is None:
         due = side.step()
         steps += 1
@@ -237,14 +239,13 @@ def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
             got = client.receive(msgs)
             if got is None:
                 continue
-            out, items = got
+            items = got[1]
             shell.file_up(plant.t_us, (None, items), [items[0][1]], shell.intra_period)
             if res.outcome is not None:
-                log.outcome_event(client.last_t_us)
                 break
-        if res.outcome is None and plant.t_us > max(client.last_t_us, 0) + no_answer_us:
-            res.outcome = (f"aborted: no sample answered since t = "
-                           f"{max(client.last_t_us, 0) * 1e-6:.3f} s (time limit "
-                           f"{limit_s:g} s)")
-            log.outcome_event(plant.t_us)
+        if res.outcome is None and plant.t_us > give_up_us:
+            res.outcome = (f"aborted: time limit of {limit_s:g} s passed with no sample "
+                           f"answered since t = {max(client.last_t_us, 0) * 1e-6:.3f} s")
+            client.last_t_us = plant.t_us
+    log.outcome_event(client.last_t_us)
     return log.finish(plant, steps, 0, 0)
