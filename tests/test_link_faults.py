@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from paper_loop import paper_loop_text
-from wirelog.faults import LinkFaults
+from wirelog.faults import LinkFaults, LinkShell
 from wirelog.log import read_log
 
 
@@ -77,6 +77,33 @@ def test_directions_have_independent_streams():
     _, up = run(Cfg(loss_fraction=0.3), stream="up")
     _, down = run(Cfg(loss_fraction=0.3), stream="down")
     assert up != down
+
+
+def test_the_shell_awaits_new_samples_files_answers_at_delivery_and_defers_commands():
+    """LinkShell (the endpoint's and the in-process runner's rules) under PX4's loop, 6 ms each
+    way, 10 ms periods: the sample sent at 0 arrives at 6 ms and is awaited; its answer leaves
+    then and arrives at 12 ms, inside the next period: its setpoint acts then, its command
+    waits for the period after; an older sample delivered later is not awaited."""
+    sh = LinkShell(Cfg(latency_s=0.006), intra_period=True)
+    assert sh.active and sh.window(0, 10_000, True, 0) == (0, 9_999)
+    assert sh.window(0, 10_000, False, 1_234) == (1_234, 1_234)        # real time: now
+    sh.send_down(0, "bundle 0", 0)
+    assert sh.deliver_down(9_999, True) == [(6_000, ("bundle 0", 0))]
+    assert sh.awaiting == {0} and sh.delivered_at == {0: 6_000}
+    assert sh.file_up(0, (None, ["sp", "cmd"]), [0], True)               # the last awaited
+    assert not sh.awaiting
+    assert sh.deliver_up(0, 10_000, lambda it: it == "sp") == []
+    assert sh.deliver_up(10_000, 10_000, lambda it: it == "sp") == [
+        (12_000, None, ["sp", "cmd"], ["sp"])]
+    assert sh.deliver_up(20_000, 10_000, lambda it: it == "sp") == [
+        (20_000, None, ["cmd"], ["cmd"])]
+    sh.send_down(20_000, "bundle 20", 20_000)
+    sh.send_down(20_000, "bundle 10 (late)", 10_000)
+    assert [d for _t, (d, _o) in sh.deliver_down(29_999, True)] == ["bundle 20",
+                                                                     "bundle 10 (late)"]
+    assert sh.awaiting == {20}
+    paper = LinkShell(Cfg(latency_s=0.006), intra_period=False)        # at the control steps
+    assert paper.window(10_000, 4_000, True, 10_000) == (10_000, 10_000)
 
 
 # ---------------------------------------------------------------- through the real processes
