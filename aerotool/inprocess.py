@@ -85,10 +85,9 @@ class _Wire:
             return
         t = tel.t_us
         due = t if self.ext_next_us is None else self.ext_next_us
-        if t + self.period_us > due:          # due before the next bundle: in this one
+        send, self.ext_next_us = wire.stream_due(t, self.period_us, due, self.ext_interval_us)
+        if send:
             self.ext_landed = self._landed(tel)
-            nxt = due + self.ext_interval_us
-            self.ext_next_us = nxt if nxt > t else t + self.ext_interval_us
 
     @staticmethod
     def _landed(tel) -> bool:

@@ -52,9 +52,15 @@ import numpy as np
 from mission.model import G_M_S2
 from wirelog import px4
 
+from . import autopilot_kernels as AK
 from . import kernels as K
 from . import px4 as X4
 from . import px4_mc as MC
+from .autopilot_kernels import (  # re-exported: the constants' old home
+    COM_DISARM_LAND_US, LAND_SPOOLDOWN_S, LANDED_STATE_IN_AIR, LANDED_STATE_LANDING,
+    LANDED_STATE_ON_GROUND, LANDED_STATE_TAKEOFF, LANDED_STATE_UNDEFINED,
+    OFFBOARD_STREAM_MAX_GAP_US, TAKEN_OFF_AFTER_US, WANT_TAKEOFF_AGE_US,
+)
 from .setpoint import NAN, TrajectorySetpoint
 from .kernels import PID_I_LIMIT_FRACTION
 
@@ -75,13 +81,6 @@ MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
 
-# MAV_LANDED_STATE
-LANDED_STATE_UNDEFINED = 0
-LANDED_STATE_ON_GROUND = 1
-LANDED_STATE_IN_AIR = 2
-LANDED_STATE_TAKEOFF = 3
-LANDED_STATE_LANDING = 4
-
 # MAV_SEVERITY
 SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR = 0, 1, 2, 3
 SEV_WARNING, SEV_NOTICE, SEV_INFO, SEV_DEBUG = 4, 5, 6, 7
@@ -95,17 +94,12 @@ MODE_LABELS = {"POSCTL": "Position", "TAKEOFF": "Takeoff", "HOLD": "Hold", "LAND
 NAV_MODES = ("MISSION", "RTL")          # flown by the navigator (sitl_plant.navigator)
 
 ESTIMATE_VALID_AFTER_US = 1_000_000      # EKF convergence after boot
-COM_DISARM_LAND_US = 2_000_000           # auto-disarm this long after landing
-TAKEN_OFF_AFTER_US = 1_000_000           # airborne this long since arming = "has flown"
-OFFBOARD_STREAM_MAX_GAP_US = 500_000     # a gap longer than this starts a new stream (bookkeeping)
 NEAR_CONTACT_M = 0.05                    # failsafe retreat when the tool tip is this close
 RETREAT_DISTANCE_M = 0.3                 # retreat along the surface normal, m
 RETREAT_SPEED_M_S = 0.3                  # mean retreat speed (minimum-jerk profile), m/s
 TAKEOFF_SPEED_M_S = 1.0                  # AUTO.TAKEOFF mean climb rate (minimum-jerk profile), m/s
 TAKEOFF_DONE_M = 0.1                     # take-off complete within this of the goal, m
-LAND_SPOOLDOWN_S = 0.5                   # thrust ramps to zero this fast after touch-down, s
 HOLD_BRAKE_ACC_M_S2 = 3.0                # Hold's braking-distance deceleration (PX4 MPC_ACC_HOR)
-WANT_TAKEOFF_AGE_US = 1_000_000          # offboard want_takeoff: a setpoint younger than this
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -123,6 +117,13 @@ def _min_jerk(t_s: float, duration_s: float):
     return (x2 * x * (10.0 + x * (-15.0 + 6.0 * x)),
             30.0 * x2 * (1.0 - x) * (1.0 - x) / duration_s,
             60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (duration_s * duration_s))
+
+
+def _est_args(est) -> tuple:
+    """An estimate (pos NED, vel NED, quat wxyz, rates FRD) as the kernels' ten floats."""
+    pos, vel, q, _ = est
+    return (float(pos[0]), float(pos[1]), float(pos[2]), float(vel[0]), float(vel[1]),
+            float(vel[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def yaw_of(q) -> float:
@@ -145,6 +146,7 @@ class Autopilot:
 
     def __init__(self, mission):
         v, p = mission.vehicle, mission.plant
+        self.A = np.zeros(AK.A_SIZE)   # the commander's state (autopilot_kernels A layout)
         self.R = np.zeros(K.R_SIZE)
         self.RP = RP = np.zeros(K.RP_SIZE)
         self.mass_kg = v.mass_kg
@@ -261,18 +263,11 @@ class Autopilot:
 
     @property
     def landed_state(self) -> int:
-        """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
-        if self.landed:
-            if self.armed and self.mode == "TAKEOFF" and self.takeoff is not None:
-                return LANDED_STATE_TAKEOFF
-            return LANDED_STATE_ON_GROUND
-        if self.mode == "LAND" and self.armed:
-            return LANDED_STATE_LANDING
-        if self.mode in NAV_MODES and self.armed and self.nav is not None and self.nav.landing:
-            return LANDED_STATE_LANDING
-        if self.mode == "TAKEOFF" and self.armed:
-            return LANDED_STATE_TAKEOFF
-        return LANDED_STATE_IN_AIR
+        """MAV_LANDED_STATE for EXTENDED_SYS_STATE (autopilot_kernels.landed_state)."""
+        nav = self.nav
+        nav_landing = self.mode in NAV_MODES and nav is not None and nav.landing
+        return AK.landed_state(self.landed, self.armed, self.A[AK.A_MODE],
+                               self.takeoff is not None, nav_landing)
 
     def estimate_valid(self, t_us: int) -> bool:
         return t_us >= ESTIMATE_VALID_AFTER_US
@@ -372,11 +367,6 @@ class Autopilot:
         self.state_seq += 1
         self._event(severity, kind, text)
 
-    def _proof_of_life(self, t_us: int) -> None:
-        if self.sp_last_us is None or t_us - self.sp_last_us > OFFBOARD_STREAM_MAX_GAP_US:
-            self.sp_first_us = t_us
-        self.sp_last_us = t_us
-
     def on_setpoint(self, t_us: int, wx: float, wy: float, wz: float, thrust_norm: float,
                     sub: int = 0) -> None:
         """A valid SET_ATTITUDE_TARGET (rates rad/s FRD, thrust in [0, 1]) received at t_us.
@@ -384,21 +374,17 @@ class Autopilot:
         Always proof of life; acted on only in OFFBOARD, from the next `update`; with PX4's
         rate loop from physics substep `sub` of that period (it arrives inside the period: the
         previous setpoint is held until then)."""
-        self._proof_of_life(t_us)
         if self.sp_kind != "rates":
             self.sp_kind = "rates"
             self.offboard_fresh = True
-        sp = (wx, wy, wz, thrust_norm)
-        self.sp_sub = int(sub)
-        self.sp_pending = sp
-        self.sp_latest = sp
+        AK.rates_setpoint(self.A, t_us, wx, wy, wz, thrust_norm, float(int(sub)))
 
     def on_attitude_setpoint(self, t_us: int, q, thrust_norm: float,
                              yaw_rate_rad_s: float = NAN) -> None:
         """A SET_ATTITUDE_TARGET with an attitude (wxyz, body -> NED) and thrust in [0, 1]
         (yaw rate: PX4's yaw_sp_move_rate feed-forward, NaN = none), received at t_us: PX4's
         attitude controller flies it in OFFBOARD, held until the next one."""
-        self._proof_of_life(t_us)
+        AK.proof_of_life(self.A, t_us)
         self.sp_kind = "attitude"
         self.sp_pending = None
         w, x, y, z = (float(c) for c in q)
@@ -408,7 +394,7 @@ class Autopilot:
     def on_trajectory_setpoint(self, t_us: int, sp: TrajectorySetpoint) -> None:
         """A trajectory_setpoint (SET_POSITION_TARGET_*) received at t_us: PX4's position
         controller flies it in OFFBOARD, held until the next one."""
-        self._proof_of_life(t_us)
+        AK.proof_of_life(self.A, t_us)
         self.sp_kind = "trajectory"
         self.sp_pending = None
         self.traj_sp = sp
@@ -419,38 +405,16 @@ class Autopilot:
 
         Runs the land detector bookkeeping, offboard-loss failsafe, auto-disarm, the mode's
         controller; leaves `thrust_n` and the w_d ramp for `rate_torque`."""
-        self.t_us = t_us
-        self._pc_was_active, self._pc_active = self._pc_active, False
-        if self.landed:
-            if self.landed_since_us is None:
-                self.landed_since_us = t_us
-            self.airborne_since_us = None
-        else:
-            self.landed_since_us = None
-            self.touchdown_us = None
-            if self.armed:
-                if self.airborne_since_us is None:
-                    self.airborne_since_us = t_us
-                elif t_us - self.airborne_since_us >= TAKEN_OFF_AFTER_US:
-                    self.taken_off = True
-
-        if self.mode == "OFFBOARD" and (self.sp_last_us is None
-                                        or t_us - self.sp_last_us > self.loss_timeout_us):
+        A, R = self.A, self.R
+        if AK.begin(A, R, t_us):
             self._offboard_lost(t_us, est)
-
-        if self.armed and self.landed_since_us is not None:
-            landed_for = t_us - self.landed_since_us
-            if landed_for >= COM_DISARM_LAND_US and (self.taken_off or self.mode == "LAND"):
-                self.disarm(t_us, force=True, text="Disarmed: landed (auto disarm)")
-
+        if AK.disarm_due(A, R, t_us):
+            self.disarm(t_us, force=True, text="Disarmed: landed (auto disarm)")
         if self._entry_pending:
             self._init_mode(t_us, est)
 
         if not self.armed:
-            self.thrust_n = 0.0
-            self.setpoint_norm = 0.0
-            self._hold_rates(0.0, 0.0, 0.0)
-            self.pid_int = [0.0, 0.0, 0.0]
+            AK.idle(A, R, self.MS)
             if self.mode != "OFFBOARD":
                 self.sp_pending = None
             return
@@ -461,7 +425,7 @@ class Autopilot:
             elif self.sp_kind == "attitude":
                 self._fly_attitude(est)
             else:
-                self._offboard(t_us)
+                AK.offboard_rates(A, R, self.RP)
             return
         # setpoints outside OFFBOARD only prove life
         self.sp_pending = None
@@ -519,62 +483,6 @@ class Autopilot:
         self.prev_gyro = None
         self.offboard_fresh = True
 
-    def _hold_rates(self, wx: float, wy: float, wz: float) -> None:
-        """w_d = (wx, wy, wz) over the whole period, no feed-forward (R written directly)."""
-        R = self.R
-        R[K.R_WD0] = wx
-        R[K.R_WD0 + 1] = wy
-        R[K.R_WD0 + 2] = wz
-        for i in range(3):
-            R[K.R_DWD + i] = 0.0
-            R[K.R_WFF + i] = 0.0
-        R[K.R_SW_SUB] = 0.0
-        self.wd_end = (float(wx), float(wy), float(wz))
-
-    def _offboard(self, t_us: int) -> None:
-        sp = self.sp_pending
-        self.sp_pending = None
-        if sp is None:  # no new setpoint this period: hold the last one (reached)
-            self.wd0 = self.wd_end
-            self.dwd = (0.0, 0.0, 0.0)
-            self.wdot_ff = (0.0, 0.0, 0.0)
-            return
-        wx, wy, wz, tn = sp
-        sub = self.sp_sub
-        self.sp_sub = 0
-        self.setpoint_norm = tn
-        if self.controller == "px4" and not self.offboard_fresh and 0 < sub < self.n_sub:
-            # it arrived inside this period: the held one until substep `sub`, then this one
-            # (sitl_plant.kernels.switch_setpoint)
-            R = self.R
-            R[K.R_SW_SUB] = float(sub)
-            R[K.R_SW_WD] = wx
-            R[K.R_SW_WD + 1] = wy
-            R[K.R_SW_WD + 2] = wz
-            R[K.R_SW_THRUST] = tn * self.max_thrust_n
-            self.wd_end = (float(wx), float(wy), float(wz))
-            return
-        self.thrust_n = tn * self.max_thrust_n
-        if self.offboard_fresh or self.controller == "px4":   # PX4 holds each setpoint, no ramp
-            self.offboard_fresh = False
-            self._hold_rates(wx, wy, wz)
-            return
-        sx, sy, sz = self.wd_end
-        inv_t = 1.0 / self.control_period_s
-        inv_n = 1.0 / self.n_sub
-        ex, ey, ez = wx - sx, wy - sy, wz - sz
-        self.wd0 = (sx, sy, sz)
-        self.dwd = (ex * inv_n, ey * inv_n, ez * inv_n)
-        self.wdot_ff = (ex * inv_t, ey * inv_t, ez * inv_t)
-        self.wd_end = (wx, wy, wz)
-
-    def _idle(self) -> None:
-        self.thrust_n = 0.0
-        self.setpoint_norm = 0.0
-        self._hold_rates(0.0, 0.0, 0.0)
-        self.pid_int = [0.0, 0.0, 0.0]
-        self.MS[MC.MS_VEL_INT:MC.MS_VEL_INT + 3] = 0.0
-
     def _retreat_target(self, t_us: int):
         """(pos, vel, acc) of the failsafe retreat (minimum jerk along n), and whether it is done."""
         t0, p0, n = self.retreat
@@ -596,7 +504,7 @@ class Autopilot:
             self._fly_trajectory(t_us, est, TrajectorySetpoint(pos, vel, acc, self.target_yaw))
             return
         if self.landed:
-            self._idle()
+            AK.idle(self.A, self.R, self.MS)
             return
         if self.brake is not None:
             # the braking trajectory to the stop point (PX4 Loiter's setpoint decelerates at
@@ -643,23 +551,7 @@ class Autopilot:
                 self.retreat = None
             self._fly_trajectory(t_us, est, TrajectorySetpoint(pos, vel, acc, self.target_yaw))
             return
-        if self.landed:
-            if self.touchdown_us is None:
-                self.touchdown_us = t_us
-            frac = 1.0 - (t_us - self.touchdown_us) * 1e-6 / LAND_SPOOLDOWN_S
-            if frac <= 0.0:
-                self._idle()
-                return
-            self._fly_trajectory(t_us, est, self._land_setpoint())
-            self.thrust_n *= frac
-            return
-        self._fly_trajectory(t_us, est, self._land_setpoint())
-
-    def _land_setpoint(self) -> TrajectorySetpoint:
-        """Land's descent: hold x, y; z on velocity only (the land speed), heading held."""
-        tp = self.target_pos
-        return TrajectorySetpoint((tp[0], tp[1], NAN), (0.0, 0.0, self.land_speed),
-                                  yaw_rad=self.target_yaw)
+        AK.fly_land(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est))
 
     def _fly_nav(self, t_us: int, est) -> None:
         """AUTO.MISSION / AUTO.RTL / a repositioned Hold: the navigator's setpoint."""
@@ -677,7 +569,7 @@ class Autopilot:
             self._init_mode(t_us, est)
             sp = nav.update(t_us, est, self.landed)
         if self.landed and not nav.landing and not self._climbing(sp, est):
-            self._idle()
+            AK.idle(self.A, self.R, self.MS)
             return
         self._fly_setpoint(t_us, est, sp)
 
@@ -695,14 +587,8 @@ class Autopilot:
         vz = sp.velocity_ned_m_s[2]
         if not math.isfinite(sp.position_ned_m[2]) and math.isfinite(vz) and vz > 0.0 \
                 and self.landed:
-            if self.touchdown_us is None:
-                self.touchdown_us = t_us
-            frac = 1.0 - (t_us - self.touchdown_us) * 1e-6 / LAND_SPOOLDOWN_S
-            if frac <= 0.0:
-                self._idle()
-                return
-            self._fly_trajectory(t_us, est, sp)
-            self.thrust_n *= frac
+            MC.set_setpoint(self.SP, sp)
+            AK.spool_down(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est))
             return
         self._fly_trajectory(t_us, est, sp)
 
@@ -712,46 +598,23 @@ class Autopilot:
         attitude and attitude controller (`px4_mc.fly`) -> body-rate setpoint and thrust for the
         rate loop. The plant's own modes skip PX4's take-off state machine (their take-off and
         landing are their own); OFFBOARD runs it (spool-up, want_takeoff, ramp)."""
-        SP = self.SP
-        MC.set_setpoint(SP, sp)
-        pos, vel, q, _ = est
-        if offboard and not self._pc_was_active:
-            # while position control was off PX4 kept the take-off state "skipped" (flight when
-            # armed: MulticopterPositionControl::Run's else branch); landed, fly() makes it ready
-            MC.takeoff_update(self.MS, self.MP, self.armed, self.landed, False, t_us * 1e-6,
-                              True)
-        self._pc_active = True
-        recent = offboard and (self.sp_last_us is not None
-                               and t_us - self.sp_last_us < WANT_TAKEOFF_AGE_US)
-        tn = MC.fly(self.MS, self.MP, SP, self.control_period_s, t_us * 1e-6,
-                    float(pos[0]), float(pos[1]), float(pos[2]),
-                    float(vel[0]), float(vel[1]), float(vel[2]),
-                    float(q[0]), float(q[1]), float(q[2]), float(q[3]),
-                    self.armed, self.landed, recent, not offboard)
-        self._apply_attitude_output(tn)
+        MC.set_setpoint(self.SP, sp)
+        AK.fly_trajectory(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est),
+                          offboard)
 
     def _fly_attitude(self, est) -> None:
         """OFFBOARD attitude + thrust: PX4's attitude controller on the held setpoint."""
         MS = self.MS
         MS[MC.MS_VEL_INT:MC.MS_VEL_INT + 3] = 0.0      # position control not running
         if self.att_sp is None:
-            self._idle()
+            AK.idle(self.A, self.R, MS)
             return
         qw, qx, qy, qz, tn, yr = self.att_sp
         q = est[2]
         MS[MC.MS_Q_SP:MC.MS_Q_SP + 4] = (qw, qx, qy, qz)
         MC.attitude_control(MS, self.MP, float(q[0]), float(q[1]), float(q[2]), float(q[3]),
                             qw, qx, qy, qz, yr)
-        self._apply_attitude_output(tn)
-
-    def _apply_attitude_output(self, thrust_norm: float) -> None:
-        MS = self.MS
-        tn = min(max(float(thrust_norm), 0.0), 1.0)
-        self.thrust_n = tn * self.max_thrust_n
-        self.setpoint_norm = tn
-        self.q_des = tuple(MS[MC.MS_Q_SP:MC.MS_Q_SP + 4].tolist())
-        self._hold_rates(float(MS[MC.MS_RATE_SP]), float(MS[MC.MS_RATE_SP + 1]),
-                         float(MS[MC.MS_RATE_SP + 2]))
+        AK.apply_attitude_output(self.A, self.R, MS, float(tn))
 
     # ------------------------------------------------------------------ rate loop
     def rate_torque(self, i: int, gyro, force, torque):
@@ -837,3 +700,90 @@ Autopilot.wdot_ff = _r_vector(K.R_WFF, "rate feed-forward, FRD rad/s^2")
 Autopilot.pid_int = property(_pid_int_get, _pid_int_set, doc="PID integrator, FRD N m")
 Autopilot.prev_gyro = property(_prev_gyro_get, _prev_gyro_set,
                                doc="the PID's previous gyro sample (None: none yet)")
+
+
+def _a_value(offset: int, kind, doc: str):
+    """A named view of the commander array A: float, int or bool."""
+    if kind is bool:
+        def get(self):
+            return self.A[offset] != 0.0
+
+        def set(self, value):
+            self.A[offset] = 1.0 if value else 0.0
+    else:
+        def get(self):
+            return kind(self.A.item(offset))
+
+        def set(self, value):
+            self.A[offset] = value
+    return property(get, set, doc=doc)
+
+
+def _a_optional(ok: int, offset: int, size: int, doc: str):
+    """A view of an Optional in A: an int time (size 0) or a float tuple, None when A[ok] is 0."""
+    def get(self):
+        A = self.A
+        if A[ok] == 0.0:
+            return None
+        if size == 0:
+            return int(A.item(offset))
+        return tuple(A[offset:offset + size].tolist())
+
+    def set(self, value):
+        A = self.A
+        if value is None:
+            A[ok] = 0.0
+            return
+        A[ok] = 1.0
+        if size == 0:
+            A[offset] = value
+        else:
+            A[offset:offset + size] = [float(c) for c in value]
+    return property(get, set, doc=doc)
+
+
+def _a_tuple(offset: int, size: int, doc: str):
+    def get(self):
+        return tuple(self.A[offset:offset + size].tolist())
+
+    def set(self, value):
+        self.A[offset:offset + size] = [float(c) for c in value]
+    return property(get, set, doc=doc)
+
+
+def _mode_get(self) -> str:
+    return AK.MODE_NAMES[int(self.A[AK.A_MODE])]
+
+
+def _mode_set(self, name: str) -> None:
+    self.A[AK.A_MODE] = AK.MODE_CODES[name]
+
+
+# the commander's state: named views of the kernel array A (sitl_plant.autopilot_kernels)
+Autopilot.t_us = _a_value(AK.A_T, int, "start of the current control period, us")
+Autopilot.mode = property(_mode_get, _mode_set, doc="the flight mode (MODE_LABELS keys)")
+Autopilot.landed_since_us = _a_optional(AK.A_LS_OK, AK.A_LS, 0, "landed since, us")
+Autopilot.airborne_since_us = _a_optional(AK.A_AB_OK, AK.A_AB, 0, "airborne since, us (armed)")
+Autopilot.taken_off = _a_value(AK.A_TAKEN, bool, "has flown since arming")
+Autopilot.touchdown_us = _a_optional(AK.A_TD_OK, AK.A_TD, 0, "Land's touch-down, us")
+Autopilot.sp_first_us = _a_optional(AK.A_SPF_OK, AK.A_SPF, 0, "the setpoint stream's start, us")
+Autopilot.sp_last_us = _a_optional(AK.A_SPL_OK, AK.A_SPL, 0, "the latest setpoint, us")
+Autopilot.sp_pending = _a_optional(AK.A_PEND_OK, AK.A_PEND, 4,
+                                   "(wx, wy, wz, thrust_norm) not yet applied")
+Autopilot.sp_latest = _a_optional(AK.A_LATEST_OK, AK.A_LATEST, 4, "the latest rate setpoint")
+Autopilot.sp_sub = _a_value(AK.A_SUB, int, "the physics substep sp_pending takes effect at")
+Autopilot.offboard_fresh = _a_value(AK.A_FRESH, bool, "the next rate setpoint is held, no ramp")
+Autopilot.setpoint_norm = _a_value(AK.A_NORM, float, "normalised thrust of the setpoint in force")
+Autopilot.wd_end = _a_tuple(AK.A_WD_END, 3, "w_d at the end of the period, FRD rad/s")
+Autopilot.target_pos = _a_tuple(AK.A_TGT, 3, "the position controller's target, NED m")
+Autopilot.target_yaw = _a_value(AK.A_TYAW, float, "the position controller's heading, rad")
+Autopilot.q_des = _a_tuple(AK.A_QDES, 4, "desired attitude, wxyz")
+Autopilot._pc_active = _a_value(AK.A_PC_ACTIVE, bool, "the position controller ran this period")
+Autopilot._pc_was_active = _a_value(AK.A_PC_WAS, bool, "... and in the last one")
+Autopilot.h_m = _a_value(AK.A_H, float, "tool tip distance to the surface, kept by the owner")
+Autopilot.normal_ned = _a_tuple(AK.A_NORMAL, 3, "the surface normal (NED), kept by the owner")
+Autopilot.loss_timeout_us = _a_value(AK.A_LOSS_US, int, "COM_OF_LOSS_T, us")
+Autopilot.max_thrust_n = _a_value(AK.A_THRUST_MAX, float, "max collective thrust, N")
+Autopilot.control_period_s = _a_value(AK.A_PERIOD_S, float, "control period, s")
+Autopilot.n_sub = _a_value(AK.A_N_SUB, int, "physics steps per control period")
+Autopilot.land_speed = _a_value(AK.A_LAND_SPEED, float, "Land's descent speed, m/s")

@@ -26,6 +26,7 @@ import numpy as np
 
 from wirelog import px4
 
+from . import autopilot_kernels as AK
 from . import jit
 from . import kernels as K
 from .autopilot import (
@@ -36,7 +37,7 @@ from .navigator import NavParams, Navigator, default_projection
 
 __all__ = ["PlantCore", "Telemetry", "Event", "MAX_SETPOINT_RATE_RAD_S"]
 
-MAX_SETPOINT_RATE_RAD_S = 100.0
+MAX_SETPOINT_RATE_RAD_S = AK.MAX_SETPOINT_RATE_RAD_S
 """A SET_ATTITUDE_TARGET body rate above this is absurd and the setpoint is rejected."""
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
@@ -296,10 +297,7 @@ class PlantCore:
         self.k += 1
         self.t_us = self.t_us_at(self._j)
         self.counters["steps"] += 1
-        S = ph.S
-        ap.R[K.R_LANDED] = S[K.S_LANDED]                   # ap.landed = ph.landed
-        ap.h_m = float(S[K.S_H])
-        ap.normal_ned = S[K.S_NORMAL:K.S_NORMAL + 3].tolist()
+        AK.observe(ap.A, ap.R, ph.S)          # ap.landed, h_m, normal_ned from the physics
 
     # ------------------------------------------------------------------ inputs
     def setpoint(self, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_norm: float,
@@ -312,8 +310,8 @@ class PlantCore:
         time, inside the coming period): PX4's rate loop takes it from the first physics step
         starting at or after then (`arrival_substep`); None = at the period's start."""
         vals = (roll_rate, pitch_rate, yaw_rate, thrust_norm)
-        if (not all(_finite(v) for v in vals) or not 0.0 <= thrust_norm <= 1.0
-                or max(abs(roll_rate), abs(pitch_rate), abs(yaw_rate)) > MAX_SETPOINT_RATE_RAD_S):
+        if not (all(_finite(v) for v in vals) and AK.rates_setpoint_ok(
+                float(roll_rate), float(pitch_rate), float(yaw_rate), float(thrust_norm))):
             self.counters["setpoints_rejected"] += 1
             return False
         self.counters["setpoints_accepted"] += 1

@@ -11,8 +11,9 @@
   `setpoint_usable` (the type mask the plant accepts), `received_setpoint`.
 
 Users: the plant endpoint (sitl_plant.endpoint), the offboard client (offboard.client) and the
-in-process runner (aerotool.inprocess._Wire). aerotool.fastloop has a compiled copy of the
-receiver rules (kept equal by tests/test_inprocess_equivalence.py).
+in-process runner (aerotool.inprocess._Wire); the fused loop (aerotool.fastloop) compiles the
+scalar ones (`unit`, `odometry_ok`, `wrench_ok`, `is_landed`, `setpoint_values`, `stream_due`:
+numba register_jitable) into its loop.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from mission import geo
 from wirelog import px4
 
 __all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US", "SETPOINT_TYPE_MASK", "f32", "unit",
-           "odometry_ok", "wrench_ok", "is_landed", "armed", "setpoint_fields",
+           "odometry_ok", "wrench_ok", "is_landed", "armed", "setpoint_fields", "setpoint_values",
+           "stream_due",
            "setpoint_usable", "received_setpoint", "received_odometry", "received_wrench",
            "heartbeat", "sensor_heartbeat", "sys_status", "extended_sys_state", "tool_wrench",
            "highres_imu",
@@ -53,13 +55,10 @@ def f32(x: float) -> float:
 
 
 def unit(q) -> tuple:
-    """q / |q| (the float32 quaternion of ODOMETRY made unit again), as floats."""
-    if len(q) == 4:
-        w, x, y, z = q
-        n = math.sqrt(w * w + x * x + y * y + z * z)     # the same sum, in the same order
-        return (float(w) / n, float(x) / n, float(y) / n, float(z) / n)
-    n = math.sqrt(sum(v * v for v in q))
-    return tuple(float(v) / n for v in q)
+    """q / |q| (the float32 wxyz quaternion of ODOMETRY made unit again), as floats."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (float(w) / n, float(x) / n, float(y) / n, float(z) / n)
 
 
 def odometry_ok(time_usec, values, q) -> bool:
@@ -72,21 +71,26 @@ def odometry_ok(time_usec, values, q) -> bool:
     for v in values:
         if not lo <= v <= hi:          # False for NaN and infinities too
             return False
+    qn2 = 0.0
     for v in q:
         if not lo <= v <= hi:
             return False
-    if len(q) == 4:
-        w, x, y, z = q
-        qn = math.sqrt(w * w + x * x + y * y + z * z)
-    else:
-        qn = math.sqrt(sum(v * v for v in q))
+        qn2 += v * v                   # 0.0 + w * w is w * w: unit()'s sum, bit for bit
+    qn = math.sqrt(qn2)
     return 0.9 < qn < 1.1
 
 
 def wrench_ok(time_usec, force, torque) -> bool:
     """A usable TOOL_WRENCH: a representable time, finite force and torque."""
-    return (0 <= time_usec < MAX_TIME_US and all(map(math.isfinite, force))
-            and all(map(math.isfinite, torque)))
+    if not 0 <= time_usec < MAX_TIME_US:
+        return False
+    for v in force:
+        if not math.isfinite(v):
+            return False
+    for v in torque:
+        if not math.isfinite(v):
+            return False
+    return True
 
 
 def is_landed(landed_state: int) -> bool:
@@ -115,16 +119,34 @@ def received_wrench(fields) -> tuple:
     return fields[0], tuple(f(c) for c in fields[1]), tuple(f(c) for c in fields[2])
 
 
+def stream_due(t_us, period_us, due_us, interval_us):
+    """A telemetry stream's schedule as the plant runs it (PX4's per-stream interval): whether
+    the message due at due_us goes out in the bundle of t_us (bundles period_us apart: what is
+    due before the next bundle goes in this one), and its next due time."""
+    if t_us + period_us > due_us:
+        nxt = due_us + interval_us
+        return True, (nxt if nxt > t_us else t_us + interval_us)
+    return False, due_us
+
+
 # ---------------------------------------------------------------- the setpoint
+def setpoint_values(roll, pitch, yaw, thrust_norm) -> tuple:
+    """What the client sends for a controller output (body rates FRD rad/s, thrust
+    lambda / lambda_max): the values, or all zeros when one is not finite (never garbage on
+    the wire; the controller's monitor aborts)."""
+    if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(yaw)
+            and math.isfinite(thrust_norm)):
+        return 0.0, 0.0, 0.0, 0.0
+    return roll, pitch, yaw, thrust_norm
+
+
 def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float) -> tuple:
     """SET_ATTITUDE_TARGET constructor arguments for a controller output answering the sample
-    stamped t_us: body rates FRD rad/s and thrust lambda / lambda_max; non-finite values go out
-    as zeros (never garbage on the wire; the controller's monitor aborts)."""
+    stamped t_us (`setpoint_values`)."""
     r = rates_frd_rad_s
-    if not all(math.isfinite(v) for v in (*r, thrust_norm)):
-        r, thrust_norm = (0.0, 0.0, 0.0), 0.0
+    r0, r1, r2, tn = setpoint_values(r[0], r[1], r[2], thrust_norm)
     return (t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, SETPOINT_TYPE_MASK,
-            [1.0, 0.0, 0.0, 0.0], r[0], r[1], r[2], thrust_norm)
+            [1.0, 0.0, 0.0, 0.0], r0, r1, r2, tn)
 
 
 def setpoint_usable(type_mask: int) -> bool:
