@@ -119,6 +119,10 @@ def _min_jerk(t_s: float, duration_s: float):
             60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (duration_s * duration_s))
 
 
+# a scalar kernel called from Python runs as plain Python (a numba dispatch costs more)
+_landed_state = getattr(AK.landed_state, "py_func", AK.landed_state)
+
+
 def _est_args(est) -> tuple:
     """An estimate (pos NED, vel NED, quat wxyz, rates FRD) as the kernels' ten floats."""
     pos, vel, q, _ = est
@@ -266,8 +270,8 @@ class Autopilot:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE (autopilot_kernels.landed_state)."""
         nav = self.nav
         nav_landing = self.mode in NAV_MODES and nav is not None and nav.landing
-        return AK.landed_state(self.landed, self.armed, self.A[AK.A_MODE],
-                               self.takeoff is not None, nav_landing)
+        return _landed_state(self.landed, self.armed, self.A[AK.A_MODE],
+                             self.takeoff is not None, nav_landing)
 
     def estimate_valid(self, t_us: int) -> bool:
         return t_us >= ESTIMATE_VALID_AFTER_US
@@ -406,9 +410,11 @@ class Autopilot:
         Runs the land detector bookkeeping, offboard-loss failsafe, auto-disarm, the mode's
         controller; leaves `thrust_n` and the w_d ramp for `rate_torque`."""
         A, R = self.A, self.R
-        if AK.begin(A, R, t_us):
+        todo = AK.begin(A, R, t_us)
+        if todo == AK.BEGIN_LOST:
             self._offboard_lost(t_us, est)
-        if AK.disarm_due(A, R, t_us):
+            todo = AK.BEGIN_DISARM if AK.disarm_due(A, R, t_us) else 0
+        if todo == AK.BEGIN_DISARM:
             self.disarm(t_us, force=True, text="Disarmed: landed (auto disarm)")
         if self._entry_pending:
             self._init_mode(t_us, est)
@@ -752,11 +758,12 @@ def _a_tuple(offset: int, size: int, doc: str):
 
 
 def _mode_get(self) -> str:
-    return AK.MODE_NAMES[int(self.A[AK.A_MODE])]
+    return self._mode_name
 
 
 def _mode_set(self, name: str) -> None:
-    self.A[AK.A_MODE] = AK.MODE_CODES[name]
+    self.A[AK.A_MODE] = AK.MODE_CODES[name]     # the kernels read the code; only Python sets it
+    self._mode_name = name
 
 
 # the commander's state: named views of the kernel array A (sitl_plant.autopilot_kernels)

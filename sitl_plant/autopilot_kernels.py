@@ -106,10 +106,22 @@ def rates_setpoint(A, t, wx, wy, wz, thrust_norm, sub):
 
 
 @njit
+def disarm_due(A, R, t):
+    """Auto-disarm (COM_DISARM_LAND): armed, landed this long, and flown since arming or in Land."""
+    return (R[K.R_ARMED] != 0.0 and A[A_LS_OK] != 0.0 and t - A[A_LS] >= COM_DISARM_LAND_US
+            and (A[A_TAKEN] != 0.0 or A[A_MODE] == M_LAND))
+
+
+BEGIN_LOST, BEGIN_DISARM = 1, 2
+"""What `begin` leaves to the owner: the offboard failsafe, the auto-disarm."""
+
+
+@njit
 def begin(A, R, t):
     """The start of the control period at t: the land detector's timers (landed since, airborne
-    since arming, has flown, touch-down cleared in the air). Returns whether the offboard setpoint
-    stream is lost (OFFBOARD, no setpoint within COM_OF_LOSS_T): the failsafe is the owner's."""
+    since arming, has flown, touch-down cleared in the air). Returns what the owner must do
+    first: BEGIN_LOST (OFFBOARD, no setpoint within COM_OF_LOSS_T: the failsafe; the auto-disarm
+    is checked after it, `disarm_due`), BEGIN_DISARM (`disarm_due`), or 0."""
     A[A_T] = t
     A[A_PC_WAS] = A[A_PC_ACTIVE]
     A[A_PC_ACTIVE] = 0.0
@@ -127,14 +139,9 @@ def begin(A, R, t):
                 A[A_AB] = t
             elif t - A[A_AB] >= TAKEN_OFF_AFTER_US:
                 A[A_TAKEN] = 1.0
-    return A[A_MODE] == M_OFFBOARD and (A[A_SPL_OK] == 0.0 or t - A[A_SPL] > A[A_LOSS_US])
-
-
-@njit
-def disarm_due(A, R, t):
-    """Auto-disarm (COM_DISARM_LAND): armed, landed this long, and flown since arming or in Land."""
-    return (R[K.R_ARMED] != 0.0 and A[A_LS_OK] != 0.0 and t - A[A_LS] >= COM_DISARM_LAND_US
-            and (A[A_TAKEN] != 0.0 or A[A_MODE] == M_LAND))
+    if A[A_MODE] == M_OFFBOARD and (A[A_SPL_OK] == 0.0 or t - A[A_SPL] > A[A_LOSS_US]):
+        return BEGIN_LOST
+    return BEGIN_DISARM if disarm_due(A, R, t) else 0
 
 
 @njit
