@@ -486,108 +486,79 @@ def _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
 
 
 @njit
-def _wrench6(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S):
+def _wrench6(P, y, S):
+    """The contact wrench (world force, body torque) at the RK4 state y (13 values)."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = y
     r = _wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, False)
     return r[0], r[1], r[2], r[3], r[4], r[5]
+
+
+@njit(inline="always")
+def _rates(k, F, y):
+    """The rigid body's derivative at one RK4 stage: (vdot NED, omegadot FRD, qdot wxyz) under
+    the contact wrench F (world force, body torque) at the state y (attitude q, body rate w);
+    k holds the stage-independent terms (see _rk4)."""
+    inv_m, ex, ey, ez, c, tx, ty, tz, cx_, cy_, cz_, ijx, ijy, ijz = k
+    Fx, Fy, Fz, Tx, Ty, Tz = F
+    qw, qx, qy, qz, wx, wy, wz = y[6], y[7], y[8], y[9], y[10], y[11], y[12]
+    return (Fx * inv_m + ex - c * (qx * qz + qw * qy),
+            Fy * inv_m + ey - c * (qy * qz - qw * qx),
+            Fz * inv_m + ez + c * (qx * qx + qy * qy),
+            (tx + Tx - cx_ * wy * wz) * ijx,
+            (ty + Ty - cy_ * wz * wx) * ijy,
+            (tz + Tz - cz_ * wx * wy) * ijz,
+            -0.5 * (qx * wx + qy * wy + qz * wz),
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy + qz * wx - qx * wz),
+            0.5 * (qw * wz + qx * wy - qy * wx))
+
+
+@njit(inline="always")
+def _stage(s, h, d, v):
+    """The next RK4 stage's point from the state s along the derivative d (_rates) over h:
+    position (along the velocity v), velocity, attitude, body rate."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
+    ax, ay, az, bx, by, bz, dqw, dqx, dqy, dqz = d
+    return (px + h * v[0], py + h * v[1], pz + h * v[2], vx + h * ax, vy + h * ay, vz + h * az,
+            qw + h * dqw, qx + h * dqx, qy + h * dqy, qz + h * dqz,
+            wx + h * bx, wy + h * by, wz + h * bz)
 
 
 @njit
 def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
     inv_m = P[P_INV_MASS]
-    g = P[P_G]
-    cx_ = P[P_GYRO_C]
-    cy_ = P[P_GYRO_C + 1]
-    cz_ = P[P_GYRO_C + 2]
-    ijx = P[P_INV_J]
-    ijy = P[P_INV_J + 1]
-    ijz = P[P_INV_J + 2]
     lm = lam * inv_m
-    c = lm + lm
+    k = (inv_m, ex * inv_m, ey * inv_m, ez * inv_m + P[P_G] - lm, lm + lm, tx, ty, tz,
+         P[P_GYRO_C], P[P_GYRO_C + 1], P[P_GYRO_C + 2],
+         P[P_INV_J], P[P_INV_J + 1], P[P_INV_J + 2])
     hh = 0.5 * h
-    ex *= inv_m
-    ey *= inv_m
-    ez = ez * inv_m + g - lm
-    Fx, Fy, Fz, Tx, Ty, Tz = F0
-    a1x = Fx * inv_m + ex - c * (qx * qz + qw * qy)
-    a1y = Fy * inv_m + ey - c * (qy * qz - qw * qx)
-    a1z = Fz * inv_m + ez + c * (qx * qx + qy * qy)
-    b1x = (tx + Tx - cx_ * wy * wz) * ijx
-    b1y = (ty + Ty - cy_ * wz * wx) * ijy
-    b1z = (tz + Tz - cz_ * wx * wy) * ijz
-    q1w = -0.5 * (qx * wx + qy * wy + qz * wz)
-    q1x = 0.5 * (qw * wx + qy * wz - qz * wy)
-    q1y = 0.5 * (qw * wy + qz * wx - qx * wz)
-    q1z = 0.5 * (qw * wz + qx * wy - qy * wx)
-    v2x = vx + hh * a1x
-    v2y = vy + hh * a1y
-    v2z = vz + hh * a1z
-    Qw = qw + hh * q1w
-    Qx = qx + hh * q1x
-    Qy = qy + hh * q1y
-    Qz = qz + hh * q1z
-    Wx = wx + hh * b1x
-    Wy = wy + hh * b1y
-    Wz = wz + hh * b1z
+    F = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)          # no contact in the stages unless near
+    d1 = _rates(k, F0, s)
+    y2 = _stage(s, hh, d1, (vx, vy, vz))
     if near:
-        Fx, Fy, Fz, Tx, Ty, Tz = _wrench6(P, px + hh * vx, py + hh * vy, pz + hh * vz,
-                                          v2x, v2y, v2z, Qw, Qx, Qy, Qz, Wx, Wy, Wz, S)
-    else:
-        Fx = Fy = Fz = Tx = Ty = Tz = 0.0
-    a2x = Fx * inv_m + ex - c * (Qx * Qz + Qw * Qy)
-    a2y = Fy * inv_m + ey - c * (Qy * Qz - Qw * Qx)
-    a2z = Fz * inv_m + ez + c * (Qx * Qx + Qy * Qy)
-    b2x = (tx + Tx - cx_ * Wy * Wz) * ijx
-    b2y = (ty + Ty - cy_ * Wz * Wx) * ijy
-    b2z = (tz + Tz - cz_ * Wx * Wy) * ijz
-    q2w = -0.5 * (Qx * Wx + Qy * Wy + Qz * Wz)
-    q2x = 0.5 * (Qw * Wx + Qy * Wz - Qz * Wy)
-    q2y = 0.5 * (Qw * Wy + Qz * Wx - Qx * Wz)
-    q2z = 0.5 * (Qw * Wz + Qx * Wy - Qy * Wx)
-    v3x = vx + hh * a2x
-    v3y = vy + hh * a2y
-    v3z = vz + hh * a2z
-    Qw = qw + hh * q2w
-    Qx = qx + hh * q2x
-    Qy = qy + hh * q2y
-    Qz = qz + hh * q2z
-    Wx = wx + hh * b2x
-    Wy = wy + hh * b2y
-    Wz = wz + hh * b2z
+        F = _wrench6(P, y2, S)
+    d2 = _rates(k, F, y2)
+    v2x, v2y, v2z = y2[3], y2[4], y2[5]
+    y3 = _stage(s, hh, d2, (v2x, v2y, v2z))
     if near:
-        Fx, Fy, Fz, Tx, Ty, Tz = _wrench6(P, px + hh * v2x, py + hh * v2y, pz + hh * v2z,
-                                          v3x, v3y, v3z, Qw, Qx, Qy, Qz, Wx, Wy, Wz, S)
-    a3x = Fx * inv_m + ex - c * (Qx * Qz + Qw * Qy)
-    a3y = Fy * inv_m + ey - c * (Qy * Qz - Qw * Qx)
-    a3z = Fz * inv_m + ez + c * (Qx * Qx + Qy * Qy)
-    b3x = (tx + Tx - cx_ * Wy * Wz) * ijx
-    b3y = (ty + Ty - cy_ * Wz * Wx) * ijy
-    b3z = (tz + Tz - cz_ * Wx * Wy) * ijz
-    q3w = -0.5 * (Qx * Wx + Qy * Wy + Qz * Wz)
-    q3x = 0.5 * (Qw * Wx + Qy * Wz - Qz * Wy)
-    q3y = 0.5 * (Qw * Wy + Qz * Wx - Qx * Wz)
-    q3z = 0.5 * (Qw * Wz + Qx * Wy - Qy * Wx)
-    v4x = vx + h * a3x
-    v4y = vy + h * a3y
-    v4z = vz + h * a3z
-    Qw = qw + h * q3w
-    Qx = qx + h * q3x
-    Qy = qy + h * q3y
-    Qz = qz + h * q3z
-    Wx = wx + h * b3x
-    Wy = wy + h * b3y
-    Wz = wz + h * b3z
+        F = _wrench6(P, y3, S)
+    d3 = _rates(k, F, y3)
+    v3x, v3y, v3z = y3[3], y3[4], y3[5]
+    y4 = _stage(s, h, d3, (v3x, v3y, v3z))
     if near:
-        Fx, Fy, Fz, Tx, Ty, Tz = _wrench6(P, px + h * v3x, py + h * v3y, pz + h * v3z,
-                                          v4x, v4y, v4z, Qw, Qx, Qy, Qz, Wx, Wy, Wz, S)
-    a4x = Fx * inv_m + ex - c * (Qx * Qz + Qw * Qy)
-    a4y = Fy * inv_m + ey - c * (Qy * Qz - Qw * Qx)
-    a4z = Fz * inv_m + ez + c * (Qx * Qx + Qy * Qy)
+        F = _wrench6(P, y4, S)
+    d4 = _rates(k, F, y4)
+    v4x, v4y, v4z = y4[3], y4[4], y4[5]
+    a1x, a1y, a1z, b1x, b1y, b1z, q1w, q1x, q1y, q1z = d1
+    a2x, a2y, a2z, b2x, b2y, b2z, q2w, q2x, q2y, q2z = d2
+    a3x, a3y, a3z, b3x, b3y, b3z, q3w, q3x, q3y, q3z = d3
+    a4x, a4y, a4z, b4x, b4y, b4z, q4w, q4x, q4y, q4z = d4
     h6 = h / 6.0
-    qw += h6 * (q1w + 2.0 * (q2w + q3w) - 0.5 * (Qx * Wx + Qy * Wy + Qz * Wz))
-    qx += h6 * (q1x + 2.0 * (q2x + q3x) + 0.5 * (Qw * Wx + Qy * Wz - Qz * Wy))
-    qy += h6 * (q1y + 2.0 * (q2y + q3y) + 0.5 * (Qw * Wy + Qz * Wx - Qx * Wz))
-    qz += h6 * (q1z + 2.0 * (q2z + q3z) + 0.5 * (Qw * Wz + Qx * Wy - Qy * Wx))
+    qw += h6 * (q1w + 2.0 * (q2w + q3w) + q4w)
+    qx += h6 * (q1x + 2.0 * (q2x + q3x) + q4x)
+    qy += h6 * (q1y + 2.0 * (q2y + q3y) + q4y)
+    qz += h6 * (q1z + 2.0 * (q2z + q3z) + q4z)
     inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     return (px + h6 * (vx + 2.0 * (v2x + v3x) + v4x),
             py + h6 * (vy + 2.0 * (v2y + v3y) + v4y),
@@ -596,9 +567,9 @@ def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
             vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y),
             vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z),
             qw * inv, qx * inv, qy * inv, qz * inv,
-            wx + h6 * (b1x + 2.0 * (b2x + b3x) + (tx + Tx - cx_ * Wy * Wz) * ijx),
-            wy + h6 * (b1y + 2.0 * (b2y + b3y) + (ty + Ty - cy_ * Wz * Wx) * ijy),
-            wz + h6 * (b1z + 2.0 * (b2z + b3z) + (tz + Tz - cz_ * Wx * Wy) * ijz))
+            wx + h6 * (b1x + 2.0 * (b2x + b3x) + b4x),
+            wy + h6 * (b1y + 2.0 * (b2y + b3y) + b4y),
+            wz + h6 * (b1z + 2.0 * (b2z + b3z) + b4z))
 
 
 @njit
@@ -876,8 +847,7 @@ def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
         h = dt_s / n
         for k in range(n):
             if k:
-                F0 = _wrench6(P, s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9],
-                              s[10], s[11], s[12], S)
+                F0 = _wrench6(P, s, S)
             s = _rk4(P, S, s, h, lam, t0, t1, t2, ex, ey, ez, F0, near)
     S[S_SUBSTEPS] = n
     vz_before = S[S_VEL + 2]
