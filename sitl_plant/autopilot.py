@@ -41,6 +41,10 @@ What it does (WIRE.md, the PX4 contract):
   wdot_ff = (sp_k - sp_{k-1}) / T (first setpoint of an offboard session: w_d = sp, wdot_ff = 0).
   pid: PX4-style rate PID (P, I with anti-windup, D on the measured rate) + w x J w.
   Normalised thrust on the wire = lambda / max_thrust_n. Disarmed: motors off.
+- The commander's state is the array `A` (`sitl_plant.autopilot_kernels`; `mode`, `sp_pending`,
+  `landed_since_us`, `wd_end`, `target_pos`, ... are views of it) and its per-period arithmetic
+  is those kernels' (the fused in-process loop calls the same); this class is the supervisor:
+  mode changes, events, strings, the navigator, the retreat / brake / take-off targets.
 """
 
 from __future__ import annotations
@@ -708,52 +712,27 @@ Autopilot.prev_gyro = property(_prev_gyro_get, _prev_gyro_set,
                                doc="the PID's previous gyro sample (None: none yet)")
 
 
-def _a_value(offset: int, kind, doc: str):
-    """A named view of the commander array A: float, int or bool."""
-    if kind is bool:
-        def get(self):
-            return self.A[offset] != 0.0
-
-        def set(self, value):
-            self.A[offset] = 1.0 if value else 0.0
-    else:
-        def get(self):
-            return kind(self.A.item(offset))
-
-        def set(self, value):
-            self.A[offset] = value
-    return property(get, set, doc=doc)
-
-
-def _a_optional(ok: int, offset: int, size: int, doc: str):
-    """A view of an Optional in A: an int time (size 0) or a float tuple, None when A[ok] is 0."""
+def _a_view(kind, offset: int, ok: int | None = None, size: int = 1, doc: str = ""):
+    """A named view of the commander array A: float, int or bool (size 1), a float tuple
+    (size > 1); with `ok`, an Optional that is None while A[ok] is 0."""
     def get(self):
         A = self.A
-        if A[ok] == 0.0:
+        if ok is not None and A[ok] == 0.0:
             return None
-        if size == 0:
-            return int(A.item(offset))
-        return tuple(A[offset:offset + size].tolist())
+        if size > 1:
+            return tuple(A[offset:offset + size].tolist())
+        return A[offset] != 0.0 if kind is bool else kind(A.item(offset))
 
     def set(self, value):
         A = self.A
-        if value is None:
-            A[ok] = 0.0
-            return
-        A[ok] = 1.0
-        if size == 0:
-            A[offset] = value
-        else:
+        if ok is not None:
+            A[ok] = 0.0 if value is None else 1.0
+            if value is None:
+                return
+        if size > 1:
             A[offset:offset + size] = [float(c) for c in value]
-    return property(get, set, doc=doc)
-
-
-def _a_tuple(offset: int, size: int, doc: str):
-    def get(self):
-        return tuple(self.A[offset:offset + size].tolist())
-
-    def set(self, value):
-        self.A[offset:offset + size] = [float(c) for c in value]
+        else:
+            A[offset] = (1.0 if value else 0.0) if kind is bool else value
     return property(get, set, doc=doc)
 
 
@@ -767,30 +746,32 @@ def _mode_set(self, name: str) -> None:
 
 
 # the commander's state: named views of the kernel array A (sitl_plant.autopilot_kernels)
-Autopilot.t_us = _a_value(AK.A_T, int, "start of the current control period, us")
 Autopilot.mode = property(_mode_get, _mode_set, doc="the flight mode (MODE_LABELS keys)")
-Autopilot.landed_since_us = _a_optional(AK.A_LS_OK, AK.A_LS, 0, "landed since, us")
-Autopilot.airborne_since_us = _a_optional(AK.A_AB_OK, AK.A_AB, 0, "airborne since, us (armed)")
-Autopilot.taken_off = _a_value(AK.A_TAKEN, bool, "has flown since arming")
-Autopilot.touchdown_us = _a_optional(AK.A_TD_OK, AK.A_TD, 0, "Land's touch-down, us")
-Autopilot.sp_first_us = _a_optional(AK.A_SPF_OK, AK.A_SPF, 0, "the setpoint stream's start, us")
-Autopilot.sp_last_us = _a_optional(AK.A_SPL_OK, AK.A_SPL, 0, "the latest setpoint, us")
-Autopilot.sp_pending = _a_optional(AK.A_PEND_OK, AK.A_PEND, 4,
-                                   "(wx, wy, wz, thrust_norm) not yet applied")
-Autopilot.sp_latest = _a_optional(AK.A_LATEST_OK, AK.A_LATEST, 4, "the latest rate setpoint")
-Autopilot.sp_sub = _a_value(AK.A_SUB, int, "the physics substep sp_pending takes effect at")
-Autopilot.offboard_fresh = _a_value(AK.A_FRESH, bool, "the next rate setpoint is held, no ramp")
-Autopilot.setpoint_norm = _a_value(AK.A_NORM, float, "normalised thrust of the setpoint in force")
-Autopilot.wd_end = _a_tuple(AK.A_WD_END, 3, "w_d at the end of the period, FRD rad/s")
-Autopilot.target_pos = _a_tuple(AK.A_TGT, 3, "the position controller's target, NED m")
-Autopilot.target_yaw = _a_value(AK.A_TYAW, float, "the position controller's heading, rad")
-Autopilot.q_des = _a_tuple(AK.A_QDES, 4, "desired attitude, wxyz")
-Autopilot._pc_active = _a_value(AK.A_PC_ACTIVE, bool, "the position controller ran this period")
-Autopilot._pc_was_active = _a_value(AK.A_PC_WAS, bool, "... and in the last one")
-Autopilot.h_m = _a_value(AK.A_H, float, "tool tip distance to the surface, kept by the owner")
-Autopilot.normal_ned = _a_tuple(AK.A_NORMAL, 3, "the surface normal (NED), kept by the owner")
-Autopilot.loss_timeout_us = _a_value(AK.A_LOSS_US, int, "COM_OF_LOSS_T, us")
-Autopilot.max_thrust_n = _a_value(AK.A_THRUST_MAX, float, "max collective thrust, N")
-Autopilot.control_period_s = _a_value(AK.A_PERIOD_S, float, "control period, s")
-Autopilot.n_sub = _a_value(AK.A_N_SUB, int, "physics steps per control period")
-Autopilot.land_speed = _a_value(AK.A_LAND_SPEED, float, "Land's descent speed, m/s")
+for _name, _view in {
+    "t_us": (int, AK.A_T, None, 1, "start of the current control period, us"),
+    "landed_since_us": (int, AK.A_LS, AK.A_LS_OK, 1, "landed since, us"),
+    "airborne_since_us": (int, AK.A_AB, AK.A_AB_OK, 1, "airborne since, us (armed)"),
+    "taken_off": (bool, AK.A_TAKEN, None, 1, "has flown since arming"),
+    "touchdown_us": (int, AK.A_TD, AK.A_TD_OK, 1, "Land's touch-down, us"),
+    "sp_first_us": (int, AK.A_SPF, AK.A_SPF_OK, 1, "the setpoint stream's start, us"),
+    "sp_last_us": (int, AK.A_SPL, AK.A_SPL_OK, 1, "the latest setpoint, us"),
+    "sp_pending": (float, AK.A_PEND, AK.A_PEND_OK, 4, "(wx, wy, wz, thrust) not yet applied"),
+    "sp_latest": (float, AK.A_LATEST, AK.A_LATEST_OK, 4, "the latest rate setpoint"),
+    "sp_sub": (int, AK.A_SUB, None, 1, "the physics substep sp_pending takes effect at"),
+    "offboard_fresh": (bool, AK.A_FRESH, None, 1, "the next rate setpoint is held, no ramp"),
+    "setpoint_norm": (float, AK.A_NORM, None, 1, "normalised thrust of the setpoint in force"),
+    "wd_end": (float, AK.A_WD_END, None, 3, "w_d at the end of the period, FRD rad/s"),
+    "target_pos": (float, AK.A_TGT, None, 3, "the position controller's target, NED m"),
+    "target_yaw": (float, AK.A_TYAW, None, 1, "the position controller's heading, rad"),
+    "q_des": (float, AK.A_QDES, None, 4, "desired attitude, wxyz"),
+    "_pc_active": (bool, AK.A_PC_ACTIVE, None, 1, "the position controller ran this period"),
+    "_pc_was_active": (bool, AK.A_PC_WAS, None, 1, "... and in the last one"),
+    "h_m": (float, AK.A_H, None, 1, "tool tip distance to the surface, kept by the owner"),
+    "normal_ned": (float, AK.A_NORMAL, None, 3, "the surface normal (NED), kept by the owner"),
+    "loss_timeout_us": (int, AK.A_LOSS_US, None, 1, "COM_OF_LOSS_T, us"),
+    "max_thrust_n": (float, AK.A_THRUST_MAX, None, 1, "max collective thrust, N"),
+    "control_period_s": (float, AK.A_PERIOD_S, None, 1, "control period, s"),
+    "n_sub": (int, AK.A_N_SUB, None, 1, "physics steps per control period"),
+    "land_speed": (float, AK.A_LAND_SPEED, None, 1, "Land's descent speed, m/s"),
+}.items():
+    setattr(Autopilot, _name, _a_view(*_view))
