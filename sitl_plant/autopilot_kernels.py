@@ -306,6 +306,25 @@ def observe(A, R, S):
         A[A_NORMAL + i] = S[K.S_NORMAL + i]
 
 
+def warm_up(A, R, RP, MS, MP, SPT, S) -> None:
+    """Compile (or load) every function above for the owner's argument types, on copies: a
+    fresh checkout compiles them before the first lockstep step, not inside it."""
+    A, R, MS, SPT = A.copy(), R.copy(), MS.copy(), SPT.copy()
+    est = (0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    rates_setpoint_ok(0.0, 0.0, 0.0, 0.5)
+    rates_setpoint(A, 0, 0.0, 0.0, 0.0, 0.5, 0.0)
+    proof_of_life(A, 0)
+    begin(A, R, 0)
+    disarm_due(A, R, 0)
+    offboard_rates(A, R, RP)
+    idle(A, R, MS)
+    apply_attitude_output(A, R, MS, 0.5)
+    fly_trajectory(A, R, MS, MP, SPT, 0, *est, True)
+    spool_down(A, R, MS, MP, SPT, 0, *est)
+    fly_land(A, R, MS, MP, SPT, 0, *est)
+    observe(A, R, S.copy())
+
+
 SOURCES = (K, MC, *K.SOURCES)
 """Modules compiled into these functions (their layouts and functions): the on-disk caches
 depend on their source too."""

@@ -181,13 +181,14 @@ class PlantCore:
             self._compile()
 
     def _compile(self) -> None:
-        """Compile (or load from numba's cache) the period kernel now, on copies of the arrays:
+        """Compile (or load from numba's cache) the period and autopilot kernels now, on copies:
         a fresh checkout compiles it for 10-60 s, which must happen before the first lockstep
         step, not inside it (the offboard would declare the plant lost after 3 s)."""
         ph, se, ap = self.physics, self.sensors, self.autopilot
         K.period(ph.S.copy(), ph.P.copy(), se.SN.copy(), se.SP.copy(), se.RNG.copy(),
                  se.BUF.copy(), se.BI.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
                  self.physics_rate_hz)
+        AK.warm_up(ap.A, ap.R, ap.RP, ap.MS, ap.MP, ap.SP, ph.S)
 
     def set_period_steps(self, n_sub: int) -> None:
         """Make the control period n_sub physics steps from the next `step()` on (the MAVLink
