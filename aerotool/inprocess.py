@@ -91,11 +91,8 @@ class _Wire:
     def ext_due(self, t: int) -> bool:
         """Whether the bundle of t carries EXTENDED_SYS_STATE (its schedule moves on)."""
         due = t if self.ext_next_us is None else self.ext_next_us
-        if t + self.period_us > due:          # due before the next bundle: in this one
-            nxt = due + self.ext_interval_us
-            self.ext_next_us = nxt if nxt > t else t + self.ext_interval_us
-            return True
-        return False
+        send, self.ext_next_us = wire.stream_due(t, self.period_us, due, self.ext_interval_us)
+        return send
 
     @staticmethod
     def _landed(tel) -> bool:

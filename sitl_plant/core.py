@@ -26,6 +26,7 @@ import numpy as np
 
 from wirelog import px4
 
+from . import autopilot_kernels as AK
 from . import jit
 from . import kernels as K
 from .autopilot import (
@@ -36,7 +37,7 @@ from .navigator import NavParams, Navigator, default_projection
 
 __all__ = ["PlantCore", "Telemetry", "Event", "MAX_SETPOINT_RATE_RAD_S"]
 
-MAX_SETPOINT_RATE_RAD_S = 100.0
+MAX_SETPOINT_RATE_RAD_S = AK.MAX_SETPOINT_RATE_RAD_S
 """A SET_ATTITUDE_TARGET body rate above this is absurd and the setpoint is rejected."""
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
@@ -190,13 +191,14 @@ class PlantCore:
             self._compile()
 
     def _compile(self) -> None:
-        """Compile (or load from numba's cache) the period kernel now, on copies of the arrays:
+        """Compile (or load from numba's cache) the period and autopilot kernels now, on copies:
         a fresh checkout compiles it for 10-60 s, which must happen before the first lockstep
         step, not inside it (the offboard would declare the plant lost after 3 s)."""
         ph, se, ap = self.physics, self.sensors, self.autopilot
         K.period(ph.S.copy(), ph.P.copy(), se.SN.copy(), se.SP.copy(), se.RNG.copy(),
                  se.BUF.copy(), se.BI.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
                  self.physics_rate_hz)
+        AK.warm_up(ap.A, ap.R, ap.RP, ap.MS, ap.MP, ap.SP, ph.S)
 
     def set_period_steps(self, n_sub: int) -> None:
         """Make the control period n_sub physics steps from the next `step()` on (the MAVLink
@@ -306,10 +308,7 @@ class PlantCore:
         self.k += 1
         self.t_us = self.t_us_at(self._j)
         self.counters["steps"] += 1
-        S = ph.S
-        ap.R[K.R_LANDED] = S[K.S_LANDED]                   # ap.landed = ph.landed
-        ap.h_m = float(S[K.S_H])
-        ap.normal_ned = S[K.S_NORMAL:K.S_NORMAL + 3].tolist()
+        AK.observe(ap.A, ap.R, ph.S)          # ap.landed, h_m, normal_ned from the physics
 
     # ------------------------------------------------------------------ inputs
     def setpoint(self, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust_norm: float,
@@ -321,9 +320,9 @@ class PlantCore:
         honoured only in OFFBOARD, from the next step). `at_us`: when it arrived (simulated
         time, inside the coming period): PX4's rate loop takes it from the first physics step
         starting at or after then (`arrival_substep`); None = at the period's start."""
-        if (not _all_finite4(roll_rate, pitch_rate, yaw_rate, thrust_norm)
-                or not 0.0 <= thrust_norm <= 1.0
-                or max(abs(roll_rate), abs(pitch_rate), abs(yaw_rate)) > MAX_SETPOINT_RATE_RAD_S):
+        if not (_all_finite4(roll_rate, pitch_rate, yaw_rate, thrust_norm)
+                and AK.rates_setpoint_ok(float(roll_rate), float(pitch_rate), float(yaw_rate),
+                                         float(thrust_norm))):
             self.counters["setpoints_rejected"] += 1
             return False
         self.counters["setpoints_accepted"] += 1
