@@ -53,6 +53,8 @@ from wirelog.perf import Stats
 from .predictor import MAX_PREDICT_S, flown_sample  # noqa: F401 (MAX_PREDICT_S: its home)
 
 PLANT_LOSS_S = 3.0           # wall-clock seconds without an autopilot HEARTBEAT
+OWN_STALL_S = 0.25           # a datagram's handling longer than this (a first-use compile, a
+                             # swap): the plant's silence meanwhile is not counted as its loss
 RECV_TIMEOUT_S = 0.2         # the loop's checks (plant loss, stop) run at least this often
 ABORT_TAIL_S = 2.0           # after an abort: keep answering samples this long (telemetry time)
 #                              once the autopilot shows it left OFFBOARD, so the log shows the
@@ -780,6 +782,19 @@ class OffboardClient:
         if self.peer is not None and addr != self.peer:
             self.counters["foreign_datagrams"] += 1
             return
+        t_got = time.monotonic()
+        try:
+            self._answer(data, addr)
+        finally:
+            busy = time.monotonic() - t_got
+            lk = self.link
+            if busy > OWN_STALL_S and lk.last_heard_wall:
+                # we were not listening: the plant's silence is counted without our own stall
+                # (a first-use compile); a plant that died meanwhile is found PLANT_LOSS_S later
+                lk.last_heard_wall = min(time.monotonic(), lk.last_heard_wall + busy)
+
+    def _answer(self, data: bytes, addr) -> None:
+        """_datagram's work: parse, lock onto the autopilot, answer a new sample."""
         lk = self.link
         heard = lk.last_heard_wall
         self._receive(data)

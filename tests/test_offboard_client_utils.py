@@ -127,3 +127,30 @@ def test_duplicated_and_reordered_samples_are_answered_once_in_time_order():
         assert c.counters["stale_telemetry"] == 2
     finally:
         c.close()
+
+
+def test_a_stall_of_the_controller_itself_is_not_the_plant_s_silence(monkeypatch):
+    """A sample whose answer takes the controller 5 s (a first-use compile on a loaded machine)
+    must not read as 'plant lost' when the loop next looks; a plant that then stays silent is
+    lost PLANT_LOSS_S after the stall."""
+    import offboard.client as client_mod
+
+    c, m, plant = _client_and_packer()
+    clock = [1000.0]
+    monkeypatch.setattr(client_mod.time, "monotonic", lambda: clock[0])
+    step = c._control_step
+
+    def slow_step():
+        step()
+        clock[0] += 5.0                     # the controller's own stall
+    monkeypatch.setattr(c, "_control_step", slow_step)
+    try:
+        home = ("127.0.0.1", 9)     # the discard port: the setpoints go nowhere
+        c._datagram(_bundle(m, plant, 4000), home)
+        assert c.counters["setpoints_out"] == 1
+        silent = clock[0] - c.link.last_heard_wall
+        assert silent < client_mod.PLANT_LOSS_S          # the stall is not counted
+        clock[0] += client_mod.PLANT_LOSS_S + 0.1         # then nothing from the plant
+        assert clock[0] - c.link.last_heard_wall > client_mod.PLANT_LOSS_S
+    finally:
+        c.close()
