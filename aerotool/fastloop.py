@@ -18,7 +18,7 @@ loop then does that step with the per-step code (PlantCore, OffboardCore), and t
 
 Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
 loop on disk keyed on this file only, so the cache stamp also covers the two kernel modules
-(`mission.jitcache.stamp_dependencies`): editing either recompiles the loop.
+(`mission.jit.stamp_dependencies`): editing either recompiles the loop.
 
 Frames: world NED, body FRD, quaternion wxyz body -> world. Times: integer microseconds held
 exactly in float64.
@@ -33,12 +33,10 @@ import numpy as np
 from offboard import kernels as OK
 from sitl_plant import autopilot as AP
 from sitl_plant import core as PC
-from sitl_plant import jit
 from sitl_plant import kernels as PK
 from sitl_plant import px4_mc as MC
-from sitl_plant.jit import layout, njit
 
-from mission.jitcache import stamp_dependencies
+from mission.jit import layout, njit, stamp_dependencies
 
 __all__ = ["FastLoop", "ff_run"]
 
@@ -291,8 +289,8 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
     return n_max, R_N, 0, 0
 
 
-if jit.ENABLED:   # AP, PC: their constants and functions are compiled in
-    stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, MC, AP, PC))
+# AP, PC: their constants and functions are compiled in
+stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, MC, AP, PC))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -60,7 +60,7 @@ def _median_us(fn, n: int, rounds: int) -> float:
 
 
 def bench_core(periods: int, rounds: int) -> None:
-    from sitl_plant import jit
+    from mission import jit
     from sitl_plant import kernels as K
     from sitl_plant.core import PlantCore
 

@@ -24,7 +24,7 @@ raises `MissionError` (one line naming the key(s) and the numbers: exit 2, nothi
 first impossible finding and returns the risky ones (one warning line each, the mission still
 flies). Pure: no I/O. Frames: world NED, body FRD; SI units.
 
-The phase timings restate constants of `offboard.core` (mission/ imports neither side);
+The phase timings restate constants of `offboard.rules` (mission/ imports neither side);
 tests/test_feasibility.py holds them equal.
 """
 
@@ -62,7 +62,7 @@ that long never ends within a run limit."""
 PATH_SAMPLES = 41
 """Points checked along the take-off column and the go-to line."""
 
-# offboard.core's phase timing (restated; tests/test_feasibility.py holds them equal)
+# offboard.rules's phase timing (restated; tests/test_feasibility.py holds them equal)
 STREAM_BEFORE_REQUEST_S = 1.0
 FREE_MAX_SPEED_M_S = 0.75
 APPROACH_SPEED_M_S = 0.15
@@ -177,7 +177,7 @@ def _move_s(dist_m: float) -> float:
 
 
 def _approach_s(dist_m: float, timeout_s: float) -> float:
-    """offboard.core.approach_reference's minimum-jerk time for dist_m (then the creep)."""
+    """offboard.rules.approach_reference's minimum-jerk time for dist_m (then the creep)."""
     if dist_m <= 0.0:
         return 0.0
     return max(1.0, min(1.875 * dist_m / APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION * timeout_s))
@@ -199,7 +199,7 @@ def _start_com(m):
 
 def plan_duration_s(m):
     """(nominal, worst) simulated duration of the phase plan, s, and the nominal parts
-    [(phase, s)]. Nominal: the references' durations (offboard.core); worst: every phase on its
+    [(phase, s)]. Nominal: the references' durations (offboard.rules); worst: every phase on its
     timeout (take-off settle, approach_timeout_s, land_timeout_s)."""
     t, c = m.task, m.controller
     parts = [("preflight", STREAM_BEFORE_REQUEST_S)]

@@ -114,8 +114,8 @@ MAX_PREDICT_S = 0.25
 
 
 def accel_default() -> bool:
-    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0 (offboard.jit)."""
-    from .jit import ENABLED
+    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0 (mission.jit)."""
+    from mission.jit import ENABLED
     return ENABLED
 
 

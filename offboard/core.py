@@ -75,46 +75,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from mission import surfaces as SF
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
 from mission.trajectories import make_trajectory
 
 from . import control as C
+from . import kernels as KN
 from . import px4_model as PM
+from .rules import (APPROACH_TIME_FRACTION, DISARM_AFTER_LANDED_S, FREE_MAX_SPEED_M_S,
+                    FREE_MAX_TILT_RAD, HOLD_AFTER_HYBRID_S, NU3_LIMIT_RAD_S, OMEGA_D_MAX_GAP_S,
+                    POSE_TOLERANCE_M, PREFLIGHT_TIMEOUT_S, REQUEST_RETRY_S,
+                    STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S, approach_reference,
+                    carry_blend, debounce, force_integral, force_ramp, minjerk_at, unload_f_d,
+                    unload_progress)
 
 __all__ = ["Sample", "Output", "OffboardCore", "HOLD_AFTER_HYBRID_S", "REQUEST_RETRY_S",
            "PREFLIGHT_TIMEOUT_S", "STATUS_FIELDS"]
-
-HOLD_AFTER_HYBRID_S = 2.0
-"""Free-flight hold after the hybrid phases, before landing, s."""
-REQUEST_RETRY_S = 1.0
-"""A request not yet reflected in the samples is sent again after this much sample time, s."""
-PREFLIGHT_TIMEOUT_S = 20.0
-"""Give up when not armed and in OFFBOARD this long after the stream started, s."""
-STREAM_BEFORE_REQUEST_S = 1.0
-"""Setpoint stream length before requesting OFFBOARD / arming (PX4 needs >= 1 s), s."""
-TAKEOFF_SETTLE_TIMEOUT_S = 5.0
-"""Take-off proceeds after the reference ends + this even if not settled (with a warning), s."""
-FREE_MAX_SPEED_M_S = 0.75
-"""Peak speed of the free-flight minimum-jerk references (take-off, go-to), m/s."""
-FREE_MAX_TILT_RAD = math.radians(30.0)
-"""Tilt limit of the free-flight controller, rad."""
-NU3_LIMIT_RAD_S = 3.0
-"""Clamp of the nu3 reference in nu3_mode = yaw, rad/s."""
-SMOOTH_RAMP = True
-"""f_d follows a minimum-jerk S-curve over force_ramp_time_s (zero rate at both ends) instead of a
-straight line: a ramp whose rate jumps still kicks the undamped internal dynamics."""
-OMEGA_D_MAX_GAP_S = 0.05
-"""omega_d integrates the commanded angular acceleration over the real time between samples (THEORY
-9), also across lost samples: a setpoint the autopilot missed is caught up by the next one. With
-h capped at one period instead, each lost sample dropped u T from omega_d for good (open-loop
-integrator), and 20 % sample loss raised the tangential RMS error from 2.7 to 8.6 mm in-process
-(tests/test_offboard_core.py). A gap longer than this restarts omega_d from the measured rate, s."""
-DISARM_AFTER_LANDED_S = 3.0
-"""In land: still armed this long after touching down -> request "disarm", s."""
-POSE_TOLERANCE_M = 0.05
-"""A phase that ends on its timer (goto's settle time, the retreat's duration) says it reached its
-target only within this; otherwise "timed out <x> m short", with a warning event, m."""
 
 STATUS_FIELDS = ("t_s", "phase", "law", "force_desired_n", "force_normal_n", "q_l_m", "q_d_m",
                  "nu", "thrust_n", "rates_sp_frd_rad_s")
@@ -154,88 +133,6 @@ class Output:
     #                                 setpoint); None = the setpoint (offboard.predictor)
 
 
-def s_curve(x: float) -> float:
-    """The minimum-jerk S-curve 10x^3 - 15x^4 + 6x^5 (x in [0, 1])."""
-    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-
-
-def minjerk_progress(t_us: float, t0_us: float, dur_s: float):
-    """(s, ds/dt 1/s, d2s/dt2 1/s^2) of a minimum-jerk move starting at t0_us over dur_s (rest
-    outside [0, 1])."""
-    x = (t_us - t0_us) * 1e-6 / dur_s
-    if x <= 0.0:
-        return 0.0, 0.0, 0.0
-    if x >= 1.0:
-        return 1.0, 0.0, 0.0
-    return (x * x * x * (10.0 + x * (-15.0 + 6.0 * x)),
-            30.0 * x * x * (1.0 - x) * (1.0 - x) / dur_s,
-            60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (dur_s * dur_s))
-
-
-def minjerk_at(p0, d, t0_us: float, dur_s: float, t_us: float):
-    """(p, v, a) at t_us of the minimum-jerk straight line p0 -> p0 + d starting at t0_us over
-    dur_s (3-tuples: m, m/s, m/s^2)."""
-    s, ds, dds = minjerk_progress(t_us, t0_us, dur_s)
-    return ((p0[0] + d[0] * s, p0[1] + d[1] * s, p0[2] + d[2] * s),
-            (d[0] * ds, d[1] * ds, d[2] * ds), (d[0] * dds, d[1] * dds, d[2] * dds))
-
-
-def debounce(active: bool, since_us: float, condition: bool, t_us: float, hold_us: float):
-    """The contact switch's debounce: (active, since_us, fire). The condition holding since
-    since_us (started now if not active) fires at the first sample at or past hold_us; a sample
-    without it resets (active False)."""
-    if not condition:
-        return False, since_us, False
-    if not active:
-        since_us = t_us
-    return True, since_us, t_us - since_us >= hold_us
-
-
-def force_ramp(t_us: float, t0_us: float, ramp_s: float, f_from_n: float, f_to_n: float):
-    """f_d on the ramp from f_from_n (at t0_us) to f_to_n over ramp_s (S-curve if SMOOTH_RAMP), N."""
-    x = 1.0 if ramp_s <= 0.0 else min(1.0, (t_us - t0_us) * 1e-6 / ramp_s)
-    if SMOOTH_RAMP:
-        x = s_curve(x)
-    return f_from_n + (f_to_n - f_from_n) * x
-
-
-def unload_progress(t_us: float, t0_us: float, ramp_s: float, unload_from_n: float) -> float:
-    """The retreat's unloading: time fraction x of the ramp down from unload_from_n (>= 1: done)."""
-    if ramp_s <= 0.0 or unload_from_n <= 0.0:
-        return 1.0
-    return (t_us - t0_us) * 1e-6 / ramp_s
-
-
-def unload_f_d(x: float, unload_from_n: float) -> float:
-    """f_d at fraction x < 1 of the unloading ramp, N."""
-    if SMOOTH_RAMP:
-        x = s_curve(x)
-    return unload_from_n * (1.0 - x)
-
-
-def force_integral(I_f: float, f_h: float, f_d: float, dt_us: float, limit: float) -> float:
-    """I_f + (f_h - f_d) dt with anti-windup |I_f| <= limit (no update without a force: f_h NaN),
-    N s."""
-    if dt_us > 0 and f_h == f_h:
-        I_f += (f_h - f_d) * dt_us * 1e-6
-        if I_f > limit:
-            I_f = limit
-        elif I_f < -limit:
-            I_f = -limit
-    return I_f
-
-
-def carry_blend(carry_u: float, t_us: float, t0_us: float, ramp_s: float):
-    """After a stale-stream fallback: (the blended-out part of the last (15) output now N, the
-    carry amplitude left: 0 once the blend is over)."""
-    if carry_u == 0.0:
-        return 0.0, carry_u
-    x = 1.0 if ramp_s <= 0.0 else (t_us - t0_us) * 1e-6 / ramp_s
-    if x >= 1.0:
-        return 0.0, 0.0
-    return carry_u * (1.0 - s_curve(x)), carry_u
-
-
 class _MinJerk3:
     """Minimum-jerk straight line p0 -> p1 starting at t0_us over dur_s (rest at both ends)."""
 
@@ -253,50 +150,6 @@ def _move_duration(p0, p1) -> float:
     """Duration of a minimum-jerk move with peak speed FREE_MAX_SPEED_M_S (>= 2 s)."""
     dist = math.sqrt(sum((b - a) ** 2 for a, b in zip(p0, p1)))
     return max(2.0, 1.875 * dist / FREE_MAX_SPEED_M_S)
-
-
-APPROACH_SPEED_M_S = 0.15
-"""Peak normal speed of the minimum-jerk approach reference, m/s."""
-CREEP_SPEED_M_S = 0.05
-"""After the approach reference has reached h*, it creeps on into the surface at this speed until
-the contact switch, m/s (quasi-static contact: the force builds at about k_p times this)."""
-APPROACH_TIME_FRACTION = 0.6
-"""The minimum-jerk part of the approach lasts at most this fraction of approach_timeout_s (the
-speed rises for far start points), leaving the rest for the creep."""
-CREEP_FORCE_FACTOR = 4.0
-"""The creep stops at h* - CREEP_FORCE_FACTOR * contact_on_n / k_p (about that many times the
-switch threshold of contact force); the approach timeout then aborts."""
-
-
-def approach_reference(h0_m: float, h_star_m: float, t_s: float, kp: float, contact_on_n: float,
-                       max_duration_s: float = math.inf):
-    """The normal reference of (14) in the approach: (h_ref, hdot_ref, hddot_ref), m, m/s, m/s^2.
-
-    A minimum-jerk move from h0 (the tip height when the approach started) to h* with peak speed
-    APPROACH_SPEED_M_S (so the tip touches the surface slowly; but lasting at most max_duration_s,
-    the core passes APPROACH_TIME_FRACTION of approach_timeout_s), then a creep into the surface at
-    CREEP_SPEED_M_S, down to h* - CREEP_FORCE_FACTOR * contact_on_n / k_p. With a stiff surface the
-    creep builds the contact force quasi-statically (about k_p CREEP_SPEED per second), so the
-    contact switch does not depend on an impact transient: the paper's constant h* alone gives
-    only k_p |h*| of force (THEORY 3.3), which the default gains put below contact_on_n.
-    """
-    dist = h0_m - h_star_m
-    if dist <= 0.0:                              # already at/below h*: creep from where we are
-        t_a, dist = 0.0, 0.0
-        h_star_m = h0_m
-    else:
-        t_a = max(1.0, min(1.875 * dist / APPROACH_SPEED_M_S, max_duration_s))
-    if t_s < t_a:
-        x = t_s / t_a
-        s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-        ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / t_a
-        dds = 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x)) / (t_a * t_a)
-        return h0_m - dist * s, -dist * ds, -dist * dds
-    h_floor = h_star_m - CREEP_FORCE_FACTOR * contact_on_n / kp
-    h = h_star_m - CREEP_SPEED_M_S * (t_s - t_a)
-    if h <= h_floor:
-        return h_floor, 0.0, 0.0
-    return h, -CREEP_SPEED_M_S, 0.0
 
 
 class OffboardCore:
@@ -373,10 +226,8 @@ class OffboardCore:
         self.saturations: list[tuple[int, str]] = []   # (t_us, text) the plant reported
         self._reset_hybrid()
         self._accel = None
-        if accel:
-            from .kernels import CtrlAccel, supported
-            if supported(self):
-                self._accel = CtrlAccel(self)
+        if accel and _supported(self):
+            self._accel = CtrlAccel(self)
 
     @property
     def accelerated(self) -> bool:
@@ -388,8 +239,7 @@ class OffboardCore:
         self.T = float(T_s)
         self.T_us = int(round(1e6 * self.T))
         if self._accel is not None:          # the compiled step's copy (CtrlAccel's CP)
-            from .kernels import P_T
-            self._accel.P[P_T] = self.T
+            self._accel.P[KN.P_T] = self.T
 
     def set_px4_parameters(self, mission) -> None:
         """The autopilot's PX4 rate-loop parameters (`mission` with the [px4] values read from
@@ -399,9 +249,8 @@ class OffboardCore:
         self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
                                                  self.m * self.g / self.lam_max)
         if self._accel is not None:
-            from .kernels import P_RINV, P_THRA
-            self._accel.P[P_RINV:P_RINV + PM.N_CONSTANTS] = self.rinv_k
-            self._accel.P[P_THRA] = self.thrust_a
+            self._accel.P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = self.rinv_k
+            self._accel.P[KN.P_THRA] = self.thrust_a
 
     def sync(self) -> None:
         """Bring the attributes up to date after compiled steps (see the class doc)."""
@@ -983,3 +832,214 @@ class OffboardCore:
         (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = self.h_ref.at(t)
         u_h = C.approach_u_h(dec, h_r, c.approach_kp, c.approach_kv, hd_r, hdd_r, self.m)
         return u_h + self._carry(t, u_h)
+
+
+# ---------------------------------------------------------------------------------------------
+# the compiled step's Python side: the state's view (offboard.kernels' layouts)
+
+def _f(x) -> float:
+    return _NAN if x is None else float(x)
+
+
+def _supported(core) -> bool:
+    """Whether the kernel can take this core's steady steps (the stock classes)."""
+    return (isinstance(core, OffboardCore)
+            and type(core.surface) in (SF.Plane, SF.Sphere, SF.Cylinder)
+            and core.c.nu3_mode in C.NU3_MODES
+            and len(core.task.trajectory_waypoints_q) <= KN.MAX_WAYPOINTS)
+
+
+class CtrlAccel:
+    """The compiled steady step for one OffboardCore (see the module doc)."""
+
+    def __init__(self, core):
+        c, t = core.c, core.task
+        P = np.zeros(KN.CP_SIZE)
+        P[KN.P_M], P[KN.P_G], P[KN.P_LMAX], P[KN.P_T] = core.m, core.g, core.lam_max, core.T
+        P[KN.P_D:KN.P_D + 3] = core.d
+        P[KN.P_SD1], P[KN.P_SD3], P[KN.P_AL] = core.d1, core.d3, core.alpha
+        P[KN.P_SKIND] = core.surface.code
+        P[KN.P_SURF:KN.P_SURF + 12] = core.surface.geometry()
+        P[KN.P_PER0], P[KN.P_PER1] = (1.0 if v else 0.0 for v in core.periodic)
+        P[KN.P_TK], P[KN.P_TB] = c.tangential_k, c.tangential_b
+        P[KN.P_AKP], P[KN.P_AKV], P[KN.P_HSTAR] = c.approach_kp, c.approach_kv, c.approach_h_star_m
+        P[KN.P_KI], P[KN.P_FB], P[KN.P_IFLIM] = c.force_ki_1_s, c.force_b_n_s_m, core.if_limit
+        P[KN.P_F], P[KN.P_TRAMP] = c.force_desired_n, c.force_ramp_time_s
+        P[KN.P_CON], P[KN.P_COFF] = c.contact_on_n, c.contact_off_n
+        P[KN.P_ONUS], P[KN.P_OFFUS], P[KN.P_STALEUS] = core.on_us, core.off_us, core.stale_us
+        P[KN.P_NU3] = C.NU3_MODES.index(c.nu3_mode)
+        P[KN.P_EPS], P[KN.P_KAPPA], P[KN.P_YAWKP] = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
+        P[KN.P_CDAMP] = c.internal_damping_1_s
+        P[KN.P_PKP], P[KN.P_PKD], P[KN.P_ATT] = c.position_kp_1_s2, c.position_kd_1_s, c.attitude_gain_1_s
+        P[KN.P_MAXRATE], P[KN.P_MAXTILT], P[KN.P_MAXNU] = c.max_rate_rad_s, core.max_tilt, c.max_nu_rad_s
+        P[KN.P_APPTO_US] = int(t.approach_timeout_s * 1e6)
+        P[KN.P_APPTO_S] = t.approach_timeout_s
+        P[KN.P_FDUR_US] = int(t.force_duration_s * 1e6)
+        P[KN.P_RDUR_US] = int(t.retreat_duration_s * 1e6)
+        P[KN.P_LANDTO_US] = int(t.land_timeout_s * 1e6)
+        P[KN.P_PX4LOOP] = 1.0 if core.px4_loop else 0.0
+        P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = core.rinv_k
+        P[KN.P_THRA] = core.thrust_a
+        P[KN.P_SPREAD:KN.P_SPREAD + 6] = core.spread_g
+        self.P = P
+        self.S = np.zeros(KN.CS_SIZE)
+        self.WP = np.zeros((KN.MAX_WAYPOINTS, 2))
+        self.OUT = np.zeros(KN.OUT_SIZE)
+        self.owned = False             # True: CS holds the state, the attributes are stale
+        self.dirty = False             # a compiled step changed CS since the pack
+        self.bails: dict[int, int] = {}  # reason code -> steps handed to the reference
+        # compile (first use; cached on disk) now
+        KN.ctrl_step(self.S.copy(), P, self.WP, (0.0,) * KN.SAMPLE_SIZE, self.OUT)
+
+    # ---------------------------------------------------------------- state transfer
+    def pack(self, core) -> None:
+        """The core's attributes -> CS."""
+        S = self.S
+        S[:] = 0.0
+        S[KN.C_PHASE] = KN.PHASES.get(core.phase, 0)
+        S[KN.C_LAW] = KN.LAWS[core.law]
+        S[KN.C_T_OK] = 0.0 if core.t_us is None else 1.0
+        S[KN.C_T] = _f(core.t_us)
+        S[KN.C_TPH] = core.t_phase_us
+        S[KN.C_YAW0] = core.yaw0
+        if core.hold_p is not None:
+            S[KN.C_HOLDP_OK] = 1.0
+            S[KN.C_HOLDP:KN.C_HOLDP + 3] = core.hold_p
+        ref = core.ref
+        if ref is not None:
+            S[KN.C_REF_OK] = 1.0
+            S[KN.C_REF_P0:KN.C_REF_P0 + 3] = ref.p0
+            S[KN.C_REF_D:KN.C_REF_D + 3] = ref.d
+            S[KN.C_REF_T0] = ref.t0_us
+            S[KN.C_REF_DUR] = ref.dur_s
+        S[KN.C_SETTLE] = core.settle_until_us
+        if core.landed_since_us is not None:
+            S[KN.C_LS_OK] = 1.0
+            S[KN.C_LS] = core.landed_since_us
+        S[KN.C_REQ_LAND] = _f(core.requested.get("land"))
+        S[KN.C_REQ_DISARM] = _f(core.requested.get("disarm"))
+        S[KN.C_SATW] = 1.0 if core.sat_warned else 0.0
+        if core.omega_d is not None:
+            S[KN.C_OD_OK] = 1.0
+            S[KN.C_OD:KN.C_OD + 3] = core.omega_d
+        S[KN.C_WDP:KN.C_WDP + 3] = core.wdot_prev
+        S[KN.C_IF] = core.I_f
+        S[KN.C_RINV:KN.C_RINV + 6] = core.rinv_state
+        if core.on_since is not None:
+            S[KN.C_ON_OK] = 1.0
+            S[KN.C_ON] = core.on_since
+        if core.off_since is not None:
+            S[KN.C_OFF_OK] = 1.0
+            S[KN.C_OFF] = core.off_since
+        S[KN.C_RAMPT0] = core.ramp_t0_us
+        S[KN.C_STALEW] = 1.0 if core.stale_warned else 0.0
+        S[KN.C_CONTACTED] = 1.0 if core.contacted else 0.0
+        tr = core.traj
+        if tr is not None:
+            S[KN.C_TRAJ_OK] = 1.0
+            S[KN.C_TRAJ_T0] = core.traj_t0_us
+            S[KN.C_TRAJ_KIND] = tr.shape.kind
+            S[KN.C_TQ0:KN.C_TQ0 + 2] = tr.q0
+            S[KN.C_TA:KN.C_TA + 2] = tr.amplitude
+            S[KN.C_TDUR], S[KN.C_TBLEND] = tr.duration_s, tr.blend_s
+            S[KN.C_TLINE], S[KN.C_TOM], S[KN.C_TTAUEND] = tr.line_s, tr.omega, tr.tau_end
+            S[KN.C_TNWP] = len(tr.waypoints)
+            self.WP[:] = 0.0
+            for i, w in enumerate(tr.waypoints):
+                self.WP[i] = w
+        S[KN.C_QHOLD:KN.C_QHOLD + 2] = core.q_hold
+        hr = core.h_ref
+        if hr is not None:
+            S[KN.C_HREF_OK] = 1.0
+            S[KN.C_HREF_P0] = hr.p0[0]
+            S[KN.C_HREF_D] = hr.d[0]
+            S[KN.C_HREF_T0] = hr.t0_us
+            S[KN.C_HREF_DUR] = hr.dur_s
+        S[KN.C_UNLOAD_FROM] = core.unload_from
+        S[KN.C_UNLOAD_T0] = _f(core.unload_t0_us)
+        S[KN.C_H0] = core.h0
+        S[KN.C_HT0] = core.h_t0_us
+        S[KN.C_FD], S[KN.C_FD0], S[KN.C_UHL] = core.f_d, core.f_d0, core.u_h_last
+        S[KN.C_CARRY_FROM_OK] = 0.0 if core.carry_from is None else 1.0
+        S[KN.C_CARRY_U] = core.carry_u
+        S[KN.C_CARRY_T0] = core.carry_t0_us
+        S[KN.C_DONE] = 1.0 if core.done else 0.0
+        S[KN.C_ENDKIND] = 0.0 if core.end_kind is None else 1.0
+        self.owned = True
+
+    def sync(self, core) -> None:
+        """CS -> the core's attributes the steady step changes (before Python steps again)."""
+        if not self.owned:
+            return
+        self.owned = False
+        if not self.dirty:
+            return                      # no compiled step since the pack: nothing changed
+        self.dirty = False
+        v = self.S.tolist()
+        core.t_us = int(v[KN.C_T])
+        if v[KN.C_HOLDP_OK]:
+            core.hold_p = (v[KN.C_HOLDP], v[KN.C_HOLDP + 1], v[KN.C_HOLDP + 2])
+        core.landed_since_us = int(v[KN.C_LS]) if v[KN.C_LS_OK] else None
+        if not v[KN.C_LAW]:
+            core.law = None
+        core.omega_d = (v[KN.C_OD], v[KN.C_OD + 1], v[KN.C_OD + 2]) if v[KN.C_OD_OK] else None
+        core.wdot_prev = (v[KN.C_WDP], v[KN.C_WDP + 1], v[KN.C_WDP + 2])
+        core.I_f = v[KN.C_IF]
+        core.rinv_state = tuple(float(x) for x in v[KN.C_RINV:KN.C_RINV + 6])
+        core.on_since = int(v[KN.C_ON]) if v[KN.C_ON_OK] else None
+        core.off_since = int(v[KN.C_OFF]) if v[KN.C_OFF_OK] else None
+        core.stale_warned = bool(v[KN.C_STALEW])
+        h0 = v[KN.C_H0]
+        core.h0 = h0
+        if h0 == h0:
+            core.h_t0_us = int(v[KN.C_HT0])
+        core.f_d = v[KN.C_FD]
+        core.u_h_last = v[KN.C_UHL]
+        core.carry_u = v[KN.C_CARRY_U]
+
+    # ---------------------------------------------------------------- one step
+    def step(self, core, s):
+        """The Output of a steady step for Sample s, or None (then the reference must run, and
+        the attributes are in sync for it)."""
+        if not self.owned:
+            self.pack(core)
+        wt = s.wrench_time_us
+        f, tq = s.force_frd_n, s.torque_frd_nm
+        p, v, q, w = s.position_ned_m, s.velocity_ned_m_s, s.quaternion_wxyz, \
+            s.body_rates_frd_rad_s
+        smp = (float(s.t_us), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
+               float(v[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]),
+               float(w[1]), float(w[2]), 0.0 if wt is None else 1.0,
+               0.0 if wt is None else float(wt), float(f[0]), float(f[1]), float(f[2]),
+               float(tq[0]), float(tq[1]), float(tq[2]), 1.0 if s.armed else 0.0,
+               float(KN.MODES.get(s.mode, 0)), 1.0 if s.landed else 0.0)
+        code = KN.ctrl_step(self.S, self.P, self.WP, smp, self.OUT)
+        if code:
+            self.bails[code] = self.bails.get(code, 0) + 1
+            self.sync(core)
+            return None
+        self.dirty = True
+        return self.output(core, s.t_us)
+
+    def output(self, core, t_us: int):
+        o = self.OUT.tolist()
+        rates = (o[KN.O_R0], o[KN.O_R1], o[KN.O_R2])
+        law = KN.LAW_NAMES[int(o[KN.O_LAW])]
+        out = Output(rates, o[KN.O_TN])
+        out.rates_intended_frd_rad_s = (o[KN.O_RI], o[KN.O_RI + 1], o[KN.O_RI + 2])
+        nan = _NAN              # the reference's NaN object (dict == compares it by identity)
+        f_h, qd0, qd1 = o[KN.O_FH], o[KN.O_QD], o[KN.O_QD + 1]
+        out.status = {
+            "t_s": t_us * 1e-6,
+            "phase": core.phase,
+            "law": law,
+            "force_desired_n": o[KN.O_FD],
+            "force_normal_n": f_h if f_h == f_h else nan,
+            "q_l_m": [o[KN.O_QL], o[KN.O_QL + 1]],
+            "q_d_m": [qd0 if qd0 == qd0 else nan, qd1 if qd1 == qd1 else nan],
+            "nu": [o[KN.O_NU], o[KN.O_NU + 1], o[KN.O_NU + 2]],
+            "thrust_n": o[KN.O_LAM],
+            "rates_sp_frd_rad_s": [rates[0], rates[1], rates[2]],
+        }
+        core.last_out = out
+        return out

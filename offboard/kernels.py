@@ -1,50 +1,35 @@
 """The offboard controller's steady step, compiled: `ctrl_step(CS, CP, WP, smp, OUT)`.
 
-There is one implementation of the controller's arithmetic: the plain-Python functions of
-`offboard.control` (laws (13)-(16), decoding (17), nu3 actions incl. (26), internal damping,
-free flight, the step's output `body_command`, omega_d, the rate contract), `offboard.core`
-(minimum-jerk progress, the approach reference, the force ramp / integral / anti-windup, the
-unloading, the carry-over blend), `mission.surfaces` (the decomposition and q_l on plane, sphere,
-cylinder) and `mission.trajectories` (q_d(t)). This module registers those functions with numba
-(`offboard.jit.jitable`) and compiles the step built from them (`offboard.jit.njit`: cache=True,
-no fastmath); with AEROTOOL_NUMBA=0 the same step runs interpreted. The tests compare compiled
-and interpreted runs number for number (tests/test_offboard_kernels.py).
+Made of the plain functions of `offboard.control` (laws (13)-(16), decoding (17), nu3 actions,
+free flight, omega_d, the rate contract), `offboard.rules` (references, ramps, integrals,
+debounce), `offboard.px4_model`, `mission.surfaces` and `mission.trajectories`, registered with
+numba (`mission.jit.jitable`) and compiled into the step (`mission.jit.njit`: cache=True, no
+fastmath); with AEROTOOL_NUMBA=0 the same step runs interpreted (tests/test_offboard_kernels.py).
 
-What the step does is a *steady* step: the continuous part of a phase between its discrete
-events (free flight on the minimum-jerk reference in takeoff / goto / hold, the hybrid laws in
-approach / force / retreat, the land phase's hold). It works on a copy of the state and either
-commits the step (returns 0, outputs in OUT) or changes nothing and returns a reason code > 0
-when the step would do anything discrete (a phase or law switch, a request, an event, an abort,
-a first-time warning, ...): the supervisor (`OffboardCore`, plain Python: phases, events,
-strings) then does that step, with the same functions.
+A *steady* step: the continuous part of a phase between its discrete events. It works on a copy
+of the state and either commits the step (returns 0, outputs in OUT) or changes nothing and
+returns a reason code > 0 when the step would do anything discrete (a phase or law switch, a
+request, an event, an abort, a first-time warning): the supervisor (`offboard.core`, plain
+Python: phases, events, strings, and the state's named view `CtrlAccel`) then does that step.
 
-`CtrlAccel(core)` is the Python side: it packs the core's attributes into CS (when the kernel
-takes over after a Python step), runs the step, builds the `Output`, and unpacks CS into the
-attributes before the supervisor runs again (`sync()`); see OffboardCore(accel=...).
-
-Layouts: CS (state), CP (mission parameters), OUT (the step's outputs, read by
-aerotool/fastloop.py) and the sample tuple are generated from the named field lists below
-(`C_*`, `P_*`, `O_*`, `S_*` indices). The step's period is CP[P_T] and dt comes from the sample
-stamps. Times are integer microseconds held exactly in float64. Frames: world NED, body FRD,
-quaternion wxyz body -> world.
+Layouts (CS state, CP parameters, OUT outputs read by aerotool/fastloop.py, the sample tuple) are
+generated from the named field lists below (`C_*`, `P_*`, `O_*`, `S_*`). Times are integer
+microseconds held exactly in float64. Frames: world NED, body FRD, quaternion wxyz body -> world.
 """
 
 from __future__ import annotations
 
 import math
-import sys
-
-import numpy as np
 
 from mission import surfaces as SF
 from mission import trajectories as TJ
+from mission.jit import jitable, layout, njit, stamp_dependencies
 
 from . import control as C
-from . import core as K
 from . import px4_model as PM
-from .jit import jitable, njit, stamp_dependencies
+from . import rules as RU
 
-__all__ = ["CtrlAccel", "ctrl_step", "PHASES", "MODES", "LAW_NAMES", "OUT_SIZE", "SOURCES"]
+__all__ = ["ctrl_step", "PHASES", "MODES", "LAW_NAMES", "OUT_SIZE", "SOURCES"]
 
 _NAN = float("nan")
 
@@ -55,45 +40,33 @@ LAW_NAMES = {0: None, 1: "approach", 2: "force"}
 MODES = {"OFFBOARD": 1, "HOLD": 2, "LAND": 3, "POSCTL": 4, "TAKEOFF": 5}
 MAX_WAYPOINTS = 64
 
-# ---- the supervisor's constants, from their named source (offboard.core), in microseconds
-HOLD_US = float(int(K.HOLD_AFTER_HYBRID_S * 1e6))
-RETRY_US = float(int(K.REQUEST_RETRY_S * 1e6))
-SETTLE_TIMEOUT_US = float(int(K.TAKEOFF_SETTLE_TIMEOUT_S * 1e6))
-DISARM_US = float(int(K.DISARM_AFTER_LANDED_S * 1e6))
-OMEGA_D_GAP_US = float(int(K.OMEGA_D_MAX_GAP_S * 1e6))
-FREE_MAX_TILT_RAD = K.FREE_MAX_TILT_RAD
-NU3_LIMIT_RAD_S = K.NU3_LIMIT_RAD_S
-APPROACH_TIME_FRACTION = K.APPROACH_TIME_FRACTION
+# ---- the supervisor's constants, from their named source (offboard.rules), in microseconds
+HOLD_US = float(int(RU.HOLD_AFTER_HYBRID_S * 1e6))
+RETRY_US = float(int(RU.REQUEST_RETRY_S * 1e6))
+SETTLE_TIMEOUT_US = float(int(RU.TAKEOFF_SETTLE_TIMEOUT_S * 1e6))
+DISARM_US = float(int(RU.DISARM_AFTER_LANDED_S * 1e6))
+OMEGA_D_GAP_US = float(int(RU.OMEGA_D_MAX_GAP_S * 1e6))
+FREE_MAX_TILT_RAD = RU.FREE_MAX_TILT_RAD
+NU3_LIMIT_RAD_S = RU.NU3_LIMIT_RAD_S
+APPROACH_TIME_FRACTION = RU.APPROACH_TIME_FRACTION
 
 # the functions the step is made of (one implementation each), callable from compiled code
-SOURCES = (C, K, SF, TJ, PM)
+SOURCES = (C, RU, SF, TJ, PM)
 """The modules whose functions are compiled into `ctrl_step` (its cache depends on them)."""
 jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
         C.nu_to_omega, C.nu3dot_zero, C.nu3dot_yaw, C.nu3dot_stabilize, C.internal_damping,
         C.free_flight, C.force_components, C.body_command, C.omega_d_next, C.rate_setpoint,
-        K.s_curve, K.minjerk_progress, K.minjerk_at, K.debounce, K.approach_reference,
-        K.force_ramp, K.unload_progress, K.unload_f_d, K.force_integral, K.carry_blend,
+        RU.s_curve, RU.minjerk_progress, RU.minjerk_at, RU.debounce, RU.approach_reference,
+        RU.force_ramp, RU.unload_progress, RU.unload_f_d, RU.force_integral, RU.carry_blend,
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
         PM.rate_inversion, PM._axis, PM.intended_rate, PM.wanted_torque_n, PM.thrust_norm,
         PM.thrust_norm_spread)
 
 
-def _layout(prefix: str, fields) -> int:
-    """Module constants prefix + NAME = index for the fields ("NAME" or ("NAME", length)) laid
-    end to end; returns the total size."""
-    i = 0
-    mod = sys.modules[__name__]
-    for f in fields:
-        name, n = (f, 1) if isinstance(f, str) else f
-        setattr(mod, prefix + name, i)
-        i += n
-    return i
-
-
 # ---- CS: controller state (times us; *_OK flags 1.0 = the Python attribute is not None)
-CS_SIZE = _layout("C_", (
+CS_SIZE = layout(globals(), "C_", (
     "PHASE", "LAW", "T", "TPH", "YAW0", ("HOLDP", 3), "HOLDP_OK",
     "REF_OK", ("REF_P0", 3), ("REF_D", 3), "REF_T0", "REF_DUR",      # free-flight _MinJerk3
     "SETTLE", "LS_OK", "LS",                                         # landed_since_us
@@ -109,7 +82,7 @@ CS_SIZE = _layout("C_", (
     ("RINV", 6)))                                                    # core.rinv_state
 
 # ---- CP: the mission's parameters
-CP_SIZE = _layout("P_", (
+CP_SIZE = layout(globals(), "P_", (
     "M", "G", "LMAX", "T", ("D", 3), "SD1", "SD3", "AL", "SKIND", ("SURF", 12),
     "PER0", "PER1", "TK", "TB", "AKP", "AKV", "HSTAR", "KI", "FB", "IFLIM", "F", "TRAMP",
     "CON", "COFF", "ONUS", "OFFUS", "STALEUS", "NU3", "EPS", "KAPPA", "YAWKP", "CDAMP",
@@ -118,11 +91,11 @@ CP_SIZE = _layout("P_", (
     "PX4LOOP", ("RINV", 23), "THRA", ("SPREAD", 6)))        # core.px4_loop, rinv_k (px4_model.N_CONSTANTS), thrust_a, spread_g
 
 # ---- OUT: the step's outputs (the /offboard/status numbers)
-OUT_SIZE = _layout("O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
+OUT_SIZE = layout(globals(), "O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
                           ("QD", 2), ("NU", 3), ("RI", 3)))   # RI: Output.rates_intended
 
 # ---- the sample tuple (all float64)
-SAMPLE_SIZE = _layout("S_", ("T", ("POS", 3), ("VEL", 3), ("Q", 4), ("W", 3), "WT_OK", "WT",
+SAMPLE_SIZE = layout(globals(), "S_", ("T", ("POS", 3), ("VEL", 3), ("Q", 4), ("W", 3), "WT_OK", "WT",
                              ("F", 3), ("TQ", 3), "ARMED", "MODE", "LANDED"))
 
 
@@ -198,13 +171,13 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         else:
             X[C_STALEW] = 0.0
             if law == 1.0 and (ph == 3.0 or ph == 4.0):
-                ok, X[C_ON], fire = K.debounce(X[C_ON_OK] != 0.0, X[C_ON], f_h > CP[P_CON], t,
+                ok, X[C_ON], fire = RU.debounce(X[C_ON_OK] != 0.0, X[C_ON], f_h > CP[P_CON], t,
                                                CP[P_ONUS])
                 X[C_ON_OK] = 1.0 if ok else 0.0
                 if fire:
                     return 22                      # (14) -> (15)
             elif law == 2.0:
-                ok, X[C_OFF], fire = K.debounce(X[C_OFF_OK] != 0.0, X[C_OFF], f_h < CP[P_COFF],
+                ok, X[C_OFF], fire = RU.debounce(X[C_OFF_OK] != 0.0, X[C_OFF], f_h < CP[P_COFF],
                                                 t, CP[P_OFFUS])
                 X[C_OFF_OK] = 1.0 if ok else 0.0
                 if fire:
@@ -234,40 +207,40 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         if ph == 5.0:
             # core._retreat_u_h
             if law == 2.0:
-                x = K.unload_progress(t, X[C_UNLOAD_T0], CP[P_TRAMP], X[C_UNLOAD_FROM])
+                x = RU.unload_progress(t, X[C_UNLOAD_T0], CP[P_TRAMP], X[C_UNLOAD_FROM])
                 if not x < 1.0:
                     return 30                      # unloaded: law switch + event
-                X[C_FD] = K.unload_f_d(x, X[C_UNLOAD_FROM])
-                X[C_IF] = K.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
+                X[C_FD] = RU.unload_f_d(x, X[C_UNLOAD_FROM])
+                X[C_IF] = RU.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
                 u_h = C.force_u_h(dec, X[C_FD], CP[P_KI] * X[C_IF], CP[P_FB])
             else:
                 if X[C_HREF_OK] == 0.0:
                     return 31
                 if t - X[C_HREF_T0] >= CP[P_RDUR_US]:
                     return 32
-                (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = K.minjerk_at(
+                (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = RU.minjerk_at(
                     (X[C_HREF_P0], 0.0, 0.0), (X[C_HREF_D], 0.0, 0.0), X[C_HREF_T0],
                     X[C_HREF_DUR], t)
                 u_h = C.approach_u_h(dec, h_r, CP[P_AKP], CP[P_AKV], hd_r, hdd_r, m)
                 if X[C_CARRY_FROM_OK] != 0.0:
                     return 33
-                du, X[C_CARRY_U] = K.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
+                du, X[C_CARRY_U] = RU.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
                 u_h = u_h + du
         elif law == 2.0:
-            X[C_FD] = K.force_ramp(t, X[C_RAMPT0], CP[P_TRAMP], X[C_FD0], CP[P_F])
-            X[C_IF] = K.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
+            X[C_FD] = RU.force_ramp(t, X[C_RAMPT0], CP[P_TRAMP], X[C_FD0], CP[P_F])
+            X[C_IF] = RU.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
             u_h = C.force_u_h(dec, X[C_FD], CP[P_KI] * X[C_IF], CP[P_FB])
         else:
             if X[C_H0] != X[C_H0]:
                 X[C_H0] = dec.h_m
                 X[C_HT0] = t
-            h_r, hd_r, hdd_r = K.approach_reference(
+            h_r, hd_r, hdd_r = RU.approach_reference(
                 X[C_H0], CP[P_HSTAR], (t - X[C_HT0]) * 1e-6, CP[P_AKP], CP[P_CON],
                 APPROACH_TIME_FRACTION * CP[P_APPTO_S])
             u_h = C.approach_u_h(dec, h_r, CP[P_AKP], CP[P_AKV], hd_r, hdd_r, m)
             if X[C_CARRY_FROM_OK] != 0.0:
                 return 34
-            du, X[C_CARRY_U] = K.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
+            du, X[C_CARRY_U] = RU.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
             u_h += du
         X[C_UHL] = u_h
         # (16), damping, (17), nu3, Sigma; omega_d and the rate contract
@@ -342,7 +315,7 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         else:
             if X[C_REF_OK] == 0.0:
                 return 44
-            p_sp, v_sp, a_ff = K.minjerk_at((X[C_REF_P0], X[C_REF_P0 + 1], X[C_REF_P0 + 2]),
+            p_sp, v_sp, a_ff = RU.minjerk_at((X[C_REF_P0], X[C_REF_P0 + 1], X[C_REF_P0 + 2]),
                                             (X[C_REF_D], X[C_REF_D + 1], X[C_REF_D + 2]),
                                             X[C_REF_T0], X[C_REF_DUR], t)
             rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X[C_YAW0], m, g,
@@ -400,215 +373,3 @@ def ctrl_step(CS, CP, WP, smp, OUT):
 
 
 stamp_dependencies(ctrl_step, SOURCES)
-
-
-# ---------------------------------------------------------------------------------------------
-# the Python side
-
-def _f(x) -> float:
-    return _NAN if x is None else float(x)
-
-
-def supported(core) -> bool:
-    """Whether the kernel can take this core's steady steps (the stock classes)."""
-    return (isinstance(core, K.OffboardCore)
-            and type(core.surface) in (SF.Plane, SF.Sphere, SF.Cylinder)
-            and core.c.nu3_mode in C.NU3_MODES
-            and len(core.task.trajectory_waypoints_q) <= MAX_WAYPOINTS)
-
-
-class CtrlAccel:
-    """The compiled steady step for one OffboardCore (see the module doc)."""
-
-    def __init__(self, core):
-        self.K = K
-        c, t = core.c, core.task
-        P = np.zeros(CP_SIZE)
-        P[P_M], P[P_G], P[P_LMAX], P[P_T] = core.m, core.g, core.lam_max, core.T
-        P[P_D:P_D + 3] = core.d
-        P[P_SD1], P[P_SD3], P[P_AL] = core.d1, core.d3, core.alpha
-        P[P_SKIND] = core.surface.code
-        P[P_SURF:P_SURF + 12] = core.surface.geometry()
-        P[P_PER0], P[P_PER1] = (1.0 if v else 0.0 for v in core.periodic)
-        P[P_TK], P[P_TB] = c.tangential_k, c.tangential_b
-        P[P_AKP], P[P_AKV], P[P_HSTAR] = c.approach_kp, c.approach_kv, c.approach_h_star_m
-        P[P_KI], P[P_FB], P[P_IFLIM] = c.force_ki_1_s, c.force_b_n_s_m, core.if_limit
-        P[P_F], P[P_TRAMP] = c.force_desired_n, c.force_ramp_time_s
-        P[P_CON], P[P_COFF] = c.contact_on_n, c.contact_off_n
-        P[P_ONUS], P[P_OFFUS], P[P_STALEUS] = core.on_us, core.off_us, core.stale_us
-        P[P_NU3] = C.NU3_MODES.index(c.nu3_mode)
-        P[P_EPS], P[P_KAPPA], P[P_YAWKP] = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
-        P[P_CDAMP] = c.internal_damping_1_s
-        P[P_PKP], P[P_PKD], P[P_ATT] = c.position_kp_1_s2, c.position_kd_1_s, c.attitude_gain_1_s
-        P[P_MAXRATE], P[P_MAXTILT], P[P_MAXNU] = c.max_rate_rad_s, core.max_tilt, c.max_nu_rad_s
-        P[P_APPTO_US] = int(t.approach_timeout_s * 1e6)
-        P[P_APPTO_S] = t.approach_timeout_s
-        P[P_FDUR_US] = int(t.force_duration_s * 1e6)
-        P[P_RDUR_US] = int(t.retreat_duration_s * 1e6)
-        P[P_LANDTO_US] = int(t.land_timeout_s * 1e6)
-        P[P_PX4LOOP] = 1.0 if core.px4_loop else 0.0
-        P[P_RINV:P_RINV + PM.N_CONSTANTS] = core.rinv_k
-        P[P_THRA] = core.thrust_a
-        P[P_SPREAD:P_SPREAD + 6] = core.spread_g
-        self.P = P
-        self.S = np.zeros(CS_SIZE)
-        self.WP = np.zeros((MAX_WAYPOINTS, 2))
-        self.OUT = np.zeros(OUT_SIZE)
-        self.owned = False             # True: CS holds the state, the attributes are stale
-        self.dirty = False             # a compiled step changed CS since the pack
-        self.bails: dict[int, int] = {}  # reason code -> steps handed to the reference
-        # compile (first use; cached on disk) now
-        ctrl_step(self.S.copy(), P, self.WP, (0.0,) * SAMPLE_SIZE, self.OUT)
-
-    # ---------------------------------------------------------------- state transfer
-    def pack(self, core) -> None:
-        """The core's attributes -> CS."""
-        S = self.S
-        S[:] = 0.0
-        S[C_PHASE] = PHASES.get(core.phase, 0)
-        S[C_LAW] = LAWS[core.law]
-        S[C_T_OK] = 0.0 if core.t_us is None else 1.0
-        S[C_T] = _f(core.t_us)
-        S[C_TPH] = core.t_phase_us
-        S[C_YAW0] = core.yaw0
-        if core.hold_p is not None:
-            S[C_HOLDP_OK] = 1.0
-            S[C_HOLDP:C_HOLDP + 3] = core.hold_p
-        ref = core.ref
-        if ref is not None:
-            S[C_REF_OK] = 1.0
-            S[C_REF_P0:C_REF_P0 + 3] = ref.p0
-            S[C_REF_D:C_REF_D + 3] = ref.d
-            S[C_REF_T0] = ref.t0_us
-            S[C_REF_DUR] = ref.dur_s
-        S[C_SETTLE] = core.settle_until_us
-        if core.landed_since_us is not None:
-            S[C_LS_OK] = 1.0
-            S[C_LS] = core.landed_since_us
-        S[C_REQ_LAND] = _f(core.requested.get("land"))
-        S[C_REQ_DISARM] = _f(core.requested.get("disarm"))
-        S[C_SATW] = 1.0 if core.sat_warned else 0.0
-        if core.omega_d is not None:
-            S[C_OD_OK] = 1.0
-            S[C_OD:C_OD + 3] = core.omega_d
-        S[C_WDP:C_WDP + 3] = core.wdot_prev
-        S[C_IF] = core.I_f
-        S[C_RINV:C_RINV + 6] = core.rinv_state
-        if core.on_since is not None:
-            S[C_ON_OK] = 1.0
-            S[C_ON] = core.on_since
-        if core.off_since is not None:
-            S[C_OFF_OK] = 1.0
-            S[C_OFF] = core.off_since
-        S[C_RAMPT0] = core.ramp_t0_us
-        S[C_STALEW] = 1.0 if core.stale_warned else 0.0
-        S[C_CONTACTED] = 1.0 if core.contacted else 0.0
-        tr = core.traj
-        if tr is not None:
-            S[C_TRAJ_OK] = 1.0
-            S[C_TRAJ_T0] = core.traj_t0_us
-            S[C_TRAJ_KIND] = tr.shape.kind
-            S[C_TQ0:C_TQ0 + 2] = tr.q0
-            S[C_TA:C_TA + 2] = tr.amplitude
-            S[C_TDUR], S[C_TBLEND] = tr.duration_s, tr.blend_s
-            S[C_TLINE], S[C_TOM], S[C_TTAUEND] = tr.line_s, tr.omega, tr.tau_end
-            S[C_TNWP] = len(tr.waypoints)
-            self.WP[:] = 0.0
-            for i, w in enumerate(tr.waypoints):
-                self.WP[i] = w
-        S[C_QHOLD:C_QHOLD + 2] = core.q_hold
-        hr = core.h_ref
-        if hr is not None:
-            S[C_HREF_OK] = 1.0
-            S[C_HREF_P0] = hr.p0[0]
-            S[C_HREF_D] = hr.d[0]
-            S[C_HREF_T0] = hr.t0_us
-            S[C_HREF_DUR] = hr.dur_s
-        S[C_UNLOAD_FROM] = core.unload_from
-        S[C_UNLOAD_T0] = _f(core.unload_t0_us)
-        S[C_H0] = core.h0
-        S[C_HT0] = core.h_t0_us
-        S[C_FD], S[C_FD0], S[C_UHL] = core.f_d, core.f_d0, core.u_h_last
-        S[C_CARRY_FROM_OK] = 0.0 if core.carry_from is None else 1.0
-        S[C_CARRY_U] = core.carry_u
-        S[C_CARRY_T0] = core.carry_t0_us
-        S[C_DONE] = 1.0 if core.done else 0.0
-        S[C_ENDKIND] = 0.0 if core.end_kind is None else 1.0
-        self.owned = True
-
-    def sync(self, core) -> None:
-        """CS -> the core's attributes the steady step changes (before Python steps again)."""
-        if not self.owned:
-            return
-        self.owned = False
-        if not self.dirty:
-            return                      # no compiled step since the pack: nothing changed
-        self.dirty = False
-        v = self.S.tolist()
-        core.t_us = int(v[C_T])
-        if v[C_HOLDP_OK]:
-            core.hold_p = (v[C_HOLDP], v[C_HOLDP + 1], v[C_HOLDP + 2])
-        core.landed_since_us = int(v[C_LS]) if v[C_LS_OK] else None
-        if not v[C_LAW]:
-            core.law = None
-        core.omega_d = (v[C_OD], v[C_OD + 1], v[C_OD + 2]) if v[C_OD_OK] else None
-        core.wdot_prev = (v[C_WDP], v[C_WDP + 1], v[C_WDP + 2])
-        core.I_f = v[C_IF]
-        core.rinv_state = tuple(float(x) for x in v[C_RINV:C_RINV + 6])
-        core.on_since = int(v[C_ON]) if v[C_ON_OK] else None
-        core.off_since = int(v[C_OFF]) if v[C_OFF_OK] else None
-        core.stale_warned = bool(v[C_STALEW])
-        h0 = v[C_H0]
-        core.h0 = h0
-        if h0 == h0:
-            core.h_t0_us = int(v[C_HT0])
-        core.f_d = v[C_FD]
-        core.u_h_last = v[C_UHL]
-        core.carry_u = v[C_CARRY_U]
-
-    # ---------------------------------------------------------------- one step
-    def step(self, core, s):
-        """The Output of a steady step for Sample s, or None (then the reference must run, and
-        the attributes are in sync for it)."""
-        if not self.owned:
-            self.pack(core)
-        wt = s.wrench_time_us
-        f, tq = s.force_frd_n, s.torque_frd_nm
-        p, v, q, w = s.position_ned_m, s.velocity_ned_m_s, s.quaternion_wxyz, \
-            s.body_rates_frd_rad_s
-        smp = (float(s.t_us), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-               float(v[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]),
-               float(w[1]), float(w[2]), 0.0 if wt is None else 1.0,
-               0.0 if wt is None else float(wt), float(f[0]), float(f[1]), float(f[2]),
-               float(tq[0]), float(tq[1]), float(tq[2]), 1.0 if s.armed else 0.0,
-               float(MODES.get(s.mode, 0)), 1.0 if s.landed else 0.0)
-        code = ctrl_step(self.S, self.P, self.WP, smp, self.OUT)
-        if code:
-            self.bails[code] = self.bails.get(code, 0) + 1
-            self.sync(core)
-            return None
-        self.dirty = True
-        return self.output(core, s.t_us)
-
-    def output(self, core, t_us: int):
-        o = self.OUT.tolist()
-        rates = (o[O_R0], o[O_R1], o[O_R2])
-        law = LAW_NAMES[int(o[O_LAW])]
-        out = self.K.Output(rates, o[O_TN])
-        out.rates_intended_frd_rad_s = (o[O_RI], o[O_RI + 1], o[O_RI + 2])
-        nan = self.K._NAN       # the reference's NaN object (dict == compares it by identity)
-        f_h, qd0, qd1 = o[O_FH], o[O_QD], o[O_QD + 1]
-        out.status = {
-            "t_s": t_us * 1e-6,
-            "phase": core.phase,
-            "law": law,
-            "force_desired_n": o[O_FD],
-            "force_normal_n": f_h if f_h == f_h else nan,
-            "q_l_m": [o[O_QL], o[O_QL + 1]],
-            "q_d_m": [qd0 if qd0 == qd0 else nan, qd1 if qd1 == qd1 else nan],
-            "nu": [o[O_NU], o[O_NU + 1], o[O_NU + 2]],
-            "thrust_n": o[O_LAM],
-            "rates_sp_frd_rad_s": [rates[0], rates[1], rates[2]],
-        }
-        core.last_out = out
-        return out

@@ -26,7 +26,7 @@ import numpy as np
 
 from wirelog import px4
 
-from . import jit
+from mission import jit
 from . import kernels as K
 from .autopilot import (
     FORCE_ARM_MAGIC, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL,

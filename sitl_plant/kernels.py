@@ -1,6 +1,6 @@
 """The plant's per-step arithmetic, written once: physics, sensors, rate loop, control period.
 
-Every function here is numba-compilable (`sitl_plant.jit.njit`: compiled with cache=True, or run
+Every function here is numba-compilable (`mission.jit.njit`: compiled with cache=True, or run
 interpreted when AEROTOOL_NUMBA=0; IEEE arithmetic in the same order either way, no fastmath, so
 the two are bit for bit the same). There is no second, plain-Python copy: `physics.Physics`,
 `sensors.Sensors` and the rate-loop part of `autopilot.Autopilot` are named views over the arrays
@@ -39,7 +39,7 @@ import numpy as np
 from mission import airframe as AF
 
 from . import px4 as X4
-from .jit import ENABLED as jit_enabled_flag, layout, njit
+from mission.jit import layout, njit, stamp_dependencies
 
 __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate",
            "rate_torque", "mt_random", "normal3", "CHANNELS"]
@@ -1200,12 +1200,9 @@ def switch_setpoint(R, X, P):
 
 SOURCES = (X4, AF)
 """Other modules compiled into these kernels (sitl_plant.px4 and what it compiles in): the
-kernels' on-disk caches depend on their source too (mission.jitcache)."""
-if jit_enabled_flag:
-    from mission.jitcache import stamp_dependencies
-
-    for _fn in (period, physics_step, rate_torque):
-        stamp_dependencies(_fn, SOURCES)
+kernels' on-disk caches depend on their source too (mission.jit.stamp_dependencies)."""
+for _fn in (period, physics_step, rate_torque):
+    stamp_dependencies(_fn, SOURCES)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ motor_thrust_curve): PX4's THR_MDL_FAC linearises it only when it equals a.
 
 Frames: body FRD; rotor thrust along -z (up). Units: torque and thrust setpoints are PX4's
 normalised values (dimensionless), physical outputs N and N m. Pure: no I/O. Written in the
-numba-compilable style of the plant's kernels (sitl_plant.jit: compiled, or interpreted with
+numba-compilable style of the plant's kernels (mission.jit: compiled, or interpreted with
 AEROTOOL_NUMBA=0), on two flat float64 arrays with the named layouts below, X (state) and Q
 (constants); `setup` (plain Python, numpy allowed) computes Q once. kernels.period calls
 `gyro_sample` every physics step, `rate_step` every IMU_GYRO_RATEMAX tick and `motor_wrench`.
@@ -28,7 +28,7 @@ import numpy as np
 
 from mission import airframe as AF
 
-from .jit import layout, njit as _jit
+from mission.jit import layout, njit as _jit
 
 __all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_step", "motor_wrench",
            "lpf2p_coefficients", "rotor_torque_bound_nm"]

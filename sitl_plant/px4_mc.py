@@ -34,7 +34,7 @@ thrust), the velocity low-pass/notch (MPC_VEL_LP, off in v1.14), EKF reset handl
 
 Frames: world NED, body FRD, quaternions (w, x, y, z) body -> world. Thrust is PX4's normalised
 thrust (1 = all motors full), the thrust vector in NED (up is -z). Written in the plant kernels'
-numba style (sitl_plant.jit): flat float64 arrays with named layouts, MS (state and outputs), MP
+numba style (mission.jit): flat float64 arrays with named layouts, MS (state and outputs), MP
 (parameters, `setup` fills it from the mission), SP (a trajectory_setpoint, NaN = unset).
 """
 
@@ -46,7 +46,7 @@ import numpy as np
 
 from mission.model import G_M_S2
 
-from .jit import layout, njit as _jit
+from mission.jit import layout, njit as _jit
 
 __all__ = ["MS_SIZE", "MP_SIZE", "SP_SIZE", "setup", "reset", "set_setpoint", "constrain_xy",
            "limit_tilt", "bodyz_to_attitude", "quat_from_matrix", "position_control",

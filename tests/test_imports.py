@@ -4,7 +4,7 @@ inside functions included, so a dependency is caught whether or not a test path 
 - `sitl_plant` never reaches `offboard` and `offboard` never reaches `sitl_plant`, directly or
   through any module they import (README: they meet only on the wire and in the mission file).
 - `mission` and `wirelog` (the shared leaves) reach none of `sitl_plant`, `offboard`, `aerotool`.
-- No import cycle between the modules of one package.
+- No import cycle at all: none between the modules of one package, none across packages.
 - aerotool.review: `metrics` and `text` import no matplotlib, `metrics` prints nothing, and no
   module of the review reaches `aerotool.cli`.
 """
@@ -19,14 +19,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mission", "wirelog", "sitl_plant", "offboard", "aerotool")
-
-# Cycles that live in files other helpers own (issue 13): listed here so the check stays on for
-# everything else; remove an entry once its cycle is gone (the test says so).
-KNOWN_CYCLES: set[frozenset[str]] = {
-    # issue 13: core imports kernels (CtrlAccel) and kernels imports core (supported(),
-    # CtrlAccel.__init__), inside functions; offboard/ belongs to another helper.
-    frozenset({"offboard.core", "offboard.kernels"}),
-}
 
 
 def _module_files() -> dict[str, Path]:
@@ -177,10 +169,14 @@ def _sccs(edges: dict[str, list[str]]) -> list[frozenset[str]]:
 @pytest.mark.parametrize("pkg", PACKAGES)
 def test_no_import_cycle_inside_a_package(pkg):
     found = _cycles(pkg)
-    new = [sorted(c) for c in found if c not in KNOWN_CYCLES]
-    assert not new, f"import cycles in {pkg}: {new}"
-    gone = [sorted(c) for c in KNOWN_CYCLES if _top(next(iter(c))) == pkg and c not in found]
-    assert not gone, f"cycles fixed, remove them from KNOWN_CYCLES: {gone}"
+    assert not found, f"import cycles in {pkg}: {[sorted(c) for c in found]}"
+
+
+def test_the_whole_module_graph_is_a_dag():
+    """No cycle across packages either (e.g. mission -> wirelog -> mission), lazy imports
+    included: every project module, every edge."""
+    found = _sccs({m: sorted(imports_of(m)) for m in MODULES})
+    assert not found, f"import cycles: {[sorted(c) for c in found]}"
 
 
 def test_the_cycle_check_finds_cycles():

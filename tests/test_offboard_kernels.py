@@ -1,5 +1,5 @@
 """The controller's one implementation, compiled (numba) against interpreted: the same numbers,
-function by function (offboard.control, offboard.core, mission.surfaces, mission.trajectories)
+function by function (offboard.control, offboard.rules, mission.surfaces, mission.trajectories)
 and step by step (offboard.kernels.ctrl_step under OffboardCore(accel=True) against the
 supervisor's own steps, and ctrl_step compiled against ctrl_step interpreted).
 """
@@ -19,8 +19,8 @@ from mission import surfaces as SF
 from mission import trajectories as TJ
 from mission.trajectories import make_trajectory
 from offboard import control as C
-from offboard import core as OC
 from offboard import kernels as K
+from offboard import rules as RU
 from offboard.core import OffboardCore
 
 from ideal_plant import IdealPlant, fly
@@ -90,7 +90,7 @@ def test_control_laws_compile_to_the_same_numbers():
         cases["yaw"].append((R, w, nu, n1d, n2d, yaw, d1, d3, al, 10.0, 2.0, 3.0))
         cases["stab"].append((nu, n1d, n2d, d1, d3, 2.0, 10.0))
         cases["ff"].append((_vec(), _vec(), R, _vec(), _vec(), _vec(), yaw, 1.5, 9.81, 3.0, 3.0,
-                            8.0, OC.FREE_MAX_TILT_RAD, 5.0, 5.0))
+                            8.0, RU.FREE_MAX_TILT_RAD, 5.0, 5.0))
         cases["tip"].append((_vec(), _vec(), R, w, (0.35, 0.0, -0.3)))
         cases["body"].append((R, w, nu, u, k % 3, yaw, d1, d3, al, 1.5, 9.81, 0.5 * (k % 2),
                               10.0, 2.0, 2.0, 3.0))
@@ -118,15 +118,15 @@ def test_control_laws_compile_to_the_same_numbers():
 
 
 def test_core_rules_compile_to_the_same_numbers():
-    _check(OC.approach_reference, [(_rand(-0.1, 1.0), _rand(-0.05, 0.05), _rand(0.0, 20.0), 6.0,
+    _check(RU.approach_reference, [(_rand(-0.1, 1.0), _rand(-0.05, 0.05), _rand(0.0, 20.0), 6.0,
                                     0.5, 4.8) for _ in range(500)])
-    _check(OC.minjerk_progress, [(float(RNG.randrange(0, 5_000_000)), 1e6, 2.5)
+    _check(RU.minjerk_progress, [(float(RNG.randrange(0, 5_000_000)), 1e6, 2.5)
                                  for _ in range(500)])
-    _check(OC.force_ramp, [(float(RNG.randrange(0, 3_000_000)), 5e5, RNG.choice((0.0, 1.0)),
+    _check(RU.force_ramp, [(float(RNG.randrange(0, 3_000_000)), 5e5, RNG.choice((0.0, 1.0)),
                             _rand(0.0, 6.0), 6.0) for _ in range(500)])
-    _check(OC.force_integral, [(_rand(-1, 1), RNG.choice((_rand(0, 9), math.nan)), 6.0,
+    _check(RU.force_integral, [(_rand(-1, 1), RNG.choice((_rand(0, 9), math.nan)), 6.0,
                                 RNG.choice((0.0, 4000.0)), 0.5) for _ in range(500)])
-    _check(OC.carry_blend, [(RNG.choice((0.0, _rand())), float(RNG.randrange(0, 2_000_000)), 0.0,
+    _check(RU.carry_blend, [(RNG.choice((0.0, _rand())), float(RNG.randrange(0, 2_000_000)), 0.0,
                              RNG.choice((0.0, 1.0))) for _ in range(500)])
 
 
@@ -258,8 +258,8 @@ def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
 
 
 def test_free_flight_reference_and_debounce_compile_to_the_same_numbers():
-    _check(OC.minjerk_at, [(_vec(), _vec(), 1e6, 2.5, float(RNG.randrange(0, 5_000_000)))
+    _check(RU.minjerk_at, [(_vec(), _vec(), 1e6, 2.5, float(RNG.randrange(0, 5_000_000)))
                            for _ in range(500)])
-    _check(OC.debounce, [(RNG.random() < 0.5, float(RNG.randrange(0, 100_000)),
+    _check(RU.debounce, [(RNG.random() < 0.5, float(RNG.randrange(0, 100_000)),
                           RNG.random() < 0.7, float(RNG.randrange(100_000, 200_000)), 40_000.0)
                          for _ in range(500)])

@@ -1,7 +1,7 @@
 """sitl_plant.kernels compiled (numba) against the same functions interpreted (AEROTOOL_NUMBA=0):
 the same numbers, step for step.
 
-The plant's arithmetic exists once (sitl_plant.kernels); `sitl_plant.jit.njit` compiles it or,
+The plant's arithmetic exists once (sitl_plant.kernels); `mission.jit.njit` compiles it or,
 with AEROTOOL_NUMBA=0 at import, leaves it plain Python. A subprocess with the switch off drives
 the same scripted scenarios as this process (compiled), and every /truth record, telemetry
 snapshot and event must be identical (IEEE arithmetic in the same order, no fastmath: bit for
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from mission.model import G_M_S2, default_mission_path, load_mission
-from sitl_plant import jit
+from mission import jit
 from sitl_plant import kernels as K
 from sitl_plant.core import PlantCore
 from sitl_plant.sensors import _stream

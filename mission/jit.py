@@ -1,0 +1,92 @@
+"""The one compile switch of the package: numba, or the same code interpreted.
+
+`njit` compiles a kernel with numba (`cache=True` unless told otherwise: compiled once, then
+loaded from __pycache__) unless the environment variable AEROTOOL_NUMBA is "0" (or false/no/off)
+when this module is first imported: then it returns the plain function, which runs interpreted
+on the same arrays with the same IEEE arithmetic, and nothing imports numba. `ENABLED` says which.
+Both sides (sitl_plant, offboard) and the fused loop (aerotool.fastloop) use this module; it
+lives in the shared leaf so neither side imports the other (tests/test_imports.py).
+
+- `jitable(*fns)`: plain functions made callable from compiled code (they stay plain for Python
+  callers and compile into each compiled caller).
+- `layout(namespace, prefix, fields)`: named array offsets as module ints, so no slot is numbered
+  by hand (numba freezes module ints into the compiled code).
+- `stamp_dependencies(dispatcher, modules)`: numba keys a function's on-disk cache on its own
+  source file only; the functions and constants it compiles in from other modules would leave a
+  stale cache when edited, so the stamp also hashes those modules' sources. It relies on a numba
+  detail (the cache file's source stamp); without it the function is simply not cached (compiled
+  once per process), never wrong (tests/test_jit.py edits a dependency and sees the recompile).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+__all__ = ["ENABLED", "njit", "jitable", "layout", "stamp_dependencies"]
+
+ENABLED = os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off")
+"""Whether `njit` compiles (read once, at import)."""
+
+
+def njit(fn=None, **options):
+    """numba.njit(cache=True, **options) when ENABLED, else the function itself; as `@njit` or
+    `@njit(option=...)`."""
+    options.setdefault("cache", True)
+
+    def wrap(f):
+        if not ENABLED:
+            return f
+        import numba
+
+        return numba.njit(**options)(f)
+
+    return wrap(fn) if fn is not None else wrap
+
+
+def jitable(*fns) -> None:
+    """Make the plain functions fns callable from compiled code (numba register_jitable)."""
+    if not ENABLED:
+        return
+    from numba.extending import register_jitable
+
+    for fn in fns:
+        register_jitable(fn)
+
+
+def layout(namespace: dict, prefix: str, fields) -> int:
+    """Define namespace[prefix + name] = offset for each field, "NAME" (size 1) or (name, size),
+    laid end to end; return the total size. Also records namespace[prefix + "FIELDS"] =
+    {name: (offset, size)}."""
+    off = 0
+    table = {}
+    for f in fields:
+        name, size = (f, 1) if isinstance(f, str) else f
+        key = prefix + name
+        if key in namespace:
+            raise ValueError(f"layout {prefix}: {key} defined twice")
+        if int(size) < 1:
+            raise ValueError(f"layout {prefix}: {name} has size {size}")
+        namespace[key] = off
+        table[name] = (off, int(size))
+        off += int(size)
+    namespace[prefix + "FIELDS"] = table
+    return off
+
+
+def stamp_dependencies(dispatcher, modules) -> None:
+    """Make `dispatcher`'s cache key depend on the source of `modules` as well (no-op when not
+    ENABLED)."""
+    if not ENABLED:
+        return
+    try:
+        cf = dispatcher._cache._cache_file
+        h = hashlib.sha256(repr(cf._source_stamp).encode())
+        for mod in modules:
+            h.update(Path(mod.__file__).read_bytes())
+        cf._source_stamp = h.hexdigest()
+    except (AttributeError, OSError):
+        from numba.core.caching import NullCache
+
+        dispatcher._cache = NullCache()

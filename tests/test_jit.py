@@ -1,0 +1,80 @@
+"""mission.jit, the one compile switch: the on-disk numba cache of a kernel is invalidated when its
+own source, or the source of a module it compiles in (`stamp_dependencies`), changes.
+
+Each step runs in a fresh interpreter (as a new `aerotool fly` would), on two small modules
+written to a temporary directory: `dep` (a constant and a function) and `kern` (a kernel that
+compiles both in).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+DEP = "SCALE = {scale}\n\n\ndef scaled(x):\n    return x * SCALE\n"
+KERN = """import dep
+from mission.jit import jitable, njit, stamp_dependencies
+
+OFFSET = {offset}
+jitable(dep.scaled)
+
+
+@njit
+def kernel(x):
+    return dep.scaled(x) + OFFSET
+
+
+@njit
+def unstamped(x):
+    return dep.scaled(x) + OFFSET
+
+
+if {stamp}:
+    stamp_dependencies(kernel, (dep,))
+"""
+
+
+def _write(d: Path, scale: float | None = None, offset: float | None = None) -> None:
+    if scale is not None:
+        (d / "dep.py").write_text(DEP.format(scale=scale))
+    if offset is not None:
+        (d / "kern.py").write_text(KERN.format(offset=offset, stamp=True))
+
+
+def _run(d: Path) -> tuple[float, float]:
+    env = {**os.environ, "AEROTOOL_NUMBA": "1",
+           "PYTHONPATH": os.pathsep.join([str(d), str(ROOT)])}
+    r = subprocess.run([sys.executable, "-c",
+                        "import kern; print(kern.kernel(3.0), kern.unstamped(3.0))"],
+                       env=env, capture_output=True, text=True, timeout=300, check=True)
+    a, b = r.stdout.split()
+    return float(a), float(b)
+
+
+def test_the_cache_follows_the_kernels_dependencies(tmp_path):
+    _write(tmp_path, 2.0, 1.0)
+    assert _run(tmp_path) == (7.0, 7.0)
+    cached = sorted(p.name for p in (tmp_path / "__pycache__").glob("kern.*.nbi"))
+    assert any("kernel" in n for n in cached), cached           # cached on disk
+    # a dependency's constant changes (kern.py untouched): the stamped kernel recompiles, the
+    # unstamped one loads its stale cache (what stamp_dependencies is for)
+    _write(tmp_path, scale=5.0)
+    assert _run(tmp_path) == (16.0, 7.0)
+    # the kernel's own constant changes: numba's own stamp (its file) recompiles both
+    _write(tmp_path, offset=10.0)
+    assert _run(tmp_path) == (25.0, 25.0)
+
+
+def test_the_switch_off_runs_the_plain_functions(tmp_path):
+    _write(tmp_path, 2.0, 1.0)
+    env = {**os.environ, "AEROTOOL_NUMBA": "0",
+           "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    r = subprocess.run([sys.executable, "-c",
+                        "import sys, kern; print(kern.kernel(3.0), type(kern.kernel).__name__, "
+                        "'numba' in sys.modules)"],
+                       env=env, capture_output=True, text=True, timeout=300, check=True)
+    assert r.stdout.split() == ["7.0", "function", "False"]
