@@ -6,6 +6,10 @@ No sockets, files or clock: every timer, ramp and integrator runs on the sample 
 sends `Output.rates_sp_frd_rad_s` / `thrust_norm` as SET_ATTITUDE_TARGET, turns `requests` into
 COMMAND_LONGs and logs `events` and `status` (LOG.md /offboard/status).
 
+What the controller computes per sample exists once, in `offboard.kernels.ctrl_step` (compiled or
+interpreted); this module is the supervisor around it (phase sequencing, requests, events and
+their text, at the kernel's reason codes) and the state's named view (`CtrlAccel`).
+
 Phases (status "phase"): preflight -> [takeoff] -> [goto] -> [approach] -> [force] -> [retreat]
 -> hold -> [land] -> done; a failure anywhere -> abort. The [..] ones are those of `[task] phases`;
 "hold" (HOLD_AFTER_HYBRID_S of free flight, to damp the internal dynamics) follows the last hybrid
@@ -77,7 +81,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mission import surfaces as SF
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
 from mission.trajectories import make_trajectory
@@ -85,12 +88,9 @@ from mission.trajectories import make_trajectory
 from . import control as C
 from . import kernels as KN
 from . import px4_model as PM
-from .rules import (APPROACH_TIME_FRACTION, DISARM_AFTER_LANDED_S, FREE_MAX_SPEED_M_S,
-                    FREE_MAX_TILT_RAD, HOLD_AFTER_HYBRID_S, NU3_LIMIT_RAD_S, OMEGA_D_MAX_GAP_S,
+from .rules import (END_CONFIRM_TIMEOUT_S, FREE_MAX_SPEED_M_S, HOLD_AFTER_HYBRID_S,
                     POSE_TOLERANCE_M, PREFLIGHT_TIMEOUT_S, REQUEST_RETRY_S,
-                    STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S, approach_reference,
-                    carry_blend, debounce, force_integral, force_ramp, minjerk_at, unload_f_d,
-                    unload_progress)
+                    TAKEOFF_SETTLE_TIMEOUT_S, request_due)
 
 __all__ = ["Sample", "Output", "OffboardCore", "HOLD_AFTER_HYBRID_S", "REQUEST_RETRY_S",
            "PREFLIGHT_TIMEOUT_S", "STATUS_FIELDS"]
@@ -142,8 +142,12 @@ class _MinJerk3:
         self.t0_us = t0_us
         self.dur_s = dur_s
 
-    def at(self, t_us: int):
-        return minjerk_at(self.p0, self.d, self.t0_us, self.dur_s, t_us)
+    @classmethod
+    def along(cls, p0, d, t0_us: int, dur_s: float):
+        """The line from p0 along d (as the kernel makes the retreat's h reference)."""
+        ref = cls.__new__(cls)
+        ref.p0, ref.d, ref.t0_us, ref.dur_s = tuple(p0), tuple(d), t0_us, dur_s
+        return ref
 
 
 def _move_duration(p0, p1) -> float:
@@ -155,13 +159,14 @@ def _move_duration(p0, p1) -> float:
 class OffboardCore:
     """The hybrid force/motion controller and its task phases. Pure; see the module doc.
 
-    `accel` True: the steady steps (between the discrete events of a phase) run in the compiled
-    step `offboard.kernels.ctrl_step` (numba), the others here; both are made of the same
-    functions (offboard.control, the pure functions of this module, mission.surfaces,
-    mission.trajectories), compiled there and interpreted here, so the outputs are the same
-    numbers (tests/test_offboard_kernels.py). While the kernel runs, the attributes the steady
-    step changes (t_us, omega_d, I_f, f_d, ...) are held in its arrays: call `sync()` before
-    reading or changing them from outside. Default False (the reference alone)."""
+    Every step runs `offboard.kernels.ctrl_step`, the one implementation of what the controller
+    computes per step; it stops with a reason code where the step needs the supervisor (a phase
+    change, a law switch, a request, an event), which acts (`_handle`: plain Python, phases,
+    events, strings) and runs the step again. `accel` True: the kernel compiled by numba (unless
+    AEROTOOL_NUMBA=0); False: the same function interpreted (tests/test_offboard_kernels.py
+    compares the two). With accel the attributes the kernel changes (t_us, omega_d, I_f, f_d,
+    ...) are held in its arrays between steps: call `sync()` before reading or changing them from
+    outside; interpreted, they are current after every step (slower: a pack and a sync each)."""
 
     def __init__(self, mission, accel: bool = False):
         self.mission = mission
@@ -225,21 +230,18 @@ class OffboardCore:
         self.collision = None            # the first collision the plant reported (note_collision)
         self.saturations: list[tuple[int, str]] = []   # (t_us, text) the plant reported
         self._reset_hybrid()
-        self._accel = None
-        if accel and _supported(self):
-            self._accel = CtrlAccel(self)
+        self._accel = CtrlAccel(self, compiled=bool(accel))
 
     @property
     def accelerated(self) -> bool:
-        return self._accel is not None
+        return self._accel.compiled
 
     def set_period(self, T_s: float) -> None:
         """The control period T, s (the rate contract's T): the offboard sets the measured
         ODOMETRY interval here (offboard.period); default 1 / [plant] control_rate_hz."""
         self.T = float(T_s)
         self.T_us = int(round(1e6 * self.T))
-        if self._accel is not None:          # the compiled step's copy (CtrlAccel's CP)
-            self._accel.P[KN.P_T] = self.T
+        self._accel.P[KN.P_T] = self.T       # the kernel's copy (CtrlAccel's CP)
 
     def set_px4_parameters(self, mission) -> None:
         """The autopilot's PX4 rate-loop parameters (`mission` with the [px4] values read from
@@ -248,14 +250,12 @@ class OffboardCore:
         self.rinv_k = PM.inversion_constants(mission)
         self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
                                                  self.m * self.g / self.lam_max)
-        if self._accel is not None:
-            self._accel.P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = self.rinv_k
-            self._accel.P[KN.P_THRA] = self.thrust_a
+        self._accel.P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = self.rinv_k
+        self._accel.P[KN.P_THRA] = self.thrust_a
 
     def sync(self) -> None:
         """Bring the attributes up to date after compiled steps (see the class doc)."""
-        if self._accel is not None:
-            self._accel.sync(self)
+        self._accel.sync(self)
 
     # ---------------------------------------------------------------- hybrid state
     def _reset_hybrid(self):
@@ -285,8 +285,7 @@ class OffboardCore:
 
     # ---------------------------------------------------------------- helpers
     def _request(self, out, name, t_us):
-        last = self.requested.get(name)
-        if last is None or t_us - last >= int(REQUEST_RETRY_S * 1e6):
+        if request_due(_f(self.requested.get(name)), t_us):
             self.requested[name] = t_us
             out.requests.append(name)
 
@@ -339,156 +338,171 @@ class OffboardCore:
 
     # ---------------------------------------------------------------- the step
     def step(self, s: Sample) -> Output:
-        """One control step for one telemetry sample."""
+        """One control step for one telemetry sample: the kernel's step (offboard.kernels),
+        with the supervisor's action (`_handle`) at each reason code it stops at."""
         acc = self._accel
-        if acc is not None:
-            if self.collision is None or self.done:
-                out = acc.step(self, s)
-                if out is not None:
-                    return out          # a steady step, compiled; else the reference below
-            else:
-                self.sync()             # the abort below runs in the reference
-        if self.t_us is not None and s.t_us <= self.t_us:
-            lo = self.last_out
-            return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),
-                          lo.done, lo.outcome, lo.rates_intended_frd_rad_s)
-        dt_us = 0 if self.t_us is None else s.t_us - self.t_us
-        self.t_us = s.t_us
+        acc.collision(self.collision is not None)
+        smp = acc.sample(s)
         out = Output((0.0, 0.0, 0.0), 0.0)
-        if self.t_stream0_us is None:
-            self.t_stream0_us = s.t_us
-            c = self.c
+        for _ in range(64):
+            code = acc.run(self, smp)
+            if code == 0:
+                break
+            if code == KN.Y_DUPLICATE:
+                lo = self.last_out
+                return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),
+                              lo.done, lo.outcome, lo.rates_intended_frd_rad_s)
+            self._handle(code, out, s, acc)
+            acc.pack(self)
+        else:
+            raise RuntimeError(f"offboard core: the step did not settle (reason {code})")
+        acc.output(self, s.t_us, out)
+        out.done = self.done
+        out.outcome = self.outcome
+        if not acc.compiled:
+            acc.sync(self)                   # interpreted: the attributes stay current
+        return out
+
+    # ---------------------------------------------------------------- the supervisor
+    def _handle(self, code, out, s, acc):
+        """The discrete part of a step the kernel stopped at with reason `code` (its numbers in
+        acc.OUT): phases, requests, events and their text. The attributes are in sync."""
+        t = s.t_us
+        x = acc.OUT[KN.O_X:KN.O_X + 2].tolist()
+        c = self.c
+        if code == KN.Y_STREAM:
+            self.t_stream0_us = t
             if c.nu3_mode == "stabilize" and c.nu3_eps <= 1.0:
                 self._event(out, "warning", "nu3_eps",
                             f"nu3_eps = {c.nu3_eps:g} <= 1: the nu3-action (26) cannot rotate "
                             f"(nu1, nu2) into the safe half-plane (THEORY 8)")
-        R = C.quat_to_rot(s.quaternion_wxyz)
-        w = s.body_rates_frd_rad_s
-        nu = C.omega_to_nu(self.d1, self.d3, self.alpha, w)
-        self._nu = nu
-        self._st = (None, 0.0, _NAN, None, None)   # law, f_d, f_h, q_l, q_d (hybrid sets it)
-        self._intended = None                      # the inversion's aim (hybrid, PX4's loop)
-        self._torque_n = (0.0, 0.0, 0.0)           # ... and the normalised torque it asks for
-
-        if not self.done and self.collision is not None:
+        elif code == KN.Y_COLLISION:
             self._abort(out, s, self.collision)
-        if not self.done:
-            self._supervise(out, s, R, w, nu)
-        elif self.phase == "abort" and s.mode == "OFFBOARD" and s.armed:
-            self._request(out, "hold", s.t_us)   # the abort's "hold" not reflected yet: re-send
-        if self.done:
-            rates, lam = self._free_hold(s, R)
-        elif self.phase == "preflight":
-            rates, lam = self._preflight(out, s, R)
-        elif self.phase in _HYBRID:
-            rates, lam = self._hybrid(out, s, R, w, nu, dt_us)
-        else:
-            rates, lam = self._free(out, s, R)
-            if self.done:                 # finished inside (end of plan)
-                rates, lam = self._free_hold(s, R)
-        if self.law is None:
-            self.omega_d = None
-
-        if lam > self.lam_max:
-            if not self.sat_warned and self.phase != "preflight":
-                self.sat_warned = True
-                self._event(out, "warning", "thrust_saturated",
-                            f"t = {s.t_us * 1e-6:.3f} s: lambda = {lam:.2f} N > max_thrust_n = "
-                            f"{self.lam_max:g} N (clamped)")
-            lam = self.lam_max
-        elif lam < 0.0:
-            lam = 0.0
-        out.rates_sp_frd_rad_s = rates
-        out.rates_intended_frd_rad_s = rates if self._intended is None else self._intended
-        out.thrust_norm = PM.thrust_norm_spread(lam, self.lam_max, self.thrust_a, self.spread_g,
-                                                *self._torque_n) if self.px4_loop \
-            else lam / self.lam_max
-        out.done = self.done
-        out.outcome = self.outcome
-        law, f_d, f_h, q_l, q_d = self._st
-        if q_l is None:
-            y, _ = C.tip_state(s.position_ned_m, s.velocity_ned_m_s, R, w, self.d)
-            q_l = self.surface.q_l(y)
-        out.status = {
-            "t_s": s.t_us * 1e-6,
-            "phase": self.phase,
-            "law": law,
-            "force_desired_n": f_d if law == "force" else 0.0,
-            "force_normal_n": f_h,
-            "q_l_m": [q_l[0], q_l[1]],
-            "q_d_m": [q_d[0], q_d[1]] if q_d is not None else [_NAN, _NAN],
-            "nu": [nu[0], nu[1], nu[2]],
-            "thrust_n": lam,
-            "rates_sp_frd_rad_s": [rates[0], rates[1], rates[2]],
-        }
-        self.last_out = out
-        return out
-
-    # ---------------------------------------------------------------- supervision
-    def _supervise(self, out, s, R, w, nu):
-        """Mode loss and the internal-dynamics monitor (before the phase logic)."""
-        ph = self.phase
-        if ph in ("preflight", "land") or self.end_kind is not None:
-            return
-        if s.mode != "OFFBOARD":
+        elif code == KN.Y_MODE_LOST:
             self._abort(out, s, f"mode lost: the autopilot left OFFBOARD for {s.mode or 'unknown'}")
-            return
-        if not s.armed:
+        elif code == KN.Y_DISARMED:
             self._abort(out, s, "disarmed during the mission")
-            return
-        c = self.c
-        wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        if wn > c.max_rate_rad_s:
-            self._abort(out, s, f"internal dynamics: |omega| = {wn:.2f} rad/s > max_rate_rad_s "
-                                f"= {c.max_rate_rad_s:g} in {ph}"
-                                + self._saturation_cause(s.t_us))
-            return
-        tilt = C.tilt_rad(R)
-        if tilt > self.max_tilt:
-            self._abort(out, s, f"internal dynamics: tilt = {math.degrees(tilt):.1f} deg > "
-                                f"max_tilt_deg = {c.max_tilt_deg:g} in {ph}"
-                                + self._saturation_cause(s.t_us))
-            return
-        n12 = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1])
-        if n12 > c.max_nu_rad_s:
-            self._abort(out, s, f"internal dynamics: |(nu1, nu2)| = {n12:.2f} rad/s > "
-                                f"max_nu_rad_s = {c.max_nu_rad_s:g} in {ph}"
-                                + self._saturation_cause(s.t_us))
-
-    # ---------------------------------------------------------------- pre-flight
-    def _preflight(self, out, s, R):
-        t = s.t_us
-        if s.armed and s.mode == "OFFBOARD":
-            self.yaw0 = C.euler_zyx(R)[0]
+        elif code in (KN.Y_RATE, KN.Y_TILT, KN.Y_NU):
+            what = {KN.Y_RATE: f"|omega| = {x[0]:.2f} rad/s > max_rate_rad_s = "
+                               f"{c.max_rate_rad_s:g}",
+                    KN.Y_TILT: f"tilt = {math.degrees(x[0]):.1f} deg > max_tilt_deg = "
+                               f"{c.max_tilt_deg:g}",
+                    KN.Y_NU: f"|(nu1, nu2)| = {x[0]:.2f} rad/s > max_nu_rad_s = "
+                             f"{c.max_nu_rad_s:g}"}[code]
+            self._abort(out, s, f"internal dynamics: {what} in {self.phase}"
+                                + self._saturation_cause(t))
+        elif code == KN.Y_RESEND_HOLD:
+            self._request(out, "hold", t)    # the abort's "hold" not reflected yet: re-send
+        elif code == KN.Y_START:
+            self.yaw0 = x[0]
             self.hold_p = tuple(s.position_ned_m)
             self._event(out, "info", "start", f"mission started at t = {t * 1e-6:.3f} s "
                                               f"(armed, OFFBOARD)")
-            self._next_phase(out, s, R)
-            if self.done:
-                return self._free_hold(s, R)
-            if self.phase in _HYBRID:
-                return self._hybrid(out, s, R, s.body_rates_frd_rad_s, self._nu, 0)
-            return self._free(out, s, R)
-        elapsed = t - self.t_stream0_us
-        if elapsed >= int(STREAM_BEFORE_REQUEST_S * 1e6):
-            if s.mode != "OFFBOARD":
-                self._request(out, "offboard", t)
-            if not s.armed:
-                self._request(out, "arm", t)
-        if elapsed > int(PREFLIGHT_TIMEOUT_S * 1e6):
+            acc.sup_t = t                    # no monitor in the step that starts the mission
+            self._next_phase(out, s)
+            self._entered(acc, t)
+        elif code == KN.Y_REQ_OFFBOARD:
+            self._request(out, "offboard", t)
+        elif code == KN.Y_REQ_ARM:
+            self._request(out, "arm", t)
+        elif code == KN.Y_PREFLIGHT_TIMEOUT:
             self._abort(out, s, f"not armed and in OFFBOARD within {PREFLIGHT_TIMEOUT_S:g} s "
                                 f"(armed = {s.armed}, mode = {s.mode})")
-            return self._free_hold(s, R)
-        if s.landed:
-            self.hold_p = None
-            return (0.0, 0.0, 0.0), 0.0
-        if self.hold_p is None:                  # airborne (start = hover): hold where we are
-            self.hold_p = tuple(s.position_ned_m)
-            self.yaw0 = C.euler_zyx(R)[0]
-        return self._free_hold(s, R)
+        elif code in (KN.Y_END_DONE, KN.Y_LANDED):
+            self._finish(out, s)
+        elif code == KN.Y_END_REQUEST:
+            self._request(out, self.end_kind, t)
+        elif code == KN.Y_END_TIMEOUT:
+            self._abort(out, s, f"{self.end_kind} not confirmed within "
+                                f"{END_CONFIRM_TIMEOUT_S:g} s")
+        elif code == KN.Y_REQ_LAND:
+            self._request(out, "land", t)
+        elif code == KN.Y_REQ_DISARM:
+            self._request(out, "disarm", t)
+        elif code == KN.Y_LAND_TIMEOUT:
+            up = -s.position_ned_m[2] - self.mission.vehicle.landing_gear_height_m
+            self._abort(out, s, f"landing did not finish within land_timeout_s = "
+                                f"{self.task.land_timeout_s:g} s (gear {up:.3f} m above the "
+                                f"ground, {'landed' if s.landed else 'not landed'}, "
+                                f"{'armed' if s.armed else 'disarmed'})")
+        elif code in (KN.Y_TAKEOFF_DONE, KN.Y_TAKEOFF_TIMEOUT, KN.Y_GOTO_END, KN.Y_HOLD_END):
+            o = acc.OUT
+            self.hold_p = tuple(o[KN.O_XP:KN.O_XP + 3].tolist())    # the reference point now
+            err = x[0]
+            if code == KN.Y_TAKEOFF_DONE:
+                self._next_phase(out, s, "take-off altitude reached")
+            elif code == KN.Y_TAKEOFF_TIMEOUT:
+                self._event(out, "warning", "takeoff",
+                            f"take-off not settled after {TAKEOFF_SETTLE_TIMEOUT_S:g} s "
+                            f"(position error {err:.2f} m, speed {x[1]:.2f} m/s): going on")
+                self._next_phase(out, s, f"take-off timed out {err:.3f} m short")
+            elif code == KN.Y_GOTO_END:
+                self._timer_ended(out, s, "goto", err, f"start pose reached, tip {err:.3f} m off",
+                                  f"t = {t * 1e-6:.3f} s: the tool tip is {err:.3f} m from "
+                                  f"start_tip_ned_m after goto_duration_s: going on")
+            else:
+                self._next_phase(out, s)
+            if not self._entered(acc, t):    # still free flight: this step's output stays
+                acc.stash_t = t
+                acc.stash = (o[KN.O_R0], o[KN.O_R1], o[KN.O_R2], o[KN.O_LAM])
+        elif code == KN.Y_STALE:
+            self.stale_warned = True
+            wt = s.wrench_time_us
+            age = "no force sample yet" if wt is None else \
+                f"newest force sample {(t - wt) * 1e-6:.3f} s old"
+            self._event(out, "warning", "force_stale",
+                        f"t = {t * 1e-6:.3f} s: no contact information ({age} > "
+                        f"force_stale_s = {c.force_stale_s:g} s)"
+                        + (": back to (14)" if self.law == "force" else ""))
+        elif code == KN.Y_STALE_FALLBACK:
+            self._switch_to_approach(out, s, x[0], "force stream stale")
+        elif code == KN.Y_CONTACT:
+            q_l = tuple(acc.OUT[KN.O_XP:KN.O_XP + 2].tolist())
+            self._switch_to_force(out, s, x[0], q_l)
+        elif code == KN.Y_CONTACT_LOST:
+            self._switch_to_approach(out, s, x[0], "contact lost")
+        elif code in (KN.Y_APPROACH_TIMEOUT, KN.Y_FORCE_NO_CONTACT):
+            self._abort(out, s, f"no contact within approach_timeout_s = "
+                                f"{self.task.approach_timeout_s:g} s (h = {x[1]:.3f} m)")
+        elif code == KN.Y_FORCE_END:
+            self._next_phase(out, s, "force phase complete")
+        elif code == KN.Y_UNLOADED:
+            self.law = "approach"
+            self.f_d = 0.0
+            self._event(out, "info", "unloaded",
+                        f"(15) -> (14) at t = {t * 1e-6:.3f} s: f_d ramped down to 0, retreating")
+        elif code == KN.Y_RETREAT_END:
+            h = x[1]
+            self._timer_ended(out, s, "retreat", self.task.retreat_distance_m - h,
+                              f"retreat complete, h = {h:.3f} m",
+                              f"t = {t * 1e-6:.3f} s: h = {h:.3f} m after retreat_duration_s "
+                              f"(retreat_distance_m = {self.task.retreat_distance_m:g} m)")
+        elif code == KN.Y_SATURATED:
+            self.sat_warned = True
+            self._event(out, "warning", "thrust_saturated",
+                        f"t = {t * 1e-6:.3f} s: lambda = {x[0]:.2f} N > max_thrust_n = "
+                        f"{self.lam_max:g} N (clamped)")
+        else:
+            raise RuntimeError(f"offboard core: unknown reason code {code}")
+
+    def _timer_ended(self, out, s, name, short_m, reached, warning):
+        """A phase that ends on its timer: on to the next one, with a warning if it is more than
+        POSE_TOLERANCE_M short of its target."""
+        if abs(short_m) <= POSE_TOLERANCE_M:
+            self._next_phase(out, s, reached)
+        else:
+            self._event(out, "warning", name, warning)
+            self._next_phase(out, s, f"{name} timed out {short_m:.3f} m short")
+
+    def _entered(self, acc, t_us) -> bool:
+        """After a phase change: whether the hybrid law starts at this sample (dt = 0)."""
+        if self.phase in _HYBRID and not self.done:
+            acc.entry_t = t_us
+            return True
+        return False
 
     # ---------------------------------------------------------------- phase sequencing
-    def _next_phase(self, out, s, R, why=""):
+    def _next_phase(self, out, s, why=""):
         self.plan_i += 1
         if self.plan_i >= len(self.plan):
             self._end_plan(out, s, why)
@@ -507,6 +521,7 @@ class OffboardCore:
             self.ref = _MinJerk3(p, p1, s.t_us, dur)
             self.settle_until_us = s.t_us + int((dur + self.task.goto_duration_s) * 1e6)
         elif ph == "hold":
+            R = C.quat_to_rot(s.quaternion_wxyz)
             y, _ = C.tip_state(p, s.velocity_ned_m_s, R, s.body_rates_frd_rad_s, self.d)
             dw = C.mat_vec(C.rz(self.yaw0), self.d)
             p1 = (y[0] - dw[0], y[1] - dw[1], y[2] - dw[2])   # keep the tip where it is
@@ -546,206 +561,8 @@ class OffboardCore:
         self.law = "approach"
         self.h0 = _NAN
 
-    # ---------------------------------------------------------------- free-flight phases
-    def _free_hold(self, s, R):
-        p = self.hold_p if self.hold_p is not None else tuple(s.position_ned_m)
-        c = self.c
-        return C.free_flight(s.position_ned_m, s.velocity_ned_m_s, R, p, (0.0, 0.0, 0.0),
-                             (0.0, 0.0, 0.0), self.yaw0, self.m, self.g, c.position_kp_1_s2,
-                             c.position_kd_1_s, c.attitude_gain_1_s, FREE_MAX_TILT_RAD)
-
-    def _free(self, out, s, R):
-        t = s.t_us
-        ph = self.phase
-        if self.end_kind is not None:                # waiting for HOLD / disarm after the plan
-            ok = (s.mode == "HOLD") if self.end_kind == "hold" else (not s.armed)
-            if ok:
-                self._finish(out, s)
-            else:
-                self._request(out, self.end_kind, t)
-                if t - self.t_phase_us > int(10e6):
-                    self._abort(out, s, f"{self.end_kind} not confirmed within 10 s")
-            return self._free_hold(s, R)
-        if ph == "land":
-            if s.landed and not s.armed:
-                self._finish(out, s)
-                return self._free_hold(s, R)
-            if s.mode != "LAND" and not s.landed:
-                self._request(out, "land", t)
-            if s.landed and s.armed:
-                if self.landed_since_us is None:
-                    self.landed_since_us = t
-                elif t - self.landed_since_us >= int(DISARM_AFTER_LANDED_S * 1e6):
-                    self._request(out, "disarm", t)
-            else:
-                self.landed_since_us = None
-            if t - self.t_phase_us > int(self.task.land_timeout_s * 1e6):
-                up = -s.position_ned_m[2] - self.mission.vehicle.landing_gear_height_m
-                self._abort(out, s, f"landing did not finish within land_timeout_s = "
-                                    f"{self.task.land_timeout_s:g} s (gear {up:.3f} m above the "
-                                    f"ground, {'landed' if s.landed else 'not landed'}, "
-                                    f"{'armed' if s.armed else 'disarmed'})")
-            return self._free_hold(s, R)
-        p_sp, v_sp, a_ff = self.ref.at(t)
-        c = self.c
-        rates, lam = C.free_flight(s.position_ned_m, s.velocity_ned_m_s, R, p_sp, v_sp, a_ff,
-                                   self.yaw0, self.m, self.g, c.position_kp_1_s2,
-                                   c.position_kd_1_s, c.attitude_gain_1_s, FREE_MAX_TILT_RAD)
-        self.hold_p = p_sp
-        ref_end = self.ref.t0_us + int(self.ref.dur_s * 1e6)
-        if ph == "takeoff" and t >= ref_end:
-            p, v = s.position_ned_m, s.velocity_ned_m_s
-            err = math.sqrt(sum((a - b) ** 2 for a, b in zip(p, p_sp)))
-            spd = math.sqrt(sum(a * a for a in v))
-            if err < 0.15 and spd < 0.3:
-                self._next_phase(out, s, R, "take-off altitude reached")
-            elif t - ref_end > int(TAKEOFF_SETTLE_TIMEOUT_S * 1e6):
-                self._event(out, "warning", "takeoff",
-                            f"take-off not settled after {TAKEOFF_SETTLE_TIMEOUT_S:g} s "
-                            f"(position error {err:.2f} m, speed {spd:.2f} m/s): going on")
-                self._next_phase(out, s, R, f"take-off timed out {err:.3f} m short")
-        elif ph == "goto" and t >= self.settle_until_us:
-            y, _ = C.tip_state(s.position_ned_m, s.velocity_ned_m_s, R, s.body_rates_frd_rad_s,
-                               self.d)
-            goal = self.task.start_tip_ned_m
-            err = math.sqrt(sum((a - b) ** 2 for a, b in zip(y, goal)))
-            if err <= POSE_TOLERANCE_M:
-                self._next_phase(out, s, R, f"start pose reached, tip {err:.3f} m off")
-            else:
-                self._event(out, "warning", "goto",
-                            f"t = {t * 1e-6:.3f} s: the tool tip is {err:.3f} m from "
-                            f"start_tip_ned_m after goto_duration_s: going on")
-                self._next_phase(out, s, R, f"goto timed out {err:.3f} m short")
-        elif ph == "hold" and t - self.t_phase_us >= int(HOLD_AFTER_HYBRID_S * 1e6):
-            self._next_phase(out, s, R)
-        if self.phase in _HYBRID and not self.done:  # entered the hybrid law in this step
-            return self._hybrid(out, s, R, s.body_rates_frd_rad_s, self._nu, 0)
-        return rates, lam
-
-    # ---------------------------------------------------------------- hybrid phases
-    def _hybrid(self, out, s, R, w, nu, dt_us):
-        t = s.t_us
-        c = self.c
-        m = self.m
-        ph = self.phase
-        y, yd = C.tip_state(s.position_ned_m, s.velocity_ned_m_s, R, w, self.d)
-        dec = self.surface.decompose(y, yd, m)
-
-        # ---- force sensor: f_e = R f_frd (force on the tool), f_h = n . f_e, f_l = Delta_T^T f_e
-        wt = s.wrench_time_us
-        fresh = wt is not None and t - wt <= self.stale_us
-        if fresh:
-            f_h, f_l = C.force_components(R, s.force_frd_n, dec.n, dec.t1, dec.t2)
-        else:
-            f_h = _NAN
-            f_l = (0.0, 0.0)
-
-        # ---- the contact switch (force sensor only)
-        if not fresh:
-            self.on_since = self.off_since = None
-            if not self.stale_warned:
-                self.stale_warned = True
-                age = "no force sample yet" if wt is None else \
-                    f"newest force sample {(t - wt) * 1e-6:.3f} s old"
-                self._event(out, "warning", "force_stale",
-                            f"t = {t * 1e-6:.3f} s: no contact information ({age} > "
-                            f"force_stale_s = {c.force_stale_s:g} s)"
-                            + (": back to (14)" if self.law == "force" else ""))
-            if self.law == "force":
-                self._switch_to_approach(out, s, f_h, "force stream stale")
-        else:
-            self.stale_warned = False
-            if self.law == "approach" and ph in ("approach", "force"):
-                ok, since, fire = debounce(self.on_since is not None, self.on_since or 0,
-                                           f_h > c.contact_on_n, t, self.on_us)
-                self.on_since = since if ok else None
-                if fire:
-                    self._switch_to_force(out, s, R, f_h, dec)
-            elif self.law == "force":
-                ok, since, fire = debounce(self.off_since is not None, self.off_since or 0,
-                                           f_h < c.contact_off_n, t, self.off_us)
-                self.off_since = since if ok else None
-                if fire:
-                    self._switch_to_approach(out, s, f_h, "contact lost")
-        ph = self.phase                          # a switch may have changed the phase
-        if self.done or ph not in _HYBRID:
-            return self._free(out, s, R) if not self.done else self._free_hold(s, R)
-
-        # ---- phase timing
-        if ph == "approach" and not self.contacted and \
-                t - self.t_phase_us > int(self.task.approach_timeout_s * 1e6):
-            self._abort(out, s, f"no contact within approach_timeout_s = "
-                                f"{self.task.approach_timeout_s:g} s (h = {dec.h_m:.3f} m)")
-            return self._free_hold(s, R)
-        if ph == "force":
-            if not self.contacted and t - self.t_phase_us > int(self.task.approach_timeout_s * 1e6):
-                self._abort(out, s, f"no contact within approach_timeout_s = "
-                                    f"{self.task.approach_timeout_s:g} s (h = {dec.h_m:.3f} m)")
-                return self._free_hold(s, R)
-            if self.contacted and t - self.traj_t0_us >= int(self.task.force_duration_s * 1e6):
-                self._next_phase(out, s, R, "force phase complete")
-                ph = self.phase
-                if ph not in _HYBRID:
-                    return self._free(out, s, R)
-
-        # ---- references
-        if self.traj is not None:
-            q_d, qd_d, qdd_d = self.traj.at((t - self.traj_t0_us) * 1e-6)
-        else:
-            q_d, qd_d, qdd_d = self.q_hold, (0.0, 0.0), (0.0, 0.0)
-
-        # ---- laws (13) and (14) / (15)
-        u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, c.tangential_k, c.tangential_b,
-                               self.periodic)
-        if ph == "retreat":
-            u_h = self._retreat_u_h(out, s, R, dec, f_h, dt_us)
-            if self.phase not in _HYBRID:        # retreat finished in this step
-                return self._free(out, s, R)
-        elif self.law == "force":
-            u_h = self._force_u_h(s, dec, f_h, dt_us)
-        else:
-            if self.h0 != self.h0:               # (re)start of the approach reference
-                self.h0 = dec.h_m
-                self.h_t0_us = t
-            h_r, hd_r, hdd_r = approach_reference(self.h0, c.approach_h_star_m,
-                                                  (t - self.h_t0_us) * 1e-6, c.approach_kp,
-                                                  c.contact_on_n, APPROACH_TIME_FRACTION *
-                                                  self.task.approach_timeout_s)
-            u_h = C.approach_u_h(dec, h_r, c.approach_kp, c.approach_kv, hd_r, hdd_r, m)
-            u_h += self._carry(t, u_h)
-        self.u_h_last = u_h
-        u_d = C.compose_u(dec, u_l, u_h)
-
-        # ---- (+ damping), decoding (17), nu3, Sigma
-        wdot, lam = C.body_command(R, w, nu, u_d, C.NU3_MODES.index(c.nu3_mode), self.yaw0,
-                                   self.d1, self.d3, self.alpha, m, self.g,
-                                   c.internal_damping_1_s, c.nu3_kappa_1_s, c.yaw_kp_1_s,
-                                   c.nu3_eps, NU3_LIMIT_RAD_S)
-
-        # ---- omega_d integration (THEORY 9) and the rate contract
-        od = self.omega_d
-        restart = od is None or dt_us > int(OMEGA_D_MAX_GAP_S * 1e6)
-        od = C.omega_d_next(od is not None, od, self.wdot_prev, w, dt_us,
-                            int(OMEGA_D_MAX_GAP_S * 1e6))
-        self.omega_d = od
-        self.wdot_prev = wdot
-        if self.px4_loop:                # (A1)-(A4): the setpoint PX4's PID turns into tau
-            if restart:
-                self.rinv_state = (0.0,) * 6
-            tc = PM.contact_torque(*self.d, *s.force_frd_n, *s.torque_frd_nm) if fresh else \
-                (0.0, 0.0, 0.0)
-            r = PM.rate_inversion(self.rinv_k, *od, *wdot, *w, *tc, *self.rinv_state, self.T,
-                                  dt_us * 1e-6)
-            rates = (r[0], r[1], r[2])
-            self.rinv_state = r[3:]
-            self._intended = PM.intended_rate(self.rinv_k, *od, *wdot, *w, *r[6:9], self.T)
-            self._torque_n = PM.wanted_torque_n(self.rinv_k, *od, *wdot, *w, *tc, *r[6:9])
-        else:
-            rates = C.rate_setpoint(od, wdot, self.T)
-        self._st = (self.law, self.f_d, f_h, dec.q_l, q_d)
-        return rates, lam
-
-    def _switch_to_force(self, out, s, R, f_h, dec):
+    # ---------------------------------------------------------------- the hybrid law's switches
+    def _switch_to_force(self, out, s, f_h, q_l):
         self.law = "force"
         self.I_f = 0.0
         self.on_since = self.off_since = None
@@ -761,23 +578,12 @@ class OffboardCore:
             self.contacted = True
             if self.phase == "approach":
                 if "force" in self.plan:
-                    self._next_phase(out, s, R, "contact")
+                    self._next_phase(out, s, "contact")
                 else:
-                    self._next_phase(out, s, R, "contact (no force phase)")
+                    self._next_phase(out, s, "contact (no force phase)")
             if self.phase == "force":
-                self.traj = make_trajectory(self.task, dec.q_l)
+                self.traj = make_trajectory(self.task, q_l)
                 self.traj_t0_us = s.t_us
-
-    def _carry(self, t, u_h14):
-        """After a stale-stream fallback: the last (15) output blended out over force_ramp_time_s
-        (S-curve) on top of (14), so u_h is continuous while the surface still pushes back."""
-        if self.carry_from is not None:          # first (14) step after the fallback
-            self.carry_u = self.carry_from - u_h14
-            self.carry_t0_us = t
-            self.carry_from = None
-        du, self.carry_u = carry_blend(self.carry_u, t, self.carry_t0_us,
-                                       self.c.force_ramp_time_s)
-        return du
 
     def _switch_to_approach(self, out, s, f_h, why):
         self.law = "approach"
@@ -791,68 +597,22 @@ class OffboardCore:
         self._event(out, level, "contact_lost",
                     f"(15) -> (14) at t = {s.t_us * 1e-6:.3f} s, f_h = {fh} ({why})")
 
-    def _force_u_h(self, s, dec, f_h, dt_us):
-        c = self.c
-        self.f_d = force_ramp(s.t_us, self.ramp_t0_us, c.force_ramp_time_s, self.f_d0,
-                              c.force_desired_n)
-        return self._integrate_and_u15(dec, f_h, dt_us)
-
-    def _integrate_and_u15(self, dec, f_h, dt_us):
-        c = self.c
-        self.I_f = force_integral(self.I_f, f_h, self.f_d, dt_us, self.if_limit)
-        return C.force_u_h(dec, self.f_d, c.force_ki_1_s * self.I_f, c.force_b_n_s_m)
-
-    def _retreat_u_h(self, out, s, R, dec, f_h, dt_us):
-        """Unload (15) with f_d -> 0, then (14) on a minimum-jerk h_ref to +retreat_distance_m."""
-        c = self.c
-        t = s.t_us
-        if self.law == "force":
-            x = unload_progress(t, self.unload_t0_us if self.unload_t0_us is not None else 0,
-                                c.force_ramp_time_s, self.unload_from)
-            if x < 1.0:
-                self.f_d = unload_f_d(x, self.unload_from)
-                return self._integrate_and_u15(dec, f_h, dt_us)
-            self.law = "approach"
-            self.f_d = 0.0
-            self._event(out, "info", "unloaded",
-                        f"(15) -> (14) at t = {t * 1e-6:.3f} s: f_d ramped down to 0, retreating")
-        if self.h_ref is None:
-            self.h_ref = _MinJerk3((dec.h_m, 0.0, 0.0), (self.task.retreat_distance_m, 0.0, 0.0),
-                                   t, self.task.retreat_duration_s)
-        if t - self.h_ref.t0_us >= int(self.task.retreat_duration_s * 1e6):
-            short = self.task.retreat_distance_m - dec.h_m
-            if abs(short) <= POSE_TOLERANCE_M:
-                self._next_phase(out, s, R, f"retreat complete, h = {dec.h_m:.3f} m")
-            else:
-                self._event(out, "warning", "retreat",
-                            f"t = {t * 1e-6:.3f} s: h = {dec.h_m:.3f} m after retreat_duration_s "
-                            f"(retreat_distance_m = {self.task.retreat_distance_m:g} m)")
-                self._next_phase(out, s, R, f"retreat timed out {short:.3f} m short")
-            return 0.0
-        (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = self.h_ref.at(t)
-        u_h = C.approach_u_h(dec, h_r, c.approach_kp, c.approach_kv, hd_r, hdd_r, self.m)
-        return u_h + self._carry(t, u_h)
-
 
 # ---------------------------------------------------------------------------------------------
-# the compiled step's Python side: the state's view (offboard.kernels' layouts)
+# the state's named view: the attributes <-> the kernel's arrays (offboard.kernels' layouts)
 
 def _f(x) -> float:
     return _NAN if x is None else float(x)
 
 
-def _supported(core) -> bool:
-    """Whether the kernel can take this core's steady steps (the stock classes)."""
-    return (isinstance(core, OffboardCore)
-            and type(core.surface) in (SF.Plane, SF.Sphere, SF.Cylinder)
-            and core.c.nu3_mode in C.NU3_MODES
-            and len(core.task.trajectory_waypoints_q) <= KN.MAX_WAYPOINTS)
-
-
 class CtrlAccel:
-    """The compiled steady step for one OffboardCore (see the module doc)."""
+    """The kernel's arrays for one OffboardCore: CP (the mission's parameters), CS (the state,
+    packed from the attributes when the kernel takes over after the supervisor, synced back
+    before the supervisor acts: `owned` says CS holds it), OUT; the step's marks (entry_t,
+    sup_t, stash_t / stash: kernels.CS); `bails` counts the reason codes."""
 
-    def __init__(self, core):
+    def __init__(self, core, compiled: bool):
+        self.compiled = compiled
         c, t = core.c, core.task
         P = np.zeros(KN.CP_SIZE)
         P[KN.P_M], P[KN.P_G], P[KN.P_LMAX], P[KN.P_T] = core.m, core.g, core.lam_max, core.T
@@ -870,33 +630,44 @@ class CtrlAccel:
         P[KN.P_NU3] = C.NU3_MODES.index(c.nu3_mode)
         P[KN.P_EPS], P[KN.P_KAPPA], P[KN.P_YAWKP] = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
         P[KN.P_CDAMP] = c.internal_damping_1_s
-        P[KN.P_PKP], P[KN.P_PKD], P[KN.P_ATT] = c.position_kp_1_s2, c.position_kd_1_s, c.attitude_gain_1_s
-        P[KN.P_MAXRATE], P[KN.P_MAXTILT], P[KN.P_MAXNU] = c.max_rate_rad_s, core.max_tilt, c.max_nu_rad_s
+        P[KN.P_PKP], P[KN.P_PKD], P[KN.P_ATT] = (c.position_kp_1_s2, c.position_kd_1_s,
+                                                 c.attitude_gain_1_s)
+        P[KN.P_MAXRATE], P[KN.P_MAXTILT], P[KN.P_MAXNU] = (c.max_rate_rad_s, core.max_tilt,
+                                                           c.max_nu_rad_s)
         P[KN.P_APPTO_US] = int(t.approach_timeout_s * 1e6)
         P[KN.P_APPTO_S] = t.approach_timeout_s
         P[KN.P_FDUR_US] = int(t.force_duration_s * 1e6)
         P[KN.P_RDUR_US] = int(t.retreat_duration_s * 1e6)
+        P[KN.P_RDUR_S] = t.retreat_duration_s
+        P[KN.P_RDIST] = t.retreat_distance_m
         P[KN.P_LANDTO_US] = int(t.land_timeout_s * 1e6)
+        P[KN.P_TIP0:KN.P_TIP0 + 3] = t.start_tip_ned_m
         P[KN.P_PX4LOOP] = 1.0 if core.px4_loop else 0.0
         P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = core.rinv_k
         P[KN.P_THRA] = core.thrust_a
-        P[KN.P_SPREAD:KN.P_SPREAD + 6] = core.spread_g
+        P[KN.P_SPREAD:KN.P_SPREAD + PM.N_SPREAD] = core.spread_g
         self.P = P
         self.S = np.zeros(KN.CS_SIZE)
-        self.WP = np.zeros((KN.MAX_WAYPOINTS, 2))
+        self.WP = np.zeros((max(KN.MAX_WAYPOINTS, len(t.trajectory_waypoints_q)), 2))
         self.OUT = np.zeros(KN.OUT_SIZE)
         self.owned = False             # True: CS holds the state, the attributes are stale
-        self.dirty = False             # a compiled step changed CS since the pack
-        self.bails: dict[int, int] = {}  # reason code -> steps handed to the reference
-        # compile (first use; cached on disk) now
-        KN.ctrl_step(self.S.copy(), P, self.WP, (0.0,) * KN.SAMPLE_SIZE, self.OUT)
+        self.dirty = False             # a step changed CS since the pack
+        self.bails: dict[int, int] = {}  # reason code -> steps the supervisor acted in
+        self.entry_t = self.sup_t = self.stash_t = _NAN      # this step's marks
+        self.stash = (0.0, 0.0, 0.0, 0.0)
+        if compiled:                   # compile (first use; cached on disk) now
+            KN.ctrl_step(self.S.copy(), P, self.WP, (0.0,) * KN.SAMPLE_SIZE, self.OUT)
+
+    def _step_fn(self):
+        fn = KN.ctrl_step
+        return fn if self.compiled else getattr(fn, "py_func", fn)
 
     # ---------------------------------------------------------------- state transfer
     def pack(self, core) -> None:
         """The core's attributes -> CS."""
         S = self.S
         S[:] = 0.0
-        S[KN.C_PHASE] = KN.PHASES.get(core.phase, 0)
+        S[KN.C_PHASE] = KN.PHASE_CODES[core.phase]
         S[KN.C_LAW] = KN.LAWS[core.law]
         S[KN.C_T_OK] = 0.0 if core.t_us is None else 1.0
         S[KN.C_T] = _f(core.t_us)
@@ -916,8 +687,8 @@ class CtrlAccel:
         if core.landed_since_us is not None:
             S[KN.C_LS_OK] = 1.0
             S[KN.C_LS] = core.landed_since_us
-        S[KN.C_REQ_LAND] = _f(core.requested.get("land"))
-        S[KN.C_REQ_DISARM] = _f(core.requested.get("disarm"))
+        for i, name in enumerate(KN.REQUESTS):
+            S[KN.C_REQ + i] = _f(core.requested.get(name))
         S[KN.C_SATW] = 1.0 if core.sat_warned else 0.0
         if core.omega_d is not None:
             S[KN.C_OD_OK] = 1.0
@@ -960,32 +731,42 @@ class CtrlAccel:
         S[KN.C_H0] = core.h0
         S[KN.C_HT0] = core.h_t0_us
         S[KN.C_FD], S[KN.C_FD0], S[KN.C_UHL] = core.f_d, core.f_d0, core.u_h_last
-        S[KN.C_CARRY_FROM_OK] = 0.0 if core.carry_from is None else 1.0
+        if core.carry_from is not None:
+            S[KN.C_CARRY_FROM_OK] = 1.0
+            S[KN.C_CARRY_FROM] = core.carry_from
         S[KN.C_CARRY_U] = core.carry_u
         S[KN.C_CARRY_T0] = core.carry_t0_us
         S[KN.C_DONE] = 1.0 if core.done else 0.0
-        S[KN.C_ENDKIND] = 0.0 if core.end_kind is None else 1.0
+        S[KN.C_ENDKIND] = KN.END_KINDS[core.end_kind]
+        if core.t_stream0_us is not None:
+            S[KN.C_TS0_OK] = 1.0
+            S[KN.C_TS0] = core.t_stream0_us
+        S[KN.C_COLL] = 0.0 if core.collision is None else 1.0
+        S[KN.C_ENTRY_T], S[KN.C_SUP_T], S[KN.C_STASH_T] = self.entry_t, self.sup_t, self.stash_t
+        S[KN.C_STASH:KN.C_STASH + 4] = self.stash
         self.owned = True
+        self.dirty = False
 
     def sync(self, core) -> None:
-        """CS -> the core's attributes the steady step changes (before Python steps again)."""
+        """CS -> the attributes the kernel's step changes (before the supervisor acts)."""
         if not self.owned:
             return
         self.owned = False
         if not self.dirty:
-            return                      # no compiled step since the pack: nothing changed
+            return                      # no step since the pack: nothing changed
         self.dirty = False
         v = self.S.tolist()
         core.t_us = int(v[KN.C_T])
-        if v[KN.C_HOLDP_OK]:
-            core.hold_p = (v[KN.C_HOLDP], v[KN.C_HOLDP + 1], v[KN.C_HOLDP + 2])
+        core.yaw0 = v[KN.C_YAW0]
+        core.hold_p = (v[KN.C_HOLDP], v[KN.C_HOLDP + 1], v[KN.C_HOLDP + 2]) \
+            if v[KN.C_HOLDP_OK] else None
         core.landed_since_us = int(v[KN.C_LS]) if v[KN.C_LS_OK] else None
         if not v[KN.C_LAW]:
             core.law = None
         core.omega_d = (v[KN.C_OD], v[KN.C_OD + 1], v[KN.C_OD + 2]) if v[KN.C_OD_OK] else None
         core.wdot_prev = (v[KN.C_WDP], v[KN.C_WDP + 1], v[KN.C_WDP + 2])
         core.I_f = v[KN.C_IF]
-        core.rinv_state = tuple(float(x) for x in v[KN.C_RINV:KN.C_RINV + 6])
+        core.rinv_state = tuple(v[KN.C_RINV:KN.C_RINV + 6])
         core.on_since = int(v[KN.C_ON]) if v[KN.C_ON_OK] else None
         core.off_since = int(v[KN.C_OFF]) if v[KN.C_OFF_OK] else None
         core.stale_warned = bool(v[KN.C_STALEW])
@@ -995,44 +776,63 @@ class CtrlAccel:
             core.h_t0_us = int(v[KN.C_HT0])
         core.f_d = v[KN.C_FD]
         core.u_h_last = v[KN.C_UHL]
+        if not v[KN.C_CARRY_FROM_OK]:
+            core.carry_from = None
         core.carry_u = v[KN.C_CARRY_U]
+        core.carry_t0_us = int(v[KN.C_CARRY_T0])
+        if v[KN.C_HREF_OK] and core.h_ref is None:      # the retreat's h reference, made there
+            core.h_ref = _MinJerk3.along((v[KN.C_HREF_P0], 0.0, 0.0), (v[KN.C_HREF_D], 0.0, 0.0),
+                                         int(v[KN.C_HREF_T0]), v[KN.C_HREF_DUR])
 
     # ---------------------------------------------------------------- one step
-    def step(self, core, s):
-        """The Output of a steady step for Sample s, or None (then the reference must run, and
-        the attributes are in sync for it)."""
-        if not self.owned:
-            self.pack(core)
+    def collision(self, pending: bool) -> None:
+        """A collision the plant reported since the pack (note_collision): into CS."""
+        if self.owned:
+            self.S[KN.C_COLL] = 1.0 if pending else 0.0
+
+    @staticmethod
+    def sample(s) -> tuple:
+        """Sample s as the kernel's sample tuple (kernels.S_*)."""
         wt = s.wrench_time_us
         f, tq = s.force_frd_n, s.torque_frd_nm
         p, v, q, w = s.position_ned_m, s.velocity_ned_m_s, s.quaternion_wxyz, \
             s.body_rates_frd_rad_s
-        smp = (float(s.t_us), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-               float(v[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]),
-               float(w[1]), float(w[2]), 0.0 if wt is None else 1.0,
-               0.0 if wt is None else float(wt), float(f[0]), float(f[1]), float(f[2]),
-               float(tq[0]), float(tq[1]), float(tq[2]), 1.0 if s.armed else 0.0,
-               float(KN.MODES.get(s.mode, 0)), 1.0 if s.landed else 0.0)
-        code = KN.ctrl_step(self.S, self.P, self.WP, smp, self.OUT)
+        return (float(s.t_us), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
+                float(v[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]),
+                float(w[1]), float(w[2]), 0.0 if wt is None else 1.0,
+                0.0 if wt is None else float(wt), float(f[0]), float(f[1]), float(f[2]),
+                float(tq[0]), float(tq[1]), float(tq[2]), 1.0 if s.armed else 0.0,
+                float(KN.MODES.get(s.mode, 0)), 1.0 if s.landed else 0.0)
+
+    def run(self, core, smp) -> int:
+        """The kernel's step on sample tuple smp: 0 (CS and OUT updated) or a reason code (the
+        attributes then in sync for the supervisor)."""
+        if not self.owned:
+            self.pack(core)
+        code = self._step_fn()(self.S, self.P, self.WP, smp, self.OUT)
         if code:
             self.bails[code] = self.bails.get(code, 0) + 1
             self.sync(core)
-            return None
-        self.dirty = True
-        return self.output(core, s.t_us)
+        else:
+            self.dirty = True
+        return code
 
-    def output(self, core, t_us: int):
+    def output(self, core, t_us: int, out=None):
+        """The Output of the step the kernel finished (its numbers in OUT) into `out` (a new
+        one if None: the fused loop's steps); it becomes core.last_out."""
         o = self.OUT.tolist()
         rates = (o[KN.O_R0], o[KN.O_R1], o[KN.O_R2])
-        law = KN.LAW_NAMES[int(o[KN.O_LAW])]
-        out = Output(rates, o[KN.O_TN])
+        if out is None:
+            out = Output(rates, o[KN.O_TN])
+        else:
+            out.rates_sp_frd_rad_s, out.thrust_norm = rates, o[KN.O_TN]
         out.rates_intended_frd_rad_s = (o[KN.O_RI], o[KN.O_RI + 1], o[KN.O_RI + 2])
-        nan = _NAN              # the reference's NaN object (dict == compares it by identity)
+        nan = _NAN              # one NaN object (dict == compares it by identity)
         f_h, qd0, qd1 = o[KN.O_FH], o[KN.O_QD], o[KN.O_QD + 1]
         out.status = {
             "t_s": t_us * 1e-6,
             "phase": core.phase,
-            "law": law,
+            "law": KN.LAW_NAMES[int(o[KN.O_LAW])],
             "force_desired_n": o[KN.O_FD],
             "force_normal_n": f_h if f_h == f_h else nan,
             "q_l_m": [o[KN.O_QL], o[KN.O_QL + 1]],

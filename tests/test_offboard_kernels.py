@@ -1,7 +1,8 @@
 """The controller's one implementation, compiled (numba) against interpreted: the same numbers,
 function by function (offboard.control, offboard.rules, mission.surfaces, mission.trajectories)
-and step by step (offboard.kernels.ctrl_step under OffboardCore(accel=True) against the
-supervisor's own steps, and ctrl_step compiled against ctrl_step interpreted).
+and step by step (offboard.kernels.ctrl_step, the one step OffboardCore runs, with its supervisor
+acting at the reason codes: OffboardCore(accel=True) compiled against accel=False interpreted,
+and ctrl_step against its py_func).
 """
 
 from __future__ import annotations
@@ -207,9 +208,22 @@ def test_compiled_steady_steps_give_the_reference_outputs(changes):
     (ref, _c0), (fast, core) = _fly_both(m)
     _same_outputs(ref, fast)
     assert ref[-1].done
-    # the compiled step really carried the run: the reference took only the discrete steps
+    # the supervisor acted only at the discrete steps
     taken = sum(core._accel.bails.values())
     assert taken < 0.1 * len(fast), core._accel.bails
+
+
+def test_every_reason_code_has_its_supervisor_action():
+    """Each Y_* code the kernel returns is handled by OffboardCore._handle (or by step: the
+    duplicate sample), and the codes are distinct."""
+    import inspect
+
+    codes = {n: v for n, v in vars(K).items() if n.startswith("Y_")}
+    assert len(set(codes.values())) == len(codes)
+    step_src = inspect.getsource(OffboardCore.step)
+    handle_src = inspect.getsource(OffboardCore._handle)
+    missing = [n for n in codes if f"KN.{n}" not in handle_src and f"KN.{n}" not in step_src]
+    assert not missing, missing
 
 
 def test_stale_force_fallback_and_recovery_match_the_reference():
@@ -236,8 +250,12 @@ def test_stale_force_fallback_and_recovery_match_the_reference():
 
 def test_sync_gives_the_attributes_back():
     m = _mission()
-    (_ref, c0), (_fast, c1) = _fly_both(m, seconds=14.0)     # stop inside the force phase
+    (_ref, c0), (fast, c1) = _fly_both(m, seconds=14.0)      # stop inside the force phase
+    assert c1.phase == "force"
+    c0.sync()
     c1.sync()
+    assert c1.t_us == round(fast[-1].status["t_s"] * 1e6)       # the last sample's time
+    assert c1.f_d == fast[-1].status["force_desired_n"] > 0.0
     for name in ("t_us", "phase", "law", "omega_d", "wdot_prev", "I_f", "on_since",
                  "off_since", "stale_warned", "h0", "f_d", "u_h_last", "carry_u", "hold_p"):
         a, b = getattr(c0, name), getattr(c1, name)
