@@ -81,6 +81,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mission.jit import ENABLED as JIT_ENABLED
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
 from mission.trajectories import make_trajectory
@@ -368,7 +369,7 @@ class OffboardCore:
         """The discrete part of a step the kernel stopped at with reason `code` (its numbers in
         acc.OUT): phases, requests, events and their text. The attributes are in sync."""
         t = s.t_us
-        x = acc.OUT[KN.O_X:KN.O_X + 2].tolist()
+        x = acc.values(KN.O_X, 2)
         c = self.c
         if code == KN.Y_STREAM:
             self.t_stream0_us = t
@@ -427,7 +428,7 @@ class OffboardCore:
                                 f"{'armed' if s.armed else 'disarmed'})")
         elif code in (KN.Y_TAKEOFF_DONE, KN.Y_TAKEOFF_TIMEOUT, KN.Y_GOTO_END, KN.Y_HOLD_END):
             o = acc.OUT
-            self.hold_p = tuple(o[KN.O_XP:KN.O_XP + 3].tolist())    # the reference point now
+            self.hold_p = tuple(acc.values(KN.O_XP, 3))    # the reference point now
             err = x[0]
             if code == KN.Y_TAKEOFF_DONE:
                 self._next_phase(out, s, "take-off altitude reached")
@@ -457,7 +458,7 @@ class OffboardCore:
         elif code == KN.Y_STALE_FALLBACK:
             self._switch_to_approach(out, s, x[0], "force stream stale")
         elif code == KN.Y_CONTACT:
-            q_l = tuple(acc.OUT[KN.O_XP:KN.O_XP + 2].tolist())
+            q_l = tuple(acc.values(KN.O_XP, 2))
             self._switch_to_force(out, s, x[0], q_l)
         elif code == KN.Y_CONTACT_LOST:
             self._switch_to_approach(out, s, x[0], "contact lost")
@@ -609,10 +610,13 @@ class CtrlAccel:
     """The kernel's arrays for one OffboardCore: CP (the mission's parameters), CS (the state,
     packed from the attributes when the kernel takes over after the supervisor, synced back
     before the supervisor acts: `owned` says CS holds it), OUT; the step's marks (entry_t,
-    sup_t, stash_t / stash: kernels.CS); `bails` counts the reason codes."""
+    sup_t, stash_t / stash: kernels.CS); `bails` counts the reason codes. Compiled, the arrays
+    are numpy's (the fused loop shares them); interpreted, Python lists (plain floats: faster
+    than numpy scalars, the same IEEE numbers)."""
 
     def __init__(self, core, compiled: bool):
         self.compiled = compiled
+        self.lists = not (compiled and JIT_ENABLED)
         c, t = core.c, core.task
         P = np.zeros(KN.CP_SIZE)
         P[KN.P_M], P[KN.P_G], P[KN.P_LMAX], P[KN.P_T] = core.m, core.g, core.lam_max, core.T
@@ -646,17 +650,24 @@ class CtrlAccel:
         P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = core.rinv_k
         P[KN.P_THRA] = core.thrust_a
         P[KN.P_SPREAD:KN.P_SPREAD + PM.N_SPREAD] = core.spread_g
-        self.P = P
-        self.S = np.zeros(KN.CS_SIZE)
-        self.WP = np.zeros((max(KN.MAX_WAYPOINTS, len(t.trajectory_waypoints_q)), 2))
-        self.OUT = np.zeros(KN.OUT_SIZE)
+        if self.lists:
+            self.P, self.S, self.WP, self.OUT = (P.tolist(), [0.0] * KN.CS_SIZE, [],
+                                                 [0.0] * KN.OUT_SIZE)
+        else:
+            self.P, self.S, self.OUT = P, np.zeros(KN.CS_SIZE), np.zeros(KN.OUT_SIZE)
+            self.WP = np.zeros((max(KN.MAX_WAYPOINTS, len(t.trajectory_waypoints_q)), 2))
         self.owned = False             # True: CS holds the state, the attributes are stale
         self.dirty = False             # a step changed CS since the pack
         self.bails: dict[int, int] = {}  # reason code -> steps the supervisor acted in
         self.entry_t = self.sup_t = self.stash_t = _NAN      # this step's marks
         self.stash = (0.0, 0.0, 0.0, 0.0)
-        if compiled:                   # compile (first use; cached on disk) now
+        if not self.lists:             # compile (first use; cached on disk) now
             KN.ctrl_step(self.S.copy(), P, self.WP, (0.0,) * KN.SAMPLE_SIZE, self.OUT)
+
+    def values(self, a: int, n: int) -> list:
+        """OUT[a:a + n] as Python floats (the numbers of a reason code)."""
+        v = self.OUT[a:a + n]
+        return v if self.lists else v.tolist()
 
     def _step_fn(self):
         fn = KN.ctrl_step
@@ -666,7 +677,7 @@ class CtrlAccel:
     def pack(self, core) -> None:
         """The core's attributes -> CS."""
         S = self.S
-        S[:] = 0.0
+        S[:] = [0.0] * KN.CS_SIZE
         S[KN.C_PHASE] = KN.PHASE_CODES[core.phase]
         S[KN.C_LAW] = KN.LAWS[core.law]
         S[KN.C_T_OK] = 0.0 if core.t_us is None else 1.0
@@ -715,9 +726,12 @@ class CtrlAccel:
             S[KN.C_TDUR], S[KN.C_TBLEND] = tr.duration_s, tr.blend_s
             S[KN.C_TLINE], S[KN.C_TOM], S[KN.C_TTAUEND] = tr.line_s, tr.omega, tr.tau_end
             S[KN.C_TNWP] = len(tr.waypoints)
-            self.WP[:] = 0.0
-            for i, w in enumerate(tr.waypoints):
-                self.WP[i] = w
+            if self.lists:
+                self.WP = list(tr.waypoints)
+            else:
+                self.WP[:] = 0.0
+                for i, w in enumerate(tr.waypoints):
+                    self.WP[i] = w
         S[KN.C_QHOLD:KN.C_QHOLD + 2] = core.q_hold
         hr = core.h_ref
         if hr is not None:
@@ -755,7 +769,7 @@ class CtrlAccel:
         if not self.dirty:
             return                      # no step since the pack: nothing changed
         self.dirty = False
-        v = self.S.tolist()
+        v = self.S if self.lists else self.S.tolist()
         core.t_us = int(v[KN.C_T])
         core.yaw0 = v[KN.C_YAW0]
         core.hold_p = (v[KN.C_HOLDP], v[KN.C_HOLDP + 1], v[KN.C_HOLDP + 2]) \
@@ -820,7 +834,7 @@ class CtrlAccel:
     def output(self, core, t_us: int, out=None):
         """The Output of the step the kernel finished (its numbers in OUT) into `out` (a new
         one if None: the fused loop's steps); it becomes core.last_out."""
-        o = self.OUT.tolist()
+        o = self.OUT if self.lists else self.OUT.tolist()
         rates = (o[KN.O_R0], o[KN.O_R1], o[KN.O_R2])
         if out is None:
             out = Output(rates, o[KN.O_TN])
