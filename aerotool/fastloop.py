@@ -289,8 +289,10 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, CS, CP, WP, L, ROWS, keep, 
     return n_max, R_N, 0, 0
 
 
-# AP, PC: their constants and functions are compiled in
-stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, MC, AP, PC))
+# AP, PC: their constants and functions are compiled in; _land_position_control has its own
+# cache and compiles px4_mc in (unstamped, it kept a stale px4_mc after an edit there)
+for _fn in (ff_run, _land_position_control):
+    stamp_dependencies(_fn, (OK, *OK.SOURCES, PK, *PK.SOURCES, MC, AP, PC))
 
 
 # ---------------------------------------------------------------------------------------------
