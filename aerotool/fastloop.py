@@ -19,7 +19,7 @@ loop then does that step with the per-step code (PlantCore, OffboardCore), and t
 
 Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
 loop on disk keyed on this file only, so the cache stamp also covers the modules compiled into
-it (`mission.jitcache.stamp_dependencies`): editing one recompiles the loop.
+it (`mission.jit.stamp_dependencies`): editing one recompiles the loop.
 
 Frames: world NED, body FRD, quaternion wxyz body -> world. Times: integer microseconds held
 exactly in float64.
@@ -29,13 +29,11 @@ from __future__ import annotations
 
 import numpy as np
 from offboard import kernels as OK
-from offboard.jit import jitable
 from sitl_plant import autopilot_kernels as AK
-from sitl_plant import jit
 from sitl_plant import kernels as PK
-from sitl_plant.jit import layout, njit
 
-from mission.jitcache import stamp_dependencies
+from mission import jit
+from mission.jit import jitable, layout, njit, stamp_dependencies
 from wirelog import wire
 
 __all__ = ["FastLoop", "ff_run"]

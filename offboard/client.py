@@ -116,8 +116,8 @@ so the autopilot's answer gives the setpoint latency directly (offboard.predicto
 
 
 def accel_default() -> bool:
-    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0 (offboard.jit)."""
-    from .jit import ENABLED
+    """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0 (mission.jit)."""
+    from mission.jit import ENABLED
     return ENABLED
 
 

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import math
 
+from mission.jit import ENABLED as _JIT, layout, njit, stamp_dependencies
+
 from . import kernels as K
 from . import px4_mc as MC
-from .jit import ENABLED as _JIT, layout, njit
 
 __all__ = ["A_SIZE", "MODE_NAMES", "MODE_CODES", "begin", "disarm_due", "rates_setpoint",
            "rates_setpoint_ok", "proof_of_life", "offboard_rates", "hold_rates", "idle",
@@ -329,8 +330,6 @@ SOURCES = (K, MC, *K.SOURCES)
 """Modules compiled into these functions (their layouts and functions): the on-disk caches
 depend on their source too."""
 if _JIT:
-    from mission.jitcache import stamp_dependencies
-
     for _fn in (proof_of_life, rates_setpoint_ok, rates_setpoint, begin, disarm_due, hold_rates,
                 offboard_rates, idle, apply_attitude_output, fly_trajectory, spool_down,
                 fly_land, landed_state, observe):

@@ -13,7 +13,7 @@ import numpy as np
 
 from mission import airframe as AF
 
-from .jit import layout, njit as _jit
+from mission.jit import layout, njit as _jit
 
 __all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_step", "motor_wrench",
            "lpf2p_coefficients", "rotor_torque_bound_nm"]

@@ -13,7 +13,7 @@ import numpy as np
 
 from mission.model import G_M_S2
 
-from .jit import layout, njit as _jit
+from mission.jit import layout, njit as _jit
 
 __all__ = ["MS_SIZE", "MP_SIZE", "SP_SIZE", "setup", "reset", "set_setpoint", "constrain_xy",
            "limit_tilt", "bodyz_to_attitude", "quat_from_matrix", "position_control",

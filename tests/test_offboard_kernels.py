@@ -1,7 +1,8 @@
 """The controller's one implementation, compiled (numba) against interpreted: the same numbers,
-function by function (offboard.control, offboard.core, mission.surfaces, mission.trajectories)
-and step by step (offboard.kernels.ctrl_step under OffboardCore(accel=True) against the
-supervisor's own steps, and ctrl_step compiled against ctrl_step interpreted).
+function by function (offboard.control, offboard.rules, mission.surfaces, mission.trajectories)
+and step by step (offboard.kernels.ctrl_step, the one step OffboardCore runs, with its supervisor
+acting at the reason codes: OffboardCore(accel=True) compiled against accel=False interpreted,
+and ctrl_step against its py_func).
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ from mission import surfaces as SF
 from mission import trajectories as TJ
 from mission.trajectories import make_trajectory
 from offboard import control as C
-from offboard import core as OC
 from offboard import kernels as K
+from offboard import rules as RU
 from offboard.core import OffboardCore
 
 from ideal_plant import IdealPlant, fly
@@ -90,7 +91,7 @@ def test_control_laws_compile_to_the_same_numbers():
         cases["yaw"].append((R, w, nu, n1d, n2d, yaw, d1, d3, al, 10.0, 2.0, 3.0))
         cases["stab"].append((nu, n1d, n2d, d1, d3, 2.0, 10.0))
         cases["ff"].append((_vec(), _vec(), R, _vec(), _vec(), _vec(), yaw, 1.5, 9.81, 3.0, 3.0,
-                            8.0, OC.FREE_MAX_TILT_RAD, 5.0, 5.0))
+                            8.0, RU.FREE_MAX_TILT_RAD, 5.0, 5.0))
         cases["tip"].append((_vec(), _vec(), R, w, (0.35, 0.0, -0.3)))
         cases["body"].append((R, w, nu, u, k % 3, yaw, d1, d3, al, 1.5, 9.81, 0.5 * (k % 2),
                               10.0, 2.0, 2.0, 3.0))
@@ -118,15 +119,15 @@ def test_control_laws_compile_to_the_same_numbers():
 
 
 def test_core_rules_compile_to_the_same_numbers():
-    _check(OC.approach_reference, [(_rand(-0.1, 1.0), _rand(-0.05, 0.05), _rand(0.0, 20.0), 6.0,
+    _check(RU.approach_reference, [(_rand(-0.1, 1.0), _rand(-0.05, 0.05), _rand(0.0, 20.0), 6.0,
                                     0.5, 4.8) for _ in range(500)])
-    _check(OC.minjerk_progress, [(float(RNG.randrange(0, 5_000_000)), 1e6, 2.5)
+    _check(RU.minjerk_progress, [(float(RNG.randrange(0, 5_000_000)), 1e6, 2.5)
                                  for _ in range(500)])
-    _check(OC.force_ramp, [(float(RNG.randrange(0, 3_000_000)), 5e5, RNG.choice((0.0, 1.0)),
+    _check(RU.force_ramp, [(float(RNG.randrange(0, 3_000_000)), 5e5, RNG.choice((0.0, 1.0)),
                             _rand(0.0, 6.0), 6.0) for _ in range(500)])
-    _check(OC.force_integral, [(_rand(-1, 1), RNG.choice((_rand(0, 9), math.nan)), 6.0,
+    _check(RU.force_integral, [(_rand(-1, 1), RNG.choice((_rand(0, 9), math.nan)), 6.0,
                                 RNG.choice((0.0, 4000.0)), 0.5) for _ in range(500)])
-    _check(OC.carry_blend, [(RNG.choice((0.0, _rand())), float(RNG.randrange(0, 2_000_000)), 0.0,
+    _check(RU.carry_blend, [(RNG.choice((0.0, _rand())), float(RNG.randrange(0, 2_000_000)), 0.0,
                              RNG.choice((0.0, 1.0))) for _ in range(500)])
 
 
@@ -207,9 +208,22 @@ def test_compiled_steady_steps_give_the_reference_outputs(changes):
     (ref, _c0), (fast, core) = _fly_both(m)
     _same_outputs(ref, fast)
     assert ref[-1].done
-    # the compiled step really carried the run: the reference took only the discrete steps
+    # the supervisor acted only at the discrete steps
     taken = sum(core._accel.bails.values())
     assert taken < 0.1 * len(fast), core._accel.bails
+
+
+def test_every_reason_code_has_its_supervisor_action():
+    """Each Y_* code the kernel returns is handled by OffboardCore._handle (or by step: the
+    duplicate sample), and the codes are distinct."""
+    import inspect
+
+    codes = {n: v for n, v in vars(K).items() if n.startswith("Y_")}
+    assert len(set(codes.values())) == len(codes)
+    step_src = inspect.getsource(OffboardCore.step)
+    handle_src = inspect.getsource(OffboardCore._handle)
+    missing = [n for n in codes if f"KN.{n}" not in handle_src and f"KN.{n}" not in step_src]
+    assert not missing, missing
 
 
 def test_stale_force_fallback_and_recovery_match_the_reference():
@@ -236,8 +250,12 @@ def test_stale_force_fallback_and_recovery_match_the_reference():
 
 def test_sync_gives_the_attributes_back():
     m = _mission()
-    (_ref, c0), (_fast, c1) = _fly_both(m, seconds=14.0)     # stop inside the force phase
+    (_ref, c0), (fast, c1) = _fly_both(m, seconds=14.0)      # stop inside the force phase
+    assert c1.phase == "force"
+    c0.sync()
     c1.sync()
+    assert c1.t_us == round(fast[-1].status["t_s"] * 1e6)       # the last sample's time
+    assert c1.f_d == fast[-1].status["force_desired_n"] > 0.0
     for name in ("t_us", "phase", "law", "omega_d", "wdot_prev", "I_f", "on_since",
                  "off_since", "stale_warned", "h0", "f_d", "u_h_last", "carry_u", "hold_p"):
         a, b = getattr(c0, name), getattr(c1, name)
@@ -258,8 +276,8 @@ def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
 
 
 def test_free_flight_reference_and_debounce_compile_to_the_same_numbers():
-    _check(OC.minjerk_at, [(_vec(), _vec(), 1e6, 2.5, float(RNG.randrange(0, 5_000_000)))
+    _check(RU.minjerk_at, [(_vec(), _vec(), 1e6, 2.5, float(RNG.randrange(0, 5_000_000)))
                            for _ in range(500)])
-    _check(OC.debounce, [(RNG.random() < 0.5, float(RNG.randrange(0, 100_000)),
+    _check(RU.debounce, [(RNG.random() < 0.5, float(RNG.randrange(0, 100_000)),
                           RNG.random() < 0.7, float(RNG.randrange(100_000, 200_000)), 40_000.0)
                          for _ in range(500)])
