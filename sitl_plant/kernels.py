@@ -861,28 +861,26 @@ def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
 # sensors (the truth is passed in as numbers, so the sensors sample any physics-like state)
 
 @njit
+def _noisy3(SN, at, SP, RNG, ch, x0, x1, x2):
+    """SN[at:at + 3] = x + sigma * N(0, 1) draws of channel ch's stream (x itself at sigma 0:
+    no draw)."""
+    s = SP[SP_SIGMA + ch]
+    if s > 0.0:
+        n0, n1, n2 = normal3(RNG[ch])
+        SN[at] = x0 + s * n0
+        SN[at + 1] = x1 + s * n1
+        SN[at + 2] = x2 + s * n2
+    else:
+        SN[at] = x0
+        SN[at + 1] = x1
+        SN[at + 2] = x2
+
+
+@njit
 def imu(SN, SP, RNG, w0, w1, w2, a0, a1, a2):
     """Gyro = omega + noise, accel = specific force + noise (FRD) into SN."""
-    sg = SP[SP_SIGMA + CH_GYRO]
-    if sg > 0.0:
-        n0, n1, n2 = normal3(RNG[CH_GYRO])
-        SN[SN_GYRO] = w0 + sg * n0
-        SN[SN_GYRO + 1] = w1 + sg * n1
-        SN[SN_GYRO + 2] = w2 + sg * n2
-    else:
-        SN[SN_GYRO] = w0
-        SN[SN_GYRO + 1] = w1
-        SN[SN_GYRO + 2] = w2
-    sa = SP[SP_SIGMA + CH_ACCEL]
-    if sa > 0.0:
-        n0, n1, n2 = normal3(RNG[CH_ACCEL])
-        SN[SN_ACCEL] = a0 + sa * n0
-        SN[SN_ACCEL + 1] = a1 + sa * n1
-        SN[SN_ACCEL + 2] = a2 + sa * n2
-    else:
-        SN[SN_ACCEL] = a0
-        SN[SN_ACCEL + 1] = a1
-        SN[SN_ACCEL + 2] = a2
+    _noisy3(SN, SN_GYRO, SP, RNG, CH_GYRO, w0, w1, w2)
+    _noisy3(SN, SN_ACCEL, SP, RNG, CH_ACCEL, a0, a1, a2)
 
 
 @njit
@@ -948,26 +946,8 @@ def wrench_sensor(SN, SP, RNG, BUF, BI, f0, f1, f2, t_us):
 def estimate(SN, SP, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
     """The state estimate into SN: truth + noise; the attitude noise a small body rotation
     (rotation vector with i.i.d. N(0, sigma) components), q (x) dq renormalised."""
-    s = SP[SP_SIGMA + CH_POS]
-    if s > 0.0:
-        n0, n1, n2 = normal3(RNG[CH_POS])
-        SN[SN_EPOS] = p0 + s * n0
-        SN[SN_EPOS + 1] = p1 + s * n1
-        SN[SN_EPOS + 2] = p2 + s * n2
-    else:
-        SN[SN_EPOS] = p0
-        SN[SN_EPOS + 1] = p1
-        SN[SN_EPOS + 2] = p2
-    s = SP[SP_SIGMA + CH_VEL]
-    if s > 0.0:
-        n0, n1, n2 = normal3(RNG[CH_VEL])
-        SN[SN_EVEL] = v0 + s * n0
-        SN[SN_EVEL + 1] = v1 + s * n1
-        SN[SN_EVEL + 2] = v2 + s * n2
-    else:
-        SN[SN_EVEL] = v0
-        SN[SN_EVEL + 1] = v1
-        SN[SN_EVEL + 2] = v2
+    _noisy3(SN, SN_EPOS, SP, RNG, CH_POS, p0, p1, p2)
+    _noisy3(SN, SN_EVEL, SP, RNG, CH_VEL, v0, v1, v2)
     SN[SN_EQUAT] = qw
     SN[SN_EQUAT + 1] = qx
     SN[SN_EQUAT + 2] = qy
@@ -994,16 +974,7 @@ def estimate(SN, SP, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
             SN[SN_EQUAT + 1] = rx * inv
             SN[SN_EQUAT + 2] = ry * inv
             SN[SN_EQUAT + 3] = rz * inv
-    s = SP[SP_SIGMA + CH_RATE]
-    if s > 0.0:
-        n0, n1, n2 = normal3(RNG[CH_RATE])
-        SN[SN_ERATE] = w0 + s * n0
-        SN[SN_ERATE + 1] = w1 + s * n1
-        SN[SN_ERATE + 2] = w2 + s * n2
-    else:
-        SN[SN_ERATE] = w0
-        SN[SN_ERATE + 1] = w1
-        SN[SN_ERATE + 2] = w2
+    _noisy3(SN, SN_ERATE, SP, RNG, CH_RATE, w0, w1, w2)
 
 
 # ---------------------------------------------------------------------------------------------
