@@ -3,7 +3,7 @@
 What the keys mean together, in statics and geometry, before anything flies: `assess(m) ->
 [Finding]` ("impossible" / "risky"), `require_feasible(m)` (MissionError on the first impossible
 one, returns the risky ones). The checks: docs/DEVNOTES.md "mission/" and "Honest outcomes".
-Pure; NED / FRD, SI. Phase timings restate offboard.rules' (tests/test_feasibility.py).
+Pure; NED / FRD, SI. Phase timings from mission.timing (offboard.rules' too).
 """
 
 from __future__ import annotations
@@ -13,6 +13,9 @@ from typing import NamedTuple
 
 from .model import G_M_S2, MissionError
 from .surfaces import make_surface
+from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S,
+                     HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S,
+                     approach_duration_s, move_duration_s)
 
 __all__ = ["Finding", "assess", "require_feasible", "warning_lines", "push_pose", "plan_duration_s",
            "IMPOSSIBLE", "RISKY"]
@@ -39,16 +42,6 @@ MAX_POSITION_M = 1e4
 that long never ends within a run limit."""
 PATH_SAMPLES = 41
 """Points checked along the take-off column and the go-to line."""
-
-# offboard.rules' phase timing (restated; tests/test_feasibility.py holds them equal)
-STREAM_BEFORE_REQUEST_S = 1.0
-FREE_MAX_SPEED_M_S = 0.75
-APPROACH_SPEED_M_S = 0.15
-APPROACH_TIME_FRACTION = 0.6
-CREEP_SPEED_M_S = 0.05
-HOLD_AFTER_HYBRID_S = 2.0
-TAKEOFF_SETTLE_TIMEOUT_S = 5.0
-DISARM_AFTER_LANDED_S = 3.0
 
 
 class Finding(NamedTuple):
@@ -151,14 +144,14 @@ def torque_available_nm(m):
 
 # ------------------------------------------------------------------ the phase plan in time
 def _move_s(dist_m: float) -> float:
-    return max(2.0, 1.875 * dist_m / FREE_MAX_SPEED_M_S)
+    return move_duration_s(dist_m)
 
 
 def _approach_s(dist_m: float, timeout_s: float) -> float:
     """offboard.rules.approach_reference's minimum-jerk time for dist_m (then the creep)."""
     if dist_m <= 0.0:
         return 0.0
-    return max(1.0, min(1.875 * dist_m / APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION * timeout_s))
+    return approach_duration_s(dist_m, APPROACH_TIME_FRACTION * timeout_s)
 
 
 def _goto_target(m):

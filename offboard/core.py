@@ -84,12 +84,13 @@ import numpy as np
 from mission.jit import ENABLED as JIT_ENABLED
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
+from mission.timing import move_duration_s
 from mission.trajectories import make_trajectory
 
 from . import control as C
 from . import kernels as KN
 from . import px4_model as PM
-from .rules import (END_CONFIRM_TIMEOUT_S, FREE_MAX_SPEED_M_S, HOLD_AFTER_HYBRID_S,
+from .rules import (END_CONFIRM_TIMEOUT_S, HOLD_AFTER_HYBRID_S,
                     POSE_TOLERANCE_M, PREFLIGHT_TIMEOUT_S, REQUEST_RETRY_S,
                     TAKEOFF_SETTLE_TIMEOUT_S, request_due)
 
@@ -153,8 +154,7 @@ class _MinJerk3:
 
 def _move_duration(p0, p1) -> float:
     """Duration of a minimum-jerk move with peak speed FREE_MAX_SPEED_M_S (>= 2 s)."""
-    dist = math.sqrt(sum((b - a) ** 2 for a, b in zip(p0, p1)))
-    return max(2.0, 1.875 * dist / FREE_MAX_SPEED_M_S)
+    return move_duration_s(math.sqrt(sum((b - a) ** 2 for a, b in zip(p0, p1))))
 
 
 class OffboardCore:

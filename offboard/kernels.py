@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 from mission import surfaces as SF
+from mission import timing as TM
 from mission import trajectories as TJ
 from mission.jit import jitable, layout, njit, stamp_dependencies
 
@@ -62,7 +63,7 @@ NU3_LIMIT_RAD_S = RU.NU3_LIMIT_RAD_S
 APPROACH_TIME_FRACTION = RU.APPROACH_TIME_FRACTION
 
 # the functions the step is made of (one implementation each), callable from compiled code
-SOURCES = (C, RU, SF, TJ, PM)
+SOURCES = (C, RU, SF, TJ, PM, TM)
 """The modules whose functions are compiled into `ctrl_step` (its cache depends on them)."""
 jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
@@ -74,7 +75,7 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
         PM.rate_inversion, PM._axis, PM.intended_rate, PM.wanted_torque_n, PM.thrust_norm,
-        PM.thrust_norm_spread)
+        PM.thrust_norm_spread, TM.approach_duration_s)
 
 
 # ---- CS: controller state (times us; *_OK flags 1.0 = the Python attribute is not None)

@@ -12,18 +12,15 @@ from __future__ import annotations
 
 import math
 
-HOLD_AFTER_HYBRID_S = 2.0
-"""Free-flight hold after the hybrid phases, before landing, s."""
+from mission.timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION,  # noqa: F401
+                            CREEP_SPEED_M_S, DISARM_AFTER_LANDED_S, FREE_MAX_SPEED_M_S,
+                            HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S,
+                            TAKEOFF_SETTLE_TIMEOUT_S, approach_duration_s)
+
 REQUEST_RETRY_S = 1.0
 """A request not yet reflected in the samples is sent again after this much sample time, s."""
 PREFLIGHT_TIMEOUT_S = 20.0
 """Give up when not armed and in OFFBOARD this long after the stream started, s."""
-STREAM_BEFORE_REQUEST_S = 1.0
-"""Setpoint stream length before requesting OFFBOARD / arming (PX4 needs >= 1 s), s."""
-TAKEOFF_SETTLE_TIMEOUT_S = 5.0
-"""Take-off proceeds after the reference ends + this even if not settled (with a warning), s."""
-FREE_MAX_SPEED_M_S = 0.75
-"""Peak speed of the free-flight minimum-jerk references (take-off, go-to), m/s."""
 FREE_MAX_TILT_RAD = math.radians(30.0)
 """Tilt limit of the free-flight controller, rad."""
 NU3_LIMIT_RAD_S = 3.0
@@ -37,8 +34,6 @@ OMEGA_D_MAX_GAP_S = 0.05
 h capped at one period instead, each lost sample dropped u T from omega_d for good (open-loop
 integrator), and 20 % sample loss raised the tangential RMS error from 2.7 to 8.6 mm in-process
 (tests/test_offboard_core.py). A gap longer than this restarts omega_d from the measured rate, s."""
-DISARM_AFTER_LANDED_S = 3.0
-"""In land: still armed this long after touching down -> request "disarm", s."""
 POSE_TOLERANCE_M = 0.05
 """A phase that ends on its timer (goto's settle time, the retreat's duration) says it reached its
 target only within this; otherwise "timed out <x> m short", with a warning event, m."""
@@ -141,14 +136,6 @@ def carry_blend(carry_u: float, t_us: float, t0_us: float, ramp_s: float):
     return carry_u * (1.0 - s_curve(x)), carry_u
 
 
-APPROACH_SPEED_M_S = 0.15
-"""Peak normal speed of the minimum-jerk approach reference, m/s."""
-CREEP_SPEED_M_S = 0.05
-"""After the approach reference has reached h*, it creeps on into the surface at this speed until
-the contact switch, m/s (quasi-static contact: the force builds at about k_p times this)."""
-APPROACH_TIME_FRACTION = 0.6
-"""The minimum-jerk part of the approach lasts at most this fraction of approach_timeout_s (the
-speed rises for far start points), leaving the rest for the creep."""
 CREEP_FORCE_FACTOR = 4.0
 """The creep stops at h* - CREEP_FORCE_FACTOR * contact_on_n / k_p (about that many times the
 switch threshold of contact force); the approach timeout then aborts."""
@@ -171,7 +158,7 @@ def approach_reference(h0_m: float, h_star_m: float, t_s: float, kp: float, cont
         t_a, dist = 0.0, 0.0
         h_star_m = h0_m
     else:
-        t_a = max(1.0, min(1.875 * dist / APPROACH_SPEED_M_S, max_duration_s))
+        t_a = approach_duration_s(dist, max_duration_s)
     if t_s < t_a:
         x = t_s / t_a
         s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))

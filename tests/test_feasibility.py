@@ -132,14 +132,6 @@ def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
         F.require_feasible(m.replace("vehicle", max_torque_nm=(2.0, 1.5, 1.0)))
 
 
-def test_the_restated_phase_timing_is_offboard_rules():
-    from offboard import rules as core
-    for name in ("STREAM_BEFORE_REQUEST_S", "FREE_MAX_SPEED_M_S", "APPROACH_SPEED_M_S",
-                 "APPROACH_TIME_FRACTION", "CREEP_SPEED_M_S", "HOLD_AFTER_HYBRID_S",
-                 "TAKEOFF_SETTLE_TIMEOUT_S", "DISARM_AFTER_LANDED_S"):
-        assert getattr(F, name) == getattr(core, name), name
-
-
 def test_the_nominal_plan_matches_the_flown_default_mission():
     """README: the default mission's phases end at 34.05 s; the nominal estimate is close."""
     nominal, worst, parts = F.plan_duration_s(load_mission(ROOT / "mission" / "wall.toml"))
