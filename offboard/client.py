@@ -1,39 +1,10 @@
 """The offboard MAVLink client: the shell around `offboard.core.OffboardCore` (WIRE.md).
 
-It owns a UDP socket for the autopilot (`udpin:0.0.0.0:14540` by default), parses with the dialect's
-`parse_buffer`, waits for the autopilot's HEARTBEAT, asks for the telemetry rates it needs, and then
-answers every ODOMETRY sample with one SET_ATTITUDE_TARGET stamped with that sample's time
-(`time_boot_ms`), so lockstep is exact. Commands the core asks for (arm, modes) go out as
-COMMAND_LONG; rejections are reported with the autopilot's STATUSTEXT reason and retried by the core.
-
-The F/T sensor is its own MAVLink device (sysid 1, compid 158) on a second socket (the API port
-+ 1000 by default, `sensor_connect`), read without blocking before each control step; the client
-locks onto its address like onto the autopilot's and builds the Sample's wrench from its
-TOOL_WRENCH only. Nothing is flown before the sensor is heard; not within SENSOR_WAIT_S: "hold",
-one line, exit 1. The ODOMETRY rate is asked for at `[controller] telemetry_rate_hz`; the control
-period is the measured ODOMETRY interval (offboard.period), a refused or capped rate one warning.
-
-Control runs on telemetry time only. The wall clock is used for link supervision alone: neither a
-HEARTBEAT nor a valid ODOMETRY from the autopilot for `PLANT_LOSS_S` means the plant is lost (one
-line, exit 1); ODOMETRY counts so that a lossy link does not fake a loss of the 1 Hz HEARTBEAT.
-ODOMETRY that keeps arriving but is rejected by every check (`_odometry_ok`) for
-`TELEMETRY_INVALID_S` is an abort too (one line, exit 1): the HEARTBEAT alone would keep the link
-"alive" while the controller answers nothing. SIGHUP (a closed terminal, or `aerotool fly` gone,
-wirelog.lifeline) stops at once (exit 129): there is nobody left to land for.
-
-Samples are answered once each, in time order: an ODOMETRY not newer than the last one answered
-(a duplicate or a reordered datagram) and a TOOL_WRENCH older than the one held are dropped and
-counted (`stale_telemetry`). The plant's lockstep under link faults relies on this rule.
-
-Speed (issue 6): the streams the controller never reads are turned off on its link
-(UNREAD_STREAMS; the GCS link still has them); the socket blocks in one receive with a kernel
-timeout (RECV_TIMEOUT_S) instead of select + non-blocking drains; on an unsigned link ODOMETRY and
-TOOL_WRENCH are CRC-checked and decoded with `wirelog.fastlink`, unread messages only counted after
-their CRC check, the rest through pymavlink; SET_ATTITUDE_TARGET is framed with pymavlink's bytes;
-the core runs its compiled steady steps (OffboardCore(accel=True), AEROTOOL_NUMBA=0 for the
-reference). Every packet gets its own MAVLink sequence number. At start the client sends one
-HEARTBEAT to where a PX4 SITL autopilot listens (our port + 40), so a lockstep plant that booted
-first answers with its boot bundle at once.
+`OffboardClient` owns the autopilot's UDP socket and the F/T sensor's, answers every ODOMETRY
+sample with one SET_ATTITUDE_TARGET stamped with its time (lockstep is exact), sends the core's
+requests as COMMAND_LONG and supervises the link on the wall clock; its docstring has the rules.
+DEVNOTES "Link faults and latency" (the client's side), "Telemetry as PX4's onboard link" and
+"The compiled fast paths" (its speed) have the rest.
 """
 
 from __future__ import annotations
@@ -169,7 +140,45 @@ class _Link:
 
 
 class OffboardClient:
-    """One offboard session over UDP. `run()` returns the process exit code."""
+    """One offboard session over UDP. `run()` returns the process exit code.
+
+    It owns a UDP socket for the autopilot (`udpin:0.0.0.0:14540` by default), parses with the
+    dialect's `parse_buffer`, waits for the autopilot's HEARTBEAT, asks for the telemetry rates it
+    needs, and then answers every ODOMETRY sample with one SET_ATTITUDE_TARGET stamped with that
+    sample's time (`time_boot_ms`), so lockstep is exact. Commands the core asks for (arm, modes) go
+    out as COMMAND_LONG; rejections are reported with the autopilot's STATUSTEXT reason and retried
+    by the core.
+
+    The F/T sensor is its own MAVLink device (sysid 1, compid 158) on a second socket (the API port
+    + 1000 by default, `sensor_connect`), read without blocking before each control step; the client
+    locks onto its address like onto the autopilot's and builds the Sample's wrench from its
+    TOOL_WRENCH only. Nothing is flown before the sensor is heard; not within SENSOR_WAIT_S: "hold",
+    one line, exit 1. The ODOMETRY rate is asked for at `[controller] telemetry_rate_hz`; the
+    control period is the measured ODOMETRY interval (offboard.period), a refused or capped rate one
+    warning.
+
+    Control runs on telemetry time only. The wall clock is used for link supervision alone: neither
+    a HEARTBEAT nor a valid ODOMETRY from the autopilot for `PLANT_LOSS_S` means the plant is lost
+    (one line, exit 1); ODOMETRY counts so that a lossy link does not fake a loss of the 1 Hz
+    HEARTBEAT. ODOMETRY that keeps arriving but is rejected by every check (`_odometry_ok`) for
+    `TELEMETRY_INVALID_S` is an abort too (one line, exit 1): the HEARTBEAT alone would keep the
+    link "alive" while the controller answers nothing. SIGHUP (a closed terminal, or `aerotool fly`
+    gone, wirelog.lifeline) stops at once (exit 129): there is nobody left to land for.
+
+    Samples are answered once each, in time order: an ODOMETRY not newer than the last one answered
+    (a duplicate or a reordered datagram) and a TOOL_WRENCH older than the one held are dropped and
+    counted (`stale_telemetry`). The plant's lockstep under link faults relies on this rule.
+
+    Speed (issue 6): the streams the controller never reads are turned off on its link
+    (UNREAD_STREAMS; the GCS link still has them); the socket blocks in one receive with a kernel
+    timeout (RECV_TIMEOUT_S) instead of select + non-blocking drains; on an unsigned link ODOMETRY
+    and TOOL_WRENCH are CRC-checked and decoded with `wirelog.fastlink`, unread messages only
+    counted after their CRC check, the rest through pymavlink; SET_ATTITUDE_TARGET is framed with
+    pymavlink's bytes; the core runs its compiled steady steps (OffboardCore(accel=True),
+    AEROTOOL_NUMBA=0 for the reference). Every packet gets its own MAVLink sequence number. At start
+    the client sends one HEARTBEAT to where a PX4 SITL autopilot listens (our port + 40), so a
+    lockstep plant that booted first answers with its boot bundle at once.
+    """
 
     def __init__(self, mission, *, connect: str = "udpin:0.0.0.0:14540", recorder=None,
                  progress=None, signing_key: bytes | None = None,

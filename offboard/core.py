@@ -1,77 +1,10 @@
 """The offboard controller's pure core: `OffboardCore(mission).step(Sample) -> Output`.
 
-No sockets, files or clock: every timer, ramp and integrator runs on the sample time stamps
-(`Sample.t_us`, the plant's simulated time), so a lockstep run is reproducible. The MAVLink shell
-(`offboard.client`) builds a `Sample` from ODOMETRY + TOOL_WRENCH + HEARTBEAT/EXTENDED_SYS_STATE,
-sends `Output.rates_sp_frd_rad_s` / `thrust_norm` as SET_ATTITUDE_TARGET, turns `requests` into
-COMMAND_LONGs and logs `events` and `status` (LOG.md /offboard/status).
-
-What the controller computes per sample exists once, in `offboard.kernels.ctrl_step` (compiled or
-interpreted); this module is the supervisor around it (phase sequencing, requests, events and
-their text, at the kernel's reason codes) and the state's named view (`CtrlAccel`).
-
-Phases (status "phase"): preflight -> [takeoff] -> [goto] -> [approach] -> [force] -> [retreat]
--> hold -> [land] -> done; a failure anywhere -> abort. The [..] ones are those of `[task] phases`;
-"hold" (HOLD_AFTER_HYBRID_S of free flight, to damp the internal dynamics) follows the last hybrid
-phase.
-
-- preflight: zero-thrust setpoints (free-flight position hold instead if the vehicle is already
-  airborne); after 1 s of stream, request "offboard" and "arm" (re-sent every REQUEST_RETRY_S
-  until reflected). The mission starts once armed and in OFFBOARD (give up after
-  PREFLIGHT_TIMEOUT_S).
-- takeoff / goto / hold: free-flight control of the centre of mass (`control.free_flight`):
-  minimum-jerk position reference, level attitude at the start heading (the yaw when the mission
-  started). goto puts the tool tip at start_tip_ned_m and settles for goto_duration_s.
-- approach / force / retreat: the hybrid controller, THEORY 10: decomposition at the tip,
-  tangential (13), normal (14) or (15), u_d (16) (+ the optional damping injection
-  `[controller] internal_damping_1_s`, `control.internal_damping`; 0 = the paper's laws),
-  decoding (17) in closed form, nu3 per nu3_mode (yaw: with the feed-forward of nu3_ref),
-  omegadot_d = Sigma nudot, integrated to omega_d (initialised to the measured omega when the
-  hybrid law starts). Rate contract with the plant (which ramps from the previous setpoint to the
-  new one over one period T): send sp_k = omega_d(t_k) + omegadot_d,k T.
-  * approach: (13) holds q0 = q_l(start tip), (14) drives h toward h* (approach_h_star_m) along
-    a shaped reference (`approach_reference`): minimum-jerk from the current h to h*, then a slow
-    creep into the surface until the switch, so the switch does not depend on an impact
-    (k_p |h*| alone is below contact_on_n with the default gains). Abort without contact within
-    approach_timeout_s.
-  * the contact switch uses the FORCE SENSOR only: f_h = n . (R f_frd) (THEORY 3.4).
-    (14) -> (15) when f_h > contact_on_n for contact_debounce_s; (15) -> (14) when
-    f_h < contact_off_n for contact_off_debounce_s (the first sample at or past the debounce time
-    switches). At each switch into (15): I_f = 0 and f_d ramps to force_desired_n over
-    force_ramp_time_s along a minimum-jerk S-curve, starting from the f_h measured at the switch
-    (clamped to [0, force_desired_n]) so that u_h is continuous across the switch; the ramp
-    restarts at every re-contact, not only after the first (a step would excite the internal
-    dynamics, THEORY item 9); |k_i I_f| <= force_integral_limit_n.
-    A stale force stream (none yet, or the newest sample older than force_stale_s) is "no contact
-    information": no switch into (15), friction compensation off, one warning per stale episode,
-    and if it happens during (15) the law falls back to (14) at once (safest: (15) without force
-    feedback would push blindly with the feed-forward -f_d, and its integral would wind up); the
-    last (15) output is blended out over force_ramp_time_s on top of (14) (S-curve), because the
-    surface is probably still pushing back and a step in u_h would kick the internal dynamics. A
-    real contact loss (f_h < contact_off_n) switches without the blend: the surface force has
-    already gone.
-  * force: (13) with friction compensation from the measured f_l tracks
-    q_d(t) = q_contact + trajectory offset (mission.trajectories), t from the first switch into
-    (15), for force_duration_s.
-  * retreat: if still pushing ((15)), first unload: f_d ramps down to 0 over force_ramp_time_s
-    (the same S-curve);
-    then (14) with a minimum-jerk reference from the current h to +retreat_distance_m over
-    retreat_duration_s, holding the final q_d.
-- land: request "land" (AUTO.LAND lands and disarms); "completed" once landed and disarmed;
-  land_timeout_s -> aborted. Without a land phase the mission ends with a "hold" request.
-- monitor (takeoff .. hold): |omega| > max_rate_rad_s, tilt > max_tilt_deg or
-  |(nu1, nu2)| > max_nu_rad_s -> request "hold", abort with the reason.
-- the autopilot leaving OFFBOARD (or disarming) on its own during the mission -> abort.
-
-Status (LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
-hybrid phases and None in free flight; force_normal_n is NaN (logged as null) when there is no
-fresh force sample or outside the hybrid phases; q_d_m is NaN outside the hybrid phases;
-force_desired_n is 0 unless (15) is in force; thrust_n is the lambda sent (clamped to
-[0, max_thrust_n]).
-
-After `done`, `step` keeps returning free-flight hold setpoints (honoured only in OFFBOARD).
-A sample whose t_us is not newer than the last one gets the previous setpoint again, with no
-requests or events, and changes no state.
+No sockets, files or clock: everything runs on the sample time stamps, so a lockstep run is
+reproducible. The per-sample arithmetic is `offboard.kernels.ctrl_step`; this module is the
+supervisor around it (phases, requests, events and their text) and the state's named view
+(`CtrlAccel`). The phases and the status fields are on `OffboardCore`; the laws are THEORY 10,
+the function map DEVNOTES "offboard/", the status topic LOG.md /offboard/status.
 """
 
 from __future__ import annotations
@@ -158,7 +91,7 @@ def _move_duration(p0, p1) -> float:
 
 
 class OffboardCore:
-    """The hybrid force/motion controller and its task phases. Pure; see the module doc.
+    """The hybrid force/motion controller and its task phases. Pure.
 
     Every step runs `offboard.kernels.ctrl_step`, the one implementation of what the controller
     computes per step; it stops with a reason code where the step needs the supervisor (a phase
@@ -167,7 +100,76 @@ class OffboardCore:
     AEROTOOL_NUMBA=0); False: the same function interpreted (tests/test_offboard_kernels.py
     compares the two). With accel the attributes the kernel changes (t_us, omega_d, I_f, f_d,
     ...) are held in its arrays between steps: call `sync()` before reading or changing them from
-    outside; interpreted, they are current after every step (slower: a pack and a sync each)."""
+    outside; interpreted, they are current after every step (slower: a pack and a sync each).
+
+    No sockets, files or clock: every timer, ramp and integrator runs on the sample time stamps
+    (`Sample.t_us`, the plant's simulated time), so a lockstep run is reproducible. The MAVLink
+    shell (`offboard.client`) builds a `Sample` from ODOMETRY + TOOL_WRENCH +
+    HEARTBEAT/EXTENDED_SYS_STATE, sends `Output.rates_sp_frd_rad_s` / `thrust_norm` as
+    SET_ATTITUDE_TARGET, turns `requests` into COMMAND_LONGs and logs `events` and `status` (LOG.md
+    /offboard/status).
+
+    Phases (status "phase"): preflight -> [takeoff] -> [goto] -> [approach] -> [force] -> [retreat]
+    -> hold -> [land] -> done; a failure anywhere -> abort. The [..] ones are those of `[task]
+    phases`; "hold" (HOLD_AFTER_HYBRID_S of free flight, to damp the internal dynamics) follows the
+    last hybrid phase.
+
+    - preflight: zero-thrust setpoints (free-flight position hold instead if the vehicle is already
+      airborne); after 1 s of stream, request "offboard" and "arm" (re-sent every REQUEST_RETRY_S
+      until reflected). The mission starts once armed and in OFFBOARD (give up after
+      PREFLIGHT_TIMEOUT_S).
+    - takeoff / goto / hold: free-flight control of the centre of mass (`control.free_flight`):
+      minimum-jerk position reference, level attitude at the start heading (the yaw when the mission
+      started). goto puts the tool tip at start_tip_ned_m and settles for goto_duration_s.
+    - approach / force / retreat: the hybrid controller, THEORY 10: decomposition at the tip,
+      tangential (13), normal (14) or (15), u_d (16) (+ the optional damping injection `[controller]
+      internal_damping_1_s`, `control.internal_damping`; 0 = the paper's laws), decoding (17) in
+      closed form, nu3 per nu3_mode (yaw: with the feed-forward of nu3_ref), omegadot_d = Sigma
+      nudot, integrated to omega_d (initialised to the measured omega when the hybrid law starts).
+      Rate contract with the plant (which ramps from the previous setpoint to the new one over one
+      period T): send sp_k = omega_d(t_k) + omegadot_d,k T.
+      * approach: (13) holds q0 = q_l(start tip), (14) drives h toward h* (approach_h_star_m) along
+        a shaped reference (`approach_reference`): minimum-jerk from the current h to h*, then a
+        slow creep into the surface until the switch, so the switch does not depend on an impact
+        (k_p |h*| alone is below contact_on_n with the default gains). Abort without contact within
+        approach_timeout_s.
+      * the contact switch uses the FORCE SENSOR only: f_h = n . (R f_frd) (THEORY 3.4). (14) ->
+        (15) when f_h > contact_on_n for contact_debounce_s; (15) -> (14) when f_h < contact_off_n
+        for contact_off_debounce_s (the first sample at or past the debounce time switches). At each
+        switch into (15): I_f = 0 and f_d ramps to force_desired_n over force_ramp_time_s along a
+        minimum-jerk S-curve, starting from the f_h measured at the switch (clamped to [0,
+        force_desired_n]) so that u_h is continuous across the switch; the ramp restarts at every
+        re-contact, not only after the first (a step would excite the internal dynamics, THEORY item
+        9); |k_i I_f| <= force_integral_limit_n. A stale force stream (none yet, or the newest
+        sample older than force_stale_s) is "no contact information": no switch into (15), friction
+        compensation off, one warning per stale episode, and if it happens during (15) the law falls
+        back to (14) at once (safest: (15) without force feedback would push blindly with the
+        feed-forward -f_d, and its integral would wind up); the last (15) output is blended out over
+        force_ramp_time_s on top of (14) (S-curve), because the surface is probably still pushing
+        back and a step in u_h would kick the internal dynamics. A real contact loss (f_h <
+        contact_off_n) switches without the blend: the surface force has already gone.
+      * force: (13) with friction compensation from the measured f_l tracks q_d(t) = q_contact +
+        trajectory offset (mission.trajectories), t from the first switch into (15), for
+        force_duration_s.
+      * retreat: if still pushing ((15)), first unload: f_d ramps down to 0 over force_ramp_time_s
+        (the same S-curve); then (14) with a minimum-jerk reference from the current h to
+        +retreat_distance_m over retreat_duration_s, holding the final q_d.
+    - land: request "land" (AUTO.LAND lands and disarms); "completed" once landed and disarmed;
+      land_timeout_s -> aborted. Without a land phase the mission ends with a "hold" request.
+    - monitor (takeoff .. hold): |omega| > max_rate_rad_s, tilt > max_tilt_deg or |(nu1, nu2)| >
+      max_nu_rad_s -> request "hold", abort with the reason.
+    - the autopilot leaving OFFBOARD (or disarming) on its own during the mission -> abort.
+
+    Status (LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
+    hybrid phases and None in free flight; force_normal_n is NaN (logged as null) when there is no
+    fresh force sample or outside the hybrid phases; q_d_m is NaN outside the hybrid phases;
+    force_desired_n is 0 unless (15) is in force; thrust_n is the lambda sent (clamped to [0,
+    max_thrust_n]).
+
+    After `done`, `step` keeps returning free-flight hold setpoints (honoured only in OFFBOARD). A
+    sample whose t_us is not newer than the last one gets the previous setpoint again, with no
+    requests or events, and changes no state.
+    """
 
     def __init__(self, mission, accel: bool = False):
         self.mission = mission
