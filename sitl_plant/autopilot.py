@@ -1,50 +1,9 @@
 """The plant's autopilot: PX4's modes, arming, offboard entry/loss, its own position controller
 and the rate loop. Pure: state in, state out; simulated time in integer microseconds; no I/O.
 
-Frames: world NED (e3 down), body FRD, quaternions (w, x, y, z) rotate body -> world.
-
-What it does (WIRE.md, the PX4 contract):
-- Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
-  MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
-  DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
-  the owner): its TrajectorySetpoint goes through `_fly_setpoint` to `_fly_trajectory`. Mode and arming changes bump `state_seq` so the
-  endpoint can send a HEARTBEAT at once.
-- Arming checks (`arm`): the estimate is not valid in the first 1.0 s after boot (EKF
-  convergence), the vehicle must be landed; param2 = 21196 forces past the landed check only
-  (PX4 runs its preflight checks on a MAVLink arm command even when forced). Disarm in the air only when
-  forced. Auto-disarm 2 s after landing (COM_DISARM_LAND) in Land, and in any mode once the vehicle
-  has flown since arming.
-- Offboard entry (PX4's OffboardChecks): a setpoint received within COM_OF_LOSS_T
-  (`offboard_loss_timeout_s`, simulated). Setpoints are honoured only in OFFBOARD: body rates +
-  thrust (`on_setpoint`), attitude + thrust (`on_attitude_setpoint`, through PX4's attitude
-  controller) or a trajectory_setpoint (`on_trajectory_setpoint`: position / velocity /
-  acceleration, through PX4's position controller with its take-off logic). Offboard loss: no
-  setpoint for `offboard_loss_timeout_s` in OFFBOARD -> `failsafe_action` (Hold or Land; PX4's
-  COM_OBL_RC_ACT default 0 "position" falls back to Hold without RC), system_status
-  CRITICAL. With the tool tip in or near contact (h < 0.05 m) the failsafe first retreats 0.3 m
-  along the surface normal (a 1 s minimum-jerk move of the centre of mass), then holds (or lands).
-  TAKEOFF climbs to [task] takeoff_altitude_m (minimum jerk, ~1 m/s) and switches to Hold.
-- Hold holds where a braking vehicle stops (PX4 Loiter's calculate_breaking_stop: the horizontal
-  velocity at entry braked at HOLD_BRAKE_ACC_M_S2, at the entry altitude), not the entry point.
-- Hold / Land / POSCTL / TAKEOFF (and offboard trajectory setpoints) fly PX4's multicopter
-  position and attitude controllers (`sitl_plant.px4_mc`, the MPC_* and MC_* parameters of
-  [px4]) on a TrajectorySetpoint through `_fly_trajectory`, once per control period: body-rate
-  setpoint and normalised thrust into the rate loop. While landed, Hold / POSCTL idle (motors at zero thrust) like
-  PX4's land detector keeps a landed vehicle on the ground until a take-off.
-- The rate loop (`rate_torque`, written once in `sitl_plant.kernels.rate_torque`; its state and
-  gains are the arrays `R` and `RP`, which `armed`, `landed`, `thrust_n`, `wd0`, `dwd`,
-  `wdot_ff`, `pid_int`, `prev_gyro` are named views of), every physics step:
-  paper (THEORY 9, corrected (18)): tau = w x J w + J (wdot_ff - beta (w - w_d)) - tau_c with w
-  the gyro and tau_c = d x f + tau_tip from the plant's own tool force/torque sensor (body FRD).
-  Offboard rate setpoints are the rate to be reached at the END of the control period: w_d ramps
-  linearly from the previous setpoint to the new one across the period and
-  wdot_ff = (sp_k - sp_{k-1}) / T (first setpoint of an offboard session: w_d = sp, wdot_ff = 0).
-  pid: PX4-style rate PID (P, I with anti-windup, D on the measured rate) + w x J w.
-  Normalised thrust on the wire = lambda / max_thrust_n. Disarmed: motors off.
-- The commander's state is the array `A` (`sitl_plant.autopilot_kernels`; `mode`, `sp_pending`,
-  `landed_since_us`, `wd_end`, `target_pos`, ... are views of it) and its per-period arithmetic
-  is those kernels' (the fused in-process loop calls the same); this class is the supervisor:
-  mode changes, events, strings, the navigator, the retreat / brake / take-off targets.
+What it does is on `Autopilot`; the contract is WIRE.md, the PX4 source facts DEVNOTES "PX4 in
+the plant, as read from PX4's source", the rate loop THEORY 9, the arrays DEVNOTES
+"sitl_plant/" (`autopilot_kernels`, `kernels`). Frames: world NED, body FRD, quaternions wxyz.
 """
 
 from __future__ import annotations
@@ -141,7 +100,7 @@ def yaw_of(q) -> float:
 
 
 class Autopilot:
-    """PX4-like flight controller state machine and controllers. See the module docstring.
+    """PX4-like flight controller state machine and controllers.
 
     The owner (the plant core) calls, in this order each control period:
       `update(t_us, est)` once (mode logic, failsafes, position/attitude control or offboard
@@ -150,6 +109,51 @@ class Autopilot:
       from the physics (the land detector and the contact check). Commands: `arm`, `disarm`,
       `set_mode`, `on_setpoint`. `events` is a list of (severity, name, text) for the owner to
       drain; `state_seq` increases on every mode / arming / failsafe change.
+
+    Frames: world NED (e3 down), body FRD, quaternions (w, x, y, z) rotate body -> world.
+
+    What it does (WIRE.md, the PX4 contract):
+    - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
+      MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
+      DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
+      the owner): its TrajectorySetpoint goes through `_fly_setpoint` to `_fly_trajectory`. Mode and
+      arming changes bump `state_seq` so the endpoint can send a HEARTBEAT at once.
+    - Arming checks (`arm`): the estimate is not valid in the first 1.0 s after boot (EKF
+      convergence), the vehicle must be landed; param2 = 21196 forces past the landed check only
+      (PX4 runs its preflight checks on a MAVLink arm command even when forced). Disarm in the air
+      only when forced. Auto-disarm 2 s after landing (COM_DISARM_LAND) in Land, and in any mode
+      once the vehicle has flown since arming.
+    - Offboard entry (PX4's OffboardChecks): a setpoint received within COM_OF_LOSS_T
+      (`offboard_loss_timeout_s`, simulated). Setpoints are honoured only in OFFBOARD: body rates +
+      thrust (`on_setpoint`), attitude + thrust (`on_attitude_setpoint`, through PX4's attitude
+      controller) or a trajectory_setpoint (`on_trajectory_setpoint`: position / velocity /
+      acceleration, through PX4's position controller with its take-off logic). Offboard loss: no
+      setpoint for `offboard_loss_timeout_s` in OFFBOARD -> `failsafe_action` (Hold or Land; PX4's
+      COM_OBL_RC_ACT default 0 "position" falls back to Hold without RC), system_status CRITICAL.
+      With the tool tip in or near contact (h < 0.05 m) the failsafe first retreats 0.3 m along the
+      surface normal (a 1 s minimum-jerk move of the centre of mass), then holds (or lands). TAKEOFF
+      climbs to [task] takeoff_altitude_m (minimum jerk, ~1 m/s) and switches to Hold.
+    - Hold holds where a braking vehicle stops (PX4 Loiter's calculate_breaking_stop: the horizontal
+      velocity at entry braked at HOLD_BRAKE_ACC_M_S2, at the entry altitude), not the entry point.
+    - Hold / Land / POSCTL / TAKEOFF (and offboard trajectory setpoints) fly PX4's multicopter
+      position and attitude controllers (`sitl_plant.px4_mc`, the MPC_* and MC_* parameters of
+      [px4]) on a TrajectorySetpoint through `_fly_trajectory`, once per control period: body-rate
+      setpoint and normalised thrust into the rate loop. While landed, Hold / POSCTL idle (motors at
+      zero thrust) like PX4's land detector keeps a landed vehicle on the ground until a take-off.
+    - The rate loop (`rate_torque`, written once in `sitl_plant.kernels.rate_torque`; its state and
+      gains are the arrays `R` and `RP`, which `armed`, `landed`, `thrust_n`, `wd0`, `dwd`,
+      `wdot_ff`, `pid_int`, `prev_gyro` are named views of), every physics step: paper (THEORY 9,
+      corrected (18)): tau = w x J w + J (wdot_ff - beta (w - w_d)) - tau_c with w the gyro and
+      tau_c = d x f + tau_tip from the plant's own tool force/torque sensor (body FRD). Offboard
+      rate setpoints are the rate to be reached at the END of the control period: w_d ramps linearly
+      from the previous setpoint to the new one across the period and wdot_ff = (sp_k - sp_{k-1}) /
+      T (first setpoint of an offboard session: w_d = sp, wdot_ff = 0). pid: PX4-style rate PID (P,
+      I with anti-windup, D on the measured rate) + w x J w. Normalised thrust on the wire = lambda
+      / max_thrust_n. Disarmed: motors off.
+    - The commander's state is the array `A` (`sitl_plant.autopilot_kernels`; `mode`, `sp_pending`,
+      `landed_since_us`, `wd_end`, `target_pos`, ... are views of it) and its per-period arithmetic
+      is those kernels' (the fused in-process loop calls the same); this class is the supervisor:
+      mode changes, events, strings, the navigator, the retreat / brake / take-off targets.
     """
 
     def __init__(self, mission):
