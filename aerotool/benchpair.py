@@ -5,22 +5,8 @@ vCPU, one datagram per direction").
     python -m aerotool.benchpair plant MISSION STEPS     (prints its UDP port, then its result)
     python -m aerotool.benchpair offboard PORT STEPS HOVER_FRACTION
 
-`pair(mission_path, steps)` runs both and returns the plant's result (what `aerotool bench`
-calls, interleaved with its fly runs).
-
-Plant: `sitl_plant.core.PlantCore(mission)` builds and compiles the arrays; its period is fly's
-(the ODOMETRY interval `[controller] telemetry_rate_hz` asks for: 10 physics steps at 100 Hz by
-default, as `sitl_plant.endpoint` sets it), and every step is one
-`sitl_plant.kernels.period` (the compiled control period: rate loop, 1 kHz RK4 physics,
-sensors, estimate) on them, then one ODOMETRY (pymavlink's `odometry_encode(...).pack`) from the
-estimate, sent as one datagram, and a blocking wait for the answer. Offboard: receive, parse with
-the dialect's `parse_buffer`, a trivial compiled controller (`_hover`: altitude and attitude PD
-in NED / FRD, no mission logic), one SET_ATTITUDE_TARGET back. Lockstep, one datagram each way
-per step, both processes pinned to the same CPU, own sockets, no log, no autopilot modes.
-
-The plant prints one JSON line: simulated s, wall s, RTF and thread CPU us per step split into
-core (the period kernel + writing the setpoint), encode, decode and socket; the offboard's own
-split arrives in a final datagram (its JSON) after the last setpoint.
+`pair(mission_path, steps)` runs both (its docstring has each side); DEVNOTES "aerotool
+bench's floor".
 """
 
 from __future__ import annotations
@@ -180,7 +166,22 @@ def run_offboard(port: int, steps: int, hover_frac: float) -> None:
 
 def pair(mission_path, steps: int, timeout_s: float = 300.0) -> dict:
     """Run the pair once (two subprocesses, pinned like fly's lockstep pair); the plant's result
-    dict (see the module doc). RuntimeError (one line) when a side fails."""
+    dict (below). RuntimeError (one line) when a side fails.
+
+    Plant: `sitl_plant.core.PlantCore(mission)` builds and compiles the arrays; its period is fly's
+    (the ODOMETRY interval `[controller] telemetry_rate_hz` asks for: 10 physics steps at 100 Hz by
+    default, as `sitl_plant.endpoint` sets it), and every step is one `sitl_plant.kernels.period`
+    (the compiled control period: rate loop, 1 kHz RK4 physics, sensors, estimate) on them, then one
+    ODOMETRY (pymavlink's `odometry_encode(...).pack`) from the estimate, sent as one datagram, and
+    a blocking wait for the answer. Offboard: receive, parse with the dialect's `parse_buffer`, a
+    trivial compiled controller (`_hover`: altitude and attitude PD in NED / FRD, no mission logic),
+    one SET_ATTITUDE_TARGET back. Lockstep, one datagram each way per step, both processes pinned to
+    the same CPU, own sockets, no log, no autopilot modes.
+
+    The plant prints one JSON line: simulated s, wall s, RTF and thread CPU us per step split into
+    core (the period kernel + writing the setpoint), encode, decode and socket; the offboard's own
+    split arrives in a final datagram (its JSON) after the last setpoint.
+    """
     import subprocess
 
     env = dict(os.environ)

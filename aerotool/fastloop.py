@@ -1,28 +1,9 @@
 """The in-process fast loop: plant core and offboard core steady steps fused in one compiled loop.
 
-`aerotool.inprocess.fly_in_process` runs the lockstep sequence of the two-process run in one
-process: at each t_k the plant's telemetry becomes the controller's sample (as the offboard
-client builds it from the MAVLink fields), the controller's setpoint goes back (as the plant
-receives it), then the plant integrates to t_{k+1}. Per step in Python that costs tens of us;
-PERFORMANCE.md's floor for one process with numba is ~980x real time. `FastLoop.run` does the
-same sequence for as many steps as it can inside one numba function (`ff_run`): the sample
-(float32 fields, unit quaternion, the 5 Hz landed state), the controller's steady step
-(`offboard.kernels.ctrl_step`), the setpoint (float32), the autopilot's OFFBOARD / LAND
-period (`sitl_plant.autopilot_kernels` on the autopilot's own arrays: the functions
-`Autopilot.on_setpoint` / `update` call), the period (`sitl_plant.kernels.period`), and the
-per-step records; the wire rules are `wirelog.wire`'s, compiled in. It stops, with everything
-written back to the Python objects, before anything the compiled code does not do: a discrete
-event of the controller (it then reports whether the controller step of that iteration is
-already done, `partial`), an autopilot mode / arming / failsafe change, an invalid sample or
-setpoint, physics events (contact, collision: emitted by Python), the time limit. The Python
-loop then does that step with the per-step code (PlantCore, OffboardCore), and tries again.
-
-Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
-loop on disk keyed on this file only, so the cache stamp also covers the modules compiled into
-it (`mission.jit.stamp_dependencies`): editing one recompiles the loop.
-
-Frames: world NED, body FRD, quaternion wxyz body -> world. Times: integer microseconds held
-exactly in float64.
+`FastLoop.run` does `aerotool.inprocess`'s lockstep sequence for as many steps as it can inside
+one numba function (`ff_run`) and stops before anything the compiled code does not do; its
+docstring has what runs inside and when it stops. DEVNOTES "The compiled fast paths" has the
+contract, PERFORMANCE.md the floor. Frames: world NED, body FRD, quaternion wxyz body -> world.
 """
 
 from __future__ import annotations
@@ -69,7 +50,7 @@ def _f32(x):
 @njit
 def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, CS, CP, WP, L, ROWS, keep, n_max,
            OUT, MS, MP, SPT):
-    """Up to n_max lockstep iterations (module doc). Returns (iterations done, reason, partial,
+    """Up to n_max lockstep iterations (FastLoop's doc). Returns (iterations done, reason, partial,
     number of physics events in EV of the last iteration)."""
     n_sub = int(L[L_NSUB])
     prate = np.int64(L[L_PRATE])
@@ -159,7 +140,32 @@ if jit.ENABLED:   # their constants and functions are compiled in
 # the Python side
 
 class FastLoop:
-    """The fused loop for one (PlantCore, OffboardCore) pair, both accelerated (module doc)."""
+    """The fused loop for one (PlantCore, OffboardCore) pair, both accelerated.
+
+    `aerotool.inprocess.fly_in_process` runs the lockstep sequence of the two-process run in one
+    process: at each t_k the plant's telemetry becomes the controller's sample (as the offboard
+    client builds it from the MAVLink fields), the controller's setpoint goes back (as the plant
+    receives it), then the plant integrates to t_{k+1}. Per step in Python that costs tens of us;
+    PERFORMANCE.md's floor for one process with numba is ~980x real time. `FastLoop.run` does the
+    same sequence for as many steps as it can inside one numba function (`ff_run`): the sample
+    (float32 fields, unit quaternion, the 5 Hz landed state), the controller's steady step
+    (`offboard.kernels.ctrl_step`), the setpoint (float32), the autopilot's OFFBOARD / LAND period
+    (`sitl_plant.autopilot_kernels` on the autopilot's own arrays: the functions
+    `Autopilot.on_setpoint` / `update` call), the period (`sitl_plant.kernels.period`), and the
+    per-step records; the wire rules are `wirelog.wire`'s, compiled in. It stops, with everything
+    written back to the Python objects, before anything the compiled code does not do: a discrete
+    event of the controller (it then reports whether the controller step of that iteration is
+    already done, `partial`), an autopilot mode / arming / failsafe change, an invalid sample or
+    setpoint, physics events (contact, collision: emitted by Python), the time limit. The Python
+    loop then does that step with the per-step code (PlantCore, OffboardCore), and tries again.
+
+    Only the top layer may join the two sides; the kernels stay in their packages. numba caches this
+    loop on disk keyed on this file only, so the cache stamp also covers the modules compiled into
+    it (`mission.jit.stamp_dependencies`): editing one recompiles the loop.
+
+    Frames: world NED, body FRD, quaternion wxyz body -> world. Times: integer microseconds held
+    exactly in float64.
+    """
 
     def __init__(self, plant, ctrl, block: int = 4096):
         self.plant, self.ctrl = plant, ctrl

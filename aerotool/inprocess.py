@@ -1,38 +1,10 @@
 """One process, no sockets: the plant core and the offboard core wired directly (ARCHITECTURE.md).
 
 `fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
-parameter sweep uses). It reproduces the two-process lockstep run of `aerotool fly` step for
-step, so that its /truth is the same (tests/test_inprocess_equivalence.py holds them equal):
-
-- at each t_k the plant's telemetry becomes the controller's `Sample` as the offboard client
-  builds it from the MAVLink fields (`_Wire`): float32 position, velocity, quaternion (then made
-  unit again, as the client does), body rates, force and torque; the force sample's own time
-  stamp; mode and arming as the HEARTBEAT shows them (sent at once on every change, so
-  current); the landed state as EXTENDED_SYS_STATE shows it, at its 5 Hz schedule (sent at
-  boot and, once the client's SET_MESSAGE_INTERVAL answering the first bundle has reset it,
-  every 200 ms from the next bundle on); a sample the client would drop is not answered;
-- the controller's setpoint goes back as float32 fields (non-finite values as zeros, as the
-  client sends them), stamped with the sample's time; then its requests (arm, modes) as
-  commands, in the client's order; then the plant integrates to t_{k+1};
-- the run ends, as the client's, at the controller's outcome or when the sample time passes
-  the time limit (then with a "hold" request).
-`wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
-moment). A mission with `[link]` faults flies over the same fault model as the wire's
-(wirelog.faults.LinkShell, its seeds and delivery times): `aerotool.linkloop` runs the plant
-endpoint's and the client's parts of that contract (one datagram each way per bundle and answer,
-HEARTBEAT / EXTENDED_SYS_STATE / STATUSTEXT / TIMESYNC / COMMAND_ACK carried, lost, delayed,
-duplicated and reordered with it, TIMESYNC latency and its compensation) and gives the wire's
-/truth; it runs the unfused Python loop (the fused compiled loop takes perfect links only), and
-needs `wire_rounding`.
-
-Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
-code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
-others here with the reference code; both give the same numbers. `keep=False` skips the
-per-step records (the fastest sweep), `on_step` (a per-step Python hook) disables the fused loop;
-`metrics` (an accumulator such as aerotool.sweep.metrics.RunMetrics) sees every step while the run
-flies, the fused loop's as raw rows, without building the records (what `aerotool sweep` uses).
-
-This module sits in the top layer: it is the one place that imports both sides.
+sweep uses); it reproduces `aerotool fly`'s lockstep run step for step, same /truth
+(tests/test_inprocess_equivalence.py); its docstring has the wire emulation's rules. Faulty
+links: `aerotool.linkloop`; the fused compiled loop: `aerotool.fastloop` (DEVNOTES "The compiled
+fast paths"). The top layer: the one place that imports both sides.
 """
 
 from __future__ import annotations
@@ -69,7 +41,7 @@ class InProcessResult:
 
 
 class _Wire:
-    """What the offboard client knows of the plant (see the module doc), and what the plant
+    """What the offboard client knows of the plant (see fly_in_process's doc), and what the plant
     receives of the controller: the plant's message fields and the client's reading of them,
     both by wirelog.wire's rules."""
 
@@ -162,6 +134,41 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     fused segment's rows (numpy (n, aerotool.fastloop.ROW), valid only during the call) and
     `metrics.step(truth, status)` with each step the Python loop answers; no records are built
     for it. res.stats then also holds the physics steps and each axis's saturated steps.
+
+    `fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
+    parameter sweep uses). It reproduces the two-process lockstep run of `aerotool fly` step for
+    step, so that its /truth is the same (tests/test_inprocess_equivalence.py holds them equal):
+
+    - at each t_k the plant's telemetry becomes the controller's `Sample` as the offboard client
+      builds it from the MAVLink fields (`_Wire`): float32 position, velocity, quaternion (then made
+      unit again, as the client does), body rates, force and torque; the force sample's own time
+      stamp; mode and arming as the HEARTBEAT shows them (sent at once on every change, so current);
+      the landed state as EXTENDED_SYS_STATE shows it, at its 5 Hz schedule (sent at boot and, once
+      the client's SET_MESSAGE_INTERVAL answering the first bundle has reset it, every 200 ms from
+      the next bundle on); a sample the client would drop is not answered;
+    - the controller's setpoint goes back as float32 fields (non-finite values as zeros, as the
+      client sends them), stamped with the sample's time; then its requests (arm, modes) as
+      commands, in the client's order; then the plant integrates to t_{k+1};
+    - the run ends, as the client's, at the controller's outcome or when the sample time passes the
+      time limit (then with a "hold" request).
+    `wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
+    moment). A mission with `[link]` faults flies over the same fault model as the wire's
+    (wirelog.faults.LinkShell, its seeds and delivery times): `aerotool.linkloop` runs the plant
+    endpoint's and the client's parts of that contract (one datagram each way per bundle and answer,
+    HEARTBEAT / EXTENDED_SYS_STATE / STATUSTEXT / TIMESYNC / COMMAND_ACK carried, lost, delayed,
+    duplicated and reordered with it, TIMESYNC latency and its compensation) and gives the wire's
+    /truth; it runs the unfused Python loop (the fused compiled loop takes perfect links only), and
+    needs `wire_rounding`.
+
+    Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
+    code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
+    others here with the reference code; both give the same numbers. `keep=False` skips the per-step
+    records (the fastest sweep), `on_step` (a per-step Python hook) disables the fused loop;
+    `metrics` (an accumulator such as aerotool.sweep.metrics.RunMetrics) sees every step while the
+    run flies, the fused loop's as raw rows, without building the records (what `aerotool sweep`
+    uses).
+
+    This module sits in the top layer: it is the one place that imports both sides.
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default

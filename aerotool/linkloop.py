@@ -1,24 +1,9 @@
 """The in-process run over a faulty link (a mission with `[link]`): `fly_linked`, called by
-aerotool.inprocess.fly_in_process. DEVNOTES "Link faults and latency" has the contract.
+aerotool.inprocess.fly_in_process, over wirelog.faults.LinkShell (the plant endpoint's own).
 
-The link is wirelog.faults.LinkShell, the plant endpoint's own (sitl_plant/endpoint/link.py):
-the same random draws per datagram, delivery times, lockstep bookkeeping and deferrals. Around
-it this module plays the two processes' parts in lockstep, on plain tuples instead of bytes:
-- the plant (sitl_plant/endpoint: server `_step`, receiver, commands, streams): at each period
-  it acts on what the up link delivers for it (setpoints from their delivery time, TIMESYNC
-  answered with that time, commands at the period's start), steps, and sends one bundle: the
-  replies and STATUSTEXTs queued since the last one, HEARTBEAT (on a state change and at 1 Hz),
-  EXTENDED_SYS_STATE (5 Hz) and ODOMETRY; the F/T sensor device's sample goes on its own
-  (perfect, local) link; a command changing the state queues a HEARTBEAT at once;
-- the client (offboard/client.py): each delivered datagram updates what it knows (arming and
-  mode, landed, latency, collision and saturation reports, command results) in its order; an
-  ODOMETRY newer than the last answered is answered once, with the latency compensation
-  (offboard.predictor.flown_sample), a TIMESYNC request every TIMESYNC_EVERY answers and the
-  core's requests as commands, sent (in lockstep) when that sample was delivered.
-The boot handshake is perfect, as the endpoint's: the first sample is answered and acted on at
-once and the faults start with the first step. Not played (no effect on /truth): parameters,
-the client's HEARTBEAT, the GCS link, the wall clock (the endpoint's wall-clock HEARTBEAT and
-lockstep timeout act only when a wire run stalls for a second or more).
+It plays the plant endpoint's and the client's parts in lockstep on plain tuples; `fly_linked`'s
+docstring lists them. DEVNOTES "Link faults and latency" has the contract (the "In process"
+item: what is played and what is not).
 """
 
 from __future__ import annotations
@@ -47,7 +32,7 @@ def _last_chunk(text: str) -> str:
 
 
 class _Plant:
-    """The plant endpoint's side of the faulty API link (module doc)."""
+    """The plant endpoint's side of the faulty API link (fly_linked's doc)."""
 
     def __init__(self, plant, shell: LinkShell, wire_, log):
         self.plant, self.shell, self.wire, self.log = plant, shell, wire_, log
@@ -119,7 +104,7 @@ class _Plant:
 
 
 class _Client:
-    """The offboard client's side (module doc); `answer` returns the datagram it sends."""
+    """The offboard client's side (fly_linked's doc); `answer` returns the datagram it sends."""
 
     def __init__(self, mission, plant, ctrl, meter, wire_, log, limit_s: float):
         from offboard.core import Sample
@@ -207,7 +192,27 @@ class _Client:
 def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
     """Fly `mission` (its [link] faults active) in lockstep over the fault model; the result
     as fly_in_process's. The run ends at the controller's outcome (as the perfect run), or a
-    second past the time limit when no sample came to pass it (then "aborted: ...")."""
+    second past the time limit when no sample came to pass it (then "aborted: ...").
+
+    The link is wirelog.faults.LinkShell, the plant endpoint's own (sitl_plant/endpoint/link.py):
+    the same random draws per datagram, delivery times, lockstep bookkeeping and deferrals. Around
+    it this module plays the two processes' parts in lockstep, on plain tuples instead of bytes:
+    - the plant (sitl_plant/endpoint: server `_step`, receiver, commands, streams): at each period
+      it acts on what the up link delivers for it (setpoints from their delivery time, TIMESYNC
+      answered with that time, commands at the period's start), steps, and sends one bundle: the
+      replies and STATUSTEXTs queued since the last one, HEARTBEAT (on a state change and at 1 Hz),
+      EXTENDED_SYS_STATE (5 Hz) and ODOMETRY; the F/T sensor device's sample goes on its own
+      (perfect, local) link; a command changing the state queues a HEARTBEAT at once;
+    - the client (offboard/client.py): each delivered datagram updates what it knows (arming and
+      mode, landed, latency, collision and saturation reports, command results) in its order; an
+      ODOMETRY newer than the last answered is answered once, with the latency compensation
+      (offboard.predictor.flown_sample), a TIMESYNC request every TIMESYNC_EVERY answers and the
+      core's requests as commands, sent (in lockstep) when that sample was delivered.
+    The boot handshake is perfect, as the endpoint's: the first sample is answered and acted on at
+    once and the faults start with the first step. Not played (no effect on /truth): parameters, the
+    client's HEARTBEAT, the GCS link, the wall clock (the endpoint's wall-clock HEARTBEAT and
+    lockstep timeout act only when a wire run stalls for a second or more).
+    """
     from sitl_plant.autopilot import SEV_INFO
     from sitl_plant.core import Event
 
