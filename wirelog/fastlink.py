@@ -1,27 +1,9 @@
 """Fast MAVLink 2 encode/decode of the hot messages, generated from the dialect's own metadata.
 
-pymavlink builds a message object per packet and decodes through several generic layers (about
-10-30 us a packet in our loops; PERFORMANCE.md: 4-6 us encode, 5-11 us decode). The lockstep loop
-sends and receives a handful of known messages every 4 ms, so this module generates, once per
-process, plain functions for them from the generated dialect's class attributes (`fieldnames`,
-`ordered_fieldnames`, `fieldtypes`, `array_lengths`, `unpacker`, `crc_extra`): the wire bytes are
-exactly pymavlink's (same struct, same trailing-zero truncation of MAVLink 2, same CRC with
-crc_extra), and the dictionaries are exactly what `msg.to_dict()` gives (minus `mavpackettype`,
-tuples and bytes as lists), so logs do not change. The tests hold both against pymavlink for
-every message of the dialect.
-
-- `Codec(mod)`: `payload(cls, args)` -> payload bytes of a message given its constructor
-  arguments (fieldnames order); `record(cls, args)` -> the log dict of an outgoing message;
-  `frame(payload, msg_id, crc_extra, seq, sysid, compid)` -> one unsigned MAVLink 2 packet;
-  `decoder(msg_id)` -> function(payload bytes) -> the dict of a received message (None for
-  messages with char fields: those go through pymavlink).
-- `split(data)` -> list of packets of one datagram: (msg_id, sysid, compid, payload, ok_crc,
-  raw packet) for well-formed unsigned MAVLink 2 packets, or None when the datagram holds anything
-  else (MAVLink 1, signed packets, garbage, a truncated packet): the caller then parses that
-  datagram with pymavlink as before, so every odd case keeps pymavlink's semantics.
-
-Signing: only unsigned packets are handled here; a link with a signing key uses pymavlink.
-Pure functions and small caches; no I/O.
+Pymavlink's exact bytes and `to_dict()` dictionaries, without its per-packet objects
+(PERFORMANCE.md); `Codec` (encode, frame, decode) and `split` (a datagram's packets, or None to
+leave it to pymavlink) carry the details; signed links use pymavlink. Pure functions and small
+caches; no I/O. DEVNOTES "The compiled fast paths".
 """
 
 from __future__ import annotations
@@ -130,7 +112,31 @@ class _Spec:
 
 
 class Codec:
-    """Per-process cache of the generated helpers of a dialect module (see the module doc)."""
+    """Per-process cache of the generated helpers of a dialect module (below).
+
+    pymavlink builds a message object per packet and decodes through several generic layers (about
+    10-30 us a packet in our loops; PERFORMANCE.md: 4-6 us encode, 5-11 us decode). The lockstep
+    loop sends and receives a handful of known messages every 4 ms, so this module generates, once
+    per process, plain functions for them from the generated dialect's class attributes
+    (`fieldnames`, `ordered_fieldnames`, `fieldtypes`, `array_lengths`, `unpacker`, `crc_extra`):
+    the wire bytes are exactly pymavlink's (same struct, same trailing-zero truncation of MAVLink 2,
+    same CRC with crc_extra), and the dictionaries are exactly what `msg.to_dict()` gives (minus
+    `mavpackettype`, tuples and bytes as lists), so logs do not change. The tests hold both against
+    pymavlink for every message of the dialect.
+
+    - `Codec(mod)`: `payload(cls, args)` -> payload bytes of a message given its constructor
+      arguments (fieldnames order); `record(cls, args)` -> the log dict of an outgoing message;
+      `frame(payload, msg_id, crc_extra, seq, sysid, compid)` -> one unsigned MAVLink 2 packet;
+      `decoder(msg_id)` -> function(payload bytes) -> the dict of a received message (None for
+      messages with char fields: those go through pymavlink).
+    - `split(data)` -> list of packets of one datagram: (msg_id, sysid, compid, payload, ok_crc, raw
+      packet) for well-formed unsigned MAVLink 2 packets, or None when the datagram holds anything
+      else (MAVLink 1, signed packets, garbage, a truncated packet): the caller then parses that
+      datagram with pymavlink as before, so every odd case keeps pymavlink's semantics.
+
+    Signing: only unsigned packets are handled here; a link with a signing key uses pymavlink. Pure
+    functions and small caches; no I/O.
+    """
 
     def __init__(self, mod):
         self.mod = mod
@@ -180,7 +186,7 @@ def _x25(x25, data, init):  # pragma: no cover - without fastcrc
 
 def split(data: bytes):
     """The packets of one datagram as (msg_id, sysid, compid, payload, raw) if every byte belongs
-    to a complete unsigned MAVLink 2 packet, else None (see the module doc). CRCs are not
+    to a complete unsigned MAVLink 2 packet, else None (see Codec's doc). CRCs are not
     checked here (`Codec.check`)."""
     out = []
     n = len(data)

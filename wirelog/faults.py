@@ -1,25 +1,9 @@
 """Seeded link faults on simulated time: loss, latency, jitter, duplication and reordering.
 
-Pure (no sockets, no clock): `LinkFaults.send(t_us, datagram)` files a datagram sent at simulated
-time t_us; `LinkFaults.due(t_us)` returns, in delivery order, the datagrams whose delivery time has
-come. The same mission `[link]` section and seed give the same fate to every datagram, so a
-lockstep run with faults is as reproducible as one without.
-
-Semantics, per datagram (each direction has its own LinkFaults and its own random stream):
-- lost with probability loss_fraction (a lost datagram is never delivered);
-- otherwise delivered at t + latency_s + U(0, jitter_s);
-- with probability duplicate_fraction a second copy follows with its own jitter;
-- with probability reorder_fraction it is held back and delivered after the next datagram sent
-  on this link (a swap), if that one is not lost.
-`stats` counts sent, lost, duplicated, reordered and delivered datagrams. `due_timed` also gives
-each datagram's delivery time (a receiver acting at the step it falls in, sitl_plant.endpoint.link).
-
-`LinkShell` is the offboard link with both directions and the rules of when the plant sends,
-delivers and acts (DEVNOTES "Link faults and latency"): the one implementation that the plant
-endpoint (sitl_plant/endpoint/link.py) and the in-process runner (aerotool/linkloop.py) share.
-Payloads are opaque to it (bytes and parsed messages there, plain tuples here); each datagram
-draws the same random numbers whatever it carries, so a mission's link has the same fates in
-both.
+Pure (no sockets, no clock): `LinkFaults` is one direction (its docstring has the semantics per
+datagram), `LinkShell` both directions with the rules of when the plant sends, delivers and
+acts: the one implementation the plant endpoint (sitl_plant/endpoint/link.py) and the in-process
+runner (aerotool/linkloop.py) share. DEVNOTES "wirelog/" and "Link faults and latency".
 """
 
 from __future__ import annotations
@@ -39,7 +23,30 @@ class FaultStats(dict):
 
 class LinkFaults:
     """One direction of a faulty link; `cfg` is a mission `[link]` section (or anything with the
-    same attributes). `stream` separates the two directions' random streams."""
+    same attributes). `stream` separates the two directions' random streams.
+
+    Pure (no sockets, no clock): `LinkFaults.send(t_us, datagram)` files a datagram sent at
+    simulated time t_us; `LinkFaults.due(t_us)` returns, in delivery order, the datagrams whose
+    delivery time has come. The same mission `[link]` section and seed give the same fate to every
+    datagram, so a lockstep run with faults is as reproducible as one without.
+
+    Semantics, per datagram (each direction has its own LinkFaults and its own random stream):
+    - lost with probability loss_fraction (a lost datagram is never delivered);
+    - otherwise delivered at t + latency_s + U(0, jitter_s);
+    - with probability duplicate_fraction a second copy follows with its own jitter;
+    - with probability reorder_fraction it is held back and delivered after the next datagram sent
+      on this link (a swap), if that one is not lost.
+    `stats` counts sent, lost, duplicated, reordered and delivered datagrams. `due_timed` also gives
+    each datagram's delivery time (a receiver acting at the step it falls in,
+    sitl_plant.endpoint.link).
+
+    `LinkShell` is the offboard link with both directions and the rules of when the plant sends,
+    delivers and acts (DEVNOTES "Link faults and latency"): the one implementation that the plant
+    endpoint (sitl_plant/endpoint/link.py) and the in-process runner (aerotool/linkloop.py) share.
+    Payloads are opaque to it (bytes and parsed messages there, plain tuples here); each datagram
+    draws the same random numbers whatever it carries, so a mission's link has the same fates in
+    both.
+    """
 
     def __init__(self, cfg, stream: str = "up"):
         self.loss = float(cfg.loss_fraction)
