@@ -1,33 +1,9 @@
 """`aerotool bench [MISSION]`: how fast a mission flies, measured, beside PERFORMANCE.md's figures.
 
-In one run it prints (issue 6):
-1. `aerotool fly` in lockstep with the full log, `--rounds` times (median): the real-time factor
-   of the loop (simulated s / wall s from the first setpoint to the last step: start-up
-   excluded), the start-up time to the first setpoint, the time after the loop (stopping the
-   plant, merging the parts, the review summary: reported apart from the RTF), peak RSS per
-   process, the log size.
-2. One more `aerotool fly` with AEROTOOL_PROFILE=1: the CPU time per 4 ms control period of
-   each process split into plant core / controller core, MAVLink encode, decode, socket calls,
-   logging and the rest of the loop (thread CPU time, so the other process's turn on the shared
-   CPU is not charged; the probes themselves cost about 0.6 us each and are included).
-3. The in-process core (`aerotool.inprocess.fly_in_process`: plant core + offboard core wired
-   directly, no sockets, no log): RTF without and with the per-step records kept.
-4. The floor of issue 13, interleaved with the runs of 1 (after each fly run, on the same box
-   load): a bare two-process pymavlink pair over UDP (`aerotool.benchpair`: the compiled plant
-   period from sitl_plant.kernels, ODOMETRY out, a trivial compiled controller, one
-   SET_ATTITUDE_TARGET back, lockstep, both on one CPU, no log), its RTF and per-part us, and
-   the ratio fly RTF / pair RTF (fly, pair, fly, pair, ...: a round's ratio is its fly RTF over
-   the geometric mean of the pair runs just before and just after it (round 0: the one after),
-   the median of the rounds; target >= 2; `--no-pair`). The pair flies fly's control period
-   (the ODOMETRY interval the offboard asks for). Steadier on a shared box: the CPU per step of
-   both processes, the pair's (its thread CPU laps) over fly's (process CPU over the loop),
-   per round and its median (`ratio.cpu_median_of_rounds`).
-5. Start-up with a cold numba cache (a fresh NUMBA_CACHE_DIR: what the first run on a fresh clone
-   pays once) beside the warm one (`--no-cold` skips it).
-
-The processes report through `wirelog.perf` (environment variable AEROTOOL_STATS): wall-clock
-statistics written to a temporary folder, never into the log. `--json` prints the numbers as one
-JSON object instead. Nothing is asserted; the numbers are the output.
+It prints fly's lockstep RTF, a profile run's CPU split, the in-process core, the floor of
+issue 13 (`aerotool.benchpair`, interleaved with the fly runs) and a cold-cache start-up; the
+processes report through `wirelog.perf`, never into the log. Nothing is asserted. What each
+number is: DEVNOTES "aerotool/" (`aerotool.bench`) and "aerotool bench's floor".
 """
 
 from __future__ import annotations
