@@ -1,33 +1,11 @@
 """The plant's per-step arithmetic, written once: physics, sensors, rate loop, control period.
 
-Every function here is numba-compilable (`mission.jit.njit`: compiled with cache=True, or run
-interpreted when AEROTOOL_NUMBA=0; IEEE arithmetic in the same order either way, no fastmath, so
-the two are bit for bit the same). There is no second, plain-Python copy: `physics.Physics`,
-`sensors.Sensors` and the rate-loop part of `autopilot.Autopilot` are named views over the arrays
-these functions work on, and `core.PlantCore` runs `period` on them.
-
-Arrays (layouts generated from the field lists below by `jit.layout`; offsets are module ints):
-  Physics   S  float64 [S_SIZE]  state (pos, vel, quat, omega), actuators, step bookkeeping,
-                                 derived quantities, external force
-            P  float64 [P_SIZE]  mission constants and init-time bounds
-            EV float64 (EV_MAX, EV_SIZE) events of one step / period (step j, code, 3 values)
-  Sensors   SN float64 [SN_SIZE] latest IMU and tool force/torque sample, latest estimate
-            SP float64 [SP_SIZE] noise, bias, delay
-            RNG uint32 (8, 625)  Mersenne Twister state (624 words + index) per channel
-                                 (CHANNELS order), exactly Python's random.Random
-            BUF float64 (cap, 7), BI int64 [2]: the force sensor's delay ring (t_us, f[3], tau[3])
-  Rate loop R  float64 [R_SIZE]  armed, landed, thrust command, w_d ramp, feed-forward, PID state
-            RP float64 [RP_SIZE] controller choice and gains
-
-`period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub)` runs one control period: for each of
-the n_sub physics steps the rate loop (`rate_torque`, on the latest gyro and tool-sensor
-sample), the actuator clamp and lag, RK4 with automatic substeps, the derived quantities and
-events, the IMU and the force/torque sensor (with its delay ring); then the state estimate. A
-further rate controller (e.g. PX4's rate PID + allocation + thrust curve at its own rate) is one
-more function of (R, RP, SN, ...) called from that substep loop in place of `rate_torque`, its
-state added as named fields to the R layout and its gains to RP.
-
-Frames: world NED, body FRD, quaternion wxyz body -> NED. Units SI (times in us where named).
+Numba-compilable functions (`mission.jit.njit`; interpreted with AEROTOOL_NUMBA=0, bit for bit
+the same) on flat float64 arrays whose layouts are generated from the field lists below;
+`physics.Physics`, `sensors.Sensors` and the autopilot's rate loop are named views over them and
+`core.PlantCore` runs `period` on them. The arrays, the functions and how to add a rate
+controller: DEVNOTES "sitl_plant/" (`kernels.py`); the model: DEVNOTES "The physics model",
+THEORY 0-1. Frames: world NED, body FRD, quaternion wxyz body -> NED; SI units, times in us.
 """
 
 from __future__ import annotations
@@ -1049,8 +1027,11 @@ def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
 
 @njit
 def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
-    """One control period of n_sub physics steps from physics step count j0 at rate_hz (see the
-    module doc). Returns the number of events written to EV (each with its step index j)."""
+    """One control period of n_sub physics steps from physics step count j0 at rate_hz: for each
+    step the rate loop (`rate_torque`, on the latest gyro and tool-sensor sample), the actuator
+    clamp and lag, RK4 with automatic substeps, the derived quantities and events, the IMU and the
+    force/torque sensor (with its delay ring); then the state estimate. Returns the number of
+    events written to EV (each with its step index j)."""
     nev = 0
     dt = RP[RP_DT]
     rate = np.int64(rate_hz)
