@@ -1,23 +1,11 @@
 """The offboard controller's step, the one implementation: `ctrl_step(CS, CP, WP, smp, OUT)`.
 
-Everything the controller computes per sample is here, in every phase: the monitor, preflight's
-hold, the free-flight references, the hybrid laws (offboard.control: (13)-(17), nu3, omega_d,
-the rate contract; offboard.px4_model: PX4's rate-loop inversion), the switch's debounce, the
-ramps, integrals and phase timers (offboard.rules), the thrust clamp and the status numbers.
-The functions are registered with numba (`mission.jit.jitable`) and compiled into the step
-(`mission.jit.njit`: cache=True, no fastmath); interpreted they give the same numbers
-(tests/test_offboard_kernels.py).
-
-The step works on a copy of the state and either commits it (returns 0, outputs in OUT) or
-changes nothing and returns a reason code (Y_*, its numbers in OUT[O_X..]) where the step needs
-the supervisor: a phase change, a law switch, a request, an event, an abort. The supervisor
-(`offboard.core.OffboardCore._handle`, plain Python: phases, events, strings) acts and runs the
-step again on the same sample (the marks ENTRY_T, SUP_T, STASH_T say what that sample has
-already had). aerotool.fastloop runs the step in its compiled loop and stops at any reason code.
-
-Layouts (CS state, CP parameters, OUT outputs, the sample tuple) are generated from the named
-field lists below (`C_*`, `P_*`, `O_*`, `S_*`). Times are integer microseconds held exactly in
-float64. Frames: world NED, body FRD, quaternion wxyz body -> world.
+Everything the controller computes per sample, in every phase (monitor, free flight, the hybrid
+laws, debounce, ramps, integrals, timers, thrust clamp, status numbers), built from
+offboard.control / rules / px4_model compiled in (`mission.jit`). It commits a step or returns a
+reason code (Y_*) for the supervisor (`offboard.core.OffboardCore._handle`), which acts and runs
+it again on the same sample: DEVNOTES "The compiled fast paths" has the contract and the marks.
+Layouts from the field lists below; times integer us in float64; world NED, body FRD, wxyz.
 """
 
 from __future__ import annotations
