@@ -1,21 +1,10 @@
 """The one compile switch of the package: numba, or the same code interpreted.
 
-`njit` compiles a kernel with numba (`cache=True` unless told otherwise: compiled once, then
-loaded from __pycache__) unless the environment variable AEROTOOL_NUMBA is "0" (or false/no/off)
-when this module is first imported: then it returns the plain function, which runs interpreted
-on the same arrays with the same IEEE arithmetic, and nothing imports numba. `ENABLED` says which.
-Both sides (sitl_plant, offboard) and the fused loop (aerotool.fastloop) use this module; it
-lives in the shared leaf so neither side imports the other (tests/test_imports.py).
-
-- `jitable(*fns)`: plain functions made callable from compiled code (they stay plain for Python
-  callers and compile into each compiled caller).
-- `layout(namespace, prefix, fields)`: named array offsets as module ints, so no slot is numbered
-  by hand (numba freezes module ints into the compiled code).
-- `stamp_dependencies(dispatcher, modules)`: numba keys a function's on-disk cache on its own
-  source file only; the functions and constants it compiles in from other modules would leave a
-  stale cache when edited, so the stamp also hashes those modules' sources. It relies on a numba
-  detail (the cache file's source stamp); without it the function is simply not cached (compiled
-  once per process), never wrong (tests/test_jit.py edits a dependency and sees the recompile).
+`njit` compiles with numba unless AEROTOOL_NUMBA is "0" (or false/no/off) when this module is
+first imported: then kernels run interpreted and nothing imports numba (`ENABLED` says which).
+`jitable`, `layout` and `stamp_dependencies` are the helpers compiled code needs. It lives in the
+shared leaf so both sides and aerotool.fastloop use it without importing each other
+(tests/test_imports.py); DEVNOTES "offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
 """
 
 from __future__ import annotations
@@ -32,7 +21,8 @@ ENABLED = os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "fa
 
 def njit(fn=None, **options):
     """numba.njit(cache=True, **options) when ENABLED, else the function itself; as `@njit` or
-    `@njit(option=...)`."""
+    `@njit(option=...)`. Cached: compiled once, then loaded from __pycache__. Interpreted, the
+    plain function runs on the same arrays with the same IEEE arithmetic (no fastmath)."""
     options.setdefault("cache", True)
 
     def wrap(f):
@@ -58,7 +48,8 @@ def jitable(*fns) -> None:
 def layout(namespace: dict, prefix: str, fields) -> int:
     """Define namespace[prefix + name] = offset for each field, "NAME" (size 1) or (name, size),
     laid end to end; return the total size. Also records namespace[prefix + "FIELDS"] =
-    {name: (offset, size)}."""
+    {name: (offset, size)}. Module ints, so no slot is numbered by hand: numba freezes module ints
+    into the compiled code."""
     off = 0
     table = {}
     for f in fields:
@@ -77,7 +68,13 @@ def layout(namespace: dict, prefix: str, fields) -> int:
 
 def stamp_dependencies(dispatcher, modules) -> None:
     """Make `dispatcher`'s cache key depend on the source of `modules` as well (no-op when not
-    ENABLED)."""
+    ENABLED).
+
+    numba keys a function's on-disk cache on its own source file only; the functions and
+    constants it compiles in from other modules would leave a stale cache when edited, so the
+    stamp also hashes those modules' sources. It relies on a numba detail (the cache file's source
+    stamp); without it the function is simply not cached (compiled once per process), never wrong
+    (tests/test_jit.py edits a dependency and sees the recompile)."""
     if not ENABLED:
         return
     try:
