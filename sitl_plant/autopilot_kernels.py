@@ -1,15 +1,11 @@
 """The autopilot's per-period bookkeeping, written once (numba style, like sitl_plant.kernels).
 
-`autopilot.Autopilot` keeps its commander state in the array A (layout below); its attributes
-(`mode`, `sp_pending`, `landed_since_us`, `wd_end`, ...) are named views of it, and its
-`update` / `on_setpoint` call these functions for the arithmetic: the offboard stream
-(proof of life, pending / latest setpoint, COM_OF_LOSS_T), the land detector's timers,
-auto-disarm, the body-rate setpoint ramp, Land's descent and the touch-down spool-down, PX4's
-position controller on a trajectory setpoint (`sitl_plant.px4_mc.fly`). Mode changes, events,
-strings and the navigator stay Python (Autopilot). The fused in-process loop
-(`aerotool.fastloop`) calls the same functions on the same arrays.
-
-Times are integer microseconds held in float64; frames world NED, body FRD, quaternions wxyz.
+`autopilot.Autopilot` keeps its commander state in the array A (layout below; `mode`,
+`sp_pending`, ... are named views of it) and calls these functions for the arithmetic: the
+offboard stream, the land detector's timers, auto-disarm, the body-rate ramp, Land, PX4's
+position controller (`sitl_plant.px4_mc.fly`); the supervisor (modes, events, strings, the
+navigator) stays Python. aerotool.fastloop calls the same functions on the same arrays.
+DEVNOTES "sitl_plant/" (`autopilot`). Times integer us in float64; world NED, body FRD, wxyz.
 """
 
 from __future__ import annotations

@@ -1,20 +1,9 @@
 """The plant core: physics + sensors + autopilot on simulated time. Pure: no sockets, clocks, files.
 
 `PlantCore(mission, seed=None)` owns a `Physics`, a `Sensors` and an `Autopilot` and the simulated
-time `t_us` (int microseconds since boot). Per `[plant] start`: "ground" boots landed and
-disarmed in POSCTL at start_position with the centre of mass on the landing gear
-(z = -landing_gear_height_m); "hover" boots armed in HOLD at start_position (a test start).
-
-One control period (`step()`, n_sub physics steps; `set_period_steps` changes n_sub between
-steps, t_us is always the time of the physics steps done): the autopilot's `update` (mode logic, failsafes, position control
-or the offboard setpoint) at t_k, then physics_rate/control_rate physics steps, each with the rate
-loop on the latest gyro and tool-sensor sample, the IMU and the force/torque sensor sampled after
-every physics step; the state estimate is taken at t_{k+1}. Setpoints and commands arrive between
-steps (`setpoint`, `command`) and take effect from the next step.
-
-Outputs: `telemetry()` (what the MAVLink endpoint publishes for t_us), `truth()` (the /truth
-record of LOG.md), `drain_events()` (Event(t_us, severity, text, name): STATUSTEXT material),
-`counters`. Frames: world NED, body FRD, quaternions wxyz body -> world.
+time `t_us`; its docstring has the boot states, one control period's order and the outputs
+(`telemetry()`, `truth()` = LOG.md's /truth, `drain_events()`). DEVNOTES "sitl_plant/"
+(`core.PlantCore`). Frames: world NED, body FRD, quaternions wxyz body -> world.
 """
 
 from __future__ import annotations
@@ -125,7 +114,7 @@ def _all_finite4(a, b, c, d) -> bool:
 
 
 class PlantCore:
-    """Physics + sensors + autopilot; see the module docstring.
+    """Physics + sensors + autopilot.
 
     `physics` / `sensors` may be given (tests); otherwise `sitl_plant.physics.Physics(mission)` and
     `sitl_plant.sensors.Sensors(mission, seed)` are built. `seed` None = `[sensors] seed`.
@@ -135,6 +124,23 @@ class PlantCore:
     are the named views of that state, so there is nothing to copy or sync. `accel`: whether
     callers may fuse this core into a compiled loop of their own (`aerotool.fastloop`); None =
     when the kernels are compiled. `accelerated` says whether they are and it may.
+
+    `PlantCore(mission, seed=None)` owns a `Physics`, a `Sensors` and an `Autopilot` and the
+    simulated time `t_us` (int microseconds since boot). Per `[plant] start`: "ground" boots landed
+    and disarmed in POSCTL at start_position with the centre of mass on the landing gear (z =
+    -landing_gear_height_m); "hover" boots armed in HOLD at start_position (a test start).
+
+    One control period (`step()`, n_sub physics steps; `set_period_steps` changes n_sub between
+    steps, t_us is always the time of the physics steps done): the autopilot's `update` (mode logic,
+    failsafes, position control or the offboard setpoint) at t_k, then physics_rate/control_rate
+    physics steps, each with the rate loop on the latest gyro and tool-sensor sample, the IMU and
+    the force/torque sensor sampled after every physics step; the state estimate is taken at
+    t_{k+1}. Setpoints and commands arrive between steps (`setpoint`, `command`) and take effect
+    from the next step.
+
+    Outputs: `telemetry()` (what the MAVLink endpoint publishes for t_us), `truth()` (the /truth
+    record of LOG.md), `drain_events()` (Event(t_us, severity, text, name): STATUSTEXT material),
+    `counters`. Frames: world NED, body FRD, quaternions wxyz body -> world.
     """
 
     def __init__(self, mission, seed: int | None = None, *, physics=None, sensors=None,

@@ -1,19 +1,10 @@
 """The wire contract's field rules, once (../shared/design/WIRE.md): pure functions, no I/O.
 
-- plant side, "telemetry -> message fields": `odometry(tel)`, `tool_wrench(tel)`, ... return the
-  constructor arguments of the dialect's message classes (fieldnames order); `tel` is any object
-  with the attributes of `sitl_plant.core.Telemetry` (duck-typed: this module imports neither
-  side).
-- receiver side, "message fields -> sample values": `f32` (what a float field carries),
-  `odometry_ok`, `unit` (the float32 quaternion made unit again), `wrench_ok`, `is_landed`,
-  `armed`, and `received_odometry` / `received_wrench` (the fields as a receiver decodes them).
-- the setpoint: `setpoint_fields` (what the client sends for a controller output),
-  `setpoint_usable` (the type mask the plant accepts), `received_setpoint`.
-
-Users: the plant endpoint (sitl_plant.endpoint), the offboard client (offboard.client) and the
-in-process runner (aerotool.inprocess._Wire); the fused loop (aerotool.fastloop) compiles the
-scalar ones (`unit`, `odometry_ok`, `wrench_ok`, `is_landed`, `setpoint_values`, `stream_due`:
-numba register_jitable) into its loop.
+Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed, this module
+imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
+`unit`, ...) and the setpoint (`setpoint_fields`, `setpoint_usable`, `received_setpoint`). Users:
+the plant endpoint, offboard.client, aerotool.inprocess._Wire; aerotool.fastloop compiles the
+scalar ones in. DEVNOTES "wirelog/" (`wirelog.wire`) and "The endpoint rooms and the wire module".
 """
 
 from __future__ import annotations
