@@ -167,8 +167,6 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     `metrics` (an accumulator such as aerotool.sweep.metrics.RunMetrics) sees every step while the
     run flies, the fused loop's as raw rows, without building the records (what `aerotool sweep`
     uses).
-
-    This module sits in the top layer: it is the one place that imports both sides.
     """
     from offboard.core import OffboardCore, Sample
     from sitl_plant.core import PlantCore, accel_default

@@ -196,7 +196,7 @@ def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
 
     The link is wirelog.faults.LinkShell, the plant endpoint's own (sitl_plant/endpoint/link.py):
     the same random draws per datagram, delivery times, lockstep bookkeeping and deferrals. Around
-    it this module plays the two processes' parts in lockstep, on plain tuples instead of bytes:
+    it fly_linked plays the two processes' parts in lockstep, on plain tuples instead of bytes:
     - the plant (sitl_plant/endpoint: server `_step`, receiver, commands, streams): at each period
       it acts on what the up link delivers for it (setpoints from their delivery time, TIMESYNC
       answered with that time, commands at the period's start), steps, and sends one bundle: the

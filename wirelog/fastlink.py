@@ -116,7 +116,7 @@ class Codec:
 
     pymavlink builds a message object per packet and decodes through several generic layers (about
     10-30 us a packet in our loops; PERFORMANCE.md: 4-6 us encode, 5-11 us decode). The lockstep
-    loop sends and receives a handful of known messages every 4 ms, so this module generates, once
+    loop sends and receives a handful of known messages every 4 ms, so `Codec` generates, once
     per process, plain functions for them from the generated dialect's class attributes
     (`fieldnames`, `ordered_fieldnames`, `fieldtypes`, `array_lengths`, `unpacker`, `crc_extra`):
     the wire bytes are exactly pymavlink's (same struct, same trailing-zero truncation of MAVLink 2,
