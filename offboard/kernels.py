@@ -129,7 +129,8 @@ Y_SATURATED = 60       # the first thrust saturation
 @njit
 def ctrl_step(CS, CP, WP, smp, OUT):
     """One controller step for the sample `smp` (DEVNOTES "The compiled fast paths"): 0 = done
-    (CS updated, OUT filled), else a reason code (Y_*), CS untouched and OUT[O_X..] holding the numbers it concerns."""
+    (CS updated, OUT filled), else a reason code (Y_*), CS untouched and OUT[O_X..] holding the
+    numbers it concerns."""
     t = smp[S_T]
     if CS[C_T_OK] != 0.0 and not t > CS[C_T]:
         return Y_DUPLICATE
