@@ -24,11 +24,7 @@ def _immediate(item) -> bool:
 
 def _last_chunk(text: str) -> str:
     """The last STATUSTEXT chunk of `text` as the client decodes it (its `statustexts`)."""
-    raw = text.encode("utf-8", errors="replace")
-    if len(raw) <= 50:
-        return text
-    last = raw[(len(raw) // 50) * 50:] if len(raw) % 50 else b""
-    return last.decode(errors="replace")
+    return wire.statustext_chunks(text)[-1].decode(errors="replace")
 
 
 class _Plant:

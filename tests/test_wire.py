@@ -129,3 +129,12 @@ def test_wire_imports_neither_side():
             "('offboard', 'sitl_plant', 'aerotool')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
+
+
+def test_statustext_chunks_split_as_the_endpoint_sends_and_the_client_joins():
+    from wirelog.wire import statustext_chunks
+    for n, count in ((10, 1), (50, 1), (51, 2), (100, 3), (149, 3)):
+        text = "x" * n
+        chunks = statustext_chunks(text)
+        assert len(chunks) == count and b"".join(chunks) == text.encode()
+        assert all(len(c) == 50 for c in chunks[:-1]) and len(chunks[-1]) < 50 or count == 1

@@ -364,3 +364,20 @@ def collision_reason(text: str):
     if text.startswith(COLLISION_TEXT_PREFIXES[1]):
         return "collision: " + text
     return None
+
+
+STATUSTEXT_CHUNK = 50
+"""STATUSTEXT's text field, bytes: a longer text goes as chunks of this (MAVLink 2 id/chunk_seq)."""
+
+
+def statustext_chunks(text: str) -> list[bytes]:
+    """The STATUSTEXT texts that carry `text` (UTF-8): one whole one when it fits (id 0), else
+    50-byte chunks, the last one shorter (an empty one after an exact multiple ends the text)."""
+    raw = text.encode("utf-8", errors="replace")
+    if len(raw) <= STATUSTEXT_CHUNK:
+        return [raw]
+    chunks = [raw[i:i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
+    if len(chunks[-1]) == STATUSTEXT_CHUNK:
+        chunks.append(b"")
+    return chunks
+

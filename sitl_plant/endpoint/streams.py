@@ -187,13 +187,10 @@ class Streams:
                 self._queue(lk, msg)
 
     def _statustext(self, severity: int, text: str):
-        raw = text.encode("utf-8", errors="replace")
-        if len(raw) <= 50:
-            return [self.mod.MAVLink_statustext_message(severity, raw, 0, 0)]
+        chunks = wire.statustext_chunks(text)
+        if len(chunks) == 1:
+            return [self.mod.MAVLink_statustext_message(severity, chunks[0], 0, 0)]
         self._statustext_id = self._statustext_id % 65535 + 1
-        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
-        if len(chunks[-1]) == 50:
-            chunks.append(b"")
         return [self.mod.MAVLink_statustext_message(severity, c, self._statustext_id, i)
                 for i, c in enumerate(chunks)]
 
