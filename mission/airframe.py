@@ -8,11 +8,13 @@ along -z. Plain Python (numpy at set-up only); scalar functions compile unchange
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["ROLL", "PITCH", "YAW", "THRUST", "quad_x_rotors", "allocation_matrices",
-           "torque_per_unit_nm", "thrust_curve", "thrust_curve_inverse"]
+__all__ = ["ROLL", "PITCH", "YAW", "THRUST", "quad_x_rotors", "rotors_of", "Rotor",
+           "allocation_matrices", "torque_per_unit_nm", "thrust_curve", "thrust_curve_inverse",
+           "hover_thrust", "px4_airframe_params"]
 
 ROLL, PITCH, YAW, THRUST = 0, 1, 2, 3
 """Axes of the allocation: normalised roll, pitch, yaw torque and thrust (up, = -thrust_body z)."""
@@ -26,6 +28,74 @@ def quad_x_rotors(arm_m: float, km_m: float):
     ((px, py, km), ...) body FRD m and PX4's signed CA_ROTORi_KM (+ counter-clockwise)."""
     a = arm_m / math.sqrt(2.0)
     return ((a, a, km_m), (-a, -a, km_m), (a, -a, -km_m), (-a, a, -km_m))
+
+
+class Rotor(NamedTuple):
+    """One rotor as PX4's control allocation declares it: position body FRD m, km the signed
+    CA_ROTORi_KM (m; + counter-clockwise seen from above), ct_n its thrust at command 1, N."""
+    px_m: float
+    py_m: float
+    km_m: float
+    ct_n: float
+
+    @property
+    def spin(self) -> str:
+        """"ccw" or "cw" seen from above (PX4: positive CA_ROTORi_KM is counter-clockwise)."""
+        return "ccw" if self.km_m > 0.0 else "cw"
+
+
+def rotors_of(vehicle) -> tuple:
+    """The rotors of the mission's [vehicle], in PX4's order (CA_ROTOR0..3 = motor outputs 1..4
+    = HIL_ACTUATOR_CONTROLS controls[0..3]): the quad X of `quad_x_rotors` at the arm ends
+    (arm_radius_m from the centre), each ct_n = max_thrust_n / 4. The one source of the rotor
+    geometry for the plant's allocation, its motor model as PX4's simulator and the PX4
+    parameters (`px4_airframe_params`)."""
+    ct = vehicle.max_thrust_n / 4.0
+    return tuple(Rotor(px, py, km, ct)
+                 for px, py, km in quad_x_rotors(vehicle.arm_radius_m, vehicle.rotor_km_m))
+
+
+def hover_thrust(vehicle, thr_mdl_fac: float, g_m_s2: float = 9.81) -> float:
+    """PX4's normalised collective hover thrust for the vehicle: the allocated thrust fraction u
+    whose motor command x = thrust_curve_inverse(u, THR_MDL_FAC) gives, through the motors' true
+    curve ([vehicle] motor_thrust_curve), m g / max_thrust_n (equal to that ratio when
+    THR_MDL_FAC matches the curve). Bisection on the monotonic map u -> c(x(u))."""
+    want = vehicle.mass_kg * g_m_s2 / vehicle.max_thrust_n
+    if not 0.0 < want < 1.0:
+        raise ValueError(f"hover_thrust: m g / max_thrust_n = {want:g} is outside (0, 1)")
+    a = vehicle.motor_thrust_curve
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if thrust_curve(thrust_curve_inverse(mid, thr_mdl_fac), a) < want:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def px4_airframe_params(mission) -> dict:
+    """The PX4 parameters that declare the mission's airframe to a real PX4 (name -> value, PX4's
+    names and units): CA_AIRFRAME 0 (multirotor), CA_ROTOR_COUNT, CA_ROTORi_PX / _PY / _PZ (body
+    FRD m), _KM (m, signed), _CT (N at full command), PWM_MAIN_FUNC1..n = Motor1..n (101..),
+    THR_MDL_FAC ([px4] THR_MDL_FAC: the same value the replica runs) and MPC_THR_HOVER from mass
+    and thrust through the curves (`hover_thrust`). The plant as PX4's simulator maps
+    HIL_ACTUATOR_CONTROLS controls[i] to rotor i of `rotors_of`, so both read one geometry."""
+    v = mission.vehicle
+    rotors = rotors_of(v)
+    out: dict = {"CA_AIRFRAME": 0, "CA_ROTOR_COUNT": len(rotors)}
+    for i, r in enumerate(rotors):
+        out[f"CA_ROTOR{i}_PX"] = float(r.px_m)
+        out[f"CA_ROTOR{i}_PY"] = float(r.py_m)
+        out[f"CA_ROTOR{i}_PZ"] = 0.0
+        out[f"CA_ROTOR{i}_KM"] = float(r.km_m)
+        out[f"CA_ROTOR{i}_CT"] = float(r.ct_n)
+    for i in range(len(rotors)):
+        out[f"PWM_MAIN_FUNC{i + 1}"] = 101 + i
+    fac = float(mission.px4.THR_MDL_FAC)
+    out["THR_MDL_FAC"] = fac
+    out["MPC_THR_HOVER"] = round(hover_thrust(v, fac), 4)
+    return out
 
 
 def allocation_matrices(rotors, ct_n: float, normalize: bool = True):

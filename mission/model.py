@@ -28,6 +28,7 @@ __all__ = [
     "Task",
     "Link",
     "Origin",
+    "Simulator",
     "Run",
     "load_mission",
     "parse_mission",
@@ -414,6 +415,68 @@ class Px4:
 
 
 @dataclass(frozen=True)
+class Simulator:
+    """[simulator]: the plant as PX4's simulator (`aerotool plant --autopilot px4`: PX4's
+    simulator_mavlink module connects over TCP; docs/px4.md "The plant as PX4's simulator").
+    Noise values are standard deviations per sample; the defaults of the GPS, magnetometer and
+    barometer are those of PX4's own simulated sensors (sensor_gps_sim, sensor_mag_sim,
+    sensor_baro_sim), the IMU's aerotool's (a MEMS IMU of the ADIS16448 class)."""
+    imu_rate_hz: int = F(250, "HIL_SENSOR (accelerometer, gyroscope) rate = the lockstep rate, "
+                              "Hz (PX4 SITL's 250); divides [plant] physics_rate_hz",
+                         lo=50, hi=2000)
+    mag_rate_hz: int = F(50, "magnetometer fields of HIL_SENSOR, Hz; divides imu_rate_hz",
+                         lo=1, hi=2000)
+    baro_rate_hz: int = F(50, "barometer fields of HIL_SENSOR, Hz; divides imu_rate_hz",
+                          lo=1, hi=2000)
+    gps_rate_hz: int = F(10, "HIL_GPS rate, Hz; divides imu_rate_hz", lo=1, hi=50)
+    state_rate_hz: int = F(50, "HIL_STATE_QUATERNION (ground truth) rate, Hz; divides "
+                               "imu_rate_hz", lo=1, hi=2000)
+    noise: bool = F(True, "the noise and bias models below; false: every value sent is the "
+                          "truth (GPS still reports gps_eph_m / gps_epv_m)")
+    gyro_noise_rad_s: float = F(0.005, "gyroscope white noise, rad/s", lo=0.0, hi=10.0)
+    gyro_bias_walk_rad_s: float = F(4e-5, "gyroscope bias random walk, rad/s per sqrt(s) (the "
+                                          "bias starts at 0)", lo=0.0, hi=1.0)
+    accel_noise_m_s2: float = F(0.05, "accelerometer white noise, m/s^2", lo=0.0, hi=100.0)
+    accel_bias_walk_m_s2: float = F(0.002, "accelerometer bias random walk, m/s^2 per sqrt(s)",
+                                    lo=0.0, hi=10.0)
+    mag_noise_gauss: float = F(0.02, "magnetometer white noise, gauss (PX4 sensor_mag_sim: "
+                                     "0.02, 0.02, 0.03)", lo=0.0, hi=1.0)
+    baro_noise_pa: float = F(1.0, "barometer white noise, Pa (PX4 sensor_baro_sim)", lo=0.0,
+                             hi=1000.0)
+    gps_position_noise_m: float = F(0.2, "GPS horizontal position white noise per axis, m "
+                                         "(PX4 sensor_gps_sim)", lo=0.0, hi=100.0)
+    gps_altitude_noise_m: float = F(0.5, "GPS altitude white noise, m (PX4 sensor_gps_sim)",
+                                    lo=0.0, hi=100.0)
+    gps_velocity_noise_m_s: float = F(0.07, "GPS velocity white noise per axis, m/s (PX4 "
+                                            "sensor_gps_sim: 0.06, 0.077, 0.158)",
+                                      lo=0.0, hi=10.0)
+    gps_eph_m: float = F(0.9, "horizontal accuracy HIL_GPS reports, m (PX4 sensor_gps_sim)",
+                         lo=0.01, hi=100.0)
+    gps_epv_m: float = F(1.78, "vertical accuracy HIL_GPS reports, m (PX4 sensor_gps_sim)",
+                         lo=0.01, hi=100.0)
+    gps_satellites: int = F(16, "satellites HIL_GPS reports (PX4 needs EKF2_REQ_NSATS, 6)",
+                            lo=0, hi=255)
+    mag_field: str = F("px4_wmm", "px4_wmm: the field PX4's World Magnetic Model tables give at "
+                                  "[origin] (mission/magnetic.py); fixed: the three mag_* keys "
+                                  "below", choices=("px4_wmm", "fixed"))
+    mag_declination_deg: float = F(3.4, "mag_field = fixed: declination, deg (+ east)",
+                                   lo=-180.0, hi=180.0)
+    mag_inclination_deg: float = F(63.2, "mag_field = fixed: inclination, deg (+ down)",
+                                   lo=-90.0, hi=90.0)
+    mag_strength_gauss: float = F(0.482, "mag_field = fixed: strength, gauss", lo=0.01, hi=1.0)
+    connect_timeout_s: float = F(60.0, "wall-clock wait for PX4 to connect (TCP 4560 + "
+                                       "instance) before the plant gives up, exit 1, s",
+                                 lo=0.1, hi=3600.0)
+    reply_timeout_s: float = F(5.0, "lockstep: wall-clock wait for the HIL_ACTUATOR_CONTROLS "
+                                    "answering a HIL_SENSOR before PX4 counts as silent (one line, "
+                                    "exit 1), s", lo=0.01, hi=600.0)
+    reply_timeout_sim_s: float = F(2.0, "simulated time without a HIL_ACTUATOR_CONTROLS (after "
+                                        "the first) before PX4 counts as silent: real time, and "
+                                        "lockstep when PX4 answers without the lockstep flag, s",
+                                   lo=0.01, hi=600.0)
+
+
+@dataclass(frozen=True)
 class Run:
     """[run]: limits of one run."""
     max_duration_s: float = F(90.0, "simulated time after which the run is ended, s",
@@ -430,7 +493,7 @@ class Run:
 _SECTIONS: dict[str, type] = {
     "mission": Meta, "vehicle": Vehicle, "tool": Tool, "surface": Surface, "ground": Ground,
     "sensors": Sensors, "plant": Plant, "controller": Controller, "task": Task, "link": Link,
-    "origin": Origin, "px4": Px4, "run": Run,
+    "origin": Origin, "px4": Px4, "simulator": Simulator, "run": Run,
 }
 _ATTR = {"mission": "meta"}
 TASK_PHASES = ("takeoff", "goto", "approach", "force", "retreat", "land")
@@ -451,6 +514,7 @@ class Mission:
     link: Link = field(default_factory=Link)
     origin: Origin = field(default_factory=Origin)
     px4: Px4 = field(default_factory=Px4)
+    simulator: Simulator = field(default_factory=Simulator)
     run: Run = field(default_factory=Run)
     text: str = ""
     path: str = ""
@@ -609,6 +673,15 @@ def _check_cross(m: Mission, src: str) -> None:
     if m.task.trajectory == "waypoints" and not m.task.trajectory_waypoints_q:
         raise MissionError(f"{src}: [task] trajectory_waypoints_q: expected at least one [q1, q2] "
                            f"waypoint for trajectory = \"waypoints\", got none")
+    sim = m.simulator
+    if p.physics_rate_hz % sim.imu_rate_hz:
+        raise MissionError(f"{src}: [simulator] imu_rate_hz: expected a divisor of [plant] "
+                           f"physics_rate_hz = {p.physics_rate_hz}, got {sim.imu_rate_hz}")
+    for key in ("mag_rate_hz", "baro_rate_hz", "gps_rate_hz", "state_rate_hz"):
+        v = getattr(sim, key)
+        if v > sim.imu_rate_hz or sim.imu_rate_hz % v:
+            raise MissionError(f"{src}: [simulator] {key}: expected a divisor of imu_rate_hz = "
+                               f"{sim.imu_rate_hz}, got {v}")
     if p.start == "hover" and p.start_position_ned_m[2] >= -m.vehicle.landing_gear_height_m:
         raise MissionError(f"{src}: [plant] start_position_ned_m: expected z < "
                            f"-{m.vehicle.landing_gear_height_m:g} (above ground, NED) for start = "

@@ -13,8 +13,17 @@ from __future__ import annotations
 import sys
 
 
+AUTOPILOTS = ("replica", "px4")
+"""--autopilot: replica = the plant's own PX4 replica on PX4's MAVLink ports (the default);
+px4 = the plant is the simulator of a real PX4 SITL (sitl_plant.simulator)."""
+
+
 def add_arguments(p) -> None:
     p.add_argument("mission", nargs="?", help="mission TOML file (default: mission/wall.toml)")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="replica",
+                   help="replica: the plant plays PX4 itself (MAVLink UDP 14580/14540 + N, the "
+                        "default); px4: the plant is the simulator of a real PX4 SITL (PX4 "
+                        "connects to TCP 4560 + N; lockstep by default; docs/px4.md)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep: step once per matching setpoint (the default of aerotool fly)")
@@ -65,6 +74,8 @@ def run(args) -> int:
             raise UsageError(f"--timing {args.timing}: cannot write a file there")
     mission = load_mission(args.mission or default_mission_path())
     _feasible(mission, "plant")             # impossible: one line, exit 2, nothing flown
+    if getattr(args, "autopilot", "replica") == "px4":
+        return _run_simulator(args, mission)
     key = load_key(args.signing_key, mission)
 
     from .endpoint import BindError, PlantServer
@@ -157,6 +168,106 @@ def run(args) -> int:
         # `aerotool fly` fly says it, from the log's watchdog event)
         import os
 
+        if os.environ.get("AEROTOOL_OUTCOME_REPORTER") != "fly":
+            print(f"aerotool plant: stopped by its watchdog: {server.watchdog}", file=sys.stderr,
+                  flush=True)
+        return 1
+    return 0
+
+
+def _open_log(args, mission, mode: str):
+    """The process's LogWriter for --log (None without); a file that cannot be written is a
+    UsageError (exit 2)."""
+    if not args.log:
+        return None
+    from pathlib import Path
+
+    from sitl_plant.errors import UsageError
+    from wirelog.log import LogError, LogWriter, git_commit, run_metadata
+
+    seed = mission.sensors.seed if args.seed is None else args.seed
+    try:
+        return LogWriter(args.log, source="plant",
+                         metadata=run_metadata(mission.meta.name, seed, mode,
+                                               commit=git_commit(Path(__file__).resolve()
+                                                                 .parents[1])),
+                         attachments={"mission.toml": mission.text})
+    except LogError as e:
+        raise UsageError(f"--log {e}") from None
+    except OSError as e:
+        raise UsageError(f"--log {args.log}: cannot write it: {e.strerror or e}") from None
+
+
+def _run_simulator(args, mission) -> int:
+    """`aerotool plant --autopilot px4`: serve one PX4 SITL instance (sitl_plant.simulator).
+    Lockstep unless --realtime; exit 0 on a signal, 1 when PX4 falls silent or the watchdog
+    stops the run (one line each), 75 when the ports are taken."""
+    import os
+    import signal
+
+    from sitl_plant.errors import UsageError
+    from wirelog import px4
+
+    from .simulator import PX4Silent, SimulatorServer
+    from .simulator.server import BindError
+
+    if args.signing_key:
+        raise UsageError("--signing-key: the simulator link to PX4 is not signed (PX4's "
+                         "simulator_mavlink never signs); drop it with --autopilot px4")
+    lockstep = not args.realtime
+    recorder = _open_log(args, mission, "lockstep" if lockstep else "realtime")
+    try:
+        server = SimulatorServer(mission, instance=args.instance, lockstep=lockstep,
+                                 speed=args.speed, seed=args.seed, recorder=recorder,
+                                 host=args.bind)
+    except BindError as e:
+        if recorder is not None:
+            recorder.close()
+        print(f"aerotool plant: {e}", file=sys.stderr)
+        return px4.EXIT_PORTS_BUSY
+    except OSError as e:
+        if recorder is not None:
+            recorder.close()
+        raise UsageError(f"--bind {args.bind}: {e.strerror or e}") from None
+
+    def on_signal(signum, frame):
+        server.stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    from wirelog.lifeline import watch_parent
+
+    watch_parent(server.stop)
+    n = args.instance
+    chatty = not args.quiet and sys.stderr.isatty()
+    if chatty:
+        mode = "lockstep" if lockstep else f"real time x{args.speed:g}"
+        ft = (f"F/T sensor {args.bind}:{px4.FT_SENSOR_PORT + n} -> "
+              f"127.0.0.1:{px4.FT_CLIENT_PORT + n}" if mission.sensors.force_sensor
+              else "no F/T sensor")
+        print(f"aerotool plant: {mission.meta.name} ({mission.path}), PX4's simulator, {mode}; "
+              f"waiting for PX4 SITL instance {n} on TCP {args.bind}:{server.port}; {ft}; "
+              f"Ctrl-C to stop", file=sys.stderr, flush=True)
+    silent = None
+    try:
+        server.run()
+    except PX4Silent as e:
+        silent = str(e)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+        if recorder is not None:
+            recorder.record("/plant/counters", server.t_us * 1000, dict(server.counters))
+            recorder.close()
+    if chatty:
+        c = server.counters
+        print(f"aerotool plant: stopped at t = {server.t_us / 1e6:.3f} s; {c['steps']} IMU "
+              f"periods ({c['lockstep_steps']} lockstep), packets in {c['packets_in']} / out "
+              f"{c['packets_out']}, garbage {c['garbage']}", file=sys.stderr, flush=True)
+    if silent is not None:
+        print(f"aerotool plant: {silent}", file=sys.stderr, flush=True)
+        return 1
+    if server.watchdog is not None:
         if os.environ.get("AEROTOOL_OUTCOME_REPORTER") != "fly":
             print(f"aerotool plant: stopped by its watchdog: {server.watchdog}", file=sys.stderr,
                   flush=True)

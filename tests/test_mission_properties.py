@@ -26,7 +26,10 @@ CROSS = {("plant", "physics_rate_hz"), ("plant", "control_rate_hz"), ("plant", "
          ("controller", "force_ki_1_s"), ("controller", "contact_on_n"),
          ("controller", "contact_off_n"), ("tool", "tip_offset_frd_m"), ("surface", "normal_ned"),
          ("task", "trajectory"), ("task", "trajectory_waypoints_q"), ("vehicle", "mass_kg"),
-         ("vehicle", "landing_gear_height_m"), ("task", "phases")}
+         ("vehicle", "landing_gear_height_m"), ("task", "phases"),
+         ("simulator", "imu_rate_hz"), ("simulator", "mag_rate_hz"),
+         ("simulator", "baro_rate_hz"), ("simulator", "gps_rate_hz"),
+         ("simulator", "state_rate_hz")}
 
 
 def toml_value(v) -> str:

@@ -13,6 +13,17 @@ FT_SENSOR_SYSID, FT_SENSOR_COMPID = 1, 158  # the F/T sensor driver on the compa
 #                                             MAV_COMP_ID_PERIPHERAL (generic peripheral)
 FT_SENSOR_MAV_TYPE = 0                      # MAV_TYPE_GENERIC (MAVLink has no force-sensor type)
 
+# PX4 SITL's simulator link (px4-rc.mavlinksim: `simulator_mavlink start -c $((4560 +
+# px4_instance))`): PX4 is the TCP client, the simulator (the plant with --autopilot px4) listens
+SIMULATOR_TCP_PORT = 4560
+
+
+def px4_sitl_sysid(instance: int) -> int:
+    """MAV_SYS_ID of PX4 SITL instance N: N + 1 (init.d-posix/rcS: `param set MAV_SYS_ID
+    $((px4_instance+1))`)."""
+    return instance + 1
+
+
 # ports of PX4 SITL instance 0; instance N adds N to each
 PLANT_API_PORT = 14580        # plant binds
 CLIENT_API_PORT = 14540       # plant sends to, offboard / MAVSDK listen
