@@ -1,4 +1,6 @@
-"""`aerotool plant [MISSION]`: the SITL plant alone, looking like PX4 SITL on the wire.
+"""`aerotool plant [MISSION]`: the SITL plant alone, looking like PX4 SITL on the wire; with
+`--autopilot px4` the simulator of a real PX4 SITL instead (sitl_plant.simulator: PX4 connects
+to TCP 4560 + N, lockstep unless --realtime, exit 1 with one line when PX4 falls silent).
 
 Real time by default (MAVSDK and QGroundControl know nothing of lockstep); `--lockstep` waits for
 each setpoint. Ports of PX4 SITL instance N (`--instance N`): API link 14580+N -> 14540+N, GCS
@@ -75,6 +77,10 @@ def run(args) -> int:
     mission = load_mission(args.mission or default_mission_path())
     _feasible(mission, "plant")             # impossible: one line, exit 2, nothing flown
     if getattr(args, "autopilot", "replica") == "px4":
+        if args.timing is not None:
+            raise UsageError("--timing: the replica's loop stamps; not with --autopilot px4")
+        if args.lockstep and args.realtime:      # (argparse's group forbids it already)
+            raise UsageError("--lockstep / --realtime: one of them")
         return _run_simulator(args, mission)
     key = load_key(args.signing_key, mission)
 
