@@ -168,7 +168,13 @@ def test_lockstep_one_step_per_hil_actuator_controls(served):
         assert len(hs) == sent0 + n and srv.steps == steps0 + n
         assert hs[-1].time_usec == last.time_usec + 4000
         last = hs[-1]
-    assert srv.lockstep_steps == srv.counters["hil_actuator_controls"]
+    assert srv.lockstep_steps + srv.counters["stale_controls"] == \
+        srv.counters["hil_actuator_controls"]
+    # an answer to an older HIL_SENSOR (PX4's clock behind the plant's) steps nothing
+    s.px4.answer(last.time_usec - 4000, False, (0.0,) * 4)
+    s.px4.read(0.3)
+    assert srv.steps == steps0 + 5 and srv.counters["stale_controls"] >= 1
+    assert len(s.px4.of_type("HIL_SENSOR")) == sent0 + 5
     # /truth: one record per step, 4 ms apart
     tr = [r[1] for r in s.rec.records if r[0] == "/truth"]
     assert all(b - a == 4_000_000 for a, b in zip(tr[-5:], tr[-4:]))

@@ -4,11 +4,13 @@ shell: sockets, clocks, the loop, the log; the arithmetic is in the pure sibling
 PX4 (SimulatorMavlink::run) connects as a TCP client to 4560 + instance and sends a HEARTBEAT
 and a COMMAND_LONG SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION; it sets its clock from each
 HIL_SENSOR's time_usec (id 0) and answers with HIL_ACTUATOR_CONTROLS once its outputs are
-published (flags bit 0: built with its lockstep scheduler). Like Gazebo Classic's
-mavlink_interface, the plant runs free (paced on the wall clock, real time x speed) until the
-first HIL_ACTUATOR_CONTROLS; from then on in lockstep it advances exactly one IMU period per
-HIL_ACTUATOR_CONTROLS and sends the next HIL_SENSOR, waiting at most `[simulator]
-reply_timeout_s` of wall time for each. In real time it keeps the wall-clock pace and flies the
+published (flags bit 0: built with its lockstep scheduler; time_usec its clock, i.e. the
+HIL_SENSOR it answers). Like Gazebo Classic's mavlink_interface, the plant runs free (paced on
+the wall clock, real time x speed) until the first HIL_ACTUATOR_CONTROLS; from then on in
+lockstep it advances exactly one IMU period per HIL_ACTUATOR_CONTROLS answering its latest
+HIL_SENSOR and sends the next one, waiting at most `[simulator] reply_timeout_s` of wall time
+for each (an answer to an older HIL_SENSOR, in flight when lockstep began, sets the commands and
+steps nothing). In real time it keeps the wall-clock pace and flies the
 latest commands. PX4 silent (no connection within connect_timeout_s, no first
 HIL_ACTUATOR_CONTROLS within it, no answer within reply_timeout_s, no HIL_ACTUATOR_CONTROLS for
 reply_timeout_sim_s of simulated time, the connection closed): `PX4Silent` with one line.
@@ -125,7 +127,7 @@ class SimulatorServer:
         self._W = np.zeros(K.TRUTH_SIZE)
         self.counters = {"packets_in": 0, "packets_out": 0, "bytes_in": 0, "garbage": 0,
                          "hil_actuator_controls": 0, "other_in": 0, "steps": 0,
-                         "lockstep_steps": 0, "ft_datagrams_out": 0}
+                         "lockstep_steps": 0, "stale_controls": 0, "ft_datagrams_out": 0}
         sysid = px4.px4_sitl_sysid(self.instance)
         self.mav = self.mod.MAVLink(None, srcSystem=sysid, srcComponent=px4.PLANT_COMPID)
         self.mav.robust_parsing = True
@@ -319,6 +321,13 @@ class SimulatorServer:
         self.last_controls_t_us = self.t_us
         if self.lockstep and lockstep:
             self.lockstep_on = True
+            # PX4 stamps it with its clock (hrt_absolute_time), which the last HIL_SENSOR it
+            # read set: an answer to an older HIL_SENSOR (in flight when lockstep began) flies
+            # its commands but steps nothing, so at most one HIL_SENSOR is ever unanswered
+            if msg.time_usec < self.t_us:
+                self.counters["stale_controls"] += 1
+                self._apply((armed, x))
+                return
         elif self.lockstep_on:
             self.lockstep_on = False
             self._event("warning", "lockstep", "PX4 sent HIL_ACTUATOR_CONTROLS without the "
