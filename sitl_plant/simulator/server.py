@@ -30,7 +30,7 @@ import numpy as np
 
 from mission.airframe import rotors_of
 from wirelog import px4
-from wirelog.fastlink import plain_dict
+from wirelog.fastlink import Codec, plain_dict
 
 from .. import kernels as K
 from ..physics import Physics
@@ -129,6 +129,9 @@ class SimulatorServer:
                          "hil_actuator_controls": 0, "other_in": 0, "steps": 0,
                          "lockstep_steps": 0, "stale_controls": 0, "ft_datagrams_out": 0}
         sysid = px4.px4_sitl_sysid(self.instance)
+        self.codec = Codec(self.mod)
+        self._specs: dict = {}
+        self._topics: dict = {}
         self.mav = self.mod.MAVLink(None, srcSystem=sysid, srcComponent=px4.PLANT_COMPID)
         self.mav.robust_parsing = True
         self.ft_mav = self.mod.MAVLink(None, srcSystem=sysid, srcComponent=px4.FT_SENSOR_COMPID)
@@ -360,11 +363,17 @@ class SimulatorServer:
         thrust, (tx, ty, tz) = motor_wrench(self.commands, self.rotors, self.curve_a)
         phys = self.phys
         t0 = self.t_us
+        S, P, EV, dt = phys.S, phys.P, phys.EV, self.dt_s
+        ring = self.ft_sock is not None and self.sensors.force_delay_us > 0
         for i in range(self.n_sub):
             self.j += 1
-            phys.step(thrust, (tx, ty, tz), self.dt_s)
-            if self.ft_sock is not None:
+            nev = K.physics_step(S, P, thrust, tx, ty, tz, dt, EV, 0, self.j)
+            if nev:
+                phys.events.extend((kind, text) for _, kind, text in phys.decode_events(nev))
+            if ring:            # the F/T delay ring takes a sample every physics step
                 self.sensors.wrench(phys, t0 + (i + 1) * self.period_us // self.n_sub)
+        if self.ft_sock is not None and not ring:
+            self.sensors.wrench(phys, t0 + self.period_us)
         self.k += 1
         self.t_us = self.k * self.period_us
         self.steps += 1
@@ -382,13 +391,19 @@ class SimulatorServer:
             self.watchdog = w[1]
             self._event("error", w[0], w[1])
 
-    def _pack(self, msg, mav) -> bytes:
-        raw = msg.pack(mav)
+    def _out(self, cls, args, mav) -> bytes:
+        """One outgoing message (constructor arguments in fieldnames order) as pymavlink's exact
+        bytes (wirelog.fastlink), logged on /mavlink/out/<NAME> as its to_dict()."""
+        sp = self._specs.get(cls)
+        if sp is None:
+            sp = self._specs[cls] = self.codec.spec(cls)
+        raw = self.codec.frame(sp.payload(args), sp.msg_id, sp.extra, mav.seq, mav.srcSystem,
+                               mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         self.counters["packets_out"] += 1
         if self.recorder is not None:
-            self.recorder.record(f"/mavlink/out/{msg.get_type()}", self.t_us * 1000,
-                                 plain_dict(msg))
+            self.recorder.record(self._topics.setdefault(cls, f"/mavlink/out/{sp.name}"),
+                                 self.t_us * 1000, sp.record(args))
         return raw
 
     def sensor_values(self):
@@ -417,23 +432,24 @@ class SimulatorServer:
         k = self.k
         phys = self.phys
         accel, gyro, mag, pres, temp, bits = self.sensor_values()
-        out = [self._pack(m.MAVLink_hil_sensor_message(
-            *FL.hil_sensor(t, accel, gyro, mag, pres, temp, bits)), self.mav)]
+        out = [self._out(m.MAVLink_hil_sensor_message,
+                         FL.hil_sensor(t, accel, gyro, mag, pres, temp, bits), self.mav)]
         pos, vel, q = phys.pos, phys.vel, phys.quat
         if (k - 1) % self.every["gps"] == 0:
             gp, gv = self.noise.gps(pos, vel)
             lat, lon, alt = self.world.geodetic(gp)
-            out.append(self._pack(m.MAVLink_hil_gps_message(*FL.hil_gps(
+            out.append(self._out(m.MAVLink_hil_gps_message, FL.hil_gps(
                 t, lat, lon, alt, gv, self.sim.gps_eph_m, self.sim.gps_epv_m,
-                self.sim.gps_satellites)), self.mav))
+                self.sim.gps_satellites), self.mav))
         if (k - 1) % self.every["state"] == 0:
             lat, lon, alt = self.world.geodetic(pos)
-            out.append(self._pack(m.MAVLink_hil_state_quaternion_message(
-                *FL.hil_state_quaternion(t, q, phys.omega, lat, lon, alt, vel,
-                                         accel_ned_m_s2(q, phys.specific_force_frd_m_s2))),
-                self.mav))
+            out.append(self._out(m.MAVLink_hil_state_quaternion_message,
+                                 FL.hil_state_quaternion(
+                                     t, q, phys.omega, lat, lon, alt, vel,
+                                     accel_ned_m_s2(q, phys.specific_force_frd_m_s2)),
+                                 self.mav))
         if (k - 1) % self.every["heartbeat"] == 0:
-            out.append(self._pack(m.MAVLink_heartbeat_message(
+            out.append(self._out(m.MAVLink_heartbeat_message, (
                 MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3), self.mav))
         try:
             self.conn.sendall(b"".join(out))
@@ -449,13 +465,13 @@ class SimulatorServer:
         m = self.mod
         parts = []
         if (k - 1) % self.every["heartbeat"] == 0:
-            parts.append(self._pack(m.MAVLink_heartbeat_message(
+            parts.append(self._out(m.MAVLink_heartbeat_message, (
                 px4.FT_SENSOR_MAV_TYPE, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3),
                 self.ft_mav))
         if (k - 1) % self.every["wrench"] == 0:
             t_s, f, tau = self.sensors.latest_wrench()
-            parts.append(self._pack(m.MAVLink_tool_wrench_message(int(t_s), f, tau),
-                                    self.ft_mav))
+            parts.append(self._out(m.MAVLink_tool_wrench_message, (int(t_s), f, tau),
+                                   self.ft_mav))
         if parts:
             try:
                 self.ft_sock.sendto(b"".join(parts), self.ft_remote)
