@@ -309,3 +309,17 @@ def test_px4_that_connects_but_never_answers_is_exit_1(tmp_path):
     code, err, _ = _run_plant(tmp_path, QUIET + "connect_timeout_s = 0.5\n", n, standin)
     assert code == 1
     assert "sent no HIL_ACTUATOR_CONTROLS within 0.5 s" in err.strip().splitlines()[0]
+
+
+def test_taken_simulator_port_is_exit_75(tmp_path):
+    n = _free_instance(210)
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", px4.SIMULATOR_TCP_PORT + n))
+    s.listen(1)
+    try:
+        r = subprocess.run(CLI + ["plant", "--autopilot", "px4", "--instance", str(n), "--quiet"],
+                           capture_output=True, text=True, timeout=120)
+    finally:
+        s.close()
+    assert r.returncode == px4.EXIT_PORTS_BUSY
+    assert len(r.stderr.strip().splitlines()) == 1 and "cannot listen on TCP" in r.stderr
