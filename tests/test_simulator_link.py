@@ -323,3 +323,26 @@ def test_taken_simulator_port_is_exit_75(tmp_path):
         s.close()
     assert r.returncode == px4.EXIT_PORTS_BUSY
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot listen on TCP" in r.stderr
+
+
+def test_accel_carries_the_tool_contact_force(served):
+    # hovering with the tool tip 2 mm into the wall (x = 1 m, normal -x; tip 0.35 m ahead)
+    s = served(QUIET + "[plant]\nstart = \"hover\"\nstart_position_ned_m = [0.652, 0.0, -2.0]\n")
+    x = _hover_x(s.mission)
+    s.px4.fly(lambda t: (True, (x,) * 4), 40_000)
+    hs = {m.time_usec: m for m in s.px4.of_type("HIL_SENSOR")}
+    truth = {r[1] // 1000: r[2] for r in s.rec.records if r[0] == "/truth"}
+    mass = s.mission.vehicle.mass_kg
+    checked, strongest = 0, 0.0
+    for t, m in hs.items():
+        tr = truth.get(t)
+        if tr is None:                # the last one: sent before its /truth was recorded
+            continue
+        q = tr["quaternion_wxyz"]
+        fx = tr["contact_force_ned_n"][0] + tr["body_contact_force_ned_n"][0]
+        if fx != 0.0 and abs(q[0]) > 0.9999:               # still level: body x = north
+            assert fx < 0.0                                # the wall pushes the tool back
+            assert m.xacc == pytest.approx(fx / mass, abs=0.02)
+            checked += 1
+            strongest = min(strongest, fx)
+    assert checked >= 2 and strongest < -3.0
