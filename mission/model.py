@@ -470,6 +470,10 @@ class Simulator:
     reply_timeout_s: float = F(5.0, "lockstep: wall-clock wait for the HIL_ACTUATOR_CONTROLS "
                                     "answering a HIL_SENSOR before PX4 counts as silent (one line, "
                                     "exit 1), s", lo=0.01, hi=600.0)
+    lockstep_resync_s: float = F(0.5, "lockstep: wall-clock wait for PX4's answer after which "
+                                      "the plant steps once without it (PX4 skipped a cycle: "
+                                      "its clock would stop with the plant's), s; the silence "
+                                      "limit stays reply_timeout_s", lo=0.001, hi=600.0)
     reply_timeout_sim_s: float = F(2.0, "simulated time without a HIL_ACTUATOR_CONTROLS (after "
                                         "the first) before PX4 counts as silent: real time, and "
                                         "lockstep when PX4 answers without the lockstep flag, s",

@@ -147,7 +147,7 @@ def test_message_set_rates_units_and_frames_at_rest(served):
 
 
 def test_lockstep_one_step_per_hil_actuator_controls(served):
-    s = served()
+    s = served(QUIET + "lockstep_resync_s = 60.0\nreply_timeout_s = 60.0\n")
     s.px4.fly(lambda t: (False, (0.0,) * 4), 400_000)
     srv = s.server
     # let everything in flight land, then hold the answer back: the plant must not move on
@@ -178,6 +178,31 @@ def test_lockstep_one_step_per_hil_actuator_controls(served):
     # /truth: one record per step, 4 ms apart
     tr = [r[1] for r in s.rec.records if r[0] == "/truth"]
     assert all(b - a == 4_000_000 for a, b in zip(tr[-5:], tr[-4:]))
+
+
+def test_lockstep_resync_steps_once_when_px4_skips_a_cycle(served):
+    s = served(QUIET + "lockstep_resync_s = 0.2\nreply_timeout_s = 30.0\n")
+    s.px4.fly(lambda t: (False, (0.0,) * 4), 400_000)
+    srv = s.server
+    time.sleep(0.05)
+    s.px4.read(0.05)
+    steps0, n0 = srv.steps, len(s.px4.of_type("HIL_SENSOR"))
+    # no answer: after 0.2 s (wall) one step without it, then again after 0.2 s
+    deadline = time.monotonic() + 5
+    while len(s.px4.of_type("HIL_SENSOR")) < n0 + 2 and time.monotonic() < deadline:
+        s.px4.read(0.05)
+    hs = s.px4.of_type("HIL_SENSOR")
+    assert len(hs) == n0 + 2 and srv.counters["lockstep_resyncs"] == 2
+    assert srv.steps == steps0 + 2 and hs[-1].time_usec - hs[-3].time_usec == 8000
+    assert [e[2] for e in s.rec.events].count("lockstep_resync") == 2
+    # the late answer to the older HIL_SENSOR is stale; the answer to the newest steps
+    s.px4.answer(hs[-2].time_usec, False, (0.0,) * 4)
+    s.px4.answer(hs[-1].time_usec, False, (0.0,) * 4)
+    deadline = time.monotonic() + 5
+    while len(s.px4.of_type("HIL_SENSOR")) < n0 + 3 and time.monotonic() < deadline:
+        s.px4.read(0.05)
+    assert srv.counters["stale_controls"] >= 1 and srv.lockstep_steps >= 1
+    assert s.px4.of_type("HIL_SENSOR")[n0 + 2].time_usec == hs[-1].time_usec + 4000
 
 
 def test_motors_off_without_commands_and_disarmed(served):

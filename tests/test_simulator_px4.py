@@ -32,7 +32,8 @@ MISSION = "[simulator]\nreply_timeout_s = 20.0\n"
 
 
 def _free_instance(start: int) -> int:
-    for n in range(start, start + 100):
+    # px4-rc.mavlink: instances above 9 all send their offboard link to 14549
+    for n in range(start, 10):
         ok = True
         for port, kind in ((px4.SIMULATOR_TCP_PORT + n, socket.SOCK_STREAM),
                            (14580 + n, socket.SOCK_DGRAM), (18570 + n, socket.SOCK_DGRAM)):
@@ -72,7 +73,7 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
 
     build = Path(PX4_DIR)
     assert (build / "bin" / "px4").exists(), f"{build}/bin/px4 missing"
-    n = _free_instance(20)
+    n = _free_instance(1)
     mission = tmp_path / "m.toml"
     mission.write_text(MISSION)
     m = parse_mission(MISSION)
@@ -90,7 +91,10 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
                    120)
         assert hb is not None, (tmp_path / "px4.out").read_text()[-3000:]
         conn.target_system, conn.target_component = n + 1, 1
-        params = AF.px4_airframe_params(m)
+        # PWM_MAIN_FUNCi only at PX4's start (10016 sets 101..104 already): set at run time,
+        # even to the same value, PX4's pwm_out_sim stops its outputs for good
+        params = {k: v for k, v in AF.px4_airframe_params(m).items()
+                  if not k.startswith("PWM_MAIN_FUNC")}
         params.update({"NAV_RCL_ACT": 0, "NAV_DLL_ACT": 0, "COM_RC_IN_MODE": 4})
         for name, value in params.items():
             ptype = (mavutil.mavlink.MAV_PARAM_TYPE_INT32 if isinstance(value, int)
@@ -107,8 +111,9 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
             h = _wait(conn, "HEARTBEAT", lambda h: h.get_srcSystem() == n + 1, 2)
             armed = h is not None and bool(h.base_mode & 128)
         assert armed, "PX4 did not arm"
+        # param7 NaN: MIS_TAKEOFF_ALT (2.5 m) above home (param7 is an altitude AMSL)
         conn.mav.command_long_send(n + 1, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0,
-                                   float("nan"), float("nan"), float("nan"), 2.5)
+                                   float("nan"), float("nan"), float("nan"), float("nan"))
         up = _wait(conn, "LOCAL_POSITION_NED", lambda p: p.z < -2.0, 120)
         assert up is not None, "PX4 did not climb to 2 m"
     finally:

@@ -119,6 +119,7 @@ class SimulatorServer:
         self.steps = 0
         self.lockstep_steps = 0
         self.watchdog = None
+        self._silent_since: float | None = None    # wall time since PX4 owes an answer
         self._run_limit_us = run_limit_us(mission)
         self._stop = False
         self._mag = (0.0, 0.0, 0.0)
@@ -127,7 +128,8 @@ class SimulatorServer:
         self._W = np.zeros(K.TRUTH_SIZE)
         self.counters = {"packets_in": 0, "packets_out": 0, "bytes_in": 0, "garbage": 0,
                          "hil_actuator_controls": 0, "other_in": 0, "steps": 0,
-                         "lockstep_steps": 0, "stale_controls": 0, "ft_datagrams_out": 0}
+                         "lockstep_steps": 0, "stale_controls": 0, "lockstep_resyncs": 0,
+                         "ft_datagrams_out": 0}
         sysid = px4.px4_sitl_sysid(self.instance)
         self.codec = Codec(self.mod)
         self._specs: dict = {}
@@ -201,9 +203,13 @@ class SimulatorServer:
                 if not self.lockstep_on:          # PX4 went on without lockstep: free run
                     anchor_wall, anchor_t = time.monotonic(), self.t_us
                     continue
-                mid, args = self.queue.popleft()
-                self._apply(args)
-                self.lockstep_steps += 1
+                if self.queue:
+                    mid, args = self.queue.popleft()
+                    self._apply(args)
+                    self.lockstep_steps += 1
+                    self._silent_since = None
+                else:                             # PX4 skipped a cycle: step without it
+                    self._resync()
                 self._advance()
             else:
                 due = anchor_wall + (self.t_us + self.period_us - anchor_t) * 1e-6 / self.speed
@@ -255,16 +261,35 @@ class SimulatorServer:
                 return
 
     def _await_controls(self) -> None:
-        """Lockstep: wait for the next HIL_ACTUATOR_CONTROLS (reply_timeout_s of wall time)."""
-        deadline = time.monotonic() + self.sim.reply_timeout_s
+        """Lockstep: wait for the next HIL_ACTUATOR_CONTROLS, at most lockstep_resync_s of wall
+        time (then the loop steps without it), and PX4 silent (PX4Silent) once there has been
+        no answer for reply_timeout_s of wall time."""
+        now = time.monotonic()
+        if self._silent_since is None:
+            self._silent_since = now
+        deadline = min(now + self.sim.lockstep_resync_s,
+                       self._silent_since + self.sim.reply_timeout_s)
         while not self.queue and self.lockstep_on and not self._stop:
-            left = deadline - time.monotonic()
-            if left <= 0.0:
+            now = time.monotonic()
+            if now - self._silent_since >= self.sim.reply_timeout_s:
                 raise self._silent(
                     f"PX4 did not answer HIL_SENSOR t = {self.t_us * 1e-6:.3f} s with "
                     f"HIL_ACTUATOR_CONTROLS within {self.sim.reply_timeout_s:g} s (wall, "
                     f"lockstep): PX4 stopped or hangs")
-            self._poll(min(SELECT_MAX_S, left))
+            if now >= deadline:
+                return
+            self._poll(min(SELECT_MAX_S, deadline - now))
+
+    def _resync(self) -> None:
+        """No answer within lockstep_resync_s: one step at the held commands, so PX4's clock
+        moves on (an answer that comes later is stale: it sets the commands, steps nothing)."""
+        self.counters["lockstep_resyncs"] += 1
+        n = self.counters["lockstep_resyncs"]
+        if n <= 3 or n % 100 == 0:
+            self._event("warning", "lockstep_resync",
+                        f"PX4 did not answer HIL_SENSOR t = {self.t_us * 1e-6:.3f} s within "
+                        f"{self.sim.lockstep_resync_s:g} s (wall): stepping without it "
+                        f"(resync {n})")
 
     def _poll(self, wait_s: float, until: float | None = None) -> None:
         """Read what PX4 sent within wait_s (wall); with `until`, keep reading until then."""
@@ -313,6 +338,8 @@ class SimulatorServer:
 
     def _on_controls(self, msg) -> None:
         self.counters["hil_actuator_controls"] += 1
+        if self._silent_since is not None:     # PX4 is alive: its silence starts again
+            self._silent_since = time.monotonic()
         armed, lockstep, x = FL.actuator_command(msg.controls, msg.mode, msg.flags,
                                                  len(self.rotors))
         if not self.got_controls:
