@@ -78,8 +78,9 @@ def bilinear(lat_deg: float, lon_deg: float, corner) -> float:
 @lru_cache(maxsize=64)
 def _wmm_grid_point(i: int, j: int) -> tuple[float, float, float]:
     """WMM-2020 at PX4's table date on grid point (i, j), sea level: (D deg, I deg, F nT)."""
-    r = _geomag().calculate(glat=_MIN_LAT + SAMPLING_RES_DEG * i, glon=_MIN_LON + SAMPLING_RES_DEG * j,
-                     alt=0.0, time=PX4_WMM_DATE_YEAR, allow_date_outside_lifespan=True)
+    r = _geomag().calculate(glat=_MIN_LAT + SAMPLING_RES_DEG * i,
+                            glon=_MIN_LON + SAMPLING_RES_DEG * j,
+                            alt=0.0, time=PX4_WMM_DATE_YEAR, allow_date_outside_lifespan=True)
     return float(r.d), float(r.i), float(r.f)
 
 
