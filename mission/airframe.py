@@ -80,7 +80,10 @@ def px4_airframe_params(mission) -> dict:
     FRD m), _KM (m, signed), _CT (N at full command), PWM_MAIN_FUNC1..n = Motor1..n (101..),
     THR_MDL_FAC ([px4] THR_MDL_FAC: the same value the replica runs) and MPC_THR_HOVER from mass
     and thrust through the curves (`hover_thrust`). The plant as PX4's simulator maps
-    HIL_ACTUATOR_CONTROLS controls[i] to rotor i of `rotors_of`, so both read one geometry."""
+    HIL_ACTUATOR_CONTROLS controls[i] to rotor i of `rotors_of`, so both read one geometry.
+    Apply PWM_MAIN_FUNCi only at PX4's start (a startup parameter file): set while PX4 runs,
+    even to its current value, it stops PX4's simulator outputs for good (verified with PX4
+    SITL, docs/px4.md); the others take effect at run time too."""
     v = mission.vehicle
     rotors = rotors_of(v)
     out: dict = {"CA_AIRFRAME": 0, "CA_ROTOR_COUNT": len(rotors)}
