@@ -371,3 +371,21 @@ def test_accel_carries_the_tool_contact_force(served):
             checked += 1
             strongest = min(strongest, fx)
     assert checked >= 2 and strongest < -3.0
+
+
+def test_garbage_from_px4_is_counted_not_fatal(served):
+    import random
+
+    s = served()
+    rnd = random.Random(4)
+    x = (0.0,) * 4
+
+    def controls(t):
+        s.px4.sock.sendall(bytes(rnd.randrange(256) for _ in range(40)))   # noise on the link
+        return False, x
+    s.px4.fly(controls, 400_000)
+    srv = s.server
+    assert srv.counters["garbage"] > 0
+    assert s.error is None and srv.steps >= 100
+    hs = s.px4.of_type("HIL_SENSOR")
+    assert all(b.time_usec - a.time_usec == 4000 for a, b in zip(hs, hs[1:]))
