@@ -4,7 +4,8 @@ px4_sitl_default build folder holding bin/px4 and etc/); skipped without it (CI 
 PX4 runs airframe 10016 (none_iris: simulator_mavlink, motors on PWM_MAIN_FUNC1..4) in a
 fresh working folder, gets this mission's airframe parameters (mission.airframe.
 px4_airframe_params) over MAVLink, arms and takes off through its own estimator and controllers,
-flying the plant's physics in lockstep; the plant's /truth must show the climb."""
+flying the plant's physics in lockstep; the plant's /truth must show the climb, and PX4's
+estimate (its local origin set to [origin]) must agree with the truth within 0.3 m on average."""
 
 from __future__ import annotations
 
@@ -103,6 +104,11 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
             time.sleep(0.02)
         pos = _wait(conn, "LOCAL_POSITION_NED", lambda p: abs(p.z) < 0.5, 120)
         assert pos is not None, "no local position from PX4's estimator"
+        # PX4's local origin onto the plant's NED origin (else the first GPS fix's noise)
+        o = m.origin
+        conn.mav.set_gps_global_origin_send(n + 1, int(round(o.lat_deg * 1e7)),
+                                            int(round(o.lon_deg * 1e7)),
+                                            int(round(o.alt_amsl_m * 1000)))
         deadline = time.monotonic() + 120
         armed = False
         while time.monotonic() < deadline and not armed:
@@ -116,6 +122,12 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
                                    float("nan"), float("nan"), float("nan"), float("nan"))
         up = _wait(conn, "LOCAL_POSITION_NED", lambda p: p.z < -2.0, 120)
         assert up is not None, "PX4 did not climb to 2 m"
+        est = []                         # PX4's estimate in the hover: (t_ms, x, y, z)
+        deadline = time.monotonic() + 8.0
+        while time.monotonic() < deadline:
+            p = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if p is not None:
+                est.append((p.time_boot_ms, p.x, p.y, p.z))
     finally:
         if conn is not None:
             conn.close()
@@ -136,5 +148,12 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
     assert plant.returncode == 1 and "PX4 closed the simulator connection" in err, err
     from wirelog.log import read_log
 
-    zs = [rec.message["position_ned_m"][2] for rec in read_log(plant_log, topics=["/truth"])]
-    assert min(zs) < -1.8
+    truth = {rec.t_ns // 1_000_000: rec.message["position_ned_m"]
+             for rec in read_log(plant_log, topics=["/truth"])}
+    assert min(p[2] for p in truth.values()) < -1.8
+    # PX4's estimate (its clock = the plant's) against the plant's truth, metres
+    pairs = [(e, truth[e[0]]) for e in est if e[0] in truth]
+    assert len(pairs) > 20
+    for k in range(3):
+        mean = sum(e[1 + k] - t[k] for e, t in pairs) / len(pairs)
+        assert abs(mean) < 0.3, (k, mean)

@@ -180,6 +180,10 @@ class SimulatorServer:
         if self.recorder is not None:
             self.recorder.event(self.t_us * 1000, level, name, text)
 
+    def _closed(self, how: str):
+        return self._silent(f"PX4 closed the simulator connection (TCP {self.port}){how} at "
+                            f"t = {self.t_us * 1e-6:.3f} s")
+
     def _silent(self, text: str):
         """Log the reason and raise PX4Silent with it."""
         self._event("error", "px4_silent", text)
@@ -298,12 +302,13 @@ class SimulatorServer:
             if r:
                 try:
                     data = self.conn.recv(65536)
-                except (ConnectionError, socket.timeout, OSError) as e:
+                except ConnectionError:             # reset: PX4 exited or crashed
+                    raise self._closed(" (reset)") from None
+                except (socket.timeout, OSError) as e:
                     raise self._silent(f"PX4's simulator connection failed at t = "
                                        f"{self.t_us * 1e-6:.3f} s: {e}") from None
                 if not data:
-                    raise self._silent(f"PX4 closed the simulator connection (TCP {self.port}) "
-                                       f"at t = {self.t_us * 1e-6:.3f} s")
+                    raise self._closed("")
                 self._receive(data)
                 if self.lockstep_on and self.queue:
                     return
@@ -480,7 +485,9 @@ class SimulatorServer:
                 MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3), self.mav))
         try:
             self.conn.sendall(b"".join(out))
-        except (socket.timeout, ConnectionError, OSError) as e:
+        except ConnectionError:                     # reset / broken pipe: PX4 is gone
+            raise self._closed(" (reset)") from None
+        except (socket.timeout, OSError) as e:
             raise self._silent(f"PX4 stopped reading the simulator connection at t = "
                                f"{t * 1e-6:.3f} s: {e}") from None
         if self.ft_sock is not None:
