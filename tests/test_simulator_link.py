@@ -132,9 +132,11 @@ def test_message_set_rates_units_and_frames_at_rest(served):
     assert gps[-1].lat == 473977420 and gps[-1].lon == 85455940
     assert (gps[-1].eph, gps[-1].epv) == (90, 178)
     assert gps[-1].alt == pytest.approx((488.0 - z) * 1000, abs=1)
-    # HIL_STATE_QUATERNION: PX4 asked for 5000 us, sent every IMU period (4000 us)
+    # HIL_STATE_QUATERNION: PX4 asked for 5000 us: every 2nd IMU period (8000 us, 125 Hz)
     st = s.px4.of_type("HIL_STATE_QUATERNION")
-    assert len(st) > 400 and st[-1].attitude_quaternion == pytest.approx([1, 0, 0, 0])
+    sts = [m.time_usec for m in st]
+    assert all(b - a == 8000 for a, b in zip(sts, sts[1:])) and len(st) > 200
+    assert st[-1].attitude_quaternion == pytest.approx([1, 0, 0, 0])
     assert any(e[2] == "state_interval" for e in s.rec.events)
     # HEARTBEAT 1 Hz
     hb = s.px4.of_type("HEARTBEAT")

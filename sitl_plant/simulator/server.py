@@ -378,12 +378,12 @@ class SimulatorServer:
         self.commands = x
 
     def _on_command(self, msg) -> None:
-        """SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (PX4 asks for 5000 us): its period in
-        IMU periods, at least one."""
+        """SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (PX4 asks for 5000 us): the fewest IMU
+        periods at least that long (5000 us at 250 Hz: every 2nd, 125 Hz)."""
         self.counters["other_in"] += 1
         if int(msg.command) == MAV_CMD_SET_MESSAGE_INTERVAL and \
                 int(msg.param1) == HIL_STATE_QUATERNION_ID and msg.param2 > 0:
-            n = max(1, int(round(msg.param2 / self.period_us)))
+            n = max(1, math.ceil(msg.param2 / self.period_us - 1e-9))
             self.every["state"] = n
             self._event("info", "state_interval",
                         f"PX4 asked for HIL_STATE_QUATERNION every {msg.param2:g} us: sent every "
