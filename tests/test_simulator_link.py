@@ -391,3 +391,36 @@ def test_garbage_from_px4_is_counted_not_fatal(served):
     assert s.error is None and srv.steps >= 100
     hs = s.px4.of_type("HIL_SENSOR")
     assert all(b.time_usec - a.time_usec == 4000 for a, b in zip(hs, hs[1:]))
+
+
+def test_sigterm_while_waiting_for_px4_is_exit_0_log_kept(tmp_path):
+    import signal
+
+    n = _free_instance(240)
+    log = tmp_path / "plant.mcap"
+    proc = subprocess.Popen(CLI + ["plant", "--autopilot", "px4", "--instance", str(n), "--log",
+                                   str(log), "--quiet"], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        listening = False
+        while time.monotonic() < deadline and not listening and proc.poll() is None:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                s.bind(("127.0.0.1", px4.SIMULATOR_TCP_PORT + n))
+            except OSError:
+                listening = True                  # the plant holds its simulator port
+            finally:
+                s.close()
+            if not listening:
+                time.sleep(0.05)
+        assert listening
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0 and err.strip() == ""
+    from wirelog.log import read_log
+
+    assert any(m.topic == "/plant/counters" for m in read_log(log))
