@@ -48,6 +48,16 @@ def test_hil_sensor_units():
     assert msg.diff_pressure == 0.0
 
 
+def test_hil_sensor_saturates_at_pxs_fifo_ranges():
+    a = FL.hil_sensor(0, (200.0, -200.0, 1.0), (50.0, -50.0, 0.5), (0, 0, 0), 1e5, 15.0, 63)
+    assert a[1:4] == (FL.ACCEL_RANGE_M_S2, -FL.ACCEL_RANGE_M_S2, 1.0)
+    assert a[4:7] == (FL.GYRO_RANGE_RAD_S, -FL.GYRO_RANGE_RAD_S, 0.5)
+    # the ranges fit PX4's int16 FIFO counts exactly
+    assert round(FL.ACCEL_RANGE_M_S2 / (FL.ONE_G / 2048.0)) == 32767
+    assert FL.ACCEL_RANGE_M_S2 == pytest.approx(16 * FL.ONE_G, rel=1e-4)
+    assert math.degrees(FL.GYRO_RANGE_RAD_S) == pytest.approx(2000.0, rel=1e-4)
+
+
 def test_isa_is_pxs_atmosphere():
     assert FL.isa_pressure_pa(0.0) == pytest.approx(101325.0)
     # the standard atmosphere at 1000 m: 89874.6 Pa

@@ -75,13 +75,27 @@ def fields_updated(mag: bool, baro: bool) -> int:
     return b
 
 
+ACCEL_RANGE_M_S2 = 32767 * ONE_G / 2048.0
+"""PX4's simulated accelerometer 0 is an int16 FIFO at ONE_G / 2048 per count (16 g range,
+SimulatorMavlink::update_sensors): the plant saturates the sample there, as the sensor would."""
+GYRO_RANGE_RAD_S = 32767 * math.radians(2000.0 / 32768.0)
+"""PX4's simulated gyroscope 0: int16 FIFO at 2000/32768 deg/s per count (2000 deg/s range)."""
+
+
+def _sat(x: float, r: float) -> float:
+    return -r if x < -r else (r if x > r else x)
+
+
 def hil_sensor(t_us: int, accel_frd_m_s2, gyro_frd_rad_s, mag_frd_gauss, pressure_pa: float,
                temperature_c: float, bits: int, sensor_id: int = SENSOR_ID_PRIMARY) -> tuple:
-    """HIL_SENSOR: time_usec (PX4's clock), specific force body FRD m/s^2, body rates FRD rad/s,
-    magnetic field body FRD gauss, abs_pressure hPa (PX4 multiplies by 100), diff_pressure 0 hPa,
-    pressure_alt m (from the pressure, as PX4 would compute it), temperature deg C,
-    fields_updated, id."""
-    a, g, m = accel_frd_m_s2, gyro_frd_rad_s, mag_frd_gauss
+    """HIL_SENSOR: time_usec (PX4's clock), specific force body FRD m/s^2 (saturated at
+    ACCEL_RANGE_M_S2), body rates FRD rad/s (at GYRO_RANGE_RAD_S), magnetic field body FRD gauss,
+    abs_pressure hPa (PX4 multiplies by 100), diff_pressure 0 hPa, pressure_alt m (from the
+    pressure, as PX4 would compute it), temperature deg C, fields_updated, id."""
+    ra, rg = ACCEL_RANGE_M_S2, GYRO_RANGE_RAD_S
+    a = (_sat(accel_frd_m_s2[0], ra), _sat(accel_frd_m_s2[1], ra), _sat(accel_frd_m_s2[2], ra))
+    g = (_sat(gyro_frd_rad_s[0], rg), _sat(gyro_frd_rad_s[1], rg), _sat(gyro_frd_rad_s[2], rg))
+    m = mag_frd_gauss
     return (int(t_us), a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
             pressure_pa * 0.01, 0.0, pressure_altitude_m(pressure_pa), temperature_c,
             int(bits), int(sensor_id))
