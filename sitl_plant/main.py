@@ -222,24 +222,33 @@ def _run_simulator(args, mission) -> int:
                          "simulator_mavlink never signs); drop it with --autopilot px4")
     lockstep = not args.realtime
     recorder = _open_log(args, mission, "lockstep" if lockstep else "realtime")
+    holder: list = []                 # the server, once built; a signal before that is kept
+
+    def on_signal(signum, frame):
+        if holder and holder[0] is not None:
+            holder[0].stop()
+        else:
+            holder.append(None)
+
+    # the handlers first: a signal that comes while the ports are being bound still stops cleanly
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         server = SimulatorServer(mission, instance=args.instance, lockstep=lockstep,
                                  speed=args.speed, seed=args.seed, recorder=recorder,
                                  host=args.bind)
-    except BindError as e:
+    except (BindError, OSError) as e:
+        for s, h in old.items():
+            signal.signal(s, h)
         if recorder is not None:
             recorder.close()
-        print(f"aerotool plant: {e}", file=sys.stderr)
-        return px4.EXIT_PORTS_BUSY
-    except OSError as e:
-        if recorder is not None:
-            recorder.close()
+        if isinstance(e, BindError):
+            print(f"aerotool plant: {e}", file=sys.stderr)
+            return px4.EXIT_PORTS_BUSY
         raise UsageError(f"--bind {args.bind}: {e.strerror or e}") from None
-
-    def on_signal(signum, frame):
+    early = bool(holder)
+    holder[:] = [server]
+    if early:
         server.stop()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     from wirelog.lifeline import watch_parent
 
     watch_parent(server.stop)
