@@ -1079,6 +1079,7 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
     X = R[R_PX4:R_PX4 + X4.X_SIZE]
     Q = RP[RP_PX4:RP_PX4 + X4.Q_SIZE]
     div = np.int64(RP[RP_PX4_DIV])
+    rate_dt = div * dt                      # the rate loop's gyro period (1 / IMU_GYRO_RATEMAX)
     for k in range(3):
         X[X4.X_RATE_SP + k] = R[R_WD0 + k]
     X[X4.X_THRUST_SP] = R[R_THRUST_CMD] / P[P_THRUST_MAX]
@@ -1091,13 +1092,13 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
             switch_setpoint(R, X, P)
         X4.gyro_sample(X, Q, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2])
         if j % div == 0:
-            X4.rate_step(X, Q, landed, armed)
+            X4.rate_step(X, Q, landed, armed, rate_dt)
         thrust, t0, t1, t2 = X4.motor_wrench(X, Q)
         j += 1
         if armed != 0.0 and landed == 0.0:   # the allocator's report in flight: torque not
             #                                    achieved, thrust cut (idle on the ground is not)
             for k in range(3):
-                if X[X4.X_SAT_POS + k] != 0.0 or X[X4.X_SAT_NEG + k] != 0.0:
+                if X[X4.X_CA_POS + k] != 0.0 or X[X4.X_CA_NEG + k] != 0.0:
                     nev = _saturated(S, EV, nev, j, k, X[X4.X_UNALLOC + k], 0.0)
             got = X4.allocated_thrust(X, Q)
             if got < X[X4.X_THRUST_SP] - X4.THRUST_CUT_EPS:

@@ -15,15 +15,19 @@ from mission import airframe as AF
 
 from mission.jit import layout, njit as _jit
 
-__all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_step", "motor_wrench",
-           "lpf2p_coefficients", "rotor_torque_bound_nm"]
+__all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_control", "rate_step",
+           "allocate", "allocator_status", "publish_status", "motor_commands", "motor_wrench",
+           "lpf2p_coefficients", "dgyro_alpha", "yaw_torque_tau", "rotor_torque_bound_nm",
+           "CONTROL_ALLOCATOR_STATUS_PERIOD_S"]
 
 # X: the rate loop's state (per vehicle); Q: its constants (from [px4] and [vehicle])
 X_SIZE = layout(globals(), "X_", [
     ("LPF_D1", 3), ("LPF_D2", 3),          # the gyro low-pass's delay elements
     ("RATE_F", 3), ("RATE_PREV", 3), ("HAS_PREV", 1),   # filtered rate, FRD rad/s
     ("ACCEL_F", 3),                        # filtered angular acceleration, rad/s^2
-    ("INTEG", 3), ("SAT_POS", 3), ("SAT_NEG", 3),        # integrator, saturation flags
+    ("INTEG", 3), ("SAT_POS", 3), ("SAT_NEG", 3),        # integrator, the flags it holds
+    ("CA_POS", 3), ("CA_NEG", 3),          # the allocator's saturation flags of this tick
+    ("CA_PUBLISHED", 1), ("CA_AGE_US", 1), # control_allocator_status published yet; us since
     ("RATE_SP", 3), ("THRUST_SP", 1),      # the held setpoint (rad/s, normalised thrust)
     ("TORQUE_N", 3), ("YAW_TQ_F", 1),      # normalised torque setpoint, filtered yaw torque
     ("U", 4), ("X", 4), ("UNALLOC", 3),    # motor thrust fractions, commands, unallocated torque
@@ -31,7 +35,7 @@ X_SIZE = layout(globals(), "X_", [
 Q_SIZE = layout(globals(), "Q_", [
     ("KP", 3), ("KI", 3), ("KD", 3), ("KFF", 3), ("INT_LIM", 3),   # K P, K I, K D, FF, limits
     ("LPF", 5),                            # b0, b1, b2, a1, a2 of the gyro low-pass
-    ("DGYRO_ALPHA", 1), ("YAW_TQ_ALPHA", 1), ("RATE_DT", 1), ("RAW_DT", 1),
+    ("DGYRO_ALPHA", 1), ("YAW_TQ_TAU", 1), ("RATE_DT", 1), ("RAW_DT", 1), ("CA_PERIOD_US", 1),
     ("AIRMODE", 1), ("THR_MDL_FAC", 1), ("MOTOR_CURVE", 1), ("CT", 1),
     ("MIX", 16), ("EFF_N", 16), ("EFF", 16),  # mission.airframe.allocation_matrices, row-major
 ])
@@ -49,26 +53,70 @@ THRUST_CUT_EPS = 1e-6
 TORQUE_ACHIEVED_SQ = 1e-6
 """ControlAllocator: torque_setpoint_achieved = |unallocated torque|^2 < 1e-6."""
 
+CONTROL_ALLOCATOR_STATUS_PERIOD_S = 0.005
+"""src/modules/control_allocator/ControlAllocator.cpp, Run: `if (now - _last_status_pub >= 5_ms)
+publish_control_allocator_status(0)`: the saturation flags reach the rate controller at most
+every 5 ms (hrt time, integer microseconds); MulticopterRateControl holds the last ones."""
+FLT_EPSILON = 1.1920929e-07
+M_PI_F = np.float32(math.pi)
+M_TWOPI_F = np.float32(2.0 * math.pi)
+
 ROLL, PITCH, YAW, THRUST = AF.ROLL, AF.PITCH, AF.YAW, AF.THRUST
+
+f32 = np.float32
+
+
+def _filter_refuses(fs, fc) -> bool:
+    """LowPassFilter2p::set_cutoff_frequency and AlphaFilter::setCutoffFreq(sample, cutoff):
+    no filter for a rate or cutoff <= 0, a cutoff at or above half the rate, or non-finite."""
+    return (not (math.isfinite(fs) and math.isfinite(fc)) or fs <= 0.0 or fc <= 0.0
+            or fc >= fs / f32(2.0))
 
 
 def lpf2p_coefficients(sample_hz: float, cutoff_hz: float):
-    """math::LowPassFilter2p::set_cutoff_frequency: (b0, b1, b2, a1, a2); cutoff 0 = pass-through."""
-    if cutoff_hz <= 0.0 or sample_hz <= 0.0:
-        return 1.0, 0.0, 0.0, 0.0, 0.0
-    fr = sample_hz / cutoff_hz
-    ohm = math.tan(math.pi / fr)
-    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    """math::LowPassFilter2p::set_cutoff_frequency in PX4's float32 (LowPassFilter2p.hpp):
+    (b0, b1, b2, a1, a2). Disabled, (1, 0, 0, 0, 0) = output = input, when PX4 disables it: a
+    rate or cutoff <= 0, a cutoff >= half the rate, or non-finite coefficients. The cutoff is at
+    least sample_hz / 1000 (`max(cutoff_freq, sample_freq * 0.001f)`)."""
+    off = (1.0, 0.0, 0.0, 0.0, 0.0)
+    fs, fc = f32(sample_hz), f32(cutoff_hz)
+    if _filter_refuses(fs, fc):
+        return off
+    fc = max(fc, fs * f32(0.001))
+    fr = fs / fc
+    ohm = f32(math.tan(float(M_PI_F / fr)))           # tanf, cosf: correctly rounded float32
+    cq = f32(math.cos(float(M_PI_F / f32(4.0))))
+    c = f32(1.0) + f32(2.0) * cq * ohm + ohm * ohm
     b0 = ohm * ohm / c
-    return (b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c,
-            (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c)
+    a1 = f32(2.0) * (ohm * ohm - f32(1.0)) / c
+    a2 = (f32(1.0) - f32(2.0) * cq * ohm + ohm * ohm) / c
+    out = (b0, f32(2.0) * b0, b0, a1, a2)
+    if not all(math.isfinite(v) for v in out):
+        return off
+    return tuple(float(v) for v in out)
 
 
-def _alpha(dt_s: float, cutoff_hz: float) -> float:
-    """AlphaFilter::setCutoffFreq: alpha = dt / (dt + 1 / (2 pi fc)); cutoff 0 = pass-through."""
-    if cutoff_hz <= 0.0:
+def dgyro_alpha(sample_hz: float, cutoff_hz: float) -> float:
+    """The D-term AlphaFilter's alpha (VehicleAngularVelocity::ResetFilters) in float32:
+    setCutoffFreq(sample, cutoff) -> setParameters(1 / fs, 1 / (2 pi fc)), alpha = dt / (tau +
+    dt). Where AlphaFilter refuses the cutoff (<= 0, >= half the rate) ResetFilters calls
+    setAlpha(1): the derivative passes through unfiltered."""
+    fs, fc = f32(sample_hz), f32(cutoff_hz)
+    if _filter_refuses(fs, fc):
         return 1.0
-    return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz))
+    si = f32(1.0) / fs
+    tau = f32(1.0) / (M_TWOPI_F * fc)
+    den = tau + si
+    return float(si / den) if den > FLT_EPSILON else 0.0
+
+
+def yaw_torque_tau(cutoff_hz: float) -> float:
+    """MulticopterRateControl's _output_lpf_yaw.setCutoffFreq(MC_YAW_TQ_CUTOFF): the time
+    constant 1 / (2 pi fc), s, 0 (no filtering) at a cutoff <= FLT_EPSILON; each tick then
+    update(torque, dt) uses alpha = dt / (tau + dt) (AlphaFilter::setParameters)."""
+    if cutoff_hz > FLT_EPSILON:
+        return 1.0 / (2.0 * math.pi * cutoff_hz)
+    return 0.0
 
 
 def rotor_torque_bound_nm(mission):
@@ -98,10 +146,10 @@ def setup(mission, physics_rate_hz: int) -> np.ndarray:
     raw_hz = float(physics_rate_hz)
     Q[Q_LPF:Q_LPF + 5] = lpf2p_coefficients(raw_hz, p.IMU_GYRO_CUTOFF)
     Q[Q_RAW_DT] = 1.0 / raw_hz
-    Q[Q_DGYRO_ALPHA] = _alpha(1.0 / raw_hz, p.IMU_DGYRO_CUTOFF)
-    rate_dt = 1.0 / float(p.IMU_GYRO_RATEMAX)
-    Q[Q_RATE_DT] = rate_dt
-    Q[Q_YAW_TQ_ALPHA] = _alpha(rate_dt, p.MC_YAW_TQ_CUTOFF)
+    Q[Q_DGYRO_ALPHA] = dgyro_alpha(raw_hz, p.IMU_DGYRO_CUTOFF)
+    Q[Q_RATE_DT] = 1.0 / float(p.IMU_GYRO_RATEMAX)     # the plant's gyro period for rate_step
+    Q[Q_YAW_TQ_TAU] = yaw_torque_tau(p.MC_YAW_TQ_CUTOFF)
+    Q[Q_CA_PERIOD_US] = round(CONTROL_ALLOCATOR_STATUS_PERIOD_S * 1e6)
     Q[Q_AIRMODE] = float(p.MC_AIRMODE)
     Q[Q_THR_MDL_FAC] = p.THR_MDL_FAC
     Q[Q_MOTOR_CURVE] = v.motor_thrust_curve
@@ -124,34 +172,51 @@ def reset(X):
 
 @_jit
 def gyro_sample(X, Q, gx, gy, gz):
-    """VehicleAngularVelocity for one raw gyro sample (FRD rad/s): the filtered rate and the
-    filtered angular acceleration (backward difference of the filtered rate)."""
-    b0 = Q[Q_LPF]
-    b1 = Q[Q_LPF + 1]
-    b2 = Q[Q_LPF + 2]
-    a1 = Q[Q_LPF + 3]
-    a2 = Q[Q_LPF + 4]
-    inv_dt = 1.0 / Q[Q_RAW_DT]
-    al = Q[Q_DGYRO_ALPHA]
+    """VehicleAngularVelocity for one raw gyro sample (FRD rad/s), in PX4's float32: the LPF2p
+    rate (FilterAngularVelocity) and the D-term AlphaFilter on the backward difference of the
+    filtered rate (FilterAngularAcceleration). The first sample after `reset` is ResetFilters'
+    (from a sample s): LowPassFilter2p::reset(s) sets the delay elements to s / (1 + a1 + a2)
+    (s itself where that is not finite or 1 + a1 + a2 <= FLT_EPSILON) and applies s once, the
+    derivative's previous sample is s and its AlphaFilter state 0; then s is filtered as any
+    sample (its derivative is PX4's float32 (y - s) / dt, not an exact 0)."""
+    b0 = f32(Q[Q_LPF])
+    b1 = f32(Q[Q_LPF + 1])
+    b2 = f32(Q[Q_LPF + 2])
+    a1 = f32(Q[Q_LPF + 3])
+    a2 = f32(Q[Q_LPF + 4])
+    inv_dt = f32(1.0) / f32(Q[Q_RAW_DT])
+    al = f32(Q[Q_DGYRO_ALPHA])
+    first = X[X_HAS_PREV] == 0.0
     for k in range(3):
-        s = gx if k == 0 else (gy if k == 1 else gz)
-        if X[X_HAS_PREV] == 0.0:
-            # LowPassFilter2p::reset(sample): the delay elements at sample / (b0 + b1 + b2)
-            dval = s / (b0 + b1 + b2)
-            X[X_LPF_D1 + k] = dval
-            X[X_LPF_D2 + k] = dval
-        d0 = s - X[X_LPF_D1 + k] * a1 - X[X_LPF_D2 + k] * a2
-        y = d0 * b0 + X[X_LPF_D1 + k] * b1 + X[X_LPF_D2 + k] * b2
-        X[X_LPF_D2 + k] = X[X_LPF_D1 + k]
-        X[X_LPF_D1 + k] = d0
-        if X[X_HAS_PREV] == 0.0:
-            acc = 0.0
-            X[X_ACCEL_F + k] = 0.0
+        s = f32(gx if k == 0 else (gy if k == 1 else gz))
+        if first:
+            if not math.isfinite(s):
+                s = f32(0.0)
+            den = f32(1.0) + a1 + a2
+            d = s
+            if abs(den) > FLT_EPSILON:
+                d = s / den
+                if not math.isfinite(d):
+                    d = s
+            d0 = s - d * a1 - d * a2                    # reset's apply(s)
+            d1 = d0
+            d2 = d
+            prev = s
+            acc_f = f32(0.0)
         else:
-            acc = (y - X[X_RATE_PREV + k]) * inv_dt
-        X[X_ACCEL_F + k] += al * (acc - X[X_ACCEL_F + k])
-        X[X_RATE_PREV + k] = y
-        X[X_RATE_F + k] = y
+            d1 = f32(X[X_LPF_D1 + k])
+            d2 = f32(X[X_LPF_D2 + k])
+            prev = f32(X[X_RATE_PREV + k])
+            acc_f = f32(X[X_ACCEL_F + k])
+        d0 = s - d1 * a1 - d2 * a2
+        y = d0 * b0 + d1 * b1 + d2 * b2
+        acc = (y - prev) * inv_dt
+        acc_f = acc_f + al * (acc - acc_f)
+        X[X_LPF_D2 + k] = float(d1)
+        X[X_LPF_D1 + k] = float(d0)
+        X[X_ACCEL_F + k] = float(acc_f)
+        X[X_RATE_PREV + k] = float(y)
+        X[X_RATE_F + k] = float(y)
     X[X_HAS_PREV] = 1.0
 
 
@@ -234,48 +299,98 @@ thrust_curve_inverse = _jit(AF.thrust_curve_inverse)
 
 
 @_jit
-def rate_step(X, Q, gyro_landed, armed):
-    """One rate-loop tick (MulticopterRateControl::Run at IMU_GYRO_RATEMAX): PID on the filtered
-    rate and acceleration against the held setpoint, the saturation-clipped integrator, the yaw
-    torque low-pass, allocation, and the motor commands x (THR_MDL_FAC) into X."""
-    if armed == 0.0:
-        for k in range(3):
-            X[X_INTEG + k] = 0.0
-            X[X_TORQUE_N + k] = 0.0
-            X[X_SAT_POS + k] = 0.0
-            X[X_SAT_NEG + k] = 0.0
-        X[X_YAW_TQ_F] = 0.0
-        for i in range(4):
-            X[X_U + i] = 0.0
-            X[X_X + i] = 0.0
-        return
-    dt = Q[Q_RATE_DT]
+def rate_control(X, Q, landed, dt_s):
+    """RateControl::update for one tick of dt_s seconds (MulticopterRateControl::Run's dt), then
+    the yaw torque low-pass (_output_lpf_yaw.update(torque, dt)): PID with feed-forward on the
+    filtered rate and acceleration against the held setpoint -> X_TORQUE_N (roll, pitch: the
+    output; yaw unfiltered) and X_YAW_TQ_F; the integrator, not while landed, with the rate
+    error clipped by the saturation flags it holds (X_SAT_POS / X_SAT_NEG)."""
     for k in range(3):
         sp = X[X_RATE_SP + k]
         e = sp - X[X_RATE_F + k]
         tq = Q[Q_KP + k] * e + X[X_INTEG + k] - Q[Q_KD + k] * X[X_ACCEL_F + k] + Q[Q_KFF + k] * sp
         X[X_TORQUE_N + k] = tq
-        if gyro_landed == 0.0:
+        if landed == 0.0:
             if X[X_SAT_POS + k] != 0.0:
                 e = min(e, 0.0)
             if X[X_SAT_NEG + k] != 0.0:
                 e = max(e, 0.0)
             f = e / I_FACTOR_RATE_RAD_S
             f = max(0.0, 1.0 - f * f)
-            ri = X[X_INTEG + k] + f * Q[Q_KI + k] * e * dt
-            lim = Q[Q_INT_LIM + k]
-            X[X_INTEG + k] = min(max(ri, -lim), lim)
-    ty = X[X_TORQUE_N + 2]
-    X[X_YAW_TQ_F] += Q[Q_YAW_TQ_ALPHA] * (ty - X[X_YAW_TQ_F])
-    allocate(X, Q, X[X_TORQUE_N], X[X_TORQUE_N + 1], X[X_YAW_TQ_F], X[X_THRUST_SP])
+            ri = X[X_INTEG + k] + f * Q[Q_KI + k] * e * dt_s
+            if math.isfinite(ri):
+                lim = Q[Q_INT_LIM + k]
+                X[X_INTEG + k] = min(max(ri, -lim), lim)
+    den = Q[Q_YAW_TQ_TAU] + dt_s
+    if den > FLT_EPSILON:                   # AlphaFilter::setParameters keeps alpha otherwise
+        ty = X[X_TORQUE_N + 2]
+        X[X_YAW_TQ_F] += dt_s / den * (ty - X[X_YAW_TQ_F])
+
+
+@_jit
+def allocator_status(X):
+    """The saturation flags of MulticopterRateControl from the allocator's unallocated torque
+    (ControlAllocator::publish_control_allocator_status -> torque_setpoint_achieved =
+    |unallocated|^2 < 1e-6; positive / negative beyond +-FLT_EPSILON) into X_CA_POS / X_CA_NEG."""
     un2 = 0.0
     for k in range(3):
         un2 += X[X_UNALLOC + k] * X[X_UNALLOC + k]
     achieved = un2 < TORQUE_ACHIEVED_SQ
     for k in range(3):
         un = X[X_UNALLOC + k]
-        X[X_SAT_POS + k] = 1.0 if (not achieved and un > SATURATION_EPS) else 0.0
-        X[X_SAT_NEG + k] = 1.0 if (not achieved and un < -SATURATION_EPS) else 0.0
+        X[X_CA_POS + k] = 1.0 if (not achieved and un > SATURATION_EPS) else 0.0
+        X[X_CA_NEG + k] = 1.0 if (not achieved and un < -SATURATION_EPS) else 0.0
+
+
+@_jit
+def publish_status(X, Q, dt_s):
+    """ControlAllocator's status period: control_allocator_status is published on the first tick
+    and then once at least Q_CA_PERIOD_US (CONTROL_ALLOCATOR_STATUS_PERIOD_S) have passed since
+    the last one (integer microseconds, as hrt time; dt_s of this tick counted in); the rate
+    controller takes the published flags at its next run and holds them in between."""
+    if X[X_CA_PUBLISHED] != 0.0:
+        X[X_CA_AGE_US] += float(round(dt_s * 1e6))
+        if X[X_CA_AGE_US] < Q[Q_CA_PERIOD_US]:
+            return
+    X[X_CA_PUBLISHED] = 1.0
+    X[X_CA_AGE_US] = 0.0
+    for k in range(3):
+        X[X_SAT_POS + k] = X[X_CA_POS + k]
+        X[X_SAT_NEG + k] = X[X_CA_NEG + k]
+
+
+@_jit
+def rate_step(X, Q, gyro_landed, armed, dt_s):
+    """One rate-loop tick of dt_s seconds (MulticopterRateControl::Run at IMU_GYRO_RATEMAX; the
+    plant passes its gyro period): `rate_control`, allocation of the roll / pitch torque, the
+    filtered yaw torque and the held thrust, the allocator's flags (`allocator_status`) published
+    at its period (`publish_status`), and the motor commands x (THR_MDL_FAC) into X. Disarmed:
+    integrator, flags, outputs to zero (resetIntegral), the status published at the next tick."""
+    if armed == 0.0:
+        for k in range(3):
+            X[X_INTEG + k] = 0.0
+            X[X_TORQUE_N + k] = 0.0
+            X[X_SAT_POS + k] = 0.0
+            X[X_SAT_NEG + k] = 0.0
+            X[X_CA_POS + k] = 0.0
+            X[X_CA_NEG + k] = 0.0
+        X[X_YAW_TQ_F] = 0.0
+        X[X_CA_PUBLISHED] = 0.0
+        X[X_CA_AGE_US] = 0.0
+        for i in range(4):
+            X[X_U + i] = 0.0
+            X[X_X + i] = 0.0
+        return
+    rate_control(X, Q, gyro_landed, dt_s)
+    allocate(X, Q, X[X_TORQUE_N], X[X_TORQUE_N + 1], X[X_YAW_TQ_F], X[X_THRUST_SP])
+    allocator_status(X)
+    publish_status(X, Q, dt_s)
+    motor_commands(X, Q)
+
+
+@_jit
+def motor_commands(X, Q):
+    """FunctionMotors::updateValues: the motor commands x from the thrust fractions u (THR_MDL_FAC)."""
     fac = Q[Q_THR_MDL_FAC]
     for i in range(4):
         X[X_X + i] = thrust_curve_inverse(X[X_U + i], fac)

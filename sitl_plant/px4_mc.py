@@ -17,7 +17,8 @@ from mission.jit import layout, njit as _jit
 
 __all__ = ["MS_SIZE", "MP_SIZE", "SP_SIZE", "setup", "reset", "set_setpoint", "constrain_xy",
            "limit_tilt", "bodyz_to_attitude", "quat_from_matrix", "position_control",
-           "attitude_control", "takeoff_update", "fly", "TKO_DISARMED", "TKO_SPOOLUP",
+           "attitude_control", "attitude_rates", "ATT_ROUNDING_VARIANTS",
+           "ATT_ROUNDING_ULPS", "takeoff_update", "fly", "TKO_DISARMED", "TKO_SPOOLUP",
            "TKO_READY", "TKO_RAMPUP", "TKO_FLIGHT"]
 
 ONE_G = G_M_S2
@@ -82,8 +83,10 @@ def setup(px4, hover_thrust: float | None = None) -> np.ndarray:
     P[MP_TKO_RAMP_T] = px4.MPC_TKO_RAMP_T
     P[MP_SPOOLUP_T] = px4.COM_SPOOLUP_TIME
     # AttitudeControl::setProportionalGain: the yaw gain compensated for the yaw weight
-    w = min(max(px4.MC_YAW_WEIGHT, 0.0), 1.0)
-    yaw_p = px4.MC_YAW_P / w if w > 1e-4 else px4.MC_YAW_P
+    # (float32, as PX4 divides)
+    w = min(max(np.float32(px4.MC_YAW_WEIGHT), np.float32(0.0)), np.float32(1.0))
+    yaw_p = float(np.float32(px4.MC_YAW_P) / w) if w > np.float32(1e-4) else px4.MC_YAW_P
+    w = float(w)
     P[MP_ATT_P:MP_ATT_P + 3] = (px4.MC_ROLL_P, px4.MC_PITCH_P, yaw_p)
     P[MP_YAW_W] = w
     P[MP_RATE_MAX:MP_RATE_MAX + 3] = (math.radians(px4.MC_ROLLRATE_MAX),
@@ -303,83 +306,177 @@ def position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, lim_up, lim_do
 
 
 # ---------------------------------------------------------------- AttitudeControl
-@_jit
-def _qmul(aw, ax, ay, az, bw, bx, by, bz):
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
+# In PX4's float32 (matrix::Quatf / Vector3f), each operation rounded to float32 in the order
+# PX4's matrix library evaluates it: the sign decisions of near-180 degree errors (canonical(),
+# the opposite-vector corner of Quatf(src, dst)) then come out as PX4's.
+f32 = np.float32
+_EPS32 = f32(FLT_EPSILON)
 
 
 @_jit
-def _canonical(w, x, y, z):
-    """matrix::Quaternion::canonical: the sign making the first non-negligible component > 0."""
-    c = w
-    if abs(c) <= FLT_EPSILON:
-        c = x
-        if abs(c) <= FLT_EPSILON:
-            c = y
-            if abs(c) <= FLT_EPSILON:
-                c = z
-    if c < 0.0 and abs(c) > FLT_EPSILON:
-        return -w, -x, -y, -z
-    return w, x, y, z
+def _qmul32(q0, q1, q2, q3, p0, p1, p2, p3):
+    """matrix::Quaternion::operator*(p) in float32, PX4's term order."""
+    return (q0 * p0 - q1 * p1 - q2 * p2 - q3 * p3,
+            q1 * p0 + q0 * p1 - q3 * p2 + q2 * p3,
+            q2 * p0 + q3 * p1 + q0 * p2 - q1 * p3,
+            q3 * p0 - q2 * p1 + q1 * p2 + q0 * p3)
 
 
 @_jit
-def _dcm_z(w, x, y, z):
-    """Third column of the rotation matrix of q (body z in world)."""
-    return 2.0 * (w * y + x * z), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z
+def _qinv32(q0, q1, q2, q3):
+    """matrix::Quaternion::inversed: q* / (q . q)."""
+    n = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    return q0 / n, -q1 / n, -q2 / n, -q3 / n
+
+
+@_jit
+def _sign32(x):
+    return f32(1.0) if x > f32(0.0) else (f32(-1.0) if x < f32(0.0) else f32(0.0))
+
+
+@_jit
+def _canonical32(q0, q1, q2, q3):
+    """matrix::Quaternion::canonical: times the sign of the first component above FLT_EPSILON."""
+    if abs(q0) > _EPS32:
+        s = _sign32(q0)
+    elif abs(q1) > _EPS32:
+        s = _sign32(q1)
+    elif abs(q2) > _EPS32:
+        s = _sign32(q2)
+    elif abs(q3) > _EPS32:
+        s = _sign32(q3)
+    else:
+        s = f32(1.0)
+    return q0 * s, q1 * s, q2 * s, q3 * s
+
+
+@_jit
+def _dcm_z32(a, b, c, d):
+    """matrix::Quaternion::dcm_z: the third column of the rotation matrix (body z in world)."""
+    two = f32(2.0)
+    return two * (a * c + b * d), two * (c * d - a * b), a * a - b * b - c * c + d * d
+
+
+@_jit
+def _normalize32(q0, q1, q2, q3):
+    """matrix::Vector::normalize: times 1 / sqrt(q . q)."""
+    r = f32(1.0) / f32(math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3))
+    return q0 * r, q1 * r, q2 * r, q3 * r
+
+
+@_jit
+def _quat_between32(a0, a1, a2, b0, b1, b2):
+    """matrix::Quaternion(src, dst): the shortest rotation from src onto dst (eps 1e-5)."""
+    c0 = a1 * b2 - a2 * b1
+    c1 = -a0 * b2 + a2 * b0
+    c2 = a0 * b1 - a1 * b0
+    dt = a0 * b0 + a1 * b1 + a2 * b2
+    if f32(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)) < f32(1e-5) and dt < f32(0.0):
+        x0, x1, x2 = abs(a0), abs(a1), abs(a2)   # opposite vectors: any perpendicular axis
+        one, zero = f32(1.0), f32(0.0)
+        if x0 < x1:
+            p0, p1, p2 = (one, zero, zero) if x0 < x2 else (zero, zero, one)
+        else:
+            p0, p1, p2 = (zero, one, zero) if x1 < x2 else (zero, zero, one)
+        w = zero
+        c0 = a1 * p2 - a2 * p1
+        c1 = -a0 * p2 + a2 * p0
+        c2 = a0 * p1 - a1 * p0
+    else:
+        na = a0 * a0 + a1 * a1 + a2 * a2
+        nb = b0 * b0 + b1 * b1 + b2 * b2
+        w = dt + f32(math.sqrt(na * nb))
+    return _normalize32(w, c0, c1, c2)
+
+
+@_jit
+def _clamp32(x, lo, hi):
+    return lo if x < lo else (hi if x > hi else x)
+
+
+ATT_ROUNDING_ULPS = 4
+ATT_ROUNDING_VARIANTS = 4 * ATT_ROUNDING_ULPS + 2
+"""`attitude_rates` variants 1..ATT_ROUNDING_VARIANTS: one float32 quantity at a near-180 degree
+decision point of AttitudeControl::update taken another way (sitl_plant.px4_conformance's class
+"near_180_float32"): the delta-yaw cosine qd_dyaw(0) (variants 1..2U) or sine qd_dyaw(3)
+(2U+1..4U) moved by n = 1..U ulps (U = ATT_ROUNDING_ULPS) up or down before acosf / asinf
+(ill-conditioned at +-1: a few ulps there move the yaw angle by ~1e-4 rad); 4U+1 the sign
+canonicalize() gives qd_dyaw, 4U+2 the sign canonical() gives the error qe. 0 = PX4's own
+arithmetic (what the plant flies)."""
+
+
+@_jit
+def _ulp_step(x, n, up):
+    for _ in range(n):
+        x = np.nextafter(x, f32(2.0) if up else f32(-2.0))
+    return x
+
+
+@_jit
+def attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, variant):
+    """AttitudeControl::update in PX4's float32 (see above): attitude q, setpoint q_d (wxyz,
+    Hamilton, body FRD -> world NED) and the yaw-rate feed-forward (rad/s about world z, NaN =
+    none) -> the body-rate setpoint (FRD rad/s). `variant`: ATT_ROUNDING_VARIANTS (0 = PX4's)."""
+    q0, q1, q2, q3 = f32(qw), f32(qx), f32(qy), f32(qz)
+    d0, d1, d2, d3 = f32(dw), f32(dx), f32(dy), f32(dz)
+    # reduced desired attitude: the shortest rotation of the current thrust axis onto the desired
+    ez0, ez1, ez2 = _dcm_z32(q0, q1, q2, q3)
+    fz0, fz1, fz2 = _dcm_z32(d0, d1, d2, d3)
+    r0, r1, r2, r3 = _quat_between32(ez0, ez1, ez2, fz0, fz1, fz2)
+    lim = f32(1.0) - f32(1e-5)
+    if abs(r1) > lim or abs(r2) > lim:
+        r0, r1, r2, r3 = d0, d1, d2, d3
+    else:
+        r0, r1, r2, r3 = _qmul32(r0, r1, r2, r3, q0, q1, q2, q3)
+    # mix full and reduced desired attitude by the yaw weight
+    i0, i1, i2, i3 = _qinv32(r0, r1, r2, r3)
+    m0, m1, m2, m3 = _qmul32(i0, i1, i2, i3, d0, d1, d2, d3)
+    m0, m1, m2, m3 = _canonical32(m0, m1, m2, m3)
+    if variant == 4 * ATT_ROUNDING_ULPS + 1:
+        m0, m1, m2, m3 = -m0, -m1, -m2, -m3
+    elif 1 <= variant <= 4 * ATT_ROUNDING_ULPS:
+        n = (variant - 1) % (2 * ATT_ROUNDING_ULPS) // 2 + 1
+        if variant <= 2 * ATT_ROUNDING_ULPS:
+            m0 = _ulp_step(m0, n, variant % 2 == 1)
+        else:
+            m3 = _ulp_step(m3, n, variant % 2 == 1)
+    one = f32(1.0)
+    m0 = _clamp32(m0, -one, one)
+    m3 = _clamp32(m3, -one, one)
+    w = f32(MP[MP_YAW_W])
+    t0 = f32(math.cos(float(w * f32(math.acos(float(m0))))))   # cosf, acosf: correctly rounded
+    t3 = f32(math.sin(float(w * f32(math.asin(float(m3))))))
+    zero = f32(0.0)
+    s0, s1, s2, s3 = _qmul32(r0, r1, r2, r3, t0, zero, zero, t3)
+    # quaternion error qe = q^-1 q_d, canonical; e = 2 imag(qe)
+    i0, i1, i2, i3 = _qinv32(q0, q1, q2, q3)
+    e0, e1, e2, e3 = _qmul32(i0, i1, i2, i3, s0, s1, s2, s3)
+    e0, e1, e2, e3 = _canonical32(e0, e1, e2, e3)
+    if variant == 4 * ATT_ROUNDING_ULPS + 2:
+        e0, e1, e2, e3 = -e0, -e1, -e2, -e3
+    two = f32(2.0)
+    o0 = two * e1 * f32(MP[MP_ATT_P])
+    o1 = two * e2 * f32(MP[MP_ATT_P + 1])
+    o2 = two * e3 * f32(MP[MP_ATT_P + 2])
+    if _fin(yawspeed):
+        # world z in body: dcm_z of q^-1
+        y = f32(yawspeed)
+        w0, w1, w2 = _dcm_z32(i0, i1, i2, i3)
+        o0 = o0 + w0 * y
+        o1 = o1 + w1 * y
+        o2 = o2 + w2 * y
+    return (float(_clamp32(o0, -f32(MP[MP_RATE_MAX]), f32(MP[MP_RATE_MAX]))),
+            float(_clamp32(o1, -f32(MP[MP_RATE_MAX + 1]), f32(MP[MP_RATE_MAX + 1]))),
+            float(_clamp32(o2, -f32(MP[MP_RATE_MAX + 2]), f32(MP[MP_RATE_MAX + 2]))))
 
 
 @_jit
 def attitude_control(MS, MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed):
-    """AttitudeControl::update: attitude q, setpoint q_d (wxyz) and the yaw-rate feed-forward
-    (rad/s about world z, NaN = none) -> MS's RATE_SP (FRD rad/s)."""
-    # reduced desired attitude: the shortest rotation of the current thrust axis onto the desired
-    ex, ey, ez = _dcm_z(qw, qx, qy, qz)
-    fx, fy, fz = _dcm_z(dw, dx, dy, dz)
-    cx, cy, cz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
-    dot = ex * fx + ey * fy + ez * fz
-    if math.sqrt(cx * cx + cy * cy + cz * cz) < 1e-5 and dot < 0.0:
-        ax, ay, az = abs(ex), abs(ey), abs(ez)     # opposite vectors: any perpendicular axis
-        if ax < ay:
-            px_, py_, pz_ = (1.0, 0.0, 0.0) if ax < az else (0.0, 0.0, 1.0)
-        else:
-            px_, py_, pz_ = (0.0, 1.0, 0.0) if ay < az else (0.0, 0.0, 1.0)
-        rw = 0.0
-        rx, ry, rz = ey * pz_ - ez * py_, ez * px_ - ex * pz_, ex * py_ - ey * px_
-    else:
-        rw = dot + math.sqrt((ex * ex + ey * ey + ez * ez) * (fx * fx + fy * fy + fz * fz))
-        rx, ry, rz = cx, cy, cz
-    n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-    rw, rx, ry, rz = rw / n, rx / n, ry / n, rz / n
-    if abs(rx) > 1.0 - 1e-5 or abs(ry) > 1.0 - 1e-5:
-        rw, rx, ry, rz = dw, dx, dy, dz
-    else:
-        rw, rx, ry, rz = _qmul(rw, rx, ry, rz, qw, qx, qy, qz)
-    # mix full and reduced desired attitude by the yaw weight
-    mw, mx, my, mz = _qmul(rw, -rx, -ry, -rz, dw, dx, dy, dz)
-    mw, mx, my, mz = _canonical(mw, mx, my, mz)
-    mw = _clamp(mw, -1.0, 1.0)
-    mz = _clamp(mz, -1.0, 1.0)
-    w = MP[MP_YAW_W]
-    tw, tz = math.cos(w * math.acos(mw)), math.sin(w * math.asin(mz))
-    sw, sx, sy, sz = _qmul(rw, rx, ry, rz, tw, 0.0, 0.0, tz)
-    # quaternion error qe = q^-1 q_d, canonical; e = 2 imag(qe)
-    ew, ex_, ey_, ez_ = _qmul(qw, -qx, -qy, -qz, sw, sx, sy, sz)
-    ew, ex_, ey_, ez_ = _canonical(ew, ex_, ey_, ez_)
-    r0 = 2.0 * ex_ * MP[MP_ATT_P]
-    r1 = 2.0 * ey_ * MP[MP_ATT_P + 1]
-    r2 = 2.0 * ez_ * MP[MP_ATT_P + 2]
-    if _fin(yawspeed):
-        # world z in body = the last row of R (R^T e3)
-        r0 += 2.0 * (qx * qz - qw * qy) * yawspeed
-        r1 += 2.0 * (qy * qz + qw * qx) * yawspeed
-        r2 += (qw * qw - qx * qx - qy * qy + qz * qz) * yawspeed
-    MS[MS_RATE_SP] = _clamp(r0, -MP[MP_RATE_MAX], MP[MP_RATE_MAX])
-    MS[MS_RATE_SP + 1] = _clamp(r1, -MP[MP_RATE_MAX + 1], MP[MP_RATE_MAX + 1])
-    MS[MS_RATE_SP + 2] = _clamp(r2, -MP[MP_RATE_MAX + 2], MP[MP_RATE_MAX + 2])
+    """AttitudeControl::update (`attitude_rates` as PX4 computes it) -> MS's RATE_SP (FRD rad/s)."""
+    r0, r1, r2 = attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, 0)
+    MS[MS_RATE_SP] = r0
+    MS[MS_RATE_SP + 1] = r1
+    MS[MS_RATE_SP + 2] = r2
 
 
 # ---------------------------------------------------------------- Takeoff

@@ -1,0 +1,490 @@
+"""The autopilot replica held to PX4's own numbers: golden-vector conformance (issue 23).
+
+Golden files (format: the README beside them, e.g. ../shared/px4_golden/README.md) hold outputs
+of PX4's own C++ for random inputs. `check_dir` runs every row through the functions the plant
+flies with (sitl_plant.px4: setup, gyro_sample, rate_control, allocate, motor_commands,
+rate_step; sitl_plant.px4_mc: setup, attitude_rates) and compares each `out_*` value: a value
+passes if |err| <= 1e-6 or |err| <= 1e-4 |golden| (NaN only against NaN). A row passes if all
+its values do. A failing row is counted in a named class only by a rule stated here (CLASSES)
+and tested (tests/test_px4_conformance.py), never skipped; every other failing row fails.
+
+`read_dir` reads and validates the files (GoldenFormatError: one line naming the file, line and
+column); the rest is pure. benchmarks/px4_golden.py is the command line, docs/px4_control.md
+"Golden-vector conformance" the description.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mission import airframe as AF
+from mission.model import Mission
+
+from sitl_plant import px4 as X4
+from sitl_plant import px4_mc as MC
+
+__all__ = ["TOL_ABS", "TOL_REL", "CLASSES", "FILES", "GoldenFormatError", "value_passes",
+           "read_dir", "check_file", "check_dir"]
+
+TOL_ABS = 1e-6
+TOL_REL = 1e-4
+"""The golden README's tolerance: |err| <= TOL_ABS or |err| <= TOL_REL |golden|."""
+
+NEAR_180 = "near_180_float32"
+SAT_FLAG = "saturation_flag_float32"
+ALLOC_RESIDUE = "allocation_residue_float32"
+ALLOC_NOISE_ULPS = 16
+CLASSES = {
+    NEAR_180: "attitude_control.csv, case_kind 3 or 4 (the README's near-180 degree cases) only: "
+              "the row passes when one float32 quantity at a near-180 degree decision point of "
+              "AttitudeControl::update is taken another way (px4_mc.ATT_ROUNDING_VARIANTS: the "
+              "delta-yaw cosine or sine up to ATT_ROUNDING_ULPS ulps up or down before acosf / "
+              "asinf, or the sign canonical() picks for the delta yaw or the error quaternion)",
+    ALLOC_RESIDUE: "allocation.csv and rate_loop_chain.csv: every failing value is an allocated "
+                   "actuator setpoint out_u* within ALLOC_NOISE_ULPS FLT_EPSILON M of PX4's, M "
+                   "the largest magnitude of the row's torque and thrust inputs (float32 "
+                   "cancellation in mix * control and desaturation leaves that much), and all "
+                   "other values pass",
+    SAT_FLAG: "rate_loop_chain.csv only: the row passes when one saturation flag the rate "
+              "controller holds is decided the other way, and that decision was within float32 "
+              "rounding of its threshold when it was published (the axis' unallocated torque "
+              "|u| < FLT_EPSILON + SAT_NOISE, or | |u|^2 - 1e-6 | < 2 |u| SAT_NOISE for "
+              "torque_setpoint_achieved); the run goes on from the state with that decision",
+}
+"""The named classes of rows that differ only by a float32 decision of PX4's, and their rules."""
+
+SAT_NOISE = 64 * X4.FLT_EPSILON
+"""The float32 rounding of an unallocated torque (setpoint - allocated, normalised, |.| <= ~1):
+a few ulps of the operands; a flag decided by a value closer than this to its threshold is
+rounding noise."""
+
+_FLT_EPSILON = X4.FLT_EPSILON
+
+
+class GoldenFormatError(ValueError):
+    """A golden directory or file that cannot be read as the README's format."""
+
+
+def value_passes(value: float, golden: float) -> bool:
+    """The README's rule: |err| <= 1e-6 or |err| <= 1e-4 |golden|; NaN passes only against NaN."""
+    if math.isnan(golden) or math.isnan(value):
+        return math.isnan(golden) and math.isnan(value)
+    if math.isinf(golden) or math.isinf(value):
+        return value == golden
+    err = abs(value - golden)
+    return err <= TOL_ABS or err <= TOL_REL * abs(golden)
+
+
+# ------------------------------------------------------------------------------ the files
+_ROT = ("x", "y", "z")
+_RATE_GAINS = [f"{g}_{a}" for g in ("kp", "ki", "kd", "ff", "int_lim") for a in _ROT]
+FILES = {
+    "rate_control.csv": (
+        ["seq", "reset", *_RATE_GAINS, "yaw_tq_cutoff_hz", *[f"rate_{a}" for a in _ROT],
+         *[f"rate_sp_{a}" for a in _ROT], *[f"ang_acc_{a}" for a in _ROT], "dt_s", "landed",
+         *[f"sat_pos_{a}" for a in _ROT], *[f"sat_neg_{a}" for a in _ROT]],
+        ["out_torque_x", "out_torque_y", "out_torque_z_unfiltered", "out_torque_z_filtered",
+         "out_integ_x", "out_integ_y", "out_integ_z"]),
+    "gyro_filters.csv": (
+        ["seq", "reset", "sample_hz", "imu_gyro_cutoff_hz", "imu_dgyro_cutoff_hz",
+         *[f"gyro_raw_{a}" for a in _ROT]],
+        [*[f"out_rate_{a}" for a in _ROT], *[f"out_ang_acc_{a}" for a in _ROT]]),
+    "allocation.csv": (
+        ["airmode", "thr_mdl_fac", "arm_m", "km_m", "ct", "torque_roll", "torque_pitch",
+         "torque_yaw", "thrust_up"],
+        [*[f"out_u{i}" for i in range(4)], "out_unalloc_roll", "out_unalloc_pitch",
+         "out_unalloc_yaw", "out_unalloc_thrust_up", *[f"out_motor{i}" for i in range(4)]]),
+    "attitude_control.csv": (
+        [*[f"q_{c}" for c in "wxyz"], *[f"qd_{c}" for c in "wxyz"], "yawspeed_ff_rad_s",
+         "MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_YAW_WEIGHT",
+         *[f"rate_max_{a}_rad_s" for a in _ROT], "case_kind"],
+        [f"out_rate_sp_{a}" for a in _ROT]),
+    "rate_loop_chain.csv": (
+        ["seq", "reset", *_RATE_GAINS, "yaw_tq_cutoff_hz", "airmode", "thr_mdl_fac", "arm_m",
+         "km_m", "ct", "status_period_s", *[f"rate_{a}" for a in _ROT],
+         *[f"rate_sp_{a}" for a in _ROT], *[f"ang_acc_{a}" for a in _ROT], "thrust", "dt_s",
+         "landed"],
+        ["out_torque_x", "out_torque_y", "out_torque_z_filtered",
+         *[f"out_integ_{a}" for a in _ROT], *[f"out_u{i}" for i in range(4)],
+         *[f"out_unalloc_{a}" for a in _ROT], *[f"out_motor{i}" for i in range(4)]]),
+    "effectiveness.json": (["arm_m", "km_m", "ct"],
+                           ["mix_roll_pitch_yaw_thrustup", "control_allocation_scale"]),
+}
+"""file -> (input columns, output columns): what each file must have (more columns are fine)."""
+
+
+def _read_csv(path: Path, name: str) -> list[dict]:
+    inputs, outputs = FILES[name]
+    try:
+        with open(path, newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if not header:
+                raise GoldenFormatError(f"{path}: empty file, expected a CSV header")
+            header = [h.strip() for h in header]
+            missing = [c for c in inputs + outputs if c not in header]
+            if missing:
+                raise GoldenFormatError(f"{path}: missing column(s) {', '.join(missing)}")
+            rows = []
+            for line_no, rec in enumerate(reader, start=2):
+                if not rec:
+                    continue
+                if len(rec) != len(header):
+                    raise GoldenFormatError(f"{path}: line {line_no}: {len(rec)} fields, "
+                                            f"expected {len(header)} (the header's)")
+                row = {}
+                for col, text in zip(header, rec):
+                    try:
+                        row[col] = float(text)
+                    except ValueError:
+                        raise GoldenFormatError(f"{path}: line {line_no}: column {col}: "
+                                                f"expected a number, got {text!r}") from None
+                row["_line"] = line_no
+                rows.append(row)
+    except UnicodeDecodeError:
+        raise GoldenFormatError(f"{path}: not a text CSV file") from None
+    except csv.Error as e:
+        raise GoldenFormatError(f"{path}: not a CSV file ({e})") from None
+    if not rows:
+        raise GoldenFormatError(f"{path}: no data rows")
+    return rows
+
+
+def _read_effectiveness(path: Path) -> list[dict]:
+    try:
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise GoldenFormatError(f"{path}: not a JSON file ({e})") from None
+    if not isinstance(data, dict) or not data:
+        raise GoldenFormatError(f"{path}: expected an object of geometries")
+    rows = []
+    for geo, g in data.items():
+        try:
+            arm, km, ct = (float(g[k]) for k in ("arm_m", "km_m", "ct"))
+            mix = np.array(g["mix_roll_pitch_yaw_thrustup"], dtype=float)
+            scale = np.array(g["control_allocation_scale"], dtype=float)
+        except (KeyError, TypeError, ValueError) as e:
+            raise GoldenFormatError(f"{path}: geometry {geo!r}: expected arm_m, km_m, ct, "
+                                    f"mix_roll_pitch_yaw_thrustup, control_allocation_scale "
+                                    f"({type(e).__name__}: {e})") from None
+        if mix.shape != (4, 4) or scale.shape != (6,):
+            raise GoldenFormatError(f"{path}: geometry {geo!r}: expected a 4x4 mix and 6 scales, "
+                                    f"got {mix.shape} and {scale.shape}")
+        rows.append({"_line": geo, "arm_m": arm, "km_m": km, "ct": ct, "mix": mix,
+                     "scale": scale})
+    return rows
+
+
+def read_dir(directory) -> dict[str, list[dict]]:
+    """The golden files of `directory` that this check knows (FILES), read and validated:
+    file name -> rows (dicts of floats, plus "_line"). GoldenFormatError for a missing
+    directory, no known file, or a malformed one."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise GoldenFormatError(f"{d}: no such directory (expected the golden files, "
+                                f"e.g. ../shared/px4_golden)")
+    out = {}
+    for name in FILES:
+        p = d / name
+        if not p.exists():
+            continue
+        out[name] = _read_effectiveness(p) if name.endswith(".json") else _read_csv(p, name)
+    if not out:
+        raise GoldenFormatError(f"{d}: none of the golden files {', '.join(FILES)}")
+    return out
+
+
+# ------------------------------------------------------------------------------ the replica
+_BASE = Mission()
+
+
+def _mission(r: dict, vehicle: bool = False, **px4) -> Mission:
+    """The default mission with the row's PX4 parameters (and rotors) in place (no validation:
+    a golden row may use values a mission file would refuse)."""
+    if any(k in r for k in ("kp_x", "kp_y")):
+        for i, a in enumerate(("ROLLRATE", "PITCHRATE", "YAWRATE")):
+            ax = _ROT[i]
+            px4.update({f"MC_{a}_K": 1.0, f"MC_{a}_P": r[f"kp_{ax}"], f"MC_{a}_I": r[f"ki_{ax}"],
+                        f"MC_{a}_D": r[f"kd_{ax}"], f"MC_{a}_FF": r[f"ff_{ax}"]})
+        px4.update({"MC_RR_INT_LIM": r["int_lim_x"], "MC_PR_INT_LIM": r["int_lim_y"],
+                    "MC_YR_INT_LIM": r["int_lim_z"], "MC_YAW_TQ_CUTOFF": r["yaw_tq_cutoff_hz"]})
+    m = dataclasses.replace(_BASE, px4=dataclasses.replace(_BASE.px4, **px4))
+    if vehicle:
+        m = dataclasses.replace(m, vehicle=dataclasses.replace(
+            m.vehicle, arm_radius_m=r["arm_m"], rotor_km_m=r["km_m"], max_thrust_n=4.0 * r["ct"]))
+    return m
+
+
+def _result(name):
+    return {"rows": 0, "passed": 0, "failed": 0, "classified": {}, "worst_abs": 0.0,
+            "worst_row": None, "worst_column": None, "failed_rows": [], "classified_rows": {}}
+
+
+def _compare(values, r, outputs):
+    """(all pass, worst |err|, its column) of one row."""
+    ok = True
+    worst, wcol = 0.0, None
+    for col, v in zip(outputs, values):
+        g = r[col]
+        if not value_passes(v, g):
+            ok = False
+        e = abs(v - g) if not (math.isnan(v) or math.isnan(g)) else (
+            0.0 if math.isnan(v) and math.isnan(g) else math.inf)
+        if wcol is None or e > worst:
+            worst, wcol = e, col
+    return ok, worst, wcol
+
+
+def _tally(res, i, r, ok, worst, wcol, cls=None):
+    res["rows"] += 1
+    if ok:
+        res["passed"] += 1
+    elif cls is not None:
+        res["classified"][cls] = res["classified"].get(cls, 0) + 1
+        res["classified_rows"].setdefault(cls, []).append(i)
+        return
+    else:
+        res["failed"] += 1
+        res["failed_rows"].append(i)
+    if res["worst_row"] is None or worst > res["worst_abs"]:
+        res["worst_abs"], res["worst_row"], res["worst_column"] = worst, i, wcol
+
+
+def _rate_control_file(rows):
+    outputs = FILES["rate_control.csv"][1]
+    res = _result("rate_control.csv")
+    X = Q = None
+    for i, r in enumerate(rows):
+        if X is None or r["reset"] == 1.0:
+            X = np.zeros(X4.X_SIZE)
+        Q = X4.setup(_mission(r), 1000)
+        for k, a in enumerate(_ROT):
+            X[X4.X_SAT_POS + k] = r[f"sat_pos_{a}"]
+            X[X4.X_SAT_NEG + k] = r[f"sat_neg_{a}"]
+            X[X4.X_RATE_F + k] = r[f"rate_{a}"]
+            X[X4.X_ACCEL_F + k] = r[f"ang_acc_{a}"]
+            X[X4.X_RATE_SP + k] = r[f"rate_sp_{a}"]
+        X4.rate_control(X, Q, r["landed"], r["dt_s"])
+        vals = (X[X4.X_TORQUE_N], X[X4.X_TORQUE_N + 1], X[X4.X_TORQUE_N + 2], X[X4.X_YAW_TQ_F],
+                X[X4.X_INTEG], X[X4.X_INTEG + 1], X[X4.X_INTEG + 2])
+        _tally(res, i, r, *_compare(vals, r, outputs))
+    return res
+
+
+def _gyro_file(rows):
+    outputs = FILES["gyro_filters.csv"][1]
+    res = _result("gyro_filters.csv")
+    X = Q = None
+    for i, r in enumerate(rows):
+        if X is None or r["reset"] == 1.0:
+            m = _mission(r, IMU_GYRO_CUTOFF=r["imu_gyro_cutoff_hz"],
+                         IMU_DGYRO_CUTOFF=r["imu_dgyro_cutoff_hz"])
+            Q = X4.setup(m, r["sample_hz"])
+            X = np.zeros(X4.X_SIZE)
+        X4.gyro_sample(X, Q, r["gyro_raw_x"], r["gyro_raw_y"], r["gyro_raw_z"])
+        vals = (*X[X4.X_RATE_F:X4.X_RATE_F + 3], *X[X4.X_ACCEL_F:X4.X_ACCEL_F + 3])
+        _tally(res, i, r, *_compare(vals, r, outputs))
+    return res
+
+
+def _alloc_outputs(X, Q, thrust_up):
+    X4.motor_commands(X, Q)
+    return (*X[X4.X_U:X4.X_U + 4], *X[X4.X_UNALLOC:X4.X_UNALLOC + 3],
+            thrust_up - X4.allocated_thrust(X, Q), *(2.0 * X[X4.X_X:X4.X_X + 4] - 1.0))
+
+
+def alloc_residue_rule(vals, r, outputs, inputs) -> bool:
+    """ALLOC_RESIDUE: the failing values are all out_u* within ALLOC_NOISE_ULPS FLT_EPSILON M of
+    PX4's (M = max(1, |inputs|)); `vals` the replica's outputs in `outputs` order."""
+    m = max([1.0] + [abs(r[c]) for c in inputs])
+    bound = ALLOC_NOISE_ULPS * _FLT_EPSILON * m
+    failing = [(c, v) for c, v in zip(outputs, vals) if not value_passes(v, r[c])]
+    return bool(failing) and all(c.startswith("out_u") and c[5:].isdigit()
+                                 and abs(v - r[c]) <= bound for c, v in failing)
+
+
+_ALLOC_INPUTS = ("torque_roll", "torque_pitch", "torque_yaw", "thrust_up")
+_CHAIN_INPUTS = ("out_torque_x", "out_torque_y", "out_torque_z_filtered", "thrust")
+
+
+def _allocation_file(rows):
+    outputs = FILES["allocation.csv"][1]
+    res = _result("allocation.csv")
+    for i, r in enumerate(rows):
+        m = _mission(r, vehicle=True, MC_AIRMODE=int(r["airmode"]), THR_MDL_FAC=r["thr_mdl_fac"])
+        Q = X4.setup(m, 1000)
+        X = np.zeros(X4.X_SIZE)
+        X4.allocate(X, Q, r["torque_roll"], r["torque_pitch"], r["torque_yaw"], r["thrust_up"])
+        vals = _alloc_outputs(X, Q, r["thrust_up"])
+        ok, worst, wcol = _compare(vals, r, outputs)
+        cls = ALLOC_RESIDUE if (not ok and alloc_residue_rule(vals, r, outputs, _ALLOC_INPUTS)
+                                ) else None
+        _tally(res, i, r, ok, worst, wcol, cls)
+    return res
+
+
+def _attitude_mp(r):
+    m = _mission(r, MC_ROLL_P=r["MC_ROLL_P"], MC_PITCH_P=r["MC_PITCH_P"], MC_YAW_P=r["MC_YAW_P"],
+                 MC_YAW_WEIGHT=r["MC_YAW_WEIGHT"],
+                 MC_ROLLRATE_MAX=math.degrees(r["rate_max_x_rad_s"]),
+                 MC_PITCHRATE_MAX=math.degrees(r["rate_max_y_rad_s"]),
+                 MC_YAWRATE_MAX=math.degrees(r["rate_max_z_rad_s"]))
+    MP = MC.setup(m.px4)
+    MP[MC.MP_RATE_MAX:MC.MP_RATE_MAX + 3] = [r[f"rate_max_{a}_rad_s"] for a in _ROT]
+    return MP
+
+
+def _attitude_args(r):
+    return (*[r[f"q_{c}"] for c in "wxyz"], *[r[f"qd_{c}"] for c in "wxyz"],
+            r["yawspeed_ff_rad_s"])
+
+
+def near_180_rule(MP, r) -> bool:
+    """NEAR_180: a case_kind 3 / 4 row that passes with one of the rounding variants."""
+    if r["case_kind"] not in (3.0, 4.0):
+        return False
+    outputs = FILES["attitude_control.csv"][1]
+    args = _attitude_args(r)
+    for v in range(1, MC.ATT_ROUNDING_VARIANTS + 1):
+        if _compare(MC.attitude_rates(MP, *args, v), r, outputs)[0]:
+            return True
+    return False
+
+
+def _attitude_file(rows):
+    outputs = FILES["attitude_control.csv"][1]
+    res = _result("attitude_control.csv")
+    for i, r in enumerate(rows):
+        MP = _attitude_mp(r)
+        ok, worst, wcol = _compare(MC.attitude_rates(MP, *_attitude_args(r), 0), r, outputs)
+        cls = NEAR_180 if (not ok and near_180_rule(MP, r)) else None
+        _tally(res, i, r, ok, worst, wcol, cls)
+    return res
+
+
+def _chain_setup(r):
+    m = _mission(r, vehicle=True, MC_AIRMODE=int(r["airmode"]), THR_MDL_FAC=r["thr_mdl_fac"])
+    Q = X4.setup(m, 1000)
+    Q[X4.Q_CA_PERIOD_US] = round(r["status_period_s"] * 1e6)
+    return Q
+
+
+def _chain_row(X, Q, r):
+    for k, a in enumerate(_ROT):
+        X[X4.X_RATE_F + k] = r[f"rate_{a}"]
+        X[X4.X_ACCEL_F + k] = r[f"ang_acc_{a}"]
+        X[X4.X_RATE_SP + k] = r[f"rate_sp_{a}"]
+    X[X4.X_THRUST_SP] = r["thrust"]
+    X4.rate_step(X, Q, r["landed"], 1.0, r["dt_s"])
+    return (X[X4.X_TORQUE_N], X[X4.X_TORQUE_N + 1], X[X4.X_YAW_TQ_F],
+            *X[X4.X_INTEG:X4.X_INTEG + 3], *X[X4.X_U:X4.X_U + 4],
+            *X[X4.X_UNALLOC:X4.X_UNALLOC + 3], *(2.0 * X[X4.X_X:X4.X_X + 4] - 1.0))
+
+
+def marginal_flag_alternatives(unalloc) -> list[tuple]:
+    """The flag sets (pos, neg per axis) PX4 may have published instead of the replica's for the
+    unallocated torque `unalloc`, each differing by one decision within float32 rounding of its
+    threshold (SAT_FLAG's rule): the achieved test flipped, or one axis' flag flipped."""
+    u = [float(x) for x in unalloc]
+    n2 = sum(x * x for x in u)
+    n = math.sqrt(n2)
+
+    def flags(achieved, flip_axis=-1, sign=0.0):
+        pos, neg = [0.0] * 3, [0.0] * 3
+        for k in range(3):
+            if achieved:
+                continue
+            p, q = u[k] > _FLT_EPSILON, u[k] < -_FLT_EPSILON
+            if k == flip_axis:     # the sign of rounding noise is PX4's: either
+                p, q = (False, False) if (p or q) else (sign > 0.0, sign < 0.0)
+            pos[k], neg[k] = float(p), float(q)
+        return tuple(pos + neg)
+
+    achieved = n2 < X4.TORQUE_ACHIEVED_SQ
+    out = []
+    if abs(n2 - X4.TORQUE_ACHIEVED_SQ) < 2.0 * n * SAT_NOISE:
+        out.append(flags(not achieved))
+    if not achieved:
+        for k in range(3):
+            if abs(u[k]) < _FLT_EPSILON + SAT_NOISE:
+                out += [flags(False, k, 1.0), flags(False, k, -1.0)]
+    mine = flags(achieved)
+    return [f for f in dict.fromkeys(out) if f != mine]
+
+
+def _chain_file(rows):
+    outputs = FILES["rate_loop_chain.csv"][1]
+    res = _result("rate_loop_chain.csv")
+    X = Q = None
+    alternatives = []           # the marginal alternatives of the flags the controller holds
+    for i, r in enumerate(rows):
+        if X is None or r["reset"] == 1.0:
+            Q = _chain_setup(r)
+            X = np.zeros(X4.X_SIZE)
+            alternatives = []
+        before = X.copy()
+        vals = _chain_row(X, Q, r)
+        ok, worst, wcol = _compare(vals, r, outputs)
+        cls = None
+        if not ok and alloc_residue_rule(vals, r, outputs, _CHAIN_INPUTS):
+            cls = ALLOC_RESIDUE
+        elif not ok:
+            for alt in alternatives:
+                Xa = before.copy()
+                Xa[X4.X_SAT_POS:X4.X_SAT_POS + 3] = alt[:3]
+                Xa[X4.X_SAT_NEG:X4.X_SAT_NEG + 3] = alt[3:]
+                if _compare(_chain_row(Xa, Q, r), r, outputs)[0]:
+                    X[:] = Xa
+                    cls = SAT_FLAG
+                    break
+        if X[X4.X_CA_AGE_US] == 0.0:        # published this tick: the flags held from now on
+            alternatives = marginal_flag_alternatives(X[X4.X_UNALLOC:X4.X_UNALLOC + 3])
+        _tally(res, i, r, ok, worst, wcol, cls)
+    return res
+
+
+def _effectiveness_file(rows):
+    res = _result("effectiveness.json")
+    for i, r in enumerate(rows):
+        mix, eff_n, eff = AF.allocation_matrices(AF.quad_x_rotors(r["arm_m"], r["km_m"]), r["ct"])
+        vals, gold = [], []
+        thrust_up = -1.0     # PX4's THRUST_Z column is -thrust up; the replica's mix is up
+        for i_m in range(4):
+            vals += [mix[i_m, AF.ROLL], mix[i_m, AF.PITCH], mix[i_m, AF.YAW],
+                     mix[i_m, AF.THRUST]]
+            gold += list(r["mix"][i_m])
+        # control_allocation_scale (roll, pitch, yaw, thrust x, y, z): eff_n = eff * scale;
+        # a quad's thrust x / y have no rotors: PX4 gives them the thrust z scale
+        sc = [float(np.max(np.abs(eff_n[a])) / np.max(np.abs(eff[a])))
+              for a in (AF.ROLL, AF.PITCH, AF.YAW, AF.THRUST)]
+        vals += [sc[0], sc[1], sc[2], sc[3], sc[3], sc[3]]
+        gold += list(r["scale"])
+        del thrust_up
+        cols = [f"mix[{j // 4}][{j % 4}]" for j in range(16)] + [
+            f"control_allocation_scale[{j}]" for j in range(6)]
+        row = dict(zip(cols, gold))
+        _tally(res, r["_line"], r, *_compare(vals, row, cols))
+    return res
+
+
+_CHECKS = {"rate_control.csv": _rate_control_file, "gyro_filters.csv": _gyro_file,
+           "allocation.csv": _allocation_file, "attitude_control.csv": _attitude_file,
+           "rate_loop_chain.csv": _chain_file, "effectiveness.json": _effectiveness_file}
+
+
+def check_file(name: str, rows: list[dict]) -> dict:
+    """One golden file's rows through the replica: {"rows", "passed", "failed", "classified":
+    {class: n}, "worst_abs" (over the rows not classified), "worst_row" (0-based data row, or
+    the geometry), "worst_column", "failed_rows", "classified_rows"}."""
+    return _CHECKS[name](rows)
+
+
+def check_dir(directory) -> dict[str, dict]:
+    """Every known golden file of `directory` (read_dir) -> check_file's result."""
+    return {name: check_file(name, rows) for name, rows in read_dir(directory).items()}
