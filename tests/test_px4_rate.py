@@ -12,6 +12,7 @@ from offboard import px4_model as PM
 from sitl_plant import px4 as X4
 
 PHYS_HZ = 1000
+RATE_DT = 1.0 / 500     # the default IMU_GYRO_RATEMAX's gyro period, s
 
 
 def _setup(**px4):
@@ -24,7 +25,8 @@ def _setup(**px4):
 def test_gyro_lowpass_passes_dc_and_halves_power_at_cutoff():
     m, Q, X = _setup()
     X4.gyro_sample(X, Q, 0.7, -0.2, 0.1)
-    assert X[X4.X_RATE_F:X4.X_RATE_F + 3] == pytest.approx([0.7, -0.2, 0.1])   # reset to sample
+    # reset to the sample, to PX4's float32 rounding of s / (1 + a1 + a2) (1 + a1 + a2 ~ 0.05)
+    assert X[X4.X_RATE_F:X4.X_RATE_F + 3] == pytest.approx([0.7, -0.2, 0.1], rel=1e-5)
     fc = m.px4.IMU_GYRO_CUTOFF
     _, Q, X = _setup()
     peak = 0.0
@@ -40,7 +42,7 @@ def test_angular_acceleration_is_the_filtered_derivative():
     _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
     for j in range(10):
         X4.gyro_sample(X, Q, 0.5 * j / PHYS_HZ, 0.0, 0.0)      # a ramp of 0.5 rad/s^2
-    assert X[X4.X_ACCEL_F] == pytest.approx(0.5, rel=1e-9)
+    assert X[X4.X_ACCEL_F] == pytest.approx(0.5, rel=1e-5)     # PX4's float32
 
 
 def test_pid_output_and_integrator_follow_px4():
@@ -50,21 +52,21 @@ def test_pid_output_and_integrator_follow_px4():
     e = 0.05
     X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = (e, 0.0, 0.0)
     X[X4.X_THRUST_SP] = 0.5
-    X4.rate_step(X, Q, 0.0, 1.0)
+    X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
     assert X[X4.X_TORQUE_N] == pytest.approx(p.MC_ROLLRATE_K * p.MC_ROLLRATE_P * e)
     f = 1.0 - (e / math.radians(400.0)) ** 2                     # PX4's i_factor
     dt = 1.0 / p.IMU_GYRO_RATEMAX
     assert X[X4.X_INTEG] == pytest.approx(f * p.MC_ROLLRATE_I * e * dt)
-    X4.rate_step(X, Q, 0.0, 1.0)                                 # the integral enters next tick
+    X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)                        # the integral enters next tick
     assert X[X4.X_TORQUE_N] == pytest.approx(p.MC_ROLLRATE_P * e + f * p.MC_ROLLRATE_I * e * dt)
     for _ in range(12000):
-        X4.rate_step(X, Q, 0.0, 1.0)
+        X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
     assert X[X4.X_INTEG] == pytest.approx(p.MC_RR_INT_LIM)      # clamped at MC_RR_INT_LIM
     held = X[X4.X_INTEG]
     X[X4.X_RATE_SP] = -e
-    X4.rate_step(X, Q, 1.0, 1.0)                                 # landed: frozen, not reset
+    X4.rate_step(X, Q, 1.0, 1.0, RATE_DT)                        # landed: frozen, not reset
     assert X[X4.X_INTEG] == held
-    X4.rate_step(X, Q, 0.0, 0.0)                                 # disarmed: reset, motors off
+    X4.rate_step(X, Q, 0.0, 0.0, RATE_DT)                        # disarmed: reset, motors off
     assert X[X4.X_INTEG] == 0.0 and np.all(X[X4.X_X:X4.X_X + 4] == 0.0)
 
 
@@ -76,9 +78,99 @@ def test_saturated_motors_stop_the_integrator():
     X[X4.X_RATE_SP] = 2.0                  # K P e = 1.8: beyond the motors at thrust 0.5
     X[X4.X_THRUST_SP] = 0.5
     for _ in range(100):
-        X4.rate_step(X, Q, 0.0, 1.0)
+        X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
     assert X[X4.X_SAT_POS] == 1.0 and X[X4.X_UNALLOC] > 0.0
     assert X[X4.X_INTEG] < 0.01            # one tick's worth, then clipped
+
+
+def test_lowpass_is_off_at_or_above_half_the_gyro_rate():
+    """LowPassFilter2p::set_cutoff_frequency disables the filter (output = input) at a cutoff
+    <= 0 or >= half the rate; just below it filters (and stays stable, in float32)."""
+    off = (1.0, 0.0, 0.0, 0.0, 0.0)
+    for fc in (500.0, 600.0, 1e4, 0.0, -3.0, math.nan, math.inf):
+        assert X4.lpf2p_coefficients(1000.0, fc) == off
+    assert X4.lpf2p_coefficients(0.0, 40.0) == off
+    assert X4.lpf2p_coefficients(1000.0, 499.0) != off
+    rng = np.random.default_rng(3)
+    for fc, bound in ((600.0, None), (499.0, 50.0)):
+        _, Q, X = _setup(IMU_GYRO_CUTOFF=fc)
+        for s in rng.uniform(-1.0, 1.0, 2000):
+            X4.gyro_sample(X, Q, s, -s, 0.5 * s)
+            if bound is None:        # off: the sample itself (the replica reached 1e56 here)
+                assert X[X4.X_RATE_F:X4.X_RATE_F + 3].tolist() == pytest.approx(
+                    [s, -s, 0.5 * s], rel=1e-7, abs=1e-7)
+            else:
+                assert abs(X[X4.X_RATE_F]) < bound
+
+
+def test_lowpass_cutoff_is_at_least_a_thousandth_of_the_rate():
+    assert X4.lpf2p_coefficients(1000.0, 0.5) == X4.lpf2p_coefficients(1000.0, 1.0)
+    assert X4.lpf2p_coefficients(1000.0, 0.5) != X4.lpf2p_coefficients(1000.0, 1.5)
+
+
+def test_dterm_filter_passes_through_where_alphafilter_refuses_the_cutoff():
+    for fc in (500.0, 600.0, 0.0, -1.0):
+        assert X4.dgyro_alpha(1000.0, fc) == 1.0
+    assert X4.dgyro_alpha(1000.0, 20.0) == pytest.approx(
+        0.001 / (0.001 + 1.0 / (2.0 * math.pi * 20.0)), rel=1e-6)
+    _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=600.0)
+    X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
+    X4.gyro_sample(X, Q, 0.3, 0.0, 0.0)                      # a step: the raw derivative
+    assert X[X4.X_ACCEL_F] == pytest.approx(0.3 * PHYS_HZ, rel=1e-6)
+
+
+def test_first_sample_resets_the_filters_as_px4():
+    """ResetFilters from the first sample s: delay elements s / (1 + a1 + a2), one apply(s); the
+    derivative's previous sample s, its filter state 0; then s filtered as any sample."""
+    _, Q, X = _setup()
+    b0, b1, b2, a1, a2 = (np.float32(v) for v in Q[X4.Q_LPF:X4.Q_LPF + 5])
+    s = np.float32(0.7)
+    d = s / (np.float32(1.0) + a1 + a2)
+    d0 = s - d * a1 - d * a2
+    e0 = s - d0 * a1 - d * a2
+    y = e0 * b0 + d0 * b1 + d * b2
+    X4.gyro_sample(X, Q, 0.7, 0.0, 0.0)
+    assert X[X4.X_RATE_F] == float(y) and X[X4.X_LPF_D1] == float(e0)
+    assert X[X4.X_LPF_D2] == float(d0)
+    acc = (y - s) * (np.float32(1.0) / np.float32(1.0 / PHYS_HZ))
+    assert X[X4.X_ACCEL_F] == float(np.float32(Q[X4.Q_DGYRO_ALPHA]) * acc)
+    assert abs(X[X4.X_ACCEL_F]) < 1e-2                        # float32 rounding, not a kick
+
+
+def test_rate_step_integrates_over_the_dt_it_is_given():
+    m, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0, MC_YAW_TQ_CUTOFF=2.0)
+    X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
+    X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = (0.05, 0.0, 0.1)
+    X[X4.X_THRUST_SP] = 0.5
+    Y = X.copy()
+    X4.rate_step(X, Q, 0.0, 1.0, 0.001)
+    X4.rate_step(Y, Q, 0.0, 1.0, 0.004)
+    assert Y[X4.X_INTEG] == pytest.approx(4.0 * X[X4.X_INTEG], rel=1e-12) and X[X4.X_INTEG] > 0
+    tau = 1.0 / (2.0 * math.pi * 2.0)                         # MC_YAW_TQ_CUTOFF's low-pass
+    for Z, dt in ((X, 0.001), (Y, 0.004)):
+        assert Z[X4.X_YAW_TQ_F] == pytest.approx(dt / (tau + dt) * Z[X4.X_TORQUE_N + 2])
+
+
+def test_saturation_flags_reach_the_rate_controller_every_5_ms():
+    """control_allocator_status at most every CONTROL_ALLOCATOR_STATUS_PERIOD_S: at 500 Hz on
+    ticks 0, 3, 6, ...; the rate controller holds the last flags in between."""
+    assert X4.CONTROL_ALLOCATOR_STATUS_PERIOD_S == 0.005
+    _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
+    X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
+    X[X4.X_THRUST_SP] = 0.5
+    held, now = [], []
+    for tick in range(8):
+        X[X4.X_RATE_SP] = 2.0 if tick in (0, 4) else 0.0      # saturating roll on ticks 0, 4
+        X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
+        held.append(X[X4.X_SAT_POS])
+        now.append(X[X4.X_CA_POS])
+    assert now == [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]   # the allocator, every tick
+    assert held == [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # published on ticks 0, 3, 6
+    Q[X4.Q_CA_PERIOD_US] = 0.0                                # no period: every tick
+    X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
+    X[X4.X_RATE_SP] = 2.0
+    X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
+    assert X[X4.X_SAT_POS] == 1.0
 
 
 def _step_response(step=0.2, T=0.3, **px4):
@@ -92,7 +184,7 @@ def _step_response(step=0.2, T=0.3, **px4):
     for j in range(int(T * PHYS_HZ)):
         X4.gyro_sample(X, Q, *w)
         if j % n_rate == 0:
-            X4.rate_step(X, Q, 0.0, 1.0)
+            X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
         _, tx, ty, tz = X4.motor_wrench(X, Q)
         for k, t in enumerate((tx, ty, tz)):
             w[k] += t / J[k] / PHYS_HZ
@@ -148,7 +240,7 @@ def _track(compensate: bool, tau_c=(0.0, 1.2, -0.1), T=2.0, rate_hz=100, **px4):
                 err.append(abs(w[1] - wd[1]))
         X4.gyro_sample(X, Q, *w)
         if j % n_rate == 0:
-            X4.rate_step(X, Q, 0.0, 1.0)
+            X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
         _, tx, ty, tz = X4.motor_wrench(X, Q)
         for k, tq in enumerate((tx, ty, tz)):
             w[k] += (tq + tau_c[k]) / J[k] / PHYS_HZ
