@@ -390,7 +390,8 @@ def rate_step(X, Q, gyro_landed, armed, dt_s):
 
 @_jit
 def motor_commands(X, Q):
-    """FunctionMotors::updateValues: the motor commands x from the thrust fractions u (THR_MDL_FAC)."""
+    """FunctionMotors::updateValues: the motor commands x from the thrust fractions u
+    (THR_MDL_FAC)."""
     fac = Q[Q_THR_MDL_FAC]
     for i in range(4):
         X[X_X + i] = thrust_curve_inverse(X[X_U + i], fac)
