@@ -418,7 +418,8 @@ def attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, variant):
     Hamilton, body FRD -> world NED) and the yaw-rate feed-forward (rad/s about world z, NaN =
     none) -> the body-rate setpoint (FRD rad/s). `variant`: ATT_ROUNDING_VARIANTS (0 = PX4's)."""
     q0, q1, q2, q3 = f32(qw), f32(qx), f32(qy), f32(qz)
-    d0, d1, d2, d3 = f32(dw), f32(dx), f32(dy), f32(dz)
+    # setAttitudeSetpoint normalises q_d
+    d0, d1, d2, d3 = _normalize32(f32(dw), f32(dx), f32(dy), f32(dz))
     # reduced desired attitude: the shortest rotation of the current thrust axis onto the desired
     ez0, ez1, ez2 = _dcm_z32(q0, q1, q2, q3)
     fz0, fz1, fz2 = _dcm_z32(d0, d1, d2, d3)
