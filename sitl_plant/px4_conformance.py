@@ -49,8 +49,9 @@ CLASSES = {
     ALLOC_RESIDUE: "allocation.csv and rate_loop_chain.csv: every failing value is an allocated "
                    "actuator setpoint out_u* within ALLOC_NOISE_ULPS FLT_EPSILON M of PX4's, M "
                    "the largest magnitude of the row's torque and thrust inputs (float32 "
-                   "cancellation in mix * control and desaturation leaves that much), and all "
-                   "other values pass",
+                   "cancellation in mix * control and desaturation leaves that much), or the "
+                   "out_motor* of such an actuator, which is the replica's thrust model of "
+                   "PX4's out_u* (sqrt near 0 magnifies the residue); all other values pass",
     SAT_FLAG: "rate_loop_chain.csv only: the row passes when one saturation flag the rate "
               "controller holds is decided the other way, and that decision was within float32 "
               "rounding of its threshold when it was published (the axis' unallocated torque "
@@ -299,14 +300,30 @@ def _alloc_outputs(X, Q, thrust_up):
             thrust_up - X4.allocated_thrust(X, Q), *(2.0 * X[X4.X_X:X4.X_X + 4] - 1.0))
 
 
-def alloc_residue_rule(vals, r, outputs, inputs) -> bool:
-    """ALLOC_RESIDUE: the failing values are all out_u* within ALLOC_NOISE_ULPS FLT_EPSILON M of
-    PX4's (M = max(1, |inputs|)); `vals` the replica's outputs in `outputs` order."""
+def alloc_residue_rule(vals, r, outputs, inputs, thr_mdl_fac) -> bool:
+    """ALLOC_RESIDUE: every failing value is an out_u* within ALLOC_NOISE_ULPS FLT_EPSILON M of
+    PX4's (M = max(1, |inputs|)), or the out_motor* of such an actuator whose PX4 value is the
+    replica's thrust model (FunctionMotors, THR_MDL_FAC) of PX4's out_u* (sqrt near 0 magnifies
+    the residue); `vals` the replica's outputs in `outputs` order."""
     m = max([1.0] + [abs(r[c]) for c in inputs])
     bound = ALLOC_NOISE_ULPS * _FLT_EPSILON * m
-    failing = [(c, v) for c, v in zip(outputs, vals) if not value_passes(v, r[c])]
-    return bool(failing) and all(c.startswith("out_u") and c[5:].isdigit()
-                                 and abs(v - r[c]) <= bound for c, v in failing)
+    got = dict(zip(outputs, vals))
+    failing = [c for c in outputs if not value_passes(got[c], r[c])]
+
+    def residue(i):
+        c = f"out_u{i}"
+        return abs(got[c] - r[c]) <= bound
+
+    def explained(c):
+        if c.startswith("out_u") and c[5:].isdigit():
+            return residue(int(c[5:]))
+        if c.startswith("out_motor") and c[9:].isdigit():
+            i = int(c[9:])
+            mine = 2.0 * X4.thrust_curve_inverse(r[f"out_u{i}"], thr_mdl_fac) - 1.0
+            return residue(i) and value_passes(mine, r[c])
+        return False
+
+    return bool(failing) and all(explained(c) for c in failing)
 
 
 _ALLOC_INPUTS = ("torque_roll", "torque_pitch", "torque_yaw", "thrust_up")
@@ -323,8 +340,8 @@ def _allocation_file(rows):
         X4.allocate(X, Q, r["torque_roll"], r["torque_pitch"], r["torque_yaw"], r["thrust_up"])
         vals = _alloc_outputs(X, Q, r["thrust_up"])
         ok, worst, wcol = _compare(vals, r, outputs)
-        cls = ALLOC_RESIDUE if (not ok and alloc_residue_rule(vals, r, outputs, _ALLOC_INPUTS)
-                                ) else None
+        cls = ALLOC_RESIDUE if (not ok and alloc_residue_rule(
+            vals, r, outputs, _ALLOC_INPUTS, r["thr_mdl_fac"])) else None
         _tally(res, i, r, ok, worst, wcol, cls)
     return res
 
@@ -432,7 +449,7 @@ def _chain_file(rows):
         vals = _chain_row(X, Q, r)
         ok, worst, wcol = _compare(vals, r, outputs)
         cls = None
-        if not ok and alloc_residue_rule(vals, r, outputs, _CHAIN_INPUTS):
+        if not ok and alloc_residue_rule(vals, r, outputs, _CHAIN_INPUTS, r["thr_mdl_fac"]):
             cls = ALLOC_RESIDUE
         elif not ok:
             for alt in alternatives:

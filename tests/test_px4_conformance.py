@@ -165,7 +165,7 @@ def _allocation_row(**kw):
          "torque_roll": 3.0, "torque_pitch": 0.0, "torque_yaw": 0.0, "thrust_up": 0.5}
     r.update(kw)
     outputs = C.FILES["allocation.csv"][1]
-    Q = X4.setup(C._mission(r, vehicle=True, MC_AIRMODE=0, THR_MDL_FAC=0.3), 1000)
+    Q = X4.setup(C._mission(r, vehicle=True, MC_AIRMODE=0, THR_MDL_FAC=r["thr_mdl_fac"]), 1000)
     X = np.zeros(X4.X_SIZE)
     X4.allocate(X, Q, r["torque_roll"], r["torque_pitch"], r["torque_yaw"], r["thrust_up"])
     r.update(zip(outputs, C._alloc_outputs(X, Q, r["thrust_up"])))
@@ -181,6 +181,20 @@ def test_an_allocation_residue_at_a_clipped_motor_is_classified():
     assert 0.8 * bound > C.TOL_ABS
     res = C.check_file("allocation.csv", [r])
     assert res["classified"] == {C.ALLOC_RESIDUE: 1}
+
+
+def test_a_motor_output_that_differs_only_through_that_residue_is_classified():
+    """THR_MDL_FAC 1: the motor command is sqrt(u), so a residue u ~ 1e-6 at a clipped motor
+    is ~1e-3 at its output; PX4's output is the replica's thrust model of PX4's u."""
+    r = _allocation_row(thr_mdl_fac=1.0)
+    i = [k for k in range(4) if abs(r[f"out_u{k}"]) < 1e-12][0]
+    u = 0.8 * C.ALLOC_NOISE_ULPS * X4.FLT_EPSILON * 3.0
+    r[f"out_u{i}"] = u
+    r[f"out_motor{i}"] = 2.0 * math.sqrt(u) - 1.0
+    res = C.check_file("allocation.csv", [r])
+    assert res["classified"] == {C.ALLOC_RESIDUE: 1}
+    r[f"out_motor{i}"] += 1e-2                               # not the thrust model of PX4's u
+    assert C.check_file("allocation.csv", [r])["failed"] == 1
 
 
 def test_an_allocation_that_differs_otherwise_fails():
