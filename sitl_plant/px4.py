@@ -2,7 +2,8 @@
 
 The plant's default autopilot (`[plant] rate_controller = "px4"`, issue 11), from PX4's source:
 docs/DEVNOTES.md "Stock PX4 below the offboard" and "PX4 in the plant", docs/px4.md. Pure, in
-the kernels' numba style on arrays X (state) and Q (constants, `setup`). Body FRD.
+the kernels' numba style on arrays X (state) and Q (constants, `setup`). Body FRD. Held to
+PX4's own outputs by sitl_plant.px4_conformance (issue 23); the gyro pipeline in PX4's float32.
 """
 
 from __future__ import annotations
@@ -147,7 +148,8 @@ def setup(mission, physics_rate_hz: int) -> np.ndarray:
     Q[Q_LPF:Q_LPF + 5] = lpf2p_coefficients(raw_hz, p.IMU_GYRO_CUTOFF)
     Q[Q_RAW_DT] = 1.0 / raw_hz
     Q[Q_DGYRO_ALPHA] = dgyro_alpha(raw_hz, p.IMU_DGYRO_CUTOFF)
-    Q[Q_RATE_DT] = 1.0 / float(p.IMU_GYRO_RATEMAX)     # the plant's gyro period for rate_step
+    Q[Q_RATE_DT] = 1.0 / float(p.IMU_GYRO_RATEMAX)     # the rate loop's period (kernels pass
+    #                                                    RP_PX4_DIV physics steps, the same)
     Q[Q_YAW_TQ_TAU] = yaw_torque_tau(p.MC_YAW_TQ_CUTOFF)
     Q[Q_CA_PERIOD_US] = round(CONTROL_ALLOCATOR_STATUS_PERIOD_S * 1e6)
     Q[Q_AIRMODE] = float(p.MC_AIRMODE)

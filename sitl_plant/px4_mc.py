@@ -2,6 +2,7 @@
 
 PositionControl, ControlMath, MulticopterPositionControl, Takeoff and AttitudeControl in our own
 Python; what was read where, and what is not modelled: docs/DEVNOTES.md "PX4 in the plant".
+AttitudeControl runs in PX4's float32 (its golden vectors: sitl_plant.px4_conformance).
 Kernels' numba style on arrays MS (state, outputs), MP (parameters, `setup`), SP (NaN = unset).
 """
 
