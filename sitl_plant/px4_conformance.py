@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import itertools
 import json
 import math
 from pathlib import Path
@@ -52,11 +53,11 @@ CLASSES = {
                    "cancellation in mix * control and desaturation leaves that much), or the "
                    "out_motor* of such an actuator, which is the replica's thrust model of "
                    "PX4's out_u* (sqrt near 0 magnifies the residue); all other values pass",
-    SAT_FLAG: "rate_loop_chain.csv only: the row passes when one saturation flag the rate "
-              "controller holds is decided the other way, and that decision was within float32 "
+    SAT_FLAG: "rate_loop_chain.csv only: the row passes when saturation flags the rate "
+              "controller holds are decided another way, each of those decisions within float32 "
               "rounding of its threshold when it was published (the axis' unallocated torque "
               "|u| < FLT_EPSILON + SAT_NOISE, or | |u|^2 - 1e-6 | < 2 |u| SAT_NOISE for "
-              "torque_setpoint_achieved); the run goes on from the state with that decision",
+              "torque_setpoint_achieved); the run goes on from the state with PX4's decision",
 }
 """The named classes of rows that differ only by a float32 decision of PX4's, and their rules."""
 
@@ -406,32 +407,29 @@ def _chain_row(X, Q, r):
 
 def marginal_flag_alternatives(unalloc) -> list[tuple]:
     """The flag sets (pos, neg per axis) PX4 may have published instead of the replica's for the
-    unallocated torque `unalloc`, each differing by one decision within float32 rounding of its
-    threshold (SAT_FLAG's rule): the achieved test flipped, or one axis' flag flipped."""
+    unallocated torque `unalloc` (SAT_FLAG's rule): the decisions within float32 rounding of
+    their thresholds taken any other way, the others as the replica's: torque_setpoint_achieved
+    when |u|^2 is that close to 1e-6; each axis whose |u| < FLT_EPSILON + SAT_NOISE off,
+    positive or negative (the sign of rounding noise is PX4's)."""
     u = [float(x) for x in unalloc]
     n2 = sum(x * x for x in u)
     n = math.sqrt(n2)
-
-    def flags(achieved, flip_axis=-1, sign=0.0):
-        pos, neg = [0.0] * 3, [0.0] * 3
-        for k in range(3):
-            if achieved:
-                continue
-            p, q = u[k] > _FLT_EPSILON, u[k] < -_FLT_EPSILON
-            if k == flip_axis:     # the sign of rounding noise is PX4's: either
-                p, q = (False, False) if (p or q) else (sign > 0.0, sign < 0.0)
-            pos[k], neg[k] = float(p), float(q)
-        return tuple(pos + neg)
-
     achieved = n2 < X4.TORQUE_ACHIEVED_SQ
+    own = [(float(x > _FLT_EPSILON), float(x < -_FLT_EPSILON)) for x in u]
+    noise = [k for k in range(3) if abs(u[k]) < _FLT_EPSILON + SAT_NOISE]
+    choices = [[own[k]] if k not in noise else [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]
+               for k in range(3)]
     out = []
+    ach_options = [achieved]
     if abs(n2 - X4.TORQUE_ACHIEVED_SQ) < 2.0 * n * SAT_NOISE:
-        out.append(flags(not achieved))
-    if not achieved:
-        for k in range(3):
-            if abs(u[k]) < _FLT_EPSILON + SAT_NOISE:
-                out += [flags(False, k, 1.0), flags(False, k, -1.0)]
-    mine = flags(achieved)
+        ach_options.append(not achieved)
+    for ach in ach_options:
+        if ach:
+            out.append((0.0,) * 6)
+            continue
+        for c0, c1, c2 in itertools.product(*choices):
+            out.append((c0[0], c1[0], c2[0], c0[1], c1[1], c2[1]))
+    mine = (0.0,) * 6 if achieved else tuple([f[0] for f in own] + [f[1] for f in own])
     return [f for f in dict.fromkeys(out) if f != mine]
 
 
