@@ -223,7 +223,7 @@ def _mission(r: dict, vehicle: bool = False, **px4) -> Mission:
     return m
 
 
-def _result(name):
+def _result():
     return {"rows": 0, "passed": 0, "failed": 0, "classified": {}, "worst_abs": 0.0,
             "worst_row": None, "worst_column": None, "failed_rows": [], "classified_rows": {}}
 
@@ -260,7 +260,7 @@ def _tally(res, i, r, ok, worst, wcol, cls=None):
 
 def _rate_control_file(rows):
     outputs = FILES["rate_control.csv"][1]
-    res = _result("rate_control.csv")
+    res = _result()
     X = Q = None
     for i, r in enumerate(rows):
         if X is None or r["reset"] == 1.0:
@@ -281,7 +281,7 @@ def _rate_control_file(rows):
 
 def _gyro_file(rows):
     outputs = FILES["gyro_filters.csv"][1]
-    res = _result("gyro_filters.csv")
+    res = _result()
     X = Q = None
     for i, r in enumerate(rows):
         if X is None or r["reset"] == 1.0:
@@ -333,7 +333,7 @@ _CHAIN_INPUTS = ("out_torque_x", "out_torque_y", "out_torque_z_filtered", "thrus
 
 def _allocation_file(rows):
     outputs = FILES["allocation.csv"][1]
-    res = _result("allocation.csv")
+    res = _result()
     for i, r in enumerate(rows):
         m = _mission(r, vehicle=True, MC_AIRMODE=int(r["airmode"]), THR_MDL_FAC=r["thr_mdl_fac"])
         Q = X4.setup(m, 1000)
@@ -377,7 +377,7 @@ def near_180_rule(MP, r) -> bool:
 
 def _attitude_file(rows):
     outputs = FILES["attitude_control.csv"][1]
-    res = _result("attitude_control.csv")
+    res = _result()
     for i, r in enumerate(rows):
         MP = _attitude_mp(r)
         ok, worst, wcol = _compare(MC.attitude_rates(MP, *_attitude_args(r), 0), r, outputs)
@@ -435,7 +435,7 @@ def marginal_flag_alternatives(unalloc) -> list[tuple]:
 
 def _chain_file(rows):
     outputs = FILES["rate_loop_chain.csv"][1]
-    res = _result("rate_loop_chain.csv")
+    res = _result()
     X = Q = None
     alternatives = []           # the marginal alternatives of the flags the controller holds
     for i, r in enumerate(rows):
@@ -465,11 +465,10 @@ def _chain_file(rows):
 
 
 def _effectiveness_file(rows):
-    res = _result("effectiveness.json")
-    for i, r in enumerate(rows):
+    res = _result()
+    for r in rows:
         mix, eff_n, eff = AF.allocation_matrices(AF.quad_x_rotors(r["arm_m"], r["km_m"]), r["ct"])
-        vals, gold = [], []
-        thrust_up = -1.0     # PX4's THRUST_Z column is -thrust up; the replica's mix is up
+        vals, gold = [], []       # the mix per motor: roll, pitch, yaw, thrust up
         for i_m in range(4):
             vals += [mix[i_m, AF.ROLL], mix[i_m, AF.PITCH], mix[i_m, AF.YAW],
                      mix[i_m, AF.THRUST]]
@@ -480,7 +479,6 @@ def _effectiveness_file(rows):
               for a in (AF.ROLL, AF.PITCH, AF.YAW, AF.THRUST)]
         vals += [sc[0], sc[1], sc[2], sc[3], sc[3], sc[3]]
         gold += list(r["scale"])
-        del thrust_up
         cols = [f"mix[{j // 4}][{j % 4}]" for j in range(16)] + [
             f"control_allocation_scale[{j}]" for j in range(6)]
         row = dict(zip(cols, gold))
