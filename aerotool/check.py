@@ -17,12 +17,14 @@ def run(args) -> int:
     from mission.feasibility import require_feasible, warning_lines
     warnings = warning_lines(require_feasible(m), m.path)    # impossible: one line, exit 2
     for f in dataclasses.fields(m):
-        if f.name in ("text", "path"):
+        if f.name in ("text", "path", "derived"):
             continue
         section = getattr(m, f.name)
-        print(f"[{'mission' if f.name == 'meta' else f.name}]")
+        name = 'mission' if f.name == 'meta' else f.name
+        print(f"[{name}]")
         for sf in dataclasses.fields(section):
-            print(f"{sf.name} = {_toml(getattr(section, sf.name))}   # {sf.metadata['doc']}")
+            note = " (not set in the file: derived)" if f"{name}.{sf.name}" in m.derived else ""
+            print(f"{sf.name} = {_toml(getattr(section, sf.name))}   # {sf.metadata['doc']}{note}")
         print()
     for line in warnings:
         print(f"aerotool check: {line}", file=sys.stderr)

@@ -17,7 +17,7 @@ from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S
                      HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S,
                      approach_duration_s, move_duration_s)
 
-__all__ = ["Finding", "assess", "require_feasible", "warning_lines", "push_pose", "plan_duration_s",
+__all__ = ["Finding", "PushSample", "push_path", "contact_point", "assess", "require_feasible", "warning_lines", "push_pose", "plan_duration_s",
            "IMPOSSIBLE", "RISKY"]
 
 IMPOSSIBLE = "impossible"
@@ -140,6 +140,84 @@ def torque_available_nm(m):
             return tuple(float(x) for x in tau), ("[vehicle] max_thrust_n, arm_radius_m "
                                                   "(PX4 allocation)")
     return tuple(float(x) for x in m.vehicle.max_torque_nm), "[vehicle] max_torque_nm"
+
+
+class PushSample(NamedTuple):
+    """The static push at one instant of the force phase (`push_path`)."""
+    t_s: float
+    tip: tuple              # the contact point q_d(t) on the surface, NED m
+    n: tuple                # the surface normal there (toward the free side), NED
+    friction_n: tuple       # Coulomb friction on the tip, NED N (against the tip's sliding)
+    thrust_n: float         # lambda = |m g e3 + f_d n + friction + m a|, N
+    tilt_rad: float
+    R: tuple                # body FRD -> NED at the held heading
+    tau_rotor_nm: tuple     # the torque the rotors must give: -d x R^T (f_d n + friction), FRD
+
+
+def _body_from(b, yaw):
+    """(lambda, tilt, R) with body z along b / |b| and the heading yaw (push_pose's rule)."""
+    lam = _norm(b)
+    b3 = _scale(b, 1.0 / lam)
+    tilt = math.acos(max(-1.0, min(1.0, b3[2])))
+    h1 = (math.cos(yaw), math.sin(yaw), 0.0)
+    b2 = _cross(b3, h1)
+    nb2 = _norm(b2)
+    b2 = (-math.sin(yaw), math.cos(yaw), 0.0) if nb2 < 1e-9 else _scale(b2, 1.0 / nb2)
+    b1 = _cross(b2, b3)
+    R = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+    return lam, tilt, R
+
+
+def contact_point(m):
+    """Where the approach puts the tip on the surface: the foot, along the normal, of the start
+    tip of the go-to's pose (the start pose at the start heading), NED m."""
+    surf = make_surface(m.surface)
+    tip = m.task.start_tip_ned_m
+    h, n0, n1, n2 = surf.h_n(tip[0], tip[1], tip[2])
+    return _sub(tip, _scale((n0, n1, n2), h))
+
+
+def push_path(m, samples: int = 61):
+    """The static push along the force phase's trajectory (THEORY 3: the tip on the surface at
+    q_d(t), the force f_d along -n, the heading held at [plant] start_yaw_rad as nu3_mode = yaw
+    holds it): at each sample, Coulomb friction mu f_d against the tip's sliding velocity
+    (regularised below stick_velocity_m_s as the plant's contact), the thrust and attitude that
+    balance gravity, the contact force and the trajectory's acceleration (m g e3 + f_e + m a =
+    lambda b3), and the torque -d x R^T f_e the rotors must give to hold that attitude.
+    [PushSample]."""
+    from .trajectories import make_trajectory
+
+    surf = make_surface(m.surface)
+    c0 = contact_point(m)
+    q0 = surf.q_l(c0)
+    traj = make_trajectory(m.task, q0)
+    f_d = m.controller.force_desired_n
+    mu = m.surface.friction_coefficient
+    v_stick = m.surface.stick_velocity_m_s
+    mass = m.vehicle.mass_kg
+    d = tuple(m.tool.tip_offset_frd_m)
+    yaw = m.plant.start_yaw_rad
+    out = []
+    dur = m.task.force_duration_s
+    eps = 1e-3
+    for k in range(samples):
+        t = dur * k / (samples - 1)
+        q, qd, qdd = traj.at(t)
+        p = surf.point(q)
+        p1 = surf.point((q[0] + eps * qd[0], q[1] + eps * qd[1]))
+        v = _scale(_sub(p1, p), 1.0 / eps)                      # tip velocity, NED m/s
+        pa = surf.point((q[0] + eps * qdd[0], q[1] + eps * qdd[1]))
+        a = _scale(_sub(pa, p), 1.0 / eps)                      # tangential acceleration
+        n, _, _ = surf.frame(q)
+        sp = _norm(v)
+        fr = (0.0, 0.0, 0.0) if sp < 1e-12 else _scale(v, -mu * f_d * min(1.0, sp / v_stick) / sp)
+        fe = _add(_scale(n, f_d), fr)                            # the surface's force on the tip
+        b = _add((0.0, 0.0, mass * G_M_S2), _sub(fe, _scale(a, mass)))
+        lam, tilt, R = _body_from(b, yaw)
+        fb = tuple(R[0][i] * fe[0] + R[1][i] * fe[1] + R[2][i] * fe[2] for i in range(3))
+        tau = _cross(d, fb)
+        out.append(PushSample(t, p, n, fr, lam, tilt, R, _scale(tau, -1.0)))
+    return out
 
 
 # ------------------------------------------------------------------ the phase plan in time

@@ -368,9 +368,11 @@ class Px4:
     THR_MDL_FAC: float = F(0.3, "thrust model factor: PX4 commands x with THR_MDL_FAC x^2 + "
                                 "(1 - THR_MDL_FAC) x = the allocated thrust (PX4 default 0)",
                            lo=0.0, hi=1.0)
-    MPC_THR_HOVER: float = F(0.409, "normalised hover thrust (this airframe: m g / max_thrust_n "
-                                    "through the thrust curves; the offboard maps lambda through "
-                                    "it)", lo=0.05, hi=0.95)
+    MPC_THR_HOVER: float = F(0.40875, "normalised collective thrust at hover (PX4's thrust "
+                                      "setpoint, the allocator's input); when the file does not "
+                                      "set it, derived from [vehicle] mass_kg, max_thrust_n, "
+                                      "motor_thrust_curve and THR_MDL_FAC (hover_thrust_norm); "
+                                      "the offboard maps lambda through it", lo=0.05, hi=0.95)
     # PX4's multicopter position controller (mc_pos_control, sitl_plant.px4_mc): PX4's defaults
     MPC_XY_P: float = F(0.95, "horizontal position gain, (m/s) per m", lo=0.0, hi=2.0)
     MPC_Z_P: float = F(1.0, "vertical position gain, (m/s) per m", lo=0.1, hi=1.5)
@@ -433,6 +435,8 @@ _SECTIONS: dict[str, type] = {
     "origin": Origin, "px4": Px4, "run": Run,
 }
 _ATTR = {"mission": "meta"}
+HOVER_KEY = "px4.MPC_THR_HOVER"
+"""The derived key (Mission.derived): the hover throttle, from the vehicle when not set."""
 TASK_PHASES = ("takeoff", "goto", "approach", "force", "retreat", "land")
 
 
@@ -454,14 +458,51 @@ class Mission:
     run: Run = field(default_factory=Run)
     text: str = ""
     path: str = ""
+    derived: tuple[str, ...] = (HOVER_KEY,)
+    """Keys the file did not set whose value is computed from others ("px4.MPC_THR_HOVER":
+    `hover_thrust_norm`); `replace` computes them again."""
 
     def replace(self, section: str, **changes: Any) -> "Mission":
-        """A copy with some fields of one section changed (validated like a file)."""
+        """A copy with some fields of one section changed (validated like a file). A derived key
+        (`derived`) follows the keys it comes from, unless it is set here."""
         attr = _ATTR.get(section, section)
         sec = dataclasses.replace(getattr(self, attr), **changes)
         m = dataclasses.replace(self, **{attr: sec})
+        if section == "px4" and "MPC_THR_HOVER" in changes:
+            m = dataclasses.replace(m, derived=tuple(k for k in m.derived if k != HOVER_KEY))
+        elif HOVER_KEY in m.derived:
+            m = _derive_hover(m, self.path or "<mission>")
         _check_cross(m, self.path or "<mission>")
         return m
+
+
+def hover_thrust_norm(mass_kg: float, max_thrust_n: float, motor_curve: float,
+                      thr_mdl_fac: float) -> float:
+    """PX4's MPC_THR_HOVER for this vehicle: the normalised collective thrust setpoint u_h that
+    hovers. PX4's allocator spreads u over the motors; FunctionMotors::updateValues
+    (src/lib/mixer_module/functions/FunctionMotors.hpp) commands x with THR_MDL_FAC x^2 +
+    (1 - THR_MDL_FAC) x = u, and the motors give max_thrust_n / 4 (a x^2 + (1 - a) x), a =
+    motor_thrust_curve. Hover: a x^2 + (1 - a) x = m g / max_thrust_n, so
+    u_h = f x^2 + (1 - f) x at that x (= m g / max_thrust_n when THR_MDL_FAC matches the motors;
+    mission.airframe.thrust_curve_inverse / thrust_curve are the same two curves).
+    Can exceed 1 (the vehicle cannot hover); the feasibility pass refuses that."""
+    c = mass_kg * G_M_S2 / max_thrust_n
+    a = motor_curve
+    if a > 1.1920929e-07 and c > 0.0:
+        x = (-(1.0 - a) + math.sqrt((1.0 - a) ** 2 + 4.0 * a * c)) / (2.0 * a)
+    else:
+        x = c
+    return thr_mdl_fac * x * x + (1.0 - thr_mdl_fac) * x
+
+
+def _derive_hover(m: "Mission", src: str) -> "Mission":
+    """m with [px4] MPC_THR_HOVER = hover_thrust_norm of its vehicle, held inside the key's
+    bounds (a vehicle outside them is the feasibility pass's to refuse: hover vs max thrust)."""
+    v, p = m.vehicle, m.px4
+    meta = {f.name: f.metadata for f in dataclasses.fields(Px4)}["MPC_THR_HOVER"]
+    h = hover_thrust_norm(v.mass_kg, v.max_thrust_n, v.motor_thrust_curve, p.THR_MDL_FAC)
+    h = min(max(h, meta["lo"]), meta["hi"])
+    return dataclasses.replace(m, px4=dataclasses.replace(p, MPC_THR_HOVER=h))
 
 
 def mission_fields() -> dict[str, list[tuple[str, Any, str]]]:
@@ -647,7 +688,10 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
                                    f"got {list(nv)}")
             kwargs["normal_ned"] = tuple(c / norm for c in nv)
         sections[_ATTR.get(name, name)] = cls(**kwargs)
-    m = Mission(**sections, text=text, path=source)
+    hover_set = "MPC_THR_HOVER" in data.get("px4", {})
+    m = Mission(**sections, text=text, path=source, derived=() if hover_set else (HOVER_KEY,))
+    if not hover_set:
+        m = _derive_hover(m, source)
     _check_cross(m, source)
     return m
 

@@ -89,7 +89,7 @@ def test_check_prints_a_mission_file_that_loads_back_the_same(tmp_path):
     again = parse_mission(text, str(tmp_path / "resolved.toml"))
     m = load_mission(default_mission_path())
     for f in dataclasses.fields(m):
-        if f.name not in ("text", "path"):
+        if f.name not in ("text", "path", "derived"):
             assert getattr(again, f.name) == getattr(m, f.name), f.name
 
 

@@ -20,7 +20,10 @@ from typing import Any
 
 from aerotool.errors import UsageError
 
-TOP_KEYS = ("name", "base", "runs", "samples", "seed", "seeds", "time_limit_s", "axes", "set")
+TOP_KEYS = ("name", "base", "runs", "samples", "seed", "seeds", "time_limit_s", "axes", "set",
+            "cases")
+CASE_LABEL = "case"
+"""runs = "cases": the column (and point key) holding each case's `name`."""
 DEFAULT_TIME_LIMIT_S = 120.0
 MAX_RUNS = 1_000_000
 MODES = ("inprocess", "wire")
@@ -91,16 +94,32 @@ class Sweep:
     axes: tuple
     fixed: dict = field(default_factory=dict)
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
+    cases: tuple = ()                      # runs = "cases": ((name, {key: value}), ...)
+
+    @property
+    def case_keys(self) -> tuple:
+        """The mission keys some case sets, in order of first appearance."""
+        out: list = []
+        for _, changes in self.cases:
+            out += [k for k in changes if k not in out]
+        return tuple(out)
 
     @property
     def keys(self) -> tuple:
-        return tuple(a.key for a in self.axes)
+        head = (CASE_LABEL, *self.case_keys) if self.runs == "cases" else ()
+        return head + tuple(a.key for a in self.axes)
 
     def points(self) -> list[dict]:
         """The swept values of every point, in order (grid: the first axis varies slowest)."""
-        if self.runs == "grid":
-            return [dict(zip(self.keys, combo))
+        if self.runs in ("grid", "cases"):
+            keys = tuple(a.key for a in self.axes)
+            grid = [dict(zip(keys, combo))
                     for combo in itertools.product(*(a.grid_values() for a in self.axes))]
+            if self.runs == "grid":
+                return grid
+            ck = self.case_keys        # a key a case leaves alone: None (the base's value)
+            return [{CASE_LABEL: name, **{k: changes.get(k) for k in ck}, **g}
+                    for name, changes in self.cases for g in grid]
         import numpy as np
 
         rng = np.random.default_rng(self.lhs_seed)
@@ -119,7 +138,8 @@ class Sweep:
                 "axes": [{"key": a.key, "values": list(a.grid_values()) if self.runs == "grid"
                           or a.values else None, "from": a.lo, "to": a.hi, "steps": a.steps}
                          for a in self.axes],
-                "set": self.fixed, "time_limit_s": self.time_limit_s}
+                "set": self.fixed, "time_limit_s": self.time_limit_s,
+                "cases": [{"name": n, **c} for n, c in self.cases]}
 
     def tasks(self, mode: str = "inprocess", check=None) -> list[Task]:
         """Every (point, seed) as a Task, each mission validated (module doc). check(mission,
@@ -135,6 +155,8 @@ class Sweep:
             source = f"{self.path} ({where})"
             data = json.loads(json.dumps(base_data))          # a deep copy of plain values
             for k, v in {**self.fixed, **point}.items():
+                if self.runs == "cases" and (k == CASE_LABEL or v is None):
+                    continue               # the label, or a key this case leaves alone
                 _assign(data, base, _split(k, self.path), v, f"{self.path}: {k!r}")
             text = dumps_toml(data)
             try:
@@ -143,13 +165,23 @@ class Sweep:
                 raise SweepError(str(e)) from None
             if check is not None:
                 check(m, source)
-            found = [f for f in assess(m) if f.level == "impossible"]
-            feas = f"impossible: {found[0].keys}: {found[0].text}" if found else "ok"
+            feas = verdict(assess(m))
             digest = _resolved(m)
             for seed in self.seeds:
                 h = hashlib.sha256(f"{mode}\n{seed}\n{digest}".encode()).hexdigest()[:16]
                 out.append(Task(h, i, point, int(seed), text, source, mode, feas))
         return out
+
+
+def verdict(findings) -> str:
+    """`aerotool check`'s verdict as the table's feasibility column: "impossible: KEYS: TEXT"
+    (the first refusal), "risky: KEYS: TEXT | ..." (every warning), or "ok"."""
+    bad = [f for f in findings if f.level == "impossible"]
+    if bad:
+        return f"impossible: {bad[0].keys}: {bad[0].text}"
+    if findings:
+        return "risky: " + " | ".join(f"{f.keys}: {f.text}" for f in findings)
+    return "ok"
 
 
 def _show(v) -> str:
@@ -169,7 +201,7 @@ def _resolved(m) -> str:
 def _field_names(cls) -> tuple:
     return tuple((f.name, tuple(g.name for g in dataclasses.fields(f.type if isinstance(f.type, type)
                                                                     else type(f.default_factory())))
-                  ) for f in dataclasses.fields(cls) if f.name not in ("text", "path"))
+                  ) for f in dataclasses.fields(cls) if f.name not in ("text", "path", "derived"))
 
 
 @functools.lru_cache(maxsize=4096)
@@ -311,6 +343,33 @@ def _axis(path: str, key: str, spec, runs: str) -> Axis:
                 integer=integer)
 
 
+def _cases(path: str, spec, runs: str) -> tuple:
+    """[[cases]] of runs = "cases": each a table of a `name` and mission keys set together."""
+    if runs != "cases":
+        if spec is not None:
+            raise SweepError(f"{path}: [[cases]]: only for runs = \"cases\"")
+        return ()
+    if not isinstance(spec, list) or not spec:
+        raise SweepError(f"{path}: [[cases]]: runs = \"cases\" needs at least one [[cases]] "
+                         f"table (a name and the mission keys it sets)")
+    out, names = [], set()
+    for i, c in enumerate(spec):
+        if not isinstance(c, dict):
+            raise SweepError(f"{path}: [[cases]] #{i + 1}: expected a table, got {c!r}")
+        name = c.get("name")
+        if not isinstance(name, str) or not name or name in names:
+            raise SweepError(f"{path}: [[cases]] #{i + 1}: expected a unique non-empty name, "
+                             f"got {name!r}")
+        names.add(name)
+        changes = {k: v for k, v in c.items() if k != "name"}
+        for k, v in changes.items():
+            _split(k, path)
+            if v is None:
+                raise SweepError(f"{path}: [[cases]] {name!r}: {k!r}: expected a value")
+        out.append((name, changes))
+    return tuple(out)
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """Read and check a sweep file (module doc); SweepError (one line) on any problem."""
     p = Path(path)
@@ -344,8 +403,9 @@ def load_sweep(path: str | Path) -> Sweep:
     except MissionError as e:
         raise SweepError(f"{p}: base: {e}") from None
     runs = data.get("runs", "grid")
-    if runs not in ("grid", "random"):
-        raise SweepError(f"{p}: runs: expected \"grid\" or \"random\", got {runs!r}")
+    if runs not in ("grid", "random", "cases"):
+        raise SweepError(f"{p}: runs: expected \"grid\", \"random\" or \"cases\", got "
+                         f"{runs!r}")
     samples = data.get("samples")
     if runs == "random":
         if samples is None:
@@ -372,10 +432,15 @@ def load_sweep(path: str | Path) -> Sweep:
     limit = _number(p, "time_limit_s", data.get("time_limit_s", DEFAULT_TIME_LIMIT_S))
     if not limit > 0:
         raise SweepError(f"{p}: time_limit_s: expected seconds > 0, got {limit!r}")
-    axes_t = data.get("axes")
-    if not isinstance(axes_t, dict) or not axes_t:
+    cases = _cases(str(p), data.get("cases"), runs)
+    axes_t = data.get("axes", {} if runs == "cases" else None)
+    if not isinstance(axes_t, dict) or (not axes_t and runs != "cases"):
         raise SweepError(f"{p}: [axes]: expected a table of at least one swept mission key")
-    axes = tuple(_axis(str(p), k, v, runs) for k, v in axes_t.items())
+    axes = tuple(_axis(str(p), k, v, "grid" if runs == "cases" else runs)
+                 for k, v in axes_t.items())
+    for k in axes_t:
+        if any(k in c for _, c in cases):
+            raise SweepError(f"{p}: [axes] {k!r}: also set by a case; keep it in one place")
     fixed = data.get("set", {})
     if not isinstance(fixed, dict):
         raise SweepError(f"{p}: [set]: expected a table of mission keys and values")
@@ -383,12 +448,15 @@ def load_sweep(path: str | Path) -> Sweep:
         _split(k, str(p))
         if k in axes_t:
             raise SweepError(f"{p}: [set] {k!r}: also an axis; keep it in one place")
+        if any(k in c for _, c in cases):
+            raise SweepError(f"{p}: [set] {k!r}: also set by a case; keep it in one place")
     name = data.get("name", p.stem)
     if not isinstance(name, str) or not name:
         raise SweepError(f"{p}: name: expected a non-empty string, got {name!r}")
     sw = Sweep(str(p), text, name, str(base), base_m.text, runs, samples, lhs_seed,
-               tuple(seeds), axes, dict(fixed), float(limit))
-    n = (samples if runs == "random" else math.prod(len(a.grid_values()) for a in axes))
+               tuple(seeds), axes, dict(fixed), float(limit), cases)
+    n = (samples if runs == "random" else math.prod(len(a.grid_values()) for a in axes)
+         * (len(cases) if runs == "cases" else 1))
     if n * len(seeds) > MAX_RUNS:
         raise SweepError(f"{p}: [axes]: {n * len(seeds)} runs; expected at most {MAX_RUNS}")
     return sw
