@@ -28,8 +28,11 @@ def run(args) -> int:
         print()
     for line in warnings:
         print(f"aerotool check: {line}", file=sys.stderr)
-    print(f"{m.path}: ok" + (f" ({len(warnings)} warning{'s' if len(warnings) > 1 else ''})"
-                             if warnings else ""))
+    n_w = sum(1 for line in warnings if ": warning: " in line)
+    n_n = len(warnings) - n_w
+    parts = ([f"{n_w} warning{'s' if n_w > 1 else ''}"] if n_w else []) + \
+        ([f"{n_n} note{'s' if n_n > 1 else ''}"] if n_n else [])
+    print(f"{m.path}: ok" + (f" ({', '.join(parts)})" if parts else ""))
     return 0
 
 

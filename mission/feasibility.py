@@ -22,6 +22,9 @@ __all__ = ["Finding", "PushSample", "push_path", "contact_point", "assess", "req
 
 IMPOSSIBLE = "impossible"
 RISKY = "risky"
+NOTE = "note"
+"""A key that has no effect in this mission (e.g. [vehicle] max_torque_nm under PX4's loop): said,
+but no prediction of failure (check's "ok" stands)."""
 
 HOVER_MARGIN_RISKY = 1.3
 """max_thrust_n / (m g) below this is risky: free flight tilts up to 30 deg (1.15 m g) and needs
@@ -42,6 +45,45 @@ MAX_POSITION_M = 1e4
 that long never ends within a run limit."""
 PATH_SAMPLES = 41
 """Points checked along the take-off column and the go-to line."""
+PUSH_SAMPLES = 61
+"""Instants of the force phase at which the push's wrench is checked (push_path)."""
+MOTOR_HEADROOM = 0.06
+"""The PX4 loop: a motor's thrust fraction in the static push above 1 - this or below this is
+risky: the hybrid laws' transients (the force ramp, tracking, internal damping, the force
+sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
+(docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
+BOX_TORQUE_RISKY = 0.9
+"""The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
+above this fraction of the clamp on an axis is risky (above 1: refused)."""
+V_CRIT_RISKY_RAD_S = 2.0
+"""The planar escape threshold v_crit of (27) (THEORY 8) below this is risky: the push's
+transients kick the pitch rate by about 1 rad/s (max |omega| 1.05 rad/s on the default mission),
+and a rate beyond v_crit escapes (tilt abort)."""
+FORCE_BAR_PCT = 2.0
+"""review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
+TANGENTIAL_BAR_M = 0.005
+"""review's tangential bar: RMS |q_l - q_d| <= 5 mm."""
+NOISE_GAIN_MAX = 1.8
+"""The true force's RMS error that the force sensor's noise alone causes, per unit of its
+standard deviation: the force law (15) acts on f_h = f + noise, so the vehicle pushes with the
+noise, filtered by the loop and the contact (measured on the envelope suite: 0.9 .. 1.8 x
+force_noise_n, the px4 loop at the top)."""
+TRACKING_LAG_S = {"px4": 0.03, "paper": 0.025, "pid": 0.03}
+"""Tangential RMS error ~ this x the RMS speed of q_d: the rate loop's and the link's lag behind
+the moving reference (measured on the envelope suite: wall 3.5 mm at 0.085 m/s RMS, the sine at
+period 6 s 8.5 mm at 0.22 m/s through PX4's loop; 2.8 and 5.1 mm through the paper's)."""
+LINK_LATENCY_RISKY_PERIODS = {"px4": 0.5, "paper": 1.0, "pid": 0.5}
+"""[link] latency + jitter at or beyond this many control periods is risky (the suite: 5 ms
+fails through PX4's loop, 20 ms through both, at the 10 ms period)."""
+LINK_LOSS_RISKY = 0.1
+"""[link] loss_fraction above this is risky (the suite: 5 % passes, 20 % fails both)."""
+CONTACT_DAMPING_RISKY = 0.15
+"""The contact mode's damping ratio zeta = (force_b + contact damping) / (2 sqrt(K_e m)) below
+this is risky: the force loop (15) rings on a stiff surface (the suite: K_e 1e4 N/m, zeta 0.11,
+and 1e5, zeta 0.036, each failed a bar through one of the two loops; 3000 N/m, zeta 0.21, passes)."""
+HOVER_SAG_RISKY_M = 0.1
+"""A hover throttle that leaves the free flight this far low (or high) is risky (the go-to and
+the approach start off their points)."""
 
 
 class Finding(NamedTuple):
@@ -52,7 +94,7 @@ class Finding(NamedTuple):
     text: str
 
     def line(self, source: str) -> str:
-        tag = "" if self.level == IMPOSSIBLE else "warning: "
+        tag = {IMPOSSIBLE: "", RISKY: "warning: "}.get(self.level, "note: ")
         return f"{source}: {tag}{self.keys}: {self.text}"
 
 
@@ -220,6 +262,305 @@ def push_path(m, samples: int = 61):
     return out
 
 
+def planar_escape_rate(d, g: float = G_M_S2):
+    """v_crit (rad/s) of the planar internal dynamics (27) from level attitude: THEORY 8,
+    v_crit^2 = 2 w0^2 (1 + e^{-2 pi |gamma|}) / (1 + 4 gamma^2), w0^2 = g / |d3|, gamma = -d1/d3
+    (offboard.internal_dynamics.planar_escape_pitch_rate has the derivation; mission/ may not
+    import offboard/, tests/test_feasibility.py holds the two equal). None for d1 = 0 (no
+    finite-time escape), 0 for d3 > 0 (Theorem 1: level is a saddle)."""
+    d1, d3 = d[0], d[2]
+    if d1 == 0.0:
+        return None
+    if d3 > 0.0:
+        return 0.0
+    gm = -d1 / d3
+    w0sq = g / abs(d3)
+    return math.sqrt(2.0 * w0sq * (1.0 + math.exp(-2.0 * math.pi * abs(gm))) / (1.0 + 4.0 * gm * gm))
+
+
+def exact_motor_fractions(mixer, tau_nm, thrust_n):
+    """The motor thrust fractions u* that give exactly the body torque tau_nm (FRD N m) and the
+    collective thrust thrust_n (N): u* = M c, M PX4's normalised mix and c the demand in PX4's
+    normalised units (mission.allocation.mixer). For a quad the four numbers are the only ones
+    that do; any outside [0, 1] means the rotors cannot give that wrench at all."""
+    mix, _eff_n, unit = mixer
+    c = (tau_nm[0] / unit[0], tau_nm[1] / unit[1], tau_nm[2] / unit[2], thrust_n / unit[3])
+    return tuple(sum(mix[i][a] * c[a] for a in range(4)) for i in range(len(mix)))
+
+
+def _trajectory_speed_rms(m, samples: int = 201) -> float:
+    """RMS speed of the tip's reference q_d(t) on the surface over the force phase, m/s."""
+    from .trajectories import make_trajectory
+
+    surf = make_surface(m.surface)
+    q0 = surf.q_l(contact_point(m))
+    traj = make_trajectory(m.task, q0)
+    eps = 1e-4
+    acc = 0.0
+    for k in range(samples):
+        q, qd, _ = traj.at(m.task.force_duration_s * k / (samples - 1))
+        a = surf.point(q)
+        b = surf.point((q[0] + eps * qd[0], q[1] + eps * qd[1]))
+        acc += (_norm(_sub(b, a)) / eps) ** 2
+    return math.sqrt(acc / samples)
+
+
+def set_in_file(m):
+    """{section: {key, ...}} the mission's own text sets (empty for a mission built in code)."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(m.text) if m.text else {}
+    except tomllib.TOMLDecodeError:
+        return {}
+    return {k: set(v) for k, v in data.items() if isinstance(v, dict)}
+
+
+def _push_rules(m, risky, push_bad, theorem1) -> None:
+    """The push along the force phase (issue 22): the wrench through the rate loop's actuators,
+    the body's clearance, the escape threshold, the force sensor's noise, the tracking lag."""
+    from . import allocation
+
+    v, c, p = m.vehicle, m.controller, m.plant
+    rc = p.rate_controller
+    d = tuple(m.tool.tip_offset_frd_m)
+    path = push_path(m, PUSH_SAMPLES)
+    surf = make_surface(m.surface)
+    mu, f_d = m.surface.friction_coefficient, c.force_desired_n
+    keys = ("[controller] force_desired_n, [tool] tip_offset_frd_m, [surface] "
+            "friction_coefficient, [plant] start_yaw_rad")
+
+    def where(s):
+        fr = _norm(s.friction_n)
+        return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading held at "
+                f"{math.degrees(p.start_yaw_rad):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
+                f" the push needs a torque {_fmt(s.tau_rotor_nm)} N m (FRD) and a thrust "
+                f"{s.thrust_n:.2f} N")
+
+    if rc == "px4":
+        mx = allocation.mixer(v)
+        worst, worst_s, worst_u = 0.0, None, None
+        for s in path:
+            u = exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n)
+            over = max(max(u) - 1.0, -min(u))          # > 0: outside [0, 1]
+            if worst_s is None or over > worst:
+                worst, worst_s, worst_u = over, s, u
+        s, u = worst_s, worst_u
+        k = max(range(4), key=lambda i: max(u[i] - 1.0, -u[i]))
+        if worst > 1e-6:
+            a, tau, thr = allocation.allocate_wrench(v, m.px4.MC_AIRMODE, s.tau_rotor_nm,
+                                                     s.thrust_n, mx)
+            push_bad(keys + ", [vehicle] max_thrust_n",
+                     f"{where(s)}: motor {k + 1} would run at {100 * u[k]:.0f} % (the rotors "
+                     f"cannot give it; PX4's allocation with MC_AIRMODE = {m.px4.MC_AIRMODE} "
+                     f"gives {_fmt(tau)} N m and {thr:.2f} N)")
+        elif worst > -MOTOR_HEADROOM:
+            risky(keys + ", [vehicle] max_thrust_n",
+                  f"{where(s)}: motor {k + 1} at {100 * u[k]:.0f} % leaves less than "
+                  f"{100 * MOTOR_HEADROOM:.0f} % of its range to the controller: expect "
+                  f"saturation (PX4 gives up yaw, then thrust) and a tilt abort or a failed bar")
+    else:
+        lim = tuple(v.max_torque_nm)
+        worst, worst_s, worst_i = 0.0, None, 0
+        for s in path:
+            for i in range(3):
+                r = abs(s.tau_rotor_nm[i]) / lim[i]
+                if worst_s is None or r > worst:
+                    worst, worst_s, worst_i = r, s, i
+        s, i = worst_s, worst_i
+        need = abs(s.tau_rotor_nm[i])
+        if worst > 1.0:
+            push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
+                     f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m "
+                     f"({where(s)}) > the {lim[i]:.3f} N m available ([vehicle] max_torque_nm)")
+        elif worst > BOX_TORQUE_RISKY:
+            risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
+                  f"the contact moment about body {'xyz'[i]} is {need:.3f} N m, "
+                  f"{100 * worst:.0f} % of the {lim[i]:.3f} N m available ([vehicle] "
+                  f"max_torque_nm; {where(s)})")
+
+    # the body sphere along the push (the attitude follows the normal and the friction)
+    R_ARM = v.arm_radius_m
+    low = min(path, key=lambda s: surf.h_n(*_sub(s.tip, _mat_vec(s.R, d)))[0])
+    hb = surf.h_n(*_sub(low.tip, _mat_vec(low.R, d)))[0] - R_ARM
+    if hb < 0.0:
+        push_bad("[tool] tip_offset_frd_m, [vehicle] arm_radius_m, [task] trajectory",
+                 f"at t = {low.t_s:.1f} s of the force phase (tip {_fmt(low.tip)} m) the body "
+                 f"sphere is {-hb:.3f} m inside the surface at the push attitude "
+                 f"({math.degrees(low.tilt_rad):.1f} deg tilt)")
+    elif hb < BODY_CLEARANCE_RISKY_M:
+        risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
+              f"at the push attitude ({math.degrees(low.tilt_rad):.1f} deg tilt, t = "
+              f"{low.t_s:.1f} s) the body sphere clears the surface by {hb:.3f} m "
+              f"(< {BODY_CLEARANCE_RISKY_M:g} m; < 0 is a collision)")
+
+    # the approach (level, the start heading, the tip along -n onto the contact point) and the
+    # retreat (the tip out along n by retreat_distance_m while the attitude returns to level)
+    yaw = p.start_yaw_rad
+    lev = _body_from((0.0, 0.0, 1.0), yaw)[2]
+    start_tip, c0 = tuple(m.task.start_tip_ned_m), contact_point(m)
+    last = path[-1]
+    for k in range(PATH_SAMPLES):
+        x = k / (PATH_SAMPLES - 1)
+        for what, tip, R in (
+                ("the approach", _add(c0, _scale(_sub(start_tip, c0), x)), lev),
+                ("the retreat", _add(last.tip, _scale(last.n, x * m.task.retreat_distance_m)),
+                 _body_from(_add(_scale((0.0, 0.0, 1.0), x), _scale(
+                     tuple(last.R[i][2] for i in range(3)), 1.0 - x)), yaw)[2])):
+            hb = surf.h_n(*_sub(tip, _mat_vec(R, d)))[0] - R_ARM
+            if hb < -1e-9 and not (what == "the approach" and x == 0.0):
+                push_bad("[tool] tip_offset_frd_m, [vehicle] arm_radius_m, [task] "
+                         "retreat_distance_m",
+                         f"{what} passes the body sphere {-hb:.3f} m into the surface (tip at "
+                         f"{_fmt(tip)} m)")
+                break
+        else:
+            continue
+        break
+
+    # the escape threshold of the planar internal dynamics (the tool's length against its height)
+    vc = planar_escape_rate(d)
+    if not theorem1 and vc is not None and vc < V_CRIT_RISKY_RAD_S:
+        risky("[tool] tip_offset_frd_m",
+              f"d = {_fmt(d)} m: the planar escape threshold of the internal dynamics (27) is "
+              f"v_crit = {vc:.2f} rad/s (< {V_CRIT_RISKY_RAD_S:g}: a long tool low above the "
+              f"centre of mass); the push's transients reach about 1 rad/s: expect an escape "
+              f"(tilt abort)")
+
+    # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
+    # contact's damping
+    ke, ce = m.surface.stiffness_n_m, m.surface.damping_n_s_m
+    zeta = (c.force_b_n_s_m + ce) / (2.0 * math.sqrt(ke * v.mass_kg))
+    if zeta < CONTACT_DAMPING_RISKY:
+        risky("[surface] stiffness_n_m, damping_n_s_m, [controller] force_b_n_s_m",
+              f"the contact mode (mass {v.mass_kg:g} kg on K_e = {ke:g} N/m, "
+              f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by "
+              f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
+              f"{CONTACT_DAMPING_RISKY:g}): the force rings; expect the force or tangential bar "
+              f"to fail")
+
+    # the force sensor's noise against the force bar (the bar is on the TRUE force)
+    sig = m.sensors.force_noise_n
+    bar = FORCE_BAR_PCT / 100.0 * f_d
+    if NOISE_GAIN_MAX * sig > bar:
+        risky("[sensors] force_noise_n, [controller] force_desired_n",
+              f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
+              f"pushes with the noise it measures, and the true force's RMS error from noise "
+              f"alone reaches up to {NOISE_GAIN_MAX:g} x that ({100 * NOISE_GAIN_MAX * sig / f_d:.1f} "
+              f"%) > the {FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
+
+    # the tangential tracking lag against the 5 mm bar
+    lag = TRACKING_LAG_S.get(rc, 0.03)
+    vr = _trajectory_speed_rms(m)
+    if lag * vr > TANGENTIAL_BAR_M:
+        risky("[task] trajectory_amplitude_q, trajectory_period_s",
+              f"q_d moves at {vr:.3f} m/s RMS: the {rc} rate loop lags about {1e3 * lag:.0f} ms "
+              f"behind it, about {1e3 * lag * vr:.1f} mm RMS > the {1e3 * TANGENTIAL_BAR_M:g} mm "
+              f"tangential bar")
+
+
+def _real_thrust_n(m, u: float) -> float:
+    """The collective thrust the motors give at PX4's normalised thrust u (no torque spread):
+    max_thrust_n c_a(x), x = FunctionMotors' command for u (THR_MDL_FAC), c_a the motors' curve."""
+    from .airframe import thrust_curve, thrust_curve_inverse
+
+    x = thrust_curve_inverse(u, m.px4.THR_MDL_FAC)
+    return m.vehicle.max_thrust_n * thrust_curve(x, m.vehicle.motor_thrust_curve)
+
+
+def _offboard_thrust_u(lam_n: float, lam_max_n: float, hover_u: float, hover_frac: float) -> float:
+    """The normalised thrust the offboard sends for lam_n: it fits c(u) = a u^2 + (1 - a) u
+    through (MPC_THR_HOVER, m g / max_thrust_n) and inverts it (offboard.px4_model
+    thrust_mapping_factor and thrust_norm; restated here, mission/ may not import offboard/)."""
+    u = hover_u
+    a = 0.0 if abs(u * u - u) < 1e-9 else max(-1.0, min(1.0, (hover_frac - u) / (u * u - u)))
+    c = max(0.0, min(1.0, lam_n / lam_max_n))
+    if abs(a) < 1e-9:
+        return c
+    b = 1.0 - a
+    return max(0.0, min(1.0, (-b + math.sqrt(max(b * b + 4.0 * a * c, 0.0))) / (2.0 * a)))
+
+
+def _hover_throttle_rule(m, risky, pushes) -> None:
+    """MPC_THR_HOVER against the vehicle (PX4's loop): the offboard maps lambda through it; a
+    wrong one makes every thrust wrong by the same curve. Free flight sags dT / (m k_p) (the
+    position law has no integral); in the push the error along the surface, dT |b3 - (b3.n) n|,
+    meets only the tangential law's spring k of (13) (the force law (15) takes the normal part)."""
+    from .model import hover_thrust_norm
+
+    v, c, px = m.vehicle, m.controller, m.px4
+    w = v.mass_kg * G_M_S2
+    h_star = hover_thrust_norm(v.mass_kg, v.max_thrust_n, v.motor_thrust_curve, px.THR_MDL_FAC)
+    h = px.MPC_THR_HOVER
+    frac = w / v.max_thrust_n
+    dt_hover = _real_thrust_n(m, _offboard_thrust_u(w, v.max_thrust_n, h, frac)) - w
+    sag = dt_hover / (v.mass_kg * c.position_kp_1_s2)
+    shift = 0.0
+    if pushes:
+        n, lam, _tilt, R, _tau = push_pose(m)
+        dt_push = _real_thrust_n(m, _offboard_thrust_u(lam, v.max_thrust_n, h, frac)) - lam
+        b3 = (R[0][2], R[1][2], R[2][2])
+        bt = _sub(b3, _scale(n, _dot(b3, n)))
+        shift = abs(dt_push) * _norm(bt) / c.tangential_k
+    if abs(sag) > HOVER_SAG_RISKY_M or shift > 0.5 * TANGENTIAL_BAR_M:
+        risky("[px4] MPC_THR_HOVER, [vehicle] mass_kg, max_thrust_n",
+              f"MPC_THR_HOVER = {h:g} but this vehicle hovers at {h_star:.4f} (m g / max_thrust_n "
+              f"= {frac:.4f} through THR_MDL_FAC and the motors' curve; leave the key out to "
+              f"derive it): the thrust is off by {dt_hover:+.2f} N at hover, the free flight sits "
+              f"{abs(sag):.2f} m {'high' if sag > 0 else 'low'}"
+              + (f", and the push {1e3 * shift:.0f} mm off along the surface (tangential bar "
+                 f"{1e3 * TANGENTIAL_BAR_M:g} mm)" if pushes else ""))
+
+
+def _link_rules(m, risky) -> None:
+    """[link] faults against the control period (the measured limits: LINK_* constants)."""
+    lk, rc = m.link, m.plant.rate_controller
+    period = 1.0 / min(m.controller.telemetry_rate_hz, m.plant.ekf_rate_hz)
+    lat = lk.latency_s + lk.jitter_s
+    k = LINK_LATENCY_RISKY_PERIODS.get(rc, 0.5)
+    if lat >= k * period:
+        risky("[link] latency_s, jitter_s",
+              f"{1e3 * lat:g} ms of latency + jitter is {lat / period:.1f} control periods "
+              f"({1e3 * period:g} ms): the {rc} loop acts on old samples (>= {k:g} periods: "
+              f"expect the tangential or force bar to fail)")
+    if lk.loss_fraction > LINK_LOSS_RISKY:
+        risky("[link] loss_fraction",
+              f"{100 * lk.loss_fraction:g} % of the datagrams lost (> {100 * LINK_LOSS_RISKY:g} "
+              f"%): held setpoints and missing samples; expect the bars to fail")
+
+
+_PX4_RATE_LOOP_KEYS = ("MC_ROLLRATE_", "MC_PITCHRATE_", "MC_YAWRATE_", "MC_RR_INT_LIM",
+                       "MC_PR_INT_LIM", "MC_YR_INT_LIM", "MC_YAW_TQ_CUTOFF", "MC_AIRMODE",
+                       "IMU_GYRO_CUTOFF", "IMU_DGYRO_CUTOFF", "IMU_GYRO_RATEMAX", "THR_MDL_FAC",
+                       "MPC_THR_HOVER")
+
+
+def _no_effect_notes(m, note) -> None:
+    """Keys the file sets that the chosen rate loop ignores ([plant] rate_controller)."""
+    rc = m.plant.rate_controller
+    own = set_in_file(m)
+    if rc == "px4":
+        if "max_torque_nm" in own.get("vehicle", ()):
+            note("[vehicle] max_torque_nm",
+                 f"{_fmt(m.vehicle.max_torque_nm)} N m has no effect with rate_controller = "
+                 f"\"px4\": the rotors bound the torque (max_thrust_n, arm_radius_m, rotor_km_m "
+                 f"through PX4's allocation)")
+        for k in ("rate_beta_1_s", "rate_pid_p", "rate_pid_i", "rate_pid_d"):
+            if k in own.get("plant", ()):
+                note(f"[plant] {k}", f"has no effect with rate_controller = \"px4\" (it is the "
+                                     f"paper / pid loop's)")
+    else:
+        ks = sorted(k for k in own.get("px4", ()) if k.startswith(_PX4_RATE_LOOP_KEYS))
+        if ks:
+            note("[px4] " + ", ".join(ks[:3]) + (", ..." if len(ks) > 3 else ""),
+                 f"{len(ks)} key{'s' if len(ks) > 1 else ''} of PX4's rate loop, allocation and "
+                 f"motor output have no effect with rate_controller = \"{rc}\"")
+        for k in ("rate_beta_1_s", "rate_integral_1_s2"):
+            if k in own.get("controller", ()):
+                note(f"[controller] {k}", f"has no effect with rate_controller = \"{rc}\" "
+                                          f"(the offboard's model of PX4's rate loop)")
+
+
 # ------------------------------------------------------------------ the phase plan in time
 def _move_s(dist_m: float) -> float:
     return move_duration_s(dist_m)
@@ -343,6 +684,12 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                   f"{v.max_thrust_n:g} N is only {ratio:.2f} x the weight {w:.2f} N "
                   f"(< {HOVER_MARGIN_RISKY:g}: little room to tilt and accelerate)")
 
+    if flies and p.rate_controller == "px4":
+        _hover_throttle_rule(m, risky, pushes)
+    if flies:
+        _link_rules(m, risky)
+        _no_effect_notes(m, lambda keys, text: out.append(Finding(NOTE, keys, text)))
+
     # A tool below the centre of mass (d3 > 0) escapes before it pushes (Theorem 1): such a
     # mission shows the escape (mission/paper/tool_below*.toml), so what the push would need is a
     # warning there, not a refusal.
@@ -374,18 +721,6 @@ def assess(m, scope: str = "mission") -> list[Finding]:
             risky("[controller] force_desired_n, max_tilt_deg",
                   f"pushing f_d = {f_d:g} N needs a tilt of {tilt_deg:.1f} deg, within "
                   f"{TILT_MARGIN_RISKY_DEG:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg")
-        avail, src = torque_available_nm(m)
-        for i, axis in enumerate("xyz"):
-            need = abs(tau[i])
-            if need > avail[i]:
-                push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                    f"the contact moment |d x f_d| about body {axis} is {need:.3f} N m at the "
-                    f"push attitude > the {avail[i]:.3f} N m available ({src})")
-                break
-            if need > TORQUE_MARGIN_RISKY * avail[i]:
-                risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                      f"the contact moment about body {axis} is {need:.3f} N m, "
-                      f"{100 * need / avail[i]:.0f} % of the {avail[i]:.3f} N m available ({src})")
 
     # ---- the start
     com0 = _start_com(m)
@@ -487,14 +822,10 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                       f"with the tip on the surface (level) the body sphere is only "
                       f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_RISKY_M:g} m): a "
                       f"swing of the internal dynamics collides")
-            if pushes:
-                _, _, tilt, R, _ = push_pose(m)
-                hb_push = h_at(_sub(contact, _mat_vec(R, d)))
-                if hb_push - R_ARM < BODY_CLEARANCE_RISKY_M:
-                    risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                          f"at the push attitude ({math.degrees(tilt):.1f} deg tilt) the body "
-                          f"sphere clears the surface by {hb_push - R_ARM:.3f} m "
-                          f"(< {BODY_CLEARANCE_RISKY_M:g} m; < 0 is a collision)")
+
+    # ---- the push along the force phase: actuators, clearance, escape, noise, lag
+    if pushes:
+        _push_rules(m, risky, push_bad, theorem1)
 
     # ---- time
     if flies:
@@ -514,7 +845,7 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                   f"{limit:g} s < the phase plan's {worst:.1f} s with every timeout used "
                   f"(nominal {nominal:.1f} s)")
 
-    out.sort(key=lambda f: f.level != IMPOSSIBLE)
+    out.sort(key=lambda f: (IMPOSSIBLE, RISKY, NOTE).index(f.level))
     return out
 
 
@@ -530,5 +861,6 @@ def require_feasible(m, source: str | None = None, scope: str = "mission") -> li
 
 
 def warning_lines(findings, source: str) -> list[str]:
-    """The one-line warnings of risky findings."""
-    return [f.line(source) for f in findings if f.level == RISKY]
+    """The one-line warnings of risky findings, then the notes."""
+    return ([f.line(source) for f in findings if f.level == RISKY]
+            + [f.line(source) for f in findings if f.level == NOTE])

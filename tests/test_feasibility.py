@@ -41,6 +41,9 @@ IMPOSSIBLE = {
 }
 
 
+LOW_THRUST = '[vehicle]\nmax_thrust_n = 18.0\n[task]\nphases = ["takeoff", "land"]\n'
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_every_shipped_mission_is_feasible(path):
     m = load_mission(path)
@@ -53,7 +56,8 @@ def test_the_default_mission_has_no_warning():
 
 
 def test_the_warnings_of_the_paper_missions_are_the_justified_ones():
-    """fig3: its short tool (d1 = 0.15 m) near the rotors and a large pitch moment, by design;
+    """fig3: its short tool (d1 = 0.15 m) near the rotors, by design, and f_d = 4 N against the
+    default sensor noise 0.05 N (1.25 % of f_d: up to 2.2 % on the true force);
     tool_below*: Theorem 1 (d3 > 0, the escape these missions show); their landing gear reaches
     below the tip (the plant's ground touches the tip: a tip under the feet is impossible)."""
     keys = {p.stem: {f.keys + " " + f.text.split(":")[0] for f in F.assess(load_mission(p))}
@@ -63,7 +67,7 @@ def test_the_warnings_of_the_paper_missions_are_the_justified_ones():
         assert keys[name] == set(), name
     fig3 = [f.text for f in F.assess(load_mission(ROOT / "mission/paper/fig3_tool_above.toml"))]
     assert len(fig3) == 2
-    assert "contact moment about body y" in fig3[0] and "body sphere is only" in fig3[1]
+    assert "body sphere is only" in fig3[0] and "force_noise_n = 0.05 N is 1.25 % of f_d" in fig3[1]
     for name in ("tool_below", "tool_below_nu3_action"):
         texts = [f.text for f in F.assess(load_mission(ROOT / f"mission/paper/{name}.toml"))]
         assert any("Theorem 1" in t for t in texts)
@@ -101,7 +105,8 @@ def test_a_run_meant_to_end_on_its_time_limit_is_warned_not_refused():
 
 
 def test_risky_is_a_warning_not_a_refusal():
-    m = parse_mission("[vehicle]\nmax_thrust_n = 18.0\n", "low.toml")   # 1.22 x the weight
+    # 1.22 x the weight: a take-off and landing only (pushing with it is refused: the rotors)
+    m = parse_mission(LOW_THRUST, "low.toml")
     found = F.require_feasible(m)
     assert [f.keys for f in found] == ["[vehicle] max_thrust_n"]
     assert F.warning_lines(found, "low.toml")[0].startswith("low.toml: warning: [vehicle]")
@@ -127,7 +132,7 @@ def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
                                                                            force_desired_n=6.0)
     texts = [f.text for f in F.require_feasible(m)]
     assert any("contact moment about body y is 1.883 N m, 94 %" in t for t in texts), texts
-    with pytest.raises(MissionError, match="about body y is 1.883 N m at the push attitude > the "
+    with pytest.raises(MissionError, match=r"about body y is 1.883 N m \(at t = 0.0 s .*\) > the "
                                            "1.500 N m available"):
         F.require_feasible(m.replace("vehicle", max_torque_nm=(2.0, 1.5, 1.0)))
 
@@ -157,7 +162,7 @@ def test_check_refuses_an_impossible_mission_with_one_line_and_exit_2(tmp_path):
 
 
 def test_check_warns_on_a_risky_mission_and_accepts_it(tmp_path):
-    p = _write(tmp_path, "low", "[vehicle]\nmax_thrust_n = 18.0\n")
+    p = _write(tmp_path, "low", LOW_THRUST)
     r = subprocess.run(CLI + ["check", str(p)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0
     assert "warning: [vehicle] max_thrust_n" in r.stderr

@@ -179,8 +179,9 @@ def verdict(findings) -> str:
     bad = [f for f in findings if f.level == "impossible"]
     if bad:
         return f"impossible: {bad[0].keys}: {bad[0].text}"
-    if findings:
-        return "risky: " + " | ".join(f"{f.keys}: {f.text}" for f in findings)
+    risky = [f for f in findings if f.level == "risky"]        # notes leave it "ok"
+    if risky:
+        return "risky: " + " | ".join(f"{f.keys}: {f.text}" for f in risky)
     return "ok"
 
 
