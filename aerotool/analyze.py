@@ -53,6 +53,10 @@ def _numbers(text: str, n: int, flag: str, what: str) -> tuple[float, ...]:
         raise _Usage(f"{flag}: expected {n} comma-separated numbers {what}, got {text!r}")
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise _Usage(f"{flag}: expected {n} comma-separated finite numbers {what}, got {text!r}")
+    from mission.model import MAX_ABS_NUMBER
+    if any(abs(v) > MAX_ABS_NUMBER for v in vals):
+        raise _Usage(f"{flag}: expected numbers with |x| <= {MAX_ABS_NUMBER:g} (as in a mission "
+                     f"file) {what}, got {text!r}")
     return vals
 
 
@@ -74,14 +78,22 @@ def _parse(args):
     if args.tool is None:
         raise _Usage("--tool D1,D2,D3 is required (tool-tip offset in body FRD, m)")
     d = _numbers(args.tool, 3, "--tool", "d1,d2,d3 in m")
+    from mission.model import MAX_ABS_NUMBER, tool_offset_error
+    err = tool_offset_error(d)
+    if err:
+        raise _Usage(f"--tool: {err}")          # the mission file's rule ([tool] tip_offset_frd_m)
     try:
         d = check_tool(d)
     except InternalDynamicsError as e:
         raise _Usage(f"--tool: {e}")
     mass = _positive(args.mass, "--mass", "kg", _DEFAULT_MASS_KG)
+    if mass > MAX_ABS_NUMBER:
+        raise _Usage(f"--mass: expected at most {MAX_ABS_NUMBER:g} kg, got {args.mass!r}")
     if args.nu3 not in ("none", "stabilize"):
         raise _Usage(f"--nu3: expected none or stabilize, got {args.nu3!r}")
     eps = _positive(args.eps, "--eps", "epsilon of (26)", _DEFAULT_EPS)
+    if eps > MAX_ABS_NUMBER:
+        raise _Usage(f"--eps: expected at most {MAX_ABS_NUMBER:g}, got {args.eps!r}")
     duration = _positive(args.duration, "--duration", "s", _DEFAULT_DURATION_S)
     if duration > 1e4:
         raise _Usage(f"--duration: expected at most 10000 s, got {args.duration!r}")

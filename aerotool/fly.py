@@ -194,8 +194,11 @@ def run(args) -> int:
         _say(f"aerotool fly: {line}")
     if not (args.speed > 0 and args.speed < float("inf")):
         raise UsageError(f"--speed: expected a factor > 0, got {args.speed:g}")
-    if args.seed is not None and args.seed < 0:
-        raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
+    from mission.model import seed_error
+    if args.seed is not None and seed_error(args.seed):
+        raise UsageError(seed_error(args.seed))
+    if args.instance is not None and px4.instance_error(args.instance):
+        raise UsageError(px4.instance_error(args.instance))
     if args.timeout is not None and not (args.timeout > 0 and args.timeout < float("inf")):
         raise UsageError(f"--timeout: expected seconds > 0, got {args.timeout:g}")
     seed = mission.sensors.seed if args.seed is None else args.seed
@@ -280,7 +283,12 @@ def run(args) -> int:
             interrupted = True
             _say(f"\naerotool fly: interrupted ({signal.Signals(signals.signum).name}): "
                  f"stopping the offboard (land), then the plant")
-            offboard.send_signal(signal.SIGINT)
+            # the offboard lands on SIGINT and SIGTERM alike and names the one it got in the
+            # run's outcome ("interrupted (SIGTERM)"); SIGHUP would stop it at once, so a hang-up
+            # of ours is passed on as SIGINT
+            offboard.send_signal(signals.signum if signals.signum in (signal.SIGINT,
+                                                                      signal.SIGTERM)
+                                 else signal.SIGINT)
             try:
                 code = _wait(offboard, 15.0)
             except KeyboardInterrupt:

@@ -33,6 +33,9 @@ __all__ = [
     "parse_mission",
     "default_mission_path",
     "mission_fields",
+    "hover_thrust_norm",
+    "tool_offset_error",
+    "seed_error",
 ]
 
 G_M_S2 = 9.81
@@ -44,6 +47,19 @@ beyond any sane value in SI units, and far below where the float arithmetic of t
 overflows (a point at 1e308 would)."""
 MAX_INTEGER = 2**31 - 1
 """Every integer in a mission file is in [-MAX_INTEGER, MAX_INTEGER]."""
+MIN_RADIUS_M = 0.01
+"""[surface] radius_m of a sphere or cylinder: at least 1 cm. The tangential coordinates are
+angles on it (THEORY 2.4), the tangential bar's 5 mm is 0.005 / r rad and (13)'s gains are per
+radian: a radius of microns makes them meaningless (a radius of 1e-300 m overflows them), and a
+surface smaller than the tool tip's travel in one control period (the approach creeps at 5 cm/s,
+0.5 mm per 10 ms period) is not one the tip can follow."""
+MIN_D3_M = 0.01
+"""[tool] tip_offset_frd_m: |d3| >= 1 cm. Decoding (17) divides by d3 and the internal dynamics'
+fast mode is sqrt(g / |d3|) (THEORY 7): 31 rad/s (5 Hz) at 1 cm, 990 rad/s (158 Hz) at 10 um,
+beyond what a 100 Hz control loop (ODOMETRY at PX4's EKF rate) can act on."""
+MAX_TOOL_M = 10.0
+"""[tool] tip_offset_frd_m: |d| <= 10 m (a rigid tool on a quadrotor; the analysis' numbers
+overflow long before 1e308)."""
 MAX_STRING_CHARS = 4096
 """The longest string a mission field may hold (a description is notes, not a payload)."""
 MAX_NAME_CHARS = 64
@@ -128,7 +144,8 @@ class Surface:
     center_ned_m: tuple[float, ...] = F((2.0, 0.0, -1.0),
                                         "sphere: centre; cylinder: a point on the axis, NED m",
                                         length=3)
-    radius_m: float = F(0.5, "sphere / cylinder radius, m", lo=0.0, lo_open=True)
+    radius_m: float = F(0.5, "sphere / cylinder radius, m (>= 0.01: MIN_RADIUS_M)",
+                        lo=MIN_RADIUS_M)
     stiffness_n_m: float = F(3000.0, "contact stiffness K_e, N/m", lo=0.0, lo_open=True)
     damping_n_s_m: float = F(20.0, "contact damping, N s/m (the normal force never pulls)", lo=0.0)
     friction_coefficient: float = F(0.2, "Coulomb friction coefficient mu (0 = frictionless, "
@@ -628,6 +645,28 @@ def _convert(where: str, f: dataclasses.Field, v: Any) -> Any:
     raise AssertionError(f"unhandled field type for {where}")  # a bug, not a user error
 
 
+def tool_offset_error(d) -> str | None:
+    """What is wrong with a tool offset d (body FRD, m), or None: |d3| >= MIN_D3_M (d3 != 0 for
+    decoding (17), and far enough from it: MIN_D3_M's doc), |d| <= MAX_TOOL_M."""
+    d = [float(x) for x in d]
+    if abs(d[2]) < MIN_D3_M:
+        return (f"expected |d3| >= {MIN_D3_M:g} m (d3 != 0: decoding (17) divides by it; the internal "
+                f"dynamics' fast mode sqrt(g/|d3|) must stay within the control loop's reach), "
+                f"got {d}")
+    if math.sqrt(sum(x * x for x in d)) > MAX_TOOL_M:
+        return f"expected |d| <= {MAX_TOOL_M:g} m (a rigid tool on the vehicle), got {d}"
+    return None
+
+
+def seed_error(seed: int) -> str | None:
+    """What is wrong with a seed given on a command line (--seed), or None: the mission file's
+    rule for [sensors] seed, 0 <= seed <= MAX_INTEGER (2^31 - 1)."""
+    if not 0 <= seed <= MAX_INTEGER:
+        return (f"--seed: expected an integer 0..{MAX_INTEGER} (2^31 - 1, as [sensors] seed in a "
+                f"mission file), got {seed}")
+    return None
+
+
 def _check_cross(m: Mission, src: str) -> None:
     """Rules that involve several fields."""
     p, c, s, t = m.plant, m.controller, m.surface, m.tool
@@ -641,9 +680,9 @@ def _check_cross(m: Mission, src: str) -> None:
     if c.contact_off_n >= c.contact_on_n:
         raise MissionError(f"{src}: [controller] contact_off_n: expected < contact_on_n = "
                            f"{c.contact_on_n:g} (hysteresis), got {c.contact_off_n:g}")
-    if abs(t.tip_offset_frd_m[2]) < 1e-6:
-        raise MissionError(f"{src}: [tool] tip_offset_frd_m: expected d3 != 0 (decoding (17) needs "
-                           f"it), got {list(t.tip_offset_frd_m)}")
+    err = tool_offset_error(t.tip_offset_frd_m)
+    if err:
+        raise MissionError(f"{src}: [tool] tip_offset_frd_m: {err}")
     if s.kind == "plane" and math.hypot(*s.normal_ned) < 1e-9:
         raise MissionError(f"{src}: [surface] normal_ned: expected a non-zero vector, got "
                            f"{list(s.normal_ned)}")

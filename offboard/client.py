@@ -243,6 +243,7 @@ class OffboardClient:
         self.link = _Link()
         self.outbox: list[bytes] = []
         self.stop_requested = False
+        self.stop_signal = "SIGINT"              # the signal that asked for the stop
         self.hangup = False                      # SIGHUP / parent gone: stop at once
         self.outcome: str | None = None
         self.outcome_t_us: int | None = None     # sample time of the outcome
@@ -758,6 +759,12 @@ class OffboardClient:
             if self.stop_requested and stop_started is None:
                 stop_started = now
                 self._event("warning", "stop", "stop requested: landing, then disarm")
+                if self.outcome is None:
+                    # the run's outcome is the stop, not what the landing it asks for does to
+                    # the controller (leaving OFFBOARD would read "mode lost")
+                    self.outcome = f"interrupted ({self.stop_signal})"
+                    self.outcome_t_us = lk.last_step_t_us
+                    self._event("warning", "outcome", self.outcome)
                 if not lk.landed:
                     self._request("land")
                 elif lk.armed:
@@ -853,6 +860,10 @@ def install_stop_handlers(client: OffboardClient) -> None:
     def handler(signum, frame):
         if client.stop_requested:
             raise KeyboardInterrupt
+        try:
+            client.stop_signal = signal.Signals(signum).name
+        except ValueError:
+            client.stop_signal = f"signal {signum}"
         client.stop_requested = True
     def hangup(signum, frame):
         client.hangup = True

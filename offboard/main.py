@@ -44,6 +44,9 @@ def run(args) -> int:
     from offboard.errors import UsageError
     from wirelog.signing import load_key
 
+    from wirelog import px4
+    if args.connect is None and px4.instance_error(args.instance):
+        raise UsageError(px4.instance_error(args.instance))
     mission = load_mission(args.mission or default_mission_path())
     _feasible(mission)                      # impossible: one line, exit 2, nothing flown
     connect = args.connect or f"udpin:0.0.0.0:{14540 + args.instance}"

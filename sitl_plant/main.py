@@ -51,11 +51,11 @@ def run(args) -> int:
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise UsageError(f"--speed: expected a number > 0, got {args.speed:g}")
-    top = max(px4.PLANT_API_PORT, px4.PLANT_GCS_PORT, px4.CLIENT_API_PORT, px4.GCS_PORT)
-    if not 0 <= args.instance <= 65535 - top:
-        raise UsageError(f"--instance: expected 0..{65535 - top}, got {args.instance}")
-    if args.seed is not None and args.seed < 0:
-        raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if px4.instance_error(args.instance):
+        raise UsageError(px4.instance_error(args.instance))
+    from mission.model import seed_error
+    if args.seed is not None and seed_error(args.seed):
+        raise UsageError(seed_error(args.seed))
     if args.timing is not None:
         import os
 

@@ -87,3 +87,19 @@ def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_p
     t_end = max(m.t_ns for m in read_log(log, topics=["/truth"]))
     assert t_end - t_fs > 3e9                         # the log goes on after the failsafe
     assert not any(n in ("collision", "hard_landing") for _, n, _ in ev)
+
+
+def test_sigterm_is_the_outcome_interrupted_sigterm_not_mode_lost(tmp_path):
+    """issue 22: the stop lands the vehicle (OFFBOARD -> Land); the run's outcome is the signal."""
+    log = tmp_path / "term.mcap"
+    proc = subprocess.Popen(CLI + ["fly", "--log", str(log), "--quiet"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = tmp_path / ".term.parts" / "plant.mcap"
+    wait_for(lambda: part.exists() and part.stat().st_size > 300_000, 120, "the run to progress")
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    s = json.loads(subprocess.run(CLI + ["review", str(log), "--json"], capture_output=True,
+                                  text=True, timeout=120).stdout)
+    assert s["outcome"] == "interrupted (SIGTERM)", s["outcome"]
+    assert "mode lost" not in out

@@ -340,3 +340,30 @@ def test_review_module_is_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_an_abort_then_a_crash_names_the_crash_and_its_forces():
+    """issue 22: a tilt abort in the push, then a collision in the Hold: the outcome line says
+    both, with the largest forces on the tip and the body and the tilt after the abort."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from aerotool.review.metrics import _crash_after
+
+    t = np.array([9.0, 10.0, 11.0, 12.0])
+    level = [1.0, 0.0, 0.0, 0.0]
+    upside = [0.0, 1.0, 0.0, 0.0]                           # 180 deg about x
+    d = SimpleNamespace(
+        events=[{"t_s": 10.0, "name": "outcome", "text": "aborted: internal dynamics: tilt"},
+                {"t_s": 9.5, "name": "collision", "text": "collision: before the outcome"},
+                {"t_s": 11.0, "name": "collision", "text": "collision: body sphere touches"}],
+        truth={"t": t, "fe": np.array([[50.0, 0, 0], [0, 0, 0], [165.0, 0, 0], [0, 0, 0]]),
+               "fbody": np.array([[999.0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 444.0, 0]]),
+               "quat": np.array([level, level, level, upside])})
+    tail = _crash_after(d, 10.0, "aborted: internal dynamics: tilt")
+    assert tail.startswith("; then collision: body sphere touches at t = 11.000 s")
+    assert "165 N on the tip" in tail and "444 N on the body" in tail and "tilt 180 deg" in tail
+    assert _crash_after(d, 11.5, "aborted: x") == ""                # nothing after 11.5 s
+    # the abort that is itself the collision is not repeated
+    assert _crash_after(d, 10.0, "aborted: collision: body sphere touches") == ""

@@ -76,6 +76,18 @@ PORT_BASES = (PLANT_API_PORT, CLIENT_API_PORT, PLANT_GCS_PORT, GCS_PORT, FT_SENS
               FT_CLIENT_PORT)
 
 
+MAX_INSTANCE = 65535 - max(PORT_BASES)
+"""The largest SITL instance offset whose every port (base + N) is a UDP port (<= 65535)."""
+
+
+def instance_error(instance: int) -> str | None:
+    """A one-line complaint about an --instance value, or None when its ports all exist."""
+    if not 0 <= instance <= MAX_INSTANCE:
+        return (f"--instance: expected 0..{MAX_INSTANCE} (every port base + N must be <= 65535; "
+                f"the highest base is {max(PORT_BASES)}), got {instance}")
+    return None
+
+
 def ports_free(instance: int) -> bool:
     """Whether the six UDP ports of a SITL instance can be bound now (the client API port on
     0.0.0.0, and the F/T client port on 0.0.0.0, as the offboard and MAVSDK bind them; the others on loopback)."""

@@ -64,7 +64,7 @@ def load_run(path) -> RunData:
     d = RunData()
     d.path = str(path)
     tr = {k: [] for k in ("t", "pos", "vel", "quat", "omega", "tip", "tipvel", "fe", "h", "n",
-                          "contact", "collision", "sat")}
+                          "contact", "collision", "sat", "fbody")}
     st = {k: [] for k in ("t", "phase", "law", "f_d", "f_h", "q_l", "q_d", "nu", "thrust",
                           "rates_sp")}
     first = last = None
@@ -83,6 +83,7 @@ def load_run(path) -> RunData:
             tr["tip"].append(_vec(m.get("tool_tip_ned_m"), 3))
             tr["tipvel"].append(_vec(m.get("tool_tip_velocity_ned_m_s"), 3))
             tr["fe"].append(_vec(m.get("contact_force_ned_n"), 3))
+            tr["fbody"].append(_vec(m.get("body_contact_force_ned_n"), 3))
             tr["h"].append(_num(m.get("h_m")))
             tr["n"].append(_vec(m.get("surface_normal_ned"), 3))
             tr["contact"].append(bool(m.get("in_contact")))
@@ -142,7 +143,8 @@ def load_run(path) -> RunData:
                "quat": arr(tr["quat"], 4), "omega": arr(tr["omega"], 3), "tip": arr(tr["tip"], 3),
                "tipvel": arr(tr["tipvel"], 3), "fe": arr(tr["fe"], 3), "h": arr(tr["h"]),
                "n": arr(tr["n"], 3), "contact": np.asarray(tr["contact"], dtype=bool),
-               "collision": np.asarray(tr["collision"], dtype=bool), "sat": arr(tr["sat"], 4)}
+               "collision": np.asarray(tr["collision"], dtype=bool), "sat": arr(tr["sat"], 4),
+               "fbody": arr(tr["fbody"], 3)}
     d.status = {"t": arr(st["t"]), "phase": st["phase"], "law": st["law"], "f_d": arr(st["f_d"]),
                 "f_h": arr(st["f_h"]), "q_l": arr(st["q_l"], 2), "q_d": arr(st["q_d"], 2),
                 "nu": arr(st["nu"], 3), "thrust": arr(st["thrust"]),
@@ -219,6 +221,42 @@ def tangential_error_m(q_l, q_d, kind: str = "plane", radius_m: float = 1.0):
 
 def _event_list(events):
     return [dict(e) for e in events]
+
+
+CRASH_NAMES = ("collision", "hard_landing")
+
+
+def _crash_after(d, t0_s, outcome: str) -> str:
+    """What an outcome line leaves out when the vehicle crashed after it (the abort's Hold or
+    Land flown on): "; then <the first crash event> at t = X s (after the outcome: up to F N on
+    the tip, F N on the body, tilt D deg)", from /events and /truth; "" when nothing crashed."""
+    import numpy as np
+
+    if t0_s is None:
+        return ""
+    crash = [e for e in d.events if e["name"] in CRASH_NAMES and e["t_s"] is not None
+             and e["t_s"] > t0_s and e["text"] not in outcome]
+    if not crash:
+        return ""
+    e = crash[0]
+    out = f"; then {e['text']} at t = {e['t_s']:.3f} s"
+    tr = d.truth
+    t = tr["t"] if len(tr.get("t", ())) else np.zeros(0)
+    after = t >= t0_s
+    if after.any():
+        parts = []
+        for key, where in (("fe", "tip"), ("fbody", "body")):
+            f = tr.get(key)
+            if f is not None and len(f) == len(t):
+                mag = np.linalg.norm(f[after], axis=1)
+                if np.isfinite(mag).any():
+                    parts.append(f"{float(np.nanmax(mag)):.0f} N on the {where}")
+        tilt = tilt_deg(tr["quat"][after])
+        if np.isfinite(tilt).any():
+            parts.append(f"tilt {float(np.nanmax(tilt)):.0f} deg")
+        if parts:
+            out += " (after the outcome: up to " + ", ".join(parts) + ")"
+    return out
 
 
 def _is_failsafe(name: str) -> bool:
@@ -367,6 +405,8 @@ def summarize(d: RunData) -> dict:
         first_word = words[0].strip(":,.;!") if words else ""
         s["outcome"], s["completed"] = text, first_word in COMPLETED_WORDS
         s["outcome_source"] = "event"
+        if not s["completed"]:
+            s["outcome"] += _crash_after(d, outs[-1]["t_s"], text)
     else:
         last_phase = phases[-1]["phase"] if phases else None
         final = m.task.phases[-1] if m is not None and m.task.phases else "land"

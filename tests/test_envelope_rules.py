@@ -1,0 +1,229 @@
+"""The feasibility rules of issue 22 (mission.feasibility): each stated formula and what `check`
+says with it; the derived hover throttle; the odd inputs refused. The envelope suite that
+calibrated the margins: mission/sweeps/envelope.toml, docs/envelope.md."""
+
+import math
+import subprocess
+import sys
+
+import pytest
+
+from mission import airframe as AF
+from mission import feasibility as F
+from mission.allocation import allocate, mixer
+from mission.model import (MissionError, default_mission_path, hover_thrust_norm, load_mission,
+                           parse_mission)
+
+CLI = [sys.executable, "-m", "aerotool.cli"]
+WALL = default_mission_path().read_text()
+
+
+def _m(extra: str, rc: str = "px4"):
+    """wall.toml with some keys changed (TOML appended into the right sections)."""
+    import tomllib
+
+    from aerotool.sweep.spec import dumps_toml
+
+    data = tomllib.loads(WALL)
+    for sec, body in tomllib.loads(extra).items():
+        data.setdefault(sec, {}).update(body)
+    data["plant"]["rate_controller"] = rc
+    return parse_mission(dumps_toml(data), "m.toml")
+
+
+def _texts(m, level=None):
+    return [f.text for f in F.assess(m) if level is None or f.level == level]
+
+
+# ---------------------------------------------------------------- the push's wrench
+def test_friction_on_the_sliding_tip_is_mu_f_d_against_its_velocity_and_its_yaw_moment():
+    """Mid-stroke of the wall's sine the tip slides along -east/+east: friction mu f_d opposes
+    it, and its moment about body z is d1 times it (the tool along body x, level heading)."""
+    m = _m("[surface]\nfriction_coefficient = 0.5\n")
+    s = F.push_path(m, 5)[1]                        # t = 3 s: the sine at full speed
+    fr = s.friction_n
+    assert math.hypot(*fr) == pytest.approx(0.5 * 6.0, rel=1e-6)
+    assert abs(fr[1]) == pytest.approx(3.0, rel=1e-6) and fr[0] == fr[2] == 0.0
+    # the rotors must give -d x R^T f_e; about body z: d1 times the friction's body-y part
+    fb_y = sum(s.R[i][1] * fr[i] for i in range(3))
+    assert abs(s.tau_rotor_nm[2]) == pytest.approx(0.35 * abs(fb_y), rel=1e-6)
+    assert abs(s.tau_rotor_nm[2]) == pytest.approx(0.35 * 3.0, rel=0.03)   # R: a few deg of roll
+
+
+def test_exact_motor_fractions_give_the_demanded_wrench():
+    m = load_mission(default_mission_path())
+    mx = mixer(m.vehicle)
+    tau, thrust = (0.2, -0.6, 0.3), 17.0
+    u = F.exact_motor_fractions(mx, tau, thrust)
+    _, eff_n, unit = mx
+    got = [sum(eff_n[a][i] * u[i] for i in range(4)) * unit[a] for a in range(4)]
+    assert got == pytest.approx([*tau, thrust], abs=1e-9)
+    # inside [0, 1] PX4's allocator gives the same motors (nothing to desaturate)
+    assert allocate(*mx[:2], tau[0] / unit[0], tau[1] / unit[1], tau[2] / unit[2],
+                    thrust / unit[3], 0).u == pytest.approx(u, abs=1e-9)
+
+
+@pytest.mark.parametrize("extra, refused", [
+    ("", False),
+    ("[surface]\nfriction_coefficient = 0.5\n", True),    # the friction moment beyond the yaw
+    ("[controller]\nforce_desired_n = 10.0\n", True),      # thrust + torque beyond the rotors
+    ("[vehicle]\nmax_thrust_n = 30.0\n", True),
+    ("[plant]\nstart_yaw_rad = 0.5236\n", True),           # 30 deg off the normal
+    ("[controller]\nforce_desired_n = 4.0\n", False),
+])
+def test_px4_loop_the_push_is_refused_when_a_motor_leaves_0_1(extra, refused):
+    m = _m(extra)
+    bad = _texts(m, F.IMPOSSIBLE)
+    assert bool(bad) == refused, bad
+    if refused:
+        assert "would run at" in bad[0] and "MC_AIRMODE = 0" in bad[0]
+        with pytest.raises(MissionError, match="motor . would run at"):
+            F.require_feasible(m)
+
+
+def test_px4_loop_a_motor_within_the_headroom_is_a_warning():
+    m = _m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n")     # a motor at 94 %
+    assert any("leaves less than 6 %" in t for t in _texts(m, F.RISKY))
+    assert not _texts(load_mission(default_mission_path()))        # the wall: 91 %, none
+
+
+def test_paper_loop_the_push_is_held_against_its_torque_clamp():
+    m = _m("[surface]\nfriction_coefficient = 0.5\n", rc="paper")   # yaw 1.03 N m > 1.0
+    bad = _texts(m, F.IMPOSSIBLE)
+    assert bad and "about body z is 1.03" in bad[0] and "max_torque_nm" in bad[0]
+    m = _m("[surface]\nfriction_coefficient = 0.35\n", rc="paper")   # 0.73 N m: fine
+    assert not _texts(m, F.IMPOSSIBLE) and not _texts(m, F.RISKY)
+
+
+# ---------------------------------------------------------------- geometry and dynamics
+def test_the_planar_escape_threshold_is_the_internal_dynamics_one():
+    from offboard.internal_dynamics import planar_escape_pitch_rate
+    for d in ((0.35, 0.0, -0.3), (0.8, 0.0, -0.15), (0.2, 0.0, -0.5), (0.3, 0.0, 0.2)):
+        assert F.planar_escape_rate(d) == pytest.approx(planar_escape_pitch_rate(d), abs=1e-12)
+    assert F.planar_escape_rate((0.0, 0.0, -0.3)) is None
+
+
+def test_a_long_tool_low_above_the_centre_of_mass_is_warned_of_the_escape():
+    texts = _texts(_m("[tool]\ntip_offset_frd_m = [0.8, 0.0, -0.15]\n", rc="paper"), F.RISKY)
+    assert any("v_crit = 1.07 rad/s" in t for t in texts), texts
+
+
+def test_the_body_sphere_along_the_push_attitude_is_checked():
+    texts = _texts(_m("[tool]\ntip_offset_frd_m = [0.2, 0.0, -0.3]\n"), F.RISKY)
+    assert any("at the push attitude (22.8 deg tilt" in t and "clears the surface by" in t
+               for t in texts), texts
+
+
+def test_the_retreat_is_checked_for_the_body():
+    """A tool below the body (Theorem 1's case) pushing a wall: the retreat at the push
+    attitude moves the body through it; a warning there (those missions show the escape)."""
+    m = load_mission(default_mission_path().parent / "paper" / "tool_below.toml")
+    assert any("the retreat passes the body sphere" in t for t in _texts(m, F.RISKY))
+
+
+# ---------------------------------------------------------------- noise, contact, lag, link
+def test_sensor_noise_against_the_true_force_bar():
+    """The bar is on the true force; the noise reaches it through (15): at most 1.8 sigma."""
+    assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t
+               for t in _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY))
+    assert not any("force_noise_n" in t for t in _texts(load_mission(default_mission_path())))
+    m = _m("[controller]\nforce_desired_n = 2.0\n[sensors]\nforce_noise_n = 0.02\n")
+    assert not any("force_noise_n" in t for t in _texts(m))
+
+
+def test_a_lightly_damped_contact_mode_is_warned():
+    m = _m("[surface]\nstiffness_n_m = 100000.0\n")
+    z = (8.0 + 20.0) / (2.0 * math.sqrt(1e5 * 1.5))
+    assert any(f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {z:.3f}" in t
+               for t in _texts(m, F.RISKY))
+
+
+def test_a_fast_trajectory_is_warned_of_the_tracking_lag():
+    assert any("lags about 30 ms" in t
+               for t in _texts(_m("[task]\ntrajectory_period_s = 6.0\n"), F.RISKY))
+
+
+def test_link_faults_against_the_control_period():
+    assert any("loss_fraction" in f.keys for f in F.assess(_m("[link]\nloss_fraction = 0.2\n")))
+    lat = "[link]\nlatency_s = 0.005\n"
+    assert any("latency" in f.keys for f in F.assess(_m(lat)))                 # 0.5 period
+    assert not any("latency" in f.keys for f in F.assess(_m(lat, rc="paper")))
+
+
+# ---------------------------------------------------------------- the hover throttle
+def test_the_hover_throttle_formula_through_thr_mdl_fac_and_the_motor_curve():
+    for a, fac in ((0.3, 0.3), (0.3, 0.0), (0.0, 0.0), (0.5, 0.2)):
+        frac = 1.5 * 9.81 / 36.0
+        x = AF.thrust_curve_inverse(frac, a)          # the command the motors hover at
+        assert hover_thrust_norm(1.5, 36.0, a, fac) == pytest.approx(AF.thrust_curve(x, fac),
+                                                                     abs=1e-12)
+    assert hover_thrust_norm(1.5, 36.0, 0.3, 0.3) == pytest.approx(1.5 * 9.81 / 36.0)
+
+
+def test_the_hover_throttle_is_derived_when_the_file_leaves_it_out():
+    m = parse_mission("[vehicle]\nmax_thrust_n = 30.0\n")
+    assert m.px4.MPC_THR_HOVER == pytest.approx(1.5 * 9.81 / 30.0)
+    assert "px4.MPC_THR_HOVER" in m.derived
+    m2 = m.replace("vehicle", mass_kg=2.0)                    # follows the vehicle
+    assert m2.px4.MPC_THR_HOVER == pytest.approx(2.0 * 9.81 / 30.0)
+    m3 = m2.replace("px4", MPC_THR_HOVER=0.5).replace("vehicle", mass_kg=1.0)   # set: kept
+    assert m3.px4.MPC_THR_HOVER == 0.5 and "px4.MPC_THR_HOVER" not in m3.derived
+    set_ = parse_mission("[px4]\nMPC_THR_HOVER = 0.45\n")
+    assert set_.px4.MPC_THR_HOVER == 0.45 and set_.derived == ()
+
+
+def test_a_hover_throttle_inconsistent_with_the_vehicle_is_warned_with_its_sag():
+    m = parse_mission("[vehicle]\nmax_thrust_n = 30.0\n[px4]\nMPC_THR_HOVER = 0.409\n"
+                      "[task]\nphases = [\"takeoff\", \"goto\", \"land\"]\n")
+    texts = _texts(m, F.RISKY)
+    sag = (30.0 * 0.409 - 1.5 * 9.81) / (1.5 * 3.0)           # dT / (m k_p), m
+    assert any(f"sits {abs(sag):.2f} m low" in t and "hovers at 0.4905" in t for t in texts), texts
+    assert not _texts(parse_mission("[vehicle]\nmax_thrust_n = 30.0\n[task]\n"
+                                    "phases = [\"takeoff\", \"goto\", \"land\"]\n"), F.RISKY)
+
+
+# ---------------------------------------------------------------- keys without effect
+def test_max_torque_under_px4_is_a_note_and_check_stays_ok(tmp_path):
+    p = tmp_path / "t.toml"
+    p.write_text("[vehicle]\nmax_torque_nm = [0.3, 0.3, 0.1]\n")
+    notes = [f for f in F.assess(load_mission(p)) if f.level == F.NOTE]
+    assert [f.keys for f in notes] == ["[vehicle] max_torque_nm"]
+    r = subprocess.run(CLI + ["check", str(p)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "note: [vehicle] max_torque_nm" in r.stderr and "no effect" in r.stderr
+    assert r.stdout.strip().endswith("ok (1 note)")
+
+
+def test_px4_rate_keys_under_the_paper_loop_are_noted():
+    m = _m("", rc="paper")
+    notes = [f for f in F.assess(m) if f.level == F.NOTE]
+    assert len(notes) == 1 and "have no effect with rate_controller = \"paper\"" in notes[0].text
+
+
+# ---------------------------------------------------------------- odd inputs
+@pytest.mark.parametrize("text, quote", [
+    ('[surface]\nkind = "sphere"\nradius_m = 1e-300\n', "[surface] radius_m: expected a value >= 0.01"),
+    ("[tool]\ntip_offset_frd_m = [0.35, 0.0, -1e-5]\n", "expected |d3| >= 0.01 m"),
+    ("[tool]\ntip_offset_frd_m = [12.0, 0.0, -0.3]\n", "expected |d| <= 10 m"),
+])
+def test_physically_meaningless_sizes_are_refused_on_load(text, quote):
+    with pytest.raises(MissionError, match=None) as e:
+        parse_mission(text, "m.toml")
+    assert quote in str(e.value)
+
+
+@pytest.mark.parametrize("argv, quote", [
+    (["fly", "--seed", "18446744073709551616"], "--seed: expected an integer 0..2147483647"),
+    (["fly", "--seed", "2147483648"], "--seed: expected an integer 0..2147483647"),
+    (["fly", "--instance", "99999"], "--instance: expected 0..46965"),
+    (["plant", "--instance", "99999"], "--instance: expected 0..46965"),
+    (["offboard", "--instance", "46966"], "--instance: expected 0..46965"),
+    (["analyze", "--tool", "1e308,0,-0.3"], "--tool: expected numbers with |x| <= 1e+06"),
+    (["analyze", "--tool", "0.35,0,-1e-5"], "--tool: expected |d3| >= 0.01 m"),
+])
+def test_odd_command_line_values_are_one_line_exit_2(tmp_path, argv, quote):
+    r = subprocess.run(CLI + argv, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and quote in lines[0] and "Traceback" not in r.stderr
+    assert not (tmp_path / "logs").exists()
