@@ -77,10 +77,16 @@ LINK_LATENCY_RISKY_PERIODS = {"px4": 0.5, "paper": 1.0, "pid": 0.5}
 fails through PX4's loop, 20 ms through both, at the 10 ms period)."""
 LINK_LOSS_RISKY = 0.1
 """[link] loss_fraction above this is risky (the suite: 5 % passes, 20 % fails both)."""
-CONTACT_DAMPING_RISKY = 0.15
+CONTACT_DAMPING_RISKY = 0.18
 """The contact mode's damping ratio zeta = (force_b + contact damping) / (2 sqrt(K_e m)) below
-this is risky: the force loop (15) rings on a stiff surface (the suite: K_e 1e4 N/m, zeta 0.11,
-and 1e5, zeta 0.036, each failed a bar through one of the two loops; 3000 N/m, zeta 0.21, passes)."""
+this is risky: the force loop (15) rings on a stiff surface and the ringing swings the internal
+dynamics (tilt aborts). Measured on the envelope suites (docs/envelope.md): 17 of the 23 runs
+with zeta in [0.15, 0.18) failed a bar, 3 of 11 in [0.18, 0.2); the wall (zeta 0.21) passes."""
+FORCE_FLOOR_K = 0.045
+"""The true force's RMS error without sensor noise: about FORCE_FLOOR_K mu m g / f_d (N): the
+tip's stick and slip under friction shake the normal force, more so the more weight each newton
+of push carries (measured on the envelope suites without noise: 0.019 N at f_d 6 N, mu 0.2;
+0.05-0.07 N at f_d 2-3.4 N, mu 0.2-0.32). Added to the noise's part in quadrature."""
 HOVER_SAG_RISKY_M = 0.1
 """A hover throttle that leaves the free flight this far low (or high) is risky (the go-to and
 the approach start off their points)."""
@@ -439,15 +445,21 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"{CONTACT_DAMPING_RISKY:g}): the force rings; expect the force or tangential bar "
               f"to fail")
 
-    # the force sensor's noise against the force bar (the bar is on the TRUE force)
+    # the force sensor's noise and the friction's floor against the force bar (the bar is on
+    # the TRUE force: the noise enters only through (15))
     sig = m.sensors.force_noise_n
     bar = FORCE_BAR_PCT / 100.0 * f_d
-    if NOISE_GAIN_MAX * sig > bar:
-        risky("[sensors] force_noise_n, [controller] force_desired_n",
+    floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
+    est = math.hypot(NOISE_GAIN_MAX * sig, floor)
+    if est > bar:
+        risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
+              "friction_coefficient",
               f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
-              f"pushes with the noise it measures, and the true force's RMS error from noise "
-              f"alone reaches up to {NOISE_GAIN_MAX:g} x that ({100 * NOISE_GAIN_MAX * sig / f_d:.1f} "
-              f"%) > the {FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
+              f"pushes with the noise it measures (up to {NOISE_GAIN_MAX:g} x it on the true "
+              f"force), and friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
+              f"f_d): the true force's RMS "
+              f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "
+              f"{FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
 
     # the tangential tracking lag against the 5 mm bar
     lag = TRACKING_LAG_S.get(rc, 0.03)

@@ -122,13 +122,17 @@ def test_the_retreat_is_checked_for_the_body():
 
 
 # ---------------------------------------------------------------- noise, contact, lag, link
-def test_sensor_noise_against_the_true_force_bar():
-    """The bar is on the true force; the noise reaches it through (15): at most 1.8 sigma."""
-    assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t
-               for t in _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY))
+def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
+    """The bar is on the true force; the noise reaches it through (15) (at most 1.8 sigma), and
+    friction adds about 0.045 mu m g / f_d even without noise (f_d 2 N, mu 0.2: 0.066 N)."""
+    texts = _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY)
+    assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t for t in texts), texts
     assert not any("force_noise_n" in t for t in _texts(load_mission(default_mission_path())))
-    m = _m("[controller]\nforce_desired_n = 2.0\n[sensors]\nforce_noise_n = 0.02\n")
-    assert not any("force_noise_n" in t for t in _texts(m))
+    quiet = "[controller]\nforce_desired_n = 2.0\n[sensors]\nforce_noise_n = 0.0\n"
+    floor = 0.045 * 0.2 * 1.5 * 9.81 / 2.0
+    assert any(f"adds about {floor:.3f} N" in t for t in _texts(_m(quiet), F.RISKY))
+    frictionless = quiet + "[surface]\nfriction_coefficient = 0.0\n"
+    assert not any("force_noise_n" in t for t in _texts(_m(frictionless)))
 
 
 def test_a_lightly_damped_contact_mode_is_warned():
