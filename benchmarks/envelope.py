@@ -33,10 +33,16 @@ def passed(row: dict) -> bool:
 
 
 def _verdict_short(v: str) -> str:
+    """The verdict for the table: ok, or the first finding's first key and its text, shortened."""
     if v == "ok":
         return "ok"
     kind, _, rest = v.partition(": ")
-    return ("refused: " if kind == "impossible" else "warning: ") + rest
+    items = rest.split(" | ")
+    keys, _, text = items[0].partition(": ")
+    more = f" (+{len(items) - 1} more)" if len(items) > 1 else ""
+    key = keys.split(", ")[0] + (", ..." if ", " in keys else "")
+    text = text if len(text) <= 150 else text[:147] + "..."
+    return ("refused: " if kind == "impossible" else "warning: ") + f"{key}: {text}{more}"
 
 
 def rows_with_verdicts(out_dir: Path):
@@ -76,9 +82,9 @@ def markdown(entries) -> str:
              "max tilt deg |", "|---|---|---|---|---|---|---|---|"]
     for c, rc, v, r in entries:
         why = r.get("reason") or ""
-        out = r.get("outcome", "") + (f": {why[8:].split(' (')[0][:70]}" if why.startswith(
+        out = r.get("outcome", "") + (f": {why[9:].split(' (')[0][:70]}" if why.startswith(
             "aborted") else "")
-        lines.append(f"| {c} | {rc} | {_verdict_short(v)[:90].replace('|', '/')} | "
+        lines.append(f"| {c} | {rc} | {_verdict_short(v).replace('|', '/')} | "
                      f"{out.replace('|', '/')} | {'yes' if passed(r) else 'no'} | "
                      f"{_num(r.get('true_force_rms_pct'), '.2f')} | "
                      f"{_num(r.get('tangential_rms_mm'), '.1f')} | "
@@ -86,7 +92,15 @@ def markdown(entries) -> str:
     n = len(entries)
     n_ok = sum(1 for _c, _rc, v, _r in entries if v == "ok")
     n_pass = sum(1 for *_x, r in entries if passed(r))
-    head = [f"{n} runs ({n // 2} cases x 2 rate loops): check ok {n_ok}, passed {n_pass}.",
+    conf = {}
+    for _c, _rc, v, r in entries:
+        k = v.split(":")[0]
+        conf.setdefault(k, [0, 0])[0 if passed(r) else 1] += 1
+    names = {"ok": "ok", "risky": "warning", "impossible": "refused"}
+    head = [f"{n} runs: check ok {n_ok}, passed {n_pass}. check's verdict against the flight: "
+            + "; ".join(f"{names[k]} {conf[k][0] + conf[k][1]} ({conf[k][0]} passed, "
+                        f"{conf[k][1]} did not)" for k in ("ok", "risky", "impossible")
+                        if k in conf) + ".",
             "",
             f"- **check said ok and the flight did not pass: {len(ok_np)}**"
             + (": " + ", ".join(f"{c} ({rc})" for c, rc in ok_np) if ok_np else ""),

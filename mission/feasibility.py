@@ -338,7 +338,8 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     def where(s):
         fr = _norm(s.friction_n)
-        return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading held at "
+        held = "held at" if c.nu3_mode == "yaw" else "at the start heading,"
+        return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading {held} "
                 f"{math.degrees(p.start_yaw_rad):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
                 f" the push needs a torque {_fmt(s.tau_rotor_nm)} N m (FRD) and a thrust "
                 f"{s.thrust_n:.2f} N")
@@ -357,14 +358,15 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
             a, tau, thr = allocation.allocate_wrench(v, m.px4.MC_AIRMODE, s.tau_rotor_nm,
                                                      s.thrust_n, mx)
             push_bad(keys + ", [vehicle] max_thrust_n",
-                     f"{where(s)}: motor {k + 1} would run at {100 * u[k]:.0f} % (the rotors "
-                     f"cannot give it; PX4's allocation with MC_AIRMODE = {m.px4.MC_AIRMODE} "
-                     f"gives {_fmt(tau)} N m and {thr:.2f} N)")
+                     f"motor {k + 1} would run at {100 * u[k]:.0f} %: {where(s)}, which the "
+                     f"rotors cannot give (PX4's allocation with MC_AIRMODE = "
+                     f"{m.px4.MC_AIRMODE} gives {_fmt(tau)} N m and {thr:.2f} N)")
         elif worst > -MOTOR_HEADROOM:
             risky(keys + ", [vehicle] max_thrust_n",
-                  f"{where(s)}: motor {k + 1} at {100 * u[k]:.0f} % leaves less than "
-                  f"{100 * MOTOR_HEADROOM:.0f} % of its range to the controller: expect "
-                  f"saturation (PX4 gives up yaw, then thrust) and a tilt abort or a failed bar")
+                  f"motor {k + 1} at {100 * u[k]:.0f} % leaves less than "
+                  f"{100 * MOTOR_HEADROOM:.0f} % of its range to the controller ({where(s)}): "
+                  f"expect saturation (PX4 gives up yaw, then thrust) and a tilt abort or a "
+                  f"failed bar")
     else:
         lim = tuple(v.max_torque_nm)
         worst, worst_s, worst_i = 0.0, None, 0
@@ -377,8 +379,8 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
         need = abs(s.tau_rotor_nm[i])
         if worst > 1.0:
             push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                     f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m "
-                     f"({where(s)}) > the {lim[i]:.3f} N m available ([vehicle] max_torque_nm)")
+                     f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m > "
+                     f"the {lim[i]:.3f} N m available ([vehicle] max_torque_nm): {where(s)}")
         elif worst > BOX_TORQUE_RISKY:
             risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
                   f"the contact moment about body {'xyz'[i]} is {need:.3f} N m, "
@@ -442,8 +444,9 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"the contact mode (mass {v.mass_kg:g} kg on K_e = {ke:g} N/m, "
               f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by "
               f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
-              f"{CONTACT_DAMPING_RISKY:g}): the force rings; expect the force or tangential bar "
-              f"to fail")
+              f"{CONTACT_DAMPING_RISKY:g}): the force rings and swings the internal dynamics; "
+              f"about half such runs of the envelope suites failed a bar or tilted past "
+              f"max_tilt_deg")
 
     # the force sensor's noise and the friction's floor against the force bar (the bar is on
     # the TRUE force: the noise enters only through (15))

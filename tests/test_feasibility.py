@@ -132,8 +132,8 @@ def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
                                                                            force_desired_n=6.0)
     texts = [f.text for f in F.require_feasible(m)]
     assert any("contact moment about body y is 1.883 N m, 94 %" in t for t in texts), texts
-    with pytest.raises(MissionError, match=r"about body y is 1.883 N m \(at t = 0.0 s .*\) > the "
-                                           "1.500 N m available"):
+    with pytest.raises(MissionError, match="about body y is 1.883 N m > the 1.500 N m "
+                                           "available"):
         F.require_feasible(m.replace("vehicle", max_torque_nm=(2.0, 1.5, 1.0)))
 
 
