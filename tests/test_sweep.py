@@ -20,7 +20,7 @@ from aerotool.sweep import sweep as run_sweep
 from aerotool.sweep import table
 from aerotool.sweep.pool import LocalPool
 from aerotool.sweep.runner import run_task
-from aerotool.sweep.spec import load_sweep
+from aerotool.sweep.spec import SweepError, load_sweep
 from polling import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,6 +95,70 @@ def test_grid_points_vector_components_and_resolved_missions(tmp_path):
     p3 = _write(tmp_path, SMALL.replace("= 2.0\n", "= 2.5\n"), "s3.toml")
     assert not {t.run_id for t in load_sweep(p3).tasks()} & {t.run_id for t in tasks}
     assert [t.run_id for t in load_sweep(p).tasks("wire")] != [t.run_id for t in tasks]
+
+
+CASES = """
+base = "wall.toml"
+runs = "cases"
+seeds = [1]
+[axes]
+"plant.rate_controller" = ["px4", "paper"]
+[[cases]]
+name = "wall"
+[[cases]]
+name = "slippery"
+"surface.friction_coefficient" = 0.5
+[[cases]]
+name = "heavy, hovering"
+"vehicle.mass_kg" = 2.0
+"px4.MPC_THR_HOVER" = 0.55
+"""
+
+
+def test_cases_are_named_changes_crossed_with_the_axes(tmp_path):
+    """runs = "cases" (issue 22's envelope suite): each case's keys, the rest the base's; the
+    table's columns are the case, every key a case sets and the axes; check's verdict per run."""
+    from mission.model import parse_mission
+
+    sw = load_sweep(_write(tmp_path, CASES))
+    assert sw.keys == ("case", "surface.friction_coefficient", "vehicle.mass_kg",
+                       "px4.MPC_THR_HOVER", "plant.rate_controller")
+    pts = sw.points()
+    assert [(p["case"], p["plant.rate_controller"]) for p in pts] == [
+        (c, rc) for c in ("wall", "slippery", "heavy, hovering") for rc in ("px4", "paper")]
+    assert pts[0]["surface.friction_coefficient"] is None            # left at the base's
+    tasks = sw.tasks()
+    ms = [parse_mission(t.mission_text) for t in tasks]
+    assert ms[0].surface.friction_coefficient == 0.2 and ms[2].surface.friction_coefficient == 0.5
+    assert ms[4].vehicle.mass_kg == 2.0 and ms[4].px4.MPC_THR_HOVER == 0.55
+    assert ms[1].plant.rate_controller == "paper"
+    assert tasks[0].feasibility == "ok"
+    assert tasks[2].feasibility.startswith("impossible: ") and "would run at" in tasks[2].feasibility
+    for bad, word in (('[[cases]]\n"surface.friction_coefficient" = 0.1\n', "unique non-empty name"),
+                      ('[[cases]]\nname = "x"\n"surface.bogus" = 1\n', "no key 'bogus'"),
+                      ('[[cases]]\nname = "y"\n"plant.rate_controller" = "pid"\n',
+                       "also set by a case")):
+        with pytest.raises(SweepError, match=word):
+            load_sweep(_write(tmp_path, CASES + bad, "bad.toml"))
+
+
+def test_the_envelope_table_counts_ok_but_not_passed_and_paper_but_not_px4():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "envelope", Path(__file__).resolve().parents[1] / "benchmarks" / "envelope.py")
+    env = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(env)
+    good = {"outcome": "completed", "true_force_rms_pct": 1.0, "tangential_rms_mm": 3.0}
+    bad_tan = dict(good, tangential_rms_mm=6.0)
+    aborted = {"outcome": "aborted", "reason": "aborted: x"}
+    entries = [("a", "px4", "ok", good), ("a", "paper", "ok", good),
+               ("b", "px4", "ok", bad_tan), ("b", "paper", "risky: k: t", good),
+               ("c", "px4", "impossible: k: t", aborted), ("c", "paper", "ok", good)]
+    ok_np, paper_np = env.figures(entries)
+    assert ok_np == [("b", "px4")] and paper_np == ["c"]
+    assert "check said ok and the flight did not pass: 1**" in env.markdown(entries)
 
 
 def test_latin_hypercube_is_stratified_and_seeded(tmp_path):
