@@ -33,6 +33,11 @@ THRUST_MARGIN_RISKY = 0.9
 """The push needs more than this fraction of max_thrust_n: risky (no room to control)."""
 TILT_MARGIN_RISKY_DEG = 10.0
 """The push's tilt within this of max_tilt_deg: risky (the monitor aborts on the swing)."""
+TILT_SWING_DEG = {"px4": 10.0, "paper": 16.0, "pid": 16.0}
+"""... per rate loop (issue 22): the internal dynamics' first swing after the force ramp goes
+this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
+loop on the wall; through the paper's 6-9 deg on the wall's variations, 10-24 deg on the random
+suite, where half the runs with a push tilt of 29-35 deg reached 45 deg."""
 TORQUE_MARGIN_RISKY = 0.5
 """The contact moment needs more than this fraction of the torque available on an axis: risky."""
 BODY_CLEARANCE_RISKY_M = 0.1
@@ -153,19 +158,10 @@ def push_pose(m):
     f_d = m.controller.force_desired_n
     w = m.vehicle.mass_kg * G_M_S2
     b = (f_d * n[0], f_d * n[1], w + f_d * n[2])
-    lam = _norm(b)
-    b3 = _scale(b, 1.0 / lam)
-    tilt = math.acos(max(-1.0, min(1.0, b3[2])))
-    yaw = m.plant.start_yaw_rad
-    h1 = (math.cos(yaw), math.sin(yaw), 0.0)
-    b2 = _cross(b3, h1)
-    nb2 = _norm(b2)
-    if nb2 < 1e-9:                       # b3 horizontal along the heading: any b2 will do
-        b2 = (-math.sin(yaw), math.cos(yaw), 0.0)
-    else:
-        b2 = _scale(b2, 1.0 / nb2)
-    b1 = _cross(b2, b3)
-    R = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+    lam, tilt, R = _body_from(b, m.plant.start_yaw_rad)
+    b1 = (R[0][0], R[1][0], R[2][0])
+    b2 = (R[0][1], R[1][1], R[2][1])
+    b3 = (R[0][2], R[1][2], R[2][2])
     fe = _scale(n, f_d)
     f_body = (_dot(b1, fe), _dot(b2, fe), _dot(b3, fe))      # R^T f_e
     tau = _cross(tuple(m.tool.tip_offset_frd_m), f_body)
@@ -205,7 +201,7 @@ class PushSample(NamedTuple):
 def _body_from(b, yaw):
     """(lambda, tilt, R) with body z along b / |b| and the heading yaw (push_pose's rule)."""
     lam = _norm(b)
-    b3 = _scale(b, 1.0 / lam)
+    b3 = _scale(b, 1.0 / lam) if lam > 1e-9 else (0.0, 0.0, 1.0)   # no thrust: say level
     tilt = math.acos(max(-1.0, min(1.0, b3[2])))
     h1 = (math.cos(yaw), math.sin(yaw), 0.0)
     b2 = _cross(b3, h1)
@@ -463,6 +459,15 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"f_d): the true force's RMS "
               f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "
               f"{FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
+
+    # a tip that never slides: static friction keeps it where it touched down
+    if m.task.trajectory == "hold" and mu > 0.0:
+        stick = mu * f_d / c.tangential_k
+        risky("[task] trajectory, [surface] friction_coefficient",
+              f"trajectory = \"hold\" with mu = {mu:g}: the tip sticks where it touched down, and "
+              f"(13)'s spring k e frees it only beyond mu f_d / k = {stick:.2f} m; the tangential "
+              f"error is the touch-down offset (the envelope suite: 12.3 mm through PX4's loop, "
+              f"1.7 mm through the paper's)")
 
     # the tangential tracking lag against the 5 mm bar
     lag = TRACKING_LAG_S.get(rc, 0.03)
@@ -732,10 +737,15 @@ def assess(m, scope: str = "mission") -> list[Finding]:
             bad("[controller] force_desired_n, max_tilt_deg",
                 f"pushing f_d = {f_d:g} N against the surface normal {_fmt(n)} needs a tilt of "
                 f"{tilt_deg:.1f} deg >= max_tilt_deg = {c.max_tilt_deg:g} deg")
-        elif tilt_deg > c.max_tilt_deg - TILT_MARGIN_RISKY_DEG:
-            risky("[controller] force_desired_n, max_tilt_deg",
-                  f"pushing f_d = {f_d:g} N needs a tilt of {tilt_deg:.1f} deg, within "
-                  f"{TILT_MARGIN_RISKY_DEG:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg")
+        else:
+            swing = TILT_SWING_DEG.get(p.rate_controller, TILT_MARGIN_RISKY_DEG)
+            path_tilt = max([tilt_deg] + [math.degrees(s.tilt_rad) for s in push_path(m, 21)])
+            if path_tilt > c.max_tilt_deg - swing:
+                risky("[controller] force_desired_n, max_tilt_deg",
+                      f"pushing f_d = {f_d:g} N needs a tilt of {path_tilt:.1f} deg, within "
+                      f"{swing:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg (the internal "
+                      f"dynamics swing that far beyond it after the ramp through the "
+                      f"{p.rate_controller} loop)")
 
     # ---- the start
     com0 = _start_com(m)
