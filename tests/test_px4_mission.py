@@ -61,6 +61,8 @@ def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     m = base.replace("px4", THR_MDL_FAC=0.0, MPC_THR_HOVER=round(hover, 4))
     outcome, force_pct, tan_mm = _fly(m)
     assert outcome == "completed" and force_pct <= 2.0 and tan_mm <= 10.0
-    wrong = base.replace("px4", THR_MDL_FAC=0.0)            # MPC_THR_HOVER of the linear airframe
+    # the derived default follows THR_MDL_FAC (issue 22): leaving MPC_THR_HOVER out gives it
+    assert base.replace("px4", THR_MDL_FAC=0.0).px4.MPC_THR_HOVER == pytest.approx(hover)
+    wrong = base.replace("px4", THR_MDL_FAC=0.0, MPC_THR_HOVER=frac)   # the linear airframe's
     outcome, _, _ = _fly(wrong)
     assert outcome.startswith("aborted")
