@@ -339,7 +339,11 @@ def test_a_paper_mission_flies_with_aerotool_fly(tmp_path):
     assert rv.returncode == 0, rv.stderr
     s = json.loads(rv.stdout)
     _, res = fly("escape_force_step")
-    assert s["outcome"] == res.outcome                  # lockstep: the same run
+    assert s["outcome"].startswith(res.outcome)         # lockstep: the same run
+    # issue 22: the escape's Hold crashes into the wall; the outcome names it and its forces
+    # (in process the run ends at the outcome: no tail is flown)
+    assert "; then collision: body sphere touches the surface" in s["outcome"]
+    assert " N on the tip, " in s["outcome"]
     # issue 14: the abort names the saturation that came first; the review gives its share
     assert "(after pitch saturated: " in s["outcome"]
     assert s["saturation"]["force_phase_pct"]["pitch"] > 10.0
