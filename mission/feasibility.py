@@ -350,7 +350,17 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                 worst, worst_s, worst_u = over, s, u
         s, u = worst_s, worst_u
         k = max(range(4), key=lambda i: max(u[i] - 1.0, -u[i]))
-        if worst > 1e-6:
+        # only the yaw out of reach, and the controller does not hold the heading
+        # (nu3_mode zero / stabilize): the vehicle turns about the tool instead; a warning
+        yaw_only = c.nu3_mode != "yaw" and all(
+            -1e-6 <= x <= 1.0 + 1e-6 for s_ in path for x in exact_motor_fractions(
+                mx, (s_.tau_rotor_nm[0], s_.tau_rotor_nm[1], 0.0), s_.thrust_n))
+        if worst > 1e-6 and yaw_only:
+            risky(keys + ", [controller] nu3_mode",
+                  f"motor {k + 1} would run at {100 * u[k]:.0f} % for the yaw alone ({where(s)}): "
+                  f"with nu3_mode = \"{c.nu3_mode}\" the heading is not held, so the vehicle "
+                  f"will turn; expect the tip to slide and the bars to fail")
+        elif worst > 1e-6:
             a, tau, thr = allocation.allocate_wrench(v, m.px4.MC_AIRMODE, s.tau_rotor_nm,
                                                      s.thrust_n, mx)
             push_bad(keys + ", [vehicle] max_thrust_n",
@@ -373,7 +383,14 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                     worst, worst_s, worst_i = r, s, i
         s, i = worst_s, worst_i
         need = abs(s.tau_rotor_nm[i])
-        if worst > 1.0:
+        rp = max(abs(s_.tau_rotor_nm[j]) / lim[j] for s_ in path for j in (0, 1))
+        if worst > 1.0 and c.nu3_mode != "yaw" and rp <= 1.0:
+            risky("[tool] tip_offset_frd_m, [controller] force_desired_n, nu3_mode",
+                  f"the contact moment about body z is {need:.3f} N m > the {lim[i]:.3f} N m "
+                  f"available ([vehicle] max_torque_nm; {where(s)}): with nu3_mode = "
+                  f"\"{c.nu3_mode}\" the heading is not held, so the vehicle will turn; expect "
+                  f"the tip to slide and the bars to fail")
+        elif worst > 1.0:
             push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
                      f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m > "
                      f"the {lim[i]:.3f} N m available ([vehicle] max_torque_nm): {where(s)}")

@@ -268,3 +268,14 @@ def test_the_pass_answers_any_valid_mission_without_an_exception():
         assert all("\n" not in f.text for f in found)
         n_ok += not found
     assert n_ok < 120
+
+
+@pytest.mark.parametrize("rc", ["px4", "paper"])
+def test_yaw_beyond_reach_is_a_warning_when_the_heading_is_not_held(rc):
+    """nu3_mode = zero / stabilize does not hold the heading: the friction moment turns the
+    vehicle (flown: mu 0.5 aborts or fails the bars either way) - a warning, not a refusal."""
+    held = _m("[surface]\nfriction_coefficient = 0.5\n", rc)
+    free = _m("[surface]\nfriction_coefficient = 0.5\n[controller]\nnu3_mode = \"stabilize\"\n", rc)
+    assert _texts(held, F.IMPOSSIBLE)
+    assert not _texts(free, F.IMPOSSIBLE)
+    assert any("the heading is not held" in t for t in _texts(free, F.RISKY))
