@@ -1,9 +1,12 @@
-"""The feasibility pass: can this mission fly at all, and where is it close to the edge? (issue 14)
+"""The feasibility pass: can this mission fly at all, and where is it close to the edge? (issues
+14, 22)
 
 What the keys mean together, in statics and geometry, before anything flies: `assess(m) ->
-[Finding]` ("impossible" / "risky"), `require_feasible(m)` (MissionError on the first impossible
-one, returns the risky ones). The checks: docs/DEVNOTES.md "mission/" and "Honest outcomes".
-Pure; NED / FRD, SI. Phase timings from mission.timing (offboard.rules' too).
+[Finding]` ("impossible" / "risky" / "note"), `require_feasible(m)` (MissionError on the first
+impossible one, returns the others). A model of the flight: "ok" should mean it completes and
+passes review's bars. The checks: docs/DEVNOTES.md "mission/", "Honest outcomes" and "The
+envelope"; the rules as formulas with their sources: docs/envelope.md. Pure; NED / FRD, SI.
+Phase timings from mission.timing (offboard.rules' too).
 """
 
 from __future__ import annotations
@@ -38,8 +41,6 @@ TILT_SWING_DEG = {"px4": 10.0, "paper": 16.0, "pid": 16.0}
 this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
 loop on the wall; through the paper's 6-9 deg on the wall's variations, 10-24 deg on the random
 suite, where half the runs with a push tilt of 29-35 deg reached 45 deg."""
-TORQUE_MARGIN_RISKY = 0.5
-"""The contact moment needs more than this fraction of the torque available on an axis: risky."""
 BODY_CLEARANCE_RISKY_M = 0.1
 """The body sphere closer than this to the surface while the tip touches it: risky."""
 APPROACH_MAX_SPEED_M_S = 1.0
@@ -170,20 +171,6 @@ def push_pose(m):
 
 def _mat_vec(R, v):
     return tuple(R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3))
-
-
-def torque_available_nm(m):
-    """The body torque the rate loop can apply per axis (FRD, N m) and where it comes from."""
-    if getattr(m.plant, "rate_controller", "") == "px4":
-        try:
-            from . import airframe
-        except ImportError:                  # no PX4 airframe model in this build
-            airframe = None
-        if airframe is not None:
-            tau = airframe.torque_per_unit_nm(m.vehicle)[:3]
-            return tuple(float(x) for x in tau), ("[vehicle] max_thrust_n, arm_radius_m "
-                                                  "(PX4 allocation)")
-    return tuple(float(x) for x in m.vehicle.max_torque_nm), "[vehicle] max_torque_nm"
 
 
 class PushSample(NamedTuple):
