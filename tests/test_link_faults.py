@@ -241,7 +241,8 @@ def test_an_abort_over_a_lossy_link_reaches_hold_and_the_log_says_why(tmp_path):
     assert len(outcome) == 1 and "no contact within approach_timeout_s" in outcome[0]
     # `aerotool fly` says it in one line (not once per process)
     assert [ln for ln in r.stderr.splitlines()                 # (the feasibility pass's
-            if ln.strip() and ": warning: " not in ln] == [    # warnings come before flying)
+            if ln.strip() and ": warning: " not in ln          # warnings and notes come
+            and ": note: " not in ln] == [                     # before flying)
         f"aerotool fly: mission {outcome[0]}"]
     t_abort = next(t for t, n, _ in ev if n == "outcome")
     holds = [t for t, n, x in ev if n == "mode" and "Hold" in x and t >= t_abort]
