@@ -1,9 +1,12 @@
-"""The feasibility pass: can this mission fly at all, and where is it close to the edge? (issue 14)
+"""The feasibility pass: can this mission fly at all, and where is it close to the edge? (issues
+14, 22)
 
 What the keys mean together, in statics and geometry, before anything flies: `assess(m) ->
-[Finding]` ("impossible" / "risky"), `require_feasible(m)` (MissionError on the first impossible
-one, returns the risky ones). The checks: docs/DEVNOTES.md "mission/" and "Honest outcomes".
-Pure; NED / FRD, SI. Phase timings from mission.timing (offboard.rules' too).
+[Finding]` ("impossible" / "risky" / "note"), `require_feasible(m)` (MissionError on the first
+impossible one, returns the others). A model of the flight: "ok" should mean it completes and
+passes review's bars. The checks: docs/DEVNOTES.md "mission/", "Honest outcomes" and "The
+envelope"; the rules as formulas with their sources: docs/envelope.md. Pure; NED / FRD, SI.
+Phase timings from mission.timing (offboard.rules' too).
 """
 
 from __future__ import annotations
@@ -17,11 +20,14 @@ from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S
                      HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S,
                      approach_duration_s, move_duration_s)
 
-__all__ = ["Finding", "assess", "require_feasible", "warning_lines", "push_pose", "plan_duration_s",
+__all__ = ["Finding", "PushSample", "push_path", "contact_point", "assess", "require_feasible", "warning_lines", "push_pose", "plan_duration_s",
            "IMPOSSIBLE", "RISKY"]
 
 IMPOSSIBLE = "impossible"
 RISKY = "risky"
+NOTE = "note"
+"""A key that has no effect in this mission (e.g. [vehicle] max_torque_nm under PX4's loop): said,
+but no prediction of failure (check's "ok" stands)."""
 
 HOVER_MARGIN_RISKY = 1.3
 """max_thrust_n / (m g) below this is risky: free flight tilts up to 30 deg (1.15 m g) and needs
@@ -30,8 +36,11 @@ THRUST_MARGIN_RISKY = 0.9
 """The push needs more than this fraction of max_thrust_n: risky (no room to control)."""
 TILT_MARGIN_RISKY_DEG = 10.0
 """The push's tilt within this of max_tilt_deg: risky (the monitor aborts on the swing)."""
-TORQUE_MARGIN_RISKY = 0.5
-"""The contact moment needs more than this fraction of the torque available on an axis: risky."""
+TILT_SWING_DEG = {"px4": 10.0, "paper": 16.0, "pid": 16.0}
+"""... per rate loop (issue 22): the internal dynamics' first swing after the force ramp goes
+this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
+loop on the wall; through the paper's 6-9 deg on the wall's variations, 10-24 deg on the random
+suite, where half the runs with a push tilt of 29-35 deg reached 45 deg."""
 BODY_CLEARANCE_RISKY_M = 0.1
 """The body sphere closer than this to the surface while the tip touches it: risky."""
 APPROACH_MAX_SPEED_M_S = 1.0
@@ -42,6 +51,51 @@ MAX_POSITION_M = 1e4
 that long never ends within a run limit."""
 PATH_SAMPLES = 41
 """Points checked along the take-off column and the go-to line."""
+PUSH_SAMPLES = 61
+"""Instants of the force phase at which the push's wrench is checked (push_path)."""
+MOTOR_HEADROOM = 0.06
+"""The PX4 loop: a motor's thrust fraction in the static push above 1 - this or below this is
+risky: the hybrid laws' transients (the force ramp, tracking, internal damping, the force
+sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
+(docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
+BOX_TORQUE_RISKY = 0.9
+"""The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
+above this fraction of the clamp on an axis is risky (above 1: refused)."""
+V_CRIT_RISKY_RAD_S = 2.0
+"""The planar escape threshold v_crit of (27) (THEORY 8) below this is risky: the push's
+transients kick the pitch rate by about 1 rad/s (max |omega| 1.05 rad/s on the default mission),
+and a rate beyond v_crit escapes (tilt abort)."""
+FORCE_BAR_PCT = 2.0
+"""review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
+TANGENTIAL_BAR_M = 0.005
+"""review's tangential bar: RMS |q_l - q_d| <= 5 mm."""
+NOISE_GAIN_MAX = 1.8
+"""The true force's RMS error that the force sensor's noise alone causes, per unit of its
+standard deviation: the force law (15) acts on f_h = f + noise, so the vehicle pushes with the
+noise, filtered by the loop and the contact (measured on the envelope suite: 0.9 .. 1.8 x
+force_noise_n, the px4 loop at the top)."""
+TRACKING_LAG_S = {"px4": 0.03, "paper": 0.025, "pid": 0.03}
+"""Tangential RMS error ~ this x the RMS speed of q_d: the rate loop's and the link's lag behind
+the moving reference (measured on the envelope suite: wall 3.5 mm at 0.085 m/s RMS, the sine at
+period 6 s 8.5 mm at 0.22 m/s through PX4's loop; 2.8 and 5.1 mm through the paper's)."""
+LINK_LATENCY_RISKY_PERIODS = {"px4": 0.5, "paper": 1.0, "pid": 0.5}
+"""[link] latency + jitter at or beyond this many control periods is risky (the suite: 5 ms
+fails through PX4's loop, 20 ms through both, at the 10 ms period)."""
+LINK_LOSS_RISKY = 0.1
+"""[link] loss_fraction above this is risky (the suite: 5 % passes, 20 % fails both)."""
+CONTACT_DAMPING_RISKY = 0.18
+"""The contact mode's damping ratio zeta = (force_b + contact damping) / (2 sqrt(K_e m)) below
+this is risky: the force loop (15) rings on a stiff surface and the ringing swings the internal
+dynamics (tilt aborts). Measured on the envelope suites (docs/envelope.md): 17 of the 23 runs
+with zeta in [0.15, 0.18) failed a bar, 3 of 11 in [0.18, 0.2); the wall (zeta 0.21) passes."""
+FORCE_FLOOR_K = 0.045
+"""The true force's RMS error without sensor noise: about FORCE_FLOOR_K mu m g / f_d (N): the
+tip's stick and slip under friction shake the normal force, more so the more weight each newton
+of push carries (measured on the envelope suites without noise: 0.019 N at f_d 6 N, mu 0.2;
+0.05-0.07 N at f_d 2-3.4 N, mu 0.2-0.32). Added to the noise's part in quadrature."""
+HOVER_SAG_RISKY_M = 0.1
+"""A hover throttle that leaves the free flight this far low (or high) is risky (the go-to and
+the approach start off their points)."""
 
 
 class Finding(NamedTuple):
@@ -52,7 +106,7 @@ class Finding(NamedTuple):
     text: str
 
     def line(self, source: str) -> str:
-        tag = "" if self.level == IMPOSSIBLE else "warning: "
+        tag = {IMPOSSIBLE: "", RISKY: "warning: "}.get(self.level, "note: ")
         return f"{source}: {tag}{self.keys}: {self.text}"
 
 
@@ -105,19 +159,10 @@ def push_pose(m):
     f_d = m.controller.force_desired_n
     w = m.vehicle.mass_kg * G_M_S2
     b = (f_d * n[0], f_d * n[1], w + f_d * n[2])
-    lam = _norm(b)
-    b3 = _scale(b, 1.0 / lam)
-    tilt = math.acos(max(-1.0, min(1.0, b3[2])))
-    yaw = m.plant.start_yaw_rad
-    h1 = (math.cos(yaw), math.sin(yaw), 0.0)
-    b2 = _cross(b3, h1)
-    nb2 = _norm(b2)
-    if nb2 < 1e-9:                       # b3 horizontal along the heading: any b2 will do
-        b2 = (-math.sin(yaw), math.cos(yaw), 0.0)
-    else:
-        b2 = _scale(b2, 1.0 / nb2)
-    b1 = _cross(b2, b3)
-    R = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+    lam, tilt, R = _body_from(b, m.plant.start_yaw_rad)
+    b1 = (R[0][0], R[1][0], R[2][0])
+    b2 = (R[0][1], R[1][1], R[2][1])
+    b3 = (R[0][2], R[1][2], R[2][2])
     fe = _scale(n, f_d)
     f_body = (_dot(b1, fe), _dot(b2, fe), _dot(b3, fe))      # R^T f_e
     tau = _cross(tuple(m.tool.tip_offset_frd_m), f_body)
@@ -128,18 +173,416 @@ def _mat_vec(R, v):
     return tuple(R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3))
 
 
-def torque_available_nm(m):
-    """The body torque the rate loop can apply per axis (FRD, N m) and where it comes from."""
-    if getattr(m.plant, "rate_controller", "") == "px4":
-        try:
-            from . import airframe
-        except ImportError:                  # no PX4 airframe model in this build
-            airframe = None
-        if airframe is not None:
-            tau = airframe.torque_per_unit_nm(m.vehicle)[:3]
-            return tuple(float(x) for x in tau), ("[vehicle] max_thrust_n, arm_radius_m "
-                                                  "(PX4 allocation)")
-    return tuple(float(x) for x in m.vehicle.max_torque_nm), "[vehicle] max_torque_nm"
+class PushSample(NamedTuple):
+    """The static push at one instant of the force phase (`push_path`)."""
+    t_s: float
+    tip: tuple              # the contact point q_d(t) on the surface, NED m
+    n: tuple                # the surface normal there (toward the free side), NED
+    friction_n: tuple       # Coulomb friction on the tip, NED N (against the tip's sliding)
+    thrust_n: float         # lambda = |m g e3 + f_d n + friction + m a|, N
+    tilt_rad: float
+    R: tuple                # body FRD -> NED at the held heading
+    tau_rotor_nm: tuple     # the torque the rotors must give: -d x R^T (f_d n + friction), FRD
+
+
+def _body_from(b, yaw):
+    """(lambda, tilt, R) with body z along b / |b| and the heading yaw (push_pose's rule)."""
+    lam = _norm(b)
+    b3 = _scale(b, 1.0 / lam) if lam > 1e-9 else (0.0, 0.0, 1.0)   # no thrust: say level
+    tilt = math.acos(max(-1.0, min(1.0, b3[2])))
+    h1 = (math.cos(yaw), math.sin(yaw), 0.0)
+    b2 = _cross(b3, h1)
+    nb2 = _norm(b2)
+    b2 = (-math.sin(yaw), math.cos(yaw), 0.0) if nb2 < 1e-9 else _scale(b2, 1.0 / nb2)
+    b1 = _cross(b2, b3)
+    R = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+    return lam, tilt, R
+
+
+def contact_point(m):
+    """Where the approach puts the tip on the surface: the foot, along the normal, of the start
+    tip of the go-to's pose (the start pose at the start heading), NED m."""
+    surf = make_surface(m.surface)
+    tip = m.task.start_tip_ned_m
+    h, n0, n1, n2 = surf.h_n(tip[0], tip[1], tip[2])
+    return _sub(tip, _scale((n0, n1, n2), h))
+
+
+def push_path(m, samples: int = 61):
+    """The static push along the force phase's trajectory (THEORY 3: the tip on the surface at
+    q_d(t), the force f_d along -n, the heading held at [plant] start_yaw_rad as nu3_mode = yaw
+    holds it): at each sample, Coulomb friction mu f_d against the tip's sliding velocity
+    (regularised below stick_velocity_m_s as the plant's contact), the thrust and attitude that
+    balance gravity, the contact force and the trajectory's acceleration (m g e3 + f_e + m a =
+    lambda b3), and the torque -d x R^T f_e the rotors must give to hold that attitude.
+    [PushSample]."""
+    from .trajectories import make_trajectory
+
+    surf = make_surface(m.surface)
+    c0 = contact_point(m)
+    q0 = surf.q_l(c0)
+    traj = make_trajectory(m.task, q0)
+    f_d = m.controller.force_desired_n
+    mu = m.surface.friction_coefficient
+    v_stick = m.surface.stick_velocity_m_s
+    mass = m.vehicle.mass_kg
+    d = tuple(m.tool.tip_offset_frd_m)
+    yaw = m.plant.start_yaw_rad
+    out = []
+    dur = m.task.force_duration_s
+    eps = 1e-3
+    for k in range(samples):
+        t = dur * k / (samples - 1)
+        q, qd, qdd = traj.at(t)
+        p = surf.point(q)
+        p1 = surf.point((q[0] + eps * qd[0], q[1] + eps * qd[1]))
+        v = _scale(_sub(p1, p), 1.0 / eps)                      # tip velocity, NED m/s
+        pa = surf.point((q[0] + eps * qdd[0], q[1] + eps * qdd[1]))
+        a = _scale(_sub(pa, p), 1.0 / eps)                      # tangential acceleration
+        n, _, _ = surf.frame(q)
+        sp = _norm(v)
+        fr = (0.0, 0.0, 0.0) if sp < 1e-12 else _scale(v, -mu * f_d * min(1.0, sp / v_stick) / sp)
+        fe = _add(_scale(n, f_d), fr)                            # the surface's force on the tip
+        b = _add((0.0, 0.0, mass * G_M_S2), _sub(fe, _scale(a, mass)))
+        lam, tilt, R = _body_from(b, yaw)
+        fb = tuple(R[0][i] * fe[0] + R[1][i] * fe[1] + R[2][i] * fe[2] for i in range(3))
+        tau = _cross(d, fb)
+        out.append(PushSample(t, p, n, fr, lam, tilt, R, _scale(tau, -1.0)))
+    return out
+
+
+def planar_escape_rate(d, g: float = G_M_S2):
+    """v_crit (rad/s) of the planar internal dynamics (27) from level attitude: THEORY 8,
+    v_crit^2 = 2 w0^2 (1 + e^{-2 pi |gamma|}) / (1 + 4 gamma^2), w0^2 = g / |d3|, gamma = -d1/d3
+    (offboard.internal_dynamics.planar_escape_pitch_rate has the derivation; mission/ may not
+    import offboard/, tests/test_feasibility.py holds the two equal). None for d1 = 0 (no
+    finite-time escape), 0 for d3 > 0 (Theorem 1: level is a saddle)."""
+    d1, d3 = d[0], d[2]
+    if d1 == 0.0:
+        return None
+    if d3 > 0.0:
+        return 0.0
+    gm = -d1 / d3
+    w0sq = g / abs(d3)
+    return math.sqrt(2.0 * w0sq * (1.0 + math.exp(-2.0 * math.pi * abs(gm))) / (1.0 + 4.0 * gm * gm))
+
+
+def exact_motor_fractions(mixer, tau_nm, thrust_n):
+    """The motor thrust fractions u* that give exactly the body torque tau_nm (FRD N m) and the
+    collective thrust thrust_n (N): u* = M c, M PX4's normalised mix and c the demand in PX4's
+    normalised units (mission.allocation.mixer). For a quad the four numbers are the only ones
+    that do; any outside [0, 1] means the rotors cannot give that wrench at all."""
+    mix, _eff_n, unit = mixer
+    c = (tau_nm[0] / unit[0], tau_nm[1] / unit[1], tau_nm[2] / unit[2], thrust_n / unit[3])
+    return tuple(sum(mix[i][a] * c[a] for a in range(4)) for i in range(len(mix)))
+
+
+def _trajectory_speed_rms(m, samples: int = 201) -> float:
+    """RMS speed of the tip's reference q_d(t) on the surface over the force phase, m/s."""
+    from .trajectories import make_trajectory
+
+    surf = make_surface(m.surface)
+    q0 = surf.q_l(contact_point(m))
+    traj = make_trajectory(m.task, q0)
+    eps = 1e-4
+    acc = 0.0
+    for k in range(samples):
+        q, qd, _ = traj.at(m.task.force_duration_s * k / (samples - 1))
+        a = surf.point(q)
+        b = surf.point((q[0] + eps * qd[0], q[1] + eps * qd[1]))
+        acc += (_norm(_sub(b, a)) / eps) ** 2
+    return math.sqrt(acc / samples)
+
+
+def set_in_file(m):
+    """{section: {key, ...}} the mission's own text sets (empty for a mission built in code)."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(m.text) if m.text else {}
+    except tomllib.TOMLDecodeError:
+        return {}
+    return {k: set(v) for k, v in data.items() if isinstance(v, dict)}
+
+
+def _push_rules(m, risky, push_bad, theorem1) -> None:
+    """The push along the force phase (issue 22): the wrench through the rate loop's actuators,
+    the body's clearance, the escape threshold, the force sensor's noise, the tracking lag."""
+    from . import allocation
+
+    v, c, p = m.vehicle, m.controller, m.plant
+    rc = p.rate_controller
+    d = tuple(m.tool.tip_offset_frd_m)
+    path = push_path(m, PUSH_SAMPLES)
+    surf = make_surface(m.surface)
+    mu, f_d = m.surface.friction_coefficient, c.force_desired_n
+    keys = ("[controller] force_desired_n, [tool] tip_offset_frd_m, [surface] "
+            "friction_coefficient, [plant] start_yaw_rad")
+
+    def where(s):
+        fr = _norm(s.friction_n)
+        held = "held at" if c.nu3_mode == "yaw" else "at the start heading,"
+        return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading {held} "
+                f"{math.degrees(p.start_yaw_rad):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
+                f" the push needs a torque {_fmt(s.tau_rotor_nm)} N m (FRD) and a thrust "
+                f"{s.thrust_n:.2f} N")
+
+    if rc == "px4":
+        mx = allocation.mixer(v)
+        worst, worst_s, worst_u = 0.0, None, None
+        for s in path:
+            u = exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n)
+            over = max(max(u) - 1.0, -min(u))          # > 0: outside [0, 1]
+            if worst_s is None or over > worst:
+                worst, worst_s, worst_u = over, s, u
+        s, u = worst_s, worst_u
+        k = max(range(4), key=lambda i: max(u[i] - 1.0, -u[i]))
+        # only the yaw out of reach, and the controller does not hold the heading
+        # (nu3_mode zero / stabilize): the vehicle turns about the tool instead; a warning
+        yaw_only = c.nu3_mode != "yaw" and all(
+            -1e-6 <= x <= 1.0 + 1e-6 for s_ in path for x in exact_motor_fractions(
+                mx, (s_.tau_rotor_nm[0], s_.tau_rotor_nm[1], 0.0), s_.thrust_n))
+        if worst > 1e-6 and yaw_only:
+            risky(keys + ", [controller] nu3_mode",
+                  f"motor {k + 1} would run at {100 * u[k]:.0f} % for the yaw alone ({where(s)}): "
+                  f"with nu3_mode = \"{c.nu3_mode}\" the heading is not held, so the vehicle "
+                  f"will turn; expect the tip to slide and the bars to fail")
+        elif worst > 1e-6:
+            a, tau, thr = allocation.allocate_wrench(v, m.px4.MC_AIRMODE, s.tau_rotor_nm,
+                                                     s.thrust_n, mx)
+            push_bad(keys + ", [vehicle] max_thrust_n",
+                     f"motor {k + 1} would run at {100 * u[k]:.0f} %: {where(s)}, which the "
+                     f"rotors cannot give (PX4's allocation with MC_AIRMODE = "
+                     f"{m.px4.MC_AIRMODE} gives {_fmt(tau)} N m and {thr:.2f} N)")
+        elif worst > -MOTOR_HEADROOM:
+            risky(keys + ", [vehicle] max_thrust_n",
+                  f"motor {k + 1} at {100 * u[k]:.0f} % leaves less than "
+                  f"{100 * MOTOR_HEADROOM:.0f} % of its range to the controller ({where(s)}): "
+                  f"expect saturation (PX4 gives up yaw, then thrust) and a tilt abort or a "
+                  f"failed bar")
+    else:
+        lim = tuple(v.max_torque_nm)
+        worst, worst_s, worst_i = 0.0, None, 0
+        for s in path:
+            for i in range(3):
+                r = abs(s.tau_rotor_nm[i]) / lim[i]
+                if worst_s is None or r > worst:
+                    worst, worst_s, worst_i = r, s, i
+        s, i = worst_s, worst_i
+        need = abs(s.tau_rotor_nm[i])
+        rp = max(abs(s_.tau_rotor_nm[j]) / lim[j] for s_ in path for j in (0, 1))
+        if worst > 1.0 and c.nu3_mode != "yaw" and rp <= 1.0:
+            risky("[tool] tip_offset_frd_m, [controller] force_desired_n, nu3_mode",
+                  f"the contact moment about body z is {need:.3f} N m > the {lim[i]:.3f} N m "
+                  f"available ([vehicle] max_torque_nm; {where(s)}): with nu3_mode = "
+                  f"\"{c.nu3_mode}\" the heading is not held, so the vehicle will turn; expect "
+                  f"the tip to slide and the bars to fail")
+        elif worst > 1.0:
+            push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
+                     f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m > "
+                     f"the {lim[i]:.3f} N m available ([vehicle] max_torque_nm): {where(s)}")
+        elif worst > BOX_TORQUE_RISKY:
+            risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
+                  f"the contact moment about body {'xyz'[i]} is {need:.3f} N m, "
+                  f"{100 * worst:.0f} % of the {lim[i]:.3f} N m available ([vehicle] "
+                  f"max_torque_nm; {where(s)})")
+
+    # the body sphere along the push (the attitude follows the normal and the friction)
+    R_ARM = v.arm_radius_m
+    low = min(path, key=lambda s: surf.h_n(*_sub(s.tip, _mat_vec(s.R, d)))[0])
+    hb = surf.h_n(*_sub(low.tip, _mat_vec(low.R, d)))[0] - R_ARM
+    if hb < 0.0:
+        push_bad("[tool] tip_offset_frd_m, [vehicle] arm_radius_m, [task] trajectory",
+                 f"at t = {low.t_s:.1f} s of the force phase (tip {_fmt(low.tip)} m) the body "
+                 f"sphere is {-hb:.3f} m inside the surface at the push attitude "
+                 f"({math.degrees(low.tilt_rad):.1f} deg tilt)")
+    elif hb < BODY_CLEARANCE_RISKY_M:
+        risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
+              f"at the push attitude ({math.degrees(low.tilt_rad):.1f} deg tilt, t = "
+              f"{low.t_s:.1f} s) the body sphere clears the surface by {hb:.3f} m "
+              f"(< {BODY_CLEARANCE_RISKY_M:g} m; < 0 is a collision)")
+
+    # the approach (level, the start heading, the tip along -n onto the contact point) and the
+    # retreat (the tip out along n by retreat_distance_m while the attitude returns to level)
+    yaw = p.start_yaw_rad
+    lev = _body_from((0.0, 0.0, 1.0), yaw)[2]
+    start_tip, c0 = tuple(m.task.start_tip_ned_m), contact_point(m)
+    last = path[-1]
+    for k in range(PATH_SAMPLES):
+        x = k / (PATH_SAMPLES - 1)
+        for what, tip, R in (
+                ("the approach", _add(c0, _scale(_sub(start_tip, c0), x)), lev),
+                ("the retreat", _add(last.tip, _scale(last.n, x * m.task.retreat_distance_m)),
+                 _body_from(_add(_scale((0.0, 0.0, 1.0), x), _scale(
+                     tuple(last.R[i][2] for i in range(3)), 1.0 - x)), yaw)[2])):
+            hb = surf.h_n(*_sub(tip, _mat_vec(R, d)))[0] - R_ARM
+            if hb < -1e-9 and not (what == "the approach" and x == 0.0):
+                push_bad("[tool] tip_offset_frd_m, [vehicle] arm_radius_m, [task] "
+                         "retreat_distance_m",
+                         f"{what} passes the body sphere {-hb:.3f} m into the surface (tip at "
+                         f"{_fmt(tip)} m)")
+                break
+        else:
+            continue
+        break
+
+    # the escape threshold of the planar internal dynamics (the tool's length against its height)
+    vc = planar_escape_rate(d)
+    if not theorem1 and vc is not None and vc < V_CRIT_RISKY_RAD_S:
+        risky("[tool] tip_offset_frd_m",
+              f"d = {_fmt(d)} m: the planar escape threshold of the internal dynamics (27) is "
+              f"v_crit = {vc:.2f} rad/s (< {V_CRIT_RISKY_RAD_S:g}: a long tool low above the "
+              f"centre of mass); the push's transients reach about 1 rad/s: expect an escape "
+              f"(tilt abort)")
+
+    # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
+    # contact's damping
+    ke, ce = m.surface.stiffness_n_m, m.surface.damping_n_s_m
+    zeta = (c.force_b_n_s_m + ce) / (2.0 * math.sqrt(ke * v.mass_kg))
+    if zeta < CONTACT_DAMPING_RISKY:
+        risky("[surface] stiffness_n_m, damping_n_s_m, [controller] force_b_n_s_m",
+              f"the contact mode (mass {v.mass_kg:g} kg on K_e = {ke:g} N/m, "
+              f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by "
+              f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
+              f"{CONTACT_DAMPING_RISKY:g}): the force rings and swings the internal dynamics; "
+              f"about half such runs of the envelope suites failed a bar or tilted past "
+              f"max_tilt_deg")
+
+    # the force sensor's noise and the friction's floor against the force bar (the bar is on
+    # the TRUE force: the noise enters only through (15))
+    sig = m.sensors.force_noise_n
+    bar = FORCE_BAR_PCT / 100.0 * f_d
+    floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
+    est = math.hypot(NOISE_GAIN_MAX * sig, floor)
+    if est > bar:
+        risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
+              "friction_coefficient",
+              f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
+              f"pushes with the noise it measures (up to {NOISE_GAIN_MAX:g} x it on the true "
+              f"force), and friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
+              f"f_d): the true force's RMS "
+              f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "
+              f"{FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
+
+    # a tip that never slides: static friction keeps it where it touched down
+    if m.task.trajectory == "hold" and mu > 0.0:
+        stick = mu * f_d / c.tangential_k
+        risky("[task] trajectory, [surface] friction_coefficient",
+              f"trajectory = \"hold\" with mu = {mu:g}: the tip sticks where it touched down, and "
+              f"(13)'s spring k e frees it only beyond mu f_d / k = {stick:.2f} m; the tangential "
+              f"error is the touch-down offset (the envelope suite: 12.3 mm through PX4's loop, "
+              f"1.7 mm through the paper's)")
+
+    # the tangential tracking lag against the 5 mm bar
+    lag = TRACKING_LAG_S.get(rc, 0.03)
+    vr = _trajectory_speed_rms(m)
+    if lag * vr > TANGENTIAL_BAR_M:
+        risky("[task] trajectory_amplitude_q, trajectory_period_s",
+              f"q_d moves at {vr:.3f} m/s RMS: the {rc} rate loop lags about {1e3 * lag:.0f} ms "
+              f"behind it, about {1e3 * lag * vr:.1f} mm RMS > the {1e3 * TANGENTIAL_BAR_M:g} mm "
+              f"tangential bar")
+
+
+def _real_thrust_n(m, u: float) -> float:
+    """The collective thrust the motors give at PX4's normalised thrust u (no torque spread):
+    max_thrust_n c_a(x), x = FunctionMotors' command for u (THR_MDL_FAC), c_a the motors' curve."""
+    from .airframe import thrust_curve, thrust_curve_inverse
+
+    x = thrust_curve_inverse(u, m.px4.THR_MDL_FAC)
+    return m.vehicle.max_thrust_n * thrust_curve(x, m.vehicle.motor_thrust_curve)
+
+
+def _offboard_thrust_u(lam_n: float, lam_max_n: float, hover_u: float, hover_frac: float) -> float:
+    """The normalised thrust the offboard sends for lam_n: it fits c(u) = a u^2 + (1 - a) u
+    through (MPC_THR_HOVER, m g / max_thrust_n) and inverts it (offboard.px4_model
+    thrust_mapping_factor and thrust_norm; restated here, mission/ may not import offboard/)."""
+    u = hover_u
+    a = 0.0 if abs(u * u - u) < 1e-9 else max(-1.0, min(1.0, (hover_frac - u) / (u * u - u)))
+    c = max(0.0, min(1.0, lam_n / lam_max_n))
+    if abs(a) < 1e-9:
+        return c
+    b = 1.0 - a
+    return max(0.0, min(1.0, (-b + math.sqrt(max(b * b + 4.0 * a * c, 0.0))) / (2.0 * a)))
+
+
+def _hover_throttle_rule(m, risky, pushes) -> None:
+    """MPC_THR_HOVER against the vehicle (PX4's loop): the offboard maps lambda through it; a
+    wrong one makes every thrust wrong by the same curve. Free flight sags dT / (m k_p) (the
+    position law has no integral); in the push the error along the surface, dT |b3 - (b3.n) n|,
+    meets only the tangential law's spring k of (13) (the force law (15) takes the normal part)."""
+    from .model import hover_thrust_norm
+
+    v, c, px = m.vehicle, m.controller, m.px4
+    w = v.mass_kg * G_M_S2
+    h_star = hover_thrust_norm(v.mass_kg, v.max_thrust_n, v.motor_thrust_curve, px.THR_MDL_FAC)
+    h = px.MPC_THR_HOVER
+    frac = w / v.max_thrust_n
+    dt_hover = _real_thrust_n(m, _offboard_thrust_u(w, v.max_thrust_n, h, frac)) - w
+    sag = dt_hover / (v.mass_kg * c.position_kp_1_s2)
+    shift = 0.0
+    if pushes:
+        n, lam, _tilt, R, _tau = push_pose(m)
+        dt_push = _real_thrust_n(m, _offboard_thrust_u(lam, v.max_thrust_n, h, frac)) - lam
+        b3 = (R[0][2], R[1][2], R[2][2])
+        bt = _sub(b3, _scale(n, _dot(b3, n)))
+        shift = abs(dt_push) * _norm(bt) / c.tangential_k
+    if abs(sag) > HOVER_SAG_RISKY_M or shift > 0.5 * TANGENTIAL_BAR_M:
+        risky("[px4] MPC_THR_HOVER, [vehicle] mass_kg, max_thrust_n",
+              f"MPC_THR_HOVER = {h:g} but this vehicle hovers at {h_star:.4f} (m g / max_thrust_n "
+              f"= {frac:.4f} through THR_MDL_FAC and the motors' curve; leave the key out to "
+              f"derive it): the thrust is off by {dt_hover:+.2f} N at hover, the free flight sits "
+              f"{abs(sag):.2f} m {'high' if sag > 0 else 'low'}"
+              + (f", and the push {1e3 * shift:.0f} mm off along the surface (tangential bar "
+                 f"{1e3 * TANGENTIAL_BAR_M:g} mm)" if pushes else ""))
+
+
+def _link_rules(m, risky) -> None:
+    """[link] faults against the control period (the measured limits: LINK_* constants)."""
+    lk, rc = m.link, m.plant.rate_controller
+    period = 1.0 / min(m.controller.telemetry_rate_hz, m.plant.ekf_rate_hz)
+    lat = lk.latency_s + lk.jitter_s
+    k = LINK_LATENCY_RISKY_PERIODS.get(rc, 0.5)
+    if lat >= k * period:
+        risky("[link] latency_s, jitter_s",
+              f"{1e3 * lat:g} ms of latency + jitter is {lat / period:.1f} control periods "
+              f"({1e3 * period:g} ms): the {rc} loop acts on old samples (>= {k:g} periods: "
+              f"expect the tangential or force bar to fail)")
+    if lk.loss_fraction > LINK_LOSS_RISKY:
+        risky("[link] loss_fraction",
+              f"{100 * lk.loss_fraction:g} % of the datagrams lost (> {100 * LINK_LOSS_RISKY:g} "
+              f"%): held setpoints and missing samples; expect the bars to fail")
+
+
+_PX4_RATE_LOOP_KEYS = ("MC_ROLLRATE_", "MC_PITCHRATE_", "MC_YAWRATE_", "MC_RR_INT_LIM",
+                       "MC_PR_INT_LIM", "MC_YR_INT_LIM", "MC_YAW_TQ_CUTOFF", "MC_AIRMODE",
+                       "IMU_GYRO_CUTOFF", "IMU_DGYRO_CUTOFF", "IMU_GYRO_RATEMAX", "THR_MDL_FAC",
+                       "MPC_THR_HOVER")
+
+
+def _no_effect_notes(m, note) -> None:
+    """Keys the file sets that the chosen rate loop ignores ([plant] rate_controller)."""
+    rc = m.plant.rate_controller
+    own = set_in_file(m)
+    if rc == "px4":
+        if "max_torque_nm" in own.get("vehicle", ()):
+            note("[vehicle] max_torque_nm",
+                 f"{_fmt(m.vehicle.max_torque_nm)} N m has no effect with rate_controller = "
+                 f"\"px4\": the rotors bound the torque (max_thrust_n, arm_radius_m, rotor_km_m "
+                 f"through PX4's allocation)")
+        for k in ("rate_beta_1_s", "rate_pid_p", "rate_pid_i", "rate_pid_d"):
+            if k in own.get("plant", ()):
+                note(f"[plant] {k}", f"has no effect with rate_controller = \"px4\" (it is the "
+                                     f"paper / pid loop's)")
+    else:
+        ks = sorted(k for k in own.get("px4", ()) if k.startswith(_PX4_RATE_LOOP_KEYS))
+        if ks:
+            note("[px4] " + ", ".join(ks[:3]) + (", ..." if len(ks) > 3 else ""),
+                 f"{len(ks)} key{'s' if len(ks) > 1 else ''} of PX4's rate loop, allocation and "
+                 f"motor output have no effect with rate_controller = \"{rc}\"")
+        for k in ("rate_beta_1_s", "rate_integral_1_s2"):
+            if k in own.get("controller", ()):
+                note(f"[controller] {k}", f"has no effect with rate_controller = \"{rc}\" "
+                                          f"(the offboard's model of PX4's rate loop)")
 
 
 # ------------------------------------------------------------------ the phase plan in time
@@ -265,6 +708,12 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                   f"{v.max_thrust_n:g} N is only {ratio:.2f} x the weight {w:.2f} N "
                   f"(< {HOVER_MARGIN_RISKY:g}: little room to tilt and accelerate)")
 
+    if flies and p.rate_controller == "px4":
+        _hover_throttle_rule(m, risky, pushes)
+    if flies:
+        _link_rules(m, risky)
+        _no_effect_notes(m, lambda keys, text: out.append(Finding(NOTE, keys, text)))
+
     # A tool below the centre of mass (d3 > 0) escapes before it pushes (Theorem 1): such a
     # mission shows the escape (mission/paper/tool_below*.toml), so what the push would need is a
     # warning there, not a refusal.
@@ -292,22 +741,15 @@ def assess(m, scope: str = "mission") -> list[Finding]:
             bad("[controller] force_desired_n, max_tilt_deg",
                 f"pushing f_d = {f_d:g} N against the surface normal {_fmt(n)} needs a tilt of "
                 f"{tilt_deg:.1f} deg >= max_tilt_deg = {c.max_tilt_deg:g} deg")
-        elif tilt_deg > c.max_tilt_deg - TILT_MARGIN_RISKY_DEG:
-            risky("[controller] force_desired_n, max_tilt_deg",
-                  f"pushing f_d = {f_d:g} N needs a tilt of {tilt_deg:.1f} deg, within "
-                  f"{TILT_MARGIN_RISKY_DEG:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg")
-        avail, src = torque_available_nm(m)
-        for i, axis in enumerate("xyz"):
-            need = abs(tau[i])
-            if need > avail[i]:
-                push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                    f"the contact moment |d x f_d| about body {axis} is {need:.3f} N m at the "
-                    f"push attitude > the {avail[i]:.3f} N m available ({src})")
-                break
-            if need > TORQUE_MARGIN_RISKY * avail[i]:
-                risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                      f"the contact moment about body {axis} is {need:.3f} N m, "
-                      f"{100 * need / avail[i]:.0f} % of the {avail[i]:.3f} N m available ({src})")
+        else:
+            swing = TILT_SWING_DEG.get(p.rate_controller, TILT_MARGIN_RISKY_DEG)
+            path_tilt = max([tilt_deg] + [math.degrees(s.tilt_rad) for s in push_path(m, 21)])
+            if path_tilt > c.max_tilt_deg - swing:
+                risky("[controller] force_desired_n, max_tilt_deg",
+                      f"pushing f_d = {f_d:g} N needs a tilt of {path_tilt:.1f} deg, within "
+                      f"{swing:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg (the internal "
+                      f"dynamics swing that far beyond it after the ramp through the "
+                      f"{p.rate_controller} loop)")
 
     # ---- the start
     com0 = _start_com(m)
@@ -409,14 +851,10 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                       f"with the tip on the surface (level) the body sphere is only "
                       f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_RISKY_M:g} m): a "
                       f"swing of the internal dynamics collides")
-            if pushes:
-                _, _, tilt, R, _ = push_pose(m)
-                hb_push = h_at(_sub(contact, _mat_vec(R, d)))
-                if hb_push - R_ARM < BODY_CLEARANCE_RISKY_M:
-                    risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
-                          f"at the push attitude ({math.degrees(tilt):.1f} deg tilt) the body "
-                          f"sphere clears the surface by {hb_push - R_ARM:.3f} m "
-                          f"(< {BODY_CLEARANCE_RISKY_M:g} m; < 0 is a collision)")
+
+    # ---- the push along the force phase: actuators, clearance, escape, noise, lag
+    if pushes:
+        _push_rules(m, risky, push_bad, theorem1)
 
     # ---- time
     if flies:
@@ -436,7 +874,7 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                   f"{limit:g} s < the phase plan's {worst:.1f} s with every timeout used "
                   f"(nominal {nominal:.1f} s)")
 
-    out.sort(key=lambda f: f.level != IMPOSSIBLE)
+    out.sort(key=lambda f: (IMPOSSIBLE, RISKY, NOTE).index(f.level))
     return out
 
 
@@ -452,5 +890,6 @@ def require_feasible(m, source: str | None = None, scope: str = "mission") -> li
 
 
 def warning_lines(findings, source: str) -> list[str]:
-    """The one-line warnings of risky findings."""
-    return [f.line(source) for f in findings if f.level == RISKY]
+    """The one-line warnings of risky findings, then the notes."""
+    return ([f.line(source) for f in findings if f.level == RISKY]
+            + [f.line(source) for f in findings if f.level == NOTE])

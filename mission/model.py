@@ -34,6 +34,9 @@ __all__ = [
     "parse_mission",
     "default_mission_path",
     "mission_fields",
+    "hover_thrust_norm",
+    "tool_offset_error",
+    "seed_error",
 ]
 
 G_M_S2 = 9.81
@@ -45,6 +48,19 @@ beyond any sane value in SI units, and far below where the float arithmetic of t
 overflows (a point at 1e308 would)."""
 MAX_INTEGER = 2**31 - 1
 """Every integer in a mission file is in [-MAX_INTEGER, MAX_INTEGER]."""
+MIN_RADIUS_M = 0.01
+"""[surface] radius_m of a sphere or cylinder: at least 1 cm. The tangential coordinates are
+angles on it (THEORY 2.4), the tangential bar's 5 mm is 0.005 / r rad and (13)'s gains are per
+radian: a radius of microns makes them meaningless (a radius of 1e-300 m overflows them), and a
+surface smaller than the tool tip's travel in one control period (the approach creeps at 5 cm/s,
+0.5 mm per 10 ms period) is not one the tip can follow."""
+MIN_D3_M = 0.01
+"""[tool] tip_offset_frd_m: |d3| >= 1 cm. Decoding (17) divides by d3 and the internal dynamics'
+fast mode is sqrt(g / |d3|) (THEORY 7): 31 rad/s (5 Hz) at 1 cm, 990 rad/s (158 Hz) at 10 um,
+beyond what a 100 Hz control loop (ODOMETRY at PX4's EKF rate) can act on."""
+MAX_TOOL_M = 10.0
+"""[tool] tip_offset_frd_m: |d| <= 10 m (a rigid tool on a quadrotor; the analysis' numbers
+overflow long before 1e308)."""
 MAX_STRING_CHARS = 4096
 """The longest string a mission field may hold (a description is notes, not a payload)."""
 MAX_NAME_CHARS = 64
@@ -129,7 +145,8 @@ class Surface:
     center_ned_m: tuple[float, ...] = F((2.0, 0.0, -1.0),
                                         "sphere: centre; cylinder: a point on the axis, NED m",
                                         length=3)
-    radius_m: float = F(0.5, "sphere / cylinder radius, m", lo=0.0, lo_open=True)
+    radius_m: float = F(0.5, "sphere / cylinder radius, m (>= 0.01: MIN_RADIUS_M)",
+                        lo=MIN_RADIUS_M)
     stiffness_n_m: float = F(3000.0, "contact stiffness K_e, N/m", lo=0.0, lo_open=True)
     damping_n_s_m: float = F(20.0, "contact damping, N s/m (the normal force never pulls)", lo=0.0)
     friction_coefficient: float = F(0.2, "Coulomb friction coefficient mu (0 = frictionless, "
@@ -369,9 +386,11 @@ class Px4:
     THR_MDL_FAC: float = F(0.3, "thrust model factor: PX4 commands x with THR_MDL_FAC x^2 + "
                                 "(1 - THR_MDL_FAC) x = the allocated thrust (PX4 default 0)",
                            lo=0.0, hi=1.0)
-    MPC_THR_HOVER: float = F(0.409, "normalised hover thrust (this airframe: m g / max_thrust_n "
-                                    "through the thrust curves; the offboard maps lambda through "
-                                    "it)", lo=0.05, hi=0.95)
+    MPC_THR_HOVER: float = F(0.40875, "normalised collective thrust at hover (PX4's thrust "
+                                      "setpoint, the allocator's input); when the file does not "
+                                      "set it, derived from [vehicle] mass_kg, max_thrust_n, "
+                                      "motor_thrust_curve and THR_MDL_FAC (hover_thrust_norm); "
+                                      "the offboard maps lambda through it", lo=0.05, hi=0.95)
     # PX4's multicopter position controller (mc_pos_control, sitl_plant.px4_mc): PX4's defaults
     MPC_XY_P: float = F(0.95, "horizontal position gain, (m/s) per m", lo=0.0, hi=2.0)
     MPC_Z_P: float = F(1.0, "vertical position gain, (m/s) per m", lo=0.1, hi=1.5)
@@ -500,6 +519,8 @@ _SECTIONS: dict[str, type] = {
     "origin": Origin, "px4": Px4, "simulator": Simulator, "run": Run,
 }
 _ATTR = {"mission": "meta"}
+HOVER_KEY = "px4.MPC_THR_HOVER"
+"""The derived key (Mission.derived): the hover throttle, from the vehicle when not set."""
 TASK_PHASES = ("takeoff", "goto", "approach", "force", "retreat", "land")
 
 
@@ -522,14 +543,51 @@ class Mission:
     run: Run = field(default_factory=Run)
     text: str = ""
     path: str = ""
+    derived: tuple[str, ...] = (HOVER_KEY,)
+    """Keys the file did not set whose value is computed from others ("px4.MPC_THR_HOVER":
+    `hover_thrust_norm`); `replace` computes them again."""
 
     def replace(self, section: str, **changes: Any) -> "Mission":
-        """A copy with some fields of one section changed (validated like a file)."""
+        """A copy with some fields of one section changed (validated like a file). A derived key
+        (`derived`) follows the keys it comes from, unless it is set here."""
         attr = _ATTR.get(section, section)
         sec = dataclasses.replace(getattr(self, attr), **changes)
         m = dataclasses.replace(self, **{attr: sec})
+        if section == "px4" and "MPC_THR_HOVER" in changes:
+            m = dataclasses.replace(m, derived=tuple(k for k in m.derived if k != HOVER_KEY))
+        elif HOVER_KEY in m.derived:
+            m = _derive_hover(m, self.path or "<mission>")
         _check_cross(m, self.path or "<mission>")
         return m
+
+
+def hover_thrust_norm(mass_kg: float, max_thrust_n: float, motor_curve: float,
+                      thr_mdl_fac: float) -> float:
+    """PX4's MPC_THR_HOVER for this vehicle: the normalised collective thrust setpoint u_h that
+    hovers. PX4's allocator spreads u over the motors; FunctionMotors::updateValues
+    (src/lib/mixer_module/functions/FunctionMotors.hpp) commands x with THR_MDL_FAC x^2 +
+    (1 - THR_MDL_FAC) x = u, and the motors give max_thrust_n / 4 (a x^2 + (1 - a) x), a =
+    motor_thrust_curve. Hover: a x^2 + (1 - a) x = m g / max_thrust_n, so
+    u_h = f x^2 + (1 - f) x at that x (= m g / max_thrust_n when THR_MDL_FAC matches the motors;
+    mission.airframe.thrust_curve_inverse / thrust_curve are the same two curves).
+    Can exceed 1 (the vehicle cannot hover); the feasibility pass refuses that."""
+    c = mass_kg * G_M_S2 / max_thrust_n
+    a = motor_curve
+    if a > 1.1920929e-07 and c > 0.0:
+        x = (-(1.0 - a) + math.sqrt((1.0 - a) ** 2 + 4.0 * a * c)) / (2.0 * a)
+    else:
+        x = c
+    return thr_mdl_fac * x * x + (1.0 - thr_mdl_fac) * x
+
+
+def _derive_hover(m: "Mission", src: str) -> "Mission":
+    """m with [px4] MPC_THR_HOVER = hover_thrust_norm of its vehicle, held inside the key's
+    bounds (a vehicle outside them is the feasibility pass's to refuse: hover vs max thrust)."""
+    v, p = m.vehicle, m.px4
+    meta = {f.name: f.metadata for f in dataclasses.fields(Px4)}["MPC_THR_HOVER"]
+    h = hover_thrust_norm(v.mass_kg, v.max_thrust_n, v.motor_thrust_curve, p.THR_MDL_FAC)
+    h = min(max(h, meta["lo"]), meta["hi"])
+    return dataclasses.replace(m, px4=dataclasses.replace(p, MPC_THR_HOVER=h))
 
 
 def mission_fields() -> dict[str, list[tuple[str, Any, str]]]:
@@ -655,6 +713,28 @@ def _convert(where: str, f: dataclasses.Field, v: Any) -> Any:
     raise AssertionError(f"unhandled field type for {where}")  # a bug, not a user error
 
 
+def tool_offset_error(d) -> str | None:
+    """What is wrong with a tool offset d (body FRD, m), or None: |d3| >= MIN_D3_M (d3 != 0 for
+    decoding (17), and far enough from it: MIN_D3_M's doc), |d| <= MAX_TOOL_M."""
+    d = [float(x) for x in d]
+    if abs(d[2]) < MIN_D3_M:
+        return (f"expected |d3| >= {MIN_D3_M:g} m (d3 != 0: decoding (17) divides by it; the internal "
+                f"dynamics' fast mode sqrt(g/|d3|) must stay within the control loop's reach), "
+                f"got {d}")
+    if math.sqrt(sum(x * x for x in d)) > MAX_TOOL_M:
+        return f"expected |d| <= {MAX_TOOL_M:g} m (a rigid tool on the vehicle), got {d}"
+    return None
+
+
+def seed_error(seed: int) -> str | None:
+    """What is wrong with a seed given on a command line (--seed), or None: the mission file's
+    rule for [sensors] seed, 0 <= seed <= MAX_INTEGER (2^31 - 1)."""
+    if not 0 <= seed <= MAX_INTEGER:
+        return (f"--seed: expected an integer 0..{MAX_INTEGER} (2^31 - 1, as [sensors] seed in a "
+                f"mission file), got {seed}")
+    return None
+
+
 def _check_cross(m: Mission, src: str) -> None:
     """Rules that involve several fields."""
     p, c, s, t = m.plant, m.controller, m.surface, m.tool
@@ -668,9 +748,9 @@ def _check_cross(m: Mission, src: str) -> None:
     if c.contact_off_n >= c.contact_on_n:
         raise MissionError(f"{src}: [controller] contact_off_n: expected < contact_on_n = "
                            f"{c.contact_on_n:g} (hysteresis), got {c.contact_off_n:g}")
-    if abs(t.tip_offset_frd_m[2]) < 1e-6:
-        raise MissionError(f"{src}: [tool] tip_offset_frd_m: expected d3 != 0 (decoding (17) needs "
-                           f"it), got {list(t.tip_offset_frd_m)}")
+    err = tool_offset_error(t.tip_offset_frd_m)
+    if err:
+        raise MissionError(f"{src}: [tool] tip_offset_frd_m: {err}")
     if s.kind == "plane" and math.hypot(*s.normal_ned) < 1e-9:
         raise MissionError(f"{src}: [surface] normal_ned: expected a non-zero vector, got "
                            f"{list(s.normal_ned)}")
@@ -724,7 +804,10 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
                                    f"got {list(nv)}")
             kwargs["normal_ned"] = tuple(c / norm for c in nv)
         sections[_ATTR.get(name, name)] = cls(**kwargs)
-    m = Mission(**sections, text=text, path=source)
+    hover_set = "MPC_THR_HOVER" in data.get("px4", {})
+    m = Mission(**sections, text=text, path=source, derived=() if hover_set else (HOVER_KEY,))
+    if not hover_set:
+        m = _derive_hover(m, source)
     _check_cross(m, source)
     return m
 
