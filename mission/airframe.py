@@ -55,23 +55,18 @@ def rotors_of(vehicle) -> tuple:
                  for px, py, km in quad_x_rotors(vehicle.arm_radius_m, vehicle.rotor_km_m))
 
 
-def hover_thrust(vehicle, thr_mdl_fac: float, g_m_s2: float = 9.81) -> float:
+def hover_thrust(vehicle, thr_mdl_fac: float) -> float:
     """PX4's normalised collective hover thrust for the vehicle: the allocated thrust fraction u
     whose motor command x = thrust_curve_inverse(u, THR_MDL_FAC) gives, through the motors' true
     curve ([vehicle] motor_thrust_curve), m g / max_thrust_n (equal to that ratio when
-    THR_MDL_FAC matches the curve). Bisection on the monotonic map u -> c(x(u))."""
-    want = vehicle.mass_kg * g_m_s2 / vehicle.max_thrust_n
+    THR_MDL_FAC matches the curve): `mission.model.hover_thrust_norm`, the one formula."""
+    from mission.model import G_M_S2, hover_thrust_norm
+
+    want = vehicle.mass_kg * G_M_S2 / vehicle.max_thrust_n
     if not 0.0 < want < 1.0:
         raise ValueError(f"hover_thrust: m g / max_thrust_n = {want:g} is outside (0, 1)")
-    a = vehicle.motor_thrust_curve
-    lo, hi = 0.0, 1.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if thrust_curve(thrust_curve_inverse(mid, thr_mdl_fac), a) < want:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    return hover_thrust_norm(vehicle.mass_kg, vehicle.max_thrust_n, vehicle.motor_thrust_curve,
+                             thr_mdl_fac)
 
 
 def px4_airframe_params(mission) -> dict:
@@ -79,7 +74,8 @@ def px4_airframe_params(mission) -> dict:
     names and units): CA_AIRFRAME 0 (multirotor), CA_ROTOR_COUNT, CA_ROTORi_PX / _PY / _PZ (body
     FRD m), _KM (m, signed), _CT (N at full command), PWM_MAIN_FUNC1..n = Motor1..n (101..),
     THR_MDL_FAC ([px4] THR_MDL_FAC: the same value the replica runs) and MPC_THR_HOVER from mass
-    and thrust through the curves (`hover_thrust`). The plant as PX4's simulator maps
+    and thrust: the mission's [px4] MPC_THR_HOVER, derived by `hover_thrust` when the mission
+    leaves it out, so real PX4 and the replica fly the same value. The plant as PX4's simulator maps
     HIL_ACTUATOR_CONTROLS controls[i] to rotor i of `rotors_of`, so both read one geometry.
     Apply PWM_MAIN_FUNCi only at PX4's start (a startup parameter file): set while PX4 runs,
     even to its current value, it stops PX4's simulator outputs for good (verified with PX4
@@ -97,7 +93,7 @@ def px4_airframe_params(mission) -> dict:
         out[f"PWM_MAIN_FUNC{i + 1}"] = 101 + i
     fac = float(mission.px4.THR_MDL_FAC)
     out["THR_MDL_FAC"] = fac
-    out["MPC_THR_HOVER"] = round(hover_thrust(v, fac), 4)
+    out["MPC_THR_HOVER"] = float(mission.px4.MPC_THR_HOVER)
     return out
 
 
