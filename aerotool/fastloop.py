@@ -10,30 +10,48 @@ from __future__ import annotations
 
 import numpy as np
 from offboard import kernels as OK
+from offboard import status as OS
 from sitl_plant import autopilot_kernels as AK
 from sitl_plant import kernels as PK
 
 from mission import jit
-from mission.jit import jitable, layout, njit, stamp_dependencies
+from mission.jit import Record, b1, f8, jitable, njit, stamp_dependencies
 from wirelog import wire
 
-__all__ = ["FastLoop", "ff_run"]
+__all__ = ["FastLoop", "ff_run", "LOOP", "ROW"]
 
 jitable(wire.unit, wire.odometry_ok, wire.wrench_ok, wire.is_landed, wire.setpoint_values,
         wire.stream_due)
 
-# ---- L: loop scalars
-L_SIZE = layout(globals(), "L_", [
-    ("T", 1), ("K", 1), ("J", 1), ("CRATE", 1), ("PRATE", 1), ("NSUB", 1),
-    ("MODE", 1),               # the plant's mode as the controller's sample has it (OK.MODES)
-    ("EXT_LANDED", 1), ("EXT_ND_OK", 1), ("EXT_ND", 1), ("EXT_IV", 1),
-    ("LIMIT", 1), ("ACC", 1), ("REJ", 1), ("TBMS", 1), ("WT_OK", 1), ("WT", 1),
-    ("WF", 3),                 # the last usable TOOL_WRENCH force (float32 values)
-    ("WQ", 3),                 # ... torque
-])
+# ---- the loop's own state (one row; the plant's and the controller's tables are their own)
+LOOP = Record("FusedLoop", (
+    f8("t_us", "us", "the plant's time (PlantCore.t_us)"),
+    f8("k", "", "the plant's control period count (PlantCore.k)"),
+    f8("j", "", "the plant's physics step count (PlantCore._j)"),
+    f8("control_rate_hz", "Hz", "the plant's control rate"),
+    f8("physics_rate_hz", "Hz", "the plant's physics rate"),
+    f8("n_sub", "", "physics steps per control period"),
+    f8("mode", "", "the plant's mode as the controller's sample has it (offboard MODE_*)"),
+    f8("ext_landed", "", "the landed state EXTENDED_SYS_STATE last showed (1.0 landed)"),
+    f8("ext_next_ok", "", "ext_next_us is set"),
+    f8("ext_next_us", "us", "when EXTENDED_SYS_STATE is due next"),
+    f8("ext_interval_us", "us", "its interval"),
+    f8("limit_us", "us", "stop once the time passes this"),
+    f8("accepted", "", "setpoints accepted in this segment"),
+    f8("last_sp_ms", "ms", "the last setpoint's time_boot_ms (-1: none)"),
+    f8("wrench_ok", "", "a usable TOOL_WRENCH was read in this segment"),
+    f8("wrench_us", "us", "its time stamp"),
+    f8("wrench_f", "N", "its force (float32 values), FRD", 3),
+    f8("wrench_tq", "N m", "its torque (float32 values), FRD", 3),
+), "The fused loop's scalars (every field f8: Python reads a row as floats).")
 
-# ---- a record row (keep): t, truth, the controller kernel's OUT (its status)
-ROW = layout(globals(), "W_", [("T", 1), ("TRUTH", PK.TRUTH_SIZE), ("ST", OK.OUT_SIZE)])
+# ---- a record row (keep): t, truth (sitl_plant TR_ layout), the controller's step outputs
+ROW = np.dtype((np.record, [("t_us", "f8"), ("truth", "f8", (PK.TRUTH_SIZE,)),
+                            ("status", OK.OUTPUT.dtype)]))
+_ROW_TRUTH = ROW.fields["truth"][1] // 8
+_ROW_STATUS = ROW.fields["status"][1] // 8
+_ROW_FLOATS = ROW.itemsize // 8
+_L = {name: LOOP.offset(name) for name in LOOP.names}     # a row of LOOP read as floats
 
 # stop reasons
 R_N, R_LIMIT, R_BAD_ODO, R_BAD_WRENCH, R_EVENTS, R_PLANT, R_REJECT = 0, 1, 2, 3, 4, 5, 6
@@ -48,16 +66,22 @@ def _f32(x):
 
 
 @njit
-def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, CS, CP, WP, L, ROWS, keep, n_max,
-           OUT, MS, MP, SPT):
-    """Up to n_max lockstep iterations (FastLoop's doc). Returns (iterations done, reason, partial,
-    number of physics events in EV of the last iteration)."""
-    n_sub = int(L[L_NSUB])
-    prate = np.int64(L[L_PRATE])
+def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, MS, MP, SPT, ctrl, LT, ROWS, keep,
+           n_max):
+    """Up to n_max lockstep iterations (FastLoop's doc). The plant's arrays (physics S P EV,
+    sensors SN SP RNG BUF BI, autopilot R RP A MS MP SPT; A0 a scratch copy of A), the
+    controller's tables `ctrl` = OffboardCore.tables() (state, parameters, waypoints, outputs:
+    offboard.kernels' records), the loop's LT (LOOP), ROWS (ROW). Returns (iterations done,
+    reason, partial, number of physics events in EV of the last iteration)."""
+    ST, PT, WP, OT = ctrl
+    L = LT[0]
+    O = OT[0]
+    n_sub = int(L.n_sub)
+    prate = np.int64(L.physics_rate_hz)
     per = float((np.int64(n_sub) * 1_000_000) // prate)   # the control period, us
     for it in range(n_max):
-        t = L[L_T]
-        if t > L[L_LIMIT]:
+        t = L.t_us
+        if t > L.limit_us:
             return it, R_LIMIT, 0, 0
         # ---- the sample, as the offboard client builds it from ODOMETRY / TOOL_WRENCH
         px, py, pz = _f32(SN[PK.SN_EPOS]), _f32(SN[PK.SN_EPOS + 1]), _f32(SN[PK.SN_EPOS + 2])
@@ -73,19 +97,19 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, CS, CP, WP, L, ROWS, ke
         g0, g1, g2 = _f32(SN[PK.SN_TORQUE]), _f32(SN[PK.SN_TORQUE + 1]), _f32(SN[PK.SN_TORQUE + 2])
         if not wire.wrench_ok(wt, (f0, f1, f2), (g0, g1, g2)):
             return it, R_BAD_WRENCH, 0, 0       # Python holds the previous wrench
-        L[L_WT_OK] = 1.0
-        L[L_WT] = wt
-        L[L_WF], L[L_WF + 1], L[L_WF + 2] = f0, f1, f2
-        L[L_WQ], L[L_WQ + 1], L[L_WQ + 2] = g0, g1, g2
-        smp = (t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, 1.0, wt, f0, f1, f2, g0,
-               g1, g2, 1.0, L[L_MODE], L[L_EXT_LANDED])
+        L.wrench_ok = 1.0
+        L.wrench_us = wt
+        L.wrench_f[0], L.wrench_f[1], L.wrench_f[2] = f0, f1, f2
+        L.wrench_tq[0], L.wrench_tq[1], L.wrench_tq[2] = g0, g1, g2
+        smp = OK.Reading(t, (px, py, pz), (vx, vy, vz), (qw, qx, qy, qz), (wx, wy, wz), True, wt,
+                         (f0, f1, f2), (g0, g1, g2), True, int(L.mode), L.ext_landed != 0.0)
         # ---- the controller's steady step (commits its state, or nothing)
-        code = OK.ctrl_step(CS, CP, WP, smp, OUT)
+        code = OK.ctrl_step(ST, PT, WP, smp, OT)
         if code:
             return it, R_CTRL + code, 0, 0
         # ---- from here on this iteration's controller step is done: any stop is "partial"
-        r0, r1, r2, tn = wire.setpoint_values(OUT[OK.O_R0], OUT[OK.O_R1], OUT[OK.O_R2],
-                                              OUT[OK.O_TN])
+        rs = O.rates_sp_frd_rad_s
+        r0, r1, r2, tn = wire.setpoint_values(rs[0], rs[1], rs[2], O.thrust_norm)
         r0, r1, r2, tn = _f32(r0), _f32(r1), _f32(r2), _f32(tn)   # the wire
         if not AK.rates_setpoint_ok(r0, r1, r2, tn):
             return it, R_REJECT, 1, 0               # PlantCore.setpoint rejects it: Python
@@ -99,12 +123,11 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, CS, CP, WP, L, ROWS, ke
         # ---- record the step (truth at t, before the plant moves; the controller's status)
         if keep:
             W = ROWS[it]
-            W[W_T] = t
-            PK.pack_truth(S, W, W_TRUTH)
-            for i in range(OK.OUT_SIZE):
-                W[W_ST + i] = OUT[i]
-        L[L_ACC] += 1.0
-        L[L_TBMS] = float(np.int64(t) // 1000)
+            W.t_us = t
+            PK.pack_truth(S, W.truth, 0)
+            OK.assign_output(W.status, O)
+        L.accepted += 1.0
+        L.last_sp_ms = float(np.int64(t) // 1000)
         if A[AK.A_MODE] == AK.M_LAND:      # setpoints only prove life; Land's own control
             A[AK.A_PEND_OK] = 0.0
             AK.fly_land(A, R, MS, MP, SPT, t, SN[PK.SN_EPOS], SN[PK.SN_EPOS + 1],
@@ -114,26 +137,26 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, CS, CP, WP, L, ROWS, ke
         else:
             AK.offboard_rates(A, R, RP)
         # ---- the period
-        nev = PK.period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, np.int64(L[L_J]), n_sub, prate)
-        L[L_J] += n_sub
-        L[L_K] = np.int64(L[L_K]) + 1
-        t = float((np.int64(L[L_J]) * 1_000_000) // prate)      # PlantCore.t_us_at(j)
-        L[L_T] = t
+        nev = PK.period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, np.int64(L.j), n_sub, prate)
+        L.j += n_sub
+        L.k = np.int64(L.k) + 1
+        t = float((np.int64(L.j) * 1_000_000) // prate)      # PlantCore.t_us_at(j)
+        L.t_us = t
         AK.observe(A, R, S)
         # ---- the plant's publish at the new t: EXTENDED_SYS_STATE at its schedule
-        due = L[L_EXT_ND] if L[L_EXT_ND_OK] != 0.0 else t
-        send, L[L_EXT_ND] = wire.stream_due(t, per, due, L[L_EXT_IV])
-        L[L_EXT_ND_OK] = 1.0
+        due = L.ext_next_us if L.ext_next_ok != 0.0 else t
+        send, L.ext_next_us = wire.stream_due(t, per, due, L.ext_interval_us)
+        L.ext_next_ok = 1.0
         if send:                           # armed, OFFBOARD or LAND
             ls = AK.landed_state(R[PK.R_LANDED] != 0.0, True, A[AK.A_MODE], False, False)
-            L[L_EXT_LANDED] = 1.0 if wire.is_landed(ls) else 0.0
+            L.ext_landed = 1.0 if wire.is_landed(ls) else 0.0
         if nev:
             return it + 1, R_EVENTS, 0, nev
     return n_max, R_N, 0, 0
 
 
 if jit.ENABLED:   # their constants and functions are compiled in
-    stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, AK, *AK.SOURCES, wire))
+    stamp_dependencies(ff_run, (OK, *OK.SOURCES, PK, *PK.SOURCES, AK, *AK.SOURCES, wire, jit))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -169,12 +192,13 @@ class FastLoop:
 
     def __init__(self, plant, ctrl, block: int = 4096):
         self.plant, self.ctrl = plant, ctrl
-        self.ca = ctrl._accel
         self.A0 = np.zeros(AK.A_SIZE)       # the autopilot's A before a step (put back on a stop)
-        self.L = np.zeros(L_SIZE)
-        self.OUT = np.zeros(OK.OUT_SIZE)
+        self.LT = LOOP.table(1, True)
+        self.L = self.LT[0]
+        self._lf = self.LT.view(np.float64)
+        self.OT = OK.OUTPUT.table(1, True)  # the loop's outputs (the core's: its last answer)
         self.block = block
-        self.rows = np.zeros((block, ROW))
+        self.rows = np.zeros(block, ROW)
         self.stats = {"segments": 0, "steps": 0, "reasons": {}}
 
     def ready(self) -> bool:
@@ -186,51 +210,48 @@ class FastLoop:
                 and not ap._entry_pending and ap.retreat is None and ap.takeoff is None
                 and self.ctrl.phase in OK.PHASES and not self.ctrl.done)
 
-    def _pack(self, wire) -> None:
-        plant, L = self.plant, self.L
-        L[L_T], L[L_K], L[L_J] = plant.t_us, plant.k, plant._j
-        L[L_CRATE], L[L_PRATE], L[L_NSUB] = (plant.control_rate_hz, plant.physics_rate_hz,
-                                             plant.n_sub)
-        L[L_MODE] = OK.MODES[plant.autopilot.mode]
-        L[L_EXT_LANDED] = 1.0 if wire.ext_landed else 0.0
-        L[L_EXT_ND_OK] = 0.0 if wire.ext_next_us is None else 1.0
-        L[L_EXT_ND] = -1.0 if wire.ext_next_us is None else wire.ext_next_us
-        L[L_EXT_IV] = wire.ext_interval_us
-        L[L_ACC] = 0.0
-        L[L_TBMS] = -1.0
-        L[L_WT_OK] = 0.0
+    def _pack(self, wire, limit_us: int) -> None:
+        plant, lf = self.plant, self._lf
+        nd = wire.ext_next_us
+        for name, v in (("t_us", plant.t_us), ("k", plant.k), ("j", plant._j),
+                        ("control_rate_hz", plant.control_rate_hz),
+                        ("physics_rate_hz", plant.physics_rate_hz), ("n_sub", plant.n_sub),
+                        ("mode", OK.MODES[plant.autopilot.mode]),
+                        ("ext_landed", 1.0 if wire.ext_landed else 0.0),
+                        ("ext_next_ok", 0.0 if nd is None else 1.0),
+                        ("ext_next_us", -1.0 if nd is None else nd),
+                        ("ext_interval_us", wire.ext_interval_us), ("limit_us", limit_us),
+                        ("accepted", 0.0), ("last_sp_ms", -1.0), ("wrench_ok", 0.0)):
+            lf[_L[name]] = v
 
     def _unpack(self, wire, n: int) -> None:
         plant = self.plant
-        lv = self.L.tolist()
+        lv = self._lf.tolist()
         if n:
-            plant.k = int(lv[L_K])
-            plant.t_us = int(lv[L_T])
-            plant._j = int(lv[L_J])
+            plant.k = int(lv[_L["k"]])
+            plant.t_us = int(lv[_L["t_us"]])
+            plant._j = int(lv[_L["j"]])
             plant.counters["steps"] += n
-            plant.counters["setpoints_accepted"] += int(lv[L_ACC])
-            if lv[L_TBMS] >= 0:
-                plant.last_setpoint_time_boot_ms = int(lv[L_TBMS])
-            wire.ext_landed = bool(lv[L_EXT_LANDED])
-            wire.ext_next_us = int(lv[L_EXT_ND]) if lv[L_EXT_ND_OK] else None
-            self.ca.dirty = True
-        if lv[L_WT_OK]:
-            wire.wrench = (int(lv[L_WT]), tuple(lv[L_WF:L_WF + 3]), tuple(lv[L_WQ:L_WQ + 3]))
+            plant.counters["setpoints_accepted"] += int(lv[_L["accepted"]])
+            if lv[_L["last_sp_ms"]] >= 0:
+                plant.last_setpoint_time_boot_ms = int(lv[_L["last_sp_ms"]])
+            wire.ext_landed = bool(lv[_L["ext_landed"]])
+            wire.ext_next_us = int(lv[_L["ext_next_us"]]) if lv[_L["ext_next_ok"]] else None
+        if lv[_L["wrench_ok"]]:
+            f, q = _L["wrench_f"], _L["wrench_tq"]
+            wire.wrench = (int(lv[_L["wrench_us"]]), tuple(lv[f:f + 3]), tuple(lv[q:q + 3]))
 
     def run(self, wire, limit_us: int, keep: bool, max_steps: int):
         """Run a segment; returns (steps completed, partial Output or None, rows or None,
         events of the last step). The Python objects are up to date afterwards."""
-        self._pack(wire)
-        self.L[L_LIMIT] = limit_us
-        ca = self.ca
-        if not ca.owned:
-            ca.pack(self.ctrl)
+        self._pack(wire, limit_us)
+        ctrl = self.ctrl
+        ST, PT, WP, _ = ctrl.tables()
         n_max = min(self.block, max_steps)
         ph, se, ap = self.plant.physics, self.plant.sensors, self.plant.autopilot
         n, reason, partial, nev = ff_run(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R,
-                                         ap.RP, ph.EV, ap.A, self.A0, ca.S, ca.P, ca.WP, self.L,
-                                         self.rows, keep, n_max, self.OUT, ap.MS, ap.MP,
-                                         ap.SP)
+                                         ap.RP, ph.EV, ap.A, self.A0, ap.MS, ap.MP, ap.SP,
+                                         (ST, PT, WP, self.OT), self.LT, self.rows, keep, n_max)
         st = self.stats
         st["segments"] += 1
         st["steps"] += n
@@ -238,25 +259,20 @@ class FastLoop:
         self._unpack(wire, n)
         out = None
         if partial:
-            ca.dirty = True
-            ca.OUT[:] = self.OUT
-            out = ca.output(self.ctrl, self.plant.t_us)
+            out = ctrl.output(self.plant.t_us, o=self.OT.view(np.float64).tolist())
         elif reason >= R_CTRL:
-            ca.bails[reason - R_CTRL] = ca.bails.get(reason - R_CTRL, 0) + 1
-            if n:
-                ca.dirty = True
-            ca.sync(self.ctrl)                       # the reference does the next step
-        elif n:
-            ca.dirty = True
+            ctrl.bails[reason - R_CTRL] = ctrl.bails.get(reason - R_CTRL, 0) + 1
         if n and not partial:
             # the last completed step's Output (the core's duplicate-sample answer); the
-            # kernel's OUT still holds it
-            ca.OUT[:] = self.OUT
-            ca.output(self.ctrl, self.plant.t_us_at(self.plant._j - self.plant.n_sub))
+            # loop's outputs still hold it
+            ctrl.output(self.plant.t_us_at(self.plant._j - self.plant.n_sub),
+                        o=self.OT.view(np.float64).tolist())
+        if n or partial:
+            ctrl.OT[:] = self.OT                     # the core's outputs: its last answer's
         events = ph.decode_events(nev) if nev else ()
         return n, out, (self.rows[:n] if keep and n else None), events
 
-    def records(self, rows, phase: str):
+    def records(self, rows):
         """(times us, truth dicts, status dicts) of the rows of a segment (PlantCore.truth() and
         the controller's status: the same values). The cyclic garbage collector is paused while
         they are built: thousands of small dicts and lists (no cycles) would otherwise trigger
@@ -266,32 +282,18 @@ class FastLoop:
         enabled = gc.isenabled()
         gc.disable()
         try:
-            return self._records(rows, phase)
+            return self._records(rows)
         finally:
             if enabled:
                 gc.enable()
 
-    def _records(self, rows, phase: str):
-        from offboard.core import _NAN as nan    # the reference's NaN object (see output())
-
+    def _records(self, rows):
         times, truth, status = [], [], []
-        lname = OK.LAW_NAMES
-        for r in rows.tolist():
-            t = int(r[W_T])
+        record, truth_record = OS.record, PK.truth_record
+        a, b = _ROW_TRUTH, _ROW_TRUTH + PK.TRUTH_SIZE
+        for r in rows.view(np.float64).reshape(len(rows), _ROW_FLOATS).tolist():
+            t = int(r[0])
             times.append(t)
-            truth.append(PK.truth_record(t, r[W_TRUTH:W_TRUTH + PK.TRUTH_SIZE]))
-            o = r[W_ST:]
-            f_h, qd0, qd1 = o[OK.O_FH], o[OK.O_QD], o[OK.O_QD + 1]
-            status.append({
-                "t_s": t * 1e-6,
-                "phase": phase,
-                "law": lname[int(o[OK.O_LAW])],
-                "force_desired_n": o[OK.O_FD],
-                "force_normal_n": f_h if f_h == f_h else nan,
-                "q_l_m": o[OK.O_QL:OK.O_QL + 2],
-                "q_d_m": [qd0 if qd0 == qd0 else nan, qd1 if qd1 == qd1 else nan],
-                "nu": o[OK.O_NU:OK.O_NU + 3],
-                "thrust_n": o[OK.O_LAM],
-                "rates_sp_frd_rad_s": o[OK.O_R0:OK.O_R2 + 1],
-            })
+            truth.append(truth_record(t, r[a:b]))
+            status.append(record(t, r, _ROW_STATUS))
         return times, truth, status

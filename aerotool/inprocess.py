@@ -225,7 +225,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             if rows is not None and metrics is not None:
                 metrics.rows(rows, ctrl.phase)
             if rows is not None and build:
-                times, truth, status = fast.records(rows, ctrl.phase)
+                times, truth, status = fast.records(rows)
                 if keep:
                     res.truth.extend(truth)
                     res.status.extend(status)

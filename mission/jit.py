@@ -13,7 +13,10 @@ import hashlib
 import os
 from pathlib import Path
 
-__all__ = ["ENABLED", "njit", "jitable", "layout", "stamp_dependencies"]
+import numpy as np
+
+__all__ = ["ENABLED", "njit", "jitable", "layout", "stamp_dependencies", "Record", "Field", "f8",
+           "i8", "b1"]
 
 ENABLED = os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off")
 """Whether `njit` compiles (read once, at import)."""
@@ -87,3 +90,92 @@ def stamp_dependencies(dispatcher, modules) -> None:
         from numba.core.caching import NullCache
 
         dispatcher._cache = NullCache()
+
+
+# ---------------------------------------------------------------------------------------------
+# named records: one declaration, the compiled path's structured dtype and the interpreted path's
+# __slots__ class
+
+class Field:
+    """One declared quantity of a record: name, shape (0: a scalar, n: a vector of n), kind
+    ("f8" float64, "i8" int64, "b1" bool), unit and one line of meaning."""
+
+    __slots__ = ("name", "n", "kind", "unit", "doc")
+
+    def __init__(self, name: str, n: int = 0, unit: str = "", doc: str = "", kind: str = "f8"):
+        if kind not in ("f8", "i8", "b1"):
+            raise ValueError(f"field {name}: kind {kind!r}, expected f8, i8 or b1")
+        self.name, self.n, self.kind, self.unit, self.doc = name, int(n), kind, unit, doc
+
+    def zero(self):
+        z = {"f8": 0.0, "i8": 0, "b1": False}[self.kind]
+        return [z] * self.n if self.n else z
+
+
+def f8(name, unit, doc, n=0):
+    """A float64 field (n > 0: a vector of n)."""
+    return Field(name, n, unit, doc, "f8")
+
+
+def i8(name, doc, n=0):
+    """An int64 field (a code: one of a set of named integer constants)."""
+    return Field(name, n, "", doc, "i8")
+
+
+def b1(name, doc):
+    """A bool field (a flag; numba has no vector of bools in a record)."""
+    return Field(name, 0, "", doc, "b1")
+
+
+class Record:
+    """A record type declared once from its fields: `dtype` (numpy structured, the compiled
+    path's: numba nopython reads and writes `X.name` / `X.name[i]` of a row as fast as an array
+    slot) and `Slots` (the interpreted path's `__slots__` class: vectors are lists; a numpy
+    record field costs ~50x a slot attribute from CPython). `table(rows, compiled)` makes a table
+    of rows, numpy's or a list of Slots objects: the same kernel source indexes either
+    (`T[0].name`). `assign(dst, src)` copies a row (the same function both ways)."""
+
+    def __init__(self, name: str, fields, doc: str = ""):
+        self.name, self.doc = name, doc
+        self.fields = tuple(fields)
+        names = [f.name for f in self.fields]
+        if len(set(names)) != len(names):
+            raise ValueError(f"record {name}: a field declared twice")
+        self.names = tuple(names)
+        self.dtype = np.dtype((np.record, [(f.name, f.kind, (f.n,)) if f.n else (f.name, f.kind)
+                                           for f in self.fields]))
+        zeros = {f.name: f.zero() for f in self.fields}
+
+        def __init__(obj):
+            for k, v in zeros.items():
+                setattr(obj, k, list(v) if isinstance(v, list) else v)
+
+        def __repr__(obj):
+            return f"{name}(" + ", ".join(f"{k}={getattr(obj, k)!r}" for k in names) + ")"
+
+        self.Slots = type(name, (), {"__slots__": self.names, "__init__": __init__,
+                                     "__repr__": __repr__, "__doc__": doc})
+        lines = ["def assign(dst, src):"]
+        for f in self.fields:
+            lines.append(f"    dst.{f.name}[:] = src.{f.name}" if f.n else
+                         f"    dst.{f.name} = src.{f.name}")
+        ns: dict = {}
+        exec(compile("\n".join(lines), f"<record {name}>", "exec"), ns)   # noqa: S102
+        self.assign = ns["assign"]
+        self.assign.__doc__ = f"Copy every field of a {name} row src into dst."
+        jitable(self.assign)
+
+    def table(self, rows: int, compiled: bool):
+        """`rows` zeroed rows: a numpy structured array (compiled) or a list of Slots."""
+        if compiled:
+            return np.zeros(rows, self.dtype)
+        return [self.Slots() for _ in range(rows)]
+
+    def offset(self, name: str) -> int:
+        """The float64 index of field `name` in a row seen as float64 (every field f8)."""
+        return self.dtype.fields[name][1] // 8
+
+    def describe(self) -> str:
+        """The declaration as a table (name, shape, unit, meaning), for docs and errors."""
+        return "\n".join(f"{f.name:24s} {f.n or '':>3} {f.kind} {f.unit:10s} {f.doc}"
+                         for f in self.fields)

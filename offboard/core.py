@@ -2,9 +2,9 @@
 
 No sockets, files or clock: everything runs on the sample time stamps, so a lockstep run is
 reproducible. The per-sample arithmetic is `offboard.kernels.ctrl_step`; this module is the
-supervisor around it (phases, requests, events and their text) and the state's named view
-(`CtrlAccel`). The phases and the status fields are on `OffboardCore`; the laws are THEORY 10,
-the function map DEVNOTES "offboard/", the status topic LOG.md /offboard/status.
+supervisor around it (phases, requests, events and their text), acting on the step's own named
+state (`offboard.kernels.STATE`). The phases and the status fields are on `OffboardCore`; the
+laws are THEORY 10, the function map DEVNOTES "offboard/", the status record `offboard.status`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from mission.jit import ENABLED as JIT_ENABLED
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
 from mission.timing import move_duration_s
-from mission.trajectories import make_trajectory
+from mission.trajectories import Shape, make_trajectory, shape_at
+from wirelog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
 
 from . import control as C
 from . import kernels as KN
@@ -26,14 +27,12 @@ from . import px4_model as PM
 from .rules import (END_CONFIRM_TIMEOUT_S, HOLD_AFTER_HYBRID_S,
                     POSE_TOLERANCE_M, PREFLIGHT_TIMEOUT_S, REQUEST_RETRY_S,
                     TAKEOFF_SETTLE_TIMEOUT_S, request_due)
+from .status import NAN as _NAN
+from .status import record as status_record
 
 __all__ = ["Sample", "Output", "OffboardCore", "HOLD_AFTER_HYBRID_S", "REQUEST_RETRY_S",
            "PREFLIGHT_TIMEOUT_S", "STATUS_FIELDS"]
 
-STATUS_FIELDS = ("t_s", "phase", "law", "force_desired_n", "force_normal_n", "q_l_m", "q_d_m",
-                 "nu", "thrust_n", "rates_sp_frd_rad_s")
-
-_NAN = float("nan")
 _HYBRID = ("approach", "force", "retreat")
 
 
@@ -68,23 +67,6 @@ class Output:
     #                                 setpoint); None = the setpoint (offboard.predictor)
 
 
-class _MinJerk3:
-    """Minimum-jerk straight line p0 -> p1 starting at t0_us over dur_s (rest at both ends)."""
-
-    def __init__(self, p0, p1, t0_us: int, dur_s: float):
-        self.p0 = tuple(p0)
-        self.d = tuple(b - a for a, b in zip(p0, p1))
-        self.t0_us = t0_us
-        self.dur_s = dur_s
-
-    @classmethod
-    def along(cls, p0, d, t0_us: int, dur_s: float):
-        """The line from p0 along d (as the kernel makes the retreat's h reference)."""
-        ref = cls.__new__(cls)
-        ref.p0, ref.d, ref.t0_us, ref.dur_s = tuple(p0), tuple(d), t0_us, dur_s
-        return ref
-
-
 def _move_duration(p0, p1) -> float:
     """Duration of a minimum-jerk move with peak speed FREE_MAX_SPEED_M_S (>= 2 s)."""
     return move_duration_s(math.sqrt(sum((b - a) ** 2 for a, b in zip(p0, p1))))
@@ -98,9 +80,9 @@ class OffboardCore:
     change, a law switch, a request, an event), which acts (`_handle`: plain Python, phases,
     events, strings) and runs the step again. `accel` True: the kernel compiled by numba (unless
     AEROTOOL_NUMBA=0); False: the same function interpreted (tests/test_offboard_kernels.py
-    compares the two). With accel the attributes the kernel changes (t_us, omega_d, I_f, f_d,
-    ...) are held in its arrays between steps: call `sync()` before reading or changing them from
-    outside; interpreted, they are current after every step (slower: a pack and a sync each).
+    compares the two). The state is the step's own: `state` (offboard.kernels.STATE, one row of
+    its table: numpy's compiled, a __slots__ object interpreted), read and written by name by
+    the step and by the supervisor alike; `phase`, `law`, `omega_d`, ... are views of it.
 
     No sockets, files or clock: every timer, ramp and integrator runs on the sample time stamps
     (`Sample.t_us`, the plant's simulated time), so a lockstep run is reproducible. The MAVLink
@@ -184,27 +166,12 @@ class OffboardCore:
         self.m = float(v.mass_kg)
         self.g = G_M_S2
         self.lam_max = float(v.max_thrust_n)
-        self.T = 1.0 / mission.plant.control_rate_hz
         # the autopilot's rate loop: stock PX4 (rate-loop inversion, thrust curve:
         # docs/px4_control.md) or the paper's (18) (the rate contract, lambda / lambda_max)
         self.px4_loop = mission.plant.rate_controller == "px4"
-        self.rinv_k = PM.inversion_constants(mission)
-        self.rinv_state = (0.0,) * 6   # the replica of PX4's rate integrator, int (w_d - w)
-        self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
-                                                 self.m * self.g / self.lam_max)
-        self.spread_g = PM.spread_constants(mission)   # the torque's spread over the motors
-        self.T_us = int(round(1e6 * self.T))
         self.c = c
         self.task = t
         self.surface = make_surface(mission.surface)
-        kind = self.surface.kind
-        self.periodic = {"plane": (False, False), "sphere": (False, True),
-                         "cylinder": (True, False)}[kind]
-        self.stale_us = int(round(c.force_stale_s * 1e6))
-        self.on_us = int(round(c.contact_debounce_s * 1e6))
-        self.off_us = int(round(c.contact_off_debounce_s * 1e6))
-        self.if_limit = c.force_integral_limit_n / c.force_ki_1_s
-        self.max_tilt = math.radians(c.max_tilt_deg)
         self.q0 = self.surface.q_l(t.start_tip_ned_m)
         # the plan after pre-flight
         plan = [p for p in ("takeoff", "goto", "approach", "force", "retreat") if p in t.phases]
@@ -214,108 +181,258 @@ class OffboardCore:
             plan.append("land")
         self.plan = plan
         self.plan_i = -1
-        # state
-        self.phase = "preflight"
-        self.t_us = None                 # last sample time
-        self.t_stream0_us = None
-        self.t_phase_us = 0
-        self.requested = {}              # request name -> last t_us sent
-        self.done = False
+        # the kernel's tables (offboard.kernels: STATE, PARAMS, OUTPUT): numpy's for the compiled
+        # step, lists of __slots__ objects for the interpreted one; the names are the state
+        self.accelerated = bool(accel)
+        self.compiled = bool(accel) and JIT_ENABLED
+        comp = self.compiled
+        self.ST = KN.STATE.table(2, comp)       # row 0 the state, row 1 the step's work copy
+        self.PT = KN.PARAMS.table(1, comp)
+        self.OT = KN.OUTPUT.table(1, comp)
+        self.x, self.p, self.o = self.ST[0], self.PT[0], self.OT[0]
+        self._o_flat = self.OT.view(np.float64) if comp else None
+        self.WP = np.zeros((max(KN.MAX_WAYPOINTS, len(t.trajectory_waypoints_q)), 2)) if comp \
+            else []
+        self._set_parameters(mission)
+        self.set_period(1.0 / mission.plant.control_rate_hz)
+        self.bails: dict[int, int] = {}  # reason code -> steps the supervisor acted in
+        # the supervisor's own (not the step's): the outcome text, the last Output, reports
         self.outcome = None
         self.last_out = None
-        self.yaw0 = 0.0
-        self.hold_p = None               # free-flight hold target (CoM), NED m
-        self.ref = None                  # _MinJerk3 of the free-flight phases
-        self.settle_until_us = 0
-        self.landed_since_us = None
-        self.end_kind = None             # what the final wait is for: "hold" | "disarm"
-        self.sat_warned = False
         self.collision = None            # the first collision the plant reported (note_collision)
         self.saturations: list[tuple[int, str]] = []   # (t_us, text) the plant reported
+        x = self.x
+        x.phase = KN.PREFLIGHT
+        x.requested_us[:] = [_NAN] * len(KN.REQUESTS)
+        x.entry_t_us = x.sup_t_us = x.stash_t_us = _NAN
         self._reset_hybrid()
-        self._accel = CtrlAccel(self, compiled=bool(accel))
+        if comp:                         # compile (first use; cached on disk) now
+            KN.ctrl_step(KN.STATE.table(2, True), self.PT, self.WP, _ZERO_READING,
+                         KN.OUTPUT.table(1, True))
 
-    @property
-    def accelerated(self) -> bool:
-        return self._accel.compiled
+    def _set_parameters(self, mission) -> None:
+        """PARAMS from the mission, by name."""
+        P, c, t = self.p, self.c, self.task
+        P.mass_kg, P.g_m_s2, P.max_thrust_n = self.m, self.g, self.lam_max
+        P.tip_offset_frd_m[:] = self.d
+        P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha = self.d1, self.d3, self.alpha
+        P.surface_kind = self.surface.code
+        P.surface_geometry[:] = self.surface.geometry()
+        P.periodic_q1, P.periodic_q2 = {"plane": (False, False), "sphere": (False, True),
+                                        "cylinder": (True, False)}[self.surface.kind]
+        P.tangential_k, P.tangential_b = c.tangential_k, c.tangential_b
+        P.approach_kp, P.approach_kv = c.approach_kp, c.approach_kv
+        P.approach_h_star_m = c.approach_h_star_m
+        P.force_ki_1_s, P.force_b_n_s_m = c.force_ki_1_s, c.force_b_n_s_m
+        P.i_f_limit = c.force_integral_limit_n / c.force_ki_1_s
+        P.force_desired_n, P.force_ramp_time_s = c.force_desired_n, c.force_ramp_time_s
+        P.contact_on_n, P.contact_off_n = c.contact_on_n, c.contact_off_n
+        P.contact_on_us = int(round(c.contact_debounce_s * 1e6))
+        P.contact_off_us = int(round(c.contact_off_debounce_s * 1e6))
+        P.force_stale_us = int(round(c.force_stale_s * 1e6))
+        P.nu3_mode = C.NU3_MODES.index(c.nu3_mode)
+        P.nu3_eps, P.nu3_kappa_1_s, P.yaw_kp_1_s = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
+        P.internal_damping_1_s = c.internal_damping_1_s
+        P.position_kp_1_s2, P.position_kd_1_s = c.position_kp_1_s2, c.position_kd_1_s
+        P.attitude_gain_1_s = c.attitude_gain_1_s
+        P.max_rate_rad_s, P.max_nu_rad_s = c.max_rate_rad_s, c.max_nu_rad_s
+        P.max_tilt_rad = math.radians(c.max_tilt_deg)
+        P.approach_timeout_us = int(t.approach_timeout_s * 1e6)
+        P.approach_timeout_s = t.approach_timeout_s
+        P.force_duration_us = int(t.force_duration_s * 1e6)
+        P.retreat_duration_us = int(t.retreat_duration_s * 1e6)
+        P.retreat_duration_s = t.retreat_duration_s
+        P.retreat_distance_m = t.retreat_distance_m
+        P.land_timeout_us = int(t.land_timeout_s * 1e6)
+        P.start_tip_ned_m[:] = t.start_tip_ned_m
+        P.px4_loop = self.px4_loop
+        P.spread_g[:] = PM.spread_constants(mission)   # the torque's spread over the motors
+        self.set_px4_parameters(mission)
 
+    # ---------------------------------------------------------------- parameters from outside
     def set_period(self, T_s: float) -> None:
         """The control period T, s (the rate contract's T): the offboard sets the measured
         ODOMETRY interval here (offboard.period); default 1 / [plant] control_rate_hz."""
         self.T = float(T_s)
         self.T_us = int(round(1e6 * self.T))
-        self._accel.P[KN.P_T] = self.T       # the kernel's copy (CtrlAccel's CP)
+        self.p.period_s = self.T
 
     def set_px4_parameters(self, mission) -> None:
         """The autopilot's PX4 rate-loop parameters (`mission` with the [px4] values read from
         it, offboard.client): the rate-loop inversion's constants and the thrust mapping from
-        them, from the next step (the compiled step's copy too)."""
-        self.rinv_k = PM.inversion_constants(mission)
-        self.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
-                                                 self.m * self.g / self.lam_max)
-        self._accel.P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = self.rinv_k
-        self._accel.P[KN.P_THRA] = self.thrust_a
+        them, from the next step."""
+        self.p.rinv_k[:] = PM.inversion_constants(mission)
+        self.p.thrust_a = PM.thrust_mapping_factor(mission.px4.MPC_THR_HOVER,
+                                                   self.m * self.g / self.lam_max)
 
-    def sync(self) -> None:
-        """Bring the attributes up to date after compiled steps (see the class doc)."""
-        self._accel.sync(self)
+    @property
+    def rinv_k(self) -> tuple:
+        """The rate-loop inversion's constants in use (px4_model.inversion_constants)."""
+        return tuple(float(k) for k in self.p.rinv_k)
+
+    # ---------------------------------------------------------------- the state, by name
+    def tables(self) -> tuple:
+        """The step's tables (state, parameters, waypoints, outputs: offboard.kernels' STATE,
+        PARAMS, WP, OUTPUT), for a caller that runs `offboard.kernels.ctrl_step` itself (the
+        fused loop, aerotool.fastloop)."""
+        return self.ST, self.PT, self.WP, self.OT
+
+    @property
+    def state(self):
+        """The controller's state (offboard.kernels.STATE, one row: its fields by name)."""
+        return self.x
+
+    @property
+    def phase(self) -> str:
+        return KN.PHASE_NAMES[int(self.x.phase)]
+
+    @property
+    def law(self):
+        return KN.LAW_NAMES[int(self.x.law)]
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    @property
+    def t_us(self):
+        """The last sample's time, us (None before the first)."""
+        return int(self.x.t_us) if self.x.t_ok else None
+
+    @property
+    def omega_d(self):
+        x = self.x
+        return tuple(float(v) for v in x.omega_d) if x.omega_d_ok else None
+
+    @property
+    def wdot_prev(self) -> tuple:
+        return tuple(float(v) for v in self.x.wdot_prev)
+
+    @property
+    def f_d(self) -> float:
+        return float(self.x.f_d)
+
+    @property
+    def u_h_last(self) -> float:
+        return float(self.x.u_h_last)
+
+    @property
+    def carry_u(self) -> float:
+        return float(self.x.carry_u)
+
+    @property
+    def yaw0(self) -> float:
+        return float(self.x.yaw0_rad)
+
+    @yaw0.setter
+    def yaw0(self, v: float) -> None:
+        self.x.yaw0_rad = float(v)
 
     # ---------------------------------------------------------------- hybrid state
     def _reset_hybrid(self):
-        self.law = None                  # "approach" (14) | "force" (15) | None (free flight)
-        self.omega_d = None
-        self.wdot_prev = (0.0, 0.0, 0.0)
-        self.I_f = 0.0
-        self.on_since = None
-        self.off_since = None
-        self.ramp_t0_us = 0
-        self.stale_warned = False
-        self.contacted = False           # first switch into (15) happened
-        self.traj = None
-        self.traj_t0_us = 0
-        self.q_hold = self.q0
-        self.h_ref = None                # retreat: _MinJerk of h
-        self.unload_from = 0.0
-        self.unload_t0_us = None
-        self.h0 = _NAN                   # approach reference start height (NaN: restart)
-        self.h_t0_us = 0
-        self.f_d = 0.0
-        self.f_d0 = 0.0                  # f_d at the start of the ramp
-        self.u_h_last = 0.0              # the last u_h sent, N
-        self.carry_from = None           # u_h of (15) when a stale stream forced (14), N
-        self.carry_u = 0.0               # its remaining blend amplitude, N
-        self.carry_t0_us = 0
+        x = self.x
+        x.law = KN.LAW_NONE
+        x.omega_d_ok = False
+        x.wdot_prev[:] = (0.0, 0.0, 0.0)
+        x.i_f = 0.0
+        x.on_ok = x.off_ok = False
+        x.ramp_t0_us = 0.0
+        x.stale_warned = False
+        x.contacted = False              # first switch into (15) happened
+        x.traj_ok = False
+        x.traj_t0_us = 0.0
+        x.q_hold[:] = self.q0
+        x.h_ref_ok = False               # retreat: the minimum-jerk h reference
+        x.unload_from_n = 0.0
+        x.unload_t0_us = _NAN
+        x.h0_m = _NAN                    # approach reference start height (NaN: restart)
+        x.h_t0_us = 0.0
+        x.f_d = 0.0
+        x.f_d0 = 0.0                     # f_d at the start of the ramp
+        x.u_h_last = 0.0                 # the last u_h sent, N
+        x.carry_from_ok = False          # u_h of (15) when a stale stream forced (14), N
+        x.carry_u = 0.0                  # its remaining blend amplitude, N
+        x.carry_t0_us = 0.0
+
+    def _set_ref(self, p0, p1, t0_us: int, dur_s: float) -> None:
+        """The free-flight minimum-jerk line p0 -> p1 from t0_us over dur_s (rest at both ends)."""
+        x = self.x
+        x.ref_ok = True
+        x.ref_p0[:] = tuple(p0)
+        x.ref_d[:] = tuple(b - a for a, b in zip(p0, p1))
+        x.ref_t0_us = t0_us
+        x.ref_dur_s = dur_s
+
+    def _set_hold(self, p) -> None:
+        x = self.x
+        x.hold_p_ok = True
+        x.hold_p[:] = tuple(p)
+
+    def _set_trajectory(self, tr, t0_us: int) -> None:
+        """The force phase's trajectory (mission.trajectories.Trajectory) into the state and WP."""
+        x = self.x
+        x.traj_ok = True
+        x.traj_t0_us = t0_us
+        x.traj_kind = tr.shape.kind
+        x.traj_q0[:] = tr.q0
+        x.traj_amplitude[:] = tr.amplitude
+        x.traj_duration_s, x.traj_blend_s = tr.duration_s, tr.blend_s
+        x.traj_line_s, x.traj_omega, x.traj_tau_end = tr.line_s, tr.omega, tr.tau_end
+        x.traj_n_waypoints = len(tr.waypoints)
+        if self.compiled:
+            self.WP[:] = 0.0
+            for i, w in enumerate(tr.waypoints):
+                self.WP[i] = w
+        else:
+            self.WP = list(tr.waypoints)
+
+    def _trajectory_final(self):
+        """Where the force phase's trajectory ends (Trajectory.final)."""
+        x = self.x
+        shape = Shape(int(x.traj_kind), (float(x.traj_q0[0]), float(x.traj_q0[1])),
+                      (float(x.traj_amplitude[0]), float(x.traj_amplitude[1])),
+                      float(x.traj_duration_s), float(x.traj_blend_s), float(x.traj_line_s),
+                      float(x.traj_omega), float(x.traj_tau_end))
+        n = int(x.traj_n_waypoints)
+        wp = tuple((float(a), float(b)) for a, b in self.WP[:n])
+        return shape_at(shape, wp, n, shape.duration_s + 1.0)[0]
 
     # ---------------------------------------------------------------- helpers
     def _request(self, out, name, t_us):
-        if request_due(_f(self.requested.get(name)), t_us):
-            self.requested[name] = t_us
+        i = KN.REQUESTS.index(name)
+        if request_due(float(self.x.requested_us[i]), t_us):
+            self.x.requested_us[i] = t_us
             out.requests.append(name)
+
+    def _forget_request(self, name):
+        self.x.requested_us[KN.REQUESTS.index(name)] = _NAN
 
     def _event(self, out, level, name, text):
         out.events.append((level, name, text))
 
     def _enter(self, out, phase, s, why=""):
-        self.phase = phase
-        self.t_phase_us = s.t_us
+        self.x.phase = KN.PHASE_CODES[phase]
+        self.x.t_phase_us = s.t_us
         self._event(out, "info", "phase",
                     f"{phase} at t = {s.t_us * 1e-6:.3f} s" + (f" ({why})" if why else ""))
 
     def _abort(self, out, s, reason):
-        self.done = True
+        x = self.x
+        x.done = True
         self.outcome = f"aborted: {reason}"
-        self.phase = "abort"
-        self.law = None
-        self.hold_p = tuple(s.position_ned_m)
-        self.requested.pop("hold", None)
+        x.phase = KN.ABORT
+        x.law = KN.LAW_NONE
+        self._set_hold(s.position_ned_m)
+        self._forget_request("hold")
         self._request(out, "hold", s.t_us)
         self._event(out, "error", "abort", f"t = {s.t_us * 1e-6:.3f} s: {reason}")
 
     def _finish(self, out, s):
-        self.done = True
+        x = self.x
+        x.done = True
         self.outcome = "completed"
-        self.phase = "done"
-        self.law = None
+        x.phase = KN.DONE
+        x.law = KN.LAW_NONE
         self._event(out, "info", "phase", f"done at t = {s.t_us * 1e-6:.3f} s: completed")
 
     def note_saturation(self, text: str, t_us: int) -> None:
@@ -327,8 +444,9 @@ class OffboardCore:
     def _saturation_cause(self, t_us: int) -> str:
         """" (after <text>)" for the earliest saturation reported since the current phase began,
         else "" (the event log has its time)."""
+        t_phase = self.x.t_phase_us
         for t, text in self.saturations:
-            if self.t_phase_us <= t <= t_us:
+            if t_phase <= t <= t_us:
                 return f" (after {text})"
         return ""
 
@@ -338,43 +456,71 @@ class OffboardCore:
         if self.collision is None and not self.done and \
                 getattr(self.mission.run, "collision_aborts", True):
             self.collision = reason
+            self.x.collision = True
 
     # ---------------------------------------------------------------- the step
+    def _step_fn(self):
+        fn = KN.ctrl_step
+        return fn if self.accelerated else getattr(fn, "py_func", fn)
+
     def step(self, s: Sample) -> Output:
         """One control step for one telemetry sample: the kernel's step (offboard.kernels),
         with the supervisor's action (`_handle`) at each reason code it stops at."""
-        acc = self._accel
-        acc.collision(self.collision is not None)
-        smp = acc.sample(s)
+        smp = reading(s)
         out = Output((0.0, 0.0, 0.0), 0.0)
+        fn = self._step_fn()
+        ST, PT, WP, OT = self.ST, self.PT, self.WP, self.OT
         for _ in range(64):
-            code = acc.run(self, smp)
+            code = fn(ST, PT, WP, smp, OT)
             if code == 0:
                 break
+            self.bails[code] = self.bails.get(code, 0) + 1
             if code == KN.Y_DUPLICATE:
                 lo = self.last_out
                 return Output(lo.rates_sp_frd_rad_s, lo.thrust_norm, [], [], dict(lo.status),
                               lo.done, lo.outcome, lo.rates_intended_frd_rad_s)
-            self._handle(code, out, s, acc)
-            acc.pack(self)
+            self._handle(code, out, s)
+            WP = self.WP
         else:
             raise RuntimeError(f"offboard core: the step did not settle (reason {code})")
-        acc.output(self, s.t_us, out)
-        out.done = self.done
+        self.output(s.t_us, out)
+        out.done = self.outcome is not None
         out.outcome = self.outcome
-        if not acc.compiled:
-            acc.sync(self)                   # interpreted: the attributes stay current
+        return out
+
+    def outputs(self) -> list:
+        """The last step's OUTPUT as floats, in OUTPUT's field order (offboard.status)."""
+        if self._o_flat is not None:
+            return self._o_flat.tolist()
+        return _output_floats(self.o)
+
+    def output(self, t_us: int, out=None, o=None):
+        """The Output of the step the kernel finished (OUTPUT floats o: the last step's if None)
+        into `out` (a new one if None: the fused loop's steps); it becomes last_out."""
+        if o is None:
+            o = self.outputs()
+        rates = (o[_O_RATES], o[_O_RATES + 1], o[_O_RATES + 2])
+        if out is None:
+            out = Output(rates, o[_O_TN])
+        else:
+            out.rates_sp_frd_rad_s, out.thrust_norm = rates, o[_O_TN]
+        out.rates_intended_frd_rad_s = (o[_O_RI], o[_O_RI + 1], o[_O_RI + 2])
+        out.status = status_record(t_us, o)
+        self.last_out = out
         return out
 
     # ---------------------------------------------------------------- the supervisor
-    def _handle(self, code, out, s, acc):
+    def _handle(self, code, out, s):
         """The discrete part of a step the kernel stopped at with reason `code` (its numbers in
-        acc.OUT): phases, requests, events and their text. The attributes are in sync."""
+        OUTPUT's x / xp): phases, requests, events and their text, on the state by name."""
         t = s.t_us
-        x = acc.values(KN.O_X, 2)
+        xv = self.o.x
+        x = (float(xv[0]), float(xv[1]))
         c = self.c
+        st = self.x
         if code == KN.Y_STREAM:
-            self.t_stream0_us = t
+            st.t_stream0_ok = True
+            st.t_stream0_us = t
             if c.nu3_mode == "stabilize" and c.nu3_eps <= 1.0:
                 self._event(out, "warning", "nu3_eps",
                             f"nu3_eps = {c.nu3_eps:g} <= 1: the nu3-action (26) cannot rotate "
@@ -397,13 +543,13 @@ class OffboardCore:
         elif code == KN.Y_RESEND_HOLD:
             self._request(out, "hold", t)    # the abort's "hold" not reflected yet: re-send
         elif code == KN.Y_START:
-            self.yaw0 = x[0]
-            self.hold_p = tuple(s.position_ned_m)
+            st.yaw0_rad = x[0]
+            self._set_hold(s.position_ned_m)
             self._event(out, "info", "start", f"mission started at t = {t * 1e-6:.3f} s "
                                               f"(armed, OFFBOARD)")
-            acc.sup_t = t                    # no monitor in the step that starts the mission
+            st.sup_t_us = t                  # no monitor in the step that starts the mission
             self._next_phase(out, s)
-            self._entered(acc, t)
+            self._entered(t)
         elif code == KN.Y_REQ_OFFBOARD:
             self._request(out, "offboard", t)
         elif code == KN.Y_REQ_ARM:
@@ -414,9 +560,9 @@ class OffboardCore:
         elif code in (KN.Y_END_DONE, KN.Y_LANDED):
             self._finish(out, s)
         elif code == KN.Y_END_REQUEST:
-            self._request(out, self.end_kind, t)
+            self._request(out, self._end_kind(), t)
         elif code == KN.Y_END_TIMEOUT:
-            self._abort(out, s, f"{self.end_kind} not confirmed within "
+            self._abort(out, s, f"{self._end_kind()} not confirmed within "
                                 f"{END_CONFIRM_TIMEOUT_S:g} s")
         elif code == KN.Y_REQ_LAND:
             self._request(out, "land", t)
@@ -429,8 +575,8 @@ class OffboardCore:
                                 f"ground, {'landed' if s.landed else 'not landed'}, "
                                 f"{'armed' if s.armed else 'disarmed'})")
         elif code in (KN.Y_TAKEOFF_DONE, KN.Y_TAKEOFF_TIMEOUT, KN.Y_GOTO_END, KN.Y_HOLD_END):
-            o = acc.OUT
-            self.hold_p = tuple(acc.values(KN.O_XP, 3))    # the reference point now
+            o = self.o
+            self._set_hold(tuple(float(v) for v in o.xp))     # the reference point now
             err = x[0]
             if code == KN.Y_TAKEOFF_DONE:
                 self._next_phase(out, s, "take-off altitude reached")
@@ -445,23 +591,24 @@ class OffboardCore:
                                   f"start_tip_ned_m after goto_duration_s: going on")
             else:
                 self._next_phase(out, s)
-            if not self._entered(acc, t):    # still free flight: this step's output stays
-                acc.stash_t = t
-                acc.stash = (o[KN.O_R0], o[KN.O_R1], o[KN.O_R2], o[KN.O_LAM])
+            if not self._entered(t):         # still free flight: this step's output stays
+                st.stash_t_us = t
+                r = o.rates_sp_frd_rad_s
+                st.stash[:] = (float(r[0]), float(r[1]), float(r[2]), float(o.thrust_n))
         elif code == KN.Y_STALE:
-            self.stale_warned = True
+            st.stale_warned = True
             wt = s.wrench_time_us
             age = "no force sample yet" if wt is None else \
                 f"newest force sample {(t - wt) * 1e-6:.3f} s old"
             self._event(out, "warning", "force_stale",
                         f"t = {t * 1e-6:.3f} s: no contact information ({age} > "
                         f"force_stale_s = {c.force_stale_s:g} s)"
-                        + (": back to (14)" if self.law == "force" else ""))
+                        + (": back to (14)" if st.law == KN.LAW_FORCE else ""))
         elif code == KN.Y_STALE_FALLBACK:
             self._switch_to_approach(out, s, x[0], "force stream stale")
         elif code == KN.Y_CONTACT:
-            q_l = tuple(acc.values(KN.O_XP, 2))
-            self._switch_to_force(out, s, x[0], q_l)
+            xp = self.o.xp
+            self._switch_to_force(out, s, x[0], (float(xp[0]), float(xp[1])))
         elif code == KN.Y_CONTACT_LOST:
             self._switch_to_approach(out, s, x[0], "contact lost")
         elif code in (KN.Y_APPROACH_TIMEOUT, KN.Y_FORCE_NO_CONTACT):
@@ -470,8 +617,8 @@ class OffboardCore:
         elif code == KN.Y_FORCE_END:
             self._next_phase(out, s, "force phase complete")
         elif code == KN.Y_UNLOADED:
-            self.law = "approach"
-            self.f_d = 0.0
+            st.law = KN.LAW_APPROACH
+            st.f_d = 0.0
             self._event(out, "info", "unloaded",
                         f"(15) -> (14) at t = {t * 1e-6:.3f} s: f_d ramped down to 0, retreating")
         elif code == KN.Y_RETREAT_END:
@@ -481,12 +628,15 @@ class OffboardCore:
                               f"t = {t * 1e-6:.3f} s: h = {h:.3f} m after retreat_duration_s "
                               f"(retreat_distance_m = {self.task.retreat_distance_m:g} m)")
         elif code == KN.Y_SATURATED:
-            self.sat_warned = True
+            st.sat_warned = True
             self._event(out, "warning", "thrust_saturated",
                         f"t = {t * 1e-6:.3f} s: lambda = {x[0]:.2f} N > max_thrust_n = "
                         f"{self.lam_max:g} N (clamped)")
         else:
             raise RuntimeError(f"offboard core: unknown reason code {code}")
+
+    def _end_kind(self) -> str:
+        return "disarm" if self.x.end_kind == KN.END_DISARM else "hold"
 
     def _timer_ended(self, out, s, name, short_m, reached, warning):
         """A phase that ends on its timer: on to the next one, with a warning if it is more than
@@ -497,10 +647,11 @@ class OffboardCore:
             self._event(out, "warning", name, warning)
             self._next_phase(out, s, f"{name} timed out {short_m:.3f} m short")
 
-    def _entered(self, acc, t_us) -> bool:
+    def _entered(self, t_us) -> bool:
         """After a phase change: whether the hybrid law starts at this sample (dt = 0)."""
-        if self.phase in _HYBRID and not self.done:
-            acc.entry_t = t_us
+        x = self.x
+        if x.phase in (KN.APPROACH, KN.FORCE, KN.RETREAT) and not x.done:
+            x.entry_t_us = t_us
             return True
         return False
 
@@ -512,350 +663,133 @@ class OffboardCore:
             return
         ph = self.plan[self.plan_i]
         self._enter(out, ph, s, why)
+        x = self.x
         p = tuple(s.position_ned_m)
+        yaw0 = float(x.yaw0_rad)
         if ph == "takeoff":
             p1 = (p[0], p[1], -self.task.takeoff_altitude_m)
-            self.ref = _MinJerk3(p, p1, s.t_us, _move_duration(p, p1))
+            self._set_ref(p, p1, s.t_us, _move_duration(p, p1))
         elif ph == "goto":
-            dw = C.mat_vec(C.rz(self.yaw0), self.d)
+            dw = C.mat_vec(C.rz(yaw0), self.d)
             tip = self.task.start_tip_ned_m
             p1 = (tip[0] - dw[0], tip[1] - dw[1], tip[2] - dw[2])
             dur = _move_duration(p, p1)
-            self.ref = _MinJerk3(p, p1, s.t_us, dur)
-            self.settle_until_us = s.t_us + int((dur + self.task.goto_duration_s) * 1e6)
+            self._set_ref(p, p1, s.t_us, dur)
+            x.settle_until_us = s.t_us + int((dur + self.task.goto_duration_s) * 1e6)
         elif ph == "hold":
             R = C.quat_to_rot(s.quaternion_wxyz)
             y, _ = C.tip_state(p, s.velocity_ned_m_s, R, s.body_rates_frd_rad_s, self.d)
-            dw = C.mat_vec(C.rz(self.yaw0), self.d)
+            dw = C.mat_vec(C.rz(yaw0), self.d)
             p1 = (y[0] - dw[0], y[1] - dw[1], y[2] - dw[2])   # keep the tip where it is
-            self.ref = _MinJerk3(p1, p1, s.t_us, 1.0)
-            self.hold_p = p1
+            self._set_ref(p1, p1, s.t_us, 1.0)
+            self._set_hold(p1)
             self._reset_hybrid()
         elif ph == "land":
-            self.hold_p = p if self.hold_p is None else self.hold_p
-            self.requested.pop("land", None)
+            if not x.hold_p_ok:
+                self._set_hold(p)
+            self._forget_request("land")
             self._request(out, "land", s.t_us)
         elif ph == "approach":
             self._start_hybrid(s)
         elif ph == "force":
-            if self.law is None:
+            if x.law == KN.LAW_NONE:
                 self._start_hybrid(s)
         elif ph == "retreat":
-            if self.law is None:
+            if x.law == KN.LAW_NONE:
                 self._start_hybrid(s)
-            self.q_hold = self.traj.final() if self.traj is not None else self.q_hold
-            self.traj = None
-            self.unload_t0_us = s.t_us if self.law == "force" else None
-            self.unload_from = self.f_d
-            self.h_ref = None
+            if x.traj_ok:
+                x.q_hold[:] = self._trajectory_final()
+            x.traj_ok = False
+            x.unload_t0_us = s.t_us if x.law == KN.LAW_FORCE else _NAN
+            x.unload_from_n = float(x.f_d)
+            x.h_ref_ok = False
 
     def _end_plan(self, out, s, why=""):
         """No phases left without a land phase: hand over to HOLD (or disarm on the ground)."""
         if why:                          # how the last phase ended (a timer says so)
             self._event(out, "info", "phase", f"hold at t = {s.t_us * 1e-6:.3f} s ({why})")
-        self.phase = "hold"
-        self.hold_p = tuple(s.position_ned_m) if self.hold_p is None else self.hold_p
-        self.end_kind = "disarm" if s.landed else "hold"
-        self.t_phase_us = s.t_us
-        self._request(out, self.end_kind, s.t_us)
+        x = self.x
+        x.phase = KN.HOLD
+        if not x.hold_p_ok:
+            self._set_hold(s.position_ned_m)
+        x.end_kind = KN.END_DISARM if s.landed else KN.END_HOLD
+        x.t_phase_us = s.t_us
+        self._request(out, self._end_kind(), s.t_us)
 
     def _start_hybrid(self, s):
         self._reset_hybrid()
-        self.law = "approach"
-        self.h0 = _NAN
+        self.x.law = KN.LAW_APPROACH
+        self.x.h0_m = _NAN
 
     # ---------------------------------------------------------------- the hybrid law's switches
     def _switch_to_force(self, out, s, f_h, q_l):
-        self.law = "force"
-        self.I_f = 0.0
-        self.on_since = self.off_since = None
-        self.ramp_t0_us = s.t_us
+        x = self.x
+        x.law = KN.LAW_FORCE
+        x.i_f = 0.0
+        x.on_ok = x.off_ok = False
+        x.ramp_t0_us = s.t_us
         F = self.c.force_desired_n
-        self.f_d0 = f_h if 0.0 < f_h < F else (F if f_h >= F else 0.0)
-        self.f_d = self.f_d0
-        first = not self.contacted
+        x.f_d0 = f_h if 0.0 < f_h < F else (F if f_h >= F else 0.0)
+        x.f_d = x.f_d0
+        first = not x.contacted
         self._event(out, "info", "contact",
                     f"(14) -> (15) at t = {s.t_us * 1e-6:.3f} s, f_h = {f_h:.3f} N"
                     + (" (first contact)" if first else ""))
         if first:
-            self.contacted = True
-            if self.phase == "approach":
+            x.contacted = True
+            if x.phase == KN.APPROACH:
                 if "force" in self.plan:
                     self._next_phase(out, s, "contact")
                 else:
                     self._next_phase(out, s, "contact (no force phase)")
-            if self.phase == "force":
-                self.traj = make_trajectory(self.task, q_l)
-                self.traj_t0_us = s.t_us
+            if x.phase == KN.FORCE:
+                self._set_trajectory(make_trajectory(self.task, q_l), s.t_us)
 
     def _switch_to_approach(self, out, s, f_h, why):
-        self.law = "approach"
-        self.on_since = self.off_since = None
-        self.h0 = _NAN
+        x = self.x
+        x.law = KN.LAW_APPROACH
+        x.on_ok = x.off_ok = False
+        x.h0_m = _NAN
         # a stale stream says nothing about the contact: blend the push out instead of dropping it
-        self.carry_from = self.u_h_last if why == "force stream stale" else None
-        self.carry_u = 0.0
+        x.carry_from_ok = why == "force stream stale"
+        if x.carry_from_ok:
+            x.carry_from = x.u_h_last
+        x.carry_u = 0.0
         fh = "n/a" if f_h != f_h else f"{f_h:.3f} N"
-        level = "info" if (self.phase == "retreat" and why == "contact lost") else "warning"
+        level = "info" if (x.phase == KN.RETREAT and why == "contact lost") else "warning"
         self._event(out, level, "contact_lost",
                     f"(15) -> (14) at t = {s.t_us * 1e-6:.3f} s, f_h = {fh} ({why})")
 
 
 # ---------------------------------------------------------------------------------------------
-# the state's named view: the attributes <-> the kernel's arrays (offboard.kernels' layouts)
+# the sample and the outputs as the kernel has them
 
-def _f(x) -> float:
-    return _NAN if x is None else float(x)
+def reading(s) -> KN.Reading:
+    """Sample s as the kernel's Reading."""
+    wt = s.wrench_time_us
+    f, tq = s.force_frd_n, s.torque_frd_nm
+    p, v, q, w = s.position_ned_m, s.velocity_ned_m_s, s.quaternion_wxyz, s.body_rates_frd_rad_s
+    return KN.Reading(float(s.t_us), (float(p[0]), float(p[1]), float(p[2])),
+                      (float(v[0]), float(v[1]), float(v[2])),
+                      (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                      (float(w[0]), float(w[1]), float(w[2])), wt is not None,
+                      0.0 if wt is None else float(wt), (float(f[0]), float(f[1]), float(f[2])),
+                      (float(tq[0]), float(tq[1]), float(tq[2])), bool(s.armed),
+                      KN.MODES.get(s.mode, KN.MODE_NONE), bool(s.landed))
 
 
-class CtrlAccel:
-    """The kernel's arrays for one OffboardCore: CP (the mission's parameters), CS (the state,
-    packed from the attributes when the kernel takes over after the supervisor, synced back
-    before the supervisor acts: `owned` says CS holds it), OUT; the step's marks (entry_t,
-    sup_t, stash_t / stash: kernels.CS); `bails` counts the reason codes. Compiled, the arrays
-    are numpy's (the fused loop shares them); interpreted, Python lists (plain floats: faster
-    than numpy scalars, the same IEEE numbers)."""
+_ZERO_READING = KN.Reading(0.0, (0.0,) * 3, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, False,
+                           0.0, (0.0,) * 3, (0.0,) * 3, False, 0, False)
+_O_RATES = KN.OUTPUT.offset("rates_sp_frd_rad_s")
+_O_TN = KN.OUTPUT.offset("thrust_norm")
+_O_RI = KN.OUTPUT.offset("rates_intended_frd_rad_s")
 
-    def __init__(self, core, compiled: bool):
-        self.compiled = compiled
-        self.lists = not (compiled and JIT_ENABLED)
-        c, t = core.c, core.task
-        P = np.zeros(KN.CP_SIZE)
-        P[KN.P_M], P[KN.P_G], P[KN.P_LMAX], P[KN.P_T] = core.m, core.g, core.lam_max, core.T
-        P[KN.P_D:KN.P_D + 3] = core.d
-        P[KN.P_SD1], P[KN.P_SD3], P[KN.P_AL] = core.d1, core.d3, core.alpha
-        P[KN.P_SKIND] = core.surface.code
-        P[KN.P_SURF:KN.P_SURF + 12] = core.surface.geometry()
-        P[KN.P_PER0], P[KN.P_PER1] = (1.0 if v else 0.0 for v in core.periodic)
-        P[KN.P_TK], P[KN.P_TB] = c.tangential_k, c.tangential_b
-        P[KN.P_AKP], P[KN.P_AKV], P[KN.P_HSTAR] = c.approach_kp, c.approach_kv, c.approach_h_star_m
-        P[KN.P_KI], P[KN.P_FB], P[KN.P_IFLIM] = c.force_ki_1_s, c.force_b_n_s_m, core.if_limit
-        P[KN.P_F], P[KN.P_TRAMP] = c.force_desired_n, c.force_ramp_time_s
-        P[KN.P_CON], P[KN.P_COFF] = c.contact_on_n, c.contact_off_n
-        P[KN.P_ONUS], P[KN.P_OFFUS], P[KN.P_STALEUS] = core.on_us, core.off_us, core.stale_us
-        P[KN.P_NU3] = C.NU3_MODES.index(c.nu3_mode)
-        P[KN.P_EPS], P[KN.P_KAPPA], P[KN.P_YAWKP] = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
-        P[KN.P_CDAMP] = c.internal_damping_1_s
-        P[KN.P_PKP], P[KN.P_PKD], P[KN.P_ATT] = (c.position_kp_1_s2, c.position_kd_1_s,
-                                                 c.attitude_gain_1_s)
-        P[KN.P_MAXRATE], P[KN.P_MAXTILT], P[KN.P_MAXNU] = (c.max_rate_rad_s, core.max_tilt,
-                                                           c.max_nu_rad_s)
-        P[KN.P_APPTO_US] = int(t.approach_timeout_s * 1e6)
-        P[KN.P_APPTO_S] = t.approach_timeout_s
-        P[KN.P_FDUR_US] = int(t.force_duration_s * 1e6)
-        P[KN.P_RDUR_US] = int(t.retreat_duration_s * 1e6)
-        P[KN.P_RDUR_S] = t.retreat_duration_s
-        P[KN.P_RDIST] = t.retreat_distance_m
-        P[KN.P_LANDTO_US] = int(t.land_timeout_s * 1e6)
-        P[KN.P_TIP0:KN.P_TIP0 + 3] = t.start_tip_ned_m
-        P[KN.P_PX4LOOP] = 1.0 if core.px4_loop else 0.0
-        P[KN.P_RINV:KN.P_RINV + PM.N_CONSTANTS] = core.rinv_k
-        P[KN.P_THRA] = core.thrust_a
-        P[KN.P_SPREAD:KN.P_SPREAD + PM.N_SPREAD] = core.spread_g
-        if self.lists:
-            self.P, self.S, self.WP, self.OUT = (P.tolist(), [0.0] * KN.CS_SIZE, [],
-                                                 [0.0] * KN.OUT_SIZE)
-        else:
-            self.P, self.S, self.OUT = P, np.zeros(KN.CS_SIZE), np.zeros(KN.OUT_SIZE)
-            self.WP = np.zeros((max(KN.MAX_WAYPOINTS, len(t.trajectory_waypoints_q)), 2))
-        self.owned = False             # True: CS holds the state, the attributes are stale
-        self.dirty = False             # a step changed CS since the pack
-        self.bails: dict[int, int] = {}  # reason code -> steps the supervisor acted in
-        self.entry_t = self.sup_t = self.stash_t = _NAN      # this step's marks
-        self.stash = (0.0, 0.0, 0.0, 0.0)
-        if not self.lists:             # compile (first use; cached on disk) now
-            KN.ctrl_step(self.S.copy(), P, self.WP, (0.0,) * KN.SAMPLE_SIZE, self.OUT)
 
-    def values(self, a: int, n: int) -> list:
-        """OUT[a:a + n] as Python floats (the numbers of a reason code)."""
-        v = self.OUT[a:a + n]
-        return v if self.lists else v.tolist()
+def _output_source() -> str:
+    parts = []
+    for f in KN.OUTPUT.fields:
+        parts += [f"o.{f.name}[{k}]" for k in range(f.n)] if f.n else [f"o.{f.name}"]
+    return "def _output_floats(o):\n    return [" + ", ".join(parts) + "]"
 
-    def _step_fn(self):
-        fn = KN.ctrl_step
-        return fn if self.compiled else getattr(fn, "py_func", fn)
 
-    # ---------------------------------------------------------------- state transfer
-    def pack(self, core) -> None:
-        """The core's attributes -> CS."""
-        S = self.S
-        S[:] = [0.0] * KN.CS_SIZE
-        S[KN.C_PHASE] = KN.PHASE_CODES[core.phase]
-        S[KN.C_LAW] = KN.LAWS[core.law]
-        S[KN.C_T_OK] = 0.0 if core.t_us is None else 1.0
-        S[KN.C_T] = _f(core.t_us)
-        S[KN.C_TPH] = core.t_phase_us
-        S[KN.C_YAW0] = core.yaw0
-        if core.hold_p is not None:
-            S[KN.C_HOLDP_OK] = 1.0
-            S[KN.C_HOLDP:KN.C_HOLDP + 3] = core.hold_p
-        ref = core.ref
-        if ref is not None:
-            S[KN.C_REF_OK] = 1.0
-            S[KN.C_REF_P0:KN.C_REF_P0 + 3] = ref.p0
-            S[KN.C_REF_D:KN.C_REF_D + 3] = ref.d
-            S[KN.C_REF_T0] = ref.t0_us
-            S[KN.C_REF_DUR] = ref.dur_s
-        S[KN.C_SETTLE] = core.settle_until_us
-        if core.landed_since_us is not None:
-            S[KN.C_LS_OK] = 1.0
-            S[KN.C_LS] = core.landed_since_us
-        for i, name in enumerate(KN.REQUESTS):
-            S[KN.C_REQ + i] = _f(core.requested.get(name))
-        S[KN.C_SATW] = 1.0 if core.sat_warned else 0.0
-        if core.omega_d is not None:
-            S[KN.C_OD_OK] = 1.0
-            S[KN.C_OD:KN.C_OD + 3] = core.omega_d
-        S[KN.C_WDP:KN.C_WDP + 3] = core.wdot_prev
-        S[KN.C_IF] = core.I_f
-        S[KN.C_RINV:KN.C_RINV + 6] = core.rinv_state
-        if core.on_since is not None:
-            S[KN.C_ON_OK] = 1.0
-            S[KN.C_ON] = core.on_since
-        if core.off_since is not None:
-            S[KN.C_OFF_OK] = 1.0
-            S[KN.C_OFF] = core.off_since
-        S[KN.C_RAMPT0] = core.ramp_t0_us
-        S[KN.C_STALEW] = 1.0 if core.stale_warned else 0.0
-        S[KN.C_CONTACTED] = 1.0 if core.contacted else 0.0
-        tr = core.traj
-        if tr is not None:
-            S[KN.C_TRAJ_OK] = 1.0
-            S[KN.C_TRAJ_T0] = core.traj_t0_us
-            S[KN.C_TRAJ_KIND] = tr.shape.kind
-            S[KN.C_TQ0:KN.C_TQ0 + 2] = tr.q0
-            S[KN.C_TA:KN.C_TA + 2] = tr.amplitude
-            S[KN.C_TDUR], S[KN.C_TBLEND] = tr.duration_s, tr.blend_s
-            S[KN.C_TLINE], S[KN.C_TOM], S[KN.C_TTAUEND] = tr.line_s, tr.omega, tr.tau_end
-            S[KN.C_TNWP] = len(tr.waypoints)
-            if self.lists:
-                self.WP = list(tr.waypoints)
-            else:
-                self.WP[:] = 0.0
-                for i, w in enumerate(tr.waypoints):
-                    self.WP[i] = w
-        S[KN.C_QHOLD:KN.C_QHOLD + 2] = core.q_hold
-        hr = core.h_ref
-        if hr is not None:
-            S[KN.C_HREF_OK] = 1.0
-            S[KN.C_HREF_P0] = hr.p0[0]
-            S[KN.C_HREF_D] = hr.d[0]
-            S[KN.C_HREF_T0] = hr.t0_us
-            S[KN.C_HREF_DUR] = hr.dur_s
-        S[KN.C_UNLOAD_FROM] = core.unload_from
-        S[KN.C_UNLOAD_T0] = _f(core.unload_t0_us)
-        S[KN.C_H0] = core.h0
-        S[KN.C_HT0] = core.h_t0_us
-        S[KN.C_FD], S[KN.C_FD0], S[KN.C_UHL] = core.f_d, core.f_d0, core.u_h_last
-        if core.carry_from is not None:
-            S[KN.C_CARRY_FROM_OK] = 1.0
-            S[KN.C_CARRY_FROM] = core.carry_from
-        S[KN.C_CARRY_U] = core.carry_u
-        S[KN.C_CARRY_T0] = core.carry_t0_us
-        S[KN.C_DONE] = 1.0 if core.done else 0.0
-        S[KN.C_ENDKIND] = KN.END_KINDS[core.end_kind]
-        if core.t_stream0_us is not None:
-            S[KN.C_TS0_OK] = 1.0
-            S[KN.C_TS0] = core.t_stream0_us
-        S[KN.C_COLL] = 0.0 if core.collision is None else 1.0
-        S[KN.C_ENTRY_T], S[KN.C_SUP_T], S[KN.C_STASH_T] = self.entry_t, self.sup_t, self.stash_t
-        S[KN.C_STASH:KN.C_STASH + 4] = self.stash
-        self.owned = True
-        self.dirty = False
-
-    def sync(self, core) -> None:
-        """CS -> the attributes the kernel's step changes (before the supervisor acts)."""
-        if not self.owned:
-            return
-        self.owned = False
-        if not self.dirty:
-            return                      # no step since the pack: nothing changed
-        self.dirty = False
-        v = self.S if self.lists else self.S.tolist()
-        core.t_us = int(v[KN.C_T])
-        core.yaw0 = v[KN.C_YAW0]
-        core.hold_p = (v[KN.C_HOLDP], v[KN.C_HOLDP + 1], v[KN.C_HOLDP + 2]) \
-            if v[KN.C_HOLDP_OK] else None
-        core.landed_since_us = int(v[KN.C_LS]) if v[KN.C_LS_OK] else None
-        if not v[KN.C_LAW]:
-            core.law = None
-        core.omega_d = (v[KN.C_OD], v[KN.C_OD + 1], v[KN.C_OD + 2]) if v[KN.C_OD_OK] else None
-        core.wdot_prev = (v[KN.C_WDP], v[KN.C_WDP + 1], v[KN.C_WDP + 2])
-        core.I_f = v[KN.C_IF]
-        core.rinv_state = tuple(v[KN.C_RINV:KN.C_RINV + 6])
-        core.on_since = int(v[KN.C_ON]) if v[KN.C_ON_OK] else None
-        core.off_since = int(v[KN.C_OFF]) if v[KN.C_OFF_OK] else None
-        core.stale_warned = bool(v[KN.C_STALEW])
-        h0 = v[KN.C_H0]
-        core.h0 = h0
-        if h0 == h0:
-            core.h_t0_us = int(v[KN.C_HT0])
-        core.f_d = v[KN.C_FD]
-        core.u_h_last = v[KN.C_UHL]
-        if not v[KN.C_CARRY_FROM_OK]:
-            core.carry_from = None
-        core.carry_u = v[KN.C_CARRY_U]
-        core.carry_t0_us = int(v[KN.C_CARRY_T0])
-        if v[KN.C_HREF_OK] and core.h_ref is None:      # the retreat's h reference, made there
-            core.h_ref = _MinJerk3.along((v[KN.C_HREF_P0], 0.0, 0.0), (v[KN.C_HREF_D], 0.0, 0.0),
-                                         int(v[KN.C_HREF_T0]), v[KN.C_HREF_DUR])
-
-    # ---------------------------------------------------------------- one step
-    def collision(self, pending: bool) -> None:
-        """A collision the plant reported since the pack (note_collision): into CS."""
-        if self.owned:
-            self.S[KN.C_COLL] = 1.0 if pending else 0.0
-
-    @staticmethod
-    def sample(s) -> tuple:
-        """Sample s as the kernel's sample tuple (kernels.S_*)."""
-        wt = s.wrench_time_us
-        f, tq = s.force_frd_n, s.torque_frd_nm
-        p, v, q, w = s.position_ned_m, s.velocity_ned_m_s, s.quaternion_wxyz, \
-            s.body_rates_frd_rad_s
-        return (float(s.t_us), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-                float(v[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]),
-                float(w[1]), float(w[2]), 0.0 if wt is None else 1.0,
-                0.0 if wt is None else float(wt), float(f[0]), float(f[1]), float(f[2]),
-                float(tq[0]), float(tq[1]), float(tq[2]), 1.0 if s.armed else 0.0,
-                float(KN.MODES.get(s.mode, 0)), 1.0 if s.landed else 0.0)
-
-    def run(self, core, smp) -> int:
-        """The kernel's step on sample tuple smp: 0 (CS and OUT updated) or a reason code (the
-        attributes then in sync for the supervisor)."""
-        if not self.owned:
-            self.pack(core)
-        code = self._step_fn()(self.S, self.P, self.WP, smp, self.OUT)
-        if code:
-            self.bails[code] = self.bails.get(code, 0) + 1
-            self.sync(core)
-        else:
-            self.dirty = True
-        return code
-
-    def output(self, core, t_us: int, out=None):
-        """The Output of the step the kernel finished (its numbers in OUT) into `out` (a new
-        one if None: the fused loop's steps); it becomes core.last_out."""
-        o = self.OUT if self.lists else self.OUT.tolist()
-        rates = (o[KN.O_R0], o[KN.O_R1], o[KN.O_R2])
-        if out is None:
-            out = Output(rates, o[KN.O_TN])
-        else:
-            out.rates_sp_frd_rad_s, out.thrust_norm = rates, o[KN.O_TN]
-        out.rates_intended_frd_rad_s = (o[KN.O_RI], o[KN.O_RI + 1], o[KN.O_RI + 2])
-        nan = _NAN              # one NaN object (dict == compares it by identity)
-        f_h, qd0, qd1 = o[KN.O_FH], o[KN.O_QD], o[KN.O_QD + 1]
-        out.status = {
-            "t_s": t_us * 1e-6,
-            "phase": core.phase,
-            "law": KN.LAW_NAMES[int(o[KN.O_LAW])],
-            "force_desired_n": o[KN.O_FD],
-            "force_normal_n": f_h if f_h == f_h else nan,
-            "q_l_m": [o[KN.O_QL], o[KN.O_QL + 1]],
-            "q_d_m": [qd0 if qd0 == qd0 else nan, qd1 if qd1 == qd1 else nan],
-            "nu": [o[KN.O_NU], o[KN.O_NU + 1], o[KN.O_NU + 2]],
-            "thrust_n": o[KN.O_LAM],
-            "rates_sp_frd_rad_s": [rates[0], rates[1], rates[2]],
-        }
-        core.last_out = out
-        return out
+exec(compile(_output_source(), "<offboard.core._output_floats>", "exec"))   # noqa: S102

@@ -1,40 +1,47 @@
-"""The offboard controller's step, the one implementation: `ctrl_step(CS, CP, WP, smp, OUT)`.
+"""The offboard controller's step, the one implementation: `ctrl_step(ST, PT, WP, smp, OT)`.
 
 Everything the controller computes per sample, in every phase (monitor, free flight, the hybrid
 laws, debounce, ramps, integrals, timers, thrust clamp, status numbers), built from
 offboard.control / rules / px4_model compiled in (`mission.jit`). It commits a step or returns a
 reason code (Y_*) for the supervisor (`offboard.core.OffboardCore._handle`), which acts and runs
 it again on the same sample: DEVNOTES "The compiled fast paths" has the contract and the marks.
-Layouts from the field lists below; times integer us in float64; world NED, body FRD, wxyz.
+Its state, parameters and outputs are declared once below (STATE, PARAMS, OUTPUT: name, shape,
+unit, meaning; `mission.jit.Record`); times integer us in float64; world NED, body FRD, wxyz.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 from mission import surfaces as SF
 from mission import timing as TM
+from mission import jit as JIT
 from mission import trajectories as TJ
-from mission.jit import jitable, layout, njit, stamp_dependencies
+from mission.jit import Record, b1, f8, i8, jitable, njit, stamp_dependencies
 
 from . import control as C
 from . import px4_model as PM
 from . import rules as RU
 
-__all__ = ["ctrl_step", "PHASES", "MODES", "LAW_NAMES", "OUT_SIZE", "SOURCES"]
+__all__ = ["ctrl_step", "STATE", "PARAMS", "OUTPUT", "Reading", "PHASES", "PHASE_NAMES", "MODES",
+           "LAW_NAMES", "SOURCES"]
 
 _NAN = float("nan")
 
 
-PHASES = {"takeoff": 1, "goto": 2, "approach": 3, "force": 4, "retreat": 5, "hold": 6,
-          "land": 7}
-"""The phases the fused loop (aerotool.fastloop) may step; PHASE_CODES adds the others."""
-PHASE_CODES = {"preflight": 0, **PHASES, "abort": 8, "done": 9}
-LAWS = {None: 0, "approach": 1, "force": 2}
-LAW_NAMES = {0: None, 1: "approach", 2: "force"}
+PHASE_NAMES = ("preflight", "takeoff", "goto", "approach", "force", "retreat", "hold", "land",
+               "abort", "done")
+"""The phase codes' names (PREFLIGHT = 0 .. DONE = 9, below)."""
+PHASE_CODES = {name: code for code, name in enumerate(PHASE_NAMES)}
+PHASES = {name: PHASE_CODES[name] for name in PHASE_NAMES[1:8]}
+"""The phases the fused loop (aerotool.fastloop) may step."""
+LAW_NAMES = (None, "approach", "force")
+LAWS = {name: code for code, name in enumerate(LAW_NAMES)}
 MODES = {"OFFBOARD": 1, "HOLD": 2, "LAND": 3, "POSCTL": 4, "TAKEOFF": 5}
+"""The autopilot's mode names as the sample carries them (MODE_*, below; other: MODE_NONE)."""
 REQUESTS = ("offboard", "arm", "hold", "land", "disarm")
-"""The requests whose last time CS holds (C_REQ + index; NaN: never sent)."""
+"""The requests whose last time the state holds (requested_us[REQ_*])."""
 END_KINDS = {None: 0, "hold": 1, "disarm": 2}
 MAX_WAYPOINTS = 64
 
@@ -51,7 +58,7 @@ NU3_LIMIT_RAD_S = RU.NU3_LIMIT_RAD_S
 APPROACH_TIME_FRACTION = RU.APPROACH_TIME_FRACTION
 
 # the functions the step is made of (one implementation each), callable from compiled code
-SOURCES = (C, RU, SF, TJ, PM, TM)
+SOURCES = (C, RU, SF, TJ, PM, TM, JIT)
 """The modules whose functions are compiled into `ctrl_step` (its cache depends on them)."""
 jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
@@ -66,46 +73,176 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         PM.thrust_norm_spread, TM.approach_duration_s)
 
 
-# ---- CS: controller state (times us; *_OK flags 1.0 = the Python attribute is not None)
-CS_SIZE = layout(globals(), "C_", (
-    "PHASE", "LAW", "T", "TPH", "YAW0", ("HOLDP", 3), "HOLDP_OK",
-    "REF_OK", ("REF_P0", 3), ("REF_D", 3), "REF_T0", "REF_DUR",      # free-flight _MinJerk3
-    "SETTLE", "LS_OK", "LS",                                         # landed_since_us
-    ("REQ", len(REQUESTS)),                                          # last request, NaN never
-    "SATW", "OD_OK", ("OD", 3), ("WDP", 3),                          # omega_d, wdot_prev
-    "IF", "ON_OK", "ON", "OFF_OK", "OFF", "RAMPT0", "STALEW", "CONTACTED",
-    "TRAJ_OK", "TRAJ_T0", "TRAJ_KIND", ("TQ0", 2), ("TA", 2), "TDUR", "TBLEND", "TLINE",
-    "TOM", "TTAUEND", "TNWP",                                        # trajectories.Shape
-    ("QHOLD", 2),
-    "HREF_OK", "HREF_P0", "HREF_D", "HREF_T0", "HREF_DUR",           # retreat h reference
-    "UNLOAD_FROM", "UNLOAD_T0", "H0", "HT0", "FD", "FD0", "UHL",
-    "CARRY_FROM_OK", "CARRY_FROM", "CARRY_U", "CARRY_T0", "DONE", "ENDKIND", "T_OK",
-    "TS0_OK", "TS0", "COLL",                                         # stream start, collision
-    ("RINV", 6),                                                     # core.rinv_state
+# ---- the phases, laws, modes and end kinds: named integer codes (the record fields hold them)
+PREFLIGHT, TAKEOFF, GOTO, APPROACH, FORCE, RETREAT, HOLD, LAND, ABORT, DONE = range(10)
+LAW_NONE, LAW_APPROACH, LAW_FORCE = 0, 1, 2
+MODE_NONE, MODE_OFFBOARD, MODE_HOLD, MODE_LAND, MODE_POSCTL, MODE_TAKEOFF = range(6)
+END_NONE, END_HOLD, END_DISARM = 0, 1, 2
+REQ_OFFBOARD, REQ_ARM, REQ_HOLD, REQ_LAND, REQ_DISARM = range(5)
+
+# ---- the controller's state (times: integer us held in float64; world NED, body FRD)
+STATE = Record("CtrlState", (
+    i8("phase", "the task phase (PREFLIGHT .. DONE)"),
+    i8("law", "the normal-direction law in force (LAW_NONE, LAW_APPROACH (14), LAW_FORCE (15))"),
+    b1("t_ok", "a sample has been answered (t_us valid)"),
+    f8("t_us", "us", "time of the last sample answered"),
+    f8("t_phase_us", "us", "when the current phase began"),
+    f8("yaw0_rad", "rad", "the heading when the mission started (free flight holds it)"),
+    b1("hold_p_ok", "hold_p is set (else the free-flight hold holds where the vehicle is)"),
+    f8("hold_p", "m", "free-flight hold target of the centre of mass, NED", 3),
+    b1("ref_ok", "a free-flight minimum-jerk reference is set"),
+    f8("ref_p0", "m", "its start point, NED", 3),
+    f8("ref_d", "m", "its displacement, NED", 3),
+    f8("ref_t0_us", "us", "its start time"),
+    f8("ref_dur_s", "s", "its duration"),
+    f8("settle_until_us", "us", "goto: the end of its settle time"),
+    b1("landed_ok", "landed_since_us is set"),
+    f8("landed_since_us", "us", "land: landed (and armed) since"),
+    f8("requested_us", "us", "when each request (REQ_*) was last sent; NaN: never", 5),
+    b1("sat_warned", "the thrust saturation warning was given"),
+    b1("omega_d_ok", "omega_d is set (the hybrid law integrates it)"),
+    f8("omega_d", "rad/s", "the integrated body-rate reference, FRD", 3),
+    f8("wdot_prev", "rad/s^2", "the previous commanded angular acceleration, FRD", 3),
+    f8("i_f", "N s", "the force law's integral I_f"),
+    b1("on_ok", "the contact-on debounce runs"),
+    f8("on_since_us", "us", "f_h > contact_on_n since"),
+    b1("off_ok", "the contact-off debounce runs"),
+    f8("off_since_us", "us", "f_h < contact_off_n since"),
+    f8("ramp_t0_us", "us", "start of the force ramp (the switch into (15))"),
+    b1("stale_warned", "the stale-force warning of this episode was given"),
+    b1("contacted", "the first switch into (15) happened"),
+    b1("traj_ok", "a force-phase trajectory is set (its shape below, waypoints in WP)"),
+    f8("traj_t0_us", "us", "its start"),
+    i8("traj_kind", "its shape (mission.trajectories.KINDS index)"),
+    f8("traj_q0", "m", "its start point, surface coordinates", 2),
+    f8("traj_amplitude", "m", "its amplitude, surface coordinates", 2),
+    f8("traj_duration_s", "s", "its duration"),
+    f8("traj_blend_s", "s", "its time-warp ramp"),
+    f8("traj_line_s", "s", "line: min(period, duration)"),
+    f8("traj_omega", "rad/s", "2 pi / period"),
+    f8("traj_tau_end", "s", "total warped time"),
+    i8("traj_n_waypoints", "waypoints in WP"),
+    f8("q_hold", "m", "the surface point (13) holds without a trajectory", 2),
+    b1("h_ref_ok", "the retreat's minimum-jerk h reference is set"),
+    f8("h_ref_p0", "m", "its start height"),
+    f8("h_ref_d", "m", "its height change"),
+    f8("h_ref_t0_us", "us", "its start"),
+    f8("h_ref_dur_s", "s", "its duration"),
+    f8("unload_from_n", "N", "f_d when the retreat's unloading began"),
+    f8("unload_t0_us", "us", "when it began (NaN: no unloading)"),
+    f8("h0_m", "m", "approach reference start height (NaN: restart at the next step)"),
+    f8("h_t0_us", "us", "approach reference start time"),
+    f8("f_d", "N", "the desired normal force f_d"),
+    f8("f_d0", "N", "f_d at the start of the ramp"),
+    f8("u_h_last", "N", "the last u_h sent"),
+    b1("carry_from_ok", "a stale stream forced (14): carry_from is set"),
+    f8("carry_from", "N", "u_h of (15) when it did"),
+    f8("carry_u", "N", "its remaining blend amplitude"),
+    f8("carry_t0_us", "us", "the blend's start"),
+    b1("done", "the mission is over (completed or aborted): free-flight hold"),
+    i8("end_kind", "what the final wait is for (END_NONE, END_HOLD, END_DISARM)"),
+    b1("t_stream0_ok", "the stream started"),
+    f8("t_stream0_us", "us", "when the stream started"),
+    b1("collision", "the plant reported a collision that aborts"),
+    f8("rinv_state", "", "the replica of PX4's rate integrator (px4_model.rate_inversion)", 6),
     # this step's marks, set by the supervisor between a reason code and the step again:
-    "ENTRY_T",           # the hybrid law starts at this sample (dt = 0)
-    "SUP_T",             # supervision already done for this sample
-    "STASH_T", ("STASH", 4)))   # a free-flight phase ended at this sample: its rates, lambda
+    f8("entry_t_us", "us", "the hybrid law starts at this sample (dt = 0)"),
+    f8("sup_t_us", "us", "supervision already done for this sample"),
+    f8("stash_t_us", "us", "a free-flight phase ended at this sample: its output (stash) stays"),
+    f8("stash", "", "that output: rates rad/s (3), lambda N", 4),
+), "The controller's state: row 0 committed, row 1 the step's work copy (commit or nothing).")
 
-# ---- CP: the mission's parameters
-CP_SIZE = layout(globals(), "P_", (
-    "M", "G", "LMAX", "T", ("D", 3), "SD1", "SD3", "AL", "SKIND", ("SURF", 12),
-    "PER0", "PER1", "TK", "TB", "AKP", "AKV", "HSTAR", "KI", "FB", "IFLIM", "F", "TRAMP",
-    "CON", "COFF", "ONUS", "OFFUS", "STALEUS", "NU3", "EPS", "KAPPA", "YAWKP", "CDAMP",
-    "PKP", "PKD", "ATT", "MAXRATE", "MAXTILT", "MAXNU", "APPTO_US", "APPTO_S", "FDUR_US",
-    "RDUR_US", "RDUR_S", "RDIST", "LANDTO_US", ("TIP0", 3),
-    "PX4LOOP", ("RINV", PM.N_CONSTANTS), "THRA", ("SPREAD", PM.N_SPREAD)))
+# ---- the mission's parameters (OffboardCore sets them from the mission; world NED, body FRD)
+PARAMS = Record("CtrlParams", (
+    f8("mass_kg", "kg", "vehicle mass m"),
+    f8("g_m_s2", "m/s^2", "gravity"),
+    f8("max_thrust_n", "N", "lambda_max"),
+    f8("period_s", "s", "the control period T (the rate contract's)"),
+    f8("tip_offset_frd_m", "m", "tool tip d, body FRD", 3),
+    f8("sigma_d1_m", "m", "Sigma's d1"),
+    f8("sigma_d3_m", "m", "Sigma's d3"),
+    f8("sigma_alpha", "", "Sigma's alpha"),
+    i8("surface_kind", "mission.surfaces kind code"),
+    f8("surface_geometry", "", "the surface's 12 numbers (Surface.geometry())", 12),
+    b1("periodic_q1", "surface coordinate q1 periodic (cylinder)"),
+    b1("periodic_q2", "surface coordinate q2 periodic (sphere)"),
+    f8("tangential_k", "1/s^2", "(13) stiffness"),
+    f8("tangential_b", "1/s", "(13) damping"),
+    f8("approach_kp", "1/s^2", "(14) k_p"),
+    f8("approach_kv", "1/s", "(14) k_v"),
+    f8("approach_h_star_m", "m", "(14) target height h*"),
+    f8("force_ki_1_s", "1/s", "(15) k_i"),
+    f8("force_b_n_s_m", "N s/m", "(15) b"),
+    f8("i_f_limit", "N s", "|I_f| limit (force_integral_limit_n / k_i)"),
+    f8("force_desired_n", "N", "f_d of the force phase"),
+    f8("force_ramp_time_s", "s", "f_d ramp time"),
+    f8("contact_on_n", "N", "switch into (15) above"),
+    f8("contact_off_n", "N", "switch out of (15) below"),
+    f8("contact_on_us", "us", "contact-on debounce"),
+    f8("contact_off_us", "us", "contact-off debounce"),
+    f8("force_stale_us", "us", "a force sample older than this is stale"),
+    i8("nu3_mode", "control.NU3_MODES index"),
+    f8("nu3_eps", "", "(26) eps"),
+    f8("nu3_kappa_1_s", "1/s", "(26) kappa"),
+    f8("yaw_kp_1_s", "1/s", "nu3 yaw gain"),
+    f8("internal_damping_1_s", "1/s", "damping injection"),
+    f8("position_kp_1_s2", "1/s^2", "free-flight position gain"),
+    f8("position_kd_1_s", "1/s", "free-flight velocity gain"),
+    f8("attitude_gain_1_s", "1/s", "free-flight attitude gain"),
+    f8("max_rate_rad_s", "rad/s", "monitor: |omega| limit"),
+    f8("max_tilt_rad", "rad", "monitor: tilt limit"),
+    f8("max_nu_rad_s", "rad/s", "monitor: |(nu1, nu2)| limit"),
+    f8("approach_timeout_us", "us", "no contact within this: abort"),
+    f8("approach_timeout_s", "s", "the same, s"),
+    f8("force_duration_us", "us", "force phase duration"),
+    f8("retreat_duration_us", "us", "retreat duration"),
+    f8("retreat_duration_s", "s", "the same, s"),
+    f8("retreat_distance_m", "m", "retreat target height"),
+    f8("land_timeout_us", "us", "landing must finish within this"),
+    f8("start_tip_ned_m", "m", "goto's tool-tip target, NED", 3),
+    b1("px4_loop", "the autopilot runs stock PX4's rate loop (else the paper's (18))"),
+    f8("rinv_k", "", "PX4 rate-loop inversion constants (px4_model)", PM.N_CONSTANTS),
+    f8("thrust_a", "", "PX4 thrust mapping factor"),
+    f8("spread_g", "", "the torque's spread over the motors (px4_model)", PM.N_SPREAD),
+), "The controller's parameters, from the mission (offboard.core.OffboardCore).")
 
-# ---- OUT: the step's outputs (the /offboard/status numbers); X: the numbers a reason code's
-# supervisor action uses (its event text, the switch's q_l, a free-flight phase's last output)
-OUT_SIZE = layout(globals(), "O_", ("R0", "R1", "R2", "LAM", "TN", "LAW", "FD", "FH", ("QL", 2),
-                                    ("QD", 2), ("NU", 3), ("RI", 3),   # RI: rates_intended
-                                    ("X", 4), ("XP", 3)))
+# ---- the step's outputs (every field f8: the status is built from a row read as floats)
+OUTPUT = Record("CtrlOutput", (
+    f8("rates_sp_frd_rad_s", "rad/s", "body-rate setpoint, FRD", 3),
+    f8("thrust_n", "N", "lambda sent (clamped to [0, max_thrust_n])"),
+    f8("thrust_norm", "", "the normalised thrust sent"),
+    f8("phase", "", "the phase code the step ran in"),
+    f8("law", "", "the law code in force (LAW_*)"),
+    f8("force_desired_n", "N", "f_d while (15) is in force, else 0"),
+    f8("force_normal_n", "N", "f_h from the force sensor (NaN: none fresh / free flight)"),
+    f8("q_l_m", "m", "surface coordinates of the tool tip", 2),
+    f8("q_d_m", "m", "desired surface coordinates (NaN outside the hybrid phases)", 2),
+    f8("nu", "rad/s", "nu = Sigma omega", 3),
+    f8("rates_intended_frd_rad_s", "rad/s", "the rate the setpoint aims at (predictor)", 3),
+    f8("x", "", "the numbers a reason code concerns (its event text)", 4),
+    f8("xp", "m", "a point a reason code concerns (q_l at a switch, a phase's reference)", 3),
+), "The step's outputs: the /offboard/status numbers and a reason code's numbers.")
 
-# ---- the sample tuple (all float64)
-SAMPLE_SIZE = layout(globals(), "S_", ("T", ("POS", 3), ("VEL", 3), ("Q", 4), ("W", 3),
-                                       "WT_OK", "WT", ("F", 3), ("TQ", 3), "ARMED", "MODE",
-                                       "LANDED"))
+# ---- the sample the step answers (what the client builds from ODOMETRY, TOOL_WRENCH, ...)
+READING = (
+    f8("t_us", "us", "ODOMETRY time stamp"),
+    f8("pos", "m", "centre of mass, NED (3-tuple)"),
+    f8("vel", "m/s", "velocity, NED (3-tuple)"),
+    f8("q", "", "attitude quaternion wxyz, body FRD -> NED (4-tuple)"),
+    f8("w", "rad/s", "body rates, FRD (3-tuple)"),
+    b1("wt_ok", "a force sample exists"),
+    f8("wt_us", "us", "its time stamp"),
+    f8("f", "N", "force of the environment on the tool, FRD (3-tuple)"),
+    f8("tq", "N m", "its torque, FRD (3-tuple)"),
+    b1("armed", "armed"),
+    i8("mode", "the autopilot's mode (MODE_*)"),
+    b1("landed", "EXTENDED_SYS_STATE landed"),
+)
+Reading = namedtuple("Reading", [f.name for f in READING])
+"""The sample as the step reads it: a named tuple (numba builds and reads it as a tuple)."""
+
+assign_state = STATE.assign
+assign_output = OUTPUT.assign
 
 # ---- reason codes: what the supervisor (offboard.core.OffboardCore._handle) does
 Y_DUPLICATE = 2        # a sample not newer than the last: the previous answer again
@@ -127,59 +264,61 @@ Y_SATURATED = 60       # the first thrust saturation
 # the step
 
 @njit
-def ctrl_step(CS, CP, WP, smp, OUT):
-    """One controller step for the sample `smp` (DEVNOTES "The compiled fast paths"): 0 = done
-    (CS updated, OUT filled), else a reason code (Y_*), CS untouched and OUT[O_X..] holding the
-    numbers it concerns."""
-    t = smp[S_T]
-    if CS[C_T_OK] != 0.0 and not t > CS[C_T]:
+def ctrl_step(ST, PT, WP, smp, OT):
+    """One controller step for the sample `smp` (a Reading): 0 = done (ST[0] updated, OT[0]
+    filled), else a reason code (Y_*), ST[0] untouched and OT[0].x / .xp holding the numbers it
+    concerns. ST: the state table (STATE; row 1 is the step's work copy), PT: the parameters'
+    (PARAMS), OT: the outputs' (OUTPUT), WP: the trajectory's waypoints (DEVNOTES "offboard/")."""
+    CS, X, P, O = ST[0], ST[1], PT[0], OT[0]
+    t = smp.t_us
+    if CS.t_ok and not t > CS.t_us:
         return Y_DUPLICATE
-    if CS[C_TS0_OK] == 0.0:
+    if not CS.t_stream0_ok:
         return Y_STREAM
-    X = CS.copy()
-    dt_us = 0.0 if X[C_T_OK] == 0.0 else t - X[C_T]
-    X[C_T] = t
-    X[C_T_OK] = 1.0
-    pos = (smp[S_POS], smp[S_POS + 1], smp[S_POS + 2])
-    vel = (smp[S_VEL], smp[S_VEL + 1], smp[S_VEL + 2])
-    R = C.quat_to_rot((smp[S_Q], smp[S_Q + 1], smp[S_Q + 2], smp[S_Q + 3]))
-    w = (smp[S_W], smp[S_W + 1], smp[S_W + 2])
-    d = (CP[P_D], CP[P_D + 1], CP[P_D + 2])
-    d1, d3, al = CP[P_SD1], CP[P_SD3], CP[P_AL]
+    assign_state(X, CS)
+    dt_us = 0.0 if not X.t_ok else t - X.t_us
+    X.t_us = t
+    X.t_ok = True
+    pos = (smp.pos[0], smp.pos[1], smp.pos[2])
+    vel = (smp.vel[0], smp.vel[1], smp.vel[2])
+    R = C.quat_to_rot((smp.q[0], smp.q[1], smp.q[2], smp.q[3]))
+    w = (smp.w[0], smp.w[1], smp.w[2])
+    d = (P.tip_offset_frd_m[0], P.tip_offset_frd_m[1], P.tip_offset_frd_m[2])
+    d1, d3, al = P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha
     nu = C.omega_to_nu(d1, d3, al, w)
-    m = CP[P_M]
-    g = CP[P_G]
-    mode = smp[S_MODE]
-    armed = smp[S_ARMED] != 0.0
-    landed = smp[S_LANDED] != 0.0
-    kind = int(CP[P_SKIND])
-    geom = CP[P_SURF:P_SURF + 12]
-    done = X[C_DONE] != 0.0
-    ph = X[C_PHASE]
-    if not done and X[C_COLL] != 0.0:
+    m = P.mass_kg
+    g = P.g_m_s2
+    mode = smp.mode
+    armed = smp.armed
+    landed = smp.landed
+    kind = P.surface_kind
+    geom = P.surface_geometry
+    done = X.done
+    ph = X.phase
+    if not done and X.collision:
         return Y_COLLISION
     # ---- mode loss and the internal-dynamics monitor (not in preflight, land, the final wait)
     if not done:
-        if ph != 0.0 and ph != 7.0 and X[C_ENDKIND] == 0.0 and X[C_SUP_T] != t:
-            if mode != 1.0:
+        if ph != PREFLIGHT and ph != LAND and X.end_kind == END_NONE and X.sup_t_us != t:
+            if mode != MODE_OFFBOARD:
                 return Y_MODE_LOST
             if not armed:
                 return Y_DISARMED
             wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-            if wn > CP[P_MAXRATE]:
-                OUT[O_X] = wn
+            if wn > P.max_rate_rad_s:
+                O.x[0] = wn
                 return Y_RATE
             tilt = C.tilt_rad(R)
-            if tilt > CP[P_MAXTILT]:
-                OUT[O_X] = tilt
+            if tilt > P.max_tilt_rad:
+                O.x[0] = tilt
                 return Y_TILT
             n12 = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1])
-            if n12 > CP[P_MAXNU]:
-                OUT[O_X] = n12
+            if n12 > P.max_nu_rad_s:
+                O.x[0] = n12
                 return Y_NU
-    elif ph == 8.0 and mode == 1.0 and armed and RU.request_due(X[C_REQ + 2], t):
+    elif ph == ABORT and mode == MODE_OFFBOARD and armed and RU.request_due(X.requested_us[REQ_HOLD], t):
         return Y_RESEND_HOLD
-    law = X[C_LAW]
+    law = X.law
     st_fd = 0.0
     f_h = _NAN
     have_q = False
@@ -193,247 +332,247 @@ def ctrl_step(CS, CP, WP, smp, OUT):
     lam = 0.0
     if done:
         hold = True
-    elif ph == 0.0:
+    elif ph == PREFLIGHT:
         # ---------------------------------------------------------------- preflight
-        elapsed = t - X[C_TS0]
-        if armed and mode == 1.0:
-            OUT[O_X] = C.euler_zyx(R)[0]
+        elapsed = t - X.t_stream0_us
+        if armed and mode == MODE_OFFBOARD:
+            O.x[0] = C.euler_zyx(R)[0]
             return Y_START
         if elapsed >= STREAM_US:
-            if mode != 1.0 and RU.request_due(X[C_REQ], t):
+            if mode != MODE_OFFBOARD and RU.request_due(X.requested_us[REQ_OFFBOARD], t):
                 return Y_REQ_OFFBOARD
-            if not armed and RU.request_due(X[C_REQ + 1], t):
+            if not armed and RU.request_due(X.requested_us[REQ_ARM], t):
                 return Y_REQ_ARM
         if elapsed > PREFLIGHT_US:
             return Y_PREFLIGHT_TIMEOUT
         if landed:
-            X[C_HOLDP_OK] = 0.0                    # on the ground: zero thrust
+            X.hold_p_ok = False                    # on the ground: zero thrust
         else:
-            if X[C_HOLDP_OK] == 0.0:               # airborne (start = hover): hold here
-                X[C_HOLDP_OK] = 1.0
-                X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2] = pos
-                X[C_YAW0] = C.euler_zyx(R)[0]
+            if not X.hold_p_ok:               # airborne (start = hover): hold here
+                X.hold_p_ok = True
+                X.hold_p[0], X.hold_p[1], X.hold_p[2] = pos
+                X.yaw0_rad = C.euler_zyx(R)[0]
             hold = True
-    elif ph == 3.0 or ph == 4.0 or ph == 5.0:
+    elif ph == APPROACH or ph == FORCE or ph == RETREAT:
         # ---------------------------------------------------------------- hybrid phases
-        if X[C_ENTRY_T] == t:
+        if X.entry_t_us == t:
             dt_us = 0.0                            # the hybrid law starts at this sample
         y, yd = C.tip_state(pos, vel, R, w, d)
         dec = SF.decompose_at(kind, geom, y, yd, m)
-        OUT[O_X + 1] = dec.h_m
-        OUT[O_XP], OUT[O_XP + 1] = dec.q_l
-        fresh = smp[S_WT_OK] != 0.0 and t - smp[S_WT] <= CP[P_STALEUS]
+        O.x[1] = dec.h_m
+        O.xp[0], O.xp[1] = dec.q_l
+        fresh = smp.wt_ok and t - smp.wt_us <= P.force_stale_us
         if fresh:
-            f_h, f_l = C.force_components(R, (smp[S_F], smp[S_F + 1], smp[S_F + 2]), dec.n,
+            f_h, f_l = C.force_components(R, (smp.f[0], smp.f[1], smp.f[2]), dec.n,
                                           dec.t1, dec.t2)
         else:
             f_l = (0.0, 0.0)
-        OUT[O_X] = f_h
+        O.x[0] = f_h
         # the contact switch (force sensor only)
         if not fresh:
-            X[C_ON_OK] = 0.0
-            X[C_OFF_OK] = 0.0
-            if X[C_STALEW] == 0.0:
+            X.on_ok = False
+            X.off_ok = False
+            if not X.stale_warned:
                 return Y_STALE
-            if law == 2.0:
+            if law == LAW_FORCE:
                 return Y_STALE_FALLBACK
         else:
-            X[C_STALEW] = 0.0
-            if law == 1.0 and (ph == 3.0 or ph == 4.0):
-                ok, X[C_ON], fire = RU.debounce(X[C_ON_OK] != 0.0, X[C_ON], f_h > CP[P_CON], t,
-                                                CP[P_ONUS])
-                X[C_ON_OK] = 1.0 if ok else 0.0
+            X.stale_warned = False
+            if law == LAW_APPROACH and (ph == APPROACH or ph == FORCE):
+                ok, X.on_since_us, fire = RU.debounce(X.on_ok, X.on_since_us, f_h > P.contact_on_n, t,
+                                                P.contact_on_us)
+                X.on_ok = ok
                 if fire:
                     return Y_CONTACT               # (14) -> (15)
-            elif law == 2.0:
-                ok, X[C_OFF], fire = RU.debounce(X[C_OFF_OK] != 0.0, X[C_OFF],
-                                                 f_h < CP[P_COFF], t, CP[P_OFFUS])
-                X[C_OFF_OK] = 1.0 if ok else 0.0
+            elif law == LAW_FORCE:
+                ok, X.off_since_us, fire = RU.debounce(X.off_ok, X.off_since_us,
+                                                 f_h < P.contact_off_n, t, P.contact_off_us)
+                X.off_ok = ok
                 if fire:
                     return Y_CONTACT_LOST          # (15) -> (14)
         # phase timing
-        contacted = X[C_CONTACTED] != 0.0
-        if ph == 3.0 and not contacted and t - X[C_TPH] > CP[P_APPTO_US]:
+        contacted = X.contacted
+        if ph == APPROACH and not contacted and t - X.t_phase_us > P.approach_timeout_us:
             return Y_APPROACH_TIMEOUT
-        if ph == 4.0:
-            if not contacted and t - X[C_TPH] > CP[P_APPTO_US]:
+        if ph == FORCE:
+            if not contacted and t - X.t_phase_us > P.approach_timeout_us:
                 return Y_FORCE_NO_CONTACT
-            if contacted and t - X[C_TRAJ_T0] >= CP[P_FDUR_US]:
+            if contacted and t - X.traj_t0_us >= P.force_duration_us:
                 return Y_FORCE_END
         # references
-        if X[C_TRAJ_OK] != 0.0:
-            shape = TJ.Shape(int(X[C_TRAJ_KIND]), (X[C_TQ0], X[C_TQ0 + 1]),
-                             (X[C_TA], X[C_TA + 1]), X[C_TDUR], X[C_TBLEND], X[C_TLINE],
-                             X[C_TOM], X[C_TTAUEND])
-            q_d, qd_d, qdd_d = TJ.shape_at(shape, WP, int(X[C_TNWP]),
-                                           (t - X[C_TRAJ_T0]) * 1e-6)
+        if X.traj_ok:
+            shape = TJ.Shape(X.traj_kind, (X.traj_q0[0], X.traj_q0[1]),
+                             (X.traj_amplitude[0], X.traj_amplitude[1]), X.traj_duration_s, X.traj_blend_s, X.traj_line_s,
+                             X.traj_omega, X.traj_tau_end)
+            q_d, qd_d, qdd_d = TJ.shape_at(shape, WP, X.traj_n_waypoints,
+                                           (t - X.traj_t0_us) * 1e-6)
         else:
-            q_d, qd_d, qdd_d = (X[C_QHOLD], X[C_QHOLD + 1]), (0.0, 0.0), (0.0, 0.0)
+            q_d, qd_d, qdd_d = (X.q_hold[0], X.q_hold[1]), (0.0, 0.0), (0.0, 0.0)
         # (13)
-        u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, CP[P_TK], CP[P_TB],
-                               (CP[P_PER0] != 0.0, CP[P_PER1] != 0.0))
+        u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, P.tangential_k, P.tangential_b,
+                               (P.periodic_q1, P.periodic_q2))
         # (14) / (15)
-        if ph == 5.0 and law == 2.0:
+        if ph == RETREAT and law == LAW_FORCE:
             # the retreat unloads (15) with f_d -> 0 ...
-            x = RU.unload_progress(t, X[C_UNLOAD_T0], CP[P_TRAMP], X[C_UNLOAD_FROM])
+            x = RU.unload_progress(t, X.unload_t0_us, P.force_ramp_time_s, X.unload_from_n)
             if not x < 1.0:
                 return Y_UNLOADED
-            X[C_FD] = RU.unload_f_d(x, X[C_UNLOAD_FROM])
-            X[C_IF] = RU.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
-            u_h = C.force_u_h(dec, X[C_FD], CP[P_KI] * X[C_IF], CP[P_FB])
-        elif law == 2.0:
-            X[C_FD] = RU.force_ramp(t, X[C_RAMPT0], CP[P_TRAMP], X[C_FD0], CP[P_F])
-            X[C_IF] = RU.force_integral(X[C_IF], f_h, X[C_FD], dt_us, CP[P_IFLIM])
-            u_h = C.force_u_h(dec, X[C_FD], CP[P_KI] * X[C_IF], CP[P_FB])
+            X.f_d = RU.unload_f_d(x, X.unload_from_n)
+            X.i_f = RU.force_integral(X.i_f, f_h, X.f_d, dt_us, P.i_f_limit)
+            u_h = C.force_u_h(dec, X.f_d, P.force_ki_1_s * X.i_f, P.force_b_n_s_m)
+        elif law == LAW_FORCE:
+            X.f_d = RU.force_ramp(t, X.ramp_t0_us, P.force_ramp_time_s, X.f_d0, P.force_desired_n)
+            X.i_f = RU.force_integral(X.i_f, f_h, X.f_d, dt_us, P.i_f_limit)
+            u_h = C.force_u_h(dec, X.f_d, P.force_ki_1_s * X.i_f, P.force_b_n_s_m)
         else:
-            if ph == 5.0:
+            if ph == RETREAT:
                 # ... then (14) on a minimum-jerk h_ref to +retreat_distance_m
-                if X[C_HREF_OK] == 0.0:
-                    X[C_HREF_OK] = 1.0
-                    X[C_HREF_P0] = dec.h_m
-                    X[C_HREF_D] = CP[P_RDIST] - dec.h_m
-                    X[C_HREF_T0] = t
-                    X[C_HREF_DUR] = CP[P_RDUR_S]
-                if t - X[C_HREF_T0] >= CP[P_RDUR_US]:
+                if not X.h_ref_ok:
+                    X.h_ref_ok = True
+                    X.h_ref_p0 = dec.h_m
+                    X.h_ref_d = P.retreat_distance_m - dec.h_m
+                    X.h_ref_t0_us = t
+                    X.h_ref_dur_s = P.retreat_duration_s
+                if t - X.h_ref_t0_us >= P.retreat_duration_us:
                     return Y_RETREAT_END
                 (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = RU.minjerk_at(
-                    (X[C_HREF_P0], 0.0, 0.0), (X[C_HREF_D], 0.0, 0.0), X[C_HREF_T0],
-                    X[C_HREF_DUR], t)
+                    (X.h_ref_p0, 0.0, 0.0), (X.h_ref_d, 0.0, 0.0), X.h_ref_t0_us,
+                    X.h_ref_dur_s, t)
             else:
-                if X[C_H0] != X[C_H0]:             # (re)start of the approach reference
-                    X[C_H0] = dec.h_m
-                    X[C_HT0] = t
+                if X.h0_m != X.h0_m:             # (re)start of the approach reference
+                    X.h0_m = dec.h_m
+                    X.h_t0_us = t
                 h_r, hd_r, hdd_r = RU.approach_reference(
-                    X[C_H0], CP[P_HSTAR], (t - X[C_HT0]) * 1e-6, CP[P_AKP], CP[P_CON],
-                    APPROACH_TIME_FRACTION * CP[P_APPTO_S])
-            u_h = C.approach_u_h(dec, h_r, CP[P_AKP], CP[P_AKV], hd_r, hdd_r, m)
+                    X.h0_m, P.approach_h_star_m, (t - X.h_t0_us) * 1e-6, P.approach_kp, P.contact_on_n,
+                    APPROACH_TIME_FRACTION * P.approach_timeout_s)
+            u_h = C.approach_u_h(dec, h_r, P.approach_kp, P.approach_kv, hd_r, hdd_r, m)
             # after a stale-stream fallback: the last (15) output blended out on top of (14)
-            if X[C_CARRY_FROM_OK] != 0.0:          # the first (14) step after the fallback
-                X[C_CARRY_U] = X[C_CARRY_FROM] - u_h
-                X[C_CARRY_T0] = t
-                X[C_CARRY_FROM_OK] = 0.0
-            du, X[C_CARRY_U] = RU.carry_blend(X[C_CARRY_U], t, X[C_CARRY_T0], CP[P_TRAMP])
+            if X.carry_from_ok:          # the first (14) step after the fallback
+                X.carry_u = X.carry_from - u_h
+                X.carry_t0_us = t
+                X.carry_from_ok = False
+            du, X.carry_u = RU.carry_blend(X.carry_u, t, X.carry_t0_us, P.force_ramp_time_s)
             u_h = u_h + du
-        X[C_UHL] = u_h
+        X.u_h_last = u_h
         # (16), damping, (17), nu3, Sigma; omega_d and the rate contract
         u_d = C.compose_u(dec, u_l, u_h)
-        wdot, lam = C.body_command(R, w, nu, u_d, int(CP[P_NU3]), X[C_YAW0], d1, d3, al, m, g,
-                                   CP[P_CDAMP], CP[P_KAPPA], CP[P_YAWKP], CP[P_EPS],
+        wdot, lam = C.body_command(R, w, nu, u_d, P.nu3_mode, X.yaw0_rad, d1, d3, al, m, g,
+                                   P.internal_damping_1_s, P.nu3_kappa_1_s, P.yaw_kp_1_s, P.nu3_eps,
                                    NU3_LIMIT_RAD_S)
-        restart = X[C_OD_OK] == 0.0 or dt_us > OMEGA_D_GAP_US
-        od = C.omega_d_next(X[C_OD_OK] != 0.0, (X[C_OD], X[C_OD + 1], X[C_OD + 2]),
-                            (X[C_WDP], X[C_WDP + 1], X[C_WDP + 2]), w, dt_us, OMEGA_D_GAP_US)
-        X[C_OD_OK] = 1.0
-        X[C_OD], X[C_OD + 1], X[C_OD + 2] = od
-        X[C_WDP], X[C_WDP + 1], X[C_WDP + 2] = wdot
-        if CP[P_PX4LOOP] != 0.0:             # (A1)-(A4): the setpoint PX4's PID turns into tau
+        restart = not X.omega_d_ok or dt_us > OMEGA_D_GAP_US
+        od = C.omega_d_next(X.omega_d_ok, (X.omega_d[0], X.omega_d[1], X.omega_d[2]),
+                            (X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2]), w, dt_us, OMEGA_D_GAP_US)
+        X.omega_d_ok = True
+        X.omega_d[0], X.omega_d[1], X.omega_d[2] = od
+        X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2] = wdot
+        if P.px4_loop:             # (A1)-(A4): the setpoint PX4's PID turns into tau
             if restart:
                 for k in range(6):
-                    X[C_RINV + k] = 0.0
+                    X.rinv_state[k] = 0.0
             if fresh:
-                tc = PM.contact_torque(d[0], d[1], d[2], smp[S_F], smp[S_F + 1], smp[S_F + 2],
-                                       smp[S_TQ], smp[S_TQ + 1], smp[S_TQ + 2])
+                tc = PM.contact_torque(d[0], d[1], d[2], smp.f[0], smp.f[1], smp.f[2],
+                                       smp.tq[0], smp.tq[1], smp.tq[2])
             else:
                 tc = (0.0, 0.0, 0.0)
-            ri = X[C_RINV:C_RINV + 6]
-            k_inv = CP[P_RINV:P_RINV + PM.N_CONSTANTS]
+            ri = X.rinv_state
+            k_inv = P.rinv_k
             r = PM.rate_inversion(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2], w[0],
                                   w[1], w[2], tc[0], tc[1], tc[2], ri[0], ri[1], ri[2], ri[3],
-                                  ri[4], ri[5], CP[P_T], dt_us * 1e-6)
+                                  ri[4], ri[5], P.period_s, dt_us * 1e-6)
             rates = (r[0], r[1], r[2])
             for k in range(6):
-                X[C_RINV + k] = r[3 + k]
+                X.rinv_state[k] = r[3 + k]
             intended = PM.intended_rate(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2],
-                                        w[0], w[1], w[2], r[6], r[7], r[8], CP[P_T])
+                                        w[0], w[1], w[2], r[6], r[7], r[8], P.period_s)
             has_intended = True
             torque_n = PM.wanted_torque_n(k_inv, od[0], od[1], od[2], wdot[0], wdot[1],
                                           wdot[2], w[0], w[1], w[2], tc[0], tc[1], tc[2], r[6],
                                           r[7], r[8])
         else:
-            rates = C.rate_setpoint(od, wdot, CP[P_T])
-        st_fd = X[C_FD]
+            rates = C.rate_setpoint(od, wdot, P.period_s)
+        st_fd = X.f_d
         q_l = dec.q_l
         have_q = True
     else:
         # ---------------------------------------------------------------- free-flight phases
-        endkind = X[C_ENDKIND]
-        if X[C_STASH_T] == t:
+        endkind = X.end_kind
+        if X.stash_t_us == t:
             # a free-flight phase ended at this sample (the supervisor moved on): its output
-            rates = (X[C_STASH], X[C_STASH + 1], X[C_STASH + 2])
-            lam = X[C_STASH + 3]
-        elif endkind != 0.0:
+            rates = (X.stash[0], X.stash[1], X.stash[2])
+            lam = X.stash[3]
+        elif endkind != END_NONE:
             # waiting for HOLD / disarm after the plan
-            if (mode == 2.0) if endkind == 1.0 else (not armed):
+            if (mode == MODE_HOLD) if endkind == END_HOLD else (not armed):
                 return Y_END_DONE
-            if RU.request_due(X[C_REQ + (2 if endkind == 1.0 else 4)], t):
+            if RU.request_due(X.requested_us[REQ_HOLD if endkind == END_HOLD else REQ_DISARM], t):
                 return Y_END_REQUEST
-            if t - X[C_TPH] > END_CONFIRM_US:
+            if t - X.t_phase_us > END_CONFIRM_US:
                 return Y_END_TIMEOUT
             hold = True
-        elif ph == 7.0:
+        elif ph == LAND:
             # the land phase (AUTO.LAND lands and disarms)
             if landed and not armed:
                 return Y_LANDED
-            if mode != 3.0 and not landed and RU.request_due(X[C_REQ + 3], t):
+            if mode != MODE_LAND and not landed and RU.request_due(X.requested_us[REQ_LAND], t):
                 return Y_REQ_LAND
             if landed and armed:
-                if X[C_LS_OK] == 0.0:
-                    X[C_LS_OK] = 1.0
-                    X[C_LS] = t
-                elif t - X[C_LS] >= DISARM_US and RU.request_due(X[C_REQ + 4], t):
+                if not X.landed_ok:
+                    X.landed_ok = True
+                    X.landed_since_us = t
+                elif t - X.landed_since_us >= DISARM_US and RU.request_due(X.requested_us[REQ_DISARM], t):
                     return Y_REQ_DISARM
             else:
-                X[C_LS_OK] = 0.0
-            if t - X[C_TPH] > CP[P_LANDTO_US]:
+                X.landed_ok = False
+            if t - X.t_phase_us > P.land_timeout_us:
                 return Y_LAND_TIMEOUT
             hold = True
         else:
             # takeoff / goto / hold: the minimum-jerk reference
-            p_sp, v_sp, a_ff = RU.minjerk_at((X[C_REF_P0], X[C_REF_P0 + 1], X[C_REF_P0 + 2]),
-                                             (X[C_REF_D], X[C_REF_D + 1], X[C_REF_D + 2]),
-                                             X[C_REF_T0], X[C_REF_DUR], t)
-            rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X[C_YAW0], m, g,
-                                       CP[P_PKP], CP[P_PKD], CP[P_ATT], FREE_MAX_TILT_RAD)
-            X[C_HOLDP_OK] = 1.0
-            X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2] = p_sp
+            p_sp, v_sp, a_ff = RU.minjerk_at((X.ref_p0[0], X.ref_p0[1], X.ref_p0[2]),
+                                             (X.ref_d[0], X.ref_d[1], X.ref_d[2]),
+                                             X.ref_t0_us, X.ref_dur_s, t)
+            rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X.yaw0_rad, m, g,
+                                       P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s, FREE_MAX_TILT_RAD)
+            X.hold_p_ok = True
+            X.hold_p[0], X.hold_p[1], X.hold_p[2] = p_sp
             # a phase ending here: the supervisor gets this output, the reference point
-            OUT[O_R0], OUT[O_R1], OUT[O_R2] = rates
-            OUT[O_LAM] = lam
-            OUT[O_XP], OUT[O_XP + 1], OUT[O_XP + 2] = p_sp
-            ref_end = X[C_REF_T0] + float(int(X[C_REF_DUR] * 1e6))
-            if ph == 1.0 and t >= ref_end:
+            O.rates_sp_frd_rad_s[0], O.rates_sp_frd_rad_s[1], O.rates_sp_frd_rad_s[2] = rates
+            O.thrust_n = lam
+            O.xp[0], O.xp[1], O.xp[2] = p_sp
+            ref_end = X.ref_t0_us + float(int(X.ref_dur_s * 1e6))
+            if ph == TAKEOFF and t >= ref_end:
                 err = RU.distance_m(pos, p_sp)
                 spd = math.sqrt(0 + vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2])
-                OUT[O_X], OUT[O_X + 1] = err, spd
+                O.x[0], O.x[1] = err, spd
                 if err < 0.15 and spd < 0.3:
                     return Y_TAKEOFF_DONE
                 if t - ref_end > SETTLE_TIMEOUT_US:
                     return Y_TAKEOFF_TIMEOUT
-            elif ph == 2.0 and t >= X[C_SETTLE]:
+            elif ph == GOTO and t >= X.settle_until_us:
                 y, _yd = C.tip_state(pos, vel, R, w, d)
-                OUT[O_X] = RU.distance_m(y, (CP[P_TIP0], CP[P_TIP0 + 1], CP[P_TIP0 + 2]))
+                O.x[0] = RU.distance_m(y, (P.start_tip_ned_m[0], P.start_tip_ned_m[1], P.start_tip_ned_m[2]))
                 return Y_GOTO_END
-            elif ph == 6.0 and t - X[C_TPH] >= HOLD_US:
+            elif ph == HOLD and t - X.t_phase_us >= HOLD_US:
                 return Y_HOLD_END
-        X[C_LAW] = 0.0
-        X[C_OD_OK] = 0.0                           # law None: omega_d = None
-        law = 0.0
+        X.law = LAW_NONE
+        X.omega_d_ok = False                           # law None: omega_d = None
+        law = LAW_NONE
     if hold:
         # the free-flight hold at hold_p (or where the vehicle is)
-        if X[C_HOLDP_OK] != 0.0:
-            p_h = (X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2])
+        if X.hold_p_ok:
+            p_h = (X.hold_p[0], X.hold_p[1], X.hold_p[2])
         else:
             p_h = pos
         rates, lam = C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                   X[C_YAW0], m, g, CP[P_PKP], CP[P_PKD], CP[P_ATT],
+                                   X.yaw0_rad, m, g, P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s,
                                    FREE_MAX_TILT_RAD)
-    if law == 0.0:
-        X[C_OD_OK] = 0.0
+    if law == LAW_NONE:
+        X.omega_d_ok = False
     # ---- thrust clamp and status
-    lmax = CP[P_LMAX]
+    lmax = P.max_thrust_n
     if lam > lmax:
-        if X[C_SATW] == 0.0 and ph != 0.0:
-            OUT[O_X] = lam
+        if not X.sat_warned and ph != PREFLIGHT:
+            O.x[0] = lam
             return Y_SATURATED                     # the first saturation warning
         lam = lmax
     elif lam < 0.0:
@@ -441,23 +580,24 @@ def ctrl_step(CS, CP, WP, smp, OUT):
     if not have_q:
         y, _yd = C.tip_state(pos, vel, R, w, d)
         q_l = SF.q_l_at(kind, geom, y)
-    OUT[O_R0], OUT[O_R1], OUT[O_R2] = rates
+    O.rates_sp_frd_rad_s[0], O.rates_sp_frd_rad_s[1], O.rates_sp_frd_rad_s[2] = rates
     if not has_intended:
         intended = rates
-    OUT[O_RI], OUT[O_RI + 1], OUT[O_RI + 2] = intended
-    OUT[O_LAM] = lam
-    if CP[P_PX4LOOP] != 0.0:
-        OUT[O_TN] = PM.thrust_norm_spread(lam, lmax, CP[P_THRA], CP[P_SPREAD:P_SPREAD + 6],
+    O.rates_intended_frd_rad_s[0], O.rates_intended_frd_rad_s[1], O.rates_intended_frd_rad_s[2] = intended
+    O.thrust_n = lam
+    if P.px4_loop:
+        O.thrust_norm = PM.thrust_norm_spread(lam, lmax, P.thrust_a, P.spread_g,
                                           torque_n[0], torque_n[1], torque_n[2])
     else:
-        OUT[O_TN] = lam / lmax
-    OUT[O_LAW] = law
-    OUT[O_FD] = st_fd if law == 2.0 else 0.0
-    OUT[O_FH] = f_h
-    OUT[O_QL], OUT[O_QL + 1] = q_l
-    OUT[O_QD], OUT[O_QD + 1] = q_d
-    OUT[O_NU], OUT[O_NU + 1], OUT[O_NU + 2] = nu
-    CS[:] = X
+        O.thrust_norm = lam / lmax
+    O.law = float(law)
+    O.phase = float(ph)
+    O.force_desired_n = st_fd if law == LAW_FORCE else 0.0
+    O.force_normal_n = f_h
+    O.q_l_m[0], O.q_l_m[1] = q_l
+    O.q_d_m[0], O.q_d_m[1] = q_d
+    O.nu[0], O.nu[1], O.nu[2] = nu
+    assign_state(CS, X)
     return 0
 
 

@@ -209,8 +209,8 @@ def test_compiled_steady_steps_give_the_reference_outputs(changes):
     _same_outputs(ref, fast)
     assert ref[-1].done
     # the supervisor acted only at the discrete steps
-    taken = sum(core._accel.bails.values())
-    assert taken < 0.1 * len(fast), core._accel.bails
+    taken = sum(core.bails.values())
+    assert taken < 0.1 * len(fast), core.bails
 
 
 def test_every_reason_code_has_its_supervisor_action():
@@ -248,18 +248,20 @@ def test_stale_force_fallback_and_recovery_match_the_reference():
     assert "force_stale" in names and "contact_lost" in names
 
 
-def test_sync_gives_the_attributes_back():
+def test_the_named_state_is_the_same_compiled_and_interpreted():
+    """No copy to sync: the supervisor and the step share one state record (offboard.kernels
+    STATE), a numpy row compiled and a __slots__ object interpreted, equal field by field."""
     m = _mission()
     (_ref, c0), (fast, c1) = _fly_both(m, seconds=14.0)      # stop inside the force phase
-    assert c1.phase == "force"
-    c0.sync()
-    c1.sync()
+    assert c1.phase == "force" and c0.phase == "force"
+    assert isinstance(c1.state, np.record) and not isinstance(c0.state, np.record)
     assert c1.t_us == round(fast[-1].status["t_s"] * 1e6)       # the last sample's time
     assert c1.f_d == fast[-1].status["force_desired_n"] > 0.0
-    for name in ("t_us", "phase", "law", "omega_d", "wdot_prev", "I_f", "on_since",
-                 "off_since", "stale_warned", "h0", "f_d", "u_h_last", "carry_u", "hold_p"):
-        a, b = getattr(c0, name), getattr(c1, name)
-        assert a == b or (a != a and b != b), name
+    for f in K.STATE.fields:
+        a, b = getattr(c0.state, f.name), getattr(c1.state, f.name)
+        a = list(a) if f.n else [a]
+        b = [float(v) for v in b] if f.n else [b.item() if hasattr(b, "item") else b]
+        assert all(u == v or (u != u and v != v) for u, v in zip(a, b)), f.name
 
 
 def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
@@ -270,7 +272,7 @@ def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
         monkeypatch.setattr(K, "ctrl_step", step)
         core = OffboardCore(m, accel=True)
         runs.append(fly(core, IdealPlant(m, force_noise_n=0.05, seed=4), 60.0))
-        assert sum(core._accel.bails.values()) < 0.1 * len(runs[-1])
+        assert sum(core.bails.values()) < 0.1 * len(runs[-1])
     _same_outputs(*runs)
     assert runs[0][-1].done
 

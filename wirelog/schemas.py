@@ -12,7 +12,7 @@ import functools
 __all__ = [
     "TRUTH", "OFFBOARD_STATUS", "FOXGLOVE_LOG", "FRAME_TRANSFORM", "SCENE_UPDATE",
     "LOG_LEVELS", "TOPIC_SCHEMAS", "schema_for_topic", "mavlink_schema", "generic_schema",
-    "TRUTH_FIELDS", "OFFBOARD_STATUS_FIELDS",
+    "TRUTH_FIELDS", "OFFBOARD_STATUS_FIELDS", "OFFBOARD_STATUS_SHAPES",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -78,6 +78,11 @@ OFFBOARD_STATUS = _strict("aerotool.OffboardStatus", "The controller, every cont
 
 TRUTH_FIELDS = tuple(TRUTH["properties"])
 OFFBOARD_STATUS_FIELDS = tuple(OFFBOARD_STATUS["properties"])
+"""The /offboard/status fields in order: the one declaration of the record (OFFBOARD_STATUS) is
+what the controller builds (offboard.status), the fused loop's records and the log check."""
+OFFBOARD_STATUS_SHAPES = {k: v.get("maxItems", 0) if v["type"] == "array" else 0
+                          for k, v in OFFBOARD_STATUS["properties"].items()}
+"""Each status field's length (0: a scalar or a string), from OFFBOARD_STATUS."""
 
 # ---------------------------------------------------------------------------------------------
 # Foxglove well-known schemas (same shapes as foxglove/schemas jsonschema/)

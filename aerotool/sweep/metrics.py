@@ -42,10 +42,8 @@ class RunMetrics:
         self.t_last = None                 # the last sample's time, s
         self._reset_force()
         self._pending: list = []
-        from aerotool import fastloop as FL          # the row layout (imports the kernels)
-        from offboard import kernels as OK
         from sitl_plant import kernels as PK         # the /truth part of a row
-        self._FL, self._OK, self._PK = FL, OK, PK
+        self._PK = PK
 
     def _reset_force(self) -> None:
         self.n, self.sse = 0, 0.0          # steady samples, sum of (f_h - f_d)^2
@@ -56,19 +54,17 @@ class RunMetrics:
 
     # ---- feeding
     def rows(self, rows, phase: str) -> None:
-        """A fused segment: rows in aerotool.fastloop's ROW layout, all in `phase`."""
+        """A fused segment: rows of aerotool.fastloop's ROW record, all in `phase`."""
         self._flush()
-        FL, OK, PK = self._FL, self._OK, self._PK
-        tr, st = FL.W_TRUTH, FL.W_ST
-        self._feed(rows[:, FL.W_T] * 1e-6,
-                   rows[:, tr + PK.TR_QUAT:tr + PK.TR_QUAT + 4],
-                   rows[:, tr + PK.TR_OMEGA:tr + PK.TR_OMEGA + 3],
-                   rows[:, tr + PK.TR_F_NED:tr + PK.TR_F_NED + 3],
-                   rows[:, tr + PK.TR_NORMAL:tr + PK.TR_NORMAL + 3],
-                   rows[:, st + OK.O_FD], rows[:, st + OK.O_FH],
-                   rows[:, st + OK.O_QL:st + OK.O_QL + 2], rows[:, st + OK.O_QD:st + OK.O_QD + 2],
-                   rows[:, st + OK.O_NU:st + OK.O_NU + 3],
-                   np.full(len(rows), phase == "force"))
+        PK = self._PK
+        tr, st = rows["truth"], rows["status"]
+        self._feed(rows["t_us"] * 1e-6,
+                   tr[:, PK.TR_QUAT:PK.TR_QUAT + 4],
+                   tr[:, PK.TR_OMEGA:PK.TR_OMEGA + 3],
+                   tr[:, PK.TR_F_NED:PK.TR_F_NED + 3],
+                   tr[:, PK.TR_NORMAL:PK.TR_NORMAL + 3],
+                   st["force_desired_n"], st["force_normal_n"], st["q_l_m"], st["q_d_m"],
+                   st["nu"], np.full(len(rows), phase == "force"))
 
     def step(self, truth: dict, status: dict) -> None:
         """One step of the Python loop: its /truth record and the controller's status."""
