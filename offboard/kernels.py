@@ -261,7 +261,363 @@ Y_SATURATED = 60       # the first thrust saturation
 
 
 # ---------------------------------------------------------------------------------------------
-# the step
+# the step, by law: each part returns 0 (go on) or a reason code (Y_*) with the state of the
+# step's work copy X uncommitted; ctrl_step runs them in order and commits
+
+def monitor(X, P, O, t, mode, armed, w, R, nu):
+    """Mode loss and the internal-dynamics monitor (not in preflight, land, the final wait):
+    a reason code with its number in O.x[0], or 0."""
+    ph = X.phase
+    if ph == PREFLIGHT or ph == LAND or X.end_kind != END_NONE or X.sup_t_us == t:
+        return 0
+    if mode != MODE_OFFBOARD:
+        return Y_MODE_LOST
+    if not armed:
+        return Y_DISARMED
+    wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if wn > P.max_rate_rad_s:
+        O.x[0] = wn
+        return Y_RATE
+    tilt = C.tilt_rad(R)
+    if tilt > P.max_tilt_rad:
+        O.x[0] = tilt
+        return Y_TILT
+    n12 = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1])
+    if n12 > P.max_nu_rad_s:
+        O.x[0] = n12
+        return Y_NU
+    return 0
+
+
+def preflight(X, O, t, mode, armed, landed, pos, R):
+    """The pre-flight phase: (reason code or 0, hold): the start, the requests, the timeout;
+    zero thrust on the ground, else the free-flight hold where the vehicle is."""
+    elapsed = t - X.t_stream0_us
+    if armed and mode == MODE_OFFBOARD:
+        O.x[0] = C.euler_zyx(R)[0]
+        return Y_START, False
+    if elapsed >= STREAM_US:
+        if mode != MODE_OFFBOARD and RU.request_due(X.requested_us[REQ_OFFBOARD], t):
+            return Y_REQ_OFFBOARD, False
+        if not armed and RU.request_due(X.requested_us[REQ_ARM], t):
+            return Y_REQ_ARM, False
+    if elapsed > PREFLIGHT_US:
+        return Y_PREFLIGHT_TIMEOUT, False
+    if landed:
+        X.hold_p_ok = False                  # on the ground: zero thrust
+        return 0, False
+    if not X.hold_p_ok:                      # airborne (start = hover): hold here
+        X.hold_p_ok = True
+        X.hold_p[0], X.hold_p[1], X.hold_p[2] = pos
+        X.yaw0_rad = C.euler_zyx(R)[0]
+    return 0, True
+
+
+def contact_switch(X, P, t, fresh, f_h):
+    """The contact switch (force sensor only): a stale stream's warning / fallback, (14) -> (15)
+    and (15) -> (14) after their debounce; a reason code or 0."""
+    law, ph = X.law, X.phase
+    if not fresh:
+        X.on_ok = False
+        X.off_ok = False
+        if not X.stale_warned:
+            return Y_STALE
+        if law == LAW_FORCE:
+            return Y_STALE_FALLBACK
+        return 0
+    X.stale_warned = False
+    if law == LAW_APPROACH and (ph == APPROACH or ph == FORCE):
+        ok, X.on_since_us, fire = RU.debounce(X.on_ok, X.on_since_us, f_h > P.contact_on_n, t,
+                                              P.contact_on_us)
+        X.on_ok = ok
+        if fire:
+            return Y_CONTACT                 # (14) -> (15)
+    elif law == LAW_FORCE:
+        ok, X.off_since_us, fire = RU.debounce(X.off_ok, X.off_since_us, f_h < P.contact_off_n,
+                                               t, P.contact_off_us)
+        X.off_ok = ok
+        if fire:
+            return Y_CONTACT_LOST            # (15) -> (14)
+    return 0
+
+
+def hybrid_timing(X, P, t):
+    """The hybrid phases' timers: no contact within approach_timeout_s, the force phase's end."""
+    ph = X.phase
+    contacted = X.contacted
+    if ph == APPROACH and not contacted and t - X.t_phase_us > P.approach_timeout_us:
+        return Y_APPROACH_TIMEOUT
+    if ph == FORCE:
+        if not contacted and t - X.t_phase_us > P.approach_timeout_us:
+            return Y_FORCE_NO_CONTACT
+        if contacted and t - X.traj_t0_us >= P.force_duration_us:
+            return Y_FORCE_END
+    return 0
+
+
+def tangential_reference(X, WP, t):
+    """(q_d, q_d', q_d'') of (13): the force phase's trajectory, else q_hold at rest."""
+    if X.traj_ok:
+        shape = TJ.Shape(X.traj_kind, (X.traj_q0[0], X.traj_q0[1]),
+                         (X.traj_amplitude[0], X.traj_amplitude[1]), X.traj_duration_s,
+                         X.traj_blend_s, X.traj_line_s, X.traj_omega, X.traj_tau_end)
+        return TJ.shape_at(shape, WP, X.traj_n_waypoints, (t - X.traj_t0_us) * 1e-6)
+    return (X.q_hold[0], X.q_hold[1]), (0.0, 0.0), (0.0, 0.0)
+
+
+def normal_law(X, P, dec, t, dt_us, f_h, m):
+    """(reason code or 0, u_h): (15) with the ramped f_d (the retreat unloads it to 0), else (14)
+    on the approach reference or the retreat's h reference, with the carry-over blend after a
+    stale-stream fallback."""
+    law, ph = X.law, X.phase
+    if ph == RETREAT and law == LAW_FORCE:
+        # the retreat unloads (15) with f_d -> 0 ...
+        x = RU.unload_progress(t, X.unload_t0_us, P.force_ramp_time_s, X.unload_from_n)
+        if not x < 1.0:
+            return Y_UNLOADED, 0.0
+        X.f_d = RU.unload_f_d(x, X.unload_from_n)
+        X.i_f = RU.force_integral(X.i_f, f_h, X.f_d, dt_us, P.i_f_limit)
+        return 0, C.force_u_h(dec, X.f_d, P.force_ki_1_s * X.i_f, P.force_b_n_s_m)
+    if law == LAW_FORCE:
+        X.f_d = RU.force_ramp(t, X.ramp_t0_us, P.force_ramp_time_s, X.f_d0, P.force_desired_n)
+        X.i_f = RU.force_integral(X.i_f, f_h, X.f_d, dt_us, P.i_f_limit)
+        return 0, C.force_u_h(dec, X.f_d, P.force_ki_1_s * X.i_f, P.force_b_n_s_m)
+    if ph == RETREAT:
+        # ... then (14) on a minimum-jerk h_ref to +retreat_distance_m
+        if not X.h_ref_ok:
+            X.h_ref_ok = True
+            X.h_ref_p0 = dec.h_m
+            X.h_ref_d = P.retreat_distance_m - dec.h_m
+            X.h_ref_t0_us = t
+            X.h_ref_dur_s = P.retreat_duration_s
+        if t - X.h_ref_t0_us >= P.retreat_duration_us:
+            return Y_RETREAT_END, 0.0
+        (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = RU.minjerk_at(
+            (X.h_ref_p0, 0.0, 0.0), (X.h_ref_d, 0.0, 0.0), X.h_ref_t0_us, X.h_ref_dur_s, t)
+    else:
+        if X.h0_m != X.h0_m:                 # (re)start of the approach reference
+            X.h0_m = dec.h_m
+            X.h_t0_us = t
+        h_r, hd_r, hdd_r = RU.approach_reference(
+            X.h0_m, P.approach_h_star_m, (t - X.h_t0_us) * 1e-6, P.approach_kp, P.contact_on_n,
+            APPROACH_TIME_FRACTION * P.approach_timeout_s)
+    u_h = C.approach_u_h(dec, h_r, P.approach_kp, P.approach_kv, hd_r, hdd_r, m)
+    # after a stale-stream fallback: the last (15) output blended out on top of (14)
+    if X.carry_from_ok:                      # the first (14) step after the fallback
+        X.carry_u = X.carry_from - u_h
+        X.carry_t0_us = t
+        X.carry_from_ok = False
+    du, X.carry_u = RU.carry_blend(X.carry_u, t, X.carry_t0_us, P.force_ramp_time_s)
+    return 0, u_h + du
+
+
+def rate_command(X, P, smp, R, w, nu, u_d, dt_us, fresh):
+    """Damping, (17), nu3, Sigma; omega_d and the rate contract (or PX4's loop inverted,
+    (A1)-(A4)): (rates, lambda, intended rates, has intended, the normalised torque)."""
+    d1, d3, al, m, g = P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha, P.mass_kg, P.g_m_s2
+    wdot, lam = C.body_command(R, w, nu, u_d, P.nu3_mode, X.yaw0_rad, d1, d3, al, m, g,
+                               P.internal_damping_1_s, P.nu3_kappa_1_s, P.yaw_kp_1_s, P.nu3_eps,
+                               NU3_LIMIT_RAD_S)
+    restart = not X.omega_d_ok or dt_us > OMEGA_D_GAP_US
+    od = C.omega_d_next(X.omega_d_ok, (X.omega_d[0], X.omega_d[1], X.omega_d[2]),
+                        (X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2]), w, dt_us,
+                        OMEGA_D_GAP_US)
+    X.omega_d_ok = True
+    X.omega_d[0], X.omega_d[1], X.omega_d[2] = od
+    X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2] = wdot
+    if not P.px4_loop:
+        return C.rate_setpoint(od, wdot, P.period_s), lam, (0.0, 0.0, 0.0), False, \
+            (0.0, 0.0, 0.0)
+    # (A1)-(A4): the setpoint PX4's PID turns into tau
+    if restart:
+        for k in range(6):
+            X.rinv_state[k] = 0.0
+    d = P.tip_offset_frd_m
+    if fresh:
+        tc = PM.contact_torque(d[0], d[1], d[2], smp.f[0], smp.f[1], smp.f[2], smp.tq[0],
+                               smp.tq[1], smp.tq[2])
+    else:
+        tc = (0.0, 0.0, 0.0)
+    ri = X.rinv_state
+    k_inv = P.rinv_k
+    r = PM.rate_inversion(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2], w[0], w[1],
+                          w[2], tc[0], tc[1], tc[2], ri[0], ri[1], ri[2], ri[3], ri[4], ri[5],
+                          P.period_s, dt_us * 1e-6)
+    for k in range(6):
+        X.rinv_state[k] = r[3 + k]
+    intended = PM.intended_rate(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2], w[0],
+                                w[1], w[2], r[6], r[7], r[8], P.period_s)
+    torque_n = PM.wanted_torque_n(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2], w[0],
+                                  w[1], w[2], tc[0], tc[1], tc[2], r[6], r[7], r[8])
+    return (r[0], r[1], r[2]), lam, intended, True, torque_n
+
+
+def hybrid(X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu):
+    """The hybrid phases (approach, force, retreat), THEORY 10: decomposition at the tip, the
+    contact switch, the timers, (13), (14) / (15), (16) and the rate command. (reason code or 0,
+    rates, lambda, intended, has intended, torque_n, f_h, q_l, q_d)."""
+    if X.entry_t_us == t:
+        dt_us = 0.0                          # the hybrid law starts at this sample
+    m = P.mass_kg
+    d = (P.tip_offset_frd_m[0], P.tip_offset_frd_m[1], P.tip_offset_frd_m[2])
+    y, yd = C.tip_state(pos, vel, R, w, d)
+    dec = SF.decompose_at(P.surface_kind, P.surface_geometry, y, yd, m)
+    O.x[1] = dec.h_m
+    O.xp[0], O.xp[1] = dec.q_l
+    fresh = smp.wt_ok and t - smp.wt_us <= P.force_stale_us
+    f_h = _NAN
+    if fresh:
+        f_h, f_l = C.force_components(R, (smp.f[0], smp.f[1], smp.f[2]), dec.n, dec.t1, dec.t2)
+    else:
+        f_l = (0.0, 0.0)
+    O.x[0] = f_h
+    z3 = (0.0, 0.0, 0.0)
+    nan2 = (_NAN, _NAN)
+    code = contact_switch(X, P, t, fresh, f_h)
+    if code == 0:
+        code = hybrid_timing(X, P, t)
+    if code:
+        return code, z3, 0.0, z3, False, z3, f_h, nan2, nan2
+    q_d, qd_d, qdd_d = tangential_reference(X, WP, t)
+    # (13)
+    u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, P.tangential_k, P.tangential_b,
+                           (P.periodic_q1, P.periodic_q2))
+    # (14) / (15)
+    code, u_h = normal_law(X, P, dec, t, dt_us, f_h, m)
+    if code:
+        return code, z3, 0.0, z3, False, z3, f_h, nan2, nan2
+    X.u_h_last = u_h
+    # (16), then the rate command
+    u_d = C.compose_u(dec, u_l, u_h)
+    rates, lam, intended, has_intended, torque_n = rate_command(X, P, smp, R, w, nu, u_d, dt_us,
+                                                                fresh)
+    return 0, rates, lam, intended, has_intended, torque_n, f_h, dec.q_l, q_d
+
+
+def free_flight_phases(X, P, O, t, mode, armed, landed, pos, vel, R, w):
+    """The free-flight phases (takeoff, goto, hold, land, the final wait): (reason code or 0,
+    hold, rates, lambda). hold: the free-flight hold does the step (rates, lambda unused)."""
+    z3 = (0.0, 0.0, 0.0)
+    ph = X.phase
+    endkind = X.end_kind
+    if X.stash_t_us == t:
+        # a free-flight phase ended at this sample (the supervisor moved on): its output
+        return 0, False, (X.stash[0], X.stash[1], X.stash[2]), X.stash[3]
+    if endkind != END_NONE:
+        # waiting for HOLD / disarm after the plan
+        if (mode == MODE_HOLD) if endkind == END_HOLD else (not armed):
+            return Y_END_DONE, False, z3, 0.0
+        if RU.request_due(X.requested_us[REQ_HOLD if endkind == END_HOLD else REQ_DISARM], t):
+            return Y_END_REQUEST, False, z3, 0.0
+        if t - X.t_phase_us > END_CONFIRM_US:
+            return Y_END_TIMEOUT, False, z3, 0.0
+        return 0, True, z3, 0.0
+    if ph == LAND:
+        # the land phase (AUTO.LAND lands and disarms)
+        if landed and not armed:
+            return Y_LANDED, False, z3, 0.0
+        if mode != MODE_LAND and not landed and RU.request_due(X.requested_us[REQ_LAND], t):
+            return Y_REQ_LAND, False, z3, 0.0
+        if landed and armed:
+            if not X.landed_ok:
+                X.landed_ok = True
+                X.landed_since_us = t
+            elif t - X.landed_since_us >= DISARM_US and \
+                    RU.request_due(X.requested_us[REQ_DISARM], t):
+                return Y_REQ_DISARM, False, z3, 0.0
+        else:
+            X.landed_ok = False
+        if t - X.t_phase_us > P.land_timeout_us:
+            return Y_LAND_TIMEOUT, False, z3, 0.0
+        return 0, True, z3, 0.0
+    # takeoff / goto / hold: the minimum-jerk reference
+    p_sp, v_sp, a_ff = RU.minjerk_at((X.ref_p0[0], X.ref_p0[1], X.ref_p0[2]),
+                                     (X.ref_d[0], X.ref_d[1], X.ref_d[2]),
+                                     X.ref_t0_us, X.ref_dur_s, t)
+    rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X.yaw0_rad, P.mass_kg, P.g_m_s2,
+                               P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s,
+                               FREE_MAX_TILT_RAD)
+    X.hold_p_ok = True
+    X.hold_p[0], X.hold_p[1], X.hold_p[2] = p_sp
+    # a phase ending here: the supervisor gets this output, the reference point
+    O.rates_sp_frd_rad_s[0], O.rates_sp_frd_rad_s[1], O.rates_sp_frd_rad_s[2] = rates
+    O.thrust_n = lam
+    O.xp[0], O.xp[1], O.xp[2] = p_sp
+    ref_end = X.ref_t0_us + float(int(X.ref_dur_s * 1e6))
+    if ph == TAKEOFF and t >= ref_end:
+        err = RU.distance_m(pos, p_sp)
+        spd = math.sqrt(0 + vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2])
+        O.x[0], O.x[1] = err, spd
+        if err < 0.15 and spd < 0.3:
+            return Y_TAKEOFF_DONE, False, rates, lam
+        if t - ref_end > SETTLE_TIMEOUT_US:
+            return Y_TAKEOFF_TIMEOUT, False, rates, lam
+    elif ph == GOTO and t >= X.settle_until_us:
+        d = (P.tip_offset_frd_m[0], P.tip_offset_frd_m[1], P.tip_offset_frd_m[2])
+        y, _yd = C.tip_state(pos, vel, R, w, d)
+        O.x[0] = RU.distance_m(y, (P.start_tip_ned_m[0], P.start_tip_ned_m[1],
+                                   P.start_tip_ned_m[2]))
+        return Y_GOTO_END, False, rates, lam
+    elif ph == HOLD and t - X.t_phase_us >= HOLD_US:
+        return Y_HOLD_END, False, rates, lam
+    return 0, False, rates, lam
+
+
+def hold_here(X, P, pos, vel, R):
+    """The free-flight hold at hold_p (or where the vehicle is): (rates, lambda)."""
+    if X.hold_p_ok:
+        p_h = (X.hold_p[0], X.hold_p[1], X.hold_p[2])
+    else:
+        p_h = pos
+    return C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), X.yaw0_rad,
+                         P.mass_kg, P.g_m_s2, P.position_kp_1_s2, P.position_kd_1_s,
+                         P.attitude_gain_1_s, FREE_MAX_TILT_RAD)
+
+
+def clamp_thrust(X, P, O, lam, ph):
+    """(reason code or 0, lambda clamped to [0, max_thrust_n]): the first saturation outside
+    pre-flight is the supervisor's warning (lambda in O.x[0])."""
+    lmax = P.max_thrust_n
+    if lam > lmax:
+        if not X.sat_warned and ph != PREFLIGHT:
+            O.x[0] = lam
+            return Y_SATURATED, lam
+        return 0, lmax
+    if lam < 0.0:
+        return 0, 0.0
+    return 0, lam
+
+
+def tip_q_l(P, pos, vel, R, w):
+    """q_l of the tool tip (the status outside the hybrid phases)."""
+    d = (P.tip_offset_frd_m[0], P.tip_offset_frd_m[1], P.tip_offset_frd_m[2])
+    y, _yd = C.tip_state(pos, vel, R, w, d)
+    return SF.q_l_at(P.surface_kind, P.surface_geometry, y)
+
+
+def write_outputs(P, O, ph, law, st_fd, f_h, q_l, q_d, nu, rates, lam, intended, torque_n):
+    """The step's outputs (OUTPUT): the setpoint, its normalised thrust, the status numbers."""
+    O.rates_sp_frd_rad_s[0], O.rates_sp_frd_rad_s[1], O.rates_sp_frd_rad_s[2] = rates
+    ri = O.rates_intended_frd_rad_s
+    ri[0], ri[1], ri[2] = intended
+    O.thrust_n = lam
+    if P.px4_loop:
+        O.thrust_norm = PM.thrust_norm_spread(lam, P.max_thrust_n, P.thrust_a, P.spread_g,
+                                              torque_n[0], torque_n[1], torque_n[2])
+    else:
+        O.thrust_norm = lam / P.max_thrust_n
+    O.law = float(law)
+    O.phase = float(ph)
+    O.force_desired_n = st_fd if law == LAW_FORCE else 0.0
+    O.force_normal_n = f_h
+    O.q_l_m[0], O.q_l_m[1] = q_l
+    O.q_d_m[0], O.q_d_m[1] = q_d
+    O.nu[0], O.nu[1], O.nu[2] = nu
+
+
+jitable(monitor, preflight, contact_switch, hybrid_timing, tangential_reference, normal_law,
+        rate_command, hybrid, free_flight_phases, hold_here, clamp_thrust, tip_q_l, write_outputs)
+
 
 @njit
 def ctrl_step(ST, PT, WP, smp, OT):
@@ -283,320 +639,66 @@ def ctrl_step(ST, PT, WP, smp, OT):
     vel = (smp.vel[0], smp.vel[1], smp.vel[2])
     R = C.quat_to_rot((smp.q[0], smp.q[1], smp.q[2], smp.q[3]))
     w = (smp.w[0], smp.w[1], smp.w[2])
-    d = (P.tip_offset_frd_m[0], P.tip_offset_frd_m[1], P.tip_offset_frd_m[2])
-    d1, d3, al = P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha
-    nu = C.omega_to_nu(d1, d3, al, w)
-    m = P.mass_kg
-    g = P.g_m_s2
-    mode = smp.mode
-    armed = smp.armed
-    landed = smp.landed
-    kind = P.surface_kind
-    geom = P.surface_geometry
+    nu = C.omega_to_nu(P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha, w)
+    mode, armed, landed = smp.mode, smp.armed, smp.landed
     done = X.done
     ph = X.phase
     if not done and X.collision:
         return Y_COLLISION
-    # ---- mode loss and the internal-dynamics monitor (not in preflight, land, the final wait)
     if not done:
-        if ph != PREFLIGHT and ph != LAND and X.end_kind == END_NONE and X.sup_t_us != t:
-            if mode != MODE_OFFBOARD:
-                return Y_MODE_LOST
-            if not armed:
-                return Y_DISARMED
-            wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-            if wn > P.max_rate_rad_s:
-                O.x[0] = wn
-                return Y_RATE
-            tilt = C.tilt_rad(R)
-            if tilt > P.max_tilt_rad:
-                O.x[0] = tilt
-                return Y_TILT
-            n12 = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1])
-            if n12 > P.max_nu_rad_s:
-                O.x[0] = n12
-                return Y_NU
-    elif ph == ABORT and mode == MODE_OFFBOARD and armed and RU.request_due(X.requested_us[REQ_HOLD], t):
+        code = monitor(X, P, O, t, mode, armed, w, R, nu)
+        if code:
+            return code
+    elif ph == ABORT and mode == MODE_OFFBOARD and armed and \
+            RU.request_due(X.requested_us[REQ_HOLD], t):
         return Y_RESEND_HOLD
     law = X.law
-    st_fd = 0.0
+    st_fd = 0.0                              # f_d for the status: (15)'s only
     f_h = _NAN
     have_q = False
     q_l = (_NAN, _NAN)
     q_d = (_NAN, _NAN)
-    intended = (0.0, 0.0, 0.0)                     # the inversion's aim (PX4's loop)
+    intended = (0.0, 0.0, 0.0)               # the inversion's aim (PX4's loop)
     has_intended = False
-    torque_n = (0.0, 0.0, 0.0)                     # ... and the normalised torque it asks for
-    hold = False                                   # the free-flight hold (done, waits, land)
+    torque_n = (0.0, 0.0, 0.0)               # ... and the normalised torque it asks for
+    hold = False                             # the free-flight hold (done, waits, land)
     rates = (0.0, 0.0, 0.0)
     lam = 0.0
     if done:
         hold = True
     elif ph == PREFLIGHT:
-        # ---------------------------------------------------------------- preflight
-        elapsed = t - X.t_stream0_us
-        if armed and mode == MODE_OFFBOARD:
-            O.x[0] = C.euler_zyx(R)[0]
-            return Y_START
-        if elapsed >= STREAM_US:
-            if mode != MODE_OFFBOARD and RU.request_due(X.requested_us[REQ_OFFBOARD], t):
-                return Y_REQ_OFFBOARD
-            if not armed and RU.request_due(X.requested_us[REQ_ARM], t):
-                return Y_REQ_ARM
-        if elapsed > PREFLIGHT_US:
-            return Y_PREFLIGHT_TIMEOUT
-        if landed:
-            X.hold_p_ok = False                    # on the ground: zero thrust
-        else:
-            if not X.hold_p_ok:               # airborne (start = hover): hold here
-                X.hold_p_ok = True
-                X.hold_p[0], X.hold_p[1], X.hold_p[2] = pos
-                X.yaw0_rad = C.euler_zyx(R)[0]
-            hold = True
+        code, hold = preflight(X, O, t, mode, armed, landed, pos, R)
+        if code:
+            return code
     elif ph == APPROACH or ph == FORCE or ph == RETREAT:
-        # ---------------------------------------------------------------- hybrid phases
-        if X.entry_t_us == t:
-            dt_us = 0.0                            # the hybrid law starts at this sample
-        y, yd = C.tip_state(pos, vel, R, w, d)
-        dec = SF.decompose_at(kind, geom, y, yd, m)
-        O.x[1] = dec.h_m
-        O.xp[0], O.xp[1] = dec.q_l
-        fresh = smp.wt_ok and t - smp.wt_us <= P.force_stale_us
-        if fresh:
-            f_h, f_l = C.force_components(R, (smp.f[0], smp.f[1], smp.f[2]), dec.n,
-                                          dec.t1, dec.t2)
-        else:
-            f_l = (0.0, 0.0)
-        O.x[0] = f_h
-        # the contact switch (force sensor only)
-        if not fresh:
-            X.on_ok = False
-            X.off_ok = False
-            if not X.stale_warned:
-                return Y_STALE
-            if law == LAW_FORCE:
-                return Y_STALE_FALLBACK
-        else:
-            X.stale_warned = False
-            if law == LAW_APPROACH and (ph == APPROACH or ph == FORCE):
-                ok, X.on_since_us, fire = RU.debounce(X.on_ok, X.on_since_us, f_h > P.contact_on_n, t,
-                                                P.contact_on_us)
-                X.on_ok = ok
-                if fire:
-                    return Y_CONTACT               # (14) -> (15)
-            elif law == LAW_FORCE:
-                ok, X.off_since_us, fire = RU.debounce(X.off_ok, X.off_since_us,
-                                                 f_h < P.contact_off_n, t, P.contact_off_us)
-                X.off_ok = ok
-                if fire:
-                    return Y_CONTACT_LOST          # (15) -> (14)
-        # phase timing
-        contacted = X.contacted
-        if ph == APPROACH and not contacted and t - X.t_phase_us > P.approach_timeout_us:
-            return Y_APPROACH_TIMEOUT
-        if ph == FORCE:
-            if not contacted and t - X.t_phase_us > P.approach_timeout_us:
-                return Y_FORCE_NO_CONTACT
-            if contacted and t - X.traj_t0_us >= P.force_duration_us:
-                return Y_FORCE_END
-        # references
-        if X.traj_ok:
-            shape = TJ.Shape(X.traj_kind, (X.traj_q0[0], X.traj_q0[1]),
-                             (X.traj_amplitude[0], X.traj_amplitude[1]), X.traj_duration_s, X.traj_blend_s, X.traj_line_s,
-                             X.traj_omega, X.traj_tau_end)
-            q_d, qd_d, qdd_d = TJ.shape_at(shape, WP, X.traj_n_waypoints,
-                                           (t - X.traj_t0_us) * 1e-6)
-        else:
-            q_d, qd_d, qdd_d = (X.q_hold[0], X.q_hold[1]), (0.0, 0.0), (0.0, 0.0)
-        # (13)
-        u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, P.tangential_k, P.tangential_b,
-                               (P.periodic_q1, P.periodic_q2))
-        # (14) / (15)
-        if ph == RETREAT and law == LAW_FORCE:
-            # the retreat unloads (15) with f_d -> 0 ...
-            x = RU.unload_progress(t, X.unload_t0_us, P.force_ramp_time_s, X.unload_from_n)
-            if not x < 1.0:
-                return Y_UNLOADED
-            X.f_d = RU.unload_f_d(x, X.unload_from_n)
-            X.i_f = RU.force_integral(X.i_f, f_h, X.f_d, dt_us, P.i_f_limit)
-            u_h = C.force_u_h(dec, X.f_d, P.force_ki_1_s * X.i_f, P.force_b_n_s_m)
-        elif law == LAW_FORCE:
-            X.f_d = RU.force_ramp(t, X.ramp_t0_us, P.force_ramp_time_s, X.f_d0, P.force_desired_n)
-            X.i_f = RU.force_integral(X.i_f, f_h, X.f_d, dt_us, P.i_f_limit)
-            u_h = C.force_u_h(dec, X.f_d, P.force_ki_1_s * X.i_f, P.force_b_n_s_m)
-        else:
-            if ph == RETREAT:
-                # ... then (14) on a minimum-jerk h_ref to +retreat_distance_m
-                if not X.h_ref_ok:
-                    X.h_ref_ok = True
-                    X.h_ref_p0 = dec.h_m
-                    X.h_ref_d = P.retreat_distance_m - dec.h_m
-                    X.h_ref_t0_us = t
-                    X.h_ref_dur_s = P.retreat_duration_s
-                if t - X.h_ref_t0_us >= P.retreat_duration_us:
-                    return Y_RETREAT_END
-                (h_r, _, _), (hd_r, _, _), (hdd_r, _, _) = RU.minjerk_at(
-                    (X.h_ref_p0, 0.0, 0.0), (X.h_ref_d, 0.0, 0.0), X.h_ref_t0_us,
-                    X.h_ref_dur_s, t)
-            else:
-                if X.h0_m != X.h0_m:             # (re)start of the approach reference
-                    X.h0_m = dec.h_m
-                    X.h_t0_us = t
-                h_r, hd_r, hdd_r = RU.approach_reference(
-                    X.h0_m, P.approach_h_star_m, (t - X.h_t0_us) * 1e-6, P.approach_kp, P.contact_on_n,
-                    APPROACH_TIME_FRACTION * P.approach_timeout_s)
-            u_h = C.approach_u_h(dec, h_r, P.approach_kp, P.approach_kv, hd_r, hdd_r, m)
-            # after a stale-stream fallback: the last (15) output blended out on top of (14)
-            if X.carry_from_ok:          # the first (14) step after the fallback
-                X.carry_u = X.carry_from - u_h
-                X.carry_t0_us = t
-                X.carry_from_ok = False
-            du, X.carry_u = RU.carry_blend(X.carry_u, t, X.carry_t0_us, P.force_ramp_time_s)
-            u_h = u_h + du
-        X.u_h_last = u_h
-        # (16), damping, (17), nu3, Sigma; omega_d and the rate contract
-        u_d = C.compose_u(dec, u_l, u_h)
-        wdot, lam = C.body_command(R, w, nu, u_d, P.nu3_mode, X.yaw0_rad, d1, d3, al, m, g,
-                                   P.internal_damping_1_s, P.nu3_kappa_1_s, P.yaw_kp_1_s, P.nu3_eps,
-                                   NU3_LIMIT_RAD_S)
-        restart = not X.omega_d_ok or dt_us > OMEGA_D_GAP_US
-        od = C.omega_d_next(X.omega_d_ok, (X.omega_d[0], X.omega_d[1], X.omega_d[2]),
-                            (X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2]), w, dt_us, OMEGA_D_GAP_US)
-        X.omega_d_ok = True
-        X.omega_d[0], X.omega_d[1], X.omega_d[2] = od
-        X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2] = wdot
-        if P.px4_loop:             # (A1)-(A4): the setpoint PX4's PID turns into tau
-            if restart:
-                for k in range(6):
-                    X.rinv_state[k] = 0.0
-            if fresh:
-                tc = PM.contact_torque(d[0], d[1], d[2], smp.f[0], smp.f[1], smp.f[2],
-                                       smp.tq[0], smp.tq[1], smp.tq[2])
-            else:
-                tc = (0.0, 0.0, 0.0)
-            ri = X.rinv_state
-            k_inv = P.rinv_k
-            r = PM.rate_inversion(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2], w[0],
-                                  w[1], w[2], tc[0], tc[1], tc[2], ri[0], ri[1], ri[2], ri[3],
-                                  ri[4], ri[5], P.period_s, dt_us * 1e-6)
-            rates = (r[0], r[1], r[2])
-            for k in range(6):
-                X.rinv_state[k] = r[3 + k]
-            intended = PM.intended_rate(k_inv, od[0], od[1], od[2], wdot[0], wdot[1], wdot[2],
-                                        w[0], w[1], w[2], r[6], r[7], r[8], P.period_s)
-            has_intended = True
-            torque_n = PM.wanted_torque_n(k_inv, od[0], od[1], od[2], wdot[0], wdot[1],
-                                          wdot[2], w[0], w[1], w[2], tc[0], tc[1], tc[2], r[6],
-                                          r[7], r[8])
-        else:
-            rates = C.rate_setpoint(od, wdot, P.period_s)
+        code, rates, lam, intended, has_intended, torque_n, f_h, q_l, q_d = hybrid(
+            X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu)
+        if code:
+            return code
+        law = X.law
         st_fd = X.f_d
-        q_l = dec.q_l
         have_q = True
     else:
-        # ---------------------------------------------------------------- free-flight phases
-        endkind = X.end_kind
-        if X.stash_t_us == t:
-            # a free-flight phase ended at this sample (the supervisor moved on): its output
-            rates = (X.stash[0], X.stash[1], X.stash[2])
-            lam = X.stash[3]
-        elif endkind != END_NONE:
-            # waiting for HOLD / disarm after the plan
-            if (mode == MODE_HOLD) if endkind == END_HOLD else (not armed):
-                return Y_END_DONE
-            if RU.request_due(X.requested_us[REQ_HOLD if endkind == END_HOLD else REQ_DISARM], t):
-                return Y_END_REQUEST
-            if t - X.t_phase_us > END_CONFIRM_US:
-                return Y_END_TIMEOUT
-            hold = True
-        elif ph == LAND:
-            # the land phase (AUTO.LAND lands and disarms)
-            if landed and not armed:
-                return Y_LANDED
-            if mode != MODE_LAND and not landed and RU.request_due(X.requested_us[REQ_LAND], t):
-                return Y_REQ_LAND
-            if landed and armed:
-                if not X.landed_ok:
-                    X.landed_ok = True
-                    X.landed_since_us = t
-                elif t - X.landed_since_us >= DISARM_US and RU.request_due(X.requested_us[REQ_DISARM], t):
-                    return Y_REQ_DISARM
-            else:
-                X.landed_ok = False
-            if t - X.t_phase_us > P.land_timeout_us:
-                return Y_LAND_TIMEOUT
-            hold = True
-        else:
-            # takeoff / goto / hold: the minimum-jerk reference
-            p_sp, v_sp, a_ff = RU.minjerk_at((X.ref_p0[0], X.ref_p0[1], X.ref_p0[2]),
-                                             (X.ref_d[0], X.ref_d[1], X.ref_d[2]),
-                                             X.ref_t0_us, X.ref_dur_s, t)
-            rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X.yaw0_rad, m, g,
-                                       P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s, FREE_MAX_TILT_RAD)
-            X.hold_p_ok = True
-            X.hold_p[0], X.hold_p[1], X.hold_p[2] = p_sp
-            # a phase ending here: the supervisor gets this output, the reference point
-            O.rates_sp_frd_rad_s[0], O.rates_sp_frd_rad_s[1], O.rates_sp_frd_rad_s[2] = rates
-            O.thrust_n = lam
-            O.xp[0], O.xp[1], O.xp[2] = p_sp
-            ref_end = X.ref_t0_us + float(int(X.ref_dur_s * 1e6))
-            if ph == TAKEOFF and t >= ref_end:
-                err = RU.distance_m(pos, p_sp)
-                spd = math.sqrt(0 + vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2])
-                O.x[0], O.x[1] = err, spd
-                if err < 0.15 and spd < 0.3:
-                    return Y_TAKEOFF_DONE
-                if t - ref_end > SETTLE_TIMEOUT_US:
-                    return Y_TAKEOFF_TIMEOUT
-            elif ph == GOTO and t >= X.settle_until_us:
-                y, _yd = C.tip_state(pos, vel, R, w, d)
-                O.x[0] = RU.distance_m(y, (P.start_tip_ned_m[0], P.start_tip_ned_m[1], P.start_tip_ned_m[2]))
-                return Y_GOTO_END
-            elif ph == HOLD and t - X.t_phase_us >= HOLD_US:
-                return Y_HOLD_END
+        code, hold, rates, lam = free_flight_phases(X, P, O, t, mode, armed, landed, pos, vel,
+                                                    R, w)
+        if code:
+            return code
         X.law = LAW_NONE
-        X.omega_d_ok = False                           # law None: omega_d = None
+        X.omega_d_ok = False                 # law None: omega_d = None
         law = LAW_NONE
     if hold:
-        # the free-flight hold at hold_p (or where the vehicle is)
-        if X.hold_p_ok:
-            p_h = (X.hold_p[0], X.hold_p[1], X.hold_p[2])
-        else:
-            p_h = pos
-        rates, lam = C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                   X.yaw0_rad, m, g, P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s,
-                                   FREE_MAX_TILT_RAD)
+        rates, lam = hold_here(X, P, pos, vel, R)
     if law == LAW_NONE:
         X.omega_d_ok = False
     # ---- thrust clamp and status
-    lmax = P.max_thrust_n
-    if lam > lmax:
-        if not X.sat_warned and ph != PREFLIGHT:
-            O.x[0] = lam
-            return Y_SATURATED                     # the first saturation warning
-        lam = lmax
-    elif lam < 0.0:
-        lam = 0.0
+    code, lam = clamp_thrust(X, P, O, lam, ph)
+    if code:
+        return code
     if not have_q:
-        y, _yd = C.tip_state(pos, vel, R, w, d)
-        q_l = SF.q_l_at(kind, geom, y)
-    O.rates_sp_frd_rad_s[0], O.rates_sp_frd_rad_s[1], O.rates_sp_frd_rad_s[2] = rates
+        q_l = tip_q_l(P, pos, vel, R, w)
     if not has_intended:
         intended = rates
-    O.rates_intended_frd_rad_s[0], O.rates_intended_frd_rad_s[1], O.rates_intended_frd_rad_s[2] = intended
-    O.thrust_n = lam
-    if P.px4_loop:
-        O.thrust_norm = PM.thrust_norm_spread(lam, lmax, P.thrust_a, P.spread_g,
-                                          torque_n[0], torque_n[1], torque_n[2])
-    else:
-        O.thrust_norm = lam / lmax
-    O.law = float(law)
-    O.phase = float(ph)
-    O.force_desired_n = st_fd if law == LAW_FORCE else 0.0
-    O.force_normal_n = f_h
-    O.q_l_m[0], O.q_l_m[1] = q_l
-    O.q_d_m[0], O.q_d_m[1] = q_d
-    O.nu[0], O.nu[1], O.nu[2] = nu
+    write_outputs(P, O, ph, law, st_fd, f_h, q_l, q_d, nu, rates, lam, intended, torque_n)
     assign_state(CS, X)
     return 0
 
