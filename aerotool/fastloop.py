@@ -15,7 +15,7 @@ from sitl_plant import autopilot_kernels as AK
 from sitl_plant import kernels as PK
 
 from mission import jit
-from mission.jit import Record, b1, f8, jitable, njit, stamp_dependencies
+from mission.jit import Record, f8, jitable, njit, stamp_dependencies
 from wirelog import wire
 
 __all__ = ["FastLoop", "ff_run", "LOOP", "ROW"]
@@ -101,8 +101,8 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, MS, MP, SPT, ctrl, LT, 
         L.wrench_us = wt
         L.wrench_f[0], L.wrench_f[1], L.wrench_f[2] = f0, f1, f2
         L.wrench_tq[0], L.wrench_tq[1], L.wrench_tq[2] = g0, g1, g2
-        smp = OK.Reading(t, (px, py, pz), (vx, vy, vz), (qw, qx, qy, qz), (wx, wy, wz), True, wt,
-                         (f0, f1, f2), (g0, g1, g2), True, int(L.mode), L.ext_landed != 0.0)
+        smp = (t, (px, py, pz), (vx, vy, vz), (qw, qx, qy, qz), (wx, wy, wz), True, wt,
+               (f0, f1, f2), (g0, g1, g2), True, int(L.mode), L.ext_landed != 0.0)
         # ---- the controller's steady step (commits its state, or nothing)
         code = OK.ctrl_step(ST, PT, WP, smp, OT)
         if code:

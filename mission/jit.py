@@ -164,6 +164,32 @@ class Record:
         self.assign = ns["assign"]
         self.assign.__doc__ = f"Copy every field of a {name} row src into dst."
         jitable(self.assign)
+        self._View = self._view_class()
+
+    def view(self, table, row: int = 0):
+        """A fast Python view of row `row` of a numpy table: fields by name as Python scalars
+        (vectors: the row's numpy subarray, written in place). The supervisor's way into a
+        compiled table (a numpy record's field costs ~10x this from CPython)."""
+        return self._View(table, row)
+
+    def _view_class(self):
+        lines = ["class View:", "    __slots__ = ('_t', '_r', " +
+                 "".join(f"'_{f.name}', " for f in self.fields) + ")",
+                 "    def __init__(self, table, row):",
+                 "        self._t, self._r = table, row"]
+        lines += [f"        self._{f.name} = table['{f.name}']" for f in self.fields]
+        for f in self.fields:
+            if f.n:
+                lines += ["    @property", f"    def {f.name}(self):",
+                          f"        return self._{f.name}[self._r]"]
+            else:
+                lines += ["    @property", f"    def {f.name}(self):",
+                          f"        return self._{f.name}.item(self._r)",
+                          f"    @{f.name}.setter", f"    def {f.name}(self, v):",
+                          f"        self._{f.name}[self._r] = v"]
+        ns: dict = {}
+        exec(compile("\n".join(lines), f"<record {self.name} view>", "exec"), ns)  # noqa: S102
+        return ns["View"]
 
     def table(self, rows: int, compiled: bool):
         """`rows` zeroed rows: a numpy structured array (compiled) or a list of Slots."""

@@ -189,7 +189,12 @@ class OffboardCore:
         self.ST = KN.STATE.table(2, comp)       # row 0 the state, row 1 the step's work copy
         self.PT = KN.PARAMS.table(1, comp)
         self.OT = KN.OUTPUT.table(1, comp)
-        self.x, self.p, self.o = self.ST[0], self.PT[0], self.OT[0]
+        # the supervisor's way into them: a compiled table's fast view, an interpreted row itself
+        if comp:
+            self.x, self.p, self.o = (KN.STATE.view(self.ST), KN.PARAMS.view(self.PT),
+                                      KN.OUTPUT.view(self.OT))
+        else:
+            self.x, self.p, self.o = self.ST[0], self.PT[0], self.OT[0]
         self._o_flat = self.OT.view(np.float64) if comp else None
         self.WP = np.zeros((max(KN.MAX_WAYPOINTS, len(t.trajectory_waypoints_q)), 2)) if comp \
             else []
@@ -764,22 +769,22 @@ class OffboardCore:
 # ---------------------------------------------------------------------------------------------
 # the sample and the outputs as the kernel has them
 
-def reading(s) -> KN.Reading:
-    """Sample s as the kernel's Reading."""
+def reading(s) -> tuple:
+    """Sample s as the kernel's Reading fields (a plain tuple, offboard.kernels.READING)."""
     wt = s.wrench_time_us
     f, tq = s.force_frd_n, s.torque_frd_nm
     p, v, q, w = s.position_ned_m, s.velocity_ned_m_s, s.quaternion_wxyz, s.body_rates_frd_rad_s
-    return KN.Reading(float(s.t_us), (float(p[0]), float(p[1]), float(p[2])),
-                      (float(v[0]), float(v[1]), float(v[2])),
-                      (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-                      (float(w[0]), float(w[1]), float(w[2])), wt is not None,
-                      0.0 if wt is None else float(wt), (float(f[0]), float(f[1]), float(f[2])),
-                      (float(tq[0]), float(tq[1]), float(tq[2])), bool(s.armed),
-                      KN.MODES.get(s.mode, KN.MODE_NONE), bool(s.landed))
+    return (float(s.t_us), (float(p[0]), float(p[1]), float(p[2])),
+            (float(v[0]), float(v[1]), float(v[2])),
+            (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            (float(w[0]), float(w[1]), float(w[2])), wt is not None,
+            0.0 if wt is None else float(wt), (float(f[0]), float(f[1]), float(f[2])),
+            (float(tq[0]), float(tq[1]), float(tq[2])), bool(s.armed),
+            KN.MODES.get(s.mode, KN.MODE_NONE), bool(s.landed))
 
 
-_ZERO_READING = KN.Reading(0.0, (0.0,) * 3, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, False,
-                           0.0, (0.0,) * 3, (0.0,) * 3, False, 0, False)
+_ZERO_READING = (0.0, (0.0,) * 3, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, False, 0.0,
+                 (0.0,) * 3, (0.0,) * 3, False, 0, False)
 _O_RATES = KN.OUTPUT.offset("rates_sp_frd_rad_s")
 _O_TN = KN.OUTPUT.offset("thrust_norm")
 _O_RI = KN.OUTPUT.offset("rates_intended_frd_rad_s")

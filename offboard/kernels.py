@@ -239,7 +239,7 @@ READING = (
     b1("landed", "EXTENDED_SYS_STATE landed"),
 )
 Reading = namedtuple("Reading", [f.name for f in READING])
-"""The sample as the step reads it: a named tuple (numba builds and reads it as a tuple)."""
+"""The sample as the step reads it (ctrl_step names the plain tuple its callers pass)."""
 
 assign_state = STATE.assign
 assign_output = OUTPUT.assign
@@ -620,11 +620,13 @@ jitable(monitor, preflight, contact_switch, hybrid_timing, tangential_reference,
 
 
 @njit
-def ctrl_step(ST, PT, WP, smp, OT):
-    """One controller step for the sample `smp` (a Reading): 0 = done (ST[0] updated, OT[0]
-    filled), else a reason code (Y_*), ST[0] untouched and OT[0].x / .xp holding the numbers it
-    concerns. ST: the state table (STATE; row 1 is the step's work copy), PT: the parameters'
-    (PARAMS), OT: the outputs' (OUTPUT), WP: the trajectory's waypoints (DEVNOTES "offboard/")."""
+def ctrl_step(ST, PT, WP, reading, OT):
+    """One controller step for the sample `reading` (a Reading's fields as a plain tuple: numba
+    dispatches a named tuple argument ~1.5 us slower): 0 = done (ST[0] updated, OT[0] filled),
+    else a reason code (Y_*), ST[0] untouched and OT[0].x / .xp holding the numbers it concerns.
+    ST: the state table (STATE; row 1 is the step's work copy), PT: the parameters' (PARAMS),
+    OT: the outputs' (OUTPUT), WP: the trajectory's waypoints (DEVNOTES "offboard/")."""
+    smp = Reading(*reading)
     CS, X, P, O = ST[0], ST[1], PT[0], OT[0]
     t = smp.t_us
     if CS.t_ok and not t > CS.t_us:

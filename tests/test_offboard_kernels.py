@@ -250,11 +250,13 @@ def test_stale_force_fallback_and_recovery_match_the_reference():
 
 def test_the_named_state_is_the_same_compiled_and_interpreted():
     """No copy to sync: the supervisor and the step share one state record (offboard.kernels
-    STATE), a numpy row compiled and a __slots__ object interpreted, equal field by field."""
+    STATE), a numpy table's row compiled and a __slots__ object interpreted, equal field by
+    field."""
     m = _mission()
     (_ref, c0), (fast, c1) = _fly_both(m, seconds=14.0)      # stop inside the force phase
     assert c1.phase == "force" and c0.phase == "force"
-    assert isinstance(c1.state, np.record) and not isinstance(c0.state, np.record)
+    assert isinstance(c1.tables()[0], np.ndarray) and isinstance(c0.tables()[0], list)
+    assert c1.state.f_d == c1.tables()[0][0].f_d        # the view is the step's own row
     assert c1.t_us == round(fast[-1].status["t_s"] * 1e6)       # the last sample's time
     assert c1.f_d == fast[-1].status["force_desired_n"] > 0.0
     for f in K.STATE.fields:
