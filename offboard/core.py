@@ -29,6 +29,7 @@ from .rules import (END_CONFIRM_TIMEOUT_S, HOLD_AFTER_HYBRID_S,
                     TAKEOFF_SETTLE_TIMEOUT_S, request_due)
 from .status import NAN as _NAN
 from .status import record as status_record
+from .status import record_of as status_of
 
 __all__ = ["Sample", "Output", "OffboardCore", "HOLD_AFTER_HYBRID_S", "REQUEST_RETRY_S",
            "PREFLIGHT_TIMEOUT_S", "STATUS_FIELDS"]
@@ -502,15 +503,23 @@ class OffboardCore:
     def output(self, t_us: int, out=None, o=None):
         """The Output of the step the kernel finished (OUTPUT floats o: the last step's if None)
         into `out` (a new one if None: the fused loop's steps); it becomes last_out."""
-        if o is None:
-            o = self.outputs()
-        rates = (o[_O_RATES], o[_O_RATES + 1], o[_O_RATES + 2])
-        if out is None:
-            out = Output(rates, o[_O_TN])
+        if o is None and not self.compiled:          # interpreted: the row's fields by name
+            O = self.o
+            r, ri = O.rates_sp_frd_rad_s, O.rates_intended_frd_rad_s
+            rates, tn, status = (r[0], r[1], r[2]), O.thrust_norm, status_of(t_us, O)
+            intended = (ri[0], ri[1], ri[2])
         else:
-            out.rates_sp_frd_rad_s, out.thrust_norm = rates, o[_O_TN]
-        out.rates_intended_frd_rad_s = (o[_O_RI], o[_O_RI + 1], o[_O_RI + 2])
-        out.status = status_record(t_us, o)
+            if o is None:
+                o = self.outputs()
+            rates, tn = (o[_O_RATES], o[_O_RATES + 1], o[_O_RATES + 2]), o[_O_TN]
+            intended = (o[_O_RI], o[_O_RI + 1], o[_O_RI + 2])
+            status = status_record(t_us, o)
+        if out is None:
+            out = Output(rates, tn)
+        else:
+            out.rates_sp_frd_rad_s, out.thrust_norm = rates, tn
+        out.rates_intended_frd_rad_s = intended
+        out.status = status
         self.last_out = out
         return out
 

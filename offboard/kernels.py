@@ -619,21 +619,11 @@ jitable(monitor, preflight, contact_switch, hybrid_timing, tangential_reference,
         rate_command, hybrid, free_flight_phases, hold_here, clamp_thrust, tip_q_l, write_outputs)
 
 
-@njit
-def ctrl_step(ST, PT, WP, reading, OT):
-    """One controller step for the sample `reading` (a Reading's fields as a plain tuple: numba
-    dispatches a named tuple argument ~1.5 us slower): 0 = done (ST[0] updated, OT[0] filled),
-    else a reason code (Y_*), ST[0] untouched and OT[0].x / .xp holding the numbers it concerns.
-    ST: the state table (STATE; row 1 is the step's work copy), PT: the parameters' (PARAMS),
-    OT: the outputs' (OUTPUT), WP: the trajectory's waypoints (DEVNOTES "offboard/")."""
-    smp = Reading(*reading)
-    CS, X, P, O = ST[0], ST[1], PT[0], OT[0]
+def step(X, P, WP, smp, O):
+    """The step on the state X (changed in place; ctrl_step puts it back at a reason code), the
+    parameters P, the waypoints WP, the sample smp (a Reading) and the outputs O: 0 or a reason
+    code. The order of the parts above and the thrust clamp."""
     t = smp.t_us
-    if CS.t_ok and not t > CS.t_us:
-        return Y_DUPLICATE
-    if not CS.t_stream0_ok:
-        return Y_STREAM
-    assign_state(X, CS)
     dt_us = 0.0 if not X.t_ok else t - X.t_us
     X.t_us = t
     X.t_ok = True
@@ -701,8 +691,31 @@ def ctrl_step(ST, PT, WP, reading, OT):
     if not has_intended:
         intended = rates
     write_outputs(P, O, ph, law, st_fd, f_h, q_l, q_d, nu, rates, lam, intended, torque_n)
-    assign_state(CS, X)
     return 0
+
+
+jitable(step)
+
+
+@njit
+def ctrl_step(ST, PT, WP, reading, OT):
+    """One controller step for the sample `reading` (a Reading's fields as a plain tuple: numba
+    dispatches a named tuple argument ~1.5 us slower): 0 = done (ST[0] updated, OT[0] filled),
+    else a reason code (Y_*), ST[0] as it was and OT[0].x / .xp holding the numbers it concerns.
+    ST: the state table (STATE; row 1 keeps row 0 while the step runs), PT: the parameters'
+    (PARAMS), OT: the outputs' (OUTPUT), WP: the trajectory's waypoints (DEVNOTES "offboard/")."""
+    smp = Reading(*reading)
+    X, B = ST[0], ST[1]
+    t = smp.t_us
+    if X.t_ok and not t > X.t_us:
+        return Y_DUPLICATE
+    if not X.t_stream0_ok:
+        return Y_STREAM
+    assign_state(B, X)
+    code = step(X, PT[0], WP, smp, OT[0])
+    if code:
+        assign_state(X, B)                   # a reason code changes nothing
+    return code
 
 
 stamp_dependencies(ctrl_step, SOURCES)
