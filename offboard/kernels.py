@@ -1,4 +1,4 @@
-"""The offboard controller's step, the one implementation: `ctrl_step(ST, PT, WP, smp, OT)`.
+"""The offboard controller's step, the one implementation: `ctrl_step(ST, PT, WP, reading, OT)`.
 
 Everything the controller computes per sample, in every phase (monitor, free flight, the hybrid
 laws, debounce, ramps, integrals, timers, thrust clamp, status numbers), built from
