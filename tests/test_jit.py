@@ -78,3 +78,52 @@ def test_the_switch_off_runs_the_plain_functions(tmp_path):
                         "'numba' in sys.modules)"],
                        env=env, capture_output=True, text=True, timeout=300, check=True)
     assert r.stdout.split() == ["7.0", "function", "False"]
+
+
+# ------------------------------------------------------------------ named records (issue 24)
+
+def _record():
+    from mission.jit import Record, b1, f8, i8
+    return Record("T", (f8("f_n", "N", "a force"), f8("p_m", "m", "a point", 3),
+                        i8("code", "a code"), b1("ok", "a flag")))
+
+
+def test_a_record_is_one_declaration_for_both_paths():
+    import numba
+    import numpy as np
+    import pytest
+
+    rec = _record()
+    assert rec.names == ("f_n", "p_m", "code", "ok")
+    assert rec.dtype.fields["p_m"][0].shape == (3,) and rec.dtype["code"] == np.int64
+    assert rec.offset("p_m") == 1 and rec.offset("code") == 4
+
+    assign = rec.assign
+
+    def body(T):                                   # the same source on both tables
+        X, B = T[0], T[1]
+        X.f_n = X.f_n + 2.5
+        X.p_m[1] = X.f_n * 2.0
+        X.code = 3
+        X.ok = True
+        assign(B, X)
+        X.f_n = -1.0                               # the copy is a copy
+        return B.f_n + B.p_m[1] + B.code
+
+    compiled = numba.njit(body)
+    for T, fn in ((rec.table(2, False), body), (rec.table(2, True), compiled)):
+        assert fn(T) == pytest.approx(2.5 + 5.0 + 3)
+        assert T[1].ok and T[0].f_n == -1.0 and list(T[1].p_m) == [0.0, 5.0, 0.0]
+    assert isinstance(rec.table(1, False)[0], rec.Slots)
+    with pytest.raises(AttributeError):
+        rec.table(1, False)[0].undeclared = 1.0      # __slots__: only the declared names
+
+
+def test_a_records_python_view_reads_and_writes_the_table():
+    T = _record().table(2, True)
+    v = _record().view(T, 1)
+    v.f_n = 4.0
+    v.p_m[:] = (1.0, 2.0, 3.0)
+    v.code = 7
+    assert T[1].f_n == 4.0 and list(T[1].p_m) == [1.0, 2.0, 3.0] and T[1].code == 7
+    assert T[0].f_n == 0.0 and type(v.f_n) is float and type(v.code) is int
