@@ -14,6 +14,7 @@ from typing import NamedTuple
 from .model import G_M_S2, MissionError
 from .surfaces import make_surface
 from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S,
+                     FREE_MAX_SPEED_M_S, FREE_MAX_TILT_RAD,
                      HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S,
                      approach_duration_s, move_duration_s)
 
@@ -32,6 +33,9 @@ TILT_MARGIN_RISKY_DEG = 10.0
 """The push's tilt within this of max_tilt_deg: risky (the monitor aborts on the swing)."""
 TORQUE_MARGIN_RISKY = 0.5
 """The contact moment needs more than this fraction of the torque available on an axis: risky."""
+DRAG_SPEED_FRACTION_RISKY = 0.5
+"""The free-flight peak speed above this fraction of the terminal speed at the free-flight tilt
+limit ([vehicle] drag_n_s_m): risky."""
 BODY_CLEARANCE_RISKY_M = 0.1
 """The body sphere closer than this to the surface while the tip touches it: risky."""
 APPROACH_MAX_SPEED_M_S = 1.0
@@ -264,6 +268,29 @@ def assess(m, scope: str = "mission") -> list[Finding]:
             risky("[vehicle] max_thrust_n",
                   f"{v.max_thrust_n:g} N is only {ratio:.2f} x the weight {w:.2f} N "
                   f"(< {HOVER_MARGIN_RISKY:g}: little room to tilt and accelerate)")
+
+    # ---- drag: the free-flight references peak at FREE_MAX_SPEED_M_S; holding a horizontal
+    # speed v against -kdv v needs the tilt atan(kdv v / (m g)), climbing at v the thrust
+    # m g + kdv v. The horizontal terminal speed at the free-flight tilt limit:
+    # v_t = m g tan(FREE_MAX_TILT_RAD) / kdv.
+    kdv = v.drag_n_s_m
+    if flies and kdv > 0.0:
+        v_t = w * math.tan(FREE_MAX_TILT_RAD) / kdv
+        climb = w + kdv * FREE_MAX_SPEED_M_S
+        if FREE_MAX_SPEED_M_S >= v_t:
+            bad("[vehicle] drag_n_s_m",
+                f"{kdv:g} N s/m: at the free-flight tilt limit "
+                f"{math.degrees(FREE_MAX_TILT_RAD):g} deg the vehicle's terminal speed is "
+                f"{v_t:.3f} m/s < the references' peak {FREE_MAX_SPEED_M_S:g} m/s")
+        elif climb > v.max_thrust_n:
+            bad("[vehicle] drag_n_s_m, max_thrust_n",
+                f"climbing at {FREE_MAX_SPEED_M_S:g} m/s against the drag needs "
+                f"{climb:.2f} N > max_thrust_n = {v.max_thrust_n:g} N")
+        elif FREE_MAX_SPEED_M_S > DRAG_SPEED_FRACTION_RISKY * v_t:
+            risky("[vehicle] drag_n_s_m",
+                  f"{kdv:g} N s/m: the references' peak {FREE_MAX_SPEED_M_S:g} m/s is "
+                  f"{100 * FREE_MAX_SPEED_M_S / v_t:.0f} % of the terminal speed {v_t:.3f} m/s "
+                  f"at the free-flight tilt limit (little room to correct)")
 
     # A tool below the centre of mass (d3 > 0) escapes before it pushes (Theorem 1): such a
     # mission shows the escape (mission/paper/tool_below*.toml), so what the push would need is a

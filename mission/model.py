@@ -98,6 +98,13 @@ class Vehicle:
                                          lo=0.0, lo_open=True, length=3)
     motor_time_constant_s: float = F(0.0, "first-order lag of thrust and torque, s (0 = ideal)",
                                      lo=0.0)
+    drag_n_s_m: float = F(1.0, "linear aerodynamic drag -k v on the centre of mass, v its NED "
+                               "velocity relative to still air, N s/m (PX4 SIH's SIH_KDV default; "
+                               "0 = none)", lo=0.0)
+    angular_damping_nm_s_rad: float = F(0.025, "aerodynamic damping torque -k omega about the "
+                                               "centre of mass, omega the body FRD rate, "
+                                               "N m s/rad (PX4 SIH's SIH_KDW default; 0 = none)",
+                                        lo=0.0)
     rotor_km_m: float = F(0.05, "quad X rotors (at the arm ends, arm_radius_m from the centre): "
                                 "yaw moment per newton of rotor thrust, m (PX4 CA_ROTORi_KM)",
                           lo=0.0, lo_open=True, hi=1.0)

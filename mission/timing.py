@@ -4,12 +4,16 @@ The phases: offboard.core's module doc; THEORY 3.3."""
 
 from __future__ import annotations
 
+import math
+
 STREAM_BEFORE_REQUEST_S = 1.0
 """Setpoint stream length before requesting OFFBOARD / arming (PX4 needs >= 1 s), s."""
 TAKEOFF_SETTLE_TIMEOUT_S = 5.0
 """Take-off proceeds after the reference ends + this even if not settled (with a warning), s."""
 FREE_MAX_SPEED_M_S = 0.75
 """Peak speed of the free-flight minimum-jerk references (take-off, go-to), m/s."""
+FREE_MAX_TILT_RAD = math.radians(30.0)
+"""Tilt limit of the free-flight controller, rad."""
 HOLD_AFTER_HYBRID_S = 2.0
 """Free-flight hold after the hybrid phases, before landing, s."""
 DISARM_AFTER_LANDED_S = 3.0

@@ -636,6 +636,7 @@ class CtrlAccel:
         P[KN.P_NU3] = C.NU3_MODES.index(c.nu3_mode)
         P[KN.P_EPS], P[KN.P_KAPPA], P[KN.P_YAWKP] = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
         P[KN.P_CDAMP] = c.internal_damping_1_s
+        P[KN.P_KDV] = core.mission.vehicle.drag_n_s_m
         P[KN.P_PKP], P[KN.P_PKD], P[KN.P_ATT] = (c.position_kp_1_s2, c.position_kd_1_s,
                                                  c.attitude_gain_1_s)
         P[KN.P_MAXRATE], P[KN.P_MAXTILT], P[KN.P_MAXNU] = (c.max_rate_rad_s, core.max_tilt,

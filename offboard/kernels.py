@@ -94,7 +94,8 @@ CP_SIZE = layout(globals(), "P_", (
     "CON", "COFF", "ONUS", "OFFUS", "STALEUS", "NU3", "EPS", "KAPPA", "YAWKP", "CDAMP",
     "PKP", "PKD", "ATT", "MAXRATE", "MAXTILT", "MAXNU", "APPTO_US", "APPTO_S", "FDUR_US",
     "RDUR_US", "RDUR_S", "RDIST", "LANDTO_US", ("TIP0", 3),
-    "PX4LOOP", ("RINV", PM.N_CONSTANTS), "THRA", ("SPREAD", PM.N_SPREAD)))
+    "PX4LOOP", ("RINV", PM.N_CONSTANTS), "THRA", ("SPREAD", PM.N_SPREAD),
+    "KDV"))             # the vehicle's linear drag, N s/m ([vehicle] drag_n_s_m; 0 = none)
 
 # ---- OUT: the step's outputs (the /offboard/status numbers); X: the numbers a reason code's
 # supervisor action uses (its event text, the switch's q_l, a free-flight phase's last output)
@@ -317,6 +318,9 @@ def ctrl_step(CS, CP, WP, smp, OUT):
         X[C_UHL] = u_h
         # (16), damping, (17), nu3, Sigma; omega_d and the rate contract
         u_d = C.compose_u(dec, u_l, u_h)
+        kdv = CP[P_KDV]
+        if kdv != 0.0:         # the CoM's drag -kdv v cancelled like the friction f_l in (13)
+            u_d = (u_d[0] + kdv * vel[0], u_d[1] + kdv * vel[1], u_d[2] + kdv * vel[2])
         wdot, lam = C.body_command(R, w, nu, u_d, int(CP[P_NU3]), X[C_YAW0], d1, d3, al, m, g,
                                    CP[P_CDAMP], CP[P_KAPPA], CP[P_YAWKP], CP[P_EPS],
                                    NU3_LIMIT_RAD_S)
@@ -392,6 +396,8 @@ def ctrl_step(CS, CP, WP, smp, OUT):
             p_sp, v_sp, a_ff = RU.minjerk_at((X[C_REF_P0], X[C_REF_P0 + 1], X[C_REF_P0 + 2]),
                                              (X[C_REF_D], X[C_REF_D + 1], X[C_REF_D + 2]),
                                              X[C_REF_T0], X[C_REF_DUR], t)
+            kdm = CP[P_KDV] / m        # drag feed-forward: the thrust also overcomes -kdv v
+            a_ff = (a_ff[0] + kdm * vel[0], a_ff[1] + kdm * vel[1], a_ff[2] + kdm * vel[2])
             rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X[C_YAW0], m, g,
                                        CP[P_PKP], CP[P_PKD], CP[P_ATT], FREE_MAX_TILT_RAD)
             X[C_HOLDP_OK] = 1.0
@@ -424,8 +430,9 @@ def ctrl_step(CS, CP, WP, smp, OUT):
             p_h = (X[C_HOLDP], X[C_HOLDP + 1], X[C_HOLDP + 2])
         else:
             p_h = pos
-        rates, lam = C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                   X[C_YAW0], m, g, CP[P_PKP], CP[P_PKD], CP[P_ATT],
+        kdm = CP[P_KDV] / m
+        rates, lam = C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0),
+                                   (kdm * vel[0], kdm * vel[1], kdm * vel[2]), X[C_YAW0], m, g, CP[P_PKP], CP[P_PKD], CP[P_ATT],
                                    FREE_MAX_TILT_RAD)
     if law == 0.0:
         X[C_OD_OK] = 0.0

@@ -14,6 +14,7 @@ import math
 
 from mission.timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION,  # noqa: F401
                             CREEP_SPEED_M_S, DISARM_AFTER_LANDED_S, FREE_MAX_SPEED_M_S,
+                            FREE_MAX_TILT_RAD,
                             HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S,
                             TAKEOFF_SETTLE_TIMEOUT_S, approach_duration_s)
 
@@ -21,8 +22,6 @@ REQUEST_RETRY_S = 1.0
 """A request not yet reflected in the samples is sent again after this much sample time, s."""
 PREFLIGHT_TIMEOUT_S = 20.0
 """Give up when not armed and in OFFBOARD this long after the stream started, s."""
-FREE_MAX_TILT_RAD = math.radians(30.0)
-"""Tilt limit of the free-flight controller, rad."""
 NU3_LIMIT_RAD_S = 3.0
 """Clamp of the nu3 reference in nu3_mode = yaw, rad/s."""
 SMOOTH_RAMP = True

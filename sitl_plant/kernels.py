@@ -86,6 +86,8 @@ P_SIZE = layout(globals(), "P_", [
     ("MOB_TOOL", 1), ("LEVER_FEET", 1), ("LEVER_ALL", 1),   # contact mobility bounds
     ("TIP_REACH", 1), ("ARM_RADIUS", 1), ("HARD_LANDING", 1),
     ("THRUST_MAX", 1), ("TORQUE_MAX", 3), ("MOTOR_TAU", 1),
+    ("KDV", 1),                # linear drag on the CoM velocity (still air), N s/m
+    ("KDW", 1),                # angular damping on the body rate, N m s/rad
 ])
 EV_SIZE = layout(globals(), "EV_", [("J", 1), ("CODE", 1), ("VALUES", 3)])
 SN_SIZE = layout(globals(), "SN_", [
@@ -474,17 +476,19 @@ def _wrench6(P, y, S):
 @njit(inline="always")
 def _rates(k, F, y):
     """The rigid body's derivative at one RK4 stage: (vdot NED, omegadot FRD, qdot wxyz) under
-    the contact wrench F (world force, body torque) at the state y (attitude q, body rate w);
-    k holds the stage-independent terms (see _rk4)."""
-    inv_m, ex, ey, ez, c, tx, ty, tz, cx_, cy_, cz_, ijx, ijy, ijz = k
+    the contact wrench F (world force, body torque) at the state y (velocity v, attitude q,
+    body rate w); k holds the stage-independent terms (see _rk4). Drag (SIH's first-order
+    model): -kdv v (NED, still air) on the CoM, -kdw w (FRD) about it."""
+    inv_m, ex, ey, ez, c, tx, ty, tz, cx_, cy_, cz_, ijx, ijy, ijz, dv, kdw = k
     Fx, Fy, Fz, Tx, Ty, Tz = F
+    vx, vy, vz = y[3], y[4], y[5]
     qw, qx, qy, qz, wx, wy, wz = y[6], y[7], y[8], y[9], y[10], y[11], y[12]
-    return (Fx * inv_m + ex - c * (qx * qz + qw * qy),
-            Fy * inv_m + ey - c * (qy * qz - qw * qx),
-            Fz * inv_m + ez + c * (qx * qx + qy * qy),
-            (tx + Tx - cx_ * wy * wz) * ijx,
-            (ty + Ty - cy_ * wz * wx) * ijy,
-            (tz + Tz - cz_ * wx * wy) * ijz,
+    return (Fx * inv_m + ex - dv * vx - c * (qx * qz + qw * qy),
+            Fy * inv_m + ey - dv * vy - c * (qy * qz - qw * qx),
+            Fz * inv_m + ez - dv * vz + c * (qx * qx + qy * qy),
+            (tx + Tx - kdw * wx - cx_ * wy * wz) * ijx,
+            (ty + Ty - kdw * wy - cy_ * wz * wx) * ijy,
+            (tz + Tz - kdw * wz - cz_ * wx * wy) * ijz,
             -0.5 * (qx * wx + qy * wy + qz * wz),
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy + qz * wx - qx * wz),
@@ -509,7 +513,7 @@ def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
     lm = lam * inv_m
     k = (inv_m, ex * inv_m, ey * inv_m, ez * inv_m + P[P_G] - lm, lm + lm, tx, ty, tz,
          P[P_GYRO_C], P[P_GYRO_C + 1], P[P_GYRO_C + 2],
-         P[P_INV_J], P[P_INV_J + 1], P[P_INV_J + 2])
+         P[P_INV_J], P[P_INV_J + 1], P[P_INV_J + 2], P[P_KDV] * inv_m, P[P_KDW])
     hh = 0.5 * h
     F = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)          # no contact in the stages unless near
     d1 = _rates(k, F0, s)
@@ -719,9 +723,10 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     ex = S[S_F_EXT]
     ey = S[S_F_EXT + 1]
     ez = S[S_F_EXT + 2]
-    Fx += ex
-    Fy += ey
-    Fz += ez
+    kdv = P[P_KDV]                       # the drag is felt by the accelerometer too
+    Fx += ex - kdv * vx
+    Fy += ey - kdv * vy
+    Fz += ez - kdv * vz
     im = 1.0 / P[P_MASS]
     S[S_SPECIFIC_FORCE] = (r00 * Fx + r10 * Fy + r20 * Fz) * im
     S[S_SPECIFIC_FORCE + 1] = (r01 * Fx + r11 * Fy + r21 * Fz) * im

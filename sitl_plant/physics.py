@@ -128,6 +128,8 @@ class Physics:
         self.max_thrust_n = float(v.max_thrust_n)
         self.max_torque_nm = tuple(float(c) for c in v.max_torque_nm)
         self.motor_time_constant_s = float(v.motor_time_constant_s)
+        self.drag_n_s_m = float(v.drag_n_s_m)
+        self.angular_damping_nm_s_rad = float(v.angular_damping_nm_s_rad)
         self.arm_radius_m = float(v.arm_radius_m)
         self.landing_gear_height_m = lg = float(v.landing_gear_height_m)
         self.hard_landing_speed_m_s = float(gr.hard_landing_speed_m_s)
@@ -180,6 +182,8 @@ class Physics:
             self.max_torque_nm = tuple(b * (1.0 + 1e-9) for b in rotor_torque_bound_nm(mission))
         P[K.P_TORQUE_MAX:K.P_TORQUE_MAX + 3] = self.max_torque_nm
         P[K.P_MOTOR_TAU] = self.motor_time_constant_s
+        P[K.P_KDV] = self.drag_n_s_m
+        P[K.P_KDW] = self.angular_damping_nm_s_rad
         self.ground_rest_z_m = -lg + m * G_M_S2 / (4.0 * self._ground[0])
         """CoM z (NED m) of the vehicle resting level on its four feet with zero thrust."""
         self.events = []

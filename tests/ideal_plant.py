@@ -46,6 +46,7 @@ class IdealPlant:
         self.v_stick = sf.stick_velocity_m_s
         self.gear = mission.vehicle.landing_gear_height_m
         self.lam_max = mission.vehicle.max_thrust_n
+        self.kdv = mission.vehicle.drag_n_s_m     # linear drag -kdv v (the plant's, SIH's model)
         self.T_us = 1_000_000 // mission.plant.control_rate_hz
         self.T = self.T_us * 1e-6
         self.n_sub = mission.plant.physics_rate_hz // mission.plant.control_rate_hz
@@ -159,7 +160,7 @@ class IdealPlant:
                 fg[0], fg[1] = -k * v[0], -k * v[1]
         lam = self.lam
         m = self.m
-        a = tuple((-lam * R[i * 3 + 2] + fe[i] + fg[i]) / m for i in range(3))
+        a = tuple((-lam * R[i * 3 + 2] + fe[i] + fg[i] - self.kdv * v[i]) / m for i in range(3))
         a = (a[0], a[1], a[2] + self.g)
         return v, a, _qmul_omega(q, w), wdot
 

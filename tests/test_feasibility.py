@@ -34,6 +34,12 @@ IMPOSSIBLE = {
                                        "25 s"),
     "tilt_beyond_the_limit": ("[controller]\nmax_tilt_deg = 20.0\n",
                               "[controller] force_desired_n, max_tilt_deg", "22.2 deg"),
+    # drag (issue 21): the terminal speed at the free-flight tilt limit below the references'
+    # peak, and the climb against the drag beyond the thrust
+    "drag_slower_than_the_references": ("[vehicle]\ndrag_n_s_m = 20.0\n",
+                                        "[vehicle] drag_n_s_m", "0.425 m/s"),
+    "drag_climb_beyond_the_thrust": ("[vehicle]\ndrag_n_s_m = 5.0\nmax_thrust_n = 18.0\n",
+                                     "[vehicle] drag_n_s_m, max_thrust_n", "18.46 N"),
     # the paper's loop clamps each axis at [vehicle] max_torque_nm (PX4's rotors reach further)
     "contact_moment_beyond_the_torque": ("[vehicle]\nmax_torque_nm = [2.0, 0.5, 1.0]\n"
                                          "[plant]\nrate_controller = \"paper\"\n",
@@ -98,6 +104,13 @@ def test_a_run_meant_to_end_on_its_time_limit_is_warned_not_refused():
     text = IMPOSSIBLE["plan_longer_than_the_run_limit"][0] + "time_limit_ends_run = true\n"
     found = F.require_feasible(parse_mission(text))
     assert [f.keys for f in found] == ["[run] max_duration_s, time_limit_ends_run"]
+
+
+def test_drag_near_the_terminal_speed_is_risky():
+    m = parse_mission("[vehicle]\ndrag_n_s_m = 10.0\n", "drag.toml")
+    found = F.require_feasible(m)
+    assert [f.keys for f in found] == ["[vehicle] drag_n_s_m"]
+    assert "88 % of the terminal speed 0.850 m/s" in found[0].text
 
 
 def test_risky_is_a_warning_not_a_refusal():

@@ -115,6 +115,8 @@ def test_every_paper_mission_loads_and_changes_only_its_case():
     for name in names:
         m = load_mission(PAPER / f"{name}.toml")
         assert m.controller.internal_damping_1_s == 0.0, name        # the paper's laws
+        assert m.vehicle.drag_n_s_m == 0.0, name                     # ... and rigid body,
+        assert m.vehicle.angular_damping_nm_s_rad == 0.0, name       # no air (docs/drag.md)
         assert m.meta.name.startswith("paper-"), name
         diff = set()
         for sec in ("vehicle", "tool", "surface", "ground", "sensors", "plant", "controller",
@@ -126,7 +128,8 @@ def test_every_paper_mission_loads_and_changes_only_its_case():
         if m.controller.nu3_mode == "stabilize":
             diff.discard("controller.nu3_eps")                   # 2.0 = the default, restated
         # every paper mission flies at 250 Hz, the rate docs/paper.md was measured at
-        assert diff == EXPECTED_DIFF[name] | {"controller.max_tilt_deg"}, name
+        assert diff == EXPECTED_DIFF[name] | {"controller.max_tilt_deg", "vehicle.drag_n_s_m",
+                                              "vehicle.angular_damping_nm_s_rad"}, name
 
 
 # ------------------------------------------------------------------- Fig. 2 / Fig. 4: (26)

@@ -1,4 +1,8 @@
-"""sitl_plant.physics: rigid body, tool contact, ground, actuators, events (pure core)."""
+"""sitl_plant.physics: rigid body, tool contact, ground, actuators, events (pure core).
+
+These tests check the rigid body and its contacts against closed forms, so their vehicle has no
+aerodynamic drag (`[vehicle] drag_n_s_m = angular_damping_nm_s_rad = 0`); the drag itself is
+tests/test_drag.py's."""
 
 from __future__ import annotations
 
@@ -6,11 +10,18 @@ import math
 
 import pytest
 
-from mission.model import G_M_S2, Mission
+from mission.model import G_M_S2
+from mission.model import Mission as _Mission
 from sitl_plant.physics import Physics
 from paper_loop import paper_loop
 
 DT = 1e-3
+
+
+def Mission():
+    """The default mission without drag (the module doc)."""
+    return _Mission().replace("vehicle", drag_n_s_m=0.0, angular_damping_nm_s_rad=0.0)
+
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 FLIPPED = (0.0, 1.0, 0.0, 0.0)          # 180 deg about body x: body z points up
 YAW_180 = (0.0, 0.0, 0.0, 1.0)
