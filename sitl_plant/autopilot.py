@@ -208,6 +208,7 @@ class Autopilot:
         self.t_us = 0
         self.armed = False
         self.mode = "POSCTL"
+        self.user_mode = self.mode      # the mode the user asked for last (PX4's user intention)
         self.failsafe = False
         self.state_seq = 0
         self.events: list[tuple[int, str, str]] = []
@@ -359,6 +360,7 @@ class Autopilot:
             text = "Mode change denied: no valid mission"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text
+        self.user_mode = name
         if name == self.mode and not self.failsafe:
             return MAV_RESULT_ACCEPTED, None
         self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO)

@@ -503,6 +503,28 @@ class PlantCore:
     def state_seq(self) -> int:
         return self.autopilot.state_seq
 
+    def motor_outputs(self) -> tuple:
+        """The four motor commands in [0, 1] (PX4's actuator_motors): the PX4 rate loop's
+        allocation, or the collective thrust shared equally by the other rate loops."""
+        if self.physics.rate_controller == "px4":
+            o = K.R_PX4 + K.X4.X_X
+            return tuple(self.autopilot.R[o:o + 4].tolist())
+        u = self.physics.thrust_n / self.physics.max_thrust_n
+        return (u, u, u, u)
+
+    def position_setpoint(self):
+        """PX4's vehicle_local_position_setpoint: (x, y, z, vx, vy, vz, ax, ay, az, yaw,
+        yaw rate) NED (NaN = unset) while armed and the position controller flies (not OFFBOARD
+        with rate or attitude setpoints), else None."""
+        ap = self.autopilot
+        if not ap.armed or (ap.mode == "OFFBOARD" and ap.sp_kind != "trajectory"):
+            return None
+        return tuple(ap.SP.tolist())
+
+    def intended_custom_mode(self) -> int:
+        """The custom mode of the mode the user asked for last (CURRENT_MODE)."""
+        return px4.custom_mode(self.autopilot.user_mode)
+
     def truth(self) -> dict:
         """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
         row = self._truth_row

@@ -179,20 +179,22 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
         stamps = [m.time_usec for m in odo]
         assert all(b - a == PERIOD_US for a, b in zip(stamps, stamps[1:]))
         span_s = (stamps[-1] - stamps[0]) * 1e-6
-        per_hz = 1e6 / PERIOD_US           # at most one of each per period's bundle
-        for name, hz in (("HIGHRES_IMU", per_hz), ("ATTITUDE_QUATERNION", per_hz),
+        per_hz = 1e6 / PERIOD_US
+        for name, hz in (("HIGHRES_IMU", 50), ("ATTITUDE_QUATERNION", 50), ("ATTITUDE", 100),
                          ("SYS_STATUS", 5),
                          ("EXTENDED_SYS_STATE", 5), ("ATTITUDE_TARGET", 10),
                          ("TOOL_WRENCH", 0), ("DEBUG_VECT", 0)):     # PX4's ONBOARD set
             count = sum(1 for m in seen if m.get_type() == name)
-            assert count == pytest.approx(hz * span_s, abs=2), name
-        # LOCAL_POSITION_NED (and GLOBAL_POSITION_INT, capped by the period) only once the
-        # estimate is valid (PX4: xy_valid and v_xy_valid)
+            # (the span is ODOMETRY's: a faster stream has up to one period more each side)
+            assert count == pytest.approx(hz * span_s, abs=2 + 2 * hz * PERIOD_US * 1e-6), name
+        # LOCAL_POSITION_NED (30 Hz) and GLOBAL_POSITION_INT (50 Hz, PX4's ONBOARD rates, not
+        # capped by the ODOMETRY period) only once the estimate is valid (PX4: xy_valid and
+        # v_xy_valid)
         from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
         valid_s = max(0.0, (stamps[-1] - max(stamps[0], ESTIMATE_VALID_AFTER_US)) * 1e-6)
-        for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+        for name, hz in (("LOCAL_POSITION_NED", 30), ("GLOBAL_POSITION_INT", 50)):
             count = sum(1 for m in seen if m.get_type() == name)
-            assert count == pytest.approx(per_hz * valid_s, abs=2), name
+            assert count == pytest.approx(hz * valid_s, abs=2), name
         o = odo[-1]
         assert (o.frame_id, o.child_frame_id) == (mav_mod.MAV_FRAME_LOCAL_NED,
                                                   mav_mod.MAV_FRAME_LOCAL_NED)   # PX4 >= 1.14
@@ -372,7 +374,8 @@ def test_timesync_ping_params_and_mission_requests_are_answered():
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
         cl.send(mav_mod.MAVLink_timesync_message(0, 123456789))
-        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC")
+        # the answer (tc1 != 0), not the plant's own 10 Hz request (PX4's ONBOARD TIMESYNC)
+        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC" and m.tc1 != 0)
         assert ts.ts1 == 123456789
         assert abs(ts.tc1 - srv.core.t_us * 1000) < 0.2e9            # plant time in ns
         cl.send(mav_mod.MAVLink_mission_request_list_message(1, 1, 0))
@@ -387,7 +390,7 @@ def test_timesync_ping_params_and_mission_requests_are_answered():
         pv, _ = cl.until(lambda m: m.get_type() == "PARAM_VALUE")
         assert pv.param_id == "COM_OF_LOSS_T"
         cl.send(mav_mod.MAVLink_ping_message(42, 7, 0, 0))
-        ping, _ = cl.until(lambda m: m.get_type() == "PING")
+        ping, _ = cl.until(lambda m: m.get_type() == "PING" and m.target_system != 0)
         assert (ping.time_usec, ping.seq, ping.target_system) == (42, 7, 255)
 
 
@@ -403,10 +406,15 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
         t = 0
         for k in range(50):
             cl.send(cl.setpoint(t // 1000))
-            msgs = cl.datagram(1.0)
-            odo = [m for m in msgs if m.get_type() == "ODOMETRY"]
-            assert len(odo) == 1                    # one datagram per step, one sample in it
-            assert odo[0].time_usec == t + PERIOD_US
+            # one datagram per tick (3 ms: ATTITUDE's 100 Hz on the 33 ms ODOMETRY period); the
+            # ticks between steps on, the one with ODOMETRY waits: one sample per setpoint
+            ticks = []
+            while not ticks or "ODOMETRY" not in types(ticks[-1]):
+                ticks.append(cl.datagram(1.0))
+            assert 3 <= len(ticks) <= PERIOD_US // 3000     # (a tick with nothing due: none)
+            assert sum(1 for d in ticks for m in d if m.get_type() == "ATTITUDE") in (3, 4)
+            odo = [m for d in ticks for m in d if m.get_type() == "ODOMETRY"]
+            assert len(odo) == 1 and odo[0].time_usec == t + PERIOD_US
             t = odo[0].time_usec
         assert srv.core.t_us == t == 50 * PERIOD_US
         # a stale or future stamp does not step
@@ -419,7 +427,9 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
         cl.send(cl.setpoint(t // 1000),
                 mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
         msgs = cl.datagram(1.0)
-        assert "COMMAND_ACK" in types(msgs) and "ODOMETRY" in types(msgs)
+        assert "COMMAND_ACK" in types(msgs)     # answered at once, in the next tick's datagram
+        while "ODOMETRY" not in types(msgs):
+            msgs = cl.datagram(1.0)
         assert srv.core.t_us == t + PERIOD_US
 
 
@@ -427,9 +437,11 @@ def test_lockstep_falls_back_to_real_time_and_comes_back():
     m = BASE.replace("plant", lockstep_timeout_s=0.3)
     with serve(m, lockstep=True) as (srv, cl, n):
         cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
+        t = 0
         for k in range(10):
-            cl.send(cl.setpoint(srv.core.t_us // 1000))
-            cl.datagram(1.0)
+            cl.send(cl.setpoint(t // 1000))
+            odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)   # the next sample
+            t = odo.time_usec
         t_stop = srv.core.t_us
         assert t_stop == 10 * PERIOD_US
         texts = []
@@ -493,6 +505,19 @@ class Recorder:
         self.events.append((t_ns, level, name, text))
 
 
+FASTER_THAN_ODOMETRY = (30, 31, 105, 33)
+"""ATTITUDE 100 Hz, ATTITUDE_QUATERNION, HIGHRES_IMU, GLOBAL_POSITION_INT 50 Hz: PX4's ONBOARD
+streams faster than its 30 Hz ODOMETRY."""
+
+
+def one_tick_per_period(cl):
+    """Turn off the streams faster than ODOMETRY (as the offboard does): the plant then ticks
+    once per ODOMETRY period, one step per setpoint (the tick rule: test_px4_streams)."""
+    for mid in FASTER_THAN_ODOMETRY:
+        ack, _ = cl.command(511, float(mid), -1.0)
+        assert ack is not None and ack.result == 0
+
+
 def test_recorder_gets_truth_mavlink_both_ways_and_events():
     jsonschema = pytest.importorskip("jsonschema")
     from wirelog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
@@ -500,6 +525,7 @@ def test_recorder_gets_truth_mavlink_both_ways_and_events():
     rec = Recorder()
     with serve(lockstep=True, recorder=rec) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        one_tick_per_period(cl)
         for k in range(300):                                    # 1.2 s
             cl.send(cl.setpoint(srv.core.t_us // 1000))
             cl.datagram(1.0)
@@ -528,12 +554,14 @@ def test_recorder_gets_truth_mavlink_both_ways_and_events():
 def test_no_recorder_no_logging_and_counters_add_up():
     with serve(lockstep=True) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        one_tick_per_period(cl)
         for k in range(20):
             cl.send(cl.setpoint(srv.core.t_us // 1000))
             cl.datagram(1.0)
         c = srv.all_counters
+        nc = len(FASTER_THAN_ODOMETRY)
         assert c["steps"] == 20 and c["setpoints_accepted"] == 20
-        assert c["packets_in"] == 20 and c["datagrams_in"] == 20
+        assert c["packets_in"] == 20 + nc and c["datagrams_in"] == 20 + nc
         assert c["packets_out"] > 60
         # API and the F/T sensor: one per step (+ boot); GCS: when due
         assert 2 * 21 <= c["datagrams_out"] <= 3 * 21

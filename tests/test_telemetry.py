@@ -108,23 +108,32 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
     odo = [m.time_usec for m in seen if m.get_type() == "ODOMETRY"]
     span_s = (odo[-1] - odo[0]) * 1e-6
     assert span_s > 3.0 and _diffs(odo) == {33_000}
-    per_hz = 1e6 / 33_000                         # one bundle per 33 ms period
     names = {"HEARTBEAT": 0, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 245, "HIGHRES_IMU": 105,
              "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32, "ATTITUDE_TARGET": 83,
              "HOME_POSITION": 242, "ODOMETRY": 331, "GLOBAL_POSITION_INT": 33,
-             "GPS_RAW_INT": 24}
+             "GPS_RAW_INT": 24, "ATTITUDE": 30, "TIMESYNC": 111, "ALTITUDE": 141,
+             "VFR_HUD": 74, "SERVO_OUTPUT_RAW": 36, "ESTIMATOR_STATUS": 230,
+             "BATTERY_STATUS": 147, "SYSTEM_TIME": 2, "PING": 4, "SCALED_PRESSURE": 29,
+             "VIBRATION": 241, "GPS_GLOBAL_ORIGIN": 49}
     # the local / global position and home exist once the estimate is valid (PX4 sends none
     # before): their span starts there
     from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
     valid_s = (odo[-1] - max(odo[0], ESTIMATE_VALID_AFTER_US)) * 1e-6
-    gated = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION")
+    gated = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION", "ALTITUDE", "VFR_HUD",
+             "GPS_GLOBAL_ORIGIN")
     for name, mid in names.items():
-        # ODOMETRY's interval is the period (30 Hz -> 33 physics steps); the rest at most one
-        # per bundle
-        hz = per_hz if name == "ODOMETRY" else min(ONBOARD_RATES_HZ[mid], per_hz)
+        # every stream at PX4's ONBOARD rate, also above ODOMETRY's 30 Hz (ATTITUDE 100,
+        # HIGHRES_IMU / ATTITUDE_QUATERNION / GLOBAL_POSITION_INT 50): the plant ticks at 3 ms
+        hz = ONBOARD_RATES_HZ[mid]
         count = sum(1 for m in seen if m.get_type() == name)
         span = valid_s if name in gated else span_s
-        assert count == pytest.approx(hz * span + 1, abs=2), name
+        assert count == pytest.approx(hz * span + 1, abs=max(2.0, 0.02 * hz * span)), name
+    att = [m.time_boot_ms for m in seen if m.get_type() == "ATTITUDE"]
+    assert max(b - a for a, b in zip(att, att[1:])) <= 12          # 10 ms on 3 ms ticks
+    # PX4 sends none of these here: no position controller while disarmed, CURRENT_MODE is not
+    # in pymavlink's bundled common.xml (it arrives as UNKNOWN_436)
+    assert "POSITION_TARGET_LOCAL_NED" not in {m.get_type() for m in seen}
+    assert "UNKNOWN_436" in {m.get_type() for m in seen}
     kinds = {m.get_type() for m in seen}
     assert not kinds & {"DEBUG_VECT", "UNKNOWN_60150", "BAD_DATA"}       # no force sensor here
 
@@ -213,7 +222,11 @@ def test_lockstep_at_the_requested_odometry_rate_wrench_first(interval_us):
                          if x.get_type() == "TOOL_WRENCH" and x.time_usec > 0]
                 assert [x.time_usec for x in w] == [t]
                 cl.send(cl.setpoint(t // 1000))
-            assert srv.core.n_sub == interval_us // 1000
+            # ODOMETRY's period is the interval asked for; the plant ticks at ATTITUDE's 10 ms
+            # (PX4's ONBOARD 100 Hz, still on): at 50 Hz every other tick sends ODOMETRY and
+            # waits for the answer, the one between steps on
+            assert srv.odometry_us == interval_us
+            assert srv.core.n_sub == 10
         finally:
             ss.close()
 

@@ -331,6 +331,171 @@ def home_position(tel, home=None):
             h[2], home.q_wxyz, 0.0, 0.0, 0.0, home.t_us)
 
 
+# ---------------------------------------------------------------- the rest of PX4's ONBOARD set
+def _euler(q) -> tuple:
+    """(roll, pitch, yaw) rad of q body FRD -> NED, ZYX as PX4's matrix::Eulerf."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    sp = 2.0 * (w * y - z * x)
+    pitch = math.asin(max(-1.0, min(1.0, sp)))
+    return roll, pitch, math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def attitude(tel) -> tuple:
+    """ATTITUDE (streams/ATTITUDE.hpp): Euler angles of the attitude estimate, body rates FRD."""
+    r, p, y = _euler(tel.quaternion_wxyz)
+    w = tel.body_rates_frd_rad_s
+    return (tel.t_us // 1000, r, p, y, w[0], w[1], w[2])
+
+
+ISA_P0_HPA = 1013.25
+ISA_T0_K = 288.15
+ISA_LAPSE_K_M = 0.0065
+
+
+def pressure_hpa(alt_amsl_m: float) -> float:
+    """ISA pressure at an altitude AMSL, hPa (troposphere), as PX4 SITL's barometer models it."""
+    return ISA_P0_HPA * (1.0 - ISA_LAPSE_K_M * alt_amsl_m / ISA_T0_K) ** 5.2561
+
+
+def altitude(tel, proj, home):
+    """ALTITUDE (streams/ALTITUDE.hpp): monotonic and AMSL altitude of the estimate, local
+    (-z), relative to home (NaN without one), terrain and bottom clearance NaN (no distance
+    sensor). None without a valid estimate (PX4: no local position)."""
+    if not tel.estimate_valid:
+        return None
+    z = tel.position_ned_m[2]
+    amsl = proj.alt0_amsl_m - z
+    rel = amsl - home.alt_amsl_m if home is not None and home.valid else math.nan
+    return (tel.t_us, amsl, amsl, -z, rel, math.nan, math.nan)
+
+
+def vfr_hud(tel, proj):
+    """VFR_HUD (streams/VFR_HUD.hpp): airspeed = ground speed (no airspeed sensor, no wind),
+    heading deg [0, 360), throttle % of the thrust setpoint while armed, AMSL altitude, climb
+    rate -v_z. None without a valid estimate."""
+    if not tel.estimate_valid:
+        return None
+    v = tel.velocity_ned_m_s
+    gs = math.hypot(v[0], v[1])
+    hdg = int(math.degrees(_wrap_2pi(_yaw(tel.quaternion_wxyz)))) % 360
+    thr = _uint16(round(100.0 * tel.thrust_sp_norm)) if tel.armed else 0
+    return (gs, gs, hdg, thr, proj.alt0_amsl_m - tel.position_ned_m[2], -v[2])
+
+
+PWM_DISARMED_US, PWM_MIN_US, PWM_MAX_US = 900, 1000, 2000
+"""PX4 SITL's PWM_MAIN_DISn / MINn / MAXn: SERVO_OUTPUT_RAW's values, us."""
+
+
+def servo_output_raw(tel, motors) -> tuple:
+    """SERVO_OUTPUT_RAW port 0 (streams/SERVO_OUTPUT_RAW.hpp on actuator_outputs): the four
+    motor commands in [0, 1] as PWM (disarmed 900 us, 1000 + 1000 u armed), the rest 0."""
+    if tel.armed:
+        us = [int(round(PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * max(0.0, min(1.0, u))))
+              for u in motors]
+    else:
+        us = [PWM_DISARMED_US] * len(motors)
+    us = (us + [0] * 16)[:16]
+    return (tel.t_us & 0xFFFFFFFF, 0, *us)
+
+
+def position_target_local_ned(tel, sp):
+    """POSITION_TARGET_LOCAL_NED (streams/POSITION_TARGET_LOCAL_NED.hpp on
+    vehicle_local_position_setpoint): the position controller's setpoint (pos, vel, acc NED, yaw,
+    yaw rate; NaN = unset -> its POSITION_TARGET_TYPEMASK bit), MAV_FRAME_LOCAL_NED. `sp`: the
+    13 numbers, or None while the position controller does not run (not sent)."""
+    if sp is None:
+        return None
+    mask = 0
+    for i, bit in enumerate((1, 2, 4, 8, 16, 32, 64, 128, 256)):
+        if not math.isfinite(sp[i]):
+            mask |= bit
+    if not math.isfinite(sp[9]):
+        mask |= 1024
+    if not math.isfinite(sp[10]):
+        mask |= 2048
+    return (tel.t_us // 1000, 1, mask, *sp[:11])
+
+
+ESTIMATOR_FLAGS_OK = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+"""ESTIMATOR_ATTITUDE, VELOCITY_HORIZ / _VERT, POS_HORIZ_REL / _ABS, POS_VERT_ABS,
+PRED_POS_HORIZ_REL / _ABS: what EKF2 reports with GPS fused."""
+
+
+def estimator_status(tel) -> tuple:
+    """ESTIMATOR_STATUS (streams/ESTIMATOR_STATUS.hpp): the solution flags (none before the
+    estimate is valid), test ratios 0 (the plant's estimate has no innovations), accuracies the
+    SITL GPS's eph / epv."""
+    flags = ESTIMATOR_FLAGS_OK if tel.estimate_valid else 0
+    return (tel.t_us, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, GPS_EPH_M, GPS_EPV_M)
+
+
+BATTERY_CELLS, BATTERY_CELL_MV = 4, 4050
+"""The plant's battery: 4S at 4.05 V a cell (16.2 V, SYS_STATUS's), never draining."""
+
+
+def battery_status(tel) -> tuple:
+    """BATTERY_STATUS (streams/BATTERY_STATUS.hpp): id 0, MAV_BATTERY_FUNCTION_ALL, LiPo,
+    temperature unknown (INT16_MAX), the cells, current / consumption unknown (-1), 100 %,
+    MAV_BATTERY_CHARGE_STATE_OK."""
+    cells = [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
+    return (0, 0, 1, 32767, cells, -1, -1, -1, 100, 0, 1, [0, 0, 0, 0], 0, 0)
+
+
+STANDARD_MODES = {"POSCTL": 1, "ALTCTL": 2, "RTL": 3, "MISSION": 4, "LAND": 5, "TAKEOFF": 6}
+"""MAV_STANDARD_MODE of PX4's modes (commander/ModeUtil/standard_modes.hpp); others 0."""
+
+
+def current_mode(tel, intended_custom_mode: int) -> tuple:
+    """CURRENT_MODE (streams/CURRENT_MODE.hpp): the standard mode, custom mode and the custom
+    mode the user asked for last."""
+    return (STANDARD_MODES.get(tel.mode, 0), tel.custom_mode, intended_custom_mode)
+
+
+SYSTEM_TIME_EPOCH_US = 1_767_225_600_000_000
+"""2026-01-01T00:00:00Z: SYSTEM_TIME's Unix time at the plant's boot (deterministic; PX4 sends
+its host's clock)."""
+
+
+def system_time(tel) -> tuple:
+    return (SYSTEM_TIME_EPOCH_US + tel.t_us, tel.t_us // 1000)
+
+
+def scaled_pressure(tel, proj) -> tuple:
+    """SCALED_PRESSURE (streams/SCALED_PRESSURE.hpp, the first baro): ISA pressure hPa at the
+    estimate's AMSL altitude, temperature cdegC of the ISA there, no differential pressure."""
+    amsl = proj.alt0_amsl_m - tel.position_ned_m[2]
+    t_c = ISA_T0_K - ISA_LAPSE_K_M * amsl - 273.15
+    return (tel.t_us // 1000, pressure_hpa(amsl), 0.0, _int16(round(t_c * 100.0)), 0)
+
+
+def vibration(tel, accel_noise_m_s2: float) -> tuple:
+    """VIBRATION (streams/VIBRATION.hpp, vehicle_imu_status accel_vibration_metric: the mean
+    |delta a| between samples): sqrt(2) sigma of the accelerometer noise per axis; no clipping."""
+    v = math.sqrt(2.0) * accel_noise_m_s2
+    return (tel.t_us, v, v, v, 0, 0, 0)
+
+
+def gps_global_origin(tel, proj):
+    """GPS_GLOBAL_ORIGIN (streams/GPS_GLOBAL_ORIGIN.hpp): the estimator's origin, degE7 / mm,
+    once the estimate is valid."""
+    if not tel.estimate_valid:
+        return None
+    return (geo.e7(proj.lat0_deg), geo.e7(proj.lon0_deg), int(proj.alt0_amsl_m * 1000.0),
+            tel.t_us)
+
+
+def ping(tel, seq: int) -> tuple:
+    """PING (streams/PING.hpp): PX4's own time, a sequence number, to everyone (target 0)."""
+    return (tel.t_us, seq & 0xFFFFFFFF, 0, 0)
+
+
+def timesync_request(tel) -> tuple:
+    """TIMESYNC PX4 initiates (Timesync::send_timesync, 10 Hz on ONBOARD): tc1 = 0, ts1 its
+    boot time in ns."""
+    return (0, tel.t_us * 1000)
+
+
 def autopilot_version(_tel=None) -> tuple:
     caps = (1 | 2 | 4 | 8 | 16 | 64 | 8192)  # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT,
     # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2

@@ -47,7 +47,7 @@ class Commands:
             mid = int(params[0]) if _finite_int(params[0]) else -1
             ok = mid >= 0 and _finite(params[1]) and lk.set_interval(mid, params[1])
             result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_FAILED
-            if ok and mid == ODOMETRY and lk is self.api:
+            if ok:          # the tick follows the fastest stream, the period ODOMETRY
                 self._follow_odometry()
         elif cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
             if _finite_int(params[0]) and int(params[0]) in lk.intervals:

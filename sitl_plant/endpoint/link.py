@@ -58,6 +58,7 @@ class _Link(StreamIntervals):
         self.shell: LinkShell | None = None          # [link] faults (the API link only)
         self.faults_up = self.faults_down = None     # its two LinkFaults
         self.bundle_odometry_us: int | None = None   # ODOMETRY time_usec in the outbox, if any
+        self.last_odometry_us: int | None = None     # ... of the last ODOMETRY queued
 
 
 class Link:

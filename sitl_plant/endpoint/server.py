@@ -28,7 +28,7 @@ from .receiver import Receiver
 from .home import HomePosition
 from .streams import (
     API_INTERVALS_US, EKF_CAPPED, GCS_INTERVALS_US, GPS_CAPPED, GPS_RATE_HZ, Streams,
-    message_builders, odometry_steps,
+    message_builders, odometry_steps, tick_steps,
 )
 from .timing import Timing
 
@@ -68,9 +68,12 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self.ekf_rate_hz = p.ekf_rate_hz
         # the period follows the API link's ODOMETRY interval (PX4 ONBOARD default 30 Hz until
         # the offboard asks): one lockstep period = one ODOMETRY sample = one setpoint
-        self.core.set_period_steps(odometry_steps(API_INTERVALS_US[ODOMETRY], p.physics_rate_hz,
-                                                  p.ekf_rate_hz))
+        self.odometry_n = odometry_steps(API_INTERVALS_US[ODOMETRY], p.physics_rate_hz,
+                                         p.ekf_rate_hz)
+        self.core.set_period_steps(self.odometry_n)
         self.period_us = self.core.control_period_us
+        self.odometry_us = self.period_us    # the API link's ODOMETRY period (ticks: see below)
+        self._sent_odometry = False          # the last publish put ODOMETRY on the API link
         step_us = max(1, 1_000_000 // p.physics_rate_hz)
         ekf_us = int(round(1e6 / p.ekf_rate_hz))
         min_us = {mid: step_us for mid in API_INTERVALS_US}
@@ -135,7 +138,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
         from mission import geo
         self.home = HomePosition(geo.of_origin(mission.origin))     # home and [origin]
-        self._build = message_builders(m, self.counters, self.home)
+        self._build = message_builders(m, self.counters, self.home, self.core)
         self.codec = Codec(m)
         self._specs = {mid: self.codec.spec(cls) for mid, (cls, _b) in self._build.items()}
         self._out_topic = {mid: f"/mavlink/out/{sp.name}" for mid, sp in self._specs.items()}
@@ -160,27 +163,41 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._stop = True
 
     def _wrench_interval(self) -> int:
-        """TOOL_WRENCH interval of the sensor device, us: its rate, or the control period."""
+        """TOOL_WRENCH interval of the sensor device, us: its rate, or the ODOMETRY period."""
         hz = self.sensor_rate_hz
-        return self.period_us if hz <= 0 else max(1, int(round(1e6 / hz)))
+        return self.odometry_us if hz <= 0 else max(1, int(round(1e6 / hz)))
 
     def _follow_odometry(self) -> None:
-        """The API link's ODOMETRY interval changed: the control period follows it from the next
-        step (rounded to physics steps, at least the EKF's interval); ODOMETRY is then sent every
-        period (the API link's ODOMETRY interval is the period). Off (-1) keeps the period."""
+        """A stream interval changed: ODOMETRY's period on the API link is its interval rounded
+        to physics steps, at least the EKF's interval (off (-1) keeps the period); the plant's
+        tick (`core` control period, one `_step`) is the largest divisor of that period no
+        longer than the fastest stream on any link (streams.tick_steps), so every stream gets
+        its rate and ODOMETRY stays exactly periodic. In lockstep a tick whose bundle has no
+        ODOMETRY waits for nothing (`_step`)."""
         api = self.api
+        pr = self.physics_rate_hz
         iv = api.intervals[ODOMETRY]
-        if iv <= 0:
-            return
-        self.core.set_period_steps(odometry_steps(iv, self.physics_rate_hz, self.ekf_rate_hz))
+        if iv > 0:
+            self.odometry_n = odometry_steps(iv, pr, self.ekf_rate_hz)
+            api.intervals[ODOMETRY] = (self.odometry_n * 1_000_000) // pr
+            last = api.last_odometry_us
+            if last is not None:        # the next sample one new period after the last one
+                api.next_due[ODOMETRY] = last + api.intervals[ODOMETRY]
+        self.odometry_us = (self.odometry_n * 1_000_000) // pr
+        fastest = min((v for lk in self.links for mid, v in lk.intervals.items()
+                       if mid != HEARTBEAT and v > 0), default=self.odometry_us)
+        self.core.set_period_steps(tick_steps(self.odometry_n, fastest, pr))
         self.period_us = per = self.core.control_period_us
-        api.intervals[ODOMETRY] = per
         for lk in self.links:
             lk.period_us = per
         if self.sensor is not None:
             self.sensor.period_us = per
             self.sensor.intervals[TOOL_WRENCH] = self._wrench_interval()
-            self.sensor.next_due.pop(TOOL_WRENCH, None)      # from the next bundle on
+            last = api.last_odometry_us
+            if self.sensor_rate_hz <= 0 and last is not None:   # with ODOMETRY, before it
+                self.sensor.next_due[TOOL_WRENCH] = last + self.odometry_us
+            else:
+                self.sensor.next_due.pop(TOOL_WRENCH, None)      # from the next bundle on
 
     def close(self) -> None:
         if self.sensor is not None:
@@ -372,7 +389,11 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
             self._emit(Event(core.t_us, SEV_CRITICAL, why[1], why[0]))
             self.watchdog, self._stop = why[1], True
         self._mission_tick()                 # MISSION_CURRENT / _ITEM_REACHED, transfer timeouts
+        self._sent_odometry = False
         self._publish()
+        if (self.in_lockstep and not self._faults_on and not self._sent_odometry
+                and self.api.intervals[ODOMETRY] > 0):
+            self._go = True      # a tick without ODOMETRY: no setpoint answers it, step on
         if self._faults_on:
             self._flush_faulty(self.api)     # what is due now, even when nothing new was queued
             if self.in_lockstep and not self._awaiting:

@@ -15,55 +15,85 @@ from wirelog.fastlink import plain_dict
 
 from ..core import Event
 from .ids import (
-    ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION, DEBUG_VECT, EXTENDED_SYS_STATE,
-    GLOBAL_POSITION_INT, GPS_RAW_INT, HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED,
-    ODOMETRY, SYS_STATUS, TOOL_WRENCH,
+    ALTITUDE, ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, AUTOPILOT_VERSION, BATTERY_STATUS,
+    CURRENT_MODE, DEBUG_VECT, ESTIMATOR_STATUS, EXTENDED_SYS_STATE, GLOBAL_POSITION_INT,
+    GPS_GLOBAL_ORIGIN, GPS_RAW_INT, HEARTBEAT, HIGHRES_IMU, HOME_POSITION, LOCAL_POSITION_NED,
+    ODOMETRY, PING, POSITION_TARGET_LOCAL_NED, SCALED_PRESSURE, SERVO_OUTPUT_RAW, SYS_STATUS,
+    SYSTEM_TIME, TIMESYNC, TOOL_WRENCH, VFR_HUD, VIBRATION,
 )
 
 # the order of the streamed messages inside an autopilot link's bundle (ODOMETRY last: the sample
 # is complete when the client sees it). TOOL_WRENCH is not here: the autopilot never carries the
 # force sensor (a real F/T sensor is wired to the companion computer); the plant's F/T sensor
 # device sends it on its own socket (SENSOR_ORDER), before the API link's bundle.
-STREAM_ORDER = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, HIGHRES_IMU, ATTITUDE_QUATERNION,
-                LOCAL_POSITION_NED, GLOBAL_POSITION_INT, GPS_RAW_INT, DEBUG_VECT, ATTITUDE_TARGET,
-                HOME_POSITION, ODOMETRY)
+STREAM_ORDER = (HEARTBEAT, TIMESYNC, SYS_STATUS, EXTENDED_SYS_STATE, HIGHRES_IMU, ATTITUDE,
+                ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, GPS_RAW_INT,
+                ALTITUDE, VFR_HUD, SERVO_OUTPUT_RAW, POSITION_TARGET_LOCAL_NED, ESTIMATOR_STATUS,
+                BATTERY_STATUS, CURRENT_MODE, SYSTEM_TIME, PING, SCALED_PRESSURE, VIBRATION,
+                GPS_GLOBAL_ORIGIN, DEBUG_VECT, ATTITUDE_TARGET, HOME_POSITION, ODOMETRY)
 SENSOR_ORDER = (HEARTBEAT, TOOL_WRENCH)
 
 # PX4's default stream sets (src/modules/mavlink/mavlink_main.cpp, Mavlink::configure_streams_to_
-# default: HEARTBEAT 1 Hz in every mode, then the mode's table; px4_spec.md 4.2), for the messages
-# the plant has. The API link is PX4 SITL's offboard link, started in mode ONBOARD
-# (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink: `mavlink start -u 14580 -m onboard`);
-# TIMESYNC is answered (receiver), not streamed. Simulated us.
-# GPS_RAW_INT is "unlimited" there (every sensor_gps sample): the SITL GPS's rate, GPS_RATE_HZ.
+# default: HEARTBEAT 1 Hz in every mode, then the mode's table), for the messages the plant has
+# data for. The API link is PX4 SITL's offboard link, started in mode ONBOARD
+# (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink: `mavlink start -u 14580 -m onboard`), the
+# GCS link PX4's NORMAL. Not sent (no data in the plant): CAMERA_*, DISTANCE_SENSOR, ESC_*,
+# MOUNT_ORIENTATION, OBSTACLE_DISTANCE, ADSB_VEHICLE, AVAILABLE_MODES, EFI_STATUS, GIMBAL_*,
+# GNSS_INTEGRITY, GPS2_RAW, GPS_STATUS, HYGROMETER_SENSOR, NAV_CONTROLLER_OUTPUT,
+# OPEN_DRONE_ID_*, OPTICAL_FLOW_RAD, ORBIT_EXECUTION_STATUS, POSITION_TARGET_GLOBAL_INT, RAW_RPM,
+# RC_CHANNELS, TIME_ESTIMATE_TO_TARGET, WIND_COV, DEBUG*, NAMED_VALUE_FLOAT, LINK_NODE_STATUS.
+# GPS_RAW_INT is "unlimited" on ONBOARD (every sensor_gps sample): the SITL GPS's rate.
 GPS_RATE_HZ = 5.0
 """The SITL GPS's sample rate (Gazebo classic's gps plugin, kDefaultUpdateRate 5 Hz): GPS_RAW_INT
 is sent at most this often (a new sensor_gps sample each time)."""
-ONBOARD_RATES_HZ = {HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, HIGHRES_IMU: 50.0,
-                    ATTITUDE_QUATERNION: 50.0, LOCAL_POSITION_NED: 30.0, ATTITUDE_TARGET: 10.0,
-                    GLOBAL_POSITION_INT: 50.0, GPS_RAW_INT: GPS_RATE_HZ, HOME_POSITION: 0.5,
-                    ODOMETRY: 30.0}
+ONBOARD_RATES_HZ = {HEARTBEAT: 1.0, TIMESYNC: 10.0, HIGHRES_IMU: 50.0, LOCAL_POSITION_NED: 30.0,
+                    ATTITUDE: 100.0, ALTITUDE: 10.0, ODOMETRY: 30.0, ATTITUDE_QUATERNION: 50.0,
+                    ATTITUDE_TARGET: 10.0, BATTERY_STATUS: 0.5, CURRENT_MODE: 0.5,
+                    ESTIMATOR_STATUS: 1.0, EXTENDED_SYS_STATE: 5.0, GLOBAL_POSITION_INT: 50.0,
+                    GPS_GLOBAL_ORIGIN: 1.0, GPS_RAW_INT: GPS_RATE_HZ, HOME_POSITION: 0.5,
+                    PING: 1.0, POSITION_TARGET_LOCAL_NED: 10.0, SCALED_PRESSURE: 1.0,
+                    SERVO_OUTPUT_RAW: 10.0, SYS_STATUS: 5.0, SYSTEM_TIME: 1.0, VFR_HUD: 10.0,
+                    VIBRATION: 0.5}
 API_INTERVALS_US = {mid: int(1e6 / hz) for mid, hz in ONBOARD_RATES_HZ.items()}
 """Default stream intervals of the API link (PX4 mode ONBOARD), simulated us."""
-# The GCS link (PX4 mode NORMAL) keeps the plant's set: HIGHRES_IMU and ODOMETRY exist (PX4 has
+NORMAL_RATES_HZ = {HEARTBEAT: 1.0, ALTITUDE: 1.0, ATTITUDE: 15.0, ATTITUDE_QUATERNION: 10.0,
+                   ATTITUDE_TARGET: 2.0, BATTERY_STATUS: 0.5, CURRENT_MODE: 0.5,
+                   ESTIMATOR_STATUS: 0.5, EXTENDED_SYS_STATE: 1.0, GLOBAL_POSITION_INT: 5.0,
+                   GPS_GLOBAL_ORIGIN: 1.0, GPS_RAW_INT: 5.0, HOME_POSITION: 0.5,
+                   LOCAL_POSITION_NED: 1.0, PING: 0.1, POSITION_TARGET_LOCAL_NED: 1.5,
+                   SCALED_PRESSURE: 1.0, SERVO_OUTPUT_RAW: 1.0, SYS_STATUS: 1.0, VFR_HUD: 4.0,
+                   VIBRATION: 0.1, DEBUG_VECT: 10.0}
+# The GCS link (PX4 mode NORMAL): HIGHRES_IMU, ODOMETRY, TIMESYNC and SYSTEM_TIME exist (PX4 has
 # the streams, so SET_MESSAGE_INTERVAL is ACCEPTED) but are off until asked for (0); DEBUG_VECT
-# "TOOL_F" mirrors the tool force for GCS tools that cannot decode TOOL_WRENCH. The global
-# position messages at NORMAL's rates: GLOBAL_POSITION_INT 5 Hz, GPS_RAW_INT 1 Hz, HOME 0.5 Hz.
-GCS_INTERVALS_US = {HEARTBEAT: 1_000_000, SYS_STATUS: 200_000, EXTENDED_SYS_STATE: 200_000,
-                    HIGHRES_IMU: 0, ATTITUDE_QUATERNION: 50_000, LOCAL_POSITION_NED: 50_000,
-                    GLOBAL_POSITION_INT: 200_000, GPS_RAW_INT: 1_000_000,
-                    DEBUG_VECT: 100_000, ATTITUDE_TARGET: 100_000, HOME_POSITION: 2_000_000,
-                    ODOMETRY: 0}
+# "TOOL_F" mirrors the tool force for GCS tools that cannot decode TOOL_WRENCH (the plant's
+# addition, 10 Hz).
+GCS_INTERVALS_US = {mid: int(1e6 / hz) for mid, hz in NORMAL_RATES_HZ.items()}
+GCS_INTERVALS_US.update({HIGHRES_IMU: 0, ODOMETRY: 0, TIMESYNC: 0, SYSTEM_TIME: 0})
 """Default stream intervals of the GCS link (0 = off until SET_MESSAGE_INTERVAL asks)."""
 
 # The caps. PX4's set_message_interval has no explicit cap (mavlink_receiver.cpp); a stream sends
 # only when its topic has a new sample (mavlink_stream.cpp: send() false without one), so the rate
 # obtained is min(requested, topic rate). ODOMETRY's topic vehicle_odometry is published once per
-# EKF prediction (src/modules/ekf2/EKF2.cpp, EKF2_PREDICT_US default 10000 us: 100 Hz; here
-# `[plant] ekf_rate_hz`); every other message is at most one per physics step (the plant's IMU and
-# state are new each step). And the plant sends one bundle per control period, whose length is
-# the ODOMETRY interval of the API link (lockstep: one sample, one answer, one period).
+# EKF prediction (src/modules/ekf2/EKF2.cpp; ImuDownSampler: round(EKF2_PREDICT_US / IMU
+# interval) IMU samples, here `[plant] ekf_rate_hz`); GPS_RAW_INT once per GPS sample; every
+# other message at most once per physics step (the plant's IMU and state are new each step).
+# The plant steps in ticks (`tick_steps`): the largest divisor of the ODOMETRY period that is no
+# longer than the fastest stream on any link, so every stream gets its rate and ODOMETRY stays
+# exactly periodic; in lockstep only a tick that sends ODOMETRY waits for the setpoint.
 EKF_CAPPED = (ODOMETRY,)
 GPS_CAPPED = (GPS_RAW_INT,)          # at most one per SITL GPS sample (GPS_RATE_HZ)
+
+
+def tick_steps(odometry_steps_n: int, fastest_us: float, physics_rate_hz: int) -> int:
+    """Physics steps per plant tick: the largest divisor of the ODOMETRY period (in steps) not
+    longer than the fastest stream interval (us, rounded to steps, at least one step)."""
+    n_fast = max(1, int(round(fastest_us * physics_rate_hz / 1e6)))
+    if n_fast >= odometry_steps_n:
+        return odometry_steps_n
+    for d in range(n_fast, 0, -1):
+        if odometry_steps_n % d == 0:
+            return d
+    return 1
 
 
 def odometry_steps(interval_us: float, physics_rate_hz: int, ekf_rate_hz: float) -> int:
@@ -129,13 +159,45 @@ class StreamIntervals:
         return True
 
 
-def message_builders(mod, counters: dict, home) -> dict:
+def message_builders(mod, counters: dict, home, core=None) -> dict:
     """message id -> (pymavlink class, builder: telemetry -> constructor arguments, or None
     when PX4 would not send the message now), the fields by wirelog.wire. SYS_STATUS counts the
     bad datagrams of `counters` as communication errors; the global position and home messages
-    use `home` (sitl_plant.endpoint.home.HomePosition: the home and its projection)."""
+    use `home` (sitl_plant.endpoint.home.HomePosition: the home and its projection); the motor
+    outputs, the position controller's setpoint and the user's intended mode come from `core`
+    (a PlantCore; None: not available, those messages are not built)."""
     m = mod
     proj = home.proj
+    ping_seq = [0]
+    accel_sigma = core.mission.sensors.accel_noise_m_s2 if core is not None else 0.0
+
+    def altitude(tel):
+        return wire.altitude(tel, proj, home)
+
+    def vfr_hud(tel):
+        return wire.vfr_hud(tel, proj)
+
+    def scaled_pressure(tel):
+        return wire.scaled_pressure(tel, proj)
+
+    def gps_global_origin(tel):
+        return wire.gps_global_origin(tel, proj)
+
+    def vibration(tel):
+        return wire.vibration(tel, accel_sigma)
+
+    def ping(tel):
+        ping_seq[0] += 1
+        return wire.ping(tel, ping_seq[0] - 1)
+
+    def servo_output_raw(tel):
+        return wire.servo_output_raw(tel, core.motor_outputs())
+
+    def position_target_local_ned(tel):
+        return wire.position_target_local_ned(tel, core.position_setpoint())
+
+    def current_mode(tel):
+        return wire.current_mode(tel, core.intended_custom_mode())
 
     def sys_status(tel):
         return wire.sys_status(tel, counters["garbage"] + counters["truncated"])
@@ -149,7 +211,7 @@ def message_builders(mod, counters: dict, home) -> dict:
     def home_position(tel):
         return wire.home_position(tel, home)
 
-    return {
+    b = {
         HEARTBEAT: (m.MAVLink_heartbeat_message, wire.heartbeat),
         SYS_STATUS: (m.MAVLink_sys_status_message, sys_status),
         EXTENDED_SYS_STATE: (m.MAVLink_extended_sys_state_message, wire.extended_sys_state),
@@ -164,7 +226,24 @@ def message_builders(mod, counters: dict, home) -> dict:
         GPS_RAW_INT: (m.MAVLink_gps_raw_int_message, gps_raw_int),
         HOME_POSITION: (m.MAVLink_home_position_message, home_position),
         AUTOPILOT_VERSION: (m.MAVLink_autopilot_version_message, wire.autopilot_version),
+        TIMESYNC: (m.MAVLink_timesync_message, wire.timesync_request),
+        ATTITUDE: (m.MAVLink_attitude_message, wire.attitude),
+        ALTITUDE: (m.MAVLink_altitude_message, altitude),
+        VFR_HUD: (m.MAVLink_vfr_hud_message, vfr_hud),
+        ESTIMATOR_STATUS: (m.MAVLink_estimator_status_message, wire.estimator_status),
+        BATTERY_STATUS: (m.MAVLink_battery_status_message, wire.battery_status),
+        SYSTEM_TIME: (m.MAVLink_system_time_message, wire.system_time),
+        PING: (m.MAVLink_ping_message, ping),
+        SCALED_PRESSURE: (m.MAVLink_scaled_pressure_message, scaled_pressure),
+        VIBRATION: (m.MAVLink_vibration_message, vibration),
+        GPS_GLOBAL_ORIGIN: (m.MAVLink_gps_global_origin_message, gps_global_origin),
     }
+    if core is not None:
+        b[SERVO_OUTPUT_RAW] = (m.MAVLink_servo_output_raw_message, servo_output_raw)
+        b[POSITION_TARGET_LOCAL_NED] = (m.MAVLink_position_target_local_ned_message,
+                                        position_target_local_ned)
+        b[CURRENT_MODE] = (m.MAVLink_current_mode_message, current_mode)
+    return b
 
 
 class Streams:
@@ -288,7 +367,9 @@ class Streams:
         mav.seq = (mav.seq + 1) % 256
         self.counters["packets_out"] += 1
         if mid == ODOMETRY:
-            lk.bundle_odometry_us = self._tel.t_us
+            lk.bundle_odometry_us = lk.last_odometry_us = self._tel.t_us
+            if lk is self.api:
+                self._sent_odometry = True
         elif mid == HEARTBEAT:
             lk.last_hb_wall = time.monotonic()
             tel = self._tel
