@@ -93,7 +93,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, CS, CP, WP, L, ROWS, ke
         # needs the Python supervisor (offboard lost, auto-disarm) puts A back and stops
         A0[:] = A
         AK.rates_setpoint(A, t, r0, r1, r2, tn, 0.0)
-        if AK.begin(A, R, t):
+        if AK.begin(A, R, t) or AK.land_changed(A, R):
             A[:] = A0
             return it, R_PLANT, 1, 0
         # ---- record the step (truth at t, before the plant moves; the controller's status)

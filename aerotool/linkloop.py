@@ -40,7 +40,8 @@ class _Plant:
     def emit(self, ev) -> None:
         """An event: /events and a STATUSTEXT in the next bundle."""
         self.log.plant_event(ev)
-        self.outbox.append(("text", ev.text))
+        if ev.name not in wire.LOG_ONLY_EVENTS:      # as the endpoint's _emit
+            self.outbox.append(("text", ev.text))
 
     def handle(self, item, t_del: int | None, t0: int) -> None:
         """One item of a delivered datagram (t_del None: the perfect boot handshake)."""

@@ -199,8 +199,10 @@ class Plant:
                                                 "mass, NED m (z is ignored for start = ground)",
                                                 length=3)
     start_yaw_rad: float = F(0.0, "start heading, rad", lo=-math.pi, hi=math.pi)
-    failsafe_action: str = F("hold", "what offboard loss does: hold | land",
-                             choices=("hold", "land"))
+    failsafe_action: str = F("position", "what offboard loss does (PX4's COM_OBL_RC_ACT): "
+                                         "position (PX4's default 0: without RC it falls back "
+                                         "to Return) | return | land | hold",
+                             choices=("position", "return", "land", "hold"))
     offboard_loss_timeout_s: float = F(1.0, "COM_OF_LOSS_T: no setpoint this long in OFFBOARD "
                                             "(simulated time) triggers the failsafe, s",
                                        lo=0.0, lo_open=True)

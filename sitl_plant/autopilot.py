@@ -57,6 +57,16 @@ MODE_LABELS = {"POSCTL": "Position", "TAKEOFF": "Takeoff", "HOLD": "Hold", "LAND
 NAV_MODES = ("MISSION", "RTL")          # flown by the navigator (sitl_plant.navigator)
 
 ESTIMATE_VALID_AFTER_US = 1_000_000      # EKF convergence after boot
+PREVENT_ARMING = ("LAND", "RTL")         # mode_requirements.cpp mode_req_prevent_arming
+ARMING_DENIED_HEALTH = "Arming denied: Resolve system health failures first"
+"""Commander::arm's text when HealthAndArmingChecks::canArm fails (the mode's requirements)."""
+FAILSAFE_MODES = {"hold": "HOLD", "land": "LAND", "return": "RTL", "position": "RTL"}
+"""[plant] failsafe_action -> the mode offboard loss gives (COM_OBL_RC_ACT 5, 4, 3, 0): Position
+needs RC, so without RC PX4's failsafe falls back to Return (failsafe.cpp)."""
+
+
+def failsafe_mode_of(action: str) -> str:
+    return FAILSAFE_MODES[action]
 NEAR_CONTACT_M = 0.05                    # failsafe retreat when the tool tip is this close
 RETREAT_DISTANCE_M = 0.3                 # retreat along the surface normal, m
 RETREAT_SPEED_M_S = 0.3                  # mean retreat speed (minimum-jerk profile), m/s
@@ -186,7 +196,7 @@ class Autopilot:
         self._pc_active = False         # the position controller ran in the last period
         self._pc_was_active = False
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
-        self.failsafe_mode = "LAND" if p.failsafe_action == "land" else "HOLD"
+        self.failsafe_mode = failsafe_mode_of(p.failsafe_action)
         self.nav = None                 # the navigator (AUTO.MISSION / RTL / goto), set by the owner
         self.takeoff_goal_z_ned_m = None  # NAV_TAKEOFF's altitude (None: takeoff_altitude_m)
         RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
@@ -207,8 +217,9 @@ class Autopilot:
         # vehicle state as seen by the commander
         self.t_us = 0
         self.armed = False
-        self.mode = "POSCTL"
+        self.mode = "HOLD"              # PX4 boots in AUTO.LOITER (UserModeIntention's default)
         self.user_mode = self.mode      # the mode the user asked for last (PX4's user intention)
+        self.mode_after_disarm = self.mode   # UserModeIntention::_nav_state_after_disarming
         self.failsafe = False
         self.state_seq = 0
         self.events: list[tuple[int, str, str]] = []
@@ -308,6 +319,11 @@ class Autopilot:
             reason = "Arming denied: estimate not valid yet"
         elif not self.landed and not force:
             reason = "Arming denied: not landed"
+        elif ((self.user_mode == "OFFBOARD" or self.mode == "OFFBOARD")
+              and not self.stream_ok(t_us)) or self.mode in PREVENT_ARMING:
+            # HealthAndArmingChecks::canArm(nav_state): the intended mode cannot run (Offboard
+            # without a setpoint stream) or the mode prevents arming (Land, RTL)
+            reason = ARMING_DENIED_HEALTH
         if reason:
             self._event(SEV_CRITICAL, "arming", reason)
             return MAV_RESULT_TEMPORARILY_REJECTED, reason
@@ -344,6 +360,13 @@ class Autopilot:
         self.state_seq += 1
         self._event(SEV_INFO, "arming", text or ("Disarmed by external command"
                                                  + (" (forced)" if force else "")))
+        # UserModeIntention::onDisarm: back to the last user mode that does not prevent arming
+        self.user_mode = self.mode_after_disarm
+        mode = self.user_mode
+        if mode == "OFFBOARD" and not self.stream_ok(t_us):
+            mode = "HOLD"            # the intention waits for setpoints (update) in Hold
+        if self.mode != mode:
+            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO, "mode_changed")
         return MAV_RESULT_ACCEPTED, None
 
     def set_mode(self, t_us: int, name: str | None):
@@ -353,6 +376,9 @@ class Autopilot:
             self._event(SEV_WARNING, "mode", text)
             return MAV_RESULT_UNSUPPORTED, text
         if name == "OFFBOARD" and self.mode != "OFFBOARD" and not self.stream_ok(t_us):
+            if not self.armed:     # UserModeIntention::change: always allowed while disarmed,
+                self._intend(name)  # an intention; Offboard is entered once setpoints come
+                return MAV_RESULT_ACCEPTED, None
             text = "Offboard denied: no recent setpoint (COM_OF_LOSS_T)"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text
@@ -360,11 +386,18 @@ class Autopilot:
             text = "Mode change denied: no valid mission"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text
-        self.user_mode = name
+        self._intend(name)
         if name == self.mode and not self.failsafe:
             return MAV_RESULT_ACCEPTED, None
-        self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO)
+        self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO, "mode_changed")
         return MAV_RESULT_ACCEPTED, None
+
+    def _intend(self, name: str) -> None:
+        """The user's mode intention (UserModeIntention::change): kept for after disarming unless
+        the mode prevents arming or is a take-off."""
+        self.user_mode = name
+        if name not in PREVENT_ARMING and name != "TAKEOFF":
+            self.mode_after_disarm = name
 
     def _enter(self, name: str, text: str, severity: int, kind: str = "mode") -> None:
         self.mode = name
@@ -422,10 +455,18 @@ class Autopilot:
         A, R = self.A, self.R
         todo = AK.begin(A, R, t_us)
         if todo == AK.BEGIN_LOST:
-            self._offboard_lost(t_us, est)
+            if self.armed:           # PX4's failsafe state machine acts on an armed vehicle only
+                self._offboard_lost(t_us, est)
             todo = AK.BEGIN_DISARM if AK.disarm_due(A, R, t_us) else 0
+        if AK.land_changed(A, R):                # Commander: the land detector's texts
+            self._event(SEV_INFO, "land_detector",
+                        "Landing detected" if self.landed else "Takeoff detected")
+        A[AK.A_WAS_LANDED] = 1.0 if self.landed else 0.0
         if todo == AK.BEGIN_DISARM:
-            self.disarm(t_us, force=True, text="Disarmed: landed (auto disarm)")
+            self.disarm(t_us, force=True, text="Disarmed by landing")
+        if (not self.armed and self.user_mode == "OFFBOARD" and self.mode != "OFFBOARD"
+                and self.stream_ok(t_us)):  # the intention can run now: it becomes the mode
+            self._enter("OFFBOARD", "Mode changed to Offboard", SEV_INFO, "mode_changed")
         if self._entry_pending:
             self._init_mode(t_us, est)
 
@@ -457,8 +498,11 @@ class Autopilot:
 
     def _offboard_lost(self, t_us: int, est) -> None:
         mode = self.failsafe_mode
+        if mode == "RTL" and self.nav is None:
+            mode = "LAND"          # no navigator to fly RTL: Land
+        self._event(SEV_CRITICAL, "commander", "Failsafe activated")     # PX4's text
         self._enter(mode, f"Failsafe: offboard lost, switching to {MODE_LABELS[mode]}",
-                    SEV_CRITICAL, "failsafe")
+                    SEV_CRITICAL, "failsafe")                  # the cause: the log's /events
         self.failsafe = True
         if self.h_m < NEAR_CONTACT_M:
             n = self.normal_ned
@@ -581,7 +625,7 @@ class Autopilot:
         if nav.request_mode is not None and nav.request_mode != self.mode:
             mode = nav.request_mode
             nav.request_mode = None
-            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
+            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO, "mode_changed")
             self._init_mode(t_us, est)
             sp = nav.update(t_us, est, self.landed)
         if self.landed and not nav.landing and not self._climbing(sp, est):

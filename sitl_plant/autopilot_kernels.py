@@ -62,10 +62,19 @@ A_SIZE = layout(globals(), "A_", [
     ("QDES", 4),               # desired attitude of the last position / attitude control
     ("PC_ACTIVE", 1), ("PC_WAS", 1),   # the position controller ran this / the last period
     ("H", 1), ("NORMAL", 3),   # tool tip to surface (m) and its normal (NED): the physics'
+    ("WAS_LANDED", 1),         # the land detector's state the commander last reported
     # parameters
     ("LOSS_US", 1),            # COM_OF_LOSS_T, us
     ("THRUST_MAX", 1), ("PERIOD_S", 1), ("N_SUB", 1), ("LAND_SPEED", 1),
 ])
+
+
+@njit
+def land_changed(A, R):
+    """Armed and the land detector's state differs from the one the commander last reported:
+    the supervisor says "Takeoff detected" / "Landing detected" (Commander.cpp)."""
+    landed = 1.0 if R[K.R_LANDED] != 0.0 else 0.0
+    return R[K.R_ARMED] != 0.0 and landed != A[A_WAS_LANDED]
 
 
 @njit

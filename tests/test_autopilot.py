@@ -207,11 +207,16 @@ def test_land_descends_lands_and_disarms_two_seconds_later():
     assert touchdown_us is not None and disarm_us is not None
     assert (disarm_us - touchdown_us) * 1e-6 == pytest.approx(2.0, abs=2 * T_S)
     ev = core.drain_events()
-    assert any(e.name == "arming" and "auto disarm" in e.text for e in ev)
+    # PX4's texts (Commander: the land detector, "Disarmed by %s" auto_disarm_land)
+    assert [e.text for e in ev if e.name == "land_detector"][-1] == "Landing detected"
+    assert any(e.name == "arming" and e.text == "Disarmed by landing" for e in ev)
     assert not any(e.name in ("collision", "hard_landing") for e in ev)
     tel = core.telemetry()
     assert tel.landed_state == LANDED_STATE_ON_GROUND and not tel.armed
     assert tel.system_status == px4.MAV_STATE_STANDBY
+    # UserModeIntention::onDisarm: Land prevents arming, so back to the mode before it (the
+    # boot's Hold)
+    assert core.autopilot.mode == "HOLD" and tel.custom_mode == px4.custom_mode("HOLD")
 
 
 def test_takeoff_climbs_to_the_takeoff_altitude_and_holds():

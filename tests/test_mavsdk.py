@@ -70,7 +70,7 @@ def test_mavsdk_arms_flies_offboard_and_sees_the_failsafe():
                 texts.append(st.text)
 
         tel.subscribe_status_text(on_text)
-        assert _wait(lambda: tel.flight_mode() == FlightMode.POSCTL, 5.0)
+        assert _wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0)
         assert _wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 5.0)
         assert system.vehicle_type() == Vehicle.MULTICOPTER
         assert not tel.armed()

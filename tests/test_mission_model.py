@@ -96,7 +96,8 @@ def test_check_prints_a_mission_file_that_loads_back_the_same(tmp_path):
 def test_the_field_is_the_default_mission_in_an_open_world():
     """mission/field.toml (`aerotool plant mission/field.toml`, README: other people's clients):
     the default vehicle, airframe, sensors and controller; only the wall far away, PX4's
-    take-off altitude, a take-off-and-land plan and an hour's run limit."""
+    take-off altitude, a take-off-and-land plan, an hour's run limit and PX4's offboard-loss
+    action."""
     import dataclasses
     from pathlib import Path
 
@@ -110,5 +111,6 @@ def test_the_field_is_the_default_mission_in_an_open_world():
             if getattr(a, f.name) != getattr(b, f.name):
                 diff.add(f"{sec}.{f.name}")
     assert diff == {"surface.point_ned_m", "task.phases", "task.takeoff_altitude_m",
-                    "run.max_duration_s"}
+                    "run.max_duration_s", "plant.failsafe_action"}
+    assert field.plant.failsafe_action == "position"      # PX4's COM_OBL_RC_ACT default
     assert field.surface.point_ned_m[0] >= 1000.0 and field.task.takeoff_altitude_m == 2.5

@@ -45,7 +45,8 @@ def test_values_are_the_missions(core):
     assert t.get("MC_ROLLRATE_P") == MISSION.px4.MC_ROLLRATE_P
     assert t.get("COM_OF_LOSS_T") == MISSION.plant.offboard_loss_timeout_s
     assert t.get("MIS_TAKEOFF_ALT") == MISSION.task.takeoff_altitude_m
-    assert t.get("COM_OBL_RC_ACT") == {"hold": 5, "land": 4}[MISSION.plant.failsafe_action]
+    assert t.get("COM_OBL_RC_ACT") == {"hold": 5, "land": 4, "return": 3, "position": 0}[
+        MISSION.plant.failsafe_action]
     assert isinstance(t.get("IMU_GYRO_RATEMAX"), int)
 
 

@@ -159,7 +159,8 @@ def test_heartbeat_looks_like_px4_sitl():
         assert hb.autopilot == mav_mod.MAV_AUTOPILOT_PX4
         assert hb.base_mode & px4.BASE_MODE_CUSTOM_MODE_ENABLED
         assert not hb.base_mode & px4.BASE_MODE_SAFETY_ARMED
-        assert hb.custom_mode == px4.custom_mode("POSCTL") == 0x00030000
+        # PX4 SITL boots in Hold (AUTO.LOITER, base_mode 29: custom, auto, guided, stabilize)
+        assert hb.custom_mode == px4.custom_mode("HOLD") == 0x03040000 and hb.base_mode == 29
         assert hb.system_status == px4.MAV_STATE_STANDBY
         assert hb._header.incompat_flags == 0 and hb._msgbuf[0] == 0xFD   # MAVLink 2
         # about 1 Hz of simulated time: the next one 1 s of ODOMETRY later
@@ -295,7 +296,7 @@ def test_garbage_is_counted_and_ignored_and_the_heartbeat_goes_on():
         assert ack is not None
         c = srv.all_counters
         assert c["garbage"] >= 20 and c["truncated"] >= 1 and c["unknown_messages"] >= 1
-        assert srv.core.autopilot.mode == "POSCTL"              # none of it acted
+        assert srv.core.autopilot.mode == "HOLD"                # none of it acted (boot mode)
         # the plant is alive: heartbeats continue and the next good command works
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT", 1.5)
         assert hb is not None
@@ -374,8 +375,8 @@ def test_timesync_ping_params_and_mission_requests_are_answered():
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
         cl.send(mav_mod.MAVLink_timesync_message(0, 123456789))
-        # the answer (tc1 != 0), not the plant's own 10 Hz request (PX4's ONBOARD TIMESYNC)
-        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC" and m.tc1 != 0)
+        # the answer (our ts1), not the plant's own 10 Hz request (PX4's ONBOARD TIMESYNC)
+        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789)
         assert ts.ts1 == 123456789
         assert abs(ts.tc1 - srv.core.t_us * 1000) < 0.2e9            # plant time in ns
         cl.send(mav_mod.MAVLink_mission_request_list_message(1, 1, 0))

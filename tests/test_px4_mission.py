@@ -46,7 +46,7 @@ def test_at_50_hz_it_still_completes():
 def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     """PX4's default THR_MDL_FAC = 0 on motors whose true curve is 0.3: the thrust is no longer
     linear in the setpoint. With MPC_THR_HOVER measured for it the offboard maps lambda right and
-    completes; with the linear airframe's value it aborts. The convex motors give about 1 N more
+    completes; with the linear airframe's value it aborts or misses the bars by far. The convex motors give about 1 N more
     collective thrust under the differential the contact moment needs (a 0.15 m offset up the
     wall when ignored); the offboard takes the torque's spread over the motors off the thrust
     (offboard.px4_model.thrust_norm_spread): docs/px4_control.md."""
@@ -62,5 +62,7 @@ def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     outcome, force_pct, tan_mm = _fly(m)
     assert outcome == "completed" and force_pct <= 2.0 and tan_mm <= 10.0
     wrong = base.replace("px4", THR_MDL_FAC=0.0)            # MPC_THR_HOVER of the linear airframe
-    outcome, _, _ = _fly(wrong)
-    assert outcome.startswith("aborted")
+    outcome, force_pct, tan_mm = _fly(wrong)
+    # without drag it aborts (tilt past the limit); with SIH's drag it limps through far off
+    # the bars (measured: 14 % of f_d, 345 mm)
+    assert outcome.startswith("aborted") or (force_pct > 5.0 and tan_mm > 100.0)

@@ -504,6 +504,12 @@ def autopilot_version(_tel=None) -> tuple:
 
 
 # ---------------------------------------------------------------- collision reports
+LOG_ONLY_EVENTS = ("mode_changed", "failsafe")
+"""The plant's event kinds logged (/events) but not sent as STATUSTEXT: PX4 sends no "Mode
+changed to ..." (the mode is in the HEARTBEAT and CURRENT_MODE), and of a failsafe only "Failsafe
+activated" (a "commander" event); the plant's "failsafe" events name the cause for the
+log. The endpoint and the in-process link loop both follow it."""
+
 COLLISION_TEXT_PREFIXES = ("collision: ", "hard landing: ")
 """How the plant's collision events start their text (sitl_plant.physics: the body sphere or an
 arm end on the surface or the ground, a hard landing); STATUSTEXT carries the text, not the

@@ -62,7 +62,8 @@ def _loss_timeout(core, mission) -> None:
 
 
 def _failsafe_action(core, mission) -> None:
-    core.autopilot.failsafe_mode = "LAND" if mission.plant.failsafe_action == "land" else "HOLD"
+    from ..autopilot import failsafe_mode_of
+    core.autopilot.failsafe_mode = failsafe_mode_of(mission.plant.failsafe_action)
 
 
 def _takeoff_alt(core, mission) -> None:
@@ -74,8 +75,9 @@ def _land_speed(core, mission) -> None:
 
 
 # COM_OBL_RC_ACT (commander/commander_params.c): 0 Position, 1 Altitude, 2 Manual, 3 Return,
-# 4 Land, 5 Hold, 6 Terminate, 7 Disarm; the plant flies Hold and Land.
-_OBL_RC_ACT = {"hold": 5, "land": 4}
+# 4 Land, 5 Hold, 6 Terminate, 7 Disarm; the plant flies Position (-> Return without RC),
+# Return, Land and Hold.
+_OBL_RC_ACT = {"position": 0, "return": 3, "land": 4, "hold": 5}
 
 # The table: one line per parameter (PX4 name, type, mission field, effect[, codec]).
 _ENTRIES: tuple[Param, ...] = (

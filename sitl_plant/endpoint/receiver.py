@@ -188,8 +188,7 @@ class Receiver:
                     t = self._rx_t_us
                 else:
                     t = self._link_now_us()
-                # (at least 1 ns: tc1 = 0 would read as a request; PX4's clock is never 0)
-                self._queue(lk, self.mod.MAVLink_timesync_message(max(1, t * 1000), msg.ts1))
+                self._queue(lk, self.mod.MAVLink_timesync_message(t * 1000, msg.ts1))
         elif mid == PARAM_REQUEST_LIST:
             self._on_param_list(lk, msg)
         elif mid == PARAM_REQUEST_READ:
