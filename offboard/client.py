@@ -243,6 +243,9 @@ class OffboardClient:
         self.interval_requests: list[int] = []   # message ids of the SET_MESSAGE_INTERVALs sent
         self.px4_values: dict[str, float] = {}   # PX4 parameters read from the autopilot
         self.peer = None
+        self.autopilot_sysid: int | None = None   # from the first autopilot HEARTBEAT (PX4
+        #                                           SITL instance N is N + 1; any MAV_SYS_ID)
+        self.sensor_sysid: int | None = None      # from the sensor's first HEARTBEAT / sample
         self.link = _Link()
         self.outbox: list[bytes] = []
         self.stop_requested = False
@@ -308,9 +311,13 @@ class OffboardClient:
     def _command(self, command: int, params: tuple, label: str) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         self._queue(self.mav_mod.MAVLink_command_long_message(
-            px4.PLANT_SYSID, px4.PLANT_COMPID, command, 0, *p))
+            self._target(), px4.PLANT_COMPID, command, 0, *p))
         self.pending_cmd[command] = label
         self.counters["commands_out"] += 1
+
+    def _target(self) -> int:
+        """The autopilot's system id (its first HEARTBEAT's; PX4's default 1 before it)."""
+        return self.autopilot_sysid if self.autopilot_sysid is not None else px4.PLANT_SYSID
 
     def _request(self, what: str) -> None:
         if what == "arm":
@@ -347,7 +354,7 @@ class OffboardClient:
             return
         for name in PM.PARAM_NAMES:
             self._queue(self.mav_mod.MAVLink_param_request_read_message(
-                px4.PLANT_SYSID, px4.PLANT_COMPID, name.encode(), -1))
+                self._target(), px4.PLANT_COMPID, name.encode(), -1))
 
     def _px4_parameter(self, msg) -> None:
         """A PARAM_VALUE: once every parameter asked for is in, the autopilot's values replace
@@ -380,7 +387,15 @@ class OffboardClient:
             self.counters["bad_packets"] += 1
             return
         self.counters["packets_in"] += 1
-        if msg.get_srcSystem() != px4.PLANT_SYSID:
+        src = msg.get_srcSystem()
+        if self.autopilot_sysid is None:
+            # the autopilot's system id: the first HEARTBEAT of an autopilot (compid 1, not
+            # MAV_AUTOPILOT_INVALID); nothing else counts before it
+            if (t != "HEARTBEAT" or msg.get_srcComponent() != px4.PLANT_COMPID
+                    or msg.autopilot == self.mav_mod.MAV_AUTOPILOT_INVALID):
+                return
+            self.autopilot_sysid = src
+        if src != self.autopilot_sysid:
             return
         lk = self.link
         if t == "ODOMETRY":
@@ -482,7 +497,7 @@ class OffboardClient:
 
     def _fast_odometry(self, sysid: int, payload: bytes) -> None:
         self.counters["packets_in"] += 1
-        if sysid != px4.PLANT_SYSID:
+        if sysid != self.autopilot_sysid:
             return
         if len(payload) < 60:
             payload = payload + bytes(60 - len(payload))
@@ -511,7 +526,9 @@ class OffboardClient:
 
     def _fast_wrench(self, sysid: int, payload: bytes) -> None:
         self.counters["packets_in"] += 1
-        if sysid != px4.PLANT_SYSID:
+        if self.sensor_sysid is None:
+            self.sensor_sysid = sysid
+        if sysid != self.sensor_sysid:
             return
         if len(payload) < 32:
             payload = payload + bytes(32 - len(payload))
@@ -544,12 +561,14 @@ class OffboardClient:
         if packets is not None:
             for mid, sysid, comp, payload, raw in packets:
                 if mid == 60150 and self.codec.check(raw, self._wrench_extra):
-                    if sysid == px4.FT_SENSOR_SYSID:
+                    if self.sensor_sysid in (None, sysid):
                         self._fast_wrench(sysid, payload)
                         heard = True
-                elif mid == 0 and sysid == px4.FT_SENSOR_SYSID and comp == px4.FT_SENSOR_COMPID:
+                elif mid == 0 and comp == px4.FT_SENSOR_COMPID and self.sensor_sysid in (
+                        None, sysid):
                     sp = self.codec.spec_by_id(0)
                     if sp is not None and self.codec.check(raw, sp.extra):
+                        self.sensor_sysid = sysid
                         heard = True
         else:
             mav = self.sensor_mav
@@ -563,12 +582,14 @@ class OffboardClient:
             mav.expected_length = 8
             for msg in msgs:
                 t = msg.get_type()
-                if msg.get_srcSystem() != px4.FT_SENSOR_SYSID:
+                if self.sensor_sysid not in (None, msg.get_srcSystem()):
                     continue
                 if t == "TOOL_WRENCH":
+                    self.sensor_sysid = msg.get_srcSystem()
                     self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
                     heard = True
                 elif t == "HEARTBEAT" and msg.get_srcComponent() == px4.FT_SENSOR_COMPID:
+                    self.sensor_sysid = msg.get_srcSystem()
                     heard = True
         if heard:
             self.link.sensor_heard_wall = time.monotonic()
@@ -590,7 +611,7 @@ class OffboardClient:
                 if addr == self.peer:
                     self._receive(data)
         raise LinkError(f"no force sensor: no HEARTBEAT or TOOL_WRENCH from the F/T sensor "
-                        f"(sysid {px4.FT_SENSOR_SYSID}, compid {px4.FT_SENSOR_COMPID}) on UDP "
+                        f"(compid {px4.FT_SENSOR_COMPID}) on UDP "
                         f"{port} within {SENSOR_WAIT_S:g} s; no approach, the vehicle is left in "
                         f"{self.link.mode or 'its mode'}")
 
@@ -648,7 +669,8 @@ class OffboardClient:
                                           self.control_period_us))
         if prof:
             stats.lap("core")
-        args = wire.setpoint_fields(s.t_us, out.rates_sp_frd_rad_s, out.thrust_norm)
+        args = wire.setpoint_fields(s.t_us, out.rates_sp_frd_rad_s, out.thrust_norm,
+                                    self._target())
         if self.fast:
             sp = self._sp_spec
             mav = self.mav
@@ -742,10 +764,10 @@ class OffboardClient:
             lk = self.link
             if lk.last_heard_wall:
                 if now - lk.last_heard_wall > PLANT_LOSS_S:
-                    raise LinkError(f"plant lost: no HEARTBEAT or ODOMETRY for {PLANT_LOSS_S:g} s "
+                    raise LinkError(f"autopilot lost: no HEARTBEAT or ODOMETRY for {PLANT_LOSS_S:g} s "
                                     f"(last sample t = {lk.last_step_t_us / 1e6:.3f} s)")
             elif now - start > 30.0:
-                raise LinkError("no autopilot HEARTBEAT within 30 s: is the plant running?")
+                raise LinkError("no autopilot HEARTBEAT within 30 s: is the autopilot running?")
             if not lk.sensor_heard_wall:
                 self._drain_sensor()
                 if not lk.sensor_heard_wall and lk.last_heard_wall \

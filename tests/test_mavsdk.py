@@ -61,7 +61,7 @@ def test_mavsdk_arms_flies_offboard_and_sees_the_failsafe():
         assert system is not None, "no autopilot seen"
         assert system.has_autopilot()
         assert system.autopilot_type() == Autopilot.PX4
-        assert system.get_system_id() == px4.PLANT_SYSID
+        assert system.get_system_id() == px4.sitl_sysid(n)         # PX4 SITL: instance + 1
         tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
         texts, lock = [], threading.Lock()
 

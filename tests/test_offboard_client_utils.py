@@ -154,3 +154,26 @@ def test_a_stall_of_the_controller_itself_is_not_the_plant_s_silence(monkeypatch
         assert clock[0] - c.link.last_heard_wall > client_mod.PLANT_LOSS_S
     finally:
         c.close()
+
+
+def test_the_client_takes_the_autopilot_s_system_id_from_its_first_heartbeat():
+    """PX4 SITL instance N is system N + 1 (any MAV_SYS_ID on a vehicle): the client takes the
+    id from the first autopilot HEARTBEAT (compid 1, not MAV_AUTOPILOT_INVALID), then reads only
+    that system and addresses its commands to it (issue 20 item 4)."""
+    c, m, _plant = _client_and_packer()
+    try:
+        other = m.MAVLink(None, srcSystem=1, srcComponent=1)
+        ap8 = m.MAVLink(None, srcSystem=8, srcComponent=1)
+        gcs = m.MAVLink(None, srcSystem=3, srcComponent=1)
+        # a non-autopilot HEARTBEAT (MAV_AUTOPILOT_INVALID) names nobody
+        c._receive(m.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(gcs))
+        assert c.autopilot_sysid is None
+        c._receive(_bundle(m, ap8, 10_000))
+        assert c.autopilot_sysid == 8 and c.link.odometry.time_usec == 10_000
+        c._receive(_bundle(m, other, 20_000))
+        assert c.link.odometry.time_usec == 10_000          # system 1 is not our autopilot
+        c._command(400, (1.0,), "arm")
+        sent = [x for raw in c.outbox for x in (m.MAVLink(None).parse_buffer(raw) or [])]
+        assert [(x.target_system, x.target_component) for x in sent] == [(8, 1)]
+    finally:
+        c.close()

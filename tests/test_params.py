@@ -124,7 +124,7 @@ def _pv(cl, name, timeout=2.0):
 def test_list_read_set_over_the_wire():
     with serve(MISSION) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
-        cl.send(mav_mod.MAVLink_param_request_list_message(1, 1))
+        cl.send(mav_mod.MAVLink_param_request_list_message(cl.sysid, 1))
         last, seen = cl.until(lambda m: m.get_type() == "PARAM_VALUE"
                               and m.param_index == m.param_count - 1)
         assert last is not None
@@ -136,20 +136,20 @@ def test_list_read_set_over_the_wire():
         assert rate.param_type == INT32 and from_float_field(INT32, rate.param_value) == 500
         # read by index and by name
         i = next(m.param_index for m in pvs if m.param_id == "MC_ROLLRATE_P")
-        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"", i))
+        cl.send(mav_mod.MAVLink_param_request_read_message(cl.sysid, 1, b"", i))
         pv, _ = _pv(cl, "MC_ROLLRATE_P")
         assert pv.param_value == pytest.approx(MISSION.px4.MC_ROLLRATE_P)
         # set: the echo, the effect, the event
-        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.5, REAL32))
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_ROLLRATE_P", 0.5, REAL32))
         pv, _ = _pv(cl, "MC_ROLLRATE_P")
         assert pv.get_type() == "PARAM_VALUE" and pv.param_value == pytest.approx(0.5)
         assert srv.core.autopilot.RP[K.RP_PX4 + X4.Q_KP] == pytest.approx(
             MISSION.px4.MC_ROLLRATE_K * 0.5)
-        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"MC_ROLLRATE_P", -1))
+        cl.send(mav_mod.MAVLink_param_request_read_message(cl.sysid, 1, b"MC_ROLLRATE_P", -1))
         pv, _ = _pv(cl, "MC_ROLLRATE_P")
         assert pv.param_value == pytest.approx(0.5)
         # an INT32 set byte-wise
-        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_AIRMODE", float_field(INT32, 1),
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_AIRMODE", float_field(INT32, 1),
                                                   INT32))
         pv, _ = _pv(cl, "MC_AIRMODE")
         assert from_float_field(INT32, pv.param_value) == 1 and srv.params.get("MC_AIRMODE") == 1
@@ -158,20 +158,20 @@ def test_list_read_set_over_the_wire():
 def test_unknown_mismatched_and_refused_as_px4_answers():
     with serve(MISSION) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
-        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1))
+        cl.send(mav_mod.MAVLink_param_request_read_message(cl.sysid, 1, b"NO_SUCH_PARAM", -1))
         err, _ = _pv(cl, "NO_SUCH_PARAM")
         assert err.get_type() == "PARAM_ERROR"
         assert err.error == mav_mod.MAV_PARAM_ERROR_DOES_NOT_EXIST
         assert (err.target_system, err.target_component) == (255, 190)
-        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, REAL32))
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"NO_SUCH_PARAM", 1.0, REAL32))
         err, _ = _pv(cl, "NO_SUCH_PARAM")
         assert err.get_type() == "PARAM_ERROR"
         # the wrong type: PX4 logs "param types mismatch" and answers nothing
-        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_AIRMODE", 2.0, REAL32))
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_AIRMODE", 2.0, REAL32))
         nothing, _ = _pv(cl, "MC_AIRMODE", timeout=0.5)
         assert nothing is None and srv.params.get("MC_AIRMODE") == 0
         # out of range: PARAM_ERROR and the value kept
-        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", -3.0, REAL32))
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_ROLLRATE_P", -3.0, REAL32))
         err, seen = _pv(cl, "MC_ROLLRATE_P")
         assert err.get_type() == "PARAM_ERROR"
         assert err.error == mav_mod.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
@@ -198,7 +198,7 @@ def test_each_change_is_an_event():
     rec = Rec()
     with serve(MISSION, recorder=rec) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
-        cl.send(mav_mod.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 2.0, REAL32))
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MIS_TAKEOFF_ALT", 2.0, REAL32))
         pv, _ = _pv(cl, "MIS_TAKEOFF_ALT")
         assert pv.param_value == 2.0
     params = [e for e in rec.events if e[1] == "param"]
@@ -214,6 +214,8 @@ def _offboard_fed(values: dict):
     from wirelog import wire
 
     c, m, plant = _client_and_packer()
+    hb = m.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(plant)     # the autopilot's id
+    c._handle(m.MAVLink(None).parse_buffer(hb)[0])
     c._request_px4_parameters()
     asked = [msg for raw in c.outbox for msg in (m.MAVLink(None).parse_buffer(raw) or [])]
     assert sorted(msg.param_id for msg in asked) == sorted(PM.PARAM_NAMES)

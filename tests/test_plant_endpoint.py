@@ -44,6 +44,7 @@ class Client:
         self.mav = mav_mod.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.pending = []
+        self.sysid = 1                   # the plant's system id (serve: instance + 1, as PX4 SITL)
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
             self.mav.signing.sign_outgoing = True
@@ -95,7 +96,8 @@ class Client:
         """Read (and keep up with) the stream for `seconds` of wall time."""
         self.until(lambda m: False, seconds)
 
-    def command(self, cmd, *params, target=(1, 1), timeout=1.0):
+    def command(self, cmd, *params, target=None, timeout=1.0):
+        target = (self.sysid, 1) if target is None else target
         p = list(params) + [0.0] * (7 - len(params))
         self.send(mav_mod.MAVLink_command_long_message(target[0], target[1], cmd, 0, *p))
         ack, seen = self.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
@@ -104,7 +106,8 @@ class Client:
 
     def setpoint(self, time_boot_ms, rates=(0.0, 0.0, 0.0), thrust=HOVER_NORM, mask=128):
         return mav_mod.MAVLink_set_attitude_target_message(
-            time_boot_ms, 1, 1, mask, [1.0, 0.0, 0.0, 0.0], rates[0], rates[1], rates[2], thrust)
+            time_boot_ms, self.sysid, 1, mask, [1.0, 0.0, 0.0, 0.0], rates[0], rates[1], rates[2],
+            thrust)
 
 
 @contextlib.contextmanager
@@ -113,6 +116,7 @@ def serve(mission=BASE, lockstep=False, start=50, signing_key=None, recorder=Non
     srv = PlantServer(mission, instance=n, lockstep=lockstep, signing_key=signing_key,
                       recorder=recorder, **kw)
     client = Client(px4.CLIENT_API_PORT + n, px4.PLANT_API_PORT + n, signing_key=signing_key)
+    client.sysid = srv.sysid
     th = threading.Thread(target=srv.run, daemon=True)
     th.start()
     try:
@@ -154,7 +158,9 @@ def test_heartbeat_looks_like_px4_sitl():
     with serve() as (srv, cl, n):
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT")
         assert hb is not None
-        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+        # PX4 SITL instance N is system N + 1 (rcS: MAV_SYS_ID = px4_instance + 1)
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (px4.sitl_sysid(n), 1)
+        assert srv.sysid == px4.sitl_sysid(n) == n % 255 + 1
         assert hb.type == mav_mod.MAV_TYPE_QUADROTOR
         assert hb.autopilot == mav_mod.MAV_AUTOPILOT_PX4
         assert hb.base_mode & px4.BASE_MODE_CUSTOM_MODE_ENABLED
@@ -245,7 +251,7 @@ def test_commands_are_acknowledged():
         ack, _ = cl.command(31000, 1.0)
         assert ack.result == mav_mod.MAV_RESULT_UNSUPPORTED
         # COMMAND_INT works too
-        cl.send(mav_mod.MAVLink_command_int_message(1, 1, 0, 176, 0, 0, 1.0, 4.0, 6.0, 0.0,
+        cl.send(mav_mod.MAVLink_command_int_message(cl.sysid, 1, 0, 176, 0, 0, 1.0, 4.0, 6.0, 0.0,
                                                     0, 0, 0.0))
         ack, _ = cl.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176)
         assert ack.result == mav_mod.MAV_RESULT_ACCEPTED and srv.core.autopilot.mode == "LAND"
@@ -261,7 +267,7 @@ def test_each_mode_shows_in_the_next_heartbeat():
         assert ack.result == 0
         for name in ("TAKEOFF", "HOLD", "LAND", "POSCTL", "HOLD"):
             main, sub = px4.MODES[name]
-            cl.send(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, main, sub, 0, 0, 0,
+            cl.send(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, main, sub, 0, 0, 0,
                                                          0))
             hb, seen = cl.until(lambda m: m.get_type() == "HEARTBEAT", 0.5)
             assert hb is not None, name
@@ -271,7 +277,7 @@ def test_each_mode_shows_in_the_next_heartbeat():
         for i in range(30):
             cl.send(cl.setpoint(0))
             cl.drain(0.05)
-        cl.send(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0))
+        cl.send(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0))
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT", 0.5)
         assert hb.custom_mode == px4.custom_mode("OFFBOARD")
         assert hb.base_mode & px4.BASE_MODE_SAFETY_ARMED and hb.system_status == 4
@@ -281,7 +287,7 @@ def test_garbage_is_counted_and_ignored_and_the_heartbeat_goes_on():
     rng = random.Random(5)
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
-        good = cl.pack(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
+        good = cl.pack(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
         bad_crc = bytearray(good)
         bad_crc[-1] ^= 0x5A
         unknown = bytearray(cl.pack(mav_mod.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
@@ -361,6 +367,7 @@ def test_gcs_link_streams_to_14550_and_replies_to_the_peer():
         peer.mav = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
         peer.mav.robust_parsing = True
         peer.pending = []
+        peer.sysid = srv.sysid
         try:
             peer.send(mav_mod.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
             ack, _ = peer.command(512, 148.0)
@@ -379,15 +386,15 @@ def test_timesync_ping_params_and_mission_requests_are_answered():
         ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789)
         assert ts.ts1 == 123456789
         assert abs(ts.tc1 - srv.core.t_us * 1000) < 0.2e9            # plant time in ns
-        cl.send(mav_mod.MAVLink_mission_request_list_message(1, 1, 0))
+        cl.send(mav_mod.MAVLink_mission_request_list_message(cl.sysid, 1, 0))
         mc, _ = cl.until(lambda m: m.get_type() == "MISSION_COUNT")
         assert mc.count == 0 and (mc.target_system, mc.target_component) == (255, 190)
-        cl.send(mav_mod.MAVLink_param_request_list_message(1, 1))
+        cl.send(mav_mod.MAVLink_param_request_list_message(cl.sysid, 1))
         pv, seen = cl.until(lambda m: m.get_type() == "PARAM_VALUE"
                             and m.param_index == m.param_count - 1)
         values = {m.param_id: m for m in seen if m.get_type() == "PARAM_VALUE"}
         assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
-        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"COM_OF_LOSS_T", -1))
+        cl.send(mav_mod.MAVLink_param_request_read_message(cl.sysid, 1, b"COM_OF_LOSS_T", -1))
         pv, _ = cl.until(lambda m: m.get_type() == "PARAM_VALUE")
         assert pv.param_id == "COM_OF_LOSS_T"
         cl.send(mav_mod.MAVLink_ping_message(42, 7, 0, 0))
@@ -426,7 +433,7 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
         assert srv.core.t_us == t and srv.all_counters["setpoints_stale"] == 2
         # a command sent with the setpoint is answered in the same datagram as the next sample
         cl.send(cl.setpoint(t // 1000),
-                mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
+                mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
         msgs = cl.datagram(1.0)
         assert "COMMAND_ACK" in types(msgs)     # answered at once, in the next tick's datagram
         while "ODOMETRY" not in types(msgs):
@@ -482,7 +489,7 @@ def test_offboard_loss_is_met_even_when_the_lockstep_offboard_dies():
         for k in range(int(1.2e6 / PERIOD_US)):
             extra = []
             if k == int(1.04e6 / PERIOD_US):
-                extra = [mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0)]
+                extra = [mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0)]
             cl.send(cl.setpoint(t // 1000), *extra)
             odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)
             t = odo.time_usec
@@ -531,7 +538,7 @@ def test_recorder_gets_truth_mavlink_both_ways_and_events():
             cl.send(cl.setpoint(srv.core.t_us // 1000))
             cl.datagram(1.0)
         cl.send(cl.setpoint(srv.core.t_us // 1000),
-                mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
+                mav_mod.MAVLink_command_long_message(cl.sysid, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
 
         def stepped():          # the ACK may come in its own datagram before the step's bundle
             cl.datagram(0.1)
@@ -577,7 +584,8 @@ def test_signing_drops_unsigned_packets_except_heartbeat():
         ack, seen = cl.command(400, 1.0)                              # signed: accepted
         assert ack is not None and ack.result == 0
         plain = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
-        data = mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 0.0, 0, 0, 0, 0, 0, 0).pack(plain)
+        data = mav_mod.MAVLink_command_long_message(cl.sysid, 1, 400, 0, 0.0, 0, 0, 0, 0, 0,
+                                                    0).pack(plain)
         cl.send_raw(data)
         ack, _ = cl.command(512, 148.0)                            # signed, after the unsigned
         assert ack is not None

@@ -168,7 +168,9 @@ def test_the_force_sensor_is_its_own_device():
             api = [x for x in _stamps(cl, 0.05, "TOOL_WRENCH")]
             assert api == []                                   # never on the autopilot's link
             assert {addr for _, addr in got} == {("127.0.0.1", px4.FT_SENSOR_PORT + n)}
-            assert {(x.get_srcSystem(), x.get_srcComponent()) for x, _ in got} == {(1, 158)}
+            # the vehicle's system (PX4 SITL instance N: N + 1), component 158
+            ids = {(x.get_srcSystem(), x.get_srcComponent()) for x, _ in got}
+            assert ids == {(px4.sitl_sysid(n), 158)}
             hb = [x for x, _ in got if x.get_type() == "HEARTBEAT"]
             assert hb and all((h.type, h.autopilot) == (mav_mod.MAV_TYPE_GENERIC,
                                                          mav_mod.MAV_AUTOPILOT_INVALID) for h in hb)
@@ -203,7 +205,7 @@ def test_lockstep_at_the_requested_odometry_rate_wrench_first(interval_us):
             ss.settimeout(1.0)
             cl.pending = []
             # the offboard's request travels with its first setpoint: the first step is 1 interval
-            cl.send(mav_mod.MAVLink_command_long_message(1, 1, 511, 0, float(ODOMETRY),
+            cl.send(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 511, 0, float(ODOMETRY),
                                                          float(interval_us), 0, 0, 0, 0, 0),
                     cl.setpoint(0))
             t = 0

@@ -7,7 +7,7 @@ mode as small integers in param2 / param3, never the packed word.
 from __future__ import annotations
 
 # identities
-PLANT_SYSID, PLANT_COMPID = 1, 1            # AUTOPILOT1
+PLANT_SYSID, PLANT_COMPID = 1, 1            # AUTOPILOT1 (of instance 0: see sitl_sysid)
 OFFBOARD_SYSID, OFFBOARD_COMPID = 1, 191    # ONBOARD_COMPUTER
 FT_SENSOR_SYSID, FT_SENSOR_COMPID = 1, 158  # the F/T sensor driver on the companion computer:
 #                                             MAV_COMP_ID_PERIPHERAL (generic peripheral)
@@ -107,3 +107,9 @@ def free_instance(start: int, stop: int, step: int = 1) -> int:
         if ports_free(n):
             return n
     raise RuntimeError(f"no free SITL instance ports in {start}..{stop}")
+
+
+def sitl_sysid(instance: int) -> int:
+    """PX4 SITL's MAV_SYS_ID of instance N: N + 1 (rcS); MAVLink ids are 1..255, so instances
+    from 255 on wrap round (N mod 255 + 1)."""
+    return int(instance) % 255 + 1

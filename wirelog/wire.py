@@ -131,12 +131,13 @@ def setpoint_values(roll, pitch, yaw, thrust_norm) -> tuple:
     return roll, pitch, yaw, thrust_norm
 
 
-def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float) -> tuple:
+def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float,
+                    sysid: int = px4.PLANT_SYSID) -> tuple:
     """SET_ATTITUDE_TARGET constructor arguments for a controller output answering the sample
-    stamped t_us (`setpoint_values`)."""
+    stamped t_us (`setpoint_values`), to the autopilot `sysid`."""
     r = rates_frd_rad_s
     r0, r1, r2, tn = setpoint_values(r[0], r[1], r[2], thrust_norm)
-    return (t_us // 1000, px4.PLANT_SYSID, px4.PLANT_COMPID, SETPOINT_TYPE_MASK,
+    return (t_us // 1000, sysid, px4.PLANT_COMPID, SETPOINT_TYPE_MASK,
             [1.0, 0.0, 0.0, 0.0], r0, r1, r2, tn)
 
 
@@ -496,14 +497,47 @@ def timesync_request(tel) -> tuple:
     return (0, tel.t_us * 1000)
 
 
-def autopilot_version(_tel=None) -> tuple:
-    caps = (1 | 2 | 4 | 8 | 16 | 64 | 8192)  # MISSION_FLOAT, PARAM_FLOAT, MISSION_INT,
-    # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2
-    return (caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x4145524F,
-            [0] * 18)
+CAP_MISSION_FLOAT, CAP_PARAM_FLOAT, CAP_MISSION_INT, CAP_COMMAND_INT = 1, 2, 4, 8
+CAP_PARAM_ENCODE_BYTEWISE, CAP_FTP, CAP_SET_ATTITUDE_TARGET = 16, 32, 64
+CAP_SET_POSITION_TARGET_LOCAL_NED, CAP_FLIGHT_TERMINATION, CAP_MAVLINK2 = 128, 2048, 8192
+CAP_MISSION_FENCE, CAP_MISSION_RALLY = 16384, 32768
+PX4_CAPABILITIES = (CAP_MISSION_FLOAT | CAP_MISSION_INT | CAP_PARAM_FLOAT | CAP_COMMAND_INT
+                    | CAP_PARAM_ENCODE_BYTEWISE | CAP_FTP | CAP_SET_ATTITUDE_TARGET
+                    | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_FLIGHT_TERMINATION | CAP_MAVLINK2
+                    | CAP_MISSION_FENCE | CAP_MISSION_RALLY)
+"""Mavlink::send_autopilot_capabilities (mavlink_main.cpp): 59647, what PX4 SITL sends."""
+PLANT_CAPABILITIES = PX4_CAPABILITIES & ~(CAP_FTP | CAP_FLIGHT_TERMINATION)
+"""PX4's less what the plant does not implement (MAVLink FTP, flight termination): 57567."""
+PLANT_UID = 0x4145524F   # "AERO"
+SITL_BOARD_VERSION = 1   # px4_board_version() of px4_sitl_default
 
 
-# ---------------------------------------------------------------- collision reports
+def os_version() -> int:
+    """px4_os_version() on POSIX: the host kernel's release (uname) as major.minor.patch,
+    FIRMWARE_VERSION_TYPE_OFFICIAL (0xFF) in the low byte."""
+    import platform
+    import re
+    m = re.match(r"(\d+)(?:\.(\d+))?(?:\.(\d+))?", platform.release())
+    a, b, c = ((int(x) if x else 0) for x in m.groups()) if m else (0, 0, 0)
+    return ((a & 0xFF) << 24) | ((b & 0xFF) << 16) | ((c & 0xFF) << 8) | 0xFF
+
+
+def autopilot_version(_tel=None, sysid: int = 1) -> tuple:
+    """AUTOPILOT_VERSION as PX4 SITL sends it (send_autopilot_capabilities): PX4's capabilities
+    less FTP and flight termination, the version, the host OS version, board 1; uid and uid2
+    offset by the system id - 1 as PX4 SITL does (instances differ, the first is unchanged)."""
+    k = max(0, int(sysid) - 1)
+    uid2 = [k & 0xFF] + [0] * 17
+    return (PLANT_CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, os_version(),
+            SITL_BOARD_VERSION, [0] * 8, [0] * 8, [0] * 8, 0, 0, PLANT_UID + k, uid2)
+
+
+def protocol_version() -> tuple:
+    """PROTOCOL_VERSION (Mavlink::send_protocol_version): MAVLink 2 (200), 100 .. 203, no
+    hashes."""
+    return (200, 100, 203, [0] * 8, [0] * 8)
+
+
 LOG_ONLY_EVENTS = ("mode_changed", "failsafe")
 """The plant's event kinds logged (/events) but not sent as STATUSTEXT: PX4 sends no "Mode
 changed to ..." (the mode is in the HEARTBEAT and CURRENT_MODE), and of a failsafe only "Failsafe

@@ -18,7 +18,8 @@ from ..autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED
 from .ids import (
     ODOMETRY, AUTOPILOT_VERSION, COMMAND_INT, HEARTBEAT, HOME_POSITION, MAV_CMD_GET_HOME_POSITION,
     MAV_CMD_GET_MESSAGE_INTERVAL,
-    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_PROTOCOL_VERSION,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 
 
@@ -70,6 +71,9 @@ class Commands:
                 result = MAV_RESULT_ACCEPTED
         elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             follow.append(self._message(AUTOPILOT_VERSION, None))
+            result = MAV_RESULT_ACCEPTED
+        elif cmd == MAV_CMD_REQUEST_PROTOCOL_VERSION:    # mavlink_receiver.cpp: sent, ACCEPTED
+            follow.append(self.mod.MAVLink_protocol_version_message(*wire.protocol_version()))
             result = MAV_RESULT_ACCEPTED
         else:
             seq = self.core.state_seq

@@ -29,9 +29,10 @@ class _Link(StreamIntervals):
     """One MAVLink UDP link: socket, peer address, encoder/parser, stream rates, outbox."""
 
     def __init__(self, name, mod, host, bind_port, remote, intervals, period_us, signing_key,
-                 link_id, *, compid: int = px4.PLANT_COMPID, min_us: dict | None = None):
+                 link_id, *, compid: int = px4.PLANT_COMPID, min_us: dict | None = None,
+                 sysid: int = px4.PLANT_SYSID):
         self.name = name
-        self.mav = mod.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=compid)
+        self.mav = mod.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.fast = signing_key is None     # unsigned: wirelog.fastlink (same bytes); else pymavlink
         if signing_key is not None:

@@ -391,7 +391,7 @@ class Missions:
     def _mission_manager(self) -> MissionManager:
         mm = getattr(self, "_missions", None)
         if mm is None:
-            mm = self._missions = MissionManager(self.core.navigator)
+            mm = self._missions = MissionManager(self.core.navigator, sysid=self.sysid)
             self._mission_link = None
         return mm
 

@@ -236,7 +236,7 @@ class Parameters:
     """PlantServer's parameter protocol (a mixin; the table is `self.params`, a ParamTable)."""
 
     def _to_us(self, msg) -> bool:
-        return (getattr(msg, "target_system", 1) in (0, 1)
+        return (getattr(msg, "target_system", self.sysid) in (0, self.sysid)
                 and getattr(msg, "target_component", 1) in (0, 1))
 
     def _param_value(self, i: int):

@@ -124,7 +124,7 @@ class Receiver:
             self.recorder.record("/mavlink/in/SET_ATTITUDE_TARGET", self.core.t_us * 1000, d)
             if self._prof:
                 self.stats.lap("log")
-        if d["target_system"] not in (0, px4.PLANT_SYSID):
+        if d["target_system"] not in (0, self.sysid):
             return
         if OS.attitude_target_kind(d["type_mask"]) == "attitude":
             self._on_attitude_target(d["type_mask"], d["q"], d["thrust"], d.get("thrust_body"))
@@ -154,7 +154,7 @@ class Receiver:
             self.recorder.record(f"/mavlink/in/{msg.get_type()}", self.core.t_us * 1000,
                                  plain_dict(msg))
         target = getattr(msg, "target_system", 0)
-        if target not in (0, px4.PLANT_SYSID):
+        if target not in (0, self.sysid):
             return
         if mid == SET_ATTITUDE_TARGET:
             if OS.attitude_target_kind(msg.type_mask) == "attitude":

@@ -81,6 +81,11 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         min_us.update({mid: max(step_us, int(round(1e6 / GPS_RATE_HZ))) for mid in GPS_CAPPED})
         self.lockstep_timeout_s = mission.plant.lockstep_timeout_s
         self.params = ParamTable(mission, self.core)   # PX4's parameters (parameters.py)
+        # PX4 SITL instance N is MAV_SYS_ID N + 1 (ROMFS/px4fmu_common/init.d-posix/rcS:
+        # param set MAV_SYS_ID $((px4_instance+1))); the F/T sensor is part of that system.
+        # A MAVLink system id is 1..255: instances from 255 on wrap round (N mod 255 + 1)
+        self.sysid = px4.sitl_sysid(instance)
+        self.params._store["MAV_SYS_ID"] = self.sysid
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
                          "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
                          "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
@@ -91,11 +96,11 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         try:
             self.api = _Link("api", self.mod, host, px4.PLANT_API_PORT + instance,
                              ("127.0.0.1", px4.CLIENT_API_PORT + instance), API_INTERVALS_US,
-                             self.period_us, signing_key, 0, min_us=min_us)
+                             self.period_us, signing_key, 0, min_us=min_us, sysid=self.sysid)
             self.links.append(self.api)
             self.gcs = _Link("gcs", self.mod, host, px4.PLANT_GCS_PORT + instance,
                              ("127.0.0.1", px4.GCS_PORT + instance), GCS_INTERVALS_US,
-                             self.period_us, signing_key, 1, min_us=min_us)
+                             self.period_us, signing_key, 1, min_us=min_us, sysid=self.sysid)
             self.links.append(self.gcs)
             # the F/T sensor: its own device (socket, compid, HEARTBEAT), not an autopilot link;
             # local to the companion computer, so [link] faults and signing do not apply to it
@@ -104,7 +109,8 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
                 self.sensor = _Link("sensor", self.mod, host, px4.FT_SENSOR_PORT + instance,
                                     ("127.0.0.1", px4.FT_CLIENT_PORT + instance),
                                     {HEARTBEAT: 1_000_000, TOOL_WRENCH: self._wrench_interval()},
-                                    self.period_us, None, 2, compid=px4.FT_SENSOR_COMPID)
+                                    self.period_us, None, 2, compid=px4.FT_SENSOR_COMPID,
+                                    sysid=self.sysid)
         except BindError:
             self.close()
             raise
@@ -138,7 +144,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
         from mission import geo
         self.home = HomePosition(geo.of_origin(mission.origin))     # home and [origin]
-        self._build = message_builders(m, self.counters, self.home, self.core)
+        self._build = message_builders(m, self.counters, self.home, self.core, self.sysid)
         self.codec = Codec(m)
         self._specs = {mid: self.codec.spec(cls) for mid, (cls, _b) in self._build.items()}
         self._out_topic = {mid: f"/mavlink/out/{sp.name}" for mid, sp in self._specs.items()}

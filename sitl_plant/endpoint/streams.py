@@ -162,7 +162,7 @@ class StreamIntervals:
         return True
 
 
-def message_builders(mod, counters: dict, home, core=None) -> dict:
+def message_builders(mod, counters: dict, home, core=None, sysid: int = 1) -> dict:
     """message id -> (pymavlink class, builder: telemetry -> constructor arguments, or None
     when PX4 would not send the message now), the fields by wirelog.wire. SYS_STATUS counts the
     bad datagrams of `counters` as communication errors; the global position and home messages
@@ -228,7 +228,8 @@ def message_builders(mod, counters: dict, home, core=None) -> dict:
         GLOBAL_POSITION_INT: (m.MAVLink_global_position_int_message, global_position_int),
         GPS_RAW_INT: (m.MAVLink_gps_raw_int_message, gps_raw_int),
         HOME_POSITION: (m.MAVLink_home_position_message, home_position),
-        AUTOPILOT_VERSION: (m.MAVLink_autopilot_version_message, wire.autopilot_version),
+        AUTOPILOT_VERSION: (m.MAVLink_autopilot_version_message,
+                            lambda tel: wire.autopilot_version(tel, sysid)),
         TIMESYNC: (m.MAVLink_timesync_message, wire.timesync_request),
         ATTITUDE: (m.MAVLink_attitude_message, wire.attitude),
         ALTITUDE: (m.MAVLink_altitude_message, altitude),

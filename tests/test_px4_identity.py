@@ -1,0 +1,37 @@
+"""The plant's identity as PX4 SITL's (issue 21 item 4): system id = instance + 1,
+AUTOPILOT_VERSION as Mavlink::send_autopilot_capabilities fills it (less what the plant does not
+implement), REQUEST_PROTOCOL_VERSION answered, MAV_SYS_ID."""
+
+from __future__ import annotations
+
+from test_plant_endpoint import mav_mod, serve
+from wirelog import px4, wire
+
+
+def test_system_id_autopilot_version_and_protocol_version():
+    with serve() as (srv, cl, n):
+        hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT")
+        assert hb.get_srcSystem() == n % 255 + 1 == srv.sysid
+        ack, _ = cl.command(512, 148.0)                       # REQUEST_MESSAGE(AUTOPILOT_VERSION)
+        assert ack is not None and ack.result == 0
+        av, _ = cl.until(lambda m: m.get_type() == "AUTOPILOT_VERSION")
+        assert av.get_srcSystem() == srv.sysid
+        assert av.capabilities == wire.PX4_CAPABILITIES & ~(wire.CAP_FTP
+                                                            | wire.CAP_FLIGHT_TERMINATION)
+        assert wire.PX4_CAPABILITIES == 59647                    # what PX4 SITL sends
+        assert av.capabilities & wire.CAP_SET_POSITION_TARGET_LOCAL_NED
+        assert av.board_version == 1 and av.os_sw_version & 0xFF == 0xFF
+        assert list(av.uid2) == [srv.sysid - 1] + [0] * 17
+        assert av.uid == wire.PLANT_UID + srv.sysid - 1
+        ack, _ = cl.command(519)                               # REQUEST_PROTOCOL_VERSION
+        assert ack is not None and ack.result == 0
+        pv, _ = cl.until(lambda m: m.get_type() == "PROTOCOL_VERSION")
+        assert (pv.version, pv.min_version, pv.max_version) == (200, 100, 203)
+        assert srv.params.get("MAV_SYS_ID") == srv.sysid
+        # a command to another system id is not ours (PX4: target_system check)
+        ack, _ = cl.command(512, 148.0, target=(srv.sysid % 255 + 1, 1), timeout=0.5)
+        assert ack is None
+
+
+def test_sitl_sysid_wraps_inside_mavlink_s_range():
+    assert [px4.sitl_sysid(k) for k in (0, 1, 9, 254, 255, 300)] == [1, 2, 10, 255, 1, 46]
