@@ -679,6 +679,11 @@ def load_mission(path: str | Path) -> Mission:
     return parse_mission(text, str(path))
 
 
+def field_mission_path() -> Path:
+    """mission/field.toml: PX4 SITL's open field (`aerotool plant` without a mission)."""
+    return Path(__file__).resolve().parent / "field.toml"
+
+
 def default_mission_path() -> Path:
     """The default mission, mission/wall.toml."""
     return Path(__file__).resolve().parent / "wall.toml"

@@ -14,7 +14,9 @@ import sys
 
 
 def add_arguments(p) -> None:
-    p.add_argument("mission", nargs="?", help="mission TOML file (default: mission/wall.toml)")
+    p.add_argument("mission", nargs="?",
+                   help="mission TOML file (default: mission/field.toml, PX4 SITL's open field, "
+                        "running until stopped)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep: step once per matching setpoint (the default of aerotool fly)")
@@ -45,7 +47,7 @@ def run(args) -> int:
     import signal
 
     from sitl_plant.errors import UsageError
-    from mission.model import default_mission_path, load_mission
+    from mission.model import field_mission_path, load_mission
     from wirelog import px4
     from wirelog.signing import load_key
 
@@ -63,7 +65,8 @@ def run(args) -> int:
         if os.path.isdir(args.timing) or not os.path.isdir(folder) \
                 or not os.access(folder, os.W_OK):
             raise UsageError(f"--timing {args.timing}: cannot write a file there")
-    mission = load_mission(args.mission or default_mission_path())
+    # no mission: PX4 SITL's world (the open field) and, as PX4 SITL, no run limit
+    mission = load_mission(args.mission or field_mission_path())
     _feasible(mission, "plant")             # impossible: one line, exit 2, nothing flown
     key = load_key(args.signing_key, mission)
 
@@ -90,7 +93,8 @@ def run(args) -> int:
     try:
         server = PlantServer(mission, instance=args.instance, lockstep=args.lockstep,
                              speed=args.speed, seed=args.seed, host=args.bind, signing_key=key,
-                             recorder=recorder, timing=args.timing is not None)
+                             recorder=recorder, timing=args.timing is not None,
+                             run_limit=args.mission is not None)
     except BindError as e:            # the mission is fine; another instance holds the ports
         if recorder is not None:
             recorder.close()

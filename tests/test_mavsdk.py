@@ -112,12 +112,13 @@ def test_mavsdk_arms_flies_offboard_and_sees_the_failsafe():
         assert _wait(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 4.0)
         took = time.monotonic() - t_stop
         assert 0.7 < took < 2.5, f"failsafe after {took:.2f} s (COM_OF_LOSS_T = 1 s)"
-        assert tel.flight_mode() == FlightMode.HOLD
-        assert _wait(lambda: any("Failsafe" in t for t in list(texts)), 2.0), texts
+        # `aerotool plant` without a mission: PX4 SITL's open field, COM_OBL_RC_ACT 0 (Position)
+        # -> Return without RC, as PX4 does
+        assert tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH
+        assert _wait(lambda: any("Failsafe activated" in t for t in list(texts)), 2.0), texts
         assert tel.armed()
-        # Hold really holds: it brakes the climb and stays up
-        assert _wait(lambda: abs(tel.position_velocity_ned().velocity.down_m_s) < 0.3, 6.0)
-        assert tel.position_velocity_ned().position.down_m < z0 - 0.5
+        # Return climbs to RTL_RETURN_ALT first: it stays up
+        assert _wait(lambda: tel.position_velocity_ned().position.down_m < z0 - 1.0, 6.0)
     finally:
         sdk.destroy()
         log_unsubscribe()

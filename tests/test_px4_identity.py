@@ -35,3 +35,43 @@ def test_system_id_autopilot_version_and_protocol_version():
 
 def test_sitl_sysid_wraps_inside_mavlink_s_range():
     assert [px4.sitl_sysid(k) for k in (0, 1, 9, 254, 255, 300)] == [1, 2, 10, 255, 1, 46]
+
+
+def test_the_plant_without_a_mission_is_px4_sitl_s_open_field_running_until_stopped():
+    """`aerotool plant` with no mission (issue 21): mission/field.toml (the wall 1 km away, PX4's
+    COM_OBL_RC_ACT default) and no run limit: it runs until stopped, as PX4 SITL does."""
+    import sitl_plant.main as M
+    from mission.model import field_mission_path, load_mission
+    from sitl_plant.endpoint import PlantServer
+
+    seen = {}
+
+    class Fake(PlantServer):
+        def __init__(self, mission, **kw):
+            seen["mission"], seen["run_limit"] = mission, kw.get("run_limit")
+            raise KeyboardInterrupt          # stop before binding anything
+
+    real = M.PlantServer if hasattr(M, "PlantServer") else None
+    import sitl_plant.endpoint as E
+    orig = E.PlantServer
+    E.PlantServer = Fake
+    try:
+        import argparse
+        p = argparse.ArgumentParser()
+        M.add_arguments(p)
+        try:
+            M.run(p.parse_args(["--instance", "77"]))
+        except KeyboardInterrupt:
+            pass
+    finally:
+        E.PlantServer = orig
+    assert real is None or real is orig
+    field = load_mission(field_mission_path())
+    assert seen["mission"].surface.point_ned_m == field.surface.point_ned_m
+    assert seen["mission"].surface.point_ned_m[0] >= 1000.0
+    assert seen["run_limit"] is False
+    srv = orig(field, instance=px4.free_instance(90, 490, 7), run_limit=False)
+    try:
+        assert srv._run_limit_us > 10 ** 15                # no simulated-time limit
+    finally:
+        srv.close()

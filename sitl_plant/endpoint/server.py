@@ -54,7 +54,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
     def __init__(self, mission, *, instance: int = 0, lockstep: bool = False, speed: float = 1.0,
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1",
                  signing_key: bytes | None = None, core: PlantCore | None = None,
-                 timing: bool = False):
+                 timing: bool = False, run_limit: bool = True):
         from wirelog import dialect
 
         self.mission = mission
@@ -134,7 +134,8 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._t_wall = time.monotonic()  # real time: the wall time of core.t_us
         self._stop = False
         self.watchdog = None             # the watchdog's one line when it stopped the run
-        self._run_limit_us = run_limit_us(mission)
+        # run_limit False (`aerotool plant` without a mission): until stopped, as PX4 SITL
+        self._run_limit_us = run_limit_us(mission) if run_limit else 2 ** 62
         self._stepped = False            # lockstep: the first setpoint has arrived
         self._hello = False              # lockstep boot: a client's HEARTBEAT came in
         self._go = False                 # lockstep: the matching setpoint has been applied
