@@ -409,8 +409,10 @@ class Px4:
                               lo=0.0, hi=5.0)
     COM_SPOOLUP_TIME: float = F(1.0, "after arming, no take-off before this, s", lo=0.0, hi=5.0)
     # PX4's multicopter attitude controller (mc_att_control)
-    MC_ROLL_P: float = F(6.5, "roll attitude gain, (rad/s) per rad", lo=0.0, hi=12.0)
-    MC_PITCH_P: float = F(6.5, "pitch attitude gain, (rad/s) per rad", lo=0.0, hi=12.0)
+    MC_ROLL_P: float = F(4.0, "roll attitude gain, (rad/s) per rad (PX4 main's default)",
+                         lo=0.0, hi=12.0)
+    MC_PITCH_P: float = F(4.0, "pitch attitude gain, (rad/s) per rad (PX4 main's default)",
+                          lo=0.0, hi=12.0)
     MC_YAW_P: float = F(2.8, "yaw attitude gain, (rad/s) per rad", lo=0.0, hi=5.0)
     MC_YAW_WEIGHT: float = F(0.4, "weight of yaw against roll/pitch in the attitude error",
                              lo=0.0, hi=1.0)

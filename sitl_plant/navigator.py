@@ -156,8 +156,8 @@ class NavParams:
     MPC_TKO_SPEED: float = 1.5
     MPC_LAND_SPEED: float = 0.7
     MPC_YAWRAUTO_MAX: float = 45.0            # deg/s
-    RTL_RETURN_ALT: float = 60.0
-    RTL_DESCEND_ALT: float = 30.0
+    RTL_RETURN_ALT: float = 30.0              # rc.mc_defaults (multicopter; rtl_params.c: 60)
+    RTL_DESCEND_ALT: float = 10.0             # rc.mc_defaults (rtl_params.c: 30)
     RTL_MIN_DIST: float = 10.0
     RTL_CONE_ANG: float = 45.0                # deg
     RTL_LAND_DELAY: float = 0.0               # s (< 0: loiter forever)

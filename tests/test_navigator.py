@@ -346,8 +346,9 @@ def test_rtl_altitudes_follow_pxs_cone_rule():
     assert rtl_altitudes(home, (1.0, 0.0, -1.0), pr)[0] == pytest.approx(-2.0)   # 2 x dist
     assert rtl_altitudes(home, (3.0, 0.0, -1.0), pr)[0] == pytest.approx(-4.0)   # 2 NAV_ACC_RAD
     assert rtl_altitudes(home, (6.0, 0.0, -1.0), pr)[0] == pytest.approx(-6.0)   # cone 45 deg
-    assert rtl_altitudes(home, (20.0, 0.0, -1.0), pr) == pytest.approx((-60.0, -30.0))
-    assert rtl_altitudes(home, (20.0, 0.0, -70.0), pr) == pytest.approx((-70.0, -30.0))
+    # RTL_RETURN_ALT 30 m, RTL_DESCEND_ALT 10 m: a multicopter's (rc.mc_defaults)
+    assert rtl_altitudes(home, (20.0, 0.0, -1.0), pr) == pytest.approx((-30.0, -10.0))
+    assert rtl_altitudes(home, (20.0, 0.0, -70.0), pr) == pytest.approx((-70.0, -10.0))
 
 
 # ------------------------------------------------------------------------ commands (core)

@@ -125,7 +125,7 @@ def test_attitude_error_to_rate_and_the_rate_limit():
                         NAN)
     assert MS[MC.MS_RATE_SP:MC.MS_RATE_SP + 3] == pytest.approx(
         (2 * math.sin(r / 2) * PX4.MC_ROLL_P, 0.0, 0.0))
-    MC.attitude_control(MS, MP, 1.0, 0.0, 0.0, 0.0, math.cos(0.5), 0.0, math.sin(0.5), 0.0, NAN)
+    MC.attitude_control(MS, MP, 1.0, 0.0, 0.0, 0.0, math.cos(0.6), 0.0, math.sin(0.6), 0.0, NAN)
     assert MS[MC.MS_RATE_SP + 1] == pytest.approx(math.radians(PX4.MC_PITCHRATE_MAX))
 
 
