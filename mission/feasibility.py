@@ -17,6 +17,7 @@ from typing import NamedTuple
 from .model import G_M_S2, MissionError
 from .surfaces import make_surface
 from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S,
+                     FREE_MAX_SPEED_M_S, FREE_MAX_TILT_RAD,
                      HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S,
                      approach_duration_s, move_duration_s)
 
@@ -41,6 +42,9 @@ TILT_SWING_DEG = {"px4": 10.0, "paper": 16.0, "pid": 16.0}
 this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
 loop on the wall; through the paper's 6-9 deg on the wall's variations, 10-24 deg on the random
 suite, where half the runs with a push tilt of 29-35 deg reached 45 deg."""
+DRAG_SPEED_FRACTION_RISKY = 0.5
+"""The free-flight peak speed above this fraction of the terminal speed at the free-flight tilt
+limit ([vehicle] drag_n_s_m): risky."""
 BODY_CLEARANCE_RISKY_M = 0.1
 """The body sphere closer than this to the surface while the tip touches it: risky."""
 APPROACH_MAX_SPEED_M_S = 1.0
@@ -713,6 +717,28 @@ def assess(m, scope: str = "mission") -> list[Finding]:
     if flies:
         _link_rules(m, risky)
         _no_effect_notes(m, lambda keys, text: out.append(Finding(NOTE, keys, text)))
+    # ---- drag: the free-flight references peak at FREE_MAX_SPEED_M_S; holding a horizontal
+    # speed v against -kdv v needs the tilt atan(kdv v / (m g)), climbing at v the thrust
+    # m g + kdv v. The horizontal terminal speed at the free-flight tilt limit:
+    # v_t = m g tan(FREE_MAX_TILT_RAD) / kdv.
+    kdv = v.drag_n_s_m
+    if flies and kdv > 0.0:
+        v_t = w * math.tan(FREE_MAX_TILT_RAD) / kdv
+        climb = w + kdv * FREE_MAX_SPEED_M_S
+        if FREE_MAX_SPEED_M_S >= v_t:
+            bad("[vehicle] drag_n_s_m",
+                f"{kdv:g} N s/m: at the free-flight tilt limit "
+                f"{math.degrees(FREE_MAX_TILT_RAD):g} deg the vehicle's terminal speed is "
+                f"{v_t:.3f} m/s < the references' peak {FREE_MAX_SPEED_M_S:g} m/s")
+        elif climb > v.max_thrust_n:
+            bad("[vehicle] drag_n_s_m, max_thrust_n",
+                f"climbing at {FREE_MAX_SPEED_M_S:g} m/s against the drag needs "
+                f"{climb:.2f} N > max_thrust_n = {v.max_thrust_n:g} N")
+        elif FREE_MAX_SPEED_M_S > DRAG_SPEED_FRACTION_RISKY * v_t:
+            risky("[vehicle] drag_n_s_m",
+                  f"{kdv:g} N s/m: the references' peak {FREE_MAX_SPEED_M_S:g} m/s is "
+                  f"{100 * FREE_MAX_SPEED_M_S / v_t:.0f} % of the terminal speed {v_t:.3f} m/s "
+                  f"at the free-flight tilt limit (little room to correct)")
 
     # A tool below the centre of mass (d3 > 0) escapes before it pushes (Theorem 1): such a
     # mission shows the escape (mission/paper/tool_below*.toml), so what the push would need is a

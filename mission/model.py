@@ -115,6 +115,13 @@ class Vehicle:
                                          lo=0.0, lo_open=True, length=3)
     motor_time_constant_s: float = F(0.0, "first-order lag of thrust and torque, s (0 = ideal)",
                                      lo=0.0)
+    drag_n_s_m: float = F(1.0, "linear aerodynamic drag -k v on the centre of mass, v its NED "
+                               "velocity relative to still air, N s/m (PX4 SIH's SIH_KDV default; "
+                               "0 = none)", lo=0.0)
+    angular_damping_nm_s_rad: float = F(0.025, "aerodynamic damping torque -k omega about the "
+                                               "centre of mass, omega the body FRD rate, "
+                                               "N m s/rad (PX4 SIH's SIH_KDW default; 0 = none)",
+                                        lo=0.0)
     rotor_km_m: float = F(0.05, "quad X rotors (at the arm ends, arm_radius_m from the centre): "
                                 "yaw moment per newton of rotor thrust, m (PX4 CA_ROTORi_KM)",
                           lo=0.0, lo_open=True, hi=1.0)
@@ -210,8 +217,10 @@ class Plant:
                                                 "mass, NED m (z is ignored for start = ground)",
                                                 length=3)
     start_yaw_rad: float = F(0.0, "start heading, rad", lo=-math.pi, hi=math.pi)
-    failsafe_action: str = F("hold", "what offboard loss does: hold | land",
-                             choices=("hold", "land"))
+    failsafe_action: str = F("position", "what offboard loss does (PX4's COM_OBL_RC_ACT): "
+                                         "position (PX4's default 0: without RC it falls back "
+                                         "to Return) | return | land | hold",
+                             choices=("position", "return", "land", "hold"))
     offboard_loss_timeout_s: float = F(1.0, "COM_OF_LOSS_T: no setpoint this long in OFFBOARD "
                                             "(simulated time) triggers the failsafe, s",
                                        lo=0.0, lo_open=True)
@@ -420,8 +429,10 @@ class Px4:
                               lo=0.0, hi=5.0)
     COM_SPOOLUP_TIME: float = F(1.0, "after arming, no take-off before this, s", lo=0.0, hi=5.0)
     # PX4's multicopter attitude controller (mc_att_control)
-    MC_ROLL_P: float = F(6.5, "roll attitude gain, (rad/s) per rad", lo=0.0, hi=12.0)
-    MC_PITCH_P: float = F(6.5, "pitch attitude gain, (rad/s) per rad", lo=0.0, hi=12.0)
+    MC_ROLL_P: float = F(4.0, "roll attitude gain, (rad/s) per rad (PX4 main's default)",
+                         lo=0.0, hi=12.0)
+    MC_PITCH_P: float = F(4.0, "pitch attitude gain, (rad/s) per rad (PX4 main's default)",
+                          lo=0.0, hi=12.0)
     MC_YAW_P: float = F(2.8, "yaw attitude gain, (rad/s) per rad", lo=0.0, hi=5.0)
     MC_YAW_WEIGHT: float = F(0.4, "weight of yaw against roll/pitch in the attitude error",
                              lo=0.0, hi=1.0)
@@ -828,6 +839,11 @@ def load_mission(path: str | Path) -> Mission:
     except (OSError, UnicodeDecodeError) as e:
         raise MissionError(f"{p}: cannot read the mission file: {e}") from None
     return parse_mission(text, str(path))
+
+
+def field_mission_path() -> Path:
+    """mission/field.toml: PX4 SITL's open field (`aerotool plant` without a mission)."""
+    return Path(__file__).resolve().parent / "field.toml"
 
 
 def default_mission_path() -> Path:

@@ -239,6 +239,7 @@ class OffboardCore:
         P.nu3_mode = C.NU3_MODES.index(c.nu3_mode)
         P.nu3_eps, P.nu3_kappa_1_s, P.yaw_kp_1_s = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
         P.internal_damping_1_s = c.internal_damping_1_s
+        P.drag_n_s_m = self.mission.vehicle.drag_n_s_m
         P.position_kp_1_s2, P.position_kd_1_s = c.position_kp_1_s2, c.position_kd_1_s
         P.attitude_gain_1_s = c.attitude_gain_1_s
         P.max_rate_rad_s, P.max_nu_rad_s = c.max_rate_rad_s, c.max_nu_rad_s

@@ -186,6 +186,8 @@ PARAMS = Record("CtrlParams", (
     f8("nu3_kappa_1_s", "1/s", "(26) kappa"),
     f8("yaw_kp_1_s", "1/s", "nu3 yaw gain"),
     f8("internal_damping_1_s", "1/s", "damping injection"),
+    f8("drag_n_s_m", "N s/m", "the vehicle's linear drag -k_v v on the CoM, cancelled like the "
+       "friction in (13) ([vehicle] drag_n_s_m; 0 = none)"),
     f8("position_kp_1_s2", "1/s^2", "free-flight position gain"),
     f8("position_kd_1_s", "1/s", "free-flight velocity gain"),
     f8("attitude_gain_1_s", "1/s", "free-flight attitude gain"),
@@ -489,6 +491,9 @@ def hybrid(X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu):
     X.u_h_last = u_h
     # (16), then the rate command
     u_d = C.compose_u(dec, u_l, u_h)
+    kdv = P.drag_n_s_m
+    if kdv != 0.0:         # the CoM's drag -kdv v cancelled like the friction f_l in (13)
+        u_d = (u_d[0] + kdv * vel[0], u_d[1] + kdv * vel[1], u_d[2] + kdv * vel[2])
     rates, lam, intended, has_intended, torque_n = rate_command(X, P, smp, R, w, nu, u_d, dt_us,
                                                                 fresh)
     return 0, rates, lam, intended, has_intended, torque_n, f_h, dec.q_l, q_d
@@ -534,6 +539,8 @@ def free_flight_phases(X, P, O, t, mode, armed, landed, pos, vel, R, w):
     p_sp, v_sp, a_ff = RU.minjerk_at((X.ref_p0[0], X.ref_p0[1], X.ref_p0[2]),
                                      (X.ref_d[0], X.ref_d[1], X.ref_d[2]),
                                      X.ref_t0_us, X.ref_dur_s, t)
+    kdm = P.drag_n_s_m / P.mass_kg     # drag feed-forward: the thrust also overcomes -kdv v
+    a_ff = (a_ff[0] + kdm * vel[0], a_ff[1] + kdm * vel[1], a_ff[2] + kdm * vel[2])
     rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X.yaw0_rad, P.mass_kg, P.g_m_s2,
                                P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s,
                                FREE_MAX_TILT_RAD)
@@ -569,7 +576,9 @@ def hold_here(X, P, pos, vel, R):
         p_h = (X.hold_p[0], X.hold_p[1], X.hold_p[2])
     else:
         p_h = pos
-    return C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), X.yaw0_rad,
+    kdm = P.drag_n_s_m / P.mass_kg
+    return C.free_flight(pos, vel, R, p_h, (0.0, 0.0, 0.0),
+                         (kdm * vel[0], kdm * vel[1], kdm * vel[2]), X.yaw0_rad,
                          P.mass_kg, P.g_m_s2, P.position_kp_1_s2, P.position_kd_1_s,
                          P.attitude_gain_1_s, FREE_MAX_TILT_RAD)
 

@@ -21,7 +21,9 @@ px4 = the plant is the simulator of a real PX4 SITL (sitl_plant.simulator)."""
 
 
 def add_arguments(p) -> None:
-    p.add_argument("mission", nargs="?", help="mission TOML file (default: mission/wall.toml)")
+    p.add_argument("mission", nargs="?",
+                   help="mission TOML file (default: mission/field.toml, PX4 SITL's open field, "
+                        "running until stopped)")
     p.add_argument("--autopilot", choices=AUTOPILOTS, default="replica",
                    help="replica: the plant plays PX4 itself (MAVLink UDP 14580/14540 + N, the "
                         "default); px4: the plant is the simulator of a real PX4 SITL (PX4 "
@@ -56,7 +58,7 @@ def run(args) -> int:
     import signal
 
     from sitl_plant.errors import UsageError
-    from mission.model import default_mission_path, load_mission
+    from mission.model import field_mission_path, load_mission
     from wirelog import px4
     from wirelog.signing import load_key
 
@@ -74,7 +76,8 @@ def run(args) -> int:
         if os.path.isdir(args.timing) or not os.path.isdir(folder) \
                 or not os.access(folder, os.W_OK):
             raise UsageError(f"--timing {args.timing}: cannot write a file there")
-    mission = load_mission(args.mission or default_mission_path())
+    # no mission: PX4 SITL's world (the open field) and, as PX4 SITL, no run limit
+    mission = load_mission(args.mission or field_mission_path())
     _feasible(mission, "plant")             # impossible: one line, exit 2, nothing flown
     if getattr(args, "autopilot", "replica") == "px4":
         if args.timing is not None:
@@ -107,7 +110,8 @@ def run(args) -> int:
     try:
         server = PlantServer(mission, instance=args.instance, lockstep=args.lockstep,
                              speed=args.speed, seed=args.seed, host=args.bind, signing_key=key,
-                             recorder=recorder, timing=args.timing is not None)
+                             recorder=recorder, timing=args.timing is not None,
+                             run_limit=args.mission is not None)
     except BindError as e:            # the mission is fine; another instance holds the ports
         if recorder is not None:
             recorder.close()

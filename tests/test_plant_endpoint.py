@@ -44,6 +44,7 @@ class Client:
         self.mav = mav_mod.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.pending = []
+        self.sysid = 1                   # the plant's system id (serve: instance + 1, as PX4 SITL)
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
             self.mav.signing.sign_outgoing = True
@@ -95,7 +96,8 @@ class Client:
         """Read (and keep up with) the stream for `seconds` of wall time."""
         self.until(lambda m: False, seconds)
 
-    def command(self, cmd, *params, target=(1, 1), timeout=1.0):
+    def command(self, cmd, *params, target=None, timeout=1.0):
+        target = (self.sysid, 1) if target is None else target
         p = list(params) + [0.0] * (7 - len(params))
         self.send(mav_mod.MAVLink_command_long_message(target[0], target[1], cmd, 0, *p))
         ack, seen = self.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
@@ -104,7 +106,8 @@ class Client:
 
     def setpoint(self, time_boot_ms, rates=(0.0, 0.0, 0.0), thrust=HOVER_NORM, mask=128):
         return mav_mod.MAVLink_set_attitude_target_message(
-            time_boot_ms, 1, 1, mask, [1.0, 0.0, 0.0, 0.0], rates[0], rates[1], rates[2], thrust)
+            time_boot_ms, self.sysid, 1, mask, [1.0, 0.0, 0.0, 0.0], rates[0], rates[1], rates[2],
+            thrust)
 
 
 @contextlib.contextmanager
@@ -113,6 +116,7 @@ def serve(mission=BASE, lockstep=False, start=50, signing_key=None, recorder=Non
     srv = PlantServer(mission, instance=n, lockstep=lockstep, signing_key=signing_key,
                       recorder=recorder, **kw)
     client = Client(px4.CLIENT_API_PORT + n, px4.PLANT_API_PORT + n, signing_key=signing_key)
+    client.sysid = srv.sysid
     th = threading.Thread(target=srv.run, daemon=True)
     th.start()
     try:
@@ -154,12 +158,15 @@ def test_heartbeat_looks_like_px4_sitl():
     with serve() as (srv, cl, n):
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT")
         assert hb is not None
-        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+        # PX4 SITL instance N is system N + 1 (rcS: MAV_SYS_ID = px4_instance + 1)
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (px4.sitl_sysid(n), 1)
+        assert srv.sysid == px4.sitl_sysid(n) == n % 255 + 1
         assert hb.type == mav_mod.MAV_TYPE_QUADROTOR
         assert hb.autopilot == mav_mod.MAV_AUTOPILOT_PX4
         assert hb.base_mode & px4.BASE_MODE_CUSTOM_MODE_ENABLED
         assert not hb.base_mode & px4.BASE_MODE_SAFETY_ARMED
-        assert hb.custom_mode == px4.custom_mode("POSCTL") == 0x00030000
+        # PX4 SITL boots in Hold (AUTO.LOITER, base_mode 29: custom, auto, guided, stabilize)
+        assert hb.custom_mode == px4.custom_mode("HOLD") == 0x03040000 and hb.base_mode == 29
         assert hb.system_status == px4.MAV_STATE_STANDBY
         assert hb._header.incompat_flags == 0 and hb._msgbuf[0] == 0xFD   # MAVLink 2
         # about 1 Hz of simulated time: the next one 1 s of ODOMETRY later
@@ -179,20 +186,22 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
         stamps = [m.time_usec for m in odo]
         assert all(b - a == PERIOD_US for a, b in zip(stamps, stamps[1:]))
         span_s = (stamps[-1] - stamps[0]) * 1e-6
-        per_hz = 1e6 / PERIOD_US           # at most one of each per period's bundle
-        for name, hz in (("HIGHRES_IMU", per_hz), ("ATTITUDE_QUATERNION", per_hz),
+        per_hz = 1e6 / PERIOD_US
+        for name, hz in (("HIGHRES_IMU", 50), ("ATTITUDE_QUATERNION", 50), ("ATTITUDE", 100),
                          ("SYS_STATUS", 5),
                          ("EXTENDED_SYS_STATE", 5), ("ATTITUDE_TARGET", 10),
                          ("TOOL_WRENCH", 0), ("DEBUG_VECT", 0)):     # PX4's ONBOARD set
             count = sum(1 for m in seen if m.get_type() == name)
-            assert count == pytest.approx(hz * span_s, abs=2), name
-        # LOCAL_POSITION_NED (and GLOBAL_POSITION_INT, capped by the period) only once the
-        # estimate is valid (PX4: xy_valid and v_xy_valid)
+            # (the span is ODOMETRY's: a faster stream has up to one period more each side)
+            assert count == pytest.approx(hz * span_s, abs=2 + 2 * hz * PERIOD_US * 1e-6), name
+        # LOCAL_POSITION_NED (30 Hz) and GLOBAL_POSITION_INT (50 Hz, PX4's ONBOARD rates, not
+        # capped by the ODOMETRY period) only once the estimate is valid (PX4: xy_valid and
+        # v_xy_valid)
         from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
         valid_s = max(0.0, (stamps[-1] - max(stamps[0], ESTIMATE_VALID_AFTER_US)) * 1e-6)
-        for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+        for name, hz in (("LOCAL_POSITION_NED", 30), ("GLOBAL_POSITION_INT", 50)):
             count = sum(1 for m in seen if m.get_type() == name)
-            assert count == pytest.approx(per_hz * valid_s, abs=2), name
+            assert count == pytest.approx(hz * valid_s, abs=2), name
         o = odo[-1]
         assert (o.frame_id, o.child_frame_id) == (mav_mod.MAV_FRAME_LOCAL_NED,
                                                   mav_mod.MAV_FRAME_LOCAL_NED)   # PX4 >= 1.14
@@ -242,7 +251,7 @@ def test_commands_are_acknowledged():
         ack, _ = cl.command(31000, 1.0)
         assert ack.result == mav_mod.MAV_RESULT_UNSUPPORTED
         # COMMAND_INT works too
-        cl.send(mav_mod.MAVLink_command_int_message(1, 1, 0, 176, 0, 0, 1.0, 4.0, 6.0, 0.0,
+        cl.send(mav_mod.MAVLink_command_int_message(cl.sysid, 1, 0, 176, 0, 0, 1.0, 4.0, 6.0, 0.0,
                                                     0, 0, 0.0))
         ack, _ = cl.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176)
         assert ack.result == mav_mod.MAV_RESULT_ACCEPTED and srv.core.autopilot.mode == "LAND"
@@ -258,7 +267,7 @@ def test_each_mode_shows_in_the_next_heartbeat():
         assert ack.result == 0
         for name in ("TAKEOFF", "HOLD", "LAND", "POSCTL", "HOLD"):
             main, sub = px4.MODES[name]
-            cl.send(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, main, sub, 0, 0, 0,
+            cl.send(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, main, sub, 0, 0, 0,
                                                          0))
             hb, seen = cl.until(lambda m: m.get_type() == "HEARTBEAT", 0.5)
             assert hb is not None, name
@@ -268,7 +277,7 @@ def test_each_mode_shows_in_the_next_heartbeat():
         for i in range(30):
             cl.send(cl.setpoint(0))
             cl.drain(0.05)
-        cl.send(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0))
+        cl.send(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0))
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT", 0.5)
         assert hb.custom_mode == px4.custom_mode("OFFBOARD")
         assert hb.base_mode & px4.BASE_MODE_SAFETY_ARMED and hb.system_status == 4
@@ -278,7 +287,7 @@ def test_garbage_is_counted_and_ignored_and_the_heartbeat_goes_on():
     rng = random.Random(5)
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
-        good = cl.pack(mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
+        good = cl.pack(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
         bad_crc = bytearray(good)
         bad_crc[-1] ^= 0x5A
         unknown = bytearray(cl.pack(mav_mod.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
@@ -293,7 +302,7 @@ def test_garbage_is_counted_and_ignored_and_the_heartbeat_goes_on():
         assert ack is not None
         c = srv.all_counters
         assert c["garbage"] >= 20 and c["truncated"] >= 1 and c["unknown_messages"] >= 1
-        assert srv.core.autopilot.mode == "POSCTL"              # none of it acted
+        assert srv.core.autopilot.mode == "HOLD"                # none of it acted (boot mode)
         # the plant is alive: heartbeats continue and the next good command works
         hb, _ = cl.until(lambda m: m.get_type() == "HEARTBEAT", 1.5)
         assert hb is not None
@@ -358,6 +367,7 @@ def test_gcs_link_streams_to_14550_and_replies_to_the_peer():
         peer.mav = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
         peer.mav.robust_parsing = True
         peer.pending = []
+        peer.sysid = srv.sysid
         try:
             peer.send(mav_mod.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
             ack, _ = peer.command(512, 148.0)
@@ -372,22 +382,23 @@ def test_timesync_ping_params_and_mission_requests_are_answered():
     with serve() as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "HEARTBEAT")
         cl.send(mav_mod.MAVLink_timesync_message(0, 123456789))
-        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC")
+        # the answer (our ts1), not the plant's own 10 Hz request (PX4's ONBOARD TIMESYNC)
+        ts, _ = cl.until(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789)
         assert ts.ts1 == 123456789
         assert abs(ts.tc1 - srv.core.t_us * 1000) < 0.2e9            # plant time in ns
-        cl.send(mav_mod.MAVLink_mission_request_list_message(1, 1, 0))
+        cl.send(mav_mod.MAVLink_mission_request_list_message(cl.sysid, 1, 0))
         mc, _ = cl.until(lambda m: m.get_type() == "MISSION_COUNT")
         assert mc.count == 0 and (mc.target_system, mc.target_component) == (255, 190)
-        cl.send(mav_mod.MAVLink_param_request_list_message(1, 1))
+        cl.send(mav_mod.MAVLink_param_request_list_message(cl.sysid, 1))
         pv, seen = cl.until(lambda m: m.get_type() == "PARAM_VALUE"
                             and m.param_index == m.param_count - 1)
         values = {m.param_id: m for m in seen if m.get_type() == "PARAM_VALUE"}
         assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
-        cl.send(mav_mod.MAVLink_param_request_read_message(1, 1, b"COM_OF_LOSS_T", -1))
+        cl.send(mav_mod.MAVLink_param_request_read_message(cl.sysid, 1, b"COM_OF_LOSS_T", -1))
         pv, _ = cl.until(lambda m: m.get_type() == "PARAM_VALUE")
         assert pv.param_id == "COM_OF_LOSS_T"
         cl.send(mav_mod.MAVLink_ping_message(42, 7, 0, 0))
-        ping, _ = cl.until(lambda m: m.get_type() == "PING")
+        ping, _ = cl.until(lambda m: m.get_type() == "PING" and m.target_system != 0)
         assert (ping.time_usec, ping.seq, ping.target_system) == (42, 7, 255)
 
 
@@ -403,10 +414,15 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
         t = 0
         for k in range(50):
             cl.send(cl.setpoint(t // 1000))
-            msgs = cl.datagram(1.0)
-            odo = [m for m in msgs if m.get_type() == "ODOMETRY"]
-            assert len(odo) == 1                    # one datagram per step, one sample in it
-            assert odo[0].time_usec == t + PERIOD_US
+            # one datagram per tick (3 ms: ATTITUDE's 100 Hz on the 33 ms ODOMETRY period); the
+            # ticks between steps on, the one with ODOMETRY waits: one sample per setpoint
+            ticks = []
+            while not ticks or "ODOMETRY" not in types(ticks[-1]):
+                ticks.append(cl.datagram(1.0))
+            assert 3 <= len(ticks) <= PERIOD_US // 3000     # (a tick with nothing due: none)
+            assert sum(1 for d in ticks for m in d if m.get_type() == "ATTITUDE") in (3, 4)
+            odo = [m for d in ticks for m in d if m.get_type() == "ODOMETRY"]
+            assert len(odo) == 1 and odo[0].time_usec == t + PERIOD_US
             t = odo[0].time_usec
         assert srv.core.t_us == t == 50 * PERIOD_US
         # a stale or future stamp does not step
@@ -417,9 +433,11 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
         assert srv.core.t_us == t and srv.all_counters["setpoints_stale"] == 2
         # a command sent with the setpoint is answered in the same datagram as the next sample
         cl.send(cl.setpoint(t // 1000),
-                mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
+                mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 4, 3, 0, 0, 0, 0))
         msgs = cl.datagram(1.0)
-        assert "COMMAND_ACK" in types(msgs) and "ODOMETRY" in types(msgs)
+        assert "COMMAND_ACK" in types(msgs)     # answered at once, in the next tick's datagram
+        while "ODOMETRY" not in types(msgs):
+            msgs = cl.datagram(1.0)
         assert srv.core.t_us == t + PERIOD_US
 
 
@@ -427,9 +445,11 @@ def test_lockstep_falls_back_to_real_time_and_comes_back():
     m = BASE.replace("plant", lockstep_timeout_s=0.3)
     with serve(m, lockstep=True) as (srv, cl, n):
         cl.until(lambda x: x.get_type() == "ODOMETRY", 2.0)
+        t = 0
         for k in range(10):
-            cl.send(cl.setpoint(srv.core.t_us // 1000))
-            cl.datagram(1.0)
+            cl.send(cl.setpoint(t // 1000))
+            odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)   # the next sample
+            t = odo.time_usec
         t_stop = srv.core.t_us
         assert t_stop == 10 * PERIOD_US
         texts = []
@@ -469,7 +489,7 @@ def test_offboard_loss_is_met_even_when_the_lockstep_offboard_dies():
         for k in range(int(1.2e6 / PERIOD_US)):
             extra = []
             if k == int(1.04e6 / PERIOD_US):
-                extra = [mav_mod.MAVLink_command_long_message(1, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0)]
+                extra = [mav_mod.MAVLink_command_long_message(cl.sysid, 1, 176, 0, 1.0, 6, 0, 0, 0, 0, 0)]
             cl.send(cl.setpoint(t // 1000), *extra)
             odo, _ = cl.until(lambda x: x.get_type() == "ODOMETRY", 1.0)
             t = odo.time_usec
@@ -493,6 +513,19 @@ class Recorder:
         self.events.append((t_ns, level, name, text))
 
 
+FASTER_THAN_ODOMETRY = (30, 31, 105, 33)
+"""ATTITUDE 100 Hz, ATTITUDE_QUATERNION, HIGHRES_IMU, GLOBAL_POSITION_INT 50 Hz: PX4's ONBOARD
+streams faster than its 30 Hz ODOMETRY."""
+
+
+def one_tick_per_period(cl):
+    """Turn off the streams faster than ODOMETRY (as the offboard does): the plant then ticks
+    once per ODOMETRY period, one step per setpoint (the tick rule: test_px4_streams)."""
+    for mid in FASTER_THAN_ODOMETRY:
+        ack, _ = cl.command(511, float(mid), -1.0)
+        assert ack is not None and ack.result == 0
+
+
 def test_recorder_gets_truth_mavlink_both_ways_and_events():
     jsonschema = pytest.importorskip("jsonschema")
     from wirelog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
@@ -500,11 +533,12 @@ def test_recorder_gets_truth_mavlink_both_ways_and_events():
     rec = Recorder()
     with serve(lockstep=True, recorder=rec) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        one_tick_per_period(cl)
         for k in range(300):                                    # 1.2 s
             cl.send(cl.setpoint(srv.core.t_us // 1000))
             cl.datagram(1.0)
         cl.send(cl.setpoint(srv.core.t_us // 1000),
-                mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
+                mav_mod.MAVLink_command_long_message(cl.sysid, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
 
         def stepped():          # the ACK may come in its own datagram before the step's bundle
             cl.datagram(0.1)
@@ -528,12 +562,14 @@ def test_recorder_gets_truth_mavlink_both_ways_and_events():
 def test_no_recorder_no_logging_and_counters_add_up():
     with serve(lockstep=True) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        one_tick_per_period(cl)
         for k in range(20):
             cl.send(cl.setpoint(srv.core.t_us // 1000))
             cl.datagram(1.0)
         c = srv.all_counters
+        nc = len(FASTER_THAN_ODOMETRY)
         assert c["steps"] == 20 and c["setpoints_accepted"] == 20
-        assert c["packets_in"] == 20 and c["datagrams_in"] == 20
+        assert c["packets_in"] == 20 + nc and c["datagrams_in"] == 20 + nc
         assert c["packets_out"] > 60
         # API and the F/T sensor: one per step (+ boot); GCS: when due
         assert 2 * 21 <= c["datagrams_out"] <= 3 * 21
@@ -548,7 +584,8 @@ def test_signing_drops_unsigned_packets_except_heartbeat():
         ack, seen = cl.command(400, 1.0)                              # signed: accepted
         assert ack is not None and ack.result == 0
         plain = mav_mod.MAVLink(None, srcSystem=255, srcComponent=190)
-        data = mav_mod.MAVLink_command_long_message(1, 1, 400, 0, 0.0, 0, 0, 0, 0, 0, 0).pack(plain)
+        data = mav_mod.MAVLink_command_long_message(cl.sysid, 1, 400, 0, 0.0, 0, 0, 0, 0, 0,
+                                                    0).pack(plain)
         cl.send_raw(data)
         ack, _ = cl.command(512, 148.0)                            # signed, after the unsigned
         assert ack is not None
