@@ -47,6 +47,15 @@ def add_arguments(p) -> None:
                    help="wall-clock limit of the whole run, s: then both processes are stopped, "
                         "one line, exit 1 (default: from the mission's run limit, "
                         "aerotool.fly.watchdog_s)")
+    p.add_argument("--autopilot", choices=("replica", "px4"), default="replica",
+                   help="replica: the plant's own PX4 replica (the default); px4: your PX4 SITL "
+                        "build (--px4) as a third process, the plant as its simulator")
+    p.add_argument("--px4", default=None, metavar="DIR",
+                   help="your PX4 SITL build folder (px4_sitl_default: bin/px4 and etc/) for "
+                        "--autopilot px4 (default: the environment variable AEROTOOL_PX4)")
+    p.add_argument("--px4-timeout", type=float, default=None, metavar="S",
+                   help="--autopilot px4: wall-clock limit for PX4 to start and its estimator "
+                        "to be ready (home set), s (default 60)")
 
 
 MAX_RELAUNCHES = 5
@@ -198,6 +207,18 @@ def run(args) -> int:
         raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
     if args.timeout is not None and not (args.timeout > 0 and args.timeout < float("inf")):
         raise UsageError(f"--timeout: expected seconds > 0, got {args.timeout:g}")
+    px4_build = None
+    if getattr(args, "autopilot", "replica") == "px4":
+        from aerotool import px4sitl
+        try:
+            px4_build = px4sitl.find_build(args.px4)
+        except px4sitl.PX4Error as e:
+            raise UsageError(str(e)) from None
+        if args.px4_timeout is not None and not (0 < args.px4_timeout < float("inf")):
+            raise UsageError(f"--px4-timeout: expected seconds > 0, got {args.px4_timeout:g}")
+        return _run_px4(args, mission, mission_path, px4_build)
+    if getattr(args, "px4", None) or getattr(args, "px4_timeout", None) is not None:
+        raise UsageError("--px4 / --px4-timeout: only with --autopilot px4")
     seed = mission.sensors.seed if args.seed is None else args.seed
     out, parts_dir = log_target(args.log, mission.meta.name)     # before anything flies
     try:
@@ -410,3 +431,185 @@ def _stop(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.terminate()
         _wait(proc, 5.0)
+
+
+# ---------------------------------------------------------------- --autopilot px4
+def pick_px4_instance(start: int | None = None) -> int:
+    """A free PX4 SITL instance 1..9 (PX4's lock and every port of aerotool.px4sitl.ports_of;
+    instances above 9 all send their offboard link to 14549, px4-rc.mavlink)."""
+    from aerotool import px4sitl
+
+    if start is None:
+        start = 1 + os.getpid() % 9
+    for k in range(9):
+        n = 1 + (start - 1 + k) % 9
+        if px4sitl.instance_free(n):
+            return n
+    raise RuntimeError("no free PX4 SITL instance 1..9 (PX4's lock /tmp/px4_lock-N or its "
+                       "ports are taken by other runs)")
+
+
+def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
+    """`aerotool fly --autopilot px4`: the plant as PX4's simulator, the user's PX4 SITL build,
+    then (once PX4's estimator is ready) the offboard on PX4's offboard port. docs/px4.md."""
+    from aerotool import px4sitl
+    from aerotool.errors import UsageError
+    from wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
+    from wirelog.perf import Stats
+
+    seed = mission.sensors.seed if args.seed is None else args.seed
+    out, parts_dir = log_target(args.log, mission.meta.name)
+    px4_dir = out.parent / f"{out.stem}.px4"
+    if px4_dir.exists():
+        raise UsageError(f"{px4_dir}: exists; PX4 runs in a fresh folder next to the log "
+                         f"(give another --log)")
+    try:
+        if args.instance is not None:
+            if not 1 <= args.instance <= 9:
+                raise UsageError(f"--instance {args.instance}: expected 1..9 with --autopilot "
+                                 f"px4 (PX4 SITL instances above 9 share port 14549)")
+            if not px4sitl.instance_free(args.instance):
+                raise UsageError(f"--instance {args.instance}: PX4 instance {args.instance} "
+                                 f"or one of its ports is in use")
+            instance = args.instance
+        else:
+            instance = pick_px4_instance()
+    except RuntimeError as e:
+        raise UsageError(str(e)) from None
+    plant_part, offboard_part = parts_dir / "plant.mcap", parts_dir / "offboard.mcap"
+    interactive = sys.stderr.isatty() and not args.quiet
+    ready_s = args.px4_timeout if args.px4_timeout is not None else px4sitl.READY_TIMEOUT_S
+    limit_s = (args.timeout if args.timeout is not None
+               else watchdog_s(mission, args.speed if args.realtime else 1.0) + ready_s)
+    py = [sys.executable, "-m", "aerotool.cli"]
+    mode = ["--realtime", "--speed", repr(args.speed)] if args.realtime else ["--lockstep"]
+    plant_cmd = py + ["plant", str(mission_path), "--autopilot", "px4", *mode, "--instance",
+                      str(instance), "--seed", str(seed), "--log", str(plant_part), "--quiet"]
+    offboard_cmd = py + ["offboard", str(mission_path), "--instance", str(instance), "--log",
+                         str(offboard_part), "--log-estimate"] + ([] if interactive
+                                                                   else ["--quiet"])
+    if interactive:
+        print(f"aerotool fly: {mission.meta.name} ({mission_path}), PX4 SITL {build} instance "
+              f"{instance}, {'real time x' + format(args.speed, 'g') if args.realtime else 'lockstep'}"
+              f", seed {seed}", file=sys.stderr)
+    stats = Stats("fly")
+    env = _child_env(False)                 # no CPU pinning: PX4 and the plant alternate
+    env[PARENT_ENV] = str(os.getpid())
+    preexec = preexec_die_with_parent(os.getpid())
+    signals = _Signals()
+    plant = offboard = px4proc = None
+    interrupted = timed_out = False
+    code = None
+    failed = None               # one line: PX4 never ready (exit 2) / PX4 died in flight (1)
+    failed_code = 1
+    try:
+        deadline = time.monotonic() + limit_s
+        stats.mark("launch")
+        plant = subprocess.Popen(plant_cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                                 env=env, preexec_fn=preexec)
+        px4proc = px4sitl.start(build, px4_dir, instance, mission,
+                                preexec_die_with_parent(os.getpid(), signal.SIGTERM))
+
+        def alive():
+            if px4proc.poll() is not None:
+                return (f"PX4 ({build / 'bin' / 'px4'}) exited with code {px4proc.returncode} "
+                        f"while starting (console: {px4_dir / 'console.log'})")
+            if plant.poll() is not None:
+                return (f"the plant exited with code {plant.returncode} before PX4 was ready"
+                        + (" (its ports are taken)" if plant.returncode == px4.EXIT_PORTS_BUSY
+                           else ""))
+            return None
+        try:
+            o = mission.origin
+            px4sitl.wait_ready(instance, ready_s, alive,
+                               (o.lat_deg, o.lon_deg, o.alt_amsl_m)
+                               if mission.simulator.mocap_rate_hz else None)
+        except px4sitl.PX4Error as e:
+            failed, failed_code = str(e), 2
+        stats.mark("px4_ready")
+        if failed is None:
+            offboard = subprocess.Popen(offboard_cmd, start_new_session=True,
+                                        stdout=subprocess.DEVNULL, env=env, preexec_fn=preexec)
+            try:
+                while True:
+                    code = offboard.poll()
+                    if code is not None:
+                        break
+                    if px4proc.poll() is not None:
+                        failed = (f"PX4 exited with code {px4proc.returncode} in flight "
+                                  f"(console: {px4_dir / 'console.log'})")
+                        break
+                    if plant.poll() is not None:
+                        code = _wait(offboard, 10.0)
+                        break
+                    if time.monotonic() > deadline:
+                        timed_out = True
+                        break
+                    time.sleep(0.05)
+            except KeyboardInterrupt:
+                interrupted = True
+                _say(f"\naerotool fly: interrupted ({signal.Signals(signals.signum).name}): "
+                     f"stopping the offboard (land), then the plant and PX4")
+                offboard.send_signal(signal.SIGINT)
+                try:
+                    code = _wait(offboard, 15.0)
+                except KeyboardInterrupt:
+                    offboard.terminate()
+                    code = _wait(offboard, 5.0)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        signals.hold()
+        stats.mark("offboard_done")
+        if offboard is not None and offboard.poll() is None:
+            offboard.send_signal(signal.SIGHUP)
+            _wait(offboard, 5.0)
+        if plant is not None:
+            _stop(plant)
+        px4sitl.stop(px4proc)
+        stats.mark("plant_done")
+    if signals.signum is not None:
+        interrupted = True
+    try:
+        if failed is not None and not interrupted:
+            return _finish_px4_failure(failed, failed_code, out, parts_dir,
+                                       (plant_part, offboard_part), px4_dir)
+        plant_code = plant.returncode if plant is not None else None
+        rc = _finish(args, mission, out, parts_dir, (plant_part, offboard_part), stats,
+                     interactive, code, plant_code, interrupted, signals.signum, timed_out,
+                     limit_s)
+        _say_px4(px4_dir)
+        return rc
+    finally:
+        signals.restore()
+
+
+def _say_px4(px4_dir: Path) -> None:
+    from aerotool import px4sitl
+
+    logs = px4sitl.ulogs(px4_dir)
+    try:
+        print(f"px4: {px4_dir} (console.log" + (f", ULog {logs[-1].relative_to(px4_dir)}"
+                                               if logs else ", no ULog") + ")", flush=True)
+    except OSError:
+        pass
+
+
+def _finish_px4_failure(why: str, rc: int, out: Path, parts_dir: Path, parts, px4_dir: Path) -> int:
+    """PX4 never got ready (rc 2) or died in flight (rc 1): one line, the parts merged into the
+    log (readable), PX4's folder kept."""
+    from wirelog.log import LogError, merge
+
+    _say(f"aerotool fly: {why}")
+    parts = [p for p in parts if p.exists()]
+    if parts:
+        try:
+            merge(parts, out)
+            for p in parts:
+                p.unlink()
+            print(f"log: {out}", flush=True)
+        except (LogError, OSError) as e:
+            _say(f"aerotool fly: the log parts in {parts_dir} could not be merged: {e}")
+    _rmdir(parts_dir)
+    _say_px4(px4_dir)
+    return rc

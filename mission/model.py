@@ -456,6 +456,17 @@ class Simulator:
                          lo=0.01, hi=100.0)
     gps_satellites: int = F(16, "satellites HIL_GPS reports (PX4 needs EKF2_REQ_NSATS, 6)",
                             lo=0, hi=255)
+    mocap_rate_hz: int = F(0, "motion capture: ODOMETRY (position and attitude in the mission's "
+                              "NED frame, MAV_FRAME_LOCAL_NED) to PX4 over the simulator link at "
+                              "this rate, Hz, as a lab's mocap system feeds PX4's EKF2 external "
+                              "vision; divides imu_rate_hz; 0 = off (GPS only). On, `aerotool fly "
+                              "--autopilot px4` sets EKF2 to fuse it instead of GPS (docs/px4.md)",
+                           lo=0, hi=2000)
+    mocap_position_noise_m: float = F(0.0005, "mocap position white noise per axis, m (a "
+                                              "marker-based system: well under 1 mm)",
+                                      lo=0.0, hi=1.0)
+    mocap_attitude_noise_rad: float = F(0.001, "mocap attitude white noise per axis (a small "
+                                               "rotation), rad", lo=0.0, hi=1.0)
     mag_field: str = F("px4_wmm", "px4_wmm: the field PX4's World Magnetic Model tables give at "
                                   "[origin] (mission/magnetic.py); fixed: the three mag_* keys "
                                   "below", choices=("px4_wmm", "fixed"))
@@ -681,8 +692,11 @@ def _check_cross(m: Mission, src: str) -> None:
     if p.physics_rate_hz % sim.imu_rate_hz:
         raise MissionError(f"{src}: [simulator] imu_rate_hz: expected a divisor of [plant] "
                            f"physics_rate_hz = {p.physics_rate_hz}, got {sim.imu_rate_hz}")
-    for key in ("mag_rate_hz", "baro_rate_hz", "gps_rate_hz", "state_rate_hz"):
+    for key in ("mag_rate_hz", "baro_rate_hz", "gps_rate_hz", "state_rate_hz",
+                "mocap_rate_hz"):
         v = getattr(sim, key)
+        if key == "mocap_rate_hz" and v == 0:
+            continue
         if v > sim.imu_rate_hz or sim.imu_rate_hz % v:
             raise MissionError(f"{src}: [simulator] {key}: expected a divisor of imu_rate_hz = "
                                f"{sim.imu_rate_hz}, got {v}")

@@ -37,6 +37,8 @@ TELEMETRY_INVALID_S = 1.0    # ODOMETRY arriving but every sample rejected (non-
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN = 49
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 UNREAD_STREAMS = (31, 32, 1, 83, 105, 242, 33, 24)
@@ -79,8 +81,9 @@ _ODO_FIELDS = ["time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "
 _ODO_HEAD = struct.Struct("<Q13f")
 _WRENCH = struct.Struct("<Q3f3f")
 # the messages `_handle` uses; everything else is counted (after its CRC check) and dropped
-_READ_IDS = {0, 245, 77, 253, 331, 60150, 111, 22}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
-                                            # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC, PARAM_VALUE
+_READ_IDS = {0, 245, 77, 253, 331, 60150, 111, 22, 49}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
+                                            # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC, PARAM_VALUE,
+#                                             GPS_GLOBAL_ORIGIN
 TIMESYNC_EVERY = 25
 """A TIMESYNC request with every this many samples (10 Hz at 250 Hz): ts1 = the sample's stamp,
 so the autopilot's answer gives the setpoint latency directly (offboard.predictor)."""
@@ -182,11 +185,12 @@ class OffboardClient:
 
     def __init__(self, mission, *, connect: str = "udpin:0.0.0.0:14540", recorder=None,
                  progress=None, signing_key: bytes | None = None,
-                 sensor_connect: str | None = None):
+                 sensor_connect: str | None = None, log_estimate: bool = False):
         from offboard.core import OffboardCore
         from wirelog import dialect
 
         self.mission = mission
+        self.log_estimate = bool(log_estimate) and recorder is not None
         self.core = OffboardCore(mission, accel=accel_default())
         self.recorder = recorder
         self.progress = progress
@@ -240,6 +244,9 @@ class OffboardClient:
         self.interval_requests: list[int] = []   # message ids of the SET_MESSAGE_INTERVALs sent
         self.px4_values: dict[str, float] = {}   # PX4 parameters read from the autopilot
         self.peer = None
+        self.sysid: int | None = None            # the autopilot's MAV_SYS_ID (first HEARTBEAT)
+        self.sensor_sysid: int | None = None     # the F/T sensor device's system id
+        self.origin_offset_ned_m = (0.0, 0.0, 0.0)   # PX4's EKF origin in the mission frame
         self.link = _Link()
         self.outbox: list[bytes] = []
         self.stop_requested = False
@@ -305,7 +312,7 @@ class OffboardClient:
     def _command(self, command: int, params: tuple, label: str) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         self._queue(self.mav_mod.MAVLink_command_long_message(
-            px4.PLANT_SYSID, px4.PLANT_COMPID, command, 0, *p))
+            self._target(), px4.PLANT_COMPID, command, 0, *p))
         self.pending_cmd[command] = label
         self.counters["commands_out"] += 1
 
@@ -334,6 +341,10 @@ class OffboardClient:
             self.interval_requests.append(msg_id)
         self.rates_requested = True
         self.meter.request()
+        # where the autopilot's local frame starts (PX4 sends GPS_GLOBAL_ORIGIN on change only:
+        # ask once; an autopilot without it answers UNSUPPORTED, said nowhere: _global_origin)
+        self._command(MAV_CMD_REQUEST_MESSAGE, (float(MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN),),
+                      "origin")
 
     def _request_px4_parameters(self) -> None:
         """Ask the autopilot for the PX4 parameters the offboard's model of its rate loop uses
@@ -344,7 +355,7 @@ class OffboardClient:
             return
         for name in PM.PARAM_NAMES:
             self._queue(self.mav_mod.MAVLink_param_request_read_message(
-                px4.PLANT_SYSID, px4.PLANT_COMPID, name.encode(), -1))
+                self._target(), px4.PLANT_COMPID, name.encode(), -1))
 
     def _px4_parameter(self, msg) -> None:
         """A PARAM_VALUE: once every parameter asked for is in, the autopilot's values replace
@@ -370,6 +381,11 @@ class OffboardClient:
             f"{n} {v:g} (mission {getattr(mine, n):g})" for n, v in sorted(diff.items()))
             + ": the offboard's model of PX4's rate loop uses the autopilot's values")
 
+    def _target(self) -> int:
+        """The autopilot's system id for commands and setpoints (PX4 SITL instance N is N + 1;
+        before its first HEARTBEAT: 1)."""
+        return self.sysid if self.sysid is not None else px4.PLANT_SYSID
+
     # ---------------------------------------------------------------- receiving
     def _handle(self, msg) -> None:
         t = msg.get_type()
@@ -377,7 +393,13 @@ class OffboardClient:
             self.counters["bad_packets"] += 1
             return
         self.counters["packets_in"] += 1
-        if msg.get_srcSystem() != px4.PLANT_SYSID:
+        if (self.sysid is None and t == "HEARTBEAT"
+                and msg.get_srcComponent() == px4.PLANT_COMPID
+                and msg.autopilot != self.mav_mod.MAV_AUTOPILOT_INVALID):
+            # the autopilot is the first HEARTBEAT of an autopilot component (compid 1, not
+            # MAV_AUTOPILOT_INVALID): a vehicle may have any MAV_SYS_ID (PX4 SITL: N + 1)
+            self.sysid = msg.get_srcSystem()
+        if msg.get_srcSystem() != self._target():
             return
         lk = self.link
         if t == "ODOMETRY":
@@ -392,6 +414,8 @@ class OffboardClient:
             lk.system_status = msg.system_status
         elif t == "EXTENDED_SYS_STATE":
             lk.landed = wire.is_landed(msg.landed_state)
+        elif t == "GPS_GLOBAL_ORIGIN":
+            self._global_origin(msg)
         elif t == "PARAM_VALUE":
             if msg.get_srcComponent() == px4.PLANT_COMPID:
                 self._px4_parameter(msg)
@@ -401,7 +425,7 @@ class OffboardClient:
                 if mid == self.mav_mod.MAVLINK_MSG_ID_ODOMETRY and msg.result != 0:
                     self.meter.refused = True            # said once the rate is measured
             label = self.pending_cmd.pop(msg.command, None)
-            if label and msg.result != 0 and label != "rates":
+            if label and msg.result != 0 and label not in ("rates", "origin"):
                 reason = lk.statustexts[-1] if lk.statustexts else ""
                 self._event("warning", "command_rejected",
                             f"{label}: {MAV_RESULT_NAMES.get(msg.result, msg.result)}"
@@ -417,6 +441,24 @@ class OffboardClient:
             lk.statustexts.append(text.rstrip("\x00"))
             del lk.statustexts[:-8]
             self._statustext_whole(msg, lk.statustexts[-1])
+
+    def _global_origin(self, msg) -> None:
+        """GPS_GLOBAL_ORIGIN: where the autopilot's local frame starts (PX4: its EKF origin, the
+        GPS fix when it began using GPS). The mission's NED frame is anchored at `[origin]`; the
+        offboard flies the mission frame, so PX4's local positions are shifted by the EKF
+        origin's position in it (mission.geo, PX4's MapProjection; the replica never sends this
+        message: its local frame is the mission's)."""
+        from mission import geo
+        org = geo.of_origin(self.mission.origin)
+        n, e, d = org.to_ned(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        off = (float(n), float(e), float(d))
+        if off != self.origin_offset_ned_m:
+            first = self.origin_offset_ned_m == (0.0, 0.0, 0.0)
+            self.origin_offset_ned_m = off
+            self._event("info", "frame_origin", (
+                "the autopilot's local origin (GPS_GLOBAL_ORIGIN) is at NED "
+                f"({n:.3f}, {e:.3f}, {d:.3f}) m in the mission frame; its positions are shifted "
+                "by that" + ("" if first else " (origin moved)")))
 
     def _statustext_whole(self, msg, text: str) -> None:
         """Reassemble chunked STATUSTEXT (id != 0: 50-byte chunks, the last one shorter); a whole
@@ -479,7 +521,7 @@ class OffboardClient:
 
     def _fast_odometry(self, sysid: int, payload: bytes) -> None:
         self.counters["packets_in"] += 1
-        if sysid != px4.PLANT_SYSID:
+        if sysid != self._target():
             return
         if len(payload) < 60:
             payload = payload + bytes(60 - len(payload))
@@ -500,6 +542,12 @@ class OffboardClient:
             lk.bad_odometry_run += 1
             return
         lk.bad_since_wall, lk.bad_odometry_run = None, 0
+        o = self.origin_offset_ned_m
+        if o != (0.0, 0.0, 0.0):
+            msg = msg._replace(x=msg.x + o[0], y=msg.y + o[1], z=msg.z + o[2]) \
+                if isinstance(msg, _Odometry) else _Odometry(
+                    msg.time_usec, msg.x + o[0], msg.y + o[1], msg.z + o[2], tuple(msg.q),
+                    msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if msg.time_usec <= self.link.last_step_t_us:
             self.counters["stale_telemetry"] += 1
         else:
@@ -508,8 +556,6 @@ class OffboardClient:
 
     def _fast_wrench(self, sysid: int, payload: bytes) -> None:
         self.counters["packets_in"] += 1
-        if sysid != px4.PLANT_SYSID:
-            return
         if len(payload) < 32:
             payload = payload + bytes(32 - len(payload))
         ts, f0, f1, f2, t0, t1, t2 = _WRENCH.unpack(payload)
@@ -540,14 +586,18 @@ class OffboardClient:
         packets = split(data)
         if packets is not None:
             for mid, sysid, comp, payload, raw in packets:
+                if comp != px4.FT_SENSOR_COMPID or (self.sensor_sysid is not None
+                                                    and sysid != self.sensor_sysid):
+                    continue
                 if mid == 60150 and self.codec.check(raw, self._wrench_extra):
-                    if sysid == px4.FT_SENSOR_SYSID:
-                        self._fast_wrench(sysid, payload)
-                        heard = True
-                elif mid == 0 and sysid == px4.FT_SENSOR_SYSID and comp == px4.FT_SENSOR_COMPID:
+                    self._fast_wrench(sysid, payload)
+                    heard = True
+                elif mid == 0:
                     sp = self.codec.spec_by_id(0)
                     if sp is not None and self.codec.check(raw, sp.extra):
                         heard = True
+                if heard and self.sensor_sysid is None:
+                    self.sensor_sysid = sysid
         else:
             mav = self.sensor_mav
             try:
@@ -560,13 +610,17 @@ class OffboardClient:
             mav.expected_length = 8
             for msg in msgs:
                 t = msg.get_type()
-                if msg.get_srcSystem() != px4.FT_SENSOR_SYSID:
+                if msg.get_srcComponent() != px4.FT_SENSOR_COMPID or (
+                        self.sensor_sysid is not None
+                        and msg.get_srcSystem() != self.sensor_sysid):
                     continue
                 if t == "TOOL_WRENCH":
                     self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
                     heard = True
-                elif t == "HEARTBEAT" and msg.get_srcComponent() == px4.FT_SENSOR_COMPID:
+                elif t == "HEARTBEAT":
                     heard = True
+                if heard and self.sensor_sysid is None:
+                    self.sensor_sysid = msg.get_srcSystem()
         if heard:
             self.link.sensor_heard_wall = time.monotonic()
             if self.sensor_peer is None:
@@ -587,7 +641,7 @@ class OffboardClient:
                 if addr == self.peer:
                     self._receive(data)
         raise LinkError(f"no force sensor: no HEARTBEAT or TOOL_WRENCH from the F/T sensor "
-                        f"(sysid {px4.FT_SENSOR_SYSID}, compid {px4.FT_SENSOR_COMPID}) on UDP "
+                        f"(compid {px4.FT_SENSOR_COMPID}) on UDP "
                         f"{port} within {SENSOR_WAIT_S:g} s; no approach, the vehicle is left in "
                         f"{self.link.mode or 'its mode'}")
 
@@ -646,6 +700,8 @@ class OffboardClient:
         if prof:
             stats.lap("core")
         args = wire.setpoint_fields(s.t_us, out.rates_sp_frd_rad_s, out.thrust_norm)
+        if self.sysid is not None and self.sysid != args[1]:
+            args = (args[0], self.sysid) + args[2:]     # target_system: the autopilot's id
         if self.fast:
             sp = self._sp_spec
             mav = self.mav
@@ -677,6 +733,12 @@ class OffboardClient:
             self._event(level, name, text)
         if self.recorder is not None:
             self.recorder.record("/offboard/status", s.t_us * 1000, out.status)
+            if self.log_estimate:      # the autopilot's estimate as flown (mission frame)
+                self.recorder.record("/offboard/estimate", s.t_us * 1000, {
+                    "t_s": s.t_us * 1e-6, "position_ned_m": list(s.position_ned_m),
+                    "velocity_ned_m_s": list(s.velocity_ned_m_s),
+                    "quaternion_wxyz": list(s.quaternion_wxyz),
+                    "body_rates_frd_rad_s": list(s.body_rates_frd_rad_s)})
             if prof:
                 stats.lap("log")
         if self.progress is not None:
@@ -865,11 +927,12 @@ def install_stop_handlers(client: OffboardClient) -> None:
 
 
 def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None,
-              sensor_connect: str | None = None) -> int:
+              sensor_connect: str | None = None, log_estimate: bool = False) -> int:
     """Run one offboard session; user-facing failures become one line on stderr and exit 1."""
     try:
         client = OffboardClient(mission, connect=connect, recorder=recorder, progress=progress,
-                                signing_key=signing_key, sensor_connect=sensor_connect)
+                                signing_key=signing_key, sensor_connect=sensor_connect,
+                                log_estimate=log_estimate)
     except LinkError as e:
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1

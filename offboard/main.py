@@ -16,6 +16,9 @@ def add_arguments(p) -> None:
     p.add_argument("--instance", type=int, default=0, help="PX4 SITL instance offset for ports")
     p.add_argument("--log", default=None, help="write this process's MCAP log part here")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--log-estimate", action="store_true",
+                   help="also log the autopilot's estimate as flown (/offboard/estimate: "
+                        "position, velocity, attitude, body rates of every sample)")
     p.add_argument("--signing-key", default=None,
                    help="32-byte MAVLink 2 signing key file (default: the mission's [link] key)")
 
@@ -74,7 +77,8 @@ def run(args) -> int:
         progress = progress_printer()
     try:
         return main_loop(mission, connect=connect, recorder=recorder, progress=progress,
-                         signing_key=key, sensor_connect=sensor)
+                         signing_key=key, sensor_connect=sensor,
+                         log_estimate=getattr(args, "log_estimate", False))
     finally:
         if progress is not None:
             sys.stderr.write("\n")

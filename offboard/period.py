@@ -9,6 +9,9 @@ from __future__ import annotations
 
 WINDOW = 8                 # stamp differences the period is the minimum of
 CAPPED_TOLERANCE = 1.05    # obtained period above requested x this: "capped" (one warning)
+SETTLE_US = 1_000_000      # telemetry time after the request before it is judged: a PX4 SITL
+#                            in lockstep runs faster than real time, so its old rate goes on for
+#                            a few hundred ms of its clock while the request is under way
 
 
 class PeriodMeter:
@@ -26,12 +29,14 @@ class PeriodMeter:
         self.warned = False
         self.asked = False                     # the request has been sent ...
         self.since_asked = 0                   # ... and this many differences came after it
+        self.asked_t_us: int | None = None     # the first stamp after the request
 
     def request(self) -> None:
         """The SET_MESSAGE_INTERVAL goes out now: only what comes after it can be "capped"
         (before it the autopilot streams its default, e.g. PX4 ONBOARD's 30 Hz)."""
         self.asked = True
         self.since_asked = 0
+        self.asked_t_us = None
 
     def add(self, t_us: int) -> float | None:
         last = self.last_t_us
@@ -42,6 +47,8 @@ class PeriodMeter:
         d.append(t_us - last)
         if self.asked:
             self.since_asked += 1
+            if self.asked_t_us is None:
+                self.asked_t_us = last
         if len(d) > WINDOW:
             del d[0]
         p = min(d)
@@ -58,6 +65,8 @@ class PeriodMeter:
     def warning(self) -> str | None:
         """WINDOW differences after the request: the one line when it was refused or capped."""
         if self.warned or not self.asked or self.since_asked < WINDOW or self.period_us is None:
+            return None
+        if self.last_t_us - self.asked_t_us < SETTLE_US and not self.refused:
             return None
         got = 1e6 / self.period_us
         if self.refused:

@@ -15,7 +15,7 @@ import time
 import pytest
 
 from mission.model import default_mission_path, load_mission
-from offboard.period import PeriodMeter, WINDOW
+from offboard.period import SETTLE_US, PeriodMeter, WINDOW
 from sitl_plant.endpoint import PlantServer
 from sitl_plant.endpoint.streams import ONBOARD_RATES_HZ, odometry_steps
 from test_plant_endpoint import Client, mav_mod, serve
@@ -229,9 +229,26 @@ def test_the_period_meter_measures_and_warns_once():
         m.add(k * 10_000)
         if k < WINDOW:
             assert m.warning() is None                     # not before WINDOW differences
+    assert m.warning() is None          # nor before SETTLE_US (a PX4 SITL in lockstep runs
+    k = WINDOW                          # ahead of the request on its own clock)
+    while m.last_t_us < SETTLE_US:
+        k += 1
+        m.add(k * 10_000)
+        if m.last_t_us < SETTLE_US:
+            assert m.warning() is None
     w = m.warning()
     assert w is not None and "asked for 250 Hz" in w and "streams 100 Hz" in w
     assert m.warning() is None                             # once
+    late = PeriodMeter(100.0)           # the old rate for a while after the request, then the
+    late.request()                      # rate asked for: no warning
+    t = 0
+    for _ in range(12):
+        late.add(t)
+        t += 32_000
+    while t < 2 * SETTLE_US:
+        late.add(t)
+        t += 10_000
+        assert late.warning() is None
     lossy = PeriodMeter(100.0)
     for t in (0, 10_000, 30_000, 40_000, 70_000):          # lost samples never lengthen T
         lossy.add(t)

@@ -30,14 +30,15 @@ def _prctl():
         return None
 
 
-def preexec_die_with_parent(parent_pid: int):
-    """A `preexec_fn` for subprocess.Popen: the child gets PARENT_DEATH_SIGNAL when its parent
+def preexec_die_with_parent(parent_pid: int, signum: int = PARENT_DEATH_SIGNAL):
+    """A `preexec_fn` for subprocess.Popen: the child gets `signum` (PARENT_DEATH_SIGNAL; SIGTERM
+    for a PX4 SITL, which shuts down and closes its ULog on SIGINT / SIGTERM only) when its parent
     (`parent_pid`, the caller's os.getpid()) dies; it exits at once if that already happened."""
     prctl = _prctl()          # resolved before the fork: the child only calls it
 
     def preexec() -> None:
         if prctl is not None:
-            prctl(_PR_SET_PDEATHSIG, int(PARENT_DEATH_SIGNAL), 0, 0, 0)
+            prctl(_PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
         if os.getppid() != parent_pid:
             os._exit(1)
     return preexec

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["ACCEL_BITS", "GYRO_BITS", "MAG_BITS", "BARO_BITS", "DIFF_PRESS_BITS", "ONE_G",
+__all__ = ["mocap_odometry", "ACCEL_BITS", "GYRO_BITS", "MAG_BITS", "BARO_BITS", "DIFF_PRESS_BITS", "ONE_G",
            "MODE_FLAG_SAFETY_ARMED", "FLAG_LOCKSTEP", "fields_updated", "isa_pressure_pa",
            "pressure_altitude_m", "isa_temperature_c", "hil_sensor", "hil_gps",
            "hil_state_quaternion", "actuator_command", "COG_UNKNOWN", "SENSOR_ID_PRIMARY"]
@@ -133,6 +133,32 @@ def hil_state_quaternion(t_us: int, quat_wxyz, rates_frd_rad_s, lat_deg: float, 
             _round_e7(lon_deg), int(round(alt_amsl_m * 1000.0)), _i16(v[0] * 100.0),
             _i16(v[1] * 100.0), _i16(v[2] * 100.0), _u16(speed * 100.0), _u16(speed * 100.0),
             _i16(acc[0] * mg), _i16(acc[1] * mg), _i16(acc[2] * mg))
+
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_ESTIMATOR_TYPE_VISION = 2
+NAN = float("nan")
+
+
+def mocap_odometry(t_us: int, pos_ned_m, quat_wxyz, pos_sigma_m: float, att_sigma_rad: float):
+    """ODOMETRY constructor arguments of a motion-capture pose for PX4's simulator_mavlink
+    (SimulatorMavlink::handle_message_odometry -> vehicle_visual_odometry, EKF2's external
+    vision): frame_id MAV_FRAME_LOCAL_NED (PX4: POSE_FRAME_NED), position NED m, q body FRD ->
+    NED (w, x, y, z), velocity and rates NaN (pose only; PX4 skips non-finite ones), the pose
+    covariance's diagonal the stated variances (PX4 reads entries 0, 6, 11 and 15, 18, 20 when
+    estimator_type is not NAIVE), estimator_type MAV_ESTIMATOR_TYPE_VISION (PX4 publishes
+    VISION / VIO / NAIVE / UNKNOWN as vehicle_visual_odometry, the one EKF2 fuses, and MOCAP as
+    vehicle_mocap_odometry, which EKF2 never reads), quality 100.
+    PX4 stamps the sample with its own clock on arrival (timestamp_sample = now)."""
+    pv = max(pos_sigma_m, 1e-4) ** 2
+    av = max(att_sigma_rad, 1e-4) ** 2
+    cov = [NAN] * 21
+    cov[0] = cov[6] = cov[11] = pv
+    cov[15] = cov[18] = cov[20] = av
+    return (int(t_us), MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED,
+            float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]),
+            [float(v) for v in quat_wxyz], NAN, NAN, NAN, NAN, NAN, NAN, cov, [NAN] * 21,
+            0, MAV_ESTIMATOR_TYPE_VISION, 100)
 
 
 def actuator_command(controls, mode: int, flags: int, n_motors: int = 4):

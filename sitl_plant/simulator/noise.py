@@ -15,7 +15,7 @@ import random
 __all__ = ["CHANNELS", "SensorNoise"]
 
 CHANNELS = ("gyro", "gyro_bias", "accel", "accel_bias", "mag", "baro", "gps_position",
-            "gps_velocity")
+            "gps_velocity", "mocap_position", "mocap_attitude")
 
 
 def _stream(seed: int, name: str) -> random.Random:
@@ -90,3 +90,24 @@ class SensorNoise:
              pos_ned_m[2] + c.gps_altitude_noise_m * g(0.0, 1.0))
         v = self._white3("gps_velocity", vel_ned_m_s, c.gps_velocity_noise_m_s)
         return p, v
+
+    def mocap(self, pos_ned_m, quat_wxyz):
+        """A motion-capture pose: (position NED m + white noise, attitude quaternion body FRD ->
+        NED rotated by a small random rotation of mocap_attitude_noise_rad per axis)."""
+        if not self.on:
+            return tuple(float(c) for c in pos_ned_m), tuple(float(c) for c in quat_wxyz)
+        c = self.cfg
+        p = self._white3("mocap_position", pos_ned_m, c.mocap_position_noise_m)
+        if c.mocap_attitude_noise_rad <= 0.0:
+            return p, tuple(float(v) for v in quat_wxyz)
+        g = self.rng["mocap_attitude"].gauss
+        s = c.mocap_attitude_noise_rad
+        e = (0.5 * s * g(0.0, 1.0), 0.5 * s * g(0.0, 1.0), 0.5 * s * g(0.0, 1.0))
+        w0, x0, y0, z0 = (float(v) for v in quat_wxyz)
+        w1, x1, y1, z1 = 1.0, e[0], e[1], e[2]          # q * dq (body-frame perturbation)
+        q = (w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1,
+             w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1,
+             w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1,
+             w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1)
+        n = math.sqrt(sum(v * v for v in q))
+        return p, tuple(v / n for v in q)

@@ -104,7 +104,9 @@ class SimulatorServer:
                       "baro": sim.imu_rate_hz // sim.baro_rate_hz,
                       "gps": sim.imu_rate_hz // sim.gps_rate_hz,
                       "state": sim.imu_rate_hz // sim.state_rate_hz,
-                      "heartbeat": sim.imu_rate_hz}
+                      "heartbeat": sim.imu_rate_hz,
+                      "mocap": sim.imu_rate_hz // sim.mocap_rate_hz if sim.mocap_rate_hz
+                      else 0}
         ft = mission.sensors.force_sensor_rate_hz
         self.every["wrench"] = max(1, int(round(sim.imu_rate_hz / ft))) if ft > 0 else 1
         self.t_us = 0
@@ -474,6 +476,12 @@ class SimulatorServer:
                                  FL.hil_state_quaternion(
                                      t, q, phys.omega, lat, lon, alt, vel,
                                      accel_ned_m_s2(q, phys.specific_force_frd_m_s2)),
+                                 self.mav))
+        if self.every["mocap"] and (k - 1) % self.every["mocap"] == 0:
+            mp, mq = self.noise.mocap(pos, q)
+            out.append(self._out(m.MAVLink_odometry_message,
+                                 FL.mocap_odometry(t, mp, mq, self.sim.mocap_position_noise_m,
+                                                   self.sim.mocap_attitude_noise_rad),
                                  self.mav))
         if (k - 1) % self.every["heartbeat"] == 0:
             out.append(self._out(m.MAVLink_heartbeat_message, (
