@@ -462,6 +462,15 @@ class Simulator:
                               "vision; divides imu_rate_hz; 0 = off (GPS only). On, `aerotool fly "
                               "--autopilot px4` sets EKF2 to fuse it instead of GPS (docs/px4.md)",
                            lo=0, hi=2000)
+    offboard_sync: bool = F(True, "lockstep: hold PX4's clock until the offboard has answered "
+                                  "the ODOMETRY it is due (aerotool offboard --sim-sync reports "
+                                  "each answered sample on the F/T sensor link), so the "
+                                  "setpoint latency is fixed and runs repeat; a simulation "
+                                  "device with no counterpart on a vehicle. Off: the offboard "
+                                  "runs free beside a lockstep PX4")
+    offboard_sync_timeout_s: float = F(0.25, "offboard_sync: wall-clock wait for an answer "
+                                             "before PX4's clock moves on without it, s",
+                                       lo=0.001, hi=60.0)
     mocap_position_noise_m: float = F(0.0005, "mocap position white noise per axis, m (a "
                                               "marker-based system: well under 1 mm)",
                                       lo=0.0, hi=1.0)

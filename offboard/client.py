@@ -185,12 +185,14 @@ class OffboardClient:
 
     def __init__(self, mission, *, connect: str = "udpin:0.0.0.0:14540", recorder=None,
                  progress=None, signing_key: bytes | None = None,
-                 sensor_connect: str | None = None, log_estimate: bool = False):
+                 sensor_connect: str | None = None, log_estimate: bool = False,
+                 sim_sync: bool = False):
         from offboard.core import OffboardCore
         from wirelog import dialect
 
         self.mission = mission
         self.log_estimate = bool(log_estimate) and recorder is not None
+        self.sim_sync = bool(sim_sync)
         self.core = OffboardCore(mission, accel=accel_default())
         self.recorder = recorder
         self.progress = progress
@@ -883,7 +885,23 @@ class OffboardClient:
                 self._request_rates()
                 self._request_px4_parameters()
             self._control_step()
+            self._flush()
+            if self.sim_sync and self.sensor_peer is not None:
+                self._sync_report(o.time_usec)
+            return
         self._flush()
+
+    def _sync_report(self, t_us: int) -> None:
+        """--sim-sync: tell the simulator (on the F/T sensor device's link) which sample has just
+        been answered, after the setpoint went out: a simulated PX4's clock then waits for it
+        (aerotool plant --autopilot px4, [simulator] offboard_sync). TIMESYNC tc1 = 0, ts1 = the
+        sample's stamp in ns. Simulation only: a real sensor ignores it."""
+        try:
+            self.sensor_sock.sendto(self.mav_mod.MAVLink_timesync_message(
+                0, int(t_us) * 1000).pack(self.sensor_mav), self.sensor_peer)
+            self.sensor_mav.seq = (self.sensor_mav.seq + 1) % 256
+        except OSError:
+            pass
 
     def _announce(self) -> None:
         """One HEARTBEAT to where a PX4 SITL autopilot listens for us (our port + 40, on
@@ -927,12 +945,13 @@ def install_stop_handlers(client: OffboardClient) -> None:
 
 
 def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None,
-              sensor_connect: str | None = None, log_estimate: bool = False) -> int:
+              sensor_connect: str | None = None, log_estimate: bool = False,
+              sim_sync: bool = False) -> int:
     """Run one offboard session; user-facing failures become one line on stderr and exit 1."""
     try:
         client = OffboardClient(mission, connect=connect, recorder=recorder, progress=progress,
                                 signing_key=signing_key, sensor_connect=sensor_connect,
-                                log_estimate=log_estimate)
+                                log_estimate=log_estimate, sim_sync=sim_sync)
     except LinkError as e:
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1

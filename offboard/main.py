@@ -19,6 +19,10 @@ def add_arguments(p) -> None:
     p.add_argument("--log-estimate", action="store_true",
                    help="also log the autopilot's estimate as flown (/offboard/estimate: "
                         "position, velocity, attitude, body rates of every sample)")
+    p.add_argument("--sim-sync", action="store_true",
+                   help="simulation: report each answered sample to the simulator on the F/T "
+                        "sensor link, so a lockstep PX4 SITL's clock waits for the offboard "
+                        "(aerotool fly --autopilot px4)")
     p.add_argument("--signing-key", default=None,
                    help="32-byte MAVLink 2 signing key file (default: the mission's [link] key)")
 
@@ -78,7 +82,8 @@ def run(args) -> int:
     try:
         return main_loop(mission, connect=connect, recorder=recorder, progress=progress,
                          signing_key=key, sensor_connect=sensor,
-                         log_estimate=getattr(args, "log_estimate", False))
+                         log_estimate=getattr(args, "log_estimate", False),
+                         sim_sync=getattr(args, "sim_sync", False))
     finally:
         if progress is not None:
             sys.stderr.write("\n")

@@ -30,6 +30,7 @@ class PeriodMeter:
         self.asked = False                     # the request has been sent ...
         self.since_asked = 0                   # ... and this many differences came after it
         self.asked_t_us: int | None = None     # the first stamp after the request
+        self.settled_diffs = 0                 # differences wholly after asked_t_us + SETTLE_US
 
     def request(self) -> None:
         """The SET_MESSAGE_INTERVAL goes out now: only what comes after it can be "capped"
@@ -37,6 +38,7 @@ class PeriodMeter:
         self.asked = True
         self.since_asked = 0
         self.asked_t_us = None
+        self.settled_diffs = 0
 
     def add(self, t_us: int) -> float | None:
         last = self.last_t_us
@@ -49,6 +51,8 @@ class PeriodMeter:
             self.since_asked += 1
             if self.asked_t_us is None:
                 self.asked_t_us = last
+            elif last - self.asked_t_us >= SETTLE_US:
+                self.settled_diffs += 1
         if len(d) > WINDOW:
             del d[0]
         p = min(d)
@@ -66,8 +70,11 @@ class PeriodMeter:
         """WINDOW differences after the request: the one line when it was refused or capped."""
         if self.warned or not self.asked or self.since_asked < WINDOW or self.period_us is None:
             return None
-        if self.last_t_us - self.asked_t_us < SETTLE_US and not self.refused:
-            return None
+        if not self.refused:
+            if self.last_t_us - self.asked_t_us < SETTLE_US:
+                return None
+            if self.settled_diffs < WINDOW:     # judged on differences after the settling
+                return None
         got = 1e6 / self.period_us
         if self.refused:
             self.warned = True

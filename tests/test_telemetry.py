@@ -231,18 +231,21 @@ def test_the_period_meter_measures_and_warns_once():
             assert m.warning() is None                     # not before WINDOW differences
     assert m.warning() is None          # nor before SETTLE_US (a PX4 SITL in lockstep runs
     k = WINDOW                          # ahead of the request on its own clock)
-    while m.last_t_us < SETTLE_US:
+    while m.last_t_us < SETTLE_US + (WINDOW + 1) * 10_000:   # judged on WINDOW differences
+        assert m.warning() is None                            # after the settling
         k += 1
         m.add(k * 10_000)
-        if m.last_t_us < SETTLE_US:
-            assert m.warning() is None
     w = m.warning()
     assert w is not None and "asked for 250 Hz" in w and "streams 100 Hz" in w
     assert m.warning() is None                             # once
-    late = PeriodMeter(100.0)           # the old rate for a while after the request, then the
-    late.request()                      # rate asked for: no warning
+    late = PeriodMeter(100.0)           # the old rate for a while after the request (and a
+    late.request()                      # stall), then the rate asked for: no warning
     t = 0
     for _ in range(12):
+        late.add(t)
+        t += 32_000
+    t += 600_000
+    for _ in range(3):
         late.add(t)
         t += 32_000
     while t < 2 * SETTLE_US:

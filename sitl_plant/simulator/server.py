@@ -162,6 +162,14 @@ class SimulatorServer:
                                 f"(F/T sensor device): {e.strerror}; try --instance") from None
             self.ft_sock.setblocking(False)
             self.ft_remote = ("127.0.0.1", px4.FT_CLIENT_PORT + self.instance)
+        # offboard_sync: the offboard's answered ODOMETRY stamps (TIMESYNC on the F/T link)
+        self.ob_last_us: int | None = None
+        self.ob_diffs: list[int] = []
+        self.ob_period_us = 0
+        self.ob_misses = 0
+        self.counters["offboard_syncs"] = 0
+        self.counters["offboard_sync_waits"] = 0
+        self.counters["offboard_sync_timeouts"] = 0
         self._record_truth()
 
     # ------------------------------------------------------------------ lifecycle
@@ -212,6 +220,7 @@ class SimulatorServer:
                     self._silent_since = None
                 else:                             # PX4 skipped a cycle: step without it
                     self._resync()
+                self._offboard_sync()
                 self._advance()
             else:
                 due = anchor_wall + (self.t_us + self.period_us - anchor_t) * 1e-6 / self.speed
@@ -281,6 +290,58 @@ class SimulatorServer:
             if now >= deadline:
                 return
             self._poll(min(SELECT_MAX_S, deadline - now))
+
+    def _drain_offboard(self) -> None:
+        """The offboard's sync reports on the F/T socket (non-blocking): TIMESYNC tc1 = 0,
+        ts1 = the answered ODOMETRY stamp in ns."""
+        while True:
+            try:
+                data, _ = self.ft_sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError, OSError):
+                return
+            try:
+                msgs = self.ft_mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - bad bytes are no report
+                msgs = []
+            for m in msgs:
+                if m.get_type() != "TIMESYNC" or m.tc1 != 0:
+                    continue
+                t = int(m.ts1 // 1000)
+                self.counters["offboard_syncs"] += 1
+                self.ob_misses = 0
+                if self.ob_last_us is not None and t > self.ob_last_us:
+                    self.ob_diffs.append(t - self.ob_last_us)
+                    del self.ob_diffs[:-8]
+                    self.ob_period_us = min(self.ob_diffs)
+                if self.ob_last_us is None or t > self.ob_last_us:
+                    self.ob_last_us = t
+
+    def _offboard_sync(self) -> None:
+        """Lockstep with the offboard too ([simulator] offboard_sync): before PX4's clock moves
+        to the next IMU period, the ODOMETRY the offboard is due to have answered (the next
+        stamp after its last answer, at the period of its answers, once PX4's clock is one IMU
+        period past it) must be answered, or offboard_sync_timeout_s of wall time passes (then
+        PX4 goes on; after three misses in a row the plant stops waiting until the next
+        report: the offboard has gone)."""
+        if not self.sim.offboard_sync or self.ft_sock is None:
+            return
+        self._drain_offboard()
+        if self.ob_last_us is None or self.ob_period_us <= 0 or self.ob_misses >= 3:
+            return
+        t_next = self.t_us + self.period_us
+        if self.ob_last_us + self.ob_period_us + self.period_us >= t_next:
+            return
+        self.counters["offboard_sync_waits"] += 1
+        deadline = time.monotonic() + self.sim.offboard_sync_timeout_s
+        while self.ob_last_us + self.ob_period_us + self.period_us < t_next:
+            left = deadline - time.monotonic()
+            if left <= 0.0 or self._stop:
+                self.ob_misses += 1
+                self.counters["offboard_sync_timeouts"] += 1
+                return
+            r, _, _ = select.select([self.ft_sock], [], [], min(SELECT_MAX_S, left))
+            if r:
+                self._drain_offboard()
 
     def _resync(self) -> None:
         """No answer within lockstep_resync_s: one step at the held commands, so PX4's clock
