@@ -434,6 +434,11 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 # ---------------------------------------------------------------- --autopilot px4
+PLANT_LOG_WAIT_S = 20.0
+"""--autopilot px4, PX4 failed before flight: how long fly lets the plant start and open its log
+part before stopping it (the run's log then exists and is readable), wall s."""
+
+
 def pick_px4_instance(start: int | None = None) -> int:
     """A free PX4 SITL instance 1..9 (PX4's lock and every port of aerotool.px4sitl.ports_of;
     instances above 9 all send their offboard link to 14549, px4-rc.mavlink)."""
@@ -564,6 +569,12 @@ def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
         if offboard is not None and offboard.poll() is None:
             offboard.send_signal(signal.SIGHUP)
             _wait(offboard, 5.0)
+        if plant is not None and failed is not None and not interrupted:
+            # PX4 failed early: let the plant open its log part first, so the run's log exists
+            t_end = time.monotonic() + PLANT_LOG_WAIT_S
+            while (plant.poll() is None and not plant_part.exists()
+                   and time.monotonic() < t_end):
+                time.sleep(0.05)
         if plant is not None:
             _stop(plant)
         px4sitl.stop(px4proc)

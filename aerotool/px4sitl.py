@@ -132,6 +132,9 @@ MOCAP_EKF2 = {
     "EKF2_EV_DELAY": 0.0,     # simulator_mavlink stamps the sample on arrival (lockstep: exact)
     "EKF2_EVP_NOISE": 0.01,   # ev_pos_control.cpp: the variance's floor is 0.01 m anyway
     "EKF2_EVA_NOISE": 0.05,
+    "EKF2_EVP_GATE": 30.0,    # innovation gate, SD: the plant's touch-down spikes (20 g) clip
+    #                           PX4's +-16 g accelerometer, its velocity then runs off and a
+    #                           5-SD gate on 1 cm would reject the mocap for good
 }
 """EKF2 with `[simulator] mocap_rate_hz` on: fuse the mocap ODOMETRY (external vision) as its
 position, height and yaw source, as a lab does; the global origin is set by fly

@@ -47,6 +47,8 @@ offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STAT
 ATTITUDE_TARGET, HIGHRES_IMU, HOME_POSITION, GLOBAL_POSITION_INT, GPS_RAW_INT (PX4's ONBOARD
 set). The plant's GCS link still
 streams most of them (and they are in the log from there)."""
+PUSH_PHASES = ("approach", "force", "retreat")
+"""[task] phases that touch the surface: only a mission with one of them needs the F/T sensor."""
 SENSOR_WAIT_S = 3.0          # wall: the F/T sensor's HEARTBEAT or TOOL_WRENCH must come by then
 HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awaited this long
 SENSOR_PORT_OFFSET = px4.FT_CLIENT_PORT - px4.CLIENT_API_PORT   # the sensor's port: ours + 1000
@@ -193,6 +195,8 @@ class OffboardClient:
         self.mission = mission
         self.log_estimate = bool(log_estimate) and recorder is not None
         self.sim_sync = bool(sim_sync)
+        # the F/T sensor is required only by a mission that pushes (a hybrid phase)
+        self.needs_sensor = any(ph in PUSH_PHASES for ph in mission.task.phases)
         self.core = OffboardCore(mission, accel=accel_default())
         self.recorder = recorder
         self.progress = progress
@@ -353,6 +357,8 @@ class OffboardClient:
         (offboard.px4_model.PARAM_NAMES, PARAM_REQUEST_READ by name): the offboard then uses what
         the autopilot runs, not what the mission file says (`_px4_parameter`)."""
         from . import px4_model as PM
+        self._queue(self.mav_mod.MAVLink_param_request_read_message(
+            self._target(), px4.PLANT_COMPID, b"COM_OBL_RC_ACT", -1))
         if not self.core.px4_loop:
             return
         for name in PM.PARAM_NAMES:
@@ -367,6 +373,9 @@ class OffboardClient:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(
             "ascii", errors="replace")
         name = name.rstrip("\x00")
+        if name == "COM_OBL_RC_ACT":
+            self._check_loss_action(msg)
+            return
         if (name not in PM.PARAM_NAMES or name in self.px4_values
                 or msg.param_type != self.mav_mod.MAV_PARAM_TYPE_REAL32):
             return
@@ -387,6 +396,32 @@ class OffboardClient:
         """The autopilot's system id for commands and setpoints (PX4 SITL instance N is N + 1;
         before its first HEARTBEAT: 1)."""
         return self.sysid if self.sysid is not None else px4.PLANT_SYSID
+
+    LOSS_ACTIONS = {0: "Position mode", 1: "Altitude mode", 2: "Stabilized", 3: "Return",
+                    4: "Land", 5: "Hold", 6: "Terminate", 7: "Disarm"}
+    """COM_OBL_RC_ACT's values (PX4 commander_params.c)."""
+
+    def _check_loss_action(self, msg) -> None:
+        """COM_OBL_RC_ACT (PX4: what a lost offboard stream does) against the mission's
+        `[plant] failsafe_action` (hold: 5, land: 4): a mismatch is said once (stderr and a
+        warning event), the flight goes on. PX4 sends an INT32's bytes in the float (bytewise
+        parameter encoding)."""
+        if getattr(self, "_loss_action_checked", False):
+            return
+        self._loss_action_checked = True
+        if msg.param_type == self.mav_mod.MAV_PARAM_TYPE_INT32:
+            value = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
+        else:
+            value = int(round(msg.param_value))
+        want = 4 if self.mission.plant.failsafe_action == "land" else 5
+        if value != want:
+            why = (f"the autopilot's COM_OBL_RC_ACT is {value} "
+                   f"({self.LOSS_ACTIONS.get(value, 'unknown')}): a lost offboard stream gives "
+                   f"that, not {self.LOSS_ACTIONS[want]} as [plant] failsafe_action = "
+                   f"\"{self.mission.plant.failsafe_action}\" says; set COM_OBL_RC_ACT {want} "
+                   f"(docs/px4.md)")
+            self._event("warning", "autopilot_parameters", why)
+            print(f"aerotool offboard: {why}", file=sys.stderr)
 
     # ---------------------------------------------------------------- receiving
     def _handle(self, msg) -> None:
@@ -810,7 +845,7 @@ class OffboardClient:
             if not lk.sensor_heard_wall:
                 self._drain_sensor()
                 if not lk.sensor_heard_wall and lk.last_heard_wall \
-                        and now - start > SENSOR_WAIT_S:
+                        and now - start > SENSOR_WAIT_S and self.needs_sensor:
                     self._no_sensor()
             if lk.bad_since_wall is not None and now - lk.bad_since_wall > TELEMETRY_INVALID_S:
                 raise LinkError(f"telemetry invalid: no valid ODOMETRY for "
@@ -878,7 +913,7 @@ class OffboardClient:
         o = lk.odometry
         if o is not None and int(o.time_usec) > lk.last_step_t_us:
             self._drain_sensor()      # the F/T sample of this period came first (own socket)
-            if not lk.sensor_heard_wall:
+            if not lk.sensor_heard_wall and self.needs_sensor:
                 self._flush()
                 return                # no sensor (yet): nothing is flown without it
             if not self.rates_requested and lk.seen_autopilot:

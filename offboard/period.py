@@ -63,8 +63,11 @@ class PeriodMeter:
         return self.period_s
 
     def note_last(self, t_us: int) -> None:
-        """The last sample answered elsewhere (a fused loop): the next difference starts there."""
+        """The last sample answered elsewhere (a fused loop): the next difference starts there.
+        The fused loop's samples count as settled differences once past SETTLE_US."""
         self.last_t_us = t_us
+        if self.asked_t_us is not None and t_us - self.asked_t_us >= SETTLE_US:
+            self.settled_diffs = max(self.settled_diffs, WINDOW)
 
     def warning(self) -> str | None:
         """WINDOW differences after the request: the one line when it was refused or capped."""

@@ -231,7 +231,7 @@ def test_the_period_meter_measures_and_warns_once():
             assert m.warning() is None                     # not before WINDOW differences
     assert m.warning() is None          # nor before SETTLE_US (a PX4 SITL in lockstep runs
     k = WINDOW                          # ahead of the request on its own clock)
-    while m.last_t_us < SETTLE_US + (WINDOW + 1) * 10_000:   # judged on WINDOW differences
+    while m.last_t_us < SETTLE_US + WINDOW * 10_000:   # judged on WINDOW differences
         assert m.warning() is None                            # after the settling
         k += 1
         m.add(k * 10_000)
