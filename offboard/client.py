@@ -486,7 +486,11 @@ class OffboardClient:
         origin's position in it (mission.geo, PX4's MapProjection; the replica never sends this
         message: its local frame is the mission's)."""
         from mission import geo
-        org = geo.of_origin(self.mission.origin)
+        o = self.mission.origin
+        if (msg.latitude == geo.e7_round(o.lat_deg) and msg.longitude == geo.e7_round(o.lon_deg)
+                and msg.altitude == int(round(o.alt_amsl_m * 1000.0))):
+            return      # [origin] itself, as the wire encodes it: the frames are one (no shift)
+        org = geo.of_origin(o)
         n, e, d = org.to_ned(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         off = (float(n), float(e), float(d))
         if off != self.origin_offset_ned_m:

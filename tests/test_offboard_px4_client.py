@@ -1,0 +1,108 @@
+"""The offboard as a client of a real PX4 (issue 20 item 4): the autopilot's system id from its
+first HEARTBEAT, PX4's local frame shifted by GPS_GLOBAL_ORIGIN, COM_OBL_RC_ACT checked, the F/T
+sensor required only by missions that push. On OffboardClient's handlers, no autopilot running."""
+
+from __future__ import annotations
+
+import socket
+import struct
+
+import pytest
+
+from mission import geo
+from mission.model import parse_mission
+from offboard.client import OffboardClient, _Odometry
+from wirelog import dialect
+
+MOD = dialect.module()
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+@pytest.fixture
+def client():
+    m = parse_mission("")
+    c = OffboardClient(m, connect=f"udpin:127.0.0.1:{_free_port()}",
+                       sensor_connect=f"udpin:127.0.0.1:{_free_port()}")
+    yield c
+    c.close()
+
+
+def _msg(sysid, compid, msg):
+    mav = MOD.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    return MOD.MAVLink(None).parse_buffer(msg.pack(mav))[0]
+
+
+def _heartbeat(sysid, compid=1, autopilot=12, base_mode=0):
+    return _msg(sysid, compid, MOD.MAVLink_heartbeat_message(2, autopilot, base_mode, 0, 3, 3))
+
+
+def test_the_autopilot_system_id_is_taken_from_its_first_heartbeat(client):
+    assert client._target() == 1                              # before: our replica's id
+    client._handle(_heartbeat(7, compid=158, autopilot=8))    # a sensor: not the autopilot
+    assert client.sysid is None
+    client._handle(_heartbeat(7))                             # PX4 SITL instance 6
+    assert client.sysid == 7 and client._target() == 7
+    client._handle(_heartbeat(9, base_mode=128))              # another vehicle: ignored
+    assert client.sysid == 7 and not client.link.armed
+    client._handle(_heartbeat(7, base_mode=128))
+    assert client.link.armed
+
+
+def test_px4_local_frame_is_shifted_by_its_gps_global_origin(client):
+    o = client.mission.origin
+    client._handle(_heartbeat(1))
+    same = MOD.MAVLink_gps_global_origin_message(geo.e7_round(o.lat_deg),
+                                                 geo.e7_round(o.lon_deg),
+                                                 int(round(o.alt_amsl_m * 1000)), 0)
+    client._handle(_msg(1, 1, same))
+    assert client.origin_offset_ned_m == (0.0, 0.0, 0.0)     # the mission's own origin: exact
+    lat, lon, alt = geo.of_origin(o).to_global((1.0, -2.0, -0.5))   # 1 m N, 2 m W, 0.5 m up
+    moved = MOD.MAVLink_gps_global_origin_message(geo.e7_round(lat), geo.e7_round(lon),
+                                                  int(round(alt * 1000)), 0)
+    client._handle(_msg(1, 1, moved))
+    n, e, d = client.origin_offset_ned_m
+    assert abs(n - 1.0) < 0.01 and abs(e + 2.0) < 0.01 and abs(d + 0.5) < 0.001
+    client._odometry(_Odometry(1000, 0.1, 0.2, -1.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0,
+                               0.0, 0.0, 0.0))
+    od = client.link.odometry
+    assert abs(od.x - 1.1) < 0.01 and abs(od.y + 1.8) < 0.01 and abs(od.z + 1.5) < 0.001
+
+
+def _param(name, value, ptype):
+    raw = (struct.unpack("<f", struct.pack("<i", value))[0]
+           if ptype == MOD.MAV_PARAM_TYPE_INT32 else float(value))
+    return _msg(1, 1, MOD.MAVLink_param_value_message(name.encode(), raw, ptype, 1, 0))
+
+
+def test_a_lost_stream_action_other_than_the_missions_is_said_once(client, capsys):
+    client._handle(_heartbeat(1))
+    client._handle(_param("COM_OBL_RC_ACT", 0, MOD.MAV_PARAM_TYPE_INT32))
+    err = capsys.readouterr().err
+    assert "COM_OBL_RC_ACT is 0 (Position mode)" in err and "set COM_OBL_RC_ACT 5" in err
+    client._handle(_param("COM_OBL_RC_ACT", 0, MOD.MAV_PARAM_TYPE_INT32))
+    assert capsys.readouterr().err == ""                       # once
+
+
+def test_hold_as_the_mission_says_is_silent(client, capsys):
+    client._handle(_heartbeat(1))
+    client._handle(_param("COM_OBL_RC_ACT", 5, MOD.MAV_PARAM_TYPE_INT32))
+    assert capsys.readouterr().err == ""
+
+
+def test_only_missions_that_push_need_the_force_sensor():
+    free = parse_mission('[task]\nphases = ["takeoff", "land"]\n')
+    push = parse_mission("")
+    for m, need in ((free, False), (push, True)):
+        c = OffboardClient(m, connect=f"udpin:127.0.0.1:{_free_port()}",
+                           sensor_connect=f"udpin:127.0.0.1:{_free_port()}")
+        try:
+            assert c.needs_sensor is need
+        finally:
+            c.close()
