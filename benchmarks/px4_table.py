@@ -8,7 +8,9 @@ PX4 SITL build, one at a time (a lockstep PX4 run takes a core). Prints a markdo
 force RMS (% of f_d, /truth), tangential RMS (mm), max tilt, time from the mission's start
 (arming + OFFBOARD) to the first touch, PX4's estimate against /truth (RMS position error from
 take-off to the start of the landing, /offboard/estimate), wall-clock time, and the real-time factor (simulated time of the
-log / wall time of the whole fly command, PX4's boot and estimator wait included). Honest numbers: whatever the machine gives (load
+log / wall time of the whole fly command, PX4's boot and estimator wait included; "flight RTF":
+simulated time from the offboard's first sample to the end / wall time from the offboard's start,
+seen as its log part appearing, to fly's exit). Honest numbers: whatever the machine gives (load
 average printed). PX4 itself is never part of this repository: --px4 or AEROTOOL_PX4 names the
 user's own build.
 
@@ -84,11 +86,21 @@ def fly(mission: Path, log: Path, px4: str | None) -> dict:
     if px4:
         cmd += ["--autopilot", "px4", "--px4", px4]
     t0 = time.monotonic()
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    wall = time.monotonic() - t0
-    row = {"exit": p.returncode, "wall_s": wall}
+    part = log.parent / f".{log.stem}.parts" / "offboard.mcap"
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    t_ob = None                  # the offboard's log part appears: it has started (wall)
+    while p.poll() is None:
+        if t_ob is None and part.exists():
+            t_ob = time.monotonic()
+        time.sleep(0.02)
+    _, err = p.communicate()
+    t_end = time.monotonic()
+    wall = t_end - t0
+    row = {"exit": p.returncode, "wall_s": wall,
+           "flight_wall_s": (t_end - t_ob) if t_ob is not None else None}
     if not log.exists():
-        row["error"] = (p.stderr.strip().splitlines() or ["no log"])[-1]
+        row["error"] = (err.strip().splitlines() or ["no log"])[-1]
         return row
     r = subprocess.run([PY, "-m", "aerotool.cli", "review", str(log), "--json"], cwd=ROOT,
                        capture_output=True, text=True)
@@ -109,7 +121,9 @@ def fly(mission: Path, log: Path, px4: str | None) -> dict:
                estimate_error_mm=estimate_error_mm(log, start, next(
                    (ph["start_s"] for ph in d.get("phases", []) if ph.get("phase") == "land"),
                    None)), sim_s=sim_s,
-               rtf=sim_s / wall if wall > 0 else None, preflight_start_s=pre)
+               rtf=sim_s / wall if wall > 0 else None, preflight_start_s=pre,
+               flight_rtf=((d.get("end_s") or sim_s) - pre) / row["flight_wall_s"]
+               if row.get("flight_wall_s") else None)
     return row
 
 
@@ -156,14 +170,14 @@ def main() -> int:
                     (shutil.copytree if f.is_dir() else shutil.copy2)(f, keep / f.name)
     print(f"cpus {len(os.sched_getaffinity(0))}, load average {os.getloadavg()}")
     print("| mission | autopilot | completed | force RMS % f_d | tangential RMS mm | max tilt deg "
-          "| start -> contact s | estimate err mm | wall s | RTF |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| start -> contact s | estimate err mm | wall s | RTF | flight RTF |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['mission']} | {r['autopilot']} | {r.get('completed', False)} "
               f"| {fmt(r.get('force_pct'))} | {fmt(r.get('tangential_mm'))} "
               f"| {fmt(r.get('max_tilt_deg'), '.1f')} | {fmt(r.get('contact_after_start_s'))} "
               f"| {fmt(r.get('estimate_error_mm'))} | {fmt(r.get('wall_s'), '.1f')} "
-              f"| {fmt(r.get('rtf'), '.2f')} |")
+              f"| {fmt(r.get('rtf'), '.2f')} | {fmt(r.get('flight_rtf'), '.2f')} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -468,7 +468,7 @@ class Simulator:
                                   "setpoint latency is fixed and runs repeat; a simulation "
                                   "device with no counterpart on a vehicle. Off: the offboard "
                                   "runs free beside a lockstep PX4")
-    offboard_sync_timeout_s: float = F(0.25, "offboard_sync: wall-clock wait for an answer "
+    offboard_sync_timeout_s: float = F(0.1, "offboard_sync: wall-clock wait for an answer "
                                              "before PX4's clock moves on without it, s",
                                        lo=0.001, hi=60.0)
     mocap_position_noise_m: float = F(0.0005, "mocap position white noise per axis, m (a "

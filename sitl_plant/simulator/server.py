@@ -319,8 +319,8 @@ class SimulatorServer:
     def _offboard_sync(self) -> None:
         """Lockstep with the offboard too ([simulator] offboard_sync): before PX4's clock moves
         to the next IMU period, the ODOMETRY the offboard is due to have answered (the next
-        stamp after its last answer, at the period of its answers, once PX4's clock is one IMU
-        period past it) must be answered, or offboard_sync_timeout_s of wall time passes (then
+        stamp after its last answer, at the period of its answers, once PX4's clock is one
+        ODOMETRY period and one IMU period past it) must be answered, or offboard_sync_timeout_s of wall time passes (then
         PX4 goes on; after three misses in a row the plant stops waiting until the next
         report: the offboard has gone)."""
         if not self.sim.offboard_sync or self.ft_sock is None:
@@ -329,11 +329,16 @@ class SimulatorServer:
         if self.ob_last_us is None or self.ob_period_us <= 0 or self.ob_misses >= 3:
             return
         t_next = self.t_us + self.period_us
-        if self.ob_last_us + self.ob_period_us + self.period_us >= t_next:
+        # PX4's mavlink thread sends the ODOMETRY of stamp s within one stream interval of its
+        # clock passing s (the stream's own schedule): the clock may run that far past the due
+        # stamp, one IMU period more, before it waits (else it would wait for a message PX4
+        # sends only when its clock moves)
+        hold = 2 * self.ob_period_us + self.period_us
+        if self.ob_last_us + hold >= t_next:
             return
         self.counters["offboard_sync_waits"] += 1
         deadline = time.monotonic() + self.sim.offboard_sync_timeout_s
-        while self.ob_last_us + self.ob_period_us + self.period_us < t_next:
+        while self.ob_last_us + hold < t_next:
             left = deadline - time.monotonic()
             if left <= 0.0 or self._stop:
                 self.ob_misses += 1
