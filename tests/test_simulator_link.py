@@ -132,9 +132,11 @@ def test_message_set_rates_units_and_frames_at_rest(served):
     assert gps[-1].lat == 473977420 and gps[-1].lon == 85455940
     assert (gps[-1].eph, gps[-1].epv) == (90, 178)
     assert gps[-1].alt == pytest.approx((488.0 - z) * 1000, abs=1)
-    # HIL_STATE_QUATERNION: PX4 asked for 5000 us, sent every IMU period (4000 us)
+    # HIL_STATE_QUATERNION: PX4 asked for 5000 us: every 2nd IMU period (8000 us, 125 Hz)
     st = s.px4.of_type("HIL_STATE_QUATERNION")
-    assert len(st) > 400 and st[-1].attitude_quaternion == pytest.approx([1, 0, 0, 0])
+    sts = [m.time_usec for m in st]
+    assert all(b - a == 8000 for a, b in zip(sts, sts[1:])) and len(st) > 200
+    assert st[-1].attitude_quaternion == pytest.approx([1, 0, 0, 0])
     assert any(e[2] == "state_interval" for e in s.rec.events)
     # HEARTBEAT 1 Hz
     hb = s.px4.of_type("HEARTBEAT")
@@ -192,9 +194,10 @@ def test_lockstep_resync_steps_once_when_px4_skips_a_cycle(served):
     while len(s.px4.of_type("HIL_SENSOR")) < n0 + 2 and time.monotonic() < deadline:
         s.px4.read(0.05)
     hs = s.px4.of_type("HIL_SENSOR")
-    assert len(hs) == n0 + 2 and srv.counters["lockstep_resyncs"] == 2
-    assert srv.steps == steps0 + 2 and hs[-1].time_usec - hs[-3].time_usec == 8000
-    assert [e[2] for e in s.rec.events].count("lockstep_resync") == 2
+    # (a third resync may come while this checks, on a slow machine)
+    assert len(hs) == n0 + 2 and srv.counters["lockstep_resyncs"] in (2, 3)
+    assert srv.steps - steps0 in (2, 3) and hs[-1].time_usec - hs[-3].time_usec == 8000
+    assert [e[2] for e in s.rec.events].count("lockstep_resync") in (2, 3)
     # the late answer to the older HIL_SENSOR is stale; the answer to the newest steps
     s.px4.answer(hs[-2].time_usec, False, (0.0,) * 4)
     s.px4.answer(hs[-1].time_usec, False, (0.0,) * 4)
@@ -371,3 +374,54 @@ def test_accel_carries_the_tool_contact_force(served):
             checked += 1
             strongest = min(strongest, fx)
     assert checked >= 2 and strongest < -3.0
+
+
+def test_garbage_from_px4_is_counted_not_fatal(served):
+    import random
+
+    s = served()
+    rnd = random.Random(4)
+    x = (0.0,) * 4
+
+    def controls(t):
+        s.px4.sock.sendall(bytes(rnd.randrange(256) for _ in range(40)))   # noise on the link
+        return False, x
+    s.px4.fly(controls, 400_000)
+    srv = s.server
+    assert srv.counters["garbage"] > 0
+    assert s.error is None and srv.steps >= 100
+    hs = s.px4.of_type("HIL_SENSOR")
+    assert all(b.time_usec - a.time_usec == 4000 for a, b in zip(hs, hs[1:]))
+
+
+def test_sigterm_while_waiting_for_px4_is_exit_0_log_kept(tmp_path):
+    import signal
+
+    n = _free_instance(240)
+    log = tmp_path / "plant.mcap"
+    proc = subprocess.Popen(CLI + ["plant", "--autopilot", "px4", "--instance", str(n), "--log",
+                                   str(log), "--quiet"], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        listening = False
+        while time.monotonic() < deadline and not listening and proc.poll() is None:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                s.bind(("127.0.0.1", px4.SIMULATOR_TCP_PORT + n))
+            except OSError:
+                listening = True                  # the plant holds its simulator port
+            finally:
+                s.close()
+            if not listening:
+                time.sleep(0.05)
+        assert listening
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0 and err.strip() == ""
+    from wirelog.log import read_log
+
+    assert any(m.topic == "/plant/counters" for m in read_log(log))

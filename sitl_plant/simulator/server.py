@@ -190,6 +190,10 @@ class SimulatorServer:
         if self.recorder is not None:
             self.recorder.event(self.t_us * 1000, level, name, text)
 
+    def _closed(self, how: str):
+        return self._silent(f"PX4 closed the simulator connection (TCP {self.port}){how} at "
+                            f"t = {self.t_us * 1e-6:.3f} s")
+
     def _silent(self, text: str):
         """Log the reason and raise PX4Silent with it."""
         self._event("error", "px4_silent", text)
@@ -366,12 +370,13 @@ class SimulatorServer:
             if r:
                 try:
                     data = self.conn.recv(65536)
-                except (ConnectionError, socket.timeout, OSError) as e:
+                except ConnectionError:             # reset: PX4 exited or crashed
+                    raise self._closed(" (reset)") from None
+                except (socket.timeout, OSError) as e:
                     raise self._silent(f"PX4's simulator connection failed at t = "
                                        f"{self.t_us * 1e-6:.3f} s: {e}") from None
                 if not data:
-                    raise self._silent(f"PX4 closed the simulator connection (TCP {self.port}) "
-                                       f"at t = {self.t_us * 1e-6:.3f} s")
+                    raise self._closed("")
                 self._receive(data)
                 if self.lockstep_on and self.queue:
                     return
@@ -441,12 +446,12 @@ class SimulatorServer:
         self.commands = x
 
     def _on_command(self, msg) -> None:
-        """SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (PX4 asks for 5000 us): its period in
-        IMU periods, at least one."""
+        """SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (PX4 asks for 5000 us): the fewest IMU
+        periods at least that long (5000 us at 250 Hz: every 2nd, 125 Hz)."""
         self.counters["other_in"] += 1
         if int(msg.command) == MAV_CMD_SET_MESSAGE_INTERVAL and \
                 int(msg.param1) == HIL_STATE_QUATERNION_ID and msg.param2 > 0:
-            n = max(1, int(round(msg.param2 / self.period_us)))
+            n = max(1, math.ceil(msg.param2 / self.period_us - 1e-9))
             self.every["state"] = n
             self._event("info", "state_interval",
                         f"PX4 asked for HIL_STATE_QUATERNION every {msg.param2:g} us: sent every "
@@ -554,7 +559,9 @@ class SimulatorServer:
                 MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3), self.mav))
         try:
             self.conn.sendall(b"".join(out))
-        except (socket.timeout, ConnectionError, OSError) as e:
+        except ConnectionError:                     # reset / broken pipe: PX4 is gone
+            raise self._closed(" (reset)") from None
+        except (socket.timeout, OSError) as e:
             raise self._silent(f"PX4 stopped reading the simulator connection at t = "
                                f"{t * 1e-6:.3f} s: {e}") from None
         if self.ft_sock is not None:
