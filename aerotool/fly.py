@@ -463,23 +463,26 @@ def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
     from wirelog.perf import Stats
 
     seed = mission.sensors.seed if args.seed is None else args.seed
+    if args.instance is not None and not 1 <= args.instance <= 9:
+        raise UsageError(f"--instance {args.instance}: expected 1..9 with --autopilot "
+                         f"px4 (PX4 SITL instances above 9 share port 14549)")
     out, parts_dir = log_target(args.log, mission.meta.name)
     px4_dir = out.parent / f"{out.stem}.px4"
     if px4_dir.exists():
+        _rmdir(parts_dir)
         raise UsageError(f"{px4_dir}: exists; PX4 runs in a fresh folder next to the log "
                          f"(give another --log)")
     try:
         if args.instance is not None:
-            if not 1 <= args.instance <= 9:
-                raise UsageError(f"--instance {args.instance}: expected 1..9 with --autopilot "
-                                 f"px4 (PX4 SITL instances above 9 share port 14549)")
             if not px4sitl.instance_free(args.instance):
+                _rmdir(parts_dir)
                 raise UsageError(f"--instance {args.instance}: PX4 instance {args.instance} "
                                  f"or one of its ports is in use")
             instance = args.instance
         else:
             instance = pick_px4_instance()
     except RuntimeError as e:
+        _rmdir(parts_dir)
         raise UsageError(str(e)) from None
     plant_part, offboard_part = parts_dir / "plant.mcap", parts_dir / "offboard.mcap"
     interactive = sys.stderr.isatty() and not args.quiet

@@ -176,3 +176,11 @@ def test_real_px4_sigint_stops_all_three(tmp_path):
     assert p.returncode == 130, err
     assert "PX4 Exiting" in console.read_text()
     assert log.exists() and px4sitl.ulogs(tmp_path / "wall.px4")
+
+
+def test_an_instance_above_9_is_refused_and_leaves_nothing(tmp_path):
+    b = _fake_build(tmp_path, "exit")
+    log = tmp_path / "run.mcap"
+    r = _fly(["--px4", str(b), "--instance", "12", "--log", str(log)], tmp_path)
+    assert r.returncode == 2 and "expected 1..9" in _one_line(r.stderr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fake_px4_build"]
