@@ -113,6 +113,8 @@ def px4_params(mission) -> dict:
     out.update(px4_airframe_params(mission))
     out["IMU_GYRO_RATEMAX"] = max(int(out.get("IMU_GYRO_RATEMAX", 0)),
                                   int(mission.simulator.imu_rate_hz))
+    if mission.simulator.imu_rate_hz > 250:       # rcS's 250; above it PX4 skipped answers
+        out["IMU_INTEG_RATE"] = int(mission.simulator.imu_rate_hz)
     p = mission.plant
     out["COM_OBL_RC_ACT"] = 4 if p.failsafe_action == "land" else 5
     out["COM_OF_LOSS_T"] = float(p.offboard_loss_timeout_s)

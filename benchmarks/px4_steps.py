@@ -186,6 +186,8 @@ def metrics(tr, t0, axis):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--px4", default=os.environ.get("AEROTOOL_PX4"))
+    ap.add_argument("--imu", type=int, default=None,
+                    help="[simulator] imu_rate_hz (default: wall.toml's 200)")
     ap.add_argument("--ratemax", type=int, default=None,
                     help="[px4] IMU_GYRO_RATEMAX for both (default: wall.toml's 500; PX4 runs "
                          "its rate loop at most at the simulator's IMU rate, 200 Hz)")
@@ -197,6 +199,9 @@ def main() -> int:
         tmp = Path(td)
         text = (ROOT / "mission" / "wall.toml").read_text().replace(
             "point_ned_m = [1.0, 0.0, 0.0]", "point_ned_m = [30.0, 0.0, 0.0]")
+        if args.imu:
+            text = text.replace("imu_rate_hz = 200", f"imu_rate_hz = {args.imu}")
+            text = text.replace("[px4]\n", f"[px4]\n# --imu\n", 1)
         if args.ratemax:
             text = text.replace("IMU_GYRO_RATEMAX = 500", f"IMU_GYRO_RATEMAX = {args.ratemax}")
         mission = tmp / "steps.toml"
