@@ -37,6 +37,8 @@ TELEMETRY_INVALID_S = 1.0    # ODOMETRY arriving but every sample rejected (non-
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN = 49
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 UNREAD_STREAMS = (31, 32, 1, 83, 105, 242, 33, 24, 30, 141, 74, 36, 85, 230, 147, 436, 2, 4, 29,
@@ -48,6 +50,8 @@ ALTITUDE, VFR_HUD, SERVO_OUTPUT_RAW, POSITION_TARGET_LOCAL_NED, ESTIMATOR_STATUS
 BATTERY_STATUS, CURRENT_MODE, SYSTEM_TIME, PING, SCALED_PRESSURE, VIBRATION, GPS_GLOBAL_ORIGIN,
 TIMESYNC (PX4's ONBOARD set, mavlink_main.cpp). The plant's GCS link still
 streams most of them (and they are in the log from there)."""
+PUSH_PHASES = ("approach", "force", "retreat")
+"""[task] phases that touch the surface: only a mission with one of them needs the F/T sensor."""
 SENSOR_WAIT_S = 3.0          # wall: the F/T sensor's HEARTBEAT or TOOL_WRENCH must come by then
 HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awaited this long
 SENSOR_PORT_OFFSET = px4.FT_CLIENT_PORT - px4.CLIENT_API_PORT   # the sensor's port: ours + 1000
@@ -82,8 +86,9 @@ _ODO_FIELDS = ["time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "
 _ODO_HEAD = struct.Struct("<Q13f")
 _WRENCH = struct.Struct("<Q3f3f")
 # the messages `_handle` uses; everything else is counted (after its CRC check) and dropped
-_READ_IDS = {0, 245, 77, 253, 331, 60150, 111, 22}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
-                                            # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC, PARAM_VALUE
+_READ_IDS = {0, 245, 77, 253, 331, 60150, 111, 22, 49}   # HEARTBEAT, EXT_SYS_STATE, COMMAND_ACK,
+                                            # STATUSTEXT, ODOMETRY, TOOL_WRENCH, TIMESYNC, PARAM_VALUE,
+#                                             GPS_GLOBAL_ORIGIN
 TIMESYNC_EVERY = 25
 """A TIMESYNC request with every this many samples (10 Hz at 250 Hz): ts1 = the sample's stamp,
 so the autopilot's answer gives the setpoint latency directly (offboard.predictor)."""
@@ -185,11 +190,16 @@ class OffboardClient:
 
     def __init__(self, mission, *, connect: str = "udpin:0.0.0.0:14540", recorder=None,
                  progress=None, signing_key: bytes | None = None,
-                 sensor_connect: str | None = None):
+                 sensor_connect: str | None = None, log_estimate: bool = False,
+                 sim_sync: bool = False):
         from offboard.core import OffboardCore
         from wirelog import dialect
 
         self.mission = mission
+        self.log_estimate = bool(log_estimate) and recorder is not None
+        self.sim_sync = bool(sim_sync)
+        # the F/T sensor is required only by a mission that pushes (a hybrid phase)
+        self.needs_sensor = any(ph in PUSH_PHASES for ph in mission.task.phases)
         self.core = OffboardCore(mission, accel=accel_default())
         self.recorder = recorder
         self.progress = progress
@@ -246,6 +256,7 @@ class OffboardClient:
         self.autopilot_sysid: int | None = None   # from the first autopilot HEARTBEAT (PX4
         #                                           SITL instance N is N + 1; any MAV_SYS_ID)
         self.sensor_sysid: int | None = None      # from the sensor's first HEARTBEAT / sample
+        self.origin_offset_ned_m = (0.0, 0.0, 0.0)   # PX4's EKF origin in the mission frame
         self.link = _Link()
         self.outbox: list[bytes] = []
         self.stop_requested = False
@@ -345,12 +356,18 @@ class OffboardClient:
             self.interval_requests.append(msg_id)
         self.rates_requested = True
         self.meter.request()
+        # where the autopilot's local frame starts (PX4 sends GPS_GLOBAL_ORIGIN on change only:
+        # ask once; an autopilot without it answers UNSUPPORTED, said nowhere: _global_origin)
+        self._command(MAV_CMD_REQUEST_MESSAGE, (float(MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN),),
+                      "origin")
 
     def _request_px4_parameters(self) -> None:
         """Ask the autopilot for the PX4 parameters the offboard's model of its rate loop uses
         (offboard.px4_model.PARAM_NAMES, PARAM_REQUEST_READ by name): the offboard then uses what
         the autopilot runs, not what the mission file says (`_px4_parameter`)."""
         from . import px4_model as PM
+        self._queue(self.mav_mod.MAVLink_param_request_read_message(
+            self._target(), px4.PLANT_COMPID, b"COM_OBL_RC_ACT", -1))
         if not self.core.px4_loop:
             return
         for name in PM.PARAM_NAMES:
@@ -365,6 +382,9 @@ class OffboardClient:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(
             "ascii", errors="replace")
         name = name.rstrip("\x00")
+        if name == "COM_OBL_RC_ACT":
+            self._check_loss_action(msg)
+            return
         if (name not in PM.PARAM_NAMES or name in self.px4_values
                 or msg.param_type != self.mav_mod.MAV_PARAM_TYPE_REAL32):
             return
@@ -380,6 +400,32 @@ class OffboardClient:
         self._event("warning", "px4_parameters", "the autopilot runs " + ", ".join(
             f"{n} {v:g} (mission {getattr(mine, n):g})" for n, v in sorted(diff.items()))
             + ": the offboard's model of PX4's rate loop uses the autopilot's values")
+
+    LOSS_ACTIONS = {0: "Position mode", 1: "Altitude mode", 2: "Stabilized", 3: "Return",
+                    4: "Land", 5: "Hold", 6: "Terminate", 7: "Disarm"}
+    """COM_OBL_RC_ACT's values (PX4 commander_params.c)."""
+
+    def _check_loss_action(self, msg) -> None:
+        """COM_OBL_RC_ACT (PX4: what a lost offboard stream does) against the mission's
+        `[plant] failsafe_action` (hold: 5, land: 4): a mismatch is said once (stderr and a
+        warning event), the flight goes on. PX4 sends an INT32's bytes in the float (bytewise
+        parameter encoding)."""
+        if getattr(self, "_loss_action_checked", False):
+            return
+        self._loss_action_checked = True
+        if msg.param_type == self.mav_mod.MAV_PARAM_TYPE_INT32:
+            value = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
+        else:
+            value = int(round(msg.param_value))
+        want = 4 if self.mission.plant.failsafe_action == "land" else 5
+        if value != want:
+            why = (f"the autopilot's COM_OBL_RC_ACT is {value} "
+                   f"({self.LOSS_ACTIONS.get(value, 'unknown')}): a lost offboard stream gives "
+                   f"that, not {self.LOSS_ACTIONS[want]} as [plant] failsafe_action = "
+                   f"\"{self.mission.plant.failsafe_action}\" says; set COM_OBL_RC_ACT {want} "
+                   f"(docs/px4.md)")
+            self._event("warning", "autopilot_parameters", why)
+            print(f"aerotool offboard: {why}", file=sys.stderr)
 
     # ---------------------------------------------------------------- receiving
     def _handle(self, msg) -> None:
@@ -411,6 +457,8 @@ class OffboardClient:
             lk.system_status = msg.system_status
         elif t == "EXTENDED_SYS_STATE":
             lk.landed = wire.is_landed(msg.landed_state)
+        elif t == "GPS_GLOBAL_ORIGIN":
+            self._global_origin(msg)
         elif t == "PARAM_VALUE":
             if msg.get_srcComponent() == px4.PLANT_COMPID:
                 self._px4_parameter(msg)
@@ -420,7 +468,7 @@ class OffboardClient:
                 if mid == self.mav_mod.MAVLINK_MSG_ID_ODOMETRY and msg.result != 0:
                     self.meter.refused = True            # said once the rate is measured
             label = self.pending_cmd.pop(msg.command, None)
-            if label and msg.result != 0 and label != "rates":
+            if label and msg.result != 0 and label not in ("rates", "origin"):
                 reason = lk.statustexts[-1] if lk.statustexts else ""
                 self._event("warning", "command_rejected",
                             f"{label}: {MAV_RESULT_NAMES.get(msg.result, msg.result)}"
@@ -436,6 +484,28 @@ class OffboardClient:
             lk.statustexts.append(text.rstrip("\x00"))
             del lk.statustexts[:-8]
             self._statustext_whole(msg, lk.statustexts[-1])
+
+    def _global_origin(self, msg) -> None:
+        """GPS_GLOBAL_ORIGIN: where the autopilot's local frame starts (PX4: its EKF origin, the
+        GPS fix when it began using GPS). The mission's NED frame is anchored at `[origin]`; the
+        offboard flies the mission frame, so PX4's local positions are shifted by the EKF
+        origin's position in it (mission.geo, PX4's MapProjection; the replica never sends this
+        message: its local frame is the mission's)."""
+        from mission import geo
+        o = self.mission.origin
+        if (msg.latitude == geo.e7_round(o.lat_deg) and msg.longitude == geo.e7_round(o.lon_deg)
+                and msg.altitude == int(round(o.alt_amsl_m * 1000.0))):
+            return      # [origin] itself, as the wire encodes it: the frames are one (no shift)
+        org = geo.of_origin(o)
+        n, e, d = org.to_ned(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        off = (float(n), float(e), float(d))
+        if off != self.origin_offset_ned_m:
+            first = self.origin_offset_ned_m == (0.0, 0.0, 0.0)
+            self.origin_offset_ned_m = off
+            self._event("info", "frame_origin", (
+                "the autopilot's local origin (GPS_GLOBAL_ORIGIN) is at NED "
+                f"({n:.3f}, {e:.3f}, {d:.3f}) m in the mission frame; its positions are shifted "
+                "by that" + ("" if first else " (origin moved)")))
 
     def _statustext_whole(self, msg, text: str) -> None:
         """Reassemble chunked STATUSTEXT (id != 0: 50-byte chunks, the last one shorter); a whole
@@ -519,6 +589,12 @@ class OffboardClient:
             lk.bad_odometry_run += 1
             return
         lk.bad_since_wall, lk.bad_odometry_run = None, 0
+        o = self.origin_offset_ned_m
+        if o != (0.0, 0.0, 0.0):
+            msg = msg._replace(x=msg.x + o[0], y=msg.y + o[1], z=msg.z + o[2]) \
+                if isinstance(msg, _Odometry) else _Odometry(
+                    msg.time_usec, msg.x + o[0], msg.y + o[1], msg.z + o[2], tuple(msg.q),
+                    msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if msg.time_usec <= self.link.last_step_t_us:
             self.counters["stale_telemetry"] += 1
         else:
@@ -561,16 +637,19 @@ class OffboardClient:
         packets = split(data)
         if packets is not None:
             for mid, sysid, comp, payload, raw in packets:
+                if comp != px4.FT_SENSOR_COMPID or (self.sensor_sysid is not None
+                                                    and sysid != self.sensor_sysid):
+                    continue
                 if mid == 60150 and self.codec.check(raw, self._wrench_extra):
-                    if self.sensor_sysid in (None, sysid):
-                        self._fast_wrench(sysid, payload)
-                        heard = True
-                elif mid == 0 and comp == px4.FT_SENSOR_COMPID and self.sensor_sysid in (
-                        None, sysid):
+                    self._fast_wrench(sysid, payload)
+                    heard = True
+                elif mid == 0:
                     sp = self.codec.spec_by_id(0)
                     if sp is not None and self.codec.check(raw, sp.extra):
                         self.sensor_sysid = sysid
                         heard = True
+                if heard and self.sensor_sysid is None:
+                    self.sensor_sysid = sysid
         else:
             mav = self.sensor_mav
             try:
@@ -583,15 +662,18 @@ class OffboardClient:
             mav.expected_length = 8
             for msg in msgs:
                 t = msg.get_type()
-                if self.sensor_sysid not in (None, msg.get_srcSystem()):
+                if msg.get_srcComponent() != px4.FT_SENSOR_COMPID or (
+                        self.sensor_sysid is not None
+                        and msg.get_srcSystem() != self.sensor_sysid):
                     continue
                 if t == "TOOL_WRENCH":
                     self.sensor_sysid = msg.get_srcSystem()
                     self._wrench_sample(msg.time_usec, tuple(msg.force), tuple(msg.torque))
                     heard = True
-                elif t == "HEARTBEAT" and msg.get_srcComponent() == px4.FT_SENSOR_COMPID:
-                    self.sensor_sysid = msg.get_srcSystem()
+                elif t == "HEARTBEAT":
                     heard = True
+                if heard and self.sensor_sysid is None:
+                    self.sensor_sysid = msg.get_srcSystem()
         if heard:
             self.link.sensor_heard_wall = time.monotonic()
             if self.sensor_peer is None:
@@ -703,6 +785,12 @@ class OffboardClient:
             self._event(level, name, text)
         if self.recorder is not None:
             self.recorder.record("/offboard/status", s.t_us * 1000, out.status)
+            if self.log_estimate:      # the autopilot's estimate as flown (mission frame)
+                self.recorder.record("/offboard/estimate", s.t_us * 1000, {
+                    "t_s": s.t_us * 1e-6, "position_ned_m": list(s.position_ned_m),
+                    "velocity_ned_m_s": list(s.velocity_ned_m_s),
+                    "quaternion_wxyz": list(s.quaternion_wxyz),
+                    "body_rates_frd_rad_s": list(s.body_rates_frd_rad_s)})
             if prof:
                 stats.lap("log")
         if self.progress is not None:
@@ -772,7 +860,7 @@ class OffboardClient:
             if not lk.sensor_heard_wall:
                 self._drain_sensor()
                 if not lk.sensor_heard_wall and lk.last_heard_wall \
-                        and now - start > SENSOR_WAIT_S:
+                        and now - start > SENSOR_WAIT_S and self.needs_sensor:
                     self._no_sensor()
             if lk.bad_since_wall is not None and now - lk.bad_since_wall > TELEMETRY_INVALID_S:
                 raise LinkError(f"telemetry invalid: no valid ODOMETRY for "
@@ -846,14 +934,30 @@ class OffboardClient:
         o = lk.odometry
         if o is not None and int(o.time_usec) > lk.last_step_t_us:
             self._drain_sensor()      # the F/T sample of this period came first (own socket)
-            if not lk.sensor_heard_wall:
+            if not lk.sensor_heard_wall and self.needs_sensor:
                 self._flush()
                 return                # no sensor (yet): nothing is flown without it
             if not self.rates_requested and lk.seen_autopilot:
                 self._request_rates()
                 self._request_px4_parameters()
             self._control_step()
+            self._flush()
+            if self.sim_sync and self.sensor_peer is not None:
+                self._sync_report(o.time_usec)
+            return
         self._flush()
+
+    def _sync_report(self, t_us: int) -> None:
+        """--sim-sync: tell the simulator (on the F/T sensor device's link) which sample has just
+        been answered, after the setpoint went out: a simulated PX4's clock then waits for it
+        (aerotool plant --autopilot px4, [simulator] offboard_sync). TIMESYNC tc1 = 0, ts1 = the
+        sample's stamp in ns. Simulation only: a real sensor ignores it."""
+        try:
+            self.sensor_sock.sendto(self.mav_mod.MAVLink_timesync_message(
+                0, int(t_us) * 1000).pack(self.sensor_mav), self.sensor_peer)
+            self.sensor_mav.seq = (self.sensor_mav.seq + 1) % 256
+        except OSError:
+            pass
 
     def _announce(self) -> None:
         """One HEARTBEAT to where a PX4 SITL autopilot listens for us (our port + 40, on
@@ -901,11 +1005,13 @@ def install_stop_handlers(client: OffboardClient) -> None:
 
 
 def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None,
-              sensor_connect: str | None = None) -> int:
+              sensor_connect: str | None = None, log_estimate: bool = False,
+              sim_sync: bool = False) -> int:
     """Run one offboard session; user-facing failures become one line on stderr and exit 1."""
     try:
         client = OffboardClient(mission, connect=connect, recorder=recorder, progress=progress,
-                                signing_key=signing_key, sensor_connect=sensor_connect)
+                                signing_key=signing_key, sensor_connect=sensor_connect,
+                                log_estimate=log_estimate, sim_sync=sim_sync)
     except LinkError as e:
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1
