@@ -200,6 +200,12 @@ class Sensors:
                                          "offboard gets)", lo=0.0, hi=10000.0)
 
 
+COM_OBL_RC_ACT = {"position": 0, "return": 3, "land": 4, "hold": 5}
+"""[plant] failsafe_action -> PX4's COM_OBL_RC_ACT (commander/commander_params.c: 0 Position,
+1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm): the plant's parameter
+and the offboard's check of a real PX4 read this one table."""
+
+
 @dataclass(frozen=True)
 class Plant:
     """[plant]: the simulated flight controller and integrator."""

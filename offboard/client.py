@@ -407,7 +407,7 @@ class OffboardClient:
 
     def _check_loss_action(self, msg) -> None:
         """COM_OBL_RC_ACT (PX4: what a lost offboard stream does) against the mission's
-        `[plant] failsafe_action` (hold: 5, land: 4): a mismatch is said once (stderr and a
+        `[plant] failsafe_action` (mission.model.COM_OBL_RC_ACT): a mismatch is said once (stderr and a
         warning event), the flight goes on. PX4 sends an INT32's bytes in the float (bytewise
         parameter encoding)."""
         if getattr(self, "_loss_action_checked", False):
@@ -417,7 +417,9 @@ class OffboardClient:
             value = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
         else:
             value = int(round(msg.param_value))
-        want = 4 if self.mission.plant.failsafe_action == "land" else 5
+        from mission.model import COM_OBL_RC_ACT
+
+        want = COM_OBL_RC_ACT[self.mission.plant.failsafe_action]
         if value != want:
             why = (f"the autopilot's COM_OBL_RC_ACT is {value} "
                    f"({self.LOSS_ACTIONS.get(value, 'unknown')}): a lost offboard stream gives "

@@ -541,7 +541,10 @@ def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
     qx += h6 * (q1x + 2.0 * (q2x + q3x) + q4x)
     qy += h6 * (q1y + 2.0 * (q2y + q3y) + q4y)
     qz += h6 * (q1z + 2.0 * (q2z + q3z) + q4z)
-    inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    n2 = qw * qw + qx * qx + qy * qy + qz * qz
+    # a diverged rotation (|q| overflowed and cancelled to 0): NaN, which the divergence
+    # watchdog reports, instead of a ZeroDivisionError out of the kernel
+    inv = 1.0 / math.sqrt(n2) if n2 > 0.0 else math.nan
     return (px + h6 * (vx + 2.0 * (v2x + v3x) + v4x),
             py + h6 * (vy + 2.0 * (v2y + v3y) + v4y),
             pz + h6 * (vz + 2.0 * (v2z + v3z) + v4z),

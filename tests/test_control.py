@@ -204,7 +204,9 @@ def _closed_loop(surface_cfg, q_amp, t_end, *, tool=(0.15, 0.0, -0.4), friction=
     """Laws (13)/(14)/(15) + (16) + (17) + omega_d integration, on the ideal plant (perfect rate
     tracking, compliant surface K = 3000 N/m). Returns per-step records."""
     base = paper_loop(load_mission(default_mission_path()))
-    ms = base.replace("tool", tip_offset_frd_m=tool).replace("surface", **surface_cfg)
+    # the paper's rigid body (THEORY): no drag, which these hand-written laws do not cancel
+    ms = (base.replace("tool", tip_offset_frd_m=tool).replace("surface", **surface_cfg)
+          .replace("vehicle", drag_n_s_m=0.0, angular_damping_nm_s_rad=0.0))
     m, d = ms.vehicle.mass_kg, ms.tool.tip_offset_frd_m
     d1, d3, al = C.sigma_consts(d)
     surf_tip = (0.7, 0.0, -1.3)

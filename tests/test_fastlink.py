@@ -14,7 +14,7 @@ import orjson
 import pytest
 
 from mission.model import G_M_S2, default_mission_path, load_mission
-from wirelog import dialect
+from wirelog import dialect, px4
 from wirelog.fastlink import Codec, plain_dict, split
 
 mod = dialect.module()
@@ -171,18 +171,19 @@ def test_plant_endpoint_fast_receive_equals_the_pymavlink_path():
     results = []
     for k, fast in enumerate((True, False)):
         rec = Rec()
-        srv = PlantServer(m, instance=170 + k, lockstep=True, recorder=rec)
+        srv = PlantServer(m, instance=170, lockstep=True, recorder=rec)   # one after the other
         srv.api.fast = fast
         out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             mav = mod.MAVLink(None, srcSystem=1, srcComponent=191)
             for step in range(3):
-                sp = mod.MAVLink_set_attitude_target_message(
-                    srv.core.t_us // 1000, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], 0.01 * step, -0.02,
+                sp = mod.MAVLink_set_attitude_target_message(      # to the plant's sysid
+                    srv.core.t_us // 1000, px4.sitl_sysid(170), 1, 128, [1.0, 0.0, 0.0, 0.0],
+                    0.01 * step, -0.02,
                     0.0, hover)
                 hb = mod.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3)
                 data = sp.pack(mav) + hb.pack(mav)
-                out.sendto(data, ("127.0.0.1", 14580 + 170 + k))
+                out.sendto(data, ("127.0.0.1", 14580 + 170))
                 select.select([srv.api.sock], [], [], 1.0)
                 srv._receive(srv.api)
                 assert srv._go

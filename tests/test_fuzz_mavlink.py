@@ -184,6 +184,13 @@ def offboard():
     n = px4.free_instance(83, 383, 7)
     client = OffboardClient(BASE, connect=f"udpin:127.0.0.1:{px4.CLIENT_API_PORT + n}")
     client.peer = ("127.0.0.1", px4.PLANT_API_PORT + n)   # where its setpoints go (nobody there)
+    # the autopilot's HEARTBEAT first: the client takes its system id from it and reads nothing
+    # before it (PX4 SITL instance N is system N + 1)
+    hb = mav_mod.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(
+        mav_mod.MAVLink(None, srcSystem=1, srcComponent=1))
+    for msg in client.mav.parse_buffer(hb) or []:
+        client._handle(msg)
+    assert client.autopilot_sysid == 1
     state = {"client": client, "sent": 0, "steps": 0}
     yield state
     client.close()

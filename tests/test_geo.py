@@ -154,9 +154,17 @@ def test_global_position_gps_home_and_sys_status_on_the_wire():
         assert (gps.fix_type, gps.satellites_visible, gps.eph, gps.epv) == (3, 10, 100, 100)
         assert gps.lat == geo.e7_round(-33.9) and gps.lon == geo.e7_round(151.2)
         # once valid: GLOBAL_POSITION_INT is the LOCAL_POSITION_NED through the projection
-        gp, seen = cl.until(lambda m: m.get_type() == "GLOBAL_POSITION_INT", 5.0)
+        # (50 Hz and 30 Hz streams, PX4's rates: compare a pair of the same estimate time)
+        lps: dict = {}
+
+        def same_time_pair(x):
+            if x.get_type() == "LOCAL_POSITION_NED":
+                lps[x.time_boot_ms] = x
+            return x.get_type() == "GLOBAL_POSITION_INT" and x.time_boot_ms in lps
+
+        gp, seen = cl.until(same_time_pair, 5.0)
         assert gp is not None
-        lp = [x for x in seen if x.get_type() == "LOCAL_POSITION_NED"][-1]
+        lp = lps[gp.time_boot_ms]
         lat, lon, alt = proj.to_global((lp.x, lp.y, lp.z))
         assert gp.lat == pytest.approx(geo.e7(lat), abs=1) and gp.lon == pytest.approx(
             geo.e7(lon), abs=1)

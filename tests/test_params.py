@@ -218,7 +218,8 @@ def _offboard_fed(values: dict):
     c._handle(m.MAVLink(None).parse_buffer(hb)[0])
     c._request_px4_parameters()
     asked = [msg for raw in c.outbox for msg in (m.MAVLink(None).parse_buffer(raw) or [])]
-    assert sorted(msg.param_id for msg in asked) == sorted(PM.PARAM_NAMES)
+    # the rate loop's parameters, and COM_OBL_RC_ACT (what a lost stream does: checked)
+    assert sorted(msg.param_id for msg in asked) == sorted(("COM_OBL_RC_ACT", *PM.PARAM_NAMES))
     assert all(msg.param_index == -1 and msg.target_system == 1 for msg in asked)
     c.outbox.clear()
     events = []

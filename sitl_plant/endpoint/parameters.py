@@ -74,10 +74,9 @@ def _land_speed(core, mission) -> None:
     core.autopilot.land_speed = mission.plant.land_speed_m_s
 
 
-# COM_OBL_RC_ACT (commander/commander_params.c): 0 Position, 1 Altitude, 2 Manual, 3 Return,
-# 4 Land, 5 Hold, 6 Terminate, 7 Disarm; the plant flies Position (-> Return without RC),
+# COM_OBL_RC_ACT: mission.model's table; the plant flies Position (-> Return without RC),
 # Return, Land and Hold.
-_OBL_RC_ACT = {"position": 0, "return": 3, "land": 4, "hold": 5}
+_OBL_RC_ACT = M.COM_OBL_RC_ACT
 
 # The table: one line per parameter (PX4 name, type, mission field, effect[, codec]).
 _ENTRIES: tuple[Param, ...] = (
