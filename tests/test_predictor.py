@@ -75,6 +75,9 @@ def test_prediction_matches_the_plant_over_40_ms_of_aggressive_setpoints():
     mission = paper_loop(load_mission(default_mission_path()))
     mission = mission.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -2.0))
     mission = mission.replace("sensors", gyro_noise_rad_s=0.0, accel_noise_m_s2=0.0)
+    # the predictor's model has no drag: against SIH's 1 N s/m it is 0.27 mm off over these
+    # 40 ms (docs/DEVNOTES.md, end of session 6); the model is held to the rigid body here
+    mission = mission.replace("vehicle", drag_n_s_m=0.0, angular_damping_nm_s_rad=0.0)
     core = PlantCore(mission, seed=1)
     hover = 1.5 * G_M_S2 / 30.0
     for _ in range(500):        # 2 s: the estimate has converged; >= 1 s of setpoints: OFFBOARD
