@@ -40,7 +40,7 @@ class _Plant:
     def emit(self, ev) -> None:
         """An event: /events and a STATUSTEXT in the next bundle."""
         self.log.plant_event(ev)
-        if ev.name not in wire.LOG_ONLY_EVENTS:      # as the endpoint's _emit
+        if not wire.log_only(ev.name, ev.text):      # as the endpoint's _emit
             self.outbox.append(("text", ev.text))
 
     def handle(self, item, t_del: int | None, t0: int) -> None:

@@ -366,7 +366,7 @@ class Autopilot:
         if mode == "OFFBOARD" and not self.stream_ok(t_us):
             mode = "HOLD"            # the intention waits for setpoints (update) in Hold
         if self.mode != mode:
-            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO, "mode_changed")
+            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
         return MAV_RESULT_ACCEPTED, None
 
     def set_mode(self, t_us: int, name: str | None):
@@ -389,7 +389,7 @@ class Autopilot:
         self._intend(name)
         if name == self.mode and not self.failsafe:
             return MAV_RESULT_ACCEPTED, None
-        self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO, "mode_changed")
+        self._enter(name, f"Mode changed to {MODE_LABELS[name]}", SEV_INFO)
         return MAV_RESULT_ACCEPTED, None
 
     def _intend(self, name: str) -> None:
@@ -466,7 +466,7 @@ class Autopilot:
             self.disarm(t_us, force=True, text="Disarmed by landing")
         if (not self.armed and self.user_mode == "OFFBOARD" and self.mode != "OFFBOARD"
                 and self.stream_ok(t_us)):  # the intention can run now: it becomes the mode
-            self._enter("OFFBOARD", "Mode changed to Offboard", SEV_INFO, "mode_changed")
+            self._enter("OFFBOARD", "Mode changed to Offboard", SEV_INFO)
         if self._entry_pending:
             self._init_mode(t_us, est)
 
@@ -625,7 +625,7 @@ class Autopilot:
         if nav.request_mode is not None and nav.request_mode != self.mode:
             mode = nav.request_mode
             nav.request_mode = None
-            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO, "mode_changed")
+            self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
             self._init_mode(t_us, est)
             sp = nav.update(t_us, est, self.landed)
         if self.landed and not nav.landing and not self._climbing(sp, est):

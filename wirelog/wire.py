@@ -538,11 +538,20 @@ def protocol_version() -> tuple:
     return (200, 100, 203, [0] * 8, [0] * 8)
 
 
-LOG_ONLY_EVENTS = ("mode_changed", "failsafe")
-"""The plant's event kinds logged (/events) but not sent as STATUSTEXT: PX4 sends no "Mode
-changed to ..." (the mode is in the HEARTBEAT and CURRENT_MODE), and of a failsafe only "Failsafe
-activated" (a "commander" event); the plant's "failsafe" events name the cause for the
-log. The endpoint and the in-process link loop both follow it."""
+LOG_ONLY_EVENTS = ("failsafe",)
+"""The plant's event kinds logged (/events) but not sent as STATUSTEXT: of a failsafe PX4 sends
+only "Failsafe activated" (a "commander" event); the plant's "failsafe" events name the cause for
+the log."""
+LOG_ONLY_TEXT_PREFIXES = ("Mode changed to ",)
+"""... and the texts: PX4 sends no "Mode changed to ..." (the mode is in the HEARTBEAT and
+CURRENT_MODE); the plant keeps them in /events as kind "mode" (LOG.md)."""
+
+
+def log_only(name: str, text: str) -> bool:
+    """An event the log keeps but no STATUSTEXT carries (LOG_ONLY_EVENTS, LOG_ONLY_TEXT_PREFIXES).
+    The endpoint and the in-process link loop both follow it."""
+    return name in LOG_ONLY_EVENTS or text.startswith(LOG_ONLY_TEXT_PREFIXES)
+
 
 COLLISION_TEXT_PREFIXES = ("collision: ", "hard landing: ")
 """How the plant's collision events start their text (sitl_plant.physics: the body sphere or an

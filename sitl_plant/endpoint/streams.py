@@ -104,9 +104,6 @@ def odometry_steps(interval_us: float, physics_rate_hz: int, ekf_rate_hz: float)
     return max(n, n_ekf, 1)
 
 
-LOG_ONLY = wire.LOG_ONLY_EVENTS
-
-
 def severity_level(severity: int) -> str:
     """MAV_SEVERITY -> foxglove.Log level name."""
     if severity <= 1:
@@ -262,11 +259,11 @@ class Streams:
         return None if args is None else cls(*args)
 
     def _emit(self, ev: Event) -> None:
-        """An event: STATUSTEXT on every link (not LOG_ONLY kinds), and the recorder's
-        /events."""
+        """An event: STATUSTEXT on every link (not the log-only ones, wire.log_only), and the
+        recorder's /events."""
         if self.recorder is not None:
             self.recorder.event(ev.t_us * 1000, severity_level(ev.severity), ev.name, ev.text)
-        if ev.name in LOG_ONLY:
+        if wire.log_only(ev.name, ev.text):
             return
         for lk in self.links:
             for msg in self._statustext(ev.severity, ev.text):
