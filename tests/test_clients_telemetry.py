@@ -13,6 +13,7 @@ import pytest
 
 from clients import FIELD, MavProxy, Plant, flight_of, flown, run_mavsdk3
 from mission.model import load_mission
+from wirelog import px4
 
 MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
 ORIGIN = MISSION.origin
@@ -226,7 +227,8 @@ def _mavproxy_session():
     with Plant() as plant:
         mp = MavProxy(plant)
         try:
-            mp.expect(lambda ln: "Detected vehicle 1:1" in ln)
+            # PX4 SITL instance N is system N + 1 (and so is the plant)
+            mp.expect(lambda ln: f"Detected vehicle {px4.sitl_sysid(plant.n)}:1" in ln)
             for command, pred, *repeat in MAVPROXY_STEPS:
                 if command is not None:
                     mp.send(command)
