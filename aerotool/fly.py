@@ -502,7 +502,7 @@ def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
     plant_cmd = py + ["plant", str(mission_path), "--autopilot", "px4", *mode, "--instance",
                       str(instance), "--seed", str(seed), "--log", str(plant_part), "--quiet"]
     offboard_cmd = py + ["offboard", str(mission_path), "--instance", str(instance), "--log",
-                         str(offboard_part), "--log-estimate"] + ([] if args.realtime else ["--sim-sync"]) + ([] if interactive
+                         str(offboard_part), "--log-estimate", "--odometry-rates", "mean"] + ([] if args.realtime else ["--sim-sync"]) + ([] if interactive
                                                                    else ["--quiet"])
     if interactive:
         print(f"aerotool fly: {mission.meta.name} ({mission_path}), PX4 SITL {build} instance "

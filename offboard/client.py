@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 from wirelog import px4, wire
 from wirelog.fastlink import Codec, split
+from offboard.px4_model import rate_at_stamp
 from wirelog.perf import Stats
 
 from .predictor import MAX_PREDICT_S, flown_sample  # noqa: F401 (MAX_PREDICT_S: its home)
@@ -191,13 +192,20 @@ class OffboardClient:
     def __init__(self, mission, *, connect: str = "udpin:0.0.0.0:14540", recorder=None,
                  progress=None, signing_key: bytes | None = None,
                  sensor_connect: str | None = None, log_estimate: bool = False,
-                 sim_sync: bool = False):
+                 sim_sync: bool = False, odometry_rates: str = "instant"):
         from offboard.core import OffboardCore
         from wirelog import dialect
 
         self.mission = mission
         self.log_estimate = bool(log_estimate) and recorder is not None
         self.sim_sync = bool(sim_sync)
+        # "mean": ODOMETRY's body rates are the mean over the estimator's period ending at the
+        # stamp (real PX4: offboard.px4_model.rate_at_stamp); "instant": the rate at the stamp
+        # (the replica). _rate_cache: (stamp us, its mean, the rate at the stamp).
+        if odometry_rates not in ("instant", "mean"):
+            raise ValueError(f"odometry_rates: expected 'instant' or 'mean', got {odometry_rates!r}")
+        self.rates_mean = odometry_rates == "mean"
+        self._rate_cache = None
         # the F/T sensor is required only by a mission that pushes (a hybrid phase)
         self.needs_sensor = any(ph in PUSH_PHASES for ph in mission.task.phases)
         self.core = OffboardCore(mission, accel=accel_default())
@@ -719,12 +727,21 @@ class OffboardClient:
     def _sample(self):
         Sample = self._Sample
         o = self.link.odometry
+        w = (float(o.rollspeed), float(o.pitchspeed), float(o.yawspeed))
+        if self.rates_mean:
+            t, c = int(o.time_usec), self._rate_cache
+            if c is None:
+                c = (t, w, w)
+            elif t != c[0]:
+                c = (t, w, rate_at_stamp(w, c[1]))
+            self._rate_cache = c
+            w = c[2]
         return Sample(
             t_us=int(o.time_usec),
             position_ned_m=(float(o.x), float(o.y), float(o.z)),
             velocity_ned_m_s=(float(o.vx), float(o.vy), float(o.vz)),
             quaternion_wxyz=wire.unit(o.q),
-            body_rates_frd_rad_s=(float(o.rollspeed), float(o.pitchspeed), float(o.yawspeed)),
+            body_rates_frd_rad_s=w,
             wrench_time_us=self.link.wrench_time_us,
             force_frd_n=self.link.force_frd_n,
             torque_frd_nm=self.link.torque_frd_nm,
@@ -1006,12 +1023,13 @@ def install_stop_handlers(client: OffboardClient) -> None:
 
 def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_key=None,
               sensor_connect: str | None = None, log_estimate: bool = False,
-              sim_sync: bool = False) -> int:
+              sim_sync: bool = False, odometry_rates: str = "instant") -> int:
     """Run one offboard session; user-facing failures become one line on stderr and exit 1."""
     try:
         client = OffboardClient(mission, connect=connect, recorder=recorder, progress=progress,
                                 signing_key=signing_key, sensor_connect=sensor_connect,
-                                log_estimate=log_estimate, sim_sync=sim_sync)
+                                log_estimate=log_estimate, sim_sync=sim_sync,
+                                odometry_rates=odometry_rates)
     except LinkError as e:
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return 1

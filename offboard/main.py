@@ -23,6 +23,10 @@ def add_arguments(p) -> None:
                    help="simulation: report each answered sample to the simulator on the F/T "
                         "sensor link, so a lockstep PX4 SITL's clock waits for the offboard "
                         "(aerotool fly --autopilot px4)")
+    p.add_argument("--odometry-rates", choices=("instant", "mean"), default="instant",
+                   help="what ODOMETRY's body rates are: the rate at the stamp (instant: "
+                        "aerotool's replica) or, as real PX4 sends them, the mean over the "
+                        "estimator's period ending at it (mean: aerotool fly --autopilot px4)")
     p.add_argument("--signing-key", default=None,
                    help="32-byte MAVLink 2 signing key file (default: the mission's [link] key)")
 
@@ -86,7 +90,8 @@ def run(args) -> int:
         return main_loop(mission, connect=connect, recorder=recorder, progress=progress,
                          signing_key=key, sensor_connect=sensor,
                          log_estimate=getattr(args, "log_estimate", False),
-                         sim_sync=getattr(args, "sim_sync", False))
+                         sim_sync=getattr(args, "sim_sync", False),
+                         odometry_rates=getattr(args, "odometry_rates", "instant"))
     finally:
         if progress is not None:
             sys.stderr.write("\n")

@@ -11,7 +11,7 @@ import math
 
 __all__ = ["PARAM_NAMES", "inversion_constants", "rate_inversion", "intended_rate",
            "wanted_torque_n", "contact_torque", "thrust_mapping_factor", "thrust_norm",
-           "spread_constants", "thrust_norm_spread", "N_CONSTANTS"]
+           "spread_constants", "thrust_norm_spread", "N_CONSTANTS", "rate_at_stamp"]
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)   # PX4 RateControl::updateIntegral
 N_CONSTANTS = 23
@@ -161,3 +161,13 @@ def thrust_norm_spread(lam_n, lam_max_n, a, G, n0, n1, n2):
     msq = (G[0] * n0 * n0 + G[1] * n1 * n1 + G[2] * n2 * n2
            + 2.0 * (G[3] * n0 * n1 + G[4] * n0 * n2 + G[5] * n1 * n2))
     return thrust_norm(lam_n - a * msq * lam_max_n, lam_max_n, a)
+
+
+def rate_at_stamp(mean_rad_s, prev_mean_rad_s):
+    """The body rate (FRD rad/s) at an ODOMETRY stamp from PX4's rate there, which is not the
+    rate at the stamp: EKF2::PublishOdometry sends OutputPredictor::
+    getAngularVelocityAndResetAccumulator(), the mean of the bias-corrected IMU delta angles
+    since the previous publication (one EKF2_PREDICT_US period; measured 6 ms behind /truth at
+    wall.toml's 10 ms). With the previous sample's mean one period earlier, the rate is linear
+    over the two windows and the one at the window's end is mean + (mean - prev_mean) / 2."""
+    return tuple(1.5 * m - 0.5 * p for m, p in zip(mean_rad_s, prev_mean_rad_s))

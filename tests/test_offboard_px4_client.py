@@ -106,3 +106,39 @@ def test_only_missions_that_push_need_the_force_sensor():
             assert c.needs_sensor is need
         finally:
             c.close()
+
+
+def test_px4s_window_mean_rate_gives_the_rate_at_the_stamp():
+    from offboard.px4_model import rate_at_stamp
+    # a rate linear in time, w(t) = 0.3 + 20 t (rad/s): PX4's ODOMETRY sends its mean over the
+    # 10 ms period ending at each stamp (EKF2::PublishOdometry's accumulated delta angle)
+    def mean(t_end):
+        return 0.3 + 20.0 * (t_end - 0.005)
+    got = rate_at_stamp((mean(0.02), 1.0, 0.0), (mean(0.01), 1.0, 0.0))
+    assert got[0] == pytest.approx(0.3 + 20.0 * 0.02, abs=1e-12)   # the rate at 20 ms
+    assert got[1:] == (1.0, 0.0)                                   # a steady rate unchanged
+    assert rate_at_stamp((mean(0.02),), (mean(0.01),))[0] != pytest.approx(mean(0.02))
+
+
+def test_the_offboard_takes_odometry_rates_as_real_px4_sends_them_only_when_told():
+    m = parse_mission("")
+
+    def rates_seen(mode):
+        c = OffboardClient(m, connect=f"udpin:127.0.0.1:{_free_port()}",
+                           sensor_connect=f"udpin:127.0.0.1:{_free_port()}",
+                           odometry_rates=mode)
+        try:
+            out = []
+            for t_us, w in ((10_000, 0.1), (20_000, 0.3), (20_000, 0.3), (30_000, 0.3)):
+                c._odometry(_Odometry(t_us, 0.0, 0.0, -1.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0,
+                                      0.0, w, 0.0, 0.0))
+                out.append(c._sample().body_rates_frd_rad_s[0])
+            return out
+        finally:
+            c.close()
+
+    assert rates_seen("instant") == pytest.approx([0.1, 0.3, 0.3, 0.3])
+    # the first as sent, then mean + (mean - previous mean) / 2 once per new stamp
+    assert rates_seen("mean") == pytest.approx([0.1, 0.4, 0.4, 0.3])
+    with pytest.raises(ValueError, match="odometry_rates"):
+        OffboardClient(m, connect=f"udpin:127.0.0.1:{_free_port()}", odometry_rates="median")
