@@ -15,11 +15,12 @@ import math
 from typing import NamedTuple
 
 from .model import G_M_S2, MissionError
+from .heading import planned_yaw_rad, wrap_pi
 from .surfaces import make_surface
 from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S,
                      FREE_MAX_SPEED_M_S, FREE_MAX_TILT_RAD,
                      HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S, TAKEOFF_SETTLE_TIMEOUT_S,
-                     approach_duration_s, move_duration_s)
+                     approach_duration_s, goto_duration_s, move_duration_s)
 
 __all__ = ["Finding", "PushSample", "push_path", "contact_point", "assess", "require_feasible", "warning_lines", "push_pose", "plan_duration_s",
            "IMPOSSIBLE", "RISKY"]
@@ -154,7 +155,8 @@ def push_pose(m):
 
     n: the surface normal (NED, toward the free side) at the point nearest the start tip;
     thrust lambda = |m g e3 + f_d n| and body z b3 = (m g e3 + f_d n) / lambda (gravity, thrust
-    -lambda b3 and the contact force f_d n on the tool balance); heading the start yaw;
+    -lambda b3 and the contact force f_d n on the tool balance); heading the planned one
+    (mission.heading.planned_yaw_rad);
     R = [b1 b2 b3] body FRD -> NED; tau = d x (R^T f_d n) the contact moment, body FRD N m."""
     surf = make_surface(m.surface)
     tip = m.task.start_tip_ned_m
@@ -163,7 +165,7 @@ def push_pose(m):
     f_d = m.controller.force_desired_n
     w = m.vehicle.mass_kg * G_M_S2
     b = (f_d * n[0], f_d * n[1], w + f_d * n[2])
-    lam, tilt, R = _body_from(b, m.plant.start_yaw_rad)
+    lam, tilt, R = _body_from(b, planned_yaw_rad(m))
     b1 = (R[0][0], R[1][0], R[2][0])
     b2 = (R[0][1], R[1][1], R[2][1])
     b3 = (R[0][2], R[1][2], R[2][2])
@@ -205,7 +207,7 @@ def _body_from(b, yaw):
 
 def contact_point(m):
     """Where the approach puts the tip on the surface: the foot, along the normal, of the start
-    tip of the go-to's pose (the start pose at the start heading), NED m."""
+    tip of the go-to's pose (the start pose at the planned heading), NED m."""
     surf = make_surface(m.surface)
     tip = m.task.start_tip_ned_m
     h, n0, n1, n2 = surf.h_n(tip[0], tip[1], tip[2])
@@ -214,8 +216,9 @@ def contact_point(m):
 
 def push_path(m, samples: int = 61):
     """The static push along the force phase's trajectory (THEORY 3: the tip on the surface at
-    q_d(t), the force f_d along -n, the heading held at [plant] start_yaw_rad as nu3_mode = yaw
-    holds it): at each sample, Coulomb friction mu f_d against the tip's sliding velocity
+    q_d(t), the force f_d along -n, the heading held at the planned one,
+    mission.heading.planned_yaw_rad, as the controller turns to it in the go-to and nu3_mode =
+    yaw holds it): at each sample, Coulomb friction mu f_d against the tip's sliding velocity
     (regularised below stick_velocity_m_s as the plant's contact), the thrust and attitude that
     balance gravity, the contact force and the trajectory's acceleration (m g e3 + f_e + m a =
     lambda b3), and the torque -d x R^T f_e the rotors must give to hold that attitude.
@@ -231,7 +234,7 @@ def push_path(m, samples: int = 61):
     v_stick = m.surface.stick_velocity_m_s
     mass = m.vehicle.mass_kg
     d = tuple(m.tool.tip_offset_frd_m)
-    yaw = m.plant.start_yaw_rad
+    yaw = planned_yaw_rad(m)
     out = []
     dur = m.task.force_duration_s
     eps = 1e-3
@@ -325,9 +328,9 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     def where(s):
         fr = _norm(s.friction_n)
-        held = "held at" if c.nu3_mode == "yaw" else "at the start heading,"
+        held = "held at" if c.nu3_mode == "yaw" else "from"
         return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading {held} "
-                f"{math.degrees(p.start_yaw_rad):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
+                f"{math.degrees(planned_yaw_rad(m)):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
                 f" the push needs a torque {_fmt(s.tau_rotor_nm)} N m (FRD) and a thrust "
                 f"{s.thrust_n:.2f} N")
 
@@ -406,9 +409,9 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"{low.t_s:.1f} s) the body sphere clears the surface by {hb:.3f} m "
               f"(< {BODY_CLEARANCE_RISKY_M:g} m; < 0 is a collision)")
 
-    # the approach (level, the start heading, the tip along -n onto the contact point) and the
+    # the approach (level, the planned heading, the tip along -n onto the contact point) and the
     # retreat (the tip out along n by retreat_distance_m while the attitude returns to level)
-    yaw = p.start_yaw_rad
+    yaw = planned_yaw_rad(m)
     lev = _body_from((0.0, 0.0, 1.0), yaw)[2]
     start_tip, c0 = tuple(m.task.start_tip_ned_m), contact_point(m)
     last = path[-1]
@@ -602,9 +605,14 @@ def _approach_s(dist_m: float, timeout_s: float) -> float:
 
 
 def _goto_target(m):
-    """The centre of mass at the start pose (level, start heading), NED m."""
+    """The centre of mass at the start pose (level, the planned heading), NED m."""
     tip = m.task.start_tip_ned_m
-    return _sub(tip, _rz(m.plant.start_yaw_rad, m.tool.tip_offset_frd_m))
+    return _sub(tip, _rz(planned_yaw_rad(m), m.tool.tip_offset_frd_m))
+
+
+def goto_turn_rad(m) -> float:
+    """The go-to's heading turn, start heading -> planned heading (wrapped), rad."""
+    return wrap_pi(planned_yaw_rad(m) - m.plant.start_yaw_rad)
 
 
 def _start_com(m):
@@ -631,14 +639,14 @@ def plan_duration_s(m):
         p = p1
     if "goto" in t.phases:
         p1 = _goto_target(m)
-        d = _move_s(_norm(_sub(p1, p))) + t.goto_duration_s
+        d = goto_duration_s(_norm(_sub(p1, p)), goto_turn_rad(m)) + t.goto_duration_s
         parts.append(("goto", d))
         worst += d
         p = p1
     hybrid = [ph for ph in ("approach", "force", "retreat") if ph in t.phases]
     if "approach" in t.phases or "force" in t.phases:
         surf = make_surface(m.surface)
-        tip = _add(p, _rz(m.plant.start_yaw_rad, m.tool.tip_offset_frd_m))
+        tip = _add(p, _rz(planned_yaw_rad(m), m.tool.tip_offset_frd_m))
         h = surf.h_n(tip[0], tip[1], tip[2])[0]
         dist = h - c.approach_h_star_m
         creep = c.contact_on_n / c.approach_kp / CREEP_SPEED_M_S
@@ -800,11 +808,12 @@ def assess(m, scope: str = "mission") -> list[Finding]:
             f"\"hover\"")
 
     # ---- take-off column, go-to line, start pose
-    def path(keys, a, b, what):
+    def path(keys, a, b, what, turn=0.0):
+        # the heading turns from the start heading by turn with the line's progress (the go-to)
         for k in range(PATH_SAMPLES):
             x = k / (PATH_SAMPLES - 1)
             q = _add(a, _scale(_sub(b, a), x))
-            hb, ht = h_at(q), h_at(_add(q, dw))
+            hb, ht = h_at(q), h_at(_add(q, _rz(yaw + turn * x, d)))
             if hb < R_ARM:
                 bad(keys, f"{what} passes the body through the surface: h at the centre of "
                           f"mass {_fmt(q)} m is {hb:.4f} m < arm_radius_m = {R_ARM:g} m")
@@ -842,11 +851,12 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                 f"the start pose is not above the ground: centre of mass z = {g[2]:.3f} m "
                 f"(gear {v.landing_gear_height_m:g} m), tip z = {tip[2]:.3f} m (NED, ground z = 0)")
         elif h_body0 >= R_ARM:
-            path("[task] start_tip_ned_m", p_now, g, "the go-to line")
+            path("[task] start_tip_ned_m", p_now, g, "the go-to line", goto_turn_rad(m))
         p_now = g
 
     # ---- reach and the body while the tip touches
     if touches:
+        dw = _rz(planned_yaw_rad(m), d)          # the heading from the go-to on
         tip = _add(p_now, dw)
         h_tip, n0, n1, n2 = surf.h_n(tip[0], tip[1], tip[2])
         dist = h_tip - c.approach_h_star_m

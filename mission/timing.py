@@ -12,6 +12,8 @@ TAKEOFF_SETTLE_TIMEOUT_S = 5.0
 """Take-off proceeds after the reference ends + this even if not settled (with a warning), s."""
 FREE_MAX_SPEED_M_S = 0.75
 """Peak speed of the free-flight minimum-jerk references (take-off, go-to), m/s."""
+FREE_MAX_YAW_RATE_RAD_S = 0.5
+"""Peak yaw rate of the free-flight minimum-jerk heading turn (the go-to's), rad/s."""
 FREE_MAX_TILT_RAD = math.radians(30.0)
 """Tilt limit of the free-flight controller, rad."""
 HOLD_AFTER_HYBRID_S = 2.0
@@ -31,6 +33,13 @@ speed rises for far start points), leaving the rest for the creep."""
 def move_duration_s(dist_m: float) -> float:
     """Duration of a minimum-jerk move of dist_m with peak speed FREE_MAX_SPEED_M_S (>= 2 s)."""
     return max(2.0, 1.875 * dist_m / FREE_MAX_SPEED_M_S)
+
+
+def goto_duration_s(dist_m: float, turn_rad: float) -> float:
+    """Duration of the go-to's minimum-jerk move of dist_m and heading turn turn_rad (one
+    progress for both): the longer of move_duration_s and the turn at peak yaw rate
+    FREE_MAX_YAW_RATE_RAD_S, s."""
+    return max(move_duration_s(dist_m), 1.875 * abs(turn_rad) / FREE_MAX_YAW_RATE_RAD_S)
 
 
 def approach_duration_s(dist_m: float, max_duration_s: float) -> float:

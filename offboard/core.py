@@ -17,7 +17,8 @@ import numpy as np
 from mission.jit import ENABLED as JIT_ENABLED
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
-from mission.timing import move_duration_s
+from mission.heading import planned_yaw_rad, wrap_pi
+from mission.timing import goto_duration_s, move_duration_s
 from mission.trajectories import Shape, make_trajectory, shape_at
 from wirelog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
 
@@ -103,7 +104,10 @@ class OffboardCore:
       PREFLIGHT_TIMEOUT_S).
     - takeoff / goto / hold: free-flight control of the centre of mass (`control.free_flight`):
       minimum-jerk position reference, level attitude at the start heading (the yaw when the mission
-      started). goto puts the tool tip at start_tip_ned_m and settles for goto_duration_s.
+      started); goto turns (minimum-jerk, the position's progress, peak FREE_MAX_YAW_RATE_RAD_S)
+      to the planned heading (`mission.heading.planned_yaw_rad`: the tool facing the surface),
+      puts the tool tip at start_tip_ned_m at that heading and settles for goto_duration_s; the
+      hybrid phases and the hold hold the planned heading.
     - approach / force / retreat: the hybrid controller, THEORY 10: decomposition at the tip,
       tangential (13), normal (14) or (15), u_d (16) (+ the optional damping injection `[controller]
       internal_damping_1_s`, `control.internal_damping`; 0 = the paper's laws), decoding (17) in
@@ -361,10 +365,13 @@ class OffboardCore:
         x.carry_u = 0.0                  # its remaining blend amplitude, N
         x.carry_t0_us = 0.0
 
-    def _set_ref(self, p0, p1, t0_us: int, dur_s: float) -> None:
-        """The free-flight minimum-jerk line p0 -> p1 from t0_us over dur_s (rest at both ends)."""
+    def _set_ref(self, p0, p1, t0_us: int, dur_s: float, yaw0: float, turn: float = 0.0) -> None:
+        """The free-flight minimum-jerk line p0 -> p1 from t0_us over dur_s (rest at both ends),
+        the heading yaw0 + turn s(t) with the same progress s (rad)."""
         x = self.x
         x.ref_ok = True
+        x.ref_yaw0_rad = float(yaw0)
+        x.ref_yaw_d_rad = float(turn)
         x.ref_p0[:] = tuple(p0)
         x.ref_d[:] = tuple(b - a for a, b in zip(p0, p1))
         x.ref_t0_us = t0_us
@@ -683,20 +690,25 @@ class OffboardCore:
         yaw0 = float(x.yaw0_rad)
         if ph == "takeoff":
             p1 = (p[0], p[1], -self.task.takeoff_altitude_m)
-            self._set_ref(p, p1, s.t_us, _move_duration(p, p1))
+            self._set_ref(p, p1, s.t_us, _move_duration(p, p1), yaw0)
         elif ph == "goto":
-            dw = C.mat_vec(C.rz(yaw0), self.d)
+            # turn to the planned heading (mission.heading: the tool facing the surface) on the
+            # way to the start pose at that heading; the hybrid phases hold it from here on
+            yaw1 = planned_yaw_rad(self.mission, yaw0)
+            turn = wrap_pi(yaw1 - yaw0)
+            x.yaw0_rad = yaw1
+            dw = C.mat_vec(C.rz(yaw1), self.d)
             tip = self.task.start_tip_ned_m
             p1 = (tip[0] - dw[0], tip[1] - dw[1], tip[2] - dw[2])
-            dur = _move_duration(p, p1)
-            self._set_ref(p, p1, s.t_us, dur)
+            dur = goto_duration_s(math.sqrt(sum((b - a) ** 2 for a, b in zip(p, p1))), turn)
+            self._set_ref(p, p1, s.t_us, dur, yaw0, turn)
             x.settle_until_us = s.t_us + int((dur + self.task.goto_duration_s) * 1e6)
         elif ph == "hold":
             R = C.quat_to_rot(s.quaternion_wxyz)
             y, _ = C.tip_state(p, s.velocity_ned_m_s, R, s.body_rates_frd_rad_s, self.d)
             dw = C.mat_vec(C.rz(yaw0), self.d)
             p1 = (y[0] - dw[0], y[1] - dw[1], y[2] - dw[2])   # keep the tip where it is
-            self._set_ref(p1, p1, s.t_us, 1.0)
+            self._set_ref(p1, p1, s.t_us, 1.0, yaw0)
             self._set_hold(p1)
             self._reset_hybrid()
         elif ph == "land":

@@ -87,7 +87,8 @@ STATE = Record("CtrlState", (
     b1("t_ok", "a sample has been answered (t_us valid)"),
     f8("t_us", "us", "time of the last sample answered"),
     f8("t_phase_us", "us", "when the current phase began"),
-    f8("yaw0_rad", "rad", "the heading when the mission started (free flight holds it)"),
+    f8("yaw0_rad", "rad", "the heading held: the start heading, from the go-to on the planned "
+                          "one (mission.heading; the hybrid phases and the hold hold it)"),
     b1("hold_p_ok", "hold_p is set (else the free-flight hold holds where the vehicle is)"),
     f8("hold_p", "m", "free-flight hold target of the centre of mass, NED", 3),
     b1("ref_ok", "a free-flight minimum-jerk reference is set"),
@@ -95,6 +96,9 @@ STATE = Record("CtrlState", (
     f8("ref_d", "m", "its displacement, NED", 3),
     f8("ref_t0_us", "us", "its start time"),
     f8("ref_dur_s", "s", "its duration"),
+    f8("ref_yaw0_rad", "rad", "the free-flight heading reference's start (its turn has the "
+                              "position reference's progress)"),
+    f8("ref_yaw_d_rad", "rad", "its turn (wrapped, 0: the heading held)"),
     f8("settle_until_us", "us", "goto: the end of its settle time"),
     b1("landed_ok", "landed_since_us is set"),
     f8("landed_since_us", "us", "land: landed (and armed) since"),
@@ -541,7 +545,11 @@ def free_flight_phases(X, P, O, t, mode, armed, landed, pos, vel, R, w):
                                      X.ref_t0_us, X.ref_dur_s, t)
     kdm = P.drag_n_s_m / P.mass_kg     # drag feed-forward: the thrust also overcomes -kdv v
     a_ff = (a_ff[0] + kdm * vel[0], a_ff[1] + kdm * vel[1], a_ff[2] + kdm * vel[2])
-    rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, X.yaw0_rad, P.mass_kg, P.g_m_s2,
+    # the heading: the minimum-jerk turn along with the position (the go-to's; else held)
+    yaw_sp = X.ref_yaw0_rad
+    if X.ref_yaw_d_rad != 0.0:
+        yaw_sp += X.ref_yaw_d_rad * RU.minjerk_progress(t, X.ref_t0_us, X.ref_dur_s)[0]
+    rates, lam = C.free_flight(pos, vel, R, p_sp, v_sp, a_ff, yaw_sp, P.mass_kg, P.g_m_s2,
                                P.position_kp_1_s2, P.position_kd_1_s, P.attitude_gain_1_s,
                                FREE_MAX_TILT_RAD)
     X.hold_p_ok = True

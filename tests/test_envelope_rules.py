@@ -68,7 +68,7 @@ def test_exact_motor_fractions_give_the_demanded_wrench():
     ("[surface]\nfriction_coefficient = 0.5\n", True),    # the friction moment beyond the yaw
     ("[controller]\nforce_desired_n = 10.0\n", True),      # thrust + torque beyond the rotors
     ("[vehicle]\nmax_thrust_n = 30.0\n", True),
-    ("[plant]\nstart_yaw_rad = 0.5236\n", True),           # 30 deg off the normal
+    ("[plant]\nstart_yaw_rad = 0.5236\n", False),          # 30 deg off: the go-to turns
     ("[controller]\nforce_desired_n = 4.0\n", False),
 ])
 def test_px4_loop_the_push_is_refused_when_a_motor_leaves_0_1(extra, refused):

@@ -1,0 +1,49 @@
+"""The heading the controller plans for the push, shared by the controller (offboard.core) and
+mission.feasibility: one formula for both (mission/ may not import offboard/). Angles rad, NED
+world, FRD body; the heading psi is the yaw of R = Rz(psi) (level).
+
+The go-to turns the vehicle to face the surface: the tool's horizontal axis (d1, d2) in body FRD
+along the inward surface normal -n projected on the horizontal plane at the contact point. The
+hybrid phases then hold that heading (nu3_mode = "yaw")."""
+
+from __future__ import annotations
+
+import math
+
+from .surfaces import make_surface
+
+MIN_HORIZONTAL = 0.05
+"""Below this horizontal part |n_h| of the unit surface normal (a floor or a ceiling within
+~3 deg of level), or this horizontal length of the tool offset (m; a tool straight down), no
+heading faces the surface better than another: the start heading is kept."""
+
+
+def wrap_pi(a: float) -> float:
+    """a wrapped to [-pi, pi), rad."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def facing_yaw_rad(d_frd, n_ned, fallback_rad: float) -> float:
+    """The heading psi (rad, wrapped) with Rz(psi) (d1, d2, 0) along -(n0, n1, 0): the tool's
+    horizontal axis atan2(d2, d1) (body FRD) pointing into the surface whose outward unit normal
+    is n (NED). psi = atan2(-n1, -n0) - atan2(d2, d1). fallback_rad (the start heading) when
+    |n_h| < MIN_HORIZONTAL or |d_h| < MIN_HORIZONTAL m."""
+    nh = math.hypot(n_ned[0], n_ned[1])
+    dh = math.hypot(d_frd[0], d_frd[1])
+    if nh < MIN_HORIZONTAL or dh < MIN_HORIZONTAL:
+        return wrap_pi(fallback_rad)
+    return wrap_pi(math.atan2(-n_ned[1], -n_ned[0]) - math.atan2(d_frd[1], d_frd[0]))
+
+
+def planned_yaw_rad(mission, start_yaw_rad: float | None = None) -> float:
+    """The heading the controller holds from the go-to on: facing_yaw_rad of the tool offset and
+    the surface normal at the start tip's nearest surface point (where the approach makes
+    contact). Without a go-to phase (the start pose is not planned) the start heading is kept.
+    start_yaw_rad: the start heading (default [plant] start_yaw_rad; the controller passes the
+    heading it measured)."""
+    yaw0 = mission.plant.start_yaw_rad if start_yaw_rad is None else start_yaw_rad
+    if "goto" not in mission.task.phases:
+        return wrap_pi(yaw0)
+    tip = mission.task.start_tip_ned_m
+    _, n0, n1, n2 = make_surface(mission.surface).h_n(tip[0], tip[1], tip[2])
+    return facing_yaw_rad(tuple(mission.tool.tip_offset_frd_m), (n0, n1, n2), yaw0)
