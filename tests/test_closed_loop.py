@@ -83,3 +83,32 @@ def test_in_process_runs_are_deterministic(wall):
     a = fly_in_process(m)
     b = fly_in_process(m)
     assert a.truth == b.truth and a.status == b.status
+
+
+def _yaw_deg(q):
+    w, x, y, z = q
+    return math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@pytest.mark.parametrize("rc", ["px4", "paper"])
+def test_a_vehicle_starting_30_deg_off_the_wall_turns_to_face_it(rc):
+    """Yaw planning (issue 22 item 2): the go-to turns the vehicle from 30 deg to the heading
+    that puts the tool along the wall's inward normal (0 deg here: mission.heading); it touches
+    the wall facing it, holds the heading in the push, and the mission completes."""
+    m = load_mission(default_mission_path()).replace("plant", start_yaw_rad=math.radians(30.0),
+                                                     rate_controller=rc)
+    m = m.replace("task", force_duration_s=4.0)
+    res = fly_in_process(m)
+    assert res.outcome == "completed"
+    goto = [t for s, t in zip(res.status, res.truth) if s["phase"] == "goto"]
+    assert _yaw_deg(goto[0]["quaternion_wxyz"]) == pytest.approx(30.0, abs=1.0)  # turned then
+    first = next(t for t in res.truth if t["in_contact"])
+    assert _yaw_deg(first["quaternion_wxyz"]) == pytest.approx(0.0, abs=1.0)
+    push = [_yaw_deg(t["quaternion_wxyz"]) for s, t in zip(res.status, res.truth)
+            if s["phase"] == "force"]
+    assert max(abs(y) for y in push) < 2.0
+    # the tip touched where the start pose is planned: straight ahead of start_tip_ned_m
+    tip = first["tool_tip_ned_m"]
+    assert tip[1] == pytest.approx(m.task.start_tip_ned_m[1], abs=0.02)
+    assert tip[2] == pytest.approx(m.task.start_tip_ned_m[2], abs=0.05)
+    assert not any(t["collision"] for t in res.truth)

@@ -198,3 +198,39 @@ def test_fly_plant_and_offboard_refuse_it_before_anything_starts(tmp_path, comma
     assert "Traceback" not in r.stderr
     assert not log.exists()
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
+
+
+def _wall(extra: str):
+    """wall.toml with the keys of `extra` (TOML) changed in their sections."""
+    import tomllib
+
+    from aerotool.sweep.spec import dumps_toml
+
+    data = tomllib.loads((ROOT / "mission" / "wall.toml").read_text())
+    for sec, body in tomllib.loads(extra).items():
+        data.setdefault(sec, {}).update(body)
+    return parse_mission(dumps_toml(data), "m.toml")
+
+
+@pytest.mark.parametrize("rc", ["px4", "paper"])
+def test_a_heading_offset_the_goto_turns_away_is_not_refused(rc):
+    """Yaw planning: the go-to turns the vehicle to face the wall, so the push of a vehicle
+    starting 30 deg off is the push of one starting square (before: motor 4 at 151 % through
+    PX4's allocation, refused); the go-to takes the turn's time."""
+    yawed = _wall(f'[plant]\nstart_yaw_rad = 0.5236\nrate_controller = "{rc}"\n')
+    square = _wall(f'[plant]\nrate_controller = "{rc}"\n')
+    assert [f for f in F.assess(yawed) if f.level == F.IMPOSSIBLE] == []
+    assert F.push_path(yawed, 7) == F.push_path(square, 7)
+    far = _wall('[plant]\nstart_yaw_rad = 3.0\n')
+    goto = dict(F.plan_duration_s(far)[2])["goto"]
+    from mission.timing import FREE_MAX_YAW_RATE_RAD_S
+    assert goto == pytest.approx(1.875 * 3.0 / FREE_MAX_YAW_RATE_RAD_S + far.task.goto_duration_s)
+
+
+def test_a_heading_offset_without_a_goto_is_still_refused_under_px4():
+    """Without a go-to the start pose (and its heading) is not planned: the push is at the start
+    heading, and 30 deg off the wall the yaw moment is beyond the rotors."""
+    m = _wall('[plant]\nstart_yaw_rad = 0.5236\n[task]\n'
+              'phases = ["takeoff", "approach", "force", "retreat", "land"]\n')
+    bad = [f.text for f in F.assess(m) if f.level == F.IMPOSSIBLE]
+    assert bad and "heading held at 30 deg" in bad[0] and "would run at" in bad[0]
