@@ -285,3 +285,16 @@ def test_free_flight_reference_and_debounce_compile_to_the_same_numbers():
     _check(RU.debounce, [(RNG.random() < 0.5, float(RNG.randrange(0, 100_000)),
                           RNG.random() < 0.7, float(RNG.randrange(100_000, 200_000)), 40_000.0)
                          for _ in range(500)])
+
+
+def test_the_goto_turn_compiled_gives_the_reference_outputs():
+    """Yaw planning: a vehicle starting 30 deg off the wall turns in the go-to (the free-flight
+    heading reference, STATE ref_yaw0_rad / ref_yaw_d_rad); both kernels give the same steps, and
+    the hybrid phases hold the planned heading (0 here)."""
+    m = _mission(plant={"start_yaw_rad": 0.5236}, task={"force_duration_s": 3.0})
+    (ref, _c0), (fast, core) = _fly_both(m, plant_kw={"force_noise_n": 0.05, "seed": 4,
+                                                      "yaw": 0.5236})
+    _same_outputs(ref, fast)
+    assert ref[-1].done and ref[-1].outcome == "completed"
+    assert core.yaw0 == pytest.approx(0.0, abs=1e-12)
+    assert float(core.x.ref_yaw_d_rad) == 0.0            # the hold after the hybrid: no turn
