@@ -29,7 +29,7 @@ CROSS = {("plant", "physics_rate_hz"), ("plant", "control_rate_hz"), ("plant", "
          ("vehicle", "landing_gear_height_m"), ("task", "phases"),
          ("simulator", "imu_rate_hz"), ("simulator", "mag_rate_hz"),
          ("simulator", "baro_rate_hz"), ("simulator", "gps_rate_hz"),
-         ("simulator", "state_rate_hz")}
+         ("simulator", "state_rate_hz"), ("simulator", "mocap_rate_hz")}
 
 
 def toml_value(v) -> str:

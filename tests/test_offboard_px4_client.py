@@ -82,18 +82,28 @@ def _param(name, value, ptype):
 
 
 def test_a_lost_stream_action_other_than_the_missions_is_said_once(client, capsys):
+    # the default mission's failsafe_action is "position" (PX4's COM_OBL_RC_ACT 0); an
+    # autopilot set to Hold (5) is said once
+    assert client.mission.plant.failsafe_action == "position"
     client._handle(_heartbeat(1))
-    client._handle(_param("COM_OBL_RC_ACT", 0, MOD.MAV_PARAM_TYPE_INT32))
+    client._handle(_param("COM_OBL_RC_ACT", 5, MOD.MAV_PARAM_TYPE_INT32))
     err = capsys.readouterr().err
-    assert "COM_OBL_RC_ACT is 0 (Position mode)" in err and "set COM_OBL_RC_ACT 5" in err
-    client._handle(_param("COM_OBL_RC_ACT", 0, MOD.MAV_PARAM_TYPE_INT32))
+    assert "COM_OBL_RC_ACT is 5 (Hold)" in err and "set COM_OBL_RC_ACT 0" in err
+    client._handle(_param("COM_OBL_RC_ACT", 5, MOD.MAV_PARAM_TYPE_INT32))
     assert capsys.readouterr().err == ""                       # once
 
 
-def test_hold_as_the_mission_says_is_silent(client, capsys):
-    client._handle(_heartbeat(1))
-    client._handle(_param("COM_OBL_RC_ACT", 5, MOD.MAV_PARAM_TYPE_INT32))
-    assert capsys.readouterr().err == ""
+def test_the_action_the_mission_says_is_silent(capsys):
+    for action, value in (("position", 0), ("return", 3), ("land", 4), ("hold", 5)):
+        m = parse_mission(f'[plant]\nfailsafe_action = "{action}"\n')
+        c = OffboardClient(m, connect=f"udpin:127.0.0.1:{_free_port()}",
+                           sensor_connect=f"udpin:127.0.0.1:{_free_port()}")
+        try:
+            c._handle(_heartbeat(1))
+            c._handle(_param("COM_OBL_RC_ACT", value, MOD.MAV_PARAM_TYPE_INT32))
+            assert capsys.readouterr().err == "", action
+        finally:
+            c.close()
 
 
 def test_only_missions_that_push_need_the_force_sensor():
