@@ -12,11 +12,14 @@ import subprocess
 import sys
 import time
 
+from mission.model import default_mission_path
 from polling import wait_for
 from wirelog import px4
 from wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
+WALL = str(default_mission_path())
+"""The offboard's default mission; `aerotool plant` without one flies PX4 SITL's open field."""
 
 
 
@@ -44,7 +47,7 @@ def _events(path):
 def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
     inst = str(px4.free_instance(7, 400, 11))   # free ports: other runs may share the machine
     plant_log, off_log = tmp_path / "plant.mcap", tmp_path / "offboard.mcap"
-    plant = subprocess.Popen(CLI + ["plant", "--lockstep", "--instance", inst, "--log",
+    plant = subprocess.Popen(CLI + ["plant", WALL, "--lockstep", "--instance", inst, "--log",
                                     str(plant_log), "--quiet"], stderr=subprocess.PIPE, text=True)
     off = subprocess.Popen(CLI + ["offboard", "--instance", inst, "--log", str(off_log),
                                   "--quiet"], stderr=subprocess.PIPE, text=True)
@@ -113,7 +116,7 @@ def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
 def test_plant_killed_offboard_reports_within_3_s(tmp_path):
     inst = str(px4.free_instance(8, 400, 11))
     off_log = tmp_path / "offboard.mcap"
-    plant = subprocess.Popen(CLI + ["plant", "--lockstep", "--instance", inst, "--quiet"],
+    plant = subprocess.Popen(CLI + ["plant", WALL, "--lockstep", "--instance", inst, "--quiet"],
                              stderr=subprocess.DEVNULL)
     off = subprocess.Popen(CLI + ["offboard", "--instance", inst, "--log", str(off_log), "--quiet"],
                            stderr=subprocess.PIPE, text=True)

@@ -178,14 +178,16 @@ def test_plant_timing_hook_records_steps_and_bundles(tmp_path):
     assert t["step_end_ns"].size == t["step_cpu_ns"].size == t["between_cpu_ns"].size == 40
     assert np.all(t["step_cpu_ns"] > 0) and np.all(t["between_cpu_ns"] >= 0)
     assert np.all(t["step_start_ns"] >= t["step_deadline_ns"])
-    per = srv.period_us                  # PX4's ONBOARD ODOMETRY 30 Hz: 33 ms
-    assert per == 33_000
+    # PX4's ONBOARD set: ODOMETRY 30 Hz (33 ms) beside ATTITUDE 100 Hz: the plant ticks at the
+    # largest divisor of 33 ms no longer than 10 ms, 3 ms, and ODOMETRY goes every 11th tick
+    per = srv.period_us
+    assert per == 3_000
     assert np.all(np.diff(t["step_deadline_ns"]) == pytest.approx(per * 1000 / 20, abs=2))
     odo = t["bundle_odometry_us"][t["bundle_odometry_us"] >= 0]
-    assert list(odo[:41]) == [per * k for k in range(41)]      # the boot bundle, then each step
+    assert list(odo) == [0, 33_000, 66_000, 99_000]   # the boot bundle, then every 11th tick
     assert t["setpoint_arrival_ns"].size == 0
     r = soak.analyze(t)
-    assert r["steps"] == 40 and r["period_ms"] == pytest.approx(33 / 20)
+    assert r["steps"] == 40 and r["period_ms"] == pytest.approx(3 / 20)
 
 
 def test_plant_timing_off_records_nothing():
