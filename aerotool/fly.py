@@ -272,7 +272,7 @@ def run(args) -> int:
         relaunches = 0
         try:
             while True:
-                code = offboard.poll()
+                code, _, timed_out = _watch(offboard, deadline, plant)
                 if px4.EXIT_PORTS_BUSY in (code, plant.poll()) and args.instance is None \
                         and relaunches < MAX_RELAUNCHES:
                     # another run took this instance's ports between our check and the bind
@@ -290,31 +290,12 @@ def run(args) -> int:
                         raise UsageError(str(e)) from None
                     plant, offboard = launch(instance)
                     continue
-                if code is not None:
-                    break
-                if plant.poll() is not None:
-                    # the plant died first: the offboard reports it within 3 s (plant loss)
+                if code is None and not timed_out:          # the plant's ports were taken
                     code = _wait(offboard, 10.0)
-                    break
-                if time.monotonic() > deadline:
-                    timed_out = True
-                    break
-                time.sleep(0.05)
+                break
         except KeyboardInterrupt:
             interrupted = True
-            _say(f"\naerotool fly: interrupted ({signal.Signals(signals.signum).name}): "
-                 f"stopping the offboard (land), then the plant")
-            # the offboard lands on SIGINT and SIGTERM alike and names the one it got in the
-            # run's outcome ("interrupted (SIGTERM)"); SIGHUP would stop it at once, so a hang-up
-            # of ours is passed on as SIGINT
-            offboard.send_signal(signals.signum if signals.signum in (signal.SIGINT,
-                                                                      signal.SIGTERM)
-                                 else signal.SIGINT)
-            try:
-                code = _wait(offboard, 15.0)
-            except KeyboardInterrupt:
-                offboard.terminate()
-                code = _wait(offboard, 5.0)
+            code = _interrupt(offboard, signals, "the plant")
         if not (interrupted or timed_out) and code not in (0, 1) and plant.poll() is None:
             # the offboard died without an outcome (killed, crashed): the plant goes on alone,
             # as a real vehicle would, and its offboard-loss failsafe flies into the log
@@ -421,6 +402,42 @@ def _how_it_ended(code: int | None) -> str:
         except ValueError:
             return f"was killed by signal {-code}"
     return f"exited with code {code} without an outcome"
+
+
+def _watch(offboard, deadline: float, plant, fatal=None):
+    """Poll until the offboard exits (its code), the plant dies (the offboard reports the plant's
+    loss within 3 s: wait up to 10 s for it; a plant that found its ports taken returns at once),
+    `fatal` = (process, why) dies (why(process) is the failure line: PX4 gone in flight), or the
+    wall-clock `deadline` (time.monotonic()) passes. Returns (code or None, failure line or None,
+    timed_out)."""
+    while True:
+        code = offboard.poll()
+        if code is not None:
+            return code, None, False
+        if fatal is not None and fatal[0].poll() is not None:
+            return None, fatal[1](fatal[0]), False
+        if plant.poll() is not None:
+            if plant.returncode == px4.EXIT_PORTS_BUSY:
+                return None, None, False
+            return _wait(offboard, 10.0), None, False
+        if time.monotonic() > deadline:
+            return None, None, True
+        time.sleep(0.05)
+
+
+def _interrupt(offboard, signals, rest: str) -> int:
+    """Ctrl-C / SIGTERM / SIGHUP to fly: the offboard lands on SIGINT and SIGTERM alike and names
+    the one it got in the run's outcome ("interrupted (SIGTERM)"); SIGHUP would stop it at once,
+    so a hang-up of ours is passed on as SIGINT. A second signal terminates it. Its exit code."""
+    _say(f"\naerotool fly: interrupted ({signal.Signals(signals.signum).name}): "
+         f"stopping the offboard (land), then {rest}")
+    offboard.send_signal(signals.signum if signals.signum in (signal.SIGINT, signal.SIGTERM)
+                         else signal.SIGINT)
+    try:
+        return _wait(offboard, 15.0)
+    except KeyboardInterrupt:
+        offboard.terminate()
+        return _wait(offboard, 5.0)
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float) -> int:
@@ -546,32 +563,14 @@ def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
         if failed is None:
             offboard = subprocess.Popen(offboard_cmd, start_new_session=True,
                                         stdout=subprocess.DEVNULL, env=env, preexec_fn=preexec)
+            def px4_died(proc):
+                return (f"PX4 exited with code {proc.returncode} in flight "
+                        f"(console: {px4_dir / 'console.log'})")
             try:
-                while True:
-                    code = offboard.poll()
-                    if code is not None:
-                        break
-                    if px4proc.poll() is not None:
-                        failed = (f"PX4 exited with code {px4proc.returncode} in flight "
-                                  f"(console: {px4_dir / 'console.log'})")
-                        break
-                    if plant.poll() is not None:
-                        code = _wait(offboard, 10.0)
-                        break
-                    if time.monotonic() > deadline:
-                        timed_out = True
-                        break
-                    time.sleep(0.05)
+                code, failed, timed_out = _watch(offboard, deadline, plant, (px4proc, px4_died))
             except KeyboardInterrupt:
                 interrupted = True
-                _say(f"\naerotool fly: interrupted ({signal.Signals(signals.signum).name}): "
-                     f"stopping the offboard (land), then the plant and PX4")
-                offboard.send_signal(signal.SIGINT)
-                try:
-                    code = _wait(offboard, 15.0)
-                except KeyboardInterrupt:
-                    offboard.terminate()
-                    code = _wait(offboard, 5.0)
+                code = _interrupt(offboard, signals, "the plant and PX4")
     except KeyboardInterrupt:
         interrupted = True
     finally:

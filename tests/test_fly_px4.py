@@ -157,7 +157,8 @@ def test_real_px4_flies_the_default_mission(tmp_path):
 
 @pytest.mark.skipif(not PX4_DIR, reason="AEROTOOL_PX4 is not set (the folder of a "
                                           "px4_sitl_default build with bin/px4 and etc/)")
-def test_real_px4_sigint_stops_all_three(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_real_px4_a_signal_stops_all_three_and_is_the_outcome(tmp_path, signum):
     log = tmp_path / "wall.mcap"
     p = subprocess.Popen(CLI + ["fly", "--quiet", "--autopilot", "px4", "--px4", PX4_DIR,
                                 "--log", str(log)], cwd=tmp_path, stdout=subprocess.PIPE,
@@ -171,11 +172,14 @@ def test_real_px4_sigint_stops_all_three(tmp_path):
     else:
         p.kill()
         pytest.fail("PX4 never armed")
-    p.send_signal(signal.SIGINT)
+    p.send_signal(signum)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
+    assert p.returncode == 128 + signum, err
     assert "PX4 Exiting" in console.read_text()
     assert log.exists() and px4sitl.ulogs(tmp_path / "wall.px4")
+    from aerotool.review import load_summary
+
+    assert load_summary(log)["outcome"] == f"interrupted ({signal.Signals(signum).name})"
 
 
 def test_an_instance_above_9_is_refused_and_leaves_nothing(tmp_path):
