@@ -44,6 +44,7 @@ import time
 from pathlib import Path
 
 from wirelog import px4
+from wirelog.lifeline import preexec_die_with_parent
 
 REPO = Path(__file__).resolve().parents[1]
 MAVSDK3 = "mavsdk==3.17.4"
@@ -130,7 +131,8 @@ class Plant:
     def __enter__(self) -> "Plant":
         env = dict(os.environ, PYTHONPATH=str(REPO))
         self.proc = subprocess.Popen(self.args, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True)
+                                     stderr=subprocess.PIPE, text=True,
+                                     preexec_fn=preexec_die_with_parent(os.getpid()))
         return self
 
     def stop(self) -> int:
@@ -176,7 +178,8 @@ def run_mavsdk3(script: str, plant: Plant, timeout_s: float = 90.0, **fmt) -> st
     # leftover server keeps its UDP port and the next client's "Address in use")
     proc = subprocess.Popen([sys.executable, str(path)], cwd=plant.dir, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=preexec_die_with_parent(os.getpid()))
     try:
         out, err = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:
@@ -229,7 +232,8 @@ class MavProxy:
              f"--master=udpin:127.0.0.1:{plant.gcs_port}", "--nowait",
              "--state-basedir", str(plant.dir)],
             cwd=plant.dir, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, bufsize=1)
+            stderr=subprocess.STDOUT, text=True, bufsize=1,
+            preexec_fn=preexec_die_with_parent(os.getpid()))
         self.lines: queue.Queue[str] = queue.Queue()
         self.all: list[str] = []               # every line so far (the reader thread appends)
         self.out: list[str] = []               # the lines `expect` has looked at
