@@ -3,7 +3,7 @@
 Equilibria (0,0,0,0) and (0,pi,0,0) with Jacobian eigenvalues, the closed forms beside them, the
 thrust each needs and a verdict; Theorem 1's necessary condition; the planar pitch-rate escape
 threshold (27); optionally a simulation of the 4-D internal dynamics with nu3 = 0 or the
-nu3-action (26). THEORY.md sections 5-8. The math is in offboard.internal_dynamics.
+nu3-action (26). docs/THEORY.md sections 5-8. The math is in offboard.internal_dynamics.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`aerotool bench [MISSION]`: how fast a mission flies, measured, beside PERFORMANCE.md's figures.
+"""`aerotool bench [MISSION]`: how fast a mission flies, measured, beside docs/PERFORMANCE.md's figures.
 
 It prints fly's lockstep RTF, a profile run's CPU split, the in-process core, the floor of
 issue 13 (`aerotool.benchpair`, interleaved with the fly runs) and a cold-cache start-up; the
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 
-# PERFORMANCE.md (measured on this kind of 2-core machine) and the peers it quotes
+# docs/PERFORMANCE.md (measured on this kind of 2-core machine) and the peers it quotes
 REFERENCE = {
     "pymavlink pair over UDP, numba maths, one vCPU (floor)": "RTF ~30",
     "the same pair in C": "RTF 117-295",

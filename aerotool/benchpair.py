@@ -1,5 +1,5 @@
 """The floor `aerotool bench` compares `aerotool fly` with (issue 13): a bare two-process
-pymavlink pair over UDP, compiled maths, no log (PERFORMANCE.md, "numba maths, processes on one
+pymavlink pair over UDP, compiled maths, no log (docs/PERFORMANCE.md, "numba maths, processes on one
 vCPU, one datagram per direction").
 
     python -m aerotool.benchpair plant MISSION STEPS     (prints its UDP port, then its result)

@@ -3,7 +3,7 @@
 `FastLoop.run` does `aerotool.inprocess`'s lockstep sequence for as many steps as it can inside
 one numba function (`ff_run`) and stops before anything the compiled code does not do; its
 docstring has what runs inside and when it stops. DEVNOTES "The compiled fast paths" has the
-contract, PERFORMANCE.md the floor. Frames: world NED, body FRD, quaternion wxyz body -> world.
+contract, docs/PERFORMANCE.md the floor. Frames: world NED, body FRD, quaternion wxyz body -> world.
 """
 
 from __future__ import annotations
@@ -169,7 +169,7 @@ class FastLoop:
     process: at each t_k the plant's telemetry becomes the controller's sample (as the offboard
     client builds it from the MAVLink fields), the controller's setpoint goes back (as the plant
     receives it), then the plant integrates to t_{k+1}. Per step in Python that costs tens of us;
-    PERFORMANCE.md's floor for one process with numba is ~980x real time. `FastLoop.run` does the
+    docs/PERFORMANCE.md's floor for one process with numba is ~980x real time. `FastLoop.run` does the
     same sequence for as many steps as it can inside one numba function (`ff_run`): the sample
     (float32 fields, unit quaternion, the 5 Hz landed state), the controller's steady step
     (`offboard.kernels.ctrl_step`), the setpoint (float32), the autopilot's OFFBOARD / LAND period

@@ -88,7 +88,7 @@ def default_log_path(mission_name: str, logs_dir: Path = Path("logs")) -> Path:
 
 def _child_env(lockstep: bool) -> dict:
     """The children's environment. The offboard does not print its outcome line (fly prints the
-    run's, from the log: one line per run, not one per process). In lockstep both pin themselves to one CPU (PERFORMANCE.md
+    run's, from the log: one line per run, not one per process). In lockstep both pin themselves to one CPU (docs/PERFORMANCE.md
     rule 4: lockstep has no parallelism; a cross-CPU wake-up costs ~80 us) once their start-up
     is done (wirelog.perf.pin_from_env), so that the two start-ups still use every CPU."""
     env = dict(os.environ)

@@ -1,4 +1,4 @@
-"""One process, no sockets: the plant core and the offboard core wired directly (ARCHITECTURE.md).
+"""One process, no sockets: the plant core and the offboard core wired directly (docs/ARCHITECTURE.md).
 
 `fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
 sweep uses); it reproduces `aerotool fly`'s lockstep run step for step, same /truth

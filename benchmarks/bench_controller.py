@@ -4,7 +4,7 @@ Flies the default mission (or the one given) once on the tests' ideal plant to r
 then replays them through a fresh core several times and prints microseconds per step by phase
 (median / mean / p99 of the best round), plus the per-call cost of the pure parts of a hybrid
 step; first the same with the compiled steady steps (OffboardCore(accel=True)). Target: <= ~20 us
-per step (PERFORMANCE.md: controller step plain Python ~10 us, numba ~2 us).
+per step (docs/PERFORMANCE.md: controller step plain Python ~10 us, numba ~2 us).
 
     python benchmarks/bench_controller.py [MISSION] [--rounds 5]
 """

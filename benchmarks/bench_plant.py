@@ -7,11 +7,11 @@
    wall, with the kernels (sitl_plant.kernels) compiled (the default) or interpreted
    (AEROTOOL_NUMBA=0 for this run); the parts called one by one from Python (physics step,
    sensors, autopilot update, rate loop), and the bare period. Target: <= 60 us per period
-   (PERFORMANCE.md: plain-Python plant step 51 us, numba 1.9 us).
+   (docs/PERFORMANCE.md: plain-Python plant step 51 us, numba 1.9 us).
 2. Lockstep RTF: `aerotool plant --lockstep` as its own process against a trivial client in this
    process (own UDP socket + the dialect's parse_buffer, no mavutil) that answers every bundle
    with a hover setpoint stamped with the bundle's time. Both processes pinned to one CPU
-   (PERFORMANCE.md rule 4) unless --no-pin. RTF = simulated s / wall s.
+   (docs/PERFORMANCE.md rule 4) unless --no-pin. RTF = simulated s / wall s.
 
 Medians of interleaved rounds; the numbers are printed, nothing is asserted.
 """

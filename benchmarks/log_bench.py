@@ -1,8 +1,8 @@
-"""Cost of the run log (PERFORMANCE.md rule 5): per-message write cost, file size, read and merge.
+"""Cost of the run log (docs/PERFORMANCE.md rule 5): per-message write cost, file size, read and merge.
 
     python benchmarks/log_bench.py [--seconds 20]
 
-Prints medians of three rounds. Compare with PERFORMANCE.md: "MCAP write of one small JSON
+Prints medians of three rounds. Compare with docs/PERFORMANCE.md: "MCAP write of one small JSON
 message (json.dumps dominates) 12-15 us". The last block is what writing through mcap's public
 API only costs (issue 13): `Writer.add_message` beside the bare record bytes a writer of its own
 would append, and the chunk compression at zstd level 3 (mcap's Writer has no level option)

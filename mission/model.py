@@ -2,7 +2,7 @@
 
 Every field has a unit (in its name or doc) and a default; loading is strict (one-line
 `MissionError`, exit 2). Rules and bounds: docs/DEVNOTES.md "mission/" and "Hard edges";
-frames and conventions: ../shared/design/ARCHITECTURE.md. Pure except `load_mission` (one read).
+frames and conventions: docs/ARCHITECTURE.md. Pure except `load_mission` (one read).
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ class Tool:
 
 @dataclass(frozen=True)
 class Surface:
-    """[surface]: the work surface h(y) = 0 as a signed distance (THEORY.md 2.4), h > 0 free side."""
+    """[surface]: the work surface h(y) = 0 as a signed distance (docs/THEORY.md 2.4), h > 0 free side."""
     kind: str = F("plane", "plane | sphere | cylinder (vertical axis)",
                   choices=("plane", "sphere", "cylinder"))
     point_ned_m: tuple[float, ...] = F((1.0, 0.0, 0.0), "plane: a point on the plane, NED m",
@@ -248,7 +248,7 @@ class Plant:
 
 @dataclass(frozen=True)
 class Controller:
-    """[controller]: the offboard hybrid force/motion controller (THEORY.md 3-8)."""
+    """[controller]: the offboard hybrid force/motion controller (docs/THEORY.md 3-8)."""
     tangential_k: float = F(4.0, "k of (13), N per unit of q", lo=0.0, lo_open=True)
     tangential_b: float = F(4.0, "b of (13), N s per unit of q", lo=0.0, lo_open=True)
     approach_kp: float = F(6.0, "k_p of (14), N/m", lo=0.0, lo_open=True)

@@ -1,8 +1,8 @@
 """Work surfaces h(y) = 0 as signed distance functions, shared by plant and offboard.
 
 Signed distance h (n = grad h toward the free side, y world NED m), the passive decomposition and
-the local coordinates q_l: ../shared/design/THEORY.md 2.1-2.4 and 3.1. Plain floats (per-step
-path, PERFORMANCE.md rule 1); the API and tuple layouts: docs/DEVNOTES.md "mission/".
+the local coordinates q_l: docs/THEORY.md 2.1-2.4 and 3.1. Plain floats (per-step
+path, docs/PERFORMANCE.md rule 1); the API and tuple layouts: docs/DEVNOTES.md "mission/".
 """
 
 from __future__ import annotations

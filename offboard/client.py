@@ -1,4 +1,4 @@
-"""The offboard MAVLink client: the shell around `offboard.core.OffboardCore` (WIRE.md).
+"""The offboard MAVLink client: the shell around `offboard.core.OffboardCore` (docs/WIRE.md).
 
 `OffboardClient` owns the autopilot's UDP socket and the F/T sensor's, answers every ODOMETRY
 sample with one SET_ATTITUDE_TARGET stamped with its time (lockstep is exact), sends the core's
@@ -45,7 +45,7 @@ MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "U
 UNREAD_STREAMS = (31, 32, 1, 83, 105, 242, 33, 24, 30, 141, 74, 36, 85, 230, 147, 436, 2, 4, 29,
                   241, 49, 111)
 """Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
-offboard client may; WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS,
+offboard client may; docs/WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS,
 ATTITUDE_TARGET, HIGHRES_IMU, HOME_POSITION, GLOBAL_POSITION_INT, GPS_RAW_INT, ATTITUDE,
 ALTITUDE, VFR_HUD, SERVO_OUTPUT_RAW, POSITION_TARGET_LOCAL_NED, ESTIMATOR_STATUS,
 BATTERY_STATUS, CURRENT_MODE, SYSTEM_TIME, PING, SCALED_PRESSURE, VIBRATION, GPS_GLOBAL_ORIGIN,

@@ -1,4 +1,4 @@
-"""The paper's control laws and decoding as pure functions of plain floats (THEORY.md 3-9).
+"""The paper's control laws and decoding as pure functions of plain floats (docs/THEORY.md 3-9).
 
 Conventions THEORY 0 (NED / FRD, wxyz, R a row-major 9-tuple, f_e on the tool, f_d > 0 pushes);
 which function is which equation: docs/DEVNOTES.md "offboard/". Per-step hot path, written so

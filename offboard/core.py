@@ -61,7 +61,7 @@ class Output:
     thrust_norm: float              # lambda / lambda_max clamped to [0, 1]
     requests: list = field(default_factory=list)   # "offboard" | "arm" | "hold" | "land" | "disarm"
     events: list = field(default_factory=list)     # (level, name, text)
-    status: dict = field(default_factory=dict)     # the LOG.md /offboard/status fields
+    status: dict = field(default_factory=dict)     # the docs/LOG.md /offboard/status fields
     done: bool = False
     outcome: str | None = None      # "completed" | "aborted: <reason>"
     rates_intended_frd_rad_s: tuple | None = None   # [3] the rate the setpoint aims at by the end
@@ -90,7 +90,7 @@ class OffboardCore:
     (`Sample.t_us`, the plant's simulated time), so a lockstep run is reproducible. The MAVLink
     shell (`offboard.client`) builds a `Sample` from ODOMETRY + TOOL_WRENCH +
     HEARTBEAT/EXTENDED_SYS_STATE, sends `Output.rates_sp_frd_rad_s` / `thrust_norm` as
-    SET_ATTITUDE_TARGET, turns `requests` into COMMAND_LONGs and logs `events` and `status` (LOG.md
+    SET_ATTITUDE_TARGET, turns `requests` into COMMAND_LONGs and logs `events` and `status` (docs/LOG.md
     /offboard/status).
 
     Phases (status "phase"): preflight -> [takeoff] -> [goto] -> [approach] -> [force] -> [retreat]
@@ -147,7 +147,7 @@ class OffboardCore:
       max_nu_rad_s -> request "hold", abort with the reason.
     - the autopilot leaving OFFBOARD (or disarming) on its own during the mission -> abort.
 
-    Status (LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
+    Status (docs/LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
     hybrid phases and None in free flight; force_normal_n is NaN (logged as null) when there is no
     fresh force sample or outside the hybrid phases; q_d_m is NaN outside the hybrid phases;
     force_desired_n is 0 unless (15) is in force; thrust_n is the lambda sent (clamped to [0,

@@ -1,6 +1,6 @@
 """The 4-D internal dynamics (22) of a quadrotor carrying a tool: equilibria, Theorem 1, escape.
 
-Spec and conventions: ../shared/design/THEORY.md 0 and 5-8 (it wins over the paper); the states,
+Spec and conventions: docs/THEORY.md 0 and 5-8 (it wins over the paper); the states,
 nu3 as an input and the `k`-versions: docs/DEVNOTES.md "offboard/". Pure math, no I/O; numpy /
 scipy only inside the analysis functions.
 """

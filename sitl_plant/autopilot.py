@@ -1,7 +1,7 @@
 """The plant's autopilot: PX4's modes, arming, offboard entry/loss, its own position controller
 and the rate loop. Pure: state in, state out; simulated time in integer microseconds; no I/O.
 
-What it does is on `Autopilot`; the contract is WIRE.md, the PX4 source facts DEVNOTES "PX4 in
+What it does is on `Autopilot`; the contract is docs/WIRE.md, the PX4 source facts DEVNOTES "PX4 in
 the plant, as read from PX4's source", the rate loop THEORY 9, the arrays DEVNOTES
 "sitl_plant/" (`autopilot_kernels`, `kernels`). Frames: world NED, body FRD, quaternions wxyz.
 """
@@ -122,7 +122,7 @@ class Autopilot:
 
     Frames: world NED (e3 down), body FRD, quaternions (w, x, y, z) rotate body -> world.
 
-    What it does (WIRE.md, the PX4 contract):
+    What it does (docs/WIRE.md, the PX4 contract):
     - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
       MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
       DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by

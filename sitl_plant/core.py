@@ -2,7 +2,7 @@
 
 `PlantCore(mission, seed=None)` owns a `Physics`, a `Sensors` and an `Autopilot` and the simulated
 time `t_us`; its docstring has the boot states, one control period's order and the outputs
-(`telemetry()`, `truth()` = LOG.md's /truth, `drain_events()`). DEVNOTES "sitl_plant/"
+(`telemetry()`, `truth()` = docs/LOG.md's /truth, `drain_events()`). DEVNOTES "sitl_plant/"
 (`core.PlantCore`). Frames: world NED, body FRD, quaternions wxyz body -> world.
 """
 
@@ -139,7 +139,7 @@ class PlantCore:
     from the next step.
 
     Outputs: `telemetry()` (what the MAVLink endpoint publishes for t_us), `truth()` (the /truth
-    record of LOG.md), `drain_events()` (Event(t_us, severity, text, name): STATUSTEXT material),
+    record of docs/LOG.md), `drain_events()` (Event(t_us, severity, text, name): STATUSTEXT material),
     `counters`. Frames: world NED, body FRD, quaternions wxyz body -> world.
     """
 
@@ -526,7 +526,7 @@ class PlantCore:
         return px4.custom_mode(self.autopilot.user_mode)
 
     def truth(self) -> dict:
-        """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
+        """The /truth record of docs/LOG.md at t_us (ground truth, plain floats and bools)."""
         row = self._truth_row
         K.pack_truth(self.physics.S, row, 0)
         return K.truth_record(self.t_us, row.tolist())

@@ -126,7 +126,7 @@ TRUTH_SIZE = layout(globals(), "TR_", [
     ("F_BODY", 3), ("F_GROUND", 3),
     ("SAT", 4),                # S_SAT_STEPS: physics steps so far at each actuator limit
 ])
-"""A /truth record packed as numbers (`pack_truth`; `truth_record` names them as LOG.md does)."""
+"""A /truth record packed as numbers (`pack_truth`; `truth_record` names them as docs/LOG.md does)."""
 RATE_PID, RATE_PAPER, RATE_PX4 = 0.0, 1.0, 2.0
 """RP_MODE: [plant] rate_controller pid | paper | px4."""
 
@@ -1137,7 +1137,7 @@ for _fn in (period, physics_step, rate_torque):
 
 
 # ---------------------------------------------------------------------------------------------
-# the /truth record (LOG.md), packed once for the plant core and the fused in-process loop
+# the /truth record (docs/LOG.md), packed once for the plant core and the fused in-process loop
 
 @njit
 def pack_truth(S, W, o):
@@ -1159,7 +1159,7 @@ def pack_truth(S, W, o):
 
 
 def truth_record(t_us: int, v) -> dict:
-    """The /truth record of LOG.md at t_us from a packed row v (a list, TR_ layout)."""
+    """The /truth record of docs/LOG.md at t_us from a packed row v (a list, TR_ layout)."""
     return {
         "t_s": t_us * 1e-6,
         "position_ned_m": v[TR_POS:TR_POS + 3],

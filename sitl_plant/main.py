@@ -152,7 +152,7 @@ def run(args) -> int:
         server.close()
         server.stats.mark("stopped")
         if recorder is not None:
-            # what was received, dropped and rejected over the whole run (LOG.md "counters")
+            # what was received, dropped and rejected over the whole run (docs/LOG.md "counters")
             recorder.record("/plant/counters", server.core.t_us * 1000, dict(server.all_counters))
             recorder.close()
         server.stats.mark("closed")

@@ -1,7 +1,7 @@
 """The plant's physics: quadrotor rigid body + rigid tool + surface contact + ground + actuators.
 
 Pure core: `Physics` is the named view over the kernels' arrays (`S` state, `P` constants, `EV`
-events; sitl_plant.kernels holds the only arithmetic). Conventions ../shared/design/THEORY.md 0;
+events; sitl_plant.kernels holds the only arithmetic). Conventions docs/THEORY.md 0;
 the model (equations, contact, ground, actuators, RK4 and the substep rule): docs/DEVNOTES.md
 "The physics model" and "Body and tool contact points".
 """

@@ -33,7 +33,7 @@ class Sensors:
         renormalised.
     wrench(phys, t_us) -> (sample_time_us, force_frd_n, torque_frd_nm)
         the tool force/torque sensor in the sensor frame (body FRD): R^T f_e + force_bias_n +
-        noise, where f_e is the force of the ENVIRONMENT on the tool (THEORY.md 3.4: pushing into
+        noise, where f_e is the force of the ENVIRONMENT on the tool (docs/THEORY.md 3.4: pushing into
         a surface gives n . (R force) > 0); torque about the tip, zero for the point contact, +
         noise. Call it every physics step: each call takes one sample stamped t_us (simulated time
         in microseconds) into a ring buffer and returns the newest sample at least force_delay_s

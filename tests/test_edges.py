@@ -346,7 +346,7 @@ def test_a_huge_mission_file_is_refused_before_it_is_parsed(tmp_path):
 @pytest.mark.parametrize("side", ["sitl_plant", "offboard", "mission", "wirelog"])
 def test_lower_layers_never_import_the_top_or_each_other(side):
     """sitl_plant/ and offboard/ (and the shared leaf) never import aerotool/; the two sides
-    never import each other (ARCHITECTURE.md "Layers")."""
+    never import each other (docs/ARCHITECTURE.md "Layers")."""
     banned = {"aerotool"} | ({"offboard"} if side == "sitl_plant" else set()) \
         | ({"sitl_plant"} if side == "offboard" else set()) \
         | ({"offboard", "sitl_plant"} if side in ("mission", "wirelog") else set())

@@ -1,4 +1,4 @@
-"""The in-process path against the two-process run (ARCHITECTURE.md "The pure cores can also be
+"""The in-process path against the two-process run (docs/ARCHITECTURE.md "The pure cores can also be
 wired directly"): `aerotool fly` (two OS processes, MAVLink over UDP, lockstep) and
 `fly_in_process` give the same /truth, bit for bit, and the same controller status, over a perfect
 link and over a faulty one ([link]: loss, latency, jitter, duplicates, reordering); and the fused

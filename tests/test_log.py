@@ -1,4 +1,4 @@
-"""The MCAP log layer (wirelog.log, wirelog.schemas, wirelog.scene) against LOG.md."""
+"""The MCAP log layer (wirelog.log, wirelog.schemas, wirelog.scene) against docs/LOG.md."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from wirelog.schemas import (OFFBOARD_STATUS_FIELDS, TRUTH_FIELDS, mavlink_schem
 LOG_MD_TRUTH = ("t_s", "position_ned_m", "velocity_ned_m_s", "quaternion_wxyz",
                 "body_rates_frd_rad_s", "tool_tip_ned_m", "tool_tip_velocity_ned_m_s",
                 "contact_force_ned_n", "h_m", "surface_normal_ned", "in_contact", "collision",
-                # issue 14's extension of LOG.md (docs/DEVNOTES.md): the body's and the ground's
+                # issue 14's extension of docs/LOG.md (docs/DEVNOTES.md): the body's and the ground's
                 "body_contact_force_ned_n", "ground_force_ned_n", "saturated_steps")
 LOG_MD_STATUS = ("t_s", "phase", "law", "force_desired_n", "force_normal_n", "q_l_m", "q_d_m",
                  "nu", "thrust_n", "rates_sp_frd_rad_s")
@@ -102,12 +102,12 @@ def test_round_trip_every_message_validates(synth):
             assert tuple(m.message) == LOG_MD_TRUTH
             n_truth += 1
     assert n_truth == exp["truth_samples"]
-    # metadata and attachment of LOG.md
+    # metadata and attachment of docs/LOG.md
     assert r.attachments["mission.toml"] == synthlog.default_mission_path().read_bytes()
     run = r.metadata["run"]
     assert run["mission"] == "wall" and run["seed"] == "1" and run["mode"] == "lockstep"
     assert run["git_commit"] == "0123456789abcdef" and run["aerotool_version"]
-    # a strict schema rejects a field that LOG.md does not have
+    # a strict schema rejects a field that docs/LOG.md does not have
     truth_v = validators["/truth"][1]
     bad = next(m.message for m in msgs if m.topic == "/truth").copy()
     bad["extra"] = 1

@@ -1,7 +1,7 @@
 """Fast MAVLink 2 encode/decode of the hot messages, generated from the dialect's own metadata.
 
 Pymavlink's exact bytes and `to_dict()` dictionaries, without its per-packet objects
-(PERFORMANCE.md); `Codec` (encode, frame, decode) and `split` (a datagram's packets, or None to
+(docs/PERFORMANCE.md); `Codec` (encode, frame, decode) and `split` (a datagram's packets, or None to
 leave it to pymavlink) carry the details; signed links use pymavlink. Pure functions and small
 caches; no I/O. DEVNOTES "The compiled fast paths".
 """
@@ -115,7 +115,7 @@ class Codec:
     """Per-process cache of the generated helpers of a dialect module (below).
 
     pymavlink builds a message object per packet and decodes through several generic layers (about
-    10-30 us a packet in our loops; PERFORMANCE.md: 4-6 us encode, 5-11 us decode). The lockstep
+    10-30 us a packet in our loops; docs/PERFORMANCE.md: 4-6 us encode, 5-11 us decode). The lockstep
     loop sends and receives a handful of known messages every 4 ms, so `Codec` generates, once
     per process, plain functions for them from the generated dialect's class attributes
     (`fieldnames`, `ordered_fieldnames`, `fieldtypes`, `array_lengths`, `unpacker`, `crc_extra`):

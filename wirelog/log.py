@@ -1,4 +1,4 @@
-"""The run log's public face (LOG.md): the names callers import, from the modules that do the work.
+"""The run log's public face (docs/LOG.md): the names callers import, from the modules that do the work.
 
 - `wirelog.writer`: `LogWriter` (one process's MCAP file), `encode`, `event_message`,
   `run_metadata`, `git_commit`, `aerotool_version`, `open_log_file`, `LogError`.

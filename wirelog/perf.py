@@ -102,7 +102,7 @@ def settle_heap() -> None:
 
 def pin_from_env() -> int | None:
     """Pin this process to the CPU named by AEROTOOL_PIN_CPU (set by `aerotool fly` for a
-    lockstep pair, PERFORMANCE.md rule 4). Called by each process once its start-up is done, so
+    lockstep pair, docs/PERFORMANCE.md rule 4). Called by each process once its start-up is done, so
     the two start-ups still run in parallel on a multi-core machine. Returns the CPU or None."""
     cpu = os.environ.get("AEROTOOL_PIN_CPU", "")
     if not cpu.strip():

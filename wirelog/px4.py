@@ -1,4 +1,4 @@
-"""PX4's wire conventions that both sides share (WIRE.md): identities, custom modes, ports.
+"""PX4's wire conventions that both sides share (docs/WIRE.md): identities, custom modes, ports.
 
 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h). DO_SET_MODE carries the main and sub
 mode as small integers in param2 / param3, never the packed word.

@@ -1,4 +1,4 @@
-"""Reading the run log (LOG.md): `read_log` / `LogReader`, and `merge` / `repair`, which copy
+"""Reading the run log (docs/LOG.md): `read_log` / `LogReader`, and `merge` / `repair`, which copy
 logs through the writer's `RawWriter`.
 
 The reader scans the file's records itself (no summary needed), so a file cut short (killed

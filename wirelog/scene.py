@@ -1,4 +1,4 @@
-"""Foxglove 3D helpers: pure functions returning the JSON dicts of /tf and /scene (LOG.md).
+"""Foxglove 3D helpers: pure functions returning the JSON dicts of /tf and /scene (docs/LOG.md).
 
 Frames `world` (NED), `base_link` (body FRD) and the z-up viewing root `map`: docs/DEVNOTES.md
 "wirelog/". Inputs are plain floats / tuples or mission sections (duck-typed); no I/O.
@@ -106,7 +106,7 @@ def frame_transform(t_ns: int, position_ned_m, quaternion_wxyz, *, parent: str =
                     child: str = BASE_LINK) -> dict:
     """foxglove.FrameTransform world -> base_link: the body FRD pose in NED.
 
-    `quaternion_wxyz` rotates body FRD -> world NED (LOG.md); Foxglove's rotation is the child's
+    `quaternion_wxyz` rotates body FRD -> world NED (docs/LOG.md); Foxglove's rotation is the child's
     orientation in the parent, which is that same quaternion (reordered x, y, z, w).
     """
     w, x, y, z = quaternion_wxyz

@@ -1,4 +1,4 @@
-"""JSON schemas of the run log (../shared/design/LOG.md): aerotool topics, Foxglove, MAVLink.
+"""JSON schemas of the run log (docs/LOG.md): aerotool topics, Foxglove, MAVLink.
 
 `schema_for_topic(topic) -> (name, schema dict)`; which schema says what: docs/DEVNOTES.md
 "wirelog/". Pure except that a MAVLink schema imports the generated dialect on first use.
@@ -35,7 +35,7 @@ def _strict(title: str, desc: str, props: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-# aerotool topics (LOG.md, field names fixed)
+# aerotool topics (docs/LOG.md, field names fixed)
 
 TRUTH = _strict("aerotool.Truth", "Plant ground truth, every control period (NED, body FRD)", {
     "t_s": _num("simulated time since plant boot, s"),
@@ -280,11 +280,11 @@ TOPIC_SCHEMAS = {
     "/tf": FRAME_TRANSFORM,
     "/scene": SCENE_UPDATE,
 }
-"""Schemas of the fixed topics of LOG.md."""
+"""Schemas of the fixed topics of docs/LOG.md."""
 
 
 def schema_for_topic(topic: str) -> tuple[str, dict]:
-    """(schema name, schema) for a topic: LOG.md topics, /mavlink/{in,out}/<NAME>, else generic.
+    """(schema name, schema) for a topic: docs/LOG.md topics, /mavlink/{in,out}/<NAME>, else generic.
 
     Topics ending in /tf or /scene (e.g. /offboard/tf) get the Foxglove schema of that kind.
     """

@@ -1,4 +1,4 @@
-"""MAVLink 2 signing keys shared by plant and offboard (WIRE.md "Security")."""
+"""MAVLink 2 signing keys shared by plant and offboard (docs/WIRE.md "Security")."""
 
 from __future__ import annotations
 

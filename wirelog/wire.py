@@ -1,4 +1,4 @@
-"""The wire contract's field rules, once (../shared/design/WIRE.md): pure functions, no I/O.
+"""The wire contract's field rules, once (docs/WIRE.md): pure functions, no I/O.
 
 Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed, this module
 imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
@@ -544,7 +544,7 @@ only "Failsafe activated" (a "commander" event); the plant's "failsafe" events n
 the log."""
 LOG_ONLY_TEXT_PREFIXES = ("Mode changed to ",)
 """... and the texts: PX4 sends no "Mode changed to ..." (the mode is in the HEARTBEAT and
-CURRENT_MODE); the plant keeps them in /events as kind "mode" (LOG.md)."""
+CURRENT_MODE); the plant keeps them in /events as kind "mode" (docs/LOG.md)."""
 
 
 def log_only(name: str, text: str) -> bool:

@@ -1,4 +1,4 @@
-"""Writing the run log (LOG.md): `LogWriter`, one process's MCAP file, and the helpers around it.
+"""Writing the run log (docs/LOG.md): `LogWriter`, one process's MCAP file, and the helpers around it.
 
 Records are written by `ChunkWriter`, our own MCAP writer built on mcap's public record classes
 (`mcap.records`, `mcap.opcode`, `mcap.data_stream.RecordBuilder`) with the official
@@ -85,7 +85,7 @@ def git_commit(path: str | os.PathLike | None = None) -> str | None:
 
 def run_metadata(mission: str, seed: int | None, mode: str, *, version: str | None = None,
                  commit: str | None = None, **extra: Any) -> dict[str, dict[str, str]]:
-    """The `run` metadata record of LOG.md: mission name, seed, mode (lockstep | realtime),
+    """The `run` metadata record of docs/LOG.md: mission name, seed, mode (lockstep | realtime),
     aerotool version, git commit ("" when unknown), plus any extra keys."""
     rec = {"mission": mission, "seed": "" if seed is None else str(seed), "mode": mode,
            "aerotool_version": version or aerotool_version(), "git_commit": commit or ""}
@@ -496,7 +496,7 @@ class LogWriter:
 
     def record_json(self, topic: str, t_ns: int, data: bytes) -> None:
         """`record` of a message already encoded with `encode` (JSON bytes): a message logged
-        on several topics or by several links is encoded once (PERFORMANCE.md rule 5).
+        on several topics or by several links is encoded once (docs/PERFORMANCE.md rule 5).
         With ChunkWriter its add_message is inlined (one tuple appended: one Python frame per
         message in the per-step path)."""
         cid = self._chan.get(topic)

@@ -1,6 +1,6 @@
 """`aerotool review LOG [--plots DIR] [--json] [--repair OUT]`: a run's MCAP log summarised.
 
-Like PX4 Flight Review: /truth, /offboard/status, /events (LOG.md) and `mission.toml` in; a
+Like PX4 Flight Review: /truth, /offboard/status, /events (docs/LOG.md) and `mission.toml` in; a
 summary (--json: one object), PNGs with --plots, a repaired copy first with --repair; exit 0
 whatever the verdict, 2 for a missing or unreadable log; a log cut short is reviewed up to its end.
 This module is the command (`load_summary`, `format_summary` serve `aerotool fly`); `metrics`,

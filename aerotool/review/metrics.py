@@ -1,7 +1,7 @@
 """Review's numbers: a run log read into arrays (`load_run` -> `RunData`) and reduced to the
 summary dict (`summarize`). No printing, no matplotlib; numpy is imported on use. The
 definitions (force phase, steady window, tangential error, ...) and the keys are in the doc of
-aerotool.review; the topics read are LOG.md's.
+aerotool.review; the topics read are docs/LOG.md's.
 """
 
 from __future__ import annotations

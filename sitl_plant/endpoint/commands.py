@@ -5,7 +5,7 @@ REQUEST_AUTOPILOT_CAPABILITIES) are answered here, as mavlink_receiver.cpp does
 something to send -> ACCEPTED, else DENIED: HOME_POSITION before home is set, the global position
 before the estimate is valid; GET_HOME_POSITION is REQUEST_MESSAGE(HOME_POSITION)); the rest (arming, modes, ...) go to the
 PlantCore, and a mode or arming change shows in the very next HEARTBEAT on every link.
-Contract: ../shared/design/WIRE.md ("Commands").
+Contract: docs/WIRE.md ("Commands").
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Message and command ids the endpoint's rooms share (common.xml + TOOL_WRENCH; WIRE.md)."""
+"""Message and command ids the endpoint's rooms share (common.xml + TOOL_WRENCH; docs/WIRE.md)."""
 
 HEARTBEAT, SYS_STATUS, PARAM_REQUEST_READ, PARAM_REQUEST_LIST, PARAM_SET = 0, 1, 20, 21, 23
 ATTITUDE_QUATERNION, LOCAL_POSITION_NED, MISSION_REQUEST_LIST = 31, 32, 43

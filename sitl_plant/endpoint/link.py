@@ -3,7 +3,7 @@ address, encoder / parser with its sequence numbers and signing, stream schedule
 a bundle as one datagram (`Link._flush`), and the [link] fault model of the API link on simulated
 time (wirelog.faults.LinkShell, shared with the in-process runner; see the comment above
 `_flush_faulty`). Contract:
-../shared/design/WIRE.md; rules for the I/O: PERFORMANCE.md 2-3.
+docs/WIRE.md; rules for the I/O: docs/PERFORMANCE.md 2-3.
 """
 
 from __future__ import annotations

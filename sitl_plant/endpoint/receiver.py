@@ -2,7 +2,7 @@
 lockstep hot path (SET_ATTITUDE_TARGET decoded by wirelog.fastlink), the rest and every odd case
 (garbage, truncation, signing, MAVLink 1) by pymavlink; per-message handlers (setpoints, commands,
 parameters, PING, TIMESYNC; the mission protocol in missions.py); the setpoint's lockstep rules. The type-mask rule is
-wirelog.wire's. Contract: ../shared/design/WIRE.md.
+wirelog.wire's. Contract: docs/WIRE.md.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 owns the two links and the PlantCore, runs lockstep or real time, steps the core, and serves
 replies and the wall-clock HEARTBEAT while no step is due. Its rooms are mixins from the sibling
 modules (receiver, commands, parameters, streams, link); the package docstring has the contract
-as built, ../shared/design/WIRE.md the wire contract.
+as built, docs/WIRE.md the wire contract.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 bundle, per-link intervals and SET_MESSAGE_INTERVAL (`StreamIntervals`), the per-step publish of
 what is due on each link, and queueing / framing with wirelog.fastlink (pymavlink's bytes; a
 signed link packs with pymavlink). The fields of each message come from wirelog.wire (one rule
-for the plant, the client and the in-process runner). Contract: ../shared/design/WIRE.md.
+for the plant, the client and the in-process runner). Contract: docs/WIRE.md.
 """
 
 from __future__ import annotations
