@@ -145,3 +145,19 @@ def test_cited_contract_sections_exist():
                 bad.append(f"{_rel(p)}: docs/{m.group(1)}.md \"{m.group(2)}\"")
     assert seen >= 3
     assert not bad, "cited sections the contract does not have:\n" + "\n".join(bad)
+
+
+def test_cited_devnotes_sections_exist():
+    # DEVNOTES "wirelog/", docs/DEVNOTES.md "Where PX4's code corrects WIRE.md", ... (a section
+    # renamed or dropped must take its citations with it)
+    cite = re.compile(r'(?:docs/DEVNOTES\.md|DEVNOTES),? (?:section )?\(?"([^"]+)"')
+    heads = _headings("DEVNOTES")
+    bad, seen = [], 0
+    for p, text in TEXTS.items():
+        for m in cite.finditer(_flat(text)):
+            seen += 1
+            want = m.group(1).strip().lower().rstrip(".")
+            if not any(want in h for h in heads):
+                bad.append(f"{_rel(p)}: DEVNOTES \"{m.group(1)}\"")
+    assert seen >= 20
+    assert not bad, "cited DEVNOTES sections that do not exist:\n" + "\n".join(sorted(set(bad)))
