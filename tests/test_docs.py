@@ -6,6 +6,7 @@ the contract has. A clone must never cite a missing contract again (issue 24 ite
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -18,15 +19,11 @@ CONTRACTS = ("WIRE", "LOG", "THEORY", "PERFORMANCE", "ARCHITECTURE")
 
 def _sources() -> list[Path]:
     out = []
-    for p in ROOT.rglob("*"):
-        rel = p.relative_to(ROOT)
-        if any(part in SKIP_DIRS or part.startswith(".") for part in rel.parts):
-            continue
-        if any(part.endswith(".egg-info") for part in rel.parts):
-            continue
-        if p.is_file() and p.suffix in (".py", ".md", ".toml"):
-            out.append(p)
-    return out
+    for dirpath, dirnames, filenames in os.walk(ROOT):
+        dirnames[:] = [d for d in dirnames if d not in SKIP_DIRS and not d.startswith(".")
+                       and not d.endswith(".egg-info")]
+        out += [Path(dirpath) / f for f in filenames if f.endswith((".py", ".md", ".toml"))]
+    return sorted(out)
 
 
 SOURCES = _sources()
