@@ -96,11 +96,9 @@ def _run_inprocess(task: dict, deadline: float) -> dict:
         from wirelog.log import LogWriter
         from wirelog.writer import run_metadata
 
-        with LogWriter(log_path) as w:
-            for name, data in run_metadata(m.meta.name, task["seed"], "inprocess",
-                                           run_id=task["run_id"]).items():
-                w.metadata(name, data)
-            w.attachment("mission.toml", task["mission_text"].encode("utf-8"))
+        with LogWriter(log_path, metadata=run_metadata(m.meta.name, task["seed"], "inprocess",
+                                                       run_id=task["run_id"]),
+                       attachments={"mission.toml": task["mission_text"]}) as w:
             res = fly_in_process(m, seed=task["seed"], keep=False, metrics=acc, recorder=w)
     else:
         res = fly_in_process(m, seed=task["seed"], keep=False, metrics=acc)
