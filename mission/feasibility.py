@@ -205,6 +205,35 @@ def _body_from(b, yaw):
     return lam, tilt, R
 
 
+def contact_yaw_allowance_nm(m, headroom: float = 0.0) -> float:
+    """The yaw torque (N m) the push may ask of the rotors before the held heading starts to
+    follow the contact force ([controller] yaw_follows_contact; offboard.kernels.hybrid).
+    Through PX4's loop: the largest |tau_z| with every exact motor fraction u* = M c (the static
+    push at the contact point, push_pose: its thrust and roll/pitch torque, the yaw torque of
+    either sign) inside [headroom, 1 - headroom]: what the rotors give at all (headroom 0), and
+    what PX4's allocation gives without giving up yaw (MC_AIRMODE 0 gives it up first); 0 when
+    even no yaw torque has that room. Through the paper's / pid loop: BOX_TORQUE_RISKY of
+    [vehicle] max_torque_nm about z (the plant's clamp)."""
+    from . import allocation
+
+    v = m.vehicle
+    if m.plant.rate_controller != "px4":
+        return BOX_TORQUE_RISKY * v.max_torque_nm[2]
+    _n, lam, _tilt, _R, tau = push_pose(m)
+    mx = allocation.mixer(v)
+    u0 = exact_motor_fractions(mx, (tau[0], tau[1], 0.0), lam)
+    u1 = exact_motor_fractions(mx, (tau[0], tau[1], 1.0), lam)
+    lo, hi = headroom, 1.0 - headroom
+    room = math.inf
+    for a, b in zip(u0, u1):
+        s = b - a                     # d u_i / d tau_z, per N m
+        if a < lo or a > hi:
+            return 0.0
+        if s != 0.0:
+            room = min(room, (hi - a) / abs(s), (a - lo) / abs(s))
+    return 0.0 if room == math.inf else room
+
+
 def contact_point(m):
     """Where the approach puts the tip on the surface: the foot, along the normal, of the start
     tip of the go-to's pose (the start pose at the planned heading), NED m."""

@@ -47,3 +47,45 @@ def planned_yaw_rad(mission, start_yaw_rad: float | None = None) -> float:
     tip = mission.task.start_tip_ned_m
     _, n0, n1, n2 = make_surface(mission.surface).h_n(tip[0], tip[1], tip[2])
     return facing_yaw_rad(tuple(mission.tool.tip_offset_frd_m), (n0, n1, n2), yaw0)
+
+
+MAX_CONTACT_OFFSET_RAD = math.radians(60.0)
+"""`contact_facing_yaw_rad` turns the heading at most this far from facing the normal (a
+friction angle atan(mu) of mu = 1.7; mu = 1 needs 45 deg)."""
+
+
+def contact_facing_yaw_rad(d1: float, d2: float, f0: float, f1: float, n0: float, n1: float,
+                           fallback_rad: float) -> float:
+    """The heading that turns the tool's horizontal axis atan2(d2, d1) (body FRD) along the
+    horizontal part of -f, f = (f0, f1, .) the force of the surface on the tip (NED, N: the
+    normal force and the friction), so that the contact force has no moment about the body's
+    vertical axis (d x R^T f about body z = |d_h| |f_h| sin of the angle between them): the
+    friction moment mu f_d |d_h| that rotor drag cannot hold (issue 22) is not asked of the yaw.
+    With no friction it is facing_yaw_rad. The turn from facing the normal n (NED, outward unit)
+    is limited to +-MAX_CONTACT_OFFSET_RAD. fallback_rad (wrapped) where no heading faces the
+    surface (|n_h| or |d_h| < MIN_HORIZONTAL, or no horizontal force). Scalar arguments: the
+    controller's compiled step calls it, as does mission.feasibility."""
+    nh = math.sqrt(n0 * n0 + n1 * n1)
+    dh = math.sqrt(d1 * d1 + d2 * d2)
+    fh = math.sqrt(f0 * f0 + f1 * f1)
+    if nh < MIN_HORIZONTAL or dh < MIN_HORIZONTAL or fh < 1e-9:
+        return wrap_pi(fallback_rad)
+    tool = math.atan2(d2, d1)
+    face = math.atan2(-n1, -n0)
+    off = wrap_pi(math.atan2(-f1, -f0) - face)
+    if off > MAX_CONTACT_OFFSET_RAD:
+        off = MAX_CONTACT_OFFSET_RAD
+    elif off < -MAX_CONTACT_OFFSET_RAD:
+        off = -MAX_CONTACT_OFFSET_RAD
+    return wrap_pi(face + off - tool)
+
+
+
+def contact_yaw_moment_nm(yaw_held_rad: float, d1: float, d2: float, f0: float, f1: float) -> float:
+    """|moment| (N m) about the vertical of the contact force's horizontal part (f0, f1) (the
+    force of the surface on the tip, NED) at the tool's horizontal offset (d1, d2) (body FRD)
+    rotated by the heading yaw_held_rad: |d_h x f_h|, the yaw torque the rotors must give to hold
+    that heading (level approximation of d x R^T f about body z)."""
+    c, s = math.cos(yaw_held_rad), math.sin(yaw_held_rad)
+    r0, r1 = c * d1 - s * d2, s * d1 + c * d2
+    return abs(r0 * f1 - r1 * f0)
