@@ -15,7 +15,7 @@ import math
 from typing import NamedTuple
 
 from .model import G_M_S2, MissionError
-from .heading import planned_yaw_rad, wrap_pi
+from .heading import contact_facing_yaw_rad, planned_yaw_rad, wrap_pi
 from .surfaces import make_surface
 from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S,
                      FREE_MAX_SPEED_M_S, FREE_MAX_TILT_RAD,
@@ -63,6 +63,10 @@ MOTOR_HEADROOM = 0.06
 risky: the hybrid laws' transients (the force ramp, tracking, internal damping, the force
 sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
 (docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
+FOLLOW_SWING_RISKY_DEG = 2.0
+"""A push heading that follows the contact force (`follows_contact`) and turns through more than
+this along the push is warned (measured: every such run on the suite had tangential RMS 9-27 mm,
+the vehicle turning about the tip at the friction's reversals and along a curved surface)."""
 BOX_TORQUE_RISKY = 0.9
 """The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
 above this fraction of the clamp on an axis is risky (above 1: refused)."""
@@ -189,6 +193,7 @@ class PushSample(NamedTuple):
     tilt_rad: float
     R: tuple                # body FRD -> NED at the held heading
     tau_rotor_nm: tuple     # the torque the rotors must give: -d x R^T (f_d n + friction), FRD
+    yaw_rad: float = 0.0    # the heading flown there (held, or following the contact force)
 
 
 def _body_from(b, yaw):
@@ -205,35 +210,6 @@ def _body_from(b, yaw):
     return lam, tilt, R
 
 
-def contact_yaw_allowance_nm(m, headroom: float = 0.0) -> float:
-    """The yaw torque (N m) the push may ask of the rotors before the held heading starts to
-    follow the contact force ([controller] yaw_follows_contact; offboard.kernels.hybrid).
-    Through PX4's loop: the largest |tau_z| with every exact motor fraction u* = M c (the static
-    push at the contact point, push_pose: its thrust and roll/pitch torque, the yaw torque of
-    either sign) inside [headroom, 1 - headroom]: what the rotors give at all (headroom 0), and
-    what PX4's allocation gives without giving up yaw (MC_AIRMODE 0 gives it up first); 0 when
-    even no yaw torque has that room. Through the paper's / pid loop: BOX_TORQUE_RISKY of
-    [vehicle] max_torque_nm about z (the plant's clamp)."""
-    from . import allocation
-
-    v = m.vehicle
-    if m.plant.rate_controller != "px4":
-        return BOX_TORQUE_RISKY * v.max_torque_nm[2]
-    _n, lam, _tilt, _R, tau = push_pose(m)
-    mx = allocation.mixer(v)
-    u0 = exact_motor_fractions(mx, (tau[0], tau[1], 0.0), lam)
-    u1 = exact_motor_fractions(mx, (tau[0], tau[1], 1.0), lam)
-    lo, hi = headroom, 1.0 - headroom
-    room = math.inf
-    for a, b in zip(u0, u1):
-        s = b - a                     # d u_i / d tau_z, per N m
-        if a < lo or a > hi:
-            return 0.0
-        if s != 0.0:
-            room = min(room, (hi - a) / abs(s), (a - lo) / abs(s))
-    return 0.0 if room == math.inf else room
-
-
 def contact_point(m):
     """Where the approach puts the tip on the surface: the foot, along the normal, of the start
     tip of the go-to's pose (the start pose at the planned heading), NED m."""
@@ -243,7 +219,35 @@ def contact_point(m):
     return _sub(tip, _scale((n0, n1, n2), h))
 
 
-def push_path(m, samples: int = 61):
+def follows_contact(m) -> bool:
+    """Whether the controller's push heading follows the contact force ([controller]
+    yaw_follows_contact, nu3_mode = "yaw"; offboard.kernels.hybrid): when holding the planned
+    heading along the push (push_path with follow=False) asks more yaw than the rate loop has
+    (px4: an exact motor fraction outside [MOTOR_HEADROOM, 1 - MOTOR_HEADROOM]; paper / pid: the
+    yaw moment above BOX_TORQUE_RISKY of [vehicle] max_torque_nm) and following
+    (mission.heading.contact_facing_yaw_rad at each sample) asks less. The controller decides so
+    from the mission (offboard.core), check with the same function."""
+    c = m.controller
+    if not (c.yaw_follows_contact and c.nu3_mode == "yaw" and "force" in m.task.phases):
+        return False
+    held, follow = push_path(m, PUSH_SAMPLES, False), push_path(m, PUSH_SAMPLES, True)
+    if m.plant.rate_controller == "px4":
+        from . import allocation
+
+        mx = allocation.mixer(m.vehicle)
+
+        def need(path):
+            return max(max(max(u) - 1.0, -min(u)) for u in (
+                exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n) for s in path))
+
+        nh = need(held)
+        return nh > -MOTOR_HEADROOM and need(follow) < nh
+    lim = m.vehicle.max_torque_nm[2]
+    yh = max(abs(s.tau_rotor_nm[2]) for s in held)
+    return yh > BOX_TORQUE_RISKY * lim and max(abs(s.tau_rotor_nm[2]) for s in follow) < yh
+
+
+def push_path(m, samples: int = 61, follow: bool | None = None):
     """The static push along the force phase's trajectory (THEORY 3: the tip on the surface at
     q_d(t), the force f_d along -n, the heading held at the planned one,
     mission.heading.planned_yaw_rad, as the controller turns to it in the go-to and nu3_mode =
@@ -251,6 +255,8 @@ def push_path(m, samples: int = 61):
     (regularised below stick_velocity_m_s as the plant's contact), the thrust and attitude that
     balance gravity, the contact force and the trajectory's acceleration (m g e3 + f_e + m a =
     lambda b3), and the torque -d x R^T f_e the rotors must give to hold that attitude.
+    follow: the heading follows the contact force at each sample (contact_facing_yaw_rad of
+    f_e, as the controller does when `follows_contact`); None: as the controller will fly it.
     [PushSample]."""
     from .trajectories import make_trajectory
 
@@ -263,7 +269,9 @@ def push_path(m, samples: int = 61):
     v_stick = m.surface.stick_velocity_m_s
     mass = m.vehicle.mass_kg
     d = tuple(m.tool.tip_offset_frd_m)
-    yaw = planned_yaw_rad(m)
+    yaw0 = planned_yaw_rad(m)
+    if follow is None:
+        follow = follows_contact(m)
     out = []
     dur = m.task.force_duration_s
     eps = 1e-3
@@ -280,10 +288,12 @@ def push_path(m, samples: int = 61):
         fr = (0.0, 0.0, 0.0) if sp < 1e-12 else _scale(v, -mu * f_d * min(1.0, sp / v_stick) / sp)
         fe = _add(_scale(n, f_d), fr)                            # the surface's force on the tip
         b = _add((0.0, 0.0, mass * G_M_S2), _sub(fe, _scale(a, mass)))
+        yaw = (contact_facing_yaw_rad(d[0], d[1], fe[0], fe[1], n[0], n[1], yaw0) if follow
+               else yaw0)
         lam, tilt, R = _body_from(b, yaw)
         fb = tuple(R[0][i] * fe[0] + R[1][i] * fe[1] + R[2][i] * fe[2] for i in range(3))
         tau = _cross(d, fb)
-        out.append(PushSample(t, p, n, fr, lam, tilt, R, _scale(tau, -1.0)))
+        out.append(PushSample(t, p, n, fr, lam, tilt, R, _scale(tau, -1.0), yaw))
     return out
 
 
@@ -349,7 +359,8 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     v, c, p = m.vehicle, m.controller, m.plant
     rc = p.rate_controller
     d = tuple(m.tool.tip_offset_frd_m)
-    path = push_path(m, PUSH_SAMPLES)
+    follow = follows_contact(m)
+    path = push_path(m, PUSH_SAMPLES, follow)
     surf = make_surface(m.surface)
     mu, f_d = m.surface.friction_coefficient, c.force_desired_n
     keys = ("[controller] force_desired_n, [tool] tip_offset_frd_m, [surface] "
@@ -357,9 +368,10 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     def where(s):
         fr = _norm(s.friction_n)
-        held = "held at" if c.nu3_mode == "yaw" else "from"
+        held = ("following the contact force at" if follow else
+                "held at" if c.nu3_mode == "yaw" else "from")
         return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading {held} "
-                f"{math.degrees(planned_yaw_rad(m)):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
+                f"{math.degrees(s.yaw_rad):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
                 f" the push needs a torque {_fmt(s.tau_rotor_nm)} N m (FRD) and a thrust "
                 f"{s.thrust_n:.2f} N")
 
@@ -423,6 +435,19 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                   f"{100 * worst:.0f} % of the {lim[i]:.3f} N m available ([vehicle] "
                   f"max_torque_nm; {where(s)})")
 
+    # the heading following the contact force: each reversal of the friction (and a turning
+    # normal) swings it, and the tip slides while the vehicle turns about it
+    if follow:
+        yaws = [s_.yaw_rad for s_ in path]
+        swing = max(abs(wrap_pi(b - a)) for a in yaws for b in yaws)
+        if swing > math.radians(FOLLOW_SWING_RISKY_DEG):
+            risky(keys + ", [controller] yaw_follows_contact",
+                  f"holding the planned heading would ask more yaw than the rotors give, so the "
+                  f"push's heading follows the contact force (the tool along it: no moment on "
+                  f"yaw), turning through {math.degrees(swing):.0f} deg along the push; the tip "
+                  f"slides while the vehicle turns (the suite: 9-27 mm tangential RMS): expect "
+                  f"the tangential bar to fail")
+
     # the body sphere along the push (the attitude follows the normal and the friction)
     R_ARM = v.arm_radius_m
     low = min(path, key=lambda s: surf.h_n(*_sub(s.tip, _mat_vec(s.R, d)))[0])
@@ -444,6 +469,7 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     lev = _body_from((0.0, 0.0, 1.0), yaw)[2]
     start_tip, c0 = tuple(m.task.start_tip_ned_m), contact_point(m)
     last = path[-1]
+    yaw = last.yaw_rad                   # the retreat keeps the push's last heading
     for k in range(PATH_SAMPLES):
         x = k / (PATH_SAMPLES - 1)
         for what, tip, R in (

@@ -80,12 +80,3 @@ def contact_facing_yaw_rad(d1: float, d2: float, f0: float, f1: float, n0: float
     return wrap_pi(face + off - tool)
 
 
-
-def contact_yaw_moment_nm(yaw_held_rad: float, d1: float, d2: float, f0: float, f1: float) -> float:
-    """|moment| (N m) about the vertical of the contact force's horizontal part (f0, f1) (the
-    force of the surface on the tip, NED) at the tool's horizontal offset (d1, d2) (body FRD)
-    rotated by the heading yaw_held_rad: |d_h x f_h|, the yaw torque the rotors must give to hold
-    that heading (level approximation of d x R^T f about body z)."""
-    c, s = math.cos(yaw_held_rad), math.sin(yaw_held_rad)
-    r0, r1 = c * d1 - s * d2, s * d1 + c * d2
-    return abs(r0 * f1 - r1 * f0)

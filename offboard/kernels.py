@@ -57,10 +57,6 @@ END_CONFIRM_US = float(int(RU.END_CONFIRM_TIMEOUT_S * 1e6))
 FREE_MAX_TILT_RAD = RU.FREE_MAX_TILT_RAD
 NU3_LIMIT_RAD_S = RU.NU3_LIMIT_RAD_S
 APPROACH_TIME_FRACTION = RU.APPROACH_TIME_FRACTION
-CONTACT_YAW_FORCE_FRACTION = 0.5
-"""The held heading follows the contact force (yaw_follows_contact) while the measured normal
-force is at least this fraction of force_desired_n (the push, not the touch-down or the
-retreat's unloading, where the force's direction is mostly the sensor's noise)."""
 
 # the functions the step is made of (one implementation each), callable from compiled code
 SOURCES = (C, RU, SF, TJ, PM, TM, JIT, HD)
@@ -75,8 +71,7 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
         PM.rate_inversion, PM._axis, PM.intended_rate, PM.wanted_torque_n, PM.thrust_norm,
-        PM.thrust_norm_spread, TM.approach_duration_s, HD.wrap_pi, HD.contact_facing_yaw_rad,
-        HD.contact_yaw_moment_nm)
+        PM.thrust_norm_spread, TM.approach_duration_s, HD.wrap_pi, HD.contact_facing_yaw_rad)
 
 
 # ---- the phases, laws, modes and end kinds: named integer codes (the record fields hold them)
@@ -95,9 +90,7 @@ STATE = Record("CtrlState", (
     f8("t_phase_us", "us", "when the current phase began"),
     f8("yaw0_rad", "rad", "the heading held: the start heading, from the go-to on the planned "
                           "one (mission.heading; the hybrid phases and the hold hold it; "
-                          "while yaw_following, the push's contact-facing one)"),
-    b1("yaw_following", "the push's contact moment about the vertical exceeded "
-                        "contact_yaw_allow_nm: the held heading follows the contact force"),
+                          "with yaw_follows_contact, the push's contact-facing one)"),
     b1("hold_p_ok", "hold_p is set (else the free-flight hold holds where the vehicle is)"),
     f8("hold_p", "m", "free-flight hold target of the centre of mass, NED", 3),
     b1("ref_ok", "a free-flight minimum-jerk reference is set"),
@@ -199,10 +192,7 @@ PARAMS = Record("CtrlParams", (
     f8("nu3_kappa_1_s", "1/s", "(26) kappa"),
     f8("yaw_kp_1_s", "1/s", "nu3 yaw gain"),
     b1("yaw_follows_contact", "the push's held heading turns along the measured contact force "
-       "(mission.heading.contact_facing_yaw_rad) once its moment exceeds contact_yaw_allow_nm"),
-    f8("contact_yaw_allow_nm", "N m", "the contact force's moment about the vertical beyond "
-       "which the held heading follows the contact force (mission.feasibility."
-       "contact_yaw_allowance_nm)"),
+       "(mission.heading.contact_facing_yaw_rad; mission.feasibility.follows_contact decides)"),
     f8("internal_damping_1_s", "1/s", "damping injection"),
     f8("drag_n_s_m", "N s/m", "the vehicle's linear drag -k_v v on the CoM, cancelled like the "
        "friction in (13) ([vehicle] drag_n_s_m; 0 = none)"),
@@ -507,17 +497,12 @@ def hybrid(X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu):
     if code:
         return code, z3, 0.0, z3, False, z3, f_h, nan2, nan2
     X.u_h_last = u_h
-    if P.yaw_follows_contact and P.nu3_mode == 1 and X.law == LAW_FORCE and fresh and \
-            f_h >= CONTACT_YAW_FORCE_FRACTION * P.force_desired_n:
-        # the held heading turns the tool along the contact force (no friction moment on yaw)
+    if P.yaw_follows_contact and X.law == LAW_FORCE and fresh and f_h >= P.contact_on_n:
+        # the held heading turns the tool along the contact force (no contact moment on yaw)
         d_t = P.tip_offset_frd_m
         fe = C.mat_vec(R, (smp.f[0], smp.f[1], smp.f[2]))
-        if not X.yaw_following and HD.contact_yaw_moment_nm(
-                X.yaw0_rad, d_t[0], d_t[1], fe[0], fe[1]) > P.contact_yaw_allow_nm:
-            X.yaw_following = True           # more than the rotors' yaw: from here on, follow
-        if X.yaw_following:
-            X.yaw0_rad = HD.contact_facing_yaw_rad(d_t[0], d_t[1], fe[0], fe[1], dec.n[0],
-                                                   dec.n[1], X.yaw0_rad)
+        X.yaw0_rad = HD.contact_facing_yaw_rad(d_t[0], d_t[1], fe[0], fe[1], dec.n[0], dec.n[1],
+                                               X.yaw0_rad)
     # (16), then the rate command
     u_d = C.compose_u(dec, u_l, u_h)
     kdv = P.drag_n_s_m
