@@ -222,9 +222,9 @@ def contact_point(m):
 def follows_contact(m) -> bool:
     """Whether the controller's push heading follows the contact force ([controller]
     yaw_follows_contact, nu3_mode = "yaw"; offboard.kernels.hybrid): when holding the planned
-    heading along the push (push_path with follow=False) asks more yaw than the rate loop has
-    (px4: an exact motor fraction outside [MOTOR_HEADROOM, 1 - MOTOR_HEADROOM]; paper / pid: the
-    yaw moment above BOX_TORQUE_RISKY of [vehicle] max_torque_nm) and following
+    heading along the push (push_path with follow=False) asks more than the rate loop's actuators
+    give at all (px4: an exact motor fraction outside [0, 1], what check refuses for a held
+    heading; paper / pid: the yaw moment above [vehicle] max_torque_nm) and following
     (mission.heading.contact_facing_yaw_rad at each sample) asks less. The controller decides so
     from the mission (offboard.core), check with the same function."""
     c = m.controller
@@ -241,10 +241,10 @@ def follows_contact(m) -> bool:
                 exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n) for s in path))
 
         nh = need(held)
-        return nh > -MOTOR_HEADROOM and need(follow) < nh
+        return nh > 0.0 and need(follow) < nh
     lim = m.vehicle.max_torque_nm[2]
     yh = max(abs(s.tau_rotor_nm[2]) for s in held)
-    return yh > BOX_TORQUE_RISKY * lim and max(abs(s.tau_rotor_nm[2]) for s in follow) < yh
+    return yh > lim and max(abs(s.tau_rotor_nm[2]) for s in follow) < yh
 
 
 def push_path(m, samples: int = 61, follow: bool | None = None):
