@@ -18,8 +18,9 @@ CLI = [sys.executable, "-m", "aerotool.cli"]
 WALL = default_mission_path().read_text()
 
 
-def _m(extra: str, rc: str = "px4"):
-    """wall.toml with some keys changed (TOML appended into the right sections)."""
+def _m(extra: str, rc: str = "px4", held: bool = False):
+    """wall.toml with some keys changed (TOML appended into the right sections); held: the
+    planned heading held along the push ([controller] yaw_follows_contact = false)."""
     import tomllib
 
     from aerotool.sweep.spec import dumps_toml
@@ -28,6 +29,8 @@ def _m(extra: str, rc: str = "px4"):
     for sec, body in tomllib.loads(extra).items():
         data.setdefault(sec, {}).update(body)
     data["plant"]["rate_controller"] = rc
+    if held:
+        data["controller"]["yaw_follows_contact"] = False
     return parse_mission(dumps_toml(data), "m.toml")
 
 
@@ -40,13 +43,18 @@ def test_friction_on_the_sliding_tip_is_mu_f_d_against_its_velocity_and_its_yaw_
     """Mid-stroke of the wall's sine the tip slides along -east/+east: friction mu f_d opposes
     it, and its moment about body z is d1 times it (the tool along body x, level heading)."""
     m = _m("[surface]\nfriction_coefficient = 0.5\n")
-    s = F.push_path(m, 5)[1]                        # t = 3 s: the sine at full speed
+    s = F.push_path(m, 5, follow=False)[1]          # t = 3 s: the sine at full speed, held
     fr = s.friction_n
     assert math.hypot(*fr) == pytest.approx(0.5 * 6.0, rel=1e-6)
     assert abs(fr[1]) == pytest.approx(3.0, rel=1e-6) and fr[0] == fr[2] == 0.0
     # the rotors must give -d x R^T f_e; about body z: d1 times the friction's body-y part
     fb_y = sum(s.R[i][1] * fr[i] for i in range(3))
     assert abs(s.tau_rotor_nm[2]) == pytest.approx(0.35 * abs(fb_y), rel=1e-6)
+    assert abs(s.tau_rotor_nm[2]) > 0.9
+    # the heading that follows the contact force (the tool along it) has no moment about body z
+    sf = F.push_path(m, 5, follow=True)[1]
+    assert abs(sf.tau_rotor_nm[2]) < 1e-9
+    assert math.degrees(abs(sf.yaw_rad)) == pytest.approx(math.degrees(math.atan(0.5)), abs=1e-6)
     assert abs(s.tau_rotor_nm[2]) == pytest.approx(0.35 * 3.0, rel=0.03)   # R: a few deg of roll
 
 
@@ -72,7 +80,8 @@ def test_exact_motor_fractions_give_the_demanded_wrench():
     ("[controller]\nforce_desired_n = 4.0\n", False),
 ])
 def test_px4_loop_the_push_is_refused_when_a_motor_leaves_0_1(extra, refused):
-    m = _m(extra)
+    m = _m(extra, held=True)
+    assert not F.follows_contact(m)
     bad = _texts(m, F.IMPOSSIBLE)
     assert bool(bad) == refused, bad
     if refused:
@@ -87,8 +96,40 @@ def test_px4_loop_a_motor_within_the_headroom_is_a_warning():
     assert not _texts(load_mission(default_mission_path()))        # the wall: 91 %, none
 
 
+@pytest.mark.parametrize("extra", ["[surface]\nfriction_coefficient = 0.5\n",
+                                   "[controller]\nforce_desired_n = 10.0\n",
+                                   "[vehicle]\nmax_thrust_n = 30.0\n",
+                                   "[surface]\nkind = \"cylinder\"\ncenter_ned_m = [1.4, 0.0, -1.0]\n"
+                                   "radius_m = 0.4\n"])
+def test_px4_loop_a_heading_that_follows_the_contact_force_flies_what_holding_cannot(extra):
+    """Where holding the planned heading needs a motor outside [0, 1], the controller follows
+    the contact force (no moment on yaw): every motor inside [0, 1] along the push, and check
+    warns of the heading's swing (flown: completed, tangential 9-65 mm) instead of refusing."""
+    m = _m(extra)
+    assert F.follows_contact(m)
+    mx = mixer(m.vehicle)
+    for s in F.push_path(m, 31):
+        u = F.exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n)
+        assert 0.0 <= min(u) and max(u) <= 1.0, (s.t_s, u)
+    assert not _texts(m, F.IMPOSSIBLE)
+    assert any("follows the contact force" in t and "tangential bar" in t
+               for t in _texts(m, F.RISKY))
+
+
+def test_the_wall_and_a_push_the_rotors_hold_keep_the_planned_heading():
+    """The default mission (motors 9 % inside their range) and a push at 94 % hold the planned
+    heading as before: following is only for what holding cannot fly."""
+    assert not F.follows_contact(load_mission(default_mission_path()))
+    m = _m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n")
+    assert not F.follows_contact(m)
+    assert {s.yaw_rad for s in F.push_path(m, 11)} == {0.0}
+    assert not F.follows_contact(_m("[surface]\nfriction_coefficient = 0.5\n", held=True))
+    assert not F.follows_contact(_m("[surface]\nfriction_coefficient = 0.5\n"
+                                    "[controller]\nnu3_mode = \"stabilize\"\n"))
+
+
 def test_paper_loop_the_push_is_held_against_its_torque_clamp():
-    m = _m("[surface]\nfriction_coefficient = 0.5\n", rc="paper")   # yaw 1.03 N m > 1.0
+    m = _m("[surface]\nfriction_coefficient = 0.5\n", rc="paper", held=True)   # 1.03 N m > 1.0
     bad = _texts(m, F.IMPOSSIBLE)
     assert bad and "about body z is 1.03" in bad[0] and "max_torque_nm" in bad[0]
     m = _m("[surface]\nfriction_coefficient = 0.35\n", rc="paper")   # 0.73 N m: fine
@@ -274,7 +315,7 @@ def test_the_pass_answers_any_valid_mission_without_an_exception():
 def test_yaw_beyond_reach_is_a_warning_when_the_heading_is_not_held(rc):
     """nu3_mode = zero / stabilize does not hold the heading: the friction moment turns the
     vehicle (flown: mu 0.5 aborts or fails the bars either way) - a warning, not a refusal."""
-    held = _m("[surface]\nfriction_coefficient = 0.5\n", rc)
+    held = _m("[surface]\nfriction_coefficient = 0.5\n", rc, held=True)
     free = _m("[surface]\nfriction_coefficient = 0.5\n[controller]\nnu3_mode = \"stabilize\"\n", rc)
     assert _texts(held, F.IMPOSSIBLE)
     assert not _texts(free, F.IMPOSSIBLE)

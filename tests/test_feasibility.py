@@ -227,10 +227,17 @@ def test_a_heading_offset_the_goto_turns_away_is_not_refused(rc):
     assert goto == pytest.approx(1.875 * 3.0 / FREE_MAX_YAW_RATE_RAD_S + far.task.goto_duration_s)
 
 
-def test_a_heading_offset_without_a_goto_is_still_refused_under_px4():
-    """Without a go-to the start pose (and its heading) is not planned: the push is at the start
-    heading, and 30 deg off the wall the yaw moment is beyond the rotors."""
-    m = _wall('[plant]\nstart_yaw_rad = 0.5236\n[task]\n'
-              'phases = ["takeoff", "approach", "force", "retreat", "land"]\n')
+def test_a_heading_offset_without_a_goto_is_refused_when_held_and_warned_when_followed():
+    """Without a go-to the start pose (and its heading) is not planned: holding the start heading
+    30 deg off the wall, the yaw moment is beyond the rotors (refused); the default controller
+    turns the heading along the contact force from the first contact on instead (a warning of
+    the swing, not a plain ok)."""
+    text = ('[plant]\nstart_yaw_rad = 0.5236\n[task]\n'
+            'phases = ["takeoff", "approach", "force", "retreat", "land"]\n')
+    m = _wall(text + '[controller]\nyaw_follows_contact = false\n')
     bad = [f.text for f in F.assess(m) if f.level == F.IMPOSSIBLE]
     assert bad and "heading held at 30 deg" in bad[0] and "would run at" in bad[0]
+    m = _wall(text)
+    assert F.follows_contact(m)
+    assert not [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
+    assert any("follows the contact force" in f.text for f in F.assess(m) if f.level == F.RISKY)
