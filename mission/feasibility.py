@@ -15,7 +15,8 @@ import math
 from typing import NamedTuple
 
 from .model import G_M_S2, MissionError
-from .heading import contact_facing_yaw_rad, planned_yaw_rad, wrap_pi
+from .heading import (HEADING_FORCE, HEADING_HELD, HEADING_MODE_NAMES, HEADING_NORMAL,
+                      planned_yaw_rad, push_heading_rad, wrap_pi)
 from .surfaces import make_surface
 from .timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION, CREEP_SPEED_M_S,
                      FREE_MAX_SPEED_M_S, FREE_MAX_TILT_RAD,
@@ -64,9 +65,13 @@ risky: the hybrid laws' transients (the force ramp, tracking, internal damping, 
 sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
 (docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
 FOLLOW_SWING_RISKY_DEG = 2.0
-"""A push heading that follows the contact force (`follows_contact`) and turns through more than
-this along the push is warned (measured: every such run on the suite had tangential RMS 9-27 mm,
-the vehicle turning about the tip at the friction's reversals and along a curved surface)."""
+"""A push heading that follows the contact force (push_heading_mode HEADING_FORCE) and turns
+through more than this along the push is warned (measured: every such run on the suite had
+tangential RMS 7.7-65 mm, the vehicle turning about the tip at the friction's reversals)."""
+NORMAL_SWING_RISKY_DEG = 15.0
+"""A push heading that faces the normal at the tip (HEADING_NORMAL, a curved surface) and turns
+through more than this is warned (measured on envelope.toml: 34 deg gave 7.7-8.0 mm tangential
+RMS through both loops, 11 deg 4.0 mm)."""
 BOX_TORQUE_RISKY = 0.9
 """The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
 above this fraction of the clamp on an axis is risky (above 1: refused)."""
@@ -219,35 +224,45 @@ def contact_point(m):
     return _sub(tip, _scale((n0, n1, n2), h))
 
 
-def follows_contact(m) -> bool:
-    """Whether the controller's push heading follows the contact force ([controller]
-    yaw_follows_contact, nu3_mode = "yaw"; offboard.kernels.hybrid): when holding the planned
-    heading along the push (push_path with follow=False) asks more than the rate loop's actuators
-    give at all (px4: an exact motor fraction outside [0, 1], what check refuses for a held
-    heading; paper / pid: the yaw moment above [vehicle] max_torque_nm) and following
-    (mission.heading.contact_facing_yaw_rad at each sample) asks less. The controller decides so
-    from the mission (offboard.core), check with the same function."""
+def push_heading_mode(m) -> int:
+    """The push's heading the controller flies (mission.heading.HEADING_*; [controller]
+    yaw_follows_contact, nu3_mode = "yaw"; offboard.core sets it, check uses the same): held at
+    the planned one unless holding it along the push (push_path) asks more than the rate loop's
+    actuators give at all (px4: an exact motor fraction outside [0, 1], what check refuses for a
+    held heading; paper / pid: the yaw moment above [vehicle] max_torque_nm); then facing the
+    surface normal at the tip if that fits (a curved surface: a smooth turn), else following the
+    contact force if that asks less (friction: the tool along the force, no moment on yaw)."""
     c = m.controller
     if not (c.yaw_follows_contact and c.nu3_mode == "yaw" and "force" in m.task.phases):
-        return False
-    held, follow = push_path(m, PUSH_SAMPLES, False), push_path(m, PUSH_SAMPLES, True)
+        return HEADING_HELD
     if m.plant.rate_controller == "px4":
         from . import allocation
 
         mx = allocation.mixer(m.vehicle)
 
-        def need(path):
+        def need(path):                  # > 0: a motor outside [0, 1]
             return max(max(max(u) - 1.0, -min(u)) for u in (
                 exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n) for s in path))
+    else:
+        lim = m.vehicle.max_torque_nm[2]
 
-        nh = need(held)
-        return nh > 0.0 and need(follow) < nh
-    lim = m.vehicle.max_torque_nm[2]
-    yh = max(abs(s.tau_rotor_nm[2]) for s in held)
-    return yh > lim and max(abs(s.tau_rotor_nm[2]) for s in follow) < yh
+        def need(path):                  # > 0: the yaw moment beyond the clamp
+            return max(abs(s.tau_rotor_nm[2]) for s in path) / lim - 1.0
+    held = need(push_path(m, PUSH_SAMPLES, HEADING_HELD))
+    if held <= 0.0:
+        return HEADING_HELD
+    if need(push_path(m, PUSH_SAMPLES, HEADING_NORMAL)) <= 0.0:
+        return HEADING_NORMAL
+    return HEADING_FORCE if need(push_path(m, PUSH_SAMPLES, HEADING_FORCE)) < held \
+        else HEADING_HELD
 
 
-def push_path(m, samples: int = 61, follow: bool | None = None):
+def follows_contact(m) -> bool:
+    """The push's heading is not held at the planned one (push_heading_mode)."""
+    return push_heading_mode(m) != HEADING_HELD
+
+
+def push_path(m, samples: int = 61, follow: int | None = None):
     """The static push along the force phase's trajectory (THEORY 3: the tip on the surface at
     q_d(t), the force f_d along -n, the heading held at the planned one,
     mission.heading.planned_yaw_rad, as the controller turns to it in the go-to and nu3_mode =
@@ -255,8 +270,9 @@ def push_path(m, samples: int = 61, follow: bool | None = None):
     (regularised below stick_velocity_m_s as the plant's contact), the thrust and attitude that
     balance gravity, the contact force and the trajectory's acceleration (m g e3 + f_e + m a =
     lambda b3), and the torque -d x R^T f_e the rotors must give to hold that attitude.
-    follow: the heading follows the contact force at each sample (contact_facing_yaw_rad of
-    f_e, as the controller does when `follows_contact`); None: as the controller will fly it.
+    follow: the heading's mode (mission.heading.HEADING_*: held, facing the normal at q_d(t),
+    along f_e; False / True: held / along f_e); None: as the controller flies it
+    (push_heading_mode).
     [PushSample]."""
     from .trajectories import make_trajectory
 
@@ -270,8 +286,8 @@ def push_path(m, samples: int = 61, follow: bool | None = None):
     mass = m.vehicle.mass_kg
     d = tuple(m.tool.tip_offset_frd_m)
     yaw0 = planned_yaw_rad(m)
-    if follow is None:
-        follow = follows_contact(m)
+    mode = (push_heading_mode(m) if follow is None else
+            HEADING_FORCE if follow is True else int(follow))
     out = []
     dur = m.task.force_duration_s
     eps = 1e-3
@@ -288,8 +304,7 @@ def push_path(m, samples: int = 61, follow: bool | None = None):
         fr = (0.0, 0.0, 0.0) if sp < 1e-12 else _scale(v, -mu * f_d * min(1.0, sp / v_stick) / sp)
         fe = _add(_scale(n, f_d), fr)                            # the surface's force on the tip
         b = _add((0.0, 0.0, mass * G_M_S2), _sub(fe, _scale(a, mass)))
-        yaw = (contact_facing_yaw_rad(d[0], d[1], fe[0], fe[1], n[0], n[1], yaw0) if follow
-               else yaw0)
+        yaw = push_heading_rad(mode, d[0], d[1], fe[0], fe[1], n[0], n[1], yaw0)
         lam, tilt, R = _body_from(b, yaw)
         fb = tuple(R[0][i] * fe[0] + R[1][i] * fe[1] + R[2][i] * fe[2] for i in range(3))
         tau = _cross(d, fb)
@@ -359,7 +374,7 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     v, c, p = m.vehicle, m.controller, m.plant
     rc = p.rate_controller
     d = tuple(m.tool.tip_offset_frd_m)
-    follow = follows_contact(m)
+    follow = push_heading_mode(m)
     path = push_path(m, PUSH_SAMPLES, follow)
     surf = make_surface(m.surface)
     mu, f_d = m.surface.friction_coefficient, c.force_desired_n
@@ -368,7 +383,7 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     def where(s):
         fr = _norm(s.friction_n)
-        held = ("following the contact force at" if follow else
+        held = (HEADING_MODE_NAMES[follow] + ", at" if follow else
                 "held at" if c.nu3_mode == "yaw" else "from")
         return (f"at t = {s.t_s:.1f} s of the force phase (tip {_fmt(s.tip)} m, heading {held} "
                 f"{math.degrees(s.yaw_rad):.0f} deg{f', friction {fr:.2f} N' if fr else ''})"
@@ -437,16 +452,24 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     # the heading following the contact force: each reversal of the friction (and a turning
     # normal) swings it, and the tip slides while the vehicle turns about it
-    if follow:
+    if follow != HEADING_HELD:
         yaws = [s_.yaw_rad for s_ in path]
         swing = max(abs(wrap_pi(b - a)) for a in yaws for b in yaws)
-        if swing > math.radians(FOLLOW_SWING_RISKY_DEG):
+        if follow == HEADING_FORCE and swing > math.radians(FOLLOW_SWING_RISKY_DEG):
             risky(keys + ", [controller] yaw_follows_contact",
-                  f"holding the planned heading would ask more yaw than the rotors give, so the "
-                  f"push's heading follows the contact force (the tool along it: no moment on "
-                  f"yaw), turning through {math.degrees(swing):.0f} deg along the push; the tip "
-                  f"slides while the vehicle turns (the suite: 9-27 mm tangential RMS): expect "
-                  f"the tangential bar to fail")
+                  f"holding the planned heading would ask more of the rotors than they give, so "
+                  f"the push's heading follows the contact force (the tool along it: no moment "
+                  f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
+                  f"friction's reversals swing it at once); the tip slides while the vehicle "
+                  f"turns (the suite: 7.7-65 mm tangential RMS): expect the tangential bar to "
+                  f"fail")
+        elif follow == HEADING_NORMAL and swing > math.radians(NORMAL_SWING_RISKY_DEG):
+            risky(keys + ", [controller] yaw_follows_contact",
+                  f"holding the planned heading would ask more of the rotors than they give, so "
+                  f"the push's heading faces the surface normal at the tip, turning through "
+                  f"{math.degrees(swing):.0f} deg along the push (> {NORMAL_SWING_RISKY_DEG:g}); "
+                  f"the tip lags the turning heading (the suite: 7.7-8.0 mm tangential RMS at "
+                  f"34 deg): expect the tangential bar to fail")
 
     # the body sphere along the push (the attitude follows the normal and the friction)
     R_ARM = v.arm_radius_m

@@ -80,3 +80,26 @@ def contact_facing_yaw_rad(d1: float, d2: float, f0: float, f1: float, n0: float
     return wrap_pi(face + off - tool)
 
 
+
+
+HEADING_HELD, HEADING_NORMAL, HEADING_FORCE = 0, 1, 2
+"""The push's heading (mission.feasibility.push_heading_mode decides, offboard.kernels flies it):
+held at the planned one; facing the surface normal at the tip (a curved surface turns it);
+along the contact force (the normal and the friction: no contact moment on yaw)."""
+HEADING_MODE_NAMES = ("held", "facing the surface normal", "following the contact force")
+
+
+def push_heading_rad(mode: int, d1: float, d2: float, f0: float, f1: float, n0: float,
+                     n1: float, held_rad: float) -> float:
+    """The push's heading in `mode` (HEADING_*): held_rad; facing_yaw_rad of the tool offset
+    (d1, d2) and the surface normal (n0, n1) at the tip; contact_facing_yaw_rad of the force
+    (f0, f1) of the surface on the tip (NED). held_rad is the fallback where no heading faces."""
+    if mode == HEADING_FORCE:
+        return contact_facing_yaw_rad(d1, d2, f0, f1, n0, n1, held_rad)
+    if mode == HEADING_NORMAL:
+        nh = math.sqrt(n0 * n0 + n1 * n1)
+        dh = math.sqrt(d1 * d1 + d2 * d2)
+        if nh < MIN_HORIZONTAL or dh < MIN_HORIZONTAL:
+            return wrap_pi(held_rad)
+        return wrap_pi(math.atan2(-n1, -n0) - math.atan2(d2, d1))
+    return held_rad

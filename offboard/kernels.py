@@ -71,7 +71,8 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
         PM.rate_inversion, PM._axis, PM.intended_rate, PM.wanted_torque_n, PM.thrust_norm,
-        PM.thrust_norm_spread, TM.approach_duration_s, HD.wrap_pi, HD.contact_facing_yaw_rad)
+        PM.thrust_norm_spread, TM.approach_duration_s, HD.wrap_pi, HD.contact_facing_yaw_rad,
+        HD.push_heading_rad)
 
 
 # ---- the phases, laws, modes and end kinds: named integer codes (the record fields hold them)
@@ -90,7 +91,7 @@ STATE = Record("CtrlState", (
     f8("t_phase_us", "us", "when the current phase began"),
     f8("yaw0_rad", "rad", "the heading held: the start heading, from the go-to on the planned "
                           "one (mission.heading; the hybrid phases and the hold hold it; "
-                          "with yaw_follows_contact, the push's contact-facing one)"),
+                          "in the push, push_heading_mode's)"),
     b1("hold_p_ok", "hold_p is set (else the free-flight hold holds where the vehicle is)"),
     f8("hold_p", "m", "free-flight hold target of the centre of mass, NED", 3),
     b1("ref_ok", "a free-flight minimum-jerk reference is set"),
@@ -191,8 +192,9 @@ PARAMS = Record("CtrlParams", (
     f8("nu3_eps", "", "(26) eps"),
     f8("nu3_kappa_1_s", "1/s", "(26) kappa"),
     f8("yaw_kp_1_s", "1/s", "nu3 yaw gain"),
-    b1("yaw_follows_contact", "the push's held heading turns along the measured contact force "
-       "(mission.heading.contact_facing_yaw_rad; mission.feasibility.follows_contact decides)"),
+    i8("push_heading_mode", "the push's heading: held, facing the normal at the tip, along the "
+       "measured contact force (mission.heading.HEADING_*, push_heading_rad; "
+       "mission.feasibility.push_heading_mode decides)"),
     f8("internal_damping_1_s", "1/s", "damping injection"),
     f8("drag_n_s_m", "N s/m", "the vehicle's linear drag -k_v v on the CoM, cancelled like the "
        "friction in (13) ([vehicle] drag_n_s_m; 0 = none)"),
@@ -497,12 +499,12 @@ def hybrid(X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu):
     if code:
         return code, z3, 0.0, z3, False, z3, f_h, nan2, nan2
     X.u_h_last = u_h
-    if P.yaw_follows_contact and X.law == LAW_FORCE and fresh and f_h >= P.contact_on_n:
-        # the held heading turns the tool along the contact force (no contact moment on yaw)
+    if P.push_heading_mode != 0 and X.law == LAW_FORCE and fresh and f_h >= P.contact_on_n:
+        # the held heading turns with the normal at the tip or along the contact force
         d_t = P.tip_offset_frd_m
         fe = C.mat_vec(R, (smp.f[0], smp.f[1], smp.f[2]))
-        X.yaw0_rad = HD.contact_facing_yaw_rad(d_t[0], d_t[1], fe[0], fe[1], dec.n[0], dec.n[1],
-                                               X.yaw0_rad)
+        X.yaw0_rad = HD.push_heading_rad(P.push_heading_mode, d_t[0], d_t[1], fe[0], fe[1],
+                                         dec.n[0], dec.n[1], X.yaw0_rad)
     # (16), then the rate command
     u_d = C.compose_u(dec, u_l, u_h)
     kdv = P.drag_n_s_m

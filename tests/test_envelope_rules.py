@@ -112,8 +112,8 @@ def test_px4_loop_a_heading_that_follows_the_contact_force_flies_what_holding_ca
         u = F.exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n)
         assert 0.0 <= min(u) and max(u) <= 1.0, (s.t_s, u)
     assert not _texts(m, F.IMPOSSIBLE)
-    assert any("follows the contact force" in t and "tangential bar" in t
-               for t in _texts(m, F.RISKY))
+    assert any(("follows the contact force" in t or "faces the surface normal" in t)
+               and "tangential bar" in t for t in _texts(m, F.RISKY))
 
 
 def test_the_wall_and_a_push_the_rotors_hold_keep_the_planned_heading():
