@@ -68,10 +68,7 @@ FOLLOW_SWING_RISKY_DEG = 2.0
 """A push heading that follows the contact force (push_heading_mode HEADING_FORCE) and turns
 through more than this along the push is warned (measured: every such run on the suite had
 tangential RMS 7.7-65 mm, the vehicle turning about the tip at the friction's reversals)."""
-NORMAL_SWING_RISKY_DEG = 15.0
-"""A push heading that faces the normal at the tip (HEADING_NORMAL, a curved surface) and turns
-through more than this is warned (measured on envelope.toml: 34 deg gave 7.7-8.0 mm tangential
-RMS through both loops, 11 deg 4.0 mm)."""
+
 BOX_TORQUE_RISKY = 0.9
 """The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
 above this fraction of the clamp on an axis is risky (above 1: refused)."""
@@ -463,13 +460,7 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                   f"friction's reversals swing it at once); the tip slides while the vehicle "
                   f"turns (the suite: 7.7-65 mm tangential RMS): expect the tangential bar to "
                   f"fail")
-        elif follow == HEADING_NORMAL and swing > math.radians(NORMAL_SWING_RISKY_DEG):
-            risky(keys + ", [controller] yaw_follows_contact",
-                  f"holding the planned heading would ask more of the rotors than they give, so "
-                  f"the push's heading faces the surface normal at the tip, turning through "
-                  f"{math.degrees(swing):.0f} deg along the push (> {NORMAL_SWING_RISKY_DEG:g}); "
-                  f"the tip lags the turning heading (the suite: 7.7-8.0 mm tangential RMS at "
-                  f"34 deg): expect the tangential bar to fail")
+
 
     # the body sphere along the push (the attitude follows the normal and the friction)
     R_ARM = v.arm_radius_m

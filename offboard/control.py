@@ -356,14 +356,26 @@ def force_components(R, f_frd, n, t1, t2):
     return f_h, f_l
 
 
+def tilt_nu(R, omega, d1: float, d3: float, alpha: float):
+    """nu = Sigma omega_t of the body rates without their part about the world vertical:
+    omega_t = omega - (omega . z) z, z = R^T e3 (the vertical in body FRD; R row-major
+    body -> NED). A turn of the heading (rotation about the vertical) has omega_t = 0: what
+    `internal_damping` damps, when the push's heading turns, is the tilting of the internal
+    dynamics, not the turn the heading is asked to make. rad/s."""
+    z0, z1, z2 = R[6], R[7], R[8]
+    w0, w1, w2 = omega
+    p = w0 * z0 + w1 * z1 + w2 * z2
+    return omega_to_nu(d1, d3, alpha, (w0 - p * z0, w1 - p * z1, w2 - p * z2))
+
+
 def body_command(R, omega, nu, u_d, nu3_mode: int, yaw_sp_rad: float, d1: float, d3: float,
                  alpha: float, mass_kg: float, g: float, damping_1_s: float, kappa: float,
-                 yaw_kp: float, eps: float, nu3_limit: float):
-    """u_d (16) (+ `internal_damping` when damping_1_s > 0) -> decoding (17) -> nu3dot per
-    nu3_mode (index into NU3_MODES) -> omegadot_d = Sigma nudot. Returns (omegadot_d [3] FRD
-    rad/s^2, lam N)."""
+                 yaw_kp: float, eps: float, nu3_limit: float, nu_damped):
+    """u_d (16) (+ `internal_damping` of nu_damped when damping_1_s > 0: nu, or `tilt_nu` when
+    the heading turns) -> decoding (17) -> nu3dot per nu3_mode (index into NU3_MODES) ->
+    omegadot_d = Sigma nudot. Returns (omegadot_d [3] FRD rad/s^2, lam N)."""
     if damping_1_s > 0.0:
-        du = internal_damping(R, nu, d3, alpha, damping_1_s, mass_kg)
+        du = internal_damping(R, nu_damped, d3, alpha, damping_1_s, mass_kg)
         u_d = (u_d[0] + du[0], u_d[1] + du[1], u_d[2] + du[2])
     n1d, n2d, lam = decode(R, omega, u_d, d1, d3, alpha, mass_kg, g)
     if nu3_mode == 0:

@@ -64,6 +64,7 @@ SOURCES = (C, RU, SF, TJ, PM, TM, JIT, HD)
 jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
         C.nu_to_omega, C.nu3dot_zero, C.nu3dot_yaw, C.nu3dot_stabilize, C.internal_damping,
+        C.tilt_nu,
         C.free_flight, C.force_components, C.body_command, C.omega_d_next, C.rate_setpoint,
         RU.s_curve, RU.minjerk_progress, RU.minjerk_at, RU.debounce, RU.approach_reference,
         RU.force_ramp, RU.unload_progress, RU.unload_f_d, RU.force_integral, RU.carry_blend,
@@ -427,9 +428,12 @@ def rate_command(X, P, smp, R, w, nu, u_d, dt_us, fresh):
     """Damping, (17), nu3, Sigma; omega_d and the rate contract (or PX4's loop inverted,
     (A1)-(A4)): (rates, lambda, intended rates, has intended, the normalised torque)."""
     d1, d3, al, m, g = P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha, P.mass_kg, P.g_m_s2
+    # the heading turning with a curved surface (HEADING_NORMAL) is not damped as internal
+    # dynamics (the friction-driven swings of HEADING_FORCE are: measured, it flies better)
+    nu_damped = C.tilt_nu(R, w, d1, d3, al) if P.push_heading_mode == 1 else nu
     wdot, lam = C.body_command(R, w, nu, u_d, P.nu3_mode, X.yaw0_rad, d1, d3, al, m, g,
                                P.internal_damping_1_s, P.nu3_kappa_1_s, P.yaw_kp_1_s, P.nu3_eps,
-                               NU3_LIMIT_RAD_S)
+                               NU3_LIMIT_RAD_S, nu_damped)
     restart = not X.omega_d_ok or dt_us > OMEGA_D_GAP_US
     od = C.omega_d_next(X.omega_d_ok, (X.omega_d[0], X.omega_d[1], X.omega_d[2]),
                         (X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2]), w, dt_us,

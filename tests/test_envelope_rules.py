@@ -101,19 +101,23 @@ def test_px4_loop_a_motor_within_the_headroom_is_a_warning():
                                    "[vehicle]\nmax_thrust_n = 30.0\n",
                                    "[surface]\nkind = \"cylinder\"\ncenter_ned_m = [1.4, 0.0, -1.0]\n"
                                    "radius_m = 0.4\n"])
-def test_px4_loop_a_heading_that_follows_the_contact_force_flies_what_holding_cannot(extra):
-    """Where holding the planned heading needs a motor outside [0, 1], the controller follows
-    the contact force (no moment on yaw): every motor inside [0, 1] along the push, and check
-    warns of the heading's swing (flown: completed, tangential 9-65 mm) instead of refusing."""
+def test_px4_loop_a_turned_heading_flies_what_holding_cannot(extra):
+    """Where holding the planned heading needs a motor outside [0, 1], the controller turns it:
+    facing the normal at the tip (the cylinder; flown 2.3 mm tangential) or along the contact
+    force (friction, thrust; no moment on yaw): every motor inside [0, 1] along the push, not
+    refused; following the force is warned of its swing (flown: completed, tangential 8-65 mm)."""
+    from mission.heading import HEADING_FORCE, HEADING_NORMAL
     m = _m(extra)
-    assert F.follows_contact(m)
+    mode = F.push_heading_mode(m)
+    assert mode == (HEADING_NORMAL if "cylinder" in extra else HEADING_FORCE)
     mx = mixer(m.vehicle)
     for s in F.push_path(m, 31):
         u = F.exact_motor_fractions(mx, s.tau_rotor_nm, s.thrust_n)
         assert 0.0 <= min(u) and max(u) <= 1.0, (s.t_s, u)
     assert not _texts(m, F.IMPOSSIBLE)
-    assert any(("follows the contact force" in t or "faces the surface normal" in t)
-               and "tangential bar" in t for t in _texts(m, F.RISKY))
+    swing = [t for t in _texts(m, F.RISKY) if "follows the contact force" in t
+             and "tangential bar" in t]
+    assert bool(swing) == (mode == HEADING_FORCE)
 
 
 def test_the_wall_and_a_push_the_rotors_hold_keep_the_planned_heading():

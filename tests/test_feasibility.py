@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from mission.heading import HEADING_NORMAL
+
 from mission import feasibility as F
 from mission.model import MissionError, load_mission, parse_mission
 
@@ -230,14 +232,14 @@ def test_a_heading_offset_the_goto_turns_away_is_not_refused(rc):
 def test_a_heading_offset_without_a_goto_is_refused_when_held_and_warned_when_followed():
     """Without a go-to the start pose (and its heading) is not planned: holding the start heading
     30 deg off the wall, the yaw moment is beyond the rotors (refused); the default controller
-    turns the heading along the contact force from the first contact on instead (a warning of
-    the swing, not a plain ok)."""
+    turns the heading to face the surface normal from the first contact on instead (flown:
+    completed, 1.0 % force, 3.8 mm tangential through PX4's loop)."""
     text = ('[plant]\nstart_yaw_rad = 0.5236\n[task]\n'
             'phases = ["takeoff", "approach", "force", "retreat", "land"]\n')
     m = _wall(text + '[controller]\nyaw_follows_contact = false\n')
     bad = [f.text for f in F.assess(m) if f.level == F.IMPOSSIBLE]
     assert bad and "heading held at 30 deg" in bad[0] and "would run at" in bad[0]
     m = _wall(text)
-    assert F.follows_contact(m)
+    assert F.push_heading_mode(m) == HEADING_NORMAL
     assert not [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
-    assert any("follows the contact force" in f.text for f in F.assess(m) if f.level == F.RISKY)
+    assert {round(s.yaw_rad, 12) for s in F.push_path(m, 5)} == {0.0}     # facing the wall
