@@ -309,3 +309,20 @@ def test_free_flight_controller_signs_and_hover():
     rates, lam = C.free_flight((0, 0, -1), (0, 0, 0), R, (100, 0, -1), (0, 0, 0), (0, 0, 0), 0.0,
                                1.5, G, 3.0, 3.0, 8.0, max_tilt_rad=math.radians(30))
     assert rates[1] == pytest.approx(-8.0 * math.sin(math.radians(30)), rel=1e-9)
+
+
+def test_tilt_nu_leaves_out_the_turn_about_the_vertical_only():
+    """control.tilt_nu: a rotation about the world vertical (a heading turn) has no tilt rates,
+    a rotation about a horizontal axis keeps all of its nu (Sigma of the same omega)."""
+    import math as _m
+    d1, d3, al = C.sigma_consts((0.35, 0.0, -0.3))
+    q = (_m.cos(0.2), _m.sin(0.2) * 0.6, _m.sin(0.2) * 0.8, 0.0)      # tilted 23 deg
+    R = C.quat_to_rot(q)
+    z = (R[6], R[7], R[8])                                           # the vertical, body FRD
+    turn = tuple(0.7 * c for c in z)
+    assert C.tilt_nu(R, turn, d1, d3, al) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    h = (z[1], -z[0], 0.0)                                           # orthogonal to z
+    assert C.tilt_nu(R, h, d1, d3, al) == pytest.approx(C.omega_to_nu(d1, d3, al, h), abs=1e-12)
+    both = tuple(a + b for a, b in zip(turn, h))
+    assert C.tilt_nu(R, both, d1, d3, al) == pytest.approx(C.omega_to_nu(d1, d3, al, h),
+                                                           abs=1e-12)

@@ -81,3 +81,39 @@ def test_a_wall_facing_east_turns_the_vehicle_east():
 def test_without_a_goto_the_start_heading_is_kept():
     m = _m("[plant]\nstart_yaw_rad = 0.5236\n[task]\nphases = [\"takeoff\", \"land\"]\n")
     assert planned_yaw_rad(m) == pytest.approx(0.5236)
+
+
+def test_the_contact_facing_heading_puts_the_tool_along_the_contact_force():
+    """contact_facing_yaw_rad: the tool's horizontal axis along -f_h (no moment about the
+    vertical: d_h x f_h = 0), the turn from facing the normal limited to MAX_CONTACT_OFFSET_RAD,
+    the fallback where nothing faces; without friction it is facing_yaw_rad."""
+    from mission.heading import MAX_CONTACT_OFFSET_RAD, contact_facing_yaw_rad
+    d = (0.35, 0.1, -0.3)
+    n = (-0.8, 0.6, 0.0)
+    for ft in (0.0, 0.5, -1.2, 2.0):
+        t = (-n[1], n[0])                                   # horizontal tangent
+        f = (6.0 * n[0] + ft * t[0], 6.0 * n[1] + ft * t[1])
+        psi = contact_facing_yaw_rad(d[0], d[1], f[0], f[1], n[0], n[1], 0.3)
+        r = _rz(psi, (d[0], d[1], 0.0))
+        assert r[0] * f[1] - r[1] * f[0] == pytest.approx(0.0, abs=1e-12)    # no yaw moment
+        assert r[0] * f[0] + r[1] * f[1] < 0.0                               # into the surface
+    assert contact_facing_yaw_rad(d[0], d[1], 6 * n[0], 6 * n[1], n[0], n[1], 0.3) == \
+        pytest.approx(facing_yaw_rad(d, n + (0.0,), 0.3), abs=1e-12)
+    # friction 10 x the normal force: the turn stops at the limit
+    t = (-n[1], n[0])
+    psi = contact_facing_yaw_rad(d[0], d[1], 1.0 * n[0] + 10 * t[0], 1.0 * n[1] + 10 * t[1],
+                                 n[0], n[1], 0.3)
+    assert abs(wrap_pi(psi - facing_yaw_rad(d, n + (0.0,), 0.3))) == \
+        pytest.approx(MAX_CONTACT_OFFSET_RAD, abs=1e-12)
+    assert contact_facing_yaw_rad(d[0], d[1], 1.0, 2.0, 0.0, 0.01, 0.3) == pytest.approx(0.3)
+
+
+def test_push_heading_modes():
+    """push_heading_rad: held, facing the normal at the tip, along the contact force."""
+    from mission.heading import (HEADING_FORCE, HEADING_HELD, HEADING_NORMAL,
+                                 contact_facing_yaw_rad, push_heading_rad)
+    args = (0.35, 0.0, -5.0, 1.5, -1.0, 0.0)
+    assert push_heading_rad(HEADING_HELD, *args, 0.4) == 0.4
+    assert push_heading_rad(HEADING_NORMAL, *args, 0.4) == pytest.approx(0.0, abs=1e-15)
+    assert push_heading_rad(HEADING_FORCE, *args, 0.4) == \
+        contact_facing_yaw_rad(*args, 0.4) == pytest.approx(math.atan2(-1.5, 5.0))   # along -f

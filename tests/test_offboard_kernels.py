@@ -77,7 +77,7 @@ def test_control_laws_compile_to_the_same_numbers():
     d1, d3, al = C.sigma_consts((0.35, 0.0, -0.3))
     surf = make_surface(BASE.surface)
     cases = {k: [] for k in ("rot", "decode", "nu", "yaw", "stab", "ff", "tip", "body", "laws",
-                            "fc", "od")}
+                            "fc", "od", "tilt")}
     for k in range(300):
         q = _quat()
         if k % 3 == 0:
@@ -94,7 +94,9 @@ def test_control_laws_compile_to_the_same_numbers():
                             8.0, RU.FREE_MAX_TILT_RAD, 5.0, 5.0))
         cases["tip"].append((_vec(), _vec(), R, w, (0.35, 0.0, -0.3)))
         cases["body"].append((R, w, nu, u, k % 3, yaw, d1, d3, al, 1.5, 9.81, 0.5 * (k % 2),
-                              10.0, 2.0, 2.0, 3.0))
+                              10.0, 2.0, 2.0, 3.0,
+                              C.tilt_nu(R, w, d1, d3, al) if k % 4 == 1 else nu))
+        cases["tilt"].append((R, w, d1, d3, al))
         dec = surf.decompose(_vec(), _vec(), 1.5)
         cases["laws"].append((dec, _vec(2), _vec(2), _vec(2), _vec(2), 1.5, 4.0, 4.0,
                               (k % 2 == 0, k % 3 == 0)))
@@ -113,6 +115,7 @@ def test_control_laws_compile_to_the_same_numbers():
     _check(C.free_flight, cases["ff"])
     _check(C.tip_state, cases["tip"])
     _check(C.body_command, cases["body"])
+    _check(C.tilt_nu, cases["tilt"])
     _check(C.tangential_u_l, cases["laws"])
     _check(C.force_components, cases["fc"])
     _check(C.omega_d_next, cases["od"])
