@@ -277,11 +277,12 @@ class Controller:
     nu3_eps: float = F(2.0, "epsilon of (26); <= 1 fails (THEORY 8)", lo=0.0, lo_open=True)
     nu3_kappa_1_s: float = F(10.0, "gain driving nu3 to its reference, 1/s", lo=0.0, lo_open=True)
     yaw_kp_1_s: float = F(2.0, "heading gain for nu3_mode = yaw, 1/s", lo=0.0, lo_open=True)
-    yaw_follows_contact: bool = F(True, "nu3_mode = yaw in the push: the held heading turns the "
-                                        "tool along the measured contact force (normal + "
-                                        "friction; mission.heading.contact_facing_yaw_rad), so "
-                                        "friction and a turning normal ask no yaw torque; false: "
-                                        "the planned heading is held")
+    yaw_follows_contact: bool = F(True, "nu3_mode = yaw: where holding the planned heading in "
+                                        "the push needs more than the rotors give, the heading "
+                                        "faces the surface normal at the tip, or turns the tool "
+                                        "along the measured contact force (normal + friction): "
+                                        "mission.feasibility.push_heading_mode; false: always "
+                                        "held")
     internal_damping_1_s: float = F(0.0, "damping injected into the internal dynamics (nu1, nu2) "
                                          "through u_d in the hybrid phases, 1/s (0 = the paper's "
                                          "laws; an addition, offboard.control.internal_damping)",
