@@ -473,3 +473,23 @@ def test_dask_cluster_gives_the_local_rows_and_survives_a_killed_worker(local, t
         for p in procs:
             p.kill()
             p.wait()
+
+
+def test_kept_logs_of_in_process_runs_are_complete_reviewable_logs(tmp_path, capsys):
+    """--keep-logs in process: each run writes DIR/logs/<run id>.mcap with the run metadata
+    (mission, seed, mode inprocess, run id) and the mission attachment; the row is the run's
+    outcome, not an error (the runner once called a LogWriter method that does not exist)."""
+    import json
+
+    p = _write(tmp_path, 'base = "wall.toml"\nseeds = [3]\n[axes]\n"controller.force_desired_n" = [6.0]\n'
+                         '[set]\n"task.force_duration_s" = 2.0\n')
+    assert run_sweep(_args(p, tmp_path / "out", workers=1, keep_logs=True)) == 0
+    rows = table.read(tmp_path / "out" / table.RESULTS)[0]
+    assert len(rows) == 1 and rows[0]["outcome"] == "completed", rows[0]["reason"]
+    log = tmp_path / "out" / "logs" / f"{rows[0]['run_id']}.mcap"
+    capsys.readouterr()
+    assert main(["review", "--json", str(log)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["log_complete"] and summary["mission_parsed"]
+    assert summary["run"]["mission"] == "wall" and summary["run"]["seed"] == "3"
+    assert summary["run"]["mode"] == "inprocess"
