@@ -361,10 +361,9 @@ class Autopilot:
         self._event(SEV_INFO, "arming", text or ("Disarmed by external command"
                                                  + (" (forced)" if force else "")))
         # UserModeIntention::onDisarm: back to the last user mode that does not prevent arming
+        # (Offboard too without a stream: disarmed, PX4's failsafe adds no fallback; measured)
         self.user_mode = self.mode_after_disarm
         mode = self.user_mode
-        if mode == "OFFBOARD" and not self.stream_ok(t_us):
-            mode = "HOLD"            # the intention waits for setpoints (update) in Hold
         if self.mode != mode:
             self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
         return MAV_RESULT_ACCEPTED, None
@@ -375,10 +374,11 @@ class Autopilot:
             text = "Mode change denied: mode not supported"
             self._event(SEV_WARNING, "mode", text)
             return MAV_RESULT_UNSUPPORTED, text
-        if name == "OFFBOARD" and self.mode != "OFFBOARD" and not self.stream_ok(t_us):
-            if not self.armed:     # UserModeIntention::change: always allowed while disarmed,
-                self._intend(name)  # an intention; Offboard is entered once setpoints come
-                return MAV_RESULT_ACCEPTED, None
+        if name == "OFFBOARD" and self.armed and self.mode != "OFFBOARD" \
+                and not self.stream_ok(t_us):
+            # disarmed, UserModeIntention::change always allows it, and the failsafe state
+            # machine adds no mode fallback while disarmed: PX4 shows Offboard without a
+            # setpoint stream (measured on PX4 SIH); arming then waits for the stream
             text = "Offboard denied: no recent setpoint (COM_OF_LOSS_T)"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text

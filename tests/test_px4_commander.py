@@ -29,12 +29,14 @@ def test_offboard_while_disarmed_is_an_intention_and_arming_waits_for_setpoints(
     core = PlantCore(BASE)
     steps(core, 1.1)                                          # past the estimator's start
     assert mode_cmd(core, "OFFBOARD")[0] == MAV_RESULT_ACCEPTED
-    assert core.autopilot.mode == "HOLD" and core.autopilot.user_mode == "OFFBOARD"
+    # shown as Offboard at once (PX4 SIH: disarmed, no mode fallback), the stream not there yet
+    assert core.autopilot.mode == "OFFBOARD" and core.autopilot.user_mode == "OFFBOARD"
+    assert core.telemetry().custom_mode == px4.custom_mode("OFFBOARD")
     core.drain_events()
     result, text = core.command(ARM, (1.0,))
     assert result == MAV_RESULT_TEMPORARILY_REJECTED and text == ARMING_DENIED_HEALTH
     assert not core.autopilot.armed
-    # the setpoints come: the intention becomes the mode (it can run now), arming is accepted
+    # the setpoints come: the mode can run now, arming is accepted
     steps(core, 0.3, sp=HOVER_SP)
     assert core.autopilot.mode == "OFFBOARD"
     assert core.command(ARM, (1.0,))[0] == MAV_RESULT_ACCEPTED
