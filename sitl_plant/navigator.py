@@ -377,6 +377,7 @@ class Navigator:
         self.last_target: tuple | None = None
         self.landing = False
         self.landed_done = False
+        self.rtl_land_said = False
 
     # ------------------------------------------------------------------ mission storage
     @property
@@ -472,7 +473,11 @@ class Navigator:
         h = self.home_ned_m
         z_ret, z_loiter = rtl_altitudes(h, pos, pr)
         ret, home_up = -z_ret, -h[2]
-        self._event(6, f"RTL: climb to {ret - home_up:.0f} m above home")
+        # RtlDirect::on_activation's text (AMSL and above the destination, rounded up)
+        alt0 = self.projection.alt0_amsl_m
+        self.rtl_land_said = False
+        self._event(6, f"RTL: start return at {math.ceil(alt0 + ret - 1e-6):d} m "
+                       f"({math.ceil(ret - home_up - 1e-6):d} m above destination)")
         legs = [_Leg("pos", (float(pos[0]), float(pos[1]), z_ret), pr.NAV_ACC_RAD, 0.0,
                      NAN, -1),
                 _Leg("pos", (h[0], h[1], z_ret), pr.NAV_ACC_RAD, 0.0, NAN, -1)]
@@ -592,6 +597,9 @@ class Navigator:
         if leg is None:                               # nothing to do: hold the last target
             return self._track(dt, pos, self.last_target, None, NAN, pr.NAV_ACC_RAD)
         if leg.kind == "land":
+            if not self.rtl_land_said and self.mode == "RTL":
+                self.rtl_land_said = True   # RtlDirect::set_rtl_item, RTLState::LAND
+                self._event(6, "RTL: land at destination")
             return self._land(t_us, dt, pos, landed, leg)
         self.last_target = leg.target
         nxt = None

@@ -458,3 +458,19 @@ def test_the_protocol_survives_any_field_values():
         for where, name, fields in out + mm.tick(t, "MISSION"):
             getattr(dialect.module(), f"MAVLink_{name}_message")(**fields).pack(
                 dialect.module().MAVLink(None, 1, 1))
+
+
+def test_rtl_says_what_px4_s_rtl_direct_says():
+    """RtlDirect: "RTL: start return at <AMSL> m (<above> m above destination)" on activation
+    (rounded up), "RTL: land at destination" when the landing starts."""
+    home = (0.0, 0.0, 0.0)
+    nav = nav_of(home=home)
+    start = (1.0, 0.0, -5.0)               # within NAV_ACC_RAD: return at the current 5 m
+    nav.activate("RTL", 0, (start, (0, 0, 0), (1, 0, 0, 0), (0, 0, 0)), False)
+    texts = [t for _, t in nav.events]
+    alt0 = PROJ.alt0_amsl_m
+    assert texts == [f"RTL: start return at {math.ceil(alt0 + 5.0 - 1e-6):d} m "
+                     f"(5 m above destination)"]
+    nav.events.clear()
+    tracking_run(nav, 2000, landed_below=0.0)
+    assert [t for _, t in nav.events].count("RTL: land at destination") == 1
