@@ -155,7 +155,7 @@ class NavParams:
     MPC_XY_TRAJ_P: float = 0.5
     MPC_TKO_SPEED: float = 1.5
     MPC_LAND_SPEED: float = 0.7
-    MPC_YAWRAUTO_MAX: float = 45.0            # deg/s
+    MPC_YAWRAUTO_MAX: float = 60.0            # deg/s (multicopter_autonomous_params.c)
     RTL_RETURN_ALT: float = 30.0              # rc.mc_defaults (multicopter; rtl_params.c: 60)
     RTL_DESCEND_ALT: float = 10.0             # rc.mc_defaults (rtl_params.c: 30)
     RTL_MIN_DIST: float = 10.0

@@ -1,7 +1,8 @@
 """The plant's PX4 parameters: the table (sitl_plant.endpoint.parameters) read from and written into
 the mission with the mission's validation and an effect on the running core, and the protocol of
 PX4's mavlink_parameters.cpp over real UDP (list with the hash first, read by name and index,
-set with the echo, PARAM_ERROR for unknown names, no answer to a type mismatch)."""
+set with the echo, PARAM_ERROR for unknown names and type mismatches), and PX4 main's RTL_*, EKF2_*, CA_*
+and MPC_* families as PX4 SITL reads them back (the navigator's acting on it)."""
 
 from __future__ import annotations
 
@@ -166,10 +167,20 @@ def test_unknown_mismatched_and_refused_as_px4_answers():
         cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"NO_SUCH_PARAM", 1.0, REAL32))
         err, _ = _pv(cl, "NO_SUCH_PARAM")
         assert err.get_type() == "PARAM_ERROR"
-        # the wrong type: PX4 logs "param types mismatch" and answers nothing
+        assert err.error == mav_mod.MAV_PARAM_ERROR_DOES_NOT_EXIST and err.param_index == -1
+        # the wrong type: PX4 main answers MAV_PARAM_ERROR_TYPE_MISMATCH (7) with the name
         cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_AIRMODE", 2.0, REAL32))
-        nothing, _ = _pv(cl, "MC_AIRMODE", timeout=0.5)
-        assert nothing is None and srv.params.get("MC_AIRMODE") == 0
+        err, _ = _pv(cl, "MC_AIRMODE")
+        assert err.get_type() == "PARAM_ERROR" and err.error == 7 and err.param_index == -1
+        assert srv.params.get("MC_AIRMODE") == 0
+        # a type PX4 does not store (UINT8): MAV_PARAM_ERROR_TYPE_UNSUPPORTED (6)
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_AIRMODE", 2.0, 1))
+        err, _ = _pv(cl, "MC_AIRMODE")
+        assert err.get_type() == "PARAM_ERROR" and err.error == 6
+        # _HASH_CHECK is read-only (MAV_PARAM_ERROR_READ_ONLY, 5)
+        cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"_HASH_CHECK", 0.0, 5))
+        err, _ = _pv(cl, "_HASH_CHECK")
+        assert err.get_type() == "PARAM_ERROR" and err.error == 5
         # out of range: PARAM_ERROR and the value kept
         cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_ROLLRATE_P", -3.0, REAL32))
         err, seen = _pv(cl, "MC_ROLLRATE_P")
@@ -254,3 +265,65 @@ def test_the_offboard_keeps_the_missions_gains_when_the_autopilot_agrees():
         assert c.core.rinv_k == PM.inversion_constants(MISSION) and events == []
     finally:
         c.close()
+
+
+# ------------------------------------------------------------------ PX4 main's families
+def test_px4_s_families_read_back_as_px4_sitl_does():
+    from mission.airframe import px4_airframe_params
+    from sitl_plant.endpoint.px4_defaults import DEFAULTS
+    t = ParamTable(MISSION)
+    names = {p.name for p in TABLE}
+    for fam, n in (("RTL_", 11), ("EKF2_", 135), ("CA_", 122), ("MPC_", 59)):
+        assert len([k for k in names if k.startswith(fam)]) == n, fam   # PX4 SITL's counts
+    assert set(DEFAULTS) <= names
+    own = px4_airframe_params(MISSION)
+    px4_keys = {f.name for f in dataclasses.fields(M.Px4)}
+    for name, (kind, value) in DEFAULTS.items():
+        assert t.entries[t.by_name[name]].type == kind, name
+        if name in own:                           # the plant's airframe, not SIH's
+            assert t.get(name) == pytest.approx(own[name]), name
+        elif name in px4_keys:                    # the mission's [px4] value
+            assert t.get(name) == pytest.approx(getattr(MISSION.px4, name)), name
+        elif name == "MPC_LAND_SPEED":
+            assert t.get(name) == MISSION.plant.land_speed_m_s
+        else:
+            assert t.get(name) == pytest.approx(value), name
+    # the multicopter values of rc.mc_defaults, not rtl_params.c's 60 / 30
+    assert (t.get("RTL_RETURN_ALT"), t.get("RTL_DESCEND_ALT"), t.get("NAV_ACC_RAD")) == (
+        30.0, 10.0, 2.0)
+    assert t.get("EKF2_PREDICT_US") == 10000 and isinstance(t.get("EKF2_PREDICT_US"), int)
+    assert t.get("CA_ROTOR_COUNT") == 4 and t.get("CA_ROTOR0_PX") == pytest.approx(
+        own["CA_ROTOR0_PX"]) and own["CA_ROTOR0_PX"] != DEFAULTS["CA_ROTOR0_PX"][1]
+
+
+def test_the_navigator_s_defaults_are_the_tables():
+    from sitl_plant.navigator import NavParams
+    t = ParamTable(MISSION)
+    nav = NavParams()
+    for f in dataclasses.fields(NavParams):
+        if f.name in ("MIS_TAKEOFF_ALT", "MPC_LAND_SPEED", "MPC_XY_VEL_MAX"):
+            continue                              # the mission's ([task], [plant], [px4])
+        assert getattr(nav, f.name) == pytest.approx(t.get(f.name)), f.name
+
+
+def test_rtl_parameters_act_on_the_running_navigator(core):
+    from sitl_plant.navigator import rtl_altitudes
+    t = ParamTable(MISSION, core)
+    nav = core.navigator
+    far = (20.0, 0.0, -1.0)                       # beyond RTL_MIN_DIST: RTL_RETURN_ALT
+    assert rtl_altitudes((0.0, 0.0, 0.0), far, nav.params)[0] == pytest.approx(-30.0)
+    assert t.set("RTL_RETURN_ALT", 15.0) == (True, None)
+    assert t.set("RTL_DESCEND_ALT", 5.0) == (True, None)
+    assert rtl_altitudes((0.0, 0.0, 0.0), far, nav.params) == pytest.approx((-15.0, -5.0))
+    assert t.get("RTL_RETURN_ALT") == 15.0
+    assert t.set("MPC_XY_CRUISE", 2.0) == (True, None)
+    assert nav.traj.cruise_m_s == 2.0 and nav.params.MPC_XY_CRUISE == 2.0
+
+
+def test_parameters_without_an_effect_read_back_what_was_set(core):
+    t = ParamTable(MISSION, core)
+    before = t.hash()
+    assert t.set("EKF2_GPS_DELAY", 50.0) == (True, None)
+    assert t.get("EKF2_GPS_DELAY") == 50.0 and t.hash() != before
+    assert t.set("EKF2_PREDICT_US", 5000.5)[0] is False      # INT32: an integer
+    assert t.set("EKF2_PREDICT_US", 5000) == (True, None) and t.get("EKF2_PREDICT_US") == 5000

@@ -18,15 +18,20 @@ from mission import model as M
 __all__ = ["Param", "ParamTable", "table", "INT32", "REAL32", "UINT32"]
 
 UINT32, INT32, REAL32 = 5, 6, 9          # MAV_PARAM_TYPE
+# MAV_PARAM_ERROR (PX4's mavlink common.xml; 6 and 7 are newer than the dialect's copy)
 MAV_PARAM_ERROR_DOES_NOT_EXIST = 1
 MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE = 2
+MAV_PARAM_ERROR_READ_ONLY = 5
+MAV_PARAM_ERROR_TYPE_UNSUPPORTED = 6
+MAV_PARAM_ERROR_TYPE_MISMATCH = 7
 HASH_PARAM = "_HASH_CHECK"
 
 
 class Param(NamedTuple):
     """One PX4 parameter: name, MAV_PARAM_TYPE (INT32 / REAL32), the mission field holding its
     value ("section.key", or "" for a constant `default`), its effect on the running core
-    (`effect(core, mission)`; None = stored only), a codec (mission value <-> PX4 number) for
+    (`effect(core, mission)` for a mission field, `effect(core, value)` for a constant; None =
+    stored and read back only, as PX4 would), a codec (mission value <-> PX4 number) for
     choices, and the default of a constant."""
     name: str
     type: int
@@ -50,6 +55,11 @@ def _rate_loop(core, mission) -> None:
     px4_loop = getattr(ap, "controller", "px4") == "px4"
     hover = None if px4_loop else ap.mass_kg * G_M_S2 / ap.max_thrust_n
     ap.MP[:] = MC.setup(mission.px4, hover)
+    nav = getattr(core, "navigator", None)
+    if nav is not None:              # the navigator's [px4] parameters (MPC_XY_VEL_MAX, ...)
+        for f in dataclasses.fields(nav.params):
+            if hasattr(mission.px4, f.name):
+                setattr(nav.params, f.name, float(getattr(mission.px4, f.name)))
     if not px4_loop:
         return
     rate_hz = mission.plant.physics_rate_hz
@@ -72,6 +82,22 @@ def _takeoff_alt(core, mission) -> None:
 
 def _land_speed(core, mission) -> None:
     core.autopilot.land_speed = mission.plant.land_speed_m_s
+
+
+def _nav_param(name: str) -> Callable:
+    """The effect of a navigator parameter (sitl_plant.navigator.NavParams: RTL_*, NAV_ACC_RAD,
+    the AUTO modes' MPC_* limits): the running navigator reads it from then on (RTL's altitudes
+    when an RTL starts; the trajectory's cruise and climb speeds at once)."""
+    def effect(core, value) -> None:
+        nav = getattr(core, "navigator", None)
+        if nav is None:
+            return
+        setattr(nav.params, name, float(value))
+        if name == "MPC_XY_CRUISE":
+            nav.traj.cruise_m_s = float(value)
+        elif name == "MPC_Z_V_AUTO_UP":
+            nav.traj.max_z_up_m_s = float(value)
+    return effect
 
 
 # COM_OBL_RC_ACT: mission.model's table; the plant flies Position (-> Return without RC),
@@ -103,11 +129,25 @@ def _px4_entries() -> tuple[Param, ...]:
     return tuple(out)
 
 
+def _px4_family_entries(taken) -> tuple[Param, ...]:
+    """PX4 main's RTL_*, EKF2_*, CA_* and MPC_* parameters (px4_defaults.DEFAULTS, PX4 SITL's
+    values) not in the table already: the navigator's act on it (`_nav_param`), the CA_*
+    geometry reads the plant's own airframe (ParamTable), the rest is stored and read back."""
+    from ..navigator import NavParams
+    from .px4_defaults import DEFAULTS
+    nav = {f.name for f in dataclasses.fields(NavParams)}
+    return tuple(Param(name, kind, effect=_nav_param(name) if name in nav else None,
+                       default=value)
+                 for name, (kind, value) in DEFAULTS.items() if name not in taken)
+
+
 def table() -> tuple[Param, ...]:
-    """The whole table: the entries above, then the [px4] keys (no name twice)."""
+    """The whole table: the entries above, the [px4] keys, then PX4's families (no name
+    twice)."""
     seen: set[str] = set()
     out = []
-    for p in _ENTRIES + _px4_entries():
+    first = _ENTRIES + _px4_entries()
+    for p in first + _px4_family_entries({q.name for q in first}):
         if p.name in seen or len(p.name) > 16:
             raise AssertionError(f"parameter table: {p.name!r} twice or longer than 16")
         seen.add(p.name)
@@ -131,6 +171,11 @@ class ParamTable:
         self.entries = entries
         self.by_name = {p.name: i for i, p in enumerate(entries)}
         self._store: dict[str, float] = {p.name: p.default for p in entries if not p.field}
+        # the CA_* geometry of the plant's airframe, not SIH's (mission.airframe)
+        from mission.airframe import px4_airframe_params
+        for name, v in px4_airframe_params(mission).items():
+            if name.startswith("CA_") and name in self._store:
+                self._store[name] = v
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -162,6 +207,8 @@ class ParamTable:
             return False, f"{name}: expected a finite number, got {value!r}"
         if not p.field:
             self._store[name] = value
+            if p.effect is not None and self.core is not None:
+                p.effect(self.core, value)
             return True, None
         sec, key = p.field.split(".")
         attr = M._ATTR.get(sec, sec)
@@ -250,6 +297,10 @@ class Parameters:
             len(self.params), 65535)
 
     def _param_error(self, lk, msg, name: str, index: int, error: int) -> None:
+        """PARAM_ERROR to the asker. PX4's send_error fills param_index only for an index
+        request (>= 0) and param_id only otherwise, leaving the other field uninitialised (PX4
+        SIH answered an unknown name with index 7684 once, -1 another time): the plant sends -1
+        with a name (MAVLink: "-1 if the param ID field should be used") and "" with an index."""
         self._queue(lk, self.mod.MAVLink_param_error_message(
             msg.get_srcSystem(), msg.get_srcComponent(), name.encode(), index, error))
 
@@ -281,14 +332,21 @@ class Parameters:
         if not self._to_us(msg):
             return
         name = _name_of(msg.param_id)
-        if name == HASH_PARAM:          # the GCS has the parameters cached: stop sending
+        if name == HASH_PARAM:          # the GCS has the parameters cached: stop sending;
+            self._param_error(lk, msg, name, -1, MAV_PARAM_ERROR_READ_ONLY)   # PX4: read-only
             return
+        # PX4 (mavlink_parameters.cpp handle_message PARAM_SET): unknown name, a type other
+        # than INT32 / REAL32, a type other than the parameter's -> PARAM_ERROR with the name
         i = self.params.by_name.get(name)
         if i is None:
             self._param_error(lk, msg, name, -1, MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
         p = self.params.entries[i]
-        if msg.param_type != p.type:      # PX4: "param types mismatch", no answer
+        if msg.param_type not in (INT32, REAL32):
+            self._param_error(lk, msg, name, -1, MAV_PARAM_ERROR_TYPE_UNSUPPORTED)
+            return
+        if msg.param_type != p.type:
+            self._param_error(lk, msg, name, -1, MAV_PARAM_ERROR_TYPE_MISMATCH)
             return
         old = self.params.value(i)
         new = from_float_field(p.type, msg.param_value)
