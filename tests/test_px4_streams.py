@@ -104,3 +104,18 @@ def test_servo_outputs_and_the_position_target_mask():
     assert frame == 1 and mask == 1 | 2 | 32 | 64 | 128 | 256 | 2048
     assert vals[2] == -5.0 and vals[9] == 0.2
     assert wire.position_target_local_ned(Tel, None) is None
+
+
+def test_gps_global_origin_is_sent_once_and_on_request_as_px4_does():
+    """streams/GPS_GLOBAL_ORIGIN.hpp: once the origin is valid, then only when it changes (PX4
+    SIH sent none in 5 s of the side-by-side probe), and on MAV_CMD_REQUEST_MESSAGE."""
+    from test_plant_endpoint import mav_mod, serve
+    with serve() as (srv, cl, n):
+        _, seen = cl.until(lambda m: False, timeout=6.0)   # boot and 5 s of default streams
+        sent = [m for m in seen if m.get_type() == "GPS_GLOBAL_ORIGIN"]
+        assert len(sent) == 1                               # once, when it became valid
+        t_valid = sent[0].time_usec
+        cl.send(mav_mod.MAVLink_command_long_message(cl.sysid, 1, 512, 0, 49, 0, 0, 0, 0, 0, 0))
+        got, _ = cl.until(lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN", timeout=2.0)
+        assert got is not None and got.latitude == geo.e7(47.397742)
+        assert got.time_usec == t_valid                     # when the origin was set, not now

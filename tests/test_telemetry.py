@@ -114,7 +114,7 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
              "GPS_RAW_INT": 24, "ATTITUDE": 30, "TIMESYNC": 111, "ALTITUDE": 141,
              "VFR_HUD": 74, "SERVO_OUTPUT_RAW": 36, "ESTIMATOR_STATUS": 230,
              "BATTERY_STATUS": 147, "SYSTEM_TIME": 2, "PING": 4, "SCALED_PRESSURE": 29,
-             "VIBRATION": 241, "GPS_GLOBAL_ORIGIN": 49}
+             "VIBRATION": 241}
     # the local / global position and home exist once the estimate is valid (PX4 sends none
     # before): their span starts there
     from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
@@ -128,6 +128,8 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
         count = sum(1 for m in seen if m.get_type() == name)
         span = valid_s if name in gated else span_s
         assert count == pytest.approx(hz * span + 1, abs=max(2.0, 0.02 * hz * span)), name
+    # GPS_GLOBAL_ORIGIN: once, when the origin became valid (streams/GPS_GLOBAL_ORIGIN.hpp)
+    assert sum(1 for m in seen if m.get_type() == "GPS_GLOBAL_ORIGIN") == 1
     att = [m.time_boot_ms for m in seen if m.get_type() == "ATTITUDE"]
     assert max(b - a for a, b in zip(att, att[1:])) <= 12          # 10 ms on 3 ms ticks
     # PX4 sends none of these here: no position controller while disarmed, CURRENT_MODE is not

@@ -477,13 +477,13 @@ def vibration(tel, accel_noise_m_s2: float) -> tuple:
     return (tel.t_us, v, v, v, 0, 0, 0)
 
 
-def gps_global_origin(tel, proj):
+def gps_global_origin(tel, proj, ref_us: int | None = None):
     """GPS_GLOBAL_ORIGIN (streams/GPS_GLOBAL_ORIGIN.hpp): the estimator's origin, degE7 / mm,
-    once the estimate is valid."""
+    once the estimate is valid; time_usec = when the origin was set (ref_timestamp; None: now)."""
     if not tel.estimate_valid:
         return None
     return (geo.e7(proj.lat0_deg), geo.e7(proj.lon0_deg), int(proj.alt0_amsl_m * 1000.0),
-            tel.t_us)
+            tel.t_us if ref_us is None else int(ref_us))
 
 
 def ping(tel, seq: int) -> tuple:

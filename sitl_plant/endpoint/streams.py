@@ -180,8 +180,12 @@ def message_builders(mod, counters: dict, home, core=None, sysid: int = 1) -> di
     def scaled_pressure(tel):
         return wire.scaled_pressure(tel, proj)
 
+    ref_us = [None]              # when the origin was set (vehicle_local_position.ref_timestamp)
+
     def gps_global_origin(tel):
-        return wire.gps_global_origin(tel, proj)
+        if ref_us[0] is None and tel.estimate_valid:
+            ref_us[0] = tel.t_us
+        return wire.gps_global_origin(tel, proj, ref_us[0])
 
     def vibration(tel):
         return wire.vibration(tel, accel_sigma)
@@ -352,8 +356,15 @@ class Streams:
         b = built.get(mid)
         if b is None:
             b = built[mid] = [self._build[mid][1](tel), None]
-        if b[0] is not None:              # None: PX4 would not send it now (not valid)
-            self._queue_args(lk, mid, b)
+        if b[0] is None:                  # None: PX4 would not send it now (not valid)
+            return
+        if mid == GPS_GLOBAL_ORIGIN:
+            # streams/GPS_GLOBAL_ORIGIN.hpp: sent once the origin is valid and then only when
+            # it changes (or on REQUEST_MESSAGE, commands.py), not at the stream's rate
+            if getattr(lk, "origin_sent", None) == b[0][:3]:
+                return
+            lk.origin_sent = b[0][:3]
+        self._queue_args(lk, mid, b)
 
     def _queue_args(self, lk, mid: int, b: list) -> None:
         """Queue one message given as [constructor args, log JSON or None] (the JSON is filled in
