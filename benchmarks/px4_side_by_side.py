@@ -44,9 +44,27 @@ def _start_px4(build: Path, n: int):
                             stderr=subprocess.STDOUT)
 
 
+def _add_text(texts: list, x) -> None:
+    """A STATUSTEXT: a new text, or the next chunk (chunk_seq > 0) of the last one."""
+    if getattr(x, "chunk_seq", 0) and texts:
+        texts[-1] += x.text
+    else:
+        texts.append(x.text)
+
+
 def probe(port: int, seconds: float) -> dict:
     m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255,
                                    source_component=190)
+    recv_raw = m.recv_match
+    last_hb = [0.0]
+
+    def recv(**kw):          # a GCS HEARTBEAT every second: PX4's STATUSTEXT needs one
+        now = time.monotonic()
+        if now - last_hb[0] >= 1.0:         # (dropped until the autopilot's first datagram)
+            last_hb[0] = now
+            m.mav.heartbeat_send(6, 8, 0, 0, 4)
+        return recv_raw(**kw)
+    m.recv_match = recv
     hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=60)
     if hb is None:
         raise SystemExit(f"no HEARTBEAT on UDP {port} within 60 s")
@@ -69,7 +87,6 @@ def probe(port: int, seconds: float) -> dict:
 
     def ack(cmd, *p, want=None, wait=3.0):
         p = list(p) + [0.0] * (7 - len(p))
-        m.mav.heartbeat_send(6, 8, 0, 0, 4)      # a GCS (PX4's STATUSTEXT needs one)
         m.mav.command_long_send(sysid, 1, cmd, 0, *p)
         got, end = None, time.monotonic() + wait
         while time.monotonic() < end:
@@ -77,7 +94,7 @@ def probe(port: int, seconds: float) -> dict:
             if x is None:
                 continue
             if x.get_type() == "STATUSTEXT":
-                texts.append(x.text)
+                _add_text(texts, x)
             if x.get_type() == "COMMAND_ACK" and x.command == cmd and got is None:
                 got = x.result
             if want and x.get_type() == want:
@@ -103,11 +120,16 @@ def probe(port: int, seconds: float) -> dict:
     while time.monotonic() < end:
         x = m.recv_match(type=["HEARTBEAT", "STATUSTEXT"], blocking=True, timeout=0.5)
         if x is not None and x.get_type() == "STATUSTEXT":
-            texts.append(x.text)
+            _add_text(texts, x)
         elif x is not None and x.get_srcSystem() == sysid and x.get_srcComponent() == 1:
             out["mode_after_offboard"] = mode_name(x.custom_mode)
     out["arm_ack"] = ack(400, 1.0)
-    out["texts"] = texts[-4:]
+    end = time.monotonic() + 1.5                       # its text may come after the ack
+    while time.monotonic() < end:
+        x = m.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+        if x is not None:
+            _add_text(texts, x)
+    out["texts"] = texts[-2:]
     m.close()
     return out
 
@@ -268,7 +290,10 @@ class Flight:
             if not self.landed or self.landed[-1][1] != x.landed_state:
                 self.landed.append((self.t, x.landed_state))
         elif k == "STATUSTEXT":
-            self.texts.append((self.t, x.text))
+            if getattr(x, "chunk_seq", 0) and self.texts:     # a continuation chunk
+                self.texts[-1] = (self.texts[-1][0], self.texts[-1][1] + x.text)
+            else:
+                self.texts.append((self.t, x.text))
         elif k == "COMMAND_ACK":
             self.acks.setdefault(x.command, []).append(x.result)
 
@@ -407,7 +432,8 @@ def flight(port: int) -> dict:
 
 
 def _seq(items) -> str:
-    return "; ".join(f"{t:.1f} s {v}" for t, v in items) or "-"
+    """(time, value) pairs as one cell; a tab (PX4's text marker) shows as \\t."""
+    return "; ".join(f"{t:.1f} s " + str(v).replace("\t", "\\t") for t, v in items) or "-"
 
 
 FLIGHT_ROWS = [
@@ -528,7 +554,8 @@ def print_probe(runs: dict) -> None:
              lambda r: r["offboard_disarmed_ack"]),
             ("mode shown after it", lambda r: r.get("mode_after_offboard")),
             ("then arm ack", lambda r: r["arm_ack"]),
-            ("last texts", lambda r: "; ".join(r["texts"]))]
+            ("last texts (repr: PX4's trailing tab shows)",
+             lambda r: "; ".join(repr(t) for t in r["texts"]))]
     _table(runs, rows)
     kinds = sorted(set().union(*(r["rates"] for r in runs.values())))
     for k in kinds:
