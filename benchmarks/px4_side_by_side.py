@@ -3,8 +3,10 @@
 
     python benchmarks/px4_side_by_side.py [--part probe|flight|both] [--seconds 6]
 
-Each autopilot is started headless on its own instance (the plant on 11, PX4 on the first free one from 9 down); the client
-listens on its offboard port (14540 + N) with pymavlink.
+Each autopilot is started headless on its own instance (the plant on 11, PX4 on the first
+free one from 9 down, in a fresh /tmp/px4-side-* folder that is kept: console.log, its ULog);
+the client listens on its offboard port (14540 + N) with pymavlink. `--verbose` prints every
+mode and text of the flight on stderr.
 
 The ground probe (`--part probe`) reports: the HEARTBEAT (system id, base / custom mode), the
 message types and their rates at default, ODOMETRY asked for at 250 Hz, AUTOPILOT_VERSION's
@@ -39,9 +41,59 @@ def _start_px4(build: Path, n: int):
     work = Path(tempfile.mkdtemp(prefix="px4-side-"))
     env = dict(os.environ, PX4_SYS_AUTOSTART="10040")            # SIH quadrotor X
     log = open(work / "console.log", "w")
-    return subprocess.Popen([str(build / "bin" / "px4"), "-d", "-i", str(n), "-w", str(work),
+    proc = subprocess.Popen([str(build / "bin" / "px4"), "-d", "-i", str(n), "-w", str(work),
                              str(build / "etc")], cwd=work, env=env, stdout=log,
                             stderr=subprocess.STDOUT)
+    proc.workdir = work
+    return proc
+
+
+def px4_truth(workdir: Path) -> dict:
+    """The flight's steps in SIH's ground truth, from PX4's ULog (pyulog, when installed):
+    PX4's ATTITUDE carries its estimate (the filtered, noisy gyro; EKF2's attitude), SIH logs
+    the truth (vehicle_angular_velocity_groundtruth, vehicle_attitude_groundtruth). The steps
+    are found in PX4's own setpoints (vehicle_rates_setpoint roll > 1 rad/s,
+    vehicle_attitude_setpoint roll > 5 deg). {} without pyulog or a log."""
+    try:
+        from pyulog import ULog
+    except ImportError:
+        return {}
+    logs = sorted(workdir.glob("log/*/*.ulg"), key=lambda q: q.stat().st_size)
+    if not logs:
+        return {}
+    u = ULog(str(logs[-1]), ["vehicle_rates_setpoint", "vehicle_attitude_setpoint",
+                             "vehicle_angular_velocity_groundtruth",
+                             "vehicle_attitude_groundtruth"])
+    d = {x.name: x.data for x in u.data_list if x.multi_id == 0}
+    need = ("vehicle_rates_setpoint", "vehicle_attitude_setpoint",
+            "vehicle_angular_velocity_groundtruth", "vehicle_attitude_groundtruth")
+    if any(k not in d for k in need):
+        return {}
+
+    def roll_of(x, pre):
+        w, a, b, c = (x[f"{pre}[{k}]"] for k in range(4))
+        return [math.atan2(2 * (w[i] * a[i] + b[i] * c[i]), 1 - 2 * (a[i] ** 2 + b[i] ** 2))
+                for i in range(len(w))]
+
+    def first(ts, ys, limit):
+        return next((t for t, y in zip(ts, ys) if y > limit), None)
+
+    out = {}
+    sp = d["vehicle_rates_setpoint"]
+    t0 = first(sp["timestamp"], sp["roll"], 1.0)
+    gt = d["vehicle_angular_velocity_groundtruth"]
+    if t0 is not None:
+        seg = [(t, y) for t, y in zip(gt["timestamp"], gt["xyz[0]"]) if t0 <= t <= t0 + 250_000]
+        out["truth_rate_rise"], out["truth_rate_overshoot"] = rise_overshoot(
+            [t * 1e-6 for t, _ in seg], [y for _, y in seg], 0.0, math.radians(60.0))
+    asp = d["vehicle_attitude_setpoint"]
+    t1 = first(asp["timestamp"], roll_of(asp, "q_d"), math.radians(5.0))
+    ga = d["vehicle_attitude_groundtruth"]
+    if t1 is not None:
+        seg = [(t, y) for t, y in zip(ga["timestamp"], roll_of(ga, "q")) if t1 <= t <= t1 + 2e6]
+        out["truth_step_rise"], out["truth_step_overshoot"] = rise_overshoot(
+            [t * 1e-6 for t, _ in seg], [y for _, y in seg], 0.0, math.radians(10.0))
+    return out
 
 
 def _add_text(texts: list, x) -> None:
@@ -436,6 +488,12 @@ def _seq(items) -> str:
     return "; ".join(f"{t:.1f} s " + str(v).replace("\t", "\\t") for t, v in items) or "-"
 
 
+def _truth(r: dict, what: str) -> str:
+    if f"truth_{what}_rise" not in r:
+        return "-"
+    return f"{r[f'truth_{what}_rise']:.3f}; {r[f'truth_{what}_overshoot']:.1f}"
+
+
 FLIGHT_ROWS = [
     ("hover thrust (ATTITUDE_TARGET, normalised)", lambda r: f"{r['hover_thrust']:.3f}"),
     ("10 deg roll step: rise 10-90 % s", lambda r: f"{r['step_rise']:.3f}"),
@@ -443,8 +501,10 @@ FLIGHT_ROWS = [
     ("horizontal speed at the step's end (2 s) m/s", lambda r: f"{r['speed_after_step']:.2f}"),
     ("drift over the step and 1 s level m", lambda r: f"{r['drift_after_step']:.2f}"),
     ("largest tilt of the position recovery deg", lambda r: f"{r['recovery_tilt_deg']:.1f}"),
+    ("... in SIH's ground truth (PX4's ULog): rise s; overshoot %", lambda r: _truth(r, "step")),
     ("60 deg/s roll-rate pulse: rise 10-90 % s", lambda r: f"{r['rate_rise']:.3f}"),
     ("60 deg/s roll-rate pulse: overshoot %", lambda r: f"{r['rate_overshoot']:.1f}"),
+    ("... in SIH's ground truth (PX4's ULog): rise s; overshoot %", lambda r: _truth(r, "rate")),
     ("offboard loss: modes (s after the last setpoint)", lambda r: _seq(r["loss_modes"])),
     ("offboard loss: texts", lambda r: _seq(r["loss_texts"])),
     ("Land: ack; height at the command m", lambda r: f"{r['land_ack']}; {-r['land_z0']:.2f}"),
@@ -489,7 +549,7 @@ def free_px4_instance(first: int) -> int:
     raise SystemExit(f"no free PX4 SITL instance in 1..{first}")
 
 
-def run_both(fn, plant_mission=None, px4_instance: int = 9) -> dict:
+def run_both(fn, plant_mission=None, px4_instance: int = 9, truth: bool = False) -> dict:
     """fn(port) against the plant (instance 11) and, with AEROTOOL_PX4, PX4 SIH (the first free
     instance from px4_instance down)."""
     runs = {}
@@ -512,6 +572,8 @@ def run_both(fn, plant_mission=None, px4_instance: int = 9) -> dict:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        if truth:
+            runs["PX4 SIH"].update(px4_truth(proc.workdir))
     else:
         print("AEROTOOL_PX4 not set (or no bin/px4 there): the plant only", file=sys.stderr)
     return runs
@@ -531,7 +593,7 @@ def main() -> int:
     if args.part in ("flight", "both"):
         with tempfile.TemporaryDirectory() as d:
             mission = sih_mission(Path(d) / "field_sih.toml")
-            runs = run_both(flight, mission, args.px4_instance)
+            runs = run_both(flight, mission, args.px4_instance, truth=True)
         print()
         _table(runs, FLIGHT_ROWS)
         if args.verbose:
