@@ -21,7 +21,7 @@ from . import autopilot_kernels as AK
 from . import kernels as K
 from .autopilot import (
     FORCE_ARM_MAGIC, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL,
-    SEV_INFO, SEV_WARNING, Autopilot,
+    SEV_INFO, SEV_WARNING, Autopilot, yaw_of,
 )
 from .navigator import NavParams, Navigator, default_projection
 
@@ -512,12 +512,21 @@ class PlantCore:
         u = self.physics.thrust_n / self.physics.max_thrust_n
         return (u, u, u, u)
 
-    def position_setpoint(self):
+    def position_setpoint(self, quat_wxyz=None):
         """PX4's vehicle_local_position_setpoint: (x, y, z, vx, vy, vz, ax, ay, az, yaw,
         yaw rate) NED (NaN = unset) while armed and the position controller flies (not OFFBOARD
-        with rate or attitude setpoints), else None."""
+        with rate or attitude setpoints); disarmed in a mode the position controller runs (not
+        OFFBOARD), with a valid estimate, the setpoint mc_pos_control publishes before a
+        take-off (empty_trajectory_setpoint with a 100 m/s^2 downward acceleration "to make
+        sure there's no thrust", the current yaw from `quat_wxyz`; PX4 SIH on the ground:
+        type_mask 63, afz 100); else None."""
         ap = self.autopilot
-        if not ap.armed or (ap.mode == "OFFBOARD" and ap.sp_kind != "trajectory"):
+        if not ap.armed:
+            if ap.mode == "OFFBOARD" or quat_wxyz is None or not ap.estimate_valid(self.t_us):
+                return None
+            nan = math.nan
+            return (nan, nan, nan, nan, nan, nan, 0.0, 0.0, 100.0, yaw_of(quat_wxyz), 0.0)
+        if ap.mode == "OFFBOARD" and ap.sp_kind != "trajectory":
             return None
         return tuple(ap.SP.tolist())
 

@@ -6,6 +6,7 @@ refusing to fly without its sensor (one line, Hold, exit 1)."""
 
 from __future__ import annotations
 
+import math
 import socket
 import subprocess
 import sys
@@ -114,13 +115,13 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
              "GPS_RAW_INT": 24, "ATTITUDE": 30, "TIMESYNC": 111, "ALTITUDE": 141,
              "VFR_HUD": 74, "SERVO_OUTPUT_RAW": 36, "ESTIMATOR_STATUS": 230,
              "BATTERY_STATUS": 147, "SYSTEM_TIME": 2, "PING": 4, "SCALED_PRESSURE": 29,
-             "VIBRATION": 241}
+             "VIBRATION": 241, "POSITION_TARGET_LOCAL_NED": 85}
     # the local / global position and home exist once the estimate is valid (PX4 sends none
     # before): their span starts there
     from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
     valid_s = (odo[-1] - max(odo[0], ESTIMATE_VALID_AFTER_US)) * 1e-6
     gated = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION", "ALTITUDE", "VFR_HUD",
-             "GPS_GLOBAL_ORIGIN")
+             "GPS_GLOBAL_ORIGIN", "POSITION_TARGET_LOCAL_NED")
     for name, mid in names.items():
         # every stream at PX4's ONBOARD rate, also above ODOMETRY's 30 Hz (ATTITUDE 100,
         # HIGHRES_IMU / ATTITUDE_QUATERNION / GLOBAL_POSITION_INT 50): the plant ticks at 3 ms
@@ -132,9 +133,12 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
     assert sum(1 for m in seen if m.get_type() == "GPS_GLOBAL_ORIGIN") == 1
     att = [m.time_boot_ms for m in seen if m.get_type() == "ATTITUDE"]
     assert max(b - a for a, b in zip(att, att[1:])) <= 12          # 10 ms on 3 ms ticks
-    # PX4 sends none of these here: no position controller while disarmed, CURRENT_MODE is not
-    # in pymavlink's bundled common.xml (it arrives as UNKNOWN_436)
-    assert "POSITION_TARGET_LOCAL_NED" not in {m.get_type() for m in seen}
+    # disarmed in Hold, mc_pos_control's pre-take-off setpoint (PX4 SIH on the ground: only
+    # the acceleration, 100 m/s^2 down, and the yaw)
+    ptl = [m for m in seen if m.get_type() == "POSITION_TARGET_LOCAL_NED"][-1]
+    assert ptl.type_mask == 63 and math.isnan(ptl.x) and math.isnan(ptl.vz)
+    assert (ptl.afx, ptl.afy, ptl.afz, ptl.yaw_rate) == (0.0, 0.0, 100.0, 0.0)
+    # CURRENT_MODE is not in pymavlink's bundled common.xml (it arrives as UNKNOWN_436)
     assert "UNKNOWN_436" in {m.get_type() for m in seen}
     kinds = {m.get_type() for m in seen}
     assert not kinds & {"DEBUG_VECT", "UNKNOWN_60150", "BAD_DATA"}       # no force sensor here

@@ -198,7 +198,7 @@ def message_builders(mod, counters: dict, home, core=None, sysid: int = 1) -> di
         return wire.servo_output_raw(tel, core.motor_outputs())
 
     def position_target_local_ned(tel):
-        return wire.position_target_local_ned(tel, core.position_setpoint())
+        return wire.position_target_local_ned(tel, core.position_setpoint(tel.quaternion_wxyz))
 
     def current_mode(tel):
         return wire.current_mode(tel, core.intended_custom_mode())
