@@ -113,7 +113,8 @@ class _Client:
         self.period_us = int(round(1e6 / mission.controller.telemetry_rate_hz))
         self.latency = LatencyEstimate(self.period_us)
         v = mission.vehicle
-        self.predictor = (Predictor(v.mass_kg, G_M_S2, v.max_thrust_n, self.period_us)
+        self.predictor = (Predictor(v.mass_kg, G_M_S2, v.max_thrust_n, self.period_us,
+                                    drag_n_s_m=v.drag_n_s_m)
                           if mission.controller.latency_compensation else None)
         self.armed, self.mode, self.landed = False, None, True
         self.last_t_us = -1               # the last sample answered

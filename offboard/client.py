@@ -301,7 +301,8 @@ class OffboardClient:
         from mission.model import G_M_S2
         self.latency = LatencyEstimate(self.control_period_us)
         self.predictor = (Predictor(mission.vehicle.mass_kg, G_M_S2, mission.vehicle.max_thrust_n,
-                                    self.control_period_us)
+                                    self.control_period_us,
+                                    drag_n_s_m=mission.vehicle.drag_n_s_m)
                           if mission.controller.latency_compensation else None)
         self.samples_answered = 0
         self.stats = Stats("offboard")

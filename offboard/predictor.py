@@ -95,10 +95,14 @@ class Predictor:
     and the forward model."""
 
     def __init__(self, mass_kg: float, g_m_s2: float, max_thrust_n: float, period_us: int,
-                 history: int = 128):
+                 history: int = 128, drag_n_s_m: float = 0.0):
         self.m = float(mass_kg)
         self.g = float(g_m_s2)
         self.lam_max = float(max_thrust_n)
+        # [vehicle] drag_n_s_m: the linear drag -k v on the centre of mass (docs/drag.md);
+        # the angular damping is not modelled (PX4's rate loop absorbs it, as the rate ramp
+        # is the commanded one)
+        self.c_1_s = float(drag_n_s_m) / self.m
         self.period_us = int(period_us)
         # (stamp_us, rates_frd_rad_s, thrust_norm, intended_rates_frd_rad_s)
         self.sent: deque = deque(maxlen=history)
@@ -137,7 +141,8 @@ class Predictor:
         its start to the rate it aims at, reached at t_j + tau_us + T (the paper's rate ramp
         to its setpoint; through PX4's held setpoint, the inversion's intended rate), the
         attitude integrates the mean rate, the centre of mass the thrust along -z body,
-        gravity and the measured environment force (body FRD, held constant)."""
+        gravity and the measured environment force (body FRD, held constant) and the linear
+        drag -k v (exactly: dv/dt = a - (k / m) v with a the segment's mean of the rest)."""
         if tau_us <= 0 or s.landed or not s.armed or not self.sent:
             return s
         T_us = self.period_us
@@ -171,10 +176,19 @@ class Predictor:
             a0 = self._accel(q, lam, f_body, m, g)
             q1 = _quat_exp_body(q, w_avg, h)
             a1 = self._accel(q1, lam, f_body, m, g)
-            for j in range(3):
-                a = 0.5 * (a0[j] + a1[j])
-                p[j] += v[j] * h + 0.5 * a * h * h
-                v[j] += a * h
+            c_d = self.c_1_s
+            if c_d > 0.0:
+                e = math.exp(-c_d * h)
+                for j in range(3):
+                    a = 0.5 * (a0[j] + a1[j])
+                    v_inf = a / c_d                         # the terminal velocity of a
+                    p[j] += v_inf * h + (v[j] - v_inf) * (1.0 - e) / c_d
+                    v[j] = v_inf + (v[j] - v_inf) * e
+            else:
+                for j in range(3):
+                    a = 0.5 * (a0[j] + a1[j])
+                    p[j] += v[j] * h + 0.5 * a * h * h
+                    v[j] += a * h
             q, w = q1, w1
             c = seg_end
         return type(s)(

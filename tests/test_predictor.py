@@ -59,6 +59,25 @@ def test_hover_stays_put_and_free_fall_falls():
     assert ff.velocity_ned_m_s[2] == pytest.approx(G_M_S2 * 0.04)
 
 
+def test_drag_brakes_a_coasting_vehicle_exactly():
+    """Hover thrust, moving at 2 m/s north: dv/dt = -(k / m) v, v = v0 exp(-k t / m)."""
+    m, lam_max, k = 1.5, 30.0, 1.0
+    pr = Predictor(m, G_M_S2, lam_max, PERIOD_US, drag_n_s_m=k)
+    s = _sample(v=(2.0, 0.0, 0.0))
+    for j in range(20):
+        pr.record(s.t_us - (20 - j) * PERIOD_US, (0.0, 0.0, 0.0), m * G_M_S2 / lam_max)
+    out = pr.predict(s, 10)
+    c = k / m
+    assert out.velocity_ned_m_s[0] == pytest.approx(2.0 * math.exp(-c * 0.04), rel=1e-12)
+    assert out.position_ned_m[0] == pytest.approx(2.0 * (1 - math.exp(-c * 0.04)) / c,
+                                                  rel=1e-12)
+    assert out.position_ned_m[2] == pytest.approx(-1.0, abs=1e-12)
+    bare = Predictor(m, G_M_S2, lam_max, PERIOD_US)
+    for rec in pr.sent:
+        bare.sent.append(rec)
+    assert bare.predict(s, 10).position_ned_m[0] == pytest.approx(0.08, rel=1e-12)
+
+
 def test_the_setpoint_the_autopilot_holds_is_used_when_one_is_missing():
     pr = Predictor(1.5, G_M_S2, 30.0, PERIOD_US)
     s = _sample()
@@ -75,9 +94,9 @@ def test_prediction_matches_the_plant_over_40_ms_of_aggressive_setpoints():
     mission = paper_loop(load_mission(default_mission_path()))
     mission = mission.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -2.0))
     mission = mission.replace("sensors", gyro_noise_rad_s=0.0, accel_noise_m_s2=0.0)
-    # the predictor's model has no drag: against SIH's 1 N s/m it is 0.27 mm off over these
-    # 40 ms (docs/DEVNOTES.md, end of session 6); the model is held to the rigid body here
-    mission = mission.replace("vehicle", drag_n_s_m=0.0, angular_damping_nm_s_rad=0.0)
+    # with the vehicle's drag (SIH's 1 N s/m, 0.025 N m s by default): the predictor models
+    # the linear drag (without it 0.27 mm off over these 40 ms); the angular damping not
+    assert mission.vehicle.drag_n_s_m > 0.0 and mission.vehicle.angular_damping_nm_s_rad > 0.0
     core = PlantCore(mission, seed=1)
     hover = 1.5 * G_M_S2 / 30.0
     for _ in range(500):        # 2 s: the estimate has converged; >= 1 s of setpoints: OFFBOARD
@@ -92,7 +111,8 @@ def test_prediction_matches_the_plant_over_40_ms_of_aggressive_setpoints():
 
     n, steps = 10, 150
     t0 = core.t_us
-    pr = Predictor(1.5, G_M_S2, 30.0, PERIOD_US, history=steps + n)
+    pr = Predictor(1.5, G_M_S2, 30.0, PERIOD_US, history=steps + n,
+                   drag_n_s_m=mission.vehicle.drag_n_s_m)
     for j in range(steps + n):       # sp(j) acts in period j: it answered the sample n periods ago
         pr.record(t0 + (j - n) * PERIOD_US, *sp(j))
     predicted, flown = {}, {}
