@@ -8,6 +8,7 @@ leaves OFFBOARD) once its setpoints stop. Bounded in time; nothing is skipped.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -84,6 +85,9 @@ def test_mavsdk_arms_flies_offboard_and_sees_the_failsafe():
                 return False
         assert _wait(try_arm, 8.0, poll_s=0.25), "arming was never accepted"
         assert _wait(tel.armed, 2.0)
+        # arming opens with the estimate (1 s); its first LOCAL_POSITION_NED may come a stream
+        # tick later: a client waits for a position before it takes one
+        assert _wait(lambda: math.isfinite(tel.position_velocity_ned().position.down_m), 2.0)
         z0 = tel.position_velocity_ned().position.down_m
 
         # offboard: a stream of attitude-rate setpoints first (>= 2 Hz for >= 1 s), then start
