@@ -164,6 +164,7 @@ def px4_env(mission, environ=os.environ) -> dict:
 
 def start(build: Path, workdir: Path, instance: int, mission, preexec=None) -> subprocess.Popen:
     """PX4 in `workdir` (made fresh; console.log there), its own session."""
+    workdir = Path(workdir).resolve()      # PX4 runs in it: a relative -w would nest
     workdir.mkdir(parents=True, exist_ok=False)
     console = open(workdir / "console.log", "wb")
     try:

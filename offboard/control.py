@@ -107,13 +107,15 @@ def tip_state(pos, vel, R, omega, d):
 
 # ------------------------------------------------------------------ laws (13)-(16)
 def tangential_u_l(dec, q_d, qdot_d, qddot_d, f_l, mass_kg: float, k: float, b: float,
-                   periodic=(False, False)):
-    """(13): u_l = Q_lh v_h + (m Bdot + Q_l B) qdot_l + B [m qddot_d - b e_dot - k e] - f_l.
+                   periodic=(False, False), ki_integral=(0.0, 0.0)):
+    """(13): u_l = Q_lh v_h + (m Bdot + Q_l B) qdot_l + B [m qddot_d - b e_dot - k e - k_i I_q]
+    - f_l.
 
     dec: a `mission.surfaces.Decomposition`; q_d, qdot_d, qddot_d the desired surface coordinates;
     f_l = Delta_T^T f_e the measured tangential contact force (friction), N. periodic marks angle
-    coordinates whose error is wrapped to [-pi, pi). Closed loop: m e'' + b e' + k e = 0 in q.
-    Returns u_l (2-tuple, N).
+    coordinates whose error is wrapped to [-pi, pi). ki_integral = k_i I_q, I_q = int e dt (per
+    coordinate, N; our addition, `[controller] tangential_ki`; (0, 0) is the paper's (13)).
+    Closed loop: m e'' + b e' + k e + k_i int e = 0 in q. Returns u_l (2-tuple, N).
     """
     (b11, b12), (b21, b22) = dec.B
     v1, v2 = dec.v_l
@@ -127,8 +129,8 @@ def tangential_u_l(dec, q_d, qdot_d, qddot_d, f_l, mass_kg: float, k: float, b: 
     if periodic[1]:
         e2 = wrap_pi(e2)
     m = mass_kg
-    a1 = m * qddot_d[0] - b * (qd1 - qdot_d[0]) - k * e1
-    a2 = m * qddot_d[1] - b * (qd2 - qdot_d[1]) - k * e2
+    a1 = m * qddot_d[0] - b * (qd1 - qdot_d[0]) - k * e1 - ki_integral[0]
+    a2 = m * qddot_d[1] - b * (qd2 - qdot_d[1]) - k * e2 - ki_integral[1]
     (c11, c12), (c21, c22) = dec.Bdot
     (l11, l12), (l21, l22) = dec.Q_l
     # C = m Bdot + Q_l B

@@ -231,6 +231,9 @@ class OffboardCore:
         P.periodic_q1, P.periodic_q2 = {"plane": (False, False), "sphere": (False, True),
                                         "cylinder": (True, False)}[self.surface.kind]
         P.tangential_k, P.tangential_b = c.tangential_k, c.tangential_b
+        P.tangential_ki = c.tangential_ki
+        P.tangential_i_limit = (c.tangential_integral_limit_n / c.tangential_ki
+                                if c.tangential_ki > 0.0 else 0.0)
         P.approach_kp, P.approach_kv = c.approach_kp, c.approach_kv
         P.approach_h_star_m = c.approach_h_star_m
         P.force_ki_1_s, P.force_b_n_s_m = c.force_ki_1_s, c.force_b_n_s_m
@@ -346,6 +349,7 @@ class OffboardCore:
         x.omega_d_ok = False
         x.wdot_prev[:] = (0.0, 0.0, 0.0)
         x.i_f = 0.0
+        x.i_q[:] = (0.0, 0.0)            # (13)'s integral: from the approach's start on
         x.on_ok = x.off_ok = False
         x.ramp_t0_us = 0.0
         x.stale_warned = False

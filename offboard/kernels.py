@@ -65,7 +65,8 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         C.nu_to_omega, C.nu3dot_zero, C.nu3dot_yaw, C.nu3dot_stabilize, C.internal_damping,
         C.free_flight, C.force_components, C.body_command, C.omega_d_next, C.rate_setpoint,
         RU.s_curve, RU.minjerk_progress, RU.minjerk_at, RU.debounce, RU.approach_reference,
-        RU.force_ramp, RU.unload_progress, RU.unload_f_d, RU.force_integral, RU.carry_blend,
+        RU.force_ramp, RU.unload_progress, RU.unload_f_d, RU.force_integral, RU.tangential_integral,
+        RU.carry_blend,
         RU.request_due, RU.distance_m,
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
@@ -108,6 +109,8 @@ STATE = Record("CtrlState", (
     f8("omega_d", "rad/s", "the integrated body-rate reference, FRD", 3),
     f8("wdot_prev", "rad/s^2", "the previous commanded angular acceleration, FRD", 3),
     f8("i_f", "N s", "the force law's integral I_f"),
+    f8("i_q", "m s", "(13)'s integral I_q = int (q_l - q_d) dt per surface coordinate (unit of "
+                     "q times s; tangential_ki)", 2),
     b1("on_ok", "the contact-on debounce runs"),
     f8("on_since_us", "us", "f_h > contact_on_n since"),
     b1("off_ok", "the contact-off debounce runs"),
@@ -172,6 +175,8 @@ PARAMS = Record("CtrlParams", (
     b1("periodic_q2", "surface coordinate q2 periodic (sphere)"),
     f8("tangential_k", "1/s^2", "(13) stiffness"),
     f8("tangential_b", "1/s", "(13) damping"),
+    f8("tangential_ki", "N/(m s)", "(13) integral gain k_i (0 = the paper's (13))"),
+    f8("tangential_i_limit", "m s", "|I_q| limit (tangential_integral_limit_n / k_i)"),
     f8("approach_kp", "1/s^2", "(14) k_p"),
     f8("approach_kv", "1/s", "(14) k_v"),
     f8("approach_h_star_m", "m", "(14) target height h*"),
@@ -485,9 +490,19 @@ def hybrid(X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu):
     if code:
         return code, z3, 0.0, z3, False, z3, f_h, nan2, nan2
     q_d, qd_d, qdd_d = tangential_reference(X, WP, t)
-    # (13)
+    # (13), with its integral (our addition; k_i = 0: the paper's)
+    ki = P.tangential_ki
+    if ki != 0.0:
+        e1 = dec.q_l[0] - q_d[0]
+        e2 = dec.q_l[1] - q_d[1]
+        if P.periodic_q1:
+            e1 = C.wrap_pi(e1)
+        if P.periodic_q2:
+            e2 = C.wrap_pi(e2)
+        X.i_q[0] = RU.tangential_integral(X.i_q[0], e1, dt_us, P.tangential_i_limit)
+        X.i_q[1] = RU.tangential_integral(X.i_q[1], e2, dt_us, P.tangential_i_limit)
     u_l = C.tangential_u_l(dec, q_d, qd_d, qdd_d, f_l, m, P.tangential_k, P.tangential_b,
-                           (P.periodic_q1, P.periodic_q2))
+                           (P.periodic_q1, P.periodic_q2), (ki * X.i_q[0], ki * X.i_q[1]))
     # (14) / (15)
     code, u_h = normal_law(X, P, dec, t, dt_us, f_h, m)
     if code:

@@ -1,5 +1,5 @@
 """The offboard controller's pure rules: its timing constants, the minimum-jerk references, the
-approach reference, the force ramp / integral with anti-windup, the unloading, the carry-over
+approach reference, the force ramp / integral and (13)'s integral with anti-windup, the unloading, the carry-over
 blend and the contact switch's debounce.
 
 Plain functions in the style numba compiles unchanged: `offboard.core` (the supervisor) and
@@ -122,6 +122,19 @@ def force_integral(I_f: float, f_h: float, f_d: float, dt_us: float, limit: floa
         elif I_f < -limit:
             I_f = -limit
     return I_f
+
+
+def tangential_integral(I_q: float, e: float, dt_us: float, limit: float) -> float:
+    """I_q + e dt of one surface coordinate (its error e = q_l - q_d, m or rad) with anti-windup
+    |I_q| <= limit (no update for dt <= 0 or a NaN error), unit of q times s: the integral of (13)
+    (`[controller] tangential_ki`)."""
+    if dt_us > 0 and e == e:
+        I_q += e * dt_us * 1e-6
+        if I_q > limit:
+            I_q = limit
+        elif I_q < -limit:
+            I_q = -limit
+    return I_q
 
 
 def carry_blend(carry_u: float, t_us: float, t0_us: float, ramp_s: float):
