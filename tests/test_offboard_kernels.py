@@ -77,7 +77,7 @@ def test_control_laws_compile_to_the_same_numbers():
     d1, d3, al = C.sigma_consts((0.35, 0.0, -0.3))
     surf = make_surface(BASE.surface)
     cases = {k: [] for k in ("rot", "decode", "nu", "yaw", "stab", "ff", "tip", "body", "laws",
-                            "fc", "od")}
+                            "laws_i", "fc", "od")}
     for k in range(300):
         q = _quat()
         if k % 3 == 0:
@@ -98,6 +98,8 @@ def test_control_laws_compile_to_the_same_numbers():
         dec = surf.decompose(_vec(), _vec(), 1.5)
         cases["laws"].append((dec, _vec(2), _vec(2), _vec(2), _vec(2), 1.5, 4.0, 4.0,
                               (k % 2 == 0, k % 3 == 0)))
+        cases["laws_i"].append((dec, _vec(2), _vec(2), _vec(2), _vec(2), 1.5, 16.0, 8.0,
+                                (k % 2 == 0, k % 3 == 0), _vec(2)))
         cases["fc"].append((R, _vec(), dec.n, dec.t1, dec.t2))
         cases["od"].append((k % 4 != 0, _vec(), _vec(), w, float(RNG.choice((4000, 60000))),
                             50000.0))
@@ -114,6 +116,7 @@ def test_control_laws_compile_to_the_same_numbers():
     _check(C.tip_state, cases["tip"])
     _check(C.body_command, cases["body"])
     _check(C.tangential_u_l, cases["laws"])
+    _check(C.tangential_u_l, cases["laws_i"])
     _check(C.force_components, cases["fc"])
     _check(C.omega_d_next, cases["od"])
 
@@ -127,6 +130,9 @@ def test_core_rules_compile_to_the_same_numbers():
                             _rand(0.0, 6.0), 6.0) for _ in range(500)])
     _check(RU.force_integral, [(_rand(-1, 1), RNG.choice((_rand(0, 9), math.nan)), 6.0,
                                 RNG.choice((0.0, 4000.0)), 0.5) for _ in range(500)])
+    _check(RU.tangential_integral, [(_rand(-1, 1), RNG.choice((_rand(-0.1, 0.1), math.nan)),
+                                     RNG.choice((0.0, 4000.0, 10000.0)), 0.3)
+                                    for _ in range(500)])
     _check(RU.carry_blend, [(RNG.choice((0.0, _rand())), float(RNG.randrange(0, 2_000_000)), 0.0,
                              RNG.choice((0.0, 1.0))) for _ in range(500)])
 
