@@ -18,7 +18,7 @@ import pytest
 
 from aerotool.inprocess import fly_in_process
 from paper_loop import paper_loop
-from mission.model import default_mission_path, load_mission
+from mission.model import Controller, default_mission_path, load_mission
 from offboard import internal_dynamics as idyn
 
 PAPER = Path(default_mission_path()).parent / "paper"
@@ -108,13 +108,18 @@ def nu12_end_of_force(res, window_s: float = 2.0) -> float:
 
 def test_every_paper_mission_loads_and_changes_only_its_case():
     # the paper's cases fly the paper's rate loop on the 30 N vehicle (tests/paper_loop.py)
-    wall = paper_loop(load_mission(default_mission_path())).replace("controller",
-                                                                   internal_damping_1_s=0.0)
+    # ... and the paper's laws: no damping injection, (13) with the paper's k, b and no integral
+    # (wall.toml's stiffer (13) with k_i is ours: docs/DEVNOTES.md, issue 20)
+    paper13 = {f: getattr(Controller(), f) for f in ("tangential_k", "tangential_b",
+                                                      "tangential_ki")}
+    wall = paper_loop(load_mission(default_mission_path())).replace(
+        "controller", internal_damping_1_s=0.0, **paper13)
     names = sorted(p.stem for p in PAPER.glob("*.toml"))
     assert names == sorted(EXPECTED_DIFF)
     for name in names:
         m = load_mission(PAPER / f"{name}.toml")
         assert m.controller.internal_damping_1_s == 0.0, name        # the paper's laws
+        assert m.controller.tangential_ki == 0.0, name
         assert m.vehicle.drag_n_s_m == 0.0, name                     # ... and rigid body,
         assert m.vehicle.angular_damping_nm_s_rad == 0.0, name       # no air (docs/drag.md)
         assert m.meta.name.startswith("paper-"), name
