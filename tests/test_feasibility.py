@@ -151,7 +151,7 @@ def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
 
 
 def test_the_nominal_plan_matches_the_flown_default_mission():
-    """README: the default mission's phases end at 34.05 s; the nominal estimate is close."""
+    """README: the default mission's phases end at 34.92 s; the nominal estimate is close."""
     nominal, worst, parts = F.plan_duration_s(load_mission(ROOT / "mission" / "wall.toml"))
     assert 30.0 < nominal < 38.0
     assert worst > nominal

@@ -92,7 +92,8 @@ def _run(core, t0, n, **kw):
 
 
 def test_debounce_and_hysteresis_of_the_contact_switch():
-    core = _hybrid_core()                      # on 0.5 N for 0.02 s, off 0.2 N for 0.05 s
+    # on 0.5 N for 0.02 s, off 0.2 N for 0.05 s; the paper's 1 s ramp (wall.toml's is 2 s)
+    core = _hybrid_core(force_ramp_time_s=1.0)
     outs, t = _run(core, 0, 10, f_h=0.0)
     assert outs[0].status["phase"] == "approach" and outs[-1].status["law"] == "approach"
     # above the threshold for 16 ms, one sample below (resets), then 20 ms above
