@@ -30,7 +30,9 @@ def _mission(**changes):
 
 
 def _hybrid_core(**ctl):
-    """A core that starts directly in the approach (airborne, armed, OFFBOARD at t = 0)."""
+    """A core that starts directly in the approach (airborne, armed, OFFBOARD at t = 0), with the
+    paper's 1 s force ramp the scripted samples below are timed for (wall.toml's is 2 s)."""
+    ctl.setdefault("force_ramp_time_s", 1.0)
     m = _mission(task=dict(phases=("approach", "force", "retreat")), controller=ctl)
     return OffboardCore(m)
 
@@ -92,8 +94,7 @@ def _run(core, t0, n, **kw):
 
 
 def test_debounce_and_hysteresis_of_the_contact_switch():
-    # on 0.5 N for 0.02 s, off 0.2 N for 0.05 s; the paper's 1 s ramp (wall.toml's is 2 s)
-    core = _hybrid_core(force_ramp_time_s=1.0)
+    core = _hybrid_core()                      # on 0.5 N for 0.02 s, off 0.2 N for 0.05 s
     outs, t = _run(core, 0, 10, f_h=0.0)
     assert outs[0].status["phase"] == "approach" and outs[-1].status["law"] == "approach"
     # above the threshold for 16 ms, one sample below (resets), then 20 ms above
