@@ -140,6 +140,20 @@ def test_the_px4_parameters_come_from_the_mission():
     assert env["PX4_PARAM_THR_MDL_FAC"] == repr(m.px4.THR_MDL_FAC)
 
 
+def test_px4_gets_its_working_folder_absolute_from_a_relative_log(tmp_path, monkeypatch):
+    """fly --log logs/x.mcap gives PX4 the folder logs/x.px4; PX4 runs in it, so a relative -w
+    would name logs/x.px4/logs/x.px4 (real PX4 exited 255: "Error creating directory")."""
+    from mission.model import load_mission
+
+    build = _fake_build(tmp_path, "exit")
+    monkeypatch.chdir(tmp_path)
+    p = px4sitl.start(build, Path("logs") / "x.px4", 5,
+                      load_mission(ROOT / "mission" / "wall.toml"))
+    assert p.wait(timeout=60) == 3                  # the stub's own exit, not a missing folder
+    assert (tmp_path / "logs" / "x.px4" / "stub.pid").exists()
+    assert p.args[p.args.index("-w") + 1] == str(tmp_path / "logs" / "x.px4")
+
+
 @pytest.mark.skipif(not PX4_DIR, reason="AEROTOOL_PX4 is not set (the folder of a "
                                           "px4_sitl_default build with bin/px4 and etc/)")
 def test_real_px4_flies_the_default_mission(tmp_path):
