@@ -252,9 +252,10 @@ class Controller:
     tangential_k: float = F(4.0, "k of (13), N per unit of q", lo=0.0, lo_open=True)
     tangential_b: float = F(4.0, "b of (13), N s per unit of q", lo=0.0, lo_open=True)
     tangential_ki: float = F(0.0, "k_i of (13), our addition: an integral of the surface-"
-                                  "coordinate error, N per unit of q per s (0 = the paper's (13)); "
-                                  "takes out a steady force bias, e.g. an autopilot estimate's "
-                                  "tilt error, that k alone turns into an offset", lo=0.0)
+                                  "coordinate error, N per unit of q per s (0 = the paper's "
+                                  "(13)); takes out a steady force bias, e.g. an autopilot "
+                                  "estimate's tilt error, that k alone turns into an offset",
+                             lo=0.0)
     tangential_integral_limit_n: float = F(0.5, "anti-windup: |k_i I_q| per coordinate is held "
                                                 "below this, N", lo=0.0, lo_open=True)
     approach_kp: float = F(6.0, "k_p of (14), N/m", lo=0.0, lo_open=True)

@@ -1,6 +1,6 @@
 """The offboard controller's pure rules: its timing constants, the minimum-jerk references, the
-approach reference, the force ramp / integral and (13)'s integral with anti-windup, the unloading, the carry-over
-blend and the contact switch's debounce.
+approach reference, the force ramp / integral and (13)'s integral with anti-windup, the unloading,
+the carry-over blend and the contact switch's debounce.
 
 Plain functions in the style numba compiles unchanged: `offboard.core` (the supervisor) and
 `offboard.kernels` (the step) both use them, from here, so the module graph is a DAG

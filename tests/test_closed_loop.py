@@ -74,7 +74,7 @@ def test_step_in_force_escapes_but_the_ramp_does_not(wall):
     assert step.outcome.startswith("aborted: internal dynamics")
     t_switch = next(e[0] for e in step.events if e[1] == "offboard" and e[3] == "contact")
     assert step.t_end_s - t_switch < 2.0          # escapes within ~0.5 s of the push, as item 9
-    ramp = fly_in_process(paper, keep=False)      # force_ramp_time_s = 2 s in wall.toml (the paper: 1)
+    ramp = fly_in_process(paper, keep=False)      # wall.toml's 2 s force ramp (the paper: 1 s)
     assert ramp.outcome == "completed"
 
 

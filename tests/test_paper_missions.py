@@ -109,7 +109,7 @@ def nu12_end_of_force(res, window_s: float = 2.0) -> float:
 def test_every_paper_mission_loads_and_changes_only_its_case():
     # the paper's cases fly the paper's rate loop on the 30 N vehicle (tests/paper_loop.py)
     # ... and the paper's laws: no damping injection, (13) with the paper's k, b and no integral,
-    # its 1 s force ramp (wall.toml's stiffer (13) with k_i and 2 s ramp are ours: DEVNOTES, issue 20)
+    # its 1 s force ramp (wall.toml's stiffer (13) with k_i and 2 s ramp: ours, DEVNOTES issue 20)
     paper13 = {f: getattr(Controller(), f) for f in ("tangential_k", "tangential_b",
                                                       "tangential_ki", "force_ramp_time_s")}
     wall = paper_loop(load_mission(default_mission_path())).replace(
