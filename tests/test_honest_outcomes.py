@@ -124,6 +124,10 @@ def test_goto_that_arrives_says_reached():
 def _collide(tmp_path, extra=""):
     text = (ROOT / "mission" / "wall.toml").read_text()
     text = text.replace("tip_offset_frd_m = [0.35, 0.0, -0.3]", "tip_offset_frd_m = [0.25, 0.0, -0.35]")
+    # the controller of issue 14's wall.toml: the paper's 1 s ramp and (13) (since issue 20
+    # wall.toml ramps over 2 s with a stiffer (13) and its integral: this tool no longer collides)
+    text = re.sub(r"^force_ramp_time_s = 2\.0.*$", "force_ramp_time_s = 1.0", text, flags=re.M)
+    text = re.sub(r"^tangential_(k|b|ki) = .*\n", "", text, flags=re.M)
     text = text.replace('name = "wall"', 'name = "collide"') + extra
     p = tmp_path / "collide.toml"
     p.write_text(text)
