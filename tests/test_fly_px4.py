@@ -165,6 +165,10 @@ def test_real_px4_flies_the_default_mission(tmp_path):
 
     s = load_summary(log)
     assert s["completed"]
+    # issue 20's bars through real PX4 (8 runs since the estimate-tilt fix: 2.06-2.81 mm,
+    # 0.72-0.84 %; docs/px4.md)
+    assert s["tangential"]["rms_error_m"] <= 0.005, s["tangential"]
+    assert s["force"]["truth_rms_error_pct"] <= 2.0, s["force"]
     est = list(read_log(log, topics=["/offboard/estimate"]))
     assert est, "no PX4 estimate in the log"
 
