@@ -30,7 +30,9 @@ def _mission(**changes):
 
 
 def _hybrid_core(**ctl):
-    """A core that starts directly in the approach (airborne, armed, OFFBOARD at t = 0)."""
+    """A core that starts directly in the approach (airborne, armed, OFFBOARD at t = 0), with the
+    paper's 1 s force ramp the scripted samples below are timed for (wall.toml's is 2 s)."""
+    ctl.setdefault("force_ramp_time_s", 1.0)
     m = _mission(task=dict(phases=("approach", "force", "retreat")), controller=ctl)
     return OffboardCore(m)
 
