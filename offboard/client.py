@@ -9,6 +9,7 @@ DEVNOTES "Link faults and latency" (the client's side), "Telemetry as PX4's onbo
 
 from __future__ import annotations
 
+import math
 import struct
 import signal
 import socket
@@ -52,6 +53,8 @@ BATTERY_STATUS, CURRENT_MODE, SYSTEM_TIME, PING, SCALED_PRESSURE, VIBRATION, GPS
 TIMESYNC (PX4's ONBOARD set, mavlink_main.cpp). The plant's GCS link still
 streams most of them (and they are in the log from there)."""
 PUSH_PHASES = ("approach", "force", "retreat")
+HANDOVER_REQUESTS = ("hold", "land")   # leave OFFBOARD for a mode of the autopilot's own: each
+#                                        is preceded by the hand-over setpoint (`_handover`)
 """[task] phases that touch the surface: only a mission with one of them needs the F/T sensor."""
 SENSOR_WAIT_S = 3.0          # wall: the F/T sensor's HEARTBEAT or TOOL_WRENCH must come by then
 HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awaited this long
@@ -283,7 +286,10 @@ class OffboardClient:
                          "stale_telemetry": 0, "timesync_answers": 0,
                          "foreign_datagrams": 0, "setpoints_out": 0,
                          "commands_out": 0, "datagrams_pymavlink": 0,
-                         "sensor_datagrams": 0, "sensor_foreign_datagrams": 0}
+                         "sensor_datagrams": 0, "sensor_foreign_datagrams": 0,
+                         "handover_setpoints": 0}
+        self.handover_t_us = -1          # the control step whose hand-over setpoint is sent
+        self.last_thrust_norm = math.nan   # the thrust of the last rate setpoint sent
         # the hot path (unsigned links): wirelog.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
         # SET_ATTITUDE_TARGET with pymavlink's exact bytes; anything else goes through pymavlink
         m = self.mav_mod
@@ -339,7 +345,26 @@ class OffboardClient:
         """The autopilot's system id (its first HEARTBEAT's; PX4's default 1 before it)."""
         return self.autopilot_sysid if self.autopilot_sysid is not None else px4.PLANT_SYSID
 
+    def _handover(self, t_us: int, thrust_norm: float) -> None:
+        """Before a request that takes the vehicle out of OFFBOARD into one of the autopilot's
+        own modes (HANDOVER_REQUESTS): one SET_ATTITUDE_TARGET with the attitude the autopilot
+        estimates (its ODOMETRY's q) and the thrust of the step's rate setpoint, body rates
+        ignored (wirelog.wire.handover_fields says why PX4 needs it). At most once per control
+        step; only while the autopilot says OFFBOARD and armed."""
+        lk = self.link
+        if lk.mode != "OFFBOARD" or not lk.armed or lk.odometry is None \
+                or self.handover_t_us == t_us:
+            return
+        args = wire.handover_fields(t_us, lk.odometry.q, thrust_norm, self._target())
+        if args is None:
+            return
+        self.handover_t_us = t_us
+        self._queue(self.mav_mod.MAVLink_set_attitude_target_message(*args))
+        self.counters["handover_setpoints"] += 1
+
     def _request(self, what: str) -> None:
+        if what in HANDOVER_REQUESTS:     # (a no-op when the step already sent it)
+            self._handover(self.link.last_step_t_us, self.last_thrust_norm)
         if what == "arm":
             self._command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
         elif what == "disarm":
@@ -771,6 +796,11 @@ class OffboardClient:
                                           self.control_period_us))
         if prof:
             stats.lap("core")
+        if not self.stop_requested and any(r in HANDOVER_REQUESTS for r in out.requests):
+            # ahead of the step's rate setpoint: the autopilot stays in rate control until
+            # the mode changes (PX4's offboard_control_mode is the latest message's)
+            self._handover(s.t_us, out.thrust_norm)
+        self.last_thrust_norm = out.thrust_norm
         args = wire.setpoint_fields(s.t_us, out.rates_sp_frd_rad_s, out.thrust_norm,
                                     self._target())
         if self.fast:

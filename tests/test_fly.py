@@ -81,6 +81,45 @@ def test_summary_meets_the_offboard_issue_numbers(default_run):
     assert s["log_complete"] is True
 
 
+def test_the_land_request_comes_after_an_attitude_setpoint_of_the_step(default_run):
+    """The offboard asks for AUTO.LAND right after a SET_ATTITUDE_TARGET with an attitude (type_mask
+    7: rates ignored) of the same control step, carrying that step's rate setpoint's thrust and
+    the vehicle's attitude, and ahead of the rate setpoint (PX4 stays in rate control): real PX4's
+    mc_att_control otherwise flies the ground's zero thrust for ~8 ms at the switch (the hard
+    landings through PX4, docs/DEVNOTES.md). Then a soft touch-down (PX4's MPC_LAND_SPEED 0.7)."""
+    from mcap.reader import make_reader
+
+    _, log = default_run
+    seq, truth = [], []
+    with open(log, "rb") as f:
+        for _, ch, msg in make_reader(f).iter_messages(
+                topics=["/mavlink/in/SET_ATTITUDE_TARGET", "/mavlink/in/COMMAND_LONG", "/truth"]):
+            d = json.loads(msg.data)
+            if ch.topic == "/truth":
+                truth.append((d["t_s"], d["quaternion_wxyz"], d["velocity_ned_m_s"][2],
+                              d["ground_force_ned_n"][2]))
+            else:
+                seq.append((ch.topic.rsplit("/", 1)[1], msg.log_time, d))
+    lands = [i for i, (k, _, d) in enumerate(seq)
+             if k == "COMMAND_LONG" and d["command"] == 176 and (d["param2"], d["param3"]) == (4, 6)]
+    assert lands, "no DO_SET_MODE AUTO.LAND in the log"
+    i = lands[0]
+    (k2, t2, att), (k1, t1, rates) = seq[i - 2], seq[i - 1]
+    assert k2 == k1 == "SET_ATTITUDE_TARGET" and att["type_mask"] == 7, seq[i - 3:i + 1]
+    assert rates["type_mask"] == 128 and att["time_boot_ms"] == rates["time_boot_ms"]
+    assert t2 == t1 == seq[i][1]                       # one control step
+    assert abs(att["thrust"] - rates["thrust"]) < 1e-6 and 0.3 < att["thrust"] < 0.5   # hover
+    t_s = t1 * 1e-9
+    q = min(truth, key=lambda r: abs(r[0] - t_s))[1]
+    dot = abs(sum(a * b for a, b in zip(att["q"], q)))
+    assert dot > 0.9999, (att["q"], q)                 # within ~1.6 deg of the true attitude
+    handovers = sum(1 for k, _, d in seq if k == "SET_ATTITUDE_TARGET" and d["type_mask"] == 7)
+    assert handovers == len(lands)                     # one per request, none elsewhere
+    after = [r for r in truth if r[0] > t_s]
+    touch = next(j for j, r in enumerate(after) if r[3] != 0.0)
+    assert 0.3 < after[touch - 1][2] < 1.0             # touch-down speed, m/s (PX4 0.7)
+
+
 def test_review_of_a_truncated_log_says_so(default_run, tmp_path):
     _, log = default_run
     data = log.read_bytes()

@@ -152,3 +152,59 @@ def test_the_offboard_takes_odometry_rates_as_real_px4_sends_them_only_when_told
     assert rates_seen("mean") == pytest.approx([0.1, 0.4, 0.4, 0.3])
     with pytest.raises(ValueError, match="odometry_rates"):
         OffboardClient(m, connect=f"udpin:127.0.0.1:{_free_port()}", odometry_rates="median")
+
+
+def _sent(client):
+    """The messages in the client's outbox, in order (then emptied)."""
+    out = MOD.MAVLink(None).parse_buffer(b"".join(client.outbox)) or []
+    client.outbox.clear()
+    return out
+
+
+def test_leaving_offboard_for_land_or_hold_is_preceded_by_an_attitude_setpoint(client):
+    # PX4's mc_att_control flies the thrust of the last vehicle_attitude_setpoint; in OFFBOARD
+    # with rates only that is the ground's zero from before take-off (wirelog.wire.handover_fields)
+    q = (0.9990482, 0.0087262, -0.0174524, 0.0392598)          # a small tilt and yaw
+    client._handle(_heartbeat(3, base_mode=128 | 1))
+    client.link.mode = "OFFBOARD"
+    client._odometry(_Odometry(2_000_000, 0.0, 0.0, -1.0, q, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    client.link.last_step_t_us = 2_000_000
+    client.last_thrust_norm = 0.41
+    client.outbox.clear()
+    client._request("land")
+    att, cmd = _sent(client)
+    assert att.get_type() == "SET_ATTITUDE_TARGET" and att.type_mask == 7   # rates ignored
+    assert att.target_system == 3 and att.time_boot_ms == 2000
+    assert att.q == pytest.approx(q, abs=1e-6) and att.thrust == pytest.approx(0.41)
+    assert cmd.get_type() == "COMMAND_LONG" and cmd.command == 176 and cmd.param3 == 6
+    client._request("land")                         # again in the same control step: once
+    assert [m.get_type() for m in _sent(client)] == ["COMMAND_LONG"]
+    client.link.last_step_t_us = 2_010_000          # the next step's re-request: again
+    client._request("hold")
+    att, cmd = _sent(client)
+    assert att.type_mask == 7 and (cmd.param2, cmd.param3) == (4, 3)
+    assert client.counters["handover_setpoints"] == 2
+
+
+def test_no_attitude_setpoint_outside_offboard_or_for_other_requests(client):
+    client._handle(_heartbeat(1, base_mode=128 | 1))
+    client._odometry(_Odometry(1_000_000, 0.0, 0.0, -1.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0,
+                               0.0, 0.0, 0.0, 0.0))
+    client.last_thrust_norm = 0.4
+    for mode, what in (("HOLD", "land"), ("LAND", "hold"), ("OFFBOARD", "offboard"),
+                       ("OFFBOARD", "disarm")):
+        client.link.mode = mode
+        client.link.last_step_t_us += 10_000
+        client.outbox.clear()
+        client._request(what)
+        assert [m.get_type() for m in _sent(client)] == ["COMMAND_LONG"], (mode, what)
+    client.link.mode = "OFFBOARD"
+    client.last_thrust_norm = float("nan")        # a diverged controller: nothing, not thrust 0
+    client.link.last_step_t_us += 10_000
+    client._request("land")
+    assert [m.get_type() for m in _sent(client)] == ["COMMAND_LONG"]
+    client.link.armed = False                      # disarmed: nothing to hand over
+    client.last_thrust_norm = 0.4
+    client.link.last_step_t_us += 10_000
+    client._request("land")
+    assert [m.get_type() for m in _sent(client)] == ["COMMAND_LONG"]

@@ -141,6 +141,32 @@ def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float,
             [1.0, 0.0, 0.0, 0.0], r0, r1, r2, tn)
 
 
+HANDOVER_TYPE_MASK = 7               # BODY_ROLL/PITCH/YAW_RATE_IGNORE: attitude and thrust used
+
+
+def handover_fields(t_us: int, q_wxyz, thrust_norm: float,
+                    sysid: int = px4.PLANT_SYSID) -> tuple | None:
+    """SET_ATTITUDE_TARGET constructor arguments for the hand-over setpoint the offboard sends
+    right before it asks the autopilot to leave OFFBOARD for a mode of its own (HOLD, LAND):
+    attitude `q_wxyz` (body FRD -> NED, the autopilot's own estimate) and the normalised thrust
+    of the step's rate setpoint, body rates ignored (type_mask 7).
+
+    Why (PX4 main 2026-03): mc_att_control flies its attitude setpoint with the thrust of the
+    last vehicle_attitude_setpoint it read, and in OFFBOARD with rates only nobody publishes one
+    (mavlink_receiver publishes it only for SET_ATTITUDE_TARGET with an attitude), so at the switch
+    to AUTO.LAND / AUTO.LOITER it first flies the one left from the ground before take-off:
+    zero thrust for the ~8 ms until mc_pos_control's first. The EKF's vertical acceleration over
+    those ms (up to 8 m/s^2) then seeds FlightTaskAuto's jerk-limited descent (activate(): the
+    smoothing starts from vehicle_local_position.az), which runs to 3-4 m/s down: the hard
+    landings of docs/DEVNOTES.md. This message makes the topic hold the attitude and thrust the
+    vehicle has. None (send nothing) when the thrust or the quaternion is not finite."""
+    q = tuple(float(c) for c in q_wxyz)
+    if not (all(math.isfinite(c) for c in q) and math.isfinite(thrust_norm)):
+        return None
+    return (t_us // 1000, sysid, px4.PLANT_COMPID, HANDOVER_TYPE_MASK, list(q), 0.0, 0.0, 0.0,
+            float(thrust_norm))
+
+
 def setpoint_usable(type_mask: int) -> bool:
     """The plant takes a SET_ATTITUDE_TARGET whose body rates and thrust are used (bits 0-2, 6
     clear) and whose attitude is ignored (bit 7 set)."""
