@@ -1,4 +1,4 @@
-"""The replica against real PX4 SITL on the same rate-step sequence (issue 20 item 5).
+"""The replica against real PX4 SITL on the same rate-step and attitude-step sequences (issue 20 item 5).
 
     .venv/bin/python benchmarks/px4_steps.py --px4 ~/PX4-Autopilot/build/px4_sitl_default
 
@@ -7,11 +7,14 @@ by this script acting as a bare offboard: once with the in-plant replica (`aerot
 --lockstep`), once with the user's PX4 SITL (`aerotool plant --autopilot px4` + PX4 as fly
 starts it, aerotool.px4sitl). Both get the same SET_ATTITUDE_TARGET sequence on the sample
 clock: zero thrust until armed in OFFBOARD, a climb (thrust 0.55 for 1.5 s), hover thrust
-(MPC_THR_HOVER), then body-rate steps of +-STEP rad/s for 0.25 s each on roll, pitch, yaw.
-Reported from each plant's /truth: the body rate's rise time (10 -> 90 % of the step), overshoot
-and the RMS difference replica - PX4 over each step window (aligned on the step's start); from
-PX4's run also the motor commands (/plant/motors) in hover and their spread in the steps. The
-replica's motor commands are not logged on this branch (no SERVO_OUTPUT_RAW stream).
+(MPC_THR_HOVER), then body-rate steps of +-STEP rad/s for 0.25 s each on roll, pitch, yaw
+(SET_ATTITUDE_TARGET type_mask 128: rates and thrust), then attitude steps of ATT_STEP_DEG on roll
+and pitch for ATT_STEP_S each and back to level, at the heading the vehicle has when they start
+(type_mask 7: attitude and thrust, rates ignored: PX4's mc_att_control flies them). Reported
+from each plant's /truth: the rise time (10 -> 90 % of the step: the body rate for rate steps,
+the roll / pitch angle for attitude steps), overshoot, and the RMS difference replica - PX4 over
+each step window (aligned on the step's start) of the body rates and of the four motor commands
+(/plant/motors: PX4's plant logs it as the simulator, the replica with `--log-motors`).
 """
 
 from __future__ import annotations
@@ -36,14 +39,36 @@ STEP = 1.0                 # rad/s
 STEP_S = 0.25
 CLIMB_S, SETTLE_S = 1.5, 1.0
 AXES = ("roll", "pitch", "yaw")
+ATT_STEP_DEG = 10.0        # attitude steps: roll, then pitch, ATT_STEP_S each, then level again
+ATT_STEP_S = 1.0
+ATT_AXES = ("roll", "pitch")
+
+
+def rates_end_s() -> float:
+    return CLIMB_S + SETTLE_S + 3 * 4 * STEP_S
+
+
+def att_step_start_s(axis: int) -> float:
+    """When the attitude step on `axis` (0 roll, 1 pitch) starts (a level hold of ATT_STEP_S
+    first)."""
+    return rates_end_s() + ATT_STEP_S + axis * 2 * ATT_STEP_S
 
 
 def schedule(t_s: float, hover: float):
-    """(rates FRD rad/s, thrust) at t_s after the mission start (armed, OFFBOARD)."""
+    """(kind, value, thrust) at t_s after the mission start (armed, OFFBOARD): kind "rates",
+    value the body rates FRD rad/s; or kind "attitude", value (roll, pitch) rad at the heading held
+    since the attitude steps began."""
     if t_s < CLIMB_S:
-        return (0.0, 0.0, 0.0), 0.55
+        return "rates", (0.0, 0.0, 0.0), 0.55
     t = t_s - CLIMB_S - SETTLE_S
     r = [0.0, 0.0, 0.0]
+    if t_s >= rates_end_s():
+        a = [0.0, 0.0]
+        for k in range(len(ATT_AXES)):
+            t1 = att_step_start_s(k)
+            if t1 <= t_s < t1 + ATT_STEP_S:
+                a[k] = math.radians(ATT_STEP_DEG)
+        return "attitude", tuple(a), hover
     if t >= 0:
         k, rem = divmod(t, 4 * STEP_S)
         k = int(k)
@@ -52,7 +77,7 @@ def schedule(t_s: float, hover: float):
                 r[k] = STEP
             elif rem < 2 * STEP_S:
                 r[k] = -STEP
-    return tuple(r), hover
+    return "rates", tuple(r), hover
 
 
 def step_start_s(axis: int) -> float:
@@ -60,7 +85,24 @@ def step_start_s(axis: int) -> float:
 
 
 def end_s() -> float:
-    return CLIMB_S + SETTLE_S + 3 * 4 * STEP_S + 0.5
+    return att_step_start_s(len(ATT_AXES) - 1) + 2 * ATT_STEP_S + 0.5
+
+
+def quat_rpy(roll: float, pitch: float, yaw: float) -> list:
+    """wxyz of the ZYX Euler angles (body FRD -> NED)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
+def rpy_of(q) -> tuple:
+    """ZYX Euler angles (roll, pitch, yaw) rad of a wxyz quaternion."""
+    w, x, y, z = q
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
@@ -79,7 +121,7 @@ def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
     ft_peer = None
     peer = ("127.0.0.1", 14580 + n)
     sock.sendto(mod.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3).pack(mav), peer)
-    t0 = None
+    t0 = yaw0 = None
     armed = offboard = False
     last_cmd = -1e9
     asked = False
@@ -121,11 +163,23 @@ def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
                         out.append(mod.MAVLink_command_long_message(
                             sysid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
                 else:
-                    rates, thr = schedule(ts - t0, hover)
+                    kind, val, thr = schedule(ts - t0, hover)
                     if ts - t0 > end_s():
                         sock.close()
                         ft.close()
                         return t0
+                    if kind == "attitude":
+                        if yaw0 is None:
+                            yaw0 = rpy_of(m.q)[2]     # the heading the steps keep
+                        q = quat_rpy(val[0], val[1], yaw0)
+                        out.append(mod.MAVLink_set_attitude_target_message(
+                            int(m.time_usec // 1000), sysid, 1, 7, q, 0.0, 0.0, 0.0, thr))
+                        sock.sendto(b"".join(x.pack(mav) for x in out), peer)
+                        if sync_plant and ft_peer is not None:
+                            ft.sendto(mod.MAVLink_timesync_message(
+                                0, m.time_usec * 1000).pack(mav), ft_peer)
+                        continue
+                    rates = val
                 out.append(mod.MAVLink_set_attitude_target_message(
                     int(m.time_usec // 1000), sysid, 1, 128, [1.0, 0.0, 0.0, 0.0],
                     rates[0], rates[1], rates[2], thr))
@@ -148,6 +202,8 @@ def run(px4: str | None, tmp: Path, mission: Path):
            "--instance", str(n), "--log", str(log), "--quiet"]
     if px4:
         cmd[4:4] = ["--autopilot", "px4"]
+    else:
+        cmd.append("--log-motors")
     plant = subprocess.Popen(cmd, cwd=ROOT)
     proc = None
     try:
@@ -155,7 +211,7 @@ def run(px4: str | None, tmp: Path, mission: Path):
             proc = px4sitl.start(Path(px4), tmp / "px4", n, m)
             o = m.origin
             px4sitl.wait_ready(n, 90, lambda: None, (o.lat_deg, o.lon_deg, o.alt_amsl_m))
-        t0 = fly(n, n + 1 if px4 else 1, m.px4.MPC_THR_HOVER, bool(px4))
+        t0 = fly(n, n + 1, m.px4.MPC_THR_HOVER, bool(px4))   # sysid N + 1 (both)
     finally:
         plant.send_signal(signal.SIGTERM)
         plant.wait(30)
@@ -164,44 +220,94 @@ def run(px4: str | None, tmp: Path, mission: Path):
 
 
 def analyse(log: Path, t0: float):
+    """(/truth rows: t, p, q, r, roll, pitch; /plant/motors rows: t, u0..u3; t0)."""
     from wirelog.log import read_log
-    tr = np.array([(r.message["t_s"], *r.message["body_rates_frd_rad_s"])
+    tr = np.array([(r.message["t_s"], *r.message["body_rates_frd_rad_s"],
+                    *rpy_of(r.message["quaternion_wxyz"])[:2])
                    for r in read_log(log, topics=["/truth"])])
-    mot = [(r.message["t_s"], *r.message["commands"])
-           for r in read_log(log, topics=["/plant/motors"])]
-    return tr, (np.array(mot) if mot else None), t0
+    mot = np.array([(r.message["t_s"], *r.message["commands"])
+                    for r in read_log(log, topics=["/plant/motors"])])
+    return tr, mot, t0
 
 
-def metrics(tr, t0, axis):
-    ts = t0 + step_start_s(axis)
-    tt = np.arange(0.0, 2 * STEP_S, 0.002)
-    w = np.interp(ts + tt, tr[:, 0], tr[:, 1 + axis])
-    up = w[tt < STEP_S]
-    t10 = next((tt[i] for i, v in enumerate(up) if v >= 0.1 * STEP), math.nan)
-    t90 = next((tt[i] for i, v in enumerate(up) if v >= 0.9 * STEP), math.nan)
-    return {"rise_ms": (t90 - t10) * 1000, "overshoot_pct": (up.max() / STEP - 1) * 100,
-            "curve": w}
+def rise_overshoot(tt, y, size, length):
+    up = y[tt < length]
+    t10 = next((tt[i] for i, v in enumerate(up) if v >= 0.1 * size), math.nan)
+    t90 = next((tt[i] for i, v in enumerate(up) if v >= 0.9 * size), math.nan)
+    return (t90 - t10) * 1000, (up.max() / size - 1) * 100
+
+
+def window(res, start_s, length_s, col):
+    """A /truth column (1-3 body rates, 4-5 roll/pitch) and the motor commands, resampled at
+    2 ms over [start, start + length) after the run's t0."""
+    tr, mot, t0 = res
+    tt = np.arange(0.0, length_s, 0.002)
+    y = np.interp(t0 + start_s + tt, tr[:, 0], tr[:, col])
+    rates = np.stack([np.interp(t0 + start_s + tt, tr[:, 0], tr[:, c]) for c in (1, 2, 3)])
+    u = np.stack([np.interp(t0 + start_s + tt, mot[:, 0], mot[:, c]) for c in (1, 2, 3, 4)])
+    return tt, y, rates, u
+
+
+def rms(a, b) -> float:
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def report(res) -> None:
+    print(f"rate steps +-{STEP:g} rad/s, {STEP_S * 1000:g} ms each; body rates from /truth, "
+          f"motor commands from /plant/motors; RMS over the +- step window ({2 * STEP_S:g} s)")
+    print("| axis | replica rise ms | PX4 rise ms | replica overshoot % | PX4 overshoot % "
+          "| RMS rate (stepped axis) rad/s | RMS rates (3 axes) rad/s | RMS motors |")
+    print("|---|---|---|---|---|---|---|---|")
+    for k, ax in enumerate(AXES):
+        wa = window(res["replica"], step_start_s(k), 2 * STEP_S, 1 + k)
+        wb = window(res["px4"], step_start_s(k), 2 * STEP_S, 1 + k)
+        ra, oa = rise_overshoot(wa[0], wa[1], STEP, STEP_S)
+        rb, ob = rise_overshoot(wb[0], wb[1], STEP, STEP_S)
+        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {oa:.1f} | {ob:.1f} | {rms(wa[1], wb[1]):.3f} "
+              f"| {rms(wa[2], wb[2]):.3f} | {rms(wa[3], wb[3]):.4f} |")
+    size = math.radians(ATT_STEP_DEG)
+    print(f"attitude steps {ATT_STEP_DEG:g} deg, {ATT_STEP_S * 1000:g} ms, then level; angle "
+          f"from /truth; RMS over the step and the return ({2 * ATT_STEP_S:g} s)")
+    print("| axis | replica rise ms | PX4 rise ms | replica overshoot % | PX4 overshoot % "
+          "| RMS angle deg | RMS rates (3 axes) rad/s | RMS motors |")
+    print("|---|---|---|---|---|---|---|---|")
+    for k, ax in enumerate(ATT_AXES):
+        wa = window(res["replica"], att_step_start_s(k), 2 * ATT_STEP_S, 4 + k)
+        wb = window(res["px4"], att_step_start_s(k), 2 * ATT_STEP_S, 4 + k)
+        ra, oa = rise_overshoot(wa[0], wa[1], size, ATT_STEP_S)
+        rb, ob = rise_overshoot(wb[0], wb[1], size, ATT_STEP_S)
+        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {oa:.1f} | {ob:.1f} "
+              f"| {math.degrees(rms(wa[1], wb[1])):.2f} | {rms(wa[2], wb[2]):.3f} "
+              f"| {rms(wa[3], wb[3]):.4f} |")
+    for name in ("replica", "px4"):
+        mot, t0 = res[name][1], res[name][2]
+        hov = mot[(mot[:, 0] > t0 + CLIMB_S + 0.5) & (mot[:, 0] < t0 + CLIMB_S + SETTLE_S)]
+        steps = mot[mot[:, 0] > t0 + CLIMB_S + SETTLE_S, 1:]
+        print(f"{name} motor commands in hover: {np.round(hov[:, 1:].mean(0), 4).tolist()} "
+              f"(mean); in the steps: min {steps.min():.3f}, max {steps.max():.3f}")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--px4", default=os.environ.get("AEROTOOL_PX4"))
     ap.add_argument("--imu", type=int, default=None,
-                    help="[simulator] imu_rate_hz (default: wall.toml's 200)")
+                    help="[simulator] imu_rate_hz (default: wall.toml's 500)")
     ap.add_argument("--ratemax", type=int, default=None,
                     help="[px4] IMU_GYRO_RATEMAX for both (default: wall.toml's 500; PX4 runs "
-                         "its rate loop at most at the simulator's IMU rate, 200 Hz)")
+                         "its rate loop at most at the simulator's IMU rate)")
+    ap.add_argument("--keep", default=None, metavar="DIR",
+                    help="keep the two plant logs (replica.mcap, px4.mcap) and PX4's folder here")
     args = ap.parse_args()
     if not args.px4:
         print("px4_steps: give --px4 DIR or set AEROTOOL_PX4", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="px4_steps_") as td:
-        tmp = Path(td)
+        tmp = Path(args.keep) if args.keep else Path(td)
+        tmp.mkdir(parents=True, exist_ok=True)
         text = (ROOT / "mission" / "wall.toml").read_text().replace(
             "point_ned_m = [1.0, 0.0, 0.0]", "point_ned_m = [30.0, 0.0, 0.0]")
         if args.imu:
-            text = text.replace("imu_rate_hz = 200", f"imu_rate_hz = {args.imu}")
-            text = text.replace("[px4]\n", f"[px4]\n# --imu\n", 1)
+            text = text.replace("imu_rate_hz = 500", f"imu_rate_hz = {args.imu}")
         if args.ratemax:
             text = text.replace("IMU_GYRO_RATEMAX = 500", f"IMU_GYRO_RATEMAX = {args.ratemax}")
         mission = tmp / "steps.toml"
@@ -210,22 +316,7 @@ def main() -> int:
         for name, px4 in (("replica", None), ("px4", args.px4)):
             log, t0 = run(px4, tmp, mission)
             res[name] = analyse(log, t0)
-    print(f"rate steps +-{STEP:g} rad/s, {STEP_S * 1000:g} ms each; body rates from /truth")
-    print("| axis | replica rise ms | PX4 rise ms | replica overshoot % | PX4 overshoot % "
-          "| RMS replica - PX4 rad/s |")
-    print("|---|---|---|---|---|---|")
-    for k, ax in enumerate(AXES):
-        a = metrics(res["replica"][0], res["replica"][2], k)
-        b = metrics(res["px4"][0], res["px4"][2], k)
-        d = float(np.sqrt(np.mean((a["curve"] - b["curve"]) ** 2)))
-        print(f"| {ax} | {a['rise_ms']:.0f} | {b['rise_ms']:.0f} | {a['overshoot_pct']:.1f} "
-              f"| {b['overshoot_pct']:.1f} | {d:.3f} |")
-    mot, t0 = res["px4"][1], res["px4"][2]
-    if mot is not None:
-        hov = mot[(mot[:, 0] > t0 + CLIMB_S + 0.5) & (mot[:, 0] < t0 + CLIMB_S + SETTLE_S)]
-        print(f"PX4 motor commands in hover: {np.round(hov[:, 1:].mean(0), 4).tolist()} "
-              f"(mean); in the steps: min {mot[mot[:, 0] > t0 + CLIMB_S + SETTLE_S, 1:].min():.3f}"
-              f", max {mot[mot[:, 0] > t0 + CLIMB_S + SETTLE_S, 1:].max():.3f}")
+    report(res)
     return 0
 
 

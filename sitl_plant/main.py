@@ -44,6 +44,10 @@ def add_arguments(p) -> None:
     p.add_argument("--log", default=None, metavar="MCAP",
                    help="write this process's MCAP log part here (/truth, MAVLink both ways, "
                         "/events)")
+    p.add_argument("--log-motors", action="store_true",
+                   help="also log /plant/motors every step (armed, the four motor commands in "
+                        "[0, 1], the lagged thrust N and torque FRD N m), as --autopilot px4 "
+                        "always does (benchmarks/px4_steps.py; off by default)")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="32-byte MAVLink 2 signing key (default: the mission's [link] key)")
     p.add_argument("--quiet", action="store_true",
@@ -111,7 +115,8 @@ def run(args) -> int:
         server = PlantServer(mission, instance=args.instance, lockstep=args.lockstep,
                              speed=args.speed, seed=args.seed, host=args.bind, signing_key=key,
                              recorder=recorder, timing=args.timing is not None,
-                             run_limit=args.mission is not None)
+                             run_limit=args.mission is not None,
+                             log_motors=getattr(args, "log_motors", False))
     except BindError as e:            # the mission is fine; another instance holds the ports
         if recorder is not None:
             recorder.close()

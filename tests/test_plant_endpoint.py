@@ -441,6 +441,44 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
         assert srv.core.t_us == t + PERIOD_US
 
 
+def test_lockstep_an_attitude_setpoint_alone_steps_one_with_a_rate_setpoint_does_not():
+    """An attitude SET_ATTITUDE_TARGET (type_mask 7) stamped at the sample answers it (an offboard
+    flying attitude steps: benchmarks/px4_steps.py); sent ahead of the sample's rate setpoint in
+    one datagram (the offboard's hand-over before HOLD / LAND) it is applied, the rate setpoint
+    answers and flies, one step, nothing stale. `log_motors`: /plant/motors with each /truth."""
+    rec = Recorder()
+    with serve(lockstep=True, recorder=rec, log_motors=True) as (srv, cl, n):
+        cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
+        one_tick_per_period(cl)
+
+        def step(*msgs):
+            t = srv.core.t_us
+            cl.send(*msgs)
+            odo, _ = cl.until(lambda m: m.get_type() == "ODOMETRY" and m.time_usec > t, 2.0)
+            assert odo is not None and odo.time_usec == t + PERIOD_US, "one period"
+            return odo
+
+        for _ in range(3):
+            step(cl.setpoint(srv.core.t_us // 1000))
+        stale = srv.all_counters["setpoints_stale"]
+        step(cl.setpoint(srv.core.t_us // 1000, mask=7))                    # attitude alone
+        assert srv.core.autopilot.sp_kind == "attitude"
+        t = srv.core.t_us
+        step(cl.setpoint(t // 1000, mask=7), cl.setpoint(t // 1000, rates=(0.3, 0.0, 0.0)))
+        assert srv.core.autopilot.sp_kind == "rates"
+        assert srv.all_counters["setpoints_stale"] == stale
+        t = srv.core.t_us
+        cl.send(cl.setpoint(t // 1000 - 4, mask=7))                       # not the sample's
+        cl.drain(0.3)
+        assert srv.core.t_us == t
+        step(cl.setpoint(t // 1000))
+    truth = [r for r in rec.records if r[0] == "/truth"]
+    motors = [r for r in rec.records if r[0] == "/plant/motors"]
+    assert [r[1] for r in motors] == [r[1] for r in truth] and len(truth) == 6
+    assert all(len(r[2]["commands"]) == 4 and all(0.0 <= u <= 1.0 for u in r[2]["commands"])
+               and isinstance(r[2]["armed"], bool) for r in motors)
+
+
 def test_lockstep_falls_back_to_real_time_and_comes_back():
     m = BASE.replace("plant", lockstep_timeout_s=0.3)
     with serve(m, lockstep=True) as (srv, cl, n):

@@ -127,7 +127,8 @@ class Receiver:
         if d["target_system"] not in (0, self.sysid):
             return
         if OS.attitude_target_kind(d["type_mask"]) == "attitude":
-            self._on_attitude_target(d["type_mask"], d["q"], d["thrust"], d.get("thrust_body"))
+            self._on_attitude_target(d["type_mask"], d["q"], d["thrust"], d.get("thrust_body"),
+                                     d["time_boot_ms"])
             return
         self._on_setpoint_values(d["type_mask"], d["time_boot_ms"], d["body_roll_rate"],
                                  d["body_pitch_rate"], d["body_yaw_rate"], d["thrust"])
@@ -159,7 +160,7 @@ class Receiver:
         if mid == SET_ATTITUDE_TARGET:
             if OS.attitude_target_kind(msg.type_mask) == "attitude":
                 self._on_attitude_target(msg.type_mask, msg.q, msg.thrust,
-                                         getattr(msg, "thrust_body", None))
+                                         getattr(msg, "thrust_body", None), msg.time_boot_ms)
                 return
             self._on_setpoint_values(msg.type_mask, msg.time_boot_ms, msg.body_roll_rate,
                                      msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
@@ -238,9 +239,18 @@ class Receiver:
             seen.add((name, why))
             self._emit(Event(self.core.t_us, SEV_CRITICAL, f"{name} {why}", "offboard"))
 
-    def _on_attitude_target(self, mask: int, q, thrust: float, thrust_body) -> None:
-        """SET_ATTITUDE_TARGET with an attitude: PX4's attitude controller (no lockstep role)."""
-        self.core.attitude_setpoint(tuple(q), OS.attitude_thrust(mask, thrust, thrust_body))
+    def _on_attitude_target(self, mask: int, q, thrust: float, thrust_body,
+                            time_boot_ms: int | None = None) -> None:
+        """SET_ATTITUDE_TARGET with an attitude: PX4's attitude controller flies it. In lockstep
+        it answers the sample, as a rate setpoint does, when its time_boot_ms is the sample's and
+        no rate setpoint came in the same receive (`_att_answer`, settled by the server loop): an
+        offboard flying attitude setpoints alone (benchmarks/px4_steps.py) steps the plant; one
+        sent ahead of the step's rate setpoint (the offboard's hand-over before HOLD / LAND) is
+        applied and the rate setpoint then answers the sample."""
+        ok = self.core.attitude_setpoint(tuple(q), OS.attitude_thrust(mask, thrust, thrust_body))
+        if (ok and self.lockstep and self.in_lockstep and not self._faults_on and self._stepped
+                and time_boot_ms == self.core.t_us // 1000):
+            self._att_answer = True
 
     def _on_position_target_local(self, msg) -> None:
         heading = yaw_of(self.core.estimate[2])

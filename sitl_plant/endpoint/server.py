@@ -54,10 +54,11 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
     def __init__(self, mission, *, instance: int = 0, lockstep: bool = False, speed: float = 1.0,
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1",
                  signing_key: bytes | None = None, core: PlantCore | None = None,
-                 timing: bool = False, run_limit: bool = True):
+                 timing: bool = False, run_limit: bool = True, log_motors: bool = False):
         from wirelog import dialect
 
         self.mission = mission
+        self.log_motors = bool(log_motors)   # /plant/motors every step (off: one more record)
         self.mod = dialect.module()
         self.core = core if core is not None else PlantCore(mission, seed=seed)
         self.recorder = recorder
@@ -139,6 +140,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._stepped = False            # lockstep: the first setpoint has arrived
         self._hello = False              # lockstep boot: a client's HEARTBEAT came in
         self._go = False                 # lockstep: the matching setpoint has been applied
+        self._att_answer = False         # ... an attitude setpoint matched (receiver)
         self._fallback = False           # lockstep fell back to real time
         self._statustext_id = 0
         m = self.mod
@@ -303,6 +305,10 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
                     self._drain_sensor()
                 else:
                     self._receive(self._by_sock[sk])
+            if self._att_answer:         # an attitude setpoint without a rate one answers
+                self._att_answer = False
+                if self.in_lockstep and not self._go:
+                    self._go = True
             now = time.monotonic()
             if self.in_lockstep:
                 if self._go:
@@ -388,6 +394,12 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         rec = self.recorder
         if rec is not None:
             rec.record("/truth", core.t_us * 1000, core.truth())
+            if self.log_motors:          # as the simulator of a real PX4 logs it
+                ph = core.physics
+                rec.record("/plant/motors", core.t_us * 1000, {
+                    "t_s": core.t_us * 1e-6, "armed": bool(core.autopilot.armed),
+                    "commands": list(core.motor_outputs()), "thrust_n": ph.thrust_n,
+                    "torque_frd_nm": ph.torque_frd_nm})
             if prof:
                 self.stats.lap("log")
         x = core.physics.S[_RK4_STATE].tolist()     # pos, vel, quat, omega (one read)
