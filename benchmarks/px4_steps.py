@@ -105,6 +105,13 @@ def rpy_of(q) -> tuple:
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
+CLOCK_MESSAGES = ("ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE_TARGET")
+"""Streams stamped with the autopilot's latest IMU time (time_boot_ms): the clock an ODOMETRY's
+stamp is compared with when it arrives (its age at the offboard)."""
+AGES: list = []
+"""The last flight's ODOMETRY ages at arrival, us (`fly`)."""
+
+
 def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
     """Answer every ODOMETRY on 14540 + n with the schedule; returns the start time (s)."""
     from wirelog import dialect
@@ -121,7 +128,9 @@ def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
     ft_peer = None
     peer = ("127.0.0.1", 14580 + n)
     sock.sendto(mod.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3).pack(mav), peer)
-    t0 = yaw0 = None
+    t0 = yaw0 = t0_us = None
+    latest_us, ages_us = 0, []
+    AGES.clear()
     armed = offboard = False
     last_cmd = -1e9
     asked = False
@@ -138,22 +147,26 @@ def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
                 ft_peer = a
         except (BlockingIOError, OSError):
             pass
-        for m in parser.parse_buffer(data) or []:
-            if m.get_srcSystem() != sysid:
-                continue
+        msgs = [m for m in parser.parse_buffer(data) or [] if m.get_srcSystem() == sysid]
+        for m in msgs:                 # the autopilot's clock, as far as this datagram says
+            if m.get_type() in CLOCK_MESSAGES:
+                latest_us = max(latest_us, int(m.time_boot_ms) * 1000)
+        for m in msgs:
             t = m.get_type()
             if t == "HEARTBEAT" and m.get_srcComponent() == 1:
                 armed = bool(m.base_mode & 128)
                 offboard = (m.custom_mode >> 16) & 0xFF == 6
             elif t == "ODOMETRY":
                 ts = m.time_usec * 1e-6
+                if t0 is not None and latest_us > 0:
+                    ages_us.append(latest_us - int(m.time_usec))
                 out = []
                 if not asked:
                     asked = True
                     out.append(mod.MAVLink_command_long_message(
                         sysid, 1, 511, 0, 331, 10000, 0, 0, 0, 0, 0))
                 if armed and offboard and t0 is None:
-                    t0 = ts
+                    t0, t0_us = ts, int(m.time_usec)
                 if t0 is None:
                     rates, thr = (0.0, 0.0, 0.0), 0.0
                     if ts - last_cmd > 0.5:
@@ -163,10 +176,15 @@ def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
                         out.append(mod.MAVLink_command_long_message(
                             sysid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
                 else:
-                    kind, val, thr = schedule(ts - t0, hover)
+                    # on integer microseconds, + 1 us: the samples fall on the step edges
+                    # (10 ms periods, 250 ms steps), and a float difference would put an edge's
+                    # sample on either side by rounding (a 10 ms shift of one run's step: the
+                    # 0.2 rad/s roll "difference" of session 6)
+                    kind, val, thr = schedule((m.time_usec - t0_us + 1) * 1e-6, hover)
                     if ts - t0 > end_s():
                         sock.close()
                         ft.close()
+                        AGES.extend(ages_us)
                         return t0
                     if kind == "attitude":
                         if yaw0 is None:
@@ -230,6 +248,12 @@ def analyse(log: Path, t0: float):
     return tr, mot, t0
 
 
+def half_ms(tt, y, size) -> float:
+    """When the response first reaches half the step, ms after the step's sample."""
+    i = np.where(y >= 0.5 * size)[0]
+    return tt[i[0]] * 1000 if len(i) else math.nan
+
+
 def rise_overshoot(tt, y, size, length):
     up = y[tt < length]
     t10 = next((tt[i] for i, v in enumerate(up) if v >= 0.1 * size), math.nan)
@@ -240,7 +264,7 @@ def rise_overshoot(tt, y, size, length):
 def window(res, start_s, length_s, col):
     """A /truth column (1-3 body rates, 4-5 roll/pitch) and the motor commands, resampled at
     2 ms over [start, start + length) after the run's t0."""
-    tr, mot, t0 = res
+    tr, mot, t0 = res[:3]
     tt = np.arange(0.0, length_s, 0.002)
     y = np.interp(t0 + start_s + tt, tr[:, 0], tr[:, col])
     rates = np.stack([np.interp(t0 + start_s + tt, tr[:, 0], tr[:, c]) for c in (1, 2, 3)])
@@ -252,33 +276,60 @@ def rms(a, b) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
+def best_shift(ra, rb, start_s, length_s, col):
+    """(shift ms, RMS): PX4's response moved earlier by the shift (0 .. 20 ms, 0.5 ms steps)
+    that fits the replica's best over the window, and the RMS left: the part of the difference
+    that is not a delay."""
+    tt = np.arange(0.0, length_s, 0.0005)
+    a = np.interp(ra[2] + start_s + tt, ra[0][:, 0], ra[0][:, col])
+    best = (math.nan, math.inf)
+    for sh in np.arange(-0.005, 0.0201, 0.0005):
+        b = np.interp(rb[2] + start_s + sh + tt, rb[0][:, 0], rb[0][:, col])
+        r = rms(a, b)
+        if r < best[1]:
+            best = (sh * 1000, r)
+    return best
+
+
 def report(res) -> None:
     print(f"rate steps +-{STEP:g} rad/s, {STEP_S * 1000:g} ms each; body rates from /truth, "
           f"motor commands from /plant/motors; RMS over the +- step window ({2 * STEP_S:g} s)")
-    print("| axis | replica rise ms | PX4 rise ms | replica overshoot % | PX4 overshoot % "
-          "| RMS rate (stepped axis) rad/s | RMS rates (3 axes) rad/s | RMS motors |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| axis | replica rise ms | PX4 rise ms | replica 50 % at ms | PX4 50 % at ms "
+          "| replica overshoot % | PX4 overshoot % "
+          "| RMS rate (stepped axis) rad/s | RMS rates (3 axes) rad/s | RMS motors "
+          "| PX4 later by ms (best fit) | RMS rate then |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k, ax in enumerate(AXES):
         wa = window(res["replica"], step_start_s(k), 2 * STEP_S, 1 + k)
         wb = window(res["px4"], step_start_s(k), 2 * STEP_S, 1 + k)
         ra, oa = rise_overshoot(wa[0], wa[1], STEP, STEP_S)
         rb, ob = rise_overshoot(wb[0], wb[1], STEP, STEP_S)
-        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {oa:.1f} | {ob:.1f} | {rms(wa[1], wb[1]):.3f} "
-              f"| {rms(wa[2], wb[2]):.3f} | {rms(wa[3], wb[3]):.4f} |")
+        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {half_ms(wa[0], wa[1], STEP):.0f} "
+              f"| {half_ms(wb[0], wb[1], STEP):.0f} | {oa:.1f} | {ob:.1f} "
+              f"| {rms(wa[1], wb[1]):.3f} | {rms(wa[2], wb[2]):.3f} | {rms(wa[3], wb[3]):.4f} "
+              "| {:.1f} | {:.3f} |".format(*best_shift(res["replica"], res["px4"],
+                                                      step_start_s(k), 2 * STEP_S, 1 + k)))
     size = math.radians(ATT_STEP_DEG)
     print(f"attitude steps {ATT_STEP_DEG:g} deg, {ATT_STEP_S * 1000:g} ms, then level; angle "
           f"from /truth; RMS over the step and the return ({2 * ATT_STEP_S:g} s)")
-    print("| axis | replica rise ms | PX4 rise ms | replica overshoot % | PX4 overshoot % "
+    print("| axis | replica rise ms | PX4 rise ms | replica 50 % at ms | PX4 50 % at ms "
+          "| replica overshoot % | PX4 overshoot % "
           "| RMS angle deg | RMS rates (3 axes) rad/s | RMS motors |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for k, ax in enumerate(ATT_AXES):
         wa = window(res["replica"], att_step_start_s(k), 2 * ATT_STEP_S, 4 + k)
         wb = window(res["px4"], att_step_start_s(k), 2 * ATT_STEP_S, 4 + k)
         ra, oa = rise_overshoot(wa[0], wa[1], size, ATT_STEP_S)
         rb, ob = rise_overshoot(wb[0], wb[1], size, ATT_STEP_S)
-        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {oa:.1f} | {ob:.1f} "
+        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {half_ms(wa[0], wa[1], size):.0f} "
+              f"| {half_ms(wb[0], wb[1], size):.0f} | {oa:.1f} | {ob:.1f} "
               f"| {math.degrees(rms(wa[1], wb[1])):.2f} | {rms(wa[2], wb[2]):.3f} "
               f"| {rms(wa[3], wb[3]):.4f} |")
+    for name in ("replica", "px4"):
+        a = np.array(res[name][3] or [0]) * 1e-3
+        print(f"{name} ODOMETRY age when it reaches the offboard (the autopilot's ATTITUDE clock - "
+              f"the stamp), ms: median {np.median(a):.1f}, 5-95 % {np.percentile(a, 5):.1f} .. "
+              f"{np.percentile(a, 95):.1f}")
     for name in ("replica", "px4"):
         mot, t0 = res[name][1], res[name][2]
         hov = mot[(mot[:, 0] > t0 + CLIMB_S + 0.5) & (mot[:, 0] < t0 + CLIMB_S + SETTLE_S)]
@@ -315,7 +366,7 @@ def main() -> int:
         res = {}
         for name, px4 in (("replica", None), ("px4", args.px4)):
             log, t0 = run(px4, tmp, mission)
-            res[name] = analyse(log, t0)
+            res[name] = (*analyse(log, t0), list(AGES))
     report(res)
     return 0
 
