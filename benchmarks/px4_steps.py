@@ -112,8 +112,9 @@ AGES: list = []
 """The last flight's ODOMETRY ages at arrival, us (`fly`)."""
 
 
-def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
-    """Answer every ODOMETRY on 14540 + n with the schedule; returns the start time (s)."""
+def fly(n: int, sysid: int, hover: float, sync_plant: bool, odometry_us: int = 10000) -> float:
+    """Answer every ODOMETRY on 14540 + n with the schedule, ODOMETRY asked for every
+    `odometry_us`; returns the start time (s)."""
     from wirelog import dialect
     mod = dialect.module()
     mav = mod.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -164,7 +165,7 @@ def fly(n: int, sysid: int, hover: float, sync_plant: bool) -> float:
                 if not asked:
                     asked = True
                     out.append(mod.MAVLink_command_long_message(
-                        sysid, 1, 511, 0, 331, 10000, 0, 0, 0, 0, 0))
+                        sysid, 1, 511, 0, 331, odometry_us, 0, 0, 0, 0, 0))
                 if armed and offboard and t0 is None:
                     t0, t0_us = ts, int(m.time_usec)
                 if t0 is None:
@@ -229,7 +230,12 @@ def run(px4: str | None, tmp: Path, mission: Path):
             proc = px4sitl.start(Path(px4), tmp / "px4", n, m)
             o = m.origin
             px4sitl.wait_ready(n, 90, lambda: None, (o.lat_deg, o.lon_deg, o.alt_amsl_m))
-        t0 = fly(n, n + 1, m.px4.MPC_THR_HOVER, bool(px4))   # sysid N + 1 (both)
+        # sysid N + 1 (both). The replica logs /truth and /plant/motors once per control
+        # period, the ODOMETRY interval: 2 ms (its IMU_GYRO_RATEMAX period) so its response is
+        # sampled as finely as PX4's plant logs it (every 2 ms IMU period); PX4 streams ODOMETRY
+        # at its EKF rate (10 ms) whatever is asked. The setpoints are held between samples, so
+        # the schedule flown is the same.
+        t0 = fly(n, n + 1, m.px4.MPC_THR_HOVER, bool(px4), 10000 if px4 else 2000)
     finally:
         plant.send_signal(signal.SIGTERM)
         plant.wait(30)
@@ -263,9 +269,9 @@ def rise_overshoot(tt, y, size, length):
 
 def window(res, start_s, length_s, col):
     """A /truth column (1-3 body rates, 4-5 roll/pitch) and the motor commands, resampled at
-    2 ms over [start, start + length) after the run's t0."""
+    0.5 ms over [start, start + length) after the run's t0 (both plants log every 2 ms)."""
     tr, mot, t0 = res[:3]
-    tt = np.arange(0.0, length_s, 0.002)
+    tt = np.arange(0.0, length_s, 0.0005)
     y = np.interp(t0 + start_s + tt, tr[:, 0], tr[:, col])
     rates = np.stack([np.interp(t0 + start_s + tt, tr[:, 0], tr[:, c]) for c in (1, 2, 3)])
     u = np.stack([np.interp(t0 + start_s + tt, mot[:, 0], mot[:, c]) for c in (1, 2, 3, 4)])
@@ -277,18 +283,21 @@ def rms(a, b) -> float:
 
 
 def best_shift(ra, rb, start_s, length_s, col):
-    """(shift ms, RMS): PX4's response moved earlier by the shift (0 .. 20 ms, 0.5 ms steps)
-    that fits the replica's best over the window, and the RMS left: the part of the difference
-    that is not a delay."""
+    """(shift ms, RMS, RMS of the four motor commands): PX4's response moved earlier by the
+    shift (-5 .. 20 ms, 0.5 ms steps) that fits the replica's best over the window, and the
+    RMS left at that shift: the part of the difference that is not a delay."""
     tt = np.arange(0.0, length_s, 0.0005)
     a = np.interp(ra[2] + start_s + tt, ra[0][:, 0], ra[0][:, col])
-    best = (math.nan, math.inf)
+    best = (math.nan, math.inf, math.nan)
     for sh in np.arange(-0.005, 0.0201, 0.0005):
         b = np.interp(rb[2] + start_s + sh + tt, rb[0][:, 0], rb[0][:, col])
         r = rms(a, b)
         if r < best[1]:
-            best = (sh * 1000, r)
-    return best
+            best = (sh * 1000, r, sh)
+    ua = np.stack([np.interp(ra[2] + start_s + tt, ra[1][:, 0], ra[1][:, c]) for c in (1, 2, 3, 4)])
+    ub = np.stack([np.interp(rb[2] + start_s + best[2] + tt, rb[1][:, 0], rb[1][:, c])
+                   for c in (1, 2, 3, 4)])
+    return best[0], best[1], rms(ua, ub)
 
 
 def report(res) -> None:
@@ -297,8 +306,8 @@ def report(res) -> None:
     print("| axis | replica rise ms | PX4 rise ms | replica 50 % at ms | PX4 50 % at ms "
           "| replica overshoot % | PX4 overshoot % "
           "| RMS rate (stepped axis) rad/s | RMS rates (3 axes) rad/s | RMS motors "
-          "| PX4 later by ms (best fit) | RMS rate then |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| PX4 later by ms (best fit) | RMS rate then | RMS motors then |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k, ax in enumerate(AXES):
         wa = window(res["replica"], step_start_s(k), 2 * STEP_S, 1 + k)
         wb = window(res["px4"], step_start_s(k), 2 * STEP_S, 1 + k)
@@ -307,7 +316,7 @@ def report(res) -> None:
         print(f"| {ax} | {ra:.0f} | {rb:.0f} | {half_ms(wa[0], wa[1], STEP):.0f} "
               f"| {half_ms(wb[0], wb[1], STEP):.0f} | {oa:.1f} | {ob:.1f} "
               f"| {rms(wa[1], wb[1]):.3f} | {rms(wa[2], wb[2]):.3f} | {rms(wa[3], wb[3]):.4f} "
-              "| {:.1f} | {:.3f} |".format(*best_shift(res["replica"], res["px4"],
+              "| {:.1f} | {:.3f} | {:.4f} |".format(*best_shift(res["replica"], res["px4"],
                                                       step_start_s(k), 2 * STEP_S, 1 + k)))
     size = math.radians(ATT_STEP_DEG)
     print(f"attitude steps {ATT_STEP_DEG:g} deg, {ATT_STEP_S * 1000:g} ms, then level; angle "
@@ -327,9 +336,10 @@ def report(res) -> None:
               f"| {rms(wa[3], wb[3]):.4f} |")
     for name in ("replica", "px4"):
         a = np.array(res[name][3] or [0]) * 1e-3
-        print(f"{name} ODOMETRY age when it reaches the offboard (the autopilot's ATTITUDE clock - "
-              f"the stamp), ms: median {np.median(a):.1f}, 5-95 % {np.percentile(a, 5):.1f} .. "
-              f"{np.percentile(a, 95):.1f}")
+        if name == "px4":           # (the replica's ATTITUDE is slower than its ODOMETRY)
+            print(f"PX4's ODOMETRY age when it reaches the offboard (PX4's ATTITUDE clock - "
+                  f"the stamp), ms: median {np.median(a):.1f}, 5-95 % "
+                  f"{np.percentile(a, 5):.1f} .. {np.percentile(a, 95):.1f}")
     for name in ("replica", "px4"):
         mot, t0 = res[name][1], res[name][2]
         hov = mot[(mot[:, 0] > t0 + CLIMB_S + 0.5) & (mot[:, 0] < t0 + CLIMB_S + SETTLE_S)]
@@ -357,6 +367,11 @@ def main() -> int:
         tmp.mkdir(parents=True, exist_ok=True)
         text = (ROOT / "mission" / "wall.toml").read_text().replace(
             "point_ned_m = [1.0, 0.0, 0.0]", "point_ned_m = [30.0, 0.0, 0.0]")
+        # the replica's ODOMETRY (and so its control period, /truth, /plant/motors) every 2 ms:
+        # sampled every 10 ms a 14 ms rise reads 17-18 ms (session 6's "16 against PX4's 12")
+        text = text.replace('failsafe_action = "hold"',
+                            'failsafe_action = "hold"\nekf_rate_hz = 500', 1)
+        assert "ekf_rate_hz = 500" in text
         if args.imu:
             text = text.replace("imu_rate_hz = 500", f"imu_rate_hz = {args.imu}")
         if args.ratemax:
