@@ -11,7 +11,7 @@ import math
 
 from .setpoint import NAN, TrajectorySetpoint
 
-__all__ = ["local_ned_setpoint", "global_int_setpoint", "attitude_target_kind",
+__all__ = ["local_ned_setpoint", "global_int_setpoint", "attitude_target_kind", "has_rate_setpoint",
            "MAV_FRAME_LOCAL_NED", "MAV_FRAME_BODY_NED", "MAV_FRAME_GLOBAL_INT",
            "MAV_FRAME_GLOBAL_RELATIVE_ALT_INT"]
 
@@ -111,3 +111,19 @@ def attitude_thrust(mask: int, thrust: float, thrust_body) -> float:
     if mask & THRUST_BODY_SET and thrust_body is not None:
         return -float(thrust_body[2])
     return float(thrust)
+
+
+SET_ATTITUDE_TARGET_ID = 82
+
+
+def has_rate_setpoint(items) -> bool:
+    """A datagram's decoded items (wirelog.fastlink dicts of SET_ATTITUDE_TARGET, or pymavlink
+    messages) hold a SET_ATTITUDE_TARGET that PX4 takes as body rates."""
+    for it in items:
+        if type(it) is dict:
+            if attitude_target_kind(it["type_mask"]) == "rates":
+                return True
+        elif it.get_msgId() == SET_ATTITUDE_TARGET_ID and \
+                attitude_target_kind(it.type_mask) == "rates":
+            return True
+    return False

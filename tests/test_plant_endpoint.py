@@ -444,8 +444,9 @@ def test_lockstep_steps_exactly_one_period_per_matching_setpoint():
 def test_lockstep_an_attitude_setpoint_alone_steps_one_with_a_rate_setpoint_does_not():
     """An attitude SET_ATTITUDE_TARGET (type_mask 7) stamped at the sample answers it (an offboard
     flying attitude steps: benchmarks/px4_steps.py); sent ahead of the sample's rate setpoint in
-    one datagram (the offboard's hand-over before HOLD / LAND) it is applied, the rate setpoint
-    answers and flies, one step, nothing stale. `log_motors`: /plant/motors with each /truth."""
+    one datagram (the offboard's hand-over before HOLD / LAND) it is counted and not flown (PX4's
+    control mode stays rates), the rate setpoint answers and flies, one step, nothing stale.
+    `log_motors`: /plant/motors with each /truth."""
     rec = Recorder()
     with serve(lockstep=True, recorder=rec, log_motors=True) as (srv, cl, n):
         cl.until(lambda m: m.get_type() == "ODOMETRY", 2.0)
@@ -465,8 +466,9 @@ def test_lockstep_an_attitude_setpoint_alone_steps_one_with_a_rate_setpoint_does
         assert srv.core.autopilot.sp_kind == "attitude"
         t = srv.core.t_us
         step(cl.setpoint(t // 1000, mask=7), cl.setpoint(t // 1000, rates=(0.3, 0.0, 0.0)))
-        assert srv.core.autopilot.sp_kind == "rates"
+        assert srv.core.autopilot.sp_kind == "rates"          # PX4 stays in rate control
         assert srv.all_counters["setpoints_stale"] == stale
+        assert srv.all_counters["attitude_superseded"] == 1
         t = srv.core.t_us
         cl.send(cl.setpoint(t // 1000 - 4, mask=7))                       # not the sample's
         cl.drain(0.3)

@@ -15,6 +15,7 @@ import time
 from wirelog import px4
 from wirelog.faults import LinkShell
 
+from .. import offboard_setpoints as OS
 from ..autopilot import SEV_INFO
 from ..core import Event
 from .ids import HEARTBEAT, SET_ATTITUDE_TARGET, TIMESYNC
@@ -170,11 +171,13 @@ class Link:
             if any(type(it) is dict or it.get_msgId() >= 0 for it in items):
                 lk.remote = addr
             self._rx_t_us = t_del
+            self._rates_in_datagram = OS.has_rate_setpoint(items)
             for it in now:
                 if type(it) is dict:
                     self._handle_setpoint(it)
                 else:
                     self._handle(lk, it)
+            self._rates_in_datagram = False
             self._rx_t_us = None
 
 

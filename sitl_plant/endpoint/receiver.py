@@ -79,8 +79,10 @@ class Receiver:
                     lk.remote = addr        # a MAVLink peer: this link now replies to it
                 if prof:
                     stats.lap("decode")
+                self._rates_in_datagram = OS.has_rate_setpoint(msgs)
                 for msg in msgs:
                     self._handle(lk, msg)
+                self._rates_in_datagram = False
                 if self._go:
                     return
                 continue
@@ -108,11 +110,13 @@ class Receiver:
                 lk.remote = addr
             if prof:
                 stats.lap("decode")
+            self._rates_in_datagram = OS.has_rate_setpoint(items)
             for it in items:
                 if type(it) is dict:
                     self._handle_setpoint(it)
                 else:
                     self._handle(lk, it)
+            self._rates_in_datagram = False
             if self._go:
                 return      # lockstep: the awaited setpoint is in; step now (no EAGAIN drain)
 
@@ -242,11 +246,17 @@ class Receiver:
     def _on_attitude_target(self, mask: int, q, thrust: float, thrust_body,
                             time_boot_ms: int | None = None) -> None:
         """SET_ATTITUDE_TARGET with an attitude: PX4's attitude controller flies it. In lockstep
-        it answers the sample, as a rate setpoint does, when its time_boot_ms is the sample's and
-        no rate setpoint came in the same receive (`_att_answer`, settled by the server loop): an
-        offboard flying attitude setpoints alone (benchmarks/px4_steps.py) steps the plant; one
-        sent ahead of the step's rate setpoint (the offboard's hand-over before HOLD / LAND) is
-        applied and the rate setpoint then answers the sample."""
+        it answers the sample, as a rate setpoint does, when its time_boot_ms is the sample's
+        (`_att_answer`, settled by the server loop): an offboard flying attitude setpoints alone
+        (benchmarks/px4_steps.py) steps the plant. One in the same datagram as a rate setpoint
+        (the offboard's hand-over ahead of the step's rate setpoint before HOLD / LAND) is
+        counted (attitude_superseded) and not flown: the rate setpoint answers the sample."""
+        if self._rates_in_datagram:
+            # a rate setpoint in the same datagram: PX4's commander takes the latest
+            # offboard_control_mode (the rate message's), so its control mode stays rates and
+            # only its vehicle_attitude_setpoint topic changes, which the replica does not model
+            self.counters["attitude_superseded"] += 1
+            return
         ok = self.core.attitude_setpoint(tuple(q), OS.attitude_thrust(mask, thrust, thrust_body))
         if (ok and self.lockstep and self.in_lockstep and not self._faults_on and self._stepped
                 and time_boot_ms == self.core.t_us // 1000):

@@ -90,7 +90,8 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "packets_in": 0,
                          "packets_out": 0, "garbage": 0, "truncated": 0, "unknown_messages": 0,
                          "unsigned_dropped": 0, "setpoints_bad_type_mask": 0,
-                         "setpoints_stale": 0, "commands_in": 0, "lockstep_fallbacks": 0,
+                         "setpoints_stale": 0, "attitude_superseded": 0,
+                         "commands_in": 0, "lockstep_fallbacks": 0,
                          "realtime_overruns": 0, "sensor_datagrams_in": 0}
         self.links: list[_Link] = []      # the autopilot's links (API, GCS)
         self.sensor: _Link | None = None   # the F/T sensor device
@@ -141,6 +142,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._hello = False              # lockstep boot: a client's HEARTBEAT came in
         self._go = False                 # lockstep: the matching setpoint has been applied
         self._att_answer = False         # ... an attitude setpoint matched (receiver)
+        self._rates_in_datagram = False  # the datagram being handled holds a rate setpoint
         self._fallback = False           # lockstep fell back to real time
         self._statustext_id = 0
         m = self.mod
