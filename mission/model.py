@@ -2,7 +2,7 @@
 
 Every field has a unit (in its name or doc) and a default; loading is strict (one-line
 `MissionError`, exit 2). Rules and bounds: docs/DEVNOTES.md "mission/" and "Hard edges";
-frames and conventions: ../shared/design/ARCHITECTURE.md. Pure except `load_mission` (one read).
+frames and conventions: docs/ARCHITECTURE.md. Pure except `load_mission` (one read).
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ class Tool:
 
 @dataclass(frozen=True)
 class Surface:
-    """[surface]: the work surface h(y) = 0 as a signed distance (THEORY.md 2.4), h > 0 free side."""
+    """[surface]: the work surface h(y) = 0 as a signed distance (docs/THEORY.md 2.4), h > 0 free side."""
     kind: str = F("plane", "plane | sphere | cylinder (vertical axis)",
                   choices=("plane", "sphere", "cylinder"))
     point_ned_m: tuple[float, ...] = F((1.0, 0.0, 0.0), "plane: a point on the plane, NED m",
@@ -248,7 +248,7 @@ class Plant:
 
 @dataclass(frozen=True)
 class Controller:
-    """[controller]: the offboard hybrid force/motion controller (THEORY.md 3-8)."""
+    """[controller]: the offboard hybrid force/motion controller (docs/THEORY.md 3-8)."""
     tangential_k: float = F(4.0, "k of (13), N per unit of q", lo=0.0, lo_open=True)
     tangential_b: float = F(4.0, "b of (13), N s per unit of q", lo=0.0, lo_open=True)
     approach_kp: float = F(6.0, "k_p of (14), N/m", lo=0.0, lo_open=True)
@@ -277,6 +277,12 @@ class Controller:
     nu3_eps: float = F(2.0, "epsilon of (26); <= 1 fails (THEORY 8)", lo=0.0, lo_open=True)
     nu3_kappa_1_s: float = F(10.0, "gain driving nu3 to its reference, 1/s", lo=0.0, lo_open=True)
     yaw_kp_1_s: float = F(2.0, "heading gain for nu3_mode = yaw, 1/s", lo=0.0, lo_open=True)
+    yaw_follows_contact: bool = F(True, "nu3_mode = yaw: where holding the planned heading in "
+                                        "the push needs more than the rotors give, the heading "
+                                        "faces the surface normal at the tip, or turns the tool "
+                                        "along the measured contact force (normal + friction): "
+                                        "mission.feasibility.push_heading_mode; false: always "
+                                        "held")
     internal_damping_1_s: float = F(0.0, "damping injected into the internal dynamics (nu1, nu2) "
                                          "through u_d in the hybrid phases, 1/s (0 = the paper's "
                                          "laws; an addition, offboard.control.internal_damping)",

@@ -17,6 +17,7 @@ import numpy as np
 from mission.jit import ENABLED as JIT_ENABLED
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
+from mission.feasibility import push_heading_mode
 from mission.heading import planned_yaw_rad, wrap_pi
 from mission.timing import goto_duration_s, move_duration_s
 from mission.trajectories import Shape, make_trajectory, shape_at
@@ -61,7 +62,7 @@ class Output:
     thrust_norm: float              # lambda / lambda_max clamped to [0, 1]
     requests: list = field(default_factory=list)   # "offboard" | "arm" | "hold" | "land" | "disarm"
     events: list = field(default_factory=list)     # (level, name, text)
-    status: dict = field(default_factory=dict)     # the LOG.md /offboard/status fields
+    status: dict = field(default_factory=dict)     # the docs/LOG.md /offboard/status fields
     done: bool = False
     outcome: str | None = None      # "completed" | "aborted: <reason>"
     rates_intended_frd_rad_s: tuple | None = None   # [3] the rate the setpoint aims at by the end
@@ -90,7 +91,7 @@ class OffboardCore:
     (`Sample.t_us`, the plant's simulated time), so a lockstep run is reproducible. The MAVLink
     shell (`offboard.client`) builds a `Sample` from ODOMETRY + TOOL_WRENCH +
     HEARTBEAT/EXTENDED_SYS_STATE, sends `Output.rates_sp_frd_rad_s` / `thrust_norm` as
-    SET_ATTITUDE_TARGET, turns `requests` into COMMAND_LONGs and logs `events` and `status` (LOG.md
+    SET_ATTITUDE_TARGET, turns `requests` into COMMAND_LONGs and logs `events` and `status` (docs/LOG.md
     /offboard/status).
 
     Phases (status "phase"): preflight -> [takeoff] -> [goto] -> [approach] -> [force] -> [retreat]
@@ -147,7 +148,7 @@ class OffboardCore:
       max_nu_rad_s -> request "hold", abort with the reason.
     - the autopilot leaving OFFBOARD (or disarming) on its own during the mission -> abort.
 
-    Status (LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
+    Status (docs/LOG.md /offboard/status, exactly STATUS_FIELDS): law is "approach" | "force" in the
     hybrid phases and None in free flight; force_normal_n is NaN (logged as null) when there is no
     fresh force sample or outside the hybrid phases; q_d_m is NaN outside the hybrid phases;
     force_desired_n is 0 unless (15) is in force; thrust_n is the lambda sent (clamped to [0,
@@ -243,6 +244,7 @@ class OffboardCore:
         P.nu3_mode = C.NU3_MODES.index(c.nu3_mode)
         P.nu3_eps, P.nu3_kappa_1_s, P.yaw_kp_1_s = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
         P.internal_damping_1_s = c.internal_damping_1_s
+        P.push_heading_mode = push_heading_mode(self.mission)
         P.drag_n_s_m = self.mission.vehicle.drag_n_s_m
         P.position_kp_1_s2, P.position_kd_1_s = c.position_kp_1_s2, c.position_kd_1_s
         P.attitude_gain_1_s = c.attitude_gain_1_s

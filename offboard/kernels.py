@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+from mission import heading as HD
 from mission import surfaces as SF
 from mission import timing as TM
 from mission import jit as JIT
@@ -58,11 +59,12 @@ NU3_LIMIT_RAD_S = RU.NU3_LIMIT_RAD_S
 APPROACH_TIME_FRACTION = RU.APPROACH_TIME_FRACTION
 
 # the functions the step is made of (one implementation each), callable from compiled code
-SOURCES = (C, RU, SF, TJ, PM, TM, JIT)
+SOURCES = (C, RU, SF, TJ, PM, TM, JIT, HD)
 """The modules whose functions are compiled into `ctrl_step` (its cache depends on them)."""
 jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_state,
         C.tangential_u_l, C.approach_u_h, C.force_u_h, C.compose_u, C.decode, C.omega_to_nu,
         C.nu_to_omega, C.nu3dot_zero, C.nu3dot_yaw, C.nu3dot_stabilize, C.internal_damping,
+        C.tilt_nu,
         C.free_flight, C.force_components, C.body_command, C.omega_d_next, C.rate_setpoint,
         RU.s_curve, RU.minjerk_progress, RU.minjerk_at, RU.debounce, RU.approach_reference,
         RU.force_ramp, RU.unload_progress, RU.unload_f_d, RU.force_integral, RU.carry_blend,
@@ -70,7 +72,8 @@ jitable(C.quat_to_rot, C.euler_zyx, C.tilt_rad, C.wrap_pi, C.mat_vec, C.tip_stat
         SF.plane_decompose, SF.sphere_decompose, SF.cylinder_decompose, SF.decompose_at,
         SF.q_l_at, TJ._mj, TJ._mj_int, TJ._warp, TJ.shape_at, PM.contact_torque,
         PM.rate_inversion, PM._axis, PM.intended_rate, PM.wanted_torque_n, PM.thrust_norm,
-        PM.thrust_norm_spread, TM.approach_duration_s)
+        PM.thrust_norm_spread, TM.approach_duration_s, HD.wrap_pi, HD.contact_facing_yaw_rad,
+        HD.push_heading_rad)
 
 
 # ---- the phases, laws, modes and end kinds: named integer codes (the record fields hold them)
@@ -88,7 +91,8 @@ STATE = Record("CtrlState", (
     f8("t_us", "us", "time of the last sample answered"),
     f8("t_phase_us", "us", "when the current phase began"),
     f8("yaw0_rad", "rad", "the heading held: the start heading, from the go-to on the planned "
-                          "one (mission.heading; the hybrid phases and the hold hold it)"),
+                          "one (mission.heading; the hybrid phases and the hold hold it; "
+                          "in the push, push_heading_mode's)"),
     b1("hold_p_ok", "hold_p is set (else the free-flight hold holds where the vehicle is)"),
     f8("hold_p", "m", "free-flight hold target of the centre of mass, NED", 3),
     b1("ref_ok", "a free-flight minimum-jerk reference is set"),
@@ -189,6 +193,9 @@ PARAMS = Record("CtrlParams", (
     f8("nu3_eps", "", "(26) eps"),
     f8("nu3_kappa_1_s", "1/s", "(26) kappa"),
     f8("yaw_kp_1_s", "1/s", "nu3 yaw gain"),
+    i8("push_heading_mode", "the push's heading: held, facing the normal at the tip, along the "
+       "measured contact force (mission.heading.HEADING_*, push_heading_rad; "
+       "mission.feasibility.push_heading_mode decides)"),
     f8("internal_damping_1_s", "1/s", "damping injection"),
     f8("drag_n_s_m", "N s/m", "the vehicle's linear drag -k_v v on the CoM, cancelled like the "
        "friction in (13) ([vehicle] drag_n_s_m; 0 = none)"),
@@ -421,9 +428,12 @@ def rate_command(X, P, smp, R, w, nu, u_d, dt_us, fresh):
     """Damping, (17), nu3, Sigma; omega_d and the rate contract (or PX4's loop inverted,
     (A1)-(A4)): (rates, lambda, intended rates, has intended, the normalised torque)."""
     d1, d3, al, m, g = P.sigma_d1_m, P.sigma_d3_m, P.sigma_alpha, P.mass_kg, P.g_m_s2
+    # the heading turning with a curved surface (HEADING_NORMAL) is not damped as internal
+    # dynamics (the friction-driven swings of HEADING_FORCE are: measured, it flies better)
+    nu_damped = C.tilt_nu(R, w, d1, d3, al) if P.push_heading_mode == 1 else nu
     wdot, lam = C.body_command(R, w, nu, u_d, P.nu3_mode, X.yaw0_rad, d1, d3, al, m, g,
                                P.internal_damping_1_s, P.nu3_kappa_1_s, P.yaw_kp_1_s, P.nu3_eps,
-                               NU3_LIMIT_RAD_S)
+                               NU3_LIMIT_RAD_S, nu_damped)
     restart = not X.omega_d_ok or dt_us > OMEGA_D_GAP_US
     od = C.omega_d_next(X.omega_d_ok, (X.omega_d[0], X.omega_d[1], X.omega_d[2]),
                         (X.wdot_prev[0], X.wdot_prev[1], X.wdot_prev[2]), w, dt_us,
@@ -493,6 +503,12 @@ def hybrid(X, P, WP, O, smp, t, dt_us, pos, vel, R, w, nu):
     if code:
         return code, z3, 0.0, z3, False, z3, f_h, nan2, nan2
     X.u_h_last = u_h
+    if P.push_heading_mode != 0 and X.law == LAW_FORCE and fresh and f_h >= P.contact_on_n:
+        # the held heading turns with the normal at the tip or along the contact force
+        d_t = P.tip_offset_frd_m
+        fe = C.mat_vec(R, (smp.f[0], smp.f[1], smp.f[2]))
+        X.yaw0_rad = HD.push_heading_rad(P.push_heading_mode, d_t[0], d_t[1], fe[0], fe[1],
+                                         dec.n[0], dec.n[1], X.yaw0_rad)
     # (16), then the rate command
     u_d = C.compose_u(dec, u_l, u_h)
     kdv = P.drag_n_s_m

@@ -1,4 +1,4 @@
-"""The wire contract's field rules, once (../shared/design/WIRE.md): pure functions, no I/O.
+"""The wire contract's field rules, once (docs/WIRE.md): pure functions, no I/O.
 
 Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed, this module
 imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
@@ -503,13 +503,13 @@ def vibration(tel, accel_noise_m_s2: float) -> tuple:
     return (tel.t_us, v, v, v, 0, 0, 0)
 
 
-def gps_global_origin(tel, proj):
+def gps_global_origin(tel, proj, ref_us: int | None = None):
     """GPS_GLOBAL_ORIGIN (streams/GPS_GLOBAL_ORIGIN.hpp): the estimator's origin, degE7 / mm,
-    once the estimate is valid."""
+    once the estimate is valid; time_usec = when the origin was set (ref_timestamp; None: now)."""
     if not tel.estimate_valid:
         return None
     return (geo.e7(proj.lat0_deg), geo.e7(proj.lon0_deg), int(proj.alt0_amsl_m * 1000.0),
-            tel.t_us)
+            tel.t_us if ref_us is None else int(ref_us))
 
 
 def ping(tel, seq: int) -> tuple:
@@ -570,7 +570,7 @@ only "Failsafe activated" (a "commander" event); the plant's "failsafe" events n
 the log."""
 LOG_ONLY_TEXT_PREFIXES = ("Mode changed to ",)
 """... and the texts: PX4 sends no "Mode changed to ..." (the mode is in the HEARTBEAT and
-CURRENT_MODE); the plant keeps them in /events as kind "mode" (LOG.md)."""
+CURRENT_MODE); the plant keeps them in /events as kind "mode" (docs/LOG.md)."""
 
 
 def log_only(name: str, text: str) -> bool:
