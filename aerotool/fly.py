@@ -219,6 +219,9 @@ def run(args) -> int:
             raise UsageError(str(e)) from None
         if args.px4_timeout is not None and not (0 < args.px4_timeout < float("inf")):
             raise UsageError(f"--px4-timeout: expected seconds > 0, got {args.px4_timeout:g}")
+        why = px4sitl.mocap_rate_error(mission)
+        if why:
+            raise UsageError(f"{mission_path}: {why}")
         return _run_px4(args, mission, mission_path, px4_build)
     if getattr(args, "px4", None) or getattr(args, "px4_timeout", None) is not None:
         raise UsageError("--px4 / --px4-timeout: only with --autopilot px4")

@@ -143,6 +143,39 @@ position, height and yaw source, as a lab does; the global origin is set by fly
 (SET_GPS_GLOBAL_ORIGIN = the mission's [origin]), so PX4's local frame is the mission's."""
 
 
+EKF2_LAG_MARGIN_US = 20_000
+"""The EKF2 lag behind PX4's clock a mocap rate must survive, us: lockstep waits only for work
+queues with work queued, so EKF2 may process IMU sample N after PX4's clock reached N + lag;
+measured 0-8 ms on the shared 2-core machine (ULog ekf2_timestamps.visual_odometry_timestamp_rel),
+2.5 x that here."""
+
+
+def mocap_rate_error(mission) -> str | None:
+    """One line when `[simulator] mocap_rate_hz` is a rate PX4's EKF2 (fly's EKF2 parameters,
+    PX4's EKF2_PREDICT_US 10 ms and EKF2_DELAY_MAX 200 ms) cannot buffer: for some phase it stops
+    vision fusion once EKF2 trails PX4's clock by less than EKF2_LAG_MARGIN_US
+    (aerotool.ekf2_ev); None when it can, or with no mocap."""
+    from aerotool import ekf2_ev
+
+    sim = mission.simulator
+    if not sim.mocap_rate_hz:
+        return None
+    period_us = 1_000_000 // int(sim.mocap_rate_hz)
+    imu_us = 1_000_000 // int(sim.imu_rate_hz)
+    lag = ekf2_ev.safe_lag_us(period_us, imu_us, ev_delay_ms=MOCAP_EKF2["EKF2_EV_DELAY"],
+                              limit_us=EKF2_LAG_MARGIN_US)
+    if lag >= EKF2_LAG_MARGIN_US:
+        return None
+    ok = next((hz for hz in range(int(sim.mocap_rate_hz) - 1, 0, -1)
+               if sim.imu_rate_hz % hz == 0 and ekf2_ev.safe_lag_us(
+                   1_000_000 // hz, imu_us, ev_delay_ms=MOCAP_EKF2["EKF2_EV_DELAY"],
+                   limit_us=EKF2_LAG_MARGIN_US) >= EKF2_LAG_MARGIN_US), 0)
+    return (f"[simulator] mocap_rate_hz: PX4's EKF2 (20-sample vision buffer, 10 ms updates) "
+            f"stops fusing {sim.mocap_rate_hz} Hz vision once it trails PX4's clock by "
+            f"{(lag + imu_us) / 1000:g} ms (it must survive {EKF2_LAG_MARGIN_US / 1000:g} ms); "
+            f"expected at most {ok} Hz with --autopilot px4")
+
+
 def _fmt(v) -> str:
     if isinstance(v, bool):
         return str(int(v))
