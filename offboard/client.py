@@ -43,15 +43,23 @@ MAV_CMD_REQUEST_MESSAGE = 512
 MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN = 49
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
-UNREAD_STREAMS = (31, 32, 1, 83, 105, 242, 33, 24, 30, 141, 74, 36, 85, 230, 147, 436, 2, 4, 29,
+UNREAD_STREAMS = (31, 32, 1, 83, 105, 242, 33, 24, 30, 141, 74, 36, 85, 147, 436, 2, 4, 29,
                   241, 49, 111)
 """Streams the controller never reads, turned off on its link (SET_MESSAGE_INTERVAL -1, as a PX4
 offboard client may; docs/WIRE.md): ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS,
 ATTITUDE_TARGET, HIGHRES_IMU, HOME_POSITION, GLOBAL_POSITION_INT, GPS_RAW_INT, ATTITUDE,
-ALTITUDE, VFR_HUD, SERVO_OUTPUT_RAW, POSITION_TARGET_LOCAL_NED, ESTIMATOR_STATUS,
+ALTITUDE, VFR_HUD, SERVO_OUTPUT_RAW, POSITION_TARGET_LOCAL_NED,
 BATTERY_STATUS, CURRENT_MODE, SYSTEM_TIME, PING, SCALED_PRESSURE, VIBRATION, GPS_GLOBAL_ORIGIN,
 TIMESYNC (PX4's ONBOARD set, mavlink_main.cpp). The plant's GCS link still
 streams most of them (and they are in the log from there)."""
+ESTIMATOR_STATUS_INTERVAL_US = 100_000
+"""ESTIMATOR_STATUS asked for at 10 Hz (PX4's ONBOARD set streams it at 1 Hz)."""
+ESTIMATOR_POSITION_FLAGS = 8 | 32
+"""ESTIMATOR_STATUS flags the flown estimate needs: ESTIMATOR_POS_HORIZ_REL and
+ESTIMATOR_POS_VERT_ABS. PX4 (Ekf::get_ekf_soln_status) clears POS_VERT_ABS the moment no height
+source is fused (isVerticalAidingActive), e.g. when EKF2 stops external vision: from then on
+its position is dead reckoning (docs/DEVNOTES.md). Once both were seen, losing either in flight
+aborts the mission (hold, one line)."""
 PUSH_PHASES = ("approach", "force", "retreat")
 HANDOVER_REQUESTS = ("hold", "land")   # leave OFFBOARD for a mode of the autopilot's own: each
 #                                        is preceded by the hand-over setpoint (`_handover`)
@@ -276,6 +284,7 @@ class OffboardClient:
         self.outcome: str | None = None
         self.outcome_t_us: int | None = None     # sample time of the outcome
         self.left_offboard_t_us: int | None = None   # after an abort: the failsafe mode seen
+        self.estimator_flags_ok: int | None = None   # ESTIMATOR_STATUS flags once positioned
         self.last_hold_req_us = -10**12
         self.control_period_us = int(round(1e6 / mission.controller.telemetry_rate_hz))
         self.max_t_us = int(mission.run.max_duration_s * 1e6)
@@ -385,6 +394,8 @@ class OffboardClient:
         interval_us = 1e6 / self.mission.controller.telemetry_rate_hz
         for msg_id, interval in ((m.MAVLINK_MSG_ID_ODOMETRY, interval_us),
                                  (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, float(wire.EXT_SYS_STATE_INTERVAL_US)),
+                                 (m.MAVLINK_MSG_ID_ESTIMATOR_STATUS,
+                                  float(ESTIMATOR_STATUS_INTERVAL_US)),
                                  *((mid, -1.0) for mid in UNREAD_STREAMS)):
             self._command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval), "rates")
             self.interval_requests.append(msg_id)
@@ -495,6 +506,8 @@ class OffboardClient:
             lk.landed = wire.is_landed(msg.landed_state)
         elif t == "GPS_GLOBAL_ORIGIN":
             self._global_origin(msg)
+        elif t == "ESTIMATOR_STATUS":
+            self._estimator_status(msg)
         elif t == "PARAM_VALUE":
             if msg.get_srcComponent() == px4.PLANT_COMPID:
                 self._px4_parameter(msg)
@@ -520,6 +533,29 @@ class OffboardClient:
             lk.statustexts.append(text.rstrip("\x00"))
             del lk.statustexts[:-8]
             self._statustext_whole(msg, lk.statustexts[-1])
+
+    def _estimator_status(self, msg) -> None:
+        """ESTIMATOR_STATUS: once its flags showed ESTIMATOR_POSITION_FLAGS, an armed flight
+        whose estimator loses one of them is aborted: the estimate the controller flies (and
+        pushes on) is no longer aided, it drifts (PX4's EKF2 dead-reckons on the IMU)."""
+        flags = int(msg.flags)
+        need = ESTIMATOR_POSITION_FLAGS
+        if flags & need == need:
+            self.estimator_flags_ok = flags
+            return
+        if self.estimator_flags_ok is None or self.outcome is not None or not self.link.armed:
+            return
+        lost = [name for bit, name in ((8, "POS_HORIZ_REL"), (32, "POS_VERT_ABS"))
+                if not flags & bit]
+        t_us = self.link.last_step_t_us
+        self.outcome = (f"aborted: the autopilot's estimator lost its position aiding at "
+                        f"t = {t_us * 1e-6:.3f} s (ESTIMATOR_STATUS flags "
+                        f"0x{self.estimator_flags_ok:x} -> 0x{flags:x}: no "
+                        f"{' / '.join(lost)}); not flying on a dead-reckoned estimate")
+        self.outcome_t_us = t_us
+        self._request("hold")
+        self.last_hold_req_us = t_us
+        self._event("error", "outcome", self.outcome)
 
     def _global_origin(self, msg) -> None:
         """GPS_GLOBAL_ORIGIN: where the autopilot's local frame starts (PX4: its EKF origin, the

@@ -208,3 +208,51 @@ def test_no_attitude_setpoint_outside_offboard_or_for_other_requests(client):
     client.link.last_step_t_us += 10_000
     client._request("land")
     assert [m.get_type() for m in _sent(client)] == ["COMMAND_LONG"]
+
+
+def _estimator_status(sysid, flags):
+    return _msg(sysid, 1, MOD.MAVLink_estimator_status_message(
+        0, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.01, 0.01))
+
+
+def test_estimator_status_is_asked_for_at_10_hz(client):
+    client._handle(_heartbeat(1))
+    client.outbox.clear()
+    client._request_rates()
+    sent = [MOD.MAVLink(None).parse_buffer(b)[0] for b in client.outbox]
+    asks = {round(m.param1): m.param2 for m in sent
+            if m.get_type() == "COMMAND_LONG" and m.command == 511}
+    assert asks[230] == 100_000                         # ESTIMATOR_STATUS, no longer turned off
+    assert asks[32] == -1                               # LOCAL_POSITION_NED still is
+
+
+def test_losing_the_estimators_position_aiding_in_flight_aborts_with_hold(client):
+    """PX4's EKF2 stopping external vision mid-push (ULog: solution flags 0x13f -> 0x1f, then
+    dead reckoning): the offboard stops flying that estimate and says why."""
+    client._handle(_heartbeat(1, base_mode=128 | 1))
+    client.link.mode = "OFFBOARD"
+    client.link.last_step_t_us = 34_570_000
+    client._handle(_estimator_status(1, 0))             # before EKF2 is aligned: nothing
+    client._handle(_estimator_status(1, 0x13f))
+    assert client.outcome is None
+    client.outbox.clear()
+    client._handle(_estimator_status(1, 0x1f))          # POS_VERT_ABS gone
+    assert client.outcome.startswith("aborted: the autopilot's estimator lost its position")
+    assert "0x13f -> 0x1f" in client.outcome and "POS_VERT_ABS" in client.outcome
+    assert "POS_HORIZ_REL" not in client.outcome and "t = 34.570 s" in client.outcome
+    cmds = [m for m in _sent(client) if m.get_type() == "COMMAND_LONG"]
+    assert [(c.command, c.param2, c.param3) for c in cmds] == [(176, 4, 3)]    # AUTO.LOITER
+    assert client._exit_code() == 1
+    first = client.outcome
+    client._handle(_estimator_status(1, 0x7))           # later losses: the first reason stays
+    assert client.outcome == first
+
+
+def test_estimator_flags_on_the_ground_or_from_another_system_do_not_abort(client):
+    client._handle(_heartbeat(1))                       # disarmed
+    client._handle(_estimator_status(1, 0x13f))
+    client._handle(_estimator_status(1, 0x1f))
+    assert client.outcome is None
+    client._handle(_heartbeat(1, base_mode=128 | 1))
+    client._handle(_estimator_status(5, 0x1))           # not our autopilot
+    assert client.outcome is None
