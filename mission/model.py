@@ -509,7 +509,9 @@ class Simulator:
                               "NED frame, MAV_FRAME_LOCAL_NED) to PX4 over the simulator link at "
                               "this rate, Hz, as a lab's mocap system feeds PX4's EKF2 external "
                               "vision; divides imu_rate_hz; 0 = off (GPS only). On, `aerotool fly "
-                              "--autopilot px4` sets EKF2 to fuse it instead of GPS (docs/px4.md)",
+                              "--autopilot px4` sets EKF2 to fuse it instead of GPS (docs/px4.md) "
+                              "and refuses a rate EKF2's vision buffer cannot hold when EKF2 "
+                              "trails PX4's clock (above 50 Hz at a 500 Hz IMU: aerotool.ekf2_ev)",
                            lo=0, hi=2000)
     offboard_sync: bool = F(True, "lockstep: hold PX4's clock until the offboard has answered "
                                   "the ODOMETRY it is due (aerotool offboard --sim-sync reports "
