@@ -80,11 +80,17 @@ FORCE_BAR_PCT = 2.0
 """review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
 TANGENTIAL_BAR_M = 0.005
 """review's tangential bar: RMS |q_l - q_d| <= 5 mm."""
-NOISE_GAIN_MAX = 1.8
+NOISE_GAIN_MAX = {"px4": 2.3, "paper": 1.8, "pid": 2.3}
 """The true force's RMS error that the force sensor's noise alone causes, per unit of its
-standard deviation: the force law (15) acts on f_h = f + noise, so the vehicle pushes with the
-noise, filtered by the loop and the contact (measured on the envelope suite: 0.9 .. 1.8 x
-force_noise_n, the px4 loop at the top)."""
+standard deviation, per rate loop: the force law (15) acts on f_h = f + noise, so the vehicle
+pushes with the noise, filtered by the loop and the contact. Measured (sqrt(err^2 - floor^2) /
+force_noise_n over the completed runs where the noise dominates: force_noise_n >= 0.02 N, the
+friction floor below 0.3 of the noise part, zeta >= 0.18) on the envelope suite and the random
+draws 22, 2022, 4242 with wall.toml's controller of 2026-12-25 (tangential (13) k 16 / b 8 /
+k_i 4, a 2 s ramp): the paper loop 1.0-1.41 on clean pushes; PX4's loop 1.0-2.27 on clean pushes
+(tangential < 3 mm; before that controller the top was 1.8), the heavy or low-f_d pushes at the
+top (m 1.89 kg, f_d 5 N: 2.23; f_d 3.7 N: 2.27). PX4's loop feeds the measured force into its
+rate inversion's contact torque (offboard.kernels.rate_command) as well as into (15)."""
 TRACKING_LAG_S = {"px4": 0.03, "paper": 0.025, "pid": 0.03}
 """Tangential RMS error ~ this x the RMS speed of q_d: the rate loop's and the link's lag behind
 the moving reference (measured on the envelope suite: wall 3.5 mm at 0.085 m/s RMS, the sine at
@@ -529,12 +535,13 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     sig = m.sensors.force_noise_n
     bar = FORCE_BAR_PCT / 100.0 * f_d
     floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
-    est = math.hypot(NOISE_GAIN_MAX * sig, floor)
+    gain = NOISE_GAIN_MAX[p.rate_controller]
+    est = math.hypot(gain * sig, floor)
     if est > bar:
         risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
               "friction_coefficient",
               f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
-              f"pushes with the noise it measures (up to {NOISE_GAIN_MAX:g} x it on the true "
+              f"pushes with the noise it measures (up to {gain:g} x it on the true "
               f"force), and friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
               f"f_d): the true force's RMS "
               f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "

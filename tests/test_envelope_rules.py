@@ -167,8 +167,20 @@ def test_the_retreat_is_checked_for_the_body():
 
 
 # ---------------------------------------------------------------- noise, contact, lag, link
+def test_the_noise_gain_is_per_rate_loop():
+    """PX4's loop passes more of the sensor's noise to the true force (2.3 sigma, the measured
+    top with the current controller) than the paper's (1.8): sigma 0.045 N at f_d 4.5 N without
+    friction is 2.3 % through PX4's loop (warned) and 1.8 % through the paper's (not)."""
+    case = ("[controller]\nforce_desired_n = 4.5\n[sensors]\nforce_noise_n = 0.045\n"
+            "[surface]\nfriction_coefficient = 0.0\n")
+    px4 = [t for t in _texts(_m(case, "px4"), F.RISKY) if "force_noise_n" in t]
+    assert len(px4) == 1 and "up to 2.3 x" in px4[0] and "= 2.3 % > the 2 % bar" in px4[0], px4
+    assert not any("force_noise_n" in t for t in _texts(_m(case, "paper")))
+    assert F.NOISE_GAIN_MAX["px4"] > F.NOISE_GAIN_MAX["paper"]
+
+
 def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
-    """The bar is on the true force; the noise reaches it through (15) (at most 1.8 sigma), and
+    """The bar is on the true force; the noise reaches it through (15) (at most 1.8-2.3 sigma by loop), and
     friction adds about 0.045 mu m g / f_d even without noise (f_d 2 N, mu 0.2: 0.066 N)."""
     texts = _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY)
     assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t for t in texts), texts
