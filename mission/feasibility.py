@@ -341,6 +341,25 @@ def exact_motor_fractions(mixer, tau_nm, thrust_n):
     return tuple(sum(mix[i][a] * c[a] for a in range(4)) for i in range(len(mix)))
 
 
+def yaw_capacity_nm(mixer, tau_nm, thrust_n, iterations: int = 40) -> float:
+    """The largest |tau_z| (N m, FRD) the rotors give both ways with the roll and pitch torque of
+    tau_nm and the collective thrust thrust_n kept exactly, every motor fraction u* = M c in
+    [0, 1] (exact_motor_fractions; PX4's allocation gives up yaw beyond it). 0 if the roll,
+    pitch and thrust alone do not fit. Bisection on |tau_z| (u* is linear in it)."""
+    def fits(tz):
+        return all(all(-1e-9 <= x <= 1.0 + 1e-9 for x in exact_motor_fractions(
+            mixer, (tau_nm[0], tau_nm[1], sg * tz), thrust_n)) for sg in (1.0, -1.0))
+    if not fits(0.0):
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while fits(hi) and hi < 1e6:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return lo
+
+
 def _trajectory_speed_rms(m, samples: int = 201) -> float:
     """RMS speed of the tip's reference q_d(t) on the surface over the force phase, m/s."""
     from .trajectories import make_trajectory
@@ -459,13 +478,29 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
         yaws = [s_.yaw_rad for s_ in path]
         swing = max(abs(wrap_pi(b - a)) for a in yaws for b in yaws)
         if follow == HEADING_FORCE and swing > math.radians(FOLLOW_SWING_RISKY_DEG):
+            held_path = push_path(m, PUSH_SAMPLES, HEADING_HELD)
+            need = max(abs(s_.tau_rotor_nm[2]) for s_ in held_path)
+            if rc == "px4":
+                mx = allocation.mixer(v)
+                cap = min(yaw_capacity_nm(mx, s_.tau_rotor_nm, s_.thrust_n) for s_ in held_path)
+                src = "the rotors give at most"
+                why = "a physical limit of the rotors' drag, not the controller's"
+            else:
+                cap = v.max_torque_nm[2]
+                src = "[vehicle] max_torque_nm allows"
+                why = "the plant's clamp"
+            izz = v.inertia_kg_m2[2]
+            t_turn = 2.0 * math.sqrt(swing * izz / cap) if cap > 0.0 else math.inf
             risky(keys + ", [controller] yaw_follows_contact",
-                  f"holding the planned heading would ask more of the rotors than they give, so "
+                  f"holding the planned heading needs up to {need:.2f} N m of yaw (the contact "
+                  f"moment, friction mu f_d at the tool's lever) and {src} {cap:.2f} N m along "
+                  f"the push ({why}), so "
                   f"the push's heading follows the contact force (the tool along it: no moment "
                   f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
-                  f"friction's reversals swing it at once); the tip slides while the vehicle "
-                  f"turns (the suite: 7.7-65 mm tangential RMS): expect the tangential bar to "
-                  f"fail")
+                  f"friction's reversals swing it at once; at {cap:.2f} N m the turn takes at "
+                  f"least 2 sqrt(swing I_zz / tau) = {t_turn:.2f} s); the tip slides while the "
+                  f"vehicle turns (the suite: 4.7-254 mm tangential RMS, PX4's loop aborting at "
+                  f"mu >= 0.5 on the wall): expect the tangential bar to fail or an abort")
 
 
     # the body sphere along the push (the attitude follows the normal and the friction)

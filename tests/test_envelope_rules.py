@@ -167,6 +167,28 @@ def test_the_retreat_is_checked_for_the_body():
 
 
 # ---------------------------------------------------------------- noise, contact, lag, link
+def test_the_rotors_yaw_capacity_and_the_force_following_warning_name_the_limit():
+    """yaw_capacity_nm is the edge of the exact motor fractions: at it a motor sits at 0 or 1,
+    2 % beyond it one is outside [0, 1]. mu 1.0 on the wall through PX4's loop: the held heading
+    needs d1 mu f_d (about 1.9 N m) of yaw, far above what the rotors give at the push's thrust,
+    and the warning says so with both numbers."""
+    m = _m("[surface]\nfriction_coefficient = 1.0\n")
+    mx = mixer(m.vehicle)
+    s = F.push_path(m, F.PUSH_SAMPLES, F.HEADING_HELD)[20]
+    cap = F.yaw_capacity_nm(mx, s.tau_rotor_nm, s.thrust_n)
+    assert 0.05 < cap < 1.0
+    edge = F.exact_motor_fractions(mx, (s.tau_rotor_nm[0], s.tau_rotor_nm[1], cap), s.thrust_n)
+    assert min(min(edge), 1.0 - max(edge)) < 1e-6
+    out = F.exact_motor_fractions(mx, (s.tau_rotor_nm[0], s.tau_rotor_nm[1], 1.02 * cap),
+                                  s.thrust_n)
+    assert min(out) < 0.0 or max(out) > 1.0
+    warn = [t for t in _texts(m, F.RISKY) if "needs up to" in t]
+    assert len(warn) == 1, warn
+    need = float(warn[0].split("needs up to ")[1].split(" N m")[0])
+    given = float(warn[0].split("give at most ")[1].split(" N m")[0])
+    assert need > 1.8 and given < need / 3, warn[0]
+
+
 def test_the_noise_gain_is_per_rate_loop():
     """PX4's loop passes more of the sensor's noise to the true force (2.3 sigma, the measured
     top with the current controller) than the paper's (1.8): sigma 0.045 N at f_d 4.5 N without
