@@ -331,6 +331,27 @@ def planar_escape_rate(d, g: float = G_M_S2):
     return math.sqrt(2.0 * w0sq * (1.0 + math.exp(-2.0 * math.pi * abs(gm))) / (1.0 + 4.0 * gm * gm))
 
 
+def internal_damping_for_tool(m) -> float:
+    """The internal damping the controller flies, 1/s: [controller] internal_damping_1_s, scaled
+    by (V / v_crit)^2 when [controller] internal_damping_v_crit_rad_s = V > 0 and the tool's
+    planar escape threshold v_crit (planar_escape_rate, (27)) is below V. The escape happens
+    when the internal dynamics' kinetic energy ~ nu^2 / 2 from the push's transients exceeds the
+    well's depth ~ v_crit^2 / 2; the injected damping removes that energy at a rate
+    proportional to it, so keeping the same margin against the escape needs the damping to
+    grow as the well's depth shrinks: c ~ 1 / v_crit^2. V is the v_crit of the tool the
+    constant was chosen for (wall.toml: 3.2 rad/s, its tool's 3.19): that tool and every tool
+    with a deeper well keep the constant."""
+    c = m.controller
+    base = c.internal_damping_1_s
+    ref = c.internal_damping_v_crit_rad_s
+    if ref <= 0.0 or base <= 0.0:
+        return base
+    vc = planar_escape_rate(tuple(m.tool.tip_offset_frd_m))
+    if vc is None or vc <= 0.0 or vc >= ref:
+        return base
+    return base * (ref / vc) ** 2
+
+
 def exact_motor_fractions(mixer, tau_nm, thrust_n):
     """The motor thrust fractions u* that give exactly the body torque tau_nm (FRD N m) and the
     collective thrust thrust_n (N): u* = M c, M PX4's normalised mix and c the demand in PX4's

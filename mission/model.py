@@ -294,6 +294,10 @@ class Controller:
                                          "through u_d in the hybrid phases, 1/s (0 = the paper's "
                                          "laws; an addition, offboard.control.internal_damping)",
                                     lo=0.0)
+    internal_damping_v_crit_rad_s: float = F(
+        0.0, "0: internal_damping_1_s as set; > 0: scaled up for tools whose planar escape "
+             "threshold v_crit of (27) (THEORY 8) is below this, by (this / v_crit)^2 "
+             "(mission.feasibility.internal_damping_for_tool), rad/s", lo=0.0)
     telemetry_rate_hz: float = F(100.0, "ODOMETRY rate the offboard asks for "
                                         "(SET_MESSAGE_INTERVAL); its control period is the "
                                         "measured ODOMETRY interval, Hz", lo=1.0, hi=10000.0)

@@ -17,7 +17,7 @@ import numpy as np
 from mission.jit import ENABLED as JIT_ENABLED
 from mission.model import G_M_S2, MissionError
 from mission.surfaces import make_surface
-from mission.feasibility import push_heading_mode
+from mission.feasibility import internal_damping_for_tool, push_heading_mode
 from mission.heading import planned_yaw_rad, wrap_pi
 from mission.timing import goto_duration_s, move_duration_s
 from mission.trajectories import Shape, make_trajectory, shape_at
@@ -246,7 +246,7 @@ class OffboardCore:
         P.force_stale_us = int(round(c.force_stale_s * 1e6))
         P.nu3_mode = C.NU3_MODES.index(c.nu3_mode)
         P.nu3_eps, P.nu3_kappa_1_s, P.yaw_kp_1_s = c.nu3_eps, c.nu3_kappa_1_s, c.yaw_kp_1_s
-        P.internal_damping_1_s = c.internal_damping_1_s
+        P.internal_damping_1_s = internal_damping_for_tool(self.mission)
         P.push_heading_mode = push_heading_mode(self.mission)
         P.drag_n_s_m = self.mission.vehicle.drag_n_s_m
         P.position_kp_1_s2, P.position_kd_1_s = c.position_kp_1_s2, c.position_kd_1_s

@@ -167,6 +167,24 @@ def test_the_retreat_is_checked_for_the_body():
 
 
 # ---------------------------------------------------------------- noise, contact, lag, link
+def test_the_internal_damping_grows_as_the_tools_escape_threshold_falls():
+    """wall.toml: internal_damping_v_crit_rad_s = 3.0 leaves its own tool (v_crit 3.19 rad/s) at
+    exactly 0.5 1/s; d = [0.6, 0, -0.2] (v_crit 1.63) gets 0.5 (3.0 / v_crit)^2; 0 turns the
+    scaling off; a tool with d1 = 0 (no finite-time escape) keeps the constant."""
+    wall = load_mission(default_mission_path())
+    assert wall.controller.internal_damping_v_crit_rad_s == 3.0
+    assert F.internal_damping_for_tool(wall) == wall.controller.internal_damping_1_s == 0.5
+    low = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n")
+    vc = F.planar_escape_rate((0.6, 0.0, -0.2))
+    assert 1.6 < vc < 1.66
+    assert F.internal_damping_for_tool(low) == pytest.approx(0.5 * (3.0 / vc) ** 2)
+    off = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n"
+             "[controller]\ninternal_damping_v_crit_rad_s = 0.0\n")
+    assert F.internal_damping_for_tool(off) == 0.5
+    down = _m("[tool]\ntip_offset_frd_m = [0.0, 0.0, -0.2]\n")
+    assert F.internal_damping_for_tool(down) == 0.5
+
+
 def test_the_rotors_yaw_capacity_and_the_force_following_warning_name_the_limit():
     """yaw_capacity_nm is the edge of the exact motor fractions: at it a motor sits at 0 or 1,
     2 % beyond it one is outside [0, 1]. mu 1.0 on the wall through PX4's loop: the held heading
