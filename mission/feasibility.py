@@ -571,7 +571,11 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"d = {_fmt(d)} m: the planar escape threshold of the internal dynamics (27) is "
               f"v_crit = {vc:.2f} rad/s (< {V_CRIT_RISKY_RAD_S:g}: a long tool low above the "
               f"centre of mass); the push's transients reach about 1 rad/s: expect an escape "
-              f"(tilt abort)")
+              f"(tilt abort)" + (
+                  f", or, with the internal damping scaled for this well (internal_damping_v_"
+                  f"crit_rad_s: {internal_damping_for_tool(m):.2f} 1/s instead of "
+                  f"{c.internal_damping_1_s:g}), a larger tangential error"
+                  if internal_damping_for_tool(m) > c.internal_damping_1_s else ""))
 
     # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
     # contact's damping

@@ -178,6 +178,8 @@ def test_the_internal_damping_grows_as_the_tools_escape_threshold_falls():
     vc = F.planar_escape_rate((0.6, 0.0, -0.2))
     assert 1.6 < vc < 1.66
     assert F.internal_damping_for_tool(low) == pytest.approx(0.5 * (3.0 / vc) ** 2)
+    warn = [t for t in _texts(low, F.RISKY) if "v_crit = 1.63" in t]
+    assert len(warn) == 1 and f"{0.5 * (3.0 / vc) ** 2:.2f} 1/s instead of 0.5" in warn[0], warn
     off = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n"
              "[controller]\ninternal_damping_v_crit_rad_s = 0.0\n")
     assert F.internal_damping_for_tool(off) == 0.5
