@@ -111,7 +111,8 @@ def test_every_paper_mission_loads_and_changes_only_its_case():
     # ... and the paper's laws: no damping injection, (13) with the paper's k, b and no integral,
     # its 1 s force ramp (wall.toml's stiffer (13) with k_i and 2 s ramp: ours, DEVNOTES issue 20)
     paper13 = {f: getattr(Controller(), f) for f in ("tangential_k", "tangential_b",
-                                                      "tangential_ki", "force_ramp_time_s")}
+                                                      "tangential_ki", "force_ramp_time_s",
+                                                      "internal_damping_v_crit_rad_s")}
     wall = paper_loop(load_mission(default_mission_path())).replace(
         "controller", internal_damping_1_s=0.0, **paper13)
     names = sorted(p.stem for p in PAPER.glob("*.toml"))
