@@ -36,9 +36,16 @@ ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 
 
-def variants(tmp: Path) -> dict[str, Path]:
+def variants(tmp: Path, imu_hz: int | None = None) -> dict[str, Path]:
+    """The missions, each a file; with imu_hz, every one with `[simulator] imu_rate_hz` = imu_hz
+    (the replica ignores it: only the PX4 runs change)."""
     base = (ROOT / "mission" / "wall.toml").read_text()
     out = {"wall": ROOT / "mission" / "wall.toml"}
+    if imu_hz is not None:
+        base, n = re.subn(r"(?m)^imu_rate_hz = \d+", f"imu_rate_hz = {imu_hz}", base)
+        assert n == 1, "wall.toml: no [simulator] imu_rate_hz line"
+        out["wall"] = tmp / "wall.toml"
+        out["wall"].write_text(base)
     edits = {
         "wall_hold": [(r"trajectory_amplitude_q = \[0\.3, 0\.0\]", "trajectory_amplitude_q = [0.0, 0.0]")],
         "wall_f4": [(r"force_desired_n = 6\.0", "force_desired_n = 4.0")],
@@ -142,6 +149,8 @@ def main() -> int:
     ap.add_argument("--no-replica", action="store_true")
     ap.add_argument("--json", default=None, help="write the rows here")
     ap.add_argument("--keep", default=None, help="copy the logs (and PX4's folders) here")
+    ap.add_argument("--imu", type=int, default=None, metavar="HZ",
+                    help="fly every mission with [simulator] imu_rate_hz = HZ (PX4 runs only)")
     args = ap.parse_args()
     if not args.px4:
         print("px4_table: give --px4 DIR or set AEROTOOL_PX4 (a px4_sitl_default build)",
@@ -150,7 +159,7 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="px4_table_") as td:
         tmp = Path(td)
-        ms = variants(tmp)
+        ms = variants(tmp, args.imu)
         names = args.only.split(",") if args.only else list(ms)
         for name in names:
             if not args.no_replica:

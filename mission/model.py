@@ -197,7 +197,8 @@ class Sensors:
                                  "wire (the offboard then refuses to fly, exit 1)")
     force_sensor_rate_hz: float = F(0.0, "TOOL_WRENCH rate of the F/T sensor device, Hz (0 = one "
                                          "sample per control period, i.e. the ODOMETRY rate the "
-                                         "offboard gets)", lo=0.0, hi=10000.0)
+                                         "offboard gets; as PX4's simulator, one per IMU "
+                                         "period)", lo=0.0, hi=10000.0)
 
 
 COM_OBL_RC_ACT = {"position": 0, "return": 3, "land": 4, "hold": 5}

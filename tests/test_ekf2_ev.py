@@ -3,6 +3,7 @@ stopped fusing 100 Hz mocap mid-push (docs/DEVNOTES.md), and fly's refusal of su
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -89,7 +90,8 @@ def test_fly_refuses_a_mocap_rate_px4_cannot_buffer(tmp_path):
     fast = text.replace("mocap_rate_hz = 50", "mocap_rate_hz = 100")
     assert fast != text
     why = px4sitl.mocap_rate_error(parse_mission(fast, "fast.toml"))
-    assert why and "100 Hz" in why and "at most 50 Hz" in why and "6 ms" in why
+    assert why and "100 Hz" in why and "at most 50 Hz" in why
+    assert re.search(r"trails PX4's clock by \d+ ms", why), why   # the lag that kills it
     (tmp_path / "fast.toml").write_text(fast)
     b = tmp_path / "build"
     (b / "etc" / "init.d-posix").mkdir(parents=True)
