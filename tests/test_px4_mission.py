@@ -18,7 +18,8 @@ def _rms(v):
 def _fly(mission):
     res = fly_in_process(mission)
     force = [s for s in res.status if s["phase"] == "force" and s["law"] == "force"]
-    t0, t1 = force[0]["t_s"] + 1.5, force[-1]["t_s"]          # after the 1 s ramp
+    t0 = force[0]["t_s"] + mission.controller.force_ramp_time_s + 0.5   # after the ramp
+    t1 = force[-1]["t_s"]
     f_d = mission.controller.force_desired_n
     true = [sum(n * f for n, f in zip(tr["surface_normal_ned"], tr["contact_force_ned_n"])) - f_d
             for tr in res.truth if t0 <= tr["t_s"] <= t1]
@@ -65,6 +66,7 @@ def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     assert base.replace("px4", THR_MDL_FAC=0.0).px4.MPC_THR_HOVER == pytest.approx(hover)
     wrong = base.replace("px4", THR_MDL_FAC=0.0, MPC_THR_HOVER=frac)   # the linear airframe's
     outcome, force_pct, tan_mm = _fly(wrong)
-    # without drag it aborts (tilt past the limit); with SIH's drag it may limp through far off
-    # the bars (measured: 14 % of f_d, 345 mm)
-    assert outcome.startswith("aborted") or (force_pct > 5.0 and tan_mm > 100.0)
+    # without drag it aborts (tilt past the limit); with SIH's drag and (13)'s integral it limps
+    # through far off a bar (measured: 1.60 % of f_d but 85.6 mm, against 0.92 % / 1.64 mm with
+    # the measured hover thrust)
+    assert outcome.startswith("aborted") or force_pct > 2 * 2.0 or tan_mm > 4 * 5.0
