@@ -65,13 +65,14 @@ def run_plant(mission_path: str, steps: int) -> dict:
     S, P, SN, SP, RNG, BUF, BI, R, RP, EV = (ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI,
                                              ap.R, ap.RP, ph.EV)
     period, n_sub, rate = K.period, core.n_sub, core.physics_rate_hz
-    thrust_max = float(P[K.P_THRUST_MAX])
+    params = ph.params
+    thrust_max = params.max_thrust_n
     R[K.R_ARMED] = 1.0
     mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(RECV_TIMEOUT_S)
-    print(sock.getsockname()[1], float(P[K.P_MASS] * P[K.P_G]) / thrust_max, flush=True)
+    print(sock.getsockname()[1], params.mass_kg * params.g_m_s2 / thrust_max, flush=True)
     _pin()
     _hello, peer = sock.recvfrom(65536)
     nan21 = [float("nan")] * 21
@@ -118,7 +119,7 @@ def run_plant(mission_path: str, steps: int) -> dict:
             "us_per_step": wall / steps * 1e6,
             "parts_us": {"plant": {k: v / steps / 1000.0 for k, v in parts.items()},
                          "offboard": off},
-            "final_z_ned_m": float(S[K.S_POS + 2])}
+            "final_z_ned_m": ph.pos[2]}
 
 
 def run_offboard(port: int, steps: int, hover_frac: float) -> None:

@@ -45,8 +45,8 @@ LOOP = Record("FusedLoop", (
     f8("wrench_tq", "N m", "its torque (float32 values), FRD", 3),
 ), "The fused loop's scalars (every field f8: Python reads a row as floats).")
 
-# ---- a record row (keep): t, truth (sitl_plant TR_ layout), the controller's step outputs
-ROW = np.dtype((np.record, [("t_us", "f8"), ("truth", "f8", (PK.TRUTH_SIZE,)),
+# ---- a record row (keep): t, truth (sitl_plant.kernels.TRUTH), the controller's step outputs
+ROW = np.dtype((np.record, [("t_us", "f8"), ("truth", PK.TRUTH.dtype),
                             ("status", OK.OUTPUT.dtype)]))
 _ROW_TRUTH = ROW.fields["truth"][1] // 8
 _ROW_STATUS = ROW.fields["status"][1] // 8
@@ -124,7 +124,7 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, MS, MP, SPT, ctrl, LT, 
         if keep:
             W = ROWS[it]
             W.t_us = t
-            PK.pack_truth(S, W.truth, 0)
+            PK.truth_into(S[0], W.truth)
             OK.assign_output(W.status, O)
         L.accepted += 1.0
         L.last_sp_ms = float(np.int64(t) // 1000)
@@ -290,10 +290,9 @@ class FastLoop:
     def _records(self, rows):
         times, truth, status = [], [], []
         record, truth_record = OS.record, PK.truth_record
-        a, b = _ROW_TRUTH, _ROW_TRUTH + PK.TRUTH_SIZE
         for r in rows.view(np.float64).reshape(len(rows), _ROW_FLOATS).tolist():
             t = int(r[0])
             times.append(t)
-            truth.append(truth_record(t, r[a:b]))
+            truth.append(truth_record(t, r, _ROW_TRUTH))
             status.append(record(t, r, _ROW_STATUS))
         return times, truth, status

@@ -303,13 +303,14 @@ def landed_state(landed, armed, mode, takeoff_running, nav_landing):
 
 
 @njit
-def observe(A, R, S):
+def observe(A, R, ST):
     """After the physics of a period: the land detector and the contact check from the physics
-    state S (sitl_plant.kernels S layout)."""
-    R[K.R_LANDED] = S[K.S_LANDED]
-    A[A_H] = S[K.S_H]
+    state ST (a sitl_plant.kernels BODY table)."""
+    S = ST[0]
+    R[K.R_LANDED] = 1.0 if S.landed else 0.0
+    A[A_H] = S.h_m
     for i in range(3):
-        A[A_NORMAL + i] = S[K.S_NORMAL + i]
+        A[A_NORMAL + i] = S.normal_ned[i]
 
 
 def warm_up(A, R, RP, MS, MP, SPT, S) -> None:

@@ -169,7 +169,7 @@ class PlantCore:
         self.counters = {"steps": 0, "setpoints_accepted": 0, "setpoints_rejected": 0,
                          "commands": 0}
         self.last_setpoint_time_boot_ms: int | None = None
-        self._truth_row = np.empty(K.TRUTH_SIZE)       # truth()'s packing buffer
+        self._truth_row = K.truth_table()             # truth()'s packing buffer
 
         yaw = p.start_yaw_rad
         quat = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
@@ -528,5 +528,5 @@ class PlantCore:
     def truth(self) -> dict:
         """The /truth record of LOG.md at t_us (ground truth, plain floats and bools)."""
         row = self._truth_row
-        K.pack_truth(self.physics.S, row, 0)
-        return K.truth_record(self.t_us, row.tolist())
+        K.pack_truth(self.physics.S, row)
+        return K.truth_dict(self.t_us, row)

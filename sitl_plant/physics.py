@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
+from mission import jit
 from mission.model import G_M_S2
 from mission.surfaces import make_surface
 
@@ -26,7 +26,7 @@ EVENT_KINDS = {K.EV_COLL_BODY: "collision", K.EV_COLL_GROUND: "collision",
                K.EV_SATURATED: "saturation"}
 """Physics event kind per kernel event code."""
 
-_SURFACE_KINDS = {"plane": 0.0, "sphere": 1.0, "cylinder": 2.0}
+_SURFACE_KINDS = {"plane": K.SURFACE_PLANE, "sphere": K.SURFACE_SPHERE, "cylinder": K.SURFACE_CYLINDER}
 
 
 def _sym3_max_eig(a):
@@ -65,22 +65,29 @@ def _lever_bound(points, inertia):
     return _sym3_max_eig([[s[i][j] * r[i] * r[j] for j in range(3)] for i in range(3)])
 
 
-def _vector(offset: int, size: int, doc: str):
+def _vector(name: str):
+    """A property over the BODY field `name` (a vector): a list of floats; assigning writes it."""
+    doc = K.BODY.fields[K.BODY.names.index(name)]
+
     def get(self):
-        return self.S[offset:offset + size].tolist()
+        v = getattr(self._s, name)
+        return v.tolist() if self._np else [float(c) for c in v]
 
     def set(self, value):
-        self.S[offset:offset + size] = [float(c) for c in value]
-    return property(get, set, doc=doc)
+        getattr(self._s, name)[:] = [float(c) for c in value]
+    return property(get, set, doc=f"{doc.doc}, {doc.unit}" if doc.unit else doc.doc)
 
 
-def _scalar(offset: int, kind, doc: str):
+def _scalar(name: str, kind):
+    """A property over the BODY scalar `name` as `kind` (float, bool, int); assigning writes it."""
+    doc = K.BODY.fields[K.BODY.names.index(name)]
+
     def get(self):
-        return kind(self.S[offset])
+        return kind(getattr(self._s, name))
 
     def set(self, value):
-        self.S[offset] = float(value)
-    return property(get, set, doc=doc)
+        setattr(self._s, name, kind(value))
+    return property(get, set, doc=f"{doc.doc}, {doc.unit}" if doc.unit else doc.doc)
 
 
 class Physics:
@@ -143,47 +150,52 @@ class Physics:
                       float(s.friction_coefficient), float(s.stick_velocity_m_s))
         self._ground = (float(gr.stiffness_n_m), float(gr.damping_n_s_m),
                         float(gr.friction_coefficient), float(gr.stick_velocity_m_s))
-        self.S = np.zeros(K.S_SIZE)
-        self.EV = np.zeros((K.EV_MAX, K.EV_SIZE))
-        self.P = P = np.zeros(K.P_SIZE)
+        self._np = jit.ENABLED              # numpy record tables (compiled) or __slots__ rows
+        self.S = K.BODY.table(1, self._np)
+        """The state: a one-row table of sitl_plant.kernels.BODY (the kernels' argument)."""
+        self.EV = K.EVENT.table(K.EV_MAX, self._np)
+        self.P = K.BODY_PARAMS.table(1, self._np)
+        """The constants: a one-row table of sitl_plant.kernels.BODY_PARAMS."""
+        self._s = K.BODY.view(self.S) if self._np else self.S[0]
+        P = K.BODY_PARAMS.view(self.P) if self._np else self.P[0]
         jx, jy, jz = self.inertia_kg_m2
-        P[K.P_MASS] = m
-        P[K.P_INV_MASS] = 1.0 / m
-        P[K.P_G] = G_M_S2
-        P[K.P_J:K.P_J + 3] = (jx, jy, jz)
-        P[K.P_INV_J:K.P_INV_J + 3] = (1.0 / jx, 1.0 / jy, 1.0 / jz)
-        P[K.P_GYRO_C:K.P_GYRO_C + 3] = (jz - jy, jx - jz, jy - jx)
-        P[K.P_TIP_OFFSET:K.P_TIP_OFFSET + 3] = d
+        P.mass_kg = m
+        P.inv_mass_1_kg = 1.0 / m
+        P.g_m_s2 = G_M_S2
+        P.inertia_kg_m2[:] = (jx, jy, jz)
+        P.inv_inertia[:] = (1.0 / jx, 1.0 / jy, 1.0 / jz)
+        P.gyro_c[:] = (jz - jy, jx - jz, jy - jx)
+        P.tip_offset_frd_m[:] = d
         surf = self.surface
         if surf.kind not in _SURFACE_KINDS:
             raise ValueError(f"physics: surface kind {surf.kind!r} has no contact model")
-        P[K.P_SURF_KIND] = _SURFACE_KINDS[surf.kind]
+        P.surface_kind = _SURFACE_KINDS[surf.kind]
         if surf.kind == "plane":
-            P[K.P_SURF:K.P_SURF + 4] = (*surf.n, surf.c)
+            P.surface[:] = (*surf.n, surf.c)
         else:
-            P[K.P_SURF:K.P_SURF + 4] = (*surf.center, surf.r)
-        P[K.P_TOOL:K.P_TOOL + 4] = self._tool
-        P[K.P_GROUND:K.P_GROUND + 4] = self._ground
-        for i, b in enumerate(self.feet_frd_m + self.arm_ends_frd_m):
-            P[K.P_PTS + 3 * i:K.P_PTS + 3 * i + 3] = b
-        P[K.P_SXY] = a
-        P[K.P_LG] = lg
-        P[K.P_GROUND_REACH] = math.sqrt(2.0 * a * a + lg * lg)
+            P.surface[:] = (*surf.center, surf.r)
+        P.tool_contact[:] = self._tool
+        P.ground_contact[:] = self._ground
+        P.points_frd_m[:] = [c for b in self.feet_frd_m + self.arm_ends_frd_m for c in b]
+        P.sxy_m = a
+        P.landing_gear_m = lg
+        P.ground_reach_m = math.sqrt(2.0 * a * a + lg * lg)
         # contact mobility bounds (1/kg) for the substep rule (module docstring)
-        P[K.P_MOB_TOOL] = 1.0 / m + _lever_bound([d], self.inertia_kg_m2)
-        P[K.P_LEVER_FEET] = _lever_bound(self.feet_frd_m, self.inertia_kg_m2)
-        P[K.P_LEVER_ALL] = _lever_bound(self.feet_frd_m + self.arm_ends_frd_m, self.inertia_kg_m2)
-        P[K.P_TIP_REACH] = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-        P[K.P_ARM_RADIUS] = self.arm_radius_m
-        P[K.P_HARD_LANDING] = self.hard_landing_speed_m_s
-        P[K.P_THRUST_MAX] = self.max_thrust_n
+        P.mobility_tool = 1.0 / m + _lever_bound([d], self.inertia_kg_m2)
+        P.lever_feet = _lever_bound(self.feet_frd_m, self.inertia_kg_m2)
+        P.lever_all = _lever_bound(self.feet_frd_m + self.arm_ends_frd_m, self.inertia_kg_m2)
+        P.tip_reach_m = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+        P.arm_radius_m = self.arm_radius_m
+        P.hard_landing_m_s = self.hard_landing_speed_m_s
+        P.max_thrust_n = self.max_thrust_n
         self.rate_controller = mission.plant.rate_controller
         if mission.plant.rate_controller == "px4":   # the rotors bound the torque, not a clamp
             self.max_torque_nm = tuple(b * (1.0 + 1e-9) for b in rotor_torque_bound_nm(mission))
-        P[K.P_TORQUE_MAX:K.P_TORQUE_MAX + 3] = self.max_torque_nm
-        P[K.P_MOTOR_TAU] = self.motor_time_constant_s
-        P[K.P_KDV] = self.drag_n_s_m
-        P[K.P_KDW] = self.angular_damping_nm_s_rad
+        P.max_torque_nm[:] = self.max_torque_nm
+        P.motor_tau_s = self.motor_time_constant_s
+        P.drag_n_s_m = self.drag_n_s_m
+        P.angular_damping_nm_s_rad = self.angular_damping_nm_s_rad
+        self._p = P
         self.ground_rest_z_m = -lg + m * G_M_S2 / (4.0 * self._ground[0])
         """CoM z (NED m) of the vehicle resting level on its four feet with zero thrust."""
         self.events = []
@@ -197,37 +209,44 @@ class Physics:
         self.reset(pos0, q0)
 
     # ------------------------------------------------------------------ the named view of S
-    pos = _vector(K.S_POS, 3, "centre of mass, world NED m")
-    vel = _vector(K.S_VEL, 3, "NED m/s")
-    quat = _vector(K.S_QUAT, 4, "(w, x, y, z) body FRD -> NED")
-    omega = _vector(K.S_OMEGA, 3, "body rates, FRD rad/s")
-    thrust_n = _scalar(K.S_THRUST, float, "actual collective thrust, N")
-    torque_frd_nm = _vector(K.S_TORQUE, 3, "actual control torque, FRD N m")
-    tip_ned_m = _vector(K.S_TIP, 3, "tool tip, NED m")
-    tip_vel_ned_m_s = _vector(K.S_TIP_VEL, 3, "tool tip velocity, NED m/s")
-    h_m = _scalar(K.S_H, float, "signed distance of the tip to the surface, m")
-    normal_ned = _vector(K.S_NORMAL, 3, "surface normal at the tip (grad h), NED")
-    contact_force_ned_n = _vector(K.S_F_NED, 3, "f_e on the tool tip, NED N")
-    contact_force_frd_n = _vector(K.S_F_FRD, 3, "R^T f_e, FRD N")
-    contact_torque_frd_nm = _vector(K.S_TAU_C, 3, "d x R^T f_e, FRD N m")
-    ground_force_ned_n = _vector(K.S_F_GROUND, 3, "force of the ground on feet and arm ends, NED N")
-    body_contact_force_ned_n = _vector(K.S_F_BODY, 3, "force of the surface on the body, NED N")
-    specific_force_frd_m_s2 = _vector(K.S_SPECIFIC_FORCE, 3, "R^T (xddot - g e3), FRD m/s^2")
-    in_contact = _scalar(K.S_IN_CONTACT, bool, "h_m < 0")
-    on_ground = _scalar(K.S_ON_GROUND, bool, "a foot touches the ground")
-    feet_in_contact = _scalar(K.S_FEET, int, "feet touching the ground")
-    landed = _scalar(K.S_LANDED, bool, ">= 3 feet down and at rest")
-    collision = _scalar(K.S_COLLISION, bool, "body sphere on the surface, arm or CoM on the ground")
-    substeps = _scalar(K.S_SUBSTEPS, int, "RK4 substeps of the last step")
+    pos = _vector("pos")
+    vel = _vector("vel")
+    quat = _vector("quat")
+    omega = _vector("omega")
+    thrust_n = _scalar("thrust_n", float)
+    torque_frd_nm = _vector("torque_frd_nm")
+    tip_ned_m = _vector("tip_ned_m")
+    tip_vel_ned_m_s = _vector("tip_vel_ned_m_s")
+    h_m = _scalar("h_m", float)
+    normal_ned = _vector("normal_ned")
+    contact_force_ned_n = _vector("contact_force_ned_n")
+    contact_force_frd_n = _vector("contact_force_frd_n")
+    contact_torque_frd_nm = _vector("contact_torque_frd_nm")
+    ground_force_ned_n = _vector("ground_force_ned_n")
+    body_contact_force_ned_n = _vector("body_contact_force_ned_n")
+    specific_force_frd_m_s2 = _vector("specific_force_frd_m_s2")
+    in_contact = _scalar("in_contact", bool)
+    on_ground = _scalar("on_ground", bool)
+    feet_in_contact = _scalar("feet_in_contact", int)
+    landed = _scalar("landed", bool)
+    collision = _scalar("collision", bool)
+    substeps = _scalar("substeps", int)
 
     @property
     def external_force_ned_n(self):
-        """Extra force on the centre of mass, world NED N: a writable view of the array."""
-        return self.S[K.S_F_EXT:K.S_F_EXT + 3]
+        """Extra force on the centre of mass, world NED N: the state's own vector (a numpy view
+        or a list), written in place by assigning into it."""
+        return self._s.external_force_ned_n
 
     @external_force_ned_n.setter
     def external_force_ned_n(self, value) -> None:
-        self.S[K.S_F_EXT:K.S_F_EXT + 3] = [float(c) for c in value]
+        self._s.external_force_ned_n[:] = [float(c) for c in value]
+
+    @property
+    def params(self):
+        """The constants by name (a view of the BODY_PARAMS row: mass_kg, max_torque_nm, ...;
+        vectors written in place)."""
+        return self._p
 
     # ------------------------------------------------------------------ state
     def reset(self, pos, quat, vel=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)) -> None:
@@ -240,19 +259,19 @@ class Physics:
         nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if not nq > 0.0:
             raise ValueError("reset: the quaternion must be non-zero")
-        S = self.S
+        s = self._s
         self.pos = pos
         self.vel = vel
-        S[K.S_QUAT:K.S_QUAT + 4] = (qw / nq, qx / nq, qy / nq, qz / nq)
+        s.quat[:] = (qw / nq, qx / nq, qy / nq, qz / nq)
         self.omega = omega
-        S[K.S_THRUST] = 0.0
-        S[K.S_TORQUE:K.S_TORQUE + 3] = 0.0
+        s.thrust_n = 0.0
+        s.torque_frd_nm[:] = (0.0, 0.0, 0.0)
         self.events = []
-        S[K.S_SUBSTEPS] = 1
-        S[K.S_LAG_DT] = -1.0
-        S[K.S_LAG_A] = 0.0
-        S[K.S_IN_CONTACT_PREV] = S[K.S_ON_GROUND_PREV] = S[K.S_COLLISION_PREV] = 0.0
-        K.derive(S, self.P, self.dt_s, False, 0.0, self.EV, 0, 0)
+        s.substeps = 1
+        s.lag_dt_s = -1.0
+        s.lag_a = 0.0
+        s.in_contact_prev = s.on_ground_prev = s.collision_prev = False
+        K.derive_at(self.S, self.P, self.dt_s, self.EV)
 
     # ------------------------------------------------------------------ step
     def step(self, thrust_cmd_n: float, tau_cmd_frd_nm, dt_s: float) -> None:
@@ -271,17 +290,18 @@ class Physics:
     @property
     def saturation_steps(self) -> dict:
         """Physics steps with each axis (roll, pitch, yaw torque, thrust) at its limit so far."""
-        return {f"saturated_steps_{a}": int(self.S[K.S_SAT_STEPS + i])
-                for i, a in enumerate(K.SAT_AXES)}
+        v = self._s.saturated_steps
+        return {f"saturated_steps_{a}": int(v[i]) for i, a in enumerate(K.SAT_AXES)}
 
     def decode_events(self, nev: int) -> list:
         """(j, kind, text) of the first nev rows of EV, as the kernels wrote them."""
         if nev > K.EV_MAX:
             raise RuntimeError("more physics events in one period than the kernel holds")
         out = []
-        for row in self.EV[:nev].tolist():
-            j, code = int(row[K.EV_J]), int(row[K.EV_CODE])
-            a, b, c = row[K.EV_VALUES:K.EV_VALUES + 3]
+        for k in range(nev):
+            e = self.EV[k]
+            j, code = int(e.j), int(e.code)
+            a, b, c = (float(x) for x in e.values)
             if code == K.EV_COLL_BODY:
                 # "collision: " / "hard landing: " start the STATUSTEXT the offboard aborts on
                 # (wirelog.wire.collision_reason); enough digits that the numbers disagree

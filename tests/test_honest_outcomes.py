@@ -51,10 +51,9 @@ def test_the_plant_texts_carry_the_prefix_and_enough_digits():
     from sitl_plant.physics import Physics
 
     ph = Physics(_mission())
-    ph.EV[0, K.EV_J], ph.EV[0, K.EV_CODE] = 0, K.EV_COLL_BODY
-    ph.EV[0, K.EV_VALUES] = 0.2 - 3e-6
-    ph.EV[1, K.EV_J], ph.EV[1, K.EV_CODE] = 0, K.EV_HARD
-    ph.EV[1, K.EV_VALUES] = 2.5
+    e0, e1 = ph.EV[0], ph.EV[1]
+    e0.j, e0.code, e0.values[0] = 0, K.EV_COLL_BODY, 0.2 - 3e-6
+    e1.j, e1.code, e1.values[0] = 0, K.EV_HARD, 2.5
     (_, k0, t0), (_, k1, t1) = ph.decode_events(2)
     assert k0 == "collision" and wire.collision_reason(t0) == t0
     h = float(re.search(r"centre of mass ([0-9.]+) m", t0).group(1))

@@ -216,15 +216,32 @@ def test_external_force_is_read_every_period():
 
 
 def test_layouts_are_generated_without_overlap():
-    for prefix, size in (("S_", K.S_SIZE), ("P_", K.P_SIZE), ("SN_", K.SN_SIZE),
-                         ("R_", K.R_SIZE), ("RP_", K.RP_SIZE)):
+    for prefix, size in (("SN_", K.SN_SIZE), ("R_", K.R_SIZE), ("RP_", K.RP_SIZE)):
         table = getattr(K, prefix + "FIELDS")
         slots = sorted((off, n) for off, n in table.values())
         assert slots[0][0] == 0 and sum(n for _, n in slots) == size
         assert all(a + n == b for (a, n), (b, _) in zip(slots, slots[1:]))
-    assert K.S_POS == 0 and (K.S_VEL, K.S_QUAT, K.S_OMEGA) == (3, 6, 10)   # the RK4 state
     with pytest.raises(ValueError):
         jit.layout({}, "X_", [("A", 1), ("A", 2)])
+
+
+def test_the_truth_record_is_the_logs():
+    """The kernels' TRUTH declaration carries LOG.md's /truth names (wirelog.schemas), in order,
+    and truth_record / truth_of (floats or a row object) give the same dict."""
+    from wirelog.schemas import TRUTH_FIELDS
+
+    assert ("t_s",) + K.TRUTH.names == tuple(TRUTH_FIELDS)
+    rows = K.TRUTH.table(1, True)
+    v = rows.view(np.float64)
+    v[:] = np.arange(1.0, K.TRUTH_SIZE + 1.0)
+    slots = K.TRUTH.table(1, False)
+    for name in K.TRUTH.names:
+        val = getattr(K.TRUTH.view(rows), name)
+        setattr(slots[0], name, val.tolist() if hasattr(val, "tolist") else val)
+    a = K.truth_record(5_000_000, v.tolist())
+    assert a == K.truth_of(5_000_000, slots[0]) == K.truth_dict(5_000_000, rows)
+    assert a["t_s"] == 5.0 and a["position_ned_m"] == [1.0, 2.0, 3.0]
+    assert a["in_contact"] is True and a["saturated_steps"][0] == int(a["saturated_steps"][0])
 
 
 if __name__ == "__main__":

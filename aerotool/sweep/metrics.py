@@ -42,8 +42,6 @@ class RunMetrics:
         self.t_last = None                 # the last sample's time, s
         self._reset_force()
         self._pending: list = []
-        from sitl_plant import kernels as PK         # the /truth part of a row
-        self._PK = PK
 
     def _reset_force(self) -> None:
         self.n, self.sse = 0, 0.0          # steady samples, sum of (f_h - f_d)^2
@@ -56,13 +54,10 @@ class RunMetrics:
     def rows(self, rows, phase: str) -> None:
         """A fused segment: rows of aerotool.fastloop's ROW record, all in `phase`."""
         self._flush()
-        PK = self._PK
         tr, st = rows["truth"], rows["status"]
         self._feed(rows["t_us"] * 1e-6,
-                   tr[:, PK.TR_QUAT:PK.TR_QUAT + 4],
-                   tr[:, PK.TR_OMEGA:PK.TR_OMEGA + 3],
-                   tr[:, PK.TR_F_NED:PK.TR_F_NED + 3],
-                   tr[:, PK.TR_NORMAL:PK.TR_NORMAL + 3],
+                   tr["quaternion_wxyz"], tr["body_rates_frd_rad_s"],
+                   tr["contact_force_ned_n"], tr["surface_normal_ned"],
                    st["force_desired_n"], st["force_normal_n"], st["q_l_m"], st["q_d_m"],
                    st["nu"], np.full(len(rows), phase == "force"))
 

@@ -16,7 +16,6 @@ from wirelog.faults import LinkShell, describe
 from wirelog.perf import Stats
 
 from ..autopilot import SEV_CRITICAL, SEV_INFO, SEV_WARNING
-from .. import kernels as K
 from ..core import Event, PlantCore
 from ..watchdog import check as watchdog_check, run_limit_us
 from .commands import Commands
@@ -37,8 +36,6 @@ WALL_HEARTBEAT_S = 1.0       # while no step happens, a HEARTBEAT at least this 
 SELECT_MAX_S = 0.1           # the loop notices stop() within this (wall)
 REALTIME_MAX_LAG_S = 0.25    # real time: further behind than this, re-anchor instead of bursting
 REPLY_HOLD_MAX_S = 0.02      # real time: replies wait for the next bundle only this long (wall)
-_RK4_STATE = slice(K.S_POS, K.S_POS + 13)    # the contiguous pos 3, vel 3, quat 4, omega 3 of S
-assert (K.S_VEL, K.S_OMEGA) == (K.S_POS + 3, K.S_POS + 10)
 
 
 class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
@@ -390,8 +387,8 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
             rec.record("/truth", core.t_us * 1000, core.truth())
             if prof:
                 self.stats.lap("log")
-        x = core.physics.S[_RK4_STATE].tolist()     # pos, vel, quat, omega (one read)
-        why = watchdog_check(core.t_us, x[0:3], x[3:6], x[10:13], self._run_limit_us)
+        ph = core.physics
+        why = watchdog_check(core.t_us, ph.pos, ph.vel, ph.omega, self._run_limit_us)
         if why is not None:              # diverged or past the run limit: say so, stop
             self._emit(Event(core.t_us, SEV_CRITICAL, why[1], why[0]))
             self.watchdog, self._stop = why[1], True

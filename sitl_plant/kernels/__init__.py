@@ -25,11 +25,12 @@ from .. import px4 as X4
 from . import contact, rate_loop, rigid_body, rng, sensing, state, tick
 from .contact import surface_h_n, wrench, wrench6
 from .rate_loop import paper_torque, pid_torque, rate_torque
-from .rigid_body import derive, physics_step
+from .rigid_body import derive, derive_at, physics_step, step
 from .rng import mt_random, normal3
 from .sensing import estimate, imu, wrench_sensor
 from .state import *  # noqa: F403  (the layouts, codes and constants)
-from .tick import pack_truth, period, switch_setpoint, truth_record
+from .tick import (pack_truth, period, switch_setpoint, truth_dict, truth_into, truth_of,
+                   truth_record, truth_table)
 
 __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate",
            "rate_torque", "mt_random", "normal3", "CHANNELS"]
@@ -37,6 +38,6 @@ __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate
 SOURCES = (X4, AF, state, rng, contact, rigid_body, sensing, rate_loop, tick)
 """The modules compiled into these kernels (the rooms, sitl_plant.px4 and what it compiles in):
 each kernel's on-disk cache depends on their source too (mission.jit.stamp_dependencies)."""
-for _fn in (period, physics_step, derive, rate_torque, imu, wrench_sensor, estimate,
-            pack_truth, switch_setpoint):
+for _fn in (period, physics_step, step, derive, derive_at, rate_torque, imu, wrench_sensor,
+            estimate, pack_truth, truth_into, switch_setpoint):
     stamp_dependencies(_fn, SOURCES)

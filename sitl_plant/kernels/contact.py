@@ -15,11 +15,7 @@ import math
 
 from mission.jit import njit
 
-from .state import (NEAR_MARGIN_M, P_ARM_RADIUS, P_GROUND, P_GROUND_REACH, P_LEVER_ALL,
-                    P_LEVER_FEET, P_LG, P_MASS, P_MOB_TOOL, P_PTS, P_SURF, P_SURF_KIND, P_SXY,
-                    P_TIP_OFFSET, P_TIP_REACH, P_TOOL, S_BODY_N, S_BODY_SLIP, S_F_BODY,
-                    S_F_FRD, S_F_GROUND, S_F_NED, S_GAMMA_BOUND, S_H, S_HORIZON, S_NEAR,
-                    S_NORMAL, S_OMEGA2_BOUND, S_POS, S_TAU_C, S_TIP, S_TIP_VEL, S_VEL)
+from .state import NEAR_MARGIN_M, SURFACE_PLANE, SURFACE_SPHERE
 
 __all__ = ["surface_h_n", "rotation", "wrench", "wrench6", "substep_bounds"]
 
@@ -27,27 +23,27 @@ __all__ = ["surface_h_n", "rotation", "wrench", "wrench6", "substep_bounds"]
 @njit
 def surface_h_n(P, y0, y1, y2):
     """The signed distance h (m, > 0 on the free side) of the point y (NED m) to the work surface
-    and the surface normal there (grad h): plane, sphere or cylinder (P_SURF_KIND)."""
-    kind = P[P_SURF_KIND]
-    if kind == 0.0:
-        n0 = P[P_SURF]
-        n1 = P[P_SURF + 1]
-        n2 = P[P_SURF + 2]
-        return n0 * y0 + n1 * y1 + n2 * y2 - P[P_SURF + 3], n0, n1, n2
-    if kind == 1.0:
-        p0 = y0 - P[P_SURF]
-        p1 = y1 - P[P_SURF + 1]
-        p2 = y2 - P[P_SURF + 2]
+    and the surface normal there (grad h): plane, sphere or cylinder (P.surface_kind)."""
+    kind = P.surface_kind
+    if kind == SURFACE_PLANE:
+        n0 = P.surface[0]
+        n1 = P.surface[1]
+        n2 = P.surface[2]
+        return n0 * y0 + n1 * y1 + n2 * y2 - P.surface[3], n0, n1, n2
+    if kind == SURFACE_SPHERE:
+        p0 = y0 - P.surface[0]
+        p1 = y1 - P.surface[1]
+        p2 = y2 - P.surface[2]
         rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         if rho < 1e-12:
-            return -P[P_SURF + 3], 0.0, 0.0, -1.0
-        return rho - P[P_SURF + 3], p0 / rho, p1 / rho, p2 / rho
-    p0 = y0 - P[P_SURF]
-    p1 = y1 - P[P_SURF + 1]
+            return -P.surface[3], 0.0, 0.0, -1.0
+        return rho - P.surface[3], p0 / rho, p1 / rho, p2 / rho
+    p0 = y0 - P.surface[0]
+    p1 = y1 - P.surface[1]
     rho = math.sqrt(p0 * p0 + p1 * p1)
     if rho < 1e-12:
-        return -P[P_SURF + 3], 1.0, 0.0, 0.0
-    return rho - P[P_SURF + 3], p0 / rho, p1 / rho, 0.0
+        return -P.surface[3], 1.0, 0.0, 0.0
+    return rho - P.surface[3], p0 / rho, p1 / rho, 0.0
 
 
 @njit
@@ -79,18 +75,18 @@ def _tool_surface(P, hh, n0, n1, n2, ydx, ydy, ydz, r, d0, d1, d2):
     Tx = Ty = Tz = 0.0
     if hh < 0.0:
         vn = n0 * ydx + n1 * ydy + n2 * ydz
-        N = -P[P_TOOL] * hh - P[P_TOOL + 1] * vn
+        N = -P.tool_contact[0] * hh - P.tool_contact[1] * vn
         if N > 0.0:
             fx = N * n0
             fy = N * n1
             fz = N * n2
-            MU = P[P_TOOL + 2]
+            MU = P.tool_contact[2]
             if MU > 0.0:
                 sx = ydx - vn * n0
                 sy = ydy - vn * n1
                 sz = ydz - vn * n2
                 slip = math.sqrt(sx * sx + sy * sy + sz * sz)
-                VST = P[P_TOOL + 3]
+                VST = P.tool_contact[3]
                 kf = MU * N / (slip if slip > VST else VST)
                 fx -= kf * sx
                 fy -= kf * sy
@@ -110,16 +106,16 @@ def _tool_surface(P, hh, n0, n1, n2, ydx, ydy, ydz, r, d0, d1, d2):
 def _tool_ground(P, S, info, tipz, ydx, ydy, ydz, r, d0, d1, d2, F):
     """The ground (z = 0) on the tool tip at depth tipz > 0, a ground point like the feet; its
     force is part of the tool's contact force (the F/T sensor feels it): F (the wrench so far)
-    plus it; with info also added to S's tool force, and S_TAU_C set to the torque so far."""
+    plus it; with info also added to S's tool force, and S.contact_torque_frd_nm set to the torque so far."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     Fx, Fy, Fz, Tx, Ty, Tz = F
-    N = P[P_GROUND] * tipz + P[P_GROUND + 1] * ydz
+    N = P.ground_contact[0] * tipz + P.ground_contact[1] * ydz
     if N > 0.0:
         gx = gy = 0.0
-        MUG = P[P_GROUND + 2]
+        MUG = P.ground_contact[2]
         if MUG > 0.0:
             slip = math.sqrt(ydx * ydx + ydy * ydy)
-            VSTG = P[P_GROUND + 3]
+            VSTG = P.ground_contact[3]
             kf = MUG * N / (slip if slip > VSTG else VSTG)
             gx = -kf * ydx
             gy = -kf * ydy
@@ -134,40 +130,40 @@ def _tool_ground(P, S, info, tipz, ydx, ydy, ydz, r, d0, d1, d2, F):
         Ty += d2 * bx - d0 * bz
         Tz += d0 * by - d1 * bx
         if info:
-            S[S_F_NED] += gx
-            S[S_F_NED + 1] += gy
-            S[S_F_NED + 2] += gz
-            S[S_F_FRD] += bx
-            S[S_F_FRD + 1] += by
-            S[S_F_FRD + 2] += bz
-            S[S_TAU_C] = Tx
-            S[S_TAU_C + 1] = Ty
-            S[S_TAU_C + 2] = Tz
+            S.contact_force_ned_n[0] += gx
+            S.contact_force_ned_n[1] += gy
+            S.contact_force_ned_n[2] += gz
+            S.contact_force_frd_n[0] += bx
+            S.contact_force_frd_n[1] += by
+            S.contact_force_frd_n[2] += bz
+            S.contact_torque_frd_nm[0] = Tx
+            S.contact_torque_frd_nm[1] = Ty
+            S.contact_torque_frd_nm[2] = Tz
     return Fx, Fy, Fz, Tx, Ty, Tz
 
 
 @njit
 def _body_surface(P, S, info, px, py, pz, vx, vy, vz, wx, wy, wz, r, F):
     """The work surface on the body: the four arm ends and the centre of mass, each a point
-    contact with the surface's constants; F plus their wrench (with info: S_F_BODY, and their
+    contact with the surface's constants; F plus their wrench (with info: S.body_contact_force_ned_n, and their
     largest normal force and least slip for the substep rule)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     Fx, Fy, Fz, Tx, Ty, Tz = F
     owx = r00 * wx + r01 * wy + r02 * wz
     owy = r10 * wx + r11 * wy + r12 * wz
     owz = r20 * wx + r21 * wy + r22 * wz
-    KS = P[P_TOOL]
-    CS = P[P_TOOL + 1]
-    MUS = P[P_TOOL + 2]
-    VSTS = P[P_TOOL + 3]
+    KS = P.tool_contact[0]
+    CS = P.tool_contact[1]
+    MUS = P.tool_contact[2]
+    VSTS = P.tool_contact[3]
     FBx = FBy = FBz = TWx = TWy = TWz = 0.0
     nb_max = 0.0
     slip_b = math.inf
     for i in range(5):
         if i < 4:
-            bx = P[P_PTS + 12 + 3 * i]
-            by = P[P_PTS + 13 + 3 * i]
-            bz = P[P_PTS + 14 + 3 * i]
+            bx = P.points_frd_m[12 + 3 * i]
+            by = P.points_frd_m[13 + 3 * i]
+            bz = P.points_frd_m[14 + 3 * i]
         else:
             bx = by = bz = 0.0
         ax = r00 * bx + r01 * by + r02 * bz
@@ -211,11 +207,11 @@ def _body_surface(P, S, info, px, py, pz, vx, vy, vz, wx, wy, wz, r, F):
     Ty += r01 * TWx + r11 * TWy + r21 * TWz
     Tz += r02 * TWx + r12 * TWy + r22 * TWz
     if info:
-        S[S_F_BODY] = FBx
-        S[S_F_BODY + 1] = FBy
-        S[S_F_BODY + 2] = FBz
-        S[S_BODY_N] = nb_max
-        S[S_BODY_SLIP] = slip_b
+        S.body_contact_force_ned_n[0] = FBx
+        S.body_contact_force_ned_n[1] = FBy
+        S.body_contact_force_ned_n[2] = FBz
+        S.body_n_max_n = nb_max
+        S.body_slip_min_m_s = slip_b
     return Fx, Fy, Fz, Tx, Ty, Tz
 
 
@@ -228,24 +224,24 @@ def _ground_points(P, info, px, py, pz, vx, vy, vz, wx, wy, wz, r, F):
     Fx, Fy, Fz, Tx, Ty, Tz = F
     n_max = 0.0
     slip_min = math.sqrt(vx * vx + vy * vy) if info else 0.0
-    SXY = P[P_SXY]
-    if pz > -P[P_GROUND_REACH]:
+    SXY = P.sxy_m
+    if pz > -P.ground_reach_m:
         e = SXY * ((r20 if r20 > 0.0 else -r20) + (r21 if r21 > 0.0 else -r21))
         arm_low = pz + e > 0.0
-        if arm_low or pz + P[P_LG] * r22 + e > 0.0:
+        if arm_low or pz + P.landing_gear_m * r22 + e > 0.0:
             owx = r00 * wx + r01 * wy + r02 * wz
             owy = r10 * wx + r11 * wy + r12 * wz
             owz = r20 * wx + r21 * wy + r22 * wz
             TWx = TWy = TWz = 0.0
-            KG = P[P_GROUND]
-            CG = P[P_GROUND + 1]
-            MUG = P[P_GROUND + 2]
-            VSTG = P[P_GROUND + 3]
+            KG = P.ground_contact[0]
+            CG = P.ground_contact[1]
+            MUG = P.ground_contact[2]
+            VSTG = P.ground_contact[3]
             npts = 8 if arm_low else 4
             for i in range(npts):
-                bx = P[P_PTS + 3 * i]
-                by = P[P_PTS + 3 * i + 1]
-                bz = P[P_PTS + 3 * i + 2]
+                bx = P.points_frd_m[3 * i]
+                by = P.points_frd_m[3 * i + 1]
+                bz = P.points_frd_m[3 * i + 2]
                 az = r20 * bx + r21 * by + r22 * bz
                 z = pz + az
                 if z > 0.0:
@@ -288,9 +284,9 @@ def wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
     (Fx, Fy, Fz, Tx, Ty, Tz, r20, r21, r22, r00, r01, r02, r10, r11, r12, n_max, slip_min)."""
     r = rotation(qw, qx, qy, qz)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
-    d0 = P[P_TIP_OFFSET]
-    d1 = P[P_TIP_OFFSET + 1]
-    d2 = P[P_TIP_OFFSET + 2]
+    d0 = P.tip_offset_frd_m[0]
+    d1 = P.tip_offset_frd_m[1]
+    d2 = P.tip_offset_frd_m[2]
     Fx = Fy = Fz = Tx = Ty = Tz = 0.0
     tipx = px + r00 * d0 + r01 * d1 + r02 * d2
     tipy = py + r10 * d0 + r11 * d1 + r12 * d2
@@ -312,38 +308,38 @@ def wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
             Fy = fy
             Fz = fz
         if info:
-            S[S_TIP] = tipx
-            S[S_TIP + 1] = tipy
-            S[S_TIP + 2] = tipz
-            S[S_TIP_VEL] = ydx
-            S[S_TIP_VEL + 1] = ydy
-            S[S_TIP_VEL + 2] = ydz
-            S[S_H] = hh
-            S[S_NORMAL] = n0
-            S[S_NORMAL + 1] = n1
-            S[S_NORMAL + 2] = n2
-            S[S_F_NED] = fx
-            S[S_F_NED + 1] = fy
-            S[S_F_NED + 2] = fz
-            S[S_F_FRD] = bx
-            S[S_F_FRD + 1] = by
-            S[S_F_FRD + 2] = bz
-            S[S_TAU_C] = Tx
-            S[S_TAU_C + 1] = Ty
-            S[S_TAU_C + 2] = Tz
-            S[S_F_GROUND] = N        # scratch: tool N and slip (read by derive)
-            S[S_F_GROUND + 1] = slip
+            S.tip_ned_m[0] = tipx
+            S.tip_ned_m[1] = tipy
+            S.tip_ned_m[2] = tipz
+            S.tip_vel_ned_m_s[0] = ydx
+            S.tip_vel_ned_m_s[1] = ydy
+            S.tip_vel_ned_m_s[2] = ydz
+            S.h_m = hh
+            S.normal_ned[0] = n0
+            S.normal_ned[1] = n1
+            S.normal_ned[2] = n2
+            S.contact_force_ned_n[0] = fx
+            S.contact_force_ned_n[1] = fy
+            S.contact_force_ned_n[2] = fz
+            S.contact_force_frd_n[0] = bx
+            S.contact_force_frd_n[1] = by
+            S.contact_force_frd_n[2] = bz
+            S.contact_torque_frd_nm[0] = Tx
+            S.contact_torque_frd_nm[1] = Ty
+            S.contact_torque_frd_nm[2] = Tz
+            S.ground_force_ned_n[0] = N        # scratch: tool N and slip (read by derive)
+            S.ground_force_ned_n[1] = slip
     F = (Fx, Fy, Fz, Tx, Ty, Tz)
     if tipz > 0.0:
         F = _tool_ground(P, S, info, tipz, ydx, ydy, ydz, r, d0, d1, d2, F)
     if info:
-        S[S_F_BODY] = S[S_F_BODY + 1] = S[S_F_BODY + 2] = 0.0
-        S[S_BODY_N] = 0.0
-        S[S_BODY_SLIP] = math.inf
-    ARM = P[P_ARM_RADIUS]
+        S.body_contact_force_ned_n[0] = S.body_contact_force_ned_n[1] = S.body_contact_force_ned_n[2] = 0.0
+        S.body_n_max_n = 0.0
+        S.body_slip_min_m_s = math.inf
+    ARM = P.arm_radius_m
     # every body point lies within arm_radius of the centre of mass, and h is 1-Lipschitz, so
     # nothing of the body can touch the surface when h there >= ARM
-    if hh < P[P_TIP_REACH] + ARM and surface_h_n(P, px, py, pz)[0] < ARM:
+    if hh < P.tip_reach_m + ARM and surface_h_n(P, px, py, pz)[0] < ARM:
         F = _body_surface(P, S, info, px, py, pz, vx, vy, vz, wx, wy, wz, r, F)
     Fx, Fy, Fz, Tx, Ty, Tz, n_max, slip_min = _ground_points(P, info, px, py, pz, vx, vy, vz,
                                                              wx, wy, wz, r, F)
@@ -372,16 +368,16 @@ def _tool_bound(P, h, n0, n1, n2, ydx, ydy, ydz, tip_speed, N, slip, horizon_s):
     near = False
     if h < 2.0 * tip_speed * horizon_s + NEAR_MARGIN_M:
         near = True
-        kt = P[P_TOOL]
-        ct = P[P_TOOL + 1]
-        mut = P[P_TOOL + 2]
-        vst = P[P_TOOL + 3]
+        kt = P.tool_contact[0]
+        ct = P.tool_contact[1]
+        mut = P.tool_contact[2]
+        vst = P.tool_contact[3]
         vn = n0 * ydx + n1 * ydy + n2 * ydz
         app = -vn if vn < 0.0 else 0.0
         n_est = kt * ((-h if h < 0.0 else 0.0) + app * horizon_s) + ct * app
         if N > n_est:
             n_est = N
-        mob = P[P_MOB_TOOL]
+        mob = P.mobility_tool
         vs = slip - mut * n_est * horizon_s * mob
         cf = mut * n_est / (vs if vs > vst else vst)
         gam = ((cf if cf > ct else ct) + mut * ct) * mob
@@ -395,13 +391,13 @@ def _tip_ground_bound(P, tipz, ydx, ydy, ydz, tip_speed, horizon_s, near, gam, o
     plus its."""
     if tipz > -(2.0 * tip_speed * horizon_s + NEAR_MARGIN_M):
         near = True
-        kg = P[P_GROUND]
-        cg = P[P_GROUND + 1]
-        mug = P[P_GROUND + 2]
-        vstg = P[P_GROUND + 3]
+        kg = P.ground_contact[0]
+        cg = P.ground_contact[1]
+        mug = P.ground_contact[2]
+        vstg = P.ground_contact[3]
         down = ydz if ydz > 0.0 else 0.0
         n_est = kg * ((tipz if tipz > 0.0 else 0.0) + down * horizon_s) + cg * down
-        mob = P[P_MOB_TOOL]
+        mob = P.mobility_tool
         vs = math.sqrt(ydx * ydx + ydy * ydy) - mug * n_est * horizon_s * mob
         cf = mug * n_est / (vs if vs > vstg else vstg)
         gam += ((cf if cf > cg else cg) + mug * cg) * mob
@@ -414,24 +410,24 @@ def _body_bound(P, S, h, px, py, pz, vx, vy, vz, speed, rate, horizon_s, near, g
     """The body's contact points (arm ends, centre of mass) near the work surface: the bounds so
     far plus theirs, and hc, h at the centre of mass (or a lower bound of it, h at the tip minus
     the tip's reach, when that is clear of the body's reach)."""
-    arm = P[P_ARM_RADIUS]
+    arm = P.arm_radius_m
     body_margin = 2.0 * (speed + rate * arm) * horizon_s + NEAR_MARGIN_M
-    hc = h - P[P_TIP_REACH]          # a lower bound of h at the centre of mass
+    hc = h - P.tip_reach_m          # a lower bound of h at the centre of mass
     if hc < arm + body_margin:
         hc, b0, b1, b2 = surface_h_n(P, px, py, pz)
         if hc < arm + body_margin:
             near = True
-            kt = P[P_TOOL]
-            ct = P[P_TOOL + 1]
-            mut = P[P_TOOL + 2]
-            vst = P[P_TOOL + 3]
+            kt = P.tool_contact[0]
+            ct = P.tool_contact[1]
+            mut = P.tool_contact[2]
+            vst = P.tool_contact[3]
             vnb = b0 * vx + b1 * vy + b2 * vz
             app = (-vnb if vnb < 0.0 else 0.0) + rate * arm
             n_est = kt * ((arm - hc if hc < arm else 0.0) + app * horizon_s) + ct * app
-            if S[S_BODY_N] > n_est:
-                n_est = S[S_BODY_N]
-            mob = 5.0 / P[P_MASS] + P[P_LEVER_ALL]
-            slip_b = S[S_BODY_SLIP]
+            if S.body_n_max_n > n_est:
+                n_est = S.body_n_max_n
+            mob = 5.0 / P.mass_kg + P.lever_all
+            slip_b = S.body_slip_min_m_s
             vs = (slip_b if slip_b < speed else speed) - mut * n_est * horizon_s * mob
             cf = mut * n_est / (vs if vs > vst else vst)
             gam += ((cf if cf > ct else ct) + mut * ct) * mob
@@ -447,17 +443,17 @@ def _ground_bound(P, pz, vz, speed, rate, r20, r21, r22, n_max, slip_min, horizo
     ground points' largest normal force and least slip at the state)."""
     feet = 0
     arm_or_body_on_ground = pz > 0.0
-    reach = P[P_GROUND_REACH]
+    reach = P.ground_reach_m
     if pz > -(reach + 2.0 * (speed + rate * reach) * horizon_s + NEAR_MARGIN_M):
         near = True
-        kg = P[P_GROUND]
-        cg = P[P_GROUND + 1]
-        mug = P[P_GROUND + 2]
-        vstg = P[P_GROUND + 3]
-        sxy = P[P_SXY]
+        kg = P.ground_contact[0]
+        cg = P.ground_contact[1]
+        mug = P.ground_contact[2]
+        vstg = P.ground_contact[3]
+        sxy = P.sxy_m
         B = sxy * r20
         C = sxy * r21
-        A = pz + P[P_LG] * r22
+        A = pz + P.landing_gear_m * r22
         e = abs(B) + abs(C)
         down = (vz if vz > 0.0 else 0.0) + rate * reach
         travel = down * horizon_s
@@ -488,7 +484,7 @@ def _ground_bound(P, pz, vz, speed, rate, r20, r21, r22, n_max, slip_min, horizo
             n_est = kg * ((zmax if zmax > 0.0 else 0.0) + travel) + cg * down
             if n_max > n_est:
                 n_est = n_max
-            mob = count / P[P_MASS] + (P[P_LEVER_ALL] if arms else P[P_LEVER_FEET])
+            mob = count / P.mass_kg + (P.lever_all if arms else P.lever_feet)
             vs = slip_min - mug * n_est * horizon_s * mob
             cf = mug * n_est / (vs if vs > vstg else vstg)
             gam += ((cf if cf > cg else cg) + mug * cg) * mob
@@ -500,26 +496,26 @@ def _ground_bound(P, pz, vz, speed, rate, r20, r21, r22, n_max, slip_min, horizo
 def substep_bounds(S, P, horizon_s, N, slip, n_max, slip_min, speed, rate, r20, r21, r22):
     """The substep rule's bounds at the state in S (its tip, h, n and body quantities as
     `wrench` left them; N, slip: the tool's normal force and slip; n_max, slip_min: the ground
-    points'; speed, rate: |xdot|, |omega|) into S_NEAR, S_GAMMA_BOUND, S_OMEGA2_BOUND and
-    S_HORIZON. Returns (feet on the ground, an arm end or the CoM on the ground, hc: h at the
+    points'; speed, rate: |xdot|, |omega|) into S.near, S.gamma_bound, S.omega2_bound and
+    S.horizon_s. Returns (feet on the ground, an arm end or the CoM on the ground, hc: h at the
     centre of mass or a lower bound of it)."""
-    h = S[S_H]
-    ydx = S[S_TIP_VEL]
-    ydy = S[S_TIP_VEL + 1]
-    ydz = S[S_TIP_VEL + 2]
+    h = S.h_m
+    ydx = S.tip_vel_ned_m_s[0]
+    ydy = S.tip_vel_ned_m_s[1]
+    ydz = S.tip_vel_ned_m_s[2]
     tip_speed = math.sqrt(ydx * ydx + ydy * ydy + ydz * ydz)
-    near, gam, om2 = _tool_bound(P, h, S[S_NORMAL], S[S_NORMAL + 1], S[S_NORMAL + 2], ydx, ydy,
+    near, gam, om2 = _tool_bound(P, h, S.normal_ned[0], S.normal_ned[1], S.normal_ned[2], ydx, ydy,
                                  ydz, tip_speed, N, slip, horizon_s)
-    near, gam, om2 = _tip_ground_bound(P, S[S_TIP + 2], ydx, ydy, ydz, tip_speed, horizon_s,
+    near, gam, om2 = _tip_ground_bound(P, S.tip_ned_m[2], ydx, ydy, ydz, tip_speed, horizon_s,
                                        near, gam, om2)
-    near, gam, om2, hc = _body_bound(P, S, h, S[S_POS], S[S_POS + 1], S[S_POS + 2], S[S_VEL],
-                                     S[S_VEL + 1], S[S_VEL + 2], speed, rate, horizon_s, near,
+    near, gam, om2, hc = _body_bound(P, S, h, S.pos[0], S.pos[1], S.pos[2], S.vel[0],
+                                     S.vel[1], S.vel[2], speed, rate, horizon_s, near,
                                      gam, om2)
     near, gam, om2, feet, arm_or_body_on_ground = _ground_bound(
-        P, S[S_POS + 2], S[S_VEL + 2], speed, rate, r20, r21, r22, n_max, slip_min, horizon_s,
+        P, S.pos[2], S.vel[2], speed, rate, r20, r21, r22, n_max, slip_min, horizon_s,
         near, gam, om2)
-    S[S_NEAR] = 1.0 if near else 0.0
-    S[S_GAMMA_BOUND] = gam
-    S[S_OMEGA2_BOUND] = om2
-    S[S_HORIZON] = horizon_s
+    S.near = near
+    S.gamma_bound = gam
+    S.omega2_bound = om2
+    S.horizon_s = horizon_s
     return feet, arm_or_body_on_ground, hc

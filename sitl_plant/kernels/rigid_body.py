@@ -15,7 +15,7 @@ from mission.jit import njit
 from . import contact as C
 from .state import *  # noqa: F403  (the layouts, codes and constants)
 
-__all__ = ["physics_step", "derive"]
+__all__ = ["physics_step", "step", "derive", "derive_at"]
 
 
 
@@ -55,11 +55,11 @@ def _stage(s, h, d, v):
 @njit
 def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
-    inv_m = P[P_INV_MASS]
+    inv_m = P.inv_mass_1_kg
     lm = lam * inv_m
-    k = (inv_m, ex * inv_m, ey * inv_m, ez * inv_m + P[P_G] - lm, lm + lm, tx, ty, tz,
-         P[P_GYRO_C], P[P_GYRO_C + 1], P[P_GYRO_C + 2],
-         P[P_INV_J], P[P_INV_J + 1], P[P_INV_J + 2], P[P_KDV] * inv_m, P[P_KDW])
+    k = (inv_m, ex * inv_m, ey * inv_m, ez * inv_m + P.g_m_s2 - lm, lm + lm, tx, ty, tz,
+         P.gyro_c[0], P.gyro_c[1], P.gyro_c[2],
+         P.inv_inertia[0], P.inv_inertia[1], P.inv_inertia[2], P.drag_n_s_m * inv_m, P.angular_damping_nm_s_rad)
     hh = 0.5 * h
     F = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)          # no contact in the stages unless near
     d1 = _rates(k, F0, s)
@@ -106,63 +106,62 @@ def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
 def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
     """Derived quantities at the state in S: contact forces, flags, events (appended to EV at
     step j), specific force and the substep bounds. Returns the new event count."""
-    px = S[S_POS]
-    py = S[S_POS + 1]
-    pz = S[S_POS + 2]
-    vx = S[S_VEL]
-    vy = S[S_VEL + 1]
-    vz = S[S_VEL + 2]
-    wx = S[S_OMEGA]
-    wy = S[S_OMEGA + 1]
-    wz = S[S_OMEGA + 2]
-    r = C.wrench(P, px, py, pz, vx, vy, vz, S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2],
-                 S[S_QUAT + 3], wx, wy, wz, S, True)
+    px = S.pos[0]
+    py = S.pos[1]
+    pz = S.pos[2]
+    vx = S.vel[0]
+    vy = S.vel[1]
+    vz = S.vel[2]
+    wx = S.omega[0]
+    wy = S.omega[1]
+    wz = S.omega[2]
+    r = C.wrench(P, px, py, pz, vx, vy, vz, S.quat[0], S.quat[1], S.quat[2],
+                 S.quat[3], wx, wy, wz, S, True)
     Fx, Fy, Fz, Tx, Ty, Tz = r[0], r[1], r[2], r[3], r[4], r[5]
     r20, r21, r22, r00, r01, r02, r10, r11, r12 = r[6], r[7], r[8], r[9], r[10], r[11], \
         r[12], r[13], r[14]
-    S[S_WRENCH] = Fx
-    S[S_WRENCH + 1] = Fy
-    S[S_WRENCH + 2] = Fz
-    S[S_WRENCH + 3] = Tx
-    S[S_WRENCH + 4] = Ty
-    S[S_WRENCH + 5] = Tz
-    N = S[S_F_GROUND]                # the tool's N and slip (wrench's scratch)
-    slip = S[S_F_GROUND + 1]
-    S[S_F_GROUND] = Fx - S[S_F_NED] - S[S_F_BODY]
-    S[S_F_GROUND + 1] = Fy - S[S_F_NED + 1] - S[S_F_BODY + 1]
-    S[S_F_GROUND + 2] = Fz - S[S_F_NED + 2] - S[S_F_BODY + 2]
-    in_contact = S[S_H] < 0.0
+    S.wrench[0] = Fx
+    S.wrench[1] = Fy
+    S.wrench[2] = Fz
+    S.wrench[3] = Tx
+    S.wrench[4] = Ty
+    S.wrench[5] = Tz
+    N = S.ground_force_ned_n[0]                # the tool's N and slip (wrench's scratch)
+    slip = S.ground_force_ned_n[1]
+    S.ground_force_ned_n[0] = Fx - S.contact_force_ned_n[0] - S.body_contact_force_ned_n[0]
+    S.ground_force_ned_n[1] = Fy - S.contact_force_ned_n[1] - S.body_contact_force_ned_n[1]
+    S.ground_force_ned_n[2] = Fz - S.contact_force_ned_n[2] - S.body_contact_force_ned_n[2]
+    in_contact = S.h_m < 0.0
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
     rate = math.sqrt(wx * wx + wy * wy + wz * wz)
     feet, arm_or_body_on_ground, hc = C.substep_bounds(S, P, horizon_s, N, slip, r[15], r[16],
                                                        speed, rate, r20, r21, r22)
     on_ground = feet > 0
-    S[S_FEET] = feet
-    S[S_ON_GROUND] = 1.0 if on_ground else 0.0
-    S[S_IN_CONTACT] = 1.0 if in_contact else 0.0
-    S[S_LANDED] = 1.0 if (feet >= 3 and speed < LANDED_SPEED_M_S and rate < LANDED_RATE_RAD_S) \
-        else 0.0
-    body_hits_surface = hc < P[P_ARM_RADIUS]
+    S.feet_in_contact = feet
+    S.on_ground = on_ground
+    S.in_contact = in_contact
+    S.landed = feet >= 3 and speed < LANDED_SPEED_M_S and rate < LANDED_RATE_RAD_S
+    body_hits_surface = hc < P.arm_radius_m
     collision = body_hits_surface or arm_or_body_on_ground
-    S[S_COLLISION] = 1.0 if collision else 0.0
+    S.collision = collision
 
-    ex = S[S_F_EXT]
-    ey = S[S_F_EXT + 1]
-    ez = S[S_F_EXT + 2]
-    kdv = P[P_KDV]                       # the drag is felt by the accelerometer too
+    ex = S.external_force_ned_n[0]
+    ey = S.external_force_ned_n[1]
+    ez = S.external_force_ned_n[2]
+    kdv = P.drag_n_s_m                       # the drag is felt by the accelerometer too
     Fx += ex - kdv * vx
     Fy += ey - kdv * vy
     Fz += ez - kdv * vz
-    im = 1.0 / P[P_MASS]
-    S[S_SPECIFIC_FORCE] = (r00 * Fx + r10 * Fy + r20 * Fz) * im
-    S[S_SPECIFIC_FORCE + 1] = (r01 * Fx + r11 * Fy + r21 * Fz) * im
-    S[S_SPECIFIC_FORCE + 2] = (r02 * Fx + r12 * Fy + r22 * Fz - S[S_THRUST]) * im
+    im = 1.0 / P.mass_kg
+    S.specific_force_frd_m_s2[0] = (r00 * Fx + r10 * Fy + r20 * Fz) * im
+    S.specific_force_frd_m_s2[1] = (r01 * Fx + r11 * Fy + r21 * Fz) * im
+    S.specific_force_frd_m_s2[2] = (r02 * Fx + r12 * Fy + r22 * Fz - S.thrust_n) * im
     if events:
         nev = _edges(S, P, EV, nev, j, collision, body_hits_surface, hc, on_ground, vz_before,
                      vz, in_contact)
-    S[S_COLLISION_PREV] = 1.0 if collision else 0.0
-    S[S_ON_GROUND_PREV] = 1.0 if on_ground else 0.0
-    S[S_IN_CONTACT_PREV] = 1.0 if in_contact else 0.0
+    S.collision_prev = collision
+    S.on_ground_prev = on_ground
+    S.in_contact_prev = in_contact
     return nev
 
 
@@ -170,30 +169,31 @@ def derive(S, P, horizon_s, events, vz_before, EV, nev, j):
 def _edges(S, P, EV, nev, j, collision, body_hits_surface, hc, on_ground, vz_before, vz,
            in_contact):
     """The events of the flags' rising (and the tool contact's falling) edges at step j."""
-    if collision and S[S_COLLISION_PREV] == 0.0:
+    if collision and not S.collision_prev:
         if body_hits_surface:
             nev = _event(EV, nev, j, EV_COLL_BODY, hc, 0.0, 0.0)
         else:
             nev = _event(EV, nev, j, EV_COLL_GROUND, 0.0, 0.0, 0.0)
-    if on_ground and S[S_ON_GROUND_PREV] == 0.0:
+    if on_ground and not S.on_ground_prev:
         vtd = vz_before if vz_before > vz else vz
-        if vtd > P[P_HARD_LANDING]:
+        if vtd > P.hard_landing_m_s:
             nev = _event(EV, nev, j, EV_HARD, vtd, 0.0, 0.0)
-    if in_contact and S[S_IN_CONTACT_PREV] == 0.0:
-        nev = _event(EV, nev, j, EV_CONTACT, S[S_TIP], S[S_TIP + 1], S[S_TIP + 2])
-    elif S[S_IN_CONTACT_PREV] != 0.0 and not in_contact:
+    if in_contact and not S.in_contact_prev:
+        nev = _event(EV, nev, j, EV_CONTACT, S.tip_ned_m[0], S.tip_ned_m[1], S.tip_ned_m[2])
+    elif S.in_contact_prev and not in_contact:
         nev = _event(EV, nev, j, EV_LOST, 0.0, 0.0, 0.0)
     return nev
 
 
 @njit
 def _event(EV, nev, j, code, a, b, c):
-    if nev < EV.shape[0]:
-        EV[nev, EV_J] = j
-        EV[nev, EV_CODE] = code
-        EV[nev, EV_VALUES] = a
-        EV[nev, EV_VALUES + 1] = b
-        EV[nev, EV_VALUES + 2] = c
+    if nev < len(EV):
+        e = EV[nev]
+        e.j = j
+        e.code = code
+        e.values[0] = a
+        e.values[1] = b
+        e.values[2] = c
     return nev + 1
 
 
@@ -201,23 +201,23 @@ def _event(EV, nev, j, code, a, b, c):
 def _saturated(S, EV, nev, j, axis, wanted, limit):
     """Count one physics step of `axis` (SAT_AXES) at its limit; the first one is an event
     (wanted, limit: the command and the bound, N m or N; PX4: normalised unallocated, 0)."""
-    if S[S_SAT_STEPS + axis] == 0.0:
+    if S.saturated_steps[axis] == 0:
         nev = _event(EV, nev, j, EV_SATURATED, float(axis), wanted, limit)
-    S[S_SAT_STEPS + axis] += 1.0
+    S.saturated_steps[axis] += 1
     return nev
 
 
 @njit
-def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
+def step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
     """One physics step of dt_s: clamp the commands (thrust N, torque FRD N m), the exact
     first-order motor lag, RK4 with automatic substeps, then `derive` (events at step index j).
     Returns the new event count."""
     lam = thrust_cmd
-    lmax = P[P_THRUST_MAX]
+    lmax = P.max_thrust_n
     lam = 0.0 if lam < 0.0 else (lmax if lam > lmax else lam)
-    m0 = P[P_TORQUE_MAX]
-    m1 = P[P_TORQUE_MAX + 1]
-    m2 = P[P_TORQUE_MAX + 2]
+    m0 = P.max_torque_nm[0]
+    m1 = P.max_torque_nm[1]
+    m2 = P.max_torque_nm[2]
     if thrust_cmd > lmax:
         nev = _saturated(S, EV, nev, j, 3, thrust_cmd, lmax)
     if t0 < -m0 or t0 > m0:
@@ -229,35 +229,35 @@ def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
     t0 = -m0 if t0 < -m0 else (m0 if t0 > m0 else t0)
     t1 = -m1 if t1 < -m1 else (m1 if t1 > m1 else t1)
     t2 = -m2 if t2 < -m2 else (m2 if t2 > m2 else t2)
-    tc = P[P_MOTOR_TAU]
+    tc = P.motor_tau_s
     if tc > 0.0:
-        if dt_s != S[S_LAG_DT]:
-            S[S_LAG_DT] = dt_s
-            S[S_LAG_A] = math.exp(-dt_s / tc)
-        a = S[S_LAG_A]
-        lam += (S[S_THRUST] - lam) * a
-        t0 += (S[S_TORQUE] - t0) * a
-        t1 += (S[S_TORQUE + 1] - t1) * a
-        t2 += (S[S_TORQUE + 2] - t2) * a
-    S[S_THRUST] = lam
-    S[S_TORQUE] = t0
-    S[S_TORQUE + 1] = t1
-    S[S_TORQUE + 2] = t2
-    ex = S[S_F_EXT]
-    ey = S[S_F_EXT + 1]
-    ez = S[S_F_EXT + 2]
-    s = (S[S_POS], S[S_POS + 1], S[S_POS + 2], S[S_VEL], S[S_VEL + 1], S[S_VEL + 2], S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2], S[S_QUAT + 3], S[S_OMEGA], S[S_OMEGA + 1],
-         S[S_OMEGA + 2])
+        if dt_s != S.lag_dt_s:
+            S.lag_dt_s = dt_s
+            S.lag_a = math.exp(-dt_s / tc)
+        a = S.lag_a
+        lam += (S.thrust_n - lam) * a
+        t0 += (S.torque_frd_nm[0] - t0) * a
+        t1 += (S.torque_frd_nm[1] - t1) * a
+        t2 += (S.torque_frd_nm[2] - t2) * a
+    S.thrust_n = lam
+    S.torque_frd_nm[0] = t0
+    S.torque_frd_nm[1] = t1
+    S.torque_frd_nm[2] = t2
+    ex = S.external_force_ned_n[0]
+    ey = S.external_force_ned_n[1]
+    ez = S.external_force_ned_n[2]
+    s = (S.pos[0], S.pos[1], S.pos[2], S.vel[0], S.vel[1], S.vel[2],
+         S.quat[0], S.quat[1], S.quat[2], S.quat[3], S.omega[0], S.omega[1], S.omega[2])
     n = 1
-    near = S[S_NEAR] != 0.0 or dt_s > S[S_HORIZON] * 1.000001
+    near = S.near or dt_s > S.horizon_s * 1.000001
     if near:
-        need = dt_s * S[S_GAMMA_BOUND] / GAMMA_H_MAX
-        need2 = dt_s * math.sqrt(S[S_OMEGA2_BOUND]) / OMEGA_H_MAX
+        need = dt_s * S.gamma_bound / GAMMA_H_MAX
+        need2 = dt_s * math.sqrt(S.omega2_bound) / OMEGA_H_MAX
         if need2 > need:
             need = need2
         if need > 1.0:
             n = MAX_SUBSTEPS if need >= MAX_SUBSTEPS else int(math.ceil(need))
-    F0 = (S[S_WRENCH], S[S_WRENCH + 1], S[S_WRENCH + 2], S[S_WRENCH + 3], S[S_WRENCH + 4], S[S_WRENCH + 5])
+    F0 = (S.wrench[0], S.wrench[1], S.wrench[2], S.wrench[3], S.wrench[4], S.wrench[5])
     if n == 1:
         s = _rk4(P, S, s, dt_s, lam, t0, t1, t2, ex, ey, ez, F0, near)
     else:
@@ -266,11 +266,26 @@ def physics_step(S, P, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
             if k:
                 F0 = C.wrench6(P, s, S)
             s = _rk4(P, S, s, h, lam, t0, t1, t2, ex, ey, ez, F0, near)
-    S[S_SUBSTEPS] = n
-    vz_before = S[S_VEL + 2]
-    for i in range(13):
-        S[S_POS + i] = s[i]
+    S.substeps = n
+    vz_before = S.vel[2]
+    S.pos[0], S.pos[1], S.pos[2] = s[0], s[1], s[2]
+    S.vel[0], S.vel[1], S.vel[2] = s[3], s[4], s[5]
+    S.quat[0], S.quat[1], S.quat[2], S.quat[3] = s[6], s[7], s[8], s[9]
+    S.omega[0], S.omega[1], S.omega[2] = s[10], s[11], s[12]
     return derive(S, P, dt_s, True, vz_before, EV, nev, j)
+
+
+@njit
+def physics_step(ST, PT, thrust_cmd, t0, t1, t2, dt_s, EV, nev, j):
+    """`step` on the rows of the tables ST (BODY) and PT (BODY_PARAMS), for Python callers
+    (sitl_plant.physics, the simulator)."""
+    return step(ST[0], PT[0], thrust_cmd, t0, t1, t2, dt_s, EV, nev, j)
+
+
+@njit
+def derive_at(ST, PT, horizon_s, EV):
+    """`derive` on the rows of the tables ST, PT without events (Physics.reset)."""
+    derive(ST[0], PT[0], horizon_s, False, 0.0, EV, 0, 0)
 
 
 

@@ -7,7 +7,7 @@ import them. Frames: world NED, body FRD, quaternion wxyz body -> NED; SI units,
 
 from __future__ import annotations
 
-from mission.jit import layout
+from mission.jit import Record, b1, f8, i8, layout
 
 from .. import px4 as X4
 
@@ -35,50 +35,87 @@ EV_COLL_BODY, EV_COLL_GROUND, EV_HARD, EV_CONTACT, EV_LOST, EV_SATURATED = 1, 2,
 SAT_AXES = ("roll", "pitch", "yaw", "thrust")
 """S_SAT_STEPS / EV_SATURATED axis order: roll, pitch, yaw torque, collective thrust."""
 EV_MAX = 16
+"""Rows of the event table (events of one period)."""
+SURFACE_PLANE, SURFACE_SPHERE, SURFACE_CYLINDER = 0, 1, 2
+"""BODY_PARAMS.surface_kind codes."""
 
 # ---------------------------------------------------------------------------------------------
 # layouts
 
-S_SIZE = layout(globals(), "S_", [
-    ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3),   # contiguous: the RK4 state, 13
-    ("THRUST", 1),             # actual thrust after clamp and lag, N
-    ("TORQUE", 3),             # actual torque, FRD N m
-    ("WRENCH", 6),             # contact wrench at the state (F world N, T body N m)
-    ("NEAR", 1), ("GAMMA_BOUND", 1), ("OMEGA2_BOUND", 1), ("HORIZON", 1),   # substep rule
-    ("COLLISION_PREV", 1), ("ON_GROUND_PREV", 1), ("IN_CONTACT_PREV", 1),   # event edges
-    ("LAG_DT", 1), ("LAG_A", 1),                         # motor lag factor for dt
-    ("SUBSTEPS", 1),
-    ("TIP", 3), ("TIP_VEL", 3), ("H", 1), ("NORMAL", 3),
-    ("F_NED", 3),              # contact force on the tool, NED N
-    ("F_FRD", 3),              # ... in body FRD
-    ("TAU_C", 3),              # its torque about the CoM, FRD N m
-    ("F_GROUND", 3),           # ground force on the feet and arm ends, NED N
-    ("F_BODY", 3),             # work-surface force on the body's contact points, NED N
-    ("BODY_N", 1), ("BODY_SLIP", 1),   # their largest normal force, N, and least slip, m/s
-    ("IN_CONTACT", 1), ("ON_GROUND", 1), ("FEET", 1), ("LANDED", 1), ("COLLISION", 1),
-    ("SPECIFIC_FORCE", 3),     # FRD m/s^2
-    ("F_EXT", 3),              # external force, NED N (an input)
-    ("SAT_STEPS", 4),          # physics steps with roll, pitch, yaw torque / thrust at a limit
-])
-P_SIZE = layout(globals(), "P_", [
-    ("MASS", 1), ("INV_MASS", 1), ("G", 1), ("J", 3), ("INV_J", 3),
-    ("GYRO_C", 3),             # (Jz - Jy, Jx - Jz, Jy - Jx)
-    ("TIP_OFFSET", 3),         # d, FRD m
-    ("SURF_KIND", 1),          # 0 plane, 1 sphere, 2 cylinder
-    ("SURF", 4),               # plane n[3], c | centre[3], r
-    ("TOOL", 4),               # K, c, mu, v_stick of the work surface
-    ("GROUND", 4),             # ... of each ground point
-    ("PTS", 24),               # [8 x 3] feet 0-3, arm ends 4-7, body FRD m
-    ("SXY", 1),                # |x| = |y| of the feet and arm ends, m
-    ("LG", 1),                 # landing gear height, m
-    ("GROUND_REACH", 1),       # |foot| from the CoM, m
-    ("MOB_TOOL", 1), ("LEVER_FEET", 1), ("LEVER_ALL", 1),   # contact mobility bounds
-    ("TIP_REACH", 1), ("ARM_RADIUS", 1), ("HARD_LANDING", 1),
-    ("THRUST_MAX", 1), ("TORQUE_MAX", 3), ("MOTOR_TAU", 1),
-    ("KDV", 1),                # linear drag on the CoM velocity (still air), N s/m
-    ("KDW", 1),                # angular damping on the body rate, N m s/rad
-])
-EV_SIZE = layout(globals(), "EV_", [("J", 1), ("CODE", 1), ("VALUES", 3)])
+BODY = Record("BodyState", (
+    f8("pos", "m", "centre of mass, world NED", 3),
+    f8("vel", "m/s", "its velocity, NED", 3),
+    f8("quat", "", "attitude (w, x, y, z), body FRD -> NED, normalised", 4),
+    f8("omega", "rad/s", "body rates, FRD", 3),
+    f8("thrust_n", "N", "actual collective thrust after clamp and motor lag"),
+    f8("torque_frd_nm", "N m", "actual control torque after clamp and lag, FRD", 3),
+    f8("wrench", "N, N m", "contact wrench at the state: force world NED (3), torque about the CoM body FRD (3)", 6),
+    b1("near", "a contact is present or reachable within the step: the RK4 stages evaluate contact"),
+    f8("gamma_bound", "1/s", "substep rule: bound of the contact damping rates"),
+    f8("omega2_bound", "1/s^2", "substep rule: bound of the contact stiffness omega_n^2"),
+    f8("horizon_s", "s", "the step length the bounds were computed for"),
+    b1("collision_prev", "collision at the previous derive (event edges)"),
+    b1("on_ground_prev", "on_ground at the previous derive"),
+    b1("in_contact_prev", "in_contact at the previous derive"),
+    f8("lag_dt_s", "s", "the step length lag_a was computed for (-1: none)"),
+    f8("lag_a", "", "motor lag factor exp(-dt / tau) for lag_dt_s"),
+    i8("substeps", "RK4 substeps of the last step"),
+    f8("tip_ned_m", "m", "tool tip y = x + R d, NED", 3),
+    f8("tip_vel_ned_m_s", "m/s", "tool tip velocity xdot + R (omega x d), NED", 3),
+    f8("h_m", "m", "signed distance of the tip to the surface (> 0 free side)"),
+    f8("normal_ned", "", "surface normal at the tip (grad h), NED", 3),
+    f8("contact_force_ned_n", "N", "f_e, the environment's force on the tool tip, NED", 3),
+    f8("contact_force_frd_n", "N", "R^T f_e, the same in body FRD (the F/T sensor's frame)", 3),
+    f8("contact_torque_frd_nm", "N m", "tau_c = d x R^T f_e, FRD", 3),
+    f8("ground_force_ned_n", "N", "the ground's force on the feet and arm ends, NED (wrench's scratch: the tool's N and slip)", 3),
+    f8("body_contact_force_ned_n", "N", "the work surface's force on the body's contact points, NED", 3),
+    f8("body_n_max_n", "N", "their largest normal force"),
+    f8("body_slip_min_m_s", "m/s", "their least slip"),
+    b1("in_contact", "h_m < 0 (the tip penetrates the compliant surface)"),
+    b1("on_ground", "a landing-gear foot touches the ground"),
+    i8("feet_in_contact", "feet touching the ground"),
+    b1("landed", ">= 3 feet down and at rest (LANDED_SPEED_M_S, LANDED_RATE_RAD_S)"),
+    b1("collision", "body sphere on the surface, an arm end or the CoM on the ground"),
+    f8("specific_force_frd_m_s2", "m/s^2", "R^T (xddot - g e3), what an accelerometer measures, FRD", 3),
+    f8("external_force_ned_n", "N", "extra force on the centre of mass (an input), NED", 3),
+    i8("saturated_steps", "physics steps with roll, pitch, yaw torque / thrust at a limit (SAT_AXES)", 4),
+), "The physics' state (one row): the RK4 state, the actuators, the derived contact quantities and flags, the substep rule's bounds, the external force input.")
+
+BODY_PARAMS = Record("BodyParams", (
+    f8("mass_kg", "kg", "vehicle mass m"),
+    f8("inv_mass_1_kg", "1/kg", "1 / m"),
+    f8("g_m_s2", "m/s^2", "gravity"),
+    f8("inertia_kg_m2", "kg m^2", "diagonal inertia J, FRD", 3),
+    f8("inv_inertia", "1/(kg m^2)", "1 / J", 3),
+    f8("gyro_c", "kg m^2", "(Jz - Jy, Jx - Jz, Jy - Jx)", 3),
+    f8("tip_offset_frd_m", "m", "tool tip d, body FRD", 3),
+    i8("surface_kind", "SURFACE_PLANE, SURFACE_SPHERE or SURFACE_CYLINDER"),
+    f8("surface", "m", "plane n[3], c | centre[3], r", 4),
+    f8("tool_contact", "", "work surface K N/m, c N s/m, mu, v_stick m/s", 4),
+    f8("ground_contact", "", "each ground point's K N/m, c N s/m, mu, v_stick m/s", 4),
+    f8("points_frd_m", "m", "[8 x 3] feet 0-3, arm ends 4-7, body FRD", 24),
+    f8("sxy_m", "m", "|x| = |y| of the feet and arm ends"),
+    f8("landing_gear_m", "m", "landing gear height"),
+    f8("ground_reach_m", "m", "|foot| from the CoM"),
+    f8("mobility_tool", "1/kg", "the tool tip's contact mobility bound"),
+    f8("lever_feet", "1/kg", "the feet's angular mobility bound"),
+    f8("lever_all", "1/kg", "the feet's and arm ends' angular mobility bound"),
+    f8("tip_reach_m", "m", "|d|"),
+    f8("arm_radius_m", "m", "body sphere radius (arm ends)"),
+    f8("hard_landing_m_s", "m/s", "touch-down faster than this is an event"),
+    f8("max_thrust_n", "N", "thrust clamp"),
+    f8("max_torque_nm", "N m", "torque clamp per axis, FRD", 3),
+    f8("motor_tau_s", "s", "first-order motor lag (0: ideal)"),
+    f8("drag_n_s_m", "N s/m", "linear drag on the CoM velocity (still air)"),
+    f8("angular_damping_nm_s_rad", "N m s/rad", "angular damping on the body rate"),
+), "The physics' constants (one row; physics.Physics fills it from the mission).")
+
+EVENT = Record("PhysicsEvent", (
+    i8("j", "the physics step it happened at"),
+    i8("code", "EV_* code"),
+    f8("values", "", "three numbers (physics.Physics.decode_events reads them per code)", 3),
+), "One physics event (a table of EV_MAX rows per period).")
+
 SN_SIZE = layout(globals(), "SN_", [
     ("GYRO", 3), ("ACCEL", 3),                           # latest IMU sample
     ("WRENCH_T", 1), ("FORCE", 3), ("TORQUE", 3),        # latest tool sensor sample (us, N, N m)
@@ -109,13 +146,25 @@ RP_SIZE = layout(globals(), "RP_", [
     ("PX4", X4.Q_SIZE),        # PX4's rate-loop constants (sitl_plant.px4 Q layout)
     ("PX4_DIV", 1),            # physics steps per PX4 rate-loop tick
 ])
-TRUTH_SIZE = layout(globals(), "TR_", [
-    ("POS", 3), ("VEL", 3), ("QUAT", 4), ("OMEGA", 3), ("TIP", 3), ("TIP_VEL", 3),
-    ("F_NED", 3), ("H", 1), ("NORMAL", 3), ("IN_CONTACT", 1), ("COLLISION", 1),
-    ("F_BODY", 3), ("F_GROUND", 3),
-    ("SAT", 4),                # S_SAT_STEPS: physics steps so far at each actuator limit
-])
-"""A /truth record packed as numbers (`pack_truth`; `truth_record` names them as LOG.md does)."""
+TRUTH = Record("Truth", (
+    f8("position_ned_m", "m", "centre of mass, NED", 3),
+    f8("velocity_ned_m_s", "m/s", "its velocity, NED", 3),
+    f8("quaternion_wxyz", "", "attitude, body FRD -> NED", 4),
+    f8("body_rates_frd_rad_s", "rad/s", "body rates, FRD", 3),
+    f8("tool_tip_ned_m", "m", "tool tip, NED", 3),
+    f8("tool_tip_velocity_ned_m_s", "m/s", "tool tip velocity, NED", 3),
+    f8("contact_force_ned_n", "N", "the environment's force on the tool tip, NED", 3),
+    f8("h_m", "m", "signed distance of the tip to the surface"),
+    f8("surface_normal_ned", "", "surface normal at the tip, NED", 3),
+    f8("in_contact", "", "1.0: the tip is in contact"),
+    f8("collision", "", "1.0: a collision"),
+    f8("body_contact_force_ned_n", "N", "the work surface's force on the body, NED", 3),
+    f8("ground_force_ned_n", "N", "the ground's force on the feet and arm ends, NED", 3),
+    f8("saturated_steps", "", "physics steps so far at each actuator limit (SAT_AXES)", 4),
+), "A /truth record as numbers (`tick.pack_truth`; `tick.truth_record` makes LOG.md's dict: "
+   "the same names). Every field f8, so a row reads as floats.")
+TRUTH_SIZE = TRUTH.dtype.itemsize // 8
+"""Floats in a TRUTH row."""
 RATE_PID, RATE_PAPER, RATE_PX4 = 0.0, 1.0, 2.0
 """RP_MODE: [plant] rate_controller pid | paper | px4."""
 

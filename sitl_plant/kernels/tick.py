@@ -10,24 +10,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from mission.jit import njit
+from mission.jit import ENABLED, njit
 
 from .. import px4 as X4
 from .rate_loop import rate_torque
-from .rigid_body import _saturated, physics_step
+from .rigid_body import _saturated, step
 from .sensing import estimate, imu, wrench_sensor
 from .state import *  # noqa: F403  (the layouts, codes and constants)
 
-__all__ = ["period", "switch_setpoint", "pack_truth", "truth_record"]
+__all__ = ["period", "switch_setpoint", "pack_truth", "truth_into", "truth_record",
+           "truth_of", "truth_dict", "truth_table"]
 
 
 @njit
-def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
+def period(ST, PT, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
     """One control period of n_sub physics steps from physics step count j0 at rate_hz: for each
     step the rate loop (`rate_torque`, on the latest gyro and tool-sensor sample), the actuator
     clamp and lag, RK4 with automatic substeps, the derived quantities and events, the IMU and the
     force/torque sensor (with its delay ring); then the state estimate. Returns the number of
-    events written to EV (each with its step index j)."""
+    events written to EV (each with its step index j). ST, PT: the BODY and BODY_PARAMS tables
+    (sitl_plant.physics.Physics.S, .P), EV the EVENT table."""
+    S = ST[0]
+    P = PT[0]
     nev = 0
     dt = RP[RP_DT]
     rate = np.int64(rate_hz)
@@ -40,7 +44,7 @@ def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
                                  SN[SN_FORCE], SN[SN_FORCE + 1], SN[SN_FORCE + 2],
                                  SN[SN_TORQUE], SN[SN_TORQUE + 1], SN[SN_TORQUE + 2])
         j += 1
-        nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
+        nev = step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
         _sense(S, SN, SP, RNG, BUF, BI, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
@@ -49,17 +53,16 @@ def period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
 @njit
 def _sense(S, SN, SP, RNG, BUF, BI, j, rate):
     """The IMU and the force/torque sensor after physics step j (of `rate` per second)."""
-    imu(SN, SP, RNG, S[S_OMEGA], S[S_OMEGA + 1], S[S_OMEGA + 2], S[S_SPECIFIC_FORCE],
-        S[S_SPECIFIC_FORCE + 1], S[S_SPECIFIC_FORCE + 2])
-    wrench_sensor(SN, SP, RNG, BUF, BI, S[S_F_FRD], S[S_F_FRD + 1], S[S_F_FRD + 2],
-                  float((j * 1_000_000) // rate))
+    imu(SN, SP, RNG, S.omega[0], S.omega[1], S.omega[2], S.specific_force_frd_m_s2[0],
+        S.specific_force_frd_m_s2[1], S.specific_force_frd_m_s2[2])
+    f = S.contact_force_frd_n
+    wrench_sensor(SN, SP, RNG, BUF, BI, f[0], f[1], f[2], float((j * 1_000_000) // rate))
 
 
 @njit
 def _estimate(S, SN, SP, RNG):
-    estimate(SN, SP, RNG, S[S_POS], S[S_POS + 1], S[S_POS + 2], S[S_VEL], S[S_VEL + 1],
-             S[S_VEL + 2], S[S_QUAT], S[S_QUAT + 1], S[S_QUAT + 2], S[S_QUAT + 3], S[S_OMEGA],
-             S[S_OMEGA + 1], S[S_OMEGA + 2])
+    estimate(SN, SP, RNG, S.pos[0], S.pos[1], S.pos[2], S.vel[0], S.vel[1], S.vel[2],
+             S.quat[0], S.quat[1], S.quat[2], S.quat[3], S.omega[0], S.omega[1], S.omega[2])
 
 
 @njit
@@ -78,7 +81,7 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
     rate_dt = div * dt                      # the rate loop's gyro period (1 / IMU_GYRO_RATEMAX)
     for k in range(3):
         X[X4.X_RATE_SP + k] = R[R_WD0 + k]
-    X[X4.X_THRUST_SP] = R[R_THRUST_CMD] / P[P_THRUST_MAX]
+    X[X4.X_THRUST_SP] = R[R_THRUST_CMD] / P.max_thrust_n
     armed = R[R_ARMED]
     landed = R[R_LANDED]
     j = j0
@@ -99,7 +102,7 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
             got = X4.allocated_thrust(X, Q)
             if got < X[X4.X_THRUST_SP] - X4.THRUST_CUT_EPS:
                 nev = _saturated(S, EV, nev, j, 3, X[X4.X_THRUST_SP], got)
-        nev = physics_step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
+        nev = step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
         _sense(S, SN, SP, RNG, BUF, BI, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
@@ -113,7 +116,7 @@ def switch_setpoint(R, X, P):
         R[R_WD0 + k] = R[R_SW_WD + k]
         X[X4.X_RATE_SP + k] = R[R_SW_WD + k]
     R[R_THRUST_CMD] = R[R_SW_THRUST]
-    X[X4.X_THRUST_SP] = R[R_SW_THRUST] / P[P_THRUST_MAX]
+    X[X4.X_THRUST_SP] = R[R_SW_THRUST] / P.max_thrust_n
     R[R_SW_SUB] = 0.0
 
 
@@ -121,41 +124,79 @@ def switch_setpoint(R, X, P):
 # the /truth record (LOG.md), packed once for the plant core and the fused in-process loop
 
 @njit
-def pack_truth(S, W, o):
-    """Write the /truth quantities of the state S into W[o:o + TRUTH_SIZE] (TR_ layout)."""
-    for i in range(13):                       # position, velocity, quaternion, body rates
-        W[o + TR_POS + i] = S[S_POS + i]
+def truth_into(S, W):
+    """Write the /truth quantities of the BODY row S into the TRUTH row W."""
     for i in range(3):
-        W[o + TR_TIP + i] = S[S_TIP + i]
-        W[o + TR_TIP_VEL + i] = S[S_TIP_VEL + i]
-        W[o + TR_F_NED + i] = S[S_F_NED + i]
-        W[o + TR_NORMAL + i] = S[S_NORMAL + i]
-        W[o + TR_F_BODY + i] = S[S_F_BODY + i]
-        W[o + TR_F_GROUND + i] = S[S_F_GROUND + i]
+        W.position_ned_m[i] = S.pos[i]
+        W.velocity_ned_m_s[i] = S.vel[i]
+        W.body_rates_frd_rad_s[i] = S.omega[i]
+        W.tool_tip_ned_m[i] = S.tip_ned_m[i]
+        W.tool_tip_velocity_ned_m_s[i] = S.tip_vel_ned_m_s[i]
+        W.contact_force_ned_n[i] = S.contact_force_ned_n[i]
+        W.surface_normal_ned[i] = S.normal_ned[i]
+        W.body_contact_force_ned_n[i] = S.body_contact_force_ned_n[i]
+        W.ground_force_ned_n[i] = S.ground_force_ned_n[i]
     for i in range(4):
-        W[o + TR_SAT + i] = S[S_SAT_STEPS + i]
-    W[o + TR_H] = S[S_H]
-    W[o + TR_IN_CONTACT] = S[S_IN_CONTACT]
-    W[o + TR_COLLISION] = S[S_COLLISION]
+        W.quaternion_wxyz[i] = S.quat[i]
+        W.saturated_steps[i] = S.saturated_steps[i]
+    W.h_m = S.h_m
+    W.in_contact = 1.0 if S.in_contact else 0.0
+    W.collision = 1.0 if S.collision else 0.0
 
 
-def truth_record(t_us: int, v) -> dict:
-    """The /truth record of LOG.md at t_us from a packed row v (a list, TR_ layout)."""
-    return {
-        "t_s": t_us * 1e-6,
-        "position_ned_m": v[TR_POS:TR_POS + 3],
-        "velocity_ned_m_s": v[TR_VEL:TR_VEL + 3],
-        "quaternion_wxyz": v[TR_QUAT:TR_QUAT + 4],
-        "body_rates_frd_rad_s": v[TR_OMEGA:TR_OMEGA + 3],
-        "tool_tip_ned_m": v[TR_TIP:TR_TIP + 3],
-        "tool_tip_velocity_ned_m_s": v[TR_TIP_VEL:TR_TIP_VEL + 3],
-        "contact_force_ned_n": v[TR_F_NED:TR_F_NED + 3],
-        "h_m": v[TR_H],
-        "surface_normal_ned": v[TR_NORMAL:TR_NORMAL + 3],
-        "in_contact": v[TR_IN_CONTACT] != 0.0,
-        "collision": v[TR_COLLISION] != 0.0,
-        "body_contact_force_ned_n": v[TR_F_BODY:TR_F_BODY + 3],
-        "ground_force_ned_n": v[TR_F_GROUND:TR_F_GROUND + 3],
-        "saturated_steps": [int(x) for x in v[TR_SAT:TR_SAT + 4]],
-    }
+@njit
+def pack_truth(ST, WT):
+    """`truth_into` on the rows of the tables ST (BODY) and WT (TRUTH), for Python callers."""
+    truth_into(ST[0], WT[0])
 
+
+_VEC = tuple((f.name, TRUTH.offset(f.name), f.n) for f in TRUTH.fields if f.n)
+_FLAGS = ("in_contact", "collision")
+
+
+def _truth_source(rows: bool) -> str:
+    """truth_record (rows: a TRUTH row as floats from index at) or truth_of (a TRUTH row object,
+    its fields by name), generated from the TRUTH declaration: LOG.md's /truth dict."""
+    if rows:
+        lines = ["def truth_record(t_us, v, at=0):"]
+    else:
+        lines = ["def truth_of(t_us, W):"]
+    items = ['"t_s": t_us * 1e-6']
+    for f in TRUTH.fields:
+        i = TRUTH.offset(f.name)
+        if f.n:
+            if rows:
+                val = f"v[at + {i}:at + {i + f.n}]"
+            else:
+                val = f"[float(x) for x in W.{f.name}]"
+            if f.name == "saturated_steps":
+                val = f"[int(x) for x in {val}]"
+        else:
+            val = f"v[at + {i}]" if rows else f"float(W.{f.name})"
+            if f.name in _FLAGS:
+                val = f"{val} != 0.0"
+        items.append(f'"{f.name}": {val}')
+    lines.append("    return {" + ", ".join(items) + "}")
+    return "\n".join(lines)
+
+
+_ns: dict = {}
+exec(compile(_truth_source(True), "<kernels.tick.truth_record>", "exec"), _ns)   # noqa: S102
+exec(compile(_truth_source(False), "<kernels.tick.truth_of>", "exec"), _ns)   # noqa: S102
+truth_record, truth_of = _ns["truth_record"], _ns["truth_of"]
+truth_record.__doc__ = ("The /truth record of LOG.md at t_us from a TRUTH row as floats (v[at:], "
+                        "a list).")
+truth_of.__doc__ = "The /truth record of LOG.md at t_us from a TRUTH row object W."
+
+
+def truth_table():
+    """A one-row TRUTH table for `pack_truth` (numpy when the kernels are compiled)."""
+    return TRUTH.table(1, ENABLED)
+
+
+def truth_dict(t_us: int, WT) -> dict:
+    """The /truth record of LOG.md at t_us from a TRUTH table WT (numpy: its floats; else its
+    row object)."""
+    if isinstance(WT, np.ndarray):
+        return truth_record(t_us, WT.view(np.float64).tolist())
+    return truth_of(t_us, WT[0])

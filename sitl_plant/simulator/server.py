@@ -26,7 +26,6 @@ import socket
 import time
 from collections import deque
 
-import numpy as np
 
 from mission.airframe import rotors_of
 from wirelog import px4
@@ -88,7 +87,7 @@ class SimulatorServer:
         # the rotors bound the torque (as with PX4's allocation in the replica), whatever
         # [plant] rate_controller the mission names for the replica
         bound = rotor_torque_bound_nm(mission)
-        self.phys.P[K.P_TORQUE_MAX:K.P_TORQUE_MAX + 3] = [b * (1.0 + 1e-9) for b in bound]
+        self.phys.params.max_torque_nm[:] = [b * (1.0 + 1e-9) for b in bound]
         self.sensors = Sensors(mission, seed=self.seed)          # the F/T sensor (kernels)
         self.noise = SensorNoise(sim, self.seed)
         self.world = World(mission)
@@ -127,7 +126,7 @@ class SimulatorServer:
         self._mag = (0.0, 0.0, 0.0)
         self._pressure_pa = self.world.pressure_pa(self.phys.pos)
         self._temperature_c = self.world.temperature_c(self.phys.pos)
-        self._W = np.zeros(K.TRUTH_SIZE)
+        self._W = K.truth_table()
         self.counters = {"packets_in": 0, "packets_out": 0, "bytes_in": 0, "garbage": 0,
                          "hil_actuator_controls": 0, "other_in": 0, "steps": 0,
                          "lockstep_steps": 0, "stale_controls": 0, "lockstep_resyncs": 0,
@@ -590,9 +589,9 @@ class SimulatorServer:
     def _record_truth(self) -> None:
         if self.recorder is None:
             return
-        K.pack_truth(self.phys.S, self._W, 0)
+        K.pack_truth(self.phys.S, self._W)
         t_ns = self.t_us * 1000
-        self.recorder.record("/truth", t_ns, K.truth_record(self.t_us, self._W.tolist()))
+        self.recorder.record("/truth", t_ns, K.truth_dict(self.t_us, self._W))
         self.recorder.record("/plant/motors", t_ns, {
             "t_s": self.t_us * 1e-6, "armed": self.armed, "commands": list(self.commands),
             "thrust_n": self.phys.thrust_n, "torque_frd_nm": self.phys.torque_frd_nm})
