@@ -48,6 +48,8 @@ def _compile_hover():
 
 
 def run_plant(mission_path: str, steps: int) -> dict:
+    import numpy as np
+
     from mission.model import load_mission
     from sitl_plant import kernels as K
     from sitl_plant.core import PlantCore
@@ -62,8 +64,8 @@ def run_plant(mission_path: str, steps: int) -> dict:
     core.set_period_steps(odometry_steps(1e6 / mission.controller.telemetry_rate_hz,
                                          pl.physics_rate_hz, pl.ekf_rate_hz))
     ph, se, ap = core.physics, core.sensors, core.autopilot
-    S, P, SN, SP, RNG, BUF, BI, R, RP, EV = (ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI,
-                                             ap.R, ap.RP, ph.EV)
+    S, P, EV, SN, SP, RNG, BUF = core.tables()
+    R, RP = ap.R, ap.RP
     period, n_sub, rate = K.period, core.n_sub, core.physics_rate_hz
     params = ph.params
     thrust_max = params.max_thrust_n
@@ -76,7 +78,9 @@ def run_plant(mission_path: str, steps: int) -> dict:
     _pin()
     _hello, peer = sock.recvfrom(65536)
     nan21 = [float("nan")] * 21
-    e0 = K.SN_EPOS
+    sn = SN.view(np.float64)          # the SENSED row as floats: the estimate's 13 from e0
+    e0 = K.SENSED.offset("est_pos_ned_m")
+    assert K.SENSED.offset("est_rate_frd_rad_s") == e0 + 10
     period_us = core.control_period_us
     clock = time.thread_time_ns
     parts = {"core": 0, "encode": 0, "decode": 0, "socket": 0}
@@ -84,9 +88,9 @@ def run_plant(mission_path: str, steps: int) -> dict:
     t_wall0 = time.perf_counter()
     last = clock()
     for k in range(steps):
-        period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j, n_sub, rate)   # events not read
+        period(S, P, SN, SP, RNG, BUF, R, RP, EV, j, n_sub, rate)   # events not read
         j += n_sub
-        e = SN[e0:e0 + 13].tolist()
+        e = sn[e0:e0 + 13].tolist()
         now = clock()
         parts["core"] += now - last
         last = now

@@ -27,7 +27,7 @@ jitable(wire.unit, wire.odometry_ok, wire.wrench_ok, wire.is_landed, wire.setpoi
 LOOP = Record("FusedLoop", (
     f8("t_us", "us", "the plant's time (PlantCore.t_us)"),
     f8("k", "", "the plant's control period count (PlantCore.k)"),
-    f8("j", "", "the plant's physics step count (PlantCore._j)"),
+    f8("j", "", "the plant's physics step count (PlantCore.j)"),
     f8("control_rate_hz", "Hz", "the plant's control rate"),
     f8("physics_rate_hz", "Hz", "the plant's physics rate"),
     f8("n_sub", "", "physics steps per control period"),
@@ -51,7 +51,6 @@ ROW = np.dtype((np.record, [("t_us", "f8"), ("truth", PK.TRUTH.dtype),
 _ROW_TRUTH = ROW.fields["truth"][1] // 8
 _ROW_STATUS = ROW.fields["status"][1] // 8
 _ROW_FLOATS = ROW.itemsize // 8
-_L = {name: LOOP.offset(name) for name in LOOP.names}     # a row of LOOP read as floats
 
 # stop reasons
 R_N, R_LIMIT, R_BAD_ODO, R_BAD_WRENCH, R_EVENTS, R_PLANT, R_REJECT = 0, 1, 2, 3, 4, 5, 6
@@ -66,13 +65,17 @@ def _f32(x):
 
 
 @njit
-def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, MS, MP, SPT, ctrl, LT, ROWS, keep,
-           n_max):
-    """Up to n_max lockstep iterations (FastLoop's doc). The plant's arrays (physics S P EV,
-    sensors SN SP RNG BUF BI, autopilot R RP A MS MP SPT; A0 a scratch copy of A), the
-    controller's tables `ctrl` = OffboardCore.tables() (state, parameters, waypoints, outputs:
-    offboard.kernels' records), the loop's LT (LOOP), ROWS (ROW). Returns (iterations done,
-    reason, partial, number of physics events in EV of the last iteration)."""
+def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
+    """Up to n_max lockstep iterations (FastLoop's doc). The plant's tables `plant` =
+    PlantCore.tables() (physics BODY, BODY_PARAMS, EVENT; sensors SENSED, SENSOR_PARAMS, the
+    noise streams, the delay ring: sitl_plant.kernels' records), the autopilot's arrays `ap` =
+    Autopilot.arrays() (R RP A MS MP SPT; A0 a scratch copy of A), the controller's tables
+    `ctrl` = OffboardCore.tables() (state, parameters, waypoints, outputs: offboard.kernels'
+    records), the loop's LT (LOOP), ROWS (ROW). Returns (iterations done, reason, partial,
+    number of physics events in EV of the last iteration)."""
+    S, P, EV, SNT, SP, RNG, BUF = plant
+    R, RP, A, MS, MP, SPT = ap
+    SN = SNT[0]
     ST, PT, WP, OT = ctrl
     L = LT[0]
     O = OT[0]
@@ -84,17 +87,18 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, MS, MP, SPT, ctrl, LT, 
         if t > L.limit_us:
             return it, R_LIMIT, 0, 0
         # ---- the sample, as the offboard client builds it from ODOMETRY / TOOL_WRENCH
-        px, py, pz = _f32(SN[PK.SN_EPOS]), _f32(SN[PK.SN_EPOS + 1]), _f32(SN[PK.SN_EPOS + 2])
-        vx, vy, vz = _f32(SN[PK.SN_EVEL]), _f32(SN[PK.SN_EVEL + 1]), _f32(SN[PK.SN_EVEL + 2])
-        q = (_f32(SN[PK.SN_EQUAT]), _f32(SN[PK.SN_EQUAT + 1]), _f32(SN[PK.SN_EQUAT + 2]),
-             _f32(SN[PK.SN_EQUAT + 3]))
-        wx, wy, wz = _f32(SN[PK.SN_ERATE]), _f32(SN[PK.SN_ERATE + 1]), _f32(SN[PK.SN_ERATE + 2])
+        ep, ev, eq, er = SN.est_pos_ned_m, SN.est_vel_ned_m_s, SN.est_quat, SN.est_rate_frd_rad_s
+        px, py, pz = _f32(ep[0]), _f32(ep[1]), _f32(ep[2])
+        vx, vy, vz = _f32(ev[0]), _f32(ev[1]), _f32(ev[2])
+        q = (_f32(eq[0]), _f32(eq[1]), _f32(eq[2]), _f32(eq[3]))
+        wx, wy, wz = _f32(er[0]), _f32(er[1]), _f32(er[2])
         if not wire.odometry_ok(t, (px, py, pz, vx, vy, vz, wx, wy, wz), q):
             return it, R_BAD_ODO, 0, 0
         qw, qx, qy, qz = wire.unit(q)
-        wt = SN[PK.SN_WRENCH_T]
-        f0, f1, f2 = _f32(SN[PK.SN_FORCE]), _f32(SN[PK.SN_FORCE + 1]), _f32(SN[PK.SN_FORCE + 2])
-        g0, g1, g2 = _f32(SN[PK.SN_TORQUE]), _f32(SN[PK.SN_TORQUE + 1]), _f32(SN[PK.SN_TORQUE + 2])
+        wt = SN.wrench_t_us
+        sf, st = SN.force_frd_n, SN.torque_frd_nm
+        f0, f1, f2 = _f32(sf[0]), _f32(sf[1]), _f32(sf[2])
+        g0, g1, g2 = _f32(st[0]), _f32(st[1]), _f32(st[2])
         if not wire.wrench_ok(wt, (f0, f1, f2), (g0, g1, g2)):
             return it, R_BAD_WRENCH, 0, 0       # Python holds the previous wrench
         L.wrench_ok = 1.0
@@ -130,14 +134,12 @@ def ff_run(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, A, A0, MS, MP, SPT, ctrl, LT, 
         L.last_sp_ms = float(np.int64(t) // 1000)
         if A[AK.A_MODE] == AK.M_LAND:      # setpoints only prove life; Land's own control
             A[AK.A_PEND_OK] = 0.0
-            AK.fly_land(A, R, MS, MP, SPT, t, SN[PK.SN_EPOS], SN[PK.SN_EPOS + 1],
-                        SN[PK.SN_EPOS + 2], SN[PK.SN_EVEL], SN[PK.SN_EVEL + 1],
-                        SN[PK.SN_EVEL + 2], SN[PK.SN_EQUAT], SN[PK.SN_EQUAT + 1],
-                        SN[PK.SN_EQUAT + 2], SN[PK.SN_EQUAT + 3])
+            AK.fly_land(A, R, MS, MP, SPT, t, ep[0], ep[1], ep[2], ev[0], ev[1], ev[2], eq[0],
+                        eq[1], eq[2], eq[3])
         else:
             AK.offboard_rates(A, R, RP)
         # ---- the period
-        nev = PK.period(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, np.int64(L.j), n_sub, prate)
+        nev = PK.period(S, P, SNT, SP, RNG, BUF, R, RP, EV, np.int64(L.j), n_sub, prate)
         L.j += n_sub
         L.k = np.int64(L.k) + 1
         t = float((np.int64(L.j) * 1_000_000) // prate)      # PlantCore.t_us_at(j)
@@ -194,8 +196,7 @@ class FastLoop:
         self.plant, self.ctrl = plant, ctrl
         self.A0 = np.zeros(AK.A_SIZE)       # the autopilot's A before a step (put back on a stop)
         self.LT = LOOP.table(1, True)
-        self.L = self.LT[0]
-        self._lf = self.LT.view(np.float64)
+        self.L = LOOP.view(self.LT)         # its fields by name, from Python
         self.OT = OK.OUTPUT.table(1, True)  # the loop's outputs (the core's: its last answer)
         self.block = block
         self.rows = np.zeros(block, ROW)
@@ -211,35 +212,31 @@ class FastLoop:
                 and self.ctrl.phase in OK.PHASES and not self.ctrl.done)
 
     def _pack(self, wire, limit_us: int) -> None:
-        plant, lf = self.plant, self._lf
+        """The loop's row from the plant's clock and the wire's EXTENDED_SYS_STATE schedule."""
+        plant, L = self.plant, self.L
         nd = wire.ext_next_us
-        for name, v in (("t_us", plant.t_us), ("k", plant.k), ("j", plant._j),
-                        ("control_rate_hz", plant.control_rate_hz),
-                        ("physics_rate_hz", plant.physics_rate_hz), ("n_sub", plant.n_sub),
-                        ("mode", OK.MODES[plant.autopilot.mode]),
-                        ("ext_landed", 1.0 if wire.ext_landed else 0.0),
-                        ("ext_next_ok", 0.0 if nd is None else 1.0),
-                        ("ext_next_us", -1.0 if nd is None else nd),
-                        ("ext_interval_us", wire.ext_interval_us), ("limit_us", limit_us),
-                        ("accepted", 0.0), ("last_sp_ms", -1.0), ("wrench_ok", 0.0)):
-            lf[_L[name]] = v
+        L.t_us, L.k, L.j = plant.t_us, plant.k, plant.j
+        L.control_rate_hz, L.physics_rate_hz = plant.control_rate_hz, plant.physics_rate_hz
+        L.n_sub = plant.n_sub
+        L.mode = OK.MODES[plant.autopilot.mode]
+        L.ext_landed = 1.0 if wire.ext_landed else 0.0
+        L.ext_next_ok = 0.0 if nd is None else 1.0
+        L.ext_next_us = -1.0 if nd is None else nd
+        L.ext_interval_us, L.limit_us = wire.ext_interval_us, limit_us
+        L.accepted, L.last_sp_ms, L.wrench_ok = 0.0, -1.0, 0.0
 
     def _unpack(self, wire, n: int) -> None:
-        plant = self.plant
-        lv = self._lf.tolist()
+        """The plant's clock, counters and the wire's state back from the loop's row."""
+        plant, L = self.plant, self.L
         if n:
-            plant.k = int(lv[_L["k"]])
-            plant.t_us = int(lv[_L["t_us"]])
-            plant._j = int(lv[_L["j"]])
-            plant.counters["steps"] += n
-            plant.counters["setpoints_accepted"] += int(lv[_L["accepted"]])
-            if lv[_L["last_sp_ms"]] >= 0:
-                plant.last_setpoint_time_boot_ms = int(lv[_L["last_sp_ms"]])
-            wire.ext_landed = bool(lv[_L["ext_landed"]])
-            wire.ext_next_us = int(lv[_L["ext_next_us"]]) if lv[_L["ext_next_ok"]] else None
-        if lv[_L["wrench_ok"]]:
-            f, q = _L["wrench_f"], _L["wrench_tq"]
-            wire.wrench = (int(lv[_L["wrench_us"]]), tuple(lv[f:f + 3]), tuple(lv[q:q + 3]))
+            plant.advance_to(int(L.t_us), int(L.k), int(L.j), n, int(L.accepted))
+            if L.last_sp_ms >= 0:
+                plant.last_setpoint_time_boot_ms = int(L.last_sp_ms)
+            wire.ext_landed = bool(L.ext_landed)
+            wire.ext_next_us = int(L.ext_next_us) if L.ext_next_ok else None
+        if L.wrench_ok:
+            wire.wrench = (int(L.wrench_us), tuple(L.wrench_f.tolist()),
+                           tuple(L.wrench_tq.tolist()))
 
     def run(self, wire, limit_us: int, keep: bool, max_steps: int):
         """Run a segment; returns (steps completed, partial Output or None, rows or None,
@@ -248,10 +245,9 @@ class FastLoop:
         ctrl = self.ctrl
         ST, PT, WP, _ = ctrl.tables()
         n_max = min(self.block, max_steps)
-        ph, se, ap = self.plant.physics, self.plant.sensors, self.plant.autopilot
-        n, reason, partial, nev = ff_run(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R,
-                                         ap.RP, ph.EV, ap.A, self.A0, ap.MS, ap.MP, ap.SP,
-                                         (ST, PT, WP, self.OT), self.LT, self.rows, keep, n_max)
+        n, reason, partial, nev = ff_run(self.plant.tables(), self.plant.autopilot.arrays(),
+                                         self.A0, (ST, PT, WP, self.OT), self.LT, self.rows, keep,
+                                         n_max)
         st = self.stats
         st["segments"] += 1
         st["steps"] += n
@@ -265,11 +261,11 @@ class FastLoop:
         if n and not partial:
             # the last completed step's Output (the core's duplicate-sample answer); the
             # loop's outputs still hold it
-            ctrl.output(self.plant.t_us_at(self.plant._j - self.plant.n_sub),
+            ctrl.output(self.plant.t_us_at(self.plant.j - self.plant.n_sub),
                         o=self.OT.view(np.float64).tolist())
         if n or partial:
             ctrl.OT[:] = self.OT                     # the core's outputs: its last answer's
-        events = ph.decode_events(nev) if nev else ()
+        events = self.plant.physics.decode_events(nev) if nev else ()
         return n, out, (self.rows[:n] if keep and n else None), events
 
     def records(self, rows):

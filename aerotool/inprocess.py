@@ -236,7 +236,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
             if out is not None:          # the loop answered the current sample (partly)
                 meter.note_last(plant.t_us)
             elif n:                      # ... or the one before it
-                meter.note_last(plant.t_us_at(plant._j - plant.n_sub))
+                meter.note_last(plant.t_us_at(plant.j - plant.n_sub))
             if evs:
                 for j, kind, text in evs:
                     plant.events.append(_physics_event(plant, j, kind, text))
@@ -364,7 +364,7 @@ class _Record:
         res.t_end_s = plant.t_us * 1e-6
         res.stats = {"steps": steps, "fused_steps": fused, "segments": segments}
         if self.metrics is not None:
-            res.stats["physics_steps"] = plant._j
+            res.stats["physics_steps"] = plant.j
             res.stats.update(plant.physics.saturation_steps)
         # by time, as the two-process log orders them (the fused loop hands over the plant's
         # events of a block when it stops, after the controller's of the same block)

@@ -9,6 +9,7 @@ shared leaf so both sides and aerotool.fastloop use it without importing each ot
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
 from pathlib import Path
@@ -178,6 +179,8 @@ class Record:
                  "    def __init__(self, table, row):",
                  "        self._t, self._r = table, row"]
         lines += [f"        self._{f.name} = table['{f.name}']" for f in self.fields]
+        lines += ["    def __deepcopy__(self, memo):",       # a view of the copied table
+                  "        return View(_deepcopy(self._t, memo), self._r)"]
         for f in self.fields:
             if f.n:
                 lines += ["    @property", f"    def {f.name}(self):",
@@ -187,7 +190,7 @@ class Record:
                           f"        return self._{f.name}.item(self._r)",
                           f"    @{f.name}.setter", f"    def {f.name}(self, v):",
                           f"        self._{f.name}[self._r] = v"]
-        ns: dict = {}
+        ns: dict = {"_deepcopy": copy.deepcopy}
         exec(compile("\n".join(lines), f"<record {self.name} view>", "exec"), ns)  # noqa: S102
         return ns["View"]
 

@@ -447,6 +447,11 @@ class Autopilot:
         self.traj_sp = sp
 
     # ------------------------------------------------------------------ control period
+    def arrays(self) -> tuple:
+        """The kernels' arrays of the rate loop and the commander, as the fused loop
+        (aerotool.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
+        return self.R, self.RP, self.A, self.MS, self.MP, self.SP
+
     def update(self, t_us: int, est) -> None:
         """One control period starting at t_us. `est` = (pos_ned, vel_ned, quat_wxyz, rates_frd).
 

@@ -203,7 +203,7 @@ class PlantCore:
         step, not inside it (the offboard would declare the plant lost after 3 s)."""
         ph, se, ap = self.physics, self.sensors, self.autopilot
         K.period(ph.S.copy(), ph.P.copy(), se.SN.copy(), se.SP.copy(), se.RNG.copy(),
-                 se.BUF.copy(), se.BI.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
+                 se.BUF.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
                  self.physics_rate_hz)
         AK.warm_up(ap.A, ap.R, ap.RP, ap.MS, ap.MP, ap.SP, ph.S)
 
@@ -227,26 +227,26 @@ class PlantCore:
         """Whether the kernels are compiled (and the core may be fused, see the class doc)."""
         return self._accelerated
 
-    # the latest sensor samples and estimate: views of the sensors' array
+    # the latest sensor samples and estimate (the sensors' SENSED row, by name)
     @property
     def gyro(self) -> tuple:
-        return tuple(self.sensors.SN[K.SN_GYRO:K.SN_GYRO + 3].tolist())
+        return self.sensors.readings()[0]
 
     @property
     def accel(self) -> tuple:
-        return tuple(self.sensors.SN[K.SN_ACCEL:K.SN_ACCEL + 3].tolist())
+        return self.sensors.readings()[1]
 
     @property
     def force(self) -> tuple:
-        return tuple(self.sensors.SN[K.SN_FORCE:K.SN_FORCE + 3].tolist())
+        return self.sensors.readings()[3]
 
     @property
     def torque(self) -> tuple:
-        return tuple(self.sensors.SN[K.SN_TORQUE:K.SN_TORQUE + 3].tolist())
+        return self.sensors.readings()[4]
 
     @property
     def wrench_time_us(self) -> int:
-        return int(self.sensors.SN[K.SN_WRENCH_T])
+        return self.sensors.readings()[2]
 
     @property
     def estimate(self) -> tuple:
@@ -276,6 +276,25 @@ class PlantCore:
         self.sensors.imu(self.physics)
         self.sensors.wrench(self.physics, self.t_us_at(self._j))
 
+    @property
+    def j(self) -> int:
+        """Physics steps done."""
+        return self._j
+
+    def tables(self) -> tuple:
+        """The kernels' tables of the physics and the sensors, as `kernels.period` and the fused
+        loop (aerotool.fastloop) take them: (BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS,
+        the noise streams, the delay ring)."""
+        ph, se = self.physics, self.sensors
+        return ph.S, ph.P, ph.EV, se.SN, se.SP, se.RNG, se.BUF
+
+    def advance_to(self, t_us: int, k: int, j: int, steps: int, accepted: int) -> None:
+        """Take the clock and the counters of `steps` periods run outside this object (the
+        fused loop): time t_us, period count k, physics step count j, `accepted` setpoints."""
+        self.t_us, self.k, self._j = t_us, k, j
+        self.counters["steps"] += steps
+        self.counters["setpoints_accepted"] += accepted
+
     def t_us_at(self, j: int) -> int:
         """Simulated time after j physics steps, us."""
         return (j * 1_000_000) // self.physics_rate_hz
@@ -304,7 +323,7 @@ class PlantCore:
         ap.update(self.t_us, self.estimate)
         if ap.events:
             self._pull_autopilot_events()
-        nev = K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R, ap.RP, ph.EV,
+        nev = K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV,
                        self._j, self.n_sub, self.physics_rate_hz)
         if nev:
             for j, kind, text in ph.decode_events(nev):
@@ -485,16 +504,12 @@ class PlantCore:
     def telemetry(self) -> Telemetry:
         """The published state at t_us (estimate, latest IMU and wrench samples, status)."""
         ap = self.autopilot
-        v = self.sensors.SN.tolist()
-        q = tuple(v[K.SN_EQUAT:K.SN_EQUAT + 4])
+        gyro, accel, wt, force, torque, pos, vel, q, rate = self.sensors.readings()
         armed = ap.armed                   # each status property read once (per-step path)
         mode = ap.mode
         att_sp = q if (mode == "OFFBOARD" and ap.sp_kind == "rates") or not armed else ap.q_des
         return Telemetry(
-            self.t_us, tuple(v[K.SN_EPOS:K.SN_EPOS + 3]), tuple(v[K.SN_EVEL:K.SN_EVEL + 3]), q,
-            tuple(v[K.SN_ERATE:K.SN_ERATE + 3]), tuple(v[K.SN_GYRO:K.SN_GYRO + 3]),
-            tuple(v[K.SN_ACCEL:K.SN_ACCEL + 3]), int(v[K.SN_WRENCH_T]),
-            tuple(v[K.SN_FORCE:K.SN_FORCE + 3]), tuple(v[K.SN_TORQUE:K.SN_TORQUE + 3]),
+            self.t_us, pos, vel, q, rate, gyro, accel, wt, force, torque,
             mode, ap.custom_mode, ap.base_mode, armed, ap.system_status, ap.failsafe,
             ap.landed, ap.landed_state, ap.estimate_valid(self.t_us), ap.wd_end,
             ap.setpoint_norm if armed else 0.0, att_sp, self.home_ned_m, ap.state_seq)

@@ -127,3 +127,13 @@ def test_a_records_python_view_reads_and_writes_the_table():
     v.code = 7
     assert T[1].f_n == 4.0 and list(T[1].p_m) == [1.0, 2.0, 3.0] and T[1].code == 7
     assert T[0].f_n == 0.0 and type(v.f_n) is float and type(v.code) is int
+
+
+def test_a_deep_copy_of_a_view_views_the_copied_table():
+    import copy
+
+    T = _record().table(1, True)
+    holder = {"T": T, "v": _record().view(T)}
+    twin = copy.deepcopy(holder)
+    twin["v"].f_n = 3.0
+    assert twin["T"][0].f_n == 3.0 and T[0].f_n == 0.0

@@ -10,6 +10,7 @@ import copy
 import math
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from mission.model import G_M_S2, default_mission_path, load_mission
@@ -46,6 +47,13 @@ def _offboard_core():
     return core, hover
 
 
+def _same_rows(a, b, rec) -> bool:
+    """Two tables of record `rec` hold the same numbers (numpy: byte for byte; rows: by field)."""
+    if isinstance(a, np.ndarray):
+        return a.tobytes() == b.tobytes()
+    return all(getattr(x, n) == getattr(y, n) for x, y in zip(a, b) for n in rec.names)
+
+
 def test_a_setpoint_inside_the_period_equals_the_period_split_where_it_arrives():
     core, hover = _offboard_core()
     a = (0.0, 0.0, 0.0, hover)
@@ -59,13 +67,13 @@ def test_a_setpoint_inside_the_period_equals_the_period_split_where_it_arrives()
     ap, ph, se = ref.autopilot, ref.physics, ref.sensors
     ap.update(ref.t_us, ref.estimate)
     assert tuple(ap.R[K.R_WD0:K.R_WD0 + 3]) == a[:3]
-    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R, ap.RP, ph.EV, ref._j, 3,
+    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV, ref._j, 3,
              ref.physics_rate_hz)
     ap.R[K.R_WD0:K.R_WD0 + 3] = b[:3]
     ap.R[K.R_THRUST_CMD] = b[3] * ref.mission.vehicle.max_thrust_n
-    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, se.BI, ap.R, ap.RP, ph.EV, ref._j + 3,
+    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV, ref._j + 3,
              n - 3, ref.physics_rate_hz)
-    assert core.physics.S.tolist() == ph.S.tolist()
+    assert _same_rows(core.physics.S, ph.S, K.BODY)
     R = core.autopilot.R
     assert R[K.R_SW_SUB] == 0.0                        # consumed
     assert tuple(R[K.R_WD0:K.R_WD0 + 3]) == b[:3]      # and held from now on
@@ -79,7 +87,7 @@ def test_a_setpoint_arriving_at_the_period_start_is_held_from_its_first_substep(
     twin.setpoint(0.4, -0.3, 0.1, hover, twin.t_us // 1000)
     core.step()
     twin.step()
-    assert core.physics.S.tolist() == twin.physics.S.tolist()
+    assert _same_rows(core.physics.S, twin.physics.S, K.BODY)
 
 
 def test_the_paper_loop_ignores_the_arrival_substep():
@@ -98,7 +106,7 @@ def test_the_paper_loop_ignores_the_arrival_substep():
     twin.setpoint(0.4, 0.0, 0.0, hover, twin.t_us // 1000)
     core.step()
     twin.step()
-    assert core.physics.S.tolist() == twin.physics.S.tolist()
+    assert _same_rows(core.physics.S, twin.physics.S, K.BODY)
 
 
 def _cfg(**kw):

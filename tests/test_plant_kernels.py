@@ -216,7 +216,7 @@ def test_external_force_is_read_every_period():
 
 
 def test_layouts_are_generated_without_overlap():
-    for prefix, size in (("SN_", K.SN_SIZE), ("R_", K.R_SIZE), ("RP_", K.RP_SIZE)):
+    for prefix, size in (("R_", K.R_SIZE), ("RP_", K.RP_SIZE)):
         table = getattr(K, prefix + "FIELDS")
         slots = sorted((off, n) for off, n in table.values())
         assert slots[0][0] == 0 and sum(n for _, n in slots) == size

@@ -14,47 +14,48 @@ from mission.jit import njit
 from .rng import normal3
 from .state import *  # noqa: F403  (the layouts, codes and constants)
 
-__all__ = ["imu", "wrench_sensor", "estimate"]
+__all__ = ["imu", "wrench_sensor", "estimate", "sense_imu", "sense_wrench", "sense_estimate"]
 
 
 @njit
-def _noisy3(SN, at, SP, RNG, ch, x0, x1, x2):
-    """SN[at:at + 3] = x + sigma * N(0, 1) draws of channel ch's stream (x itself at sigma 0:
-    no draw)."""
-    s = SP[SP_SIGMA + ch]
+def _noisy3(v, SP, RNG, ch, x0, x1, x2):
+    """v[0:3] = x + sigma * N(0, 1) draws of channel ch's stream (x itself at sigma 0: no
+    draw)."""
+    s = SP.sigma[ch]
     if s > 0.0:
         n0, n1, n2 = normal3(RNG[ch])
-        SN[at] = x0 + s * n0
-        SN[at + 1] = x1 + s * n1
-        SN[at + 2] = x2 + s * n2
+        v[0] = x0 + s * n0
+        v[1] = x1 + s * n1
+        v[2] = x2 + s * n2
     else:
-        SN[at] = x0
-        SN[at + 1] = x1
-        SN[at + 2] = x2
+        v[0] = x0
+        v[1] = x1
+        v[2] = x2
 
 
 @njit
-def imu(SN, SP, RNG, w0, w1, w2, a0, a1, a2):
-    """Gyro = omega + noise, accel = specific force + noise (FRD) into SN."""
-    _noisy3(SN, SN_GYRO, SP, RNG, CH_GYRO, w0, w1, w2)
-    _noisy3(SN, SN_ACCEL, SP, RNG, CH_ACCEL, a0, a1, a2)
+def sense_imu(SN, SP, RNG, w0, w1, w2, a0, a1, a2):
+    """Gyro = omega + noise, accel = specific force + noise (FRD) into the SENSED row SN."""
+    _noisy3(SN.gyro_frd_rad_s, SP, RNG, CH_GYRO, w0, w1, w2)
+    _noisy3(SN.accel_frd_m_s2, SP, RNG, CH_ACCEL, a0, a1, a2)
 
 
 @njit
-def wrench_sensor(SN, SP, RNG, BUF, BI, f0, f1, f2, t_us):
+def sense_wrench(SN, SP, RNG, BUF, f0, f1, f2, t_us):
     """One tool force/torque sample (R^T f_e = (f0, f1, f2) FRD N + bias + noise; torque noise)
-    stamped t_us into the delay ring; SN gets the newest sample at least SP_DELAY old (the oldest
-    held until one is), with its own time stamp. The ring drops its oldest sample when full."""
-    f0 = f0 + SP[SP_BIAS]
-    f1 = f1 + SP[SP_BIAS + 1]
-    f2 = f2 + SP[SP_BIAS + 2]
-    s = SP[SP_SIGMA + CH_FORCE]
+    stamped t_us into the delay ring BUF (a RING table; its indices in SN); SN gets the newest
+    sample at least SP.force_delay_us old (the oldest held until one is), with its own time
+    stamp. The ring drops its oldest sample when full."""
+    f0 = f0 + SP.force_bias_n[0]
+    f1 = f1 + SP.force_bias_n[1]
+    f2 = f2 + SP.force_bias_n[2]
+    s = SP.sigma[CH_FORCE]
     if s > 0.0:
         n0, n1, n2 = normal3(RNG[CH_FORCE])
         f0 = f0 + s * n0
         f1 = f1 + s * n1
         f2 = f2 + s * n2
-    s = SP[SP_SIGMA + CH_TORQUE]
+    s = SP.sigma[CH_TORQUE]
     if s > 0.0:
         n0, n1, n2 = normal3(RNG[CH_TORQUE])
         g0 = s * n0
@@ -62,54 +63,56 @@ def wrench_sensor(SN, SP, RNG, BUF, BI, f0, f1, f2, t_us):
         g2 = s * n2
     else:
         g0 = g1 = g2 = 0.0
-    delay = SP[SP_DELAY]
+    delay = SP.force_delay_us
     if delay <= 0.0:
-        SN[SN_WRENCH_T] = t_us
-        SN[SN_FORCE] = f0
-        SN[SN_FORCE + 1] = f1
-        SN[SN_FORCE + 2] = f2
-        SN[SN_TORQUE] = g0
-        SN[SN_TORQUE + 1] = g1
-        SN[SN_TORQUE + 2] = g2
+        SN.wrench_t_us = t_us
+        SN.force_frd_n[0] = f0
+        SN.force_frd_n[1] = f1
+        SN.force_frd_n[2] = f2
+        SN.torque_frd_nm[0] = g0
+        SN.torque_frd_nm[1] = g1
+        SN.torque_frd_nm[2] = g2
         return
-    cap = BUF.shape[0]
-    head = BI[0]
-    cnt = BI[1]
+    cap = len(BUF)
+    head = SN.ring_head
+    cnt = SN.ring_count
     if cnt == cap:
         head = (head + 1) % cap
         cnt -= 1
-    k = (head + cnt) % cap
-    BUF[k, BUF_T] = t_us
-    BUF[k, BUF_FORCE] = f0
-    BUF[k, BUF_FORCE + 1] = f1
-    BUF[k, BUF_FORCE + 2] = f2
-    BUF[k, BUF_TORQUE] = g0
-    BUF[k, BUF_TORQUE + 1] = g1
-    BUF[k, BUF_TORQUE + 2] = g2
+    b = BUF[(head + cnt) % cap]
+    b.t_us = t_us
+    b.force_frd_n[0] = f0
+    b.force_frd_n[1] = f1
+    b.force_frd_n[2] = f2
+    b.torque_frd_nm[0] = g0
+    b.torque_frd_nm[1] = g1
+    b.torque_frd_nm[2] = g2
     cnt += 1
     cutoff = t_us - delay
-    while cnt > 1 and BUF[(head + 1) % cap, BUF_T] <= cutoff:
+    while cnt > 1 and BUF[(head + 1) % cap].t_us <= cutoff:
         head = (head + 1) % cap
         cnt -= 1
-    BI[0] = head
-    BI[1] = cnt
-    SN[SN_WRENCH_T] = BUF[head, BUF_T]
+    SN.ring_head = head
+    SN.ring_count = cnt
+    b = BUF[head]
+    SN.wrench_t_us = b.t_us
     for i in range(3):
-        SN[SN_FORCE + i] = BUF[head, BUF_FORCE + i]
-        SN[SN_TORQUE + i] = BUF[head, BUF_TORQUE + i]
+        SN.force_frd_n[i] = b.force_frd_n[i]
+        SN.torque_frd_nm[i] = b.torque_frd_nm[i]
 
 
 @njit
-def estimate(SN, SP, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
-    """The state estimate into SN: truth + noise; the attitude noise a small body rotation
-    (rotation vector with i.i.d. N(0, sigma) components), q (x) dq renormalised."""
-    _noisy3(SN, SN_EPOS, SP, RNG, CH_POS, p0, p1, p2)
-    _noisy3(SN, SN_EVEL, SP, RNG, CH_VEL, v0, v1, v2)
-    SN[SN_EQUAT] = qw
-    SN[SN_EQUAT + 1] = qx
-    SN[SN_EQUAT + 2] = qy
-    SN[SN_EQUAT + 3] = qz
-    s = SP[SP_SIGMA + CH_ATT]
+def sense_estimate(SN, SP, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
+    """The state estimate into the SENSED row SN: truth + noise; the attitude noise a small body
+    rotation (rotation vector with i.i.d. N(0, sigma) components), q (x) dq renormalised."""
+    _noisy3(SN.est_pos_ned_m, SP, RNG, CH_POS, p0, p1, p2)
+    _noisy3(SN.est_vel_ned_m_s, SP, RNG, CH_VEL, v0, v1, v2)
+    q = SN.est_quat
+    q[0] = qw
+    q[1] = qx
+    q[2] = qy
+    q[3] = qz
+    s = SP.sigma[CH_ATT]
     if s > 0.0:
         n0, n1, n2 = normal3(RNG[CH_ATT])
         e0 = s * n0
@@ -127,10 +130,28 @@ def estimate(SN, SP, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
             ry = qw * dy - qx * dz + qy * dw + qz * dx
             rz = qw * dz + qx * dy - qy * dx + qz * dw
             inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-            SN[SN_EQUAT] = rw * inv
-            SN[SN_EQUAT + 1] = rx * inv
-            SN[SN_EQUAT + 2] = ry * inv
-            SN[SN_EQUAT + 3] = rz * inv
-    _noisy3(SN, SN_ERATE, SP, RNG, CH_RATE, w0, w1, w2)
+            q[0] = rw * inv
+            q[1] = rx * inv
+            q[2] = ry * inv
+            q[3] = rz * inv
+    _noisy3(SN.est_rate_frd_rad_s, SP, RNG, CH_RATE, w0, w1, w2)
 
 
+# ---- the entries Python calls (sitl_plant.sensors): the same on the tables' rows
+
+@njit
+def imu(SNT, SPT, RNG, w0, w1, w2, a0, a1, a2):
+    """`sense_imu` on the rows of the SENSED and SENSOR_PARAMS tables."""
+    sense_imu(SNT[0], SPT[0], RNG, w0, w1, w2, a0, a1, a2)
+
+
+@njit
+def wrench_sensor(SNT, SPT, RNG, BUF, f0, f1, f2, t_us):
+    """`sense_wrench` on the rows of the SENSED and SENSOR_PARAMS tables."""
+    sense_wrench(SNT[0], SPT[0], RNG, BUF, f0, f1, f2, t_us)
+
+
+@njit
+def estimate(SNT, SPT, RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2):
+    """`sense_estimate` on the rows of the SENSED and SENSOR_PARAMS tables."""
+    sense_estimate(SNT[0], SPT[0], RNG, p0, p1, p2, v0, v1, v2, qw, qx, qy, qz, w0, w1, w2)

@@ -116,17 +116,30 @@ EVENT = Record("PhysicsEvent", (
     f8("values", "", "three numbers (physics.Physics.decode_events reads them per code)", 3),
 ), "One physics event (a table of EV_MAX rows per period).")
 
-SN_SIZE = layout(globals(), "SN_", [
-    ("GYRO", 3), ("ACCEL", 3),                           # latest IMU sample
-    ("WRENCH_T", 1), ("FORCE", 3), ("TORQUE", 3),        # latest tool sensor sample (us, N, N m)
-    ("EPOS", 3), ("EVEL", 3), ("EQUAT", 4), ("ERATE", 3),   # latest estimate
-])
-SP_SIZE = layout(globals(), "SP_", [
-    ("SIGMA", len(CHANNELS)),  # noise std per channel (CHANNELS order)
-    ("BIAS", 3),               # force bias, N
-    ("DELAY", 1),              # force delay, us
-])
-BUF_SIZE = layout(globals(), "BUF_", [("T", 1), ("FORCE", 3), ("TORQUE", 3)])
+SENSED = Record("Sensed", (
+    f8("gyro_frd_rad_s", "rad/s", "latest IMU gyro sample, FRD", 3),
+    f8("accel_frd_m_s2", "m/s^2", "latest IMU accelerometer sample (specific force), FRD", 3),
+    f8("wrench_t_us", "us", "latest tool force/torque sample: its time stamp"),
+    f8("force_frd_n", "N", "its force (the environment on the tool), FRD", 3),
+    f8("torque_frd_nm", "N m", "its torque about the tip, FRD", 3),
+    f8("est_pos_ned_m", "m", "latest estimate: position, NED", 3),
+    f8("est_vel_ned_m_s", "m/s", "velocity, NED", 3),
+    f8("est_quat", "", "attitude (w, x, y, z), body FRD -> NED", 4),
+    f8("est_rate_frd_rad_s", "rad/s", "body rates, FRD", 3),
+    i8("ring_head", "the force/torque delay ring: index of its oldest sample"),
+    i8("ring_count", "samples it holds"),
+), "The sensors' latest samples and the delay ring's indices (one row; sitl_plant.sensors).")
+SENSOR_PARAMS = Record("SensorParams", (
+    f8("sigma", "", "noise standard deviation per channel (CHANNELS order; SI units of each)",
+       len(CHANNELS)),
+    f8("force_bias_n", "N", "force sensor bias, FRD", 3),
+    f8("force_delay_us", "us", "force sensor delay"),
+), "The sensors' constants (one row).")
+RING = Record("WrenchSample", (
+    f8("t_us", "us", "sample time"),
+    f8("force_frd_n", "N", "force, FRD", 3),
+    f8("torque_frd_nm", "N m", "torque, FRD", 3),
+), "One force/torque sample of the delay ring (a table of its capacity).")
 R_SIZE = layout(globals(), "R_", [
     ("ARMED", 1), ("LANDED", 1),
     ("THRUST_CMD", 1),         # collective thrust command, N

@@ -15,7 +15,7 @@ from mission.jit import ENABLED, njit
 from .. import px4 as X4
 from .rate_loop import rate_torque
 from .rigid_body import _saturated, step
-from .sensing import estimate, imu, wrench_sensor
+from .sensing import sense_estimate, sense_imu, sense_wrench
 from .state import *  # noqa: F403  (the layouts, codes and constants)
 
 __all__ = ["period", "switch_setpoint", "pack_truth", "truth_into", "truth_record",
@@ -23,50 +23,52 @@ __all__ = ["period", "switch_setpoint", "pack_truth", "truth_into", "truth_recor
 
 
 @njit
-def period(ST, PT, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate_hz):
+def period(ST, PT, SNT, SPT, RNG, BUF, R, RP, EV, j0, n_sub, rate_hz):
     """One control period of n_sub physics steps from physics step count j0 at rate_hz: for each
     step the rate loop (`rate_torque`, on the latest gyro and tool-sensor sample), the actuator
     clamp and lag, RK4 with automatic substeps, the derived quantities and events, the IMU and the
     force/torque sensor (with its delay ring); then the state estimate. Returns the number of
     events written to EV (each with its step index j). ST, PT: the BODY and BODY_PARAMS tables
-    (sitl_plant.physics.Physics.S, .P), EV the EVENT table."""
+    (sitl_plant.physics.Physics.S, .P), EV the EVENT table; SNT, SPT the SENSED and
+    SENSOR_PARAMS tables, BUF the RING table, RNG the noise streams (sitl_plant.sensors)."""
     S = ST[0]
     P = PT[0]
+    SN = SNT[0]
+    SP = SPT[0]
     nev = 0
     dt = RP[RP_DT]
     rate = np.int64(rate_hz)
     thrust = R[R_THRUST_CMD]
     j = j0
     if RP[RP_MODE] == RATE_PX4:
-        return _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate)
+        return _period_px4(S, P, SN, SP, RNG, BUF, R, RP, EV, j0, n_sub, rate)
     for i in range(n_sub):
-        t0, t1, t2 = rate_torque(R, RP, i, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2],
-                                 SN[SN_FORCE], SN[SN_FORCE + 1], SN[SN_FORCE + 2],
-                                 SN[SN_TORQUE], SN[SN_TORQUE + 1], SN[SN_TORQUE + 2])
+        g, f, m = SN.gyro_frd_rad_s, SN.force_frd_n, SN.torque_frd_nm
+        t0, t1, t2 = rate_torque(R, RP, i, g[0], g[1], g[2], f[0], f[1], f[2], m[0], m[1], m[2])
         j += 1
         nev = step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
-        _sense(S, SN, SP, RNG, BUF, BI, j, rate)
+        _sense(S, SN, SP, RNG, BUF, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
 
 
 @njit
-def _sense(S, SN, SP, RNG, BUF, BI, j, rate):
+def _sense(S, SN, SP, RNG, BUF, j, rate):
     """The IMU and the force/torque sensor after physics step j (of `rate` per second)."""
-    imu(SN, SP, RNG, S.omega[0], S.omega[1], S.omega[2], S.specific_force_frd_m_s2[0],
+    sense_imu(SN, SP, RNG, S.omega[0], S.omega[1], S.omega[2], S.specific_force_frd_m_s2[0],
         S.specific_force_frd_m_s2[1], S.specific_force_frd_m_s2[2])
     f = S.contact_force_frd_n
-    wrench_sensor(SN, SP, RNG, BUF, BI, f[0], f[1], f[2], float((j * 1_000_000) // rate))
+    sense_wrench(SN, SP, RNG, BUF, f[0], f[1], f[2], float((j * 1_000_000) // rate))
 
 
 @njit
 def _estimate(S, SN, SP, RNG):
-    estimate(SN, SP, RNG, S.pos[0], S.pos[1], S.pos[2], S.vel[0], S.vel[1], S.vel[2],
+    sense_estimate(SN, SP, RNG, S.pos[0], S.pos[1], S.pos[2], S.vel[0], S.vel[1], S.vel[2],
              S.quat[0], S.quat[1], S.quat[2], S.quat[3], S.omega[0], S.omega[1], S.omega[2])
 
 
 @njit
-def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
+def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, EV, j0, n_sub, rate):
     """`period` with PX4's rate loop (sitl_plant.px4): every physics step the raw gyro sample
     into its filters and the rotors' wrench into the physics; every PX4_DIV steps the rate
     controller and allocation, on the setpoint the autopilot holds (R_WD0, no ramp) and its
@@ -89,7 +91,8 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
     for i in range(n_sub):
         if i == sw and sw > 0:
             switch_setpoint(R, X, P)
-        X4.gyro_sample(X, Q, SN[SN_GYRO], SN[SN_GYRO + 1], SN[SN_GYRO + 2])
+        g = SN.gyro_frd_rad_s
+        X4.gyro_sample(X, Q, g[0], g[1], g[2])
         if j % div == 0:
             X4.rate_step(X, Q, landed, armed, rate_dt)
         thrust, t0, t1, t2 = X4.motor_wrench(X, Q)
@@ -103,7 +106,7 @@ def _period_px4(S, P, SN, SP, RNG, BUF, BI, R, RP, EV, j0, n_sub, rate):
             if got < X[X4.X_THRUST_SP] - X4.THRUST_CUT_EPS:
                 nev = _saturated(S, EV, nev, j, 3, X[X4.X_THRUST_SP], got)
         nev = step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
-        _sense(S, SN, SP, RNG, BUF, BI, j, rate)
+        _sense(S, SN, SP, RNG, BUF, j, rate)
     _estimate(S, SN, SP, RNG)
     return nev
 
