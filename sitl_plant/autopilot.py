@@ -1,7 +1,7 @@
 """The plant's autopilot: PX4's modes, arming, offboard entry/loss, its own position controller
 and the rate loop. Pure: state in, state out; simulated time in integer microseconds; no I/O.
 
-What it does is on `Autopilot`; the contract is WIRE.md, the PX4 source facts DEVNOTES "PX4 in
+What it does is on `Autopilot`; the contract is docs/WIRE.md, the PX4 source facts DEVNOTES "PX4 in
 the plant, as read from PX4's source", the rate loop THEORY 9, the arrays DEVNOTES
 "sitl_plant/" (`autopilot_kernels`, `kernels`). Frames: world NED, body FRD, quaternions wxyz.
 """
@@ -122,7 +122,7 @@ class Autopilot:
 
     Frames: world NED (e3 down), body FRD, quaternions (w, x, y, z) rotate body -> world.
 
-    What it does (WIRE.md, the PX4 contract):
+    What it does (docs/WIRE.md, the PX4 contract):
     - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
       MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
       DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
@@ -361,10 +361,9 @@ class Autopilot:
         self._event(SEV_INFO, "arming", text or ("Disarmed by external command"
                                                  + (" (forced)" if force else "")))
         # UserModeIntention::onDisarm: back to the last user mode that does not prevent arming
+        # (Offboard too without a stream: disarmed, PX4's failsafe adds no fallback; measured)
         self.user_mode = self.mode_after_disarm
         mode = self.user_mode
-        if mode == "OFFBOARD" and not self.stream_ok(t_us):
-            mode = "HOLD"            # the intention waits for setpoints (update) in Hold
         if self.mode != mode:
             self._enter(mode, f"Mode changed to {MODE_LABELS[mode]}", SEV_INFO)
         return MAV_RESULT_ACCEPTED, None
@@ -375,10 +374,11 @@ class Autopilot:
             text = "Mode change denied: mode not supported"
             self._event(SEV_WARNING, "mode", text)
             return MAV_RESULT_UNSUPPORTED, text
-        if name == "OFFBOARD" and self.mode != "OFFBOARD" and not self.stream_ok(t_us):
-            if not self.armed:     # UserModeIntention::change: always allowed while disarmed,
-                self._intend(name)  # an intention; Offboard is entered once setpoints come
-                return MAV_RESULT_ACCEPTED, None
+        if name == "OFFBOARD" and self.armed and self.mode != "OFFBOARD" \
+                and not self.stream_ok(t_us):
+            # disarmed, UserModeIntention::change always allows it, and the failsafe state
+            # machine adds no mode fallback while disarmed: PX4 shows Offboard without a
+            # setpoint stream (measured on PX4 SIH); arming then waits for the stream
             text = "Offboard denied: no recent setpoint (COM_OF_LOSS_T)"
             self._event(SEV_CRITICAL, "mode", text)
             return MAV_RESULT_TEMPORARILY_REJECTED, text

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from mission.heading import HEADING_NORMAL
+
 from mission import feasibility as F
 from mission.model import MissionError, load_mission, parse_mission
 
@@ -151,7 +153,7 @@ def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
 
 
 def test_the_nominal_plan_matches_the_flown_default_mission():
-    """README: the default mission's phases end at 34.05 s; the nominal estimate is close."""
+    """README: the default mission's phases end at 34.92 s; the nominal estimate is close."""
     nominal, worst, parts = F.plan_duration_s(load_mission(ROOT / "mission" / "wall.toml"))
     assert 30.0 < nominal < 38.0
     assert worst > nominal
@@ -227,10 +229,17 @@ def test_a_heading_offset_the_goto_turns_away_is_not_refused(rc):
     assert goto == pytest.approx(1.875 * 3.0 / FREE_MAX_YAW_RATE_RAD_S + far.task.goto_duration_s)
 
 
-def test_a_heading_offset_without_a_goto_is_still_refused_under_px4():
-    """Without a go-to the start pose (and its heading) is not planned: the push is at the start
-    heading, and 30 deg off the wall the yaw moment is beyond the rotors."""
-    m = _wall('[plant]\nstart_yaw_rad = 0.5236\n[task]\n'
-              'phases = ["takeoff", "approach", "force", "retreat", "land"]\n')
+def test_a_heading_offset_without_a_goto_is_refused_when_held_and_warned_when_followed():
+    """Without a go-to the start pose (and its heading) is not planned: holding the start heading
+    30 deg off the wall, the yaw moment is beyond the rotors (refused); the default controller
+    turns the heading to face the surface normal from the first contact on instead (flown:
+    completed, 1.0 % force, 3.8 mm tangential through PX4's loop)."""
+    text = ('[plant]\nstart_yaw_rad = 0.5236\n[task]\n'
+            'phases = ["takeoff", "approach", "force", "retreat", "land"]\n')
+    m = _wall(text + '[controller]\nyaw_follows_contact = false\n')
     bad = [f.text for f in F.assess(m) if f.level == F.IMPOSSIBLE]
     assert bad and "heading held at 30 deg" in bad[0] and "would run at" in bad[0]
+    m = _wall(text)
+    assert F.push_heading_mode(m) == HEADING_NORMAL
+    assert not [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
+    assert {round(s.yaw_rad, 12) for s in F.push_path(m, 5)} == {0.0}     # facing the wall

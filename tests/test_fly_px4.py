@@ -140,6 +140,20 @@ def test_the_px4_parameters_come_from_the_mission():
     assert env["PX4_PARAM_THR_MDL_FAC"] == repr(m.px4.THR_MDL_FAC)
 
 
+def test_px4_gets_its_working_folder_absolute_from_a_relative_log(tmp_path, monkeypatch):
+    """fly --log logs/x.mcap gives PX4 the folder logs/x.px4; PX4 runs in it, so a relative -w
+    would name logs/x.px4/logs/x.px4 (real PX4 exited 255: "Error creating directory")."""
+    from mission.model import load_mission
+
+    build = _fake_build(tmp_path, "exit")
+    monkeypatch.chdir(tmp_path)
+    p = px4sitl.start(build, Path("logs") / "x.px4", 5,
+                      load_mission(ROOT / "mission" / "wall.toml"))
+    assert p.wait(timeout=60) == 3                  # the stub's own exit, not a missing folder
+    assert (tmp_path / "logs" / "x.px4" / "stub.pid").exists()
+    assert p.args[p.args.index("-w") + 1] == str(tmp_path / "logs" / "x.px4")
+
+
 @pytest.mark.skipif(not PX4_DIR, reason="AEROTOOL_PX4 is not set (the folder of a "
                                           "px4_sitl_default build with bin/px4 and etc/)")
 def test_real_px4_flies_the_default_mission(tmp_path):
@@ -151,13 +165,18 @@ def test_real_px4_flies_the_default_mission(tmp_path):
 
     s = load_summary(log)
     assert s["completed"]
+    # issue 20's bars through real PX4 (8 runs since the estimate-tilt fix: 2.06-2.81 mm,
+    # 0.72-0.84 %; docs/px4.md)
+    assert s["tangential"]["rms_error_m"] <= 0.005, s["tangential"]
+    assert s["force"]["truth_rms_error_pct"] <= 2.0, s["force"]
     est = list(read_log(log, topics=["/offboard/estimate"]))
     assert est, "no PX4 estimate in the log"
 
 
 @pytest.mark.skipif(not PX4_DIR, reason="AEROTOOL_PX4 is not set (the folder of a "
                                           "px4_sitl_default build with bin/px4 and etc/)")
-def test_real_px4_sigint_stops_all_three(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_real_px4_a_signal_stops_all_three_and_is_the_outcome(tmp_path, signum):
     log = tmp_path / "wall.mcap"
     p = subprocess.Popen(CLI + ["fly", "--quiet", "--autopilot", "px4", "--px4", PX4_DIR,
                                 "--log", str(log)], cwd=tmp_path, stdout=subprocess.PIPE,
@@ -171,11 +190,14 @@ def test_real_px4_sigint_stops_all_three(tmp_path):
     else:
         p.kill()
         pytest.fail("PX4 never armed")
-    p.send_signal(signal.SIGINT)
+    p.send_signal(signum)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
+    assert p.returncode == 128 + signum, err
     assert "PX4 Exiting" in console.read_text()
     assert log.exists() and px4sitl.ulogs(tmp_path / "wall.px4")
+    from aerotool.review import load_summary
+
+    assert load_summary(log)["outcome"] == f"interrupted ({signal.Signals(signum).name})"
 
 
 def test_an_instance_above_9_is_refused_and_leaves_nothing(tmp_path):

@@ -1,4 +1,4 @@
-"""The wire contract's field rules, once (../shared/design/WIRE.md): pure functions, no I/O.
+"""The wire contract's field rules, once (docs/WIRE.md): pure functions, no I/O.
 
 Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed, this module
 imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
@@ -139,6 +139,32 @@ def setpoint_fields(t_us: int, rates_frd_rad_s, thrust_norm: float,
     r0, r1, r2, tn = setpoint_values(r[0], r[1], r[2], thrust_norm)
     return (t_us // 1000, sysid, px4.PLANT_COMPID, SETPOINT_TYPE_MASK,
             [1.0, 0.0, 0.0, 0.0], r0, r1, r2, tn)
+
+
+HANDOVER_TYPE_MASK = 7               # BODY_ROLL/PITCH/YAW_RATE_IGNORE: attitude and thrust used
+
+
+def handover_fields(t_us: int, q_wxyz, thrust_norm: float,
+                    sysid: int = px4.PLANT_SYSID) -> tuple | None:
+    """SET_ATTITUDE_TARGET constructor arguments for the hand-over setpoint the offboard sends
+    right before it asks the autopilot to leave OFFBOARD for a mode of its own (HOLD, LAND):
+    attitude `q_wxyz` (body FRD -> NED, the autopilot's own estimate) and the normalised thrust
+    of the step's rate setpoint, body rates ignored (type_mask 7).
+
+    Why (PX4 main 2026-03): mc_att_control flies its attitude setpoint with the thrust of the
+    last vehicle_attitude_setpoint it read, and in OFFBOARD with rates only nobody publishes one
+    (mavlink_receiver publishes it only for SET_ATTITUDE_TARGET with an attitude), so at the switch
+    to AUTO.LAND / AUTO.LOITER it first flies the one left from the ground before take-off:
+    zero thrust for the ~8 ms until mc_pos_control's first. The EKF's vertical acceleration over
+    those ms (up to 8 m/s^2) then seeds FlightTaskAuto's jerk-limited descent (activate(): the
+    smoothing starts from vehicle_local_position.az), which runs to 3-4 m/s down: the hard
+    landings of docs/DEVNOTES.md. This message makes the topic hold the attitude and thrust the
+    vehicle has. None (send nothing) when the thrust or the quaternion is not finite."""
+    q = tuple(float(c) for c in q_wxyz)
+    if not (all(math.isfinite(c) for c in q) and math.isfinite(thrust_norm)):
+        return None
+    return (t_us // 1000, sysid, px4.PLANT_COMPID, HANDOVER_TYPE_MASK, list(q), 0.0, 0.0, 0.0,
+            float(thrust_norm))
 
 
 def setpoint_usable(type_mask: int) -> bool:
@@ -477,13 +503,13 @@ def vibration(tel, accel_noise_m_s2: float) -> tuple:
     return (tel.t_us, v, v, v, 0, 0, 0)
 
 
-def gps_global_origin(tel, proj):
+def gps_global_origin(tel, proj, ref_us: int | None = None):
     """GPS_GLOBAL_ORIGIN (streams/GPS_GLOBAL_ORIGIN.hpp): the estimator's origin, degE7 / mm,
-    once the estimate is valid."""
+    once the estimate is valid; time_usec = when the origin was set (ref_timestamp; None: now)."""
     if not tel.estimate_valid:
         return None
     return (geo.e7(proj.lat0_deg), geo.e7(proj.lon0_deg), int(proj.alt0_amsl_m * 1000.0),
-            tel.t_us)
+            tel.t_us if ref_us is None else int(ref_us))
 
 
 def ping(tel, seq: int) -> tuple:
@@ -544,7 +570,7 @@ only "Failsafe activated" (a "commander" event); the plant's "failsafe" events n
 the log."""
 LOG_ONLY_TEXT_PREFIXES = ("Mode changed to ",)
 """... and the texts: PX4 sends no "Mode changed to ..." (the mode is in the HEARTBEAT and
-CURRENT_MODE); the plant keeps them in /events as kind "mode" (LOG.md)."""
+CURRENT_MODE); the plant keeps them in /events as kind "mode" (docs/LOG.md)."""
 
 
 def log_only(name: str, text: str) -> bool:

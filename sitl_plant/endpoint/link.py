@@ -3,7 +3,7 @@ address, encoder / parser with its sequence numbers and signing, stream schedule
 a bundle as one datagram (`Link._flush`), and the [link] fault model of the API link on simulated
 time (wirelog.faults.LinkShell, shared with the in-process runner; see the comment above
 `_flush_faulty`). Contract:
-../shared/design/WIRE.md; rules for the I/O: PERFORMANCE.md 2-3.
+docs/WIRE.md; rules for the I/O: docs/PERFORMANCE.md 2-3.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import time
 from wirelog import px4
 from wirelog.faults import LinkShell
 
+from .. import offboard_setpoints as OS
 from ..autopilot import SEV_INFO
 from ..core import Event
 from .ids import HEARTBEAT, SET_ATTITUDE_TARGET, TIMESYNC
@@ -170,11 +171,13 @@ class Link:
             if any(type(it) is dict or it.get_msgId() >= 0 for it in items):
                 lk.remote = addr
             self._rx_t_us = t_del
+            self._rates_in_datagram = OS.has_rate_setpoint(items)
             for it in now:
                 if type(it) is dict:
                     self._handle_setpoint(it)
                 else:
                     self._handle(lk, it)
+            self._rates_in_datagram = False
             self._rx_t_us = None
 
 

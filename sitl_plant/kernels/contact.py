@@ -106,7 +106,8 @@ def _tool_surface(P, hh, n0, n1, n2, ydx, ydy, ydz, r, d0, d1, d2):
 def _tool_ground(P, S, info, tipz, ydx, ydy, ydz, r, d0, d1, d2, F):
     """The ground (z = 0) on the tool tip at depth tipz > 0, a ground point like the feet; its
     force is part of the tool's contact force (the F/T sensor feels it): F (the wrench so far)
-    plus it; with info also added to S's tool force, and S.contact_torque_frd_nm set to the torque so far."""
+    plus it; with info also added to S's tool force, and S.contact_torque_frd_nm set to the
+    torque so far."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     Fx, Fy, Fz, Tx, Ty, Tz = F
     N = P.ground_contact[0] * tipz + P.ground_contact[1] * ydz
@@ -145,8 +146,9 @@ def _tool_ground(P, S, info, tipz, ydx, ydy, ydz, r, d0, d1, d2, F):
 @njit
 def _body_surface(P, S, info, px, py, pz, vx, vy, vz, wx, wy, wz, r, F):
     """The work surface on the body: the four arm ends and the centre of mass, each a point
-    contact with the surface's constants; F plus their wrench (with info: S.body_contact_force_ned_n, and their
-    largest normal force and least slip for the substep rule)."""
+    contact with the surface's constants; F plus their wrench (with info:
+    S.body_contact_force_ned_n, and their largest normal force and least slip for the substep
+    rule)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     Fx, Fy, Fz, Tx, Ty, Tz = F
     owx = r00 * wx + r01 * wy + r02 * wz
@@ -333,7 +335,8 @@ def wrench(P, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, S, info):
     if tipz > 0.0:
         F = _tool_ground(P, S, info, tipz, ydx, ydy, ydz, r, d0, d1, d2, F)
     if info:
-        S.body_contact_force_ned_n[0] = S.body_contact_force_ned_n[1] = S.body_contact_force_ned_n[2] = 0.0
+        fb = S.body_contact_force_ned_n
+        fb[0] = fb[1] = fb[2] = 0.0
         S.body_n_max_n = 0.0
         S.body_slip_min_m_s = math.inf
     ARM = P.arm_radius_m

@@ -59,7 +59,8 @@ def _rk4(P, S, s, h, lam, tx, ty, tz, ex, ey, ez, F0, near):
     lm = lam * inv_m
     k = (inv_m, ex * inv_m, ey * inv_m, ez * inv_m + P.g_m_s2 - lm, lm + lm, tx, ty, tz,
          P.gyro_c[0], P.gyro_c[1], P.gyro_c[2],
-         P.inv_inertia[0], P.inv_inertia[1], P.inv_inertia[2], P.drag_n_s_m * inv_m, P.angular_damping_nm_s_rad)
+         P.inv_inertia[0], P.inv_inertia[1], P.inv_inertia[2], P.drag_n_s_m * inv_m,
+         P.angular_damping_nm_s_rad)
     hh = 0.5 * h
     F = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)          # no contact in the stages unless near
     d1 = _rates(k, F0, s)

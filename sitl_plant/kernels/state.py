@@ -1,8 +1,11 @@
-"""The plant kernels' declarations: the arrays' layouts, the codes and the named constants.
+"""The plant kernels' declarations: the records, the codes and the named constants.
 
-Every array the plant's kernels work on is laid out here once (`mission.jit.layout`: the offsets
-`S_POS`, `S_VEL`, ...); the law modules (rng, contact, rigid_body, sensing, rate_loop, tick)
-import them. Frames: world NED, body FRD, quaternion wxyz body -> NED; SI units, times in us.
+Every state, parameter set and output the plant's kernels work on is declared here once: the
+records (`mission.jit.Record`: name, shape, unit, meaning; numpy structured rows when compiled,
+`__slots__` rows interpreted) BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS, RING, TRUTH, and
+the two slot layouts still left, R and RP (the rate loop's; `mission.jit.layout`). The law
+modules (rng, contact, rigid_body, sensing, rate_loop, tick) import them. Frames: world NED,
+body FRD, quaternion wxyz body -> NED; SI units, times in us.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ SURFACE_PLANE, SURFACE_SPHERE, SURFACE_CYLINDER = 0, 1, 2
 """BODY_PARAMS.surface_kind codes."""
 
 # ---------------------------------------------------------------------------------------------
-# layouts
+# the records (and the rate loop's two layouts still left)
 
 BODY = Record("BodyState", (
     f8("pos", "m", "centre of mass, world NED", 3),
@@ -49,8 +52,10 @@ BODY = Record("BodyState", (
     f8("omega", "rad/s", "body rates, FRD", 3),
     f8("thrust_n", "N", "actual collective thrust after clamp and motor lag"),
     f8("torque_frd_nm", "N m", "actual control torque after clamp and lag, FRD", 3),
-    f8("wrench", "N, N m", "contact wrench at the state: force world NED (3), torque about the CoM body FRD (3)", 6),
-    b1("near", "a contact is present or reachable within the step: the RK4 stages evaluate contact"),
+    f8("wrench", "N, N m", "contact wrench at the state: force world NED (3), torque about the "
+       "CoM body FRD (3)", 6),
+    b1("near", "a contact is present or reachable within the step: the RK4 stages evaluate "
+       "contact"),
     f8("gamma_bound", "1/s", "substep rule: bound of the contact damping rates"),
     f8("omega2_bound", "1/s^2", "substep rule: bound of the contact stiffness omega_n^2"),
     f8("horizon_s", "s", "the step length the bounds were computed for"),
@@ -67,8 +72,10 @@ BODY = Record("BodyState", (
     f8("contact_force_ned_n", "N", "f_e, the environment's force on the tool tip, NED", 3),
     f8("contact_force_frd_n", "N", "R^T f_e, the same in body FRD (the F/T sensor's frame)", 3),
     f8("contact_torque_frd_nm", "N m", "tau_c = d x R^T f_e, FRD", 3),
-    f8("ground_force_ned_n", "N", "the ground's force on the feet and arm ends, NED (wrench's scratch: the tool's N and slip)", 3),
-    f8("body_contact_force_ned_n", "N", "the work surface's force on the body's contact points, NED", 3),
+    f8("ground_force_ned_n", "N", "the ground's force on the feet and arm ends, NED (wrench's "
+       "scratch: the tool's N and slip)", 3),
+    f8("body_contact_force_ned_n", "N", "the work surface's force on the body's contact points, "
+       "NED", 3),
     f8("body_n_max_n", "N", "their largest normal force"),
     f8("body_slip_min_m_s", "m/s", "their least slip"),
     b1("in_contact", "h_m < 0 (the tip penetrates the compliant surface)"),
@@ -76,10 +83,13 @@ BODY = Record("BodyState", (
     i8("feet_in_contact", "feet touching the ground"),
     b1("landed", ">= 3 feet down and at rest (LANDED_SPEED_M_S, LANDED_RATE_RAD_S)"),
     b1("collision", "body sphere on the surface, an arm end or the CoM on the ground"),
-    f8("specific_force_frd_m_s2", "m/s^2", "R^T (xddot - g e3), what an accelerometer measures, FRD", 3),
+    f8("specific_force_frd_m_s2", "m/s^2", "R^T (xddot - g e3), what an accelerometer "
+       "measures, FRD", 3),
     f8("external_force_ned_n", "N", "extra force on the centre of mass (an input), NED", 3),
-    i8("saturated_steps", "physics steps with roll, pitch, yaw torque / thrust at a limit (SAT_AXES)", 4),
-), "The physics' state (one row): the RK4 state, the actuators, the derived contact quantities and flags, the substep rule's bounds, the external force input.")
+    i8("saturated_steps", "physics steps with roll, pitch, yaw torque / thrust at a limit "
+       "(SAT_AXES)", 4),
+), "The physics' state (one row): the RK4 state, the actuators, the derived contact quantities "
+   "and flags, the substep rule's bounds, the external force input.")
 
 BODY_PARAMS = Record("BodyParams", (
     f8("mass_kg", "kg", "vehicle mass m"),
@@ -174,7 +184,7 @@ TRUTH = Record("Truth", (
     f8("body_contact_force_ned_n", "N", "the work surface's force on the body, NED", 3),
     f8("ground_force_ned_n", "N", "the ground's force on the feet and arm ends, NED", 3),
     f8("saturated_steps", "", "physics steps so far at each actuator limit (SAT_AXES)", 4),
-), "A /truth record as numbers (`tick.pack_truth`; `tick.truth_record` makes LOG.md's dict: "
+), "A /truth record as numbers (`tick.pack_truth`; `tick.truth_record` makes docs/LOG.md's dict: "
    "the same names). Every field f8, so a row reads as floats.")
 TRUTH_SIZE = TRUTH.dtype.itemsize // 8
 """Floats in a TRUTH row."""

@@ -3,7 +3,7 @@
 `period` runs n_sub physics steps: for each the rate loop (kernels.rate_loop's, or PX4's in
 sitl_plant.px4 with its own tick divider), the actuators and the rigid body
 (kernels.rigid_body.physics_step), the IMU and the force/torque sensor (kernels.sensing); then
-the state estimate. `pack_truth` / `truth_record`: the /truth record of LOG.md.
+the state estimate. `pack_truth` / `truth_record`: the /truth record of docs/LOG.md.
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def switch_setpoint(R, X, P):
 
 
 # ---------------------------------------------------------------------------------------------
-# the /truth record (LOG.md), packed once for the plant core and the fused in-process loop
+# the /truth record (docs/LOG.md), packed once for the plant core and the fused in-process loop
 
 @njit
 def truth_into(S, W):
@@ -159,7 +159,7 @@ _FLAGS = ("in_contact", "collision")
 
 def _truth_source(rows: bool) -> str:
     """truth_record (rows: a TRUTH row as floats from index at) or truth_of (a TRUTH row object,
-    its fields by name), generated from the TRUTH declaration: LOG.md's /truth dict."""
+    its fields by name), generated from the TRUTH declaration: docs/LOG.md's /truth dict."""
     if rows:
         lines = ["def truth_record(t_us, v, at=0):"]
     else:
@@ -187,9 +187,9 @@ _ns: dict = {}
 exec(compile(_truth_source(True), "<kernels.tick.truth_record>", "exec"), _ns)   # noqa: S102
 exec(compile(_truth_source(False), "<kernels.tick.truth_of>", "exec"), _ns)   # noqa: S102
 truth_record, truth_of = _ns["truth_record"], _ns["truth_of"]
-truth_record.__doc__ = ("The /truth record of LOG.md at t_us from a TRUTH row as floats (v[at:], "
+truth_record.__doc__ = ("The /truth record of docs/LOG.md at t_us from a TRUTH row as floats (v[at:], "
                         "a list).")
-truth_of.__doc__ = "The /truth record of LOG.md at t_us from a TRUTH row object W."
+truth_of.__doc__ = "The /truth record of docs/LOG.md at t_us from a TRUTH row object W."
 
 
 def truth_table():
@@ -198,7 +198,7 @@ def truth_table():
 
 
 def truth_dict(t_us: int, WT) -> dict:
-    """The /truth record of LOG.md at t_us from a TRUTH table WT (numpy: its floats; else its
+    """The /truth record of docs/LOG.md at t_us from a TRUTH table WT (numpy: its floats; else its
     row object)."""
     if isinstance(WT, np.ndarray):
         return truth_record(t_us, WT.view(np.float64).tolist())
