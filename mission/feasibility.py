@@ -80,11 +80,17 @@ FORCE_BAR_PCT = 2.0
 """review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
 TANGENTIAL_BAR_M = 0.005
 """review's tangential bar: RMS |q_l - q_d| <= 5 mm."""
-NOISE_GAIN_MAX = 1.8
+NOISE_GAIN_MAX = {"px4": 2.3, "paper": 1.8, "pid": 2.3}
 """The true force's RMS error that the force sensor's noise alone causes, per unit of its
-standard deviation: the force law (15) acts on f_h = f + noise, so the vehicle pushes with the
-noise, filtered by the loop and the contact (measured on the envelope suite: 0.9 .. 1.8 x
-force_noise_n, the px4 loop at the top)."""
+standard deviation, per rate loop: the force law (15) acts on f_h = f + noise, so the vehicle
+pushes with the noise, filtered by the loop and the contact. Measured (sqrt(err^2 - floor^2) /
+force_noise_n over the completed runs where the noise dominates: force_noise_n >= 0.02 N, the
+friction floor below 0.3 of the noise part, zeta >= 0.18) on the envelope suite and the random
+draws 22, 2022, 4242 with wall.toml's controller of 2026-12-25 (tangential (13) k 16 / b 8 /
+k_i 4, a 2 s ramp): the paper loop 1.0-1.41 on clean pushes; PX4's loop 1.0-2.27 on clean pushes
+(tangential < 3 mm; before that controller the top was 1.8), the heavy or low-f_d pushes at the
+top (m 1.89 kg, f_d 5 N: 2.23; f_d 3.7 N: 2.27). PX4's loop feeds the measured force into its
+rate inversion's contact torque (offboard.kernels.rate_command) as well as into (15)."""
 TRACKING_LAG_S = {"px4": 0.03, "paper": 0.025, "pid": 0.03}
 """Tangential RMS error ~ this x the RMS speed of q_d: the rate loop's and the link's lag behind
 the moving reference (measured on the envelope suite: wall 3.5 mm at 0.085 m/s RMS, the sine at
@@ -325,6 +331,27 @@ def planar_escape_rate(d, g: float = G_M_S2):
     return math.sqrt(2.0 * w0sq * (1.0 + math.exp(-2.0 * math.pi * abs(gm))) / (1.0 + 4.0 * gm * gm))
 
 
+def internal_damping_for_tool(m) -> float:
+    """The internal damping the controller flies, 1/s: [controller] internal_damping_1_s, scaled
+    by (V / v_crit)^2 when [controller] internal_damping_v_crit_rad_s = V > 0 and the tool's
+    planar escape threshold v_crit (planar_escape_rate, (27)) is below V. The escape happens
+    when the internal dynamics' kinetic energy ~ nu^2 / 2 from the push's transients exceeds the
+    well's depth ~ v_crit^2 / 2; the injected damping removes that energy at a rate
+    proportional to it, so keeping the same margin against the escape needs the damping to
+    grow as the well's depth shrinks: c ~ 1 / v_crit^2. V is the v_crit of the tool the
+    constant was chosen for (wall.toml: 3.2 rad/s, its tool's 3.19): that tool and every tool
+    with a deeper well keep the constant."""
+    c = m.controller
+    base = c.internal_damping_1_s
+    ref = c.internal_damping_v_crit_rad_s
+    if ref <= 0.0 or base <= 0.0:
+        return base
+    vc = planar_escape_rate(tuple(m.tool.tip_offset_frd_m))
+    if vc is None or vc <= 0.0 or vc >= ref:
+        return base
+    return base * (ref / vc) ** 2
+
+
 def exact_motor_fractions(mixer, tau_nm, thrust_n):
     """The motor thrust fractions u* that give exactly the body torque tau_nm (FRD N m) and the
     collective thrust thrust_n (N): u* = M c, M PX4's normalised mix and c the demand in PX4's
@@ -333,6 +360,25 @@ def exact_motor_fractions(mixer, tau_nm, thrust_n):
     mix, _eff_n, unit = mixer
     c = (tau_nm[0] / unit[0], tau_nm[1] / unit[1], tau_nm[2] / unit[2], thrust_n / unit[3])
     return tuple(sum(mix[i][a] * c[a] for a in range(4)) for i in range(len(mix)))
+
+
+def yaw_capacity_nm(mixer, tau_nm, thrust_n, iterations: int = 40) -> float:
+    """The largest |tau_z| (N m, FRD) the rotors give both ways with the roll and pitch torque of
+    tau_nm and the collective thrust thrust_n kept exactly, every motor fraction u* = M c in
+    [0, 1] (exact_motor_fractions; PX4's allocation gives up yaw beyond it). 0 if the roll,
+    pitch and thrust alone do not fit. Bisection on |tau_z| (u* is linear in it)."""
+    def fits(tz):
+        return all(all(-1e-9 <= x <= 1.0 + 1e-9 for x in exact_motor_fractions(
+            mixer, (tau_nm[0], tau_nm[1], sg * tz), thrust_n)) for sg in (1.0, -1.0))
+    if not fits(0.0):
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while fits(hi) and hi < 1e6:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return lo
 
 
 def _trajectory_speed_rms(m, samples: int = 201) -> float:
@@ -453,13 +499,29 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
         yaws = [s_.yaw_rad for s_ in path]
         swing = max(abs(wrap_pi(b - a)) for a in yaws for b in yaws)
         if follow == HEADING_FORCE and swing > math.radians(FOLLOW_SWING_RISKY_DEG):
+            held_path = push_path(m, PUSH_SAMPLES, HEADING_HELD)
+            need = max(abs(s_.tau_rotor_nm[2]) for s_ in held_path)
+            if rc == "px4":
+                mx = allocation.mixer(v)
+                cap = min(yaw_capacity_nm(mx, s_.tau_rotor_nm, s_.thrust_n) for s_ in held_path)
+                src = "the rotors give at most"
+                why = "a physical limit of the rotors' drag, not the controller's"
+            else:
+                cap = v.max_torque_nm[2]
+                src = "[vehicle] max_torque_nm allows"
+                why = "the plant's clamp"
+            izz = v.inertia_kg_m2[2]
+            t_turn = 2.0 * math.sqrt(swing * izz / cap) if cap > 0.0 else math.inf
             risky(keys + ", [controller] yaw_follows_contact",
-                  f"holding the planned heading would ask more of the rotors than they give, so "
+                  f"holding the planned heading needs up to {need:.2f} N m of yaw (the contact "
+                  f"moment, friction mu f_d at the tool's lever) and {src} {cap:.2f} N m along "
+                  f"the push ({why}), so "
                   f"the push's heading follows the contact force (the tool along it: no moment "
                   f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
-                  f"friction's reversals swing it at once); the tip slides while the vehicle "
-                  f"turns (the suite: 7.7-65 mm tangential RMS): expect the tangential bar to "
-                  f"fail")
+                  f"friction's reversals swing it at once; at {cap:.2f} N m the turn takes at "
+                  f"least 2 sqrt(swing I_zz / tau) = {t_turn:.2f} s); the tip slides while the "
+                  f"vehicle turns (the suite: 4.7-254 mm tangential RMS, PX4's loop aborting at "
+                  f"mu >= 0.5 on the wall): expect the tangential bar to fail or an abort")
 
 
     # the body sphere along the push (the attitude follows the normal and the friction)
@@ -509,7 +571,11 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"d = {_fmt(d)} m: the planar escape threshold of the internal dynamics (27) is "
               f"v_crit = {vc:.2f} rad/s (< {V_CRIT_RISKY_RAD_S:g}: a long tool low above the "
               f"centre of mass); the push's transients reach about 1 rad/s: expect an escape "
-              f"(tilt abort)")
+              f"(tilt abort)" + (
+                  f", or, with the internal damping scaled for this well (internal_damping_v_"
+                  f"crit_rad_s: {internal_damping_for_tool(m):.2f} 1/s instead of "
+                  f"{c.internal_damping_1_s:g}), a larger tangential error"
+                  if internal_damping_for_tool(m) > c.internal_damping_1_s else ""))
 
     # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
     # contact's damping
@@ -529,12 +595,13 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     sig = m.sensors.force_noise_n
     bar = FORCE_BAR_PCT / 100.0 * f_d
     floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
-    est = math.hypot(NOISE_GAIN_MAX * sig, floor)
+    gain = NOISE_GAIN_MAX[p.rate_controller]
+    est = math.hypot(gain * sig, floor)
     if est > bar:
         risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
               "friction_coefficient",
               f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
-              f"pushes with the noise it measures (up to {NOISE_GAIN_MAX:g} x it on the true "
+              f"pushes with the noise it measures (up to {gain:g} x it on the true "
               f"force), and friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
               f"f_d): the true force's RMS "
               f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "

@@ -294,6 +294,10 @@ class Controller:
                                          "through u_d in the hybrid phases, 1/s (0 = the paper's "
                                          "laws; an addition, offboard.control.internal_damping)",
                                     lo=0.0)
+    internal_damping_v_crit_rad_s: float = F(
+        0.0, "0: internal_damping_1_s as set; > 0: scaled up for tools whose planar escape "
+             "threshold v_crit of (27) (THEORY 8) is below this, by (this / v_crit)^2 "
+             "(mission.feasibility.internal_damping_for_tool), rad/s", lo=0.0)
     telemetry_rate_hz: float = F(100.0, "ODOMETRY rate the offboard asks for "
                                         "(SET_MESSAGE_INTERVAL); its control period is the "
                                         "measured ODOMETRY interval, Hz", lo=1.0, hi=10000.0)
@@ -509,7 +513,9 @@ class Simulator:
                               "NED frame, MAV_FRAME_LOCAL_NED) to PX4 over the simulator link at "
                               "this rate, Hz, as a lab's mocap system feeds PX4's EKF2 external "
                               "vision; divides imu_rate_hz; 0 = off (GPS only). On, `aerotool fly "
-                              "--autopilot px4` sets EKF2 to fuse it instead of GPS (docs/px4.md)",
+                              "--autopilot px4` sets EKF2 to fuse it instead of GPS (docs/px4.md) "
+                              "and refuses a rate EKF2's vision buffer cannot hold when EKF2 "
+                              "trails PX4's clock (above 50 Hz at a 500 Hz IMU: aerotool.ekf2_ev)",
                            lo=0, hi=2000)
     offboard_sync: bool = F(True, "lockstep: hold PX4's clock until the offboard has answered "
                                   "the ODOMETRY it is due (aerotool offboard --sim-sync reports "

@@ -167,8 +167,62 @@ def test_the_retreat_is_checked_for_the_body():
 
 
 # ---------------------------------------------------------------- noise, contact, lag, link
+def test_the_internal_damping_grows_as_the_tools_escape_threshold_falls():
+    """wall.toml: internal_damping_v_crit_rad_s = 3.0 leaves its own tool (v_crit 3.19 rad/s) at
+    exactly 0.5 1/s; d = [0.6, 0, -0.2] (v_crit 1.63) gets 0.5 (3.0 / v_crit)^2; 0 turns the
+    scaling off; a tool with d1 = 0 (no finite-time escape) keeps the constant."""
+    wall = load_mission(default_mission_path())
+    assert wall.controller.internal_damping_v_crit_rad_s == 3.0
+    assert F.internal_damping_for_tool(wall) == wall.controller.internal_damping_1_s == 0.5
+    low = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n")
+    vc = F.planar_escape_rate((0.6, 0.0, -0.2))
+    assert 1.6 < vc < 1.66
+    assert F.internal_damping_for_tool(low) == pytest.approx(0.5 * (3.0 / vc) ** 2)
+    warn = [t for t in _texts(low, F.RISKY) if "v_crit = 1.63" in t]
+    assert len(warn) == 1 and f"{0.5 * (3.0 / vc) ** 2:.2f} 1/s instead of 0.5" in warn[0], warn
+    off = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n"
+             "[controller]\ninternal_damping_v_crit_rad_s = 0.0\n")
+    assert F.internal_damping_for_tool(off) == 0.5
+    down = _m("[tool]\ntip_offset_frd_m = [0.0, 0.0, -0.2]\n")
+    assert F.internal_damping_for_tool(down) == 0.5
+
+
+def test_the_rotors_yaw_capacity_and_the_force_following_warning_name_the_limit():
+    """yaw_capacity_nm is the edge of the exact motor fractions: at it a motor sits at 0 or 1,
+    2 % beyond it one is outside [0, 1]. mu 1.0 on the wall through PX4's loop: the held heading
+    needs d1 mu f_d (about 1.9 N m) of yaw, far above what the rotors give at the push's thrust,
+    and the warning says so with both numbers."""
+    m = _m("[surface]\nfriction_coefficient = 1.0\n")
+    mx = mixer(m.vehicle)
+    s = F.push_path(m, F.PUSH_SAMPLES, F.HEADING_HELD)[20]
+    cap = F.yaw_capacity_nm(mx, s.tau_rotor_nm, s.thrust_n)
+    assert 0.05 < cap < 1.0
+    edge = F.exact_motor_fractions(mx, (s.tau_rotor_nm[0], s.tau_rotor_nm[1], cap), s.thrust_n)
+    assert min(min(edge), 1.0 - max(edge)) < 1e-6
+    out = F.exact_motor_fractions(mx, (s.tau_rotor_nm[0], s.tau_rotor_nm[1], 1.02 * cap),
+                                  s.thrust_n)
+    assert min(out) < 0.0 or max(out) > 1.0
+    warn = [t for t in _texts(m, F.RISKY) if "needs up to" in t]
+    assert len(warn) == 1, warn
+    need = float(warn[0].split("needs up to ")[1].split(" N m")[0])
+    given = float(warn[0].split("give at most ")[1].split(" N m")[0])
+    assert need > 1.8 and given < need / 3, warn[0]
+
+
+def test_the_noise_gain_is_per_rate_loop():
+    """PX4's loop passes more of the sensor's noise to the true force (2.3 sigma, the measured
+    top with the current controller) than the paper's (1.8): sigma 0.045 N at f_d 4.5 N without
+    friction is 2.3 % through PX4's loop (warned) and 1.8 % through the paper's (not)."""
+    case = ("[controller]\nforce_desired_n = 4.5\n[sensors]\nforce_noise_n = 0.045\n"
+            "[surface]\nfriction_coefficient = 0.0\n")
+    px4 = [t for t in _texts(_m(case, "px4"), F.RISKY) if "force_noise_n" in t]
+    assert len(px4) == 1 and "up to 2.3 x" in px4[0] and "= 2.3 % > the 2 % bar" in px4[0], px4
+    assert not any("force_noise_n" in t for t in _texts(_m(case, "paper")))
+    assert F.NOISE_GAIN_MAX["px4"] > F.NOISE_GAIN_MAX["paper"]
+
+
 def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
-    """The bar is on the true force; the noise reaches it through (15) (at most 1.8 sigma), and
+    """The bar is on the true force; the noise reaches it through (15) (at most 1.8-2.3 sigma by loop), and
     friction adds about 0.045 mu m g / f_d even without noise (f_d 2 N, mu 0.2: 0.066 N)."""
     texts = _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY)
     assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t for t in texts), texts
