@@ -12,7 +12,7 @@ The rooms:
 - `rate_loop`: the paper's rate loop and the PID (PX4's is sitl_plant.px4);
 - `tick`: one control period in order (`period`), the /truth record.
 This package re-exports their public names (`from sitl_plant import kernels as K`; K.period,
-K.S_POS, ...). DEVNOTES "sitl_plant/" (`kernels/`); the model: DEVNOTES "The physics model",
+K.BODY, ...). DEVNOTES "sitl_plant/" (`kernels/`); the model: DEVNOTES "The physics model",
 THEORY 0-1. Frames: world NED, body FRD, quaternion wxyz body -> NED; SI units, times in us.
 """
 
