@@ -1,6 +1,7 @@
 """`aerotool bench`: one run prints the figures of issue 6 (as JSON here), a bad flag is one line."""
 
 from __future__ import annotations
+import pytest
 
 import json
 import subprocess
@@ -9,6 +10,7 @@ import sys
 CLI = [sys.executable, "-m", "aerotool.cli"]
 
 
+@pytest.mark.flight
 def test_bench_reports_every_figure(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text('[mission]\nname = "short"\n[task]\nforce_duration_s = 1.0\n'

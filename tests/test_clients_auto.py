@@ -128,6 +128,7 @@ def _takeoff_and_land():
     return out, plant.truth()
 
 
+@pytest.mark.flight
 def test_takeoff_and_land_reaches_mis_takeoff_alt_lands_and_disarms():
     out, truth = flown(_takeoff_and_land)
     assert "done" in out
@@ -174,6 +175,7 @@ def _goto():
     return out, plant.truth()
 
 
+@pytest.mark.flight
 def test_goto_location_flies_to_the_point_and_holds_there():
     n, e, up = GOTO_NEU
     lat, lon, _ = PROJ.to_global((n, e, 0.0))
@@ -248,6 +250,7 @@ def _mission_flight():
     return out, plant.truth()
 
 
+@pytest.mark.flight
 def test_mission_upload_fly_rtl_and_land_visits_every_waypoint():
     out, truth = flown(_mission_flight)
     assert "downloaded 3" in out and "finished" in out and "rtl" in out and "done" in out, out

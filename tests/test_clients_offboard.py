@@ -121,6 +121,7 @@ def _position_ned():
     return _fly(POSITION_NED, "PositionNedYaw")
 
 
+@pytest.mark.flight
 def test_offboard_position_ned():
     """offboard_position_ned.py: climb to 5 m... here 3 m, then 3 m north, then 4 m west (the
     example's 5 m north, 10 m east in a shorter test), each reached on /truth."""

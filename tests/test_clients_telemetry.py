@@ -149,6 +149,7 @@ def _params():
     return out, plant.truth()
 
 
+@pytest.mark.flight
 def test_mavsdk_params_get_set_and_takeoff_altitude_takes_effect():
     from sitl_plant.endpoint.parameters import INT32, TABLE
     takeoff_m = PARAM_TAKEOFF_M
@@ -257,6 +258,7 @@ def _mavproxy_session():
     return plant.truth()
 
 
+@pytest.mark.flight
 def test_mavproxy_session_mode_arm_param_set():
     truth = flown(_mavproxy_session)
     assert -min(r["position_ned_m"][2] for r in truth) == pytest.approx(1.6, abs=0.25)

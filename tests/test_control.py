@@ -263,6 +263,7 @@ def _closed_loop(surface_cfg, q_amp, t_end, *, tool=(0.15, 0.0, -0.4), friction=
     (dict(kind="plane"), (0.2, 0.1)),
     (dict(kind="sphere", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5), (0.0, 0.3)),
 ], ids=["plane", "sphere"])
+@pytest.mark.flight
 def test_laws_reach_contact_regulate_force_and_track(surface_cfg, amp):
     recs, m = _closed_loop(surface_cfg, amp, 16.0)
     t_contact = next(r[0] for r in recs if r[1] == "force")

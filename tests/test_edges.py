@@ -64,6 +64,7 @@ def _start_fly(tmp_path, *extra, mission_text=SHORT, name="run"):
 
 
 # ------------------------------------------------------------------ signals, orphans
+@pytest.mark.flight
 @pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_fly_stops_both_children_on_sigterm_and_sighup_and_writes_the_log(tmp_path, signum, code):
     """Reported: SIGTERM to fly left the plant and the offboard running, the part growing."""
@@ -85,6 +86,7 @@ def test_fly_stops_both_children_on_sigterm_and_sighup_and_writes_the_log(tmp_pa
     assert not r.truncated and {"/truth", "/events"} <= {m.topic for m in r}
 
 
+@pytest.mark.flight
 def test_children_die_with_fly_even_on_sigkill_and_keep_their_log_parts(tmp_path):
     """SIGKILL to fly: no handler runs in fly, yet both children end (PR_SET_PDEATHSIG, and
     the getppid watch) and close their log parts: nothing already written is lost."""
@@ -147,6 +149,7 @@ def test_plant_watchdog_pure_check():
     assert w.run_limit_us(m) == int((30.0 + w.RUN_LIMIT_TAIL_S) * 1e6)
 
 
+@pytest.mark.flight
 def test_a_diverging_mission_stops_within_seconds_with_one_line(tmp_path):
     """Reported: mass_kg = 1e-9 diverged (|v| 1.5e6 m/s at 1.9 s), the offboard went silent,
     the plant ran on and fly waited forever. Now the plant's divergence check stops the run.
@@ -188,6 +191,7 @@ def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
     assert 0.5 + RUN_LIMIT_TAIL_S < t_end < 0.5 + RUN_LIMIT_TAIL_S + 0.034
 
 
+@pytest.mark.flight
 def test_the_offboard_aborts_when_telemetry_stays_invalid():
     """A HEARTBEAT keeps the link alive but every ODOMETRY is garbage (non-finite): the offboard
     says so in one line and exits 1 instead of going silent forever."""
@@ -226,6 +230,7 @@ def test_the_offboard_aborts_when_telemetry_stays_invalid():
     assert TELEMETRY_INVALID_S <= waited < TELEMETRY_INVALID_S + 3
 
 
+@pytest.mark.flight
 def test_fly_has_a_wall_clock_watchdog_and_leaves_no_process(tmp_path):
     """A run that would go on (a 30 s mission in real time) is stopped by fly's own limit."""
     proc, log, part = _start_fly(tmp_path, "--realtime", "--timeout", "4",
@@ -396,6 +401,7 @@ def test_a_plant_on_taken_ports_says_so_and_exits_ports_busy(tmp_path):
     assert len(lines) == 1 and "cannot bind UDP" in lines[0] and "Traceback" not in r.stderr
 
 
+@pytest.mark.flight
 def test_fly_relaunches_on_another_instance_when_its_ports_are_taken(tmp_path, monkeypatch,
                                                                       capsys):
     """Parallel runs (a sweep, parallel tests) can pick the same free instance between the check

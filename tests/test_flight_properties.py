@@ -4,6 +4,7 @@ exit code agrees with the outcome and with the review, and no message contradict
 """
 
 from __future__ import annotations
+import pytest
 
 import json
 import math
@@ -71,6 +72,7 @@ def _tilt_deg(q) -> float:
        surface=st.sampled_from(sorted(SURFACES)),
        force_n=st.sampled_from([2.0, 6.0, 12.0]),
        friction=st.sampled_from([0.0, 0.2, 0.6]))
+@pytest.mark.flight
 def test_generated_missions_end_honestly(tmp_path_factory, mass_kg, d1, d3, surface, force_n,
                                          friction):
     tmp = tmp_path_factory.mktemp("gen")

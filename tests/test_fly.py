@@ -24,6 +24,7 @@ def default_run(tmp_path_factory):
     return r, log
 
 
+@pytest.mark.flight
 def test_fly_default_mission_exits_0_and_writes_one_log(default_run):
     r, log = default_run
     assert r.returncode == 0, r.stderr

@@ -97,6 +97,7 @@ def test_px4_that_exits_at_start_is_exit_2_nothing_left_and_the_log_readable(tmp
     list(read_log(log))                                # readable (PX4 never connected)
 
 
+@pytest.mark.flight
 def test_px4_that_never_answers_is_exit_2_within_the_stated_time(tmp_path):
     b = _fake_build(tmp_path, "hang")
     log = tmp_path / "run.mcap"
@@ -112,6 +113,7 @@ def test_px4_that_never_answers_is_exit_2_within_the_stated_time(tmp_path):
     list(read_log(log, topics=["/truth"]))                                # readable
 
 
+@pytest.mark.flight
 def test_px4_crashing_mid_flight_stops_everything_exit_1_log_kept(tmp_path):
     b = _fake_build(tmp_path, "crash")
     log = tmp_path / "run.mcap"

@@ -1,5 +1,6 @@
 """`aerotool fly` under interruption, and lockstep determinism through real processes."""
 
+import pytest
 import json
 import os
 import signal
@@ -15,6 +16,7 @@ CLI = [sys.executable, "-m", "aerotool.cli"]
 
 
 
+@pytest.mark.flight
 def test_ctrl_c_stops_both_processes_and_leaves_a_readable_log(tmp_path):
     log = tmp_path / "cut.mcap"
     proc = subprocess.Popen(CLI + ["fly", "--log", str(log), "--quiet"], cwd=tmp_path,
@@ -35,6 +37,7 @@ def test_ctrl_c_stops_both_processes_and_leaves_a_readable_log(tmp_path):
     assert s["duration_s"] > 2.0 and not s["completed"]
 
 
+@pytest.mark.flight
 def test_two_lockstep_runs_with_the_same_seed_give_identical_truth(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text('[mission]\nname = "short"\n[task]\nforce_duration_s = 2.0\n'
@@ -54,6 +57,7 @@ def test_two_lockstep_runs_with_the_same_seed_give_identical_truth(tmp_path):
     assert truths[0] == truths[1]
 
 
+@pytest.mark.flight
 def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_path):
     """SIGKILL to the offboard in the force phase: `aerotool fly` lets the plant fly its
     offboard-loss failsafe (retreat, Hold) into the log, then says in one line what happened."""
@@ -89,6 +93,7 @@ def test_offboard_killed_under_fly_the_failsafe_flies_and_one_line_says_so(tmp_p
     assert not any(n in ("collision", "hard_landing") for _, n, _ in ev)
 
 
+@pytest.mark.flight
 def test_sigterm_is_the_outcome_interrupted_sigterm_not_mode_lost(tmp_path):
     """issue 22: the stop lands the vehicle (OFFBOARD -> Land); the run's outcome is the signal."""
     log = tmp_path / "term.mcap"

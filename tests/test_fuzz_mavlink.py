@@ -146,6 +146,7 @@ def _drain_heartbeats(state):
                 state["heartbeats"] += 1
 
 
+@pytest.mark.flight
 @FUZZ
 @given(packets=datagram())
 def test_plant_survives_malformed_input(plant, packets):
@@ -167,6 +168,7 @@ def test_plant_survives_malformed_input(plant, packets):
     assert all(math.isfinite(v) for v in pos)
 
 
+@pytest.mark.flight
 def test_plant_fuzz_totals(plant):
     """After the fuzz: 100 000 packets went in, garbage was counted, the heartbeat went on."""
     srv = plant["srv"]
@@ -199,6 +201,7 @@ def offboard():
 SANE = st.floats(-5.0, 5.0, allow_nan=False, width=32)
 
 
+@pytest.mark.flight
 @FUZZ
 @given(packets=datagram(), state=st.lists(SANE, min_size=13, max_size=13))
 def test_offboard_survives_malformed_input(offboard, packets, state):
@@ -232,6 +235,7 @@ def test_offboard_survives_malformed_input(offboard, packets, state):
         c.outbox.clear()
 
 
+@pytest.mark.flight
 def test_offboard_fuzz_totals(offboard):
     c = offboard["client"]
     assert offboard["sent"] >= 100_000

@@ -142,6 +142,7 @@ def _fly_and_review(tmp_path, mission):
     return r, json.loads(rv.stdout)
 
 
+@pytest.mark.flight
 def test_the_issues_collision_aborts_fly_with_exit_1_and_the_real_distance(tmp_path):
     """issue 14: tip_offset_frd_m = [0.25, 0, -0.35]: the body touches the wall in the retreat;
     fly said "completed" (exit 0) while the review said FAIL."""
@@ -156,6 +157,7 @@ def test_the_issues_collision_aborts_fly_with_exit_1_and_the_real_distance(tmp_p
     assert "warning: [tool] tip_offset_frd_m, [vehicle] arm_radius_m" in r.stderr   # foretold
 
 
+@pytest.mark.flight
 def test_with_collision_aborts_false_the_exit_code_agrees_with_the_outcome(tmp_path):
     r, s = _fly_and_review(tmp_path, _collide(tmp_path, "\n[run]\ncollision_aborts = false\n"))
     assert s["completed"] is True and r.returncode == 0, r.stderr

@@ -34,6 +34,7 @@ def two_process(tmp_path_factory):
     return log
 
 
+@pytest.mark.flight
 def test_fly_and_fly_in_process_give_the_same_truth_and_status(wall, two_process):
     truth2 = {m.t_ns // 1000: m.message for m in read_log(two_process, topics=["/truth"])}
     status2 = {m.t_ns // 1000: m.message
@@ -62,6 +63,7 @@ ALL_FAULTS = ("\n[link]\nloss_fraction = 0.1\nlatency_s = 0.01\njitter_s = 0.01\
               "duplicate_fraction = 0.05\nreorder_fraction = 0.05\nseed = 11\n")
 
 
+@pytest.mark.flight
 def test_a_faulty_link_gives_the_same_truth_status_and_events_in_process(tmp_path):
     """Every fault kind on the default mission (PX4's rate loop: setpoints act inside the
     period, TIMESYNC measures the latency, the predictor compensates it): the in-process run

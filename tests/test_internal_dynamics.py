@@ -349,6 +349,7 @@ def test_81_planar_ic_e_identical_with_and_without_26(d):
         assert r.max_tilt_deg == base.max_tilt_deg
 
 
+@pytest.mark.flight
 def test_81_d035_ic_c_eps05_escapes_late_and_b_eps2_tilts_111():
     d = PAPER_TOOLS[1]
     assert _run(d, C).escape_time_s == pytest.approx(0.22, abs=0.005)

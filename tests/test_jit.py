@@ -7,6 +7,7 @@ compiles both in).
 """
 
 from __future__ import annotations
+import pytest
 
 import os
 import subprocess
@@ -55,6 +56,7 @@ def _run(d: Path) -> tuple[float, float]:
     return float(a), float(b)
 
 
+@pytest.mark.flight
 def test_the_cache_follows_the_kernels_dependencies(tmp_path):
     _write(tmp_path, 2.0, 1.0)
     assert _run(tmp_path) == (7.0, 7.0)
@@ -88,6 +90,7 @@ def _record():
                         i8("code", "a code"), b1("ok", "a flag")))
 
 
+@pytest.mark.flight
 def test_a_record_is_one_declaration_for_both_paths():
     import numba
     import numpy as np

@@ -197,6 +197,7 @@ def test_the_thrust_mapping_takes_the_torque_spread_off_a_convex_curve():
     assert PM.thrust_norm_spread(lam, lam_max, 0.0, G, *n) == PM.thrust_norm(lam, lam_max, 0.0)
 
 
+@pytest.mark.flight
 def test_lockstep_with_2_ms_each_way_delivers_inside_the_period_and_completes(tmp_path):
     """The default mission (PX4's rate loop, 100 Hz) over a link of 2 +- 1 ms each way, lockstep,
     a shorter force phase: the setpoint latency the offboard measures (TIMESYNC, the arrival

@@ -165,6 +165,7 @@ def _completes_or_holds_safely(r, log):
     return outcome[0]
 
 
+@pytest.mark.flight
 def test_without_latency_compensation_the_same_link_ends_in_a_safe_hold(tmp_path):
     """The paper's laws fed 40 ms old samples: the internal dynamics grow in contact, the
     monitor aborts at 45 deg and the Hold recovers (at the old 70 deg it hard-landed)."""
@@ -178,6 +179,7 @@ def test_without_latency_compensation_the_same_link_ends_in_a_safe_hold(tmp_path
     assert sum(x * x for x in truth[-1]["velocity_ned_m_s"]) ** 0.5 < 1.0
 
 
+@pytest.mark.flight
 def test_default_mission_with_20_percent_loss_and_20_ms_latency_completes_or_holds_safely(lossy):
     r, log = lossy[0]
     assert _completes_or_holds_safely(r, log) == "completed"     # with the compensation
@@ -208,6 +210,7 @@ def test_latency_compensation_sees_the_round_trip(lossy):
     assert leads[len(leads) // 2] == 40_000
 
 
+@pytest.mark.flight
 def test_lockstep_with_every_link_fault_is_deterministic(tmp_path):
     """Loss, latency, jitter (reordering by itself: up to 2.5 periods), duplicates and swaps:
     flown twice, the same /truth; the run completes without a lockstep fallback."""
@@ -229,6 +232,7 @@ def test_lockstep_with_every_link_fault_is_deterministic(tmp_path):
     assert _counters(runs[0][1], "/offboard/counters")["stale_telemetry"] > 100
 
 
+@pytest.mark.flight
 def test_an_abort_over_a_lossy_link_reaches_hold_and_the_log_says_why(tmp_path):
     """An approach that cannot make it in time (0.3 m in 0.5 s) aborts in free flight; the
     abort's Hold request must cross a link losing 30 % each way; the vehicle then holds."""
@@ -255,6 +259,7 @@ def test_an_abort_over_a_lossy_link_reaches_hold_and_the_log_says_why(tmp_path):
     assert sum(x * x for x in v) ** 0.5 < 0.5             # ... and the vehicle is holding
 
 
+@pytest.mark.flight
 def test_real_time_with_link_faults(tmp_path):
     """The same faults on the wall clock (`aerotool fly --realtime`): delivery on the plant's
     simulated time still, the latency measured and compensated, the run safe."""

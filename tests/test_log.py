@@ -62,6 +62,7 @@ def test_schema_fields_are_log_md():
     assert schema_for_topic("/mavlink/out/TOOL_WRENCH")[0] == "mavlink.TOOL_WRENCH"
 
 
+@pytest.mark.flight
 def test_round_trip_every_message_validates(synth):
     path, exp = synth
     r, msgs = _all(path)
@@ -254,6 +255,7 @@ def test_sigkill_loses_at_most_one_second(tmp_path):
     assert t_reported - 1_000_000_000 < last <= t_reported
 
 
+@pytest.mark.flight
 def test_truncated_bytes_read_as_a_prefix(synth):
     path, _exp = synth
     full = list(read_log(path))

@@ -46,6 +46,7 @@ def _write(path, msgs, fast, as_json=False, zstd_level=None):
     return path.read_bytes()
 
 
+@pytest.mark.flight
 def test_fast_writer_is_byte_identical_to_the_official_one(tmp_path):
     msgs = _messages(60_000)                      # several 1 MB chunks and log-time flushes
     official = _write(tmp_path / "a.mcap", msgs, fast=False)

@@ -7,6 +7,7 @@ leaves OFFBOARD) once its setpoints stop. Bounded in time; nothing is skipped.
 """
 
 from __future__ import annotations
+import pytest
 
 import math
 import os
@@ -46,6 +47,7 @@ def _wait(pred, timeout_s: float, poll_s: float = 0.02):
     return pred()
 
 
+@pytest.mark.flight
 def test_mavsdk_arms_flies_offboard_and_sees_the_failsafe():
     n = px4.free_instance(120, 520, 11)
     env = dict(os.environ, PYTHONPATH=str(REPO))

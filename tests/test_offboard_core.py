@@ -290,6 +290,7 @@ def _fly_default(**changes):
     return outs, rec, plant, core
 
 
+@pytest.mark.flight
 def test_default_mission_completes_on_the_ideal_plant():
     outs, rec, plant, core = _fly_default()
     assert outs[-1].done and outs[-1].outcome == "completed"
@@ -319,6 +320,7 @@ def test_default_mission_completes_on_the_ideal_plant():
     assert len(outs) < 60 * 250
 
 
+@pytest.mark.flight
 def test_status_matches_the_log_schema_over_a_whole_run():
     jsonschema = pytest.importorskip("jsonschema")
     from wirelog.log import encode
@@ -334,6 +336,7 @@ def test_status_matches_the_log_schema_over_a_whole_run():
             ("land", None)} <= seen
 
 
+@pytest.mark.flight
 def test_runs_are_deterministic():
     a = _fly_default(task=dict(force_duration_s=3.0))
     b = _fly_default(task=dict(force_duration_s=3.0))
@@ -370,6 +373,7 @@ def test_stale_force_during_contact_falls_back_and_recovers():
     (dict(kind="sphere", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5), (0.0, 0.4)),
     (dict(kind="cylinder", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5), (0.4, 0.05)),
 ], ids=["sphere", "cylinder"])
+@pytest.mark.flight
 def test_curved_surfaces_complete(surface, amp):
     # the paper's laws (no internal damping): this holds (13) on curved surfaces to < 10 mrad
     outs, rec, plant, core = _fly_default(surface=surface,
@@ -409,6 +413,7 @@ def test_heading_hold_through_nu3_converges_without_exciting_roll():
     assert max(abs(r[1][2]) for r in rec) < 0.15                  # roll stays small (bounded)
 
 
+@pytest.mark.flight
 @pytest.mark.parametrize("accel", [False, True])
 def test_lost_samples_do_not_drift_the_rate_integrator(accel):
     """omega_d integrates over the real time between samples: the autopilot catches up a missed

@@ -73,6 +73,7 @@ def _vec(n=3, a=-2.0, b=2.0):
     return tuple(_rand(a, b) for _ in range(n))
 
 
+@pytest.mark.flight
 def test_control_laws_compile_to_the_same_numbers():
     d1, d3, al = C.sigma_consts((0.35, 0.0, -0.3))
     surf = make_surface(BASE.surface)
@@ -164,6 +165,7 @@ def test_decomposition_compiles_to_the_same_numbers(surface):
     ("hold", {}), ("line", {}), ("sine", {}), ("circle", {}),
     ("waypoints", {"trajectory_waypoints_q": ((0.1, 0.0), (0.1, 0.1), (0.0, 0.05))}),
 ])
+@pytest.mark.flight
 def test_trajectories_compile_to_the_same_numbers(kind, extra):
     task = BASE.task.__class__(**{**BASE.task.__dict__, "trajectory": kind, **extra})
     tr = make_trajectory(task, (0.1, -0.2))
@@ -211,6 +213,7 @@ def _fly_both(m, seconds=60.0, on_step=None, plant_kw=None):
      "controller": {"nu3_mode": "stabilize"},
      "task": {"trajectory": "line", "trajectory_amplitude_q": (0.3, 0.05)}},
 ], ids=["plane-yaw-sine", "sphere-zero-circle", "cylinder-stabilize-line"])
+@pytest.mark.flight
 def test_compiled_steady_steps_give_the_reference_outputs(changes):
     m = _mission(**changes)
     m = m.replace("task", force_duration_s=min(m.task.force_duration_s, 4.0))
@@ -235,6 +238,7 @@ def test_every_reason_code_has_its_supervisor_action():
     assert not missing, missing
 
 
+@pytest.mark.flight
 def test_stale_force_fallback_and_recovery_match_the_reference():
     """The carry-over blend after a stale stream, the warnings and the re-contact."""
     m = _mission(task=dict(force_duration_s=6.0))
@@ -257,6 +261,7 @@ def test_stale_force_fallback_and_recovery_match_the_reference():
     assert "force_stale" in names and "contact_lost" in names
 
 
+@pytest.mark.flight
 def test_the_named_state_is_the_same_compiled_and_interpreted():
     """No copy to sync: the supervisor and the step share one state record (offboard.kernels
     STATE), a numpy table's row compiled and a __slots__ object interpreted, equal field by
@@ -275,6 +280,7 @@ def test_the_named_state_is_the_same_compiled_and_interpreted():
         assert all(u == v or (u != u and v != v) for u, v in zip(a, b)), f.name
 
 
+@pytest.mark.flight
 def test_ctrl_step_interpreted_is_ctrl_step_compiled(monkeypatch):
     """The one step, run by numba and interpreted (its py_func): the same outputs."""
     m = _mission(task=dict(force_duration_s=4.0))
@@ -296,6 +302,7 @@ def test_free_flight_reference_and_debounce_compile_to_the_same_numbers():
                          for _ in range(500)])
 
 
+@pytest.mark.flight
 def test_the_goto_turn_compiled_gives_the_reference_outputs():
     """Yaw planning: a vehicle starting 30 deg off the wall turns in the go-to (the free-flight
     heading reference, STATE ref_yaw0_rad / ref_yaw_d_rad); both kernels give the same steps, and

@@ -216,6 +216,7 @@ def _pitch_saturation(m):
     return res, sum(1 for tq in f if abs(tq) >= lim - 1e-9) / len(f)
 
 
+@pytest.mark.flight
 def test_fig3_tool_above_is_stable_without_the_nu3_action():
     m, res = fly("fig3_tool_above")
     assert res.outcome == "completed"
@@ -334,6 +335,7 @@ def test_nu3_action_with_the_tool_below_flips_over_and_falls_instead_of_hovering
 
 # ------------------------------------------------------------------------ two processes
 
+@pytest.mark.flight
 def test_a_paper_mission_flies_with_aerotool_fly(tmp_path):
     """The files fly with the reviewer-facing command; the two-process run ends as in process."""
     log = tmp_path / "escape.mcap"

@@ -260,6 +260,7 @@ def test_commands_are_acknowledged():
         assert ack is None
 
 
+@pytest.mark.flight
 def test_each_mode_shows_in_the_next_heartbeat():
     with serve() as (srv, cl, n):
         _past_estimate_valid(cl)
@@ -324,6 +325,7 @@ def test_invalid_setpoints_on_the_wire_are_rejected_and_counted():
         assert c["setpoints_rejected"] == 4 and c["setpoints_accepted"] == 0
 
 
+@pytest.mark.flight
 def test_set_message_interval_changes_a_rate_per_link():
     with serve() as (srv, cl, n):
         def odometry_stamps(seconds):

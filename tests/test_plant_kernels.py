@@ -163,6 +163,7 @@ def compiled(both):
     return both[1]
 
 
+@pytest.mark.flight
 def test_the_switch_compiles_or_leaves_plain_python(interpreted, compiled):
     assert jit.ENABLED and compiled["compiled"] and compiled["accelerated"]
     assert not compiled["period_is_plain_python"]

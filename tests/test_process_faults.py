@@ -7,6 +7,7 @@
 - The plant killed: the offboard says so within 3 s and exits non-zero with one line.
 """
 
+import pytest
 import signal
 import subprocess
 import sys
@@ -44,6 +45,7 @@ def _events(path):
             for m in read_log(path, topics=["/events"])]
 
 
+@pytest.mark.flight
 def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
     inst = str(px4.free_instance(7, 400, 11))   # free ports: other runs may share the machine
     plant_log, off_log = tmp_path / "plant.mcap", tmp_path / "offboard.mcap"
@@ -115,6 +117,7 @@ def test_offboard_killed_in_contact_plant_fails_safe_and_retreats(tmp_path):
     assert modes and all(c == 0x03040000 for c in modes)   # AUTO.LOITER (Hold)
 
 
+@pytest.mark.flight
 def test_plant_killed_offboard_reports_within_3_s(tmp_path):
     inst = str(px4.free_instance(8, 400, 11))
     off_log = tmp_path / "offboard.mcap"

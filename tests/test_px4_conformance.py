@@ -33,6 +33,7 @@ def test_the_golden_set_passes_with_at_most_one_percent_classified():
         assert set(r["classified"]) <= set(C.CLASSES)
 
 
+@pytest.mark.flight
 @needs_golden
 def test_the_command_line_passes_on_the_golden_set_in_both_passes():
     p = subprocess.run([sys.executable, str(SCRIPT), str(GOLDEN), "--json"],

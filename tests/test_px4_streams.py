@@ -106,6 +106,7 @@ def test_servo_outputs_and_the_position_target_mask():
     assert wire.position_target_local_ned(Tel, None) is None
 
 
+@pytest.mark.flight
 def test_gps_global_origin_is_sent_once_and_on_request_as_px4_does():
     """streams/GPS_GLOBAL_ORIGIN.hpp: once the origin is valid, then only when it changes (PX4
     SIH sent none in 5 s of the side-by-side probe), and on MAV_CMD_REQUEST_MESSAGE."""

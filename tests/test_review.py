@@ -117,6 +117,7 @@ def test_json_keys(good, capsys):
         assert k in _review_keys_doc()
 
 
+@pytest.mark.flight
 def test_plots_written(good, tmp_path, capsys):
     out_dir = tmp_path / "plots"
     s = _review_json(capsys, good[0], "--plots", str(out_dir))

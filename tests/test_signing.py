@@ -2,6 +2,7 @@
 sign and check; a third sender's unsigned or wrongly signed commands and setpoints are dropped and
 counted (HEARTBEAT allowed unsigned, as PX4 does), and the pair still flies the mission."""
 
+import pytest
 import os
 import subprocess
 import sys
@@ -36,6 +37,7 @@ def _intruder(port: int, key: bytes | None, stop: threading.Event, sent: list):
     s.close()
 
 
+@pytest.mark.flight
 def test_signed_pair_flies_and_drops_a_third_senders_packets(tmp_path):
     key = os.urandom(32)
     (tmp_path / "pair.key").write_bytes(key)

@@ -283,6 +283,7 @@ def _events(log):
     return [m.message for m in read_log(log, topics=["/events"])]
 
 
+@pytest.mark.flight
 def test_silent_px4_ends_the_plant_exit_1_one_line_log_readable(tmp_path):
     n = _free_instance(90)
 
@@ -378,6 +379,7 @@ def test_accel_carries_the_tool_contact_force(served):
     assert checked >= 2 and strongest < -3.0
 
 
+@pytest.mark.flight
 def test_garbage_from_px4_is_counted_not_fatal(served):
     import random
 

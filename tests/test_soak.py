@@ -214,6 +214,7 @@ def test_plant_timing_to_an_unwritable_place_is_one_line_exit_2(tmp_path):
     assert len(lines) == 1 and "--timing" in lines[0] and "Traceback" not in r.stderr
 
 
+@pytest.mark.flight
 def test_soak_smoke_6_s_real_time(tmp_path):
     out = tmp_path / "soak.json"
     n = px4.free_instance(140, 540, 13)

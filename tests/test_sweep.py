@@ -304,6 +304,7 @@ seeds = [1]
 """
 
 
+@pytest.mark.flight
 def test_a_wire_sweep_gives_the_in_process_rows(tmp_path):
     """`--wire` (each run `aerotool fly`, two processes over MAVLink, its metrics from the log)
     and the in-process sweep of the same file: the same rows (the in-process runner reproduces
@@ -366,6 +367,7 @@ def test_a_dying_or_hanging_worker_is_an_error_row_and_the_sweep_goes_on():
 # ---------------------------------------------------------------------------------------------
 # the table, resuming, review
 
+@pytest.mark.flight
 def test_the_table_has_its_columns_the_definition_and_the_version(local):
     path, out, rows, definition, version, cols = local
     assert cols[:4] == ["run_id", "point", "controller.force_desired_n",
@@ -432,6 +434,7 @@ def test_ctrl_c_leaves_a_valid_partial_table(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # a real Dask cluster on loopback
 
+@pytest.mark.flight
 def test_dask_cluster_gives_the_local_rows_and_survives_a_killed_worker(local, tmp_path):
     pytest.importorskip("distributed")          # the cluster extra (in the test extra too)
     path, out, rows, *_ = local

@@ -113,6 +113,7 @@ def _mean_offset_mm(controller: dict, tilt_rad: float):
     return 1e3 * float(last.mean()), 1e3 * float(np.sqrt(np.mean(last ** 2)))
 
 
+@pytest.mark.flight
 def test_the_integral_takes_out_an_estimate_tilt_offset():
     paper = dict(tangential_k=4.0, tangential_b=4.0, tangential_ki=0.0)
     mean_p, _ = _mean_offset_mm(paper, TILT_RAD)

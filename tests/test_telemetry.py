@@ -162,6 +162,7 @@ def _sensor_messages(sock, seconds):
     return out
 
 
+@pytest.mark.flight
 def test_the_force_sensor_is_its_own_device():
     m = BASE.replace("sensors", force_sensor_rate_hz=10.0)
     for mission, rate in ((BASE, 1e6 / 33_000), (m, 10.0)):
@@ -304,6 +305,7 @@ def test_a_capped_request_is_one_warning_and_the_controller_flies_the_rate_it_ge
     assert _diffs(stamps) == {10_000}
 
 
+@pytest.mark.flight
 def test_offboard_without_a_force_sensor_is_one_line_hold_and_exit_1(tmp_path):
     mp = tmp_path / "nosensor.toml"
     text = BASE.text
