@@ -54,16 +54,20 @@ TIMESYNC (PX4's ONBOARD set, mavlink_main.cpp). The plant's GCS link still
 streams most of them (and they are in the log from there)."""
 ESTIMATOR_STATUS_INTERVAL_US = 100_000
 """ESTIMATOR_STATUS asked for at 10 Hz (PX4's ONBOARD set streams it at 1 Hz)."""
-ESTIMATOR_POSITION_FLAGS = 8 | 32
+ESTIMATOR_POSITION_BITS = ((8, "POS_HORIZ_REL"), (32, "POS_VERT_ABS"))
+"""(bit, name) of the ESTIMATOR_STATUS flags the flown estimate needs (MAVLink's
+ESTIMATOR_POS_HORIZ_REL, ESTIMATOR_POS_VERT_ABS)."""
+ESTIMATOR_POSITION_FLAGS = sum(bit for bit, _ in ESTIMATOR_POSITION_BITS)
 """ESTIMATOR_STATUS flags the flown estimate needs: ESTIMATOR_POS_HORIZ_REL and
 ESTIMATOR_POS_VERT_ABS. PX4 (Ekf::get_ekf_soln_status) clears POS_VERT_ABS the moment no height
 source is fused (isVerticalAidingActive), e.g. when EKF2 stops external vision: from then on
 its position is dead reckoning (docs/DEVNOTES.md). Once both were seen, losing either in flight
 aborts the mission (hold, one line)."""
 PUSH_PHASES = ("approach", "force", "retreat")
-HANDOVER_REQUESTS = ("hold", "land")   # leave OFFBOARD for a mode of the autopilot's own: each
-#                                        is preceded by the hand-over setpoint (`_handover`)
 """[task] phases that touch the surface: only a mission with one of them needs the F/T sensor."""
+HANDOVER_REQUESTS = ("hold", "land")
+"""Requests that leave OFFBOARD for a mode of the autopilot's own: each is preceded by the
+hand-over setpoint (`OffboardClient._handover`)."""
 SENSOR_WAIT_S = 3.0          # wall: the F/T sensor's HEARTBEAT or TOOL_WRENCH must come by then
 HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awaited this long
 SENSOR_PORT_OFFSET = px4.FT_CLIENT_PORT - px4.CLIENT_API_PORT   # the sensor's port: ours + 1000
@@ -545,8 +549,7 @@ class OffboardClient:
             return
         if self.estimator_flags_ok is None or self.outcome is not None or not self.link.armed:
             return
-        lost = [name for bit, name in ((8, "POS_HORIZ_REL"), (32, "POS_VERT_ABS"))
-                if not flags & bit]
+        lost = [name for bit, name in ESTIMATOR_POSITION_BITS if not flags & bit]
         t_us = self.link.last_step_t_us
         self.outcome = (f"aborted: the autopilot's estimator lost its position aiding at "
                         f"t = {t_us * 1e-6:.3f} s (ESTIMATOR_STATUS flags "
