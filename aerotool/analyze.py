@@ -12,7 +12,7 @@ import json
 import math
 import sys
 
-from mission.model import G_M_S2, Controller, Vehicle
+from aerotool.mission.model import G_M_S2, Controller, Vehicle
 
 _DEFAULT_MASS_KG = Vehicle().mass_kg
 _DEFAULT_EPS = Controller().nu3_eps
@@ -53,7 +53,7 @@ def _numbers(text: str, n: int, flag: str, what: str) -> tuple[float, ...]:
         raise _Usage(f"{flag}: expected {n} comma-separated numbers {what}, got {text!r}")
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise _Usage(f"{flag}: expected {n} comma-separated finite numbers {what}, got {text!r}")
-    from mission.model import MAX_ABS_NUMBER
+    from aerotool.mission.model import MAX_ABS_NUMBER
     if any(abs(v) > MAX_ABS_NUMBER for v in vals):
         raise _Usage(f"{flag}: expected numbers with |x| <= {MAX_ABS_NUMBER:g} (as in a mission "
                      f"file) {what}, got {text!r}")
@@ -73,12 +73,12 @@ def _positive(text, flag: str, what: str, default: float) -> float:
 
 
 def _parse(args):
-    from offboard.internal_dynamics import InternalDynamicsError, check_tool
+    from aerotool.offboard.internal_dynamics import InternalDynamicsError, check_tool
 
     if args.tool is None:
         raise _Usage("--tool D1,D2,D3 is required (tool-tip offset in body FRD, m)")
     d = _numbers(args.tool, 3, "--tool", "d1,d2,d3 in m")
-    from mission.model import MAX_ABS_NUMBER, tool_offset_error
+    from aerotool.mission.model import MAX_ABS_NUMBER, tool_offset_error
     err = tool_offset_error(d)
     if err:
         raise _Usage(f"--tool: {err}")          # the mission file's rule ([tool] tip_offset_frd_m)
@@ -161,7 +161,7 @@ def run(args) -> int:
         print(f"aerotool analyze: {e}", file=sys.stderr)
         return 2
 
-    from offboard import internal_dynamics as idyn
+    from aerotool.offboard import internal_dynamics as idyn
 
     eq = idyn.analyze_equilibria(d, mass, 0.0)
     stabilize = args.nu3 == "stabilize"

@@ -145,7 +145,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from aerotool.errors import UsageError
-    from mission.model import default_mission_path, load_mission
+    from aerotool.mission.model import default_mission_path, load_mission
 
     if args.rounds < 1:
         raise UsageError(f"--rounds: expected >= 1, got {args.rounds}")

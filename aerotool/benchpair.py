@@ -50,13 +50,13 @@ def _compile_hover():
 def run_plant(mission_path: str, steps: int) -> dict:
     import numpy as np
 
-    from mission.model import load_mission
-    from sitl_plant import kernels as K
-    from sitl_plant.core import PlantCore
-    from wirelog import dialect
+    from aerotool.mission.model import load_mission
+    from aerotool.sitl_plant import kernels as K
+    from aerotool.sitl_plant.core import PlantCore
+    from aerotool.wirelog import dialect
 
     D = dialect.module()
-    from sitl_plant.endpoint.streams import odometry_steps
+    from aerotool.sitl_plant.endpoint.streams import odometry_steps
 
     mission = load_mission(mission_path)
     core = PlantCore(mission)
@@ -127,7 +127,7 @@ def run_plant(mission_path: str, steps: int) -> dict:
 
 
 def run_offboard(port: int, steps: int, hover_frac: float) -> None:
-    from wirelog import dialect
+    from aerotool.wirelog import dialect
 
     D = dialect.module()
     hover = _compile_hover()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from mission.model import default_mission_path, load_mission
+from aerotool.mission.model import default_mission_path, load_mission
 
 
 def add_arguments(p) -> None:
@@ -14,7 +14,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     m = load_mission(args.mission or default_mission_path())
-    from mission.feasibility import require_feasible, warning_lines
+    from aerotool.mission.feasibility import require_feasible, warning_lines
     warnings = warning_lines(require_feasible(m), m.path)    # impossible: one line, exit 2
     for f in dataclasses.fields(m):
         if f.name in ("text", "path", "derived"):

@@ -8,9 +8,9 @@ import re
 import sys
 
 from aerotool.errors import UsageError
-from mission.model import MissionError
-from offboard.errors import UsageError as OffboardUsageError
-from sitl_plant.errors import UsageError as PlantUsageError
+from aerotool.mission.model import MissionError
+from aerotool.offboard.errors import UsageError as OffboardUsageError
+from aerotool.sitl_plant.errors import UsageError as PlantUsageError
 
 USAGE_ERRORS = (MissionError, UsageError, PlantUsageError, OffboardUsageError)
 """One line on stderr and exit 2: each layer has its own usage-error type (the two sides never
@@ -38,8 +38,8 @@ class _Parser(argparse.ArgumentParser):
 # subcommand -> (module, one-line help). Each module has `add_arguments(parser)` and `run(args)`.
 SUBCOMMANDS = {
     "fly": ("aerotool.fly", "fly a mission: SITL plant + offboard controller, one MCAP log"),
-    "plant": ("sitl_plant.main", "run the SITL plant alone (for MAVSDK, QGroundControl, ...)"),
-    "offboard": ("offboard.main", "run the offboard controller alone against a PX4-like autopilot"),
+    "plant": ("aerotool.sitl_plant.main", "run the SITL plant alone (for MAVSDK, QGroundControl, ...)"),
+    "offboard": ("aerotool.offboard.main", "run the offboard controller alone against a PX4-like autopilot"),
     "review": ("aerotool.review", "summarise a run's MCAP log and plot it"),
     "analyze": ("aerotool.analyze", "internal dynamics of a tool offset: equilibria, Theorem 1"),
     "bench": ("aerotool.bench", "measure real-time factors and per-part costs"),

@@ -9,14 +9,14 @@ contract, docs/PERFORMANCE.md the floor. Frames: world NED, body FRD, quaternion
 from __future__ import annotations
 
 import numpy as np
-from offboard import kernels as OK
-from offboard import status as OS
-from sitl_plant import autopilot_kernels as AK
-from sitl_plant import kernels as PK
+from aerotool.offboard import kernels as OK
+from aerotool.offboard import status as OS
+from aerotool.sitl_plant import autopilot_kernels as AK
+from aerotool.sitl_plant import kernels as PK
 
-from mission import jit
-from mission.jit import Record, f8, jitable, njit, stamp_dependencies
-from wirelog import wire
+from aerotool.mission import jit
+from aerotool.mission.jit import Record, f8, jitable, njit, stamp_dependencies
+from aerotool.wirelog import wire
 
 __all__ = ["FastLoop", "ff_run", "LOOP", "ROW"]
 

@@ -17,7 +17,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from wirelog import px4
+from aerotool.wirelog import px4
 
 MAX_INSTANCE = 10
 WATCHDOG_STARTUP_S = 60.0
@@ -108,7 +108,7 @@ def watchdog_s(mission, speed: float = 1.0) -> float:
     falls back to real time after lockstep_timeout_s without a setpoint), up to its own simulated
     run limit (sitl_plant.watchdog: [run] max_duration_s + its tail). Add the children's start-up
     (WATCHDOG_STARTUP_S), that timeout, the offboard-loss failsafe tail, and WATCHDOG_SLACK_S."""
-    from sitl_plant.watchdog import run_limit_us
+    from aerotool.sitl_plant.watchdog import run_limit_us
 
     p = mission.plant
     return (WATCHDOG_STARTUP_S + run_limit_us(mission) * 1e-6 / speed + p.lockstep_timeout_s
@@ -193,17 +193,17 @@ def _say(text: str) -> None:
 
 def run(args) -> int:
     from aerotool.errors import UsageError
-    from mission.model import default_mission_path, load_mission
-    from wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
+    from aerotool.mission.model import default_mission_path, load_mission
+    from aerotool.wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
 
     mission_path = Path(args.mission) if args.mission else default_mission_path()
     mission = load_mission(mission_path)           # a bad file: one line, exit 2 (cli.py)
-    from mission.feasibility import require_feasible, warning_lines
+    from aerotool.mission.feasibility import require_feasible, warning_lines
     for line in warning_lines(require_feasible(mission), str(mission_path)):   # impossible: exit 2
         _say(f"aerotool fly: {line}")
     if not (args.speed > 0 and args.speed < float("inf")):
         raise UsageError(f"--speed: expected a factor > 0, got {args.speed:g}")
-    from mission.model import seed_error
+    from aerotool.mission.model import seed_error
     if args.seed is not None and seed_error(args.seed):
         raise UsageError(seed_error(args.seed))
     if args.instance is not None and px4.instance_error(args.instance):
@@ -251,7 +251,7 @@ def run(args) -> int:
 
     # Own sessions: the terminal's Ctrl-C reaches only us, and we stop the children in order.
     # And they die with us, even on SIGKILL (wirelog.lifeline: PR_SET_PDEATHSIG + a getppid watch).
-    from wirelog.perf import Stats
+    from aerotool.wirelog.perf import Stats
     stats = Stats("fly")
     env = _child_env(not args.realtime)
     env[PARENT_ENV] = str(os.getpid())
@@ -333,7 +333,7 @@ def run(args) -> int:
 def _finish(args, mission, out, parts_dir, parts, stats, interactive, code, plant_code,
             interrupted, signum, timed_out, limit_s) -> int:
     """Merge the parts into `out`, print the review and the one line; the exit code."""
-    from wirelog.log import LogError, merge
+    from aerotool.wirelog.log import LogError, merge
 
     if timed_out:
         why = "--timeout" if args.timeout is not None else "the mission's run limit + start-up"
@@ -487,8 +487,8 @@ def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
     then (once PX4's estimator is ready) the offboard on PX4's offboard port. docs/px4.md."""
     from aerotool import px4sitl
     from aerotool.errors import UsageError
-    from wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
-    from wirelog.perf import Stats
+    from aerotool.wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
+    from aerotool.wirelog.perf import Stats
 
     seed = mission.sensors.seed if args.seed is None else args.seed
     if args.instance is not None and not 1 <= args.instance <= 9:
@@ -622,14 +622,14 @@ def _say_px4(px4_dir: Path) -> None:
 def _finish_px4_failure(why: str, rc: int, out: Path, parts_dir: Path, parts, px4_dir: Path) -> int:
     """PX4 never got ready (rc 2) or died in flight (rc 1): one line, the parts merged into the
     log (readable), PX4's folder kept."""
-    from wirelog.log import LogError, merge
+    from aerotool.wirelog.log import LogError, merge
 
     _say(f"aerotool fly: {why}")
     parts = [p for p in parts if p.exists()]
     if not parts:
         # neither child opened its log part (PX4 died before the plant was up): fly writes the
         # run's log itself, one /events record naming the failure, so the log always exists
-        from wirelog.log import LogWriter
+        from aerotool.wirelog.log import LogWriter
 
         part = parts_dir / "fly.mcap"
         try:

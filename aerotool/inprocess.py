@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from wirelog import px4, wire
+from aerotool.wirelog import px4, wire
 
 EXT_SYS_STATE_INTERVAL_US = wire.EXT_SYS_STATE_INTERVAL_US     # what the client asks for
 _COMMANDS = {
@@ -168,12 +168,12 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     run flies, the fused loop's as raw rows, without building the records (what `aerotool sweep`
     uses).
     """
-    from offboard.core import OffboardCore, Sample
-    from sitl_plant.core import PlantCore, accel_default
-    from wirelog.faults import LinkFaults
+    from aerotool.offboard.core import OffboardCore, Sample
+    from aerotool.sitl_plant.core import PlantCore, accel_default
+    from aerotool.wirelog.faults import LinkFaults
 
-    from offboard.period import PeriodMeter
-    from sitl_plant.endpoint.streams import odometry_steps
+    from aerotool.offboard.period import PeriodMeter
+    from aerotool.sitl_plant.endpoint.streams import odometry_steps
 
     faulty = LinkFaults(mission.link).active
     if faulty and not wire_rounding:
@@ -373,7 +373,7 @@ class _Record:
 
 
 def _physics_event(plant, j: int, kind: str, text: str):
-    from sitl_plant.core import _PHYSICS_EVENT_SEVERITY, Event
-    from sitl_plant.autopilot import SEV_WARNING
+    from aerotool.sitl_plant.core import _PHYSICS_EVENT_SEVERITY, Event
+    from aerotool.sitl_plant.autopilot import SEV_WARNING
 
     return Event(plant.t_us_at(j), _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING), text, kind)

@@ -8,9 +8,9 @@ item: what is played and what is not).
 
 from __future__ import annotations
 
-from offboard.client import MAV_RESULT_NAMES, TIMESYNC_EVERY
-from wirelog import px4, wire
-from wirelog.faults import LinkShell, describe
+from aerotool.offboard.client import MAV_RESULT_NAMES, TIMESYNC_EVERY
+from aerotool.wirelog import px4, wire
+from aerotool.wirelog.faults import LinkShell, describe
 
 HEARTBEAT_INTERVAL_US = 1_000_000      # the API link's (sitl_plant.endpoint.streams, ONBOARD)
 NO_SAMPLE_AFTER_LIMIT_US = 1_000_000   # a link that delivers nothing: the run ends this long
@@ -104,9 +104,9 @@ class _Client:
     """The offboard client's side (fly_linked's doc); `answer` returns the datagram it sends."""
 
     def __init__(self, mission, plant, ctrl, meter, wire_, log, limit_s: float):
-        from offboard.core import Sample
-        from offboard.predictor import LatencyEstimate, Predictor
-        from mission.model import G_M_S2
+        from aerotool.offboard.core import Sample
+        from aerotool.offboard.predictor import LatencyEstimate, Predictor
+        from aerotool.mission.model import G_M_S2
 
         self.plant, self.ctrl, self.meter, self.wire, self.log = plant, ctrl, meter, wire_, log
         self.Sample = Sample
@@ -156,7 +156,7 @@ class _Client:
         return self.answer(odo)
 
     def answer(self, odo):
-        from offboard.predictor import flown_sample
+        from aerotool.offboard.predictor import flown_sample
 
         ctrl, log = self.ctrl, self.log
         s = self.wire.received(odo, self.Sample, self.armed, self.mode, self.landed)
@@ -211,8 +211,8 @@ def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
     client's HEARTBEAT, the GCS link, the wall clock (the endpoint's wall-clock HEARTBEAT and
     lockstep timeout act only when a wire run stalls for a second or more).
     """
-    from sitl_plant.autopilot import SEV_INFO
-    from sitl_plant.core import Event
+    from aerotool.sitl_plant.autopilot import SEV_INFO
+    from aerotool.sitl_plant.core import Event
 
     shell = LinkShell(mission.link, mission.plant.rate_controller == "px4")
     side = _Plant(plant, shell, wire_, log)

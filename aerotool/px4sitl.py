@@ -105,7 +105,7 @@ def px4_params(mission) -> dict:
     IMU rate (IMU_GYRO_RATEMAX)."""
     import dataclasses
 
-    from mission.airframe import px4_airframe_params
+    from aerotool.mission.airframe import px4_airframe_params
 
     out: dict = {}
     for f in dataclasses.fields(mission.px4):
@@ -221,7 +221,7 @@ def wait_ready(instance: int, timeout_s: float, alive, origin=None) -> None:
     VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN). Sending from UDP 14540 + N makes that address PX4's
     partner on the link (mavlink_receiver.cpp: the first localhost sender), the one the offboard
     then uses."""
-    from wirelog import dialect
+    from aerotool.wirelog import dialect
 
     sysid = instance + 1
     mod = dialect.module()
@@ -247,7 +247,7 @@ def wait_ready(instance: int, timeout_s: float, alive, origin=None) -> None:
             waited = time.monotonic() - t0
             if origin is not None and not origin_set and waited - last_sent >= 1.0:
                 last_sent = waited
-                from mission.geo import e7_round
+                from aerotool.mission.geo import e7_round
                 msg = mod.MAVLink_set_gps_global_origin_message(
                     sysid, e7_round(origin[0]), e7_round(origin[1]),
                     int(round(origin[2] * 1000.0)), 0)

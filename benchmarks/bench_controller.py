@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from mission.model import default_mission_path, load_mission  # noqa: E402
-from offboard import control as C  # noqa: E402
-from offboard.core import OffboardCore  # noqa: E402
+from aerotool.mission.model import default_mission_path, load_mission  # noqa: E402
+from aerotool.offboard import control as C  # noqa: E402
+from aerotool.offboard.core import OffboardCore  # noqa: E402
 
 from ideal_plant import IdealPlant, fly  # noqa: E402
 
@@ -50,7 +50,7 @@ def replay(mission, samples, accel=False):
 
 
 def bench_calls(mission, n=20000):
-    surf = __import__("mission.surfaces", fromlist=["make_surface"]).make_surface(mission.surface)
+    surf = __import__("aerotool.mission.surfaces", fromlist=["make_surface"]).make_surface(mission.surface)
     d = mission.tool.tip_offset_frd_m
     d1, d3, al = C.sigma_consts(d)
     R = C.quat_to_rot((0.97, 0.02, -0.2, 0.05))

@@ -32,8 +32,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mission.model import G_M_S2, default_mission_path, load_mission  # noqa: E402
-from wirelog import px4  # noqa: E402
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission  # noqa: E402
+from aerotool.wirelog import px4  # noqa: E402
 
 HOVER_MISSION = """# bench_plant.py: the default mission (every key at its default), airborne in Hold
 [mission]
@@ -60,9 +60,9 @@ def _median_us(fn, n: int, rounds: int) -> float:
 
 
 def bench_core(periods: int, rounds: int) -> None:
-    from mission import jit
-    from sitl_plant import kernels as K
-    from sitl_plant.core import PlantCore
+    from aerotool.mission import jit
+    from aerotool.sitl_plant import kernels as K
+    from aerotool.sitl_plant.core import PlantCore
 
     m = _hover_mission()
     hover_norm = m.vehicle.mass_kg * G_M_S2 / m.vehicle.max_thrust_n
@@ -161,7 +161,7 @@ def bench_core(periods: int, rounds: int) -> None:
 
 
 def bench_lockstep(sim_s: float, pin: bool) -> dict:
-    from wirelog import dialect
+    from aerotool.wirelog import dialect
 
     mod = dialect.module()
     n = px4.free_instance(150, 400, 13)

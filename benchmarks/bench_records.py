@@ -15,7 +15,7 @@ import timeit
 import numba
 import numpy as np
 
-from mission.jit import Record, f8, i8
+from aerotool.mission.jit import Record, f8, i8
 
 REC = Record("Bench", (f8("f_d", "N", "a force"), f8("pos", "m", "a point", 3),
                        i8("phase", "a code"), f8("i_f", "N s", "an integral")))

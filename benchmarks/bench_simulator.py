@@ -27,8 +27,8 @@ def main() -> int:
     a = ap.parse_args()
     from px4_standin import StandIn
 
-    from mission import airframe as AF
-    from mission.model import parse_mission
+    from aerotool.mission import airframe as AF
+    from aerotool.mission.model import parse_mission
 
     text = '[plant]\nstart = "hover"\nstart_position_ned_m = [0.0, 0.0, -2.0]\n'
     m = parse_mission(text)

@@ -49,8 +49,8 @@ def rows_with_verdicts(out_dir: Path):
     """[(case, rate controller, verdict, row)] of a finished envelope sweep, in the file's order."""
     from aerotool.sweep import table
     from aerotool.sweep.spec import load_sweep, verdict
-    from mission.feasibility import assess
-    from mission.model import parse_mission
+    from aerotool.mission.feasibility import assess
+    from aerotool.mission.model import parse_mission
 
     rows, definition, _ver, _cols = table.read(out_dir / table.RESULTS)
     by_id = {r["run_id"]: r for r in rows}

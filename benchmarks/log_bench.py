@@ -27,7 +27,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 
 import synthlog  # noqa: E402
 
-from wirelog.log import LogWriter, merge, read_log  # noqa: E402
+from aerotool.wirelog.log import LogWriter, merge, read_log  # noqa: E402
 
 TRUTH = {"t_s": 1.234, "position_ned_m": [0.123456789, -0.2345678, -1.0012345],
          "velocity_ned_m_s": [0.01, 0.02, -0.03], "quaternion_wxyz": [0.999, 0.01, 0.02, 0.03],
@@ -85,7 +85,7 @@ def _add_message_us(data: bytes, n: int) -> tuple[float, float]:
         buf.write(pack(5, 22 + len(data), cid, 0, k, k))
         buf.write(data)
     bare = (time.perf_counter() - t0) / n * 1e6
-    from wirelog.writer import ChunkWriter
+    from aerotool.wirelog.writer import ChunkWriter
 
     cw = ChunkWriter(io.BytesIO(), chunk_size=1 << 40)
     cw.start()

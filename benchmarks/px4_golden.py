@@ -42,7 +42,7 @@ def _plain(res: dict) -> dict:
 
 def _run(directory: Path) -> dict:
     sys.path.insert(0, str(ROOT))
-    from sitl_plant import px4_conformance as C
+    from aerotool.sitl_plant import px4_conformance as C
 
     return {name: _plain(r) for name, r in C.check_dir(directory).items()}
 
@@ -107,13 +107,13 @@ def main(argv=None) -> int:
         print(f"px4_golden: {e}", file=sys.stderr)
         return e.code
     except Exception as e:                  # GoldenFormatError and unreadable files
-        from sitl_plant.px4_conformance import GoldenFormatError
+        from aerotool.sitl_plant.px4_conformance import GoldenFormatError
 
         if isinstance(e, (GoldenFormatError, OSError)):
             print(f"px4_golden: {e}", file=sys.stderr)
             return 2
         raise
-    from mission import jit
+    from aerotool.mission import jit
 
     same = all(interpreted.get(n, {}).get(k) == compiled[n][k]
                for n in compiled for k in ("rows", "passed", "failed", "classified"))
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
                                                               "classified", "worst_abs")}
         print(json.dumps(out, indent=1))
     else:
-        from sitl_plant.px4_conformance import CLASSES, TOL_ABS, TOL_REL
+        from aerotool.sitl_plant.px4_conformance import CLASSES, TOL_ABS, TOL_REL
 
         print(f"PX4 golden vectors in {directory}: a value passes at |err| <= {TOL_ABS:g} or "
               f"<= {TOL_REL:g} |golden|")

@@ -33,7 +33,7 @@ def _thrust_dir(q):
 
 
 def analyse(path: Path) -> dict:
-    from wirelog.log import read_log
+    from aerotool.wirelog.log import read_log
 
     st, tr, es = [], [], []
     for r in read_log(path, topics=["/offboard/status", "/truth", "/offboard/estimate"]):
@@ -60,7 +60,7 @@ def analyse(path: Path) -> dict:
     from aerotool.review import load_run
     mis = load_run(path).mission                      # the log's own mission (its attachment)
     if mis is None:
-        from mission.model import default_mission_path, load_mission
+        from aerotool.mission.model import default_mission_path, load_mission
         mis = load_mission(default_mission_path())
     m_kg, k, b = mis.vehicle.mass_kg, mis.controller.tangential_k, mis.controller.tangential_b
     dt = float(np.median(np.diff(T[:, 0])))

@@ -112,7 +112,7 @@ def soak_mission_text(base_text: str, duration_s: float) -> tuple[str, str]:
     """The soak mission (TOML text) for `duration_s` of flight, and the outcome to expect
     ("completed", or "time limit" when the duration is too short for the whole mission).
     Validated with mission.model.parse_mission."""
-    from mission.model import MissionError, parse_mission
+    from aerotool.mission.model import MissionError, parse_mission
 
     text = _set_key(base_text, "mission", "name", '"wall-soak"')
     force_s = duration_s - NON_FORCE_S
@@ -350,8 +350,8 @@ def _last_line(path: Path) -> str:
 def run_soak(minutes: float, work: Path, instance: int | None = None) -> dict:
     """Fly the soak in `work` (a folder) on SITL `instance` (default: the first free one in
     INSTANCES); the report of `analyze` plus the run's facts."""
-    from mission.model import default_mission_path
-    from wirelog import px4
+    from aerotool.mission.model import default_mission_path
+    from aerotool.wirelog import px4
 
     duration_s = minutes * 60.0
     base = default_mission_path().read_text()

@@ -60,7 +60,7 @@ def hover_thrust(vehicle, thr_mdl_fac: float) -> float:
     whose motor command x = thrust_curve_inverse(u, THR_MDL_FAC) gives, through the motors' true
     curve ([vehicle] motor_thrust_curve), m g / max_thrust_n (equal to that ratio when
     THR_MDL_FAC matches the curve): `mission.model.hover_thrust_norm`, the one formula."""
-    from mission.model import G_M_S2, hover_thrust_norm
+    from aerotool.mission.model import G_M_S2, hover_thrust_norm
 
     want = vehicle.mass_kg * G_M_S2 / vehicle.max_thrust_n
     if not 0.0 < want < 1.0:

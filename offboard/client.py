@@ -18,10 +18,10 @@ import time
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from wirelog import px4, wire
-from wirelog.fastlink import Codec, split
-from offboard.px4_model import rate_at_stamp
-from wirelog.perf import Stats
+from aerotool.wirelog import px4, wire
+from aerotool.wirelog.fastlink import Codec, split
+from aerotool.offboard.px4_model import rate_at_stamp
+from aerotool.wirelog.perf import Stats
 
 from .predictor import MAX_PREDICT_S, flown_sample  # noqa: F401 (MAX_PREDICT_S: its home)
 
@@ -112,7 +112,7 @@ so the autopilot's answer gives the setpoint latency directly (offboard.predicto
 
 def accel_default() -> bool:
     """The compiled steady step (offboard.kernels) unless AEROTOOL_NUMBA=0 (mission.jit)."""
-    from mission.jit import ENABLED
+    from aerotool.mission.jit import ENABLED
     return ENABLED
 
 
@@ -208,8 +208,8 @@ class OffboardClient:
                  progress=None, signing_key: bytes | None = None,
                  sensor_connect: str | None = None, log_estimate: bool = False,
                  sim_sync: bool = False, odometry_rates: str = "instant"):
-        from offboard.core import OffboardCore
-        from wirelog import dialect
+        from aerotool.offboard.core import OffboardCore
+        from aerotool.wirelog import dialect
 
         self.mission = mission
         self.log_estimate = bool(log_estimate) and recorder is not None
@@ -270,7 +270,7 @@ class OffboardClient:
                                                srcComponent=px4.OFFBOARD_COMPID)
         self.sensor_mav.robust_parsing = True
         self.sensor_peer = None                  # the sensor device's address, once heard
-        from offboard.period import PeriodMeter
+        from aerotool.offboard.period import PeriodMeter
         self.meter = PeriodMeter(mission.controller.telemetry_rate_hz)
         self.core.set_period(self.meter.period_s)
         self.interval_requests: list[int] = []   # message ids of the SET_MESSAGE_INTERVALs sent
@@ -316,8 +316,8 @@ class OffboardClient:
         self._sp_spec = self.codec.spec(m.MAVLink_set_attitude_target_message)
         self._odo_extra = bytes([odo.crc_extra])
         self._wrench_extra = bytes([m.MAVLink_tool_wrench_message.crc_extra])
-        from offboard.predictor import LatencyEstimate, Predictor
-        from mission.model import G_M_S2
+        from aerotool.offboard.predictor import LatencyEstimate, Predictor
+        from aerotool.mission.model import G_M_S2
         self.latency = LatencyEstimate(self.control_period_us)
         self.predictor = (Predictor(mission.vehicle.mass_kg, G_M_S2, mission.vehicle.max_thrust_n,
                                     self.control_period_us,
@@ -326,7 +326,7 @@ class OffboardClient:
         self.samples_answered = 0
         self.stats = Stats("offboard")
         self._prof = self.stats.profile
-        from offboard.core import Sample
+        from aerotool.offboard.core import Sample
         self._Sample = Sample
 
     # ---------------------------------------------------------------- sending
@@ -466,7 +466,7 @@ class OffboardClient:
             value = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
         else:
             value = int(round(msg.param_value))
-        from mission.model import COM_OBL_RC_ACT
+        from aerotool.mission.model import COM_OBL_RC_ACT
 
         want = COM_OBL_RC_ACT[self.mission.plant.failsafe_action]
         if value != want:
@@ -566,7 +566,7 @@ class OffboardClient:
         offboard flies the mission frame, so PX4's local positions are shifted by the EKF
         origin's position in it (mission.geo, PX4's MapProjection; the replica never sends this
         message: its local frame is the mission's)."""
-        from mission import geo
+        from aerotool.mission import geo
         o = self.mission.origin
         if (msg.latitude == geo.e7_round(o.lat_deg) and msg.longitude == geo.e7_round(o.lon_deg)
                 and msg.altitude == int(round(o.alt_amsl_m * 1000.0))):
@@ -1088,7 +1088,7 @@ def install_stop_handlers(client: OffboardClient) -> None:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGHUP, hangup)
-    from wirelog.lifeline import watch_parent
+    from aerotool.wirelog.lifeline import watch_parent
 
     watch_parent(lambda: setattr(client, "hangup", True))
 
@@ -1109,7 +1109,7 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return px4.EXIT_PORTS_BUSY
     install_stop_handlers(client)
-    from wirelog.perf import pin_from_env, settle_heap
+    from aerotool.wirelog.perf import pin_from_env, settle_heap
 
     pin_from_env()
     settle_heap()

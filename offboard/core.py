@@ -14,14 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mission.jit import ENABLED as JIT_ENABLED
-from mission.model import G_M_S2, MissionError
-from mission.surfaces import make_surface
-from mission.feasibility import internal_damping_for_tool, push_heading_mode
-from mission.heading import planned_yaw_rad, wrap_pi
-from mission.timing import goto_duration_s, move_duration_s
-from mission.trajectories import Shape, make_trajectory, shape_at
-from wirelog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
+from aerotool.mission.jit import ENABLED as JIT_ENABLED
+from aerotool.mission.model import G_M_S2, MissionError
+from aerotool.mission.surfaces import make_surface
+from aerotool.mission.feasibility import internal_damping_for_tool, push_heading_mode
+from aerotool.mission.heading import planned_yaw_rad, wrap_pi
+from aerotool.mission.timing import goto_duration_s, move_duration_s
+from aerotool.mission.trajectories import Shape, make_trajectory, shape_at
+from aerotool.wirelog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
 
 from . import control as C
 from . import kernels as KN

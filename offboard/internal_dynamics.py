@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mission.model import G_M_S2
+from aerotool.mission.model import G_M_S2
 
 __all__ = [
     "InternalDynamicsError",

@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
-from mission import heading as HD
-from mission import surfaces as SF
-from mission import timing as TM
-from mission import jit as JIT
-from mission import trajectories as TJ
-from mission.jit import Record, b1, f8, i8, jitable, njit, stamp_dependencies
+from aerotool.mission import heading as HD
+from aerotool.mission import surfaces as SF
+from aerotool.mission import timing as TM
+from aerotool.mission import jit as JIT
+from aerotool.mission import trajectories as TJ
+from aerotool.mission.jit import Record, b1, f8, i8, jitable, njit, stamp_dependencies
 
 from . import control as C
 from . import px4_model as PM

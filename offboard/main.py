@@ -50,12 +50,12 @@ def progress_printer(stream=sys.stderr):
 
 
 def run(args) -> int:
-    from mission.model import default_mission_path, load_mission
-    from offboard.client import main_loop, parse_connect
-    from offboard.errors import UsageError
-    from wirelog.signing import load_key
+    from aerotool.mission.model import default_mission_path, load_mission
+    from aerotool.offboard.client import main_loop, parse_connect
+    from aerotool.offboard.errors import UsageError
+    from aerotool.wirelog.signing import load_key
 
-    from wirelog import px4
+    from aerotool.wirelog import px4
     if args.connect is None and px4.instance_error(args.instance):
         raise UsageError(px4.instance_error(args.instance))
     mission = load_mission(args.mission or default_mission_path())
@@ -78,7 +78,7 @@ def run(args) -> int:
     key = load_key(args.signing_key, mission)
     recorder = None
     if args.log:
-        from wirelog.log import LogError, LogWriter
+        from aerotool.wirelog.log import LogError, LogWriter
         try:
             recorder = LogWriter(args.log, metadata=None, attachments=None, source="offboard")
         except (OSError, LogError) as e:
@@ -104,8 +104,8 @@ def _feasible(mission) -> None:
     findings are one warning line each on stderr (not under `aerotool fly`, which says them)."""
     import os
 
-    from mission.feasibility import require_feasible, warning_lines
-    from wirelog.lifeline import PARENT_ENV
+    from aerotool.mission.feasibility import require_feasible, warning_lines
+    from aerotool.wirelog.lifeline import PARENT_ENV
 
     found = require_feasible(mission)
     if not os.environ.get(PARENT_ENV):

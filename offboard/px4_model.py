@@ -29,7 +29,7 @@ autopilot over PARAM_REQUEST_READ (offboard.client) and uses the autopilot's val
 def inversion_constants(mission) -> tuple:
     """The constants of (A1)-(A4) from the mission: [px4] (what the autopilot runs; PX4 reports
     the same over PARAM_REQUEST_READ), [vehicle] (J, the rotors) and [controller] (beta)."""
-    from mission import airframe
+    from aerotool.mission import airframe
 
     p, c = mission.px4, mission.controller
     axes = (("ROLLRATE", "RR"), ("PITCHRATE", "PR"), ("YAWRATE", "YR"))
@@ -142,7 +142,7 @@ def spread_constants(mission) -> tuple:
     """G = mean over the motors of m m^T, m a motor's row of PX4's normalised mix restricted to
     roll, pitch, yaw (mission.airframe, the allocator's ActuatorEffectivenessRotors): a normalised
     torque n moves the motors' thrust fractions by delta with mean(delta^2) = n^T G n."""
-    from mission import airframe
+    from aerotool.mission import airframe
 
     v = mission.vehicle
     mix, _eff_n, _eff = airframe.allocation_matrices(

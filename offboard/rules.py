@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from mission.timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION,  # noqa: F401
+from aerotool.mission.timing import (APPROACH_SPEED_M_S, APPROACH_TIME_FRACTION,  # noqa: F401
                             CREEP_SPEED_M_S, DISARM_AFTER_LANDED_S, FREE_MAX_SPEED_M_S,
                             FREE_MAX_TILT_RAD,
                             HOLD_AFTER_HYBRID_S, STREAM_BEFORE_REQUEST_S,

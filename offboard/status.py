@@ -9,7 +9,7 @@ status field but t_s, phase and law is the OUTPUT field of the same name.
 
 from __future__ import annotations
 
-from wirelog.schemas import OFFBOARD_STATUS_FIELDS, OFFBOARD_STATUS_SHAPES
+from aerotool.wirelog.schemas import OFFBOARD_STATUS_FIELDS, OFFBOARD_STATUS_SHAPES
 
 from . import kernels as KN
 

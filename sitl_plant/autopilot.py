@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from mission.model import G_M_S2
-from wirelog import px4
+from aerotool.mission.model import G_M_S2
+from aerotool.wirelog import px4
 
 from . import autopilot_kernels as AK
 from . import kernels as K

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from mission.jit import ENABLED as _JIT, layout, njit, stamp_dependencies
+from aerotool.mission.jit import ENABLED as _JIT, layout, njit, stamp_dependencies
 
 from . import kernels as K
 from . import px4_mc as MC

@@ -13,9 +13,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from wirelog import px4
+from aerotool.wirelog import px4
 
-from mission import jit
+from aerotool.mission import jit
 
 from . import autopilot_kernels as AK
 from . import kernels as K

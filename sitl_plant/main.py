@@ -61,16 +61,16 @@ def run(args) -> int:
     import math
     import signal
 
-    from sitl_plant.errors import UsageError
-    from mission.model import field_mission_path, load_mission
-    from wirelog import px4
-    from wirelog.signing import load_key
+    from aerotool.sitl_plant.errors import UsageError
+    from aerotool.mission.model import field_mission_path, load_mission
+    from aerotool.wirelog import px4
+    from aerotool.wirelog.signing import load_key
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise UsageError(f"--speed: expected a number > 0, got {args.speed:g}")
     if px4.instance_error(args.instance):
         raise UsageError(px4.instance_error(args.instance))
-    from mission.model import seed_error
+    from aerotool.mission.model import seed_error
     if args.seed is not None and seed_error(args.seed):
         raise UsageError(seed_error(args.seed))
     if args.timing is not None:
@@ -97,7 +97,7 @@ def run(args) -> int:
     if args.log:
         from pathlib import Path
 
-        from wirelog.log import LogError, LogWriter, git_commit, run_metadata
+        from aerotool.wirelog.log import LogError, LogWriter, git_commit, run_metadata
 
         seed = mission.sensors.seed if args.seed is None else args.seed
         try:
@@ -132,7 +132,7 @@ def run(args) -> int:
 
     # SIGHUP too (a closed terminal, or `aerotool fly` gone: wirelog.lifeline): stop, close the log
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    from wirelog.lifeline import watch_parent
+    from aerotool.wirelog.lifeline import watch_parent
 
     watch_parent(server.stop)
     n = args.instance
@@ -145,7 +145,7 @@ def run(args) -> int:
               f"F/T sensor {args.bind}:{px4.FT_SENSOR_PORT + n} -> "
               f"127.0.0.1:{px4.FT_CLIENT_PORT + n}; "
               f"Ctrl-C to stop", file=sys.stderr, flush=True)
-    from wirelog.perf import pin_from_env, settle_heap
+    from aerotool.wirelog.perf import pin_from_env, settle_heap
 
     pin_from_env()
     settle_heap()
@@ -197,8 +197,8 @@ def _open_log(args, mission, mode: str):
         return None
     from pathlib import Path
 
-    from sitl_plant.errors import UsageError
-    from wirelog.log import LogError, LogWriter, git_commit, run_metadata
+    from aerotool.sitl_plant.errors import UsageError
+    from aerotool.wirelog.log import LogError, LogWriter, git_commit, run_metadata
 
     seed = mission.sensors.seed if args.seed is None else args.seed
     try:
@@ -220,8 +220,8 @@ def _run_simulator(args, mission) -> int:
     import os
     import signal
 
-    from sitl_plant.errors import UsageError
-    from wirelog import px4
+    from aerotool.sitl_plant.errors import UsageError
+    from aerotool.wirelog import px4
 
     from .simulator import PX4Silent, SimulatorServer
     from .simulator.server import BindError
@@ -258,7 +258,7 @@ def _run_simulator(args, mission) -> int:
     holder[:] = [server]
     if early:
         server.stop()
-    from wirelog.lifeline import watch_parent
+    from aerotool.wirelog.lifeline import watch_parent
 
     watch_parent(server.stop)
     n = args.instance
@@ -305,8 +305,8 @@ def _feasible(mission, who: str) -> None:
     import os
     import sys
 
-    from mission.feasibility import require_feasible, warning_lines
-    from wirelog.lifeline import PARENT_ENV
+    from aerotool.mission.feasibility import require_feasible, warning_lines
+    from aerotool.wirelog.lifeline import PARENT_ENV
 
     found = require_feasible(mission, scope="plant")
     if not os.environ.get(PARENT_ENV):

@@ -318,7 +318,7 @@ class _Leg(NamedTuple):
 
 def default_projection(mission):
     """PX4's MapProjection about the mission's [origin] (mission.geo)."""
-    from mission import geo  # noqa: PLC0415
+    from aerotool.mission import geo  # noqa: PLC0415
     return geo.of_origin(mission.origin)
 
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 
 
-from mission import jit
-from mission.model import G_M_S2
-from mission.surfaces import make_surface
+from aerotool.mission import jit
+from aerotool.mission.model import G_M_S2
+from aerotool.mission.surfaces import make_surface
 
 from . import kernels as K
 from .px4 import rotor_torque_bound_nm

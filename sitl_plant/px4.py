@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from mission import airframe as AF
+from aerotool.mission import airframe as AF
 
-from mission.jit import layout, njit as _jit
+from aerotool.mission.jit import layout, njit as _jit
 
 __all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_control", "rate_step",
            "allocate", "allocator_status", "publish_status", "motor_commands", "motor_wrench",

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mission import airframe as AF
-from mission.model import Mission
+from aerotool.mission import airframe as AF
+from aerotool.mission.model import Mission
 
-from sitl_plant import px4 as X4
-from sitl_plant import px4_mc as MC
+from aerotool.sitl_plant import px4 as X4
+from aerotool.sitl_plant import px4_mc as MC
 
 __all__ = ["TOL_ABS", "TOL_REL", "CLASSES", "FILES", "GoldenFormatError", "value_passes",
            "read_dir", "check_file", "check_dir"]

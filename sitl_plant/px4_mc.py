@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from mission.model import G_M_S2
+from aerotool.mission.model import G_M_S2
 
-from mission.jit import layout, njit as _jit
+from aerotool.mission.jit import layout, njit as _jit
 
 __all__ = ["MS_SIZE", "MP_SIZE", "SP_SIZE", "setup", "reset", "set_setpoint", "constrain_xy",
            "limit_tilt", "bodyz_to_attitude", "quat_from_matrix", "position_control",

@@ -12,7 +12,7 @@ import random
 
 import numpy as np
 
-from mission import jit
+from aerotool.mission import jit
 
 from . import kernels as K
 from .kernels import CHANNELS

@@ -16,10 +16,10 @@ from __future__ import annotations
 import math
 import random
 
-from mission.model import G_M_S2
-from mission.surfaces import make_surface
-from offboard import control as C
-from offboard.core import Sample
+from aerotool.mission.model import G_M_S2
+from aerotool.mission.surfaces import make_surface
+from aerotool.offboard import control as C
+from aerotool.offboard.core import Sample
 
 
 def _qmul_omega(q, w):

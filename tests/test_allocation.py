@@ -6,9 +6,9 @@ import random
 import numpy as np
 import pytest
 
-from mission import allocation as A
-from mission.model import default_mission_path, load_mission
-from sitl_plant import px4 as X4
+from aerotool.mission import allocation as A
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.sitl_plant import px4 as X4
 
 
 def _replica(m, roll, pitch, yaw, thrust, airmode):

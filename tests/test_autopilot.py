@@ -7,13 +7,13 @@ import math
 
 import pytest
 
-from mission.model import G_M_S2, default_mission_path, load_mission
-from sitl_plant.autopilot import (
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
+from aerotool.sitl_plant.autopilot import (
     HOLD_BRAKE_ACC_M_S2, LANDED_STATE_ON_GROUND, MAV_RESULT_ACCEPTED,
     MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED, Autopilot,
 )
-from sitl_plant.core import PlantCore
-from wirelog import px4
+from aerotool.sitl_plant.core import PlantCore
+from aerotool.wirelog import px4
 from paper_loop import paper_loop
 
 BASE = paper_loop(load_mission(default_mission_path()))
@@ -412,7 +412,7 @@ def test_same_seed_same_run_other_seed_other_noise():
 
 def test_truth_has_exactly_the_log_fields():
     jsonschema = pytest.importorskip("jsonschema")
-    from wirelog.schemas import TRUTH
+    from aerotool.wirelog.schemas import TRUTH
 
     core = hover_core(x=0.62, z=-1.3)
     steps(core, 0.1)
@@ -466,8 +466,8 @@ def test_a_take_off_completes_into_hold_without_a_kick():
     full deceleration acted for a whole period: a 17 deg pitch setpoint, every torque axis
     saturated. Below one period's worth of braking, Hold holds where it is."""
     import math as _m
-    from mission.model import load_mission
-    from sitl_plant.core import PlantCore
+    from aerotool.mission.model import load_mission
+    from aerotool.sitl_plant.core import PlantCore
 
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]

@@ -16,8 +16,8 @@ import math
 import pytest
 
 from clients import FIELD, MavProxy, Plant, flight_of, flown, run_mavsdk3
-from mission.model import load_mission
-from sitl_plant.navigator import NavParams, default_projection
+from aerotool.mission.model import load_mission
+from aerotool.sitl_plant.navigator import NavParams, default_projection
 
 MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
 PROJ = default_projection(MISSION)

@@ -12,8 +12,8 @@ import time
 import pytest
 
 from clients import FIELD, MavProxy, Plant, flight_of, flown, run_mavsdk3
-from mission.model import load_mission
-from wirelog import px4
+from aerotool.mission.model import load_mission
+from aerotool.wirelog import px4
 
 MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
 ORIGIN = MISSION.origin
@@ -151,7 +151,7 @@ def _params():
 
 @pytest.mark.flight
 def test_mavsdk_params_get_set_and_takeoff_altitude_takes_effect():
-    from sitl_plant.endpoint.parameters import INT32, TABLE
+    from aerotool.sitl_plant.endpoint.parameters import INT32, TABLE
     takeoff_m = PARAM_TAKEOFF_M
     out, truth = flown(_params)
     n_int = sum(1 for p in TABLE if p.type == INT32)

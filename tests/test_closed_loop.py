@@ -10,7 +10,7 @@ import math
 import pytest
 
 from aerotool.inprocess import fly_in_process
-from mission.model import default_mission_path, load_mission
+from aerotool.mission.model import default_mission_path, load_mission
 from paper_loop import paper_loop
 
 

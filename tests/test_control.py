@@ -11,10 +11,10 @@ import random
 import numpy as np
 import pytest
 
-from mission.model import G_M_S2, load_mission, default_mission_path
-from mission.surfaces import Cylinder, Plane, Sphere, make_surface
-from mission.trajectories import Trajectory
-from offboard import control as C
+from aerotool.mission.model import G_M_S2, load_mission, default_mission_path
+from aerotool.mission.surfaces import Cylinder, Plane, Sphere, make_surface
+from aerotool.mission.trajectories import Trajectory
+from aerotool.offboard import control as C
 
 from ideal_plant import IdealPlant
 from paper_loop import paper_loop

@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from mission.model import G_M_S2, Mission
-from sitl_plant.physics import Physics
+from aerotool.mission.model import G_M_S2, Mission
+from aerotool.sitl_plant.physics import Physics
 
 DT = 1e-3
 

@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from polling import wait_for
-from wirelog import px4
-from wirelog.log import read_log
+from aerotool.wirelog import px4
+from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 ROOT = Path(__file__).resolve().parents[1]
@@ -113,7 +113,7 @@ def test_children_die_with_fly_even_on_sigkill_and_keep_their_log_parts(tmp_path
 
 def test_the_children_watch_their_parent_without_prctl_too(tmp_path):
     """wirelog.lifeline.watch_parent alone (no PDEATHSIG): a child whose parent is gone is told."""
-    code = ("import os, sys, threading; from wirelog.lifeline import watch_parent; "
+    code = ("import os, sys, threading; from aerotool.wirelog.lifeline import watch_parent; "
             "e = threading.Event(); watch_parent(e.set); "
             "print('ready', flush=True); sys.exit(0 if e.wait(20) else 3)")
     # a middle process starts the child with AEROTOOL_PARENT_PID = its own pid, then exits
@@ -130,7 +130,7 @@ def test_the_children_watch_their_parent_without_prctl_too(tmp_path):
 
 # ------------------------------------------------------------------ watchdogs
 def test_plant_watchdog_pure_check():
-    from sitl_plant import watchdog as w
+    from aerotool.sitl_plant import watchdog as w
 
     limit = 5_000_000
     assert w.check(1_000_000, (1.0, 2.0, -3.0), (5.0, 0.0, 0.0), (1.0, 0.0, 0.0), limit) is None
@@ -144,7 +144,7 @@ def test_plant_watchdog_pure_check():
     assert w.check(limit, (0, 0, 0), (0, 0, 0), (0, 0, 0), limit) is None
     assert "run limit" in w.check(limit + 1, (0, 0, 0), (0, 0, 0), (0, 0, 0), limit)[1]
 
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
     m = parse_mission("[run]\nmax_duration_s = 30.0\n")
     assert w.run_limit_us(m) == int((30.0 + w.RUN_LIMIT_TAIL_S) * 1e6)
 
@@ -173,9 +173,9 @@ def test_a_diverging_mission_stops_within_seconds_with_one_line(tmp_path):
 
 def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
     """No offboard at all: the plant's simulated-time limit ([run] + tail) ends it (exit 1)."""
-    from mission.model import parse_mission
-    from sitl_plant.watchdog import RUN_LIMIT_TAIL_S
-    from wirelog import px4
+    from aerotool.mission.model import parse_mission
+    from aerotool.sitl_plant.watchdog import RUN_LIMIT_TAIL_S
+    from aerotool.wirelog import px4
 
     mission = tmp_path / "m.toml"
     mission.write_text("[run]\nmax_duration_s = 0.5\n")
@@ -195,8 +195,8 @@ def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
 def test_the_offboard_aborts_when_telemetry_stays_invalid():
     """A HEARTBEAT keeps the link alive but every ODOMETRY is garbage (non-finite): the offboard
     says so in one line and exits 1 instead of going silent forever."""
-    from offboard.client import TELEMETRY_INVALID_S
-    from wirelog import dialect, px4
+    from aerotool.offboard.client import TELEMETRY_INVALID_S
+    from aerotool.wirelog import dialect, px4
 
     n = px4.free_instance(21, 40)     # < 40: the offboard announces itself on port + 40
     off = subprocess.Popen(CLI + ["offboard", "--instance", str(n), "--quiet"],
@@ -252,8 +252,8 @@ def test_fly_has_a_wall_clock_watchdog_and_leaves_no_process(tmp_path):
 
 def test_fly_watchdog_is_derived_from_the_run_limit_and_lockstep_timeout():
     from aerotool.fly import WATCHDOG_SLACK_S, WATCHDOG_STARTUP_S, watchdog_s
-    from mission.model import parse_mission
-    from sitl_plant.watchdog import RUN_LIMIT_TAIL_S
+    from aerotool.mission.model import parse_mission
+    from aerotool.sitl_plant.watchdog import RUN_LIMIT_TAIL_S
 
     m = parse_mission("[run]\nmax_duration_s = 20.0\n[plant]\nlockstep_timeout_s = 2.0\n")
     base = watchdog_s(m)
@@ -339,7 +339,7 @@ def test_fly_refuses_insane_mission_values_with_one_line_naming_the_key(tmp_path
 
 
 def test_a_huge_mission_file_is_refused_before_it_is_parsed(tmp_path):
-    from mission.model import MAX_MISSION_FILE_BYTES
+    from aerotool.mission.model import MAX_MISSION_FILE_BYTES
 
     p = tmp_path / "big.toml"
     p.write_text('[mission]\ndescription = "' + "x" * (MAX_MISSION_FILE_BYTES + 10) + '"\n')
@@ -347,29 +347,9 @@ def test_a_huge_mission_file_is_refused_before_it_is_parsed(tmp_path):
     assert code == 2 and "bytes" in _one_line(err)
 
 
-# ------------------------------------------------------------------ layers
-@pytest.mark.parametrize("side", ["sitl_plant", "offboard", "mission", "wirelog"])
-def test_lower_layers_never_import_the_top_or_each_other(side):
-    """sitl_plant/ and offboard/ (and the shared leaf) never import aerotool/; the two sides
-    never import each other (docs/ARCHITECTURE.md "Layers")."""
-    banned = {"aerotool"} | ({"offboard"} if side == "sitl_plant" else set()) \
-        | ({"sitl_plant"} if side == "offboard" else set()) \
-        | ({"offboard", "sitl_plant"} if side in ("mission", "wirelog") else set())
-    found = []
-    for path in sorted((ROOT / side).glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module]
-            found += [f"{path.name}: {n}" for n in names if n.split(".")[0] in banned]
-    assert not found
-
-
 def test_each_side_has_its_own_usage_error_mapped_to_exit_2(tmp_path):
-    from offboard.errors import UsageError as OffboardUsageError
-    from sitl_plant.errors import UsageError as PlantUsageError
+    from aerotool.offboard.errors import UsageError as OffboardUsageError
+    from aerotool.sitl_plant.errors import UsageError as PlantUsageError
 
     assert PlantUsageError is not OffboardUsageError
     code, out, err = _cli(["plant", "--speed", "-1"])

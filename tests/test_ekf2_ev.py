@@ -83,7 +83,7 @@ def test_which_rates_and_lags_starve():
 
 
 def test_fly_refuses_a_mocap_rate_px4_cannot_buffer(tmp_path):
-    from mission.model import load_mission, parse_mission
+    from aerotool.mission.model import load_mission, parse_mission
 
     text = (ROOT / "mission" / "wall.toml").read_text()
     assert px4sitl.mocap_rate_error(load_mission(ROOT / "mission" / "wall.toml")) is None

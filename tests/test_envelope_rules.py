@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
-from mission import airframe as AF
-from mission import feasibility as F
-from mission.allocation import allocate, mixer
-from mission.model import (MissionError, default_mission_path, hover_thrust_norm, load_mission,
+from aerotool.mission import airframe as AF
+from aerotool.mission import feasibility as F
+from aerotool.mission.allocation import allocate, mixer
+from aerotool.mission.model import (MissionError, default_mission_path, hover_thrust_norm, load_mission,
                            parse_mission)
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
@@ -106,7 +106,7 @@ def test_px4_loop_a_turned_heading_flies_what_holding_cannot(extra):
     facing the normal at the tip (the cylinder; flown 2.3 mm tangential) or along the contact
     force (friction, thrust; no moment on yaw): every motor inside [0, 1] along the push, not
     refused; following the force is warned of its swing (flown: completed, tangential 8-65 mm)."""
-    from mission.heading import HEADING_FORCE, HEADING_NORMAL
+    from aerotool.mission.heading import HEADING_FORCE, HEADING_NORMAL
     m = _m(extra)
     mode = F.push_heading_mode(m)
     assert mode == (HEADING_NORMAL if "cylinder" in extra else HEADING_FORCE)
@@ -142,7 +142,7 @@ def test_paper_loop_the_push_is_held_against_its_torque_clamp():
 
 # ---------------------------------------------------------------- geometry and dynamics
 def test_the_planar_escape_threshold_is_the_internal_dynamics_one():
-    from offboard.internal_dynamics import planar_escape_pitch_rate
+    from aerotool.offboard.internal_dynamics import planar_escape_pitch_rate
     for d in ((0.35, 0.0, -0.3), (0.8, 0.0, -0.15), (0.2, 0.0, -0.5), (0.3, 0.0, 0.2)):
         assert F.planar_escape_rate(d) == pytest.approx(planar_escape_pitch_rate(d), abs=1e-12)
     assert F.planar_escape_rate((0.0, 0.0, -0.3)) is None

@@ -13,9 +13,9 @@ import socket
 import orjson
 import pytest
 
-from mission.model import G_M_S2, default_mission_path, load_mission
-from wirelog import dialect, px4
-from wirelog.fastlink import Codec, plain_dict, split
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
+from aerotool.wirelog import dialect, px4
+from aerotool.wirelog.fastlink import Codec, plain_dict, split
 
 mod = dialect.module()
 codec = Codec(mod)
@@ -119,7 +119,7 @@ def _bundle(t_us, mav):
 
 
 def test_offboard_client_fast_receive_equals_the_pymavlink_path():
-    from offboard.client import OffboardClient
+    from aerotool.offboard.client import OffboardClient
 
     base = load_mission(default_mission_path())
     clients = [OffboardClient(base, connect=f"udpin:127.0.0.1:{port}") for port in (14991, 14992)]
@@ -152,7 +152,7 @@ def test_offboard_client_fast_receive_equals_the_pymavlink_path():
 def test_plant_endpoint_fast_receive_equals_the_pymavlink_path():
     """A setpoint datagram through the fast path and through pymavlink: same core state, same
     counters, same log records."""
-    from sitl_plant.endpoint import PlantServer
+    from aerotool.sitl_plant.endpoint import PlantServer
 
     m = load_mission(default_mission_path()).replace("plant", start="hover",
                                                       start_position_ned_m=(0.0, 0.0, -1.5))

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from mission.heading import HEADING_NORMAL
+from aerotool.mission.heading import HEADING_NORMAL
 
-from mission import feasibility as F
-from mission.model import MissionError, load_mission, parse_mission
+from aerotool.mission import feasibility as F
+from aerotool.mission.model import MissionError, load_mission, parse_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "aerotool.cli"]
@@ -225,7 +225,7 @@ def test_a_heading_offset_the_goto_turns_away_is_not_refused(rc):
     assert F.push_path(yawed, 7) == F.push_path(square, 7)
     far = _wall('[plant]\nstart_yaw_rad = 3.0\n')
     goto = dict(F.plan_duration_s(far)[2])["goto"]
-    from mission.timing import FREE_MAX_YAW_RATE_RAD_S
+    from aerotool.mission.timing import FREE_MAX_YAW_RATE_RAD_S
     assert goto == pytest.approx(1.875 * 3.0 / FREE_MAX_YAW_RATE_RAD_S + far.task.goto_duration_s)
 
 

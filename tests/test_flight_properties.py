@@ -17,7 +17,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wirelog.reader import read_log
+from aerotool.wirelog.reader import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "aerotool.cli"]

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from aerotool import px4sitl
-from wirelog.log import read_log
+from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 ROOT = Path(__file__).resolve().parent.parent
@@ -128,7 +128,7 @@ def test_px4_crashing_mid_flight_stops_everything_exit_1_log_kept(tmp_path):
 
 
 def test_the_px4_parameters_come_from_the_mission():
-    from mission.model import load_mission
+    from aerotool.mission.model import load_mission
 
     m = load_mission(ROOT / "mission" / "wall.toml")
     p = px4sitl.px4_params(m)
@@ -145,7 +145,7 @@ def test_the_px4_parameters_come_from_the_mission():
 def test_px4_gets_its_working_folder_absolute_from_a_relative_log(tmp_path, monkeypatch):
     """fly --log logs/x.mcap gives PX4 the folder logs/x.px4; PX4 runs in it, so a relative -w
     would name logs/x.px4/logs/x.px4 (real PX4 exited 255: "Error creating directory")."""
-    from mission.model import load_mission
+    from aerotool.mission.model import load_mission
 
     build = _fake_build(tmp_path, "exit")
     monkeypatch.chdir(tmp_path)

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mission.model import default_mission_path, load_mission
-from wirelog import dialect, px4
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.wirelog import dialect, px4
 
 mav_mod = dialect.module()
 BASE = load_mission(default_mission_path())
@@ -111,7 +111,7 @@ FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
 @pytest.fixture(scope="module")
 def plant():
     """A plant server in OFFBOARD, driven synchronously: we send, it receives, it steps."""
-    from sitl_plant.endpoint import PlantServer
+    from aerotool.sitl_plant.endpoint import PlantServer
 
     m = BASE.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -1.0))
     n = px4.free_instance(61, 361, 7)
@@ -181,7 +181,7 @@ def test_plant_fuzz_totals(plant):
 
 @pytest.fixture(scope="module")
 def offboard():
-    from offboard.client import OffboardClient
+    from aerotool.offboard.client import OffboardClient
 
     n = px4.free_instance(83, 383, 7)
     client = OffboardClient(BASE, connect=f"udpin:127.0.0.1:{px4.CLIENT_API_PORT + n}")

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from mission import geo
-from mission.model import Mission, MissionError, parse_mission
+from aerotool.mission import geo
+from aerotool.mission.model import Mission, MissionError, parse_mission
 
 R = 6371000.0
 LAT0, LON0, ALT0 = 47.397742, 8.545594, 488.0
@@ -103,7 +103,7 @@ def test_origin_section_parses_and_validates():
 # ---------------------------------------------------------------------------------- home
 from types import SimpleNamespace as _NS  # noqa: E402
 
-from sitl_plant.endpoint.home import HomePosition  # noqa: E402
+from aerotool.sitl_plant.endpoint.home import HomePosition  # noqa: E402
 
 
 def _tel(t_us, pos, armed=False, landed=True, valid=True, q=(1.0, 0.0, 0.0, 0.0)):
@@ -136,7 +136,7 @@ def test_home_in_the_air_without_one_is_where_the_vehicle_is():
 
 # ---------------------------------------------------------------------------------- streams
 from test_plant_endpoint import BASE, mav_mod, serve  # noqa: E402
-from wirelog import wire  # noqa: E402
+from aerotool.wirelog import wire  # noqa: E402
 
 
 def test_global_position_gps_home_and_sys_status_on_the_wire():

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from mission import feasibility as F
-from mission.heading import MIN_HORIZONTAL, facing_yaw_rad, planned_yaw_rad, wrap_pi
-from mission.model import default_mission_path, load_mission
+from aerotool.mission import feasibility as F
+from aerotool.mission.heading import MIN_HORIZONTAL, facing_yaw_rad, planned_yaw_rad, wrap_pi
+from aerotool.mission.model import default_mission_path, load_mission
 
 
 def _rz(psi, v):
@@ -45,7 +45,7 @@ def _m(extra: str = ""):
     import tomllib
 
     from aerotool.sweep.spec import dumps_toml
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
 
     data = tomllib.loads(default_mission_path().read_text())
     for sec, body in tomllib.loads(extra).items():
@@ -87,7 +87,7 @@ def test_the_contact_facing_heading_puts_the_tool_along_the_contact_force():
     """contact_facing_yaw_rad: the tool's horizontal axis along -f_h (no moment about the
     vertical: d_h x f_h = 0), the turn from facing the normal limited to MAX_CONTACT_OFFSET_RAD,
     the fallback where nothing faces; without friction it is facing_yaw_rad."""
-    from mission.heading import MAX_CONTACT_OFFSET_RAD, contact_facing_yaw_rad
+    from aerotool.mission.heading import MAX_CONTACT_OFFSET_RAD, contact_facing_yaw_rad
     d = (0.35, 0.1, -0.3)
     n = (-0.8, 0.6, 0.0)
     for ft in (0.0, 0.5, -1.2, 2.0):
@@ -110,7 +110,7 @@ def test_the_contact_facing_heading_puts_the_tool_along_the_contact_force():
 
 def test_push_heading_modes():
     """push_heading_rad: held, facing the normal at the tip, along the contact force."""
-    from mission.heading import (HEADING_FORCE, HEADING_HELD, HEADING_NORMAL,
+    from aerotool.mission.heading import (HEADING_FORCE, HEADING_HELD, HEADING_NORMAL,
                                  contact_facing_yaw_rad, push_heading_rad)
     args = (0.35, 0.0, -5.0, 1.5, -1.0, 0.0)
     assert push_heading_rad(HEADING_HELD, *args, 0.4) == 0.4

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from mission.model import default_mission_path, load_mission
-from offboard.core import OffboardCore, Sample
-from wirelog import wire
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.offboard.core import OffboardCore, Sample
+from aerotool.wirelog import wire
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "aerotool.cli"]
@@ -47,8 +47,8 @@ def test_collision_reason_of_a_statustext(text, reason):
 
 def test_the_plant_texts_carry_the_prefix_and_enough_digits():
     """The issue's "0.200 m < arm radius 0.2 m": the numbers must disagree in print."""
-    from sitl_plant import kernels as K
-    from sitl_plant.physics import Physics
+    from aerotool.sitl_plant import kernels as K
+    from aerotool.sitl_plant.physics import Physics
 
     ph = Physics(_mission())
     e0, e1 = ph.EV[0], ph.EV[1]
@@ -170,7 +170,7 @@ def test_the_body_never_sits_inside_the_wall(tmp_path):
     points: flown on past the collision, no body point is ever more than a spring's give inside
     the wall, and the wall's push on the body is in /truth."""
     from aerotool.inprocess import fly_in_process
-    from mission.surfaces import make_surface
+    from aerotool.mission.surfaces import make_surface
 
     m = _mission(tool={"tip_offset_frd_m": (0.1, 0.0, -0.5)}, run={"collision_aborts": False})
     res = fly_in_process(m)

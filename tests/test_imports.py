@@ -2,7 +2,8 @@
 inside functions included, so a dependency is caught whether or not a test path runs it.
 
 - `sitl_plant` never reaches `offboard` and `offboard` never reaches `sitl_plant`, directly or
-  through any module they import (README: they meet only on the wire and in the mission file).
+  through any module they import (README: they meet only on the wire and in the mission file);
+  neither reaches the top layer (`aerotool/`: the CLI, fly, the in-process loops).
 - `mission` and `wirelog` (the shared leaves) reach none of `sitl_plant`, `offboard`, `aerotool`.
 - No import cycle at all: none between the modules of one package, none across packages.
 - aerotool.review: `metrics` and `text` import no matplotlib, `metrics` prints nothing, and no
@@ -12,6 +13,7 @@ inside functions included, so a dependency is caught whether or not a test path 
 from __future__ import annotations
 
 import ast
+import tomllib
 from functools import lru_cache
 from pathlib import Path
 
@@ -19,14 +21,18 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mission", "wirelog", "sitl_plant", "offboard", "aerotool")
+"""The rooms: folders of the repository, each installed under the one import name `aerotool`
+(pyproject's package-dir: aerotool.mission is mission/, ...; aerotool itself is aerotool/)."""
+_SETUPTOOLS = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"][
+    "setuptools"]
 
 
 def _module_files() -> dict[str, Path]:
     out = {}
     for pkg in PACKAGES:
+        prefix = ["aerotool"] if pkg == "aerotool" else ["aerotool", pkg]
         for path in sorted((ROOT / pkg).rglob("*.py")):
-            rel = path.relative_to(ROOT).with_suffix("")
-            parts = list(rel.parts)
+            parts = prefix + list(path.relative_to(ROOT / pkg).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts.pop()
             out[".".join(parts)] = path
@@ -88,7 +94,24 @@ def reach(module: str) -> dict[str, list[str]]:
 
 
 def _top(module: str) -> str:
-    return module.partition(".")[0]
+    """The room of a module: aerotool.mission.model -> mission, aerotool.fly -> aerotool."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in PACKAGES else parts[0]
+
+
+def test_one_import_name_installed():
+    """pip installs one top-level name, `aerotool`: every room is mapped under it and every
+    folder with an __init__.py is a listed package (else a wheel would silently drop it)."""
+    dirs = _SETUPTOOLS["package-dir"]
+    assert dirs == {"aerotool": "aerotool", **{f"aerotool.{p}": p for p in PACKAGES
+                                              if p != "aerotool"}}
+    found = set()
+    for name, folder in dirs.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            sub = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join([name, *sub]))
+    assert sorted(found) == sorted(_SETUPTOOLS["packages"])
+    assert {p.partition(".")[0] for p in _SETUPTOOLS["packages"]} == {"aerotool"}
 
 
 def _forbidden(pkg: str, banned: tuple[str, ...]) -> list[str]:
@@ -105,16 +128,16 @@ def _forbidden(pkg: str, banned: tuple[str, ...]) -> list[str]:
 
 def test_the_graph_is_read():
     """The reader of the graph sees what it must (else the rules below would pass vacuously)."""
-    assert "sitl_plant.core" in MODULES and "wirelog.reader" in MODULES
-    assert "wirelog.px4" in imports_of("sitl_plant.core")
-    assert "wirelog.writer" in imports_of("wirelog.reader")         # relative import
-    assert "mission.model" in reach("aerotool.cli")
+    assert "aerotool.sitl_plant.core" in MODULES and "aerotool.wirelog.reader" in MODULES
+    assert "aerotool.wirelog.px4" in imports_of("aerotool.sitl_plant.core")
+    assert "aerotool.wirelog.writer" in imports_of("aerotool.wirelog.reader")   # relative import
+    assert "aerotool.mission.model" in reach("aerotool.cli")
     assert "aerotool.review.metrics" in imports_of("aerotool.review")   # from .metrics import
 
 
 @pytest.mark.parametrize("pkg, banned", [
-    ("sitl_plant", ("offboard",)),
-    ("offboard", ("sitl_plant",)),
+    ("sitl_plant", ("offboard", "aerotool")),
+    ("offboard", ("sitl_plant", "aerotool")),
     ("mission", ("sitl_plant", "offboard", "aerotool")),
     ("wirelog", ("sitl_plant", "offboard", "aerotool")),
 ])

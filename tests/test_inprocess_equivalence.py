@@ -13,8 +13,8 @@ import orjson
 import pytest
 
 from aerotool.inprocess import fly_in_process
-from mission.model import default_mission_path, load_mission
-from wirelog.log import read_log
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 
@@ -123,7 +123,7 @@ def test_fused_loop_gives_the_reference_numbers(wall, changes):
 
 
 def test_keep_false_and_a_recorder_change_nothing(wall, tmp_path):
-    from wirelog.log import LogWriter
+    from aerotool.wirelog.log import LogWriter
 
     m = wall.replace("task", force_duration_s=2.0)
     a = fly_in_process(m)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from offboard import internal_dynamics as idyn
-from offboard.internal_dynamics import (InternalDynamicsError, analyze_equilibria, check_tool,
+from aerotool.offboard import internal_dynamics as idyn
+from aerotool.offboard.internal_dynamics import (InternalDynamicsError, analyze_equilibria, check_tool,
                                         euler_field, euler_field_k, euler_jacobian_k, nu3_gain,
                                         planar_escape_pitch_rate, simulate, z_field, z_field_k)
 

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 DEP = "SCALE = {scale}\n\n\ndef scaled(x):\n    return x * SCALE\n"
 KERN = """import dep
-from mission.jit import jitable, njit, stamp_dependencies
+from aerotool.mission.jit import jitable, njit, stamp_dependencies
 
 OFFSET = {offset}
 jitable(dep.scaled)
@@ -85,7 +85,7 @@ def test_the_switch_off_runs_the_plain_functions(tmp_path):
 # ------------------------------------------------------------------ named records (issue 24)
 
 def _record():
-    from mission.jit import Record, b1, f8, i8
+    from aerotool.mission.jit import Record, b1, f8, i8
     return Record("T", (f8("f_n", "N", "a force"), f8("p_m", "m", "a point", 3),
                         i8("code", "a code"), b1("ok", "a flag")))
 

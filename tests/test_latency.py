@@ -13,12 +13,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mission.model import G_M_S2, default_mission_path, load_mission
-from offboard.core import Sample
-from offboard.predictor import Predictor
-from sitl_plant import kernels as K
-from sitl_plant.core import PlantCore, arrival_substep
-from wirelog.faults import LinkFaults
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
+from aerotool.offboard.core import Sample
+from aerotool.offboard.predictor import Predictor
+from aerotool.sitl_plant import kernels as K
+from aerotool.sitl_plant.core import PlantCore, arrival_substep
+from aerotool.wirelog.faults import LinkFaults
 
 BASE = load_mission(default_mission_path())
 QUIET = dict(gyro_noise_rad_s=0.0, accel_noise_m_s2=0.0, force_noise_n=0.0, torque_noise_nm=0.0)
@@ -180,8 +180,8 @@ def test_the_thrust_mapping_takes_the_torque_spread_off_a_convex_curve():
     lambda wanted."""
     import numpy as np
 
-    from mission import airframe as AF
-    from offboard import px4_model as PM
+    from aerotool.mission import airframe as AF
+    from aerotool.offboard import px4_model as PM
 
     v = BASE.vehicle
     mix, _en, _e = AF.allocation_matrices(AF.quad_x_rotors(v.arm_radius_m, v.rotor_km_m),
@@ -206,7 +206,7 @@ def test_lockstep_with_2_ms_each_way_delivers_inside_the_period_and_completes(tm
     import subprocess
     import sys
 
-    from wirelog.log import read_log
+    from aerotool.wirelog.log import read_log
 
     text = default_mission_path().read_text().replace("force_duration_s = 12.0",
                                                       "force_duration_s = 4.0")

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from paper_loop import paper_loop_text
-from wirelog.faults import LinkFaults, LinkShell
-from wirelog.log import read_log
+from aerotool.wirelog.faults import LinkFaults, LinkShell
+from aerotool.wirelog.log import read_log
 
 
 @dataclass

@@ -18,10 +18,10 @@ from mcap.reader import make_reader
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import synthlog  # noqa: E402
 
-from wirelog import scene  # noqa: E402
-from wirelog.log import (LogError, LogReader, LogWriter, encode, merge, read_log,  # noqa: E402
+from aerotool.wirelog import scene  # noqa: E402
+from aerotool.wirelog.log import (LogError, LogReader, LogWriter, encode, merge, read_log,  # noqa: E402
                          repair, run_metadata)
-from wirelog.schemas import (OFFBOARD_STATUS_FIELDS, TRUTH_FIELDS, mavlink_schema,  # noqa: E402
+from aerotool.wirelog.schemas import (OFFBOARD_STATUS_FIELDS, TRUTH_FIELDS, mavlink_schema,  # noqa: E402
                              schema_for_topic)
 
 LOG_MD_TRUTH = ("t_s", "position_ned_m", "velocity_ned_m_s", "quaternion_wxyz",
@@ -190,7 +190,7 @@ def test_writer_after_close_and_custom_schema(tmp_path):
 
 
 def test_mavlink_schema_matches_pymavlink_messages():
-    from wirelog import dialect
+    from aerotool.wirelog import dialect
 
     mav = dialect.module()
     s = mavlink_schema("ODOMETRY")
@@ -213,7 +213,7 @@ def test_mavlink_schema_matches_pymavlink_messages():
 
 _CHILD = textwrap.dedent("""
     import sys
-    from wirelog.log import LogWriter
+    from aerotool.wirelog.log import LogWriter
     w = LogWriter(sys.argv[1], metadata={"mission": "kill"}, attachments={"mission.toml": "x"})
     k = 0
     while True:
@@ -508,7 +508,7 @@ def test_frame_transforms():
 
 
 def test_scene_entities():
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
 
     m = parse_mission(synthlog.default_mission_path().read_text(), "wall.toml")
     su = scene.scene_update(m, 5)

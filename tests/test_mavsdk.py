@@ -25,8 +25,8 @@ from mavsdk.plugins.action import Action, ActionError
 from mavsdk.plugins.offboard import AttitudeRate, Offboard
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
-from mission.model import G_M_S2, default_mission_path, load_mission
-from wirelog import px4
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
+from aerotool.wirelog import px4
 
 REPO = Path(__file__).resolve().parents[1]
 MISSION = load_mission(default_mission_path())

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from mission.model import (Mission, MissionError, default_mission_path, load_mission,
+from aerotool.mission.model import (Mission, MissionError, default_mission_path, load_mission,
                            parse_mission)
 
 

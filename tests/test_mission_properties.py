@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from aerotool.cli import main as cli_main
-from mission import model
-from mission.model import MissionError, parse_mission
+from aerotool.mission import model
+from aerotool.mission.model import MissionError, parse_mission
 
 SECTIONS = {name: cls for name, cls in model._SECTIONS.items()}
 # fields that take part in cross-field rules; valid files keep them at their defaults

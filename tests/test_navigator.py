@@ -9,15 +9,15 @@ import math
 
 import pytest
 
-from mission.model import default_mission_path, load_mission
-from sitl_plant.core import PlantCore
-from sitl_plant.endpoint import missions as MM
-from sitl_plant.navigator import (
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.sitl_plant.core import PlantCore
+from aerotool.sitl_plant.endpoint import missions as MM
+from aerotool.sitl_plant.navigator import (
     MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR, MAV_MISSION_NO_SPACE, MAV_MISSION_UNSUPPORTED,
     MAV_MISSION_UNSUPPORTED_FRAME, MissionItem, NavParams, Navigator, PositionSmoothing,
     default_projection, max_speed_from_distance, mission_crc32, rtl_altitudes,
 )
-from wirelog import dialect
+from aerotool.wirelog import dialect
 
 MISSION = load_mission(default_mission_path())
 PROJ = default_projection(MISSION)

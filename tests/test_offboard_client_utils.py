@@ -3,9 +3,9 @@ sample order."""
 
 import pytest
 
-from mission.model import MissionError, parse_mission
-from offboard.client import parse_connect
-from wirelog.signing import load_key
+from aerotool.mission.model import MissionError, parse_mission
+from aerotool.offboard.client import parse_connect
+from aerotool.wirelog.signing import load_key
 
 
 @pytest.mark.parametrize("url, expected", [
@@ -45,7 +45,7 @@ def test_progress_line_survives_free_flight_and_nan_fields():
     """Found flying on a terminal: in free flight law is None and f_h NaN."""
     import io
 
-    from offboard.main import progress_printer
+    from aerotool.offboard.main import progress_printer
 
     out = io.StringIO()
     show = progress_printer(out)
@@ -71,9 +71,9 @@ def test_offboard_unwritable_log_is_one_line_exit_2(tmp_path):
 
 
 def _client_and_packer():
-    from mission.model import default_mission_path, load_mission
-    from offboard.client import OffboardClient
-    from wirelog import dialect, px4
+    from aerotool.mission.model import default_mission_path, load_mission
+    from aerotool.offboard.client import OffboardClient
+    from aerotool.wirelog import dialect, px4
 
     n = px4.free_instance(60, 300, 3)
     c = OffboardClient(load_mission(default_mission_path()),
@@ -133,7 +133,7 @@ def test_a_stall_of_the_controller_itself_is_not_the_plant_s_silence(monkeypatch
     """A sample whose answer takes the controller 5 s (a first-use compile on a loaded machine)
     must not read as 'plant lost' when the loop next looks; a plant that then stays silent is
     lost PLANT_LOSS_S after the stall."""
-    import offboard.client as client_mod
+    import aerotool.offboard.client as client_mod
 
     c, m, plant = _client_and_packer()
     clock = [1000.0]

@@ -9,9 +9,9 @@ import math
 
 import pytest
 
-from mission.model import MissionError, default_mission_path, load_mission
-from offboard import control as C
-from offboard.core import STATUS_FIELDS, OffboardCore, Output, Sample
+from aerotool.mission.model import MissionError, default_mission_path, load_mission
+from aerotool.offboard import control as C
+from aerotool.offboard.core import STATUS_FIELDS, OffboardCore, Output, Sample
 
 from ideal_plant import IdealPlant, fly
 from paper_loop import paper_loop
@@ -323,8 +323,8 @@ def test_default_mission_completes_on_the_ideal_plant():
 @pytest.mark.flight
 def test_status_matches_the_log_schema_over_a_whole_run():
     jsonschema = pytest.importorskip("jsonschema")
-    from wirelog.log import encode
-    from wirelog.schemas import OFFBOARD_STATUS
+    from aerotool.wirelog.log import encode
+    from aerotool.wirelog.schemas import OFFBOARD_STATUS
     outs, rec, plant, core = _fly_default(task=dict(force_duration_s=3.0))
     v = jsonschema.Draft202012Validator(OFFBOARD_STATUS)
     seen = set()
@@ -423,9 +423,9 @@ def test_lost_samples_do_not_drift_the_rate_integrator(accel):
     import random
 
     from aerotool.inprocess import _Wire, request_command
-    from mission.model import default_mission_path, load_mission
-    from offboard.core import OffboardCore, Sample
-    from sitl_plant.core import PlantCore
+    from aerotool.mission.model import default_mission_path, load_mission
+    from aerotool.offboard.core import OffboardCore, Sample
+    from aerotool.sitl_plant.core import PlantCore
 
     m = paper_loop(load_mission(default_mission_path())).replace("task", force_duration_s=6.0)
 

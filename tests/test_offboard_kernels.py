@@ -14,15 +14,15 @@ import numba
 import numpy as np
 import pytest
 
-from mission.model import default_mission_path, load_mission
-from mission.surfaces import make_surface
-from mission import surfaces as SF
-from mission import trajectories as TJ
-from mission.trajectories import make_trajectory
-from offboard import control as C
-from offboard import kernels as K
-from offboard import rules as RU
-from offboard.core import OffboardCore
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.mission.surfaces import make_surface
+from aerotool.mission import surfaces as SF
+from aerotool.mission import trajectories as TJ
+from aerotool.mission.trajectories import make_trajectory
+from aerotool.offboard import control as C
+from aerotool.offboard import kernels as K
+from aerotool.offboard import rules as RU
+from aerotool.offboard.core import OffboardCore
 
 from ideal_plant import IdealPlant, fly
 from paper_loop import paper_loop

@@ -9,10 +9,10 @@ import struct
 
 import pytest
 
-from mission import geo
-from mission.model import parse_mission
-from offboard.client import OffboardClient, _Odometry
-from wirelog import dialect
+from aerotool.mission import geo
+from aerotool.mission.model import parse_mission
+from aerotool.offboard.client import OffboardClient, _Odometry
+from aerotool.wirelog import dialect
 
 MOD = dialect.module()
 
@@ -119,7 +119,7 @@ def test_only_missions_that_push_need_the_force_sensor():
 
 
 def test_px4s_window_mean_rate_gives_the_rate_at_the_stamp():
-    from offboard.px4_model import rate_at_stamp
+    from aerotool.offboard.px4_model import rate_at_stamp
     # a rate linear in time, w(t) = 0.3 + 20 t (rad/s): PX4's ODOMETRY sends its mean over the
     # 10 ms period ending at each stamp (EKF2::PublishOdometry's accumulated delta angle)
     def mean(t_end):

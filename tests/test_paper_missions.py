@@ -18,8 +18,8 @@ import pytest
 
 from aerotool.inprocess import fly_in_process
 from paper_loop import paper_loop
-from mission.model import Controller, default_mission_path, load_mission
-from offboard import internal_dynamics as idyn
+from aerotool.mission.model import Controller, default_mission_path, load_mission
+from aerotool.offboard import internal_dynamics as idyn
 
 PAPER = Path(default_mission_path()).parent / "paper"
 CLI = [sys.executable, "-m", "aerotool.cli"]

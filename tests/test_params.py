@@ -11,12 +11,12 @@ import struct
 
 import pytest
 
-from mission import model as M
-from mission.model import default_mission_path, load_mission
-from sitl_plant import kernels as K
-from sitl_plant import px4 as X4
-from sitl_plant.core import PlantCore
-from sitl_plant.endpoint.parameters import (INT32, REAL32, TABLE, ParamTable, float_field,
+from aerotool.mission import model as M
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.sitl_plant import kernels as K
+from aerotool.sitl_plant import px4 as X4
+from aerotool.sitl_plant.core import PlantCore
+from aerotool.sitl_plant.endpoint.parameters import (INT32, REAL32, TABLE, ParamTable, float_field,
                                             from_float_field)
 from test_plant_endpoint import mav_mod, serve
 
@@ -69,7 +69,7 @@ def test_setting_a_rate_gain_changes_the_running_rate_loop(core):
 def test_setting_a_position_gain_changes_the_running_position_controller(core):
     """MPC_* / MC_* (sitl_plant.px4_mc): rebuilt in place in the autopilot's MP array, which the
     fused in-process loop reads by reference."""
-    from sitl_plant import px4_mc as MC
+    from aerotool.sitl_plant import px4_mc as MC
 
     t = ParamTable(MISSION, core)
     mp = core.autopilot.MP
@@ -221,8 +221,8 @@ def test_each_change_is_an_event():
 def _offboard_fed(values: dict):
     """An OffboardClient that asked for the PX4 parameters and got `values` (name -> float)."""
     from test_offboard_client_utils import _client_and_packer
-    from offboard import px4_model as PM
-    from wirelog import wire
+    from aerotool.offboard import px4_model as PM
+    from aerotool.wirelog import wire
 
     c, m, plant = _client_and_packer()
     hb = m.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(plant)     # the autopilot's id
@@ -246,7 +246,7 @@ def _offboard_fed(values: dict):
 def test_the_offboard_uses_the_autopilots_rate_gains_when_they_differ():
     c, events = _offboard_fed({"MC_ROLLRATE_P": 0.9, "MPC_THR_HOVER": 0.45})
     try:
-        from offboard import px4_model as PM
+        from aerotool.offboard import px4_model as PM
         want = PM.inversion_constants(MISSION.replace("px4", MC_ROLLRATE_P=0.9))
         assert c.core.rinv_k[0] == pytest.approx(want[0])
         assert c.core.rinv_k[0] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * 0.9)
@@ -261,7 +261,7 @@ def test_the_offboard_uses_the_autopilots_rate_gains_when_they_differ():
 def test_the_offboard_keeps_the_missions_gains_when_the_autopilot_agrees():
     c, events = _offboard_fed({})
     try:
-        from offboard import px4_model as PM
+        from aerotool.offboard import px4_model as PM
         assert c.core.rinv_k == PM.inversion_constants(MISSION) and events == []
     finally:
         c.close()
@@ -269,8 +269,8 @@ def test_the_offboard_keeps_the_missions_gains_when_the_autopilot_agrees():
 
 # ------------------------------------------------------------------ PX4 main's families
 def test_px4_s_families_read_back_as_px4_sitl_does():
-    from mission.airframe import px4_airframe_params
-    from sitl_plant.endpoint.px4_defaults import DEFAULTS
+    from aerotool.mission.airframe import px4_airframe_params
+    from aerotool.sitl_plant.endpoint.px4_defaults import DEFAULTS
     t = ParamTable(MISSION)
     names = {p.name for p in TABLE}
     for fam, n in (("RTL_", 11), ("EKF2_", 135), ("CA_", 122), ("MPC_", 59)):
@@ -297,7 +297,7 @@ def test_px4_s_families_read_back_as_px4_sitl_does():
 
 
 def test_the_navigator_s_defaults_are_the_tables():
-    from sitl_plant.navigator import NavParams
+    from aerotool.sitl_plant.navigator import NavParams
     t = ParamTable(MISSION)
     nav = NavParams()
     for f in dataclasses.fields(NavParams):
@@ -307,7 +307,7 @@ def test_the_navigator_s_defaults_are_the_tables():
 
 
 def test_rtl_parameters_act_on_the_running_navigator(core):
-    from sitl_plant.navigator import rtl_altitudes
+    from aerotool.sitl_plant.navigator import rtl_altitudes
     t = ParamTable(MISSION, core)
     nav = core.navigator
     far = (20.0, 0.0, -1.0)                       # beyond RTL_MIN_DIST: RTL_RETURN_ALT

@@ -10,9 +10,9 @@ import math
 
 import pytest
 
-from mission.model import G_M_S2
-from mission.model import Mission as _Mission
-from sitl_plant.physics import Physics
+from aerotool.mission.model import G_M_S2
+from aerotool.mission.model import Mission as _Mission
+from aerotool.sitl_plant.physics import Physics
 from paper_loop import paper_loop
 
 DT = 1e-3
@@ -587,7 +587,7 @@ def test_tilted_plane_contact_matches_the_surface_model():
 def test_with_px4_the_rotors_bound_the_torque_not_max_torque_nm():
     """rate_controller = px4: the motors in [0, 1] bound the torque (sitl_plant.px4), so the
     physics' clamp is the rotors' reach, above [vehicle] max_torque_nm."""
-    from sitl_plant.px4 import rotor_torque_bound_nm
+    from aerotool.sitl_plant.px4 import rotor_torque_bound_nm
     m = Mission()
     assert m.plant.rate_controller == "px4"
     bound = rotor_torque_bound_nm(m)

@@ -20,9 +20,9 @@ from polling import wait_for
 
 import pytest
 
-from mission.model import G_M_S2, default_mission_path, load_mission
-from sitl_plant.endpoint import PlantServer
-from wirelog import dialect, px4
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
+from aerotool.sitl_plant.endpoint import PlantServer
+from aerotool.wirelog import dialect, px4
 from paper_loop import paper_loop
 
 mav_mod = dialect.module()
@@ -197,7 +197,7 @@ def test_telemetry_is_stamped_in_simulated_time_at_the_wire_rates():
         # LOCAL_POSITION_NED (30 Hz) and GLOBAL_POSITION_INT (50 Hz, PX4's ONBOARD rates, not
         # capped by the ODOMETRY period) only once the estimate is valid (PX4: xy_valid and
         # v_xy_valid)
-        from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
+        from aerotool.sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
         valid_s = max(0.0, (stamps[-1] - max(stamps[0], ESTIMATE_VALID_AFTER_US)) * 1e-6)
         for name, hz in (("LOCAL_POSITION_NED", 30), ("GLOBAL_POSITION_INT", 50)):
             count = sum(1 for m in seen if m.get_type() == name)
@@ -570,7 +570,7 @@ def one_tick_per_period(cl):
 
 def test_recorder_gets_truth_mavlink_both_ways_and_events():
     jsonschema = pytest.importorskip("jsonschema")
-    from wirelog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
+    from aerotool.wirelog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
 
     rec = Recorder()
     with serve(lockstep=True, recorder=rec) as (srv, cl, n):

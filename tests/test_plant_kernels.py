@@ -20,11 +20,11 @@ import sys
 import numpy as np
 import pytest
 
-from mission.model import G_M_S2, default_mission_path, load_mission
-from mission import jit
-from sitl_plant import kernels as K
-from sitl_plant.core import PlantCore
-from sitl_plant.sensors import _stream
+from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
+from aerotool.mission import jit
+from aerotool.sitl_plant import kernels as K
+from aerotool.sitl_plant.core import PlantCore
+from aerotool.sitl_plant.sensors import _stream
 
 BASE = load_mission(default_mission_path())
 HOVER_NORM = BASE.vehicle.mass_kg * G_M_S2 / BASE.vehicle.max_thrust_n
@@ -229,7 +229,7 @@ def test_layouts_are_generated_without_overlap():
 def test_the_truth_record_is_the_logs():
     """The kernels' TRUTH declaration carries LOG.md's /truth names (wirelog.schemas), in order,
     and truth_record / truth_of (floats or a row object) give the same dict."""
-    from wirelog.schemas import TRUTH_FIELDS
+    from aerotool.wirelog.schemas import TRUTH_FIELDS
 
     assert ("t_s",) + K.TRUTH.names == tuple(TRUTH_FIELDS)
     rows = K.TRUTH.table(1, True)

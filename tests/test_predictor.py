@@ -5,10 +5,10 @@ import math
 
 import pytest
 
-from mission.model import G_M_S2, load_mission, default_mission_path
-from offboard.core import Sample
-from offboard.predictor import LatencyEstimate, Predictor
-from sitl_plant.core import PlantCore
+from aerotool.mission.model import G_M_S2, load_mission, default_mission_path
+from aerotool.offboard.core import Sample
+from aerotool.offboard.predictor import LatencyEstimate, Predictor
+from aerotool.sitl_plant.core import PlantCore
 from paper_loop import paper_loop
 
 PERIOD_US = 4000

@@ -13,10 +13,10 @@ import subprocess
 import sys
 import time
 
-from mission.model import default_mission_path
+from aerotool.mission.model import default_mission_path
 from polling import wait_for
-from wirelog import px4
-from wirelog.log import read_log
+from aerotool.wirelog import px4
+from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 WALL = str(default_mission_path())

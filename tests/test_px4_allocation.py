@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from mission import airframe as AF
-from mission.model import parse_mission
-from sitl_plant import px4 as X4
+from aerotool.mission import airframe as AF
+from aerotool.mission.model import parse_mission
+from aerotool.sitl_plant import px4 as X4
 
 PX4_QUAD = ((1.0, 1.0, 0.05), (-1.0, -1.0, 0.05), (1.0, -1.0, -0.05), (-1.0, 1.0, -0.05))
 MARGIN = X4.MINIMUM_YAW_MARGIN

@@ -8,11 +8,11 @@ landing" (UserModeIntention::onDisarm)."""
 
 from __future__ import annotations
 
-from sitl_plant.autopilot import (ARMING_DENIED_HEALTH, MAV_RESULT_ACCEPTED,
+from aerotool.sitl_plant.autopilot import (ARMING_DENIED_HEALTH, MAV_RESULT_ACCEPTED,
                                   MAV_RESULT_TEMPORARILY_REJECTED)
-from sitl_plant.core import PlantCore
+from aerotool.sitl_plant.core import PlantCore
 from test_autopilot import ARM, BASE, HOVER_NORM, T_S, enter_offboard, hover_core, mode_cmd, steps
-from wirelog import px4
+from aerotool.wirelog import px4
 
 HOVER_SP = (0.0, 0.0, 0.0, HOVER_NORM)
 

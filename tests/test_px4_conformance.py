@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl_plant import px4 as X4
-from sitl_plant import px4_conformance as C
-from sitl_plant import px4_mc as MC
+from aerotool.sitl_plant import px4 as X4
+from aerotool.sitl_plant import px4_conformance as C
+from aerotool.sitl_plant import px4_mc as MC
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT.parent / "shared" / "px4_golden"

@@ -5,7 +5,7 @@ implement), REQUEST_PROTOCOL_VERSION answered, MAV_SYS_ID."""
 from __future__ import annotations
 
 from test_plant_endpoint import mav_mod, serve
-from wirelog import px4, wire
+from aerotool.wirelog import px4, wire
 
 
 def test_system_id_autopilot_version_and_protocol_version():
@@ -40,9 +40,9 @@ def test_sitl_sysid_wraps_inside_mavlink_s_range():
 def test_the_plant_without_a_mission_is_px4_sitl_s_open_field_running_until_stopped():
     """`aerotool plant` with no mission (issue 21): mission/field.toml (the wall 1 km away, PX4's
     COM_OBL_RC_ACT default) and no run limit: it runs until stopped, as PX4 SITL does."""
-    import sitl_plant.main as M
-    from mission.model import field_mission_path, load_mission
-    from sitl_plant.endpoint import PlantServer
+    import aerotool.sitl_plant.main as M
+    from aerotool.mission.model import field_mission_path, load_mission
+    from aerotool.sitl_plant.endpoint import PlantServer
 
     seen = {}
 
@@ -52,7 +52,7 @@ def test_the_plant_without_a_mission_is_px4_sitl_s_open_field_running_until_stop
             raise KeyboardInterrupt          # stop before binding anything
 
     real = M.PlantServer if hasattr(M, "PlantServer") else None
-    import sitl_plant.endpoint as E
+    import aerotool.sitl_plant.endpoint as E
     orig = E.PlantServer
     E.PlantServer = Fake
     try:

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from mission.model import G_M_S2, Mission, default_mission_path, load_mission
-from sitl_plant import offboard_setpoints as OS
-from sitl_plant import px4_mc as MC
-from sitl_plant.core import PlantCore
-from sitl_plant.setpoint import NAN, TrajectorySetpoint
+from aerotool.mission.model import G_M_S2, Mission, default_mission_path, load_mission
+from aerotool.sitl_plant import offboard_setpoints as OS
+from aerotool.sitl_plant import px4_mc as MC
+from aerotool.sitl_plant.core import PlantCore
+from aerotool.sitl_plant.setpoint import NAN, TrajectorySetpoint
 
 PX4 = Mission().px4
 HOVER = PX4.MPC_THR_HOVER
@@ -243,7 +243,7 @@ def test_offboard_attitude_setpoint_is_flown():
 
 
 def test_global_int_setpoint_through_the_mission_origin():
-    from mission import geo
+    from aerotool.mission import geo
     proj = geo.of_origin(Mission().origin)
     lat, lon, alt = proj.to_global((10.0, -4.0, -3.0))
     mask = 0b100111111000                                     # position + yaw

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from aerotool.inprocess import fly_in_process
-from mission.model import default_mission_path, load_mission
+from aerotool.mission.model import default_mission_path, load_mission
 
 
 def _rms(v):
@@ -51,8 +51,8 @@ def test_with_a_thrust_model_mismatch_the_hover_thrust_maps_it():
     collective thrust under the differential the contact moment needs (a 0.15 m offset up the
     wall when ignored); the offboard takes the torque's spread over the motors off the thrust
     (offboard.px4_model.thrust_norm_spread): docs/px4_control.md."""
-    from mission import airframe as AF
-    from offboard.px4_model import thrust_mapping_factor
+    from aerotool.mission import airframe as AF
+    from aerotool.offboard.px4_model import thrust_mapping_factor
     base = load_mission(default_mission_path())
     v = base.vehicle
     frac = v.mass_kg * 9.81 / v.max_thrust_n

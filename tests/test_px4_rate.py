@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from mission import airframe as AF
-from mission.model import parse_mission
-from offboard import px4_model as PM
-from sitl_plant import px4 as X4
+from aerotool.mission import airframe as AF
+from aerotool.mission.model import parse_mission
+from aerotool.offboard import px4_model as PM
+from aerotool.sitl_plant import px4 as X4
 
 PHYS_HZ = 1000
 RATE_DT = 1.0 / 500     # the default IMU_GYRO_RATEMAX's gyro period, s

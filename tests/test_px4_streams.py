@@ -8,10 +8,10 @@ import math
 
 import pytest
 
-from mission import geo
-from sitl_plant.endpoint.streams import (API_INTERVALS_US, GCS_INTERVALS_US, NORMAL_RATES_HZ,
+from aerotool.mission import geo
+from aerotool.sitl_plant.endpoint.streams import (API_INTERVALS_US, GCS_INTERVALS_US, NORMAL_RATES_HZ,
                                          ONBOARD_RATES_HZ, STREAM_ORDER, tick_steps)
-from wirelog import wire
+from aerotool.wirelog import wire
 
 # mavlink_main.cpp, MAVLINK_MODE_ONBOARD, the streams the plant has data for (Hz)
 PX4_ONBOARD = {"TIMESYNC": 10, "HIGHRES_IMU": 50, "LOCAL_POSITION_NED": 30, "ATTITUDE": 100,
@@ -30,7 +30,7 @@ PX4_NORMAL = {"ALTITUDE": 1, "ATTITUDE": 15, "ATTITUDE_QUATERNION": 10, "ATTITUD
 
 
 def _ids():
-    from wirelog import dialect
+    from aerotool.wirelog import dialect
     m = dialect.module()
     return {name: getattr(m, f"MAVLINK_MSG_ID_{name}") for name in
             set(PX4_ONBOARD) | set(PX4_NORMAL) | {"HEARTBEAT", "GPS_RAW_INT", "DEBUG_VECT"}}

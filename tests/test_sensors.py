@@ -9,9 +9,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from mission.model import G_M_S2, Mission
-from sitl_plant.physics import Physics
-from sitl_plant.sensors import Sensors
+from aerotool.mission.model import G_M_S2, Mission
+from aerotool.sitl_plant.physics import Physics
+from aerotool.sitl_plant.sensors import Sensors
 
 
 def mission(**sensors):

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from mission.airframe import rotors_of
-from mission.model import G_M_S2, load_mission
+from aerotool.mission.airframe import rotors_of
+from aerotool.mission.model import G_M_S2, load_mission
 
 _SPEC = importlib.util.spec_from_file_location(
     "px4_side_by_side", Path(__file__).resolve().parents[1] / "benchmarks" / "px4_side_by_side.py")

@@ -8,8 +8,8 @@ import subprocess
 import sys
 import threading
 
-from wirelog import dialect, px4
-from wirelog.log import read_log
+from aerotool.wirelog import dialect, px4
+from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 mav_mod = dialect.module()

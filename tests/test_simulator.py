@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from mission import airframe as AF
-from mission.magnetic import MagField, bilinear, field_ned_gauss, px4_wmm_field
-from mission.model import G_M_S2, MissionError, parse_mission
-from sitl_plant import px4 as X4
-from sitl_plant.simulator import fields as FL
-from sitl_plant.simulator.motors import motor_wrench, rotor_thrusts_n
-from sitl_plant.simulator.noise import SensorNoise
-from sitl_plant.simulator.world import World, accel_ned_m_s2, body_from_ned
+from aerotool.mission import airframe as AF
+from aerotool.mission.magnetic import MagField, bilinear, field_ned_gauss, px4_wmm_field
+from aerotool.mission.model import G_M_S2, MissionError, parse_mission
+from aerotool.sitl_plant import px4 as X4
+from aerotool.sitl_plant.simulator import fields as FL
+from aerotool.sitl_plant.simulator.motors import motor_wrench, rotor_thrusts_n
+from aerotool.sitl_plant.simulator.noise import SensorNoise
+from aerotool.sitl_plant.simulator.world import World, accel_ned_m_s2, body_from_ned
 
 WALL = parse_mission("")
 
@@ -39,7 +39,7 @@ def test_fields_updated_bits_are_pxs_sensor_source_enum():
 def test_hil_sensor_units():
     args = FL.hil_sensor(4000, (0.1, 0.2, -9.81), (0.01, 0.02, 0.03), (0.2, 0.01, 0.43),
                          95000.0, 11.8, 6719)
-    from wirelog import dialect
+    from aerotool.wirelog import dialect
     msg = dialect.module().MAVLink_hil_sensor_message(*args)
     assert msg.time_usec == 4000 and msg.id == 0 and msg.fields_updated == 6719
     assert (msg.xacc, msg.yacc, msg.zacc) == (0.1, 0.2, -9.81)

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from paper_loop import paper_loop, paper_loop_text
-from mission.model import default_mission_path, load_mission, parse_mission
-from wirelog import px4
+from aerotool.mission.model import default_mission_path, load_mission, parse_mission
+from aerotool.wirelog import px4
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")
@@ -160,8 +160,8 @@ def test_set_key_replaces_inserts_or_appends():
 
 
 def test_plant_timing_hook_records_steps_and_bundles(tmp_path):
-    from mission.model import load_mission
-    from sitl_plant.endpoint import PlantServer
+    from aerotool.mission.model import load_mission
+    from aerotool.sitl_plant.endpoint import PlantServer
 
     srv = PlantServer(paper_loop(load_mission(default_mission_path())),
                       instance=px4.free_instance(140, 540, 13), speed=20.0, timing=True)
@@ -191,8 +191,8 @@ def test_plant_timing_hook_records_steps_and_bundles(tmp_path):
 
 
 def test_plant_timing_off_records_nothing():
-    from mission.model import load_mission
-    from sitl_plant.endpoint import PlantServer
+    from aerotool.mission.model import load_mission
+    from aerotool.sitl_plant.endpoint import PlantServer
 
     srv = PlantServer(paper_loop(load_mission(default_mission_path())),
                       instance=px4.free_instance(140, 540, 13), speed=20.0)

@@ -12,8 +12,8 @@ import random
 import numpy as np
 import pytest
 
-from mission.model import Surface
-from mission.surfaces import Cylinder, Plane, Sphere, make_surface
+from aerotool.mission.model import Surface
+from aerotool.mission.surfaces import Cylinder, Plane, Sphere, make_surface
 
 M = 1.5
 EPS = 1e-6

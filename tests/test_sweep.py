@@ -70,7 +70,7 @@ def local(tmp_path_factory):
 # the sweep file
 
 def test_grid_points_vector_components_and_resolved_missions(tmp_path):
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
 
     p = _write(tmp_path, SMALL)
     sw = load_sweep(p)
@@ -118,7 +118,7 @@ name = "heavy, hovering"
 def test_cases_are_named_changes_crossed_with_the_axes(tmp_path):
     """runs = "cases" (issue 22's envelope suite): each case's keys, the rest the base's; the
     table's columns are the case, every key a case sets and the axes; check's verdict per run."""
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
 
     sw = load_sweep(_write(tmp_path, CASES))
     assert sw.keys == ("case", "surface.friction_coefficient", "vehicle.mass_kg",
@@ -243,7 +243,7 @@ def test_a_run_gives_the_same_row_for_the_same_seed_and_review_s_numbers(tmp_pat
 
     from aerotool.inprocess import fly_in_process
     from aerotool.review.metrics import RunData, summarize
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
 
     t = _task(tmp_path)
     a, b = run_task(t), run_task(t)
@@ -321,7 +321,7 @@ def test_a_wire_sweep_gives_the_in_process_rows(tmp_path):
     # the end one control period later over the wire: the plant logs /truth after each step
     # (t_1 .. t_end + T), the in-process run before it (t_0 .. t_end), as
     # tests/test_inprocess_equivalence.py says
-    from mission.model import load_mission
+    from aerotool.mission.model import load_mission
     period_s = 1.0 / load_mission(ROOT / "mission" / "wall.toml").controller.telemetry_rate_hz
     w, p = (sorted(rows, key=lambda r: str(r["point"])) for rows in (wire, inproc))
     for a, b in zip(w, p):
@@ -376,7 +376,7 @@ def test_the_table_has_its_columns_the_definition_and_the_version(local):
         assert c in cols
     assert len(rows) == 8 and all(r["outcome"] == "completed" for r in rows)
     assert definition["text"] == path.read_text() and definition["seeds"] == [1, 2]
-    from wirelog.writer import aerotool_version
+    from aerotool.wirelog.writer import aerotool_version
     assert version == aerotool_version()
     assert all(0 < r["force_rms_pct"] < 10 and r["max_tilt_deg"] > 1 for r in rows)
 

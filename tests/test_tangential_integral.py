@@ -14,11 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from mission.model import default_mission_path, load_mission
-from offboard import control as C
-from offboard import rules as RU
-from offboard.core import OffboardCore, Sample
-from mission.surfaces import make_surface
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.offboard import control as C
+from aerotool.offboard import rules as RU
+from aerotool.offboard.core import OffboardCore, Sample
+from aerotool.mission.surfaces import make_surface
 
 from ideal_plant import IdealPlant, fly
 from paper_loop import paper_loop
@@ -42,7 +42,7 @@ def test_u_l_with_the_integral_closes_the_loop_with_it():
     m, k, b = 1.5, 16.0, 8.0
     for cfg in (dict(kind="plane", point_ned_m=(1.0, 0.0, 0.0), normal_ned=(-1.0, 0.2, 0.1)),
                 dict(kind="sphere", center_ned_m=(1.5, 0.0, -1.3), radius_m=0.5)):
-        from mission.model import Surface
+        from aerotool.mission.model import Surface
         surf = make_surface(Surface(**cfg))
         for _ in range(20):
             y = surf.point((rng.uniform(0.6, 1.4), rng.uniform(-1, 1)), rng.uniform(0, 0.2))

@@ -15,12 +15,12 @@ import time
 
 import pytest
 
-from mission.model import default_mission_path, load_mission
-from offboard.period import SETTLE_US, PeriodMeter, WINDOW
-from sitl_plant.endpoint import PlantServer
-from sitl_plant.endpoint.streams import ONBOARD_RATES_HZ, odometry_steps
+from aerotool.mission.model import default_mission_path, load_mission
+from aerotool.offboard.period import SETTLE_US, PeriodMeter, WINDOW
+from aerotool.sitl_plant.endpoint import PlantServer
+from aerotool.sitl_plant.endpoint.streams import ONBOARD_RATES_HZ, odometry_steps
 from test_plant_endpoint import Client, mav_mod, serve
-from wirelog import px4
+from aerotool.wirelog import px4
 
 BASE = load_mission(default_mission_path())
 ODOMETRY, TOOL_WRENCH, HEARTBEAT, DEBUG_VECT = 331, 60150, 0, 250
@@ -118,7 +118,7 @@ def test_the_onboard_default_rates_measured_with_pymavlink_on_a_raw_socket():
              "VIBRATION": 241, "POSITION_TARGET_LOCAL_NED": 85}
     # the local / global position and home exist once the estimate is valid (PX4 sends none
     # before): their span starts there
-    from sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
+    from aerotool.sitl_plant.autopilot import ESTIMATE_VALID_AFTER_US
     valid_s = (odo[-1] - max(odo[0], ESTIMATE_VALID_AFTER_US)) * 1e-6
     gated = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION", "ALTITUDE", "VFR_HUD",
              "GPS_GLOBAL_ORIGIN", "POSITION_TARGET_LOCAL_NED")

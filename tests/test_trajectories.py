@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from mission.model import Task
-from mission.trajectories import Trajectory, make_trajectory
+from aerotool.mission.model import Task
+from aerotool.mission.trajectories import Trajectory, make_trajectory
 
 Q0 = (0.3, -1.2)
 D = 12.0

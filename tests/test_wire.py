@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from wirelog import dialect, px4, wire
+from aerotool.wirelog import dialect, px4, wire
 
 
 @pytest.fixture(scope="module")
@@ -16,8 +16,8 @@ def mod():
 
 
 def _telemetry():
-    from mission.model import default_mission_path, load_mission
-    from sitl_plant.core import PlantCore
+    from aerotool.mission.model import default_mission_path, load_mission
+    from aerotool.sitl_plant.core import PlantCore
 
     core = PlantCore(load_mission(default_mission_path()), seed=3, accel=False)
     for _ in range(30):
@@ -114,7 +114,7 @@ def test_every_builder_makes_a_message_pymavlink_packs(mod):
         assert _roundtrip(mod, cls, builder(tel)).get_type() == name.upper()
     msg = _roundtrip(mod, mod.MAVLink_sys_status_message, wire.sys_status(tel, 70_000))
     assert msg.errors_comm == 65535
-    from mission import geo
+    from aerotool.mission import geo
     proj = geo.sitl_home()
     msg = _roundtrip(mod, mod.MAVLink_gps_raw_int_message, wire.gps_raw_int(tel, proj))
     assert msg.get_type() == "GPS_RAW_INT" and msg.fix_type == 3
@@ -124,15 +124,20 @@ def test_every_builder_makes_a_message_pymavlink_packs(mod):
 
 
 def test_wire_imports_neither_side():
-    code = ("import sys, wirelog.wire; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('offboard', 'sitl_plant', 'aerotool')))")
+    """Importing the wire loads no module of either side nor of the top layer (at run time, not
+    only in the source: tests/test_imports.py reads the source)."""
+    code = ("import sys, aerotool.wirelog.wire; "
+            "print(sorted(m for m in sys.modules if m.startswith('aerotool')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
+    assert r.returncode == 0, r.stderr
+    loaded = eval(r.stdout)
+    assert "aerotool.wirelog.wire" in loaded
+    assert [m for m in loaded if m != "aerotool" and m.split(".")[1] not in
+            ("wirelog", "mission")] == []
 
 
 def test_statustext_chunks_split_as_the_endpoint_sends_and_the_client_joins():
-    from wirelog.wire import statustext_chunks
+    from aerotool.wirelog.wire import statustext_chunks
     for n, count in ((10, 1), (50, 1), (51, 2), (100, 3), (149, 3)):
         text = "x" * n
         chunks = statustext_chunks(text)

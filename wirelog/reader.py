@@ -368,7 +368,7 @@ def _mission_of(readers) -> tuple[Any, str]:
         if text is None:
             continue
         try:
-            from mission.model import parse_mission
+            from aerotool.mission.model import parse_mission
 
             return parse_mission(text.decode("utf-8"), "mission.toml"), ""
         except Exception as e:  # noqa: BLE001 - a bad attachment: no scene, still merge

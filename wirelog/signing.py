@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mission.model import MissionError
+from aerotool.mission.model import MissionError
 
 
 def load_key(path: str | None, mission) -> bytes | None:

@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 import struct
 
-from mission import geo
-from wirelog import px4
+from aerotool.mission import geo
+from aerotool.wirelog import px4
 
 __all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US", "SETPOINT_TYPE_MASK", "f32", "unit",
            "odometry_ok", "wrench_ok", "is_landed", "armed", "setpoint_fields", "setpoint_values",

@@ -50,7 +50,7 @@ def load_summary(path) -> dict:
 
 
 def run(args) -> int:
-    from wirelog.log import LogError, repair
+    from aerotool.wirelog.log import LogError, repair
 
     path = args.log
     try:

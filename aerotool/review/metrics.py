@@ -58,7 +58,7 @@ def load_run(path) -> RunData:
     """Read a run log into arrays. Raises wirelog.log.LogError for a missing / non-MCAP file."""
     import numpy as np
 
-    from wirelog.log import read_log
+    from aerotool.wirelog.log import read_log
 
     reader = read_log(path, topics=TOPICS)
     d = RunData()
@@ -126,7 +126,7 @@ def load_run(path) -> RunData:
     d.repair_status = md.get("repair", {}).get("status")
     text = reader.attachments.get("mission.toml")
     if text is not None:
-        from mission.model import MissionError, parse_mission
+        from aerotool.mission.model import MissionError, parse_mission
 
         try:
             d.mission = parse_mission(text.decode("utf-8"), "mission.toml (log attachment)")

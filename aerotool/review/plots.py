@@ -288,7 +288,7 @@ def write_plots(d: RunData, out_dir, summary: dict | None = None) -> list[str]:
         _bands(a, phases, label=True)
         a.plot(ts, st["thrust"], color="tab:blue", lw=1.0, label="thrust λ")
         if m is not None:
-            from mission.model import G_M_S2
+            from aerotool.mission.model import G_M_S2
 
             mg = m.vehicle.mass_kg * G_M_S2
             a.axhline(mg, color="k", ls="--", lw=1, label=f"hover m g = {mg:.2f} N")

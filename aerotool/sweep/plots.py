@@ -121,7 +121,7 @@ def _edges(vals):
 
 def _base_tool(definition):
     try:
-        from mission.model import parse_mission
+        from aerotool.mission.model import parse_mission
 
         m = parse_mission(definition["base_text"], definition["base"])
         return tuple(m.tool.tip_offset_frd_m)
@@ -133,7 +133,7 @@ def _analytic(ax, kx, ky, xs, ys, base_tool) -> None:
     """Theorem 1's boundary and the planar escape threshold on tool-offset axes (module doc)."""
     import numpy as np
 
-    from offboard.internal_dynamics import planar_escape_pitch_rate
+    from aerotool.offboard.internal_dynamics import planar_escape_pitch_rate
 
     if ky == D3 and min(ys) <= 0 <= max(ys):
         ax.axhline(0.0, color="k", lw=1.6)

@@ -26,7 +26,7 @@ def resolve(ref: str):
 def _warm_up() -> None:
     """One short run of the packaged default mission: numba's kernels loaded (or compiled)."""
     from aerotool.sweep.runner import run_task
-    from mission.model import default_mission_path, load_mission
+    from aerotool.mission.model import default_mission_path, load_mission
 
     m = load_mission(default_mission_path())
     text = m.text + "\n[run]\nmax_duration_s = 12.0\ntime_limit_ends_run = true\n" \
@@ -36,7 +36,7 @@ def _warm_up() -> None:
 
 def _worker(conn, func_ref: str, warm: bool, parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from wirelog.lifeline import preexec_die_with_parent
+    from aerotool.wirelog.lifeline import preexec_die_with_parent
 
     preexec_die_with_parent(parent_pid)()          # the worker dies with the sweep
     func = resolve(func_ref)

@@ -87,14 +87,14 @@ def run_task(task: dict) -> dict:
 
 def _run_inprocess(task: dict, deadline: float) -> dict:
     from aerotool.inprocess import fly_in_process
-    from mission.model import parse_mission
+    from aerotool.mission.model import parse_mission
 
     m = parse_mission(task["mission_text"], task.get("source", "<sweep>"))
     acc = _Metrics(m.surface.kind, m.surface.radius_m, deadline)
     log_path = task.get("log_path")
     if log_path:
-        from wirelog.log import LogWriter
-        from wirelog.writer import run_metadata
+        from aerotool.wirelog.log import LogWriter
+        from aerotool.wirelog.writer import run_metadata
 
         with LogWriter(log_path, metadata=run_metadata(m.meta.name, task["seed"], "inprocess",
                                                        run_id=task["run_id"]),

@@ -144,8 +144,8 @@ class Sweep:
     def tasks(self, mode: str = "inprocess", check=None) -> list[Task]:
         """Every (point, seed) as a Task, each mission validated (module doc). check(mission,
         source): an extra check of each distinct mission (the runner's refusals)."""
-        from mission.feasibility import assess
-        from mission.model import MissionError, parse_mission
+        from aerotool.mission.feasibility import assess
+        from aerotool.mission.model import MissionError, parse_mission
 
         base_data = tomllib.loads(self.base_text)
         base = parse_mission(self.base_text, self.base_path)
@@ -208,7 +208,7 @@ def _field_names(cls) -> tuple:
 @functools.lru_cache(maxsize=4096)
 def _split(key: str, path: str) -> tuple[str, str, int | None]:
     """("section", "field", index or None) of a dotted key; SweepError if no such key."""
-    from mission.model import mission_fields
+    from aerotool.mission.model import mission_fields
 
     fields = mission_fields()
     parts = key.split(".")
@@ -294,8 +294,7 @@ def dumps_toml(data: dict) -> str:
 # reading the sweep file
 
 def _packaged(name: str) -> Path:
-    import mission
-
+    from aerotool import mission
     return Path(mission.__file__).resolve().parent / name
 
 
@@ -397,7 +396,7 @@ def load_sweep(path: str | Path) -> Sweep:
             raise SweepError(f"{p}: base: mission file {data['base']!r} not found (next to the "
                              f"sweep file or among the packaged missions)")
         base = packaged
-    from mission.model import MissionError, load_mission
+    from aerotool.mission.model import MissionError, load_mission
 
     try:
         base_m = load_mission(base)

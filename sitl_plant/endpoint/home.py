@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from mission import geo
+from aerotool.mission import geo
 
 __all__ = ["HomePosition", "MIN_CHANGE_EPH_M", "MIN_CHANGE_EPV_M"]
 

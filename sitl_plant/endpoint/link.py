@@ -12,8 +12,8 @@ import math
 import socket
 import time
 
-from wirelog import px4
-from wirelog.faults import LinkShell
+from aerotool.wirelog import px4
+from aerotool.wirelog.faults import LinkShell
 
 from .. import offboard_setpoints as OS
 from ..autopilot import SEV_INFO

@@ -13,7 +13,7 @@ import struct
 import zlib
 from typing import Any, Callable, NamedTuple
 
-from mission import model as M
+from aerotool.mission import model as M
 
 __all__ = ["Param", "ParamTable", "table", "INT32", "REAL32", "UINT32"]
 
@@ -50,7 +50,7 @@ def _rate_loop(core, mission) -> None:
     from .. import kernels as K
     from .. import px4 as X4
     from .. import px4_mc as MC
-    from mission.model import G_M_S2
+    from aerotool.mission.model import G_M_S2
     ap = core.autopilot
     px4_loop = getattr(ap, "controller", "px4") == "px4"
     hover = None if px4_loop else ap.mass_kg * G_M_S2 / ap.max_thrust_n
@@ -172,7 +172,7 @@ class ParamTable:
         self.by_name = {p.name: i for i, p in enumerate(entries)}
         self._store: dict[str, float] = {p.name: p.default for p in entries if not p.field}
         # the CA_* geometry of the plant's airframe, not SIH's (mission.airframe)
-        from mission.airframe import px4_airframe_params
+        from aerotool.mission.airframe import px4_airframe_params
         for name, v in px4_airframe_params(mission).items():
             if name.startswith("CA_") and name in self._store:
                 self._store[name] = v

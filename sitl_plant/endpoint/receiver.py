@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import time
 
-from wirelog import px4, wire
-from wirelog.fastlink import plain_dict, split
+from aerotool.wirelog import px4, wire
+from aerotool.wirelog.fastlink import plain_dict, split
 
-from mission import geo
+from aerotool.mission import geo
 
 from .. import offboard_setpoints as OS
 from ..autopilot import SEV_CRITICAL, SEV_INFO, yaw_of

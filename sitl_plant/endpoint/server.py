@@ -10,10 +10,10 @@ from __future__ import annotations
 import select
 import time
 
-from wirelog import px4, wire
-from wirelog.fastlink import Codec
-from wirelog.faults import LinkShell, describe
-from wirelog.perf import Stats
+from aerotool.wirelog import px4, wire
+from aerotool.wirelog.fastlink import Codec
+from aerotool.wirelog.faults import LinkShell, describe
+from aerotool.wirelog.perf import Stats
 
 from ..autopilot import SEV_CRITICAL, SEV_INFO, SEV_WARNING
 from ..core import Event, PlantCore
@@ -52,7 +52,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1",
                  signing_key: bytes | None = None, core: PlantCore | None = None,
                  timing: bool = False, run_limit: bool = True, log_motors: bool = False):
-        from wirelog import dialect
+        from aerotool.wirelog import dialect
 
         self.mission = mission
         self.log_motors = bool(log_motors)   # /plant/motors every step (off: one more record)
@@ -144,7 +144,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._statustext_id = 0
         m = self.mod
         # message id -> (pymavlink class, builder: telemetry -> constructor arguments)
-        from mission import geo
+        from aerotool.mission import geo
         self.home = HomePosition(geo.of_origin(mission.origin))     # home and [origin]
         self._build = message_builders(m, self.counters, self.home, self.core, self.sysid)
         self.codec = Codec(m)
@@ -159,7 +159,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._encode = None
         self._record_json = getattr(recorder, "record_json", None)
         if self._record_json is not None:
-            from wirelog.log import encode
+            from aerotool.wirelog.log import encode
             self._encode = encode
         self.timing = Timing() if timing else None
         if timing:     # stamp accepted setpoints; the plain method when off (no cost)

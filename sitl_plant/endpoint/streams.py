@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import time
 
-from wirelog import wire
-from wirelog.fastlink import plain_dict
+from aerotool.wirelog import wire
+from aerotool.wirelog.fastlink import plain_dict
 
 from ..core import Event
 from .ids import (

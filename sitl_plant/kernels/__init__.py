@@ -18,8 +18,8 @@ THEORY 0-1. Frames: world NED, body FRD, quaternion wxyz body -> NED; SI units, 
 
 from __future__ import annotations
 
-from mission import airframe as AF
-from mission.jit import stamp_dependencies
+from aerotool.mission import airframe as AF
+from aerotool.mission.jit import stamp_dependencies
 
 from .. import px4 as X4
 from . import contact, rate_loop, rigid_body, rng, sensing, state, tick

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from mission.jit import njit
+from aerotool.mission.jit import njit
 
 from .state import NEAR_MARGIN_M, SURFACE_PLANE, SURFACE_SPHERE
 

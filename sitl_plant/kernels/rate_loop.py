@@ -8,7 +8,7 @@ samples. Body FRD, rad/s, N m.
 
 from __future__ import annotations
 
-from mission.jit import njit
+from aerotool.mission.jit import njit
 
 from .state import *  # noqa: F403  (the layouts, codes and constants)
 

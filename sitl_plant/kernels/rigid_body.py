@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from mission.jit import njit
+from aerotool.mission.jit import njit
 
 from . import contact as C
 from .state import *  # noqa: F403  (the layouts, codes and constants)

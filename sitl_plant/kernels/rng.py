@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from mission.jit import njit
+from aerotool.mission.jit import njit
 
 __all__ = ["mt_random", "normal3"]
 

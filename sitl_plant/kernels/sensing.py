@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from mission.jit import njit
+from aerotool.mission.jit import njit
 
 from .rng import normal3
 from .state import *  # noqa: F403  (the layouts, codes and constants)

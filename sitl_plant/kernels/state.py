@@ -10,7 +10,7 @@ body FRD, quaternion wxyz body -> NED; SI units, times in us.
 
 from __future__ import annotations
 
-from mission.jit import Record, b1, f8, i8, layout
+from aerotool.mission.jit import Record, b1, f8, i8, layout
 
 from .. import px4 as X4
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mission.jit import ENABLED, njit
+from aerotool.mission.jit import ENABLED, njit
 
 from .. import px4 as X4
 from .rate_loop import rate_torque

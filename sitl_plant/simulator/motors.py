@@ -14,7 +14,7 @@ every rotor's thrust. Body FRD, N, N m.
 
 from __future__ import annotations
 
-from mission.airframe import thrust_curve
+from aerotool.mission.airframe import thrust_curve
 
 __all__ = ["rotor_thrusts_n", "motor_wrench"]
 

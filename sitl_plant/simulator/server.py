@@ -27,9 +27,9 @@ import time
 from collections import deque
 
 
-from mission.airframe import rotors_of
-from wirelog import px4
-from wirelog.fastlink import Codec, plain_dict
+from aerotool.mission.airframe import rotors_of
+from aerotool.wirelog import px4
+from aerotool.wirelog.fastlink import Codec, plain_dict
 
 from .. import kernels as K
 from ..physics import Physics
@@ -72,7 +72,7 @@ class SimulatorServer:
 
     def __init__(self, mission, *, instance: int = 0, lockstep: bool = True, speed: float = 1.0,
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1"):
-        from wirelog import dialect
+        from aerotool.wirelog import dialect
 
         self.mission = mission
         self.mod = dialect.module()

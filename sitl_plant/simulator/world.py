@@ -9,9 +9,9 @@ Pressure and temperature: PX4's ISA (sitl_plant.simulator.fields) at the altitud
 
 from __future__ import annotations
 
-from mission import geo
-from mission.magnetic import MagField, field_ned_gauss, px4_wmm_field
-from mission.model import G_M_S2
+from aerotool.mission import geo
+from aerotool.mission.magnetic import MagField, field_ned_gauss, px4_wmm_field
+from aerotool.mission.model import G_M_S2
 
 from .fields import isa_pressure_pa, isa_temperature_c
 
