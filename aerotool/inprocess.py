@@ -2,7 +2,7 @@
 
 `fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
 sweep uses); it reproduces `aerotool fly`'s lockstep run step for step, same /truth
-(tests/test_inprocess_equivalence.py); its docstring has the wire emulation's rules. Faulty
+(tests/aerotool/test_inprocess_equivalence.py); its docstring has the wire emulation's rules. Faulty
 links: `aerotool.linkloop`; the fused compiled loop: `aerotool.fastloop` (DEVNOTES "The compiled
 fast paths"). The top layer: the one place that imports both sides.
 """
@@ -137,7 +137,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
 
     `fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
     parameter sweep uses). It reproduces the two-process lockstep run of `aerotool fly` step for
-    step, so that its /truth is the same (tests/test_inprocess_equivalence.py holds them equal):
+    step, so that its /truth is the same (tests/aerotool/test_inprocess_equivalence.py holds them equal):
 
     - at each t_k the plant's telemetry becomes the controller's `Sample` as the offboard client
       builds it from the MAVLink fields (`_Wire`): float32 position, velocity, quaternion (then made

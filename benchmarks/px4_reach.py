@@ -11,7 +11,7 @@ loop switched to PX4's (docs/paper.md's PX4 column). Real-time rows depend on th
 
     python benchmarks/px4_reach.py [--quick] [--paper] [--only NAME ...] [--json FILE]
 
-Numbers, not a test: tests/test_px4_mission.py flies the short versions in CI.
+Numbers, not a test: tests/system/test_px4_mission.py flies the short versions in CI.
 """
 
 from __future__ import annotations

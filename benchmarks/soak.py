@@ -7,7 +7,7 @@ asks) with the plant and the offboard as two OS processes, and report how well t
 Why: lockstep runs (the default of `aerotool fly`, every CI test) cannot miss a deadline; a real
 PX4 and MAVSDK / QGroundControl run on the wall clock. This measures, over a long flight, whether
 the plant's real-time loop keeps its period (10 ms) and how regularly the offboard's setpoints come
-back. It is a script for a quiet machine, not a CI-timed test (tests/test_soak.py runs 6 s of it).
+back. It is a script for a quiet machine, not a CI-timed test (tests/system/test_soak.py runs 6 s of it).
 
 What it does: writes a soak mission into a temporary folder (mission/wall.toml with the force
 phase stretched to fill the duration: `[task] force_duration_s = duration - NON_FORCE_S`, and a

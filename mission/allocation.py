@@ -5,7 +5,7 @@ PX4 source (main, 2026-03): src/lib/control_allocation/control_allocation/
 ControlAllocationSequentialDesaturation.cpp (allocate, mixAirmodeDisabled / RP / RPY, mixYaw,
 desaturateActuators, computeDesaturationGain), the mix of ActuatorEffectivenessRotors
 (mission.airframe.allocation_matrices). The plant's replica of the same code is the numba kernel
-sitl_plant/px4.py `allocate` (mission/ may not import sitl_plant/); tests/test_allocation.py holds
+sitl_plant/px4.py `allocate` (mission/ may not import sitl_plant/); tests/mission/test_allocation.py holds
 the two equal. Plain Python floats, no I/O; body FRD, normalised torque and thrust (PX4's units),
 motor thrust fractions u in [0, 1] (rotor thrust = u max_thrust_n / 4 with THR_MDL_FAC matched
 to the motors: [vehicle] motor_thrust_curve).

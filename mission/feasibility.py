@@ -319,7 +319,7 @@ def planar_escape_rate(d, g: float = G_M_S2):
     """v_crit (rad/s) of the planar internal dynamics (27) from level attitude: THEORY 8,
     v_crit^2 = 2 w0^2 (1 + e^{-2 pi |gamma|}) / (1 + 4 gamma^2), w0^2 = g / |d3|, gamma = -d1/d3
     (offboard.internal_dynamics.planar_escape_pitch_rate has the derivation; mission/ may not
-    import offboard/, tests/test_feasibility.py holds the two equal). None for d1 = 0 (no
+    import offboard/, tests/mission/test_feasibility.py holds the two equal). None for d1 = 0 (no
     finite-time escape), 0 for d3 > 0 (Theorem 1: level is a saddle)."""
     d1, d3 = d[0], d[2]
     if d1 == 0.0:

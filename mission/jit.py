@@ -78,7 +78,7 @@ def stamp_dependencies(dispatcher, modules) -> None:
     constants it compiles in from other modules would leave a stale cache when edited, so the
     stamp also hashes those modules' sources. It relies on a numba detail (the cache file's source
     stamp); without it the function is simply not cached (compiled once per process), never wrong
-    (tests/test_jit.py edits a dependency and sees the recompile)."""
+    (tests/mission/test_jit.py edits a dependency and sees the recompile)."""
     if not ENABLED:
         return
     try:

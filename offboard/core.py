@@ -82,7 +82,7 @@ class OffboardCore:
     computes per step; it stops with a reason code where the step needs the supervisor (a phase
     change, a law switch, a request, an event), which acts (`_handle`: plain Python, phases,
     events, strings) and runs the step again. `accel` True: the kernel compiled by numba (unless
-    AEROTOOL_NUMBA=0); False: the same function interpreted (tests/test_offboard_kernels.py
+    AEROTOOL_NUMBA=0); False: the same function interpreted (tests/offboard/test_offboard_kernels.py
     compares the two). The state is the step's own: `state` (offboard.kernels.STATE, one row of
     its table: numpy's compiled, a __slots__ object interpreted), read and written by name by
     the step and by the supervisor alike; `phase`, `law`, `omega_d`, ... are views of it.

@@ -32,7 +32,7 @@ OMEGA_D_MAX_GAP_S = 0.05
 9), also across lost samples: a setpoint the autopilot missed is caught up by the next one. With
 h capped at one period instead, each lost sample dropped u T from omega_d for good (open-loop
 integrator), and 20 % sample loss raised the tangential RMS error from 2.7 to 8.6 mm in-process
-(tests/test_offboard_core.py). A gap longer than this restarts omega_d from the measured rate, s."""
+(tests/offboard/test_offboard_core.py). A gap longer than this restarts omega_d from the measured rate, s."""
 POSE_TOLERANCE_M = 0.05
 """A phase that ends on its timer (goto's settle time, the retreat's duration) says it reached its
 target only within this; otherwise "timed out <x> m short", with a warning event, m."""

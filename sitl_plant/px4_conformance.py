@@ -6,7 +6,7 @@ flies with (sitl_plant.px4: setup, gyro_sample, rate_control, allocate, motor_co
 rate_step; sitl_plant.px4_mc: setup, attitude_rates) and compares each `out_*` value: a value
 passes if |err| <= 1e-6 or |err| <= 1e-4 |golden| (NaN only against NaN). A row passes if all
 its values do. A failing row is counted in a named class only by a rule stated here (CLASSES)
-and tested (tests/test_px4_conformance.py), never skipped; every other failing row fails.
+and tested (tests/sitl_plant/test_px4_conformance.py), never skipped; every other failing row fails.
 
 `read_dir` reads and validates the files (GoldenFormatError: one line naming the file, line and
 column); the rest is pure. benchmarks/px4_golden.py is the command line, docs/px4_control.md

@@ -2,7 +2,7 @@
 
 A PX4 user's first scripts use MAVSDK-Python's asyncio API (`mavsdk` 3.x, gRPC to its bundled
 `mavsdk_server`) or MAVProxy. The test environment holds MAVSDK 4.x (the native binding,
-tests/test_mavsdk.py) under the same package name, so the asyncio client lives in its own
+tests/system/test_mavsdk.py) under the same package name, so the asyncio client lives in its own
 directory, as it would in a user's own environment: `client_env()` installs the pinned
 `mavsdk==3.17.4` wheel there once (`pip install --target`, about 10 s, from PyPI) and every client
 script runs as its own Python process with only that directory added to its path.

@@ -1,5 +1,5 @@
 """A test double for the `bin/px4` of a PX4 SITL build: NOT PX4, it only plays the few outward
-signs `aerotool fly --autopilot px4` watches (tests/test_fly_px4.py writes a fake build folder
+signs `aerotool fly --autopilot px4` watches (tests/aerotool/test_fly_px4.py writes a fake build folder
 whose bin/px4 runs this file).
 
 Modes (argv[1]; the rest is what fly passes PX4: -d -i N -w DIR ETC):

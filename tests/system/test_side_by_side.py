@@ -15,7 +15,7 @@ from aerotool.mission.airframe import rotors_of
 from aerotool.mission.model import G_M_S2, load_mission
 
 _SPEC = importlib.util.spec_from_file_location(
-    "px4_side_by_side", Path(__file__).resolve().parents[1] / "benchmarks" / "px4_side_by_side.py")
+    "px4_side_by_side", Path(__file__).resolve().parents[2] / "benchmarks" / "px4_side_by_side.py")
 B = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(B)
 

@@ -109,14 +109,14 @@ def test_the_shell_awaits_new_samples_files_answers_at_delivery_and_defers_comma
 # ---------------------------------------------------------------- through the real processes
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
-WALL = Path(__file__).resolve().parents[1] / "mission" / "wall.toml"
+WALL = Path(__file__).resolve().parents[2] / "mission" / "wall.toml"
 CRASH_EVENTS = ("collision", "hard_landing")
 
 
 def _mission(tmp_path, name, link: str, edit=lambda text: text) -> Path:
     """The default mission (wall.toml has no [link] section) with a [link] section added."""
     # these tests fly the paper's rate loop (delivery resolved to its control steps); PX4's loop
-    # with latency inside the period: tests/test_latency.py, docs/px4_control.md section 4
+    # with latency inside the period: tests/sitl_plant/test_latency.py, docs/px4_control.md section 4
     text = paper_loop_text(edit(WALL.read_text())).replace('name = "wall"', f'name = "{name}"')
     p = tmp_path / f"{name}.toml"
     p.write_text(text + "\n[link]\n" + link + "\n")

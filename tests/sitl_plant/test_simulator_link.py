@@ -219,7 +219,7 @@ def test_motors_off_without_commands_and_disarmed(served):
 
 
 def test_thrust_from_controls_hover_and_climb(served):
-    # the thrust model alone: no drag (with it the vertical speed decays, tests/test_drag.py)
+    # the thrust model alone: no drag (with it the vertical speed decays, tests/sitl_plant/test_drag.py)
     s = served(QUIET + "[plant]\nstart = \"hover\"\nstart_position_ned_m = [0.0, 0.0, -2.0]\n"
                "[vehicle]\ndrag_n_s_m = 0.0\nangular_damping_nm_s_rad = 0.0\n")
     x = _hover_x(s.mission)

@@ -15,7 +15,7 @@ from aerotool.sitl_plant import px4 as X4
 from aerotool.sitl_plant import px4_conformance as C
 from aerotool.sitl_plant import px4_mc as MC
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = ROOT.parent / "shared" / "px4_golden"
 SCRIPT = ROOT / "benchmarks" / "px4_golden.py"
 needs_golden = pytest.mark.skipif(not GOLDEN.is_dir(), reason=f"no golden set at {GOLDEN}")

@@ -2,7 +2,7 @@
 
 These tests check the rigid body and its contacts against closed forms, so their vehicle has no
 aerodynamic drag (`[vehicle] drag_n_s_m = angular_damping_nm_s_rad = 0`); the drag itself is
-tests/test_drag.py's."""
+tests/sitl_plant/test_drag.py's."""
 
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ from aerotool.sweep.runner import run_task
 from aerotool.sweep.spec import SweepError, load_sweep
 from polling import wait_for
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMALL = """
 base = "wall.toml"
 seeds = [1, 2]
@@ -150,7 +150,7 @@ def test_the_envelope_table_counts_ok_but_not_passed_and_paper_but_not_px4():
     from pathlib import Path
 
     spec = importlib.util.spec_from_file_location(
-        "envelope", Path(__file__).resolve().parents[1] / "benchmarks" / "envelope.py")
+        "envelope", Path(__file__).resolve().parents[2] / "benchmarks" / "envelope.py")
     env = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(env)
     good = {"outcome": "completed", "true_force_rms_pct": 1.0, "tangential_rms_mm": 3.0}
@@ -320,7 +320,7 @@ def test_a_wire_sweep_gives_the_in_process_rows(tmp_path):
     # log's arrays, the in-process metrics accumulate while flying: the last digit may differ);
     # the end one control period later over the wire: the plant logs /truth after each step
     # (t_1 .. t_end + T), the in-process run before it (t_0 .. t_end), as
-    # tests/test_inprocess_equivalence.py says
+    # tests/aerotool/test_inprocess_equivalence.py says
     from aerotool.mission.model import load_mission
     period_s = 1.0 / load_mission(ROOT / "mission" / "wall.toml").controller.telemetry_rate_hz
     w, p = (sorted(rows, key=lambda r: str(r["point"])) for rows in (wire, inproc))

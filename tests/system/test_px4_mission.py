@@ -1,6 +1,6 @@
 """Issue 11's reach in CI: the default mission flown through stock PX4 behaviour (the plant's PX4
 rate loop, allocation and motors; the offboard's rate-loop inversion), in process (the same
-/truth as over the wire: tests/test_inprocess_equivalence.py). benchmarks/px4_reach.py flies the
+/truth as over the wire: tests/aerotool/test_inprocess_equivalence.py). benchmarks/px4_reach.py flies the
 two-process and real-time versions and prints the numbers."""
 
 import math

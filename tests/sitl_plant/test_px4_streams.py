@@ -110,7 +110,7 @@ def test_servo_outputs_and_the_position_target_mask():
 def test_gps_global_origin_is_sent_once_and_on_request_as_px4_does():
     """streams/GPS_GLOBAL_ORIGIN.hpp: once the origin is valid, then only when it changes (PX4
     SIH sent none in 5 s of the side-by-side probe), and on MAV_CMD_REQUEST_MESSAGE."""
-    from test_plant_endpoint import mav_mod, serve
+    from plant_link import mav_mod, serve
     with serve() as (srv, cl, n):
         _, seen = cl.until(lambda m: False, timeout=6.0)   # boot and 5 s of default streams
         sent = [m for m in seen if m.get_type() == "GPS_GLOBAL_ORIGIN"]

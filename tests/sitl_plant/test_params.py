@@ -18,7 +18,7 @@ from aerotool.sitl_plant import px4 as X4
 from aerotool.sitl_plant.core import PlantCore
 from aerotool.sitl_plant.endpoint.parameters import (INT32, REAL32, TABLE, ParamTable, float_field,
                                             from_float_field)
-from test_plant_endpoint import mav_mod, serve
+from plant_link import mav_mod, serve
 
 MISSION = load_mission(default_mission_path())
 
@@ -220,11 +220,11 @@ def test_each_change_is_an_event():
 # ---------------------------------------------------------------------------------- offboard
 def _offboard_fed(values: dict):
     """An OffboardClient that asked for the PX4 parameters and got `values` (name -> float)."""
-    from test_offboard_client_utils import _client_and_packer
+    from offboard_link import client_and_packer
     from aerotool.offboard import px4_model as PM
     from aerotool.wirelog import wire
 
-    c, m, plant = _client_and_packer()
+    c, m, plant = client_and_packer()
     hb = m.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(plant)     # the autopilot's id
     c._handle(m.MAVLink(None).parse_buffer(hb)[0])
     c._request_px4_parameters()

@@ -17,8 +17,8 @@ from aerotool import px4sitl
 from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
-ROOT = Path(__file__).resolve().parent.parent
-STUB = Path(__file__).resolve().parent / "px4_stub.py"
+ROOT = Path(__file__).resolve().parents[2]
+STUB = Path(__file__).resolve().parents[1] / "px4_stub.py"
 PX4_DIR = os.environ.get("AEROTOOL_PX4")
 
 

@@ -135,7 +135,7 @@ def test_home_in_the_air_without_one_is_where_the_vehicle_is():
 
 
 # ---------------------------------------------------------------------------------- streams
-from test_plant_endpoint import BASE, mav_mod, serve  # noqa: E402
+from plant_link import BASE, mav_mod, serve  # noqa: E402
 from aerotool.wirelog import wire  # noqa: E402
 
 

@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 DEP = "SCALE = {scale}\n\n\ndef scaled(x):\n    return x * SCALE\n"
 KERN = """import dep

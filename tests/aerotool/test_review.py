@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import synthlog  # noqa: E402
 
 from aerotool import review  # noqa: E402
@@ -28,7 +28,7 @@ JSON_KEYS = {"log", "log_complete", "cut_short", "run", "mission_parsed", "surfa
 
 def _review_keys_doc() -> str:
     """The DEVNOTES section that defines review's numbers and JSON keys."""
-    text = (Path(__file__).resolve().parents[1] / "docs" / "DEVNOTES.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "docs" / "DEVNOTES.md").read_text()
     start = text.index("### What review's numbers mean")
     end = text.index("\n#", start + 1)
     return text[start:end]
@@ -250,7 +250,7 @@ _KILL = textwrap.dedent("""
 def test_review_of_a_killed_run(tmp_path, capsys):
     path = tmp_path / "killed.mcap"
     proc = subprocess.run([sys.executable, "-c", _KILL, str(path),
-                           str(Path(__file__).resolve().parent)], capture_output=True, timeout=60)
+                           str(Path(__file__).resolve().parents[1])], capture_output=True, timeout=60)
     assert proc.returncode == -signal.SIGKILL
     s = _review_json(capsys, path)
     assert s["log_complete"] is False and "without the MCAP footer" in s["cut_short"]

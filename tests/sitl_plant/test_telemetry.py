@@ -19,7 +19,7 @@ from aerotool.mission.model import default_mission_path, load_mission
 from aerotool.offboard.period import SETTLE_US, PeriodMeter, WINDOW
 from aerotool.sitl_plant.endpoint import PlantServer
 from aerotool.sitl_plant.endpoint.streams import ONBOARD_RATES_HZ, odometry_steps
-from test_plant_endpoint import Client, mav_mod, serve
+from plant_link import Client, mav_mod, serve
 from aerotool.wirelog import px4
 
 BASE = load_mission(default_mission_path())

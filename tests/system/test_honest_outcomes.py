@@ -13,7 +13,7 @@ from aerotool.mission.model import default_mission_path, load_mission
 from aerotool.offboard.core import OffboardCore, Sample
 from aerotool.wirelog import wire
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "aerotool.cli"]
 TIP = (0.7, 0.0, -1.3)
 D = (0.35, 0.0, -0.3)

@@ -4,7 +4,7 @@ implement), REQUEST_PROTOCOL_VERSION answered, MAV_SYS_ID."""
 
 from __future__ import annotations
 
-from test_plant_endpoint import mav_mod, serve
+from plant_link import mav_mod, serve
 from aerotool.wirelog import px4, wire
 
 

@@ -14,7 +14,7 @@ from aerotool.mission.heading import HEADING_NORMAL
 from aerotool.mission import feasibility as F
 from aerotool.mission.model import MissionError, load_mission, parse_mission
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "aerotool.cli"]
 SHIPPED = [ROOT / "mission" / "wall.toml"] + sorted(Path(p) for p in
                                                     glob.glob(str(ROOT / "mission/paper/*.toml")))
@@ -141,7 +141,7 @@ def test_the_push_statics():
 
 
 def test_the_fig3_tool_at_6_n_is_warned_about_its_pitch_torque():
-    """tests/test_paper_missions.py flies it: the pitch torque saturates and it aborts. Statically
+    """tests/system/test_paper_missions.py flies it: the pitch torque saturates and it aborts. Statically
     the moment is 1.88 N m of 2 N m (94 %): a warning before flying; with 1.5 N m, a refusal."""
     m = load_mission(ROOT / "mission/paper/fig3_tool_above.toml").replace("controller",
                                                                            force_desired_n=6.0)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from aerotool.wirelog.reader import read_log
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "aerotool.cli"]
 
 SURFACES = {

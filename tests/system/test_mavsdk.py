@@ -28,7 +28,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
 from aerotool.wirelog import px4
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 MISSION = load_mission(default_mission_path())
 HOVER_NORM = MISSION.vehicle.mass_kg * G_M_S2 / MISSION.vehicle.max_thrust_n
 CLIMB_NORM = HOVER_NORM + 0.12          # thrust above hover: about 2.4 m/s^2 up

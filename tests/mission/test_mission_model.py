@@ -101,7 +101,7 @@ def test_the_field_is_the_default_mission_in_an_open_world():
     import dataclasses
     from pathlib import Path
 
-    field = load_mission(Path(__file__).resolve().parents[1] / "mission" / "field.toml")
+    field = load_mission(Path(__file__).resolve().parents[2] / "mission" / "field.toml")
     wall = load_mission(default_mission_path())
     diff = set()
     for sec in ("vehicle", "tool", "surface", "ground", "sensors", "plant", "controller", "task",

@@ -470,7 +470,7 @@ def test_a_take_off_completes_into_hold_without_a_kick():
     from aerotool.sitl_plant.core import PlantCore
 
     from pathlib import Path
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     c = PlantCore(load_mission(root / "mission" / "field.toml"), seed=1, accel=False)
     while c.t_us < 1_100_000:
         c.step()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from aerotool import ekf2_ev, px4sitl
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_buffer_lengths_are_ekf2s_for_its_defaults():

@@ -18,7 +18,7 @@ from paper_loop import paper_loop, paper_loop_text
 from aerotool.mission.model import default_mission_path, load_mission, parse_mission
 from aerotool.wirelog import px4
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(soak)

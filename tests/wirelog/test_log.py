@@ -15,7 +15,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import synthlog  # noqa: E402
 
 from aerotool.wirelog import scene  # noqa: E402

@@ -24,7 +24,7 @@ from aerotool.wirelog import px4
 from aerotool.wirelog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHORT = ('[mission]\nname = "short"\n[task]\nforce_duration_s = 1.0\n'
          'phases = ["takeoff", "goto", "approach", "force", "retreat"]\n')
 
@@ -153,7 +153,7 @@ def test_plant_watchdog_pure_check():
 def test_a_diverging_mission_stops_within_seconds_with_one_line(tmp_path):
     """Reported: mass_kg = 1e-9 diverged (|v| 1.5e6 m/s at 1.9 s), the offboard went silent,
     the plant ran on and fly waited forever. Now the plant's divergence check stops the run.
-    (mass_kg = 1e-9 is refused by the feasibility pass now, tests/test_feasibility.py; an
+    (mass_kg = 1e-9 is refused by the feasibility pass now, tests/mission/test_feasibility.py; an
     inertia of 1e-7 kg m^2 passes it and diverges at t = 1 s.)"""
     text = SHORT + "[vehicle]\ninertia_kg_m2 = [1e-7, 1e-7, 1e-7]\n"
     proc, log, _ = _start_fly(tmp_path, mission_text=text)

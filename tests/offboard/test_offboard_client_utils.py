@@ -1,6 +1,7 @@
 """Small pieces of the offboard shell: connection URLs, signing keys, the peer lock and the
 sample order."""
 
+from offboard_link import client_and_packer
 import pytest
 
 from aerotool.mission.model import MissionError, parse_mission
@@ -70,24 +71,6 @@ def test_offboard_unwritable_log_is_one_line_exit_2(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-def _client_and_packer():
-    from aerotool.mission.model import default_mission_path, load_mission
-    from aerotool.offboard.client import OffboardClient
-    from aerotool.wirelog import dialect, px4
-
-    n = px4.free_instance(60, 300, 3)
-    c = OffboardClient(load_mission(default_mission_path()),
-                       connect=f"udpin:127.0.0.1:{px4.CLIENT_API_PORT + n}")
-    m = dialect.module()
-    plant = m.MAVLink(None, srcSystem=px4.PLANT_SYSID, srcComponent=px4.PLANT_COMPID)
-    # the F/T sensor device is there (the client answers nothing without it)
-    sensor = m.MAVLink(None, srcSystem=px4.FT_SENSOR_SYSID, srcComponent=px4.FT_SENSOR_COMPID)
-    c._sensor_datagram(m.MAVLink_heartbeat_message(0, 8, 0, 0, 4, 3).pack(sensor),
-                       ("127.0.0.1", 11))
-    assert c.link.sensor_heard_wall > 0 and c.sensor_peer == ("127.0.0.1", 11)
-    return c, m, plant
-
-
 def _bundle(m, mav, t_us, z=-1.0):
     hb = m.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
     odo = m.MAVLink_odometry_message(t_us, 1, 12, 0.0, 0.0, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0,
@@ -97,7 +80,7 @@ def _bundle(m, mav, t_us, z=-1.0):
 
 
 def test_the_client_locks_onto_the_autopilot_and_ignores_other_senders():
-    c, m, plant = _client_and_packer()
+    c, m, plant = client_and_packer()
     try:
         nobody = m.MAVLink(None, srcSystem=42, srcComponent=1)
         c._datagram(m.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(nobody), ("127.0.0.1", 1))
@@ -118,7 +101,7 @@ def test_the_client_locks_onto_the_autopilot_and_ignores_other_senders():
 
 
 def test_duplicated_and_reordered_samples_are_answered_once_in_time_order():
-    c, m, plant = _client_and_packer()
+    c, m, plant = client_and_packer()
     try:
         home = ("127.0.0.1", 9)     # the discard port: the setpoints go nowhere
         for t_us in (4000, 8000, 8000, 4000, 12000):   # a duplicate, then a late old one
@@ -135,7 +118,7 @@ def test_a_stall_of_the_controller_itself_is_not_the_plant_s_silence(monkeypatch
     lost PLANT_LOSS_S after the stall."""
     import aerotool.offboard.client as client_mod
 
-    c, m, plant = _client_and_packer()
+    c, m, plant = client_and_packer()
     clock = [1000.0]
     monkeypatch.setattr(client_mod.time, "monotonic", lambda: clock[0])
     step = c._control_step
@@ -160,7 +143,7 @@ def test_the_client_takes_the_autopilot_s_system_id_from_its_first_heartbeat():
     """PX4 SITL instance N is system N + 1 (any MAV_SYS_ID on a vehicle): the client takes the
     id from the first autopilot HEARTBEAT (compid 1, not MAV_AUTOPILOT_INVALID), then reads only
     that system and addresses its commands to it (issue 20 item 4)."""
-    c, m, _plant = _client_and_packer()
+    c, m, _plant = client_and_packer()
     try:
         other = m.MAVLink(None, srcSystem=1, srcComponent=1)
         ap8 = m.MAVLink(None, srcSystem=8, srcComponent=1)
