@@ -88,7 +88,7 @@ def run_plant(mission_path: str, steps: int) -> dict:
     t_wall0 = time.perf_counter()
     last = clock()
     for k in range(steps):
-        period(S, P, SN, SP, RNG, BUF, R, RP, EV, j, n_sub, rate)   # events not read
+        period(S, P, SN, SP, RNG, BUF, R, RP, ap.XT, ap.QT, EV, j, n_sub, rate)   # events not read
         j += n_sub
         e = sn[e0:e0 + 13].tolist()
         now = clock()

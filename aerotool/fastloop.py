@@ -69,12 +69,12 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
     """Up to n_max lockstep iterations (FastLoop's doc). The plant's tables `plant` =
     PlantCore.tables() (physics BODY, BODY_PARAMS, EVENT; sensors SENSED, SENSOR_PARAMS, the
     noise streams, the delay ring: sitl_plant.kernels' records), the autopilot's arrays `ap` =
-    Autopilot.arrays() (R RP A MS MP SPT; A0 a scratch copy of A), the controller's tables
+    Autopilot.arrays() (R RP XT QT A MS MP SPT; A0 a scratch copy of A), the controller's tables
     `ctrl` = OffboardCore.tables() (state, parameters, waypoints, outputs: offboard.kernels'
     records), the loop's LT (LOOP), ROWS (ROW). Returns (iterations done, reason, partial,
     number of physics events in EV of the last iteration)."""
     S, P, EV, SNT, SP, RNG, BUF = plant
-    R, RP, A, MS, MP, SPT = ap
+    R, RP, XT, QT, A, MS, MP, SPT = ap
     SN = SNT[0]
     ST, PT, WP, OT = ctrl
     L = LT[0]
@@ -139,7 +139,7 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
         else:
             AK.offboard_rates(A, R, RP)
         # ---- the period
-        nev = PK.period(S, P, SNT, SP, RNG, BUF, R, RP, EV, np.int64(L.j), n_sub, prate)
+        nev = PK.period(S, P, SNT, SP, RNG, BUF, R, RP, XT, QT, EV, np.int64(L.j), n_sub, prate)
         L.j += n_sub
         L.k = np.int64(L.k) + 1
         t = float((np.int64(L.j) * 1_000_000) // prate)      # PlantCore.t_us_at(j)

@@ -115,7 +115,7 @@ def bench_core(periods: int, rounds: int) -> None:
 
     def bare(n):
         for _ in range(n):
-            K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV, 0,
+            K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT, ph.EV, 0,
                      n_sub, c.physics_rate_hz)
 
     pos, quat = list(ph.pos), list(ph.quat)

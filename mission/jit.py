@@ -134,7 +134,8 @@ class Record:
     slot) and `Slots` (the interpreted path's `__slots__` class: vectors are lists; a numpy
     record field costs ~50x a slot attribute from CPython). `table(rows, compiled)` makes a table
     of rows, numpy's or a list of Slots objects: the same kernel source indexes either
-    (`T[0].name`). `assign(dst, src)` copies a row (the same function both ways)."""
+    (`T[0].name`). `assign(dst, src)` copies a row, `clear(dst)` zeroes one (the same functions
+    both ways, callable from compiled code)."""
 
     def __init__(self, name: str, fields, doc: str = ""):
         self.name, self.doc = name, doc
@@ -165,6 +166,16 @@ class Record:
         self.assign = ns["assign"]
         self.assign.__doc__ = f"Copy every field of a {name} row src into dst."
         jitable(self.assign)
+        lines = ["def clear(dst):"]
+        for f in self.fields:
+            z = {"f8": "0.0", "i8": "0", "b1": "False"}[f.kind]
+            lines.append(f"    for i in range({f.n}):\n        dst.{f.name}[i] = {z}" if f.n
+                         else f"    dst.{f.name} = {z}")
+        ns = {}
+        exec(compile("\n".join(lines), f"<record {name} clear>", "exec"), ns)   # noqa: S102
+        self.clear = ns["clear"]
+        self.clear.__doc__ = f"Zero every field of a {name} row dst (in place)."
+        jitable(self.clear)
         self._View = self._view_class()
 
     def view(self, table, row: int = 0):

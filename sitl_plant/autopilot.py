@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from aerotool.mission import jit
 from aerotool.mission.model import G_M_S2
 from aerotool.wirelog import px4
 
@@ -201,8 +202,10 @@ class Autopilot:
         self.takeoff_goal_z_ned_m = None  # NAV_TAKEOFF's altitude (None: takeoff_altitude_m)
         RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
                          "px4": K.RATE_PX4}[self.controller]
+        self.XT = X4.new_state()        # PX4's rate loop (sitl_plant.px4 STATE, PARAMS)
+        self.QT = X4.PARAMS.table(1, jit.ENABLED)
         if self.controller == "px4":
-            RP[K.RP_PX4:K.RP_PX4 + X4.Q_SIZE] = X4.setup(mission, p.physics_rate_hz)
+            self.QT[:] = X4.setup(mission, p.physics_rate_hz)
             RP[K.RP_PX4_DIV] = p.physics_rate_hz // mission.px4.IMU_GYRO_RATEMAX
         RP[K.RP_BETA] = self.beta
         RP[K.RP_J:K.RP_J + 3] = (self.jx, self.jy, self.jz)
@@ -449,8 +452,8 @@ class Autopilot:
     # ------------------------------------------------------------------ control period
     def arrays(self) -> tuple:
         """The kernels' arrays of the rate loop and the commander, as the fused loop
-        (aerotool.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
-        return self.R, self.RP, self.A, self.MS, self.MP, self.SP
+        (aerotool.fastloop) takes them: (R, RP, XT, QT, A, MS, MP, SP)."""
+        return self.R, self.RP, self.XT, self.QT, self.A, self.MS, self.MP, self.SP
 
     def update(self, t_us: int, est) -> None:
         """One control period starting at t_us. `est` = (pos_ned, vel_ned, quat_wxyz, rates_frd).

@@ -203,7 +203,8 @@ class PlantCore:
         step, not inside it (the offboard would declare the plant lost after 3 s)."""
         ph, se, ap = self.physics, self.sensors, self.autopilot
         K.period(ph.S.copy(), ph.P.copy(), se.SN.copy(), se.SP.copy(), se.RNG.copy(),
-                 se.BUF.copy(), ap.R.copy(), ap.RP.copy(), ph.EV.copy(), 0, 0,
+                 se.BUF.copy(), ap.R.copy(), ap.RP.copy(), ap.XT.copy(), ap.QT.copy(),
+                 ph.EV.copy(), 0, 0,
                  self.physics_rate_hz)
         AK.warm_up(ap.A, ap.R, ap.RP, ap.MS, ap.MP, ap.SP, ph.S)
 
@@ -323,8 +324,8 @@ class PlantCore:
         ap.update(self.t_us, self.estimate)
         if ap.events:
             self._pull_autopilot_events()
-        nev = K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV,
-                       self._j, self.n_sub, self.physics_rate_hz)
+        nev = K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT,
+                       ph.EV, self._j, self.n_sub, self.physics_rate_hz)
         if nev:
             for j, kind, text in ph.decode_events(nev):
                 self.events.append(Event(self.t_us_at(j),
@@ -522,8 +523,7 @@ class PlantCore:
         """The four motor commands in [0, 1] (PX4's actuator_motors): the PX4 rate loop's
         allocation, or the collective thrust shared equally by the other rate loops."""
         if self.physics.rate_controller == "px4":
-            o = K.R_PX4 + K.X4.X_X
-            return tuple(self.autopilot.R[o:o + 4].tolist())
+            return tuple(float(x) for x in self.autopilot.XT[0].x)
         u = self.physics.thrust_n / self.physics.max_thrust_n
         return (u, u, u, u)
 

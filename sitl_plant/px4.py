@@ -2,7 +2,9 @@
 
 The plant's default autopilot (`[plant] rate_controller = "px4"`, issue 11), from PX4's source:
 docs/DEVNOTES.md "Stock PX4 below the offboard" and "PX4 in the plant", docs/px4.md. Pure, in
-the kernels' numba style on arrays X (state) and Q (constants, `setup`). Body FRD. Held to
+the kernels' numba style on the rows X (state, the STATE record) and Q (constants, PARAMS,
+`setup`): `mission.jit.Record`s, numpy structured rows when compiled, `__slots__` rows
+interpreted; a caller passes a table's row (`T[0]`). Body FRD. Held to
 PX4's own outputs by sitl_plant.px4_conformance (issue 23); the gyro pipeline in PX4's float32.
 """
 
@@ -14,32 +16,69 @@ import numpy as np
 
 from aerotool.mission import airframe as AF
 
-from aerotool.mission.jit import layout, njit as _jit
+from aerotool.mission.jit import ENABLED, Record, b1, f8, i8, njit as _jit
 
-__all__ = ["X_SIZE", "Q_SIZE", "setup", "reset", "gyro_sample", "rate_control", "rate_step",
+__all__ = ["STATE", "PARAMS", "new_state", "setup", "reset", "gyro_sample", "rate_control", "rate_step",
            "allocate", "allocator_status", "publish_status", "motor_commands", "motor_wrench",
            "lpf2p_coefficients", "dgyro_alpha", "yaw_torque_tau", "rotor_torque_bound_nm",
            "CONTROL_ALLOCATOR_STATUS_PERIOD_S"]
 
 # X: the rate loop's state (per vehicle); Q: its constants (from [px4] and [vehicle])
-X_SIZE = layout(globals(), "X_", [
-    ("LPF_D1", 3), ("LPF_D2", 3),          # the gyro low-pass's delay elements
-    ("RATE_F", 3), ("RATE_PREV", 3), ("HAS_PREV", 1),   # filtered rate, FRD rad/s
-    ("ACCEL_F", 3),                        # filtered angular acceleration, rad/s^2
-    ("INTEG", 3), ("SAT_POS", 3), ("SAT_NEG", 3),        # integrator, the flags it holds
-    ("CA_POS", 3), ("CA_NEG", 3),          # the allocator's saturation flags of this tick
-    ("CA_PUBLISHED", 1), ("CA_AGE_US", 1), # control_allocator_status published yet; us since
-    ("RATE_SP", 3), ("THRUST_SP", 1),      # the held setpoint (rad/s, normalised thrust)
-    ("TORQUE_N", 3), ("YAW_TQ_F", 1),      # normalised torque setpoint, filtered yaw torque
-    ("U", 4), ("X", 4), ("UNALLOC", 3),    # motor thrust fractions, commands, unallocated torque
-])
-Q_SIZE = layout(globals(), "Q_", [
-    ("KP", 3), ("KI", 3), ("KD", 3), ("KFF", 3), ("INT_LIM", 3),   # K P, K I, K D, FF, limits
-    ("LPF", 5),                            # b0, b1, b2, a1, a2 of the gyro low-pass
-    ("DGYRO_ALPHA", 1), ("YAW_TQ_TAU", 1), ("RATE_DT", 1), ("RAW_DT", 1), ("CA_PERIOD_US", 1),
-    ("AIRMODE", 1), ("THR_MDL_FAC", 1), ("MOTOR_CURVE", 1), ("CT", 1),
-    ("MIX", 16), ("EFF_N", 16), ("EFF", 16),  # mission.airframe.allocation_matrices, row-major
-])
+STATE = Record("Px4RateState", (
+    f8("lpf_d1", "rad/s", "the gyro low-pass's first delay element, FRD", 3),
+    f8("lpf_d2", "rad/s", "its second delay element, FRD", 3),
+    f8("rate_f", "rad/s", "filtered body rate, FRD", 3),
+    f8("rate_prev", "rad/s", "the previous filtered rate (the D-term's difference), FRD", 3),
+    b1("has_prev", "a gyro sample came since `reset` (else the next one resets the filters)"),
+    f8("accel_f", "rad/s^2", "filtered angular acceleration, FRD", 3),
+    f8("integ", "", "the rate integrator (normalised torque), FRD", 3),
+    f8("sat_pos", "", "1.0: the allocator's positive saturation flag the controller holds", 3),
+    f8("sat_neg", "", "1.0: ... negative", 3),
+    f8("ca_pos", "", "1.0: the allocator's positive saturation flag of this tick", 3),
+    f8("ca_neg", "", "1.0: ... negative", 3),
+    b1("ca_published", "control_allocator_status published since arming"),
+    f8("ca_age_us", "us", "time since it was published last"),
+    f8("rate_sp", "rad/s", "the held body-rate setpoint, FRD", 3),
+    f8("thrust_sp", "", "the held normalised collective thrust"),
+    f8("torque_n", "", "normalised torque setpoint (roll, pitch: the output; yaw unfiltered)",
+       3),
+    f8("yaw_tq_f", "", "filtered normalised yaw torque"),
+    f8("u", "", "the motors' thrust fractions (the allocator's output)", 4),
+    f8("x", "", "the motor commands in [0, 1] (THR_MDL_FAC)", 4),
+    f8("unalloc", "", "unallocated normalised torque (setpoint - achieved), FRD", 3),
+), "PX4's rate loop state (one row per vehicle): the gyro filters, RateControl, the allocator.")
+
+PARAMS = Record("Px4RateParams", (
+    f8("kp", "", "MC_*RATE_K * MC_*RATE_P (roll, pitch, yaw)", 3),
+    f8("ki", "", "MC_*RATE_K * MC_*RATE_I", 3),
+    f8("kd", "", "MC_*RATE_K * MC_*RATE_D", 3),
+    f8("kff", "", "MC_*RATE_FF", 3),
+    f8("int_lim", "", "MC_*R_INT_LIM", 3),
+    f8("lpf", "", "b0, b1, b2, a1, a2 of the gyro low-pass (IMU_GYRO_CUTOFF)", 5),
+    f8("dgyro_alpha", "", "the D-term AlphaFilter's alpha (IMU_DGYRO_CUTOFF)"),
+    f8("yaw_tq_tau", "s", "the yaw torque low-pass's time constant (MC_YAW_TQ_CUTOFF)"),
+    f8("rate_dt", "s", "the rate loop's period, 1 / IMU_GYRO_RATEMAX"),
+    f8("raw_dt", "s", "the raw gyro period (the physics step)"),
+    f8("ca_period_us", "us", "control_allocator_status period"),
+    i8("airmode", "MC_AIRMODE (AIRMODE_DISABLED, AIRMODE_ROLL_PITCH, AIRMODE_YAW)"),
+    f8("thr_mdl_fac", "", "THR_MDL_FAC"),
+    f8("motor_curve", "", "[vehicle] motor_thrust_curve (the motors' true curve)"),
+    f8("ct", "N", "one rotor's maximum thrust"),
+    f8("mix", "", "mission.airframe.allocation_matrices mix, 4 x 4 row-major", 16),
+    f8("eff_n", "", "normalised effectiveness, 4 x 4 row-major", 16),
+    f8("eff", "", "effectiveness, N and N m, 4 x 4 row-major", 16),
+), "PX4's rate loop constants (one row; `setup`, from [px4] and [vehicle]).")
+
+AIRMODE_DISABLED, AIRMODE_ROLL_PITCH, AIRMODE_YAW = 0, 1, 2
+"""MC_AIRMODE values (PARAMS.airmode)."""
+
+_clear_state = STATE.clear
+
+
+def new_state():
+    """A zeroed one-row STATE table (numpy when compiled; kernels take its row, `T[0]`)."""
+    return STATE.table(1, ENABLED)
+
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)
 """RateControl::updateIntegral: i_factor = max(0, 1 - (e / radians(400))^2)."""
@@ -128,12 +167,14 @@ def rotor_torque_bound_nm(mission):
     return tuple(float(np.sum(np.maximum(eff[a], 0.0))) for a in (ROLL, PITCH, YAW))
 
 
-def setup(mission, physics_rate_hz: int) -> np.ndarray:
-    """The constants Q of one plant: [px4] gains and filters, [vehicle] rotors (quad X at the arm
-    ends, arm_radius_m from the centre, rotor 0 front right, PX4's CA_ROTOR order and spin)."""
+def setup(mission, physics_rate_hz: int, compiled: bool = ENABLED):
+    """The constants of one plant, a one-row PARAMS table (numpy when `compiled`; the kernels
+    take its row, `T[0]`): [px4] gains and filters, [vehicle] rotors (quad X at the arm ends,
+    arm_radius_m from the centre, rotor 0 front right, PX4's CA_ROTOR order and spin)."""
     p = mission.px4
     v = mission.vehicle
-    Q = np.zeros(Q_SIZE)
+    QT = PARAMS.table(1, compiled)
+    Q = QT[0]
     ks = (p.MC_ROLLRATE_K, p.MC_PITCHRATE_K, p.MC_YAWRATE_K)
     for i, (k, P, I, D, FF, lim) in enumerate((
             (ks[0], p.MC_ROLLRATE_P, p.MC_ROLLRATE_I, p.MC_ROLLRATE_D, p.MC_ROLLRATE_FF,
@@ -142,34 +183,33 @@ def setup(mission, physics_rate_hz: int) -> np.ndarray:
              p.MC_PR_INT_LIM),
             (ks[2], p.MC_YAWRATE_P, p.MC_YAWRATE_I, p.MC_YAWRATE_D, p.MC_YAWRATE_FF,
              p.MC_YR_INT_LIM))):
-        Q[Q_KP + i], Q[Q_KI + i], Q[Q_KD + i] = k * P, k * I, k * D
-        Q[Q_KFF + i], Q[Q_INT_LIM + i] = FF, lim
+        Q.kp[i], Q.ki[i], Q.kd[i] = float(k * P), float(k * I), float(k * D)
+        Q.kff[i], Q.int_lim[i] = float(FF), float(lim)
     raw_hz = float(physics_rate_hz)
-    Q[Q_LPF:Q_LPF + 5] = lpf2p_coefficients(raw_hz, p.IMU_GYRO_CUTOFF)
-    Q[Q_RAW_DT] = 1.0 / raw_hz
-    Q[Q_DGYRO_ALPHA] = dgyro_alpha(raw_hz, p.IMU_DGYRO_CUTOFF)
-    Q[Q_RATE_DT] = 1.0 / float(p.IMU_GYRO_RATEMAX)     # the rate loop's period (kernels pass
-    #                                                    RP_PX4_DIV physics steps, the same)
-    Q[Q_YAW_TQ_TAU] = yaw_torque_tau(p.MC_YAW_TQ_CUTOFF)
-    Q[Q_CA_PERIOD_US] = round(CONTROL_ALLOCATOR_STATUS_PERIOD_S * 1e6)
-    Q[Q_AIRMODE] = float(p.MC_AIRMODE)
-    Q[Q_THR_MDL_FAC] = p.THR_MDL_FAC
-    Q[Q_MOTOR_CURVE] = v.motor_thrust_curve
+    Q.lpf[:] = lpf2p_coefficients(raw_hz, p.IMU_GYRO_CUTOFF)
+    Q.raw_dt = 1.0 / raw_hz
+    Q.dgyro_alpha = float(dgyro_alpha(raw_hz, p.IMU_DGYRO_CUTOFF))
+    Q.rate_dt = 1.0 / float(p.IMU_GYRO_RATEMAX)     # the rate loop's period (kernels pass
+    #                                                    the tick's divider, the same)
+    Q.yaw_tq_tau = float(yaw_torque_tau(p.MC_YAW_TQ_CUTOFF))
+    Q.ca_period_us = float(round(CONTROL_ALLOCATOR_STATUS_PERIOD_S * 1e6))
+    Q.airmode = int(p.MC_AIRMODE)
+    Q.thr_mdl_fac = float(p.THR_MDL_FAC)
+    Q.motor_curve = float(v.motor_thrust_curve)
     ct = v.max_thrust_n / 4.0
-    Q[Q_CT] = ct
+    Q.ct = float(ct)
     mix, eff_n, eff = AF.allocation_matrices(AF.quad_x_rotors(v.arm_radius_m, v.rotor_km_m),
                                              ct)
-    Q[Q_MIX:Q_MIX + 16] = mix.ravel()
-    Q[Q_EFF_N:Q_EFF_N + 16] = eff_n.ravel()
-    Q[Q_EFF:Q_EFF + 16] = eff.ravel()
-    return Q
+    Q.mix[:] = mix.ravel().tolist()
+    Q.eff_n[:] = eff_n.ravel().tolist()
+    Q.eff[:] = eff.ravel().tolist()
+    return QT
 
 
 @_jit
 def reset(X):
     """Disarmed: filters, integrator, setpoints and outputs to zero (resetIntegral when disarmed)."""
-    for k in range(X.shape[0]):
-        X[k] = 0.0
+    _clear_state(X)
 
 
 @_jit
@@ -181,14 +221,14 @@ def gyro_sample(X, Q, gx, gy, gz):
     (s itself where that is not finite or 1 + a1 + a2 <= FLT_EPSILON) and applies s once, the
     derivative's previous sample is s and its AlphaFilter state 0; then s is filtered as any
     sample (its derivative is PX4's float32 (y - s) / dt, not an exact 0)."""
-    b0 = f32(Q[Q_LPF])
-    b1 = f32(Q[Q_LPF + 1])
-    b2 = f32(Q[Q_LPF + 2])
-    a1 = f32(Q[Q_LPF + 3])
-    a2 = f32(Q[Q_LPF + 4])
-    inv_dt = f32(1.0) / f32(Q[Q_RAW_DT])
-    al = f32(Q[Q_DGYRO_ALPHA])
-    first = X[X_HAS_PREV] == 0.0
+    b0 = f32(Q.lpf[0])
+    b1 = f32(Q.lpf[1])
+    b2 = f32(Q.lpf[2])
+    a1 = f32(Q.lpf[3])
+    a2 = f32(Q.lpf[4])
+    inv_dt = f32(1.0) / f32(Q.raw_dt)
+    al = f32(Q.dgyro_alpha)
+    first = not X.has_prev
     for k in range(3):
         s = f32(gx if k == 0 else (gy if k == 1 else gz))
         if first:
@@ -206,20 +246,20 @@ def gyro_sample(X, Q, gx, gy, gz):
             prev = s
             acc_f = f32(0.0)
         else:
-            d1 = f32(X[X_LPF_D1 + k])
-            d2 = f32(X[X_LPF_D2 + k])
-            prev = f32(X[X_RATE_PREV + k])
-            acc_f = f32(X[X_ACCEL_F + k])
+            d1 = f32(X.lpf_d1[k])
+            d2 = f32(X.lpf_d2[k])
+            prev = f32(X.rate_prev[k])
+            acc_f = f32(X.accel_f[k])
         d0 = s - d1 * a1 - d2 * a2
         y = d0 * b0 + d1 * b1 + d2 * b2
         acc = (y - prev) * inv_dt
         acc_f = acc_f + al * (acc - acc_f)
-        X[X_LPF_D2 + k] = float(d1)
-        X[X_LPF_D1 + k] = float(d0)
-        X[X_ACCEL_F + k] = float(acc_f)
-        X[X_RATE_PREV + k] = float(y)
-        X[X_RATE_F + k] = float(y)
-    X[X_HAS_PREV] = 1.0
+        X.lpf_d2[k] = float(d1)
+        X.lpf_d1[k] = float(d0)
+        X.accel_f[k] = float(acc_f)
+        X.rate_prev[k] = float(y)
+        X.rate_f[k] = float(y)
+    X.has_prev = True
 
 
 @_jit
@@ -257,27 +297,27 @@ def _desaturate(u, v, umin, umax, increase_only):
 def allocate(X, Q, tr, tp, ty, thrust):
     """ControlAllocationSequentialDesaturation::allocate (quad, motors in [0, 1]): the motors'
     thrust fractions u into X, and the unallocated normalised torque (setpoint - achieved)."""
-    u = X[X_U:X_U + 4]
+    u = X.u
     vr = np.empty(4)
     vp = np.empty(4)
     vy = np.empty(4)
     vt = np.empty(4)
     for i in range(4):
-        m = Q_MIX + 4 * i
-        vr[i] = Q[m + ROLL]
-        vp[i] = Q[m + PITCH]
-        vy[i] = Q[m + YAW]
-        vt[i] = -Q[m + THRUST]          # PX4's THRUST_Z column: thrust_body z = -thrust
-    mode = Q[Q_AIRMODE]
+        m = 4 * i
+        vr[i] = Q.mix[m + ROLL]
+        vp[i] = Q.mix[m + PITCH]
+        vy[i] = Q.mix[m + YAW]
+        vt[i] = -Q.mix[m + THRUST]          # PX4's THRUST_Z column: thrust_body z = -thrust
+    mode = Q.airmode
     for i in range(4):
         u[i] = vr[i] * tr + vp[i] * tp - vt[i] * thrust
-        if mode == 2.0:
+        if mode == AIRMODE_YAW:
             u[i] += vy[i] * ty
-    if mode == 2.0:
+    if mode == AIRMODE_YAW:
         _desaturate(u, vt, 0.0, 1.0, False)
         _desaturate(u, vy, 0.0, 1.0, False)
     else:
-        if mode == 1.0:
+        if mode == AIRMODE_ROLL_PITCH:
             _desaturate(u, vt, 0.0, 1.0, False)
         else:
             _desaturate(u, vt, 0.0, 1.0, True)      # only reduce thrust
@@ -292,8 +332,8 @@ def allocate(X, Q, tr, tp, ty, thrust):
     for a in range(3):
         ach = 0.0
         for i in range(4):
-            ach += Q[Q_EFF_N + 4 * a + i] * u[i]
-        X[X_UNALLOC + a] = (tr if a == 0 else (tp if a == 1 else ty)) - ach
+            ach += Q.eff_n[4 * a + i] * u[i]
+        X.unalloc[a] = (tr if a == 0 else (tp if a == 1 else ty)) - ach
 
 
 thrust_curve = _jit(AF.thrust_curve)
@@ -304,61 +344,61 @@ thrust_curve_inverse = _jit(AF.thrust_curve_inverse)
 def rate_control(X, Q, landed, dt_s):
     """RateControl::update for one tick of dt_s seconds (MulticopterRateControl::Run's dt), then
     the yaw torque low-pass (_output_lpf_yaw.update(torque, dt)): PID with feed-forward on the
-    filtered rate and acceleration against the held setpoint -> X_TORQUE_N (roll, pitch: the
-    output; yaw unfiltered) and X_YAW_TQ_F; the integrator, not while landed, with the rate
-    error clipped by the saturation flags it holds (X_SAT_POS / X_SAT_NEG)."""
+    filtered rate and acceleration against the held setpoint -> X.torque_n (roll, pitch: the
+    output; yaw unfiltered) and X.yaw_tq_f; the integrator, not while landed, with the rate
+    error clipped by the saturation flags it holds (X.sat_pos / X.sat_neg)."""
     for k in range(3):
-        sp = X[X_RATE_SP + k]
-        e = sp - X[X_RATE_F + k]
-        tq = Q[Q_KP + k] * e + X[X_INTEG + k] - Q[Q_KD + k] * X[X_ACCEL_F + k] + Q[Q_KFF + k] * sp
-        X[X_TORQUE_N + k] = tq
+        sp = X.rate_sp[k]
+        e = sp - X.rate_f[k]
+        tq = Q.kp[k] * e + X.integ[k] - Q.kd[k] * X.accel_f[k] + Q.kff[k] * sp
+        X.torque_n[k] = tq
         if landed == 0.0:
-            if X[X_SAT_POS + k] != 0.0:
+            if X.sat_pos[k] != 0.0:
                 e = min(e, 0.0)
-            if X[X_SAT_NEG + k] != 0.0:
+            if X.sat_neg[k] != 0.0:
                 e = max(e, 0.0)
             f = e / I_FACTOR_RATE_RAD_S
             f = max(0.0, 1.0 - f * f)
-            ri = X[X_INTEG + k] + f * Q[Q_KI + k] * e * dt_s
+            ri = X.integ[k] + f * Q.ki[k] * e * dt_s
             if math.isfinite(ri):
-                lim = Q[Q_INT_LIM + k]
-                X[X_INTEG + k] = min(max(ri, -lim), lim)
-    den = Q[Q_YAW_TQ_TAU] + dt_s
+                lim = Q.int_lim[k]
+                X.integ[k] = min(max(ri, -lim), lim)
+    den = Q.yaw_tq_tau + dt_s
     if den > FLT_EPSILON:                   # AlphaFilter::setParameters keeps alpha otherwise
-        ty = X[X_TORQUE_N + 2]
-        X[X_YAW_TQ_F] += dt_s / den * (ty - X[X_YAW_TQ_F])
+        ty = X.torque_n[2]
+        X.yaw_tq_f += dt_s / den * (ty - X.yaw_tq_f)
 
 
 @_jit
 def allocator_status(X):
     """The saturation flags of MulticopterRateControl from the allocator's unallocated torque
     (ControlAllocator::publish_control_allocator_status -> torque_setpoint_achieved =
-    |unallocated|^2 < 1e-6; positive / negative beyond +-FLT_EPSILON) into X_CA_POS / X_CA_NEG."""
+    |unallocated|^2 < 1e-6; positive / negative beyond +-FLT_EPSILON) into X.ca_pos / X.ca_neg."""
     un2 = 0.0
     for k in range(3):
-        un2 += X[X_UNALLOC + k] * X[X_UNALLOC + k]
+        un2 += X.unalloc[k] * X.unalloc[k]
     achieved = un2 < TORQUE_ACHIEVED_SQ
     for k in range(3):
-        un = X[X_UNALLOC + k]
-        X[X_CA_POS + k] = 1.0 if (not achieved and un > SATURATION_EPS) else 0.0
-        X[X_CA_NEG + k] = 1.0 if (not achieved and un < -SATURATION_EPS) else 0.0
+        un = X.unalloc[k]
+        X.ca_pos[k] = 1.0 if (not achieved and un > SATURATION_EPS) else 0.0
+        X.ca_neg[k] = 1.0 if (not achieved and un < -SATURATION_EPS) else 0.0
 
 
 @_jit
 def publish_status(X, Q, dt_s):
     """ControlAllocator's status period: control_allocator_status is published on the first tick
-    and then once at least Q_CA_PERIOD_US (CONTROL_ALLOCATOR_STATUS_PERIOD_S) have passed since
+    and then once at least Q.ca_period_us (CONTROL_ALLOCATOR_STATUS_PERIOD_S) have passed since
     the last one (integer microseconds, as hrt time; dt_s of this tick counted in); the rate
     controller takes the published flags at its next run and holds them in between."""
-    if X[X_CA_PUBLISHED] != 0.0:
-        X[X_CA_AGE_US] += float(round(dt_s * 1e6))
-        if X[X_CA_AGE_US] < Q[Q_CA_PERIOD_US]:
+    if X.ca_published:
+        X.ca_age_us += float(round(dt_s * 1e6))
+        if X.ca_age_us < Q.ca_period_us:
             return
-    X[X_CA_PUBLISHED] = 1.0
-    X[X_CA_AGE_US] = 0.0
+    X.ca_published = True
+    X.ca_age_us = 0.0
     for k in range(3):
-        X[X_SAT_POS + k] = X[X_CA_POS + k]
-        X[X_SAT_NEG + k] = X[X_CA_NEG + k]
+        X.sat_pos[k] = X.ca_pos[k]
+        X.sat_neg[k] = X.ca_neg[k]
 
 
 @_jit
@@ -370,21 +410,21 @@ def rate_step(X, Q, gyro_landed, armed, dt_s):
     integrator, flags, outputs to zero (resetIntegral), the status published at the next tick."""
     if armed == 0.0:
         for k in range(3):
-            X[X_INTEG + k] = 0.0
-            X[X_TORQUE_N + k] = 0.0
-            X[X_SAT_POS + k] = 0.0
-            X[X_SAT_NEG + k] = 0.0
-            X[X_CA_POS + k] = 0.0
-            X[X_CA_NEG + k] = 0.0
-        X[X_YAW_TQ_F] = 0.0
-        X[X_CA_PUBLISHED] = 0.0
-        X[X_CA_AGE_US] = 0.0
+            X.integ[k] = 0.0
+            X.torque_n[k] = 0.0
+            X.sat_pos[k] = 0.0
+            X.sat_neg[k] = 0.0
+            X.ca_pos[k] = 0.0
+            X.ca_neg[k] = 0.0
+        X.yaw_tq_f = 0.0
+        X.ca_published = False
+        X.ca_age_us = 0.0
         for i in range(4):
-            X[X_U + i] = 0.0
-            X[X_X + i] = 0.0
+            X.u[i] = 0.0
+            X.x[i] = 0.0
         return
     rate_control(X, Q, gyro_landed, dt_s)
-    allocate(X, Q, X[X_TORQUE_N], X[X_TORQUE_N + 1], X[X_YAW_TQ_F], X[X_THRUST_SP])
+    allocate(X, Q, X.torque_n[0], X.torque_n[1], X.yaw_tq_f, X.thrust_sp)
     allocator_status(X)
     publish_status(X, Q, dt_s)
     motor_commands(X, Q)
@@ -394,9 +434,9 @@ def rate_step(X, Q, gyro_landed, armed, dt_s):
 def motor_commands(X, Q):
     """FunctionMotors::updateValues: the motor commands x from the thrust fractions u
     (THR_MDL_FAC)."""
-    fac = Q[Q_THR_MDL_FAC]
+    fac = Q.thr_mdl_fac
     for i in range(4):
-        X[X_X + i] = thrust_curve_inverse(X[X_U + i], fac)
+        X.x[i] = thrust_curve_inverse(X.u[i], fac)
 
 
 @_jit
@@ -405,7 +445,7 @@ def allocated_thrust(X, Q):
     model): lower than the setpoint when desaturation cut it."""
     t = 0.0
     for i in range(4):
-        t += Q[Q_EFF_N + 4 * THRUST + i] * X[X_U + i]
+        t += Q.eff_n[4 * THRUST + i] * X.u[i]
     return t
 
 
@@ -413,15 +453,15 @@ def allocated_thrust(X, Q):
 def motor_wrench(X, Q):
     """The rotors' physical output at the motor commands x: (thrust N up, roll, pitch, yaw N m,
     body FRD), each rotor at CT c(x), c the motors' true curve."""
-    a = Q[Q_MOTOR_CURVE]
+    a = Q.motor_curve
     out0 = 0.0
     out1 = 0.0
     out2 = 0.0
     out3 = 0.0
     for i in range(4):
-        c = thrust_curve(X[X_X + i], a)
-        out0 += Q[Q_EFF + 4 * THRUST + i] * c
-        out1 += Q[Q_EFF + 4 * ROLL + i] * c
-        out2 += Q[Q_EFF + 4 * PITCH + i] * c
-        out3 += Q[Q_EFF + 4 * YAW + i] * c
+        c = thrust_curve(X.x[i], a)
+        out0 += Q.eff[4 * THRUST + i] * c
+        out1 += Q.eff[4 * ROLL + i] * c
+        out2 += Q.eff[4 * PITCH + i] * c
+        out3 += Q.eff[4 * YAW + i] * c
     return out0, out1, out2, out3

@@ -15,6 +15,7 @@ column); the rest is pure. benchmarks/px4_golden.py is the command line, docs/px
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import itertools
@@ -264,17 +265,17 @@ def _rate_control_file(rows):
     X = Q = None
     for i, r in enumerate(rows):
         if X is None or r["reset"] == 1.0:
-            X = np.zeros(X4.X_SIZE)
-        Q = X4.setup(_mission(r), 1000)
+            X = X4.new_state()[0]
+        Q = X4.setup(_mission(r), 1000)[0]
         for k, a in enumerate(_ROT):
-            X[X4.X_SAT_POS + k] = r[f"sat_pos_{a}"]
-            X[X4.X_SAT_NEG + k] = r[f"sat_neg_{a}"]
-            X[X4.X_RATE_F + k] = r[f"rate_{a}"]
-            X[X4.X_ACCEL_F + k] = r[f"ang_acc_{a}"]
-            X[X4.X_RATE_SP + k] = r[f"rate_sp_{a}"]
+            X.sat_pos[k] = r[f"sat_pos_{a}"]
+            X.sat_neg[k] = r[f"sat_neg_{a}"]
+            X.rate_f[k] = r[f"rate_{a}"]
+            X.accel_f[k] = r[f"ang_acc_{a}"]
+            X.rate_sp[k] = r[f"rate_sp_{a}"]
         X4.rate_control(X, Q, r["landed"], r["dt_s"])
-        vals = (X[X4.X_TORQUE_N], X[X4.X_TORQUE_N + 1], X[X4.X_TORQUE_N + 2], X[X4.X_YAW_TQ_F],
-                X[X4.X_INTEG], X[X4.X_INTEG + 1], X[X4.X_INTEG + 2])
+        vals = (X.torque_n[0], X.torque_n[1], X.torque_n[2], X.yaw_tq_f,
+                X.integ[0], X.integ[1], X.integ[2])
         _tally(res, i, r, *_compare(vals, r, outputs))
     return res
 
@@ -287,18 +288,18 @@ def _gyro_file(rows):
         if X is None or r["reset"] == 1.0:
             m = _mission(r, IMU_GYRO_CUTOFF=r["imu_gyro_cutoff_hz"],
                          IMU_DGYRO_CUTOFF=r["imu_dgyro_cutoff_hz"])
-            Q = X4.setup(m, r["sample_hz"])
-            X = np.zeros(X4.X_SIZE)
+            Q = X4.setup(m, r["sample_hz"])[0]
+            X = X4.new_state()[0]
         X4.gyro_sample(X, Q, r["gyro_raw_x"], r["gyro_raw_y"], r["gyro_raw_z"])
-        vals = (*X[X4.X_RATE_F:X4.X_RATE_F + 3], *X[X4.X_ACCEL_F:X4.X_ACCEL_F + 3])
+        vals = (*X.rate_f, *X.accel_f)
         _tally(res, i, r, *_compare(vals, r, outputs))
     return res
 
 
 def _alloc_outputs(X, Q, thrust_up):
     X4.motor_commands(X, Q)
-    return (*X[X4.X_U:X4.X_U + 4], *X[X4.X_UNALLOC:X4.X_UNALLOC + 3],
-            thrust_up - X4.allocated_thrust(X, Q), *(2.0 * X[X4.X_X:X4.X_X + 4] - 1.0))
+    return (*X.u, *X.unalloc,
+            thrust_up - X4.allocated_thrust(X, Q), *(2.0 * x - 1.0 for x in X.x))
 
 
 def alloc_residue_rule(vals, r, outputs, inputs, thr_mdl_fac) -> bool:
@@ -336,8 +337,8 @@ def _allocation_file(rows):
     res = _result()
     for i, r in enumerate(rows):
         m = _mission(r, vehicle=True, MC_AIRMODE=int(r["airmode"]), THR_MDL_FAC=r["thr_mdl_fac"])
-        Q = X4.setup(m, 1000)
-        X = np.zeros(X4.X_SIZE)
+        Q = X4.setup(m, 1000)[0]
+        X = X4.new_state()[0]
         X4.allocate(X, Q, r["torque_roll"], r["torque_pitch"], r["torque_yaw"], r["thrust_up"])
         vals = _alloc_outputs(X, Q, r["thrust_up"])
         ok, worst, wcol = _compare(vals, r, outputs)
@@ -388,21 +389,21 @@ def _attitude_file(rows):
 
 def _chain_setup(r):
     m = _mission(r, vehicle=True, MC_AIRMODE=int(r["airmode"]), THR_MDL_FAC=r["thr_mdl_fac"])
-    Q = X4.setup(m, 1000)
-    Q[X4.Q_CA_PERIOD_US] = round(r["status_period_s"] * 1e6)
+    Q = X4.setup(m, 1000)[0]
+    Q.ca_period_us = float(round(r["status_period_s"] * 1e6))
     return Q
 
 
 def _chain_row(X, Q, r):
     for k, a in enumerate(_ROT):
-        X[X4.X_RATE_F + k] = r[f"rate_{a}"]
-        X[X4.X_ACCEL_F + k] = r[f"ang_acc_{a}"]
-        X[X4.X_RATE_SP + k] = r[f"rate_sp_{a}"]
-    X[X4.X_THRUST_SP] = r["thrust"]
+        X.rate_f[k] = r[f"rate_{a}"]
+        X.accel_f[k] = r[f"ang_acc_{a}"]
+        X.rate_sp[k] = r[f"rate_sp_{a}"]
+    X.thrust_sp = r["thrust"]
     X4.rate_step(X, Q, r["landed"], 1.0, r["dt_s"])
-    return (X[X4.X_TORQUE_N], X[X4.X_TORQUE_N + 1], X[X4.X_YAW_TQ_F],
-            *X[X4.X_INTEG:X4.X_INTEG + 3], *X[X4.X_U:X4.X_U + 4],
-            *X[X4.X_UNALLOC:X4.X_UNALLOC + 3], *(2.0 * X[X4.X_X:X4.X_X + 4] - 1.0))
+    return (X.torque_n[0], X.torque_n[1], X.yaw_tq_f,
+            *X.integ, *X.u,
+            *X.unalloc, *(2.0 * x - 1.0 for x in X.x))
 
 
 def marginal_flag_alternatives(unalloc) -> list[tuple]:
@@ -441,9 +442,10 @@ def _chain_file(rows):
     for i, r in enumerate(rows):
         if X is None or r["reset"] == 1.0:
             Q = _chain_setup(r)
-            X = np.zeros(X4.X_SIZE)
+            XT = X4.new_state()
+            X = XT[0]
             alternatives = []
-        before = X.copy()
+        before = copy.deepcopy(XT)
         vals = _chain_row(X, Q, r)
         ok, worst, wcol = _compare(vals, r, outputs)
         cls = None
@@ -451,15 +453,15 @@ def _chain_file(rows):
             cls = ALLOC_RESIDUE
         elif not ok:
             for alt in alternatives:
-                Xa = before.copy()
-                Xa[X4.X_SAT_POS:X4.X_SAT_POS + 3] = alt[:3]
-                Xa[X4.X_SAT_NEG:X4.X_SAT_NEG + 3] = alt[3:]
+                Xa = copy.deepcopy(before)[0]
+                Xa.sat_pos[:] = alt[:3]
+                Xa.sat_neg[:] = alt[3:]
                 if _compare(_chain_row(Xa, Q, r), r, outputs)[0]:
-                    X[:] = Xa
+                    X4.STATE.assign(X, Xa)
                     cls = SAT_FLAG
                     break
-        if X[X4.X_CA_AGE_US] == 0.0:        # published this tick: the flags held from now on
-            alternatives = marginal_flag_alternatives(X[X4.X_UNALLOC:X4.X_UNALLOC + 3])
+        if X.ca_age_us == 0.0:        # published this tick: the flags held from now on
+            alternatives = marginal_flag_alternatives(X.unalloc)
         _tally(res, i, r, ok, worst, wcol, cls)
     return res
 

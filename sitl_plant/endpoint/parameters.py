@@ -63,7 +63,7 @@ def _rate_loop(core, mission) -> None:
     if not px4_loop:
         return
     rate_hz = mission.plant.physics_rate_hz
-    ap.RP[K.RP_PX4:K.RP_PX4 + X4.Q_SIZE] = X4.setup(mission, rate_hz)
+    X4.PARAMS.assign(ap.QT[0], X4.setup(mission, rate_hz)[0])
     ap.RP[K.RP_PX4_DIV] = rate_hz // mission.px4.IMU_GYRO_RATEMAX
 
 

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 from aerotool.mission.jit import Record, b1, f8, i8, layout
 
-from .. import px4 as X4
-
 # ---------------------------------------------------------------------------------------------
 # named constants (the physics', the rate loop's; physics.py and autopilot.py re-export them)
 
@@ -156,7 +154,6 @@ R_SIZE = layout(globals(), "R_", [
     ("WD0", 3), ("DWD", 3),    # w_d(i) = wd0 + i dwd over the substeps, FRD rad/s
     ("WFF", 3),                # wdot feed-forward, rad/s^2
     ("PID_INT", 3), ("PREV_GYRO", 3), ("HAS_PREV", 1),   # PID state
-    ("PX4", X4.X_SIZE),        # PX4's rate loop (sitl_plant.px4 X layout)
     # a setpoint arriving inside the period (PX4 loop): WD0 and THRUST_CMD are held for the
     # substeps before SW_SUB, then SW_WD / SW_THRUST (N) from substep SW_SUB on; SW_SUB 0: none
     ("SW_SUB", 1), ("SW_WD", 3), ("SW_THRUST", 1),
@@ -166,7 +163,6 @@ RP_SIZE = layout(globals(), "RP_", [
     ("BETA", 1), ("J", 3), ("TIP_OFFSET", 3),
     ("PID_P", 3), ("PID_I", 3), ("PID_D", 3), ("TORQUE_MAX", 3),
     ("DT", 1),                 # physics step, s
-    ("PX4", X4.Q_SIZE),        # PX4's rate-loop constants (sitl_plant.px4 Q layout)
     ("PX4_DIV", 1),            # physics steps per PX4 rate-loop tick
 ])
 TRUTH = Record("Truth", (

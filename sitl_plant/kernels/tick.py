@@ -23,14 +23,16 @@ __all__ = ["period", "switch_setpoint", "pack_truth", "truth_into", "truth_recor
 
 
 @njit
-def period(ST, PT, SNT, SPT, RNG, BUF, R, RP, EV, j0, n_sub, rate_hz):
+def period(ST, PT, SNT, SPT, RNG, BUF, R, RP, XT, QT, EV, j0, n_sub, rate_hz):
     """One control period of n_sub physics steps from physics step count j0 at rate_hz: for each
     step the rate loop (`rate_torque`, on the latest gyro and tool-sensor sample), the actuator
     clamp and lag, RK4 with automatic substeps, the derived quantities and events, the IMU and the
     force/torque sensor (with its delay ring); then the state estimate. Returns the number of
     events written to EV (each with its step index j). ST, PT: the BODY and BODY_PARAMS tables
     (sitl_plant.physics.Physics.S, .P), EV the EVENT table; SNT, SPT the SENSED and
-    SENSOR_PARAMS tables, BUF the RING table, RNG the noise streams (sitl_plant.sensors)."""
+    SENSOR_PARAMS tables, BUF the RING table, RNG the noise streams (sitl_plant.sensors); XT, QT
+    PX4's rate loop's state and constants (sitl_plant.px4 STATE, PARAMS tables: the
+    autopilot's)."""
     S = ST[0]
     P = PT[0]
     SN = SNT[0]
@@ -41,7 +43,7 @@ def period(ST, PT, SNT, SPT, RNG, BUF, R, RP, EV, j0, n_sub, rate_hz):
     thrust = R[R_THRUST_CMD]
     j = j0
     if RP[RP_MODE] == RATE_PX4:
-        return _period_px4(S, P, SN, SP, RNG, BUF, R, RP, EV, j0, n_sub, rate)
+        return _period_px4(S, P, SN, SP, RNG, BUF, R, RP, XT[0], QT[0], EV, j0, n_sub, rate)
     for i in range(n_sub):
         g, f, m = SN.gyro_frd_rad_s, SN.force_frd_n, SN.torque_frd_nm
         t0, t1, t2 = rate_torque(R, RP, i, g[0], g[1], g[2], f[0], f[1], f[2], m[0], m[1], m[2])
@@ -68,7 +70,7 @@ def _estimate(S, SN, SP, RNG):
 
 
 @njit
-def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, EV, j0, n_sub, rate):
+def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, X, Q, EV, j0, n_sub, rate):
     """`period` with PX4's rate loop (sitl_plant.px4): every physics step the raw gyro sample
     into its filters and the rotors' wrench into the physics; every PX4_DIV steps the rate
     controller and allocation, on the setpoint the autopilot holds (R_WD0, no ramp) and its
@@ -77,13 +79,11 @@ def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, EV, j0, n_sub, rate):
     vehicle_rates_setpoint at its next run (`switch_setpoint`)."""
     nev = 0
     dt = RP[RP_DT]
-    X = R[R_PX4:R_PX4 + X4.X_SIZE]
-    Q = RP[RP_PX4:RP_PX4 + X4.Q_SIZE]
     div = np.int64(RP[RP_PX4_DIV])
     rate_dt = div * dt                      # the rate loop's gyro period (1 / IMU_GYRO_RATEMAX)
     for k in range(3):
-        X[X4.X_RATE_SP + k] = R[R_WD0 + k]
-    X[X4.X_THRUST_SP] = R[R_THRUST_CMD] / P.max_thrust_n
+        X.rate_sp[k] = R[R_WD0 + k]
+    X.thrust_sp = R[R_THRUST_CMD] / P.max_thrust_n
     armed = R[R_ARMED]
     landed = R[R_LANDED]
     j = j0
@@ -100,11 +100,11 @@ def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, EV, j0, n_sub, rate):
         if armed != 0.0 and landed == 0.0:   # the allocator's report in flight: torque not
             #                                    achieved, thrust cut (idle on the ground is not)
             for k in range(3):
-                if X[X4.X_CA_POS + k] != 0.0 or X[X4.X_CA_NEG + k] != 0.0:
-                    nev = _saturated(S, EV, nev, j, k, X[X4.X_UNALLOC + k], 0.0)
+                if X.ca_pos[k] != 0.0 or X.ca_neg[k] != 0.0:
+                    nev = _saturated(S, EV, nev, j, k, X.unalloc[k], 0.0)
             got = X4.allocated_thrust(X, Q)
-            if got < X[X4.X_THRUST_SP] - X4.THRUST_CUT_EPS:
-                nev = _saturated(S, EV, nev, j, 3, X[X4.X_THRUST_SP], got)
+            if got < X.thrust_sp - X4.THRUST_CUT_EPS:
+                nev = _saturated(S, EV, nev, j, 3, X.thrust_sp, got)
         nev = step(S, P, thrust, t0, t1, t2, dt, EV, nev, j)
         _sense(S, SN, SP, RNG, BUF, j, rate)
     _estimate(S, SN, SP, RNG)
@@ -117,9 +117,9 @@ def switch_setpoint(R, X, P):
     (R_WD0, R_THRUST_CMD) and PX4's rate-loop input; the switch is consumed (R_SW_SUB = 0)."""
     for k in range(3):
         R[R_WD0 + k] = R[R_SW_WD + k]
-        X[X4.X_RATE_SP + k] = R[R_SW_WD + k]
+        X.rate_sp[k] = R[R_SW_WD + k]
     R[R_THRUST_CMD] = R[R_SW_THRUST]
-    X[X4.X_THRUST_SP] = R[R_SW_THRUST] / P.max_thrust_n
+    X.thrust_sp = R[R_SW_THRUST] / P.max_thrust_n
     R[R_SW_SUB] = 0.0
 
 

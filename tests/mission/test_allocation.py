@@ -13,10 +13,10 @@ from aerotool.sitl_plant import px4 as X4
 
 def _replica(m, roll, pitch, yaw, thrust, airmode):
     m2 = m.replace("px4", MC_AIRMODE=airmode)
-    Q = X4.setup(m2, m2.plant.physics_rate_hz)
-    X = np.zeros(X4.X_SIZE)
+    Q = X4.setup(m2, m2.plant.physics_rate_hz)[0]
+    X = X4.new_state()[0]
     X4.allocate(X, Q, roll, pitch, yaw, thrust)
-    return tuple(X[X4.X_U:X4.X_U + 4])
+    return tuple(X.u)
 
 
 @pytest.mark.parametrize("airmode", [0, 1, 2])

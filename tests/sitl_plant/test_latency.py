@@ -67,11 +67,12 @@ def test_a_setpoint_inside_the_period_equals_the_period_split_where_it_arrives()
     ap, ph, se = ref.autopilot, ref.physics, ref.sensors
     ap.update(ref.t_us, ref.estimate)
     assert tuple(ap.R[K.R_WD0:K.R_WD0 + 3]) == a[:3]
-    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV, ref._j, 3,
+    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT, ph.EV, ref._j, 3,
              ref.physics_rate_hz)
     ap.R[K.R_WD0:K.R_WD0 + 3] = b[:3]
     ap.R[K.R_THRUST_CMD] = b[3] * ref.mission.vehicle.max_thrust_n
-    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ph.EV, ref._j + 3,
+    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT, ph.EV,
+             ref._j + 3,
              n - 3, ref.physics_rate_hz)
     assert _same_rows(core.physics.S, ph.S, K.BODY)
     R = core.autopilot.R

@@ -20,13 +20,13 @@ MARGIN = X4.MINIMUM_YAW_MARGIN
 def _allocate(roll, pitch, yaw, thrust_z_total, airmode=0, normalize=False, rotors=PX4_QUAD):
     """PX4's allocator with thrust_z = thrust_z_total (negative = up) -> the 4 motor values."""
     mix, eff_n, eff = AF.allocation_matrices(rotors, 1.0, normalize=normalize)
-    Q = np.zeros(X4.Q_SIZE)
-    Q[X4.Q_MIX:X4.Q_MIX + 16] = mix.ravel()
-    Q[X4.Q_EFF_N:X4.Q_EFF_N + 16] = eff_n.ravel()
-    Q[X4.Q_AIRMODE] = airmode
-    X = np.zeros(X4.X_SIZE)
+    Q = X4.PARAMS.table(1, X4.ENABLED)[0]
+    Q.mix[:] = mix.ravel()
+    Q.eff_n[:] = eff_n.ravel()
+    Q.airmode = int(airmode)
+    X = X4.new_state()[0]
     X4.allocate(X, Q, roll, pitch, yaw, -thrust_z_total)
-    return X[X4.X_U:X4.X_U + 4].copy(), X[X4.X_UNALLOC:X4.X_UNALLOC + 3].copy()
+    return np.array(X.u, dtype=float), np.array(X.unalloc, dtype=float)
 
 
 def test_only_yaw_at_zero_thrust_gives_zero():
@@ -106,14 +106,14 @@ def test_thr_mdl_fac_inverts_its_curve(fac):
 
 def test_motors_are_linear_when_thr_mdl_fac_matches_them():
     m = parse_mission("", "<t>")
-    Q = X4.setup(m, 1000)
-    X = np.zeros(X4.X_SIZE)
+    Q = X4.setup(m, 1000)[0]
+    X = X4.new_state()[0]
     for t in (0.2, 0.49, 0.8):
-        X[X4.X_X:X4.X_X + 4] = X4.thrust_curve_inverse(t, m.px4.THR_MDL_FAC)
+        X.x[:] = [X4.thrust_curve_inverse(t, m.px4.THR_MDL_FAC)] * 4
         thrust, *tau = X4.motor_wrench(X, Q)
         assert thrust == pytest.approx(t * m.vehicle.max_thrust_n, rel=1e-12)
         assert max(abs(v) for v in tau) < 1e-12
     m2 = m.replace("px4", THR_MDL_FAC=0.0)     # PX4's default with curved motors: not linear
-    X[X4.X_X:X4.X_X + 4] = X4.thrust_curve_inverse(0.49, m2.px4.THR_MDL_FAC)
-    thrust, *_ = X4.motor_wrench(X, X4.setup(m2, 1000))
+    X.x[:] = [X4.thrust_curve_inverse(0.49, m2.px4.THR_MDL_FAC)] * 4
+    thrust, *_ = X4.motor_wrench(X, X4.setup(m2, 1000)[0])
     assert thrust < 0.49 * m.vehicle.max_thrust_n * 0.9

@@ -115,16 +115,16 @@ def _chain_rows(n=4, force=None):
             "dt_s": 0.002, "landed": 0.0}
     outputs = C.FILES["rate_loop_chain.csv"][1]
     Q = C._chain_setup(base)
-    X = np.zeros(X4.X_SIZE)
+    X = X4.new_state()[0]
     rows = []
     for i in range(n):
         r = dict(base, reset=1.0 if i == 0 else 0.0)
         if force is not None and i == force[0]:
-            X[X4.X_SAT_POS:X4.X_SAT_POS + 3] = force[1]
-            X[X4.X_SAT_NEG:X4.X_SAT_NEG + 3] = force[2]
+            X.sat_pos[:] = force[1]
+            X.sat_neg[:] = force[2]
         r.update(zip(outputs, C._chain_row(X, Q, r)))
         rows.append(r)
-    assert X[X4.X_UNALLOC] > 0.01 and abs(X[X4.X_UNALLOC + 1]) < 1e-12
+    assert X.unalloc[0] > 0.01 and abs(X.unalloc[1]) < 1e-12
     return rows
 
 
@@ -166,8 +166,8 @@ def _allocation_row(**kw):
          "torque_roll": 3.0, "torque_pitch": 0.0, "torque_yaw": 0.0, "thrust_up": 0.5}
     r.update(kw)
     outputs = C.FILES["allocation.csv"][1]
-    Q = X4.setup(C._mission(r, vehicle=True, MC_AIRMODE=0, THR_MDL_FAC=r["thr_mdl_fac"]), 1000)
-    X = np.zeros(X4.X_SIZE)
+    Q = X4.setup(C._mission(r, vehicle=True, MC_AIRMODE=0, THR_MDL_FAC=r["thr_mdl_fac"]), 1000)[0]
+    X = X4.new_state()[0]
     X4.allocate(X, Q, r["torque_roll"], r["torque_pitch"], r["torque_yaw"], r["thrust_up"])
     r.update(zip(outputs, C._alloc_outputs(X, Q, r["thrust_up"])))
     return r

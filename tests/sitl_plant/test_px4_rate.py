@@ -1,6 +1,7 @@
 """PX4's gyro filter and rate controller as the plant runs them (sitl_plant/px4.py), and the
 offboard's inversion of it (offboard/px4_model.py), on a rigid body with no tool."""
 
+import copy
 import math
 
 import numpy as np
@@ -19,14 +20,14 @@ def _setup(**px4):
     m = parse_mission("", "<t>")
     if px4:
         m = m.replace("px4", **px4)
-    return m, X4.setup(m, PHYS_HZ), np.zeros(X4.X_SIZE)
+    return m, X4.setup(m, PHYS_HZ)[0], X4.new_state()[0]
 
 
 def test_gyro_lowpass_passes_dc_and_halves_power_at_cutoff():
     m, Q, X = _setup()
     X4.gyro_sample(X, Q, 0.7, -0.2, 0.1)
     # reset to the sample, to PX4's float32 rounding of s / (1 + a1 + a2) (1 + a1 + a2 ~ 0.05)
-    assert X[X4.X_RATE_F:X4.X_RATE_F + 3] == pytest.approx([0.7, -0.2, 0.1], rel=1e-5)
+    assert X.rate_f == pytest.approx([0.7, -0.2, 0.1], rel=1e-5)
     fc = m.px4.IMU_GYRO_CUTOFF
     _, Q, X = _setup()
     peak = 0.0
@@ -34,7 +35,7 @@ def test_gyro_lowpass_passes_dc_and_halves_power_at_cutoff():
         s = math.sin(2 * math.pi * fc * j / PHYS_HZ)
         X4.gyro_sample(X, Q, s, 0.0, 0.0)
         if j > 2000:
-            peak = max(peak, abs(X[X4.X_RATE_F]))
+            peak = max(peak, abs(X.rate_f[0]))
     assert peak == pytest.approx(math.sqrt(0.5), abs=0.01)      # Butterworth: -3 dB at cutoff
 
 
@@ -42,7 +43,7 @@ def test_angular_acceleration_is_the_filtered_derivative():
     _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
     for j in range(10):
         X4.gyro_sample(X, Q, 0.5 * j / PHYS_HZ, 0.0, 0.0)      # a ramp of 0.5 rad/s^2
-    assert X[X4.X_ACCEL_F] == pytest.approx(0.5, rel=1e-5)     # PX4's float32
+    assert X.accel_f[0] == pytest.approx(0.5, rel=1e-5)     # PX4's float32
 
 
 def test_pid_output_and_integrator_follow_px4():
@@ -50,24 +51,24 @@ def test_pid_output_and_integrator_follow_px4():
     p = m.px4
     X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
     e = 0.05
-    X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = (e, 0.0, 0.0)
-    X[X4.X_THRUST_SP] = 0.5
+    X.rate_sp[:] = (e, 0.0, 0.0)
+    X.thrust_sp = 0.5
     X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
-    assert X[X4.X_TORQUE_N] == pytest.approx(p.MC_ROLLRATE_K * p.MC_ROLLRATE_P * e)
+    assert X.torque_n[0] == pytest.approx(p.MC_ROLLRATE_K * p.MC_ROLLRATE_P * e)
     f = 1.0 - (e / math.radians(400.0)) ** 2                     # PX4's i_factor
     dt = 1.0 / p.IMU_GYRO_RATEMAX
-    assert X[X4.X_INTEG] == pytest.approx(f * p.MC_ROLLRATE_I * e * dt)
+    assert X.integ[0] == pytest.approx(f * p.MC_ROLLRATE_I * e * dt)
     X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)                        # the integral enters next tick
-    assert X[X4.X_TORQUE_N] == pytest.approx(p.MC_ROLLRATE_P * e + f * p.MC_ROLLRATE_I * e * dt)
+    assert X.torque_n[0] == pytest.approx(p.MC_ROLLRATE_P * e + f * p.MC_ROLLRATE_I * e * dt)
     for _ in range(12000):
         X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
-    assert X[X4.X_INTEG] == pytest.approx(p.MC_RR_INT_LIM)      # clamped at MC_RR_INT_LIM
-    held = X[X4.X_INTEG]
-    X[X4.X_RATE_SP] = -e
+    assert X.integ[0] == pytest.approx(p.MC_RR_INT_LIM)      # clamped at MC_RR_INT_LIM
+    held = X.integ[0]
+    X.rate_sp[0] = -e
     X4.rate_step(X, Q, 1.0, 1.0, RATE_DT)                        # landed: frozen, not reset
-    assert X[X4.X_INTEG] == held
+    assert X.integ[0] == held
     X4.rate_step(X, Q, 0.0, 0.0, RATE_DT)                        # disarmed: reset, motors off
-    assert X[X4.X_INTEG] == 0.0 and np.all(X[X4.X_X:X4.X_X + 4] == 0.0)
+    assert X.integ[0] == 0.0 and all(x == 0.0 for x in X.x)
 
 
 def test_saturated_motors_stop_the_integrator():
@@ -75,12 +76,12 @@ def test_saturated_motors_stop_the_integrator():
     saturation feedback): pushing roll into saturated motors does not wind up."""
     _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
     X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
-    X[X4.X_RATE_SP] = 2.0                  # K P e = 1.8: beyond the motors at thrust 0.5
-    X[X4.X_THRUST_SP] = 0.5
+    X.rate_sp[0] = 2.0                  # K P e = 1.8: beyond the motors at thrust 0.5
+    X.thrust_sp = 0.5
     for _ in range(100):
         X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
-    assert X[X4.X_SAT_POS] == 1.0 and X[X4.X_UNALLOC] > 0.0
-    assert X[X4.X_INTEG] < 0.01            # one tick's worth, then clipped
+    assert X.sat_pos[0] == 1.0 and X.unalloc[0] > 0.0
+    assert X.integ[0] < 0.01            # one tick's worth, then clipped
 
 
 def test_lowpass_is_off_at_or_above_half_the_gyro_rate():
@@ -97,10 +98,10 @@ def test_lowpass_is_off_at_or_above_half_the_gyro_rate():
         for s in rng.uniform(-1.0, 1.0, 2000):
             X4.gyro_sample(X, Q, s, -s, 0.5 * s)
             if bound is None:        # off: the sample itself (the replica reached 1e56 here)
-                assert X[X4.X_RATE_F:X4.X_RATE_F + 3].tolist() == pytest.approx(
+                assert X.rate_f[:] == pytest.approx(
                     [s, -s, 0.5 * s], rel=1e-7, abs=1e-7)
             else:
-                assert abs(X[X4.X_RATE_F]) < bound
+                assert abs(X.rate_f[0]) < bound
 
 
 def test_lowpass_cutoff_is_at_least_a_thousandth_of_the_rate():
@@ -116,39 +117,39 @@ def test_dterm_filter_passes_through_where_alphafilter_refuses_the_cutoff():
     _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=600.0)
     X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
     X4.gyro_sample(X, Q, 0.3, 0.0, 0.0)                      # a step: the raw derivative
-    assert X[X4.X_ACCEL_F] == pytest.approx(0.3 * PHYS_HZ, rel=1e-6)
+    assert X.accel_f[0] == pytest.approx(0.3 * PHYS_HZ, rel=1e-6)
 
 
 def test_first_sample_resets_the_filters_as_px4():
     """ResetFilters from the first sample s: delay elements s / (1 + a1 + a2), one apply(s); the
     derivative's previous sample s, its filter state 0; then s filtered as any sample."""
     _, Q, X = _setup()
-    b0, b1, b2, a1, a2 = (np.float32(v) for v in Q[X4.Q_LPF:X4.Q_LPF + 5])
+    b0, b1, b2, a1, a2 = (np.float32(v) for v in Q.lpf)
     s = np.float32(0.7)
     d = s / (np.float32(1.0) + a1 + a2)
     d0 = s - d * a1 - d * a2
     e0 = s - d0 * a1 - d * a2
     y = e0 * b0 + d0 * b1 + d * b2
     X4.gyro_sample(X, Q, 0.7, 0.0, 0.0)
-    assert X[X4.X_RATE_F] == float(y) and X[X4.X_LPF_D1] == float(e0)
-    assert X[X4.X_LPF_D2] == float(d0)
+    assert X.rate_f[0] == float(y) and X.lpf_d1[0] == float(e0)
+    assert X.lpf_d2[0] == float(d0)
     acc = (y - s) * (np.float32(1.0) / np.float32(1.0 / PHYS_HZ))
-    assert X[X4.X_ACCEL_F] == float(np.float32(Q[X4.Q_DGYRO_ALPHA]) * acc)
-    assert abs(X[X4.X_ACCEL_F]) < 1e-2                        # float32 rounding, not a kick
+    assert X.accel_f[0] == float(np.float32(Q.dgyro_alpha) * acc)
+    assert abs(X.accel_f[0]) < 1e-2                        # float32 rounding, not a kick
 
 
 def test_rate_step_integrates_over_the_dt_it_is_given():
     m, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0, MC_YAW_TQ_CUTOFF=2.0)
     X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
-    X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = (0.05, 0.0, 0.1)
-    X[X4.X_THRUST_SP] = 0.5
-    Y = X.copy()
+    X.rate_sp[:] = (0.05, 0.0, 0.1)
+    X.thrust_sp = 0.5
+    Y = copy.deepcopy(X)
     X4.rate_step(X, Q, 0.0, 1.0, 0.001)
     X4.rate_step(Y, Q, 0.0, 1.0, 0.004)
-    assert Y[X4.X_INTEG] == pytest.approx(4.0 * X[X4.X_INTEG], rel=1e-12) and X[X4.X_INTEG] > 0
+    assert Y.integ[0] == pytest.approx(4.0 * X.integ[0], rel=1e-12) and X.integ[0] > 0
     tau = 1.0 / (2.0 * math.pi * 2.0)                         # MC_YAW_TQ_CUTOFF's low-pass
     for Z, dt in ((X, 0.001), (Y, 0.004)):
-        assert Z[X4.X_YAW_TQ_F] == pytest.approx(dt / (tau + dt) * Z[X4.X_TORQUE_N + 2])
+        assert Z.yaw_tq_f == pytest.approx(dt / (tau + dt) * Z.torque_n[2])
 
 
 def test_saturation_flags_reach_the_rate_controller_every_5_ms():
@@ -157,28 +158,28 @@ def test_saturation_flags_reach_the_rate_controller_every_5_ms():
     assert X4.CONTROL_ALLOCATOR_STATUS_PERIOD_S == 0.005
     _, Q, X = _setup(IMU_GYRO_CUTOFF=0.0, IMU_DGYRO_CUTOFF=0.0)
     X4.gyro_sample(X, Q, 0.0, 0.0, 0.0)
-    X[X4.X_THRUST_SP] = 0.5
+    X.thrust_sp = 0.5
     held, now = [], []
     for tick in range(8):
-        X[X4.X_RATE_SP] = 2.0 if tick in (0, 4) else 0.0      # saturating roll on ticks 0, 4
+        X.rate_sp[0] = 2.0 if tick in (0, 4) else 0.0      # saturating roll on ticks 0, 4
         X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
-        held.append(X[X4.X_SAT_POS])
-        now.append(X[X4.X_CA_POS])
+        held.append(X.sat_pos[0])
+        now.append(X.ca_pos[0])
     assert now == [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]   # the allocator, every tick
     assert held == [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # published on ticks 0, 3, 6
-    Q[X4.Q_CA_PERIOD_US] = 0.0                                # no period: every tick
+    Q.ca_period_us = 0.0                                # no period: every tick
     X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
-    X[X4.X_RATE_SP] = 2.0
+    X.rate_sp[0] = 2.0
     X4.rate_step(X, Q, 0.0, 1.0, RATE_DT)
-    assert X[X4.X_SAT_POS] == 1.0
+    assert X.sat_pos[0] == 1.0
 
 
 def _step_response(step=0.2, T=0.3, **px4):
     m, Q, X = _setup(**px4)
     J = m.vehicle.inertia_kg_m2
     w = [0.0, 0.0, 0.0]
-    X[X4.X_THRUST_SP] = 0.49
-    X[X4.X_RATE_SP] = step
+    X.thrust_sp = 0.49
+    X.rate_sp[0] = step
     n_rate = PHYS_HZ // m.px4.IMU_GYRO_RATEMAX
     ys = []
     for j in range(int(T * PHYS_HZ)):
@@ -223,7 +224,7 @@ def _track(compensate: bool, tau_c=(0.0, 1.2, -0.1), T=2.0, rate_hz=100, **px4):
     kc = PM.inversion_constants(m)
     state = (0.0,) * 6
     w = [0.0, 0.0, 0.0]
-    X[X4.X_THRUST_SP] = 0.55
+    X.thrust_sp = 0.55
     n_rate = PHYS_HZ // p.IMU_GYRO_RATEMAX
     n_ctl = PHYS_HZ // rate_hz
     err = []
@@ -234,7 +235,7 @@ def _track(compensate: bool, tau_c=(0.0, 1.2, -0.1), T=2.0, rate_hz=100, **px4):
             wdot = (0.0, 1.0 * math.cos(2 * t), 0.0)
             tc = tau_c if compensate else (0.0, 0.0, 0.0)
             out = PM.rate_inversion(kc, *wd, *wdot, *w, *tc, *state, 1.0 / rate_hz, 1.0 / rate_hz)
-            X[X4.X_RATE_SP:X4.X_RATE_SP + 3] = out[:3]
+            X.rate_sp[:] = out[:3]
             state = out[3:]
             if t > 0.5:
                 err.append(abs(w[1] - wd[1]))

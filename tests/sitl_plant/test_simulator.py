@@ -117,13 +117,13 @@ def test_hover_command_gives_the_weight():
 
 def test_motor_wrench_agrees_with_the_replicas_allocation_geometry():
     """The same rotors, the same signs as sitl_plant.px4.motor_wrench (the replica's motors)."""
-    Q = X4.setup(WALL, WALL.plant.physics_rate_hz)
-    X = np.zeros(X4.X_SIZE)
+    Q = X4.setup(WALL, WALL.plant.physics_rate_hz)[0]
+    X = X4.new_state()[0]
     rotors = AF.rotors_of(WALL.vehicle)
     rng = np.random.default_rng(3)
     for _ in range(20):
         x = rng.uniform(0.0, 1.0, 4)
-        X[X4.X_X:X4.X_X + 4] = x
+        X.x[:] = x
         want = X4.motor_wrench(X, Q)
         thrust, tau = motor_wrench(tuple(x), rotors, WALL.vehicle.motor_thrust_curve)
         assert (thrust, *tau) == pytest.approx(want, abs=1e-12)
