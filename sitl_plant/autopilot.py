@@ -190,10 +190,9 @@ class Autopilot:
         # the paper / pid loops' thrust is linear, their hover thrust m g / max thrust (what
         # PX4's hover-thrust estimator converges to)
         hover = None if self.controller == "px4" else self.mass_kg * G_M_S2 / self.max_thrust_n
-        self.MP = MC.setup(mission.px4, hover)
-        self.MS = np.zeros(MC.MS_SIZE)
-        MC.reset(self.MS, self.MP)
-        self.SP = np.full(MC.SP_SIZE, math.nan)
+        self.MP = MC.setup(mission.px4, hover)     # px4_mc's tables: PARAMS, STATE, SETPOINT
+        self.MS = MC.new_state(self.MP[0])
+        self.SP = MC.new_setpoint()
         self._pc_active = False         # the position controller ran in the last period
         self._pc_was_active = False
         self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
@@ -337,9 +336,10 @@ class Autopilot:
         self.landed_since_us = t_us if self.landed else None
         self.touchdown_us = None
         self._reset_rate_loop()
-        MC.reset(self.MS, self.MP)
-        self.MS[MC.MS_TKO_STATE] = MC.TKO_SPOOLUP      # Takeoff: spool-up counted from arming
-        self.MS[MC.MS_ARMED_SINCE] = t_us * 1e-6
+        ms = self.MS[0]
+        MC.reset(ms, self.MP[0])
+        ms.tko_state = MC.TKO_SPOOLUP                  # Takeoff: spool-up counted from arming
+        ms.armed_since = t_us * 1e-6
         self._entry_pending = True
         self.state_seq += 1
         self._event(SEV_INFO, "arming", "Armed by external command" + (" (forced)" if force else ""))
@@ -655,7 +655,7 @@ class Autopilot:
         vz = sp.velocity_ned_m_s[2]
         if not math.isfinite(sp.position_ned_m[2]) and math.isfinite(vz) and vz > 0.0 \
                 and self.landed:
-            MC.set_setpoint(self.SP, sp)
+            MC.set_setpoint(self.SP[0], sp)
             AK.spool_down(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est))
             return
         self._fly_trajectory(t_us, est, sp)
@@ -666,21 +666,22 @@ class Autopilot:
         attitude and attitude controller (`px4_mc.fly`) -> body-rate setpoint and thrust for the
         rate loop. The plant's own modes skip PX4's take-off state machine (their take-off and
         landing are their own); OFFBOARD runs it (spool-up, want_takeoff, ramp)."""
-        MC.set_setpoint(self.SP, sp)
+        MC.set_setpoint(self.SP[0], sp)
         AK.fly_trajectory(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est),
                           offboard)
 
     def _fly_attitude(self, est) -> None:
         """OFFBOARD attitude + thrust: PX4's attitude controller on the held setpoint."""
         MS = self.MS
-        MS[MC.MS_VEL_INT:MC.MS_VEL_INT + 3] = 0.0      # position control not running
+        ms = MS[0]
+        ms.vel_int[:] = [0.0, 0.0, 0.0]                # position control not running
         if self.att_sp is None:
             AK.idle(self.A, self.R, MS)
             return
         qw, qx, qy, qz, tn, yr = self.att_sp
         q = est[2]
-        MS[MC.MS_Q_SP:MC.MS_Q_SP + 4] = (qw, qx, qy, qz)
-        MC.attitude_control(MS, self.MP, float(q[0]), float(q[1]), float(q[2]), float(q[3]),
+        ms.q_sp[:] = [qw, qx, qy, qz]
+        MC.attitude_control(ms, self.MP[0], float(q[0]), float(q[1]), float(q[2]), float(q[3]),
                             qw, qx, qy, qz, yr)
         AK.apply_attitude_output(self.A, self.R, MS, float(tn))
 

@@ -218,24 +218,26 @@ def idle(A, R, MS):
     hold_rates(A, R, 0.0, 0.0, 0.0)
     for i in range(3):
         R[K.R_PID_INT + i] = 0.0
-        MS[MC.MS_VEL_INT + i] = 0.0
+        MS[0].vel_int[i] = 0.0
 
 
 @njit
 def apply_attitude_output(A, R, MS, thrust_norm):
-    """PX4's attitude controller output in MS (rate setpoint, q_sp) and a normalised thrust into
-    the rate loop."""
+    """PX4's attitude controller output in MS (a px4_mc STATE table: rate setpoint, q_sp) and a
+    normalised thrust into the rate loop."""
     tn = min(max(thrust_norm, 0.0), 1.0)
     R[K.R_THRUST_CMD] = tn * A[A_THRUST_MAX]
     A[A_NORM] = tn
     for i in range(4):
-        A[A_QDES + i] = MS[MC.MS_Q_SP + i]
-    hold_rates(A, R, MS[MC.MS_RATE_SP], MS[MC.MS_RATE_SP + 1], MS[MC.MS_RATE_SP + 2])
+        A[A_QDES + i] = MS[0].q_sp[i]
+    rs = MS[0].rate_sp
+    hold_rates(A, R, rs[0], rs[1], rs[2])
 
 
 @njit
 def fly_trajectory(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, offboard):
-    """The trajectory setpoint in SPT for this control period: PX4's position controller,
+    """The trajectory setpoint in SPT (px4_mc tables: MS STATE, MP PARAMS, SPT SETPOINT) for this
+    control period: PX4's position controller,
     thrust to attitude and attitude controller (`px4_mc.fly`) -> body-rate setpoint and thrust
     for the rate loop. The plant's own modes skip PX4's take-off state machine (their take-off
     and landing are their own); OFFBOARD runs it (spool-up, want_takeoff, ramp)."""
@@ -244,10 +246,10 @@ def fly_trajectory(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz,
     if offboard and A[A_PC_WAS] == 0.0:
         # while position control was off PX4 kept the take-off state "skipped" (flight when
         # armed: MulticopterPositionControl::Run's else branch); landed, fly() makes it ready
-        MC.takeoff_update(MS, MP, armed, landed, False, t * 1e-6, True)
+        MC.takeoff_update(MS[0], MP[0], armed, landed, False, t * 1e-6, True)
     A[A_PC_ACTIVE] = 1.0
     recent = offboard and A[A_SPL_OK] != 0.0 and t - A[A_SPL] < WANT_TAKEOFF_AGE_US
-    tn = MC.fly(MS, MP, SPT, A[A_PERIOD_S], t * 1e-6, px, py, pz, vx, vy, vz, qw, qx, qy, qz,
+    tn = MC.fly(MS[0], MP[0], SPT[0], A[A_PERIOD_S], t * 1e-6, px, py, pz, vx, vy, vz, qw, qx, qy, qz,
                 armed, landed, recent, not offboard)
     apply_attitude_output(A, R, MS, tn)
 
@@ -271,14 +273,14 @@ def spool_down(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
 def fly_land(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
     """Land (no failsafe retreat running): hold x, y, z on velocity only (the land speed), the
     heading held; landed, the spool-down."""
-    for i in range(MC.SP_SIZE):
-        SPT[i] = math.nan
-    SPT[MC.SP_POS] = A[A_TGT]
-    SPT[MC.SP_POS + 1] = A[A_TGT + 1]
-    SPT[MC.SP_VEL] = 0.0
-    SPT[MC.SP_VEL + 1] = 0.0
-    SPT[MC.SP_VEL + 2] = A[A_LAND_SPEED]
-    SPT[MC.SP_YAW] = A[A_TYAW]
+    sp = SPT[0]
+    MC.unset(sp)
+    sp.position_ned_m[0] = A[A_TGT]
+    sp.position_ned_m[1] = A[A_TGT + 1]
+    sp.velocity_ned_m_s[0] = 0.0
+    sp.velocity_ned_m_s[1] = 0.0
+    sp.velocity_ned_m_s[2] = A[A_LAND_SPEED]
+    sp.yaw_rad = A[A_TYAW]
     if R[K.R_LANDED] != 0.0:
         spool_down(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz)
     else:
@@ -316,7 +318,7 @@ def observe(A, R, ST):
 def warm_up(A, R, RP, MS, MP, SPT, S) -> None:
     """Compile (or load) every function above for the owner's argument types, on copies: a
     fresh checkout compiles them before the first lockstep step, not inside it."""
-    A, R, MS, SPT = A.copy(), R.copy(), MS.copy(), SPT.copy()
+    A, R, MS, SPT = A.copy(), R.copy(), MS.copy(), SPT.copy()   # numpy tables (compiled)
     est = (0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     rates_setpoint_ok(0.0, 0.0, 0.0, 0.5)
     rates_setpoint(A, 0, 0.0, 0.0, 0.0, 0.5, 0.0)

@@ -19,6 +19,7 @@ from aerotool.mission import jit
 
 from . import autopilot_kernels as AK
 from . import kernels as K
+from . import px4_mc as MC
 from .autopilot import (
     FORCE_ARM_MAGIC, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL,
     SEV_INFO, SEV_WARNING, Autopilot, yaw_of,
@@ -543,7 +544,7 @@ class PlantCore:
             return (nan, nan, nan, nan, nan, nan, 0.0, 0.0, 100.0, yaw_of(quat_wxyz), 0.0)
         if ap.mode == "OFFBOARD" and ap.sp_kind != "trajectory":
             return None
-        return tuple(ap.SP.tolist())
+        return MC.setpoint_tuple(ap.SP[0])
 
     def intended_custom_mode(self) -> int:
         """The custom mode of the mode the user asked for last (CURRENT_MODE)."""

@@ -354,8 +354,8 @@ def _attitude_mp(r):
                  MC_ROLLRATE_MAX=math.degrees(r["rate_max_x_rad_s"]),
                  MC_PITCHRATE_MAX=math.degrees(r["rate_max_y_rad_s"]),
                  MC_YAWRATE_MAX=math.degrees(r["rate_max_z_rad_s"]))
-    MP = MC.setup(m.px4)
-    MP[MC.MP_RATE_MAX:MC.MP_RATE_MAX + 3] = [r[f"rate_max_{a}_rad_s"] for a in _ROT]
+    MP = MC.setup(m.px4)[0]
+    MP.rate_max[:] = [float(r[f"rate_max_{a}_rad_s"]) for a in _ROT]
     return MP
 
 

@@ -3,7 +3,9 @@
 PositionControl, ControlMath, MulticopterPositionControl, Takeoff and AttitudeControl in our own
 Python; what was read where, and what is not modelled: docs/DEVNOTES.md "PX4 in the plant".
 AttitudeControl runs in PX4's float32 (its golden vectors: sitl_plant.px4_conformance).
-Kernels' numba style on arrays MS (state, outputs), MP (parameters, `setup`), SP (NaN = unset).
+Kernels' numba style on the rows MS (STATE: state, outputs), MP (PARAMS: parameters, `setup`),
+SP (SETPOINT, NaN = unset): `mission.jit.Record`s, numpy structured rows when compiled,
+`__slots__` rows interpreted; a caller passes a table's row (`T[0]`).
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ import numpy as np
 
 from aerotool.mission.model import G_M_S2
 
-from aerotool.mission.jit import layout, njit as _jit
+from aerotool.mission.jit import ENABLED, Record, b1, f8, i8, njit as _jit
 
-__all__ = ["MS_SIZE", "MP_SIZE", "SP_SIZE", "setup", "reset", "set_setpoint", "constrain_xy",
+__all__ = ["SETPOINT", "STATE", "PARAMS", "new_state", "new_setpoint", "setup", "reset",
+           "set_setpoint", "setpoint_tuple", "unset", "constrain_xy",
            "limit_tilt", "bodyz_to_attitude", "quat_from_matrix", "position_control",
            "attitude_control", "attitude_rates", "ATT_ROUNDING_VARIANTS",
            "ATT_ROUNDING_ULPS", "takeoff_update", "fly", "TKO_DISARMED", "TKO_SPOOLUP",
@@ -28,89 +31,152 @@ TILT_SLEW_RAD_S = 0.2            # MulticopterPositionControl: _tilt_limit_slew_
 WANT_TAKEOFF_SETPOINT_AGE_S = 1.0  # offboard: want_takeoff needs a setpoint younger than 1 s
 DT_MIN_S, DT_MAX_S = 0.002, 0.04   # MulticopterPositionControl::Run's dt clamp
 
-# takeoff states (TakeoffState in Takeoff.hpp)
-TKO_DISARMED, TKO_SPOOLUP, TKO_READY, TKO_RAMPUP, TKO_FLIGHT = 0.0, 1.0, 2.0, 3.0, 4.0
+# takeoff states (TakeoffState in Takeoff.hpp; STATE.tko_state)
+TKO_DISARMED, TKO_SPOOLUP, TKO_READY, TKO_RAMPUP, TKO_FLIGHT = 0, 1, 2, 3, 4
 
-# SP: a trajectory_setpoint (sitl_plant.setpoint.TrajectorySetpoint), NaN = unset
-SP_SIZE = layout(globals(), "SP_", [("POS", 3), ("VEL", 3), ("ACC", 3), ("YAW", 1),
-                                    ("YAWSPEED", 1)])
+SETPOINT = Record("Px4TrajectorySetpoint", (
+    f8("position_ned_m", "m", "position, NED (NaN: unset)", 3),
+    f8("velocity_ned_m_s", "m/s", "velocity, NED (NaN: unset)", 3),
+    f8("acceleration_ned_m_s2", "m/s^2", "acceleration, NED (NaN: unset)", 3),
+    f8("yaw_rad", "rad", "heading (NaN: unset)"),
+    f8("yawspeed_rad_s", "rad/s", "yaw rate (NaN: unset)"),
+), "A trajectory_setpoint (sitl_plant.setpoint.TrajectorySetpoint; one row), NaN = unset.")
 
-# MS: the controllers' state, and their outputs of the last update
-MS_SIZE = layout(globals(), "MS_", [
-    ("VEL_INT", 3),                 # velocity integral, m/s^2 (PositionControl::_vel_int)
-    ("VEL_PREV", 3), ("HAS_PREV", 1), ("VEL_DOT", 3),   # velocity derivative and its filter
-    ("TILT_LIM", 1),                # the slewed tilt limit, rad
-    ("TKO_STATE", 1), ("TKO_PROGRESS", 1), ("ARMED_SINCE", 1),   # Takeoff; arming time, s
-    ("VEL_SP", 3), ("ACC_SP", 3), ("THR_SP", 3),        # outputs of PositionControl
-    ("YAW_SP", 1), ("YAWSPEED_SP", 1),
-    ("Q_SP", 4), ("THRUST", 1),     # attitude setpoint and collective normalised thrust
-    ("RATE_SP", 3),                 # AttitudeControl's body-rate setpoint, FRD rad/s
-    ("VALID", 1),                   # the last PositionControl update was valid
-])
+STATE = Record("Px4McState", (
+    f8("vel_int", "m/s^2", "velocity integral (PositionControl::_vel_int), NED", 3),
+    f8("vel_prev", "m/s", "the previous velocity (the derivative's difference), NED", 3),
+    b1("has_prev", "vel_prev holds a sample"),
+    f8("vel_dot", "m/s^2", "filtered velocity derivative (MPC_VELD_LP), NED", 3),
+    f8("tilt_lim", "rad", "the slewed tilt limit"),
+    i8("tko_state", "Takeoff's state: TKO_DISARMED ... TKO_FLIGHT"),
+    f8("tko_progress", "", "Takeoff's ramp progress in [0, 1]"),
+    f8("armed_since", "s", "arming time (COM_SPOOLUP_TIME counts from it)"),
+    f8("vel_sp", "m/s", "PositionControl's velocity setpoint, NED", 3),
+    f8("acc_sp", "m/s^2", "its acceleration setpoint, NED", 3),
+    f8("thr_sp", "", "its normalised thrust vector, NED", 3),
+    f8("yaw_sp", "rad", "its heading setpoint"),
+    f8("yawspeed_sp", "rad/s", "its yaw-rate feed-forward"),
+    f8("q_sp", "", "attitude setpoint (w, x, y, z), body FRD -> NED", 4),
+    f8("thrust", "", "collective normalised thrust"),
+    f8("rate_sp", "rad/s", "AttitudeControl's body-rate setpoint, FRD", 3),
+    b1("valid", "the last PositionControl update was valid"),
+), "PX4's position and attitude controllers' state and their outputs of the last update "
+   "(one row).")
 
-# MP: parameters (PX4's, in SI units: angles rad, rates rad/s)
-MP_SIZE = layout(globals(), "MP_", [
-    ("POS_P", 3),                   # MPC_XY_P, MPC_XY_P, MPC_Z_P, 1/s
-    ("VEL_P", 3), ("VEL_I", 3), ("VEL_D", 3),   # MPC_{XY,Z}_VEL_{P,I,D}_ACC
-    ("XY_VEL_MAX", 1), ("Z_VEL_MAX_UP", 1), ("Z_VEL_MAX_DN", 1),
-    ("TILT_AIR", 1), ("TILT_LND", 1),           # MPC_TILTMAX_AIR / _LND, rad
-    ("THR_MIN", 1), ("THR_MAX", 1), ("THR_HOVER", 1), ("THR_XY_MARG", 1), ("ACC_DECOUPLE", 1),
-    ("VELD_LP", 1),                 # MPC_VELD_LP, Hz
-    ("TKO_RAMP_T", 1), ("SPOOLUP_T", 1),        # MPC_TKO_RAMP_T, COM_SPOOLUP_TIME, s
-    ("ATT_P", 3), ("YAW_W", 1),     # MC_ROLL_P, MC_PITCH_P, MC_YAW_P / MC_YAW_WEIGHT; weight
-    ("RATE_MAX", 3),                # MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX, rad/s
-])
+PARAMS = Record("Px4McParams", (
+    f8("pos_p", "1/s", "MPC_XY_P, MPC_XY_P, MPC_Z_P", 3),
+    f8("vel_p", "1/s", "MPC_{XY,Z}_VEL_P_ACC (x, y, z)", 3),
+    f8("vel_i", "1/s^2", "MPC_{XY,Z}_VEL_I_ACC", 3),
+    f8("vel_d", "", "MPC_{XY,Z}_VEL_D_ACC", 3),
+    f8("xy_vel_max", "m/s", "MPC_XY_VEL_MAX"),
+    f8("z_vel_max_up", "m/s", "MPC_Z_VEL_MAX_UP"),
+    f8("z_vel_max_dn", "m/s", "MPC_Z_VEL_MAX_DN"),
+    f8("tilt_air", "rad", "MPC_TILTMAX_AIR"),
+    f8("tilt_lnd", "rad", "MPC_TILTMAX_LND (at most MPC_TILTMAX_AIR)"),
+    f8("thr_min", "", "MPC_THR_MIN"),
+    f8("thr_max", "", "MPC_THR_MAX"),
+    f8("thr_hover", "", "MPC_THR_HOVER (or the plant's own, `setup`)"),
+    f8("thr_xy_marg", "", "MPC_THR_XY_MARG"),
+    b1("acc_decouple", "MPC_ACC_DECOUPLE"),
+    f8("veld_lp", "Hz", "MPC_VELD_LP"),
+    f8("tko_ramp_t", "s", "MPC_TKO_RAMP_T"),
+    f8("spoolup_t", "s", "COM_SPOOLUP_TIME"),
+    f8("att_p", "1/s", "MC_ROLL_P, MC_PITCH_P, MC_YAW_P / MC_YAW_WEIGHT", 3),
+    f8("yaw_w", "", "MC_YAW_WEIGHT, clamped to [0, 1]"),
+    f8("rate_max", "rad/s", "MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX", 3),
+), "PX4's position and attitude controllers' parameters in SI units (one row; `setup`).")
+
+_clear_state = STATE.clear
 
 
-def setup(px4, hover_thrust: float | None = None) -> np.ndarray:
-    """MP from a mission's [px4] section; `hover_thrust` overrides MPC_THR_HOVER (see above)."""
-    P = np.zeros(MP_SIZE)
-    P[MP_POS_P:MP_POS_P + 3] = (px4.MPC_XY_P, px4.MPC_XY_P, px4.MPC_Z_P)
-    P[MP_VEL_P:MP_VEL_P + 3] = (px4.MPC_XY_VEL_P_ACC, px4.MPC_XY_VEL_P_ACC, px4.MPC_Z_VEL_P_ACC)
-    P[MP_VEL_I:MP_VEL_I + 3] = (px4.MPC_XY_VEL_I_ACC, px4.MPC_XY_VEL_I_ACC, px4.MPC_Z_VEL_I_ACC)
-    P[MP_VEL_D:MP_VEL_D + 3] = (px4.MPC_XY_VEL_D_ACC, px4.MPC_XY_VEL_D_ACC, px4.MPC_Z_VEL_D_ACC)
-    P[MP_XY_VEL_MAX] = px4.MPC_XY_VEL_MAX
-    P[MP_Z_VEL_MAX_UP] = px4.MPC_Z_VEL_MAX_UP
-    P[MP_Z_VEL_MAX_DN] = px4.MPC_Z_VEL_MAX_DN
-    P[MP_TILT_AIR] = math.radians(px4.MPC_TILTMAX_AIR)
-    P[MP_TILT_LND] = math.radians(min(px4.MPC_TILTMAX_LND, px4.MPC_TILTMAX_AIR))
-    P[MP_THR_MIN] = px4.MPC_THR_MIN
-    P[MP_THR_MAX] = px4.MPC_THR_MAX
+def new_state(params):
+    """A fresh controller: a one-row STATE table (numpy when compiled), `reset` on params (a
+    PARAMS row)."""
+    T = STATE.table(1, ENABLED)
+    reset(T[0], params)
+    return T
+
+
+def new_setpoint():
+    """A one-row SETPOINT table, every field unset (NaN)."""
+    T = SETPOINT.table(1, ENABLED)
+    unset(T[0])
+    return T
+
+
+def setup(px4, hover_thrust: float | None = None, compiled: bool = ENABLED):
+    """A one-row PARAMS table (numpy when `compiled`) from a mission's [px4] section;
+    `hover_thrust` overrides MPC_THR_HOVER (see above)."""
+    T = PARAMS.table(1, compiled)
+    P = T[0]
+    P.pos_p[:] = _floats(px4.MPC_XY_P, px4.MPC_XY_P, px4.MPC_Z_P)
+    P.vel_p[:] = _floats(px4.MPC_XY_VEL_P_ACC, px4.MPC_XY_VEL_P_ACC, px4.MPC_Z_VEL_P_ACC)
+    P.vel_i[:] = _floats(px4.MPC_XY_VEL_I_ACC, px4.MPC_XY_VEL_I_ACC, px4.MPC_Z_VEL_I_ACC)
+    P.vel_d[:] = _floats(px4.MPC_XY_VEL_D_ACC, px4.MPC_XY_VEL_D_ACC, px4.MPC_Z_VEL_D_ACC)
+    P.xy_vel_max = float(px4.MPC_XY_VEL_MAX)
+    P.z_vel_max_up = float(px4.MPC_Z_VEL_MAX_UP)
+    P.z_vel_max_dn = float(px4.MPC_Z_VEL_MAX_DN)
+    P.tilt_air = math.radians(px4.MPC_TILTMAX_AIR)
+    P.tilt_lnd = math.radians(min(px4.MPC_TILTMAX_LND, px4.MPC_TILTMAX_AIR))
+    P.thr_min = float(px4.MPC_THR_MIN)
+    P.thr_max = float(px4.MPC_THR_MAX)
     hover = px4.MPC_THR_HOVER if hover_thrust is None else hover_thrust
-    P[MP_THR_HOVER] = min(max(hover, px4.MPC_THR_MIN), px4.MPC_THR_MAX)
-    P[MP_THR_XY_MARG] = px4.MPC_THR_XY_MARG
-    P[MP_ACC_DECOUPLE] = 1.0 if px4.MPC_ACC_DECOUPLE else 0.0
-    P[MP_VELD_LP] = px4.MPC_VELD_LP
-    P[MP_TKO_RAMP_T] = px4.MPC_TKO_RAMP_T
-    P[MP_SPOOLUP_T] = px4.COM_SPOOLUP_TIME
+    P.thr_hover = float(min(max(hover, px4.MPC_THR_MIN), px4.MPC_THR_MAX))
+    P.thr_xy_marg = float(px4.MPC_THR_XY_MARG)
+    P.acc_decouple = bool(px4.MPC_ACC_DECOUPLE)
+    P.veld_lp = float(px4.MPC_VELD_LP)
+    P.tko_ramp_t = float(px4.MPC_TKO_RAMP_T)
+    P.spoolup_t = float(px4.COM_SPOOLUP_TIME)
     # AttitudeControl::setProportionalGain: the yaw gain compensated for the yaw weight
     # (float32, as PX4 divides)
     w = min(max(np.float32(px4.MC_YAW_WEIGHT), np.float32(0.0)), np.float32(1.0))
     yaw_p = float(np.float32(px4.MC_YAW_P) / w) if w > np.float32(1e-4) else px4.MC_YAW_P
     w = float(w)
-    P[MP_ATT_P:MP_ATT_P + 3] = (px4.MC_ROLL_P, px4.MC_PITCH_P, yaw_p)
-    P[MP_YAW_W] = w
-    P[MP_RATE_MAX:MP_RATE_MAX + 3] = (math.radians(px4.MC_ROLLRATE_MAX),
-                                      math.radians(px4.MC_PITCHRATE_MAX),
-                                      math.radians(px4.MC_YAWRATE_MAX))
-    return P
+    P.att_p[:] = _floats(px4.MC_ROLL_P, px4.MC_PITCH_P, yaw_p)
+    P.yaw_w = w
+    P.rate_max[:] = _floats(math.radians(px4.MC_ROLLRATE_MAX), math.radians(px4.MC_PITCHRATE_MAX),
+                            math.radians(px4.MC_YAWRATE_MAX))
+    return T
 
 
-def reset(MS: np.ndarray, MP: np.ndarray) -> None:
-    """A fresh controller: no integral, no derivative history, disarmed, level tilt limit."""
-    MS[:] = 0.0
-    MS[MS_TILT_LIM] = MP[MP_TILT_LND]
-    MS[MS_TKO_STATE] = TKO_DISARMED
-    MS[MS_Q_SP] = 1.0
+def _floats(*xs) -> list:
+    return [float(x) for x in xs]
 
 
-def set_setpoint(SP: np.ndarray, sp) -> None:
-    """Write a TrajectorySetpoint into the flat SP array."""
-    SP[SP_POS:SP_POS + 3] = sp.position_ned_m
-    SP[SP_VEL:SP_VEL + 3] = sp.velocity_ned_m_s
-    SP[SP_ACC:SP_ACC + 3] = sp.acceleration_ned_m_s2
-    SP[SP_YAW] = sp.yaw_rad
-    SP[SP_YAWSPEED] = sp.yawspeed_rad_s
+def reset(MS, MP) -> None:
+    """A fresh controller (rows of STATE, PARAMS): no integral, no derivative history, disarmed,
+    level tilt limit."""
+    _clear_state(MS)
+    MS.tilt_lim = MP.tilt_lnd
+    MS.tko_state = TKO_DISARMED
+    MS.q_sp[0] = 1.0
+
+
+def set_setpoint(SP, sp) -> None:
+    """Write a TrajectorySetpoint into the SETPOINT row SP."""
+    SP.position_ned_m[:] = _floats(*sp.position_ned_m)
+    SP.velocity_ned_m_s[:] = _floats(*sp.velocity_ned_m_s)
+    SP.acceleration_ned_m_s2[:] = _floats(*sp.acceleration_ned_m_s2)
+    SP.yaw_rad = float(sp.yaw_rad)
+    SP.yawspeed_rad_s = float(sp.yawspeed_rad_s)
+
+
+def setpoint_tuple(SP) -> tuple:
+    """The SETPOINT row SP as 11 floats: position, velocity, acceleration (NED), yaw, yaw rate."""
+    return (*[float(c) for c in SP.position_ned_m], *[float(c) for c in SP.velocity_ned_m_s],
+            *[float(c) for c in SP.acceleration_ned_m_s2], float(SP.yaw_rad),
+            float(SP.yawspeed_rad_s))
+
+
+@_jit
+def unset(SP):
+    """Every field of the SETPOINT row SP NaN (unset)."""
+    for i in range(3):
+        SP.position_ned_m[i] = math.nan
+        SP.velocity_ned_m_s[i] = math.nan
+        SP.acceleration_ned_m_s2[i] = math.nan
+    SP.yaw_rad = math.nan
+    SP.yawspeed_rad_s = math.nan
 
 
 # ---------------------------------------------------------------- ControlMath
@@ -221,36 +287,36 @@ def position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, lim_up, lim_do
     (normalised thrust vector, NED), YAW_SP, YAWSPEED_SP; the integral updated. Returns whether
     the update is valid (PositionControl::_updateSuccessful and x/y set in pairs)."""
     # x and y come in pairs
-    valid = ((_fin(SP[SP_POS]) == _fin(SP[SP_POS + 1]))
-             and (_fin(SP[SP_VEL]) == _fin(SP[SP_VEL + 1]))
-             and (_fin(SP[SP_ACC]) == _fin(SP[SP_ACC + 1])))
+    valid = ((_fin(SP.position_ned_m[0]) == _fin(SP.position_ned_m[1]))
+             and (_fin(SP.velocity_ned_m_s[0]) == _fin(SP.velocity_ned_m_s[1]))
+             and (_fin(SP.acceleration_ned_m_s2[0]) == _fin(SP.acceleration_ned_m_s2[1])))
     pos = (px, py, pz)
     vel = (vx, vy, vz)
-    hover = MP[MP_THR_HOVER]
+    hover = MP.thr_hover
     lim_thr_min = max(thr_min, -10e-4)
-    lim_thr_max = MP[MP_THR_MAX]
+    lim_thr_max = MP.thr_max
     # _positionControl
     vsp = np.empty(3)
     vpos = np.empty(3)
     for i in range(3):
-        vpos[i] = (SP[SP_POS + i] - pos[i]) * MP[MP_POS_P + i]
-        vsp[i] = _add_if_not_nan(SP[SP_VEL + i], vpos[i])
+        vpos[i] = (SP.position_ned_m[i] - pos[i]) * MP.pos_p[i]
+        vsp[i] = _add_if_not_nan(SP.velocity_ned_m_s[i], vpos[i])
         if not _fin(vpos[i]):
             vpos[i] = 0.0
     vsp[0], vsp[1] = constrain_xy(vpos[0], vpos[1], vsp[0] - vpos[0], vsp[1] - vpos[1],
-                                  MP[MP_XY_VEL_MAX])
+                                  MP.xy_vel_max)
     vsp[2] = _clamp(vsp[2], -lim_up, lim_down)
     # _velocityControl
     err = np.empty(3)
     acc = np.empty(3)
     for i in range(3):
         err[i] = vsp[i] - vel[i]
-        a_vel = (err[i] * MP[MP_VEL_P + i] + MS[MS_VEL_INT + i]
-                 - MS[MS_VEL_DOT + i] * MP[MP_VEL_D + i])
-        acc[i] = _add_if_not_nan(SP[SP_ACC + i], a_vel)
+        a_vel = (err[i] * MP.vel_p[i] + MS.vel_int[i]
+                 - MS.vel_dot[i] * MP.vel_d[i])
+        acc[i] = _add_if_not_nan(SP.acceleration_ned_m_s2[i], a_vel)
     # _accelerationControl
     z_specific_force = -ONE_G
-    if MP[MP_ACC_DECOUPLE] == 0.0:
+    if not MP.acc_decouple:
         z_specific_force += acc[2]
     bx, by, bz = -acc[0], -acc[1], -z_specific_force
     bn = math.sqrt(bx * bx + by * by + bz * bz)
@@ -264,7 +330,7 @@ def position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, lim_up, lim_do
     # vertical priority, keeping a horizontal margin
     txy = math.hypot(tx, ty)
     tmax2 = lim_thr_max * lim_thr_max
-    alloc_h = min(txy, MP[MP_THR_XY_MARG])
+    alloc_h = min(txy, MP.thr_xy_marg)
     tz = max(tz, -math.sqrt(max(tmax2 - alloc_h * alloc_h, 0.0)))
     txy_max2 = tmax2 - tz * tz
     txy_max = math.sqrt(txy_max2) if txy_max2 > 0.0 else 0.0
@@ -276,33 +342,33 @@ def position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, lim_up, lim_do
     scale = ONE_G / hover
     ax_p, ay_p = tx * scale, ty * scale
     if acc[0] * acc[0] + acc[1] * acc[1] > ax_p * ax_p + ay_p * ay_p:
-        arw = 2.0 / MP[MP_VEL_P]
+        arw = 2.0 / MP.vel_p[0]
         err[0] = err[0] - arw * (acc[0] - ax_p)
         err[1] = err[1] - arw * (acc[1] - ay_p)
     for i in range(3):
         e = err[i] if _fin(err[i]) else 0.0
-        MS[MS_VEL_INT + i] += e * MP[MP_VEL_I + i] * dt
-    vi = MS[MS_VEL_INT + 2]
-    MS[MS_VEL_INT + 2] = min(abs(vi), ONE_G) * (1.0 if vi > 0.0 else (-1.0 if vi < 0.0 else 0.0))
+        MS.vel_int[i] += e * MP.vel_i[i] * dt
+    vi = MS.vel_int[2]
+    MS.vel_int[2] = min(abs(vi), ONE_G) * (1.0 if vi > 0.0 else (-1.0 if vi < 0.0 else 0.0))
     for i in range(3):
-        MS[MS_VEL_SP + i] = vsp[i]
-        MS[MS_ACC_SP + i] = acc[i]
-    MS[MS_THR_SP] = tx
-    MS[MS_THR_SP + 1] = ty
-    MS[MS_THR_SP + 2] = tz
-    ys = SP[SP_YAWSPEED]
-    MS[MS_YAWSPEED_SP] = ys if _fin(ys) else 0.0
-    y = SP[SP_YAW]
-    MS[MS_YAW_SP] = y if _fin(y) else yaw
+        MS.vel_sp[i] = vsp[i]
+        MS.acc_sp[i] = acc[i]
+    MS.thr_sp[0] = tx
+    MS.thr_sp[1] = ty
+    MS.thr_sp[2] = tz
+    ys = SP.yawspeed_rad_s
+    MS.yawspeed_sp = ys if _fin(ys) else 0.0
+    y = SP.yaw_rad
+    MS.yaw_sp = y if _fin(y) else yaw
     # _updateSuccessful: every controlled state known, a finite acceleration and thrust
     for i in range(3):
-        if _fin(SP[SP_POS + i]) and not _fin(pos[i]):
+        if _fin(SP.position_ned_m[i]) and not _fin(pos[i]):
             valid = False
-        if _fin(vsp[i]) and not (_fin(vel[i]) and _fin(MS[MS_VEL_DOT + i])):
+        if _fin(vsp[i]) and not (_fin(vel[i]) and _fin(MS.vel_dot[i])):
             valid = False
-        if not (_fin(acc[i]) and _fin(MS[MS_THR_SP + i])):
+        if not (_fin(acc[i]) and _fin(MS.thr_sp[i])):
             valid = False
-    MS[MS_VALID] = 1.0 if valid else 0.0
+    MS.valid = valid
     return valid
 
 
@@ -445,7 +511,7 @@ def attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, variant):
     one = f32(1.0)
     m0 = _clamp32(m0, -one, one)
     m3 = _clamp32(m3, -one, one)
-    w = f32(MP[MP_YAW_W])
+    w = f32(MP.yaw_w)
     t0 = f32(math.cos(float(w * f32(math.acos(float(m0))))))   # cosf, acosf: correctly rounded
     t3 = f32(math.sin(float(w * f32(math.asin(float(m3))))))
     zero = f32(0.0)
@@ -457,9 +523,9 @@ def attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, variant):
     if variant == 4 * ATT_ROUNDING_ULPS + 2:
         e0, e1, e2, e3 = -e0, -e1, -e2, -e3
     two = f32(2.0)
-    o0 = two * e1 * f32(MP[MP_ATT_P])
-    o1 = two * e2 * f32(MP[MP_ATT_P + 1])
-    o2 = two * e3 * f32(MP[MP_ATT_P + 2])
+    o0 = two * e1 * f32(MP.att_p[0])
+    o1 = two * e2 * f32(MP.att_p[1])
+    o2 = two * e3 * f32(MP.att_p[2])
     if _fin(yawspeed):
         # world z in body: dcm_z of q^-1
         y = f32(yawspeed)
@@ -467,34 +533,34 @@ def attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, variant):
         o0 = o0 + w0 * y
         o1 = o1 + w1 * y
         o2 = o2 + w2 * y
-    return (float(_clamp32(o0, -f32(MP[MP_RATE_MAX]), f32(MP[MP_RATE_MAX]))),
-            float(_clamp32(o1, -f32(MP[MP_RATE_MAX + 1]), f32(MP[MP_RATE_MAX + 1]))),
-            float(_clamp32(o2, -f32(MP[MP_RATE_MAX + 2]), f32(MP[MP_RATE_MAX + 2]))))
+    return (float(_clamp32(o0, -f32(MP.rate_max[0]), f32(MP.rate_max[0]))),
+            float(_clamp32(o1, -f32(MP.rate_max[1]), f32(MP.rate_max[1]))),
+            float(_clamp32(o2, -f32(MP.rate_max[2]), f32(MP.rate_max[2]))))
 
 
 @_jit
 def attitude_control(MS, MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed):
     """AttitudeControl::update (`attitude_rates` as PX4 computes it) -> MS's RATE_SP (FRD rad/s)."""
     r0, r1, r2 = attitude_rates(MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, 0)
-    MS[MS_RATE_SP] = r0
-    MS[MS_RATE_SP + 1] = r1
-    MS[MS_RATE_SP + 2] = r2
+    MS.rate_sp[0] = r0
+    MS.rate_sp[1] = r1
+    MS.rate_sp[2] = r2
 
 
 # ---------------------------------------------------------------- Takeoff
 @_jit
 def takeoff_update(MS, MP, armed, landed, want_takeoff, t_s, skip):
-    """Takeoff::updateTakeoffState (COM_SPOOLUP_TIME counted from arming, in MS_ARMED_SINCE)."""
-    st = MS[MS_TKO_STATE]
+    """Takeoff::updateTakeoffState (COM_SPOOLUP_TIME counted from arming, in MS.armed_since)."""
+    st = MS.tko_state
     if st == TKO_DISARMED and armed:
         st = TKO_SPOOLUP
-        MS[MS_ARMED_SINCE] = t_s
-    if st == TKO_SPOOLUP and t_s - MS[MS_ARMED_SINCE] >= MP[MP_SPOOLUP_T]:
+        MS.armed_since = t_s
+    if st == TKO_SPOOLUP and t_s - MS.armed_since >= MP.spoolup_t:
         st = TKO_READY
     if st == TKO_READY and want_takeoff:
         st = TKO_RAMPUP
-        MS[MS_TKO_PROGRESS] = 0.0
-    if st == TKO_RAMPUP and MS[MS_TKO_PROGRESS] >= 1.0:
+        MS.tko_progress = 0.0
+    if st == TKO_RAMPUP and MS.tko_progress >= 1.0:
         st = TKO_FLIGHT
     if st == TKO_FLIGHT and landed:
         st = TKO_READY
@@ -502,23 +568,23 @@ def takeoff_update(MS, MP, armed, landed, want_takeoff, t_s, skip):
         st = TKO_FLIGHT
     if not armed:
         st = TKO_DISARMED
-    MS[MS_TKO_STATE] = st
+    MS.tko_state = st
 
 
 @_jit
 def _takeoff_ramp(MS, MP, dt, desired_vz):
     """Takeoff::updateRamp: the upward velocity limit during the ramp."""
-    init = -ONE_G / max(MP[MP_VEL_P + 2], 0.01)
-    st = MS[MS_TKO_STATE]
+    init = -ONE_G / max(MP.vel_p[2], 0.01)
+    st = MS.tko_state
     if st < TKO_RAMPUP:
         return init
     if st == TKO_RAMPUP:
-        T = MP[MP_TKO_RAMP_T]
+        T = MP.tko_ramp_t
         if T > dt:
-            MS[MS_TKO_PROGRESS] += dt / T
+            MS.tko_progress += dt / T
         else:
-            MS[MS_TKO_PROGRESS] = 1.0
-        p = MS[MS_TKO_PROGRESS]
+            MS.tko_progress = 1.0
+        p = MS.tko_progress
         if p < 1.0:
             return init + p * (desired_vz - init)
     return desired_vz
@@ -537,73 +603,71 @@ def fly(MS, MP, SP, dt, t_s, px, py, pz, vx, vy, vz, qw, qx, qy, qz, armed, land
     dt = _clamp(dt, DT_MIN_S, DT_MAX_S)
     # the velocity derivative (AlphaFilter at MPC_VELD_LP on the backward difference)
     vel = (vx, vy, vz)
-    if MS[MS_HAS_PREV] != 0.0:
-        f = MP[MP_VELD_LP]
+    if MS.has_prev:
+        f = MP.veld_lp
         alpha = dt / (dt + 1.0 / (2.0 * math.pi * f)) if f > 0.0 else 1.0
         for i in range(3):
-            d = (vel[i] - MS[MS_VEL_PREV + i]) / dt
-            MS[MS_VEL_DOT + i] += alpha * (d - MS[MS_VEL_DOT + i])
+            d = (vel[i] - MS.vel_prev[i]) / dt
+            MS.vel_dot[i] += alpha * (d - MS.vel_dot[i])
     for i in range(3):
-        MS[MS_VEL_PREV + i] = vel[i]
-    MS[MS_HAS_PREV] = 1.0
+        MS.vel_prev[i] = vel[i]
+    MS.has_prev = True
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     # offboard: want_takeoff from the setpoint
     want = False
     if offboard_recent:
-        if _fin(SP[SP_POS + 2]) and SP[SP_POS + 2] < pz:
+        if _fin(SP.position_ned_m[2]) and SP.position_ned_m[2] < pz:
             want = True
-        elif _fin(SP[SP_VEL + 2]) and SP[SP_VEL + 2] < 0.0:
+        elif _fin(SP.velocity_ned_m_s[2]) and SP.velocity_ned_m_s[2] < 0.0:
             want = True
-        elif _fin(SP[SP_ACC + 2]) and SP[SP_ACC + 2] < 0.0:
+        elif _fin(SP.acceleration_ned_m_s2[2]) and SP.acceleration_ned_m_s2[2] < 0.0:
             want = True
     takeoff_update(MS, MP, armed, landed, want, t_s, skip_takeoff)
-    st = MS[MS_TKO_STATE]
+    st = MS.tko_state
     not_taken_off = st < TKO_RAMPUP
     flying = st >= TKO_FLIGHT
-    if st == TKO_RAMPUP and _fin(SP[SP_VEL + 2]):
-        SP[SP_ACC + 2] = math.nan
+    if st == TKO_RAMPUP and _fin(SP.velocity_ned_m_s[2]):
+        SP.acceleration_ned_m_s2[2] = math.nan
     if not_taken_off:
-        for i in range(SP_SIZE):
-            SP[i] = math.nan
-        SP[SP_ACC] = 0.0
-        SP[SP_ACC + 1] = 0.0
-        SP[SP_ACC + 2] = 100.0
+        unset(SP)
+        SP.acceleration_ned_m_s2[0] = 0.0
+        SP.acceleration_ned_m_s2[1] = 0.0
+        SP.acceleration_ned_m_s2[2] = 100.0
         for i in range(3):
-            MS[MS_VEL_INT + i] = 0.0
+            MS.vel_int[i] = 0.0
     # the tilt limit, slewed (the plant's own modes skip the take-off: MPC_TILTMAX_AIR at once)
-    target = MP[MP_TILT_AIR] if flying else MP[MP_TILT_LND]
+    target = MP.tilt_air if flying else MP.tilt_lnd
     if skip_takeoff:
-        MS[MS_TILT_LIM] = target
+        MS.tilt_lim = target
     else:
-        tl = MS[MS_TILT_LIM]
+        tl = MS.tilt_lim
         step = TILT_SLEW_RAD_S * dt
-        MS[MS_TILT_LIM] = tl + _clamp(target - tl, -step, step)
-    speed_up = _takeoff_ramp(MS, MP, dt, MP[MP_Z_VEL_MAX_UP])
-    thr_min = MP[MP_THR_MIN] if flying else 0.0
-    lim_up = min(speed_up, MP[MP_Z_VEL_MAX_UP])
-    lim_down = max(MP[MP_Z_VEL_MAX_DN], 0.0)
+        MS.tilt_lim = tl + _clamp(target - tl, -step, step)
+    speed_up = _takeoff_ramp(MS, MP, dt, MP.z_vel_max_up)
+    thr_min = MP.thr_min if flying else 0.0
+    lim_up = min(speed_up, MP.z_vel_max_up)
+    lim_down = max(MP.z_vel_max_dn, 0.0)
     # xy not controlled: reset the horizontal integral
-    if ((not _fin(SP[SP_VEL]) or not _fin(SP[SP_VEL + 1]))
-            and (not _fin(SP[SP_POS]) or not _fin(SP[SP_POS + 1]))):
-        MS[MS_VEL_INT] = 0.0
-        MS[MS_VEL_INT + 1] = 0.0
+    if ((not _fin(SP.velocity_ned_m_s[0]) or not _fin(SP.velocity_ned_m_s[1]))
+            and (not _fin(SP.position_ned_m[0]) or not _fin(SP.position_ned_m[1]))):
+        MS.vel_int[0] = 0.0
+        MS.vel_int[1] = 0.0
     if not position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, lim_up, lim_down,
-                            thr_min, MS[MS_TILT_LIM]):
+                            thr_min, MS.tilt_lim):
         # generateFailsafeSetpoint: stop and wait (velocity 0)
-        for i in range(SP_SIZE):
-            SP[i] = math.nan
+        unset(SP)
         for i in range(3):
-            SP[SP_VEL + i] = 0.0
-        position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, MP[MP_Z_VEL_MAX_UP],
-                         MP[MP_Z_VEL_MAX_DN], thr_min, MS[MS_TILT_LIM])
+            SP.velocity_ned_m_s[i] = 0.0
+        position_control(MS, MP, SP, dt, px, py, pz, vx, vy, vz, yaw, MP.z_vel_max_up,
+                         MP.z_vel_max_dn, thr_min, MS.tilt_lim)
     # thrustToAttitude: body z along -thrust, heading yaw_sp
-    tx, ty, tz = MS[MS_THR_SP], MS[MS_THR_SP + 1], MS[MS_THR_SP + 2]
-    dw, dx, dy, dz = bodyz_to_attitude(-tx, -ty, -tz, MS[MS_YAW_SP])
-    MS[MS_Q_SP] = dw
-    MS[MS_Q_SP + 1] = dx
-    MS[MS_Q_SP + 2] = dy
-    MS[MS_Q_SP + 3] = dz
+    tx, ty, tz = MS.thr_sp[0], MS.thr_sp[1], MS.thr_sp[2]
+    dw, dx, dy, dz = bodyz_to_attitude(-tx, -ty, -tz, MS.yaw_sp)
+    MS.q_sp[0] = dw
+    MS.q_sp[1] = dx
+    MS.q_sp[2] = dy
+    MS.q_sp[3] = dz
     thrust = math.sqrt(tx * tx + ty * ty + tz * tz)
-    MS[MS_THRUST] = thrust
-    attitude_control(MS, MP, qw, qx, qy, qz, dw, dx, dy, dz, MS[MS_YAWSPEED_SP])
+    MS.thrust = thrust
+    attitude_control(MS, MP, qw, qx, qy, qz, dw, dx, dy, dz, MS.yawspeed_sp)
     return thrust

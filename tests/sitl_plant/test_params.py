@@ -13,8 +13,6 @@ import pytest
 
 from aerotool.mission import model as M
 from aerotool.mission.model import default_mission_path, load_mission
-from aerotool.sitl_plant import kernels as K
-from aerotool.sitl_plant import px4 as X4
 from aerotool.sitl_plant.core import PlantCore
 from aerotool.sitl_plant.endpoint.parameters import (INT32, REAL32, TABLE, ParamTable, float_field,
                                             from_float_field)
@@ -53,33 +51,30 @@ def test_values_are_the_missions(core):
 
 def test_setting_a_rate_gain_changes_the_running_rate_loop(core):
     t = ParamTable(MISSION, core)
-    rp = core.autopilot.RP
-    kp = K.RP_PX4 + X4.Q_KP
-    assert rp[kp] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * MISSION.px4.MC_ROLLRATE_P)
+    q = core.autopilot.QT[0]             # PX4's rate loop constants (sitl_plant.px4 PARAMS)
+    assert q.kp[0] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * MISSION.px4.MC_ROLLRATE_P)
     ok, err = t.set("MC_ROLLRATE_P", 0.42)
     assert ok and err is None
-    assert rp[kp] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * 0.42)   # in place: the kernel's
+    assert q.kp[0] == pytest.approx(MISSION.px4.MC_ROLLRATE_K * 0.42)  # in place: the kernel's
     assert t.get("MC_ROLLRATE_P") == pytest.approx(0.42)
     assert t.mission.px4.MC_ROLLRATE_P == pytest.approx(0.42)
     ok, _ = t.set("MC_ROLLRATE_K", 2.0)
-    assert ok and rp[kp] == pytest.approx(2.0 * 0.42)
+    assert ok and q.kp[0] == pytest.approx(2.0 * 0.42)
     core.step()                                               # the kernel runs on it
 
 
 def test_setting_a_position_gain_changes_the_running_position_controller(core):
-    """MPC_* / MC_* (sitl_plant.px4_mc): rebuilt in place in the autopilot's MP array, which the
-    fused in-process loop reads by reference."""
-    from aerotool.sitl_plant import px4_mc as MC
-
+    """MPC_* / MC_* (sitl_plant.px4_mc): rebuilt in place in the autopilot's MP table (PARAMS),
+    which the fused in-process loop reads by reference."""
     t = ParamTable(MISSION, core)
     mp = core.autopilot.MP
-    assert mp[MC.MP_POS_P] == pytest.approx(MISSION.px4.MPC_XY_P)
+    assert mp[0].pos_p[0] == pytest.approx(MISSION.px4.MPC_XY_P)
     ok, err = t.set("MPC_XY_P", 0.5)
     assert ok and err is None
-    assert core.autopilot.MP is mp and mp[MC.MP_POS_P] == pytest.approx(0.5)
-    assert mp[MC.MP_POS_P + 2] == pytest.approx(MISSION.px4.MPC_Z_P)   # the others unchanged
+    assert core.autopilot.MP is mp and mp[0].pos_p[0] == pytest.approx(0.5)
+    assert mp[0].pos_p[2] == pytest.approx(MISSION.px4.MPC_Z_P)   # the others unchanged
     ok, _ = t.set("MPC_XY_VEL_MAX", 3.0)
-    assert ok and mp[MC.MP_XY_VEL_MAX] == pytest.approx(3.0)
+    assert ok and mp[0].xy_vel_max == pytest.approx(3.0)
 
 
 def test_other_effects_reach_the_autopilot(core):
@@ -104,10 +99,12 @@ def test_other_effects_reach_the_autopilot(core):
 def test_values_the_mission_refuses_are_refused_and_nothing_changes(core, name, value, needle):
     t = ParamTable(MISSION, core)
     before = t.get(name)
-    rp = core.autopilot.RP.copy()
+    ap = core.autopilot
+    rp, qt, mp = ap.RP.copy(), ap.QT.copy(), ap.MP.copy()
     ok, err = t.set(name, value)
     assert not ok and needle in err and name in err
-    assert t.get(name) == before and (core.autopilot.RP == rp).all()
+    assert t.get(name) == before and (ap.RP == rp).all()
+    assert (ap.QT == qt).all() and (ap.MP == mp).all()
 
 
 def test_int32_travels_bytewise_in_the_float_field():
@@ -144,7 +141,7 @@ def test_list_read_set_over_the_wire():
         cl.send(mav_mod.MAVLink_param_set_message(cl.sysid, 1, b"MC_ROLLRATE_P", 0.5, REAL32))
         pv, _ = _pv(cl, "MC_ROLLRATE_P")
         assert pv.get_type() == "PARAM_VALUE" and pv.param_value == pytest.approx(0.5)
-        assert srv.core.autopilot.RP[K.RP_PX4 + X4.Q_KP] == pytest.approx(
+        assert srv.core.autopilot.QT[0].kp[0] == pytest.approx(
             MISSION.px4.MC_ROLLRATE_K * 0.5)
         cl.send(mav_mod.MAVLink_param_request_read_message(cl.sysid, 1, b"MC_ROLLRATE_P", -1))
         pv, _ = _pv(cl, "MC_ROLLRATE_P")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from aerotool.mission.model import G_M_S2, Mission, default_mission_path, load_mission
@@ -20,14 +19,14 @@ HOVER = PX4.MPC_THR_HOVER
 
 
 def fresh():
-    MP = MC.setup(PX4)
-    MS = np.zeros(MC.MS_SIZE)
-    MC.reset(MS, MP)
-    return MS, MP
+    """A fresh controller's STATE and PARAMS rows."""
+    MP = MC.setup(PX4)[0]
+    return MC.new_state(MP)[0], MP
 
 
-def sp_array(sp: TrajectorySetpoint) -> np.ndarray:
-    SP = np.full(MC.SP_SIZE, math.nan)
+def sp_array(sp: TrajectorySetpoint):
+    """sp as a SETPOINT row."""
+    SP = MC.new_setpoint()[0]
     MC.set_setpoint(SP, sp)
     return SP
 
@@ -67,7 +66,7 @@ def test_constrain_xy_keeps_the_position_part_first():
 def test_hover_thrust_at_rest_on_the_setpoint():
     MS, MP = fresh()
     assert control(MS, MP, TrajectorySetpoint.hold((0.0, 0.0, -2.0), 0.0))
-    assert MS[MC.MS_THR_SP:MC.MS_THR_SP + 3] == pytest.approx((0.0, 0.0, -HOVER))
+    assert MS.thr_sp == pytest.approx((0.0, 0.0, -HOVER))
 
 
 def test_acceleration_setpoint_tilts_the_thrust_and_projects_it():
@@ -76,27 +75,27 @@ def test_acceleration_setpoint_tilts_the_thrust_and_projects_it():
     a = G_M_S2 * math.tan(math.radians(30))
     control(MS, MP, TrajectorySetpoint(acceleration_ned_m_s2=(a, 0.0, 0.0)))
     c = HOVER / math.cos(math.radians(30))
-    assert MS[MC.MS_THR_SP:MC.MS_THR_SP + 3] == pytest.approx(
+    assert MS.thr_sp == pytest.approx(
         (c * math.sin(math.radians(30)), 0.0, -c * math.cos(math.radians(30))))
     # the tilt limit: a = g (45 deg) with a 30 deg limit stays at 30 deg
     control(MS, MP, TrajectorySetpoint(acceleration_ned_m_s2=(G_M_S2, 0.0, 0.0)),
             tilt=math.radians(30))
-    tx, _, tz = MS[MC.MS_THR_SP:MC.MS_THR_SP + 3]
+    tx, _, tz = MS.thr_sp
     assert math.degrees(math.atan2(tx, -tz)) == pytest.approx(30.0)
 
 
 def test_velocity_limits_horizontal_and_vertical():
     MS, MP = fresh()
     control(MS, MP, TrajectorySetpoint.hold((100.0, 100.0, -50.0), 0.0), up=2.0)
-    vx, vy, vz = MS[MC.MS_VEL_SP:MC.MS_VEL_SP + 3]
+    vx, vy, vz = MS.vel_sp
     assert math.hypot(vx, vy) == pytest.approx(PX4.MPC_XY_VEL_MAX)
     assert vx == pytest.approx(vy)
     assert vz == pytest.approx(-2.0)                                    # the climb limit
     control(MS, MP, TrajectorySetpoint.hold((0.0, 0.0, 50.0), 0.0))
-    assert MS[MC.MS_VEL_SP + 2] == pytest.approx(1.5)                   # the descent limit
+    assert MS.vel_sp[2] == pytest.approx(1.5)                   # the descent limit
     # a velocity setpoint is limited the same way
     control(MS, MP, TrajectorySetpoint(velocity_ned_m_s=(30.0, 0.0, 0.0)))
-    assert MS[MC.MS_VEL_SP] == pytest.approx(PX4.MPC_XY_VEL_MAX)
+    assert MS.vel_sp[0] == pytest.approx(PX4.MPC_XY_VEL_MAX)
 
 
 def test_velocity_integral_grows_by_error_times_gain_and_stops_at_g():
@@ -104,11 +103,11 @@ def test_velocity_integral_grows_by_error_times_gain_and_stops_at_g():
     sp = TrajectorySetpoint(velocity_ned_m_s=(0.0, 0.0, -0.5))         # 0.5 m/s up wanted
     for _ in range(100):                                                # 1 s at 100 Hz
         control(MS, MP, sp)
-    assert MS[MC.MS_VEL_INT + 2] == pytest.approx(-0.5 * PX4.MPC_Z_VEL_I_ACC * 1.0)
-    assert MS[MC.MS_VEL_INT] == 0.0 and MS[MC.MS_VEL_INT + 1] == 0.0
+    assert MS.vel_int[2] == pytest.approx(-0.5 * PX4.MPC_Z_VEL_I_ACC * 1.0)
+    assert MS.vel_int[0] == 0.0 and MS.vel_int[1] == 0.0
     for _ in range(3000):
         control(MS, MP, TrajectorySetpoint(velocity_ned_m_s=(0.0, 0.0, -3.0)))
-    assert MS[MC.MS_VEL_INT + 2] >= -G_M_S2 - 1e-9                       # |integral| <= g
+    assert MS.vel_int[2] >= -G_M_S2 - 1e-9                       # |integral| <= g
 
 
 def test_setpoints_without_a_pair_or_without_anything_are_invalid():
@@ -123,10 +122,10 @@ def test_attitude_error_to_rate_and_the_rate_limit():
     r = 0.1
     MC.attitude_control(MS, MP, 1.0, 0.0, 0.0, 0.0, math.cos(r / 2), math.sin(r / 2), 0.0, 0.0,
                         NAN)
-    assert MS[MC.MS_RATE_SP:MC.MS_RATE_SP + 3] == pytest.approx(
+    assert MS.rate_sp == pytest.approx(
         (2 * math.sin(r / 2) * PX4.MC_ROLL_P, 0.0, 0.0))
     MC.attitude_control(MS, MP, 1.0, 0.0, 0.0, 0.0, math.cos(0.6), 0.0, math.sin(0.6), 0.0, NAN)
-    assert MS[MC.MS_RATE_SP + 1] == pytest.approx(math.radians(PX4.MC_PITCHRATE_MAX))
+    assert MS.rate_sp[1] == pytest.approx(math.radians(PX4.MC_PITCHRATE_MAX))
 
 
 def test_yaw_error_is_weighted_and_yaw_rate_fed_forward():
@@ -136,34 +135,34 @@ def test_yaw_error_is_weighted_and_yaw_rate_fed_forward():
                         0.5)
     w = PX4.MC_YAW_WEIGHT
     expected = 2 * math.sin(w * y / 2) * PX4.MC_YAW_P / w + 0.5
-    assert MS[MC.MS_RATE_SP:MC.MS_RATE_SP + 3] == pytest.approx((0.0, 0.0, expected))
+    assert MS.rate_sp == pytest.approx((0.0, 0.0, expected))
 
 
 # ---------------------------------------------------------------------------- Takeoff
 def test_takeoff_spoolup_ready_rampup_flight():
     MS, MP = fresh()
     MC.takeoff_update(MS, MP, True, True, True, 10.0, False)
-    assert MS[MC.MS_TKO_STATE] == MC.TKO_SPOOLUP                       # just armed
+    assert MS.tko_state == MC.TKO_SPOOLUP                       # just armed
     MC.takeoff_update(MS, MP, True, True, False, 10.0 + PX4.COM_SPOOLUP_TIME, False)
-    assert MS[MC.MS_TKO_STATE] == MC.TKO_READY
+    assert MS.tko_state == MC.TKO_READY
     MC.takeoff_update(MS, MP, True, True, True, 11.5, False)
-    assert MS[MC.MS_TKO_STATE] == MC.TKO_RAMPUP
-    MS[MC.MS_TKO_PROGRESS] = 1.0
+    assert MS.tko_state == MC.TKO_RAMPUP
+    MS.tko_progress = 1.0
     MC.takeoff_update(MS, MP, True, False, True, 15.0, False)
-    assert MS[MC.MS_TKO_STATE] == MC.TKO_FLIGHT
+    assert MS.tko_state == MC.TKO_FLIGHT
     MC.takeoff_update(MS, MP, True, True, False, 20.0, False)
-    assert MS[MC.MS_TKO_STATE] == MC.TKO_READY                         # landed again
+    assert MS.tko_state == MC.TKO_READY                         # landed again
     MC.takeoff_update(MS, MP, False, True, False, 21.0, False)
-    assert MS[MC.MS_TKO_STATE] == MC.TKO_DISARMED
+    assert MS.tko_state == MC.TKO_DISARMED
 
 
 def test_not_taken_off_means_no_thrust():
     MS, MP = fresh()
-    MS[MC.MS_TKO_STATE] = MC.TKO_READY
+    MS.tko_state = MC.TKO_READY
     SP = sp_array(TrajectorySetpoint(velocity_ned_m_s=(0.0, 0.0, 0.0)))   # no wish to climb
     tn = MC.fly(MS, MP, SP, 0.01, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0,
                 True, True, True, False)
-    assert tn == pytest.approx(0.0, abs=1e-3) and MS[MC.MS_TKO_STATE] == MC.TKO_READY
+    assert tn == pytest.approx(0.0, abs=1e-3) and MS.tko_state == MC.TKO_READY
 
 
 # ---------------------------------------------------------------------------- the wire
