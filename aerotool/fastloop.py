@@ -119,10 +119,10 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
             return it, R_REJECT, 1, 0               # PlantCore.setpoint rejects it: Python
         # ---- PlantCore.setpoint -> Autopilot.on_setpoint, then Autopilot.update at t; what
         # needs the Python supervisor (offboard lost, auto-disarm) puts A back and stops
-        A0[:] = A
+        AK.save_commander(A0, A)
         AK.rates_setpoint(A, t, r0, r1, r2, tn, 0.0)
         if AK.begin(A, R, t) or AK.land_changed(A, R):
-            A[:] = A0
+            AK.save_commander(A, A0)
             return it, R_PLANT, 1, 0
         # ---- record the step (truth at t, before the plant moves; the controller's status)
         if keep:
@@ -132,8 +132,8 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
             OK.assign_output(W.status, O)
         L.accepted += 1.0
         L.last_sp_ms = float(np.int64(t) // 1000)
-        if A[AK.A_MODE] == AK.M_LAND:      # setpoints only prove life; Land's own control
-            A[AK.A_PEND_OK] = 0.0
+        if A[0].mode == AK.M_LAND:      # setpoints only prove life; Land's own control
+            A[0].sp_pending_ok = False
             AK.fly_land(A, R, MS, MP, SPT, t, ep[0], ep[1], ep[2], ev[0], ev[1], ev[2], eq[0],
                         eq[1], eq[2], eq[3])
         else:
@@ -150,7 +150,7 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
         send, L.ext_next_us = wire.stream_due(t, per, due, L.ext_interval_us)
         L.ext_next_ok = 1.0
         if send:                           # armed, OFFBOARD or LAND
-            ls = AK.landed_state(R[PK.R_LANDED] != 0.0, True, A[AK.A_MODE], False, False)
+            ls = AK.landed_state(R[PK.R_LANDED] != 0.0, True, A[0].mode, False, False)
             L.ext_landed = 1.0 if wire.is_landed(ls) else 0.0
         if nev:
             return it + 1, R_EVENTS, 0, nev
@@ -194,7 +194,7 @@ class FastLoop:
 
     def __init__(self, plant, ctrl, block: int = 4096):
         self.plant, self.ctrl = plant, ctrl
-        self.A0 = np.zeros(AK.A_SIZE)       # the autopilot's A before a step (put back on a stop)
+        self.A0 = AK.COMMANDER.table(1, True)   # the autopilot's A before a step (put back on a stop)
         self.LT = LOOP.table(1, True)
         self.L = LOOP.view(self.LT)         # its fields by name, from Python
         self.OT = OK.OUTPUT.table(1, True)  # the loop's outputs (the core's: its last answer)

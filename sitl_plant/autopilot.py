@@ -169,7 +169,8 @@ class Autopilot:
 
     def __init__(self, mission):
         v, p = mission.vehicle, mission.plant
-        self.A = np.zeros(AK.A_SIZE)   # the commander's state (autopilot_kernels A layout)
+        self.A = AK.COMMANDER.table(1, jit.ENABLED)    # the commander's state (its kernels')
+        self._a = AK.COMMANDER.view(self.A) if jit.ENABLED else self.A[0]   # by name
         self.R = np.zeros(K.R_SIZE)
         self.RP = RP = np.zeros(K.RP_SIZE)
         self.mass_kg = v.mass_kg
@@ -292,7 +293,7 @@ class Autopilot:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE (autopilot_kernels.landed_state)."""
         nav = self.nav
         nav_landing = self.mode in NAV_MODES and nav is not None and nav.landing
-        return _landed_state(self.landed, self.armed, self.A[AK.A_MODE],
+        return _landed_state(self.landed, self.armed, self._a.mode,
                              self.takeoff is not None, nav_landing)
 
     def estimate_valid(self, t_us: int) -> bool:
@@ -469,7 +470,7 @@ class Autopilot:
         if AK.land_changed(A, R):                # Commander: the land detector's texts
             self._event(SEV_INFO, "land_detector",
                         "Landing detected" if self.landed else "Takeoff detected")
-        A[AK.A_WAS_LANDED] = 1.0 if self.landed else 0.0
+        self._a.was_landed = bool(self.landed)
         if todo == AK.BEGIN_DISARM:
             self.disarm(t_us, force=True, text="Disarmed by landing")
         if (not self.armed and self.user_mode == "OFFBOARD" and self.mode != "OFFBOARD"
@@ -771,28 +772,31 @@ Autopilot.prev_gyro = property(_prev_gyro_get, _prev_gyro_set,
                                doc="the PID's previous gyro sample (None: none yet)")
 
 
-def _a_view(kind, offset: int, ok: int | None = None, size: int = 1, doc: str = ""):
-    """A named view of the commander array A: float, int or bool (size 1), a float tuple
-    (size > 1); with `ok`, an Optional that is None while A[ok] is 0."""
+def _a_view(kind, name: str, ok: str | None = None, doc: str = ""):
+    """A named view of the commander row's field `name` (AK.COMMANDER): as `kind` (float, int,
+    bool), a vector as a tuple of floats; with `ok`, an Optional that is None while the flag
+    field `ok` is False. Written as the field's kind (numpy's float64 for an f8 field)."""
+    field = AK.COMMANDER.fields[AK.COMMANDER.names.index(name)]
+    store = {"f8": float, "i8": int, "b1": bool}[field.kind]
+
     def get(self):
-        A = self.A
-        if ok is not None and A[ok] == 0.0:
+        a = self._a
+        if ok is not None and not getattr(a, ok):
             return None
-        if size > 1:
-            return tuple(A[offset:offset + size].tolist())
-        return A[offset] != 0.0 if kind is bool else kind(A.item(offset))
+        v = getattr(a, name)
+        return tuple([float(c) for c in v]) if field.n else kind(v)
 
     def set(self, value):
-        A = self.A
+        a = self._a
         if ok is not None:
-            A[ok] = 0.0 if value is None else 1.0
+            setattr(a, ok, value is not None)
             if value is None:
                 return
-        if size > 1:
-            A[offset:offset + size] = [float(c) for c in value]
+        if field.n:
+            getattr(a, name)[:] = [float(c) for c in value]
         else:
-            A[offset] = (1.0 if value else 0.0) if kind is bool else value
-    return property(get, set, doc=doc)
+            setattr(a, name, store(value))
+    return property(get, set, doc=f"{doc}, {field.unit}" if field.unit else doc)
 
 
 def _mode_get(self) -> str:
@@ -800,37 +804,38 @@ def _mode_get(self) -> str:
 
 
 def _mode_set(self, name: str) -> None:
-    self.A[AK.A_MODE] = AK.MODE_CODES[name]     # the kernels read the code; only Python sets it
+    self._a.mode = AK.MODE_CODES[name]      # the kernels read the code; only Python sets it
     self._mode_name = name
 
 
-# the commander's state: named views of the kernel array A (sitl_plant.autopilot_kernels)
+# the commander's state: named views of the kernel table A (sitl_plant.autopilot_kernels
+# COMMANDER; Python name -> (kind, field, its _ok flag, meaning))
 Autopilot.mode = property(_mode_get, _mode_set, doc="the flight mode (MODE_LABELS keys)")
 for _name, _view in {
-    "t_us": (int, AK.A_T, None, 1, "start of the current control period, us"),
-    "landed_since_us": (int, AK.A_LS, AK.A_LS_OK, 1, "landed since, us"),
-    "airborne_since_us": (int, AK.A_AB, AK.A_AB_OK, 1, "airborne since, us (armed)"),
-    "taken_off": (bool, AK.A_TAKEN, None, 1, "has flown since arming"),
-    "touchdown_us": (int, AK.A_TD, AK.A_TD_OK, 1, "Land's touch-down, us"),
-    "sp_first_us": (int, AK.A_SPF, AK.A_SPF_OK, 1, "the setpoint stream's start, us"),
-    "sp_last_us": (int, AK.A_SPL, AK.A_SPL_OK, 1, "the latest setpoint, us"),
-    "sp_pending": (float, AK.A_PEND, AK.A_PEND_OK, 4, "(wx, wy, wz, thrust) not yet applied"),
-    "sp_latest": (float, AK.A_LATEST, AK.A_LATEST_OK, 4, "the latest rate setpoint"),
-    "sp_sub": (int, AK.A_SUB, None, 1, "the physics substep sp_pending takes effect at"),
-    "offboard_fresh": (bool, AK.A_FRESH, None, 1, "the next rate setpoint is held, no ramp"),
-    "setpoint_norm": (float, AK.A_NORM, None, 1, "normalised thrust of the setpoint in force"),
-    "wd_end": (float, AK.A_WD_END, None, 3, "w_d at the end of the period, FRD rad/s"),
-    "target_pos": (float, AK.A_TGT, None, 3, "the position controller's target, NED m"),
-    "target_yaw": (float, AK.A_TYAW, None, 1, "the position controller's heading, rad"),
-    "q_des": (float, AK.A_QDES, None, 4, "desired attitude, wxyz"),
-    "_pc_active": (bool, AK.A_PC_ACTIVE, None, 1, "the position controller ran this period"),
-    "_pc_was_active": (bool, AK.A_PC_WAS, None, 1, "... and in the last one"),
-    "h_m": (float, AK.A_H, None, 1, "tool tip distance to the surface, kept by the owner"),
-    "normal_ned": (float, AK.A_NORMAL, None, 3, "the surface normal (NED), kept by the owner"),
-    "loss_timeout_us": (int, AK.A_LOSS_US, None, 1, "COM_OF_LOSS_T, us"),
-    "max_thrust_n": (float, AK.A_THRUST_MAX, None, 1, "max collective thrust, N"),
-    "control_period_s": (float, AK.A_PERIOD_S, None, 1, "control period, s"),
-    "n_sub": (int, AK.A_N_SUB, None, 1, "physics steps per control period"),
-    "land_speed": (float, AK.A_LAND_SPEED, None, 1, "Land's descent speed, m/s"),
+    "t_us": (int, "t_us", None, "start of the current control period"),
+    "landed_since_us": (int, "landed_since_us", "landed_since_ok", "landed since"),
+    "airborne_since_us": (int, "airborne_since_us", "airborne_since_ok", "airborne since (armed)"),
+    "taken_off": (bool, "taken_off", None, "has flown since arming"),
+    "touchdown_us": (int, "touchdown_us", "touchdown_ok", "Land's touch-down"),
+    "sp_first_us": (int, "sp_first_us", "sp_first_ok", "the setpoint stream's start"),
+    "sp_last_us": (int, "sp_last_us", "sp_last_ok", "the latest setpoint"),
+    "sp_pending": (float, "sp_pending", "sp_pending_ok", "(wx, wy, wz, thrust) not yet applied"),
+    "sp_latest": (float, "sp_latest", "sp_latest_ok", "the latest rate setpoint"),
+    "sp_sub": (int, "sp_sub", None, "the physics substep sp_pending takes effect at"),
+    "offboard_fresh": (bool, "offboard_fresh", None, "the next rate setpoint is held, no ramp"),
+    "setpoint_norm": (float, "setpoint_norm", None, "normalised thrust of the setpoint in force"),
+    "wd_end": (float, "wd_end", None, "w_d at the end of the period, FRD"),
+    "target_pos": (float, "target_pos", None, "the position controller's target, NED"),
+    "target_yaw": (float, "target_yaw", None, "the position controller's heading"),
+    "q_des": (float, "q_des", None, "desired attitude, wxyz"),
+    "_pc_active": (bool, "pc_active", None, "the position controller ran this period"),
+    "_pc_was_active": (bool, "pc_was_active", None, "... and in the last one"),
+    "h_m": (float, "h_m", None, "tool tip distance to the surface, kept by the owner"),
+    "normal_ned": (float, "normal_ned", None, "the surface normal (NED), kept by the owner"),
+    "loss_timeout_us": (int, "loss_timeout_us", None, "COM_OF_LOSS_T"),
+    "max_thrust_n": (float, "max_thrust_n", None, "max collective thrust"),
+    "control_period_s": (float, "control_period_s", None, "control period"),
+    "n_sub": (int, "n_sub", None, "physics steps per control period"),
+    "land_speed": (float, "land_speed_m_s", None, "Land's descent speed"),
 }.items():
     setattr(Autopilot, _name, _a_view(*_view))

@@ -1,7 +1,8 @@
 """The autopilot's per-period bookkeeping, written once (numba style, like sitl_plant.kernels).
 
-`autopilot.Autopilot` keeps its commander state in the array A (layout below; `mode`,
-`sp_pending`, ... are named views of it) and calls these functions for the arithmetic: the
+`autopilot.Autopilot` keeps its commander state in the one-row table A of the COMMANDER record
+(`mission.jit.Record`; its `mode`, `sp_pending`, ... are named views of it; the kernels take the
+table and work on its row) and calls these functions for the arithmetic: the
 offboard stream, the land detector's timers, auto-disarm, the body-rate ramp, Land, PX4's
 position controller (`sitl_plant.px4_mc.fly`); the supervisor (modes, events, strings, the
 navigator) stays Python. aerotool.fastloop calls the same functions on the same arrays.
@@ -12,12 +13,12 @@ from __future__ import annotations
 
 import math
 
-from aerotool.mission.jit import ENABLED as _JIT, layout, njit, stamp_dependencies
+from aerotool.mission.jit import ENABLED as _JIT, Record, b1, f8, i8, njit, stamp_dependencies
 
 from . import kernels as K
 from . import px4_mc as MC
 
-__all__ = ["A_SIZE", "MODE_NAMES", "MODE_CODES", "begin", "disarm_due", "rates_setpoint",
+__all__ = ["COMMANDER", "MODE_NAMES", "MODE_CODES", "begin", "disarm_due", "rates_setpoint",
            "rates_setpoint_ok", "proof_of_life", "offboard_rates", "hold_rates", "idle",
            "apply_attitude_output", "fly_trajectory", "spool_down", "fly_land", "landed_state",
            "observe"]
@@ -38,53 +39,74 @@ LANDED_STATE_TAKEOFF = 3
 LANDED_STATE_LANDING = 4
 
 MODE_NAMES = ("POSCTL", "TAKEOFF", "HOLD", "LAND", "MISSION", "RTL", "OFFBOARD")
-"""The plant's modes; A[A_MODE] is the index."""
-MODE_CODES = {name: float(i) for i, name in enumerate(MODE_NAMES)}
-M_POSCTL, M_TAKEOFF, M_HOLD, M_LAND, M_MISSION, M_RTL, M_OFFBOARD = (
-    float(i) for i in range(len(MODE_NAMES)))
+"""The plant's modes; COMMANDER.mode is the index (an int code)."""
+MODE_CODES = {name: i for i, name in enumerate(MODE_NAMES)}
+M_POSCTL, M_TAKEOFF, M_HOLD, M_LAND, M_MISSION, M_RTL, M_OFFBOARD = range(len(MODE_NAMES))
 
-# A: the commander's state (*_OK: the Optional beside it is not None) and its parameters
-A_SIZE = layout(globals(), "A_", [
-    ("T", 1),                  # t_us of the current control period
-    ("MODE", 1),               # MODE_NAMES index
-    ("LS_OK", 1), ("LS", 1),   # landed since, us
-    ("AB_OK", 1), ("AB", 1),   # airborne since (armed), us
-    ("TAKEN", 1),              # has flown since arming
-    ("TD_OK", 1), ("TD", 1),   # touch-down (Land's spool-down), us
-    ("SPF_OK", 1), ("SPF", 1), ("SPL_OK", 1), ("SPL", 1),   # the setpoint stream: first, last
-    ("PEND_OK", 1), ("PEND", 4),       # body rates FRD rad/s + thrust, not yet applied
-    ("LATEST_OK", 1), ("LATEST", 4),
-    ("SUB", 1),                # the physics substep PEND takes effect at (PX4's rate loop)
-    ("FRESH", 1),              # the next rate setpoint starts an offboard session (no ramp)
-    ("NORM", 1),               # normalised thrust of the setpoint in force
-    ("WD_END", 3),             # w_d at the end of the period, FRD rad/s
-    ("TGT", 3), ("TYAW", 1),   # position-controller targets (set at mode entry), NED m, rad
-    ("QDES", 4),               # desired attitude of the last position / attitude control
-    ("PC_ACTIVE", 1), ("PC_WAS", 1),   # the position controller ran this / the last period
-    ("H", 1), ("NORMAL", 3),   # tool tip to surface (m) and its normal (NED): the physics'
-    ("WAS_LANDED", 1),         # the land detector's state the commander last reported
-    # parameters
-    ("LOSS_US", 1),            # COM_OF_LOSS_T, us
-    ("THRUST_MAX", 1), ("PERIOD_S", 1), ("N_SUB", 1), ("LAND_SPEED", 1),
-])
+COMMANDER = Record("CommanderState", (
+    f8("t_us", "us", "start of the current control period"),
+    i8("mode", "the flight mode: a MODE_NAMES index (M_POSCTL ... M_OFFBOARD)"),
+    b1("landed_since_ok", "landed_since_us is set"),
+    f8("landed_since_us", "us", "landed since (the land detector)"),
+    b1("airborne_since_ok", "airborne_since_us is set"),
+    f8("airborne_since_us", "us", "airborne since, armed"),
+    b1("taken_off", "has flown since arming"),
+    b1("touchdown_ok", "touchdown_us is set"),
+    f8("touchdown_us", "us", "Land's touch-down (its spool-down counts from it)"),
+    b1("sp_first_ok", "sp_first_us is set"),
+    f8("sp_first_us", "us", "the offboard setpoint stream's start"),
+    b1("sp_last_ok", "sp_last_us is set"),
+    f8("sp_last_us", "us", "the latest valid setpoint (proof of life)"),
+    b1("sp_pending_ok", "a rate setpoint is pending"),
+    f8("sp_pending", "rad/s, 1", "body rates FRD + normalised thrust, not yet applied", 4),
+    b1("sp_latest_ok", "sp_latest is set"),
+    f8("sp_latest", "rad/s, 1", "the latest rate setpoint: body rates FRD + thrust", 4),
+    f8("sp_sub", "", "the physics substep sp_pending takes effect at (PX4's rate loop)"),
+    b1("offboard_fresh", "the next rate setpoint starts an offboard session (held, no ramp)"),
+    f8("setpoint_norm", "", "normalised thrust of the setpoint in force"),
+    f8("wd_end", "rad/s", "w_d at the end of the period, FRD", 3),
+    f8("target_pos", "m", "the position controller's target (set at mode entry), NED", 3),
+    f8("target_yaw", "rad", "its heading"),
+    f8("q_des", "", "desired attitude of the last position / attitude control, wxyz", 4),
+    b1("pc_active", "the position controller ran this period"),
+    b1("pc_was_active", "... and in the last one"),
+    f8("h_m", "m", "tool tip to the surface (the physics', for the failsafe's retreat)"),
+    f8("normal_ned", "", "the surface normal there, NED", 3),
+    b1("was_landed", "the land detector's state the commander last reported"),
+    f8("loss_timeout_us", "us", "COM_OF_LOSS_T (a parameter)"),
+    f8("max_thrust_n", "N", "max collective thrust (a parameter)"),
+    f8("control_period_s", "s", "the control period (a parameter)"),
+    i8("n_sub", "physics steps per control period (a parameter)"),
+    f8("land_speed_m_s", "m/s", "Land's descent speed, MPC_LAND_SPEED (a parameter)"),
+), "The commander's state and parameters (one row; `autopilot.Autopilot` views it by name).")
+
+save_commander_row = COMMANDER.assign
 
 
 @njit
-def land_changed(A, R):
+def save_commander(dst, src):
+    """Copy the COMMANDER table src's row into dst's (the fused loop's undo)."""
+    save_commander_row(dst[0], src[0])
+
+
+@njit
+def land_changed(AT, R):
     """Armed and the land detector's state differs from the one the commander last reported:
     the supervisor says "Takeoff detected" / "Landing detected" (Commander.cpp)."""
-    landed = 1.0 if R[K.R_LANDED] != 0.0 else 0.0
-    return R[K.R_ARMED] != 0.0 and landed != A[A_WAS_LANDED]
+    A = AT[0]
+    landed = R[K.R_LANDED] != 0.0
+    return R[K.R_ARMED] != 0.0 and landed != A.was_landed
 
 
 @njit
-def proof_of_life(A, t):
+def proof_of_life(AT, t):
     """Any valid setpoint at t keeps the offboard stream alive."""
-    if A[A_SPL_OK] == 0.0 or t - A[A_SPL] > OFFBOARD_STREAM_MAX_GAP_US:
-        A[A_SPF_OK] = 1.0
-        A[A_SPF] = t
-    A[A_SPL_OK] = 1.0
-    A[A_SPL] = t
+    A = AT[0]
+    if not A.sp_last_ok or t - A.sp_last_us > OFFBOARD_STREAM_MAX_GAP_US:
+        A.sp_first_ok = True
+        A.sp_first_us = t
+    A.sp_last_ok = True
+    A.sp_last_us = t
 
 
 @njit
@@ -98,24 +120,27 @@ def rates_setpoint_ok(wx, wy, wz, thrust_norm):
 
 
 @njit
-def rates_setpoint(A, t, wx, wy, wz, thrust_norm, sub):
+def rates_setpoint(AT, t, wx, wy, wz, thrust_norm, sub):
     """A valid body-rate setpoint received at t (Autopilot.on_setpoint): proof of life, pending
     for the next update (from physics substep `sub` with PX4's rate loop), the latest."""
-    proof_of_life(A, t)
-    A[A_SUB] = sub
-    A[A_PEND_OK] = 1.0
-    A[A_LATEST_OK] = 1.0
-    A[A_PEND] = A[A_LATEST] = wx
-    A[A_PEND + 1] = A[A_LATEST + 1] = wy
-    A[A_PEND + 2] = A[A_LATEST + 2] = wz
-    A[A_PEND + 3] = A[A_LATEST + 3] = thrust_norm
+    A = AT[0]
+    proof_of_life(AT, t)
+    A.sp_sub = sub
+    A.sp_pending_ok = True
+    A.sp_latest_ok = True
+    A.sp_pending[0] = A.sp_latest[0] = wx
+    A.sp_pending[1] = A.sp_latest[1] = wy
+    A.sp_pending[2] = A.sp_latest[2] = wz
+    A.sp_pending[3] = A.sp_latest[3] = thrust_norm
 
 
 @njit
-def disarm_due(A, R, t):
+def disarm_due(AT, R, t):
     """Auto-disarm (COM_DISARM_LAND): armed, landed this long, and flown since arming or in Land."""
-    return (R[K.R_ARMED] != 0.0 and A[A_LS_OK] != 0.0 and t - A[A_LS] >= COM_DISARM_LAND_US
-            and (A[A_TAKEN] != 0.0 or A[A_MODE] == M_LAND))
+    A = AT[0]
+    return (R[K.R_ARMED] != 0.0 and A.landed_since_ok
+            and t - A.landed_since_us >= COM_DISARM_LAND_US
+            and (A.taken_off or A.mode == M_LAND))
 
 
 BEGIN_LOST, BEGIN_DISARM = 1, 2
@@ -123,36 +148,38 @@ BEGIN_LOST, BEGIN_DISARM = 1, 2
 
 
 @njit
-def begin(A, R, t):
+def begin(AT, R, t):
     """The start of the control period at t: the land detector's timers (landed since, airborne
     since arming, has flown, touch-down cleared in the air). Returns what the owner must do
     first: BEGIN_LOST (OFFBOARD, no setpoint within COM_OF_LOSS_T: the failsafe; the auto-disarm
     is checked after it, `disarm_due`), BEGIN_DISARM (`disarm_due`), or 0."""
-    A[A_T] = t
-    A[A_PC_WAS] = A[A_PC_ACTIVE]
-    A[A_PC_ACTIVE] = 0.0
+    A = AT[0]
+    A.t_us = t
+    A.pc_was_active = A.pc_active
+    A.pc_active = False
     if R[K.R_LANDED] != 0.0:
-        if A[A_LS_OK] == 0.0:
-            A[A_LS_OK] = 1.0
-            A[A_LS] = t
-        A[A_AB_OK] = 0.0
+        if not A.landed_since_ok:
+            A.landed_since_ok = True
+            A.landed_since_us = t
+        A.airborne_since_ok = False
     else:
-        A[A_LS_OK] = 0.0
-        A[A_TD_OK] = 0.0
+        A.landed_since_ok = False
+        A.touchdown_ok = False
         if R[K.R_ARMED] != 0.0:
-            if A[A_AB_OK] == 0.0:
-                A[A_AB_OK] = 1.0
-                A[A_AB] = t
-            elif t - A[A_AB] >= TAKEN_OFF_AFTER_US:
-                A[A_TAKEN] = 1.0
-    if A[A_MODE] == M_OFFBOARD and (A[A_SPL_OK] == 0.0 or t - A[A_SPL] > A[A_LOSS_US]):
+            if not A.airborne_since_ok:
+                A.airborne_since_ok = True
+                A.airborne_since_us = t
+            elif t - A.airborne_since_us >= TAKEN_OFF_AFTER_US:
+                A.taken_off = True
+    if A.mode == M_OFFBOARD and (not A.sp_last_ok or t - A.sp_last_us > A.loss_timeout_us):
         return BEGIN_LOST
-    return BEGIN_DISARM if disarm_due(A, R, t) else 0
+    return BEGIN_DISARM if disarm_due(AT, R, t) else 0
 
 
 @njit
-def hold_rates(A, R, wx, wy, wz):
+def hold_rates(AT, R, wx, wy, wz):
     """w_d = (wx, wy, wz) over the whole period, no feed-forward."""
+    A = AT[0]
     R[K.R_WD0] = wx
     R[K.R_WD0 + 1] = wy
     R[K.R_WD0 + 2] = wz
@@ -160,131 +187,137 @@ def hold_rates(A, R, wx, wy, wz):
         R[K.R_DWD + i] = 0.0
         R[K.R_WFF + i] = 0.0
     R[K.R_SW_SUB] = 0.0
-    A[A_WD_END] = wx
-    A[A_WD_END + 1] = wy
-    A[A_WD_END + 2] = wz
+    A.wd_end[0] = wx
+    A.wd_end[1] = wy
+    A.wd_end[2] = wz
 
 
 @njit
-def offboard_rates(A, R, RP):
+def offboard_rates(AT, R, RP):
     """OFFBOARD body rates + thrust for this period (autopilot module doc): the pending setpoint
     is the rate to reach at the end of the period, w_d ramps to it from the last one with
     wdot_ff = delta / T; the first of a session and PX4's rate loop hold it (no ramp); with PX4's
     loop one that arrived inside the period takes over at its substep (kernels.switch_setpoint).
     No new setpoint: the last one is held."""
-    if A[A_PEND_OK] == 0.0:
+    A = AT[0]
+    if not A.sp_pending_ok:
         for i in range(3):
-            R[K.R_WD0 + i] = A[A_WD_END + i]
+            R[K.R_WD0 + i] = A.wd_end[i]
             R[K.R_DWD + i] = 0.0
             R[K.R_WFF + i] = 0.0
         return
-    A[A_PEND_OK] = 0.0
-    wx, wy, wz, tn = A[A_PEND], A[A_PEND + 1], A[A_PEND + 2], A[A_PEND + 3]
-    sub = A[A_SUB]
-    A[A_SUB] = 0.0
-    A[A_NORM] = tn
+    A.sp_pending_ok = False
+    wx, wy, wz, tn = A.sp_pending[0], A.sp_pending[1], A.sp_pending[2], A.sp_pending[3]
+    sub = A.sp_sub
+    A.sp_sub = 0.0
+    A.setpoint_norm = tn
     px4 = RP[K.RP_MODE] == K.RATE_PX4
-    if px4 and A[A_FRESH] == 0.0 and 0.0 < sub < A[A_N_SUB]:
+    if px4 and not A.offboard_fresh and 0.0 < sub < A.n_sub:
         R[K.R_SW_SUB] = sub
         R[K.R_SW_WD] = wx
         R[K.R_SW_WD + 1] = wy
         R[K.R_SW_WD + 2] = wz
-        R[K.R_SW_THRUST] = tn * A[A_THRUST_MAX]
-        A[A_WD_END] = wx
-        A[A_WD_END + 1] = wy
-        A[A_WD_END + 2] = wz
+        R[K.R_SW_THRUST] = tn * A.max_thrust_n
+        A.wd_end[0] = wx
+        A.wd_end[1] = wy
+        A.wd_end[2] = wz
         return
-    R[K.R_THRUST_CMD] = tn * A[A_THRUST_MAX]
-    if A[A_FRESH] != 0.0 or px4:
-        A[A_FRESH] = 0.0
-        hold_rates(A, R, wx, wy, wz)
+    R[K.R_THRUST_CMD] = tn * A.max_thrust_n
+    if A.offboard_fresh or px4:
+        A.offboard_fresh = False
+        hold_rates(AT, R, wx, wy, wz)
         return
-    inv_t = 1.0 / A[A_PERIOD_S]
-    inv_n = 1.0 / A[A_N_SUB]
+    inv_t = 1.0 / A.control_period_s
+    inv_n = 1.0 / A.n_sub
     for i in range(3):
-        sx = A[A_WD_END + i]
-        e = A[A_PEND + i] - sx
+        sx = A.wd_end[i]
+        e = A.sp_pending[i] - sx
         R[K.R_WD0 + i] = sx
         R[K.R_DWD + i] = e * inv_n
         R[K.R_WFF + i] = e * inv_t
-        A[A_WD_END + i] = A[A_PEND + i]
+        A.wd_end[i] = A.sp_pending[i]
 
 
 @njit
-def idle(A, R, MS):
+def idle(AT, R, MS):
     """Motors at zero thrust, no rates, the integrators (rate PID, PX4's velocity) reset."""
+    A = AT[0]
     R[K.R_THRUST_CMD] = 0.0
-    A[A_NORM] = 0.0
-    hold_rates(A, R, 0.0, 0.0, 0.0)
+    A.setpoint_norm = 0.0
+    hold_rates(AT, R, 0.0, 0.0, 0.0)
     for i in range(3):
         R[K.R_PID_INT + i] = 0.0
         MS[0].vel_int[i] = 0.0
 
 
 @njit
-def apply_attitude_output(A, R, MS, thrust_norm):
+def apply_attitude_output(AT, R, MS, thrust_norm):
     """PX4's attitude controller output in MS (a px4_mc STATE table: rate setpoint, q_sp) and a
     normalised thrust into the rate loop."""
+    A = AT[0]
     tn = min(max(thrust_norm, 0.0), 1.0)
-    R[K.R_THRUST_CMD] = tn * A[A_THRUST_MAX]
-    A[A_NORM] = tn
+    R[K.R_THRUST_CMD] = tn * A.max_thrust_n
+    A.setpoint_norm = tn
     for i in range(4):
-        A[A_QDES + i] = MS[0].q_sp[i]
+        A.q_des[i] = MS[0].q_sp[i]
     rs = MS[0].rate_sp
-    hold_rates(A, R, rs[0], rs[1], rs[2])
+    hold_rates(AT, R, rs[0], rs[1], rs[2])
 
 
 @njit
-def fly_trajectory(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, offboard):
+def fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, offboard):
     """The trajectory setpoint in SPT (px4_mc tables: MS STATE, MP PARAMS, SPT SETPOINT) for this
-    control period: PX4's position controller,
-    thrust to attitude and attitude controller (`px4_mc.fly`) -> body-rate setpoint and thrust
-    for the rate loop. The plant's own modes skip PX4's take-off state machine (their take-off
-    and landing are their own); OFFBOARD runs it (spool-up, want_takeoff, ramp)."""
+    control period: PX4's position controller, thrust to attitude and attitude controller
+    (`px4_mc.fly`) -> body-rate setpoint and thrust for the rate loop. The plant's own modes
+    skip PX4's take-off state machine (their take-off and landing are their own); OFFBOARD runs
+    it (spool-up, want_takeoff, ramp)."""
+    A = AT[0]
     armed = R[K.R_ARMED] != 0.0
     landed = R[K.R_LANDED] != 0.0
-    if offboard and A[A_PC_WAS] == 0.0:
+    if offboard and not A.pc_was_active:
         # while position control was off PX4 kept the take-off state "skipped" (flight when
         # armed: MulticopterPositionControl::Run's else branch); landed, fly() makes it ready
         MC.takeoff_update(MS[0], MP[0], armed, landed, False, t * 1e-6, True)
-    A[A_PC_ACTIVE] = 1.0
-    recent = offboard and A[A_SPL_OK] != 0.0 and t - A[A_SPL] < WANT_TAKEOFF_AGE_US
-    tn = MC.fly(MS[0], MP[0], SPT[0], A[A_PERIOD_S], t * 1e-6, px, py, pz, vx, vy, vz, qw, qx, qy, qz,
-                armed, landed, recent, not offboard)
-    apply_attitude_output(A, R, MS, tn)
+    A.pc_active = True
+    recent = offboard and A.sp_last_ok and t - A.sp_last_us < WANT_TAKEOFF_AGE_US
+    tn = MC.fly(MS[0], MP[0], SPT[0], A.control_period_s, t * 1e-6, px, py, pz, vx, vy, vz, qw,
+                qx, qy, qz, armed, landed, recent, not offboard)
+    apply_attitude_output(AT, R, MS, tn)
 
 
 @njit
-def spool_down(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
+def spool_down(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
     """Landed and descending (Land, a navigator's landing): the descent setpoint in SPT flown on,
     its thrust ramped to zero over LAND_SPOOLDOWN_S from the touch-down, then idle."""
-    if A[A_TD_OK] == 0.0:
-        A[A_TD_OK] = 1.0
-        A[A_TD] = t
-    frac = 1.0 - (t - A[A_TD]) * 1e-6 / LAND_SPOOLDOWN_S
+    A = AT[0]
+    if not A.touchdown_ok:
+        A.touchdown_ok = True
+        A.touchdown_us = t
+    frac = 1.0 - (t - A.touchdown_us) * 1e-6 / LAND_SPOOLDOWN_S
     if frac <= 0.0:
-        idle(A, R, MS)
+        idle(AT, R, MS)
         return
-    fly_trajectory(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
+    fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
     R[K.R_THRUST_CMD] *= frac
 
 
 @njit
-def fly_land(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
+def fly_land(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
     """Land (no failsafe retreat running): hold x, y, z on velocity only (the land speed), the
     heading held; landed, the spool-down."""
+    A = AT[0]
     sp = SPT[0]
     MC.unset(sp)
-    sp.position_ned_m[0] = A[A_TGT]
-    sp.position_ned_m[1] = A[A_TGT + 1]
+    sp.position_ned_m[0] = A.target_pos[0]
+    sp.position_ned_m[1] = A.target_pos[1]
     sp.velocity_ned_m_s[0] = 0.0
     sp.velocity_ned_m_s[1] = 0.0
-    sp.velocity_ned_m_s[2] = A[A_LAND_SPEED]
-    sp.yaw_rad = A[A_TYAW]
+    sp.velocity_ned_m_s[2] = A.land_speed_m_s
+    sp.yaw_rad = A.target_yaw
     if R[K.R_LANDED] != 0.0:
-        spool_down(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz)
+        spool_down(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz)
     else:
-        fly_trajectory(A, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
+        fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
 
 
 @njit
@@ -305,14 +338,15 @@ def landed_state(landed, armed, mode, takeoff_running, nav_landing):
 
 
 @njit
-def observe(A, R, ST):
+def observe(AT, R, ST):
     """After the physics of a period: the land detector and the contact check from the physics
     state ST (a sitl_plant.kernels BODY table)."""
+    A = AT[0]
     S = ST[0]
     R[K.R_LANDED] = 1.0 if S.landed else 0.0
-    A[A_H] = S.h_m
+    A.h_m = S.h_m
     for i in range(3):
-        A[A_NORMAL + i] = S.normal_ned[i]
+        A.normal_ned[i] = S.normal_ned[i]
 
 
 def warm_up(A, R, RP, MS, MP, SPT, S) -> None:

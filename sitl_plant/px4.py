@@ -18,8 +18,9 @@ from aerotool.mission import airframe as AF
 
 from aerotool.mission.jit import ENABLED, Record, b1, f8, i8, njit as _jit
 
-__all__ = ["STATE", "PARAMS", "new_state", "setup", "reset", "gyro_sample", "rate_control", "rate_step",
-           "allocate", "allocator_status", "publish_status", "motor_commands", "motor_wrench",
+__all__ = ["STATE", "PARAMS", "new_state", "setup", "reset", "gyro_sample", "rate_control",
+           "rate_step", "allocate", "allocator_status", "publish_status", "motor_commands",
+           "motor_wrench",
            "lpf2p_coefficients", "dgyro_alpha", "yaw_torque_tau", "rotor_torque_bound_nm",
            "CONTROL_ALLOCATOR_STATUS_PERIOD_S"]
 
