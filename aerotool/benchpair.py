@@ -69,7 +69,8 @@ def run_plant(mission_path: str, steps: int) -> dict:
     period, n_sub, rate = K.period, core.n_sub, core.physics_rate_hz
     params = ph.params
     thrust_max = params.max_thrust_n
-    R[K.R_ARMED] = 1.0
+    R[0].armed = True
+    wd0, thrust_cmd = R["wd0"][0], R["thrust_cmd"]   # the rate loop's held setpoint (views)
     mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
@@ -110,10 +111,10 @@ def run_plant(mission_path: str, steps: int) -> dict:
         now = clock()
         parts["decode"] += now - last
         last = now
-        R[K.R_WD0] = sp.body_roll_rate
-        R[K.R_WD0 + 1] = sp.body_pitch_rate
-        R[K.R_WD0 + 2] = sp.body_yaw_rate
-        R[K.R_THRUST_CMD] = sp.thrust * thrust_max
+        wd0[0] = sp.body_roll_rate
+        wd0[1] = sp.body_pitch_rate
+        wd0[2] = sp.body_yaw_rate
+        thrust_cmd[0] = sp.thrust * thrust_max
     wall = time.perf_counter() - t_wall0
     parts["core"] += clock() - last
     sock.sendto(b"", peer)                               # done: the offboard reports

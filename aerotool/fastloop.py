@@ -150,7 +150,7 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
         send, L.ext_next_us = wire.stream_due(t, per, due, L.ext_interval_us)
         L.ext_next_ok = 1.0
         if send:                           # armed, OFFBOARD or LAND
-            ls = AK.landed_state(R[PK.R_LANDED] != 0.0, True, A[0].mode, False, False)
+            ls = AK.landed_state(R[0].landed, True, A[0].mode, False, False)
             L.ext_landed = 1.0 if wire.is_landed(ls) else 0.0
         if nev:
             return it + 1, R_EVENTS, 0, nev

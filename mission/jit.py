@@ -2,9 +2,10 @@
 
 `njit` compiles with numba unless AEROTOOL_NUMBA is "0" (or false/no/off) when this module is
 first imported: then kernels run interpreted and nothing imports numba (`ENABLED` says which).
-`jitable`, `layout` and `stamp_dependencies` are the helpers compiled code needs. It lives in the
-shared leaf so both sides and aerotool.fastloop use it without importing each other
-(tests/test_imports.py); DEVNOTES "offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
+`jitable` and `stamp_dependencies` are the helpers compiled code needs; `Record` declares a
+state, parameter set or output once by name (the compiled path's structured dtype, the
+interpreted path's `__slots__` class). It lives in the shared leaf so both sides and
+aerotool.fastloop use it without importing each other (tests/test_imports.py); DEVNOTES "offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ENABLED", "njit", "jitable", "layout", "stamp_dependencies", "Record", "Field", "f8",
-           "i8", "b1"]
+__all__ = ["ENABLED", "njit", "jitable", "stamp_dependencies", "Record", "Field", "f8", "i8",
+           "b1"]
 
 ENABLED = os.environ.get("AEROTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off")
 """Whether `njit` compiles (read once, at import)."""
@@ -47,27 +48,6 @@ def jitable(*fns) -> None:
 
     for fn in fns:
         register_jitable(fn)
-
-
-def layout(namespace: dict, prefix: str, fields) -> int:
-    """Define namespace[prefix + name] = offset for each field, "NAME" (size 1) or (name, size),
-    laid end to end; return the total size. Also records namespace[prefix + "FIELDS"] =
-    {name: (offset, size)}. Module ints, so no slot is numbered by hand: numba freezes module ints
-    into the compiled code."""
-    off = 0
-    table = {}
-    for f in fields:
-        name, size = (f, 1) if isinstance(f, str) else f
-        key = prefix + name
-        if key in namespace:
-            raise ValueError(f"layout {prefix}: {key} defined twice")
-        if int(size) < 1:
-            raise ValueError(f"layout {prefix}: {name} has size {size}")
-        namespace[key] = off
-        table[name] = (off, int(size))
-        off += int(size)
-    namespace[prefix + "FIELDS"] = table
-    return off
 
 
 def stamp_dependencies(dispatcher, modules) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from aerotool.mission import jit
 from aerotool.mission.model import G_M_S2
@@ -171,8 +170,10 @@ class Autopilot:
         v, p = mission.vehicle, mission.plant
         self.A = AK.COMMANDER.table(1, jit.ENABLED)    # the commander's state (its kernels')
         self._a = AK.COMMANDER.view(self.A) if jit.ENABLED else self.A[0]   # by name
-        self.R = np.zeros(K.R_SIZE)
-        self.RP = RP = np.zeros(K.RP_SIZE)
+        self.R = K.RATE_STATE.table(1, jit.ENABLED)    # the rate loop's state and constants
+        self._r = K.RATE_STATE.view(self.R) if jit.ENABLED else self.R[0]
+        self.RP = K.RATE_PARAMS.table(1, jit.ENABLED)
+        RP = self.RP[0]
         self.mass_kg = v.mass_kg
         self.jx, self.jy, self.jz = v.inertia_kg_m2
         self.max_thrust_n = v.max_thrust_n
@@ -200,21 +201,21 @@ class Autopilot:
         self.failsafe_mode = failsafe_mode_of(p.failsafe_action)
         self.nav = None                 # the navigator (AUTO.MISSION / RTL / goto), set by the owner
         self.takeoff_goal_z_ned_m = None  # NAV_TAKEOFF's altitude (None: takeoff_altitude_m)
-        RP[K.RP_MODE] = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
-                         "px4": K.RATE_PX4}[self.controller]
+        RP.mode = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
+                   "px4": K.RATE_PX4}[self.controller]
         self.XT = X4.new_state()        # PX4's rate loop (sitl_plant.px4 STATE, PARAMS)
         self.QT = X4.PARAMS.table(1, jit.ENABLED)
         if self.controller == "px4":
             self.QT[:] = X4.setup(mission, p.physics_rate_hz)
-            RP[K.RP_PX4_DIV] = p.physics_rate_hz // mission.px4.IMU_GYRO_RATEMAX
-        RP[K.RP_BETA] = self.beta
-        RP[K.RP_J:K.RP_J + 3] = (self.jx, self.jy, self.jz)
-        RP[K.RP_TIP_OFFSET:K.RP_TIP_OFFSET + 3] = (self.d1, self.d2, self.d3)
-        RP[K.RP_PID_P:K.RP_PID_P + 3] = self.pid_p
-        RP[K.RP_PID_I:K.RP_PID_I + 3] = self.pid_i
-        RP[K.RP_PID_D:K.RP_PID_D + 3] = self.pid_d
-        RP[K.RP_TORQUE_MAX:K.RP_TORQUE_MAX + 3] = self.max_torque_nm
-        RP[K.RP_DT] = self.dt_s
+            RP.px4_div = p.physics_rate_hz // mission.px4.IMU_GYRO_RATEMAX
+        RP.beta = float(self.beta)
+        RP.j[:] = [float(c) for c in (self.jx, self.jy, self.jz)]
+        RP.tip_offset[:] = [float(c) for c in (self.d1, self.d2, self.d3)]
+        RP.pid_p[:] = [float(c) for c in self.pid_p]
+        RP.pid_i[:] = [float(c) for c in self.pid_i]
+        RP.pid_d[:] = [float(c) for c in self.pid_d]
+        RP.torque_max[:] = [float(c) for c in self.max_torque_nm]
+        RP.dt = float(self.dt_s)
         self.loss_timeout_us = int(round(p.offboard_loss_timeout_s * 1e6))
 
         # vehicle state as seen by the commander
@@ -696,7 +697,7 @@ class Autopilot:
         g0, g1, g2 = gyro
         f0, f1, f2 = force
         q0, q1, q2 = torque
-        return K.rate_torque(self.R, self.RP, i, float(g0), float(g1), float(g2), float(f0),
+        return K.rate_torque(self.R[0], self.RP[0], i, float(g0), float(g1), float(g2), float(f0),
                              float(f1), float(f2), float(q0), float(q1), float(q2))
 
     def rates_setpoint_end(self):
@@ -704,72 +705,46 @@ class Autopilot:
         return self.wd_end
 
 
-def _r_vector(offset: int, doc: str):
+def _r_view(name: str, kind=float, ok: str | None = None, as_list: bool = False):
+    """A named view of the rate loop row's field `name` (kernels.RATE_STATE): a scalar as
+    `kind`, a vector as a tuple of floats (a list with as_list); with `ok`, an Optional that is
+    None while the flag field `ok` is False."""
+    field = K.RATE_STATE.fields[K.RATE_STATE.names.index(name)]
+    store = {"f8": float, "i8": int, "b1": bool}[field.kind]
+    doc = f"{field.doc}, {field.unit}" if field.unit else field.doc
+
     def get(self):
-        return tuple(self.R[offset:offset + 3].tolist())
+        r = self._r
+        if ok is not None and not getattr(r, ok):
+            return None
+        v = getattr(r, name)
+        if field.n:
+            out = [float(c) for c in v]
+            return out if as_list else tuple(out)
+        return kind(v)
 
     def set(self, value):
-        R = self.R
-        x, y, z = value
-        R[offset] = x
-        R[offset + 1] = y
-        R[offset + 2] = z
+        r = self._r
+        if ok is not None:
+            setattr(r, ok, value is not None)
+            if value is None:
+                return
+        if field.n:
+            getattr(r, name)[:] = [float(c) for c in value]
+        else:
+            setattr(r, name, store(value))
     return property(get, set, doc=doc)
 
 
-def _r_flag(offset: int, doc: str):
-    def get(self):
-        return self.R[offset] != 0.0
-
-    def set(self, value):
-        self.R[offset] = 1.0 if value else 0.0
-    return property(get, set, doc=doc)
-
-
-def _thrust_get(self) -> float:
-    return float(self.R[K.R_THRUST_CMD])
-
-
-def _thrust_set(self, value) -> None:
-    self.R[K.R_THRUST_CMD] = float(value)
-
-
-def _pid_int_get(self) -> list:
-    return self.R[K.R_PID_INT:K.R_PID_INT + 3].tolist()
-
-
-def _pid_int_set(self, value) -> None:
-    R = self.R
-    x, y, z = value
-    R[K.R_PID_INT] = x
-    R[K.R_PID_INT + 1] = y
-    R[K.R_PID_INT + 2] = z
-
-
-def _prev_gyro_get(self):
-    if self.R[K.R_HAS_PREV] == 0.0:
-        return None
-    return tuple(self.R[K.R_PREV_GYRO:K.R_PREV_GYRO + 3].tolist())
-
-
-def _prev_gyro_set(self, value) -> None:
-    if value is None:
-        self.R[K.R_HAS_PREV] = 0.0
-    else:
-        self.R[K.R_PREV_GYRO:K.R_PREV_GYRO + 3] = [float(c) for c in value]
-        self.R[K.R_HAS_PREV] = 1.0
-
-
-# the rate loop's state: named views of the kernel array R
-Autopilot.armed = _r_flag(K.R_ARMED, "armed (motors run)")
-Autopilot.landed = _r_flag(K.R_LANDED, "land detector (the physics' `landed`), kept by the owner")
-Autopilot.thrust_n = property(_thrust_get, _thrust_set, doc="collective thrust command, N")
-Autopilot.wd0 = _r_vector(K.R_WD0, "w_d at substep 0 of the period, FRD rad/s")
-Autopilot.dwd = _r_vector(K.R_DWD, "w_d increment per substep, FRD rad/s")
-Autopilot.wdot_ff = _r_vector(K.R_WFF, "rate feed-forward, FRD rad/s^2")
-Autopilot.pid_int = property(_pid_int_get, _pid_int_set, doc="PID integrator, FRD N m")
-Autopilot.prev_gyro = property(_prev_gyro_get, _prev_gyro_set,
-                               doc="the PID's previous gyro sample (None: none yet)")
+# the rate loop's state: named views of the kernel table R (sitl_plant.kernels RATE_STATE)
+Autopilot.armed = _r_view("armed", bool)
+Autopilot.landed = _r_view("landed", bool)
+Autopilot.thrust_n = _r_view("thrust_cmd")
+Autopilot.wd0 = _r_view("wd0")
+Autopilot.dwd = _r_view("dwd")
+Autopilot.wdot_ff = _r_view("wff")
+Autopilot.pid_int = _r_view("pid_int", as_list=True)
+Autopilot.prev_gyro = _r_view("prev_gyro", ok="has_prev")
 
 
 def _a_view(kind, name: str, ok: str | None = None, doc: str = ""):

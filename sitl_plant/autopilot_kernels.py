@@ -90,12 +90,13 @@ def save_commander(dst, src):
 
 
 @njit
-def land_changed(AT, R):
+def land_changed(AT, RT):
     """Armed and the land detector's state differs from the one the commander last reported:
     the supervisor says "Takeoff detected" / "Landing detected" (Commander.cpp)."""
     A = AT[0]
-    landed = R[K.R_LANDED] != 0.0
-    return R[K.R_ARMED] != 0.0 and landed != A.was_landed
+    R = RT[0]
+    landed = R.landed
+    return R.armed and landed != A.was_landed
 
 
 @njit
@@ -135,10 +136,11 @@ def rates_setpoint(AT, t, wx, wy, wz, thrust_norm, sub):
 
 
 @njit
-def disarm_due(AT, R, t):
+def disarm_due(AT, RT, t):
     """Auto-disarm (COM_DISARM_LAND): armed, landed this long, and flown since arming or in Land."""
     A = AT[0]
-    return (R[K.R_ARMED] != 0.0 and A.landed_since_ok
+    R = RT[0]
+    return (R.armed and A.landed_since_ok
             and t - A.landed_since_us >= COM_DISARM_LAND_US
             and (A.taken_off or A.mode == M_LAND))
 
@@ -148,16 +150,17 @@ BEGIN_LOST, BEGIN_DISARM = 1, 2
 
 
 @njit
-def begin(AT, R, t):
+def begin(AT, RT, t):
     """The start of the control period at t: the land detector's timers (landed since, airborne
     since arming, has flown, touch-down cleared in the air). Returns what the owner must do
     first: BEGIN_LOST (OFFBOARD, no setpoint within COM_OF_LOSS_T: the failsafe; the auto-disarm
     is checked after it, `disarm_due`), BEGIN_DISARM (`disarm_due`), or 0."""
     A = AT[0]
+    R = RT[0]
     A.t_us = t
     A.pc_was_active = A.pc_active
     A.pc_active = False
-    if R[K.R_LANDED] != 0.0:
+    if R.landed:
         if not A.landed_since_ok:
             A.landed_since_ok = True
             A.landed_since_us = t
@@ -165,7 +168,7 @@ def begin(AT, R, t):
     else:
         A.landed_since_ok = False
         A.touchdown_ok = False
-        if R[K.R_ARMED] != 0.0:
+        if R.armed:
             if not A.airborne_since_ok:
                 A.airborne_since_ok = True
                 A.airborne_since_us = t
@@ -173,107 +176,113 @@ def begin(AT, R, t):
                 A.taken_off = True
     if A.mode == M_OFFBOARD and (not A.sp_last_ok or t - A.sp_last_us > A.loss_timeout_us):
         return BEGIN_LOST
-    return BEGIN_DISARM if disarm_due(AT, R, t) else 0
+    return BEGIN_DISARM if disarm_due(AT, RT, t) else 0
 
 
 @njit
-def hold_rates(AT, R, wx, wy, wz):
+def hold_rates(AT, RT, wx, wy, wz):
     """w_d = (wx, wy, wz) over the whole period, no feed-forward."""
     A = AT[0]
-    R[K.R_WD0] = wx
-    R[K.R_WD0 + 1] = wy
-    R[K.R_WD0 + 2] = wz
+    R = RT[0]
+    R.wd0[0] = wx
+    R.wd0[1] = wy
+    R.wd0[2] = wz
     for i in range(3):
-        R[K.R_DWD + i] = 0.0
-        R[K.R_WFF + i] = 0.0
-    R[K.R_SW_SUB] = 0.0
+        R.dwd[i] = 0.0
+        R.wff[i] = 0.0
+    R.sw_sub = 0.0
     A.wd_end[0] = wx
     A.wd_end[1] = wy
     A.wd_end[2] = wz
 
 
 @njit
-def offboard_rates(AT, R, RP):
+def offboard_rates(AT, RT, RPT):
     """OFFBOARD body rates + thrust for this period (autopilot module doc): the pending setpoint
     is the rate to reach at the end of the period, w_d ramps to it from the last one with
     wdot_ff = delta / T; the first of a session and PX4's rate loop hold it (no ramp); with PX4's
     loop one that arrived inside the period takes over at its substep (kernels.switch_setpoint).
     No new setpoint: the last one is held."""
     A = AT[0]
+    R = RT[0]
+    RP = RPT[0]
     if not A.sp_pending_ok:
         for i in range(3):
-            R[K.R_WD0 + i] = A.wd_end[i]
-            R[K.R_DWD + i] = 0.0
-            R[K.R_WFF + i] = 0.0
+            R.wd0[i] = A.wd_end[i]
+            R.dwd[i] = 0.0
+            R.wff[i] = 0.0
         return
     A.sp_pending_ok = False
     wx, wy, wz, tn = A.sp_pending[0], A.sp_pending[1], A.sp_pending[2], A.sp_pending[3]
     sub = A.sp_sub
     A.sp_sub = 0.0
     A.setpoint_norm = tn
-    px4 = RP[K.RP_MODE] == K.RATE_PX4
+    px4 = RP.mode == K.RATE_PX4
     if px4 and not A.offboard_fresh and 0.0 < sub < A.n_sub:
-        R[K.R_SW_SUB] = sub
-        R[K.R_SW_WD] = wx
-        R[K.R_SW_WD + 1] = wy
-        R[K.R_SW_WD + 2] = wz
-        R[K.R_SW_THRUST] = tn * A.max_thrust_n
+        R.sw_sub = sub
+        R.sw_wd[0] = wx
+        R.sw_wd[1] = wy
+        R.sw_wd[2] = wz
+        R.sw_thrust_n = tn * A.max_thrust_n
         A.wd_end[0] = wx
         A.wd_end[1] = wy
         A.wd_end[2] = wz
         return
-    R[K.R_THRUST_CMD] = tn * A.max_thrust_n
+    R.thrust_cmd = tn * A.max_thrust_n
     if A.offboard_fresh or px4:
         A.offboard_fresh = False
-        hold_rates(AT, R, wx, wy, wz)
+        hold_rates(AT, RT, wx, wy, wz)
         return
     inv_t = 1.0 / A.control_period_s
     inv_n = 1.0 / A.n_sub
     for i in range(3):
         sx = A.wd_end[i]
         e = A.sp_pending[i] - sx
-        R[K.R_WD0 + i] = sx
-        R[K.R_DWD + i] = e * inv_n
-        R[K.R_WFF + i] = e * inv_t
+        R.wd0[i] = sx
+        R.dwd[i] = e * inv_n
+        R.wff[i] = e * inv_t
         A.wd_end[i] = A.sp_pending[i]
 
 
 @njit
-def idle(AT, R, MS):
+def idle(AT, RT, MS):
     """Motors at zero thrust, no rates, the integrators (rate PID, PX4's velocity) reset."""
     A = AT[0]
-    R[K.R_THRUST_CMD] = 0.0
+    R = RT[0]
+    R.thrust_cmd = 0.0
     A.setpoint_norm = 0.0
-    hold_rates(AT, R, 0.0, 0.0, 0.0)
+    hold_rates(AT, RT, 0.0, 0.0, 0.0)
     for i in range(3):
-        R[K.R_PID_INT + i] = 0.0
+        R.pid_int[i] = 0.0
         MS[0].vel_int[i] = 0.0
 
 
 @njit
-def apply_attitude_output(AT, R, MS, thrust_norm):
+def apply_attitude_output(AT, RT, MS, thrust_norm):
     """PX4's attitude controller output in MS (a px4_mc STATE table: rate setpoint, q_sp) and a
     normalised thrust into the rate loop."""
     A = AT[0]
+    R = RT[0]
     tn = min(max(thrust_norm, 0.0), 1.0)
-    R[K.R_THRUST_CMD] = tn * A.max_thrust_n
+    R.thrust_cmd = tn * A.max_thrust_n
     A.setpoint_norm = tn
     for i in range(4):
         A.q_des[i] = MS[0].q_sp[i]
     rs = MS[0].rate_sp
-    hold_rates(AT, R, rs[0], rs[1], rs[2])
+    hold_rates(AT, RT, rs[0], rs[1], rs[2])
 
 
 @njit
-def fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, offboard):
+def fly_trajectory(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, offboard):
     """The trajectory setpoint in SPT (px4_mc tables: MS STATE, MP PARAMS, SPT SETPOINT) for this
     control period: PX4's position controller, thrust to attitude and attitude controller
     (`px4_mc.fly`) -> body-rate setpoint and thrust for the rate loop. The plant's own modes
     skip PX4's take-off state machine (their take-off and landing are their own); OFFBOARD runs
     it (spool-up, want_takeoff, ramp)."""
     A = AT[0]
-    armed = R[K.R_ARMED] != 0.0
-    landed = R[K.R_LANDED] != 0.0
+    R = RT[0]
+    armed = R.armed
+    landed = R.landed
     if offboard and not A.pc_was_active:
         # while position control was off PX4 kept the take-off state "skipped" (flight when
         # armed: MulticopterPositionControl::Run's else branch); landed, fly() makes it ready
@@ -282,30 +291,32 @@ def fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz
     recent = offboard and A.sp_last_ok and t - A.sp_last_us < WANT_TAKEOFF_AGE_US
     tn = MC.fly(MS[0], MP[0], SPT[0], A.control_period_s, t * 1e-6, px, py, pz, vx, vy, vz, qw,
                 qx, qy, qz, armed, landed, recent, not offboard)
-    apply_attitude_output(AT, R, MS, tn)
+    apply_attitude_output(AT, RT, MS, tn)
 
 
 @njit
-def spool_down(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
+def spool_down(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
     """Landed and descending (Land, a navigator's landing): the descent setpoint in SPT flown on,
     its thrust ramped to zero over LAND_SPOOLDOWN_S from the touch-down, then idle."""
     A = AT[0]
+    R = RT[0]
     if not A.touchdown_ok:
         A.touchdown_ok = True
         A.touchdown_us = t
     frac = 1.0 - (t - A.touchdown_us) * 1e-6 / LAND_SPOOLDOWN_S
     if frac <= 0.0:
-        idle(AT, R, MS)
+        idle(AT, RT, MS)
         return
-    fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
-    R[K.R_THRUST_CMD] *= frac
+    fly_trajectory(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
+    R.thrust_cmd *= frac
 
 
 @njit
-def fly_land(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
+def fly_land(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
     """Land (no failsafe retreat running): hold x, y, z on velocity only (the land speed), the
     heading held; landed, the spool-down."""
     A = AT[0]
+    R = RT[0]
     sp = SPT[0]
     MC.unset(sp)
     sp.position_ned_m[0] = A.target_pos[0]
@@ -314,10 +325,10 @@ def fly_land(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz):
     sp.velocity_ned_m_s[1] = 0.0
     sp.velocity_ned_m_s[2] = A.land_speed_m_s
     sp.yaw_rad = A.target_yaw
-    if R[K.R_LANDED] != 0.0:
-        spool_down(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz)
+    if R.landed:
+        spool_down(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz)
     else:
-        fly_trajectory(AT, R, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
+        fly_trajectory(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, False)
 
 
 @njit
@@ -338,12 +349,13 @@ def landed_state(landed, armed, mode, takeoff_running, nav_landing):
 
 
 @njit
-def observe(AT, R, ST):
+def observe(AT, RT, ST):
     """After the physics of a period: the land detector and the contact check from the physics
     state ST (a sitl_plant.kernels BODY table)."""
     A = AT[0]
+    R = RT[0]
     S = ST[0]
-    R[K.R_LANDED] = 1.0 if S.landed else 0.0
+    R.landed = S.landed
     A.h_m = S.h_m
     for i in range(3):
         A.normal_ned[i] = S.normal_ned[i]
@@ -369,7 +381,7 @@ def warm_up(A, R, RP, MS, MP, SPT, S) -> None:
 
 
 SOURCES = (K, MC, *K.SOURCES)
-"""Modules compiled into these functions (their layouts and functions): the on-disk caches
+"""Modules compiled into these functions (their records and functions): the on-disk caches
 depend on their source too."""
 if _JIT:
     for _fn in (proof_of_life, rates_setpoint_ok, rates_setpoint, begin, disarm_due, hold_rates,

@@ -353,7 +353,7 @@ def rate_control(X, Q, landed, dt_s):
         e = sp - X.rate_f[k]
         tq = Q.kp[k] * e + X.integ[k] - Q.kd[k] * X.accel_f[k] + Q.kff[k] * sp
         X.torque_n[k] = tq
-        if landed == 0.0:
+        if not landed:
             if X.sat_pos[k] != 0.0:
                 e = min(e, 0.0)
             if X.sat_neg[k] != 0.0:
@@ -409,7 +409,7 @@ def rate_step(X, Q, gyro_landed, armed, dt_s):
     filtered yaw torque and the held thrust, the allocator's flags (`allocator_status`) published
     at its period (`publish_status`), and the motor commands x (THR_MDL_FAC) into X. Disarmed:
     integrator, flags, outputs to zero (resetIntegral), the status published at the next tick."""
-    if armed == 0.0:
+    if not armed:
         for k in range(3):
             X.integ[k] = 0.0
             X.torque_n[k] = 0.0

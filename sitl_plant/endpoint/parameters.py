@@ -64,7 +64,7 @@ def _rate_loop(core, mission) -> None:
         return
     rate_hz = mission.plant.physics_rate_hz
     X4.PARAMS.assign(ap.QT[0], X4.setup(mission, rate_hz)[0])
-    ap.RP[K.RP_PX4_DIV] = rate_hz // mission.px4.IMU_GYRO_RATEMAX
+    ap.RP[0].px4_div = rate_hz // mission.px4.IMU_GYRO_RATEMAX
 
 
 def _loss_timeout(core, mission) -> None:

@@ -28,7 +28,7 @@ from .rate_loop import paper_torque, pid_torque, rate_torque
 from .rigid_body import derive, derive_at, physics_step, step
 from .rng import mt_random, normal3
 from .sensing import estimate, imu, sense_estimate, sense_imu, sense_wrench, wrench_sensor
-from .state import *  # noqa: F403  (the layouts, codes and constants)
+from .state import *  # noqa: F403  (the records, codes and constants)
 from .tick import (pack_truth, period, switch_setpoint, truth_dict, truth_into, truth_of,
                    truth_record, truth_table)
 

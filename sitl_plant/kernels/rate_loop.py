@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from aerotool.mission.jit import njit
 
-from .state import *  # noqa: F403  (the layouts, codes and constants)
+from .state import *  # noqa: F403  (the records, codes and constants)
 
 __all__ = ["rate_torque", "paper_torque", "pid_torque"]
 
@@ -22,23 +22,23 @@ def _clamp(x, lo, hi):
 
 @njit
 def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
-    """Body torque command (FRD N m) for physics substep i of the period: the rate loop of RP_MODE
+    """Body torque command (FRD N m) for physics substep i of the period: the rate loop of RP.mode
     on w_d(i) = wd0 + i dwd. (gx, gy, gz): measured body rates (FRD rad/s); (fx, fy, fz),
     (mx, my, mz): the tool sensor's latest sample (environment on the tool, body FRD, N and N m
     at the tip). Disarmed: zero."""
-    if R[R_ARMED] == 0.0:
+    if not R.armed:
         return 0.0, 0.0, 0.0
-    wdx = R[R_WD0] + i * R[R_DWD]
-    wdy = R[R_WD0 + 1] + i * R[R_DWD + 1]
-    wdz = R[R_WD0 + 2] + i * R[R_DWD + 2]
-    jx = RP[RP_J]
-    jy = RP[RP_J + 1]
-    jz = RP[RP_J + 2]
+    wdx = R.wd0[0] + i * R.dwd[0]
+    wdy = R.wd0[1] + i * R.dwd[1]
+    wdz = R.wd0[2] + i * R.dwd[2]
+    jx = RP.j[0]
+    jy = RP.j[1]
+    jz = RP.j[2]
     # w x J w (diagonal J)
     cx = (jz - jy) * gy * gz
     cy = (jx - jz) * gz * gx
     cz = (jy - jx) * gx * gy
-    if RP[RP_MODE] == RATE_PAPER:
+    if RP.mode == RATE_PAPER:
         return paper_torque(R, RP, wdx, wdy, wdz, gx, gy, gz, cx, cy, cz, fx, fy, fz, mx, my, mz)
     return pid_torque(R, RP, wdx, wdy, wdz, gx, gy, gz, cx, cy, cz)
 
@@ -47,46 +47,46 @@ def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
 def paper_torque(R, RP, wdx, wdy, wdz, gx, gy, gz, cx, cy, cz, fx, fy, fz, mx, my, mz):
     """The paper's rate loop (THEORY 9, corrected (18)): tau = w x J w + J (wdot_ff - beta (w -
     w_d)) - tau_c with tau_c = d x f + tau_tip (c = w x J w)."""
-    jx = RP[RP_J]
-    jy = RP[RP_J + 1]
-    jz = RP[RP_J + 2]
-    d1 = RP[RP_TIP_OFFSET]
-    d2 = RP[RP_TIP_OFFSET + 1]
-    d3 = RP[RP_TIP_OFFSET + 2]
+    jx = RP.j[0]
+    jy = RP.j[1]
+    jz = RP.j[2]
+    d1 = RP.tip_offset[0]
+    d2 = RP.tip_offset[1]
+    d3 = RP.tip_offset[2]
     # tau_c = d x f + tau_tip (torque of the contact about the centre of mass)
     tcx = d2 * fz - d3 * fy + mx
     tcy = d3 * fx - d1 * fz + my
     tcz = d1 * fy - d2 * fx + mz
-    b = RP[RP_BETA]
-    return (cx + jx * (R[R_WFF] - b * (gx - wdx)) - tcx,
-            cy + jy * (R[R_WFF + 1] - b * (gy - wdy)) - tcy,
-            cz + jz * (R[R_WFF + 2] - b * (gz - wdz)) - tcz)
+    b = RP.beta
+    return (cx + jx * (R.wff[0] - b * (gx - wdx)) - tcx,
+            cy + jy * (R.wff[1] - b * (gy - wdy)) - tcy,
+            cz + jz * (R.wff[2] - b * (gz - wdz)) - tcz)
 
 
 @njit
 def pid_torque(R, RP, wdx, wdy, wdz, gx, gy, gz, cx, cy, cz):
     """A PX4-style rate PID plus w x J w (c): P, I with anti-windup at PID_I_LIMIT_FRACTION of
     the max torque (frozen while landed), D on the measured rate (its state in R)."""
-    dt = RP[RP_DT]
+    dt = RP.dt
     ex = wdx - gx
     ey = wdy - gy
     ez = wdz - gz
-    if R[R_LANDED] == 0.0:
+    if not R.landed:
         for k in range(3):
             e = ex if k == 0 else (ey if k == 1 else ez)
-            lim = PID_I_LIMIT_FRACTION * RP[RP_TORQUE_MAX + k]
-            R[R_PID_INT + k] = _clamp(R[R_PID_INT + k] + RP[RP_PID_I + k] * e * dt, -lim, lim)
-    if R[R_HAS_PREV] == 0.0:
+            lim = PID_I_LIMIT_FRACTION * RP.torque_max[k]
+            R.pid_int[k] = _clamp(R.pid_int[k] + RP.pid_i[k] * e * dt, -lim, lim)
+    if not R.has_prev:
         ddx = ddy = ddz = 0.0
     else:
         inv = 1.0 / dt
-        ddx = (gx - R[R_PREV_GYRO]) * inv
-        ddy = (gy - R[R_PREV_GYRO + 1]) * inv
-        ddz = (gz - R[R_PREV_GYRO + 2]) * inv
-    R[R_PREV_GYRO] = gx
-    R[R_PREV_GYRO + 1] = gy
-    R[R_PREV_GYRO + 2] = gz
-    R[R_HAS_PREV] = 1.0
-    return (cx + RP[RP_PID_P] * ex + R[R_PID_INT] - RP[RP_PID_D] * ddx,
-            cy + RP[RP_PID_P + 1] * ey + R[R_PID_INT + 1] - RP[RP_PID_D + 1] * ddy,
-            cz + RP[RP_PID_P + 2] * ez + R[R_PID_INT + 2] - RP[RP_PID_D + 2] * ddz)
+        ddx = (gx - R.prev_gyro[0]) * inv
+        ddy = (gy - R.prev_gyro[1]) * inv
+        ddz = (gz - R.prev_gyro[2]) * inv
+    R.prev_gyro[0] = gx
+    R.prev_gyro[1] = gy
+    R.prev_gyro[2] = gz
+    R.has_prev = True
+    return (cx + RP.pid_p[0] * ex + R.pid_int[0] - RP.pid_d[0] * ddx,
+            cy + RP.pid_p[1] * ey + R.pid_int[1] - RP.pid_d[1] * ddy,
+            cz + RP.pid_p[2] * ez + R.pid_int[2] - RP.pid_d[2] * ddz)

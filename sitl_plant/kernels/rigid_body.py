@@ -13,7 +13,7 @@ import math
 from aerotool.mission.jit import njit
 
 from . import contact as C
-from .state import *  # noqa: F403  (the layouts, codes and constants)
+from .state import *  # noqa: F403  (the records, codes and constants)
 
 __all__ = ["physics_step", "step", "derive", "derive_at"]
 

@@ -12,7 +12,7 @@ import math
 from aerotool.mission.jit import njit
 
 from .rng import normal3
-from .state import *  # noqa: F403  (the layouts, codes and constants)
+from .state import *  # noqa: F403  (the records, codes and constants)
 
 __all__ = ["imu", "wrench_sensor", "estimate", "sense_imu", "sense_wrench", "sense_estimate"]
 

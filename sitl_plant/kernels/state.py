@@ -2,15 +2,15 @@
 
 Every state, parameter set and output the plant's kernels work on is declared here once: the
 records (`mission.jit.Record`: name, shape, unit, meaning; numpy structured rows when compiled,
-`__slots__` rows interpreted) BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS, RING, TRUTH, and
-the two slot layouts still left, R and RP (the rate loop's; `mission.jit.layout`). The law
+`__slots__` rows interpreted) BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS, RING, TRUTH,
+RATE_STATE and RATE_PARAMS (the rate loop's, the autopilot's tables R and RP). The law
 modules (rng, contact, rigid_body, sensing, rate_loop, tick) import them. Frames: world NED,
 body FRD, quaternion wxyz body -> NED; SI units, times in us.
 """
 
 from __future__ import annotations
 
-from aerotool.mission.jit import Record, b1, f8, i8, layout
+from aerotool.mission.jit import Record, b1, f8, i8
 
 # ---------------------------------------------------------------------------------------------
 # named constants (the physics', the rate loop's; physics.py and autopilot.py re-export them)
@@ -41,7 +41,7 @@ SURFACE_PLANE, SURFACE_SPHERE, SURFACE_CYLINDER = 0, 1, 2
 """BODY_PARAMS.surface_kind codes."""
 
 # ---------------------------------------------------------------------------------------------
-# the records (and the rate loop's two layouts still left)
+# the records
 
 BODY = Record("BodyState", (
     f8("pos", "m", "centre of mass, world NED", 3),
@@ -148,23 +148,38 @@ RING = Record("WrenchSample", (
     f8("force_frd_n", "N", "force, FRD", 3),
     f8("torque_frd_nm", "N m", "torque, FRD", 3),
 ), "One force/torque sample of the delay ring (a table of its capacity).")
-R_SIZE = layout(globals(), "R_", [
-    ("ARMED", 1), ("LANDED", 1),
-    ("THRUST_CMD", 1),         # collective thrust command, N
-    ("WD0", 3), ("DWD", 3),    # w_d(i) = wd0 + i dwd over the substeps, FRD rad/s
-    ("WFF", 3),                # wdot feed-forward, rad/s^2
-    ("PID_INT", 3), ("PREV_GYRO", 3), ("HAS_PREV", 1),   # PID state
-    # a setpoint arriving inside the period (PX4 loop): WD0 and THRUST_CMD are held for the
-    # substeps before SW_SUB, then SW_WD / SW_THRUST (N) from substep SW_SUB on; SW_SUB 0: none
-    ("SW_SUB", 1), ("SW_WD", 3), ("SW_THRUST", 1),
-])
-RP_SIZE = layout(globals(), "RP_", [
-    ("MODE", 1),               # RATE_PID, RATE_PAPER or RATE_PX4
-    ("BETA", 1), ("J", 3), ("TIP_OFFSET", 3),
-    ("PID_P", 3), ("PID_I", 3), ("PID_D", 3), ("TORQUE_MAX", 3),
-    ("DT", 1),                 # physics step, s
-    ("PX4_DIV", 1),            # physics steps per PX4 rate-loop tick
-])
+RATE_PID, RATE_PAPER, RATE_PX4 = 0, 1, 2
+"""RATE_PARAMS.mode: [plant] rate_controller pid | paper | px4."""
+
+RATE_STATE = Record("RateLoopState", (
+    b1("armed", "armed (motors run)"),
+    b1("landed", "the land detector (the physics' `landed`)"),
+    f8("thrust_cmd", "N", "collective thrust command"),
+    f8("wd0", "rad/s", "w_d at substep 0 of the period: w_d(i) = wd0 + i dwd, FRD", 3),
+    f8("dwd", "rad/s", "w_d increment per substep, FRD", 3),
+    f8("wff", "rad/s^2", "wdot feed-forward, FRD", 3),
+    f8("pid_int", "N m", "the PID's integrator, FRD", 3),
+    f8("prev_gyro", "rad/s", "the PID's previous gyro sample, FRD", 3),
+    b1("has_prev", "prev_gyro holds a sample"),
+    f8("sw_sub", "", "a setpoint arriving inside the period (PX4's loop): the substep from "
+       "which sw_wd / sw_thrust_n replace wd0 / thrust_cmd (0: none)"),
+    f8("sw_wd", "rad/s", "that setpoint's body rates, FRD", 3),
+    f8("sw_thrust_n", "N", "its collective thrust"),
+), "The plant's rate loop's state (one row; the autopilot's): the held setpoint and its ramp, "
+   "the PID's state. PX4's rate loop keeps its own (sitl_plant.px4 STATE).")
+RATE_PARAMS = Record("RateLoopParams", (
+    i8("mode", "RATE_PID, RATE_PAPER or RATE_PX4"),
+    f8("beta", "1/s", "the paper's rate-loop gain beta"),
+    f8("j", "kg m^2", "diagonal inertia J, FRD", 3),
+    f8("tip_offset", "m", "tool tip d, body FRD", 3),
+    f8("pid_p", "N m s/rad", "the PID's P gains (roll, pitch, yaw)", 3),
+    f8("pid_i", "N m/rad", "its I gains", 3),
+    f8("pid_d", "N m s^2/rad", "its D gains", 3),
+    f8("torque_max", "N m", "max torque per axis (the integrator's limit), FRD", 3),
+    f8("dt", "s", "the physics step"),
+    i8("px4_div", "physics steps per PX4 rate-loop tick (PX4's loop)"),
+), "The plant's rate loop's constants (one row; the autopilot's). PX4's rate loop keeps its own "
+   "(sitl_plant.px4 PARAMS).")
 TRUTH = Record("Truth", (
     f8("position_ned_m", "m", "centre of mass, NED", 3),
     f8("velocity_ned_m_s", "m/s", "its velocity, NED", 3),
@@ -184,7 +199,3 @@ TRUTH = Record("Truth", (
    "the same names). Every field f8, so a row reads as floats.")
 TRUTH_SIZE = TRUTH.dtype.itemsize // 8
 """Floats in a TRUTH row."""
-RATE_PID, RATE_PAPER, RATE_PX4 = 0.0, 1.0, 2.0
-"""RP_MODE: [plant] rate_controller pid | paper | px4."""
-
-

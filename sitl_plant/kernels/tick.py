@@ -16,33 +16,35 @@ from .. import px4 as X4
 from .rate_loop import rate_torque
 from .rigid_body import _saturated, step
 from .sensing import sense_estimate, sense_imu, sense_wrench
-from .state import *  # noqa: F403  (the layouts, codes and constants)
+from .state import *  # noqa: F403  (the records, codes and constants)
 
 __all__ = ["period", "switch_setpoint", "pack_truth", "truth_into", "truth_record",
            "truth_of", "truth_dict", "truth_table"]
 
 
 @njit
-def period(ST, PT, SNT, SPT, RNG, BUF, R, RP, XT, QT, EV, j0, n_sub, rate_hz):
+def period(ST, PT, SNT, SPT, RNG, BUF, RT, RPT, XT, QT, EV, j0, n_sub, rate_hz):
     """One control period of n_sub physics steps from physics step count j0 at rate_hz: for each
     step the rate loop (`rate_torque`, on the latest gyro and tool-sensor sample), the actuator
     clamp and lag, RK4 with automatic substeps, the derived quantities and events, the IMU and the
     force/torque sensor (with its delay ring); then the state estimate. Returns the number of
     events written to EV (each with its step index j). ST, PT: the BODY and BODY_PARAMS tables
     (sitl_plant.physics.Physics.S, .P), EV the EVENT table; SNT, SPT the SENSED and
-    SENSOR_PARAMS tables, BUF the RING table, RNG the noise streams (sitl_plant.sensors); XT, QT
-    PX4's rate loop's state and constants (sitl_plant.px4 STATE, PARAMS tables: the
-    autopilot's)."""
+    SENSOR_PARAMS tables, BUF the RING table, RNG the noise streams (sitl_plant.sensors); RT, RPT
+    the rate loop's RATE_STATE and RATE_PARAMS tables, XT, QT PX4's rate loop's state and
+    constants (sitl_plant.px4 STATE, PARAMS tables; all four the autopilot's)."""
     S = ST[0]
     P = PT[0]
     SN = SNT[0]
     SP = SPT[0]
+    R = RT[0]
+    RP = RPT[0]
     nev = 0
-    dt = RP[RP_DT]
+    dt = RP.dt
     rate = np.int64(rate_hz)
-    thrust = R[R_THRUST_CMD]
+    thrust = R.thrust_cmd
     j = j0
-    if RP[RP_MODE] == RATE_PX4:
+    if RP.mode == RATE_PX4:
         return _period_px4(S, P, SN, SP, RNG, BUF, R, RP, XT[0], QT[0], EV, j0, n_sub, rate)
     for i in range(n_sub):
         g, f, m = SN.gyro_frd_rad_s, SN.force_frd_n, SN.torque_frd_nm
@@ -73,21 +75,21 @@ def _estimate(S, SN, SP, RNG):
 def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, X, Q, EV, j0, n_sub, rate):
     """`period` with PX4's rate loop (sitl_plant.px4): every physics step the raw gyro sample
     into its filters and the rotors' wrench into the physics; every PX4_DIV steps the rate
-    controller and allocation, on the setpoint the autopilot holds (R_WD0, no ramp) and its
-    normalised thrust (R_THRUST_CMD / max thrust). A setpoint that arrives inside the period
-    (R_SW_SUB > 0) replaces them from that substep on, as PX4's rate controller takes the newest
+    controller and allocation, on the setpoint the autopilot holds (R.wd0, no ramp) and its
+    normalised thrust (R.thrust_cmd / max thrust). A setpoint that arrives inside the period
+    (R.sw_sub > 0) replaces them from that substep on, as PX4's rate controller takes the newest
     vehicle_rates_setpoint at its next run (`switch_setpoint`)."""
     nev = 0
-    dt = RP[RP_DT]
-    div = np.int64(RP[RP_PX4_DIV])
+    dt = RP.dt
+    div = np.int64(RP.px4_div)
     rate_dt = div * dt                      # the rate loop's gyro period (1 / IMU_GYRO_RATEMAX)
     for k in range(3):
-        X.rate_sp[k] = R[R_WD0 + k]
-    X.thrust_sp = R[R_THRUST_CMD] / P.max_thrust_n
-    armed = R[R_ARMED]
-    landed = R[R_LANDED]
+        X.rate_sp[k] = R.wd0[k]
+    X.thrust_sp = R.thrust_cmd / P.max_thrust_n
+    armed = R.armed
+    landed = R.landed
     j = j0
-    sw = np.int64(R[R_SW_SUB])
+    sw = np.int64(R.sw_sub)
     for i in range(n_sub):
         if i == sw and sw > 0:
             switch_setpoint(R, X, P)
@@ -97,7 +99,7 @@ def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, X, Q, EV, j0, n_sub, rate):
             X4.rate_step(X, Q, landed, armed, rate_dt)
         thrust, t0, t1, t2 = X4.motor_wrench(X, Q)
         j += 1
-        if armed != 0.0 and landed == 0.0:   # the allocator's report in flight: torque not
+        if armed and not landed:   # the allocator's report in flight: torque not
             #                                    achieved, thrust cut (idle on the ground is not)
             for k in range(3):
                 if X.ca_pos[k] != 0.0 or X.ca_neg[k] != 0.0:
@@ -113,14 +115,15 @@ def _period_px4(S, P, SN, SP, RNG, BUF, R, RP, X, Q, EV, j0, n_sub, rate):
 
 @njit
 def switch_setpoint(R, X, P):
-    """The setpoint that arrived in this period takes over (R_SW_*): it becomes the held one
-    (R_WD0, R_THRUST_CMD) and PX4's rate-loop input; the switch is consumed (R_SW_SUB = 0)."""
+    """The setpoint that arrived in this period takes over (R.sw_*, rows of RATE_STATE, PX4's
+    STATE, BODY_PARAMS): it becomes the held one (R.wd0, R.thrust_cmd) and PX4's rate-loop
+    input; the switch is consumed (R.sw_sub = 0)."""
     for k in range(3):
-        R[R_WD0 + k] = R[R_SW_WD + k]
-        X.rate_sp[k] = R[R_SW_WD + k]
-    R[R_THRUST_CMD] = R[R_SW_THRUST]
-    X.thrust_sp = R[R_SW_THRUST] / P.max_thrust_n
-    R[R_SW_SUB] = 0.0
+        R.wd0[k] = R.sw_wd[k]
+        X.rate_sp[k] = R.sw_wd[k]
+    R.thrust_cmd = R.sw_thrust_n
+    X.thrust_sp = R.sw_thrust_n / P.max_thrust_n
+    R.sw_sub = 0.0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -66,18 +66,17 @@ def test_a_setpoint_inside_the_period_equals_the_period_split_where_it_arrives()
     # the reference: the same period as 3 substeps holding a, then 7 with b from the start
     ap, ph, se = ref.autopilot, ref.physics, ref.sensors
     ap.update(ref.t_us, ref.estimate)
-    assert tuple(ap.R[K.R_WD0:K.R_WD0 + 3]) == a[:3]
-    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT, ph.EV, ref._j, 3,
-             ref.physics_rate_hz)
-    ap.R[K.R_WD0:K.R_WD0 + 3] = b[:3]
-    ap.R[K.R_THRUST_CMD] = b[3] * ref.mission.vehicle.max_thrust_n
+    assert tuple(ap.R[0].wd0) == a[:3]
+    K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT, ph.EV, ref._j,
+             3, ref.physics_rate_hz)
+    ap.R[0].wd0[:] = b[:3]
+    ap.R[0].thrust_cmd = b[3] * ref.mission.vehicle.max_thrust_n
     K.period(ph.S, ph.P, se.SN, se.SP, se.RNG, se.BUF, ap.R, ap.RP, ap.XT, ap.QT, ph.EV,
-             ref._j + 3,
-             n - 3, ref.physics_rate_hz)
+             ref._j + 3, n - 3, ref.physics_rate_hz)
     assert _same_rows(core.physics.S, ph.S, K.BODY)
     R = core.autopilot.R
-    assert R[K.R_SW_SUB] == 0.0                        # consumed
-    assert tuple(R[K.R_WD0:K.R_WD0 + 3]) == b[:3]      # and held from now on
+    assert R[0].sw_sub == 0.0                          # consumed
+    assert tuple(R[0].wd0) == b[:3]                    # and held from now on
     assert core.autopilot.wd_end == b[:3]
 
 

@@ -216,14 +216,27 @@ def test_external_force_is_read_every_period():
     assert list(core.physics.external_force_ned_n) == [0.0, 1.0, 0.0]
 
 
-def test_layouts_are_generated_without_overlap():
-    for prefix, size in (("R_", K.R_SIZE), ("RP_", K.RP_SIZE)):
-        table = getattr(K, prefix + "FIELDS")
-        slots = sorted((off, n) for off, n in table.values())
-        assert slots[0][0] == 0 and sum(n for _, n in slots) == size
-        assert all(a + n == b for (a, n), (b, _) in zip(slots, slots[1:]))
+def test_the_rate_loops_state_is_declared_once_by_name():
+    """The plant's rate loop (kernels RATE_STATE / RATE_PARAMS) and PX4's (px4 STATE / PARAMS)
+    are records: the compiled table and the interpreted row have the same fields, every one
+    with a line of meaning; a field declared twice is refused; `clear` zeroes a row both ways."""
+    from aerotool.sitl_plant import px4 as X4
+
+    for rec in (K.RATE_STATE, K.RATE_PARAMS, X4.STATE, X4.PARAMS):
+        assert rec.dtype.names == rec.names == rec.Slots.__slots__
+        assert all(f.doc for f in rec.fields)
+        for compiled in (True, False):
+            row = rec.table(1, compiled)[0]
+            for f in rec.fields:
+                if f.n:
+                    getattr(row, f.name)[f.n - 1] = 1
+                else:
+                    setattr(row, f.name, 1)
+            rec.clear(row)
+            assert all((getattr(row, f.name)[f.n - 1] if f.n else getattr(row, f.name)) == 0
+                       for f in rec.fields)
     with pytest.raises(ValueError):
-        jit.layout({}, "X_", [("A", 1), ("A", 2)])
+        jit.Record("Twice", (jit.f8("a", "", "one"), jit.f8("a", "", "two")))
 
 
 def test_the_truth_record_is_the_logs():
