@@ -194,7 +194,7 @@ class FastLoop:
 
     def __init__(self, plant, ctrl, block: int = 4096):
         self.plant, self.ctrl = plant, ctrl
-        self.A0 = AK.COMMANDER.table(1, True)   # the autopilot's A before a step (put back on a stop)
+        self.A0 = AK.COMMANDER.table(1, True)   # the autopilot's A before a step (put back)
         self.LT = LOOP.table(1, True)
         self.L = LOOP.view(self.LT)         # its fields by name, from Python
         self.OT = OK.OUTPUT.table(1, True)  # the loop's outputs (the core's: its last answer)

@@ -5,7 +5,8 @@ first imported: then kernels run interpreted and nothing imports numba (`ENABLED
 `jitable` and `stamp_dependencies` are the helpers compiled code needs; `Record` declares a
 state, parameter set or output once by name (the compiled path's structured dtype, the
 interpreted path's `__slots__` class). It lives in the shared leaf so both sides and
-aerotool.fastloop use it without importing each other (tests/test_imports.py); DEVNOTES "offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
+aerotool.fastloop use it without importing each other (tests/test_imports.py); DEVNOTES
+"offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
 """
 
 from __future__ import annotations

@@ -687,6 +687,40 @@ class Autopilot:
                             qw, qx, qy, qz, yr)
         AK.apply_attitude_output(self.A, self.R, MS, float(tn))
 
+    # ------------------------------------------------------------------ parameters
+    def parameters_updated(self, mission) -> None:
+        """PX4's parameters_updated(): re-read every parameter the autopilot flies with from
+        `mission` (already validated: sitl_plant.endpoint.parameters checks a PARAM_SET as the
+        mission file is checked, then calls this). In place: the tables keep their identity (the
+        fused in-process loop holds them), so the next period flies the new values. What it
+        reads: [px4] into PX4's position / attitude controllers (px4_mc PARAMS) and, under PX4's
+        rate loop, into its constants and tick divider (px4 PARAMS, RATE_PARAMS.px4_div); the
+        navigator's [px4] parameters (MPC_XY_VEL_MAX, ...); COM_OF_LOSS_T ([plant]
+        offboard_loss_timeout_s), COM_OBL_RC_ACT (failsafe_action), MPC_LAND_SPEED
+        (land_speed_m_s), MIS_TAKEOFF_ALT ([task] takeoff_altitude_m)."""
+        p = mission.plant
+        hover = None if self.controller == "px4" else self.mass_kg * G_M_S2 / self.max_thrust_n
+        MC.PARAMS.assign(self.MP[0], MC.setup(mission.px4, hover)[0])
+        if self.controller == "px4":
+            X4.PARAMS.assign(self.QT[0], X4.setup(mission, p.physics_rate_hz)[0])
+            self.RP[0].px4_div = p.physics_rate_hz // mission.px4.IMU_GYRO_RATEMAX
+        if self.nav is not None:
+            self.nav.parameters_updated(mission.px4)
+        self.loss_timeout_us = int(round(p.offboard_loss_timeout_s * 1e6))
+        self.failsafe_mode = failsafe_mode_of(p.failsafe_action)
+        self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
+        self.land_speed = p.land_speed_m_s
+
+    def apply_parameter(self, name: str, value: float) -> bool:
+        """A PX4 parameter with no mission field (the navigator's RTL_*, NAV_ACC_RAD,
+        MPC_XY_CRUISE, ...: sitl_plant.navigator.NavParams) takes `value` from now on; False when
+        nothing here flies with it (the parameter table stores it only, as PX4 would)."""
+        nav = self.nav
+        if nav is None or not hasattr(nav.params, name):
+            return False
+        nav.parameter_updated(name, value)
+        return True
+
     # ------------------------------------------------------------------ rate loop
     def rate_torque(self, i: int, gyro, force, torque):
         """Body torque command (FRD, N m) for physics substep i of this period

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import struct
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 from .setpoint import NAN, TrajectorySetpoint
@@ -378,6 +378,23 @@ class Navigator:
         self.landing = False
         self.landed_done = False
         self.rtl_land_said = False
+
+    # ------------------------------------------------------------------ parameters
+    def parameter_updated(self, name: str, value: float) -> None:
+        """The NavParams parameter `name` is `value` from now on: RTL's altitudes when an RTL
+        starts, the trajectory's cruise and climb speeds at once."""
+        setattr(self.params, name, float(value))
+        if name == "MPC_XY_CRUISE":
+            self.traj.cruise_m_s = float(value)
+        elif name == "MPC_Z_V_AUTO_UP":
+            self.traj.max_z_up_m_s = float(value)
+
+    def parameters_updated(self, px4) -> None:
+        """A mission's [px4] section changed: the NavParams it holds (MPC_XY_VEL_MAX, ...) are
+        read from it (the trajectory's speeds keep theirs, as before a PARAM_SET of them)."""
+        for f in fields(self.params):
+            if hasattr(px4, f.name):
+                setattr(self.params, f.name, float(getattr(px4, f.name)))
 
     # ------------------------------------------------------------------ mission storage
     @property

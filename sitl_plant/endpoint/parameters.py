@@ -1,8 +1,12 @@
 """The plant's parameters: PX4's parameter protocol (mavlink_parameters.cpp) over one table.
 
 `TABLE`: PX4 name -> `Param(name, type, mission field, effect)`, one line in `_ENTRIES` a
-parameter (every [px4] mission key is one too). The protocol as PX4 answers it: docs/DEVNOTES.md
-"Parameters, missions and home", "The plant as PX4 SITL" and "Where PX4's code corrects".
+parameter (every [px4] mission key is one too). A PARAM_SET is validated here as the mission
+file would be; its effect only calls the autopilot, which applies parameters itself
+(`Autopilot.parameters_updated(mission)`, PX4's parameters_updated(); `apply_parameter(name,
+value)` for its navigator's constants): nothing here writes the autopilot's tables. The
+protocol as PX4 answers it: docs/DEVNOTES.md "Parameters, missions and home", "The plant as
+PX4 SITL" and "Where PX4's code corrects".
 """
 
 from __future__ import annotations
@@ -30,9 +34,10 @@ HASH_PARAM = "_HASH_CHECK"
 class Param(NamedTuple):
     """One PX4 parameter: name, MAV_PARAM_TYPE (INT32 / REAL32), the mission field holding its
     value ("section.key", or "" for a constant `default`), its effect on the running core
-    (`effect(core, mission)` for a mission field, `effect(core, value)` for a constant; None =
-    stored and read back only, as PX4 would), a codec (mission value <-> PX4 number) for
-    choices, and the default of a constant."""
+    (`effect(core, mission)` for a mission field, `effect(core, value)` for a constant: each
+    only calls the autopilot, Autopilot.parameters_updated / apply_parameter; None = stored and
+    read back only, as PX4 would), a codec (mission value <-> PX4 number) for choices, and the
+    default of a constant."""
     name: str
     type: int
     field: str = ""
@@ -42,61 +47,18 @@ class Param(NamedTuple):
 
 
 # ---------------------------------------------------------------- effects on the running core
-def _rate_loop(core, mission) -> None:
-    """[px4] changed: PX4's position / attitude constants (sitl_plant.px4_mc.setup into the
-    autopilot's MP array, which the fused loop reads by reference) and, under the PX4 rate loop,
-    its constants (sitl_plant.px4.setup into RP, which the period kernel reads every tick),
-    rebuilt in place."""
-    from .. import kernels as K
-    from .. import px4 as X4
-    from .. import px4_mc as MC
-    from aerotool.mission.model import G_M_S2
-    ap = core.autopilot
-    px4_loop = getattr(ap, "controller", "px4") == "px4"
-    hover = None if px4_loop else ap.mass_kg * G_M_S2 / ap.max_thrust_n
-    ap.MP[:] = MC.setup(mission.px4, hover)
-    nav = getattr(core, "navigator", None)
-    if nav is not None:              # the navigator's [px4] parameters (MPC_XY_VEL_MAX, ...)
-        for f in dataclasses.fields(nav.params):
-            if hasattr(mission.px4, f.name):
-                setattr(nav.params, f.name, float(getattr(mission.px4, f.name)))
-    if not px4_loop:
-        return
-    rate_hz = mission.plant.physics_rate_hz
-    X4.PARAMS.assign(ap.QT[0], X4.setup(mission, rate_hz)[0])
-    ap.RP[0].px4_div = rate_hz // mission.px4.IMU_GYRO_RATEMAX
-
-
-def _loss_timeout(core, mission) -> None:
-    core.autopilot.loss_timeout_us = int(round(mission.plant.offboard_loss_timeout_s * 1e6))
-
-
-def _failsafe_action(core, mission) -> None:
-    from ..autopilot import failsafe_mode_of
-    core.autopilot.failsafe_mode = failsafe_mode_of(mission.plant.failsafe_action)
-
-
-def _takeoff_alt(core, mission) -> None:
-    core.autopilot.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
-
-
-def _land_speed(core, mission) -> None:
-    core.autopilot.land_speed = mission.plant.land_speed_m_s
+def _autopilot(core, mission) -> None:
+    """A mission field changed: the autopilot re-reads its parameters from the new mission
+    (sitl_plant.autopilot.Autopilot.parameters_updated, PX4's parameters_updated())."""
+    core.autopilot.parameters_updated(mission)
 
 
 def _nav_param(name: str) -> Callable:
-    """The effect of a navigator parameter (sitl_plant.navigator.NavParams: RTL_*, NAV_ACC_RAD,
-    the AUTO modes' MPC_* limits): the running navigator reads it from then on (RTL's altitudes
-    when an RTL starts; the trajectory's cruise and climb speeds at once)."""
+    """The effect of a parameter with no mission field that the autopilot's navigator flies
+    with (NavParams: RTL_*, NAV_ACC_RAD, the AUTO modes' MPC_* limits):
+    Autopilot.apply_parameter."""
     def effect(core, value) -> None:
-        nav = getattr(core, "navigator", None)
-        if nav is None:
-            return
-        setattr(nav.params, name, float(value))
-        if name == "MPC_XY_CRUISE":
-            nav.traj.cruise_m_s = float(value)
-        elif name == "MPC_Z_V_AUTO_UP":
-            nav.traj.max_z_up_m_s = float(value)
+        core.autopilot.apply_parameter(name, value)
     return effect
 
 
@@ -106,10 +68,10 @@ _OBL_RC_ACT = M.COM_OBL_RC_ACT
 
 # The table: one line per parameter (PX4 name, type, mission field, effect[, codec]).
 _ENTRIES: tuple[Param, ...] = (
-    Param("COM_OF_LOSS_T", REAL32, "plant.offboard_loss_timeout_s", _loss_timeout),
-    Param("COM_OBL_RC_ACT", INT32, "plant.failsafe_action", _failsafe_action, _OBL_RC_ACT),
-    Param("MIS_TAKEOFF_ALT", REAL32, "task.takeoff_altitude_m", _takeoff_alt),
-    Param("MPC_LAND_SPEED", REAL32, "plant.land_speed_m_s", _land_speed),
+    Param("COM_OF_LOSS_T", REAL32, "plant.offboard_loss_timeout_s", _autopilot),
+    Param("COM_OBL_RC_ACT", INT32, "plant.failsafe_action", _autopilot, _OBL_RC_ACT),
+    Param("MIS_TAKEOFF_ALT", REAL32, "task.takeoff_altitude_m", _autopilot),
+    Param("MPC_LAND_SPEED", REAL32, "plant.land_speed_m_s", _autopilot),
     Param("COM_DISARM_LAND", REAL32, default=2.0),   # sitl_plant.autopilot COM_DISARM_LAND_US
     Param("NAV_RCL_ACT", INT32, default=2),          # RC loss: Return (PX4 default; no RC here)
     Param("NAV_DLL_ACT", INT32, default=0),          # data link loss: disabled (PX4 default)
@@ -120,12 +82,12 @@ _ENTRIES: tuple[Param, ...] = (
 
 
 def _px4_entries() -> tuple[Param, ...]:
-    """Every [px4] mission key as the PX4 parameter of the same name (the rate loop's effect;
-    MPC_THR_HOVER is read by the offboard's model, the plant's rate loop ignores it)."""
+    """Every [px4] mission key as the PX4 parameter of the same name (the autopilot re-reads
+    them; MPC_THR_HOVER is read by the offboard's model, the plant's rate loop ignores it)."""
     out = []
     for f in dataclasses.fields(M.Px4):
         kind = INT32 if isinstance(f.default, int) and not isinstance(f.default, bool) else REAL32
-        out.append(Param(f.name, kind, f"px4.{f.name}", _rate_loop))
+        out.append(Param(f.name, kind, f"px4.{f.name}", _autopilot))
     return tuple(out)
 
 

@@ -77,6 +77,33 @@ def test_setting_a_position_gain_changes_the_running_position_controller(core):
     assert ok and mp[0].xy_vel_max == pytest.approx(3.0)
 
 
+def _hold(core, periods):
+    """`periods` control periods in Hold from a hover start (PX4's position, attitude and rate
+    loops fly; the sensors' noise excites them): the attitude and body rates after them."""
+    for _ in range(periods):
+        core.step()
+    return list(core.physics.quat) + list(core.physics.omega)
+
+
+def test_the_autopilot_applies_parameters_itself_in_place():
+    """Autopilot.parameters_updated (PX4's parameters_updated()): the tables keep their identity
+    (the fused loop holds them) and take the new values; a core whose gains were set while it
+    ran flies bit for bit as one built with them, and not as one without."""
+    hover = MISSION.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -1.5))
+    new = (hover.replace("px4", MC_ROLLRATE_P=0.3, MPC_XY_P=0.5)
+           .replace("plant", offboard_loss_timeout_s=0.5))
+    core = PlantCore(hover, seed=1, accel=False)
+    ap = core.autopilot
+    qt, mp, rp = ap.QT, ap.MP, ap.RP
+    ap.parameters_updated(new)
+    assert ap.QT is qt and ap.MP is mp and ap.RP is rp
+    assert qt[0].kp[0] == pytest.approx(new.px4.MC_ROLLRATE_K * 0.3)
+    assert mp[0].pos_p[0] == 0.5 and ap.loss_timeout_us == 500_000
+    flown = _hold(core, 200)
+    assert flown == _hold(PlantCore(new, seed=1, accel=False), 200)
+    assert flown != _hold(PlantCore(hover, seed=1, accel=False), 200)
+
+
 def test_other_effects_reach_the_autopilot(core):
     t = ParamTable(MISSION, core)
     ap = core.autopilot
