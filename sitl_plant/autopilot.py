@@ -204,6 +204,7 @@ class Autopilot:
         RP.mode = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
                    "px4": K.RATE_PX4}[self.controller]
         self.XT = X4.new_state()        # PX4's rate loop (sitl_plant.px4 STATE, PARAMS)
+        self._x = X4.STATE.view(self.XT) if jit.ENABLED else self.XT[0]
         self.QT = X4.PARAMS.table(1, jit.ENABLED)
         if self.controller == "px4":
             self.QT[:] = X4.setup(mission, p.physics_rate_hz)
@@ -338,10 +339,7 @@ class Autopilot:
         self.landed_since_us = t_us if self.landed else None
         self.touchdown_us = None
         self._reset_rate_loop()
-        ms = self.MS[0]
-        MC.reset(ms, self.MP[0])
-        ms.tko_state = MC.TKO_SPOOLUP                  # Takeoff: spool-up counted from arming
-        ms.armed_since = t_us * 1e-6
+        MC.reset_armed(self.MS, self.MP, t_us * 1e-6)  # Takeoff: spool-up counted from arming
         self._entry_pending = True
         self.state_seq += 1
         self._event(SEV_INFO, "arming", "Armed by external command" + (" (forced)" if force else ""))
@@ -657,7 +655,7 @@ class Autopilot:
         vz = sp.velocity_ned_m_s[2]
         if not math.isfinite(sp.position_ned_m[2]) and math.isfinite(vz) and vz > 0.0 \
                 and self.landed:
-            MC.set_setpoint(self.SP[0], sp)
+            MC.set_setpoint(self.SP, sp)
             AK.spool_down(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est))
             return
         self._fly_trajectory(t_us, est, sp)
@@ -668,24 +666,19 @@ class Autopilot:
         attitude and attitude controller (`px4_mc.fly`) -> body-rate setpoint and thrust for the
         rate loop. The plant's own modes skip PX4's take-off state machine (their take-off and
         landing are their own); OFFBOARD runs it (spool-up, want_takeoff, ramp)."""
-        MC.set_setpoint(self.SP[0], sp)
+        MC.set_setpoint(self.SP, sp)
         AK.fly_trajectory(self.A, self.R, self.MS, self.MP, self.SP, t_us, *_est_args(est),
                           offboard)
 
     def _fly_attitude(self, est) -> None:
         """OFFBOARD attitude + thrust: PX4's attitude controller on the held setpoint."""
-        MS = self.MS
-        ms = MS[0]
-        ms.vel_int[:] = [0.0, 0.0, 0.0]                # position control not running
         if self.att_sp is None:
-            AK.idle(self.A, self.R, MS)
+            AK.idle(self.A, self.R, self.MS)          # (resets the velocity integral too)
             return
         qw, qx, qy, qz, tn, yr = self.att_sp
         q = est[2]
-        ms.q_sp[:] = [qw, qx, qy, qz]
-        MC.attitude_control(ms, self.MP[0], float(q[0]), float(q[1]), float(q[2]), float(q[3]),
-                            qw, qx, qy, qz, yr)
-        AK.apply_attitude_output(self.A, self.R, MS, float(tn))
+        AK.fly_attitude(self.A, self.R, self.MS, self.MP, float(q[0]), float(q[1]), float(q[2]),
+                        float(q[3]), qw, qx, qy, qz, yr, float(tn))
 
     # ------------------------------------------------------------------ parameters
     def parameters_updated(self, mission) -> None:
@@ -733,6 +726,10 @@ class Autopilot:
         q0, q1, q2 = torque
         return K.rate_torque(self.R[0], self.RP[0], i, float(g0), float(g1), float(g2), float(f0),
                              float(f1), float(f2), float(q0), float(q1), float(q2))
+
+    def px4_motor_commands(self) -> tuple:
+        """PX4's rate loop's four motor commands in [0, 1] (actuator_motors; its allocation)."""
+        return tuple([float(c) for c in self._x.x])
 
     def rates_setpoint_end(self):
         """w_d at the end of the current period (what ATTITUDE_TARGET echoes), FRD rad/s."""

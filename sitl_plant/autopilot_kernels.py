@@ -20,8 +20,8 @@ from . import px4_mc as MC
 
 __all__ = ["COMMANDER", "MODE_NAMES", "MODE_CODES", "begin", "disarm_due", "rates_setpoint",
            "rates_setpoint_ok", "proof_of_life", "offboard_rates", "hold_rates", "idle",
-           "apply_attitude_output", "fly_trajectory", "spool_down", "fly_land", "landed_state",
-           "observe"]
+           "apply_attitude_output", "fly_attitude", "fly_trajectory", "spool_down", "fly_land",
+           "landed_state", "observe", "save_commander"]
 
 COM_DISARM_LAND_US = 2_000_000           # auto-disarm this long after landing
 TAKEN_OFF_AFTER_US = 1_000_000           # airborne this long since arming = "has flown"
@@ -273,6 +273,23 @@ def apply_attitude_output(AT, RT, MS, thrust_norm):
 
 
 @njit
+def fly_attitude(AT, RT, MS, MP, qw, qx, qy, qz, dw, dx, dy, dz, yawspeed, thrust_norm):
+    """OFFBOARD attitude + thrust: PX4's attitude controller (`px4_mc.attitude_control`) from the
+    attitude q to the held setpoint q_d (wxyz, body FRD -> NED; yaw-rate feed-forward rad/s, NaN
+    none), position control not running (its velocity integral reset) -> body-rate setpoint and
+    the normalised thrust for the rate loop."""
+    ms = MS[0]
+    for i in range(3):
+        ms.vel_int[i] = 0.0
+    ms.q_sp[0] = dw
+    ms.q_sp[1] = dx
+    ms.q_sp[2] = dy
+    ms.q_sp[3] = dz
+    MC.attitude_control(ms, MP[0], qw, qx, qy, qz, dw, dx, dy, dz, yawspeed)
+    apply_attitude_output(AT, RT, MS, thrust_norm)
+
+
+@njit
 def fly_trajectory(AT, RT, MS, MP, SPT, t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, offboard):
     """The trajectory setpoint in SPT (px4_mc tables: MS STATE, MP PARAMS, SPT SETPOINT) for this
     control period: PX4's position controller, thrust to attitude and attitude controller
@@ -374,6 +391,7 @@ def warm_up(A, R, RP, MS, MP, SPT, S) -> None:
     offboard_rates(A, R, RP)
     idle(A, R, MS)
     apply_attitude_output(A, R, MS, 0.5)
+    fly_attitude(A, R, MS, MP, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, math.nan, 0.5)
     fly_trajectory(A, R, MS, MP, SPT, 0, *est, True)
     spool_down(A, R, MS, MP, SPT, 0, *est)
     fly_land(A, R, MS, MP, SPT, 0, *est)
@@ -385,6 +403,6 @@ SOURCES = (K, MC, *K.SOURCES)
 depend on their source too."""
 if _JIT:
     for _fn in (proof_of_life, rates_setpoint_ok, rates_setpoint, begin, disarm_due, hold_rates,
-                offboard_rates, idle, apply_attitude_output, fly_trajectory, spool_down,
-                fly_land, landed_state, observe):
+                offboard_rates, idle, apply_attitude_output, fly_attitude, fly_trajectory,
+                spool_down, fly_land, landed_state, observe, save_commander):
         stamp_dependencies(_fn, SOURCES)

@@ -524,7 +524,7 @@ class PlantCore:
         """The four motor commands in [0, 1] (PX4's actuator_motors): the PX4 rate loop's
         allocation, or the collective thrust shared equally by the other rate loops."""
         if self.physics.rate_controller == "px4":
-            return tuple(float(x) for x in self.autopilot.XT[0].x)
+            return self.autopilot.px4_motor_commands()
         u = self.physics.thrust_n / self.physics.max_thrust_n
         return (u, u, u, u)
 
@@ -544,7 +544,7 @@ class PlantCore:
             return (nan, nan, nan, nan, nan, nan, 0.0, 0.0, 100.0, yaw_of(quat_wxyz), 0.0)
         if ap.mode == "OFFBOARD" and ap.sp_kind != "trajectory":
             return None
-        return MC.setpoint_tuple(ap.SP[0])
+        return MC.setpoint_tuple(ap.SP)
 
     def intended_custom_mode(self) -> int:
         """The custom mode of the mode the user asked for last (CURRENT_MODE)."""

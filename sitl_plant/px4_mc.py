@@ -19,7 +19,8 @@ from aerotool.mission.model import G_M_S2
 from aerotool.mission.jit import ENABLED, Record, b1, f8, i8, njit as _jit
 
 __all__ = ["SETPOINT", "STATE", "PARAMS", "new_state", "new_setpoint", "setup", "reset",
-           "set_setpoint", "setpoint_tuple", "unset", "constrain_xy",
+           "reset_armed", "set_setpoint", "write_setpoint", "setpoint_tuple", "unset",
+           "constrain_xy",
            "limit_tilt", "bodyz_to_attitude", "quat_from_matrix", "position_control",
            "attitude_control", "attitude_rates", "ATT_ROUNDING_VARIANTS",
            "ATT_ROUNDING_ULPS", "takeoff_update", "fly", "TKO_DISARMED", "TKO_SPOOLUP",
@@ -143,7 +144,8 @@ def _floats(*xs) -> list:
     return [float(x) for x in xs]
 
 
-def reset(MS, MP) -> None:
+@_jit
+def reset(MS, MP):
     """A fresh controller (rows of STATE, PARAMS): no integral, no derivative history, disarmed,
     level tilt limit."""
     _clear_state(MS)
@@ -152,17 +154,47 @@ def reset(MS, MP) -> None:
     MS.q_sp[0] = 1.0
 
 
-def set_setpoint(SP, sp) -> None:
-    """Write a TrajectorySetpoint into the SETPOINT row SP."""
-    SP.position_ned_m[:] = _floats(*sp.position_ned_m)
-    SP.velocity_ned_m_s[:] = _floats(*sp.velocity_ned_m_s)
-    SP.acceleration_ned_m_s2[:] = _floats(*sp.acceleration_ned_m_s2)
-    SP.yaw_rad = float(sp.yaw_rad)
-    SP.yawspeed_rad_s = float(sp.yawspeed_rad_s)
+@_jit
+def reset_armed(MST, MPT, t_s):
+    """At arming (tables of STATE, PARAMS): `reset`, then Takeoff's spool-up counted from t_s."""
+    MS = MST[0]
+    reset(MS, MPT[0])
+    MS.tko_state = TKO_SPOOLUP
+    MS.armed_since = t_s
 
 
-def setpoint_tuple(SP) -> tuple:
-    """The SETPOINT row SP as 11 floats: position, velocity, acceleration (NED), yaw, yaw rate."""
+@_jit
+def write_setpoint(SPT, px, py, pz, vx, vy, vz, ax, ay, az, yaw, yawspeed):
+    """The SETPOINT table's row from its 11 numbers (NED m, m/s, m/s^2; rad, rad/s; NaN unset)."""
+    SP = SPT[0]
+    SP.position_ned_m[0] = px
+    SP.position_ned_m[1] = py
+    SP.position_ned_m[2] = pz
+    SP.velocity_ned_m_s[0] = vx
+    SP.velocity_ned_m_s[1] = vy
+    SP.velocity_ned_m_s[2] = vz
+    SP.acceleration_ned_m_s2[0] = ax
+    SP.acceleration_ned_m_s2[1] = ay
+    SP.acceleration_ned_m_s2[2] = az
+    SP.yaw_rad = yaw
+    SP.yawspeed_rad_s = yawspeed
+
+
+def set_setpoint(SPT, sp) -> None:
+    """Write a TrajectorySetpoint into the SETPOINT table SPT (one compiled call: a numpy
+    record's fields cost microseconds each from CPython)."""
+    p, v, a = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
+    write_setpoint(SPT, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
+                   float(v[2]), float(a[0]), float(a[1]), float(a[2]), float(sp.yaw_rad),
+                   float(sp.yawspeed_rad_s))
+
+
+def setpoint_tuple(SPT) -> tuple:
+    """The SETPOINT table's row as 11 floats: position, velocity, acceleration (NED), yaw, yaw
+    rate (every field f8: a numpy row reads as floats in this order)."""
+    if isinstance(SPT, np.ndarray):
+        return tuple(SPT.view(np.float64).tolist())
+    SP = SPT[0]
     return (*[float(c) for c in SP.position_ned_m], *[float(c) for c in SP.velocity_ned_m_s],
             *[float(c) for c in SP.acceleration_ned_m_s2], float(SP.yaw_rad),
             float(SP.yawspeed_rad_s))

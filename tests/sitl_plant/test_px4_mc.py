@@ -26,9 +26,9 @@ def fresh():
 
 def sp_array(sp: TrajectorySetpoint):
     """sp as a SETPOINT row."""
-    SP = MC.new_setpoint()[0]
+    SP = MC.new_setpoint()
     MC.set_setpoint(SP, sp)
-    return SP
+    return SP[0]
 
 
 def control(MS, MP, sp, pos=(0.0, 0.0, -2.0), vel=(0.0, 0.0, 0.0), tilt=math.radians(45.0),
