@@ -2,8 +2,16 @@
 and the rate loop. Pure: state in, state out; simulated time in integer microseconds; no I/O.
 
 What it does is on `Autopilot`; the contract is docs/WIRE.md, the PX4 source facts DEVNOTES "PX4 in
-the plant, as read from PX4's source", the rate loop THEORY 9, the arrays DEVNOTES
+the plant, as read from PX4's source", the rate loop THEORY 9, the records DEVNOTES
 "sitl_plant/" (`autopilot_kernels`, `kernels`). Frames: world NED, body FRD, quaternions wxyz.
+
+Its state is one-row tables of named records (`mission.jit.Record`; numpy structured when
+compiled, `__slots__` rows interpreted), each declared once: `A` (autopilot_kernels.COMMANDER),
+`R` / `RP` (kernels.RATE_STATE / RATE_PARAMS), `XT` / `QT` (PX4's rate loop, px4.STATE /
+PARAMS), `MS` / `MP` / `SP` (PX4's position and attitude controllers, px4_mc.STATE / PARAMS /
+SETPOINT). The supervisor reads them by name (properties over `Record.view` or the row); the
+kernels take the tables. Parameters: `parameters_updated(mission)` (PX4's
+parameters_updated()) and `apply_parameter(name, value)`, which the endpoint's PARAM_SET calls.
 """
 
 from __future__ import annotations
@@ -151,8 +159,9 @@ class Autopilot:
       setpoint and normalised thrust into the rate loop. While landed, Hold / POSCTL idle (motors at
       zero thrust) like PX4's land detector keeps a landed vehicle on the ground until a take-off.
     - The rate loop (`rate_torque`, written once in `sitl_plant.kernels.rate_torque`; its state and
-      gains are the arrays `R` and `RP`, which `armed`, `landed`, `thrust_n`, `wd0`, `dwd`,
-      `wdot_ff`, `pid_int`, `prev_gyro` are named views of), every physics step: paper (THEORY 9,
+      gains are the tables `R` and `RP` (kernels.RATE_STATE / RATE_PARAMS), which `armed`,
+      `landed`, `thrust_n`, `wd0`, `dwd`, `wdot_ff`, `pid_int`, `prev_gyro` are named views of),
+      every physics step: paper (THEORY 9,
       corrected (18)): tau = w x J w + J (wdot_ff - beta (w - w_d)) - tau_c with w the gyro and
       tau_c = d x f + tau_tip from the plant's own tool force/torque sensor (body FRD). Offboard
       rate setpoints are the rate to be reached at the END of the control period: w_d ramps linearly
@@ -160,8 +169,8 @@ class Autopilot:
       T (first setpoint of an offboard session: w_d = sp, wdot_ff = 0). pid: PX4-style rate PID (P,
       I with anti-windup, D on the measured rate) + w x J w. Normalised thrust on the wire = lambda
       / max_thrust_n. Disarmed: motors off.
-    - The commander's state is the array `A` (`sitl_plant.autopilot_kernels`; `mode`, `sp_pending`,
-      `landed_since_us`, `wd_end`, `target_pos`, ... are views of it) and its per-period arithmetic
+    - The commander's state is the table `A` (`sitl_plant.autopilot_kernels.COMMANDER`; `mode`,
+      `sp_pending`, `landed_since_us`, `wd_end`, `target_pos`, ... are views of its fields) and its per-period arithmetic
       is those kernels' (the fused in-process loop calls the same); this class is the supervisor:
       mode changes, events, strings, the navigator, the retreat / brake / take-off targets.
     """
@@ -451,7 +460,7 @@ class Autopilot:
 
     # ------------------------------------------------------------------ control period
     def arrays(self) -> tuple:
-        """The kernels' arrays of the rate loop and the commander, as the fused loop
+        """The kernels' tables of the rate loops and the commander, as the fused loop
         (aerotool.fastloop) takes them: (R, RP, XT, QT, A, MS, MP, SP)."""
         return self.R, self.RP, self.XT, self.QT, self.A, self.MS, self.MP, self.SP
 
@@ -462,14 +471,15 @@ class Autopilot:
         controller; leaves `thrust_n` and the w_d ramp for `rate_torque`."""
         A, R = self.A, self.R
         todo = AK.begin(A, R, t_us)
+        land_changed = todo & AK.BEGIN_LAND_CHANGED   # (begin took the new state as reported)
+        todo &= ~AK.BEGIN_LAND_CHANGED
         if todo == AK.BEGIN_LOST:
             if self.armed:           # PX4's failsafe state machine acts on an armed vehicle only
                 self._offboard_lost(t_us, est)
             todo = AK.BEGIN_DISARM if AK.disarm_due(A, R, t_us) else 0
-        if AK.land_changed(A, R):                # Commander: the land detector's texts
+        if land_changed:                         # Commander: the land detector's texts
             self._event(SEV_INFO, "land_detector",
                         "Landing detected" if self.landed else "Takeoff detected")
-        self._a.was_landed = bool(self.landed)
         if todo == AK.BEGIN_DISARM:
             self.disarm(t_us, force=True, text="Disarmed by landing")
         if (not self.armed and self.user_mode == "OFFBOARD" and self.mode != "OFFBOARD"

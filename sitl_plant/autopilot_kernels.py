@@ -5,7 +5,7 @@
 table and work on its row) and calls these functions for the arithmetic: the
 offboard stream, the land detector's timers, auto-disarm, the body-rate ramp, Land, PX4's
 position controller (`sitl_plant.px4_mc.fly`); the supervisor (modes, events, strings, the
-navigator) stays Python. aerotool.fastloop calls the same functions on the same arrays.
+navigator) stays Python. aerotool.fastloop calls the same functions on the same tables.
 DEVNOTES "sitl_plant/" (`autopilot`). Times integer us in float64; world NED, body FRD, wxyz.
 """
 
@@ -145,8 +145,9 @@ def disarm_due(AT, RT, t):
             and (A.taken_off or A.mode == M_LAND))
 
 
-BEGIN_LOST, BEGIN_DISARM = 1, 2
-"""What `begin` leaves to the owner: the offboard failsafe, the auto-disarm."""
+BEGIN_LOST, BEGIN_DISARM, BEGIN_LAND_CHANGED = 1, 2, 4
+"""What `begin` leaves to the owner: the offboard failsafe or the auto-disarm (one of them), and
+(a bit beside it) the land detector's change to report."""
 
 
 @njit
@@ -154,9 +155,13 @@ def begin(AT, RT, t):
     """The start of the control period at t: the land detector's timers (landed since, airborne
     since arming, has flown, touch-down cleared in the air). Returns what the owner must do
     first: BEGIN_LOST (OFFBOARD, no setpoint within COM_OF_LOSS_T: the failsafe; the auto-disarm
-    is checked after it, `disarm_due`), BEGIN_DISARM (`disarm_due`), or 0."""
+    is checked after it, `disarm_due`), BEGIN_DISARM (`disarm_due`), or 0; plus
+    BEGIN_LAND_CHANGED when `land_changed` (the land detector's state is then taken as reported:
+    one call instead of two, a table's dispatch costs ~1 us)."""
     A = AT[0]
     R = RT[0]
+    changed = BEGIN_LAND_CHANGED if land_changed(AT, RT) else 0
+    A.was_landed = R.landed
     A.t_us = t
     A.pc_was_active = A.pc_active
     A.pc_active = False
@@ -175,8 +180,8 @@ def begin(AT, RT, t):
             elif t - A.airborne_since_us >= TAKEN_OFF_AFTER_US:
                 A.taken_off = True
     if A.mode == M_OFFBOARD and (not A.sp_last_ok or t - A.sp_last_us > A.loss_timeout_us):
-        return BEGIN_LOST
-    return BEGIN_DISARM if disarm_due(AT, RT, t) else 0
+        return BEGIN_LOST | changed
+    return (BEGIN_DISARM if disarm_due(AT, RT, t) else 0) | changed
 
 
 @njit

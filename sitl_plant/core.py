@@ -120,7 +120,7 @@ class PlantCore:
     `physics` / `sensors` may be given (tests); otherwise `sitl_plant.physics.Physics(mission)` and
     `sitl_plant.sensors.Sensors(mission, seed)` are built. `seed` None = `[sensors] seed`.
 
-    Every period runs `sitl_plant.kernels.period` on the arrays of `physics`, `sensors` and
+    Every period runs `sitl_plant.kernels.period` on the tables of `physics`, `sensors` and
     the autopilot's rate loop (compiled, or interpreted when AEROTOOL_NUMBA=0); those objects
     are the named views of that state, so there is nothing to copy or sync. `accel`: whether
     callers may fuse this core into a compiled loop of their own (`aerotool.fastloop`); None =

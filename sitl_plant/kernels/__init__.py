@@ -1,10 +1,10 @@
 """The plant's per-step arithmetic, written once, split by law.
 
 Numba-compilable functions (`mission.jit.njit`; interpreted with AEROTOOL_NUMBA=0, bit for bit
-the same) on the arrays declared in `state`; `physics.Physics`, `sensors.Sensors` and the
+the same) on the records declared in `state` (one-row tables); `physics.Physics`, `sensors.Sensors` and the
 autopilot's rate loop are named views over them and `core.PlantCore` runs `tick.period` on them.
 The rooms:
-- `state`: the arrays' declarations, the event and mode codes, the named constants;
+- `state`: the records' declarations, the event and mode codes, the named constants;
 - `rng`: Python's Mersenne Twister and its normals (the sensors' noise streams);
 - `contact`: the tool and the body against the work surface and the ground; the substep bounds;
 - `rigid_body`: actuators (clamp, motor lag), RK4 with substeps, the derived flags and events;
