@@ -734,8 +734,8 @@ class Autopilot:
         g0, g1, g2 = gyro
         f0, f1, f2 = force
         q0, q1, q2 = torque
-        return K.rate_torque(self.R[0], self.RP[0], i, float(g0), float(g1), float(g2), float(f0),
-                             float(f1), float(f2), float(q0), float(q1), float(q2))
+        return K.rate_torque_of(self.R, self.RP, i, float(g0), float(g1), float(g2), float(f0),
+                                float(f1), float(f2), float(q0), float(q1), float(q2))
 
     def px4_motor_commands(self) -> tuple:
         """PX4's rate loop's four motor commands in [0, 1] (actuator_motors; its allocation)."""

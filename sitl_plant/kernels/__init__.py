@@ -24,7 +24,7 @@ from aerotool.mission.jit import stamp_dependencies
 from .. import px4 as X4
 from . import contact, rate_loop, rigid_body, rng, sensing, state, tick
 from .contact import surface_h_n, wrench, wrench6
-from .rate_loop import paper_torque, pid_torque, rate_torque
+from .rate_loop import paper_torque, pid_torque, rate_torque, rate_torque_of
 from .rigid_body import derive, derive_at, physics_step, step
 from .rng import mt_random, normal3
 from .sensing import estimate, imu, sense_estimate, sense_imu, sense_wrench, wrench_sensor
@@ -38,6 +38,6 @@ __all__ = ["period", "physics_step", "derive", "imu", "wrench_sensor", "estimate
 SOURCES = (X4, AF, state, rng, contact, rigid_body, sensing, rate_loop, tick)
 """The modules compiled into these kernels (the rooms, sitl_plant.px4 and what it compiles in):
 each kernel's on-disk cache depends on their source too (mission.jit.stamp_dependencies)."""
-for _fn in (period, physics_step, step, derive, derive_at, rate_torque, imu, wrench_sensor,
-            estimate, pack_truth, truth_into, switch_setpoint):
+for _fn in (period, physics_step, step, derive, derive_at, rate_torque, rate_torque_of, imu,
+            wrench_sensor, estimate, pack_truth, truth_into, switch_setpoint):
     stamp_dependencies(_fn, SOURCES)

@@ -12,7 +12,7 @@ from aerotool.mission.jit import njit
 
 from .state import *  # noqa: F403  (the records, codes and constants)
 
-__all__ = ["rate_torque", "paper_torque", "pid_torque"]
+__all__ = ["rate_torque", "rate_torque_of", "paper_torque", "pid_torque"]
 
 
 @njit
@@ -41,6 +41,13 @@ def rate_torque(R, RP, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
     if RP.mode == RATE_PAPER:
         return paper_torque(R, RP, wdx, wdy, wdz, gx, gy, gz, cx, cy, cz, fx, fy, fz, mx, my, mz)
     return pid_torque(R, RP, wdx, wdy, wdz, gx, gy, gz, cx, cy, cz)
+
+
+@njit
+def rate_torque_of(RT, RPT, i, gx, gy, gz, fx, fy, fz, mx, my, mz):
+    """`rate_torque` on the rows of the RATE_STATE and RATE_PARAMS tables, for Python callers (a
+    table's dispatch costs a fraction of a numpy record's)."""
+    return rate_torque(RT[0], RPT[0], i, gx, gy, gz, fx, fy, fz, mx, my, mz)
 
 
 @njit
