@@ -17,6 +17,7 @@ parameters_updated()) and `apply_parameter(name, value)`, which the endpoint's P
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 
 
 from aerotool.mission import jit
@@ -739,11 +740,17 @@ class Autopilot:
 
     def px4_motor_commands(self) -> tuple:
         """PX4's rate loop's four motor commands in [0, 1] (actuator_motors; its allocation)."""
-        return tuple([float(c) for c in self._x.x])
+        return tuple(_floats_of(self._x.x))
 
     def rates_setpoint_end(self):
         """w_d at the end of the current period (what ATTITUDE_TARGET echoes), FRD rad/s."""
         return self.wd_end
+
+
+def _floats_of(v) -> list:
+    """A record's vector field as Python floats: a numpy row's subarray (compiled) by tolist, an
+    interpreted row's list (its items may be numpy scalars) item by item."""
+    return v.tolist() if jit.ENABLED else [float(c) for c in v]
 
 
 def _r_view(name: str, kind=float, ok: str | None = None, as_list: bool = False):
@@ -754,15 +761,19 @@ def _r_view(name: str, kind=float, ok: str | None = None, as_list: bool = False)
     store = {"f8": float, "i8": int, "b1": bool}[field.kind]
     doc = f"{field.doc}, {field.unit}" if field.unit else field.doc
 
-    def get(self):
-        r = self._r
-        if ok is not None and not getattr(r, ok):
-            return None
-        v = getattr(r, name)
-        if field.n:
-            out = [float(c) for c in v]
+    value = attrgetter(name)
+    flag = attrgetter(ok) if ok is not None else None
+    floats = _floats_of
+    if field.n:
+        def get(self):
+            r = self._r
+            if flag is not None and not flag(r):
+                return None
+            out = floats(value(r))
             return out if as_list else tuple(out)
-        return kind(v)
+    else:
+        def get(self):
+            return kind(value(self._r))
 
     def set(self, value):
         r = self._r
@@ -795,12 +806,15 @@ def _a_view(kind, name: str, ok: str | None = None, doc: str = ""):
     field = AK.COMMANDER.fields[AK.COMMANDER.names.index(name)]
     store = {"f8": float, "i8": int, "b1": bool}[field.kind]
 
+    value = attrgetter(name)
+    flag = attrgetter(ok) if ok is not None else None
+    floats = _floats_of
+
     def get(self):
         a = self._a
-        if ok is not None and not getattr(a, ok):
+        if flag is not None and not flag(a):
             return None
-        v = getattr(a, name)
-        return tuple([float(c) for c in v]) if field.n else kind(v)
+        return tuple(floats(value(a))) if field.n else kind(value(a))
 
     def set(self, value):
         a = self._a
