@@ -4,7 +4,7 @@
 first imported: then kernels run interpreted and nothing imports numba (`ENABLED` says which).
 `jitable`, `layout` and `stamp_dependencies` are the helpers compiled code needs. It lives in the
 shared leaf so both sides and aerotool.fastloop use it without importing each other
-(tests/test_imports.py); DEVNOTES "offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
+(tests/test_imports.py); DEVNOTES "mission/" (`jit`) and "The compiled fast paths".
 """
 
 from __future__ import annotations

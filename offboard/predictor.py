@@ -1,7 +1,7 @@
 """Latency compensation: the telemetry sample predicted forward to when its answer takes effect.
 
 `LatencyEstimate` (tau from TIMESYNC, no clock offset: docs/DEVNOTES.md "Link faults and
-latency") and `Predictor` (the model and what it leaves out: DEVNOTES "offboard/",
+latency") and `Predictor` (the model and what it leaves out: the same section,
 docs/px4_control.md 4). Pure math, no I/O; tau = 0 on a perfect lockstep link.
 """
 
