@@ -3,7 +3,7 @@
 `njit` compiles with numba unless AEROTOOL_NUMBA is "0" (or false/no/off) when this module is
 first imported: then kernels run interpreted and nothing imports numba (`ENABLED` says which).
 `jitable`, `layout` and `stamp_dependencies` are the helpers compiled code needs. It lives in the
-shared leaf so both sides and aerotool.fastloop use it without importing each other
+shared leaf so both sides and aerotool.inprocess.fastloop use it without importing each other
 (tests/test_imports.py); DEVNOTES "offboard/" (`mission.jit`) and "sitl_plant/" (`jit.py`).
 """
 

@@ -290,7 +290,7 @@ class OffboardCore:
     def tables(self) -> tuple:
         """The step's tables (state, parameters, waypoints, outputs: offboard.kernels' STATE,
         PARAMS, WP, OUTPUT), for a caller that runs `offboard.kernels.ctrl_step` itself (the
-        fused loop, aerotool.fastloop)."""
+        fused loop, aerotool.inprocess.fastloop)."""
         return self.ST, self.PT, self.WP, self.OT
 
     @property

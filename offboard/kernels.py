@@ -36,7 +36,7 @@ PHASE_NAMES = ("preflight", "takeoff", "goto", "approach", "force", "retreat", "
 """The phase codes' names (PREFLIGHT = 0 .. DONE = 9, below)."""
 PHASE_CODES = {name: code for code, name in enumerate(PHASE_NAMES)}
 PHASES = {name: PHASE_CODES[name] for name in PHASE_NAMES[1:8]}
-"""The phases the fused loop (aerotool.fastloop) may step."""
+"""The phases the fused loop (aerotool.inprocess.fastloop) may step."""
 LAW_NAMES = (None, "approach", "force")
 LAWS = {name: code for code, name in enumerate(LAW_NAMES)}
 MODES = {"OFFBOARD": 1, "HOLD": 2, "LAND": 3, "POSCTL": 4, "TAKEOFF": 5}

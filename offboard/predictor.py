@@ -17,7 +17,7 @@ MAX_PREDICT_S = 0.25
 
 
 def flown_sample(s, predictor, latency, px4_loop: bool, period_us: int):
-    """The sample the controller steps on (offboard.client; aerotool.linkloop the same): `s`
+    """The sample the controller steps on (offboard.client; aerotool.inprocess.linkloop the same): `s`
     predicted to when its answer acts, PX4's rate loop taking a setpoint when it arrives (tau
     as measured) and the paper's at its control steps (tau in whole periods); `s` itself
     without compensation (`predictor` None), with no latency, or above MAX_PREDICT_S."""

@@ -3,7 +3,7 @@
 The record is declared once, as the log's schema (`wirelog.schemas.OFFBOARD_STATUS`: names, order,
 shapes, meaning); `record(t_us, o, at)` (OUTPUT as floats) and `record_of(t_us, O)` (an OUTPUT
 row object) are generated from that declaration and the OUTPUT record's fields, for
-`OffboardCore` (each step) and `aerotool.fastloop` (its rows). Every
+`OffboardCore` (each step) and `aerotool.inprocess.fastloop` (its rows). Every
 status field but t_s, phase and law is the OUTPUT field of the same name.
 """
 

@@ -449,7 +449,7 @@ class Autopilot:
     # ------------------------------------------------------------------ control period
     def arrays(self) -> tuple:
         """The kernels' arrays of the rate loop and the commander, as the fused loop
-        (aerotool.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
+        (aerotool.inprocess.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
         return self.R, self.RP, self.A, self.MS, self.MP, self.SP
 
     def update(self, t_us: int, est) -> None:

@@ -4,7 +4,7 @@
 `sp_pending`, ... are named views of it) and calls these functions for the arithmetic: the
 offboard stream, the land detector's timers, auto-disarm, the body-rate ramp, Land, PX4's
 position controller (`sitl_plant.px4_mc.fly`); the supervisor (modes, events, strings, the
-navigator) stays Python. aerotool.fastloop calls the same functions on the same arrays.
+navigator) stays Python. aerotool.inprocess.fastloop calls the same functions on the same arrays.
 DEVNOTES "sitl_plant/" (`autopilot`). Times integer us in float64; world NED, body FRD, wxyz.
 """
 

@@ -122,7 +122,7 @@ class PlantCore:
     Every period runs `sitl_plant.kernels.period` on the arrays of `physics`, `sensors` and
     the autopilot's rate loop (compiled, or interpreted when AEROTOOL_NUMBA=0); those objects
     are the named views of that state, so there is nothing to copy or sync. `accel`: whether
-    callers may fuse this core into a compiled loop of their own (`aerotool.fastloop`); None =
+    callers may fuse this core into a compiled loop of their own (`aerotool.inprocess.fastloop`); None =
     when the kernels are compiled. `accelerated` says whether they are and it may.
 
     `PlantCore(mission, seed=None)` owns a `Physics`, a `Sensors` and an `Autopilot` and the
@@ -283,7 +283,7 @@ class PlantCore:
 
     def tables(self) -> tuple:
         """The kernels' tables of the physics and the sensors, as `kernels.period` and the fused
-        loop (aerotool.fastloop) take them: (BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS,
+        loop (aerotool.inprocess.fastloop) take them: (BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS,
         the noise streams, the delay ring)."""
         ph, se = self.physics, self.sensors
         return ph.S, ph.P, ph.EV, se.SN, se.SP, se.RNG, se.BUF

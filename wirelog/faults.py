@@ -3,7 +3,7 @@
 Pure (no sockets, no clock): `LinkFaults` is one direction (its docstring has the semantics per
 datagram), `LinkShell` both directions with the rules of when the plant sends, delivers and
 acts: the one implementation the plant endpoint (sitl_plant/endpoint/link.py) and the in-process
-runner (aerotool/linkloop.py) share. DEVNOTES "wirelog/" and "Link faults and latency".
+runner (aerotool/inprocess/linkloop.py) share. DEVNOTES "wirelog/" and "Link faults and latency".
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class LinkFaults:
 
     `LinkShell` is the offboard link with both directions and the rules of when the plant sends,
     delivers and acts (DEVNOTES "Link faults and latency"): the one implementation that the plant
-    endpoint (sitl_plant/endpoint/link.py) and the in-process runner (aerotool/linkloop.py) share.
+    endpoint (sitl_plant/endpoint/link.py) and the in-process runner (aerotool/inprocess/linkloop.py) share.
     Payloads are opaque to it (bytes and parsed messages there, plain tuples here); each datagram
     draws the same random numbers whatever it carries, so a mission's link has the same fates in
     both.

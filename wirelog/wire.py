@@ -3,7 +3,7 @@
 Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed, this module
 imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
 `unit`, ...) and the setpoint (`setpoint_fields`, `setpoint_usable`, `received_setpoint`). Users:
-the plant endpoint, offboard.client, aerotool.inprocess._Wire; aerotool.fastloop compiles the
+the plant endpoint, offboard.client, aerotool.inprocess.loop._Wire; aerotool.inprocess.fastloop compiles the
 scalar ones in. DEVNOTES "wirelog/" (`wirelog.wire`) and "The endpoint rooms and the wire module".
 """
 

@@ -52,7 +52,7 @@ class RunMetrics:
 
     # ---- feeding
     def rows(self, rows, phase: str) -> None:
-        """A fused segment: rows of aerotool.fastloop's ROW record, all in `phase`."""
+        """A fused segment: rows of aerotool.inprocess.fastloop's ROW record, all in `phase`."""
         self._flush()
         tr, st = rows["truth"], rows["status"]
         self._feed(rows["t_us"] * 1e-6,

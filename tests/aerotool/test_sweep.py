@@ -280,7 +280,7 @@ def test_a_run_gives_the_same_row_for_the_same_seed_and_review_s_numbers(tmp_pat
 
 
 def test_a_link_fault_axis_sweeps_in_process(tmp_path):
-    """[link] faults fly in process too (aerotool.linkloop): seeded, so the same row twice; a
+    """[link] faults fly in process too (aerotool.inprocess.linkloop): seeded, so the same row twice; a
     lossier link is another run."""
     text = SMALL.replace('"controller.force_desired_n" = [4.0, 6.0]',
                          '"link.loss_fraction" = [0.1, 0.3]') + '"link.latency_s" = 0.01\n'

@@ -422,7 +422,7 @@ def test_lost_samples_do_not_drift_the_rate_integrator(accel):
     one (capping the step at one period, as before, gave 8.6 mm against 2.7 mm)."""
     import random
 
-    from aerotool.inprocess import _Wire, request_command
+    from aerotool.inprocess.loop import _Wire, request_command
     from aerotool.mission.model import default_mission_path, load_mission
     from aerotool.offboard.core import OffboardCore, Sample
     from aerotool.sitl_plant.core import PlantCore

@@ -2,9 +2,10 @@
 
 `fly_in_process(mission, ...)` is the supported way to run a mission as a library call (what a
 sweep uses); it reproduces `aerotool fly`'s lockstep run step for step, same /truth
-(tests/aerotool/test_inprocess_equivalence.py); its docstring has the wire emulation's rules. Faulty
-links: `aerotool.linkloop`; the fused compiled loop: `aerotool.fastloop` (DEVNOTES "The compiled
-fast paths"). The top layer: the one place that imports both sides.
+(tests/aerotool/test_inprocess_equivalence.py); its docstring has the wire emulation's rules.
+Faulty links: `aerotool.inprocess.linkloop`; the fused compiled loop:
+`aerotool.inprocess.fastloop` (DEVNOTES "The compiled fast paths"). The top layer: with
+aerotool.fly, the one place that imports both sides.
 """
 
 from __future__ import annotations
@@ -131,7 +132,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     on_step(plant, sample, output): optional hook, e.g. for a sweep's own metrics (every step
     then runs in Python). accel: the compiled kernels (None: unless AEROTOOL_NUMBA=0).
     metrics: optional accumulator fed while the run flies: `metrics.rows(rows, phase)` with each
-    fused segment's rows (numpy (n, aerotool.fastloop.ROW), valid only during the call) and
+    fused segment's rows (numpy (n, inprocess.fastloop.ROW), valid only during the call) and
     `metrics.step(truth, status)` with each step the Python loop answers; no records are built
     for it. res.stats then also holds the physics steps and each axis's saturated steps.
 
@@ -153,7 +154,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
       time limit (then with a "hold" request).
     `wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
     moment). A mission with `[link]` faults flies over the same fault model as the wire's
-    (wirelog.faults.LinkShell, its seeds and delivery times): `aerotool.linkloop` runs the plant
+    (wirelog.faults.LinkShell, its seeds and delivery times): `linkloop` runs the plant
     endpoint's and the client's parts of that contract (one datagram each way per bundle and answer,
     HEARTBEAT / EXTENDED_SYS_STATE / STATUSTEXT / TIMESYNC / COMMAND_ACK carried, lost, delayed,
     duplicated and reordered with it, TIMESYNC latency and its compensation) and gives the wire's
@@ -161,7 +162,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     needs `wire_rounding`.
 
     Speed: with the compiled kernels (default; AEROTOOL_NUMBA=0 or accel=False for the reference
-    code alone) the steady steps run in `aerotool.fastloop` (one compiled loop for both cores), the
+    code alone) the steady steps run in `fastloop` (one compiled loop for both cores), the
     others here with the reference code; both give the same numbers. `keep=False` skips the per-step
     records (the fastest sweep), `on_step` (a per-step Python hook) disables the fused loop;
     `metrics` (an accumulator such as aerotool.sweep.metrics.RunMetrics) sees every step while the
@@ -203,11 +204,11 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     limit_s = max_duration_s or mission.run.max_duration_s
     log = _Record(recorder, keep, metrics, on_step)
     if faulty:
-        from aerotool.linkloop import fly_linked
+        from aerotool.inprocess.linkloop import fly_linked
         return fly_linked(mission, plant, ctrl, meter, wire, log, limit_s)
     fast = None
     if accel and plant.accelerated and ctrl.accelerated and on_step is None and wire_rounding:
-        from aerotool.fastloop import FastLoop
+        from aerotool.inprocess.fastloop import FastLoop
         fast = FastLoop(plant, ctrl)
     limit_us = int(limit_s * 1e6)
     res = log.res
@@ -294,7 +295,7 @@ def note_text(ctrl, text: str, t_us: int) -> None:
 class _Record:
     """What a run records (the result's lists, the recorder, the sweep's metrics, the hook)."""
 
-    note_text = staticmethod(note_text)              # the client's rules, for aerotool.linkloop
+    note_text = staticmethod(note_text)              # the client's rules, for linkloop
     request_command = staticmethod(request_command)
 
     def __init__(self, recorder, keep: bool, metrics, on_step):
