@@ -452,6 +452,16 @@ class Autopilot:
         (aerotool.inprocess.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
         return self.R, self.RP, self.A, self.MS, self.MP, self.SP
 
+    def steady(self) -> bool:
+        """Whether the coming control periods are the commander's steady arithmetic alone, what
+        `autopilot_kernels` does on `arrays()` without this class (`begin`, `offboard_rates`,
+        `fly_land`): armed, in OFFBOARD on body-rate setpoints or in LAND, no failsafe, no mode
+        entry pending, no retreat or take-off running. The fused loop
+        (aerotool.inprocess.fastloop) runs the periods only while this holds."""
+        return (self.armed and self.mode in ("OFFBOARD", "LAND") and not self.failsafe
+                and (self.mode == "LAND" or self.sp_kind == "rates")
+                and not self._entry_pending and self.retreat is None and self.takeoff is None)
+
     def update(self, t_us: int, est) -> None:
         """One control period starting at t_us. `est` = (pos_ned, vel_ned, quat_wxyz, rates_frd).
 

@@ -299,13 +299,17 @@ class PlantCore:
         """Simulated time after j physics steps, us."""
         return (j * 1_000_000) // self.physics_rate_hz
 
+    def physics_event(self, j: int, kind: str, text: str) -> Event:
+        """The Event of a physics event (`kind`: collision, hard_landing, contact, contact_lost,
+        saturation; `text`) after physics step j, its severity by kind: what `step` queues, for
+        a loop that runs the period kernel itself (the fused loop's events)."""
+        return Event(self.t_us_at(j), _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING), text, kind)
+
     def _drain_physics(self) -> None:
         ev = self.physics.events
         if ev:
-            t = self.t_us_at(self._j)
             for kind, text in ev:
-                self.events.append(Event(t, _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
-                                         str(text), str(kind)))
+                self.events.append(self.physics_event(self._j, str(kind), str(text)))
             ev.clear()
 
     def _pull_autopilot_events(self) -> None:
@@ -327,9 +331,7 @@ class PlantCore:
                        self._j, self.n_sub, self.physics_rate_hz)
         if nev:
             for j, kind, text in ph.decode_events(nev):
-                self.events.append(Event(self.t_us_at(j),
-                                         _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
-                                         text, kind))
+                self.events.append(self.physics_event(j, kind, text))
         self._j += self.n_sub
         self.k += 1
         self.t_us = self.t_us_at(self._j)

@@ -224,6 +224,67 @@ def _imports_top(module: str, top: str) -> bool:
     return False
 
 
+def _room(module: str) -> str:
+    """A module's room for the private-name rule: a package folder of the top layer
+    (aerotool.inprocess, aerotool.review, aerotool.sweep) is a room of its own."""
+    parts = module.split(".")
+    if _top(module) == "aerotool" and len(parts) > 1 and (ROOT / "aerotool" / parts[1]).is_dir():
+        return ".".join(parts[:2])
+    return _top(module)
+
+
+def _private_imports(module: str) -> list[str]:
+    """`from M import _name` of a project module M of another room than `module`'s."""
+    is_package = MODULES[module].name == "__init__.py"
+    bad = []
+    for n in ast.walk(_parsed(module)):
+        if isinstance(n, ast.ImportFrom):
+            src = _resolve(module, is_package, n)
+            while src and src not in MODULES:
+                src = src.rpartition(".")[0]
+            if src and _room(src) != _room(module):
+                bad += [f"{module}:{n.lineno}: from {src} import {a.name}" for a in n.names
+                        if a.name.startswith("_") and not a.name.startswith("__")]
+    return bad
+
+
+def _private_attributes(tree: ast.AST) -> list[str]:
+    """`x._name` read or written on anything but self / cls."""
+    return [f"{n.lineno}: {ast.unparse(n)}" for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and n.attr.startswith("_")
+            and not n.attr.startswith("__") and ast.unparse(n.value) not in ("self", "cls")]
+
+
+def test_no_private_name_imported_across_rooms():
+    """A room uses another room's public names only (issue 24: the fused loop imported
+    offboard.core._NAN and sitl_plant.core._PHYSICS_EVENT_SEVERITY)."""
+    assert _room("aerotool.inprocess.fastloop") == "aerotool.inprocess"
+    assert _room("aerotool.inprocess") == "aerotool.inprocess"
+    assert _room("aerotool.fly") == "aerotool" and _room("aerotool.offboard.core") == "offboard"
+    bad = [b for m in MODULES for b in _private_imports(m)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_inprocess_loops_read_no_private_attribute():
+    """The in-process loops drive the cores through their public entry points (tables(),
+    arrays(), steady(), physics_event(), ...), not through another object's private state."""
+    assert _private_attributes(ast.parse("ap._entry_pending; self._pack(); x.__class__")) == [
+        "1: ap._entry_pending"]
+    mods = [m for m in MODULES if _room(m) == "aerotool.inprocess"]
+    assert {"aerotool.inprocess.loop", "aerotool.inprocess.fastloop",
+            "aerotool.inprocess.linkloop"} <= set(mods)
+    bad = [f"{m}:{b}" for m in mods for b in _private_attributes(_parsed(m))]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_inprocess_loops_reach_no_other_top_layer_module():
+    """aerotool.inprocess is a library under the CLI (fly, bench, sweep call it), never above it."""
+    rooms = {"aerotool.inprocess", *(p for p in PACKAGES if p != "aerotool")}
+    for mod in (m for m in MODULES if _room(m) == "aerotool.inprocess"):
+        for target, chain in reach(mod).items():
+            assert _room(target) in rooms, " -> ".join(chain)
+
+
 def test_review_rooms():
     assert not _imports_top("aerotool.review.metrics", "matplotlib")
     assert not _imports_top("aerotool.review.text", "matplotlib")

@@ -205,11 +205,8 @@ class FastLoop:
     def ready(self) -> bool:
         """Whether the plant is in a state the loop handles (armed, OFFBOARD, no failsafe, no mode
         entry pending) and the controller in a phase it may step."""
-        ap = self.plant.autopilot
-        return (ap.armed and ap.mode in ("OFFBOARD", "LAND") and not ap.failsafe
-                and (ap.mode == "LAND" or ap.sp_kind == "rates")
-                and not ap._entry_pending and ap.retreat is None and ap.takeoff is None
-                and self.ctrl.phase in OK.PHASES and not self.ctrl.done)
+        return (self.plant.autopilot.steady() and self.ctrl.phase in OK.PHASES
+                and not self.ctrl.done)
 
     def _pack(self, wire, limit_us: int) -> None:
         """The loop's row from the plant's clock and the wire's EXTENDED_SYS_STATE schedule."""

@@ -240,7 +240,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
                 meter.note_last(plant.t_us_at(plant.j - plant.n_sub))
             if evs:
                 for j, kind, text in evs:
-                    plant.events.append(_physics_event(plant, j, kind, text))
+                    plant.events.append(plant.physics_event(j, kind, text))
                 after_events = True     # Python drains them in the next iteration, as it would
         else:
             after_events = False
@@ -371,10 +371,3 @@ class _Record:
         # events of a block when it stops, after the controller's of the same block)
         res.events.sort(key=lambda e: e[0])
         return res
-
-
-def _physics_event(plant, j: int, kind: str, text: str):
-    from aerotool.sitl_plant.core import _PHYSICS_EVENT_SEVERITY, Event
-    from aerotool.sitl_plant.autopilot import SEV_WARNING
-
-    return Event(plant.t_us_at(j), _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING), text, kind)

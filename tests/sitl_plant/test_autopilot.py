@@ -10,7 +10,8 @@ import pytest
 from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
 from aerotool.sitl_plant.autopilot import (
     HOLD_BRAKE_ACC_M_S2, LANDED_STATE_ON_GROUND, MAV_RESULT_ACCEPTED,
-    MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED, Autopilot,
+    MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_INFO, SEV_WARNING,
+    Autopilot,
 )
 from aerotool.sitl_plant.core import PlantCore
 from aerotool.wirelog import px4
@@ -166,6 +167,35 @@ def test_offboard_loss_failsafe_about_one_second_after_the_stream_stops(action, 
     # a user mode change ends the failsafe state
     assert mode_cmd(core, "HOLD")[0] == MAV_RESULT_ACCEPTED
     assert core.telemetry().system_status == px4.MAV_STATE_ACTIVE
+
+
+def test_steady_is_offboard_rates_after_the_entry_and_never_in_a_failsafe():
+    """Autopilot.steady(), the periods the fused loop may run: not in Hold, not while the mode
+    entry is pending, yes once OFFBOARD flies rate setpoints, not on an attitude setpoint, not
+    after the offboard-loss failsafe."""
+    core = hover_core()
+    ap = core.autopilot
+    assert ap.armed and ap.mode == "HOLD" and not ap.steady()
+    enter_offboard(core)
+    assert ap.mode == "OFFBOARD" and not ap.steady()       # the entry runs at the next update
+    steps(core, 0.1, sp=(0.0, 0.0, 0.0, HOVER_NORM))
+    assert ap.steady()
+    core.attitude_setpoint((1.0, 0.0, 0.0, 0.0), HOVER_NORM)
+    assert not ap.steady()
+    steps(core, 0.1, sp=(0.0, 0.0, 0.0, HOVER_NORM))
+    assert ap.steady()
+    while ap.mode == "OFFBOARD":
+        core.step()
+    assert ap.failsafe and not ap.steady()
+
+
+def test_physics_event_severity_by_kind_at_the_time_of_its_physics_step():
+    core = hover_core()
+    j = core.j + 3
+    ev = core.physics_event(j, "collision", "Collision: arm 1")
+    assert ev == (core.t_us_at(j), SEV_CRITICAL, "Collision: arm 1", "collision")
+    assert core.physics_event(j, "contact", "c").severity == SEV_INFO
+    assert core.physics_event(j, "something_new", "s").severity == SEV_WARNING
 
 
 # ---------------------------------------------------------------------------------- Hold / Land
