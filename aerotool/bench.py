@@ -2,7 +2,7 @@
 
 It prints fly's lockstep RTF, a profile run's CPU split, the in-process core, the floor of
 issue 13 (`aerotool.benchpair`, interleaved with the fly runs) and a cold-cache start-up; the
-processes report through `wirelog.perf`, never into the log. Nothing is asserted. What each
+processes report through `wire.perf`, never into the log. Nothing is asserted. What each
 number is: DEVNOTES "aerotool/" (`aerotool.bench`) and "aerotool bench's floor".
 """
 

@@ -53,7 +53,7 @@ def run_plant(mission_path: str, steps: int) -> dict:
     from aerotool.mission.model import load_mission
     from aerotool.sitl_plant import kernels as K
     from aerotool.sitl_plant.core import PlantCore
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
 
     D = dialect.module()
     from aerotool.sitl_plant.endpoint.streams import odometry_steps
@@ -127,7 +127,7 @@ def run_plant(mission_path: str, steps: int) -> dict:
 
 
 def run_offboard(port: int, steps: int, hover_frac: float) -> None:
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
 
     D = dialect.module()
     hover = _compile_hover()

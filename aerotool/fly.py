@@ -2,7 +2,7 @@
 loopback, lockstep by default, one MCAP per run, then the review summary.
 
 Exit codes (0 / 1 / 2 / 130 / 143 / 129; a child's 75 relaunches on the next instance): README;
-the watchdog, signals and orphans (wirelog.lifeline): docs/DEVNOTES.md "Hard edges" and
+the watchdog, signals and orphans (wire.lifeline): docs/DEVNOTES.md "Hard edges" and
 "Parallel runs and taken ports".
 """
 
@@ -17,7 +17,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 MAX_INSTANCE = 10
 WATCHDOG_STARTUP_S = 60.0
@@ -90,7 +90,7 @@ def _child_env(lockstep: bool) -> dict:
     """The children's environment. The offboard does not print its outcome line (fly prints the
     run's, from the log: one line per run, not one per process). In lockstep both pin themselves to one CPU (docs/PERFORMANCE.md
     rule 4: lockstep has no parallelism; a cross-CPU wake-up costs ~80 us) once their start-up
-    is done (wirelog.perf.pin_from_env), so that the two start-ups still use every CPU."""
+    is done (wire.perf.pin_from_env), so that the two start-ups still use every CPU."""
     env = dict(os.environ)
     env["AEROTOOL_OUTCOME_REPORTER"] = "fly"     # the offboard leaves the outcome line to us
     if lockstep:
@@ -194,7 +194,7 @@ def _say(text: str) -> None:
 def run(args) -> int:
     from aerotool.errors import UsageError
     from aerotool.mission.model import default_mission_path, load_mission
-    from aerotool.wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
+    from aerotool.wire.lifeline import PARENT_ENV, preexec_die_with_parent
 
     mission_path = Path(args.mission) if args.mission else default_mission_path()
     mission = load_mission(mission_path)           # a bad file: one line, exit 2 (cli.py)
@@ -250,8 +250,8 @@ def run(args) -> int:
               f"seed {seed}, instance {instance}", file=sys.stderr)
 
     # Own sessions: the terminal's Ctrl-C reaches only us, and we stop the children in order.
-    # And they die with us, even on SIGKILL (wirelog.lifeline: PR_SET_PDEATHSIG + a getppid watch).
-    from aerotool.wirelog.perf import Stats
+    # And they die with us, even on SIGKILL (wire.lifeline: PR_SET_PDEATHSIG + a getppid watch).
+    from aerotool.wire.perf import Stats
     stats = Stats("fly")
     env = _child_env(not args.realtime)
     env[PARENT_ENV] = str(os.getpid())
@@ -333,7 +333,7 @@ def run(args) -> int:
 def _finish(args, mission, out, parts_dir, parts, stats, interactive, code, plant_code,
             interrupted, signum, timed_out, limit_s) -> int:
     """Merge the parts into `out`, print the review and the one line; the exit code."""
-    from aerotool.wirelog.log import LogError, merge
+    from aerotool.runlog.log import LogError, merge
 
     if timed_out:
         why = "--timeout" if args.timeout is not None else "the mission's run limit + start-up"
@@ -487,8 +487,8 @@ def _run_px4(args, mission, mission_path: Path, build: Path) -> int:
     then (once PX4's estimator is ready) the offboard on PX4's offboard port. docs/px4.md."""
     from aerotool import px4sitl
     from aerotool.errors import UsageError
-    from aerotool.wirelog.lifeline import PARENT_ENV, preexec_die_with_parent
-    from aerotool.wirelog.perf import Stats
+    from aerotool.wire.lifeline import PARENT_ENV, preexec_die_with_parent
+    from aerotool.wire.perf import Stats
 
     seed = mission.sensors.seed if args.seed is None else args.seed
     if args.instance is not None and not 1 <= args.instance <= 9:
@@ -622,14 +622,14 @@ def _say_px4(px4_dir: Path) -> None:
 def _finish_px4_failure(why: str, rc: int, out: Path, parts_dir: Path, parts, px4_dir: Path) -> int:
     """PX4 never got ready (rc 2) or died in flight (rc 1): one line, the parts merged into the
     log (readable), PX4's folder kept."""
-    from aerotool.wirelog.log import LogError, merge
+    from aerotool.runlog.log import LogError, merge
 
     _say(f"aerotool fly: {why}")
     parts = [p for p in parts if p.exists()]
     if not parts:
         # neither child opened its log part (PX4 died before the plant was up): fly writes the
         # run's log itself, one /events record naming the failure, so the log always exists
-        from aerotool.wirelog.log import LogWriter
+        from aerotool.runlog.log import LogWriter
 
         part = parts_dir / "fly.mcap"
         try:

@@ -221,7 +221,7 @@ def wait_ready(instance: int, timeout_s: float, alive, origin=None) -> None:
     VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN). Sending from UDP 14540 + N makes that address PX4's
     partner on the link (mavlink_receiver.cpp: the first localhost sender), the one the offboard
     then uses."""
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
 
     sysid = instance + 1
     mod = dialect.module()

@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from aerotool.mission.model import G_M_S2, default_mission_path, load_mission  # noqa: E402
-from aerotool.wirelog import px4  # noqa: E402
+from aerotool.wire import px4  # noqa: E402
 
 HOVER_MISSION = """# bench_plant.py: the default mission (every key at its default), airborne in Hold
 [mission]
@@ -161,7 +161,7 @@ def bench_core(periods: int, rounds: int) -> None:
 
 
 def bench_lockstep(sim_s: float, pin: bool) -> dict:
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
 
     mod = dialect.module()
     n = px4.free_instance(150, 400, 13)

@@ -1,4 +1,4 @@
-"""Link-fault sweep (the longer run on demand behind tests/wirelog/test_link_faults.py): the default
+"""Link-fault sweep (the longer run on demand behind tests/wire/test_link_faults.py): the default
 mission flown through the real processes (`aerotool fly`, lockstep) over a grid of loss and
 latency, with and without the offboard's latency compensation, for several link seeds.
 

@@ -27,7 +27,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 
 import synthlog  # noqa: E402
 
-from aerotool.wirelog.log import LogWriter, merge, read_log  # noqa: E402
+from aerotool.runlog.log import LogWriter, merge, read_log  # noqa: E402
 
 TRUTH = {"t_s": 1.234, "position_ned_m": [0.123456789, -0.2345678, -1.0012345],
          "velocity_ned_m_s": [0.01, 0.02, -0.03], "quaternion_wxyz": [0.999, 0.01, 0.02, 0.03],
@@ -85,7 +85,7 @@ def _add_message_us(data: bytes, n: int) -> tuple[float, float]:
         buf.write(pack(5, 22 + len(data), cid, 0, k, k))
         buf.write(data)
     bare = (time.perf_counter() - t0) / n * 1e6
-    from aerotool.wirelog.writer import ChunkWriter
+    from aerotool.runlog.writer import ChunkWriter
 
     cw = ChunkWriter(io.BytesIO(), chunk_size=1 << 40)
     cw.start()
@@ -178,7 +178,7 @@ def main() -> int:
         print(f"  zstd level 3 (Writer)   {ms3 / dur:6.3f} ms per simulated s, {sz3 / dur / 1e3:.1f}"
               f" kB/s   level 1: {ms1 / dur:.3f} ms/s, {sz1 / dur / 1e3:.1f} kB/s "
               f"(+{(ms3 - ms1) / dur / 250 * 1e3:.1f} us/step; {raw / dur / 1e3:.0f} kB/s raw)")
-        print(f"\nwirelog.writer.ChunkWriter (ours, on mcap.records; the default since issue 13):")
+        print(f"\nrunlog.writer.ChunkWriter (ours, on mcap.records; the default since issue 13):")
         print(f"  ChunkWriter.add_message {ours:6.2f} us/message   (official {off:.2f}: "
               f"{(off - ours) * per_step:.1f} us/step less)")
         print("  zstd level   ms per simulated s   kB per simulated s   us per 4 ms step")

@@ -115,7 +115,7 @@ AGES: list = []
 def fly(n: int, sysid: int, hover: float, sync_plant: bool, odometry_us: int = 10000) -> float:
     """Answer every ODOMETRY on 14540 + n with the schedule, ODOMETRY asked for every
     `odometry_us`; returns the start time (s)."""
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
     mod = dialect.module()
     mav = mod.MAVLink(None, srcSystem=255, srcComponent=190)
     parser = mod.MAVLink(None)
@@ -245,7 +245,7 @@ def run(px4: str | None, tmp: Path, mission: Path):
 
 def analyse(log: Path, t0: float):
     """(/truth rows: t, p, q, r, roll, pitch; /plant/motors rows: t, u0..u3; t0)."""
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
     tr = np.array([(r.message["t_s"], *r.message["body_rates_frd_rad_s"],
                     *rpy_of(r.message["quaternion_wxyz"])[:2])
                    for r in read_log(log, topics=["/truth"])])

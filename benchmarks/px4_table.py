@@ -65,7 +65,7 @@ def variants(tmp: Path, imu_hz: int | None = None) -> dict[str, Path]:
 def estimate_error_mm(log: Path, t0_s: float | None = None, t1_s: float | None = None):
     """RMS |p_estimate - p_true| over the offboard's samples between t0_s and t1_s (mm; the
     flight: take-off to the landing's start), None without /offboard/estimate."""
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
     import numpy as np
 
     tr = []

@@ -33,7 +33,7 @@ def _thrust_dir(q):
 
 
 def analyse(path: Path) -> dict:
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
 
     st, tr, es = [], [], []
     for r in read_log(path, topics=["/offboard/status", "/truth", "/offboard/estimate"]):

@@ -76,7 +76,7 @@ ABORT_TAIL_S = 2.0         # the offboard flies this long after the time limit (
 START_MARGIN_S = 30.0      # wall: start-up (a fresh clone compiles the kernels, 9-13 s) + landing
 STOP_WAIT_S = 10.0         # wall: the plant's exit after SIGTERM, then SIGKILL
 OFFBOARD_STOP_S = 25.0     # wall: the offboard's clean stop after SIGTERM (it lands; <= 20 s)
-INSTANCES = (1, 10)        # wirelog.px4.free_instance range (aerotool/fly.py MAX_INSTANCE)
+INSTANCES = (1, 10)        # wire.px4.free_instance range (aerotool/fly.py MAX_INSTANCE)
 
 
 class SoakError(Exception):
@@ -351,7 +351,7 @@ def run_soak(minutes: float, work: Path, instance: int | None = None) -> dict:
     """Fly the soak in `work` (a folder) on SITL `instance` (default: the first free one in
     INSTANCES); the report of `analyze` plus the run's facts."""
     from aerotool.mission.model import default_mission_path
-    from aerotool.wirelog import px4
+    from aerotool.wire import px4
 
     duration_s = minutes * 60.0
     base = default_mission_path().read_text()

@@ -25,7 +25,7 @@ TOPICS = ("/truth", "/offboard/status")
 
 
 def log_hashes(path) -> dict:
-    from aerotool.wirelog.reader import read_log
+    from aerotool.runlog.reader import read_log
 
     h = {t: hashlib.sha256() for t in TOPICS}
     n = {t: 0 for t in TOPICS}
@@ -39,7 +39,7 @@ def log_hashes(path) -> dict:
 def inprocess(mission_path: str, out: Path) -> dict:
     from aerotool.inprocess import fly_in_process
     from aerotool.mission.model import load_mission
-    from aerotool.wirelog.log import LogWriter
+    from aerotool.runlog.log import LogWriter
 
     m = load_mission(mission_path)
     with LogWriter(out) as w:

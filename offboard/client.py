@@ -18,10 +18,10 @@ import time
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from aerotool.wirelog import px4, wire
-from aerotool.wirelog.fastlink import Codec, split
+from aerotool.wire import px4, wire
+from aerotool.wire.fastlink import Codec, split
 from aerotool.offboard.px4_model import rate_at_stamp
-from aerotool.wirelog.perf import Stats
+from aerotool.wire.perf import Stats
 
 from .predictor import MAX_PREDICT_S, flown_sample  # noqa: F401 (MAX_PREDICT_S: its home)
 
@@ -73,11 +73,11 @@ HOLD_CONFIRM_S = 2.0         # wall: no sensor -> "hold" sent, its HEARTBEAT awa
 SENSOR_PORT_OFFSET = px4.FT_CLIENT_PORT - px4.CLIENT_API_PORT   # the sensor's port: ours + 1000
 
 
-MAX_TIME_US = wire.MAX_TIME_US     # the wire rules (validity, quaternion repair): wirelog.wire
+MAX_TIME_US = wire.MAX_TIME_US     # the wire rules (validity, quaternion repair): wire.wire
 
 
 def _odometry_ok(msg) -> bool:
-    """A usable ODOMETRY (wirelog.wire.odometry_ok of its fields)."""
+    """A usable ODOMETRY (wire.wire.odometry_ok of its fields)."""
     return wire.odometry_ok(msg.time_usec, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz,
                                             msg.rollspeed, msg.pitchspeed, msg.yawspeed), msg.q)
 
@@ -117,7 +117,7 @@ def accel_default() -> bool:
 
 
 class PortsBusy(Exception):
-    """A port the offboard listens on is taken (exit code wirelog.px4.EXIT_PORTS_BUSY)."""
+    """A port the offboard listens on is taken (exit code wire.px4.EXIT_PORTS_BUSY)."""
 
 
 class LinkError(Exception):
@@ -187,7 +187,7 @@ class OffboardClient:
     HEARTBEAT. ODOMETRY that keeps arriving but is rejected by every check (`_odometry_ok`) for
     `TELEMETRY_INVALID_S` is an abort too (one line, exit 1): the HEARTBEAT alone would keep the
     link "alive" while the controller answers nothing. SIGHUP (a closed terminal, or `aerotool fly`
-    gone, wirelog.lifeline) stops at once (exit 129): there is nobody left to land for.
+    gone, wire.lifeline) stops at once (exit 129): there is nobody left to land for.
 
     Samples are answered once each, in time order: an ODOMETRY not newer than the last one answered
     (a duplicate or a reordered datagram) and a TOOL_WRENCH older than the one held are dropped and
@@ -196,7 +196,7 @@ class OffboardClient:
     Speed (issue 6): the streams the controller never reads are turned off on its link
     (UNREAD_STREAMS; the GCS link still has them); the socket blocks in one receive with a kernel
     timeout (RECV_TIMEOUT_S) instead of select + non-blocking drains; on an unsigned link ODOMETRY
-    and TOOL_WRENCH are CRC-checked and decoded with `wirelog.fastlink`, unread messages only
+    and TOOL_WRENCH are CRC-checked and decoded with `wire.fastlink`, unread messages only
     counted after their CRC check, the rest through pymavlink; SET_ATTITUDE_TARGET is framed with
     pymavlink's bytes; the core runs its compiled steady steps (OffboardCore(accel=True),
     AEROTOOL_NUMBA=0 for the reference). Every packet gets its own MAVLink sequence number. At start
@@ -209,7 +209,7 @@ class OffboardClient:
                  sensor_connect: str | None = None, log_estimate: bool = False,
                  sim_sync: bool = False, odometry_rates: str = "instant"):
         from aerotool.offboard.core import OffboardCore
-        from aerotool.wirelog import dialect
+        from aerotool.wire import dialect
 
         self.mission = mission
         self.log_estimate = bool(log_estimate) and recorder is not None
@@ -303,7 +303,7 @@ class OffboardClient:
                          "handover_setpoints": 0}
         self.handover_t_us = -1          # the control step whose hand-over setpoint is sent
         self.last_thrust_norm = math.nan   # the thrust of the last rate setpoint sent
-        # the hot path (unsigned links): wirelog.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
+        # the hot path (unsigned links): wire.fastlink decodes ODOMETRY / TOOL_WRENCH and frames
         # SET_ATTITUDE_TARGET with pymavlink's exact bytes; anything else goes through pymavlink
         m = self.mav_mod
         self.codec = Codec(m)
@@ -363,7 +363,7 @@ class OffboardClient:
         """Before a request that takes the vehicle out of OFFBOARD into one of the autopilot's
         own modes (HANDOVER_REQUESTS): one SET_ATTITUDE_TARGET with the attitude the autopilot
         estimates (its ODOMETRY's q) and the thrust of the step's rate setpoint, body rates
-        ignored (wirelog.wire.handover_fields says why PX4 needs it). At most once per control
+        ignored (wire.wire.handover_fields says why PX4 needs it). At most once per control
         step; only while the autopilot says OFFBOARD and armed."""
         lk = self.link
         if lk.mode != "OFFBOARD" or not lk.armed or lk.odometry is None \
@@ -584,7 +584,7 @@ class OffboardClient:
 
     def _statustext_whole(self, msg, text: str) -> None:
         """Reassemble chunked STATUSTEXT (id != 0: 50-byte chunks, the last one shorter); a whole
-        text reporting a collision goes to the core (wirelog.wire.collision_reason)."""
+        text reporting a collision goes to the core (wire.wire.collision_reason)."""
         sid = getattr(msg, "id", 0) or 0
         if sid:
             buf = getattr(self, "_statustext_buf", None)
@@ -1088,7 +1088,7 @@ def install_stop_handlers(client: OffboardClient) -> None:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGHUP, hangup)
-    from aerotool.wirelog.lifeline import watch_parent
+    from aerotool.wire.lifeline import watch_parent
 
     watch_parent(lambda: setattr(client, "hangup", True))
 
@@ -1109,7 +1109,7 @@ def main_loop(mission, *, connect: str, recorder=None, progress=None, signing_ke
         print(f"aerotool offboard: {e}", file=sys.stderr)
         return px4.EXIT_PORTS_BUSY
     install_stop_handlers(client)
-    from aerotool.wirelog.perf import pin_from_env, settle_heap
+    from aerotool.wire.perf import pin_from_env, settle_heap
 
     pin_from_env()
     settle_heap()

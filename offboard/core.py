@@ -21,7 +21,7 @@ from aerotool.mission.feasibility import internal_damping_for_tool, push_heading
 from aerotool.mission.heading import planned_yaw_rad, wrap_pi
 from aerotool.mission.timing import goto_duration_s, move_duration_s
 from aerotool.mission.trajectories import Shape, make_trajectory, shape_at
-from aerotool.wirelog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
+from aerotool.runlog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
 
 from . import control as C
 from . import kernels as KN

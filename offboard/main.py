@@ -53,9 +53,9 @@ def run(args) -> int:
     from aerotool.mission.model import default_mission_path, load_mission
     from aerotool.offboard.client import main_loop, parse_connect
     from aerotool.offboard.errors import UsageError
-    from aerotool.wirelog.signing import load_key
+    from aerotool.wire.signing import load_key
 
-    from aerotool.wirelog import px4
+    from aerotool.wire import px4
     if args.connect is None and px4.instance_error(args.instance):
         raise UsageError(px4.instance_error(args.instance))
     mission = load_mission(args.mission or default_mission_path())
@@ -78,7 +78,7 @@ def run(args) -> int:
     key = load_key(args.signing_key, mission)
     recorder = None
     if args.log:
-        from aerotool.wirelog.log import LogError, LogWriter
+        from aerotool.runlog.log import LogError, LogWriter
         try:
             recorder = LogWriter(args.log, metadata=None, attachments=None, source="offboard")
         except (OSError, LogError) as e:
@@ -105,7 +105,7 @@ def _feasible(mission) -> None:
     import os
 
     from aerotool.mission.feasibility import require_feasible, warning_lines
-    from aerotool.wirelog.lifeline import PARENT_ENV
+    from aerotool.wire.lifeline import PARENT_ENV
 
     found = require_feasible(mission)
     if not os.environ.get(PARENT_ENV):

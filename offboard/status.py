@@ -1,6 +1,6 @@
 """The /offboard/status record, built from the controller step's outputs (offboard.kernels.OUTPUT).
 
-The record is declared once, as the log's schema (`wirelog.schemas.OFFBOARD_STATUS`: names, order,
+The record is declared once, as the log's schema (`runlog.schemas.OFFBOARD_STATUS`: names, order,
 shapes, meaning); `record(t_us, o, at)` (OUTPUT as floats) and `record_of(t_us, O)` (an OUTPUT
 row object) are generated from that declaration and the OUTPUT record's fields, for
 `OffboardCore` (each step) and `aerotool.inprocess.fastloop` (its rows). Every
@@ -9,7 +9,7 @@ status field but t_s, phase and law is the OUTPUT field of the same name.
 
 from __future__ import annotations
 
-from aerotool.wirelog.schemas import OFFBOARD_STATUS_FIELDS, OFFBOARD_STATUS_SHAPES
+from aerotool.runlog.schemas import OFFBOARD_STATUS_FIELDS, OFFBOARD_STATUS_SHAPES
 
 from . import kernels as KN
 

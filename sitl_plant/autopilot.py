@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from aerotool.mission.model import G_M_S2
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 from . import autopilot_kernels as AK
 from . import kernels as K
@@ -124,7 +124,7 @@ class Autopilot:
 
     What it does (docs/WIRE.md, the PX4 contract):
     - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
-      MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
+      MISSION, RTL, OFFBOARD with PX4's custom_mode (`wire.px4`). MISSION, RTL and a Hold with a
       DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
       the owner): its TrajectorySetpoint goes through `_fly_setpoint` to `_fly_trajectory`. Mode and
       arming changes bump `state_seq` so the endpoint can send a HEARTBEAT at once.

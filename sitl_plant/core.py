@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 from aerotool.mission import jit
 

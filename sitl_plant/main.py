@@ -63,8 +63,8 @@ def run(args) -> int:
 
     from aerotool.sitl_plant.errors import UsageError
     from aerotool.mission.model import field_mission_path, load_mission
-    from aerotool.wirelog import px4
-    from aerotool.wirelog.signing import load_key
+    from aerotool.wire import px4
+    from aerotool.wire.signing import load_key
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise UsageError(f"--speed: expected a number > 0, got {args.speed:g}")
@@ -97,7 +97,7 @@ def run(args) -> int:
     if args.log:
         from pathlib import Path
 
-        from aerotool.wirelog.log import LogError, LogWriter, git_commit, run_metadata
+        from aerotool.runlog.log import LogError, LogWriter, git_commit, run_metadata
 
         seed = mission.sensors.seed if args.seed is None else args.seed
         try:
@@ -130,9 +130,9 @@ def run(args) -> int:
     def on_signal(signum, frame):
         server.stop()
 
-    # SIGHUP too (a closed terminal, or `aerotool fly` gone: wirelog.lifeline): stop, close the log
+    # SIGHUP too (a closed terminal, or `aerotool fly` gone: wire.lifeline): stop, close the log
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    from aerotool.wirelog.lifeline import watch_parent
+    from aerotool.wire.lifeline import watch_parent
 
     watch_parent(server.stop)
     n = args.instance
@@ -145,7 +145,7 @@ def run(args) -> int:
               f"F/T sensor {args.bind}:{px4.FT_SENSOR_PORT + n} -> "
               f"127.0.0.1:{px4.FT_CLIENT_PORT + n}; "
               f"Ctrl-C to stop", file=sys.stderr, flush=True)
-    from aerotool.wirelog.perf import pin_from_env, settle_heap
+    from aerotool.wire.perf import pin_from_env, settle_heap
 
     pin_from_env()
     settle_heap()
@@ -198,7 +198,7 @@ def _open_log(args, mission, mode: str):
     from pathlib import Path
 
     from aerotool.sitl_plant.errors import UsageError
-    from aerotool.wirelog.log import LogError, LogWriter, git_commit, run_metadata
+    from aerotool.runlog.log import LogError, LogWriter, git_commit, run_metadata
 
     seed = mission.sensors.seed if args.seed is None else args.seed
     try:
@@ -221,7 +221,7 @@ def _run_simulator(args, mission) -> int:
     import signal
 
     from aerotool.sitl_plant.errors import UsageError
-    from aerotool.wirelog import px4
+    from aerotool.wire import px4
 
     from .simulator import PX4Silent, SimulatorServer
     from .simulator.server import BindError
@@ -258,7 +258,7 @@ def _run_simulator(args, mission) -> int:
     holder[:] = [server]
     if early:
         server.stop()
-    from aerotool.wirelog.lifeline import watch_parent
+    from aerotool.wire.lifeline import watch_parent
 
     watch_parent(server.stop)
     n = args.instance
@@ -306,7 +306,7 @@ def _feasible(mission, who: str) -> None:
     import sys
 
     from aerotool.mission.feasibility import require_feasible, warning_lines
-    from aerotool.wirelog.lifeline import PARENT_ENV
+    from aerotool.wire.lifeline import PARENT_ENV
 
     found = require_feasible(mission, scope="plant")
     if not os.environ.get(PARENT_ENV):

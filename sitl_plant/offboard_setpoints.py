@@ -117,7 +117,7 @@ SET_ATTITUDE_TARGET_ID = 82
 
 
 def has_rate_setpoint(items) -> bool:
-    """A datagram's decoded items (wirelog.fastlink dicts of SET_ATTITUDE_TARGET, or pymavlink
+    """A datagram's decoded items (wire.fastlink dicts of SET_ATTITUDE_TARGET, or pymavlink
     messages) hold a SET_ATTITUDE_TARGET that PX4 takes as body rates."""
     for it in items:
         if type(it) is dict:

@@ -304,7 +304,7 @@ class Physics:
             a, b, c = (float(x) for x in e.values)
             if code == K.EV_COLL_BODY:
                 # "collision: " / "hard landing: " start the STATUSTEXT the offboard aborts on
-                # (wirelog.wire.collision_reason); enough digits that the numbers disagree
+                # (wire.wire.collision_reason); enough digits that the numbers disagree
                 text = (f"collision: body sphere touches the surface: h at the centre of mass "
                         f"{a:.6f} m < arm radius {self.arm_radius_m:g} m "
                         f"({(self.arm_radius_m - a) * 1e3:.3g} mm deep)")

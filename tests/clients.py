@@ -43,8 +43,8 @@ import threading
 import time
 from pathlib import Path
 
-from aerotool.wirelog import px4
-from aerotool.wirelog.lifeline import preexec_die_with_parent
+from aerotool.wire import px4
+from aerotool.wire.lifeline import preexec_die_with_parent
 
 REPO = Path(__file__).resolve().parents[1]
 MAVSDK3 = "mavsdk==3.17.4"
@@ -156,7 +156,7 @@ class Plant:
 
     def truth(self) -> list[dict]:
         """The /truth records of the plant's log part (after `stop`)."""
-        from aerotool.wirelog.reader import read_log
+        from aerotool.runlog.reader import read_log
         return [m.message for m in read_log(self.log, ["/truth"]) if m.topic == "/truth"]
 
 

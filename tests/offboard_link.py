@@ -8,7 +8,7 @@ def client_and_packer():
     """(client, dialect module, a packer with the plant's ids): the F/T sensor heard."""
     from aerotool.mission.model import default_mission_path, load_mission
     from aerotool.offboard.client import OffboardClient
-    from aerotool.wirelog import dialect, px4
+    from aerotool.wire import dialect, px4
 
     n = px4.free_instance(60, 300, 3)
     c = OffboardClient(load_mission(default_mission_path()),

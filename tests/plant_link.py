@@ -11,7 +11,7 @@ from pathlib import Path
 
 from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
 from aerotool.sitl_plant.endpoint import PlantServer
-from aerotool.wirelog import dialect, px4
+from aerotool.wire import dialect, px4
 from paper_loop import paper_loop
 
 mav_mod = dialect.module()

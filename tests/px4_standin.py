@@ -14,7 +14,7 @@ import select
 import socket
 import time
 
-from aerotool.wirelog import dialect
+from aerotool.wire import dialect
 
 MODE_ARMED = 128 | 1        # MAV_MODE_FLAG_SAFETY_ARMED | custom (PX4's mode_flag_custom)
 

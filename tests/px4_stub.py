@@ -33,7 +33,7 @@ def main() -> int:
         while True:
             time.sleep(1.0)
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
 
     mod = dialect.module()
     mav = mod.MAVLink(None, srcSystem=n + 1, srcComponent=1)

@@ -20,8 +20,8 @@ import math
 from pathlib import Path
 
 from aerotool.mission.model import G_M_S2, default_mission_path, parse_mission
-from aerotool.wirelog.log import LogWriter, run_metadata
-from aerotool.wirelog.scene import force_arrow_entity, frame_transform, scene_update, view_frame_transform
+from aerotool.runlog.log import LogWriter, run_metadata
+from aerotool.runlog.scene import force_arrow_entity, frame_transform, scene_update, view_frame_transform
 
 RATE_HZ = 250
 DT_NS = 1_000_000_000 // RATE_HZ

@@ -49,7 +49,7 @@ def _headings(name: str) -> list[str]:
 def test_the_scan_sees_the_sources():
     names = {_rel(p) for p in SOURCES}
     assert "README.md" in names and "pyproject.toml" in names
-    assert "wirelog/wire.py" in names and "docs/DEVNOTES.md" in names
+    assert "wire/wire.py" in names and "docs/DEVNOTES.md" in names
     assert not any(n.startswith(".venv") for n in names)
 
 

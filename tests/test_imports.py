@@ -4,7 +4,9 @@ inside functions included, so a dependency is caught whether or not a test path 
 - `sitl_plant` never reaches `offboard` and `offboard` never reaches `sitl_plant`, directly or
   through any module they import (README: they meet only on the wire and in the mission file);
   neither reaches the top layer (`aerotool/`: the CLI, fly, the in-process loops).
-- `mission` and `wirelog` (the shared leaves) reach none of `sitl_plant`, `offboard`, `aerotool`.
+- `mission`, `wire` and `runlog` (the shared leaves) reach none of `sitl_plant`, `offboard`,
+  `aerotool`; the wire never reaches the run log (the log records the wire's messages and takes
+  the dialect for their schemas, never the other way round).
 - No import cycle at all: none between the modules of one package, none across packages.
 - aerotool.review: `metrics` and `text` import no matplotlib, `metrics` prints nothing, and no
   module of the review reaches `aerotool.cli`.
@@ -20,7 +22,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("mission", "wirelog", "sitl_plant", "offboard", "aerotool")
+PACKAGES = ("mission", "wire", "runlog", "sitl_plant", "offboard", "aerotool")
 """The rooms: folders of the repository, each installed under the one import name `aerotool`
 (pyproject's package-dir: aerotool.mission is mission/, ...; aerotool itself is aerotool/)."""
 _SETUPTOOLS = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"][
@@ -128,9 +130,10 @@ def _forbidden(pkg: str, banned: tuple[str, ...]) -> list[str]:
 
 def test_the_graph_is_read():
     """The reader of the graph sees what it must (else the rules below would pass vacuously)."""
-    assert "aerotool.sitl_plant.core" in MODULES and "aerotool.wirelog.reader" in MODULES
-    assert "aerotool.wirelog.px4" in imports_of("aerotool.sitl_plant.core")
-    assert "aerotool.wirelog.writer" in imports_of("aerotool.wirelog.reader")   # relative import
+    assert "aerotool.sitl_plant.core" in MODULES and "aerotool.runlog.reader" in MODULES
+    assert "aerotool.wire.px4" in imports_of("aerotool.sitl_plant.core")
+    assert "aerotool.runlog.writer" in imports_of("aerotool.runlog.reader")   # relative import
+    assert "aerotool.wire.dialect" in imports_of("aerotool.runlog.schemas")   # lazy, log -> wire
     assert "aerotool.mission.model" in reach("aerotool.cli")
     assert "aerotool.review.metrics" in imports_of("aerotool.review")   # from .metrics import
 
@@ -139,7 +142,8 @@ def test_the_graph_is_read():
     ("sitl_plant", ("offboard", "aerotool")),
     ("offboard", ("sitl_plant", "aerotool")),
     ("mission", ("sitl_plant", "offboard", "aerotool")),
-    ("wirelog", ("sitl_plant", "offboard", "aerotool")),
+    ("wire", ("sitl_plant", "offboard", "aerotool", "runlog")),
+    ("runlog", ("sitl_plant", "offboard", "aerotool")),
 ])
 def test_no_forbidden_imports(pkg, banned):
     bad = _forbidden(pkg, banned)
@@ -196,7 +200,7 @@ def test_no_import_cycle_inside_a_package(pkg):
 
 
 def test_the_whole_module_graph_is_a_dag():
-    """No cycle across packages either (e.g. mission -> wirelog -> mission), lazy imports
+    """No cycle across packages either (e.g. mission -> wire -> mission), lazy imports
     included: every project module, every edge."""
     found = _sccs({m: sorted(imports_of(m)) for m in MODULES})
     assert not found, f"import cycles: {[sorted(c) for c in found]}"
@@ -296,10 +300,10 @@ def test_review_rooms():
         assert "aerotool.cli" not in reach(mod), " -> ".join(reach(mod)["aerotool.cli"])
 
 
-def test_wirelog_writes_no_private_mcap_state():
-    """wirelog uses the mcap library's public API: no name-mangled Writer attributes, no
+def test_the_run_log_writes_no_private_mcap_state():
+    """The run log uses the mcap library's public API: no name-mangled Writer attributes, no
     assignment into an mcap module (the process-wide patch issue 13 removed)."""
-    for mod in (m for m in MODULES if _top(m) == "wirelog"):
+    for mod in (m for m in MODULES if _top(m) == "runlog"):
         tree = _parsed(mod)
         text = MODULES[mod].read_text(encoding="utf-8")
         assert "_Writer__" not in text, mod

@@ -9,7 +9,7 @@ sweep and `aerotool bench` use); it reproduces the two-process lockstep run step
 - `aerotool.inprocess.fastloop`: `FastLoop`, the steady steps of both cores fused into one
   compiled loop (perfect links);
 - `aerotool.inprocess.linkloop`: `fly_linked`, the run over a faulty link (a mission with
-  `[link]`), over the plant endpoint's own fault model (wirelog.faults.LinkShell).
+  `[link]`), over the plant endpoint's own fault model (wire.faults.LinkShell).
 
 The loops use the cores' public entry points only (no private attribute of another room) and
 import no other module of the top layer (tests/test_imports.py).

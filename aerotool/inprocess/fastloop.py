@@ -16,7 +16,7 @@ from aerotool.sitl_plant import kernels as PK
 
 from aerotool.mission import jit
 from aerotool.mission.jit import Record, f8, jitable, njit, stamp_dependencies
-from aerotool.wirelog import wire
+from aerotool.wire import wire
 
 __all__ = ["FastLoop", "ff_run", "LOOP", "ROW"]
 
@@ -59,7 +59,7 @@ R_CTRL = 100                   # + the controller kernel's reason code
 
 @njit
 def _f32(x):
-    """wirelog.wire.f32 compiled (its struct round trip is not numba's; float(np.float32(x))
+    """wire.wire.f32 compiled (its struct round trip is not numba's; float(np.float32(x))
     there would double its cost in Python)."""
     return np.float64(np.float32(x))
 
@@ -177,7 +177,7 @@ class FastLoop:
     (`offboard.kernels.ctrl_step`), the setpoint (float32), the autopilot's OFFBOARD / LAND period
     (`sitl_plant.autopilot_kernels` on the autopilot's own arrays: the functions
     `Autopilot.on_setpoint` / `update` call), the period (`sitl_plant.kernels.period`), and the
-    per-step records; the wire rules are `wirelog.wire`'s, compiled in. It stops, with everything
+    per-step records; the wire rules are `wire.wire`'s, compiled in. It stops, with everything
     written back to the Python objects, before anything the compiled code does not do: a discrete
     event of the controller (it then reports whether the controller step of that iteration is
     already done, `partial`), an autopilot mode / arming / failsafe change, an invalid sample or

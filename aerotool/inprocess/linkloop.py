@@ -1,5 +1,5 @@
 """The in-process run over a faulty link (a mission with `[link]`): `fly_linked`, called by
-aerotool.inprocess.fly_in_process, over wirelog.faults.LinkShell (the plant endpoint's own).
+aerotool.inprocess.fly_in_process, over wire.faults.LinkShell (the plant endpoint's own).
 
 It plays the plant endpoint's and the client's parts in lockstep on plain tuples; `fly_linked`'s
 docstring lists them. DEVNOTES "Link faults and latency" has the contract (the "In process"
@@ -9,8 +9,8 @@ item: what is played and what is not).
 from __future__ import annotations
 
 from aerotool.offboard.client import MAV_RESULT_NAMES, TIMESYNC_EVERY
-from aerotool.wirelog import px4, wire
-from aerotool.wirelog.faults import LinkShell, describe
+from aerotool.wire import px4, wire
+from aerotool.wire.faults import LinkShell, describe
 
 HEARTBEAT_INTERVAL_US = 1_000_000      # the API link's (sitl_plant.endpoint.streams, ONBOARD)
 NO_SAMPLE_AFTER_LIMIT_US = 1_000_000   # a link that delivers nothing: the run ends this long
@@ -192,7 +192,7 @@ def fly_linked(mission, plant, ctrl, meter, wire_, log, limit_s: float):
     as fly_in_process's. The run ends at the controller's outcome (as the perfect run), or a
     second past the time limit when no sample came to pass it (then "aborted: ...").
 
-    The link is wirelog.faults.LinkShell, the plant endpoint's own (sitl_plant/endpoint/link.py):
+    The link is wire.faults.LinkShell, the plant endpoint's own (sitl_plant/endpoint/link.py):
     the same random draws per datagram, delivery times, lockstep bookkeeping and deferrals. Around
     it fly_linked plays the two processes' parts in lockstep, on plain tuples instead of bytes:
     - the plant (sitl_plant/endpoint: server `_step`, receiver, commands, streams): at each period

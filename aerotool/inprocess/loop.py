@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from aerotool.wirelog import px4, wire
+from aerotool.wire import px4, wire
 
 EXT_SYS_STATE_INTERVAL_US = wire.EXT_SYS_STATE_INTERVAL_US     # what the client asks for
 _COMMANDS = {
@@ -44,7 +44,7 @@ class InProcessResult:
 class _Wire:
     """What the offboard client knows of the plant (see fly_in_process's doc), and what the plant
     receives of the controller: the plant's message fields and the client's reading of them,
-    both by wirelog.wire's rules."""
+    both by wire.wire's rules."""
 
     def __init__(self, plant, rounding: bool):
         self.rounding = rounding
@@ -154,7 +154,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
       time limit (then with a "hold" request).
     `wire_rounding=False` couples the cores ideally instead (exact values, the landed state of the
     moment). A mission with `[link]` faults flies over the same fault model as the wire's
-    (wirelog.faults.LinkShell, its seeds and delivery times): `linkloop` runs the plant
+    (wire.faults.LinkShell, its seeds and delivery times): `linkloop` runs the plant
     endpoint's and the client's parts of that contract (one datagram each way per bundle and answer,
     HEARTBEAT / EXTENDED_SYS_STATE / STATUSTEXT / TIMESYNC / COMMAND_ACK carried, lost, delayed,
     duplicated and reordered with it, TIMESYNC latency and its compensation) and gives the wire's
@@ -171,7 +171,7 @@ def fly_in_process(mission, *, seed: int | None = None, recorder=None, wire_roun
     """
     from aerotool.offboard.core import OffboardCore, Sample
     from aerotool.sitl_plant.core import PlantCore, accel_default
-    from aerotool.wirelog.faults import LinkFaults
+    from aerotool.wire.faults import LinkFaults
 
     from aerotool.offboard.period import PeriodMeter
     from aerotool.sitl_plant.endpoint.streams import odometry_steps

@@ -45,12 +45,12 @@ def add_arguments(p) -> None:
 
 
 def load_summary(path) -> dict:
-    """The summary of a log file (raises wirelog.log.LogError for a missing / non-MCAP file)."""
+    """The summary of a log file (raises runlog.log.LogError for a missing / non-MCAP file)."""
     return summarize(load_run(path))
 
 
 def run(args) -> int:
-    from aerotool.wirelog.log import LogError, repair
+    from aerotool.runlog.log import LogError, repair
 
     path = args.log
     try:

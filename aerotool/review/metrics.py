@@ -55,10 +55,10 @@ def _vec(v, n: int) -> list[float]:
 
 
 def load_run(path) -> RunData:
-    """Read a run log into arrays. Raises wirelog.log.LogError for a missing / non-MCAP file."""
+    """Read a run log into arrays. Raises runlog.log.LogError for a missing / non-MCAP file."""
     import numpy as np
 
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
 
     reader = read_log(path, topics=TOPICS)
     d = RunData()

@@ -121,7 +121,7 @@ def sweep(args, on_row=None) -> int:
     from aerotool.sweep import table
     from aerotool.sweep.pool import DaskPool, LocalPool
     from aerotool.sweep.spec import load_sweep
-    from aerotool.wirelog.writer import aerotool_version
+    from aerotool.runlog.writer import aerotool_version
 
     sw = load_sweep(args.sweep)
     if args.workers is not None and args.workers < 1:

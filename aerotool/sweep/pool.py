@@ -36,7 +36,7 @@ def _warm_up() -> None:
 
 def _worker(conn, func_ref: str, warm: bool, parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from aerotool.wirelog.lifeline import preexec_die_with_parent
+    from aerotool.wire.lifeline import preexec_die_with_parent
 
     preexec_die_with_parent(parent_pid)()          # the worker dies with the sweep
     func = resolve(func_ref)

@@ -93,8 +93,8 @@ def _run_inprocess(task: dict, deadline: float) -> dict:
     acc = _Metrics(m.surface.kind, m.surface.radius_m, deadline)
     log_path = task.get("log_path")
     if log_path:
-        from aerotool.wirelog.log import LogWriter
-        from aerotool.wirelog.writer import run_metadata
+        from aerotool.runlog.log import LogWriter
+        from aerotool.runlog.writer import run_metadata
 
         with LogWriter(log_path, metadata=run_metadata(m.meta.name, task["seed"], "inprocess",
                                                        run_id=task["run_id"]),

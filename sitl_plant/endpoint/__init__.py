@@ -2,7 +2,7 @@
 
 Rooms (server, timing, link, receiver, commands, parameters, missions, streams, ids):
 docs/DEVNOTES.md "sitl_plant/" and "The endpoint as built"; the contract
-docs/WIRE.md; docs/PERFORMANCE.md rules 2-3 shape the I/O; message fields wirelog.wire.
+docs/WIRE.md; docs/PERFORMANCE.md rules 2-3 shape the I/O; message fields wire.wire.
 """
 
 from .link import BindError

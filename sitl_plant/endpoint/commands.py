@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from aerotool.wirelog import wire
+from aerotool.wire import wire
 
 from ..autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED
 from .ids import (

@@ -1,7 +1,7 @@
 """The plant's UDP links and the link-fault shell: one `_Link` per MAVLink link (socket, peer
 address, encoder / parser with its sequence numbers and signing, stream schedule, outbox), sending
 a bundle as one datagram (`Link._flush`), and the [link] fault model of the API link on simulated
-time (wirelog.faults.LinkShell, shared with the in-process runner; see the comment above
+time (wire.faults.LinkShell, shared with the in-process runner; see the comment above
 `_flush_faulty`). Contract:
 docs/WIRE.md; rules for the I/O: docs/PERFORMANCE.md 2-3.
 """
@@ -12,8 +12,8 @@ import math
 import socket
 import time
 
-from aerotool.wirelog import px4
-from aerotool.wirelog.faults import LinkShell
+from aerotool.wire import px4
+from aerotool.wire.faults import LinkShell
 
 from .. import offboard_setpoints as OS
 from ..autopilot import SEV_INFO
@@ -35,7 +35,7 @@ class _Link(StreamIntervals):
         self.name = name
         self.mav = mod.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
-        self.fast = signing_key is None     # unsigned: wirelog.fastlink (same bytes); else pymavlink
+        self.fast = signing_key is None     # unsigned: wire.fastlink (same bytes); else pymavlink
         if signing_key is not None:
             s = self.mav.signing
             s.secret_key = signing_key
@@ -94,7 +94,7 @@ class Link:
             self.stats.lap("socket")
 
     # ------------------------------------------------------------------ link faults
-    # With [link] faults the API link's datagrams pass through two wirelog.faults.LinkFaults on
+    # With [link] faults the API link's datagrams pass through two wire.faults.LinkFaults on
     # simulated time. What the plant sends at t is handed to the socket when its delivery time
     # t + d has come: in real time at that wall time (the run loop wakes for it, `_link_now_us`),
     # in lockstep before the plant simulates the period it falls in (the offboard answers in no

@@ -7,7 +7,7 @@ send); `Missions`: PlantServer's mixin around it. Messages, rules, timeouts: doc
 
 from __future__ import annotations
 
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 from ..core import Event
 from ..navigator import (

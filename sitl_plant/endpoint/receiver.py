@@ -1,16 +1,16 @@
 """The plant's receiving side (PX4's mavlink_receiver): each datagram parsed on its own, the
-lockstep hot path (SET_ATTITUDE_TARGET decoded by wirelog.fastlink), the rest and every odd case
+lockstep hot path (SET_ATTITUDE_TARGET decoded by wire.fastlink), the rest and every odd case
 (garbage, truncation, signing, MAVLink 1) by pymavlink; per-message handlers (setpoints, commands,
 parameters, PING, TIMESYNC; the mission protocol in missions.py); the setpoint's lockstep rules. The type-mask rule is
-wirelog.wire's. Contract: docs/WIRE.md.
+wire.wire's. Contract: docs/WIRE.md.
 """
 
 from __future__ import annotations
 
 import time
 
-from aerotool.wirelog import px4, wire
-from aerotool.wirelog.fastlink import plain_dict, split
+from aerotool.wire import px4, wire
+from aerotool.wire.fastlink import plain_dict, split
 
 from aerotool.mission import geo
 
@@ -121,7 +121,7 @@ class Receiver:
                 return      # lockstep: the awaited setpoint is in; step now (no EAGAIN drain)
 
     def _handle_setpoint(self, d: dict) -> None:
-        """`_handle` of a SET_ATTITUDE_TARGET decoded by wirelog.fastlink (a dict: the same
+        """`_handle` of a SET_ATTITUDE_TARGET decoded by wire.fastlink (a dict: the same
         values and log record as pymavlink's message)."""
         self.counters["packets_in"] += 1
         if self.recorder is not None:

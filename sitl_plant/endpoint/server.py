@@ -10,10 +10,10 @@ from __future__ import annotations
 import select
 import time
 
-from aerotool.wirelog import px4, wire
-from aerotool.wirelog.fastlink import Codec
-from aerotool.wirelog.faults import LinkShell, describe
-from aerotool.wirelog.perf import Stats
+from aerotool.wire import px4, wire
+from aerotool.wire.fastlink import Codec
+from aerotool.wire.faults import LinkShell, describe
+from aerotool.wire.perf import Stats
 
 from ..autopilot import SEV_CRITICAL, SEV_INFO, SEV_WARNING
 from ..core import Event, PlantCore
@@ -52,7 +52,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1",
                  signing_key: bytes | None = None, core: PlantCore | None = None,
                  timing: bool = False, run_limit: bool = True, log_motors: bool = False):
-        from aerotool.wirelog import dialect
+        from aerotool.wire import dialect
 
         self.mission = mission
         self.log_motors = bool(log_motors)   # /plant/motors every step (off: one more record)
@@ -116,7 +116,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._follow_odometry()          # ODOMETRY every period (its interval is the period)
         self._by_sock = {lk.sock: lk for lk in self.links}
         # [link] faults on the plant <-> offboard (API) link, both directions, simulated time
-        # (wirelog.faults.LinkShell: its rules and lockstep bookkeeping, shared with the
+        # (wire.faults.LinkShell: its rules and lockstep bookkeeping, shared with the
         # in-process runner); PX4's rate loop takes a setpoint at the physics step it arrives
         # (inside the period), the paper's acts at its control steps
         self._intra_period = p.rate_controller == "px4"
@@ -159,7 +159,7 @@ class PlantServer(Receiver, Commands, Missions, Parameters, Streams, Link):
         self._encode = None
         self._record_json = getattr(recorder, "record_json", None)
         if self._record_json is not None:
-            from aerotool.wirelog.log import encode
+            from aerotool.runlog.log import encode
             self._encode = encode
         self.timing = Timing() if timing else None
         if timing:     # stamp accepted setpoints; the plain method when off (no cost)

@@ -1,7 +1,7 @@
 """The plant's telemetry streams (PX4's mavlink streams): the message set and its order in a
 bundle, per-link intervals and SET_MESSAGE_INTERVAL (`StreamIntervals`), the per-step publish of
-what is due on each link, and queueing / framing with wirelog.fastlink (pymavlink's bytes; a
-signed link packs with pymavlink). The fields of each message come from wirelog.wire (one rule
+what is due on each link, and queueing / framing with wire.fastlink (pymavlink's bytes; a
+signed link packs with pymavlink). The fields of each message come from wire.wire (one rule
 for the plant, the client and the in-process runner). Contract: docs/WIRE.md.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import time
 
-from aerotool.wirelog import wire
-from aerotool.wirelog.fastlink import plain_dict
+from aerotool.wire import wire
+from aerotool.wire.fastlink import plain_dict
 
 from ..core import Event
 from .ids import (
@@ -161,7 +161,7 @@ class StreamIntervals:
 
 def message_builders(mod, counters: dict, home, core=None, sysid: int = 1) -> dict:
     """message id -> (pymavlink class, builder: telemetry -> constructor arguments, or None
-    when PX4 would not send the message now), the fields by wirelog.wire. SYS_STATUS counts the
+    when PX4 would not send the message now), the fields by wire.wire. SYS_STATUS counts the
     bad datagrams of `counters` as communication errors; the global position and home messages
     use `home` (sitl_plant.endpoint.home.HomePosition: the home and its projection); the motor
     outputs, the position controller's setpoint and the user's intended mode come from `core`
@@ -368,7 +368,7 @@ class Streams:
 
     def _queue_args(self, lk, mid: int, b: list) -> None:
         """Queue one message given as [constructor args, log JSON or None] (the JSON is filled in
-        by the first link that logs it). Unsigned links frame it with wirelog.fastlink (the same
+        by the first link that logs it). Unsigned links frame it with wire.fastlink (the same
         bytes as pymavlink's pack), signed ones through pymavlink."""
         mav = lk.mav
         args = b[0]
@@ -393,7 +393,7 @@ class Streams:
         if prof:
             self.stats.lap("encode")
         rj = self._record_json
-        if rj is not None:                     # wirelog.log.LogWriter: encoded once
+        if rj is not None:                     # runlog.log.LogWriter: encoded once
             data = b[1]
             if data is None:
                 data = b[1] = self._encode(sp.record(args))

@@ -28,8 +28,8 @@ from collections import deque
 
 
 from aerotool.mission.airframe import rotors_of
-from aerotool.wirelog import px4
-from aerotool.wirelog.fastlink import Codec, plain_dict
+from aerotool.wire import px4
+from aerotool.wire.fastlink import Codec, plain_dict
 
 from .. import kernels as K
 from ..physics import Physics
@@ -64,7 +64,7 @@ class SimulatorServer:
 
     Args: instance (TCP 4560 + instance, F/T sensor UDP 15580 + instance -> 15540 + instance),
     lockstep (else real time), speed (wall pace of the free run and of real time), seed (noise;
-    default [sensors] seed), recorder (wirelog.log.LogWriter or anything with record / event;
+    default [sensors] seed), recorder (runlog.log.LogWriter or anything with record / event;
     None = no log), host (bind address). `counters`: traffic and protocol counts; `steps`:
     IMU periods simulated; `lockstep_steps`: of those, the ones answering a lockstep
     HIL_ACTUATOR_CONTROLS.
@@ -72,7 +72,7 @@ class SimulatorServer:
 
     def __init__(self, mission, *, instance: int = 0, lockstep: bool = True, speed: float = 1.0,
                  seed: int | None = None, recorder=None, host: str = "127.0.0.1"):
-        from aerotool.wirelog import dialect
+        from aerotool.wire import dialect
 
         self.mission = mission
         self.mod = dialect.module()
@@ -492,7 +492,7 @@ class SimulatorServer:
 
     def _out(self, cls, args, mav) -> bytes:
         """One outgoing message (constructor arguments in fieldnames order) as pymavlink's exact
-        bytes (wirelog.fastlink), logged on /mavlink/out/<NAME> as its to_dict()."""
+        bytes (wire.fastlink), logged on /mavlink/out/<NAME> as its to_dict()."""
         sp = self._specs.get(cls)
         if sp is None:
             sp = self._specs[cls] = self.codec.spec(cls)

@@ -10,7 +10,7 @@ import sys
 import jsonschema
 import pytest
 
-from aerotool.wirelog.log import read_log
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from aerotool import px4sitl
-from aerotool.wirelog.log import read_log
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 ROOT = Path(__file__).resolve().parents[2]

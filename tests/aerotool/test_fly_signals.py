@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from polling import wait_for
-from aerotool.wirelog.log import read_log
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 

@@ -14,7 +14,7 @@ import pytest
 
 from aerotool.inprocess import fly_in_process
 from aerotool.mission.model import default_mission_path, load_mission
-from aerotool.wirelog.log import read_log
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 
@@ -67,7 +67,7 @@ ALL_FAULTS = ("\n[link]\nloss_fraction = 0.1\nlatency_s = 0.01\njitter_s = 0.01\
 def test_a_faulty_link_gives_the_same_truth_status_and_events_in_process(tmp_path):
     """Every fault kind on the default mission (PX4's rate loop: setpoints act inside the
     period, TIMESYNC measures the latency, the predictor compensates it): the in-process run
-    (aerotool.inprocess.linkloop over wirelog.faults.LinkShell) is the wire run, bit for bit."""
+    (aerotool.inprocess.linkloop over wire.faults.LinkShell) is the wire run, bit for bit."""
     text = default_mission_path().read_text().replace("force_duration_s = 12.0",
                                                       "force_duration_s = 3.0")
     path = tmp_path / "faulty.toml"
@@ -123,7 +123,7 @@ def test_fused_loop_gives_the_reference_numbers(wall, changes):
 
 
 def test_keep_false_and_a_recorder_change_nothing(wall, tmp_path):
-    from aerotool.wirelog.log import LogWriter
+    from aerotool.runlog.log import LogWriter
 
     m = wall.replace("task", force_duration_s=2.0)
     a = fly_in_process(m)

@@ -18,7 +18,7 @@ import synthlog  # noqa: E402
 
 from aerotool import review  # noqa: E402
 from aerotool.cli import main  # noqa: E402
-from aerotool.wirelog.log import merge, read_log  # noqa: E402
+from aerotool.runlog.log import merge, read_log  # noqa: E402
 
 JSON_KEYS = {"log", "log_complete", "cut_short", "run", "mission_parsed", "surface_kind",
              "duration_s", "start_s", "end_s", "samples", "phases", "contact", "force",
@@ -236,7 +236,7 @@ _KILL = textwrap.dedent("""
     import os, signal, sys
     sys.path.insert(0, sys.argv[2])
     import synthlog
-    from aerotool.wirelog import log
+    from aerotool.runlog import log
     orig = log.LogWriter.record
     def record(self, topic, t_ns, message):
         orig(self, topic, t_ns, message)

@@ -376,7 +376,7 @@ def test_the_table_has_its_columns_the_definition_and_the_version(local):
         assert c in cols
     assert len(rows) == 8 and all(r["outcome"] == "completed" for r in rows)
     assert definition["text"] == path.read_text() and definition["seeds"] == [1, 2]
-    from aerotool.wirelog.writer import aerotool_version
+    from aerotool.runlog.writer import aerotool_version
     assert version == aerotool_version()
     assert all(0 < r["force_rms_pct"] < 10 and r["max_tilt_deg"] > 1 for r in rows)
 

@@ -136,7 +136,7 @@ def test_home_in_the_air_without_one_is_where_the_vehicle_is():
 
 # ---------------------------------------------------------------------------------- streams
 from plant_link import BASE, mav_mod, serve  # noqa: E402
-from aerotool.wirelog import wire  # noqa: E402
+from aerotool.wire import wire  # noqa: E402
 
 
 def test_global_position_gps_home_and_sys_status_on_the_wire():

@@ -6,7 +6,7 @@ import pytest
 
 from aerotool.mission.model import MissionError, parse_mission
 from aerotool.offboard.client import parse_connect
-from aerotool.wirelog.signing import load_key
+from aerotool.wire.signing import load_key
 
 
 @pytest.mark.parametrize("url, expected", [

@@ -323,8 +323,8 @@ def test_default_mission_completes_on_the_ideal_plant():
 @pytest.mark.flight
 def test_status_matches_the_log_schema_over_a_whole_run():
     jsonschema = pytest.importorskip("jsonschema")
-    from aerotool.wirelog.log import encode
-    from aerotool.wirelog.schemas import OFFBOARD_STATUS
+    from aerotool.runlog.log import encode
+    from aerotool.runlog.schemas import OFFBOARD_STATUS
     outs, rec, plant, core = _fly_default(task=dict(force_duration_s=3.0))
     v = jsonschema.Draft202012Validator(OFFBOARD_STATUS)
     seen = set()

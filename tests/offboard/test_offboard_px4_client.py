@@ -12,7 +12,7 @@ import pytest
 from aerotool.mission import geo
 from aerotool.mission.model import parse_mission
 from aerotool.offboard.client import OffboardClient, _Odometry
-from aerotool.wirelog import dialect
+from aerotool.wire import dialect
 
 MOD = dialect.module()
 
@@ -163,7 +163,7 @@ def _sent(client):
 
 def test_leaving_offboard_for_land_or_hold_is_preceded_by_an_attitude_setpoint(client):
     # PX4's mc_att_control flies the thrust of the last vehicle_attitude_setpoint; in OFFBOARD
-    # with rates only that is the ground's zero from before take-off (wirelog.wire.handover_fields)
+    # with rates only that is the ground's zero from before take-off (wire.wire.handover_fields)
     q = (0.9990482, 0.0087262, -0.0174524, 0.0392598)          # a small tilt and yaw
     client._handle(_heartbeat(3, base_mode=128 | 1))
     client.link.mode = "OFFBOARD"

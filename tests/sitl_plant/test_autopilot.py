@@ -14,7 +14,7 @@ from aerotool.sitl_plant.autopilot import (
     Autopilot,
 )
 from aerotool.sitl_plant.core import PlantCore
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 from paper_loop import paper_loop
 
 BASE = paper_loop(load_mission(default_mission_path()))
@@ -442,7 +442,7 @@ def test_same_seed_same_run_other_seed_other_noise():
 
 def test_truth_has_exactly_the_log_fields():
     jsonschema = pytest.importorskip("jsonschema")
-    from aerotool.wirelog.schemas import TRUTH
+    from aerotool.runlog.schemas import TRUTH
 
     core = hover_core(x=0.62, z=-1.3)
     steps(core, 0.1)

@@ -1,6 +1,6 @@
 """Latency at sub-period resolution (issue 11): a setpoint acts from the physics step it arrives
 at under PX4's rate loop (sitl_plant.kernels.switch_setpoint), the link-fault model delivers at
-its own simulated time (wirelog.faults.due_timed / defer), and the offboard's predictor replays
+its own simulated time (wire.faults.due_timed / defer), and the offboard's predictor replays
 what PX4 does with a held setpoint, by the measured latency (offboard.predictor.predict_us).
 """
 
@@ -18,7 +18,7 @@ from aerotool.offboard.core import Sample
 from aerotool.offboard.predictor import Predictor
 from aerotool.sitl_plant import kernels as K
 from aerotool.sitl_plant.core import PlantCore, arrival_substep
-from aerotool.wirelog.faults import LinkFaults
+from aerotool.wire.faults import LinkFaults
 
 BASE = load_mission(default_mission_path())
 QUIET = dict(gyro_noise_rad_s=0.0, accel_noise_m_s2=0.0, force_noise_n=0.0, torque_noise_nm=0.0)
@@ -206,7 +206,7 @@ def test_lockstep_with_2_ms_each_way_delivers_inside_the_period_and_completes(tm
     import subprocess
     import sys
 
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
 
     text = default_mission_path().read_text().replace("force_duration_s = 12.0",
                                                       "force_duration_s = 4.0")

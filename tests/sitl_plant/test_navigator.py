@@ -17,7 +17,7 @@ from aerotool.sitl_plant.navigator import (
     MAV_MISSION_UNSUPPORTED_FRAME, MissionItem, NavParams, Navigator, PositionSmoothing,
     default_projection, max_speed_from_distance, mission_crc32, rtl_altitudes,
 )
-from aerotool.wirelog import dialect
+from aerotool.wire import dialect
 
 MISSION = load_mission(default_mission_path())
 PROJ = default_projection(MISSION)

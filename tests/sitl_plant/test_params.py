@@ -222,7 +222,7 @@ def _offboard_fed(values: dict):
     """An OffboardClient that asked for the PX4 parameters and got `values` (name -> float)."""
     from offboard_link import client_and_packer
     from aerotool.offboard import px4_model as PM
-    from aerotool.wirelog import wire
+    from aerotool.wire import wire
 
     c, m, plant = client_and_packer()
     hb = m.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(plant)     # the autopilot's id

@@ -18,7 +18,7 @@ from polling import wait_for
 
 import pytest
 
-from aerotool.wirelog import dialect, px4
+from aerotool.wire import dialect, px4
 
 from plant_link import BASE, HOVER_NORM, PERIOD_US, REPO, Client, mav_mod, serve  # noqa: F401
 
@@ -464,7 +464,7 @@ def one_tick_per_period(cl):
 
 def test_recorder_gets_truth_mavlink_both_ways_and_events():
     jsonschema = pytest.importorskip("jsonschema")
-    from aerotool.wirelog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
+    from aerotool.runlog.schemas import LOG_LEVELS, TRUTH, mavlink_schema
 
     rec = Recorder()
     with serve(lockstep=True, recorder=rec) as (srv, cl, n):

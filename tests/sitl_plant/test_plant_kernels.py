@@ -227,9 +227,9 @@ def test_layouts_are_generated_without_overlap():
 
 
 def test_the_truth_record_is_the_logs():
-    """The kernels' TRUTH declaration carries LOG.md's /truth names (wirelog.schemas), in order,
+    """The kernels' TRUTH declaration carries LOG.md's /truth names (runlog.schemas), in order,
     and truth_record / truth_of (floats or a row object) give the same dict."""
-    from aerotool.wirelog.schemas import TRUTH_FIELDS
+    from aerotool.runlog.schemas import TRUTH_FIELDS
 
     assert ("t_s",) + K.TRUTH.names == tuple(TRUTH_FIELDS)
     rows = K.TRUTH.table(1, True)

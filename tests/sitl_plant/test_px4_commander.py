@@ -12,7 +12,7 @@ from aerotool.sitl_plant.autopilot import (ARMING_DENIED_HEALTH, MAV_RESULT_ACCE
                                   MAV_RESULT_TEMPORARILY_REJECTED)
 from aerotool.sitl_plant.core import PlantCore
 from test_autopilot import ARM, BASE, HOVER_NORM, T_S, enter_offboard, hover_core, mode_cmd, steps
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 HOVER_SP = (0.0, 0.0, 0.0, HOVER_NORM)
 

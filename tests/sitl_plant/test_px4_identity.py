@@ -5,7 +5,7 @@ implement), REQUEST_PROTOCOL_VERSION answered, MAV_SYS_ID."""
 from __future__ import annotations
 
 from plant_link import mav_mod, serve
-from aerotool.wirelog import px4, wire
+from aerotool.wire import px4, wire
 
 
 def test_system_id_autopilot_version_and_protocol_version():

@@ -1,6 +1,6 @@
 """PX4's ONBOARD / NORMAL stream sets on the plant (issue 21 item 2): the tables against
 mavlink_main.cpp's configure_streams_to_default, the tick rule that lets every stream run at its
-rate while ODOMETRY stays periodic, and the fields of the messages added (pure: wirelog.wire)."""
+rate while ODOMETRY stays periodic, and the fields of the messages added (pure: wire.wire)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from aerotool.mission import geo
 from aerotool.sitl_plant.endpoint.streams import (API_INTERVALS_US, GCS_INTERVALS_US, NORMAL_RATES_HZ,
                                          ONBOARD_RATES_HZ, STREAM_ORDER, tick_steps)
-from aerotool.wirelog import wire
+from aerotool.wire import wire
 
 # mavlink_main.cpp, MAVLINK_MODE_ONBOARD, the streams the plant has data for (Hz)
 PX4_ONBOARD = {"TIMESYNC": 10, "HIGHRES_IMU": 50, "LOCAL_POSITION_NED": 30, "ATTITUDE": 100,
@@ -30,7 +30,7 @@ PX4_NORMAL = {"ALTITUDE": 1, "ATTITUDE": 15, "ATTITUDE_QUATERNION": 10, "ATTITUD
 
 
 def _ids():
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
     m = dialect.module()
     return {name: getattr(m, f"MAVLINK_MSG_ID_{name}") for name in
             set(PX4_ONBOARD) | set(PX4_NORMAL) | {"HEARTBEAT", "GPS_RAW_INT", "DEBUG_VECT"}}

@@ -39,7 +39,7 @@ def test_fields_updated_bits_are_pxs_sensor_source_enum():
 def test_hil_sensor_units():
     args = FL.hil_sensor(4000, (0.1, 0.2, -9.81), (0.01, 0.02, 0.03), (0.2, 0.01, 0.43),
                          95000.0, 11.8, 6719)
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
     msg = dialect.module().MAVLink_hil_sensor_message(*args)
     assert msg.time_usec == 4000 and msg.id == 0 and msg.fields_updated == 6719
     assert (msg.xacc, msg.yacc, msg.zacc) == (0.1, 0.2, -9.81)

@@ -18,7 +18,7 @@ from aerotool.mission.model import G_M_S2, parse_mission
 from px4_standin import StandIn
 from aerotool.sitl_plant.simulator import PX4Silent, SimulatorServer
 from aerotool.sitl_plant.simulator import fields as FL
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 QUIET = "[simulator]\nnoise = false\n"
@@ -278,7 +278,7 @@ def _run_plant(tmp_path, mission_text: str, instance: int, standin):
 
 
 def _events(log):
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
 
     return [m.message for m in read_log(log, topics=["/events"])]
 
@@ -426,6 +426,6 @@ def test_sigterm_while_waiting_for_px4_is_exit_0_log_kept(tmp_path):
             proc.kill()
             proc.wait()
     assert proc.returncode == 0 and err.strip() == ""
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
 
     assert any(m.topic == "/plant/counters" for m in read_log(log))

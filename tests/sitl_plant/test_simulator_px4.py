@@ -21,7 +21,7 @@ import pytest
 
 from aerotool.mission import airframe as AF
 from aerotool.mission.model import parse_mission
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 PX4_DIR = os.environ.get("AEROTOOL_PX4")
 pytestmark = pytest.mark.skipif(
@@ -146,7 +146,7 @@ def test_real_px4_arms_and_takes_off_on_the_plant(tmp_path):
             _, err = plant.communicate()
     # PX4 gone: the plant says so in one line and exits 1; its log shows the true climb
     assert plant.returncode == 1 and "PX4 closed the simulator connection" in err, err
-    from aerotool.wirelog.log import read_log
+    from aerotool.runlog.log import read_log
 
     truth = {rec.t_ns // 1_000_000: rec.message["position_ned_m"]
              for rec in read_log(plant_log, topics=["/truth"])}

@@ -20,7 +20,7 @@ from aerotool.offboard.period import SETTLE_US, PeriodMeter, WINDOW
 from aerotool.sitl_plant.endpoint import PlantServer
 from aerotool.sitl_plant.endpoint.streams import ONBOARD_RATES_HZ, odometry_steps
 from plant_link import Client, mav_mod, serve
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 BASE = load_mission(default_mission_path())
 ODOMETRY, TOOL_WRENCH, HEARTBEAT, DEBUG_VECT = 331, 60150, 0, 250

@@ -13,7 +13,7 @@ import pytest
 
 from clients import FIELD, MavProxy, Plant, flight_of, flown, run_mavsdk3
 from aerotool.mission.model import load_mission
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 MISSION = load_mission(FIELD)             # Plant()'s world (tests/clients.py)
 ORIGIN = MISSION.origin

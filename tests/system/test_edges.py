@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from polling import wait_for
-from aerotool.wirelog import px4
-from aerotool.wirelog.log import read_log
+from aerotool.wire import px4
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 ROOT = Path(__file__).resolve().parents[2]
@@ -112,8 +112,8 @@ def test_children_die_with_fly_even_on_sigkill_and_keep_their_log_parts(tmp_path
 
 
 def test_the_children_watch_their_parent_without_prctl_too(tmp_path):
-    """wirelog.lifeline.watch_parent alone (no PDEATHSIG): a child whose parent is gone is told."""
-    code = ("import os, sys, threading; from aerotool.wirelog.lifeline import watch_parent; "
+    """wire.lifeline.watch_parent alone (no PDEATHSIG): a child whose parent is gone is told."""
+    code = ("import os, sys, threading; from aerotool.wire.lifeline import watch_parent; "
             "e = threading.Event(); watch_parent(e.set); "
             "print('ready', flush=True); sys.exit(0 if e.wait(20) else 3)")
     # a middle process starts the child with AEROTOOL_PARENT_PID = its own pid, then exits
@@ -175,7 +175,7 @@ def test_the_plant_alone_stops_at_its_own_run_limit(tmp_path):
     """No offboard at all: the plant's simulated-time limit ([run] + tail) ends it (exit 1)."""
     from aerotool.mission.model import parse_mission
     from aerotool.sitl_plant.watchdog import RUN_LIMIT_TAIL_S
-    from aerotool.wirelog import px4
+    from aerotool.wire import px4
 
     mission = tmp_path / "m.toml"
     mission.write_text("[run]\nmax_duration_s = 0.5\n")
@@ -196,7 +196,7 @@ def test_the_offboard_aborts_when_telemetry_stays_invalid():
     """A HEARTBEAT keeps the link alive but every ODOMETRY is garbage (non-finite): the offboard
     says so in one line and exits 1 instead of going silent forever."""
     from aerotool.offboard.client import TELEMETRY_INVALID_S
-    from aerotool.wirelog import dialect, px4
+    from aerotool.wire import dialect, px4
 
     n = px4.free_instance(21, 40)     # < 40: the offboard announces itself on port + 40
     off = subprocess.Popen(CLI + ["offboard", "--instance", str(n), "--quiet"],

@@ -17,7 +17,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aerotool.wirelog.reader import read_log
+from aerotool.runlog.reader import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "aerotool.cli"]

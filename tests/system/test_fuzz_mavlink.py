@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from aerotool.mission.model import default_mission_path, load_mission
-from aerotool.wirelog import dialect, px4
+from aerotool.wire import dialect, px4
 
 mav_mod = dialect.module()
 BASE = load_mission(default_mission_path())

@@ -11,7 +11,7 @@ import pytest
 
 from aerotool.mission.model import default_mission_path, load_mission
 from aerotool.offboard.core import OffboardCore, Sample
-from aerotool.wirelog import wire
+from aerotool.wire import wire
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "aerotool.cli"]

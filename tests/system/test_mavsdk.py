@@ -26,7 +26,7 @@ from mavsdk.plugins.offboard import AttitudeRate, Offboard
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 REPO = Path(__file__).resolve().parents[2]
 MISSION = load_mission(default_mission_path())

@@ -15,8 +15,8 @@ import time
 
 from aerotool.mission.model import default_mission_path
 from polling import wait_for
-from aerotool.wirelog import px4
-from aerotool.wirelog.log import read_log
+from aerotool.wire import px4
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 WALL = str(default_mission_path())

@@ -8,8 +8,8 @@ import subprocess
 import sys
 import threading
 
-from aerotool.wirelog import dialect, px4
-from aerotool.wirelog.log import read_log
+from aerotool.wire import dialect, px4
+from aerotool.runlog.log import read_log
 
 CLI = [sys.executable, "-m", "aerotool.cli"]
 mav_mod = dialect.module()

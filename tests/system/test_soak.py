@@ -16,7 +16,7 @@ import pytest
 
 from paper_loop import paper_loop, paper_loop_text
 from aerotool.mission.model import default_mission_path, load_mission, parse_mission
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 REPO = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")

@@ -1,10 +1,10 @@
 """The run log's public face (docs/LOG.md): the names callers import, from the modules that do the work.
 
-- `wirelog.writer`: `LogWriter` (one process's MCAP file), `encode`, `event_message`,
+- `runlog.writer`: `LogWriter` (one process's MCAP file), `encode`, `event_message`,
   `run_metadata`, `git_commit`, `aerotool_version`, `open_log_file`, `LogError`.
-- `wirelog.reader`: `read_log` / `LogReader` / `LogMessage` (files cut short read up to their
+- `runlog.reader`: `read_log` / `LogReader` / `LogMessage` (files cut short read up to their
   last complete chunk), `merge` (the parts of a run into one file) and `repair`.
-- `wirelog.scene`: the Foxglove 3D messages; merge derives /tf and /scene with its SceneDeriver.
+- `runlog.scene`: the Foxglove 3D messages; merge derives /tf and /scene with its SceneDeriver.
 """
 
 from __future__ import annotations

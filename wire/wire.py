@@ -4,7 +4,7 @@ Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed
 imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
 `unit`, ...) and the setpoint (`setpoint_fields`, `setpoint_usable`, `received_setpoint`). Users:
 the plant endpoint, offboard.client, aerotool.inprocess.loop._Wire; aerotool.inprocess.fastloop compiles the
-scalar ones in. DEVNOTES "wirelog/" (`wirelog.wire`) and "The endpoint rooms and the wire module".
+scalar ones in. DEVNOTES "wirelog/" (`wire.wire`) and "The endpoint rooms and the wire module".
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import math
 import struct
 
 from aerotool.mission import geo
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 __all__ = ["MAX_TIME_US", "LANDED_STATE_ON_GROUND", "EXT_SYS_STATE_INTERVAL_US", "SETPOINT_TYPE_MASK", "f32", "unit",
            "odometry_ok", "wrench_ok", "is_landed", "armed", "setpoint_fields", "setpoint_values",

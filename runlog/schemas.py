@@ -239,7 +239,7 @@ _INT_TYPES = {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t",
 
 @functools.lru_cache(maxsize=None)
 def _mavlink_classes() -> dict:
-    from . import dialect
+    from aerotool.wire import dialect
 
     mav = dialect.module()
     return {cls.msgname: cls for cls in mav.mavlink_map.values()}

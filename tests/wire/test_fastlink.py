@@ -1,4 +1,4 @@
-"""wirelog.fastlink against pymavlink, message by message, and the shells' fast paths against their
+"""wire.fastlink against pymavlink, message by message, and the shells' fast paths against their
 pymavlink paths (the plant endpoint's receive, the offboard client's receive)."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import orjson
 import pytest
 
 from aerotool.mission.model import G_M_S2, default_mission_path, load_mission
-from aerotool.wirelog import dialect, px4
-from aerotool.wirelog.fastlink import Codec, plain_dict, split
+from aerotool.wire import dialect, px4
+from aerotool.wire.fastlink import Codec, plain_dict, split
 
 mod = dialect.module()
 codec = Codec(mod)

@@ -3,7 +3,7 @@
 Records are written by `ChunkWriter`, our own MCAP writer built on mcap's public record classes
 (`mcap.records`, `mcap.opcode`, `mcap.data_stream.RecordBuilder`) with the official
 `mcap.writer.Writer`'s methods; the official Writer stays as the reference (`fast=False`, and
-the byte-for-byte test in tests/wirelog/test_log_fast.py). Nothing in the library is patched or reached
+the byte-for-byte test in tests/runlog/test_log_fast.py). Nothing in the library is patched or reached
 into. Messages are JSON encoded once with orjson (`encode`); the chunk in progress is flushed
 at least every `flush_interval_ns` of log time. Not thread-safe.
 """
@@ -180,7 +180,7 @@ class ChunkWriter:
     channel), one bytes join, one compression; the Statistics are counted per chunk.
     The file is the official Writer's byte for byte (same record order, chunk boundaries, CRCs,
     indexes and summary) when `zstd_level` is 3, the level `zstandard.compress` uses
-    (tests/wirelog/test_log_fast.py holds it to that); other levels change only the compressed bytes.
+    (tests/runlog/test_log_fast.py holds it to that); other levels change only the compressed bytes.
     Chunked, zstd, every index, statistics, summary offsets, CRCs as the official defaults."""
 
     def __init__(self, stream, chunk_size: int = CHUNK_SIZE, zstd_level: int = 3):
@@ -365,7 +365,7 @@ class ChunkWriter:
 
 class RawWriter:
     """The official mcap Writer (chunked, zstd) plus schema/channel de-duplication and log-time
-    flushing: the layer LogWriter and merge/repair (wirelog.reader) share."""
+    flushing: the layer LogWriter and merge/repair (runlog.reader) share."""
 
     def __init__(self, path: str | os.PathLike, *, flush_interval_ns: int, profile: str = "",
                  library: str | None = None, file=None, official: bool = False,
@@ -443,7 +443,7 @@ class LogWriter:
     """One process's MCAP log. Use as a context manager or call close().
 
     `record(topic, t_ns, message)` / `record_json(topic, t_ns, data)` / `event(...)`: log time =
-    publish time = t_ns (simulated ns); a channel (schema of wirelog.schemas, or `register`) is
+    publish time = t_ns (simulated ns); a channel (schema of runlog.schemas, or `register`) is
     created on a topic's first use. Nothing depends on the wall clock: the same records give the
     same bytes. `metadata`: {record name: {key: value}} or a flat dict (the record `run`);
     `attachments`: name -> bytes or str."""

@@ -223,7 +223,7 @@ def scene_update(mission, t_ns: int = 0) -> dict:
 
 
 class SceneDeriver:
-    """Foxglove 3D topics derived from /truth at merge time (wirelog.reader.merge; off the
+    """Foxglove 3D topics derived from /truth at merge time (runlog.reader.merge; off the
     simulation's hot path): /tf world -> base_link every `tf_period_ns`, /scene (surface, ground, vehicle + tool) and the
     fixed /tf map -> world every `scene_period_ns`, and a contact-force arrow on /scene every
     `arrow_period_ns` while in contact (it expires after 1.5 periods)."""

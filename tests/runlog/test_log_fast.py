@@ -1,4 +1,4 @@
-"""wirelog.log's writers: our ChunkWriter (the default, `fast=True`) against mcap's official
+"""runlog.log's writers: our ChunkWriter (the default, `fast=True`) against mcap's official
 Writer (`fast=False`, the reference). At the official zstd level (3) the files are byte for byte
 the same; at our default level the records decode the same one by one; both read back with the
 official reader and ours (issue 13)."""
@@ -12,7 +12,7 @@ import orjson
 import pytest
 from mcap.reader import make_reader
 
-from aerotool.wirelog.log import LogWriter, encode, read_log, run_metadata
+from aerotool.runlog.log import LogWriter, encode, read_log, run_metadata
 
 
 def _messages(n, seed=3):
@@ -85,7 +85,7 @@ def _records(path):
 def test_default_level_decodes_record_by_record_as_the_official(tmp_path):
     from mcap.records import Message
 
-    from aerotool.wirelog.writer import ZSTD_LEVEL
+    from aerotool.runlog.writer import ZSTD_LEVEL
 
     assert ZSTD_LEVEL != 3      # else the byte test above already says it all
     msgs = _messages(30_000, seed=5)
@@ -107,7 +107,7 @@ def test_chunk_writer_alone_matches_the_official_writer():
 
     from mcap.writer import CompressionType, Writer
 
-    from aerotool.wirelog.writer import ChunkWriter
+    from aerotool.runlog.writer import ChunkWriter
 
     def run(w):
         w.start(profile="", library="test")

@@ -2,7 +2,7 @@
 
 `preexec_die_with_parent` (prctl PR_SET_PDEATHSIG = SIGHUP, set between fork and exec) and
 `watch_parent` (a thread polling getppid), both needed: docs/DEVNOTES.md "Hard edges".
-Shell helper (like wirelog.perf): no import of sitl_plant/, offboard/ or aerotool/.
+Shell helper (like wire.perf): no import of sitl_plant/, offboard/ or aerotool/.
 """
 
 from __future__ import annotations

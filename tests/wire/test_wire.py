@@ -1,4 +1,4 @@
-"""wirelog.wire: the wire rules held against pymavlink's own packing and decoding, and the
+"""wire.wire: the wire rules held against pymavlink's own packing and decoding, and the
 receiver's validity rules."""
 
 import math
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from aerotool.wirelog import dialect, px4, wire
+from aerotool.wire import dialect, px4, wire
 
 
 @pytest.fixture(scope="module")
@@ -126,18 +126,18 @@ def test_every_builder_makes_a_message_pymavlink_packs(mod):
 def test_wire_imports_neither_side():
     """Importing the wire loads no module of either side nor of the top layer (at run time, not
     only in the source: tests/test_imports.py reads the source)."""
-    code = ("import sys, aerotool.wirelog.wire; "
+    code = ("import sys, aerotool.wire.wire; "
             "print(sorted(m for m in sys.modules if m.startswith('aerotool')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     loaded = eval(r.stdout)
-    assert "aerotool.wirelog.wire" in loaded
+    assert "aerotool.wire.wire" in loaded
     assert [m for m in loaded if m != "aerotool" and m.split(".")[1] not in
-            ("wirelog", "mission")] == []
+            ("wire", "mission")] == []
 
 
 def test_statustext_chunks_split_as_the_endpoint_sends_and_the_client_joins():
-    from aerotool.wirelog.wire import statustext_chunks
+    from aerotool.wire.wire import statustext_chunks
     for n, count in ((10, 1), (50, 1), (51, 2), (100, 3), (149, 3)):
         text = "x" * n
         chunks = statustext_chunks(text)

@@ -1,4 +1,4 @@
-"""Link faults: the seeded model (wirelog.faults) on simulated time, and the plant endpoint that
+"""Link faults: the seeded model (wire.faults) on simulated time, and the plant endpoint that
 puts it on the plant <-> offboard link, flown through the real processes (`aerotool fly`)."""
 
 import json
@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from paper_loop import paper_loop_text
-from aerotool.wirelog.faults import LinkFaults, LinkShell
-from aerotool.wirelog.log import read_log
+from aerotool.wire.faults import LinkFaults, LinkShell
+from aerotool.runlog.log import read_log
 
 
 @dataclass

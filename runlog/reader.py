@@ -4,7 +4,7 @@ logs through the writer's `RawWriter`.
 The reader scans the file's records itself (no summary needed), so a file cut short (killed
 writer, truncated or damaged bytes) reads up to its last complete chunk with `.truncated` and
 `.problem` set; a missing or non-MCAP file raises `LogError` (one line). Merge orders the parts'
-messages by log time and derives /tf and /scene from /truth (wirelog.scene.SceneDeriver).
+messages by log time and derives /tf and /scene from /truth (runlog.scene.SceneDeriver).
 """
 
 from __future__ import annotations
@@ -478,7 +478,7 @@ def merge(parts: list[str | os.PathLike], out: str | os.PathLike, *,
     `part:<name>` = complete | cut short: why | unreadable: why).
 
     With `derive_scene` (default) and when no part has /tf or /scene, the 3D view is derived from
-    /truth and the mission.toml attachment (wirelog.scene): /tf world -> base_link at 50 Hz,
+    /truth and the mission.toml attachment (runlog.scene): /tf world -> base_link at 50 Hz,
     /scene + /tf map -> world at 1 Hz, a contact-force arrow at 10 Hz; the `merge` record's key
     `scene` says what was done. Returns {"out", "messages", "cut_short", "status"} (messages
     counts the derived ones too). Raises LogError if no part is readable."""

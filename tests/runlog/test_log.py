@@ -1,4 +1,4 @@
-"""The MCAP log layer (wirelog.log, wirelog.schemas, wirelog.scene) against docs/LOG.md."""
+"""The MCAP log layer (runlog.log, runlog.schemas, runlog.scene) against docs/LOG.md."""
 
 from __future__ import annotations
 
@@ -18,10 +18,10 @@ from mcap.reader import make_reader
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import synthlog  # noqa: E402
 
-from aerotool.wirelog import scene  # noqa: E402
-from aerotool.wirelog.log import (LogError, LogReader, LogWriter, encode, merge, read_log,  # noqa: E402
+from aerotool.runlog import scene  # noqa: E402
+from aerotool.runlog.log import (LogError, LogReader, LogWriter, encode, merge, read_log,  # noqa: E402
                          repair, run_metadata)
-from aerotool.wirelog.schemas import (OFFBOARD_STATUS_FIELDS, TRUTH_FIELDS, mavlink_schema,  # noqa: E402
+from aerotool.runlog.schemas import (OFFBOARD_STATUS_FIELDS, TRUTH_FIELDS, mavlink_schema,  # noqa: E402
                              schema_for_topic)
 
 LOG_MD_TRUTH = ("t_s", "position_ned_m", "velocity_ned_m_s", "quaternion_wxyz",
@@ -190,7 +190,7 @@ def test_writer_after_close_and_custom_schema(tmp_path):
 
 
 def test_mavlink_schema_matches_pymavlink_messages():
-    from aerotool.wirelog import dialect
+    from aerotool.wire import dialect
 
     mav = dialect.module()
     s = mavlink_schema("ODOMETRY")
@@ -213,7 +213,7 @@ def test_mavlink_schema_matches_pymavlink_messages():
 
 _CHILD = textwrap.dedent("""
     import sys
-    from aerotool.wirelog.log import LogWriter
+    from aerotool.runlog.log import LogWriter
     w = LogWriter(sys.argv[1], metadata={"mission": "kill"}, attachments={"mission.toml": "x"})
     k = 0
     while True:
@@ -543,8 +543,9 @@ def test_scene_entities():
         jsonschema.validate({"deletions": [], "entities": [e]}, schema_for_topic("/scene")[1])
 
 
-def test_wirelog_log_imports_no_plotting():
-    out = subprocess.run([sys.executable, "-c", "import sys, wirelog.log, wirelog.scene; "
+def test_the_run_log_imports_no_plotting():
+    out = subprocess.run([sys.executable, "-c", "import sys, aerotool.runlog.log, "
+                          "aerotool.runlog.scene; "
                           "print('matplotlib' in sys.modules)"],
                          capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
