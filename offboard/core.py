@@ -21,7 +21,7 @@ from aerotool.mission.feasibility import internal_damping_for_tool, push_heading
 from aerotool.mission.heading import planned_yaw_rad, wrap_pi
 from aerotool.mission.timing import goto_duration_s, move_duration_s
 from aerotool.mission.trajectories import Shape, make_trajectory, shape_at
-from aerotool.wirelog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
+from aerotool.runlog.schemas import OFFBOARD_STATUS_FIELDS as STATUS_FIELDS
 
 from . import control as C
 from . import kernels as KN
@@ -290,7 +290,7 @@ class OffboardCore:
     def tables(self) -> tuple:
         """The step's tables (state, parameters, waypoints, outputs: offboard.kernels' STATE,
         PARAMS, WP, OUTPUT), for a caller that runs `offboard.kernels.ctrl_step` itself (the
-        fused loop, aerotool.fastloop)."""
+        fused loop, aerotool.inprocess.fastloop)."""
         return self.ST, self.PT, self.WP, self.OT
 
     @property

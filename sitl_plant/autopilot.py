@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from aerotool.mission.model import G_M_S2
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 from . import autopilot_kernels as AK
 from . import kernels as K
@@ -124,7 +124,7 @@ class Autopilot:
 
     What it does (docs/WIRE.md, the PX4 contract):
     - Modes POSCTL (the boot mode; without RC it holds position like Hold), TAKEOFF, HOLD, LAND,
-      MISSION, RTL, OFFBOARD with PX4's custom_mode (`wirelog.px4`). MISSION, RTL and a Hold with a
+      MISSION, RTL, OFFBOARD with PX4's custom_mode (`wire.px4`). MISSION, RTL and a Hold with a
       DO_REPOSITION target are flown by the navigator (`sitl_plant.navigator`, `self.nav`, set by
       the owner): its TrajectorySetpoint goes through `_fly_setpoint` to `_fly_trajectory`. Mode and
       arming changes bump `state_seq` so the endpoint can send a HEARTBEAT at once.
@@ -449,8 +449,18 @@ class Autopilot:
     # ------------------------------------------------------------------ control period
     def arrays(self) -> tuple:
         """The kernels' arrays of the rate loop and the commander, as the fused loop
-        (aerotool.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
+        (aerotool.inprocess.fastloop) takes them: (R, RP, A, MS, MP, SP)."""
         return self.R, self.RP, self.A, self.MS, self.MP, self.SP
+
+    def steady(self) -> bool:
+        """Whether the coming control periods are the commander's steady arithmetic alone, what
+        `autopilot_kernels` does on `arrays()` without this class (`begin`, `offboard_rates`,
+        `fly_land`): armed, in OFFBOARD on body-rate setpoints or in LAND, no failsafe, no mode
+        entry pending, no retreat or take-off running. The fused loop
+        (aerotool.inprocess.fastloop) runs the periods only while this holds."""
+        return (self.armed and self.mode in ("OFFBOARD", "LAND") and not self.failsafe
+                and (self.mode == "LAND" or self.sp_kind == "rates")
+                and not self._entry_pending and self.retreat is None and self.takeoff is None)
 
     def update(self, t_us: int, est) -> None:
         """One control period starting at t_us. `est` = (pos_ned, vel_ned, quat_wxyz, rates_frd).

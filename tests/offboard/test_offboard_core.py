@@ -323,8 +323,8 @@ def test_default_mission_completes_on_the_ideal_plant():
 @pytest.mark.flight
 def test_status_matches_the_log_schema_over_a_whole_run():
     jsonschema = pytest.importorskip("jsonschema")
-    from aerotool.wirelog.log import encode
-    from aerotool.wirelog.schemas import OFFBOARD_STATUS
+    from aerotool.runlog.log import encode
+    from aerotool.runlog.schemas import OFFBOARD_STATUS
     outs, rec, plant, core = _fly_default(task=dict(force_duration_s=3.0))
     v = jsonschema.Draft202012Validator(OFFBOARD_STATUS)
     seen = set()
@@ -422,7 +422,7 @@ def test_lost_samples_do_not_drift_the_rate_integrator(accel):
     one (capping the step at one period, as before, gave 8.6 mm against 2.7 mm)."""
     import random
 
-    from aerotool.inprocess import _Wire, request_command
+    from aerotool.inprocess.loop import _Wire, request_command
     from aerotool.mission.model import default_mission_path, load_mission
     from aerotool.offboard.core import OffboardCore, Sample
     from aerotool.sitl_plant.core import PlantCore
