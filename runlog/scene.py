@@ -1,7 +1,7 @@
 """Foxglove 3D helpers: pure functions returning the JSON dicts of /tf and /scene (docs/LOG.md).
 
 Frames `world` (NED), `base_link` (body FRD) and the z-up viewing root `map`: docs/DEVNOTES.md
-"wirelog/". Inputs are plain floats / tuples or mission sections (duck-typed); no I/O.
+"runlog/". Inputs are plain floats / tuples or mission sections (duck-typed); no I/O.
 `SceneDeriver` turns /truth samples into the /tf and /scene messages merge adds to a log.
 """
 

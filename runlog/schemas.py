@@ -1,7 +1,7 @@
 """JSON schemas of the run log (docs/LOG.md): aerotool topics, Foxglove, MAVLink.
 
 `schema_for_topic(topic) -> (name, schema dict)`; which schema says what: docs/DEVNOTES.md
-"wirelog/". Pure except that a MAVLink schema imports the generated dialect on first use.
+"runlog/". Pure except that a MAVLink schema imports the generated dialect on first use.
 """
 
 from __future__ import annotations

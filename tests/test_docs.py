@@ -145,7 +145,7 @@ def test_cited_contract_sections_exist():
 
 
 def test_cited_devnotes_sections_exist():
-    # DEVNOTES "wirelog/", docs/DEVNOTES.md "Where PX4's code corrects WIRE.md", ... (a section
+    # DEVNOTES "wire/", docs/DEVNOTES.md "Where PX4's code corrects WIRE.md", ... (a section
     # renamed or dropped must take its citations with it)
     cite = re.compile(r'(?:docs/DEVNOTES\.md|DEVNOTES),? (?:section )?\(?"([^"]+)"')
     heads = _headings("DEVNOTES")

@@ -1,7 +1,7 @@
 """aerotool's MAVLink 2 dialect: common.xml + TOOL_WRENCH (id 60150), generated once into a cache.
 
 `mav = dialect.module()`, then `mav.MAVLink(...)`, `mav.MAVLINK_MSG_ID_TOOL_WRENCH`, ...
-Where and how it is generated: docs/DEVNOTES.md "wirelog/"; the contract: docs/WIRE.md.
+Where and how it is generated: docs/DEVNOTES.md "wire/"; the contract: docs/WIRE.md.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Pure (no sockets, no clock): `LinkFaults` is one direction (its docstring has the semantics per
 datagram), `LinkShell` both directions with the rules of when the plant sends, delivers and
 acts: the one implementation the plant endpoint (sitl_plant/endpoint/link.py) and the in-process
-runner (aerotool/inprocess/linkloop.py) share. DEVNOTES "wirelog/" and "Link faults and latency".
+runner (aerotool/inprocess/linkloop.py) share. DEVNOTES "wire/" and "Link faults and latency".
 """
 
 from __future__ import annotations

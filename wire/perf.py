@@ -1,7 +1,7 @@
 """Opt-in run statistics of the processes for `aerotool bench` (wall clock; never in the log).
 
 Off unless AEROTOOL_STATS names a folder; AEROTOOL_PROFILE=1 adds per-part CPU laps. The
-file's keys: docs/DEVNOTES.md "wirelog/". Shell helper; imports neither side.
+file's keys: docs/DEVNOTES.md "wire/". Shell helper; imports neither side.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Plant side "telemetry -> message fields" (`odometry(tel)`, ...; `tel` duck-typed
 imports neither side), receiver side "message fields -> sample values" (`f32`, `odometry_ok`,
 `unit`, ...) and the setpoint (`setpoint_fields`, `setpoint_usable`, `received_setpoint`). Users:
 the plant endpoint, offboard.client, aerotool.inprocess.loop._Wire; aerotool.inprocess.fastloop compiles the
-scalar ones in. DEVNOTES "wirelog/" (`wire.wire`) and "The endpoint rooms and the wire module".
+scalar ones in. DEVNOTES "wire/" (`wire.wire`) and "The endpoint rooms and the wire module".
 """
 
 from __future__ import annotations
