@@ -48,7 +48,13 @@ DRAG_SPEED_FRACTION_RISKY = 0.5
 """The free-flight peak speed above this fraction of the terminal speed at the free-flight tilt
 limit ([vehicle] drag_n_s_m): risky."""
 BODY_CLEARANCE_RISKY_M = 0.1
-"""The body sphere closer than this to the surface while the tip touches it: risky."""
+"""The body sphere closer than this to the surface at the push attitude along the force phase:
+risky."""
+BODY_CLEARANCE_LEVEL_RISKY_M = 0.04
+"""The body sphere closer than this to the surface with the tip on it at level attitude (the
+touch-down): risky. Measured on the envelope suites: the 74 runs with 0.050-0.099 m (the old
+bar, 0.1 m) passed unless another finding failed them; fig3_tool_above's 0.030 m stays
+warned."""
 APPROACH_MAX_SPEED_M_S = 1.0
 """The approach reference faster than this (a far surface squeezed into the approach timeout):
 impossible; the tip would hit the surface, not touch it."""
@@ -69,9 +75,13 @@ FOLLOW_SWING_RISKY_DEG = 2.0
 through more than this along the push is warned (measured: every such run on the suite had
 tangential RMS 7.7-65 mm, the vehicle turning about the tip at the friction's reversals)."""
 
-BOX_TORQUE_RISKY = 0.9
-"""The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
-above this fraction of the clamp on an axis is risky (above 1: refused)."""
+BOX_TORQUE_RISKY = 0.92
+"""The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's roll or
+pitch torque above this fraction of the clamp is risky (above 1: refused). Measured on the
+envelope suites: pitch at 90-91 % passed (4 runs), at 100 % aborted on the tilt, and
+fig3_tool_above at 6 N (94 %) aborts (tests/system/test_paper_missions.py). The yaw axis
+is not warned below the clamp: every push held at 96-100 % of it passed (sphere, cylinder, long
+tools: 8 runs; beyond it the heading turns, push_heading_mode). Was 0.9 on every axis."""
 V_CRIT_RISKY_RAD_S = 2.0
 """The planar escape threshold v_crit of (27) (THEORY 8) below this is risky: the push's
 transients kick the pitch rate by about 1 rad/s (max |omega| 1.05 rad/s on the default mission),
@@ -91,20 +101,44 @@ k_i 4, a 2 s ramp): the paper loop 1.0-1.41 on clean pushes; PX4's loop 1.0-2.27
 (tangential < 3 mm; before that controller the top was 1.8), the heavy or low-f_d pushes at the
 top (m 1.89 kg, f_d 5 N: 2.23; f_d 3.7 N: 2.27). PX4's loop feeds the measured force into its
 rate inversion's contact torque (offboard.kernels.rate_command) as well as into (15)."""
-TRACKING_LAG_S = {"px4": 0.03, "paper": 0.025, "pid": 0.03}
-"""Tangential RMS error ~ this x the RMS speed of q_d: the rate loop's and the link's lag behind
-the moving reference (measured on the envelope suite: wall 3.5 mm at 0.085 m/s RMS, the sine at
-period 6 s 8.5 mm at 0.22 m/s through PX4's loop; 2.8 and 5.1 mm through the paper's)."""
-LINK_LATENCY_RISKY_PERIODS = {"px4": 0.5, "paper": 1.0, "pid": 0.5}
-"""[link] latency + jitter at or beyond this many control periods is risky (the suite: 5 ms
-fails through PX4's loop, 20 ms through both, at the 10 ms period)."""
+TRACKING_LAG_S = {"px4": 0.015, "paper": 0.008, "pid": 0.015}
+"""The rate loop's own lag behind the moving reference, s: the tangential RMS error is estimated
+as (TRACKING_LAG_S + LATENCY_LAG_GAIN x (latency + jitter)) x the RMS speed of q_d, against the
+5 mm bar. Measured with wall.toml's controller of 2026-12-25 (tangential (13) k 16 / b 8 / k_i 4)
+on mission/sweeps/cal_link.toml (the wall, latency 0-80 ms, the sine at 15.7 / 6 / 4 s): PX4's
+loop 1.7 / 3.5 / 3.9 mm at 0.083 / 0.206 / 0.315 m/s RMS without latency, 5.6 / 5.9 mm at 10 ms
+for the two fast sines, 6.8 mm at 60 ms for the wall's; the paper's 1.2 / 2.4 / 3.0 mm, 5.2 /
+6.0 mm at 25 ms for the fast sines. The pair (lag, gain) per loop is the one that puts every
+point of that grid on the right side of the bar (px4 15 ms with gain 1.0, paper 8 ms with 0.7;
+the old 30 / 25 ms were measured with the softer (13) k 4 / b 4 / k_i 0)."""
+LATENCY_LAG_GAIN = {"px4": 1.0, "paper": 0.7, "pid": 1.0}
+"""How much of the link's latency + jitter adds to the tracking lag, per rate loop (see
+TRACKING_LAG_S): PX4's loop acts on a tip position that is the latency old, so the whole delay
+adds (1.0); the paper's ideal rate loop lets 0.7 of it through (the grid's slopes: 0.31-0.5 mm
+per ms per m/s against PX4's 0.7-1.0)."""
+LINK_LATENCY_UNSTABLE_S = 0.07
+"""[link] latency + jitter at or beyond this (s) is risky whatever the trajectory: the force and
+attitude loops lose their phase margin (cal_link.toml: 60 ms completes through both loops with
+the force within 1.8 %; 80 ms aborts the paper loop on the tilt and fails PX4's force bar at
+3.5-28.6 %)."""
 LINK_LOSS_RISKY = 0.1
 """[link] loss_fraction above this is risky (the suite: 5 % passes, 20 % fails both)."""
 CONTACT_DAMPING_RISKY = 0.18
 """The contact mode's damping ratio zeta = (force_b + contact damping) / (2 sqrt(K_e m)) below
-this is risky: the force loop (15) rings on a stiff surface and the ringing swings the internal
-dynamics (tilt aborts). Measured on the envelope suites (docs/envelope.md): 17 of the 23 runs
-with zeta in [0.15, 0.18) failed a bar, 3 of 11 in [0.18, 0.2); the wall (zeta 0.21) passes."""
+which the force loop (15) rings on the surface. It enters the force estimate (no warning of its
+own) twice: the sensor noise through (15) reaches the true force through that resonance, and
+white noise through a mode of damping zeta comes out with an RMS ~ 1 / sqrt(zeta), so the noise
+gain is NOISE_GAIN_MAX x sqrt(CONTACT_DAMPING_RISKY / zeta) below it; and the ringing adds an
+error of its own, CONTACT_RING_K m g, in quadrature. Measured on the envelope suites (completed
+runs, the friction floor removed): the noise gain stays within NOISE_GAIN_MAX above zeta 0.18
+and grows to 3.4-3.5 (px4) / 3.1 (paper) below 0.16; without noise the true force keeps an
+excess of up to 0.006 m g below 0.18 and none above. As a warning of its own (the old rule,
+zeta < 0.18) it passed 44-49 of the 62-65 runs it warned per random draw."""
+CONTACT_RING_K = 0.003
+"""The ringing contact's own true-force RMS error, a fraction of m g (see CONTACT_DAMPING_RISKY):
+set on the tuning suites (envelope.toml, the draws 22, 2022, 4242, cal_friction.toml) as the
+smallest that, with the 1 / sqrt(zeta) noise gain, leaves no run that failed the force bar
+without a warning (single runs reached 0.006 m g and passed)."""
 FORCE_FLOOR_K = 0.045
 """The true force's RMS error without sensor noise: about FORCE_FLOOR_K mu m g / f_d (N): the
 tip's stick and slip under friction shake the normal force, more so the more weight each newton
@@ -487,7 +521,10 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
             push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
                      f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m > "
                      f"the {lim[i]:.3f} N m available ([vehicle] max_torque_nm): {where(s)}")
-        elif worst > BOX_TORQUE_RISKY:
+        elif rp > BOX_TORQUE_RISKY:
+            s, i = max(((s_, j) for s_ in path for j in (0, 1)),
+                       key=lambda x: abs(x[0].tau_rotor_nm[x[1]]) / lim[x[1]])
+            need, worst = abs(s.tau_rotor_nm[i]), rp
             risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
                   f"the contact moment about body {'xyz'[i]} is {need:.3f} N m, "
                   f"{100 * worst:.0f} % of the {lim[i]:.3f} N m available ([vehicle] "
@@ -578,37 +615,37 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                   if internal_damping_for_tool(m) > c.internal_damping_1_s else ""))
 
     # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
-    # contact's damping
+    # contact's damping; below CONTACT_DAMPING_RISKY it rings and adds to the force error
     ke, ce = m.surface.stiffness_n_m, m.surface.damping_n_s_m
     zeta = (c.force_b_n_s_m + ce) / (2.0 * math.sqrt(ke * v.mass_kg))
-    if zeta < CONTACT_DAMPING_RISKY:
-        risky("[surface] stiffness_n_m, damping_n_s_m, [controller] force_b_n_s_m",
-              f"the contact mode (mass {v.mass_kg:g} kg on K_e = {ke:g} N/m, "
-              f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by "
-              f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
-              f"{CONTACT_DAMPING_RISKY:g}): the force rings and swings the internal dynamics; "
-              f"about half such runs of the envelope suites failed a bar or tilted past "
-              f"max_tilt_deg")
+    ringing = zeta < CONTACT_DAMPING_RISKY
+    ring = CONTACT_RING_K * v.mass_kg * G_M_S2 if ringing else 0.0
 
     # the force sensor's noise and the friction's floor against the force bar (the bar is on
     # the TRUE force: the noise enters only through (15))
     sig = m.sensors.force_noise_n
     bar = FORCE_BAR_PCT / 100.0 * f_d
     floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
-    gain = NOISE_GAIN_MAX[p.rate_controller]
-    est = math.hypot(gain * sig, floor)
+    gain = NOISE_GAIN_MAX[p.rate_controller] * (
+        math.sqrt(CONTACT_DAMPING_RISKY / zeta) if ringing else 1.0)
+    est = math.sqrt((gain * sig) ** 2 + floor ** 2 + ring ** 2)
     if est > bar:
         risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
-              "friction_coefficient",
+              "friction_coefficient" + (", stiffness_n_m" if ringing else ""),
               f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
-              f"pushes with the noise it measures (up to {gain:g} x it on the true "
-              f"force), and friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
-              f"f_d): the true force's RMS "
-              f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "
-              f"{FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
+              f"pushes with the noise it measures (up to {gain:.3g} x it on the true force"
+              + (f", {NOISE_GAIN_MAX[p.rate_controller]:g} x sqrt({CONTACT_DAMPING_RISKY:g} / "
+                 f"zeta) on the ringing contact" if ringing else "")
+              + f"), friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
+              f"f_d)"
+              + (f", the contact's ringing (zeta = (force_b + damping) / (2 sqrt(K_e m)) = "
+                 f"{zeta:.3f} < {CONTACT_DAMPING_RISKY:g} at K_e = {ke:g} N/m) about {ring:.3f} "
+                 f"N ({CONTACT_RING_K:g} m g)" if ringing else "")
+              + f": the true force's RMS error reaches about {est:.3f} N = {100 * est / f_d:.1f} "
+              f"% > the {FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
 
     # a tip that never slides: static friction keeps it where it touched down
-    if m.task.trajectory == "hold" and mu > 0.0:
+    if m.task.trajectory == "hold" and mu > 0.0 and c.tangential_ki <= 0.0:
         stick = mu * f_d / c.tangential_k
         risky("[task] trajectory, [surface] friction_coefficient",
               f"trajectory = \"hold\" with mu = {mu:g}: the tip sticks where it touched down, and "
@@ -616,13 +653,19 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
               f"error is the touch-down offset (the envelope suite: 12.3 mm through PX4's loop, "
               f"1.7 mm through the paper's)")
 
-    # the tangential tracking lag against the 5 mm bar
-    lag = TRACKING_LAG_S.get(rc, 0.03)
+    # the tangential tracking lag (the rate loop's and the link's delay) against the 5 mm bar
+    lag = TRACKING_LAG_S.get(rc, 0.015)
+    delay = m.link.latency_s + m.link.jitter_s
+    k_lat = LATENCY_LAG_GAIN.get(rc, 1.0)
     vr = _trajectory_speed_rms(m)
-    if lag * vr > TANGENTIAL_BAR_M:
-        risky("[task] trajectory_amplitude_q, trajectory_period_s",
+    t_est = (lag + k_lat * delay) * vr
+    if t_est > TANGENTIAL_BAR_M:
+        risky("[task] trajectory_amplitude_q, trajectory_period_s" + (
+                  ", [link] latency_s, jitter_s" if delay else ""),
               f"q_d moves at {vr:.3f} m/s RMS: the {rc} rate loop lags about {1e3 * lag:.0f} ms "
-              f"behind it, about {1e3 * lag * vr:.1f} mm RMS > the {1e3 * TANGENTIAL_BAR_M:g} mm "
+              f"behind it" + (f" and the link's {1e3 * delay:g} ms of latency + jitter add "
+                              f"{k_lat:g} x that" if delay else "")
+              + f", about {1e3 * t_est:.1f} mm RMS > the {1e3 * TANGENTIAL_BAR_M:g} mm "
               f"tangential bar")
 
 
@@ -680,16 +723,16 @@ def _hover_throttle_rule(m, risky, pushes) -> None:
 
 
 def _link_rules(m, risky) -> None:
-    """[link] faults against the control period (the measured limits: LINK_* constants)."""
+    """[link] faults: latency + jitter beyond the loops' stability (LINK_LATENCY_UNSTABLE_S; its
+    effect on the tracking lag is in _push_rules), datagram loss (LINK_LOSS_RISKY)."""
     lk, rc = m.link, m.plant.rate_controller
-    period = 1.0 / min(m.controller.telemetry_rate_hz, m.plant.ekf_rate_hz)
     lat = lk.latency_s + lk.jitter_s
-    k = LINK_LATENCY_RISKY_PERIODS.get(rc, 0.5)
-    if lat >= k * period:
+    if lat >= LINK_LATENCY_UNSTABLE_S:
         risky("[link] latency_s, jitter_s",
-              f"{1e3 * lat:g} ms of latency + jitter is {lat / period:.1f} control periods "
-              f"({1e3 * period:g} ms): the {rc} loop acts on old samples (>= {k:g} periods: "
-              f"expect the tangential or force bar to fail)")
+              f"{1e3 * lat:g} ms of latency + jitter (>= {1e3 * LINK_LATENCY_UNSTABLE_S:g} ms): "
+              f"the {rc} loop's force and attitude loops act on samples too old to stay damped "
+              f"(measured: 80 ms aborts on the tilt or fails the force bar); expect an abort or "
+              f"a failed bar")
     if lk.loss_fraction > LINK_LOSS_RISKY:
         risky("[link] loss_fraction",
               f"{100 * lk.loss_fraction:g} % of the datagrams lost (> {100 * LINK_LOSS_RISKY:g} "
@@ -1018,10 +1061,10 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                 f"(level) h at the centre of mass is {hb_level:.4f} m < arm_radius_m = "
                 f"{R_ARM:g} m")
         else:
-            if hb_level - R_ARM < BODY_CLEARANCE_RISKY_M:
+            if hb_level - R_ARM < BODY_CLEARANCE_LEVEL_RISKY_M:
                 risky("[tool] tip_offset_frd_m, [vehicle] arm_radius_m",
                       f"with the tip on the surface (level) the body sphere is only "
-                      f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_RISKY_M:g} m): a "
+                      f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_LEVEL_RISKY_M:g} m): a "
                       f"swing of the internal dynamics collides")
 
     # ---- the push along the force phase: actuators, clearance, escape, noise, lag

@@ -234,23 +234,57 @@ def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
     assert not any("force_noise_n" in t for t in _texts(_m(frictionless)))
 
 
-def test_a_lightly_damped_contact_mode_is_warned():
+def test_a_lightly_damped_contact_mode_enters_the_force_estimate():
+    """zeta < 0.18: the noise gain grows by sqrt(0.18 / zeta) and the ringing adds 0.003 m g
+    (CONTACT_DAMPING_RISKY, CONTACT_RING_K); no warning of its own. K_e 1e5 N/m (zeta 0.036)
+    with the default 0.05 N noise: about 2.3 x sqrt(5) x 0.05 = 0.257 N of 6 N, warned through
+    both loops (the paper loop fails it, 2.18 %); K_e 1e4 (zeta 0.114) without noise passes
+    (flown: 1.48 / 1.13 % with noise) and is not warned."""
     m = _m("[surface]\nstiffness_n_m = 100000.0\n")
     z = (8.0 + 20.0) / (2.0 * math.sqrt(1e5 * 1.5))
-    assert any(f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {z:.3f}" in t
-               for t in _texts(m, F.RISKY))
+    t = [t for t in _texts(m, F.RISKY) if "force_noise_n" in t]
+    assert len(t) == 1 and f"= {z:.3f} < 0.18 at K_e = 100000 N/m" in t[0], t
+    est = math.sqrt((2.3 * math.sqrt(0.18 / z) * 0.05) ** 2 + (0.045 * 0.2 * 1.5 * 9.81 / 6) ** 2
+                    + (0.003 * 1.5 * 9.81) ** 2)
+    assert f"reaches about {est:.3f} N" in t[0]
+    quiet = _m("[surface]\nstiffness_n_m = 10000.0\n[sensors]\nforce_noise_n = 0.0\n")
+    assert not any("zeta" in x for x in _texts(quiet))
+    # above zeta 0.18 (the wall's 0.209) the gain is the loop's own
+    assert F.assess(_m("")) == []
 
 
-def test_a_fast_trajectory_is_warned_of_the_tracking_lag():
-    assert any("lags about 30 ms" in t
-               for t in _texts(_m("[task]\ntrajectory_period_s = 6.0\n"), F.RISKY))
+def test_the_tracking_lag_counts_the_links_latency():
+    """Tangential RMS ~ (lag + gain x (latency + jitter)) x RMS speed of q_d (TRACKING_LAG_S,
+    LATENCY_LAG_GAIN, measured on mission/sweeps/cal_link.toml): the sine at 6 s (0.206 m/s)
+    passes both loops without latency (3.5 / 2.4 mm flown) and is not warned; 10 ms of latency
+    fails it through PX4's loop (5.6 mm) and is warned there, not through the paper's (3.7 mm);
+    25 ms fails both (8.6 / 5.2 mm)."""
+    fast = "[task]\ntrajectory_period_s = 6.0\n"
+    lag = lambda m: [t for t in _texts(m, F.RISKY) if "lags about" in t]
+    assert lag(_m(fast)) == [] and lag(_m(fast, rc="paper")) == []
+    ten = fast + "[link]\nlatency_s = 0.01\n"
+    px4 = lag(_m(ten))
+    assert len(px4) == 1 and "lags about 15 ms" in px4[0] and "10 ms of latency" in px4[0], px4
+    v = F._trajectory_speed_rms(_m(fast))
+    assert f"about {1e3 * (0.015 + 0.01) * v:.1f} mm RMS > the 5 mm" in px4[0]
+    assert lag(_m(ten, rc="paper")) == []
+    both = fast + "[link]\nlatency_s = 0.025\n"
+    assert lag(_m(both)) and lag(_m(both, rc="paper"))
+    # the wall's slow sine with the envelope suite's 20 + 5 ms passes both loops: no warning
+    assert not lag(_m("[link]\nlatency_s = 0.02\njitter_s = 0.005\n"))
 
 
-def test_link_faults_against_the_control_period():
+def test_link_faults_beyond_the_loops_stability_and_loss():
+    """Loss above 10 % is warned; latency + jitter at 70 ms or more is warned whatever the
+    trajectory (cal_link.toml: 60 ms completes both loops, 80 ms aborts the paper's and fails
+    PX4's force bar); 5 ms on the wall's slow sine is no warning (it passes: 3.3 mm)."""
     assert any("loss_fraction" in f.keys for f in F.assess(_m("[link]\nloss_fraction = 0.2\n")))
-    lat = "[link]\nlatency_s = 0.005\n"
-    assert any("latency" in f.keys for f in F.assess(_m(lat)))                 # 0.5 period
-    assert not any("latency" in f.keys for f in F.assess(_m(lat, rc="paper")))
+    keys = lambda m: [f.keys for f in F.assess(m) if f.level == F.RISKY]
+    assert not any("latency" in k for k in keys(_m("[link]\nlatency_s = 0.005\n")))
+    for rc in ("px4", "paper"):
+        slow = "[task]\ntrajectory_amplitude_q = [0.0, 0.0]\n[link]\n"
+        assert any("latency" in k for k in keys(_m(slow + "latency_s = 0.07\n", rc=rc)))
+        assert not any("latency" in k for k in keys(_m(slow + "latency_s = 0.06\n", rc=rc)))
 
 
 # ---------------------------------------------------------------- the hover throttle
