@@ -70,6 +70,13 @@ MOTOR_HEADROOM = 0.06
 risky: the hybrid laws' transients (the force ramp, tracking, internal damping, the force
 sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
 (docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
+FOLLOW_SWING_IMPOSSIBLE_DEG = 40.0
+"""PX4's loop: a push whose heading must follow the contact force (holding it needs more yaw
+than the rotors' drag gives) and swings by more than this at a reversal of the friction
+(2 atan(mu f_d / |f_h|) on a wall, 44 deg at mu 0.4) is refused. Measured (the envelope suites
+and mission/sweeps/cal_friction*.toml, 137 such PX4 runs): above 40 deg 85 of 85 failed, 66 of
+them aborted (a collision or the tilt), MC_AIRMODE 2 alike; the passes reached 38 deg. The
+paper loop (a 1 N m clamp, no rotors) passes some of them (mu 0.5 on the wall): a warning."""
 FOLLOW_SWING_RISKY_DEG = 2.0
 """A push heading that follows the contact force (push_heading_mode HEADING_FORCE) and turns
 through more than this along the push is warned (measured: every such run on the suite had
@@ -549,16 +556,26 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                 why = "the plant's clamp"
             izz = v.inertia_kg_m2[2]
             t_turn = 2.0 * math.sqrt(swing * izz / cap) if cap > 0.0 else math.inf
-            risky(keys + ", [controller] yaw_follows_contact",
-                  f"holding the planned heading needs up to {need:.2f} N m of yaw (the contact "
-                  f"moment, friction mu f_d at the tool's lever) and {src} {cap:.2f} N m along "
-                  f"the push ({why}), so "
-                  f"the push's heading follows the contact force (the tool along it: no moment "
-                  f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
-                  f"friction's reversals swing it at once; at {cap:.2f} N m the turn takes at "
-                  f"least 2 sqrt(swing I_zz / tau) = {t_turn:.2f} s); the tip slides while the "
-                  f"vehicle turns (the suite: 4.7-254 mm tangential RMS, PX4's loop aborting at "
-                  f"mu >= 0.5 on the wall): expect the tangential bar to fail or an abort")
+            if rc == "px4" and math.degrees(swing) > FOLLOW_SWING_IMPOSSIBLE_DEG:
+                push_bad("[surface] friction_coefficient, [controller] force_desired_n, [tool] "
+                         "tip_offset_frd_m",
+                         f"mu = {mu:g} at f_d = {f_d:g} N: holding the heading needs {need:.2f} N "
+                         f"m of yaw and the rotors give at most {cap:.2f} N m (PX4's allocation, "
+                         f"MC_AIRMODE = {m.px4.MC_AIRMODE}), and following the contact force "
+                         f"swings the heading {math.degrees(swing):.0f} deg at the friction's "
+                         f"reversals (> {FOLLOW_SWING_IMPOSSIBLE_DEG:g} deg: every such push "
+                         f"through PX4's loop failed, most aborted)")
+            else:
+                risky(keys + ", [controller] yaw_follows_contact",
+                      f"holding the planned heading needs up to {need:.2f} N m of yaw (the contact "
+                      f"moment, friction mu f_d at the tool's lever) and {src} {cap:.2f} N m along "
+                      f"the push ({why}), so "
+                      f"the push's heading follows the contact force (the tool along it: no moment "
+                      f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
+                      f"friction's reversals swing it at once; at {cap:.2f} N m the turn takes at "
+                      f"least 2 sqrt(swing I_zz / tau) = {t_turn:.2f} s); the tip slides while the "
+                      f"vehicle turns (the suites: 4.7-254 mm tangential RMS through both loops, "
+                      f"aborts through PX4's): expect the tangential bar to fail or an abort")
 
 
     # the body sphere along the push (the attitude follows the normal and the friction)

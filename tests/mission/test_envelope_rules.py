@@ -96,7 +96,7 @@ def test_px4_loop_a_motor_within_the_headroom_is_a_warning():
     assert not _texts(load_mission(default_mission_path()))        # the wall: 91 %, none
 
 
-@pytest.mark.parametrize("extra", ["[surface]\nfriction_coefficient = 0.5\n",
+@pytest.mark.parametrize("extra", ["[surface]\nfriction_coefficient = 0.35\n",
                                    "[controller]\nforce_desired_n = 10.0\n",
                                    "[vehicle]\nmax_thrust_n = 30.0\n",
                                    "[surface]\nkind = \"cylinder\"\ncenter_ned_m = [1.4, 0.0, -1.0]\n"
@@ -105,7 +105,8 @@ def test_px4_loop_a_turned_heading_flies_what_holding_cannot(extra):
     """Where holding the planned heading needs a motor outside [0, 1], the controller turns it:
     facing the normal at the tip (the cylinder; flown 2.3 mm tangential) or along the contact
     force (friction, thrust; no moment on yaw): every motor inside [0, 1] along the push, not
-    refused; following the force is warned of its swing (flown: completed, tangential 8-65 mm)."""
+    refused; following the force is warned of its swing (flown: completed, tangential 8-27 mm;
+    beyond a 40 deg swing, mu 0.5, it is refused: the test below)."""
     from aerotool.mission.heading import HEADING_FORCE, HEADING_NORMAL
     m = _m(extra)
     mode = F.push_heading_mode(m)
@@ -202,11 +203,47 @@ def test_the_rotors_yaw_capacity_and_the_force_following_warning_name_the_limit(
     out = F.exact_motor_fractions(mx, (s.tau_rotor_nm[0], s.tau_rotor_nm[1], 1.02 * cap),
                                   s.thrust_n)
     assert min(out) < 0.0 or max(out) > 1.0
+    # paper loop: the same push is a warning naming the clamp (its loop passes some of them)
+    paper = _m("[surface]\nfriction_coefficient = 1.0\n", rc="paper")
+    warn = [t for t in _texts(paper, F.RISKY) if "needs up to" in t]
+    assert len(warn) == 1 and "max_torque_nm allows 1.00 N m" in warn[0], warn
+
+
+@pytest.mark.parametrize("mu, airmode", [(0.5, 0), (0.5, 2), (1.0, 0)])
+def test_px4_loop_a_force_following_heading_beyond_40_deg_is_refused(mu, airmode):
+    """Issue 22 item 2 (the envelope suite's mu 0.5, mu 0.5 + MC_AIRMODE 2, mu 1.0): holding the
+    heading needs d1 mu f_d of yaw, far beyond the rotors' drag, and following the contact force
+    swings the heading 2 atan(mu) at each reversal (53 / 90 deg > FOLLOW_SWING_IMPOSSIBLE_DEG):
+    every such PX4 run failed (85 of 85), so check refuses, in one line naming the friction key
+    and the numbers."""
+    m = _m(f"[surface]\nfriction_coefficient = {mu}\n[px4]\nMC_AIRMODE = {airmode}\n")
+    bad = [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
+    assert len(bad) == 1, bad
+    f = bad[0]
+    assert f.keys.startswith("[surface] friction_coefficient") and "\n" not in f.text
+    need = float(f.text.split("needs ")[1].split(" N m")[0])
+    cap = float(f.text.split("give at most ")[1].split(" N m")[0])
+    swing = float(f.text.split("swings the heading ")[1].split(" deg")[0])
+    assert abs(need - 0.35 * mu * 6.0) < 0.1 * need and cap < need / 3
+    assert abs(swing - math.degrees(2.0 * math.atan(mu))) < 3.0 and swing > 40.0
+    assert f"MC_AIRMODE = {airmode}" in f.text
+    with pytest.raises(MissionError, match="friction_coefficient"):
+        F.require_feasible(m)
+
+
+def test_px4_loop_a_force_following_heading_below_40_deg_is_a_warning():
+    """mu 0.35 on the wall (a 39 deg swing) completes through PX4's loop and fails the
+    tangential bar (12.5 mm flown): a warning with the moment and the rotors' capacity, no
+    refusal; the paper loop holds mu 0.5 and passes (4.7 mm): no refusal either."""
+    m = _m("[surface]\nfriction_coefficient = 0.35\n")
+    assert not [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
     warn = [t for t in _texts(m, F.RISKY) if "needs up to" in t]
     assert len(warn) == 1, warn
     need = float(warn[0].split("needs up to ")[1].split(" N m")[0])
     given = float(warn[0].split("give at most ")[1].split(" N m")[0])
-    assert need > 1.8 and given < need / 3, warn[0]
+    assert need > 0.7 and given < need / 2, warn[0]
+    assert not [f for f in F.assess(_m("[surface]\nfriction_coefficient = 0.5\n", rc="paper"))
+                if f.level == F.IMPOSSIBLE]
 
 
 def test_the_noise_gain_is_per_rate_loop():
