@@ -133,10 +133,12 @@ def test_cases_are_named_changes_crossed_with_the_axes(tmp_path):
     assert ms[4].vehicle.mass_kg == 2.0 and ms[4].px4.MPC_THR_HOVER == 0.55
     assert ms[1].plant.rate_controller == "paper"
     assert tasks[0].feasibility == "ok"
-    # mu 0.5 through PX4's loop: the held heading is beyond the rotors' yaw, so the push's
-    # heading follows the contact force, warned with the numbers (mission.feasibility)
-    assert tasks[2].feasibility.startswith("risky: ") and "the rotors give at most" in \
+    # mu 0.5 through PX4's loop: the held heading is beyond the rotors' yaw and following the
+    # contact force swings it 53 deg: refused with the numbers (mission.feasibility); the same
+    # case through the paper loop is a warning
+    assert tasks[2].feasibility.startswith("impossible: ") and "the rotors give at most" in \
         tasks[2].feasibility
+    assert tasks[3].feasibility.startswith("risky: ")
     for bad, word in (('[[cases]]\n"surface.friction_coefficient" = 0.1\n', "unique non-empty name"),
                       ('[[cases]]\nname = "x"\n"surface.bogus" = 1\n', "no key 'bogus'"),
                       ('[[cases]]\nname = "y"\n"plant.rate_controller" = "pid"\n',

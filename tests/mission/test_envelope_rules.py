@@ -449,3 +449,14 @@ def test_yaw_beyond_reach_is_a_warning_when_the_heading_is_not_held(rc):
     assert _texts(held, F.IMPOSSIBLE)
     assert not _texts(free, F.IMPOSSIBLE)
     assert any("the heading is not held" in t for t in _texts(free, F.RISKY))
+
+
+def test_a_held_tip_under_friction_is_warned_only_without_the_tangential_integral():
+    """trajectory = "hold" with mu > 0: static friction keeps the tip at its touch-down offset,
+    which (13)'s spring alone frees only beyond mu f_d / k; the integral (tangential_ki > 0,
+    wall.toml's 4) frees it in time (flown: 0.9 / 0.6 mm through PX4's / the paper's loop)."""
+    hold = "[task]\ntrajectory = \"hold\"\n"
+    stick = lambda m: [t for t in _texts(m, F.RISKY) if "tip sticks" in t]
+    assert stick(_m(hold)) == []
+    without = stick(_m(hold + "[controller]\ntangential_ki = 0.0\n"))
+    assert len(without) == 1 and "mu f_d / k = 0.08 m" in without[0], without
