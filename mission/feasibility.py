@@ -39,11 +39,13 @@ THRUST_MARGIN_RISKY = 0.9
 """The push needs more than this fraction of max_thrust_n: risky (no room to control)."""
 TILT_MARGIN_RISKY_DEG = 10.0
 """The push's tilt within this of max_tilt_deg: risky (the monitor aborts on the swing)."""
-TILT_SWING_DEG = {"px4": 10.0, "paper": 16.0, "pid": 16.0}
+TILT_SWING_DEG = {"px4": 10.0, "paper": 11.0, "pid": 16.0}
 """... per rate loop (issue 22): the internal dynamics' first swing after the force ramp goes
 this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
-loop on the wall; through the paper's 6-9 deg on the wall's variations, 10-24 deg on the random
-suite, where half the runs with a push tilt of 29-35 deg reached 45 deg."""
+loop on the wall; through the paper's, with wall.toml's controller of 2026-12-25, up to 11.3-11.5
+deg (a static 34.3 deg reached 45.6 and aborted; 30.5 reached 42.0 and passed), and every paper
+run with a static tilt of 29-34 deg and no other finding passed (17 runs; the old 16 deg, set
+with the softer (13), warned them all). pid keeps the old 16 (not measured)."""
 DRAG_SPEED_FRACTION_RISKY = 0.5
 """The free-flight peak speed above this fraction of the terminal speed at the free-flight tilt
 limit ([vehicle] drag_n_s_m): risky."""
@@ -65,11 +67,13 @@ PATH_SAMPLES = 41
 """Points checked along the take-off column and the go-to line."""
 PUSH_SAMPLES = 61
 """Instants of the force phase at which the push's wrench is checked (push_path)."""
-MOTOR_HEADROOM = 0.06
+MOTOR_HEADROOM = 0.02
 """The PX4 loop: a motor's thrust fraction in the static push above 1 - this or below this is
 risky: the hybrid laws' transients (the force ramp, tracking, internal damping, the force
-sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
-(docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
+sensor's noise through (15)) need room around the static point. Measured on the envelope suites
+with wall.toml's controller of 2026-12-25: of the 26 PX4 runs with a motor within 6 % of an end
+(the old bar, set with the softer (13)) 19 passed and the 7 that failed were all warned of the
+force noise too; within 2 %: 5 passed, 3 failed."""
 FOLLOW_SWING_IMPOSSIBLE_DEG = 40.0
 """PX4's loop: a push whose heading must follow the contact force (holding it needs more yaw
 than the rotors' drag gives) and swings by more than this at a reversal of the friction

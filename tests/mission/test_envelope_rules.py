@@ -91,8 +91,11 @@ def test_px4_loop_the_push_is_refused_when_a_motor_leaves_0_1(extra, refused):
 
 
 def test_px4_loop_a_motor_within_the_headroom_is_a_warning():
-    m = _m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n")     # a motor at 94 %
-    assert any("leaves less than 6 %" in t for t in _texts(m, F.RISKY))
+    m = _m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n[vehicle]\nmax_thrust_n = 34.4\n")
+    # a motor at 98.5 %
+    assert any("leaves less than 2 %" in t for t in _texts(m, F.RISKY))
+    # 94 % (a tool of 0.5 m) passed (flown 2.4 mm): no warning since the 2 % bar
+    assert not _texts(_m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n"), F.RISKY)
     assert not _texts(load_mission(default_mission_path()))        # the wall: 91 %, none
 
 
