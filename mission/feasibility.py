@@ -671,8 +671,8 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
         risky("[task] trajectory, [surface] friction_coefficient",
               f"trajectory = \"hold\" with mu = {mu:g}: the tip sticks where it touched down, and "
               f"(13)'s spring k e frees it only beyond mu f_d / k = {stick:.2f} m; the tangential "
-              f"error is the touch-down offset (measured with k 4 and no integral: 12.3 mm through PX4's loop, "
-              f"1.7 mm through the paper's)")
+              f"error is the touch-down offset (measured with k 4 and no integral: 12.3 mm "
+              f"through PX4's loop, 1.7 mm through the paper's)")
 
     # the tangential tracking lag (the rate loop's and the link's delay) against the 5 mm bar
     lag = TRACKING_LAG_S.get(rc, 0.015)
