@@ -96,7 +96,17 @@ tools: 8 runs; beyond it the heading turns, push_heading_mode). Was 0.9 on every
 V_CRIT_RISKY_RAD_S = 2.0
 """The planar escape threshold v_crit of (27) (THEORY 8) below this is risky: the push's
 transients kick the pitch rate by about 1 rad/s (max |omega| 1.05 rad/s on the default mission),
-and a rate beyond v_crit escapes (tilt abort)."""
+and a rate beyond v_crit escapes (tilt abort).
+With the internal damping scaled for the tool's well ([controller] internal_damping_v_crit_rad_s
+> 0, internal_damping_for_tool) this rule gives way to V_CRIT_RATIO_RISKY."""
+V_CRIT_RATIO_RISKY = 0.2
+"""With the internal damping scaled for the well's depth (c ~ 1 / v_crit^2), the escape follows
+the well's shape: (27)'s v_crit / w0 = sqrt(2 (1 + e^(-2 pi |gamma|)) / (1 + 4 gamma^2)), w0 =
+sqrt(g / |d3|), a function of gamma = -d1 / d3 alone. Below this it is risky. Measured on
+mission/sweeps/cal_tool.toml (d1 0.6-0.8, d3 -0.15..-0.45, both loops, mu 0.05 and 0.2): every
+tool with v_crit / w0 <= 0.175 (gamma >= 4: d3 = -0.15) aborted on the tilt through both loops,
+every one with >= 0.218 (gamma <= 3.2) completed, passing through both unless the yaw was beyond
+the rotors; v_crit itself did not order them (1.37 rad/s passed, 1.42 aborted)."""
 FORCE_BAR_PCT = 2.0
 """review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
 TANGENTIAL_BAR_M = 0.005
@@ -624,16 +634,24 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     # the escape threshold of the planar internal dynamics (the tool's length against its height)
     vc = planar_escape_rate(d)
-    if not theorem1 and vc is not None and vc < V_CRIT_RISKY_RAD_S:
+    scaled = c.internal_damping_v_crit_rad_s > 0.0 and c.internal_damping_1_s > 0.0
+    if not theorem1 and vc is not None and scaled and d[2] < 0.0:
+        # with the damping scaled for the well's depth, the well's shape decides: v_crit / w0
+        ratio = vc / math.sqrt(G_M_S2 / abs(d[2]))
+        if ratio < V_CRIT_RATIO_RISKY:
+            risky("[tool] tip_offset_frd_m",
+                  f"d = {_fmt(d)} m: the internal dynamics' escape threshold (27) is v_crit = "
+                  f"{vc:.2f} rad/s, only {ratio:.3f} of the well's w0 = sqrt(g / |d3|) (< "
+                  f"{V_CRIT_RATIO_RISKY:g}: gamma = -d1 / d3 = {-d[0] / d[2]:.2f}, a tool long "
+                  f"for its height), which the internal damping scaled for the well "
+                  f"({internal_damping_for_tool(m):.2f} 1/s) does not hold: expect an escape "
+                  f"(tilt abort)")
+    elif not theorem1 and vc is not None and vc < V_CRIT_RISKY_RAD_S:
         risky("[tool] tip_offset_frd_m",
               f"d = {_fmt(d)} m: the planar escape threshold of the internal dynamics (27) is "
               f"v_crit = {vc:.2f} rad/s (< {V_CRIT_RISKY_RAD_S:g}: a long tool low above the "
               f"centre of mass); the push's transients reach about 1 rad/s: expect an escape "
-              f"(tilt abort)" + (
-                  f", or, with the internal damping scaled for this well (internal_damping_v_"
-                  f"crit_rad_s: {internal_damping_for_tool(m):.2f} 1/s instead of "
-                  f"{c.internal_damping_1_s:g}), a larger tangential error"
-                  if internal_damping_for_tool(m) > c.internal_damping_1_s else ""))
+              f"(tilt abort)")
 
     # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
     # contact's damping; below CONTACT_DAMPING_RISKY it rings and adds to the force error

@@ -153,8 +153,17 @@ def test_the_planar_escape_threshold_is_the_internal_dynamics_one():
 
 
 def test_a_long_tool_low_above_the_centre_of_mass_is_warned_of_the_escape():
-    texts = _texts(_m("[tool]\ntip_offset_frd_m = [0.8, 0.0, -0.15]\n", rc="paper"), F.RISKY)
-    assert any("v_crit = 1.07 rad/s" in t for t in texts), texts
+    """With the damping scaled for the well (wall.toml), the well's shape decides (v_crit / w0
+    < 0.2, gamma = -d1/d3 > 3.5): d = [0.8, 0, -0.15] (gamma 5.3, 0.132) and [0.6, 0, -0.15]
+    (gamma 4, v_crit 1.42) are warned (flown: both abort through both loops); [0.8, 0, -0.25]
+    (gamma 3.2, v_crit 1.37, lower than the last) and [0.8, 0, -0.45] (the envelope's tool 0.8
+    high, gamma 1.8) are not (both pass through the paper loop: 4.1 and 4.6 mm)."""
+    warned = lambda d: [t for t in _texts(_m(f"[tool]\ntip_offset_frd_m = {d}\n", rc="paper"),
+                                           F.RISKY) if "escape threshold" in t]
+    texts = warned("[0.8, 0.0, -0.15]")
+    assert len(texts) == 1 and "v_crit = 1.07 rad/s, only 0.132 of the well's w0" in texts[0], texts
+    assert warned("[0.6, 0.0, -0.15]")
+    assert not warned("[0.8, 0.0, -0.25]") and not warned("[0.8, 0.0, -0.45]")
 
 
 def test_the_body_sphere_along_the_push_attitude_is_checked():
@@ -182,11 +191,14 @@ def test_the_internal_damping_grows_as_the_tools_escape_threshold_falls():
     vc = F.planar_escape_rate((0.6, 0.0, -0.2))
     assert 1.6 < vc < 1.66
     assert F.internal_damping_for_tool(low) == pytest.approx(0.5 * (3.0 / vc) ** 2)
-    warn = [t for t in _texts(low, F.RISKY) if "v_crit = 1.63" in t]
-    assert len(warn) == 1 and f"{0.5 * (3.0 / vc) ** 2:.2f} 1/s instead of 0.5" in warn[0], warn
+    # with the scaled damping its well's shape (v_crit / w0 = 0.23, gamma 3) holds: no warning
+    # (flown: completes through both loops, 2.5 mm through the paper's)
+    assert not [t for t in _texts(low, F.RISKY) if "v_crit" in t]
     off = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n"
              "[controller]\ninternal_damping_v_crit_rad_s = 0.0\n")
     assert F.internal_damping_for_tool(off) == 0.5
+    # without the scaling the depth rule stands: v_crit 1.63 < 2 rad/s is warned
+    assert [t for t in _texts(off, F.RISKY) if "v_crit = 1.63 rad/s (< 2" in t]
     down = _m("[tool]\ntip_offset_frd_m = [0.0, 0.0, -0.2]\n")
     assert F.internal_damping_for_tool(down) == 0.5
 
