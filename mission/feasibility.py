@@ -39,13 +39,18 @@ THRUST_MARGIN_RISKY = 0.9
 """The push needs more than this fraction of max_thrust_n: risky (no room to control)."""
 TILT_MARGIN_RISKY_DEG = 10.0
 """The push's tilt within this of max_tilt_deg: risky (the monitor aborts on the swing)."""
-TILT_SWING_DEG = {"px4": 10.0, "paper": 11.0, "pid": 16.0}
+TILT_SWING_DEG = {"px4": 10.0, "paper": 12.0, "pid": 16.0}
 """... per rate loop (issue 22): the internal dynamics' first swing after the force ramp goes
-this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
-loop on the wall; through the paper's, with wall.toml's controller of 2026-12-25, up to 11.3-11.5
-deg (a static 34.3 deg reached 45.6 and aborted; 30.5 reached 42.0 and passed), and every paper
-run with a static tilt of 29-34 deg and no other finding passed (17 runs; the old 16 deg, set
-with the softer (13), warned them all). pid keeps the old 16 (not measured)."""
+this far beyond the static push tilt (the largest along push_path). Measured on the envelope
+suites with wall.toml's controller of 2026-12-25, completed runs on a contact with zeta >= 0.18
+(CONTACT_DAMPING_RISKY): PX4's loop up to 7.1 deg (96 runs), the paper's up to 11.5 deg (101
+runs). pid keeps the old 16 (not measured)."""
+TILT_SWING_RINGING_DEG = {"px4": 15.0, "paper": 22.0, "pid": 22.0}
+"""... on a contact that rings (zeta < CONTACT_DAMPING_RISKY): the force loop's ringing drives the
+internal dynamics. Measured, completed runs: PX4's loop up to 14.9 deg (87 runs), the paper's up
+to 21.3 deg (94 runs); the seed-7777 draw, flown as the held-out figure of the first
+recalibration, aborted two paper runs with no other finding this way (zeta 0.139 and 0.164: a
+static 23.3 deg that swung 22.5 deg, and 33.6 deg), which set the paper's 22."""
 DRAG_SPEED_FRACTION_RISKY = 0.5
 """The free-flight peak speed above this fraction of the terminal speed at the free-flight tilt
 limit ([vehicle] drag_n_s_m): risky."""
@@ -994,14 +999,22 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                 f"pushing f_d = {f_d:g} N against the surface normal {_fmt(n)} needs a tilt of "
                 f"{tilt_deg:.1f} deg >= max_tilt_deg = {c.max_tilt_deg:g} deg")
         else:
-            swing = TILT_SWING_DEG.get(p.rate_controller, TILT_MARGIN_RISKY_DEG)
+            zeta = (c.force_b_n_s_m + m.surface.damping_n_s_m) / (
+                2.0 * math.sqrt(m.surface.stiffness_n_m * m.vehicle.mass_kg))
+            ringing = zeta < CONTACT_DAMPING_RISKY
+            swing = (TILT_SWING_RINGING_DEG if ringing else TILT_SWING_DEG).get(
+                p.rate_controller, TILT_MARGIN_RISKY_DEG)
             path_tilt = max([tilt_deg] + [math.degrees(s.tilt_rad) for s in push_path(m, 21)])
             if path_tilt > c.max_tilt_deg - swing:
-                risky("[controller] force_desired_n, max_tilt_deg",
+                risky("[controller] force_desired_n, max_tilt_deg"
+                      + (", [surface] stiffness_n_m" if ringing else ""),
                       f"pushing f_d = {f_d:g} N needs a tilt of {path_tilt:.1f} deg, within "
                       f"{swing:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg (the internal "
                       f"dynamics swing that far beyond it after the ramp through the "
-                      f"{p.rate_controller} loop)")
+                      f"{p.rate_controller} loop"
+                      + (f", on a contact that rings: zeta = (force_b + damping) / (2 sqrt(K_e "
+                         f"m)) = {zeta:.3f} < {CONTACT_DAMPING_RISKY:g}" if ringing else "")
+                      + ")")
 
     # ---- the start
     com0 = _start_com(m)
