@@ -160,6 +160,14 @@ runs, the friction floor removed): the noise gain stays within NOISE_GAIN_MAX ab
 and grows to 3.4-3.5 (px4) / 3.1 (paper) below 0.16; without noise the true force keeps an
 excess of up to 0.006 m g below 0.18 and none above. As a warning of its own (the old rule,
 zeta < 0.18) it passed 44-49 of the 62-65 runs it warned per random draw."""
+RINGING_TOOL_HEIGHT_M = 0.25
+"""A ringing contact (zeta < CONTACT_DAMPING_RISKY) with the tool tip less than this above the
+centre of mass (-d3) is risky on its own: measured, the runs of the random draws that failed
+with no other finding (seeds 7777 and 9191, each the held-out draw of a rule set here: two
+paper-loop tilt aborts after swings of 22-27 deg, one PX4 run at 8.2 mm tangential, one
+paper abort at a static 33.6 deg) all had -d3 = 0.205-0.236 m; with -d3 >= 0.25 m no ringing
+run failed without another finding in the six draws. The old rule warned every zeta < 0.18:
+44-49 of its 62-65 warnings per draw passed."""
 CONTACT_RING_K = 0.003
 """The ringing contact's own true-force RMS error, a fraction of m g (see CONTACT_DAMPING_RISKY):
 set on the tuning suites (envelope.toml, the draws 22, 2022, 4242, cal_friction.toml) as the
@@ -664,6 +672,16 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     zeta = (c.force_b_n_s_m + ce) / (2.0 * math.sqrt(ke * v.mass_kg))
     ringing = zeta < CONTACT_DAMPING_RISKY
     ring = CONTACT_RING_K * v.mass_kg * G_M_S2 if ringing else 0.0
+    if ringing and -d[2] < RINGING_TOOL_HEIGHT_M:
+        risky("[surface] stiffness_n_m, damping_n_s_m, [controller] force_b_n_s_m, [tool] "
+              "tip_offset_frd_m",
+              f"the contact mode (mass {v.mass_kg:g} kg on K_e = {ke:g} N/m, "
+              f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by zeta = "
+              f"(force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
+              f"{CONTACT_DAMPING_RISKY:g}) and the tool sits only {-d[2]:.3f} m above the centre "
+              f"of mass (< {RINGING_TOOL_HEIGHT_M:g} m): the ringing swings the internal "
+              f"dynamics up to 27 deg past the push tilt (the suites: tilt aborts, 8 mm "
+              f"tangential)")
 
     # the force sensor's noise and the friction's floor against the force bar (the bar is on
     # the TRUE force: the noise enters only through (15))

@@ -475,3 +475,19 @@ def test_a_held_tip_under_friction_is_warned_only_without_the_tangential_integra
     assert stick(_m(hold)) == []
     without = stick(_m(hold + "[controller]\ntangential_ki = 0.0\n"))
     assert len(without) == 1 and "mu f_d / k = 0.08 m" in without[0], without
+
+
+def test_a_ringing_contact_under_a_low_tool_is_warned_on_its_own():
+    """zeta < 0.18 with the tip less than RINGING_TOOL_HEIGHT_M (0.25 m) above the centre of mass:
+    the ringing swings the internal dynamics (measured: tilt aborts and 8 mm tangential with no
+    other finding); the same contact under the wall's tool (0.30 m) only enters the force
+    estimate, and a short tool on the wall's contact (zeta 0.209) is no warning."""
+    stiff = "[surface]\nstiffness_n_m = 8000.0\n[sensors]\nforce_noise_n = 0.0\n"
+    low = "[tool]\ntip_offset_frd_m = [0.35, 0.0, -0.21]\n"
+    ring = lambda m: [t for t in _texts(m, F.RISKY) if "the ringing swings" in t]
+    z = (8.0 + 20.0) / (2.0 * math.sqrt(8000.0 * 1.5))
+    for rc in ("px4", "paper"):
+        t = ring(_m(stiff + low, rc=rc))
+        assert len(t) == 1 and f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {z:.3f}" in t[0]
+        assert "only 0.210 m above the centre of mass" in t[0]
+        assert ring(_m(stiff, rc=rc)) == [] and ring(_m(low, rc=rc)) == []
