@@ -78,6 +78,8 @@ def _num(x, fmt):
 
 def markdown(entries) -> str:
     ok_np, paper_np = figures(entries)
+    refused_np = [c for c in paper_np if any(
+        c_ == c and rc == "px4" and v.startswith("impossible") for c_, rc, v, _r in entries)]
     lines = ["| case | rate loop | check | outcome | pass | force RMS % | tangential mm | "
              "max tilt deg |", "|---|---|---|---|---|---|---|---|"]
     for c, rc, v, r in entries:
@@ -105,7 +107,9 @@ def markdown(entries) -> str:
             f"- **check said ok and the flight did not pass: {len(ok_np)}**"
             + (": " + ", ".join(f"{c} ({rc})" for c, rc in ok_np) if ok_np else ""),
             f"- **the paper law completes and the PX4 loop does not: {len(paper_np)}**"
-            + (": " + ", ".join(paper_np) if paper_np else ""), ""]
+            + (": " + ", ".join(paper_np) if paper_np else "")
+            + (f" (check refuses {len(refused_np)} of them through PX4's loop: "
+               + ", ".join(refused_np) + ")" if refused_np else ""), ""]
     return "\n".join(head + lines) + "\n"
 
 
