@@ -116,17 +116,25 @@ FORCE_BAR_PCT = 2.0
 """review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
 TANGENTIAL_BAR_M = 0.005
 """review's tangential bar: RMS |q_l - q_d| <= 5 mm."""
-NOISE_GAIN_MAX = {"px4": 2.3, "paper": 1.8, "pid": 2.3}
+NOISE_GAIN_MAX = {"px4": 1.7, "paper": 1.4, "pid": 1.7}
 """The true force's RMS error that the force sensor's noise alone causes, per unit of its
-standard deviation, per rate loop: the force law (15) acts on f_h = f + noise, so the vehicle
-pushes with the noise, filtered by the loop and the contact. Measured (sqrt(err^2 - floor^2) /
-force_noise_n over the completed runs where the noise dominates: force_noise_n >= 0.02 N, the
-friction floor below 0.3 of the noise part, zeta >= 0.18) on the envelope suite and the random
-draws 22, 2022, 4242 with wall.toml's controller of 2026-12-25 (tangential (13) k 16 / b 8 /
-k_i 4, a 2 s ramp): the paper loop 1.0-1.41 on clean pushes; PX4's loop 1.0-2.27 on clean pushes
-(tangential < 3 mm; before that controller the top was 1.8), the heavy or low-f_d pushes at the
-top (m 1.89 kg, f_d 5 N: 2.23; f_d 3.7 N: 2.27). PX4's loop feeds the measured force into its
-rate inversion's contact torque (offboard.kernels.rate_command) as well as into (15)."""
+standard deviation, per rate loop, for the wall's tool height (-d3 = NOISE_REF_HEIGHT_M) and
+mass (NOISE_REF_MASS_KG); scaled by max(0.5, (-d3 / 0.3 m) (m / 1.5 kg)) (noise_gain). The force
+law (15) acts on f_h = f + noise, and the loops feed the measured force into the contact moment
+d x f they compensate (offboard.kernels.rate_command), so the noise shakes the attitude by ~ |d3|
+sigma and the thrust ~ m g turns that into a force on the surface ~ m g |d3| sigma. Measured
+with wall.toml's controller of 2026-12-25 (the noise part of the true force's error over
+force_noise_n): a regression on the random draws gave exponents 1.2 / 1.5 on -d3 and 0.6 / 1.2
+on m (px4 / paper); with the factor, the gains that leave no failed force bar unwarned on the
+tuning suites (envelope.toml, the draws 22, 2022, 4242, 7777, 9191, cal_friction, cal_tool) are
+1.6 (px4) and 1.4 (paper) (1.7: a margin of 1.08 on the least-warned failure); a gain without
+the factor (the old 2.3 / 1.8) warned 39 / 38 runs that passed there, with it 19 / 22."""
+NOISE_REF_HEIGHT_M = 0.3
+"""The tool height -d3 at which NOISE_GAIN_MAX holds (wall.toml's tool)."""
+NOISE_REF_MASS_KG = 1.5
+"""The mass at which NOISE_GAIN_MAX holds (wall.toml's vehicle)."""
+
+
 TRACKING_LAG_S = {"px4": 0.015, "paper": 0.008, "pid": 0.015}
 """The rate loop's own lag behind the moving reference, s: the tangential RMS error is estimated
 as (TRACKING_LAG_S + LATENCY_LAG_GAIN x (latency + jitter)) x the RMS speed of q_d, against the
@@ -181,6 +189,18 @@ of push carries (measured on the envelope suites without noise: 0.019 N at f_d 6
 HOVER_SAG_RISKY_M = 0.1
 """A hover throttle that leaves the free flight this far low (or high) is risky (the go-to and
 the approach start off their points)."""
+
+
+def noise_gain(m) -> float:
+    """The sensor noise's gain onto the true force (NOISE_GAIN_MAX, its tool-height and mass
+    factor, and sqrt(CONTACT_DAMPING_RISKY / zeta) on a ringing contact), dimensionless."""
+    c, v = m.controller, m.vehicle
+    g = NOISE_GAIN_MAX.get(m.plant.rate_controller, NOISE_GAIN_MAX["px4"])
+    h = abs(m.tool.tip_offset_frd_m[2])
+    g *= max(0.5, (h / NOISE_REF_HEIGHT_M) * (v.mass_kg / NOISE_REF_MASS_KG))
+    zeta = (c.force_b_n_s_m + m.surface.damping_n_s_m) / (
+        2.0 * math.sqrt(m.surface.stiffness_n_m * v.mass_kg))
+    return g * (math.sqrt(CONTACT_DAMPING_RISKY / zeta) if zeta < CONTACT_DAMPING_RISKY else 1.0)
 
 
 class Finding(NamedTuple):
@@ -688,16 +708,17 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
     sig = m.sensors.force_noise_n
     bar = FORCE_BAR_PCT / 100.0 * f_d
     floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
-    gain = NOISE_GAIN_MAX[p.rate_controller] * (
-        math.sqrt(CONTACT_DAMPING_RISKY / zeta) if ringing else 1.0)
+    gain = noise_gain(m)
     est = math.sqrt((gain * sig) ** 2 + floor ** 2 + ring ** 2)
     if est > bar:
         risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
               "friction_coefficient" + (", stiffness_n_m" if ringing else ""),
               f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
-              f"pushes with the noise it measures (up to {gain:.3g} x it on the true force"
-              + (f", {NOISE_GAIN_MAX[p.rate_controller]:g} x sqrt({CONTACT_DAMPING_RISKY:g} / "
-                 f"zeta) on the ringing contact" if ringing else "")
+              f"pushes with the noise it measures (up to {gain:.3g} x it on the true force: "
+              f"{NOISE_GAIN_MAX.get(p.rate_controller, NOISE_GAIN_MAX['px4']):g} x max(0.5, "
+              f"(-d3 / {NOISE_REF_HEIGHT_M:g} m) (m / {NOISE_REF_MASS_KG:g} kg))"
+              + (f" x sqrt({CONTACT_DAMPING_RISKY:g} / zeta) on the ringing contact" if ringing
+                 else "")
               + f"), friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
               f"f_d)"
               + (f", the contact's ringing (zeta = (force_b + damping) / (2 sqrt(K_e m)) = "

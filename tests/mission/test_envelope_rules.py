@@ -261,20 +261,29 @@ def test_px4_loop_a_force_following_heading_below_40_deg_is_a_warning():
                 if f.level == F.IMPOSSIBLE]
 
 
-def test_the_noise_gain_is_per_rate_loop():
-    """PX4's loop passes more of the sensor's noise to the true force (2.3 sigma, the measured
-    top with the current controller) than the paper's (1.8): sigma 0.045 N at f_d 4.5 N without
-    friction is 2.3 % through PX4's loop (warned) and 1.8 % through the paper's (not)."""
-    case = ("[controller]\nforce_desired_n = 4.5\n[sensors]\nforce_noise_n = 0.045\n"
+def test_the_noise_gain_is_per_rate_loop_and_grows_with_the_tools_height_and_the_mass():
+    """G = NOISE_GAIN_MAX (px4 1.7, paper 1.4 at -d3 0.3 m, 1.5 kg) x max(0.5, (-d3 / 0.3) (m /
+    1.5)): sigma 0.045 N at f_d 3.5 N without friction is 2.19 % through PX4's loop (warned) and
+    1.80 % through the paper's (not); the same under a tool 0.45 m above the centre of mass
+    (x 1.5) is warned through both, and under one 0.1 m above it the factor stops at 0.5."""
+    case = ("[controller]\nforce_desired_n = 3.5\n[sensors]\nforce_noise_n = 0.045\n"
             "[surface]\nfriction_coefficient = 0.0\n")
-    px4 = [t for t in _texts(_m(case, "px4"), F.RISKY) if "force_noise_n" in t]
-    assert len(px4) == 1 and "up to 2.3 x" in px4[0] and "= 2.3 % > the 2 % bar" in px4[0], px4
-    assert not any("force_noise_n" in t for t in _texts(_m(case, "paper")))
+    noise = lambda m: [t for t in _texts(m, F.RISKY) if "force_noise_n" in t]
+    px4 = noise(_m(case, "px4"))
+    assert len(px4) == 1 and "up to 1.7 x" in px4[0] and "= 2.2 % > the 2 % bar" in px4[0], px4
+    assert noise(_m(case, "paper")) == []
+    tall = case + "[tool]\ntip_offset_frd_m = [0.35, 0.0, -0.45]\n"
+    assert F.noise_gain(_m(tall, "paper")) == pytest.approx(1.4 * 1.5)
+    assert noise(_m(tall, "paper"))
+    low = case + "[tool]\ntip_offset_frd_m = [0.35, 0.0, -0.1]\n"
+    assert F.noise_gain(_m(low, "px4")) == pytest.approx(1.7 * 0.5)
+    heavy = "[vehicle]\nmass_kg = 1.8\n"
+    assert F.noise_gain(_m(heavy, "px4")) == pytest.approx(1.7 * 1.2)
     assert F.NOISE_GAIN_MAX["px4"] > F.NOISE_GAIN_MAX["paper"]
 
 
 def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
-    """The bar is on the true force; the noise reaches it through (15) (at most 1.8-2.3 sigma by loop), and
+    """The bar is on the true force; the noise reaches it through (15) (noise_gain), and
     friction adds about 0.045 mu m g / f_d even without noise (f_d 2 N, mu 0.2: 0.066 N)."""
     texts = _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY)
     assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t for t in texts), texts
@@ -289,14 +298,14 @@ def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
 def test_a_lightly_damped_contact_mode_enters_the_force_estimate():
     """zeta < 0.18: the noise gain grows by sqrt(0.18 / zeta) and the ringing adds 0.003 m g
     (CONTACT_DAMPING_RISKY, CONTACT_RING_K); no warning of its own. K_e 1e5 N/m (zeta 0.036)
-    with the default 0.05 N noise: about 2.3 x sqrt(5) x 0.05 = 0.257 N of 6 N, warned through
+    with the default 0.05 N noise: about 1.7 x sqrt(5) x 0.05 = 0.19 N of 6 N, warned through
     both loops (the paper loop fails it, 2.18 %); K_e 1e4 (zeta 0.114) without noise passes
     (flown: 1.48 / 1.13 % with noise) and is not warned."""
     m = _m("[surface]\nstiffness_n_m = 100000.0\n")
     z = (8.0 + 20.0) / (2.0 * math.sqrt(1e5 * 1.5))
     t = [t for t in _texts(m, F.RISKY) if "force_noise_n" in t]
     assert len(t) == 1 and f"= {z:.3f} < 0.18 at K_e = 100000 N/m" in t[0], t
-    est = math.sqrt((2.3 * math.sqrt(0.18 / z) * 0.05) ** 2 + (0.045 * 0.2 * 1.5 * 9.81 / 6) ** 2
+    est = math.sqrt((1.7 * math.sqrt(0.18 / z) * 0.05) ** 2 + (0.045 * 0.2 * 1.5 * 9.81 / 6) ** 2
                     + (0.003 * 1.5 * 9.81) ** 2)
     assert f"reaches about {est:.3f} N" in t[0]
     quiet = _m("[surface]\nstiffness_n_m = 10000.0\n[sensors]\nforce_noise_n = 0.0\n")
