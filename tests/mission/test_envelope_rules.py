@@ -296,7 +296,7 @@ def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
 
 
 def test_a_lightly_damped_contact_mode_enters_the_force_estimate():
-    """zeta < 0.18: the noise gain grows by sqrt(0.18 / zeta) and the ringing adds 0.003 m g
+    """zeta < 0.18: the noise gain grows by sqrt(0.18 / zeta) and the ringing adds 0.0045 m g
     (CONTACT_DAMPING_RISKY, CONTACT_RING_K); no warning of its own. K_e 1e5 N/m (zeta 0.036)
     with the default 0.05 N noise: about 1.7 x sqrt(5) x 0.05 = 0.19 N of 6 N, warned through
     both loops (the paper loop fails it, 2.18 %); K_e 1e4 (zeta 0.114) without noise passes
@@ -306,7 +306,7 @@ def test_a_lightly_damped_contact_mode_enters_the_force_estimate():
     t = [t for t in _texts(m, F.RISKY) if "force_noise_n" in t]
     assert len(t) == 1 and f"= {z:.3f} < 0.18 at K_e = 100000 N/m" in t[0], t
     est = math.sqrt((1.7 * math.sqrt(0.18 / z) * 0.05) ** 2 + (0.045 * 0.2 * 1.5 * 9.81 / 6) ** 2
-                    + (0.003 * 1.5 * 9.81) ** 2)
+                    + (0.0045 * 1.5 * 9.81) ** 2)
     assert f"reaches about {est:.3f} N" in t[0]
     quiet = _m("[surface]\nstiffness_n_m = 10000.0\n[sensors]\nforce_noise_n = 0.0\n")
     assert not any("zeta" in x for x in _texts(quiet))
