@@ -39,16 +39,29 @@ THRUST_MARGIN_RISKY = 0.9
 """The push needs more than this fraction of max_thrust_n: risky (no room to control)."""
 TILT_MARGIN_RISKY_DEG = 10.0
 """The push's tilt within this of max_tilt_deg: risky (the monitor aborts on the swing)."""
-TILT_SWING_DEG = {"px4": 10.0, "paper": 16.0, "pid": 16.0}
+TILT_SWING_DEG = {"px4": 10.0, "paper": 12.0, "pid": 16.0}
 """... per rate loop (issue 22): the internal dynamics' first swing after the force ramp goes
-this far beyond the static push tilt. Measured on the envelope suites: 3-7 deg through PX4's
-loop on the wall; through the paper's 6-9 deg on the wall's variations, 10-24 deg on the random
-suite, where half the runs with a push tilt of 29-35 deg reached 45 deg."""
+this far beyond the static push tilt (the largest along push_path). Measured on the envelope
+suites with wall.toml's controller of 2026-12-25, completed runs on a contact with zeta >= 0.18
+(CONTACT_DAMPING_RISKY): PX4's loop up to 7.1 deg (96 runs), the paper's up to 11.5 deg (101
+runs). pid keeps the old 16 (not measured)."""
+TILT_SWING_RINGING_DEG = {"px4": 15.0, "paper": 22.0, "pid": 22.0}
+"""... on a contact that rings (zeta < CONTACT_DAMPING_RISKY): the force loop's ringing drives the
+internal dynamics. Measured, completed runs: PX4's loop up to 14.9 deg (87 runs), the paper's up
+to 21.3 deg (94 runs); the seed-7777 draw, flown as the held-out figure of the first
+recalibration, aborted two paper runs with no other finding this way (zeta 0.139 and 0.164: a
+static 23.3 deg that swung 22.5 deg, and 33.6 deg), which set the paper's 22."""
 DRAG_SPEED_FRACTION_RISKY = 0.5
 """The free-flight peak speed above this fraction of the terminal speed at the free-flight tilt
 limit ([vehicle] drag_n_s_m): risky."""
 BODY_CLEARANCE_RISKY_M = 0.1
-"""The body sphere closer than this to the surface while the tip touches it: risky."""
+"""The body sphere closer than this to the surface at the push attitude along the force phase:
+risky."""
+BODY_CLEARANCE_LEVEL_RISKY_M = 0.04
+"""The body sphere closer than this to the surface with the tip on it at level attitude (the
+touch-down): risky. Measured on the envelope suites: the 74 runs with 0.050-0.099 m (the old
+bar, 0.1 m) passed unless another finding failed them; fig3_tool_above's 0.030 m stays
+warned."""
 APPROACH_MAX_SPEED_M_S = 1.0
 """The approach reference faster than this (a far surface squeezed into the approach timeout):
 impossible; the tip would hit the surface, not touch it."""
@@ -59,52 +72,117 @@ PATH_SAMPLES = 41
 """Points checked along the take-off column and the go-to line."""
 PUSH_SAMPLES = 61
 """Instants of the force phase at which the push's wrench is checked (push_path)."""
-MOTOR_HEADROOM = 0.06
+MOTOR_HEADROOM = 0.02
 """The PX4 loop: a motor's thrust fraction in the static push above 1 - this or below this is
 risky: the hybrid laws' transients (the force ramp, tracking, internal damping, the force
-sensor's noise through (15)) need room around the static point. Calibrated on the envelope suite
-(docs/envelope.md): every px4 run that passed had >= 6.7 % both ways."""
+sensor's noise through (15)) need room around the static point. Measured on the envelope suites
+with wall.toml's controller of 2026-12-25: of the 26 PX4 runs with a motor within 6 % of an end
+(the old bar, set with the softer (13)) 19 passed and the 7 that failed were all warned of the
+force noise too; within 2 %: 5 passed, 3 failed."""
+FOLLOW_SWING_IMPOSSIBLE_DEG = 40.0
+"""PX4's loop: a push whose heading must follow the contact force (holding it needs more yaw
+than the rotors' drag gives) and swings by more than this at a reversal of the friction
+(2 atan(mu f_d / |f_h|) on a wall, 44 deg at mu 0.4) is refused. Measured (the envelope suites
+and mission/sweeps/cal_friction*.toml, 137 such PX4 runs): above 40 deg 85 of 85 failed, 66 of
+them aborted (a collision or the tilt), MC_AIRMODE 2 alike; the passes reached 38 deg. The
+paper loop (a 1 N m clamp, no rotors) passes some of them (mu 0.5 on the wall): a warning."""
 FOLLOW_SWING_RISKY_DEG = 2.0
 """A push heading that follows the contact force (push_heading_mode HEADING_FORCE) and turns
 through more than this along the push is warned (measured: every such run on the suite had
 tangential RMS 7.7-65 mm, the vehicle turning about the tip at the friction's reversals)."""
 
-BOX_TORQUE_RISKY = 0.9
-"""The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's torque
-above this fraction of the clamp on an axis is risky (above 1: refused)."""
+BOX_TORQUE_RISKY = 0.92
+"""The paper / pid loops (torque clamped per axis at [vehicle] max_torque_nm): the push's roll or
+pitch torque above this fraction of the clamp is risky (above 1: refused). Measured on the
+envelope suites: pitch at 90-91 % passed (4 runs), at 100 % aborted on the tilt, and
+fig3_tool_above at 6 N (94 %) aborts (tests/system/test_paper_missions.py). The yaw axis
+is not warned below the clamp: every push held at 96-100 % of it passed (sphere, cylinder, long
+tools: 8 runs; beyond it the heading turns, push_heading_mode). Was 0.9 on every axis."""
 V_CRIT_RISKY_RAD_S = 2.0
 """The planar escape threshold v_crit of (27) (THEORY 8) below this is risky: the push's
 transients kick the pitch rate by about 1 rad/s (max |omega| 1.05 rad/s on the default mission),
-and a rate beyond v_crit escapes (tilt abort)."""
+and a rate beyond v_crit escapes (tilt abort).
+With the internal damping scaled for the tool's well ([controller] internal_damping_v_crit_rad_s
+> 0, internal_damping_for_tool) this rule gives way to V_CRIT_RATIO_RISKY."""
+V_CRIT_RATIO_RISKY = 0.2
+"""With the internal damping scaled for the well's depth (c ~ 1 / v_crit^2), the escape follows
+the well's shape: (27)'s v_crit / w0 = sqrt(2 (1 + e^(-2 pi |gamma|)) / (1 + 4 gamma^2)), w0 =
+sqrt(g / |d3|), a function of gamma = -d1 / d3 alone. Below this it is risky. Measured on
+mission/sweeps/cal_tool.toml (d1 0.6-0.8, d3 -0.15..-0.45, both loops, mu 0.05 and 0.2): every
+tool with v_crit / w0 <= 0.175 (gamma >= 4: d3 = -0.15) aborted on the tilt through both loops,
+every one with >= 0.218 (gamma <= 3.2) completed, passing through both unless the yaw was beyond
+the rotors; v_crit itself did not order them (1.37 rad/s passed, 1.42 aborted)."""
 FORCE_BAR_PCT = 2.0
 """review's force bar: the true normal force's RMS error <= 2 % of f_d (aerotool.review)."""
 TANGENTIAL_BAR_M = 0.005
 """review's tangential bar: RMS |q_l - q_d| <= 5 mm."""
-NOISE_GAIN_MAX = {"px4": 2.3, "paper": 1.8, "pid": 2.3}
+NOISE_GAIN_MAX = {"px4": 1.7, "paper": 1.4, "pid": 1.7}
 """The true force's RMS error that the force sensor's noise alone causes, per unit of its
-standard deviation, per rate loop: the force law (15) acts on f_h = f + noise, so the vehicle
-pushes with the noise, filtered by the loop and the contact. Measured (sqrt(err^2 - floor^2) /
-force_noise_n over the completed runs where the noise dominates: force_noise_n >= 0.02 N, the
-friction floor below 0.3 of the noise part, zeta >= 0.18) on the envelope suite and the random
-draws 22, 2022, 4242 with wall.toml's controller of 2026-12-25 (tangential (13) k 16 / b 8 /
-k_i 4, a 2 s ramp): the paper loop 1.0-1.41 on clean pushes; PX4's loop 1.0-2.27 on clean pushes
-(tangential < 3 mm; before that controller the top was 1.8), the heavy or low-f_d pushes at the
-top (m 1.89 kg, f_d 5 N: 2.23; f_d 3.7 N: 2.27). PX4's loop feeds the measured force into its
-rate inversion's contact torque (offboard.kernels.rate_command) as well as into (15)."""
-TRACKING_LAG_S = {"px4": 0.03, "paper": 0.025, "pid": 0.03}
-"""Tangential RMS error ~ this x the RMS speed of q_d: the rate loop's and the link's lag behind
-the moving reference (measured on the envelope suite: wall 3.5 mm at 0.085 m/s RMS, the sine at
-period 6 s 8.5 mm at 0.22 m/s through PX4's loop; 2.8 and 5.1 mm through the paper's)."""
-LINK_LATENCY_RISKY_PERIODS = {"px4": 0.5, "paper": 1.0, "pid": 0.5}
-"""[link] latency + jitter at or beyond this many control periods is risky (the suite: 5 ms
-fails through PX4's loop, 20 ms through both, at the 10 ms period)."""
+standard deviation, per rate loop, for the wall's tool height (-d3 = NOISE_REF_HEIGHT_M) and
+mass (NOISE_REF_MASS_KG); scaled by max(0.5, (-d3 / 0.3 m) (m / 1.5 kg)) (noise_gain). The force
+law (15) acts on f_h = f + noise, and the loops feed the measured force into the contact moment
+d x f they compensate (offboard.kernels.rate_command), so the noise shakes the attitude by ~ |d3|
+sigma and the thrust ~ m g turns that into a force on the surface ~ m g |d3| sigma. Measured
+with wall.toml's controller of 2026-12-25 (the noise part of the true force's error over
+force_noise_n): a regression on the random draws gave exponents 1.2 / 1.5 on -d3 and 0.6 / 1.2
+on m (px4 / paper); with the factor, the gains that leave no failed force bar unwarned on the
+tuning suites (envelope.toml, the draws 22, 2022, 4242, 7777, 9191, cal_friction, cal_tool) are
+1.6 (px4) and 1.4 (paper) (1.7: a margin of 1.08 on the least-warned failure); a gain without
+the factor (the old 2.3 / 1.8) warned 39 / 38 runs that passed there, with it 19 / 22."""
+NOISE_REF_HEIGHT_M = 0.3
+"""The tool height -d3 at which NOISE_GAIN_MAX holds (wall.toml's tool)."""
+NOISE_REF_MASS_KG = 1.5
+"""The mass at which NOISE_GAIN_MAX holds (wall.toml's vehicle)."""
+
+
+TRACKING_LAG_S = {"px4": 0.015, "paper": 0.008, "pid": 0.015}
+"""The rate loop's own lag behind the moving reference, s: the tangential RMS error is estimated
+as (TRACKING_LAG_S + LATENCY_LAG_GAIN x (latency + jitter)) x the RMS speed of q_d, against the
+5 mm bar. Measured with wall.toml's controller of 2026-12-25 (tangential (13) k 16 / b 8 / k_i 4)
+on mission/sweeps/cal_link.toml (the wall, latency 0-80 ms, the sine at 15.7 / 6 / 4 s): PX4's
+loop 1.7 / 3.5 / 3.9 mm at 0.083 / 0.206 / 0.315 m/s RMS without latency, 5.6 / 5.9 mm at 10 ms
+for the two fast sines, 6.8 mm at 60 ms for the wall's; the paper's 1.2 / 2.4 / 3.0 mm, 5.2 /
+6.0 mm at 25 ms for the fast sines. The pair (lag, gain) per loop is the one that puts every
+point of that grid on the right side of the bar (px4 15 ms with gain 1.0, paper 8 ms with 0.7;
+the old 30 / 25 ms were measured with the softer (13) k 4 / b 4 / k_i 0)."""
+LATENCY_LAG_GAIN = {"px4": 1.0, "paper": 0.7, "pid": 1.0}
+"""How much of the link's latency + jitter adds to the tracking lag, per rate loop (see
+TRACKING_LAG_S): PX4's loop acts on a tip position that is the latency old, so the whole delay
+adds (1.0); the paper's ideal rate loop lets 0.7 of it through (the grid's slopes: 0.31-0.5 mm
+per ms per m/s against PX4's 0.7-1.0)."""
+LINK_LATENCY_UNSTABLE_S = 0.07
+"""[link] latency + jitter at or beyond this (s) is risky whatever the trajectory: the force and
+attitude loops lose their phase margin (cal_link.toml: 60 ms completes through both loops with
+the force within 1.8 %; 80 ms aborts the paper loop on the tilt and fails PX4's force bar at
+3.5-28.6 %)."""
 LINK_LOSS_RISKY = 0.1
 """[link] loss_fraction above this is risky (the suite: 5 % passes, 20 % fails both)."""
 CONTACT_DAMPING_RISKY = 0.18
 """The contact mode's damping ratio zeta = (force_b + contact damping) / (2 sqrt(K_e m)) below
-this is risky: the force loop (15) rings on a stiff surface and the ringing swings the internal
-dynamics (tilt aborts). Measured on the envelope suites (docs/envelope.md): 17 of the 23 runs
-with zeta in [0.15, 0.18) failed a bar, 3 of 11 in [0.18, 0.2); the wall (zeta 0.21) passes."""
+which the force loop (15) rings on the surface. It enters the force estimate (no warning of its
+own) twice: the sensor noise through (15) reaches the true force through that resonance, and
+white noise through a mode of damping zeta comes out with an RMS ~ 1 / sqrt(zeta), so the noise
+gain is NOISE_GAIN_MAX x sqrt(CONTACT_DAMPING_RISKY / zeta) below it; and the ringing adds an
+error of its own, CONTACT_RING_K m g, in quadrature. Measured on the envelope suites (completed
+runs, the friction floor removed): the noise gain stays within NOISE_GAIN_MAX above zeta 0.18
+and grows to 3.4-3.5 (px4) / 3.1 (paper) below 0.16; without noise the true force keeps an
+excess of up to 0.006 m g below 0.18 and none above. As a warning of its own (the old rule,
+zeta < 0.18) it passed 44-49 of the 62-65 runs it warned per random draw."""
+RINGING_TOOL_HEIGHT_M = 0.25
+"""A ringing contact (zeta < CONTACT_DAMPING_RISKY) with the tool tip less than this above the
+centre of mass (-d3) is risky on its own: measured, the runs of the random draws that failed
+with no other finding (seeds 7777 and 9191, each the held-out draw of a rule set here: two
+paper-loop tilt aborts after swings of 22-27 deg, one PX4 run at 8.2 mm tangential, one
+paper abort at a static 33.6 deg) all had -d3 = 0.205-0.236 m; with -d3 >= 0.25 m no ringing
+run failed without another finding in the six draws. The old rule warned every zeta < 0.18:
+44-49 of its 62-65 warnings per draw passed."""
+CONTACT_RING_K = 0.0045
+"""The ringing contact's own true-force RMS error, a fraction of m g (see CONTACT_DAMPING_RISKY).
+Single runs reached an excess of 0.006 m g and passed. 0.003, the smallest that left no failed
+force bar unwarned on the tuning suites, let one through on the seed-6161 draw (the held-out
+draw of that rule set: paper loop, 2.02 % against an estimate of 1.61 %, the ringing's part
+0.047 N); 0.0045 leaves none on the eight draws flown (envelope.toml, seeds 22, 2022, 4242, 7777,
+9191, 5151, 6161), at 3-7 points of the warnings' precision."""
 FORCE_FLOOR_K = 0.045
 """The true force's RMS error without sensor noise: about FORCE_FLOOR_K mu m g / f_d (N): the
 tip's stick and slip under friction shake the normal force, more so the more weight each newton
@@ -113,6 +191,18 @@ of push carries (measured on the envelope suites without noise: 0.019 N at f_d 6
 HOVER_SAG_RISKY_M = 0.1
 """A hover throttle that leaves the free flight this far low (or high) is risky (the go-to and
 the approach start off their points)."""
+
+
+def noise_gain(m) -> float:
+    """The sensor noise's gain onto the true force (NOISE_GAIN_MAX, its tool-height and mass
+    factor, and sqrt(CONTACT_DAMPING_RISKY / zeta) on a ringing contact), dimensionless."""
+    c, v = m.controller, m.vehicle
+    g = NOISE_GAIN_MAX.get(m.plant.rate_controller, NOISE_GAIN_MAX["px4"])
+    h = abs(m.tool.tip_offset_frd_m[2])
+    g *= max(0.5, (h / NOISE_REF_HEIGHT_M) * (v.mass_kg / NOISE_REF_MASS_KG))
+    zeta = (c.force_b_n_s_m + m.surface.damping_n_s_m) / (
+        2.0 * math.sqrt(m.surface.stiffness_n_m * v.mass_kg))
+    return g * (math.sqrt(CONTACT_DAMPING_RISKY / zeta) if zeta < CONTACT_DAMPING_RISKY else 1.0)
 
 
 class Finding(NamedTuple):
@@ -487,7 +577,10 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
             push_bad("[tool] tip_offset_frd_m, [controller] force_desired_n",
                      f"the contact moment |d x f_e| about body {'xyz'[i]} is {need:.3f} N m > "
                      f"the {lim[i]:.3f} N m available ([vehicle] max_torque_nm): {where(s)}")
-        elif worst > BOX_TORQUE_RISKY:
+        elif rp > BOX_TORQUE_RISKY:
+            s, i = max(((s_, j) for s_ in path for j in (0, 1)),
+                       key=lambda x: abs(x[0].tau_rotor_nm[x[1]]) / lim[x[1]])
+            need, worst = abs(s.tau_rotor_nm[i]), rp
             risky("[tool] tip_offset_frd_m, [controller] force_desired_n",
                   f"the contact moment about body {'xyz'[i]} is {need:.3f} N m, "
                   f"{100 * worst:.0f} % of the {lim[i]:.3f} N m available ([vehicle] "
@@ -512,16 +605,26 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
                 why = "the plant's clamp"
             izz = v.inertia_kg_m2[2]
             t_turn = 2.0 * math.sqrt(swing * izz / cap) if cap > 0.0 else math.inf
-            risky(keys + ", [controller] yaw_follows_contact",
-                  f"holding the planned heading needs up to {need:.2f} N m of yaw (the contact "
-                  f"moment, friction mu f_d at the tool's lever) and {src} {cap:.2f} N m along "
-                  f"the push ({why}), so "
-                  f"the push's heading follows the contact force (the tool along it: no moment "
-                  f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
-                  f"friction's reversals swing it at once; at {cap:.2f} N m the turn takes at "
-                  f"least 2 sqrt(swing I_zz / tau) = {t_turn:.2f} s); the tip slides while the "
-                  f"vehicle turns (the suite: 4.7-254 mm tangential RMS, PX4's loop aborting at "
-                  f"mu >= 0.5 on the wall): expect the tangential bar to fail or an abort")
+            if rc == "px4" and math.degrees(swing) > FOLLOW_SWING_IMPOSSIBLE_DEG:
+                push_bad("[surface] friction_coefficient, [controller] force_desired_n, [tool] "
+                         "tip_offset_frd_m",
+                         f"mu = {mu:g} at f_d = {f_d:g} N: holding the heading needs {need:.2f} N "
+                         f"m of yaw and the rotors give at most {cap:.2f} N m (PX4's allocation, "
+                         f"MC_AIRMODE = {m.px4.MC_AIRMODE}), and following the contact force "
+                         f"swings the heading {math.degrees(swing):.0f} deg at the friction's "
+                         f"reversals (> {FOLLOW_SWING_IMPOSSIBLE_DEG:g} deg: every such push "
+                         f"through PX4's loop failed, most aborted)")
+            else:
+                risky(keys + ", [controller] yaw_follows_contact",
+                      f"holding the planned heading needs up to {need:.2f} N m of yaw (the contact "
+                      f"moment, friction mu f_d at the tool's lever) and {src} {cap:.2f} N m along "
+                      f"the push ({why}), so "
+                      f"the push's heading follows the contact force (the tool along it: no moment "
+                      f"on yaw), turning through {math.degrees(swing):.0f} deg along the push (the "
+                      f"friction's reversals swing it at once; at {cap:.2f} N m the turn takes at "
+                      f"least 2 sqrt(swing I_zz / tau) = {t_turn:.2f} s); the tip slides while the "
+                      f"vehicle turns (the suites: 4.7-254 mm tangential RMS through both loops, "
+                      f"aborts through PX4's): expect the tangential bar to fail or an abort")
 
 
     # the body sphere along the push (the attitude follows the normal and the friction)
@@ -566,63 +669,88 @@ def _push_rules(m, risky, push_bad, theorem1) -> None:
 
     # the escape threshold of the planar internal dynamics (the tool's length against its height)
     vc = planar_escape_rate(d)
-    if not theorem1 and vc is not None and vc < V_CRIT_RISKY_RAD_S:
+    scaled = c.internal_damping_v_crit_rad_s > 0.0 and c.internal_damping_1_s > 0.0
+    if not theorem1 and vc is not None and scaled and d[2] < 0.0:
+        # with the damping scaled for the well's depth, the well's shape decides: v_crit / w0
+        ratio = vc / math.sqrt(G_M_S2 / abs(d[2]))
+        if ratio < V_CRIT_RATIO_RISKY:
+            risky("[tool] tip_offset_frd_m",
+                  f"d = {_fmt(d)} m: the internal dynamics' escape threshold (27) is v_crit = "
+                  f"{vc:.2f} rad/s, only {ratio:.3f} of the well's w0 = sqrt(g / |d3|) (< "
+                  f"{V_CRIT_RATIO_RISKY:g}: gamma = -d1 / d3 = {-d[0] / d[2]:.2f}, a tool long "
+                  f"for its height), which the internal damping scaled for the well "
+                  f"({internal_damping_for_tool(m):.2f} 1/s) does not hold: expect an escape "
+                  f"(tilt abort)")
+    elif not theorem1 and vc is not None and vc < V_CRIT_RISKY_RAD_S:
         risky("[tool] tip_offset_frd_m",
               f"d = {_fmt(d)} m: the planar escape threshold of the internal dynamics (27) is "
               f"v_crit = {vc:.2f} rad/s (< {V_CRIT_RISKY_RAD_S:g}: a long tool low above the "
               f"centre of mass); the push's transients reach about 1 rad/s: expect an escape "
-              f"(tilt abort)" + (
-                  f", or, with the internal damping scaled for this well (internal_damping_v_"
-                  f"crit_rad_s: {internal_damping_for_tool(m):.2f} 1/s instead of "
-                  f"{c.internal_damping_1_s:g}), a larger tangential error"
-                  if internal_damping_for_tool(m) > c.internal_damping_1_s else ""))
+              f"(tilt abort)")
 
     # the contact mode: the vehicle's mass on the surface's spring, damped by (15)'s b and the
-    # contact's damping
+    # contact's damping; below CONTACT_DAMPING_RISKY it rings and adds to the force error
     ke, ce = m.surface.stiffness_n_m, m.surface.damping_n_s_m
     zeta = (c.force_b_n_s_m + ce) / (2.0 * math.sqrt(ke * v.mass_kg))
-    if zeta < CONTACT_DAMPING_RISKY:
-        risky("[surface] stiffness_n_m, damping_n_s_m, [controller] force_b_n_s_m",
+    ringing = zeta < CONTACT_DAMPING_RISKY
+    ring = CONTACT_RING_K * v.mass_kg * G_M_S2 if ringing else 0.0
+    if ringing and -d[2] < RINGING_TOOL_HEIGHT_M:
+        risky("[surface] stiffness_n_m, damping_n_s_m, [controller] force_b_n_s_m, [tool] "
+              "tip_offset_frd_m",
               f"the contact mode (mass {v.mass_kg:g} kg on K_e = {ke:g} N/m, "
-              f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by "
-              f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
-              f"{CONTACT_DAMPING_RISKY:g}): the force rings and swings the internal dynamics; "
-              f"about half such runs of the envelope suites failed a bar or tilted past "
-              f"max_tilt_deg")
+              f"{math.sqrt(ke / v.mass_kg) / (2 * math.pi):.1f} Hz) is damped only by zeta = "
+              f"(force_b + damping) / (2 sqrt(K_e m)) = {zeta:.3f} (< "
+              f"{CONTACT_DAMPING_RISKY:g}) and the tool sits only {-d[2]:.3f} m above the centre "
+              f"of mass (< {RINGING_TOOL_HEIGHT_M:g} m): the ringing swings the internal "
+              f"dynamics up to 27 deg past the push tilt (the suites: tilt aborts, 8 mm "
+              f"tangential)")
 
     # the force sensor's noise and the friction's floor against the force bar (the bar is on
     # the TRUE force: the noise enters only through (15))
     sig = m.sensors.force_noise_n
     bar = FORCE_BAR_PCT / 100.0 * f_d
     floor = FORCE_FLOOR_K * mu * v.mass_kg * G_M_S2 / f_d
-    gain = NOISE_GAIN_MAX[p.rate_controller]
-    est = math.hypot(gain * sig, floor)
+    gain = noise_gain(m)
+    est = math.sqrt((gain * sig) ** 2 + floor ** 2 + ring ** 2)
     if est > bar:
         risky("[sensors] force_noise_n, [controller] force_desired_n, [surface] "
-              "friction_coefficient",
+              "friction_coefficient" + (", stiffness_n_m" if ringing else ""),
               f"force_noise_n = {sig:g} N is {100 * sig / f_d:.2f} % of f_d = {f_d:g} N: (15) "
-              f"pushes with the noise it measures (up to {gain:g} x it on the true "
-              f"force), and friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
-              f"f_d): the true force's RMS "
-              f"error reaches about {est:.3f} N = {100 * est / f_d:.1f} % > the "
-              f"{FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
+              f"pushes with the noise it measures (up to {gain:.3g} x it on the true force: "
+              f"{NOISE_GAIN_MAX.get(p.rate_controller, NOISE_GAIN_MAX['px4']):g} x max(0.5, "
+              f"(-d3 / {NOISE_REF_HEIGHT_M:g} m) (m / {NOISE_REF_MASS_KG:g} kg))"
+              + (f" x sqrt({CONTACT_DAMPING_RISKY:g} / zeta) on the ringing contact" if ringing
+                 else "")
+              + f"), friction mu = {mu:g} adds about {floor:.3f} N ({FORCE_FLOOR_K:g} mu m g / "
+              f"f_d)"
+              + (f", the contact's ringing (zeta = (force_b + damping) / (2 sqrt(K_e m)) = "
+                 f"{zeta:.3f} < {CONTACT_DAMPING_RISKY:g} at K_e = {ke:g} N/m) about {ring:.3f} "
+                 f"N ({CONTACT_RING_K:g} m g)" if ringing else "")
+              + f": the true force's RMS error reaches about {est:.3f} N = {100 * est / f_d:.1f} "
+              f"% > the {FORCE_BAR_PCT:g} % bar (review's bar is on the true force)")
 
     # a tip that never slides: static friction keeps it where it touched down
-    if m.task.trajectory == "hold" and mu > 0.0:
+    if m.task.trajectory == "hold" and mu > 0.0 and c.tangential_ki <= 0.0:
         stick = mu * f_d / c.tangential_k
         risky("[task] trajectory, [surface] friction_coefficient",
               f"trajectory = \"hold\" with mu = {mu:g}: the tip sticks where it touched down, and "
               f"(13)'s spring k e frees it only beyond mu f_d / k = {stick:.2f} m; the tangential "
-              f"error is the touch-down offset (the envelope suite: 12.3 mm through PX4's loop, "
-              f"1.7 mm through the paper's)")
+              f"error is the touch-down offset (measured with k 4 and no integral: 12.3 mm "
+              f"through PX4's loop, 1.7 mm through the paper's)")
 
-    # the tangential tracking lag against the 5 mm bar
-    lag = TRACKING_LAG_S.get(rc, 0.03)
+    # the tangential tracking lag (the rate loop's and the link's delay) against the 5 mm bar
+    lag = TRACKING_LAG_S.get(rc, 0.015)
+    delay = m.link.latency_s + m.link.jitter_s
+    k_lat = LATENCY_LAG_GAIN.get(rc, 1.0)
     vr = _trajectory_speed_rms(m)
-    if lag * vr > TANGENTIAL_BAR_M:
-        risky("[task] trajectory_amplitude_q, trajectory_period_s",
+    t_est = (lag + k_lat * delay) * vr
+    if t_est > TANGENTIAL_BAR_M:
+        risky("[task] trajectory_amplitude_q, trajectory_period_s" + (
+                  ", [link] latency_s, jitter_s" if delay else ""),
               f"q_d moves at {vr:.3f} m/s RMS: the {rc} rate loop lags about {1e3 * lag:.0f} ms "
-              f"behind it, about {1e3 * lag * vr:.1f} mm RMS > the {1e3 * TANGENTIAL_BAR_M:g} mm "
+              f"behind it" + (f" and the link's {1e3 * delay:g} ms of latency + jitter add "
+                              f"{k_lat:g} x that" if delay else "")
+              + f", about {1e3 * t_est:.1f} mm RMS > the {1e3 * TANGENTIAL_BAR_M:g} mm "
               f"tangential bar")
 
 
@@ -680,16 +808,16 @@ def _hover_throttle_rule(m, risky, pushes) -> None:
 
 
 def _link_rules(m, risky) -> None:
-    """[link] faults against the control period (the measured limits: LINK_* constants)."""
+    """[link] faults: latency + jitter beyond the loops' stability (LINK_LATENCY_UNSTABLE_S; its
+    effect on the tracking lag is in _push_rules), datagram loss (LINK_LOSS_RISKY)."""
     lk, rc = m.link, m.plant.rate_controller
-    period = 1.0 / min(m.controller.telemetry_rate_hz, m.plant.ekf_rate_hz)
     lat = lk.latency_s + lk.jitter_s
-    k = LINK_LATENCY_RISKY_PERIODS.get(rc, 0.5)
-    if lat >= k * period:
+    if lat >= LINK_LATENCY_UNSTABLE_S:
         risky("[link] latency_s, jitter_s",
-              f"{1e3 * lat:g} ms of latency + jitter is {lat / period:.1f} control periods "
-              f"({1e3 * period:g} ms): the {rc} loop acts on old samples (>= {k:g} periods: "
-              f"expect the tangential or force bar to fail)")
+              f"{1e3 * lat:g} ms of latency + jitter (>= {1e3 * LINK_LATENCY_UNSTABLE_S:g} ms): "
+              f"the {rc} loop's force and attitude loops act on samples too old to stay damped "
+              f"(measured: 80 ms aborts on the tilt or fails the force bar); expect an abort or "
+              f"a failed bar")
     if lk.loss_fraction > LINK_LOSS_RISKY:
         risky("[link] loss_fraction",
               f"{100 * lk.loss_fraction:g} % of the datagrams lost (> {100 * LINK_LOSS_RISKY:g} "
@@ -912,14 +1040,22 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                 f"pushing f_d = {f_d:g} N against the surface normal {_fmt(n)} needs a tilt of "
                 f"{tilt_deg:.1f} deg >= max_tilt_deg = {c.max_tilt_deg:g} deg")
         else:
-            swing = TILT_SWING_DEG.get(p.rate_controller, TILT_MARGIN_RISKY_DEG)
+            zeta = (c.force_b_n_s_m + m.surface.damping_n_s_m) / (
+                2.0 * math.sqrt(m.surface.stiffness_n_m * m.vehicle.mass_kg))
+            ringing = zeta < CONTACT_DAMPING_RISKY
+            swing = (TILT_SWING_RINGING_DEG if ringing else TILT_SWING_DEG).get(
+                p.rate_controller, TILT_MARGIN_RISKY_DEG)
             path_tilt = max([tilt_deg] + [math.degrees(s.tilt_rad) for s in push_path(m, 21)])
             if path_tilt > c.max_tilt_deg - swing:
-                risky("[controller] force_desired_n, max_tilt_deg",
+                risky("[controller] force_desired_n, max_tilt_deg"
+                      + (", [surface] stiffness_n_m" if ringing else ""),
                       f"pushing f_d = {f_d:g} N needs a tilt of {path_tilt:.1f} deg, within "
                       f"{swing:g} deg of max_tilt_deg = {c.max_tilt_deg:g} deg (the internal "
                       f"dynamics swing that far beyond it after the ramp through the "
-                      f"{p.rate_controller} loop)")
+                      f"{p.rate_controller} loop"
+                      + (f", on a contact that rings: zeta = (force_b + damping) / (2 sqrt(K_e "
+                         f"m)) = {zeta:.3f} < {CONTACT_DAMPING_RISKY:g}" if ringing else "")
+                      + ")")
 
     # ---- the start
     com0 = _start_com(m)
@@ -1018,10 +1154,10 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                 f"(level) h at the centre of mass is {hb_level:.4f} m < arm_radius_m = "
                 f"{R_ARM:g} m")
         else:
-            if hb_level - R_ARM < BODY_CLEARANCE_RISKY_M:
+            if hb_level - R_ARM < BODY_CLEARANCE_LEVEL_RISKY_M:
                 risky("[tool] tip_offset_frd_m, [vehicle] arm_radius_m",
                       f"with the tip on the surface (level) the body sphere is only "
-                      f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_RISKY_M:g} m): a "
+                      f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_LEVEL_RISKY_M:g} m): a "
                       f"swing of the internal dynamics collides")
 
     # ---- the push along the force phase: actuators, clearance, escape, noise, lag

@@ -1,7 +1,7 @@
 """Latency compensation: the telemetry sample predicted forward to when its answer takes effect.
 
 `LatencyEstimate` (tau from TIMESYNC, no clock offset: docs/DEVNOTES.md "Link faults and
-latency") and `Predictor` (the model and what it leaves out: DEVNOTES "offboard/",
+latency") and `Predictor` (the model and what it leaves out: the same section,
 docs/px4_control.md 4). Pure math, no I/O; tau = 0 on a perfect lockstep link.
 """
 
@@ -17,7 +17,7 @@ MAX_PREDICT_S = 0.25
 
 
 def flown_sample(s, predictor, latency, px4_loop: bool, period_us: int):
-    """The sample the controller steps on (offboard.client; aerotool.linkloop the same): `s`
+    """The sample the controller steps on (offboard.client; aerotool.inprocess.linkloop the same): `s`
     predicted to when its answer acts, PX4's rate loop taking a setpoint when it arrives (tau
     as measured) and the paper's at its control steps (tau in whole periods); `s` itself
     without compensation (`predictor` None), with no latency, or above MAX_PREDICT_S."""

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from aerotool.wirelog import px4
+from aerotool.wire import px4
 
 from aerotool.mission import jit
 
@@ -123,7 +123,7 @@ class PlantCore:
     Every period runs `sitl_plant.kernels.period` on the tables of `physics`, `sensors` and
     the autopilot's rate loop (compiled, or interpreted when AEROTOOL_NUMBA=0); those objects
     are the named views of that state, so there is nothing to copy or sync. `accel`: whether
-    callers may fuse this core into a compiled loop of their own (`aerotool.fastloop`); None =
+    callers may fuse this core into a compiled loop of their own (`aerotool.inprocess.fastloop`); None =
     when the kernels are compiled. `accelerated` says whether they are and it may.
 
     `PlantCore(mission, seed=None)` owns a `Physics`, a `Sensors` and an `Autopilot` and the
@@ -285,7 +285,7 @@ class PlantCore:
 
     def tables(self) -> tuple:
         """The kernels' tables of the physics and the sensors, as `kernels.period` and the fused
-        loop (aerotool.fastloop) take them: (BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS,
+        loop (aerotool.inprocess.fastloop) take them: (BODY, BODY_PARAMS, EVENT, SENSED, SENSOR_PARAMS,
         the noise streams, the delay ring)."""
         ph, se = self.physics, self.sensors
         return ph.S, ph.P, ph.EV, se.SN, se.SP, se.RNG, se.BUF
@@ -301,13 +301,17 @@ class PlantCore:
         """Simulated time after j physics steps, us."""
         return (j * 1_000_000) // self.physics_rate_hz
 
+    def physics_event(self, j: int, kind: str, text: str) -> Event:
+        """The Event of a physics event (`kind`: collision, hard_landing, contact, contact_lost,
+        saturation; `text`) after physics step j, its severity by kind: what `step` queues, for
+        a loop that runs the period kernel itself (the fused loop's events)."""
+        return Event(self.t_us_at(j), _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING), text, kind)
+
     def _drain_physics(self) -> None:
         ev = self.physics.events
         if ev:
-            t = self.t_us_at(self._j)
             for kind, text in ev:
-                self.events.append(Event(t, _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
-                                         str(text), str(kind)))
+                self.events.append(self.physics_event(self._j, str(kind), str(text)))
             ev.clear()
 
     def _pull_autopilot_events(self) -> None:
@@ -329,9 +333,7 @@ class PlantCore:
                        ph.EV, self._j, self.n_sub, self.physics_rate_hz)
         if nev:
             for j, kind, text in ph.decode_events(nev):
-                self.events.append(Event(self.t_us_at(j),
-                                         _PHYSICS_EVENT_SEVERITY.get(kind, SEV_WARNING),
-                                         text, kind))
+                self.events.append(self.physics_event(j, kind, text))
         self._j += self.n_sub
         self.k += 1
         self.t_us = self.t_us_at(self._j)

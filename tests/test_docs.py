@@ -49,7 +49,7 @@ def _headings(name: str) -> list[str]:
 def test_the_scan_sees_the_sources():
     names = {_rel(p) for p in SOURCES}
     assert "README.md" in names and "pyproject.toml" in names
-    assert "wirelog/wire.py" in names and "docs/DEVNOTES.md" in names
+    assert "wire/wire.py" in names and "docs/DEVNOTES.md" in names
     assert not any(n.startswith(".venv") for n in names)
 
 
@@ -145,7 +145,7 @@ def test_cited_contract_sections_exist():
 
 
 def test_cited_devnotes_sections_exist():
-    # DEVNOTES "wirelog/", docs/DEVNOTES.md "Where PX4's code corrects WIRE.md", ... (a section
+    # DEVNOTES "wire/", docs/DEVNOTES.md "Where PX4's code corrects WIRE.md", ... (a section
     # renamed or dropped must take its citations with it)
     cite = re.compile(r'(?:docs/DEVNOTES\.md|DEVNOTES),? (?:section )?\(?"([^"]+)"')
     heads = _headings("DEVNOTES")

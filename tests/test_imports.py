@@ -4,7 +4,9 @@ inside functions included, so a dependency is caught whether or not a test path 
 - `sitl_plant` never reaches `offboard` and `offboard` never reaches `sitl_plant`, directly or
   through any module they import (README: they meet only on the wire and in the mission file);
   neither reaches the top layer (`aerotool/`: the CLI, fly, the in-process loops).
-- `mission` and `wirelog` (the shared leaves) reach none of `sitl_plant`, `offboard`, `aerotool`.
+- `mission`, `wire` and `runlog` (the shared leaves) reach none of `sitl_plant`, `offboard`,
+  `aerotool`; the wire never reaches the run log (the log records the wire's messages and takes
+  the dialect for their schemas, never the other way round).
 - No import cycle at all: none between the modules of one package, none across packages.
 - aerotool.review: `metrics` and `text` import no matplotlib, `metrics` prints nothing, and no
   module of the review reaches `aerotool.cli`.
@@ -20,7 +22,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("mission", "wirelog", "sitl_plant", "offboard", "aerotool")
+PACKAGES = ("mission", "wire", "runlog", "sitl_plant", "offboard", "aerotool")
 """The rooms: folders of the repository, each installed under the one import name `aerotool`
 (pyproject's package-dir: aerotool.mission is mission/, ...; aerotool itself is aerotool/)."""
 _SETUPTOOLS = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"][
@@ -128,9 +130,10 @@ def _forbidden(pkg: str, banned: tuple[str, ...]) -> list[str]:
 
 def test_the_graph_is_read():
     """The reader of the graph sees what it must (else the rules below would pass vacuously)."""
-    assert "aerotool.sitl_plant.core" in MODULES and "aerotool.wirelog.reader" in MODULES
-    assert "aerotool.wirelog.px4" in imports_of("aerotool.sitl_plant.core")
-    assert "aerotool.wirelog.writer" in imports_of("aerotool.wirelog.reader")   # relative import
+    assert "aerotool.sitl_plant.core" in MODULES and "aerotool.runlog.reader" in MODULES
+    assert "aerotool.wire.px4" in imports_of("aerotool.sitl_plant.core")
+    assert "aerotool.runlog.writer" in imports_of("aerotool.runlog.reader")   # relative import
+    assert "aerotool.wire.dialect" in imports_of("aerotool.runlog.schemas")   # lazy, log -> wire
     assert "aerotool.mission.model" in reach("aerotool.cli")
     assert "aerotool.review.metrics" in imports_of("aerotool.review")   # from .metrics import
 
@@ -139,7 +142,8 @@ def test_the_graph_is_read():
     ("sitl_plant", ("offboard", "aerotool")),
     ("offboard", ("sitl_plant", "aerotool")),
     ("mission", ("sitl_plant", "offboard", "aerotool")),
-    ("wirelog", ("sitl_plant", "offboard", "aerotool")),
+    ("wire", ("sitl_plant", "offboard", "aerotool", "runlog")),
+    ("runlog", ("sitl_plant", "offboard", "aerotool")),
 ])
 def test_no_forbidden_imports(pkg, banned):
     bad = _forbidden(pkg, banned)
@@ -196,7 +200,7 @@ def test_no_import_cycle_inside_a_package(pkg):
 
 
 def test_the_whole_module_graph_is_a_dag():
-    """No cycle across packages either (e.g. mission -> wirelog -> mission), lazy imports
+    """No cycle across packages either (e.g. mission -> wire -> mission), lazy imports
     included: every project module, every edge."""
     found = _sccs({m: sorted(imports_of(m)) for m in MODULES})
     assert not found, f"import cycles: {[sorted(c) for c in found]}"
@@ -224,6 +228,67 @@ def _imports_top(module: str, top: str) -> bool:
     return False
 
 
+def _room(module: str) -> str:
+    """A module's room for the private-name rule: a package folder of the top layer
+    (aerotool.inprocess, aerotool.review, aerotool.sweep) is a room of its own."""
+    parts = module.split(".")
+    if _top(module) == "aerotool" and len(parts) > 1 and (ROOT / "aerotool" / parts[1]).is_dir():
+        return ".".join(parts[:2])
+    return _top(module)
+
+
+def _private_imports(module: str) -> list[str]:
+    """`from M import _name` of a project module M of another room than `module`'s."""
+    is_package = MODULES[module].name == "__init__.py"
+    bad = []
+    for n in ast.walk(_parsed(module)):
+        if isinstance(n, ast.ImportFrom):
+            src = _resolve(module, is_package, n)
+            while src and src not in MODULES:
+                src = src.rpartition(".")[0]
+            if src and _room(src) != _room(module):
+                bad += [f"{module}:{n.lineno}: from {src} import {a.name}" for a in n.names
+                        if a.name.startswith("_") and not a.name.startswith("__")]
+    return bad
+
+
+def _private_attributes(tree: ast.AST) -> list[str]:
+    """`x._name` read or written on anything but self / cls."""
+    return [f"{n.lineno}: {ast.unparse(n)}" for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and n.attr.startswith("_")
+            and not n.attr.startswith("__") and ast.unparse(n.value) not in ("self", "cls")]
+
+
+def test_no_private_name_imported_across_rooms():
+    """A room uses another room's public names only (issue 24: the fused loop imported
+    offboard.core._NAN and sitl_plant.core._PHYSICS_EVENT_SEVERITY)."""
+    assert _room("aerotool.inprocess.fastloop") == "aerotool.inprocess"
+    assert _room("aerotool.inprocess") == "aerotool.inprocess"
+    assert _room("aerotool.fly") == "aerotool" and _room("aerotool.offboard.core") == "offboard"
+    bad = [b for m in MODULES for b in _private_imports(m)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_inprocess_loops_read_no_private_attribute():
+    """The in-process loops drive the cores through their public entry points (tables(),
+    arrays(), steady(), physics_event(), ...), not through another object's private state."""
+    assert _private_attributes(ast.parse("ap._entry_pending; self._pack(); x.__class__")) == [
+        "1: ap._entry_pending"]
+    mods = [m for m in MODULES if _room(m) == "aerotool.inprocess"]
+    assert {"aerotool.inprocess.loop", "aerotool.inprocess.fastloop",
+            "aerotool.inprocess.linkloop"} <= set(mods)
+    bad = [f"{m}:{b}" for m in mods for b in _private_attributes(_parsed(m))]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_inprocess_loops_reach_no_other_top_layer_module():
+    """aerotool.inprocess is a library under the CLI (fly, bench, sweep call it), never above it."""
+    rooms = {"aerotool.inprocess", *(p for p in PACKAGES if p != "aerotool")}
+    for mod in (m for m in MODULES if _room(m) == "aerotool.inprocess"):
+        for target, chain in reach(mod).items():
+            assert _room(target) in rooms, " -> ".join(chain)
+
+
 def test_review_rooms():
     assert not _imports_top("aerotool.review.metrics", "matplotlib")
     assert not _imports_top("aerotool.review.text", "matplotlib")
@@ -235,10 +300,10 @@ def test_review_rooms():
         assert "aerotool.cli" not in reach(mod), " -> ".join(reach(mod)["aerotool.cli"])
 
 
-def test_wirelog_writes_no_private_mcap_state():
-    """wirelog uses the mcap library's public API: no name-mangled Writer attributes, no
+def test_the_run_log_writes_no_private_mcap_state():
+    """The run log uses the mcap library's public API: no name-mangled Writer attributes, no
     assignment into an mcap module (the process-wide patch issue 13 removed)."""
-    for mod in (m for m in MODULES if _top(m) == "wirelog"):
+    for mod in (m for m in MODULES if _top(m) == "runlog"):
         tree = _parsed(mod)
         text = MODULES[mod].read_text(encoding="utf-8")
         assert "_Writer__" not in text, mod

@@ -133,10 +133,12 @@ def test_cases_are_named_changes_crossed_with_the_axes(tmp_path):
     assert ms[4].vehicle.mass_kg == 2.0 and ms[4].px4.MPC_THR_HOVER == 0.55
     assert ms[1].plant.rate_controller == "paper"
     assert tasks[0].feasibility == "ok"
-    # mu 0.5 through PX4's loop: the held heading is beyond the rotors' yaw, so the push's
-    # heading follows the contact force, warned with the numbers (mission.feasibility)
-    assert tasks[2].feasibility.startswith("risky: ") and "the rotors give at most" in \
+    # mu 0.5 through PX4's loop: the held heading is beyond the rotors' yaw and following the
+    # contact force swings it 53 deg: refused with the numbers (mission.feasibility); the same
+    # case through the paper loop is a warning
+    assert tasks[2].feasibility.startswith("impossible: ") and "the rotors give at most" in \
         tasks[2].feasibility
+    assert tasks[3].feasibility.startswith("risky: ")
     for bad, word in (('[[cases]]\n"surface.friction_coefficient" = 0.1\n', "unique non-empty name"),
                       ('[[cases]]\nname = "x"\n"surface.bogus" = 1\n', "no key 'bogus'"),
                       ('[[cases]]\nname = "y"\n"plant.rate_controller" = "pid"\n',
@@ -280,7 +282,7 @@ def test_a_run_gives_the_same_row_for_the_same_seed_and_review_s_numbers(tmp_pat
 
 
 def test_a_link_fault_axis_sweeps_in_process(tmp_path):
-    """[link] faults fly in process too (aerotool.linkloop): seeded, so the same row twice; a
+    """[link] faults fly in process too (aerotool.inprocess.linkloop): seeded, so the same row twice; a
     lossier link is another run."""
     text = SMALL.replace('"controller.force_desired_n" = [4.0, 6.0]',
                          '"link.loss_fraction" = [0.1, 0.3]') + '"link.latency_s" = 0.01\n'
@@ -376,7 +378,7 @@ def test_the_table_has_its_columns_the_definition_and_the_version(local):
         assert c in cols
     assert len(rows) == 8 and all(r["outcome"] == "completed" for r in rows)
     assert definition["text"] == path.read_text() and definition["seeds"] == [1, 2]
-    from aerotool.wirelog.writer import aerotool_version
+    from aerotool.runlog.writer import aerotool_version
     assert version == aerotool_version()
     assert all(0 < r["force_rms_pct"] < 10 and r["max_tilt_deg"] > 1 for r in rows)
 

@@ -91,12 +91,15 @@ def test_px4_loop_the_push_is_refused_when_a_motor_leaves_0_1(extra, refused):
 
 
 def test_px4_loop_a_motor_within_the_headroom_is_a_warning():
-    m = _m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n")     # a motor at 94 %
-    assert any("leaves less than 6 %" in t for t in _texts(m, F.RISKY))
+    m = _m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n[vehicle]\nmax_thrust_n = 34.4\n")
+    # a motor at 98.5 %
+    assert any("leaves less than 2 %" in t for t in _texts(m, F.RISKY))
+    # 94 % (a tool of 0.5 m) passed (flown 2.4 mm): no warning since the 2 % bar
+    assert not _texts(_m("[tool]\ntip_offset_frd_m = [0.5, 0.0, -0.3]\n"), F.RISKY)
     assert not _texts(load_mission(default_mission_path()))        # the wall: 91 %, none
 
 
-@pytest.mark.parametrize("extra", ["[surface]\nfriction_coefficient = 0.5\n",
+@pytest.mark.parametrize("extra", ["[surface]\nfriction_coefficient = 0.35\n",
                                    "[controller]\nforce_desired_n = 10.0\n",
                                    "[vehicle]\nmax_thrust_n = 30.0\n",
                                    "[surface]\nkind = \"cylinder\"\ncenter_ned_m = [1.4, 0.0, -1.0]\n"
@@ -105,7 +108,8 @@ def test_px4_loop_a_turned_heading_flies_what_holding_cannot(extra):
     """Where holding the planned heading needs a motor outside [0, 1], the controller turns it:
     facing the normal at the tip (the cylinder; flown 2.3 mm tangential) or along the contact
     force (friction, thrust; no moment on yaw): every motor inside [0, 1] along the push, not
-    refused; following the force is warned of its swing (flown: completed, tangential 8-65 mm)."""
+    refused; following the force is warned of its swing (flown: completed, tangential 8-27 mm;
+    beyond a 40 deg swing, mu 0.5, it is refused: the test below)."""
     from aerotool.mission.heading import HEADING_FORCE, HEADING_NORMAL
     m = _m(extra)
     mode = F.push_heading_mode(m)
@@ -149,8 +153,17 @@ def test_the_planar_escape_threshold_is_the_internal_dynamics_one():
 
 
 def test_a_long_tool_low_above_the_centre_of_mass_is_warned_of_the_escape():
-    texts = _texts(_m("[tool]\ntip_offset_frd_m = [0.8, 0.0, -0.15]\n", rc="paper"), F.RISKY)
-    assert any("v_crit = 1.07 rad/s" in t for t in texts), texts
+    """With the damping scaled for the well (wall.toml), the well's shape decides (v_crit / w0
+    < 0.2, gamma = -d1/d3 > 3.5): d = [0.8, 0, -0.15] (gamma 5.3, 0.132) and [0.6, 0, -0.15]
+    (gamma 4, v_crit 1.42) are warned (flown: both abort through both loops); [0.8, 0, -0.25]
+    (gamma 3.2, v_crit 1.37, lower than the last) and [0.8, 0, -0.45] (the envelope's tool 0.8
+    high, gamma 1.8) are not (both pass through the paper loop: 4.1 and 4.6 mm)."""
+    warned = lambda d: [t for t in _texts(_m(f"[tool]\ntip_offset_frd_m = {d}\n", rc="paper"),
+                                           F.RISKY) if "escape threshold" in t]
+    texts = warned("[0.8, 0.0, -0.15]")
+    assert len(texts) == 1 and "v_crit = 1.07 rad/s, only 0.132 of the well's w0" in texts[0], texts
+    assert warned("[0.6, 0.0, -0.15]")
+    assert not warned("[0.8, 0.0, -0.25]") and not warned("[0.8, 0.0, -0.45]")
 
 
 def test_the_body_sphere_along_the_push_attitude_is_checked():
@@ -178,11 +191,14 @@ def test_the_internal_damping_grows_as_the_tools_escape_threshold_falls():
     vc = F.planar_escape_rate((0.6, 0.0, -0.2))
     assert 1.6 < vc < 1.66
     assert F.internal_damping_for_tool(low) == pytest.approx(0.5 * (3.0 / vc) ** 2)
-    warn = [t for t in _texts(low, F.RISKY) if "v_crit = 1.63" in t]
-    assert len(warn) == 1 and f"{0.5 * (3.0 / vc) ** 2:.2f} 1/s instead of 0.5" in warn[0], warn
+    # with the scaled damping its well's shape (v_crit / w0 = 0.23, gamma 3) holds: no warning
+    # (flown: completes through both loops, 2.5 mm through the paper's)
+    assert not [t for t in _texts(low, F.RISKY) if "v_crit" in t]
     off = _m("[tool]\ntip_offset_frd_m = [0.6, 0.0, -0.2]\n"
              "[controller]\ninternal_damping_v_crit_rad_s = 0.0\n")
     assert F.internal_damping_for_tool(off) == 0.5
+    # without the scaling the depth rule stands: v_crit 1.63 < 2 rad/s is warned
+    assert [t for t in _texts(off, F.RISKY) if "v_crit = 1.63 rad/s (< 2" in t]
     down = _m("[tool]\ntip_offset_frd_m = [0.0, 0.0, -0.2]\n")
     assert F.internal_damping_for_tool(down) == 0.5
 
@@ -202,27 +218,72 @@ def test_the_rotors_yaw_capacity_and_the_force_following_warning_name_the_limit(
     out = F.exact_motor_fractions(mx, (s.tau_rotor_nm[0], s.tau_rotor_nm[1], 1.02 * cap),
                                   s.thrust_n)
     assert min(out) < 0.0 or max(out) > 1.0
+    # paper loop: the same push is a warning naming the clamp (its loop passes some of them)
+    paper = _m("[surface]\nfriction_coefficient = 1.0\n", rc="paper")
+    warn = [t for t in _texts(paper, F.RISKY) if "needs up to" in t]
+    assert len(warn) == 1 and "max_torque_nm allows 1.00 N m" in warn[0], warn
+
+
+@pytest.mark.parametrize("mu, airmode", [(0.5, 0), (0.5, 2), (1.0, 0)])
+def test_px4_loop_a_force_following_heading_beyond_40_deg_is_refused(mu, airmode):
+    """Issue 22 item 2 (the envelope suite's mu 0.5, mu 0.5 + MC_AIRMODE 2, mu 1.0): holding the
+    heading needs d1 mu f_d of yaw, far beyond the rotors' drag, and following the contact force
+    swings the heading 2 atan(mu) at each reversal (53 / 90 deg > FOLLOW_SWING_IMPOSSIBLE_DEG):
+    every such PX4 run failed (85 of 85), so check refuses, in one line naming the friction key
+    and the numbers."""
+    m = _m(f"[surface]\nfriction_coefficient = {mu}\n[px4]\nMC_AIRMODE = {airmode}\n")
+    bad = [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
+    assert len(bad) == 1, bad
+    f = bad[0]
+    assert f.keys.startswith("[surface] friction_coefficient") and "\n" not in f.text
+    need = float(f.text.split("needs ")[1].split(" N m")[0])
+    cap = float(f.text.split("give at most ")[1].split(" N m")[0])
+    swing = float(f.text.split("swings the heading ")[1].split(" deg")[0])
+    assert abs(need - 0.35 * mu * 6.0) < 0.1 * need and cap < need / 3
+    assert abs(swing - math.degrees(2.0 * math.atan(mu))) < 3.0 and swing > 40.0
+    assert f"MC_AIRMODE = {airmode}" in f.text
+    with pytest.raises(MissionError, match="friction_coefficient"):
+        F.require_feasible(m)
+
+
+def test_px4_loop_a_force_following_heading_below_40_deg_is_a_warning():
+    """mu 0.35 on the wall (a 39 deg swing) completes through PX4's loop and fails the
+    tangential bar (12.5 mm flown): a warning with the moment and the rotors' capacity, no
+    refusal; the paper loop holds mu 0.5 and passes (4.7 mm): no refusal either."""
+    m = _m("[surface]\nfriction_coefficient = 0.35\n")
+    assert not [f for f in F.assess(m) if f.level == F.IMPOSSIBLE]
     warn = [t for t in _texts(m, F.RISKY) if "needs up to" in t]
     assert len(warn) == 1, warn
     need = float(warn[0].split("needs up to ")[1].split(" N m")[0])
     given = float(warn[0].split("give at most ")[1].split(" N m")[0])
-    assert need > 1.8 and given < need / 3, warn[0]
+    assert need > 0.7 and given < need / 2, warn[0]
+    assert not [f for f in F.assess(_m("[surface]\nfriction_coefficient = 0.5\n", rc="paper"))
+                if f.level == F.IMPOSSIBLE]
 
 
-def test_the_noise_gain_is_per_rate_loop():
-    """PX4's loop passes more of the sensor's noise to the true force (2.3 sigma, the measured
-    top with the current controller) than the paper's (1.8): sigma 0.045 N at f_d 4.5 N without
-    friction is 2.3 % through PX4's loop (warned) and 1.8 % through the paper's (not)."""
-    case = ("[controller]\nforce_desired_n = 4.5\n[sensors]\nforce_noise_n = 0.045\n"
+def test_the_noise_gain_is_per_rate_loop_and_grows_with_the_tools_height_and_the_mass():
+    """G = NOISE_GAIN_MAX (px4 1.7, paper 1.4 at -d3 0.3 m, 1.5 kg) x max(0.5, (-d3 / 0.3) (m /
+    1.5)): sigma 0.045 N at f_d 3.5 N without friction is 2.19 % through PX4's loop (warned) and
+    1.80 % through the paper's (not); the same under a tool 0.45 m above the centre of mass
+    (x 1.5) is warned through both, and under one 0.1 m above it the factor stops at 0.5."""
+    case = ("[controller]\nforce_desired_n = 3.5\n[sensors]\nforce_noise_n = 0.045\n"
             "[surface]\nfriction_coefficient = 0.0\n")
-    px4 = [t for t in _texts(_m(case, "px4"), F.RISKY) if "force_noise_n" in t]
-    assert len(px4) == 1 and "up to 2.3 x" in px4[0] and "= 2.3 % > the 2 % bar" in px4[0], px4
-    assert not any("force_noise_n" in t for t in _texts(_m(case, "paper")))
+    noise = lambda m: [t for t in _texts(m, F.RISKY) if "force_noise_n" in t]
+    px4 = noise(_m(case, "px4"))
+    assert len(px4) == 1 and "up to 1.7 x" in px4[0] and "= 2.2 % > the 2 % bar" in px4[0], px4
+    assert noise(_m(case, "paper")) == []
+    tall = case + "[tool]\ntip_offset_frd_m = [0.35, 0.0, -0.45]\n"
+    assert F.noise_gain(_m(tall, "paper")) == pytest.approx(1.4 * 1.5)
+    assert noise(_m(tall, "paper"))
+    low = case + "[tool]\ntip_offset_frd_m = [0.35, 0.0, -0.1]\n"
+    assert F.noise_gain(_m(low, "px4")) == pytest.approx(1.7 * 0.5)
+    heavy = "[vehicle]\nmass_kg = 1.8\n"
+    assert F.noise_gain(_m(heavy, "px4")) == pytest.approx(1.7 * 1.2)
     assert F.NOISE_GAIN_MAX["px4"] > F.NOISE_GAIN_MAX["paper"]
 
 
 def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
-    """The bar is on the true force; the noise reaches it through (15) (at most 1.8-2.3 sigma by loop), and
+    """The bar is on the true force; the noise reaches it through (15) (noise_gain), and
     friction adds about 0.045 mu m g / f_d even without noise (f_d 2 N, mu 0.2: 0.066 N)."""
     texts = _texts(_m("[controller]\nforce_desired_n = 2.0\n"), F.RISKY)
     assert any("force_noise_n = 0.05 N is 2.50 % of f_d = 2 N" in t for t in texts), texts
@@ -234,23 +295,57 @@ def test_sensor_noise_and_the_friction_floor_against_the_true_force_bar():
     assert not any("force_noise_n" in t for t in _texts(_m(frictionless)))
 
 
-def test_a_lightly_damped_contact_mode_is_warned():
+def test_a_lightly_damped_contact_mode_enters_the_force_estimate():
+    """zeta < 0.18: the noise gain grows by sqrt(0.18 / zeta) and the ringing adds 0.0045 m g
+    (CONTACT_DAMPING_RISKY, CONTACT_RING_K); no warning of its own. K_e 1e5 N/m (zeta 0.036)
+    with the default 0.05 N noise: about 1.7 x sqrt(5) x 0.05 = 0.19 N of 6 N, warned through
+    both loops (the paper loop fails it, 2.18 %); K_e 1e4 (zeta 0.114) without noise passes
+    (flown: 1.48 / 1.13 % with noise) and is not warned."""
     m = _m("[surface]\nstiffness_n_m = 100000.0\n")
     z = (8.0 + 20.0) / (2.0 * math.sqrt(1e5 * 1.5))
-    assert any(f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {z:.3f}" in t
-               for t in _texts(m, F.RISKY))
+    t = [t for t in _texts(m, F.RISKY) if "force_noise_n" in t]
+    assert len(t) == 1 and f"= {z:.3f} < 0.18 at K_e = 100000 N/m" in t[0], t
+    est = math.sqrt((1.7 * math.sqrt(0.18 / z) * 0.05) ** 2 + (0.045 * 0.2 * 1.5 * 9.81 / 6) ** 2
+                    + (0.0045 * 1.5 * 9.81) ** 2)
+    assert f"reaches about {est:.3f} N" in t[0]
+    quiet = _m("[surface]\nstiffness_n_m = 10000.0\n[sensors]\nforce_noise_n = 0.0\n")
+    assert not any("zeta" in x for x in _texts(quiet))
+    # above zeta 0.18 (the wall's 0.209) the gain is the loop's own
+    assert F.assess(_m("")) == []
 
 
-def test_a_fast_trajectory_is_warned_of_the_tracking_lag():
-    assert any("lags about 30 ms" in t
-               for t in _texts(_m("[task]\ntrajectory_period_s = 6.0\n"), F.RISKY))
+def test_the_tracking_lag_counts_the_links_latency():
+    """Tangential RMS ~ (lag + gain x (latency + jitter)) x RMS speed of q_d (TRACKING_LAG_S,
+    LATENCY_LAG_GAIN, measured on mission/sweeps/cal_link.toml): the sine at 6 s (0.206 m/s)
+    passes both loops without latency (3.5 / 2.4 mm flown) and is not warned; 10 ms of latency
+    fails it through PX4's loop (5.6 mm) and is warned there, not through the paper's (3.7 mm);
+    25 ms fails both (8.6 / 5.2 mm)."""
+    fast = "[task]\ntrajectory_period_s = 6.0\n"
+    lag = lambda m: [t for t in _texts(m, F.RISKY) if "lags about" in t]
+    assert lag(_m(fast)) == [] and lag(_m(fast, rc="paper")) == []
+    ten = fast + "[link]\nlatency_s = 0.01\n"
+    px4 = lag(_m(ten))
+    assert len(px4) == 1 and "lags about 15 ms" in px4[0] and "10 ms of latency" in px4[0], px4
+    v = F._trajectory_speed_rms(_m(fast))
+    assert f"about {1e3 * (0.015 + 0.01) * v:.1f} mm RMS > the 5 mm" in px4[0]
+    assert lag(_m(ten, rc="paper")) == []
+    both = fast + "[link]\nlatency_s = 0.025\n"
+    assert lag(_m(both)) and lag(_m(both, rc="paper"))
+    # the wall's slow sine with the envelope suite's 20 + 5 ms passes both loops: no warning
+    assert not lag(_m("[link]\nlatency_s = 0.02\njitter_s = 0.005\n"))
 
 
-def test_link_faults_against_the_control_period():
+def test_link_faults_beyond_the_loops_stability_and_loss():
+    """Loss above 10 % is warned; latency + jitter at 70 ms or more is warned whatever the
+    trajectory (cal_link.toml: 60 ms completes both loops, 80 ms aborts the paper's and fails
+    PX4's force bar); 5 ms on the wall's slow sine is no warning (it passes: 3.3 mm)."""
     assert any("loss_fraction" in f.keys for f in F.assess(_m("[link]\nloss_fraction = 0.2\n")))
-    lat = "[link]\nlatency_s = 0.005\n"
-    assert any("latency" in f.keys for f in F.assess(_m(lat)))                 # 0.5 period
-    assert not any("latency" in f.keys for f in F.assess(_m(lat, rc="paper")))
+    keys = lambda m: [f.keys for f in F.assess(m) if f.level == F.RISKY]
+    assert not any("latency" in k for k in keys(_m("[link]\nlatency_s = 0.005\n")))
+    for rc in ("px4", "paper"):
+        slow = "[task]\ntrajectory_amplitude_q = [0.0, 0.0]\n[link]\n"
+        assert any("latency" in k for k in keys(_m(slow + "latency_s = 0.07\n", rc=rc)))
+        assert not any("latency" in k for k in keys(_m(slow + "latency_s = 0.06\n", rc=rc)))
 
 
 # ---------------------------------------------------------------- the hover throttle
@@ -378,3 +473,30 @@ def test_yaw_beyond_reach_is_a_warning_when_the_heading_is_not_held(rc):
     assert _texts(held, F.IMPOSSIBLE)
     assert not _texts(free, F.IMPOSSIBLE)
     assert any("the heading is not held" in t for t in _texts(free, F.RISKY))
+
+
+def test_a_held_tip_under_friction_is_warned_only_without_the_tangential_integral():
+    """trajectory = "hold" with mu > 0: static friction keeps the tip at its touch-down offset,
+    which (13)'s spring alone frees only beyond mu f_d / k; the integral (tangential_ki > 0,
+    wall.toml's 4) frees it in time (flown: 0.9 / 0.6 mm through PX4's / the paper's loop)."""
+    hold = "[task]\ntrajectory = \"hold\"\n"
+    stick = lambda m: [t for t in _texts(m, F.RISKY) if "tip sticks" in t]
+    assert stick(_m(hold)) == []
+    without = stick(_m(hold + "[controller]\ntangential_ki = 0.0\n"))
+    assert len(without) == 1 and "mu f_d / k = 0.08 m" in without[0], without
+
+
+def test_a_ringing_contact_under_a_low_tool_is_warned_on_its_own():
+    """zeta < 0.18 with the tip less than RINGING_TOOL_HEIGHT_M (0.25 m) above the centre of mass:
+    the ringing swings the internal dynamics (measured: tilt aborts and 8 mm tangential with no
+    other finding); the same contact under the wall's tool (0.30 m) only enters the force
+    estimate, and a short tool on the wall's contact (zeta 0.209) is no warning."""
+    stiff = "[surface]\nstiffness_n_m = 8000.0\n[sensors]\nforce_noise_n = 0.0\n"
+    low = "[tool]\ntip_offset_frd_m = [0.35, 0.0, -0.21]\n"
+    ring = lambda m: [t for t in _texts(m, F.RISKY) if "the ringing swings" in t]
+    z = (8.0 + 20.0) / (2.0 * math.sqrt(8000.0 * 1.5))
+    for rc in ("px4", "paper"):
+        t = ring(_m(stiff + low, rc=rc))
+        assert len(t) == 1 and f"zeta = (force_b + damping) / (2 sqrt(K_e m)) = {z:.3f}" in t[0]
+        assert "only 0.210 m above the centre of mass" in t[0]
+        assert ring(_m(stiff, rc=rc)) == [] and ring(_m(low, rc=rc)) == []

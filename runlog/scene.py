@@ -1,7 +1,7 @@
 """Foxglove 3D helpers: pure functions returning the JSON dicts of /tf and /scene (docs/LOG.md).
 
 Frames `world` (NED), `base_link` (body FRD) and the z-up viewing root `map`: docs/DEVNOTES.md
-"wirelog/". Inputs are plain floats / tuples or mission sections (duck-typed); no I/O.
+"runlog/". Inputs are plain floats / tuples or mission sections (duck-typed); no I/O.
 `SceneDeriver` turns /truth samples into the /tf and /scene messages merge adds to a log.
 """
 
@@ -223,7 +223,7 @@ def scene_update(mission, t_ns: int = 0) -> dict:
 
 
 class SceneDeriver:
-    """Foxglove 3D topics derived from /truth at merge time (wirelog.reader.merge; off the
+    """Foxglove 3D topics derived from /truth at merge time (runlog.reader.merge; off the
     simulation's hot path): /tf world -> base_link every `tf_period_ns`, /scene (surface, ground, vehicle + tool) and the
     fixed /tf map -> world every `scene_period_ns`, and a contact-force arrow on /scene every
     `arrow_period_ns` while in contact (it expires after 1.5 periods)."""
