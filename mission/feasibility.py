@@ -62,6 +62,14 @@ BODY_CLEARANCE_LEVEL_RISKY_M = 0.04
 touch-down): risky. Measured on the envelope suites: the 74 runs with 0.050-0.099 m (the old
 bar, 0.1 m) passed unless another finding failed them; fig3_tool_above's 0.030 m stays
 warned."""
+BODY_CLEARANCE_LEVEL_FAST_RAMP_RISKY_M = 0.1
+"""The same bar when `[controller] force_ramp_time_s` is shorter than CLEARANCE_RAMP_MEASURED_S:
+the 0.04 m above was measured only with wall.toml's 2 s ramp. A faster ramp swings the body
+further: issue 14's tool [0.25, 0, -0.35] (0.05 m level clearance) with the paper's 1 s ramp
+touches the wall (0.0473 mm deep, aborted) and with 2 s completes, the tangential gains either
+way (tests/system/test_honest_outcomes.py). The old bar, 0.1 m, foretold it."""
+CLEARANCE_RAMP_MEASURED_S = 2.0
+"""The shortest force ramp BODY_CLEARANCE_LEVEL_RISKY_M was measured with, s."""
 APPROACH_MAX_SPEED_M_S = 1.0
 """The approach reference faster than this (a far surface squeezed into the approach timeout):
 impossible; the tip would hit the surface, not touch it."""
@@ -1154,11 +1162,16 @@ def assess(m, scope: str = "mission") -> list[Finding]:
                 f"(level) h at the centre of mass is {hb_level:.4f} m < arm_radius_m = "
                 f"{R_ARM:g} m")
         else:
-            if hb_level - R_ARM < BODY_CLEARANCE_LEVEL_RISKY_M:
-                risky("[tool] tip_offset_frd_m, [vehicle] arm_radius_m",
+            fast_ramp = m.controller.force_ramp_time_s < CLEARANCE_RAMP_MEASURED_S
+            bar = BODY_CLEARANCE_LEVEL_FAST_RAMP_RISKY_M if fast_ramp else \
+                BODY_CLEARANCE_LEVEL_RISKY_M
+            if hb_level - R_ARM < bar:
+                risky("[tool] tip_offset_frd_m, [vehicle] arm_radius_m"
+                      + (", [controller] force_ramp_time_s" if fast_ramp else ""),
                       f"with the tip on the surface (level) the body sphere is only "
-                      f"{hb_level - R_ARM:.3f} m from it (< {BODY_CLEARANCE_LEVEL_RISKY_M:g} m): a "
-                      f"swing of the internal dynamics collides")
+                      f"{hb_level - R_ARM:.3f} m from it (< {bar:g} m"
+                      + (f" with a force ramp under {CLEARANCE_RAMP_MEASURED_S:g} s" if fast_ramp
+                         else "") + "): a swing of the internal dynamics collides")
 
     # ---- the push along the force phase: actuators, clearance, escape, noise, lag
     if pushes:
