@@ -127,7 +127,7 @@ def plant():
     res, _ = core.command(176, (1.0, 6.0, 0.0))
     assert res == 0 and core.telemetry().mode == "OFFBOARD"
     state = {"srv": srv, "client": client, "plant_addr": ("127.0.0.1", px4.PLANT_API_PORT + n),
-             "heartbeats": 0, "sent": 0, "hover": hover}
+             "heartbeats": 0, "sent": 0, "hover": hover, "known_bad": 0}
     yield state
     srv.close()
     client.close()
@@ -157,6 +157,15 @@ def test_plant_survives_malformed_input(plant, packets):
     plant["client"].sendto(b"".join(packets), plant["plant_addr"])
     srv._receive(srv.api)
     plant["sent"] += len(packets)
+    # and one intact setpoint that must be refused (the fuzz's own share of those varies with
+    # what Hypothesis draws, and its float draws depend on the modules loaded before it)
+    bad = mav_mod.MAVLink_set_attitude_target_message(
+        core.t_us // 1000, srv.sysid, 1, 128, [1.0, 0.0, 0.0, 0.0], 150.0, 0.0, 0.0, math.nan)
+    rejected = srv.all_counters["setpoints_rejected"]
+    plant["client"].sendto(bad.pack(_packer()), plant["plant_addr"])
+    srv._receive(srv.api)
+    assert srv.all_counters["setpoints_rejected"] == rejected + 1
+    plant["known_bad"] += 1
     ap = core.autopilot
     # nothing invalid was taken as the setpoint in force
     for v in (*ap.wd_end, ap.setpoint_norm):
@@ -174,7 +183,8 @@ def test_plant_fuzz_totals(plant):
     srv = plant["srv"]
     c = srv.all_counters
     assert plant["sent"] >= 100_000
-    assert c["garbage"] > 1000 and c["setpoints_rejected"] > 100
+    assert c["garbage"] > 1000
+    assert plant["known_bad"] == EXAMPLES and c["setpoints_rejected"] > plant["known_bad"]
     # one HEARTBEAT per simulated second at least: EXAMPLES steps of 4 ms
     assert plant["heartbeats"] >= int(EXAMPLES * 0.004) - 1 and plant["heartbeats"] > 0
 
