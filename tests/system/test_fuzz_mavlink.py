@@ -22,6 +22,9 @@ mav_mod = dialect.module()
 BASE = load_mission(default_mission_path())
 PACKETS_PER_EXAMPLE = 400
 EXAMPLES = 250                         # x 400 = 100 000 packets per side
+PLANT_SYSID = [1]
+"""The system id of the plant under fuzz (its fixture sets it: instance N is system N + 1), so the
+drawn setpoints addressed to "plant" reach its validation, not only the broadcast ones."""
 
 WEIRD = st.sampled_from([math.nan, math.inf, -math.inf, 1e38, -1e38, 0.0, -0.0, 1e-45, 2.0,
                          -1.0, 150.0, 3.0e9])
@@ -39,8 +42,9 @@ def _well_formed(draw, mav):
                                  "statustext", "ack", "timesync", "param", "interval"]))
     f = lambda: draw(FLOATS)
     if kind == "setpoint":
+        target = draw(st.sampled_from([0, 1, 2, "plant", "plant"]))
         m = mav_mod.MAVLink_set_attitude_target_message(
-            draw(st.integers(0, 2**32 - 1)), draw(st.sampled_from([0, 1, 2])), 1,
+            draw(st.integers(0, 2**32 - 1)), PLANT_SYSID[0] if target == "plant" else target, 1,
             draw(st.sampled_from([128, 0, 7, 255, 71])), [f(), f(), f(), f()], f(), f(), f(), f())
     elif kind == "command":
         m = mav_mod.MAVLink_command_long_message(
@@ -116,6 +120,7 @@ def plant():
     m = BASE.replace("plant", start="hover", start_position_ned_m=(0.0, 0.0, -1.0))
     n = px4.free_instance(61, 361, 7)
     srv = PlantServer(m, instance=n, lockstep=False)
+    PLANT_SYSID[0] = srv.sysid
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.bind(("127.0.0.1", px4.CLIENT_API_PORT + n))
     client.setblocking(False)
