@@ -121,7 +121,7 @@ def ff_run(plant, ap, A0, ctrl, LT, ROWS, keep, n_max):
         # needs the Python supervisor (offboard lost, auto-disarm) puts A back and stops
         AK.save_commander(A0, A)
         AK.rates_setpoint(A, t, r0, r1, r2, tn, 0.0)
-        if AK.begin(A, R, t) or AK.land_changed(A, R):
+        if AK.begin(A, R, t):                       # (its BEGIN_LAND_CHANGED bit included)
             AK.save_commander(A, A0)
             return it, R_PLANT, 1, 0
         # ---- record the step (truth at t, before the plant moves; the controller's status)
