@@ -196,7 +196,6 @@ class Autopilot:
         self.pid_p = p.rate_pid_p
         self.pid_i = p.rate_pid_i
         self.pid_d = p.rate_pid_d
-        self.land_speed = p.land_speed_m_s
         # PX4's position / attitude controllers (px4_mc): PX4's rate loop flies MPC_THR_HOVER;
         # the paper / pid loops' thrust is linear, their hover thrust m g / max thrust (what
         # PX4's hover-thrust estimator converges to)
@@ -206,8 +205,6 @@ class Autopilot:
         self.SP = MC.new_setpoint()
         self._pc_active = False         # the position controller ran in the last period
         self._pc_was_active = False
-        self.takeoff_z_ned_m = -mission.task.takeoff_altitude_m
-        self.failsafe_mode = failsafe_mode_of(p.failsafe_action)
         self.nav = None                 # the navigator (AUTO.MISSION / RTL / goto), set by the owner
         self.takeoff_goal_z_ned_m = None  # NAV_TAKEOFF's altitude (None: takeoff_altitude_m)
         RP.mode = {"pid": K.RATE_PID, "paper": K.RATE_PAPER,
@@ -215,9 +212,6 @@ class Autopilot:
         self.XT = X4.new_state()        # PX4's rate loop (sitl_plant.px4 STATE, PARAMS)
         self._x = X4.STATE.view(self.XT) if jit.ENABLED else self.XT[0]
         self.QT = X4.PARAMS.table(1, jit.ENABLED)
-        if self.controller == "px4":
-            self.QT[:] = X4.setup(mission, p.physics_rate_hz)
-            RP.px4_div = p.physics_rate_hz // mission.px4.IMU_GYRO_RATEMAX
         RP.beta = float(self.beta)
         RP.j[:] = [float(c) for c in (self.jx, self.jy, self.jz)]
         RP.tip_offset[:] = [float(c) for c in (self.d1, self.d2, self.d3)]
@@ -226,7 +220,9 @@ class Autopilot:
         RP.pid_d[:] = [float(c) for c in self.pid_d]
         RP.torque_max[:] = [float(c) for c in self.max_torque_nm]
         RP.dt = float(self.dt_s)
-        self.loss_timeout_us = int(round(p.offboard_loss_timeout_s * 1e6))
+        # the parameters: PX4's controllers' PARAMS, its rate loop's constants and tick divider,
+        # the loss timeout, the failsafe, the take-off altitude, the land speed (one place)
+        self.parameters_updated(mission)
 
         # vehicle state as seen by the commander
         self.t_us = 0
