@@ -300,6 +300,18 @@ def best_shift(ra, rb, start_s, length_s, col):
     return best[0], best[1], rms(ua, ub)
 
 
+def _step_pair(res, start_s, step_s, col, size):
+    """The replica's and PX4's windows of one step (the step and the return, 2 step_s) and the
+    table's shape cells: rise ms, 50 % at ms, overshoot %, replica then PX4 for each."""
+    wa = window(res["replica"], start_s, 2 * step_s, col)
+    wb = window(res["px4"], start_s, 2 * step_s, col)
+    ra, oa = rise_overshoot(wa[0], wa[1], size, step_s)
+    rb, ob = rise_overshoot(wb[0], wb[1], size, step_s)
+    shape = (f"{ra:.0f} | {rb:.0f} | {half_ms(wa[0], wa[1], size):.0f} "
+             f"| {half_ms(wb[0], wb[1], size):.0f} | {oa:.1f} | {ob:.1f}")
+    return wa, wb, shape
+
+
 def report(res) -> None:
     print(f"rate steps +-{STEP:g} rad/s, {STEP_S * 1000:g} ms each; body rates from /truth, "
           f"motor commands from /plant/motors; RMS over the +- step window ({2 * STEP_S:g} s)")
@@ -309,12 +321,8 @@ def report(res) -> None:
           "| PX4 later by ms (best fit) | RMS rate then | RMS motors then |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k, ax in enumerate(AXES):
-        wa = window(res["replica"], step_start_s(k), 2 * STEP_S, 1 + k)
-        wb = window(res["px4"], step_start_s(k), 2 * STEP_S, 1 + k)
-        ra, oa = rise_overshoot(wa[0], wa[1], STEP, STEP_S)
-        rb, ob = rise_overshoot(wb[0], wb[1], STEP, STEP_S)
-        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {half_ms(wa[0], wa[1], STEP):.0f} "
-              f"| {half_ms(wb[0], wb[1], STEP):.0f} | {oa:.1f} | {ob:.1f} "
+        wa, wb, shape = _step_pair(res, step_start_s(k), STEP_S, 1 + k, STEP)
+        print(f"| {ax} | {shape} "
               f"| {rms(wa[1], wb[1]):.3f} | {rms(wa[2], wb[2]):.3f} | {rms(wa[3], wb[3]):.4f} "
               "| {:.1f} | {:.3f} | {:.4f} |".format(*best_shift(res["replica"], res["px4"],
                                                       step_start_s(k), 2 * STEP_S, 1 + k)))
@@ -326,12 +334,8 @@ def report(res) -> None:
           "| RMS angle deg | RMS rates (3 axes) rad/s | RMS motors |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for k, ax in enumerate(ATT_AXES):
-        wa = window(res["replica"], att_step_start_s(k), 2 * ATT_STEP_S, 4 + k)
-        wb = window(res["px4"], att_step_start_s(k), 2 * ATT_STEP_S, 4 + k)
-        ra, oa = rise_overshoot(wa[0], wa[1], size, ATT_STEP_S)
-        rb, ob = rise_overshoot(wb[0], wb[1], size, ATT_STEP_S)
-        print(f"| {ax} | {ra:.0f} | {rb:.0f} | {half_ms(wa[0], wa[1], size):.0f} "
-              f"| {half_ms(wb[0], wb[1], size):.0f} | {oa:.1f} | {ob:.1f} "
+        wa, wb, shape = _step_pair(res, att_step_start_s(k), ATT_STEP_S, 4 + k, size)
+        print(f"| {ax} | {shape} "
               f"| {math.degrees(rms(wa[1], wb[1])):.2f} | {rms(wa[2], wb[2]):.3f} "
               f"| {rms(wa[3], wb[3]):.4f} |")
     for name in ("replica", "px4"):
